@@ -1,7 +1,7 @@
 """Benchmark of the probes (issue 3, "Performance"): moduli for N = 4000 and N = 100,000, the
 lowest 20 eigenmodes for N = 4000. Prints one JSON object and writes it to --out.
 
-States: /work/shared/data/dense_500.h5 tiled periodically (2x2x2 -> 4000, 5x5x8 -> 100,000
+States: data/dense_500.h5 tiled periodically (2x2x2 -> 4000, 5x5x8 -> 100,000
 grains; the tiled network is the same packing repeated, with no tangential history).
 Each case runs in a fresh subprocess so that its peak memory (resource.getrusage maxrss of
 the child) is its own.
@@ -16,8 +16,9 @@ import os
 import subprocess
 import sys
 import time
+from pathlib import Path
 
-DENSE = os.environ.get("PROBES_BENCH_STATE", "/work/shared/data/dense_500.h5")
+DENSE = os.environ.get("PROBES_BENCH_STATE", str(Path(__file__).resolve().parents[1] / "data" / "dense_500.h5"))
 TILES = {4000: (2, 2, 2), 100000: (5, 5, 8)}
 TARGETS = {"moduli_4000": 2.0, "moduli_100000": 120.0, "modes_4000": 30.0}
 

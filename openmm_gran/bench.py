@@ -68,7 +68,7 @@ def measure(state: State, platform: str, seconds: float) -> dict:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m openmm_gran.bench", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--states", default=str(Path(__file__).resolve().parents[2] / "shared"
+    p.add_argument("--states", default=str(Path(__file__).resolve().parents[1]
                                             / "data"))
     p.add_argument("--platforms", default="Numba")
     p.add_argument("--sizes", default="500,4000,32000")

@@ -1,6 +1,6 @@
 """Reading and writing state files (``openmm-gran/state`` version 1, HDF5, SI units).
 
-The layout is specified in ``/work/shared/contracts/interfaces.md`` (section 1)::
+The layout is specified in ``docs/FORMATS.md`` (section 1)::
 
     /                          attrs format, version, time, step (+ extras as attrs)
     /grains/{radius, position, velocity, angular_velocity, material, fixed}

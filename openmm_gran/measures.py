@@ -1,6 +1,6 @@
 """Internal state measures of a packing, shared by protocols and probes.
 
-Pure NumPy functions on contact arrays. References: ../shared/references/003 (Eqs. 6, 12-20,
+Pure NumPy functions on contact arrays. References: [Roux-review] (docs/REFERENCES.md) (Eqs. 6, 12-20,
 34) and 001 (rattlers, backbone, z*, displacement fluctuation Delta^2).
 
 Conventions (SI throughout, as in :mod:`openmm_gran.state` and :mod:`openmm_gran.contact_law`):

@@ -22,7 +22,7 @@ do; the engine uses R - h/2 (openmm_gran.contact_law.lever_arms), a relative dif
 O(h/R) ~ 1e-4 on the rotational couplings.
 
 Command line: ``python -m probes.moduli STATE.h5 --json [--tangential mindlin|none]
-[--geometric]`` (contract ../shared/contracts/interfaces.md).
+[--geometric]`` (docs/FORMATS.md).
 """
 from __future__ import annotations
 

@@ -8,24 +8,21 @@ import numpy as np
 
 from openmm_gran.state import ContactModel, Materials, State
 
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+DATA = Path(__file__).resolve().parents[1] / "data"  # the repository's data/ folder
 R = 5e-4  # radius of the test beads (m)
 
 
 def shared_data(name: str) -> str:
-    """Path of a file of shared/data (beside the repository, else /work/shared/data)."""
-    for base in (DATA, Path("/work/shared/data")):
-        if (base / name).exists():
-            return str(base / name)
-    return str(DATA / name)
+    """Path of a state of the repository's data/ folder (an error if it is missing)."""
+    return str(data_file(name))
 
 
 def data_file(name: str) -> Path:
-    for base in (DATA, Path("/work/shared/data")):
-        if (base / name).exists():
-            return base / name
-    import pytest
-    pytest.skip(f"benchmark state {name} not found")
+    """Path of a state of the repository's data/ folder; missing data is an error, not a skip."""
+    path = DATA / name
+    if not path.exists():
+        raise FileNotFoundError(f"test state {name} missing from {DATA}: the repository is incomplete")
+    return path
 
 
 def load_h5(path) -> State:

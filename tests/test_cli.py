@@ -19,7 +19,7 @@ from openmm_gran.state import State
 
 DENSE_500 = Path(shared_data("dense_500.h5"))
 REPO = Path(__file__).resolve().parents[1]
-needs_dense = pytest.mark.skipif(not DENSE_500.exists(), reason="shared data missing")
+needs_dense = pytest.mark.usefixtures()  # the state is in the repository (data/)
 
 
 def small_state() -> State:
@@ -204,9 +204,7 @@ def test_interrupted_run_keeps_the_state_reached(tmp_path):
 
     from openmm_gran.io import load_state
 
-    src = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "dense_500.h5"
-    if not src.exists():
-        src = Path(shared_data("dense_500.h5"))
+    src = Path(shared_data("dense_500.h5"))
     out = tmp_path / "out.h5"
     p = subprocess.Popen([sys.executable, "-m", "openmm_gran", "run", str(src), "--out",
                           str(out), "--steps", "100000000", "--every", "2000",

@@ -214,8 +214,6 @@ def test_invalid_state_not_written(tmp_path):
 
 
 def test_dense_500_loads():
-    if not DENSE_500.exists():
-        pytest.skip("shared data missing")
     s = load_state(DENSE_500)
     assert s.n == 500 and abs(s.solid_fraction - 0.635) < 0.002
     assert s.contact_model.friction == 0.3 and s.contact_model.damping_ratio == 0.5

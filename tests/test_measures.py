@@ -13,9 +13,7 @@ from openmm_gran.state import ContactModel, Contacts, Materials, State
 R = 0.5e-3              # grain radius (m)
 D = 2 * R
 E, NU = 70e9, 0.3
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "dense_500.h5"
-if not DATA.exists():
-    DATA = Path("/work/shared/data/dense_500.h5")
+DATA = Path(__file__).resolve().parents[1] / "data" / "dense_500.h5"
 
 
 def lattice_state(kind: str, cells: int, squeeze: float = 1e-4, friction: float = 0.3):
@@ -317,7 +315,6 @@ def load_h5(path):
     return st, stress
 
 
-@pytest.mark.skipif(not DATA.exists(), reason="shared benchmark data not available")
 def test_dense_500():
     st, stress = load_h5(DATA)
     s = M.summary(st)

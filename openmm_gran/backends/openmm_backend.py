@@ -1,7 +1,7 @@
 """The OpenMM backend: the time step of docs/ENGINE.md with OpenMM custom forces and a
 CustomIntegrator, so that it runs unchanged on the CUDA, OpenCL, CPU and Reference platforms.
 
-Layout of the OpenMM System (see /work/shared/notes/openmm-findings.md for the measured facts
+Layout of the OpenMM System (see docs/OPENMM_NOTES.md for the measured facts
 this design rests on):
 
 * particles 0..N-1: the grains. Their Context positions are *reference-frame* coordinates
