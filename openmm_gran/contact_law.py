@@ -1,13 +1,12 @@
-"""The contact law: Hertz normal force, Mindlin-type incremental tangential force with
-Coulomb friction, normal viscous damping. Defined once here; docs/ENGINE.md is its
-specification and every backend implements exactly this update.
+"""The NumPy form of the contact law: geometry, the vectorised contact update, torques and
+stresses. The law itself (normal, damping, tangential, cohesion sub-models and their formulas)
+is defined once in :mod:`openmm_gran.models`; this module evaluates those formulas with NumPy
+(`contact_update`), for stresses, energies and probes, and as the reference the compiled
+backends are tested against. docs/ENGINE.md specifies the update.
 
 Units: SI. Sign conventions: n points from i to j, r = x_j + img∘L - x_i is the branch
 vector, h = R_i + R_j - |r| the overlap (> 0 in contact), Fc the force exerted by i on j
 (repulsive normal part along +n), S its tangential part.
-
-This module is the NumPy (vectorised, double precision) evaluation used for stresses,
-energies, probes and as the reference the compiled backends are tested against.
 """
 from __future__ import annotations
 
@@ -15,58 +14,42 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .models.expr import numpy_function
+from .models.law import ContactLaw, PairConstants, effective_moduli  # noqa: F401 (re-export)
+from .models.normal import Hertz
 
-@dataclass
-class PairConstants:
-    """Per-pair constants of the contact law (arrays of length P).
-
-    hertz: k_H = (4/3) E* sqrt(R*) (N/m^1.5), F_N = k_H h^1.5;
-    alpha_t: K_T/K_N = 4 G*/E* (-); mstar: reduced mass (kg); ri, rj: radii (m).
-    """
-
-    hertz: np.ndarray
-    alpha_t: np.ndarray
-    mstar: np.ndarray
-    ri: np.ndarray
-    rj: np.ndarray
+_HERTZ = Hertz()
+_fn = numpy_function(_HERTZ.formula("force"), ("h", "kh"))
+_kn = numpy_function(_HERTZ.formula("stiffness"), ("h", "kh"))
+_en = numpy_function(_HERTZ.formula("energy"), ("h", "kh"))
 
 
-def effective_moduli(E_i, nu_i, E_j, nu_j):
-    """E* and G* of two elastic spheres (Pa): 1/E* = sum (1-nu^2)/E,
-    1/G* = sum 2(2-nu)(1+nu)/E (Mindlin)."""
-    estar = 1.0 / ((1 - nu_i ** 2) / E_i + (1 - nu_j ** 2) / E_j)
-    gstar = 1.0 / (2 * (2 - nu_i) * (1 + nu_i) / E_i + 2 * (2 - nu_j) * (1 + nu_j) / E_j)
-    return estar, gstar
-
-
-def pair_constants(i, j, radius, material, materials, mass) -> PairConstants:
-    """Constants of the pairs (i[k], j[k]) from grain radii, materials and masses."""
-    E = materials.young_modulus[material]
-    nu = materials.poisson_ratio[material]
-    estar, gstar = effective_moduli(E[i], nu[i], E[j], nu[j])
-    ri, rj = radius[i], radius[j]
-    rstar = ri * rj / (ri + rj)
-    hertz = (4.0 / 3.0) * estar * np.sqrt(rstar)
-    alpha_t = 4.0 * gstar / estar
-    mstar = mass[i] * mass[j] / (mass[i] + mass[j])
-    return PairConstants(hertz, alpha_t, mstar, ri.astype(float), rj.astype(float))
+def pair_constants(i, j, radius, material, materials, mass, law: ContactLaw | None = None
+                   ) -> PairConstants:
+    """Constants of the pairs (i[k], j[k]) (see `ContactLaw.pair_constants`); without a law,
+    those of the default (cohesionless Hertz-Mindlin) model."""
+    if law is None:
+        from .state import ContactModel
+        law = ContactLaw(ContactModel())
+    return law.pair_constants(i, j, radius, material, materials, mass)
 
 
 def normal_force(h, hertz):
     """Elastic Hertz force k_H h^1.5 (N), zero for h <= 0."""
     hp = np.maximum(h, 0.0)
-    return hertz * hp * np.sqrt(hp)
+    return np.where(hp > 0, _fn(hp, hertz), 0.0)
 
 
 def normal_stiffness(h, hertz):
-    """K_N = dF_N/dh = (3/2) k_H h^0.5 (N/m)."""
-    return 1.5 * hertz * np.sqrt(np.maximum(h, 0.0))
+    """K_N = dF_N/dh = (3/2) k_H h^0.5 (N/m), zero for h <= 0."""
+    hp = np.maximum(h, 0.0)
+    return np.where(hp > 0, _kn(hp, hertz), 0.0)
 
 
 def normal_energy(h, hertz):
     """Elastic energy (2/5) k_H h^2.5 (J)."""
     hp = np.maximum(h, 0.0)
-    return 0.4 * hertz * hp * hp * np.sqrt(hp)
+    return np.where(hp > 0, _en(hp, hertz), 0.0)
 
 
 def overlap_from_branch(r, ri, rj):
@@ -84,23 +67,48 @@ class ContactUpdate:
     force: np.ndarray          # Fc_new (P, 3), N, exerted by i on j
     normal: np.ndarray         # n (P, 3)
     overlap: np.ndarray        # h (P,), m
-    normal_force: np.ndarray   # F_N (P,), damping included, >= 0
+    normal_force: np.ndarray   # repulsive F_N (P,), damping included, >= 0
     elastic_normal: np.ndarray  # k_H h^1.5 (P,)
     tangential: np.ndarray     # S_new (P, 3)
     sliding: np.ndarray        # bool (P,), Coulomb cap active
     dissipated: np.ndarray     # energy dissipated in this step (P,), J
-    elastic_energy: np.ndarray  # E_N + E_T after the step (P,), J
+    elastic_energy: np.ndarray  # E_N + E_T (+ bridge potential) after the step (P,), J
     arm_i: np.ndarray          # lever arm R_i - h/2 (P,), m (0 when not touching)
     arm_j: np.ndarray          # lever arm R_j - h/2 (P,), m
+    cohesion: np.ndarray | None = None  # central bridge force (P,), N (attraction < 0)
+
+
+_FORMS: dict = {}
+
+
+def _forms(law: ContactLaw) -> dict:
+    """NumPy functions of the law's formulas (cached by kernel variant)."""
+    key = law.kernel_key
+    if key not in _FORMS:
+        f = {"fd": numpy_function(law.damping.formula("force"),
+                                  ("dn", "kn", "ms", "zeta", "gdt"))}
+        if law.tangential.active:
+            t = law.tangential
+            f["kt"] = numpy_function(t.formula("stiffness"), ("at", "kn"))
+            f["rescale"] = numpy_function(t.formula("rescale"), ("h", "ho"))
+        _FORMS[key] = f
+    return _FORMS[key]
 
 
 def contact_update(r, rb, fc, psi_i, psi_j, c: PairConstants, mu: float, zeta: float,
-                   dt: float, tangential: str = "mindlin") -> ContactUpdate:
+                   dt: float, tangential: str = "mindlin", law: ContactLaw | None = None
+                   ) -> ContactUpdate:
     """One step of the contact law for every pair, vectorised (see docs/ENGINE.md).
 
     r: current branch vectors (P, 3); rb: branch vectors of the last step; fc: contact
     forces of the last step; psi_i, psi_j: rotation increments of the step (rad, (P, 3)).
+    ``law`` gives the sub-models (default: ContactModel(mu, zeta, tangential)); mu and zeta
+    are always taken from the arguments.
     """
+    if law is None:
+        from .state import ContactModel
+        law = ContactLaw(ContactModel(friction=mu, damping_ratio=zeta, tangential=tangential))
+    F = _forms(law)
     r = np.asarray(r, float)
     h, d = overlap_from_branch(r, c.ri, c.rj)
     touching = h > 0
@@ -109,36 +117,38 @@ def contact_update(r, rb, fc, psi_i, psi_j, c: PairConstants, mu: float, zeta: f
     hp = np.where(touching, h, 0.0)
     f_el = normal_force(hp, c.hertz)
     kn = normal_stiffness(hp, c.hertz)
-    kt = c.alpha_t * kn
     rb_norm = np.sqrt(np.einsum("ij,ij->i", rb, rb))
     n_o = rb / np.where(rb_norm > 0, rb_norm, 1.0)[:, None]
     li, lj = lever_arms(h, c.ri, c.rj)
     delta = (r - rb) - np.cross(li[:, None] * psi_i + lj[:, None] * psi_j, 0.5 * (n + n_o))
     dn = np.einsum("ij,ij->i", delta, n)
     dt_vec = delta - dn[:, None] * n
-    f_d = -2.0 * zeta * np.sqrt(c.mstar * kn) * dn / dt
+    f_d = np.where(touching, F["fd"](dn, kn, c.mstar, zeta, dt), 0.0)
     f_n = np.maximum(f_el + f_d, 0.0)
-    # elastic energy of the contact at the last step
+    # state of the last step: overlap, tangential force, bridge
     h_o = c.ri + c.rj - rb_norm
     s = fc - np.einsum("ij,ij->i", fc, n_o)[:, None] * n_o
     s_mag = np.sqrt(np.einsum("ij,ij->i", s, s))
-    mindlin = tangential == "mindlin" and mu > 0
-    e_old = normal_energy(h_o, c.hertz)
-    if mindlin:
-        kt_o = c.alpha_t * normal_stiffness(h_o, c.hertz)
+    frictional = law.tangential.active and mu > 0
+    bridged_o = (h_o > 0) | (np.einsum("ij,ij->i", fc, fc) > 0)
+    e_old = normal_energy(h_o, c.hertz) + law.cohesion_energy(h_o, bridged_o, c)
+    if frictional:
+        kt_o = F["kt"](c.alpha_t, normal_stiffness(h_o, c.hertz))
         e_old = e_old + np.where(h_o > 0, s_mag ** 2 / (2 * np.where(kt_o > 0, kt_o, 1.0)), 0.0)
 
     s_new = np.zeros_like(r)
     sliding = np.zeros(len(r), bool)
     e_t = np.zeros(len(r))
-    if mindlin:
+    if frictional:
+        kt = F["kt"](c.alpha_t, kn)
         phi = np.cross(n_o, n) + (0.5 * np.einsum("ij,ij->i", psi_i + psi_j, n))[:, None] * n
         s1 = s + np.cross(phi, s)
         s1 -= np.einsum("ij,ij->i", s1, n)[:, None] * n
         s1_mag = np.sqrt(np.einsum("ij,ij->i", s1, s1))
         s1 *= np.where(s1_mag > 0, s_mag / np.where(s1_mag > 0, s1_mag, 1.0), 0.0)[:, None]
-        shrink = (h_o > 0) & (hp < h_o)
-        scale = np.where(shrink, np.sqrt(hp / np.where(h_o > 0, h_o, 1.0)), 1.0)
+        both = (h_o > 0) & touching
+        scale = np.where(both, F["rescale"](np.where(both, hp, 1.0),
+                                            np.where(both, h_o, 1.0)), 1.0)
         kt_safe = np.where(kt > 0, kt, 1.0)
         s1 *= scale[:, None]
         s_tr = s1 - kt[:, None] * dt_vec
@@ -149,15 +159,17 @@ def contact_update(r, rb, fc, psi_i, psi_j, c: PairConstants, mu: float, zeta: f
         s_new = s_tr * factor[:, None]
         new_mag2 = np.einsum("ij,ij->i", s_new, s_new)
         e_t = np.where(touching, new_mag2 / (2 * kt_safe), 0.0)
-    force = f_n[:, None] * n + s_new
-    force[~touching] = 0.0
+    f_coh = law.cohesion_force(h, bridged_o | touching, c)
+    force = (f_n + f_coh)[:, None] * n + s_new
+    force[~touching] = f_coh[~touching, None] * n[~touching]
     s_new[~touching] = 0.0
     f_n = np.where(touching, f_n, 0.0)
-    e_new = normal_energy(hp, c.hertz) + e_t
-    # dissipation: trapezoidal work of the contact force minus the change of elastic energy
+    bridged = touching | (f_coh != 0)
+    e_new = normal_energy(hp, c.hertz) + e_t + law.cohesion_energy(h, bridged, c)
+    # dissipation: trapezoidal work of the contact force minus the change of stored energy
     dissip = -0.5 * np.einsum("ij,ij->i", fc + force, delta) - (e_new - e_old)
     return ContactUpdate(force, n, h, f_n, f_el, s_new, sliding & touching, dissip, e_new,
-                         li, lj)
+                         li, lj, f_coh)
 
 
 def lever_arms(h, ri, rj):
@@ -185,6 +197,6 @@ def kinetic_stress(mass, v, volume):
     return np.einsum("i,ia,ib->ab", mass, v, v) / volume
 
 
-def tangential_stiffness_ratio(nu):
+def tangential_stiffness_ratio(nu):  # noqa: D103
     """K_T/K_N = 2(1-nu)/(2-nu) for contacts between grains of one material."""
     return 2 * (1 - nu) / (2 - nu)

@@ -20,7 +20,12 @@ from . import contact_law as law
 from .backends.base import Backend, Dynamics, Static
 from .cell import Loading
 from .neighbors import find_pairs
-from .state import Contacts, ContactModel, State, StateError
+from .network import (ContactNetwork, bridges_of_dynamics, contacts_of_dynamics, lookup,
+                      match_pairs, pair_keys, wrap)
+from .state import Contacts, State
+
+#: the engine's contacts are the one contact-network type of the project
+ContactSet = ContactNetwork
 
 OPENMM_PLATFORMS = ("CUDA", "OpenCL", "CPU", "Reference")
 PLATFORMS = ("Numba",) + OPENMM_PLATFORMS
@@ -72,29 +77,6 @@ def make_backend(platform: str, static: Static, properties: dict | None = None) 
 
 
 @dataclass
-class ContactSet:
-    """Touching contacts (h > 0) of the current configuration.
-
-    pairs (Nc, 2), image (Nc, 3), branch (Nc, 3) m, normal (Nc, 3), overlap (Nc,) m,
-    normal_force (Nc,) N (damping included), tangential_force (Nc, 3) N (by i on j),
-    force (Nc, 3) N total force by i on j, sliding (Nc,) bool (|F_T| >= μ F_N (1 - 1e-9)).
-    """
-
-    pairs: np.ndarray
-    image: np.ndarray
-    branch: np.ndarray
-    normal: np.ndarray
-    overlap: np.ndarray
-    normal_force: np.ndarray
-    tangential_force: np.ndarray
-    force: np.ndarray
-    sliding: np.ndarray
-
-    def __len__(self):
-        return len(self.pairs)
-
-
-@dataclass
 class EquilibriumReport:
     ok: bool
     stress_error: float      # max relative error on stress-controlled axes
@@ -134,7 +116,8 @@ class Simulation:
                              fixed=state.fixed.copy(), material=state.material.copy(),
                              materials=state.materials, friction=float(cm.friction),
                              damping_ratio=float(cm.damping_ratio), tangential=cm.tangential,
-                             dt=float(dt), skin=float(skin))
+                             dt=float(dt), skin=float(skin), model=cm)
+        self.law = self.static.law()
         self.backend = make_backend(platform, self.static, properties)
         self.platform = self.backend.name
         self.reference_lengths = state.lengths.copy()
@@ -156,32 +139,44 @@ class Simulation:
             self.freeze_contacts(True, fp, fimg + shift[fp[:, 1]] - shift[fp[:, 0]])
 
     # ------------------------------------------------------------ set-up
+    def _cutoff(self) -> float:
+        """Surface gap below which pairs are candidates (m): the skin, plus the range of
+        distant interactions (capillary bridges) so that none is lost at a rebuild."""
+        return self.static.skin + self.law.interaction_range(self.static.radius)
+
     def _dynamics_from_state(self, s: State) -> Dynamics:
         L = s.lengths
-        shift = np.floor(s.position / L).astype(np.int64)
-        x = s.position - shift * L
-        i, j, img, _ = find_pairs(x, s.radius, L, self.static.skin)
+        x, shift = wrap(s.position, L)
+        i, j, img, _ = find_pairs(x, s.radius, L, self._cutoff())
         r = x[j] + img * L - x[i]
-        consts = law.pair_constants(i, j, s.radius, s.material, s.materials, s.mass)
+        consts = self.law.pair_constants(i, j, s.radius, s.material, s.materials, s.mass)
         h, d = law.overlap_from_branch(r, consts.ri, consts.rj)
         n = r / np.where(d > 0, d, 1.0)[:, None]
-        fn = law.normal_force(h, consts.hertz)
+        bridged = h > 0
+        fb = s.extras.get("contacts/bridge_pairs")
+        if fb is not None and len(fb):
+            fb = np.asarray(fb, np.int64).reshape(-1, 2)
+            bimg = np.asarray(s.extras.get("contacts/bridge_image", np.zeros((len(fb), 3))),
+                              np.int64) + shift[fb[:, 1]] - shift[fb[:, 0]]
+            q = match_pairs(fb[:, 0], fb[:, 1], bimg, i, j, img, s.n)
+            bridged |= q >= 0
+        fn = self.law.normal_force(h, consts.hertz) + self.law.cohesion_force(h, bridged, consts)
         fc = fn[:, None] * n
         c = s.contacts
         if len(c):
-            k_new = _pair_keys(i, j, img, s.n)
             old_img = c.image + shift[c.pairs[:, 1]] - shift[c.pairs[:, 0]]
-            k_old = _pair_keys(c.pairs[:, 0], c.pairs[:, 1], old_img, s.n)
-            pos, found = _lookup(k_old, k_new)
+            pos, found = lookup(pair_keys(c.pairs[:, 0], c.pairs[:, 1], old_img, s.n),
+                                pair_keys(i, j, img, s.n))
             src, dst = np.nonzero(found)[0], pos[found]
+            touch = h[dst] > 0
+            src, dst = src[touch], dst[touch]
             ft = c.tangential_force[src]
             nd = n[dst]
             ft = ft - np.einsum("ij,ij->i", ft, nd)[:, None] * nd  # tangential to n
-            # the stored total normal force (damping included) makes a restart exact
+            # the stored net normal force (damping included) makes a restart exact
             fn_old = s.extras.get("contacts/normal_force")
             f_n = fn[dst] if fn_old is None else np.asarray(fn_old, float)[src]
             fc[dst] = f_n[:, None] * nd + ft
-        fc[h <= 0] = 0.0
         dyn = Dynamics(x=x, v=s.velocity.copy(), w=s.angular_velocity.copy(),
                        force=np.zeros_like(x), torque=np.zeros_like(x), lengths=L.copy(),
                        pi=i, pj=j, img=img, fc=fc, rb=r, consts=consts, build_x=x.copy(),
@@ -196,26 +191,25 @@ class Simulation:
         d = self.backend.pull()
         n = len(d.x)
         L = d.lengths
-        shift = np.floor(d.x / L).astype(np.int64)
-        d.x = d.x - shift * L
+        d.x, shift = wrap(d.x, L)
         old_img = d.img + shift[d.pj] - shift[d.pi]
-        i, j, img, _ = find_pairs(d.x, self.static.radius, L, self.static.skin)
+        i, j, img, _ = find_pairs(d.x, self.static.radius, L, self._cutoff())
         if self._frozen is not None:
             fi, fj, fimg = self._frozen
             fimg = fimg + shift[fj] - shift[fi]
             self._frozen = (fi, fj, fimg)
-            _, keep = _lookup(_pair_keys(i, j, img, n), _pair_keys(fi, fj, fimg, n))
+            _, keep = lookup(pair_keys(i, j, img, n), pair_keys(fi, fj, fimg, n))
             i, j, img = i[keep], j[keep], img[keep]
         r = d.x[j] + img * L - d.x[i]
         fc = np.zeros((len(i), 3))
         rb = r.copy()
         if len(d.pi):
-            pos, found = _lookup(_pair_keys(d.pi, d.pj, old_img, n), _pair_keys(i, j, img, n))
+            pos, found = lookup(pair_keys(d.pi, d.pj, old_img, n), pair_keys(i, j, img, n))
             fc[pos[found]] = d.fc[found]
             rb[pos[found]] = d.rb[found]
         d.pi, d.pj, d.img, d.fc, d.rb = i, j, img, fc, rb
-        d.consts = law.pair_constants(i, j, self.static.radius, self.static.material,
-                                      self.static.materials, self.static.mass)
+        d.consts = self.law.pair_constants(i, j, self.static.radius, self.static.material,
+                                           self.static.materials, self.static.mass)
         d.build_x = d.x.copy()
         d.build_lengths = L.copy()
         self.rebuilds += 1
@@ -267,7 +261,7 @@ class Simulation:
     def _affine_modulus(self, d: Dynamics) -> np.ndarray:
         r = d.rb
         h, _ = law.overlap_from_branch(r, d.consts.ri, d.consts.rj)
-        kn = law.normal_stiffness(h, d.consts.hertz)
+        kn = self.law.normal_stiffness(h, d.consts.hertz)
         dist2 = np.einsum("ij,ij->i", r, r)
         with np.errstate(invalid="ignore", divide="ignore"):
             w = np.where(h > 0, kn / np.where(dist2 > 0, dist2, 1.0), 0.0)
@@ -434,7 +428,27 @@ class Simulation:
             raise ValueError(f"friction must be >= 0, got {mu}")
         d = self.backend.pull()
         self.static.friction = float(mu)
+        self.law = self.static.law()
         self.backend.push(d)
+
+    def set_cohesion(self, cohesion: str = "none", **parameters) -> None:
+        """Change the cohesion sub-model (e.g. remove the liquid bridges: "none"), with
+        its parameters (surface_tension N/m, contact_angle rad, bridge_volume m^3).
+        Existing bridges are removed when cohesion is switched off."""
+        import dataclasses
+        d = self.backend.pull()
+        model = dataclasses.replace(self.static.contact_model(), cohesion=cohesion,
+                                    **parameters)
+        law_new = model.law()
+        self.static.model = model
+        self.law = law_new
+        d.consts = law_new.pair_constants(d.pi, d.pj, self.static.radius, self.static.material,
+                                          self.static.materials, self.static.mass)
+        if not law_new.cohesive:
+            h, dist = law.overlap_from_branch(d.rb, d.consts.ri, d.consts.rj)
+            d.fc[h <= 0] = 0.0     # no bridge survives; contact forces lose the attraction
+        self.backend.push(d)
+        self._rebuild()
 
     # ------------------------------------------------------------ measurements
     def positions(self) -> np.ndarray:
@@ -464,21 +478,11 @@ class Simulation:
         """Compression strain rates (1/s) applied in the last chunk."""
         return self._strain_rate.copy()
 
-    def contacts(self) -> ContactSet:
-        d = self.backend.pull()
-        r = d.rb
-        h, dist = law.overlap_from_branch(r, d.consts.ri, d.consts.rj)
-        t = h > 0
-        n = r[t] / dist[t, None]
-        fc = d.fc[t]
-        fn = np.einsum("ij,ij->i", fc, n)
-        ft = fc - fn[:, None] * n
-        cap = self.static.friction * fn
-        sliding = np.linalg.norm(ft, axis=1) >= cap * (1 - 1e-9)
-        if self.static.tangential == "none" or self.static.friction == 0:
-            sliding = np.zeros(len(fn), bool)
-        return ContactSet(np.stack([d.pi[t], d.pj[t]], axis=1), d.img[t], r[t], n, h[t], fn,
-                          ft, fc, sliding & (fn > 0))
+    def contacts(self) -> ContactNetwork:
+        """The touching contacts now (`openmm_gran.network.ContactNetwork`): net normal
+        forces (damping and cohesion included), tangential forces, K_N, K_T and the sliding
+        status from the contact law."""
+        return contacts_of_dynamics(self.backend.pull(), self.law, len(self.static.radius))
 
     def stress(self) -> np.ndarray:
         """Stress tensor (Pa, compression positive): contact + kinetic terms (Eq. 5, 003)."""
@@ -501,28 +505,36 @@ class Simulation:
         if exclude_rattlers:
             from .measures import rattlers
             c = contacts if contacts is not None else self.contacts()
-            keep = ~rattlers(c.pairs, len(d.v), frictionless=self._frictionless)
+            keep = ~rattlers(c.pairs, len(d.v), frictionless=self.law.frictionless)
         return float(0.5 * np.sum((self.static.mass * np.einsum("ij,ij->i", d.v, d.v))[keep])
                      + 0.5 * np.sum((self.static.inertia
                                      * np.einsum("ij,ij->i", d.w, d.w))[keep]))
 
-    @property
-    def _frictionless(self) -> bool:
-        return self.static.tangential == "none" or self.static.friction == 0
-
     def elastic_energy(self) -> float:
-        """Elastic energy stored in the contacts (J): Hertz (2/5) k_H h^2.5 + |F_T|²/(2K_T)."""
-        d = self.backend.pull()
-        h, dist = law.overlap_from_branch(d.rb, d.consts.ri, d.consts.rj)
-        t = h > 0
-        e = float(np.sum(law.normal_energy(h[t], d.consts.hertz[t])))
-        if self.static.tangential == "mindlin" and np.any(t):
-            n = d.rb[t] / dist[t, None]
-            fc = d.fc[t]
-            ft = fc - np.einsum("ij,ij->i", fc, n)[:, None] * n
-            kt = d.consts.alpha_t[t] * law.normal_stiffness(h[t], d.consts.hertz[t])
-            e += float(np.sum(np.einsum("ij,ij->i", ft, ft) / (2 * kt)))
+        """Elastic energy stored in the contacts (J): normal (Hertz (2/5) k_H h^2.5) plus
+        tangential |F_T|²/(2K_T); the capillary bridges' potential is not included (see
+        `bridge_energy`)."""
+        c = self.contacts()
+        e = float(np.sum(self.law.normal_energy(c.overlap, self.law_consts(c).hertz)))
+        if not self.law.frictionless and len(c):
+            e += float(np.sum(np.einsum("ij,ij->i", c.tangential_force, c.tangential_force)
+                              / (2 * np.where(c.kt > 0, c.kt, np.inf))))
         return e
+
+    def bridge_energy(self) -> float:
+        """Potential energy of the capillary bridges (J, <= 0; 0 without cohesion)."""
+        if not self.law.cohesive:
+            return 0.0
+        d = self.backend.pull()
+        h, _ = law.overlap_from_branch(d.rb, d.consts.ri, d.consts.rj)
+        bridged = (h > 0) | np.any(d.fc != 0, axis=1)
+        return float(np.sum(self.law.cohesion_energy(h, bridged, d.consts)))
+
+    def law_consts(self, c: ContactNetwork):
+        """Pair constants of the contacts ``c`` (from the contact law)."""
+        return self.law.pair_constants(c.pairs[:, 0], c.pairs[:, 1], self.static.radius,
+                                       self.static.material, self.static.materials,
+                                       self.static.mass)
 
     @property
     def dissipated_energy(self) -> float:
@@ -549,8 +561,15 @@ class Simulation:
         rate = float(np.max(np.abs(self._strain_rate)))
         inertial = rate * math.sqrt(self.mean_mass / (self.mean_diameter * p)) if p > 0 \
             else math.inf
-        return {"kappa": kappa, "inertial_number": inertial, "friction": self.static.friction,
-                "damping_ratio": self.static.damping_ratio}
+        out = {"kappa": kappa, "inertial_number": inertial, "friction": self.static.friction,
+               "damping_ratio": self.static.damping_ratio,
+               "restitution": self.static.contact_model().restitution}
+        if self.law.cohesive:   # reduced pressure P* = P a^2 / F0 of the cohesive studies
+            f0 = float(np.max(self.law.pair_constants(
+                np.array([0]), np.array([0]), np.array([self.mean_diameter / 2]),
+                np.array([0]), self.static.materials, np.array([self.mean_mass])).cap_force))
+            out["reduced_pressure"] = p * self.mean_diameter ** 2 / f0 if f0 > 0 else math.inf
+        return out
 
     def state(self) -> State:
         """The current state (positions as the engine holds them, contacts with history and
@@ -562,8 +581,7 @@ class Simulation:
         st = State(radius=self.static.radius.copy(), position=d.x.copy(), cell=cell,
                    materials=s0.materials, velocity=d.v.copy(), angular_velocity=d.w.copy(),
                    material=self.static.material.copy(), fixed=self.static.fixed.copy(),
-                   contact_model=ContactModel(self.static.friction, self.static.damping_ratio,
-                                              self.static.tangential),
+                   contact_model=self.static.contact_model(),
                    contacts=Contacts(c.pairs.copy(), c.image.copy(),
                                      c.tangential_force.copy()),
                    time=d.time, step=d.step)
@@ -574,6 +592,10 @@ class Simulation:
             st.extras["contacts/frozen_pairs"] = np.stack([fi, fj], axis=1)
             st.extras["contacts/frozen_image"] = fimg.copy()
         st.extras["contacts/normal_force"] = c.normal_force.copy()
+        if self.law.cohesive:
+            bp, bimg = bridges_of_dynamics(d)
+            st.extras["contacts/bridge_pairs"] = bp
+            st.extras["contacts/bridge_image"] = bimg
         st.extras["contacts/overlap"] = c.overlap.copy()
         st.extras["dimensionless"] = self.dimensionless()
         return st
@@ -618,25 +640,6 @@ def _grain_forces(d: Dynamics, n: int):
     np.add.at(torque, d.pi, ti)
     np.add.at(torque, d.pj, tj)
     return force, torque
-
-
-def _pair_keys(i, j, img, n) -> np.ndarray:
-    img = np.asarray(img, np.int64)
-    if img.size and np.abs(img).max() >= 32:
-        raise StateError("periodic image index out of range (positions far outside the cell)")
-    code = ((img[:, 0] + 32) * 64 + (img[:, 1] + 32)) * 64 + (img[:, 2] + 32)
-    return (np.asarray(i, np.int64) * n + np.asarray(j, np.int64)) * (64 ** 3) + code
-
-
-def _lookup(keys_old, keys_new):
-    """For each old key: (position in keys_new, found)."""
-    order = np.argsort(keys_new)
-    sorted_new = keys_new[order]
-    pos = np.searchsorted(sorted_new, keys_old)
-    pos = np.clip(pos, 0, max(len(sorted_new) - 1, 0))
-    found = (len(sorted_new) > 0) & (sorted_new[pos] == keys_old) if len(sorted_new) else \
-        np.zeros(len(keys_old), bool)
-    return order[pos] if len(order) else pos, found
 
 
 class _deferred_interrupts:

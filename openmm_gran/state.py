@@ -22,7 +22,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-TANGENTIAL_MODELS = ("mindlin", "none")
+TANGENTIAL_MODELS = ("mindlin", "linear", "none")
+COHESION_MODELS = ("none", "capillary")
 
 
 class StateError(ValueError):
@@ -31,16 +32,46 @@ class StateError(ValueError):
 
 @dataclass
 class ContactModel:
-    """Parameters of the contact law shared by all contacts.
+    """Parameters of the contact law shared by all contacts (the file's ``/contact_model``).
+
+    The sub-models and their formulas are in :mod:`openmm_gran.models`; ``law()`` composes
+    them into the `ContactLaw` that answers "frictionless / sliding / cohesive" for everyone.
 
     friction: Coulomb coefficient mu (-); damping_ratio: normal viscous damping as a fraction
-    of the critical damping of the instantaneous normal stiffness (-); tangential: "mindlin"
-    (K_T = 2(1-nu)/(2-nu) K_N, rescaled on unloading) or "none" (frictionless, central forces).
+    of the critical damping of the instantaneous normal stiffness (-) (give a coefficient of
+    restitution with `ContactModel.with_restitution`); tangential: "mindlin" (K_T = 4G*/E*
+    K_N, rescaled on unloading), "linear" (K_T = tangential_ratio K_N, no rescale) or "none"
+    (frictionless, central forces); tangential_ratio: K_T/K_N of "linear" (-, NaN: Mindlin's
+    value); cohesion: "none" or "capillary" (pendular bridges) with surface_tension (N/m),
+    contact_angle (rad) and bridge_volume (m^3).
     """
 
     friction: float = 0.3
     damping_ratio: float = 0.0
     tangential: str = "mindlin"
+    cohesion: str = "none"
+    surface_tension: float = 0.0
+    contact_angle: float = 0.0
+    bridge_volume: float = 0.0
+    tangential_ratio: float = float("nan")
+
+    @classmethod
+    def with_restitution(cls, restitution: float, **kw) -> "ContactModel":
+        """A model whose damping ratio gives binary Hertz collisions the coefficient of
+        restitution ``restitution`` (0 < e <= 1, velocity independent)."""
+        from .models.damping import damping_ratio_from_restitution
+        return cls(damping_ratio=damping_ratio_from_restitution(restitution), **kw)
+
+    @property
+    def restitution(self) -> float:
+        """Coefficient of restitution of a binary collision with this damping ratio."""
+        from .models.damping import restitution_coefficient
+        return restitution_coefficient(float(self.damping_ratio))
+
+    def law(self):
+        """The composed `openmm_gran.models.ContactLaw`."""
+        from .models.law import ContactLaw
+        return ContactLaw(self)
 
     def validate(self) -> None:
         if not np.isfinite(self.friction) or self.friction < 0:
@@ -52,6 +83,22 @@ class ContactModel:
             raise StateError(
                 f"contact_model.tangential must be one of {TANGENTIAL_MODELS}, "
                 f"got {self.tangential!r}")
+        if self.cohesion not in COHESION_MODELS:
+            raise StateError(f"contact_model.cohesion must be one of {COHESION_MODELS}, "
+                             f"got {self.cohesion!r}")
+        if not (np.isnan(self.tangential_ratio) or self.tangential_ratio > 0):
+            raise StateError("contact_model.tangential_ratio must be > 0 (or NaN for "
+                             f"Mindlin's value), got {self.tangential_ratio}")
+        if self.cohesion == "capillary":
+            if not (np.isfinite(self.surface_tension) and self.surface_tension > 0):
+                raise StateError("contact_model.surface_tension must be > 0 N/m with "
+                                 f"capillary cohesion, got {self.surface_tension}")
+            if not (np.isfinite(self.bridge_volume) and self.bridge_volume > 0):
+                raise StateError("contact_model.bridge_volume must be > 0 m^3 with "
+                                 f"capillary cohesion, got {self.bridge_volume}")
+            if not (0 <= self.contact_angle < np.pi / 2):
+                raise StateError("contact_model.contact_angle must lie in [0, pi/2) rad "
+                                 f"(wetting liquid), got {self.contact_angle}")
 
 
 @dataclass
@@ -240,5 +287,7 @@ def _check_array(name: str, a: np.ndarray, shape: tuple, finite: bool = True) ->
     if a.shape != tuple(shape):
         raise StateError(f"{name} has shape {a.shape}, expected {tuple(shape)}")
     if finite and a.size and not np.all(np.isfinite(a)):
-        k = int(np.argmax(~np.isfinite(a.reshape(a.shape[0], -1)).any(axis=-1)))
-        raise StateError(f"{name} contains NaN or infinite values (first at row {k})")
+        bad = ~np.isfinite(a.reshape(a.shape[0], -1) if a.ndim else a.reshape(1, 1))
+        k = int(np.argmax(bad.any(axis=-1)))
+        what = "NaN" if np.isnan(a.reshape(bad.shape)[k][bad[k]]).any() else "infinite"
+        raise StateError(f"{name} contains {what} values (first at row {k})")

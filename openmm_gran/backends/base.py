@@ -7,11 +7,12 @@ after every neighbour-list rebuild), `advance` runs steps, `pull` returns the st
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..contact_law import PairConstants
+from ..models.law import PairConstants
 
 
 @dataclass
@@ -29,6 +30,22 @@ class Static:
     tangential: str              # "mindlin" | "none"
     dt: float
     skin: float                  # neighbour-list skin (m)
+    #: the other parameters of the contact model (cohesion, tangential_ratio ...): a
+    #: ContactModel whose friction, damping_ratio and tangential are overridden by the
+    #: fields above (which Simulation.set_friction changes); None = defaults
+    model: object = None
+
+    def contact_model(self):
+        """The ContactModel of the run (the three fields above win)."""
+        from ..state import ContactModel
+        base = self.model if self.model is not None else ContactModel()
+        return dataclasses.replace(base, friction=float(self.friction),
+                                   damping_ratio=float(self.damping_ratio),
+                                   tangential=self.tangential)
+
+    def law(self):
+        """The composed ContactLaw of the run (openmm_gran.models)."""
+        return self.contact_model().law()
 
 
 @dataclass

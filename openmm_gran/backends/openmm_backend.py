@@ -77,7 +77,8 @@ import re
 import numpy as np
 import openmm
 
-from ..contact_law import PairConstants
+from ..models.expr import translate
+from ..models.law import PairConstants
 from .base import Backend, Dynamics, Static
 
 #: lower bound under square roots whose argument cannot vanish for a physical state
@@ -135,9 +136,15 @@ def _write(values_and_targets) -> str:
     return "-(" + "+".join(terms) + ")"
 
 
-def pass1_expression() -> str:
-    """Geometry. Bond (1 i, 2 j, 3 R, 4 RN, 5 N, 6 Q1, 7 NO): RN = r, N = n,
-    Q1 = (h, h_o, 0), NO = n_o = Rb/|Rb|."""
+def _lep(expr: str, **rename) -> str:
+    """A sub-model formula in Lepton syntax, its names bound to this backend's variables."""
+    return translate(expr, "lepton", rename)
+
+
+def pass1_expression(cohesive: bool = False) -> str:
+    """Geometry. Bond (1 i, 2 j, 3 R, 4 RN, 5 N, 6 Q1, 7 NO[, 8 F]): RN = r, N = n,
+    Q1 = (h, h_o, b_o), NO = n_o = Rb/|Rb|; with cohesion b_o = 1 where a bridge joined the
+    pair at the last step (h_o > 0, or a non-zero force of a distant pair), else 0."""
     D = _Defs()
     r = _branch(D)
     D("d2", _dot(r, r))
@@ -148,9 +155,12 @@ def pass1_expression() -> str:
     rb = _pos(3)
     rb2 = D("rb2", _dot(rb, rb))
     D("rbn", f"sqrt(select({rb2},{rb2},1))")
-    ho = f"ss-select({rb2},rbn,0)"
+    ho = D("ho", f"ss-select({rb2},rbn,0)")
     no = [f"{c}/rbn" for c in rb]
-    return D.expression(_write([(r, 4), (n, 5), ((h, ho, None), 6), (no, 7)]))
+    bo = None
+    if cohesive:
+        bo = f"select(step(-ho),select({_dot(_pos(8), _pos(8))},1,0),1)"
+    return D.expression(_write([(r, 4), (n, 5), ((h, ho, bo), 6), (no, 7)]))
 
 
 def _lever(D: _Defs, h: str):
@@ -200,7 +210,7 @@ def pass4a_expression() -> str:
     return D.expression(_write([(s1, 4)]))
 
 
-def pass4b_expression() -> str:
+def pass4b_expression(rescale: str = "select(step(h-ho), 1.0, sqrt(h/ho))") -> str:
     """Magnitude and Mindlin unloading. Bond (1 S0, 2 SB, 3 Q1, 4 SP): SP = SB |S|/|SB|,
     times sqrt(h/h_o) where 0 < h < h_o."""
     D = _Defs()
@@ -212,30 +222,37 @@ def pass4b_expression() -> str:
     D("s12", _dot(s1, s1))
     D("s1mag", "sqrt(select(s12,s12,1))")
     D("ratio", "select(s12,select(s2,smag,0)/s1mag,0)")
-    D("shrink", f"select(step(-{ho}),0,1)*select(step(hs-{ho}),0,1)")
-    D("scale", f"select(shrink,sqrt(select(shrink,hs/{ho},1)),1)")
+    # the tangential sub-model's rescale, used where 0 < h and 0 < h_o (guarded arguments)
+    D("pos", f"select(step(-{ho}),0,1)*select(step(-{h}),0,1)")
+    D("hog", f"select(pos,{ho},1)")
+    D("scale", f"select(pos,{_lep(rescale, h='hs', ho='hog')},1)")
     sp = [f"(({x}*ratio)*scale)" for x in s1]
     return D.expression(_write([(sp, 4)]))
 
 
-def pass5a_expression() -> str:
-    """Normal force. Bond (1 Q1, 2 Q2, 3 Q3): Q3 = (F_N, K_T, 0) (benign values where h <= 0)."""
+def pass5a_expression(law=None) -> str:
+    """Normal force. Bond (1 Q1, 2 Q2, 3 Q3): Q3 = (F_N, K_T, 0) (benign values where
+    h <= 0), from the normal, damping and tangential sub-models' formulas."""
+    if law is None:
+        from ..state import ContactModel
+        law = ContactModel().law()
     D = _Defs()
     h, dn = "x1", "x2"
     D("touch", f"select(step(-{h}),0,1)")
     D("hs", f"select(touch,{h},1)")
-    D("sqh", "sqrt(hs)")
-    D("fel", "kh*hs*sqh")
-    D("kn", "1.5*kh*sqh")
-    D("fd", f"-2*zeta*sqrt(ms*kn)*{dn}/gdt")
+    D("fel", _lep(law.normal.formula("force"), h="hs"))
+    D("kn", _lep(law.normal.formula("stiffness"), h="hs"))
+    D("fd", _lep(law.damping.formula("force"), dn=dn))
     fn = D("fn", "max(fel+fd,0)")
-    return D.expression(_write([((fn, "at*kn", None), 3)]))
+    kt = _lep(law.tangential.formula("stiffness")) if law.tangential.active else "0"
+    return D.expression(_write([((fn, kt, None), 3)]))
 
 
-def pass5b_expression(tangential: bool) -> str:
-    """Trial tangential force, Coulomb cap; writes Fc_new -> F, RN -> R.
+def pass5b_expression(tangential: bool, cohesion=None) -> str:
+    """Trial tangential force, Coulomb cap, capillary bridge; writes Fc_new -> F, RN -> R.
     Bond, tangential: (1 SP, 2 DT, 3 N, 4 Q1, 5 Q3, 6 RN, 7 F, 8 R);
-    else (1 N, 2 Q1, 3 Q3, 4 RN, 5 F, 6 R)."""
+    else (1 N, 2 Q1, 3 Q3, 4 RN, 5 F, 6 R). ``cohesion``: the cohesion sub-model (per-bond
+    parameters cf, ca, cd), or None."""
     D = _Defs()
     if tangential:
         sp, dtv, n, q1, q3, rn, kf, kr = (_pos(1), _pos(2), _pos(3), _pos(4), _pos(5),
@@ -251,9 +268,17 @@ def pass5b_expression(tangential: bool) -> str:
         D("cap", f"mu*{fn}")
         D("slide", "select(tr2,select(step(cap-trm),0,1),0)")
         D("fac", "select(slide,cap/trm,1)")
-        fc = [f"select(touch,{fn}*{c}+{t}*fac,0)" for c, t in zip(n, tr)]
+        tang = [f"+{t}*fac" for t in tr]
     else:
-        fc = [f"select(touch,{fn}*{c},0)" for c in n]
+        tang = ["", "", ""]
+    if cohesion is not None and cohesion.active:
+        g = D("gs", f"select(touch,cd,-{q1[0]})")
+        live = f"{q1[2]}*select(step({g}-cd),0,1)*select(step(-{g}),0,1)"
+        D("fcin", _lep(cohesion.formula("contact_force")))
+        D("fcout", f"select({live},{_lep(cohesion.formula('distant_force'), g='gs')},0)")
+        fc = [f"select(touch,({fn}+fcin)*{c}{t},fcout*{c})" for c, t in zip(n, tang)]
+    else:
+        fc = [f"select(touch,{fn}*{c}{t},0)" for c, t in zip(n, tang)]
     return D.expression(_write([(fc, kf), (rn, kr)]))
 
 
@@ -295,8 +320,11 @@ class OpenMMBackend(Backend):
         else:
             self.precision = "double"
         self._precision_checked = platform not in ("OpenCL",)
-        self.tangential = static.tangential == "mindlin" and static.friction > 0
+        self.law = static.law()
+        self.tangential = not self.law.frictionless
         self.context = None
+        self.contexts_created = 0     # new Contexts are made only when the pair list changes
+        self._built_for = None
         self.integrator = None
         self._dyn = None
 
@@ -309,9 +337,11 @@ class OpenMMBackend(Backend):
         """(expression, bond roles, roles written, per-bond parameters) of the update passes,
         in evaluation order; the apply force comes last."""
         t = self.tangential
+        law = self.law
+        coh = law.cohesive
         geo = ("ri", "rj", "ox", "oy", "oz")
-        passes = [(pass1_expression(), ("i", "j", "R", "RN", "N", "Q1", "NO"),
-                   ("RN", "N", "Q1", "NO"), geo),
+        passes = [(pass1_expression(coh), ("i", "j", "R", "RN", "N", "Q1", "NO")
+                   + (("F",) if coh else ()), ("RN", "N", "Q1", "NO"), geo),
                   (pass2_expression(t),
                    ("RN", "R", "N", "Omi", "Omj", "Q1", "NO", "Q2") + (("DT",) if t else ()),
                    ("Q2", "DT") if t else ("Q2",), ("ri", "rj"))]
@@ -319,14 +349,17 @@ class OpenMMBackend(Backend):
             passes += [(pass3_expression(), ("F", "NO", "N", "Q2", "S0", "PHI"), ("S0", "PHI"),
                         ()),
                        (pass4a_expression(), ("S0", "PHI", "N", "SB"), ("SB",), ()),
-                       (pass4b_expression(), ("S0", "SB", "Q1", "SP"), ("SP",), ("ri", "rj"))]
-        passes += [(pass5a_expression(), ("Q1", "Q2", "Q3"), ("Q3",), ("kh", "at", "ms"))]
+                       (pass4b_expression(law.tangential.formula("rescale")),
+                        ("S0", "SB", "Q1", "SP"), ("SP",), ("ri", "rj"))]
+        passes += [(pass5a_expression(law), ("Q1", "Q2", "Q3"), ("Q3",), ("kh", "at", "ms"))]
+        cparams = ("cf", "ca", "cd") if coh else ()
+        cmodel = law.cohesion if coh else None
         if t:
-            passes += [(pass5b_expression(True), ("SP", "DT", "N", "Q1", "Q3", "RN", "F", "R"),
-                        ("F", "R"), ())]
+            passes += [(pass5b_expression(True, cmodel),
+                        ("SP", "DT", "N", "Q1", "Q3", "RN", "F", "R"), ("F", "R"), cparams)]
         else:
-            passes += [(pass5b_expression(False), ("N", "Q1", "Q3", "RN", "F", "R"), ("F", "R"),
-                        ())]
+            passes += [(pass5b_expression(False, cmodel), ("N", "Q1", "Q3", "RN", "F", "R"),
+                        ("F", "R"), cparams)]
         return passes
 
     def _build(self, dyn: Dynamics) -> None:
@@ -357,7 +390,8 @@ class OpenMMBackend(Backend):
 
         c = dyn.consts
         bond_values = {"kh": c.hertz, "at": c.alpha_t, "ms": c.mstar, "ri": c.ri, "rj": c.rj,
-                       "ox": off[:, 0], "oy": off[:, 1], "oz": off[:, 2]}
+                       "ox": off[:, 0], "oy": off[:, 1], "oz": off[:, 2],
+                       "cf": c.cap_force, "ca": c.cap_a, "cd": c.cap_rupture}
         globals_ = {"lx": 1.0, "ly": 1.0, "lz": 1.0, "mu": float(st.friction),
                     "zeta": float(st.damping_ratio), "gdt": float(st.dt)}
         passes = self._passes()
@@ -415,6 +449,7 @@ class OpenMMBackend(Backend):
 
         self.integrator = it
         self.context = self._make_context(system, it)
+        self.contexts_created += 1
 
         free = ~np.asarray(st.fixed, bool)
         kmask = np.zeros(self.npart)
@@ -450,19 +485,42 @@ class OpenMMBackend(Backend):
         raise err
 
     # --------------------------------------------------------------- interface
+    def _layout_key(self, dyn: Dynamics):
+        """What the System depends on: the pair list, its constants, the kernel variant."""
+        c = dyn.consts
+        arrays = (dyn.pi, dyn.pj, dyn.img) + tuple(
+            getattr(c, f.name) for f in dataclasses.fields(c))
+        return (self.law.kernel_key, self.tangential, float(self.static.dt),
+                tuple(np.asarray(a).tobytes() for a in arrays))
+
     def push(self, dyn: Dynamics) -> None:
         st = self.static
-        # the contact model may have changed since the last push (Simulation.set_friction)
-        self.tangential = st.tangential == "mindlin" and st.friction > 0
-        self._build(dyn)
+        # the contact model may have changed since the last push (Simulation.set_friction,
+        # set_cohesion): parameter values are changed in place, the System is rebuilt only
+        # when the pair list or the variant of the passes changes
+        self.law = st.law()
+        self.tangential = not self.law.frictionless
+        key = self._layout_key(dyn)
+        if self.context is None or key != self._built_for:
+            self._build(dyn)
+            self._built_for = key
+        else:
+            for name, val in (("mu", st.friction), ("zeta", st.damping_ratio)):
+                try:
+                    self.context.setParameter(name, float(val))
+                except Exception:  # noqa: BLE001 - a parameter no pass of this variant uses
+                    pass
         n = self.n
         fixed = ~self._free
         x = np.asarray(dyn.x, float)
         v = np.array(dyn.v, float); v[fixed] = 0.0
         w = np.array(dyn.w, float); w[fixed] = 0.0
+        # reference-frame positions X = x/lam with lam = L/L0 (L0: lengths at the build;
+        # lam = 1 right after a build, and the System's per-bond offsets img∘L0 stay valid)
+        lam = np.asarray(dyn.lengths, float) / self.L0
         pos = np.zeros((self.npart, 3))
         vel = np.zeros((self.npart, 3))
-        pos[:n] = x
+        pos[:n] = x / lam
         vel[:n] = v
         vel[n:2 * n] = w
         pos[self._index["F"]] = np.asarray(dyn.fc, float).reshape(-1, 3)
@@ -474,13 +532,13 @@ class OpenMMBackend(Backend):
         xb = np.zeros((self.npart, 3))
         xb[:n] = np.asarray(dyn.build_x, float) * (self.L0 / build_lengths)
         umax = np.zeros((self.npart, 3))
-        umax[:n] = np.abs(x - xb[:n])
+        umax[:n] = np.abs(lam * (pos[:n] - xb[:n]))
 
         ctx, it = self.context, self.integrator
         ctx.setPositions(pos)
         ctx.setVelocities(vel)
-        for name in ("lx", "ly", "lz"):
-            ctx.setParameter(name, 1.0)
+        for name, val in zip(("lx", "ly", "lz"), lam):
+            ctx.setParameter(name, float(val))
         it.setPerDofVariableByName("fsave", fsave)
         it.setPerDofVariableByName("xb", xb)
         it.setPerDofVariableByName("umax", umax)
