@@ -52,8 +52,8 @@ def describe_state(state: State) -> dict:
     from . import measures
 
     net = measures.contact_network(state)
-    frictional = state.contact_model.tangential != "none" and state.contact_model.friction > 0
-    cm = measures.coordination_measures(net.pairs, state.n, frictionless=not frictional)
+    cm = measures.coordination_measures(net.pairs, state.n,
+                                        frictionless=state.contact_model.law().frictionless)
     sigma = measures.network_stress(net)
     sigma_kin = law.kinetic_stress(state.mass, state.velocity, state.volume)
     pressure = float(np.trace(sigma) / 3.0)
@@ -77,7 +77,7 @@ def describe_state(state: State) -> dict:
         "n_contacts": int(nc),
         "coordination": float(cm["z"]),
         "rattler_fraction": float(cm["x0"]),
-        "rattler_min_contacts": 2 if frictional else 4,
+        "rattler_min_contacts": 4 if state.contact_model.law().frictionless else 2,
         "backbone_coordination": float(z_star) if math.isfinite(z_star) else 0.0,
         "pressure": pressure,
         "stress": sigma.tolist(),

@@ -46,6 +46,10 @@ _SKIP_GROUPS = ("trajectory",)
 
 
 # ------------------------------------------------------------------------ reading
+#: optional float attributes of /contact_model (SI: N/m, rad, m^3, -), with ContactModel's
+#: defaults when absent
+_MODEL_FLOATS = ("surface_tension", "contact_angle", "bridge_volume", "tangential_ratio")
+
 def load_state(path, validate: bool = True) -> State:
     """Read a state file; raise StateError naming the file and field on any problem.
 
@@ -117,7 +121,10 @@ def read_state(root: h5py.Group, name: str = "<hdf5>") -> State:
             friction=_attr_float(g.attrs, "friction", cm.friction, name, "/contact_model"),
             damping_ratio=_attr_float(g.attrs, "damping_ratio", cm.damping_ratio, name,
                                       "/contact_model"),
-            tangential=_attr_str(g.attrs.get("tangential")) or cm.tangential)
+            tangential=_attr_str(g.attrs.get("tangential")) or cm.tangential,
+            cohesion=_attr_str(g.attrs.get("cohesion")) or cm.cohesion,
+            **{k: _attr_float(g.attrs, k, getattr(cm, k), name, "/contact_model")
+               for k in _MODEL_FLOATS})
 
     contacts = Contacts()
     if "contacts/pairs" in root:
@@ -318,6 +325,9 @@ def write_state(root: h5py.Group, state: State) -> None:
     g.attrs["friction"] = np.float64(state.contact_model.friction)
     g.attrs["damping_ratio"] = np.float64(state.contact_model.damping_ratio)
     g.attrs["tangential"] = str(state.contact_model.tangential)
+    g.attrs["cohesion"] = str(state.contact_model.cohesion)
+    for k in _MODEL_FLOATS:
+        g.attrs[k] = np.float64(getattr(state.contact_model, k))
     c = state.contacts
     g = root.require_group("contacts")
     g.create_dataset("pairs", data=np.asarray(c.pairs, np.int64).reshape(-1, 2))

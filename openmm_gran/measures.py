@@ -8,11 +8,11 @@ Conventions (SI throughout, as in :mod:`openmm_gran.state` and :mod:`openmm_gran
 * a contact is a pair i < j with ``image``; the branch vector is
   ``r_ij = x_j + image @ cell - x_i`` (m), the unit normal ``n = r_ij/|r_ij|`` points from i
   to j, the overlap is ``h = R_i + R_j - |r_ij|`` (m) and a pair is a contact when h > 0;
-* ``normal_force`` is the elastic Hertz force k_H h^1.5 (N, >= 0) of
-  :func:`contact_law.normal_force` with :func:`contact_law.pair_constants` (the viscous part,
-  which vanishes in equilibrium, is left out); ``tangential_force`` (N, (Nc, 3)) is the
-  tangential force exerted by i on j, taken from ``state.contacts`` where the pair (i, j,
-  image) is listed there, zero otherwise;
+* contacts come from the one builder :func:`openmm_gran.network.contacts_of_state`:
+  ``normal_force`` is the elastic normal force of the contact law (N, the viscous part, which
+  vanishes in equilibrium, left out; plus the capillary attraction where bridges act);
+  ``tangential_force`` (N, (Nc, 3)) is the tangential force exerted by i on j, taken from
+  ``state.contacts`` where the pair (i, j, image) is listed there, zero otherwise;
 * stresses are positive in compression (Pa), strains are positive in compression (relative
   length reductions);
 * orientation statistics refer to one axis (``axis`` = 0, 1, 2 for x, y, z; default 2, the
@@ -28,12 +28,11 @@ form the backbone (the force-carrying network).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
-from .contact_law import contact_stress, normal_force, overlap_from_branch, pair_constants
-from .neighbors import find_pairs
+from . import network as _network
+from .contact_law import contact_stress
+from .models.law import SLIDING_TOL, at_coulomb_limit
 
 __all__ = [
     "ContactNetwork", "contact_network", "solid_fraction", "void_ratio", "coordination",
@@ -45,80 +44,16 @@ __all__ = [
 
 
 # --------------------------------------------------------------------------- network
-@dataclass
-class ContactNetwork:
-    """The contacts (h > 0) of a state, one row per contact.
-
-    pairs (Nc, 2) int, i < j; image (Nc, 3) int; branch (Nc, 3) m; normal (Nc, 3) unit, i->j;
-    overlap (Nc,) m (> 0); normal_force (Nc,) N; tangential_force (Nc, 3) N (by i on j);
-    alpha_t (Nc,) K_T/K_N of the contact law (-); plus the grain count ``n_grains``, the
-    Coulomb coefficient ``friction`` (-) and the cell volume ``volume`` (m^3).
-    """
-
-    n_grains: int
-    pairs: np.ndarray
-    image: np.ndarray
-    branch: np.ndarray
-    normal: np.ndarray
-    overlap: np.ndarray
-    normal_force: np.ndarray
-    tangential_force: np.ndarray
-    alpha_t: np.ndarray
-    friction: float
-    volume: float
-
-    @property
-    def n_contacts(self) -> int:
-        return len(self.pairs)
-
-    def subset(self, keep: np.ndarray) -> "ContactNetwork":
-        """The network restricted to the contacts where ``keep`` (bool (Nc,)) is true."""
-        keep = np.asarray(keep, bool)
-        return ContactNetwork(self.n_grains, self.pairs[keep], self.image[keep],
-                              self.branch[keep], self.normal[keep], self.overlap[keep],
-                              self.normal_force[keep], self.tangential_force[keep],
-                              self.alpha_t[keep], self.friction, self.volume)
+#: the contacts of a state: the project's one contact-network type (openmm_gran.network)
+ContactNetwork = _network.ContactNetwork
 
 
 def contact_network(state) -> ContactNetwork:
-    """All touching pairs (h > 0) of ``state`` with their geometry and forces (see module doc).
-
-    Tangential forces are matched on (i, j, image) against ``state.contacts``; listed pairs
-    that no longer touch are ignored.
-    """
-    x = state.position
-    cell = state.cell
-    i, j, img, _ = find_pairs(x, state.radius, state.lengths, 0.0)
-    branch = x[j] + img @ cell - x[i]
-    h, d = overlap_from_branch(branch, state.radius[i], state.radius[j])
-    keep = h > 0
-    i, j, img, branch, h, d = i[keep], j[keep], img[keep], branch[keep], h[keep], d[keep]
-    normal = branch / d[:, None]
-    pc = pair_constants(i, j, state.radius, state.material, state.materials, state.mass)
-    fn = normal_force(h, pc.hertz)
-    ft = np.zeros((len(i), 3))
-    c = state.contacts
-    if len(c.pairs) and len(i):
-        key_net = _contact_keys(i, j, img)
-        key_hist = _contact_keys(c.pairs[:, 0], c.pairs[:, 1], c.image)
-        order = np.argsort(key_hist, kind="stable")
-        pos = np.searchsorted(key_hist[order], key_net)
-        pos = np.minimum(pos, len(order) - 1)
-        found = key_hist[order][pos] == key_net
-        ft[found] = np.asarray(c.tangential_force, float)[order[pos[found]]]
-    return ContactNetwork(state.n, np.stack([i, j], axis=1), img, branch, normal, h, fn, ft,
-                          pc.alpha_t, float(state.contact_model.friction), state.volume)
-
-
-def _contact_keys(i, j, img):
-    """Structured keys (i, j, image) for exact matching of contact lists."""
-    dt = np.dtype([("i", np.int64), ("j", np.int64), ("a", np.int64), ("b", np.int64),
-                   ("c", np.int64)])
-    k = np.empty(len(i), dt)
-    img = np.asarray(img, np.int64).reshape(-1, 3)
-    k["i"], k["j"] = i, j
-    k["a"], k["b"], k["c"] = img[:, 0], img[:, 1], img[:, 2]
-    return k
+    """All touching pairs (h > 0) of ``state`` with their geometry and forces
+    (:func:`openmm_gran.network.contacts_of_state`: elastic normal forces of the contact
+    law plus bridges, tangential forces matched on (i, j, image) against
+    ``state.contacts``; listed pairs that no longer touch are ignored)."""
+    return _network.contacts_of_state(state)
 
 
 # ------------------------------------------------------------------- density, coordination
@@ -220,8 +155,9 @@ def z_tilde(fn: np.ndarray, ft: np.ndarray, alpha_t, exponent: float = 5.0 / 3.0
                  / fn.mean() ** exponent)
 
 
-def friction_mobilization(fn: np.ndarray, ft: np.ndarray, mu: float, tol: float = 1e-3):
-    """(fraction of contacts with |F_T| >= (1 - tol) mu F_N, mean of |F_T| / (mu F_N)).
+def friction_mobilization(fn: np.ndarray, ft: np.ndarray, mu: float, tol: float = SLIDING_TOL):
+    """(fraction of contacts with |F_T| >= (1 - tol) mu F_N, mean of |F_T| / (mu F_N)),
+    tol the contact law's sliding tolerance (openmm_gran.models.law.SLIDING_TOL).
 
     Both are NaN for mu = 0 (frictionless: mobilization undefined) or without contacts.
     """
@@ -232,7 +168,7 @@ def friction_mobilization(fn: np.ndarray, ft: np.ndarray, mu: float, tol: float 
     ftm = np.linalg.norm(ft, axis=-1) if ft.ndim == 2 else np.abs(ft)
     cap = mu * fn
     ratio = np.divide(ftm, cap, out=np.zeros_like(fn), where=cap > 0)
-    return float(np.mean(ftm >= (1.0 - tol) * cap)), float(ratio.mean())
+    return float(np.mean(at_coulomb_limit(fn, ftm, mu, tol))), float(ratio.mean())
 
 
 def force_distribution(fn: np.ndarray, bins=50, range=None):
@@ -370,8 +306,7 @@ def displacement_fluctuation(state_a, state_b, mask: np.ndarray | None = None,
 
 # ------------------------------------------------------------------------------ summary
 def _is_frictionless(state) -> bool:
-    cm = state.contact_model
-    return bool(cm.friction == 0 or cm.tangential == "none")
+    return bool(state.contact_model.law().frictionless)
 
 
 def summary(state, axis: int = 2, frictionless: bool | None = None,

@@ -204,6 +204,7 @@ def dilute(net: ContactNetwork, n_remove: int, seed: int = 0) -> ContactNetwork:
                        net.image[keep], net.branch[keep], net.normal[keep], net.overlap[keep],
                        net.kn[keep], net.kt[keep], net.fn[keep], net.ft[keep], net.friction,
                        net.frictional, net.solid_fraction, net.young_modulus,
-                       net.poisson_ratio, net.density, position=net.position, mass=net.mass)
+                       net.poisson_ratio, net.density, position=net.position, mass=net.mass,
+                       law=net.law, fcoh=None if net.fcoh is None else net.fcoh[keep])
     remove_rattlers(b, 2 if net.frictional else 4)
     return b

@@ -133,7 +133,7 @@ def compute_moduli(net: ContactNetwork, geometric: bool = False, direct_max: int
                backbone_coordination=summ["backbone_coordination"],
                rattler_fraction=summ["rattler_fraction"],
                stress=net.stress().tolist(), solid_fraction=net.solid_fraction,
-               tangential="mindlin" if net.frictional else "none", geometric=bool(geometric),
+               tangential=net.law.tangential.name if net.frictional else "none", geometric=bool(geometric),
                network=summ, pinning=pinning.report, solver=info,
                sliding_contacts=int(sliding_contacts(net)[net.active].sum()))
     out.update(derived_constants(C))

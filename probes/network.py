@@ -1,12 +1,13 @@
 """The contact network of a state and its pinned degrees of freedom.
 
-Contacts are the pairs with overlap h > 0 (found with periodic images by
-:func:`openmm_gran.neighbors.find_pairs`). For each contact c = (i, j) with i < j:
-branch vector r = x_j + image*L - x_i, unit normal n = r/|r| (from i to j), elastic normal
-force F_N = k_H h^1.5, normal stiffness K_N = 1.5 k_H h^0.5, tangential stiffness
-K_T = alpha_t K_N (Mindlin, :mod:`openmm_gran.contact_law`; 0 when the tangential model is
+Contacts are the pairs with overlap h > 0 of :func:`openmm_gran.network.contacts_of_state`
+(the project's one builder). For each contact c = (i, j) with i < j: branch vector
+r = x_j + image*L - x_i, unit normal n = r/|r| (from i to j), normal force F_N (elastic, plus
+the capillary attraction of bridges), K_N and K_T from the contact law
+(:class:`openmm_gran.models.ContactLaw`: K_T = 0 when it is frictionless, mu = 0 or tangential
 "none"), tangential force F_T (force by i on j, tangential part) from the state's contact
-history when the pair (i, j, image) is listed there, 0 otherwise.
+history when the pair (i, j, image) is listed there, 0 otherwise, and the sliding status
+from the law.
 
 Rattlers (references 000, 001, 003: grains carrying no force; the backbone is the force
 carrying network of the other grains) are removed iteratively by coordination: a grain
@@ -35,8 +36,6 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
-from openmm_gran.contact_law import normal_force, normal_stiffness, pair_constants
-from openmm_gran.neighbors import find_pairs
 from openmm_gran.state import State
 
 
@@ -67,6 +66,17 @@ class ContactNetwork:
     active: np.ndarray = field(default=None)    # (Nc,) bool: contact of the backbone
     position: np.ndarray = field(default=None)  # (N, 3) grain centres (wrapped as stored)
     mass: np.ndarray = field(default=None)      # (N,) kg
+    law: object = field(default=None)           # the ContactLaw (openmm_gran.models)
+    fcoh: np.ndarray = field(default=None)      # (Nc,) capillary part of fn (N, <= 0)
+
+    @property
+    def sliding(self) -> np.ndarray:
+        """(Nc,) bool: contacts at the Coulomb limit, decided by the contact law from the
+        current forces (repulsive part fn - fcoh, and ft)."""
+        if self.law is None or not self.frictional:
+            return np.zeros(self.nc, bool)
+        fc = np.zeros(self.nc) if self.fcoh is None else self.fcoh
+        return self.law.sliding(self.fn - fc, self.ft)
 
     @property
     def n(self) -> int:
@@ -105,7 +115,8 @@ class ContactNetwork:
             self.branch[a], self.normal[a], self.overlap[a], self.kn[a], self.kt[a],
             self.fn[a], self.ft[a], self.friction, self.frictional, self.solid_fraction,
             self.young_modulus, self.poisson_ratio, self.density, self.rattler.copy(),
-            np.ones(int(a.sum()), bool), self.position, self.mass)
+            np.ones(int(a.sum()), bool), self.position, self.mass, self.law,
+            None if self.fcoh is None else self.fcoh[a])
 
     def summary(self) -> dict:
         """z, z*, x0, x2 and counts (definitions of 001/003)."""
@@ -130,56 +141,41 @@ def contact_network(state: State, tangential: str | None = None,
                     rattler_rule: str | None = None) -> ContactNetwork:
     """Build the contact network of ``state`` and flag its rattlers.
 
-    tangential: "mindlin" | "none" (default: the state's contact model); with "none" the
-    network is frictionless (K_T = 0, no rotations, F_T ignored).
+    The contacts, K_N, K_T, forces and the frictionless/sliding status come from the one
+    builder :func:`openmm_gran.network.contacts_of_state` and the state's contact law
+    (:class:`openmm_gran.models.ContactLaw`). A state whose friction is 0 is frictionless
+    whatever its tangential model says.
+    tangential: "mindlin" | "linear" | "none" overrides the state's tangential model; with
+    "none" (or mu = 0) the network is frictionless (K_T = 0, no rotations, F_T ignored).
     rattler_rule: "frictional" (< 2 contacts) | "frictionless" (< 4 contacts); default follows
-    the tangential model.
+    the law.
     """
-    tang = state.contact_model.tangential if tangential is None else tangential
-    if tang not in ("mindlin", "none"):
-        raise ValueError(f"tangential must be 'mindlin' or 'none', got {tang!r}")
-    frictional = tang == "mindlin"
-    L = state.lengths
-    i, j, img, dist = find_pairs(state.position, state.radius, L, 0.0)
-    r = state.position[j] + img * L - state.position[i]
-    h = state.radius[i] + state.radius[j] - dist
-    keep = h > 0
-    i, j, img, r, h, dist = i[keep], j[keep], img[keep], r[keep], h[keep], dist[keep]
-    n = r / dist[:, None]
-    c = pair_constants(i, j, state.radius, state.material, state.materials, state.mass)
-    fn = normal_force(h, c.hertz)
-    kn = normal_stiffness(h, c.hertz)
-    kt = c.alpha_t * kn if frictional else np.zeros_like(kn)
-    ft = np.zeros((len(i), 3))
-    hist = state.contacts
-    if frictional and len(hist) and len(i):
-        q = _match_pairs(hist.pairs[:, 0], hist.pairs[:, 1], hist.image, i, j, img, state.n)
-        hit = q >= 0
-        s = hist.tangential_force[q[hit]]
-        nh = n[hit]
-        ft[hit] = s - np.einsum("ca,ca->c", s, nh)[:, None] * nh
+    import dataclasses
+
+    from openmm_gran.network import contacts_of_state
+    from openmm_gran.state import TANGENTIAL_MODELS
+
+    model = state.contact_model
+    if tangential is not None:
+        if tangential not in TANGENTIAL_MODELS:
+            raise ValueError(f"tangential must be one of {TANGENTIAL_MODELS}, got {tangential!r}")
+        model = dataclasses.replace(model, tangential=tangential)
+    law = model.law()
+    c = contacts_of_state(state, law)
+    frictional = not law.frictionless
     m0 = int(state.material[0]) if state.n else 0
-    net = ContactNetwork(state.radius.copy(), L.copy(), state.fixed.copy(), i, j, img, r, n,
-                         h, kn, kt, fn, ft, float(state.contact_model.friction), frictional,
-                         state.solid_fraction, float(state.materials.young_modulus[m0]),
+    net = ContactNetwork(state.radius.copy(), state.lengths.copy(), state.fixed.copy(),
+                         c.pairs[:, 0].copy(), c.pairs[:, 1].copy(), c.image, c.branch,
+                         c.normal, c.overlap, c.kn, c.kt, c.normal_force, c.tangential_force,
+                         float(model.friction), frictional, state.solid_fraction,
+                         float(state.materials.young_modulus[m0]),
                          float(state.materials.poisson_ratio[m0]),
                          float(state.materials.density[m0]), position=state.position.copy(),
-                         mass=np.asarray(state.mass, float).copy())
+                         mass=np.asarray(state.mass, float).copy(), law=law,
+                         fcoh=c.cohesion_force)
     rule = rattler_rule or ("frictional" if frictional else "frictionless")
     remove_rattlers(net, 2 if rule == "frictional" else 4)
     return net
-
-
-def _match_pairs(hi, hj, himg, i, j, img, n) -> np.ndarray:
-    """Row of the history (hi, hj, himg) for each contact (i, j, img), -1 if absent
-    (vectorised and exact: np.unique over the stacked integer rows)."""
-    H = np.column_stack([hi, hj, himg]).astype(np.int64)
-    C = np.column_stack([i, j, img]).astype(np.int64)
-    _, inv = np.unique(np.concatenate([H, C]), axis=0, return_inverse=True)
-    inv = inv.ravel()
-    row = -np.ones(inv.max() + 1 if len(inv) else 0, np.int64)
-    row[inv[:len(H)][::-1]] = np.arange(len(H))[::-1]      # first occurrence wins
-    return row[inv[len(H):]]
 
 
 def remove_rattlers(net: ContactNetwork, min_contacts: int) -> int:

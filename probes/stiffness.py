@@ -14,12 +14,10 @@ from .network import ContactNetwork, DofLayout
 from .rigidity import rigidity_matrix, strain_coefficients, tangent_basis
 
 
-def sliding_contacts(net: ContactNetwork, tol: float = 1e-6) -> np.ndarray:
-    """Contacts at the Coulomb limit |F_T| >= mu F_N (1 - tol)."""
-    if not net.frictional:
-        return np.zeros(net.nc, bool)
-    ft = np.linalg.norm(net.ft, axis=1)
-    return (ft >= net.friction * net.fn * (1 - tol)) & (ft > 0)
+def sliding_contacts(net: ContactNetwork) -> np.ndarray:
+    """Contacts at the Coulomb limit, as the contact law decides
+    (:meth:`openmm_gran.models.ContactLaw.sliding`, carried by the network)."""
+    return net.sliding
 
 
 def plastic_contacts(net: ContactNetwork, dU, backbone_only: bool = True) -> np.ndarray:

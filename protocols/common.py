@@ -75,14 +75,15 @@ class Tolerances:
 
 # ------------------------------------------------------------------ measures
 def is_frictionless(contact_model) -> bool:
-    return bool(contact_model.friction == 0 or contact_model.tangential == "none")
+    """Whether the contact law of ``contact_model`` is frictionless (the law decides)."""
+    return bool(contact_model.law().frictionless)
 
 
 def contact_measures(sim) -> dict:
     """z, x0, z*, x2 of the current contacts of a Simulation (rattler rule from its
     current friction)."""
     c = sim.contacts()
-    fr = sim.static.tangential == "none" or sim.static.friction == 0
+    fr = sim.law.frictionless
     return measures.coordination_measures(c.pairs, len(sim.static.radius), fr)
 
 

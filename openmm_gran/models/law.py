@@ -34,6 +34,13 @@ from .tangential import TANGENTIAL
 SLIDING_TOL = 1e-9
 
 
+def at_coulomb_limit(repulsive_normal_force, tangential_magnitude, mu: float,
+                     tol: float = SLIDING_TOL) -> np.ndarray:
+    """The one sliding test: |F_T| >= mu F_N (1 - tol) with F_N > 0 (N, arrays)."""
+    fn = np.asarray(repulsive_normal_force, float)
+    return (np.asarray(tangential_magnitude, float) >= mu * fn * (1 - tol)) & (fn > 0)
+
+
 @dataclass
 class PairConstants:
     """Per-pair constants of the contact law (arrays of length P).
@@ -120,7 +127,7 @@ class ContactLaw:
         mag = np.linalg.norm(ft, axis=-1) if ft.ndim == 2 else np.abs(ft)
         if self.frictionless:
             return np.zeros(fn.shape, bool)
-        return (mag >= self.friction * fn * (1 - SLIDING_TOL)) & (fn > 0)
+        return at_coulomb_limit(fn, mag, self.friction)
 
     @property
     def kernel_key(self) -> tuple:
