@@ -358,7 +358,7 @@ class Simulation:
         s_err = float(np.max(np.abs(sig[ax] - targets[ax]) / targets[ax])) if ax.any() else 0.0
         if len(c) == 0:
             return EquilibriumReport(False, s_err, math.inf, math.inf, math.inf, d.step)
-        fmean = float(np.mean(c.normal_force))
+        fmean = float(np.mean(np.abs(c.normal_force)))  # net forces may be tensile (bridges)
         free = ~self.static.fixed
         fmax = float(np.max(np.linalg.norm(d.force[free], axis=1))) if free.any() else 0.0
         tmax = float(np.max(np.linalg.norm(d.torque[free], axis=1))) if free.any() else 0.0

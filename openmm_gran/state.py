@@ -41,8 +41,8 @@ class ContactModel:
     of the critical damping of the instantaneous normal stiffness (-) (give a coefficient of
     restitution with `ContactModel.with_restitution`); tangential: "mindlin" (K_T = 4G*/E*
     K_N, rescaled on unloading), "linear" (K_T = tangential_ratio K_N, no rescale) or "none"
-    (frictionless, central forces); tangential_ratio: K_T/K_N of "linear" (-, NaN: Mindlin's
-    value); cohesion: "none" or "capillary" (pendular bridges) with surface_tension (N/m),
+    (frictionless, central forces); tangential_ratio: K_T/K_N of "linear" (-, 0: Mindlin's
+    value 4G*/E*); cohesion: "none" or "capillary" (pendular bridges) with surface_tension (N/m),
     contact_angle (rad) and bridge_volume (m^3).
     """
 
@@ -53,7 +53,7 @@ class ContactModel:
     surface_tension: float = 0.0
     contact_angle: float = 0.0
     bridge_volume: float = 0.0
-    tangential_ratio: float = float("nan")
+    tangential_ratio: float = 0.0
 
     @classmethod
     def with_restitution(cls, restitution: float, **kw) -> "ContactModel":
@@ -86,8 +86,8 @@ class ContactModel:
         if self.cohesion not in COHESION_MODELS:
             raise StateError(f"contact_model.cohesion must be one of {COHESION_MODELS}, "
                              f"got {self.cohesion!r}")
-        if not (np.isnan(self.tangential_ratio) or self.tangential_ratio > 0):
-            raise StateError("contact_model.tangential_ratio must be > 0 (or NaN for "
+        if not (np.isfinite(self.tangential_ratio) and self.tangential_ratio >= 0):
+            raise StateError("contact_model.tangential_ratio must be > 0 (or 0 for "
                              f"Mindlin's value), got {self.tangential_ratio}")
         if self.cohesion == "capillary":
             if not (np.isfinite(self.surface_tension) and self.surface_tension > 0):

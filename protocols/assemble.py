@@ -33,6 +33,15 @@ every grain / <F_N>, kinetic / elastic energy). The final state always has μ = 
      friction stabilises the packing as soon as few contacts are formed, whence a density
      close to that of A but a much lower backbone coordination z* and many rattlers.
 * D -- direct compression with μ = 0.3: loose, poorly coordinated.
+* L -- loose, from wet beads [Roux-review, Sect. 3.1 and its ref. 49; Roux-lectures-1,
+  "cohesive systems"]: the gas has capillary cohesion (pendular bridges of
+  :mod:`openmm_gran.models.cohesion`: water, γ = 0.0725 N/m, θ = 0, bridge volume
+  ``bridge_volume`` = 1e-3 a³ by default) and μ = 0.3; it is compressed to the reduced
+  pressure P* = P a²/F0 (``reduced_pressure``, default 1; F0 = 2πRγ cos θ = π a γ cos θ),
+  where the tenuous cohesive network consolidates, and equilibrated; then the liquid
+  menisci are removed (cohesion "none") and the now cohesionless, loose packing is brought
+  to the target pressure with μ = 0.3 and equilibrated. No rolling resistance (the slides
+  show its influence is small).
 
 Stored in the output state: root attributes phi, e, z, x0, z_star, x2, z_star_star,
 pressure, kappa, inertial_number, friction, damping_ratio, equilibrated; the group
@@ -59,10 +68,15 @@ from openmm_gran.state import ContactModel
 from . import common
 from .common import Interrupted, ProtocolError, Tolerances
 
-RECIPES = ("A", "B", "C", "D")
+RECIPES = ("A", "B", "C", "D", "L")
 #: friction while compressing the gas, per recipe
-ASSEMBLY_FRICTION = {"A": 0.0, "B": 0.02, "C": 0.0, "D": 0.3}
+ASSEMBLY_FRICTION = {"A": 0.0, "B": 0.02, "C": 0.0, "D": 0.3, "L": 0.3}
 STAGES = ("compress", "agitate", "recompress", "final")
+#: recipe L: the liquid (water) and the bridges (contact angle 0, volume in units of a^3)
+SURFACE_TENSION = 0.0725
+CONTACT_ANGLE = 0.0
+BRIDGE_VOLUME = 1e-3
+REDUCED_PRESSURE = 1.0
 
 
 def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
@@ -72,7 +86,9 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
              diameter: float = common.DIAMETER, young: float = common.YOUNG,
              poisson: float = common.POISSON, density: float = common.DENSITY,
              gas_fraction: float = 0.35, dilation: float = 0.01, agitation: float = 0.3,
-             agitation_time: float = 5.0, tol: Tolerances | None = None,
+             agitation_time: float = 5.0, reduced_pressure: float = REDUCED_PRESSURE,
+             bridge_volume: float = BRIDGE_VOLUME, surface_tension: float = SURFACE_TENSION,
+             contact_angle: float = CONTACT_ANGLE, tol: Tolerances | None = None,
              max_steps: int = 50_000_000, check_every: int = 500, progress: bool = False,
              checkpoint: common.Checkpoint | None = None, resume: bool = False,
              recording: common.Recording | None = None, table: list | None = None,
@@ -85,7 +101,7 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
     """
     recipe = str(recipe).upper()
     if recipe not in RECIPES:
-        raise ProtocolError(f"--recipe must be one of A, B, C, D, got {recipe!r}")
+        raise ProtocolError(f"--recipe must be one of {', '.join(RECIPES)}, got {recipe!r}")
     if int(grains) < 2:
         raise ProtocolError(f"--grains must be >= 2, got {grains}")
     for name, v in (("--pressure", pressure), ("--inertial-number", inertial_number),
@@ -110,6 +126,23 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
                       agitation_time=float(agitation_time))
     stages = ["compress"] + (["agitate", "recompress"] if recipe == "C" else []) + ["final"]
     loading = Loading.isotropic(float(pressure), float(inertial_number))
+    wet = {}
+    if recipe == "L":
+        for name, v in (("--reduced-pressure", reduced_pressure),
+                        ("--bridge-volume", bridge_volume),
+                        ("surface_tension", surface_tension)):
+            common.positive(name, v)
+        f0 = math.pi * float(diameter) * float(surface_tension) * math.cos(contact_angle)
+        p_cons = float(reduced_pressure) * f0 / float(diameter) ** 2
+        wet = dict(cohesion="capillary", surface_tension=float(surface_tension),
+                   contact_angle=float(contact_angle),
+                   bridge_volume=float(bridge_volume) * float(diameter) ** 3)
+        params.update(reduced_pressure=float(reduced_pressure), capillary_force=f0,
+                      consolidation_pressure=p_cons, bridge_volume=wet["bridge_volume"],
+                      surface_tension=float(surface_tension),
+                      contact_angle=float(contact_angle))
+        stages = ["consolidate", "final"]
+        consolidation = Loading.isotropic(p_cons, float(inertial_number))
 
     # ---------------------------------------------------------------- start / resume
     if resume:
@@ -129,8 +162,9 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
         state = granular_gas(int(grains), float(gas_fraction), float(diameter),
                              float(polydispersity), int(seed),
                              materials=common.glass(young, poisson, density),
-                             contact_model=ContactModel(mu_a, float(damping), "mindlin"))
-        stage = "compress"
+                             contact_model=ContactModel(mu_a, float(damping), "mindlin",
+                                                        **wet))
+        stage = stages[0]
         dt = None
 
     current = {"sim": None, "stage": stage}
@@ -166,7 +200,22 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
     try:
         for name in stages[stages.index(stage):]:
             current["stage"] = name
-            if name == "compress":
+            if name == "consolidate":     # recipe L: cohesive compression to P*
+                sim = common.make_sim(common.with_contact_model(state, mu_a, damping, **wet),
+                                      platform, consolidation, None)
+                current["sim"] = sim
+                if checkpoint is not None and not resume:
+                    checkpoint(sim, ckpt_extras, force=True)
+                rep = run_stage(sim, name)
+                log(f"L:consolidate: P* = {reduced_pressure:g} (P = {p_cons:.4g} Pa), "
+                    f"Φ = {sim.state().solid_fraction:.4f}; menisci removed")
+                state = common.with_contact_model(sim.state(), friction, damping,
+                                                  cohesion="none")
+                for k in ("contacts/bridge_pairs", "contacts/bridge_image",
+                          "contacts/normal_force"):
+                    state.extras.pop(k, None)   # forces re-made without the bridges
+                dt = None                       # the final stage's own stable step
+            elif name == "compress":
                 sim = common.make_sim(common.with_contact_model(state, mu_a, damping),
                                       platform, loading, dt)
                 dt = sim.dt
@@ -192,6 +241,7 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
             elif name == "final":
                 sim = common.make_sim(common.with_contact_model(state, friction, damping),
                                       platform, loading, dt)
+                dt = sim.dt
                 current["sim"] = sim
                 if checkpoint is not None:
                     checkpoint(sim, ckpt_extras, force=True)
@@ -251,7 +301,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m protocols.assemble",
         description="Assemble an equilibrated isotropic packing of glass beads by recipe "
-                    "A, B, C or D (see the module documentation) and write it as an "
+                    "A, B, C, D or L (see the module documentation) and write it as an "
                     "openmm-gran state (final friction 0.3).")
     p.add_argument("--recipe", required=True, type=str.upper, choices=RECIPES)
     p.add_argument("--grains", required=True, type=int, help="number of grains N")
@@ -276,6 +326,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="recipe C: r.m.s. velocity per component in units of sqrt(P/ρ)")
     p.add_argument("--agitation-time", type=float, default=5.0,
                    help="recipe C: agitation duration in units of a/v_rms")
+    p.add_argument("--reduced-pressure", type=float, default=REDUCED_PRESSURE,
+                   help="recipe L: consolidation pressure P* = P a^2/F0 of the wet beads "
+                        f"(default {REDUCED_PRESSURE:g})")
+    p.add_argument("--bridge-volume", type=float, default=BRIDGE_VOLUME,
+                   help="recipe L: liquid volume per bridge in units of a^3 "
+                        f"(default {BRIDGE_VOLUME:g})")
     p.add_argument("--table", default=None,
                    help="CSV of the compression (stage, step, time, pressure, phi, z, "
                         "stress_error)")
@@ -299,7 +355,8 @@ def _main(args) -> int:
             friction=args.friction, assembly_friction=args.assembly_friction,
             polydispersity=args.polydispersity, diameter=args.diameter,
             gas_fraction=args.gas_fraction, dilation=args.dilation,
-            agitation=args.agitation, agitation_time=args.agitation_time, tol=tol,
+            agitation=args.agitation, agitation_time=args.agitation_time,
+            reduced_pressure=args.reduced_pressure, bridge_volume=args.bridge_volume, tol=tol,
             max_steps=args.max_steps, progress=not args.quiet, checkpoint=ck,
             resume=args.resume, recording=rec, table=table,
             log=lambda s: print(s, file=sys.stderr))

@@ -347,12 +347,15 @@ def add_frozen_argument(p) -> None:
                         "(fixed-network response, 003 Fig. 24)")
 
 
-def with_contact_model(state, friction: float, damping: float | None = None):
+def with_contact_model(state, friction: float, damping: float | None = None, **model):
+    """A copy of ``state`` with its friction (and damping ratio, and any other ContactModel
+    field given in ``model``, e.g. cohesion="none") changed; the other fields are kept."""
+    import dataclasses
     s = state.copy()
     cm = s.contact_model
-    s.contact_model = ContactModel(float(friction),
-                                   cm.damping_ratio if damping is None else float(damping),
-                                   cm.tangential)
+    s.contact_model = dataclasses.replace(
+        cm, friction=float(friction),
+        damping_ratio=cm.damping_ratio if damping is None else float(damping), **model)
     return s
 
 

@@ -147,7 +147,7 @@ class ContactLaw:
         rstar = ri * rj / (ri + rj)
         hertz = (4.0 / 3.0) * estar * np.sqrt(rstar)
         ratio = self.model.tangential_ratio
-        if self.tangential.name == "linear" and math.isfinite(ratio):
+        if self.tangential.name == "linear" and ratio > 0:
             alpha_t = np.full(len(i), float(ratio))
         else:
             alpha_t = 4.0 * gstar / estar
