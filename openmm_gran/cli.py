@@ -3,6 +3,9 @@
     gran run IN.h5 --out OUT.h5 --steps N [--dt S] [--every K] [--platform NAME]
              [--rrd FILE] [--overwrite] [--no-contacts] [--progress]
     gran info STATE.h5 [--json]
+    gran export IN.h5 --format lammps-dump|extxyz|vtu|lammps-data --out FILE [--frame all|state|K]
+    gran import FILE --format lammps-data|lammps-dump --out OUT.h5 [--young PA ...]
+    gran plot TABLE.csv [--out FIG.png]
 
 ``run`` continues the dynamics of IN with the cell held fixed and writes OUT.h5: the final
 state (``openmm-gran/state`` v1) plus ``/trajectory`` sampled every K steps, the first frame
@@ -13,6 +16,10 @@ unless ``--overwrite`` is given, and appear only once complete.
 x0, the backbone coordination z*, the stress tensor and pressure P of the contact forces
 (computed from the overlaps with the Hertz law, tangential forces from /contacts), the
 stiffness number κ = (Ẽ/P)^(2/3) and the mean overlap h/a (a = diameter).
+
+``export`` / ``import``: exchange with OVITO, ASE, ParaView and LAMMPS (docs/FORMATS.md
+section 4, :mod:`openmm_gran.exchange`). ``plot``: a PNG of a protocol's CSV table, the
+kind of table recognised from its columns (:mod:`openmm_gran.plotting`).
 
 Bad inputs give a one-line message on standard error and exit status 2.
 """
@@ -238,6 +245,56 @@ def cmd_run(args) -> int:
     return 0
 
 
+# ============================================================== gran export / import
+def cmd_export(args) -> int:
+    from . import exchange
+
+    frame = args.frame
+    if frame not in ("all", "state"):
+        try:
+            frame = int(frame)
+        except ValueError:
+            raise CLIError(f"--frame must be all, state or an integer, got {frame!r}") \
+                from None
+    res = exchange.export(args.input, args.format, args.out, frames=frame,
+                          contacts=not args.no_contacts, overwrite=args.overwrite)
+    if res["note"]:
+        print(f"gran export: note: {res['note']}", file=sys.stderr)
+    nc = res["contacts"]
+    extra = "" if nc is None else \
+        f", {nc[0]} contacts" + (f" in the first frame" if len(nc) > 1 else "")
+    print(f"wrote {', '.join(res['files'])}: {res['frames']} frame(s) of {res['grains']} "
+          f"grains{extra}", file=sys.stderr)
+    return 0
+
+
+def cmd_import(args) -> int:
+    from . import exchange
+    from .io import check_writable, save_state
+
+    check_writable(args.out, args.overwrite)
+    state = exchange.import_lammps(args.input, args.format, young=args.young,
+                                   poisson=args.poisson, density=args.density,
+                                   friction=args.friction, damping_ratio=args.damping_ratio,
+                                   tangential=args.tangential, frame=args.frame)
+    save_state(state, args.out, overwrite=args.overwrite)
+    print(f"wrote {args.out}: {state.n} grains, {len(state.materials.density)} "
+          f"material(s), solid fraction {state.solid_fraction:.5f}, cell "
+          + " x ".join(f"{v:.6g}" for v in state.lengths) + " m", file=sys.stderr)
+    return 0
+
+
+def cmd_plot(args) -> int:
+    from .io import check_writable
+    from .plotting import plot_table
+
+    out = args.out or str(Path(args.table).with_suffix(".png"))
+    check_writable(out, args.overwrite)
+    kind = plot_table(args.table, out, kind=args.kind, overwrite=args.overwrite)
+    print(f"wrote {out} ({kind} table)", file=sys.stderr)
+    return 0
+
+
 # ============================================================== parser
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="gran", description="openmm-gran: DEM of granular "
@@ -285,6 +342,77 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("state", metavar="STATE.h5")
     i.add_argument("--json", action="store_true", help="print one JSON object")
     i.set_defaults(func=cmd_info)
+
+    from .exchange import EXPORT_FORMATS, IMPORT_FORMATS
+    from .plotting import TABLE_KINDS
+
+    x = sub.add_parser("export", help="write a state or trajectory for OVITO, ASE, ParaView",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+                       description="Export the state of IN.h5, or every frame of its "
+                       "/trajectory, with radii, velocities, angular velocities and the "
+                       "contact network (normal and tangential forces); SI units. "
+                       "lammps-dump: LAMMPS text dump (OVITO, ASE) + FILE.contacts.dump "
+                       "(LAMMPS local dump of the contacts); extxyz: extended XYZ (OVITO, "
+                       "ASE; no contacts); vtu: VTK unstructured grid (ParaView) + "
+                       "FILE.contacts.vtu, or for a trajectory FILE.pvd and FILE_frames/; "
+                       "lammps-data: LAMMPS data file (atom_style sphere) of one frame. "
+                       "See docs/FORMATS.md section 4.")
+    x.add_argument("input", metavar="IN.h5", help="state file (with or without /trajectory)")
+    x.add_argument("--format", required=True, choices=EXPORT_FORMATS,
+                   help="output format (required)")
+    x.add_argument("--out", required=True, metavar="FILE", help="output file (required)")
+    x.add_argument("--frame", default="all", metavar="all|state|K",
+                   help="all: every /trajectory frame (the state when there is none); "
+                   "state: the state stored in IN.h5; K: trajectory frame K (negative "
+                   "from the end)")
+    x.add_argument("--no-contacts", action="store_true",
+                   help="do not write the contact network file")
+    x.add_argument("--overwrite", action="store_true", help="replace existing outputs")
+    x.set_defaults(func=cmd_export)
+
+    m = sub.add_parser("import", help="make a state file from a LAMMPS data or dump file",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+                       description="Make a state file (openmm-gran/state v1) from a LAMMPS "
+                       "granular data file or text dump (atom_style sphere, units si, "
+                       "periodic orthorhombic box). One material per distinct (type, "
+                       "density); the elastic constants and contact model are not in "
+                       "LAMMPS files and are given here (defaults: glass beads).")
+    m.add_argument("input", metavar="FILE", help="LAMMPS data file or text dump")
+    m.add_argument("--format", required=True, choices=IMPORT_FORMATS,
+                   help="input format (required)")
+    m.add_argument("--out", required=True, metavar="OUT.h5", help="output state file "
+                   "(required)")
+    m.add_argument("--young", type=float, default=70e9, metavar="PA",
+                   help="Young's modulus E of every material (Pa)")
+    m.add_argument("--poisson", type=float, default=0.3, metavar="NU",
+                   help="Poisson ratio of every material (-)")
+    m.add_argument("--density", type=float, default=None, metavar="RHO",
+                   help="grain density (kg/m^3); default: the file's density column (or "
+                   "mass / volume); required when the file has neither")
+    m.add_argument("--friction", type=float, default=0.3, metavar="MU",
+                   help="Coulomb friction coefficient (-)")
+    m.add_argument("--damping-ratio", type=float, default=0.0, metavar="ZETA",
+                   help="normal viscous damping, fraction of critical (-)")
+    m.add_argument("--tangential", default="mindlin", choices=("mindlin", "none"),
+                   help="tangential contact law")
+    m.add_argument("--frame", type=int, default=-1, metavar="K",
+                   help="frame of a dump to import (negative from the end)")
+    m.add_argument("--overwrite", action="store_true", help="replace an existing OUT.h5")
+    m.set_defaults(func=cmd_import)
+
+    pl = sub.add_parser("plot", help="plot a protocol's CSV table to a PNG",
+                        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+                        description="Plot a CSV table written by a protocol (triaxial: "
+                        "q/sigma3 and eps_v against eps_a; isotropic / oedometric: Phi, "
+                        "z* and e against P; ...), recognising the kind of table from its "
+                        "columns.")
+    pl.add_argument("table", metavar="TABLE.csv", help="CSV table of a protocol")
+    pl.add_argument("--out", default=None, metavar="FIG.png",
+                    help="output image (default: TABLE.png beside the table)")
+    pl.add_argument("--kind", default=None, choices=TABLE_KINDS,
+                    help="kind of table (default: recognised from the columns)")
+    pl.add_argument("--overwrite", action="store_true", help="replace an existing image")
+    pl.set_defaults(func=cmd_plot)
     return p
 
 
