@@ -80,6 +80,10 @@ def read_table(path):
     if not header:
         raise PlotError(f"{path}: empty file (no header line)")
     columns = [c.strip() for c in header.split(",")]
+    with open(path) as f:
+        f.readline()
+        if not any(line.strip() for line in f):
+            raise PlotError(f"{path}: the table has no rows")
     try:
         data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
     except ValueError as e:
@@ -105,7 +109,15 @@ def plot_table(path, out, kind: str | None = None, overwrite: bool = False,
 
 def plot_rows(columns, rows, out, kind: str | None = None, overwrite: bool = False,
               title: str | None = None) -> str:
-    """Plot rows (sequence of sequences, in the order of ``columns``) to the PNG ``out``."""
+    """Plot rows (sequence of sequences, in the order of ``columns``) to the PNG ``out``;
+    returns the kind of table."""
+    fig, kind = table_figure(columns, rows, kind=kind, title=title)
+    save_figure(fig, out, overwrite)
+    return kind
+
+
+def table_figure(columns, rows, kind: str | None = None, title: str | None = None):
+    """(matplotlib Figure, kind) of a table (see module doc); the caller closes it."""
     data = np.asarray(rows, float).reshape(-1, len(columns))
     if len(data) == 0:
         raise PlotError("the table has no rows")
@@ -122,8 +134,7 @@ def plot_rows(columns, rows, out, kind: str | None = None, overwrite: bool = Fal
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    save_figure(fig, out, overwrite)
-    return kind
+    return fig, kind
 
 
 def save_figure(fig, out, overwrite: bool = False, dpi: int = 120) -> None:
@@ -248,8 +259,7 @@ def _perturbation(plt, c):
 
 
 # ------------------------------------------------------------------ probes
-def plot_density_of_states(eigenvalues, out, *, masses_scaled: bool = False,
-                           unit: str = "N/m", overwrite: bool = False,
+def plot_density_of_states(eigenvalues, out, *, unit: str = "N/m", overwrite: bool = False,
                            title: str | None = None) -> None:
     """Histogram of the stiffness eigenvalues (probes.modes) and their cumulative count.
 

@@ -6,16 +6,25 @@ Entities (world units are metres, time lines ``sim_time`` (duration, s) and ``fr
     contacts/forces   LineStrips3D, one segment per contact, radius and colour ~ force
     scalars/<name>    Scalars (kinetic energy, pressure, z, ...)
     vectors/<name>    Arrows3D (eigenmodes, displacement fields)
-    cell              Boxes3D wireframe of the periodic cell (static)
+    cell              Boxes3D wireframe of the periodic cell, logged on the timeline in
+                      every frame (the cell of a loading changes size; a recording without
+                      any timeline gets it static)
+    legend            TextDocument (static, markdown): what the colours mean
 
     rec = Recorder("run.rrd")
     rec.log_grains(t, x, r, colors_by="speed", velocities=v)
     rec.log_force_network(t, endpoints, fn)
     rec.log_scalars(t, kinetic_energy=ek, pressure=p)
     rec.close()
+
+Every recording carries a blueprint (:func:`blueprint`): a 3D view of grains, force chains
+and cell, time-series panels of the scalars, and the colour legend. The application id is
+made a valid rerun entry name (letters, digits, ``-`` and ``_``), so that the viewer does not
+warn "Application ID requires migration".
 """
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -52,12 +61,68 @@ def coordination_colors(counts) -> np.ndarray:
     return _COORD[c]
 
 
+LEGEND = """\
+### Colours
+
+**Grains** (coloured by coordination): number of contacts of the grain
+
+| contacts | colour |
+|---|---|
+| 0-1 (rattlers) | grey |
+| 2-3 | dark to light blue |
+| 4-6 | pale blue, white, pale yellow (6: yellow) |
+| 7-9 | orange to red |
+| 10 and more | dark red |
+
+(probes: rattlers, removed from the backbone, are grey whatever their contacts.)
+Grains coloured by speed or by a value use the **viridis** scale: dark violet = smallest,
+yellow = largest.
+
+**Force chains** (contacts/forces): one segment per contact between the centres (periodic
+image of the second grain); thickness proportional to the normal force, colour viridis from
+0 (violet) to the largest normal force of the frame (yellow).
+
+**Cell**: the periodic box, grey wireframe, at the time of each frame.
+
+Units: metres, seconds (timeline `sim_time`), newtons, pascals.
+"""
+
+
+def application_id_name(name: str) -> str:
+    """A valid rerun entry name (letters, digits, '-', '_') from ``name``: other characters
+    (e.g. '/') become '-' (rerun 0.46 otherwise warns "Application ID requires migration")."""
+    s = re.sub(r"[^A-Za-z0-9_-]+", "-", str(name)).strip("-")
+    return s or "openmm-gran"
+
+
+def blueprint(scalars=("kinetic_energy", "pressure", "coordination", "solid_fraction"),
+              time_series: bool = True):
+    """The default layout: 3D view (grains, force chains, cell) beside the colour legend,
+    and one time-series panel per scalar below (rerun.blueprint)."""
+    import rerun.blueprint as rrb
+
+    view3d = rrb.Spatial3DView(name="grains and force chains", origin="/",
+                               contents=["/grains", "/contacts/**", "/cell", "/vectors/**"])
+    top = rrb.Horizontal(view3d, rrb.TextDocumentView(name="legend", origin="/legend"),
+                         column_shares=[4, 1])
+    if not time_series:
+        return rrb.Blueprint(top, collapse_panels=False)
+    panels = [rrb.TimeSeriesView(name=name.replace("_", " "), origin=f"/scalars/{name}")
+              for name in scalars]
+    panels.append(rrb.TimeSeriesView(name="all scalars", origin="/scalars"))
+    return rrb.Blueprint(rrb.Vertical(top, rrb.Grid(*panels), row_shares=[3, 2]),
+                         collapse_panels=False)
+
+
 class Recorder:
     """Write a rerun recording to ``path`` (.rrd). ``cell``: optional (3, 3) cell matrix or
-    (3,) lengths, drawn as a static box. ``application_id`` names the recording."""
+    (3,) lengths, drawn as a box in every frame (:meth:`log_cell` updates it).
+    ``application_id`` names the recording (made a valid rerun entry name).
+    ``blueprint``: the layout sent with the recording (default :func:`blueprint`; None:
+    none)."""
 
     def __init__(self, path, cell=None, application_id: str = "openmm-gran",
-                 overwrite: bool = False):
+                 overwrite: bool = False, blueprint="default"):
         import rerun as rr
 
         self._rr = rr
@@ -65,11 +130,20 @@ class Recorder:
         if self.path.exists() and not overwrite:
             raise FileExistsError(f"{self.path}: file exists; refusing to replace it "
                                   "(pass --overwrite)")
-        self.rec = rr.RecordingStream(application_id)
+        self.rec = rr.RecordingStream(application_id_name(application_id))
         self.rec.save(str(self.path))
         self._frame = -1
         self._last_time = None
         self._closed = False
+        self._cell = None          # lengths (3,) drawn in every frame
+        self._cell_key = None
+        self._cell_written = None  # (frame, lengths) last logged
+        if blueprint == "default":
+            blueprint = globals()["blueprint"]()
+        if blueprint is not None:
+            self.rec.send_blueprint(blueprint)
+        self.rec.log("legend", rr.TextDocument(LEGEND, media_type="text/markdown"),
+                     static=True)
         if cell is not None:
             self.log_cell(cell)
 
@@ -83,12 +157,26 @@ class Recorder:
             self._last_time = time
         self.rec.set_time("frame", sequence=self._frame)
         self.rec.set_time("sim_time", duration=time)
+        if self._cell is not None and self._cell_written != (self._frame, self._cell_key):
+            self._write_cell()
 
-    def log_cell(self, cell) -> None:
+    def _write_cell(self, static: bool = False) -> None:
+        self.rec.log("cell", self._rr.Boxes3D(mins=[[0.0, 0.0, 0.0]], sizes=[self._cell],
+                                              colors=[[200, 200, 200]]), static=static)
+        self._cell_written = (self._frame, self._cell_key)
+
+    def log_cell(self, cell, time=None) -> None:
+        """The periodic cell ((3, 3) matrix or (3,) lengths, m) from now on: logged at
+        ``time`` (s), or at the current frame, and again in every later frame until changed.
+        Before the first frame it waits for it (it is logged static only if the recording
+        never gets a timeline, e.g. a single static picture)."""
         c = np.asarray(cell, float)
-        lengths = np.diag(c) if c.shape == (3, 3) else c.reshape(3)
-        self.rec.log("cell", self._rr.Boxes3D(mins=[[0.0, 0.0, 0.0]], sizes=[lengths],
-                                              colors=[[200, 200, 200]]), static=True)
+        self._cell = (np.diag(c) if c.shape == (3, 3) else c.reshape(3)).copy()
+        self._cell_key = tuple(self._cell.tolist())
+        if time is not None:
+            self._at(time)       # a new frame logs the cell by itself
+        if self._frame >= 0 and self._cell_written != (self._frame, self._cell_key):
+            self._write_cell()
 
     # ------------------------------------------------------------------ logging
     def log_grains(self, time, positions, radii, colors_by=None, *, coordination=None,
@@ -189,7 +277,7 @@ class Recorder:
         contacts = sim.contacts()
         counts = np.bincount(contacts.pairs.ravel(), minlength=n) if len(contacts) else \
             np.zeros(n, int)
-        self.log_cell(np.diag(lengths))
+        self.log_cell(lengths, time=t)
         self.log_grains(t, x, radius, colors_by="coordination", coordination=counts,
                         lengths=lengths)
         if len(contacts):
@@ -204,6 +292,8 @@ class Recorder:
         if self._closed:
             return
         self._closed = True
+        if self._frame < 0 and self._cell is not None:
+            self._write_cell(static=True)   # a recording without timeline
         self.rec.flush()
         self.rec.disconnect()
 

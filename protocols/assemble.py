@@ -279,6 +279,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--table", default=None,
                    help="CSV of the compression (stage, step, time, pressure, phi, z, "
                         "stress_error)")
+    common.add_plot_argument(p, "the compression (P, Φ, z against time)")
     common.add_common_arguments(p, 1e-3)
     return p
 
@@ -289,9 +290,10 @@ TABLE_COLUMNS = ["stage", "step", "time", "pressure", "phi", "z", "stress_error"
 def _main(args) -> int:
     tol = common.tolerances(args)
     ck = common.Checkpoint(args.out, args.checkpoint_every, enabled=args.checkpoint_every > 0)
-    common.check_outputs([args.out, args.table, args.rrd], args.overwrite, args.resume, ck)
+    common.check_outputs([args.out, args.table, args.rrd, args.plot], args.overwrite,
+                         args.resume, ck)
     rec = common.Recording(args.rrd, overwrite=args.overwrite)
-    table = [] if args.table else None
+    table = [] if (args.table or args.plot) else None
     try:
         state, m = assemble(
             args.recipe, args.grains, args.pressure, seed=args.seed, platform=args.platform,
@@ -306,8 +308,12 @@ def _main(args) -> int:
     finally:
         rec.close()
     save_state(state, args.out, overwrite=args.overwrite)
-    if table is not None:
+    if table is not None and args.table:
         common.write_csv(args.table, TABLE_COLUMNS, table, args.overwrite)
+    if table is not None:
+        common.write_plot(args.plot, TABLE_COLUMNS, table, args.overwrite,
+                          title=f"assembly, recipe {args.recipe}, N = {args.grains}, "
+                                f"P = {args.pressure:g} Pa")
     ck.remove()
     print(f"recipe {args.recipe}: N={args.grains}  " + common.format_measures(m))
     if not m["equilibrated"]:

@@ -483,7 +483,7 @@ class Recording:
         self.rec = None
         if path:
             from openmm_gran.recording import Recorder
-            self.rec = Recorder(path, overwrite=overwrite, application_id="openmm-gran/protocols")
+            self.rec = Recorder(path, overwrite=overwrite, application_id="openmm-gran-protocols")
 
     def frame(self, sim, **scalars) -> None:
         if self.rec is None:
@@ -522,6 +522,22 @@ def run_cli(prog: str, func, args) -> int:
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+
+
+def add_plot_argument(p, what: str = "the CSV table") -> None:
+    """``--plot FIG.png``: draw the table as a PNG (openmm_gran.plotting)."""
+    p.add_argument("--plot", default=None, metavar="FIG.png",
+                   help=f"also draw {what} as a PNG figure (matplotlib, units on the "
+                        "axes; the same as `gran plot TABLE.csv`); default: no figure")
+
+
+def write_plot(path, columns, rows, overwrite: bool, title: str | None = None) -> None:
+    """Write the PNG of ``--plot`` (nothing when ``path`` is None)."""
+    if not path:
+        return
+    from openmm_gran.plotting import plot_rows
+    plot_rows(columns, rows, path, overwrite=overwrite, title=title)
+    print(f"wrote {path}", file=sys.stderr)
 
 
 def add_common_arguments(p, inertial_default: float) -> None:

@@ -95,6 +95,8 @@ def build_parser() -> argparse.ArgumentParser:
     common.add_perturbation_arguments(p, "after the equilibration")
     p.add_argument("--table", default=None,
                    help="with --perturb-amplitude: CSV table of the kicks (one row each)")
+    common.add_plot_argument(p, "the kicks of --perturb-amplitude (creep strain, kinetic "
+                                "energy against kick)")
     common.add_common_arguments(p, 1e-3)
     return p
 
@@ -104,7 +106,9 @@ def _main(args) -> int:
     pert = common.perturbation_from_args(args)
     if args.table and pert is None:
         raise ProtocolError("--table records the kicks of --perturb-amplitude")
-    common.check_outputs([args.out, args.table], args.overwrite)
+    if args.plot and pert is None:
+        raise ProtocolError("--plot draws the kicks of --perturb-amplitude")
+    common.check_outputs([args.out, args.table, args.plot], args.overwrite)
     stresses = None
     if args.pressure is not None and args.stresses:
         raise ProtocolError("give --pressure or --stresses, not both")
@@ -123,6 +127,9 @@ def _main(args) -> int:
         if args.table:
             common.write_csv(args.table, common.PERTURBATION_COLUMNS,
                              st.extras["perturbation/table"], args.overwrite)
+        common.write_plot(args.plot, common.PERTURBATION_COLUMNS,
+                          st.extras["perturbation/table"], args.overwrite,
+                          title=f"random force perturbations, amplitude {pert.amplitude:g}")
         e = st.extras["perturbation/creep_strain"]
         print(f"perturbation: {pert.kicks} kicks of amplitude {pert.amplitude:g} <F_N> "
               f"every {pert.every} steps: creep strain ε = {e[0]:.3g}, {e[1]:.3g}, "

@@ -167,6 +167,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="P0 (default: the target pressure of IN.h5 if it was assembled by "
                         "protocols.assemble, else its measured pressure)")
     p.add_argument("--no-unload", action="store_true", help="loading branch only")
+    common.add_plot_argument(p, "the table (Φ, z*, e, K0 against P)")
     common.add_frozen_argument(p)
     common.add_common_arguments(p, 1e-3)
     return p
@@ -181,6 +182,8 @@ def run_levels_command(args, cycle, target: float, start: float | None, describe
     if not out_dir.is_dir():
         out_dir.mkdir(parents=True)
     check_writable(args.table, args.overwrite)
+    if getattr(args, "plot", None):
+        check_writable(args.plot, args.overwrite)
     state = load_state(args.input)
     _, rows, _ = cycle(state, target, start, factor=args.factor, unload=not args.no_unload,
                        inertial_number=args.inertial_number, out_dir=out_dir,
@@ -189,6 +192,8 @@ def run_levels_command(args, cycle, target: float, start: float | None, describe
                        frozen_contacts=args.frozen_contacts,
                        log=lambda s: print(s, file=sys.stderr))
     common.write_csv(args.table, TABLE_COLUMNS, rows, args.overwrite)
+    common.write_plot(getattr(args, "plot", None), TABLE_COLUMNS, rows, args.overwrite,
+                      title=f"{Path(args.input).name}: stress levels")
     for r in rows:
         print(f"level {r[0]:2d} {'up  ' if r[1] > 0 else 'down'} {describe(r)}")
     return 0 if all(r[15] for r in rows) else common.EXIT_NOT_EQUILIBRATED

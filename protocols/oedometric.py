@@ -66,7 +66,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--table", required=True)
     p.add_argument("--factor", type=float, default=math.sqrt(10.0))
     p.add_argument("--start-stress", type=float, default=None)
-    p.add_argument("--no-unload", action="store_true")
+    p.add_argument("--no-unload", action="store_true",
+                   help="loading branch only (default: load, then unload back to σ0)")
+    common.add_plot_argument(p, "the table (Φ, z*, e, K0 against P)")
     common.add_frozen_argument(p)
     common.add_common_arguments(p, 1e-3)
     return p

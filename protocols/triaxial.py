@@ -419,6 +419,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--stress-ratio-step", type=float, default=0.02)
     common.add_perturbation_arguments(p, "at each creep stop (--stops), after its "
                                          "equilibration")
+    common.add_plot_argument(p, "the table (q/σ3, ε_v, Φ, z* against ε_a)")
     common.add_common_arguments(p, 1e-4)
     return p
 
@@ -429,7 +430,8 @@ def _main(args) -> int:
                            enabled=args.checkpoint_every > 0 and not args.stress_controlled)
     reversals = common.parse_floats(args.reversals, "--reversals")
     stops = common.parse_floats(args.stops, "--stops")
-    outs = [args.out, args.table, args.rrd] + [stop_path(args.out, s) for s in stops]
+    outs = [args.out, args.table, args.rrd, args.plot] + [stop_path(args.out, s)
+                                                         for s in stops]
     if Path(args.input).resolve() in [Path(o).resolve() for o in outs if o]:
         raise ProtocolError(f"{args.input}: the input cannot also be an output")
     common.check_outputs(outs, args.overwrite, args.resume, ck)
@@ -466,6 +468,9 @@ def _main(args) -> int:
             rec.close()
     save_state(final, args.out, overwrite=args.overwrite)
     common.write_csv(args.table, TABLE_COLUMNS, rows, args.overwrite)
+    common.write_plot(args.plot, TABLE_COLUMNS, rows, args.overwrite,
+                      title=f"triaxial: {Path(args.input).name}, "
+                            f"σ3 = {args.lateral_stress:g} Pa")
     ck.remove()
     t = np.asarray(rows, float)
     k = int(np.argmax(t[:, 1]))

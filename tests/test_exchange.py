@@ -18,8 +18,8 @@ from openmm_gran.io import load_state, save_state
 REPO = Path(__file__).resolve().parents[1]
 LAMMPS_DATA = REPO / "bench" / "lammps" / "dense_4000.data"
 
-ase_io = pytest.importorskip("ase.io")
-meshio = pytest.importorskip("meshio")
+import ase.io as ase_io  # noqa: E402  (dependencies of the package, not optional)
+import meshio  # noqa: E402
 
 
 def gran(capsys, *argv):

@@ -13,6 +13,7 @@ import sys
 
 import numpy as np
 import pytest
+from pngcheck import assert_png
 
 from openmm_gran.io import load_state, save_state
 from protocols.assemble import assemble
@@ -82,9 +83,11 @@ def test_assemble_command_writes_state_and_never_overwrites(tmp_path):
     cmd = [sys.executable, "-m", "protocols.assemble", "--recipe", "D", "--grains", "60",
            "--pressure", "1e5", "--out", str(out), "--seed", "1", "--platform", "Numba",
            "--inertial-number", "1e-2", "--stress-tol", "1e-2", "--force-tol", "1e-2",
-           "--kinetic-tol", "1e-4", "--quiet", "--table", str(tmp_path / "D.csv")]
+           "--kinetic-tol", "1e-4", "--quiet", "--table", str(tmp_path / "D.csv"),
+           "--plot", str(tmp_path / "D.png")]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
+    assert_png(tmp_path / "D.png")
     assert "Φ=" in r.stdout and "z*=" in r.stdout and "κ=" in r.stdout
     s = load_state(out)
     assert s.n == 60 and s.contact_model.friction == pytest.approx(0.3)

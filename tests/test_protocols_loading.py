@@ -14,6 +14,7 @@ import sys
 
 import numpy as np
 import pytest
+from pngcheck import assert_png
 
 from openmm_gran.io import load_state, save_state
 from protocols import common
@@ -228,10 +229,12 @@ def test_triaxial_and_oedometric_commands_with_frozen_contacts(dense, tmp_path):
     out, csv = tmp_path / "tx.h5", tmp_path / "tx.csv"
     r = subprocess.run([sys.executable, "-m", "protocols.triaxial", str(dense),
                         "--lateral-stress", "1e5", "--axial-strain", "0.004", "--out",
-                        str(out), "--table", str(csv), "--inertial-number", "1e-3"]
+                        str(out), "--table", str(csv), "--inertial-number", "1e-3",
+                        "--plot", str(tmp_path / "tx.png")]
                        + common_args, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert "contact list frozen" in r.stderr
+    assert_png(tmp_path / "tx.png")
     _, t = _table(csv)
     assert np.all(t["z"] <= t["z"][0] + 1e-12)
     s0, s = load_state(dense), load_state(out)
@@ -240,9 +243,11 @@ def test_triaxial_and_oedometric_commands_with_frozen_contacts(dense, tmp_path):
     r = subprocess.run([sys.executable, "-m", "protocols.oedometric", str(dense),
                         "--max-axial-stress", "1e6", "--factor", "10", "--no-unload",
                         "--out-dir", str(tmp_path / "oedo"), "--table",
-                        str(tmp_path / "oedo.csv"), "--inertial-number", "1e-2"]
+                        str(tmp_path / "oedo.csv"), "--inertial-number", "1e-2",
+                        "--plot", str(tmp_path / "oedo.png")]
                        + common_args, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
+    assert_png(tmp_path / "oedo.png")
     _, t = _table(tmp_path / "oedo.csv")
     assert t["sigma_zz"][-1] == pytest.approx(1e6, rel=1e-2)
     assert t["z"][-1] <= common.state_measures(s0)["z"] + 1e-12
@@ -362,8 +367,10 @@ def test_equilibrate_command_with_perturbations(dense, tmp_path):
                         "--stress-tol", "1e-2", "--force-tol", "1e-2", "--kinetic-tol",
                         "1e-4", "--quiet", "--perturb-amplitude", "0.1", "--perturb-every",
                         "50", "--perturb-kicks", "20", "--perturb-seed", "4", "--table",
-                        str(csv)], capture_output=True, text=True, timeout=300)
+                        str(csv), "--plot", str(tmp_path / "kicks.png")],
+                       capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
+    assert_png(tmp_path / "kicks.png")
     assert "creep strain" in r.stdout
     cols, t = _table(csv)
     assert cols == common.PERTURBATION_COLUMNS and len(t["kick"]) == 20
