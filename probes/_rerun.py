@@ -6,7 +6,9 @@ Entity paths:
 
     grains, contacts/forces, cell      the contact network with its force chains
                                        (:func:`record_network`; one frame per state,
-                                       timeline ``frame``)
+                                       timeline ``frame``; the cell of each state in
+                                       its frame)
+    legend                             what the colours mean (openmm_gran.recording)
     scalars/<name>                     per-state numbers (pressure, moduli, z*, ...)
     probes/<campaign>/strain_envelope  LineStrips2D: the closed response envelope, strain
                                        increments in the Rendulic plane (x: lateral
@@ -64,6 +66,7 @@ def record_network(path, nets, labels=None, overwrite: bool = False, scalars=Non
     with Recorder(path, cell=nets[0].lengths, application_id=application_id,
                   overwrite=overwrite) as rec:
         for k, net in enumerate(nets):
+            rec.log_cell(net.lengths, time=float(k))
             x = np.mod(net.position, net.lengths)
             counts = net.coordination_counts(net.active)
             counts = np.where(net.rattler, 0, counts)
@@ -117,12 +120,25 @@ def _log_campaign(rec, name: str, rows, amplitude=None) -> None:
         r.log(f"{base}/plastic_fraction", rr.Scalars(float(pf)))
 
 
+def _plane_blueprint(origin: str, title: str):
+    """Layout of the 2D diagrams: one 2D view per campaign / diagram and the time series."""
+    import rerun.blueprint as rrb
+
+    return rrb.Blueprint(
+        rrb.Horizontal(rrb.Spatial2DView(name=title, origin=origin),
+                       rrb.TimeSeriesView(name="series", origin=origin),
+                       column_shares=[3, 2]),
+        collapse_panels=False)
+
+
 def record_probes(path, result: dict, overwrite: bool = False) -> None:
     """Envelopes and W2 diagrams of a static (:func:`probes.stress_probes.probe_campaign`)
     or dynamic (:func:`probes.stress_probes.dynamic_campaign`) campaign."""
     from openmm_gran.recording import Recorder
 
-    with Recorder(path, application_id="probes-stress-probes", overwrite=overwrite) as rec:
+    bp = _plane_blueprint("/probes", "response envelopes and W2 diagrams (Rendulic plane)")
+    with Recorder(path, application_id="probes-stress-probes", overwrite=overwrite,
+                  blueprint=bp) as rec:
         if result.get("mode") == "dynamic" or "campaigns" in result:
             for i, c in enumerate(result["campaigns"]):
                 _log_campaign(rec, f"dynamic_a{i}", c["probes"], c["relative_amplitude"])
@@ -138,7 +154,9 @@ def record_fluctuation(path, result: dict, overwrite: bool = False, n: int = 361
 
     al = np.linspace(0.0, 360.0, n)
     fw = (al >= FORWARD[0]) & (al <= FORWARD[1])
-    with Recorder(path, application_id="probes-fluctuation", overwrite=overwrite) as rec:
+    bp = _plane_blueprint("/fluctuation", "W2 circular diagram (004 Fig. 6)")
+    with Recorder(path, application_id="probes-fluctuation", overwrite=overwrite,
+                  blueprint=bp) as rec:
         rr, r = rec._rr, rec.rec
         r.log("fluctuation/w2_zero", rr.LineStrips2D([_circle()], colors=[[150, 150, 150]]),
               static=True)
