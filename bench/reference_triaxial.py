@@ -1,4 +1,4 @@
-"""Reference experiment of 001/003: triaxial compression of states A and C at σ3 = 100 kPa.
+"""Reference experiment of [Roux-lectures-2]/[Roux-review]: triaxial compression of states A and C at σ3 = 100 kPa.
 
     python bench/reference_triaxial.py [--grains 4000] [--out-dir bench_out]
         [--platform auto] [--assembly-pressure 1e4] [--lateral-stress 1e5]

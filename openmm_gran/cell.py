@@ -15,7 +15,7 @@ M_α is the affine (Voigt) estimate of the modulus M_α = (1/V) Σ_c K_N (n_α r
 bound of the true stiffness, so that the servo never overshoots; τ_α = `relaxation` times the
 time a P wave takes to cross the cell (L_α / sqrt(M_α/ρΦ)), and at least two chunks.
 The strain rate is bounded by the inertial number: ε̇_max = I_max / sqrt(m/(a σ*)) with m,
-a the mean grain mass and diameter (Eq. 4 of reference 003), and by twice the largest
+a the mean grain mass and diameter (Eq. 4 of [Roux-review]), and by twice the largest
 prescribed strain rate of the other axes when that is larger (so that the stress-controlled
 axes can follow a strain-driven one, dilatancy included).
 """

@@ -17,14 +17,14 @@ Entity paths:
     probes/<campaign>/stress_directions  LineStrips2D: unit stress increments (same axes)
     probes/<campaign>/w2_diagram       LineStrips2D: circular diagram of the normalised
                                        second-order work against the strain direction
-                                       (004 Fig. 6): radius 1 + W2n at the strain
+                                       ([LaRagione2024] Fig. 6): radius 1 + W2n at the strain
                                        direction angle, so W2n = 0 is the unit circle
     probes/<campaign>/w2_zero          LineStrips2D: that unit circle
     probes/<campaign>/w2, .../plastic_fraction, .../strain_direction_deg
                                        Scalars series on the sequence timeline ``probe``
                                        (direction index)
     fluctuation/w2_diagram, fluctuation/w2_zero
-                                       the same circular diagram for the model of 004 at
+                                       the same circular diagram for the model of [LaRagione2024] at
                                        each state of the path (timeline ``path_state``;
                                        W2 divided by its largest |value| at that state)
     fluctuation/k, fluctuation/discriminant, fluctuation/min_w2_forward,
@@ -154,7 +154,7 @@ def record_fluctuation(path, result: dict, overwrite: bool = False, n: int = 361
 
     al = np.linspace(0.0, 360.0, n)
     fw = (al >= FORWARD[0]) & (al <= FORWARD[1])
-    bp = _plane_blueprint("/fluctuation", "W2 circular diagram (004 Fig. 6)")
+    bp = _plane_blueprint("/fluctuation", "W2 circular diagram ([LaRagione2024] Fig. 6)")
     with Recorder(path, application_id="probes-fluctuation", overwrite=overwrite,
                   blueprint=bp) as rec:
         rr, r = rec._rr, rec.rec

@@ -1,16 +1,16 @@
-"""Voigt and Reuss estimates of the elastic moduli (reference 003 Sect. 4.2, 000).
+"""Voigt and Reuss estimates of the elastic moduli ([Roux-review] Sect. 4.2, [Roux-lectures-1]).
 
 Two forms of each:
 
-* the closed formulas of 003 for equal spheres of diameter a (Eqs. 12-13, 23-29 Voigt, 30-32
+* the closed formulas of [Roux-review] for equal spheres of diameter a (Eqs. 12-13, 23-29 Voigt, 30-32
   Reuss), using z (backbone contacts per grain of the whole sample), Phi, P, E~ = E/(1-nu^2),
   alpha_T = K_T/K_N and the reduced moments of the normal forces;
 * the exact discrete bounds of the same network the moduli are computed on: Voigt =
   affine trial field (u~ = 0, theta = 0): C^V = k/V with k the strain block of K(1), and the
-  optimal-common-spin version (all theta_i equal, optimised, 003 Eq. 29 in discrete form),
+  optimal-common-spin version (all theta_i equal, optimised, [Roux-review] Eq. 29 in discrete form),
   both upper bounds of C in the sense of quadratic forms, hence B^V >= B and G^V >= G for the
   contract averages; Reuss = trial forces df = (dP/P) f balancing a stress increment
-  proportional to the current stress (000 variational approach II):
+  proportional to the current stress ([Roux-lectures-1] variational approach II):
   S_P^R = sum_c (F_N^2/K_N + |F_T|^2/K_T) / (V P^2) >= S_P = s.M.s (s = sigma/P in Voigt
   order), so B^R = 1/S_P^R <= 1/S_P <= B (contract average).
 """
@@ -29,7 +29,7 @@ def _isotropic(C):
 
 
 def voigt_formula(net: ContactNetwork) -> dict:
-    """003 Eqs. 23-29 (equal spheres, a = mean diameter)."""
+    """[Roux-review] Eqs. 23-29 (equal spheres, a = mean diameter)."""
     a = net.active
     fn, nn = net.fn[a], net.normal[a]
     nb = net.n
@@ -65,7 +65,7 @@ def voigt_formula(net: ContactNetwork) -> dict:
 
 
 def reuss_formula(net: ContactNetwork) -> dict:
-    """003 Eqs. 13 and 32."""
+    """[Roux-review] Eqs. 13 and 32."""
     a = net.active
     fn = net.fn[a]
     ftn = np.linalg.norm(net.ft[a], axis=1)

@@ -1,4 +1,4 @@
-"""The fluctuation model of reference 004 (La Ragione et al. 2024), Eqs. 27-49.
+"""The fluctuation model of La Ragione et al. [LaRagione2024], Eqs. 27-49.
 
 Implemented from the equations, not from the appendix code, which has typos (k written
 0.5 + g^2 - 1.6 g + 6 instead of 0.5 g^2 - 1.6 g + 6; eta1 = a1 (1 - 2 beta1) - 4 beta2
@@ -191,7 +191,7 @@ def first_vanishing(k_fit=(0.5, -1.6, 6.0), k0: float = 6.0, g_max: float = 3.0,
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m probes.fluctuation",
-                                 description="Fluctuation model of reference 004")
+                                 description="Fluctuation model of [LaRagione2024]")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--k-fit", default="0.5,-1.6,6",
                     help="A,B,C of k = A g^2 + B g + C, g = gamma/Theta0")

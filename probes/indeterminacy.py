@@ -1,5 +1,5 @@
 """Degrees of indeterminacy of the pinned contact network by sparse inertia counts, and the
-reduced shear modulus g_a against z* (reference 003 Eqs. 33-35, Fig. 14).
+reduced shear modulus g_a against z* ([Roux-review] Eqs. 33-35, Fig. 14).
 
 k = dim Ker G (mechanisms) and h = dim Ker G^T (self-stresses) are counted without a dense
 SVD: with D_c the column scaling making diag(G^T G) = 1, the number of eigenvalues of the
@@ -13,7 +13,7 @@ genuine eigenvalues near 1e-7). The count is repeated at tau and 1e-3 tau; equal
 no eigenvalue lies in between (numerical zeros are ~1e-15: "gap_ok"). Both are computed independently, so the identity
 N_f + h = m N_c + k is a check, not an assumption.
 
-Reduced shear modulus (003, Fig. 14: "G divided by density and average contact stiffness"):
+Reduced shear modulus ([Roux-review], Fig. 14: "G divided by density and average contact stiffness"):
 g_a = G a / (Phi <K_N>) with a the mean diameter and <K_N> the mean normal stiffness of the
 backbone contacts (dimensionless; our reading of the figure's normalisation, which only
 fixes the constant in G proportional to H). Predicted degrees of force indeterminacy:
@@ -97,7 +97,7 @@ def network_indeterminacy(net: ContactNetwork, strain: bool = False, tau: float 
                           pin_translation: bool = False) -> dict:
     """k and h of the pinned backbone (rattlers out, 2-coordinated spins and frictionless
     rotations pinned; global translations free unless ``pin_translation``; strain DOFs
-    only with ``strain``), with the predictions of 003 Eqs. 33-35."""
+    only with ``strain``), with the predictions of [Roux-review] Eqs. 33-35."""
     p = pin(net, strain=strain, pin_translation=pin_translation)
     G = rigidity_matrix(net, p.layout)
     r = sparse_indeterminacy(G, p.basis, tau)

@@ -1,4 +1,4 @@
-"""Eigenmodes and stability of the pinned contact network (reference 000, "Stiffness matrix
+"""Eigenmodes and stability of the pinned contact network ([Roux-lectures-1], "Stiffness matrix
 and stability"; issue 3 "Eigenmodes").
 
 The cell is held fixed (no strain DOFs). With K the pinned stiffness matrix (K(1), plus K(2)

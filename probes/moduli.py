@@ -1,8 +1,8 @@
-"""Tensor of elastic moduli of the pinned contact network (000, 003 Sect. 2.3).
+"""Tensor of elastic moduli of the pinned contact network ([Roux-lectures-1], [Roux-review] Sect. 2.3).
 
 With U = (U1, gamma), U1 the free grain DOFs and gamma the engineering Voigt strain, the
 stiffness matrix is [[Kt, L], [L^T, k]]. For each unit strain the non-affine relaxation solves
-Kt U1 = -L gamma (000) and the stress increment is V dsigma = (k + L^T U1) gamma, so
+Kt U1 = -L gamma ([Roux-lectures-1]) and the stress increment is V dsigma = (k + L^T U1) gamma, so
 
     C = (k - L^T Kt^-1 L) / V          (6x6, Pa)
 
@@ -52,8 +52,8 @@ def isotropic_averages(C: np.ndarray):
 def derived_constants(C: np.ndarray) -> dict:
     """Compliances and the constants derived from C: Young moduli E_i and Poisson ratios
     nu_ij = -S_ji/S_ii... (from the compliance S = C^-1), transversely isotropic constants
-    about axis 1 (003 Eq. 9: C11, C12, C22, C23, C44, C55 with averages over equivalent
-    entries), bulk modulus of 003 Eq. 11 and the compliance S_P of Eq. 31 for K0 = 1."""
+    about axis 1 ([Roux-review] Eq. 9: C11, C12, C22, C23, C44, C55 with averages over equivalent
+    entries), bulk modulus of [Roux-review] Eq. 11 and the compliance S_P of Eq. 31 for K0 = 1."""
     C = np.asarray(C)
     out = {}
     try:

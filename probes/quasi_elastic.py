@@ -1,4 +1,4 @@
-"""Quasi-elastic range (reference 003 Sect. 5, Figs. 19-20; issue 3 "Results").
+"""Quasi-elastic range ([Roux-review] Sect. 5, Figs. 19-20; issue 3 "Results").
 
 From an equilibrated state, the engine (openmm_gran Simulation, Numba) applies growing strain
 increments eps along one axis, in the loading (compression, eps > 0) and unloading

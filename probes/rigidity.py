@@ -1,14 +1,14 @@
-"""Rigidity matrix G of a contact network and its degrees of indeterminacy (reference 000).
+"""Rigidity matrix G of a contact network and its degrees of indeterminacy ([Roux-lectures-1]).
 
 G maps U = (u~_i, theta_i, gamma) (layout :class:`probes.network.DofLayout`) to the relative
-displacements at the contacts, the approach of i towards j (000, periodic form):
+displacements at the contacts, the approach of i towards j ([Roux-lectures-1], periodic form):
 
     dU_ij = u~_i - u~_j + (R_i theta_i + R_j theta_j) x n_ij + eps . r_ij,
 
 with eps the symmetric strain tensor (compression positive) given by its engineering Voigt
 components gamma = (e11, e22, e33, 2e23, 2e13, 2e12). Rows are, per contact, the normal
 component n.dU then (frictional networks) the tangential components t1.dU, t2.dU, with
-t1 = F_T/|F_T| when the contact carries a tangential force (000's basis) and any unit tangent
+t1 = F_T/|F_T| when the contact carries a tangential force ([Roux-lectures-1]'s basis) and any unit tangent
 otherwise, t2 = n x t1. Frictionless: one row per contact, normal only.
 H = G^T maps contact forces (force by i on j, same basis) to the external load
 (forces, torques, V*sigma conjugate to gamma).

@@ -1,5 +1,5 @@
-"""Directional stress probes, static elastoplastic version (reference 003 Sect. 6, Eqs. 37-38;
-000 "elastoplastic contact stiffness"; issue 3 "Directional stress probes" (a)).
+"""Directional stress probes, static elastoplastic version ([Roux-review] Sect. 6, Eqs. 37-38;
+[Roux-lectures-1] "elastoplastic contact stiffness"; issue 3 "Directional stress probes" (a)).
 
 From an equilibrated state, a stress increment dsigma is applied to the pinned network with
 the 6 strain DOFs free (stress control): K(dU) U = F with F zero on the grain DOFs and
@@ -331,7 +331,7 @@ def dynamic_campaign(state, count: int = 16, amplitudes=(1e-4,), axis: int = 2,
     including the shear stresses the fixed cell picks up: equal to the DEM strain in the
     elastic regime); with ``static`` the static elastoplastic answer of :class:`StressProbe`
     (same mixed control) to the reached increment; strain and stress in the Rendulic plane,
-    the strain direction (degrees, 004 convention: deps_axial = rho sin, lateral plane
+    the strain direction (degrees, [LaRagione2024] convention: deps_axial = rho sin, lateral plane
     component = rho cos) and the normalised second-order work dsigma.deps/(|dsigma||deps|).
     Per amplitude: the response envelope (strain plane points over the directions), the flow
     direction and the plastic modulus E^P of Eq. 38 (:func:`plastic_fit`, directions whose

@@ -10,8 +10,8 @@
   random force perturbations (creep)
 
 Options shared by the loadings: ``--frozen-contacts`` (triaxial, isotropic, oedometric:
-the contact list frozen when the loading starts, 003 Fig. 24) and the random force
-perturbations ``--perturb-amplitude`` (equilibrate, triaxial creep stops; 001).
+the contact list frozen when the loading starts, [Roux-review] Fig. 24) and the random force
+perturbations ``--perturb-amplitude`` (equilibrate, triaxial creep stops; [Roux-lectures-2]).
 
 Conventions as in :mod:`openmm_gran`: SI units, stresses and strains positive in
 compression. Shared machinery (glass defaults, equilibration loop with progress bar,

@@ -1,5 +1,5 @@
-"""Assembling isotropic states A, B, C, D of the reference studies (001 "Sample assembling
-procedures", 003 section 3.1).
+"""Assembling isotropic states A, B, C, D of the reference studies ([Roux-lectures-2] "Sample assembling
+procedures", [Roux-review] section 3.1).
 
     python -m protocols.assemble --recipe A|B|C|D --grains N --pressure PA --out OUT.h5
         [--seed S] [--platform NAME] [--inertial-number I] [--damping Z]
@@ -8,7 +8,7 @@ procedures", 003 section 3.1).
 Every recipe starts from a granular gas (random non-overlapping positions, Φ = 0.35 by
 default, grains at rest) compressed isotropically to the target pressure P by the stress
 servo of the engine, the strain rate bounded by the inertial number I (default 1e-3, Eq. 4
-of 003), then equilibrated with the engine's criteria (relative stress error, net force on
+of [Roux-review]), then equilibrated with the engine's criteria (relative stress error, net force on
 every grain / <F_N>, kinetic / elastic energy). The final state always has μ = 0.3.
 
 * A -- μ = 0 while compressing (perfect lubrication), friction switched on (μ = 0.3) in the

@@ -2,7 +2,7 @@
 
 * glass-bead defaults of the reference studies (diameter 1 mm, E = 70 GPa, nu = 0.3,
   2500 kg/m^3, mu = 0.3) and the default normal damping ratio 0.5 (fraction of critical;
-  irrelevant in the quasistatic limit, 003 section 2.1);
+  irrelevant in the quasistatic limit, [Roux-review] section 2.1);
 * :func:`equilibrate`: run a Simulation under its loading until the engine's equilibrium
   criteria hold, with a progress bar (pressure, solid fraction, stress error, rate), and
   periodic checkpoints;
@@ -10,9 +10,9 @@
   kappa, I, mu, zeta) computed with :mod:`openmm_gran.measures` and written into the state
   (root attributes, and a ``/protocol`` group with the protocol parameters);
 * :func:`freeze` / :func:`sim_state`: the frozen contact list option (``--frozen-contacts``,
-  003 Fig. 24) and states that record it;
+  [Roux-review] Fig. 24) and states that record it;
 * :class:`Perturbation` / :func:`perturb`: repeated random force perturbations of all
-  grains (``--perturb-amplitude``, 001 creep in regime II), applied as impulses;
+  grains (``--perturb-amplitude``, [Roux-lectures-2] creep in regime II), applied as impulses;
 * :class:`Checkpoint`: the interruption-safe checkpoint file next to an output;
 * :func:`run_cli`: error handling of the commands (one-line message on stderr, exit 2;
   Ctrl-C/SIGTERM: exit 130 after the last checkpoint was written).
@@ -216,7 +216,7 @@ def make_sim(state, platform: str, loading, dt: float | None = None):
 def freeze(sim, frozen: bool, log=None) -> int | None:
     """Freeze the contact list of ``sim`` when ``frozen`` (Simulation.freeze_contacts: the
     pairs touching now keep interacting and may open and close again, no new contact
-    forms; the fixed-network response of 003 Fig. 24). Returns the number of frozen
+    forms; the fixed-network response of [Roux-review] Fig. 24). Returns the number of frozen
     contacts (None when not frozen). The frozen list lives in the Simulation only: a run
     resumed from a checkpoint or a saved level freezes the contacts touching *then*, and a
     saved state of a frozen run, reloaded into a new Simulation, interacts through all its
@@ -243,7 +243,7 @@ def sim_state(sim):
 # ------------------------------------------------------------------ random perturbations
 @dataclass(frozen=True)
 class Perturbation:
-    """Repeated small random force perturbations of all grains (001, "Sensitivity to
+    """Repeated small random force perturbations of all grains ([Roux-lectures-2], "Sensitivity to
     perturbations and creep": creep in regime II, undetectable in regime I).
 
     ``kicks`` times, every ``every`` time steps, each free grain i receives a random force
@@ -317,7 +317,7 @@ def perturb(sim, pert: Perturbation, on_kick=None):
 
 
 def add_perturbation_arguments(p, where: str) -> None:
-    g = p.add_argument_group("random force perturbations (001, creep in regime II)",
+    g = p.add_argument_group("random force perturbations ([Roux-lectures-2], creep in regime II)",
                              f"Applied {where}: N times, every K steps, random forces of "
                              "magnitude A x <F_N> (random directions, no net force) held "
                              "for K steps, as impulses F K dt; then the sample is "
@@ -343,7 +343,7 @@ def add_frozen_argument(p) -> None:
     p.add_argument("--frozen-contacts", action="store_true",
                    help="freeze the contact list when the loading starts: existing "
                         "contacts may open (and close again), no new contact forms "
-                        "(fixed-network response, 003 Fig. 24)")
+                        "(fixed-network response, [Roux-review] Fig. 24)")
 
 
 def with_contact_model(state, friction: float, damping: float | None = None):

@@ -1,4 +1,4 @@
-"""Isotropic compression cycle (003 section 3.2, Figs. 5-6; 001 "Solid fraction and
+"""Isotropic compression cycle ([Roux-review] section 3.2, Figs. 5-6; [Roux-lectures-2] "Solid fraction and
 coordination number in isotropic pressure cycle").
 
     python -m protocols.isotropic IN.h5 --max-pressure PA --out-dir DIR --table OUT.csv
@@ -16,7 +16,7 @@ saved as DIR/level-KK-{up,down}-P.h5. The table has one row per level: level, di
 
 ``--frozen-contacts``: the contact list of the initial state is frozen for the whole cycle
 (Simulation.freeze_contacts: contacts may open and close again, no new contact forms; the
-fixed-network response of 003 Fig. 24); z can then only decrease.
+fixed-network response of [Roux-review] Fig. 24); z can then only decrease.
 
 Interruption: every level is a saved, equilibrated state; ``--resume`` skips the levels whose
 files exist in DIR and continues from the last one (with --frozen-contacts, the contacts

@@ -1,4 +1,4 @@
-"""Oedometric compression and unloading with K0 = σ_lateral/σ_axial recorded (003 section
+"""Oedometric compression and unloading with K0 = σ_lateral/σ_axial recorded ([Roux-review] section
 3.2, Figs. 1, 3-4, 7).
 
     python -m protocols.oedometric IN.h5 --max-axial-stress PA --out-dir DIR --table OUT.csv
@@ -13,7 +13,7 @@ DIR/level-KK-{up,down}-S.h5. The table (columns of protocols.isotropic.TABLE_COL
 ``target`` the axial stress level) records K0 = (σxx + σyy)/(2 σzz) in column ``k0``, and
 phi, e (void ratio), z, x0, z*, kappa (of σzz... of the mean pressure), eps_vol = ε_axial.
 ``--frozen-contacts``: the contact list of the initial state is frozen for the whole cycle
-(no new contact forms, existing ones may open; 003 Fig. 24). ``--resume`` continues after the
+(no new contact forms, existing ones may open; [Roux-review] Fig. 24). ``--resume`` continues after the
 last saved level (freezing, with --frozen-contacts, the contacts touching there).
 """
 from __future__ import annotations

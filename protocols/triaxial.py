@@ -1,4 +1,4 @@
-"""Triaxial compression at constant lateral stress (001 "Triaxial compression", 003 3.3, 5).
+"""Triaxial compression at constant lateral stress ([Roux-lectures-2] "Triaxial compression", [Roux-review] 3.3, 5).
 
     python -m protocols.triaxial IN.h5 --lateral-stress PA --axial-strain E --out OUT.h5
         --table OUT.csv [--inertial-number I] [--platform NAME]
@@ -13,7 +13,7 @@
 Strain-rate controlled path (default): the sample is first brought to the isotropic
 pressure σ3 = lateral stress and equilibrated if its stress differs from σ3 by more than the
 stress tolerance; then the cell length along z is reduced at the constant compression rate
-ε̇ = I sqrt(a σ3 / m) (Eq. 4 of 003, a and m the mean diameter and mass; I default 1e-4)
+ε̇ = I sqrt(a σ3 / m) (Eq. 4 of [Roux-review], a and m the mean diameter and mass; I default 1e-4)
 while σxx and σyy are held at σ3 by the engine's proportional-integral stress servo
 (cell.Loading), their strain rates bounded by ``lateral_inertial_factor`` I (default 10 I)
 and its time constant ``--servo-relaxation`` P-wave crossing times (default 0.7: on 30-150
@@ -27,14 +27,14 @@ creep) with the engine's criteria, saved as OUT.stop-<strain>.h5 for probing, an
 loading resumes.
 
 ``--perturb-amplitude A``: at each creep stop, after the equilibration, N kicks of random
-forces of magnitude A <F_N> on all grains every K steps (common.Perturbation; 001, creep
+forces of magnitude A <F_N> on all grains every K steps (common.Perturbation; [Roux-lectures-2], creep
 in regime II) at the same constant stress, then a new equilibration; the stop state then
 carries /perturbation/creep_strain (strain during kicks and re-equilibration, per axis)
 and /perturbation/table (one row per kick, common.PERTURBATION_COLUMNS).
 
 ``--frozen-contacts``: the contact list of the consolidated state is frozen for the whole
 loading (Simulation.freeze_contacts: contacts may open and close again, no new contact
-forms; the fixed-network response of 003 Fig. 24). A run resumed from a checkpoint freezes
+forms; the fixed-network response of [Roux-review] Fig. 24). A run resumed from a checkpoint freezes
 the contacts touching at the checkpoint (the engine does not save the frozen list).
 
 Strains are relative length reductions from the initial state (compression positive):
@@ -46,7 +46,7 @@ eps_vol, phi, z_star (backbone coordination, frictional rattler rule), z, x0, th
 written at the end of a creep stop's equilibration, 2 after its perturbation and
 re-equilibration).
 
-Stress-controlled frictionless variant (001 "Triaxial tests on frictionless spheres"): at
+Stress-controlled frictionless variant ([Roux-lectures-2] "Triaxial tests on frictionless spheres"): at
 constant mean stress p = σ3 of the initial state, q/p is raised by ``--stress-ratio-step``
 (default 0.02), with σzz = p + 2q/3 and σxx = σyy = p - q/3, and the sample equilibrated at
 each step (all axes stress controlled); one row per step, q_over_sigma3 = q/σxx.
@@ -347,7 +347,7 @@ def stress_controlled(state, max_stress_ratio: float, *, step: float = 0.02,
                       platform: str = "auto", tol: Tolerances | None = None,
                       max_steps: int = 50_000_000, inertial_number: float = 1e-3,
                       frozen_contacts: bool = False, progress: bool = False, log=None):
-    """Frictionless stress-controlled triaxial test of 001: q/p raised by ``step`` at
+    """Frictionless stress-controlled triaxial test of [Roux-lectures-2]: q/p raised by ``step`` at
     constant p (the initial mean stress), equilibrium at each step. Rows of TABLE_COLUMNS
     (segment = step index, stop = 1 if equilibrium was reached). ``frozen_contacts``:
     freeze the contact list of the initial state. Returns (state, rows)."""
@@ -413,7 +413,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "default 2; 0.45 and below oscillate on small samples)")
     common.add_frozen_argument(p)
     p.add_argument("--stress-controlled", action="store_true",
-                   help="frictionless variant of 001: q/p raised stepwise at constant p")
+                   help="frictionless variant of [Roux-lectures-2]: q/p raised stepwise at constant p")
     p.add_argument("--max-stress-ratio", type=float, default=None,
                    help="with --stress-controlled: last q/p")
     p.add_argument("--stress-ratio-step", type=float, default=0.02)

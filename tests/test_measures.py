@@ -96,7 +96,7 @@ def test_lattice_coordination_fabric_forces(kind, z, a4):
         assert M.force_moment(net.normal_force, alpha) == pytest.approx(1.0, abs=1e-9)
     assert M.z_tilde(net.normal_force, net.tangential_force, net.alpha_t) == pytest.approx(1.0)
     assert M.force_anisotropy(net.normal, net.normal_force) == pytest.approx(0.0, abs=1e-9)
-    # stress of a cubic lattice from first principles; Eq. 6 of 003 (up to h/a)
+    # stress of a cubic lattice from first principles; Eq. 6 of [Roux-review] (up to h/a)
     sig = M.network_stress(net)
     if kind == "sc":
         expected = hertz_force(h) / a ** 2          # one contact along x per grain and cell a^3
@@ -327,7 +327,7 @@ def test_dense_500():
     net = M.contact_network(st)
     np.testing.assert_allclose(np.diag(M.network_stress(net)), np.diag(stress), rtol=1e-6)
     assert s["pressure_eq6"] == pytest.approx(s["pressure"], rel=2e-3)
-    # ranges of 003 (Sect. 3.2) for such packings; isotropic within sampling noise
+    # ranges of [Roux-review] (Sect. 3.2) for such packings; isotropic within sampling noise
     assert 0.92 < s["Z_1_3"] < 0.96 and 1.45 < s["Z_2"] < 1.65
     assert 1.1 < s["Z_tilde_5_3"] < 1.4
     for k in ("c2", "f2"):

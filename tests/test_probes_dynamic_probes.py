@@ -54,7 +54,7 @@ def test_small_dynamic_probes_are_elastic(campaign):
     e0, e1 = (np.array(c["probes"][k]["strain"]) for k in (0, 1))
     assert e0[2] > 0 and e0[0] < 0 and e0[1] < 0
     assert e1[2] < 0 and e1[0] > 0 and e1[1] > 0
-    # strain direction (004 convention: axial = rho sin, lateral = rho cos)
+    # strain direction ([LaRagione2024] convention: axial = rho sin, lateral = rho cos)
     ax, la = c["probes"][0]["strain_plane"]
     assert np.isclose(c["probes"][0]["strain_direction_deg"],
                       np.degrees(np.arctan2(ax, la)) % 360)

@@ -1,4 +1,4 @@
-"""Fluctuation model of reference 004 (probes.fluctuation) against hand checks."""
+"""Fluctuation model of [LaRagione2024] (probes.fluctuation) against hand checks."""
 import json
 import subprocess
 import sys

@@ -79,7 +79,7 @@ def test_dense_500_indeterminacy_matches_eqs_33_35(tangential):
 
 def test_ga_vanishes_with_indeterminacy():
     """Randomly diluted frictionless backbone: G (and g_a) decreases linearly with h and the
-    fit g_a = c (z* - z0) extrapolates to z0 = 6, i.e. H = 0 (003 Fig. 14, Eq. 33)."""
+    fit g_a = c (z* - z0) extrapolates to z0 = 6, i.e. H = 0 ([Roux-review] Fig. 14, Eq. 33)."""
     net = contact_network(load_state(DENSE), "none")
     z, ga, h, G = [], [], [], []
     for d in (0, 10, 20, 30, 40):

@@ -81,7 +81,7 @@ def test_dense_symmetry_and_bounds(dense_moduli):
     assert np.linalg.eigvalsh(np.array(e["C_voigt"]) - C).min() > -1e-9 * np.abs(C).max()
     s = np.array(e["stress_direction"])
     assert e["B_reuss"] <= 1.0 / (s @ np.linalg.solve(C, s))
-    # closed formulas of 003 close to the discrete ones for this monodisperse packing
+    # closed formulas of [Roux-review] close to the discrete ones for this monodisperse packing
     assert e["B_voigt_eq23"] == pytest.approx(e["B_voigt"], rel=0.02)
     assert e["B_reuss_eq32"] == pytest.approx(e["B_reuss"], rel=0.02)
     assert m["pressure"] == pytest.approx(1e5, rel=0.01)
@@ -115,7 +115,7 @@ def test_frictionless_dense(dense):
     net = contact_network(dense, "none")
     m = compute_moduli(net)
     assert m["pinning"]["rotations_pinned_frictionless"] == int((~net.rattler).sum())
-    # nearly isostatic frictionless backbone: G << B (003 Fig. 14), B near Reuss
+    # nearly isostatic frictionless backbone: G << B ([Roux-review] Fig. 14), B near Reuss
     assert m["shear_modulus"] < 0.2 * m["bulk_modulus"]
     e = estimates(net)
     assert e["B_reuss"] < m["bulk_modulus"] < e["B_voigt"]
@@ -151,7 +151,7 @@ def test_geometric_stiffness_is_hertz_hessian():
         assert U @ (K @ U) == pytest.approx(fd, rel=2e-5)
         K1 = structural_stiffness(net, lay)
         assert abs(U @ (K1 @ U) - fd) > 1e-3 * abs(fd)   # K2 matters at this U
-        assert U @ (K1 @ U) > fd                           # K2 negative (000)
+        assert U @ (K1 @ U) > fd                           # K2 negative ([Roux-lectures-1])
 
 
 def test_cli_json_and_errors(tmp_path):

@@ -180,7 +180,7 @@ def test_equilibrate_command(dense, tmp_path):
 
 # ------------------------------------------------------------------ isotropic cycle of A
 def test_isotropic_cycle_of_A_returns_phi_while_z_star_drops(dense):
-    """003 section 3.2 / 001: over a cycle 100 kPa -> 10 MPa -> 100 kPa the dense, well
+    """[Roux-review] section 3.2 / [Roux-lectures-2]: over a cycle 100 kPa -> 10 MPa -> 100 kPa the dense, well
     coordinated state A comes back to nearly the same Φ, but with fewer force-carrying
     contacts (measured at 150 grains: Φ 0.6306 -> 0.6306, z* 6.11 -> 6.56 at 10 MPa ->
     5.66). Quasistatic settings (I = 1e-3, the default equilibrium criteria)."""
@@ -277,7 +277,7 @@ def test_triaxial_command_rrd_and_stress_controlled(dense, tmp_path):
         for entity in ("/grains", "/contacts/forces", "/scalars/q_over_sigma3",
                        "/scalars/eps_vol", "/scalars/z_star"):
             assert entity in summary, entity
-    # frictionless stress-controlled variant (001): q/p raised by 0.02 at constant p
+    # frictionless stress-controlled variant ([Roux-lectures-2]): q/p raised by 0.02 at constant p
     frictionless = tmp_path / "A0.h5"
     save_state(common.with_contact_model(load_state(dense), 0.0), frictionless)
     csv = tmp_path / "sc.csv"
