@@ -69,13 +69,21 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m openmm_gran.bench", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--states", default=str(Path(__file__).resolve().parents[1]
-                                            / "data"))
-    p.add_argument("--platforms", default="Numba")
-    p.add_argument("--sizes", default="500,4000,32000")
+                                            / "data"), metavar="DIR",
+                   help="directory of the states dense_N.h5 (default: the repository's "
+                        "data/)")
+    p.add_argument("--platforms", default="Numba",
+                   help="comma-separated platforms to time (Numba, CUDA, OpenCL, CPU, "
+                        "Reference)")
+    p.add_argument("--sizes", default="500,4000,32000",
+                   help="comma-separated numbers of grains N of the states timed")
     p.add_argument("--tile", type=int, default=0, metavar="N",
                    help="also a tiled state of about N grains")
     p.add_argument("--seconds", type=float, default=10.0, help="timed seconds per case")
-    p.add_argument("--json", default="bench.json")
+    p.add_argument("--json", default="bench.json", metavar="FILE",
+                   help="JSON file of the results (particle-steps/s, s, bytes)")
+    from .clihelp import use
+    use(p)
     args = p.parse_args(argv)
     states = {}
     for size in [s for s in args.sizes.split(",") if s]:

@@ -307,13 +307,15 @@ def build_parser() -> argparse.ArgumentParser:
                        "write the final state and /trajectory to OUT.")
     r.add_argument("input", metavar="IN.h5", help="input state file")
     r.add_argument("--out", required=True, metavar="OUT.h5", help="output state file")
-    r.add_argument("--steps", required=True, type=int, metavar="N", help="number of steps")
+    r.add_argument("--steps", required=True, type=int, metavar="N",
+                   help="number of time steps (required)")
     r.add_argument("--dt", type=float, default=None, metavar="SECONDS",
                    help="time step (default: 0.05 sqrt(m/K_N), chosen by the engine)")
     r.add_argument("--every", type=int, default=None, metavar="K",
                    help="steps between trajectory frames (default: steps/100)")
     r.add_argument("--platform", default="auto", metavar="NAME",
-                   help="auto (default), Numba, CUDA, OpenCL, CPU or Reference")
+                   help="auto (default: CUDA if usable, else Numba), Numba, CUDA, OpenCL, "
+                        "CPU or Reference")
     r.add_argument("--rrd", default=None, metavar="FILE",
                    help="also write a rerun recording (grains, force network, scalars)")
     r.add_argument("--overwrite", action="store_true", help="replace existing outputs")
@@ -327,11 +329,16 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Assemble N glass beads from a granular gas by "
                        "frictionless isotropic compression to PRESSURE, switch friction on, "
                        "equilibrate, and write OUT/example.h5 and OUT/example.rrd.")
-    e.add_argument("--grains", type=int, default=300, metavar="N")
-    e.add_argument("--pressure", type=float, default=1e4, metavar="PA")
-    e.add_argument("--out", default="example_out", metavar="DIR")
-    e.add_argument("--seed", type=int, default=0)
-    e.add_argument("--platform", default="auto", metavar="NAME")
+    e.add_argument("--grains", type=int, default=300, metavar="N",
+                   help="number of glass beads (diameter 1 mm)")
+    e.add_argument("--pressure", type=float, default=1e4, metavar="PA",
+                   help="isotropic pressure of the final state (Pa)")
+    e.add_argument("--out", default="example_out", metavar="DIR",
+                   help="output directory (example.h5, example.rrd)")
+    e.add_argument("--seed", type=int, default=0, help="random seed of the initial gas")
+    e.add_argument("--platform", default="auto", metavar="NAME",
+                   help="auto (CUDA if usable, else Numba), Numba, CUDA, OpenCL, CPU or "
+                        "Reference")
     e.add_argument("--inertial-number", type=float, default=1e-2, metavar="I",
                    help="bound of the inertial number while compressing (default 1e-2, "
                    "quick; the reference studies use 1e-3 and below)")
@@ -339,7 +346,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.set_defaults(func=_cmd_example)
 
     i = sub.add_parser("info", help="summary of a state file (Φ, z, x0, z*, P, κ, ...)")
-    i.add_argument("state", metavar="STATE.h5")
+    i.add_argument("state", metavar="STATE.h5", help="state file (openmm-gran/state v1)")
     i.add_argument("--json", action="store_true", help="print one JSON object")
     i.set_defaults(func=cmd_info)
 
@@ -347,7 +354,6 @@ def build_parser() -> argparse.ArgumentParser:
     from .plotting import TABLE_KINDS
 
     x = sub.add_parser("export", help="write a state or trajectory for OVITO, ASE, ParaView",
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter,
                        description="Export the state of IN.h5, or every frame of its "
                        "/trajectory, with radii, velocities, angular velocities and the "
                        "contact network (normal and tangential forces); SI units. "
@@ -371,7 +377,6 @@ def build_parser() -> argparse.ArgumentParser:
     x.set_defaults(func=cmd_export)
 
     m = sub.add_parser("import", help="make a state file from a LAMMPS data or dump file",
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter,
                        description="Make a state file (openmm-gran/state v1) from a LAMMPS "
                        "granular data file or text dump (atom_style sphere, units si, "
                        "periodic orthorhombic box). One material per distinct (type, "
@@ -401,8 +406,7 @@ def build_parser() -> argparse.ArgumentParser:
     m.set_defaults(func=cmd_import)
 
     pl = sub.add_parser("plot", help="plot a protocol's CSV table to a PNG",
-                        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
-                        description="Plot a CSV table written by a protocol (triaxial: "
+                         description="Plot a CSV table written by a protocol (triaxial: "
                         "q/sigma3 and eps_v against eps_a; isotropic / oedometric: Phi, "
                         "z* and e against P; ...), recognising the kind of table from its "
                         "columns.")
@@ -413,7 +417,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="kind of table (default: recognised from the columns)")
     pl.add_argument("--overwrite", action="store_true", help="replace an existing image")
     pl.set_defaults(func=cmd_plot)
-    return p
+    from .clihelp import use
+    return use(p)
 
 
 def _cmd_example(args) -> int:

@@ -192,14 +192,21 @@ def first_vanishing(k_fit=(0.5, -1.6, 6.0), k0: float = 6.0, g_max: float = 3.0,
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m probes.fluctuation",
                                  description="Fluctuation model of [LaRagione2024]")
-    ap.add_argument("--json", action="store_true")
-    ap.add_argument("--k-fit", default="0.5,-1.6,6",
-                    help="A,B,C of k = A g^2 + B g + C, g = gamma/Theta0")
-    ap.add_argument("--k0", type=float, default=6.0)
-    ap.add_argument("--g-max", type=float, default=3.0)
+    ap.add_argument("--json", action="store_true",
+                    help="print one JSON object (keys: docs/OUTPUTS.md)")
+    ap.add_argument("--k-fit", default="0.5,-1.6,6", metavar="A,B,C",
+                    help="coordination along the path, k = A g^2 + B g + C with "
+                         "g = gamma/Theta0 (-); default: the fit of [LaRagione2024], "
+                         "0.5,-1.6,6")
+    ap.add_argument("--k0", type=float, default=6.0,
+                    help="initial coordination k0 of the model (-)")
+    ap.add_argument("--g-max", type=float, default=3.0,
+                    help="largest gamma/Theta0 (-) searched for the first vanishing of W2")
     ap.add_argument("--rrd", help="write the W2 circular diagrams along the path to this "
                                   "rerun file")
-    ap.add_argument("--overwrite", action="store_true")
+    ap.add_argument("--overwrite", action="store_true", help="replace an existing --rrd file")
+    from openmm_gran.clihelp import use
+    use(ap)
     args = ap.parse_args(argv)
     try:
         fit = tuple(float(x) for x in args.k_fit.split(","))

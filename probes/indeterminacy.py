@@ -140,14 +140,22 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m probes.indeterminacy",
                                  description="Degrees of indeterminacy k, h of the pinned "
                                              "contact network, and g_a vs z*")
-    ap.add_argument("states", nargs="+")
-    ap.add_argument("--json", action="store_true")
-    ap.add_argument("--tangential", choices=["mindlin", "none"], default=None)
-    ap.add_argument("--strain", action="store_true", help="include the 6 strain DOFs")
-    ap.add_argument("--tau", type=float, default=1e-9)
+    ap.add_argument("states", nargs="+", metavar="STATE.h5", help="one or more state files")
+    ap.add_argument("--json", action="store_true",
+                    help="print one JSON object (keys: docs/OUTPUTS.md)")
+    ap.add_argument("--tangential", choices=["mindlin", "none"], default=None,
+                    help="tangential contact stiffness: mindlin (K_T of the contact law) or "
+                         "none (central forces only); default: the state's contact model")
+    ap.add_argument("--strain", action="store_true",
+                    help="include the 6 strain degrees of freedom (default: cell fixed)")
+    ap.add_argument("--tau", type=float, default=1e-9,
+                    help="eigenvalue threshold of the inertia counts, relative to the "
+                         "largest diagonal entry (-)")
     ap.add_argument("--rrd", help="write the contact networks (one frame per state) with "
                                   "their force chains to this rerun file")
-    ap.add_argument("--overwrite", action="store_true")
+    ap.add_argument("--overwrite", action="store_true", help="replace an existing --rrd file")
+    from openmm_gran.clihelp import use
+    use(ap)
     args = ap.parse_args(argv)
     rows, nets = [], []
     try:

@@ -234,14 +234,23 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m probes.modes",
                                  description="Lowest eigenmodes and stability of the pinned "
                                              "contact network (cell fixed)")
-    ap.add_argument("state")
-    ap.add_argument("--json", action="store_true")
-    ap.add_argument("--count", type=int, default=20)
-    ap.add_argument("--geometric", action="store_true", help="add K(2)")
-    ap.add_argument("--tangential", choices=["mindlin", "none"], default=None)
-    ap.add_argument("--dense-max", type=int, default=2500)
+    ap.add_argument("state", help="state file (openmm-gran/state HDF5)")
+    ap.add_argument("--json", action="store_true",
+                    help="print one JSON object (keys: docs/OUTPUTS.md)")
+    ap.add_argument("--count", type=int, default=20,
+                    help="number of lowest eigenmodes computed")
+    ap.add_argument("--geometric", action="store_true",
+                    help="add the geometric stiffness K(2) (default: K(1) only)")
+    ap.add_argument("--tangential", choices=["mindlin", "none"], default=None,
+                    help="tangential contact stiffness: mindlin (K_T of the contact law) or "
+                         "none (central forces only); default: the state's contact model")
+    ap.add_argument("--dense-max", type=int, default=2500,
+                    help="largest number of degrees of freedom solved densely; above: "
+                         "LOBPCG with AMG")
     ap.add_argument("--rrd", help="write the mode arrows to this rerun file")
-    ap.add_argument("--overwrite", action="store_true")
+    ap.add_argument("--overwrite", action="store_true", help="replace an existing --rrd file")
+    from openmm_gran.clihelp import use
+    use(ap)
     args = ap.parse_args(argv)
     try:
         if args.count < 1:

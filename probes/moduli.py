@@ -155,13 +155,18 @@ def main(argv=None) -> int:
                                  description="Elastic moduli of the pinned contact network")
     ap.add_argument("state", help="state file (openmm-gran/state HDF5)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
-    ap.add_argument("--tangential", choices=["mindlin", "none"], default=None)
+    ap.add_argument("--tangential", choices=["mindlin", "none"], default=None,
+                    help="tangential contact stiffness: mindlin (K_T of the contact law) or "
+                         "none (central forces only); default: the state's contact model")
     ap.add_argument("--geometric", action="store_true", help="add the geometric stiffness K(2)")
     ap.add_argument("--direct-max", type=int, default=6000,
-                    help="largest system solved by sparse LU (else AMG-CG)")
+                    help="largest system (degrees of freedom) solved by sparse LU, above: "
+                         "AMG-preconditioned CG")
     ap.add_argument("--rrd", help="write the contact network with its force chains to this "
                                   "rerun file")
-    ap.add_argument("--overwrite", action="store_true")
+    ap.add_argument("--overwrite", action="store_true", help="replace an existing --rrd file")
+    from openmm_gran.clihelp import use
+    use(ap)
     args = ap.parse_args(argv)
     try:
         state = load_state(args.state)

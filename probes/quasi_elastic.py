@@ -101,12 +101,20 @@ def main(argv=None) -> int:
 
     ap = argparse.ArgumentParser(prog="python -m probes.quasi_elastic",
                                  description="Quasi-elastic strain range (DEM vs static C)")
-    ap.add_argument("state")
-    ap.add_argument("--json", action="store_true")
-    ap.add_argument("--axis", type=int, default=2, choices=[0, 1, 2])
-    ap.add_argument("--amplitudes", default=",".join(map(str, DEFAULT_AMPLITUDES)))
-    ap.add_argument("--relax-steps", type=int, default=3000)
-    ap.add_argument("--tol", type=float, default=0.05)
+    ap.add_argument("state", help="state file (openmm-gran/state HDF5)")
+    ap.add_argument("--json", action="store_true",
+                    help="print one JSON object (keys: docs/OUTPUTS.md)")
+    ap.add_argument("--axis", type=int, default=2, choices=[0, 1, 2],
+                    help="axis of the strain steps (0 = x, 1 = y, 2 = z)")
+    ap.add_argument("--amplitudes", default=",".join(map(str, DEFAULT_AMPLITUDES)),
+                    help="comma-separated strain amplitudes (-, compression positive)")
+    ap.add_argument("--relax-steps", type=int, default=3000,
+                    help="time steps of relaxation at fixed cell after each strain step")
+    ap.add_argument("--tol", type=float, default=0.05,
+                    help="largest relative deviation from the static moduli C still "
+                         "called quasi-elastic (-)")
+    from openmm_gran.clihelp import use
+    use(ap)
     args = ap.parse_args(argv)
     try:
         try:

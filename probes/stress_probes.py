@@ -442,22 +442,32 @@ def main(argv=None) -> int:
                                  description="Directional stress probes: static elastoplastic "
                                              "(default) or dynamic through the engine "
                                              "(--dynamic)")
-    ap.add_argument("state")
-    ap.add_argument("--json", action="store_true")
-    ap.add_argument("--directions", type=int, default=16)
-    ap.add_argument("--amplitude", type=float, default=100.0, help="static probes: Pa")
+    ap.add_argument("state", help="state file (openmm-gran/state HDF5)")
+    ap.add_argument("--json", action="store_true",
+                    help="print one JSON object (keys: docs/OUTPUTS.md)")
+    ap.add_argument("--directions", type=int, default=16,
+                    help="number of stress-increment directions in the Rendulic plane")
+    ap.add_argument("--amplitude", type=float, default=100.0,
+                    help="static probes: magnitude of the stress increments (Pa)")
     ap.add_argument("--dynamic", action="store_true",
                     help="apply the increments with the engine's stress servo")
     ap.add_argument("--amplitudes", default="1e-4,1e-3",
-                    help="dynamic probes: comma-separated amplitudes relative to p")
+                    help="dynamic probes: comma-separated amplitudes relative to the "
+                         "pressure p (-)")
     ap.add_argument("--platform", default="Numba", help="dynamic probes: engine platform")
     ap.add_argument("--max-steps", type=int, default=60000,
                     help="dynamic probes: most steps to re-equilibrate one probe")
-    ap.add_argument("--axis", type=int, default=2, choices=[0, 1, 2])
-    ap.add_argument("--tangential", choices=["mindlin", "none"], default=None)
-    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--axis", type=int, default=2, choices=[0, 1, 2],
+                    help="axial direction of the Rendulic plane (0 = x, 1 = y, 2 = z)")
+    ap.add_argument("--tangential", choices=["mindlin", "none"], default=None,
+                    help="tangential contact stiffness: mindlin (K_T of the contact law) or "
+                         "none (central forces only); default: the state's contact model")
+    ap.add_argument("--workers", type=int, default=1,
+                    help="processes over which the probes are spread")
     ap.add_argument("--rrd", help="write the envelopes and W2 diagrams to this rerun file")
-    ap.add_argument("--overwrite", action="store_true")
+    ap.add_argument("--overwrite", action="store_true", help="replace an existing --rrd file")
+    from openmm_gran.clihelp import use
+    use(ap)
     args = ap.parse_args(argv)
     try:
         if args.directions < 1:

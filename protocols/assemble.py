@@ -248,16 +248,18 @@ def _dilate_and_agitate(state, platform, dt, dilation, agitation, agitation_time
 
 # ------------------------------------------------------------------ CLI
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = argparse.ArgumentParser(  # HelpFormatter set by common.add_common_arguments
         prog="python -m protocols.assemble",
         description="Assemble an equilibrated isotropic packing of glass beads by recipe "
                     "A, B, C or D (see the module documentation) and write it as an "
                     "openmm-gran state (final friction 0.3).")
-    p.add_argument("--recipe", required=True, type=str.upper, choices=RECIPES)
+    p.add_argument("--recipe", required=True, type=str.upper, choices=RECIPES,
+                   help="assembly recipe of the reference studies (required; see the "
+                        "module doc)")
     p.add_argument("--grains", required=True, type=int, help="number of grains N")
     p.add_argument("--pressure", required=True, type=float, help="target pressure (Pa)")
     p.add_argument("--out", required=True, help="output state (HDF5)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="random seed of the initial gas")
     p.add_argument("--damping", type=float, default=common.DAMPING,
                    help="normal viscous damping ratio ζ (fraction of critical, default 0.5)")
     p.add_argument("--polydispersity", type=float, default=0.0,

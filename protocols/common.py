@@ -201,6 +201,14 @@ def equilibrate(sim, tol: Tolerances, max_steps: int, check_every: int = 500,
                 on_check(sim)
     finally:
         if bar is not None:
+            # no total for an equilibration: the bar says why it stopped
+            if rep is not None and rep.ok:
+                bar.set_postfix_str(f"equilibrium reached after {done} steps", refresh=False)
+            elif done >= max_steps:
+                bar.set_postfix_str(f"stopped: --max-steps {max_steps} reached without "
+                                    "equilibrium", refresh=False)
+            else:
+                bar.set_postfix_str("interrupted", refresh=False)
             bar.close()
     if rep is None or not rep.ok:
         rep = sim.equilibrium(tol.stress, tol.force, tol.kinetic)
@@ -545,7 +553,7 @@ def add_common_arguments(p, inertial_default: float) -> None:
                    help="Numba, CUDA, OpenCL, CPU, Reference or auto (default: CUDA if "
                         "usable, else Numba)")
     p.add_argument("--inertial-number", type=float, default=inertial_default,
-                   help=f"bound on the inertial number I (default {inertial_default:g})")
+                   help=f"bound on the inertial number I (-) (default {inertial_default:g})")
     p.add_argument("--stress-tol", type=float, default=1e-3,
                    help="equilibrium: relative stress error (default 1e-3)")
     p.add_argument("--force-tol", type=float, default=1e-3,
@@ -553,15 +561,18 @@ def add_common_arguments(p, inertial_default: float) -> None:
     p.add_argument("--kinetic-tol", type=float, default=1e-6,
                    help="equilibrium: kinetic / elastic energy (default 1e-6)")
     p.add_argument("--max-steps", type=int, default=50_000_000,
-                   help="give up equilibrating after this many steps per stage")
+                   help="give up equilibrating after this many time steps per stage")
     p.add_argument("--checkpoint-every", type=float, default=60.0, metavar="SECONDS",
                    help="write the checkpoint OUT.checkpoint.h5 every so many seconds "
                         "(default 60; 0 disables checkpoints)")
     p.add_argument("--resume", action="store_true",
                    help="continue an interrupted run from OUT.checkpoint.h5")
-    p.add_argument("--rrd", default=None, help="write a rerun recording to this .rrd file")
+    p.add_argument("--rrd", default=None, metavar="FILE.rrd",
+                   help="write a rerun recording to this .rrd file (default: none)")
     p.add_argument("--overwrite", action="store_true", help="replace existing outputs")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    from openmm_gran.clihelp import HelpFormatter
+    p.formatter_class = HelpFormatter
 
 
 def tolerances(args) -> Tolerances:

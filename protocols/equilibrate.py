@@ -87,11 +87,18 @@ def equilibrate_state(state, stresses=None, *, friction: float | None = None,
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m protocols.equilibrate",
                                 description="Equilibrate a state at constant stress.")
-    p.add_argument("input", metavar="IN.h5")
-    p.add_argument("--out", required=True)
-    p.add_argument("--pressure", type=float, default=None, help="isotropic target (Pa)")
-    p.add_argument("--stresses", default=None, help="SXX,SYY,SZZ (Pa)")
-    p.add_argument("--friction", type=float, default=None)
+    p.add_argument("input", metavar="IN.h5", help="initial state file (openmm-gran/state)")
+    p.add_argument("--out", required=True, metavar="OUT.h5",
+                   help="equilibrated state (HDF5, required)")
+    p.add_argument("--pressure", type=float, default=None,
+                   help="isotropic target stress (Pa); default: hold the cell as it is "
+                        "unless --stresses")
+    p.add_argument("--stresses", default=None, metavar="SXX,SYY,SZZ",
+                   help="principal stress targets (Pa, compression positive); default: "
+                        "--pressure")
+    p.add_argument("--friction", type=float, default=None, metavar="MU",
+                   help="friction coefficient of the equilibrated state (-); default: "
+                        "that of IN.h5")
     common.add_perturbation_arguments(p, "after the equilibration")
     p.add_argument("--table", default=None,
                    help="with --perturb-amplitude: CSV table of the kicks (one row each)")

@@ -158,11 +158,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m protocols.isotropic",
                                 description="Isotropic compression cycle by factors of "
                                             "sqrt(10), state saved at each level.")
-    p.add_argument("input", metavar="IN.h5")
-    p.add_argument("--max-pressure", type=float, required=True, help="Pa")
+    p.add_argument("input", metavar="IN.h5", help="initial state file (openmm-gran/state)")
+    p.add_argument("--max-pressure", type=float, required=True, metavar="PA",
+                   help="highest pressure level (Pa, required)")
     p.add_argument("--out-dir", required=True, help="directory of the level states")
     p.add_argument("--table", required=True, help="CSV table, one row per level")
-    p.add_argument("--factor", type=float, default=math.sqrt(10.0))
+    p.add_argument("--factor", type=float, default=math.sqrt(10.0),
+                   help="ratio of two successive pressure levels (-)")
     p.add_argument("--start-pressure", type=float, default=None,
                    help="P0 (default: the target pressure of IN.h5 if it was assembled by "
                         "protocols.assemble, else its measured pressure)")

@@ -60,12 +60,17 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m protocols.oedometric",
                                 description="Oedometric compression/unloading cycle along z "
                                             "with K0 recorded, state saved at each level.")
-    p.add_argument("input", metavar="IN.h5")
-    p.add_argument("--max-axial-stress", type=float, required=True, help="Pa")
-    p.add_argument("--out-dir", required=True)
-    p.add_argument("--table", required=True)
-    p.add_argument("--factor", type=float, default=math.sqrt(10.0))
-    p.add_argument("--start-stress", type=float, default=None)
+    p.add_argument("input", metavar="IN.h5", help="initial state file (openmm-gran/state)")
+    p.add_argument("--max-axial-stress", type=float, required=True, metavar="PA",
+                   help="highest axial stress level σzz (Pa, required)")
+    p.add_argument("--out-dir", required=True, metavar="DIR",
+                   help="directory of the level states (required)")
+    p.add_argument("--table", required=True, metavar="OUT.csv",
+                   help="CSV table, one row per level (required)")
+    p.add_argument("--factor", type=float, default=math.sqrt(10.0),
+                   help="ratio of two successive axial stress levels (-)")
+    p.add_argument("--start-stress", type=float, default=None, metavar="PA",
+                   help="first level σ0 (Pa); default: the measured σzz of IN.h5")
     p.add_argument("--no-unload", action="store_true",
                    help="loading branch only (default: load, then unload back to σ0)")
     common.add_plot_argument(p, "the table (Φ, z*, e, K0 against P)")

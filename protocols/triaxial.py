@@ -287,6 +287,12 @@ def triaxial(state, lateral_stress: float, axial_strain: float, *,
                 segment += 1
         finally:
             if bar is not None:
+                if segment >= len(targets):
+                    # the strain ticks are rounded: the path is complete, say 100 %
+                    bar.update(max(0, bar.total - bar.n))
+                    bar.set_postfix_str(f"done: ε_a = {axial_strain:g}", refresh=False)
+                else:
+                    bar.set_postfix_str("interrupted", refresh=False)
                 bar.close()
     except KeyboardInterrupt:
         if checkpoint is not None and checkpoint.enabled:
@@ -391,11 +397,17 @@ def build_parser() -> argparse.ArgumentParser:
         prog="python -m protocols.triaxial",
         description="Triaxial compression along z at constant lateral stress (strain-rate "
                     "controlled), writing the final state and a CSV table.")
-    p.add_argument("input", metavar="IN.h5")
+    p.add_argument("input", metavar="IN.h5", help="initial state file (openmm-gran/state)")
     p.add_argument("--lateral-stress", type=float, default=1e5,
                    help="σxx = σyy (Pa, default 1e5)")
-    p.add_argument("--axial-strain", type=float, default=None,
-                   help="final axial strain E (relative length reduction)")
+    path = p.add_mutually_exclusive_group(required=True)
+    path.add_argument("--axial-strain", type=float, default=None, metavar="E",
+                      help="final axial strain E (relative length reduction, -, compression "
+                           "positive); required unless --stress-controlled")
+    path.add_argument("--stress-controlled", action="store_true",
+                      help="instead of --axial-strain: the frictionless variant of "
+                           "[Roux-lectures-2], q/p raised stepwise at constant p (needs "
+                           "--max-stress-ratio)")
     p.add_argument("--out", required=True, help="final state (HDF5)")
     p.add_argument("--table", required=True, help="CSV table")
     p.add_argument("--reversals", default=None,
@@ -412,11 +424,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "servo) in P-wave crossing times, default %(default)s (engine "
                         "default 2; 0.45 and below oscillate on small samples)")
     common.add_frozen_argument(p)
-    p.add_argument("--stress-controlled", action="store_true",
-                   help="frictionless variant of [Roux-lectures-2]: q/p raised stepwise at constant p")
     p.add_argument("--max-stress-ratio", type=float, default=None,
                    help="with --stress-controlled: last q/p")
-    p.add_argument("--stress-ratio-step", type=float, default=0.02)
+    p.add_argument("--stress-ratio-step", type=float, default=0.02,
+                   help="with --stress-controlled: increment of q/p between two "
+                        "equilibria (-)")
     common.add_perturbation_arguments(p, "at each creep stop (--stops), after its "
                                          "equilibration")
     common.add_plot_argument(p, "the table (q/σ3, ε_v, Φ, z* against ε_a)")
