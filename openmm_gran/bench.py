@@ -5,7 +5,7 @@
 
 For each state and platform: particle-steps per second (N x steps / wall time, after a warm-up
 that includes compilation and the first neighbour list), the precision used, the candidate
-pairs, the peak memory of the process. States: the dense glass packings of shared/data
+pairs, the peak memory of the process. States: the dense glass packings of data/
 (100 kPa, dt = 0.05 sqrt(m/K_N) at the mean contact force); `--tile N` also builds a state of
 about N grains by tiling the largest one periodically.
 """

@@ -23,8 +23,8 @@ in %; stresses in Pa (kPa on the axes).
     from openmm_gran.plotting import plot_table
     plot_table("triaxial.csv", "triaxial.png")
 
-Probes: :func:`plot_density_of_states` (probes.modes), :func:`plot_envelope`
-(probes.stress_probes), :func:`plot_second_order_work` (probes.fluctuation).
+The probes' curves (density of states, response envelopes, W2 diagrams) are drawn in their
+rerun recordings (``--rrd``), not yet as PNGs.
 """
 from __future__ import annotations
 
@@ -256,91 +256,3 @@ def _perturbation(plt, c):
     for a in ax:
         a.grid(alpha=0.3)
     return fig
-
-
-# ------------------------------------------------------------------ probes
-def plot_density_of_states(eigenvalues, out, *, unit: str = "N/m", overwrite: bool = False,
-                           title: str | None = None) -> None:
-    """Histogram of the stiffness eigenvalues (probes.modes) and their cumulative count.
-
-    ``eigenvalues``: the lowest eigenvalues of the stiffness matrix, in ``unit``
-    (N/m for displacement degrees of freedom with the default scaling)."""
-    lam = np.sort(np.asarray(eigenvalues, float).reshape(-1))
-    if lam.size == 0:
-        raise PlotError("no eigenvalues to plot")
-    plt = _plt()
-    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
-    ax[0].hist(lam, bins=max(5, min(50, lam.size // 2)), color="C0")
-    ax[0].set_xlabel(f"eigenvalue of the stiffness matrix ({unit})")
-    ax[0].set_ylabel("number of modes (-)")
-    ax[1].step(lam, np.arange(1, lam.size + 1), where="post", color="C1")
-    ax[1].set_xlabel(f"eigenvalue ({unit})")
-    ax[1].set_ylabel("cumulative number of modes (-)")
-    for a in ax:
-        a.grid(alpha=0.3)
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    save_figure(fig, out, overwrite)
-
-
-def plot_envelope(d_sigma_rendulic, d_eps_rendulic, out, *, overwrite: bool = False,
-                  title: str | None = None) -> None:
-    """Response envelope of directional stress probes (probes.stress_probes): the stress
-    increments (Pa) and strain responses (-) in the Rendulic plane, each as
-    (n, 2) arrays of (sqrt(2) Δσ_lat, Δσ_axial) and (sqrt(2) Δε_lat, Δε_axial)."""
-    s = np.asarray(d_sigma_rendulic, float).reshape(-1, 2)
-    e = np.asarray(d_eps_rendulic, float).reshape(-1, 2)
-    plt = _plt()
-    fig, ax = plt.subplots(1, 2, figsize=(10, 5))
-    for a, v, scale, lab in ((ax[0], s, 1e-3, r"$\Delta\sigma$ (kPa)"),
-                             (ax[1], e, 1e6, r"$\Delta\varepsilon$ ($10^{-6}$)")):
-        closed = np.vstack([v, v[:1]]) * scale
-        a.plot(closed[:, 0], closed[:, 1], "-o", ms=3)
-        a.axhline(0, color="0.6", lw=0.8)
-        a.axvline(0, color="0.6", lw=0.8)
-        a.set_aspect("equal", adjustable="datalim")
-        a.set_xlabel(r"$\sqrt{2}$ lateral " + lab)
-        a.set_ylabel("axial " + lab)
-        a.grid(alpha=0.3)
-    ax[0].set_title("stress probes")
-    ax[1].set_title("strain responses (envelope)")
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    save_figure(fig, out, overwrite)
-
-
-def plot_second_order_work(gamma_over_theta0, directions_deg, w2, out, *,
-                           first_zero=None, overwrite: bool = False,
-                           title: str | None = None) -> None:
-    """Normalised second-order work W2 (probes.fluctuation) against the loading direction
-    α_ε (degrees) for several γ/Θ0, and its minimum over directions against γ/Θ0.
-
-    ``w2``: array (len(gamma_over_theta0), len(directions_deg)) (-)."""
-    g = np.asarray(gamma_over_theta0, float).reshape(-1)
-    a = np.asarray(directions_deg, float).reshape(-1)
-    w = np.asarray(w2, float).reshape(len(g), len(a))
-    plt = _plt()
-    fig, ax = plt.subplots(1, 2, figsize=(11, 4.5))
-    pick = np.unique(np.linspace(0, len(g) - 1, min(len(g), 6)).round().astype(int))
-    for k in pick:
-        ax[0].plot(a, w[k], label=rf"$\gamma/\Theta_0$ = {g[k]:.3g}")
-    ax[0].axhline(0, color="0.4", lw=0.8)
-    ax[0].set_xlabel(r"loading direction $\alpha_\varepsilon$ (degrees)")
-    ax[0].set_ylabel("normalised second-order work $W_2$ (-)")
-    ax[0].legend(fontsize=8)
-    ax[1].plot(g, np.nanmin(w, axis=1), color="C3")
-    ax[1].axhline(0, color="0.4", lw=0.8)
-    if first_zero is not None and np.isfinite(first_zero):
-        ax[1].axvline(first_zero, color="C2", ls="--",
-                      label=rf"first $W_2 = 0$: $\gamma/\Theta_0$ = {first_zero:.4g}")
-        ax[1].legend(fontsize=8)
-    ax[1].set_xlabel(r"$\gamma/\Theta_0$ (-)")
-    ax[1].set_ylabel("min over directions of $W_2$ (-)")
-    for x in ax:
-        x.grid(alpha=0.3)
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    save_figure(fig, out, overwrite)

@@ -23,7 +23,7 @@ def test_dense_500_network_summary():
     net = contact_network(load_state(DENSE))
     s = net.summary()
     assert s["n_grains"] == 500
-    # shared/data/README.md: z* = 6.2, x0 = 1.6 %, 100 kPa
+    # data/README.md: z* = 6.2, x0 = 1.6 %, 100 kPa
     assert s["rattler_fraction"] == pytest.approx(0.016)
     assert s["backbone_coordination"] == pytest.approx(6.19, abs=0.01)
     assert net.pressure() == pytest.approx(1e5, rel=0.01)
