@@ -1,5 +1,5 @@
-"""Assembling isotropic states A, B, C, D of the reference studies (001 "Sample assembling
-procedures", 003 section 3.1).
+"""Assembling isotropic states A, B, C, D of the reference studies ([Roux-lectures-2] "Sample assembling
+procedures", [Roux-review] section 3.1).
 
     python -m protocols.assemble --recipe A|B|C|D --grains N --pressure PA --out OUT.h5
         [--seed S] [--platform NAME] [--inertial-number I] [--damping Z]
@@ -8,7 +8,7 @@ procedures", 003 section 3.1).
 Every recipe starts from a granular gas (random non-overlapping positions, Φ = 0.35 by
 default, grains at rest) compressed isotropically to the target pressure P by the stress
 servo of the engine, the strain rate bounded by the inertial number I (default 1e-3, Eq. 4
-of 003), then equilibrated with the engine's criteria (relative stress error, net force on
+of [Roux-review]), then equilibrated with the engine's criteria (relative stress error, net force on
 every grain / <F_N>, kinetic / elastic energy). The final state always has μ = 0.3.
 
 * A -- μ = 0 while compressing (perfect lubrication), friction switched on (μ = 0.3) in the
@@ -298,16 +298,18 @@ def _dilate_and_agitate(state, platform, dt, dilation, agitation, agitation_time
 
 # ------------------------------------------------------------------ CLI
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = argparse.ArgumentParser(  # HelpFormatter set by common.add_common_arguments
         prog="python -m protocols.assemble",
         description="Assemble an equilibrated isotropic packing of glass beads by recipe "
                     "A, B, C, D or L (see the module documentation) and write it as an "
                     "openmm-gran state (final friction 0.3).")
-    p.add_argument("--recipe", required=True, type=str.upper, choices=RECIPES)
+    p.add_argument("--recipe", required=True, type=str.upper, choices=RECIPES,
+                   help="assembly recipe of the reference studies (required; see the "
+                        "module doc)")
     p.add_argument("--grains", required=True, type=int, help="number of grains N")
     p.add_argument("--pressure", required=True, type=float, help="target pressure (Pa)")
     p.add_argument("--out", required=True, help="output state (HDF5)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="random seed of the initial gas")
     p.add_argument("--damping", type=float, default=common.DAMPING,
                    help="normal viscous damping ratio ζ (fraction of critical, default 0.5)")
     p.add_argument("--polydispersity", type=float, default=0.0,
@@ -335,6 +337,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--table", default=None,
                    help="CSV of the compression (stage, step, time, pressure, phi, z, "
                         "stress_error)")
+    common.add_plot_argument(p, "the compression (P, Φ, z against time)")
     common.add_common_arguments(p, 1e-3)
     return p
 
@@ -345,9 +348,10 @@ TABLE_COLUMNS = ["stage", "step", "time", "pressure", "phi", "z", "stress_error"
 def _main(args) -> int:
     tol = common.tolerances(args)
     ck = common.Checkpoint(args.out, args.checkpoint_every, enabled=args.checkpoint_every > 0)
-    common.check_outputs([args.out, args.table, args.rrd], args.overwrite, args.resume, ck)
+    common.check_outputs([args.out, args.table, args.rrd, args.plot], args.overwrite,
+                         args.resume, ck)
     rec = common.Recording(args.rrd, overwrite=args.overwrite)
-    table = [] if args.table else None
+    table = [] if (args.table or args.plot) else None
     try:
         state, m = assemble(
             args.recipe, args.grains, args.pressure, seed=args.seed, platform=args.platform,
@@ -363,8 +367,12 @@ def _main(args) -> int:
     finally:
         rec.close()
     save_state(state, args.out, overwrite=args.overwrite)
-    if table is not None:
+    if table is not None and args.table:
         common.write_csv(args.table, TABLE_COLUMNS, table, args.overwrite)
+    if table is not None:
+        common.write_plot(args.plot, TABLE_COLUMNS, table, args.overwrite,
+                          title=f"assembly, recipe {args.recipe}, N = {args.grains}, "
+                                f"P = {args.pressure:g} Pa")
     ck.remove()
     print(f"recipe {args.recipe}: N={args.grains}  " + common.format_measures(m))
     if not m["equilibrated"]:

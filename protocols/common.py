@@ -2,7 +2,7 @@
 
 * glass-bead defaults of the reference studies (diameter 1 mm, E = 70 GPa, nu = 0.3,
   2500 kg/m^3, mu = 0.3) and the default normal damping ratio 0.5 (fraction of critical;
-  irrelevant in the quasistatic limit, 003 section 2.1);
+  irrelevant in the quasistatic limit, [Roux-review] section 2.1);
 * :func:`equilibrate`: run a Simulation under its loading until the engine's equilibrium
   criteria hold, with a progress bar (pressure, solid fraction, stress error, rate), and
   periodic checkpoints;
@@ -10,9 +10,9 @@
   kappa, I, mu, zeta) computed with :mod:`openmm_gran.measures` and written into the state
   (root attributes, and a ``/protocol`` group with the protocol parameters);
 * :func:`freeze` / :func:`sim_state`: the frozen contact list option (``--frozen-contacts``,
-  003 Fig. 24) and states that record it;
+  [Roux-review] Fig. 24) and states that record it;
 * :class:`Perturbation` / :func:`perturb`: repeated random force perturbations of all
-  grains (``--perturb-amplitude``, 001 creep in regime II), applied as impulses;
+  grains (``--perturb-amplitude``, [Roux-lectures-2] creep in regime II), applied as impulses;
 * :class:`Checkpoint`: the interruption-safe checkpoint file next to an output;
 * :func:`run_cli`: error handling of the commands (one-line message on stderr, exit 2;
   Ctrl-C/SIGTERM: exit 130 after the last checkpoint was written).
@@ -202,6 +202,14 @@ def equilibrate(sim, tol: Tolerances, max_steps: int, check_every: int = 500,
                 on_check(sim)
     finally:
         if bar is not None:
+            # no total for an equilibration: the bar says why it stopped
+            if rep is not None and rep.ok:
+                bar.set_postfix_str(f"equilibrium reached after {done} steps", refresh=False)
+            elif done >= max_steps:
+                bar.set_postfix_str(f"stopped: --max-steps {max_steps} reached without "
+                                    "equilibrium", refresh=False)
+            else:
+                bar.set_postfix_str("interrupted", refresh=False)
             bar.close()
     if rep is None or not rep.ok:
         rep = sim.equilibrium(tol.stress, tol.force, tol.kinetic)
@@ -217,7 +225,7 @@ def make_sim(state, platform: str, loading, dt: float | None = None):
 def freeze(sim, frozen: bool, log=None) -> int | None:
     """Freeze the contact list of ``sim`` when ``frozen`` (Simulation.freeze_contacts: the
     pairs touching now keep interacting and may open and close again, no new contact
-    forms; the fixed-network response of 003 Fig. 24). Returns the number of frozen
+    forms; the fixed-network response of [Roux-review] Fig. 24). Returns the number of frozen
     contacts (None when not frozen). The frozen list lives in the Simulation only: a run
     resumed from a checkpoint or a saved level freezes the contacts touching *then*, and a
     saved state of a frozen run, reloaded into a new Simulation, interacts through all its
@@ -244,7 +252,7 @@ def sim_state(sim):
 # ------------------------------------------------------------------ random perturbations
 @dataclass(frozen=True)
 class Perturbation:
-    """Repeated small random force perturbations of all grains (001, "Sensitivity to
+    """Repeated small random force perturbations of all grains ([Roux-lectures-2], "Sensitivity to
     perturbations and creep": creep in regime II, undetectable in regime I).
 
     ``kicks`` times, every ``every`` time steps, each free grain i receives a random force
@@ -318,7 +326,7 @@ def perturb(sim, pert: Perturbation, on_kick=None):
 
 
 def add_perturbation_arguments(p, where: str) -> None:
-    g = p.add_argument_group("random force perturbations (001, creep in regime II)",
+    g = p.add_argument_group("random force perturbations ([Roux-lectures-2], creep in regime II)",
                              f"Applied {where}: N times, every K steps, random forces of "
                              "magnitude A x <F_N> (random directions, no net force) held "
                              "for K steps, as impulses F K dt; then the sample is "
@@ -344,7 +352,7 @@ def add_frozen_argument(p) -> None:
     p.add_argument("--frozen-contacts", action="store_true",
                    help="freeze the contact list when the loading starts: existing "
                         "contacts may open (and close again), no new contact forms "
-                        "(fixed-network response, 003 Fig. 24)")
+                        "(fixed-network response, [Roux-review] Fig. 24)")
 
 
 def with_contact_model(state, friction: float, damping: float | None = None, **model):
@@ -487,7 +495,7 @@ class Recording:
         self.rec = None
         if path:
             from openmm_gran.recording import Recorder
-            self.rec = Recorder(path, overwrite=overwrite, application_id="openmm-gran/protocols")
+            self.rec = Recorder(path, overwrite=overwrite, application_id="openmm-gran-protocols")
 
     def frame(self, sim, **scalars) -> None:
         if self.rec is None:
@@ -528,12 +536,28 @@ def run_cli(prog: str, func, args) -> int:
             signal.signal(signal.SIGTERM, previous)
 
 
+def add_plot_argument(p, what: str = "the CSV table") -> None:
+    """``--plot FIG.png``: draw the table as a PNG (openmm_gran.plotting)."""
+    p.add_argument("--plot", default=None, metavar="FIG.png",
+                   help=f"also draw {what} as a PNG figure (matplotlib, units on the "
+                        "axes; the same as `gran plot TABLE.csv`); default: no figure")
+
+
+def write_plot(path, columns, rows, overwrite: bool, title: str | None = None) -> None:
+    """Write the PNG of ``--plot`` (nothing when ``path`` is None)."""
+    if not path:
+        return
+    from openmm_gran.plotting import plot_rows
+    plot_rows(columns, rows, path, overwrite=overwrite, title=title)
+    print(f"wrote {path}", file=sys.stderr)
+
+
 def add_common_arguments(p, inertial_default: float) -> None:
     p.add_argument("--platform", default="auto",
                    help="Numba, CUDA, OpenCL, CPU, Reference or auto (default: CUDA if "
                         "usable, else Numba)")
     p.add_argument("--inertial-number", type=float, default=inertial_default,
-                   help=f"bound on the inertial number I (default {inertial_default:g})")
+                   help=f"bound on the inertial number I (-) (default {inertial_default:g})")
     p.add_argument("--stress-tol", type=float, default=1e-3,
                    help="equilibrium: relative stress error (default 1e-3)")
     p.add_argument("--force-tol", type=float, default=1e-3,
@@ -541,15 +565,18 @@ def add_common_arguments(p, inertial_default: float) -> None:
     p.add_argument("--kinetic-tol", type=float, default=1e-6,
                    help="equilibrium: kinetic / elastic energy (default 1e-6)")
     p.add_argument("--max-steps", type=int, default=50_000_000,
-                   help="give up equilibrating after this many steps per stage")
+                   help="give up equilibrating after this many time steps per stage")
     p.add_argument("--checkpoint-every", type=float, default=60.0, metavar="SECONDS",
                    help="write the checkpoint OUT.checkpoint.h5 every so many seconds "
                         "(default 60; 0 disables checkpoints)")
     p.add_argument("--resume", action="store_true",
                    help="continue an interrupted run from OUT.checkpoint.h5")
-    p.add_argument("--rrd", default=None, help="write a rerun recording to this .rrd file")
+    p.add_argument("--rrd", default=None, metavar="FILE.rrd",
+                   help="write a rerun recording to this .rrd file (default: none)")
     p.add_argument("--overwrite", action="store_true", help="replace existing outputs")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    from openmm_gran.clihelp import HelpFormatter
+    p.formatter_class = HelpFormatter
 
 
 def tolerances(args) -> Tolerances:

@@ -15,7 +15,7 @@ kinetic/elastic energy ratio of the non-rattlers are all below their tolerances;
 is written with the measures (Φ, z, z*, x0, κ, I, μ, ζ) and the attribute equilibrated.
 Exit status 3 when the criteria are not met within --max-steps (the state is still written).
 
-Random force perturbations (001, "Sensitivity to perturbations and creep": repeated random
+Random force perturbations ([Roux-lectures-2], "Sensitivity to perturbations and creep": repeated random
 forces on all grains make the sample creep in regime II, not in regime I):
 ``--perturb-amplitude A`` adds, after the equilibration, N kicks (``--perturb-kicks``,
 default 100), every K time steps (``--perturb-every``, default 50), of random forces of
@@ -87,14 +87,23 @@ def equilibrate_state(state, stresses=None, *, friction: float | None = None,
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m protocols.equilibrate",
                                 description="Equilibrate a state at constant stress.")
-    p.add_argument("input", metavar="IN.h5")
-    p.add_argument("--out", required=True)
-    p.add_argument("--pressure", type=float, default=None, help="isotropic target (Pa)")
-    p.add_argument("--stresses", default=None, help="SXX,SYY,SZZ (Pa)")
-    p.add_argument("--friction", type=float, default=None)
+    p.add_argument("input", metavar="IN.h5", help="initial state file (openmm-gran/state)")
+    p.add_argument("--out", required=True, metavar="OUT.h5",
+                   help="equilibrated state (HDF5, required)")
+    p.add_argument("--pressure", type=float, default=None,
+                   help="isotropic target stress (Pa); default: hold the cell as it is "
+                        "unless --stresses")
+    p.add_argument("--stresses", default=None, metavar="SXX,SYY,SZZ",
+                   help="principal stress targets (Pa, compression positive); default: "
+                        "--pressure")
+    p.add_argument("--friction", type=float, default=None, metavar="MU",
+                   help="friction coefficient of the equilibrated state (-); default: "
+                        "that of IN.h5")
     common.add_perturbation_arguments(p, "after the equilibration")
     p.add_argument("--table", default=None,
                    help="with --perturb-amplitude: CSV table of the kicks (one row each)")
+    common.add_plot_argument(p, "the kicks of --perturb-amplitude (creep strain, kinetic "
+                                "energy against kick)")
     common.add_common_arguments(p, 1e-3)
     return p
 
@@ -104,7 +113,9 @@ def _main(args) -> int:
     pert = common.perturbation_from_args(args)
     if args.table and pert is None:
         raise ProtocolError("--table records the kicks of --perturb-amplitude")
-    common.check_outputs([args.out, args.table], args.overwrite)
+    if args.plot and pert is None:
+        raise ProtocolError("--plot draws the kicks of --perturb-amplitude")
+    common.check_outputs([args.out, args.table, args.plot], args.overwrite)
     stresses = None
     if args.pressure is not None and args.stresses:
         raise ProtocolError("give --pressure or --stresses, not both")
@@ -123,6 +134,9 @@ def _main(args) -> int:
         if args.table:
             common.write_csv(args.table, common.PERTURBATION_COLUMNS,
                              st.extras["perturbation/table"], args.overwrite)
+        common.write_plot(args.plot, common.PERTURBATION_COLUMNS,
+                          st.extras["perturbation/table"], args.overwrite,
+                          title=f"random force perturbations, amplitude {pert.amplitude:g}")
         e = st.extras["perturbation/creep_strain"]
         print(f"perturbation: {pert.kicks} kicks of amplitude {pert.amplitude:g} <F_N> "
               f"every {pert.every} steps: creep strain ε = {e[0]:.3g}, {e[1]:.3g}, "

@@ -1,4 +1,4 @@
-"""Isotropic compression cycle (003 section 3.2, Figs. 5-6; 001 "Solid fraction and
+"""Isotropic compression cycle ([Roux-review] section 3.2, Figs. 5-6; [Roux-lectures-2] "Solid fraction and
 coordination number in isotropic pressure cycle").
 
     python -m protocols.isotropic IN.h5 --max-pressure PA --out-dir DIR --table OUT.csv
@@ -16,7 +16,7 @@ saved as DIR/level-KK-{up,down}-P.h5. The table has one row per level: level, di
 
 ``--frozen-contacts``: the contact list of the initial state is frozen for the whole cycle
 (Simulation.freeze_contacts: contacts may open and close again, no new contact forms; the
-fixed-network response of 003 Fig. 24); z can then only decrease.
+fixed-network response of [Roux-review] Fig. 24); z can then only decrease.
 
 Interruption: every level is a saved, equilibrated state; ``--resume`` skips the levels whose
 files exist in DIR and continues from the last one (with --frozen-contacts, the contacts
@@ -158,15 +158,18 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m protocols.isotropic",
                                 description="Isotropic compression cycle by factors of "
                                             "sqrt(10), state saved at each level.")
-    p.add_argument("input", metavar="IN.h5")
-    p.add_argument("--max-pressure", type=float, required=True, help="Pa")
+    p.add_argument("input", metavar="IN.h5", help="initial state file (openmm-gran/state)")
+    p.add_argument("--max-pressure", type=float, required=True, metavar="PA",
+                   help="highest pressure level (Pa, required)")
     p.add_argument("--out-dir", required=True, help="directory of the level states")
     p.add_argument("--table", required=True, help="CSV table, one row per level")
-    p.add_argument("--factor", type=float, default=math.sqrt(10.0))
+    p.add_argument("--factor", type=float, default=math.sqrt(10.0),
+                   help="ratio of two successive pressure levels (-)")
     p.add_argument("--start-pressure", type=float, default=None,
                    help="P0 (default: the target pressure of IN.h5 if it was assembled by "
                         "protocols.assemble, else its measured pressure)")
     p.add_argument("--no-unload", action="store_true", help="loading branch only")
+    common.add_plot_argument(p, "the table (Φ, z*, e, K0 against P)")
     common.add_frozen_argument(p)
     common.add_common_arguments(p, 1e-3)
     return p
@@ -181,6 +184,8 @@ def run_levels_command(args, cycle, target: float, start: float | None, describe
     if not out_dir.is_dir():
         out_dir.mkdir(parents=True)
     check_writable(args.table, args.overwrite)
+    if getattr(args, "plot", None):
+        check_writable(args.plot, args.overwrite)
     state = load_state(args.input)
     _, rows, _ = cycle(state, target, start, factor=args.factor, unload=not args.no_unload,
                        inertial_number=args.inertial_number, out_dir=out_dir,
@@ -189,6 +194,8 @@ def run_levels_command(args, cycle, target: float, start: float | None, describe
                        frozen_contacts=args.frozen_contacts,
                        log=lambda s: print(s, file=sys.stderr))
     common.write_csv(args.table, TABLE_COLUMNS, rows, args.overwrite)
+    common.write_plot(getattr(args, "plot", None), TABLE_COLUMNS, rows, args.overwrite,
+                      title=f"{Path(args.input).name}: stress levels")
     for r in rows:
         print(f"level {r[0]:2d} {'up  ' if r[1] > 0 else 'down'} {describe(r)}")
     return 0 if all(r[15] for r in rows) else common.EXIT_NOT_EQUILIBRATED

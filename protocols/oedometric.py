@@ -1,4 +1,4 @@
-"""Oedometric compression and unloading with K0 = σ_lateral/σ_axial recorded (003 section
+"""Oedometric compression and unloading with K0 = σ_lateral/σ_axial recorded ([Roux-review] section
 3.2, Figs. 1, 3-4, 7).
 
     python -m protocols.oedometric IN.h5 --max-axial-stress PA --out-dir DIR --table OUT.csv
@@ -13,7 +13,7 @@ DIR/level-KK-{up,down}-S.h5. The table (columns of protocols.isotropic.TABLE_COL
 ``target`` the axial stress level) records K0 = (σxx + σyy)/(2 σzz) in column ``k0``, and
 phi, e (void ratio), z, x0, z*, kappa (of σzz... of the mean pressure), eps_vol = ε_axial.
 ``--frozen-contacts``: the contact list of the initial state is frozen for the whole cycle
-(no new contact forms, existing ones may open; 003 Fig. 24). ``--resume`` continues after the
+(no new contact forms, existing ones may open; [Roux-review] Fig. 24). ``--resume`` continues after the
 last saved level (freezing, with --frozen-contacts, the contacts touching there).
 """
 from __future__ import annotations
@@ -60,13 +60,20 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m protocols.oedometric",
                                 description="Oedometric compression/unloading cycle along z "
                                             "with K0 recorded, state saved at each level.")
-    p.add_argument("input", metavar="IN.h5")
-    p.add_argument("--max-axial-stress", type=float, required=True, help="Pa")
-    p.add_argument("--out-dir", required=True)
-    p.add_argument("--table", required=True)
-    p.add_argument("--factor", type=float, default=math.sqrt(10.0))
-    p.add_argument("--start-stress", type=float, default=None)
-    p.add_argument("--no-unload", action="store_true")
+    p.add_argument("input", metavar="IN.h5", help="initial state file (openmm-gran/state)")
+    p.add_argument("--max-axial-stress", type=float, required=True, metavar="PA",
+                   help="highest axial stress level σzz (Pa, required)")
+    p.add_argument("--out-dir", required=True, metavar="DIR",
+                   help="directory of the level states (required)")
+    p.add_argument("--table", required=True, metavar="OUT.csv",
+                   help="CSV table, one row per level (required)")
+    p.add_argument("--factor", type=float, default=math.sqrt(10.0),
+                   help="ratio of two successive axial stress levels (-)")
+    p.add_argument("--start-stress", type=float, default=None, metavar="PA",
+                   help="first level σ0 (Pa); default: the measured σzz of IN.h5")
+    p.add_argument("--no-unload", action="store_true",
+                   help="loading branch only (default: load, then unload back to σ0)")
+    common.add_plot_argument(p, "the table (Φ, z*, e, K0 against P)")
     common.add_frozen_argument(p)
     common.add_common_arguments(p, 1e-3)
     return p

@@ -1,4 +1,4 @@
-"""Triaxial compression at constant lateral stress (001 "Triaxial compression", 003 3.3, 5).
+"""Triaxial compression at constant lateral stress ([Roux-lectures-2] "Triaxial compression", [Roux-review] 3.3, 5).
 
     python -m protocols.triaxial IN.h5 --lateral-stress PA --axial-strain E --out OUT.h5
         --table OUT.csv [--inertial-number I] [--platform NAME]
@@ -13,7 +13,7 @@
 Strain-rate controlled path (default): the sample is first brought to the isotropic
 pressure σ3 = lateral stress and equilibrated if its stress differs from σ3 by more than the
 stress tolerance; then the cell length along z is reduced at the constant compression rate
-ε̇ = I sqrt(a σ3 / m) (Eq. 4 of 003, a and m the mean diameter and mass; I default 1e-4)
+ε̇ = I sqrt(a σ3 / m) (Eq. 4 of [Roux-review], a and m the mean diameter and mass; I default 1e-4)
 while σxx and σyy are held at σ3 by the engine's proportional-integral stress servo
 (cell.Loading), their strain rates bounded by ``lateral_inertial_factor`` I (default 10 I)
 and its time constant ``--servo-relaxation`` P-wave crossing times (default 0.7: on 30-150
@@ -27,14 +27,14 @@ creep) with the engine's criteria, saved as OUT.stop-<strain>.h5 for probing, an
 loading resumes.
 
 ``--perturb-amplitude A``: at each creep stop, after the equilibration, N kicks of random
-forces of magnitude A <F_N> on all grains every K steps (common.Perturbation; 001, creep
+forces of magnitude A <F_N> on all grains every K steps (common.Perturbation; [Roux-lectures-2], creep
 in regime II) at the same constant stress, then a new equilibration; the stop state then
 carries /perturbation/creep_strain (strain during kicks and re-equilibration, per axis)
 and /perturbation/table (one row per kick, common.PERTURBATION_COLUMNS).
 
 ``--frozen-contacts``: the contact list of the consolidated state is frozen for the whole
 loading (Simulation.freeze_contacts: contacts may open and close again, no new contact
-forms; the fixed-network response of 003 Fig. 24). A run resumed from a checkpoint freezes
+forms; the fixed-network response of [Roux-review] Fig. 24). A run resumed from a checkpoint freezes
 the contacts touching at the checkpoint (the engine does not save the frozen list).
 
 Strains are relative length reductions from the initial state (compression positive):
@@ -46,7 +46,7 @@ eps_vol, phi, z_star (backbone coordination, frictional rattler rule), z, x0, th
 written at the end of a creep stop's equilibration, 2 after its perturbation and
 re-equilibration).
 
-Stress-controlled frictionless variant (001 "Triaxial tests on frictionless spheres"): at
+Stress-controlled frictionless variant ([Roux-lectures-2] "Triaxial tests on frictionless spheres"): at
 constant mean stress p = σ3 of the initial state, q/p is raised by ``--stress-ratio-step``
 (default 0.02), with σzz = p + 2q/3 and σxx = σyy = p - q/3, and the sample equilibrated at
 each step (all axes stress controlled); one row per step, q_over_sigma3 = q/σxx.
@@ -287,6 +287,12 @@ def triaxial(state, lateral_stress: float, axial_strain: float, *,
                 segment += 1
         finally:
             if bar is not None:
+                if segment >= len(targets):
+                    # the strain ticks are rounded: the path is complete, say 100 %
+                    bar.update(max(0, bar.total - bar.n))
+                    bar.set_postfix_str(f"done: ε_a = {axial_strain:g}", refresh=False)
+                else:
+                    bar.set_postfix_str("interrupted", refresh=False)
                 bar.close()
     except KeyboardInterrupt:
         if checkpoint is not None and checkpoint.enabled:
@@ -347,7 +353,7 @@ def stress_controlled(state, max_stress_ratio: float, *, step: float = 0.02,
                       platform: str = "auto", tol: Tolerances | None = None,
                       max_steps: int = 50_000_000, inertial_number: float = 1e-3,
                       frozen_contacts: bool = False, progress: bool = False, log=None):
-    """Frictionless stress-controlled triaxial test of 001: q/p raised by ``step`` at
+    """Frictionless stress-controlled triaxial test of [Roux-lectures-2]: q/p raised by ``step`` at
     constant p (the initial mean stress), equilibrium at each step. Rows of TABLE_COLUMNS
     (segment = step index, stop = 1 if equilibrium was reached). ``frozen_contacts``:
     freeze the contact list of the initial state. Returns (state, rows)."""
@@ -391,11 +397,17 @@ def build_parser() -> argparse.ArgumentParser:
         prog="python -m protocols.triaxial",
         description="Triaxial compression along z at constant lateral stress (strain-rate "
                     "controlled), writing the final state and a CSV table.")
-    p.add_argument("input", metavar="IN.h5")
+    p.add_argument("input", metavar="IN.h5", help="initial state file (openmm-gran/state)")
     p.add_argument("--lateral-stress", type=float, default=1e5,
                    help="σxx = σyy (Pa, default 1e5)")
-    p.add_argument("--axial-strain", type=float, default=None,
-                   help="final axial strain E (relative length reduction)")
+    path = p.add_mutually_exclusive_group(required=True)
+    path.add_argument("--axial-strain", type=float, default=None, metavar="E",
+                      help="final axial strain E (relative length reduction, -, compression "
+                           "positive); required unless --stress-controlled")
+    path.add_argument("--stress-controlled", action="store_true",
+                      help="instead of --axial-strain: the frictionless variant of "
+                           "[Roux-lectures-2], q/p raised stepwise at constant p (needs "
+                           "--max-stress-ratio)")
     p.add_argument("--out", required=True, help="final state (HDF5)")
     p.add_argument("--table", required=True, help="CSV table")
     p.add_argument("--reversals", default=None,
@@ -412,13 +424,14 @@ def build_parser() -> argparse.ArgumentParser:
                         "servo) in P-wave crossing times, default %(default)s (engine "
                         "default 2; 0.45 and below oscillate on small samples)")
     common.add_frozen_argument(p)
-    p.add_argument("--stress-controlled", action="store_true",
-                   help="frictionless variant of 001: q/p raised stepwise at constant p")
     p.add_argument("--max-stress-ratio", type=float, default=None,
                    help="with --stress-controlled: last q/p")
-    p.add_argument("--stress-ratio-step", type=float, default=0.02)
+    p.add_argument("--stress-ratio-step", type=float, default=0.02,
+                   help="with --stress-controlled: increment of q/p between two "
+                        "equilibria (-)")
     common.add_perturbation_arguments(p, "at each creep stop (--stops), after its "
                                          "equilibration")
+    common.add_plot_argument(p, "the table (q/σ3, ε_v, Φ, z* against ε_a)")
     common.add_common_arguments(p, 1e-4)
     return p
 
@@ -429,7 +442,8 @@ def _main(args) -> int:
                            enabled=args.checkpoint_every > 0 and not args.stress_controlled)
     reversals = common.parse_floats(args.reversals, "--reversals")
     stops = common.parse_floats(args.stops, "--stops")
-    outs = [args.out, args.table, args.rrd] + [stop_path(args.out, s) for s in stops]
+    outs = [args.out, args.table, args.rrd, args.plot] + [stop_path(args.out, s)
+                                                         for s in stops]
     if Path(args.input).resolve() in [Path(o).resolve() for o in outs if o]:
         raise ProtocolError(f"{args.input}: the input cannot also be an output")
     common.check_outputs(outs, args.overwrite, args.resume, ck)
@@ -466,6 +480,9 @@ def _main(args) -> int:
             rec.close()
     save_state(final, args.out, overwrite=args.overwrite)
     common.write_csv(args.table, TABLE_COLUMNS, rows, args.overwrite)
+    common.write_plot(args.plot, TABLE_COLUMNS, rows, args.overwrite,
+                      title=f"triaxial: {Path(args.input).name}, "
+                            f"σ3 = {args.lateral_stress:g} Pa")
     ck.remove()
     t = np.asarray(rows, float)
     k = int(np.argmax(t[:, 1]))

@@ -14,6 +14,7 @@ import sys
 
 import numpy as np
 import pytest
+from pngcheck import assert_png
 
 from openmm_gran.io import load_state, save_state
 from protocols import common
@@ -179,7 +180,7 @@ def test_equilibrate_command(dense, tmp_path):
 
 # ------------------------------------------------------------------ isotropic cycle of A
 def test_isotropic_cycle_of_A_returns_phi_while_z_star_drops(dense):
-    """003 section 3.2 / 001: over a cycle 100 kPa -> 10 MPa -> 100 kPa the dense, well
+    """[Roux-review] section 3.2 / [Roux-lectures-2]: over a cycle 100 kPa -> 10 MPa -> 100 kPa the dense, well
     coordinated state A comes back to nearly the same Φ, but with fewer force-carrying
     contacts (measured at 150 grains: Φ 0.6306 -> 0.6306, z* 6.11 -> 6.56 at 10 MPa ->
     5.66). Quasistatic settings (I = 1e-3, the default equilibrium criteria)."""
@@ -228,10 +229,12 @@ def test_triaxial_and_oedometric_commands_with_frozen_contacts(dense, tmp_path):
     out, csv = tmp_path / "tx.h5", tmp_path / "tx.csv"
     r = subprocess.run([sys.executable, "-m", "protocols.triaxial", str(dense),
                         "--lateral-stress", "1e5", "--axial-strain", "0.004", "--out",
-                        str(out), "--table", str(csv), "--inertial-number", "1e-3"]
+                        str(out), "--table", str(csv), "--inertial-number", "1e-3",
+                        "--plot", str(tmp_path / "tx.png")]
                        + common_args, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert "contact list frozen" in r.stderr
+    assert_png(tmp_path / "tx.png")
     _, t = _table(csv)
     assert np.all(t["z"] <= t["z"][0] + 1e-12)
     s0, s = load_state(dense), load_state(out)
@@ -240,9 +243,11 @@ def test_triaxial_and_oedometric_commands_with_frozen_contacts(dense, tmp_path):
     r = subprocess.run([sys.executable, "-m", "protocols.oedometric", str(dense),
                         "--max-axial-stress", "1e6", "--factor", "10", "--no-unload",
                         "--out-dir", str(tmp_path / "oedo"), "--table",
-                        str(tmp_path / "oedo.csv"), "--inertial-number", "1e-2"]
+                        str(tmp_path / "oedo.csv"), "--inertial-number", "1e-2",
+                        "--plot", str(tmp_path / "oedo.png")]
                        + common_args, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
+    assert_png(tmp_path / "oedo.png")
     _, t = _table(tmp_path / "oedo.csv")
     assert t["sigma_zz"][-1] == pytest.approx(1e6, rel=1e-2)
     assert t["z"][-1] <= common.state_measures(s0)["z"] + 1e-12
@@ -272,7 +277,7 @@ def test_triaxial_command_rrd_and_stress_controlled(dense, tmp_path):
         for entity in ("/grains", "/contacts/forces", "/scalars/q_over_sigma3",
                        "/scalars/eps_vol", "/scalars/z_star"):
             assert entity in summary, entity
-    # frictionless stress-controlled variant (001): q/p raised by 0.02 at constant p
+    # frictionless stress-controlled variant ([Roux-lectures-2]): q/p raised by 0.02 at constant p
     frictionless = tmp_path / "A0.h5"
     save_state(common.with_contact_model(load_state(dense), 0.0), frictionless)
     csv = tmp_path / "sc.csv"
@@ -362,8 +367,10 @@ def test_equilibrate_command_with_perturbations(dense, tmp_path):
                         "--stress-tol", "1e-2", "--force-tol", "1e-2", "--kinetic-tol",
                         "1e-4", "--quiet", "--perturb-amplitude", "0.1", "--perturb-every",
                         "50", "--perturb-kicks", "20", "--perturb-seed", "4", "--table",
-                        str(csv)], capture_output=True, text=True, timeout=300)
+                        str(csv), "--plot", str(tmp_path / "kicks.png")],
+                       capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
+    assert_png(tmp_path / "kicks.png")
     assert "creep strain" in r.stdout
     cols, t = _table(csv)
     assert cols == common.PERTURBATION_COLUMNS and len(t["kick"]) == 20
