@@ -188,12 +188,12 @@ def contact_torques(fc, n, arm_i, arm_j):
 
 
 def contact_stress(fc, r, volume):
-    """Contact part of Eq. 5 of 003: (1/V) sum_c Fc_a r_b (Pa, compression positive)."""
+    """Contact part of Eq. 5 of [Roux-review]: (1/V) sum_c Fc_a r_b (Pa, compression positive)."""
     return np.einsum("ca,cb->ab", fc, r) / volume
 
 
 def kinetic_stress(mass, v, volume):
-    """Kinetic part of Eq. 5 of 003: (1/V) sum_i m v_a v_b (Pa)."""
+    """Kinetic part of Eq. 5 of [Roux-review]: (1/V) sum_i m v_a v_b (Pa)."""
     return np.einsum("i,ia,ib->ab", mass, v, v) / volume
 
 

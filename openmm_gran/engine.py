@@ -383,7 +383,7 @@ class Simulation:
         """Freeze the contact list (frozen=True): the pairs in contact now (or the given
         `pairs` (Nc, 2), i < j, with their periodic `image` (Nc, 3) for the current
         positions) keep interacting (they may open and close again), no new contact forms —
-        the fixed-network response of 003 Fig. 24. frozen=False lets contacts form again.
+        the fixed-network response of [Roux-review] Fig. 24. frozen=False lets contacts form again.
         The frozen list is saved with the state and restored on load. Returns the number of
         frozen pairs."""
         if not frozen:
@@ -407,7 +407,7 @@ class Simulation:
     def apply_impulses(self, impulses: np.ndarray, angular: np.ndarray | None = None) -> None:
         """Add impulses (N s, (N, 3)) to the grains, and optionally angular impulses
         (N m s): v += J/m, ω += J_ω/I, at a step boundary. Repeated small random impulses
-        model the force perturbations of the creep tests of 001 (regime II)."""
+        model the force perturbations of the creep tests of [Roux-lectures-2] (regime II)."""
         d = self.backend.pull()
         impulses = np.asarray(impulses, float)
         if impulses.shape != d.v.shape or not np.all(np.isfinite(impulses)):
@@ -485,7 +485,7 @@ class Simulation:
         return contacts_of_dynamics(self.backend.pull(), self.law, len(self.static.radius))
 
     def stress(self) -> np.ndarray:
-        """Stress tensor (Pa, compression positive): contact + kinetic terms (Eq. 5, 003)."""
+        """Stress tensor (Pa, compression positive): contact + kinetic terms (Eq. 5 of [Roux-review])."""
         return self.contact_stress() + law.kinetic_stress(self.static.mass,
                                                           self.backend.pull().v, self.volume)
 
@@ -623,7 +623,7 @@ def default_dt(state: State, loading: Loading | None = None, factor: float = 0.0
     E = state.materials.young_modulus[0]
     nu = state.materials.poisson_ratio[0]
     et = E / (1 - nu ** 2)
-    kn = 3 ** (1 / 3) / 2 * et ** (2 / 3) * a ** (1 / 3) * f_ref ** (1 / 3)  # Eq. 2 of 003
+    kn = 3 ** (1 / 3) / 2 * et ** (2 / 3) * a ** (1 / 3) * f_ref ** (1 / 3)  # Eq. 2 of [Roux-review]
     return float(factor * math.sqrt(m / kn))
 
 

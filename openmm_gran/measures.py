@@ -1,7 +1,7 @@
 """Internal state measures of a packing, shared by protocols and probes.
 
 Pure NumPy functions on contact arrays. References: [Roux-review] (docs/REFERENCES.md) (Eqs. 6, 12-20,
-34) and 001 (rattlers, backbone, z*, displacement fluctuation Delta^2).
+34) and [Roux-lectures-2] (rattlers, backbone, z*, displacement fluctuation Delta^2).
 
 Conventions (SI throughout, as in :mod:`openmm_gran.state` and :mod:`openmm_gran.contact_law`):
 
@@ -16,9 +16,9 @@ Conventions (SI throughout, as in :mod:`openmm_gran.state` and :mod:`openmm_gran
 * stresses are positive in compression (Pa), strains are positive in compression (relative
   length reductions);
 * orientation statistics refer to one axis (``axis`` = 0, 1, 2 for x, y, z; default 2, the
-  axis of oedometric and triaxial compression in :mod:`protocols`), called "1" in 003.
+  axis of oedometric and triaxial compression in :mod:`protocols`), called "1" in [Roux-review].
 
-Rattlers (001, 003): grains that carry no force. They are found by iterative removal: a grain
+Rattlers ([Roux-lectures-2], [Roux-review]): grains that carry no force. They are found by iterative removal: a grain
 with fewer than ``k`` contacts with the remaining grains cannot be in equilibrium under
 non-zero contact forces, so it is removed with its contacts, and the removal is repeated until
 no such grain remains. k = 2 for frictional spheres (one contact force cannot be balanced; two
@@ -63,7 +63,7 @@ def solid_fraction(state) -> float:
 
 
 def void_ratio(phi: float) -> float:
-    """e = (1 - Phi)/Phi (Eq. 21 of 003)."""
+    """e = (1 - Phi)/Phi (Eq. 21 of [Roux-review])."""
     return (1.0 - phi) / phi
 
 
@@ -108,7 +108,7 @@ def backbone(pairs: np.ndarray, n_grains: int, frictionless: bool,
 
 
 def z_star_star(z_star: float, x2: float, x0: float) -> float:
-    """z** = z* + 2 x2 / (3 (1 - x0)) (Eq. 34 of 003), x2 and x0 fractions of all N grains."""
+    """z** = z* + 2 x2 / (3 (1 - x0)) (Eq. 34 of [Roux-review]), x2 and x0 fractions of all N grains."""
     return z_star + 2.0 * x2 / (3.0 * (1.0 - x0))
 
 
@@ -119,7 +119,7 @@ def coordination_measures(pairs: np.ndarray, n_grains: int, frictionless: bool,
     z = 2 Nc / N over all contacts; x0 = rattler fraction; z* = 2 Nc_b / N_b over the
     backbone (equal to z/(1 - x0) when rattlers have no contact at all); x2 = (backbone
     grains with exactly 2 backbone contacts) / N; z** of Eq. 34 (meaningful with friction:
-    003 Eq. 35, H = (3/2) N (1 - x0)(z** - 4)). z* and z** are NaN without a backbone.
+    [Roux-review] Eq. 35, H = (3/2) N (1 - x0)(z** - 4)). z* and z** are NaN without a backbone.
     """
     rat, keep = backbone(pairs, n_grains, frictionless, min_contacts)
     nb = int(n_grains - rat.sum())
@@ -135,14 +135,14 @@ def coordination_measures(pairs: np.ndarray, n_grains: int, frictionless: bool,
 
 # ------------------------------------------------------------------------ force statistics
 def force_moment(fn: np.ndarray, alpha: float) -> float:
-    """Reduced moment Z(alpha) = <F_N^alpha> / <F_N>^alpha (Eq. 12 of 003), forces >= 0."""
+    """Reduced moment Z(alpha) = <F_N^alpha> / <F_N>^alpha (Eq. 12 of [Roux-review]), forces >= 0."""
     fn = np.asarray(fn, float)
     m = fn.mean()
     return float(np.mean(fn ** alpha) / m ** alpha)
 
 
 def z_tilde(fn: np.ndarray, ft: np.ndarray, alpha_t, exponent: float = 5.0 / 3.0) -> float:
-    """Z~(5/3) = <F_N^{5/3} (1 + r_TN^2/alpha_T)> / <F_N>^{5/3} (Eq. 13 of 003).
+    """Z~(5/3) = <F_N^{5/3} (1 + r_TN^2/alpha_T)> / <F_N>^{5/3} (Eq. 13 of [Roux-review]).
 
     fn (Nc,) N; ft tangential forces (Nc, 3) or magnitudes (Nc,) N; r_TN = |F_T|/F_N;
     alpha_t = K_T/K_N, scalar or (Nc,) (2(1-nu)/(2-nu) for one material).
@@ -190,7 +190,7 @@ def fabric_tensor(normals: np.ndarray, weights: np.ndarray | None = None) -> np.
 
 
 def orientation_coefficients(normals: np.ndarray, axis: int = 2) -> dict:
-    """Legendre coefficients of the density P(x) of x = |n_axis| on [0, 1] (Eq. 14 of 003):
+    """Legendre coefficients of the density P(x) of x = |n_axis| on [0, 1] (Eq. 14 of [Roux-review]):
 
     P(x) = 1 + A2 (3x^2 - 1) + A4 (35x^4 - 30x^2 + 3), with
     c2 = <x^2> - 1/3 (Eq. 16), A2 = (15/4) c2 (Eq. 15), A4 = (9/64)(35<x^4> - 30<x^2> + 3)
@@ -214,7 +214,7 @@ def _q(k, x):
 
 def force_anisotropy(normals: np.ndarray, fn: np.ndarray, axis: int = 2,
                      order: int = 2) -> float:
-    """f~2 of Eq. 19 of 003: (1/4pi) int F(|n1|) n1^2 d^2n - 1/3 = int_0^1 F(x) x^2 dx - 1/3.
+    """f~2 of Eq. 19 of [Roux-review]: (1/4pi) int F(|n1|) n1^2 d^2n - 1/3 = int_0^1 F(x) x^2 dx - 1/3.
 
     F(x) is the mean normal force of the contacts with |n_axis| = x divided by the global
     mean <F_N>, hence int_0^1 P(x) F(x) dx = 1 (Eq. 18) where P is the orientation density.
@@ -241,11 +241,11 @@ def force_anisotropy(normals: np.ndarray, fn: np.ndarray, axis: int = 2,
 
 
 def k0_estimate(c2: float, f2: float) -> float:
-    """Stress ratio K0 = sigma_2/sigma_1 estimated from c~2 and f~2 (Eq. 20 of 003).
+    """Stress ratio K0 = sigma_2/sigma_1 estimated from c~2 and f~2 (Eq. 20 of [Roux-review]).
 
     Ignoring tangential forces and to first order in s = c~2 + f~2, sigma_11 is proportional
     to 1/3 + s and, the trace being fixed, sigma_22 = sigma_33 to 1/3 - s/2, whence
-    K0 = (2 - 3 s)/(2 + 6 s). (The transcript of 003 at hand prints 2 + 3 s in the
+    K0 = (2 - 3 s)/(2 + 6 s). (The transcript of [Roux-review] at hand prints 2 + 3 s in the
     denominator, which is inconsistent with its own Eqs. 16 and 19 at first order:
     tests/test_measures.py checks this form against the stress ratio of a constructed
     network.)
@@ -255,7 +255,7 @@ def k0_estimate(c2: float, f2: float) -> float:
 
 
 def network_stress(net: ContactNetwork) -> np.ndarray:
-    """Contact stress (1/V) sum F_a r_b of Eq. 5 of 003 (Pa, compression positive)."""
+    """Contact stress (1/V) sum F_a r_b of Eq. 5 of [Roux-review] (Pa, compression positive)."""
     force = net.normal_force[:, None] * net.normal + net.tangential_force
     return contact_stress(force, net.branch, net.volume)
 
@@ -264,12 +264,12 @@ def network_stress(net: ContactNetwork) -> np.ndarray:
 def displacement_fluctuation(state_a, state_b, mask: np.ndarray | None = None,
                              length: float | None = None,
                              remove_translation: bool = True) -> float:
-    """Delta^2 between two states of the same grains (001):
+    """Delta^2 between two states of the same grains ([Roux-lectures-2]):
 
     Delta^2 = sum_{i in mask} |u~_i|^2 / (n* a^2 ||eps||^2), with u~_i = x_i^B - x_i^A T the
     non-affine displacement, T = cell_A^-1 cell_B the affine map of the cell (rows are cell
     vectors, x_B = x_A T for an affine motion), eps = I - sym(T) the strain (compression
-    positive, as u~ = u + eps.r in 001), ||eps|| its Frobenius norm, n* the number of grains
+    positive, as u~ = u + eps.r in [Roux-lectures-2]), ||eps|| its Frobenius norm, n* the number of grains
     in ``mask`` (default: the non-rattlers of state A, frictionless if A's contact model is),
     and a = ``length`` (default the mean grain diameter 2<R> of those grains), so Delta^2 is
     dimensionless. u~ is taken to the nearest periodic image in cell B (positions may be

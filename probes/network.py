@@ -9,16 +9,16 @@ the capillary attraction of bridges), K_N and K_T from the contact law
 history when the pair (i, j, image) is listed there, 0 otherwise, and the sliding status
 from the law.
 
-Rattlers (references 000, 001, 003: grains carrying no force; the backbone is the force
+Rattlers ([Roux-lectures-1], [Roux-lectures-2], [Roux-review]: grains carrying no force; the backbone is the force
 carrying network of the other grains) are removed iteratively by coordination: a grain
 cannot carry force in equilibrium with fewer than 2 contacts when contacts are frictional
 (two contacts can transmit a force along the line joining them, which is why 2-coordinated
-grains enter z** of 003 Eq. 34), and fewer than d+1 = 4 contacts when they are frictionless
+grains enter z** of [Roux-review] Eq. 34), and fewer than d+1 = 4 contacts when they are frictionless
 (central forces on a sphere must not all lie in a half-space). Removing a rattler can make its
 neighbours rattlers, hence the iteration. Fixed grains are supports, never rattlers;
 contacts between two fixed grains are left out of the backbone (they cannot deform).
 
-The pinned network (000, "Computation of elastic moduli in simulations"): rattler DOFs
+The pinned network ([Roux-lectures-1], "Computation of elastic moduli in simulations"): rattler DOFs
 removed, the free rotation of each 2-coordinated grain about the axis through its two
 contact points pinned (with K(2) neglected it is a zero mode: the grain rolls about that axis;
 we remove the rotation component along the axis, which kills that mechanism), the global
@@ -27,7 +27,7 @@ frictionless contacts (they do not enter the relative displacements), fixed grai
 
 DOF layout (:class:`DofLayout`): U = (u~_0..u~_{N-1} [3N], theta_0..theta_{N-1} [3N, only with
 rotations], gamma [6, only with strain]), gamma = (e11, e22, e33, 2e23, 2e13, 2e12) the
-engineering Voigt strain, compression positive (u_i = -eps r_i + u~_i, reference 000).
+engineering Voigt strain, compression positive (u_i = -eps r_i + u~_i, [Roux-lectures-1]).
 """
 from __future__ import annotations
 
@@ -96,7 +96,7 @@ class ContactNetwork:
         return self.fn[:, None] * self.normal + self.ft
 
     def stress(self) -> np.ndarray:
-        """Contact stress (1/V) sum_c f_c r_c (Pa, compression positive, 003 Eq. 5)."""
+        """Contact stress (1/V) sum_c f_c r_c (Pa, compression positive, [Roux-review] Eq. 5)."""
         return np.einsum("ca,cb->ab", self.force, self.branch) / self.volume
 
     def pressure(self) -> float:
@@ -119,7 +119,7 @@ class ContactNetwork:
             None if self.fcoh is None else self.fcoh[a])
 
     def summary(self) -> dict:
-        """z, z*, x0, x2 and counts (definitions of 001/003)."""
+        """z, z*, x0, x2 and counts (definitions of [Roux-lectures-2], [Roux-review])."""
         n = self.n
         x0 = float(self.rattler.mean()) if n else 0.0
         nb = int((~self.rattler).sum())

@@ -1,5 +1,5 @@
 """Contact stiffness, structural stiffness K(1) = G^T Kc G and geometric stiffness K(2)
-(reference 000, "Local stiffness matrices and structural stiffness matrix", "The geometric
+([Roux-lectures-1], "Local stiffness matrices and structural stiffness matrix", "The geometric
 stiffness matrix in the case of spheres").
 
 All matrices use the full DOF layout of :class:`probes.network.DofLayout`; restrict them to
@@ -23,7 +23,7 @@ def sliding_contacts(net: ContactNetwork) -> np.ndarray:
 def plastic_contacts(net: ContactNetwork, dU, backbone_only: bool = True) -> np.ndarray:
     """Contacts (of the backbone, in G's row order) at the Coulomb limit that the relative
     displacement increment dU (rows (n, t1, t2) per contact) loads plastically:
-    K_T dU_t1 - mu K_N dU_n > 0 with t1 = F_T/|F_T| (000)."""
+    K_T dU_t1 - mu K_N dU_n > 0 with t1 = F_T/|F_T| ([Roux-lectures-1])."""
     sel = net.active if (backbone_only and net.active is not None) else np.ones(net.nc, bool)
     if not net.frictional:
         return np.zeros(int(sel.sum()), bool)
@@ -36,8 +36,8 @@ def contact_stiffness(net: ContactNetwork, backbone_only: bool = True,
                       dU: np.ndarray | None = None) -> sp.spmatrix:
     """Contact stiffness matrix Kc in the row basis of G ((n, t1, t2) per contact, or n).
 
-    Elastic form diag(K_N, K_T, K_T) (000, used for moduli). With ``dU`` (relative
-    displacements in the same row basis) the elastoplastic form of 000 is used for contacts
+    Elastic form diag(K_N, K_T, K_T) ([Roux-lectures-1], used for moduli). With ``dU`` (relative
+    displacements in the same row basis) the elastoplastic form of [Roux-lectures-1] is used for contacts
     at the Coulomb limit when K_T dU_t - mu K_N dU_n > 0 (t = t1 = F_T/|F_T|): the t-row
     becomes (mu K_N, 0, 0), not symmetric, and that contact's t-row no longer resists
     tangential motion.
@@ -70,7 +70,7 @@ def structural_stiffness(net: ContactNetwork, layout: DofLayout | None = None,
 
 
 def geometric_stiffness(net: ContactNetwork, layout: DofLayout | None = None) -> sp.csr_matrix:
-    """Geometric stiffness K(2) of spheres (000).
+    """Geometric stiffness K(2) of spheres ([Roux-lectures-1]).
 
     Normal forces: F_N n follows the rotation of n, dn = (1/r)(1 - nn) dr with the change of
     branch vector dr = -D U, D U = u~_i - u~_j + eps.r (the centre-to-centre part of the
@@ -78,7 +78,7 @@ def geometric_stiffness(net: ContactNetwork, layout: DofLayout | None = None) ->
     K(2)_N = -sum_c (F_N/r) D^T (1 - nn) D, which is the geometric part of the Hessian of the
     Hertz energy with respect to U (strain DOFs included): K(1) + K(2) is that Hessian for
     frictionless contacts.
-    Tangential forces (000): dF_T = -[F_T.(du_i - du_j)] n/r
+    Tangential forces ([Roux-lectures-1]): dF_T = -[F_T.(du_i - du_j)] n/r
     + 1/2 [(dtheta_i + dtheta_j).n] (n x F_T), transmitted to the grains by G^T (not
     symmetric). The change of the torque arms R_i n under rotation of n is not included.
     """

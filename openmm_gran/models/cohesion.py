@@ -1,7 +1,7 @@
 """Cohesion: pendular liquid bridges (capillary attraction).
 
-Model [Pitois2000; Lian1993; as used by Khamseh, Roux & Chevoir 2015 and by the wet-bead
-assemblies of Roux-review, ref. 49]: a bridge of liquid volume V, surface tension gamma and
+Model [Pitois2000; Lian1993; as used by [Khamseh2015] and by the wet-bead
+assemblies of [Roux-review], ref. 49 [Than2017]]: a bridge of liquid volume V, surface tension gamma and
 contact angle theta between spheres of radii R_i, R_j forms when they touch and then attracts
 them with a central force (N, attraction negative)
 
