@@ -273,6 +273,9 @@ def cmd_import(args) -> int:
     from .io import check_writable, save_state
 
     check_writable(args.out, args.overwrite)
+    if args.restitution is not None:
+        from .models.damping import damping_ratio_from_restitution
+        args.damping_ratio = damping_ratio_from_restitution(args.restitution)
     state = exchange.import_lammps(args.input, args.format, young=args.young,
                                    poisson=args.poisson, density=args.density,
                                    friction=args.friction, damping_ratio=args.damping_ratio,
@@ -396,8 +399,12 @@ def build_parser() -> argparse.ArgumentParser:
                    "mass / volume); required when the file has neither")
     m.add_argument("--friction", type=float, default=0.3, metavar="MU",
                    help="Coulomb friction coefficient (-)")
-    m.add_argument("--damping-ratio", type=float, default=0.0, metavar="ZETA",
-                   help="normal viscous damping, fraction of critical (-)")
+    damp = m.add_mutually_exclusive_group()
+    damp.add_argument("--damping-ratio", type=float, default=0.0, metavar="ZETA",
+                      help="normal viscous damping, fraction of critical (-)")
+    damp.add_argument("--restitution", type=float, default=None, metavar="E",
+                      help="coefficient of restitution (0 < e <= 1) instead of "
+                           "--damping-ratio (converted for the Hertz contact)")
     m.add_argument("--tangential", default="mindlin", choices=("mindlin", "none"),
                    help="tangential contact law")
     m.add_argument("--frame", type=int, default=-1, metavar="K",

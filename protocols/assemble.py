@@ -310,8 +310,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--pressure", required=True, type=float, help="target pressure (Pa)")
     p.add_argument("--out", required=True, help="output state (HDF5)")
     p.add_argument("--seed", type=int, default=0, help="random seed of the initial gas")
-    p.add_argument("--damping", type=float, default=common.DAMPING,
-                   help="normal viscous damping ratio ζ (fraction of critical, default 0.5)")
+    damp = p.add_mutually_exclusive_group()
+    damp.add_argument("--damping", type=float, default=common.DAMPING,
+                      help="normal viscous damping ratio ζ (fraction of critical, default 0.5)")
+    damp.add_argument("--restitution", type=float, default=None, metavar="E",
+                      help="coefficient of restitution of binary collisions (0 < e <= 1), "
+                           "instead of --damping (converted to the damping ratio of the "
+                           "Hertz contact, openmm_gran.models.damping; default: none)")
     p.add_argument("--polydispersity", type=float, default=0.0,
                    help="diameters uniform in [a(1-p), a(1+p)] (default 0: monodisperse)")
     p.add_argument("--diameter", type=float, default=common.DIAMETER, help="mean diameter (m)")
@@ -346,6 +351,12 @@ TABLE_COLUMNS = ["stage", "step", "time", "pressure", "phi", "z", "stress_error"
 
 
 def _main(args) -> int:
+    if args.restitution is not None:
+        from openmm_gran.models.damping import damping_ratio_from_restitution
+        try:
+            args.damping = damping_ratio_from_restitution(args.restitution)
+        except ValueError as exc:
+            raise ProtocolError(f"--restitution: {exc}") from None
     tol = common.tolerances(args)
     ck = common.Checkpoint(args.out, args.checkpoint_every, enabled=args.checkpoint_every > 0)
     common.check_outputs([args.out, args.table, args.rrd, args.plot], args.overwrite,
