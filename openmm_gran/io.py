@@ -225,13 +225,17 @@ def _attr_value(v):
 
 # ------------------------------------------------------------------------ writing
 @contextlib.contextmanager
-def atomic_h5(path, overwrite: bool = False):
+def atomic_h5(path, overwrite: bool = False, durable: bool = False):
     """Context manager yielding a new HDF5 file that appears at ``path`` only on success.
 
-    The file is written under a temporary name in the same directory and renamed into
-    place when the block exits normally; on an exception the temporary file is removed and
-    ``path`` is untouched. FileExistsError if ``path`` exists and not ``overwrite``
-    (checked both before and after the block).
+    The file is written under a temporary name ``.NAME.<random>.tmp`` in the same
+    directory and renamed into place when the block exits normally; on an exception the
+    temporary file is removed and ``path`` is untouched. FileExistsError if ``path``
+    exists and not ``overwrite`` (checked both before and after the block). A process
+    killed outright (SIGKILL) leaves the temporary file behind: HDF5 holds a lock on it
+    while it is open, so :func:`remove_stale_temporaries` can tell it from the file of a
+    live writer. ``durable``: fsync the file before the rename and the directory after
+    it, so that the new file survives a power loss too (checkpoints).
     """
     path = Path(path)
     check_writable(path, overwrite)
@@ -241,11 +245,84 @@ def atomic_h5(path, overwrite: bool = False):
     try:
         with h5py.File(tmp, "w") as f:
             yield f
+        if durable:
+            fsync_path(tmp)
         _commit(tmp, path, overwrite)
+        if durable:
+            fsync_path(directory)
     except BaseException:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
+
+
+def fsync_path(path) -> None:
+    """fsync a file or a directory (its entries) by name; a no-op where the system does
+    not allow it (directories on some file systems)."""
+    flags = os.O_RDONLY | getattr(os, "O_DIRECTORY", 0) if Path(path).is_dir() \
+        else os.O_RDONLY
+    try:
+        fd = os.open(path, flags)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def stale_temporaries(path) -> list[Path]:
+    """Temporary files ``.NAME.<random>.tmp`` of writes of ``path`` (see :func:`atomic_h5`)
+    that no live process holds: leftovers of a killed writer. A file still locked (an HDF5
+    writer holds its file locked while it is open) is left out. Without ``fcntl``
+    (Windows) nothing is reported."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover
+        return []
+    path = Path(path)
+    directory = path.parent if str(path.parent) else Path(".")
+    out = []
+    for cand in sorted(directory.glob(f".{glob_escape(path.name)}.*.tmp")):
+        if not cand.is_file():
+            continue
+        try:
+            fd = os.open(cand, os.O_RDONLY)
+        except OSError:
+            continue
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            continue          # locked: a live writer
+        else:
+            out.append(cand)
+        finally:
+            os.close(fd)
+    return out
+
+
+def remove_stale_temporaries(path, log=None) -> list[Path]:
+    """Remove :func:`stale_temporaries` of ``path``; ``log(message)`` is told about each
+    (e.g. a print to stderr). Returns the removed paths."""
+    removed = []
+    for cand in stale_temporaries(path):
+        try:
+            size = cand.stat().st_size
+            cand.unlink()
+        except OSError:
+            continue
+        removed.append(cand)
+        if log is not None:
+            log(f"removed {cand}: temporary file ({size} bytes) of an earlier write of "
+                f"{Path(path).name} that was killed before it completed")
+    return removed
+
+
+def glob_escape(name: str) -> str:
+    import glob
+    return glob.escape(name)
 
 
 def check_writable(path, overwrite: bool = False) -> None:
@@ -285,13 +362,14 @@ def _umask() -> int:
     return mask
 
 
-def save_state(state: State, path, overwrite: bool = False, validate: bool = True) -> None:
+def save_state(state: State, path, overwrite: bool = False, validate: bool = True,
+               durable: bool = False) -> None:
     """Write ``state`` to ``path`` atomically; FileExistsError if it exists (unless
     ``overwrite``). With ``validate`` (default) an invalid state raises StateError and
-    nothing is written."""
+    nothing is written. ``durable``: fsync before and after the rename (checkpoints)."""
     if validate:
         state.validate()
-    with atomic_h5(path, overwrite=overwrite) as f:
+    with atomic_h5(path, overwrite=overwrite, durable=durable) as f:
         write_state(f, state)
 
 

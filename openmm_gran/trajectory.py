@@ -191,3 +191,33 @@ def read_frame(source, k: int) -> dict:
     finally:
         if own:
             f.close()
+
+
+def copy_frames(group, writer: TrajectoryWriter, start: int = 0, stop: int | None = None) -> int:
+    """Append frames ``start:stop`` of the ``/trajectory`` group ``group`` (an open h5py
+    group in this layout) to ``writer``, exactly (float64 copies, steps and times
+    included; contacts when both sides keep them). Returns the number of frames copied."""
+    nf = len(group["time"])
+    stop = nf if stop is None else min(int(stop), nf)
+    start = int(start)
+    if stop <= start:
+        return 0
+    sl = slice(start, stop)
+    time_ = group["time"][sl]
+    step = group["step"][sl] if "step" in group else None
+    arrays = {name: group[name][sl] for name in ("position", "velocity", "angular_velocity")}
+    have_c = writer.contacts and "contacts" in group
+    if have_c:
+        c = group["contacts"]
+        offsets = c["offsets"][start:stop + 1]
+        a, b = int(offsets[0]), int(offsets[-1])
+        fields = {name: c[name][a:b] for name in _CONTACT_FIELDS if name in c}
+    for k in range(stop - start):
+        contacts = None
+        if have_c:
+            lo, hi = int(offsets[k]) - a, int(offsets[k + 1]) - a
+            contacts = {name: v[lo:hi] for name, v in fields.items()}
+        writer.append(time_[k], arrays["position"][k], arrays["velocity"][k],
+                      arrays["angular_velocity"][k], contacts,
+                      step=None if step is None else int(step[k]))
+    return stop - start
