@@ -1,0 +1,172 @@
+"""Runs survive being killed (docs/FORMATS.md 2b): `gran run --checkpoint-every/--resume`.
+
+A real subprocess is killed with SIGKILL once a checkpoint exists, resumed, and compared
+with an uninterrupted run: same frames and frame times, positions to 1e-12 of the cell.
+Leftovers (checkpoints, temporary files of killed writes) are reported and removed or
+resumed; --resume with other parameters is refused.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from helpers import shared_data
+
+from openmm_gran.cli import main
+
+DENSE_500 = shared_data("dense_500.h5")
+STEPS, EVERY = "30000", "1000"
+
+
+def run_main(capsys, *argv):
+    rc = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return rc, err
+
+
+def start_gran(*argv) -> subprocess.Popen:
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+    return subprocess.Popen([sys.executable, "-m", "openmm_gran", *map(str, argv)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+
+
+def wait_for(path: Path, proc: subprocess.Popen, timeout: float = 120.0) -> None:
+    """Poll until ``path`` exists (the process must still be running then)."""
+    t0 = time.monotonic()
+    while not path.exists():
+        if proc.poll() is not None:
+            pytest.fail(f"the run ended (status {proc.returncode}) before {path} appeared: "
+                        f"{proc.stderr.read().decode()}")
+        if time.monotonic() - t0 > timeout:
+            proc.kill()
+            pytest.fail(f"{path} did not appear within {timeout} s")
+        time.sleep(0.02)
+
+
+def wrapped_diff(a, b, lengths):
+    d = np.asarray(b) - np.asarray(a)
+    return d - np.rint(d / lengths) * lengths
+
+
+def compare_outputs(ref: Path, res: Path):
+    """Same frames, frame steps and times; positions (every frame and final state) to 1e-12
+    of the largest coordinate (modulo the cell: a restart may wrap a grain differently)."""
+    with h5py.File(ref, "r") as a, h5py.File(res, "r") as b:
+        L = np.diag(a["cell/matrix"][()])
+        ta, tb = a["trajectory"], b["trajectory"]
+        assert len(tb["time"]) == len(ta["time"])
+        np.testing.assert_array_equal(tb["step"][()], ta["step"][()])
+        np.testing.assert_array_equal(tb["time"][()], ta["time"][()])
+        scale = np.abs(a["grains/position"][()]).max()
+        d = wrapped_diff(ta["position"][()], tb["position"][()], L)
+        assert np.abs(d).max() <= 1e-12 * scale, np.abs(d).max()
+        d = wrapped_diff(a["grains/position"][()], b["grains/position"][()], L)
+        assert np.abs(d).max() <= 1e-12 * scale, np.abs(d).max()
+        assert b.attrs["step"] == a.attrs["step"] and b.attrs["time"] == a.attrs["time"]
+        # contacts of the last frame: the same pairs
+        ca, cb = ta["contacts"], tb["contacts"]
+        assert ca["offsets"][-1] - ca["offsets"][-2] == cb["offsets"][-1] - cb["offsets"][-2]
+        return len(ta["time"])
+
+
+def test_gran_run_killed_then_resumed_equals_uninterrupted(tmp_path, capsys):
+    ref, out = tmp_path / "ref.h5", tmp_path / "o.h5"
+    common = ["--steps", STEPS, "--every", EVERY, "--platform", "Numba"]
+    proc = start_gran("run", DENSE_500, "--out", out, *common, "--checkpoint-every", "0.2")
+    ck = tmp_path / "o.checkpoint"
+    wait_for(ck / "state.h5", proc)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=30)
+    assert proc.returncode == -signal.SIGKILL
+    assert not out.exists()                        # never half written under its name
+    stray = list(tmp_path.glob(".o.h5.*.tmp"))
+    assert stray, "the killed run's temporary output should be left behind"
+    with h5py.File(ck / "state.h5", "r") as f:
+        done = int(f["checkpoint"].attrs["done"])
+    assert 0 < done < int(STEPS)
+
+    # a run without --resume does not discard the checkpoint silently
+    rc, err = run_main(capsys, "run", DENSE_500, "--out", out, *common)
+    assert rc == 2 and "--resume" in err and "--overwrite" in err and "checkpoint" in err
+    assert (ck / "state.h5").exists()
+    # ... and it removes the killed run's temporary output, saying so
+    assert "removed" in err and stray[0].name in err and not stray[0].exists()
+    # other parameters: refused, naming the parameter
+    rc, err = run_main(capsys, "run", DENSE_500, "--out", out, "--steps", "30001",
+                       "--every", EVERY, "--platform", "Numba", "--resume")
+    assert rc == 2 and "cannot resume" in err and "--steps" in err
+    rc, err = run_main(capsys, "run", DENSE_500, "--out", out, "--steps", STEPS,
+                       "--every", "500", "--platform", "Numba", "--resume")
+    assert rc == 2 and "--every" in err
+    rc, err = run_main(capsys, "run", DENSE_500, "--out", out, *common, "--dt", "5e-8",
+                       "--resume")
+    assert rc == 2 and "--dt" in err
+    assert (ck / "state.h5").exists()
+
+    rc, err = run_main(capsys, "run", DENSE_500, "--out", out, *common, "--resume",
+                       "--checkpoint-every", "0.2")
+    assert rc == 0, err
+    assert f"at step {done}" in err
+    assert not ck.exists() and not list(tmp_path.glob(".o.h5.*.tmp"))
+    with h5py.File(out, "r") as f:
+        assert int(f["trajectory"].attrs["resumed_at_step"]) == done
+
+    rc, err = run_main(capsys, "run", DENSE_500, "--out", ref, *common)
+    assert rc == 0, err
+    assert compare_outputs(ref, out) == int(STEPS) // int(EVERY) + 1
+
+
+def test_sigterm_writes_a_checkpoint_then_overwrite_discards_it(tmp_path, capsys):
+    out = tmp_path / "o.h5"
+    args = ["run", DENSE_500, "--out", out, "--steps", "200000", "--every", "1000",
+            "--platform", "Numba"]
+    proc = start_gran(*args, "--checkpoint-every", "30")
+    # the first periodic checkpoint is 30 s away: SIGTERM (a cluster preempting the job)
+    # makes the run write one at the end of the running chunk and stop without OUT
+    time.sleep(0.5)
+    while proc.poll() is None and not list(tmp_path.glob(".o.h5.*.tmp")):
+        time.sleep(0.02)
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err.decode()
+    assert "--resume" in err.decode()
+    assert (tmp_path / "o.checkpoint" / "state.h5").exists() and not out.exists()
+    assert not list(tmp_path.glob(".o.h5.*.tmp"))
+    rc, err = run_main(capsys, *args[:4], "--steps", "100", "--every", "50",
+                       "--platform", "Numba", "--overwrite")
+    assert rc == 0, err
+    assert "discarding the checkpoint" in err
+    assert not (tmp_path / "o.checkpoint").exists()
+
+
+def test_stale_temporaries_removed_live_ones_kept(tmp_path, capsys):
+    out = tmp_path / "o.h5"
+    dead = tmp_path / ".o.h5.deadbeef.tmp"
+    dead.write_bytes(b"\x89HDF\r\n\x1a\n truncated by a kill")
+    live = tmp_path / ".o.h5.alive123.tmp"
+    with h5py.File(live, "w"):                      # a writer still running holds it
+        rc, err = run_main(capsys, "run", DENSE_500, "--out", out, "--steps", "100",
+                           "--every", "50", "--platform", "Numba")
+        assert rc == 0, err
+        assert not dead.exists() and dead.name in err and "killed" in err
+        assert live.exists() and live.name not in err
+    # an empty checkpoint directory (killed before its first checkpoint) is removed
+    (tmp_path / "p.checkpoint").mkdir()
+    (tmp_path / "p.checkpoint" / "lock").write_bytes(b"")
+    rc, err = run_main(capsys, "run", DENSE_500, "--out", tmp_path / "p.h5", "--steps",
+                       "100", "--every", "50", "--platform", "Numba")
+    assert rc == 0, err
+    assert "without any checkpoint" in err and not (tmp_path / "p.checkpoint").exists()
+    # --resume without a checkpoint starts from the beginning (and says so)
+    rc, err = run_main(capsys, "run", DENSE_500, "--out", tmp_path / "q.h5", "--steps",
+                       "100", "--every", "50", "--platform", "Numba", "--resume")
+    assert rc == 0 and "starting from the beginning" in err
