@@ -20,10 +20,11 @@ after a kill at any instant ``state.h5`` names only complete segments (a segment
 after the last state is an orphan, removed on resume). A run writes its checkpoints at
 chunk boundaries of the engine (every ``Simulation.chunk`` steps, counted from the frame
 boundaries), where an uninterrupted run's chunks also end, so that a resumed run takes the
-same chunks, the same frames and the same times; only the neighbour list is rebuilt at the
-resumption (physically neutral: it changes the order of floating-point sums, i.e. the
-round-off, and the final positions agree with an uninterrupted run's to ~1e-12 of the
-cell).
+same chunks, the same frames and the same times; at the
+resumption, the engine continues from the bit-exact snapshot of :mod:`openmm_gran.snapshot`
+stored in state.h5 (candidate list in its order, unwrapped positions, forces, servo
+integral), so that its neighbour-list rebuilds fall at the same steps and the trajectory
+equals the uninterrupted run's to the last bit on a deterministic backend.
 """
 from __future__ import annotations
 
@@ -39,6 +40,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from .snapshot import restore_snapshot, write_snapshot
 from .io import atomic_h5, fsync_path, read_state, remove_stale_temporaries, write_state
 from .trajectory import GROUP, TrajectoryWriter, copy_frames
 
@@ -170,9 +172,11 @@ class RunCheckpoint:
         self.segments = 0
         self.frames = 0
 
-    def save(self, state, group, done: int) -> None:
+    def save(self, sim, group, done: int) -> None:
         """Commit the frames of the trajectory ``group`` (an open /trajectory group) not yet
-        in a segment, then ``state`` (the engine state after ``done`` steps)."""
+        in a segment, then the state of ``sim`` (after ``done`` steps) with its bit-exact
+        engine snapshot (:mod:`openmm_gran.snapshot`)."""
+        state = sim.state()
         nf = len(group["time"])
         if nf > self.frames:
             a = group.attrs
@@ -186,6 +190,7 @@ class RunCheckpoint:
             self.frames = nf
         with atomic_h5(self.state_path, overwrite=True, durable=True) as f:
             write_state(f, state)
+            write_snapshot(f, sim)
             g = f.create_group("checkpoint")
             for k, v in self.params.items():
                 g.attrs[k] = np.nan if v is None else v
@@ -231,6 +236,11 @@ class RunCheckpoint:
         self.params = {k: v for k, v in p.items()
                        if k not in ("done", "frames", "segments", "written")}
         return state, p
+
+    def restore_engine(self, sim) -> None:
+        """Continue ``sim`` (made from the checkpoint's state) with the exact engine data
+        of the checkpoint."""
+        restore_snapshot(sim, self.state_path)
 
     def restore_frames(self, writer: TrajectoryWriter) -> int:
         """Append the committed frames to ``writer``; returns how many."""

@@ -243,6 +243,11 @@ def cmd_run(args) -> int:
             raise CLIError(f"{ck.dir}: cannot resume with other parameters: "
                            + "; ".join(problems) + ". Rerun the original command with "
                            "--resume, or pass --overwrite to discard the checkpoint")
+        try:
+            ck.restore_engine(sim)
+        except Exception as e:  # noqa: BLE001 - the state alone restarts physically exactly
+            say(f"{ck.state_path}: engine snapshot not restored ({e}); continuing from the "
+                "state (equal to round-off)")
         if interval is None:
             interval = float(saved.get("interval", 60.0))
         start_step = int(saved["start_step"])
@@ -317,13 +322,13 @@ def cmd_run(args) -> int:
                         record(writer, done)
                     if checkpointing and done < steps and \
                             time.monotonic() - last >= interval:
-                        ck.save(sim.state(), g, done)
+                        ck.save(sim, g, done)
                         last = time.monotonic()
             except KeyboardInterrupt:
                 catch_up(writer)
                 if checkpointing:
                     # keep the work done in the checkpoint; OUT appears only when complete
-                    ck.save(sim.state(), g, done_steps())
+                    ck.save(sim, g, done_steps())
                     raise _Stopped from None
                 # keep the work done: the file gets the frames so far and the state reached
                 interrupted = True

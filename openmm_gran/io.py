@@ -18,7 +18,8 @@ Extras (``State.extras``): a key with a slash (``"cell/stress"``) is a dataset a
 a key without a slash (``"kappa"``, ``"source"``) is an attribute of the root group; a dict
 (``"dimensionless": {"kappa": ...}``) is a group whose attributes are its items. Any
 dataset or root attribute that the reader does not know is returned in ``extras`` the same
-way, so files round-trip. ``/trajectory`` (see :mod:`openmm_gran.trajectory`) is skipped.
+way, so files round-trip. ``/trajectory`` (see :mod:`openmm_gran.trajectory`) and the
+engine snapshot of checkpoints (:mod:`openmm_gran.snapshot`) are skipped.
 """
 from __future__ import annotations
 
@@ -42,7 +43,7 @@ _KNOWN = {
     "materials/young_modulus", "materials/poisson_ratio", "materials/density",
     "cell/matrix", "contacts/pairs", "contacts/image", "contacts/tangential_force",
 }
-_SKIP_GROUPS = ("trajectory",)
+_SKIP_GROUPS = ("trajectory", "engine_snapshot")  # snapshot: openmm_gran.snapshot
 
 
 # ------------------------------------------------------------------------ reading

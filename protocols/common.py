@@ -217,13 +217,20 @@ def freeze(sim, frozen: bool, log=None) -> int | None:
     """Freeze the contact list of ``sim`` when ``frozen`` (Simulation.freeze_contacts: the
     pairs touching now keep interacting and may open and close again, no new contact
     forms; the fixed-network response of 003 Fig. 24). Returns the number of frozen
-    contacts (None when not frozen). The frozen list lives in the Simulation only: a run
-    resumed from a checkpoint or a saved level freezes the contacts touching *then*, and a
-    saved state of a frozen run, reloaded into a new Simulation, interacts through all its
-    geometric overlaps again (its contacts and measures are those of the frozen list;
-    extras ``contacts_frozen`` = 1)."""
+    pairs (None when not frozen).
+
+    The engine saves the frozen list with the state (extras ``contacts/frozen_pairs``,
+    ``contacts/frozen_image``) and restores it when a Simulation is made from that state.
+    A Simulation whose list is already frozen (a run resumed from a checkpoint or a saved
+    level) keeps the restored list exactly, pairs that are open at that moment included;
+    only a Simulation without one freezes the pairs touching now."""
     if not frozen:
         return None
+    if sim.contacts_frozen:
+        n = len(sim.state().extras["contacts/frozen_pairs"])
+        if log is not None:
+            log(f"contact list frozen: {n} pairs restored from the saved state")
+        return n
     n = sim.freeze_contacts(True)
     if log is not None:
         log(f"contact list frozen: {n} contacts, no new contact can form")
@@ -366,55 +373,148 @@ class Checkpoint:
     """A state file next to the output, rewritten every ``interval`` seconds of wall
     time (and on demand), from which ``--resume`` continues. ``extras`` (a dict, or a
     callable returning one) are stored with it: the protocol stage and what is needed to
-    continue. Removed when the protocol completes."""
+    continue. Removed when the protocol completes.
 
-    def __init__(self, out, interval: float = 60.0, enabled: bool = True):
+    Each write goes to a temporary file that is fsynced and renamed into place
+    (io.save_state durable), so that after a kill at any instant (SIGKILL included) the
+    file holds the last complete checkpoint. ``params`` (a dict of the command's
+    parameters: numbers, strings, lists of numbers) are stored in the group
+    ``/checkpoint_params`` and :meth:`load` refuses a checkpoint made with other ones;
+    the engine platform that ran it is stored too (:meth:`check_platform`)."""
+
+    def __init__(self, out, interval: float = 60.0, enabled: bool = True,
+                 params: dict | None = None):
         self.path = checkpoint_path(out)
         self.interval = float(interval)
         self.enabled = enabled
+        self.params = {k: _attr(v) for k, v in (params or {}).items() if v is not None}
         self._last = time.monotonic()
         self.written = 0
+        self.loaded_platform = None
 
     def __call__(self, sim, extras=None, force: bool = False) -> None:
         if not self.enabled:
             return
         if not force and time.monotonic() - self._last < self.interval:
             return
-        self.save(sim.state(), extras)
+        state = sim.state()
+        state.extras["checkpoint_platform"] = str(sim.platform)
+        self.save(state, extras, sim=sim)
 
-    def save(self, state, extras=None) -> None:
+    def save(self, state, extras=None, sim=None) -> None:
+        """Write ``state`` (with ``extras``); with ``sim``, also the bit-exact engine
+        snapshot of the Simulation it is the state of (openmm_gran.snapshot)."""
         if not self.enabled:
             return
+        from openmm_gran.io import atomic_h5, write_state
+        from openmm_gran.snapshot import write_snapshot
         extras = extras() if callable(extras) else (extras or {})
         for k, v in extras.items():
             state.extras[k] = v
-        save_state(state, self.path, overwrite=True)
+        if self.params:
+            state.extras["checkpoint_params"] = dict(self.params)
+        state.validate()
+        with atomic_h5(self.path, overwrite=True, durable=True) as f:
+            write_state(f, state)
+            if sim is not None:
+                write_snapshot(f, sim)
         self._last = time.monotonic()
         self.written += 1
+
+    def restore(self, sim, log=None) -> None:
+        """Continue ``sim``, just made from the loaded checkpoint state, with the exact
+        engine data of the checkpoint when it has them (a checkpoint written between
+        stages holds a state only, from which the uninterrupted run also made a new
+        Simulation)."""
+        from openmm_gran.snapshot import has_snapshot, restore_snapshot
+        self.check_platform(sim)
+        if has_snapshot(self.path):
+            restore_snapshot(sim, self.path)
 
     def load(self):
         if not self.path.exists():
             raise ProtocolError(f"{self.path}: no checkpoint to resume from")
-        return load_state(self.path)
+        state = load_state(self.path)
+        saved = state.extras.pop("checkpoint_params", None) or {}
+        if self.params:
+            problems = []
+            for k in sorted(set(saved) | set(self.params)):
+                a, b = saved.get(k), self.params.get(k)
+                same = (a is None and b is None) or (
+                    a is not None and b is not None and np.shape(a) == np.shape(b)
+                    and np.all(np.asarray(a) == np.asarray(b)))
+                if not same:
+                    problems.append(f"{k}: {_show(a)} at the checkpoint, {_show(b)} now")
+            if problems:
+                raise ProtocolError(f"{self.path}: cannot resume with other parameters: "
+                                    + "; ".join(problems) + ". Rerun the original command "
+                                    "with --resume, or pass --overwrite to start afresh")
+        self.loaded_platform = state.extras.pop("checkpoint_platform", None)
+        return state
+
+    def check_platform(self, sim) -> None:
+        """Refuse to continue a checkpoint on another engine platform than the one that
+        wrote it (the round-off, hence the trajectory, would differ)."""
+        if self.loaded_platform is not None and str(self.loaded_platform) != sim.platform:
+            raise ProtocolError(f"{self.path}: the checkpoint was computed on "
+                                f"{self.loaded_platform}, this run would use {sim.platform}; "
+                                f"pass --platform {self.loaded_platform} to resume it")
 
     def remove(self) -> None:
         if self.path.exists():
             self.path.unlink()
 
 
-def check_outputs(paths, overwrite: bool, resume: bool = False, checkpoint=None) -> None:
+def _show(v) -> str:
+    if v is None:
+        return "(absent)"
+    if isinstance(v, bytes):
+        v = v.decode()
+    a = np.asarray(v)
+    return str(a.tolist()) if a.ndim else repr(a.item() if a.dtype != object else v)
+
+
+def file_sha256(path) -> str:
+    """SHA-256 of a file (the input of a checkpointed run, stored with its parameters)."""
+    import hashlib
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def check_outputs(paths, overwrite: bool, resume: bool = False, checkpoint=None,
+                  log=None) -> bool:
     """Refuse early to replace any existing output (FileExistsError) unless overwrite;
-    refuse to start afresh over an existing checkpoint unless resume or overwrite."""
+    refuse to start afresh over an existing checkpoint unless resume or overwrite.
+    Temporary files of killed writes of the outputs and of the checkpoint
+    (``.NAME.<random>.tmp``) are removed, each with a message to ``log`` (default: stderr).
+    Returns whether to resume: ``resume`` and a checkpoint exists (``--resume`` without a
+    checkpoint starts from the beginning, saying so), so that a job killed at any time can
+    be rerun with the same command line."""
+    from openmm_gran.io import remove_stale_temporaries
+    if log is None:
+        log = lambda m: print(m, file=sys.stderr)  # noqa: E731
+    for p in list(paths) + ([checkpoint.path] if checkpoint is not None else []):
+        if p is not None and Path(p).parent.is_dir():
+            remove_stale_temporaries(p, log)
     for p in paths:
         if p is not None:
             check_writable(p, overwrite)
-    if checkpoint is not None and checkpoint.enabled and checkpoint.path.exists() \
-            and not (resume or overwrite):
+    exists = checkpoint is not None and checkpoint.enabled and checkpoint.path.exists()
+    if exists and not (resume or overwrite):
         raise FileExistsError(f"{checkpoint.path}: a checkpoint of an interrupted run "
                               "exists; pass --resume to continue it or --overwrite to "
                               "start afresh")
-    if resume and checkpoint is not None and not checkpoint.path.exists():
-        raise ProtocolError(f"{checkpoint.path}: no checkpoint to resume from (--resume)")
+    if exists and overwrite and not resume:
+        log(f"discarding the checkpoint {checkpoint.path} of an interrupted run as "
+            "--overwrite asks")
+        checkpoint.remove()
+    if resume and not exists:
+        where = checkpoint.path if checkpoint is not None else "the checkpoint"
+        log(f"no checkpoint {where} to resume from (--resume): starting from the beginning")
+    return bool(resume and exists)
 
 
 def write_csv(path, columns: list[str], rows, overwrite: bool) -> None:
@@ -542,7 +642,8 @@ def add_common_arguments(p, inertial_default: float) -> None:
                    help="write the checkpoint OUT.checkpoint.h5 every so many seconds "
                         "(default 60; 0 disables checkpoints)")
     p.add_argument("--resume", action="store_true",
-                   help="continue an interrupted run from OUT.checkpoint.h5")
+                   help="continue an interrupted run from OUT.checkpoint.h5 (the same "
+                        "parameters are required; starts afresh if there is none)")
     p.add_argument("--rrd", default=None, help="write a rerun recording to this .rrd file")
     p.add_argument("--overwrite", action="store_true", help="replace existing outputs")
     p.add_argument("--quiet", action="store_true", help="no progress bars")

@@ -34,8 +34,9 @@ and /perturbation/table (one row per kick, common.PERTURBATION_COLUMNS).
 
 ``--frozen-contacts``: the contact list of the consolidated state is frozen for the whole
 loading (Simulation.freeze_contacts: contacts may open and close again, no new contact
-forms; the fixed-network response of 003 Fig. 24). A run resumed from a checkpoint freezes
-the contacts touching at the checkpoint (the engine does not save the frozen list).
+forms; the fixed-network response of 003 Fig. 24). The engine saves the frozen list with
+the state, and a run resumed from a checkpoint continues with that list exactly (pairs open
+at the checkpoint included).
 
 Strains are relative length reductions from the initial state (compression positive):
 ε_α = 1 - L_α/L_α0, eps_axial = ε_z, eps_vol = 1 - V/V0. The CSV table (one row per
@@ -51,8 +52,15 @@ constant mean stress p = σ3 of the initial state, q/p is raised by ``--stress-r
 (default 0.02), with σzz = p + 2q/3 and σxx = σyy = p - q/3, and the sample equilibrated at
 each step (all axes stress controlled); one row per step, q_over_sigma3 = q/σxx.
 
-A checkpoint OUT.checkpoint.h5 (state, initial lengths, table so far) is written every
-``--checkpoint-every`` seconds and on Ctrl-C; ``--resume`` continues from it.
+A checkpoint OUT.checkpoint.h5 (state with servo integral, contact history and frozen
+list, time step, initial lengths, table so far, the command's parameters) is written at the
+first row boundary after every ``--checkpoint-every`` seconds (also while consolidating),
+and on Ctrl-C/SIGTERM, each time through an fsynced temporary file renamed into place, so
+that a kill at any instant (SIGKILL included) leaves the last complete one; ``--resume``
+continues from it through the same blocks of steps and engine chunks as an uninterrupted
+run, so the final state and table equal that run's (positions to round-off, ~1e-12; no row
+lost or repeated). It refuses a checkpoint made with other parameters. A kill inside a
+creep stop resumes from the last checkpoint before the stop.
 """
 from __future__ import annotations
 
@@ -154,19 +162,27 @@ def triaxial(state, lateral_stress: float, axial_strain: float, *,
         segment = int(state.extras.get("checkpoint_segment", 0))
         stops_done = int(state.extras.get("checkpoint_stops_done", 0))
         consolidated = bool(int(state.extras.get("checkpoint_consolidated", 1)))
+        steps_total = int(state.extras.get("checkpoint_steps_total", 0))
+        dt = float(state.extras.get("checkpoint_dt", 0.0)) or None
         log(f"resuming triaxial at segment {segment}, {len(table)} rows, step {state.step}")
     else:
         L0 = state.lengths.copy()
+        steps_total = 0
+        dt = None
     rate = strain_rate_for(state, sig3, inertial_number)
     lat_I = float(inertial_number) * float(lateral_inertial_factor)
     for k in ("checkpoint_stage", "checkpoint_segment", "checkpoint_stops_done",
-              "checkpoint_consolidated", "triaxial/L0", "triaxial/table"):
+              "checkpoint_consolidated", "checkpoint_steps_total", "checkpoint_dt",
+              "triaxial/L0", "triaxial/table"):
         state.extras.pop(k, None)
     iso = Loading.isotropic(sig3, max(lat_I, 1e-3))
     if perturbation is not None and not stops:
         raise ProtocolError("random perturbations are applied at creep stops: give --stops")
-    sim = common.make_sim(state, platform, iso)
+    sim = common.make_sim(state, platform, iso, dt)   # a resumed run keeps its time step
+    if resume:
+        checkpoint.restore(sim)      # the engine data of the checkpoint, bit for bit
     holder = {"L0": L0}
+    counter = {"steps": steps_total}
     common.positive("--servo-relaxation", servo_relaxation)
     n_frozen = None
     if consolidated:     # resumed after the consolidation: the loading continues now
@@ -194,6 +210,8 @@ def triaxial(state, lateral_stress: float, axial_strain: float, *,
         return {"checkpoint_stage": "triaxial", "checkpoint_segment": segment,
                 "checkpoint_stops_done": stops_done,
                 "checkpoint_consolidated": int(consolidated),
+                "checkpoint_steps_total": int(counter["steps"]),
+                "checkpoint_dt": float(sim.dt),
                 "triaxial/L0": holder["L0"],
                 "triaxial/table": np.asarray(table, float).reshape(-1, len(TABLE_COLUMNS))}
 
@@ -201,11 +219,14 @@ def triaxial(state, lateral_stress: float, axial_strain: float, *,
     try:
         if not consolidated:
             err = common.stress_error(sim)
-            if err > tol.stress:
+            # a run resumed while consolidating goes on consolidating (as it would have)
+            if err > tol.stress or resume:
                 log(f"triaxial: initial stress off σ3 by {err:.2g}: isotropic "
                     f"equilibration at {sig3:g} Pa first")
-                rep, _ = common.equilibrate(sim, tol, max_steps, progress=progress,
-                                            desc="consolidating")
+                rep, _ = common.equilibrate(
+                    sim, tol, max_steps, progress=progress, desc="consolidating",
+                    checkpoint=None if checkpoint is None
+                    else (lambda s: checkpoint(s, ckpt_extras)))
                 if not rep.ok:
                     raise ProtocolError(f"could not equilibrate the sample at σ3 = {sig3:g} "
                                         f"Pa within {max_steps} steps ({rep})")
@@ -232,7 +253,6 @@ def triaxial(state, lateral_stress: float, axial_strain: float, *,
                 done_before += abs(eps_now - prev)
             bar.update(int(round(done_before * 1e6)))
         ticks = [0.0]
-        steps_total = 0
         try:
             while segment < len(targets):
                 target = targets[segment]
@@ -244,8 +264,8 @@ def triaxial(state, lateral_stress: float, axial_strain: float, *,
                     need = math.log((1.0 - eps) / (1.0 - target)) / (sign * rate * dt)
                     k = int(min(block, max(1, math.ceil(need))))
                     sim.run(k)
-                    steps_total += k
-                    if steps_total > max_steps:
+                    counter["steps"] += k
+                    if counter["steps"] > max_steps:
                         raise ProtocolError(f"more than --max-steps {max_steps} steps")
                     new = 1.0 - sim.lengths[AXIS] / L0[AXIS]
                     row = _row(sim, L0, segment)
@@ -423,16 +443,35 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _checkpoint_params(args, tol, reversals, stops) -> dict:
+    """The parameters a checkpoint must share with the command that resumes it."""
+    p = {"input_sha256": common.file_sha256(args.input),
+         "lateral_stress": args.lateral_stress, "axial_strain": args.axial_strain,
+         "inertial_number": args.inertial_number, "reversals": reversals or None,
+         "stops": stops or None, "row_strain": args.row_strain,
+         "lateral_inertial_factor": args.lateral_inertial_factor,
+         "servo_relaxation": args.servo_relaxation,
+         "frozen_contacts": bool(args.frozen_contacts), "stress_tol": tol.stress,
+         "force_tol": tol.force, "kinetic_tol": tol.kinetic}
+    pert = common.perturbation_from_args(args)
+    if pert is not None:
+        p.update(pert.as_dict())
+    return p
+
+
 def _main(args) -> int:
     tol = common.tolerances(args)
-    ck = common.Checkpoint(args.out, args.checkpoint_every,
-                           enabled=args.checkpoint_every > 0 and not args.stress_controlled)
     reversals = common.parse_floats(args.reversals, "--reversals")
     stops = common.parse_floats(args.stops, "--stops")
+    if not Path(args.input).exists():
+        raise FileNotFoundError(f"{args.input}: no such file")
+    ck = common.Checkpoint(args.out, args.checkpoint_every,
+                           enabled=args.checkpoint_every > 0 and not args.stress_controlled,
+                           params=_checkpoint_params(args, tol, reversals, stops))
     outs = [args.out, args.table, args.rrd] + [stop_path(args.out, s) for s in stops]
     if Path(args.input).resolve() in [Path(o).resolve() for o in outs if o]:
         raise ProtocolError(f"{args.input}: the input cannot also be an output")
-    common.check_outputs(outs, args.overwrite, args.resume, ck)
+    args.resume = common.check_outputs(outs, args.overwrite, args.resume, ck)
     state = load_state(args.input)
     log = lambda s: print(s, file=sys.stderr)  # noqa: E731
     if args.stress_controlled:
