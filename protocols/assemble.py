@@ -124,6 +124,14 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
         if old is not None and str(old) != recipe:
             raise ProtocolError(f"{checkpoint.path}: checkpoint of recipe {old}, not {recipe}")
         dt = float(state.extras.get("checkpoint_dt", 0.0)) or None
+        agitated = int(state.step) - int(state.extras.get("checkpoint_agitate_start",
+                                                          state.step))
+        if table is not None:
+            t = np.asarray(state.extras.get("assemble/table", np.zeros((0, 7))), float)
+            table[:] = [list(r) for r in t.reshape(-1, 7)]
+        for k in ("checkpoint_stage", "checkpoint_recipe", "checkpoint_dt",
+                  "checkpoint_agitate_start", "assemble/table"):
+            state.extras.pop(k, None)
         log(f"resuming recipe {recipe} at stage {stage!r} (step {state.step})")
     else:
         state = granular_gas(int(grains), float(gas_fraction), float(diameter),
@@ -132,12 +140,23 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
                              contact_model=ContactModel(mu_a, float(damping), "mindlin"))
         stage = "compress"
         dt = None
+        agitated = 0
 
-    current = {"sim": None, "stage": stage}
+    current = {"sim": None, "stage": stage, "dt": dt,
+               "agitate_start": (state.step - agitated) if resume else 0}
 
     def ckpt_extras():
-        return {"checkpoint_stage": current["stage"], "checkpoint_recipe": recipe,
-                "checkpoint_dt": float(dt or 0.0)}
+        ex = {"checkpoint_stage": current["stage"], "checkpoint_recipe": recipe,
+              "checkpoint_dt": float(current["dt"] or 0.0),
+              "checkpoint_agitate_start": int(current["agitate_start"])}
+        if table is not None:
+            ex["assemble/table"] = np.asarray(table, float).reshape(-1, 7)
+        return ex
+
+    def resumed(sim, name):
+        # the Simulation of the stage the checkpoint was taken in continues bit for bit
+        if resume and name == stage and checkpoint is not None:
+            checkpoint.restore(sim)
 
     def periodic(sim):
         if checkpoint is not None:
@@ -169,8 +188,9 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
             if name == "compress":
                 sim = common.make_sim(common.with_contact_model(state, mu_a, damping),
                                       platform, loading, dt)
-                dt = sim.dt
+                dt = current["dt"] = sim.dt
                 current["sim"] = sim
+                resumed(sim, name)
                 if checkpoint is not None and not resume:
                     checkpoint(sim, ckpt_extras, force=True)
                 rep = run_stage(sim, name)
@@ -179,7 +199,8 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
                 state = _dilate_and_agitate(state, platform, dt, float(dilation),
                                             float(agitation), float(agitation_time),
                                             float(pressure), int(seed), log, progress,
-                                            current)
+                                            current, checkpoint, ckpt_extras,
+                                            resume and stage == "agitate", check_every)
                 current["stage"] = "recompress"
                 if checkpoint is not None:
                     checkpoint.save(state.copy(), ckpt_extras)
@@ -187,26 +208,28 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
                 sim = common.make_sim(common.with_contact_model(state, friction, damping),
                                       platform, loading, dt)
                 current["sim"] = sim
+                resumed(sim, name)
                 rep = run_stage(sim, name)
                 state = sim.state()
             elif name == "final":
                 sim = common.make_sim(common.with_contact_model(state, friction, damping),
                                       platform, loading, dt)
                 current["sim"] = sim
-                if checkpoint is not None:
+                resumed(sim, name)
+                if checkpoint is not None and not (resume and stage == "final"):
                     checkpoint(sim, ckpt_extras, force=True)
                 rep = run_stage(sim, name)
                 state = sim.state()
     except KeyboardInterrupt:
         sim = current["sim"]
-        if checkpoint is not None and checkpoint.enabled and sim is not None \
-                and current["stage"] != "agitate":
+        if checkpoint is not None and checkpoint.enabled and sim is not None:
             checkpoint(sim, ckpt_extras, force=True)
             raise Interrupted(f"checkpoint {checkpoint.path} written at stage "
                               f"{current['stage']!r}; continue with --resume") from None
         raise
 
-    for k in ("checkpoint_stage", "checkpoint_recipe", "checkpoint_dt"):
+    for k in ("checkpoint_stage", "checkpoint_recipe", "checkpoint_dt",
+              "checkpoint_agitate_start", "assemble/table"):
         state.extras.pop(k, None)
     params["dt"] = float(dt)
     m = common.annotate(state, params, inertial_number=float(inertial_number))
@@ -217,9 +240,22 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
 
 
 def _dilate_and_agitate(state, platform, dt, dilation, agitation, agitation_time, pressure,
-                        seed, log, progress, current):
+                        seed, log, progress, current, checkpoint=None, extras=None,
+                        resume=False, block=500):
     """Stage 2-3 of recipe C (module doc): homothetic dilation, elastic frictionless
-    agitation at fixed cell. Returns the agitated state (velocities kept)."""
+    agitation at fixed cell, in blocks of ``block`` steps with periodic checkpoints
+    (``resume``: ``state`` is a checkpoint taken during the agitation, which continues).
+    Returns the agitated state (velocities kept)."""
+    a = 2.0 * float(state.radius.mean())
+    sd = agitation * math.sqrt(pressure / float(state.materials.density[0]))
+    steps = int(math.ceil(agitation_time * a / (math.sqrt(3.0) * sd) / dt))
+    if resume:
+        sim = common.make_sim(state, platform, Loading.fixed(), dt)
+        checkpoint.restore(sim)
+        current["sim"] = sim
+        log(f"C:agitate: resumed after {sim.step_count - current['agitate_start']} of "
+            f"{steps} steps")
+        return _agitate(sim, steps, current, checkpoint, extras, progress, block)
     s = common.with_contact_model(state, 0.0, 0.0)
     f = 1.0 + dilation
     s.position = s.position * f
@@ -240,9 +276,35 @@ def _dilate_and_agitate(state, platform, dt, dilation, agitation, agitation_time
     steps = int(math.ceil(agitation_time * a / v0 / dt))
     sim = common.make_sim(s, platform, Loading.fixed(), dt)
     current["sim"] = sim
+    current["agitate_start"] = sim.step_count
     log(f"C:agitate: dilated by {dilation:g}, Φ={s.solid_fraction:.4f}, v_rms={v0:.3g} m/s, "
         f"{steps} steps of elastic frictionless agitation")
-    sim.run(steps, progress=progress, desc="C:agitate")
+    if checkpoint is not None:
+        checkpoint(sim, extras, force=True)
+    return _agitate(sim, steps, current, checkpoint, extras, progress, block)
+
+
+def _agitate(sim, steps, current, checkpoint, extras, progress, block):
+    """Run the agitation from current["agitated"] to ``steps`` steps, in blocks of
+    ``block`` (a multiple of the engine chunk, so that the chunks are those of one
+    sim.run(steps)), checkpointing between blocks."""
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+        bar = tqdm(total=steps, initial=sim.step_count - current["agitate_start"],
+                   desc="C:agitate", unit="step", mininterval=0.5)
+    try:
+        while (done := sim.step_count - current["agitate_start"]) < steps:
+            # blocks counted from the start of the agitation: the chunks of one run
+            k = min(int(block) - done % int(block), steps - done)
+            sim.run(k)
+            if bar is not None:
+                bar.update(k)
+            if checkpoint is not None and sim.step_count - current["agitate_start"] < steps:
+                checkpoint(sim, extras)
+    finally:
+        if bar is not None:
+            bar.close()
     return sim.state()
 
 
@@ -288,8 +350,16 @@ TABLE_COLUMNS = ["stage", "step", "time", "pressure", "phi", "z", "stress_error"
 
 def _main(args) -> int:
     tol = common.tolerances(args)
-    ck = common.Checkpoint(args.out, args.checkpoint_every, enabled=args.checkpoint_every > 0)
-    common.check_outputs([args.out, args.table, args.rrd], args.overwrite, args.resume, ck)
+    params = {k: getattr(args, k) for k in (
+        "recipe", "grains", "pressure", "seed", "inertial_number", "damping",
+        "polydispersity", "diameter", "friction", "assembly_friction", "gas_fraction",
+        "dilation", "agitation", "agitation_time")}
+    params.update(stress_tol=tol.stress, force_tol=tol.force, kinetic_tol=tol.kinetic,
+                  table=bool(args.table))
+    ck = common.Checkpoint(args.out, args.checkpoint_every, enabled=args.checkpoint_every > 0,
+                           params=params)
+    args.resume = common.check_outputs([args.out, args.table, args.rrd], args.overwrite,
+                                       args.resume, ck)
     rec = common.Recording(args.rrd, overwrite=args.overwrite)
     table = [] if args.table else None
     try:

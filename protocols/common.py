@@ -195,10 +195,10 @@ def equilibrate(sim, tol: Tolerances, max_steps: int, check_every: int = 500,
                 phi = float(np.sum(4 / 3 * np.pi * sim.static.radius ** 3) / sim.volume)
                 bar.set_postfix_str(f"P={sim.pressure():.4g} Pa Φ={phi:.4f} "
                                     f"err={err:.2g}", refresh=False)
+            if on_check is not None:   # before the checkpoint, which stores its rows
+                on_check(sim)
             if checkpoint is not None:
                 checkpoint(sim)
-            if on_check is not None:
-                on_check(sim)
     finally:
         if bar is not None:
             bar.close()

@@ -164,15 +164,19 @@ def triaxial(state, lateral_stress: float, axial_strain: float, *,
         consolidated = bool(int(state.extras.get("checkpoint_consolidated", 1)))
         steps_total = int(state.extras.get("checkpoint_steps_total", 0))
         dt = float(state.extras.get("checkpoint_dt", 0.0)) or None
+        block_left = int(state.extras.get("checkpoint_block_left", 0))
+        block_eps = float(state.extras.get("checkpoint_block_eps", 0.0))
         log(f"resuming triaxial at segment {segment}, {len(table)} rows, step {state.step}")
     else:
         L0 = state.lengths.copy()
         steps_total = 0
         dt = None
+        block_left, block_eps = 0, 0.0
     rate = strain_rate_for(state, sig3, inertial_number)
     lat_I = float(inertial_number) * float(lateral_inertial_factor)
     for k in ("checkpoint_stage", "checkpoint_segment", "checkpoint_stops_done",
               "checkpoint_consolidated", "checkpoint_steps_total", "checkpoint_dt",
+              "checkpoint_block_left", "checkpoint_block_eps",
               "triaxial/L0", "triaxial/table"):
         state.extras.pop(k, None)
     iso = Loading.isotropic(sig3, max(lat_I, 1e-3))
@@ -183,6 +187,9 @@ def triaxial(state, lateral_stress: float, axial_strain: float, *,
         checkpoint.restore(sim)      # the engine data of the checkpoint, bit for bit
     holder = {"L0": L0}
     counter = {"steps": steps_total}
+    blk = {"k": 0, "start": 0,
+           "left": block_left, "eps": block_eps}
+    in_stop = [False]
     common.positive("--servo-relaxation", servo_relaxation)
     n_frozen = None
     if consolidated:     # resumed after the consolidation: the loading continues now
@@ -211,6 +218,10 @@ def triaxial(state, lateral_stress: float, axial_strain: float, *,
                 "checkpoint_stops_done": stops_done,
                 "checkpoint_consolidated": int(consolidated),
                 "checkpoint_steps_total": int(counter["steps"]),
+                # steps of the running block still to do (a Ctrl-C checkpoint)
+                "checkpoint_block_left": int(blk["k"] - (sim.step_count - blk["start"])
+                                             if blk["k"] else 0),
+                "checkpoint_block_eps": float(blk["eps"]),
                 "checkpoint_dt": float(sim.dt),
                 "triaxial/L0": holder["L0"],
                 "triaxial/table": np.asarray(table, float).reshape(-1, len(TABLE_COLUMNS))}
@@ -263,7 +274,12 @@ def triaxial(state, lateral_stress: float, axial_strain: float, *,
                     # L_z = L_z(now) exp(-sign rate t): steps to the target strain
                     need = math.log((1.0 - eps) / (1.0 - target)) / (sign * rate * dt)
                     k = int(min(block, max(1, math.ceil(need))))
+                    if blk["left"]:      # the rest of a block cut by Ctrl-C/SIGTERM
+                        k, blk["left"] = blk["left"], 0
+                        eps = blk["eps"]  # the strain where that block started
+                    blk["k"], blk["start"], blk["eps"] = k, sim.step_count, eps
                     sim.run(k)
+                    blk["k"] = 0
                     counter["steps"] += k
                     if counter["steps"] > max_steps:
                         raise ProtocolError(f"more than --max-steps {max_steps} steps")
@@ -283,6 +299,7 @@ def triaxial(state, lateral_stress: float, axial_strain: float, *,
                                if (s - eps) * sign > 0 and (s - new) * sign <= 0]
                     eps = new
                     if crossed:
+                        in_stop[0] = True
                         stops_done += len(crossed)
                         st = _creep_stop(sim, sig3, tol, max_steps, progress, log,
                                          perturbation=perturbation,
@@ -302,6 +319,7 @@ def triaxial(state, lateral_stress: float, axial_strain: float, *,
                             save_state(st, stop_path(stop_out, crossed[-1]),
                                        overwrite=overwrite)
                         set_tx(sign * rate)
+                        in_stop[0] = False
                     if checkpoint is not None:
                         checkpoint(sim, ckpt_extras)
                 segment += 1
@@ -310,9 +328,18 @@ def triaxial(state, lateral_stress: float, axial_strain: float, *,
                 bar.close()
     except KeyboardInterrupt:
         if checkpoint is not None and checkpoint.enabled:
-            checkpoint(sim, ckpt_extras, force=True)
-            raise Interrupted(f"checkpoint {checkpoint.path} written after {len(table)} "
-                              "rows; continue with --resume") from None
+            if consolidated and not in_stop[0]:
+                # mid-block: the block's remaining steps are recorded, so that the resumed
+                # run ends this block where an uninterrupted run would
+                checkpoint(sim, ckpt_extras, force=True)
+                raise Interrupted(f"checkpoint {checkpoint.path} written after "
+                                  f"{len(table)} rows; continue with --resume") from None
+            if checkpoint.path.exists():
+                # inside a consolidation or a creep stop: the last periodic checkpoint
+                # stands (an uninterrupted run's state passes through it exactly)
+                raise Interrupted(f"interrupted inside a consolidation or creep stop; "
+                                  f"continue from the last checkpoint {checkpoint.path} "
+                                  "with --resume") from None
         raise
     final = common.sim_state(sim)
     params = {"protocol": "triaxial", "lateral_stress": sig3,

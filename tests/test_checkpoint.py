@@ -170,3 +170,136 @@ def test_stale_temporaries_removed_live_ones_kept(tmp_path, capsys):
     rc, err = run_main(capsys, "run", DENSE_500, "--out", tmp_path / "q.h5", "--steps",
                        "100", "--every", "50", "--platform", "Numba", "--resume")
     assert rc == 0 and "starting from the beginning" in err
+
+
+# ------------------------------------------------------------------ protocols
+FAST = ["--platform", "Numba", "--quiet", "--stress-tol", "1e-2", "--force-tol", "1e-2",
+        "--kinetic-tol", "1e-4"]
+ASSEMBLE = ["--recipe", "A", "--grains", "40", "--pressure", "1e5", "--seed", "1",
+            "--inertial-number", "1e-2"] + FAST
+
+
+def protocol_main(module, argv, capsys):
+    import importlib
+    rc = importlib.import_module(module).main([str(a) for a in argv])
+    _, err = capsys.readouterr()
+    return rc, err
+
+
+def start_protocol(module, *argv) -> subprocess.Popen:
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+    return subprocess.Popen([sys.executable, "-m", module, *map(str, argv)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+
+
+def kill_after_checkpoint(proc, ck: Path):
+    wait_for(ck, proc)
+    time.sleep(0.1)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=30)
+    assert proc.returncode == -signal.SIGKILL, "the run ended before it could be killed"
+
+
+@pytest.fixture(scope="module")
+def assembled(tmp_path_factory):
+    """An uninterrupted assembly (40 grains, recipe A) with its table: the reference of
+    the killed one, and the input of the triaxial tests."""
+    d = tmp_path_factory.mktemp("ref")
+    from protocols import assemble
+    rc = assemble.main([str(a) for a in ["--out", d / "A.h5", "--table", d / "A.csv",
+                                         *ASSEMBLE, "--checkpoint-every", "0"]])
+    assert rc == 0
+    return d / "A.h5", d / "A.csv"
+
+
+def test_assemble_killed_then_resumed_equals_uninterrupted(assembled, tmp_path, capsys):
+    ref, ref_csv = assembled
+    out, csv = tmp_path / "A.h5", tmp_path / "A.csv"
+    argv = ["--out", out, "--table", csv, *ASSEMBLE, "--checkpoint-every", "0.2"]
+    proc = start_protocol("protocols.assemble", *argv)
+    ck = tmp_path / "A.checkpoint.h5"
+    wait_for(ck, proc)
+    time.sleep(0.3)                       # past the forced first checkpoint, into periodic ones
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=30)
+    assert proc.returncode == -signal.SIGKILL, "the run ended before it could be killed"
+    assert ck.exists() and not out.exists() and not csv.exists()
+    # other parameters are refused, naming the parameter
+    rc, err = protocol_main("protocols.assemble", [*argv[:4], *ASSEMBLE[:-len(FAST)],
+                                                   "--damping", "0.4", *FAST, "--resume"],
+                            capsys)
+    assert rc == 2 and "damping" in err and "cannot resume" in err
+    rc, err = protocol_main("protocols.assemble", argv + ["--resume"], capsys)
+    assert rc == 0, err
+    assert "resuming" in err and not ck.exists()
+    from openmm_gran.io import load_state
+    a, b = load_state(ref), load_state(out)
+    assert b.step == a.step and b.time == a.time
+    d = wrapped_diff(a.position, b.position, a.lengths)
+    assert np.abs(d).max() <= 1e-12 * np.abs(a.position).max()
+    np.testing.assert_allclose(b.lengths, a.lengths, rtol=1e-12, atol=0)
+    ta = np.loadtxt(ref_csv, delimiter=",", skiprows=1)
+    tb = np.loadtxt(csv, delimiter=",", skiprows=1)
+    assert tb.shape == ta.shape                      # no row lost or repeated
+    np.testing.assert_allclose(tb, ta, rtol=1e-12, atol=1e-12 * np.abs(ta).max())
+
+
+TRIAXIAL = ["--lateral-stress", "1e5", "--axial-strain", "0.01", "--inertial-number",
+            "2e-3", "--frozen-contacts"] + FAST
+
+
+def test_triaxial_killed_then_resumed_equals_uninterrupted(assembled, tmp_path, capsys):
+    src = assembled[0]
+    rc, err = protocol_main("protocols.triaxial", [src, "--out", tmp_path / "ref.h5",
+                                                   "--table", tmp_path / "ref.csv",
+                                                   *TRIAXIAL, "--checkpoint-every", "0"],
+                            capsys)
+    assert rc == 0, err
+    out, csv = tmp_path / "tx.h5", tmp_path / "tx.csv"
+    argv = [src, "--out", out, "--table", csv, *TRIAXIAL, "--checkpoint-every", "0.2"]
+    proc = start_protocol("protocols.triaxial", *argv)
+    kill_after_checkpoint(proc, tmp_path / "tx.checkpoint.h5")
+    assert not out.exists() and not csv.exists()
+    rc, err = protocol_main("protocols.triaxial", argv, capsys)   # no --resume: refused
+    assert rc == 2 and "--resume" in err
+    rc, err = protocol_main("protocols.triaxial", [*argv[:5], "--lateral-stress", "2e5",
+                                                   *TRIAXIAL[2:], "--resume"], capsys)
+    assert rc == 2 and "lateral_stress" in err
+    rc, err = protocol_main("protocols.triaxial", argv + ["--resume"], capsys)
+    assert rc == 0, err
+    assert "restored from the saved state" in err
+    from openmm_gran.io import load_state
+    a, b = load_state(tmp_path / "ref.h5"), load_state(out)
+    d = wrapped_diff(a.position, b.position, a.lengths)
+    assert np.abs(d).max() <= 1e-12 * np.abs(a.position).max()
+    np.testing.assert_allclose(b.lengths, a.lengths, rtol=1e-12, atol=0)
+    assert b.step == a.step
+    # the frozen list is the one of the uninterrupted run (not re-frozen at the resume)
+    np.testing.assert_array_equal(b.extras["contacts/frozen_pairs"],
+                                  a.extras["contacts/frozen_pairs"])
+    ta = np.loadtxt(tmp_path / "ref.csv", delimiter=",", skiprows=1)
+    tb = np.loadtxt(csv, delimiter=",", skiprows=1)
+    assert tb.shape == ta.shape
+    np.testing.assert_allclose(tb, ta, rtol=1e-12, atol=1e-12 * np.abs(ta).max())
+
+
+def test_resume_keeps_the_saved_frozen_list_open_pairs_included(tmp_path):
+    """A frozen list whose pairs are partly open at the checkpoint is restored whole by
+    the protocols' freeze() (it used to re-freeze only the pairs touching then)."""
+    from helpers import dense_500
+    from openmm_gran.cell import Loading
+    from openmm_gran.engine import Simulation
+    from openmm_gran.io import load_state, save_state
+    from protocols import common
+    expand = Loading.mixed([("strain_rate", -30.0)] * 3)  # dilation opens contacts
+    a = Simulation(dense_500(), platform="Numba", loading=expand)
+    n0 = common.freeze(a, True)
+    a.run(300)
+    touching = len(a.contacts())
+    assert touching < n0 - 10, (touching, n0)       # many frozen pairs are open now
+    save_state(a.state(), tmp_path / "ck.h5")
+    b = Simulation(load_state(tmp_path / "ck.h5"), platform="Numba", loading=expand,
+                   dt=a.dt)
+    assert common.freeze(b, True) == n0
+    key = lambda s: set(map(tuple, s.extras["contacts/frozen_pairs"].tolist()))  # noqa: E731
+    assert key(b.state()) == key(a.state()) and len(key(a.state())) == n0
