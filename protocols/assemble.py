@@ -39,9 +39,15 @@ pressure, kappa, inertial_number, friction, damping_ratio, equilibrated; the gro
 /dimensionless (κ, I, μ, ζ); the group /protocol with the recipe and every parameter;
 /cell/stress, /contacts/normal_force, /contacts/overlap. They are printed at the end.
 
-A checkpoint OUT.checkpoint.h5 is written at every stage boundary and every
-``--checkpoint-every`` seconds; Ctrl-C writes it before exiting (status 130), and
-``--resume`` continues from it. An existing OUT.h5 is never replaced without --overwrite.
+A checkpoint OUT.checkpoint.h5 (state, bit-exact engine snapshot, stage, time step, table
+so far, the command's parameters) is written at every stage boundary and, at the first
+equilibrium check (or agitation block) after every ``--checkpoint-every`` seconds, through an
+fsynced temporary file renamed into place, so that a kill at any instant (SIGKILL included)
+leaves the last complete one; Ctrl-C/SIGTERM writes it before exiting (status 130).
+``--resume`` continues from it and ends with the state and table of an uninterrupted run
+(docs/FORMATS.md 2b; a Ctrl-C checkpoint taken between two checks continues physically
+exactly, to round-off); it refuses a checkpoint made with other parameters. An existing
+OUT.h5 is never replaced without --overwrite.
 """
 from __future__ import annotations
 

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from openmm_gran import measures
-from openmm_gran.io import check_writable, load_state, save_state
+from openmm_gran.io import check_writable, load_state
 from openmm_gran.state import ContactModel, Materials, StateError
 
 DIAMETER = 1e-3          # m
@@ -376,7 +376,7 @@ class Checkpoint:
     continue. Removed when the protocol completes.
 
     Each write goes to a temporary file that is fsynced and renamed into place
-    (io.save_state durable), so that after a kill at any instant (SIGKILL included) the
+    (io.atomic_h5 durable), so that after a kill at any instant (SIGKILL included) the
     file holds the last complete checkpoint. ``params`` (a dict of the command's
     parameters: numbers, strings, lists of numbers) are stored in the group
     ``/checkpoint_params`` and :meth:`load` refuses a checkpoint made with other ones;

@@ -19,8 +19,8 @@ saved as DIR/level-KK-{up,down}-P.h5. The table has one row per level: level, di
 fixed-network response of 003 Fig. 24); z can then only decrease.
 
 Interruption: every level is a saved, equilibrated state; ``--resume`` skips the levels whose
-files exist in DIR and continues from the last one (with --frozen-contacts, the contacts
-touching in that level's state are frozen: the engine does not save the frozen list).
+files exist in DIR and continues from the last one with the time step of the run and, with
+--frozen-contacts, the frozen list saved with that level's state (pairs open then included).
 """
 from __future__ import annotations
 
@@ -98,7 +98,8 @@ def stress_levels(state, levels, loading_for, *, out_dir=None, platform: str = "
         for k in range(start, len(levels)):
             check_writable(level_path(out_dir, k, *levels[k]), overwrite)
     states = []
-    sim = common.make_sim(state, platform, loading_for(levels[start][0])) \
+    dt = float(state.extras.get("cycle_dt", 0.0)) or None if start else None
+    sim = common.make_sim(state, platform, loading_for(levels[start][0]), dt) \
         if start < len(levels) else None
     n_frozen = common.freeze(sim, frozen_contacts, log) if sim is not None else None
     for k in range(start, len(levels)):
@@ -109,6 +110,7 @@ def stress_levels(state, levels, loading_for, *, out_dir=None, platform: str = "
         st = common.sim_state(sim)
         st.extras["equilibrated"] = int(rep.ok)
         st.extras["cycle_initial_volume"] = float(V0)
+        st.extras["cycle_dt"] = float(sim.dt)    # a resumed cycle keeps its time step
         common.annotate(st, {"protocol": protocol, "level": k, "target": p, "direction": d,
                              "frozen_contacts": int(bool(frozen_contacts)),
                              "frozen_count": n_frozen},
