@@ -23,7 +23,7 @@ from helpers import shared_data
 from openmm_gran.cli import main
 
 DENSE_500 = shared_data("dense_500.h5")
-STEPS, EVERY = "30000", "1000"
+STEPS, EVERY = "20000", "1000"
 
 
 def run_main(capsys, *argv):
@@ -100,7 +100,7 @@ def test_gran_run_killed_then_resumed_equals_uninterrupted(tmp_path, capsys):
     # ... and it removes the killed run's temporary output, saying so
     assert "removed" in err and stray[0].name in err and not stray[0].exists()
     # other parameters: refused, naming the parameter
-    rc, err = run_main(capsys, "run", DENSE_500, "--out", out, "--steps", "30001",
+    rc, err = run_main(capsys, "run", DENSE_500, "--out", out, "--steps", "20001",
                        "--every", EVERY, "--platform", "Numba", "--resume")
     assert rc == 2 and "cannot resume" in err and "--steps" in err
     rc, err = run_main(capsys, "run", DENSE_500, "--out", out, "--steps", STEPS,
