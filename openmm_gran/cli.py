@@ -102,6 +102,7 @@ def describe_state(state: State) -> dict:
         "friction": float(state.contact_model.friction),
         "damping_ratio": float(state.contact_model.damping_ratio),
         "tangential": state.contact_model.tangential,
+        "cohesion": state.contact_model.cohesion,
     }
 
 
@@ -137,7 +138,8 @@ def cmd_info(args) -> int:
         f"stiffness kappa      {info['kappa']:.6g}   ((E/(1-nu^2))/P)^(2/3)",
         f"mean h/a             {info['mean_overlap_over_diameter']:.4g}   (a = diameter)",
         f"contact model        mu = {info['friction']:g}, damping ratio = "
-        f"{info['damping_ratio']:g}, tangential = {info['tangential']}",
+        f"{info['damping_ratio']:g}, tangential = {info['tangential']}, "
+        f"cohesion = {info['cohesion']}",
     ]
     print("\n".join(lines))
     return 0

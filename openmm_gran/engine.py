@@ -137,6 +137,10 @@ class Simulation:
                                                np.zeros((len(fp), 3))), np.int64)
             shift = np.floor(state.position / state.lengths).astype(np.int64)
             self.freeze_contacts(True, fp, fimg + shift[fp[:, 1]] - shift[fp[:, 0]])
+            # the forces of the first half kick are those of the frozen list only
+            d = self.backend.pull()
+            d.force, d.torque = _grain_forces(d, state.n)
+            self.backend.push(d)
 
     # ------------------------------------------------------------ set-up
     def _cutoff(self) -> float:

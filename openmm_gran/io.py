@@ -126,6 +126,8 @@ def read_state(root: h5py.Group, name: str = "<hdf5>") -> State:
             cohesion=_attr_str(g.attrs.get("cohesion")) or cm.cohesion,
             **{k: _attr_float(g.attrs, k, getattr(cm, k), name, "/contact_model")
                for k in _MODEL_FLOATS})
+        if np.isnan(cm.tangential_ratio):   # "not set" written as NaN: Mindlin's value
+            cm.tangential_ratio = 0.0
 
     contacts = Contacts()
     if "contacts/pairs" in root:
