@@ -518,9 +518,12 @@ class Simulation:
         """Elastic energy stored in the contacts (J): normal (Hertz (2/5) k_H h^2.5) plus
         tangential |F_T|²/(2K_T); the capillary bridges' potential is not included (see
         `bridge_energy`)."""
-        c = self.contacts()
-        e = float(np.sum(self.law.normal_energy(c.overlap, self.law_consts(c).hertz)))
-        if not self.law.frictionless and len(c):
+        d = self.backend.pull()
+        h, _ = law.overlap_from_branch(d.rb, d.consts.ri, d.consts.rj)
+        t = h > 0
+        e = float(np.sum(self.law.normal_energy(h[t], d.consts.hertz[t])))
+        if not self.law.frictionless and np.any(t):
+            c = self.contacts()
             e += float(np.sum(np.einsum("ij,ij->i", c.tangential_force, c.tangential_force)
                               / (2 * np.where(c.kt > 0, c.kt, np.inf))))
         return e
@@ -533,12 +536,6 @@ class Simulation:
         h, _ = law.overlap_from_branch(d.rb, d.consts.ri, d.consts.rj)
         bridged = (h > 0) | np.any(d.fc != 0, axis=1)
         return float(np.sum(self.law.cohesion_energy(h, bridged, d.consts)))
-
-    def law_consts(self, c: ContactNetwork):
-        """Pair constants of the contacts ``c`` (from the contact law)."""
-        return self.law.pair_constants(c.pairs[:, 0], c.pairs[:, 1], self.static.radius,
-                                       self.static.material, self.static.materials,
-                                       self.static.mass)
 
     @property
     def dissipated_energy(self) -> float:

@@ -33,15 +33,20 @@ every grain / <F_N>, kinetic / elastic energy). The final state always has μ = 
      friction stabilises the packing as soon as few contacts are formed, whence a density
      close to that of A but a much lower backbone coordination z* and many rattlers.
 * D -- direct compression with μ = 0.3: loose, poorly coordinated.
-* L -- loose, from wet beads [Roux-review, Sect. 3.1 and its ref. 49; Roux-lectures-1,
-  "cohesive systems"]: the gas has capillary cohesion (pendular bridges of
-  :mod:`openmm_gran.models.cohesion`: water, γ = 0.0725 N/m, θ = 0, bridge volume
-  ``bridge_volume`` = 1e-3 a³ by default) and μ = 0.3; it is compressed to the reduced
-  pressure P* = P a²/F0 (``reduced_pressure``, default 1; F0 = 2πRγ cos θ = π a γ cos θ),
-  where the tenuous cohesive network consolidates, and equilibrated; then the liquid
-  menisci are removed (cohesion "none") and the now cohesionless, loose packing is brought
-  to the target pressure with μ = 0.3 and equilibrated. No rolling resistance (the slides
-  show its influence is small).
+* L -- loose, from wet beads [Roux-review, Sect. 3.1 and its ref. 49 [Than2017];
+  Roux-lectures-1, "cohesive systems"]: "a compression cycle applied to initially wet beads,
+  the liquid menisci being removed in the final state". The gas has capillary cohesion
+  (pendular bridges of :mod:`openmm_gran.models.cohesion`: water, γ = 0.0725 N/m, θ = 0,
+  bridge volume ``bridge_volume`` = 1e-3 a³ by default) and μ = 0.3.
+  1. consolidate: compressed to the reduced pressure P* = P a²/F0 (``reduced_pressure``,
+     default 1; F0 = 2πRγ cos θ = π a γ cos θ), where the tenuous cohesive network forms,
+     and equilibrated;
+  2. compress-wet: still wet, compressed to the target pressure (the cohesive packing
+     collapses plastically, Δ(1/Φ) ∝ -Δ ln P* [Roux-lectures-1]) and equilibrated;
+  3. final: the menisci are removed (cohesion "none") at the target pressure, where the
+     attractions are small against the contact forces (P* ≫ 1), and the packing is
+     re-equilibrated with μ = 0.3.
+  No rolling resistance (the slides show its influence is small).
 
 Stored in the output state: root attributes phi, e, z, x0, z_star, x2, z_star_star,
 pressure, kappa, inertial_number, friction, damping_ratio, equilibrated; the group
@@ -147,7 +152,7 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
                       consolidation_pressure=p_cons, bridge_volume=wet["bridge_volume"],
                       surface_tension=float(surface_tension),
                       contact_angle=float(contact_angle))
-        stages = ["consolidate", "final"]
+        stages = ["consolidate", "compress-wet", "final"]
         consolidation = Loading.isotropic(p_cons, float(inertial_number))
 
     # ---------------------------------------------------------------- start / resume
@@ -235,13 +240,23 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
                     checkpoint(sim, ckpt_extras, force=True)
                 rep = run_stage(sim, name)
                 log(f"L:consolidate: P* = {reduced_pressure:g} (P = {p_cons:.4g} Pa), "
+                    f"Φ = {sim.state().solid_fraction:.4f}")
+                state = sim.state()
+                dt = current["dt"] = None       # the next stage's own stable step
+            elif name == "compress-wet":  # recipe L: the wet packing to the target pressure
+                sim = common.make_sim(common.with_contact_model(state, mu_a, damping, **wet),
+                                      platform, loading, dt)
+                dt = current["dt"] = sim.dt
+                current["sim"] = sim
+                resumed(sim, name)
+                rep = run_stage(sim, name)
+                log(f"L:compress-wet: P* = {pressure * diameter ** 2 / f0:.3g}, "
                     f"Φ = {sim.state().solid_fraction:.4f}; menisci removed")
                 state = common.with_contact_model(sim.state(), friction, damping,
                                                   cohesion="none")
                 for k in ("contacts/bridge_pairs", "contacts/bridge_image",
                           "contacts/normal_force"):
                     state.extras.pop(k, None)   # forces re-made without the bridges
-                dt = current["dt"] = None       # the final stage's own stable step
             elif name == "compress":
                 sim = common.make_sim(common.with_contact_model(state, mu_a, damping),
                                       platform, loading, dt)

@@ -19,7 +19,6 @@ from openmm_gran.state import State
 
 DENSE_500 = Path(shared_data("dense_500.h5"))
 REPO = Path(__file__).resolve().parents[1]
-needs_dense = pytest.mark.usefixtures()  # the state is in the repository (data/)
 
 
 def small_state() -> State:
@@ -35,7 +34,6 @@ def run_main(capsys, *argv):
 
 
 # ------------------------------------------------------------------ info
-@needs_dense
 def test_info_dense_500_json(capsys):
     rc, out, err = run_main(capsys, "info", DENSE_500, "--json")
     assert rc == 0, err
@@ -52,7 +50,6 @@ def test_info_dense_500_json(capsys):
     assert np.allclose(np.diag(d["stress"]), np.diag(d["stored_stress"]), rtol=1e-9)
 
 
-@needs_dense
 def test_info_text(capsys):
     rc, out, _ = run_main(capsys, "info", DENSE_500)
     assert rc == 0
@@ -148,7 +145,6 @@ def test_run_refuses_existing_output_before_running(tmp_path, capsys, monkeypatc
     assert rc == 2 and "r.rrd" in err and not (tmp_path / "new.h5").exists()
 
 
-@needs_dense
 def test_run_end_to_end(tmp_path, capsys):
     out = tmp_path / "out.h5"
     rrd = tmp_path / "out.rrd"
