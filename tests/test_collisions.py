@@ -6,13 +6,14 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from helpers import R, pair_state
-from openmm_gran.contact_law import effective_moduli
 from openmm_gran.engine import Simulation
 
 E, NU, RHO = 70e9, 0.3, 2500.0
 M = RHO * 4 / 3 * math.pi * R ** 3
 MSTAR = M / 2
-ESTAR, GSTAR = effective_moduli(E, NU, E, NU)
+# Hertz constants written here from E and nu (not from the code's contact_law, so that a
+# wrong E* in the code cannot pass on both sides): 1/E* = 2 (1 - nu^2)/E, R* = R/2.
+ESTAR = 1.0 / (2 * (1 - NU ** 2) / E)
 KH = 4 / 3 * ESTAR * math.sqrt(R / 2)
 
 
@@ -145,10 +146,17 @@ def test_tangential_spring_then_coulomb_sliding():
         fn = c.normal_force[0]
         kt = alpha * 1.5 * KH * math.sqrt(c.overlap[0])
         disp = sim.positions()[1, 1] - s.position[1, 1]
+        # direction: the force of the fixed grain 0 on grain 1 opposes its motion (+y),
+        # projected on the tangent plane of the current normal
+        n = c.normal[0]
+        ty = np.array([0.0, 1.0, 0.0]) - n[1] * n
+        np.testing.assert_allclose(c.tangential_force[0], -ft * ty / np.linalg.norm(ty),
+                                   rtol=0, atol=1e-9 * ft)
         if ft < mu * fn * (1 - 1e-9):
             assert not slid, "sliding stopped while the motion went on"
             assert ft == pytest.approx(kt * disp, rel=2e-2)
         else:
             slid = True
             assert ft == pytest.approx(mu * fn, rel=1e-12)
+            assert fn == pytest.approx(KH * c.overlap[0] ** 1.5, rel=1e-9)
     assert slid
