@@ -80,9 +80,10 @@ def geometric_stiffness(net: ContactNetwork, layout: DofLayout | None = None) ->
     K(2)_N = -sum_c (F_N/r) D^T (1 - nn) D, which is the geometric part of the Hessian of the
     Hertz energy with respect to U (strain DOFs included): K(1) + K(2) is that Hessian for
     frictionless contacts.
-    Tangential forces (000): dF_T = -[F_T.(du_i - du_j)] n/r
+    Tangential forces: dF_T = +[F_T.(du_i - du_j)] n/r
     + 1/2 [(dtheta_i + dtheta_j).n] (n x F_T), transmitted to the grains by G^T (not
-    symmetric). The change of the torque arms R_i n under rotation of n is not included.
+    symmetric). The sign of the first term keeps F_T normal to n (dF_T.n = -F_T.dn, with
+    dn = (1 - nn)(du_j - du_i)/r); the slide of 000 prints it with the opposite sign. The change of the torque arms R_i n under rotation of n is not included.
     """
     if layout is None:
         layout = DofLayout(net.n, rotations=net.frictional, strain=True)
@@ -113,8 +114,9 @@ def geometric_stiffness(net: ContactNetwork, layout: DofLayout | None = None) ->
         # dF_T (vector, 3 Nc) = A U; then contact-basis components and G^T
         t1, t2 = tangent_basis(net)
         t1, t2 = t1[sel], t2[sel]
-        M1 = (n[:, :, None] * ft[:, None, :]) / rn[:, None, None]   # -(F_T . DU) n / r
-        A = -(sp.block_diag(list(M1), format="csr") @ D)
+        # F_T stays normal to n: dF_T.n = -F_T.dn = -F_T.dr/r = +(F_T . DU)/r (dr = -DU)
+        M1 = (n[:, :, None] * ft[:, None, :]) / rn[:, None, None]   # +(F_T . DU) n / r
+        A = sp.block_diag(list(M1), format="csr") @ D
         nxf = np.cross(n, ft)
         rows, cols, vals = [], [], []
         for a in range(3):
