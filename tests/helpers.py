@@ -25,6 +25,24 @@ def data_file(name: str) -> Path:
     return path
 
 
+def rrd_reader():
+    """rerun.chunk.RrdReader, which the tests use to read recordings back. rerun-sdk is a
+    dependency of the project; a version without the reader fails the tests that need it
+    (a recording that cannot be read back is not checked), it does not skip them."""
+    try:
+        from rerun.chunk import RrdReader
+    except ImportError as exc:
+        import pytest
+        try:
+            import rerun
+            version = getattr(rerun, "__version__", "unknown")
+        except ImportError:
+            version = "not installed"
+        pytest.fail(f"reading .rrd recordings back needs rerun-sdk with rerun.chunk.RrdReader "
+                    f"(installed: {version}; tested with 0.46): {exc}", pytrace=False)
+    return RrdReader
+
+
 def load_h5(path) -> State:
     """Minimal reader for the benchmark states (independent of openmm_gran.io)."""
     with h5py.File(path, "r") as f:

@@ -10,10 +10,15 @@ from openmm_gran.engine import Simulation
 
 
 def test_triaxial_servo_holds_lateral_stress():
+    """Triaxial compression of dense_500 at inertial number 3e-4: the PI servo holds the
+    lateral stresses at 100 kPa. What remains is the stress noise of a 500-grain sample
+    sheared at finite I, which grows with I (measured after 6500 steps: at I = 1e-3 std
+    1.8 kPa, max 4.7 kPa; at I = 3e-4 std 0.39 kPa, max 1.3 kPa, mean offset 0.2 kPa), so
+    the bounds below are 2-3 times the measured values at I = 3e-4."""
     s = dense_500(friction=0.3, damping=0.5)
     m = s.mass.mean()
     a = 2 * s.radius.mean()
-    rate = 1e-3 * math.sqrt(1e5 * a / m)  # inertial number 1e-3
+    rate = 3e-4 * math.sqrt(1e5 * a / m)  # inertial number 3e-4
     sim = Simulation(s, platform="Numba", loading=Loading.triaxial(1e5, rate))
     lateral, axial = [], []
     for k in range(40):
@@ -25,10 +30,11 @@ def test_triaxial_servo_holds_lateral_stress():
     # strain-rate axis exact: L <- L (1 - rate dt) every step
     assert 1 - eps[2] == pytest.approx((1 - rate * sim.dt) ** sim.step_count, rel=1e-12)
     lat = np.array(lateral[13:])
-    assert np.all(np.abs(lat - 1e5) < 0.05e5), (lat.min(), lat.max())
-    assert abs(lat.mean() - 1e5) < 0.01e5  # no steady lag (integral action)
+    assert np.abs(lat - 1e5).max() < 3e3, (lat.min(), lat.max())
+    assert lat.std() < 1e3
+    assert abs(lat.mean() - 1e5) < 600  # no steady lag (integral action)
     q = np.array([x[1] for x in axial]) - 1e5
-    assert q[-1] > 0.2e5  # deviator builds up under axial compression
+    assert q[-1] > 1e4  # deviator builds up under axial compression (measured 23 kPa)
     assert np.all(np.abs(sim.strain_rate[:2]) <= 2 * rate * (1 + 1e-12))
 
 

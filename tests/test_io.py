@@ -279,7 +279,6 @@ def test_state_file_with_trajectory_still_loads(tmp_path):
 
 # ------------------------------------------------------------------ rerun
 def test_rerun_recording(tmp_path):
-    pytest.importorskip("rerun")
     from openmm_gran.recording import Recorder
 
     p = tmp_path / "r.rrd"
@@ -297,11 +296,8 @@ def test_rerun_recording(tmp_path):
     assert p.exists() and p.stat().st_size > 0
     with pytest.raises(FileExistsError):
         Recorder(p)
-    try:
-        from rerun.chunk import RrdReader
-    except ImportError:  # older rerun: no reader API
-        return
-    summary = str(RrdReader(str(p)).store().summary())
+    from helpers import rrd_reader
+    summary = str(rrd_reader()(str(p)).store().summary())
     for entity in ("/grains", "/contacts/forces", "/scalars/pressure", "/vectors/mode0",
                    "/cell"):
         assert entity in summary

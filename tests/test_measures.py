@@ -300,7 +300,7 @@ def test_displacement_fluctuation():
 
 # ------------------------------------------------------------------------- real packing
 def load_h5(path):
-    h5py = pytest.importorskip("h5py")
+    import h5py
     with h5py.File(path, "r") as f:
         cm = f["contact_model"].attrs
         st = State(

@@ -6,7 +6,6 @@ shares no code with the backend.
 from __future__ import annotations
 
 import copy
-import importlib.util
 
 import os
 
@@ -192,8 +191,9 @@ def test_fixed_grains_and_push_pull_roundtrip():
     assert_close(be.pull(), reference_steps(static, dyn, 8, np.zeros(3)), 1e-10)
 
 
-@pytest.mark.skipif("CPU" not in PLATFORMS, reason="no CPU platform")
 def test_reference_and_cpu_agree():
+    # OpenMM's CPU platform ships with every OpenMM build: its absence is an error
+    assert "CPU" in available_platforms(), f"OpenMM has no CPU platform: {available_platforms()}"
     static, dyn = dense_case(seed=2, m=2)
     erate = np.array([-10.0, 10.0, 0.0])
     out = {}
@@ -245,10 +245,6 @@ def test_rebuild_requested_and_state_restored():
     assert 2 * np.max(np.linalg.norm(u, axis=1)) < static.skin
 
 
-_HAS_NUMBA_BACKEND = importlib.util.find_spec("openmm_gran.backends.numba_backend") is not None
-
-
-@pytest.mark.skipif(not _HAS_NUMBA_BACKEND, reason="numba backend not written yet")
 def test_agrees_with_numba_backend():
     from openmm_gran.backends.numba_backend import NumbaBackend
 

@@ -70,7 +70,7 @@ def test_first_vanishing_paper_fit():
     r = fl.first_vanishing()
     assert r["found"]
     assert r["gamma_over_theta0"] == pytest.approx(0.93, abs=0.03)
-    assert 145 < r["direction_deg"] < 156
+    assert r["direction_deg"] == pytest.approx(150.0, abs=3.0)
     st = r["state"]
     assert st["discriminant"] == pytest.approx(0, abs=1e-5 * st["A2"] ** 2)
     assert fl.w2(np.array(st["eta"]), r["direction_deg"]) == pytest.approx(0, abs=1e-6)
@@ -83,8 +83,15 @@ def test_cli():
     out = subprocess.run([sys.executable, "-m", "probes.fluctuation", "--json"],
                          capture_output=True, text=True, check=True)
     d = json.loads(out.stdout)
-    assert d["gamma_over_theta0"] == pytest.approx(0.911, abs=0.005)
-    assert d["direction_deg"] == pytest.approx(152.6, abs=0.5)
+    # the paper's published values (004, Sect. 5 and Appendix: "negative W2 at
+    # gamma/Theta0 = 0.93 with alpha = 150 deg"); our evaluation of its equations gives
+    # 0.911 and 152.6 deg, within the precision the paper quotes them to
+    assert d["gamma_over_theta0"] == pytest.approx(0.93, abs=0.03)
+    assert d["direction_deg"] == pytest.approx(150.0, abs=3.0)
+    # the command prints what the model computes (no other code path)
+    r = fl.first_vanishing()
+    assert d["gamma_over_theta0"] == pytest.approx(r["gamma_over_theta0"], rel=1e-9)
+    assert d["direction_deg"] == pytest.approx(r["direction_deg"], rel=1e-9)
     r = subprocess.run([sys.executable, "-m", "probes.fluctuation", "--json", "--k-fit", "1,2"],
                        capture_output=True, text=True)
     assert r.returncode == 2 and "--k-fit" in r.stderr

@@ -75,6 +75,14 @@ def test_dense_symmetry_and_bounds(dense_moduli):
     assert m["solver"]["relative_residual"] < 1e-8
     e = estimates(net)
     B, G = m["bulk_modulus"], m["shear_modulus"]
+    # values measured on this network (the bounds themselves are recomputed by hand in
+    # test_theory_probes.py): B_R = 178.7 MPa < B = 206.4 MPa < B_V = 215.6 MPa,
+    # G = 206.3 MPa < G_V(spin) = 289.0 MPa < G_V = 289.2 MPa
+    assert B == pytest.approx(206.39e6, rel=1e-3)
+    assert G == pytest.approx(206.32e6, rel=1e-3)
+    assert e["B_reuss"] == pytest.approx(178.70e6, rel=1e-3)
+    assert e["B_voigt"] == pytest.approx(215.60e6, rel=1e-3)
+    assert e["G_voigt_spin"] == pytest.approx(289.02e6, rel=1e-3)
     assert e["B_reuss"] < B < e["B_voigt"]
     assert G < e["G_voigt_spin"] <= e["G_voigt"] * (1 + 1e-12)
     # C <= C_voigt as quadratic forms, and B_reuss <= 1/S_P(sigma direction)
@@ -115,10 +123,13 @@ def test_frictionless_dense(dense):
     net = contact_network(dense, "none")
     m = compute_moduli(net)
     assert m["pinning"]["rotations_pinned_frictionless"] == int((~net.rattler).sum())
-    # nearly isostatic frictionless backbone: G << B (003 Fig. 14), B near Reuss
-    assert m["shear_modulus"] < 0.2 * m["bulk_modulus"]
+    # nearly isostatic frictionless backbone: G << B (003 Fig. 14), B near Reuss; values
+    # measured on this network: B = 183.6 MPa, G = 9.75 MPa (G/B = 0.053), B_R = 178.7 MPa
+    assert m["bulk_modulus"] == pytest.approx(183.55e6, rel=1e-3)
+    assert m["shear_modulus"] == pytest.approx(9.745e6, rel=1e-2)
     e = estimates(net)
     assert e["B_reuss"] < m["bulk_modulus"] < e["B_voigt"]
+    assert m["bulk_modulus"] / e["B_reuss"] - 1 == pytest.approx(0.0271, abs=2e-3)
 
 
 def test_geometric_stiffness_is_hertz_hessian():

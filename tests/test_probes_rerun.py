@@ -9,16 +9,15 @@ import pytest
 
 from probes._load import load_state
 from probes.network import contact_network
-from helpers import shared_data  # noqa: E402
+from helpers import rrd_reader, shared_data  # noqa: E402
 
 DENSE = shared_data("dense_500.h5")
 
 
 def rrd_columns(path) -> dict:
     """entity path -> {column name: list of values} (log_time and row ids left out)."""
-    rc = pytest.importorskip("rerun.chunk")
     out = {}
-    for ch in rc.RrdReader(str(path)).store().stream():
+    for ch in rrd_reader()(str(path)).store().stream():
         rb = ch.to_record_batch()
         d = out.setdefault(ch.entity_path, {})
         for name in rb.schema.names:

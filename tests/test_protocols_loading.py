@@ -263,15 +263,11 @@ def test_triaxial_command_rrd_and_stress_controlled(dense, tmp_path):
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert rrd.stat().st_size > 1000
-    try:
-        from rerun.chunk import RrdReader
-    except ImportError:  # pragma: no cover - older rerun: no reader
-        RrdReader = None
-    if RrdReader is not None:
-        summary = str(RrdReader(str(rrd)).store().summary())
-        for entity in ("/grains", "/contacts/forces", "/scalars/q_over_sigma3",
-                       "/scalars/eps_vol", "/scalars/z_star"):
-            assert entity in summary, entity
+    from helpers import rrd_reader
+    summary = str(rrd_reader()(str(rrd)).store().summary())
+    for entity in ("/grains", "/contacts/forces", "/scalars/q_over_sigma3",
+                   "/scalars/eps_vol", "/scalars/z_star"):
+        assert entity in summary, entity
     # frictionless stress-controlled variant (001): q/p raised by 0.02 at constant p
     frictionless = tmp_path / "A0.h5"
     save_state(common.with_contact_model(load_state(dense), 0.0), frictionless)

@@ -1,0 +1,268 @@
+"""Mutation audit of the test suite (development tool, not run in CI).
+
+Each mutation is a named list of edits (file, exact source snippet, replacement) that
+introduces one deliberate physics error. For every mutation the repository is copied to a
+temporary directory (the working tree is never edited), the edits are applied there, and the
+test files listed with the mutation are run in the copy (PYTHONPATH pointing at it, numba's
+cache disabled so that compiled kernels are rebuilt from the mutated source). A mutation is
+
+* killed   — at least one of its test files failed (the suite caught the error);
+* survived — every test passed (a hole in the suite);
+* stale    — a snippet was not found (the code was restructured: re-target the snippet);
+* timeout  — the tests ran past --timeout (counted as killed: an infinite loop is caught).
+
+Score = killed / (killed + survived); stale mutations are reported apart.
+
+    nice python bench/mutations.py                 # all mutations
+    nice python bench/mutations.py --only sign_ft_numba,estar_x1.2 --json out.json
+    python bench/mutations.py --list
+
+Every mutation names a subset of the test files, those that should catch it, to keep a run
+to ~1 minute per mutation on 2 cores.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+LAW = "openmm_gran/contact_law.py"
+NUMBA = "openmm_gran/backends/numba_backend.py"
+OMM = "openmm_gran/backends/openmm_backend.py"
+
+CONTACT_TESTS = ["tests/test_theory_contact.py", "tests/test_collisions.py"]
+ENGINE_TESTS = CONTACT_TESTS + ["tests/test_engine.py"]
+PROBE_TESTS = ["tests/test_theory_probes.py", "tests/test_probes_moduli.py",
+               "tests/test_probes_network_rigidity.py"]
+
+
+@dataclass
+class Mutation:
+    name: str
+    description: str
+    edits: list            # [(file, snippet, replacement)], each snippet must be unique
+    tests: list = field(default_factory=lambda: list(ENGINE_TESTS))
+
+
+MUTATIONS = [
+    # ---- the ten errors of issue 11
+    Mutation("no_unload_rescale", "Mindlin unloading rescale sqrt(h/h_o) dropped (all three)", [
+        (LAW, "np.sqrt(hp / np.where(h_o > 0, h_o, 1.0))", "1.0 + 0.0 * hp"),
+        (NUMBA, "scale = math.sqrt(h / h_o)", "scale = 1.0"),
+        (OMM, "sqrt(select(shrink,hs/{ho},1))", "1+0*hs"),
+    ], CONTACT_TESTS),
+    Mutation("lever_arm_R", "lever arm R instead of R - h/2 (all three)", [
+        (LAW, "return np.where(t, ri - 0.5 * h, 0.0), np.where(t, rj - 0.5 * h, 0.0)",
+         "return np.where(t, ri + 0.0 * h, 0.0), np.where(t, rj + 0.0 * h, 0.0)"),
+        (NUMBA, "li = ri - 0.5 * h\n        lj = rj - 0.5 * h",
+         "li = ri - 0.0 * h\n        lj = rj - 0.0 * h"),
+        (OMM, 'D("li", f"select(touch,ri-0.5*{h},0)"), D("lj", f"select(touch,rj-0.5*{h},0)")',
+         'D("li", f"select(touch,ri-0*{h},0)"), D("lj", f"select(touch,rj-0*{h},0)")'),
+    ], CONTACT_TESTS),
+    Mutation("sign_ft_numba", "sign of the tangential force flipped (Numba)", [
+        (NUMBA, "fx = f_n * nx + sx\n        fy = f_n * ny + sy\n        fz = f_n * nz + sz",
+         "fx = f_n * nx - sx\n        fy = f_n * ny - sy\n        fz = f_n * nz - sz"),
+    ], CONTACT_TESTS),
+    Mutation("estar_x1.2", "E* x 1.2", [
+        (LAW, "estar = 1.0 / ((1 - nu_i ** 2) / E_i + (1 - nu_j ** 2) / E_j)",
+         "estar = 1.2 / ((1 - nu_i ** 2) / E_i + (1 - nu_j ** 2) / E_j)"),
+    ], CONTACT_TESTS),
+    Mutation("k2_no_tangential", "tangential-force part of K(2) dropped", [
+        ("probes/stiffness.py", "if layout.rotations and np.any(ft):",
+         "if False and layout.rotations and np.any(ft):"),
+    ], PROBE_TESTS),
+    Mutation("rigidity_Ri_for_j", "R_i used for grain j's rotation in G", [
+        ("probes/rigidity.py",
+         "vals += [(Ri[:, None] * nxv).ravel(), (Rj[:, None] * nxv).ravel()]",
+         "vals += [(Ri[:, None] * nxv).ravel(), (Ri[:, None] * nxv).ravel()]"),
+    ], PROBE_TESTS),
+    Mutation("voigt_gv_coefficient", "Voigt G_V = (6 + 9 alpha)/10 B_V coefficient changed", [
+        ("probes/estimates.py", "GV = (6 + 9 * alpha) / 10 * BV", "GV = (6 + 8 * alpha) / 10 * BV"),
+    ], PROBE_TESTS),
+    Mutation("voigt_spin_term", "spin term of C_Voigt (Eq. 29) replaced by the no-spin Eq. 28", [
+        ("probes/estimates.py", "alpha * A[p] * A[q] / (A[p] + A[q]))",
+         "0.25 * alpha * (A[p] + A[q]))"),
+    ], PROBE_TESTS),
+    Mutation("voigt_discrete_spin", "optimal common spin of the discrete Voigt bound dropped", [
+        ("probes/estimates.py",
+         "CVs = CV - Kwe.T @ np.linalg.lstsq(Kww, Kwe, rcond=None)[0] / net.volume",
+         "CVs = CV.copy()"),
+    ], PROBE_TESTS),
+    Mutation("reuss_no_ft", "F_T term of the discrete Reuss bound dropped", [
+        ("probes/estimates.py",
+         "w = fn ** 2 / kn + np.where(kt > 0, ft2 / np.where(kt > 0, kt, 1), 0)",
+         "w = fn ** 2 / kn"),
+    ], PROBE_TESTS),
+    Mutation("kinetic_stress_sign", "sign of the kinetic stress flipped", [
+        (LAW, 'return np.einsum("i,ia,ib->ab", mass, v, v) / volume',
+         'return -np.einsum("i,ia,ib->ab", mass, v, v) / volume'),
+    ], CONTACT_TESTS),
+    Mutation("damping_1.8", "damping 2 zeta -> 1.8 zeta (all three)", [
+        (LAW, "f_d = -2.0 * zeta * np.sqrt(c.mstar * kn) * dn / dt",
+         "f_d = -1.8 * zeta * np.sqrt(c.mstar * kn) * dn / dt"),
+        (NUMBA, "f_d = -2.0 * zeta * math.sqrt(mstar[c] * kn) * dn / dt",
+         "f_d = -1.8 * zeta * math.sqrt(mstar[c] * kn) * dn / dt"),
+        (OMM, 'D("fd", f"-2*zeta*sqrt(ms*kn)*{dn}/gdt")',
+         'D("fd", f"-1.8*zeta*sqrt(ms*kn)*{dn}/gdt")'),
+    ], CONTACT_TESTS),
+    # ---- further mutations of the contact law and the engine
+    Mutation("reuss_formula_no_ft", "r_TN^2/alpha_T term of Z~(5/3) (Eq. 13) dropped", [
+        ("probes/estimates.py", "Zt = np.mean(fn ** (5 / 3) * (1 + rtn ** 2 / alpha))",
+         "Zt = np.mean(fn ** (5 / 3) * (1 + 0 * rtn ** 2 / alpha))"),
+    ], PROBE_TESTS),
+    Mutation("hertz_exponent", "Hertz force k_H h^1.5 -> k_H h^1.45 (all three)", [
+        (LAW, "return hertz * hp * np.sqrt(hp)", "return hertz * hp ** 1.45"),
+        (NUMBA, "f_el = hertz[c] * h * sqh", "f_el = hertz[c] * h ** 1.45"),
+    ], ENGINE_TESTS),
+    Mutation("gstar_factor", "G* of Mindlin: 2(2-nu)(1+nu) -> 2(2-nu)(1+nu)*1.1", [
+        (LAW, "gstar = 1.0 / (2 * (2 - nu_i) * (1 + nu_i) / E_i + 2 * (2 - nu_j) * (1 + nu_j) / E_j)",
+         "gstar = 1.0 / (2.2 * (2 - nu_i) * (1 + nu_i) / E_i + 2.2 * (2 - nu_j) * (1 + nu_j) / E_j)"),
+    ], CONTACT_TESTS + ["tests/test_probes_moduli.py"]),
+    Mutation("rstar_sum", "R* = R_i R_j/(R_i + R_j) -> R_i R_j/(R_i + R_j) * (R_i/R_j)^0.1", [
+        (LAW, "rstar = ri * rj / (ri + rj)", "rstar = ri * rj / (ri + rj) * (ri / rj) ** 0.1"),
+    ], CONTACT_TESTS + ["tests/test_theory_probes.py"]),
+    Mutation("coulomb_cap_1.1", "Coulomb cap mu F_N -> 1.1 mu F_N (Numba)", [
+        (NUMBA, "cap = mu * f_n", "cap = 1.1 * mu * f_n"),
+    ], CONTACT_TESTS),
+    Mutation("damping_tensile", "damping allowed to make the contact tensile (Numba)", [
+        (NUMBA, "if f_n < 0.0:\n            f_n = 0.0", "if f_n < -1e300:\n            f_n = 0.0"),
+    ], CONTACT_TESTS),
+    Mutation("no_objective_rotation", "tangential force not rotated with the pair (Numba)", [
+        (NUMBA, "s1x = s0x + qx\n            s1y = s0y + qy\n            s1z = s0z + qz",
+         "s1x = s0x + 0 * qx\n            s1y = s0y + 0 * qy\n            s1z = s0z + 0 * qz"),
+    ], ENGINE_TESTS),
+    Mutation("torque_sign_numba", "torques applied with the wrong sign (Numba scatter)", [
+        (NUMBA, "torque[i, 0] -= ", "torque[i, 0] += "),
+    ], ENGINE_TESTS),
+    Mutation("kt_ratio", "K_T = alpha_T K_N with alpha_T = 4G*/E* -> 3G*/E*", [
+        (LAW, "alpha_t = 4.0 * gstar / estar", "alpha_t = 3.0 * gstar / estar"),
+    ], CONTACT_TESTS + ["tests/test_probes_moduli.py"]),
+    Mutation("contact_stress_transpose", "contact stress F_b r_a instead of F_a r_b", [
+        (LAW, 'return np.einsum("ca,cb->ab", fc, r) / volume',
+         'return np.einsum("cb,ca->ab", fc, r) / volume'),
+    ], ["tests/test_measures.py", "tests/test_engine.py", "tests/test_theory_contact.py"]),
+    Mutation("k2_normal_sign", "normal-force part of K(2) with the wrong sign", [
+        ("probes/stiffness.py", "K2 = -(D.T @ Pb @ D)", "K2 = (D.T @ Pb @ D)"),
+    ], PROBE_TESTS),
+    Mutation("k2_pivot_factor", "pivoting term of K(2): 1/2 -> 1", [
+        ("probes/stiffness.py", "vals.append((0.5 * nxf[:, a][:, None] * n).ravel())",
+         "vals.append((1.0 * nxf[:, a][:, None] * n).ravel())"),
+    ], PROBE_TESTS),
+    Mutation("strain_coeff_shear", "shear strain coefficient 1/2 -> 1 in G", [
+        ("probes/rigidity.py", "0.5 * (v[:, 0] * r[:, 1] + v[:, 1] * r[:, 0])",
+         "1.0 * (v[:, 0] * r[:, 1] + v[:, 1] * r[:, 0])"),
+    ], PROBE_TESTS),
+]
+
+
+def copy_tree(dst: Path) -> None:
+    """Copy the repository (tracked and untracked files, no .git, caches, outputs)."""
+    ignore = shutil.ignore_patterns(".git", "__pycache__", "*.pyc", ".pytest_cache",
+                                    "*.egg-info", "results", "*.rrd")
+    shutil.copytree(ROOT, dst, ignore=ignore, dirs_exist_ok=True)
+
+
+def apply(root: Path, m: Mutation) -> str | None:
+    """Apply the edits of m under root; returns the first missing snippet, or None."""
+    texts = {}
+    for f, old, new in m.edits:
+        path = root / f
+        if not path.exists():
+            return f"{f}: file missing"
+        s = texts.get(f, path.read_text())
+        if s.count(old) != 1:
+            return f"{f}: snippet found {s.count(old)} times: {old[:60]!r}"
+        texts[f] = s.replace(old, new)
+    for f, s in texts.items():
+        (root / f).write_text(s)
+    return None
+
+
+def run_one(m: Mutation, timeout: float) -> dict:
+    t0 = time.time()
+    with tempfile.TemporaryDirectory(prefix="mut_") as tmp:
+        root = Path(tmp) / "repo"
+        copy_tree(root)
+        missing = apply(root, m)
+        if missing:
+            return dict(name=m.name, status="stale", detail=missing, seconds=0.0)
+        env = dict(os.environ, PYTHONPATH=str(root), NUMBA_CACHE_DIR=str(Path(tmp) / "nbcache"),
+                   PYTHONDONTWRITEBYTECODE="1")
+        cmd = [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider",
+               *m.tests]
+        try:
+            r = subprocess.run(cmd, cwd=root, env=env, capture_output=True, text=True,
+                               timeout=timeout)
+        except subprocess.TimeoutExpired:
+            return dict(name=m.name, status="timeout", detail=f"> {timeout} s",
+                        seconds=time.time() - t0)
+        last = (r.stdout.strip().splitlines() or [""])[-1]
+        failed = [ln.split(" ")[1] for ln in r.stdout.splitlines() if ln.startswith("FAILED")
+                  or ln.startswith("ERROR")]
+        status = "survived" if r.returncode == 0 else "killed"
+        if r.returncode not in (0, 1):   # collection error, crash: still a detection
+            status = "killed"
+        return dict(name=m.name, status=status, detail=last, failed=failed[:5],
+                    seconds=round(time.time() - t0, 1))
+
+
+def baseline(timeout: float, tests) -> dict:
+    """The unmutated copy must pass the tests, or every mutation would look killed."""
+    return run_one(Mutation("baseline", "no edit", [], sorted(set(tests))), timeout)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--only", help="comma-separated mutation names")
+    ap.add_argument("--list", action="store_true", help="list the mutations and exit")
+    ap.add_argument("--timeout", type=float, default=900.0, help="seconds per mutation")
+    ap.add_argument("--json", help="write the results to this file")
+    ap.add_argument("--no-baseline", action="store_true")
+    a = ap.parse_args(argv)
+    muts = MUTATIONS
+    if a.only:
+        names = a.only.split(",")
+        unknown = set(names) - {m.name for m in MUTATIONS}
+        if unknown:
+            print(f"unknown mutations: {sorted(unknown)}", file=sys.stderr)
+            return 2
+        muts = [m for m in MUTATIONS if m.name in names]
+    if a.list:
+        for m in muts:
+            print(f"{m.name:28s} {m.description}  [{', '.join(m.tests)}]")
+        return 0
+    results = []
+    if not a.no_baseline:
+        b = baseline(a.timeout, [t for m in muts for t in m.tests])
+        print(f"baseline: {b['status']} ({b['detail']}, {b['seconds']} s)", flush=True)
+        if b["status"] != "survived":
+            print("the unmutated tests fail: fix them first", file=sys.stderr)
+            return 1
+    for m in muts:
+        r = run_one(m, a.timeout)
+        r["description"] = m.description
+        results.append(r)
+        print(f"{r['status']:9s} {m.name:28s} {r['seconds']:7.1f} s  {r.get('failed') or r['detail']}",
+              flush=True)
+    killed = sum(r["status"] in ("killed", "timeout") for r in results)
+    survived = sum(r["status"] == "survived" for r in results)
+    stale = sum(r["status"] == "stale" for r in results)
+    score = killed / (killed + survived) if killed + survived else float("nan")
+    print(f"score: {killed}/{killed + survived} killed = {score:.2f}; stale: {stale}")
+    if a.json:
+        Path(a.json).write_text(json.dumps(dict(results=results, killed=killed,
+                                                survived=survived, stale=stale,
+                                                score=score), indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
