@@ -81,7 +81,6 @@ def poly_state(request):
                material=material, contact_model=ContactModel(0.3, 0.0, "mindlin"))
     net = contact_network(st)
     assert net.nc >= n - 1 and len(np.unique(np.round(net.radius, 9))) >= 2
-    # some tangential forces so that t1 = F_T/|F_T| is used for part of the contacts
     return st, net
 
 
@@ -108,12 +107,10 @@ def test_rigidity_matrix_polydisperse_contact_point_kinematics(poly_state):
         dU = (G @ U).reshape(-1, 3)
         np.testing.assert_allclose(dU[:, 0], np.einsum("ca,ca->c", vec, n), rtol=1e-12,
                                    atol=1e-12 * np.abs(vec).max())
-        # tangential rows in an orthonormal tangent basis: compare the tangential vector
-        t1 = np.cross(n, [1.0, 0, 0])
+        # tangential rows (t1, t2) are an orthonormal tangent basis: compare magnitudes
         vt = vec - np.einsum("ca,ca->c", vec, n)[:, None] * n
         np.testing.assert_allclose(np.hypot(dU[:, 1], dU[:, 2]), np.linalg.norm(vt, axis=1),
                                    rtol=1e-9)
-        assert t1.shape == n.shape
 
 
 def test_structural_stiffness_polydisperse_energy(poly_state):
