@@ -34,8 +34,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-LAW = "openmm_gran/contact_law.py"
-NUMBA = "openmm_gran/backends/numba_backend.py"
+LAW = "openmm_gran/contact_law.py"          # NumPy form: geometry, torques, stresses
+MODELS = "openmm_gran/models"                # the sub-model formulas, written once
+CONSTS = "openmm_gran/models/law.py"         # pair constants, the frictionless/sliding answers
+NUMBA = "openmm_gran/backends/numba_kernel.py"   # the kinematics template of the Numba step
 OMM = "openmm_gran/backends/openmm_backend.py"
 
 CONTACT_TESTS = ["tests/test_theory_contact.py", "tests/test_collisions.py"]
@@ -54,10 +56,10 @@ class Mutation:
 
 MUTATIONS = [
     # ---- the ten errors of issue 11
-    Mutation("no_unload_rescale", "Mindlin unloading rescale sqrt(h/h_o) dropped (all three)", [
-        (LAW, "np.sqrt(hp / np.where(h_o > 0, h_o, 1.0))", "1.0 + 0.0 * hp"),
-        (NUMBA, "scale = math.sqrt(h / h_o)", "scale = 1.0"),
-        (OMM, "sqrt(select(shrink,hs/{ho},1))", "1+0*hs"),
+    Mutation("no_unload_rescale", "Mindlin unloading rescale sqrt(h/h_o) dropped (the one "
+             "formula: every backend)", [
+        (f"{MODELS}/tangential.py", '"rescale": "select(step(h-ho), 1.0, sqrt(h/ho))"',
+         '"rescale": "1.0 + 0.0*h"'),
     ], CONTACT_TESTS),
     Mutation("lever_arm_R", "lever arm R instead of R - h/2 (all three)", [
         (LAW, "return np.where(t, ri - 0.5 * h, 0.0), np.where(t, rj - 0.5 * h, 0.0)",
@@ -68,11 +70,13 @@ MUTATIONS = [
          'D("li", f"select(touch,ri-0*{h},0)"), D("lj", f"select(touch,rj-0*{h},0)")'),
     ], CONTACT_TESTS),
     Mutation("sign_ft_numba", "sign of the tangential force flipped (Numba)", [
-        (NUMBA, "fx = f_n * nx + sx\n        fy = f_n * ny + sy\n        fz = f_n * nz + sz",
-         "fx = f_n * nx - sx\n        fy = f_n * ny - sy\n        fz = f_n * nz - sz"),
+        (NUMBA, "fx = (f_n + fcoh) * nx + sx\n        fy = (f_n + fcoh) * ny + sy\n"
+                "        fz = (f_n + fcoh) * nz + sz",
+         "fx = (f_n + fcoh) * nx - sx\n        fy = (f_n + fcoh) * ny - sy\n"
+         "        fz = (f_n + fcoh) * nz - sz"),
     ], CONTACT_TESTS),
     Mutation("estar_x1.2", "E* x 1.2", [
-        (LAW, "estar = 1.0 / ((1 - nu_i ** 2) / E_i + (1 - nu_j ** 2) / E_j)",
+        (CONSTS, "estar = 1.0 / ((1 - nu_i ** 2) / E_i + (1 - nu_j ** 2) / E_j)",
          "estar = 1.2 / ((1 - nu_i ** 2) / E_i + (1 - nu_j ** 2) / E_j)"),
     ], CONTACT_TESTS),
     Mutation("k2_no_tangential", "tangential-force part of K(2) dropped", [
@@ -105,29 +109,24 @@ MUTATIONS = [
         (LAW, 'return np.einsum("i,ia,ib->ab", mass, v, v) / volume',
          'return -np.einsum("i,ia,ib->ab", mass, v, v) / volume'),
     ], CONTACT_TESTS),
-    Mutation("damping_1.8", "damping 2 zeta -> 1.8 zeta (all three)", [
-        (LAW, "f_d = -2.0 * zeta * np.sqrt(c.mstar * kn) * dn / dt",
-         "f_d = -1.8 * zeta * np.sqrt(c.mstar * kn) * dn / dt"),
-        (NUMBA, "f_d = -2.0 * zeta * math.sqrt(mstar[c] * kn) * dn / dt",
-         "f_d = -1.8 * zeta * math.sqrt(mstar[c] * kn) * dn / dt"),
-        (OMM, 'D("fd", f"-2*zeta*sqrt(ms*kn)*{dn}/gdt")',
-         'D("fd", f"-1.8*zeta*sqrt(ms*kn)*{dn}/gdt")'),
+    Mutation("damping_1.8", "damping 2 zeta -> 1.8 zeta (the one formula: every backend)", [
+        (f"{MODELS}/damping.py", '"force": "-2*zeta*sqrt(ms*kn)*dn/gdt"',
+         '"force": "-1.8*zeta*sqrt(ms*kn)*dn/gdt"'),
     ], CONTACT_TESTS),
     # ---- further mutations of the contact law and the engine
     Mutation("reuss_formula_no_ft", "r_TN^2/alpha_T term of Z~(5/3) (Eq. 13) dropped", [
         ("probes/estimates.py", "Zt = np.mean(fn ** (5 / 3) * (1 + rtn ** 2 / alpha))",
          "Zt = np.mean(fn ** (5 / 3) * (1 + 0 * rtn ** 2 / alpha))"),
     ], PROBE_TESTS),
-    Mutation("hertz_exponent", "Hertz force k_H h^1.5 -> k_H h^1.45 (all three)", [
-        (LAW, "return hertz * hp * np.sqrt(hp)", "return hertz * hp ** 1.45"),
-        (NUMBA, "f_el = hertz[c] * h * sqh", "f_el = hertz[c] * h ** 1.45"),
+    Mutation("hertz_exponent", "Hertz force k_H h^1.5 -> k_H h^1.45 (the one formula)", [
+        (f"{MODELS}/normal.py", '"force": "kh*h*sqrt(h)"', '"force": "kh*h**1.45"'),
     ], ENGINE_TESTS),
     Mutation("gstar_factor", "G* of Mindlin: 2(2-nu)(1+nu) -> 2(2-nu)(1+nu)*1.1", [
-        (LAW, "gstar = 1.0 / (2 * (2 - nu_i) * (1 + nu_i) / E_i + 2 * (2 - nu_j) * (1 + nu_j) / E_j)",
+        (CONSTS, "gstar = 1.0 / (2 * (2 - nu_i) * (1 + nu_i) / E_i + 2 * (2 - nu_j) * (1 + nu_j) / E_j)",
          "gstar = 1.0 / (2.2 * (2 - nu_i) * (1 + nu_i) / E_i + 2.2 * (2 - nu_j) * (1 + nu_j) / E_j)"),
     ], CONTACT_TESTS + ["tests/test_probes_moduli.py"]),
     Mutation("rstar_sum", "R* = R_i R_j/(R_i + R_j) -> R_i R_j/(R_i + R_j) * (R_i/R_j)^0.1", [
-        (LAW, "rstar = ri * rj / (ri + rj)", "rstar = ri * rj / (ri + rj) * (ri / rj) ** 0.1"),
+        (CONSTS, "rstar = ri * rj / (ri + rj)", "rstar = ri * rj / (ri + rj) * (ri / rj) ** 0.1"),
     ], CONTACT_TESTS + ["tests/test_theory_probes.py"]),
     Mutation("coulomb_cap_1.1", "Coulomb cap mu F_N -> 1.1 mu F_N (Numba)", [
         (NUMBA, "cap = mu * f_n", "cap = 1.1 * mu * f_n"),
@@ -136,15 +135,37 @@ MUTATIONS = [
         (NUMBA, "if f_n < 0.0:\n            f_n = 0.0", "if f_n < -1e300:\n            f_n = 0.0"),
     ], CONTACT_TESTS),
     Mutation("no_objective_rotation", "tangential force not rotated with the pair (Numba)", [
-        (NUMBA, "s1x = s0x + qx\n            s1y = s0y + qy\n            s1z = s0z + qz",
-         "s1x = s0x + 0 * qx\n            s1y = s0y + 0 * qy\n            s1z = s0z + 0 * qz"),
+        (NUMBA, "s1x = s0x + qx\n    s1y = s0y + qy\n    s1z = s0z + qz",
+         "s1x = s0x + 0 * qx\n    s1y = s0y + 0 * qy\n    s1z = s0z + 0 * qz"),
     ], ENGINE_TESTS),
     Mutation("torque_sign_numba", "torques applied with the wrong sign (Numba scatter)", [
         (NUMBA, "torque[i, 0] -= ", "torque[i, 0] += "),
     ], ENGINE_TESTS),
     Mutation("kt_ratio", "K_T = alpha_T K_N with alpha_T = 4G*/E* -> 3G*/E*", [
-        (LAW, "alpha_t = 4.0 * gstar / estar", "alpha_t = 3.0 * gstar / estar"),
+        (CONSTS, "alpha_t = 4.0 * gstar / estar", "alpha_t = 3.0 * gstar / estar"),
     ], CONTACT_TESTS + ["tests/test_probes_moduli.py"]),
+    # ---- the contact model: cohesion, restitution, the one "frictionless" answer
+    Mutation("capillary_f0", "capillary force at contact 2 pi R~ gamma cos -> 1.8 pi ...", [
+        (f"{MODELS}/cohesion.py", "f0 = 2.0 * math.pi * rt * surface_tension",
+         "f0 = 1.8 * math.pi * rt * surface_tension"),
+    ], ["tests/test_contact_model.py"]),
+    Mutation("capillary_rupture", "rupture distance (1 + theta/2) V^1/3 -> (1 + theta) V^1/3", [
+        (f"{MODELS}/cohesion.py", "(1.0 + 0.5 * contact_angle) * volume ** (1.0 / 3.0)",
+         "(1.0 + contact_angle) * volume ** (1.0 / 3.0)"),
+    ], ["tests/test_contact_model.py"]),
+    Mutation("capillary_decay", "bridge force decay 1/sqrt(1 + a/D^2) -> 1/sqrt(1 + a/D)", [
+        (f"{MODELS}/cohesion.py", '"distant_force": "-cf*(1.0 - 1.0/sqrt(1.0 + ca/(g*g)))"',
+         '"distant_force": "-cf*(1.0 - 1.0/sqrt(1.0 + ca/g))"'),
+    ], ["tests/test_contact_model.py"]),
+    Mutation("restitution_map", "zeta <-> e map: damping coefficient sqrt(1.5) dropped", [
+        (f"{MODELS}/damping.py",
+         "f = hp ** 1.5 + 2.0 * zeta * math.sqrt(1.5) * hp ** 0.25 * v",
+         "f = hp ** 1.5 + 2.0 * zeta * hp ** 0.25 * v"),
+    ], ["tests/test_contact_model.py"]),
+    Mutation("mu0_not_frictionless", "mu = 0 with tangential mindlin not frictionless", [
+        (CONSTS, "return (not self.tangential.active) or self.model.friction == 0",
+         "return not self.tangential.active"),
+    ], ["tests/test_contact_model.py"]),
     Mutation("contact_stress_transpose", "contact stress F_b r_a instead of F_a r_b", [
         (LAW, 'return np.einsum("ca,cb->ab", fc, r) / volume',
          'return np.einsum("cb,ca->ab", fc, r) / volume'),
@@ -195,6 +216,7 @@ def run_one(m: Mutation, timeout: float) -> dict:
         if missing:
             return dict(name=m.name, status="stale", detail=missing, seconds=0.0)
         env = dict(os.environ, PYTHONPATH=str(root), NUMBA_CACHE_DIR=str(Path(tmp) / "nbcache"),
+                   OPENMM_GRAN_KERNEL_CACHE=str(Path(tmp) / "kernels"),
                    PYTHONDONTWRITEBYTECODE="1")
         cmd = [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider",
                *m.tests]
