@@ -35,17 +35,16 @@ every grain / <F_N>, kinetic / elastic energy). The final state always has μ = 
 * D -- direct compression with μ = 0.3: loose, poorly coordinated.
 * L -- loose, from wet beads [Roux-review, Sect. 3.1 and its ref. 49 [Than2017];
   Roux-lectures-1, "cohesive systems"]: "a compression cycle applied to initially wet beads,
-  the liquid menisci being removed in the final state". The gas has capillary cohesion
-  (pendular bridges of :mod:`openmm_gran.models.cohesion`: water, γ = 0.0725 N/m, θ = 0,
-  bridge volume ``bridge_volume`` = 1e-3 a³ by default) and μ = 0.3.
-  1. consolidate: compressed to the reduced pressure P* = P a²/F0 (``reduced_pressure``,
-     default 1; F0 = 2πRγ cos θ = π a γ cos θ), where the tenuous cohesive network forms,
-     and equilibrated;
-  2. compress-wet: still wet, compressed to the target pressure (the cohesive packing
-     collapses plastically, Δ(1/Φ) ∝ -Δ ln P* [Roux-lectures-1]) and equilibrated;
-  3. final: the menisci are removed (cohesion "none") at the target pressure, where the
-     attractions are small against the contact forces (P* ≫ 1), and the packing is
-     re-equilibrated with μ = 0.3.
+  the liquid menisci being removed in the final state".
+  1. consolidate: the gas, with μ = 0.3 and capillary cohesion (pendular bridges of
+     :mod:`openmm_gran.models.cohesion`, contact angle 0, bridge volume ``bridge_volume``
+     = 1e-3 a³ by default), is compressed to the target pressure P and equilibrated there.
+     The capillary force F0 = π a γ cos θ is set by the reduced pressure of the
+     consolidation, P* = P a²/F0 (``reduced_pressure``, of order one): cohesive packings
+     collapse plastically under growing P* (Δ(1/Φ) ∝ -Δ ln P*, [Roux-lectures-1]), so P*
+     fixes how loose the wet packing stays;
+  2. final: the menisci are removed (cohesion "none") and the packing, now cohesionless, is
+     re-equilibrated at P with μ = 0.3.
   No rolling resistance (the slides show its influence is small).
 
 Stored in the output state: root attributes phi, e, z, x0, z_star, x2, z_star_star,
@@ -84,7 +83,6 @@ RECIPES = ("A", "B", "C", "D", "L")
 ASSEMBLY_FRICTION = {"A": 0.0, "B": 0.02, "C": 0.0, "D": 0.3, "L": 0.3}
 STAGES = ("compress", "agitate", "recompress", "final")
 #: recipe L: the liquid (water) and the bridges (contact angle 0, volume in units of a^3)
-SURFACE_TENSION = 0.0725
 CONTACT_ANGLE = 0.0
 BRIDGE_VOLUME = 1e-3
 REDUCED_PRESSURE = 1.0
@@ -98,7 +96,7 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
              poisson: float = common.POISSON, density: float = common.DENSITY,
              gas_fraction: float = 0.35, dilation: float = 0.01, agitation: float = 0.3,
              agitation_time: float = 5.0, reduced_pressure: float = REDUCED_PRESSURE,
-             bridge_volume: float = BRIDGE_VOLUME, surface_tension: float = SURFACE_TENSION,
+             bridge_volume: float = BRIDGE_VOLUME,
              contact_angle: float = CONTACT_ANGLE, tol: Tolerances | None = None,
              max_steps: int = 50_000_000, check_every: int = 500, progress: bool = False,
              checkpoint: common.Checkpoint | None = None, resume: bool = False,
@@ -140,20 +138,19 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
     wet = {}
     if recipe == "L":
         for name, v in (("--reduced-pressure", reduced_pressure),
-                        ("--bridge-volume", bridge_volume),
-                        ("surface_tension", surface_tension)):
+                        ("--bridge-volume", bridge_volume)):
             common.positive(name, v)
-        f0 = math.pi * float(diameter) * float(surface_tension) * math.cos(contact_angle)
-        p_cons = float(reduced_pressure) * f0 / float(diameter) ** 2
-        wet = dict(cohesion="capillary", surface_tension=float(surface_tension),
+        # the capillary force F0 = pi a gamma cos(theta) that gives P* = P a^2/F0 at the
+        # target pressure, where the wet packing is consolidated
+        f0 = float(pressure) * float(diameter) ** 2 / float(reduced_pressure)
+        gamma = f0 / (math.pi * float(diameter) * math.cos(contact_angle))
+        wet = dict(cohesion="capillary", surface_tension=gamma,
                    contact_angle=float(contact_angle),
                    bridge_volume=float(bridge_volume) * float(diameter) ** 3)
         params.update(reduced_pressure=float(reduced_pressure), capillary_force=f0,
-                      consolidation_pressure=p_cons, bridge_volume=wet["bridge_volume"],
-                      surface_tension=float(surface_tension),
+                      bridge_volume=wet["bridge_volume"], surface_tension=gamma,
                       contact_angle=float(contact_angle))
-        stages = ["consolidate", "compress-wet", "final"]
-        consolidation = Loading.isotropic(p_cons, float(inertial_number))
+        stages = ["consolidate", "final"]
 
     # ---------------------------------------------------------------- start / resume
     if resume:
@@ -230,27 +227,16 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
     try:
         for name in stages[stages.index(stage):]:
             current["stage"] = name
-            if name == "consolidate":     # recipe L: cohesive compression to P*
+            if name == "consolidate":     # recipe L: the wet gas compressed to P (P* there)
                 sim = common.make_sim(common.with_contact_model(state, mu_a, damping, **wet),
-                                      platform, consolidation, dt)
+                                      platform, loading, dt)
                 dt = current["dt"] = sim.dt
                 current["sim"] = sim
                 resumed(sim, name)
                 if checkpoint is not None and not resume:
                     checkpoint(sim, ckpt_extras, force=True)
                 rep = run_stage(sim, name)
-                log(f"L:consolidate: P* = {reduced_pressure:g} (P = {p_cons:.4g} Pa), "
-                    f"Φ = {sim.state().solid_fraction:.4f}")
-                state = sim.state()
-                dt = current["dt"] = None       # the next stage's own stable step
-            elif name == "compress-wet":  # recipe L: the wet packing to the target pressure
-                sim = common.make_sim(common.with_contact_model(state, mu_a, damping, **wet),
-                                      platform, loading, dt)
-                dt = current["dt"] = sim.dt
-                current["sim"] = sim
-                resumed(sim, name)
-                rep = run_stage(sim, name)
-                log(f"L:compress-wet: P* = {pressure * diameter ** 2 / f0:.3g}, "
+                log(f"L:consolidate: P* = {reduced_pressure:g} (F0 = {f0:.4g} N), "
                     f"Φ = {sim.state().solid_fraction:.4f}; menisci removed")
                 state = common.with_contact_model(sim.state(), friction, damping,
                                                   cohesion="none")
@@ -419,7 +405,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--agitation-time", type=float, default=5.0,
                    help="recipe C: agitation duration in units of a/v_rms")
     p.add_argument("--reduced-pressure", type=float, default=REDUCED_PRESSURE,
-                   help="recipe L: consolidation pressure P* = P a^2/F0 of the wet beads "
+                   help="recipe L: reduced pressure P* = P a^2/F0 of the wet packing at the "
+                        "target pressure P, which sets the capillary force F0 "
                         f"(default {REDUCED_PRESSURE:g})")
     p.add_argument("--bridge-volume", type=float, default=BRIDGE_VOLUME,
                    help="recipe L: liquid volume per bridge in units of a^3 "
