@@ -281,9 +281,12 @@ def cmd_run(args) -> int:
         return sim.step_count - start_step
 
     def record(writer, step):
+        from .engine import _deferred_interrupts
         contacts = sim.contacts()
-        writer.append(sim.time, sim.positions(), sim.velocities(), sim.angular_velocities(),
-                      contacts if writer.contacts else None, step=step)
+        with _deferred_interrupts():   # a frame is appended whole or not at all
+            writer.append(sim.time, sim.positions(), sim.velocities(),
+                          sim.angular_velocities(), contacts if writer.contacts else None,
+                          step=step)
         if rec is not None:
             rec.log_simulation(sim)
 
@@ -331,7 +334,9 @@ def cmd_run(args) -> int:
                         record(writer, done)
                     if checkpointing and done < steps and \
                             time.monotonic() - last >= interval:
-                        ck.save(sim, g, done)
+                        from .engine import _deferred_interrupts
+                        with _deferred_interrupts():   # a checkpoint is written whole
+                            ck.save(sim, g, done)
                         last = time.monotonic()
             except KeyboardInterrupt:
                 catch_up(writer)
