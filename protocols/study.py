@@ -1,0 +1,527 @@
+"""Studies: campaigns of runs as a Dask task graph (docs/FORMATS.md section 3).
+
+    python -m protocols.study SPEC.toml --out DIR [--workers N] [--scheduler ADDRESS]
+        [--threads T] [--list] [--quiet]
+
+Every combination of the spec's recipes, pressures and seeds is assembled
+(:mod:`protocols.assemble`); then, where the spec asks, each assembled state is loaded
+triaxially at σ3 = its pressure (:mod:`protocols.triaxial`), taken through an isotropic or
+oedometric cycle (:mod:`protocols.isotropic`, :mod:`protocols.oedometric`), probed for its
+moduli (:mod:`probes.moduli`, with the Voigt and Reuss estimates of :mod:`probes.estimates`;
+also every level of the cycles) and by static stress probes (:mod:`probes.stress_probes`).
+
+The spec (TOML; every key optional unless marked; SI units)::
+
+    [study]
+    name = "roux-isotropic-small"
+    recipes = ["A", "D"]          # required: assembly recipes (A, B, C, D, L)
+    grains = 64                   # required
+    pressures = [1e4]             # required (Pa)
+    seeds = [1, 2]                # required: one realisation per seed
+    inertial_number = 1e-3        # assembly (Eq. 4 of [Roux-review])
+    platform = "auto"             # engine platform (Numba, CUDA, ...)
+    threads = 1                   # engine/BLAS threads per task (see Cores below)
+    tolerances = "default"        # "default" (1e-3, 1e-3, 1e-6), "fast" (1e-2, 1e-2, 1e-4)
+                                  # or {stress = .., force = .., kinetic = ..}
+    max_steps = 50000000          # per protocol stage
+
+    [assembly]                    # extra options of protocols.assemble.assemble:
+    damping = 0.5                 # damping, friction, assembly_friction, polydispersity,
+                                  # diameter, gas_fraction, dilation, agitation,
+                                  # agitation_time, reduced_pressure, bridge_volume
+
+    [triaxial]                    # one test per assembled state, σ3 = its pressure
+    axial_strain = 0.01           # required in the section
+    inertial_number = 1e-4
+    row_strain = 1e-4
+
+    [isotropic]                   # cycle P -> max_pressure -> P by factors
+    max_pressure = 1e8            # required in the section
+    factor = 3.1622776601683795
+    unload = true
+    inertial_number = 1e-3
+
+    [oedometric]                  # cycle σzz -> max_axial_stress -> σzz (K0)
+    max_axial_stress = 1e7        # required in the section
+    factor = 3.1622776601683795
+    unload = true
+
+    [moduli]                      # moduli of every assembled state and cycle level
+    geometric = false             # add K(2)
+    tangential = "mindlin"        # or "none"; default: the state's contact model
+    levels = true                 # also the levels of the cycles
+
+    [probes]                      # static directional stress probes of assembled states
+    directions = 16
+    relative_amplitude = 1e-3     # |dσ| / p
+    axis = 2
+
+Tasks and the cache: each task (one protocol or probe run) is keyed by a hash of its kind,
+its parameters, the keys of its inputs and the version of its code
+(:data:`protocols.study_tasks.VERSIONS`); its outputs live in ``DIR/tasks/KEY/``, written
+in a temporary directory and renamed into place when complete. A task whose directory
+exists is not run again: a second invocation recomputes nothing, and changing a parameter
+changes the keys of that task and of the tasks depending on it only. A failed task is
+reported by name (standard error, ``DIR/failures.csv``, its traceback under
+``DIR/failures/``), the tasks depending on it are skipped, the others go on, and the next
+invocation tries the failed ones again. Tasks go to Dask as their inputs complete; a
+progress bar counts them.
+
+Outputs (rewritten from the cache at every invocation): ``DIR/results.csv`` (one row per
+recipe, pressure and seed; columns :data:`RESULT_COLUMNS`, those of absent sections
+omitted), ``DIR/isotropic.csv`` and ``DIR/oedometric.csv`` (one row per level, with the
+moduli of the level), ``DIR/stress_probes.csv``, ``DIR/states/`` (hard links to the task
+states under readable names), ``DIR/figures/*.png`` (:mod:`protocols.study_report`),
+``DIR/failures.csv``, ``DIR/spec.toml`` (the spec of the last invocation) and
+``DIR/last_run.json`` (which tasks were cached, computed, failed, skipped; wall time).
+
+Cores (:mod:`openmm_gran.parallel`): one task per Dask worker process with one Dask thread;
+inside a task the engine and BLAS use ``threads`` threads. The default LocalCluster has
+cores // threads workers. With ``--scheduler`` the tasks go to an existing cluster, whose
+workers must share DIR's file system and should be started with one thread each
+(README: a dask-jobqueue SLURM example).
+
+Exit status: 0 when every task succeeded, 4 when some failed (the other results are
+written), 2 on a bad spec or command line.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import shutil
+import sys
+import time
+import traceback
+import uuid
+from pathlib import Path
+
+from .common import ProtocolError, run_cli
+
+EXIT_TASKS_FAILED = 4
+
+STUDY_KEYS = {"name": str, "recipes": list, "grains": int, "pressures": list,
+              "seeds": list, "inertial_number": float, "platform": str, "threads": int,
+              "tolerances": (str, dict), "max_steps": int}
+ASSEMBLY_KEYS = {"damping": float, "friction": float, "assembly_friction": float,
+                 "polydispersity": float, "diameter": float, "gas_fraction": float,
+                 "dilation": float, "agitation": float, "agitation_time": float,
+                 "reduced_pressure": float, "bridge_volume": float}
+TRIAXIAL_KEYS = {"axial_strain": float, "inertial_number": float, "row_strain": float,
+                 "max_steps": int, "tolerances": (str, dict)}
+CYCLE_KEYS = {"factor": float, "unload": bool, "inertial_number": float, "max_steps": int,
+              "tolerances": (str, dict)}
+ISOTROPIC_KEYS = dict(CYCLE_KEYS, max_pressure=float)
+OEDOMETRIC_KEYS = dict(CYCLE_KEYS, max_axial_stress=float)
+MODULI_KEYS = {"geometric": bool, "tangential": str, "levels": bool}
+PROBES_KEYS = {"directions": int, "relative_amplitude": float, "axis": int,
+               "tangential": str}
+SECTIONS = {"study": STUDY_KEYS, "assembly": ASSEMBLY_KEYS, "triaxial": TRIAXIAL_KEYS,
+            "isotropic": ISOTROPIC_KEYS, "oedometric": OEDOMETRIC_KEYS,
+            "moduli": MODULI_KEYS, "probes": PROBES_KEYS}
+REQUIRED = {"study": ("recipes", "grains", "pressures", "seeds"),
+            "triaxial": ("axial_strain",), "isotropic": ("max_pressure",),
+            "oedometric": ("max_axial_stress",)}
+TOLERANCES = {"default": (1e-3, 1e-3, 1e-6), "fast": (1e-2, 1e-2, 1e-4)}
+
+#: results.csv columns (those of absent sections are left out)
+RESULT_COLUMNS = {
+    "study": ["recipe", "pressure", "seed", "grains", "phi", "e", "z", "z_star", "x0", "x2",
+              "z_star_star", "kappa", "measured_pressure", "c2", "A2", "A4", "f2",
+              "k0_estimate", "stress_ratio", "Z_1_3", "Z_tilde_5_3", "equilibrated",
+              "assembly_steps", "assembly_seconds"],
+    "moduli": ["bulk_modulus", "shear_modulus", "B_voigt", "G_voigt", "G_voigt_spin",
+               "B_reuss"],
+    "triaxial": ["peak_q_over_sigma3", "eps_axial_at_peak", "eps_vol_at_peak",
+                 "q_over_sigma3_final", "eps_vol_final", "triaxial_steps",
+                 "triaxial_seconds"],
+    "probes": ["min_normalized_second_order_work", "plastic_directions", "plastic_modulus"],
+    "tail": ["failed_tasks"],
+}
+
+
+# ------------------------------------------------------------------ spec
+def load_spec(path) -> dict:
+    """Read and check a study spec (module doc); returns a dict of sections with the
+    defaults filled in. Errors name the file, section and key."""
+    try:
+        import tomllib
+    except ModuleNotFoundError:      # Python 3.10
+        import tomli as tomllib
+    path = Path(path)
+    try:
+        raw = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ProtocolError(f"{path}: no such spec file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ProtocolError(f"{path}: not valid TOML ({exc})") from None
+    return check_spec(raw, str(path))
+
+
+def check_spec(raw: dict, where: str = "spec") -> dict:
+    """Check the sections and keys of a parsed spec and fill in the defaults."""
+    spec = {}
+    for sec, val in raw.items():
+        if sec not in SECTIONS:
+            raise ProtocolError(f"{where}: unknown section [{sec}] (known: "
+                                f"{', '.join(SECTIONS)})")
+        if not isinstance(val, dict):
+            raise ProtocolError(f"{where}: [{sec}] must be a table")
+        keys = SECTIONS[sec]
+        out = {}
+        for k, v in val.items():
+            if k not in keys:
+                raise ProtocolError(f"{where}: unknown key {k!r} in [{sec}] (known: "
+                                    f"{', '.join(keys)})")
+            out[k] = _typed(v, keys[k], f"{where}: [{sec}] {k}")
+        for k in REQUIRED.get(sec, ()):
+            if k not in out:
+                raise ProtocolError(f"{where}: [{sec}] needs {k!r}")
+        spec[sec] = out
+    if "study" not in spec:
+        raise ProtocolError(f"{where}: the [study] section is required")
+    st = spec["study"]
+    for k, typ in (("recipes", str), ("pressures", float), ("seeds", int)):
+        if not st[k]:
+            raise ProtocolError(f"{where}: [study] {k} is empty")
+        st[k] = [_typed(v, typ, f"{where}: [study] {k}") for v in st[k]]
+        if len(set(st[k])) != len(st[k]):
+            raise ProtocolError(f"{where}: [study] {k} has repeated values {st[k]}")
+    st["recipes"] = [r.upper() for r in st["recipes"]]
+    st.setdefault("inertial_number", 1e-3)
+    st.setdefault("platform", "auto")
+    st.setdefault("threads", 1)
+    st.setdefault("tolerances", "default")
+    st.setdefault("max_steps", 50_000_000)
+    st["tolerances"] = _tolerances(st["tolerances"], f"{where}: [study] tolerances")
+    if st["threads"] < 1:
+        raise ProtocolError(f"{where}: [study] threads must be >= 1, got {st['threads']}")
+    spec.setdefault("assembly", {})
+    for sec, defaults in (("triaxial", dict(inertial_number=1e-4, row_strain=1e-4)),
+                          ("isotropic", dict(factor=math.sqrt(10.0), unload=True,
+                                             inertial_number=1e-3)),
+                          ("oedometric", dict(factor=math.sqrt(10.0), unload=True,
+                                              inertial_number=1e-3)),
+                          ("moduli", dict(geometric=False, tangential=None, levels=True)),
+                          ("probes", dict(directions=16, relative_amplitude=1e-3, axis=2,
+                                          tangential=None))):
+        if sec in spec:
+            s = spec[sec]
+            for k, v in defaults.items():
+                s.setdefault(k, v)
+            if "tolerances" in SECTIONS[sec]:
+                s["tolerances"] = _tolerances(s.get("tolerances", st["tolerances"]),
+                                              f"{where}: [{sec}] tolerances")
+                s.setdefault("max_steps", st["max_steps"])
+    return spec
+
+
+def _typed(v, typ, where):
+    if isinstance(typ, tuple):
+        if not isinstance(v, typ):
+            raise ProtocolError(f"{where}: expected {' or '.join(t.__name__ for t in typ)}, "
+                                f"got {v!r}")
+        return v
+    if typ is float and isinstance(v, (int, float)) and not isinstance(v, bool):
+        return float(v)
+    if typ is int and isinstance(v, int) and not isinstance(v, bool):
+        return int(v)
+    if isinstance(v, typ) and not (typ is int and isinstance(v, bool)):
+        return v
+    raise ProtocolError(f"{where}: expected {typ.__name__}, got {v!r}")
+
+
+def _tolerances(v, where) -> dict:
+    if isinstance(v, dict):
+        t = dict(zip(("stress", "force", "kinetic"), TOLERANCES["default"]))
+        for k, x in v.items():
+            if k not in t:
+                raise ProtocolError(f"{where}: unknown criterion {k!r} (stress, force, "
+                                    "kinetic)")
+            t[k] = _typed(x, float, f"{where}.{k}")
+        return t
+    if v not in TOLERANCES:
+        raise ProtocolError(f"{where}: {v!r} is not one of {', '.join(TOLERANCES)} or a "
+                            "table")
+    return dict(zip(("stress", "force", "kinetic"), TOLERANCES[v]))
+
+
+# ------------------------------------------------------------------ task graph
+@dataclasses.dataclass
+class Task:
+    """One run: ``kind`` (a key of study_tasks.RUNNERS), its parameters, its inputs
+    (role -> (name of the input task, file in that task's directory)), and the
+    (recipe, pressure, seed, path, level) it belongs to."""
+
+    name: str
+    kind: str
+    params: dict
+    deps: dict
+    recipe: str
+    pressure: float
+    seed: int
+    path: str = ""
+    level: int | None = None
+    key: str = ""
+
+
+def task_key(kind: str, params: dict, dep_keys: dict) -> str:
+    """Hash of the kind, its code version, the parameters and the inputs' keys (16 hex)."""
+    from .study_tasks import VERSIONS
+    blob = json.dumps({"kind": kind, "version": VERSIONS[kind], "params": _canon(params),
+                       "inputs": dep_keys}, sort_keys=True)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def _canon(v):
+    """Numbers compared by value (1e4 == 10000), for the keys."""
+    if isinstance(v, dict):
+        return {k: _canon(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_canon(x) for x in v]
+    if isinstance(v, (int, float)) and not isinstance(v, bool):
+        return repr(float(v))
+    return v
+
+
+def build_tasks(spec: dict) -> list[Task]:
+    """The tasks of a checked spec, inputs before the tasks using them; keys filled in."""
+    from .isotropic import level_path, pressure_levels
+
+    st = spec["study"]
+    tasks: list[Task] = []
+    for recipe in st["recipes"]:
+        for p in st["pressures"]:
+            for seed in st["seeds"]:
+                tag = f"{recipe} P={p:g} seed={seed}"
+                grp = dict(recipe=recipe, pressure=p, seed=seed)
+                asm = Task(f"assemble[{tag}]", "assemble",
+                           dict(recipe=recipe, grains=st["grains"], pressure=p, seed=seed,
+                                inertial_number=st["inertial_number"],
+                                platform=st["platform"], tolerances=st["tolerances"],
+                                max_steps=st["max_steps"], options=dict(spec["assembly"])),
+                           {}, **grp)
+                tasks.append(asm)
+                states = [(asm, "state.h5", "", None)]
+                if "triaxial" in spec:
+                    t = spec["triaxial"]
+                    tasks.append(Task(f"triaxial[{tag}]", "triaxial",
+                                      dict(lateral_stress=p, axial_strain=t["axial_strain"],
+                                           inertial_number=t["inertial_number"],
+                                           row_strain=t["row_strain"],
+                                           platform=st["platform"],
+                                           tolerances=t["tolerances"],
+                                           max_steps=t["max_steps"]),
+                                      {"state": (asm.name, "state.h5")}, **grp))
+                for path, hi in (("isotropic", "max_pressure"),
+                                 ("oedometric", "max_axial_stress")):
+                    if path not in spec:
+                        continue
+                    c = spec[path]
+                    cyc = Task(f"{path}[{tag}]", path,
+                               dict(max_stress=c[hi], start=p, factor=c["factor"],
+                                    unload=c["unload"], inertial_number=c["inertial_number"],
+                                    platform=st["platform"], tolerances=c["tolerances"],
+                                    max_steps=c["max_steps"]),
+                               {"state": (asm.name, "state.h5")}, **grp, path=path)
+                    tasks.append(cyc)
+                    levels = pressure_levels(p, c[hi], c["factor"], c["unload"])
+                    for k, (lp, d) in enumerate(levels):
+                        states.append((cyc, "levels/" + level_path(".", k, lp, d).name,
+                                       path, k))
+                if "moduli" in spec:
+                    m = spec["moduli"]
+                    for src, f, path, k in states:
+                        if k is not None and not m["levels"]:
+                            continue
+                        lab = tag if k is None else f"{tag} {path} level {k}"
+                        tasks.append(Task(f"moduli[{lab}]", "moduli",
+                                          dict(geometric=m["geometric"],
+                                               tangential=m["tangential"]),
+                                          {"state": (src.name, f)}, **grp, path=path,
+                                          level=k))
+                if "probes" in spec:
+                    pr = spec["probes"]
+                    tasks.append(Task(f"probes[{tag}]", "probes",
+                                      dict(directions=pr["directions"],
+                                           relative_amplitude=pr["relative_amplitude"],
+                                           axis=pr["axis"], tangential=pr["tangential"]),
+                                      {"state": (asm.name, "state.h5")}, **grp))
+    by = {}
+    for t in tasks:
+        t.key = task_key(t.kind, t.params, {r: [by[n].key, f] for r, (n, f) in t.deps.items()})
+        by[t.name] = t
+    return tasks
+
+
+# ------------------------------------------------------------------ running
+def run_study(spec: dict, out, workers: int | None = None, scheduler: str | None = None,
+              threads: int | None = None, progress: bool = True, spec_text: str | None = None,
+              log=None) -> dict:
+    """Run (or complete) the study of a checked ``spec`` in directory ``out`` (module doc).
+    Returns the summary also written to DIR/last_run.json."""
+    from .study_report import write_outputs
+
+    log = log or (lambda s: print(s, file=sys.stderr, flush=True))
+    t0 = time.perf_counter()
+    out = Path(out).resolve()
+    tasks_dir = out / "tasks"
+    tasks_dir.mkdir(parents=True, exist_ok=True)
+    for left in tasks_dir.glob(".tmp-*"):       # leftovers of a killed run
+        shutil.rmtree(left, ignore_errors=True)
+    threads = int(threads or spec["study"]["threads"])
+    tasks = build_tasks(spec)
+    by = {t.name: t for t in tasks}
+    results: dict = {}
+    for t in tasks:
+        f = tasks_dir / t.key / "result.json"
+        if f.exists():
+            results[t.name] = json.loads(f.read_text())
+    cached = sorted(results)
+    todo = [t for t in tasks if t.name not in results]
+    failures: dict = {}
+    computed = []
+    log(f"study: {len(tasks)} tasks, {len(cached)} already in {out}, {len(todo)} to run")
+    if todo:
+        from distributed import as_completed
+
+        from openmm_gran.parallel import dask_client
+
+        from .study_tasks import execute
+
+        bar = None
+        if progress:
+            from tqdm.auto import tqdm
+            bar = tqdm(total=len(todo), desc="study", unit="task", dynamic_ncols=True)
+        with dask_client(workers, scheduler, threads) as client:
+            log(f"study: Dask scheduler {client.scheduler.address}, "
+                f"{len(client.scheduler_info()['workers'])} workers")
+            futures, submitted = {}, set()
+            pending = as_completed()
+
+            def submit_ready():
+                for t in todo:
+                    if t.name in submitted or t.name in failures:
+                        continue
+                    bad = [n for n, _ in t.deps.values() if n in failures]
+                    if bad:
+                        failures[t.name] = ("skipped", f"input {bad[0]} failed")
+                        log(f"study: skipped {t.name}: input {bad[0]} failed")
+                        if bar is not None:
+                            bar.update(1)
+                        continue
+                    if all(n in results for n, _ in t.deps.values()):
+                        inputs = {r: str(tasks_dir / by[n].key / f)
+                                  for r, (n, f) in t.deps.items()}
+                        fut = client.submit(execute, t.kind, t.params, inputs,
+                                            str(tasks_dir), t.key, threads,
+                                            key=f"{t.kind}-{t.key}", pure=False)
+                        futures[fut.key] = t
+                        submitted.add(t.name)
+                        pending.add(fut)
+
+            submit_ready()
+            for fut in pending:
+                t = futures[fut.key]
+                if fut.status == "error":
+                    exc = fut.exception()
+                    msg = f"{type(exc).__name__}: {exc}"
+                    failures[t.name] = ("failed", msg)
+                    fdir = out / "failures"
+                    fdir.mkdir(exist_ok=True)
+                    tb = "".join(traceback.format_exception(type(exc), exc, fut.traceback()))
+                    (fdir / f"{t.kind}-{t.key}.txt").write_text(f"{t.name}\n{tb}")
+                    log(f"study: FAILED {t.name}: {msg}")
+                else:
+                    results[t.name] = fut.result()
+                    computed.append(t.name)
+                    if bar is None:
+                        log(f"study: done {t.name} ({results[t.name]['seconds']:.1f} s)")
+                if bar is not None:
+                    bar.update(1)
+                    bar.set_postfix_str(t.name, refresh=False)
+                fut.release()
+                submit_ready()
+        if bar is not None:
+            bar.close()
+    write_outputs(out, spec, tasks, results, failures, spec_text)
+    summary = dict(tasks=len(tasks), cached=cached, computed=sorted(computed),
+                   failed=sorted(n for n, (s, _) in failures.items() if s == "failed"),
+                   skipped=sorted(n for n, (s, _) in failures.items() if s == "skipped"),
+                   errors={n: e for n, (_, e) in failures.items()},
+                   threads=threads, seconds=time.perf_counter() - t0)
+    _write_json(out / "last_run.json", summary)
+    log(f"study: {len(computed)} computed, {len(cached)} cached, {len(summary['failed'])} "
+        f"failed, {len(summary['skipped'])} skipped in {summary['seconds']:.1f} s; "
+        f"results in {out / 'results.csv'}")
+    for n in summary["failed"]:
+        log(f"study: failed task {n}: {summary['errors'][n]}")
+    return summary
+
+
+def _write_json(path: Path, obj) -> None:
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
+    tmp.write_text(json.dumps(obj, indent=1))
+    os.replace(tmp, path)
+
+
+# ------------------------------------------------------------------ CLI
+def build_parser() -> argparse.ArgumentParser:
+    from openmm_gran.clihelp import use
+    p = argparse.ArgumentParser(
+        prog="python -m protocols.study",
+        description="Run a study (recipes x pressures x seeds; triaxial tests, cycles, "
+                    "moduli, stress probes) as Dask tasks, cached in DIR; see the module "
+                    "documentation for the spec.")
+    p.add_argument("spec", metavar="SPEC.toml", help="study specification (TOML)")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="study directory: task cache, results.csv, states/, figures/")
+    p.add_argument("--workers", type=int, default=None,
+                   help="worker processes of the LocalCluster (default: cores // threads)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="address (tcp://HOST:PORT) or scheduler file (.json) of an existing "
+                        "Dask cluster instead of a LocalCluster")
+    p.add_argument("--threads", type=int, default=None,
+                   help="engine and BLAS threads per task (default: [study] threads, 1)")
+    p.add_argument("--list", action="store_true",
+                   help="list the tasks, their keys and whether they are cached; run nothing")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    use(p)
+    return p
+
+
+def _main(args) -> int:
+    text = Path(args.spec).read_text() if Path(args.spec).exists() else None
+    spec = load_spec(args.spec)
+    if args.workers is not None and args.workers < 1:
+        raise ProtocolError(f"--workers must be >= 1, got {args.workers}")
+    if args.threads is not None and args.threads < 1:
+        raise ProtocolError(f"--threads must be >= 1, got {args.threads}")
+    if args.workers and args.scheduler:
+        raise ProtocolError("--workers sizes a LocalCluster; it cannot be used with "
+                            "--scheduler")
+    if args.list:
+        tdir = Path(args.out) / "tasks"
+        for t in build_tasks(spec):
+            done = (tdir / t.key / "result.json").exists()
+            print(f"{t.key}  {'cached ' if done else 'to run '} {t.name}")
+        return 0
+    from openmm_gran.parallel import ParallelError
+    try:
+        s = run_study(spec, args.out, args.workers, args.scheduler, args.threads,
+                      progress=not args.quiet, spec_text=text)
+    except ParallelError as exc:
+        raise ProtocolError(str(exc)) from None
+    return EXIT_TASKS_FAILED if s["failed"] or s["skipped"] else 0
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    return run_cli("python -m protocols.study", _main, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,208 @@
+"""The tasks of a study (:mod:`protocols.study`), as run on a Dask worker.
+
+:func:`execute` runs one task: it limits the threads (:func:`openmm_gran.parallel.limit_threads`),
+runs the protocol or probe in a temporary directory ``TASKS/.tmp-KEY-*``, writes
+``result.json`` there last, and renames the directory to ``TASKS/KEY`` (atomic on one file
+system): a task directory with a ``result.json`` is complete, and anything else is the
+leftover of a killed run. The task directory holds
+
+===========  ================================================================
+assemble     state.h5 (protocols.assemble), result.json (measures, fabric)
+triaxial     state.h5 (final), table.csv (protocols.triaxial.TABLE_COLUMNS)
+isotropic    levels/level-KK-*.h5, table.csv (protocols.isotropic.TABLE_COLUMNS)
+oedometric   levels/level-KK-*.h5, table.csv (same columns, K0 in ``k0``)
+moduli       result.json only (probes.moduli + probes.estimates)
+probes       result.json only (static stress probes, probes.stress_probes)
+===========  ================================================================
+
+Inputs are paths of files of other tasks (a shared file system between the client and the
+workers: the study directory). SI units throughout; compression positive.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import socket
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+
+#: bump a kind's version when its code changes what it computes: the keys change, so the
+#: tasks of that kind (and their dependants) are recomputed
+VERSIONS = {"assemble": 1, "triaxial": 1, "isotropic": 1, "oedometric": 1, "moduli": 1,
+            "probes": 1}
+
+#: fields of measures.summary kept with an assembled state (fabric and force statistics)
+FABRIC_KEYS = ("c2", "A2", "A4", "f2", "k0_estimate", "stress_ratio", "Z_1_3",
+               "Z_tilde_5_3", "mean_normal_force", "sliding_fraction", "mobilization",
+               "n_contacts")
+
+
+def execute(kind: str, params: dict, inputs: dict, tasks_dir: str, key: str,
+            threads: int = 1) -> dict:
+    """Run one task (module doc) and return its result dict (also in TASKS/KEY/result.json)."""
+    from openmm_gran.parallel import limit_threads
+
+    final = Path(tasks_dir) / key
+    if (final / "result.json").exists():          # done meanwhile by another run
+        return json.loads((final / "result.json").read_text())
+    th = limit_threads(threads)
+    tmp = Path(tasks_dir) / f".tmp-{key}-{uuid.uuid4().hex[:8]}"
+    tmp.mkdir(parents=True)
+    try:
+        t0 = time.perf_counter()
+        result = RUNNERS[kind](params, inputs, tmp)
+        result.update(kind=kind, key=key, params=params, inputs=inputs,
+                      seconds=time.perf_counter() - t0, threads=th,
+                      host=socket.gethostname(), finished=time.time())
+        (tmp / "result.json").write_text(json.dumps(_clean(result), indent=1))
+        try:
+            os.rename(tmp, final)
+        except OSError:            # a concurrent run finished the same task first
+            shutil.rmtree(tmp, ignore_errors=True)
+        return result
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def _clean(v):
+    """JSON-ready: numpy scalars/arrays to Python, non-finite floats to None."""
+    if isinstance(v, dict):
+        return {str(k): _clean(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_clean(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return _clean(v.tolist())
+    if isinstance(v, (np.bool_, bool)):
+        return bool(v)
+    if isinstance(v, (np.integer,)):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        return float(v) if math.isfinite(float(v)) else None
+    return v
+
+
+def _tol(params):
+    from .common import Tolerances
+    return Tolerances(**params["tolerances"])
+
+
+def _assemble(params, inputs, out: Path) -> dict:
+    from openmm_gran import measures
+    from openmm_gran.io import save_state
+
+    from .assemble import assemble
+
+    state, m = assemble(params["recipe"], params["grains"], params["pressure"],
+                        seed=params["seed"], platform=params["platform"],
+                        inertial_number=params["inertial_number"], tol=_tol(params),
+                        max_steps=params["max_steps"], **params.get("options", {}))
+    save_state(state, out / "state.h5")
+    summ = measures.summary(state)
+    m.update({k: summ[k] for k in FABRIC_KEYS if k in summ})
+    return {"measures": m, "files": {"state": "state.h5"}}
+
+
+def _triaxial(params, inputs, out: Path) -> dict:
+    from openmm_gran.io import load_state, save_state
+
+    from . import common
+    from .triaxial import TABLE_COLUMNS, triaxial
+
+    state = load_state(inputs["state"])
+    final, table, _ = triaxial(state, params["lateral_stress"], params["axial_strain"],
+                               inertial_number=params["inertial_number"],
+                               platform=params["platform"], row_strain=params["row_strain"],
+                               tol=_tol(params), max_steps=params["max_steps"])
+    save_state(final, out / "state.h5")
+    common.write_csv(out / "table.csv", TABLE_COLUMNS, table, overwrite=False)
+    t = np.asarray(table, float).reshape(-1, len(TABLE_COLUMNS))
+    c = {name: t[:, k] for k, name in enumerate(TABLE_COLUMNS)}
+    k = int(np.argmax(c["q_over_sigma3"]))
+    m = {"peak_q_over_sigma3": c["q_over_sigma3"][k], "eps_axial_at_peak": c["eps_axial"][k],
+         "eps_vol_at_peak": c["eps_vol"][k], "q_over_sigma3_final": c["q_over_sigma3"][-1],
+         "eps_vol_final": c["eps_vol"][-1], "z_star_final": c["z_star"][-1],
+         "phi_final": c["phi"][-1], "steps": int(c["step"][-1] - c["step"][0]),
+         "rows": len(t)}
+    return {"measures": m, "files": {"state": "state.h5", "table": "table.csv"}}
+
+
+def _levels(params, inputs, out: Path, oedometric: bool) -> dict:
+    from openmm_gran.io import load_state
+
+    from . import common
+    from .isotropic import TABLE_COLUMNS, isotropic_cycle
+    from .oedometric import oedometric_cycle
+
+    state = load_state(inputs["state"])
+    kw = dict(factor=params["factor"], unload=params["unload"],
+              inertial_number=params["inertial_number"], out_dir=out / "levels",
+              platform=params["platform"], tol=_tol(params), max_steps=params["max_steps"])
+    (out / "levels").mkdir()
+    if oedometric:
+        _, rows, _ = oedometric_cycle(state, params["max_stress"],
+                                      start_stress=params["start"], **kw)
+    else:
+        _, rows, _ = isotropic_cycle(state, params["max_stress"],
+                                     start_pressure=params["start"], **kw)
+    common.write_csv(out / "table.csv", TABLE_COLUMNS, rows, overwrite=False)
+    files = sorted(str(p.relative_to(out)) for p in (out / "levels").glob("level-*.h5"))
+    return {"columns": TABLE_COLUMNS, "rows": [list(map(float, r)) for r in rows],
+            "files": {"table": "table.csv", "levels": files},
+            "measures": {"equilibrated_levels": int(sum(r[15] for r in rows)),
+                         "levels": len(rows), "steps": int(sum(r[16] for r in rows))}}
+
+
+def _moduli(params, inputs, out: Path) -> dict:
+    from openmm_gran.io import load_state
+    from probes.estimates import estimates
+    from probes.moduli import compute_moduli
+    from probes.network import contact_network
+
+    net = contact_network(load_state(inputs["state"]), params["tangential"])
+    if net.active.sum() == 0:
+        raise ValueError(f"{inputs['state']}: no backbone contacts, no moduli")
+    mo = compute_moduli(net, geometric=params["geometric"])
+    est = estimates(net)
+    keep = ("bulk_modulus", "shear_modulus", "pressure", "coordination",
+            "backbone_coordination", "rattler_fraction", "solid_fraction", "C")
+    m = {k: mo[k] for k in keep}
+    for k in ("B_voigt", "G_voigt", "B_voigt_spin", "G_voigt_spin", "B_reuss",
+              "B_voigt_eq23", "G_voigt_eq23", "B_reuss_eq32"):
+        if k in est:
+            m[k] = est[k]
+    m["relative_residual"] = mo["solver"].get("relative_residual")
+    return {"measures": m}
+
+
+def _probes(params, inputs, out: Path) -> dict:
+    from openmm_gran.io import load_state
+    from probes.network import contact_network
+    from probes.stress_probes import probe_campaign
+
+    net = contact_network(load_state(inputs["state"]), params["tangential"])
+    p = float(np.trace(net.stress()) / 3.0)
+    c = probe_campaign(net, params["directions"], params["relative_amplitude"] * p,
+                       params["axis"])
+    rows = c["probes"]
+    m = {"pressure": p, "amplitude": c["amplitude"],
+         "alpha_deg": [r["alpha_deg"] for r in rows],
+         "strain_plane": [r["strain_plane"] for r in rows],
+         "plastic_plane": [r["plastic_plane"] for r in rows],
+         "normalized_second_order_work": [r["normalized_second_order_work"] for r in rows],
+         "plastic_directions": c["plastic_directions"],
+         "plastic_modulus": c.get("plastic_modulus"), "flow_direction": c.get("flow_direction"),
+         "min_normalized_second_order_work": min(r["normalized_second_order_work"]
+                                                 for r in rows)}
+    return {"measures": m}
+
+
+RUNNERS = {"assemble": _assemble, "triaxial": _triaxial,
+           "isotropic": lambda p, i, o: _levels(p, i, o, False),
+           "oedometric": lambda p, i, o: _levels(p, i, o, True),
+           "moduli": _moduli, "probes": _probes}
