@@ -39,10 +39,11 @@ change freely, so the elastic part is M^E dsigma with M^E the mixed-control comp
 full C^-1 applied to the 6 measured stress components must reproduce the strain in the
 elastic regime (reported as ``compliance_deviation``). The static elastoplastic answer under
 the same mixed control is reported alongside (``static_strain``). Each (direction,
-amplitude) run is independent; ``workers`` spreads them over spawned processes.
+amplitude) run is independent; ``workers`` spreads them over the worker processes of a
+Dask cluster (:mod:`openmm_gran.parallel`, the layer of :mod:`protocols.study`).
 
 Command line: ``python -m probes.stress_probes STATE.h5 --json [--directions 16]
-[--amplitude PA] [--axis 2] [--workers N] [--rrd FILE [--overwrite]]``; dynamic:
+[--amplitude PA] [--axis 2] [--workers N] [--scheduler ADDRESS] [--rrd FILE [--overwrite]]``; dynamic:
 ``--dynamic [--amplitudes 1e-4,1e-3] [--platform Numba] [--max-steps 60000]``.
 ``--workers`` splits the directions (dynamic: the direction x amplitude runs) over
 independent processes; ``--rrd`` records the envelopes and W2 diagrams
@@ -54,6 +55,7 @@ import argparse
 import json
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import scipy.sparse as sp
@@ -299,6 +301,9 @@ def dynamic_response(state, dsigma, platform: str = "Numba", max_steps: int = 60
 
 
 def _dynamic_worker(args):
+    from openmm_gran.parallel import limit_threads
+
+    limit_threads(1)            # one engine thread per Dask worker (openmm_gran.parallel)
     state, tasks, kw = args
     return [(key, dynamic_response(state, ds, **kw)) for key, ds in tasks]
 
@@ -317,12 +322,15 @@ def _plane(v, axis, lat):
 
 def dynamic_campaign(state, count: int = 16, amplitudes=(1e-4,), axis: int = 2,
                      workers: int = 1, equilibrate: bool = True, static: bool = True,
-                     tangential: str | None = None, **kw) -> dict:
+                     tangential: str | None = None, scheduler: str | None = None,
+                     **kw) -> dict:
     """Dynamic directional stress probes (issue 3 (b)): from the state equilibrated at fixed
     cell, for each of ``count`` directions of :func:`directions` and each relative amplitude
     a (stress increment a * p * direction, p the mean stress), :func:`dynamic_response`;
     the (direction, amplitude) runs are independent and are spread over ``workers``
-    processes (spawned; results do not depend on the split).
+    Dask worker processes (a LocalCluster, or the cluster at ``scheduler``;
+    :mod:`openmm_gran.parallel`, one engine thread each; results do not depend on the
+    split).
 
     Per probe: the strain and the stress increment reached; the elastic part
     M^E dsigma with M^E the compliance of the elastic network of the equilibrated state under
@@ -352,13 +360,13 @@ def dynamic_campaign(state, count: int = 16, amplitudes=(1e-4,), axis: int = 2,
     dirs = directions(count, axis)
     amps = [float(a) for a in amplitudes]
     tasks = [((k, ia), a * p * dirs[k]) for ia, a in enumerate(amps) for k in range(count)]
-    if workers > 1:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
+    if workers > 1 or scheduler:
+        from openmm_gran.parallel import map_tasks
 
-        chunks = [tasks[w::workers] for w in range(workers)]
-        with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as ex:
-            parts = list(ex.map(_dynamic_worker, [(state, c, kw) for c in chunks if c]))
+        n = max(1, workers)
+        chunks = [tasks[w::n] for w in range(n)]
+        parts = map_tasks(_dynamic_worker, [(state, c, kw) for c in chunks if c],
+                          workers=None if scheduler else n, scheduler=scheduler)
         done = dict(kv for part in parts for kv in part)
     else:
         done = dict(_dynamic_worker((state, tasks, kw)))
@@ -421,6 +429,9 @@ def dynamic_campaign(state, count: int = 16, amplitudes=(1e-4,), axis: int = 2,
 
 
 def _worker(args):
+    from openmm_gran.parallel import limit_threads
+
+    limit_threads(1)
     path, tangential, count, amplitude, axis, idx = args
     from ._load import load_state
     from .network import contact_network
@@ -435,6 +446,8 @@ def _worker(args):
 
 
 def main(argv=None) -> int:
+    from openmm_gran.parallel import ParallelError
+
     from ._load import ProbeInputError, load_state
     from .network import contact_network
 
@@ -463,7 +476,11 @@ def main(argv=None) -> int:
                     help="tangential contact stiffness: mindlin (K_T of the contact law) or "
                          "none (central forces only); default: the state's contact model")
     ap.add_argument("--workers", type=int, default=1,
-                    help="processes over which the probes are spread")
+                    help="Dask worker processes (a LocalCluster, one thread each) over "
+                         "which the probes are spread")
+    ap.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                    help="address (tcp://HOST:PORT) or scheduler file of an existing Dask "
+                         "cluster to run the probes on (shared file system for the state)")
     ap.add_argument("--rrd", help="write the envelopes and W2 diagrams to this rerun file")
     ap.add_argument("--overwrite", action="store_true", help="replace an existing --rrd file")
     from openmm_gran.clihelp import use
@@ -475,7 +492,6 @@ def main(argv=None) -> int:
         if args.workers < 1:
             raise ProbeInputError(f"--workers must be >= 1, got {args.workers}")
         if args.rrd:
-            from pathlib import Path
             if Path(args.rrd).exists() and not args.overwrite:
                 raise ProbeInputError(f"{args.rrd}: file exists; refusing to replace it "
                                       "(pass --overwrite)")
@@ -492,20 +508,22 @@ def main(argv=None) -> int:
                 raise ProbeInputError(f"{args.state}: no backbone contacts (no overlaps h > 0)")
             out = dynamic_campaign(state, args.directions, amps, args.axis, args.workers,
                                    tangential=args.tangential, platform=args.platform,
-                                   max_steps=args.max_steps)
+                                   max_steps=args.max_steps, scheduler=args.scheduler)
         else:
             net = contact_network(state, args.tangential)
             if net.active.sum() == 0:
                 raise ProbeInputError(f"{args.state}: no backbone contacts (no overlaps h > 0)")
-            if args.workers > 1:
-                from concurrent.futures import ProcessPoolExecutor
+            if args.workers > 1 or args.scheduler:
+                from openmm_gran.parallel import map_tasks
 
                 chunks = [list(range(w, args.directions, args.workers))
                           for w in range(args.workers)]
-                with ProcessPoolExecutor(args.workers) as ex:
-                    parts = list(ex.map(_worker, [(args.state, args.tangential,
-                                                   args.directions, args.amplitude,
-                                                   args.axis, c) for c in chunks]))
+                parts = map_tasks(_worker, [(str(Path(args.state).resolve()),
+                                             args.tangential, args.directions,
+                                             args.amplitude, args.axis, c)
+                                            for c in chunks if c],
+                                  workers=None if args.scheduler else args.workers,
+                                  scheduler=args.scheduler)
                 done = dict(kv for part in parts for kv in part)
                 out = probe_campaign(net, args.directions, args.amplitude, args.axis,
                                      solved=done)
@@ -514,11 +532,13 @@ def main(argv=None) -> int:
             out["mode"] = "static"
         out["file"] = args.state
         out["workers"] = args.workers
+        if args.scheduler:
+            out["scheduler"] = args.scheduler
         if args.rrd:
             from ._rerun import record_probes
             record_probes(args.rrd, out, overwrite=args.overwrite)
             out["rrd"] = args.rrd
-    except (ProbeInputError, SolveError, FileExistsError) as exc:
+    except (ProbeInputError, SolveError, FileExistsError, ParallelError) as exc:
         print(f"probes.stress_probes: error: {exc}", file=sys.stderr)
         return 2
     if args.json:

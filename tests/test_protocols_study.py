@@ -24,7 +24,7 @@ import pytest
 
 from openmm_gran.io import load_state
 from protocols.study import build_tasks, check_spec
-from tests.pngcheck import assert_png
+from pngcheck import assert_png
 
 SPEC = """
 [study]
