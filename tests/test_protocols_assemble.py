@@ -106,3 +106,24 @@ def test_bad_recipe_is_refused():
                         "--grains", "10", "--pressure", "1e5", "--out", "/tmp/never.h5"],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "recipe" in r.stderr
+
+
+def test_recipe_L_wet_consolidation_then_dry(packings, tmp_path):
+    """Recipe L at 150 grains: the wet packing (capillary bridges, P* = 1 at the target
+    pressure) ends loose, cohesionless, at μ = 0.3 and the target stress; the capillary
+    force follows from P* = P a²/F0; the loosest of the recipes' states here."""
+    state, m = assemble("L", N, P, seed=3, platform="Numba", inertial_number=I_TEST, tol=TOL,
+                        reduced_pressure=1.0)
+    assert m["equilibrated"]
+    cm = state.contact_model
+    assert cm.cohesion == "none" and cm.friction == pytest.approx(0.3)
+    assert "contacts/bridge_pairs" not in state.extras
+    prot = state.extras["protocol"]
+    a = 1e-3
+    assert prot["capillary_force"] == pytest.approx(P * a * a / 1.0)
+    assert prot["surface_tension"] == pytest.approx(P * a / np.pi)   # F0 = π a γ (θ = 0)
+    np.testing.assert_allclose(np.diag(state.extras["cell/stress"]), P, rtol=TOL.stress)
+    phis = {r: packings[r][1]["phi"] for r in "ABCD"}
+    assert m["phi"] < min(phis.values()) + 0.005, (m["phi"], phis)
+    assert m["phi"] < phis["A"] - 0.02
+    assert m["z_star"] < packings["A"][1]["z_star"] - 0.8
