@@ -227,7 +227,7 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
     try:
         for name in stages[stages.index(stage):]:
             current["stage"] = name
-            if name == "consolidate":     # recipe L: the wet gas compressed to P (P* there)
+            if name in ("compress", "consolidate"):   # consolidate: recipe L, wet (P* at P)
                 sim = common.make_sim(common.with_contact_model(state, mu_a, damping, **wet),
                                       platform, loading, dt)
                 dt = current["dt"] = sim.dt
@@ -236,23 +236,15 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
                 if checkpoint is not None and not resume:
                     checkpoint(sim, ckpt_extras, force=True)
                 rep = run_stage(sim, name)
-                log(f"L:consolidate: P* = {reduced_pressure:g} (F0 = {f0:.4g} N), "
-                    f"Φ = {sim.state().solid_fraction:.4f}; menisci removed")
-                state = common.with_contact_model(sim.state(), friction, damping,
-                                                  cohesion="none")
-                for k in ("contacts/bridge_pairs", "contacts/bridge_image",
-                          "contacts/normal_force"):
-                    state.extras.pop(k, None)   # forces re-made without the bridges
-            elif name == "compress":
-                sim = common.make_sim(common.with_contact_model(state, mu_a, damping),
-                                      platform, loading, dt)
-                dt = current["dt"] = sim.dt
-                current["sim"] = sim
-                resumed(sim, name)
-                if checkpoint is not None and not resume:
-                    checkpoint(sim, ckpt_extras, force=True)
-                rep = run_stage(sim, name)
                 state = sim.state()
+                if name == "consolidate":
+                    log(f"L:consolidate: P* = {reduced_pressure:g} (F0 = {f0:.4g} N), "
+                        f"Φ = {state.solid_fraction:.4f}; menisci removed")
+                    state = common.with_contact_model(state, friction, damping,
+                                                      cohesion="none")
+                    for k in ("contacts/bridge_pairs", "contacts/bridge_image",
+                              "contacts/normal_force"):
+                        state.extras.pop(k, None)   # forces re-made without the bridges
             elif name == "agitate":
                 state = _dilate_and_agitate(state, platform, dt, float(dilation),
                                             float(agitation), float(agitation_time),

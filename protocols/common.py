@@ -488,12 +488,8 @@ def _show(v) -> str:
 
 def file_sha256(path) -> str:
     """SHA-256 of a file (the input of a checkpointed run, stored with its parameters)."""
-    import hashlib
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+    from openmm_gran.checkpoint import file_sha256 as sha
+    return sha(path)
 
 
 def check_outputs(paths, overwrite: bool, resume: bool = False, checkpoint=None,

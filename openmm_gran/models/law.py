@@ -188,30 +188,26 @@ class ContactLaw:
             return kn, np.zeros_like(kn)
         return kn, np.asarray(consts.alpha_t, float) * kn
 
+    def _bridges(self, h, bridged, consts: PairConstants, contact: int, distant: int,
+                 at_zero_gap: bool):
+        h = np.asarray(h, float)
+        if not self.cohesive:
+            return np.zeros_like(h)
+        g = -h
+        args = (h, g, consts.cap_force, consts.cap_a, consts.cap_rupture)
+        live = np.asarray(bridged, bool) & (g < consts.cap_rupture) \
+            & ((g >= 0) if at_zero_gap else (g > 0))
+        return np.where(h > 0, self._coh[contact](*args),
+                        np.where(live, self._coh[distant](*args), 0.0))
+
     def cohesion_force(self, h, bridged, consts: PairConstants):
         """Central capillary force (N, attraction negative) of pairs with overlap h (m);
         ``bridged`` (bool) says whether a bridge joins each pair (always for h > 0)."""
-        h = np.asarray(h, float)
-        if not self.cohesive:
-            return np.zeros_like(h)
-        g = -h
-        cf, ca, cd = consts.cap_force, consts.cap_a, consts.cap_rupture
-        fin = self._coh[0](h, g, cf, ca, cd)
-        fout = self._coh[1](h, g, cf, ca, cd)
-        live = np.asarray(bridged, bool) & (g < cd)
-        return np.where(h > 0, fin, np.where(live & (g > 0), fout, 0.0))
+        return self._bridges(h, bridged, consts, 0, 1, at_zero_gap=False)
 
     def cohesion_energy(self, h, bridged, consts: PairConstants):
         """Potential energy of the bridges (J, <= 0; see openmm_gran.models.cohesion)."""
-        h = np.asarray(h, float)
-        if not self.cohesive:
-            return np.zeros_like(h)
-        g = -h
-        cf, ca, cd = consts.cap_force, consts.cap_a, consts.cap_rupture
-        ein = self._coh[2](h, g, cf, ca, cd)
-        eout = self._coh[3](h, g, cf, ca, cd)
-        live = np.asarray(bridged, bool) & (g < cd)
-        return np.where(h > 0, ein, np.where(live & (g >= 0), eout, 0.0))
+        return self._bridges(h, bridged, consts, 2, 3, at_zero_gap=True)
 
     def describe(self) -> dict:
         """Sub-models and their declarations (for docs, `gran info` and the state file)."""
