@@ -400,7 +400,7 @@ def cmd_export(args) -> int:
         print(f"gran export: note: {res['note']}", file=sys.stderr)
     nc = res["contacts"]
     extra = "" if nc is None else \
-        f", {nc[0]} contacts" + (f" in the first frame" if len(nc) > 1 else "")
+        f", {nc[0]} contacts" + (" in the first frame" if len(nc) > 1 else "")
     print(f"wrote {', '.join(res['files'])}: {res['frames']} frame(s) of {res['grains']} "
           f"grains{extra}", file=sys.stderr)
     return 0

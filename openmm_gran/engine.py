@@ -20,8 +20,8 @@ from . import contact_law as law
 from .backends.base import Backend, Dynamics, Static
 from .cell import Loading
 from .neighbors import find_pairs
-from .network import (ContactNetwork, bridges_of_dynamics, contacts_of_dynamics, lookup,
-                      match_pairs, pair_keys, wrap)
+from .network import (ContactNetwork, branch_vectors, bridges_of_dynamics,
+                      contacts_of_dynamics, lookup, match_pairs, pair_keys, wrap)
 from .state import Contacts, State
 
 #: the engine's contacts are the one contact-network type of the project
@@ -152,7 +152,7 @@ class Simulation:
         L = s.lengths
         x, shift = wrap(s.position, L)
         i, j, img, _ = find_pairs(x, s.radius, L, self._cutoff())
-        r = x[j] + img * L - x[i]
+        r = branch_vectors(x, L, i, j, img)
         consts = self.law.pair_constants(i, j, s.radius, s.material, s.materials, s.mass)
         h, d = law.overlap_from_branch(r, consts.ri, consts.rj)
         n = r / np.where(d > 0, d, 1.0)[:, None]
@@ -204,7 +204,7 @@ class Simulation:
             self._frozen = (fi, fj, fimg)
             _, keep = lookup(pair_keys(i, j, img, n), pair_keys(fi, fj, fimg, n))
             i, j, img = i[keep], j[keep], img[keep]
-        r = d.x[j] + img * L - d.x[i]
+        r = branch_vectors(d.x, L, i, j, img)
         fc = np.zeros((len(i), 3))
         rb = r.copy()
         if len(d.pi):

@@ -32,7 +32,7 @@ import numpy as np
 
 from openmm_gran import measures
 from openmm_gran.io import check_writable, load_state
-from openmm_gran.state import ContactModel, Materials, StateError
+from openmm_gran.state import Materials, StateError
 
 DIAMETER = 1e-3          # m
 YOUNG = 70e9             # Pa

@@ -28,8 +28,6 @@ seeds, i.e. the realisations):
 """
 from __future__ import annotations
 
-import json
-import math
 import os
 import shutil
 import uuid

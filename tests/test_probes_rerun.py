@@ -5,7 +5,6 @@ import subprocess
 import sys
 
 import numpy as np
-import pytest
 
 from probes._load import load_state
 from probes.network import contact_network

@@ -296,7 +296,7 @@ def test_voigt_reuss_closed_formulas_of_003(dense_with_ft):
         for q in range(3):
             if q != p:
                 C[p, q] = C0 * (1 - alpha) * Bm[p, q]                         # Eq. 27
-    no_spin, spin = [], []
+    no_spin = []
     for I, (p, q) in {3: (1, 2), 4: (0, 2), 5: (0, 1)}.items():
         no_spin.append(C0 * ((1 - alpha) * Bm[p, q] + 0.25 * alpha * (A[p] + A[q])))  # Eq. 28
         C[I, I] = C0 * ((1 - alpha) * Bm[p, q] + alpha * A[p] * A[q] / (A[p] + A[q]))  # 29

@@ -17,7 +17,6 @@ Lepton passes, :mod:`openmm_gran.contact_law` evaluates the update with NumPy.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
