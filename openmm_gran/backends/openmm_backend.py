@@ -96,8 +96,12 @@ class _Defs:
 
     def __init__(self):
         self.items: list[tuple[str, str]] = []
+        self.names: set[str] = set()
 
     def __call__(self, name: str, expr: str) -> str:
+        if name in self.names:
+            raise ValueError(f"definition {name!r} written twice in one expression")
+        self.names.add(name)
         self.items.append((name, expr))
         return name
 
@@ -105,8 +109,14 @@ class _Defs:
         return tuple(self(f"{name}{c}", e) for c, e in zip("xyz", exprs))
 
     def expression(self, energy: str) -> str:
-        # OpenMM: the energy first, then the definitions, each one usable by those before it
-        return "; ".join([energy] + [f"{n}={e}" for n, e in reversed(self.items)])
+        """OpenMM's form: the energy first, then the definitions it uses (Lepton parses and
+        expands every definition given, used or not), each one usable by those before it."""
+        used, keep = set(re.findall(r"[A-Za-z_]\w*", energy)), []
+        for n, e in reversed(self.items):
+            if n in used:
+                keep.append((n, e))
+                used.update(re.findall(r"[A-Za-z_]\w*", e))
+        return "; ".join([energy] + [f"{n}={e}" for n, e in keep])
 
 
 def _cross(a, b):
@@ -123,9 +133,22 @@ def _pos(k):
     return (f"x{k}", f"y{k}", f"z{k}")
 
 
-def _branch(D: _Defs):
-    """r = lam∘(X_j - X_i + img∘L0) of the bond's particles 1 (i) and 2 (j)."""
-    return D.vec("r", [f"{lam}*({c}2-{c}1+o{c})" for lam, c in zip(("lx", "ly", "lz"), "xyz")])
+#: exponent e of the gate scale 2^e, per precision of the force kernels (see `_gated`)
+GATE_EXPONENT = {"double": 600, "mixed": 100, "single": 100}
+
+
+def _gated(D: _Defs, k: int, exponent: int = 600) -> tuple[str, str, str]:
+    """The coordinates of bond particle k through a *gate*: floor(x 2^e) 2^-e.
+
+    Lepton differentiates floor() to 0, so the energy's derivative through a gated read is
+    exactly 0 (Lepton drops it at compile time), while the value is x itself, bit for bit:
+    x 2^e is exact (a power of two), and for |x| >= 2^(52-e) it is an integer-valued double,
+    which floor() returns unchanged. Below 2^(52-e) (2^-548 in double) x is rounded down to
+    a multiple of 2^-e, a change far below any physical value (in single precision, e = 100:
+    below 2^-77). So a pass reads its inputs at no derivative cost, its force on every input
+    is 0, and it may write its output into the particle it reads it from."""
+    s, si = repr(2.0 ** exponent), repr(2.0 ** -exponent)
+    return D.vec(f"g{k}", [f"floor({c}*{s})*{si}" for c in _pos(k)])
 
 
 def _write(values_and_targets) -> str:
@@ -141,26 +164,16 @@ def _lep(expr: str, **rename) -> str:
     return translate(expr, "lepton", rename)
 
 
-def pass1_expression(cohesive: bool = False) -> str:
-    """Geometry. Bond (1 i, 2 j, 3 R, 4 RN, 5 N, 6 Q1, 7 NO[, 8 F]): RN = r, N = n,
-    Q1 = (h, h_o, b_o), NO = n_o = Rb/|Rb|; with cohesion b_o = 1 where a bridge joined the
-    pair at the last step (h_o > 0, or a non-zero force of a distant pair), else 0."""
-    D = _Defs()
-    r = _branch(D)
+def _geometry(D: _Defs, xi, xj):
+    """Branch vector r = lam∘(X_j - X_i + img∘L0), |r|, overlap h, normal n."""
+    r = D.vec("r", [f"{lam}*({b}-{a}+o{c})"
+                    for lam, a, b, c in zip(("lx", "ly", "lz"), xi, xj, "xyz")])
     D("d2", _dot(r, r))
     D("d", f"sqrt(max(d2,{_TINY}))")
     D("ss", "ri+rj")
     h = D("h", "(ss*ss-d2)/(ss+d)")
-    n = [f"{c}/d" for c in r]
-    rb = _pos(3)
-    rb2 = D("rb2", _dot(rb, rb))
-    D("rbn", f"sqrt(select({rb2},{rb2},1))")
-    ho = D("ho", f"ss-select({rb2},rbn,0)")
-    no = [f"{c}/rbn" for c in rb]
-    bo = None
-    if cohesive:
-        bo = f"select(step(-ho),select({_dot(_pos(8), _pos(8))},1,0),1)"
-    return D.expression(_write([(r, 4), (n, 5), ((h, ho, bo), 6), (no, 7)]))
+    n = D.vec("n", [f"{c}/d" for c in r])
+    return r, h, n
 
 
 def _lever(D: _Defs, h: str):
@@ -169,128 +182,139 @@ def _lever(D: _Defs, h: str):
     return D("li", f"select(touch,ri-0.5*{h},0)"), D("lj", f"select(touch,rj-0.5*{h},0)")
 
 
-def pass2_expression(tangential: bool) -> str:
-    """Relative displacement. Bond (1 RN, 2 R, 3 N, 4 Om_i, 5 Om_j, 6 Q1, 7 NO, 8 Q2[, 9 DT]):
-    Δ = (r - Rb) - (l_i ψ_i + l_j ψ_j) × (n + n_o)/2; Q2 = (Δ_n, ½(ψ_i + ψ_j)·n, 0),
-    DT = Δ_t."""
-    D = _Defs()
-    r, rb, n, psi_i, psi_j, q1, no = _pos(1), _pos(2), _pos(3), _pos(4), _pos(5), _pos(6), \
-        _pos(7)
-    li, lj = _lever(D, q1[0])
-    a = [f"({li}*{p}+{lj}*{q})" for p, q in zip(psi_i, psi_j)]
-    nm = [f"(0.5*({c}+{o}))" for c, o in zip(n, no)]
-    dl = D.vec("dl", [f"(({c}-{b})-{x})" for c, b, x in zip(r, rb, _cross(a, nm))])
-    dn = D("dn", _dot(dl, n))
-    if not tangential:
-        return D.expression(_write([((dn, None, None), 8)]))
-    hpsi = f"0.5*{_dot([f'({p}+{q})' for p, q in zip(psi_i, psi_j)], n)}"
-    dtv = [f"({x}-dn*{c})" for x, c in zip(dl, n)]
-    return D.expression(_write([((dn, hpsi, None), 8), (dtv, 9)]))
-
-
-def pass3_expression() -> str:
-    """Old tangential force and rotation of the pair. Bond (1 F, 2 NO, 3 N, 4 Q2, 5 S0,
-    6 PHI): S0 = Fc - (Fc·n_o) n_o, PHI = n_o × n + (½(ψ_i + ψ_j)·n) n."""
-    D = _Defs()
-    fo, no, n, q2 = _pos(1), _pos(2), _pos(3), _pos(4)
-    D("fon", _dot(fo, no))
-    s = [f"({f}-fon*{c})" for f, c in zip(fo, no)]
-    phi = [f"({x}+{q2[1]}*{c})" for x, c in zip(_cross(no, n), n)]
-    return D.expression(_write([(s, 5), (phi, 6)]))
-
-
-def pass4a_expression() -> str:
-    """Objectivity. Bond (1 S0, 2 PHI, 3 N, 4 SB): SB = S + φ×S projected on the contact
-    plane."""
-    D = _Defs()
-    s, phi, n = _pos(1), _pos(2), _pos(3)
-    s1a = D.vec("sa", [f"({x}+{y})" for x, y in zip(s, _cross(phi, s))])
-    D("san", _dot(s1a, n))
-    s1 = [f"({x}-san*{c})" for x, c in zip(s1a, n)]
-    return D.expression(_write([(s1, 4)]))
-
-
-def pass4b_expression(rescale: str = "select(step(h-ho), 1.0, sqrt(h/ho))") -> str:
-    """Magnitude and Mindlin unloading. Bond (1 S0, 2 SB, 3 Q1, 4 SP): SP = SB |S|/|SB|,
-    times sqrt(h/h_o) where 0 < h < h_o."""
-    D = _Defs()
-    s, s1, q1 = _pos(1), _pos(2), _pos(3)
-    h, ho = q1[0], q1[1]
-    D("hs", f"select(select(step(-{h}),0,1),{h},ri+rj)")
-    D("s2", _dot(s, s))
-    D("smag", "sqrt(select(s2,s2,1))")
-    D("s12", _dot(s1, s1))
-    D("s1mag", "sqrt(select(s12,s12,1))")
-    D("ratio", "select(s12,select(s2,smag,0)/s1mag,0)")
-    # the tangential sub-model's rescale, used where 0 < h and 0 < h_o (guarded arguments)
-    D("pos", f"select(step(-{ho}),0,1)*select(step(-{h}),0,1)")
-    D("hog", f"select(pos,{ho},1)")
-    D("scale", f"select(pos,{_lep(rescale, h='hs', ho='hog')},1)")
-    sp = [f"(({x}*ratio)*scale)" for x in s1]
-    return D.expression(_write([(sp, 4)]))
-
-
-def pass5a_expression(law=None) -> str:
-    """Normal force. Bond (1 Q1, 2 Q2, 3 Q3): Q3 = (F_N, K_T, 0) (benign values where
-    h <= 0), from the normal, damping and tangential sub-models' formulas."""
+def _law(law):
     if law is None:
         from ..state import ContactModel
         law = ContactModel().law()
+    return law
+
+
+def _old_normal(D: _Defs, rb):
+    """n_o = Rb/|Rb| (0 where Rb = 0) and |Rb| (a guard value where Rb = 0)."""
+    D("rb2", _dot(rb, rb))
+    D("rbn", f"sqrt(max(rb2,{_TINY}))")
+    return D.vec("no", [f"{c}/rbn" for c in rb])
+
+
+def geometry_expression(law=None, gate: int = 600) -> str:
+    """Pass 1, geometry and old tangential force. Bond (1 i, 2 j, 3 R, 4 F, 5 N, 6 Q):
+    N = n, Q = (h, h_o, 0) with h_o = R_i + R_j - |Rb| (R_i + R_j where Rb = 0); with
+    friction F = S = Fc - (Fc·n_o) n_o. With cohesion, h_o <= 0 is replaced by -1 where a
+    bridge joins the distant pair (non-zero Fc) and by 0 where none does: "bridge at the
+    last step" is then h_o != 0, and h_o > 0 (where the rescale applies) is unchanged."""
+    law = _law(law)
     D = _Defs()
-    h, dn = "x1", "x2"
+    xi, xj, rb, fo = (_gated(D, k, gate) for k in range(1, 5))
+    r, h, n = _geometry(D, xi, xj)
+    no = _old_normal(D, rb)
+    ho = D("ho", "ss-select(rb2,rbn,0)")
+    if law.cohesive:
+        ho = D("hob", f"select(step(-ho),select({_dot(fo, fo)},-1,0),ho)")
+    out = [(n, 5), ((h, ho, None), 6)]
+    if not law.frictionless:
+        D("fon", _dot(fo, no))
+        out.append(([f"({f}-fon*{c})" for f, c in zip(fo, no)], 4))
+    return D.expression(_write(out))
+
+
+def kinematics_expression(law=None, gate: int = 600) -> str:
+    """Pass 2, relative displacement and rotation of the old tangential force. Bond (1 i,
+    2 j, 3 Om_i, 4 Om_j, 5 F, 6 R, 7 N, 8 Q), F = S: R = Δ = (r - Rb) - (l_i ψ_i + l_j ψ_j)
+    × (n + n_o)/2 with lever arms l = R - h/2; with friction also F = S + φ×S, with
+    φ = n_o × n + (½(ψ_i + ψ_j)·n) n the rotation of the pair, and Q = (h, h_o, |S|)."""
+    law = _law(law)
+    D = _Defs()
+    xi, xj, psi_i, psi_j, s, rb, n, q = (_gated(D, k, gate) for k in range(1, 9))
+    r = D.vec("r", [f"{lam}*({b}-{a}+o{c})"
+                    for lam, a, b, c in zip(("lx", "ly", "lz"), xi, xj, "xyz")])
+    no = _old_normal(D, rb)
+    li, lj = _lever(D, q[0])
+    a = [f"({li}*{p}+{lj}*{w})" for p, w in zip(psi_i, psi_j)]
+    nm = [f"(0.5*({c}+{o}))" for c, o in zip(n, no)]
+    dl = D.vec("dl", [f"(({c}-{b})-{x})" for c, b, x in zip(r, rb, _cross(a, nm))])
+    if law.frictionless:
+        return D.expression(_write([(dl, 6)]))
+    hpsi = D("hpsi", f"0.5*{_dot([f'({p}+{w})' for p, w in zip(psi_i, psi_j)], n)}")
+    phi = D.vec("phi", [f"({x}+{hpsi}*{c})" for x, c in zip(_cross(no, n), n)])
+    sa = [f"({x}+{y})" for x, y in zip(s, _cross(phi, s))]
+    sm = f"sqrt({_dot(s, s)})"
+    return D.expression(_write([(dl, 6), (sa, 5), ((q[0], q[1], sm), 8)]))
+
+
+def rotation_expression(law=None, gate: int = 600) -> str:
+    """Pass 3 (friction only), objectivity and unloading. Bond (1 F, 2 N, 3 Q), F = S + φ×S:
+    F = S' = P_n(S + φ×S) |S|/|P_n(S + φ×S)| times the tangential sub-model's rescale
+    where 0 < h and 0 < h_o."""
+    law = _law(law)
+    D = _Defs()
+    sa, n, q = (_gated(D, k, gate) for k in range(1, 4))
+    h, ho, sm = q
+    D("san", _dot(sa, n))
+    s1 = D.vec("sb", [f"({x}-san*{c})" for x, c in zip(sa, n)])
+    D("touch", f"select(step(-{h}),0,1)")
+    D("hm", f"select(touch,{h},ri+rj)")
+    D("s12", _dot(s1, s1))
+    D("ratio", f"select(s12,{sm}/sqrt(s12),0)")
+    D("pos", f"select(step(-{ho}),0,1)*touch")
+    D("hog", f"select(pos,{ho},1)")
+    D("scale", f"select(pos,{_lep(law.tangential.formula('rescale'), h='hm', ho='hog')},1)")
+    sp = [f"(({x}*ratio)*scale)" for x in s1]
+    return D.expression(_write([(sp, 1)]))
+
+
+def force_expression(law=None, gate: int = 600) -> str:
+    """Pass 4, the new contact force. Bond (1 i, 2 j, 3 F, 4 R, 5 N, 6 Q), F = S', R = Δ:
+    normal force from the normal and damping sub-models, trial tangential force
+    S' - K_T Δ_t, Coulomb cap, cohesion; writes F = Fc_new and R = r."""
+    law = _law(law)
+    tangential = not law.frictionless
+    cohesion = law.cohesion if law.cohesive else None
+    D = _Defs()
+    xi, xj, sp, dl, n, q = (_gated(D, k, gate) for k in range(1, 7))
+    r = D.vec("r", [f"{lam}*({b}-{a}+o{c})"
+                    for lam, a, b, c in zip(("lx", "ly", "lz"), xi, xj, "xyz")])
+    h = q[0]
+    dn = D("dn", _dot(dl, n))
     D("touch", f"select(step(-{h}),0,1)")
     D("hs", f"select(touch,{h},1)")
     D("fel", _lep(law.normal.formula("force"), h="hs"))
     D("kn", _lep(law.normal.formula("stiffness"), h="hs"))
     D("fd", _lep(law.damping.formula("force"), dn=dn))
     fn = D("fn", "max(fel+fd,0)")
-    kt = _lep(law.tangential.formula("stiffness")) if law.tangential.active else "0"
-    return D.expression(_write([((fn, kt, None), 3)]))
-
-
-def pass5b_expression(tangential: bool, cohesion=None) -> str:
-    """Trial tangential force, Coulomb cap, capillary bridge; writes Fc_new -> F, RN -> R.
-    Bond, tangential: (1 SP, 2 DT, 3 N, 4 Q1, 5 Q3, 6 RN, 7 F, 8 R);
-    else (1 N, 2 Q1, 3 Q3, 4 RN, 5 F, 6 R). ``cohesion``: the cohesion sub-model (per-bond
-    parameters cf, ca, cd), or None."""
-    D = _Defs()
+    tang = ["", "", ""]
     if tangential:
-        sp, dtv, n, q1, q3, rn, kf, kr = (_pos(1), _pos(2), _pos(3), _pos(4), _pos(5),
-                                          _pos(6), 7, 8)
-    else:
-        n, q1, q3, rn, kf, kr = _pos(1), _pos(2), _pos(3), _pos(4), 5, 6
-    fn, kt = q3[0], q3[1]
-    D("touch", f"select(step(-{q1[0]}),0,1)")
-    if tangential:
+        kt = D("kt", _lep(law.tangential.formula("stiffness")))
+        dtv = [f"({x}-dn*{c})" for x, c in zip(dl, n)]
         tr = D.vec("tr", [f"({x}-{kt}*{y})" for x, y in zip(sp, dtv)])
+        # Coulomb: |S_tr| > mu F_N -> S_tr mu F_N/|S_tr| (tr2 = 0: S_tr = 0, fac unused)
         D("tr2", _dot(tr, tr))
-        D("trm", "sqrt(select(tr2,tr2,1))")
+        D("trm", f"sqrt(max(tr2,{_TINY}))")
         D("cap", f"mu*{fn}")
-        D("slide", "select(tr2,select(step(cap-trm),0,1),0)")
-        D("fac", "select(slide,cap/trm,1)")
+        D("fac", "select(step(cap-trm),1,cap/trm)")
         tang = [f"+{t}*fac" for t in tr]
-    else:
-        tang = ["", "", ""]
-    if cohesion is not None and cohesion.active:
-        g = D("gs", f"select(touch,cd,-{q1[0]})")
-        live = f"{q1[2]}*select(step({g}-cd),0,1)*select(step(-{g}),0,1)"
+    if cohesion is not None:
+        # bridge at the last step: h_o != 0 (geometry_expression)
+        g = D("gs", f"select(touch,cd,-{h})")
+        live = f"select({q[1]},1,0)*select(step({g}-cd),0,1)*select(step(-{g}),0,1)"
         D("fcin", _lep(cohesion.formula("contact_force")))
         D("fcout", f"select({live},{_lep(cohesion.formula('distant_force'), g='gs')},0)")
         fc = [f"select(touch,({fn}+fcin)*{c}{t},fcout*{c})" for c, t in zip(n, tang)]
     else:
         fc = [f"select(touch,{fn}*{c}{t},0)" for c, t in zip(n, tang)]
-    return D.expression(_write([(fc, kf), (rn, kr)]))
+    return D.expression(_write([(fc, 3), (r, 4)]))
 
 
-def apply_expression() -> str:
-    """Forces and torques. Bond (1 i, 2 j, 3 Om_i, 4 Om_j, 5 F, 6 N, 7 Q1), Om = 0 when
-    evaluated: the force on j is +Fc, on i -Fc, on Om_i the torque -l_i n×Fc."""
+def apply_expression(gate: int = 600) -> str:
+    """Forces and torques. Bond (1 i, 2 j, 3 Om_i, 4 Om_j, 5 F, 6 N, 7 Q), F = Fc, N = n,
+    Q = (h, ...) read through the gate: E = -Fc·(X_j - X_i + img∘L0) + (l_i ψ_i + l_j ψ_j)·
+    (n×Fc) is linear in the raw X and ψ, so its force on j is exactly +Fc, on i -Fc, on
+    Om_i the torque -l_i n×Fc, whatever the value of ψ."""
     D = _Defs()
-    li, lj = _lever(D, "x7")
-    fc, n = _pos(5), _pos(6)
+    fc, n, q = _gated(D, 5, gate), _gated(D, 6, gate), _gated(D, 7, gate)
+    li, lj = _lever(D, q[0])
     dx = [f"({c}2-{c}1+o{c})" for c in "xyz"]
-    lever = [f"({li}*{p}+{lj}*{q})" for p, q in zip(_pos(3), _pos(4))]
-    return D.expression(f"-{_dot(fc, dx)}+{_dot(lever, _cross(n, fc))}")
+    t = D.vec("t", _cross(n, fc))
+    return D.expression(f"-{_dot(fc, dx)}+{li}*{_dot(_pos(3), t)}+{lj}*{_dot(_pos(4), t)}")
 
 
 def geo_params():
@@ -329,74 +353,49 @@ class OpenMMBackend(Backend):
         self._dyn = None
 
     # ------------------------------------------------------------------ system
-    # helper particles of a pair, in this order (per pair, after the 2N grains and Om's)
-    _ROLES_T = ("F", "R", "RN", "N", "Q1", "NO", "Q2", "DT", "S0", "PHI", "SB", "SP", "Q3")
-    _ROLES_F = ("F", "R", "RN", "N", "Q1", "NO", "Q2", "Q3")
+    #: helper particles of a pair, in this order (per pair, after the 2N grains and Om's)
+    ROLES = ("F", "R", "N", "Q")
 
-    def _passes(self):
-        """(expression, bond roles, roles written, per-bond parameters) of the update passes,
+    def _passes(self, gate: int):
+        """(expression, bond roles, roles written, per-bond parameters) of the force groups,
         in evaluation order; the apply force comes last."""
-        t = self.tangential
         law = self.law
-        coh = law.cohesive
-        geo = ("ri", "rj", "ox", "oy", "oz")
-        passes = [(pass1_expression(coh), ("i", "j", "R", "RN", "N", "Q1", "NO")
-                   + (("F",) if coh else ()), ("RN", "N", "Q1", "NO"), geo),
-                  (pass2_expression(t),
-                   ("RN", "R", "N", "Omi", "Omj", "Q1", "NO", "Q2") + (("DT",) if t else ()),
-                   ("Q2", "DT") if t else ("Q2",), ("ri", "rj"))]
-        if t:
-            passes += [(pass3_expression(), ("F", "NO", "N", "Q2", "S0", "PHI"), ("S0", "PHI"),
-                        ()),
-                       (pass4a_expression(), ("S0", "PHI", "N", "SB"), ("SB",), ()),
-                       (pass4b_expression(law.tangential.formula("rescale")),
-                        ("S0", "SB", "Q1", "SP"), ("SP",), ("ri", "rj"))]
-        passes += [(pass5a_expression(law), ("Q1", "Q2", "Q3"), ("Q3",), ("kh", "at", "ms"))]
-        cparams = ("cf", "ca", "cd") if coh else ()
-        cmodel = law.cohesion if coh else None
-        if t:
-            passes += [(pass5b_expression(True, cmodel),
-                        ("SP", "DT", "N", "Q1", "Q3", "RN", "F", "R"), ("F", "R"), cparams)]
-        else:
-            passes += [(pass5b_expression(False, cmodel), ("N", "Q1", "Q3", "RN", "F", "R"),
-                        ("F", "R"), cparams)]
+        geo = geo_params()
+        coh = ("cf", "ca", "cd") if law.cohesive else ()
+        passes = [(geometry_expression(law, gate), ("i", "j", "R", "F", "N", "Q"),
+                   ("N", "Q") if law.frictionless else ("N", "Q", "F"), geo),
+                  (kinematics_expression(law, gate),
+                   ("i", "j", "Omi", "Omj", "F", "R", "N", "Q"),
+                   ("R",) if law.frictionless else ("R", "F", "Q"), geo)]
+        if not law.frictionless:
+            passes.append((rotation_expression(law, gate), ("F", "N", "Q"), ("F",),
+                           ("ri", "rj")))
+        passes.append((force_expression(law, gate), ("i", "j", "F", "R", "N", "Q"),
+                       ("F", "R"), ("ox", "oy", "oz", "kh", "at", "ms") + coh))
+        passes.append((apply_expression(gate), ("i", "j", "Omi", "Omj", "F", "N", "Q"), (),
+                       ("ri", "rj", "ox", "oy", "oz")))
         return passes
 
-    def _build(self, dyn: Dynamics) -> None:
+    def _system(self, dyn: Dynamics, gate: int):
+        """The System (grains, Om's, helpers; the two force groups) and its integrator."""
         st = self.static
-        n = len(st.radius)
-        pi = np.asarray(dyn.pi, np.int64)
-        pj = np.asarray(dyn.pj, np.int64)
-        npair = len(pi)
-        roles = self._ROLES_T if self.tangential else self._ROLES_F
-        nh = len(roles)
-        self.n, self.npair = n, npair
-        self.npart = 2 * n + nh * npair
-        L0 = np.asarray(dyn.lengths, float).copy()
-        self.L0 = L0
-        off = np.asarray(dyn.img, float).reshape(-1, 3) * L0
-        base = 2 * n + nh * np.arange(npair)
-        index = {"i": pi, "j": pj, "Omi": n + pi, "Omj": n + pj}
-        index.update({name: base + k for k, name in enumerate(roles)})
-        self._index = index
-
+        n, npair, index = self.n, self.npair, self._index
         system = openmm.System()
         for k in range(n):
             system.addParticle(float(st.mass[k]))
         for k in range(n):
             system.addParticle(float(st.inertia[k]))
-        for _ in range(nh * npair):
+        for _ in range(len(self.ROLES) * npair):
             system.addParticle(1.0)
 
         c = dyn.consts
+        off = np.asarray(dyn.img, float).reshape(-1, 3) * self.L0
         bond_values = {"kh": c.hertz, "at": c.alpha_t, "ms": c.mstar, "ri": c.ri, "rj": c.rj,
                        "ox": off[:, 0], "oy": off[:, 1], "oz": off[:, 2],
                        "cf": c.cap_force, "ca": c.cap_a, "cd": c.cap_rupture}
         globals_ = {"lx": 1.0, "ly": 1.0, "lz": 1.0, "mu": float(st.friction),
                     "zeta": float(st.damping_ratio), "gdt": float(st.dt)}
-        passes = self._passes()
-        passes.append((apply_expression(), ("i", "j", "Omi", "Omj", "F", "N", "Q1"), (),
-                       geo_params()))
+        passes = self._passes(gate)
         masks = []
         for group, (expr, broles, written, params) in enumerate(passes, start=1):
             f = openmm.CustomCompoundBondForce(len(broles), expr)
@@ -405,11 +404,12 @@ class OpenMMBackend(Backend):
                     f.addGlobalParameter(name, value)
             for name in params:
                 f.addPerBondParameter(name)
-            parts = np.stack([index[r] for r in broles], axis=1) if npair else []
-            vals = np.stack([np.asarray(bond_values[q], float) for q in params], axis=1) \
-                if (npair and params) else np.zeros((npair, 0))
-            for k in range(npair):
-                f.addBond([int(q) for q in parts[k]], [float(q) for q in vals[k]])
+            if npair:
+                parts = np.stack([index[r] for r in broles], axis=1).tolist()
+                vals = np.stack([np.asarray(bond_values[q], float) for q in params],
+                                axis=1).tolist()
+                for p, v in zip(parts, vals):
+                    f.addBond(p, v)
             f.setForceGroup(group)
             system.addForce(f)
             m = np.zeros(self.npart)
@@ -427,8 +427,9 @@ class OpenMMBackend(Backend):
         it = openmm.CustomIntegrator(float(st.dt))
         for name in ("ex", "ey", "ez", "skip"):
             it.addGlobalVariable(name, 0.0)
-        mnames = [f"w{g}" for g in range(1, len(passes))]
-        for name in ("fsave", "umax", "xb", "kmask", "gmask", "omask") + tuple(mnames):
+        nvalue = len(passes) - 1
+        mnames = tuple(f"w{g}" for g in range(1, nvalue + 1))
+        for name in ("fsave", "umax", "xb", "kmask", "gmask", "omask") + mnames:
             it.addPerDofVariable(name, 0.0)
         lam = "vector(lx,ly,lz)"
         # skip = 1: the first half kick was already applied before the push (Dynamics.mid_step)
@@ -438,17 +439,31 @@ class OpenMMBackend(Backend):
             it.addComputeGlobal(lname, f"{lname}*(1+{ename}*dt)")
         it.addComputePerDof("x", f"select(gmask, x + dt*v/{lam}, select(omask, dt*v, x))")
         it.addComputePerDof("umax", f"max(umax, gmask*abs({lam}*(x - xb)))")
-        # update passes; the rotation increments are read by passes 1-2 only: reset them in
-        # the assignment of pass 3 (forces are evaluated before the assignment)
+        # value passes; the rotation increments, read by pass 2 only, are reset in its
+        # assignment (forces are evaluated before the assignment)
         for g, name in enumerate(mnames, start=1):
-            old = "select(omask, 0, x)" if g == 3 else "x"
+            old = "select(omask, 0, x)" if g == 2 else "x"
             it.addComputePerDof("x", f"select({name}, f{g}, {old})")
-        napply = len(passes)
-        it.addComputePerDof("fsave", f"f{napply}")
+        it.addComputePerDof("fsave", f"f{nvalue + 1}")
         it.addComputePerDof("v", "select(kmask, v + 0.5*dt*fsave/m, v)")
+        return system, it, dict(zip(mnames, masks))
 
+    def _build(self, dyn: Dynamics) -> None:
+        st = self.static
+        n = len(st.radius)
+        pi = np.asarray(dyn.pi, np.int64)
+        pj = np.asarray(dyn.pj, np.int64)
+        npair = len(pi)
+        nh = len(self.ROLES)
+        self.n, self.npair = n, npair
+        self.npart = 2 * n + nh * npair
+        self.L0 = np.asarray(dyn.lengths, float).copy()
+        base = 2 * n + nh * np.arange(npair)
+        index = {"i": pi, "j": pj, "Omi": n + pi, "Omj": n + pj}
+        index.update({name: base + k for k, name in enumerate(self.ROLES)})
+        self._index = index
+        self.context, it, w1 = self._make_context(dyn)
         self.integrator = it
-        self.context = self._make_context(system, it)
         self.contexts_created += 1
 
         free = ~np.asarray(st.fixed, bool)
@@ -457,31 +472,31 @@ class OpenMMBackend(Backend):
         kmask[n:2 * n] = free
         gmask = np.zeros(self.npart); gmask[:n] = 1
         omask = np.zeros(self.npart); omask[n:2 * n] = 1
-        for name, m in [("kmask", kmask), ("gmask", gmask), ("omask", omask)] + \
-                list(zip(mnames, masks)):
+        for name, m in [("kmask", kmask), ("gmask", gmask), ("omask", omask)] + list(w1.items()):
             it.setPerDofVariableByName(name, np.repeat(m[:, None], 3, axis=1))
         self._free = free
 
-    def _make_context(self, system, integrator):
+    def _make_context(self, dyn: Dynamics):
+        """(Context, integrator, mask of the written helpers); the gate of the passes
+        follows the precision (OpenCL falls back from double where the device refuses it)."""
         if self._precision_checked:
-            return openmm.Context(system, integrator, self.platform, self.properties)
-        # OpenCL: fall back from double only where the device refuses it
+            system, it, w1 = self._system(dyn, GATE_EXPONENT.get(self.precision, 100))
+            return openmm.Context(system, it, self.platform, self.properties), it, w1
         requested = self.properties.get("Precision", "double")
-        order = [requested] + [p for p in ("double", "mixed", "single") if p != requested]
-        if requested != "double":
-            order = [requested]
+        order = ["double", "mixed", "single"] if requested == "double" else [requested]
         err = None
         for prec in order:
             props = dict(self.properties, Precision=prec)
+            system, it, w1 = self._system(dyn, GATE_EXPONENT[prec])
             try:
-                ctx = openmm.Context(system, integrator, self.platform, props)
+                ctx = openmm.Context(system, it, self.platform, props)
             except Exception as exc:  # openmm.OpenMMException
                 err = exc
                 continue
             self.properties = props
             self.precision = prec
             self._precision_checked = True
-            return ctx
+            return ctx, it, w1
         raise err
 
     # --------------------------------------------------------------- interface
