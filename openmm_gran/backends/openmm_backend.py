@@ -133,6 +133,9 @@ def _pos(k):
     return (f"x{k}", f"y{k}", f"z{k}")
 
 
+#: per-DOF code of the particles' roles (grains, rotation helpers, helpers of a pair)
+ROLE = {"grain": 1, "grain_fixed": 2, "om": 3, "om_fixed": 4, "F": 5, "R": 6, "N": 7, "Q": 8}
+
 #: exponent e of the gate scale 2^e, per precision of the force kernels (see `_gated`)
 GATE_EXPONENT = {"double": 600, "mixed": 100, "single": 100}
 
@@ -396,7 +399,6 @@ class OpenMMBackend(Backend):
         globals_ = {"lx": 1.0, "ly": 1.0, "lz": 1.0, "mu": float(st.friction),
                     "zeta": float(st.damping_ratio), "gdt": float(st.dt)}
         passes = self._passes(gate)
-        masks = []
         for group, (expr, broles, written, params) in enumerate(passes, start=1):
             f = openmm.CustomCompoundBondForce(len(broles), expr)
             for name, value in globals_.items():
@@ -412,10 +414,6 @@ class OpenMMBackend(Backend):
                     f.addBond(p, v)
             f.setForceGroup(group)
             system.addForce(f)
-            m = np.zeros(self.npart)
-            for r in written:
-                m[index[r]] = 1
-            masks.append(m)
         # the cell factors must exist as context parameters even without pairs
         if npair == 0:
             f = openmm.CustomExternalForce("0*(lx+ly+lz)")
@@ -425,28 +423,33 @@ class OpenMMBackend(Backend):
             system.addForce(f)
 
         it = openmm.CustomIntegrator(float(st.dt))
-        for name in ("ex", "ey", "ez", "skip"):
+        for name in ("ex", "ey", "ez", "kc"):
             it.addGlobalVariable(name, 0.0)
-        nvalue = len(passes) - 1
-        mnames = tuple(f"w{g}" for g in range(1, nvalue + 1))
-        for name in ("fsave", "umax", "xb", "kmask", "gmask", "omask") + mnames:
+        # per-DOF variables, few (the Reference kernels copy every one for every DOF and
+        # operation): the role of the particle (ROLE codes) and the axis of the DOF
+        for name in ("fsave", "umax", "xb", "role", "axis"):
             it.addPerDofVariable(name, 0.0)
-        lam = "vector(lx,ly,lz)"
-        # skip = 1: the first half kick was already applied before the push (Dynamics.mid_step)
-        it.addComputePerDof("v", "select(kmask*(1-skip), v + 0.5*dt*fsave/m, v)")
-        it.addComputeGlobal("skip", "0")
+        lam = "select(axis,select(axis-1,lz,ly),lx)"
+        free = f"(delta(role-{ROLE['grain']})+delta(role-{ROLE['om']}))"
+        grain = f"step({ROLE['grain_fixed']}.5-role)"
+        om = f"(delta(role-{ROLE['om']})+delta(role-{ROLE['om_fixed']}))"
+        # leapfrog: the second half kick of a step and the first of the next are one kick
+        # (kc = 1); after a push kc = 1/2 (0 if the state's first half kick is applied,
+        # Dynamics.mid_step), and `pull` adds the last half kick
+        it.addComputePerDof("v", f"select({free}, v + kc*dt*fsave/m, v)")
+        it.addComputeGlobal("kc", "1")
         for lname, ename in (("lx", "ex"), ("ly", "ey"), ("lz", "ez")):
             it.addComputeGlobal(lname, f"{lname}*(1+{ename}*dt)")
-        it.addComputePerDof("x", f"select(gmask, x + dt*v/{lam}, select(omask, dt*v, x))")
-        it.addComputePerDof("umax", f"max(umax, gmask*abs({lam}*(x - xb)))")
+        it.addComputePerDof("x", f"select({grain}, x + dt*v/{lam}, select({om}, dt*v, x))")
+        it.addComputePerDof("umax", f"max(umax, {grain}*abs({lam}*(x - xb)))")
         # value passes; the rotation increments, read by pass 2 only, are reset in its
         # assignment (forces are evaluated before the assignment)
-        for g, name in enumerate(mnames, start=1):
-            old = "select(omask, 0, x)" if g == 2 else "x"
-            it.addComputePerDof("x", f"select({name}, f{g}, {old})")
-        it.addComputePerDof("fsave", f"f{nvalue + 1}")
-        it.addComputePerDof("v", "select(kmask, v + 0.5*dt*fsave/m, v)")
-        return system, it, dict(zip(mnames, masks))
+        for g, (_, _, written, _) in enumerate(passes[:-1], start=1):
+            w = "+".join(f"delta(role-{ROLE[r]})" for r in written)
+            old = f"select({om}, 0, x)" if g == 2 else "x"
+            it.addComputePerDof("x", f"select({w}, f{g}, {old})")
+        it.addComputePerDof("fsave", f"f{len(passes)}")
+        return system, it
 
     def _build(self, dyn: Dynamics) -> None:
         st = self.static
@@ -462,32 +465,32 @@ class OpenMMBackend(Backend):
         index = {"i": pi, "j": pj, "Omi": n + pi, "Omj": n + pj}
         index.update({name: base + k for k, name in enumerate(self.ROLES)})
         self._index = index
-        self.context, it, w1 = self._make_context(dyn)
+        self.context, it = self._make_context(dyn)
         self.integrator = it
         self.contexts_created += 1
 
         free = ~np.asarray(st.fixed, bool)
-        kmask = np.zeros(self.npart)
-        kmask[:n] = free
-        kmask[n:2 * n] = free
-        gmask = np.zeros(self.npart); gmask[:n] = 1
-        omask = np.zeros(self.npart); omask[n:2 * n] = 1
-        for name, m in [("kmask", kmask), ("gmask", gmask), ("omask", omask)] + list(w1.items()):
-            it.setPerDofVariableByName(name, np.repeat(m[:, None], 3, axis=1))
+        role = np.empty(self.npart)
+        role[:n] = np.where(free, ROLE["grain"], ROLE["grain_fixed"])
+        role[n:2 * n] = np.where(free, ROLE["om"], ROLE["om_fixed"])
+        for name in self.ROLES:
+            role[index[name]] = ROLE[name]
+        it.setPerDofVariableByName("role", np.repeat(role[:, None], 3, axis=1))
+        it.setPerDofVariableByName("axis", np.tile([0.0, 1.0, 2.0], (self.npart, 1)))
         self._free = free
 
     def _make_context(self, dyn: Dynamics):
         """(Context, integrator, mask of the written helpers); the gate of the passes
         follows the precision (OpenCL falls back from double where the device refuses it)."""
         if self._precision_checked:
-            system, it, w1 = self._system(dyn, GATE_EXPONENT.get(self.precision, 100))
-            return openmm.Context(system, it, self.platform, self.properties), it, w1
+            system, it = self._system(dyn, GATE_EXPONENT.get(self.precision, 100))
+            return openmm.Context(system, it, self.platform, self.properties), it
         requested = self.properties.get("Precision", "double")
         order = ["double", "mixed", "single"] if requested == "double" else [requested]
         err = None
         for prec in order:
             props = dict(self.properties, Precision=prec)
-            system, it, w1 = self._system(dyn, GATE_EXPONENT[prec])
+            system, it = self._system(dyn, GATE_EXPONENT[prec])
             try:
                 ctx = openmm.Context(system, it, self.platform, props)
             except Exception as exc:  # openmm.OpenMMException
@@ -496,7 +499,7 @@ class OpenMMBackend(Backend):
             self.properties = props
             self.precision = prec
             self._precision_checked = True
-            return ctx, it, w1
+            return ctx, it
         raise err
 
     # --------------------------------------------------------------- interface
@@ -558,7 +561,7 @@ class OpenMMBackend(Backend):
         it.setPerDofVariableByName("xb", xb)
         it.setPerDofVariableByName("umax", umax)
         self._umax = umax[:n].copy()
-        it.setGlobalVariableByName("skip", 1.0 if getattr(dyn, "mid_step", False) else 0.0)
+        it.setGlobalVariableByName("kc", 0.0 if getattr(dyn, "mid_step", False) else 0.5)
         self._build_lengths = build_lengths
         self._rmax = float(np.max(st.radius)) if len(st.radius) else 0.0
         self._time = float(dyn.time)
@@ -633,11 +636,21 @@ class OpenMMBackend(Backend):
         lam = self._lam()
         sf, sr = self._index["F"], self._index["R"]
         d = self._dyn
+        v, w = np.array(vel[:n]), np.array(vel[n:2 * n])
+        kc = self.integrator.getGlobalVariableByName("kc")
+        if kc == 1.0:
+            # leapfrog: the Context holds the velocities of mid-step (t - dt/2); add the
+            # second half kick of the last step with its force (free grains)
+            half = 0.5 * float(self.static.dt)
+            free = self._free[:, None]
+            v = np.where(free, v + half * fsave[:n] / np.asarray(self.static.mass)[:, None], v)
+            w = np.where(free, w + half * fsave[n:2 * n]
+                         / np.asarray(self.static.inertia)[:, None], w)
         return dataclasses.replace(
             d,
             x=np.array(pos[:n]) * lam,
-            v=np.array(vel[:n]),
-            w=np.array(vel[n:2 * n]),
+            v=v,
+            w=w,
             force=fsave[:n].copy(),
             torque=fsave[n:2 * n].copy(),
             lengths=lam * self.L0,
@@ -648,5 +661,5 @@ class OpenMMBackend(Backend):
                                   for f in dataclasses.fields(d.consts)]),
             build_x=np.array(d.build_x), build_lengths=np.array(d.build_lengths),
             time=self._time, step=self._step,
-            mid_step=bool(self.integrator.getGlobalVariableByName("skip")),
+            mid_step=kc == 0.0,
             extras=dict(d.extras))
