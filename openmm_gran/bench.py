@@ -2,19 +2,37 @@
 
     python -m openmm_gran.bench [--states DIR] [--platforms Numba,CUDA] [--sizes 500,4000,32000]
                                [--tile 1000000] [--seconds 10] [--json bench.json]
+                               [--threads 1,2] [--lammps auto|none|PATH] [--ranks 1,2]
 
 For each state and platform: particle-steps per second (N x steps / wall time, after a warm-up
 that includes compilation and the first neighbour list), the precision used, the candidate
 pairs, the peak memory of the process. States: the dense glass packings of data/
 (100 kPa, dt = 0.05 sqrt(m/K_N) at the mean contact force); `--tile N` also builds a state of
 about N grains by tiling the largest one periodically.
+
+LAMMPS side by side (`--lammps`, default `auto`: the `lmp` of the `lammps` Python package,
+`pip install 'lammps[mpi]'`, or `lmp` on PATH): for each size with a LAMMPS data file in
+bench/lammps/ (dense_N.data or dense_N.data.gz) the same dynamics is run with bench/lammps/
+in.b1.lmp (pair granular hertz/material + mindlin/force, the same dt, skin and damping) on 1
+MPI rank and, with `mpirun` next to `lmp`, on each count of `--ranks`; its cost per step is
+LAMMPS' "Loop time" of the timed run (setup excluded). The Numba backend is timed with each
+thread count of `--threads` (OPENMM_GRAN_THREADS), and the ratio openmm-gran / LAMMPS is
+printed for equal counts of threads and ranks, measured in the same run. The load of the
+machine (os.getloadavg) is printed and written with the results: on a shared machine compare
+only ratios taken in one run.
 """
 from __future__ import annotations
 
 import argparse
+import gzip
 import json
+import os
+import re
 import resource
+import shutil
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -40,6 +58,76 @@ def tile(state: State, reps) -> State:
                  contact_model=state.contact_model)
 
 
+#: LAMMPS files of the benchmark (bench/lammps/README.md)
+LAMMPS_DIR = Path(__file__).resolve().parents[1] / "bench" / "lammps"
+#: LAMMPS coeff_restitution equivalent to the normal damping ratio 0.5 of the states
+LAMMPS_ECOEF = {0.5: 0.12788099647664924}
+
+
+def find_lammps(spec: str = "auto") -> Path | None:
+    """The LAMMPS executable: PATH, or for "auto" the `lmp` of the lammps Python package
+    (or on PATH); None for "none" or when there is none."""
+    if spec == "none":
+        return None
+    if spec != "auto":
+        p = Path(spec)
+        if not p.exists():
+            raise FileNotFoundError(f"LAMMPS executable {spec} not found")
+        return p
+    cand = Path(sys.executable).parent / "lmp"
+    for c in (cand, shutil.which("lmp"), shutil.which("lmp_serial"), shutil.which("lmp_mpi")):
+        if c and Path(c).exists():
+            return Path(c)
+    return None
+
+
+def lammps_data(n: int, workdir: Path) -> Path | None:
+    """bench/lammps/dense_N.data (decompressed into workdir from .data.gz), or None."""
+    plain = LAMMPS_DIR / f"dense_{n}.data"
+    if plain.exists():
+        return plain
+    gz = LAMMPS_DIR / f"dense_{n}.data.gz"
+    if not gz.exists():
+        return None
+    out = workdir / f"dense_{n}.data"
+    with gzip.open(gz, "rb") as f, open(out, "wb") as g:
+        shutil.copyfileobj(f, g)
+    return out
+
+
+def measure_lammps(lmp: Path, data: Path, n: int, dt: float, ecoef: float, ranks: int,
+                   seconds: float, steps_guess: int) -> dict:
+    """Particle-steps/s of LAMMPS on ``ranks`` MPI ranks (one OpenMP thread each), from the
+    "Loop time" of a timed run of about ``seconds`` s after a warm-up run."""
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    libdir = Path(sys.executable).resolve().parents[1] / "lib"
+    if (lmp.parent.parent / "lib").exists():
+        libdir = lmp.parent.parent / "lib"
+    env["LD_LIBRARY_PATH"] = f"{libdir}:{env.get('LD_LIBRARY_PATH', '')}"
+    cmd = [str(lmp)]
+    if ranks > 1:
+        mpirun = lmp.parent / "mpirun"
+        if not mpirun.exists():
+            mpirun = shutil.which("mpirun")
+        if not mpirun:
+            raise RuntimeError("no mpirun next to lmp nor on PATH")
+        cmd = [str(mpirun), "-np", str(ranks)] + cmd
+    steps = max(100, int(steps_guess))
+    cmd += ["-log", "none", "-in", str(LAMMPS_DIR / "in.b1.lmp"), "-var", "data", str(data),
+            "-var", "dt", repr(dt), "-var", "ecoef", repr(ecoef), "-var", "nsteps",
+            str(steps), "-var", "warm", "10"]
+    out = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=data.parent,
+                         timeout=max(600, 20 * seconds))
+    loops = re.findall(r"Loop time of ([0-9.eE+-]+) on (\d+) procs for (\d+) steps",
+                       out.stdout)
+    if out.returncode != 0 or len(loops) < 2:
+        raise RuntimeError(f"LAMMPS failed (exit {out.returncode}): "
+                           f"{(out.stdout + out.stderr)[-500:]}")
+    t, procs, k = float(loops[-1][0]), int(loops[-1][1]), int(loops[-1][2])
+    return {"code": "LAMMPS", "ranks": procs, "grains": n, "steps": k, "seconds": t,
+            "particle_steps_per_second": n * k / t, "steps_per_second": k / t}
+
+
 def measure(state: State, platform: str, seconds: float) -> dict:
     t0 = time.perf_counter()
     sim = Simulation(state, platform=platform, chunk=100)
@@ -62,6 +150,7 @@ def measure(state: State, platform: str, seconds: float) -> dict:
             "particle_steps_per_second": state.n * steps / el,
             "steps_per_second": steps / el,
             "pressure": sim.pressure(),
+            "threads": getattr(sim.backend, "threads", None),
             "max_rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2 ** 20}
 
 
@@ -82,6 +171,13 @@ def main(argv=None) -> int:
     p.add_argument("--seconds", type=float, default=10.0, help="timed seconds per case")
     p.add_argument("--json", default="bench.json", metavar="FILE",
                    help="JSON file of the results (particle-steps/s, s, bytes)")
+    p.add_argument("--threads", default="1",
+                   help="comma-separated Numba thread counts (OPENMM_GRAN_THREADS) timed")
+    p.add_argument("--lammps", default="auto", metavar="auto|none|PATH",
+                   help="LAMMPS executable for the side-by-side ratio (auto: the lammps "
+                        "Python package's lmp, or lmp on PATH)")
+    p.add_argument("--ranks", default="1",
+                   help="comma-separated LAMMPS MPI rank counts (mpirun next to lmp)")
     from .clihelp import use
     use(p)
     args = p.parse_args(argv)
@@ -96,20 +192,72 @@ def main(argv=None) -> int:
         base = states[min(states)]
         k = max(1, round((args.tile / base.n) ** (1 / 3)))
         states[base.n * k ** 3] = tile(base, (k, k, k))
+    load = os.getloadavg()
+    print(f"load average (1, 5, 15 min): {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on "
+          f"{os.cpu_count()} cores", flush=True)
     results = []
+    threads = [int(t) for t in args.threads.split(",") if t]
     for plat in args.platforms.split(","):
         for n, st in sorted(states.items()):
-            try:
-                r = measure(st, plat, args.seconds)
-            except Exception as e:  # report and go on: one platform may be missing
-                print(f"bench: {plat} N={n}: {e}", file=sys.stderr)
-                continue
-            results.append(r)
-            print(f"{r['platform']:>9} {r['precision']:>6}  N = {n:>8}  "
-                  f"{r['particle_steps_per_second']:.3g} particle-steps/s  "
-                  f"({r['steps_per_second']:.0f} steps/s, {r['candidate_pairs']} pairs, "
-                  f"RSS {r['max_rss_gb']:.2f} GB)", flush=True)
-    Path(args.json).write_text(json.dumps({"results": results}, indent=2))
+            for th in (threads if plat == "Numba" else [None]):
+                if th is not None:
+                    os.environ["OPENMM_GRAN_THREADS"] = str(th)
+                try:
+                    r = measure(st, plat, args.seconds)
+                except Exception as e:  # report and go on: one platform may be missing
+                    print(f"bench: {plat} N={n}: {e}", file=sys.stderr)
+                    continue
+                results.append(r)
+                print(f"{r['platform']:>9} {r['precision']:>6}  N = {n:>8}  "
+                      f"{r['particle_steps_per_second']:.3g} particle-steps/s  "
+                      f"({r['steps_per_second']:.0f} steps/s, {r['candidate_pairs']} pairs, "
+                      f"threads {r['threads'] or '-'}, RSS {r['max_rss_gb']:.2f} GB)",
+                      flush=True)
+    lammps = []
+    lmp = find_lammps(args.lammps)
+    if lmp is None:
+        print("bench: no LAMMPS executable (pip install 'lammps[mpi]', or --lammps PATH): "
+              "no ratios", file=sys.stderr)
+    else:
+        ranks = [int(k) for k in args.ranks.split(",") if k]
+        with tempfile.TemporaryDirectory() as tmp:
+            for n, st in sorted(states.items()):
+                data = lammps_data(n, Path(tmp))
+                zeta = float(st.contact_model.damping_ratio)
+                if data is None or zeta not in LAMMPS_ECOEF:
+                    print(f"bench: no LAMMPS data file for N = {n} (or damping ratio "
+                          f"{zeta} has no LAMMPS equivalent here): skipped", file=sys.stderr)
+                    continue
+                mine = [r for r in results if r["grains"] == n]
+                dt = mine[0]["dt"] if mine else Simulation(st, platform="Numba").dt
+                for k in ranks:
+                    guess = (mine[0]["steps_per_second"] if mine else 1e7 / n) * args.seconds
+                    try:
+                        r = measure_lammps(lmp, data, n, dt, LAMMPS_ECOEF[zeta], k,
+                                           args.seconds, guess)
+                    except Exception as e:
+                        print(f"bench: LAMMPS N={n} ranks={k}: {e}", file=sys.stderr)
+                        continue
+                    lammps.append(r)
+                    print(f"   LAMMPS double  N = {n:>8}  "
+                          f"{r['particle_steps_per_second']:.3g} particle-steps/s  "
+                          f"({r['steps_per_second']:.0f} steps/s, {k} MPI rank(s))", flush=True)
+    ratios = []
+    for lr in lammps:
+        for r in results:
+            if r["grains"] == lr["grains"] and r["platform"] == "Numba" \
+                    and r["threads"] == lr["ranks"]:
+                q = r["particle_steps_per_second"] / lr["particle_steps_per_second"]
+                ratios.append({"grains": lr["grains"], "threads": r["threads"],
+                               "ranks": lr["ranks"], "ratio": q})
+                print(f"ratio openmm-gran (Numba, {r['threads']} thread(s)) / LAMMPS "
+                      f"({lr['ranks']} rank(s)), N = {lr['grains']}: {q:.2f}")
+    load_end = os.getloadavg()
+    print(f"load average at the end: {load_end[0]:.2f} {load_end[1]:.2f} {load_end[2]:.2f}")
+    Path(args.json).write_text(json.dumps({"results": results, "lammps": lammps,
+                                           "ratios": ratios,
+                                           "load_average": {"start": load, "end": load_end},
+                                           "cores": os.cpu_count()}, indent=2))
     print(f"wrote {args.json}")
     return 0
 
