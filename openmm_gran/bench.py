@@ -128,6 +128,22 @@ def measure_lammps(lmp: Path, data: Path, n: int, dt: float, ecoef: float, ranks
             "particle_steps_per_second": n * k / t, "steps_per_second": k / t}
 
 
+def gpu_memory_gb() -> float | None:
+    """GPU memory used by this process (GB, nvidia-smi), None without an NVIDIA GPU."""
+    exe = shutil.which("nvidia-smi")
+    if not exe:
+        return None
+    try:
+        out = subprocess.run([exe, "--query-compute-apps=pid,used_memory",
+                              "--format=csv,noheader,nounits"], capture_output=True,
+                             text=True, timeout=30).stdout
+    except (OSError, subprocess.SubprocessError):
+        return None
+    used = [float(m) for pid, m in (ln.split(",")[:2] for ln in out.splitlines() if "," in ln)
+            if int(pid) == os.getpid()]
+    return sum(used) / 1024 if used else None
+
+
 def measure(state: State, platform: str, seconds: float) -> dict:
     t0 = time.perf_counter()
     sim = Simulation(state, platform=platform, chunk=100)
@@ -144,7 +160,16 @@ def measure(state: State, platform: str, seconds: float) -> dict:
         steps += k
         el = time.perf_counter() - t
     d = sim.backend.pull()
-    return {"platform": sim.platform, "precision": sim.backend.precision, "grains": state.n,
+    # one neighbour-list rebuild, timed: new candidate list (k-d tree), history carried
+    # over, and the backend's new System/Context (OpenMM; forced even if the list is equal)
+    if hasattr(sim.backend, "_built_for"):
+        sim.backend._built_for = None
+    t = time.perf_counter()
+    sim._rebuild()
+    rebuild = time.perf_counter() - t
+    sim.run(1)
+    return {"platform": sim.platform, "rebuild_seconds": rebuild,
+            "gpu_memory_gb": gpu_memory_gb(), "precision": sim.backend.precision, "grains": state.n,
             "candidate_pairs": int(len(d.pi)), "contacts": int(len(sim.contacts())),
             "dt": sim.dt, "steps": steps, "seconds": el, "setup_seconds": setup,
             "particle_steps_per_second": state.n * steps / el,
@@ -211,7 +236,9 @@ def main(argv=None) -> int:
                 print(f"{r['platform']:>9} {r['precision']:>6}  N = {n:>8}  "
                       f"{r['particle_steps_per_second']:.3g} particle-steps/s  "
                       f"({r['steps_per_second']:.0f} steps/s, {r['candidate_pairs']} pairs, "
-                      f"threads {r['threads'] or '-'}, RSS {r['max_rss_gb']:.2f} GB)",
+                      f"threads {r['threads'] or '-'}, RSS {r['max_rss_gb']:.2f} GB, GPU "
+                      f"{r['gpu_memory_gb'] if r['gpu_memory_gb'] is not None else '-'} GB, "
+                      f"rebuild {r['rebuild_seconds']:.2f} s)",
                       flush=True)
     lammps = []
     lmp = find_lammps(args.lammps)
