@@ -14,49 +14,48 @@ this design rests on):
 * particles N..2N-1: one rotation helper Om_i per grain, mass I_i, velocity ω_i; its position
   is the rotation increment ψ_i = dt ω_i while the contact update reads it and zero
   otherwise, so that the gradient of the "apply" energy with respect to it is the torque.
-* helper particles per candidate pair (mass 1, masked out of the dynamics), each holding
-  three numbers as its position: F (Fc of the last step, N), R (Rb of the last step, m) and
-  scratch values of the current step (RN = r, N = n, NO = n_o, Q1 = (h, h_o, -),
-  Q2 = (Δ_n, ½(ψ_i+ψ_j)·n, -), DT = Δ_t, S0 = old S, PHI = φ, SB, SP = S' before and
-  after the magnitude/Mindlin rescale, Q3 = (F_N, K_T, -)). 13 per pair with the
-  Mindlin law, 8 without.
+* four helper particles per candidate pair (mass 1), each holding three numbers as its
+  position: F and R carry the history (Fc and Rb of the last step) between steps and the
+  scratch of the step within it; N = n and Q = (h, h_o, |S|) are scratch.
 
-Value passes. Lepton expands ';'-definitions into trees and differentiates them for every
-particle coordinate: the full contact law in one CustomCompoundBondForce takes minutes to
-compile (measured: > 90 s for the tangential part alone). So the update is a chain of small
-passes, one CustomCompoundBondForce (force group g) each, with energy E_g = -Σ value·T over
-its output particles T, which appear in no other term of that pass: the force of group g on
-an output particle is then *exactly* the value (Lepton's derivative of -(v·T) with respect to
-T is v, evaluated to the same bits), and the integrator assigns x_T = f_g on the particles that
-pass writes (per-DOF 0/1 masks w_g). Forces of the passes on their input particles are never
-used. Every square root and division is guarded with select() (which does not propagate a NaN
-from its unselected branch, values or derivatives), so that all derivative expressions stay
-finite for non-touching pairs, zero tangential force, etc. Passes (ENGINE.md notation):
+Gated reads. Every pass reads its input coordinates through floor(x 2^600) 2^-600, which
+is x bit for bit (see `_gated`) but has derivative 0 for Lepton: the energy E_g = -Σ value·T
+of a pass then has no derivative expression with respect to its inputs (they compile to 0),
+its force on an output particle T is exactly the value, and a pass may write into a particle
+it reads. Lepton still expands ';'-definitions into trees (compile time grows with the
+expanded size: ~0.5 s at 2,400 nodes, 10 s at 13,000, > 10 min for the whole law), so the
+update is cut where the expanded trees stay below ~5,000 nodes. Force groups (ENGINE.md
+notation), written particles in brackets:
 
-1. (i, j, R) -> RN = r, N = n, Q1 = (h, h_o), NO = n_o;
-2. (RN, R, N, Om_i, Om_j, Q1, NO) -> Q2 = (Δ_n, ½(ψ_i+ψ_j)·n), DT = Δ_t, with lever arms
-   l = R - h/2 and the averaged normal (n + n_o)/2;
-3. (F, NO, N, Q2) -> S0 = S, PHI = φ                                       [Mindlin only]
-4a. (S0, PHI, N) -> SB = projection of S + φ×S                             [Mindlin only]
-4b. (S0, SB, Q1) -> SP = SB |S|/|SB| (× sqrt(h/h_o) if 0 < h < h_o)       [Mindlin only]
-5a. (Q1, Q2) -> Q3 = (F_N, K_T);
-5b. (SP, DT, N, Q1, Q3, RN) -> F = Fc_new (trial force, Coulomb cap), R = RN.
+1. geometry (i, j, R, F, N, Q) -> [N] n, [Q] (h, h_o, 0), [F] S = Fc - (Fc·n_o) n_o;
+2. kinematics (i, j, Om_i, Om_j, F, R, N, Q) -> [R] Δ, [F] S + φ×S, [Q] (h, h_o, |S|);
+3. rotation (F, N, Q) -> [F] S' (projection, magnitude, the sub-model's rescale);
+4. force (i, j, F, R, N, Q) -> [F] Fc_new (normal, damping, trial, Coulomb, cohesion),
+   [R] r;
+5. apply (i, j, Om_i, Om_j, F, N, Q): E = -Fc·(X_j - X_i + img∘L0) + l_i ψ_i·(n×Fc) +
+   l_j ψ_j·(n×Fc), linear in the raw X and ψ: force +Fc on j, -Fc on i, the torques on Om.
+Without friction, pass 3 and the S parts are left out. With cohesion, h_o <= 0 carries the
+bridge flag (-1 bridge, 0 none). Was 13 helpers per pair and 8 force groups.
 
-Pass 5b overwrites the history only after every pass that reads it, so one copy of (F, R)
-suffices (no parity flag). The "apply" force, last group, bonds (i, j, Om_i, Om_j, F, N, Q1):
-E = -Fc·(X_j - X_i + img∘L0) + (l_i ψ_i + l_j ψ_j)·(n × Fc), evaluated with ψ = 0: its force
-on grain j is exactly +Fc, on i exactly -Fc (real N, the derivative is with respect to X), on
-Om_i exactly T_i = -l_i n × Fc; it is stored in the per-DOF variable fsave.
+The step (one CustomIntegrator step; per-DOF variables fsave, umax, xb, role, axis):
 
-The step (one CustomIntegrator step):
-
-1. v += dt/2 fsave/m on free grains and their Om (skipped once after a push of a state with
-   ``mid_step`` set: its first half kick was already applied);
+1. v += kc dt fsave/m on free grains and their Om (leapfrog: kc = 1, one kick for the second
+   half kick of a step and the first of the next; kc = 1/2 after a push, 0 after a push of a
+   state with ``mid_step``; `pull` adds the last half kick);
 2. l_a *= 1 + ė_a dt (ė_a: integrator globals ``ex, ey, ez`` set by `advance`);
 3. X += dt v / lam on grains; Om position = dt v(Om) = ψ; running max of |u| per DOF;
-4. the passes in order (Om positions reset to 0 in the assignment of pass 3, after the last
-   pass that reads them: forces are evaluated before an assignment);
-5. fsave = apply force; second half kick.
+4. passes 1-4, each followed by x = f_g on the particles it writes (Om positions reset to 0
+   in the assignment of pass 2, the last that reads them);
+5. fsave = apply force.
+
+Cost on OpenMM's CPU platform (Reference kernels, one thread, measured on the shared 2-core
+development machine, load average 4-5): each bond costs ~40 ns per coordinate of its
+particles (the variables and the derivative expressions, even those that are 0) and each
+integrator operation ~40-100 ns per DOF of *every* particle (it draws two random numbers per
+DOF); the helpers are 89 % of the particles. N = 500: 6.3 -> 41 steps/s; N = 4000 (17,728
+pairs): ~0.8 (estimated from N = 500) -> 3.8 steps/s (force groups ~70 ms, integrator ~190 ms
+per step). A Context is made per list rebuild only (Lepton compile of the five passes, ~2-3 s,
+plus the bonds, added from Python at ~3 µs each).
 
 Neighbour-list validity: the integrator keeps umax = running max over the steps of
 |lam∘(X - X_build)| per DOF (u, the displacement relative to the affine flow, in real
