@@ -1,7 +1,7 @@
-"""Assembling isotropic states A, B, C, D of the reference studies ([Roux-lectures-2] "Sample assembling
-procedures", [Roux-review] section 3.1).
+"""Assembling isotropic states A, B, C, D and L of the reference studies ([Roux-lectures-2]
+"Sample assembling procedures", [Roux-review] section 3.1).
 
-    python -m protocols.assemble --recipe A|B|C|D --grains N --pressure PA --out OUT.h5
+    python -m protocols.assemble --recipe A|B|C|D|L --grains N --pressure PA --out OUT.h5
         [--seed S] [--platform NAME] [--inertial-number I] [--damping Z]
         [--polydispersity P] [--table OUT.csv] [--rrd OUT.rrd] [--overwrite] [--resume]
 
@@ -43,7 +43,11 @@ every grain / <F_N>, kinetic / elastic energy). The final state always has μ = 
      consolidation, P* = P a²/F0 (``reduced_pressure``, of order one): cohesive packings
      collapse plastically under growing P* (Δ(1/Φ) ∝ -Δ ln P*, [Roux-lectures-1]), so P*
      fixes how loose the wet packing stays;
-  2. final: the menisci are removed (cohesion "none") and the packing, now cohesionless, is
+  2. dry1 .. dryK: the menisci dry slowly: F0 is halved ``drying_steps`` times (default 6,
+     down to F0/64, P* = 64 P*_0) and the packing re-equilibrated at P after each. A sudden
+     removal makes the loose wet structure collapse dynamically (measured at 150 grains,
+     I = 1e-3: Φ 0.528 wet -> 0.592 dry); slow drying lets it rearrange quasi-statically;
+  3. final: the menisci are removed (cohesion "none") and the packing, now cohesionless, is
      re-equilibrated at P with μ = 0.3.
   No rolling resistance (the slides show its influence is small).
 
@@ -86,6 +90,7 @@ STAGES = ("compress", "agitate", "recompress", "final")
 CONTACT_ANGLE = 0.0
 BRIDGE_VOLUME = 1e-3
 REDUCED_PRESSURE = 1.0
+DRYING_STEPS = 6
 
 
 def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
@@ -96,7 +101,7 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
              poisson: float = common.POISSON, density: float = common.DENSITY,
              gas_fraction: float = 0.35, dilation: float = 0.01, agitation: float = 0.3,
              agitation_time: float = 5.0, reduced_pressure: float = REDUCED_PRESSURE,
-             bridge_volume: float = BRIDGE_VOLUME,
+             bridge_volume: float = BRIDGE_VOLUME, drying_steps: int = DRYING_STEPS,
              contact_angle: float = CONTACT_ANGLE, tol: Tolerances | None = None,
              max_steps: int = 50_000_000, check_every: int = 500, progress: bool = False,
              checkpoint: common.Checkpoint | None = None, resume: bool = False,
@@ -140,6 +145,8 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
         for name, v in (("--reduced-pressure", reduced_pressure),
                         ("--bridge-volume", bridge_volume)):
             common.positive(name, v)
+        if int(drying_steps) != drying_steps or drying_steps < 0:
+            raise ProtocolError(f"--drying-steps must be an integer >= 0, got {drying_steps}")
         # the capillary force F0 = pi a gamma cos(theta) that gives P* = P a^2/F0 at the
         # target pressure, where the wet packing is consolidated
         f0 = float(pressure) * float(diameter) ** 2 / float(reduced_pressure)
@@ -150,7 +157,9 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
         params.update(reduced_pressure=float(reduced_pressure), capillary_force=f0,
                       bridge_volume=wet["bridge_volume"], surface_tension=gamma,
                       contact_angle=float(contact_angle))
-        stages = ["consolidate", "final"]
+        params.update(drying_steps=int(drying_steps))
+        stages = ["consolidate"] + [f"dry{k}" for k in range(1, int(drying_steps) + 1)] \
+            + ["final"]
 
     # ---------------------------------------------------------------- start / resume
     if resume:
@@ -239,12 +248,19 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
                 state = sim.state()
                 if name == "consolidate":
                     log(f"L:consolidate: P* = {reduced_pressure:g} (F0 = {f0:.4g} N), "
-                        f"Φ = {state.solid_fraction:.4f}; menisci removed")
-                    state = common.with_contact_model(state, friction, damping,
-                                                      cohesion="none")
-                    for k in ("contacts/bridge_pairs", "contacts/bridge_image",
-                              "contacts/normal_force"):
-                        state.extras.pop(k, None)   # forces re-made without the bridges
+                        f"Φ = {state.solid_fraction:.4f}")
+            elif name.startswith("dry"):   # recipe L: the menisci shrink, F0 halved
+                k = int(name[3:])
+                wet_k = dict(wet, surface_tension=wet["surface_tension"] * 0.5 ** k)
+                sim = common.make_sim(common.with_contact_model(state, friction, damping,
+                                                                **wet_k),
+                                      platform, loading, dt)
+                current["sim"] = sim
+                resumed(sim, name)
+                rep = run_stage(sim, name)
+                state = sim.state()
+                log(f"L:{name}: P* = {reduced_pressure * 2 ** k:g}, "
+                    f"Φ = {state.solid_fraction:.4f}")
             elif name == "agitate":
                 state = _dilate_and_agitate(state, platform, dt, float(dilation),
                                             float(agitation), float(agitation_time),
@@ -262,6 +278,12 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
                 rep = run_stage(sim, name)
                 state = sim.state()
             elif name == "final":
+                if recipe == "L":   # the menisci are removed
+                    state = common.with_contact_model(state, friction, damping,
+                                                      cohesion="none")
+                    for k in ("contacts/bridge_pairs", "contacts/bridge_image",
+                              "contacts/normal_force"):
+                        state.extras.pop(k, None)   # forces re-made without the bridges
                 sim = common.make_sim(common.with_contact_model(state, friction, damping),
                                       platform, loading, dt)
                 dt = current["dt"] = sim.dt
@@ -400,6 +422,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="recipe L: reduced pressure P* = P a^2/F0 of the wet packing at the "
                         "target pressure P, which sets the capillary force F0 "
                         f"(default {REDUCED_PRESSURE:g})")
+    p.add_argument("--drying-steps", type=int, default=DRYING_STEPS,
+                   help="recipe L: the menisci are dried in this many stages, F0 halved and "
+                        "the packing re-equilibrated at each, before they are removed "
+                        f"(default {DRYING_STEPS})")
     p.add_argument("--bridge-volume", type=float, default=BRIDGE_VOLUME,
                    help="recipe L: liquid volume per bridge in units of a^3 "
                         f"(default {BRIDGE_VOLUME:g})")
@@ -426,7 +452,7 @@ def _main(args) -> int:
         "recipe", "grains", "pressure", "seed", "inertial_number", "damping",
         "polydispersity", "diameter", "friction", "assembly_friction", "gas_fraction",
         "dilation", "agitation", "agitation_time", "reduced_pressure",
-        "bridge_volume")}
+        "bridge_volume", "drying_steps")}
     params.update(stress_tol=tol.stress, force_tol=tol.force, kinetic_tol=tol.kinetic,
                   table=bool(args.table))
     ck = common.Checkpoint(args.out, args.checkpoint_every, enabled=args.checkpoint_every > 0,
@@ -443,7 +469,8 @@ def _main(args) -> int:
             polydispersity=args.polydispersity, diameter=args.diameter,
             gas_fraction=args.gas_fraction, dilation=args.dilation,
             agitation=args.agitation, agitation_time=args.agitation_time,
-            reduced_pressure=args.reduced_pressure, bridge_volume=args.bridge_volume, tol=tol,
+            reduced_pressure=args.reduced_pressure, bridge_volume=args.bridge_volume,
+            drying_steps=args.drying_steps, tol=tol,
             max_steps=args.max_steps, progress=not args.quiet, checkpoint=ck,
             resume=args.resume, recording=rec, table=table,
             log=lambda s: print(s, file=sys.stderr))

@@ -113,7 +113,7 @@ def test_recipe_L_wet_consolidation_then_dry(packings, tmp_path):
     pressure) ends loose, cohesionless, at μ = 0.3 and the target stress; the capillary
     force follows from P* = P a²/F0; the loosest of the recipes' states here."""
     state, m = assemble("L", N, P, seed=3, platform="Numba", inertial_number=I_TEST, tol=TOL,
-                        reduced_pressure=1.0)
+                        reduced_pressure=1.0, drying_steps=2)
     assert m["equilibrated"]
     cm = state.contact_model
     assert cm.cohesion == "none" and cm.friction == pytest.approx(0.3)
@@ -122,6 +122,7 @@ def test_recipe_L_wet_consolidation_then_dry(packings, tmp_path):
     a = 1e-3
     assert prot["capillary_force"] == pytest.approx(P * a * a / 1.0)
     assert prot["surface_tension"] == pytest.approx(P * a / np.pi)   # F0 = π a γ (θ = 0)
+    assert prot["drying_steps"] == 2
     np.testing.assert_allclose(np.diag(state.extras["cell/stress"]), P, rtol=TOL.stress)
     phis = {r: packings[r][1]["phi"] for r in "ABCD"}
     assert m["phi"] < min(phis.values()) + 0.005, (m["phi"], phis)
