@@ -20,7 +20,8 @@ from pathlib import Path
 
 DENSE = os.environ.get("PROBES_BENCH_STATE", str(Path(__file__).resolve().parents[1] / "data" / "dense_500.h5"))
 TILES = {4000: (2, 2, 2), 100000: (5, 5, 8)}
-TARGETS = {"moduli_4000": 2.0, "moduli_100000": 120.0, "modes_4000": 30.0}
+TARGETS = {"moduli_4000": 2.0, "moduli_100000": 30.0, "modes_4000": 30.0}   # s (issue 13)
+RSS_TARGETS = {"moduli_100000": 1536.0}     # MiB (ru_maxrss / 1024; issue 13: 1.5 GB)
 
 
 def _state(n):
@@ -61,6 +62,9 @@ def run_case(name: str) -> dict:
     out["target_seconds"] = TARGETS.get(name)
     out["within_target"] = bool(out["seconds"] <= TARGETS.get(name, np.inf))
     out["max_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    if name in RSS_TARGETS:
+        out["target_max_rss_mb"] = RSS_TARGETS[name]
+        out["within_rss_target"] = bool(out["max_rss_mb"] <= RSS_TARGETS[name])
     return out
 
 

@@ -22,6 +22,16 @@ Along the constant-pressure path, Theta(gamma) solves Eq. 43,
 int_0^theta1 R^(3/2) sin(theta) dtheta = (k0/k) Theta0^(3/2), with the coordination
 k = A g^2 + B g + C, g = gamma/Theta0 (paper: 0.5, -1.6, 6; k0 = 6).
 
+Measured quantities for the comparison with DEM (:func:`theta0_from_pressure`,
+:func:`reduced_path`, :func:`fit_coordination`, :func:`first_crossing`, used by the study of
+``studies/laragione-004-small.toml``): Theta0 is "the volume strain associated with the
+pressure at the isotropic state", from Eq. 42 inverted with the measured pressure, number
+density, coordination and grain elasticity. Eq. 42 as printed, p = n G D^2 k0 Theta0^(3/2)
+/ (27 sqrt(3) (1 - nu)), is not dimensionally a pressure; with the Hertz force of Eq. 15,
+F = (2/3) G D^(1/2) delta^(3/2) / (1 - nu), delta = D Theta0 / 3 (Eq. 17 at gamma = 0) and
+p = n k0 F D / 6 (Eq. 2, isotropic) it reads p = n G D^3 k0 Theta0^(3/2) / (27 sqrt(3)
+(1 - nu)), which is the form used here (D^3; the constant 27 sqrt(3) is the paper's).
+
 Command line: ``python -m probes.fluctuation --json [--k-fit A,B,C] [--k0 K0]``.
 """
 from __future__ import annotations
@@ -187,6 +197,101 @@ def first_vanishing(k_fit=(0.5, -1.6, 6.0), k0: float = 6.0, g_max: float = 3.0,
         prev_g, prev_w = g, w
         g += dg
     return dict(gamma_over_theta0=None, direction_deg=None, found=False)
+
+
+def theta0_from_pressure(pressure: float, number_density: float, shear_modulus: float,
+                         poisson_ratio: float, diameter: float, k0: float) -> float:
+    """Theta0 (-) of Eq. 42 (with D^3, module doc): the volume strain whose average-strain
+    contact deflection delta = D Theta0 / 3 carries the isotropic pressure ``pressure`` (Pa)
+    with ``number_density`` n (grains/m^3), grain shear modulus G (Pa), Poisson ratio nu,
+    diameter D (m) and coordination k0 (contacts per grain)."""
+    for name, v in (("pressure", pressure), ("number_density", number_density),
+                    ("shear_modulus", shear_modulus), ("diameter", diameter), ("k0", k0)):
+        if not v > 0:
+            raise ValueError(f"theta0_from_pressure: {name} must be > 0, got {v}")
+    if not -1.0 < poisson_ratio < 0.5:
+        raise ValueError(f"theta0_from_pressure: poisson_ratio must be in (-1, 0.5), got "
+                         f"{poisson_ratio}")
+    c = number_density * shear_modulus * diameter ** 3 * k0 / (27 * np.sqrt(3.0)
+                                                               * (1 - poisson_ratio))
+    return float((pressure / c) ** (2.0 / 3.0))
+
+
+def reduced_path(eps_axial, eps_lateral, theta0: float) -> dict:
+    """gamma/Theta0 and Theta/Theta0 along a triaxial path (axis 3 the axial one), strains
+    positive in compression: with E the paper's (tension-positive) strain, E33 = -eps_axial,
+    E11 = E22 = -eps_lateral, so gamma = -(E33 - E11)/2 = (eps_axial - eps_lateral)/2 and
+    Theta = -(E33 + 2 E11) = eps_axial + 2 eps_lateral (small strains)."""
+    ea = np.asarray(eps_axial, float)
+    el = np.asarray(eps_lateral, float)
+    return dict(gamma_over_theta0=(ea - el) / 2 / theta0,
+                theta_over_theta0=(ea + 2 * el) / theta0)
+
+
+def fit_coordination(g, k, g_max: float | None = None):
+    """Least-squares quadratic k = A g^2 + B g + C of the coordination k against
+    g = gamma/Theta0 (points with 0 <= g <= g_max), as in [LaRagione2024] Fig. 3. Returns
+    (A, B, C) and the RMS deviation of the fit."""
+    g = np.asarray(g, float)
+    k = np.asarray(k, float)
+    sel = np.isfinite(g) & np.isfinite(k) & (g >= 0)
+    if g_max is not None:
+        sel &= g <= g_max
+    if sel.sum() < 3 or np.ptp(g[sel]) == 0:
+        raise ValueError(f"fit_coordination: need 3 or more distinct points with 0 <= "
+                         f"gamma/Theta0 <= {g_max}, got {int(sel.sum())}")
+    A, B, C = np.polyfit(g[sel], k[sel], 2)
+    rms = float(np.sqrt(np.mean((np.polyval([A, B, C], g[sel]) - k[sel]) ** 2)))
+    return (float(A), float(B), float(C)), rms
+
+
+def first_crossing(g, w) -> dict:
+    """First vanishing of w(g) sampled at increasing g: the first sample with w <= 0,
+    interpolated linearly from the sample before it. Returns {found, g (None when not
+    found), index (first non-positive sample), bracket (g before, g at)}; a first sample
+    already <= 0 gives g = that sample's g (an upper bound)."""
+    g = np.asarray(g, float)
+    w = np.asarray(w, float)
+    for k in range(len(g)):
+        if w[k] <= 0:
+            if k == 0:
+                return dict(found=True, g=float(g[0]), index=0, bracket=[None, float(g[0])])
+            g0, g1, w0, w1 = g[k - 1], g[k], w[k - 1], w[k]
+            gz = g0 + (g1 - g0) * w0 / (w0 - w1)
+            return dict(found=True, g=float(gz), index=k, bracket=[float(g0), float(g1)])
+    return dict(found=False, g=None, index=None, bracket=None)
+
+
+def forward_cosines(eta, alphas=None) -> tuple[np.ndarray, np.ndarray]:
+    """(alpha (deg), cos(dsigma, dE) = W2 / (|dsigma| |dE|)) over the forward directions,
+    dsigma = A : dE with A of Eq. 37 and dE = diag(E11, E11, E33) of :func:`w2` (the
+    normalisation of the DEM stress probes, probes.stress_probes)."""
+    al = np.linspace(*FORWARD, 501) if alphas is None else np.asarray(alphas, float)
+    A = stiffness_tensor(eta)
+    a = np.radians(al)
+    E = np.zeros((len(al), 3, 3))
+    E[:, 0, 0] = E[:, 1, 1] = np.cos(a) / np.sqrt(2)
+    E[:, 2, 2] = np.sin(a)
+    S = np.einsum("ijkm,nkm->nij", A, E)
+    w = np.einsum("nij,nij->n", S, E)
+    return al, w / (np.linalg.norm(S, axis=(1, 2)) * np.linalg.norm(E, axis=(1, 2)))
+
+
+def model_path(k_fit, k0: float, gs) -> list[dict]:
+    """The model along the path at the reduced shear strains ``gs``: gamma/Theta0, k,
+    Theta/Theta0, the smallest cos-normalised W2 over the forward directions and its
+    direction (deg); points where the fitted k <= 0 are left out."""
+    out = []
+    for g in gs:
+        if np.polyval(k_fit, g) <= 0:
+            continue
+        st = state_at(float(g), tuple(k_fit), k0)
+        al, c = forward_cosines(np.array(st["eta"]))
+        i = int(np.argmin(c))
+        out.append(dict(gamma_over_theta0=float(g), k=st["k"],
+                        theta_over_theta0=st["theta_over_theta0"],
+                        min_normalized_w2=float(c[i]), direction_deg=float(al[i])))
+    return out
 
 
 def main(argv=None) -> int:

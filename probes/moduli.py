@@ -21,6 +21,13 @@ Lever arms: the stiffness matrices use the grain radii R as lever arms, as the r
 do; the engine uses R - h/2 (openmm_gran.contact_law.lever_arms), a relative difference
 O(h/R) ~ 1e-4 on the rotational couplings.
 
+Assembly: with K(1) alone (the default), the blocks Kuu, Kue, Kee of the pinned stiffness
+are formed directly from the pinned rigidity matrix, Kuu = Gu^T Kc Gu with Gu = G Pu (Pu the
+pinning basis columns of the free grain DOFs, Kc the diagonal elastic contact stiffness),
+Kue = Gu^T Kc Ge, Kee = Ge^T Kc Ge (Ge = G Pe, the strain columns), without forming the full
+K(1) and slicing it; with K(2) (``geometric``) the full P^T (K(1) + K(2)) P is formed and
+split. The two give the same matrices up to rounding (tests).
+
 Command line: ``python -m probes.moduli STATE.h5 --json [--tangential mindlin|none]
 [--geometric]`` (docs/FORMATS.md).
 """
@@ -32,12 +39,10 @@ import sys
 import time
 
 import numpy as np
-import scipy.sparse as sp
 
-from .network import ContactNetwork, Pinning, contact_network, pin
-from .rigidity import rigidity_matrix
-from .solvers import SolveError, network_near_null, solve_spd
-from .stiffness import geometric_stiffness, sliding_contacts, structural_stiffness
+# The heavy modules (scipy.sparse and the probes built on it, h5py through the state reader,
+# pyamg, rerun) are imported where they are used, so that ``--help`` and argument errors
+# answer at once and a run pays only for what it uses.
 
 
 def isotropic_averages(C: np.ndarray):
@@ -76,11 +81,11 @@ def derived_constants(C: np.ndarray) -> dict:
     return out
 
 
-def condense(K: sp.spmatrix, strain_cols: np.ndarray, volume: float, direct_max: int = 6000,
-             rtol: float = 1e-8, symmetric: bool = True, near_null=None, dof_aggregate=None):
-    """Static condensation of K onto the strain columns: C = (Kee - Keu Kuu^-1 Kue) / V.
-    Kuu is factorised once (splu) or solved by AMG-preconditioned CG (:mod:`probes.solvers`)
-    for the 6 right-hand sides together. Returns (C, info)."""
+def split_blocks(K, strain_cols: np.ndarray):
+    """(Kuu (CSR), Kue, Keu, Kee (dense)) of a pinned stiffness K: u the free grain DOFs, e
+    the strain columns."""
+    import scipy.sparse as sp
+
     K = sp.csr_matrix(K)
     nf = K.shape[0]
     mask = np.ones(nf, bool); mask[strain_cols] = False
@@ -92,39 +97,104 @@ def condense(K: sp.spmatrix, strain_cols: np.ndarray, volume: float, direct_max:
     Ks = K[strain_cols]
     Keu = Ks[:, uu].toarray()
     Kee = Ks[:, strain_cols].toarray()
+    return Kuu, Kue, Keu, Kee
+
+
+def structural_blocks(net, pinning, G=None):
+    """(Kuu, Kue, Keu, Kee) of the pinned structural stiffness K(1) = G^T Kc G (elastic
+    contact stiffness), formed from the pinned rigidity matrix (module doc, "Assembly")."""
+    import scipy.sparse as sp
+
+    from .rigidity import rigidity_matrix
+    from .stiffness import contact_stiffness
+
+    if G is None:
+        G = rigidity_matrix(net, pinning.layout)
+    Kc = sp.coo_matrix(contact_stiffness(net))
+    if np.any(Kc.row != Kc.col):
+        raise ValueError("structural_blocks: the elastic contact stiffness is not diagonal")
+    k = Kc.diagonal()
+    P = sp.csc_matrix(pinning.basis)
+    mask = np.ones(P.shape[1], bool)
+    mask[pinning.strain_cols] = False
+    Gu = sp.csr_matrix(G @ P[:, np.flatnonzero(mask)])
+    Ge = (G @ P[:, pinning.strain_cols]).toarray()
+    del G
+    kGe = k[:, None] * Ge
+    Kee = Ge.T @ kGe
+    GuT = Gu.T.tocsr()
+    Kue = np.asarray(GuT @ kGe)
+    del kGe, Ge
+    Gu.data *= np.repeat(k, np.diff(Gu.indptr))      # Kc Gu (Gu is not used afterwards)
+    Kuu = sp.csr_matrix(GuT @ Gu)
+    del GuT, Gu
+    Kuu.sort_indices()
+    return Kuu, Kue, Kue.T.copy(), Kee
+
+
+def condense(K, strain_cols: np.ndarray, volume: float, direct_max: int = 6000,
+             rtol: float = 1e-8, symmetric: bool = True, near_null=None, dof_aggregate=None,
+             blocks=None, amg_dtype=np.float32):
+    """Static condensation of K onto the strain columns: C = (Kee - Keu Kuu^-1 Kue) / V.
+    Kuu is factorised once (splu) or solved by AMG-preconditioned CG (:mod:`probes.solvers`,
+    multigrid cycle in ``amg_dtype``) for the 6 right-hand sides together. ``blocks``: the
+    (Kuu, Kue, Keu, Kee) of K already split (K is then ignored; Kuu is overwritten).
+    Returns (C, info)."""
+    from .solvers import SolveError, solve_spd
+
+    if blocks is None:
+        blocks = split_blocks(K, strain_cols)
+    Kuu, Kue, Keu, Kee = blocks
+    del blocks
+    nu = Kuu.shape[0]
     t0 = time.perf_counter()
     if not symmetric:
-        direct_max = max(direct_max, len(uu))       # CG needs a symmetric matrix
-        if len(uu) > 50000:
+        direct_max = max(direct_max, nu)       # CG needs a symmetric matrix
+        if nu > 50000:
             raise SolveError("non-symmetric stiffness (K(2) with tangential forces) too large "
                              "for the direct solver")
     X, info = solve_spd(Kuu, -Kue, direct_max=direct_max, rtol=rtol, near_null=near_null,
-                        dof_aggregate=dof_aggregate)
+                        dof_aggregate=dof_aggregate, symmetric=symmetric, overwrite_a=True,
+                        amg_dtype=amg_dtype)
     info["solve_seconds"] = time.perf_counter() - t0
     C = (Kee + Keu @ X) / volume
     info["asymmetry"] = float(np.abs(C - C.T).max() / max(np.abs(C).max(), 1e-300))
     return C, info
 
 
-def compute_moduli(net: ContactNetwork, geometric: bool = False, direct_max: int = 6000,
-                   pinning: Pinning | None = None) -> dict:
-    """Moduli of the pinned backbone network; returns a dict (see the contract)."""
+def compute_moduli(net, geometric: bool = False, direct_max: int = 6000,
+                   pinning=None) -> dict:
+    """Moduli of the pinned backbone network (a :class:`probes.network.ContactNetwork`;
+    ``pinning``: its :class:`probes.network.Pinning`, default ``pin(net, strain=True)``);
+    returns a dict (see the contract)."""
+    import scipy.sparse as sp
+
+    from .network import pin
+    from .rigidity import rigidity_matrix
+    from .solvers import network_near_null
+    from .stiffness import geometric_stiffness, sliding_contacts, structural_stiffness
+
     t0 = time.perf_counter()
     pinning = pinning or pin(net, strain=True)
     G = rigidity_matrix(net, pinning.layout)
-    K = structural_stiffness(net, pinning.layout, G)
     if geometric:
-        K = K + geometric_stiffness(net, pinning.layout)
-    P = pinning.basis
-    Kf = sp.csr_matrix(P.T @ K @ P)
-    del K, G                                       # memory (N = 100,000: ~1 GB)
+        K = structural_stiffness(net, pinning.layout, G) + \
+            geometric_stiffness(net, pinning.layout)
+        del G
+        P = pinning.basis
+        blocks = split_blocks(sp.csr_matrix(P.T @ K @ P), pinning.strain_cols)
+        del K
+    else:
+        blocks = structural_blocks(net, pinning, G)
+        del G
     nn = agg = None
-    if Kf.shape[0] - 6 > direct_max and net.position is not None:
+    if blocks[0].shape[0] > direct_max and net.position is not None:
         nn, agg = network_near_null(net, pinning)
     t_asm = time.perf_counter() - t0
-    C, info = condense(Kf, pinning.strain_cols, net.volume, direct_max=direct_max,
+    C, info = condense(None, pinning.strain_cols, net.volume, direct_max=direct_max,
                        symmetric=not geometric or not np.any(net.ft), near_null=nn,
-                       dof_aggregate=agg)
+                       dof_aggregate=agg, blocks=blocks)
+    del blocks
     info["assembly_seconds"] = t_asm
     B, Gm = isotropic_averages(C)
     summ = net.summary()
@@ -148,9 +218,6 @@ def compute_moduli(net: ContactNetwork, geometric: bool = False, direct_max: int
 
 
 def main(argv=None) -> int:
-    from ._load import ProbeInputError, load_state
-    from .estimates import estimates
-
     ap = argparse.ArgumentParser(prog="python -m probes.moduli",
                                  description="Elastic moduli of the pinned contact network")
     ap.add_argument("state", help="state file (openmm-gran/state HDF5)")
@@ -168,6 +235,11 @@ def main(argv=None) -> int:
     from openmm_gran.clihelp import use
     use(ap)
     args = ap.parse_args(argv)
+    from ._load import ProbeInputError, load_state
+    from .estimates import estimates
+    from .network import contact_network
+    from .solvers import SolveError
+
     try:
         state = load_state(args.state)
         net = contact_network(state, args.tangential)

@@ -16,7 +16,17 @@
 * :func:`block_pcg`: independent preconditioned conjugate gradients for several right-hand
   sides, vectorised (one sparse matrix times a dense block per iteration); convergence is
   checked per column on the true residual and reported, never assumed.
-* :func:`solve_spd`: direct (scipy splu, COLAMD) for small systems, AMG-PCG otherwise.
+* :func:`solve_spd`: direct (scipy splu: symmetric mode, minimum degree on A + A^T, no
+  pivoting, for symmetric positive definite matrices; COLAMD with partial pivoting
+  otherwise) for small systems, AMG-PCG otherwise.
+
+Precision: the outer conjugate gradients, their residuals and the reported (true) residual
+are in double precision. The multigrid cycle used as a preconditioner may run in single
+precision (``AmgPreconditioner(..., dtype=np.float32)``, used by the moduli): it halves the
+memory traffic of the smoothing sweeps, which dominate the solve, and only the quality of
+the preconditioner depends on it, not the accuracy of the solution (the CG uses the
+flexible Polak-Ribiere beta, which tolerates the slightly non-symmetric rounding of a single
+precision cycle; in exact arithmetic it equals the usual Fletcher-Reeves beta).
 """
 from __future__ import annotations
 
@@ -24,7 +34,6 @@ import time
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 
 class SolveError(RuntimeError):
@@ -97,16 +106,17 @@ def rigid_body_modes(position, lengths, layout, P, agg, roots) -> np.ndarray:
 
 def _chebyshev(A, dinv, b, x, lmax, degree, lower=1 / 30.0):
     """Chebyshev iteration for A x = b preconditioned by diag(dinv), on [lower*lmax, lmax]
-    (Saad, Iterative methods, Alg. 12.1), b and x (n, k) blocks; returns x."""
+    (Saad, Iterative methods, Alg. 12.1), b and x (n, k) blocks (x None: zero initial guess,
+    which saves a product with A); returns x."""
     lmin = lower * lmax
     theta = 0.5 * (lmax + lmin)
     delta = 0.5 * (lmax - lmin)
     sigma = theta / delta
     rho = 1.0 / sigma
-    r = b - A @ x
+    r = b.copy() if x is None else b - A @ x
     d = (dinv * r) / theta
     for k in range(degree):
-        x = x + d
+        x = d.copy() if x is None else x + d
         if k == degree - 1:
             break
         r = r - A @ d
@@ -143,50 +153,75 @@ class _CoarseSolver:
                 return
             except np.linalg.LinAlgError:
                 pass
+        import scipy.sparse.linalg as spla
+
         self._lu = spla.splu(sp.csc_matrix(A))
         self.solve = lambda b: self._lu.solve(np.ascontiguousarray(b))
 
 
 class AmgPreconditioner:
     """Smoothed-aggregation hierarchy (pyamg) applied as a multi-RHS V-cycle.
-    ``max_coarse`` counts block rows (pyamg: 6 unknowns per block below the first level)."""
+    ``max_coarse`` counts block rows (pyamg: 6 unknowns per block below the first level).
+    ``dtype``: floating type of the cycle (np.float32: single-precision smoothing, restriction
+    and prolongation, the coarsest level solved in double; the input is rounded to it and
+    the output returned in double). The strength of connection is not computed on the first
+    level when its aggregates are given (``dof_aggregate``): with predefined aggregates and
+    an unfiltered Jacobi prolongation smoother pyamg does not use it."""
 
     def __init__(self, A, B, dof_aggregate=None, max_coarse: int = 60, degree: int = 3,
-                 max_levels: int = 10):
+                 max_levels: int = 10, dtype=np.float64):
         import pyamg
 
         t0 = time.perf_counter()
         A = sp.csr_matrix(A)
         n = A.shape[0]
+        self.dtype = np.dtype(dtype)
         agg = [("predefined", {"AggOp": sp.csr_matrix(
             (np.ones(n), (np.arange(n), dof_aggregate)),
             shape=(n, int(dof_aggregate.max()) + 1))})] if dof_aggregate is not None else []
         agg += ["standard"] * max_levels
-        self.ml = pyamg.smoothed_aggregation_solver(
-            A, B=B, symmetry="hermitian", aggregate=agg, max_levels=max_levels,
-            max_coarse=max_coarse, coarse_solver="splu",
+        strength = ([None] if dof_aggregate is not None else []) + ["symmetric"] * max_levels
+        ml = pyamg.smoothed_aggregation_solver(
+            A, B=B, symmetry="hermitian", strength=strength, aggregate=agg,
+            max_levels=max_levels, max_coarse=max_coarse, coarse_solver="splu",
             smooth=("jacobi", {"omega": 4.0 / 3.0, "weighting": "local"}),
             improve_candidates=None, keep=False)
+        self.info = dict(amg_levels=len(ml.levels),
+                         amg_unknowns=[int(lv.A.shape[0]) for lv in ml.levels],
+                         amg_operator_complexity=float(ml.operator_complexity()),
+                         smoother=f"chebyshev{degree}", amg_precision=self.dtype.name)
         self.levels = []
-        for lev in self.ml.levels[:-1]:
-            Al = sp.csr_matrix(lev.A)
-            dinv = 1.0 / Al.diagonal()
-            self.levels.append(dict(A=Al, P=sp.csr_matrix(lev.P), R=sp.csr_matrix(lev.P).T.tocsr(),
-                                    dinv=dinv[:, None], lmax=_lambda_max(Al, dinv[:, None])))
-        Ac = sp.csc_matrix(self.ml.levels[-1].A)
+        for k, lev in enumerate(ml.levels[:-1]):
+            Al = lev.A if k == 0 else sp.csr_matrix(lev.A)     # level 0: A itself
+            dinv = (1.0 / Al.diagonal())[:, None]
+            lmax = _lambda_max(Al, dinv)
+            Pl = sp.csr_matrix(lev.P, dtype=self.dtype)
+            lev.A = lev.P = lev.R = None                     # free pyamg's copies
+            # restriction R = P^T applied as the transpose of P (CSC view, no copy)
+            self.levels.append(dict(A=self._cast(Al), P=Pl, R=Pl.T,
+                                    dinv=dinv.astype(self.dtype), lmax=lmax))
+        Ac = sp.csc_matrix(ml.levels[-1].A)
+        del ml
         self.coarse = _CoarseSolver(Ac) if Ac.shape[0] else None
         self.degree = degree
         self.setup_seconds = time.perf_counter() - t0
-        self.info = dict(amg_levels=len(self.ml.levels),
-                         amg_unknowns=[int(lv.A.shape[0]) for lv in self.ml.levels],
-                         amg_operator_complexity=float(self.ml.operator_complexity()),
-                         amg_setup_seconds=self.setup_seconds, smoother=f"chebyshev{degree}")
+        self.info["amg_setup_seconds"] = self.setup_seconds
+
+    def _cast(self, M):
+        """M in the cycle's dtype (a single-precision copy of the values sharing M's index
+        arrays; M itself in double)."""
+        M = sp.csr_matrix(M)
+        if M.dtype == self.dtype:
+            return M
+        return sp.csr_matrix((M.data.astype(self.dtype), M.indices, M.indptr), shape=M.shape)
 
     def _cycle(self, k, b):
         if k == len(self.levels):
-            return self.coarse.solve(np.ascontiguousarray(b)) if self.coarse else b * 0
+            if not self.coarse:
+                return b * 0
+            return self.coarse.solve(np.ascontiguousarray(b, float)).astype(self.dtype)
         L = self.levels[k]
-        x = _chebyshev(L["A"], L["dinv"], b, np.zeros_like(b), L["lmax"], self.degree)
+        x = _chebyshev(L["A"], L["dinv"], b, None, L["lmax"], self.degree)
         r = b - L["A"] @ x
         x = x + L["P"] @ self._cycle(k + 1, L["R"] @ r)
         return _chebyshev(L["A"], L["dinv"], b, x, L["lmax"], self.degree)
@@ -194,19 +229,28 @@ class AmgPreconditioner:
     def __call__(self, b):
         b = np.asarray(b)
         one = b.ndim == 1
-        x = self._cycle(0, b[:, None] if one else b)
+        x = self._cycle(0, np.asarray(b[:, None] if one else b, self.dtype))
+        x = np.asarray(x, float)
         return x[:, 0] if one else x
 
 
 def block_pcg(A, B, M, rtol=1e-8, maxiter=1000):
     """Preconditioned CG for each column of B (vectorised). Returns (X, iterations per
-    column, relative residual ||B - A X|| / ||B|| per column, computed afresh)."""
+    column, relative residual ||B - A X|| / ||B|| per column, computed afresh).
+    beta is the flexible (Polak-Ribiere) one, r_k+1.(z_k+1 - z_k) / r_k.z_k, equal to the
+    usual r_k+1.z_k+1 / r_k.z_k for a symmetric preconditioner, robust to a preconditioner
+    that is symmetric only up to rounding (single-precision cycle)."""
     B = np.asarray(B, float)
     k = B.shape[1]
     X = np.zeros_like(B)
     bn = np.linalg.norm(B, axis=0)
     R = B.copy()
-    Z = M(R)
+
+    def apply(R):           # the preconditioned residual, never an alias of R
+        Z = M(R)
+        return Z.copy() if np.shares_memory(Z, R) else Z
+
+    Z = apply(R)
     Pd = Z.copy()
     rz = np.einsum("ij,ij->j", R, Z)
     its = np.zeros(k, int)
@@ -222,52 +266,86 @@ def block_pcg(A, B, M, rtol=1e-8, maxiter=1000):
         alpha = np.where(done, 0.0, rz / np.where(pap > 0, pap, 1.0))
         X += alpha * Pd
         R -= alpha * AP
+        del AP
         rn = np.linalg.norm(R, axis=0)
         its[~done] = it
         done = done | (rn <= rtol * bn)
         if done.all():
             break
-        Z = M(R)
-        rz_new = np.einsum("ij,ij->j", R, Z)
-        beta = np.where(done, 0.0, rz_new / np.where(rz != 0, rz, 1.0))
+        Zn = apply(R)
+        rz_new = np.einsum("ij,ij->j", R, Zn)
+        rz_old_new = np.einsum("ij,ij->j", R, Z)
+        beta = np.where(done, 0.0, (rz_new - rz_old_new) / np.where(rz != 0, rz, 1.0))
+        beta = np.maximum(beta, 0.0)
         rz = rz_new
-        Pd = Z + beta * Pd
+        Z = Zn
+        Pd *= beta
+        Pd += Z
     res = np.linalg.norm(B - A @ X, axis=0) / np.maximum(bn, 1e-300)
     return X, its, res
 
 
 def solve_spd(A, B, direct_max=6000, rtol=1e-8, near_null=None, dof_aggregate=None,
-              check=1e-6):
-    """Solve A X = B (A symmetric positive definite, B (n, k)). Returns (X, info)."""
+              check=1e-6, symmetric=True, overwrite_a=False, amg_dtype=np.float64):
+    """Solve A X = B (B (n, k)). Returns (X, info).
+
+    ``symmetric``: A is symmetric positive definite (required above ``direct_max``); the
+    direct solver then factorises it without pivoting in symmetric mode, otherwise with
+    COLAMD and partial pivoting. Above ``direct_max``: AMG-preconditioned CG on the
+    diagonally scaled S A S (S = diag(A)^-1/2), with ``amg_dtype`` the precision of the
+    multigrid cycle (:class:`AmgPreconditioner`); ``overwrite_a`` lets the scaling be done in
+    A's own arrays (A is then destroyed; saves one copy of the matrix). The relative residual
+    ||A X - B|| / ||B|| per column is computed afresh from the matrix (for CG as
+    ||S^-1 (S A S Y - S B)|| with X = S Y, the same vector) and a solve whose largest one
+    exceeds ``check`` is an error."""
     t0 = time.perf_counter()
-    A = sp.csr_matrix(A)
+    if not (sp.issparse(A) and A.format == "csr" and A.dtype == np.float64):
+        A = sp.csr_matrix(A, dtype=float)
+        overwrite_a = True
     n = A.shape[0]
+    B = np.asarray(B, float)
+    bn = np.maximum(np.linalg.norm(B, axis=0), 1e-300)
     info = dict(n_unknowns=int(n))
     if n == 0:
         return np.zeros((0, B.shape[1])), dict(info, method="none", relative_residual=0.0)
     if n <= direct_max:
+        import scipy.sparse.linalg as spla
+
         info["method"] = "splu"
         try:
-            lu = spla.splu(A.tocsc(), permc_spec="COLAMD")
+            if symmetric:
+                lu = spla.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                               options=dict(SymmetricMode=True))
+            else:
+                lu = spla.splu(A.tocsc(), permc_spec="COLAMD")
         except RuntimeError as exc:
             raise SolveError(f"stiffness matrix is singular ({exc}): the pinned network "
                              "still has mechanisms") from exc
-        X = lu.solve(np.asarray(B, float))
-        res = np.linalg.norm(A @ X - B, axis=0) / np.maximum(np.linalg.norm(B, axis=0), 1e-300)
+        with np.errstate(all="ignore"):
+            X = lu.solve(B)
+            res = np.linalg.norm(A @ X - B, axis=0) / bn
     else:
+        if not symmetric:
+            raise SolveError("conjugate gradients need a symmetric matrix")
         d = A.diagonal()
         if np.any(d <= 0):
             raise SolveError("stiffness matrix has non-positive diagonal entries: unpinned DOFs")
         s = 1.0 / np.sqrt(d)
-        As = A.copy()
-        As.data *= s[np.repeat(np.arange(n), np.diff(As.indptr))] * s[As.indices]
+        As = A if overwrite_a else A.copy()
+        del A
+        As.data *= np.repeat(s, np.diff(As.indptr))
+        As.data *= s[As.indices]
         Bn = None if near_null is None else near_null / s[:, None]
-        M = AmgPreconditioner(As, Bn, dof_aggregate)
-        Y, its, _ = block_pcg(As, s[:, None] * B, M, rtol=rtol)
+        M = AmgPreconditioner(As, Bn, dof_aggregate, dtype=amg_dtype)
+        sB = s[:, None] * B
+        Y, its, _ = block_pcg(As, sB, M, rtol=rtol)
+        amg_info = M.info
+        del M
         X = s[:, None] * Y
-        res = np.linalg.norm(A @ X - B, axis=0) / np.maximum(np.linalg.norm(B, axis=0), 1e-300)
-        info.update(M.info, method="amg-pcg", cg_iterations=its.tolist(), cg_rtol=rtol)
-    info["relative_residual"] = float(res.max())
+        res = np.linalg.norm((As @ Y - sB) / s[:, None], axis=0) / bn
+        info.update(method="amg-pcg", cg_iterations=its.tolist(), cg_rtol=rtol)
+        info.update(amg_info)
+    info["relative_residual"] = float(res.max()) if np.all(np.isfinite(res)) else float("inf")
     info["solve_seconds"] = time.perf_counter() - t0
     if not np.all(np.isfinite(X)) or info["relative_residual"] > check:
         raise SolveError(f"solve failed: relative residual {info['relative_residual']:.3g}"
