@@ -34,6 +34,8 @@ The spec (TOML; every key optional unless marked; SI units)::
     axial_strain = 0.01           # required in the section
     inertial_number = 1e-4
     row_strain = 1e-4
+    stops = [0.001, 0.002]        # creep stops (axial strains): equilibrated states saved
+                                  # along the path for probing ([fluctuation])
 
     [isotropic]                   # cycle P -> max_pressure -> P by factors
     max_pressure = 1e8            # required in the section
@@ -55,6 +57,25 @@ The spec (TOML; every key optional unless marked; SI units)::
     directions = 16
     relative_amplitude = 1e-3     # |dσ| / p
     axis = 2
+
+    [fluctuation]                 # [LaRagione2024] comparison along the triaxial path
+    directions = 36               # static stress probes at every creep stop of [triaxial]
+    relative_amplitude = 1e-3     # |dσ| / p
+    fit_max = 3.0                 # coordination fit k(γ/Θ0) over 0 <= γ/Θ0 <= fit_max
+    g_max = 3.0                   # model searched for W2 = 0 up to γ/Θ0 = g_max
+
+The [fluctuation] section (needs [triaxial] with ``stops``) adds, per assembled state, a
+``fluctuation`` task: static stress probes (:mod:`probes.stress_probes`) of every creep-stop
+state of the triaxial test (a stop passed while the sample creeps at an earlier one is
+skipped by protocols.triaxial, so there can be fewer states than stops), Θ0 from the
+assembled state ([LaRagione2024] Eq. 42,
+:func:`probes.fluctuation.theta0_from_pressure`), γ/Θ0 along the test, the quadratic fit of
+the coordination k (z, contacts per grain) against γ/Θ0 (the paper's Fig. 3: 0.5, -1.6, 6),
+the model of :mod:`probes.fluctuation` with that fit (``--k-fit``, k0 = the fit at γ = 0)
+and its first vanishing of W2, and the measured one: the first stop where the smallest
+normalised second-order work dσ:dε/(|dσ||dε|) of the probes is <= 0, interpolated
+linearly in γ/Θ0 from the stop before. ``DIR/second_order_work.csv`` and
+``figures/second_order_work.png`` put them side by side.
 
 Tasks and the cache: each task (one protocol or probe run) is keyed by a hash of its kind,
 its parameters, the keys of its inputs and the version of its code
@@ -99,6 +120,8 @@ import traceback
 import uuid
 from pathlib import Path
 
+import numpy as np
+
 from .common import ProtocolError, run_cli
 
 EXIT_TASKS_FAILED = 4
@@ -111,7 +134,7 @@ ASSEMBLY_KEYS = {"damping": float, "friction": float, "assembly_friction": float
                  "dilation": float, "agitation": float, "agitation_time": float,
                  "reduced_pressure": float, "bridge_volume": float}
 TRIAXIAL_KEYS = {"axial_strain": float, "inertial_number": float, "row_strain": float,
-                 "max_steps": int, "tolerances": (str, dict)}
+                 "max_steps": int, "tolerances": (str, dict), "stops": list}
 CYCLE_KEYS = {"factor": float, "unload": bool, "inertial_number": float, "max_steps": int,
               "tolerances": (str, dict)}
 ISOTROPIC_KEYS = dict(CYCLE_KEYS, max_pressure=float)
@@ -119,9 +142,11 @@ OEDOMETRIC_KEYS = dict(CYCLE_KEYS, max_axial_stress=float)
 MODULI_KEYS = {"geometric": bool, "tangential": str, "levels": bool}
 PROBES_KEYS = {"directions": int, "relative_amplitude": float, "axis": int,
                "tangential": str}
+FLUCTUATION_KEYS = {"directions": int, "relative_amplitude": float, "tangential": str,
+                    "fit_max": float, "g_max": float}
 SECTIONS = {"study": STUDY_KEYS, "assembly": ASSEMBLY_KEYS, "triaxial": TRIAXIAL_KEYS,
             "isotropic": ISOTROPIC_KEYS, "oedometric": OEDOMETRIC_KEYS,
-            "moduli": MODULI_KEYS, "probes": PROBES_KEYS}
+            "moduli": MODULI_KEYS, "probes": PROBES_KEYS, "fluctuation": FLUCTUATION_KEYS}
 REQUIRED = {"study": ("recipes", "grains", "pressures", "seeds"),
             "triaxial": ("axial_strain",), "isotropic": ("max_pressure",),
             "oedometric": ("max_axial_stress",)}
@@ -139,6 +164,9 @@ RESULT_COLUMNS = {
                  "q_over_sigma3_final", "eps_vol_final", "triaxial_steps",
                  "triaxial_seconds"],
     "probes": ["min_normalized_second_order_work", "plastic_directions", "plastic_modulus"],
+    "fluctuation": ["theta0", "theta0_overlap", "k0", "k_fit_a", "k_fit_b", "k_fit_c",
+                    "k_fit_rms", "w2_vanishing_measured", "w2_direction_measured",
+                    "w2_vanishing_model", "w2_direction_model"],
     "tail": ["failed_tasks"],
 }
 
@@ -207,7 +235,9 @@ def check_spec(raw: dict, where: str = "spec") -> dict:
                                               inertial_number=1e-3)),
                           ("moduli", dict(geometric=False, tangential=None, levels=True)),
                           ("probes", dict(directions=16, relative_amplitude=1e-3, axis=2,
-                                          tangential=None))):
+                                          tangential=None)),
+                          ("fluctuation", dict(directions=36, relative_amplitude=1e-3,
+                                               tangential=None, fit_max=3.0, g_max=3.0))):
         if sec in spec:
             s = spec[sec]
             for k, v in defaults.items():
@@ -216,6 +246,31 @@ def check_spec(raw: dict, where: str = "spec") -> dict:
                 s["tolerances"] = _tolerances(s.get("tolerances", st["tolerances"]),
                                               f"{where}: [{sec}] tolerances")
                 s.setdefault("max_steps", st["max_steps"])
+    if "triaxial" in spec:
+        t = spec["triaxial"]
+        stops = [_typed(v, float, f"{where}: [triaxial] stops") for v in t.get("stops", [])]
+        if stops:
+            if any(b <= a for a, b in zip(stops, stops[1:])):
+                raise ProtocolError(f"{where}: [triaxial] stops must increase, got {stops}")
+            if not 0 < stops[0] or not stops[-1] < t["axial_strain"]:
+                raise ProtocolError(f"{where}: [triaxial] stops must lie in (0, axial_strain"
+                                    f" = {t['axial_strain']:g}), got {stops}")
+            gaps = np.diff([0.0] + stops)
+            if np.any(gaps <= t["row_strain"]):
+                raise ProtocolError(f"{where}: [triaxial] stops must be more than row_strain "
+                                    f"= {t['row_strain']:g} apart (and from 0), got {stops}")
+        t["stops"] = stops
+    if "fluctuation" in spec:
+        f = spec["fluctuation"]
+        if "triaxial" not in spec or not spec["triaxial"]["stops"]:
+            raise ProtocolError(f"{where}: [fluctuation] probes the creep stops of the "
+                                "triaxial test: it needs [triaxial] with stops")
+        for k in ("directions",):
+            if f[k] < 4:
+                raise ProtocolError(f"{where}: [fluctuation] {k} must be >= 4, got {f[k]}")
+        for k in ("relative_amplitude", "fit_max", "g_max"):
+            if not f[k] > 0:
+                raise ProtocolError(f"{where}: [fluctuation] {k} must be > 0, got {f[k]}")
     return spec
 
 
@@ -308,14 +363,17 @@ def build_tasks(spec: dict) -> list[Task]:
                 states = [(asm, "state.h5", "", None)]
                 if "triaxial" in spec:
                     t = spec["triaxial"]
-                    tasks.append(Task(f"triaxial[{tag}]", "triaxial",
-                                      dict(lateral_stress=p, axial_strain=t["axial_strain"],
-                                           inertial_number=t["inertial_number"],
-                                           row_strain=t["row_strain"],
-                                           platform=st["platform"],
-                                           tolerances=t["tolerances"],
-                                           max_steps=t["max_steps"]),
-                                      {"state": (asm.name, "state.h5")}, **grp))
+                    tp = dict(lateral_stress=p, axial_strain=t["axial_strain"],
+                              inertial_number=t["inertial_number"],
+                              row_strain=t["row_strain"], platform=st["platform"],
+                              tolerances=t["tolerances"], max_steps=t["max_steps"])
+                    if t["stops"]:             # (absent: the keys of earlier studies hold)
+                        tp["stops"] = list(t["stops"])
+                    tx = Task(f"triaxial[{tag}]", "triaxial", tp,
+                              {"state": (asm.name, "state.h5")}, **grp)
+                    tasks.append(tx)
+                    if "fluctuation" in spec:
+                        tasks += fluctuation_tasks(spec, tag, grp, asm, tx)
                 for path, hi in (("isotropic", "max_pressure"),
                                  ("oedometric", "max_axial_stress")):
                     if path not in spec:
@@ -355,6 +413,24 @@ def build_tasks(spec: dict) -> list[Task]:
         t.key = task_key(t.kind, t.params, {r: [by[n].key, f] for r, (n, f) in t.deps.items()})
         by[t.name] = t
     return tasks
+
+
+def fluctuation_tasks(spec: dict, tag: str, grp: dict, asm: Task, tx: Task) -> list[Task]:
+    """The fluctuation task of one triaxial test ``tx`` (module doc): it probes the
+    creep-stop states found in the test's ``stops/`` directory (a stop passed during the
+    creep of an earlier one is skipped by the protocol, so there may be fewer states than
+    stops) and compares their second-order work with [LaRagione2024]."""
+    f = spec["fluctuation"]
+    return [Task(f"fluctuation[{tag}]", "fluctuation",
+                 dict(directions=f["directions"], relative_amplitude=f["relative_amplitude"],
+                      tangential=f["tangential"], fit_max=f["fit_max"], g_max=f["g_max"]),
+                 {"state": (asm.name, "state.h5"), "table": (tx.name, "table.csv"),
+                  "stops": (tx.name, "stops")}, **grp)]
+
+
+def stop_file(k: int) -> str:
+    """The k-th creep-stop state in a triaxial task's directory."""
+    return f"stops/stop-{k:02d}.h5"
 
 
 # ------------------------------------------------------------------ running

@@ -12,7 +12,11 @@ Tables (CSV, SI units, compression positive; ``nan`` where a value is missing):
   the failed or skipped tasks of the row);
 * ``isotropic.csv``, ``oedometric.csv``: recipe, start pressure, seed, then the columns of
   protocols.isotropic.TABLE_COLUMNS per level, then the moduli of that level;
-* ``stress_probes.csv``: one row per probe direction.
+* ``stress_probes.csv``: one row per probe direction;
+* ``second_order_work.csv`` ([fluctuation]): one row per creep stop of the triaxial tests:
+  ε_a, γ/Θ0, Θ/Θ0, z, q/σ3, the smallest normalised second-order work of the stress probes
+  and its stress and strain directions, the model's smallest one (forward directions) at
+  the same γ/Θ0 with the coordination fit of that test.
 
 Figures (``figures/``; mean over the seeds, error bars one standard deviation over the
 seeds, i.e. the realisations):
@@ -24,7 +28,12 @@ seeds, i.e. the realisations):
 * ``moduli.png``: B and G against P and against z*, with the Voigt and Reuss estimates
   ([Roux-review] Figs. 12-14);
 * ``stress_probes.png``: response envelopes (strain increments in the Rendulic plane) and
-  the normalised second-order work against the stress direction.
+  the normalised second-order work against the stress direction;
+* ``second_order_work.png`` ([fluctuation], [LaRagione2024] Figs. 3 and 6): the smallest
+  normalised second-order work along the triaxial path against γ/Θ0, measured by the stress
+  probes at the creep stops and predicted by the model with the measured coordination fit,
+  with both vanishing points marked; and the coordination k against γ/Θ0 with its fit and
+  the paper's (0.5, -1.6, 6).
 """
 from __future__ import annotations
 
@@ -58,7 +67,7 @@ def write_outputs(out: Path, spec: dict, tasks, results: dict, failures: dict,
         if t.name in failures:
             failed_by[(t.recipe, t.pressure, t.seed)].append(t.name)
     cols = list(RESULT_COLUMNS["study"])
-    for sec in ("moduli", "triaxial", "probes"):
+    for sec in ("moduli", "triaxial", "probes", "fluctuation"):
         if sec in spec:
             cols += RESULT_COLUMNS[sec]
     cols += RESULT_COLUMNS["tail"]
@@ -79,6 +88,7 @@ def write_outputs(out: Path, spec: dict, tasks, results: dict, failures: dict,
         if path in spec:
             cycles[path] = _cycle_table(out, path, spec, groups)
     probes = _probe_table(out, spec, groups) if "probes" in spec else None
+    sow = _second_order_work_table(out, spec, groups) if "fluctuation" in spec else None
     _link_states(out, tasks, results)
     fig = out / "figures"
     fig.mkdir(exist_ok=True)
@@ -92,6 +102,8 @@ def write_outputs(out: Path, spec: dict, tasks, results: dict, failures: dict,
         _fig_moduli(fig / "moduli.png", cols, rows, cycles, spec)
     if probes:
         _fig_probes(fig / "stress_probes.png", spec, groups)
+    if sow:
+        _fig_second_order_work(fig / "second_order_work.png", spec, groups)
 
 
 def _atomic_text(path: Path, text: str) -> None:
@@ -136,6 +148,7 @@ def _result_row(cols, recipe, p, seed, grains, g, failed):
     tx = _m(g, "triaxial")
     tx_res = g.get(("triaxial", "", None), (None, {}))[1]
     pr = _m(g, "probes")
+    fl = _m(g, "fluctuation")
     v = dict(recipe=recipe, pressure=p, seed=seed, grains=grains,
              measured_pressure=a.get("pressure"), assembly_steps=a.get("steps"),
              assembly_seconds=asm_res.get("seconds"),
@@ -153,6 +166,10 @@ def _result_row(cols, recipe, p, seed, grains, g, failed):
         v[k] = tx.get(k)
     for k in ("min_normalized_second_order_work", "plastic_directions", "plastic_modulus"):
         v[k] = pr.get(k)
+    for k in ("theta0", "theta0_overlap", "k0", "k_fit_a", "k_fit_b", "k_fit_c", "k_fit_rms",
+              "w2_vanishing_measured", "w2_direction_measured", "w2_vanishing_model",
+              "w2_direction_model"):
+        v[k] = fl.get(k)
     row = []
     for c in cols:
         x = v.get(c)
@@ -203,12 +220,36 @@ def _probe_table(out, spec, groups):
     return rows
 
 
+SOW_COLUMNS = ["recipe", "pressure", "seed", "stop", "eps_axial", "gamma_over_theta0",
+               "theta_over_theta0", "z", "q_over_sigma3", "min_normalized_w2",
+               "stress_direction_deg", "strain_direction_deg", "model_min_normalized_w2"]
+
+
+def _second_order_work_table(out, spec, groups):
+    rows = []
+    st = spec["study"]
+    for recipe in st["recipes"]:
+        for p in st["pressures"]:
+            for seed in st["seeds"]:
+                m = _m(groups.get((recipe, p, seed), {}), "fluctuation")
+                if not m:
+                    continue
+                mg = [x["gamma_over_theta0"] for x in m["model"]]
+                mw = [x["min_normalized_w2"] for x in m["model"]]
+                for x in m["measured"]:
+                    g = x["gamma_over_theta0"]
+                    wm = float(np.interp(g, mg, mw)) if mg and mg[0] <= g <= mg[-1] else NAN
+                    rows.append([recipe, p, seed] + [x[c] for c in SOW_COLUMNS[3:-1]] + [wm])
+    common.write_csv(out / "second_order_work.csv", SOW_COLUMNS, rows, overwrite=True)
+    return rows
+
+
 def _link_states(out: Path, tasks, results) -> None:
     """DIR/states/: hard links (copies where links fail) to the task states."""
     new = out / f".states-{uuid.uuid4().hex[:8]}"
     new.mkdir()
     for t in tasks:
-        if t.name not in results or t.kind in ("moduli", "probes"):
+        if t.name not in results or t.kind in ("moduli", "probes", "fluctuation"):
             continue
         base = f"{t.recipe}-P{t.pressure:g}-seed{t.seed}"
         src = out / "tasks" / t.key
@@ -217,6 +258,8 @@ def _link_states(out: Path, tasks, results) -> None:
         elif t.kind == "triaxial":
             pairs = [(src / "state.h5", new / f"{base}-triaxial.h5"),
                      (src / "table.csv", new / f"{base}-triaxial.csv")]
+            for f in results[t.name].get("files", {}).get("stops", []):
+                pairs.append((src / f, new / f"{base}-triaxial-{Path(f).name}"))
         else:
             d = new / f"{base}-{t.kind}"
             d.mkdir()
@@ -473,4 +516,59 @@ def _fig_probes(path, spec, groups):
     axs[0].legend(fontsize=7)
     fig.suptitle(_title(spec, "static stress probes: response envelopes").replace(
         "mean ± s.d. over", "one curve per seed,"))
+    _save(fig, path)
+
+
+def _fig_second_order_work(path, spec, groups):
+    """[LaRagione2024] comparison (module doc)."""
+    plt = _plt()
+    st = spec["study"]
+    col = _colours(st["recipes"])
+    fig, axs = plt.subplots(1, 2, figsize=(11, 4.2))
+    styles = ["-", "--", ":", "-."]
+    gmax = spec["fluctuation"]["g_max"]
+    paper = np.linspace(0.0, gmax, 101)
+    n = 0
+    for r in st["recipes"]:
+        for ip, p in enumerate(st["pressures"]):
+            for js, seed in enumerate(st["seeds"]):
+                m = _m(groups.get((r, p, seed), {}), "fluctuation")
+                if not m:
+                    continue
+                n += 1
+                lab = f"{r} P={p:g} seed {seed}"
+                ls = styles[(ip * len(st["seeds"]) + js) % 4]
+                g = [x["gamma_over_theta0"] for x in m["measured"]]
+                w = [x["min_normalized_w2"] for x in m["measured"]]
+                axs[0].plot(g, w, color=col[r], ls=ls, marker="o", ms=4,
+                            label=f"DEM probes, {lab}")
+                mg = [x["gamma_over_theta0"] for x in m["model"]]
+                mw = [x["min_normalized_w2"] for x in m["model"]]
+                axs[0].plot(mg, mw, color=col[r], ls=ls, lw=2.2, alpha=0.5,
+                            label=f"model, k fit {m['k_fit_a']:.2f}, {m['k_fit_b']:.2f}, "
+                                  f"{m['k_fit_c']:.2f}")
+                for key, mk in (("w2_vanishing_measured", "v"), ("w2_vanishing_model", "s")):
+                    if m.get(key) is not None:
+                        axs[0].axvline(m[key], color=col[r], ls=ls, lw=0.8)
+                        axs[0].plot([m[key]], [0.0], marker=mk, color=col[r], ms=8, mfc="none")
+                pth = m["path"]
+                axs[1].plot(pth["gamma_over_theta0"], pth["z"], color=col[r], ls=ls, lw=0.8,
+                            label=f"measured, {lab}")
+                axs[1].plot(paper, np.polyval([m["k_fit_a"], m["k_fit_b"], m["k_fit_c"]],
+                                              paper), color=col[r], ls=ls, lw=2, alpha=0.6,
+                            label="its fit")
+    axs[1].plot(paper, np.polyval([0.5, -1.6, 6.0], paper), color="k", ls=":",
+                label="[LaRagione2024] fit 0.5, -1.6, 6")
+    axs[0].axhline(0.0, color="k", lw=0.5)
+    axs[0].set_xlabel("γ/Θ0")
+    axs[0].set_ylabel("min dσ:dε / (|dσ||dε|)")
+    axs[0].set_title("second-order work (∇ measured, □ model: first zero)", fontsize=9)
+    axs[0].set_xlim(0.0, gmax)
+    axs[1].set_xlabel("γ/Θ0")
+    axs[1].set_ylabel("coordination k (contacts per grain)")
+    axs[1].set_xlim(0.0, gmax)
+    for ax in axs:
+        ax.legend(fontsize=6)
+    fig.suptitle(_title(spec, "[LaRagione2024] second-order work along the triaxial path")
+                 .replace("mean ± s.d. over", "one curve per realisation,"))
     _save(fig, path)

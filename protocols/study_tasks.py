@@ -8,11 +8,15 @@ leftover of a killed run. The task directory holds
 
 ===========  ================================================================
 assemble     state.h5 (protocols.assemble), result.json (measures, fabric)
-triaxial     state.h5 (final), table.csv (protocols.triaxial.TABLE_COLUMNS)
+triaxial     state.h5 (final), table.csv (protocols.triaxial.TABLE_COLUMNS),
+             stops/stop-KK.h5 (the creep-stop states, when the spec gives stops)
 isotropic    levels/level-KK-*.h5, table.csv (protocols.isotropic.TABLE_COLUMNS)
 oedometric   levels/level-KK-*.h5, table.csv (same columns, K0 in ``k0``)
 moduli       result.json only (probes.moduli + probes.estimates)
 probes       result.json only (static stress probes, probes.stress_probes)
+fluctuation  result.json only (static stress probes of the creep-stop states, Θ0, γ/Θ0
+             path, coordination fit, model and measured vanishing of the second-order
+             work; probes.fluctuation)
 ===========  ================================================================
 
 Inputs are paths of files of other tasks (a shared file system between the client and the
@@ -34,7 +38,7 @@ import numpy as np
 #: bump a kind's version when its code changes what it computes: the keys change, so the
 #: tasks of that kind (and their dependants) are recomputed
 VERSIONS = {"assemble": 1, "triaxial": 1, "isotropic": 1, "oedometric": 1, "moduli": 1,
-            "probes": 1}
+            "probes": 1, "fluctuation": 1}
 
 #: fields of measures.summary kept with an assembled state (fabric and force statistics)
 FABRIC_KEYS = ("c2", "A2", "A4", "f2", "k0_estimate", "stress_ratio", "Z_1_3",
@@ -114,13 +118,23 @@ def _triaxial(params, inputs, out: Path) -> dict:
     from . import common
     from .triaxial import TABLE_COLUMNS, triaxial
 
+    from .study import stop_file
+
     state = load_state(inputs["state"])
-    final, table, _ = triaxial(state, params["lateral_stress"], params["axial_strain"],
-                               inertial_number=params["inertial_number"],
-                               platform=params["platform"], row_strain=params["row_strain"],
-                               tol=_tol(params), max_steps=params["max_steps"])
+    stops = params.get("stops", [])
+    final, table, stop_states = triaxial(
+        state, params["lateral_stress"], params["axial_strain"],
+        inertial_number=params["inertial_number"], platform=params["platform"],
+        row_strain=params["row_strain"], stops=stops, tol=_tol(params),
+        max_steps=params["max_steps"])
     save_state(final, out / "state.h5")
     common.write_csv(out / "table.csv", TABLE_COLUMNS, table, overwrite=False)
+    files = {"state": "state.h5", "table": "table.csv"}
+    if stops:         # the stops reached (one passed while creeping at another is not)
+        (out / "stops").mkdir()
+        files["stops"] = [stop_file(k) for k in range(len(stop_states))]
+        for f, st in zip(files["stops"], stop_states):
+            save_state(st, out / f)
     t = np.asarray(table, float).reshape(-1, len(TABLE_COLUMNS))
     c = {name: t[:, k] for k, name in enumerate(TABLE_COLUMNS)}
     k = int(np.argmax(c["q_over_sigma3"]))
@@ -129,7 +143,7 @@ def _triaxial(params, inputs, out: Path) -> dict:
          "eps_vol_final": c["eps_vol"][-1], "z_star_final": c["z_star"][-1],
          "phi_final": c["phi"][-1], "steps": int(c["step"][-1] - c["step"][0]),
          "rows": len(t)}
-    return {"measures": m, "files": {"state": "state.h5", "table": "table.csv"}}
+    return {"measures": m, "files": files}
 
 
 def _levels(params, inputs, out: Path, oedometric: bool) -> dict:
@@ -202,7 +216,97 @@ def _probes(params, inputs, out: Path) -> dict:
     return {"measures": m}
 
 
+def _fluctuation(params, inputs, out: Path) -> dict:
+    """[LaRagione2024] comparison (protocols.study module doc, [fluctuation])."""
+    from openmm_gran.io import load_state
+    from probes import fluctuation as fl
+
+    from .triaxial import TABLE_COLUMNS
+
+    state = load_state(inputs["state"])
+    m = fluctuation_reference(state)
+    t = np.loadtxt(inputs["table"], delimiter=",", skiprows=1, ndmin=2)
+    c = {name: t[:, k] for k, name in enumerate(TABLE_COLUMNS)}
+    red = fl.reduced_path(c["eps_axial"], 0.5 * (c["eps_x"] + c["eps_y"]), m["theta0"])
+    g = red["gamma_over_theta0"]
+    fit, rms = fl.fit_coordination(g, c["z"], params["fit_max"])
+    k0_model = fit[2]                  # the fit at gamma = 0: Theta = Theta0 there
+    van = fl.first_vanishing(fit, k0_model, params["g_max"])
+    path = fl.model_path(fit, k0_model, np.linspace(0.0, params["g_max"], 61))
+    stop_rows = np.flatnonzero(c["stop"] == 1)
+    files = sorted(Path(inputs["stops"]).glob("stop-*.h5")) if Path(inputs["stops"]).is_dir() \
+        else []
+    if len(stop_rows) != len(files):
+        raise RuntimeError(f"fluctuation: the triaxial table has {len(stop_rows)} creep-stop "
+                           f"rows and {inputs['stops']} {len(files)} stop states")
+    if len(files) < 2:
+        raise RuntimeError(f"fluctuation: {len(files)} creep-stop states in {inputs['stops']}"
+                           " (2 or more needed: give more [triaxial] stops, or a lower "
+                           "triaxial inertial number so that the creep at a stop does not "
+                           "pass the next ones)")
+    measured = []
+    for k, (r, f) in enumerate(zip(stop_rows, files)):
+        pr = _probes(dict(directions=params["directions"], axis=2,
+                          relative_amplitude=params["relative_amplitude"],
+                          tangential=params["tangential"]), {"state": str(f)}, out)["measures"]
+        w = np.asarray(pr["normalized_second_order_work"], float)
+        i = int(np.argmin(w))
+        e = pr["strain_plane"][i]
+        measured.append(dict(stop=k, file=f.name, eps_axial=float(c["eps_axial"][r]),
+                             eps_vol=float(c["eps_vol"][r]),
+                             q_over_sigma3=float(c["q_over_sigma3"][r]),
+                             gamma_over_theta0=float(g[r]),
+                             theta_over_theta0=float(red["theta_over_theta0"][r]),
+                             z=float(c["z"][r]), min_normalized_w2=float(w[i]),
+                             stress_direction_deg=float(pr["alpha_deg"][i]),
+                             strain_direction_deg=float(np.degrees(np.arctan2(*e)) % 360.0),
+                             probes={k2: pr[k2] for k2 in ("alpha_deg", "strain_plane",
+                                                           "normalized_second_order_work",
+                                                           "plastic_directions")}))
+    cross = fl.first_crossing([x["gamma_over_theta0"] for x in measured],
+                              [x["min_normalized_w2"] for x in measured])
+    at = measured[cross["index"]] if cross["found"] else None
+    m.update(k_fit_a=fit[0], k_fit_b=fit[1], k_fit_c=fit[2], k_fit_rms=rms,
+             k0_model=k0_model,
+             w2_vanishing_measured=cross["g"], w2_bracket_measured=cross["bracket"],
+             w2_direction_measured=at["strain_direction_deg"] if at else None,
+             w2_vanishing_model=van["gamma_over_theta0"],
+             w2_direction_model=van["direction_deg"],
+             measured=measured, model=path,
+             path=dict(gamma_over_theta0=g.tolist(), z=c["z"].tolist(),
+                       theta_over_theta0=red["theta_over_theta0"].tolist()))
+    return {"measures": m}
+
+
+def fluctuation_reference(state) -> dict:
+    """Θ0 of [LaRagione2024] Eq. 42 (probes.fluctuation.theta0_from_pressure) for an
+    isotropic state: its measured pressure p (Pa), number density n = N/V, coordination
+    k0 = z (contacts with h > 0 per grain, all grains), mean diameter D and the grains'
+    shear modulus G = E/(2(1 + ν)); also Θ0 from the mean overlap, 3 <h/(R_i + R_j)>
+    (Eq. 17 at γ = 0 with the contact deflection δ = h), for comparison."""
+    from probes import fluctuation as fl
+    from probes.network import contact_network
+
+    mats = state.materials
+    used = np.unique(state.material)
+    if len(used) != 1:
+        raise ValueError("fluctuation: the model is for one grain material, the state "
+                         f"uses {len(used)}")
+    E = float(mats.young_modulus[used[0]])
+    nu = float(mats.poisson_ratio[used[0]])
+    net = contact_network(state)
+    n_grains = len(state.radius)
+    V = float(np.prod(net.lengths))
+    p = float(np.trace(net.stress()) / 3.0)
+    k0 = 2.0 * net.nc / n_grains
+    D = 2.0 * float(np.mean(state.radius))
+    th0 = fl.theta0_from_pressure(p, n_grains / V, E / (2 * (1 + nu)), nu, D, k0)
+    th0_h = 3.0 * float(np.mean(net.overlap / (net.radius[net.i] + net.radius[net.j])))
+    return dict(theta0=th0, theta0_overlap=th0_h, k0=k0, pressure=p, diameter=D,
+                number_density=n_grains / V, young_modulus=E, poisson_ratio=nu)
+
+
 RUNNERS = {"assemble": _assemble, "triaxial": _triaxial,
            "isotropic": lambda p, i, o: _levels(p, i, o, False),
            "oedometric": lambda p, i, o: _levels(p, i, o, True),
-           "moduli": _moduli, "probes": _probes}
+           "moduli": _moduli, "probes": _probes, "fluctuation": _fluctuation}
