@@ -91,7 +91,8 @@ progress bar counts them.
 Outputs (rewritten from the cache at every invocation): ``DIR/results.csv`` (one row per
 recipe, pressure and seed; columns :data:`RESULT_COLUMNS`, those of absent sections
 omitted), ``DIR/isotropic.csv`` and ``DIR/oedometric.csv`` (one row per level, with the
-moduli of the level), ``DIR/stress_probes.csv``, ``DIR/states/`` (hard links to the task
+moduli of the level), ``DIR/stress_probes.csv``, ``DIR/second_order_work.csv``
+([fluctuation]: one row per creep stop), ``DIR/states/`` (hard links to the task
 states under readable names), ``DIR/figures/*.png`` (:mod:`protocols.study_report`),
 ``DIR/failures.csv``, ``DIR/spec.toml`` (the spec of the last invocation) and
 ``DIR/last_run.json`` (which tasks were cached, computed, failed, skipped; wall time).
