@@ -49,7 +49,11 @@ def strain_coefficients(v: np.ndarray, r: np.ndarray) -> np.ndarray:
 
 def rigidity_matrix(net: ContactNetwork, layout: DofLayout | None = None,
                     backbone_only: bool = True) -> sp.csr_matrix:
-    """Sparse G (m*Nc x layout.size) of the (backbone) contacts of ``net``."""
+    """Sparse G (m*Nc x layout.size) of the (backbone) contacts of ``net``.
+
+    Built row by row in CSR form (every row of one kind has the same number of entries:
+    u~_i, u~_j [, theta_i, theta_j for the tangential rows] [, the 6 strains]), without an
+    intermediate COO matrix; the column indices of each row are sorted."""
     if layout is None:
         layout = DofLayout(net.n, rotations=net.frictional, strain=True)
     sel = net.active if (backbone_only and net.active is not None) else np.ones(net.nc, bool)
@@ -61,26 +65,35 @@ def rigidity_matrix(net: ContactNetwork, layout: DofLayout | None = None,
         t1, t2 = tangent_basis(net)
         dirs += [t1[sel], t2[sel]]
     m = len(dirs)
-    rows, cols, vals = [], [], []
     Ri, Rj = net.radius[i], net.radius[j]
+    strain_cols = layout.strain0 + np.arange(6) if layout.strain else np.zeros(0, np.int64)
+    blocks_c, blocks_v = [], []            # per row kind q: (nc, width) columns and values
     for q, v in enumerate(dirs):
-        row = m * np.arange(nc) + q
-        rr = np.repeat(row, 3)
-        rows += [rr, rr]
-        cols += [layout.trans(i).ravel(), layout.trans(j).ravel()]
-        vals += [v.ravel(), -v.ravel()]
+        cols = [layout.trans(i), layout.trans(j)]
+        vals = [v, -v]
         if layout.rotations and q > 0:
             # v.(theta x n) = theta.(n x v)
             nxv = np.cross(n, v)
-            rows += [rr, rr]
-            cols += [layout.rot(i).ravel(), layout.rot(j).ravel()]
-            vals += [(Ri[:, None] * nxv).ravel(), (Rj[:, None] * nxv).ravel()]
+            cols += [layout.rot(i), layout.rot(j)]
+            vals += [Ri[:, None] * nxv, Rj[:, None] * nxv]
         if layout.strain:
-            rows.append(np.repeat(row, 6))
-            cols.append(np.tile(layout.strain0 + np.arange(6), nc))
-            vals.append(strain_coefficients(v, r).ravel())
-    G = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                      shape=(m * nc, layout.size))
+            cols.append(np.broadcast_to(strain_cols, (nc, 6)))
+            vals.append(strain_coefficients(v, r))
+        C = np.concatenate(cols, axis=1).astype(np.int64)
+        V = np.concatenate(vals, axis=1)
+        o = np.argsort(C, axis=1, kind="stable")
+        blocks_c.append(np.take_along_axis(C, o, axis=1))
+        blocks_v.append(np.take_along_axis(V, o, axis=1))
+    widths = [c.shape[1] for c in blocks_c]
+    # row m c + q is kind q of contact c: the kinds' entries side by side per contact,
+    # flattened, give the rows in order
+    indices = np.concatenate(blocks_c, axis=1).reshape(-1)
+    data = np.concatenate(blocks_v, axis=1).reshape(-1)
+    indptr = np.concatenate([[0], np.cumsum(np.tile(widths, nc))]).astype(np.int64)
+    G = sp.csr_matrix((data, indices, indptr), shape=(m * nc, layout.size))
+    G.has_sorted_indices = True
+    if np.any(i == j):            # a grain touching its own periodic image: u~_i - u~_i
+        G.sum_duplicates()
     return G
 
 

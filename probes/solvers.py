@@ -129,7 +129,7 @@ def _chebyshev(A, dinv, b, x, lmax, degree, lower=1 / 30.0):
 def _lambda_max(A, dinv, iters=12, seed=0):
     """Upper estimate of the largest eigenvalue of D^-1 A by power iteration (x 1.1)."""
     rng = np.random.default_rng(seed)
-    v = rng.standard_normal((A.shape[0], 2))
+    v = rng.standard_normal((A.shape[0], 2)).astype(A.dtype)     # no upcast of A
     lam = 1.0
     for _ in range(iters):
         w = dinv * (A @ v)
@@ -193,13 +193,13 @@ class AmgPreconditioner:
         self.levels = []
         for k, lev in enumerate(ml.levels[:-1]):
             Al = lev.A if k == 0 else sp.csr_matrix(lev.A)     # level 0: A itself
-            dinv = (1.0 / Al.diagonal())[:, None]
-            lmax = _lambda_max(Al, dinv)
+            Ac_ = self._cast(Al)
+            dinv = (1.0 / Al.diagonal())[:, None].astype(self.dtype)
+            lmax = _lambda_max(Ac_, dinv)            # in the cycle's precision
             Pl = sp.csr_matrix(lev.P, dtype=self.dtype)
             lev.A = lev.P = lev.R = None                     # free pyamg's copies
             # restriction R = P^T applied as the transpose of P (CSC view, no copy)
-            self.levels.append(dict(A=self._cast(Al), P=Pl, R=Pl.T,
-                                    dinv=dinv.astype(self.dtype), lmax=lmax))
+            self.levels.append(dict(A=Ac_, P=Pl, R=Pl.T, dinv=dinv, lmax=lmax))
         Ac = sp.csc_matrix(ml.levels[-1].A)
         del ml
         self.coarse = _CoarseSolver(Ac) if Ac.shape[0] else None
