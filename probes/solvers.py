@@ -113,15 +113,29 @@ def _chebyshev(A, dinv, b, x, lmax, degree, lower=1 / 30.0):
     delta = 0.5 * (lmax - lmin)
     sigma = theta / delta
     rho = 1.0 / sigma
-    r = b.copy() if x is None else b - A @ x
-    d = (dinv * r) / theta
+    # in-place updates of the arrays owned here (b and the caller's x are left alone)
+    r_owned = x is not None
+    r = b - A @ x if r_owned else b
+    x = None if x is None else x.copy()
+    d = dinv * r
+    d /= theta
     for k in range(degree):
-        x = d.copy() if x is None else x + d
+        if x is None:
+            x = d.copy()
+        else:
+            x += d
         if k == degree - 1:
             break
-        r = r - A @ d
+        if r_owned:
+            r -= A @ d
+        else:
+            r = r - A @ d
+            r_owned = True
         rho_new = 1.0 / (2 * sigma - rho)
-        d = rho_new * rho * d + (2 * rho_new / delta) * (dinv * r)
+        t = dinv * r
+        t *= 2 * rho_new / delta
+        d *= rho_new * rho
+        d += t
         rho = rho_new
     return x
 
