@@ -44,7 +44,9 @@ every grain / <F_N>, kinetic / elastic energy). The final state always has μ = 
      collapse plastically under growing P* (Δ(1/Φ) ∝ -Δ ln P*, [Roux-lectures-1]), so P*
      fixes how loose the wet packing stays;
   2. dry1 .. dryK: the menisci dry slowly: F0 is halved ``drying_steps`` times (default 6,
-     down to F0/64, P* = 64 P*_0) and the packing re-equilibrated at P after each. A sudden
+     down to F0/64, P* = 64 P*_0) and the packing re-equilibrated at P after each (to the
+     loose criteria of `Tolerances.fast`: the path must be quasi-static, the intermediate
+     states need not meet the final criteria). A sudden
      removal makes the loose wet structure collapse dynamically (measured at 150 grains,
      I = 1e-3: Φ 0.528 wet -> 0.592 dry); slow drying lets it rearrange quasi-statically;
   3. final: the menisci are removed (cohesion "none") and the packing, now cohesionless, is
@@ -224,7 +226,9 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
             recording.frame(sim, pressure=sim.pressure())
 
     def run_stage(sim, name):
-        rep, steps = common.equilibrate(sim, tol, max_steps, check_every, progress,
+        # the drying stages of L need a quasi-static path, not a full equilibrium each
+        t = Tolerances.fast() if name.startswith("dry") else tol
+        rep, steps = common.equilibrate(sim, t, max_steps, check_every, progress,
                                         desc=f"{recipe}:{name}", checkpoint=periodic,
                                         on_check=on_check)
         log(f"{recipe}:{name}: {'equilibrium' if rep.ok else 'NOT equilibrated'} after "
