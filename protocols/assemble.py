@@ -39,7 +39,8 @@ every grain / <F_N>, kinetic / elastic energy). The final state always has μ = 
   1. consolidate: the gas, with μ = 0.3 and capillary cohesion (pendular bridges of
      :mod:`openmm_gran.models.cohesion`, contact angle 0, bridge volume ``bridge_volume``
      = 1e-3 a³ by default), is compressed to the target pressure P and equilibrated there.
-     The capillary force F0 = π a γ cos θ is set by the reduced pressure of the
+     (to the loose criteria of `Tolerances.fast`, like the drying stages). The capillary
+     force F0 = π a γ cos θ is set by the reduced pressure of the
      consolidation, P* = P a²/F0 (``reduced_pressure``, of order one): cohesive packings
      collapse plastically under growing P* (Δ(1/Φ) ∝ -Δ ln P*, [Roux-lectures-1]), so P*
      fixes how loose the wet packing stays;
@@ -226,8 +227,10 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
             recording.frame(sim, pressure=sim.pressure())
 
     def run_stage(sim, name):
-        # the drying stages of L need a quasi-static path, not a full equilibrium each
-        t = Tolerances.fast() if name.startswith("dry") else tol
+        # the wet stages of L (consolidation, drying) need a quasi-static path, not the full
+        # equilibrium of the final state (frictional cohesive packings creep for millions
+        # of steps before they meet it)
+        t = Tolerances.fast() if (name == "consolidate" or name.startswith("dry")) else tol
         rep, steps = common.equilibrate(sim, t, max_steps, check_every, progress,
                                         desc=f"{recipe}:{name}", checkpoint=periodic,
                                         on_check=on_check)
