@@ -94,6 +94,7 @@ CONTACT_ANGLE = 0.0
 BRIDGE_VOLUME = 1e-3
 REDUCED_PRESSURE = 1.0
 DRYING_STEPS = 6
+DRYING_FACTOR = 2.0
 
 
 def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
@@ -105,6 +106,7 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
              gas_fraction: float = 0.35, dilation: float = 0.01, agitation: float = 0.3,
              agitation_time: float = 5.0, reduced_pressure: float = REDUCED_PRESSURE,
              bridge_volume: float = BRIDGE_VOLUME, drying_steps: int = DRYING_STEPS,
+             drying_factor: float = DRYING_FACTOR,
              contact_angle: float = CONTACT_ANGLE, tol: Tolerances | None = None,
              max_steps: int = 50_000_000, check_every: int = 500, progress: bool = False,
              checkpoint: common.Checkpoint | None = None, resume: bool = False,
@@ -160,7 +162,9 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
         params.update(reduced_pressure=float(reduced_pressure), capillary_force=f0,
                       bridge_volume=wet["bridge_volume"], surface_tension=gamma,
                       contact_angle=float(contact_angle))
-        params.update(drying_steps=int(drying_steps))
+        if not drying_factor > 1:
+            raise ProtocolError(f"--drying-factor must be > 1, got {drying_factor}")
+        params.update(drying_steps=int(drying_steps), drying_factor=float(drying_factor))
         stages = ["consolidate"] + [f"dry{k}" for k in range(1, int(drying_steps) + 1)] \
             + ["final"]
 
@@ -258,7 +262,8 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
                         f"Φ = {state.solid_fraction:.4f}")
             elif name.startswith("dry"):   # recipe L: the menisci shrink, F0 halved
                 k = int(name[3:])
-                wet_k = dict(wet, surface_tension=wet["surface_tension"] * 0.5 ** k)
+                wet_k = dict(wet, surface_tension=wet["surface_tension"]
+                             / float(drying_factor) ** k)
                 sim = common.make_sim(common.with_contact_model(state, friction, damping,
                                                                 **wet_k),
                                       platform, loading, dt)
@@ -266,7 +271,7 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
                 resumed(sim, name)
                 rep = run_stage(sim, name)
                 state = sim.state()
-                log(f"L:{name}: P* = {reduced_pressure * 2 ** k:g}, "
+                log(f"L:{name}: P* = {reduced_pressure * float(drying_factor) ** k:g}, "
                     f"Φ = {state.solid_fraction:.4f}")
             elif name == "agitate":
                 state = _dilate_and_agitate(state, platform, dt, float(dilation),
@@ -433,6 +438,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="recipe L: the menisci are dried in this many stages, F0 halved and "
                         "the packing re-equilibrated at each, before they are removed "
                         f"(default {DRYING_STEPS})")
+    p.add_argument("--drying-factor", type=float, default=DRYING_FACTOR,
+                   help="recipe L: F0 is divided by this factor at each drying stage "
+                        f"(default {DRYING_FACTOR:g})")
     p.add_argument("--bridge-volume", type=float, default=BRIDGE_VOLUME,
                    help="recipe L: liquid volume per bridge in units of a^3 "
                         f"(default {BRIDGE_VOLUME:g})")
@@ -459,7 +467,7 @@ def _main(args) -> int:
         "recipe", "grains", "pressure", "seed", "inertial_number", "damping",
         "polydispersity", "diameter", "friction", "assembly_friction", "gas_fraction",
         "dilation", "agitation", "agitation_time", "reduced_pressure",
-        "bridge_volume", "drying_steps")}
+        "bridge_volume", "drying_steps", "drying_factor")}
     params.update(stress_tol=tol.stress, force_tol=tol.force, kinetic_tol=tol.kinetic,
                   table=bool(args.table))
     ck = common.Checkpoint(args.out, args.checkpoint_every, enabled=args.checkpoint_every > 0,
@@ -477,7 +485,7 @@ def _main(args) -> int:
             gas_fraction=args.gas_fraction, dilation=args.dilation,
             agitation=args.agitation, agitation_time=args.agitation_time,
             reduced_pressure=args.reduced_pressure, bridge_volume=args.bridge_volume,
-            drying_steps=args.drying_steps, tol=tol,
+            drying_steps=args.drying_steps, drying_factor=args.drying_factor, tol=tol,
             max_steps=args.max_steps, progress=not args.quiet, checkpoint=ck,
             resume=args.resume, recording=rec, table=table,
             log=lambda s: print(s, file=sys.stderr))
