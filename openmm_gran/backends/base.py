@@ -44,8 +44,15 @@ class Static:
                                    tangential=self.tangential)
 
     def law(self):
-        """The composed ContactLaw of the run (openmm_gran.models)."""
-        return self.contact_model().law()
+        """The composed ContactLaw of the run (openmm_gran.models); built once per set of
+        parameters (backends ask for it at every chunk)."""
+        model = self.contact_model()
+        key = dataclasses.astuple(model)
+        cached = self.__dict__.get("_law_cache")
+        if cached is None or cached[0] != key:
+            cached = (key, model.law())
+            self.__dict__["_law_cache"] = cached
+        return cached[1]
 
 
 @dataclass

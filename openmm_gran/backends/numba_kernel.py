@@ -409,6 +409,9 @@ def cache_dir() -> Path:
 
 def kernel(law):
     """The compiled kernel module of ``law``'s variant (generated and imported once)."""
+    mod = _LOADED.get(law.kernel_key)
+    if mod is not None:
+        return mod
     src = source(law)
     digest = hashlib.sha1(src.encode()).hexdigest()[:16]
     if digest in _LOADED:
@@ -424,5 +427,5 @@ def kernel(law):
     mod = importlib.util.module_from_spec(spec)
     sys.modules[name] = mod
     spec.loader.exec_module(mod)
-    _LOADED[digest] = mod
+    _LOADED[digest] = _LOADED[law.kernel_key] = mod
     return mod
