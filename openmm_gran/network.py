@@ -80,6 +80,10 @@ class ContactNetwork:
     overlap (Nc,) m; normal_force (Nc,) N (net); cohesion_force (Nc,) N; tangential_force
     (Nc, 3) N; sliding (Nc,) bool; kn, kt (Nc,) N/m; alpha_t (Nc,) -; plus n_grains, the
     Coulomb coefficient ``friction``, ``frictionless`` and the cell ``volume`` (m^3).
+
+    ``dimension`` is 3, or 2 for disks: a 2D network keeps the same (Nc, 3) arrays with
+    every z component 0 (the disks lie in the plane z = 0; rotations are about z), and its
+    ``volume`` is the cell area (m^2), so that `stress` is a force per unit length (N/m).
     """
 
     n_grains: int
@@ -98,6 +102,7 @@ class ContactNetwork:
     cohesion_force: np.ndarray | None = None
     sliding: np.ndarray | None = None
     frictionless: bool = False
+    dimension: int = 3
 
     def __post_init__(self):
         nc = len(self.pairs)
@@ -136,7 +141,7 @@ class ContactNetwork:
             self.normal[keep], self.overlap[keep], self.normal_force[keep],
             self.tangential_force[keep], self.alpha_t[keep], self.friction, self.volume,
             self.kn[keep], self.kt[keep], self.cohesion_force[keep], self.sliding[keep],
-            self.frictionless)
+            self.frictionless, self.dimension)
 
 
 def _finish(law, n_grains, i, j, image, r, h, dist, consts, fn_net, ft, fcoh, volume):
