@@ -18,6 +18,11 @@ The strain rate is bounded by the inertial number: ε̇_max = I_max / sqrt(m/(a 
 a the mean grain mass and diameter (Eq. 4 of [Roux-review]), and by twice the largest
 prescribed strain rate of the other axes when that is larger (so that the stress-controlled
 axes can follow a strain-driven one, dilatancy included).
+
+In 2D (disks, a cell of 2 axes) the same formulas hold with the cell area for V, stresses
+and moduli in N/m, ρΦ an areal density (kg/m²) and ε̇_max = I_max / sqrt(m/σ*) (the 2D
+inertial number I = ε̇ sqrt(m/P), m the disk mass, P in N/m): a Loading then has 2 axes
+(`Loading.biaxial`, or ``dimension=2`` in the named loadings).
 """
 from __future__ import annotations
 
@@ -57,24 +62,46 @@ class Loading:
     max_inertial_number: float = 1e-3
     relaxation: float = 2.0
 
+    def __post_init__(self):
+        if len(self.axes) not in (2, 3):
+            raise ValueError(f"a Loading has 3 axes (2 for a 2D cell), got {len(self.axes)}")
+
+    @property
+    def dimension(self) -> int:
+        """Number of axes: 3, or 2 for a 2D cell."""
+        return len(self.axes)
+
     # ------------------------------------------------------------ named loadings
     @classmethod
-    def fixed(cls) -> "Loading":
+    def fixed(cls, dimension: int = 3) -> "Loading":
         """Cell held fixed (the loading of `gran run`)."""
-        return cls()
+        return cls((AxisControl("strain_rate", 0.0),) * _dim(dimension))
 
     @classmethod
-    def isotropic(cls, pressure: float, max_inertial_number: float = 1e-3) -> "Loading":
-        """Isotropic compression or decompression to `pressure` (Pa) on all axes."""
-        return cls((AxisControl("stress", pressure),) * 3, max_inertial_number)
+    def isotropic(cls, pressure: float, max_inertial_number: float = 1e-3,
+                  dimension: int = 3) -> "Loading":
+        """Isotropic compression or decompression to `pressure` (Pa; N/m in 2D) on all
+        axes."""
+        return cls((AxisControl("stress", pressure),) * _dim(dimension), max_inertial_number)
 
     @classmethod
-    def oedometric(cls, axial_strain_rate: float, axis: int = 2) -> "Loading":
+    def oedometric(cls, axial_strain_rate: float, axis: int = 2,
+                   dimension: int = 3) -> "Loading":
         """One axis strained at `axial_strain_rate` (1/s, compression positive; negative
-        unloads), the two others fixed."""
-        axes = [AxisControl("strain_rate", 0.0)] * 3
+        unloads), the others fixed."""
+        axes = [AxisControl("strain_rate", 0.0)] * _dim(dimension)
         axes[axis] = AxisControl("strain_rate", axial_strain_rate)
         return cls(tuple(axes))
+
+    @classmethod
+    def biaxial(cls, lateral_stress: float, axial_strain_rate: float, axis: int = 1,
+                max_inertial_number: float = 1e-3) -> "Loading":
+        """2D biaxial test: axis `axis` (default 1, "axis 2" of [Roux-review] Sect. 6)
+        strained at `axial_strain_rate` (1/s, compression positive), the other axis
+        servo-controlled to `lateral_stress` (N/m)."""
+        axes = [AxisControl("stress", lateral_stress)] * 2
+        axes[axis] = AxisControl("strain_rate", axial_strain_rate)
+        return cls(tuple(axes), max_inertial_number)
 
     @classmethod
     def triaxial(cls, lateral_stress: float, axial_strain_rate: float, axis: int = 2,
@@ -101,24 +128,28 @@ class Loading:
         """Target stresses (Pa) with NaN on strain-rate axes."""
         return np.array([a.value if a.kind == "stress" else np.nan for a in self.axes])
 
-    def max_strain_rate(self, stress_scale, mean_mass, mean_diameter):
-        """ε̇_max = I_max / sqrt(m/(a σ)) (1/s)."""
-        return self.max_inertial_number / np.sqrt(mean_mass / (mean_diameter * stress_scale))
+    def max_strain_rate(self, stress_scale, mean_mass, mean_diameter, dimension: int = 3):
+        """ε̇_max = I_max / sqrt(m/(a^(d-2) σ)) (1/s): sqrt(m/(aσ)) in 3D, sqrt(m/σ) in 2D
+        (σ in N/m)."""
+        scale = mean_diameter ** (int(dimension) - 2)
+        return self.max_inertial_number / np.sqrt(mean_mass / (scale * stress_scale))
 
     def compression_rates(self, stress_diag, modulus, lengths, density, chunk_time,
-                          mean_mass, mean_diameter, integral=None):
+                          mean_mass, mean_diameter, integral=None, dimension: int = 3):
         """Compression strain rates (1/s) for the next chunk, and the new integral term.
 
         stress_diag: measured σ_αα (Pa); modulus: affine modulus estimates M_α (Pa);
         lengths: cell (m); density: ρΦ of the sample (kg/m^3); chunk_time: seconds between
         two servo actions; integral: the servo's integral term (1/s, per axis) from the
-        last call (None: zero). Proportional-integral law:
+        last call (None: zero); dimension: 3, or 2 (stresses and moduli in N/m, density
+        in kg/m^2, arrays of 2 axes). Proportional-integral law:
         ε̇ = clip(e/(Mτ) + I, ±ε̇_max) with e = σ* - σ and I += e/(Mτ) Δt/(4τ), clipped at
         ±ε̇_max (no wind-up); the integral removes the lag that a proportional servo keeps
         while the sample dilates or contracts at a steady rate.
         """
-        rates = np.zeros(3)
-        integral = np.zeros(3) if integral is None else np.array(integral, float)
+        k = len(self.axes)
+        rates = np.zeros(k)
+        integral = np.zeros(k) if integral is None else np.array(integral, float)
         driven = max([abs(c.value) for c in self.axes if c.kind == "strain_rate"], default=0.0)
         for a, ctl in enumerate(self.axes):
             if ctl.kind == "strain_rate":
@@ -126,7 +157,8 @@ class Loading:
                 integral[a] = 0.0
                 continue
             # stress axes must be able to follow the strained ones (dilatancy)
-            emax = max(self.max_strain_rate(ctl.value, mean_mass, mean_diameter), 2 * driven)
+            emax = max(self.max_strain_rate(ctl.value, mean_mass, mean_diameter, dimension),
+                       2 * driven)
             err = ctl.value - stress_diag[a]
             if modulus[a] <= 0:
                 rates[a] = np.sign(err) * emax
@@ -139,3 +171,9 @@ class Loading:
             integral[a] = np.clip(integral[a] + prop * chunk_time / (4 * tau), -emax, emax)
             rates[a] = np.clip(prop + integral[a], -emax, emax)
         return rates, integral
+
+
+def _dim(dimension) -> int:
+    if dimension not in (2, 3):
+        raise ValueError(f"dimension must be 2 or 3, got {dimension!r}")
+    return int(dimension)

@@ -34,6 +34,8 @@ def pair_constants(i, j, radius, material, materials, mass, law: ContactLaw | No
     return law.pair_constants(i, j, radius, material, materials, mass)
 
 
+# The three functions below are the Hertz law's (the default model); the law of a run is
+# `ContactLaw.normal_force` etc., which `contact_update` uses.
 def normal_force(h, hertz):
     """Elastic Hertz force k_H h^1.5 (N), zero for h <= 0."""
     hp = np.maximum(h, 0.0)
@@ -68,7 +70,7 @@ class ContactUpdate:
     normal: np.ndarray         # n (P, 3)
     overlap: np.ndarray        # h (P,), m
     normal_force: np.ndarray   # repulsive F_N (P,), damping included, >= 0
-    elastic_normal: np.ndarray  # k_H h^1.5 (P,)
+    elastic_normal: np.ndarray  # elastic normal force of the law, e.g. k_H h^1.5 (P,)
     tangential: np.ndarray     # S_new (P, 3)
     sliding: np.ndarray        # bool (P,), Coulomb cap active
     dissipated: np.ndarray     # energy dissipated in this step (P,), J
@@ -115,8 +117,8 @@ def contact_update(r, rb, fc, psi_i, psi_j, c: PairConstants, mu: float, zeta: f
     safe_d = np.where(d > 0, d, 1.0)
     n = r / safe_d[:, None]
     hp = np.where(touching, h, 0.0)
-    f_el = normal_force(hp, c.hertz)
-    kn = normal_stiffness(hp, c.hertz)
+    f_el = law.normal_force(hp, c.hertz)
+    kn = law.normal_stiffness(hp, c.hertz)
     rb_norm = np.sqrt(np.einsum("ij,ij->i", rb, rb))
     n_o = rb / np.where(rb_norm > 0, rb_norm, 1.0)[:, None]
     li, lj = lever_arms(h, c.ri, c.rj)
@@ -131,9 +133,9 @@ def contact_update(r, rb, fc, psi_i, psi_j, c: PairConstants, mu: float, zeta: f
     s_mag = np.sqrt(np.einsum("ij,ij->i", s, s))
     frictional = law.tangential.active and mu > 0
     bridged_o = (h_o > 0) | (np.einsum("ij,ij->i", fc, fc) > 0)
-    e_old = normal_energy(h_o, c.hertz) + law.cohesion_energy(h_o, bridged_o, c)
+    e_old = law.normal_energy(h_o, c.hertz) + law.cohesion_energy(h_o, bridged_o, c)
     if frictional:
-        kt_o = F["kt"](c.alpha_t, normal_stiffness(h_o, c.hertz))
+        kt_o = F["kt"](c.alpha_t, law.normal_stiffness(h_o, c.hertz))
         e_old = e_old + np.where(h_o > 0, s_mag ** 2 / (2 * np.where(kt_o > 0, kt_o, 1.0)), 0.0)
 
     s_new = np.zeros_like(r)
@@ -165,7 +167,7 @@ def contact_update(r, rb, fc, psi_i, psi_j, c: PairConstants, mu: float, zeta: f
     s_new[~touching] = 0.0
     f_n = np.where(touching, f_n, 0.0)
     bridged = touching | (f_coh != 0)
-    e_new = normal_energy(hp, c.hertz) + e_t + law.cohesion_energy(h, bridged, c)
+    e_new = law.normal_energy(hp, c.hertz) + e_t + law.cohesion_energy(h, bridged, c)
     # dissipation: trapezoidal work of the contact force minus the change of stored energy
     dissip = -0.5 * np.einsum("ij,ij->i", fc + force, delta) - (e_new - e_old)
     return ContactUpdate(force, n, h, f_n, f_el, s_new, sliding & touching, dissip, e_new,

@@ -8,6 +8,13 @@ calls user callbacks -> Simulation.state() (file).
 
 Python acts only between chunks (default 50 steps). Units SI; stresses positive in
 compression; strains positive in compression (relative length reduction).
+
+2D (a `State` with ``dimension = 2``): the disks run as the planar case of the 3D engine
+(:mod:`openmm_gran.planar`: z = 0, rotations about z, a fixed third cell length that no
+physics sees); the Simulation speaks 2D: positions and velocities (N, 2), angular
+velocities (N,), stress (2, 2) in N/m (the cell area in place of the volume), lengths and
+strains (2,), Loadings with 2 axes (Loading.biaxial, Loading.isotropic(P, dimension=2), or a
+3-axis Loading whose third axis is strain rate 0), states written in 2D.
 """
 from __future__ import annotations
 
@@ -18,6 +25,7 @@ import numpy as np
 
 from . import contact_law as law
 from .backends.base import Backend, Dynamics, Static
+from . import planar
 from .cell import Loading
 from .neighbors import find_pairs
 from .network import (ContactNetwork, branch_vectors, bridges_of_dynamics,
@@ -100,7 +108,9 @@ class Simulation:
                  properties: dict | None = None):
         state.validate()
         self._initial_state = state
-        self.loading = loading or Loading.fixed()
+        #: 3 (spheres) or 2 (disks, run in the plane z = 0 of the 3D engine)
+        self.dimension = int(state.dimension)
+        self.loading = self._check_loading(loading or Loading.fixed(self.dimension))
         self.chunk = int(chunk)
         r = state.radius
         self.mean_diameter = float(2 * r.mean())
@@ -122,8 +132,11 @@ class Simulation:
         self.platform = self.backend.name
         self.reference_lengths = state.lengths.copy()
         self._strain_rate = np.zeros(3)   # compression rates of the current chunk
-        self._servo_integral = np.asarray(state.extras.get("cell/servo_integral",
-                                                           np.zeros(3)), float).reshape(3)
+        integral = np.zeros(3)
+        saved = np.asarray(state.extras.get("cell/servo_integral", np.zeros(3)),
+                           float).reshape(-1)
+        integral[:len(saved)] = saved[:3]
+        self._servo_integral = integral
         self._dyn = self._dynamics_from_state(state)
         self.rebuilds = 0
         self.backend.push(self._dyn)
@@ -132,11 +145,13 @@ class Simulation:
         self._frozen = None  # (i, j, image) of the frozen contact list, or None
         if "contacts/frozen_pairs" in state.extras:
             # images were written for the positions of the file; the engine wrapped them
+            d = self.dimension
             fp = np.asarray(state.extras["contacts/frozen_pairs"], np.int64).reshape(-1, 2)
             fimg = np.asarray(state.extras.get("contacts/frozen_image",
-                                               np.zeros((len(fp), 3))), np.int64)
+                                               np.zeros((len(fp), d))), np.int64)
             shift = np.floor(state.position / state.lengths).astype(np.int64)
-            self.freeze_contacts(True, fp, fimg + shift[fp[:, 1]] - shift[fp[:, 0]])
+            self.freeze_contacts(True, fp, fimg.reshape(-1, d) + shift[fp[:, 1]]
+                                 - shift[fp[:, 0]])
             # the forces of the first half kick are those of the frozen list only
             d = self.backend.pull()
             d.force, d.torque = _grain_forces(d, state.n)
@@ -148,9 +163,42 @@ class Simulation:
         distant interactions (capillary bridges) so that none is lost at a rebuild."""
         return self.static.skin + self.law.interaction_range(self.static.radius)
 
+    def _check_loading(self, loading: Loading) -> Loading:
+        """The loading as the engine applies it: 3 axes in 3D; 2 axes in 2D, where a
+        3-axis loading is accepted only with a zero strain rate on the third axis."""
+        n_ax = len(loading.axes)
+        if self.dimension == 3:
+            if n_ax != 3:
+                raise ValueError(f"a 3D simulation needs a Loading with 3 axes, got {n_ax}")
+            return loading
+        if n_ax == 2:
+            return loading
+        if n_ax == 3:
+            z = loading.axes[2]
+            if z.kind != "strain_rate" or z.value != 0.0:
+                raise ValueError(
+                    f"a 2D simulation cannot load axis 3 (z, out of the plane): got {z}; "
+                    "give a Loading with 2 axes (Loading.biaxial, Loading.isotropic(P, "
+                    "dimension=2), Loading.mixed with 2 controls)")
+            import dataclasses
+            return dataclasses.replace(loading, axes=tuple(loading.axes[:2]))
+        raise ValueError(f"a 2D simulation needs a Loading with 2 axes, got {n_ax}")
+
+    def _planar_arrays(self, s: State):
+        """Positions, velocities, angular velocities (N, 3), lengths (3,), contact history
+        (pairs, image (Nc, 3), tangential force (Nc, 3)) of a state, in the engine's 3D
+        form (a 2D state embedded at z = 0, openmm_gran.planar)."""
+        c = s.contacts
+        if self.dimension == 3:
+            return (s.position, s.velocity, s.angular_velocity, s.lengths,
+                    (c.pairs, c.image, c.tangential_force))
+        L = planar.embed_lengths(s.lengths, s.radius, self._cutoff())
+        return (planar.embed_vectors(s.position), planar.embed_vectors(s.velocity),
+                planar.embed_angular(s.angular_velocity), L, planar.embedded_contacts(c))
+
     def _dynamics_from_state(self, s: State) -> Dynamics:
-        L = s.lengths
-        x, shift = wrap(s.position, L)
+        pos, vel, omega, L, (c_pairs, c_image, c_tf) = self._planar_arrays(s)
+        x, shift = wrap(pos, L)
         i, j, img, _ = find_pairs(x, s.radius, L, self._cutoff())
         r = branch_vectors(x, L, i, j, img)
         consts = self.law.pair_constants(i, j, s.radius, s.material, s.materials, s.mass)
@@ -160,28 +208,30 @@ class Simulation:
         fb = s.extras.get("contacts/bridge_pairs")
         if fb is not None and len(fb):
             fb = np.asarray(fb, np.int64).reshape(-1, 2)
-            bimg = np.asarray(s.extras.get("contacts/bridge_image", np.zeros((len(fb), 3))),
-                              np.int64) + shift[fb[:, 1]] - shift[fb[:, 0]]
+            bimg = np.asarray(s.extras.get("contacts/bridge_image",
+                                           np.zeros((len(fb), s.dimension))), np.int64)
+            if self.dimension == 2:
+                bimg = planar.embed_images(bimg)
+            bimg = bimg + shift[fb[:, 1]] - shift[fb[:, 0]]
             q = match_pairs(fb[:, 0], fb[:, 1], bimg, i, j, img, s.n)
             bridged |= q >= 0
         fn = self.law.normal_force(h, consts.hertz) + self.law.cohesion_force(h, bridged, consts)
         fc = fn[:, None] * n
-        c = s.contacts
-        if len(c):
-            old_img = c.image + shift[c.pairs[:, 1]] - shift[c.pairs[:, 0]]
-            pos, found = lookup(pair_keys(c.pairs[:, 0], c.pairs[:, 1], old_img, s.n),
+        if len(c_pairs):
+            old_img = c_image + shift[c_pairs[:, 1]] - shift[c_pairs[:, 0]]
+            pos, found = lookup(pair_keys(c_pairs[:, 0], c_pairs[:, 1], old_img, s.n),
                                 pair_keys(i, j, img, s.n))
             src, dst = np.nonzero(found)[0], pos[found]
             touch = h[dst] > 0
             src, dst = src[touch], dst[touch]
-            ft = c.tangential_force[src]
+            ft = c_tf[src]
             nd = n[dst]
             ft = ft - np.einsum("ij,ij->i", ft, nd)[:, None] * nd  # tangential to n
             # the stored net normal force (damping included) makes a restart exact
             fn_old = s.extras.get("contacts/normal_force")
             f_n = fn[dst] if fn_old is None else np.asarray(fn_old, float)[src]
             fc[dst] = f_n[:, None] * nd + ft
-        dyn = Dynamics(x=x, v=s.velocity.copy(), w=s.angular_velocity.copy(),
+        dyn = Dynamics(x=x, v=np.array(vel, float), w=np.array(omega, float),
                        force=np.zeros_like(x), torque=np.zeros_like(x), lengths=L.copy(),
                        pi=i, pj=j, img=img, fc=fc, rb=r, consts=consts, build_x=x.copy(),
                        build_lengths=L.copy(), time=float(s.time), step=int(s.step))
@@ -251,16 +301,22 @@ class Simulation:
             raise RuntimeError("backend stopped in the middle of a step")
 
     def _update_strain_rate(self, nsteps: int) -> None:
+        k = self.dimension
+        rates = np.zeros(3)         # axis 3 of a 2D cell never moves
         if not self.loading.stress_axes.any():
-            self._strain_rate = np.array([a.value for a in self.loading.axes])
+            rates[:k] = [a.value for a in self.loading.axes]
+            self._strain_rate = rates
             return
         d = self.backend.pull()
         sig = np.diag(self.stress())
-        modulus = self._affine_modulus(d)
-        rho = float(np.sum(self.static.mass) / np.prod(d.lengths))
-        self._strain_rate, self._servo_integral = self.loading.compression_rates(
-            sig, modulus, d.lengths, rho, nsteps * self.dt, self.mean_mass,
-            self.mean_diameter, self._servo_integral)
+        modulus = self._affine_modulus(d)[:k]
+        rho = float(np.sum(self.static.mass) / self.volume)   # kg/m^3 (kg/m^2 in 2D)
+        rates[:k], integral = self.loading.compression_rates(
+            sig, modulus, d.lengths[:k], rho, nsteps * self.dt, self.mean_mass,
+            self.mean_diameter, self._servo_integral[:k], dimension=k)
+        self._servo_integral = np.zeros(3)
+        self._servo_integral[:k] = integral
+        self._strain_rate = rates
 
     def _affine_modulus(self, d: Dynamics) -> np.ndarray:
         r = d.rb
@@ -269,7 +325,7 @@ class Simulation:
         dist2 = np.einsum("ij,ij->i", r, r)
         with np.errstate(invalid="ignore", divide="ignore"):
             w = np.where(h > 0, kn / np.where(dist2 > 0, dist2, 1.0), 0.0)
-        return np.einsum("c,ca->a", w, r ** 4) / float(np.prod(d.lengths))
+        return np.einsum("c,ca->a", w, r ** 4) / self.volume
 
     def record(self, path, every: int = 1000, overwrite: bool = False):
         """Record the run to a rerun file (.rrd): the current frame now, then one frame every
@@ -277,7 +333,8 @@ class Simulation:
         Recorder; call `close_recording()` (or let the process end) to finish the file."""
         from .recording import Recorder
         self.close_recording()
-        self._recorder = Recorder(path, cell=np.diag(self.lengths), overwrite=overwrite)
+        self._recorder = Recorder(path, cell=np.diag(self.backend.pull().lengths),
+                                  overwrite=overwrite)
         self._record_every = int(every)
         self._recorder.log_simulation(self)
         return self._recorder
@@ -379,7 +436,7 @@ class Simulation:
     def set_loading(self, loading: Loading, keep_integral: bool = False) -> None:
         """Change the loading. The servo's integral term restarts from zero unless
         keep_integral (e.g. when only the targets move a little)."""
-        self.loading = loading
+        self.loading = self._check_loading(loading)
         if not keep_integral:
             self._servo_integral = np.zeros(3)
 
@@ -399,7 +456,9 @@ class Simulation:
             pairs, image = c.pairs, c.image
         pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
         image = np.zeros((len(pairs), 3), np.int64) if image is None else \
-            np.asarray(image, np.int64).reshape(-1, 3)
+            np.asarray(image, np.int64).reshape(-1, self.dimension)
+        if self.dimension == 2:
+            image = planar.embed_images(image)
         self._frozen = (pairs[:, 0].copy(), pairs[:, 1].copy(), image.copy())
         self._rebuild()
         return len(pairs)
@@ -413,15 +472,23 @@ class Simulation:
         (N m s): v += J/m, ω += J_ω/I, at a step boundary. Repeated small random impulses
         model the force perturbations of the creep tests of [Roux-lectures-2] (regime II)."""
         d = self.backend.pull()
+        n = len(d.v)
+        two = self.dimension == 2
         impulses = np.asarray(impulses, float)
-        if impulses.shape != d.v.shape or not np.all(np.isfinite(impulses)):
-            raise ValueError(f"impulses must be a finite array of shape {d.v.shape}")
+        shape = (n, 2) if two else d.v.shape
+        if impulses.shape != shape or not np.all(np.isfinite(impulses)):
+            raise ValueError(f"impulses must be a finite array of shape {shape}")
+        if two:
+            impulses = planar.embed_vectors(impulses)
         free = ~self.static.fixed
         d.v[free] += impulses[free] / self.static.mass[free, None]
         if angular is not None:
             angular = np.asarray(angular, float)
-            if angular.shape != d.w.shape or not np.all(np.isfinite(angular)):
-                raise ValueError(f"angular impulses must be finite, shape {d.w.shape}")
+            shape = (n,) if two else d.w.shape
+            if angular.shape != shape or not np.all(np.isfinite(angular)):
+                raise ValueError(f"angular impulses must be finite, shape {shape}")
+            if two:
+                angular = planar.embed_angular(angular)
             d.w[free] += angular[free] / self.static.inertia[free, None]
         self.backend.push(d)
 
@@ -456,21 +523,29 @@ class Simulation:
 
     # ------------------------------------------------------------ measurements
     def positions(self) -> np.ndarray:
-        return self.backend.pull().x.copy()
+        """Positions (m), (N, 3) or (N, 2) in 2D."""
+        x = self.backend.pull().x
+        return planar.project_vectors(x) if self.dimension == 2 else x.copy()
 
     def velocities(self) -> np.ndarray:
-        return self.backend.pull().v.copy()
+        """Fluctuating velocities (m/s), (N, 3) or (N, 2) in 2D."""
+        v = self.backend.pull().v
+        return planar.project_vectors(v) if self.dimension == 2 else v.copy()
 
     def angular_velocities(self) -> np.ndarray:
-        return self.backend.pull().w.copy()
+        """Angular velocities (rad/s), (N, 3), or (N,) about z in 2D."""
+        w = self.backend.pull().w
+        return planar.project_angular(w) if self.dimension == 2 else w.copy()
 
     @property
     def lengths(self) -> np.ndarray:
-        return self.backend.pull().lengths.copy()
+        """Cell lengths (m), (3,) or (2,) in 2D."""
+        return self.backend.pull().lengths[:self.dimension].copy()
 
     @property
     def volume(self) -> float:
-        return float(np.prod(self.backend.pull().lengths))
+        """Cell volume (m^3), the area L1 L2 (m^2) in 2D."""
+        return float(np.prod(self.backend.pull().lengths[:self.dimension]))
 
     @property
     def strain(self) -> np.ndarray:
@@ -479,26 +554,32 @@ class Simulation:
 
     @property
     def strain_rate(self) -> np.ndarray:
-        """Compression strain rates (1/s) applied in the last chunk."""
-        return self._strain_rate.copy()
+        """Compression strain rates (1/s) applied in the last chunk ((2,) in 2D)."""
+        return self._strain_rate[:self.dimension].copy()
 
     def contacts(self) -> ContactNetwork:
         """The touching contacts now (`openmm_gran.network.ContactNetwork`): net normal
         forces (damping and cohesion included), tangential forces, K_N, K_T and the sliding
         status from the contact law."""
-        return contacts_of_dynamics(self.backend.pull(), self.law, len(self.static.radius))
+        return contacts_of_dynamics(self.backend.pull(), self.law, len(self.static.radius),
+                                    dimension=self.dimension)
 
     def stress(self) -> np.ndarray:
-        """Stress tensor (Pa, compression positive): contact + kinetic terms (Eq. 5 of [Roux-review])."""
-        return self.contact_stress() + law.kinetic_stress(self.static.mass,
-                                                          self.backend.pull().v, self.volume)
+        """Stress tensor (Pa, compression positive): contact + kinetic terms (Eq. 5 of
+        [Roux-review]); in 2D the (2, 2) tensor (1/A)[sum m v v + sum Fc r] in N/m."""
+        k = self.dimension
+        kin = law.kinetic_stress(self.static.mass, self.backend.pull().v, self.volume)
+        return self.contact_stress() + kin[:k, :k]
 
     def contact_stress(self) -> np.ndarray:
+        """Contact part (1/V) sum_c Fc r_c (Pa; (2, 2) in N/m in 2D)."""
         d = self.backend.pull()
-        return law.contact_stress(d.fc, d.rb, self.volume)
+        k = self.dimension
+        return law.contact_stress(d.fc, d.rb, self.volume)[:k, :k]
 
     def pressure(self) -> float:
-        return float(np.trace(self.stress()) / 3.0)
+        """Mean stress trace/d (Pa; N/m in 2D)."""
+        return float(np.trace(self.stress()) / self.dimension)
 
     def kinetic_energy(self, exclude_rattlers: bool = False, contacts=None) -> float:
         """Translational + rotational kinetic energy (J), velocities relative to the
@@ -509,7 +590,8 @@ class Simulation:
         if exclude_rattlers:
             from .measures import rattlers
             c = contacts if contacts is not None else self.contacts()
-            keep = ~rattlers(c.pairs, len(d.v), frictionless=self.law.frictionless)
+            keep = ~rattlers(c.pairs, len(d.v), frictionless=self.law.frictionless,
+                             dimension=self.dimension)
         return float(0.5 * np.sum((self.static.mass * np.einsum("ij,ij->i", d.v, d.v))[keep])
                      + 0.5 * np.sum((self.static.inertia
                                      * np.einsum("ij,ij->i", d.w, d.w))[keep]))
@@ -552,15 +634,22 @@ class Simulation:
         return self.backend.pull().cell_work
 
     def dimensionless(self) -> dict:
-        """Control numbers: stiffness number κ = (Ẽ/P)^(2/3) (material 0), inertial number
-        I = max|ε̇| sqrt(m/(aP)), friction μ, damping ratio ζ."""
+        """Control numbers: stiffness number κ = (Ẽ/P)^(2/3) (Hertz, material 0) or
+        K_N/(a^(d-2) P) (linear law; K_N/P in 2D, [Roux-lectures-1]), inertial number
+        I = max|ε̇| sqrt(m/(a^(d-2) P)) (sqrt(m/(aP)) in 3D, sqrt(m/P) in 2D), friction μ,
+        damping ratio ζ."""
         p = self.pressure()
-        E = self.static.materials.young_modulus[0]
-        nu = self.static.materials.poisson_ratio[0]
-        et = E / (1 - nu ** 2)
-        kappa = (et / p) ** (2 / 3) if p > 0 else math.inf
+        scale = self.mean_diameter ** (self.dimension - 2)    # a in 3D, 1 in 2D
+        if self.law.normal.name == "linear":
+            kn = float(self.static.contact_model().normal_stiffness)
+            kappa = kn / (scale * p) if p > 0 else math.inf
+        else:
+            E = self.static.materials.young_modulus[0]
+            nu = self.static.materials.poisson_ratio[0]
+            et = E / (1 - nu ** 2)
+            kappa = (et / p) ** (2 / 3) if p > 0 else math.inf
         rate = float(np.max(np.abs(self._strain_rate)))
-        inertial = rate * math.sqrt(self.mean_mass / (self.mean_diameter * p)) if p > 0 \
+        inertial = rate * math.sqrt(self.mean_mass / (scale * p)) if p > 0 \
             else math.inf
         out = {"kappa": kappa, "inertial_number": inertial, "friction": self.static.friction,
                "damping_ratio": self.static.damping_ratio,
@@ -578,25 +667,27 @@ class Simulation:
         d = self.backend.pull()
         c = self.contacts()
         s0 = self._initial_state
-        cell = np.diag(d.lengths)
-        st = State(radius=self.static.radius.copy(), position=d.x.copy(), cell=cell,
-                   materials=s0.materials, velocity=d.v.copy(), angular_velocity=d.w.copy(),
+        k = self.dimension
+        cell = np.diag(d.lengths[:k])
+        st = State(radius=self.static.radius.copy(), position=self.positions(), cell=cell,
+                   materials=s0.materials, velocity=self.velocities(),
+                   angular_velocity=self.angular_velocities(),
                    material=self.static.material.copy(), fixed=self.static.fixed.copy(),
                    contact_model=self.static.contact_model(),
-                   contacts=Contacts(c.pairs.copy(), c.image.copy(),
-                                     c.tangential_force.copy()),
-                   time=d.time, step=d.step)
+                   contacts=Contacts(c.pairs.copy(), c.image[:, :k].copy(),
+                                     c.tangential_force[:, :k].copy()),
+                   time=d.time, step=d.step, dimension=k)
         st.extras["cell/stress"] = self.stress()
-        st.extras["cell/servo_integral"] = self._servo_integral.copy()
+        st.extras["cell/servo_integral"] = self._servo_integral[:k].copy()
         if self._frozen is not None:
             fi, fj, fimg = self._frozen
             st.extras["contacts/frozen_pairs"] = np.stack([fi, fj], axis=1)
-            st.extras["contacts/frozen_image"] = fimg.copy()
+            st.extras["contacts/frozen_image"] = fimg[:, :k].copy()
         st.extras["contacts/normal_force"] = c.normal_force.copy()
         if self.law.cohesive:
             bp, bimg = bridges_of_dynamics(d)
             st.extras["contacts/bridge_pairs"] = bp
-            st.extras["contacts/bridge_image"] = bimg
+            st.extras["contacts/bridge_image"] = bimg[:, :k]
         st.extras["contacts/overlap"] = c.overlap.copy()
         st.extras["dimensionless"] = self.dimensionless()
         return st
@@ -604,13 +695,17 @@ class Simulation:
 
 # ---------------------------------------------------------------- helpers
 def default_dt(state: State, loading: Loading | None = None, factor: float = 0.05) -> float:
-    """0.05 sqrt(m/K_N) with m the mean grain mass and K_N the normal stiffness at the
+    """0.05 sqrt(m/K_N) with m the mean grain mass and K_N the normal stiffness: that of the
+    linear law (contact_model.normal_stiffness), or, for Hertz, the stiffness at the
     reference contact force: the larger of the mean force of the current contacts and
     the force π a² P/(z Φ) at the largest target stress (z = 6, Φ = 0.64), or at 100 kPa
     when the state has neither contacts nor a stress target (s)."""
     r = state.radius
     a = 2 * r.mean()
     m = state.mass.mean()
+    cm = state.contact_model
+    if cm.normal == "linear":   # constant stiffness: 0.05 sqrt(m/K_N), any dimension
+        return float(factor * math.sqrt(m / float(cm.normal_stiffness)))
     i, j, img, dist = find_pairs(state.position, r, state.lengths, 0.0)
     h = r[i] + r[j] - dist
     consts = law.pair_constants(i, j, r, state.material, state.materials, state.mass)

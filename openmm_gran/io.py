@@ -20,6 +20,12 @@ a key without a slash (``"kappa"``, ``"source"``) is an attribute of the root gr
 dataset or root attribute that the reader does not know is returned in ``extras`` the same
 way, so files round-trip. ``/trajectory`` (see :mod:`openmm_gran.trajectory`) and the
 engine snapshot of checkpoints (:mod:`openmm_gran.snapshot`) are skipped.
+
+2D files (docs/FORMATS.md section 5): root attribute ``dimension = 2`` (absent: 3);
+position, velocity (N, 2), angular_velocity (N,), cell (2, 2), contacts image and
+tangential_force (Nc, 2); /materials/density is an areal density (kg/m^2) and
+young_modulus, poisson_ratio are optional (NaN when absent: the 2D law's parameters are in
+/contact_model: normal = "linear", normal_stiffness K_N in N/m, tangential_ratio ...).
 """
 from __future__ import annotations
 
@@ -36,7 +42,7 @@ from .state import ContactModel, Contacts, Materials, State, StateError
 FORMAT = "openmm-gran/state"
 VERSION = 1
 
-_ROOT_ATTRS = ("format", "version", "time", "step")
+_ROOT_ATTRS = ("format", "version", "time", "step", "dimension")
 _KNOWN = {
     "grains/radius", "grains/position", "grains/velocity", "grains/angular_velocity",
     "grains/material", "grains/fixed",
@@ -49,7 +55,8 @@ _SKIP_GROUPS = ("trajectory", "engine_snapshot")  # snapshot: openmm_gran.snapsh
 # ------------------------------------------------------------------------ reading
 #: optional float attributes of /contact_model (SI: N/m, rad, m^3, -), with ContactModel's
 #: defaults when absent
-_MODEL_FLOATS = ("surface_tension", "contact_angle", "bridge_volume", "tangential_ratio")
+_MODEL_FLOATS = ("surface_tension", "contact_angle", "bridge_volume", "tangential_ratio",
+                 "normal_stiffness")
 
 def load_state(path, validate: bool = True) -> State:
     """Read a state file; raise StateError naming the file and field on any problem.
@@ -100,20 +107,35 @@ def read_state(root: h5py.Group, name: str = "<hdf5>") -> State:
     if step != int(step):
         raise StateError(f"{name}: attribute step must be an integer, got {step}")
     step = int(step)
+    dim = _attr_float(attrs, "dimension", 3, name, "/")
+    if dim not in (2, 3):
+        raise StateError(f"{name}: root attribute dimension is {dim:g}, expected 2 or 3")
+    dim = int(dim)
+    where = " (dimension = 2)" if dim == 2 else ""
 
     radius = _dataset(root, "grains/radius", name, required=True, ndim=1)
     n = len(radius)
-    position = _dataset(root, "grains/position", name, required=True, shape=(n, 3))
-    velocity = _dataset(root, "grains/velocity", name, shape=(n, 3))
-    omega = _dataset(root, "grains/angular_velocity", name, shape=(n, 3))
+    position = _dataset(root, "grains/position", name, required=True, shape=(n, dim),
+                        where=where)
+    velocity = _dataset(root, "grains/velocity", name, shape=(n, dim), where=where)
+    omega = _dataset(root, "grains/angular_velocity", name,
+                     shape=(n, 3) if dim == 3 else (n,), where=where)
     material = _dataset(root, "grains/material", name, shape=(n,), kind="int")
     fixed = _dataset(root, "grains/fixed", name, shape=(n,), kind="bool")
 
-    E = _dataset(root, "materials/young_modulus", name, required=True, ndim=1)
-    m = len(E)
-    nu = _dataset(root, "materials/poisson_ratio", name, required=True, shape=(m,))
-    rho = _dataset(root, "materials/density", name, required=True, shape=(m,))
-    cell = _dataset(root, "cell/matrix", name, required=True, shape=(3, 3))
+    if dim == 3:
+        E = _dataset(root, "materials/young_modulus", name, required=True, ndim=1)
+        m = len(E)
+        nu = _dataset(root, "materials/poisson_ratio", name, required=True, shape=(m,))
+        rho = _dataset(root, "materials/density", name, required=True, shape=(m,))
+    else:   # 2D: E and nu optional (the 2D law's parameters are in /contact_model)
+        rho = _dataset(root, "materials/density", name, required=True, ndim=1)
+        m = len(rho)
+        E = _dataset(root, "materials/young_modulus", name, shape=(m,))
+        nu = _dataset(root, "materials/poisson_ratio", name, shape=(m,))
+        E = np.full(m, np.nan) if E is None else E
+        nu = np.full(m, np.nan) if nu is None else nu
+    cell = _dataset(root, "cell/matrix", name, required=True, shape=(dim, dim), where=where)
 
     cm = ContactModel()
     if "contact_model" in root:
@@ -124,6 +146,7 @@ def read_state(root: h5py.Group, name: str = "<hdf5>") -> State:
                                       "/contact_model"),
             tangential=_attr_str(g.attrs.get("tangential")) or cm.tangential,
             cohesion=_attr_str(g.attrs.get("cohesion")) or cm.cohesion,
+            normal=_attr_str(g.attrs.get("normal")) or cm.normal,
             **{k: _attr_float(g.attrs, k, getattr(cm, k), name, "/contact_model")
                for k in _MODEL_FLOATS})
         if np.isnan(cm.tangential_ratio):   # "not set" written as NaN: Mindlin's value
@@ -136,15 +159,16 @@ def read_state(root: h5py.Group, name: str = "<hdf5>") -> State:
         if pairs.shape[1] != 2:
             raise StateError(f"{name}: /contacts/pairs has shape {pairs.shape}, "
                              f"expected ({nc}, 2)")
-        image = _dataset(root, "contacts/image", name, shape=(nc, 3), kind="int")
+        image = _dataset(root, "contacts/image", name, shape=(nc, dim), kind="int",
+                         where=where)
         if image is None:
             # not stored: the nearest image of j for the stored positions
             if nc and (pairs.min() < 0 or pairs.max() >= n):
                 raise StateError(f"{name}: /contacts/pairs refers to grains outside 0..{n - 1}")
             d = position[pairs[:, 1]] - position[pairs[:, 0]]
             image = -np.rint(d / np.diag(cell)).astype(np.int64)
-        tf = _dataset(root, "contacts/tangential_force", name, shape=(nc, 3))
-        contacts = Contacts(pairs, image, np.zeros((nc, 3)) if tf is None else tf)
+        tf = _dataset(root, "contacts/tangential_force", name, shape=(nc, dim), where=where)
+        contacts = Contacts(pairs, image, np.zeros((nc, dim)) if tf is None else tf)
     else:
         for other in ("contacts/image", "contacts/tangential_force"):
             if other in root:
@@ -169,10 +193,11 @@ def read_state(root: h5py.Group, name: str = "<hdf5>") -> State:
                  materials=Materials(E, nu, rho), velocity=velocity,
                  angular_velocity=omega, material=material, fixed=fixed,
                  contact_model=cm, contacts=contacts, time=float(time), step=step,
-                 extras=extras)
+                 extras=extras, dimension=dim)
 
 
-def _dataset(root, path, name, required=False, shape=None, ndim=None, kind="float"):
+def _dataset(root, path, name, required=False, shape=None, ndim=None, kind="float",
+             where=""):
     if path not in root:
         if required:
             raise StateError(f"{name}: required dataset /{path} is missing")
@@ -183,7 +208,8 @@ def _dataset(root, path, name, required=False, shape=None, ndim=None, kind="floa
     a = obj[()]
     a = np.asarray(a)
     if shape is not None and a.shape != tuple(shape):
-        raise StateError(f"{name}: /{path} has shape {a.shape}, expected {tuple(shape)}")
+        raise StateError(f"{name}: /{path} has shape {a.shape}, expected "
+                         f"{tuple(shape)}{where}")
     if ndim is not None and a.ndim != ndim:
         raise StateError(f"{name}: /{path} has shape {a.shape}, expected {ndim} dimension(s)")
     if kind == "float":
@@ -389,6 +415,9 @@ def write_state(root: h5py.Group, state: State) -> None:
     root.attrs["version"] = np.int64(VERSION)
     root.attrs["time"] = np.float64(state.time)
     root.attrs["step"] = np.int64(state.step)
+    dim = int(getattr(state, "dimension", 3))
+    if dim == 2:
+        root.attrs["dimension"] = np.int64(2)   # absent = 3 (docs/FORMATS.md section 5)
     g = root.require_group("grains")
     g.create_dataset("radius", data=np.asarray(state.radius, np.float64))
     g.create_dataset("position", data=np.asarray(state.position, np.float64))
@@ -397,8 +426,10 @@ def write_state(root: h5py.Group, state: State) -> None:
     g.create_dataset("material", data=np.asarray(state.material, np.int64))
     g.create_dataset("fixed", data=np.asarray(state.fixed, bool))
     g = root.require_group("materials")
-    g.create_dataset("young_modulus", data=np.asarray(state.materials.young_modulus, float))
-    g.create_dataset("poisson_ratio", data=np.asarray(state.materials.poisson_ratio, float))
+    for key in ("young_modulus", "poisson_ratio"):
+        a = np.asarray(getattr(state.materials, key), float)
+        if dim == 3 or np.all(np.isfinite(a)):    # 2D: absent when not given
+            g.create_dataset(key, data=a)
     g.create_dataset("density", data=np.asarray(state.materials.density, float))
     g = root.require_group("cell")
     g.create_dataset("matrix", data=np.asarray(state.cell, np.float64))
@@ -407,14 +438,15 @@ def write_state(root: h5py.Group, state: State) -> None:
     g.attrs["damping_ratio"] = np.float64(state.contact_model.damping_ratio)
     g.attrs["tangential"] = str(state.contact_model.tangential)
     g.attrs["cohesion"] = str(state.contact_model.cohesion)
+    g.attrs["normal"] = str(state.contact_model.normal)
     for k in _MODEL_FLOATS:
         g.attrs[k] = np.float64(getattr(state.contact_model, k))
     c = state.contacts
     g = root.require_group("contacts")
     g.create_dataset("pairs", data=np.asarray(c.pairs, np.int64).reshape(-1, 2))
-    g.create_dataset("image", data=np.asarray(c.image, np.int64).reshape(-1, 3))
+    g.create_dataset("image", data=np.asarray(c.image, np.int64).reshape(-1, dim))
     g.create_dataset("tangential_force",
-                     data=np.asarray(c.tangential_force, np.float64).reshape(-1, 3))
+                     data=np.asarray(c.tangential_force, np.float64).reshape(-1, dim))
     for key, value in (state.extras or {}).items():
         key = str(key).strip("/")
         if not key:

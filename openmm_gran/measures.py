@@ -21,10 +21,14 @@ Conventions (SI throughout, as in :mod:`openmm_gran.state` and :mod:`openmm_gran
 Rattlers ([Roux-lectures-2], [Roux-review]): grains that carry no force. They are found by iterative removal: a grain
 with fewer than ``k`` contacts with the remaining grains cannot be in equilibrium under
 non-zero contact forces, so it is removed with its contacts, and the removal is repeated until
-no such grain remains. k = 2 for frictional spheres (one contact force cannot be balanced; two
-opposite ones can, inside the Coulomb cones) and k = 4 = d + 1 for frictionless ones (central
-forces need at least d + 1 contacts in generic positions). The remaining grains and contacts
-form the backbone (the force-carrying network).
+no such grain remains. k = 2 for frictional grains (one contact force cannot be balanced; two
+opposite ones can, inside the Coulomb cones) and k = d + 1 for frictionless ones (central
+forces need at least d + 1 contacts in generic positions): 4 for spheres, 3 for disks. The
+remaining grains and contacts form the backbone (the force-carrying network).
+
+2D states (disks, ``state.dimension == 2``): Phi = sum pi R^2 / A, the network's arrays
+keep 3 components with z = 0, stresses are in N/m, and `summary` uses the 2D forms
+(pressure = trace/2, Eq. 6 as P = z Phi <F_N>/(pi a)).
 """
 from __future__ import annotations
 
@@ -58,7 +62,7 @@ def contact_network(state) -> ContactNetwork:
 
 # ------------------------------------------------------------------- density, coordination
 def solid_fraction(state) -> float:
-    """Phi = sum (4/3) pi R^3 / V (-)."""
+    """Phi = sum (4/3) pi R^3 / V (-), sum pi R^2 / A for disks."""
     return float(state.solid_fraction)
 
 
@@ -79,13 +83,17 @@ def coordination(pairs: np.ndarray, n_grains: int) -> float:
 
 
 def rattlers(pairs: np.ndarray, n_grains: int, frictionless: bool,
-             min_contacts: int | None = None) -> np.ndarray:
+             min_contacts: int | None = None, dimension: int = 3) -> np.ndarray:
     """Bool (N,) mask of the rattlers, by iterative removal (module doc).
 
     A grain is removed while it has fewer than ``min_contacts`` contacts with non-removed
-    grains; default 4 if ``frictionless`` else 2. Grains with no contact are rattlers.
+    grains; default d + 1 (4 for spheres, 3 for disks: ``dimension``) if ``frictionless``,
+    else 2. Grains with no contact are rattlers.
     """
-    k = (4 if frictionless else 2) if min_contacts is None else int(min_contacts)
+    if dimension not in (2, 3):
+        raise ValueError(f"dimension must be 2 or 3, got {dimension!r}")
+    k = ((dimension + 1) if frictionless else 2) if min_contacts is None \
+        else int(min_contacts)
     pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
     removed = np.zeros(n_grains, bool)
     active = np.ones(len(pairs), bool)
@@ -99,9 +107,9 @@ def rattlers(pairs: np.ndarray, n_grains: int, frictionless: bool,
 
 
 def backbone(pairs: np.ndarray, n_grains: int, frictionless: bool,
-             min_contacts: int | None = None):
+             min_contacts: int | None = None, dimension: int = 3):
     """(rattler mask (N,), backbone contact mask (Nc,)): contacts between non-rattlers."""
-    rat = rattlers(pairs, n_grains, frictionless, min_contacts)
+    rat = rattlers(pairs, n_grains, frictionless, min_contacts, dimension)
     pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
     keep = ~(rat[pairs[:, 0]] | rat[pairs[:, 1]]) if len(pairs) else np.zeros(0, bool)
     return rat, keep
@@ -113,15 +121,16 @@ def z_star_star(z_star: float, x2: float, x0: float) -> float:
 
 
 def coordination_measures(pairs: np.ndarray, n_grains: int, frictionless: bool,
-                          min_contacts: int | None = None) -> dict:
+                          min_contacts: int | None = None, dimension: int = 3) -> dict:
     """z, x0, z*, x2, z** of a contact list.
 
     z = 2 Nc / N over all contacts; x0 = rattler fraction; z* = 2 Nc_b / N_b over the
     backbone (equal to z/(1 - x0) when rattlers have no contact at all); x2 = (backbone
     grains with exactly 2 backbone contacts) / N; z** of Eq. 34 (meaningful with friction:
     [Roux-review] Eq. 35, H = (3/2) N (1 - x0)(z** - 4)). z* and z** are NaN without a backbone.
+    ``dimension`` selects the frictionless rattler rule (d + 1 contacts).
     """
-    rat, keep = backbone(pairs, n_grains, frictionless, min_contacts)
+    rat, keep = backbone(pairs, n_grains, frictionless, min_contacts, dimension)
     nb = int(n_grains - rat.sum())
     ncb = int(keep.sum())
     counts_b = contact_counts(np.asarray(pairs).reshape(-1, 2)[keep], n_grains)
@@ -282,7 +291,7 @@ def displacement_fluctuation(state_a, state_b, mask: np.ndarray | None = None,
         raise ValueError(f"displacement_fluctuation: the states have {state_a.n} and "
                          f"{state_b.n} grains; they must describe the same grains")
     ta = np.linalg.solve(state_a.cell, state_b.cell)   # cell_A^-1 cell_B
-    eps = np.eye(3) - 0.5 * (ta + ta.T)
+    eps = np.eye(len(ta)) - 0.5 * (ta + ta.T)
     enorm2 = float(np.sum(eps ** 2))
     if enorm2 == 0.0:
         raise ValueError("displacement_fluctuation: the cells are equal (zero strain): "
@@ -290,7 +299,7 @@ def displacement_fluctuation(state_a, state_b, mask: np.ndarray | None = None,
     if mask is None:
         net = contact_network(state_a)
         fr = _is_frictionless(state_a)
-        mask = ~rattlers(net.pairs, state_a.n, fr)
+        mask = ~rattlers(net.pairs, state_a.n, fr, dimension=getattr(state_a, "dimension", 3))
     mask = np.asarray(mask, bool)
     if not mask.any():
         raise ValueError("displacement_fluctuation: no grain selected (empty mask)")
@@ -322,16 +331,29 @@ def summary(state, axis: int = 2, frictionless: bool | None = None,
     along ``axis``), pressure_eq6 (z Phi <F_N>/(pi a^2), Eq. 6, with a = mean diameter).
     """
     fr = _is_frictionless(state) if frictionless is None else bool(frictionless)
+    dim = int(getattr(state, "dimension", 3))
+    if dim == 2 and axis == 2:
+        axis = 1      # the compression axis of the 2D biaxial test ("2" of [Roux-review])
     net = contact_network(state)
     phi = solid_fraction(state)
-    cm = coordination_measures(net.pairs, state.n, fr)
-    _, keep = backbone(net.pairs, state.n, fr)
+    cm = coordination_measures(net.pairs, state.n, fr, dimension=dim)
+    _, keep = backbone(net.pairs, state.n, fr, dimension=dim)
     sub = net.subset(keep) if backbone_only else net
     out = {"phi": phi, "e": void_ratio(phi), "frictionless_rattler_rule": fr, "axis": axis,
            "n_grains": state.n, "n_contacts": net.n_contacts}
     out.update(cm)
     nan = float("nan")
-    if sub.n_contacts:
+    if sub.n_contacts and dim == 2:
+        # the orientation expansions below (Legendre polynomials on the sphere) are 3D;
+        # in 2D only the fabric c2 = <n_axis^2> - 1/2 is reported
+        fn, ft = sub.normal_force, sub.tangential_force
+        slide, mob = friction_mobilization(fn, ft, net.friction)
+        out.update({"mean_normal_force": float(fn.mean()), "Z_1_3": force_moment(fn, 1 / 3),
+                    "Z_2": force_moment(fn, 2.0), "Z_tilde_5_3": z_tilde(fn, ft, sub.alpha_t),
+                    "sliding_fraction": slide, "mobilization": mob,
+                    "c2": float(np.mean(sub.normal[:, axis] ** 2) - 0.5), "A2": nan,
+                    "A4": nan, "f2": nan, "k0_estimate": nan})
+    elif sub.n_contacts:
         fn, ft = sub.normal_force, sub.tangential_force
         oc = orientation_coefficients(sub.normal, axis)
         f2 = force_anisotropy(sub.normal, fn, axis)
@@ -345,12 +367,13 @@ def summary(state, axis: int = 2, frictionless: bool | None = None,
         for k in ("mean_normal_force", "Z_1_3", "Z_2", "Z_tilde_5_3", "sliding_fraction",
                   "mobilization", "c2", "A2", "A4", "f2", "k0_estimate"):
             out[k] = nan
-    sig = network_stress(net)
-    out["pressure"] = float(np.trace(sig) / 3.0)
-    others = [k for k in range(3) if k != axis]
-    out["stress_ratio"] = (float(0.5 * (sig[others[0], others[0]] + sig[others[1], others[1]])
-                                 / sig[axis, axis]) if sig[axis, axis] != 0 else nan)
+    sig = network_stress(net)[:dim, :dim]
+    out["pressure"] = float(np.trace(sig) / dim)
+    others = [k for k in range(dim) if k != axis]
+    lateral = float(np.mean([sig[k, k] for k in others]))
+    out["stress_ratio"] = lateral / float(sig[axis, axis]) if sig[axis, axis] != 0 else nan
     a = 2.0 * float(state.radius.mean())
-    out["pressure_eq6"] = (out["z"] * phi * float(net.normal_force.mean()) / (np.pi * a * a)
-                           if net.n_contacts else 0.0)
+    # Eq. 6: P = z Phi <F_N>/(pi a^2) (3D); its 2D form z Phi <F_N>/(pi a) (N/m)
+    out["pressure_eq6"] = (out["z"] * phi * float(net.normal_force.mean())
+                           / (np.pi * a ** (dim - 1)) if net.n_contacts else 0.0)
     return out

@@ -144,7 +144,8 @@ class ContactNetwork:
             self.frictionless, self.dimension)
 
 
-def _finish(law, n_grains, i, j, image, r, h, dist, consts, fn_net, ft, fcoh, volume):
+def _finish(law, n_grains, i, j, image, r, h, dist, consts, fn_net, ft, fcoh, volume,
+            dimension=3):
     n = r / np.where(dist > 0, dist, 1.0)[:, None]
     kn, kt = law.stiffness(h, consts)
     if law.frictionless:
@@ -153,7 +154,7 @@ def _finish(law, n_grains, i, j, image, r, h, dist, consts, fn_net, ft, fcoh, vo
     return ContactNetwork(int(n_grains), np.stack([i, j], axis=1).astype(np.int64),
                           np.asarray(image, np.int64).reshape(-1, 3), r, n, h, fn_net, ft,
                           np.asarray(consts.alpha_t, float), law.friction, float(volume),
-                          kn, kt, fcoh, sliding, law.frictionless)
+                          kn, kt, fcoh, sliding, law.frictionless, int(dimension))
 
 
 def contacts_of_state(state, law=None) -> ContactNetwork:
@@ -165,9 +166,10 @@ def contacts_of_state(state, law=None) -> ContactNetwork:
     (listed pairs that no longer touch are ignored). ``law`` defaults to the state's own
     (`state.contact_model.law()`): pass another to probe the same packing with another law.
     """
+    from .planar import embedded_contacts, embedded_geometry
+
     law = state.contact_model.law() if law is None else law
-    x = state.position
-    L = state.lengths
+    x, L = embedded_geometry(state)     # a 2D state at z = 0 (openmm_gran.planar)
     i, j, img, _ = find_pairs(x, state.radius, L, 0.0)
     r = branch_vectors(x, L, i, j, img)
     h, dist = overlap_from_branch(r, state.radius[i], state.radius[j])
@@ -180,17 +182,23 @@ def contacts_of_state(state, law=None) -> ContactNetwork:
     ft = np.zeros((len(i), 3))
     hist = state.contacts
     if len(hist) and len(i):
-        q = match_pairs(hist.pairs[:, 0], hist.pairs[:, 1], hist.image, i, j, img, state.n)
+        if getattr(state, "dimension", 3) == 2:
+            h_pairs, h_image, h_tf = embedded_contacts(hist)
+        else:
+            h_pairs, h_image, h_tf = hist.pairs, hist.image, hist.tangential_force
+        q = match_pairs(h_pairs[:, 0], h_pairs[:, 1], h_image, i, j, img, state.n)
         hit = q >= 0
-        s = np.asarray(hist.tangential_force, float)[q[hit]]
+        s = np.asarray(h_tf, float)[q[hit]]
         nh = r[hit] / dist[hit, None]
         ft[hit] = s - np.einsum("ca,ca->c", s, nh)[:, None] * nh
-    return _finish(law, state.n, i, j, img, r, h, dist, consts, fn, ft, fcoh, state.volume)
+    return _finish(law, state.n, i, j, img, r, h, dist, consts, fn, ft, fcoh, state.volume,
+                   getattr(state, "dimension", 3))
 
 
-def contacts_of_dynamics(d, law, n_grains: int) -> ContactNetwork:
+def contacts_of_dynamics(d, law, n_grains: int, dimension: int = 3) -> ContactNetwork:
     """The touching pairs of the engine's state `Dynamics` (forces of the last step, the
-    viscous part included)."""
+    viscous part included). ``dimension`` 2: the disks of a 2D run (z = 0), whose network
+    volume is the cell area L1 L2 (m^2)."""
     r = d.rb
     h, dist = overlap_from_branch(r, d.consts.ri, d.consts.rj)
     t = h > 0
@@ -201,7 +209,8 @@ def contacts_of_dynamics(d, law, n_grains: int) -> ContactNetwork:
     consts = _subset_consts(d.consts, t)
     fcoh = law.cohesion_force(h[t], np.ones(int(t.sum()), bool), consts)
     return _finish(law, n_grains, d.pi[t], d.pj[t], d.img[t], r[t], h[t], dist[t], consts,
-                   fn, ft, fcoh, float(np.prod(d.lengths)))
+                   fn, ft, fcoh, float(np.prod(np.asarray(d.lengths)[:int(dimension)])),
+                   dimension)
 
 
 def bridges_of_dynamics(d):

@@ -9,6 +9,17 @@ does not depend on the impact velocity (the equation of motion of h scales out),
 and e are in one-to-one correspondence: `restitution_coefficient(zeta)` integrates the
 dimensionless collision, `damping_ratio_from_restitution(e)` inverts it. YADE and LAMMPS
 users think in e; the engine stores zeta.
+
+With the linear normal law (constant K_N) the collision is a damped oscillator,
+h'' + 2 zeta w h' + w^2 h = 0 with w = sqrt(K_N/m*), and e has a closed form
+(`linear_restitution_coefficient`). Because the total normal force is never tensile, the
+contact force vanishes at the inflection point h'' = 0 (while h > 0), not when h returns to
+0: with beta = zeta/sqrt(1 - zeta^2) the force lasts t_F = (pi - 2 arctan beta)/w_d,
+w_d = w sqrt(1 - zeta^2), and e = exp(-beta (pi - 2 arctan beta)) (Schwager & Poeschel,
+Phys. Rev. E 2008); the grains then separate at constant velocity. The textbook values
+t = pi/w_d, e = exp(-zeta pi/sqrt(1 - zeta^2)) belong to a dashpot allowed to pull, and
+coincide with these to first order in zeta. `restitution(zeta, normal)` and
+`damping_ratio(e, normal)` dispatch on the normal sub-model.
 """
 from __future__ import annotations
 
@@ -71,19 +82,61 @@ def restitution_coefficient(zeta: float) -> float:
     return float(-y_end[1]) if np.isfinite(y_end[1]) else 0.0
 
 
-def damping_ratio_from_restitution(e: float) -> float:
-    """The damping ratio zeta giving a Hertz collision the restitution coefficient ``e``
-    (0 < e <= 1; e = 1 -> zeta = 0)."""
+def damping_ratio_from_restitution(e: float, normal: str = "hertz") -> float:
+    """The damping ratio zeta giving a binary collision with the normal sub-model
+    ``normal`` ("hertz" or "linear") the restitution coefficient ``e`` (0 < e <= 1;
+    e = 1 -> zeta = 0)."""
     if not (0.0 < e <= 1.0):
         raise ValueError(f"coefficient of restitution must lie in (0, 1], got {e}")
     if e == 1.0:
         return 0.0
     from scipy.optimize import brentq
 
+    f = restitution_function(normal)
     hi = 1.0
-    while restitution_coefficient(hi) > e:
+    while f(hi) > e:
         hi *= 2.0
         if hi > 1e3:
             raise ValueError(f"coefficient of restitution {e} is below what viscous damping "
-                             "of a Hertz contact can give")
-    return float(brentq(lambda z: restitution_coefficient(z) - e, 0.0, hi, xtol=1e-12))
+                             f"of a {normal} contact can give")
+    return float(brentq(lambda z: f(z) - e, 0.0, hi, xtol=1e-12))
+
+
+def linear_restitution_coefficient(zeta: float) -> float:
+    """Coefficient of restitution of a linear (constant K_N) contact with damping ratio
+    ``zeta`` and a normal force that is never tensile (module docstring):
+    e = exp(-2 arctan(y)/y) with y = sqrt(1 - zeta^2)/zeta, i.e.
+    exp(-beta (pi - 2 arctan beta)), beta = zeta/sqrt(1 - zeta^2), for zeta < 1; e^-2 at
+    zeta = 1; exp(-2 artanh(x)/x), x = sqrt(zeta^2 - 1)/zeta, above (overdamped)."""
+    if zeta < 0 or not math.isfinite(zeta):
+        raise ValueError(f"damping ratio must be finite and >= 0, got {zeta}")
+    if zeta == 0:
+        return 1.0
+    if zeta < 1.0:
+        y = math.sqrt(1.0 - zeta * zeta) / zeta
+        return math.exp(-2.0 * math.atan(y) / y)
+    if zeta == 1.0:
+        return math.exp(-2.0)
+    x = math.sqrt(zeta * zeta - 1.0) / zeta
+    return math.exp(-2.0 * math.atanh(x) / x)
+
+
+def linear_force_duration(zeta: float, stiffness: float, reduced_mass: float) -> float:
+    """Duration (s) of the repulsive contact force of a linear collision (until the
+    inflection point where K_N h + damping force = 0): (pi - 2 arctan beta)/w_d for
+    zeta < 1 (module docstring); w = sqrt(K_N/m*) (K_N in N/m, m* in kg)."""
+    w = math.sqrt(stiffness / reduced_mass)
+    if zeta < 1.0:
+        beta = zeta / math.sqrt(1.0 - zeta * zeta)
+        return (math.pi - 2.0 * math.atan(beta)) / (w * math.sqrt(1.0 - zeta * zeta))
+    raise ValueError(f"force duration implemented for zeta < 1, got {zeta}")
+
+
+def restitution_function(normal: str):
+    """e(zeta) of the normal sub-model ``normal`` ("hertz": integrated, "linear": closed
+    form)."""
+    try:
+        return {"hertz": restitution_coefficient, "linear": linear_restitution_coefficient}[
+            normal]
+    except KeyError:
+        raise ValueError(f"no restitution relation for normal model {normal!r}") from None

@@ -24,7 +24,7 @@ import numpy as np
 from .cohesion import COHESION, capillary_constants
 from .damping import Viscous
 from .expr import numpy_function
-from .normal import Hertz
+from .normal import NORMAL
 from .rolling import ROLLING
 from .tangential import TANGENTIAL
 
@@ -44,7 +44,8 @@ def at_coulomb_limit(repulsive_normal_force, tangential_magnitude, mu: float,
 class PairConstants:
     """Per-pair constants of the contact law (arrays of length P).
 
-    hertz: k_H = (4/3) E* sqrt(R*) (N/m^1.5); alpha_t: K_T/K_N (-); mstar: reduced mass
+    hertz: the normal law's constant ``kh``: k_H = (4/3) E* sqrt(R*) (N/m^1.5) of Hertz,
+    or K_N (N/m) of the linear law; alpha_t: K_T/K_N (-); mstar: reduced mass
     (kg); ri, rj: radii (m); cap_force F0 (N), cap_a = 2V/(pi R~) (m^2), cap_rupture D0 (m)
     of the capillary bridges (zeros without cohesion).
     """
@@ -81,9 +82,9 @@ class ContactLaw:
 
         model.validate()
         self.model = model
-        self.normal = Hertz()
         self.damping = Viscous()
         try:
+            self.normal = NORMAL[model.normal]()
             self.tangential = TANGENTIAL[model.tangential]()
             self.cohesion = COHESION[model.cohesion]()
             self.rolling = ROLLING["none"]()
@@ -139,17 +140,26 @@ class ContactLaw:
         """Constants of the pairs (i[k], j[k]) from grain radii (m), materials and masses."""
         i = np.asarray(i, np.int64)
         j = np.asarray(j, np.int64)
-        E = materials.young_modulus[material]
-        nu = materials.poisson_ratio[material]
-        estar, gstar = effective_moduli(E[i], nu[i], E[j], nu[j])
         ri, rj = radius[i].astype(float), radius[j].astype(float)
-        rstar = ri * rj / (ri + rj)
-        hertz = (4.0 / 3.0) * estar * np.sqrt(rstar)
         ratio = self.model.tangential_ratio
-        if self.tangential.name == "linear" and ratio > 0:
+        fixed_ratio = self.tangential.name == "linear" and ratio > 0
+        if self.needs_elastic_constants:
+            self.check_materials(materials)
+        E = np.asarray(materials.young_modulus, float)[material]
+        nu = np.asarray(materials.poisson_ratio, float)[material]
+        with np.errstate(invalid="ignore"):   # NaN E, nu (2D files) where they are unused
+            estar, gstar = effective_moduli(E[i], nu[i], E[j], nu[j])
+        if self.normal.needs_materials:
+            rstar = ri * rj / (ri + rj)
+            hertz = (4.0 / 3.0) * estar * np.sqrt(rstar)
+        else:
+            hertz = np.full(len(i), float(self.model.normal_stiffness))
+        if ratio > 0 and (fixed_ratio or not self.tangential.active):
             alpha_t = np.full(len(i), float(ratio))
         else:
-            alpha_t = 4.0 * gstar / estar
+            # Mindlin's value (also reported, unused, for tangential "none"); 0 when the
+            # elastic constants are absent and the law does not need them
+            alpha_t = np.nan_to_num(4.0 * gstar / estar, nan=0.0)
         mstar = mass[i] * mass[j] / (mass[i] + mass[j])
         pc = PairConstants(hertz, alpha_t, mstar, ri, rj)
         if self.cohesive:
@@ -157,6 +167,26 @@ class ContactLaw:
             pc.cap_force, pc.cap_a, pc.cap_rupture = capillary_constants(
                 ri, rj, m.surface_tension, m.contact_angle, m.bridge_volume)
         return pc
+
+    @property
+    def needs_elastic_constants(self) -> bool:
+        """Whether the grains' E and nu enter the law: Hertz's k_H, or Mindlin's
+        K_T/K_N = 4G*/E* (tangential "mindlin", or "linear" with tangential_ratio 0)."""
+        t = self.tangential
+        return bool(self.normal.needs_materials or t.name == "mindlin"
+                    or (t.name == "linear" and not self.model.tangential_ratio > 0))
+
+    def check_materials(self, materials) -> None:
+        """StateError naming the field when E or nu are needed but absent or invalid."""
+        from ..state import StateError
+        for name in ("young_modulus", "poisson_ratio"):
+            a = np.asarray(getattr(materials, name), float)
+            if a.size == 0 or not np.all(np.isfinite(a)):
+                why = ("normal 'hertz'" if self.normal.needs_materials else
+                       f"tangential {self.tangential.name!r} with tangential_ratio "
+                       f"{self.model.tangential_ratio:g} (Mindlin's 4G*/E*)")
+                raise StateError(f"materials/{name} is required by the contact model "
+                                 f"({why}) but is absent or not finite")
 
     def interaction_range(self, radius) -> float:
         """How far beyond contact a pair may interact (m): the largest rupture distance."""

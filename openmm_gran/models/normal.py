@@ -1,7 +1,17 @@
-"""Normal elastic force: Hertz (the only normal model of the 3D studies).
+"""Normal elastic force: Hertz (the law of the 3D sphere studies) or linear.
 
-F_N = k_H h^(3/2), K_N = dF_N/dh = (3/2) k_H h^(1/2), elastic energy (2/5) k_H h^(5/2),
-k_H = (4/3) E* sqrt(R*) [Roux-review, Eq. 1; Johnson 1985]. h > 0 in contact (m).
+* ``hertz``: F_N = k_H h^(3/2), K_N = dF_N/dh = (3/2) k_H h^(1/2), elastic energy
+  (2/5) k_H h^(5/2), k_H = (4/3) E* sqrt(R*) [Roux-review, Eq. 1; Johnson 1985];
+* ``linear``: F_N = K_N h with a constant normal stiffness K_N (N/m, the ContactModel field
+  ``normal_stiffness``), energy K_N h^2/2: the law of the 2D disk studies [Roux-review,
+  Sect. 6], whose stiffness number is kappa = K_N/P (P a force per unit length in 2D;
+  [Roux-lectures-1]: kappa = K_N/(a^(d-2) P) in d dimensions), and LAMMPS' ``hooke``. It is
+  dimension independent (valid for spheres too).
+
+h > 0 in contact (m). Both formulas are written over the per-pair constant ``kh`` that the
+kernels carry: k_H of Hertz (N/m^1.5), or K_N itself for the linear law (N/m), so that the
+Numba kernel and the OpenMM passes take either law from these strings without a new
+argument (`ContactLaw.pair_constants` fills ``kh``).
 """
 from __future__ import annotations
 
@@ -21,3 +31,22 @@ class Hertz(SubModel):
         "energy": "0.4*kh*h*h*sqrt(h)",
     })
     stiffness: str = "K_N = (3/2) k_H h^(1/2) on the normal rows of G"
+    #: k_H needs the grains' elastic constants (E, nu)
+    needs_materials: bool = True
+
+
+@dataclass
+class Linear(SubModel):
+    name: str = "linear"
+    parameters: dict = field(default_factory=lambda: {
+        "normal_stiffness": ("N/m", "constant normal stiffness K_N (kh carries it)")})
+    formulas: dict = field(default_factory=lambda: {
+        "force": "kh*h",
+        "stiffness": "kh",
+        "energy": "0.5*kh*h*h",
+    })
+    stiffness: str = "K_N = normal_stiffness on the normal rows of G"
+    needs_materials: bool = False
+
+
+NORMAL = {"hertz": Hertz, "linear": Linear}
