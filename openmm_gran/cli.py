@@ -62,16 +62,23 @@ def describe_state(state: State) -> dict:
     from . import contact_law as law
     from . import measures
 
+    dim = int(state.dimension)
+    frictionless = state.contact_model.law().frictionless
     net = measures.contact_network(state)
-    cm = measures.coordination_measures(net.pairs, state.n,
-                                        frictionless=state.contact_model.law().frictionless)
-    sigma = measures.network_stress(net)
+    cm = measures.coordination_measures(net.pairs, state.n, frictionless=frictionless,
+                                        dimension=dim)
+    sigma = measures.network_stress(net)[:dim, :dim]
     sigma_kin = law.kinetic_stress(state.mass, state.velocity, state.volume)
-    pressure = float(np.trace(sigma) / 3.0)
+    pressure = float(np.trace(sigma) / dim)
     E = float(state.materials.young_modulus[0])
     nu = float(state.materials.poisson_ratio[0])
     e_tilde = E / (1 - nu ** 2)
-    kappa = (e_tilde / pressure) ** (2.0 / 3.0) if pressure > 0 else math.inf
+    if state.contact_model.normal == "linear":   # K_N/(a^(d-2) P) [Roux-lectures-1]
+        a = 2.0 * float(state.radius.mean())
+        kappa = (state.contact_model.normal_stiffness / (a ** (dim - 2) * pressure)
+                 if pressure > 0 else math.inf)
+    else:
+        kappa = (e_tilde / pressure) ** (2.0 / 3.0) if pressure > 0 else math.inf
     nc = net.n_contacts
     if nc:
         diameter = state.radius[net.pairs[:, 0]] + state.radius[net.pairs[:, 1]]
@@ -82,13 +89,14 @@ def describe_state(state: State) -> dict:
     z_star = cm["z_star"]
     return {
         "file_time": float(state.time),
+        "dimension": dim,
         "n": int(state.n),
         "solid_fraction": float(state.solid_fraction),
         "cell_lengths": [float(v) for v in state.lengths],
         "n_contacts": int(nc),
         "coordination": float(cm["z"]),
         "rattler_fraction": float(cm["x0"]),
-        "rattler_min_contacts": 4 if state.contact_model.law().frictionless else 2,
+        "rattler_min_contacts": dim + 1 if frictionless else 2,
         "backbone_coordination": float(z_star) if math.isfinite(z_star) else 0.0,
         "pressure": pressure,
         "stress": sigma.tolist(),
@@ -121,8 +129,12 @@ def cmd_info(args) -> int:
         sys.stdout.write("\n")
         return 0
     p = info["pressure"]
+    two = info["dimension"] == 2
+    unit = "N/m" if two else "Pa"
+    kappa_def = ("K_N/P" if two else "K_N/(aP)") if state.contact_model.normal == "linear" \
+        else "((E/(1-nu^2))/P)^(2/3)"
     lines = [
-        f"file                 {args.state}",
+        f"file                 {args.state}" + ("   (2D: disks)" if two else ""),
         f"grains N             {info['n']}",
         f"time                 {info['file_time']:.6g} s",
         "cell lengths         " + " x ".join(f"{v:.6g}" for v in info["cell_lengths"]) + " m",
@@ -132,10 +144,10 @@ def cmd_info(args) -> int:
         f"rattler fraction x0  {info['rattler_fraction']:.4f}"
         f"   (grains with < {info['rattler_min_contacts']} contacts, iteratively)",
         f"backbone z*          {info['backbone_coordination']:.4f}",
-        f"pressure P           {p:.6g} Pa",
-        "stress (Pa, compression positive):",
+        f"pressure P           {p:.6g} {unit}",
+        f"stress ({unit}, compression positive):",
         _fmt_tensor(info["stress"]),
-        f"stiffness kappa      {info['kappa']:.6g}   ((E/(1-nu^2))/P)^(2/3)",
+        f"stiffness kappa      {info['kappa']:.6g}   {kappa_def}",
         f"mean h/a             {info['mean_overlap_over_diameter']:.4g}   (a = diameter)",
         f"contact model        mu = {info['friction']:g}, damping ratio = "
         f"{info['damping_ratio']:g}, tangential = {info['tangential']}, "

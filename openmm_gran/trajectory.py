@@ -85,13 +85,21 @@ class TrajectoryWriter:
     def append(self, time, position, velocity=None, angular_velocity=None, contacts=None,
                step: int | None = None) -> int:
         """Add one frame; ``contacts`` is an object (or dict) with pairs (Nc, 2) and
-        optionally image, normal_force, tangential_force, overlap. Returns the frame index."""
+        optionally image, normal_force, tangential_force, overlap. Returns the frame index.
+        Frames of a 2D run (positions, velocities (N, 2), angular velocities (N,)) are
+        stored in the 3D layout with z = 0 and the spin along z (docs/FORMATS.md 5.1)."""
+        from .planar import embed_angular, embed_vectors
+
         g = self.group
         k = self.frames
         arrays = {"position": position, "velocity": velocity,
                   "angular_velocity": angular_velocity}
         for name, a in arrays.items():
             a = np.zeros((self.n, 3)) if a is None else np.asarray(a, np.float64)
+            if name == "angular_velocity" and a.shape == (self.n,):
+                a = embed_angular(a)
+            elif a.shape == (self.n, 2):
+                a = embed_vectors(a)
             if a.shape != (self.n, 3):
                 raise ValueError(f"trajectory {name} has shape {a.shape}, "
                                  f"expected ({self.n}, 3)")

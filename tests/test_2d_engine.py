@@ -503,3 +503,39 @@ def test_granular_gas_2d_has_no_overlaps_and_the_requested_sizes():
     dist = np.linalg.norm(d, axis=-1) + np.eye(150) * 1e9
     assert np.all(dist >= g.radius[:, None] + g.radius[None, :])
     assert np.all((g.position >= 0) & (g.position < L))
+
+
+def test_gran_info_and_gran_run_on_a_2d_file(packing, tmp_path):
+    """`gran info --json` gives the 2D measures (P = tr sigma / 2 in N/m from K_N h, Phi
+    from areas, rattlers with the disk rule); `gran run` writes 3D-layout frames, z = 0."""
+    import json
+    import subprocess
+    import sys
+
+    save_state(packing, tmp_path / "p.h5")
+    out = subprocess.run([sys.executable, "-m", "openmm_gran", "info", str(tmp_path / "p.h5"),
+                          "--json"], capture_output=True, text=True, check=True)
+    info = json.loads(out.stdout)
+    assert info["dimension"] == 2
+    x, L, r = packing.position, packing.lengths, packing.radius
+    d = x[None] - x[:, None]
+    d -= np.rint(d / L) * L
+    dist = np.linalg.norm(d, axis=-1)
+    h = np.where(np.triu(np.ones((packing.n,) * 2, bool), 1), r[:, None] + r[None] - dist, 0)
+    iu = np.nonzero(h > 0)
+    fn = KN * h[iu]
+    p_normal = np.sum(fn * dist[iu]) / (2 * L[0] * L[1])   # tr(sum f_n r)/(2A)
+    assert info["n_contacts"] == len(fn)
+    assert info["pressure"] == pytest.approx(p_normal, rel=1e-9)   # tangential: no trace
+    assert info["solid_fraction"] == pytest.approx(np.pi * np.sum(r ** 2) / (L[0] * L[1]))
+    assert info["kappa"] == pytest.approx(KN / p_normal, rel=1e-9)
+    assert info["rattler_min_contacts"] == 2
+    subprocess.run([sys.executable, "-m", "openmm_gran", "run", str(tmp_path / "p.h5"),
+                    "--out", str(tmp_path / "r.h5"), "--steps", "100", "--every", "50"],
+                   capture_output=True, text=True, check=True)
+    with h5py.File(tmp_path / "r.h5") as f:
+        assert f["trajectory/position"].shape == (3, packing.n, 3)
+        assert np.all(f["trajectory/position"][:, :, 2] == 0)
+        assert np.all(f["trajectory/angular_velocity"][:, :, :2] == 0)
+        np.testing.assert_array_equal(f["trajectory/position"][0, :, :2], packing.position)
+    assert load_state(tmp_path / "r.h5").dimension == 2
