@@ -333,7 +333,8 @@ class Simulation:
         Recorder; call `close_recording()` (or let the process end) to finish the file."""
         from .recording import Recorder
         self.close_recording()
-        self._recorder = Recorder(path, cell=np.diag(self.backend.pull().lengths),
+        from .recording import drawing_geometry
+        self._recorder = Recorder(path, cell=np.diag(drawing_geometry(self)[1]),
                                   overwrite=overwrite)
         self._record_every = int(every)
         self._recorder.log_simulation(self)
@@ -546,6 +547,13 @@ class Simulation:
     def volume(self) -> float:
         """Cell volume (m^3), the area L1 L2 (m^2) in 2D."""
         return float(np.prod(self.backend.pull().lengths[:self.dimension]))
+
+    def state_solid_fraction(self) -> float:
+        """Solid fraction now: sum (4/3) pi R^3 / V, or sum pi R^2 / A in 2D (-)."""
+        r = self.static.radius
+        grains = np.pi * np.sum(r ** 2) if self.dimension == 2 else \
+            (4.0 / 3.0) * np.pi * np.sum(r ** 3)
+        return float(grains / self.volume)
 
     @property
     def strain(self) -> np.ndarray:

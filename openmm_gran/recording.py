@@ -270,8 +270,7 @@ class Recorder:
         (wrapped into the cell), the force network (segment radius growing with the normal
         force), and the time series kinetic energy, pressure, coordination, solid fraction."""
         t = sim.time
-        x = sim.positions()
-        lengths = sim.lengths
+        x, lengths = drawing_geometry(sim)
         radius = sim.static.radius
         n = len(radius)
         contacts = sim.contacts()
@@ -284,7 +283,7 @@ class Recorder:
             xw = x - np.floor(x / lengths) * lengths
             ends = force_network_endpoints(xw, contacts.pairs, contacts.branch)
             self.log_force_network(t, ends, contacts.normal_force)
-        phi = float((4.0 / 3.0) * np.pi * np.sum(radius ** 3) / np.prod(lengths))
+        phi = sim.state_solid_fraction()
         self.log_scalars(t, kinetic_energy=sim.kinetic_energy(), pressure=sim.pressure(),
                          coordination=2.0 * len(contacts) / n, solid_fraction=phi)
 
@@ -302,6 +301,18 @@ class Recorder:
 
     def __exit__(self, *exc):
         self.close()
+
+
+def drawing_geometry(sim):
+    """(positions (N, 3), cell lengths (3,)) to draw: a 2D run's disks at z = 0 in a slab
+    one largest diameter thick (the engine's embedding thickness is not drawn)."""
+    x = np.asarray(sim.positions(), float)
+    lengths = np.asarray(sim.lengths, float)
+    if x.shape[1] == 2:
+        from .planar import embed_vectors
+        x = embed_vectors(x)
+        lengths = np.array([lengths[0], lengths[1], 2.0 * float(np.max(sim.static.radius))])
+    return x, lengths
 
 
 def force_network_endpoints(position, pairs, branch) -> np.ndarray:
