@@ -443,8 +443,8 @@ class Simulation:
 
     def freeze_contacts(self, frozen: bool = True, pairs=None, image=None) -> int:
         """Freeze the contact list (frozen=True): the pairs in contact now (or the given
-        `pairs` (Nc, 2), i < j, with their periodic `image` (Nc, 3) for the current
-        positions) keep interacting (they may open and close again), no new contact forms —
+        `pairs` (Nc, 2), i < j, with their periodic `image` (Nc, 3), (Nc, 2) in 2D, for the
+        current positions) keep interacting (they may open and close again), no new contact forms —
         the fixed-network response of [Roux-review] Fig. 24. frozen=False lets contacts form again.
         The frozen list is saved with the state and restored on load. Returns the number of
         frozen pairs."""
@@ -457,9 +457,12 @@ class Simulation:
             pairs, image = c.pairs, c.image
         pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
         image = np.zeros((len(pairs), 3), np.int64) if image is None else \
-            np.asarray(image, np.int64).reshape(-1, self.dimension)
-        if self.dimension == 2:
+            np.asarray(image, np.int64).reshape(len(pairs), -1)
+        if image.shape[1] == 2 and self.dimension == 2:    # 2D images: z image 0
             image = planar.embed_images(image)
+        if image.shape[1] != 3 or (self.dimension == 2 and np.any(image[:, 2] != 0)):
+            raise ValueError(f"frozen contact images must have shape ({len(pairs)}, "
+                             f"{self.dimension}), got {image.shape}")
         self._frozen = (pairs[:, 0].copy(), pairs[:, 1].copy(), image.copy())
         self._rebuild()
         return len(pairs)

@@ -539,3 +539,28 @@ def test_gran_info_and_gran_run_on_a_2d_file(packing, tmp_path):
         assert np.all(f["trajectory/angular_velocity"][:, :, :2] == 0)
         np.testing.assert_array_equal(f["trajectory/position"][0, :, :2], packing.position)
     assert load_state(tmp_path / "r.h5").dimension == 2
+
+
+def test_frozen_contact_list_and_impulses_in_2d(packing, tmp_path):
+    """The frozen list survives a 2D file; impulses (N, 2) and angular impulses (N,)
+    change v by J/m and omega by J_w/(m R^2/2) exactly."""
+    sim = Simulation(packing, platform="Numba")
+    nf = sim.freeze_contacts(True)
+    assert nf == len(sim.contacts())
+    st = sim.state()
+    assert st.extras["contacts/frozen_image"].shape == (nf, 2)
+    save_state(st, tmp_path / "f.h5")
+    again = Simulation(load_state(tmp_path / "f.h5"), platform="Numba")
+    assert again.contacts_frozen
+    np.testing.assert_array_equal(again._frozen[2][:, 2], 0)
+    rng = np.random.default_rng(2)
+    j = rng.normal(scale=1e-9, size=(packing.n, 2))
+    jw = rng.normal(scale=1e-12, size=packing.n)
+    v0, w0 = sim.velocities(), sim.angular_velocities()
+    sim.apply_impulses(j, jw)
+    m = RHO_A * np.pi * packing.radius ** 2
+    np.testing.assert_allclose(sim.velocities() - v0, j / m[:, None], rtol=1e-9)
+    np.testing.assert_allclose(sim.angular_velocities() - w0,
+                               jw / (0.5 * m * packing.radius ** 2), rtol=1e-9)
+    with pytest.raises(ValueError, match=r"shape \(%d, 2\)" % packing.n):
+        sim.apply_impulses(np.zeros((packing.n, 3)))
