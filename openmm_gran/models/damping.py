@@ -15,8 +15,10 @@ h'' + 2 zeta w h' + w^2 h = 0 with w = sqrt(K_N/m*), and e has a closed form
 (`linear_restitution_coefficient`). Because the total normal force is never tensile, the
 contact force vanishes at the inflection point h'' = 0 (while h > 0), not when h returns to
 0: with beta = zeta/sqrt(1 - zeta^2) the force lasts t_F = (pi - 2 arctan beta)/w_d,
-w_d = w sqrt(1 - zeta^2), and e = exp(-beta (pi - 2 arctan beta)) (Schwager & Poeschel,
-Phys. Rev. E 2008); the grains then separate at constant velocity. The textbook values
+w_d = w sqrt(1 - zeta^2), and e = exp(-beta (pi - 2 arctan beta)) (derived in the
+docstring of tests/test_2d_engine.py; the result of Schwager & Poeschel, Granular Matter
+2007, for the linear dashpot without tension); the grains then separate at constant
+velocity. The textbook values
 t = pi/w_d, e = exp(-zeta pi/sqrt(1 - zeta^2)) belong to a dashpot allowed to pull, and
 coincide with these to first order in zeta. `restitution(zeta, normal)` and
 `damping_ratio(e, normal)` dispatch on the normal sub-model.
