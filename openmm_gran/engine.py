@@ -608,7 +608,8 @@ class Simulation:
                                      * np.einsum("ij,ij->i", d.w, d.w))[keep]))
 
     def elastic_energy(self) -> float:
-        """Elastic energy stored in the contacts (J): normal (Hertz (2/5) k_H h^2.5) plus
+        """Elastic energy stored in the contacts (J): normal (the law's: Hertz (2/5) k_H
+        h^2.5, linear K_N h^2/2) plus
         tangential |F_T|²/(2K_T); the capillary bridges' potential is not included (see
         `bridge_energy`)."""
         d = self.backend.pull()

@@ -564,3 +564,25 @@ def test_frozen_contact_list_and_impulses_in_2d(packing, tmp_path):
                                jw / (0.5 * m * packing.radius ** 2), rtol=1e-9)
     with pytest.raises(ValueError, match=r"shape \(%d, 2\)" % packing.n):
         sim.apply_impulses(np.zeros((packing.n, 3)))
+
+
+def test_linear_law_is_dimension_independent_spheres():
+    """The linear law in 3D (LAMMPS' hooke): a head-on sphere collision has the restitution
+    exp(-beta (pi - 2 arctan beta)) of the damped oscillator too (derivation above)."""
+    zeta, v = 0.2, 0.02
+    r = R
+    m = 2500.0 * 4 / 3 * math.pi * r ** 3
+    w = math.sqrt(KN / (m / 2))
+    dt = (math.pi / w) / 400
+    beta = zeta / math.sqrt(1 - zeta ** 2)
+    c = BOX / 2
+    gap = 0.5 * v * dt
+    st = State(radius=[r, r], position=[[c - r - gap / 2, c, c], [c + r + gap / 2, c, c]],
+               cell=np.diag([BOX] * 3), velocity=[[v / 2, 0, 0], [-v / 2, 0, 0]],
+               contact_model=ContactModel.linear(KN, friction=0.3, damping_ratio=zeta))
+    sim = Simulation(st, platform="Numba", dt=dt)
+    sim.run(800)
+    assert len(sim.contacts()) == 0
+    vel = sim.velocities()
+    assert (vel[1, 0] - vel[0, 0]) / v == pytest.approx(
+        math.exp(-beta * (math.pi - 2 * math.atan(beta))), rel=2e-3)
