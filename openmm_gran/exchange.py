@@ -207,6 +207,9 @@ def export(path, fmt: str, out, frames="all", contacts: bool = True,
         raise ExchangeError(f"unknown export format {fmt!r} (choose from "
                             f"{', '.join(EXPORT_FORMATS)})")
     state, frs, note = read_frames(path, frames)
+    if state.dimension == 2:
+        raise ExchangeError(f"{path}: a 2D state (dimension = 2): gran export writes 3D "
+                            "formats only and does not convert disks yet")
     if fmt == "lammps-data" and len(frs) > 1:
         raise ExchangeError(f"{path}: a LAMMPS data file holds one configuration, and "
                             f"the trajectory has {len(frs)} frames: choose one with "
