@@ -353,7 +353,8 @@ class Simulation:
         """The equilibrium test of protocols: stress within stress_tol (relative) of its
         target on stress-controlled axes; net force (torque) on every grain below force_tol
         times the mean normal contact force (times the mean radius); kinetic energy of the
-        non-rattlers below kinetic_tol times the elastic energy."""
+        non-rattlers below kinetic_tol times the elastic energy (the free spins of the grains
+        with two contacts left out: `measures.free_spin_energy`)."""
         d = self.backend.pull()
         c = self.contacts()
         targets = self.loading.targets
@@ -367,7 +368,9 @@ class Simulation:
         fmax = float(np.max(np.linalg.norm(d.force[free], axis=1))) if free.any() else 0.0
         tmax = float(np.max(np.linalg.norm(d.torque[free], axis=1))) if free.any() else 0.0
         e_el = self.elastic_energy()
-        ke = self.kinetic_energy(exclude_rattlers=True, contacts=c)
+        # the free spins of two-contact grains carry no force and no contact damps them
+        ke = self.kinetic_energy(exclude_rattlers=True, contacts=c,
+                                 exclude_free_spins=not self.law.frictionless)
         kin = ke / e_el if e_el > 0 else math.inf
         f_ratio = fmax / fmean if fmean > 0 else math.inf
         t_ratio = tmax / (fmean * float(self.static.radius.mean())) if fmean > 0 else math.inf
@@ -500,19 +503,29 @@ class Simulation:
     def pressure(self) -> float:
         return float(np.trace(self.stress()) / 3.0)
 
-    def kinetic_energy(self, exclude_rattlers: bool = False, contacts=None) -> float:
+    def kinetic_energy(self, exclude_rattlers: bool = False, contacts=None,
+                       exclude_free_spins: bool = False) -> float:
         """Translational + rotational kinetic energy (J), velocities relative to the
         affine flow; optionally of the force-carrying backbone only (rattlers, which may
-        rattle in their cages for a long time, excluded)."""
+        rattle in their cages for a long time, excluded), and without the free spins of
+        the backbone grains with two contacts (`measures.free_spin_energy`: a rotation
+        that no contact resists or damps)."""
         d = self.backend.pull()
         keep = np.ones(len(d.v), bool)
-        if exclude_rattlers:
-            from .measures import rattlers
+        c = None
+        if exclude_rattlers or exclude_free_spins:
+            from .measures import backbone
             c = contacts if contacts is not None else self.contacts()
-            keep = ~rattlers(c.pairs, len(d.v), frictionless=self.law.frictionless)
-        return float(0.5 * np.sum((self.static.mass * np.einsum("ij,ij->i", d.v, d.v))[keep])
-                     + 0.5 * np.sum((self.static.inertia
-                                     * np.einsum("ij,ij->i", d.w, d.w))[keep]))
+            rat, bb = backbone(c.pairs, len(d.v), frictionless=self.law.frictionless)
+            if exclude_rattlers:
+                keep = ~rat
+        e = 0.5 * (self.static.mass * np.einsum("ij,ij->i", d.v, d.v)
+                   + self.static.inertia * np.einsum("ij,ij->i", d.w, d.w))
+        if exclude_free_spins:
+            from .measures import free_spin_energy
+            e = e - free_spin_energy(c, self.static.radius, d.v, d.w, self.static.mass,
+                                     self.static.inertia, bb)
+        return float(np.sum(e[keep]))
 
     def elastic_energy(self) -> float:
         """Elastic energy stored in the contacts (J): normal (Hertz (2/5) k_H h^2.5) plus

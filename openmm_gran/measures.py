@@ -107,6 +107,53 @@ def backbone(pairs: np.ndarray, n_grains: int, frictionless: bool,
     return rat, keep
 
 
+def free_spin_energy(net: ContactNetwork, radius, v, w, mass, inertia,
+                     keep: np.ndarray | None = None) -> np.ndarray:
+    """Kinetic energy (J, per grain (N,)) in the free spin of the grains with exactly two
+    contacts: the rigid rotation about the line through their two contact points.
+
+    That motion leaves both contact points at rest, so the contacts neither resist nor damp
+    it (no rolling or twisting resistance): its energy can stay in the packing forever
+    without any force changing, the case of a few grains of a loose frictional packing.
+    The mode of grain k, with contact points p1, p2 relative to its centre (lever arms
+    R - h/2 along the normals) and e = (p2 - p1)/|p2 - p1|, is (v_m, w_m) = (-e x p1, e);
+    its energy is the mass-metric projection (m v.v_m + I w.e)^2 / (2 (m |v_m|^2 + I)).
+    ``keep`` (bool (Nc,)) selects the contacts counted (default all, e.g. the backbone);
+    v, w (N, 3) are velocities relative to the affine flow (m/s) and angular velocities
+    (rad/s). Zero for grains with another number of contacts, and in 2D (the mode is then
+    out of the plane, where disks have no velocity).
+    """
+    n = len(radius)
+    out = np.zeros(n)
+    keep = np.ones(len(net.pairs), bool) if keep is None else np.asarray(keep, bool)
+    pairs = net.pairs[keep]
+    if len(pairs) == 0:
+        return out
+    nrm = net.normal[keep]
+    h = net.overlap[keep]
+    ri, rj = radius[pairs[:, 0]], radius[pairs[:, 1]]
+    # contact points relative to each grain's centre: +l_i n on i, -l_j n on j
+    grain = np.concatenate([pairs[:, 0], pairs[:, 1]])
+    point = np.concatenate([(ri - h / 2)[:, None] * nrm, -(rj - h / 2)[:, None] * nrm])
+    two = np.bincount(grain, minlength=n) == 2
+    sel = two[grain]
+    if not sel.any():
+        return out
+    g, pt = grain[sel], point[sel]
+    order = np.argsort(g, kind="stable")
+    g, pt = g[order], pt[order]
+    k = g[0::2]
+    p1, p2 = pt[0::2], pt[1::2]
+    e = p2 - p1
+    e /= np.linalg.norm(e, axis=1)[:, None]
+    vm = -np.cross(e, p1)
+    m, inn = mass[k], inertia[k]
+    norm2 = m * np.einsum("ij,ij->i", vm, vm) + inn
+    proj = m * np.einsum("ij,ij->i", v[k], vm) + inn * np.einsum("ij,ij->i", w[k], e)
+    out[k] = 0.5 * proj ** 2 / norm2
+    return out
+
+
 def z_star_star(z_star: float, x2: float, x0: float) -> float:
     """z** = z* + 2 x2 / (3 (1 - x0)) (Eq. 34 of [Roux-review]), x2 and x0 fractions of all N grains."""
     return z_star + 2.0 * x2 / (3.0 * (1.0 - x0))

@@ -107,6 +107,7 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
              agitation_time: float = 5.0, reduced_pressure: float = REDUCED_PRESSURE,
              bridge_volume: float = BRIDGE_VOLUME, drying_steps: int = DRYING_STEPS,
              drying_factor: float = DRYING_FACTOR,
+             consolidation_pressure: float | None = None,
              contact_angle: float = CONTACT_ANGLE, tol: Tolerances | None = None,
              max_steps: int = 50_000_000, check_every: int = 500, progress: bool = False,
              checkpoint: common.Checkpoint | None = None, resume: bool = False,
@@ -152,14 +153,18 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
             common.positive(name, v)
         if int(drying_steps) != drying_steps or drying_steps < 0:
             raise ProtocolError(f"--drying-steps must be an integer >= 0, got {drying_steps}")
-        # the capillary force F0 = pi a gamma cos(theta) that gives P* = P a^2/F0 at the
-        # target pressure, where the wet packing is consolidated
-        f0 = float(pressure) * float(diameter) ** 2 / float(reduced_pressure)
+        # the wet packing is consolidated at P_c (default: the target pressure), where the
+        # capillary force F0 = pi a gamma cos(theta) gives it the reduced pressure
+        # P* = P_c a^2/F0
+        p_c = float(pressure if consolidation_pressure is None else consolidation_pressure)
+        common.positive("--consolidation-pressure", p_c)
+        f0 = p_c * float(diameter) ** 2 / float(reduced_pressure)
         gamma = f0 / (math.pi * float(diameter) * math.cos(contact_angle))
         wet = dict(cohesion="capillary", surface_tension=gamma,
                    contact_angle=float(contact_angle),
                    bridge_volume=float(bridge_volume) * float(diameter) ** 3)
         params.update(reduced_pressure=float(reduced_pressure), capillary_force=f0,
+                      consolidation_pressure=p_c,
                       bridge_volume=wet["bridge_volume"], surface_tension=gamma,
                       contact_angle=float(contact_angle))
         if not drying_factor > 1:
@@ -167,6 +172,8 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
         params.update(drying_steps=int(drying_steps), drying_factor=float(drying_factor))
         stages = ["consolidate"] + [f"dry{k}" for k in range(1, int(drying_steps) + 1)] \
             + ["final"]
+
+    wet_loading = loading if recipe != "L" else Loading.isotropic(p_c, float(inertial_number))
 
     # ---------------------------------------------------------------- start / resume
     if resume:
@@ -199,6 +206,10 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
         stage = stages[0]
         dt = None
         agitated = 0
+        if recipe == "L" and p_c < float(pressure):
+            # one time step for every stage, that of the larger (final) pressure
+            from openmm_gran.engine import default_dt
+            dt = default_dt(state, loading)
 
     current = {"sim": None, "stage": stage, "dt": dt,
                "agitate_start": (state.step - agitated) if resume else 0}
@@ -247,9 +258,9 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
     try:
         for name in stages[stages.index(stage):]:
             current["stage"] = name
-            if name in ("compress", "consolidate"):   # consolidate: recipe L, wet (P* at P)
+            if name in ("compress", "consolidate"):   # consolidate: recipe L, wet, at P_c
                 sim = common.make_sim(common.with_contact_model(state, mu_a, damping, **wet),
-                                      platform, loading, dt)
+                                      platform, wet_loading, dt)
                 dt = current["dt"] = sim.dt
                 current["sim"] = sim
                 resumed(sim, name)
@@ -266,7 +277,7 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
                              / float(drying_factor) ** k)
                 sim = common.make_sim(common.with_contact_model(state, friction, damping,
                                                                 **wet_k),
-                                      platform, loading, dt)
+                                      platform, wet_loading, dt)
                 current["sim"] = sim
                 resumed(sim, name)
                 rep = run_stage(sim, name)
@@ -434,6 +445,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="recipe L: reduced pressure P* = P a^2/F0 of the wet packing at the "
                         "target pressure P, which sets the capillary force F0 "
                         f"(default {REDUCED_PRESSURE:g})")
+    p.add_argument("--consolidation-pressure", type=float, default=None, metavar="PC",
+                   help="recipe L: pressure (Pa) at which the wet packing is consolidated "
+                        "and dried, before it is brought to --pressure dry (default: "
+                        "--pressure)")
     p.add_argument("--drying-steps", type=int, default=DRYING_STEPS,
                    help="recipe L: the menisci are dried in this many stages, F0 halved and "
                         "the packing re-equilibrated at each, before they are removed "
@@ -467,7 +482,7 @@ def _main(args) -> int:
         "recipe", "grains", "pressure", "seed", "inertial_number", "damping",
         "polydispersity", "diameter", "friction", "assembly_friction", "gas_fraction",
         "dilation", "agitation", "agitation_time", "reduced_pressure",
-        "bridge_volume", "drying_steps", "drying_factor")}
+        "bridge_volume", "drying_steps", "drying_factor", "consolidation_pressure")}
     params.update(stress_tol=tol.stress, force_tol=tol.force, kinetic_tol=tol.kinetic,
                   table=bool(args.table))
     ck = common.Checkpoint(args.out, args.checkpoint_every, enabled=args.checkpoint_every > 0,
@@ -485,7 +500,8 @@ def _main(args) -> int:
             gas_fraction=args.gas_fraction, dilation=args.dilation,
             agitation=args.agitation, agitation_time=args.agitation_time,
             reduced_pressure=args.reduced_pressure, bridge_volume=args.bridge_volume,
-            drying_steps=args.drying_steps, drying_factor=args.drying_factor, tol=tol,
+            drying_steps=args.drying_steps, drying_factor=args.drying_factor,
+            consolidation_pressure=args.consolidation_pressure, tol=tol,
             max_steps=args.max_steps, progress=not args.quiet, checkpoint=ck,
             resume=args.resume, recording=rec, table=table,
             log=lambda s: print(s, file=sys.stderr))

@@ -336,3 +336,40 @@ def test_dense_500():
     assert s["stress_ratio"] == pytest.approx(1, abs=0.01)
     assert s["sliding_fraction"] == 0 and s["mobilization"] == 0   # no tangential history
     assert all(np.isfinite(v) for v in s.values() if isinstance(v, float))
+
+
+def test_free_spin_energy_is_the_undamped_rotation_about_the_contact_axis():
+    """A grain with two contacts: the rigid motion that leaves both contact points at rest
+    is counted whole; a motion that moves a contact point keeps its other part."""
+    from openmm_gran.measures import free_spin_energy
+    from openmm_gran.network import ContactNetwork
+    rng = np.random.default_rng(3)
+    R = np.array([1.0, 0.9, 1.1])
+    n1 = np.array([1.0, 0.2, -0.3]); n1 /= np.linalg.norm(n1)
+    n2 = np.array([-0.4, 1.0, 0.5]); n2 /= np.linalg.norm(n2)
+    h = np.array([1e-3, 2e-3])
+    # grain 0 touches 1 along n1 and 2 along n2 (normals from 0 to the neighbour)
+    net = ContactNetwork(3, np.array([[0, 1], [0, 2]]), np.zeros((2, 3), int),
+                         np.stack([n1 * (R[0] + R[1] - h[0]), n2 * (R[0] + R[2] - h[1])]),
+                         np.stack([n1, n2]), h, np.ones(2), np.zeros((2, 3)),
+                         np.zeros(2), 0.3, 1.0)
+    m = np.array([2.0, 1.5, 2.5]); inertia = 0.4 * m * R ** 2
+    p1, p2 = (R[0] - h[0] / 2) * n1, (R[0] - h[1] / 2) * n2
+    # the spin, written independently: an angular velocity along p2 - p1 and the centre
+    # velocity that keeps p1 (hence p2) at rest
+    w0 = 0.7 * (p2 - p1) / np.linalg.norm(p2 - p1)
+    v0 = -np.cross(w0, p1)
+    assert np.allclose(v0 + np.cross(w0, p1), 0) and np.allclose(v0 + np.cross(w0, p2), 0)
+    v = np.zeros((3, 3)); w = np.zeros((3, 3))
+    v[0], w[0] = v0, w0
+    e = free_spin_energy(net, R, v, w, m, inertia)
+    ke = 0.5 * (m[0] * v0 @ v0 + inertia[0] * w0 @ w0)
+    assert e[0] == pytest.approx(ke, rel=1e-12) and e[1] == e[2] == 0
+    # a generic motion: what is left is the smallest kinetic energy over v - a v_m, w - a e
+    v[0], w[0] = rng.normal(size=3), rng.normal(size=3)
+    e = free_spin_energy(net, R, v, w, m, inertia)
+    a = np.linspace(-5, 5, 200001)
+    left = 0.5 * (m[0] * np.sum((v[0] - a[:, None] * v0 / 0.7) ** 2, axis=1)
+                  + inertia[0] * np.sum((w[0] - a[:, None] * w0 / 0.7) ** 2, axis=1))
+    ke = 0.5 * (m[0] * v[0] @ v[0] + inertia[0] * w[0] @ w[0])
+    assert ke - e[0] == pytest.approx(left.min(), rel=1e-6)
