@@ -162,6 +162,22 @@ def free_spin_energy(net: ContactNetwork, radius, v, w, mass, inertia,
     return out
 
 
+def stiffness_number(contact_model, materials, pressure: float, mean_diameter: float,
+                     dimension: int = 3) -> float:
+    """Stiffness number kappa (-) at pressure P (Pa; N/m in 2D): (E~/P)^(2/3) with
+    E~ = E/(1 - nu^2) of material 0 for the Hertz law (Eq. 7 of [Roux-review]),
+    K_N/(a^(d-2) P) for the linear law (K_N/P in 2D, [Roux-lectures-1]; a the mean diameter).
+    inf at P <= 0."""
+    if not pressure > 0:
+        return float("inf")
+    if contact_model.normal == "linear":
+        return float(contact_model.normal_stiffness
+                     / (float(mean_diameter) ** (int(dimension) - 2) * pressure))
+    E = float(materials.young_modulus[0])
+    nu = float(materials.poisson_ratio[0])
+    return float((E / (1 - nu * nu) / pressure) ** (2.0 / 3.0))
+
+
 def z_star_star(z_star: float, x2: float, x0: float) -> float:
     """z** = z* + 2 x2 / (3 (1 - x0)) (Eq. 34 of [Roux-review]), x2 and x0 fractions of all N grains."""
     return z_star + 2.0 * x2 / (3.0 * (1.0 - x0))

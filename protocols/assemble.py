@@ -79,13 +79,19 @@ import numpy as np
 
 from openmm_gran.cell import Loading
 from openmm_gran.io import save_state
-from openmm_gran.packing import granular_gas
-from openmm_gran.state import ContactModel
+from openmm_gran.packing import granular_gas, granular_gas_2d
+from openmm_gran.state import ContactModel, Materials
 
 from . import common
 from .common import Interrupted, ProtocolError, Tolerances
 
 RECIPES = ("A", "B", "C", "D", "L")
+#: recipes of the disk packings ([Roux-review] Sect. 6: dense well (A) and poorly (C) coordinated)
+RECIPES_2D = ("A", "C")
+#: K_N of the 2D linear law (N/m); kappa = K_N/P sets the pressure
+NORMAL_STIFFNESS_2D = 1e5
+#: diameters uniform in [a(1-p), a(1+p)] with (1+p)/(1-p) = 13/7 ([Roux-review] Sect. 6)
+POLYDISPERSITY_2D = 0.3
 #: friction while compressing the gas, per recipe
 ASSEMBLY_FRICTION = {"A": 0.0, "B": 0.02, "C": 0.0, "D": 0.3, "L": 0.3}
 STAGES = ("compress", "agitate", "recompress", "final")
@@ -108,12 +114,17 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
              bridge_volume: float = BRIDGE_VOLUME, drying_steps: int = DRYING_STEPS,
              drying_factor: float = DRYING_FACTOR,
              consolidation_pressure: float | None = None,
-             contact_angle: float = CONTACT_ANGLE, tol: Tolerances | None = None,
+             contact_angle: float = CONTACT_ANGLE, dimension: int = 3,
+             normal_stiffness: float = NORMAL_STIFFNESS_2D, tol: Tolerances | None = None,
              max_steps: int = 50_000_000, check_every: int = 500, progress: bool = False,
              checkpoint: common.Checkpoint | None = None, resume: bool = False,
              recording: common.Recording | None = None, table: list | None = None,
              log=None):
     """Assemble an equilibrated isotropic state by recipe A, B, C or D (module doc).
+
+    ``dimension`` 2: disks (module doc, "Disks"), recipes A and C only; ``pressure`` is then
+    a force per unit length (N/m), and the law is `ContactModel.linear(normal_stiffness)`
+    (``young``, ``poisson`` unused; ``density`` is the areal density, kg/m^2).
 
     Returns (state, measures dict). ``table`` (a list) receives one row per check of the
     compression stages: [stage index, step, time, pressure, phi, z, stress error].
@@ -122,6 +133,14 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
     recipe = str(recipe).upper()
     if recipe not in RECIPES:
         raise ProtocolError(f"--recipe must be one of {', '.join(RECIPES)}, got {recipe!r}")
+    dimension = int(dimension)
+    if dimension not in (2, 3):
+        raise ProtocolError(f"--dimension must be 2 or 3, got {dimension}")
+    if dimension == 2 and recipe not in RECIPES_2D:
+        raise ProtocolError(f"--recipe {recipe} is not available in 2D (disks): "
+                            f"{', '.join(RECIPES_2D)}")
+    if dimension == 2:
+        common.positive("--normal-stiffness", normal_stiffness)
     if int(grains) < 2:
         raise ProtocolError(f"--grains must be >= 2, got {grains}")
     for name, v in (("--pressure", pressure), ("--inertial-number", inertial_number),
@@ -145,7 +164,12 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
         params.update(dilation=float(dilation), agitation=float(agitation),
                       agitation_time=float(agitation_time))
     stages = ["compress"] + (["agitate", "recompress"] if recipe == "C" else []) + ["final"]
-    loading = Loading.isotropic(float(pressure), float(inertial_number))
+    if dimension == 2:
+        params.update(dimension=2, normal_stiffness=float(normal_stiffness),
+                      kappa=float(normal_stiffness) / float(pressure))
+        for k in ("young_modulus", "poisson_ratio"):
+            params.pop(k)
+    loading = Loading.isotropic(float(pressure), float(inertial_number), dimension=dimension)
     wet = {}
     if recipe == "L":
         for name, v in (("--reduced-pressure", reduced_pressure),
@@ -198,11 +222,19 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
             state.extras.pop(k, None)
         log(f"resuming recipe {recipe} at stage {stage!r} (step {state.step})")
     else:
-        state = granular_gas(int(grains), float(gas_fraction), float(diameter),
-                             float(polydispersity), int(seed),
-                             materials=common.glass(young, poisson, density),
-                             contact_model=ContactModel(mu_a, float(damping), "mindlin",
-                                                        **wet))
+        if dimension == 2:
+            state = granular_gas_2d(int(grains),
+                                    ContactModel.linear(float(normal_stiffness), mu_a,
+                                                        damping_ratio=float(damping)),
+                                    float(gas_fraction), float(diameter),
+                                    float(polydispersity), int(seed),
+                                    materials=Materials.disks(float(density)))
+        else:
+            state = granular_gas(int(grains), float(gas_fraction), float(diameter),
+                                 float(polydispersity), int(seed),
+                                 materials=common.glass(young, poisson, density),
+                                 contact_model=ContactModel(mu_a, float(damping), "mindlin",
+                                                            **wet))
         stage = stages[0]
         dt = None
         agitated = 0
@@ -233,7 +265,7 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
 
     def on_check(sim):
         if table is not None:
-            phi = float(np.sum(4 / 3 * np.pi * sim.static.radius ** 3) / sim.volume)
+            phi = sim.state_solid_fraction()
             c = sim.contacts()
             table.append([stages.index(current["stage"]), sim.step_count, sim.time,
                           sim.pressure(), phi, 2.0 * len(c) / len(sim.static.radius),
@@ -344,9 +376,9 @@ def _dilate_and_agitate(state, platform, dt, dilation, agitation, agitation_time
     Returns the agitated state (velocities kept)."""
     a = 2.0 * float(state.radius.mean())
     sd = agitation * math.sqrt(pressure / float(state.materials.density[0]))
-    steps = int(math.ceil(agitation_time * a / (math.sqrt(3.0) * sd) / dt))
+    steps = int(math.ceil(agitation_time * a / (math.sqrt(float(state.dimension)) * sd) / dt))
     if resume:
-        sim = common.make_sim(state, platform, Loading.fixed(), dt)
+        sim = common.make_sim(state, platform, Loading.fixed(state.dimension), dt)
         checkpoint.restore(sim)
         current["sim"] = sim
         log(f"C:agitate: resumed after {sim.step_count - current['agitate_start']} of "
@@ -356,21 +388,23 @@ def _dilate_and_agitate(state, platform, dt, dilation, agitation, agitation_time
     f = 1.0 + dilation
     s.position = s.position * f
     s.cell = s.cell * f
-    s.contacts = type(s.contacts)()          # every contact is open now
+    d = int(s.dimension)
+    s.contacts = type(s.contacts)(np.zeros((0, 2), np.int64), np.zeros((0, d), np.int64),
+                                  np.zeros((0, d)))          # every contact is open now
     for k in list(s.extras):
         if k.startswith("contacts/") or k == "cell/stress":
             s.extras.pop(k)
     rng = np.random.default_rng(seed + 7919)
     rho = float(s.materials.density[0])
     sd = agitation * math.sqrt(pressure / rho)        # per component (m/s)
-    v = rng.normal(0.0, sd, size=(s.n, 3))
+    v = rng.normal(0.0, sd, size=(s.n, d))
     v -= np.average(v, axis=0, weights=s.mass)
     s.velocity = v
-    s.angular_velocity = np.zeros((s.n, 3))
-    v0 = math.sqrt(3.0) * sd
+    s.angular_velocity = np.zeros((s.n, 3) if d == 3 else s.n)
+    v0 = math.sqrt(float(d)) * sd
     a = 2.0 * float(s.radius.mean())
     steps = int(math.ceil(agitation_time * a / v0 / dt))
-    sim = common.make_sim(s, platform, Loading.fixed(), dt)
+    sim = common.make_sim(s, platform, Loading.fixed(d), dt)
     current["sim"] = sim
     current["agitate_start"] = sim.step_count
     log(f"C:agitate: dilated by {dilation:g}, Φ={s.solid_fraction:.4f}, v_rms={v0:.3g} m/s, "
@@ -415,7 +449,18 @@ def build_parser() -> argparse.ArgumentParser:
                    help="assembly recipe of the reference studies (required; see the "
                         "module doc)")
     p.add_argument("--grains", required=True, type=int, help="number of grains N")
-    p.add_argument("--pressure", required=True, type=float, help="target pressure (Pa)")
+    p.add_argument("--pressure", type=float, default=None,
+                   help="target pressure (Pa; required in 3D; in 2D, N/m, default K_N/kappa)")
+    p.add_argument("--dimension", type=int, choices=(2, 3), default=3,
+                   help="3: spheres (default); 2: polydisperse disks, radii uniform in "
+                        "[R_min, 13 R_min/7] (recipes A, C; the linear law of "
+                        "ContactModel.linear; module doc, 'Disks')")
+    p.add_argument("--kappa", type=float, default=None,
+                   help="2D: stiffness number kappa = K_N/P that sets the pressure "
+                        "(required in 2D unless --pressure is given)")
+    p.add_argument("--normal-stiffness", type=float, default=NORMAL_STIFFNESS_2D,
+                   help=f"2D: normal stiffness K_N of the linear law (N/m, default "
+                        f"{NORMAL_STIFFNESS_2D:g})")
     p.add_argument("--out", required=True, help="output state (HDF5)")
     p.add_argument("--seed", type=int, default=0, help="random seed of the initial gas")
     damp = p.add_mutually_exclusive_group()
@@ -425,8 +470,9 @@ def build_parser() -> argparse.ArgumentParser:
                       help="coefficient of restitution of binary collisions (0 < e <= 1), "
                            "instead of --damping (converted to the damping ratio of the "
                            "Hertz contact, openmm_gran.models.damping; default: none)")
-    p.add_argument("--polydispersity", type=float, default=0.0,
-                   help="diameters uniform in [a(1-p), a(1+p)] (default 0: monodisperse)")
+    p.add_argument("--polydispersity", type=float, default=None, dest="polydispersity_given",
+                   help="diameters uniform in [a(1-p), a(1+p)] (default 0: monodisperse "
+                        "spheres; 0.3 for disks: radii uniform in [R_min, 13 R_min/7])")
     p.add_argument("--diameter", type=float, default=common.DIAMETER, help="mean diameter (m)")
     p.add_argument("--friction", type=float, default=common.FRICTION,
                    help="friction of the final state (default 0.3)")
@@ -474,15 +520,36 @@ def _main(args) -> int:
     if args.restitution is not None:
         from openmm_gran.models.damping import damping_ratio_from_restitution
         try:
-            args.damping = damping_ratio_from_restitution(args.restitution)
+            args.damping = damping_ratio_from_restitution(
+                args.restitution, "linear" if args.dimension == 2 else "hertz")
         except ValueError as exc:
             raise ProtocolError(f"--restitution: {exc}") from None
+    if args.dimension == 2:
+        if args.pressure is None:
+            if args.kappa is None:
+                raise ProtocolError("2D: give --kappa (kappa = K_N/P sets the pressure) or "
+                                    "--pressure (N/m)")
+            common.positive("--kappa", args.kappa)
+            args.pressure = args.normal_stiffness / args.kappa
+        elif args.kappa is not None:
+            raise ProtocolError("2D: give --kappa or --pressure, not both")
+        args.polydispersity = POLYDISPERSITY_2D if args.polydispersity_given is None \
+            else args.polydispersity_given
+    else:
+        if args.pressure is None:
+            raise ProtocolError("--pressure is required (3D)")
+        if args.kappa is not None:
+            raise ProtocolError("--kappa is for 2D packings (--dimension 2); in 3D give "
+                                "--pressure")
+        args.polydispersity = 0.0 if args.polydispersity_given is None \
+            else args.polydispersity_given
     tol = common.tolerances(args)
     params = {k: getattr(args, k) for k in (
         "recipe", "grains", "pressure", "seed", "inertial_number", "damping",
         "polydispersity", "diameter", "friction", "assembly_friction", "gas_fraction",
         "dilation", "agitation", "agitation_time", "reduced_pressure",
-        "bridge_volume", "drying_steps", "drying_factor", "consolidation_pressure")}
+        "bridge_volume", "drying_steps", "drying_factor", "consolidation_pressure",
+        "dimension", "normal_stiffness")}
     params.update(stress_tol=tol.stress, force_tol=tol.force, kinetic_tol=tol.kinetic,
                   table=bool(args.table))
     ck = common.Checkpoint(args.out, args.checkpoint_every, enabled=args.checkpoint_every > 0,
@@ -501,7 +568,8 @@ def _main(args) -> int:
             agitation=args.agitation, agitation_time=args.agitation_time,
             reduced_pressure=args.reduced_pressure, bridge_volume=args.bridge_volume,
             drying_steps=args.drying_steps, drying_factor=args.drying_factor,
-            consolidation_pressure=args.consolidation_pressure, tol=tol,
+            consolidation_pressure=args.consolidation_pressure, dimension=args.dimension,
+            normal_stiffness=args.normal_stiffness, tol=tol,
             max_steps=args.max_steps, progress=not args.quiet, checkpoint=ck,
             resume=args.resume, recording=rec, table=table,
             log=lambda s: print(s, file=sys.stderr))

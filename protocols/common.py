@@ -84,7 +84,8 @@ def contact_measures(sim) -> dict:
     current friction)."""
     c = sim.contacts()
     fr = sim.law.frictionless
-    return measures.coordination_measures(c.pairs, len(sim.static.radius), fr)
+    return measures.coordination_measures(c.pairs, len(sim.static.radius), fr,
+                                          dimension=sim.dimension)
 
 
 def state_measures(state) -> dict:
@@ -102,12 +103,14 @@ def state_measures(state) -> dict:
             sig = measures.network_stress(net)
     if sig is None:
         sig = measures.network_stress(measures.contact_network(state))
-    cm = measures.coordination_measures(pairs, state.n, is_frictionless(state.contact_model))
+    dim = int(state.dimension)
+    cm = measures.coordination_measures(pairs, state.n, is_frictionless(state.contact_model),
+                                        dimension=dim)
     phi = measures.solid_fraction(state)
-    p = float(np.trace(np.asarray(sig)) / 3.0)
-    E = float(state.materials.young_modulus[0])
-    nu = float(state.materials.poisson_ratio[0])
-    kappa = (E / (1 - nu * nu) / p) ** (2.0 / 3.0) if p > 0 else math.inf
+    sig = np.asarray(sig)[:dim, :dim]
+    p = float(np.trace(sig) / dim)
+    kappa = measures.stiffness_number(state.contact_model, state.materials, p,
+                                      2.0 * float(state.radius.mean()), dim)
     out = {"phi": phi, "e": measures.void_ratio(phi), "z": cm["z"], "x0": cm["x0"],
            "z_star": cm["z_star"], "x2": cm["x2"], "z_star_star": cm["z_star_star"],
            "pressure": p, "kappa": kappa}
@@ -193,7 +196,7 @@ def equilibrate(sim, tol: Tolerances, max_steps: int, check_every: int = 500,
             done += k
             if bar is not None:
                 bar.update(k)
-                phi = float(np.sum(4 / 3 * np.pi * sim.static.radius ** 3) / sim.volume)
+                phi = sim.state_solid_fraction()
                 bar.set_postfix_str(f"P={sim.pressure():.4g} Pa Φ={phi:.4f} "
                                     f"err={err:.2g}", refresh=False)
             if on_check is not None:   # before the checkpoint, which stores its rows

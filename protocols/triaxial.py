@@ -84,9 +84,24 @@ TABLE_COLUMNS = ["eps_axial", "q_over_sigma3", "eps_vol", "phi", "z_star", "z", 
 AXIS = 2
 
 
+def axial_axis(dimension: int) -> int:
+    """The compressed axis: z (2) for spheres, y (1) for disks (the biaxial test of
+    [Roux-review] Sect. 6, whose axis "2" is the major principal direction)."""
+    return 2 if int(dimension) == 3 else 1
+
+
+def _controls(dimension: int, lateral: float, axial):
+    """Per-axis controls: the lateral axes at the stress ``lateral``, the axial one
+    ``axial`` (a (kind, value) pair)."""
+    ctl = [("stress", float(lateral))] * int(dimension)
+    ctl[axial_axis(dimension)] = axial
+    return ctl
+
+
 def strain_rate_for(state, lateral_stress: float, inertial_number: float) -> float:
-    """ε̇ = I sqrt(a σ3/m) (1/s), a and m the mean diameter and grain mass."""
-    a = 2.0 * float(state.radius.mean())
+    """ε̇ = I sqrt(a σ3/m) (1/s), a and m the mean diameter and grain mass; in 2D
+    ε̇ = I sqrt(σ1/m) (σ1 in N/m, m the mass of a disk)."""
+    a = 2.0 * float(state.radius.mean()) if int(state.dimension) == 3 else 1.0
     m = float(state.mass.mean())
     return float(inertial_number) * math.sqrt(a * float(lateral_stress) / m)
 
@@ -98,15 +113,21 @@ def stop_path(out, strain: float) -> Path:
 
 
 def _row(sim, L0, segment, stop=0):
+    """A table row (TABLE_COLUMNS). 2D (biaxial): axial = y, lateral = x, q/σ3 the
+    q/P = (σ2 - σ1)/σ1 of [Roux-review] Sect. 6, ε_v = 1 - A/A0 = 1 - (1 - ε1)(1 - ε2),
+    sigma_zz NaN, p = (σ1 + σ2)/2, eps_y = ε2 (stresses in N/m)."""
     sig = sim.stress()
+    d = int(sim.dimension)
+    ax = axial_axis(d)
     L = sim.lengths
     eps = 1.0 - L / L0
     ev = 1.0 - float(np.prod(L) / np.prod(L0))
-    lat = 0.5 * (sig[0, 0] + sig[1, 1])
+    lat = float(np.mean([sig[a, a] for a in range(d) if a != ax]))
     cm = common.contact_measures(sim)
-    phi = float(np.sum(4 / 3 * np.pi * sim.static.radius ** 3) / np.prod(L))
-    return [eps[AXIS], (sig[2, 2] - lat) / lat, ev, phi, cm["z_star"], cm["z"], cm["x0"],
-            sig[0, 0], sig[1, 1], sig[2, 2], lat, np.trace(sig) / 3.0, sig[2, 2] - lat,
+    phi = sim.state_solid_fraction()
+    szz = sig[2, 2] if d == 3 else math.nan
+    return [eps[ax], (sig[ax, ax] - lat) / lat, ev, phi, cm["z_star"], cm["z"], cm["x0"],
+            sig[0, 0], sig[1, 1], szz, lat, np.trace(sig) / d, sig[ax, ax] - lat,
             eps[0], eps[1], sim.step_count, sim.time, segment, stop]
 
 
@@ -179,7 +200,9 @@ def triaxial(state, lateral_stress: float, axial_strain: float, *,
               "checkpoint_block_left", "checkpoint_block_eps",
               "triaxial/L0", "triaxial/table"):
         state.extras.pop(k, None)
-    iso = Loading.isotropic(sig3, max(lat_I, 1e-3))
+    dim = int(state.dimension)
+    ax = axial_axis(dim)
+    iso = Loading.isotropic(sig3, max(lat_I, 1e-3), dimension=dim)
     if perturbation is not None and not stops:
         raise ProtocolError("random perturbations are applied at creep stops: give --stops")
     sim = common.make_sim(state, platform, iso, dt)   # a resumed run keeps its time step
@@ -201,7 +224,7 @@ def triaxial(state, lateral_stress: float, axial_strain: float, *,
     keep_integral = [bool(resume)]   # a resumed run keeps the integral term it saved
 
     def tx_loading(axial_rate):
-        ctl = [("stress", sig3), ("stress", sig3), ("strain_rate", float(axial_rate))]
+        ctl = _controls(dim, sig3, ("strain_rate", float(axial_rate)))
         return dataclasses.replace(Loading.mixed(ctl, lat_I),
                                    relaxation=float(servo_relaxation))
 
@@ -258,7 +281,7 @@ def triaxial(state, lateral_stress: float, axial_strain: float, *,
                        dynamic_ncols=True, mininterval=0.5, smoothing=0.1)
             done_before = sum(abs(b - a) for a, b in
                               zip([0.0] + targets[:segment], targets[:segment]))
-            eps_now = 1.0 - sim.lengths[AXIS] / L0[AXIS]
+            eps_now = 1.0 - sim.lengths[ax] / L0[ax]
             if segment < len(targets):
                 prev = 0.0 if segment == 0 else targets[segment - 1]
                 done_before += abs(eps_now - prev)
@@ -267,7 +290,7 @@ def triaxial(state, lateral_stress: float, axial_strain: float, *,
         try:
             while segment < len(targets):
                 target = targets[segment]
-                eps = 1.0 - sim.lengths[AXIS] / L0[AXIS]
+                eps = 1.0 - sim.lengths[ax] / L0[ax]
                 sign = 1.0 if target >= eps else -1.0
                 set_tx(sign * rate)
                 while (target - eps) * sign > 1e-12:
@@ -283,7 +306,7 @@ def triaxial(state, lateral_stress: float, axial_strain: float, *,
                     counter["steps"] += k
                     if counter["steps"] > max_steps:
                         raise ProtocolError(f"more than --max-steps {max_steps} steps")
-                    new = 1.0 - sim.lengths[AXIS] / L0[AXIS]
+                    new = 1.0 - sim.lengths[ax] / L0[ax]
                     row = _row(sim, L0, segment)
                     table.append(row)
                     if bar is not None:
@@ -305,7 +328,7 @@ def triaxial(state, lateral_stress: float, axial_strain: float, *,
                                          perturbation=perturbation,
                                          row=lambda flag: table.append(
                                              _row(sim, L0, segment, stop=flag)))
-                        eps = 1.0 - sim.lengths[AXIS] / L0[AXIS]
+                        eps = 1.0 - sim.lengths[ax] / L0[ax]
                         st.extras["triaxial_stop_strain"] = float(crossed[-1])
                         common.annotate(st, {"protocol": "triaxial creep stop",
                                              "lateral_stress": sig3,
@@ -367,8 +390,9 @@ def _creep_stop(sim, sig3, tol, max_steps, progress, log, perturbation=None, row
     (stop = 1); with a perturbation, then the random kicks at the same constant stress, a
     new equilibration and a second row (stop = 2). Returns the final state."""
     sig = np.diag(sim.stress())
-    szz = float(max(sig[AXIS], 1e-6 * sig3))
-    sim.set_loading(Loading.mixed([("stress", sig3), ("stress", sig3), ("stress", szz)],
+    ax = axial_axis(sim.dimension)
+    szz = float(max(sig[ax], 1e-6 * sig3))
+    sim.set_loading(Loading.mixed(_controls(sim.dimension, sig3, ("stress", szz)),
                                   max_inertial_number=1e-3))
     rep, steps = common.equilibrate(sim, tol, max_steps, progress=progress, desc="creep stop")
     log(f"triaxial: creep stop at σzz={szz:.4g} Pa: "
@@ -384,7 +408,7 @@ def _creep_stop(sim, sig3, tol, max_steps, progress, log, perturbation=None, row
         creep = 1.0 - sim.lengths / L_before
         log(f"triaxial: {perturbation.kicks} random kicks (amplitude "
             f"{perturbation.amplitude:g} <F_N>) then {steps} steps: creep ε_z = "
-            f"{creep[AXIS]:.3g}, ε_v = {1 - np.prod(1 - creep):.3g}; "
+            f"{creep[ax]:.3g}, ε_v = {1 - np.prod(1 - creep):.3g}; "
             f"{'equilibrium' if rep.ok else 'NOT equilibrated'}")
         extras = {"perturbation/creep_strain": creep,
                   "perturbation/table": np.asarray(prow, float)}
@@ -408,8 +432,9 @@ def stress_controlled(state, max_stress_ratio: float, *, step: float = 0.02,
     log = log or (lambda s: None)
     common.positive("--max-stress-ratio", max_stress_ratio)
     common.positive("--stress-ratio-step", step)
-    sim = common.make_sim(state, platform, Loading.fixed())
-    p = float(np.trace(sim.stress()) / 3.0)
+    dim = int(state.dimension)
+    sim = common.make_sim(state, platform, Loading.fixed(dim))
+    p = float(np.trace(sim.stress()) / dim)
     if not p > 0:
         raise ProtocolError("the initial state carries no stress (p <= 0)")
     L0 = sim.lengths.copy()
@@ -418,8 +443,10 @@ def stress_controlled(state, max_stress_ratio: float, *, step: float = 0.02,
     n = int(math.floor(max_stress_ratio / step + 1e-9))
     for k in range(n + 1):
         q = k * step * p
-        sim.set_loading(Loading.mixed([("stress", p - q / 3), ("stress", p - q / 3),
-                                       ("stress", p + 2 * q / 3)], inertial_number))
+        # q = sigma_axial - sigma_lateral at constant p = trace/d
+        sim.set_loading(Loading.mixed(_controls(dim, p - q / dim,
+                                                ("stress", p + (dim - 1) * q / dim)),
+                                      inertial_number))
         rep, steps = common.equilibrate(sim, tol, max_steps, progress=progress,
                                         desc=f"q/p={k * step:.2f}")
         log(f"q/p = {k * step:.2f}: {'equilibrium' if rep.ok else 'NOT equilibrated'} "

@@ -1,0 +1,145 @@
+"""2D protocols: disk assembly (recipes A and C, `--dimension 2 --kappa`) and the biaxial test
+(protocols.triaxial on a 2D state), checked against counts and formulas written here.
+
+Small samples (80 disks, kappa = 1e4) at I = 1e-2 and the loose criteria of the engine
+tests, so that the module takes well under a minute on one core.
+"""
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from openmm_gran.io import load_state, save_state
+from protocols.assemble import assemble
+from protocols.common import Tolerances
+from protocols.triaxial import TABLE_COLUMNS, triaxial
+
+N = 80
+KAPPA = 1e4
+KN = 1e5
+TOL = Tolerances.fast()
+
+
+def _contacts(state):
+    """Touching pairs of a 2D state by brute force over the 9 periodic images (here, not
+    the project's neighbour search)."""
+    x, r, L = state.position, state.radius, state.lengths
+    pairs = []
+    for i in range(state.n):
+        for j in range(i + 1, state.n):
+            d = x[j] - x[i]
+            d -= L * np.round(d / L)
+            if np.linalg.norm(d) < r[i] + r[j]:
+                pairs.append((i, j))
+    return np.array(pairs).reshape(-1, 2)
+
+
+def _z_star(pairs, n, min_contacts):
+    """Backbone coordination: grains with fewer than ``min_contacts`` contacts removed
+    repeatedly (written here: 3 for frictionless disks, 2 for frictional ones)."""
+    alive = np.ones(n, bool)
+    keep = np.ones(len(pairs), bool)
+    while True:
+        cnt = np.bincount(pairs[keep].ravel(), minlength=n)
+        drop = alive & (cnt < min_contacts)
+        if not drop.any():
+            break
+        alive &= ~drop
+        keep &= alive[pairs[:, 0]] & alive[pairs[:, 1]]
+    return 2.0 * keep.sum() / alive.sum(), 1.0 - alive.mean()
+
+
+@pytest.fixture(scope="module")
+def disks(tmp_path_factory):
+    d = tmp_path_factory.mktemp("disks")
+    out = {}
+    for recipe, mu in (("A", 0.0), ("C", 0.3)):
+        state, m = assemble(recipe, N, KN / KAPPA, seed=2, platform="Numba",
+                            inertial_number=1e-2, tol=TOL, dimension=2, normal_stiffness=KN,
+                            polydispersity=0.3, friction=mu, density=1.0)
+        path = d / f"{recipe}.h5"
+        save_state(state, path)
+        out[recipe] = (path, m)
+    return out
+
+
+def test_disk_assembly_meets_the_target_and_the_2d_conventions(disks):
+    for recipe, (path, m) in disks.items():
+        s = load_state(path)
+        assert s.dimension == 2 and s.position.shape == (N, 2)
+        assert m["equilibrated"], recipe
+        # radii uniform in [R_min, 13 R_min / 7]
+        assert s.radius.max() / s.radius.min() <= 13 / 7 + 1e-12
+        assert s.radius.max() / s.radius.min() > 1.6
+        P = KN / KAPPA
+        np.testing.assert_allclose(np.diag(s.extras["cell/stress"]), P, rtol=TOL.stress)
+        assert s.extras["kappa"] == pytest.approx(KAPPA, rel=2 * TOL.stress)
+        # area fraction, from the radii and the cell, here
+        phi = np.pi * np.sum(s.radius ** 2) / np.prod(s.lengths)
+        assert s.extras["phi"] == pytest.approx(phi, rel=1e-12)
+        assert 0.78 < phi < 0.87, (recipe, phi)       # dense disk packings
+
+
+def test_frictionless_disks_are_nearly_isostatic_and_C_is_poorly_coordinated(disks):
+    sa = load_state(disks["A"][0])
+    pairs = _contacts(sa)
+    za, _ = _z_star(pairs, N, 3)
+    # frictionless rigid disks: z* -> 4 (isostatic; 2 N_c = 4 N' - 2 for the periodic
+    # backbone) from above as kappa grows; kappa = 1e4 adds ~1e-2
+    assert 3.9 < za < 4.15, za
+    assert disks["A"][1]["z_star"] == pytest.approx(za, abs=1e-12)
+    sc = load_state(disks["C"][0])
+    zc, x0c = _z_star(_contacts(sc), N, 2)
+    assert disks["C"][1]["z_star"] == pytest.approx(zc, abs=1e-12)
+    assert zc < za            # frictional: well below the frictionless isostatic value
+    assert sc.contact_model.friction == pytest.approx(0.3)
+
+
+def test_biaxial_table_columns_follow_their_definitions(disks, tmp_path):
+    s = load_state(disks["C"][0])
+    P = KN / KAPPA
+    final, rows, _ = triaxial(s, P, 0.01, inertial_number=1e-3, platform="Numba",
+                              row_strain=1e-3, tol=TOL)
+    t = np.asarray(rows, float)
+    c = {k: t[:, i] for i, k in enumerate(TABLE_COLUMNS)}
+    assert len(t) >= 10 and final.dimension == 2
+    # axis 2 (y) compressed, axis 1 (x) lateral
+    np.testing.assert_allclose(c["eps_axial"], c["eps_y"], rtol=0, atol=1e-15)
+    assert c["eps_axial"][-1] == pytest.approx(0.01, rel=1e-3)
+    np.testing.assert_allclose(c["q_over_sigma3"],
+                               (c["sigma_yy"] - c["sigma_xx"]) / c["sigma_xx"], rtol=1e-12)
+    np.testing.assert_allclose(c["eps_vol"],
+                               1 - (1 - c["eps_x"]) * (1 - c["eps_y"]), atol=1e-12)
+    assert np.all(np.isnan(c["sigma_zz"]))
+    np.testing.assert_allclose(c["p"], 0.5 * (c["sigma_xx"] + c["sigma_yy"]), rtol=1e-12)
+    # the lateral stress held at P by the servo (mean over the path)
+    assert np.mean(c["sigma_xx"][1:]) == pytest.approx(P, rel=0.05)
+    # the deviator grows from 0 to a plastic plateau of order the friction-limited q/P
+    assert abs(c["q_over_sigma3"][0]) <= 2.5 * TOL.stress   # both stresses within tol
+    assert 0.2 < c["q_over_sigma3"].max() < 3
+
+
+def test_assemble_command_2d_contract(tmp_path):
+    out = tmp_path / "A2.h5"
+    r = subprocess.run([sys.executable, "-m", "protocols.assemble", "--dimension", "2",
+                        "--recipe", "A", "--grains", "30", "--kappa", "1e3", "--out",
+                        str(out), "--seed", "1", "--friction", "0", "--inertial-number",
+                        "1e-2", "--stress-tol", "1e-2", "--force-tol", "1e-2",
+                        "--kinetic-tol", "1e-4", "--quiet", "--platform", "Numba"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    s = load_state(out)
+    assert s.dimension == 2 and s.contact_model.friction == 0.0
+    assert s.contact_model.normal == "linear"
+    assert s.extras["kappa"] == pytest.approx(1e3, rel=2e-2)
+    bad = subprocess.run([sys.executable, "-m", "protocols.assemble", "--dimension", "2",
+                          "--recipe", "D", "--grains", "30", "--kappa", "1e3", "--out",
+                          str(tmp_path / "D2.h5")], capture_output=True, text=True)
+    assert bad.returncode != 0 and "2D" in bad.stderr
+    nokappa = subprocess.run([sys.executable, "-m", "protocols.assemble", "--dimension", "2",
+                              "--recipe", "A", "--grains", "30", "--out",
+                              str(tmp_path / "x.h5")], capture_output=True, text=True)
+    assert nokappa.returncode != 0 and "--kappa" in nokappa.stderr
