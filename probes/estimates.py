@@ -13,12 +13,17 @@ Two forms of each:
   proportional to the current stress ([Roux-lectures-1] variational approach II):
   S_P^R = sum_c (F_N^2/K_N + |F_T|^2/K_T) / (V P^2) >= S_P = s.M.s (s = sigma/P in Voigt
   order), so B^R = 1/S_P^R <= 1/S_P <= B (contract average).
+
+Two dimensions (disks): the discrete bounds hold as they are, with C^V a 3x3 matrix over
+(11, 22, 12) (N/m), the common spin the single theta_z, V the cell area, P = tr(sigma)/2 and
+s = (s11, s22, s12); C <= C^V and s.M.s <= S_P^R as before. The closed formulas of
+[Roux-review] are for Hertzian spheres and are not evaluated in 2D.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from .network import ContactNetwork, DofLayout
+from .network import ContactNetwork, layout_of
 from .rigidity import rigidity_matrix
 from .stiffness import contact_stiffness
 
@@ -82,23 +87,25 @@ def reuss_formula(net: ContactNetwork) -> dict:
 
 
 def _backbone_pressure(net: ContactNetwork) -> float:
+    """tr(sigma)/d of the backbone contacts (Pa; N/m in 2D)."""
     a = net.active
     f = net.fn[a, None] * net.normal[a] + net.ft[a]
-    return float(np.einsum("ca,ca->", f, net.branch[a]) / (3 * net.volume))
+    return float(np.einsum("ca,ca->", f, net.branch[a]) / (net.dimension * net.volume))
 
 
 def voigt_discrete(net: ContactNetwork) -> dict:
     """Exact affine (Voigt) moduli of the network: without and with the optimal common spin."""
-    lay = DofLayout(net.n, rotations=net.frictional, strain=True)
+    lay = layout_of(net)
     G = rigidity_matrix(net, lay)
     Kc = contact_stiffness(net)
-    Ge = G[:, lay.strain0:lay.strain0 + 6].toarray()
+    Ge = G[:, lay.strain0:lay.strain0 + lay.n_strain].toarray()
     CV = Ge.T @ (Kc @ Ge) / net.volume
     B, Gm = _isotropic(CV)
     out = dict(C_voigt=CV.tolist(), B_voigt=B, G_voigt=Gm)
     if lay.rotations:
-        Gw = np.stack([np.asarray(G[:, lay.rot0 + a:lay.strain0:3].sum(axis=1)).ravel()
-                       for a in range(3)], axis=1)
+        nr = lay.n_rot
+        Gw = np.stack([np.asarray(G[:, lay.rot0 + a:lay.strain0:nr].sum(axis=1)).ravel()
+                       for a in range(nr)], axis=1)
         Kww = Gw.T @ (Kc @ Gw)
         Kwe = Gw.T @ (Kc @ Ge)
         CVs = CV - Kwe.T @ np.linalg.lstsq(Kww, Kwe, rcond=None)[0] / net.volume
@@ -116,7 +123,7 @@ def reuss_discrete(net: ContactNetwork) -> dict:
     SP = float(w.sum() / (net.volume * P ** 2))
     f = fn[:, None] * net.normal[a] + net.ft[a]
     sig = np.einsum("ca,cb->ab", f, net.branch[a]) / net.volume
-    s = np.array([sig[0, 0], sig[1, 1], sig[2, 2], sig[1, 2], sig[0, 2], sig[0, 1]]) / P
+    s = np.array([sig[a, b] for a, b in layout_of(net).voigt]) / P
     return dict(S_P_reuss=SP, B_reuss=1.0 / SP, stress_direction=s.tolist(),
                 backbone_pressure=P)
 
@@ -125,6 +132,8 @@ def estimates(net: ContactNetwork) -> dict:
     out = {}
     out.update(voigt_discrete(net))
     out.update(reuss_discrete(net))
+    if net.dimension == 2:          # the closed formulas are those of Hertzian spheres
+        return out
     out.update(voigt_formula(net))
     out.update(reuss_formula(net))
     return out

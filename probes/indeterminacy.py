@@ -21,6 +21,14 @@ frictionless H = n (1 - x0)(z* - 6)/2 (Eq. 33), frictional H = 3 n (1 - x0)(z** 
 z** = z* + 2 x2 / (3 (1 - x0)) (Eqs. 34, 35); periodic cells add O(1) global terms (the 3
 translations, 6 strains when these are DOFs).
 
+Two dimensions (disks): per disk f = 3 DOFs (u_x, u_y, theta_z) with friction, f = 2
+without; per contact m = 2 rows with friction, 1 without. With n_b = n (1 - x0) backbone
+disks, H - K = m N_c - f n_b = n_b (m z*/2 - f): frictionless H = n_b (z* - 4)/2 (rigid
+frictionless disks are isostatic at z* = 4), frictional H = n_b (z* - 3) (no correction for
+2-coordinated disks: they have no free rotation, probes.network), plus the O(1) global
+terms (2 translations, 3 strains). These are the "H_predicted" values; g_a is
+G a^(d-2)/(Phi <K_N>), i.e. G/(Phi <K_N>) in 2D (G and K_N both in N/m).
+
 Command line: ``python -m probes.indeterminacy STATE.h5 [STATE2.h5 ...] --json
 [--tangential mindlin|none] [--strain]``: k, h, the identity, Eq. 33/35, g_a per state, and
 with several states a linear fit g_a = c (z - z0) (z = z* frictionless, z** frictional).
@@ -103,14 +111,23 @@ def network_indeterminacy(net: ContactNetwork, strain: bool = False, tau: float 
     r = sparse_indeterminacy(G, p.basis, tau)
     s = net.summary()
     n, x0, zs = s["n_grains"], s["rattler_fraction"], s["backbone_coordination"]
-    if net.frictional:
+    d = net.dimension
+    m = p.layout.n_trans if net.frictional else 1           # rows per contact
+    f = p.layout.n_trans + (p.layout.n_rot if net.frictional else 0)   # DOFs per grain
+    if net.frictional and d == 3:
         zss = s["corrected_coordination_zss"]
         r["H_eq35"] = 1.5 * n * (1 - x0) * (zss - 4)
         r["z_for_fit"] = zss
     else:
-        r["H_eq33"] = 0.5 * n * (1 - x0) * (zs - 6)
+        zss = zs
+        if d == 3:
+            r["H_eq33"] = 0.5 * n * (1 - x0) * (zs - 6)
         r["z_for_fit"] = zs
-    r["m"] = 3 if net.frictional else 1
+    # n_b (m z/2 - f): Eqs. 33/35 in 3D (with z** frictional), module doc in 2D
+    r["H_predicted"] = n * (1 - x0) * (m * zss / 2 - f)
+    r["isostatic_coordination"] = 2 * f / m
+    r["dimension"] = d
+    r["m"] = m
     r["n_contacts_backbone"] = s["n_backbone_contacts"]
     r["pinning"] = p.report
     r["network"] = s
@@ -118,9 +135,10 @@ def network_indeterminacy(net: ContactNetwork, strain: bool = False, tau: float 
 
 
 def reduced_shear_modulus(net: ContactNetwork, shear_modulus: float) -> float:
-    """g_a = G a / (Phi <K_N>) (module doc)."""
+    """g_a = G a^(d-2) / (Phi <K_N>) (module doc): G a/(Phi <K_N>) in 3D, G/(Phi <K_N>) in 2D."""
     a = 2.0 * net.radius[~net.rattler].mean()
-    return float(shear_modulus * a / (net.solid_fraction * net.kn[net.active].mean()))
+    return float(shear_modulus * a ** (net.dimension - 2)
+                 / (net.solid_fraction * net.kn[net.active].mean()))
 
 
 def fit_ga(z, ga) -> dict:
@@ -201,7 +219,7 @@ def dilute(net: ContactNetwork, n_remove: int, seed: int = 0) -> ContactNetwork:
     """A copy of ``net`` with ``n_remove`` random backbone contacts deleted and the rattlers
     recomputed (a numerical experiment on the G proportional to H relation: the stiffness
     K(1) needs no force balance, so the diluted network is probed as it is)."""
-    from .network import remove_rattlers
+    from .network import rattler_min_contacts, remove_rattlers
 
     rng = np.random.default_rng(seed)
     act = np.flatnonzero(net.active)
@@ -213,6 +231,7 @@ def dilute(net: ContactNetwork, n_remove: int, seed: int = 0) -> ContactNetwork:
                        net.kn[keep], net.kt[keep], net.fn[keep], net.ft[keep], net.friction,
                        net.frictional, net.solid_fraction, net.young_modulus,
                        net.poisson_ratio, net.density, position=net.position, mass=net.mass,
-                       law=net.law, fcoh=None if net.fcoh is None else net.fcoh[keep])
-    remove_rattlers(b, 2 if net.frictional else 4)
+                       law=net.law, fcoh=None if net.fcoh is None else net.fcoh[keep],
+                       dimension=net.dimension)
+    remove_rattlers(b, rattler_min_contacts(net.dimension, net.frictional))
     return b

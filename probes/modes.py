@@ -3,7 +3,8 @@ and stability"; issue 3 "Eigenmodes").
 
 The cell is held fixed (no strain DOFs). With K the pinned stiffness matrix (K(1), plus K(2)
 with ``geometric``) and M the diagonal mass matrix (m_i for translations, I_i = (2/5) m_i R_i^2
-for rotations), the modes solve K x = lambda M x, i.e. the dynamical matrix
+for rotations of spheres, I_i = m_i R_i^2 / 2 about z for disks in 2D, m_i then a mass per
+unit thickness), the modes solve K x = lambda M x, i.e. the dynamical matrix
 D = M^-1/2 K_s M^-1/2 (K_s = (K + K^T)/2, the symmetric part: K(2) is not symmetric when
 tangential forces are present; the asymmetry is reported) has eigenvalues lambda = omega^2
 (s^-2). By Sylvester's law of inertia D and K_s have the same number of negative eigenvalues,
@@ -59,15 +60,31 @@ def pinned_stiffness(net: ContactNetwork, geometric: bool = False,
     return K1f, Kf, pinning
 
 
+#: moment of inertia I = c m R^2 of a grain, per dimension: sphere 2/5, disk 1/2 (about z)
+INERTIA_FACTOR = {3: 0.4, 2: 0.5}
+
+
+def grain_masses(net: ContactNetwork) -> np.ndarray:
+    """(N,) masses (kg): ``net.mass``, or from the density (3D spheres only; a 2D network
+    must carry its masses, per unit thickness)."""
+    if net.mass is not None:
+        return np.asarray(net.mass, float)
+    if net.dimension != 3:
+        raise ValueError("modes: a 2D network needs its grain masses (net.mass, kg per unit "
+                         "thickness)")
+    return net.density * 4 / 3 * np.pi * net.radius ** 3
+
+
 def free_masses(net: ContactNetwork, pinning: Pinning) -> np.ndarray:
     """Diagonal of P^T M P (exact: every column of P lives on one grain, unit norm, and the
-    rotational inertia of a sphere is isotropic)."""
+    rotational inertia of a sphere is isotropic; a disk has one rotation)."""
     lay = pinning.layout
-    m = net.mass if net.mass is not None else net.density * 4 / 3 * np.pi * net.radius ** 3
+    m = grain_masses(net)
     full = np.zeros(lay.size)
-    full[:3 * lay.n] = np.repeat(m, 3)
+    full[:lay.rot0] = np.repeat(m, lay.n_trans)
     if lay.rotations:
-        full[lay.rot0:lay.rot0 + 3 * lay.n] = np.repeat(0.4 * m * net.radius ** 2, 3)
+        full[lay.rot0:lay.strain0] = np.repeat(
+            INERTIA_FACTOR[lay.dimension] * m * net.radius ** 2, lay.n_rot)
     P = sp.csr_matrix(pinning.basis)
     return np.asarray(P.multiply(P).T @ full).ravel()
 
@@ -107,15 +124,16 @@ def lowest_modes(net: ContactNetwork, count: int = 20, geometric: bool = False,
     w = 1.0 / np.sqrt(mf)
     Wd = sp.diags(w)
     D = sp.csr_matrix(Wd @ Ks @ Wd)
-    # periodic cell without supports: the 3 uniform translations are exact zero modes of K
+    # periodic cell without supports: the d uniform translations are exact zero modes of K
     # (no relative displacement); they are deflated (exact eigenvectors of D in the mass-
     # weighted variables) instead of pinning a grain, which would leave 3 spurious soft modes
     # (all grains but one translating, lambda ~ 1/N)
     T = np.zeros((n, 0))
     if not net.fixed.any():
-        full = np.zeros((pinning.layout.size, 3))
-        for a in range(3):
-            full[3 * np.arange(net.n) + a, a] = 1.0
+        lay = pinning.layout
+        full = np.zeros((lay.size, lay.n_trans))
+        for a in range(lay.n_trans):
+            full[lay.trans(np.arange(net.n))[:, a], a] = 1.0
         T = np.asarray(pinning.basis.T @ full) / w[:, None]
         T, _ = np.linalg.qr(T)
     nt = T.shape[1]
@@ -221,7 +239,8 @@ def record_modes(path, net: ContactNetwork, result: dict, overwrite: bool = Fals
         rec.log_grains(0.0, x, net.radius, colors_by="coordination",
                        coordination=net.coordination_counts(net.active))
         for k in range(min(max_modes, V.shape[1])):
-            u = V[:3 * lay.n, k].reshape(-1, 3)
+            u = np.zeros((lay.n, 3))
+            u[:, :lay.n_trans] = V[:lay.rot0, k].reshape(-1, lay.n_trans)
             umax = np.linalg.norm(u, axis=1).max()
             scale = 2.0 * net.radius.mean() / umax if umax > 0 else 1.0
             rec.log_vectors(f"mode_{k:02d}", x[alive], u[alive], scale=scale)

@@ -28,8 +28,18 @@ Kue = Gu^T Kc Ge, Kee = Ge^T Kc Ge (Ge = G Pe, the strain columns), without form
 K(1) and slicing it; with K(2) (``geometric``) the full P^T (K(1) + K(2)) P is formed and
 split. The two give the same matrices up to rounding (tests).
 
+Two dimensions (disks, ``net.dimension == 2``): the same condensation gives a 3x3 C over
+(11, 22, 12) in N/m (stress = force per unit length, V = cell area), dsigma_I = C_IJ gamma_J
+with gamma = (e11, e22, 2e12), compression positive. Isotropic 2D medium
+(sigma = lambda tr(eps) 1 + 2 mu eps): C11 = C22 = lambda + 2 mu, C12 = lambda, C33 = mu;
+the 2D bulk modulus B = lambda + mu relates P = tr(sigma)/2 to the area strain tr(eps),
+the shear modulus is G = mu. The isotropic averages of an anisotropic C (the isotropic
+projection of the tensor, as the 3D contract's B and G are):
+B = (C11 + C22 + 2 C12)/4, G = (C11 + C22 - 2 C12 + 4 C33)/8. The elastic compliance
+M^E = C^-1 (3x3, m/N) is :func:`elastic_compliance` (the "compliance" key).
+
 Command line: ``python -m probes.moduli STATE.h5 --json [--tangential mindlin|none]
-[--geometric]`` (docs/FORMATS.md).
+[--geometric]`` (docs/FORMATS.md); a 2D state gives the 2D keys (docs/OUTPUTS.md).
 """
 from __future__ import annotations
 
@@ -46,30 +56,54 @@ import numpy as np
 
 
 def isotropic_averages(C: np.ndarray):
-    """B and G as defined by the contract."""
+    """(B, G) of a 6x6 (3D, the contract's definitions) or 3x3 (2D, module doc) C."""
     C = np.asarray(C)
+    if C.shape == (3, 3):
+        B = (C[0, 0] + C[1, 1] + 2 * C[0, 1]) / 4.0
+        G = (C[0, 0] + C[1, 1] - 2 * C[0, 1] + 4 * C[2, 2]) / 8.0
+        return float(B), float(G)
+    if C.shape != (6, 6):
+        raise ValueError(f"moduli: C must be 6x6 (3D) or 3x3 (2D), got {C.shape}")
     B = (C[0, 0] + C[1, 1] + C[2, 2] + 2 * (C[0, 1] + C[0, 2] + C[1, 2])) / 9.0
     G = (C[0, 0] + C[1, 1] + C[2, 2] - C[0, 1] - C[0, 2] - C[1, 2]
          + 3 * (C[3, 3] + C[4, 4] + C[5, 5])) / 15.0
     return float(B), float(G)
 
 
+def elastic_compliance(C: np.ndarray) -> np.ndarray:
+    """M^E = C^-1 (1/Pa; m/N in 2D): d gamma = M^E d sigma in the Voigt order of C
+    ((11, 22, 12) in 2D). A singular C (a floppy network) is an error naming it."""
+    C = np.asarray(C, float)
+    try:
+        return np.linalg.inv(C)
+    except np.linalg.LinAlgError as exc:
+        raise ValueError(f"moduli: C ({C.shape[0]}x{C.shape[1]}) is singular: no elastic "
+                         "compliance") from exc
+
+
 def derived_constants(C: np.ndarray) -> dict:
     """Compliances and the constants derived from C: Young moduli E_i and Poisson ratios
     nu_ij = -S_ji/S_ii... (from the compliance S = C^-1), transversely isotropic constants
     about axis 1 ([Roux-review] Eq. 9: C11, C12, C22, C23, C44, C55 with averages over equivalent
-    entries), bulk modulus of [Roux-review] Eq. 11 and the compliance S_P of Eq. 31 for K0 = 1."""
+    entries), bulk modulus of [Roux-review] Eq. 11 and the compliance S_P of Eq. 31 for K0 = 1.
+    2D (3x3 C over (11, 22, 12)): compliance, E_1, E_2, nu12, nu21, the shear modulus C33
+    and S_P = S11 + S22 + 2 S12 (area strain per unit isotropic stress increment)."""
     C = np.asarray(C)
     out = {}
     try:
-        S = np.linalg.inv(C)
-    except np.linalg.LinAlgError:
+        S = elastic_compliance(C)
+    except ValueError:
         return out
     out["compliance"] = S.tolist()
-    E = 1.0 / np.diag(S)[:3]
+    d = 2 if C.shape == (3, 3) else 3
+    E = 1.0 / np.diag(S)[:d]
     out["young_moduli"] = E.tolist()
     out["poisson_ratios"] = {f"nu{a + 1}{b + 1}": float(-S[a, b] * E[a])
-                             for a in range(3) for b in range(3) if a != b}
+                             for a in range(d) for b in range(d) if a != b}
+    out["S_P"] = float(S[:d, :d].sum())     # response to a stress increment prop. to 1
+    if d == 2:
+        out["shear_modulus_C33"] = float(C[2, 2])
+        return out
     out["shear_moduli_voigt_44_55_66"] = [float(C[3, 3]), float(C[4, 4]), float(C[5, 5])]
     out["transversely_isotropic_axis1"] = dict(
         C11=float(C[0, 0]), C12=float((C[0, 1] + C[0, 2]) / 2),
@@ -77,7 +111,6 @@ def derived_constants(C: np.ndarray) -> dict:
         C44=float(C[3, 3]), C55=float((C[4, 4] + C[5, 5]) / 2))
     out["bulk_modulus_eq11"] = float(
         (C[0, 0] + 2 * (C[0, 1] + C[0, 2]) + C[1, 1] + C[2, 2] + 2 * C[1, 2]) / 9.0)
-    out["S_P"] = float(S[:3, :3].sum())     # response to a stress increment prop. to 1
     return out
 
 
@@ -162,6 +195,14 @@ def condense(K, strain_cols: np.ndarray, volume: float, direct_max: int = 6000,
     return C, info
 
 
+def tangential_name(net) -> str:
+    """Name of the tangential model in the stiffness ("none" when frictionless)."""
+    if not net.frictional:
+        return "none"
+    t = getattr(net.law, "tangential", None)
+    return getattr(t, "name", "unknown") if t is not None else "given"
+
+
 def compute_moduli(net, geometric: bool = False, direct_max: int = 6000,
                    pinning=None) -> dict:
     """Moduli of the pinned backbone network (a :class:`probes.network.ContactNetwork`;
@@ -198,21 +239,30 @@ def compute_moduli(net, geometric: bool = False, direct_max: int = 6000,
     info["assembly_seconds"] = t_asm
     B, Gm = isotropic_averages(C)
     summ = net.summary()
+    d = net.dimension
     out = dict(C=C.tolist(), bulk_modulus=B, shear_modulus=Gm, pressure=net.pressure(),
                coordination=summ["coordination"],
                backbone_coordination=summ["backbone_coordination"],
                rattler_fraction=summ["rattler_fraction"],
                stress=net.stress().tolist(), solid_fraction=net.solid_fraction,
-               tangential=net.law.tangential.name if net.frictional else "none", geometric=bool(geometric),
+               tangential=tangential_name(net), geometric=bool(geometric),
+               dimension=d,
                network=summ, pinning=pinning.report, solver=info,
                sliding_contacts=int(sliding_contacts(net)[net.active].sum()))
     out.update(derived_constants(C))
-    rho = net.density * net.solid_fraction
+    # density of the sample: rho Phi in 3D (kg/m^3); in 2D the mass per unit area of the
+    # cell (kg/m^2, masses per unit thickness), so that sqrt(modulus/density) is a speed
+    if d == 3:
+        rho = net.density * net.solid_fraction
+    else:
+        rho = float(np.sum(net.mass)) / net.volume if net.mass is not None else float("nan")
     if np.isfinite(rho) and rho > 0:
+        # P-wave modulus of the isotropic average: B + 4G/3 in 3D, lambda + 2 mu = B + G in 2D
+        mp = B + 4 * Gm / 3 if d == 3 else B + Gm
         out["density"] = rho
         out["wave_speeds"] = dict(
-            V_P=float(np.sqrt(max(B + 4 * Gm / 3, 0) / rho)), V_S=float(np.sqrt(max(Gm, 0) / rho)),
-            V_P_axes=[float(np.sqrt(max(C[a, a], 0) / rho)) for a in range(3)])
+            V_P=float(np.sqrt(max(mp, 0) / rho)), V_S=float(np.sqrt(max(Gm, 0) / rho)),
+            V_P_axes=[float(np.sqrt(max(C[a, a], 0) / rho)) for a in range(d)])
     out["seconds"] = time.perf_counter() - t0
     return out
 

@@ -28,6 +28,18 @@ frictionless contacts (they do not enter the relative displacements), fixed grai
 DOF layout (:class:`DofLayout`): U = (u~_0..u~_{N-1} [3N], theta_0..theta_{N-1} [3N, only with
 rotations], gamma [6, only with strain]), gamma = (e11, e22, e33, 2e23, 2e13, 2e12) the
 engineering Voigt strain, compression positive (u_i = -eps r_i + u~_i, [Roux-lectures-1]).
+
+Two dimensions (disks, ``dimension = 2``): the network keeps (Nc, 3) arrays with every z
+component 0 (disks in the plane z = 0) and its ``volume`` is the cell area (m^2), so that
+stresses are forces per unit length (N/m) and K_N, K_T are in N/m. Each disk has 3 DOFs,
+U = (u~_x, u~_y [2N], theta_z [N, frictional only], gamma [3]) with
+gamma = (e11, e22, 2e12) (the same engineering Voigt convention restricted to the plane,
+order (11, 22, 12)). Rattlers: fewer than 2 contacts (frictional) or fewer than d+1 = 3
+(frictionless: central forces on a disk must not all lie in a half-plane). Pinning: the 2
+translations of one backbone disk, all rotations for frictionless contacts; a 2-coordinated
+disk has no free rotation to pin (its only rotation, about z, moves both contact points
+tangentially: u.t + R theta = 0 and -u.t + R theta = 0 at two contacts force theta = 0),
+so the 3D two-contact pinning does not apply.
 """
 from __future__ import annotations
 
@@ -39,9 +51,32 @@ import scipy.sparse as sp
 from openmm_gran.state import State
 
 
+#: engineering Voigt pairs (a, b) of the strain/stress components, per dimension:
+#: gamma_I = (2 - delta_ab) e_ab, sigma_I = sigma_ab, in this order.
+VOIGT = {3: ((0, 0), (1, 1), (2, 2), (1, 2), (0, 2), (0, 1)),
+         2: ((0, 0), (1, 1), (0, 1))}
+#: rotation axes of a grain (components of theta that are DOFs), per dimension
+ROTATION_AXES = {3: (0, 1, 2), 2: (2,)}
+
+
+def check_dimension(d) -> int:
+    """The dimension as an int (2 or 3), or a ValueError naming it."""
+    if d not in (2, 3):
+        raise ValueError(f"dimension must be 2 (disks) or 3 (spheres), got {d!r}")
+    return int(d)
+
+
+def rattler_min_contacts(dimension: int, frictional: bool) -> int:
+    """Fewest contacts of a non-rattler: 2 with friction, d + 1 without (module doc)."""
+    return 2 if frictional else check_dimension(dimension) + 1
+
+
 @dataclass
 class ContactNetwork:
-    """Contacts of a packing (arrays of length Nc) plus grain data (length N)."""
+    """Contacts of a packing (arrays of length Nc) plus grain data (length N).
+
+    ``dimension`` 3 (spheres) or 2 (disks in the plane z = 0: every z component of the
+    (Nc, 3) and (N, 3) arrays is 0, ``volume`` is the area L_x L_y in m^2; module doc)."""
 
     radius: np.ndarray          # (N,)
     lengths: np.ndarray         # (3,)
@@ -68,6 +103,16 @@ class ContactNetwork:
     mass: np.ndarray = field(default=None)      # (N,) kg
     law: object = field(default=None)           # the ContactLaw (openmm_gran.models)
     fcoh: np.ndarray = field(default=None)      # (Nc,) capillary part of fn (N, <= 0)
+    dimension: int = 3                          # 3 spheres, 2 disks (module doc)
+
+    def __post_init__(self):
+        self.dimension = check_dimension(self.dimension)
+        if self.dimension == 2:
+            for name in ("branch", "normal", "ft", "position"):
+                a = getattr(self, name)
+                if a is not None and len(a) and np.any(np.asarray(a)[:, 2] != 0):
+                    raise ValueError(f"2D network: {name} has non-zero z components "
+                                     "(disks lie in the plane z = 0)")
 
     @property
     def sliding(self) -> np.ndarray:
@@ -88,7 +133,8 @@ class ContactNetwork:
 
     @property
     def volume(self) -> float:
-        return float(np.prod(self.lengths))
+        """Cell volume (m^3), or area (m^2) in 2D."""
+        return float(np.prod(self.lengths[:self.dimension]))
 
     @property
     def force(self) -> np.ndarray:
@@ -96,11 +142,13 @@ class ContactNetwork:
         return self.fn[:, None] * self.normal + self.ft
 
     def stress(self) -> np.ndarray:
-        """Contact stress (1/V) sum_c f_c r_c (Pa, compression positive, [Roux-review] Eq. 5)."""
+        """Contact stress (1/V) sum_c f_c r_c (Pa, compression positive, [Roux-review] Eq. 5),
+        3x3; in 2D (1/A) sum_c f_c r_c in N/m, z row and column 0."""
         return np.einsum("ca,cb->ab", self.force, self.branch) / self.volume
 
     def pressure(self) -> float:
-        return float(np.trace(self.stress()) / 3.0)
+        """tr(sigma)/d (Pa; N/m in 2D)."""
+        return float(np.trace(self.stress()) / self.dimension)
 
     def coordination_counts(self, active=None) -> np.ndarray:
         a = np.ones(self.nc, bool) if active is None else active
@@ -116,7 +164,7 @@ class ContactNetwork:
             self.fn[a], self.ft[a], self.friction, self.frictional, self.solid_fraction,
             self.young_modulus, self.poisson_ratio, self.density, self.rattler.copy(),
             np.ones(int(a.sum()), bool), self.position, self.mass, self.law,
-            None if self.fcoh is None else self.fcoh[a])
+            None if self.fcoh is None else self.fcoh[a], self.dimension)
 
     def summary(self) -> dict:
         """z, z*, x0, x2 and counts (definitions of [Roux-lectures-2], [Roux-review])."""
@@ -132,7 +180,7 @@ class ContactNetwork:
                    n_backbone_contacts=ncb, coordination=z,
                    backbone_coordination=zs, rattler_fraction=x0,
                    two_coordinated_fraction=x2)
-        if self.frictional:
+        if self.frictional and self.dimension == 3:
             out["corrected_coordination_zss"] = zs + 2 * x2 / (3 * (1 - x0)) if nb else 0.0
         return out
 
@@ -144,11 +192,11 @@ def contact_network(state: State, tangential: str | None = None,
     The contacts, K_N, K_T, forces and the frictionless/sliding status come from the one
     builder :func:`openmm_gran.network.contacts_of_state` and the state's contact law
     (:class:`openmm_gran.models.ContactLaw`). A state whose friction is 0 is frictionless
-    whatever its tangential model says.
+    whatever its tangential model says. The dimension (3, or 2 for disks) is the state's.
     tangential: "mindlin" | "linear" | "none" overrides the state's tangential model; with
     "none" (or mu = 0) the network is frictionless (K_T = 0, no rotations, F_T ignored).
-    rattler_rule: "frictional" (< 2 contacts) | "frictionless" (< 4 contacts); default follows
-    the law.
+    rattler_rule: "frictional" (< 2 contacts) | "frictionless" (< d + 1 contacts); default
+    follows the law.
     """
     import dataclasses
 
@@ -162,19 +210,75 @@ def contact_network(state: State, tangential: str | None = None,
         model = dataclasses.replace(model, tangential=tangential)
     law = model.law()
     c = contacts_of_state(state, law)
-    frictional = not law.frictionless
+    dim = int(getattr(state, "dimension", getattr(c, "dimension", 3)))
+    c.dimension = dim
     m0 = int(state.material[0]) if state.n else 0
-    net = ContactNetwork(state.radius.copy(), state.lengths.copy(), state.fixed.copy(),
-                         c.pairs[:, 0].copy(), c.pairs[:, 1].copy(), c.image, c.branch,
-                         c.normal, c.overlap, c.kn, c.kt, c.normal_force, c.tangential_force,
-                         float(model.friction), frictional, state.solid_fraction,
-                         float(state.materials.young_modulus[m0]),
-                         float(state.materials.poisson_ratio[m0]),
-                         float(state.materials.density[m0]), position=state.position.copy(),
-                         mass=np.asarray(state.mass, float).copy(), law=law,
-                         fcoh=c.cohesion_force)
+    return from_contacts(c, state.radius, state.lengths, position=state.position,
+                         mass=state.mass, fixed=state.fixed, law=law,
+                         solid_fraction=state.solid_fraction,
+                         young_modulus=float(state.materials.young_modulus[m0]),
+                         poisson_ratio=float(state.materials.poisson_ratio[m0]),
+                         density=float(state.materials.density[m0]),
+                         rattler_rule=rattler_rule)
+
+
+def _pad3(a, name, rows):
+    """(rows, 3) float copy of a (rows, 2) or (rows, 3) array (2D data may come without z)."""
+    a = np.asarray(a, float)
+    if a.ndim != 2 or a.shape[0] != rows or a.shape[1] not in (2, 3):
+        raise ValueError(f"{name}: expected shape ({rows}, 2) or ({rows}, 3), got {a.shape}")
+    return np.concatenate([a, np.zeros((rows, 1))], axis=1) if a.shape[1] == 2 else a.copy()
+
+
+def from_contacts(contacts, radius, lengths, position=None, mass=None, fixed=None,
+                  law=None, solid_fraction: float = float("nan"),
+                  young_modulus: float = float("nan"), poisson_ratio: float = float("nan"),
+                  density: float = float("nan"), rattler_rule: str | None = None,
+                  frictional: bool | None = None) -> ContactNetwork:
+    """The probes' network of an :class:`openmm_gran.network.ContactNetwork` (the project's
+    one contact type, with its ``dimension``) plus the grain data, rattlers flagged.
+
+    radius (N,) m; lengths (3,) or, in 2D, (2,) cell lengths (m; a 2D network's volume is
+    L_x L_y, checked against ``contacts.volume``); position (N, d) m; mass (N,) kg (in 2D a
+    mass per unit thickness); fixed (N,) bool. ``frictional`` defaults to
+    ``not contacts.frictionless``; ``rattler_rule`` as for :func:`contact_network`.
+    """
+    dim = check_dimension(int(getattr(contacts, "dimension", 3)))
+    radius = np.asarray(radius, float).copy()
+    n = len(radius)
+    if contacts.n_grains != n:
+        raise ValueError(f"contacts are of {contacts.n_grains} grains, radius has {n}")
+    L = np.asarray(lengths, float).ravel()
+    if len(L) == 2 and dim == 2:
+        L = np.concatenate([L, [1.0]])
+    if len(L) != 3:
+        raise ValueError(f"lengths: expected 3 cell lengths (2 in 2D), got {len(L)}")
+    if dim == 2 and not np.isclose(float(np.prod(L[:2])), float(contacts.volume), rtol=1e-9):
+        raise ValueError(f"2D network: contacts.volume = {contacts.volume} is not the cell "
+                         f"area L_x L_y = {np.prod(L[:2])}")
+    nc = contacts.n_contacts
+    pairs = np.asarray(contacts.pairs, np.int64).reshape(-1, 2)
+    frictional = (not contacts.frictionless) if frictional is None else bool(frictional)
+    ft = _pad3(contacts.tangential_force, "tangential_force", nc)
+    if not frictional:
+        ft[:] = 0.0
+    net = ContactNetwork(
+        radius, L, np.zeros(n, bool) if fixed is None else np.asarray(fixed, bool).copy(),
+        pairs[:, 0].copy(), pairs[:, 1].copy(), _pad3(contacts.image, "image", nc).astype(np.int64),
+        _pad3(contacts.branch, "branch", nc), _pad3(contacts.normal, "normal", nc),
+        np.asarray(contacts.overlap, float).copy(), np.asarray(contacts.kn, float).copy(),
+        np.asarray(contacts.kt, float).copy() if frictional else np.zeros(nc),
+        np.asarray(contacts.normal_force, float).copy(), ft, float(contacts.friction),
+        frictional, float(solid_fraction), young_modulus, poisson_ratio, density,
+        position=None if position is None else _pad3(position, "position", n),
+        mass=None if mass is None else np.asarray(mass, float).copy(), law=law,
+        fcoh=None if contacts.cohesion_force is None
+        else np.asarray(contacts.cohesion_force, float).copy(), dimension=dim)
+    if rattler_rule not in (None, "frictional", "frictionless"):
+        raise ValueError(f"rattler_rule must be 'frictional' or 'frictionless', got "
+                         f"{rattler_rule!r}")
     rule = rattler_rule or ("frictional" if frictional else "frictionless")
-    remove_rattlers(net, 2 if rule == "frictional" else 4)
+    remove_rattlers(net, rattler_min_contacts(dim, rule == "frictional"))
     return net
 
 
@@ -193,7 +297,7 @@ def remove_rattlers(net: ContactNetwork, min_contacts: int) -> int:
     if len(fx):
         dummy = np.repeat(fx, min_contacts)
         pairs = np.concatenate([pairs, np.stack([dummy, dummy], axis=1)])
-    rattler = rattlers(pairs, net.n, frictionless=min_contacts >= 4, min_contacts=min_contacts)
+    rattler = rattlers(pairs, net.n, frictionless=min_contacts > 2, min_contacts=min_contacts)
     rattler &= ~net.fixed
     active = mobile & ~(rattler[net.i] | rattler[net.j])
     net.rattler, net.active = rattler, active
@@ -202,29 +306,68 @@ def remove_rattlers(net: ContactNetwork, min_contacts: int) -> int:
 
 @dataclass
 class DofLayout:
-    """Column layout of U: translations, rotations (optional), engineering strain (optional)."""
+    """Column layout of U: translations, rotations (optional), engineering strain (optional).
+
+    Per grain ``dimension`` translations (3, or u_x, u_y in 2D) and, with ``rotations``,
+    3 rotation components (theta_z only in 2D); then the engineering Voigt strains
+    (6, or (e11, e22, 2e12) in 2D; :data:`VOIGT`)."""
 
     n: int
     rotations: bool = True
     strain: bool = True
+    dimension: int = 3
+
+    def __post_init__(self):
+        self.dimension = check_dimension(self.dimension)
+
+    @property
+    def n_trans(self) -> int:
+        """Translations per grain (d)."""
+        return self.dimension
+
+    @property
+    def rotation_axes(self) -> tuple:
+        """Components of theta that are DOFs (:data:`ROTATION_AXES`)."""
+        return ROTATION_AXES[self.dimension]
+
+    @property
+    def n_rot(self) -> int:
+        """Rotations per grain (3, or 1 in 2D)."""
+        return len(self.rotation_axes)
+
+    @property
+    def voigt(self) -> tuple:
+        """The (a, b) pairs of the strain DOFs, in order (:data:`VOIGT`)."""
+        return VOIGT[self.dimension]
+
+    @property
+    def n_strain(self) -> int:
+        return len(self.voigt)
 
     @property
     def rot0(self) -> int:
-        return 3 * self.n
+        return self.n_trans * self.n
 
     @property
     def strain0(self) -> int:
-        return 3 * self.n * (2 if self.rotations else 1)
+        return self.rot0 + (self.n_rot * self.n if self.rotations else 0)
 
     @property
     def size(self) -> int:
-        return self.strain0 + (6 if self.strain else 0)
+        return self.strain0 + (self.n_strain if self.strain else 0)
 
     def trans(self, g):
-        return 3 * np.asarray(g)[..., None] + np.arange(3)
+        """(..., d) columns of the translations of grains g."""
+        return self.n_trans * np.asarray(g)[..., None] + np.arange(self.n_trans)
 
     def rot(self, g):
-        return self.rot0 + 3 * np.asarray(g)[..., None] + np.arange(3)
+        """(..., n_rot) columns of the rotations of grains g."""
+        return self.rot0 + self.n_rot * np.asarray(g)[..., None] + np.arange(self.n_rot)
+
+
+def layout_of(net: "ContactNetwork", strain: bool = True) -> DofLayout:
+    """The full DOF layout of a network (rotations when frictional, its dimension)."""
+    return DofLayout(net.n, rotations=net.frictional, strain=strain, dimension=net.dimension)
 
 
 @dataclass
@@ -243,9 +386,10 @@ class Pinning:
 
 def pin(net: ContactNetwork, strain: bool = True, pin_translation: bool = True,
         pin_two_coordinated: bool = True) -> Pinning:
-    """Pinned DOF basis of the backbone network (see the module docstring)."""
+    """Pinned DOF basis of the backbone network (see the module docstring). In 2D there is
+    no two-contact rotation to pin (module doc): ``pin_two_coordinated`` acts in 3D only."""
     rot = net.frictional
-    lay = DofLayout(net.n, rotations=rot, strain=strain)
+    lay = layout_of(net, strain)
     rows, cols, vals = [], [], []
     col = 0
     counts = net.coordination_counts(net.active)
@@ -259,37 +403,37 @@ def pin(net: ContactNetwork, strain: bool = True, pin_translation: bool = True,
         trans_pinned = int(cand[np.argmax(counts[cand])])
         report["translation_pinned_grain"] = trans_pinned
     free_t = np.flatnonzero(alive & (np.arange(net.n) != trans_pinned))
-    for a in range(3):
-        rows.append(3 * free_t + a)
-        cols.append(col + 3 * np.arange(len(free_t)) + a)
-        vals.append(np.ones(len(free_t)))
-    col += 3 * len(free_t)
+
+    def unit_columns(full_cols):
+        """one basis column per listed full-layout column (grain-major order)"""
+        nonlocal col
+        full_cols = np.asarray(full_cols).ravel()
+        rows.append(full_cols)
+        cols.append(col + np.arange(len(full_cols)))
+        vals.append(np.ones(len(full_cols)))
+        col += len(full_cols)
+
+    unit_columns(lay.trans(free_t))
     if rot:
-        two = np.flatnonzero(alive & (counts == 2)) if pin_two_coordinated else np.zeros(0, int)
+        two = (np.flatnonzero(alive & (counts == 2))
+               if pin_two_coordinated and net.dimension == 3 else np.zeros(0, int))
         full = np.flatnonzero(alive & ~np.isin(np.arange(net.n), two))
-        for a in range(3):
-            rows.append(lay.rot0 + 3 * full + a)
-            cols.append(col + 3 * np.arange(len(full)) + a)
-            vals.append(np.ones(len(full)))
-        col += 3 * len(full)
+        unit_columns(lay.rot(full))
         if len(two):
             axes = _two_contact_axes(net, two)
             for g, a in zip(two, axes):
                 # two unit vectors orthogonal to the rolling axis a
                 e1, e2 = _orthonormal_complement(a)
                 for e in (e1, e2):
-                    rows.append(lay.rot0 + 3 * g + np.arange(3))
+                    rows.append(lay.rot(g))
                     cols.append(np.full(3, col))
                     vals.append(e)
                     col += 1
         report["two_coordinated_spins_pinned"] = int(len(two))
     strain_cols = np.zeros(0, int)
     if strain:
-        rows.append(lay.strain0 + np.arange(6))
-        strain_cols = col + np.arange(6)
-        cols.append(strain_cols)
-        vals.append(np.ones(6))
-        col += 6
+        strain_cols = col + np.arange(lay.n_strain)
+        unit_columns(lay.strain0 + np.arange(lay.n_strain))
     P = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
                       shape=(lay.size, col))
     report["n_dof_full"] = lay.size

@@ -16,6 +16,12 @@ H = G^T maps contact forces (force by i on j, same basis) to the external load
 Degrees of indeterminacy: k = dim Ker G (mechanisms, global motions included),
 h = dim Ker G^T (self-stresses), with N_f + h = m N_c + k (m = 3 frictional, 1 frictionless),
 N_f the number of free DOFs (after pinning, if a pinning basis is applied).
+
+Two dimensions (``net.dimension == 2``, disks in the plane z = 0): the same formula with
+theta = theta_z e_z and eps in the plane; per contact the normal row and ONE tangential row,
+t = e_z x n = (-n_y, n_x, 0), so that (R_i theta_i + R_j theta_j) e_z x n contributes
+R theta_z to t.dU (m = 2 frictional, 1 frictionless); columns of
+:class:`probes.network.DofLayout` with d = 2 (u_x, u_y, theta_z, gamma = (e11, e22, 2e12)).
 """
 from __future__ import annotations
 
@@ -26,7 +32,9 @@ from .network import ContactNetwork, DofLayout
 
 
 def tangent_basis(net: ContactNetwork):
-    """(t1, t2) per contact, orthonormal with n."""
+    """(t1, t2) per contact, orthonormal with n (3D)."""
+    if net.dimension != 3:
+        raise ValueError("tangent_basis: a 3D basis (t1, t2); use contact_directions in 2D")
     n = net.normal
     ftn = np.linalg.norm(net.ft, axis=1)
     use_f = ftn > 1e-12 * np.maximum(net.fn, 1e-300)
@@ -39,12 +47,32 @@ def tangent_basis(net: ContactNetwork):
     return t1, t2
 
 
-def strain_coefficients(v: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """d(v . eps . r)/d gamma for engineering Voigt gamma, (Nc, 6)."""
-    return np.stack([v[:, 0] * r[:, 0], v[:, 1] * r[:, 1], v[:, 2] * r[:, 2],
-                     0.5 * (v[:, 1] * r[:, 2] + v[:, 2] * r[:, 1]),
-                     0.5 * (v[:, 0] * r[:, 2] + v[:, 2] * r[:, 0]),
-                     0.5 * (v[:, 0] * r[:, 1] + v[:, 1] * r[:, 0])], axis=1)
+def plane_tangent(normal: np.ndarray) -> np.ndarray:
+    """t = e_z x n = (-n_y, n_x, 0) (2D contacts, (Nc, 3))."""
+    t = np.zeros_like(normal)
+    t[:, 0], t[:, 1] = -normal[:, 1], normal[:, 0]
+    return t
+
+
+def contact_directions(net: ContactNetwork, frictional: bool | None = None) -> list:
+    """The row directions of G per contact, each (Nc, 3): [n] frictionless; [n, t1, t2]
+    (3D, :func:`tangent_basis`) or [n, e_z x n] (2D) frictional."""
+    frictional = net.frictional if frictional is None else frictional
+    if not frictional:
+        return [net.normal]
+    if net.dimension == 2:
+        return [net.normal, plane_tangent(net.normal)]
+    return [net.normal, *tangent_basis(net)]
+
+
+def strain_coefficients(v: np.ndarray, r: np.ndarray, dimension: int = 3) -> np.ndarray:
+    """d(v . eps . r)/d gamma for the engineering Voigt gamma of ``dimension``
+    (:data:`probes.network.VOIGT`: (Nc, 6) in 3D, (Nc, 3) over (e11, e22, 2e12) in 2D):
+    v_a r_a for a normal component, (v_a r_b + v_b r_a)/2 for a shear one."""
+    from .network import VOIGT, check_dimension
+
+    return np.stack([v[:, a] * r[:, a] if a == b else 0.5 * (v[:, a] * r[:, b] + v[:, b] * r[:, a])
+                     for a, b in VOIGT[check_dimension(dimension)]], axis=1)
 
 
 def rigidity_matrix(net: ContactNetwork, layout: DofLayout | None = None,
@@ -52,33 +80,37 @@ def rigidity_matrix(net: ContactNetwork, layout: DofLayout | None = None,
     """Sparse G (m*Nc x layout.size) of the (backbone) contacts of ``net``.
 
     Built row by row in CSR form (every row of one kind has the same number of entries:
-    u~_i, u~_j [, theta_i, theta_j for the tangential rows] [, the 6 strains]), without an
-    intermediate COO matrix; the column indices of each row are sorted."""
+    u~_i, u~_j [, theta_i, theta_j for the tangential rows] [, the strains]), without an
+    intermediate COO matrix; the column indices of each row are sorted. 2D: module doc."""
+    from .network import layout_of
+
     if layout is None:
-        layout = DofLayout(net.n, rotations=net.frictional, strain=True)
+        layout = layout_of(net)
+    if layout.dimension != net.dimension:
+        raise ValueError(f"rigidity_matrix: layout of dimension {layout.dimension} for a "
+                         f"network of dimension {net.dimension}")
     sel = net.active if (backbone_only and net.active is not None) else np.ones(net.nc, bool)
     i, j = net.i[sel], net.j[sel]
     n, r = net.normal[sel], net.branch[sel]
     nc = len(i)
-    dirs = [n]
-    if layout.rotations:
-        t1, t2 = tangent_basis(net)
-        dirs += [t1[sel], t2[sel]]
+    dirs = [v[sel] for v in contact_directions(net, layout.rotations)]
     m = len(dirs)
+    dt, ax = layout.n_trans, list(layout.rotation_axes)
     Ri, Rj = net.radius[i], net.radius[j]
-    strain_cols = layout.strain0 + np.arange(6) if layout.strain else np.zeros(0, np.int64)
+    ns = layout.n_strain
+    strain_cols = layout.strain0 + np.arange(ns) if layout.strain else np.zeros(0, np.int64)
     blocks_c, blocks_v = [], []            # per row kind q: (nc, width) columns and values
     for q, v in enumerate(dirs):
         cols = [layout.trans(i), layout.trans(j)]
-        vals = [v, -v]
+        vals = [v[:, :dt], -v[:, :dt]]
         if layout.rotations and q > 0:
             # v.(theta x n) = theta.(n x v)
-            nxv = np.cross(n, v)
+            nxv = np.cross(n, v)[:, ax]
             cols += [layout.rot(i), layout.rot(j)]
             vals += [Ri[:, None] * nxv, Rj[:, None] * nxv]
         if layout.strain:
-            cols.append(np.broadcast_to(strain_cols, (nc, 6)))
-            vals.append(strain_coefficients(v, r))
+            cols.append(np.broadcast_to(strain_cols, (nc, ns)))
+            vals.append(strain_coefficients(v, r, layout.dimension))
         C = np.concatenate(cols, axis=1).astype(np.int64)
         V = np.concatenate(vals, axis=1)
         o = np.argsort(C, axis=1, kind="stable")

@@ -45,7 +45,8 @@ def grain_of_free_dofs(P, layout) -> np.ndarray:
     strain columns get -1)."""
     Pc = sp.csc_matrix(P)
     first = Pc.indices[Pc.indptr[:-1]]
-    g = np.where(first < layout.rot0, first // 3, (first - layout.rot0) // 3)
+    g = np.where(first < layout.rot0, first // layout.n_trans,
+                 (first - layout.rot0) // layout.n_rot)
     if layout.strain:
         g = np.where(first >= layout.strain0, -1, g)
     return g
@@ -82,25 +83,29 @@ def grain_aggregates(n_grains: int, i: np.ndarray, j: np.ndarray, grains: np.nda
 
 def rigid_body_modes(position, lengths, layout, P, agg, roots) -> np.ndarray:
     """(n_free, 6) rigid-body modes of each aggregate in the free DOFs (P^T of the full
-    layout vectors; P has orthonormal columns)."""
+    layout vectors; P has orthonormal columns); (n_free, 3) in 2D (u_x, u_y and the
+    rotation about z: u = w e_z x (x_i - x_root), theta_z = w)."""
     n = layout.n
-    Bf = np.zeros((layout.size, 6))
-    idx = 3 * np.arange(n)
+    d, axes = layout.n_trans, layout.rotation_axes
+    nm = d + len(axes)
+    Bf = np.zeros((layout.size, nm))
     dx = np.zeros((n, 3))
     ok = agg >= 0
-    d = position[ok] - position[roots[agg[ok]]]
-    d -= lengths * np.round(d / lengths)
-    dx[ok] = d
-    for a in range(3):
-        Bf[idx + a, a] = 1.0
-    for b in range(3):
+    dd = position[ok] - position[roots[agg[ok]]]
+    dd -= lengths * np.round(dd / lengths)
+    dx[ok] = dd
+    tr = layout.trans(np.arange(n))
+    for a in range(d):
+        Bf[tr[:, a], a] = 1.0
+    rc = layout.rot(np.arange(n)) if layout.rotations else None
+    for k, b in enumerate(axes):
         w = np.zeros(3)
         w[b] = 1.0
         u = np.cross(w, dx)
-        for a in range(3):
-            Bf[idx + a, 3 + b] = u[:, a]
+        for a in range(d):
+            Bf[tr[:, a], d + k] = u[:, a]
         if layout.rotations:
-            Bf[layout.rot0 + idx + b, 3 + b] = 1.0
+            Bf[rc[:, k], d + k] = 1.0
     return np.asarray(P.T @ Bf)
 
 
