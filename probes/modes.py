@@ -38,7 +38,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .network import ContactNetwork, Pinning, pin
+from .network import ContactNetwork, Pinning, pin, tangential_name
 from .rigidity import rigidity_matrix
 from .solvers import (AmgPreconditioner, SolveError, grain_aggregates, grain_of_free_dofs,
                       rigid_body_modes)
@@ -203,7 +203,7 @@ def lowest_modes(net: ContactNetwork, count: int = 20, geometric: bool = False,
                participation_ratios=pr.tolist(), relative_residuals=res.tolist(),
                max_relative_residual=info["max_relative_residual"],
                method=info["method"], solver=info, geometric=bool(geometric),
-               tangential=net.law.tangential.name if net.frictional else "none",
+               tangential=tangential_name(net),
                pinning=pinning.report,
                stability=dict(verdict=verdict, smallest_eigenvalue=lmin,
                               diagonal_scale=scale,

@@ -195,14 +195,6 @@ def condense(K, strain_cols: np.ndarray, volume: float, direct_max: int = 6000,
     return C, info
 
 
-def tangential_name(net) -> str:
-    """Name of the tangential model in the stiffness ("none" when frictionless)."""
-    if not net.frictional:
-        return "none"
-    t = getattr(net.law, "tangential", None)
-    return getattr(t, "name", "unknown") if t is not None else "given"
-
-
 def compute_moduli(net, geometric: bool = False, direct_max: int = 6000,
                    pinning=None) -> dict:
     """Moduli of the pinned backbone network (a :class:`probes.network.ContactNetwork`;
@@ -210,7 +202,7 @@ def compute_moduli(net, geometric: bool = False, direct_max: int = 6000,
     returns a dict (see the contract)."""
     import scipy.sparse as sp
 
-    from .network import pin
+    from .network import pin, tangential_name
     from .rigidity import rigidity_matrix
     from .solvers import network_near_null
     from .stiffness import geometric_stiffness, sliding_contacts, structural_stiffness

@@ -185,6 +185,14 @@ class ContactNetwork:
         return out
 
 
+def tangential_name(net) -> str:
+    """Name of the tangential model in the stiffness ("none" when frictionless)."""
+    if not net.frictional:
+        return "none"
+    t = getattr(net.law, "tangential", None)
+    return getattr(t, "name", "unknown") if t is not None else "given"
+
+
 def contact_network(state: State, tangential: str | None = None,
                     rattler_rule: str | None = None) -> ContactNetwork:
     """Build the contact network of ``state`` and flag its rattlers.

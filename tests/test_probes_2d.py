@@ -1,0 +1,680 @@
+"""2D probes (disks in the plane z = 0, 3 DOFs per disk): rigidity and stiffness matrices,
+rattlers, indeterminacy, moduli (3x3 over (11, 22, 12)), Voigt/Reuss bounds, modes.
+
+Every network is built here from positions, independently of the engine: an
+:class:`openmm_gran.network.ContactNetwork` with ``dimension = 2`` (branch vectors, normals,
+overlaps computed in this file), turned into the probes' network by
+:func:`probes.network.from_contacts`. The expected values are derived in the docstrings
+(triangular lattice: counts, Bloch spectra, closed-form moduli) or computed independently
+(finite differences of an energy written here, a tensor rotation, the 3D code).
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import scipy.optimize as so
+
+from openmm_gran.network import ContactNetwork as Contacts
+from probes.estimates import reuss_discrete, voigt_discrete
+from probes.indeterminacy import network_indeterminacy, sparse_indeterminacy
+from probes.modes import lowest_modes
+from probes.moduli import compute_moduli, elastic_compliance, isotropic_averages
+from probes.network import (ContactNetwork, DofLayout, Pinning, from_contacts, layout_of,
+                            pin)
+from probes.rigidity import indeterminacy, rigidity_matrix
+from probes.stiffness import (contact_stiffness, geometric_stiffness, plastic_contacts,
+                              structural_stiffness)
+
+KN = 1.0e5          # N/m (2D contact stiffness)
+S3 = np.sqrt(3.0)
+
+
+# ------------------------------------------------------------------ builders (independent)
+def contacts_2d(pos, radius, L, pairs, image, kn=KN, kt=0.0, ft=None, friction=0.3):
+    """An engine-type 2D contact network from positions (z = 0), linear law F_N = K_N h."""
+    pos = np.asarray(pos, float)
+    L2 = np.asarray(L, float)
+    pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
+    image = np.asarray(image, np.int64).reshape(-1, 2)
+    nc = len(pairs)
+    r = np.zeros((nc, 3))
+    r[:, :2] = pos[pairs[:, 1]] + image * L2 - pos[pairs[:, 0]]
+    d = np.linalg.norm(r, axis=1)
+    h = radius[pairs[:, 0]] + radius[pairs[:, 1]] - d
+    img3 = np.zeros((nc, 3), np.int64)
+    img3[:, :2] = image
+    ft = np.zeros((nc, 3)) if ft is None else np.asarray(ft, float)
+    return Contacts(len(radius), pairs, img3, r, r / d[:, None], h, kn * h, ft,
+                    np.full(nc, kt / kn), friction, float(np.prod(L2)),
+                    np.full(nc, kn), np.full(nc, kt), np.zeros(nc), np.zeros(nc, bool),
+                    frictionless=kt == 0.0, dimension=2)
+
+
+def net_2d(pos, radius, L, pairs, image, mass=None, **kw) -> ContactNetwork:
+    c = contacts_2d(pos, radius, L, pairs, image, **kw)
+    return from_contacts(c, radius, L, position=pos, mass=mass)
+
+
+def periodic_pairs(pos, radius, L):
+    """All overlapping pairs (i < j, image of j in {-1, 0, 1}^2), brute force."""
+    pairs, imgs = [], []
+    for i in range(len(pos)):
+        for j in range(i + 1, len(pos)):
+            for ix in (-1, 0, 1):
+                for iy in (-1, 0, 1):
+                    d = np.linalg.norm(pos[j] + np.array([ix, iy]) * L - pos[i])
+                    if d < radius[i] + radius[j]:
+                        pairs.append((i, j))
+                        imgs.append((ix, iy))
+    return np.array(pairs).reshape(-1, 2), np.array(imgs).reshape(-1, 2)
+
+
+def triangular(nx=6, ny=6, a=1e-3, overlap=1e-6):
+    """Periodic triangular lattice of nx*ny equal disks, spacing a (ny even), R = (a + h)/2:
+    row j at y = j a sqrt(3)/2, offset a/2 on odd rows; cell nx a by ny a sqrt(3)/2."""
+    jj, ii = np.divmod(np.arange(nx * ny), nx)
+    pos = np.stack([(ii + 0.5 * (jj % 2)) * a, jj * a * S3 / 2], axis=1)
+    L = np.array([nx * a, ny * a * S3 / 2])
+    radius = np.full(nx * ny, 0.5 * (a + overlap))
+    pairs, img = periodic_pairs(pos, radius, L)
+    return pos, radius, L, pairs, img
+
+
+def random_tree(n=20, R=0.5e-3, overlap=1e-6, seed=1):
+    """n disks, each touching one earlier disk (no loops), in a cell 1 m wide."""
+    rng = np.random.default_rng(seed)
+    pos = [np.array([0.5, 0.5])]
+    pairs = []
+    while len(pos) < n:
+        p = int(rng.integers(len(pos)))
+        ang = rng.uniform(0, 2 * np.pi)
+        x = pos[p] + (2 * R - overlap) * np.array([np.cos(ang), np.sin(ang)])
+        if np.sum(np.linalg.norm(np.array(pos) - x, axis=1) < 2 * R + 0.05 * R) == 1:
+            pairs.append((p, len(pos)))
+            pos.append(x)
+    return np.array(pos), np.full(n, R), np.array([1.0, 1.0]), np.array(pairs), \
+        np.zeros((n - 1, 2), int)
+
+
+def harmonic_energy_grad(x, radius, L, kn=KN):
+    """E = sum 1/2 K_N h^2 over overlapping pairs (minimum image) and dE/dx (positions)."""
+    p = x.reshape(-1, 2)
+    i, j = np.triu_indices(len(p), 1)
+    r = p[j] - p[i]
+    r -= L * np.round(r / L)
+    d = np.linalg.norm(r, axis=1)
+    h = radius[i] + radius[j] - d
+    c = h > 0
+    e = 0.5 * kn * np.sum(h[c] ** 2)
+    f = (kn * h[c] / d[c])[:, None] * r[c]          # force by i on j (repulsion)
+    g = np.zeros_like(p)
+    np.add.at(g, i[c], f)
+    np.add.at(g, j[c], -f)
+    return e, g.ravel()
+
+
+def relaxed_packing(n=40, phi=0.88, seed=3):
+    """Disks with radii uniform in [R, 13R/7] (003 sect. 6), random in a periodic square,
+    relaxed to a minimum of the harmonic energy (force equilibrium) at packing fraction phi."""
+    rng = np.random.default_rng(seed)
+    R0 = 0.5e-3
+    radius = rng.uniform(R0, 13 * R0 / 7, n)
+    side = np.sqrt(np.pi * np.sum(radius ** 2) / phi)
+    L = np.array([side, side])
+    x0 = rng.uniform(0, side, (n, 2)).ravel()
+    res = so.minimize(harmonic_energy_grad, x0, args=(radius, L), jac=True, method="L-BFGS-B",
+                      options=dict(maxiter=20000, gtol=1e-14, ftol=1e-300, maxcor=30))
+    pos = np.mod(res.x.reshape(-1, 2), L)
+    pairs, img = periodic_pairs(pos, radius, L)
+    return pos, radius, L, pairs, img
+
+
+@pytest.fixture(scope="module")
+def packing():
+    return relaxed_packing()
+
+
+def rot2(phi):
+    c, s = np.cos(phi), np.sin(phi)
+    return np.array([[c, -s], [s, c]])
+
+
+def voigt_to_tensor(C):
+    """2D fourth-order tensor C_ijkl from the engineering Voigt 3x3 (11, 22, 12): with
+    gamma_3 = 2 e12, sigma_ij = C_ijkl e_kl gives C_ijkl = C_{I(ij) J(kl)}."""
+    idx = {(0, 0): 0, (1, 1): 1, (0, 1): 2, (1, 0): 2}
+    T = np.zeros((2, 2, 2, 2))
+    for (i, j), I in idx.items():
+        for (k, l), J in idx.items():
+            T[i, j, k, l] = C[I, J]
+    return T
+
+
+def tensor_to_voigt(T):
+    return np.array([[T[a, b, c, d] for c, d in ((0, 0), (1, 1), (0, 1))]
+                     for a, b in ((0, 0), (1, 1), (0, 1))])
+
+
+# ------------------------------------------------------------------ rigidity matrix
+def test_rigidity_rows_are_contact_kinematics():
+    """Each row of G is the relative approach at a contact written out here:
+    dU = u_i - u_j + (R_i th_i + R_j th_j) e_z x n + eps.r (compression positive), rows
+    n.dU and t.dU with t = e_z x n, columns (u_x, u_y) per disk, th_z per disk, then
+    (e11, e22, 2e12)."""
+    pos, radius, L, pairs, img = relaxed_packing(n=12, phi=0.9, seed=5)
+    net = net_2d(pos, radius, L, pairs, img, kt=0.5 * KN)
+    lay = DofLayout(net.n, rotations=True, strain=True, dimension=2)
+    assert lay.size == 3 * net.n + 3
+    G = rigidity_matrix(net, lay, backbone_only=False).toarray()
+    rng = np.random.default_rng(0)
+    U = rng.normal(size=lay.size)
+    u = U[:2 * net.n].reshape(-1, 2)
+    th = U[2 * net.n:3 * net.n]
+    e11, e22, g12 = U[3 * net.n:]
+    eps = np.array([[e11, g12 / 2], [g12 / 2, e22]])
+    for c in range(net.nc):
+        i, j = net.i[c], net.j[c]
+        n = net.normal[c, :2]
+        t = np.array([-n[1], n[0]])
+        dU = u[i] - u[j] + (radius[i] * th[i] + radius[j] * th[j]) * t + eps @ net.branch[c, :2]
+        assert G[2 * c] @ U == pytest.approx(n @ dU, rel=1e-12, abs=1e-14)
+        assert G[2 * c + 1] @ U == pytest.approx(t @ dU, rel=1e-12, abs=1e-14)
+
+
+def test_triangular_lattice_ranks_by_hand():
+    """Periodic triangular lattice, N sites, N_c = 3N bonds (z = 6), cell fixed.
+    Bloch analysis: for q != 0 every bond direction gives a non-zero stretch (central) and
+    the 2x2 (central) or 3x3 (with tangential rows and rotations) Bloch matrix is definite;
+    at q = 0 only the 2 uniform translations leave every contact unchanged (a uniform
+    rotation theta changes t.dU by 2 R theta). Hence k = 2 and
+    frictionless: rank G = 2N - 2, h = N_c - rank = N + 2; with the 3 strains h = N - 1;
+    frictional: rank G = 3N - 2, h = 2 N_c - rank = 3N + 2."""
+    pos, radius, L, pairs, img = triangular()
+    N = len(pos)
+    assert len(pairs) == 3 * N
+    for kt, f, m in ((0.0, 2, 1), (0.5 * KN, 3, 2)):
+        net = net_2d(pos, radius, L, pairs, img, kt=kt)
+        assert not net.rattler.any()
+        G = rigidity_matrix(net, layout_of(net, strain=False))
+        assert G.shape == (m * 3 * N, f * N)
+        r = indeterminacy(G)
+        assert (r["k"], r["h"], r["rank"]) == (2, m * 3 * N - (f * N - 2), f * N - 2)
+        rs = sparse_indeterminacy(G)
+        assert (rs["k"], rs["h"]) == (r["k"], r["h"]) and rs["identity_holds"]
+        # the two zero modes are the uniform translations
+        T = np.zeros((f * N, 2))
+        T[0:2 * N:2, 0] = T[1:2 * N:2, 1] = 1.0
+        assert np.abs(G @ T).max() == 0.0
+    net = net_2d(pos, radius, L, pairs, img)
+    r = indeterminacy(rigidity_matrix(net, layout_of(net, strain=True)))
+    assert (r["k"], r["h"]) == (2, N - 1)
+
+
+def test_tree_has_no_self_stress():
+    """A tree of N disks and N - 1 contacts: G^T is injective (each leaf contact is the only
+    one acting on its leaf), h = 0, k = dofs - rows: N + 1 frictionless (2N - (N - 1)),
+    N + 2 frictional (3N - 2(N - 1)). Its rattler analysis removes every disk (leaves first)."""
+    pos, radius, L, pairs, img = random_tree()
+    N = len(pos)
+    for kt, k in ((0.0, N + 1), (0.5 * KN, N + 2)):
+        net = net_2d(pos, radius, L, pairs, img, kt=kt)
+        assert net.rattler.all() and not net.active.any()
+        G = rigidity_matrix(net, layout_of(net, strain=False), backbone_only=False)
+        r = indeterminacy(G)
+        assert (r["h"], r["k"]) == (0, k)
+        rs = sparse_indeterminacy(G)
+        assert (rs["h"], rs["k"]) == (0, k)
+
+
+# ------------------------------------------------------------------ rattlers and pinning
+def ring(n=8, R=0.5e-3, overlap=1e-6, tail=False):
+    """n disks on a regular polygon, each touching its two neighbours; with ``tail`` one
+    more disk touching disk 0 from outside."""
+    d = 2 * R - overlap
+    rho = d / (2 * np.sin(np.pi / n))
+    ang = 2 * np.pi * np.arange(n) / n
+    pos = 0.5 + rho * np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    pairs = [(k, (k + 1) % n) if k < (k + 1) % n else ((k + 1) % n, k) for k in range(n)]
+    if tail:
+        pos = np.vstack([pos, pos[0] + d * np.array([1.0, 0.0])])
+        pairs.append((0, n))
+    return pos, np.full(len(pos), R), np.array([1.0, 1.0]), np.array(pairs), \
+        np.zeros((len(pairs), 2), int)
+
+
+def test_disk_rattler_rules():
+    """Rattlers of disks: fewer than 2 contacts frictional, fewer than d + 1 = 3 frictionless,
+    removed iteratively. A ring of 2-coordinated disks is a backbone with friction and all
+    rattlers without; a tail disk (1 contact) is a rattler in both, and the ring disk it
+    touches (3 contacts) goes too without friction once its neighbours are removed."""
+    pos, radius, L, pairs, img = ring(tail=True)
+    fr = net_2d(pos, radius, L, pairs, img, kt=0.5 * KN)
+    assert fr.rattler.tolist() == [False] * 8 + [True]
+    assert int(fr.active.sum()) == 8
+    fl = net_2d(pos, radius, L, pairs, img)
+    assert fl.rattler.all()
+    # a 2-coordinated disk keeps its rotation in 2D (no rolling axis to pin)
+    p = pin(fr, strain=False, pin_translation=False)
+    assert p.report["two_coordinated_spins_pinned"] == 0
+    assert p.n_free == 3 * 8
+    # frictional ring: 3 x 8 DOFs, 2 x 8 rows, no self-stress (h = 0), k = 8
+    r = network_indeterminacy(fr)
+    assert (r["h"], r["k"], r["m"]) == (0, 8, 2)
+    assert r["h"] - r["k"] == r["H_predicted"]
+
+
+def test_pinning_removes_free_motions(packing):
+    """Pinned 2D network: the 2 translations of one disk; rotations kept with friction
+    (3 DOFs per backbone disk), dropped without (2); rattlers' DOFs removed; 3 strains."""
+    pos, radius, L, pairs, img = packing
+    for kt in (0.0, 0.5 * KN):
+        net = net_2d(pos, radius, L, pairs, img, kt=kt)
+        nb = int((~net.rattler).sum())
+        p = pin(net, strain=True)
+        f = 3 if kt else 2
+        assert p.n_free == f * nb - 2 + 3
+        assert len(p.strain_cols) == 3
+        K = (p.basis.T @ structural_stiffness(net, p.layout) @ p.basis).toarray()
+        Kuu = np.delete(np.delete(K, p.strain_cols, 0), p.strain_cols, 1)
+        assert np.linalg.eigvalsh(Kuu).min() > 1e-8 * KN     # no mechanism left
+
+
+# ------------------------------------------------------------------ statics of a packing
+def test_equilibrium_operator_and_stress(packing):
+    """G^T maps contact forces to the load: on the relaxed (equilibrated) frictionless
+    packing the disk components of G^T f vanish and the strain components are
+    V (sigma11, sigma22, sigma12), sigma = (1/A) sum_c f r computed here."""
+    pos, radius, L, pairs, img = packing
+    net = net_2d(pos, radius, L, pairs, img)
+    lay = layout_of(net, strain=True)
+    G = rigidity_matrix(net, lay, backbone_only=False)
+    f = net.fn
+    load = G.T @ f
+    fmax = f.max()
+    assert np.abs(load[:lay.strain0]).max() < 1e-6 * fmax
+    r = net.branch[:, :2]
+    F = f[:, None] * net.normal[:, :2]
+    sig = np.einsum("ca,cb->ab", F, r) / np.prod(L)
+    assert load[lay.strain0:] / np.prod(L) == pytest.approx(
+        [sig[0, 0], sig[1, 1], sig[0, 1]], rel=1e-10, abs=1e-12 * sig[0, 0])
+    assert net.pressure() == pytest.approx(np.trace(sig) / 2, rel=1e-12)
+
+
+def test_frictionless_packing_counts(packing):
+    """Frictionless equilibrated disks (cell fixed, translations free): the backbone has
+    no mechanism but the 2 translations (k = 2, jammed) and h = N_c - 2 n_b + 2 >= 1 (the
+    actual forces are a self-stress); H_predicted = n_b (z* - 4)/2 = h - k."""
+    pos, radius, L, pairs, img = packing
+    net = net_2d(pos, radius, L, pairs, img)
+    r = network_indeterminacy(net)
+    nb = int((~net.rattler).sum())
+    ncb = int(net.active.sum())
+    assert r["k"] == 2
+    assert r["h"] == ncb - 2 * nb + 2 >= 1
+    assert r["h"] - r["k"] == pytest.approx(r["H_predicted"])
+    assert r["isostatic_coordination"] == 4
+    f = net.fn[net.active]
+    G = rigidity_matrix(net, layout_of(net, strain=False))
+    assert np.abs(G.T @ f).max() < 1e-6 * f.max()        # f is in Ker G^T
+
+
+@pytest.mark.slow
+def test_frictionless_disks_isostatic_at_jamming():
+    """At the jamming point, frictionless rigid disks are isostatic (001, z* = 4): the
+    backbone of a packing relaxed just above its jamming density (found by bisection on
+    the residual energy) has h = 1 (the force network only), i.e. N_c = 2 n_b - 1 and
+    z* = 4 - 2/n_b (periodic cell, 2 global translations)."""
+    rng = np.random.default_rng(11)
+    n = 48
+    R0 = 0.5e-3
+    radius = rng.uniform(R0, 13 * R0 / 7, n)
+    area = np.pi * np.sum(radius ** 2)
+    x = rng.uniform(0, 1, (n, 2))                       # reduced coordinates
+
+    def relax(phi, xr):
+        side = np.sqrt(area / phi)
+        L = np.array([side, side])
+        res = so.minimize(harmonic_energy_grad, (xr * side).ravel(), args=(radius, L),
+                          jac=True, method="L-BFGS-B",
+                          options=dict(maxiter=50000, gtol=1e-16, ftol=1e-300, maxcor=40))
+        return res.fun / (n * KN * R0 ** 2), np.mod(res.x.reshape(-1, 2), L) / side, L
+    lo, hi = 0.80, 0.90
+    e, x, _ = relax(hi, x)
+    assert e > 1e-10
+    xr_hi = x
+    for _ in range(22):
+        mid = 0.5 * (lo + hi)
+        e, xm, _ = relax(mid, xr_hi)
+        if e > 1e-14:
+            hi, xr_hi = mid, xm
+        else:
+            lo = mid
+    _, xr, L = relax(hi * (1 + 2e-5), xr_hi)
+    pos = xr * L
+    pairs, img = periodic_pairs(pos, radius, L)
+    net = net_2d(pos, radius, L, pairs, img)
+    nb = int((~net.rattler).sum())
+    r = network_indeterminacy(net)
+    assert r["k"] == 2
+    assert r["h"] == 1
+    assert net.summary()["backbone_coordination"] == pytest.approx(4 - 2 / nb, rel=1e-12)
+
+
+# ------------------------------------------------------------------ moduli
+def lattice_moduli(kn, kt):
+    """Triangular lattice, spacing a, one disk per area sqrt(3) a^2/2, bonds along
+    phi = 0, 60, 120 degrees; affine strain (exact here: every site is a centre of inversion,
+    so the affine field balances every force and, sum_k cos 2phi_k = sum_k sin 2phi_k = 0,
+    every torque; no rotation relaxes). Energy per site
+    W = 1/2 sum_k [K_N a^2 (n.e.n)^2 + K_T a^2 (t.e.n)^2], with
+    sum_k n n n n = (3/8)(dd + dd + dd) and t.e.n = sin(2phi)(e22 - e11)/2 + cos(2phi) e12:
+    W/A = 1/2 [lambda (tr e)^2 + 2 mu e:e] with
+    lambda = sqrt(3)(K_N - K_T)/4, mu = sqrt(3)(K_N + K_T)/4 (N/m); central springs alone give
+    lambda = mu = sqrt(3) K_N/4. C = [[lam+2mu, lam, 0], [lam, lam+2mu, 0], [0, 0, mu]]."""
+    lam, mu = S3 * (kn - kt) / 4, S3 * (kn + kt) / 4
+    return np.array([[lam + 2 * mu, lam, 0], [lam, lam + 2 * mu, 0], [0, 0, mu]])
+
+
+@pytest.mark.parametrize("alpha", [0.0, 0.5])
+def test_triangular_lattice_moduli_closed_form(alpha):
+    pos, radius, L, pairs, img = triangular()
+    net = net_2d(pos, radius, L, pairs, img, kt=alpha * KN)
+    out = compute_moduli(net)
+    C = np.array(out["C"])
+    assert C.shape == (3, 3)
+    Cth = lattice_moduli(KN, alpha * KN)
+    assert np.abs(C - Cth).max() < 1e-9 * KN
+    lam, mu = Cth[0, 1], Cth[2, 2]
+    assert out["bulk_modulus"] == pytest.approx(lam + mu, rel=1e-9)     # = sqrt(3) K_N / 2
+    assert out["bulk_modulus"] == pytest.approx(S3 * KN / 2, rel=1e-9)
+    assert out["shear_modulus"] == pytest.approx(mu, rel=1e-9)
+    assert out["dimension"] == 2
+    # 2D isotropic compliance: area strain per unit isotropic stress = 1/B
+    assert out["S_P"] == pytest.approx(1 / (lam + mu), rel=1e-9)
+    M = elastic_compliance(C)
+    assert np.allclose(M @ C, np.eye(3), atol=1e-12)
+    # affine: the Voigt bound is attained
+    assert np.abs(np.array(voigt_discrete(net)["C_voigt"]) - Cth).max() < 1e-9 * KN
+
+
+def test_isotropic_averages_2d_are_the_isotropic_projection():
+    """B, G of a 3x3 C are those of the isotropic tensor closest to it: the projection
+    computed here with the 2D isotropic basis J = (1/2) dd, K = I - J (I the symmetric
+    identity): C_iso = 2B J + 2G K, coefficients (C::J)/(J::J)/2, (C::K)/(K::K)/2."""
+    rng = np.random.default_rng(2)
+    A = rng.normal(size=(3, 3))
+    C = A @ A.T + 3 * np.eye(3)
+    T = voigt_to_tensor(C)
+    d = np.eye(2)
+    I4 = 0.5 * (np.einsum("ik,jl->ijkl", d, d) + np.einsum("il,jk->ijkl", d, d))
+    J = 0.5 * np.einsum("ij,kl->ijkl", d, d)
+    K = I4 - J
+    ip = lambda X, Y: np.einsum("ijkl,ijkl->", X, Y)      # noqa: E731
+    B = ip(T, J) / ip(J, J) / 2
+    Gm = ip(T, K) / ip(K, K) / 2
+    assert isotropic_averages(C) == pytest.approx((B, Gm), rel=1e-12)
+
+
+def test_voigt_reuss_bounds_symmetry_random_packing(packing):
+    """Frictional relaxed packing (K_T = K_N/2, F_T = 0): C symmetric; C <= C^V (affine),
+    C <= C^V_spin (optimal common spin) as quadratic forms; Reuss: the complementary energy
+    of the trial forces (dP/P) f bounds that of the network, s.M.s <= S_P^R with
+    M = C^-1, s = (sigma11, sigma22, sigma12)/P, P = tr(sigma)/2."""
+    pos, radius, L, pairs, img = packing
+    net = net_2d(pos, radius, L, pairs, img, kt=0.5 * KN)
+    out = compute_moduli(net)
+    C = np.array(out["C"])
+    assert np.abs(C - C.T).max() < 1e-10 * np.abs(C).max()
+    assert np.linalg.eigvalsh(C).min() > 0
+    v = voigt_discrete(net)
+    for key in ("C_voigt", "C_voigt_spin"):
+        CV = np.array(v[key])
+        assert np.linalg.eigvalsh(0.5 * (CV + CV.T) - C).min() > -1e-10 * np.abs(C).max()
+        assert np.linalg.eigvalsh(CV - C).max() > 1e-3 * np.abs(C).max()   # not attained
+    assert v["B_voigt"] >= out["bulk_modulus"] and v["G_voigt"] >= out["shear_modulus"]
+    ru = reuss_discrete(net)
+    sig = net.stress()
+    P = np.trace(sig) / 2
+    s = np.array([sig[0, 0], sig[1, 1], sig[0, 1]]) / P
+    assert ru["stress_direction"] == pytest.approx(s.tolist(), rel=1e-12, abs=1e-14)
+    assert s @ elastic_compliance(C) @ s <= ru["S_P_reuss"]
+    # the trial field by hand: sum F_N^2/K_N over A P^2
+    assert ru["S_P_reuss"] == pytest.approx(np.sum(net.fn ** 2 / KN) / (np.prod(L) * P ** 2),
+                                            rel=1e-12)
+
+
+def rotated(net: ContactNetwork, phi: float) -> ContactNetwork:
+    Q = np.eye(3)
+    Q[:2, :2] = rot2(phi)
+    import dataclasses
+    return dataclasses.replace(net, branch=net.branch @ Q.T, normal=net.normal @ Q.T,
+                               ft=net.ft @ Q.T, position=net.position @ Q.T)
+
+
+def test_objectivity_rotated_network(packing):
+    """Rotating the network by phi (branch vectors, normals, forces) rotates C as a 2D
+    fourth-order tensor, C'_ijkl = Q_ia Q_jb Q_kc Q_ld C_abcd, and leaves B, P invariant."""
+    pos, radius, L, pairs, img = packing
+    ft = np.zeros((len(pairs), 3))
+    net = net_2d(pos, radius, L, pairs, img, kt=0.5 * KN, ft=ft)
+    C = np.array(compute_moduli(net)["C"])
+    phi = 0.7
+    Q = rot2(phi)
+    Cr = np.array(compute_moduli(rotated(net, phi))["C"])
+    T = np.einsum("ia,jb,kc,ld,abcd->ijkl", Q, Q, Q, Q, voigt_to_tensor(C))
+    assert np.abs(Cr - tensor_to_voigt(T)).max() < 1e-9 * np.abs(C).max()
+    assert isotropic_averages(Cr) == pytest.approx(isotropic_averages(C), rel=1e-9)
+
+
+def test_in_plane_moduli_equal_those_of_the_3d_code(packing):
+    """The same disks viewed as a 3D network (spheres centred in z = 0, cell depth Lz):
+    in-plane contacts decouple the in-plane DOFs (u_x, u_y, theta_z, e11, e22, 2e12) from
+    the out-of-plane ones (u_z, theta_x, theta_y, e33, 2e23, 2e13): the in-plane block of the
+    3D K(1) condensed by the 3D code equals the 2D C times A/V = 1/Lz. The 3D pinning itself
+    cannot be used: out of the plane each contact has one constraint (t2 = e_z) for three
+    DOFs per grain, so the out-of-plane block has mechanisms and the 3D Kuu is singular;
+    the test pins them (keeps the in-plane columns of the 3D layout) instead."""
+    import dataclasses
+
+    import scipy.sparse as sp
+
+    pos, radius, L, pairs, img = packing
+    rng = np.random.default_rng(4)
+    c = contacts_2d(pos, radius, L, pairs, img, kt=0.5 * KN)
+    net2 = from_contacts(c, radius, L, position=pos)
+    C2 = np.array(compute_moduli(net2)["C"])
+    Lz = 3e-3
+    net3 = dataclasses.replace(net2, lengths=np.array([L[0], L[1], Lz]), dimension=3)
+    lay = DofLayout(net3.n, rotations=True, strain=True, dimension=3)
+    alive = np.flatnonzero(~net3.rattler)
+    p2 = pin(net2, strain=True)
+    g0 = p2.report["translation_pinned_grain"]
+    cols = [lay.trans(g)[:2] for g in alive if g != g0] + [lay.rot(alive)[:, 2]]
+    cols = np.concatenate([np.ravel(x) for x in cols] + [lay.strain0 + np.array([0, 1, 5])])
+    P = sp.csr_matrix((np.ones(len(cols)), (cols, np.arange(len(cols)))),
+                      shape=(lay.size, len(cols)))
+    p3 = Pinning(lay, P, dict(p2.report), np.arange(len(cols) - 3, len(cols)))
+    C3 = np.array(compute_moduli(net3, pinning=p3)["C"])
+    assert C3.shape == (3, 3)
+    assert np.abs(C3 * Lz - C2).max() < 1e-9 * np.abs(C2).max()
+    # and the out-of-plane rows of the 3D G do not touch the in-plane columns
+    G3 = rigidity_matrix(net3, lay).toarray()
+    t2rows = G3[2::3]
+    assert np.abs(t2rows[:, cols]).max() == 0.0
+    del rng
+
+
+def test_geometric_stiffness_is_the_harmonic_hessian(packing):
+    """Frictionless disks with the linear law F_N = K_N h: K(1) + K(2) is the Hessian of
+    E(U) = sum_c K_N h_c(U)^2 / 2 over (u~, gamma), with r_c(U) = r_c - (u_i - u_j)
+    - eps.r_c (compression positive) written here; checked on random directions by
+    central second differences."""
+    pos, radius, L, pairs, img = packing
+    net = net_2d(pos, radius, L, pairs, img)
+    lay = DofLayout(net.n, rotations=False, strain=True, dimension=2)
+    K = (structural_stiffness(net, lay) + geometric_stiffness(net, lay)).toarray()
+    i, j = net.i, net.j
+    r0 = net.branch[:, :2]
+    s = radius[i] + radius[j]
+
+    def energy(U):
+        u = U[:2 * net.n].reshape(-1, 2)
+        e11, e22, g12 = U[2 * net.n:]
+        eps = np.array([[e11, g12 / 2], [g12 / 2, e22]])
+        r = r0 - (u[i] - u[j]) - r0 @ eps.T
+        h = s - np.linalg.norm(r, axis=1)
+        return 0.5 * KN * np.sum(h ** 2)
+
+    rng = np.random.default_rng(7)
+    scale = np.r_[np.full(2 * net.n, 1e-6), np.full(3, 1e-3)]
+    for _ in range(6):
+        v, w = rng.normal(size=(2, lay.size)) * scale
+        eps = 1e-3
+        fd = (energy(eps * (v + w)) - energy(eps * (v - w)) - energy(eps * (w - v))
+              + energy(-eps * (v + w))) / (4 * eps ** 2)
+        assert v @ K @ w == pytest.approx(fd, rel=1e-5)
+    assert np.abs(K - K.T).max() < 1e-9 * np.abs(K).max()
+
+
+def test_elastoplastic_sign_in_2d():
+    """A contact at the Coulomb limit with F_T = -mu F_N t (t = e_z x n): a tangential
+    increment along +t unloads it (elastic), one along -t slides (plastic) and then
+    dF_t = -mu K_N dU_n, so that |F_T| follows mu F_N."""
+    from openmm_gran.state import ContactModel
+
+    pos = np.array([[0.4, 0.5], [0.4 + 0.999e-3, 0.5]])
+    radius = np.full(2, 0.5e-3)
+    mu = 0.3
+    c = contacts_2d(pos, radius, np.array([1.0, 1.0]), [(0, 1)], [(0, 0)], kt=0.5 * KN,
+                    friction=mu)
+    ft = np.zeros((1, 3))
+    ft[0, 1] = -mu * c.normal_force[0]      # t = e_z x e_x = e_y
+    c.tangential_force = ft
+    law = ContactModel(friction=mu, tangential="linear").law()
+    net = from_contacts(c, radius, [1.0, 1.0], position=pos, law=law,
+                        rattler_rule="frictional")
+    net.active = np.ones(1, bool)
+    assert net.sliding.tolist() == [True]
+    dn = 1e-9
+    assert plastic_contacts(net, np.array([dn, +1e-9])).tolist() == [False]
+    assert plastic_contacts(net, np.array([dn, -1e-9])).tolist() == [True]
+    Kc = contact_stiffness(net, dU=np.array([dn, -1e-9])).toarray()
+    assert Kc == pytest.approx(np.array([[KN, 0], [-mu * KN, 0]]))
+    Ke = contact_stiffness(net, dU=np.array([dn, +1e-9])).toarray()
+    assert Ke == pytest.approx(np.diag([KN, 0.5 * KN]))
+
+
+# ------------------------------------------------------------------ modes
+def bloch_spectrum(kn, kt, R, a, m, nx, ny):
+    """omega^2 of the periodic triangular lattice from its Bloch matrices (derived here):
+    per site the bonds delta_k = a (cos phi_k, sin phi_k), phi_k = 0, 60, 120 degrees; for a
+    Bloch amplitude (u, theta) e^{i q.x}, the approach at bond k is
+    b_N.(u, theta) = (1 - e_k) u.n and b_T.(u, theta) = (1 - e_k) u.t + R (1 + e_k) theta,
+    e_k = exp(i q.delta_k); K(q) = sum_k K_N conj(b_N) b_N^T + K_T conj(b_T) b_T^T,
+    M = diag(m, m, m R^2 / 2) (frictionless: (u) only, M = m). Allowed q: exp(i q.L_a) = 1,
+    q = 2 pi (m1/Lx, m2/Ly), m1 < nx, m2 < ny (N distinct wave vectors)."""
+    Lx, Ly = nx * a, ny * a * S3 / 2
+    phis = np.deg2rad([0, 60, 120])
+    f = 3 if kt else 2
+    mass = np.array([m, m, 0.5 * m * R ** 2])[:f]
+    out = []
+    for m1 in range(nx):
+        for m2 in range(ny):
+            q = 2 * np.pi * np.array([m1 / Lx, m2 / Ly])
+            K = np.zeros((f, f), complex)
+            for p in phis:
+                n = np.array([np.cos(p), np.sin(p)])
+                t = np.array([-n[1], n[0]])
+                e = np.exp(1j * a * q @ n)
+                bN = np.r_[(1 - e) * n, 0][:f]
+                K += kn * np.outer(bN.conj(), bN)
+                if kt:
+                    bT = np.r_[(1 - e) * t, R * (1 + e)]
+                    K += kt * np.outer(bT.conj(), bT)
+            w = 1 / np.sqrt(mass)
+            out += list(np.linalg.eigvalsh(w[:, None] * K * w[None, :]))
+    return np.sort(out)
+
+
+@pytest.mark.parametrize("alpha", [0.0, 0.5])
+def test_triangular_lattice_modes_bloch(alpha):
+    """The whole spectrum of the pinned lattice (translations deflated) against the Bloch
+    spectrum minus its two q = 0 zero modes; mass m, disk inertia m R^2 / 2 (per unit
+    thickness)."""
+    nx = ny = 4
+    a, h = 1e-3, 1e-6
+    pos, radius, L, pairs, img = triangular(nx, ny, a, h)
+    m = 2.5e-3                       # kg per unit thickness, any value
+    net = net_2d(pos, radius, L, pairs, img, kt=alpha * KN, mass=np.full(len(pos), m))
+    nf = (3 if alpha else 2) * len(pos)
+    out = lowest_modes(net, count=nf - 2)
+    lam = np.array(out["eigenvalues"])
+    ref = bloch_spectrum(KN, alpha * KN, radius[0], a, m, nx, ny)
+    assert np.abs(ref[:2]).max() < 1e-9 * ref.max()
+    assert np.abs(lam - ref[2:]).max() < 1e-9 * ref.max()
+    assert out["stability"]["verdict"] == "stable"
+
+
+def test_modes_need_2d_masses(packing):
+    pos, radius, L, pairs, img = packing
+    net = net_2d(pos, radius, L, pairs, img)
+    with pytest.raises(ValueError, match="2D network needs its grain masses"):
+        lowest_modes(net, count=3)
+
+
+def test_2d_network_checks():
+    """A 2D network with an out-of-plane component, or a volume that is not the cell
+    area, is refused with a message naming it."""
+    pos, radius, L, pairs, img = triangular(4, 4)
+    c = contacts_2d(pos, radius, L, pairs, img)
+    c.branch[0, 2] = 1e-6
+    with pytest.raises(ValueError, match="branch has non-zero z"):
+        from_contacts(c, radius, L)
+    c = contacts_2d(pos, radius, L, pairs, img)
+    c.volume = 2 * c.volume
+    with pytest.raises(ValueError, match="cell area"):
+        from_contacts(c, radius, L)
+    with pytest.raises(ValueError, match="dimension must be 2"):
+        DofLayout(3, dimension=1)
+
+
+# ------------------------------------------------------------------ a 2D state (engine)
+def _state_2d_or_skip(tmp_path):
+    """A triangular-lattice 2D State written to a file, or skip when the engine does not
+    know 2D states yet (issue 9, part 1)."""
+    from openmm_gran.state import State
+    pos, radius, L, _, _ = triangular(6, 6)
+    try:
+        st = State(radius=radius, position=pos, cell=np.diag(L), dimension=2)
+    except TypeError as exc:
+        pytest.skip(f"openmm_gran.state.State does not accept dimension=2 yet ({exc})")
+    from openmm_gran.io import save_state
+    path = tmp_path / "tri2d.h5"
+    save_state(st, str(path))
+    return st, path
+
+
+def test_moduli_cli_on_a_2d_state(tmp_path):
+    """python -m probes.moduli on a 2D state: the 3x3 C of the network (K_N, K_T of the
+    state's contact law) equals the triangular-lattice closed form."""
+    from probes.network import contact_network
+    st, path = _state_2d_or_skip(tmp_path)
+    net = contact_network(st)
+    assert net.dimension == 2
+    kn, kt = float(net.kn.mean()), float(net.kt.mean())
+    assert np.ptp(net.kn) <= 1e-12 * kn
+    p = subprocess.run([sys.executable, "-m", "probes.moduli", str(path), "--json"],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    out = json.loads(p.stdout)
+    assert out["dimension"] == 2
+    C = np.array(out["C"])
+    assert np.abs(C - lattice_moduli(kn, kt)).max() < 1e-6 * kn
+    for mod in ("probes.indeterminacy", "probes.modes"):
+        q = subprocess.run([sys.executable, "-m", mod, str(path), "--json"],
+                           capture_output=True, text=True, timeout=300)
+        assert q.returncode == 0, (mod, q.stderr)
