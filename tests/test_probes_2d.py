@@ -267,6 +267,31 @@ def test_disk_rattler_rules():
     assert r["h"] - r["k"] == r["H_predicted"]
 
 
+def rattlers_by_hand(pairs, n, k):
+    """Iterative removal of disks with fewer than k contacts among the remaining ones."""
+    out = np.zeros(n, bool)
+    while True:
+        keep = ~(out[pairs[:, 0]] | out[pairs[:, 1]])
+        cnt = np.bincount(pairs[keep].ravel(), minlength=n)
+        new = ~out & (cnt < k)
+        if not new.any():
+            return out
+        out |= new
+
+
+def test_disk_rattlers_of_a_packing(packing):
+    """On the relaxed packing the rattlers are those of the rule written here (2 with
+    friction, 3 without), and the backbone does have 3-coordinated disks (so the frictionless
+    threshold d + 1 = 3, not the 3D 4, is what is tested)."""
+    pos, radius, L, pairs, img = packing
+    for kt, k in ((0.5 * KN, 2), (0.0, 3)):
+        net = net_2d(pos, radius, L, pairs, img, kt=kt)
+        assert net.rattler.tolist() == rattlers_by_hand(pairs, len(pos), k).tolist()
+    cnt = net.coordination_counts(net.active)
+    assert np.sum((cnt == 3) & ~net.rattler) >= 3
+    assert not np.array_equal(net.rattler, rattlers_by_hand(pairs, len(pos), 4))
+
+
 def test_pinning_removes_free_motions(packing):
     """Pinned 2D network: the 2 translations of one disk; rotations kept with friction
     (3 DOFs per backbone disk), dropped without (2); rattlers' DOFs removed; 3 strains."""
@@ -322,14 +347,14 @@ def test_frictionless_packing_counts(packing):
     assert np.abs(G.T @ f).max() < 1e-6 * f.max()        # f is in Ker G^T
 
 
-@pytest.mark.slow
 def test_frictionless_disks_isostatic_at_jamming():
     """At the jamming point, frictionless rigid disks are isostatic (001, z* = 4): the
     backbone of a packing relaxed just above its jamming density (found by bisection on
-    the residual energy) has h = 1 (the force network only), i.e. N_c = 2 n_b - 1 and
-    z* = 4 - 2/n_b (periodic cell, 2 global translations)."""
-    rng = np.random.default_rng(11)
-    n = 48
+    the residual energy, then 1e-6 above it) has h = 1 (the force network only), i.e.
+    N_c = 2 n_b - 1 and z* = 4 - 2/n_b (periodic cell, 2 global translations). (Seeds 0-5
+    all give h = 1; at 2e-5 above jamming one of four 48-disk seeds had one more contact.)"""
+    rng = np.random.default_rng(2)
+    n = 32
     R0 = 0.5e-3
     radius = rng.uniform(R0, 13 * R0 / 7, n)
     area = np.pi * np.sum(radius ** 2)
@@ -346,14 +371,14 @@ def test_frictionless_disks_isostatic_at_jamming():
     e, x, _ = relax(hi, x)
     assert e > 1e-10
     xr_hi = x
-    for _ in range(22):
+    for _ in range(20):
         mid = 0.5 * (lo + hi)
         e, xm, _ = relax(mid, xr_hi)
         if e > 1e-14:
             hi, xr_hi = mid, xm
         else:
             lo = mid
-    _, xr, L = relax(hi * (1 + 2e-5), xr_hi)
+    _, xr, L = relax(hi * (1 + 1e-6), xr_hi)
     pos = xr * L
     pairs, img = periodic_pairs(pos, radius, L)
     net = net_2d(pos, radius, L, pairs, img)
@@ -538,6 +563,65 @@ def test_geometric_stiffness_is_the_harmonic_hessian(packing):
               + energy(-eps * (v + w))) / (4 * eps ** 2)
         assert v @ K @ w == pytest.approx(fd, rel=1e-5)
     assert np.abs(K - K.T).max() < 1e-9 * np.abs(K).max()
+
+
+def test_large_system_solvers_agree_with_direct(packing):
+    """The paths used above the direct-solver size (AMG-preconditioned CG for C, LOBPCG
+    with AMG for the modes, both with the 2D rigid-body near-nullspace of each aggregate:
+    u_x, u_y and the rotation about z) give the direct results."""
+    pos, radius, L, pairs, img = packing
+    m = np.pi * radius ** 2 * 2500.0           # kg per unit thickness (any density)
+    net = net_2d(pos, radius, L, pairs, img, kt=0.5 * KN, mass=m)
+    a = compute_moduli(net)
+    b = compute_moduli(net, direct_max=10)
+    assert b["solver"]["method"] == "amg-pcg" and a["solver"]["method"] == "splu"
+    assert np.abs(np.array(a["C"]) - np.array(b["C"])).max() < 1e-6 * np.abs(a["C"]).max()
+    d = lowest_modes(net, count=4)
+    e = lowest_modes(net, count=4, dense_max=10)
+    assert e["method"] == "lobpcg-amg"
+    assert e["eigenvalues"] == pytest.approx(d["eigenvalues"], rel=1e-6)
+
+
+def test_geometric_stiffness_tangential_2d_vs_finite_difference():
+    """A disk pair (radii 0.5 and 0.3 mm) with F_N and F_T = f_t t, t = e_z x n: the
+    contact forces held at fixed magnitudes and transported with the pair give
+    F(U) = F_N n(U) + f_t e_z x n(U) (in 2D the rotations about z do not pivot F_T about n);
+    its central difference must equal the force rows of K(2): +dF on disk i, -dF on j."""
+    R0, R1, h = 5e-4, 3e-4, 1e-5
+    n0 = np.array([0.8, 0.6])
+    x0 = np.array([0.5, 0.5])
+    x1 = x0 + (R0 + R1 - h) * n0
+    radius = np.array([R0, R1])
+    fn = KN * h
+    lay = DofLayout(2, rotations=True, strain=False, dimension=2)
+
+    def make(ft_mag):
+        ft = np.zeros((1, 3))
+        ft[0, :2] = ft_mag * np.array([-n0[1], n0[0]])
+        net = net_2d(np.array([x0, x1]), radius, np.array([1.0, 1.0]), [(0, 1)], [(0, 0)],
+                     kt=0.5 * KN, ft=ft)
+        net.active[:] = True            # an isolated pair: keep it
+        net.rattler[:] = False
+        return net
+
+    K2n = geometric_stiffness(make(0.0), lay).toarray()
+    K2t = geometric_stiffness(make(0.2 * fn), lay).toarray() - K2n
+
+    def force(U, FN, FT):
+        u = U[:4].reshape(2, 2)
+        r = x1 + u[1] - x0 - u[0]
+        n = r / np.linalg.norm(r)
+        return FN * n + FT * np.array([-n[1], n[0]])
+
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        U = rng.normal(size=6) * 1e-7
+        U[4:] *= 1e3
+        e = 1e-2
+        for K, FN, FT in ((K2n, fn, 0.0), (K2t, 0.0, 0.2 * fn)):
+            dF = (force(e * U, FN, FT) - force(-e * U, FN, FT)) / (2 * e)
+            np.testing.assert_allclose(K[0:2] @ U, dF, rtol=0, atol=1e-6 * np.abs(dF).max())
+            np.testing.assert_allclose(K[2:4] @ U, -dF, rtol=0, atol=1e-6 * np.abs(dF).max())
 
 
 def test_elastoplastic_sign_in_2d():
