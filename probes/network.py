@@ -221,13 +221,18 @@ def contact_network(state: State, tangential: str | None = None,
     dim = int(getattr(state, "dimension", getattr(c, "dimension", 3)))
     c.dimension = dim
     m0 = int(state.material[0]) if state.n else 0
+
+    def material(name):
+        """property of the first grain's material (nan where the materials have none)"""
+        v = getattr(state.materials, name, None)
+        return float(np.asarray(v)[m0]) if v is not None and np.size(v) > m0 else float("nan")
+
     return from_contacts(c, state.radius, state.lengths, position=state.position,
                          mass=state.mass, fixed=state.fixed, law=law,
                          solid_fraction=state.solid_fraction,
-                         young_modulus=float(state.materials.young_modulus[m0]),
-                         poisson_ratio=float(state.materials.poisson_ratio[m0]),
-                         density=float(state.materials.density[m0]),
-                         rattler_rule=rattler_rule)
+                         young_modulus=material("young_modulus"),
+                         poisson_ratio=material("poisson_ratio"),
+                         density=material("density"), rattler_rule=rattler_rule)
 
 
 def _pad3(a, name, rows):

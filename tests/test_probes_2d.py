@@ -582,6 +582,38 @@ def test_large_system_solvers_agree_with_direct(packing):
     assert e["eigenvalues"] == pytest.approx(d["eigenvalues"], rel=1e-6)
 
 
+def test_rigid_body_modes_2d():
+    """The near-nullspace given to AMG in 2D: for an isolated aggregate (a frictional ring),
+    the translations leave every contact unchanged, and the rigid rotation
+    u = w e_z x (x - x_root), theta_z = w changes the normal approach by 0 and the tangential
+    one by w (R_i + R_j - |r|) = w h (lever arms R, probes.rigidity) - computed here."""
+    import scipy.sparse as sp
+
+    from probes.solvers import rigid_body_modes
+
+    pos, radius, L, pairs, img = ring(n=8, overlap=2e-5)
+    net = net_2d(pos, radius, L, pairs, img, kt=0.5 * KN)
+    lay = layout_of(net, strain=False)
+    B = rigid_body_modes(net.position, net.lengths, lay, sp.eye(lay.size, format="csc"),
+                         np.zeros(net.n, int), np.array([3]))
+    assert B.shape == (3 * net.n, 3)
+    dU = rigidity_matrix(net, lay) @ B
+    assert np.abs(dU[:, :2]).max() < 1e-18
+    assert np.abs(dU[0::2, 2]).max() < 1e-15
+    assert dU[1::2, 2] == pytest.approx(net.overlap[net.active], rel=1e-9)
+
+
+def test_2d_cell_depth_is_not_a_volume():
+    """A 2D network given three cell lengths keeps the area L_x L_y as its volume (the z
+    length of a 2D state is no part of the stresses): the lattice moduli are unchanged."""
+    pos, radius, L, pairs, img = triangular()
+    c = contacts_2d(pos, radius, L, pairs, img)
+    net = from_contacts(c, radius, np.r_[L, 0.123], position=pos)
+    assert net.volume == pytest.approx(np.prod(L), rel=1e-15)
+    assert np.abs(np.array(compute_moduli(net)["C"]) - lattice_moduli(KN, 0.0)).max() \
+        < 1e-9 * KN
+
+
 def test_geometric_stiffness_tangential_2d_vs_finite_difference():
     """A disk pair (radii 0.5 and 0.3 mm) with F_N and F_T = f_t t, t = e_z x n: the
     contact forces held at fixed magnitudes and transported with the pair give
