@@ -762,10 +762,14 @@ def test_2d_network_checks():
 def _state_2d_or_skip(tmp_path):
     """A triangular-lattice 2D State written to a file, or skip when the engine does not
     know 2D states yet (issue 9, part 1)."""
-    from openmm_gran.state import State
+    from openmm_gran.state import ContactModel, Materials, State
     pos, radius, L, _, _ = triangular(6, 6)
+    if not (hasattr(ContactModel, "linear") and hasattr(Materials, "disks")):
+        pytest.skip("the engine has no 2D contact law yet (ContactModel.linear, "
+                    "Materials.disks: issue 9, part 1)")
     try:
-        st = State(radius=radius, position=pos, cell=np.diag(L), dimension=2)
+        st = State(radius=radius, position=pos, cell=np.diag(L), dimension=2,
+                   materials=Materials.disks(), contact_model=ContactModel.linear(KN))
     except TypeError as exc:
         pytest.skip(f"openmm_gran.state.State does not accept dimension=2 yet ({exc})")
     from openmm_gran.io import save_state
@@ -788,6 +792,9 @@ def test_moduli_cli_on_a_2d_state(tmp_path):
     assert p.returncode == 0, p.stderr
     out = json.loads(p.stdout)
     assert out["dimension"] == 2
+    from test_outputs_doc import documented_keys
+    doc = documented_keys("## `python -m probes.moduli STATE.h5 --json`")
+    assert set(out) - doc == {"shear_modulus_C33"}       # the 2D key of the prose
     C = np.array(out["C"])
     assert np.abs(C - lattice_moduli(kn, kt)).max() < 1e-6 * kn
     for mod in ("probes.indeterminacy", "probes.modes"):
