@@ -252,7 +252,8 @@ def from_contacts(contacts, radius, lengths, position=None, mass=None, fixed=Non
     one contact type, with its ``dimension``) plus the grain data, rattlers flagged.
 
     radius (N,) m; lengths (3,) or, in 2D, (2,) cell lengths (m; a 2D network's volume is
-    L_x L_y, checked against ``contacts.volume``); position (N, d) m; mass (N,) kg (in 2D a
+    L_x L_y, checked against ``contacts.volume``, its third length only a drawing thickness,
+    2 R_max when not given); position (N, d) m; mass (N,) kg (in 2D a
     mass per unit thickness); fixed (N,) bool. ``frictional`` defaults to
     ``not contacts.frictionless``; ``rattler_rule`` as for :func:`contact_network`.
     """
@@ -263,7 +264,9 @@ def from_contacts(contacts, radius, lengths, position=None, mass=None, fixed=Non
         raise ValueError(f"contacts are of {contacts.n_grains} grains, radius has {n}")
     L = np.asarray(lengths, float).ravel()
     if len(L) == 2 and dim == 2:
-        L = np.concatenate([L, [1.0]])
+        # a drawing thickness (rerun), no part of any volume: one largest diameter, as the
+        # engine draws 2D runs (openmm_gran.recording.drawing_geometry)
+        L = np.concatenate([L, [2.0 * float(radius.max()) if n else 1.0]])
     if len(L) != 3:
         raise ValueError(f"lengths: expected 3 cell lengths (2 in 2D), got {len(L)}")
     if dim == 2 and not np.isclose(float(np.prod(L[:2])), float(contacts.volume), rtol=1e-9):
