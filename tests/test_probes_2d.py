@@ -133,6 +133,45 @@ def relaxed_packing(n=40, phi=0.88, seed=3):
     return pos, radius, L, pairs, img
 
 
+def packing_at_kappa(n=40, kappa=1e4, seed=3):
+    """A relaxed packing (as :func:`relaxed_packing`) decompressed to the stiffness number
+    kappa = K_N/P: relaxations at phi = 0.87, 0.86, then secant steps on P(phi) (linear near
+    jamming for the linear law), each from the previous configuration scaled affinely,
+    until P is within 20% of K_N/kappa. Returns (pos, radius, L, pairs, img, P)."""
+    rng = np.random.default_rng(seed)
+    R0 = 0.5e-3
+    radius = rng.uniform(R0, 13 * R0 / 7, n)
+    area = np.pi * np.sum(radius ** 2)
+    xr = rng.uniform(0, 1, (n, 2))
+
+    def relax_at(phi, xr):
+        side = np.sqrt(area / phi)
+        L = np.array([side, side])
+        res = so.minimize(harmonic_energy_grad, (xr * side).ravel(), args=(radius, L),
+                          jac=True, method="L-BFGS-B",
+                          options=dict(maxiter=50000, gtol=1e-14, ftol=1e-300, maxcor=30))
+        pos = np.mod(res.x.reshape(-1, 2), L)
+        pairs, img = periodic_pairs(pos, radius, L)
+        c = contacts_2d(pos, radius, L, pairs, img)
+        P = float(np.einsum("c,c->", c.normal_force, np.linalg.norm(c.branch, axis=1))
+                  / (2 * np.prod(L)))
+        return P, pos / side, (pos, radius, L, pairs, img, P)
+
+    phis, Ps = [0.87, 0.86], []
+    for ph in phis:
+        P, xr, out = relax_at(ph, xr)
+        Ps.append(P)
+    target = KN / kappa
+    for _ in range(10):
+        ph = phis[-1] + (target - Ps[-1]) * (phis[-1] - phis[-2]) / (Ps[-1] - Ps[-2])
+        P, xr, out = relax_at(ph, xr)
+        phis.append(ph)
+        Ps.append(P)
+        if abs(P / target - 1) < 0.2:
+            return out
+    raise AssertionError(f"packing_at_kappa: P = {Ps} did not reach {target} N/m")
+
+
 @pytest.fixture(scope="module")
 def packing():
     return relaxed_packing()
@@ -801,3 +840,59 @@ def test_moduli_cli_on_a_2d_state(tmp_path):
         q = subprocess.run([sys.executable, "-m", mod, str(path), "--json"],
                            capture_output=True, text=True, timeout=300)
         assert q.returncode == 0, (mod, q.stderr)
+
+
+def test_2d_moduli_match_dem_strain_increment():
+    """Issue 9: the 2D moduli of a frictional disk packing against the stress response of
+    the engine to a strain increment of 1e-6 on the same state (the 2D form of
+    test_probes_dem_crosscheck). The packing (40 disks, radii in [R, 13R/7]) is relaxed
+    here at kappa = K_N/P ~ 1e4 with the linear law, so it is in equilibrium with F_T = 0;
+    the state gets mu = 0.3 and the linear law's K_T. The cell is strained along one axis over
+    1000 steps (strain rate), held fixed for 3000 steps (damped relaxation); the stress
+    increments over the strain give one column of C (three components, (11, 22, 12)).
+    Differences expected: lever arms R vs R - h/2 and the prestress terms (K(2), the change
+    of area in sigma = (1/A) sum f r), all O(1/kappa) ~ 1e-4 of C11."""
+    from openmm_gran.state import ContactModel, Materials, State
+    if not (hasattr(ContactModel, "linear") and hasattr(Materials, "disks")):
+        pytest.skip("the engine has no 2D contact law yet (ContactModel.linear, "
+                    "Materials.disks: issue 9, part 1)")
+    pos, radius, L, pairs, img, P = packing_at_kappa()
+    try:
+        st = State(radius=radius, position=pos, cell=np.diag(L), dimension=2,
+                   materials=Materials.disks(),
+                   contact_model=ContactModel.linear(KN, friction=0.3))
+    except TypeError as exc:
+        pytest.skip(f"openmm_gran.state.State does not accept dimension=2 yet ({exc})")
+    from openmm_gran.cell import Loading
+    from openmm_gran.engine import Simulation
+    from probes.network import contact_network
+
+    net = contact_network(st)
+    assert net.dimension == 2 and net.frictional
+    assert 5e3 < KN / net.pressure() < 2e4
+    C = np.array(compute_moduli(net)["C"])
+    CV = np.array(voigt_discrete(net)["C_voigt"])
+    eps, nramp, nrelax = 1e-6, 1000, 3000
+    for axis in (0, 1):
+        sim = Simulation(st.copy(), platform="Numba")
+        sim.run(1000)
+        eq = sim.equilibrium()
+        assert eq.max_force_ratio < 1e-6 and eq.kinetic_ratio < 1e-12
+        s0 = sim.stress().copy()
+        e0 = sim.strain.copy()
+        rates = [0.0, 0.0]
+        rates[axis] = eps / (nramp * sim.dt)
+        sim.set_loading(Loading.mixed([("strain_rate", r) for r in rates]))
+        sim.run(nramp)
+        sim.set_loading(Loading.fixed(2))
+        sim.run(nrelax)
+        de = sim.strain - e0
+        assert de[axis] == pytest.approx(eps, rel=1e-3)
+        assert abs(de[1 - axis]) < 1e-12
+        assert sim.equilibrium().kinetic_ratio < 1e-12
+        ds = (sim.stress() - s0) / de[axis]
+        col = np.array([ds[0, 0], ds[1, 1], ds[0, 1]])
+        assert np.abs(col - C[:, axis]).max() < 2e-3 * C[axis, axis]
+        assert col[1 - axis] == pytest.approx(C[1 - axis, axis], rel=0.01)
+        # the test discriminates: the affine (Voigt) column is off by far more
+        assert abs(col[axis] / CV[axis, axis] - 1) > 0.1
