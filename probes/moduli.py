@@ -81,6 +81,13 @@ def elastic_compliance(C: np.ndarray) -> np.ndarray:
                          "compliance") from exc
 
 
+def network_compliance(net, geometric: bool = False, **kw) -> np.ndarray:
+    """M^E = C^-1 of the pinned network ``net`` (:func:`compute_moduli` with K(1), or
+    K(1) + K(2) with ``geometric``): 6x6 in 1/Pa, or 3x3 over (11, 22, 12) in m/N in 2D,
+    d gamma = M^E d sigma (engineering Voigt, compression positive)."""
+    return elastic_compliance(np.array(compute_moduli(net, geometric=geometric, **kw)["C"]))
+
+
 def derived_constants(C: np.ndarray) -> dict:
     """Compliances and the constants derived from C: Young moduli E_i and Poisson ratios
     nu_ij = -S_ji/S_ii... (from the compliance S = C^-1), transversely isotropic constants

@@ -30,7 +30,7 @@ def slip_sign(net: ContactNetwork, backbone_only: bool = True) -> np.ndarray:
     """s = sign(F_T . t1) per contact (+1 where F_T = 0): t1 is F_T/|F_T| in 3D, so s = +1
     there; in 2D t = e_z x n is fixed and F_T = s |F_T| t."""
     sel = net.active if (backbone_only and net.active is not None) else np.ones(net.nc, bool)
-    if not net.frictional:
+    if not net.frictional or net.dimension == 3:
         return np.ones(int(sel.sum()))
     t1 = contact_directions(net)[1][sel]
     return np.where(np.einsum("ca,ca->c", net.ft[sel], t1) < 0, -1.0, 1.0)

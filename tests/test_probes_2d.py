@@ -22,7 +22,8 @@ from openmm_gran.network import ContactNetwork as Contacts
 from probes.estimates import reuss_discrete, voigt_discrete
 from probes.indeterminacy import network_indeterminacy, sparse_indeterminacy
 from probes.modes import lowest_modes
-from probes.moduli import compute_moduli, elastic_compliance, isotropic_averages
+from probes.moduli import (compute_moduli, elastic_compliance, isotropic_averages,
+                           network_compliance)
 from probes.network import (ContactNetwork, DofLayout, Pinning, from_contacts, layout_of,
                             pin)
 from probes.rigidity import indeterminacy, rigidity_matrix
@@ -459,8 +460,9 @@ def test_triangular_lattice_moduli_closed_form(alpha):
     assert out["dimension"] == 2
     # 2D isotropic compliance: area strain per unit isotropic stress = 1/B
     assert out["S_P"] == pytest.approx(1 / (lam + mu), rel=1e-9)
-    M = elastic_compliance(C)
-    assert np.allclose(M @ C, np.eye(3), atol=1e-12)
+    M = network_compliance(net)
+    assert np.abs(M @ Cth - np.eye(3)).max() < 1e-9
+    assert np.array(out["compliance"]) == pytest.approx(M, rel=1e-12)
     # affine: the Voigt bound is attained
     assert np.abs(np.array(voigt_discrete(net)["C_voigt"]) - Cth).max() < 1e-9 * KN
 
