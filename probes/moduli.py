@@ -36,7 +36,8 @@ the 2D bulk modulus B = lambda + mu relates P = tr(sigma)/2 to the area strain t
 the shear modulus is G = mu. The isotropic averages of an anisotropic C (the isotropic
 projection of the tensor, as the 3D contract's B and G are):
 B = (C11 + C22 + 2 C12)/4, G = (C11 + C22 - 2 C12 + 4 C33)/8. The elastic compliance
-M^E = C^-1 (3x3, m/N) is :func:`elastic_compliance` (the "compliance" key).
+M^E = C^-1 (3x3, m/N) is :func:`network_compliance` of a network, :func:`elastic_compliance`
+of a C (the "compliance" key).
 
 Command line: ``python -m probes.moduli STATE.h5 --json [--tangential mindlin|none]
 [--geometric]`` (docs/FORMATS.md); a 2D state gives the 2D keys (docs/OUTPUTS.md).
