@@ -28,6 +28,13 @@ W2 = dsigma : deps / (|dsigma| |deps|). Campaign outputs: the flow direction (me
 plastic strain in the plane), and the plastic modulus E^P with the normal xi of Eq. 38,
 fitted by least squares ||deps^P|| = xi.dsigma / E^P over the directions with plastic strain.
 
+:class:`StressProbe` (the static elastoplastic increment) holds in 2D as well (disks,
+``net.dimension == 2``): 3 strain DOFs (e11, e22, 2e12), rows (n, t = e_z x n) per contact,
+the sliding criterion s K_T dU_t - mu K_N dU_n > 0 with F_T = s |F_T| t
+(:func:`probes.stiffness.slip_sign`), stress increments (dsigma11, dsigma22, dsigma12) in
+N/m, M^E 3x3 (``shear_free=False``: the 2x2 normal block). The campaigns below
+(:func:`directions`, :func:`probe_campaign`, the dynamic probes) are 3D.
+
 Dynamic probes (issue 3 (b), :func:`dynamic_campaign`): the state is equilibrated at fixed
 cell by the engine, then for each direction and each amplitude (relative to p) the normal
 stresses are servo-controlled (Loading.mixed, ("stress", sigma0 + dsigma) per axis) and the
@@ -64,7 +71,8 @@ import scipy.sparse.linalg as spla
 from .network import ContactNetwork, pin
 from .rigidity import rigidity_matrix
 from .solvers import SolveError
-from .stiffness import contact_stiffness, plastic_contacts, sliding_contacts
+from .stiffness import (contact_stiffness, plastic_contacts, rows_per_contact, slip_sign,
+                        sliding_contacts)
 
 
 class StressProbe:
@@ -74,13 +82,16 @@ class StressProbe:
         self.net = net
         self.shear_free = bool(shear_free)
         self.pinning = pin(net, strain=True)
-        G = rigidity_matrix(net, self.pinning.layout)
+        lay = self.pinning.layout
+        G = rigidity_matrix(net, lay)
         basis = self.pinning.basis
-        ns = 6 if shear_free else 3
+        self.n_strain = lay.n_strain              # 6, or 3 in 2D
+        n_shear = lay.n_strain - lay.dimension     # 3, or 1 in 2D
+        ns = lay.n_strain if shear_free else lay.dimension
         if not shear_free:
-            # the three shear strain DOFs (the last columns) held at zero: the mixed control
+            # the shear strain DOFs (the last columns) held at zero: the mixed control
             # of an orthorhombic cell (normal stresses prescribed, no shear strain)
-            basis = sp.csr_matrix(basis)[:, :basis.shape[1] - 3]
+            basis = sp.csr_matrix(basis)[:, :basis.shape[1] - n_shear]
         self.Gf = sp.csr_matrix(G @ basis)
         self.Ke = sp.csc_matrix(self.Gf.T @ contact_stiffness(net) @ self.Gf)
         try:
@@ -89,12 +100,12 @@ class StressProbe:
             raise SolveError(f"elastic stiffness is singular ({exc})") from exc
         self.sc = self.pinning.strain_cols[:ns]
         self.candidates = int(sliding_contacts(net)[net.active].sum())
-        # elastic compliance M^E = C^-1 from 6 stress solves (shear fixed: the 3x3 normal
-        # block of the mixed-control compliance, zero elsewhere)
+        # elastic compliance M^E = C^-1 from 6 (2D: 3) stress solves (shear fixed: the
+        # normal block of the mixed-control compliance, zero elsewhere)
         n = self.Ke.shape[0]
         F = np.zeros((n, ns))
         F[self.sc, np.arange(ns)] = net.volume
-        self.ME = np.zeros((6, 6))
+        self.ME = np.zeros((self.n_strain, self.n_strain))
         self.ME[:ns, :ns] = self.lu.solve(F)[self.sc]
 
     def solve(self, dsigma_voigt, maxit: int = 200, rtol: float = 1e-10,
@@ -112,6 +123,7 @@ class StressProbe:
         toggles = 0
         sel = net.active
         kn, kt = net.kn[sel], net.kt[sel]
+        sgn = slip_sign(net)
         for it in range(1, maxit + 1):
             dU = self.Gf @ U
             plastic = frozenset(np.flatnonzero(plastic_contacts(net, dU)).tolist())
@@ -119,8 +131,8 @@ class StressProbe:
                 break
             if plastic in seen and prev is not None:
                 # a cycle: switch only the most violated contact of the difference
-                d = dU.reshape(-1, 3)
-                crit = kt * d[:, 1] - net.friction * kn * d[:, 0]
+                d = dU.reshape(-1, rows_per_contact(net))
+                crit = sgn * kt * d[:, 1] - net.friction * kn * d[:, 0]
                 diff = np.array(sorted(plastic ^ prev))
                 c = int(diff[np.argmax(np.abs(crit[diff]))])
                 plastic = prev ^ {c}
@@ -142,7 +154,7 @@ class StressProbe:
         Kc = _plastic_stiffness(net, prev or frozenset())
         K = self.Gf.T @ Kc @ self.Gf
         res = float(np.linalg.norm(K @ U - F) / max(np.linalg.norm(F), 1e-300))
-        deps = np.zeros(6)
+        deps = np.zeros(self.n_strain)
         deps[:len(self.sc)] = U[self.sc]
         de_el = self.ME @ np.asarray(dsigma_voigt, float)
         out = dict(strain=deps.tolist(), elastic_strain=de_el.tolist(),
@@ -154,14 +166,14 @@ class StressProbe:
 
 
 def _plastic_stiffness(net: ContactNetwork, plastic) -> sp.csr_matrix:
-    """Contact stiffness with the given backbone contacts sliding (t1 row (mu K_N, 0, 0))."""
+    """Contact stiffness with the given backbone contacts sliding (t1 row (s mu K_N, 0[, 0]))."""
     sel = net.active
     nc = int(sel.sum())
-    d = np.zeros((nc, 3))
+    d = np.zeros((nc, rows_per_contact(net)))
     pc = np.array(sorted(plastic), int)
     if len(pc):
         # a relative displacement that loads exactly these contacts (criterion > 0)
-        d[pc, 1] = 1.0
+        d[pc, 1] = slip_sign(net)[pc]
         d[pc, 0] = 0.0
     K = contact_stiffness(net, dU=d.ravel())
     return sp.csr_matrix(K)

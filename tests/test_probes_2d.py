@@ -898,3 +898,69 @@ def test_2d_moduli_match_dem_strain_increment():
         assert col[1 - axis] == pytest.approx(C[1 - axis, axis], rel=0.01)
         # the test discriminates: the affine (Voigt) column is off by far more
         assert abs(col[axis] / CV[axis, axis] - 1) > 0.1
+
+
+# ------------------------------------------------------------------ static stress probes
+def test_stress_probe_2d_elastic_and_mixed_control(packing):
+    """StressProbe in 2D without sliding contacts: the strain of a stress increment
+    (dsigma11, dsigma22, dsigma12) is C^-1 dsigma (C by static condensation, another path);
+    with the shear strain held at zero the normal block of M^E is inv(C[:2, :2])."""
+    from probes.stress_probes import StressProbe
+
+    pos, radius, L, pairs, img = packing
+    net = net_2d(pos, radius, L, pairs, img, kt=0.5 * KN)
+    C = np.array(compute_moduli(net)["C"])
+    pr = StressProbe(net)
+    ds = np.array([3.0, -1.0, 0.5])           # N/m
+    r = pr.solve(ds)
+    assert r["sliding"] == 0
+    assert np.array(r["strain"]) == pytest.approx(np.linalg.solve(C, ds), rel=1e-8)
+    assert pr.ME == pytest.approx(np.linalg.inv(C), rel=1e-8)
+    pm = StressProbe(net, shear_free=False)
+    assert pm.ME[:2, :2] == pytest.approx(np.linalg.inv(C[:2, :2]), rel=1e-8)
+    assert np.all(pm.ME[2] == 0) and np.all(pm.ME[:, 2] == 0)
+
+
+def test_stress_probe_2d_sliding_contacts_consistent(packing):
+    """Contacts at the Coulomb limit with F_T = s mu F_N t, s = +1 or -1 (t = e_z x n): after
+    a stress increment, every contact the probe lets slide is loaded plastically by the
+    criterion written here, s K_T dU_t - mu K_N dU_n > 0, every other limit contact is not,
+    the sliding ones follow d|F_T| = mu dF_N, and the increment balances the load."""
+    from openmm_gran.state import ContactModel
+    from probes.stress_probes import StressProbe
+
+    pos, radius, L, pairs, img = packing
+    mu = 0.3
+    c = contacts_2d(pos, radius, L, pairs, img, kt=0.5 * KN, friction=mu)
+    rng = np.random.default_rng(8)
+    lim = rng.random(len(pairs)) < 0.15
+    s = np.where(rng.random(len(pairs)) < 0.5, -1.0, 1.0)
+    t = np.zeros((len(pairs), 3))
+    t[:, 0], t[:, 1] = -c.normal[:, 1], c.normal[:, 0]
+    c.tangential_force = np.where(lim[:, None], (s * mu * c.normal_force)[:, None] * t, 0.0)
+    law = ContactModel(friction=mu, tangential="linear").law()
+    net = from_contacts(c, radius, L, position=pos, law=law)
+    a = net.active
+    assert net.sliding[a].tolist() == lim[a].tolist() and (s[a & lim] < 0).any()
+    pr = StressProbe(net)
+    nslid = []
+    for ds in ([1.0, 0.0, 0.0], [0.0, -1.0, 0.3], [-0.5, 0.5, -0.2]):
+        r = pr.solve(np.array(ds), return_increment=True)
+        dU = (rigidity_matrix(net, pr.pinning.layout) @ (pr.pinning.basis @ r["increment"]))
+        dU = dU.reshape(-1, 2)
+        crit = s[a] * KN * 0.5 * dU[:, 1] - mu * KN * dU[:, 0]
+        slide = lim[a] & (crit > 0)
+        assert int(slide.sum()) == r["sliding"]
+        assert r["relative_residual"] < 1e-8
+        # incremental forces: elastic ones K dU, sliding ones df_t = s mu K_N dU_n
+        df_n = KN * dU[:, 0]
+        df_t = np.where(slide, s[a] * mu * df_n, 0.5 * KN * dU[:, 1])
+        load = (rigidity_matrix(net, pr.pinning.layout).T
+                @ np.stack([df_n, df_t], axis=1).ravel())
+        P = pr.pinning.basis
+        F = P.T @ load
+        F_exp = np.zeros(P.shape[1])
+        F_exp[pr.pinning.strain_cols] = net.volume * np.array(ds)
+        assert np.abs(F - F_exp).max() < 1e-7 * net.volume * np.abs(ds).max()
+        nslid.append(r["sliding"])
+    assert max(nslid) > 0
