@@ -485,13 +485,16 @@ def test_isotropic_averages_2d_are_the_isotropic_projection():
     assert isotropic_averages(C) == pytest.approx((B, Gm), rel=1e-12)
 
 
-def test_voigt_reuss_bounds_symmetry_random_packing(packing):
-    """Frictional relaxed packing (K_T = K_N/2, F_T = 0): C symmetric; C <= C^V (affine),
-    C <= C^V_spin (optimal common spin) as quadratic forms; Reuss: the complementary energy
-    of the trial forces (dP/P) f bounds that of the network, s.M.s <= S_P^R with
-    M = C^-1, s = (sigma11, sigma22, sigma12)/P, P = tr(sigma)/2."""
-    pos, radius, L, pairs, img = packing
-    net = net_2d(pos, radius, L, pairs, img, kt=0.5 * KN)
+@pytest.mark.parametrize("phi,seed,alpha", [(0.88, 3, 0.5), (0.85, 7, 1.0), (0.92, 9, 0.2)])
+def test_voigt_reuss_bounds_symmetry_random_packing(phi, seed, alpha):
+    """Frictional relaxed packings (K_T = alpha K_N, F_T = 0): C symmetric; C <= C^V
+    (affine), C <= C^V_spin (optimal common spin) as quadratic forms; Reuss: the
+    complementary energy of the trial forces (dP/P) f bounds that of the network,
+    s.M.s <= S_P^R with M = C^-1, s = (sigma11, sigma22, sigma12)/P, P = tr(sigma)/2
+    (a bound along the current stress only: the current forces are the one self-balanced
+    trial field at hand, so there is no full-matrix Reuss bound to test)."""
+    pos, radius, L, pairs, img = relaxed_packing(phi=phi, seed=seed)
+    net = net_2d(pos, radius, L, pairs, img, kt=alpha * KN)
     out = compute_moduli(net)
     C = np.array(out["C"])
     assert np.abs(C - C.T).max() < 1e-10 * np.abs(C).max()
