@@ -170,6 +170,11 @@ def _geometry(D: _Defs, xi, xj):
     """Branch vector r = lam∘(X_j - X_i + img∘L0), |r|, overlap h, normal n."""
     r = D.vec("r", [f"{lam}*({b}-{a}+o{c})"
                     for lam, a, b, c in zip(("lx", "ly", "lz"), xi, xj, "xyz")])
+    return _branch(D, r)
+
+
+def _branch(D: _Defs, r):
+    """|r|, overlap h and normal n of the branch vector r (definitions rx, ry, rz)."""
     D("d2", _dot(r, r))
     D("d", f"sqrt(max(d2,{_TINY}))")
     D("ss", "ri+rj")
@@ -307,13 +312,17 @@ def force_expression(law=None, gate: int = 600) -> str:
 
 
 def apply_expression(gate: int = 600) -> str:
-    """Forces and torques. Bond (1 i, 2 j, 3 Om_i, 4 Om_j, 5 F, 6 N, 7 Q), F = Fc, N = n,
-    Q = (h, ...) read through the gate: E = -Fc·(X_j - X_i + img∘L0) + (l_i ψ_i + l_j ψ_j)·
-    (n×Fc) is linear in the raw X and ψ, so its force on j is exactly +Fc, on i -Fc, on
-    Om_i the torque -l_i n×Fc, whatever the value of ψ."""
+    """Forces and torques. Bond (1 i, 2 j, 3 Om_i, 4 Om_j, 5 F, 6 R), F = Fc, R = r (pass 4
+    wrote them; after a push, the state's Fc and Rb) read through the gate, n and h computed
+    from R by the geometry's formulas (bit for bit those of the passes, r being the same
+    number): E = -Fc·(X_j - X_i + img∘L0) + (l_i ψ_i + l_j ψ_j)·(n×Fc) is linear in the raw X
+    and ψ, so its force on j is exactly +Fc, on i -Fc, on Om_i the torque -l_i n×Fc, whatever
+    the value of ψ."""
     D = _Defs()
-    fc, n, q = _gated(D, 5, gate), _gated(D, 6, gate), _gated(D, 7, gate)
-    li, lj = _lever(D, q[0])
+    fc, rr = _gated(D, 5, gate), _gated(D, 6, gate)
+    r = D.vec("r", rr)
+    _, h, n = _branch(D, r)
+    li, lj = _lever(D, h)
     dx = [f"({c}2-{c}1+o{c})" for c in "xyz"]
     t = D.vec("t", _cross(n, fc))
     return D.expression(f"-{_dot(fc, dx)}+{li}*{_dot(_pos(3), t)}+{lj}*{_dot(_pos(4), t)}")
@@ -374,7 +383,7 @@ class OpenMMBackend(Backend):
                            ("ri", "rj")))
         passes.append((force_expression(law, gate), ("i", "j", "F", "R", "N", "Q"),
                        ("F", "R"), ("ox", "oy", "oz", "kh", "at", "ms") + coh))
-        passes.append((apply_expression(gate), ("i", "j", "Omi", "Omj", "F", "N", "Q"), (),
+        passes.append((apply_expression(gate), ("i", "j", "Omi", "Omj", "F", "R"), (),
                        ("ri", "rj", "ox", "oy", "oz")))
         return passes
 
@@ -426,7 +435,7 @@ class OpenMMBackend(Backend):
             it.addGlobalVariable(name, 0.0)
         # per-DOF variables, few (the Reference kernels copy every one for every DOF and
         # operation): the role of the particle (ROLE codes) and the axis of the DOF
-        for name in ("fsave", "umax", "xb", "role", "axis"):
+        for name in ("umax", "xb", "role", "axis"):
             it.addPerDofVariable(name, 0.0)
         lam = "select(axis,select(axis-1,lz,ly),lx)"
         free = f"(delta(role-{ROLE['grain']})+delta(role-{ROLE['om']}))"
@@ -435,7 +444,10 @@ class OpenMMBackend(Backend):
         # leapfrog: the second half kick of a step and the first of the next are one kick
         # (kc = 1); after a push kc = 1/2 (0 if the state's first half kick is applied,
         # Dynamics.mid_step), and `pull` adds the last half kick
-        it.addComputePerDof("v", f"select({free}, v + kc*dt*fsave/m, v)")
+        # the kick reads the apply force directly: evaluated once per step, at the start of
+        # the step (the assignments of the last step moved the helpers)
+        fa = f"f{len(passes)}"
+        it.addComputePerDof("v", f"select({free}, v + kc*dt*{fa}/m, v)")
         it.addComputeGlobal("kc", "1")
         for lname, ename in (("lx", "ex"), ("ly", "ey"), ("lz", "ez")):
             it.addComputeGlobal(lname, f"{lname}*(1+{ename}*dt)")
@@ -447,7 +459,7 @@ class OpenMMBackend(Backend):
             w = "+".join(f"delta(role-{ROLE[r]})" for r in written)
             old = f"select({om}, 0, x)" if g == 2 else "x"
             it.addComputePerDof("x", f"select({w}, f{g}, {old})")
-        it.addComputePerDof("fsave", f"f{len(passes)}")
+        self._apply_group = len(passes)
         return system, it
 
     def _build(self, dyn: Dynamics) -> None:
@@ -538,13 +550,17 @@ class OpenMMBackend(Backend):
         pos = np.zeros((self.npart, 3))
         vel = np.zeros((self.npart, 3))
         pos[:n] = x / lam
-        vel[:n] = v
-        vel[n:2 * n] = w
+        # the first half kick of the next step with the state's force and torque (none if the
+        # state has it already, Dynamics.mid_step), done here: the integrator's kick reads the
+        # apply force of the helpers, and its first step after a push kicks by 0 (kc = 0)
+        half = 0.0 if getattr(dyn, "mid_step", False) else 0.5 * float(st.dt)
+        free = self._free[:, None]
+        vel[:n] = np.where(free, v + half * np.asarray(dyn.force, float)
+                           / np.asarray(st.mass, float)[:, None], v)
+        vel[n:2 * n] = np.where(free, w + half * np.asarray(dyn.torque, float)
+                                / np.asarray(st.inertia, float)[:, None], w)
         pos[self._index["F"]] = np.asarray(dyn.fc, float).reshape(-1, 3)
         pos[self._index["R"]] = np.asarray(dyn.rb, float).reshape(-1, 3)
-        fsave = np.zeros((self.npart, 3))
-        fsave[:n] = dyn.force
-        fsave[n:2 * n] = dyn.torque
         build_lengths = np.asarray(dyn.build_lengths, float)
         xb = np.zeros((self.npart, 3))
         xb[:n] = np.asarray(dyn.build_x, float) * (self.L0 / build_lengths)
@@ -556,11 +572,10 @@ class OpenMMBackend(Backend):
         ctx.setVelocities(vel)
         for name, val in zip(("lx", "ly", "lz"), lam):
             ctx.setParameter(name, float(val))
-        it.setPerDofVariableByName("fsave", fsave)
         it.setPerDofVariableByName("xb", xb)
         it.setPerDofVariableByName("umax", umax)
         self._umax = umax[:n].copy()
-        it.setGlobalVariableByName("kc", 0.0 if getattr(dyn, "mid_step", False) else 0.5)
+        it.setGlobalVariableByName("kc", 0.0)
         self._build_lengths = build_lengths
         self._rmax = float(np.max(st.radius)) if len(st.radius) else 0.0
         self._time = float(dyn.time)
@@ -572,7 +587,7 @@ class OpenMMBackend(Backend):
 
     def _snapshot(self):
         # a Context checkpoint holds positions, velocities, context parameters and the
-        # integrator's global and per-DOF variables (fsave, umax, skip): fast, in C++
+        # integrator's global and per-DOF variables (umax, ...): fast, in C++
         return self.context.createCheckpoint(), self._time, self._step, self._umax
 
     def _restore(self, snap) -> None:
@@ -628,23 +643,36 @@ class OpenMMBackend(Backend):
         if self.context is None:
             raise RuntimeError("push a state before pull")
         n = self.n
+        d = self._dyn
+        kc = self.integrator.getGlobalVariableByName("kc")
+        if kc == 0.0:
+            # no step since the push (or restored to it): the pushed state, whose first half
+            # kick the Context's velocities hold
+            return dataclasses.replace(
+                d, x=np.array(d.x), v=np.array(d.v), w=np.array(d.w),
+                force=np.array(d.force), torque=np.array(d.torque),
+                lengths=np.array(d.lengths), pi=np.array(d.pi), pj=np.array(d.pj),
+                img=np.array(d.img), fc=np.array(d.fc), rb=np.array(d.rb),
+                consts=PairConstants(*[np.array(getattr(d.consts, f.name))
+                                      for f in dataclasses.fields(d.consts)]),
+                build_x=np.array(d.build_x), build_lengths=np.array(d.build_lengths),
+                time=self._time, step=self._step, extras=dict(d.extras))
         s = self.context.getState(getPositions=True, getVelocities=True)
         pos = s.getPositions(asNumpy=True)._value
         vel = s.getVelocities(asNumpy=True)._value
-        fsave = np.array(self.integrator.getPerDofVariableByName("fsave"))
+        # force and torque of the last step: the apply pass at the present helpers
+        fsave = self.context.getState(getForces=True, groups={self._apply_group}) \
+            .getForces(asNumpy=True)._value
         lam = self._lam()
         sf, sr = self._index["F"], self._index["R"]
-        d = self._dyn
         v, w = np.array(vel[:n]), np.array(vel[n:2 * n])
-        kc = self.integrator.getGlobalVariableByName("kc")
-        if kc == 1.0:
-            # leapfrog: the Context holds the velocities of mid-step (t - dt/2); add the
-            # second half kick of the last step with its force (free grains)
-            half = 0.5 * float(self.static.dt)
-            free = self._free[:, None]
-            v = np.where(free, v + half * fsave[:n] / np.asarray(self.static.mass)[:, None], v)
-            w = np.where(free, w + half * fsave[n:2 * n]
-                         / np.asarray(self.static.inertia)[:, None], w)
+        # leapfrog: the Context holds the velocities of mid-step (t - dt/2); add the second
+        # half kick of the last step with its force (free grains)
+        half = 0.5 * float(self.static.dt)
+        free = self._free[:, None]
+        v = np.where(free, v + half * fsave[:n] / np.asarray(self.static.mass)[:, None], v)
+        w = np.where(free, w + half * fsave[n:2 * n]
+                     / np.asarray(self.static.inertia)[:, None], w)
         return dataclasses.replace(
             d,
             x=np.array(pos[:n]) * lam,
@@ -660,5 +688,5 @@ class OpenMMBackend(Backend):
                                   for f in dataclasses.fields(d.consts)]),
             build_x=np.array(d.build_x), build_lengths=np.array(d.build_lengths),
             time=self._time, step=self._step,
-            mid_step=kc == 0.0,
+            mid_step=False,
             extras=dict(d.extras))
