@@ -133,7 +133,7 @@ def _pos(k):
 
 
 #: per-DOF code of the particles' roles (grains, rotation helpers, helpers of a pair)
-ROLE = {"grain": 1, "grain_fixed": 2, "om": 3, "om_fixed": 4, "F": 5, "R": 6, "N": 7, "Q": 8}
+ROLE = {"grain": 1, "om": 3, "U": 4, "F": 5, "R": 6, "N": 7, "Q": 8}
 
 #: exponent e of the gate scale 2^e, per precision of the force kernels (see `_gated`)
 GATE_EXPONENT = {"double": 600, "mixed": 100, "single": 100}
@@ -328,6 +328,17 @@ def apply_expression(gate: int = 600) -> str:
     return D.expression(f"-{_dot(fc, dx)}+{li}*{_dot(_pos(3), t)}+{lj}*{_dot(_pos(4), t)}")
 
 
+def umax_expression(gate: int = 600) -> str:
+    """Neighbour-list bookkeeping, one bond per grain (1 grain, 2 its U helper), in the
+    group of pass 1 (after the drift): U = max(U, |lam∘(X - X_build)|) per component, X_build
+    the per-bond parameters (bx, by, bz). Both read through the gate: no force on the grain."""
+    D = _Defs()
+    x, u = _gated(D, 1, gate), _gated(D, 2, gate)
+    vals = [f"max({uc},abs({lam}*({xc}-b{c})))"
+            for uc, lam, xc, c in zip(u, ("lx", "ly", "lz"), x, "xyz")]
+    return D.expression(_write([(vals, 2)]))
+
+
 def geo_params():
     return ("ri", "rj", "ox", "oy", "oz")
 
@@ -392,11 +403,14 @@ class OpenMMBackend(Backend):
         st = self.static
         n, npair, index = self.n, self.npair, self._index
         system = openmm.System()
+        # fixed grains and their Om have mass 0: the integrator leaves them alone (OpenMM
+        # skips massless particles in every per-DOF computation); forces on them are computed
+        free = ~np.asarray(st.fixed, bool)
         for k in range(n):
-            system.addParticle(float(st.mass[k]))
+            system.addParticle(float(st.mass[k]) if free[k] else 0.0)
         for k in range(n):
-            system.addParticle(float(st.inertia[k]))
-        for _ in range(len(self.ROLES) * npair):
+            system.addParticle(float(st.inertia[k]) if free[k] else 0.0)
+        for _ in range(n + len(self.ROLES) * npair):
             system.addParticle(1.0)
 
         c = dyn.consts
@@ -407,6 +421,16 @@ class OpenMMBackend(Backend):
         globals_ = {"lx": 1.0, "ly": 1.0, "lz": 1.0, "mu": float(st.friction),
                     "zeta": float(st.damping_ratio), "gdt": float(st.dt)}
         passes = self._passes(gate)
+        fu = openmm.CustomCompoundBondForce(2, umax_expression(gate))
+        for name in ("lx", "ly", "lz"):
+            fu.addGlobalParameter(name, 1.0)
+        for name in ("bx", "by", "bz"):
+            fu.addPerBondParameter(name)
+        for k, b in enumerate(self._xb_of(dyn).tolist()):
+            fu.addBond([k, index["U"][k]], b)
+        fu.setForceGroup(1)
+        system.addForce(fu)
+        self._umax_force = fu
         for group, (expr, broles, written, params) in enumerate(passes, start=1):
             f = openmm.CustomCompoundBondForce(len(broles), expr)
             for name, value in globals_.items():
@@ -422,41 +446,35 @@ class OpenMMBackend(Backend):
                     f.addBond(p, v)
             f.setForceGroup(group)
             system.addForce(f)
-        # the cell factors must exist as context parameters even without pairs
-        if npair == 0:
-            f = openmm.CustomExternalForce("0*(lx+ly+lz)")
-            for name in ("lx", "ly", "lz"):
-                f.addGlobalParameter(name, 1.0)
-            f.setForceGroup(31)
-            system.addForce(f)
 
         it = openmm.CustomIntegrator(float(st.dt))
         for name in ("ex", "ey", "ez", "kc"):
             it.addGlobalVariable(name, 0.0)
         # per-DOF variables, few (the Reference kernels copy every one for every DOF and
-        # operation): the role of the particle (ROLE codes) and the axis of the DOF
-        for name in ("umax", "xb", "role", "axis"):
+        # computation): the role of the particle (ROLE codes) and the axis of the DOF
+        for name in ("role", "axis"):
             it.addPerDofVariable(name, 0.0)
         lam = "select(axis,select(axis-1,lz,ly),lx)"
-        free = f"(delta(role-{ROLE['grain']})+delta(role-{ROLE['om']}))"
-        grain = f"step({ROLE['grain_fixed']}.5-role)"
-        om = f"(delta(role-{ROLE['om']})+delta(role-{ROLE['om_fixed']}))"
+        om = f"delta(role-{ROLE['om']})"
         # leapfrog: the second half kick of a step and the first of the next are one kick
-        # (kc = 1); after a push kc = 1/2 (0 if the state's first half kick is applied,
-        # Dynamics.mid_step), and `pull` adds the last half kick
-        # the kick reads the apply force directly: evaluated once per step, at the start of
-        # the step (the assignments of the last step moved the helpers)
+        # (kc = 1); `push` applies the first half kick of its state (kc = 0 for the first
+        # step), `pull` adds the last half kick. The kick reads the apply force directly
+        # (evaluated once per step, at its start: the assignments of the last step moved
+        # the helpers); it runs on every massive particle: the apply force on a helper is 0
+        # (gated reads) and so is its velocity, fixed grains are massless
         fa = f"f{len(passes)}"
-        it.addComputePerDof("v", f"select({free}, v + kc*dt*{fa}/m, v)")
+        it.addComputePerDof("v", f"v + kc*dt*{fa}/m")
         it.addComputeGlobal("kc", "1")
         for lname, ename in (("lx", "ex"), ("ly", "ey"), ("lz", "ez")):
             it.addComputeGlobal(lname, f"{lname}*(1+{ename}*dt)")
-        it.addComputePerDof("x", f"select({grain}, x + dt*v/{lam}, select({om}, dt*v, x))")
-        it.addComputePerDof("umax", f"max(umax, {grain}*abs({lam}*(x - xb)))")
+        # drift (helpers: v = 0, x unchanged); Om position = rotation increment ψ = dt ω
+        it.addComputePerDof("x", f"select({om}, dt*v, x + dt*v/{lam})")
         # value passes; the rotation increments, read by pass 2 only, are reset in its
-        # assignment (forces are evaluated before the assignment)
+        # assignment (forces are evaluated before the assignment); the U helpers (umax
+        # bonds) are written with pass 1
         for g, (_, _, written, _) in enumerate(passes[:-1], start=1):
-            w = "+".join(f"delta(role-{ROLE[r]})" for r in written)
+            roles = written + (("U",) if g == 1 else ())
+            w = "+".join(f"delta(role-{ROLE[r]})" for r in roles)
             old = f"select({om}, 0, x)" if g == 2 else "x"
             it.addComputePerDof("x", f"select({w}, f{g}, {old})")
         self._apply_group = len(passes)
@@ -470,21 +488,22 @@ class OpenMMBackend(Backend):
         npair = len(pi)
         nh = len(self.ROLES)
         self.n, self.npair = n, npair
-        self.npart = 2 * n + nh * npair
+        self.npart = 3 * n + nh * npair
         self.L0 = np.asarray(dyn.lengths, float).copy()
-        base = 2 * n + nh * np.arange(npair)
-        index = {"i": pi, "j": pj, "Omi": n + pi, "Omj": n + pj}
+        base = 3 * n + nh * np.arange(npair)
+        index = {"i": pi, "j": pj, "Omi": n + pi, "Omj": n + pj, "U": 2 * n + np.arange(n)}
         index.update({name: base + k for k, name in enumerate(self.ROLES)})
         self._index = index
         self.context, it = self._make_context(dyn)
+        self._xb = self._xb_of(dyn)
         self.integrator = it
         self.contexts_created += 1
 
         free = ~np.asarray(st.fixed, bool)
         role = np.empty(self.npart)
-        role[:n] = np.where(free, ROLE["grain"], ROLE["grain_fixed"])
-        role[n:2 * n] = np.where(free, ROLE["om"], ROLE["om_fixed"])
-        for name in self.ROLES:
+        role[:n] = ROLE["grain"]
+        role[n:2 * n] = ROLE["om"]
+        for name in self.ROLES + ("U",):
             role[index[name]] = ROLE[name]
         it.setPerDofVariableByName("role", np.repeat(role[:, None], 3, axis=1))
         it.setPerDofVariableByName("axis", np.tile([0.0, 1.0, 2.0], (self.npart, 1)))
@@ -562,19 +581,21 @@ class OpenMMBackend(Backend):
         pos[self._index["F"]] = np.asarray(dyn.fc, float).reshape(-1, 3)
         pos[self._index["R"]] = np.asarray(dyn.rb, float).reshape(-1, 3)
         build_lengths = np.asarray(dyn.build_lengths, float)
-        xb = np.zeros((self.npart, 3))
-        xb[:n] = np.asarray(dyn.build_x, float) * (self.L0 / build_lengths)
-        umax = np.zeros((self.npart, 3))
-        umax[:n] = np.abs(lam * (pos[:n] - xb[:n]))
-
+        xb = self._xb_of(dyn)
         ctx, it = self.context, self.integrator
+        if not np.array_equal(xb, self._xb):
+            # the list was rebuilt into the same pairs (same System): new build positions
+            for k, b in enumerate(xb.tolist()):
+                self._umax_force.setBondParameters(k, [k, int(self._index["U"][k])], b)
+            self._umax_force.updateParametersInContext(ctx)
+            self._xb = xb
+        umax = np.abs(lam * (pos[:n] - xb))
+        pos[self._index["U"]] = umax
         ctx.setPositions(pos)
         ctx.setVelocities(vel)
         for name, val in zip(("lx", "ly", "lz"), lam):
             ctx.setParameter(name, float(val))
-        it.setPerDofVariableByName("xb", xb)
-        it.setPerDofVariableByName("umax", umax)
-        self._umax = umax[:n].copy()
+        self._umax = umax
         it.setGlobalVariableByName("kc", 0.0)
         self._build_lengths = build_lengths
         self._rmax = float(np.max(st.radius)) if len(st.radius) else 0.0
@@ -582,12 +603,16 @@ class OpenMMBackend(Backend):
         self._step = int(dyn.step)
         self._dyn = dyn
 
+    def _xb_of(self, dyn: Dynamics) -> np.ndarray:
+        """Build positions of the list in the reference frame of the System (n, 3)."""
+        return np.asarray(dyn.build_x, float) * (self.L0 / np.asarray(dyn.build_lengths, float))
+
     def _lam(self) -> np.ndarray:
         return np.array([self.context.getParameter(k) for k in ("lx", "ly", "lz")])
 
     def _snapshot(self):
-        # a Context checkpoint holds positions, velocities, context parameters and the
-        # integrator's global and per-DOF variables (umax, ...): fast, in C++
+        # a Context checkpoint holds positions (the U helpers: umax), velocities, context
+        # parameters and the integrator's global and per-DOF variables: fast, in C++
         return self.context.createCheckpoint(), self._time, self._step, self._umax
 
     def _restore(self, snap) -> None:
@@ -595,7 +620,8 @@ class OpenMMBackend(Backend):
         self.context.loadCheckpoint(ck)
 
     def _read_umax(self) -> np.ndarray:
-        self._umax = np.array(self.integrator.getPerDofVariableByName("umax"))[:self.n]
+        pos = self.context.getState(getPositions=True).getPositions(asNumpy=True)._value
+        self._umax = np.array(pos[self._index["U"]])
         return self._umax
 
     def _bound(self, lam_a: np.ndarray, lam_b: np.ndarray, umax: np.ndarray) -> float:
