@@ -297,7 +297,9 @@ def force_expression(law=None, gate: int = 600) -> str:
         D("tr2", _dot(tr, tr))
         D("trm", f"sqrt(max(tr2,{_TINY}))")
         D("cap", f"mu*{fn}")
-        D("fac", "select(step(cap-trm),1,cap/trm)")
+        # min(1, cap/trm): the value of select(step(cap-trm), 1, cap/trm), with one copy of
+        # cap and trm in the expanded tree instead of two (Lepton compile time)
+        D("fac", "min(1,cap/trm)")
         tang = [f"+{t}*fac" for t in tr]
     if cohesion is not None:
         # bridge at the last step: h_o != 0 (geometry_expression)
