@@ -471,14 +471,14 @@ class OpenMMBackend(Backend):
             it.addComputeGlobal(lname, f"{lname}*(1+{ename}*dt)")
         # drift (helpers: v = 0, x unchanged); Om position = rotation increment ψ = dt ω
         it.addComputePerDof("x", f"select({om}, dt*v, x + dt*v/{lam})")
-        # value passes; the rotation increments, read by pass 2 only, are reset in its
-        # assignment (forces are evaluated before the assignment); the U helpers (umax
-        # bonds) are written with pass 1
+        # value passes, each followed by the assignment of the helpers it writes; the U
+        # helpers (umax bonds) are written with pass 1. The Om positions keep ψ until the
+        # next drift: pass 2 reads them, the apply energy is linear in them (its torque
+        # does not depend on their value)
         for g, (_, _, written, _) in enumerate(passes[:-1], start=1):
             roles = written + (("U",) if g == 1 else ())
             w = "+".join(f"delta(role-{ROLE[r]})" for r in roles)
-            old = f"select({om}, 0, x)" if g == 2 else "x"
-            it.addComputePerDof("x", f"select({w}, f{g}, {old})")
+            it.addComputePerDof("x", f"select({w}, f{g}, x)")
         self._apply_group = len(passes)
         return system, it
 
