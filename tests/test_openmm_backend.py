@@ -10,6 +10,7 @@ import copy
 import os
 
 import numpy as np
+import openmm
 import pytest
 
 from openmm_gran.backends.base import Dynamics, Static
@@ -289,3 +290,33 @@ def test_mid_step_push_skips_first_half_kick():
     got = be.pull()
     assert not got.mid_step
     assert_close(got, reference_steps(static, dyn, 3, np.zeros(3)), 1e-10)
+
+
+@pytest.mark.parametrize("friction", [0.3, 0.0])
+def test_layout_stays_lean(friction):
+    """What a step costs on the CPU platform is set by the layout (docstring of
+    openmm_backend): per-DOF computations (each a loop over every DOF of every particle, with
+    two random draws per DOF in the Reference kernels), per-DOF variables (copied for every DOF
+    and computation), helper particles per pair, force groups (one evaluation each). Guard
+    the counts against a regression."""
+    rng = np.random.default_rng(2)
+    x, radius, lengths = lattice(2, rng)
+    fixed = np.zeros(len(x), bool)
+    fixed[1] = True
+    static = make_static(radius, friction=friction, fixed=fixed)
+    dyn = make_dynamics(static, x, lengths, rng)
+    be = OpenMMBackend(static, "Reference")
+    be.push(dyn)
+    it, system = be.integrator, be.context.getSystem()
+    per_dof = [it.getComputationStep(k) for k in range(it.getNumComputations())]
+    per_dof = [c for c in per_dof if c[0] == openmm.CustomIntegrator.ComputePerDof]
+    passes = 4 if friction else 3          # value passes; + the apply pass
+    assert len(per_dof) == 2 + passes      # kick, drift, one assignment per value pass
+    assert it.getNumPerDofVariables() == 2
+    n, npair = len(static.radius), len(dyn.pi)
+    assert system.getNumParticles() == 3 * n + 4 * npair
+    groups = {system.getForce(k).getForceGroup() for k in range(system.getNumForces())}
+    assert groups == set(range(1, passes + 2))
+    # fixed grains (and their rotation helpers) are massless: no integrator work on them
+    mass = np.array([system.getParticleMass(k)._value for k in range(2 * n)])
+    assert np.array_equal(mass == 0, np.concatenate([fixed, fixed]))
