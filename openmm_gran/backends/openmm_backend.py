@@ -12,54 +12,84 @@ this design rests on):
   fluctuating velocities v (m/s), masses the grain masses (kg): OpenMM evaluates the
   integrator expressions numerically, so SI numbers go through unchanged.
 * particles N..2N-1: one rotation helper Om_i per grain, mass I_i, velocity ω_i; its position
-  is the rotation increment ψ_i = dt ω_i while the contact update reads it and zero
-  otherwise, so that the gradient of the "apply" energy with respect to it is the torque.
+  is the rotation increment ψ_i = dt ω_i of the step (set by the drift), so that the gradient
+  of the "apply" energy, linear in it, is the torque.
+* particles 2N..3N-1: one helper U_i per grain (mass 1) holding umax (neighbour list, below).
 * four helper particles per candidate pair (mass 1), each holding three numbers as its
   position: F and R carry the history (Fc and Rb of the last step) between steps and the
   scratch of the step within it; N = n and Q = (h, h_o, |S|) are scratch.
+* fixed grains and their Om have mass 0: OpenMM's integrator skips massless particles, so
+  they never move and cost nothing there; their forces are still computed.
 
 Gated reads. Every pass reads its input coordinates through floor(x 2^600) 2^-600, which
 is x bit for bit (see `_gated`) but has derivative 0 for Lepton: the energy E_g = -Σ value·T
 of a pass then has no derivative expression with respect to its inputs (they compile to 0),
 its force on an output particle T is exactly the value, and a pass may write into a particle
-it reads. Lepton still expands ';'-definitions into trees (compile time grows with the
-expanded size: ~0.5 s at 2,400 nodes, 10 s at 13,000, > 10 min for the whole law), so the
-update is cut where the expanded trees stay below ~5,000 nodes. Force groups (ENGINE.md
-notation), written particles in brackets:
+it reads. Lepton still expands ';'-definitions into trees, and its compile time grows faster
+than the expanded size (measured, CPU time: force pass 3,264 nodes 0.76 s; geometry and
+kinematics merged into one pass 18,528 nodes 8.1 s; kinematics computing n and h itself
+from the grains instead of reading N, Q 14,409 nodes 4.5 s; > 10 min for the whole law), so
+the update is cut where the expanded trees stay small. Force groups (ENGINE.md notation),
+written particles in brackets:
 
-1. geometry (i, j, R, F, N, Q) -> [N] n, [Q] (h, h_o, 0), [F] S = Fc - (Fc·n_o) n_o;
+1. geometry (i, j, R, F, N, Q) -> [N] n, [Q] (h, h_o, 0), [F] S = Fc - (Fc·n_o) n_o; in the
+   same group the umax bonds (i, U_i) -> [U] max(U, |lam∘(X - X_build)|);
 2. kinematics (i, j, Om_i, Om_j, F, R, N, Q) -> [R] Δ, [F] S + φ×S, [Q] (h, h_o, |S|);
 3. rotation (F, N, Q) -> [F] S' (projection, magnitude, the sub-model's rescale);
 4. force (i, j, F, R, N, Q) -> [F] Fc_new (normal, damping, trial, Coulomb, cohesion),
    [R] r;
-5. apply (i, j, Om_i, Om_j, F, N, Q): E = -Fc·(X_j - X_i + img∘L0) + l_i ψ_i·(n×Fc) +
-   l_j ψ_j·(n×Fc), linear in the raw X and ψ: force +Fc on j, -Fc on i, the torques on Om.
+5. apply (i, j, Om_i, Om_j, F, R): n and h from R = r by the geometry's formulas (the same
+   numbers as pass 1), E = -Fc·(X_j - X_i + img∘L0) + l_i ψ_i·(n×Fc) + l_j ψ_j·(n×Fc),
+   linear in the raw X and ψ: force +Fc on j, -Fc on i, the torques on Om.
 Without friction, pass 3 and the S parts are left out. With cohesion, h_o <= 0 carries the
 bridge flag (-1 bridge, 0 none). Was 13 helpers per pair and 8 force groups.
 
-The step (one CustomIntegrator step; per-DOF variables fsave, umax, xb, role, axis):
+The step (one CustomIntegrator step; per-DOF variables role and axis only):
 
-1. v += kc dt fsave/m on free grains and their Om (leapfrog: kc = 1, one kick for the second
-   half kick of a step and the first of the next; kc = 1/2 after a push, 0 after a push of a
-   state with ``mid_step``; `pull` adds the last half kick);
+1. v += kc dt f5/m on every massive particle, f5 the apply force (evaluated here, once per
+   step: the assignments of the last step moved the helpers); on a helper f5 = 0 (gated
+   reads) and v stays 0. Leapfrog: kc = 1, one kick for the second half kick of a step and
+   the first of the next; `push` applies the first half kick of its state in NumPy (with
+   the state's force and torque, or none for a state with ``mid_step``) and sets kc = 0 for
+   the first step; `pull` adds the last half kick with the apply force of the helpers;
 2. l_a *= 1 + ė_a dt (ė_a: integrator globals ``ex, ey, ez`` set by `advance`);
-3. X += dt v / lam on grains; Om position = dt v(Om) = ψ; running max of |u| per DOF;
-4. passes 1-4, each followed by x = f_g on the particles it writes (Om positions reset to 0
-   in the assignment of pass 2, the last that reads them);
-5. fsave = apply force.
+3. drift: X += dt v / lam (helpers: v = 0, unchanged); Om position = dt v(Om) = ψ;
+4. passes 1-4, each followed by x = f_g on the particles it writes (one per-DOF
+   computation per pass).
+That is 6 per-DOF computations per step with friction (5 without) and 5 force evaluations
+(4): it was 8 computations with 5 per-DOF variables (fsave, umax, xb, role, axis).
 
-Cost on OpenMM's CPU platform (Reference kernels, one thread, measured on the shared 2-core
-development machine, load average 4-5): each bond costs ~40 ns per coordinate of its
-particles (the variables and the derivative expressions, even those that are 0) and each
-integrator operation ~40-100 ns per DOF of *every* particle (it draws two random numbers per
-DOF); the helpers are 89 % of the particles. N = 500: 6.3 -> 41 steps/s; N = 4000 (17,728
-pairs): ~0.8 (estimated from N = 500) -> 3.8 steps/s (force groups ~70 ms, integrator ~190 ms
-per step). A Context is made per list rebuild only (Lepton compile of the five passes, ~2-3 s,
-plus the bonds, added from Python at ~3 µs each).
+Cost on OpenMM's CPU platform. Its bonded custom forces and CustomIntegrator are the
+Reference kernels (one thread, double precision). Measured with bench/openmm_profile.py
+and `perf` (CPU time of the process, least of repeats, Threads=1, shared 2-core machine at
+load average 6-8; the dense 100 kPa states of data/):
 
-Neighbour-list validity: the integrator keeps umax = running max over the steps of
-|lam∘(X - X_build)| per DOF (u, the displacement relative to the affine flow, in real
-units), so max_i |(umax_ix, umax_iy, umax_iz)| >= max over the steps of max_i |u_i|; the cell
+* every per-DOF computation loops over every DOF of every massive particle and draws one
+  uniform and one Gaussian random number per DOF whether the expression uses them or not
+  (ReferenceCustomDynamics::computePerDof; computePerParticle, used for vector expressions,
+  draws as many and is slower: 71 ns per DOF); measured floor 18 ns per DOF and computation
+  (expression v+1, no per-DOF variable), + ~1.7 ns per per-DOF variable. In the profile of
+  a step at N = 4000 the random numbers (Box-Muller with a log, SFMT) are 39 % of the time.
+  Massless particles are skipped: ~1.5 ns per DOF.
+* each bond costs ~21 ns per coordinate of its particles (the variables and the derivative
+  expressions, even those that are 0) plus its non-zero outputs; each force evaluation
+  ~2 ms of fixed work at 83,000 particles (forces cleared and copied, the CPU platform's
+  float copy of the positions).
+* N = 4000 (17,728 pairs, 82,912 particles, 248,736 DOF): 57-59 ms per step = 17 steps/s
+  per core (the layout before: 72-80 ms, 12.5-13.8 steps/s, in the same runs). By
+  difference (the same System with every mass 0: 33.5 ms; the same integrator with empty
+  forces: 34.3 ms; both: 57.2 ms): per-DOF computations ~24 ms (6 x 248,736 DOF x ~16 ns),
+  bond evaluations ~23 ms, fixed cost of the 5 evaluations ~10 ms. N = 500: 7.6 ms per step, 132 steps/s (before: 9.1 ms).
+  Wall time on a loaded machine is this divided by the share of a core the process gets.
+* a list rebuild makes a new Context (CPU time, load 7): N = 500 1.6 s, N = 4000 2.0 s,
+  N = 32000 (141,824 pairs) 6.1 s, i.e. ~1.5 s of Lepton compile plus ~27 µs per pair (the
+  bonds of the five passes are added from Python at ~3 µs each: 3.8 s of the 6.1 s at
+  N = 32000).
+
+Neighbour-list validity: the U helpers keep umax = running max over the steps of
+|lam∘(X - X_build)| per component (u, the displacement relative to the affine flow, in real
+units; X_build: per-bond parameters of the umax bonds, updated by `push`), written after
+every drift, so max_i |U_i| >= max over the steps of max_i |u_i|; the cell
 term is monotone in time within a chunk (constant ė), hence maximal at one of its ends. After
 a chunk the bound 2 U + C (2 R_max + skin) < skin is checked. If violated, the state at the
 start of the chunk (a Context checkpoint) is restored and a shorter chunk is run, its length
