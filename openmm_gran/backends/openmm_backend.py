@@ -705,9 +705,12 @@ class OpenMMBackend(Backend):
         kc = self.integrator.getGlobalVariableByName("kc")
         if kc == 0.0:
             # no step since the push (or restored to it): the pushed state, whose first half
-            # kick the Context's velocities hold
+            # kick the Context's velocities hold (fixed grains at rest, as `push` set them)
+            v, w = np.array(d.v, float), np.array(d.w, float)
+            v[~self._free] = 0.0
+            w[~self._free] = 0.0
             return dataclasses.replace(
-                d, x=np.array(d.x), v=np.array(d.v), w=np.array(d.w),
+                d, x=np.array(d.x), v=v, w=w,
                 force=np.array(d.force), torque=np.array(d.torque),
                 lengths=np.array(d.lengths), pi=np.array(d.pi), pj=np.array(d.pj),
                 img=np.array(d.img), fc=np.array(d.fc), rb=np.array(d.rb),
