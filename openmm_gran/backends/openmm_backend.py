@@ -75,12 +75,16 @@ load average 6-8; the dense 100 kPa states of data/):
   expressions, even those that are 0) plus its non-zero outputs; each force evaluation
   ~2 ms of fixed work at 83,000 particles (forces cleared and copied, the CPU platform's
   float copy of the positions).
-* N = 4000 (17,728 pairs, 82,912 particles, 248,736 DOF): 57-59 ms per step = 17 steps/s
-  per core (the layout before: 72-80 ms, 12.5-13.8 steps/s, in the same runs). By
+* N = 4000 (17,728 pairs, 82,912 particles, 248,736 DOF): 57-68 ms per step = 15-17 steps/s
+  per core (the layout before: 72-82 ms, 12.3-13.8 steps/s, in the same four A/B runs; CPU
+  time grows with the load too). By
   difference (the same System with every mass 0: 33.5 ms; the same integrator with empty
   forces: 34.3 ms; both: 57.2 ms): per-DOF computations ~24 ms (6 x 248,736 DOF x ~16 ns),
-  bond evaluations ~23 ms, fixed cost of the 5 evaluations ~10 ms. N = 500: 7.6 ms per step, 132 steps/s (before: 9.1 ms).
-  Wall time on a loaded machine is this divided by the share of a core the process gets.
+  bond evaluations ~23 ms, fixed cost of the 5 evaluations ~10 ms. N = 500: 7.6-8.5 ms per
+  step, 117-132 steps/s (before: 9.1-10.5 ms). Wall time on a loaded machine is this divided
+  by the share of a core the process gets.
+* memory (Context + System, CPU platform): 77 MB at N = 4000, 516 MB at N = 32000, ~3.6 kB
+  per pair.
 * a list rebuild makes a new Context (CPU time, load 7): N = 500 1.6 s, N = 4000 2.0 s,
   N = 32000 (141,824 pairs) 6.1 s, i.e. ~1.5 s of Lepton compile plus ~27 µs per pair (the
   bonds of the five passes are added from Python at ~3 µs each: 3.8 s of the 6.1 s at
