@@ -75,9 +75,9 @@ load average 6-8; the dense 100 kPa states of data/):
   expressions, even those that are 0) plus its non-zero outputs; each force evaluation
   ~2 ms of fixed work at 83,000 particles (forces cleared and copied, the CPU platform's
   float copy of the positions).
-* N = 4000 (17,728 pairs, 82,912 particles, 248,736 DOF): 57-68 ms per step = 15-17 steps/s
-  per core (the layout before: 72-82 ms, 12.3-13.8 steps/s, in the same four A/B runs; CPU
-  time grows with the load too). By
+* N = 4000 (17,728 pairs, 82,912 particles, 248,736 DOF): 57-75 ms per step = 13-17 steps/s
+  per core, CPU time growing with the machine's load (in four A/B runs the layout before
+  took 72-82 ms, 1.2-1.4 times as long, in the same conditions). By
   difference (the same System with every mass 0: 33.5 ms; the same integrator with empty
   forces: 34.3 ms; both: 57.2 ms): per-DOF computations ~24 ms (6 x 248,736 DOF x ~16 ns),
   bond evaluations ~23 ms, fixed cost of the 5 evaluations ~10 ms. N = 500: 7.6-8.5 ms per
