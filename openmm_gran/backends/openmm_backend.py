@@ -12,54 +12,88 @@ this design rests on):
   fluctuating velocities v (m/s), masses the grain masses (kg): OpenMM evaluates the
   integrator expressions numerically, so SI numbers go through unchanged.
 * particles N..2N-1: one rotation helper Om_i per grain, mass I_i, velocity ω_i; its position
-  is the rotation increment ψ_i = dt ω_i while the contact update reads it and zero
-  otherwise, so that the gradient of the "apply" energy with respect to it is the torque.
+  is the rotation increment ψ_i = dt ω_i of the step (set by the drift), so that the gradient
+  of the "apply" energy, linear in it, is the torque.
+* particles 2N..3N-1: one helper U_i per grain (mass 1) holding umax (neighbour list, below).
 * four helper particles per candidate pair (mass 1), each holding three numbers as its
   position: F and R carry the history (Fc and Rb of the last step) between steps and the
   scratch of the step within it; N = n and Q = (h, h_o, |S|) are scratch.
+* fixed grains and their Om have mass 0: OpenMM's integrator skips massless particles, so
+  they never move and cost nothing there; their forces are still computed.
 
 Gated reads. Every pass reads its input coordinates through floor(x 2^600) 2^-600, which
 is x bit for bit (see `_gated`) but has derivative 0 for Lepton: the energy E_g = -Σ value·T
 of a pass then has no derivative expression with respect to its inputs (they compile to 0),
 its force on an output particle T is exactly the value, and a pass may write into a particle
-it reads. Lepton still expands ';'-definitions into trees (compile time grows with the
-expanded size: ~0.5 s at 2,400 nodes, 10 s at 13,000, > 10 min for the whole law), so the
-update is cut where the expanded trees stay below ~5,000 nodes. Force groups (ENGINE.md
-notation), written particles in brackets:
+it reads. Lepton still expands ';'-definitions into trees, and its compile time grows faster
+than the expanded size (measured, CPU time: force pass 3,264 nodes 0.76 s; geometry and
+kinematics merged into one pass 18,528 nodes 8.1 s; kinematics computing n and h itself
+from the grains instead of reading N, Q 14,409 nodes 4.5 s; > 10 min for the whole law), so
+the update is cut where the expanded trees stay small. Force groups (ENGINE.md notation),
+written particles in brackets:
 
-1. geometry (i, j, R, F, N, Q) -> [N] n, [Q] (h, h_o, 0), [F] S = Fc - (Fc·n_o) n_o;
+1. geometry (i, j, R, F, N, Q) -> [N] n, [Q] (h, h_o, 0), [F] S = Fc - (Fc·n_o) n_o; in the
+   same group the umax bonds (i, U_i) -> [U] max(U, |lam∘(X - X_build)|);
 2. kinematics (i, j, Om_i, Om_j, F, R, N, Q) -> [R] Δ, [F] S + φ×S, [Q] (h, h_o, |S|);
 3. rotation (F, N, Q) -> [F] S' (projection, magnitude, the sub-model's rescale);
 4. force (i, j, F, R, N, Q) -> [F] Fc_new (normal, damping, trial, Coulomb, cohesion),
    [R] r;
-5. apply (i, j, Om_i, Om_j, F, N, Q): E = -Fc·(X_j - X_i + img∘L0) + l_i ψ_i·(n×Fc) +
-   l_j ψ_j·(n×Fc), linear in the raw X and ψ: force +Fc on j, -Fc on i, the torques on Om.
+5. apply (i, j, Om_i, Om_j, F, R): n and h from R = r by the geometry's formulas (the same
+   numbers as pass 1), E = -Fc·(X_j - X_i + img∘L0) + l_i ψ_i·(n×Fc) + l_j ψ_j·(n×Fc),
+   linear in the raw X and ψ: force +Fc on j, -Fc on i, the torques on Om.
 Without friction, pass 3 and the S parts are left out. With cohesion, h_o <= 0 carries the
 bridge flag (-1 bridge, 0 none). Was 13 helpers per pair and 8 force groups.
 
-The step (one CustomIntegrator step; per-DOF variables fsave, umax, xb, role, axis):
+The step (one CustomIntegrator step; per-DOF variables role and axis only):
 
-1. v += kc dt fsave/m on free grains and their Om (leapfrog: kc = 1, one kick for the second
-   half kick of a step and the first of the next; kc = 1/2 after a push, 0 after a push of a
-   state with ``mid_step``; `pull` adds the last half kick);
+1. v += kc dt f5/m on every massive particle, f5 the apply force (evaluated here, once per
+   step: the assignments of the last step moved the helpers); on a helper f5 = 0 (gated
+   reads) and v stays 0. Leapfrog: kc = 1, one kick for the second half kick of a step and
+   the first of the next; `push` applies the first half kick of its state in NumPy (with
+   the state's force and torque, or none for a state with ``mid_step``) and sets kc = 0 for
+   the first step; `pull` adds the last half kick with the apply force of the helpers;
 2. l_a *= 1 + ė_a dt (ė_a: integrator globals ``ex, ey, ez`` set by `advance`);
-3. X += dt v / lam on grains; Om position = dt v(Om) = ψ; running max of |u| per DOF;
-4. passes 1-4, each followed by x = f_g on the particles it writes (Om positions reset to 0
-   in the assignment of pass 2, the last that reads them);
-5. fsave = apply force.
+3. drift: X += dt v / lam (helpers: v = 0, unchanged); Om position = dt v(Om) = ψ;
+4. passes 1-4, each followed by x = f_g on the particles it writes (one per-DOF
+   computation per pass).
+That is 6 per-DOF computations per step with friction (5 without) and 5 force evaluations
+(4): it was 8 computations with 5 per-DOF variables (fsave, umax, xb, role, axis).
 
-Cost on OpenMM's CPU platform (Reference kernels, one thread, measured on the shared 2-core
-development machine, load average 4-5): each bond costs ~40 ns per coordinate of its
-particles (the variables and the derivative expressions, even those that are 0) and each
-integrator operation ~40-100 ns per DOF of *every* particle (it draws two random numbers per
-DOF); the helpers are 89 % of the particles. N = 500: 6.3 -> 41 steps/s; N = 4000 (17,728
-pairs): ~0.8 (estimated from N = 500) -> 3.8 steps/s (force groups ~70 ms, integrator ~190 ms
-per step). A Context is made per list rebuild only (Lepton compile of the five passes, ~2-3 s,
-plus the bonds, added from Python at ~3 µs each).
+Cost on OpenMM's CPU platform. Its bonded custom forces and CustomIntegrator are the
+Reference kernels (one thread, double precision). Measured with bench/openmm_profile.py
+and `perf` (CPU time of the process, least of repeats, Threads=1, shared 2-core machine at
+load average 6-8; the dense 100 kPa states of data/):
 
-Neighbour-list validity: the integrator keeps umax = running max over the steps of
-|lam∘(X - X_build)| per DOF (u, the displacement relative to the affine flow, in real
-units), so max_i |(umax_ix, umax_iy, umax_iz)| >= max over the steps of max_i |u_i|; the cell
+* every per-DOF computation loops over every DOF of every massive particle and draws one
+  uniform and one Gaussian random number per DOF whether the expression uses them or not
+  (ReferenceCustomDynamics::computePerDof; computePerParticle, used for vector expressions,
+  draws as many and is slower: 71 ns per DOF); measured floor 18 ns per DOF and computation
+  (expression v+1, no per-DOF variable), + ~1.7 ns per per-DOF variable. In the profile of
+  a step at N = 4000 the random numbers (Box-Muller with a log, SFMT) are 39 % of the time.
+  Massless particles are skipped: ~1.5 ns per DOF.
+* each bond costs ~21 ns per coordinate of its particles (the variables and the derivative
+  expressions, even those that are 0) plus its non-zero outputs; each force evaluation
+  ~2 ms of fixed work at 83,000 particles (forces cleared and copied, the CPU platform's
+  float copy of the positions).
+* N = 4000 (17,728 pairs, 82,912 particles, 248,736 DOF): 57-75 ms per step = 13-17 steps/s
+  per core, CPU time growing with the machine's load (in four A/B runs the layout before
+  took 72-82 ms, 1.2-1.4 times as long, in the same conditions). By
+  difference (the same System with every mass 0: 33.5 ms; the same integrator with empty
+  forces: 34.3 ms; both: 57.2 ms): per-DOF computations ~24 ms (6 x 248,736 DOF x ~16 ns),
+  bond evaluations ~23 ms, fixed cost of the 5 evaluations ~10 ms. N = 500: 7.6-8.5 ms per
+  step, 117-132 steps/s (before: 9.1-10.5 ms). Wall time on a loaded machine is this divided
+  by the share of a core the process gets.
+* memory (Context + System, CPU platform): 77 MB at N = 4000, 516 MB at N = 32000, ~3.6 kB
+  per pair.
+* a list rebuild makes a new Context (CPU time, load 7): N = 500 1.6 s, N = 4000 2.0 s,
+  N = 32000 (141,824 pairs) 6.1 s, i.e. ~1.5 s of Lepton compile plus ~27 µs per pair (the
+  bonds of the five passes are added from Python at ~3 µs each: 3.8 s of the 6.1 s at
+  N = 32000).
+
+Neighbour-list validity: the U helpers keep umax = running max over the steps of
+|lam∘(X - X_build)| per component (u, the displacement relative to the affine flow, in real
+units; X_build: per-bond parameters of the umax bonds, updated by `push`), written after
+every drift, so max_i |U_i| >= max over the steps of max_i |u_i|; the cell
 term is monotone in time within a chunk (constant ė), hence maximal at one of its ends. After
 a chunk the bound 2 U + C (2 R_max + skin) < skin is checked. If violated, the state at the
 start of the chunk (a Context checkpoint) is restored and a shorter chunk is run, its length
@@ -133,7 +167,7 @@ def _pos(k):
 
 
 #: per-DOF code of the particles' roles (grains, rotation helpers, helpers of a pair)
-ROLE = {"grain": 1, "grain_fixed": 2, "om": 3, "om_fixed": 4, "F": 5, "R": 6, "N": 7, "Q": 8}
+ROLE = {"grain": 1, "om": 3, "U": 4, "F": 5, "R": 6, "N": 7, "Q": 8}
 
 #: exponent e of the gate scale 2^e, per precision of the force kernels (see `_gated`)
 GATE_EXPONENT = {"double": 600, "mixed": 100, "single": 100}
@@ -170,6 +204,11 @@ def _geometry(D: _Defs, xi, xj):
     """Branch vector r = lam∘(X_j - X_i + img∘L0), |r|, overlap h, normal n."""
     r = D.vec("r", [f"{lam}*({b}-{a}+o{c})"
                     for lam, a, b, c in zip(("lx", "ly", "lz"), xi, xj, "xyz")])
+    return _branch(D, r)
+
+
+def _branch(D: _Defs, r):
+    """|r|, overlap h and normal n of the branch vector r (definitions rx, ry, rz)."""
     D("d2", _dot(r, r))
     D("d", f"sqrt(max(d2,{_TINY}))")
     D("ss", "ri+rj")
@@ -292,7 +331,9 @@ def force_expression(law=None, gate: int = 600) -> str:
         D("tr2", _dot(tr, tr))
         D("trm", f"sqrt(max(tr2,{_TINY}))")
         D("cap", f"mu*{fn}")
-        D("fac", "select(step(cap-trm),1,cap/trm)")
+        # min(1, cap/trm): the value of select(step(cap-trm), 1, cap/trm), with one copy of
+        # cap and trm in the expanded tree instead of two (Lepton compile time)
+        D("fac", "min(1,cap/trm)")
         tang = [f"+{t}*fac" for t in tr]
     if cohesion is not None:
         # bridge at the last step: h_o != 0 (geometry_expression)
@@ -307,16 +348,31 @@ def force_expression(law=None, gate: int = 600) -> str:
 
 
 def apply_expression(gate: int = 600) -> str:
-    """Forces and torques. Bond (1 i, 2 j, 3 Om_i, 4 Om_j, 5 F, 6 N, 7 Q), F = Fc, N = n,
-    Q = (h, ...) read through the gate: E = -Fc·(X_j - X_i + img∘L0) + (l_i ψ_i + l_j ψ_j)·
-    (n×Fc) is linear in the raw X and ψ, so its force on j is exactly +Fc, on i -Fc, on
-    Om_i the torque -l_i n×Fc, whatever the value of ψ."""
+    """Forces and torques. Bond (1 i, 2 j, 3 Om_i, 4 Om_j, 5 F, 6 R), F = Fc, R = r (pass 4
+    wrote them; after a push, the state's Fc and Rb) read through the gate, n and h computed
+    from R by the geometry's formulas (bit for bit those of the passes, r being the same
+    number): E = -Fc·(X_j - X_i + img∘L0) + (l_i ψ_i + l_j ψ_j)·(n×Fc) is linear in the raw X
+    and ψ, so its force on j is exactly +Fc, on i -Fc, on Om_i the torque -l_i n×Fc, whatever
+    the value of ψ."""
     D = _Defs()
-    fc, n, q = _gated(D, 5, gate), _gated(D, 6, gate), _gated(D, 7, gate)
-    li, lj = _lever(D, q[0])
+    fc, rr = _gated(D, 5, gate), _gated(D, 6, gate)
+    r = D.vec("r", rr)
+    _, h, n = _branch(D, r)
+    li, lj = _lever(D, h)
     dx = [f"({c}2-{c}1+o{c})" for c in "xyz"]
     t = D.vec("t", _cross(n, fc))
     return D.expression(f"-{_dot(fc, dx)}+{li}*{_dot(_pos(3), t)}+{lj}*{_dot(_pos(4), t)}")
+
+
+def umax_expression(gate: int = 600) -> str:
+    """Neighbour-list bookkeeping, one bond per grain (1 grain, 2 its U helper), in the
+    group of pass 1 (after the drift): U = max(U, |lam∘(X - X_build)|) per component, X_build
+    the per-bond parameters (bx, by, bz). Both read through the gate: no force on the grain."""
+    D = _Defs()
+    x, u = _gated(D, 1, gate), _gated(D, 2, gate)
+    vals = [f"max({uc},abs({lam}*({xc}-b{c})))"
+            for uc, lam, xc, c in zip(u, ("lx", "ly", "lz"), x, "xyz")]
+    return D.expression(_write([(vals, 2)]))
 
 
 def geo_params():
@@ -374,7 +430,7 @@ class OpenMMBackend(Backend):
                            ("ri", "rj")))
         passes.append((force_expression(law, gate), ("i", "j", "F", "R", "N", "Q"),
                        ("F", "R"), ("ox", "oy", "oz", "kh", "at", "ms") + coh))
-        passes.append((apply_expression(gate), ("i", "j", "Omi", "Omj", "F", "N", "Q"), (),
+        passes.append((apply_expression(gate), ("i", "j", "Omi", "Omj", "F", "R"), (),
                        ("ri", "rj", "ox", "oy", "oz")))
         return passes
 
@@ -383,11 +439,14 @@ class OpenMMBackend(Backend):
         st = self.static
         n, npair, index = self.n, self.npair, self._index
         system = openmm.System()
+        # fixed grains and their Om have mass 0: the integrator leaves them alone (OpenMM
+        # skips massless particles in every per-DOF computation); forces on them are computed
+        free = ~np.asarray(st.fixed, bool)
         for k in range(n):
-            system.addParticle(float(st.mass[k]))
+            system.addParticle(float(st.mass[k]) if free[k] else 0.0)
         for k in range(n):
-            system.addParticle(float(st.inertia[k]))
-        for _ in range(len(self.ROLES) * npair):
+            system.addParticle(float(st.inertia[k]) if free[k] else 0.0)
+        for _ in range(n + len(self.ROLES) * npair):
             system.addParticle(1.0)
 
         c = dyn.consts
@@ -398,6 +457,16 @@ class OpenMMBackend(Backend):
         globals_ = {"lx": 1.0, "ly": 1.0, "lz": 1.0, "mu": float(st.friction),
                     "zeta": float(st.damping_ratio), "gdt": float(st.dt)}
         passes = self._passes(gate)
+        fu = openmm.CustomCompoundBondForce(2, umax_expression(gate))
+        for name in ("lx", "ly", "lz"):
+            fu.addGlobalParameter(name, 1.0)
+        for name in ("bx", "by", "bz"):
+            fu.addPerBondParameter(name)
+        for k, b in enumerate(self._xb_of(dyn).tolist()):
+            fu.addBond([k, index["U"][k]], b)
+        fu.setForceGroup(1)
+        system.addForce(fu)
+        self._umax_force = fu
         for group, (expr, broles, written, params) in enumerate(passes, start=1):
             f = openmm.CustomCompoundBondForce(len(broles), expr)
             for name, value in globals_.items():
@@ -413,41 +482,38 @@ class OpenMMBackend(Backend):
                     f.addBond(p, v)
             f.setForceGroup(group)
             system.addForce(f)
-        # the cell factors must exist as context parameters even without pairs
-        if npair == 0:
-            f = openmm.CustomExternalForce("0*(lx+ly+lz)")
-            for name in ("lx", "ly", "lz"):
-                f.addGlobalParameter(name, 1.0)
-            f.setForceGroup(31)
-            system.addForce(f)
 
         it = openmm.CustomIntegrator(float(st.dt))
         for name in ("ex", "ey", "ez", "kc"):
             it.addGlobalVariable(name, 0.0)
         # per-DOF variables, few (the Reference kernels copy every one for every DOF and
-        # operation): the role of the particle (ROLE codes) and the axis of the DOF
-        for name in ("fsave", "umax", "xb", "role", "axis"):
+        # computation): the role of the particle (ROLE codes) and the axis of the DOF
+        for name in ("role", "axis"):
             it.addPerDofVariable(name, 0.0)
         lam = "select(axis,select(axis-1,lz,ly),lx)"
-        free = f"(delta(role-{ROLE['grain']})+delta(role-{ROLE['om']}))"
-        grain = f"step({ROLE['grain_fixed']}.5-role)"
-        om = f"(delta(role-{ROLE['om']})+delta(role-{ROLE['om_fixed']}))"
+        om = f"delta(role-{ROLE['om']})"
         # leapfrog: the second half kick of a step and the first of the next are one kick
-        # (kc = 1); after a push kc = 1/2 (0 if the state's first half kick is applied,
-        # Dynamics.mid_step), and `pull` adds the last half kick
-        it.addComputePerDof("v", f"select({free}, v + kc*dt*fsave/m, v)")
+        # (kc = 1); `push` applies the first half kick of its state (kc = 0 for the first
+        # step), `pull` adds the last half kick. The kick reads the apply force directly
+        # (evaluated once per step, at its start: the assignments of the last step moved
+        # the helpers); it runs on every massive particle: the apply force on a helper is 0
+        # (gated reads) and so is its velocity, fixed grains are massless
+        fa = f"f{len(passes)}"
+        it.addComputePerDof("v", f"v + kc*dt*{fa}/m")
         it.addComputeGlobal("kc", "1")
         for lname, ename in (("lx", "ex"), ("ly", "ey"), ("lz", "ez")):
             it.addComputeGlobal(lname, f"{lname}*(1+{ename}*dt)")
-        it.addComputePerDof("x", f"select({grain}, x + dt*v/{lam}, select({om}, dt*v, x))")
-        it.addComputePerDof("umax", f"max(umax, {grain}*abs({lam}*(x - xb)))")
-        # value passes; the rotation increments, read by pass 2 only, are reset in its
-        # assignment (forces are evaluated before the assignment)
+        # drift (helpers: v = 0, x unchanged); Om position = rotation increment ψ = dt ω
+        it.addComputePerDof("x", f"select({om}, dt*v, x + dt*v/{lam})")
+        # value passes, each followed by the assignment of the helpers it writes; the U
+        # helpers (umax bonds) are written with pass 1. The Om positions keep ψ until the
+        # next drift: pass 2 reads them, the apply energy is linear in them (its torque
+        # does not depend on their value)
         for g, (_, _, written, _) in enumerate(passes[:-1], start=1):
-            w = "+".join(f"delta(role-{ROLE[r]})" for r in written)
-            old = f"select({om}, 0, x)" if g == 2 else "x"
-            it.addComputePerDof("x", f"select({w}, f{g}, {old})")
-        it.addComputePerDof("fsave", f"f{len(passes)}")
+            roles = written + (("U",) if g == 1 else ())
+            w = "+".join(f"delta(role-{ROLE[r]})" for r in roles)
+            it.addComputePerDof("x", f"select({w}, f{g}, x)")
+        self._apply_group = len(passes)
         return system, it
 
     def _build(self, dyn: Dynamics) -> None:
@@ -458,21 +524,22 @@ class OpenMMBackend(Backend):
         npair = len(pi)
         nh = len(self.ROLES)
         self.n, self.npair = n, npair
-        self.npart = 2 * n + nh * npair
+        self.npart = 3 * n + nh * npair
         self.L0 = np.asarray(dyn.lengths, float).copy()
-        base = 2 * n + nh * np.arange(npair)
-        index = {"i": pi, "j": pj, "Omi": n + pi, "Omj": n + pj}
+        base = 3 * n + nh * np.arange(npair)
+        index = {"i": pi, "j": pj, "Omi": n + pi, "Omj": n + pj, "U": 2 * n + np.arange(n)}
         index.update({name: base + k for k, name in enumerate(self.ROLES)})
         self._index = index
         self.context, it = self._make_context(dyn)
+        self._xb = self._xb_of(dyn)
         self.integrator = it
         self.contexts_created += 1
 
         free = ~np.asarray(st.fixed, bool)
         role = np.empty(self.npart)
-        role[:n] = np.where(free, ROLE["grain"], ROLE["grain_fixed"])
-        role[n:2 * n] = np.where(free, ROLE["om"], ROLE["om_fixed"])
-        for name in self.ROLES:
+        role[:n] = ROLE["grain"]
+        role[n:2 * n] = ROLE["om"]
+        for name in self.ROLES + ("U",):
             role[index[name]] = ROLE[name]
         it.setPerDofVariableByName("role", np.repeat(role[:, None], 3, axis=1))
         it.setPerDofVariableByName("axis", np.tile([0.0, 1.0, 2.0], (self.npart, 1)))
@@ -538,41 +605,50 @@ class OpenMMBackend(Backend):
         pos = np.zeros((self.npart, 3))
         vel = np.zeros((self.npart, 3))
         pos[:n] = x / lam
-        vel[:n] = v
-        vel[n:2 * n] = w
+        # the first half kick of the next step with the state's force and torque (none if the
+        # state has it already, Dynamics.mid_step), done here: the integrator's kick reads the
+        # apply force of the helpers, and its first step after a push kicks by 0 (kc = 0)
+        half = 0.0 if getattr(dyn, "mid_step", False) else 0.5 * float(st.dt)
+        free = self._free[:, None]
+        vel[:n] = np.where(free, v + half * np.asarray(dyn.force, float)
+                           / np.asarray(st.mass, float)[:, None], v)
+        vel[n:2 * n] = np.where(free, w + half * np.asarray(dyn.torque, float)
+                                / np.asarray(st.inertia, float)[:, None], w)
         pos[self._index["F"]] = np.asarray(dyn.fc, float).reshape(-1, 3)
         pos[self._index["R"]] = np.asarray(dyn.rb, float).reshape(-1, 3)
-        fsave = np.zeros((self.npart, 3))
-        fsave[:n] = dyn.force
-        fsave[n:2 * n] = dyn.torque
         build_lengths = np.asarray(dyn.build_lengths, float)
-        xb = np.zeros((self.npart, 3))
-        xb[:n] = np.asarray(dyn.build_x, float) * (self.L0 / build_lengths)
-        umax = np.zeros((self.npart, 3))
-        umax[:n] = np.abs(lam * (pos[:n] - xb[:n]))
-
+        xb = self._xb_of(dyn)
         ctx, it = self.context, self.integrator
+        if not np.array_equal(xb, self._xb):
+            # the list was rebuilt into the same pairs (same System): new build positions
+            for k, b in enumerate(xb.tolist()):
+                self._umax_force.setBondParameters(k, [k, int(self._index["U"][k])], b)
+            self._umax_force.updateParametersInContext(ctx)
+            self._xb = xb
+        umax = np.abs(lam * (pos[:n] - xb))
+        pos[self._index["U"]] = umax
         ctx.setPositions(pos)
         ctx.setVelocities(vel)
         for name, val in zip(("lx", "ly", "lz"), lam):
             ctx.setParameter(name, float(val))
-        it.setPerDofVariableByName("fsave", fsave)
-        it.setPerDofVariableByName("xb", xb)
-        it.setPerDofVariableByName("umax", umax)
-        self._umax = umax[:n].copy()
-        it.setGlobalVariableByName("kc", 0.0 if getattr(dyn, "mid_step", False) else 0.5)
+        self._umax = umax
+        it.setGlobalVariableByName("kc", 0.0)
         self._build_lengths = build_lengths
         self._rmax = float(np.max(st.radius)) if len(st.radius) else 0.0
         self._time = float(dyn.time)
         self._step = int(dyn.step)
         self._dyn = dyn
 
+    def _xb_of(self, dyn: Dynamics) -> np.ndarray:
+        """Build positions of the list in the reference frame of the System (n, 3)."""
+        return np.asarray(dyn.build_x, float) * (self.L0 / np.asarray(dyn.build_lengths, float))
+
     def _lam(self) -> np.ndarray:
         return np.array([self.context.getParameter(k) for k in ("lx", "ly", "lz")])
 
     def _snapshot(self):
-        # a Context checkpoint holds positions, velocities, context parameters and the
-        # integrator's global and per-DOF variables (fsave, umax, skip): fast, in C++
+        # a Context checkpoint holds positions (the U helpers: umax), velocities, context
+        # parameters and the integrator's global and per-DOF variables: fast, in C++
         return self.context.createCheckpoint(), self._time, self._step, self._umax
 
     def _restore(self, snap) -> None:
@@ -580,7 +656,8 @@ class OpenMMBackend(Backend):
         self.context.loadCheckpoint(ck)
 
     def _read_umax(self) -> np.ndarray:
-        self._umax = np.array(self.integrator.getPerDofVariableByName("umax"))[:self.n]
+        pos = self.context.getState(getPositions=True).getPositions(asNumpy=True)._value
+        self._umax = np.array(pos[self._index["U"]])
         return self._umax
 
     def _bound(self, lam_a: np.ndarray, lam_b: np.ndarray, umax: np.ndarray) -> float:
@@ -628,23 +705,39 @@ class OpenMMBackend(Backend):
         if self.context is None:
             raise RuntimeError("push a state before pull")
         n = self.n
+        d = self._dyn
+        kc = self.integrator.getGlobalVariableByName("kc")
+        if kc == 0.0:
+            # no step since the push (or restored to it): the pushed state, whose first half
+            # kick the Context's velocities hold (fixed grains at rest, as `push` set them)
+            v, w = np.array(d.v, float), np.array(d.w, float)
+            v[~self._free] = 0.0
+            w[~self._free] = 0.0
+            return dataclasses.replace(
+                d, x=np.array(d.x), v=v, w=w,
+                force=np.array(d.force), torque=np.array(d.torque),
+                lengths=np.array(d.lengths), pi=np.array(d.pi), pj=np.array(d.pj),
+                img=np.array(d.img), fc=np.array(d.fc), rb=np.array(d.rb),
+                consts=PairConstants(*[np.array(getattr(d.consts, f.name))
+                                      for f in dataclasses.fields(d.consts)]),
+                build_x=np.array(d.build_x), build_lengths=np.array(d.build_lengths),
+                time=self._time, step=self._step, extras=dict(d.extras))
         s = self.context.getState(getPositions=True, getVelocities=True)
         pos = s.getPositions(asNumpy=True)._value
         vel = s.getVelocities(asNumpy=True)._value
-        fsave = np.array(self.integrator.getPerDofVariableByName("fsave"))
+        # force and torque of the last step: the apply pass at the present helpers
+        fsave = self.context.getState(getForces=True, groups={self._apply_group}) \
+            .getForces(asNumpy=True)._value
         lam = self._lam()
         sf, sr = self._index["F"], self._index["R"]
-        d = self._dyn
         v, w = np.array(vel[:n]), np.array(vel[n:2 * n])
-        kc = self.integrator.getGlobalVariableByName("kc")
-        if kc == 1.0:
-            # leapfrog: the Context holds the velocities of mid-step (t - dt/2); add the
-            # second half kick of the last step with its force (free grains)
-            half = 0.5 * float(self.static.dt)
-            free = self._free[:, None]
-            v = np.where(free, v + half * fsave[:n] / np.asarray(self.static.mass)[:, None], v)
-            w = np.where(free, w + half * fsave[n:2 * n]
-                         / np.asarray(self.static.inertia)[:, None], w)
+        # leapfrog: the Context holds the velocities of mid-step (t - dt/2); add the second
+        # half kick of the last step with its force (free grains)
+        half = 0.5 * float(self.static.dt)
+        free = self._free[:, None]
+        v = np.where(free, v + half * fsave[:n] / np.asarray(self.static.mass)[:, None], v)
+        w = np.where(free, w + half * fsave[n:2 * n]
+                     / np.asarray(self.static.inertia)[:, None], w)
         return dataclasses.replace(
             d,
             x=np.array(pos[:n]) * lam,
@@ -660,5 +753,5 @@ class OpenMMBackend(Backend):
                                   for f in dataclasses.fields(d.consts)]),
             build_x=np.array(d.build_x), build_lengths=np.array(d.build_lengths),
             time=self._time, step=self._step,
-            mid_step=kc == 0.0,
+            mid_step=False,
             extras=dict(d.extras))
