@@ -507,23 +507,31 @@ class Simulation:
                        exclude_free_spins: bool = False) -> float:
         """Translational + rotational kinetic energy (J), velocities relative to the
         affine flow; optionally of the force-carrying backbone only (rattlers, which may
-        rattle in their cages for a long time, excluded), and without the free spins of
+        rattle in their cages for a long time, excluded, and the backbone's velocities taken
+        relative to its centre of mass: its uniform translation balances the momentum of
+        the rattlers and no contact damps it), and without the free spins of
         the backbone grains with two contacts (`measures.free_spin_energy`: a rotation
         that no contact resists or damps)."""
         d = self.backend.pull()
         keep = np.ones(len(d.v), bool)
         c = None
+        v = d.v
         if exclude_rattlers or exclude_free_spins:
             from .measures import backbone
             c = contacts if contacts is not None else self.contacts()
             rat, bb = backbone(c.pairs, len(d.v), frictionless=self.law.frictionless)
             if exclude_rattlers:
                 keep = ~rat
-        e = 0.5 * (self.static.mass * np.einsum("ij,ij->i", d.v, d.v)
+                m = self.static.mass[keep]
+                if m.sum() > 0:
+                    # the backbone's translation as a whole: a free motion of the periodic
+                    # packing (momentum the rattlers carry is balanced by it), undamped
+                    v = d.v - (m[:, None] * d.v[keep]).sum(0) / m.sum()
+        e = 0.5 * (self.static.mass * np.einsum("ij,ij->i", v, v)
                    + self.static.inertia * np.einsum("ij,ij->i", d.w, d.w))
         if exclude_free_spins:
             from .measures import free_spin_energy
-            e = e - free_spin_energy(c, self.static.radius, d.v, d.w, self.static.mass,
+            e = e - free_spin_energy(c, self.static.radius, v, d.w, self.static.mass,
                                      self.static.inertia, bb)
         return float(np.sum(e[keep]))
 

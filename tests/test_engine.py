@@ -254,3 +254,27 @@ def test_impulses_change_momentum_exactly():
     np.testing.assert_allclose(sim.velocities() - v0, j / sim.static.mass[:, None], rtol=1e-12)
     with pytest.raises(ValueError, match="shape"):
         sim.apply_impulses(np.zeros((3, 3)))
+
+
+def test_kinetic_criterion_ignores_the_free_translation_of_the_backbone():
+    """A uniform velocity of every grain (the backbone's translation, which the momentum
+    of the rattlers feeds in a periodic packing and no contact damps) is not counted by the
+    kinetic criterion; a relative motion of the same size is."""
+    s = dense_500()
+    u = np.array([3e-4, -1e-4, 2e-4])
+    s.velocity = np.tile(u, (s.n, 1))
+    s.angular_velocity = np.zeros((s.n, 3))
+    sim = Simulation(s, platform="Numba")
+    m = sim.static.mass
+    assert sim.kinetic_energy() == pytest.approx(0.5 * m.sum() * u @ u, rel=1e-12)
+    assert sim.kinetic_energy(exclude_rattlers=True) <= 1e-24 * sim.kinetic_energy()
+    rng = np.random.default_rng(0)
+    s.velocity = rng.normal(0, 3e-4, (s.n, 3))
+    s.velocity -= np.average(s.velocity, axis=0, weights=s.mass)
+    sim = Simulation(s, platform="Numba")
+    c = sim.contacts()
+    from openmm_gran.measures import rattlers
+    keep = ~rattlers(c.pairs, s.n, False)
+    vb = s.velocity[keep] - np.average(s.velocity[keep], axis=0, weights=s.mass[keep])
+    expected = 0.5 * np.sum(s.mass[keep] * np.sum(vb ** 2, axis=1))
+    assert sim.kinetic_energy(exclude_rattlers=True) == pytest.approx(expected, rel=1e-12)
