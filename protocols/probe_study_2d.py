@@ -8,9 +8,10 @@ STATE.h5 is an equilibrated isotropic 2D state (protocols.assemble --dimension 2
 the pressure P (N/m). The study:
 
 1. **Biaxial test** (protocols.triaxial's loading in 2D): σ1 = P held by the servo, axis 2
-   (y) compressed at the rate of the inertial number, until the principal stress ratio
-   ζ = σ2/σ1 reaches each *investigation point* of ``--zeta``; there the strain rate is
-   stopped and the sample equilibrated at constant σ1, σ2 with the full criteria (creep).
+   (y) compressed at the rate of the inertial number, until σ2 reaches ζ P for each
+   *investigation point* ζ of ``--zeta``; there the strain rate is stopped and the sample
+   equilibrated under σ1 = P, σ2 = ζ P with the full criteria (creep), then to the
+   probes' criteria (stress within 1e-6, force ratio 1e-4, kinetic ratio 1e-10).
    The table (TABLE_COLUMNS of protocols.triaxial: q/P = (σ2 - σ1)/σ1,
    ε_v = 1 - (1 - ε1)(1 - ε2)) is DIR/biaxial.csv, the investigation states
    DIR/point-<ζ>.h5.
@@ -70,6 +71,11 @@ PROBE_COLUMNS = ["zeta", "alpha_deg", "amplitude", "dsigma_1", "dsigma_2", "deps
                  "opened_fraction", "type", "converged", "steps"]
 
 
+#: equilibrium of the investigation points before they are probed (relative stress error,
+#: force ratio, kinetic ratio: Simulation.equilibrium)
+PROBE_EQUILIBRIUM = dict(stress_tol=1e-6, force_tol=1e-4, kinetic_tol=1e-10)
+
+
 # ------------------------------------------------------------------ investigation points
 def investigation_points(state, zetas, *, inertial_number: float = 1e-4,
                          platform: str = "auto", tol: Tolerances | None = None,
@@ -111,31 +117,47 @@ def investigation_points(state, zetas, *, inertial_number: float = 1e-4,
     rows = [_row(sim, L0, 0)]
     points = []
     sim.set_loading(biaxial(rate))
-    block = max(1, int(round(row_strain / (rate * sim.dt))))
+    base = max(1, int(round(row_strain / (rate * sim.dt))))
+    block = min(base, 50)           # the first response is stiff: q/P ~ kappa eps
     steps = 0
+    zeta_prev = 1.0
     for z in zetas:
         while True:
             sim.run(block)
             steps += block
             rows.append(_row(sim, L0, 0))
             s = np.diag(sim.stress())
-            if s[1] / s[0] >= z:
+            zeta = s[1] / p          # the axial stress against its target z P
+            if zeta >= z:
                 break
+            # next block: at most half the steps a linear extrapolation needs to reach z
+            # (so the point is approached within a small fraction of the last increment)
+            rise = (zeta - zeta_prev) / block
+            zeta_prev = zeta
+            need = (z - zeta) / rise if rise > 0 else math.inf
+            block = int(max(20, min(base, 0.5 * need)))
             if steps > max_steps:
                 raise ProtocolError(f"σ2/σ1 = {s[1] / s[0]:.3f} after {steps} steps: "
                                     f"ζ = {z} not reached (peak below it?)")
             if progress:
                 print(f"\rbiaxial: ε_a = {rows[-1][0]:.5f}, ζ = {s[1] / s[0]:.4f}",
                       end="", file=sys.stderr)
-        s2 = float(np.diag(sim.stress())[1])
+        s2 = z * p                  # the investigation point: sigma1 = P, sigma2 = z P
         sim.set_loading(Loading.mixed([("stress", p), ("stress", s2)], 1e-3))
         rep, n = common.equilibrate(sim, tol, max_steps, progress=progress,
                                     desc=f"point ζ={z:g}")
-        log(f"investigation point ζ = {z:g}: σ2/σ1 = {s2 / p:.4f}, "
+        log(f"investigation point ζ = {z:g}: σ2/σ1 = {sim.stress()[1, 1] / sim.stress()[0, 0]:.4f}, "
             f"{'equilibrium' if rep.ok else 'NOT equilibrated'} after {n} steps")
         if not rep.ok:
             raise ProtocolError(f"investigation point ζ = {z}: no equilibrium within "
                                 f"{max_steps} steps (the sample fails there?)")
+        # then to the criteria of the probes, so that a probe measures its own response and
+        # not the end of the creep (what is left of it is well below their increments)
+        rep = sim.equilibrate(max_steps, **PROBE_EQUILIBRIUM)
+        if not rep.ok:
+            raise ProtocolError(f"investigation point ζ = {z}: the probes' equilibrium "
+                                f"criteria {PROBE_EQUILIBRIUM} not met within {max_steps} "
+                                f"steps")
         rows.append(_row(sim, L0, 0, stop=1))
         st = common.sim_state(sim)
         st.extras["equilibrated"] = 1

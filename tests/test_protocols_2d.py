@@ -143,3 +143,64 @@ def test_assemble_command_2d_contract(tmp_path):
                               "--recipe", "A", "--grains", "30", "--out",
                               str(tmp_path / "x.h5")], capture_output=True, text=True)
     assert nokappa.returncode != 0 and "--kappa" in nokappa.stderr
+
+
+def test_plastic_fit_recovers_a_known_flow_rule():
+    """||de^P|| = (xi.ds - b)/E^P with a known xi, E^P, b: the fit returns them."""
+    from protocols.probe_study_2d import plastic_fit
+    xi = np.array([np.cos(2.3), np.sin(2.3)])
+    ep, b = 250.0, 0.01
+    a = np.linspace(0, 2 * np.pi, 16, endpoint=False)
+    ds = 0.08 * np.stack([np.cos(a), np.sin(a)], axis=1)
+    mag = (ds @ xi - b) / ep
+    on = mag > 0
+    pl = mag[:, None] * np.array([-0.6, 0.8])
+    f = plastic_fit(ds, pl, on)
+    np.testing.assert_allclose(f["xi"], xi, atol=1e-12)
+    assert f["plastic_modulus"] == pytest.approx(ep, rel=1e-12)
+    assert f["bubble"] == pytest.approx(b, rel=1e-9)
+
+
+def test_probe_study_decomposes_dem_strains_with_the_network_compliance(disks, tmp_path):
+    """003 Sect. 6 on a small frictional disk state: the investigation point is reached;
+    probes pointing to decreasing sigma2/sigma1 are elastic (DEM strain = M^E dsigma within
+    a few %, M^E the inverse normal block of the 3x3 moduli); xi points to growing
+    sigma2/sigma1; the files and figures are written."""
+    from probes.moduli import compute_moduli
+    from probes.network import contact_network
+    from protocols.probe_study_2d import run_study, write_outputs
+
+    s = load_state(disks["C"][0])
+    res = run_study(s, zetas=(1.3,), directions=8, amplitudes=(0.004,),
+                    inertial_number=1e-3, platform="Numba", max_steps=100_000)
+    (pt,) = res["points"]
+    # the point: sigma1 = P, sigma2 = 1.3 P, reached along the biaxial path
+    assert pt["sigma_2"] / pt["sigma_1"] == pytest.approx(1.3, rel=2.5 * 1e-3)
+    assert pt["sigma_1"] == pytest.approx(KN / KAPPA, rel=1.2 * TOL.stress)  # P of the state
+    t = np.asarray(res["biaxial"], float)
+    assert t[:-1, TABLE_COLUMNS.index("sigma_yy")].max() >= 1.3 * KN / KAPPA
+    st = res["states"][0]
+    C = np.asarray(compute_moduli(contact_network(st))["C"], float)
+    ME = np.linalg.inv(C[:2, :2])
+    np.testing.assert_allclose([[pt["ME_11"], pt["ME_12"]], [pt["ME_21"], pt["ME_22"]]], ME,
+                               rtol=1e-12)
+    xi_th = np.array([-pt["sigma_2"], pt["sigma_1"]])
+    elastic = 0
+    for r in res["probes"]:
+        assert r["converged"]
+        ds = np.array([r["dsigma_1"], r["dsigma_2"]])
+        de = np.array([r["deps_1"], r["deps_2"]])
+        np.testing.assert_allclose(de, [r["deps_el_1"] + r["deps_pl_1"],
+                                        r["deps_el_2"] + r["deps_pl_2"]], rtol=1e-12)
+        if ds @ xi_th < -0.5 * np.linalg.norm(ds) * np.linalg.norm(xi_th):
+            # unloading the stress ratio: the contact network responds elastically
+            np.testing.assert_allclose(de, ME @ ds, rtol=0.1, atol=0.05 * np.abs(ME @ ds).max())
+            elastic += 1
+    assert elastic >= 2
+    if np.isfinite(pt["xi_deg"]):
+        xi = np.array([np.cos(np.radians(pt["xi_deg"])), np.sin(np.radians(pt["xi_deg"]))])
+        assert xi @ xi_th > 0
+    write_outputs(res, tmp_path / "study")
+    for f in ("biaxial.csv", "points.csv", "probes.csv", "study.json", "fig26_biaxial.png",
+              "fig27_increments.png", "fig28_decomposition.png", "fig29_plastic.png"):
+        assert (tmp_path / "study" / f).stat().st_size > 0, f
