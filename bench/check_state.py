@@ -5,9 +5,13 @@
 Reads the state file with h5py only and uses no code of the project: contacts are the pairs
 with a positive overlap R_i + R_j - |r| > 0 under the minimum-image convention of the
 orthorhombic cell (brute force over all pairs, in blocks), rattlers are removed iteratively
-(grains with fewer than 2 contacts with the remaining grains, 4 with --frictionless), and
+(grains with fewer than 2 contacts with the remaining grains, d + 1 with --frictionless:
+4 for spheres, 3 for disks), and
 
-    Φ = sum (4/3) π R³ / V,  z = 2 Nc / N,  x0 = rattlers / N,  z* = 2 Nc* / (N (1 - x0)).
+    Φ = sum (4/3) π R³ / V (disks: sum π R² / A),  z = 2 Nc / N,  x0 = rattlers / N,
+    z* = 2 Nc* / (N (1 - x0)).
+
+A 2D state (root attribute ``dimension = 2``, positions (N, 2)) is read as disks.
 
 Used to check the acceptance numbers of the assembly recipes (e.g. state L: Φ = 0.571 ±
 0.005, z* ≈ 4.7 at 10 kPa, [Roux-review] Sect. 3.1) by a route that shares nothing with the
@@ -57,10 +61,11 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("state")
     p.add_argument("--frictionless", action="store_true",
-                   help="rattler rule of frictionless grains (< 4 contacts)")
+                   help="rattler rule of frictionless grains (< 4 contacts; < 3 for disks)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     a = p.parse_args(argv)
     with h5py.File(a.state, "r") as f:
+        dim = int(f.attrs.get("dimension", 3))
         x = f["grains/position"][()]
         radius = f["grains/radius"][()]
         cell = f["cell/matrix"][()]
@@ -71,9 +76,10 @@ def main(argv=None) -> int:
     x = x - lengths * np.floor(x / lengths)
     n = len(radius)
     i, j = contacts(x, radius, lengths)
-    alive, active = backbone(n, i, j, 4 if a.frictionless else 2)
+    alive, active = backbone(n, i, j, dim + 1 if a.frictionless else 2)
     x0 = 1.0 - alive.mean()
-    out = dict(n=int(n), phi=float(np.sum(4 / 3 * np.pi * radius ** 3) / np.prod(lengths)),
+    grains = np.pi * radius ** 2 if dim == 2 else 4 / 3 * np.pi * radius ** 3
+    out = dict(n=int(n), dimension=dim, phi=float(np.sum(grains) / np.prod(lengths)),
                z=float(2 * len(i) / n), x0=float(x0),
                z_star=float(2 * active.sum() / alive.sum()) if alive.any() else 0.0)
     if a.json:
