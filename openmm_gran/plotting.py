@@ -170,10 +170,15 @@ def _triaxial(plt, c):
         ax[0, 0].plot(ea[stop > 0], c["q_over_sigma3"][stop > 0], "o", color="C3", ms=4,
                       label="creep stop")
         ax[0, 0].legend()
-    ax[0, 0].set_ylabel(r"$q/\sigma_3 = (\sigma_{zz}-\sigma_3)/\sigma_3$ (-)")
+    if "sigma_zz" in c and np.all(np.isnan(c["sigma_zz"])):     # a 2D (biaxial) table
+        ax[0, 0].set_ylabel(r"$q/P = (\sigma_2-\sigma_1)/\sigma_1$ (-)")
+        ax[0, 1].set_ylabel(r"$\varepsilon_v = 1-(1-\varepsilon_1)(1-\varepsilon_2)$ "
+                            "(%, compression > 0)")
+    else:
+        ax[0, 0].set_ylabel(r"$q/\sigma_3 = (\sigma_{zz}-\sigma_3)/\sigma_3$ (-)")
+        ax[0, 1].set_ylabel(r"volumetric strain $\varepsilon_v$ (%, compression > 0)")
     ax[0, 1].plot(ea, _pct(c["eps_vol"]), "-", color="C1", lw=1.2)
     ax[0, 1].axhline(0.0, color="0.6", lw=0.8)
-    ax[0, 1].set_ylabel(r"volumetric strain $\varepsilon_v$ (%, compression > 0)")
     ax[1, 0].plot(ea, c["phi"], "-", color="C2", lw=1.2)
     ax[1, 0].set_ylabel(r"solid fraction $\Phi$ (-)")
     ax[1, 1].plot(ea, c["z_star"], "-", color="C4", lw=1.2, label="z* (backbone)")
