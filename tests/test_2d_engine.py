@@ -586,3 +586,22 @@ def test_linear_law_is_dimension_independent_spheres():
     vel = sim.velocities()
     assert (vel[1, 0] - vel[0, 0]) / v == pytest.approx(
         math.exp(-beta * (math.pi - 2 * math.atan(beta))), rel=2e-3)
+
+
+def test_summary_of_a_2d_state(packing):
+    """measures.summary in 2D: Phi from areas, P = tr sigma / 2 (N/m), and the 2D form of
+    Eq. 6, P = z Phi <F_N>/(pi a) (from (1/2A) sum F_N |r| with |r| ~ a, N/A = 4 Phi/(pi
+    a^2)), which a polydisperse packing meets to a few per cent."""
+    from openmm_gran.measures import summary
+    from openmm_gran.network import contacts_of_state
+    s = summary(packing)
+    net = contacts_of_state(packing)
+    assert net.dimension == 2 and np.all(net.branch[:, 2] == 0)
+    f = net.force[:, :2]
+    sig = np.einsum("ca,cb->ab", f, net.branch[:, :2]) / np.prod(packing.lengths)
+    net_p = np.trace(sig) / 2
+    assert s["pressure"] == pytest.approx(net_p, rel=1e-12)
+    assert s["phi"] == pytest.approx(np.pi * np.sum(packing.radius ** 2)
+                                     / np.prod(packing.lengths), rel=1e-14)
+    assert s["pressure_eq6"] == pytest.approx(net_p, rel=5e-2)
+    assert s["axis"] == 1 and s["stress_ratio"] == pytest.approx(sig[0, 0] / sig[1, 1])
