@@ -44,6 +44,7 @@ CONTACT_TESTS = ["tests/test_theory_contact.py", "tests/test_collisions.py"]
 ENGINE_TESTS = CONTACT_TESTS + ["tests/test_engine.py"]
 PROBE_TESTS = ["tests/test_theory_probes.py", "tests/test_probes_moduli.py",
                "tests/test_probes_network_rigidity.py"]
+TESTS_2D = ["tests/test_2d_engine.py"]
 
 
 @dataclass
@@ -181,6 +182,39 @@ MUTATIONS = [
         ("probes/rigidity.py", "0.5 * (v[:, 0] * r[:, 1] + v[:, 1] * r[:, 0])",
          "1.0 * (v[:, 0] * r[:, 1] + v[:, 1] * r[:, 0])"),
     ], PROBE_TESTS),
+    # ---- 2D (issue 9): disks, the linear law, the planar engine
+    Mutation("disk_inertia_2_5", "disk moment of inertia (2/5) m R^2 instead of m R^2/2", [
+        ("openmm_gran/state.py", "(0.5 if self.dimension == 2 else 0.4)", "0.4"),
+    ], TESTS_2D),
+    Mutation("disk_mass", "disk mass rho_a pi R^2 x 1.05", [
+        ("openmm_gran/state.py", "return self.grain_density * np.pi * self.radius ** 2",
+         "return 1.05 * self.grain_density * np.pi * self.radius ** 2"),
+    ], TESTS_2D),
+    Mutation("area_with_thickness", "2D cell area replaced by the embedding volume", [
+        ("openmm_gran/engine.py",
+         "return float(np.prod(self.backend.pull().lengths[:self.dimension]))",
+         "return float(np.prod(self.backend.pull().lengths))"),
+    ], TESTS_2D),
+    Mutation("linear_force", "linear normal force K_N h x 1.02 (the one formula)", [
+        (f"{MODELS}/normal.py", '"force": "kh*h",', '"force": "1.02*kh*h",'),
+    ], TESTS_2D),
+    Mutation("linear_energy", "linear elastic energy K_N h^2/2 -> 0.45 K_N h^2", [
+        (f"{MODELS}/normal.py", '"energy": "0.5*kh*h*h",', '"energy": "0.45*kh*h*h",'),
+    ], TESTS_2D),
+    Mutation("linear_restitution_textbook", "e(zeta) of the linear law: the textbook "
+             "exp(-zeta pi/sqrt(1-zeta^2)) of a dashpot that pulls", [
+        (f"{MODELS}/damping.py", "return math.exp(-2.0 * math.atan(y) / y)",
+         "return math.exp(-math.pi / y)"),
+    ], TESTS_2D),
+    Mutation("rattlers_2d_rule", "frictionless rattler rule d + 1 -> 4 in 2D", [
+        ("openmm_gran/measures.py", "k = ((dimension + 1) if frictionless else 2)",
+         "k = (4 if frictionless else 2)"),
+    ], TESTS_2D),
+    Mutation("inertial_number_2d", "2D strain-rate bound sqrt(m/(a sigma)) instead of "
+             "sqrt(m/sigma)", [
+        ("openmm_gran/cell.py", "scale = mean_diameter ** (int(dimension) - 2)",
+         "scale = mean_diameter"),
+    ], TESTS_2D),
 ]
 
 

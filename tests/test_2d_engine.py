@@ -42,12 +42,14 @@ def two_disks(v_rel, zeta=0.0, friction=0.0, gap=0.0, offset_y=0.0, tangential="
                  materials=Materials.disks(RHO_A), contact_model=cm, dimension=2)
 
 
-def contact_duration(sim, max_steps):
+def contact_duration(sim, max_steps, energy=None):
     """(steps with a repulsive contact force, steps with overlap h > 0) of a collision that
-    starts at the first step; velocities after it."""
+    starts at the first step; ``energy`` (a list) collects kinetic + elastic energy."""
     force_steps = overlap_steps = 0
     for _ in range(max_steps):
         sim.run(1)
+        if energy is not None:
+            energy.append(sim.kinetic_energy() + sim.elastic_energy())
         c = sim.contacts()
         if len(c) == 0:
             if overlap_steps:
@@ -85,7 +87,11 @@ def test_linear_collision_matches_the_damped_oscillator(platform, zeta):
     dt = (math.pi / w) / 400
     st = two_disks([-v, 0.0], zeta=zeta, gap=0.5 * v * dt)   # touching after one step
     sim = Simulation(st, platform=platform, dt=dt, chunk=1)
-    nf, nh = contact_duration(sim, 2000)
+    energy = []
+    nf, nh = contact_duration(sim, 2000, energy)
+    ke0 = 0.5 * disk_mass() * v * v / 2           # two disks at +-v/2
+    if zeta == 0:   # elastic: kinetic + K_N h^2/2 conserved through the contact, O(dt^2)
+        assert np.max(np.abs(np.array(energy) / ke0 - 1)) < 1e-4
     assert abs(nf * dt - t_force) <= 1.5 * dt, (nf * dt, t_force)
     assert abs(nh * dt - t_overlap) <= 1.5 * dt, (nh * dt, t_overlap)
     if zeta == 0:
@@ -328,6 +334,7 @@ def test_stress_of_a_hand_built_configuration():
     sim = Simulation(st, platform="Numba")
     sig = np.zeros((2, 2))
     nc = 0
+    e_el = 0.0
     for i in range(5):
         for j in range(i + 1, 5):
             r = x[j] - x[i]
@@ -337,8 +344,10 @@ def test_stress_of_a_hand_built_configuration():
                 nc += 1
                 f = KN * h * r / np.linalg.norm(r)
                 sig += np.outer(f, r)
+                e_el += 0.5 * KN * h * h
     sig /= L[0] * L[1]
     assert nc == 3
+    assert sim.elastic_energy() == pytest.approx(e_el, rel=1e-12)
     np.testing.assert_allclose(sim.stress(), sig, rtol=1e-12, atol=1e-12 * np.abs(sig).max())
     assert sim.pressure() == pytest.approx(np.trace(sig) / 2, rel=1e-12)
     assert sim.volume == pytest.approx(L[0] * L[1], rel=1e-15)
