@@ -24,8 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import contact_law as law
-from .backends.base import Backend, Dynamics, Static
 from . import planar
+from .backends.base import Backend, Dynamics, Static
 from .cell import Loading
 from .neighbors import find_pairs
 from .network import (ContactNetwork, branch_vectors, bridges_of_dynamics,
@@ -197,8 +197,8 @@ class Simulation:
                 planar.embed_angular(s.angular_velocity), L, planar.embedded_contacts(c))
 
     def _dynamics_from_state(self, s: State) -> Dynamics:
-        pos, vel, omega, L, (c_pairs, c_image, c_tf) = self._planar_arrays(s)
-        x, shift = wrap(pos, L)
+        x_in, vel, omega, L, (c_pairs, c_image, c_tf) = self._planar_arrays(s)
+        x, shift = wrap(x_in, L)
         i, j, img, _ = find_pairs(x, s.radius, L, self._cutoff())
         r = branch_vectors(x, L, i, j, img)
         consts = self.law.pair_constants(i, j, s.radius, s.material, s.materials, s.mass)
