@@ -70,10 +70,10 @@ MUTATIONS = [
          'D("li", f"select(touch,ri-0*{h},0)"), D("lj", f"select(touch,rj-0*{h},0)")'),
     ], CONTACT_TESTS),
     Mutation("sign_ft_numba", "sign of the tangential force flipped (Numba)", [
-        (NUMBA, "fx = (f_n + fcoh) * nx + sx\n        fy = (f_n + fcoh) * ny + sy\n"
-                "        fz = (f_n + fcoh) * nz + sz",
-         "fx = (f_n + fcoh) * nx - sx\n        fy = (f_n + fcoh) * ny - sy\n"
-         "        fz = (f_n + fcoh) * nz - sz"),
+        (NUMBA, "fx = (f_n + fcoh) * nx + sx\n            fy = (f_n + fcoh) * ny + sy\n"
+                "            fz = (f_n + fcoh) * nz + sz",
+         "fx = (f_n + fcoh) * nx - sx\n            fy = (f_n + fcoh) * ny - sy\n"
+         "            fz = (f_n + fcoh) * nz - sz"),
     ], CONTACT_TESTS),
     Mutation("estar_x1.2", "E* x 1.2", [
         (CONSTS, "estar = 1.0 / ((1 - nu_i ** 2) / E_i + (1 - nu_j ** 2) / E_j)",
@@ -132,7 +132,8 @@ MUTATIONS = [
         (NUMBA, "cap = mu * f_n", "cap = 1.1 * mu * f_n"),
     ], CONTACT_TESTS),
     Mutation("damping_tensile", "damping allowed to make the contact tensile (Numba)", [
-        (NUMBA, "if f_n < 0.0:\n            f_n = 0.0", "if f_n < -1e300:\n            f_n = 0.0"),
+        (NUMBA, "if f_n < 0.0:\n                f_n = 0.0",
+         "if f_n < -1e300:\n                f_n = 0.0"),
     ], CONTACT_TESTS),
     Mutation("no_objective_rotation", "tangential force not rotated with the pair (Numba)", [
         (NUMBA, "s1x = s0x + qx\n    s1y = s0y + qy\n    s1z = s0z + qz",

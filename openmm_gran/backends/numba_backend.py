@@ -21,6 +21,7 @@ from .numba_kernel import kernel
 
 #: below this many candidate pairs the contact pass runs on one thread
 PARALLEL_MIN_PAIRS = 8000
+_EMPTY = np.zeros(1, np.int64)
 
 
 class NumbaBackend(Backend):
@@ -38,6 +39,7 @@ class NumbaBackend(Backend):
 
     def push(self, dyn: Dynamics) -> None:
         self._dyn = dyn
+        self._csr = None  # the pairs of every grain (threads), built at the first use
 
     def advance(self, nsteps: int, strain_rate) -> tuple[int, bool]:
         d = self._dyn
@@ -47,13 +49,20 @@ class NumbaBackend(Backend):
         energy = np.array([d.dissipated, d.cell_work])
         reach = 2.0 * float(s.radius.max()) + s.skin
         # threads only pay for large systems (and hurt on a loaded machine otherwise)
-        nb.set_num_threads(self.threads if len(d.pi) >= PARALLEL_MIN_PAIRS else 1)
+        threads = self.threads if len(d.pi) >= PARALLEL_MIN_PAIRS else 1
+        nb.set_num_threads(threads)
+        if threads > 1:
+            if self._csr is None:
+                self._csr = k.csr_of_pairs(d.pi, d.pj, len(d.x))
+            start, entry = self._csr
+        else:
+            start = entry = _EMPTY
         done, rebuild = k._advance(
             d.x, d.v, d.w, d.force, d.torque, d.lengths, d.pi, d.pj, d.img, d.fc, d.rb,
             c.hertz, c.alpha_t, c.mstar, c.ri, c.rj, c.cap_force, c.cap_a, c.cap_rupture,
             s.mass, s.inertia, s.fixed, d.build_x, d.build_lengths, s.skin, reach,
             float(s.friction), float(s.damping_ratio), s.dt, int(nsteps),
-            np.asarray(strain_rate, float), d.mid_step, energy)
+            np.asarray(strain_rate, float), d.mid_step, energy, start, entry)
         d.mid_step = bool(rebuild)
         d.dissipated, d.cell_work = float(energy[0]), float(energy[1])
         d.step += int(done)

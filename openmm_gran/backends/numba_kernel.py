@@ -35,19 +35,28 @@ import math
 import numba as nb
 import numpy as np
 
+#: pairs per block of the contact pass: the unit of work of a thread, and of the partial
+#: sums of the energy book-keeping (fixed, so that results do not depend on the threads)
+BLOCK = 2048
+
 
 @nb.njit(cache=True, inline="always")
 def _cross(ax, ay, az, bx, by, bz):
     return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
 
 
-@nb.njit(cache=True, parallel=True)
-def _contact_pass(x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, rj_a,
-                  cf_a, ca_a, cd_a, mu, zeta, dt, out_n, out_diss, out_virial, out_arm):
-    """Contact update of every pair (ENGINE.md 'Contact update'); writes fc, rb in place,
-    the unit normals to out_n, per-pair dissipation and the diagonal virial Fc_a r_a."""
-    P = pi.shape[0]
-    for c in nb.prange(P):
+@nb.njit(cache=True)
+def _pairs(c0, c1, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, rj_a,
+           cf_a, ca_a, cd_a, mu, zeta, dt, erate, direct, force, torque, out_t, out_arm):
+    """Contact update of the pairs c0 <= c < c1 (ENGINE.md 'Contact update'): writes fc, rb
+    in place and returns (dissipation (J), sum_c sum_a Fc_a r_a erate_a (W)) of the block.
+
+    direct: scatter the forces and torques into force, torque (one thread: fused pass);
+    otherwise store the torque direction n x Fc in out_t and the lever arms in out_arm for
+    `_gather` (threads: no two threads write one grain)."""
+    dsum = 0.0
+    wsum = 0.0
+    for c in range(c0, c1):
         i = pi[c]
         j = pj[c]
         rx = x[j, 0] + img[c, 0] * L[0] - x[i, 0]
@@ -55,15 +64,8 @@ def _contact_pass(x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, r
         rz = x[j, 2] + img[c, 2] * L[2] - x[i, 2]
         ri = ri_a[c]
         rj = rj_a[c]
-        kh = hertz[c]
-        at = alpha_t[c]
-        cf = cf_a[c]
-        ca = ca_a[c]
-        cd = cd_a[c]
         d2 = rx * rx + ry * ry + rz * rz
-        d = math.sqrt(d2)
         s = ri + rj
-        h = (s * s - d2) / (s + d)
         # old state
         rbx = rb[c, 0]
         rby = rb[c, 1]
@@ -74,8 +76,28 @@ def _contact_pass(x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, r
         rb[c, 0] = rx
         rb[c, 1] = ry
         rb[c, 2] = rz
+        rb2 = rbx * rbx + rby * rby + rbz * rbz
+        # cheap exit (the open candidates): apart now (h <= 0: h = (s^2 - d^2)/(s + d)
+        # below has the sign of s^2 - d^2) and at the last step, and no force: the update
+        # gives Fc = 0, no dissipation, no work
+        if d2 >= s * s and fox == 0.0 and foy == 0.0 and foz == 0.0 \
+                and s - math.sqrt(rb2) <= 0.0:
+            if not direct:
+                out_t[c, 0] = 0.0
+                out_t[c, 1] = 0.0
+                out_t[c, 2] = 0.0
+                out_arm[c, 0] = 0.0
+                out_arm[c, 1] = 0.0
+            continue
+        kh = hertz[c]
+        at = alpha_t[c]
+        cf = cf_a[c]
+        ca = ca_a[c]
+        cd = cd_a[c]
+        d = math.sqrt(d2)
+        h = (s * s - d2) / (s + d)
         # stored energy of the contact at the last step (for the dissipation diagnostic)
-        rbn = math.sqrt(rbx * rbx + rby * rby + rbz * rbz)
+        rbn = math.sqrt(rb2)
         h_o = s - rbn
         bridged_o = h_o > 0.0 or (fox * fox + foy * foy + foz * foz) > 0.0
         e_old = 0.0
@@ -86,9 +108,10 @@ def _contact_pass(x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, r
         s0y = 0.0
         s0z = 0.0
         if rbn > 0.0:
-            nox = rbx / rbn
-            noy = rby / rbn
-            noz = rbz / rbn
+            ib = 1.0 / rbn
+            nox = rbx * ib
+            noy = rby * ib
+            noz = rbz * ib
         if h_o > 0.0:
             e_old = @@NORMAL_ENERGY_OLD@@
             fdn = fox * nox + foy * noy + foz * noz
@@ -97,9 +120,10 @@ def _contact_pass(x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, r
             s0z = foz - fdn * noz
             @@TANGENTIAL_ENERGY_OLD@@
         @@COHESION_ENERGY_OLD@@
-        nx = rx / d
-        ny = ry / d
-        nz = rz / d
+        idist = 1.0 / d
+        nx = rx * idist
+        ny = ry * idist
+        nz = rz * idist
         # relative displacement of the contact points (lever arms R - h/2, normal averaged
         # over the step: exact to third order for a rigid rotation of the pair)
         li = ri - 0.5 * h
@@ -118,163 +142,260 @@ def _contact_pass(x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, r
             fx = fcoh * nx
             fy = fcoh * ny
             fz = fcoh * nz
-            fc[c, 0] = fx
-            fc[c, 1] = fy
-            fc[c, 2] = fz
-            out_n[c, 0] = 0.0
-            out_n[c, 1] = 0.0
-            out_n[c, 2] = 0.0
-            out_arm[c, 0] = 0.0
-            out_arm[c, 1] = 0.0
-            # work of the forces over the step minus the change of stored energy
-            out_diss[c] = -0.5 * ((fox + fx) * dx + (foy + fy) * dy + (foz + fz) * dz) \
-                - (e_new - e_old)
-            out_virial[c, 0] = fx * rx
-            out_virial[c, 1] = fy * ry
-            out_virial[c, 2] = fz * rz
-            continue
-        out_n[c, 0] = nx
-        out_arm[c, 0] = li
-        out_arm[c, 1] = lj
-        out_n[c, 1] = ny
-        out_n[c, 2] = nz
-        f_el = @@NORMAL_FORCE@@
-        kn = @@NORMAL_STIFFNESS@@
-        dn = dx * nx + dy * ny + dz * nz
-        dtx = dx - dn * nx
-        dty = dy - dn * ny
-        dtz = dz - dn * nz
-        f_d = @@DAMPING_FORCE@@
-        f_n = f_el + f_d
-        if f_n < 0.0:
-            f_n = 0.0
-        sx = 0.0
-        sy = 0.0
-        sz = 0.0
-        e_new = @@NORMAL_ENERGY@@
-        @@TANGENTIAL@@
-        fcoh = 0.0
-        @@COHESION_CONTACT@@
-        fx = (f_n + fcoh) * nx + sx
-        fy = (f_n + fcoh) * ny + sy
-        fz = (f_n + fcoh) * nz + sz
+            li = 0.0
+            lj = 0.0
+        else:
+            f_el = @@NORMAL_FORCE@@
+            kn = @@NORMAL_STIFFNESS@@
+            dn = dx * nx + dy * ny + dz * nz
+            dtx = dx - dn * nx
+            dty = dy - dn * ny
+            dtz = dz - dn * nz
+            f_d = @@DAMPING_FORCE@@
+            f_n = f_el + f_d
+            if f_n < 0.0:
+                f_n = 0.0
+            sx = 0.0
+            sy = 0.0
+            sz = 0.0
+            e_new = @@NORMAL_ENERGY@@
+            @@TANGENTIAL@@
+            fcoh = 0.0
+            @@COHESION_CONTACT@@
+            fx = (f_n + fcoh) * nx + sx
+            fy = (f_n + fcoh) * ny + sy
+            fz = (f_n + fcoh) * nz + sz
         fc[c, 0] = fx
         fc[c, 1] = fy
         fc[c, 2] = fz
         # dissipation = trapezoidal work of the contact force over the step minus the
         # change of stored energy (consistent with the velocity-Verlet step)
-        out_diss[c] = -0.5 * ((fox + fx) * dx + (foy + fy) * dy + (foz + fz) * dz) \
+        dsum += -0.5 * ((fox + fx) * dx + (foy + fy) * dy + (foz + fz) * dz) \
             - (e_new - e_old)
-        out_virial[c, 0] = fx * rx
-        out_virial[c, 1] = fy * ry
-        out_virial[c, 2] = fz * rz
+        wsum += fx * rx * erate[0] + fy * ry * erate[1] + fz * rz * erate[2]
+        # forces and torques (ENGINE.md step 5): F_j += Fc, F_i -= Fc, T = -l n x Fc
+        tx, ty, tz = _cross(nx, ny, nz, fx, fy, fz)
+        if direct:
+            force[j, 0] += fx
+            force[j, 1] += fy
+            force[j, 2] += fz
+            force[i, 0] -= fx
+            force[i, 1] -= fy
+            force[i, 2] -= fz
+            torque[i, 0] -= li * tx
+            torque[i, 1] -= li * ty
+            torque[i, 2] -= li * tz
+            torque[j, 0] -= lj * tx
+            torque[j, 1] -= lj * ty
+            torque[j, 2] -= lj * tz
+        else:
+            out_t[c, 0] = tx
+            out_t[c, 1] = ty
+            out_t[c, 2] = tz
+            out_arm[c, 0] = li
+            out_arm[c, 1] = lj
+    return dsum, wsum
+
+
+@nb.njit(cache=True, parallel=True)
+def _pairs_parallel(x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, rj_a,
+                    cf_a, ca_a, cd_a, mu, zeta, dt, erate, out_t, out_arm, part):
+    """`_pairs` over the blocks of BLOCK pairs in parallel; part[b] = the block's sums."""
+    P = pi.shape[0]
+    nblk = (P + BLOCK - 1) // BLOCK
+    for b in nb.prange(nblk):
+        c0 = b * BLOCK
+        c1 = min(P, c0 + BLOCK)
+        dsum, wsum = _pairs(c0, c1, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar,
+                            ri_a, rj_a, cf_a, ca_a, cd_a, mu, zeta, dt, erate, False,
+                            out_t, out_t, out_t, out_arm)
+        part[b, 0] = dsum
+        part[b, 1] = wsum
+
+
+@nb.njit(cache=True, parallel=True)
+def _gather(start, entry, fc, out_t, out_arm, force, torque):
+    """Forces and torques of every grain from its pairs (CSR of `csr_of_pairs`), summed in
+    the order of the one-thread scatter: bit for bit the same sums."""
+    N = force.shape[0]
+    for g in nb.prange(N):
+        fx = 0.0
+        fy = 0.0
+        fz = 0.0
+        tx = 0.0
+        ty = 0.0
+        tz = 0.0
+        for k in range(start[g], start[g + 1]):
+            e = entry[k]
+            c = e >> 1
+            side = e & 1
+            if side == 1:
+                fx += fc[c, 0]
+                fy += fc[c, 1]
+                fz += fc[c, 2]
+            else:
+                fx -= fc[c, 0]
+                fy -= fc[c, 1]
+                fz -= fc[c, 2]
+            arm = out_arm[c, side]
+            tx -= arm * out_t[c, 0]
+            ty -= arm * out_t[c, 1]
+            tz -= arm * out_t[c, 2]
+        force[g, 0] = fx
+        force[g, 1] = fy
+        force[g, 2] = fz
+        torque[g, 0] = tx
+        torque[g, 1] = ty
+        torque[g, 2] = tz
 
 
 @nb.njit(cache=True)
-def _scatter(pi, pj, fc, n, arm_i, arm_j, force, torque):
-    force[:] = 0.0
-    torque[:] = 0.0
-    for c in range(pi.shape[0]):
-        fx = fc[c, 0]
-        fy = fc[c, 1]
-        fz = fc[c, 2]
-        if fx == 0.0 and fy == 0.0 and fz == 0.0:
-            continue
-        i = pi[c]
-        j = pj[c]
-        force[j, 0] += fx
-        force[j, 1] += fy
-        force[j, 2] += fz
-        force[i, 0] -= fx
-        force[i, 1] -= fy
-        force[i, 2] -= fz
-        tx, ty, tz = _cross(n[c, 0], n[c, 1], n[c, 2], fx, fy, fz)
-        torque[i, 0] -= arm_i[c] * tx
-        torque[i, 1] -= arm_i[c] * ty
-        torque[i, 2] -= arm_i[c] * tz
-        torque[j, 0] -= arm_j[c] * tx
-        torque[j, 1] -= arm_j[c] * ty
-        torque[j, 2] -= arm_j[c] * tz
+def csr_of_pairs(pi, pj, n):
+    """The pairs of every grain, for `_gather`: (start (n+1,), entry (2P,)) with
+    entry[start[g]:start[g+1]] = 2 c + side (side 0: g is pi[c], 1: g is pj[c]), c
+    ascending."""
+    P = pi.shape[0]
+    start = np.zeros(n + 1, np.int64)
+    for c in range(P):
+        start[pi[c] + 1] += 1
+        start[pj[c] + 1] += 1
+    for g in range(n):
+        start[g + 1] += start[g]
+    fill = start[:-1].copy()
+    entry = np.empty(2 * P, np.int64)
+    for c in range(P):
+        entry[fill[pi[c]]] = 2 * c
+        fill[pi[c]] += 1
+        entry[fill[pj[c]]] = 2 * c + 1
+        fill[pj[c]] += 1
+    return start, entry
+
+
+@nb.njit(cache=True, parallel=True)
+def _kick_and_predict(x, v, w, force, torque, hm, hi, fixed, build_x, ratio, scale, dt,
+                      kick):
+    """First half kick (if kick); returns the largest squared displacement since the build,
+    relative to the affine flow, of the positions after this step's drift."""
+    N = x.shape[0]
+    umax2 = 0.0
+    for i in nb.prange(N):
+        u2 = 0.0
+        if fixed[i]:
+            for a in range(3):
+                u = x[i, a] - scale[a] * build_x[i, a]
+                u2 += u * u
+        else:
+            for a in range(3):
+                if kick:
+                    v[i, a] += hm[i] * force[i, a]
+                    w[i, a] += hi[i] * torque[i, a]
+                u = ratio[a] * x[i, a] + dt * v[i, a] - scale[a] * build_x[i, a]
+                u2 += u * u
+        umax2 = max(umax2, u2)
+    return umax2
+
+
+@nb.njit(cache=True, parallel=True)
+def _drift(x, v, w, psi, fixed, ratio, dt):
+    """Affine flow and drift of the positions; rotation increments psi = dt w."""
+    N = x.shape[0]
+    for i in nb.prange(N):
+        for a in range(3):
+            if not fixed[i]:
+                x[i, a] = ratio[a] * x[i, a] + dt * v[i, a]
+            psi[i, a] = dt * w[i, a]
+
+
+@nb.njit(cache=True, parallel=True)
+def _kick(v, w, force, torque, hm, hi, fixed):
+    """Second half kick (grains marked fixed keep v = w = 0)."""
+    N = v.shape[0]
+    for i in nb.prange(N):
+        for a in range(3):
+            if fixed[i]:
+                v[i, a] = 0.0
+                w[i, a] = 0.0
+            else:
+                v[i, a] += hm[i] * force[i, a]
+                w[i, a] += hi[i] * torque[i, a]
 
 
 @nb.njit(cache=True)
 def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mstar, ri_a,
              rj_a, cf_a, ca_a, cd_a, mass, inertia, fixed, build_x, build_L, skin, reach,
-             mu, zeta, dt, nsteps, erate, skip_first_kick, energy):
+             mu, zeta, dt, nsteps, erate, skip_first_kick, energy, start, entry):
     """Run up to nsteps; return (steps_done, needs_rebuild). energy[0] += dissipation,
-    energy[1] += work of the cell (J)."""
+    energy[1] += work of the cell (J).
+
+    With the CSR (start, entry) of `csr_of_pairs` (start of length N + 1), blocks of pairs
+    run in parallel on numba's threads, then the forces are gathered per grain; without
+    it (start of length 1) one fused pass over the pairs does the contact update, the
+    scatter and the energy sums. Both give bit for bit the same results."""
     N = x.shape[0]
     P = pi.shape[0]
+    threaded = start.shape[0] == N + 1
+    nblk = (P + BLOCK - 1) // BLOCK
     psi = np.empty((N, 3))
-    nrm = np.empty((P, 3))
-    diss = np.empty(P)
-    vir = np.empty((P, 3))
-    arm = np.empty((P, 2))
+    hm = np.empty(N)
+    hi = np.empty(N)
+    for i in range(N):
+        hm[i] = 0.5 * dt / mass[i]
+        hi[i] = 0.5 * dt / inertia[i]
+    if threaded:
+        out_t = np.empty((P, 3))
+        out_arm = np.empty((P, 2))
+    else:
+        out_t = np.empty((0, 3))
+        out_arm = np.empty((0, 2))
+    part = np.empty((nblk, 2))
     Lnew = np.empty(3)
     ratio = np.empty(3)
+    scale = np.empty(3)
     for step in range(nsteps):
-        if not (step == 0 and skip_first_kick):
-            for i in range(N):
-                if fixed[i]:
-                    continue
-                for a in range(3):
-                    v[i, a] += 0.5 * dt * force[i, a] / mass[i]
-                    w[i, a] += 0.5 * dt * torque[i, a] / inertia[i]
         emax = 0.0
         for a in range(3):
             Lnew[a] = L[a] * (1.0 + erate[a] * dt)
             ratio[a] = Lnew[a] / L[a]
-            e = abs(Lnew[a] / build_L[a] - 1.0)
+            scale[a] = Lnew[a] / build_L[a]
+            e = abs(scale[a] - 1.0)
             if e > emax:
                 emax = e
-        umax2 = 0.0
-        for i in range(N):
-            u2 = 0.0
-            for a in range(3):
-                if fixed[i]:
-                    xn = x[i, a]
-                else:
-                    xn = ratio[a] * x[i, a] + dt * v[i, a]
-                u = xn - Lnew[a] / build_L[a] * build_x[i, a]
-                u2 += u * u
-            if u2 > umax2:
-                umax2 = u2
+        umax2 = _kick_and_predict(x, v, w, force, torque, hm, hi, fixed, build_x, ratio,
+                                  scale, dt, not (step == 0 and skip_first_kick))
         if 2.0 * math.sqrt(umax2) + emax * reach >= skin:
             return step, True
-        for i in range(N):
-            for a in range(3):
-                if not fixed[i]:
-                    x[i, a] = ratio[a] * x[i, a] + dt * v[i, a]
-                psi[i, a] = dt * w[i, a]
+        _drift(x, v, w, psi, fixed, ratio, dt)
         for a in range(3):
             L[a] = Lnew[a]
-        _contact_pass(x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, rj_a,
-                      cf_a, ca_a, cd_a, mu, zeta, dt, nrm, diss, vir, arm)
-        _scatter(pi, pj, fc, nrm, arm[:, 0], arm[:, 1], force, torque)
-        wsum = 0.0
+        if threaded:
+            _pairs_parallel(x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a,
+                            rj_a, cf_a, ca_a, cd_a, mu, zeta, dt, erate, out_t, out_arm,
+                            part)
+            _gather(start, entry, fc, out_t, out_arm, force, torque)
+        else:
+            force[:] = 0.0
+            torque[:] = 0.0
+            for b in range(nblk):
+                c0 = b * BLOCK
+                dsum, wsum = _pairs(c0, min(P, c0 + BLOCK), x, L, pi, pj, img, fc, rb, psi,
+                                    hertz, alpha_t, mstar, ri_a, rj_a, cf_a, ca_a, cd_a, mu,
+                                    zeta, dt, erate, True, force, torque, out_t, out_arm)
+                part[b, 0] = dsum
+                part[b, 1] = wsum
         dsum = 0.0
-        for c in range(P):
-            dsum += diss[c]
-            for a in range(3):
-                wsum += vir[c, a] * erate[a]
+        wsum = 0.0
+        for b in range(nblk):
+            dsum += part[b, 0]
+            wsum += part[b, 1]
         energy[0] += dsum
         energy[1] -= wsum * dt
-        for i in range(N):
-            if fixed[i]:
-                for a in range(3):
-                    v[i, a] = 0.0
-                    w[i, a] = 0.0
-                continue
-            for a in range(3):
-                v[i, a] += 0.5 * dt * force[i, a] / mass[i]
-                w[i, a] += 0.5 * dt * torque[i, a] / inertia[i]
+        _kick(v, w, force, torque, hm, hi, fixed)
     return nsteps, False
 '''
 
 _TANGENTIAL = r'''
 if mu > 0.0:
     kt = @@KT@@
-    s_mag = math.sqrt(s0x * s0x + s0y * s0y + s0z * s0z)
     tw = 0.5 * ((psi[i, 0] + psi[j, 0]) * nx + (psi[i, 1] + psi[j, 1]) * ny
                 + (psi[i, 2] + psi[j, 2]) * nz)
     px, py, pz = _cross(nox, noy, noz, nx, ny, nz)
@@ -289,27 +410,25 @@ if mu > 0.0:
     s1x -= sn * nx
     s1y -= sn * ny
     s1z -= sn * nz
-    s1_mag = math.sqrt(s1x * s1x + s1y * s1y + s1z * s1z)
-    if s1_mag > 0.0:
-        k = s_mag / s1_mag
+    # restore the magnitude |S| (k), times the unloading rescale
+    s1_2 = s1x * s1x + s1y * s1y + s1z * s1z
+    if s1_2 > 0.0:
+        k = math.sqrt((s0x * s0x + s0y * s0y + s0z * s0z) / s1_2)
     else:
         k = 0.0
+    if h_o > 0.0:
+        k *= (@@RESCALE@@)
     s1x *= k
     s1y *= k
     s1z *= k
-    if h_o > 0.0:
-        scale = @@RESCALE@@
-        s1x *= scale
-        s1y *= scale
-        s1z *= scale
     trx = s1x - kt * dtx
     try_ = s1y - kt * dty
     trz = s1z - kt * dtz
     tr2 = trx * trx + try_ * try_ + trz * trz
-    tr = math.sqrt(tr2)
     cap = mu * f_n
-    if tr > cap:
-        fac = cap / tr if tr > 0.0 else 0.0
+    # Coulomb test on the squared norms (tr2 > cap^2 >= 0: no division by zero)
+    if tr2 > cap * cap:
+        fac = cap / math.sqrt(tr2)
     else:
         fac = 1.0
     sx = trx * fac
@@ -371,7 +490,7 @@ def source(law) -> str:
         old = _TANGENTIAL_ENERGY_OLD.replace(
             "@@NORMAL_STIFFNESS_OLD@@", sc(N.formula("stiffness"), h="h_o")).replace(
             "@@KT_OLD@@", sc(T.formula("energy_coefficient"), kn="kn_o"))
-        body = body.replace("@@TANGENTIAL@@", _indent(tang, 8))
+        body = body.replace("@@TANGENTIAL@@", _indent(tang, 12))
         body = body.replace("@@TANGENTIAL_ENERGY_OLD@@", _indent(old, 12))
     else:
         body = body.replace("@@TANGENTIAL@@", "pass")
@@ -389,7 +508,7 @@ def source(law) -> str:
             "@@COH_CONTACT_ENERGY@@", sc(C.formula("contact_energy")))
         body = body.replace("@@COHESION_ENERGY_OLD@@", _indent(coh_old, 8))
         body = body.replace("@@COHESION_DISTANT@@", _indent(dist, 12))
-        body = body.replace("@@COHESION_CONTACT@@", _indent(cont, 8))
+        body = body.replace("@@COHESION_CONTACT@@", _indent(cont, 12))
     else:
         for k in ("COHESION_ENERGY_OLD", "COHESION_DISTANT", "COHESION_CONTACT"):
             body = body.replace(f"@@{k}@@", "pass")
