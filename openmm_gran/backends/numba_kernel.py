@@ -47,9 +47,14 @@ def _cross(ax, ay, az, bx, by, bz):
 
 @nb.njit(cache=True)
 def _pairs(c0, c1, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, rj_a,
-           cf_a, ca_a, cd_a, mu, zeta, dt, erate, direct, force, torque, out_t, out_arm):
+           cf_a, ca_a, cd_a, mu, zeta, dt, erate, estore, fresh, direct, force, torque,
+           out_t, out_arm):
     """Contact update of the pairs c0 <= c < c1 (ENGINE.md 'Contact update'): writes fc, rb
     in place and returns (dissipation (J), sum_c sum_a Fc_a r_a erate_a (W)) of the block.
+
+    estore[c]: the energy stored in the contact (J) at the last step, for the dissipation
+    diagnostic; fresh: compute it from (fc, rb) instead (first step of a call), then store
+    the new one.
 
     direct: scatter the forces and torques into force, torque (one thread: fused pass);
     otherwise store the torque direction n x Fc in out_t and the lever arms in out_arm for
@@ -82,6 +87,7 @@ def _pairs(c0, c1, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, 
         # gives Fc = 0, no dissipation, no work
         if d2 >= s * s and fox == 0.0 and foy == 0.0 and foz == 0.0 \
                 and s - math.sqrt(rb2) <= 0.0:
+            estore[c] = 0.0
             if not direct:
                 out_t[c, 0] = 0.0
                 out_t[c, 1] = 0.0
@@ -96,7 +102,6 @@ def _pairs(c0, c1, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, 
         cd = cd_a[c]
         d = math.sqrt(d2)
         h = (s * s - d2) / (s + d)
-        # stored energy of the contact at the last step (for the dissipation diagnostic)
         rbn = math.sqrt(rb2)
         h_o = s - rbn
         bridged_o = h_o > 0.0 or (fox * fox + foy * foy + foz * foz) > 0.0
@@ -113,13 +118,18 @@ def _pairs(c0, c1, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, 
             noy = rby * ib
             noz = rbz * ib
         if h_o > 0.0:
-            e_old = @@NORMAL_ENERGY_OLD@@
             fdn = fox * nox + foy * noy + foz * noz
             s0x = fox - fdn * nox
             s0y = foy - fdn * noy
             s0z = foz - fdn * noz
-            @@TANGENTIAL_ENERGY_OLD@@
-        @@COHESION_ENERGY_OLD@@
+        if fresh:
+            # first step of a call: the energy of the last step from (Fc, Rb)
+            if h_o > 0.0:
+                e_old = @@NORMAL_ENERGY_OLD@@
+                @@TANGENTIAL_ENERGY_OLD@@
+            @@COHESION_ENERGY_OLD@@
+        else:
+            e_old = estore[c]
         idist = 1.0 / d
         nx = rx * idist
         ny = ry * idist
@@ -168,6 +178,7 @@ def _pairs(c0, c1, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, 
         fc[c, 0] = fx
         fc[c, 1] = fy
         fc[c, 2] = fz
+        estore[c] = e_new
         # dissipation = trapezoidal work of the contact force over the step minus the
         # change of stored energy (consistent with the velocity-Verlet step)
         dsum += -0.5 * ((fox + fx) * dx + (foy + fy) * dy + (foz + fz) * dz) \
@@ -199,7 +210,8 @@ def _pairs(c0, c1, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, 
 
 @nb.njit(cache=True, parallel=True)
 def _pairs_parallel(x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, rj_a,
-                    cf_a, ca_a, cd_a, mu, zeta, dt, erate, out_t, out_arm, part):
+                    cf_a, ca_a, cd_a, mu, zeta, dt, erate, estore, fresh, out_t, out_arm,
+                    part):
     """`_pairs` over the blocks of BLOCK pairs in parallel; part[b] = the block's sums."""
     P = pi.shape[0]
     nblk = (P + BLOCK - 1) // BLOCK
@@ -207,8 +219,8 @@ def _pairs_parallel(x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a,
         c0 = b * BLOCK
         c1 = min(P, c0 + BLOCK)
         dsum, wsum = _pairs(c0, c1, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar,
-                            ri_a, rj_a, cf_a, ca_a, cd_a, mu, zeta, dt, erate, False,
-                            out_t, out_t, out_t, out_arm)
+                            ri_a, rj_a, cf_a, ca_a, cd_a, mu, zeta, dt, erate, estore,
+                            fresh, False, out_t, out_t, out_t, out_arm)
         part[b, 0] = dsum
         part[b, 1] = wsum
 
@@ -348,6 +360,7 @@ def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mst
         out_t = np.empty((0, 3))
         out_arm = np.empty((0, 2))
     part = np.empty((nblk, 2))
+    estore = np.empty(P)
     Lnew = np.empty(3)
     ratio = np.empty(3)
     scale = np.empty(3)
@@ -369,8 +382,8 @@ def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mst
             L[a] = Lnew[a]
         if threaded:
             _pairs_parallel(x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a,
-                            rj_a, cf_a, ca_a, cd_a, mu, zeta, dt, erate, out_t, out_arm,
-                            part)
+                            rj_a, cf_a, ca_a, cd_a, mu, zeta, dt, erate, estore, step == 0,
+                            out_t, out_arm, part)
             _gather(start, entry, fc, out_t, out_arm, force, torque)
         else:
             force[:] = 0.0
@@ -379,7 +392,8 @@ def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mst
                 c0 = b * BLOCK
                 dsum, wsum = _pairs(c0, min(P, c0 + BLOCK), x, L, pi, pj, img, fc, rb, psi,
                                     hertz, alpha_t, mstar, ri_a, rj_a, cf_a, ca_a, cd_a, mu,
-                                    zeta, dt, erate, True, force, torque, out_t, out_arm)
+                                    zeta, dt, erate, estore, step == 0, True, force, torque,
+                                    out_t, out_arm)
                 part[b, 0] = dsum
                 part[b, 1] = wsum
         dsum = 0.0
@@ -491,7 +505,7 @@ def source(law) -> str:
             "@@NORMAL_STIFFNESS_OLD@@", sc(N.formula("stiffness"), h="h_o")).replace(
             "@@KT_OLD@@", sc(T.formula("energy_coefficient"), kn="kn_o"))
         body = body.replace("@@TANGENTIAL@@", _indent(tang, 12))
-        body = body.replace("@@TANGENTIAL_ENERGY_OLD@@", _indent(old, 12))
+        body = body.replace("@@TANGENTIAL_ENERGY_OLD@@", _indent(old, 16))
     else:
         body = body.replace("@@TANGENTIAL@@", "pass")
         body = body.replace("@@TANGENTIAL_ENERGY_OLD@@", "pass")
@@ -506,7 +520,7 @@ def source(law) -> str:
         cont = _COHESION_CONTACT.replace(
             "@@COH_CONTACT_FORCE@@", sc(C.formula("contact_force"))).replace(
             "@@COH_CONTACT_ENERGY@@", sc(C.formula("contact_energy")))
-        body = body.replace("@@COHESION_ENERGY_OLD@@", _indent(coh_old, 8))
+        body = body.replace("@@COHESION_ENERGY_OLD@@", _indent(coh_old, 12))
         body = body.replace("@@COHESION_DISTANT@@", _indent(dist, 12))
         body = body.replace("@@COHESION_CONTACT@@", _indent(cont, 12))
     else:
