@@ -62,3 +62,23 @@ def _find_pairs_bruteforce(x, radius, lengths, skin):
     img = np.concatenate(out_img).reshape(-1, 3); d = np.concatenate(out_d)
     order = np.lexsort((img[:, 2], img[:, 1], img[:, 0], j, i))
     return i[order], j[order], img[order], d[order]
+
+
+def spatial_order(x: np.ndarray, lengths: np.ndarray, cell: float) -> np.ndarray:
+    """A permutation of the grains that keeps neighbours close in memory: the Morton
+    (Z-order) key of the cubic cells of side about ``cell`` (m) holding the (wrapped)
+    positions, ties kept in the given order. Cheap for any cell shape (only keys: no
+    array over the cells, so a flat cell with L3 >> L1, L2 costs nothing more)."""
+    x = np.asarray(x, dtype=np.float64)
+    lengths = np.asarray(lengths, dtype=np.float64)
+    if len(x) == 0:
+        return np.zeros(0, np.int64)
+    n = np.clip(np.floor(lengths / cell), 1, 2 ** 21 - 1).astype(np.int64)
+    ci = np.floor((x / lengths - np.floor(x / lengths)) * n).astype(np.int64)
+    ci = np.clip(ci, 0, n - 1)
+    key = np.zeros(len(x), np.int64)
+    for b in range(21):
+        for a in range(3):
+            key |= ((ci[:, a] >> b) & 1) << (3 * b + a)
+    return np.argsort(key, kind="stable")
+

@@ -1,13 +1,32 @@
 """Fast CPU backend: the time step of docs/ENGINE.md compiled with Numba, double precision.
 
-Threads: the contact pass runs in parallel over pairs when asked (``threads`` argument,
-or the environment variable OPENMM_GRAN_THREADS) and the system has at least
-PARALLEL_MIN_PAIRS candidate pairs. The default is one thread: on a 2-core machine shared
-with other work, two threads measured up to 2x *slower* (they wait for each other).
+Layout. At every `push` (start, neighbour-list rebuild, impulses ...) the backend copies
+the state into its own arrays: grains in a spatial (Morton) order of cells of about one
+interaction range (`neighbors.spatial_order`), pairs sorted by their first then second
+grain in that order, indices as int32 and images as int8 when they fit. Neighbouring grains
+then sit close in memory, whatever the order of the file. `pull` copies the state back into
+the engine's `Dynamics` in its own order (only when steps ran since the last pull), so the
+engine never sees the permutation.
+
+Threads: the contact pass runs in parallel over blocks of pairs when asked (``threads``
+argument, or the environment variable OPENMM_GRAN_THREADS) and the system has at least
+PARALLEL_MIN_PAIRS candidate pairs; forces and torques are then gathered per grain (CSR of
+its pairs), in the order of the one-thread scatter, so that any number of threads gives bit
+for bit the same run. The default is one thread: on a 2-core machine shared with other
+work, two threads can be slower than one (they wait for each other).
 
 It reproduces the OpenMM custom-force backend to round-off (tests/test_openmm_backend.py)
 and also keeps the energy book-keeping (dissipation, work of the cell) that the energy
 balance test checks.
+
+Where the time goes (dense glass beads at 100 kPa, 4.4 candidate pairs per grain, 69 %
+of them in contact; one thread, CPU time on the shared 2-core development machine): see
+the table in docs/ARCHITECTURE.md ("Numba step: where the time goes"). In short, the
+fused pass over the pairs (geometry, Hertz-Mindlin update with the objectivity rotation,
+Coulomb cap, energy book-keeping, scatter) is about 90 % of a step; the three passes over
+the grains (half kicks, drift, neighbour-list validity) the rest; a list rebuild (SciPy's
+k-d tree or the cell list, history carried over by the engine, the permutation here) costs
+about as much as 20 to 30 steps and is rare in dense states.
 """
 from __future__ import annotations
 
@@ -16,12 +35,14 @@ import os
 import numba as nb
 import numpy as np
 
+from ..neighbors import spatial_order
 from .base import Backend, Dynamics, Static
 from .numba_kernel import kernel
 
 #: below this many candidate pairs the contact pass runs on one thread
 PARALLEL_MIN_PAIRS = 8000
 _EMPTY = np.zeros(1, np.int64)
+_CONSTS = ("hertz", "alpha_t", "mstar", "ri", "rj", "cap_force", "cap_a", "cap_rupture")
 
 
 class NumbaBackend(Backend):
@@ -34,17 +55,48 @@ class NumbaBackend(Backend):
     def __init__(self, static: Static, threads: int | None = None):
         super().__init__(static)
         self._dyn: Dynamics | None = None
+        self._stale = False
         env = os.environ.get("OPENMM_GRAN_THREADS")
         self.threads = min(int(threads or env or 1), nb.config.NUMBA_NUM_THREADS)
 
     def push(self, dyn: Dynamics) -> None:
+        """Take the state: copy it into the backend's spatial order (see module doc)."""
         self._dyn = dyn
+        self._stale = False
+        s = self.static
+        n = len(dyn.x)
+        cell = 2.0 * float(s.radius.max()) + s.skin if n else 1.0
+        g = spatial_order(dyn.x, dyn.lengths, cell)
+        inv = np.empty(n, np.int64)
+        inv[g] = np.arange(n)
+        pi, pj = inv[dyn.pi], inv[dyn.pj]
+        p = np.lexsort((pj, pi))
+        itype = np.int32 if n < 2 ** 31 - 1 else np.int64
+        img = dyn.img[p]
+        if len(img) == 0 or np.abs(img).max() < 127:
+            img = img.astype(np.int8)
+        self._g, self._p = g, p
+        take = lambda a, idx: np.ascontiguousarray(a[idx])  # noqa: E731
+        self._x = take(dyn.x, g)
+        self._v = take(dyn.v, g)
+        self._w = take(dyn.w, g)
+        self._force = take(dyn.force, g)
+        self._torque = take(dyn.torque, g)
+        self._build_x = take(dyn.build_x, g)
+        self._mass = take(s.mass, g)
+        self._inertia = take(s.inertia, g)
+        self._fixed = take(s.fixed, g)
+        self._pi = pi[p].astype(itype)
+        self._pj = pj[p].astype(itype)
+        self._img = np.ascontiguousarray(img)
+        self._fc = take(dyn.fc, p)
+        self._rb = take(dyn.rb, p)
+        self._consts = [take(getattr(dyn.consts, k), p) for k in _CONSTS]
         self._csr = None  # the pairs of every grain (threads), built at the first use
 
     def advance(self, nsteps: int, strain_rate) -> tuple[int, bool]:
         d = self._dyn
         s = self.static
-        c = d.consts
         k = kernel(s.law())
         energy = np.array([d.dissipated, d.cell_work])
         reach = 2.0 * float(s.radius.max()) + s.skin
@@ -53,14 +105,15 @@ class NumbaBackend(Backend):
         nb.set_num_threads(threads)
         if threads > 1:
             if self._csr is None:
-                self._csr = k.csr_of_pairs(d.pi, d.pj, len(d.x))
+                self._csr = k.csr_of_pairs(self._pi, self._pj, len(self._x))
             start, entry = self._csr
         else:
             start = entry = _EMPTY
+        self._stale = True
         done, rebuild = k._advance(
-            d.x, d.v, d.w, d.force, d.torque, d.lengths, d.pi, d.pj, d.img, d.fc, d.rb,
-            c.hertz, c.alpha_t, c.mstar, c.ri, c.rj, c.cap_force, c.cap_a, c.cap_rupture,
-            s.mass, s.inertia, s.fixed, d.build_x, d.build_lengths, s.skin, reach,
+            self._x, self._v, self._w, self._force, self._torque, d.lengths, self._pi,
+            self._pj, self._img, self._fc, self._rb, *self._consts, self._mass,
+            self._inertia, self._fixed, self._build_x, d.build_lengths, s.skin, reach,
             float(s.friction), float(s.damping_ratio), s.dt, int(nsteps),
             np.asarray(strain_rate, float), d.mid_step, energy, start, entry)
         d.mid_step = bool(rebuild)
@@ -70,4 +123,17 @@ class NumbaBackend(Backend):
         return int(done), bool(rebuild)
 
     def pull(self) -> Dynamics:
-        return self._dyn
+        """The state in the engine's order (copied back from the backend's arrays when
+        steps ran since the last pull)."""
+        d = self._dyn
+        if self._stale:
+            g, p = self._g, self._p
+            d.x[g] = self._x
+            d.v[g] = self._v
+            d.w[g] = self._w
+            d.force[g] = self._force
+            d.torque[g] = self._torque
+            d.fc[p] = self._fc
+            d.rb[p] = self._rb
+            self._stale = False
+        return d
