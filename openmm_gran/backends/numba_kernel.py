@@ -226,9 +226,10 @@ def _pairs_parallel(x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a,
 
 
 @nb.njit(cache=True, parallel=True)
-def _gather(start, entry, fc, out_t, out_arm, force, torque):
+def _gather_and_kick(start, entry, fc, out_t, out_arm, force, torque, v, w, hm, hi, fixed):
     """Forces and torques of every grain from its pairs (CSR of `csr_of_pairs`), summed in
-    the order of the one-thread scatter: bit for bit the same sums."""
+    the order of the one-thread scatter (bit for bit the same sums), then the second half
+    kick."""
     N = force.shape[0]
     for g in nb.prange(N):
         fx = 0.0
@@ -259,6 +260,7 @@ def _gather(start, entry, fc, out_t, out_arm, force, torque):
         torque[g, 0] = tx
         torque[g, 1] = ty
         torque[g, 2] = tz
+        _kick_grain(g, v, w, force, torque, hm, hi, fixed)
 
 
 @nb.njit(cache=True)
@@ -284,38 +286,29 @@ def csr_of_pairs(pi, pj, n):
 
 
 @nb.njit(cache=True, parallel=True)
-def _kick_and_predict(x, v, w, force, torque, hm, hi, fixed, build_x, ratio, scale, dt,
-                      kick):
-    """First half kick (if kick); returns the largest squared displacement since the build,
-    relative to the affine flow, of the positions after this step's drift."""
+def _kick_and_drift(x, x_new, v, w, psi, force, torque, hm, hi, fixed, build_x, ratio,
+                    scale, dt, kick):
+    """First half kick (if kick), affine flow and drift of the positions into x_new,
+    rotation increments psi = dt w; returns the largest squared displacement of x_new since
+    the build, relative to the affine flow (the neighbour-list validity)."""
     N = x.shape[0]
     umax2 = 0.0
     for i in nb.prange(N):
         u2 = 0.0
-        if fixed[i]:
-            for a in range(3):
-                u = x[i, a] - scale[a] * build_x[i, a]
-                u2 += u * u
-        else:
-            for a in range(3):
+        for a in range(3):
+            if fixed[i]:
+                xn = x[i, a]
+            else:
                 if kick:
                     v[i, a] += hm[i] * force[i, a]
                     w[i, a] += hi[i] * torque[i, a]
-                u = ratio[a] * x[i, a] + dt * v[i, a] - scale[a] * build_x[i, a]
-                u2 += u * u
+                xn = ratio[a] * x[i, a] + dt * v[i, a]
+            x_new[i, a] = xn
+            psi[i, a] = dt * w[i, a]
+            u = xn - scale[a] * build_x[i, a]
+            u2 += u * u
         umax2 = max(umax2, u2)
     return umax2
-
-
-@nb.njit(cache=True, parallel=True)
-def _drift(x, v, w, psi, fixed, ratio, dt):
-    """Affine flow and drift of the positions; rotation increments psi = dt w."""
-    N = x.shape[0]
-    for i in nb.prange(N):
-        for a in range(3):
-            if not fixed[i]:
-                x[i, a] = ratio[a] * x[i, a] + dt * v[i, a]
-            psi[i, a] = dt * w[i, a]
 
 
 @nb.njit(cache=True, parallel=True)
@@ -323,13 +316,18 @@ def _kick(v, w, force, torque, hm, hi, fixed):
     """Second half kick (grains marked fixed keep v = w = 0)."""
     N = v.shape[0]
     for i in nb.prange(N):
-        for a in range(3):
-            if fixed[i]:
-                v[i, a] = 0.0
-                w[i, a] = 0.0
-            else:
-                v[i, a] += hm[i] * force[i, a]
-                w[i, a] += hi[i] * torque[i, a]
+        _kick_grain(i, v, w, force, torque, hm, hi, fixed)
+
+
+@nb.njit(cache=True, inline="always")
+def _kick_grain(i, v, w, force, torque, hm, hi, fixed):
+    for a in range(3):
+        if fixed[i]:
+            v[i, a] = 0.0
+            w[i, a] = 0.0
+        else:
+            v[i, a] += hm[i] * force[i, a]
+            w[i, a] += hi[i] * torque[i, a]
 
 
 @nb.njit(cache=True)
@@ -348,6 +346,8 @@ def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mst
     threaded = start.shape[0] == N + 1
     nblk = (P + BLOCK - 1) // BLOCK
     psi = np.empty((N, 3))
+    x_other = np.empty((N, 3))   # positions after the drift, swapped with x at each step
+    flipped = False              # x is the caller's x_other
     hm = np.empty(N)
     hi = np.empty(N)
     for i in range(N):
@@ -373,18 +373,22 @@ def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mst
             e = abs(scale[a] - 1.0)
             if e > emax:
                 emax = e
-        umax2 = _kick_and_predict(x, v, w, force, torque, hm, hi, fixed, build_x, ratio,
-                                  scale, dt, not (step == 0 and skip_first_kick))
+        umax2 = _kick_and_drift(x, x_other, v, w, psi, force, torque, hm, hi, fixed, build_x,
+                                ratio, scale, dt, not (step == 0 and skip_first_kick))
         if 2.0 * math.sqrt(umax2) + emax * reach >= skin:
+            if flipped:
+                x_other[:] = x
             return step, True
-        _drift(x, v, w, psi, fixed, ratio, dt)
+        x, x_other = x_other, x
+        flipped = not flipped
         for a in range(3):
             L[a] = Lnew[a]
         if threaded:
             _pairs_parallel(x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a,
                             rj_a, cf_a, ca_a, cd_a, mu, zeta, dt, erate, estore, step == 0,
                             out_t, out_arm, part)
-            _gather(start, entry, fc, out_t, out_arm, force, torque)
+            _gather_and_kick(start, entry, fc, out_t, out_arm, force, torque, v, w, hm, hi,
+                             fixed)
         else:
             force[:] = 0.0
             torque[:] = 0.0
@@ -403,7 +407,10 @@ def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mst
             wsum += part[b, 1]
         energy[0] += dsum
         energy[1] -= wsum * dt
-        _kick(v, w, force, torque, hm, hi, fixed)
+        if not threaded:
+            _kick(v, w, force, torque, hm, hi, fixed)
+    if flipped:
+        x_other[:] = x
     return nsteps, False
 '''
 
