@@ -3,7 +3,7 @@
 Layout. At every `push` (start, neighbour-list rebuild, impulses ...) the backend copies
 the state into its own arrays: grains in a spatial (Morton) order of cells of about one
 interaction range (`neighbors.spatial_order`), pairs sorted by their first then second
-grain in that order, indices as int32 and images as int8 when they fit. Neighbouring grains
+grain in that order, indices as uint32 and images as int8 when they fit. Neighbouring grains
 then sit close in memory, whatever the order of the file. `pull` copies the state back into
 the engine's `Dynamics` in its own order (only when steps ran since the last pull), so the
 engine never sees the permutation.
@@ -71,7 +71,7 @@ class NumbaBackend(Backend):
         inv[g] = np.arange(n)
         pi, pj = inv[dyn.pi], inv[dyn.pj]
         p = np.lexsort((pj, pi))
-        itype = np.int32 if n < 2 ** 31 - 1 else np.int64
+        itype = np.uint32 if n < 2 ** 32 - 1 else np.uint64  # unsigned: see numba_kernel
         img = dyn.img[p]
         if len(img) == 0 or np.abs(img).max() < 127:
             img = img.astype(np.int8)

@@ -61,7 +61,10 @@ def _pairs(c0, c1, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, 
     `_gather` (threads: no two threads write one grain)."""
     dsum = 0.0
     wsum = 0.0
-    for c in range(c0, c1):
+    for cc in range(c1 - c0):
+        # unsigned indices (c here, pi/pj as the backend passes them): no negative-index
+        # wraparound on every array access
+        c = np.uint64(c0 + cc)
         i = pi[c]
         j = pj[c]
         rx = x[j, 0] + img[c, 0] * L[0] - x[i, 0]
@@ -276,7 +279,7 @@ def csr_of_pairs(pi, pj, n):
     for g in range(n):
         start[g + 1] += start[g]
     fill = start[:-1].copy()
-    entry = np.empty(2 * P, np.int64)
+    entry = np.empty(2 * P, np.uint64)  # unsigned: no wraparound in _gather_and_kick
     for c in range(P):
         entry[fill[pi[c]]] = 2 * c
         fill[pi[c]] += 1
