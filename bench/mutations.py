@@ -140,7 +140,7 @@ MUTATIONS = [
          "s1x = s0x + 0 * qx\n    s1y = s0y + 0 * qy\n    s1z = s0z + 0 * qz"),
     ], ENGINE_TESTS),
     Mutation("torque_sign_numba", "torques applied with the wrong sign (Numba scatter)", [
-        (NUMBA, "torque[i, 0] -= ", "torque[i, 0] += "),
+        (NUMBA, "atx -= li * tx", "atx += li * tx"),
     ], ENGINE_TESTS),
     Mutation("kt_ratio", "K_T = alpha_T K_N with alpha_T = 4G*/E* -> 3G*/E*", [
         (CONSTS, "alpha_t = 4.0 * gstar / estar", "alpha_t = 3.0 * gstar / estar"),

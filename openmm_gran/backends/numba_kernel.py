@@ -46,9 +46,9 @@ def _cross(ax, ay, az, bx, by, bz):
 
 
 @nb.njit(cache=True)
-def _pairs(c0, c1, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, rj_a,
-           cf_a, ca_a, cd_a, mu, zeta, dt, erate, estore, fresh, direct, force, torque,
-           out_t, out_arm):
+def _pairs(c0, c1, g0, g1, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a,
+           rj_a, cf_a, ca_a, cd_a, mu, zeta, dt, erate, estore, fresh, direct, force, torque,
+           force_j, torque_j):
     """Contact update of the pairs c0 <= c < c1 (ENGINE.md 'Contact update'): writes fc, rb
     in place and returns (dissipation (J), sum_c sum_a Fc_a r_a erate_a (W)) of the block.
 
@@ -56,17 +56,48 @@ def _pairs(c0, c1, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, 
     diagnostic; fresh: compute it from (fc, rb) instead (first step of a call), then store
     the new one.
 
-    direct: scatter the forces and torques into force, torque (one thread: fused pass);
-    otherwise store the torque direction n x Fc in out_t and the lever arms in out_arm for
-    `_gather` (threads: no two threads write one grain)."""
+    Forces and torques (ENGINE.md step 5) in two parts, each summed over c ascending: the
+    part from the pairs where a grain is i, into force, torque (the pairs are sorted by i
+    and the block owns the grains g0 <= g < g1, which it zeroes first: no other block
+    writes them), and the part where it is j: with direct (one thread), added into
+    force_j, torque_j (N, 3); otherwise stored per pair, -l_j n x Fc into torque_j (P, 3)
+    (Fc is fc[c]), for `_gather_and_kick`. The total is the sum of the two parts, the same
+    with any number of threads."""
+    for g in range(g0, g1):
+        for a in range(3):
+            force[g, a] = 0.0
+            torque[g, a] = 0.0
     dsum = 0.0
     wsum = 0.0
+    # the i-side sums of the current grain i (flushed when i changes)
+    ia = -1
+    afx = 0.0
+    afy = 0.0
+    afz = 0.0
+    atx = 0.0
+    aty = 0.0
+    atz = 0.0
     for cc in range(c1 - c0):
         # unsigned indices (c here, pi/pj as the backend passes them): no negative-index
         # wraparound on every array access
         c = np.uint64(c0 + cc)
         i = pi[c]
         j = pj[c]
+        if i != ia:
+            if ia >= 0:
+                force[ia, 0] += afx
+                force[ia, 1] += afy
+                force[ia, 2] += afz
+                torque[ia, 0] += atx
+                torque[ia, 1] += aty
+                torque[ia, 2] += atz
+            ia = np.int64(i)
+            afx = 0.0
+            afy = 0.0
+            afz = 0.0
+            atx = 0.0
+            aty = 0.0
+            atz = 0.0
         rx = x[j, 0] + img[c, 0] * L[0] - x[i, 0]
         ry = x[j, 1] + img[c, 1] * L[1] - x[i, 1]
         rz = x[j, 2] + img[c, 2] * L[2] - x[i, 2]
@@ -92,11 +123,9 @@ def _pairs(c0, c1, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, 
                 and s - math.sqrt(rb2) <= 0.0:
             estore[c] = 0.0
             if not direct:
-                out_t[c, 0] = 0.0
-                out_t[c, 1] = 0.0
-                out_t[c, 2] = 0.0
-                out_arm[c, 0] = 0.0
-                out_arm[c, 1] = 0.0
+                torque_j[c, 0] = 0.0
+                torque_j[c, 1] = 0.0
+                torque_j[c, 2] = 0.0
             continue
         kh = hertz[c]
         at = alpha_t[c]
@@ -189,50 +218,52 @@ def _pairs(c0, c1, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, 
         wsum += fx * rx * erate[0] + fy * ry * erate[1] + fz * rz * erate[2]
         # forces and torques (ENGINE.md step 5): F_j += Fc, F_i -= Fc, T = -l n x Fc
         tx, ty, tz = _cross(nx, ny, nz, fx, fy, fz)
+        afx -= fx
+        afy -= fy
+        afz -= fz
+        atx -= li * tx
+        aty -= li * ty
+        atz -= li * tz
         if direct:
-            force[j, 0] += fx
-            force[j, 1] += fy
-            force[j, 2] += fz
-            force[i, 0] -= fx
-            force[i, 1] -= fy
-            force[i, 2] -= fz
-            torque[i, 0] -= li * tx
-            torque[i, 1] -= li * ty
-            torque[i, 2] -= li * tz
-            torque[j, 0] -= lj * tx
-            torque[j, 1] -= lj * ty
-            torque[j, 2] -= lj * tz
+            force_j[j, 0] += fx
+            force_j[j, 1] += fy
+            force_j[j, 2] += fz
+            torque_j[j, 0] -= lj * tx
+            torque_j[j, 1] -= lj * ty
+            torque_j[j, 2] -= lj * tz
         else:
-            out_t[c, 0] = tx
-            out_t[c, 1] = ty
-            out_t[c, 2] = tz
-            out_arm[c, 0] = li
-            out_arm[c, 1] = lj
+            torque_j[c, 0] = lj * tx
+            torque_j[c, 1] = lj * ty
+            torque_j[c, 2] = lj * tz
+    if ia >= 0:
+        force[ia, 0] += afx
+        force[ia, 1] += afy
+        force[ia, 2] += afz
+        torque[ia, 0] += atx
+        torque[ia, 1] += aty
+        torque[ia, 2] += atz
     return dsum, wsum
 
 
 @nb.njit(cache=True, parallel=True)
-def _pairs_parallel(x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, rj_a,
-                    cf_a, ca_a, cd_a, mu, zeta, dt, erate, estore, fresh, out_t, out_arm,
-                    part):
-    """`_pairs` over the blocks of BLOCK pairs in parallel; part[b] = the block's sums."""
-    P = pi.shape[0]
-    nblk = (P + BLOCK - 1) // BLOCK
-    for b in nb.prange(nblk):
-        c0 = b * BLOCK
-        c1 = min(P, c0 + BLOCK)
-        dsum, wsum = _pairs(c0, c1, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar,
-                            ri_a, rj_a, cf_a, ca_a, cd_a, mu, zeta, dt, erate, estore,
-                            fresh, False, out_t, out_t, out_t, out_arm)
+def _pairs_parallel(blocks, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a,
+                    rj_a, cf_a, ca_a, cd_a, mu, zeta, dt, erate, estore, fresh, force,
+                    torque, torque_j, part):
+    """`_pairs` over the blocks of `pair_blocks` in parallel; part[b] = the block's sums."""
+    for b in nb.prange(blocks.shape[0] - 1):
+        dsum, wsum = _pairs(blocks[b, 0], blocks[b + 1, 0], blocks[b, 1], blocks[b + 1, 1],
+                            x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a,
+                            rj_a, cf_a, ca_a, cd_a, mu, zeta, dt, erate, estore, fresh,
+                            False, force, torque, torque, torque_j)
         part[b, 0] = dsum
         part[b, 1] = wsum
 
 
 @nb.njit(cache=True, parallel=True)
-def _gather_and_kick(start, entry, fc, out_t, out_arm, force, torque, v, w, hm, hi, fixed):
-    """Forces and torques of every grain from its pairs (CSR of `csr_of_pairs`), summed in
-    the order of the one-thread scatter (bit for bit the same sums), then the second half
-    kick."""
+def _gather_and_kick(start, entry, fc, torque_j, force, torque, v, w, hm, hi, fixed):
+    """Adds to force, torque (the i-side sums) the j-side sums of every grain, gathered
+    through the CSR of `csr_of_pairs` in the order of the one-thread pass (bit for bit the
+    same sums), then the second half kick."""
     N = force.shape[0]
     for g in nb.prange(N):
         fx = 0.0
@@ -242,50 +273,74 @@ def _gather_and_kick(start, entry, fc, out_t, out_arm, force, torque, v, w, hm, 
         ty = 0.0
         tz = 0.0
         for k in range(start[g], start[g + 1]):
-            e = entry[k]
-            c = e >> 1
-            side = e & 1
-            if side == 1:
-                fx += fc[c, 0]
-                fy += fc[c, 1]
-                fz += fc[c, 2]
-            else:
-                fx -= fc[c, 0]
-                fy -= fc[c, 1]
-                fz -= fc[c, 2]
-            arm = out_arm[c, side]
-            tx -= arm * out_t[c, 0]
-            ty -= arm * out_t[c, 1]
-            tz -= arm * out_t[c, 2]
-        force[g, 0] = fx
-        force[g, 1] = fy
-        force[g, 2] = fz
-        torque[g, 0] = tx
-        torque[g, 1] = ty
-        torque[g, 2] = tz
+            c = entry[k]
+            fx += fc[c, 0]
+            fy += fc[c, 1]
+            fz += fc[c, 2]
+            tx -= torque_j[c, 0]
+            ty -= torque_j[c, 1]
+            tz -= torque_j[c, 2]
+        force[g, 0] += fx
+        force[g, 1] += fy
+        force[g, 2] += fz
+        torque[g, 0] += tx
+        torque[g, 1] += ty
+        torque[g, 2] += tz
+        _kick_grain(g, v, w, force, torque, hm, hi, fixed)
+
+
+@nb.njit(cache=True, parallel=True)
+def _add_and_kick(force_j, torque_j, force, torque, v, w, hm, hi, fixed):
+    """One thread: force += force_j, torque += torque_j (then zeroed for the next step),
+    then the second half kick."""
+    N = force.shape[0]
+    for g in nb.prange(N):
+        for a in range(3):
+            force[g, a] += force_j[g, a]
+            torque[g, a] += torque_j[g, a]
+            force_j[g, a] = 0.0
+            torque_j[g, a] = 0.0
         _kick_grain(g, v, w, force, torque, hm, hi, fixed)
 
 
 @nb.njit(cache=True)
 def csr_of_pairs(pi, pj, n):
-    """The pairs of every grain, for `_gather`: (start (n+1,), entry (2P,)) with
-    entry[start[g]:start[g+1]] = 2 c + side (side 0: g is pi[c], 1: g is pj[c]), c
-    ascending."""
+    """The pairs where each grain is j, for `_gather_and_kick`: (start (n+1,), entry (P,))
+    with entry[start[g]:start[g+1]] = the pairs c with pj[c] = g, ascending."""
     P = pi.shape[0]
     start = np.zeros(n + 1, np.int64)
     for c in range(P):
-        start[pi[c] + 1] += 1
         start[pj[c] + 1] += 1
     for g in range(n):
         start[g + 1] += start[g]
     fill = start[:-1].copy()
-    entry = np.empty(2 * P, np.uint64)  # unsigned: no wraparound in _gather_and_kick
+    entry = np.empty(P, np.uint64)  # unsigned: no wraparound in _gather_and_kick
     for c in range(P):
-        entry[fill[pi[c]]] = 2 * c
-        fill[pi[c]] += 1
-        entry[fill[pj[c]]] = 2 * c + 1
+        entry[fill[pj[c]]] = c
         fill[pj[c]] += 1
     return start, entry
+
+
+@nb.njit(cache=True)
+def pair_blocks(pi, n):
+    """Blocks of about BLOCK pairs that never split the pairs of one grain i (pi sorted):
+    rows (first pair, first grain owned), then a last row (P, n). Block b owns the grains
+    blocks[b, 1] <= g < blocks[b + 1, 1] (all its pairs' i among them)."""
+    P = pi.shape[0]
+    rows = [(0, 0)]
+    c = BLOCK
+    while c < P:
+        while c < P and pi[c] == pi[c - 1]:
+            c += 1
+        if c < P:
+            rows.append((c, np.int64(pi[c])))
+        c += BLOCK
+    rows.append((P, n))
+    out = np.empty((len(rows), 2), np.int64)
+    for k in range(len(rows)):
+        out[k, 0] = rows[k][0]
+        out[k, 1] = rows[k][1]
+    return out
 
 
 @nb.njit(cache=True, parallel=True)
@@ -314,14 +369,6 @@ def _kick_and_drift(x, x_new, v, w, psi, force, torque, hm, hi, fixed, build_x, 
     return umax2
 
 
-@nb.njit(cache=True, parallel=True)
-def _kick(v, w, force, torque, hm, hi, fixed):
-    """Second half kick (grains marked fixed keep v = w = 0)."""
-    N = v.shape[0]
-    for i in nb.prange(N):
-        _kick_grain(i, v, w, force, torque, hm, hi, fixed)
-
-
 @nb.njit(cache=True, inline="always")
 def _kick_grain(i, v, w, force, torque, hm, hi, fixed):
     for a in range(3):
@@ -340,14 +387,14 @@ def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mst
     """Run up to nsteps; return (steps_done, needs_rebuild). energy[0] += dissipation,
     energy[1] += work of the cell (J).
 
-    With the CSR (start, entry) of `csr_of_pairs` (start of length N + 1), blocks of pairs
-    run in parallel on numba's threads, then the forces are gathered per grain; without
-    it (start of length 1) one fused pass over the pairs does the contact update, the
-    scatter and the energy sums. Both give bit for bit the same results."""
+    One fused pass over the pairs per step (contact update, forces and torques, energy
+    sums) in blocks of about BLOCK pairs (`pair_blocks`). With the CSR (start, entry) of
+    `csr_of_pairs` (start of length N + 1) the blocks run in parallel on numba's threads
+    and the j-side forces are gathered per grain afterwards; without it (start of length
+    1) one thread adds them as it goes. Both give bit for bit the same results."""
     N = x.shape[0]
     P = pi.shape[0]
     threaded = start.shape[0] == N + 1
-    nblk = (P + BLOCK - 1) // BLOCK
     psi = np.empty((N, 3))
     x_other = np.empty((N, 3))   # positions after the drift, swapped with x at each step
     flipped = False              # x is the caller's x_other
@@ -356,12 +403,14 @@ def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mst
     for i in range(N):
         hm[i] = 0.5 * dt / mass[i]
         hi[i] = 0.5 * dt / inertia[i]
+    blocks = pair_blocks(pi, N)
+    nblk = blocks.shape[0] - 1
     if threaded:
-        out_t = np.empty((P, 3))
-        out_arm = np.empty((P, 2))
+        force_j = np.empty((0, 3))
+        torque_j = np.empty((P, 3))
     else:
-        out_t = np.empty((0, 3))
-        out_arm = np.empty((0, 2))
+        force_j = np.zeros((N, 3))
+        torque_j = np.zeros((N, 3))
     part = np.empty((nblk, 2))
     estore = np.empty(P)
     Lnew = np.empty(3)
@@ -387,20 +436,16 @@ def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mst
         for a in range(3):
             L[a] = Lnew[a]
         if threaded:
-            _pairs_parallel(x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a,
-                            rj_a, cf_a, ca_a, cd_a, mu, zeta, dt, erate, estore, step == 0,
-                            out_t, out_arm, part)
-            _gather_and_kick(start, entry, fc, out_t, out_arm, force, torque, v, w, hm, hi,
-                             fixed)
+            _pairs_parallel(blocks, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar,
+                            ri_a, rj_a, cf_a, ca_a, cd_a, mu, zeta, dt, erate, estore,
+                            step == 0, force, torque, torque_j, part)
         else:
-            force[:] = 0.0
-            torque[:] = 0.0
             for b in range(nblk):
-                c0 = b * BLOCK
-                dsum, wsum = _pairs(c0, min(P, c0 + BLOCK), x, L, pi, pj, img, fc, rb, psi,
-                                    hertz, alpha_t, mstar, ri_a, rj_a, cf_a, ca_a, cd_a, mu,
-                                    zeta, dt, erate, estore, step == 0, True, force, torque,
-                                    out_t, out_arm)
+                dsum, wsum = _pairs(blocks[b, 0], blocks[b + 1, 0], blocks[b, 1],
+                                    blocks[b + 1, 1], x, L, pi, pj, img, fc, rb, psi, hertz,
+                                    alpha_t, mstar, ri_a, rj_a, cf_a, ca_a, cd_a, mu, zeta,
+                                    dt, erate, estore, step == 0, True, force, torque,
+                                    force_j, torque_j)
                 part[b, 0] = dsum
                 part[b, 1] = wsum
         dsum = 0.0
@@ -410,8 +455,10 @@ def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mst
             wsum += part[b, 1]
         energy[0] += dsum
         energy[1] -= wsum * dt
-        if not threaded:
-            _kick(v, w, force, torque, hm, hi, fixed)
+        if threaded:
+            _gather_and_kick(start, entry, fc, torque_j, force, torque, v, w, hm, hi, fixed)
+        else:
+            _add_and_kick(force_j, torque_j, force, torque, v, w, hm, hi, fixed)
     if flipped:
         x_other[:] = x
     return nsteps, False
