@@ -260,11 +260,14 @@ def _pairs_parallel(blocks, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, msta
 
 
 @nb.njit(cache=True, parallel=True)
-def _gather_and_kick(start, entry, fc, torque_j, force, torque, v, w, hm, hi, fixed):
-    """Adds to force, torque (the i-side sums) the j-side sums of every grain, gathered
-    through the CSR of `csr_of_pairs` in the order of the one-thread pass (bit for bit the
-    same sums), then the second half kick."""
+def _gather_and_kick(start, entry, fc, torque_j, force, torque, v, w, hm, hi, fixed, x,
+                     x_new, psi, build_x, ratio, scale, dt, predict):
+    """Threads: adds to force, torque (the i-side sums) the j-side sums of every grain,
+    gathered through the CSR of `csr_of_pairs` in the order of the one-thread pass (bit for
+    bit the same sums); the second half kick; with predict, the next step's first half
+    kick and drift (`_predict_grain`); returns the largest squared displacement."""
     N = force.shape[0]
+    umax2 = 0.0
     for g in nb.prange(N):
         fx = 0.0
         fy = 0.0
@@ -287,13 +290,20 @@ def _gather_and_kick(start, entry, fc, torque_j, force, torque, v, w, hm, hi, fi
         torque[g, 1] += ty
         torque[g, 2] += tz
         _kick_grain(g, v, w, force, torque, hm, hi, fixed)
+        if predict:
+            umax2 = max(umax2, _predict_grain(g, x, x_new, v, w, psi, force, torque, hm, hi,
+                                              fixed, build_x, ratio, scale, dt, True))
+    return umax2
 
 
 @nb.njit(cache=True, parallel=True)
-def _add_and_kick(force_j, torque_j, force, torque, v, w, hm, hi, fixed):
+def _add_and_kick(force_j, torque_j, force, torque, v, w, hm, hi, fixed, x, x_new, psi,
+                  build_x, ratio, scale, dt, predict):
     """One thread: force += force_j, torque += torque_j (then zeroed for the next step),
-    then the second half kick."""
+    the second half kick, and with predict the next step's first half kick and drift;
+    returns the largest squared displacement."""
     N = force.shape[0]
+    umax2 = 0.0
     for g in nb.prange(N):
         for a in range(3):
             force[g, a] += force_j[g, a]
@@ -301,6 +311,10 @@ def _add_and_kick(force_j, torque_j, force, torque, v, w, hm, hi, fixed):
             force_j[g, a] = 0.0
             torque_j[g, a] = 0.0
         _kick_grain(g, v, w, force, torque, hm, hi, fixed)
+        if predict:
+            umax2 = max(umax2, _predict_grain(g, x, x_new, v, w, psi, force, torque, hm, hi,
+                                              fixed, build_x, ratio, scale, dt, True))
+    return umax2
 
 
 @nb.njit(cache=True)
@@ -346,31 +360,41 @@ def pair_blocks(pi, n):
 @nb.njit(cache=True, parallel=True)
 def _kick_and_drift(x, x_new, v, w, psi, force, torque, hm, hi, fixed, build_x, ratio,
                     scale, dt, kick):
-    """First half kick (if kick), affine flow and drift of the positions into x_new,
-    rotation increments psi = dt w; returns the largest squared displacement of x_new since
-    the build, relative to the affine flow (the neighbour-list validity)."""
+    """`_predict_grain` for every grain (the first step of a call); returns the largest
+    squared displacement."""
     N = x.shape[0]
     umax2 = 0.0
     for i in nb.prange(N):
-        u2 = 0.0
-        for a in range(3):
-            if fixed[i]:
-                xn = x[i, a]
-            else:
-                if kick:
-                    v[i, a] += hm[i] * force[i, a]
-                    w[i, a] += hi[i] * torque[i, a]
-                xn = ratio[a] * x[i, a] + dt * v[i, a]
-            x_new[i, a] = xn
-            psi[i, a] = dt * w[i, a]
-            u = xn - scale[a] * build_x[i, a]
-            u2 += u * u
-        umax2 = max(umax2, u2)
+        umax2 = max(umax2, _predict_grain(i, x, x_new, v, w, psi, force, torque, hm, hi,
+                                          fixed, build_x, ratio, scale, dt, kick))
     return umax2
 
 
 @nb.njit(cache=True, inline="always")
+def _predict_grain(i, x, x_new, v, w, psi, force, torque, hm, hi, fixed, build_x, ratio,
+                   scale, dt, kick):
+    """First half kick of grain i (if kick), affine flow and drift of its position into
+    x_new, rotation increment psi = dt w; returns its squared displacement since the
+    build relative to the affine flow (for the neighbour-list validity)."""
+    u2 = 0.0
+    for a in range(3):
+        if fixed[i]:
+            xn = x[i, a]
+        else:
+            if kick:
+                v[i, a] += hm[i] * force[i, a]
+                w[i, a] += hi[i] * torque[i, a]
+            xn = ratio[a] * x[i, a] + dt * v[i, a]
+        x_new[i, a] = xn
+        psi[i, a] = dt * w[i, a]
+        u = xn - scale[a] * build_x[i, a]
+        u2 += u * u
+    return u2
+
+
+@nb.njit(cache=True, inline="always")
 def _kick_grain(i, v, w, force, torque, hm, hi, fixed):
+    """Second half kick of grain i (grains marked fixed keep v = w = 0)."""
     for a in range(3):
         if fixed[i]:
             v[i, a] = 0.0
@@ -378,6 +402,21 @@ def _kick_grain(i, v, w, force, torque, hm, hi, fixed):
         else:
             v[i, a] += hm[i] * force[i, a]
             w[i, a] += hi[i] * torque[i, a]
+
+
+@nb.njit(cache=True)
+def _cell_step(L, erate, dt, build_L, Lnew, ratio, scale):
+    """Cell lengths after the step (Lnew), the affine ratio Lnew/L, Lnew/L_build; returns
+    max |Lnew/L_build - 1| (for the neighbour-list validity)."""
+    emax = 0.0
+    for a in range(3):
+        Lnew[a] = L[a] * (1.0 + erate[a] * dt)
+        ratio[a] = Lnew[a] / L[a]
+        scale[a] = Lnew[a] / build_L[a]
+        e = abs(scale[a] - 1.0)
+        if e > emax:
+            emax = e
+    return emax
 
 
 @nb.njit(cache=True)
@@ -392,6 +431,8 @@ def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mst
     `csr_of_pairs` (start of length N + 1) the blocks run in parallel on numba's threads
     and the j-side forces are gathered per grain afterwards; without it (start of length
     1) one thread adds them as it goes. Both give bit for bit the same results."""
+    if nsteps <= 0:
+        return 0, False
     N = x.shape[0]
     P = pi.shape[0]
     threaded = start.shape[0] == N + 1
@@ -416,18 +457,14 @@ def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mst
     Lnew = np.empty(3)
     ratio = np.empty(3)
     scale = np.empty(3)
+    # the first step's first half kick and drift; then each step ends with the next
+    # one's (fused with its second half kick: one pass over the grains per step)
+    emax = _cell_step(L, erate, dt, build_L, Lnew, ratio, scale)
+    umax2 = _kick_and_drift(x, x_other, v, w, psi, force, torque, hm, hi, fixed, build_x,
+                            ratio, scale, dt, not skip_first_kick)
     for step in range(nsteps):
-        emax = 0.0
-        for a in range(3):
-            Lnew[a] = L[a] * (1.0 + erate[a] * dt)
-            ratio[a] = Lnew[a] / L[a]
-            scale[a] = Lnew[a] / build_L[a]
-            e = abs(scale[a] - 1.0)
-            if e > emax:
-                emax = e
-        umax2 = _kick_and_drift(x, x_other, v, w, psi, force, torque, hm, hi, fixed, build_x,
-                                ratio, scale, dt, not (step == 0 and skip_first_kick))
         if 2.0 * math.sqrt(umax2) + emax * reach >= skin:
+            # stop before the drift (first half kick applied: Dynamics.mid_step)
             if flipped:
                 x_other[:] = x
             return step, True
@@ -455,10 +492,15 @@ def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mst
             wsum += part[b, 1]
         energy[0] += dsum
         energy[1] -= wsum * dt
+        more = step < nsteps - 1
+        if more:
+            emax = _cell_step(L, erate, dt, build_L, Lnew, ratio, scale)
         if threaded:
-            _gather_and_kick(start, entry, fc, torque_j, force, torque, v, w, hm, hi, fixed)
+            umax2 = _gather_and_kick(start, entry, fc, torque_j, force, torque, v, w, hm, hi,
+                                     fixed, x, x_other, psi, build_x, ratio, scale, dt, more)
         else:
-            _add_and_kick(force_j, torque_j, force, torque, v, w, hm, hi, fixed)
+            umax2 = _add_and_kick(force_j, torque_j, force, torque, v, w, hm, hi, fixed, x,
+                                  x_other, psi, build_x, ratio, scale, dt, more)
     if flipped:
         x_other[:] = x
     return nsteps, False
