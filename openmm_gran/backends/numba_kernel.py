@@ -328,7 +328,9 @@ def csr_of_pairs(pi, pj, n):
     for g in range(n):
         start[g + 1] += start[g]
     fill = start[:-1].copy()
-    entry = np.empty(P, np.uint64)  # unsigned: no wraparound in _gather_and_kick
+    if P >= 2 ** 32:
+        raise ValueError("more than 2**32 candidate pairs")
+    entry = np.empty(P, np.uint32)  # unsigned: no wraparound in _gather_and_kick
     for c in range(P):
         entry[fill[pj[c]]] = c
         fill[pj[c]] += 1
