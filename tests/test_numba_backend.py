@@ -1,0 +1,65 @@
+"""The layout of the Numba backend: its own spatial order of grains and pairs is invisible
+to the engine, and threads give bit for bit the run of one thread, rebuilds included."""
+import numpy as np
+
+from helpers import data_file, dense_500, load_h5
+from openmm_gran.cell import Loading
+from openmm_gran.engine import Simulation
+from openmm_gran.state import State
+
+
+def _agitate(s, v=2e-2, w=20.0, seed=0):
+    rng = np.random.default_rng(seed)
+    s.velocity = rng.normal(scale=v, size=(s.n, 3))
+    s.angular_velocity = rng.normal(scale=w, size=(s.n, 3))
+    return s
+
+
+def _permuted(s: State, perm) -> State:
+    return State(radius=s.radius[perm], position=s.position[perm], cell=s.cell,
+                 materials=s.materials, velocity=s.velocity[perm],
+                 angular_velocity=s.angular_velocity[perm], material=s.material[perm],
+                 fixed=s.fixed[perm], contact_model=s.contact_model)
+
+
+def test_grain_order_of_the_file_does_not_change_the_run():
+    """The same packing with its grains listed in a random order: the backend sorts both
+    spatially, the engine sees its own order; the runs agree to round-off (summation order
+    of the forces within a cell may differ), pair arrays included."""
+    s = _agitate(dense_500())
+    perm = np.random.default_rng(1).permutation(s.n)
+    a = Simulation(s, platform="Numba")
+    b = Simulation(_permuted(s, perm), platform="Numba")
+    for sim in (a, b):
+        sim.run(300)
+    scale = np.abs(a.positions()).max()
+    np.testing.assert_allclose(b.positions(), a.positions()[perm], rtol=0, atol=1e-13 * scale)
+    vs = np.abs(a.velocities()).max()
+    np.testing.assert_allclose(b.velocities(), a.velocities()[perm], rtol=0, atol=1e-9 * vs)
+    # net forces on grains: differences of contact forces (the scale of the round-off)
+    da, db = a.backend.pull(), b.backend.pull()
+    np.testing.assert_allclose(db.force, da.force[perm], rtol=0,
+                               atol=1e-9 * np.abs(da.fc).max())
+    assert len(a.contacts()) == len(b.contacts()) > 0
+    assert b.dissipated_energy == a.dissipated_energy or \
+        abs(b.dissipated_energy - a.dissipated_energy) <= 1e-9 * abs(a.dissipated_energy)
+
+
+def test_threads_reproduce_one_thread_through_rebuilds_and_fixed_grains():
+    """Compression with neighbour-list rebuilds, some grains fixed: two threads give the
+    positions, velocities, forces, contact history and energies of one thread exactly."""
+    s = _agitate(load_h5(data_file("dense_4000.h5")), v=0.1, w=100.0)
+    s.fixed = np.zeros(s.n, bool)
+    s.fixed[::97] = True
+    runs = []
+    for threads in (1, 2):
+        sim = Simulation(s, platform="Numba", skin=1e-6, properties={"threads": threads},
+                         loading=Loading.mixed([("strain_rate", 20.0)] * 3))
+        sim.run(150)
+        d = sim.backend.pull()
+        assert sim.rebuilds >= 1
+        runs.append((sim.positions(), sim.velocities(), sim.angular_velocities(), d.force,
+                     d.torque, d.fc, d.rb, np.array([sim.dissipated_energy, sim.cell_work])))
+    for a, b in zip(*runs):
+        np.testing.assert_array_equal(a, b)
+    assert np.all(runs[0][1][s.fixed] == 0.0)
