@@ -160,7 +160,7 @@ def measure(state: State, platform: str, seconds: float) -> dict:
         steps += k
         el = time.perf_counter() - t
     d = sim.backend.pull()
-    # one neighbour-list rebuild, timed: new candidate list (k-d tree), history carried
+    # one neighbour-list rebuild, timed: new candidate list (cell list), history carried
     # over, and the backend's new System/Context (OpenMM; forced even if the list is equal)
     if hasattr(sim.backend, "_built_for"):
         sim.backend._built_for = None

@@ -70,13 +70,15 @@ class NumbaBackend(Backend):
         inv = np.empty(n, np.int64)
         inv[g] = np.arange(n)
         pi, pj = inv[dyn.pi], inv[dyn.pj]
-        p = np.lexsort((pj, pi))
+        p = np.argsort(pi * max(n, 1) + pj, kind="stable")  # by (pi, pj)
+        pinv = np.empty(len(p), np.int64)
+        pinv[p] = np.arange(len(p))
         itype = np.uint32 if n < 2 ** 32 - 1 else np.uint64  # unsigned: see numba_kernel
-        img = dyn.img[p]
+        img = np.take(dyn.img, p, axis=0)
         if len(img) == 0 or np.abs(img).max() < 127:
             img = img.astype(np.int8)
-        self._g, self._p = g, p
-        take = lambda a, idx: np.ascontiguousarray(a[idx])  # noqa: E731
+        self._ginv, self._pinv = inv, pinv
+        take = lambda a, idx: np.ascontiguousarray(np.take(a, idx, axis=0))  # noqa: E731
         self._x = take(dyn.x, g)
         self._v = take(dyn.v, g)
         self._w = take(dyn.w, g)
@@ -86,8 +88,8 @@ class NumbaBackend(Backend):
         self._mass = take(s.mass, g)
         self._inertia = take(s.inertia, g)
         self._fixed = take(s.fixed, g)
-        self._pi = pi[p].astype(itype)
-        self._pj = pj[p].astype(itype)
+        self._pi = np.take(pi, p).astype(itype)
+        self._pj = np.take(pj, p).astype(itype)
         self._img = np.ascontiguousarray(img)
         self._fc = take(dyn.fc, p)
         self._rb = take(dyn.rb, p)
@@ -127,13 +129,13 @@ class NumbaBackend(Backend):
         steps ran since the last pull)."""
         d = self._dyn
         if self._stale:
-            g, p = self._g, self._p
-            d.x[g] = self._x
-            d.v[g] = self._v
-            d.w[g] = self._w
-            d.force[g] = self._force
-            d.torque[g] = self._torque
-            d.fc[p] = self._fc
-            d.rb[p] = self._rb
+            g, p = self._ginv, self._pinv
+            d.x[:] = np.take(self._x, g, axis=0)
+            d.v[:] = np.take(self._v, g, axis=0)
+            d.w[:] = np.take(self._w, g, axis=0)
+            d.force[:] = np.take(self._force, g, axis=0)
+            d.torque[:] = np.take(self._torque, g, axis=0)
+            d.fc[:] = np.take(self._fc, p, axis=0)
+            d.rb[:] = np.take(self._rb, p, axis=0)
             self._stale = False
         return d
