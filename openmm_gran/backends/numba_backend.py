@@ -19,14 +19,16 @@ It reproduces the OpenMM custom-force backend to round-off (tests/test_openmm_ba
 and also keeps the energy book-keeping (dissipation, work of the cell) that the energy
 balance test checks.
 
-Where the time goes (dense glass beads at 100 kPa, 4.4 candidate pairs per grain, 69 %
-of them in contact; one thread, CPU time on the shared 2-core development machine): see
-the table in docs/ARCHITECTURE.md ("Numba step: where the time goes"). In short, the
-fused pass over the pairs (geometry, Hertz-Mindlin update with the objectivity rotation,
-Coulomb cap, energy book-keeping, scatter) is about 90 % of a step; the three passes over
-the grains (half kicks, drift, neighbour-list validity) the rest; a list rebuild (SciPy's
-k-d tree or the cell list, history carried over by the engine, the permutation here) costs
-about as much as 20 to 30 steps and is rare in dense states.
+Where the time goes (dense glass beads at 100 kPa, 4.4 candidate pairs per grain, 69 % in
+contact; one thread, CPU time on the shared 2-core development machine; the table with the
+figures before and after is in docs/ARCHITECTURE.md, "Numba step: where the time goes"):
+the fused pass over the pairs (geometry, Hertz-Mindlin update with the objectivity
+rotation, Coulomb cap, energy book-keeping, forces and torques) is 45 to 55 ns per
+pair-step, about 90 % of a step; the pass over the grains (j-side forces, half kicks,
+drift, list validity) 15 to 25 ns per particle-step; Python between chunks under 2 %. A
+list rebuild (cell list, history carried over by the engine, the spatial order here) costs
+2 ms at N = 500, 14 ms at N = 4000, 130 ms at N = 32000 (about 30 steps), and is rare in
+dense states.
 """
 from __future__ import annotations
 
