@@ -19,6 +19,9 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+#: below this many grains the cell list runs on one thread (else on numba's current count)
+PARALLEL_MIN_GRAINS = 20000
+
 
 def find_pairs(x: np.ndarray, radius: np.ndarray, lengths: np.ndarray, skin: float):
     """Return (i, j, image, distance) of all pairs with surface gap < skin (m).
@@ -40,7 +43,14 @@ def find_pairs(x: np.ndarray, radius: np.ndarray, lengths: np.ndarray, skin: flo
     wrapped = x - np.floor(x / lengths) * lengths
     wrapped = np.where(wrapped >= lengths, wrapped - lengths, wrapped)
     nbin = cell_bins(wrapped, lengths, cutoff)
-    i, j, img, dist = _cell_pairs(x, wrapped, radius, lengths, float(skin), nbin)
+    threads = nb.get_num_threads()
+    if len(x) < PARALLEL_MIN_GRAINS and threads > 1:
+        # small systems: one thread (waking a pool costs more than the search)
+        nb.set_num_threads(1)
+    try:
+        i, j, img, dist = _cell_pairs(x, wrapped, radius, lengths, float(skin), nbin)
+    finally:
+        nb.set_num_threads(threads)
     return i, j, img, dist
 
 
