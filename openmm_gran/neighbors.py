@@ -62,10 +62,24 @@ def find_pairs(x: np.ndarray, radius: np.ndarray, lengths: np.ndarray, skin: flo
         # small systems: one thread (waking a pool costs more than the search)
         nb.set_num_threads(1)
     try:
-        i, j, img, dist = _cell_pairs(x, wrapped, radius, lengths, float(skin), nbin)
+        # candidates with a margin of 1e-12 on the reach; the final test below is the k-d
+        # tree path's, in the same arithmetic, so both give the same pairs and the same
+        # distances to the last bit (default_dt depends on them)
+        i, j, img, _ = _cell_pairs(x, wrapped, radius, lengths, float(skin) + 1e-12 * cutoff,
+                                   nbin)
     finally:
         nb.set_num_threads(threads)
-    return i, j, img, dist
+    return _measured(x, radius, lengths, float(skin), i, j, img)
+
+
+def _measured(x, radius, lengths, skin, i, j, image):
+    """(i, j, image, distance) of the candidates closer than the reach, distances as
+    |x_j + image L - x_i| in one fixed arithmetic (NumPy); order kept."""
+    d = x[j] - x[i]
+    r = d + image * lengths
+    dist = np.sqrt(np.einsum("ij,ij->i", r, r))
+    keep = dist < radius[i] + radius[j] + skin
+    return i[keep], j[keep], image[keep], dist[keep]
 
 
 def _kdtree_pairs(x, wrapped, radius, lengths, skin, cutoff):
@@ -78,13 +92,9 @@ def _kdtree_pairs(x, wrapped, radius, lengths, skin, cutoff):
         return e, e, np.zeros((0, 3), np.int64), np.zeros(0)
     i = np.minimum(pairs[:, 0], pairs[:, 1]).astype(np.int64)
     j = np.maximum(pairs[:, 0], pairs[:, 1]).astype(np.int64)
-    d = x[j] - x[i]
-    image = -np.rint(d / lengths).astype(np.int64)
-    r = d + image * lengths
-    dist = np.sqrt(np.einsum("ij,ij->i", r, r))
-    keep = dist < radius[i] + radius[j] + skin
-    order = np.lexsort((j[keep], i[keep]))
-    return i[keep][order], j[keep][order], image[keep][order], dist[keep][order]
+    image = -np.rint((x[j] - x[i]) / lengths).astype(np.int64)
+    order = np.lexsort((j, i))
+    return _measured(x, radius, lengths, skin, i[order], j[order], image[order])
 
 
 def cell_bins(wrapped: np.ndarray, lengths: np.ndarray, cutoff: float) -> np.ndarray:

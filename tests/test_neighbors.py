@@ -45,6 +45,11 @@ def test_search_finds_the_pairs_of_the_all_images_search(lengths, flat, method):
     rr = x[j] + img * lengths - x[i]
     np.testing.assert_allclose(d, np.linalg.norm(rr, axis=1), rtol=0, atol=1e-14 * lengths.max())
     assert np.all(d < r[i] + r[j] + skin)
+    # both methods: the same pairs and distances to the last bit (the default time step
+    # depends on them: a run must not depend on which search ran)
+    other = find_pairs(x, r, lengths, skin, method="kdtree" if method == "cells" else "cells")
+    for u, v in zip((i, j, img, d), other):
+        np.testing.assert_array_equal(u, v)
 
 
 def test_flat_cell_allocates_no_empty_bins_along_the_long_axis():
