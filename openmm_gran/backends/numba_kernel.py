@@ -35,35 +35,76 @@ import math
 import numba as nb
 import numpy as np
 
+#: pairs per block of the contact pass: the unit of work of a thread, and of the partial
+#: sums of the energy book-keeping (fixed, so that results do not depend on the threads)
+BLOCK = 2048
+
 
 @nb.njit(cache=True, inline="always")
 def _cross(ax, ay, az, bx, by, bz):
     return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
 
 
-@nb.njit(cache=True, parallel=True)
-def _contact_pass(x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, rj_a,
-                  cf_a, ca_a, cd_a, mu, zeta, dt, out_n, out_diss, out_virial, out_arm):
-    """Contact update of every pair (ENGINE.md 'Contact update'); writes fc, rb in place,
-    the unit normals to out_n, per-pair dissipation and the diagonal virial Fc_a r_a."""
-    P = pi.shape[0]
-    for c in nb.prange(P):
+@nb.njit(cache=True)
+def _pairs(c0, c1, g0, g1, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a,
+           rj_a, cf_a, ca_a, cd_a, mu, zeta, dt, erate, estore, fresh, direct, force, torque,
+           force_j, torque_j):
+    """Contact update of the pairs c0 <= c < c1 (ENGINE.md 'Contact update'): writes fc, rb
+    in place and returns (dissipation (J), sum_c sum_a Fc_a r_a erate_a (W)) of the block.
+
+    estore[c]: the energy stored in the contact (J) at the last step, for the dissipation
+    diagnostic; fresh: compute it from (fc, rb) instead (first step of a call), then store
+    the new one.
+
+    Forces and torques (ENGINE.md step 5) in two parts, each summed over c ascending: the
+    part from the pairs where a grain is i, into force, torque (the pairs are sorted by i
+    and the block owns the grains g0 <= g < g1, which it zeroes first: no other block
+    writes them), and the part where it is j: with direct (one thread), added into
+    force_j, torque_j (N, 3); otherwise stored per pair, -l_j n x Fc into torque_j (P, 3)
+    (Fc is fc[c]), for `_gather_and_kick`. The total is the sum of the two parts, the same
+    with any number of threads."""
+    for g in range(g0, g1):
+        for a in range(3):
+            force[g, a] = 0.0
+            torque[g, a] = 0.0
+    dsum = 0.0
+    wsum = 0.0
+    # the i-side sums of the current grain i (flushed when i changes)
+    ia = -1
+    afx = 0.0
+    afy = 0.0
+    afz = 0.0
+    atx = 0.0
+    aty = 0.0
+    atz = 0.0
+    for cc in range(c1 - c0):
+        # unsigned indices (c here, pi/pj as the backend passes them): no negative-index
+        # wraparound on every array access
+        c = np.uint64(c0 + cc)
         i = pi[c]
         j = pj[c]
+        if i != ia:
+            if ia >= 0:
+                force[ia, 0] += afx
+                force[ia, 1] += afy
+                force[ia, 2] += afz
+                torque[ia, 0] += atx
+                torque[ia, 1] += aty
+                torque[ia, 2] += atz
+            ia = np.int64(i)
+            afx = 0.0
+            afy = 0.0
+            afz = 0.0
+            atx = 0.0
+            aty = 0.0
+            atz = 0.0
         rx = x[j, 0] + img[c, 0] * L[0] - x[i, 0]
         ry = x[j, 1] + img[c, 1] * L[1] - x[i, 1]
         rz = x[j, 2] + img[c, 2] * L[2] - x[i, 2]
         ri = ri_a[c]
         rj = rj_a[c]
-        kh = hertz[c]
-        at = alpha_t[c]
-        cf = cf_a[c]
-        ca = ca_a[c]
-        cd = cd_a[c]
         d2 = rx * rx + ry * ry + rz * rz
-        d = math.sqrt(d2)
         s = ri + rj
-        h = (s * s - d2) / (s + d)
         # old state
         rbx = rb[c, 0]
         rby = rb[c, 1]
@@ -74,8 +115,26 @@ def _contact_pass(x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, r
         rb[c, 0] = rx
         rb[c, 1] = ry
         rb[c, 2] = rz
-        # stored energy of the contact at the last step (for the dissipation diagnostic)
-        rbn = math.sqrt(rbx * rbx + rby * rby + rbz * rbz)
+        rb2 = rbx * rbx + rby * rby + rbz * rbz
+        # cheap exit (the open candidates): apart now (h <= 0: h = (s^2 - d^2)/(s + d)
+        # below has the sign of s^2 - d^2) and at the last step, and no force: the update
+        # gives Fc = 0, no dissipation, no work
+        if d2 >= s * s and fox == 0.0 and foy == 0.0 and foz == 0.0 \
+                and s - math.sqrt(rb2) <= 0.0:
+            estore[c] = 0.0
+            if not direct:
+                torque_j[c, 0] = 0.0
+                torque_j[c, 1] = 0.0
+                torque_j[c, 2] = 0.0
+            continue
+        kh = hertz[c]
+        at = alpha_t[c]
+        cf = cf_a[c]
+        ca = ca_a[c]
+        cd = cd_a[c]
+        d = math.sqrt(d2)
+        h = (s * s - d2) / (s + d)
+        rbn = math.sqrt(rb2)
         h_o = s - rbn
         bridged_o = h_o > 0.0 or (fox * fox + foy * foy + foz * foz) > 0.0
         e_old = 0.0
@@ -86,20 +145,27 @@ def _contact_pass(x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, r
         s0y = 0.0
         s0z = 0.0
         if rbn > 0.0:
-            nox = rbx / rbn
-            noy = rby / rbn
-            noz = rbz / rbn
+            ib = 1.0 / rbn
+            nox = rbx * ib
+            noy = rby * ib
+            noz = rbz * ib
         if h_o > 0.0:
-            e_old = @@NORMAL_ENERGY_OLD@@
             fdn = fox * nox + foy * noy + foz * noz
             s0x = fox - fdn * nox
             s0y = foy - fdn * noy
             s0z = foz - fdn * noz
-            @@TANGENTIAL_ENERGY_OLD@@
-        @@COHESION_ENERGY_OLD@@
-        nx = rx / d
-        ny = ry / d
-        nz = rz / d
+        if fresh:
+            # first step of a call: the energy of the last step from (Fc, Rb)
+            if h_o > 0.0:
+                e_old = @@NORMAL_ENERGY_OLD@@
+                @@TANGENTIAL_ENERGY_OLD@@
+            @@COHESION_ENERGY_OLD@@
+        else:
+            e_old = estore[c]
+        idist = 1.0 / d
+        nx = rx * idist
+        ny = ry * idist
+        nz = rz * idist
         # relative displacement of the contact points (lever arms R - h/2, normal averaged
         # over the step: exact to third order for a rigid rotation of the pair)
         li = ri - 0.5 * h
@@ -118,163 +184,333 @@ def _contact_pass(x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, r
             fx = fcoh * nx
             fy = fcoh * ny
             fz = fcoh * nz
-            fc[c, 0] = fx
-            fc[c, 1] = fy
-            fc[c, 2] = fz
-            out_n[c, 0] = 0.0
-            out_n[c, 1] = 0.0
-            out_n[c, 2] = 0.0
-            out_arm[c, 0] = 0.0
-            out_arm[c, 1] = 0.0
-            # work of the forces over the step minus the change of stored energy
-            out_diss[c] = -0.5 * ((fox + fx) * dx + (foy + fy) * dy + (foz + fz) * dz) \
-                - (e_new - e_old)
-            out_virial[c, 0] = fx * rx
-            out_virial[c, 1] = fy * ry
-            out_virial[c, 2] = fz * rz
-            continue
-        out_n[c, 0] = nx
-        out_arm[c, 0] = li
-        out_arm[c, 1] = lj
-        out_n[c, 1] = ny
-        out_n[c, 2] = nz
-        f_el = @@NORMAL_FORCE@@
-        kn = @@NORMAL_STIFFNESS@@
-        dn = dx * nx + dy * ny + dz * nz
-        dtx = dx - dn * nx
-        dty = dy - dn * ny
-        dtz = dz - dn * nz
-        f_d = @@DAMPING_FORCE@@
-        f_n = f_el + f_d
-        if f_n < 0.0:
-            f_n = 0.0
-        sx = 0.0
-        sy = 0.0
-        sz = 0.0
-        e_new = @@NORMAL_ENERGY@@
-        @@TANGENTIAL@@
-        fcoh = 0.0
-        @@COHESION_CONTACT@@
-        fx = (f_n + fcoh) * nx + sx
-        fy = (f_n + fcoh) * ny + sy
-        fz = (f_n + fcoh) * nz + sz
+            li = 0.0
+            lj = 0.0
+        else:
+            f_el = @@NORMAL_FORCE@@
+            kn = @@NORMAL_STIFFNESS@@
+            dn = dx * nx + dy * ny + dz * nz
+            dtx = dx - dn * nx
+            dty = dy - dn * ny
+            dtz = dz - dn * nz
+            f_d = @@DAMPING_FORCE@@
+            f_n = f_el + f_d
+            if f_n < 0.0:
+                f_n = 0.0
+            sx = 0.0
+            sy = 0.0
+            sz = 0.0
+            e_new = @@NORMAL_ENERGY@@
+            @@TANGENTIAL@@
+            fcoh = 0.0
+            @@COHESION_CONTACT@@
+            fx = (f_n + fcoh) * nx + sx
+            fy = (f_n + fcoh) * ny + sy
+            fz = (f_n + fcoh) * nz + sz
         fc[c, 0] = fx
         fc[c, 1] = fy
         fc[c, 2] = fz
+        estore[c] = e_new
         # dissipation = trapezoidal work of the contact force over the step minus the
         # change of stored energy (consistent with the velocity-Verlet step)
-        out_diss[c] = -0.5 * ((fox + fx) * dx + (foy + fy) * dy + (foz + fz) * dz) \
+        dsum += -0.5 * ((fox + fx) * dx + (foy + fy) * dy + (foz + fz) * dz) \
             - (e_new - e_old)
-        out_virial[c, 0] = fx * rx
-        out_virial[c, 1] = fy * ry
-        out_virial[c, 2] = fz * rz
+        wsum += fx * rx * erate[0] + fy * ry * erate[1] + fz * rz * erate[2]
+        # forces and torques (ENGINE.md step 5): F_j += Fc, F_i -= Fc, T = -l n x Fc
+        tx, ty, tz = _cross(nx, ny, nz, fx, fy, fz)
+        afx -= fx
+        afy -= fy
+        afz -= fz
+        atx -= li * tx
+        aty -= li * ty
+        atz -= li * tz
+        if direct:
+            force_j[j, 0] += fx
+            force_j[j, 1] += fy
+            force_j[j, 2] += fz
+            torque_j[j, 0] -= lj * tx
+            torque_j[j, 1] -= lj * ty
+            torque_j[j, 2] -= lj * tz
+        else:
+            torque_j[c, 0] = lj * tx
+            torque_j[c, 1] = lj * ty
+            torque_j[c, 2] = lj * tz
+    if ia >= 0:
+        force[ia, 0] += afx
+        force[ia, 1] += afy
+        force[ia, 2] += afz
+        torque[ia, 0] += atx
+        torque[ia, 1] += aty
+        torque[ia, 2] += atz
+    return dsum, wsum
+
+
+@nb.njit(cache=True, parallel=True)
+def _pairs_parallel(blocks, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a,
+                    rj_a, cf_a, ca_a, cd_a, mu, zeta, dt, erate, estore, fresh, force,
+                    torque, torque_j, part):
+    """`_pairs` over the blocks of `pair_blocks` in parallel; part[b] = the block's sums."""
+    for b in nb.prange(blocks.shape[0] - 1):
+        dsum, wsum = _pairs(blocks[b, 0], blocks[b + 1, 0], blocks[b, 1], blocks[b + 1, 1],
+                            x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a,
+                            rj_a, cf_a, ca_a, cd_a, mu, zeta, dt, erate, estore, fresh,
+                            False, force, torque, torque, torque_j)
+        part[b, 0] = dsum
+        part[b, 1] = wsum
+
+
+@nb.njit(cache=True, parallel=True)
+def _gather_and_kick(start, entry, fc, torque_j, force, torque, v, w, hm, hi, fixed, x,
+                     x_new, psi, build_x, ratio, scale, dt, predict):
+    """Threads: adds to force, torque (the i-side sums) the j-side sums of every grain,
+    gathered through the CSR of `csr_of_pairs` in the order of the one-thread pass (bit for
+    bit the same sums); the second half kick; with predict, the next step's first half
+    kick and drift (`_predict_grain`); returns the largest squared displacement."""
+    N = force.shape[0]
+    umax2 = 0.0
+    for g in nb.prange(N):
+        fx = 0.0
+        fy = 0.0
+        fz = 0.0
+        tx = 0.0
+        ty = 0.0
+        tz = 0.0
+        for k in range(start[g], start[g + 1]):
+            c = entry[k]
+            fx += fc[c, 0]
+            fy += fc[c, 1]
+            fz += fc[c, 2]
+            tx -= torque_j[c, 0]
+            ty -= torque_j[c, 1]
+            tz -= torque_j[c, 2]
+        force[g, 0] += fx
+        force[g, 1] += fy
+        force[g, 2] += fz
+        torque[g, 0] += tx
+        torque[g, 1] += ty
+        torque[g, 2] += tz
+        _kick_grain(g, v, w, force, torque, hm, hi, fixed)
+        if predict:
+            umax2 = max(umax2, _predict_grain(g, x, x_new, v, w, psi, force, torque, hm, hi,
+                                              fixed, build_x, ratio, scale, dt, True))
+    return umax2
+
+
+@nb.njit(cache=True, parallel=True)
+def _add_and_kick(force_j, torque_j, force, torque, v, w, hm, hi, fixed, x, x_new, psi,
+                  build_x, ratio, scale, dt, predict):
+    """One thread: force += force_j, torque += torque_j (then zeroed for the next step),
+    the second half kick, and with predict the next step's first half kick and drift;
+    returns the largest squared displacement."""
+    N = force.shape[0]
+    umax2 = 0.0
+    for g in nb.prange(N):
+        for a in range(3):
+            force[g, a] += force_j[g, a]
+            torque[g, a] += torque_j[g, a]
+            force_j[g, a] = 0.0
+            torque_j[g, a] = 0.0
+        _kick_grain(g, v, w, force, torque, hm, hi, fixed)
+        if predict:
+            umax2 = max(umax2, _predict_grain(g, x, x_new, v, w, psi, force, torque, hm, hi,
+                                              fixed, build_x, ratio, scale, dt, True))
+    return umax2
 
 
 @nb.njit(cache=True)
-def _scatter(pi, pj, fc, n, arm_i, arm_j, force, torque):
-    force[:] = 0.0
-    torque[:] = 0.0
-    for c in range(pi.shape[0]):
-        fx = fc[c, 0]
-        fy = fc[c, 1]
-        fz = fc[c, 2]
-        if fx == 0.0 and fy == 0.0 and fz == 0.0:
-            continue
-        i = pi[c]
-        j = pj[c]
-        force[j, 0] += fx
-        force[j, 1] += fy
-        force[j, 2] += fz
-        force[i, 0] -= fx
-        force[i, 1] -= fy
-        force[i, 2] -= fz
-        tx, ty, tz = _cross(n[c, 0], n[c, 1], n[c, 2], fx, fy, fz)
-        torque[i, 0] -= arm_i[c] * tx
-        torque[i, 1] -= arm_i[c] * ty
-        torque[i, 2] -= arm_i[c] * tz
-        torque[j, 0] -= arm_j[c] * tx
-        torque[j, 1] -= arm_j[c] * ty
-        torque[j, 2] -= arm_j[c] * tz
+def csr_of_pairs(pi, pj, n):
+    """The pairs where each grain is j, for `_gather_and_kick`: (start (n+1,), entry (P,))
+    with entry[start[g]:start[g+1]] = the pairs c with pj[c] = g, ascending."""
+    P = pi.shape[0]
+    start = np.zeros(n + 1, np.int64)
+    for c in range(P):
+        start[pj[c] + 1] += 1
+    for g in range(n):
+        start[g + 1] += start[g]
+    fill = start[:-1].copy()
+    if P >= 2 ** 32:
+        raise ValueError("more than 2**32 candidate pairs")
+    entry = np.empty(P, np.uint32)  # unsigned: no wraparound in _gather_and_kick
+    for c in range(P):
+        entry[fill[pj[c]]] = c
+        fill[pj[c]] += 1
+    return start, entry
+
+
+@nb.njit(cache=True)
+def pair_blocks(pi, n):
+    """Blocks of about BLOCK pairs that never split the pairs of one grain i (pi sorted):
+    rows (first pair, first grain owned), then a last row (P, n). Block b owns the grains
+    blocks[b, 1] <= g < blocks[b + 1, 1] (all its pairs' i among them)."""
+    P = pi.shape[0]
+    rows = [(0, 0)]
+    c = BLOCK
+    while c < P:
+        while c < P and pi[c] == pi[c - 1]:
+            c += 1
+        if c < P:
+            rows.append((c, np.int64(pi[c])))
+        c += BLOCK
+    rows.append((P, n))
+    out = np.empty((len(rows), 2), np.int64)
+    for k in range(len(rows)):
+        out[k, 0] = rows[k][0]
+        out[k, 1] = rows[k][1]
+    return out
+
+
+@nb.njit(cache=True, parallel=True)
+def _kick_and_drift(x, x_new, v, w, psi, force, torque, hm, hi, fixed, build_x, ratio,
+                    scale, dt, kick):
+    """`_predict_grain` for every grain (the first step of a call); returns the largest
+    squared displacement."""
+    N = x.shape[0]
+    umax2 = 0.0
+    for i in nb.prange(N):
+        umax2 = max(umax2, _predict_grain(i, x, x_new, v, w, psi, force, torque, hm, hi,
+                                          fixed, build_x, ratio, scale, dt, kick))
+    return umax2
+
+
+@nb.njit(cache=True, inline="always")
+def _predict_grain(i, x, x_new, v, w, psi, force, torque, hm, hi, fixed, build_x, ratio,
+                   scale, dt, kick):
+    """First half kick of grain i (if kick), affine flow and drift of its position into
+    x_new, rotation increment psi = dt w; returns its squared displacement since the
+    build relative to the affine flow (for the neighbour-list validity)."""
+    u2 = 0.0
+    for a in range(3):
+        if fixed[i]:
+            xn = x[i, a]
+        else:
+            if kick:
+                v[i, a] += hm[i] * force[i, a]
+                w[i, a] += hi[i] * torque[i, a]
+            xn = ratio[a] * x[i, a] + dt * v[i, a]
+        x_new[i, a] = xn
+        psi[i, a] = dt * w[i, a]
+        u = xn - scale[a] * build_x[i, a]
+        u2 += u * u
+    return u2
+
+
+@nb.njit(cache=True, inline="always")
+def _kick_grain(i, v, w, force, torque, hm, hi, fixed):
+    """Second half kick of grain i (grains marked fixed keep v = w = 0)."""
+    for a in range(3):
+        if fixed[i]:
+            v[i, a] = 0.0
+            w[i, a] = 0.0
+        else:
+            v[i, a] += hm[i] * force[i, a]
+            w[i, a] += hi[i] * torque[i, a]
+
+
+@nb.njit(cache=True)
+def _cell_step(L, erate, dt, build_L, Lnew, ratio, scale):
+    """Cell lengths after the step (Lnew), the affine ratio Lnew/L, Lnew/L_build; returns
+    max |Lnew/L_build - 1| (for the neighbour-list validity)."""
+    emax = 0.0
+    for a in range(3):
+        Lnew[a] = L[a] * (1.0 + erate[a] * dt)
+        ratio[a] = Lnew[a] / L[a]
+        scale[a] = Lnew[a] / build_L[a]
+        e = abs(scale[a] - 1.0)
+        if e > emax:
+            emax = e
+    return emax
 
 
 @nb.njit(cache=True)
 def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mstar, ri_a,
              rj_a, cf_a, ca_a, cd_a, mass, inertia, fixed, build_x, build_L, skin, reach,
-             mu, zeta, dt, nsteps, erate, skip_first_kick, energy):
+             mu, zeta, dt, nsteps, erate, skip_first_kick, energy, start, entry):
     """Run up to nsteps; return (steps_done, needs_rebuild). energy[0] += dissipation,
-    energy[1] += work of the cell (J)."""
+    energy[1] += work of the cell (J).
+
+    One fused pass over the pairs per step (contact update, forces and torques, energy
+    sums) in blocks of about BLOCK pairs (`pair_blocks`). With the CSR (start, entry) of
+    `csr_of_pairs` (start of length N + 1) the blocks run in parallel on numba's threads
+    and the j-side forces are gathered per grain afterwards; without it (start of length
+    1) one thread adds them as it goes. Both give bit for bit the same results."""
+    if nsteps <= 0:
+        return 0, False
     N = x.shape[0]
     P = pi.shape[0]
+    threaded = start.shape[0] == N + 1
     psi = np.empty((N, 3))
-    nrm = np.empty((P, 3))
-    diss = np.empty(P)
-    vir = np.empty((P, 3))
-    arm = np.empty((P, 2))
+    x_other = np.empty((N, 3))   # positions after the drift, swapped with x at each step
+    flipped = False              # x is the caller's x_other
+    hm = np.empty(N)
+    hi = np.empty(N)
+    for i in range(N):
+        hm[i] = 0.5 * dt / mass[i]
+        hi[i] = 0.5 * dt / inertia[i]
+    blocks = pair_blocks(pi, N)
+    nblk = blocks.shape[0] - 1
+    if threaded:
+        force_j = np.empty((0, 3))
+        torque_j = np.empty((P, 3))
+    else:
+        force_j = np.zeros((N, 3))
+        torque_j = np.zeros((N, 3))
+    part = np.empty((nblk, 2))
+    estore = np.empty(P)
     Lnew = np.empty(3)
     ratio = np.empty(3)
+    scale = np.empty(3)
+    # the first step's first half kick and drift; then each step ends with the next
+    # one's (fused with its second half kick: one pass over the grains per step)
+    emax = _cell_step(L, erate, dt, build_L, Lnew, ratio, scale)
+    umax2 = _kick_and_drift(x, x_other, v, w, psi, force, torque, hm, hi, fixed, build_x,
+                            ratio, scale, dt, not skip_first_kick)
     for step in range(nsteps):
-        if not (step == 0 and skip_first_kick):
-            for i in range(N):
-                if fixed[i]:
-                    continue
-                for a in range(3):
-                    v[i, a] += 0.5 * dt * force[i, a] / mass[i]
-                    w[i, a] += 0.5 * dt * torque[i, a] / inertia[i]
-        emax = 0.0
-        for a in range(3):
-            Lnew[a] = L[a] * (1.0 + erate[a] * dt)
-            ratio[a] = Lnew[a] / L[a]
-            e = abs(Lnew[a] / build_L[a] - 1.0)
-            if e > emax:
-                emax = e
-        umax2 = 0.0
-        for i in range(N):
-            u2 = 0.0
-            for a in range(3):
-                if fixed[i]:
-                    xn = x[i, a]
-                else:
-                    xn = ratio[a] * x[i, a] + dt * v[i, a]
-                u = xn - Lnew[a] / build_L[a] * build_x[i, a]
-                u2 += u * u
-            if u2 > umax2:
-                umax2 = u2
         if 2.0 * math.sqrt(umax2) + emax * reach >= skin:
+            # stop before the drift (first half kick applied: Dynamics.mid_step)
+            if flipped:
+                x_other[:] = x
             return step, True
-        for i in range(N):
-            for a in range(3):
-                if not fixed[i]:
-                    x[i, a] = ratio[a] * x[i, a] + dt * v[i, a]
-                psi[i, a] = dt * w[i, a]
+        x, x_other = x_other, x
+        flipped = not flipped
         for a in range(3):
             L[a] = Lnew[a]
-        _contact_pass(x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, rj_a,
-                      cf_a, ca_a, cd_a, mu, zeta, dt, nrm, diss, vir, arm)
-        _scatter(pi, pj, fc, nrm, arm[:, 0], arm[:, 1], force, torque)
-        wsum = 0.0
+        if threaded:
+            _pairs_parallel(blocks, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar,
+                            ri_a, rj_a, cf_a, ca_a, cd_a, mu, zeta, dt, erate, estore,
+                            step == 0, force, torque, torque_j, part)
+        else:
+            for b in range(nblk):
+                dsum, wsum = _pairs(blocks[b, 0], blocks[b + 1, 0], blocks[b, 1],
+                                    blocks[b + 1, 1], x, L, pi, pj, img, fc, rb, psi, hertz,
+                                    alpha_t, mstar, ri_a, rj_a, cf_a, ca_a, cd_a, mu, zeta,
+                                    dt, erate, estore, step == 0, True, force, torque,
+                                    force_j, torque_j)
+                part[b, 0] = dsum
+                part[b, 1] = wsum
         dsum = 0.0
-        for c in range(P):
-            dsum += diss[c]
-            for a in range(3):
-                wsum += vir[c, a] * erate[a]
+        wsum = 0.0
+        for b in range(nblk):
+            dsum += part[b, 0]
+            wsum += part[b, 1]
         energy[0] += dsum
         energy[1] -= wsum * dt
-        for i in range(N):
-            if fixed[i]:
-                for a in range(3):
-                    v[i, a] = 0.0
-                    w[i, a] = 0.0
-                continue
-            for a in range(3):
-                v[i, a] += 0.5 * dt * force[i, a] / mass[i]
-                w[i, a] += 0.5 * dt * torque[i, a] / inertia[i]
+        more = step < nsteps - 1
+        if more:
+            emax = _cell_step(L, erate, dt, build_L, Lnew, ratio, scale)
+        if threaded:
+            umax2 = _gather_and_kick(start, entry, fc, torque_j, force, torque, v, w, hm, hi,
+                                     fixed, x, x_other, psi, build_x, ratio, scale, dt, more)
+        else:
+            umax2 = _add_and_kick(force_j, torque_j, force, torque, v, w, hm, hi, fixed, x,
+                                  x_other, psi, build_x, ratio, scale, dt, more)
+    if flipped:
+        x_other[:] = x
     return nsteps, False
 '''
 
 _TANGENTIAL = r'''
 if mu > 0.0:
     kt = @@KT@@
-    s_mag = math.sqrt(s0x * s0x + s0y * s0y + s0z * s0z)
     tw = 0.5 * ((psi[i, 0] + psi[j, 0]) * nx + (psi[i, 1] + psi[j, 1]) * ny
                 + (psi[i, 2] + psi[j, 2]) * nz)
     px, py, pz = _cross(nox, noy, noz, nx, ny, nz)
@@ -289,27 +525,25 @@ if mu > 0.0:
     s1x -= sn * nx
     s1y -= sn * ny
     s1z -= sn * nz
-    s1_mag = math.sqrt(s1x * s1x + s1y * s1y + s1z * s1z)
-    if s1_mag > 0.0:
-        k = s_mag / s1_mag
+    # restore the magnitude |S| (k), times the unloading rescale
+    s1_2 = s1x * s1x + s1y * s1y + s1z * s1z
+    if s1_2 > 0.0:
+        k = math.sqrt((s0x * s0x + s0y * s0y + s0z * s0z) / s1_2)
     else:
         k = 0.0
+    if h_o > 0.0:
+        k *= (@@RESCALE@@)
     s1x *= k
     s1y *= k
     s1z *= k
-    if h_o > 0.0:
-        scale = @@RESCALE@@
-        s1x *= scale
-        s1y *= scale
-        s1z *= scale
     trx = s1x - kt * dtx
     try_ = s1y - kt * dty
     trz = s1z - kt * dtz
     tr2 = trx * trx + try_ * try_ + trz * trz
-    tr = math.sqrt(tr2)
     cap = mu * f_n
-    if tr > cap:
-        fac = cap / tr if tr > 0.0 else 0.0
+    # Coulomb test on the squared norms (tr2 > cap^2 >= 0: no division by zero)
+    if tr2 > cap * cap:
+        fac = cap / math.sqrt(tr2)
     else:
         fac = 1.0
     sx = trx * fac
@@ -371,8 +605,8 @@ def source(law) -> str:
         old = _TANGENTIAL_ENERGY_OLD.replace(
             "@@NORMAL_STIFFNESS_OLD@@", sc(N.formula("stiffness"), h="h_o")).replace(
             "@@KT_OLD@@", sc(T.formula("energy_coefficient"), kn="kn_o"))
-        body = body.replace("@@TANGENTIAL@@", _indent(tang, 8))
-        body = body.replace("@@TANGENTIAL_ENERGY_OLD@@", _indent(old, 12))
+        body = body.replace("@@TANGENTIAL@@", _indent(tang, 12))
+        body = body.replace("@@TANGENTIAL_ENERGY_OLD@@", _indent(old, 16))
     else:
         body = body.replace("@@TANGENTIAL@@", "pass")
         body = body.replace("@@TANGENTIAL_ENERGY_OLD@@", "pass")
@@ -387,9 +621,9 @@ def source(law) -> str:
         cont = _COHESION_CONTACT.replace(
             "@@COH_CONTACT_FORCE@@", sc(C.formula("contact_force"))).replace(
             "@@COH_CONTACT_ENERGY@@", sc(C.formula("contact_energy")))
-        body = body.replace("@@COHESION_ENERGY_OLD@@", _indent(coh_old, 8))
+        body = body.replace("@@COHESION_ENERGY_OLD@@", _indent(coh_old, 12))
         body = body.replace("@@COHESION_DISTANT@@", _indent(dist, 12))
-        body = body.replace("@@COHESION_CONTACT@@", _indent(cont, 8))
+        body = body.replace("@@COHESION_CONTACT@@", _indent(cont, 12))
     else:
         for k in ("COHESION_ENERGY_OLD", "COHESION_DISTANT", "COHESION_CONTACT"):
             body = body.replace(f"@@{k}@@", "pass")
