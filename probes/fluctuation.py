@@ -302,7 +302,7 @@ def main(argv=None) -> int:
     ap.add_argument("--k-fit", default="0.5,-1.6,6", metavar="A,B,C",
                     help="coordination along the path, k = A g^2 + B g + C with "
                          "g = gamma/Theta0 (-); default: the fit of [LaRagione2024], "
-                         "0.5,-1.6,6")
+                         "0.5,-1.6,6 (a negative A needs the form --k-fit=-0.2,1,6)")
     ap.add_argument("--k0", type=float, default=6.0,
                     help="initial coordination k0 of the model (-)")
     ap.add_argument("--g-max", type=float, default=3.0,

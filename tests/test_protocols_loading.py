@@ -273,17 +273,19 @@ def test_triaxial_command_rrd_and_stress_controlled(dense, tmp_path):
     for entity in ("/grains", "/contacts/forces", "/scalars/q_over_sigma3",
                    "/scalars/eps_vol", "/scalars/z_star"):
         assert entity in summary, entity
-    # frictionless stress-controlled variant ([Roux-lectures-2]): q/p raised by 0.02 at constant p
+    # frictionless stress-controlled variant ([Roux-lectures-2]): q/p raised at constant p, in
+    # steps (0.05) well above the stress tolerance (1e-2), so that each step must move the cell
     frictionless = tmp_path / "A0.h5"
     save_state(common.with_contact_model(load_state(dense), 0.0), frictionless)
     csv = tmp_path / "sc.csv"
     r = subprocess.run([sys.executable, "-m", "protocols.triaxial", str(frictionless),
-                        "--stress-controlled", "--max-stress-ratio", "0.06", "--out",
+                        "--stress-controlled", "--max-stress-ratio", "0.15",
+                        "--stress-ratio-step", "0.05", "--out",
                         str(tmp_path / "sc.h5"), "--table", str(csv)] + base,
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     _, t = _table(csv)
-    ratio = np.array([0.0, 0.02, 0.04, 0.06])
+    ratio = np.array([0.0, 0.05, 0.10, 0.15])
     assert np.all(t["stop"] == 1) and len(t["stop"]) == 4     # equilibrium at each step
     p = t["p"]
     np.testing.assert_allclose(p, p[0], rtol=1e-2)

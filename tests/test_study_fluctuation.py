@@ -135,8 +135,8 @@ tolerances = "fast"
 [triaxial]
 axial_strain = 0.0024
 inertial_number = 1e-3
-row_strain = 5e-5
-stops = [0.0004, 0.0008, 0.0012, 0.0016, 0.002]
+row_strain = 2e-5
+stops = [0.0001, 0.0002, 0.0003]
 
 [fluctuation]
 directions = 12
@@ -212,8 +212,9 @@ def test_tiny_study_measured_and_model_vanishing_side_by_side(tiny):
     else:
         assert math.isnan(float(row["w2_vanishing_measured"]))
     # the model's vanishing point is the command's, with that fit and k0 = the fit's C
-    cmd = subprocess.run([sys.executable, "-m", "probes.fluctuation", "--json", "--k-fit",
-                          ",".join(repr(x) for x in got), "--k0", repr(got[2])],
+    # (--k-fit=..., the form a fit whose first coefficient is negative needs)
+    cmd = subprocess.run([sys.executable, "-m", "probes.fluctuation", "--json",
+                          "--k-fit=" + ",".join(repr(x) for x in got), "--k0", repr(got[2])],
                          capture_output=True, text=True, timeout=120)
     assert cmd.returncode == 0, cmd.stderr
     model = json.loads(cmd.stdout)
