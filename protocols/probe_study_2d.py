@@ -26,9 +26,11 @@ the pressure P (N/m). The study:
    the compliance of the contact network of the investigation state under the same control
    (normal stresses, no shear strain: the inverse of the normal 2x2 block of the 3x3 moduli
    of probes.moduli), the plastic part δε^P = δε - δε^E, the *flow direction* (mean unit
-   δε^P over the probes with plastic strain), and ξ, E^P and the elastic-bubble threshold b
-   of Eq. 38 fitted by least squares on those probes: ||δε^P|| = ([ξ.δσ] - b)_+ / E^P
-   (|ξ| = 1). The reference result: ξ orthogonal to (σ1, σ2), pointing to growing σ2/σ1,
+   δε^P of the probes that load, ξ.δσ > b), and ξ, E^P and the elastic-bubble threshold
+   b >= 0 of Eq. 38, ||δε^P|| = (ξ.δσ - b)_+ / E^P (|ξ| = 1), fitted by least squares on
+   every probe with the positive part (:func:`hinge_fit`: no prior choice of which probes
+   are plastic; unloading probes keep small elastic misfits, ~10 % of δε^E on 1000 disks,
+   which a fit on "plastic" probes only would take for plastic strain). The reference result: ξ orthogonal to (σ1, σ2), pointing to growing σ2/σ1,
    i.e. ξ_th = (-σ2, σ1)/|σ|; the angle between the fitted ξ and ξ_th is reported.
 4. **Type I / type II** responses: type II strains are set by rearrangements of the
    contact network ([Roux-review] Fig. 28 right, Fig. 29b). A probe is classified type II
@@ -222,20 +224,47 @@ def mixed_compliance(state) -> np.ndarray:
     return np.linalg.inv(C[:2, :2])
 
 
-def plastic_fit(dsigma, deps_pl, mask) -> dict:
-    """ξ (unit), E^P and the threshold b of ||δε^P|| = (ξ.δσ - b)/E^P, least squares over
-    the probes of ``mask``: ||δε^P|| = g.δσ - c with g = ξ/E^P, c = b/E^P."""
-    ds = np.asarray(dsigma, float)[mask]
-    mag = np.linalg.norm(np.asarray(deps_pl, float)[mask], axis=1)
-    if len(mag) < 3:
+def hinge_fit(dsigma, deps_pl, angles: int = 3600, thresholds: int = 40) -> dict:
+    """ξ (unit), E^P and the threshold b >= 0 of Eq. 38 with its positive part,
+    ||δε^P|| = (ξ.δσ - b)_+ / E^P, fitted on every probe (no prior choice of the "plastic"
+    ones): for each direction of ξ on a grid of ``angles`` and each b among ``thresholds``
+    quantiles of the positive ξ.δσ, the least-squares 1/E^P (>= 0) of the probes with
+    ξ.δσ > b, the others predicted 0; the best (ξ, b) minimises the residual. Also the flow
+    direction: the sum of δε^P over the probes that load (ξ.δσ > b), normalised, so that the
+    small elastic misfits of unloading probes do not blur it."""
+    ds = np.asarray(dsigma, float)
+    pl = np.asarray(deps_pl, float)
+    y = np.linalg.norm(pl, axis=1)
+    if len(y) < 3 or not np.any(y > 0):
         return {}
-    A = np.column_stack([ds, -np.ones(len(mag))])
-    (g1, g2, c), *_ = np.linalg.lstsq(A, mag, rcond=None)
-    g = np.array([g1, g2])
-    ng = float(np.linalg.norm(g))
-    if ng == 0:
+    best = None
+    for th in np.linspace(0, 2 * np.pi, int(angles), endpoint=False):
+        xi = np.array([math.cos(th), math.sin(th)])
+        x = ds @ xi
+        pos = np.sort(x[x > 0])
+        if len(pos) < 2:
+            continue
+        cands = np.unique(np.concatenate([[0.0], np.quantile(pos[:-1], np.linspace(
+            0, 1, int(thresholds)))]))
+        for b in cands:
+            on = x > b
+            u = x[on] - b
+            g = float(u @ y[on] / (u @ u)) if u @ u > 0 else 0.0
+            g = max(g, 0.0)
+            res = float(np.sum((y[on] - g * u) ** 2) + np.sum(y[~on] ** 2))
+            if best is None or res < best[0]:
+                best = (res, th, float(b), g)
+    if best is None or best[3] <= 0:
         return {}
-    return dict(xi=(g / ng).tolist(), plastic_modulus=1.0 / ng, bubble=float(c) / ng)
+    res, th, b, g = best
+    xi = np.array([math.cos(th), math.sin(th)])
+    load = ds @ xi > b
+    flow = pl[load].sum(0)
+    out = dict(xi=xi.tolist(), plastic_modulus=1.0 / g, bubble=b,
+               residual=math.sqrt(res / len(y)), loading=int(load.sum()))
+    if np.linalg.norm(flow) > 0:
+        out["flow"] = (flow / np.linalg.norm(flow)).tolist()
+    return out
 
 
 def _deg(v) -> float:
@@ -271,7 +300,8 @@ def analyse_point(zeta, state, probes, ME, rearrangement: float = 0.05,
         plastic.append(ratio > plastic_tol and r["converged"])
     plastic = np.array(plastic, bool)
     pl_all = np.array(pl_all)
-    fit = plastic_fit(ds_all, pl_all, plastic)
+    conv = np.array([r["converged"] for r in rows], bool)
+    fit = hinge_fit(np.array(ds_all)[conv], pl_all[conv]) if conv.any() else {}
     xi_th = np.array([-s[1], s[0]]) / np.linalg.norm(s)
     pt = dict(zeta=zeta, pressure=p, kappa=kappa, sigma_1=s[0], sigma_2=s[1],
               q_over_p=(s[1] - s[0]) / s[0], eps_axial=math.nan, z_star=math.nan,
@@ -280,9 +310,8 @@ def analyse_point(zeta, state, probes, ME, rearrangement: float = 0.05,
               xi_angle_to_theory_deg=math.nan, plastic_modulus=math.nan, bubble=math.nan,
               plastic_probes=int(plastic.sum()),
               type2_probes=int(sum(r["type"] == 2 for r in rows)), probes=len(rows))
-    if plastic.sum() >= 2:
-        u = pl_all[plastic] / np.linalg.norm(pl_all[plastic], axis=1)[:, None]
-        pt["flow_deg"] = _deg(u.mean(0))
+    if fit.get("flow") is not None:
+        pt["flow_deg"] = _deg(fit["flow"])
     if fit:
         xi = np.array(fit["xi"])
         pt.update(xi_deg=_deg(xi), plastic_modulus=fit["plastic_modulus"],

@@ -145,20 +145,24 @@ def test_assemble_command_2d_contract(tmp_path):
     assert nokappa.returncode != 0 and "--kappa" in nokappa.stderr
 
 
-def test_plastic_fit_recovers_a_known_flow_rule():
-    """||de^P|| = (xi.ds - b)/E^P with a known xi, E^P, b: the fit returns them."""
-    from protocols.probe_study_2d import plastic_fit
+def test_hinge_fit_recovers_a_known_flow_rule():
+    """||de^P|| = (xi.ds - b)_+/E^P with a known xi, E^P, b and a flow direction, plus
+    elastic misfits of the unloading probes (10 % of their size, along the flow): the fit
+    on all probes returns xi, E^P, b and the flow direction."""
+    from protocols.probe_study_2d import hinge_fit
     xi = np.array([np.cos(2.3), np.sin(2.3)])
+    u = np.array([-0.6, 0.8])
     ep, b = 250.0, 0.01
-    a = np.linspace(0, 2 * np.pi, 16, endpoint=False)
+    a = np.linspace(0, 2 * np.pi, 32, endpoint=False)
     ds = 0.08 * np.stack([np.cos(a), np.sin(a)], axis=1)
-    mag = (ds @ xi - b) / ep
-    on = mag > 0
-    pl = mag[:, None] * np.array([-0.6, 0.8])
-    f = plastic_fit(ds, pl, on)
-    np.testing.assert_allclose(f["xi"], xi, atol=1e-12)
-    assert f["plastic_modulus"] == pytest.approx(ep, rel=1e-12)
-    assert f["bubble"] == pytest.approx(b, rel=1e-9)
+    mag = np.maximum(ds @ xi - b, 0) / ep
+    pl = mag[:, None] * u
+    pl[mag == 0] += 2e-6 * np.sign(ds[mag == 0] @ xi)[:, None] * u   # misfits
+    f = hinge_fit(ds, pl)
+    assert np.degrees(np.arccos(np.clip(np.array(f["xi"]) @ xi, -1, 1))) < 0.5
+    assert f["plastic_modulus"] == pytest.approx(ep, rel=2e-2)
+    assert f["bubble"] == pytest.approx(b, abs=3e-3)
+    np.testing.assert_allclose(f["flow"], u, atol=1e-6)
 
 
 def test_probe_study_decomposes_dem_strains_with_the_network_compliance(disks, tmp_path):
