@@ -391,6 +391,7 @@ def run_study(state, zetas=(1.2, 1.8), directions: int = 16,
 def write_outputs(res: dict, out: Path, overwrite: bool = False) -> None:
     from openmm_gran.io import save_state
 
+    from .study_tasks import json_ready
     from .triaxial import TABLE_COLUMNS
 
     out.mkdir(parents=True, exist_ok=True)
@@ -402,22 +403,8 @@ def write_outputs(res: dict, out: Path, overwrite: bool = False) -> None:
     for pt, st in zip(res["points"], res["states"]):
         save_state(st, out / f"point-{pt['zeta']:g}.h5", overwrite=overwrite)
     js = {k: v for k, v in res.items() if k != "states"}
-    (out / "study.json").write_text(json.dumps(_clean(js), indent=1))
+    (out / "study.json").write_text(json.dumps(json_ready(js), indent=1))
     figures(res, out)
-
-
-def _clean(v):
-    if isinstance(v, dict):
-        return {str(k): _clean(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_clean(x) for x in v]
-    if isinstance(v, np.ndarray):
-        return _clean(v.tolist())
-    if isinstance(v, (np.integer,)):
-        return int(v)
-    if isinstance(v, (float, np.floating)):
-        return float(v) if math.isfinite(float(v)) else None
-    return v
 
 
 def figures(res: dict, out: Path) -> None:

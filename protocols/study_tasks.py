@@ -63,7 +63,7 @@ def execute(kind: str, params: dict, inputs: dict, tasks_dir: str, key: str,
         result.update(kind=kind, key=key, params=params, inputs=inputs,
                       seconds=time.perf_counter() - t0, threads=th,
                       host=socket.gethostname(), finished=time.time())
-        (tmp / "result.json").write_text(json.dumps(_clean(result), indent=1))
+        (tmp / "result.json").write_text(json.dumps(json_ready(result), indent=1))
         try:
             os.rename(tmp, final)
         except OSError:            # a concurrent run finished the same task first
@@ -74,14 +74,14 @@ def execute(kind: str, params: dict, inputs: dict, tasks_dir: str, key: str,
         raise
 
 
-def _clean(v):
+def json_ready(v):
     """JSON-ready: numpy scalars/arrays to Python, non-finite floats to None."""
     if isinstance(v, dict):
-        return {str(k): _clean(x) for k, x in v.items()}
+        return {str(k): json_ready(x) for k, x in v.items()}
     if isinstance(v, (list, tuple)):
-        return [_clean(x) for x in v]
+        return [json_ready(x) for x in v]
     if isinstance(v, np.ndarray):
-        return _clean(v.tolist())
+        return json_ready(v.tolist())
     if isinstance(v, (np.bool_, bool)):
         return bool(v)
     if isinstance(v, (np.integer,)):
