@@ -73,12 +73,8 @@ def describe_state(state: State) -> dict:
     E = float(state.materials.young_modulus[0])
     nu = float(state.materials.poisson_ratio[0])
     e_tilde = E / (1 - nu ** 2)
-    if state.contact_model.normal == "linear":   # K_N/(a^(d-2) P) [Roux-lectures-1]
-        a = 2.0 * float(state.radius.mean())
-        kappa = (state.contact_model.normal_stiffness / (a ** (dim - 2) * pressure)
-                 if pressure > 0 else math.inf)
-    else:
-        kappa = (e_tilde / pressure) ** (2.0 / 3.0) if pressure > 0 else math.inf
+    kappa = measures.stiffness_number(state.contact_model, state.materials, pressure,
+                                      2.0 * float(state.radius.mean()), dim)
     nc = net.n_contacts
     if nc:
         diameter = state.radius[net.pairs[:, 0]] + state.radius[net.pairs[:, 1]]

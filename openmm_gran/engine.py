@@ -673,14 +673,9 @@ class Simulation:
         damping ratio ζ."""
         p = self.pressure()
         scale = self.mean_diameter ** (self.dimension - 2)    # a in 3D, 1 in 2D
-        if self.law.normal.name == "linear":
-            kn = float(self.static.contact_model().normal_stiffness)
-            kappa = kn / (scale * p) if p > 0 else math.inf
-        else:
-            E = self.static.materials.young_modulus[0]
-            nu = self.static.materials.poisson_ratio[0]
-            et = E / (1 - nu ** 2)
-            kappa = (et / p) ** (2 / 3) if p > 0 else math.inf
+        from .measures import stiffness_number
+        kappa = stiffness_number(self.static.contact_model(), self.static.materials, p,
+                                 self.mean_diameter, self.dimension)
         rate = float(np.max(np.abs(self._strain_rate)))
         inertial = rate * math.sqrt(self.mean_mass / (scale * p)) if p > 0 \
             else math.inf
