@@ -208,3 +208,24 @@ def test_probe_study_decomposes_dem_strains_with_the_network_compliance(disks, t
     for f in ("biaxial.csv", "points.csv", "probes.csv", "study.json", "fig26_biaxial.png",
               "fig27_increments.png", "fig28_decomposition.png", "fig29_plastic.png"):
         assert (tmp_path / "study" / f).stat().st_size > 0, f
+
+
+def test_rigid_disk_limit_intervals_and_stress_steps(disks):
+    """Intervals between rearrangements from hand-made rows, then the stress-controlled
+    biaxial steps of a frictionless disk packing: the q/p of each step, rearrangements
+    flagged exactly where the backbone contact list changed, z* near 4; frictional states
+    refused."""
+    from protocols.rigid_disk_limit import intervals, stability_ranges
+    # rows: q/p, z*, changed, rearrangement, equilibrated, steps
+    rows = [[0.01, 4, 0, 0, 1, 10], [0.02, 4, 3, 1, 1, 10], [0.03, 4, 0, 0, 1, 10],
+            [0.04, 4, 0, 0, 1, 10], [0.05, 4, 2, 1, 1, 10], [0.06, 4, 1, 1, 0, 10]]
+    np.testing.assert_allclose(intervals(rows), [0.02, 0.03])
+    s = load_state(disks["A"][0])
+    steps = stability_ranges(s, step=0.02, max_stress_ratio=0.06, platform="Numba", tol=TOL)
+    assert [r[0] for r in steps] == pytest.approx([0.02, 0.04, 0.06])
+    for r in steps:
+        assert r[3] == int(r[2] > 0)
+        if r[4]:
+            assert 3.8 < r[1] < 4.3         # frictionless disks stay nearly isostatic
+    with pytest.raises(Exception, match="frictionless 2D"):
+        stability_ranges(load_state(disks["C"][0]), step=0.02, max_stress_ratio=0.02)
