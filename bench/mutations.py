@@ -71,10 +71,10 @@ MUTATIONS = [
          'D("li", f"select(touch,ri-0*{h},0)"), D("lj", f"select(touch,rj-0*{h},0)")'),
     ], CONTACT_TESTS),
     Mutation("sign_ft_numba", "sign of the tangential force flipped (Numba)", [
-        (NUMBA, "fx = (f_n + fcoh) * nx + sx\n            fy = (f_n + fcoh) * ny + sy\n"
-                "            fz = (f_n + fcoh) * nz + sz",
-         "fx = (f_n + fcoh) * nx - sx\n            fy = (f_n + fcoh) * ny - sy\n"
-         "            fz = (f_n + fcoh) * nz - sz"),
+        (NUMBA, "fx = (f_n + fcoh) * nx + sx\n        fy = (f_n + fcoh) * ny + sy\n"
+                "        fz = (f_n + fcoh) * nz + sz",
+         "fx = (f_n + fcoh) * nx - sx\n        fy = (f_n + fcoh) * ny - sy\n"
+         "        fz = (f_n + fcoh) * nz - sz"),
     ], CONTACT_TESTS),
     Mutation("estar_x1.2", "E* x 1.2", [
         (CONSTS, "estar = 1.0 / ((1 - nu_i ** 2) / E_i + (1 - nu_j ** 2) / E_j)",
@@ -133,15 +133,14 @@ MUTATIONS = [
         (NUMBA, "cap = mu * f_n", "cap = 1.1 * mu * f_n"),
     ], CONTACT_TESTS),
     Mutation("damping_tensile", "damping allowed to make the contact tensile (Numba)", [
-        (NUMBA, "if f_n < 0.0:\n                f_n = 0.0",
-         "if f_n < -1e300:\n                f_n = 0.0"),
+        (NUMBA, "f_n = 0.0 if f_n < 0.0 else f_n", "f_n = 0.0 if f_n < -1e300 else f_n"),
     ], CONTACT_TESTS),
     Mutation("no_objective_rotation", "tangential force not rotated with the pair (Numba)", [
-        (NUMBA, "s1x = s0x + qx\n    s1y = s0y + qy\n    s1z = s0z + qz",
-         "s1x = s0x + 0 * qx\n    s1y = s0y + 0 * qy\n    s1z = s0z + 0 * qz"),
+        (NUMBA, "s1x = s0x + qx\ns1y = s0y + qy\ns1z = s0z + qz",
+         "s1x = s0x + 0 * qx\ns1y = s0y + 0 * qy\ns1z = s0z + 0 * qz"),
     ], ENGINE_TESTS),
     Mutation("torque_sign_numba", "torques applied with the wrong sign (Numba scatter)", [
-        (NUMBA, "atx -= li * tx", "atx += li * tx"),
+        (NUMBA, "ti[0, c] = -(lit * tx)", "ti[0, c] = (lit * tx)"),
     ], ENGINE_TESTS),
     Mutation("kt_ratio", "K_T = alpha_T K_N with alpha_T = 4G*/E* -> 3G*/E*", [
         (CONSTS, "alpha_t = 4.0 * gstar / estar", "alpha_t = 3.0 * gstar / estar"),

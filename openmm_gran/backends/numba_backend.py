@@ -43,7 +43,6 @@ from .numba_kernel import kernel
 
 #: below this many candidate pairs the contact pass runs on one thread
 PARALLEL_MIN_PAIRS = 8000
-_EMPTY = np.zeros(1, np.int64)
 _CONSTS = ("hertz", "alpha_t", "mstar", "ri", "rj", "cap_force", "cap_a", "cap_rupture")
 
 
@@ -79,6 +78,8 @@ class NumbaBackend(Backend):
         img = np.take(dyn.img, p, axis=0)
         if len(img) == 0 or np.abs(img).max() < 127:
             img = img.astype(np.int8)
+        # arrays of pairs by component, (3, P): unit-stride rows for the SIMD pair pass
+        rows = lambda a: np.ascontiguousarray(np.take(a, p, axis=0).T)  # noqa: E731
         self._ginv, self._pinv = inv, pinv
         take = lambda a, idx: np.ascontiguousarray(np.take(a, idx, axis=0))  # noqa: E731
         self._x = take(dyn.x, g)
@@ -92,11 +93,11 @@ class NumbaBackend(Backend):
         self._fixed = take(s.fixed, g)
         self._pi = np.take(pi, p).astype(itype)
         self._pj = np.take(pj, p).astype(itype)
-        self._img = np.ascontiguousarray(img)
-        self._fc = take(dyn.fc, p)
-        self._rb = take(dyn.rb, p)
+        self._img = np.ascontiguousarray(img.T)
+        self._fc = rows(dyn.fc)
+        self._rb = rows(dyn.rb)
         self._consts = [take(getattr(dyn.consts, k), p) for k in _CONSTS]
-        self._csr = None  # the pairs of every grain (threads), built at the first use
+        self._csr = None  # the pairs of every grain, built at the first step
 
     def advance(self, nsteps: int, strain_rate) -> tuple[int, bool]:
         d = self._dyn
@@ -107,19 +108,15 @@ class NumbaBackend(Backend):
         # threads only pay for large systems (and hurt on a loaded machine otherwise)
         threads = self.threads if len(d.pi) >= PARALLEL_MIN_PAIRS else 1
         nb.set_num_threads(threads)
-        if threads > 1:
-            if self._csr is None:
-                self._csr = k.csr_of_pairs(self._pi, self._pj, len(self._x))
-            start, entry = self._csr
-        else:
-            start = entry = _EMPTY
+        if self._csr is None:
+            self._csr = k.csr_of_pairs(self._pi, self._pj, len(self._x))
         self._stale = True
         done, rebuild = k._advance(
             self._x, self._v, self._w, self._force, self._torque, d.lengths, self._pi,
             self._pj, self._img, self._fc, self._rb, *self._consts, self._mass,
             self._inertia, self._fixed, self._build_x, d.build_lengths, s.skin, reach,
             float(s.friction), float(s.damping_ratio), s.dt, int(nsteps),
-            np.asarray(strain_rate, float), d.mid_step, energy, start, entry)
+            np.asarray(strain_rate, float), d.mid_step, energy, *self._csr)
         d.mid_step = bool(rebuild)
         d.dissipated, d.cell_work = float(energy[0]), float(energy[1])
         d.step += int(done)
@@ -137,7 +134,7 @@ class NumbaBackend(Backend):
             d.w[:] = np.take(self._w, g, axis=0)
             d.force[:] = np.take(self._force, g, axis=0)
             d.torque[:] = np.take(self._torque, g, axis=0)
-            d.fc[:] = np.take(self._fc, p, axis=0)
-            d.rb[:] = np.take(self._rb, p, axis=0)
+            d.fc[:] = np.take(self._fc, p, axis=1).T
+            d.rb[:] = np.take(self._rb, p, axis=1).T
             self._stale = False
         return d

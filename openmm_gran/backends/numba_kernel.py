@@ -35,98 +35,52 @@ import math
 import numba as nb
 import numpy as np
 
-#: pairs per block of the contact pass: the unit of work of a thread, and of the partial
-#: sums of the energy book-keeping (fixed, so that results do not depend on the threads)
-BLOCK = 2048
-
-
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def _cross(ax, ay, az, bx, by, bz):
     return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
 
 
-@nb.njit(cache=True)
-def _pairs(c0, c1, g0, g1, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a,
-           rj_a, cf_a, ca_a, cd_a, mu, zeta, dt, erate, estore, fresh, direct, force, torque,
-           force_j, torque_j):
-    """Contact update of the pairs c0 <= c < c1 (ENGINE.md 'Contact update'): writes fc, rb
-    in place and returns (dissipation (J), sum_c sum_a Fc_a r_a erate_a (W)) of the block.
+@nb.njit(cache=True, error_model="numpy", parallel=True)
+def _pairs(c0, c1, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, rj_a, cf_a,
+           ca_a, cd_a, mu, zeta, dt, erate, estore, ti, tj, de):
+    """Contact update of the pairs c0 <= c < c1 (ENGINE.md 'Contact update'), written
+    without branches so that the compiler runs it on SIMD lanes: every pair goes through
+    the same arithmetic and `a if cond else b` selects what applies (apart, touching,
+    bridged), so that the values of the branches not taken never reach the results.
+    Booleans are combined with & and | (never `and`/`or`, never copied from one another):
+    numba's alias analysis counts a copied boolean as an alias, and then withholds the
+    noalias attribute from the loop, which the vectoriser needs (the gathers of x and
+    psi through pi, pj).
 
-    estore[c]: the energy stored in the contact (J) at the last step, for the dissipation
-    diagnostic; fresh: compute it from (fc, rb) instead (first step of a call), then store
-    the new one.
-
-    Forces and torques (ENGINE.md step 5) in two parts, each summed over c ascending: the
-    part from the pairs where a grain is i, into force, torque (the pairs are sorted by i
-    and the block owns the grains g0 <= g < g1, which it zeroes first: no other block
-    writes them), and the part where it is j: with direct (one thread), added into
-    force_j, torque_j (N, 3); otherwise stored per pair, -l_j n x Fc into torque_j (P, 3)
-    (Fc is fc[c]), for `_gather_and_kick`. The total is the sum of the two parts, the same
-    with any number of threads."""
-    for g in range(g0, g1):
-        for a in range(3):
-            force[g, a] = 0.0
-            torque[g, a] = 0.0
-    dsum = 0.0
-    wsum = 0.0
-    # the i-side sums of the current grain i (flushed when i changes)
-    ia = -1
-    afx = 0.0
-    afy = 0.0
-    afz = 0.0
-    atx = 0.0
-    aty = 0.0
-    atz = 0.0
-    for cc in range(c1 - c0):
+    Per pair (arrays of pairs are (3, P) or (2, P): one row per component): writes fc, rb,
+    estore (energy stored in the contact, J) in place; ti, tj = the torques -l n x Fc on
+    i and on j (N m); de[0] = dissipation (J) and de[1] = sum_a Fc_a r_a erate_a (W) of
+    the step. Nothing is summed here: `_grains` gathers forces, torques and the energy
+    sums per grain, in a fixed order (the same with any number of threads)."""
+    for cc in nb.prange(c1 - c0):
         # unsigned indices (c here, pi/pj as the backend passes them): no negative-index
         # wraparound on every array access
         c = np.uint64(c0 + cc)
         i = pi[c]
         j = pj[c]
-        if i != ia:
-            if ia >= 0:
-                force[ia, 0] += afx
-                force[ia, 1] += afy
-                force[ia, 2] += afz
-                torque[ia, 0] += atx
-                torque[ia, 1] += aty
-                torque[ia, 2] += atz
-            ia = np.int64(i)
-            afx = 0.0
-            afy = 0.0
-            afz = 0.0
-            atx = 0.0
-            aty = 0.0
-            atz = 0.0
-        rx = x[j, 0] + img[c, 0] * L[0] - x[i, 0]
-        ry = x[j, 1] + img[c, 1] * L[1] - x[i, 1]
-        rz = x[j, 2] + img[c, 2] * L[2] - x[i, 2]
+        rx = x[j, 0] + img[0, c] * L[0] - x[i, 0]
+        ry = x[j, 1] + img[1, c] * L[1] - x[i, 1]
+        rz = x[j, 2] + img[2, c] * L[2] - x[i, 2]
         ri = ri_a[c]
         rj = rj_a[c]
         d2 = rx * rx + ry * ry + rz * rz
         s = ri + rj
         # old state
-        rbx = rb[c, 0]
-        rby = rb[c, 1]
-        rbz = rb[c, 2]
-        fox = fc[c, 0]
-        foy = fc[c, 1]
-        foz = fc[c, 2]
-        rb[c, 0] = rx
-        rb[c, 1] = ry
-        rb[c, 2] = rz
+        rbx = rb[0, c]
+        rby = rb[1, c]
+        rbz = rb[2, c]
+        fox = fc[0, c]
+        foy = fc[1, c]
+        foz = fc[2, c]
+        rb[0, c] = rx
+        rb[1, c] = ry
+        rb[2, c] = rz
         rb2 = rbx * rbx + rby * rby + rbz * rbz
-        # cheap exit (the open candidates): apart now (h <= 0: h = (s^2 - d^2)/(s + d)
-        # below has the sign of s^2 - d^2) and at the last step, and no force: the update
-        # gives Fc = 0, no dissipation, no work
-        if d2 >= s * s and fox == 0.0 and foy == 0.0 and foz == 0.0 \
-                and s - math.sqrt(rb2) <= 0.0:
-            estore[c] = 0.0
-            if not direct:
-                torque_j[c, 0] = 0.0
-                torque_j[c, 1] = 0.0
-                torque_j[c, 2] = 0.0
-            continue
         kh = hertz[c]
         at = alpha_t[c]
         cf = cf_a[c]
@@ -136,36 +90,25 @@ def _pairs(c0, c1, g0, g1, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar
         h = (s * s - d2) / (s + d)
         rbn = math.sqrt(rb2)
         h_o = s - rbn
-        bridged_o = h_o > 0.0 or (fox * fox + foy * foy + foz * foz) > 0.0
-        e_old = 0.0
-        nox = 0.0
-        noy = 0.0
-        noz = 0.0
-        s0x = 0.0
-        s0y = 0.0
-        s0z = 0.0
-        if rbn > 0.0:
-            ib = 1.0 / rbn
-            nox = rbx * ib
-            noy = rby * ib
-            noz = rbz * ib
-        if h_o > 0.0:
-            fdn = fox * nox + foy * noy + foz * noz
-            s0x = fox - fdn * nox
-            s0y = foy - fdn * noy
-            s0z = foz - fdn * noz
-        if fresh:
-            # first step of a call: the energy of the last step from (Fc, Rb)
-            if h_o > 0.0:
-                e_old = @@NORMAL_ENERGY_OLD@@
-                @@TANGENTIAL_ENERGY_OLD@@
-            @@COHESION_ENERGY_OLD@@
-        else:
-            e_old = estore[c]
+        touch_o = h_o > 0.0
+        bridged_o = touch_o | ((fox * fox + foy * foy + foz * foz) > 0.0)
+        ib = 1.0 / rbn if rbn > 0.0 else 0.0
+        nox = rbx * ib
+        noy = rby * ib
+        noz = rbz * ib
+        fdn = fox * nox + foy * noy + foz * noz
+        s0x = fox - fdn * nox if touch_o else 0.0
+        s0y = foy - fdn * noy if touch_o else 0.0
+        s0z = foz - fdn * noz if touch_o else 0.0
+        e_old = estore[c]
         idist = 1.0 / d
         nx = rx * idist
         ny = ry * idist
         nz = rz * idist
+        contact = h > 0.0
+        # h where the pair touches, 0 where it is apart: the contact formulas below are
+        # then finite for every pair (their values are discarded where it is apart)
+        hc = h if contact else 0.0
         # relative displacement of the contact points (lever arms R - h/2, normal averaged
         # over the step: exact to third order for a rigid rotation of the pair)
         li = ri - 0.5 * h
@@ -177,233 +120,203 @@ def _pairs(c0, c1, g0, g1, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar
         dx = rx - rbx - cx
         dy = ry - rby - cy
         dz = rz - rbz - cz
-        if h <= 0.0:
-            fcoh = 0.0
-            e_new = 0.0
-            @@COHESION_DISTANT@@
-            fx = fcoh * nx
-            fy = fcoh * ny
-            fz = fcoh * nz
-            li = 0.0
-            lj = 0.0
-        else:
-            f_el = @@NORMAL_FORCE@@
-            kn = @@NORMAL_STIFFNESS@@
-            dn = dx * nx + dy * ny + dz * nz
-            dtx = dx - dn * nx
-            dty = dy - dn * ny
-            dtz = dz - dn * nz
-            f_d = @@DAMPING_FORCE@@
-            f_n = f_el + f_d
-            if f_n < 0.0:
-                f_n = 0.0
-            sx = 0.0
-            sy = 0.0
-            sz = 0.0
-            e_new = @@NORMAL_ENERGY@@
-            @@TANGENTIAL@@
-            fcoh = 0.0
-            @@COHESION_CONTACT@@
-            fx = (f_n + fcoh) * nx + sx
-            fy = (f_n + fcoh) * ny + sy
-            fz = (f_n + fcoh) * nz + sz
-        fc[c, 0] = fx
-        fc[c, 1] = fy
-        fc[c, 2] = fz
+        # normal force: elastic + viscous, repulsive only, 0 where apart
+        f_el = @@NORMAL_FORCE@@
+        kn = @@NORMAL_STIFFNESS@@
+        dn = dx * nx + dy * ny + dz * nz
+        dtx = dx - dn * nx
+        dty = dy - dn * ny
+        dtz = dz - dn * nz
+        f_d = @@DAMPING_FORCE@@
+        f_n = f_el + f_d
+        f_n = 0.0 if f_n < 0.0 else f_n   # (a NaN goes through, for the engine's checks)
+        f_n = f_n if contact else 0.0
+        e_new = @@NORMAL_ENERGY@@
+        e_new = e_new if contact else 0.0
+        sx = 0.0
+        sy = 0.0
+        sz = 0.0
+        @@TANGENTIAL@@
+        fcoh = 0.0
+        @@COHESION@@
+        fx = (f_n + fcoh) * nx + sx
+        fy = (f_n + fcoh) * ny + sy
+        fz = (f_n + fcoh) * nz + sz
+        fc[0, c] = fx
+        fc[1, c] = fy
+        fc[2, c] = fz
         estore[c] = e_new
         # dissipation = trapezoidal work of the contact force over the step minus the
         # change of stored energy (consistent with the velocity-Verlet step)
-        dsum += -0.5 * ((fox + fx) * dx + (foy + fy) * dy + (foz + fz) * dz) \
+        de[0, c] = -0.5 * ((fox + fx) * dx + (foy + fy) * dy + (foz + fz) * dz) \
             - (e_new - e_old)
-        wsum += fx * rx * erate[0] + fy * ry * erate[1] + fz * rz * erate[2]
-        # forces and torques (ENGINE.md step 5): F_j += Fc, F_i -= Fc, T = -l n x Fc
+        de[1, c] = fx * rx * erate[0] + fy * ry * erate[1] + fz * rz * erate[2]
+        # torques (ENGINE.md step 5): T = -l n x Fc (no lever arm where apart)
         tx, ty, tz = _cross(nx, ny, nz, fx, fy, fz)
-        afx -= fx
-        afy -= fy
-        afz -= fz
-        atx -= li * tx
-        aty -= li * ty
-        atz -= li * tz
-        if direct:
-            force_j[j, 0] += fx
-            force_j[j, 1] += fy
-            force_j[j, 2] += fz
-            torque_j[j, 0] -= lj * tx
-            torque_j[j, 1] -= lj * ty
-            torque_j[j, 2] -= lj * tz
-        else:
-            torque_j[c, 0] = lj * tx
-            torque_j[c, 1] = lj * ty
-            torque_j[c, 2] = lj * tz
-    if ia >= 0:
-        force[ia, 0] += afx
-        force[ia, 1] += afy
-        force[ia, 2] += afz
-        torque[ia, 0] += atx
-        torque[ia, 1] += aty
-        torque[ia, 2] += atz
-    return dsum, wsum
+        lit = li if contact else 0.0
+        ljt = lj if contact else 0.0
+        ti[0, c] = -(lit * tx)
+        ti[1, c] = -(lit * ty)
+        ti[2, c] = -(lit * tz)
+        tj[0, c] = -(ljt * tx)
+        tj[1, c] = -(ljt * ty)
+        tj[2, c] = -(ljt * tz)
 
 
-@nb.njit(cache=True, parallel=True)
-def _pairs_parallel(blocks, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a,
-                    rj_a, cf_a, ca_a, cd_a, mu, zeta, dt, erate, estore, fresh, force,
-                    torque, torque_j, part):
-    """`_pairs` over the blocks of `pair_blocks` in parallel; part[b] = the block's sums."""
-    for b in nb.prange(blocks.shape[0] - 1):
-        dsum, wsum = _pairs(blocks[b, 0], blocks[b + 1, 0], blocks[b, 1], blocks[b + 1, 1],
-                            x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a,
-                            rj_a, cf_a, ca_a, cd_a, mu, zeta, dt, erate, estore, fresh,
-                            False, force, torque, torque, torque_j)
-        part[b, 0] = dsum
-        part[b, 1] = wsum
+@nb.njit(cache=True, error_model="numpy")
+def _stored_energy(fc, rb, hertz, alpha_t, ri_a, rj_a, cf_a, ca_a, cd_a, mu, estore):
+    """estore[c] = the energy stored in each contact (J) by the state (Fc, Rb) of the last
+    step: the starting value of the dissipation book-keeping of a call."""
+    for c in range(fc.shape[1]):
+        rbx = rb[0, c]
+        rby = rb[1, c]
+        rbz = rb[2, c]
+        fox = fc[0, c]
+        foy = fc[1, c]
+        foz = fc[2, c]
+        kh = hertz[c]
+        at = alpha_t[c]
+        cf = cf_a[c]
+        ca = ca_a[c]
+        cd = cd_a[c]
+        s = ri_a[c] + rj_a[c]
+        rbn = math.sqrt(rbx * rbx + rby * rby + rbz * rbz)
+        h_o = s - rbn
+        bridged_o = h_o > 0.0 or (fox * fox + foy * foy + foz * foz) > 0.0
+        e_old = 0.0
+        if h_o > 0.0:
+            nox = 0.0
+            noy = 0.0
+            noz = 0.0
+            if rbn > 0.0:
+                nox = rbx / rbn
+                noy = rby / rbn
+                noz = rbz / rbn
+            fdn = fox * nox + foy * noy + foz * noz
+            s0x = fox - fdn * nox
+            s0y = foy - fdn * noy
+            s0z = foz - fdn * noz
+            e_old = @@NORMAL_ENERGY_OLD@@
+            @@TANGENTIAL_ENERGY_OLD@@
+        @@COHESION_ENERGY_OLD@@
+        estore[c] = e_old
 
 
-@nb.njit(cache=True, parallel=True)
-def _gather_and_kick(start, entry, fc, torque_j, force, torque, v, w, hm, hi, fixed, x,
-                     x_new, psi, build_x, ratio, scale, dt, predict):
-    """Threads: adds to force, torque (the i-side sums) the j-side sums of every grain,
-    gathered through the CSR of `csr_of_pairs` in the order of the one-thread pass (bit for
-    bit the same sums); the second half kick; with predict, the next step's first half
-    kick and drift (`_predict_grain`); returns the largest squared displacement."""
-    N = force.shape[0]
-    umax2 = 0.0
-    for g in nb.prange(N):
+@nb.njit(cache=True, error_model="numpy", parallel=True)
+def _grains(istart, jstart, jentry, fc, ti, tj, de, force, torque, gsum):
+    """Force and torque of every grain from its pairs: the i-side (pairs istart[g] ..
+    istart[g+1], sorted by i) then the j-side (through the CSR (jstart, jentry) of
+    `csr_of_pairs`), each summed over the pairs in ascending order; gsum[g] = the energy
+    sums (de) of its i-side pairs. Same results with any number of threads."""
+    for g in nb.prange(force.shape[0]):
         fx = 0.0
         fy = 0.0
         fz = 0.0
         tx = 0.0
         ty = 0.0
         tz = 0.0
-        for k in range(start[g], start[g + 1]):
-            c = entry[k]
-            fx += fc[c, 0]
-            fy += fc[c, 1]
-            fz += fc[c, 2]
-            tx -= torque_j[c, 0]
-            ty -= torque_j[c, 1]
-            tz -= torque_j[c, 2]
-        force[g, 0] += fx
-        force[g, 1] += fy
-        force[g, 2] += fz
-        torque[g, 0] += tx
-        torque[g, 1] += ty
-        torque[g, 2] += tz
-        _kick_grain(g, v, w, force, torque, hm, hi, fixed)
-        if predict:
-            umax2 = max(umax2, _predict_grain(g, x, x_new, v, w, psi, force, torque, hm, hi,
-                                              fixed, build_x, ratio, scale, dt, True))
-    return umax2
+        ds = 0.0
+        ws = 0.0
+        for c in range(istart[g], istart[g + 1]):
+            fx -= fc[0, c]
+            fy -= fc[1, c]
+            fz -= fc[2, c]
+            tx += ti[0, c]
+            ty += ti[1, c]
+            tz += ti[2, c]
+            ds += de[0, c]
+            ws += de[1, c]
+        gx = 0.0
+        gy = 0.0
+        gz = 0.0
+        ux = 0.0
+        uy = 0.0
+        uz = 0.0
+        for k in range(jstart[g], jstart[g + 1]):
+            c = jentry[k]
+            gx += fc[0, c]
+            gy += fc[1, c]
+            gz += fc[2, c]
+            ux += tj[0, c]
+            uy += tj[1, c]
+            uz += tj[2, c]
+        force[g, 0] = fx + gx
+        force[g, 1] = fy + gy
+        force[g, 2] = fz + gz
+        torque[g, 0] = tx + ux
+        torque[g, 1] = ty + uy
+        torque[g, 2] = tz + uz
+        gsum[g, 0] = ds
+        gsum[g, 1] = ws
 
 
-@nb.njit(cache=True, parallel=True)
-def _add_and_kick(force_j, torque_j, force, torque, v, w, hm, hi, fixed, x, x_new, psi,
-                  build_x, ratio, scale, dt, predict):
-    """One thread: force += force_j, torque += torque_j (then zeroed for the next step),
-    the second half kick, and with predict the next step's first half kick and drift;
-    returns the largest squared displacement."""
-    N = force.shape[0]
-    umax2 = 0.0
-    for g in nb.prange(N):
+@nb.njit(cache=True, error_model="numpy", parallel=True)
+def _move(x, x_new, v, w, psi, force, torque, hm, hi, fixed, build_x, ratio, scale, dt,
+          kick2, kick1, drift, u2):
+    """Velocity Verlet on the grains, without branches (SIMD over the grains): the
+    second half kick of the step whose forces were just computed (kick2), the first half
+    kick of the next step (kick1), then (drift) the affine flow and drift of the
+    positions into x_new and the rotation increments psi = dt w; u2[g] = the squared
+    displacement since the build relative to the affine flow (for the neighbour-list
+    validity). Grains marked fixed keep v = w = 0 and their position."""
+    for g in nb.prange(x.shape[0]):
+        still = fixed[g]
+        u = 0.0
         for a in range(3):
-            force[g, a] += force_j[g, a]
-            torque[g, a] += torque_j[g, a]
-            force_j[g, a] = 0.0
-            torque_j[g, a] = 0.0
-        _kick_grain(g, v, w, force, torque, hm, hi, fixed)
-        if predict:
-            umax2 = max(umax2, _predict_grain(g, x, x_new, v, w, psi, force, torque, hm, hi,
-                                              fixed, build_x, ratio, scale, dt, True))
-    return umax2
+            va = v[g, a]
+            wa = w[g, a]
+            if kick2:
+                va += hm[g] * force[g, a]
+                wa += hi[g] * torque[g, a]
+            if kick1:
+                va += hm[g] * force[g, a]
+                wa += hi[g] * torque[g, a]
+            va = 0.0 if still else va
+            wa = 0.0 if still else wa
+            v[g, a] = va
+            w[g, a] = wa
+            if drift:
+                xn = x[g, a] if still else ratio[a] * x[g, a] + dt * va
+                x_new[g, a] = xn
+                psi[g, a] = dt * wa
+                e = xn - scale[a] * build_x[g, a]
+                u += e * e
+        u2[g] = u
 
 
 @nb.njit(cache=True)
 def csr_of_pairs(pi, pj, n):
-    """The pairs where each grain is j, for `_gather_and_kick`: (start (n+1,), entry (P,))
-    with entry[start[g]:start[g+1]] = the pairs c with pj[c] = g, ascending."""
+    """The pairs of every grain, for `_grains`: (istart (n+1,), jstart (n+1,), jentry (P,))
+    with pairs istart[g] .. istart[g+1] those where g is i (pi sorted) and
+    jentry[jstart[g]:jstart[g+1]] those where g is j, ascending."""
     P = pi.shape[0]
-    start = np.zeros(n + 1, np.int64)
-    for c in range(P):
-        start[pj[c] + 1] += 1
-    for g in range(n):
-        start[g + 1] += start[g]
-    fill = start[:-1].copy()
     if P >= 2 ** 32:
         raise ValueError("more than 2**32 candidate pairs")
-    entry = np.empty(P, np.uint32)  # unsigned: no wraparound in _gather_and_kick
+    istart = np.zeros(n + 1, np.int64)
+    jstart = np.zeros(n + 1, np.int64)
     for c in range(P):
-        entry[fill[pj[c]]] = c
+        istart[pi[c] + 1] += 1
+        jstart[pj[c] + 1] += 1
+    for g in range(n):
+        istart[g + 1] += istart[g]
+        jstart[g + 1] += jstart[g]
+    for c in range(1, P):
+        if pi[c] < pi[c - 1]:
+            raise ValueError("pairs not sorted by their first grain")
+    fill = jstart[:-1].copy()
+    jentry = np.empty(P, np.uint32)  # unsigned: no wraparound in _grains
+    for c in range(P):
+        jentry[fill[pj[c]]] = c
         fill[pj[c]] += 1
-    return start, entry
+    return istart, jstart, jentry
 
 
 @nb.njit(cache=True)
-def pair_blocks(pi, n):
-    """Blocks of about BLOCK pairs that never split the pairs of one grain i (pi sorted):
-    rows (first pair, first grain owned), then a last row (P, n). Block b owns the grains
-    blocks[b, 1] <= g < blocks[b + 1, 1] (all its pairs' i among them)."""
-    P = pi.shape[0]
-    rows = [(0, 0)]
-    c = BLOCK
-    while c < P:
-        while c < P and pi[c] == pi[c - 1]:
-            c += 1
-        if c < P:
-            rows.append((c, np.int64(pi[c])))
-        c += BLOCK
-    rows.append((P, n))
-    out = np.empty((len(rows), 2), np.int64)
-    for k in range(len(rows)):
-        out[k, 0] = rows[k][0]
-        out[k, 1] = rows[k][1]
-    return out
-
-
-@nb.njit(cache=True, parallel=True)
-def _kick_and_drift(x, x_new, v, w, psi, force, torque, hm, hi, fixed, build_x, ratio,
-                    scale, dt, kick):
-    """`_predict_grain` for every grain (the first step of a call); returns the largest
-    squared displacement."""
-    N = x.shape[0]
-    umax2 = 0.0
-    for i in nb.prange(N):
-        umax2 = max(umax2, _predict_grain(i, x, x_new, v, w, psi, force, torque, hm, hi,
-                                          fixed, build_x, ratio, scale, dt, kick))
-    return umax2
-
-
-@nb.njit(cache=True, inline="always")
-def _predict_grain(i, x, x_new, v, w, psi, force, torque, hm, hi, fixed, build_x, ratio,
-                   scale, dt, kick):
-    """First half kick of grain i (if kick), affine flow and drift of its position into
-    x_new, rotation increment psi = dt w; returns its squared displacement since the
-    build relative to the affine flow (for the neighbour-list validity)."""
-    u2 = 0.0
-    for a in range(3):
-        if fixed[i]:
-            xn = x[i, a]
-        else:
-            if kick:
-                v[i, a] += hm[i] * force[i, a]
-                w[i, a] += hi[i] * torque[i, a]
-            xn = ratio[a] * x[i, a] + dt * v[i, a]
-        x_new[i, a] = xn
-        psi[i, a] = dt * w[i, a]
-        u = xn - scale[a] * build_x[i, a]
-        u2 += u * u
-    return u2
-
-
-@nb.njit(cache=True, inline="always")
-def _kick_grain(i, v, w, force, torque, hm, hi, fixed):
-    """Second half kick of grain i (grains marked fixed keep v = w = 0)."""
-    for a in range(3):
-        if fixed[i]:
-            v[i, a] = 0.0
-            w[i, a] = 0.0
-        else:
-            v[i, a] += hm[i] * force[i, a]
-            w[i, a] += hi[i] * torque[i, a]
+def _largest(u2):
+    m = 0.0
+    for g in range(u2.shape[0]):
+        m = max(m, u2[g])
+    return m
 
 
 @nb.njit(cache=True)
@@ -424,20 +337,18 @@ def _cell_step(L, erate, dt, build_L, Lnew, ratio, scale):
 @nb.njit(cache=True)
 def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mstar, ri_a,
              rj_a, cf_a, ca_a, cd_a, mass, inertia, fixed, build_x, build_L, skin, reach,
-             mu, zeta, dt, nsteps, erate, skip_first_kick, energy, start, entry):
+             mu, zeta, dt, nsteps, erate, skip_first_kick, energy, istart, jstart, jentry):
     """Run up to nsteps; return (steps_done, needs_rebuild). energy[0] += dissipation,
     energy[1] += work of the cell (J).
 
-    One fused pass over the pairs per step (contact update, forces and torques, energy
-    sums) in blocks of about BLOCK pairs (`pair_blocks`). With the CSR (start, entry) of
-    `csr_of_pairs` (start of length N + 1) the blocks run in parallel on numba's threads
-    and the j-side forces are gathered per grain afterwards; without it (start of length
-    1) one thread adds them as it goes. Both give bit for bit the same results."""
+    Two passes per step, each split over numba's threads (``numba.set_num_threads``): the
+    pairs (`_pairs`: contact update, per-pair forces, torques and energy terms), then the
+    grains (`_grains`: sums per grain; `_move`: kicks, drift, list validity). Any number of threads
+    gives bit for bit the same results."""
     if nsteps <= 0:
         return 0, False
     N = x.shape[0]
     P = pi.shape[0]
-    threaded = start.shape[0] == N + 1
     psi = np.empty((N, 3))
     x_other = np.empty((N, 3))   # positions after the drift, swapped with x at each step
     flipped = False              # x is the caller's x_other
@@ -446,24 +357,22 @@ def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mst
     for i in range(N):
         hm[i] = 0.5 * dt / mass[i]
         hi[i] = 0.5 * dt / inertia[i]
-    blocks = pair_blocks(pi, N)
-    nblk = blocks.shape[0] - 1
-    if threaded:
-        force_j = np.empty((0, 3))
-        torque_j = np.empty((P, 3))
-    else:
-        force_j = np.zeros((N, 3))
-        torque_j = np.zeros((N, 3))
-    part = np.empty((nblk, 2))
+    ti = np.empty((3, P))
+    tj = np.empty((3, P))
+    de = np.empty((2, P))
+    gsum = np.empty((N, 2))
     estore = np.empty(P)
+    _stored_energy(fc, rb, hertz, alpha_t, ri_a, rj_a, cf_a, ca_a, cd_a, mu, estore)
     Lnew = np.empty(3)
     ratio = np.empty(3)
     scale = np.empty(3)
     # the first step's first half kick and drift; then each step ends with the next
     # one's (fused with its second half kick: one pass over the grains per step)
+    u2 = np.empty(N)
     emax = _cell_step(L, erate, dt, build_L, Lnew, ratio, scale)
-    umax2 = _kick_and_drift(x, x_other, v, w, psi, force, torque, hm, hi, fixed, build_x,
-                            ratio, scale, dt, not skip_first_kick)
+    _move(x, x_other, v, w, psi, force, torque, hm, hi, fixed, build_x, ratio, scale, dt,
+          False, not skip_first_kick, True, u2)
+    umax2 = _largest(u2)
     for step in range(nsteps):
         if 2.0 * math.sqrt(umax2) + emax * reach >= skin:
             # stop before the drift (first half kick applied: Dynamics.mid_step)
@@ -474,82 +383,61 @@ def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mst
         flipped = not flipped
         for a in range(3):
             L[a] = Lnew[a]
-        if threaded:
-            _pairs_parallel(blocks, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar,
-                            ri_a, rj_a, cf_a, ca_a, cd_a, mu, zeta, dt, erate, estore,
-                            step == 0, force, torque, torque_j, part)
-        else:
-            for b in range(nblk):
-                dsum, wsum = _pairs(blocks[b, 0], blocks[b + 1, 0], blocks[b, 1],
-                                    blocks[b + 1, 1], x, L, pi, pj, img, fc, rb, psi, hertz,
-                                    alpha_t, mstar, ri_a, rj_a, cf_a, ca_a, cd_a, mu, zeta,
-                                    dt, erate, estore, step == 0, True, force, torque,
-                                    force_j, torque_j)
-                part[b, 0] = dsum
-                part[b, 1] = wsum
-        dsum = 0.0
-        wsum = 0.0
-        for b in range(nblk):
-            dsum += part[b, 0]
-            wsum += part[b, 1]
-        energy[0] += dsum
-        energy[1] -= wsum * dt
+        _pairs(0, P, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, rj_a,
+               cf_a, ca_a, cd_a, mu, zeta, dt, erate, estore, ti, tj, de)
         more = step < nsteps - 1
         if more:
             emax = _cell_step(L, erate, dt, build_L, Lnew, ratio, scale)
-        if threaded:
-            umax2 = _gather_and_kick(start, entry, fc, torque_j, force, torque, v, w, hm, hi,
-                                     fixed, x, x_other, psi, build_x, ratio, scale, dt, more)
-        else:
-            umax2 = _add_and_kick(force_j, torque_j, force, torque, v, w, hm, hi, fixed, x,
-                                  x_other, psi, build_x, ratio, scale, dt, more)
+        _grains(istart, jstart, jentry, fc, ti, tj, de, force, torque, gsum)
+        _move(x, x_other, v, w, psi, force, torque, hm, hi, fixed, build_x, ratio, scale, dt,
+              True, more, more, u2)
+        umax2 = _largest(u2)
+        dsum = 0.0
+        wsum = 0.0
+        for g in range(N):
+            dsum += gsum[g, 0]
+            wsum += gsum[g, 1]
+        energy[0] += dsum
+        energy[1] -= wsum * dt
     if flipped:
         x_other[:] = x
     return nsteps, False
 '''
 
+#: the tangential force, without branches (see `_pairs`): sx, sy, sz and its energy
+#: where the pair touches and mu > 0, zero elsewhere
 _TANGENTIAL = r'''
-if mu > 0.0:
-    kt = @@KT@@
-    tw = 0.5 * ((psi[i, 0] + psi[j, 0]) * nx + (psi[i, 1] + psi[j, 1]) * ny
-                + (psi[i, 2] + psi[j, 2]) * nz)
-    px, py, pz = _cross(nox, noy, noz, nx, ny, nz)
-    px += tw * nx
-    py += tw * ny
-    pz += tw * nz
-    qx, qy, qz = _cross(px, py, pz, s0x, s0y, s0z)
-    s1x = s0x + qx
-    s1y = s0y + qy
-    s1z = s0z + qz
-    sn = s1x * nx + s1y * ny + s1z * nz
-    s1x -= sn * nx
-    s1y -= sn * ny
-    s1z -= sn * nz
-    # restore the magnitude |S| (k), times the unloading rescale
-    s1_2 = s1x * s1x + s1y * s1y + s1z * s1z
-    if s1_2 > 0.0:
-        k = math.sqrt((s0x * s0x + s0y * s0y + s0z * s0z) / s1_2)
-    else:
-        k = 0.0
-    if h_o > 0.0:
-        k *= (@@RESCALE@@)
-    s1x *= k
-    s1y *= k
-    s1z *= k
-    trx = s1x - kt * dtx
-    try_ = s1y - kt * dty
-    trz = s1z - kt * dtz
-    tr2 = trx * trx + try_ * try_ + trz * trz
-    cap = mu * f_n
-    # Coulomb test on the squared norms (tr2 > cap^2 >= 0: no division by zero)
-    if tr2 > cap * cap:
-        fac = cap / math.sqrt(tr2)
-    else:
-        fac = 1.0
-    sx = trx * fac
-    sy = try_ * fac
-    sz = trz * fac
-    e_new += (sx * sx + sy * sy + sz * sz) / (2.0 * kt)
+kt = @@KT@@
+tw = 0.5 * ((psi[i, 0] + psi[j, 0]) * nx + (psi[i, 1] + psi[j, 1]) * ny
+            + (psi[i, 2] + psi[j, 2]) * nz)
+px, py, pz = _cross(nox, noy, noz, nx, ny, nz)
+px += tw * nx
+py += tw * ny
+pz += tw * nz
+qx, qy, qz = _cross(px, py, pz, s0x, s0y, s0z)
+s1x = s0x + qx
+s1y = s0y + qy
+s1z = s0z + qz
+sn = s1x * nx + s1y * ny + s1z * nz
+s1x -= sn * nx
+s1y -= sn * ny
+s1z -= sn * nz
+# restore the magnitude |S| (k), times the unloading rescale
+s1_2 = s1x * s1x + s1y * s1y + s1z * s1z
+k = math.sqrt((s0x * s0x + s0y * s0y + s0z * s0z) / s1_2) if s1_2 > 0.0 else 0.0
+k = k * (@@RESCALE@@) if touch_o else k
+trx = s1x * k - kt * dtx
+try_ = s1y * k - kt * dty
+trz = s1z * k - kt * dtz
+tr2 = trx * trx + try_ * try_ + trz * trz
+cap = mu * f_n
+# Coulomb test on the squared norms (tr2 > cap^2 >= 0: no division by zero)
+fac = cap / math.sqrt(tr2) if tr2 > cap * cap else 1.0
+tang = contact & (mu > 0.0)
+sx = trx * fac if tang else 0.0
+sy = try_ * fac if tang else 0.0
+sz = trz * fac if tang else 0.0
+e_new += (sx * sx + sy * sy + sz * sz) / (2.0 * kt) if tang else 0.0
 '''
 
 _TANGENTIAL_ENERGY_OLD = r'''
@@ -566,16 +454,16 @@ elif bridged_o and -h_o < cd:
     e_old += @@COH_DISTANT_ENERGY_OLD@@
 '''
 
-_COHESION_DISTANT = r'''
+#: the bridge force, without branches: in contact, at a gap while the bridge holds, or none
+_COHESION = r'''
 g = -h
-if bridged_o and g < cd:
-    fcoh = @@COH_DISTANT_FORCE@@
-    e_new = @@COH_DISTANT_ENERGY@@
-'''
-
-_COHESION_CONTACT = r'''
-fcoh = @@COH_CONTACT_FORCE@@
-e_new += @@COH_CONTACT_ENERGY@@
+bridged = bridged_o & (g < cd)
+fcoh_c = @@COH_CONTACT_FORCE@@
+fcoh_d = @@COH_DISTANT_FORCE@@
+e_c = @@COH_CONTACT_ENERGY@@
+e_d = @@COH_DISTANT_ENERGY@@
+fcoh = fcoh_c if contact else (fcoh_d if bridged else 0.0)
+e_new = e_new + e_c if contact else (e_d if bridged else 0.0)
 '''
 
 
@@ -591,9 +479,10 @@ def source(law) -> str:
     N = law.normal
     rep = {
         "KEY": repr(law.kernel_key),
-        "NORMAL_FORCE": sc(N.formula("force")),
-        "NORMAL_STIFFNESS": sc(N.formula("stiffness")),
-        "NORMAL_ENERGY": sc(N.formula("energy")),
+        # the contact formulas at hc (h where touching, 0 where apart)
+        "NORMAL_FORCE": sc(N.formula("force"), h="hc"),
+        "NORMAL_STIFFNESS": sc(N.formula("stiffness"), h="hc"),
+        "NORMAL_ENERGY": sc(N.formula("energy"), h="hc"),
         "NORMAL_ENERGY_OLD": sc(N.formula("energy"), h="h_o"),
         "DAMPING_FORCE": sc(law.damping.formula("force"), ms="mstar[c]", gdt="dt"),
     }
@@ -601,12 +490,12 @@ def source(law) -> str:
     if law.tangential.active:
         T = law.tangential
         tang = _TANGENTIAL.replace("@@KT@@", sc(T.formula("stiffness"))).replace(
-            "@@RESCALE@@", sc(T.formula("rescale"), ho="h_o"))
+            "@@RESCALE@@", sc(T.formula("rescale"), h="hc", ho="h_o"))
         old = _TANGENTIAL_ENERGY_OLD.replace(
             "@@NORMAL_STIFFNESS_OLD@@", sc(N.formula("stiffness"), h="h_o")).replace(
             "@@KT_OLD@@", sc(T.formula("energy_coefficient"), kn="kn_o"))
-        body = body.replace("@@TANGENTIAL@@", _indent(tang, 12))
-        body = body.replace("@@TANGENTIAL_ENERGY_OLD@@", _indent(old, 16))
+        body = body.replace("@@TANGENTIAL@@", _indent(tang, 8))
+        body = body.replace("@@TANGENTIAL_ENERGY_OLD@@", _indent(old, 12))
     else:
         body = body.replace("@@TANGENTIAL@@", "pass")
         body = body.replace("@@TANGENTIAL_ENERGY_OLD@@", "pass")
@@ -615,17 +504,15 @@ def source(law) -> str:
         coh_old = _COHESION_ENERGY_OLD.replace(
             "@@COH_CONTACT_ENERGY_OLD@@", sc(C.formula("contact_energy"), h="h_o")).replace(
             "@@COH_DISTANT_ENERGY_OLD@@", sc(C.formula("distant_energy"), g="g_o"))
-        dist = _COHESION_DISTANT.replace(
-            "@@COH_DISTANT_FORCE@@", sc(C.formula("distant_force"))).replace(
-            "@@COH_DISTANT_ENERGY@@", sc(C.formula("distant_energy")))
-        cont = _COHESION_CONTACT.replace(
+        coh = _COHESION.replace(
             "@@COH_CONTACT_FORCE@@", sc(C.formula("contact_force"))).replace(
-            "@@COH_CONTACT_ENERGY@@", sc(C.formula("contact_energy")))
-        body = body.replace("@@COHESION_ENERGY_OLD@@", _indent(coh_old, 12))
-        body = body.replace("@@COHESION_DISTANT@@", _indent(dist, 12))
-        body = body.replace("@@COHESION_CONTACT@@", _indent(cont, 12))
+            "@@COH_DISTANT_FORCE@@", sc(C.formula("distant_force"))).replace(
+            "@@COH_CONTACT_ENERGY@@", sc(C.formula("contact_energy"))).replace(
+            "@@COH_DISTANT_ENERGY@@", sc(C.formula("distant_energy")))
+        body = body.replace("@@COHESION_ENERGY_OLD@@", _indent(coh_old, 8))
+        body = body.replace("@@COHESION@@", _indent(coh, 8))
     else:
-        for k in ("COHESION_ENERGY_OLD", "COHESION_DISTANT", "COHESION_CONTACT"):
+        for k in ("COHESION_ENERGY_OLD", "COHESION"):
             body = body.replace(f"@@{k}@@", "pass")
     for k, v in rep.items():
         body = body.replace(f"@@{k}@@", v)
