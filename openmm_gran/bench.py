@@ -3,6 +3,7 @@
     python -m openmm_gran.bench [--states DIR] [--platforms Numba,CUDA] [--sizes 500,4000,32000]
                                [--tile 1000000] [--seconds 10] [--json bench.json]
                                [--threads 1,2] [--lammps auto|none|PATH] [--ranks 1,2]
+                               [--rounds 3]
 
 For each state and platform: particle-steps per second (N x steps / wall time, after a warm-up
 that includes compilation and the first neighbour list), the precision used, the candidate
@@ -19,7 +20,10 @@ LAMMPS' "Loop time" of the timed run (setup excluded). The Numba backend is time
 thread count of `--threads` (OPENMM_GRAN_THREADS), and the ratio openmm-gran / LAMMPS is
 printed for equal counts of threads and ranks, measured in the same run. The load of the
 machine (os.getloadavg) is printed and written with the results: on a shared machine compare
-only ratios taken in one run.
+only ratios taken in one run. With `--rounds R` every Numba and LAMMPS case is measured R
+times, the two codes alternating, and the median of the R ratios is printed (and written as
+"median_ratios"): the speed of a shared virtual machine drifts by tens of per cent within
+minutes, for both codes.
 """
 from __future__ import annotations
 
@@ -179,6 +183,71 @@ def measure(state: State, platform: str, seconds: float) -> dict:
             "max_rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2 ** 20}
 
 
+def _measure_platforms(states, platforms, threads, seconds) -> list[dict]:
+    """measure() for every platform, state and (Numba) thread count, printed."""
+    results = []
+    for plat in platforms:
+        for n, st in sorted(states.items()):
+            for th in (threads if plat == "Numba" else [None]):
+                if th is not None:
+                    os.environ["OPENMM_GRAN_THREADS"] = str(th)
+                try:
+                    r = measure(st, plat, seconds)
+                except Exception as e:  # report and go on: one platform may be missing
+                    print(f"bench: {plat} N={n}: {e}", file=sys.stderr)
+                    continue
+                results.append(r)
+                print(f"{r['platform']:>9} {r['precision']:>6}  N = {n:>8}  "
+                      f"{r['particle_steps_per_second']:.3g} particle-steps/s  "
+                      f"({r['steps_per_second']:.0f} steps/s, {r['candidate_pairs']} pairs, "
+                      f"threads {r['threads'] or '-'}, RSS {r['max_rss_gb']:.2f} GB, GPU "
+                      f"{r['gpu_memory_gb'] if r['gpu_memory_gb'] is not None else '-'} GB, "
+                      f"rebuild {r['rebuild_seconds']:.2f} s)",
+                      flush=True)
+    return results
+
+
+def _measure_lammps(states, lmp, ranks, seconds, results) -> list[dict]:
+    """measure_lammps() for every state with a LAMMPS data file and every rank count."""
+    lammps = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for n, st in sorted(states.items()):
+            data = lammps_data(n, Path(tmp))
+            zeta = float(st.contact_model.damping_ratio)
+            if data is None or zeta not in LAMMPS_ECOEF:
+                print(f"bench: no LAMMPS data file for N = {n} (or damping ratio "
+                      f"{zeta} has no LAMMPS equivalent here): skipped", file=sys.stderr)
+                continue
+            mine = [r for r in results if r["grains"] == n]
+            dt = mine[0]["dt"] if mine else Simulation(st, platform="Numba").dt
+            for k in ranks:
+                guess = (mine[0]["steps_per_second"] if mine else 1e7 / n) * seconds
+                try:
+                    r = measure_lammps(lmp, data, n, dt, LAMMPS_ECOEF[zeta], k, seconds, guess)
+                except Exception as e:
+                    print(f"bench: LAMMPS N={n} ranks={k}: {e}", file=sys.stderr)
+                    continue
+                lammps.append(r)
+                print(f"   LAMMPS double  N = {n:>8}  "
+                      f"{r['particle_steps_per_second']:.3g} particle-steps/s  "
+                      f"({r['steps_per_second']:.0f} steps/s, {k} MPI rank(s))", flush=True)
+    return lammps
+
+
+def _ratios(results, lammps) -> list[dict]:
+    """openmm-gran (Numba) / LAMMPS for equal counts of threads and ranks."""
+    out = []
+    for lr in lammps:
+        for r in results:
+            if r["grains"] == lr["grains"] and r["platform"] == "Numba" \
+                    and r["threads"] == lr["ranks"]:
+                out.append({"grains": lr["grains"], "threads": r["threads"],
+                            "ranks": lr["ranks"],
+                            "ratio": r["particle_steps_per_second"]
+                            / lr["particle_steps_per_second"]})
+    return out
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m openmm_gran.bench", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -203,6 +272,10 @@ def main(argv=None) -> int:
                         "Python package's lmp, or lmp on PATH)")
     p.add_argument("--ranks", default="1",
                    help="comma-separated LAMMPS MPI rank counts (mpirun next to lmp)")
+    p.add_argument("--rounds", type=int, default=1,
+                   help="measure the Numba and LAMMPS cases this many times, alternating, "
+                        "and print the median of the ratios of each round (on a shared "
+                        "machine the speed of both codes drifts with the load)")
     from .clihelp import use
     use(p)
     args = p.parse_args(argv)
@@ -220,69 +293,45 @@ def main(argv=None) -> int:
     load = os.getloadavg()
     print(f"load average (1, 5, 15 min): {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on "
           f"{os.cpu_count()} cores", flush=True)
-    results = []
     threads = [int(t) for t in args.threads.split(",") if t]
-    for plat in args.platforms.split(","):
-        for n, st in sorted(states.items()):
-            for th in (threads if plat == "Numba" else [None]):
-                if th is not None:
-                    os.environ["OPENMM_GRAN_THREADS"] = str(th)
-                try:
-                    r = measure(st, plat, args.seconds)
-                except Exception as e:  # report and go on: one platform may be missing
-                    print(f"bench: {plat} N={n}: {e}", file=sys.stderr)
-                    continue
-                results.append(r)
-                print(f"{r['platform']:>9} {r['precision']:>6}  N = {n:>8}  "
-                      f"{r['particle_steps_per_second']:.3g} particle-steps/s  "
-                      f"({r['steps_per_second']:.0f} steps/s, {r['candidate_pairs']} pairs, "
-                      f"threads {r['threads'] or '-'}, RSS {r['max_rss_gb']:.2f} GB, GPU "
-                      f"{r['gpu_memory_gb'] if r['gpu_memory_gb'] is not None else '-'} GB, "
-                      f"rebuild {r['rebuild_seconds']:.2f} s)",
-                      flush=True)
-    lammps = []
     lmp = find_lammps(args.lammps)
     if lmp is None:
         print("bench: no LAMMPS executable (pip install 'lammps[mpi]', or --lammps PATH): "
               "no ratios", file=sys.stderr)
-    else:
-        ranks = [int(k) for k in args.ranks.split(",") if k]
-        with tempfile.TemporaryDirectory() as tmp:
-            for n, st in sorted(states.items()):
-                data = lammps_data(n, Path(tmp))
-                zeta = float(st.contact_model.damping_ratio)
-                if data is None or zeta not in LAMMPS_ECOEF:
-                    print(f"bench: no LAMMPS data file for N = {n} (or damping ratio "
-                          f"{zeta} has no LAMMPS equivalent here): skipped", file=sys.stderr)
-                    continue
-                mine = [r for r in results if r["grains"] == n]
-                dt = mine[0]["dt"] if mine else Simulation(st, platform="Numba").dt
-                for k in ranks:
-                    guess = (mine[0]["steps_per_second"] if mine else 1e7 / n) * args.seconds
-                    try:
-                        r = measure_lammps(lmp, data, n, dt, LAMMPS_ECOEF[zeta], k,
-                                           args.seconds, guess)
-                    except Exception as e:
-                        print(f"bench: LAMMPS N={n} ranks={k}: {e}", file=sys.stderr)
-                        continue
-                    lammps.append(r)
-                    print(f"   LAMMPS double  N = {n:>8}  "
-                          f"{r['particle_steps_per_second']:.3g} particle-steps/s  "
-                          f"({r['steps_per_second']:.0f} steps/s, {k} MPI rank(s))", flush=True)
-    ratios = []
-    for lr in lammps:
-        for r in results:
-            if r["grains"] == lr["grains"] and r["platform"] == "Numba" \
-                    and r["threads"] == lr["ranks"]:
-                q = r["particle_steps_per_second"] / lr["particle_steps_per_second"]
-                ratios.append({"grains": lr["grains"], "threads": r["threads"],
-                               "ranks": lr["ranks"], "ratio": q})
-                print(f"ratio openmm-gran (Numba, {r['threads']} thread(s)) / LAMMPS "
-                      f"({lr['ranks']} rank(s)), N = {lr['grains']}: {q:.2f}")
+    ranks = [int(k) for k in args.ranks.split(",") if k]
+    if args.rounds < 1:
+        p.error(f"--rounds must be >= 1, got {args.rounds}")
+    results, lammps, ratios = [], [], []
+    for rnd in range(args.rounds):
+        if args.rounds > 1:
+            print(f"round {rnd + 1} of {args.rounds}", flush=True)
+        # the other platforms (OpenMM) in the first round only: the rounds are there
+        # for the Numba / LAMMPS ratios
+        plats = [q for q in args.platforms.split(",") if q and (rnd == 0 or q == "Numba")]
+        res = _measure_platforms(states, plats, threads, args.seconds)
+        lam = _measure_lammps(states, lmp, ranks, args.seconds, res) if lmp else []
+        for r in res + lam:
+            r["round"] = rnd + 1
+        results += res
+        lammps += lam
+        for q in _ratios(res, lam):
+            q["round"] = rnd + 1
+            ratios.append(q)
+            print(f"ratio openmm-gran (Numba, {q['threads']} thread(s)) / LAMMPS "
+                  f"({q['ranks']} rank(s)), N = {q['grains']}: {q['ratio']:.2f}")
+    summary = []
+    if args.rounds > 1:
+        for key in sorted({(q["grains"], q["threads"]) for q in ratios}):
+            qs = [q["ratio"] for q in ratios if (q["grains"], q["threads"]) == key]
+            summary.append({"grains": key[0], "threads": key[1], "ratios": qs,
+                            "median": float(np.median(qs))})
+            print(f"median ratio over {len(qs)} rounds, N = {key[0]}, {key[1]} thread(s) / "
+                  f"rank(s): {np.median(qs):.2f}  (rounds: "
+                  f"{', '.join(f'{x:.2f}' for x in qs)})")
     load_end = os.getloadavg()
     print(f"load average at the end: {load_end[0]:.2f} {load_end[1]:.2f} {load_end[2]:.2f}")
     Path(args.json).write_text(json.dumps({"results": results, "lammps": lammps,
-                                           "ratios": ratios,
+                                           "ratios": ratios, "median_ratios": summary,
                                            "load_average": {"start": load, "end": load_end},
                                            "cores": os.cpu_count()}, indent=2))
     print(f"wrote {args.json}")
