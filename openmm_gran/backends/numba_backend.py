@@ -8,10 +8,10 @@ then sit close in memory, whatever the order of the file. `pull` copies the stat
 the engine's `Dynamics` in its own order (only when steps ran since the last pull), so the
 engine never sees the permutation.
 
-Threads: the contact pass runs in parallel over blocks of pairs when asked (``threads``
-argument, or the environment variable OPENMM_GRAN_THREADS) and the system has at least
-PARALLEL_MIN_PAIRS candidate pairs; forces and torques are then gathered per grain (CSR of
-its pairs), in the order of the one-thread scatter, so that any number of threads gives bit
+Threads: both passes of the step (pairs, grains) are split over numba's threads when asked
+(``threads`` argument, or the environment variable OPENMM_GRAN_THREADS) and the system has
+at least PARALLEL_MIN_PAIRS candidate pairs. Every pair and every grain is computed on its
+own and the sums per grain run in a fixed order, so that any number of threads gives bit
 for bit the same run. The default is one thread: on a 2-core machine shared with other
 work, two threads can be slower than one (they wait for each other).
 
@@ -20,15 +20,13 @@ and also keeps the energy book-keeping (dissipation, work of the cell) that the 
 balance test checks.
 
 Where the time goes (dense glass beads at 100 kPa, 4.4 candidate pairs per grain, 69 % in
-contact; one thread, CPU time on the shared 2-core development machine; the table with the
-figures before and after is in docs/ARCHITECTURE.md, "Numba step: where the time goes"):
-the fused pass over the pairs (geometry, Hertz-Mindlin update with the objectivity
-rotation, Coulomb cap, energy book-keeping, forces and torques) is 45 to 55 ns per
-pair-step, about 90 % of a step; the pass over the grains (j-side forces, half kicks,
-drift, list validity) 15 to 25 ns per particle-step; Python between chunks under 2 %. A
-list rebuild (cell list, history carried over by the engine, the spatial order here) costs
-2 ms at N = 500, 14 ms at N = 4000, 130 ms at N = 32000 (about 30 steps), and is rare in
-dense states.
+contact; one thread on the 2-core development machine; the table is in
+docs/ARCHITECTURE.md, "Numba step: where the time goes"): the SIMD pass over the pairs is
+about 17 ns per pair-step (75 ns per particle-step), the sums per grain 20 to 39 ns per
+particle-step (memory-bound: more at N = 32000), the velocity-Verlet pass about 10 ns. A
+list rebuild (cell list, history carried over by the engine, the spatial order and the CSR
+here) costs 2 ms at N = 500, 14 to 20 ms at N = 4000, 100 to 160 ms at N = 32000 (about 30
+steps), and is rare in dense states.
 """
 from __future__ import annotations
 

@@ -3,8 +3,9 @@
 `kernel(law)` returns the compiled module for the variant of a `ContactLaw`
 (``law.kernel_key``: which normal, damping, tangential and cohesion sub-models). The source is
 this module's `TEMPLATE` — the kinematics of docs/ENGINE.md (branch vectors, relative
-displacement with lever arms R - h/2, objectivity rotation, Coulomb cap, scatter, velocity
-Verlet, neighbour-list validity) — with the sub-models' formulas pasted in by
+displacement with lever arms R - h/2, objectivity rotation, Coulomb cap, sums per grain,
+velocity Verlet, neighbour-list validity), written without branches in the pass over the
+pairs so that LLVM compiles it to SIMD code — with the sub-models' formulas pasted in by
 :func:`openmm_gran.models.expr.translate`. Parameter values (mu, zeta, per-pair constants)
 are run-time arguments, so changing them never recompiles.
 
