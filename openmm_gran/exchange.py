@@ -36,6 +36,13 @@ Export (:func:`export`) writes a state file, or every frame of its ``/trajectory
   ``Velocities`` section ``id vx vy vz omegax omegay omegaz``, for running the packing in
   LAMMPS (bench/lammps/in.b1.lmp) or reading it back with ``gran import``.
 
+2D states (disks, ``dimension = 2``) are written in their planar embedding, the LAMMPS
+``dimension 2`` convention: disks at z = 0, velocities with vz = 0, angular velocities
+(0, 0, w), contact forces in the plane, and the box's z extent [-R_max, R_max] (LAMMPS
+needs zlo < 0 < zhi in 2D; extended XYZ says ``pbc="T T F"``). The ``density`` column of
+the LAMMPS data file is then the areal density (kg/m^2) and ``mass`` is rho_a pi R^2,
+which is what LAMMPS assumes in 2D (run it with ``dimension 2`` and ``fix enforce2d``).
+
 Contact forces: for a state, the contacts are those of
 :func:`openmm_gran.measures.contact_network` (touching pairs, elastic Hertz normal force
 from the overlap, tangential force from the stored history ``/contacts``). For a
@@ -63,6 +70,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from . import planar
 from .state import ContactModel, Contacts, Materials, State, StateError
 
 EXPORT_FORMATS = ("lammps-dump", "extxyz", "vtu", "lammps-data")
@@ -152,7 +160,7 @@ def read_frames(path, frames="all"):
             pairs = np.asarray(c["pairs"], np.int64).reshape(-1, 2)
             x = np.asarray(fr["position"], float)
             img = np.asarray(c.get("image", np.zeros((len(pairs), 3))), float)
-            branch = x[pairs[:, 1]] + img @ state.cell - x[pairs[:, 0]]
+            branch = x[pairs[:, 1]] + img * _box(state)[1] - x[pairs[:, 0]]
             fc = FrameContacts(pairs, branch, np.asarray(c["normal_force"], float),
                                np.asarray(c["tangential_force"], float).reshape(-1, 3),
                                np.asarray(c["overlap"], float))
@@ -168,11 +176,29 @@ def read_frames(path, frames="all"):
 def _state_frame(state: State) -> Frame:
     from . import measures
 
-    net = measures.contact_network(state)
+    net = measures.contact_network(state)   # 3D vectors in 2D too (planar embedding)
     fc = FrameContacts(net.pairs, net.branch, net.normal_force, net.tangential_force,
                        net.overlap)
-    return Frame(float(state.time), int(state.step), state.position, state.velocity,
-                 state.angular_velocity, fc)
+    x, v, w = state.position, state.velocity, state.angular_velocity
+    if state.dimension == 2:
+        x, v, w = planar.embed_vectors(x), planar.embed_vectors(v), planar.embed_angular(w)
+    return Frame(float(state.time), int(state.step), x, v, w, fc)
+
+
+def _box(state: State):
+    """(lower corner (3,), lengths (3,)) of the exported box (m): the cell, and in 2D the
+    z extent [-R_max, R_max] of the planar embedding (see module doc)."""
+    if state.dimension == 2:
+        r = float(np.max(state.radius))
+        L = state.lengths
+        return np.array([0.0, 0.0, -r]), np.array([L[0], L[1], 2.0 * r])
+    return np.zeros(3), state.lengths
+
+
+def _bounds(state: State):
+    """The three box-bound lines ``lo hi`` of the LAMMPS files."""
+    lo, L = _box(state)
+    return [f"{float(lo[a])!r} {float(lo[a] + L[a])!r}" for a in range(3)]
 
 
 # ======================================================================== writing
@@ -207,9 +233,6 @@ def export(path, fmt: str, out, frames="all", contacts: bool = True,
         raise ExchangeError(f"unknown export format {fmt!r} (choose from "
                             f"{', '.join(EXPORT_FORMATS)})")
     state, frs, note = read_frames(path, frames)
-    if state.dimension == 2:
-        raise ExchangeError(f"{path}: a 2D state (dimension = 2): gran export writes 3D "
-                            "formats only and does not convert disks yet")
     if fmt == "lammps-data" and len(frs) > 1:
         raise ExchangeError(f"{path}: a LAMMPS data file holds one configuration, and "
                             f"the trajectory has {len(frs)} frames: choose one with "
@@ -272,11 +295,12 @@ def _commit(tmp, path: Path, overwrite: bool) -> None:
 
 
 def _wrap(state: State, x: np.ndarray):
-    """Positions wrapped into [0, L) and the integer image flags of the original ones."""
-    L = state.lengths
-    img = np.floor(x / L)
+    """Positions wrapped into the box [lo, lo + L) and the integer image flags of the
+    original ones."""
+    lo, L = _box(state)
+    img = np.floor((x - lo) / L)
     xw = x - img * L
-    xw = np.where(xw >= L, xw - L, xw)  # round-off at the upper face
+    xw = np.where(xw >= lo + L, xw - L, xw)  # round-off at the upper face
     return xw, img.astype(np.int64)
 
 
@@ -296,11 +320,10 @@ def write_lammps_dump_frame(fh, state: State, fr: Frame) -> None:
     """One ``ITEM:`` block of a LAMMPS text dump (SI units, see module doc)."""
     n = state.n
     xw, img = _wrap(state, np.asarray(fr.position, float))
-    L = state.lengths
     fh.write(f"ITEM: TIMESTEP\n{int(fr.step)}\nITEM: TIME\n{fr.time!r}\n"
              f"ITEM: NUMBER OF ATOMS\n{n}\nITEM: BOX BOUNDS pp pp pp\n")
-    for a in range(3):
-        fh.write(f"0 {float(L[a])!r}\n")
+    for b in _bounds(state):
+        fh.write(b + "\n")
     fh.write("ITEM: ATOMS id type x y z radius vx vy vz omegax omegay omegaz mass ix iy iz\n")
     v, w = np.asarray(fr.velocity, float), np.asarray(fr.angular_velocity, float)
     cols = [np.arange(1, n + 1), state.material + 1, xw[:, 0], xw[:, 1], xw[:, 2],
@@ -312,12 +335,11 @@ def write_lammps_dump_frame(fh, state: State, fr: Frame) -> None:
 def write_lammps_local_frame(fh, state: State, fr: Frame) -> None:
     """One block of a LAMMPS local dump of the contacts (see module doc)."""
     c = fr.contacts
-    L = state.lengths
     nc = len(c.pairs)
     fh.write(f"ITEM: TIMESTEP\n{int(fr.step)}\nITEM: TIME\n{fr.time!r}\n"
              f"ITEM: NUMBER OF ENTRIES\n{nc}\nITEM: BOX BOUNDS pp pp pp\n")
-    for a in range(3):
-        fh.write(f"0 {float(L[a])!r}\n")
+    for b in _bounds(state):
+        fh.write(b + "\n")
     fh.write("ITEM: ENTRIES id1 id2 fx fy fz fn ftx fty ftz ft overlap\n")
     f = c.force
     ft = c.tangential_force
@@ -330,12 +352,12 @@ def write_lammps_data(fh, state: State, fr: Frame, title: str = "openmm-gran") -
     """A LAMMPS data file, atom_style sphere, units si (see module doc)."""
     n = state.n
     xw, img = _wrap(state, np.asarray(fr.position, float))
-    L = state.lengths
     ntypes = int(state.material.max()) + 1
-    fh.write(f"LAMMPS data file from {title} (units si, atom_style sphere)\n\n"
+    dim = "; 2D: dimension 2, areal density" if state.dimension == 2 else ""
+    fh.write(f"LAMMPS data file from {title} (units si, atom_style sphere{dim})\n\n"
              f"{n} atoms\n{ntypes} atom types\n\n")
-    for a, s in enumerate("xyz"):
-        fh.write(f"0 {float(L[a])!r} {s}lo {s}hi\n")
+    for b, s in zip(_bounds(state), "xyz"):
+        fh.write(f"{b} {s}lo {s}hi\n")
     fh.write("\nAtoms # sphere\n\n")
     cols = [np.arange(1, n + 1), state.material + 1, 2.0 * state.radius,
             state.grain_density, xw[:, 0], xw[:, 1], xw[:, 2], img[:, 0], img[:, 1],
@@ -352,13 +374,15 @@ def write_extxyz_frame(fh, state: State, fr: Frame) -> None:
     n = state.n
     if state.material.max() >= len(_SYMBOLS):
         raise ExchangeError(f"extxyz export supports at most {len(_SYMBOLS)} materials")
-    L = state.lengths
+    lo, L = _box(state)
     lattice = " ".join(repr(float(v)) for v in np.diag(L).ravel())
+    origin = f'Origin="{" ".join(repr(float(v)) for v in lo)}" ' if lo.any() else ""
+    pbc = '"T T F"' if state.dimension == 2 else '"T T T"'
     fh.write(f"{n}\n")
-    fh.write(f'Lattice="{lattice}" '
+    fh.write(f'Lattice="{lattice}" {origin}'
              "Properties=species:S:1:pos:R:3:radius:R:1:velocities:R:3:"
              "angular_velocity:R:3:material:I:1 "
-             f'pbc="T T T" Time={fr.time!r} Step={int(fr.step)} '
+             f'pbc={pbc} Time={fr.time!r} Step={int(fr.step)} '
              'units="SI: m, m/s, rad/s, s"\n')
     x = np.asarray(fr.position, float)
     v, w = np.asarray(fr.velocity, float), np.asarray(fr.angular_velocity, float)

@@ -335,3 +335,86 @@ def test_export_never_replaces(tmp_path, capsys):
                       "--out", out)
     assert rc == 2 and "exists" in err and out.read_text() == "keep"
     assert not (tmp_path / "g.contacts.vtu").exists()
+
+
+# ------------------------------------------------------------------ 2D states
+@pytest.fixture(scope="module")
+def disks(tmp_path_factory):
+    """A small periodic 2D packing written by hand: disks on a perturbed square lattice
+    pressed together (overlaps 1 % of the radius along x), random velocities and spins."""
+    from openmm_gran.state import ContactModel, Materials, State
+
+    rng = np.random.default_rng(5)
+    nx, r = 6, 1e-3
+    a = 2 * r * 0.99                       # lattice spacing: overlap 0.02 r along x and y
+    g = np.array([(i, j) for i in range(nx) for j in range(nx)], float)
+    x = (g + 0.5) * a
+    x[::7] += np.array([-1.0, 2.0]) * nx * a   # some disks stored in other periodic images
+    s = State(radius=np.full(nx * nx, r), position=x, cell=np.diag([nx * a, nx * a]),
+              materials=Materials.disks(7.8),
+              contact_model=ContactModel.linear(1e5, 0.3, damping_ratio=0.5),
+              velocity=rng.normal(0, 1e-3, (nx * nx, 2)),
+              angular_velocity=rng.normal(0, 1.0, nx * nx), dimension=2)
+    path = tmp_path_factory.mktemp("disks") / "disks.h5"
+    save_state(s, path)
+    return path, s
+
+
+def test_2d_state_exports_in_the_plane_z_0(tmp_path, capsys, disks):
+    """lammps-dump (ASE), contacts (brute force, linear law K_N h), extxyz (ASE), vtu
+    (meshio) and lammps-data of a 2D state: z = 0, in-plane velocities, spins along z,
+    a box straddling z = 0, masses rho_a pi R^2."""
+    path, s = disks
+    L = s.lengths
+    dump = tmp_path / "d.dump"
+    rc, _, err = gran(capsys, "export", path, "--format", "lammps-dump", "--out", dump)
+    assert rc == 0, err
+    a = ase_io.read(dump, format="lammps-dump-text", index=-1)
+    np.testing.assert_allclose(a.cell.lengths()[:2], L, rtol=1e-15)
+    np.testing.assert_allclose(a.cell.lengths()[2], 2 * s.radius.max(), rtol=1e-15)
+    text = dump.read_text().splitlines()
+    k = text.index(next(t for t in text if t.startswith("ITEM: ATOMS")))
+    lo, hi = map(float, text[k - 1].split())
+    assert lo < 0 < hi                                       # LAMMPS 2D: zlo < 0 < zhi
+    t = np.loadtxt(text[k + 1:])
+    np.testing.assert_array_equal(t[:, 4], 0.0)              # z
+    np.testing.assert_allclose(t[:, 2:4] + t[:, 13:15] * L, s.position, rtol=0, atol=1e-17)
+    np.testing.assert_array_equal(t[:, 6:8], s.velocity)
+    np.testing.assert_array_equal(t[:, 8], 0.0)
+    np.testing.assert_array_equal(t[:, 9:11], 0.0)           # omega x, y
+    np.testing.assert_array_equal(t[:, 11], s.angular_velocity)
+    np.testing.assert_allclose(t[:, 12], 7.8 * math.pi * s.radius ** 2, rtol=1e-15)
+    np.testing.assert_array_equal(t[:, 15], 0)               # iz
+    # contacts: the brute-force touching pairs, F_N = K_N h, forces in the plane
+    local = dump.with_name("d.contacts.dump").read_text().splitlines()
+    kk = next(n for n, line in enumerate(local) if line.startswith("ITEM: ENTRIES"))
+    c = np.loadtxt(local[kk + 1:], ndmin=2)
+    i, j, dist, h = periodic_contacts(s.position, s.radius, L)
+    assert len(c) == len(i) == 2 * s.n                       # square lattice: 4 neighbours
+    got = {(int(p) - 1, int(q) - 1): row for p, q, row in zip(c[:, 0], c[:, 1], c)}
+    assert set(got) == set(zip(i.tolist(), j.tolist()))
+    np.testing.assert_allclose([got[(p, q)][5] for p, q in zip(i, j)], 1e5 * h, rtol=1e-9)
+    np.testing.assert_array_equal(c[:, 4], 0.0)              # fz
+    # extended XYZ: ASE reads the in-plane periodicity
+    xyz = tmp_path / "d.xyz"
+    assert gran(capsys, "export", path, "--format", "extxyz", "--out", xyz)[0] == 0
+    b = ase_io.read(xyz, index=-1)
+    assert list(b.pbc) == [True, True, False]
+    np.testing.assert_allclose(b.positions[:, :2], s.position, rtol=0, atol=1e-18)
+    np.testing.assert_array_equal(b.positions[:, 2], 0.0)
+    # VTU: points at z = 0, spins along z
+    vtu = tmp_path / "d.vtu"
+    assert gran(capsys, "export", path, "--format", "vtu", "--out", vtu)[0] == 0
+    m = meshio.read(vtu)
+    np.testing.assert_array_equal(m.points[:, 2], 0.0)
+    np.testing.assert_array_equal(m.point_data["angular_velocity"][:, 2], s.angular_velocity)
+    # LAMMPS data file: areal density, z bounds straddling 0
+    data = tmp_path / "d.data"
+    assert gran(capsys, "export", path, "--format", "lammps-data", "--out", data)[0] == 0
+    lines = data.read_text().splitlines()
+    zlo, zhi = map(float, next(t for t in lines if t.endswith("zlo zhi")).split()[:2])
+    assert zlo < 0 < zhi
+    k = lines.index("Atoms # sphere")
+    rows = np.loadtxt(lines[k + 2:k + 2 + s.n])
+    np.testing.assert_array_equal(rows[:, 3], 7.8)
+    np.testing.assert_array_equal(rows[:, 6], 0.0)
