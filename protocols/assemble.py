@@ -52,6 +52,18 @@ every grain / <F_N>, kinetic / elastic energy). The final state always has μ = 
      I = 1e-3: Φ 0.528 wet -> 0.592 dry); slow drying lets it rearrange quasi-statically;
   3. final: the menisci are removed (cohesion "none") and the packing, now cohesionless, is
      re-equilibrated at P with μ = 0.3.
+  With ``consolidation_pressure`` P_c (default P) the wet stages 1-2 run at P_c instead of
+  P, with P* = P_c a²/F0 there ("dried at high pressure, then uncompressed",
+  [Roux-lectures-1]). If P_c > P, stage 3 is split: ``removal``, the menisci are removed
+  and the dry packing re-equilibrated at P_c; ``unload1 .. unloadM-1``, the pressure is
+  lowered geometrically from P_c towards P by at most ``unloading_factor`` (default 2) per
+  stage, each re-equilibrated (loose criteria); ``final`` at P (a sudden jump from P_c to P
+  makes the stress servo overshoot: measured at 500 grains, P_c = 1e5, the pressure fell to
+  ~0.3 kPa and the recompression densified the packing by 0.006). If P_c < P the final
+  stage is a dry compression from P_c to P. The time step is that of the larger of P_c and
+  P for every stage; /protocol stores ``consolidation_pressure``, ``final_stage``
+  ("drying" at P, "unloading" or "dry compression") and, when unloading, the
+  ``unloading_factor`` and the ``unloading_pressures`` of the stages (the last one P).
   No rolling resistance (the slides show its influence is small).
 
 Stored in the output state: root attributes phi, e, z, x0, z_star, x2, z_star_star,
@@ -101,6 +113,8 @@ BRIDGE_VOLUME = 1e-3
 REDUCED_PRESSURE = 1.0
 DRYING_STEPS = 6
 DRYING_FACTOR = 2.0
+#: recipe L with P_c > P: largest pressure ratio of one unloading stage
+UNLOADING_FACTOR = 2.0
 
 
 def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
@@ -114,6 +128,7 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
              bridge_volume: float = BRIDGE_VOLUME, drying_steps: int = DRYING_STEPS,
              drying_factor: float = DRYING_FACTOR,
              consolidation_pressure: float | None = None,
+             unloading_factor: float = UNLOADING_FACTOR,
              contact_angle: float = CONTACT_ANGLE, dimension: int = 3,
              normal_stiffness: float = NORMAL_STIFFNESS_2D, tol: Tolerances | None = None,
              max_steps: int = 50_000_000, check_every: int = 500, progress: bool = False,
@@ -194,8 +209,24 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
         if not drying_factor > 1:
             raise ProtocolError(f"--drying-factor must be > 1, got {drying_factor}")
         params.update(drying_steps=int(drying_steps), drying_factor=float(drying_factor))
-        stages = ["consolidate"] + [f"dry{k}" for k in range(1, int(drying_steps) + 1)] \
-            + ["final"]
+        stages = ["consolidate"] + [f"dry{k}" for k in range(1, int(drying_steps) + 1)]
+        if p_c > float(pressure):
+            # dried at P_c, then uncompressed quasi-statically to P: the menisci are
+            # removed and the dry packing equilibrated at P_c ("removal"), then the pressure
+            # is lowered geometrically, by at most ``unloading_factor`` per stage
+            if not unloading_factor > 1:
+                raise ProtocolError(f"--unloading-factor must be > 1, got {unloading_factor}")
+            n_unload = max(1, math.ceil(math.log(p_c / float(pressure))
+                                        / math.log(float(unloading_factor)) - 1e-9))
+            unload_p = [p_c * (float(pressure) / p_c) ** (m / n_unload)
+                        for m in range(1, n_unload)]
+            stages += ["removal"] + [f"unload{m}" for m in range(1, n_unload)]
+            params.update(final_stage="unloading", unloading_factor=float(unloading_factor),
+                          unloading_pressures=unload_p + [float(pressure)])
+        else:
+            params.update(final_stage="drying" if p_c == float(pressure)
+                          else "dry compression")
+        stages += ["final"]
 
     wet_loading = loading if recipe != "L" else Loading.isotropic(p_c, float(inertial_number))
 
@@ -277,7 +308,8 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
         # the wet stages of L (consolidation, drying) need a quasi-static path, not the full
         # equilibrium of the final state (frictional cohesive packings creep for millions
         # of steps before they meet it)
-        t = Tolerances.fast() if (name == "consolidate" or name.startswith("dry")) else tol
+        t = Tolerances.fast() if (name == "consolidate" or name.startswith("dry")
+                                  or name == "removal" or name.startswith("unload")) else tol
         rep, steps = common.equilibrate(sim, t, max_steps, check_every, progress,
                                         desc=f"{recipe}:{name}", checkpoint=periodic,
                                         on_check=on_check)
@@ -316,6 +348,23 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
                 state = sim.state()
                 log(f"L:{name}: P* = {reduced_pressure * float(drying_factor) ** k:g}, "
                     f"Φ = {state.solid_fraction:.4f}")
+            elif name == "removal" or name.startswith("unload"):
+                # recipe L, P_c > P: menisci removed at P_c, then uncompressed in stages
+                p_k = p_c if name == "removal" else float(unload_p[int(name[6:]) - 1])
+                if name == "removal":
+                    state = common.with_contact_model(state, friction, damping,
+                                                      cohesion="none")
+                    for k in ("contacts/bridge_pairs", "contacts/bridge_image",
+                              "contacts/normal_force"):
+                        state.extras.pop(k, None)
+                sim = common.make_sim(common.with_contact_model(state, friction, damping),
+                                      platform, Loading.isotropic(p_k, float(inertial_number)),
+                                      dt)
+                current["sim"] = sim
+                resumed(sim, name)
+                rep = run_stage(sim, name)
+                state = sim.state()
+                log(f"L:{name}: dry, P = {p_k:.4g} Pa, Φ = {state.solid_fraction:.4f}")
             elif name == "agitate":
                 state = _dilate_and_agitate(state, platform, dt, float(dilation),
                                             float(agitation), float(agitation_time),
@@ -488,13 +537,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--agitation-time", type=float, default=5.0,
                    help="recipe C: agitation duration in units of a/v_rms")
     p.add_argument("--reduced-pressure", type=float, default=REDUCED_PRESSURE,
-                   help="recipe L: reduced pressure P* = P a^2/F0 of the wet packing at the "
-                        "target pressure P, which sets the capillary force F0 "
+                   help="recipe L: reduced pressure P* = P_c a^2/F0 of the wet packing at "
+                        "the consolidation pressure P_c (default: the target pressure), "
+                        "which sets the capillary force F0 "
                         f"(default {REDUCED_PRESSURE:g})")
     p.add_argument("--consolidation-pressure", type=float, default=None, metavar="PC",
                    help="recipe L: pressure (Pa) at which the wet packing is consolidated "
-                        "and dried, before it is brought to --pressure dry (default: "
-                        "--pressure)")
+                        "and dried, before it is brought to --pressure dry: uncompressed "
+                        "in stages (--unloading-factor) if PC is larger, compressed if it "
+                        "is smaller (default: --pressure)")
+    p.add_argument("--unloading-factor", type=float, default=UNLOADING_FACTOR,
+                   help="recipe L with --consolidation-pressure above --pressure: the dry "
+                        "packing is uncompressed from PC to --pressure in geometric stages "
+                        "of at most this pressure ratio, each equilibrated "
+                        f"(default {UNLOADING_FACTOR:g})")
     p.add_argument("--drying-steps", type=int, default=DRYING_STEPS,
                    help="recipe L: the menisci are dried in this many stages, F0 halved and "
                         "the packing re-equilibrated at each, before they are removed "
@@ -549,6 +605,7 @@ def _main(args) -> int:
         "polydispersity", "diameter", "friction", "assembly_friction", "gas_fraction",
         "dilation", "agitation", "agitation_time", "reduced_pressure",
         "bridge_volume", "drying_steps", "drying_factor", "consolidation_pressure",
+        "unloading_factor",
         "dimension", "normal_stiffness")}
     params.update(stress_tol=tol.stress, force_tol=tol.force, kinetic_tol=tol.kinetic,
                   table=bool(args.table))
@@ -568,7 +625,8 @@ def _main(args) -> int:
             agitation=args.agitation, agitation_time=args.agitation_time,
             reduced_pressure=args.reduced_pressure, bridge_volume=args.bridge_volume,
             drying_steps=args.drying_steps, drying_factor=args.drying_factor,
-            consolidation_pressure=args.consolidation_pressure, dimension=args.dimension,
+            consolidation_pressure=args.consolidation_pressure,
+            unloading_factor=args.unloading_factor, dimension=args.dimension,
             normal_stiffness=args.normal_stiffness, tol=tol,
             max_steps=args.max_steps, progress=not args.quiet, checkpoint=ck,
             resume=args.resume, recording=rec, table=table,

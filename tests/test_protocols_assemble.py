@@ -128,3 +128,26 @@ def test_recipe_L_wet_consolidation_then_dry(packings, tmp_path):
     assert m["phi"] < min(phis.values()) + 0.005, (m["phi"], phis)
     assert m["phi"] < phis["A"] - 0.02
     assert m["z_star"] < packings["A"][1]["z_star"] - 0.8
+
+
+def test_recipe_L_dried_at_high_pressure_then_uncompressed(tmp_path):
+    """Recipe L with P_c = 4 P: wet stages at P_c (P* there, F0 = P_c a²/P*), menisci
+    removed at P_c, the dry packing uncompressed in stages of at most a factor 2 (here
+    P_c -> 2 P -> P), the time step that of P_c; /protocol says what was done."""
+    log = []
+    state, m = assemble("L", N, P, seed=3, platform="Numba", inertial_number=I_TEST, tol=TOL,
+                        reduced_pressure=1.0, drying_steps=1, consolidation_pressure=4 * P,
+                        log=log.append)
+    assert m["equilibrated"]
+    assert state.contact_model.cohesion == "none"
+    stages = [s.split(":")[1] for s in log if s.startswith("L:") and "equilibri" in s]
+    assert stages == ["consolidate", "dry1", "removal", "unload1", "final"], stages
+    prot = state.extras["protocol"]
+    assert prot["consolidation_pressure"] == pytest.approx(4 * P)
+    assert prot["capillary_force"] == pytest.approx(4 * P * 1e-6)
+    assert prot["final_stage"] == "unloading"
+    np.testing.assert_allclose(prot["unloading_pressures"], [2 * P, P])
+    from openmm_gran.engine import default_dt
+    from openmm_gran.cell import Loading
+    assert prot["dt"] < default_dt(state, Loading.isotropic(P))
+    np.testing.assert_allclose(np.diag(state.extras["cell/stress"]), P, rtol=TOL.stress)
