@@ -57,14 +57,19 @@ every grain / <F_N>, kinetic / elastic energy). The final state always has μ = 
   [Roux-lectures-1]). If P_c > P, stage 3 is split: ``removal``, the menisci are removed
   and the dry packing re-equilibrated at P_c; ``unload1 .. unloadM-1``, the pressure is
   lowered geometrically from P_c towards P by at most ``unloading_factor`` (default 2) per
-  stage, each re-equilibrated (loose criteria); ``final`` at P (a sudden jump from P_c to P
-  makes the stress servo overshoot: measured at 500 grains, P_c = 1e5, the pressure fell to
-  ~0.3 kPa and the recompression densified the packing by 0.006). If P_c < P the final
+  stage, each re-equilibrated (loose criteria); ``final`` at P (with a single jump from P_c to
+  P, measured at 500 grains, P_c = 1e5 Pa, the pressure fell to ~0.3 kPa, z from 4.4 to 2.7,
+  and the recompression densified the packing by 0.006). If P_c < P the final
   stage is a dry compression from P_c to P. The time step is that of the larger of P_c and
   P for every stage; /protocol stores ``consolidation_pressure``, ``final_stage``
   ("drying" at P, "unloading" or "dry compression") and, when unloading, the
   ``unloading_factor`` and the ``unloading_pressures`` of the stages (the last one P).
-  No rolling resistance (the slides show its influence is small).
+  Measured at 500 grains, 10 kPa (README, "Loose state L"): P_c from 30 kPa to 10 MPa and
+  P* from 0.3 to 1000 at P_c leave the mean Φ at ≈ 0.577 (the default, 0.578), above the
+  reference's 0.571 ± 0.005: the dry packing collapses to that density whatever its wet
+  history, so the default stays P_c = P.
+  No rolling resistance: the model has none yet ([Roux-lectures-1] notes the influence of
+  even a small one on cohesive packings); it is the likely missing ingredient.
 
 Stored in the output state: root attributes phi, e, z, x0, z_star, x2, z_star_star,
 pressure, kappa, inertial_number, friction, damping_ratio, equilibrated; the group

@@ -123,6 +123,8 @@ def test_recipe_L_wet_consolidation_then_dry(packings, tmp_path):
     assert prot["capillary_force"] == pytest.approx(P * a * a / 1.0)
     assert prot["surface_tension"] == pytest.approx(P * a / np.pi)   # F0 = π a γ (θ = 0)
     assert prot["drying_steps"] == 2
+    assert prot["consolidation_pressure"] == pytest.approx(P)
+    assert prot["final_stage"] == "drying" and "unloading_pressures" not in prot
     np.testing.assert_allclose(np.diag(state.extras["cell/stress"]), P, rtol=TOL.stress)
     phis = {r: packings[r][1]["phi"] for r in "ABCD"}
     assert m["phi"] < min(phis.values()) + 0.005, (m["phi"], phis)
