@@ -64,10 +64,11 @@ every grain / <F_N>, kinetic / elastic energy). The final state always has μ = 
   P for every stage; /protocol stores ``consolidation_pressure``, ``final_stage``
   ("drying" at P, "unloading" or "dry compression") and, when unloading, the
   ``unloading_factor`` and the ``unloading_pressures`` of the stages (the last one P).
-  Measured at 500 grains, 10 kPa (README, "Loose state L"): P_c from 30 kPa to 10 MPa and
-  P* from 0.3 to 1000 at P_c leave the mean Φ at ≈ 0.577 (the default, 0.578), above the
-  reference's 0.571 ± 0.005: the dry packing collapses to that density whatever its wet
-  history, so the default stays P_c = P.
+  Measured at 500 grains, 10 kPa (README, "Loose state L"): P_c = 100 kPa gives Φ = 0.5772
+  (P* = 1, seeds 1-3) and 0.5777 (P* = 10, seeds 1-8), the default 0.5782 (seeds 1-5), and
+  single runs with P_c from 30 kPa to 10 MPa, P* from 0.3 to 1000 at P_c, give 0.573-0.583,
+  all above the reference's 0.571 ± 0.005 on average: the dry packing collapses to that
+  density whatever its wet history, so the default stays P_c = P.
   No rolling resistance: the model has none yet ([Roux-lectures-1] notes the influence of
   even a small one on cohesive packings); it is the likely missing ingredient.
 
