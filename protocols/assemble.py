@@ -83,8 +83,9 @@ equilibrium check (or agitation block) after every ``--checkpoint-every`` second
 fsynced temporary file renamed into place, so that a kill at any instant (SIGKILL included)
 leaves the last complete one; Ctrl-C/SIGTERM writes it before exiting (status 130).
 ``--resume`` continues from it and ends with the state and table of an uninterrupted run
-(docs/FORMATS.md 2b; a Ctrl-C checkpoint taken between two checks continues physically
-exactly, to round-off); it refuses a checkpoint made with other parameters. An existing
+(docs/FORMATS.md 2b; a Ctrl-C checkpoint taken between two checks continues exactly: the
+resumed stage keeps the cadence of its equilibrium tests, `common.equilibrate`'s anchor,
+and the engine its order of sums, bit for bit on Numba with one thread); it refuses a checkpoint made with other parameters. An existing
 OUT.h5 is never replaced without --overwrite.
 """
 from __future__ import annotations
@@ -254,8 +255,9 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
         if table is not None:
             t = np.asarray(state.extras.get("assemble/table", np.zeros((0, 7))), float)
             table[:] = [list(r) for r in t.reshape(-1, 7)]
+        resume_anchor = int(state.extras.get("checkpoint_anchor", -1))
         for k in ("checkpoint_stage", "checkpoint_recipe", "checkpoint_dt",
-                  "checkpoint_agitate_start", "assemble/table"):
+                  "checkpoint_agitate_start", "checkpoint_anchor", "assemble/table"):
             state.extras.pop(k, None)
         log(f"resuming recipe {recipe} at stage {stage!r} (step {state.step})")
     else:
@@ -275,6 +277,7 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
         stage = stages[0]
         dt = None
         agitated = 0
+        resume_anchor = -1
         if recipe == "L" and p_c < float(pressure):
             # one time step for every stage, that of the larger (final) pressure
             from openmm_gran.engine import default_dt
@@ -284,9 +287,13 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
                "agitate_start": (state.step - agitated) if resume else 0}
 
     def ckpt_extras():
+        sim = current["sim"]
         ex = {"checkpoint_stage": current["stage"], "checkpoint_recipe": recipe,
               "checkpoint_dt": float(current["dt"] or 0.0),
-              "checkpoint_agitate_start": int(current["agitate_start"])}
+              "checkpoint_agitate_start": int(current["agitate_start"]),
+              # the step the equilibrium tests of the stage count from (common.equilibrate)
+              "checkpoint_anchor": int(getattr(sim, "equilibrate_anchor", -1)
+                                       if sim is not None else -1)}
         if table is not None:
             ex["assemble/table"] = np.asarray(table, float).reshape(-1, 7)
         return ex
@@ -316,9 +323,11 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
         # of steps before they meet it)
         t = Tolerances.fast() if (name == "consolidate" or name.startswith("dry")
                                   or name == "removal" or name.startswith("unload")) else tol
+        # the stage a checkpoint was taken in keeps the cadence of its equilibrium tests
+        anchor = resume_anchor if (resume and name == stage and resume_anchor >= 0) else None
         rep, steps = common.equilibrate(sim, t, max_steps, check_every, progress,
                                         desc=f"{recipe}:{name}", checkpoint=periodic,
-                                        on_check=on_check)
+                                        on_check=on_check, anchor=anchor)
         log(f"{recipe}:{name}: {'equilibrium' if rep.ok else 'NOT equilibrated'} after "
             f"{steps} steps (stress err {rep.stress_error:.2g}, force ratio "
             f"{rep.max_force_ratio:.2g}, kinetic ratio {rep.kinetic_ratio:.2g})")
@@ -328,6 +337,7 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
     try:
         for name in stages[stages.index(stage):]:
             current["stage"] = name
+            current["sim"] = None   # until the stage has its own (no checkpoint of another's)
             if name in ("compress", "consolidate"):   # consolidate: recipe L, wet, at P_c
                 sim = common.make_sim(common.with_contact_model(state, mu_a, damping, **wet),
                                       platform, wet_loading, dt)

@@ -167,31 +167,46 @@ def stress_error(sim) -> float:
 
 def equilibrate(sim, tol: Tolerances, max_steps: int, check_every: int = 500,
                 progress: bool = False, desc: str = "equilibrating", checkpoint=None,
-                on_check=None):
+                on_check=None, anchor: int | None = None):
     """Run ``sim`` under its loading until Simulation.equilibrium(tol) holds or max_steps.
 
-    The (costly) full equilibrium test runs only when the cheap stress test passes.
-    ``checkpoint``: a callable(sim) called between blocks (it decides itself whether to
-    write). ``on_check``: callable(sim) after each block (e.g. a recorder).
-    Returns (EquilibriumReport, steps done)."""
+    The (costly) full equilibrium test runs only when the cheap stress test passes, every
+    ``check_every`` steps counted from ``anchor`` (default: the step it starts at), which it
+    leaves in ``sim.equilibrate_anchor``. ``checkpoint``: a callable(sim) called between
+    blocks (it decides itself whether to write). ``on_check``: callable(sim) after each
+    block (e.g. a recorder).
+
+    Resuming: a checkpoint written on Ctrl-C stops in the middle of a block. Passing the
+    anchor it stored makes the resumed run finish that block before its first test, so
+    that the tests (and thus the step at which the equilibration stops, and the rows of
+    ``on_check``) fall on the same steps as in the uninterrupted run.
+    Returns (EquilibriumReport, steps done since the anchor)."""
     bar = None
     if progress:
         from tqdm.auto import tqdm
         # no honest ETA for an equilibration: steps, rate, and the current P, Φ, error
         bar = tqdm(total=None, desc=desc, unit="step", smoothing=0.1, mininterval=0.5,
                    dynamic_ncols=True)
-    done = 0
+    start = int(sim.step_count)
+    anchor = start if anchor is None else int(anchor)
+    sim.equilibrate_anchor = anchor
+    done = start - anchor
+    # resumed in the middle of a block: the rest of it first, then the usual cadence
+    rest = (-done) % check_every if done > 0 else 0
     rep = None
+    err = float("nan")
     try:
         while True:
-            err = stress_error(sim)
-            if err <= tol.stress:
-                rep = sim.equilibrium(tol.stress, tol.force, tol.kinetic)
-                if rep.ok:
-                    break
+            if not rest:
+                err = stress_error(sim)
+                if err <= tol.stress:
+                    rep = sim.equilibrium(tol.stress, tol.force, tol.kinetic)
+                    if rep.ok:
+                        break
             if done >= max_steps:
                 break
-            k = int(min(check_every, max_steps - done))
+            k = int(min(rest or check_every, max_steps - done))
+            rest = 0
             sim.run(k)
             done += k
             if bar is not None:

@@ -2,7 +2,8 @@
 
 Layout. At every `push` (start, neighbour-list rebuild, impulses ...) the backend copies
 the state into its own arrays: grains in a spatial (Morton) order of cells of about one
-interaction range (`neighbors.spatial_order`), pairs sorted by their first then second
+interaction range (`neighbors.spatial_order`) of their positions at the last list build (so
+that a resumed checkpoint sums in the order of the uninterrupted run), pairs sorted by their first then second
 grain in that order, indices as uint32 and images as int8 when they fit. Neighbouring grains
 then sit close in memory, whatever the order of the file. `pull` copies the state back into
 the engine's `Dynamics` in its own order (only when steps ran since the last pull), so the
@@ -65,7 +66,10 @@ class NumbaBackend(Backend):
         s = self.static
         n = len(dyn.x)
         cell = 2.0 * float(s.radius.max()) + s.skin if n else 1.0
-        g = spatial_order(dyn.x, dyn.lengths, cell)
+        # the order of the positions at the last list build (not the current ones): every
+        # push between two builds (a checkpoint restored, impulses, a friction change) then
+        # gives the same order, hence the same sums, as the push at the build itself
+        g = spatial_order(dyn.build_x, dyn.build_lengths, cell)
         inv = np.empty(n, np.int64)
         inv[g] = np.arange(n)
         pi, pj = inv[dyn.pi], inv[dyn.pj]
