@@ -101,11 +101,12 @@ def test_assemble_command_writes_state_and_never_overwrites(tmp_path):
     assert out.read_bytes() == before
 
 
-def test_bad_recipe_is_refused():
+def test_bad_recipe_is_refused(tmp_path):
+    out = tmp_path / "never.h5"
     r = subprocess.run([sys.executable, "-m", "protocols.assemble", "--recipe", "E",
-                        "--grains", "10", "--pressure", "1e5", "--out", "/tmp/never.h5"],
+                        "--grains", "10", "--pressure", "1e5", "--out", str(out)],
                        capture_output=True, text=True, timeout=60)
-    assert r.returncode == 2 and "recipe" in r.stderr
+    assert r.returncode == 2 and "recipe" in r.stderr and not out.exists()
 
 
 def test_recipe_L_wet_consolidation_then_dry(packings, tmp_path):
