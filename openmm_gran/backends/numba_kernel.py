@@ -167,7 +167,9 @@ def _pairs(c0, c1, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, 
 @nb.njit(cache=True, error_model="numpy")
 def _stored_energy(fc, rb, hertz, alpha_t, ri_a, rj_a, cf_a, ca_a, cd_a, mu, estore):
     """estore[c] = the energy stored in each contact (J) by the state (Fc, Rb) of the last
-    step: the starting value of the dissipation book-keeping of a call."""
+    step: the starting value of the dissipation book-keeping of a call. (Its loads repeat
+    those of `_pairs` on purpose: a helper taking the arrays would, once inlined, make
+    numba's alias analysis withhold noalias from `_pairs` and stop its vectorisation.)"""
     for c in range(fc.shape[1]):
         rbx = rb[0, c]
         rby = rb[1, c]
