@@ -83,3 +83,33 @@ def random_rotation(seed=0) -> np.ndarray:
     if np.linalg.det(q) < 0:
         q[:, 0] *= -1
     return q
+
+
+def numba_and_openmm_agree(state, loading, platform: str, skin: float,
+                           spins: bool = False) -> dict:
+    """Run ``state`` under ``loading`` on Numba and on the OpenMM ``platform``: 150 steps
+    frictionless, then friction 0.3 switched on mid-run (the Context updated in place), 150
+    more, chunks of 25 steps; assert both rebuilt their list, some contacts slide, and the
+    two runs agree (positions to 1e-12 of the cell, velocities, and with ``spins`` the
+    angular velocities, to 1e-9, cell lengths to 1e-13). Returns the two Simulations."""
+    from openmm_gran.engine import Simulation
+
+    runs = {}
+    for plat in ("Numba", platform):
+        sim = Simulation(state, platform=plat, loading=loading, chunk=25, skin=skin)
+        sim.run(150)
+        sim.set_friction(0.3)
+        sim.run(150)
+        runs[plat] = sim
+    a, b = runs["Numba"], runs[platform]
+    assert a.rebuilds >= 1 and b.rebuilds >= 1
+    assert a.contacts().sliding.any()
+    scale = np.abs(a.positions()).max()
+    np.testing.assert_allclose(b.positions(), a.positions(), rtol=0, atol=1e-12 * scale)
+    np.testing.assert_allclose(b.velocities(), a.velocities(), rtol=0,
+                               atol=1e-9 * np.abs(a.velocities()).max())
+    if spins:
+        np.testing.assert_allclose(b.angular_velocities(), a.angular_velocities(), rtol=0,
+                                   atol=1e-9 * np.abs(a.angular_velocities()).max())
+    np.testing.assert_allclose(b.lengths, a.lengths, rtol=1e-13)
+    return {"Numba": a, platform: b}

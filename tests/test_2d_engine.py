@@ -12,6 +12,8 @@ import h5py
 import numpy as np
 import pytest
 
+from helpers import numba_and_openmm_agree
+
 from openmm_gran.cell import Loading
 from openmm_gran.engine import Simulation
 from openmm_gran.io import load_state, save_state
@@ -201,23 +203,8 @@ def test_openmm_and_numba_2d_runs_agree(packing, platform):
     st = packing.copy()
     st.contact_model.friction = 0.0
     ld = Loading.biaxial(KN / 1e3, 2.0)
-    runs = {}
-    for plat in ("Numba", platform):
-        sim = Simulation(st, platform=plat, loading=ld, chunk=25, skin=0.002 * R)
-        sim.run(150)
-        sim.set_friction(0.3)
-        sim.run(150)
-        runs[plat] = sim
+    runs = numba_and_openmm_agree(st, ld, platform, skin=0.002 * R, spins=True)
     a, b = runs["Numba"], runs[platform]
-    assert a.rebuilds >= 1 and b.rebuilds >= 1
-    assert a.contacts().sliding.any()
-    scale = np.abs(a.positions()).max()
-    np.testing.assert_allclose(b.positions(), a.positions(), rtol=0, atol=1e-12 * scale)
-    np.testing.assert_allclose(b.velocities(), a.velocities(), rtol=0,
-                               atol=1e-9 * np.abs(a.velocities()).max())
-    np.testing.assert_allclose(b.angular_velocities(), a.angular_velocities(), rtol=0,
-                               atol=1e-9 * np.abs(a.angular_velocities()).max())
-    np.testing.assert_allclose(b.lengths, a.lengths, rtol=1e-13)
     np.testing.assert_allclose(b.stress(), a.stress(), rtol=0,
                                atol=1e-8 * np.abs(a.stress()).max())
 

@@ -6,6 +6,8 @@ import os
 import numpy as np
 import pytest
 
+from helpers import numba_and_openmm_agree
+
 from openmm_gran.cell import Loading
 from openmm_gran.engine import Simulation
 from openmm_gran.packing import granular_gas
@@ -31,21 +33,8 @@ EXTRA = [p for p in os.environ.get("OPENMM_GRAN_TEST_PLATFORMS", "").split(",") 
 def test_openmm_and_numba_runs_agree(platform):
     st = small_dense_state()
     ld = Loading.mixed([("stress", 1e5), ("strain_rate", 2.0), ("strain_rate", -1.0)])
-    runs = {}
-    for plat in ("Numba", platform):
-        sim = Simulation(st, platform=plat, loading=ld, chunk=25, skin=1e-6)
-        sim.run(150)
-        sim.set_friction(0.3)
-        sim.run(150)
-        runs[plat] = sim
+    runs = numba_and_openmm_agree(st, ld, platform, skin=1e-6)
     a, b = runs["Numba"], runs[platform]
-    assert a.rebuilds >= 1 and b.rebuilds >= 1
-    assert a.contacts().sliding.any()
-    scale = np.abs(a.positions()).max()
-    np.testing.assert_allclose(b.positions(), a.positions(), rtol=0, atol=1e-12 * scale)
-    np.testing.assert_allclose(b.velocities(), a.velocities(), rtol=0,
-                               atol=1e-9 * np.abs(a.velocities()).max())
-    np.testing.assert_allclose(b.lengths, a.lengths, rtol=1e-13)
     np.testing.assert_allclose(b.stress(), a.stress(), rtol=0,
                                atol=1e-8 * np.abs(a.stress()).max())
 

@@ -134,6 +134,18 @@ def relaxed_packing(n=40, phi=0.88, seed=3):
     return pos, radius, L, pairs, img
 
 
+def relax_disks(radius, xr, phi, gtol: float, maxcor: int):
+    """Minimise the harmonic overlap energy of disks of ``radius`` in a square periodic
+    cell at packing fraction ``phi``, from reduced coordinates ``xr`` (L-BFGS-B).
+    Returns (energy (J), positions wrapped into the cell (m), cell lengths (m))."""
+    side = np.sqrt(np.pi * np.sum(radius ** 2) / phi)
+    L = np.array([side, side])
+    res = so.minimize(harmonic_energy_grad, (xr * side).ravel(), args=(radius, L),
+                      jac=True, method="L-BFGS-B",
+                      options=dict(maxiter=50000, gtol=gtol, ftol=1e-300, maxcor=maxcor))
+    return res.fun, np.mod(res.x.reshape(-1, 2), L), L
+
+
 def packing_at_kappa(n=40, kappa=1e4, seed=3):
     """A relaxed packing (as :func:`relaxed_packing`) decompressed to the stiffness number
     kappa = K_N/P: relaxations at phi = 0.87, 0.86, then secant steps on P(phi) (linear near
@@ -142,16 +154,11 @@ def packing_at_kappa(n=40, kappa=1e4, seed=3):
     rng = np.random.default_rng(seed)
     R0 = 0.5e-3
     radius = rng.uniform(R0, 13 * R0 / 7, n)
-    area = np.pi * np.sum(radius ** 2)
     xr = rng.uniform(0, 1, (n, 2))
 
     def relax_at(phi, xr):
-        side = np.sqrt(area / phi)
-        L = np.array([side, side])
-        res = so.minimize(harmonic_energy_grad, (xr * side).ravel(), args=(radius, L),
-                          jac=True, method="L-BFGS-B",
-                          options=dict(maxiter=50000, gtol=1e-14, ftol=1e-300, maxcor=30))
-        pos = np.mod(res.x.reshape(-1, 2), L)
+        _, pos, L = relax_disks(radius, xr, phi, gtol=1e-14, maxcor=30)
+        side = L[0]
         pairs, img = periodic_pairs(pos, radius, L)
         c = contacts_2d(pos, radius, L, pairs, img)
         P = float(np.einsum("c,c->", c.normal_force, np.linalg.norm(c.branch, axis=1))
@@ -397,16 +404,11 @@ def test_frictionless_disks_isostatic_at_jamming():
     n = 32
     R0 = 0.5e-3
     radius = rng.uniform(R0, 13 * R0 / 7, n)
-    area = np.pi * np.sum(radius ** 2)
     x = rng.uniform(0, 1, (n, 2))                       # reduced coordinates
 
     def relax(phi, xr):
-        side = np.sqrt(area / phi)
-        L = np.array([side, side])
-        res = so.minimize(harmonic_energy_grad, (xr * side).ravel(), args=(radius, L),
-                          jac=True, method="L-BFGS-B",
-                          options=dict(maxiter=50000, gtol=1e-16, ftol=1e-300, maxcor=40))
-        return res.fun / (n * KN * R0 ** 2), np.mod(res.x.reshape(-1, 2), L) / side, L
+        energy, pos, L = relax_disks(radius, xr, phi, gtol=1e-16, maxcor=40)
+        return energy / (n * KN * R0 ** 2), pos / L[0], L
     lo, hi = 0.80, 0.90
     e, x, _ = relax(hi, x)
     assert e > 1e-10
