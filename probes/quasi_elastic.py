@@ -14,7 +14,12 @@ by at most ``tol`` (5%), with the relative stress increment dsigma_axis/p reache
 The initial state's contact history is used as stored (dense_500 has none: the tangential
 forces of the increment start from zero, as the elastic K(1) assumes).
 
-Command line: ``python -m probes.quasi_elastic STATE.h5 --json [--axis 2]
+Disks (a state with ``dimension = 2``): the same, in the plane. ``axis`` is 0 or 1, the
+stresses are in N/m, dsigma has the two normal components and is compared with
+C[:2, axis] (C over (11, 22, 12), probes.moduli), the pressure is (σ11 + σ22)/2 and the
+inertial number I = ε̇ sqrt(m/σ) (m per unit thickness, Loading.max_strain_rate).
+
+Command line: ``python -m probes.quasi_elastic STATE.h5 --json [--axis 2 (3D), 1 (2D)]
 [--amplitudes 1e-6,3e-6,...] [--relax-steps 3000] [--tol 0.05]``.
 """
 from __future__ import annotations
@@ -32,26 +37,30 @@ DEFAULT_AMPLITUDES = (1e-6, 3e-6, 1e-5, 3e-5, 1e-4, 3e-4)
 def strain_response(state, eps: float, axis: int = 2, relax_steps: int = 3000,
                     min_ramp: int = 1000, inertial_number: float = 1e-4,
                     pre_steps: int = 1000, platform: str = "Numba") -> dict:
-    """Stress increment (Pa, 3 normal components) of the engine for a strain eps along
-    ``axis`` (compression positive) applied to ``state`` (module doc)."""
+    """Stress increment (the normal components: 3 in Pa, or 2 in N/m for disks) of the
+    engine for a strain eps along ``axis`` (compression positive) applied to ``state``
+    (module doc)."""
     from openmm_gran.cell import Loading
     from openmm_gran.engine import Simulation
 
+    dim = int(getattr(state, "dimension", 3))
+    _check_axis(axis, dim)
     sim = Simulation(state.copy(), platform=platform)
     if pre_steps:
         sim.run(pre_steps)                 # settle the stored (rounded) forces, cell fixed
     s0 = np.diag(sim.stress()).copy()
     e0 = sim.strain.copy()
-    p = float(np.trace(sim.stress()) / 3)
+    p = float(np.trace(sim.stress()) / dim)
     m = float(np.mean(state.mass))
     a = float(2 * np.mean(state.radius))
-    rate_max = inertial_number / np.sqrt(m / (a * max(p, 1e-300)))
+    rate_max = Loading.isotropic(max(p, 1e-300), inertial_number, dimension=dim) \
+        .max_strain_rate(max(p, 1e-300), m, a, dim)
     nramp = int(max(min_ramp, np.ceil(abs(eps) / (rate_max * sim.dt))))
-    rates = [0.0, 0.0, 0.0]
+    rates = [0.0] * dim
     rates[axis] = eps / (nramp * sim.dt)
     sim.set_loading(Loading.mixed([("strain_rate", r) for r in rates]))
     sim.run(nramp)
-    sim.set_loading(Loading.fixed())
+    sim.set_loading(Loading.fixed(dim))
     sim.run(relax_steps)
     de = sim.strain - e0
     eq = sim.equilibrium()
@@ -60,23 +69,34 @@ def strain_response(state, eps: float, axis: int = 2, relax_steps: int = 3000,
                 max_force_ratio=eq.max_force_ratio)
 
 
+def _check_axis(axis: int, dim: int) -> None:
+    from ._load import ProbeInputError
+    if int(axis) not in range(dim):
+        raise ProbeInputError(f"--axis {axis}: a {dim}D state has axes "
+                              f"{', '.join(map(str, range(dim)))}")
+
+
 def quasi_elastic_range(state, C=None, amplitudes=DEFAULT_AMPLITUDES, axis: int = 2,
                         tol: float = 0.05, directions=("loading", "unloading"),
                         **kw) -> dict:
+    """Quasi-elastic range along ``axis`` in each of ``directions`` (module doc); C (Voigt
+    6x6, or 3x3 over (11, 22, 12) for disks) from probes.moduli unless given."""
     t0 = time.perf_counter()
+    dim = int(getattr(state, "dimension", 3))
+    _check_axis(axis, dim)
     if C is None:
         from .moduli import compute_moduli
         from .network import contact_network
 
         C = np.array(compute_moduli(contact_network(state))["C"])
     C = np.asarray(C)
-    out = dict(axis=axis, tol=tol, C_column=C[:3, axis].tolist())
+    out = dict(axis=axis, tol=tol, C_column=C[:dim, axis].tolist())
     for d in directions:
         sign = 1.0 if d == "loading" else -1.0
         rows, limit, ok = [], None, True
         for amp in sorted(amplitudes):
             r = strain_response(state, sign * amp, axis, **kw)
-            pred = C[:3, axis] * r["eps"]
+            pred = C[:dim, axis] * r["eps"]
             dev = float(np.linalg.norm(np.array(r["dsigma"]) - pred) / np.linalg.norm(pred))
             r.update(amplitude=amp, deviation=dev,
                      secant_modulus=r["dsigma"][axis] / r["eps"],
@@ -104,8 +124,9 @@ def main(argv=None) -> int:
     ap.add_argument("state", help="state file (openmm-gran/state HDF5)")
     ap.add_argument("--json", action="store_true",
                     help="print one JSON object (keys: docs/OUTPUTS.md)")
-    ap.add_argument("--axis", type=int, default=2, choices=[0, 1, 2],
-                    help="axis of the strain steps (0 = x, 1 = y, 2 = z)")
+    ap.add_argument("--axis", type=int, default=None, choices=[0, 1, 2],
+                    help="axis of the strain steps (0 = x, 1 = y, 2 = z; default: the "
+                         "last, z in 3D, y for disks)")
     ap.add_argument("--amplitudes", default=",".join(map(str, DEFAULT_AMPLITUDES)),
                     help="comma-separated strain amplitudes (-, compression positive)")
     ap.add_argument("--relax-steps", type=int, default=3000,
@@ -124,7 +145,8 @@ def main(argv=None) -> int:
         if not amps or min(amps) <= 0:
             raise ProbeInputError(f"--amplitudes must be positive, got {args.amplitudes}")
         state = load_state(args.state)
-        out = quasi_elastic_range(state, amplitudes=amps, axis=args.axis, tol=args.tol,
+        axis = int(getattr(state, "dimension", 3)) - 1 if args.axis is None else args.axis
+        out = quasi_elastic_range(state, amplitudes=amps, axis=axis, tol=args.tol,
                                   relax_steps=args.relax_steps)
         out["file"] = args.state
     except (ProbeInputError, SolveError) as exc:

@@ -2,6 +2,7 @@
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from probes._load import load_state
@@ -41,3 +42,54 @@ def test_cli_rejects_bad_amplitudes():
     r = subprocess.run([sys.executable, "-m", "probes.quasi_elastic", DENSE, "--amplitudes",
                         "1e-6,abc"], capture_output=True, text=True)
     assert r.returncode == 2 and "amplitudes" in r.stderr and "Traceback" not in r.stderr
+
+
+# ------------------------------------------------------------------ disks
+@pytest.fixture(scope="module")
+def disks():
+    """40 frictional disks (radii in [R, 13R/7]) relaxed at kappa = K_N/P ~ 1e4 with the
+    linear law (test_probes_2d.packing_at_kappa), mu = 0.3."""
+    from openmm_gran.state import ContactModel, Materials, State
+    from test_probes_2d import KN, packing_at_kappa
+    pos, radius, L, pairs, img, P = packing_at_kappa()
+    return State(radius=radius, position=pos, cell=np.diag(L), dimension=2,
+                 materials=Materials.disks(),
+                 contact_model=ContactModel.linear(KN, friction=0.3))
+
+
+def test_disks_small_steps_follow_the_2d_moduli_and_large_ones_do_not(disks):
+    """In 2D the steps are along x or y, dsigma has the two normal components (N/m) and is
+    compared with C[:2, axis] of the 3x3 moduli; checked here against C computed in the
+    test. An extension of 1e-3 (ten times the contact deflections, 1/kappa ~ 1e-4) opens
+    the contacts: far outside the range."""
+    from probes.moduli import compute_moduli
+    from probes.network import contact_network
+    C = np.array(compute_moduli(contact_network(disks))["C"])
+    assert C.shape == (3, 3)
+    out = quasi_elastic_range(disks, amplitudes=(1e-6, 1e-3), axis=0,
+                              directions=("loading", "unloading"), relax_steps=3000)
+    assert out["C_column"] == pytest.approx(C[:2, 0].tolist())
+    for d in ("loading", "unloading"):
+        small = out[d]["responses"][0]
+        assert len(small["dsigma"]) == 2
+        col = np.array(small["dsigma"]) / small["eps"]
+        assert np.abs(col - C[:2, 0]).max() < 0.01 * C[0, 0]
+        assert out[d]["strain_limit"] == 1e-6
+    big = out["unloading"]["responses"][1]
+    assert big["deviation"] > 0.5 and out["unloading"]["exceeded_within_tested"]
+    assert big["pressure"] == pytest.approx(float(np.trace(disks_stress(disks))) / 2, rel=0.05)
+
+
+def disks_stress(state):
+    from openmm_gran.engine import Simulation
+    return Simulation(state.copy(), platform="Numba").stress()
+
+
+def test_cli_refuses_an_axis_the_disks_do_not_have(disks, tmp_path):
+    from openmm_gran.io import save_state
+    path = tmp_path / "disks.h5"
+    save_state(disks, path)
+    r = subprocess.run([sys.executable, "-m", "probes.quasi_elastic", str(path), "--axis",
+                        "2", "--amplitudes", "1e-6"], capture_output=True, text=True)
+    assert r.returncode == 2 and "--axis 2" in r.stderr and "2D" in r.stderr
+    assert "Traceback" not in r.stderr
