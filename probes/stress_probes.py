@@ -32,8 +32,11 @@ fitted by least squares ||deps^P|| = xi.dsigma / E^P over the directions with pl
 ``net.dimension == 2``): 3 strain DOFs (e11, e22, 2e12), rows (n, t = e_z x n) per contact,
 the sliding criterion s K_T dU_t - mu K_N dU_n > 0 with F_T = s |F_T| t
 (:func:`probes.stiffness.slip_sign`), stress increments (dsigma11, dsigma22, dsigma12) in
-N/m, M^E 3x3 (``shear_free=False``: the 2x2 normal block). The campaigns below
-(:func:`directions`, :func:`probe_campaign`, the dynamic probes) are 3D.
+N/m, M^E 3x3 (``shear_free=False``: the 2x2 normal block). The static campaign
+(:func:`directions`, :func:`probe_campaign`, the command line) takes disks too: directions in
+the (sigma11, sigma22) plane, dsigma = amplitude (cos alpha, sin alpha, 0) (N/m), the plane
+coordinates (axial, lateral) = (22, 11) as in the biaxial test. The dynamic probes of disks
+are protocols.probe_study_2d.
 
 Dynamic probes (issue 3 (b), :func:`dynamic_campaign`): the state is equilibrated at fixed
 cell by the engine, then for each direction and each amplitude (relative to p) the normal
@@ -184,14 +187,32 @@ def _tensor_dot(s, e):
     return float(np.dot(s, e))
 
 
-def directions(count: int, axis: int = 2) -> np.ndarray:
-    """(count, 6) unit stress increments in the Rendulic plane around ``axis``."""
+def directions(count: int, axis: int = 2, dimension: int = 3) -> np.ndarray:
+    """(count, 6) unit stress increments in the Rendulic plane around ``axis``
+    (dsigma_axial = cos alpha, each lateral sin alpha/sqrt(2)); for disks
+    (``dimension`` 2) (count, 3) increments (dsigma11, dsigma22, dsigma12) =
+    (cos alpha, sin alpha, 0) in the (sigma1, sigma2) plane of [Roux-review] Fig. 27 (as in
+    protocols.probe_study_2d; ``axis`` unused)."""
+    al = 2 * np.pi * np.arange(count) / count
+    if int(dimension) == 2:
+        out = np.zeros((count, 3))
+        out[:, 0] = np.cos(al)
+        out[:, 1] = np.sin(al)
+        return out
     lat = [a for a in range(3) if a != axis]
     out = np.zeros((count, 6))
-    for k, al in enumerate(2 * np.pi * np.arange(count) / count):
-        out[k, axis] = np.cos(al)
-        out[k, lat] = np.sin(al) / np.sqrt(2)
+    out[:, axis] = np.cos(al)
+    out[:, lat] = (np.sin(al) / np.sqrt(2))[:, None]
     return out
+
+
+def _in_plane(v, axis: int, dimension: int) -> list:
+    """(axial, lateral) coordinates of a Voigt vector in the probes' plane: 3D (v_axis,
+    (v_l1 + v_l2)/sqrt(2)); disks (v_22, v_11) (axial y, lateral x, as the biaxial test)."""
+    if int(dimension) == 2:
+        return [float(v[1]), float(v[0])]
+    lat = [a for a in range(3) if a != axis]
+    return [float(v[axis]), float((v[lat[0]] + v[lat[1]]) / np.sqrt(2))]
 
 
 def probe_campaign(net: ContactNetwork, count: int = 16, amplitude: float = 100.0,
@@ -201,25 +222,26 @@ def probe_campaign(net: ContactNetwork, count: int = 16, amplitude: float = 100.
     from worker processes) skips those solves."""
     t0 = time.perf_counter()
     probe = probe or StressProbe(net)
-    lat = [a for a in range(3) if a != axis]
+    dim = int(net.dimension)
     rows = []
-    for k, d in enumerate(directions(count, axis)):
+    for k, d in enumerate(directions(count, axis, dim)):
         ds = amplitude * d
         r = dict(solved[k]) if solved and k in solved else probe.solve(ds)
         e = np.array(r["strain"])
         ep = np.array(r["plastic_strain"])
         r["alpha_deg"] = 360.0 * k / count
         r["stress_increment"] = ds.tolist()
-        r["strain_plane"] = [float(e[axis]), float((e[lat[0]] + e[lat[1]]) / np.sqrt(2))]
-        r["plastic_plane"] = [float(ep[axis]), float((ep[lat[0]] + ep[lat[1]]) / np.sqrt(2))]
-        r["stress_plane"] = [float(ds[axis]), float((ds[lat[0]] + ds[lat[1]]) / np.sqrt(2))]
+        r["strain_plane"] = _in_plane(e, axis, dim)
+        r["plastic_plane"] = _in_plane(ep, axis, dim)
+        r["stress_plane"] = _in_plane(ds, axis, dim)
         r["strain_direction_deg"] = float(np.degrees(np.arctan2(*r["strain_plane"])) % 360.0)
         w2 = _tensor_dot(ds, e)
         r["second_order_work"] = w2
         r["normalized_second_order_work"] = w2 / (np.linalg.norm(ds) * np.linalg.norm(e)
                                                    + 1e-300)
         rows.append(r)
-    out = dict(probes=rows, amplitude=amplitude, axis=axis, n_directions=count,
+    out = dict(probes=rows, amplitude=amplitude, axis=axis if dim == 3 else None,
+               dimension=dim, n_directions=count,
                sliding_candidates=probe.candidates, elastic_compliance=probe.ME.tolist())
     out.update(plastic_fit(rows))
     out["seconds"] = time.perf_counter() - t0
@@ -451,8 +473,9 @@ def _worker(args):
     net = contact_network(load_state(path), tangential)
     probe = StressProbe(net)
     res = []
+    dirs = directions(count, axis, net.dimension)
     for k in idx:
-        d = directions(count, axis)[k]
+        d = dirs[k]
         res.append((k, probe.solve(amplitude * d)))
     return res
 
@@ -482,8 +505,10 @@ def main(argv=None) -> int:
     ap.add_argument("--platform", default="Numba", help="dynamic probes: engine platform")
     ap.add_argument("--max-steps", type=int, default=60000,
                     help="dynamic probes: most steps to re-equilibrate one probe")
-    ap.add_argument("--axis", type=int, default=2, choices=[0, 1, 2],
-                    help="axial direction of the Rendulic plane (0 = x, 1 = y, 2 = z)")
+    ap.add_argument("--axis", type=int, default=None, choices=[0, 1, 2],
+                    help="axial direction of the Rendulic plane (0 = x, 1 = y, 2 = z; "
+                         "default z). Disks: not used, the directions span the "
+                         "(sigma11, sigma22) plane")
     ap.add_argument("--tangential", choices=["mindlin", "none"], default=None,
                     help="tangential contact stiffness: mindlin (K_T of the contact law) or "
                          "none (central forces only); default: the state's contact model")
@@ -508,6 +533,15 @@ def main(argv=None) -> int:
                 raise ProbeInputError(f"{args.rrd}: file exists; refusing to replace it "
                                       "(pass --overwrite)")
         state = load_state(args.state)
+        if int(getattr(state, "dimension", 3)) == 2:
+            if args.axis is not None:
+                raise ProbeInputError("--axis: the probes of a 2D state span the "
+                                      "(sigma11, sigma22) plane; there is no axis to choose")
+            if args.dynamic:
+                raise ProbeInputError("--dynamic: the dynamic probes of disks are the study "
+                                      "of python -m protocols.probe_study_2d")
+        if args.axis is None:
+            args.axis = 2
         if args.dynamic:
             try:
                 amps = [float(x) for x in args.amplitudes.split(",")]

@@ -113,3 +113,14 @@ def numba_and_openmm_agree(state, loading, platform: str, skin: float,
                                    atol=1e-9 * np.abs(a.angular_velocities()).max())
     np.testing.assert_allclose(b.lengths, a.lengths, rtol=1e-13)
     return {"Numba": a, platform: b}
+
+
+def disks_40(friction=0.3):
+    """40 frictional disks (radii in [R, 13R/7]) relaxed at kappa = K_N/P ~ 1e4 with the
+    linear law (test_probes_2d.packing_at_kappa: in equilibrium with F_T = 0)."""
+    from openmm_gran.state import ContactModel, Materials, State
+    from test_probes_2d import KN, packing_at_kappa
+    pos, radius, L, pairs, img, P = packing_at_kappa()
+    return State(radius=radius, position=pos, cell=np.diag(L), dimension=2,
+                 materials=Materials.disks(),
+                 contact_model=ContactModel.linear(KN, friction=friction))

@@ -7,7 +7,7 @@ import pytest
 
 from probes._load import load_state
 from probes.quasi_elastic import quasi_elastic_range
-from helpers import shared_data  # noqa: E402
+from helpers import disks_40, shared_data  # noqa: E402
 
 DENSE = shared_data("dense_500.h5")
 
@@ -47,14 +47,7 @@ def test_cli_rejects_bad_amplitudes():
 # ------------------------------------------------------------------ disks
 @pytest.fixture(scope="module")
 def disks():
-    """40 frictional disks (radii in [R, 13R/7]) relaxed at kappa = K_N/P ~ 1e4 with the
-    linear law (test_probes_2d.packing_at_kappa), mu = 0.3."""
-    from openmm_gran.state import ContactModel, Materials, State
-    from test_probes_2d import KN, packing_at_kappa
-    pos, radius, L, pairs, img, P = packing_at_kappa()
-    return State(radius=radius, position=pos, cell=np.diag(L), dimension=2,
-                 materials=Materials.disks(),
-                 contact_model=ContactModel.linear(KN, friction=0.3))
+    return disks_40()
 
 
 def test_disks_small_steps_follow_the_2d_moduli_and_large_ones_do_not(disks):

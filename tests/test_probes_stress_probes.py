@@ -80,3 +80,37 @@ def test_stress_probes_cli_workers():
         np.testing.assert_allclose(p["strain"], q["strain"], rtol=1e-10)
     r = subprocess.run(base[:3] + ["/nonexistent.h5"], capture_output=True, text=True)
     assert r.returncode == 2 and "nonexistent.h5" in r.stderr
+
+
+# ------------------------------------------------------------------ disks
+def test_disk_campaign_spans_the_sigma1_sigma2_plane_and_is_elastic(tmp_path):
+    """The static campaign on disks: directions (cos a, sin a, 0) over (11, 22, 12) in N/m,
+    plane coordinates (axial, lateral) = (22, 11); this packing has F_T = 0, so every probe
+    is elastic and its strain is C^-1 dsigma with C of the 3x3 moduli (computed here);
+    the command takes the 2D state, refuses --axis and --dynamic."""
+    from helpers import disks_40
+    from openmm_gran.io import save_state
+    st = disks_40()
+    net = contact_network(st)
+    C = np.array(compute_moduli(net)["C"])
+    out = probe_campaign(net, count=8, amplitude=2.0)
+    assert out["dimension"] == 2 and out["plastic_directions"] == 0
+    for k, r in enumerate(out["probes"]):
+        a = 2 * np.pi * k / 8
+        ds = np.array(r["stress_increment"])
+        np.testing.assert_allclose(ds, [2 * np.cos(a), 2 * np.sin(a), 0.0], atol=1e-12)
+        e = np.linalg.solve(C, ds)
+        np.testing.assert_allclose(r["strain"], e, rtol=1e-7, atol=1e-9 * np.abs(e).max())
+        assert r["stress_plane"] == pytest.approx([ds[1], ds[0]])
+        assert r["strain_plane"] == pytest.approx([e[1], e[0]])
+        assert r["normalized_second_order_work"] > 0.5
+    path = tmp_path / "disks.h5"
+    save_state(st, path)
+    p = subprocess.run([sys.executable, "-m", "probes.stress_probes", str(path), "--json",
+                        "--directions", "4"], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert json.loads(p.stdout)["dimension"] == 2
+    for bad in (["--axis", "1"], ["--dynamic"]):
+        q = subprocess.run([sys.executable, "-m", "probes.stress_probes", str(path)] + bad,
+                           capture_output=True, text=True, timeout=300)
+        assert q.returncode == 2 and bad[0] in q.stderr and "Traceback" not in q.stderr
