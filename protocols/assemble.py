@@ -658,9 +658,11 @@ def _main(args) -> int:
     if table is not None:
         common.write_plot(args.plot, TABLE_COLUMNS, table, args.overwrite,
                           title=f"assembly, recipe {args.recipe}, N = {args.grains}, "
-                                f"P = {args.pressure:g} Pa")
+                                f"P = {args.pressure:g} "
+                                f"{'Pa' if args.dimension == 3 else 'N/m'}")
     ck.remove()
-    print(f"recipe {args.recipe}: N={args.grains}  " + common.format_measures(m))
+    print(f"recipe {args.recipe}: N={args.grains}  "
+          + common.format_measures(m, int(getattr(state, "dimension", 3))))
     if not m["equilibrated"]:
         print(f"python -m protocols.assemble: warning: equilibrium criteria not met within "
               f"--max-steps {args.max_steps}; {args.out} written with attribute "

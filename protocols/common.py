@@ -146,9 +146,11 @@ def _attr(v):
     return v
 
 
-def format_measures(m: dict) -> str:
+def format_measures(m: dict, dimension: int = 3) -> str:
+    """One line of the measures ``m`` (annotate); the pressure in Pa, or N/m for disks."""
+    unit = "Pa" if int(dimension) == 3 else "N/m"
     keys = [("phi", "Φ", ".4f"), ("z", "z", ".3f"), ("z_star", "z*", ".3f"),
-            ("x0", "x0", ".3f"), ("pressure", "P[Pa]", ".4g"), ("kappa", "κ", ".4g"),
+            ("x0", "x0", ".3f"), ("pressure", f"P[{unit}]", ".4g"), ("kappa", "κ", ".4g"),
             ("inertial_number", "I", ".2g"), ("friction", "μ", ".3g"),
             ("damping_ratio", "ζ", ".3g")]
     return "  ".join(f"{lab}={m[k]:{fmt}}" for k, lab, fmt in keys if k in m)

@@ -6,8 +6,8 @@
         [--perturb-amplitude A [--perturb-every K] [--perturb-kicks N] [--perturb-seed S]
          [--table KICKS.csv]]
 
-All three axes are stress controlled: to --pressure (isotropic), to the three principal
-stresses --stresses, or by default to the diagonal stress the state carries (its
+All three axes are stress controlled (both, in N/m, for a 2D state): to --pressure
+(isotropic), to the principal stresses --stresses (three, or two for disks), or by default to the diagonal stress the state carries (its
 /cell/stress, else the stress of its contact forces). ``--friction`` changes the friction
 coefficient first (e.g. 0 -> 0.3 after a frictionless assembly). The run stops when the
 relative stress error, the largest net force (torque) on a grain relative to <F_N>, and the
@@ -47,10 +47,16 @@ def equilibrate_state(state, stresses=None, *, friction: float | None = None,
                       tol: Tolerances | None = None, max_steps: int = 50_000_000,
                       perturbation: common.Perturbation | None = None,
                       progress: bool = False):
-    """Equilibrate ``state`` at constant stresses (3 values, Pa; default: its own diagonal
-    stress); with ``perturbation`` (common.Perturbation), then apply its random kicks at
+    """Equilibrate ``state`` at constant stresses (3 values, Pa; for disks 2, N/m; default:
+    its own diagonal stress); with ``perturbation`` (common.Perturbation), then apply its random kicks at
     the same stresses and equilibrate again (module doc). Returns (state, report)."""
     tol = tol or Tolerances()
+    dim = int(getattr(state, "dimension", 3))
+    unit = "Pa" if dim == 3 else "N/m"
+    if dim == 2 and perturbation is not None:
+        raise ProtocolError("--perturb-amplitude: the random force perturbations (and their "
+                            "table of x, y, z strains) are written for 3D states; this "
+                            "state is 2D")
     if friction is not None:
         common.positive("--friction", friction, allow_zero=True)
         state = common.with_contact_model(state, friction)
@@ -58,11 +64,12 @@ def equilibrate_state(state, stresses=None, *, friction: float | None = None,
         sig = state.extras.get("cell/stress")
         if sig is None:
             sig = measures.network_stress(measures.contact_network(state))
-        stresses = np.diag(np.asarray(sig, float))
+        stresses = np.diag(np.asarray(sig, float))[:dim]
     stresses = [float(s) for s in stresses]
-    if len(stresses) != 3 or min(stresses) <= 0:
-        raise ProtocolError(f"target stresses must be 3 values > 0 Pa, got {stresses} (a "
-                            "state without contact forces needs --pressure or --stresses)")
+    if len(stresses) != dim or min(stresses) <= 0:
+        raise ProtocolError(f"target stresses must be {dim} values > 0 {unit} (one per axis "
+                            f"of this {dim}D state), got {stresses} (a state without contact "
+                            "forces needs --pressure or --stresses)")
     loading = Loading.mixed([("stress", s) for s in stresses], inertial_number)
     sim = common.make_sim(state, platform, loading)
     rep, steps = common.equilibrate(sim, tol, max_steps, progress=progress)
@@ -121,10 +128,11 @@ def _main(args) -> int:
         raise ProtocolError("give --pressure or --stresses, not both")
     if args.pressure is not None:
         common.positive("--pressure", args.pressure)
-        stresses = [args.pressure] * 3
     elif args.stresses:
         stresses = common.parse_floats(args.stresses, "--stresses")
     state = load_state(args.input)
+    if args.pressure is not None:
+        stresses = [args.pressure] * int(getattr(state, "dimension", 3))
     st, rep = equilibrate_state(state, stresses, friction=args.friction,
                                 platform=args.platform, inertial_number=args.inertial_number,
                                 tol=tol, max_steps=args.max_steps, perturbation=pert,
@@ -143,7 +151,8 @@ def _main(args) -> int:
               f"{e[2]:.3g}, ε_v = {1 - np.prod(1 - e):.3g}")
     m = {k: st.extras[k] for k in ("phi", "z", "z_star", "x0", "pressure", "kappa",
                                    "inertial_number", "friction", "damping_ratio")}
-    print(("equilibrium: " if rep.ok else "NOT equilibrated: ") + common.format_measures(m))
+    print(("equilibrium: " if rep.ok else "NOT equilibrated: ")
+          + common.format_measures(m, int(getattr(st, "dimension", 3))))
     return 0 if rep.ok else common.EXIT_NOT_EQUILIBRATED
 
 

@@ -229,3 +229,30 @@ def test_rigid_disk_limit_intervals_and_stress_steps(disks):
             assert 3.8 < r[1] < 4.3         # frictionless disks stay nearly isostatic
     with pytest.raises(Exception, match="frictionless 2D"):
         stability_ranges(load_state(disks["C"][0]), step=0.02, max_stress_ratio=0.02)
+
+
+def test_equilibrate_command_holds_a_disk_packing_at_its_own_or_a_new_pressure(disks,
+                                                                             tmp_path):
+    """protocols.equilibrate on disks: two stress axes in N/m (the state's own diagonal
+    stress by default, or --pressure); 3 values are refused, naming the 2D state, and so are
+    the perturbations (their table is 3D)."""
+    path, m = disks["C"]
+    st = load_state(path)
+    sig0 = np.diag(st.extras["cell/stress"])[:2]
+    out = tmp_path / "eq.h5"
+    p = subprocess.run([sys.executable, "-m", "protocols.equilibrate", str(path), "--out",
+                        str(out), "--pressure", str(1.2 * sig0.mean()), "--quiet"],
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr
+    assert "P[N/m]" in p.stdout
+    eq = load_state(out)
+    assert eq.dimension == 2 and eq.extras["equilibrated"] == 1
+    sig = np.diag(eq.extras["cell/stress"])[:2]
+    assert np.abs(sig / (1.2 * sig0.mean()) - 1).max() < 2e-3
+    for bad, word in ((["--stresses", "1,1,1"], "2 values"),
+                      (["--perturb-amplitude", "0.1"], "2D")):
+        q = subprocess.run([sys.executable, "-m", "protocols.equilibrate", str(path),
+                            "--out", str(tmp_path / "bad.h5"), "--quiet"] + bad,
+                           capture_output=True, text=True, timeout=600)
+        assert q.returncode == 2 and word in q.stderr and "Traceback" not in q.stderr
+        assert not (tmp_path / "bad.h5").exists()
