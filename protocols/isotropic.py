@@ -14,6 +14,9 @@ saved as DIR/level-KK-{up,down}-P.h5. The table has one row per level: level, di
 (+1 up, -1 down), target pressure, measured pressure, phi, e, z, x0, z_star, kappa, eps_vol
 (1 - V/V0), equilibrated, steps.
 
+Disks (a 2D state): the same cycle on the two axes, pressures in N/m (P = (σxx + σyy)/2; the
+level file names keep their "Pa" suffix), ``sigma_zz`` NaN in the table, K0 = σxx/σyy.
+
 ``--frozen-contacts``: the contact list of the initial state is frozen for the whole cycle
 (Simulation.freeze_contacts: contacts may open and close again, no new contact forms; the
 fixed-network response of [Roux-review] Fig. 24); z can then only decrease.
@@ -79,6 +82,7 @@ def stress_levels(state, levels, loading_for, *, out_dir=None, platform: str = "
     Returns (final state, rows of TABLE_COLUMNS, list of level states)."""
     tol = tol or Tolerances()
     log = log or (lambda s: None)
+    unit = "Pa" if int(getattr(state, "dimension", 3)) == 3 else "N/m"
     V0 = state.volume
     start = 0
     if resume and out_dir is not None:
@@ -88,7 +92,7 @@ def stress_levels(state, levels, loading_for, *, out_dir=None, platform: str = "
         if start:
             state = load_state(level_path(out_dir, start - 1, *levels[start - 1]))
             V0 = float(state.extras.get("cycle_initial_volume", V0))
-            log(f"resuming after level {start - 1} ({levels[start - 1][0]:.4g} Pa)")
+            log(f"resuming after level {start - 1} ({levels[start - 1][0]:.4g} {unit})")
     rows = []
     if out_dir is not None:
         for k in range(start):
@@ -106,7 +110,7 @@ def stress_levels(state, levels, loading_for, *, out_dir=None, platform: str = "
         p, d = levels[k]
         sim.set_loading(loading_for(p))
         rep, steps = common.equilibrate(sim, tol, max_steps, progress=progress,
-                                        desc=f"{protocol} {p:.3g} Pa")
+                                        desc=f"{protocol} {p:.3g} {unit}")
         st = common.sim_state(sim)
         st.extras["equilibrated"] = int(rep.ok)
         st.extras["cycle_initial_volume"] = float(V0)
@@ -117,7 +121,7 @@ def stress_levels(state, levels, loading_for, *, out_dir=None, platform: str = "
                         inertial_number=inertial_number)
         row = _level_row(st, k, p, d, V0, rep.ok, steps, axis)
         rows.append(row)
-        log(f"{protocol} level {k} ({'up' if d > 0 else 'down'}) {p:.4g} Pa: "
+        log(f"{protocol} level {k} ({'up' if d > 0 else 'down'}) {p:.4g} {unit}: "
             f"{'equilibrium' if rep.ok else 'NOT equilibrated'} after {steps} steps, "
             f"Φ={row[4]:.4f} z*={row[8]:.3f} x0={row[7]:.3f}")
         if out_dir is not None:
@@ -128,12 +132,16 @@ def stress_levels(state, levels, loading_for, *, out_dir=None, platform: str = "
 
 
 def _level_row(st, k, p, d, V0, ok, steps, axis=2):
+    """One row of TABLE_COLUMNS. Disks: stresses in N/m, sigma_zz NaN, K0 = σ_lateral/σ_axial
+    with the one lateral axis, eps_vol = 1 - A/A0."""
     m = common.state_measures(st)
-    sig = np.diag(np.asarray(st.extras.get("cell/stress", np.diag([m["pressure"]] * 3))))
-    others = [a for a in range(3) if a != axis]
-    k0 = 0.5 * (sig[others[0]] + sig[others[1]]) / sig[axis] if sig[axis] else float("nan")
+    dim = int(getattr(st, "dimension", 3))
+    sig = np.diag(np.asarray(st.extras.get("cell/stress", np.diag([m["pressure"]] * dim))))
+    others = [a for a in range(dim) if a != axis]
+    k0 = float(np.mean(sig[others])) / sig[axis] if sig[axis] else float("nan")
+    szz = sig[2] if dim == 3 else float("nan")
     return [k, d, p, m["pressure"], m["phi"], m["e"], m["z"], m["x0"], m["z_star"],
-            m["kappa"], 1.0 - st.volume / V0, sig[0], sig[1], sig[2], k0, int(bool(ok)),
+            m["kappa"], 1.0 - st.volume / V0, sig[0], sig[1], szz, k0, int(bool(ok)),
             int(steps)]
 
 
@@ -146,14 +154,16 @@ def isotropic_cycle(state, max_pressure: float, *, factor: float = math.sqrt(10.
     proto = state.extras.get("protocol") or {}
     if p0 is None and "target_pressure" in proto:   # an assembled state: its target
         p0 = float(proto["target_pressure"])
+    dim = int(getattr(state, "dimension", 3))
     if p0 is None:
         sig = state.extras.get("cell/stress")
-        p0 = float(np.trace(sig) / 3.0) if sig is not None else \
+        p0 = float(np.trace(np.asarray(sig)[:dim, :dim]) / dim) if sig is not None else \
             common.state_measures(state)["pressure"]
     levels = pressure_levels(p0, float(max_pressure), factor, unload)
     return stress_levels(state, levels,
-                         lambda p: Loading.isotropic(p, inertial_number),
-                         inertial_number=inertial_number, protocol="isotropic", **kw)
+                         lambda p: Loading.isotropic(p, inertial_number, dimension=dim),
+                         inertial_number=inertial_number, protocol="isotropic",
+                         axis=dim - 1, **kw)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -198,8 +208,9 @@ def run_levels_command(args, cycle, target: float, start: float | None, describe
     common.write_csv(args.table, TABLE_COLUMNS, rows, args.overwrite)
     common.write_plot(getattr(args, "plot", None), TABLE_COLUMNS, rows, args.overwrite,
                       title=f"{Path(args.input).name}: stress levels")
+    dim = int(getattr(state, "dimension", 3))
     for r in rows:
-        print(f"level {r[0]:2d} {'up  ' if r[1] > 0 else 'down'} {describe(r)}")
+        print(f"level {r[0]:2d} {'up  ' if r[1] > 0 else 'down'} {describe(r, dim)}")
     return 0 if all(r[15] for r in rows) else common.EXIT_NOT_EQUILIBRATED
 
 
@@ -207,7 +218,8 @@ def _main(args) -> int:
     return run_levels_command(
         args, lambda st, t, s0, **kw: isotropic_cycle(st, t, start_pressure=s0, **kw),
         args.max_pressure, args.start_pressure,
-        lambda r: f"P={r[3]:.4g} Pa Φ={r[4]:.4f} z={r[6]:.3f} z*={r[8]:.3f} x0={r[7]:.3f}")
+        lambda r, dim: f"P={r[3]:.4g} {'Pa' if dim == 3 else 'N/m'} Φ={r[4]:.4f} "
+                       f"z={r[6]:.3f} z*={r[8]:.3f} x0={r[7]:.3f}")
 
 
 def main(argv=None) -> int:

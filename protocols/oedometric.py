@@ -15,6 +15,9 @@ phi, e (void ratio), z, x0, z*, kappa (of σzz... of the mean pressure), eps_vol
 ``--frozen-contacts``: the contact list of the initial state is frozen for the whole cycle
 (no new contact forms, existing ones may open; [Roux-review] Fig. 24). ``--resume`` continues after the
 last saved level (freezing, with --frozen-contacts, the contacts touching there).
+
+Disks (a 2D state): the axial axis is y (as in the biaxial test), x is held fixed, stresses
+in N/m, K0 = σxx/σyy, ``sigma_zz`` NaN in the table.
 """
 from __future__ import annotations
 
@@ -29,12 +32,15 @@ from openmm_gran.cell import Loading
 from . import common
 from .isotropic import pressure_levels, run_levels_command, stress_levels
 
-AXIS = 2
+AXIS = 2      # the axial axis in 3D (z); disks: 1 (y), as in the biaxial test
 
 
-def oedometric_loading(axial_stress: float, inertial_number: float = 1e-3) -> Loading:
-    controls = [("strain_rate", 0.0)] * 3
-    controls[AXIS] = ("stress", float(axial_stress))
+def oedometric_loading(axial_stress: float, inertial_number: float = 1e-3,
+                       dimension: int = 3) -> Loading:
+    """Lateral lengths fixed, the axial stress (Pa; N/m for disks) servo-controlled."""
+    axis = AXIS if int(dimension) == 3 else 1
+    controls = [("strain_rate", 0.0)] * int(dimension)
+    controls[axis] = ("stress", float(axial_stress))
     return Loading.mixed(controls, inertial_number)
 
 
@@ -44,15 +50,18 @@ def oedometric_cycle(state, max_axial_stress: float, *, factor: float = math.sqr
     """Oedometric compression cycle (module doc). Returns (final, rows, level states)."""
     common.positive("--inertial-number", inertial_number)
     s0 = start_stress
+    dim = int(getattr(state, "dimension", 3))
+    axis = AXIS if dim == 3 else 1
     if s0 is None:
         sig = state.extras.get("cell/stress")
         if sig is None:
             from openmm_gran import measures
             sig = measures.network_stress(measures.contact_network(state))
-        s0 = float(np.asarray(sig)[AXIS, AXIS])
+        s0 = float(np.asarray(sig)[axis, axis])
     levels = pressure_levels(s0, float(max_axial_stress), factor, unload)
-    return stress_levels(state, levels, lambda s: oedometric_loading(s, inertial_number),
-                         inertial_number=inertial_number, protocol="oedometric", axis=AXIS,
+    return stress_levels(state, levels,
+                         lambda s: oedometric_loading(s, inertial_number, dim),
+                         inertial_number=inertial_number, protocol="oedometric", axis=axis,
                          **kw)
 
 
@@ -83,7 +92,8 @@ def _main(args) -> int:
     return run_levels_command(
         args, lambda st, t, s0, **kw: oedometric_cycle(st, t, start_stress=s0, **kw),
         args.max_axial_stress, args.start_stress,
-        lambda r: f"σzz={r[13]:.4g} Pa K0={r[14]:.3f} e={r[5]:.4f} z*={r[8]:.3f}")
+        lambda r, dim: (f"σzz={r[13]:.4g} Pa" if dim == 3 else f"σyy={r[12]:.4g} N/m")
+        + f" K0={r[14]:.3f} e={r[5]:.4f} z*={r[8]:.3f}")
 
 
 def main(argv=None) -> int:

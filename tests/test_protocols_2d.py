@@ -256,3 +256,35 @@ def test_equilibrate_command_holds_a_disk_packing_at_its_own_or_a_new_pressure(d
                            capture_output=True, text=True, timeout=600)
         assert q.returncode == 2 and word in q.stderr and "Traceback" not in q.stderr
         assert not (tmp_path / "bad.h5").exists()
+
+
+def test_isotropic_and_oedometric_cycles_of_disks(disks, tmp_path):
+    """The stress-level cycles on disks: isotropic on both axes, oedometric along y with x
+    fixed; stresses in N/m, sigma_zz NaN, K0 = σxx/σyy; eps_vol = 1 - A/A0, checked against
+    the solid fractions (Φ A is the disks' area)."""
+    from protocols.isotropic import TABLE_COLUMNS as COLS, isotropic_cycle
+    from protocols.oedometric import oedometric_cycle
+    path, m = disks["C"]
+    st = load_state(path)
+    sig0 = np.diag(st.extras["cell/stress"])
+    p0 = float(sig0.mean())
+    _, rows, states = isotropic_cycle(st, 2.0 * p0, factor=2.0, start_pressure=p0,
+                                      platform="Numba", tol=TOL)
+    assert [r[1] for r in rows] == [1, -1]
+    phi0 = st.solid_fraction
+    for r, s in zip(rows, states):
+        row = dict(zip(COLS, r))
+        assert np.isnan(row["sigma_zz"]) and row["equilibrated"] == 1
+        assert row["pressure"] == pytest.approx(row["target"], rel=1e-2)
+        assert row["pressure"] == pytest.approx(0.5 * (row["sigma_xx"] + row["sigma_yy"]))
+        assert row["k0"] == pytest.approx(row["sigma_xx"] / row["sigma_yy"])
+        assert row["eps_vol"] == pytest.approx(1 - phi0 / row["phi"], abs=1e-9)
+    assert rows[0][10] > 0                       # compressed at twice the pressure
+    _, rows, states = oedometric_cycle(st, 2.0 * sig0[1], factor=2.0, start_stress=sig0[1],
+                                       platform="Numba", tol=TOL, unload=False)
+    row = dict(zip(COLS, rows[0]))
+    assert row["sigma_yy"] == pytest.approx(2.0 * sig0[1], rel=1e-2)
+    assert row["k0"] == pytest.approx(row["sigma_xx"] / row["sigma_yy"])
+    assert np.isnan(row["sigma_zz"])
+    L0, L1 = np.diag(st.cell), np.diag(states[0].cell)
+    assert L1[0] == pytest.approx(L0[0], rel=1e-12) and L1[1] < L0[1]
