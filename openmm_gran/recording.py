@@ -166,12 +166,19 @@ class Recorder:
         self._cell_written = (self._frame, self._cell_key)
 
     def log_cell(self, cell, time=None) -> None:
-        """The periodic cell ((3, 3) matrix or (3,) lengths, m) from now on: logged at
-        ``time`` (s), or at the current frame, and again in every later frame until changed.
-        Before the first frame it waits for it (it is logged static only if the recording
-        never gets a timeline, e.g. a single static picture)."""
+        """The periodic cell ((3, 3) matrix or (3,) lengths, m; a 2D cell, (2, 2) or (2,),
+        is drawn flat in the plane z = 0) from now on: logged at ``time`` (s), or at the
+        current frame, and again in every later frame until changed. Before the first frame
+        it waits for it (it is logged static only if the recording never gets a timeline,
+        e.g. a single static picture)."""
         c = np.asarray(cell, float)
-        self._cell = (np.diag(c) if c.shape == (3, 3) else c.reshape(3)).copy()
+        c = np.diag(c) if c.ndim == 2 and c.shape[0] == c.shape[1] else c.reshape(-1)
+        if c.shape == (2,):
+            c = np.array([c[0], c[1], 0.0])
+        if c.shape != (3,):
+            raise ValueError(f"cell: (3, 3), (3,), (2, 2) or (2,) expected, got "
+                             f"{np.shape(cell)}")
+        self._cell = c.copy()
         self._cell_key = tuple(self._cell.tolist())
         if time is not None:
             self._at(time)       # a new frame logs the cell by itself

@@ -83,6 +83,26 @@ def test_gran_run_rrd_logs_the_cell_in_every_frame(tmp_path):
     np.testing.assert_allclose(box_sizes(rows), [L] * 3, rtol=2e-7)
 
 
+def test_gran_run_rrd_of_disks_draws_them_in_the_plane(tmp_path):
+    """A 2D state: `gran run --rrd` draws the disks at z = 0 in a box of the cell's two
+    lengths and one largest diameter (recording.drawing_geometry)."""
+    from helpers import disks_40
+    from openmm_gran.io import save_state
+    st = disks_40()
+    inp, out, rrd = tmp_path / "d.h5", tmp_path / "run.h5", tmp_path / "run.rrd"
+    save_state(st, inp)
+    assert main(["run", str(inp), "--out", str(out), "--steps", "20", "--every", "10",
+                 "--rrd", str(rrd)]) == 0
+    L = load_state(out).lengths
+    rows = entity_rows(rrd, "/cell")
+    assert [r["frame"] for r in rows] == [0, 1, 2]
+    np.testing.assert_allclose(box_sizes(rows), [[L[0], L[1], 2 * st.radius.max()]] * 3,
+                               rtol=2e-7)
+    grains = entity_rows(rrd, "/grains")
+    x = np.asarray(grains[-1]["Points3D:positions"], float)
+    assert x.shape == (len(st.radius), 3) and np.all(x[:, 2] == 0.0)
+
+
 def test_static_picture_gets_a_static_box(tmp_path):
     path = tmp_path / "still.rrd"
     with Recorder(path, cell=[1e-2, 2e-2, 3e-2]) as rec:
