@@ -421,11 +421,14 @@ def cmd_import(args) -> int:
     check_writable(args.out, args.overwrite)
     if args.restitution is not None:
         from .models.damping import damping_ratio_from_restitution
-        args.damping_ratio = damping_ratio_from_restitution(args.restitution)
+        args.damping_ratio = damping_ratio_from_restitution(
+            args.restitution, "hertz" if args.dimension == 3 else "linear")
     state = exchange.import_lammps(args.input, args.format, young=args.young,
                                    poisson=args.poisson, density=args.density,
                                    friction=args.friction, damping_ratio=args.damping_ratio,
-                                   tangential=args.tangential, frame=args.frame)
+                                   tangential=args.tangential, frame=args.frame,
+                                   dimension=args.dimension,
+                                   normal_stiffness=args.normal_stiffness)
     save_state(state, args.out, overwrite=args.overwrite)
     print(f"wrote {args.out}: {state.n} grains, {len(state.materials.density)} "
           f"material(s), solid fraction {state.solid_fraction:.5f}, cell "
@@ -569,9 +572,15 @@ def build_parser() -> argparse.ArgumentParser:
                       help="normal viscous damping, fraction of critical (-)")
     damp.add_argument("--restitution", type=float, default=None, metavar="E",
                       help="coefficient of restitution (0 < e <= 1) instead of "
-                           "--damping-ratio (converted for the Hertz contact)")
-    m.add_argument("--tangential", default="mindlin", choices=("mindlin", "none"),
-                   help="tangential contact law")
+                           "--damping-ratio (converted for the Hertz contact; for the "
+                           "linear law with --dimension 2)")
+    m.add_argument("--tangential", default=None, choices=("mindlin", "linear", "none"),
+                   help="tangential contact law (default mindlin; linear for disks)")
+    m.add_argument("--dimension", type=int, default=3, choices=(2, 3),
+                   help="2: a LAMMPS 'dimension 2' file (disks at one z, areal densities) "
+                        "made into a 2D state with the linear law (needs --normal-stiffness)")
+    m.add_argument("--normal-stiffness", type=float, default=None, metavar="KN",
+                   help="with --dimension 2: the normal contact stiffness K_N (N/m)")
     m.add_argument("--frame", type=int, default=-1, metavar="K",
                    help="frame of a dump to import (negative from the end)")
     m.add_argument("--overwrite", action="store_true", help="replace an existing OUT.h5")

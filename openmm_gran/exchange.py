@@ -502,39 +502,53 @@ class _Atoms:
 
 def import_lammps(path, fmt: str, *, young: float = 70e9, poisson: float = 0.3,
                   density: float | None = None, friction: float = 0.3,
-                  damping_ratio: float = 0.0, tangential: str = "mindlin",
-                  frame: int = -1) -> State:
+                  damping_ratio: float = 0.0, tangential: str | None = None,
+                  frame: int = -1, dimension: int = 3,
+                  normal_stiffness: float | None = None) -> State:
     """A State from a LAMMPS data file or text dump (atom_style sphere, units si).
 
     ``young`` (Pa), ``poisson`` (-): elastic constants of every material; ``density``
     (kg/m^3): overrides the file's density column, and is needed when the file has none
     (a dump without ``density`` or ``mass`` columns); ``friction``, ``damping_ratio``,
-    ``tangential``: the contact model; ``frame``: the dump frame (negative from the end).
-    Positions are shifted so that the box starts at the origin; grains are in id order.
-    Raises ExchangeError naming the file, line and problem.
+    ``tangential`` (default "mindlin"): the contact model; ``frame``: the dump frame
+    (negative from the end). Positions are shifted so that the box starts at the origin;
+    grains are in id order. Raises ExchangeError naming the file, line and problem.
+
+    ``dimension`` 2: a LAMMPS ``dimension 2`` file (what ``gran export`` writes for disks):
+    every atom at the same z, vz = 0, spins about z only; densities are areal (kg/m^2, the
+    LAMMPS 2D convention: mass = density pi r^2); the state is a 2D one with the linear law
+    of disks, ``normal_stiffness`` K_N (N/m, required: it is not in LAMMPS files),
+    ``tangential`` "linear" (default, K_T/K_N of `ContactModel.linear`) or "none";
+    ``young`` and ``poisson`` are not used.
     """
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"{path}: no such file")
+    dimension = int(dimension)
+    if dimension not in (2, 3):
+        raise ExchangeError(f"--dimension must be 2 or 3, got {dimension}")
+    tangential = tangential or ("mindlin" if dimension == 3 else "linear")
+    if dimension == 2:
+        if normal_stiffness is None or not (np.isfinite(normal_stiffness)
+                                            and normal_stiffness > 0):
+            raise ExchangeError(f"{path}: a 2D import needs --normal-stiffness K_N > 0 (N/m):"
+                                " the linear contact law of disks is not in LAMMPS files "
+                                f"(got {normal_stiffness})")
+        if tangential not in ("linear", "none"):
+            raise ExchangeError(f"--tangential {tangential}: disks take 'linear' or 'none'")
+    elif tangential not in ("mindlin", "none"):
+        raise ExchangeError(f"--tangential {tangential}: spheres take 'mindlin' or 'none'")
     if fmt == "lammps-data":
         a = _read_lammps_data(path)
     elif fmt == "lammps-dump":
-        a = _read_lammps_dump(path, frame)
+        a = _read_lammps_dump(path, frame, dimension)
     else:
         raise ExchangeError(f"unknown import format {fmt!r} (choose from "
                             f"{', '.join(IMPORT_FORMATS)})")
-    if density is not None:
-        rho = np.full(len(a.ids), float(density))
-    elif a.density is not None:
-        rho = a.density
-    else:
-        raise ExchangeError(f"{path}: no density or mass column; give --density")
-    if np.any(~np.isfinite(rho)) or np.any(rho <= 0):
-        raise ExchangeError(f"{path}: densities must be > 0 kg/m^3 (got {rho.min()})")
-    if np.any(a.radius <= 0):
-        k = int(np.argmax(a.radius <= 0))
-        raise ExchangeError(f"{path}: atom id {a.ids[k]} has diameter 0 (a point "
-                            "particle): not a granular sphere")
+    if dimension == 2:
+        return _disks_state(path, fmt, a, density, friction, damping_ratio, tangential,
+                            float(normal_stiffness))
+    rho = _densities(path, a, density, "kg/m^3")
     # one material per distinct (type, density)
     keys = np.stack([a.type.astype(float), rho], axis=1)
     uniq, material = np.unique(keys, axis=0, return_inverse=True)
@@ -558,7 +572,67 @@ def import_lammps(path, fmt: str, *, young: float = 70e9, poisson: float = 0.3,
     try:
         state.validate()
     except StateError as e:
-        raise ExchangeError(f"{path}: the imported packing is not a valid state: {e}") \
+        hint = ""
+        if np.ptp(a.position[:, 2]) == 0.0 and L[2] <= 2.0 * float(a.radius.max()):
+            hint = " (all atoms at one z in a thin box: a 2D file? give --dimension 2)"
+        raise ExchangeError(f"{path}: the imported packing is not a valid state: "
+                            f"{e}{hint}") from None
+    return state
+
+
+def _densities(path, a: _Atoms, density, unit: str) -> np.ndarray:
+    if density is not None:
+        rho = np.full(len(a.ids), float(density))
+    elif a.density is not None:
+        rho = a.density
+    else:
+        raise ExchangeError(f"{path}: no density or mass column; give --density")
+    if np.any(~np.isfinite(rho)) or np.any(rho <= 0):
+        raise ExchangeError(f"{path}: densities must be > 0 {unit} (got {rho.min()})")
+    if np.any(a.radius <= 0):
+        k = int(np.argmax(a.radius <= 0))
+        raise ExchangeError(f"{path}: atom id {a.ids[k]} has diameter 0 (a point "
+                            "particle): not a granular sphere")
+    return rho
+
+
+def _disks_state(path, fmt, a: _Atoms, density, friction, damping_ratio, tangential,
+                 normal_stiffness) -> State:
+    """The 2D State of a LAMMPS ``dimension 2`` file (import_lammps)."""
+    rho = _densities(path, a, density, "kg/m^2 (areal, 2D)")
+    L = a.hi - a.lo
+    scale = float(max(L[0], L[1]))
+    z = a.position[:, 2]
+    if np.ptp(z) > 1e-9 * scale:
+        raise ExchangeError(f"{path}: not a 2D file: the atoms' z spans {np.ptp(z):.3g} m "
+                            "(LAMMPS dimension 2 puts every atom at one z)")
+    n = len(a.ids)
+    v = a.velocity if a.velocity is not None else np.zeros((n, 3))
+    w = a.angular_velocity if a.angular_velocity is not None else np.zeros((n, 3))
+    vmax = float(np.abs(v).max()) if n else 0.0
+    if np.any(np.abs(v[:, 2]) > 1e-12 * max(vmax, 1e-300)):
+        raise ExchangeError(f"{path}: not a 2D file: some atoms have vz != 0")
+    wmax = float(np.abs(w).max()) if n else 0.0
+    if np.any(np.abs(w[:, :2]) > 1e-12 * max(wmax, 1e-300)):
+        raise ExchangeError(f"{path}: not a 2D file: some atoms spin about x or y")
+    keys = np.stack([a.type.astype(float), rho], axis=1)
+    uniq, material = np.unique(keys, axis=0, return_inverse=True)
+    m = len(uniq)
+    materials = Materials(np.full(m, np.nan), np.full(m, np.nan), uniq[:, 1].copy())
+    cm = ContactModel.linear(normal_stiffness, float(friction),
+                             damping_ratio=float(damping_ratio), tangential=tangential)
+    state = State(radius=a.radius, position=(a.position - a.lo)[:, :2],
+                  cell=np.diag(L[:2]), dimension=2, materials=materials,
+                  velocity=v[:, :2].copy(), angular_velocity=w[:, 2].copy(),
+                  material=np.asarray(material).reshape(-1), contact_model=cm,
+                  time=float(a.time or 0.0), step=int(a.step))
+    state.extras["source"] = f"gran import {path.name} --format {fmt} --dimension 2"
+    state.extras["lammps/type"] = a.type.astype(np.int64)
+    state.extras["lammps/id"] = a.ids.astype(np.int64)
+    try:
+        state.validate()
+    except StateError as e:
+        raise ExchangeError(f"{path}: the imported packing is not a valid 2D state: {e}") \
             from None
     return state
 
@@ -665,7 +739,7 @@ def _table(path, start, rows, ncols, what) -> np.ndarray:
     return np.array(out, float).reshape(-1, ncols[0] if not out else len(out[0]))
 
 
-def _read_lammps_dump(path: Path, frame: int) -> _Atoms:
+def _read_lammps_dump(path: Path, frame: int, dimension: int = 3) -> _Atoms:
     blocks = []  # (line index of ITEM: TIMESTEP)
     with open(path) as fh:
         lines = fh.read().splitlines()
@@ -760,7 +834,9 @@ def _read_lammps_dump(path: Path, frame: int) -> _Atoms:
     if "density" in c:
         rho = c["density"]
     elif "mass" in c:
-        rho = c["mass"] / ((4.0 / 3.0) * math.pi * radius ** 3)
+        # mass / volume, or mass / area in 2D (the LAMMPS convention)
+        rho = c["mass"] / ((4.0 / 3.0) * math.pi * radius ** 3 if dimension == 3
+                           else math.pi * radius ** 2)
         # 12 significant digits: the round-off of mass / volume must not split a material
         rho = np.array([float(f"{v:.12g}") for v in rho])
     else:

@@ -418,3 +418,53 @@ def test_2d_state_exports_in_the_plane_z_0(tmp_path, capsys, disks):
     rows = np.loadtxt(lines[k + 2:k + 2 + s.n])
     np.testing.assert_array_equal(rows[:, 3], 7.8)
     np.testing.assert_array_equal(rows[:, 6], 0.0)
+
+
+def test_2d_lammps_files_import_back_as_disks(tmp_path, capsys, disks):
+    """gran import --dimension 2 of the LAMMPS data file and dump that gran export writes for
+    disks: the same disks (positions modulo the cell, radii, areal density, velocities,
+    spins about z), a 2D state with the linear law of K_N = --normal-stiffness, and the same
+    touching pairs (brute force). Without --dimension 2 the thin-box error says to give it;
+    without --normal-stiffness, and for a file whose atoms are not at one z, a clear error."""
+    from openmm_gran.io import load_state as load
+    path, s = disks
+    L = s.lengths
+    wrap = lambda x: x - np.floor(x / L) * L          # noqa: E731
+    for fmt, ext in (("lammps-data", "data"), ("lammps-dump", "dump")):
+        f = tmp_path / f"d.{ext}"
+        assert gran(capsys, "export", path, "--format", fmt, "--out", f, "--no-contacts")[0] == 0
+        out = tmp_path / f"back_{ext}.h5"
+        rc, _, err = gran(capsys, "import", f, "--format", fmt, "--out", out, "--dimension",
+                          "2", "--normal-stiffness", "1e5", "--damping-ratio", "0.5")
+        assert rc == 0, err
+        b = load(out)
+        assert b.dimension == 2 and b.position.shape == (s.n, 2)
+        cm = b.contact_model
+        assert (cm.normal, cm.tangential, cm.normal_stiffness, cm.friction) == \
+            ("linear", "linear", 1e5, 0.3)
+        np.testing.assert_allclose(b.lengths, L, rtol=1e-15)
+        np.testing.assert_allclose(wrap(b.position), wrap(s.position), rtol=0, atol=1e-17)
+        np.testing.assert_array_equal(b.radius, s.radius)
+        np.testing.assert_allclose(b.materials.density[b.material], 7.8, rtol=1e-12)
+        np.testing.assert_allclose(b.velocity, s.velocity, rtol=1e-15)
+        np.testing.assert_allclose(b.angular_velocity, s.angular_velocity, rtol=1e-15)
+        i, j, _, _ = periodic_contacts(b.position, b.radius, b.lengths)
+        i0, j0, _, _ = periodic_contacts(s.position, s.radius, L)
+        assert set(zip(i.tolist(), j.tolist())) == set(zip(i0.tolist(), j0.tolist()))
+    data = tmp_path / "d.data"
+    rc, _, err = gran(capsys, "import", data, "--format", "lammps-data", "--out",
+                      tmp_path / "x.h5")
+    assert rc == 2 and "--dimension 2" in err
+    rc, _, err = gran(capsys, "import", data, "--format", "lammps-data", "--out",
+                      tmp_path / "x.h5", "--dimension", "2")
+    assert rc == 2 and "--normal-stiffness" in err
+    lines = data.read_text().splitlines()
+    k = lines.index("Atoms # sphere") + 2
+    w = lines[k].split()
+    w[6] = "1e-4"                                            # one atom off the plane
+    lines[k] = " ".join(w)
+    bad = tmp_path / "bad.data"
+    bad.write_text("\n".join(lines) + "\n")
+    rc, _, err = gran(capsys, "import", bad, "--format", "lammps-data", "--out",
+                      tmp_path / "x.h5", "--dimension", "2", "--normal-stiffness", "1e5")
+    assert rc == 2 and "not a 2D file" in err and not (tmp_path / "x.h5").exists()
