@@ -256,7 +256,9 @@ def test_triaxial_killed_then_resumed_equals_uninterrupted(assembled, tmp_path, 
                             capsys)
     assert rc == 0, err
     out, csv = tmp_path / "tx.h5", tmp_path / "tx.csv"
-    argv = [src, "--out", out, "--table", csv, *TRIAXIAL, "--checkpoint-every", "0.2"]
+    # an early first checkpoint: the whole run takes ~0.4 s of stepping here, and with
+    # --checkpoint-every 0.2 it once finished (out.h5 written) before the kill arrived
+    argv = [src, "--out", out, "--table", csv, *TRIAXIAL, "--checkpoint-every", "0.05"]
     proc = start_protocol("protocols.triaxial", *argv)
     kill_after_checkpoint(proc, tmp_path / "tx.checkpoint.h5")
     assert not out.exists() and not csv.exists()
