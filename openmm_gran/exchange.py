@@ -549,12 +549,7 @@ def import_lammps(path, fmt: str, *, young: float = 70e9, poisson: float = 0.3,
         return _disks_state(path, fmt, a, density, friction, damping_ratio, tangential,
                             float(normal_stiffness))
     rho = _densities(path, a, density, "kg/m^3")
-    # one material per distinct (type, density)
-    keys = np.stack([a.type.astype(float), rho], axis=1)
-    uniq, material = np.unique(keys, axis=0, return_inverse=True)
-    m = len(uniq)
-    materials = Materials(np.full(m, float(young)), np.full(m, float(poisson)),
-                          uniq[:, 1].copy())
+    materials, material = _materials(a, rho, float(young), float(poisson))
     L = a.hi - a.lo
     n = len(a.ids)
     state = State(radius=a.radius, position=a.position - a.lo, cell=np.diag(L),
@@ -562,21 +557,36 @@ def import_lammps(path, fmt: str, *, young: float = 70e9, poisson: float = 0.3,
                   velocity=a.velocity if a.velocity is not None else np.zeros((n, 3)),
                   angular_velocity=(a.angular_velocity if a.angular_velocity is not None
                                     else np.zeros((n, 3))),
-                  material=np.asarray(material).reshape(-1),
+                  material=material,
                   contact_model=ContactModel(float(friction), float(damping_ratio),
                                              tangential),
                   contacts=Contacts(), time=float(a.time or 0.0), step=int(a.step))
-    state.extras["source"] = f"gran import {path.name} --format {fmt}"
+    hint = ""
+    if np.ptp(a.position[:, 2]) == 0.0 and L[2] <= 2.0 * float(a.radius.max()):
+        hint = " (all atoms at one z in a thin box: a 2D file? give --dimension 2)"
+    return _validated(state, path, a, f"--format {fmt}", hint)
+
+
+def _materials(a: _Atoms, rho, young: float, poisson: float):
+    """One material per distinct (type, density): (Materials, material index per atom)."""
+    keys = np.stack([a.type.astype(float), rho], axis=1)
+    uniq, material = np.unique(keys, axis=0, return_inverse=True)
+    m = len(uniq)
+    return (Materials(np.full(m, young), np.full(m, poisson), uniq[:, 1].copy()),
+            np.asarray(material).reshape(-1))
+
+
+def _validated(state: State, path, a: _Atoms, args: str, hint: str = "") -> State:
+    """The imported state with its provenance (source, LAMMPS types and ids), validated."""
+    state.extras["source"] = f"gran import {path.name} {args}"
     state.extras["lammps/type"] = a.type.astype(np.int64)
     state.extras["lammps/id"] = a.ids.astype(np.int64)
     try:
         state.validate()
     except StateError as e:
-        hint = ""
-        if np.ptp(a.position[:, 2]) == 0.0 and L[2] <= 2.0 * float(a.radius.max()):
-            hint = " (all atoms at one z in a thin box: a 2D file? give --dimension 2)"
-        raise ExchangeError(f"{path}: the imported packing is not a valid state: "
-                            f"{e}{hint}") from None
+        raise ExchangeError(f"{path}: the imported packing is not a valid "
+                            f"{'2D ' if state.dimension == 2 else ''}state: {e}{hint}") \
+            from None
     return state
 
 
@@ -615,26 +625,15 @@ def _disks_state(path, fmt, a: _Atoms, density, friction, damping_ratio, tangent
     wmax = float(np.abs(w).max()) if n else 0.0
     if np.any(np.abs(w[:, :2]) > 1e-12 * max(wmax, 1e-300)):
         raise ExchangeError(f"{path}: not a 2D file: some atoms spin about x or y")
-    keys = np.stack([a.type.astype(float), rho], axis=1)
-    uniq, material = np.unique(keys, axis=0, return_inverse=True)
-    m = len(uniq)
-    materials = Materials(np.full(m, np.nan), np.full(m, np.nan), uniq[:, 1].copy())
+    materials, material = _materials(a, rho, np.nan, np.nan)
     cm = ContactModel.linear(normal_stiffness, float(friction),
                              damping_ratio=float(damping_ratio), tangential=tangential)
     state = State(radius=a.radius, position=(a.position - a.lo)[:, :2],
                   cell=np.diag(L[:2]), dimension=2, materials=materials,
                   velocity=v[:, :2].copy(), angular_velocity=w[:, 2].copy(),
-                  material=np.asarray(material).reshape(-1), contact_model=cm,
+                  material=material, contact_model=cm,
                   time=float(a.time or 0.0), step=int(a.step))
-    state.extras["source"] = f"gran import {path.name} --format {fmt} --dimension 2"
-    state.extras["lammps/type"] = a.type.astype(np.int64)
-    state.extras["lammps/id"] = a.ids.astype(np.int64)
-    try:
-        state.validate()
-    except StateError as e:
-        raise ExchangeError(f"{path}: the imported packing is not a valid 2D state: {e}") \
-            from None
-    return state
+    return _validated(state, path, a, f"--format {fmt} --dimension 2")
 
 
 def _read_lammps_data(path: Path) -> _Atoms:
