@@ -34,7 +34,7 @@ import numpy as np
 DEFAULT_AMPLITUDES = (1e-6, 3e-6, 1e-5, 3e-5, 1e-4, 3e-4)
 
 
-def strain_response(state, eps: float, axis: int = 2, relax_steps: int = 3000,
+def strain_response(state, eps: float, axis: int | None = None, relax_steps: int = 3000,
                     min_ramp: int = 1000, inertial_number: float = 1e-4,
                     pre_steps: int = 1000, platform: str = "Numba") -> dict:
     """Stress increment (the normal components: 3 in Pa, or 2 in N/m for disks) of the
@@ -44,6 +44,7 @@ def strain_response(state, eps: float, axis: int = 2, relax_steps: int = 3000,
     from openmm_gran.engine import Simulation
 
     dim = int(getattr(state, "dimension", 3))
+    axis = dim - 1 if axis is None else int(axis)
     _check_axis(axis, dim)
     sim = Simulation(state.copy(), platform=platform)
     if pre_steps:
@@ -76,13 +77,16 @@ def _check_axis(axis: int, dim: int) -> None:
                               f"{', '.join(map(str, range(dim)))}")
 
 
-def quasi_elastic_range(state, C=None, amplitudes=DEFAULT_AMPLITUDES, axis: int = 2,
+def quasi_elastic_range(state, C=None, amplitudes=DEFAULT_AMPLITUDES,
+                        axis: int | None = None,
                         tol: float = 0.05, directions=("loading", "unloading"),
                         **kw) -> dict:
-    """Quasi-elastic range along ``axis`` in each of ``directions`` (module doc); C (Voigt
-    6x6, or 3x3 over (11, 22, 12) for disks) from probes.moduli unless given."""
+    """Quasi-elastic range along ``axis`` (default the last: z, or y for disks) in each of
+    ``directions`` (module doc); C (Voigt 6x6, or 3x3 over (11, 22, 12) for disks) from
+    probes.moduli unless given."""
     t0 = time.perf_counter()
     dim = int(getattr(state, "dimension", 3))
+    axis = dim - 1 if axis is None else int(axis)
     _check_axis(axis, dim)
     if C is None:
         from .moduli import compute_moduli
@@ -145,8 +149,7 @@ def main(argv=None) -> int:
         if not amps or min(amps) <= 0:
             raise ProbeInputError(f"--amplitudes must be positive, got {args.amplitudes}")
         state = load_state(args.state)
-        axis = int(getattr(state, "dimension", 3)) - 1 if args.axis is None else args.axis
-        out = quasi_elastic_range(state, amplitudes=amps, axis=axis, tol=args.tol,
+        out = quasi_elastic_range(state, amplitudes=amps, axis=args.axis, tol=args.tol,
                                   relax_steps=args.relax_steps)
         out["file"] = args.state
     except (ProbeInputError, SolveError) as exc:
