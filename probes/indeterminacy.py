@@ -151,7 +151,7 @@ def fit_ga(z, ga) -> dict:
 
 
 def main(argv=None) -> int:
-    from ._load import ProbeInputError, load_state
+    from ._load import ProbeInputError, load_state, require_backbone
     from .moduli import compute_moduli
     from .network import contact_network
 
@@ -179,8 +179,7 @@ def main(argv=None) -> int:
     try:
         for path in args.states:
             net = contact_network(load_state(path), args.tangential)
-            if net.active.sum() == 0:
-                raise ProbeInputError(f"{path}: no backbone contacts (no overlaps h > 0)")
+            require_backbone(net, path)
             r = network_indeterminacy(net, strain=args.strain, tau=args.tau)
             m = compute_moduli(net)
             r["shear_modulus"] = m["shear_modulus"]

@@ -247,7 +247,7 @@ def record_modes(path, net: ContactNetwork, result: dict, overwrite: bool = Fals
 
 
 def main(argv=None) -> int:
-    from ._load import ProbeInputError, load_state
+    from ._load import ProbeInputError, load_state, require_backbone
     from .network import contact_network
 
     ap = argparse.ArgumentParser(prog="python -m probes.modes",
@@ -276,8 +276,7 @@ def main(argv=None) -> int:
             raise ProbeInputError(f"--count must be >= 1, got {args.count}")
         state = load_state(args.state)
         net = contact_network(state, args.tangential)
-        if net.active.sum() == 0:
-            raise ProbeInputError(f"{args.state}: no backbone contacts (no overlaps h > 0)")
+        require_backbone(net, args.state)
         out = lowest_modes(net, args.count, args.geometric, dense_max=args.dense_max,
                            return_vectors=bool(args.rrd))
         if out["max_relative_residual"] > 1e-4:

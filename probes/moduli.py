@@ -71,10 +71,28 @@ def isotropic_averages(C: np.ndarray):
     return float(B), float(G)
 
 
+#: singular values of C below this fraction of the largest are zero modes (round-off of a
+#: floppy network is ~1e-15 of it; an anisotropic network's extremes differ by ~1e3 at most)
+ZERO_MODE_TOL = 1e-9
+
+
+def zero_modes(C: np.ndarray, tol: float = ZERO_MODE_TOL) -> int:
+    """Number of zero modes of C (singular values <= tol x the largest): strain directions
+    that cost no energy, a floppy network (e.g. frictionless, below isostaticity, with its
+    mechanisms coupled to the strain)."""
+    sv = np.linalg.svd(np.asarray(C, float), compute_uv=False)
+    return int(np.sum(sv <= tol * sv.max())) if sv.size and sv.max() > 0 else int(sv.size)
+
+
 def elastic_compliance(C: np.ndarray) -> np.ndarray:
     """M^E = C^-1 (1/Pa; m/N in 2D): d gamma = M^E d sigma in the Voigt order of C
-    ((11, 22, 12) in 2D). A singular C (a floppy network) is an error naming it."""
+    ((11, 22, 12) in 2D). A singular C (a floppy network: `zero_modes`) is an error naming
+    it, numerically singular ones included (their inverse would be round-off)."""
     C = np.asarray(C, float)
+    k = zero_modes(C)
+    if k:
+        raise ValueError(f"moduli: C ({C.shape[0]}x{C.shape[1]}) is singular, {k} zero "
+                         "mode(s): a floppy network, no elastic compliance")
     try:
         return np.linalg.inv(C)
     except np.linalg.LinAlgError as exc:
@@ -248,7 +266,9 @@ def compute_moduli(net, geometric: bool = False, direct_max: int = 6000,
                tangential=tangential_name(net), geometric=bool(geometric),
                dimension=d,
                network=summ, pinning=pinning.report, solver=info,
-               sliding_contacts=int(sliding_contacts(net)[net.active].sum()))
+               sliding_contacts=int(sliding_contacts(net)[net.active].sum()),
+               zero_modes=zero_modes(C))
+    # the compliance and the constants derived from it exist only for a C without zero modes
     out.update(derived_constants(C))
     # density of the sample: rho Phi in 3D (kg/m^3); in 2D the mass per unit area of the
     # cell (kg/m^2, masses per unit thickness), so that sqrt(modulus/density) is a speed
@@ -285,7 +305,7 @@ def main(argv=None) -> int:
     from openmm_gran.clihelp import use
     use(ap)
     args = ap.parse_args(argv)
-    from ._load import ProbeInputError, load_state
+    from ._load import ProbeInputError, load_state, require_backbone
     from .estimates import estimates
     from .network import contact_network
     from .solvers import SolveError
@@ -293,8 +313,7 @@ def main(argv=None) -> int:
     try:
         state = load_state(args.state)
         net = contact_network(state, args.tangential)
-        if net.active.sum() == 0:
-            raise ProbeInputError(f"{args.state}: no backbone contacts (no overlaps h > 0)")
+        require_backbone(net, args.state)
         out = compute_moduli(net, geometric=args.geometric, direct_max=args.direct_max)
         out["estimates"] = estimates(net)
         out["file"] = args.state

@@ -95,6 +95,13 @@ class StressProbe:
             # the shear strain DOFs (the last columns) held at zero: the mixed control
             # of an orthorhombic cell (normal stresses prescribed, no shear strain)
             basis = sp.csr_matrix(basis)[:, :basis.shape[1] - n_shear]
+        from .moduli import compute_moduli, zero_modes
+        k = zero_modes(np.array(compute_moduli(net)["C"])[:ns, :ns])
+        if k:
+            raise SolveError(f"the network is floppy: its moduli C have {k} zero mode(s) "
+                             f"under this control ({'all' if shear_free else 'normal'} "
+                             "stresses prescribed), so a stress increment has no elastic "
+                             "response (a frictionless network below isostaticity?)")
         self.Gf = sp.csr_matrix(G @ basis)
         self.Ke = sp.csc_matrix(self.Gf.T @ contact_stiffness(net) @ self.Gf)
         try:
@@ -483,7 +490,7 @@ def _worker(args):
 def main(argv=None) -> int:
     from openmm_gran.parallel import ParallelError
 
-    from ._load import ProbeInputError, load_state
+    from ._load import ProbeInputError, load_state, require_backbone
     from .network import contact_network
 
     ap = argparse.ArgumentParser(prog="python -m probes.stress_probes",
@@ -550,15 +557,13 @@ def main(argv=None) -> int:
             if not amps or min(amps) <= 0 or not all(np.isfinite(amps)):
                 raise ProbeInputError(f"--amplitudes must be positive, got {args.amplitudes}")
             net = contact_network(state, args.tangential)
-            if net.active.sum() == 0:
-                raise ProbeInputError(f"{args.state}: no backbone contacts (no overlaps h > 0)")
+            require_backbone(net, args.state)
             out = dynamic_campaign(state, args.directions, amps, args.axis, args.workers,
                                    tangential=args.tangential, platform=args.platform,
                                    max_steps=args.max_steps, scheduler=args.scheduler)
         else:
             net = contact_network(state, args.tangential)
-            if net.active.sum() == 0:
-                raise ProbeInputError(f"{args.state}: no backbone contacts (no overlaps h > 0)")
+            require_backbone(net, args.state)
             if args.workers > 1 or args.scheduler:
                 from openmm_gran.parallel import map_tasks
 

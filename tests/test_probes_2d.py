@@ -969,3 +969,52 @@ def test_stress_probe_2d_sliding_contacts_consistent(packing):
         assert np.abs(F - F_exp).max() < 1e-7 * net.volume * np.abs(ds).max()
         nslid.append(r["sliding"])
     assert max(nslid) > 0
+
+
+def test_floppy_frictionless_network_reports_zero_modes_and_no_compliance(tmp_path):
+    """The 40-disk packing relaxed with friction, probed frictionless (mu = 0): z* = 3.95
+    is below the frictionless isostatic 4, the network has mechanisms (k > 0 by the rank of
+    the rigidity matrix, probes.indeterminacy) coupled to the strain, so C has zero modes: the
+    moduli report them and no compliance (its inverse would be round-off), the static stress
+    probes refuse with a message, while the frictional network has none."""
+    from helpers import disks_40
+    from openmm_gran.io import save_state
+    floppy = tmp_path / "floppy.h5"
+    save_state(disks_40(friction=0.0), floppy)
+    stiff = tmp_path / "stiff.h5"
+    save_state(disks_40(friction=0.3), stiff)
+
+    def run(mod, path, *extra):
+        return subprocess.run([sys.executable, "-m", mod, str(path), *extra],
+                              capture_output=True, text=True, timeout=300)
+    ind = json.loads(run("probes.indeterminacy", floppy, "--json").stdout)["states"][0]
+    assert ind["k"] > 0
+    m = json.loads(run("probes.moduli", floppy, "--json").stdout)
+    C = np.array(m["C"])
+    sv = np.linalg.svd(C, compute_uv=False)
+    assert 1 <= m["zero_modes"] <= ind["k"] and sv[-1] < 1e-12 * sv[0]
+    assert "compliance" not in m and "young_moduli" not in m and m["bulk_modulus"] > 0
+    p = run("probes.stress_probes", floppy, "--json", "--directions", "4")
+    assert p.returncode == 2 and "floppy" in p.stderr and "Traceback" not in p.stderr
+    s = json.loads(run("probes.moduli", stiff, "--json").stdout)
+    assert s["zero_modes"] == 0 and "compliance" in s
+
+
+def test_empty_frictionless_backbone_is_explained(tmp_path):
+    """A ring of 8 touching disks: a frictional backbone (2 contacts each), but under the
+    frictionless rule (fewer than 3 contacts: rattler) nothing is left; the probes say that,
+    not "no overlaps"."""
+    from openmm_gran.io import save_state
+    from openmm_gran.state import ContactModel, Materials, State
+    pos, radius, L, pairs, img = ring()
+    path = tmp_path / "ring.h5"
+    save_state(State(radius=radius, position=pos, cell=np.diag(L), dimension=2,
+                     materials=Materials.disks(),
+                     contact_model=ContactModel.linear(KN, friction=0.0)), path)
+    for mod in ("probes.moduli", "probes.modes", "probes.indeterminacy",
+                "probes.stress_probes"):
+        p = subprocess.run([sys.executable, "-m", mod, str(path), "--json"],
+                           capture_output=True, text=True, timeout=300)
+        assert p.returncode == 2, (mod, p.stdout)
+        assert "no backbone left" in p.stderr and "8 touching pairs" in p.stderr, mod
+        assert "fewer than 3 contacts" in p.stderr and "Traceback" not in p.stderr, mod
