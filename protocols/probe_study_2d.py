@@ -217,11 +217,11 @@ def _probe_worker(args):
 def mixed_compliance(state) -> np.ndarray:
     """M^E (2x2, m/N) of the contact network of ``state`` under principal-stress control with
     zero shear strain: the inverse of the normal block of its 3x3 moduli (probes.moduli)."""
-    from probes.moduli import compute_moduli
+    from probes.moduli import compute_moduli, elastic_compliance
     from probes.network import contact_network
 
     C = np.asarray(compute_moduli(contact_network(state))["C"], float)
-    return np.linalg.inv(C[:2, :2])
+    return elastic_compliance(C[:2, :2])     # a floppy normal block is an error naming it
 
 
 def hinge_fit(dsigma, deps_pl, angles: int = 3600, thresholds: int = 40) -> dict:
