@@ -658,8 +658,7 @@ def _main(args) -> int:
     if table is not None:
         common.write_plot(args.plot, TABLE_COLUMNS, table, args.overwrite,
                           title=f"assembly, recipe {args.recipe}, N = {args.grains}, "
-                                f"P = {args.pressure:g} "
-                                f"{'Pa' if args.dimension == 3 else 'N/m'}")
+                                f"P = {args.pressure:g} {common.stress_unit(args.dimension)}")
     ck.remove()
     print(f"recipe {args.recipe}: N={args.grains}  "
           + common.format_measures(m, int(getattr(state, "dimension", 3))))

@@ -146,9 +146,14 @@ def _attr(v):
     return v
 
 
+def stress_unit(dimension: int = 3) -> str:
+    """The unit of stresses and pressures: Pa in 3D, N/m (force per unit length) in 2D."""
+    return "Pa" if int(dimension) == 3 else "N/m"
+
+
 def format_measures(m: dict, dimension: int = 3) -> str:
     """One line of the measures ``m`` (annotate); the pressure in Pa, or N/m for disks."""
-    unit = "Pa" if int(dimension) == 3 else "N/m"
+    unit = stress_unit(dimension)
     keys = [("phi", "Φ", ".4f"), ("z", "z", ".3f"), ("z_star", "z*", ".3f"),
             ("x0", "x0", ".3f"), ("pressure", f"P[{unit}]", ".4g"), ("kappa", "κ", ".4g"),
             ("inertial_number", "I", ".2g"), ("friction", "μ", ".3g"),

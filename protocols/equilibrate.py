@@ -7,8 +7,9 @@
          [--table KICKS.csv]]
 
 All three axes are stress controlled (both, in N/m, for a 2D state): to --pressure
-(isotropic), to the principal stresses --stresses (three, or two for disks), or by default to the diagonal stress the state carries (its
-/cell/stress, else the stress of its contact forces). ``--friction`` changes the friction
+(isotropic), to the principal stresses --stresses (three, or two for disks), or by default
+to the diagonal stress the state carries (its /cell/stress, else the stress of its contact
+forces). ``--friction`` changes the friction
 coefficient first (e.g. 0 -> 0.3 after a frictionless assembly). The run stops when the
 relative stress error, the largest net force (torque) on a grain relative to <F_N>, and the
 kinetic/elastic energy ratio of the non-rattlers are all below their tolerances; the state
@@ -48,11 +49,12 @@ def equilibrate_state(state, stresses=None, *, friction: float | None = None,
                       perturbation: common.Perturbation | None = None,
                       progress: bool = False):
     """Equilibrate ``state`` at constant stresses (3 values, Pa; for disks 2, N/m; default:
-    its own diagonal stress); with ``perturbation`` (common.Perturbation), then apply its random kicks at
-    the same stresses and equilibrate again (module doc). Returns (state, report)."""
+    its own diagonal stress); with ``perturbation`` (common.Perturbation), then apply its
+    random kicks at the same stresses and equilibrate again (module doc). Returns (state,
+    report)."""
     tol = tol or Tolerances()
     dim = int(getattr(state, "dimension", 3))
-    unit = "Pa" if dim == 3 else "N/m"
+    unit = common.stress_unit(dim)
     if dim == 2 and perturbation is not None:
         raise ProtocolError("--perturb-amplitude: the random force perturbations (and their "
                             "table of x, y, z strains) are written for 3D states; this "

@@ -82,7 +82,7 @@ def stress_levels(state, levels, loading_for, *, out_dir=None, platform: str = "
     Returns (final state, rows of TABLE_COLUMNS, list of level states)."""
     tol = tol or Tolerances()
     log = log or (lambda s: None)
-    unit = "Pa" if int(getattr(state, "dimension", 3)) == 3 else "N/m"
+    unit = common.stress_unit(getattr(state, "dimension", 3))
     V0 = state.volume
     start = 0
     if resume and out_dir is not None:
@@ -218,7 +218,7 @@ def _main(args) -> int:
     return run_levels_command(
         args, lambda st, t, s0, **kw: isotropic_cycle(st, t, start_pressure=s0, **kw),
         args.max_pressure, args.start_pressure,
-        lambda r, dim: f"P={r[3]:.4g} {'Pa' if dim == 3 else 'N/m'} Φ={r[4]:.4f} "
+        lambda r, dim: f"P={r[3]:.4g} {common.stress_unit(dim)} Φ={r[4]:.4f} "
                        f"z={r[6]:.3f} z*={r[8]:.3f} x0={r[7]:.3f}")
 
 
