@@ -515,7 +515,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "openmm-gran state (final friction 0.3).")
     p.add_argument("--recipe", required=True, type=str.upper, choices=RECIPES,
                    help="assembly recipe of the reference studies (required; see the "
-                        "module doc)")
+                        "module doc). L comes out at Φ ≈ 0.578 at 10 kPa on average, "
+                        "above the reference's 0.571 ± 0.005 (README, 'Loose state L')")
     p.add_argument("--grains", required=True, type=int, help="number of grains N")
     p.add_argument("--pressure", type=float, default=None,
                    help="target pressure (Pa; required in 3D; in 2D, N/m, default K_N/kappa)")
