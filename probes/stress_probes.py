@@ -95,13 +95,6 @@ class StressProbe:
             # the shear strain DOFs (the last columns) held at zero: the mixed control
             # of an orthorhombic cell (normal stresses prescribed, no shear strain)
             basis = sp.csr_matrix(basis)[:, :basis.shape[1] - n_shear]
-        from .moduli import compute_moduli, zero_modes
-        k = zero_modes(np.array(compute_moduli(net)["C"])[:ns, :ns])
-        if k:
-            raise SolveError(f"the network is floppy: its moduli C have {k} zero mode(s) "
-                             f"under this control ({'all' if shear_free else 'normal'} "
-                             "stresses prescribed), so a stress increment has no elastic "
-                             "response (a frictionless network below isostaticity?)")
         self.Gf = sp.csr_matrix(G @ basis)
         self.Ke = sp.csc_matrix(self.Gf.T @ contact_stiffness(net) @ self.Gf)
         try:
@@ -116,7 +109,15 @@ class StressProbe:
         F = np.zeros((n, ns))
         F[self.sc, np.arange(ns)] = net.volume
         self.ME = np.zeros((self.n_strain, self.n_strain))
-        self.ME[:ns, :ns] = self.lu.solve(F)[self.sc]
+        with np.errstate(all="ignore"):
+            self.ME[:ns, :ns] = self.lu.solve(F)[self.sc]
+        from .moduli import compliance_zero_modes
+        k = compliance_zero_modes(self.ME[:ns, :ns])
+        if k:
+            raise SolveError(f"the network is floppy: its moduli C have {k} zero mode(s) "
+                             f"under this control ({'all' if shear_free else 'normal'} "
+                             "stresses prescribed), so a stress increment has no elastic "
+                             "response (a frictionless network below isostaticity?)")
 
     def solve(self, dsigma_voigt, maxit: int = 200, rtol: float = 1e-10,
               return_increment: bool = False) -> dict:
