@@ -84,18 +84,6 @@ def zero_modes(C: np.ndarray, tol: float = ZERO_MODE_TOL) -> int:
     return int(np.sum(sv <= tol * sv.max())) if sv.size and sv.max() > 0 else int(sv.size)
 
 
-def compliance_zero_modes(M: np.ndarray, tol: float = ZERO_MODE_TOL) -> int:
-    """`zero_modes` of C counted on its compliance M = C^-1 (as computed by stress solves,
-    e.g. probes.stress_probes): the singular values of M are those of C inverted, so C's
-    zero modes are those of M above 1/tol times its smallest; a non-finite M (a singular
-    solve) counts every mode."""
-    M = np.asarray(M, float)
-    if not np.all(np.isfinite(M)):
-        return int(M.shape[0])
-    sv = np.linalg.svd(M, compute_uv=False)
-    return int(np.sum(sv * tol >= sv.min())) if sv.size and sv.min() > 0 else 0
-
-
 def elastic_compliance(C: np.ndarray) -> np.ndarray:
     """M^E = C^-1 (1/Pa; m/N in 2D): d gamma = M^E d sigma in the Voigt order of C
     ((11, 22, 12) in 2D). A singular C (a floppy network: `zero_modes`) is an error naming

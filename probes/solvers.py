@@ -19,6 +19,10 @@
 * :func:`solve_spd`: direct (scipy splu: symmetric mode, minimum degree on A + A^T, no
   pivoting, for symmetric positive definite matrices; COLAMD with partial pivoting
   otherwise) for small systems, AMG-PCG otherwise.
+* :class:`BorderedLU`: direct solves of a sparse symmetric matrix bordered by a few dense
+  rows and columns (the strain DOFs of a stress-controlled stiffness): the sparse LU of the
+  interior (as solve_spd) and the dense Schur complement of the border, without the fill
+  the dense border causes in an LU of the whole matrix.
 
 Precision: the outer conjugate gradients, their residuals and the reported (true) residual
 are in double precision. The multigrid cycle used as a preconditioner may run in single
@@ -155,6 +159,52 @@ def _lambda_max(A, dinv, iters=12, seed=0):
         lam = float(np.max(np.linalg.norm(w, axis=0) / np.linalg.norm(v, axis=0)))
         v = w / np.linalg.norm(w, axis=0)
     return 1.1 * lam
+
+
+def splu_symmetric(A):
+    """scipy splu of a symmetric positive definite sparse matrix: symmetric mode, minimum
+    degree ordering on A + A^T, no pivoting."""
+    import scipy.sparse.linalg as spla
+
+    return spla.splu(sp.csc_matrix(A), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                     options=dict(SymmetricMode=True))
+
+
+class BorderedLU:
+    """Direct solver of A x = r for a sparse symmetric positive (semi)definite A whose rows
+    and columns ``border`` (a few, e.g. the strain DOFs) are dense: the interior block
+    A_ii by `splu_symmetric`, the border by its dense Schur complement
+    S = A_bb - A_bi A_ii^-1 A_ib, then x_b = S^-1 (r_b - A_bi A_ii^-1 r_i) and
+    x_i = A_ii^-1 r_i - (A_ii^-1 A_ib) x_b. The answers of an LU of the whole A, to
+    round-off; an LU of the whole A fills in along the dense border (a stress-controlled
+    stiffness of 4000 spheres: 110 s with COLAMD). RuntimeError if A_ii is singular,
+    numpy.linalg.LinAlgError if S is. ``schur`` is S (the moduli C times the volume when
+    the border is the strain of a pinned stiffness)."""
+
+    def __init__(self, A, border):
+        A = sp.csr_matrix(A)
+        n = A.shape[0]
+        self.n = n
+        self.border = np.asarray(border, int)
+        mask = np.ones(n, bool)
+        mask[self.border] = False
+        self.interior = np.flatnonzero(mask)
+        rows_i, rows_b = A[self.interior], A[self.border]
+        self.lu = splu_symmetric(rows_i[:, self.interior])
+        a_ib = rows_i[:, self.border].toarray()
+        self.a_bi = rows_b[:, self.interior].toarray()
+        self.y = self.lu.solve(a_ib)                       # A_ii^-1 A_ib
+        self.schur = rows_b[:, self.border].toarray() - self.a_bi @ self.y
+
+    def solve(self, r):
+        r = np.asarray(r, float)
+        R = r.reshape(self.n, -1)
+        zi = self.lu.solve(np.ascontiguousarray(R[self.interior]))
+        xb = np.linalg.solve(self.schur, R[self.border] - self.a_bi @ zi)
+        X = np.empty_like(R)
+        X[self.interior] = zi - self.y @ xb
+        X[self.border] = xb
+        return X.reshape(r.shape)
 
 
 class _CoarseSolver:
@@ -333,8 +383,7 @@ def solve_spd(A, B, direct_max=6000, rtol=1e-8, near_null=None, dof_aggregate=No
         info["method"] = "splu"
         try:
             if symmetric:
-                lu = spla.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                               options=dict(SymmetricMode=True))
+                lu = splu_symmetric(A)
             else:
                 lu = spla.splu(A.tocsc(), permc_spec="COLAMD")
         except RuntimeError as exc:

@@ -73,7 +73,7 @@ import scipy.sparse.linalg as spla
 
 from .network import ContactNetwork, pin
 from .rigidity import rigidity_matrix
-from .solvers import SolveError
+from .solvers import BorderedLU, SolveError
 from .stiffness import (contact_stiffness, plastic_contacts, rows_per_contact, slip_sign,
                         sliding_contacts)
 
@@ -97,11 +97,20 @@ class StressProbe:
             basis = sp.csr_matrix(basis)[:, :basis.shape[1] - n_shear]
         self.Gf = sp.csr_matrix(G @ basis)
         self.Ke = sp.csc_matrix(self.Gf.T @ contact_stiffness(net) @ self.Gf)
+        self.sc = self.pinning.strain_cols[:ns]
         try:
-            self.lu = spla.splu(self.Ke, permc_spec="COLAMD")
+            # the strain columns are dense: grain DOFs by sparse LU, strain by their Schur
+            # complement (solvers.BorderedLU), which is V times the moduli C of this control
+            self.lu = BorderedLU(self.Ke, self.sc)
         except RuntimeError as exc:
             raise SolveError(f"elastic stiffness is singular ({exc})") from exc
-        self.sc = self.pinning.strain_cols[:ns]
+        from .moduli import zero_modes
+        k = zero_modes(self.lu.schur)
+        if k:
+            raise SolveError(f"the network is floppy: its moduli C have {k} zero mode(s) "
+                             f"under this control ({'all' if shear_free else 'normal'} "
+                             "stresses prescribed), so a stress increment has no elastic "
+                             "response (a frictionless network below isostaticity?)")
         self.candidates = int(sliding_contacts(net)[net.active].sum())
         # elastic compliance M^E = C^-1 from 6 (2D: 3) stress solves (shear fixed: the
         # normal block of the mixed-control compliance, zero elsewhere)
@@ -109,15 +118,7 @@ class StressProbe:
         F = np.zeros((n, ns))
         F[self.sc, np.arange(ns)] = net.volume
         self.ME = np.zeros((self.n_strain, self.n_strain))
-        with np.errstate(all="ignore"):
-            self.ME[:ns, :ns] = self.lu.solve(F)[self.sc]
-        from .moduli import compliance_zero_modes
-        k = compliance_zero_modes(self.ME[:ns, :ns])
-        if k:
-            raise SolveError(f"the network is floppy: its moduli C have {k} zero mode(s) "
-                             f"under this control ({'all' if shear_free else 'normal'} "
-                             "stresses prescribed), so a stress increment has no elastic "
-                             "response (a frictionless network below isostaticity?)")
+        self.ME[:ns, :ns] = self.lu.solve(F)[self.sc]
 
     def solve(self, dsigma_voigt, maxit: int = 200, rtol: float = 1e-10,
               return_increment: bool = False) -> dict:
