@@ -1,7 +1,7 @@
 """The ``gran`` command line (also ``python -m openmm_gran``).
 
     gran run IN.h5 --out OUT.h5 --steps N [--dt S] [--every K] [--platform NAME]
-             [--rrd FILE] [--overwrite] [--no-contacts] [--progress]
+             [--rrd FILE] [--table F.csv] [--overwrite] [--no-contacts] [--progress]
              [--checkpoint-every SECONDS] [--resume]
     gran info STATE.h5 [--json]
     gran export IN.h5 --format lammps-dump|extxyz|vtu|lammps-data --out FILE [--frame all|state|K]
@@ -35,7 +35,6 @@ import os
 import signal
 import sys
 import threading
-import time
 from pathlib import Path
 
 import numpy as np
@@ -164,231 +163,14 @@ def _jsonable(v):
 
 
 # ============================================================== gran run
-class _Stopped(Exception):
-    """Ctrl-C/SIGTERM of a checkpointed run: the checkpoint is written, OUT is not."""
-
-
 def cmd_run(args) -> int:
-    from .checkpoint import CheckpointError, RunCheckpoint, file_sha256
-    from .io import atomic_h5, check_writable, load_state, remove_stale_temporaries, \
-        write_state
-    from .trajectory import TrajectoryWriter
-
-    steps = args.steps
-    if steps < 0:
-        raise CLIError(f"--steps must be >= 0, got {steps}")
-    if args.every is not None and args.every < 1:
-        raise CLIError(f"--every must be >= 1, got {args.every}")
-    if args.dt is not None and not (math.isfinite(args.dt) and args.dt > 0):
-        raise CLIError(f"--dt must be a positive number of seconds, got {args.dt}")
-    interval = args.checkpoint_every
-    if interval is not None and not (math.isfinite(interval) and interval >= 0):
-        raise CLIError(f"--checkpoint-every must be >= 0 seconds, got {interval}")
-    every = args.every or max(1, steps // 100)
-    out = Path(args.out)
-    say = lambda m: print(f"gran run: {m}", file=sys.stderr)  # noqa: E731
-    ck = RunCheckpoint(out)
-    # leftovers of killed runs: temporary files of OUT nobody holds any more
-    if (out.parent if str(out.parent) else Path(".")).is_dir():
-        remove_stale_temporaries(out, say)
-    resuming = False
-    if ck.exists() and not ck.state_path.exists():
-        try:  # killed before its first checkpoint: nothing to resume
-            ck.lock()
-        except CheckpointError as e:
-            raise CLIError(str(e)) from None
-        ck.remove()
-        say(f"removed {ck.dir}: an interrupted run's checkpoint directory without any "
-            "checkpoint (killed before the first one)")
-    if ck.exists():
-        if args.resume:
-            try:
-                saved_id = ck.read_params().get("run_id")
-            except CheckpointError:
-                saved_id = None
-            if out.exists() and saved_id is not None and _run_id(out) == saved_id:
-                ck.remove()
-                say(f"{out} is the complete output of the checkpointed run; removed the "
-                    f"leftover checkpoint {ck.dir}")
-                return 0
-            resuming = True
-        elif args.overwrite:
-            say(f"discarding the checkpoint {ck.dir} of an interrupted run "
-                f"({ck.describe()}) as --overwrite asks")
-            ck.remove()
-        else:
-            raise CLIError(f"{ck.dir}: a checkpoint of an interrupted run exists "
-                           f"({ck.describe()}); pass --resume to continue it or "
-                           "--overwrite to discard it and start afresh")
-    elif args.resume:
-        say(f"no checkpoint {ck.dir} to resume from: starting from the beginning")
-    checkpointing = interval is not None or resuming
-    # outputs are checked before any work is done
-    check_writable(out, args.overwrite)
-    if args.rrd is not None:
-        if checkpointing:
-            raise CLIError("--rrd cannot be combined with --checkpoint-every/--resume (a "
-                           "rerun recording cannot be resumed); record a separate run")
-        check_writable(args.rrd, args.overwrite)
-        if Path(args.rrd).resolve() == out.resolve():
-            raise CLIError("--rrd and --out name the same file")
-    if not Path(args.input).exists():
-        raise FileNotFoundError(f"{args.input}: no such file")
-    params = {"input": os.path.abspath(args.input), "steps": np.int64(steps),
-              "every": np.int64(every), "dt_requested": args.dt,
-              "contacts": not args.no_contacts}
-    if checkpointing:
-        params["input_sha256"] = file_sha256(args.input)
-    state = load_state(args.input)
-    params["n"] = np.int64(state.n)
-    start_step = state.step
-
-    from .engine import Simulation
-
-    saved = None
-    if resuming:
-        try:
-            cstate, saved = ck.resume(say)
-        except CheckpointError as e:
-            raise CLIError(f"cannot resume: {e}") from None
-        sim = Simulation(cstate, platform=args.platform, dt=float(saved["dt"]))
-        params["platform"] = str(sim.platform)
-        problems = ck.mismatches(saved, {k: (v.item() if isinstance(v, np.generic) else v)
-                                         for k, v in params.items()})
-        if problems:
-            ck.unlock()
-            raise CLIError(f"{ck.dir}: cannot resume with other parameters: "
-                           + "; ".join(problems) + ". Rerun the original command with "
-                           "--resume, or pass --overwrite to discard the checkpoint")
-        try:
-            ck.restore_engine(sim)
-        except Exception as e:  # noqa: BLE001 - the state alone restarts physically exactly
-            say(f"{ck.state_path}: engine snapshot not restored ({e}); continuing from the "
-                "state (equal to round-off)")
-        if interval is None:
-            interval = float(saved.get("interval", 60.0))
-        start_step = int(saved["start_step"])
-        say(f"resuming from {ck.dir} at step {int(saved['done'])} of {steps} "
-            f"({int(saved['frames'])} frames)")
-    else:
-        sim = Simulation(state, platform=args.platform, dt=args.dt)
-        params["platform"] = str(sim.platform)
-        if checkpointing:
-            try:
-                ck.start(dict(params, dt=float(sim.dt), start_step=np.int64(start_step),
-                              interval=float(interval)))
-            except CheckpointError as e:
-                raise CLIError(str(e)) from None
-    n = state.n
-    rec = None
-    if args.rrd is not None:
-        from .recording import Recorder
-        rec = Recorder(args.rrd, cell=state.cell, overwrite=args.overwrite)
-
-    def done_steps():
-        return sim.step_count - start_step
-
-    def record(writer, step):
-        from .engine import _deferred_interrupts
-        contacts = sim.contacts()
-        with _deferred_interrupts():   # a frame is appended whole or not at all
-            writer.append(sim.time, sim.positions(), sim.velocities(),
-                          sim.angular_velocities(), contacts if writer.contacts else None,
-                          step=step)
-        if rec is not None:
-            rec.log_simulation(sim)
-
-    def catch_up(writer):
-        # a frame boundary reached by a chunk that an interruption cut short of recording
-        d = done_steps()
-        if d > 0 and d % every == 0 and int(writer.group["step"][-1]) != d:
-            record(writer, d)
-
-    bar = None
-    if args.progress or (args.progress is None and sys.stderr.isatty() and steps >= 1000):
-        from tqdm.auto import tqdm
-        bar = tqdm(total=steps, unit="step", desc="gran run", file=sys.stderr,
-                   mininterval=0.5, initial=int(saved["done"]) if saved else 0)
-    problem = None
+    """``gran run``: load, attach reporters, run (:mod:`openmm_gran.gran_run`)."""
+    from .gran_run import RunError
+    from .gran_run import cmd_run as run
     try:
-        with atomic_h5(out, overwrite=args.overwrite) as f:
-            writer = TrajectoryWriter(f, n, every, sim.dt, contacts=not args.no_contacts)
-            g = writer.group
-            g.attrs["platform"] = str(sim.platform)
-            g.attrs["steps"] = np.int64(steps)
-            g.attrs["source"] = os.path.abspath(args.input)
-            g.attrs["start_step"] = np.int64(start_step)
-            if checkpointing:
-                g.attrs["run_id"] = str(ck.params["run_id"])
-            if resuming:
-                ck.restore_frames(writer)
-                g.attrs["resumed_at_step"] = np.int64(saved["done"])
-            else:
-                record(writer, 0)
-            last = time.monotonic()
-            try:
-                # chunks of sim.chunk steps counted from each frame boundary: the chunks of
-                # Simulation.run(every), so that a checkpoint (taken between two chunks)
-                # and its resumption see the same chunk boundaries as an uninterrupted run
-                while done_steps() < steps:
-                    done = done_steps()
-                    frame_end = min((done // every + 1) * every, steps)
-                    k = min(sim.chunk, frame_end - done)
-                    sim.run(k)  # Ctrl-C is handled between chunks: the state stays whole
-                    if bar is not None:
-                        bar.update(k)
-                    done = done_steps()
-                    if done % every == 0:
-                        record(writer, done)
-                    if checkpointing and done < steps and \
-                            time.monotonic() - last >= interval:
-                        from .engine import _deferred_interrupts
-                        with _deferred_interrupts():   # a checkpoint is written whole
-                            ck.save(sim, g, done)
-                        last = time.monotonic()
-            except KeyboardInterrupt:
-                catch_up(writer)
-                if checkpointing:
-                    # keep the work done in the checkpoint; OUT appears only when complete
-                    ck.save(sim, g, done_steps())
-                    raise _Stopped from None
-                # keep the work done: the file gets the frames so far and the state reached
-                interrupted = True
-            else:
-                interrupted = False
-            g.attrs["steps_done"] = np.int64(done_steps())
-            g.attrs["interrupted"] = interrupted
-            final = sim.state()
-            try:
-                final.validate()
-            except StateError as e:
-                problem = f"the final state is invalid ({e}); the run is unstable " \
-                          "(try a smaller --dt)"
-            write_state(f, final)
-            frames = writer.frames
-    except _Stopped:
-        ck.unlock()
-        say(f"interrupted after {done_steps()} of {steps} steps; checkpoint {ck.dir} "
-            f"written ({ck.frames} frames); continue with the same command and --resume")
-        return 130
-    finally:
-        if bar is not None:
-            bar.close()
-        if rec is not None:
-            rec.close()
-    if checkpointing:
-        ck.remove()
-    if problem:
-        print(f"gran run: error: {problem}; written anyway to {out}", file=sys.stderr)
-        return EXIT_INVALID_RESULT
-    if interrupted:
-        print(f"gran run: interrupted after {done_steps()} of {steps} steps; "
-              f"wrote {out} with the state reached ({frames} frames): continue with "
-              f"`gran run {out} --out NEW.h5 --steps N`", file=sys.stderr)
-        return 130
-    print(f"wrote {out}: {steps} steps of {sim.dt:.4g} s on {sim.platform}, "
-          f"{frames} frames", file=sys.stderr)
-    return 0
+        return run(args)
+    except RunError as e:
+        raise CLIError(str(e)) from None
 
 
 # ============================================================== gran export / import
@@ -447,17 +229,6 @@ def cmd_plot(args) -> int:
     return 0
 
 
-def _run_id(path) -> str | None:
-    """The run id recorded in /trajectory of a gran run output (None if absent)."""
-    try:
-        import h5py
-        with h5py.File(path, "r") as f:
-            v = f["trajectory"].attrs.get("run_id") if "trajectory" in f else None
-    except OSError:
-        return None
-    return v.decode() if isinstance(v, bytes) else (None if v is None else str(v))
-
-
 # ============================================================== parser
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="gran", description="openmm-gran: DEM of granular "
@@ -490,6 +261,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--resume", action="store_true",
                    help="continue from the checkpoint OUT.checkpoint/ of an interrupted "
                    "run (the same parameters are required); starts afresh if there is none")
+    r.add_argument("--table", default=None, metavar="FILE.csv",
+                   help="also write a CSV table of measures every K steps (step, time, "
+                   "pressure, solid fraction, coordination, kinetic energy; units in the "
+                   "header)")
     r.add_argument("--no-contacts", action="store_true",
                    help="do not store per-frame contacts in /trajectory/contacts")
     r.add_argument("--progress", action="store_true", default=None,

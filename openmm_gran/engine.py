@@ -140,8 +140,8 @@ class Simulation:
         self._dyn = self._dynamics_from_state(state)
         self.rebuilds = 0
         self.backend.push(self._dyn)
-        self._recorder = None
-        self._record_every = 0
+        #: outputs of the runs (openmm_gran.reporters), in the order they report
+        self.reporters: list = []
         self._frozen = None  # (i, j, image) of the frozen contact list, or None
         if "contacts/frozen_pairs" in state.extras:
             # images were written for the positions of the file; the engine wrapped them
@@ -329,60 +329,74 @@ class Simulation:
 
     def record(self, path, every: int = 1000, overwrite: bool = False):
         """Record the run to a rerun file (.rrd): the current frame now, then one frame every
-        `every` steps of later runs (grains, force network, time series). Returns the
+        `every` steps of later runs (grains, force network, time series): a
+        :class:`~openmm_gran.reporters.RerunReporter` attached to ``reporters``. Returns its
         Recorder; call `close_recording()` (or let the process end) to finish the file."""
-        from .recording import Recorder
+        from .reporters import RerunReporter
         self.close_recording()
-        from .recording import drawing_geometry
-        self._recorder = Recorder(path, cell=np.diag(drawing_geometry(self)[1]),
-                                  overwrite=overwrite)
-        self._record_every = int(every)
-        self._recorder.log_simulation(self)
-        return self._recorder
+        rep = RerunReporter(path, every, sim=self, overwrite=overwrite)
+        self.reporters.append(rep)
+        return rep.recorder
 
     def close_recording(self) -> None:
-        if self._recorder is not None:
-            self._recorder.close()
-            self._recorder = None
+        """Close and detach the rerun recordings that `record` attached."""
+        from .reporters import RerunReporter
+        for rep in [r for r in self.reporters if isinstance(r, RerunReporter)]:
+            rep.close()
+            self.reporters.remove(rep)
 
     def run(self, nsteps: int, every: int | None = None, callback=None,
             progress: bool = False, desc: str = "steps") -> None:
-        """Advance nsteps. callback(sim) is called every `every` steps (and Python acts at
-        least every `chunk` steps). progress shows a bar with rate and ETA. Ctrl-C stops
-        at the end of the running chunk with a consistent state (KeyboardInterrupt)."""
+        """Advance nsteps: the one run loop of the project.
+
+        Each chunk (at most ``chunk`` steps) ends at the nearest report of a reporter of
+        ``self.reporters`` (:mod:`openmm_gran.reporters`); after it, every due reporter
+        reports. A chunk and its reports run under one deferred-interrupt guard: Ctrl-C or
+        SIGTERM stops at the end of the running chunk, after its reports, with a consistent
+        state (KeyboardInterrupt). Shortcuts for a single call: callback(sim) every
+        `every` steps; progress shows a bar with rate and ETA."""
+        from .reporters import CallbackReporter, ProgressReporter
         nsteps = int(nsteps)
         if nsteps < 0:
             raise ValueError(f"number of steps must be >= 0, got {nsteps}")
         every = int(every) if every else None
-        bar = _progress(nsteps, desc) if progress else None
-        done = 0
+        extra = []
+        if progress:
+            extra.append(ProgressReporter(nsteps, desc=desc).start(self))
+        if callback is not None and every:
+            extra.append(CallbackReporter(every, callback))
         try:
-            while done < nsteps:
-                k = min(self.chunk, nsteps - done)
-                step = self.step_count
-                for period in (every, self._record_every if self._recorder else None):
-                    if period:
-                        k = min(k, period - step % period)
-                with _deferred_interrupts():
-                    self._advance_chunk(k)
-                done += k
-                if bar is not None:
-                    bar.update(k)
-                step = self.step_count
-                if callback is not None and every and step % every == 0:
-                    callback(self)
-                if self._recorder is not None and step % self._record_every == 0:
-                    self._recorder.log_simulation(self)
+            self._run_loop(nsteps, extra + list(self.reporters))
         finally:
-            if bar is not None:
-                bar.close()
+            for rep in extra:
+                rep.close()
+
+    def _run_loop(self, nsteps: int, reporters: list) -> None:
+        done = 0
+        while done < nsteps:
+            step = self.step_count
+            k = min(self.chunk, nsteps - done)
+            for rep in reporters:
+                n = rep.steps_to_next(step)
+                if n:
+                    k = min(k, n)
+            with _deferred_interrupts():
+                self._advance_chunk(k)
+                done += k
+                step = self.step_count
+                for rep in reporters:
+                    if rep.is_due(step):
+                        rep.report(self)
 
     def run_until(self, predicate, max_steps: int, check_every: int | None = None,
                   progress: bool = False, desc: str = "steps") -> bool:
         """Run until predicate(sim) is true (checked every check_every steps, default
         chunk) or max_steps are done. Returns whether the predicate was met."""
+        from .reporters import ProgressReporter
         check_every = int(check_every or self.chunk)
-        bar = _progress(max_steps, desc) if progress else None
+        bar = ProgressReporter(max_steps, desc=desc).start(self) if progress else None
+        if bar is not None:
+            self.reporters.insert(0, bar)
         done = 0
         try:
             while done < max_steps:
@@ -391,11 +405,10 @@ class Simulation:
                 k = min(check_every, max_steps - done)
                 self.run(k)
                 done += k
-                if bar is not None:
-                    bar.update(k)
             return bool(predicate(self))
         finally:
             if bar is not None:
+                self.reporters.remove(bar)
                 bar.close()
 
     def equilibrate(self, max_steps: int, stress_tol: float = 1e-3, force_tol: float = 1e-3,
@@ -797,9 +810,3 @@ class _deferred_interrupts:
             elif old == signal.SIG_DFL:
                 signal.raise_signal(sig)
         return False
-
-
-def _progress(total, desc):
-    from tqdm.auto import tqdm
-    return tqdm(total=total, desc=desc, unit="step", smoothing=0.1, mininterval=0.5)
-
