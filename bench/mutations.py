@@ -34,9 +34,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-LAW = "openmm_gran/contact_law.py"          # NumPy form: geometry, torques, stresses
+LAW = "openmm_gran/contact_numpy.py"          # NumPy form: geometry, torques, stresses
 MODELS = "openmm_gran/models"                # the sub-model formulas, written once
-CONSTS = "openmm_gran/models/law.py"         # pair constants, the frictionless/sliding answers
+CONSTS = "openmm_gran/models/contact_law.py"         # pair constants, the frictionless/sliding answers
 NUMBA = "openmm_gran/backends/numba_kernel.py"   # the kinematics template of the Numba step
 OMM = "openmm_gran/backends/openmm_backend.py"
 

@@ -58,7 +58,7 @@ def describe_state(state: State) -> dict:
     image)); rattlers by iterative removal of grains with fewer than 2 contacts (4 when
     frictionless: mu = 0 or tangential "none"), see :func:`measures.coordination_measures`.
     """
-    from . import contact_law as law
+    from . import contact_numpy as cnp
     from . import measures
 
     dim = int(state.dimension)
@@ -67,7 +67,7 @@ def describe_state(state: State) -> dict:
     cm = measures.coordination_measures(net.pairs, state.n, frictionless=frictionless,
                                         dimension=dim)
     sigma = measures.network_stress(net)[:dim, :dim]
-    sigma_kin = law.kinetic_stress(state.mass, state.velocity, state.volume)
+    sigma_kin = cnp.kinetic_stress(state.mass, state.velocity, state.volume)
     pressure = float(np.trace(sigma) / dim)
     E = float(state.materials.young_modulus[0])
     nu = float(state.materials.poisson_ratio[0])

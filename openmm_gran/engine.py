@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import contact_law as law
+from . import contact_numpy as cnp
 from . import planar
 from .backends.base import Backend, Dynamics, Static
 from .cell import Loading
@@ -202,7 +202,7 @@ class Simulation:
         i, j, img, _ = find_pairs(x, s.radius, L, self._cutoff())
         r = branch_vectors(x, L, i, j, img)
         consts = self.law.pair_constants(i, j, s.radius, s.material, s.materials, s.mass)
-        h, d = law.overlap_from_branch(r, consts.ri, consts.rj)
+        h, d = cnp.overlap_from_branch(r, consts.ri, consts.rj)
         n = r / np.where(d > 0, d, 1.0)[:, None]
         bridged = h > 0
         fb = s.extras.get("contacts/bridge_pairs")
@@ -320,7 +320,7 @@ class Simulation:
 
     def _affine_modulus(self, d: Dynamics) -> np.ndarray:
         r = d.rb
-        h, _ = law.overlap_from_branch(r, d.consts.ri, d.consts.rj)
+        h, _ = cnp.overlap_from_branch(r, d.consts.ri, d.consts.rj)
         kn = self.law.normal_stiffness(h, d.consts.hertz)
         dist2 = np.einsum("ij,ij->i", r, r)
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -536,7 +536,7 @@ class Simulation:
         d.consts = law_new.pair_constants(d.pi, d.pj, self.static.radius, self.static.material,
                                           self.static.materials, self.static.mass)
         if not law_new.cohesive:
-            h, dist = law.overlap_from_branch(d.rb, d.consts.ri, d.consts.rj)
+            h, dist = cnp.overlap_from_branch(d.rb, d.consts.ri, d.consts.rj)
             d.fc[h <= 0] = 0.0     # no bridge survives; contact forces lose the attraction
         self.backend.push(d)
         self._rebuild()
@@ -587,7 +587,7 @@ class Simulation:
     def contacts(self) -> ContactNetwork:
         """The touching contacts now (`openmm_gran.network.ContactNetwork`): net normal
         forces (damping and cohesion included), tangential forces, K_N, K_T and the sliding
-        status from the contact law."""
+        status from the contact cnp."""
         return contacts_of_dynamics(self.backend.pull(), self.law, len(self.static.radius),
                                     dimension=self.dimension)
 
@@ -595,14 +595,14 @@ class Simulation:
         """Stress tensor (Pa, compression positive): contact + kinetic terms (Eq. 5 of
         [Roux-review]); in 2D the (2, 2) tensor (1/A)[sum m v v + sum Fc r] in N/m."""
         k = self.dimension
-        kin = law.kinetic_stress(self.static.mass, self.backend.pull().v, self.volume)
+        kin = cnp.kinetic_stress(self.static.mass, self.backend.pull().v, self.volume)
         return self.contact_stress() + kin[:k, :k]
 
     def contact_stress(self) -> np.ndarray:
         """Contact part (1/V) sum_c Fc r_c (Pa; (2, 2) in N/m in 2D)."""
         d = self.backend.pull()
         k = self.dimension
-        return law.contact_stress(d.fc, d.rb, self.volume)[:k, :k]
+        return cnp.contact_stress(d.fc, d.rb, self.volume)[:k, :k]
 
     def pressure(self) -> float:
         """Mean stress trace/d (Pa; N/m in 2D)."""
@@ -647,7 +647,7 @@ class Simulation:
         tangential |F_T|²/(2K_T); the capillary bridges' potential is not included (see
         `bridge_energy`)."""
         d = self.backend.pull()
-        h, _ = law.overlap_from_branch(d.rb, d.consts.ri, d.consts.rj)
+        h, _ = cnp.overlap_from_branch(d.rb, d.consts.ri, d.consts.rj)
         t = h > 0
         e = float(np.sum(self.law.normal_energy(h[t], d.consts.hertz[t])))
         if not self.law.frictionless and np.any(t):
@@ -661,7 +661,7 @@ class Simulation:
         if not self.law.cohesive:
             return 0.0
         d = self.backend.pull()
-        h, _ = law.overlap_from_branch(d.rb, d.consts.ri, d.consts.rj)
+        h, _ = cnp.overlap_from_branch(d.rb, d.consts.ri, d.consts.rj)
         bridged = (h > 0) | np.any(d.fc != 0, axis=1)
         return float(np.sum(self.law.cohesion_energy(h, bridged, d.consts)))
 
@@ -749,8 +749,8 @@ def default_dt(state: State, loading: Loading | None = None, factor: float = 0.0
         return float(factor * math.sqrt(m / float(cm.normal_stiffness)))
     i, j, img, dist = find_pairs(state.position, r, state.lengths, 0.0)
     h = r[i] + r[j] - dist
-    consts = law.pair_constants(i, j, r, state.material, state.materials, state.mass)
-    f_mean = float(np.mean(law.normal_force(h, consts.hertz))) if len(i) else 0.0
+    consts = cnp.pair_constants(i, j, r, state.material, state.materials, state.mass)
+    f_mean = float(np.mean(cnp.normal_force(h, consts.hertz))) if len(i) else 0.0
     p_target = 0.0
     if loading is not None and loading.stress_axes.any():
         p_target = float(np.nanmax(loading.targets))
@@ -768,8 +768,8 @@ def _grain_forces(d: Dynamics, n: int):
     r = d.rb
     dist = np.sqrt(np.einsum("ij,ij->i", r, r))
     nrm = r / np.where(dist > 0, dist, 1.0)[:, None]
-    h, _ = law.overlap_from_branch(r, d.consts.ri, d.consts.rj)
-    ti, tj = law.contact_torques(d.fc, nrm, *law.lever_arms(h, d.consts.ri, d.consts.rj))
+    h, _ = cnp.overlap_from_branch(r, d.consts.ri, d.consts.rj)
+    ti, tj = cnp.contact_torques(d.fc, nrm, *cnp.lever_arms(h, d.consts.ri, d.consts.rj))
     force = np.zeros((n, 3))
     torque = np.zeros((n, 3))
     np.add.at(force, d.pj, d.fc)

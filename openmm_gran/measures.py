@@ -3,7 +3,7 @@
 Pure NumPy functions on contact arrays. References: [Roux-review] (docs/REFERENCES.md) (Eqs. 6, 12-20,
 34) and [Roux-lectures-2] (rattlers, backbone, z*, displacement fluctuation Delta^2).
 
-Conventions (SI throughout, as in :mod:`openmm_gran.state` and :mod:`openmm_gran.contact_law`):
+Conventions (SI throughout, as in :mod:`openmm_gran.state` and :mod:`openmm_gran.contact_numpy`):
 
 * a contact is a pair i < j with ``image``; the branch vector is
   ``r_ij = x_j + image @ cell - x_i`` (m), the unit normal ``n = r_ij/|r_ij|`` points from i
@@ -35,8 +35,8 @@ from __future__ import annotations
 import numpy as np
 
 from . import network as _network
-from .contact_law import contact_stress
-from .models.law import SLIDING_TOL, at_coulomb_limit
+from .contact_numpy import contact_stress
+from .models.contact_law import SLIDING_TOL, at_coulomb_limit
 
 __all__ = [
     "ContactNetwork", "contact_network", "solid_fraction", "void_ratio", "coordination",
@@ -229,7 +229,7 @@ def z_tilde(fn: np.ndarray, ft: np.ndarray, alpha_t, exponent: float = 5.0 / 3.0
 
 def friction_mobilization(fn: np.ndarray, ft: np.ndarray, mu: float, tol: float = SLIDING_TOL):
     """(fraction of contacts with |F_T| >= (1 - tol) mu F_N, mean of |F_T| / (mu F_N)),
-    tol the contact law's sliding tolerance (openmm_gran.models.law.SLIDING_TOL).
+    tol the contact law's sliding tolerance (openmm_gran.models.contact_law.SLIDING_TOL).
 
     Both are NaN for mu = 0 (frictionless: mobilization undefined) or without contacts.
     """

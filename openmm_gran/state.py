@@ -108,7 +108,7 @@ class ContactModel:
 
     def law(self):
         """The composed `openmm_gran.models.ContactLaw`."""
-        from .models.law import ContactLaw
+        from .models.contact_law import ContactLaw
         return ContactLaw(self)
 
     def validate(self) -> None:

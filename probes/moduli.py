@@ -18,7 +18,7 @@ near-nullspace, Chebyshev-smoothed V-cycle); relative residuals ||Kuu X + Kue|| 
 are computed afresh and reported, and a solve whose residual exceeds 1e-6 is an error.
 
 Lever arms: the stiffness matrices use the grain radii R as lever arms, as the references
-do; the engine uses R - h/2 (openmm_gran.contact_law.lever_arms), a relative difference
+do; the engine uses R - h/2 (openmm_gran.contact_numpy.lever_arms), a relative difference
 O(h/R) ~ 1e-4 on the rotational couplings.
 
 Assembly: with K(1) alone (the default), the blocks Kuu, Kue, Kee of the pinned stiffness

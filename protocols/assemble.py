@@ -488,9 +488,9 @@ def _agitate(sim, steps, current, checkpoint, extras, progress, block):
     sim.run(steps)), checkpointing between blocks."""
     bar = None
     if progress:
-        from tqdm.auto import tqdm
-        bar = tqdm(total=steps, initial=sim.step_count - current["agitate_start"],
-                   desc="C:agitate", unit="step", mininterval=0.5)
+        from openmm_gran.reporters import progress_bar
+        bar = progress_bar(steps, initial=sim.step_count - current["agitate_start"],
+                           desc="C:agitate")
     try:
         while (done := sim.step_count - current["agitate_start"]) < steps:
             # blocks counted from the start of the agitation: the chunks of one run

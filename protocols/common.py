@@ -190,10 +190,9 @@ def equilibrate(sim, tol: Tolerances, max_steps: int, check_every: int = 500,
     Returns (EquilibriumReport, steps done since the anchor)."""
     bar = None
     if progress:
-        from tqdm.auto import tqdm
+        from openmm_gran.reporters import progress_bar
         # no honest ETA for an equilibration: steps, rate, and the current P, Φ, error
-        bar = tqdm(total=None, desc=desc, unit="step", smoothing=0.1, mininterval=0.5,
-                   dynamic_ncols=True)
+        bar = progress_bar(None, desc=desc, dynamic_ncols=True)
     start = int(sim.step_count)
     anchor = start if anchor is None else int(anchor)
     sim.equilibrate_anchor = anchor
@@ -509,12 +508,6 @@ def _show(v) -> str:
         v = v.decode()
     a = np.asarray(v)
     return str(a.tolist()) if a.ndim else repr(a.item() if a.dtype != object else v)
-
-
-def file_sha256(path) -> str:
-    """SHA-256 of a file (the input of a checkpointed run, stored with its parameters)."""
-    from openmm_gran.checkpoint import file_sha256 as sha
-    return sha(path)
 
 
 def check_outputs(paths, overwrite: bool, resume: bool = False, checkpoint=None,

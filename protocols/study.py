@@ -471,8 +471,8 @@ def run_study(spec: dict, out, workers: int | None = None, scheduler: str | None
 
         bar = None
         if progress:
-            from tqdm.auto import tqdm
-            bar = tqdm(total=len(todo), desc="study", unit="task", dynamic_ncols=True)
+            from openmm_gran.reporters import progress_bar
+            bar = progress_bar(len(todo), desc="study", unit="task", dynamic_ncols=True)
         with dask_client(workers, scheduler, threads) as client:
             log(f"study: Dask scheduler {client.scheduler.address}, "
                 f"{len(client.scheduler_info()['workers'])} workers")

@@ -74,6 +74,7 @@ import numpy as np
 
 from openmm_gran.cell import Loading
 from openmm_gran.io import load_state, save_state
+from openmm_gran.checkpoint import file_sha256
 
 from . import common
 from .common import Interrupted, ProtocolError, Tolerances
@@ -275,10 +276,10 @@ def triaxial(state, lateral_stress: float, axial_strain: float, *,
         total = sum(abs(b - a) for a, b in zip([0.0] + targets[:-1], targets))
         bar = None
         if progress:
-            from tqdm.auto import tqdm
+            from openmm_gran.reporters import progress_bar
             # integer ticks of 1e-6 axial strain: rate and ETA in strain
-            bar = tqdm(total=int(round(total * 1e6)), desc="triaxial", unit="με",
-                       dynamic_ncols=True, mininterval=0.5, smoothing=0.1)
+            bar = progress_bar(int(round(total * 1e6)), desc="triaxial", unit="με",
+                               dynamic_ncols=True)
             done_before = sum(abs(b - a) for a, b in
                               zip([0.0] + targets[:segment], targets[:segment]))
             eps_now = 1.0 - sim.lengths[ax] / L0[ax]
@@ -512,7 +513,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _checkpoint_params(args, tol, reversals, stops) -> dict:
     """The parameters a checkpoint must share with the command that resumes it."""
-    p = {"input_sha256": common.file_sha256(args.input),
+    p = {"input_sha256": file_sha256(args.input),
          "lateral_stress": args.lateral_stress, "axial_strain": args.axial_strain,
          "inertial_number": args.inertial_number, "reversals": reversals or None,
          "stops": stops or None, "row_strain": args.row_strain,

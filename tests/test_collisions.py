@@ -11,7 +11,7 @@ from openmm_gran.engine import Simulation
 E, NU, RHO = 70e9, 0.3, 2500.0
 M = RHO * 4 / 3 * math.pi * R ** 3
 MSTAR = M / 2
-# Hertz constants written here from E and nu (not from the code's contact_law, so that a
+# Hertz constants written here from E and nu (not from the code's contact_numpy, so that a
 # wrong E* in the code cannot pass on both sides): 1/E* = 2 (1 - nu^2)/E, R* = R/2.
 ESTAR = 1.0 / (2 * (1 - NU ** 2) / E)
 KH = 4 / 3 * ESTAR * math.sqrt(R / 2)

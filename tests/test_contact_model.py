@@ -79,7 +79,7 @@ def _code_lines(path):
 
 
 def test_one_place_decides_frictionless_and_sliding():
-    """Outside openmm_gran/models/law.py no code decides 'frictionless' from the friction
+    """Outside openmm_gran/models/contact_law.py no code decides 'frictionless' from the friction
     or the tangential model, or compares a tangential force with mu F_N."""
     pat_fr = re.compile(r"friction\s*==\s*0|friction\s*>\s*0\b|tangential\s*[!=]=\s*[\"']"
                         r"|tangential\s*[!=]=\s*$")
@@ -87,7 +87,7 @@ def test_one_place_decides_frictionless_and_sliding():
     offenders = []
     for pkg in ("openmm_gran", "probes", "protocols"):
         for f in (ROOT / pkg).rglob("*.py"):
-            if f.name == "law.py" and f.parent.name == "models":
+            if f.name == "contact_law.py" and f.parent.name == "models":
                 continue
             for k, code in _code_lines(f).items():
                 if pat_fr.search(code) or pat_sl.search(code):

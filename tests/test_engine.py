@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from helpers import R, dense_500, random_rotation
-from openmm_gran import contact_law as law
+from openmm_gran import contact_numpy as cnp
 from openmm_gran.cell import Loading
 from openmm_gran.engine import Simulation
 from openmm_gran.neighbors import find_pairs
@@ -19,7 +19,7 @@ def agitated(state, seed=0, v=1e-3, w=1.0):
 
 
 def test_engine_forces_equal_numpy_contact_law():
-    """One step of the compiled backend against contact_law.contact_update evaluated with
+    """One step of the compiled backend against contact_numpy.contact_update evaluated with
     NumPy on the same state (with tangential history from a previous sheared run)."""
     s = agitated(dense_500(friction=0.3, damping=0.5))
     sim = Simulation(s, platform="Numba", loading=Loading.mixed(
@@ -41,7 +41,7 @@ def test_engine_forces_equal_numpy_contact_law():
     x1 = x0 * (L1 / L0) + dt * vh
     psi = dt * wh
     r = x1[d.pj] + d.img * L1 - x1[d.pi]
-    up = law.contact_update(r, rb0, fc0, psi[d.pi], psi[d.pj], d.consts, 0.3, 0.5, dt)
+    up = cnp.contact_update(r, rb0, fc0, psi[d.pi], psi[d.pj], d.consts, 0.3, 0.5, dt)
     d1 = sim.backend.pull()
     scale = np.abs(up.force).max()
     np.testing.assert_allclose(d1.fc, up.force, rtol=0, atol=1e-11 * scale)
@@ -49,7 +49,7 @@ def test_engine_forces_equal_numpy_contact_law():
     f = np.zeros_like(x0)
     np.add.at(f, d.pj, up.force)
     np.add.at(f, d.pi, -up.force)
-    ti, tj = law.contact_torques(up.force, up.normal, up.arm_i, up.arm_j)
+    ti, tj = cnp.contact_torques(up.force, up.normal, up.arm_i, up.arm_j)
     t = np.zeros_like(x0)
     np.add.at(t, d.pi, ti)
     np.add.at(t, d.pj, tj)
@@ -124,9 +124,9 @@ def test_objectivity_rotated_cluster():
 def test_tangential_force_follows_rigid_rotation_of_the_pair():
     """Rigid rotation of a contact (orbit + spin, with a component about the normal): the
     tangential force rotates with the pair, keeps its magnitude and stays tangential."""
-    from openmm_gran.contact_law import PairConstants
+    from openmm_gran.contact_numpy import PairConstants
     rng = np.random.default_rng(0)
-    c = law.pair_constants(np.array([0]), np.array([1]), np.array([R, R]), np.array([0, 0]),
+    c = cnp.pair_constants(np.array([0]), np.array([1]), np.array([R, R]), np.array([0, 0]),
                            __import__("openmm_gran.state", fromlist=["Materials"]).Materials
                            .glass(), np.array([1e-6, 1e-6]))
     assert isinstance(c, PairConstants)
@@ -134,7 +134,7 @@ def test_tangential_force_follows_rigid_rotation_of_the_pair():
     r = np.array([[2 * R - h, 0, 0]])
     n0 = r[0] / np.linalg.norm(r[0])
     s0 = np.array([0.0, 3e-3, 1e-3])
-    fn = law.normal_force(h, c.hertz)[0]
+    fn = cnp.normal_force(h, c.hertz)[0]
     fc = fn * n0 + s0
     omega = np.array([0.3, 0.5, -0.4])  # rad per unit "time"; includes twist about n0
     nsteps = 2000
@@ -144,7 +144,7 @@ def test_tangential_force_follows_rigid_rotation_of_the_pair():
         ang = omega / np.linalg.norm(omega) * theta / nsteps
         rot = _rotation(ang)
         r_new = r @ rot.T
-        up = law.contact_update(r_new, rb, fc[None, :] if fc.ndim == 1 else fc, ang[None, :],
+        up = cnp.contact_update(r_new, rb, fc[None, :] if fc.ndim == 1 else fc, ang[None, :],
                                 ang[None, :], c, mu=0.5, zeta=0.0, dt=1e-7)
         fc, rb, r = up.force[0], r_new, r_new
     q = _rotation(omega / np.linalg.norm(omega) * theta)
@@ -161,7 +161,7 @@ def _rotation(a):
 
 def test_no_missed_contacts_across_rebuilds():
     """Violent agitation + compression: at every check, every touching pair found by a
-    fresh search is a candidate of the engine and carries the force of the contact law."""
+    fresh search is a candidate of the engine and carries the force of the contact cnp."""
     s = agitated(dense_500(friction=0.3, damping=0.1), v=0.5, w=500.0)
     sim = Simulation(s, platform="Numba", skin=2e-5, loading=Loading.mixed(
         [("strain_rate", 20.0), ("strain_rate", 10.0), ("strain_rate", -5.0)]), chunk=7)

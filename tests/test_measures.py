@@ -35,7 +35,7 @@ def lattice_state(kind: str, cells: int, squeeze: float = 1e-4, friction: float 
 
 
 def hertz_force(h):
-    """Hertz force of two equal glass spheres, written out independently of contact_law."""
+    """Hertz force of two equal glass spheres, written out independently of contact_numpy."""
     estar = E / (2 * (1 - NU ** 2))
     return 4.0 / 3.0 * estar * np.sqrt(R / 2) * h ** 1.5
 

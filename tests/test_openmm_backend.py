@@ -1,6 +1,6 @@
 """OpenMMBackend against a plain NumPy implementation of the time step of docs/ENGINE.md.
 
-The reference loop below is written from ENGINE.md with openmm_gran.contact_law only; it
+The reference loop below is written from ENGINE.md with openmm_gran.contact_numpy only; it
 shares no code with the backend.
 """
 from __future__ import annotations
@@ -15,7 +15,7 @@ import pytest
 
 from openmm_gran.backends.base import Dynamics, Static
 from openmm_gran.backends.openmm_backend import OpenMMBackend, available_platforms
-from openmm_gran.contact_law import (contact_torques, contact_update, lever_arms,
+from openmm_gran.contact_numpy import (contact_torques, contact_update, lever_arms,
                                      pair_constants)
 from openmm_gran.neighbors import find_pairs
 from openmm_gran.state import Materials

@@ -6,7 +6,7 @@ import sys
 import numpy as np
 import pytest
 
-from openmm_gran.contact_law import normal_energy, pair_constants
+from openmm_gran.contact_numpy import normal_energy, pair_constants
 from probes import lattices
 from probes._load import load_state
 from probes.estimates import estimates

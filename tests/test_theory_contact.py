@@ -1,7 +1,7 @@
 """The contact law of the engine against theory written out in the tests.
 
 Every constant is computed here from E, nu, R and the density, without the project's
-contact_law module (a shared helper would let a wrong constant pass both sides):
+contact_numpy module (a shared helper would let a wrong constant pass both sides):
 
     E* = 1/((1-nu_1^2)/E_1 + (1-nu_2^2)/E_2),  R* = R_1 R_2/(R_1+R_2),
     k_H = (4/3) E* sqrt(R*),  F_N = k_H h^1.5,  K_N = (3/2) k_H h^0.5,

@@ -6,7 +6,7 @@ relative displacement of the contact point of i with respect to that of j ("appr
 towards j") in the contact basis (n, t1, t2), t1 = F_T/|F_T|; the external load conjugate
 to U is H f = G^T f, f the force of i on j, so that K = d(load)/dU.  SI units.
 
-Nothing here uses the project's contact_law: K_N = (3/2) k_H h^0.5 with
+Nothing here uses the project's contact_numpy: K_N = (3/2) k_H h^0.5 with
 k_H = (4/3) E* sqrt(R*), 1/E* = (1-nu_i^2)/E_i + (1-nu_j^2)/E_j, K_T = alpha_T K_N with
 alpha_T = 4 G*/E*, 1/G* = 2(2-nu_i)(1+nu_i)/E_i + 2(2-nu_j)(1+nu_j)/E_j.
 """

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..models.law import PairConstants
+from ..models.contact_law import PairConstants
 
 
 @dataclass

@@ -111,7 +111,7 @@ import numpy as np
 import openmm
 
 from ..models.expr import translate
-from ..models.law import PairConstants
+from ..models.contact_law import PairConstants
 from .base import Backend, Dynamics, Static
 
 #: lower bound under square roots whose argument cannot vanish for a physical state

@@ -11,6 +11,6 @@ normal, damping, tangential, rolling and twisting models):
 * :mod:`.expr` — the expression language in which the formulas are written once and from
   which the Numba kernel, the OpenMM passes and the NumPy update are generated.
 """
-from .law import SLIDING_TOL, ContactLaw, PairConstants, at_coulomb_limit
+from .contact_law import SLIDING_TOL, ContactLaw, PairConstants, at_coulomb_limit
 
 __all__ = ["ContactLaw", "PairConstants", "SLIDING_TOL", "at_coulomb_limit"]

@@ -13,7 +13,7 @@ tangential, cohesion, rolling) and answers, for the engine, the measures and the
 
 The backends are generated from the same formulas (``kernel_key`` names the variant):
 :mod:`openmm_gran.backends.numba_kernel` writes the Numba step, the OpenMM backend writes its
-Lepton passes, :mod:`openmm_gran.contact_law` evaluates the update with NumPy.
+Lepton passes, :mod:`openmm_gran.contact_numpy` evaluates the update with NumPy.
 """
 from __future__ import annotations
 

@@ -15,8 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .models.expr import numpy_function
-from .models.law import ContactLaw, PairConstants, effective_moduli  # noqa: F401 (re-export)
+from .models.contact_law import ContactLaw, PairConstants, effective_moduli  # noqa: F401 (re-export)
 from .models.normal import Hertz
+from .network import overlap_from_branch  # noqa: F401 (the geometry lives in network)
 
 _HERTZ = Hertz()
 _fn = numpy_function(_HERTZ.formula("force"), ("h", "kh"))
@@ -52,14 +53,6 @@ def normal_energy(h, hertz):
     """Elastic energy (2/5) k_H h^2.5 (J)."""
     hp = np.maximum(h, 0.0)
     return np.where(hp > 0, _en(hp, hertz), 0.0)
-
-
-def overlap_from_branch(r, ri, rj):
-    """h = R_i + R_j - |r|, computed as (s^2 - |r|^2)/(s + |r|) to avoid cancellation."""
-    d2 = np.einsum("...k,...k->...", r, r)
-    d = np.sqrt(d2)
-    s = ri + rj
-    return (s * s - d2) / (s + d), d
 
 
 @dataclass
