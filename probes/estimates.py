@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .network import ContactNetwork, layout_of
+from .network import ProbeNetwork, layout_of
 from .rigidity import rigidity_matrix
 from .stiffness import contact_stiffness
 
@@ -33,7 +33,7 @@ def _isotropic(C):
     return isotropic_averages(C)
 
 
-def voigt_formula(net: ContactNetwork) -> dict:
+def voigt_formula(net: ProbeNetwork) -> dict:
     """[Roux-review] Eqs. 23-29 (equal spheres, a = mean diameter)."""
     a = net.active
     fn, nn = net.fn[a], net.normal[a]
@@ -69,7 +69,7 @@ def voigt_formula(net: ContactNetwork) -> dict:
                 C44_voigt_eq28_no_spin=[float(C[k, k]) for k in (3, 4, 5)])
 
 
-def reuss_formula(net: ContactNetwork) -> dict:
+def reuss_formula(net: ProbeNetwork) -> dict:
     """[Roux-review] Eqs. 13 and 32."""
     a = net.active
     fn = net.fn[a]
@@ -86,14 +86,14 @@ def reuss_formula(net: ContactNetwork) -> dict:
     return dict(Z_tilde_5_3=float(Zt), S_P_reuss_eq32=float(SP), B_reuss_eq32=float(1 / SP))
 
 
-def _backbone_pressure(net: ContactNetwork) -> float:
+def _backbone_pressure(net: ProbeNetwork) -> float:
     """tr(sigma)/d of the backbone contacts (Pa; N/m in 2D)."""
     a = net.active
     f = net.fn[a, None] * net.normal[a] + net.ft[a]
     return float(np.einsum("ca,ca->", f, net.branch[a]) / (net.dimension * net.volume))
 
 
-def voigt_discrete(net: ContactNetwork) -> dict:
+def voigt_discrete(net: ProbeNetwork) -> dict:
     """Exact affine (Voigt) moduli of the network: without and with the optimal common spin."""
     lay = layout_of(net)
     G = rigidity_matrix(net, lay)
@@ -114,7 +114,7 @@ def voigt_discrete(net: ContactNetwork) -> dict:
     return out
 
 
-def reuss_discrete(net: ContactNetwork) -> dict:
+def reuss_discrete(net: ProbeNetwork) -> dict:
     a = net.active
     fn, kn, kt = net.fn[a], net.kn[a], net.kt[a]
     ft2 = np.sum(net.ft[a] ** 2, axis=1)
@@ -128,7 +128,7 @@ def reuss_discrete(net: ContactNetwork) -> dict:
                 backbone_pressure=P)
 
 
-def estimates(net: ContactNetwork) -> dict:
+def estimates(net: ProbeNetwork) -> dict:
     out = {}
     out.update(voigt_discrete(net))
     out.update(reuss_discrete(net))

@@ -35,6 +35,7 @@ with several states a linear fit g_a = c (z - z0) (z = z* frictionless, z** fric
 """
 from __future__ import annotations
 
+import dataclasses
 import argparse
 import json
 import sys
@@ -44,7 +45,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .network import ContactNetwork, pin
+from .network import ProbeNetwork, pin
 from .rigidity import rigidity_matrix
 from .solvers import SolveError
 
@@ -101,7 +102,7 @@ def sparse_indeterminacy(G, basis=None, tau: float = 1e-9) -> dict:
     return out
 
 
-def network_indeterminacy(net: ContactNetwork, strain: bool = False, tau: float = 1e-9,
+def network_indeterminacy(net: ProbeNetwork, strain: bool = False, tau: float = 1e-9,
                           pin_translation: bool = False) -> dict:
     """k and h of the pinned backbone (rattlers out, 2-coordinated spins and frictionless
     rotations pinned; global translations free unless ``pin_translation``; strain DOFs
@@ -134,7 +135,7 @@ def network_indeterminacy(net: ContactNetwork, strain: bool = False, tau: float 
     return r
 
 
-def reduced_shear_modulus(net: ContactNetwork, shear_modulus: float) -> float:
+def reduced_shear_modulus(net: ProbeNetwork, shear_modulus: float) -> float:
     """g_a = G a^(d-2) / (Phi <K_N>) (module doc): G a/(Phi <K_N>) in 3D, G/(Phi <K_N>) in 2D."""
     a = 2.0 * net.radius[~net.rattler].mean()
     return float(shear_modulus * a ** (net.dimension - 2)
@@ -214,7 +215,7 @@ if __name__ == "__main__":
     sys.exit(main())
 
 
-def dilute(net: ContactNetwork, n_remove: int, seed: int = 0) -> ContactNetwork:
+def dilute(net: ProbeNetwork, n_remove: int, seed: int = 0) -> ProbeNetwork:
     """A copy of ``net`` with ``n_remove`` random backbone contacts deleted and the rattlers
     recomputed (a numerical experiment on the G proportional to H relation: the stiffness
     K(1) needs no force balance, so the diluted network is probed as it is)."""
@@ -225,12 +226,7 @@ def dilute(net: ContactNetwork, n_remove: int, seed: int = 0) -> ContactNetwork:
     drop = rng.choice(act, size=min(int(n_remove), len(act)), replace=False)
     keep = np.ones(net.nc, bool)
     keep[drop] = False
-    b = ContactNetwork(net.radius, net.lengths, net.fixed, net.i[keep], net.j[keep],
-                       net.image[keep], net.branch[keep], net.normal[keep], net.overlap[keep],
-                       net.kn[keep], net.kt[keep], net.fn[keep], net.ft[keep], net.friction,
-                       net.frictional, net.solid_fraction, net.young_modulus,
-                       net.poisson_ratio, net.density, position=net.position, mass=net.mass,
-                       law=net.law, fcoh=None if net.fcoh is None else net.fcoh[keep],
-                       dimension=net.dimension)
+    b = dataclasses.replace(net, contacts=net.contacts.subset(keep), rattler=None,
+                            active=None)
     remove_rattlers(b, rattler_min_contacts(net.dimension, net.frictional))
     return b

@@ -38,14 +38,14 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .network import ContactNetwork, Pinning, pin, tangential_name
+from .network import ProbeNetwork, Pinning, pin, tangential_name
 from .rigidity import rigidity_matrix
 from .solvers import (AmgPreconditioner, SolveError, grain_aggregates, grain_of_free_dofs,
                       rigid_body_modes)
 from .stiffness import geometric_stiffness, structural_stiffness
 
 
-def pinned_stiffness(net: ContactNetwork, geometric: bool = False,
+def pinned_stiffness(net: ProbeNetwork, geometric: bool = False,
                      pinning: Pinning | None = None):
     """(K1_free, K_free, pinning) at fixed cell: K(1) and the matrix analysed (K(1) or
     K(1) + K(2)) restricted to the free DOFs."""
@@ -64,7 +64,7 @@ def pinned_stiffness(net: ContactNetwork, geometric: bool = False,
 INERTIA_FACTOR = {3: 0.4, 2: 0.5}
 
 
-def grain_masses(net: ContactNetwork) -> np.ndarray:
+def grain_masses(net: ProbeNetwork) -> np.ndarray:
     """(N,) masses (kg): ``net.mass``, or from the density (3D spheres only; a 2D network
     must carry its masses, per unit thickness)."""
     if net.mass is not None:
@@ -75,7 +75,7 @@ def grain_masses(net: ContactNetwork) -> np.ndarray:
     return net.density * 4 / 3 * np.pi * net.radius ** 3
 
 
-def free_masses(net: ContactNetwork, pinning: Pinning) -> np.ndarray:
+def free_masses(net: ProbeNetwork, pinning: Pinning) -> np.ndarray:
     """Diagonal of P^T M P (exact: every column of P lives on one grain, unit norm, and the
     rotational inertia of a sphere is isotropic; a disk has one rotation)."""
     lay = pinning.layout
@@ -109,7 +109,7 @@ def density_of_states(omega: np.ndarray, bins: int = 40) -> dict:
     return dict(bin_edges=edges.tolist(), density=hist.tolist())
 
 
-def lowest_modes(net: ContactNetwork, count: int = 20, geometric: bool = False,
+def lowest_modes(net: ProbeNetwork, count: int = 20, geometric: bool = False,
                  dense_max: int = 2500, tol: float = 1e-6, maxiter: int = 400,
                  n_probes: int = 32, seed: int = 0, return_vectors: bool = False) -> dict:
     """Lowest ``count`` eigenpairs of the pinned network at fixed cell (module doc)."""
@@ -226,7 +226,7 @@ def lowest_modes(net: ContactNetwork, count: int = 20, geometric: bool = False,
     return out
 
 
-def record_modes(path, net: ContactNetwork, result: dict, overwrite: bool = False,
+def record_modes(path, net: ProbeNetwork, result: dict, overwrite: bool = False,
                  max_modes: int = 20) -> None:
     """Grains and the translation field of each mode as arrows (rerun)."""
     from openmm_gran.recording import Recorder

@@ -223,7 +223,7 @@ def condense(K, strain_cols: np.ndarray, volume: float, direct_max: int = 6000,
 
 def compute_moduli(net, geometric: bool = False, direct_max: int = 6000,
                    pinning=None) -> dict:
-    """Moduli of the pinned backbone network (a :class:`probes.network.ContactNetwork`;
+    """Moduli of the pinned backbone network (a :class:`probes.network.ProbeNetwork`;
     ``pinning``: its :class:`probes.network.Pinning`, default ``pin(net, strain=True)``);
     returns a dict (see the contract)."""
     import scipy.sparse as sp

@@ -43,11 +43,13 @@ so the 3D two-contact pinning does not apply.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
 
+from openmm_gran.network import ContactNetwork
 from openmm_gran.state import State
 
 
@@ -72,26 +74,24 @@ def rattler_min_contacts(dimension: int, frictional: bool) -> int:
 
 
 @dataclass
-class ContactNetwork:
-    """Contacts of a packing (arrays of length Nc) plus grain data (length N).
+class ProbeNetwork:
+    """The contact network as the probes see it: a view of the project's one contact type
+    (:class:`openmm_gran.network.ContactNetwork`, ``contacts``, not a copy of it) with the
+    grain data and the backbone: the rattlers (N,) and the ``active`` contacts (Nc,) that
+    the pinning (:func:`pin`) keeps.
+
+    ``i``, ``j``, ``image``, ``branch``, ``normal``, ``overlap``, ``kn``, ``fn`` (net normal
+    force), ``fcoh`` (its capillary part) and, when ``frictional``, ``kt`` and ``ft`` (the
+    tangential force by i on j) are the arrays of ``contacts``; a network probed without
+    friction (``frictional`` False) reads K_T = 0 and F_T = 0.
 
     ``dimension`` 3 (spheres) or 2 (disks in the plane z = 0: every z component of the
     (Nc, 3) and (N, 3) arrays is 0, ``volume`` is the area L_x L_y in m^2; module doc)."""
 
+    contacts: ContactNetwork    # the one contact type (openmm_gran.network)
     radius: np.ndarray          # (N,)
     lengths: np.ndarray         # (3,)
     fixed: np.ndarray           # (N,) bool
-    i: np.ndarray               # (Nc,)
-    j: np.ndarray
-    image: np.ndarray           # (Nc, 3)
-    branch: np.ndarray          # r_ij (Nc, 3)
-    normal: np.ndarray          # n_ij (Nc, 3)
-    overlap: np.ndarray         # h (Nc,)
-    kn: np.ndarray              # K_N (Nc,)
-    kt: np.ndarray              # K_T (Nc,)
-    fn: np.ndarray              # F_N (Nc,)
-    ft: np.ndarray              # F_T (Nc, 3), tangential force by i on j
-    friction: float = 0.3
     frictional: bool = True     # tangential stiffness and rotations enter
     solid_fraction: float = float("nan")
     young_modulus: float = float("nan")
@@ -102,17 +102,43 @@ class ContactNetwork:
     position: np.ndarray = field(default=None)  # (N, 3) grain centres (wrapped as stored)
     mass: np.ndarray = field(default=None)      # (N,) kg
     law: object = field(default=None)           # the ContactLaw (openmm_gran.models)
-    fcoh: np.ndarray = field(default=None)      # (Nc,) capillary part of fn (N, <= 0)
     dimension: int = 3                          # 3 spheres, 2 disks (module doc)
 
     def __post_init__(self):
         self.dimension = check_dimension(self.dimension)
+        self._no_tangential = None
         if self.dimension == 2:
             for name in ("branch", "normal", "ft", "position"):
                 a = getattr(self, name)
                 if a is not None and len(a) and np.any(np.asarray(a)[:, 2] != 0):
                     raise ValueError(f"2D network: {name} has non-zero z components "
                                      "(disks lie in the plane z = 0)")
+
+    # ------------------------------------------------ the contacts' arrays (views)
+    i = property(lambda self: self.contacts.pairs[:, 0])
+    j = property(lambda self: self.contacts.pairs[:, 1])
+    image = property(lambda self: self.contacts.image)
+    branch = property(lambda self: self.contacts.branch)
+    normal = property(lambda self: self.contacts.normal)
+    overlap = property(lambda self: self.contacts.overlap)
+    kn = property(lambda self: self.contacts.kn)
+    fn = property(lambda self: self.contacts.normal_force)
+    fcoh = property(lambda self: self.contacts.cohesion_force)
+    friction = property(lambda self: float(self.contacts.friction))
+
+    def _zeros(self, name):
+        if self._no_tangential is None:
+            nc = self.contacts.n_contacts
+            self._no_tangential = {"kt": np.zeros(nc), "ft": np.zeros((nc, 3))}
+        return self._no_tangential[name]
+
+    @property
+    def kt(self) -> np.ndarray:
+        return self.contacts.kt if self.frictional else self._zeros("kt")
+
+    @property
+    def ft(self) -> np.ndarray:
+        return self.contacts.tangential_force if self.frictional else self._zeros("ft")
 
     @property
     def sliding(self) -> np.ndarray:
@@ -155,16 +181,12 @@ class ContactNetwork:
         return (np.bincount(self.i[a], minlength=self.n)
                 + np.bincount(self.j[a], minlength=self.n))
 
-    def backbone(self) -> "ContactNetwork":
+    def backbone(self) -> "ProbeNetwork":
         """The same network restricted to backbone contacts (grains keep their indices)."""
         a = self.active
-        return ContactNetwork(
-            self.radius, self.lengths, self.fixed, self.i[a], self.j[a], self.image[a],
-            self.branch[a], self.normal[a], self.overlap[a], self.kn[a], self.kt[a],
-            self.fn[a], self.ft[a], self.friction, self.frictional, self.solid_fraction,
-            self.young_modulus, self.poisson_ratio, self.density, self.rattler.copy(),
-            np.ones(int(a.sum()), bool), self.position, self.mass, self.law,
-            None if self.fcoh is None else self.fcoh[a], self.dimension)
+        return dataclasses.replace(self, contacts=self.contacts.subset(a),
+                                   rattler=self.rattler.copy(),
+                                   active=np.ones(int(a.sum()), bool))
 
     def summary(self) -> dict:
         """z, z*, x0, x2 and counts (definitions of [Roux-lectures-2], [Roux-review])."""
@@ -194,7 +216,7 @@ def tangential_name(net) -> str:
 
 
 def contact_network(state: State, tangential: str | None = None,
-                    rattler_rule: str | None = None) -> ContactNetwork:
+                    rattler_rule: str | None = None) -> ProbeNetwork:
     """Build the contact network of ``state`` and flag its rattlers.
 
     The contacts, K_N, K_T, forces and the frictionless/sliding status come from the one
@@ -206,8 +228,6 @@ def contact_network(state: State, tangential: str | None = None,
     rattler_rule: "frictional" (< 2 contacts) | "frictionless" (< d + 1 contacts); default
     follows the law.
     """
-    import dataclasses
-
     from openmm_gran.network import contacts_of_state
     from openmm_gran.state import TANGENTIAL_MODELS
 
@@ -243,11 +263,23 @@ def _pad3(a, name, rows):
     return np.concatenate([a, np.zeros((rows, 1))], axis=1) if a.shape[1] == 2 else a.copy()
 
 
+def _in_3d(contacts: ContactNetwork) -> ContactNetwork:
+    """``contacts`` itself, or (when it was given (Nc, 2) vectors of disks) a copy with
+    their zero z components added."""
+    nc = contacts.n_contacts
+    vectors = ("image", "branch", "normal", "tangential_force")
+    if all(np.shape(getattr(contacts, k)) == (nc, 3) for k in vectors):
+        return contacts
+    padded = {k: _pad3(getattr(contacts, k), k, nc) for k in vectors}
+    padded["image"] = padded["image"].astype(np.int64)
+    return dataclasses.replace(contacts, **padded)
+
+
 def from_contacts(contacts, radius, lengths, position=None, mass=None, fixed=None,
                   law=None, solid_fraction: float = float("nan"),
                   young_modulus: float = float("nan"), poisson_ratio: float = float("nan"),
                   density: float = float("nan"), rattler_rule: str | None = None,
-                  frictional: bool | None = None) -> ContactNetwork:
+                  frictional: bool | None = None) -> ProbeNetwork:
     """The probes' network of an :class:`openmm_gran.network.ContactNetwork` (the project's
     one contact type, with its ``dimension``) plus the grain data, rattlers flagged.
 
@@ -272,24 +304,14 @@ def from_contacts(contacts, radius, lengths, position=None, mass=None, fixed=Non
     if dim == 2 and not np.isclose(float(np.prod(L[:2])), float(contacts.volume), rtol=1e-9):
         raise ValueError(f"2D network: contacts.volume = {contacts.volume} is not the cell "
                          f"area L_x L_y = {np.prod(L[:2])}")
-    nc = contacts.n_contacts
-    pairs = np.asarray(contacts.pairs, np.int64).reshape(-1, 2)
     frictional = (not contacts.frictionless) if frictional is None else bool(frictional)
-    ft = _pad3(contacts.tangential_force, "tangential_force", nc)
-    if not frictional:
-        ft[:] = 0.0
-    net = ContactNetwork(
-        radius, L, np.zeros(n, bool) if fixed is None else np.asarray(fixed, bool).copy(),
-        pairs[:, 0].copy(), pairs[:, 1].copy(), _pad3(contacts.image, "image", nc).astype(np.int64),
-        _pad3(contacts.branch, "branch", nc), _pad3(contacts.normal, "normal", nc),
-        np.asarray(contacts.overlap, float).copy(), np.asarray(contacts.kn, float).copy(),
-        np.asarray(contacts.kt, float).copy() if frictional else np.zeros(nc),
-        np.asarray(contacts.normal_force, float).copy(), ft, float(contacts.friction),
+    net = ProbeNetwork(
+        _in_3d(contacts), radius, L,
+        np.zeros(n, bool) if fixed is None else np.asarray(fixed, bool).copy(),
         frictional, float(solid_fraction), young_modulus, poisson_ratio, density,
         position=None if position is None else _pad3(position, "position", n),
         mass=None if mass is None else np.asarray(mass, float).copy(), law=law,
-        fcoh=None if contacts.cohesion_force is None
-        else np.asarray(contacts.cohesion_force, float).copy(), dimension=dim)
+        dimension=dim)
     if rattler_rule not in (None, "frictional", "frictionless"):
         raise ValueError(f"rattler_rule must be 'frictional' or 'frictionless', got "
                          f"{rattler_rule!r}")
@@ -298,7 +320,7 @@ def from_contacts(contacts, radius, lengths, position=None, mass=None, fixed=Non
     return net
 
 
-def remove_rattlers(net: ContactNetwork, min_contacts: int) -> int:
+def remove_rattlers(net: ProbeNetwork, min_contacts: int) -> int:
     """Flag rattlers with :func:`openmm_gran.measures.rattlers` (iterative removal of grains
     with fewer than ``min_contacts`` contacts with the remaining grains) and deactivate their
     contacts. Fixed grains are supports, never rattlers: each gets ``min_contacts`` dummy
@@ -381,7 +403,7 @@ class DofLayout:
         return self.rot0 + self.n_rot * np.asarray(g)[..., None] + np.arange(self.n_rot)
 
 
-def layout_of(net: "ContactNetwork", strain: bool = True) -> DofLayout:
+def layout_of(net: "ProbeNetwork", strain: bool = True) -> DofLayout:
     """The full DOF layout of a network (rotations when frictional, its dimension)."""
     return DofLayout(net.n, rotations=net.frictional, strain=strain, dimension=net.dimension)
 
@@ -400,7 +422,7 @@ class Pinning:
         return self.basis.shape[1]
 
 
-def pin(net: ContactNetwork, strain: bool = True, pin_translation: bool = True,
+def pin(net: ProbeNetwork, strain: bool = True, pin_translation: bool = True,
         pin_two_coordinated: bool = True) -> Pinning:
     """Pinned DOF basis of the backbone network (see the module docstring). In 2D there is
     no two-contact rotation to pin (module doc): ``pin_two_coordinated`` acts in 3D only."""
@@ -457,7 +479,7 @@ def pin(net: ContactNetwork, strain: bool = True, pin_translation: bool = True,
     return Pinning(lay, P, report, strain_cols)
 
 
-def _two_contact_axes(net: ContactNetwork, grains: np.ndarray) -> np.ndarray:
+def _two_contact_axes(net: ProbeNetwork, grains: np.ndarray) -> np.ndarray:
     """Unit axis through the two contact points of each 2-coordinated grain."""
     a = net.active
     gi, gj, nn = net.i[a], net.j[a], net.normal[a]

@@ -28,10 +28,10 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from .network import ContactNetwork, DofLayout
+from .network import ProbeNetwork, DofLayout
 
 
-def tangent_basis(net: ContactNetwork):
+def tangent_basis(net: ProbeNetwork):
     """(t1, t2) per contact, orthonormal with n (3D)."""
     if net.dimension != 3:
         raise ValueError("tangent_basis: a 3D basis (t1, t2); use contact_directions in 2D")
@@ -54,7 +54,7 @@ def plane_tangent(normal: np.ndarray) -> np.ndarray:
     return t
 
 
-def contact_directions(net: ContactNetwork, frictional: bool | None = None) -> list:
+def contact_directions(net: ProbeNetwork, frictional: bool | None = None) -> list:
     """The row directions of G per contact, each (Nc, 3): [n] frictionless; [n, t1, t2]
     (3D, :func:`tangent_basis`) or [n, e_z x n] (2D) frictional."""
     frictional = net.frictional if frictional is None else frictional
@@ -75,7 +75,7 @@ def strain_coefficients(v: np.ndarray, r: np.ndarray, dimension: int = 3) -> np.
                      for a, b in VOIGT[check_dimension(dimension)]], axis=1)
 
 
-def rigidity_matrix(net: ContactNetwork, layout: DofLayout | None = None,
+def rigidity_matrix(net: ProbeNetwork, layout: DofLayout | None = None,
                     backbone_only: bool = True) -> sp.csr_matrix:
     """Sparse G (m*Nc x layout.size) of the (backbone) contacts of ``net``.
 

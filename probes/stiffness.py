@@ -11,22 +11,22 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from .network import ContactNetwork, DofLayout, layout_of
+from .network import ProbeNetwork, DofLayout, layout_of
 from .rigidity import contact_directions, rigidity_matrix, strain_coefficients
 
 
-def sliding_contacts(net: ContactNetwork) -> np.ndarray:
+def sliding_contacts(net: ProbeNetwork) -> np.ndarray:
     """Contacts at the Coulomb limit, as the contact law decides
     (:meth:`openmm_gran.models.ContactLaw.sliding`, carried by the network)."""
     return net.sliding
 
 
-def rows_per_contact(net: ContactNetwork) -> int:
+def rows_per_contact(net: ProbeNetwork) -> int:
     """Rows of G per contact: 1 frictionless, d frictional (n, then d - 1 tangents)."""
     return net.dimension if net.frictional else 1
 
 
-def slip_sign(net: ContactNetwork, backbone_only: bool = True) -> np.ndarray:
+def slip_sign(net: ProbeNetwork, backbone_only: bool = True) -> np.ndarray:
     """s = sign(F_T . t1) per contact (+1 where F_T = 0): t1 is F_T/|F_T| in 3D, so s = +1
     there; in 2D t = e_z x n is fixed and F_T = s |F_T| t."""
     sel = net.active if (backbone_only and net.active is not None) else np.ones(net.nc, bool)
@@ -36,7 +36,7 @@ def slip_sign(net: ContactNetwork, backbone_only: bool = True) -> np.ndarray:
     return np.where(np.einsum("ca,ca->c", net.ft[sel], t1) < 0, -1.0, 1.0)
 
 
-def plastic_contacts(net: ContactNetwork, dU, backbone_only: bool = True) -> np.ndarray:
+def plastic_contacts(net: ProbeNetwork, dU, backbone_only: bool = True) -> np.ndarray:
     """Contacts (of the backbone, in G's row order) at the Coulomb limit that the relative
     displacement increment dU (rows (n, t1[, t2]) per contact) loads plastically:
     s K_T dU_t1 - mu K_N dU_n > 0, i.e. |F_T| would grow faster than mu F_N, with
@@ -50,7 +50,7 @@ def plastic_contacts(net: ContactNetwork, dU, backbone_only: bool = True) -> np.
     return sliding_contacts(net)[sel] & (s * kt * d[:, 1] - net.friction * kn * d[:, 0] > 0)
 
 
-def contact_stiffness(net: ContactNetwork, backbone_only: bool = True,
+def contact_stiffness(net: ProbeNetwork, backbone_only: bool = True,
                       dU: np.ndarray | None = None) -> sp.spmatrix:
     """Contact stiffness matrix Kc in the row basis of G ((n, t1, t2) per contact in 3D,
     (n, t) in 2D, or n frictionless).
@@ -81,7 +81,7 @@ def contact_stiffness(net: ContactNetwork, backbone_only: bool = True,
     return sp.csr_matrix((vals, (rows, cols)), shape=(m * nc, m * nc))
 
 
-def structural_stiffness(net: ContactNetwork, layout: DofLayout | None = None,
+def structural_stiffness(net: ProbeNetwork, layout: DofLayout | None = None,
                          G=None) -> sp.csr_matrix:
     """K(1) = G^T Kc G with the elastic contact stiffness (sparse, symmetric)."""
     if G is None:
@@ -90,7 +90,7 @@ def structural_stiffness(net: ContactNetwork, layout: DofLayout | None = None,
     return sp.csr_matrix(G.T @ (Kc @ G))
 
 
-def geometric_stiffness(net: ContactNetwork, layout: DofLayout | None = None) -> sp.csr_matrix:
+def geometric_stiffness(net: ProbeNetwork, layout: DofLayout | None = None) -> sp.csr_matrix:
     """Geometric stiffness K(2) of spheres ([Roux-lectures-1]); disks in 2D.
 
     Normal forces: F_N n follows the rotation of n, dn = (1/r)(1 - nn) dr with the change of

@@ -71,7 +71,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .network import ContactNetwork, pin
+from .network import ProbeNetwork, pin
 from .rigidity import rigidity_matrix
 from .solvers import BorderedLU, SolveError
 from .stiffness import (contact_stiffness, plastic_contacts, rows_per_contact, slip_sign,
@@ -81,7 +81,7 @@ from .stiffness import (contact_stiffness, plastic_contacts, rows_per_contact, s
 class StressProbe:
     """The pinned network with free strain, ready for stress increments."""
 
-    def __init__(self, net: ContactNetwork, shear_free: bool = True):
+    def __init__(self, net: ProbeNetwork, shear_free: bool = True):
         self.net = net
         self.shear_free = bool(shear_free)
         self.pinning = pin(net, strain=True)
@@ -177,7 +177,7 @@ class StressProbe:
         return out
 
 
-def _plastic_stiffness(net: ContactNetwork, plastic) -> sp.csr_matrix:
+def _plastic_stiffness(net: ProbeNetwork, plastic) -> sp.csr_matrix:
     """Contact stiffness with the given backbone contacts sliding (t1 row (s mu K_N, 0[, 0]))."""
     sel = net.active
     nc = int(sel.sum())
@@ -224,7 +224,7 @@ def _in_plane(v, axis: int, dimension: int) -> list:
     return [float(v[axis]), float((v[lat[0]] + v[lat[1]]) / np.sqrt(2))]
 
 
-def probe_campaign(net: ContactNetwork, count: int = 16, amplitude: float = 100.0,
+def probe_campaign(net: ProbeNetwork, count: int = 16, amplitude: float = 100.0,
                    axis: int = 2, probe: StressProbe | None = None,
                    solved: dict | None = None) -> dict:
     """All directions; ``solved`` (direction index -> result of StressProbe.solve, e.g.

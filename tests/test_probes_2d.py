@@ -24,7 +24,7 @@ from probes.indeterminacy import network_indeterminacy, sparse_indeterminacy
 from probes.modes import lowest_modes
 from probes.moduli import (compute_moduli, elastic_compliance, isotropic_averages,
                            network_compliance)
-from probes.network import (ContactNetwork, DofLayout, Pinning, from_contacts, layout_of,
+from probes.network import (ProbeNetwork, DofLayout, Pinning, from_contacts, layout_of,
                             pin)
 from probes.rigidity import indeterminacy, rigidity_matrix
 from probes.stiffness import (contact_stiffness, geometric_stiffness, plastic_contacts,
@@ -55,7 +55,7 @@ def contacts_2d(pos, radius, L, pairs, image, kn=KN, kt=0.0, ft=None, friction=0
                     frictionless=kt == 0.0, dimension=2)
 
 
-def net_2d(pos, radius, L, pairs, image, mass=None, **kw) -> ContactNetwork:
+def net_2d(pos, radius, L, pairs, image, mass=None, **kw) -> ProbeNetwork:
     c = contacts_2d(pos, radius, L, pairs, image, **kw)
     return from_contacts(c, radius, L, position=pos, mass=mass)
 
@@ -518,12 +518,13 @@ def test_voigt_reuss_bounds_symmetry_random_packing(phi, seed, alpha):
                                             rel=1e-12)
 
 
-def rotated(net: ContactNetwork, phi: float) -> ContactNetwork:
+def rotated(net: ProbeNetwork, phi: float) -> ProbeNetwork:
     Q = np.eye(3)
     Q[:2, :2] = rot2(phi)
     import dataclasses
-    return dataclasses.replace(net, branch=net.branch @ Q.T, normal=net.normal @ Q.T,
-                               ft=net.ft @ Q.T, position=net.position @ Q.T)
+    c = dataclasses.replace(net.contacts, branch=net.branch @ Q.T, normal=net.normal @ Q.T,
+                            tangential_force=net.ft @ Q.T)
+    return dataclasses.replace(net, contacts=c, position=net.position @ Q.T)
 
 
 def test_objectivity_rotated_network(packing):
