@@ -135,7 +135,8 @@ def read_frames(path, frames="all"):
 
     path = Path(path)
     state = load_state(path)
-    with h5py.File(path, "r") as f:
+    from .io import h5_errors
+    with h5_errors(path, "/trajectory"), h5py.File(path, "r") as f:
         has_traj = "trajectory" in f
     if frames == "state" or (frames == "all" and not has_traj):
         return state, [_state_frame(state)], None

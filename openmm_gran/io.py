@@ -9,7 +9,10 @@ The layout is specified in ``docs/FORMATS.md`` (section 1)::
     /contact_model             attrs friction, damping_ratio, tangential
     /contacts/{pairs, image, tangential_force} (+ normal_force, overlap ...)
 
-``load_state`` accepts every optional item absent and fills the documented default;
+``load_state`` accepts every optional item absent and fills the documented default; it
+refuses an attribute of /contact_model or a sub-model name that this reader does not know
+(naming it: a contact law the code cannot build is not silently replaced by another), and a
+damaged file (HDF5 errors while reading) with a one-line StateError naming the item;
 ``save_state`` never replaces an existing file unless asked to, and writes through a
 temporary file in the destination directory renamed into place, so that an interrupted
 write never leaves a truncated file nor destroys the previous one.
@@ -37,7 +40,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from .state import ContactModel, Contacts, Materials, State, StateError
+from .state import (COHESION_MODELS, NORMAL_MODELS, TANGENTIAL_MODELS, ContactModel,
+                    Contacts, Materials, State, StateError)
 
 FORMAT = "openmm-gran/state"
 VERSION = 1
@@ -57,6 +61,35 @@ _SKIP_GROUPS = ("trajectory", "engine_snapshot")  # snapshot: openmm_gran.snapsh
 #: defaults when absent
 _MODEL_FLOATS = ("surface_tension", "contact_angle", "bridge_volume", "tangential_ratio",
                  "normal_stiffness")
+#: string attributes of /contact_model naming a sub-model, with the names this code builds
+_MODEL_CHOICES = {"normal": NORMAL_MODELS, "tangential": TANGENTIAL_MODELS,
+                  "cohesion": COHESION_MODELS}
+#: every attribute of /contact_model this reader knows (any other one is refused)
+_MODEL_ATTRS = ("friction", "damping_ratio") + tuple(_MODEL_CHOICES) + _MODEL_FLOATS
+
+
+#: what h5py raises on a damaged file (bad object headers, B-trees, heaps, checksums)
+_H5_ERRORS = (OSError, KeyError, RuntimeError, ValueError, TypeError, IndexError)
+
+
+@contextlib.contextmanager
+def h5_errors(name, item: str | None = None):
+    """Turn the errors h5py raises on a damaged file into one StateError naming the file
+    (and the ``item`` being read, when given); a StateError passes unchanged."""
+    try:
+        yield
+    except StateError:
+        raise
+    except _H5_ERRORS as e:
+        what = f" while reading {item}" if item else ""
+        raise StateError(f"{name}: damaged or unreadable HDF5 file{what} "
+                         f"({type(e).__name__}: {_one_line(e)})") from None
+
+
+def _one_line(e) -> str:
+    text = str(e).strip().strip("'\"")
+    return " ".join(text.split()) or "no message"
+
 
 def load_state(path, validate: bool = True) -> State:
     """Read a state file; raise StateError naming the file and field on any problem.
@@ -73,7 +106,7 @@ def load_state(path, validate: bool = True) -> State:
         f = h5py.File(path, "r")
     except OSError as e:
         raise StateError(f"{path}: not a readable HDF5 file ({e})") from None
-    with f:
+    with f, h5_errors(path):
         state = read_state(f, name=str(path))
     if validate:
         try:
@@ -84,8 +117,17 @@ def load_state(path, validate: bool = True) -> State:
 
 
 def read_state(root: h5py.Group, name: str = "<hdf5>") -> State:
-    """Read a state from an open HDF5 file or group (no validation of the physics)."""
-    attrs = root.attrs
+    """Read a state from an open HDF5 file or group (no validation of the physics).
+
+    StateError naming the item on a missing, malformed or unknown item, and on a damaged
+    file (:func:`h5_errors`)."""
+    with h5_errors(name):
+        return _read_state(root, name)
+
+
+def _read_state(root, name):
+    with h5_errors(name, "the root attributes"):
+        attrs = dict(root.attrs.items())
     fmt = _attr_str(attrs.get("format"))
     if fmt is None:
         raise StateError(f"{name}: missing root attribute 'format' (expected {FORMAT!r}); "
@@ -138,22 +180,44 @@ def read_state(root: h5py.Group, name: str = "<hdf5>") -> State:
     cell = _dataset(root, "cell/matrix", name, required=True, shape=(dim, dim), where=where)
 
     cm = ContactModel()
-    if "contact_model" in root:
-        g = root["contact_model"]
+    if _exists(root, "contact_model", name):
+        with h5_errors(name, "/contact_model"):
+            g = root["contact_model"]
+            if not isinstance(g, h5py.Group):
+                raise StateError(f"{name}: /contact_model is a dataset, expected a group "
+                                 "with attributes")
+            ga = dict(g.attrs.items())
+        unknown = sorted(k for k in ga if k not in _MODEL_ATTRS)
+        if unknown:
+            raise StateError(
+                f"{name}: /contact_model has attribute{'s' if len(unknown) > 1 else ''} "
+                f"{', '.join(unknown)} that this version does not know (it knows "
+                f"{', '.join(_MODEL_ATTRS)}); a sub-model or parameter it cannot build "
+                "is refused rather than ignored")
+        subs = {}
+        for key, choices in _MODEL_CHOICES.items():
+            v = ga.get(key)
+            if v is None:
+                subs[key] = getattr(cm, key)
+                continue
+            text = _attr_str(v)
+            if not isinstance(text, str) or text not in choices:
+                raise StateError(f"{name}: attribute {key} of /contact_model is {text!r}: "
+                                 f"not a {key} sub-model this version knows "
+                                 f"({', '.join(choices)})")
+            subs[key] = text
         cm = ContactModel(
-            friction=_attr_float(g.attrs, "friction", cm.friction, name, "/contact_model"),
-            damping_ratio=_attr_float(g.attrs, "damping_ratio", cm.damping_ratio, name,
+            friction=_attr_float(ga, "friction", cm.friction, name, "/contact_model"),
+            damping_ratio=_attr_float(ga, "damping_ratio", cm.damping_ratio, name,
                                       "/contact_model"),
-            tangential=_attr_str(g.attrs.get("tangential")) or cm.tangential,
-            cohesion=_attr_str(g.attrs.get("cohesion")) or cm.cohesion,
-            normal=_attr_str(g.attrs.get("normal")) or cm.normal,
-            **{k: _attr_float(g.attrs, k, getattr(cm, k), name, "/contact_model")
+            **subs,
+            **{k: _attr_float(ga, k, getattr(cm, k), name, "/contact_model")
                for k in _MODEL_FLOATS})
         if np.isnan(cm.tangential_ratio):   # "not set" written as NaN: Mindlin's value
             cm.tangential_ratio = 0.0
 
     contacts = Contacts()
-    if "contacts/pairs" in root:
+    if _exists(root, "contacts/pairs", name):
         pairs = _dataset(root, "contacts/pairs", name, required=True, ndim=2, kind="int")
         nc = len(pairs)
         if pairs.shape[1] != 2:
@@ -171,7 +235,7 @@ def read_state(root: h5py.Group, name: str = "<hdf5>") -> State:
         contacts = Contacts(pairs, image, np.zeros((nc, dim)) if tf is None else tf)
     else:
         for other in ("contacts/image", "contacts/tangential_force"):
-            if other in root:
+            if _exists(root, other, name):
                 raise StateError(f"{name}: /{other} is present but /contacts/pairs is missing")
 
     extras = {}
@@ -180,14 +244,20 @@ def read_state(root: h5py.Group, name: str = "<hdf5>") -> State:
             extras[key] = _attr_value(value)
 
     def visit(p, obj):
-        if p.split("/")[0] in _SKIP_GROUPS:
-            return
         if isinstance(obj, h5py.Dataset) and p not in _KNOWN:
             extras[p] = obj[()]
         elif isinstance(obj, h5py.Group) and p != "contact_model" and len(obj.attrs):
             extras[p] = {k: _attr_value(v) for k, v in obj.attrs.items()}
 
-    root.visititems(visit)
+    with h5_errors(name, "the list of items"):
+        top = list(root.keys())
+    # /trajectory and the engine snapshot are read by their own modules, never here
+    for key in (k for k in top if k not in _SKIP_GROUPS):
+        with h5_errors(name, f"/{key}"):
+            obj = root[key]
+            visit(key, obj)
+            if isinstance(obj, h5py.Group):
+                obj.visititems(lambda p, o: visit(f"{key}/{p}", o))
 
     return State(radius=radius, position=position, cell=cell,
                  materials=Materials(E, nu, rho), velocity=velocity,
@@ -196,17 +266,22 @@ def read_state(root: h5py.Group, name: str = "<hdf5>") -> State:
                  extras=extras, dimension=dim)
 
 
+def _exists(root, path, name) -> bool:
+    with h5_errors(name, f"/{path}"):
+        return path in root
+
+
 def _dataset(root, path, name, required=False, shape=None, ndim=None, kind="float",
              where=""):
-    if path not in root:
+    if not _exists(root, path, name):
         if required:
             raise StateError(f"{name}: required dataset /{path} is missing")
         return None
-    obj = root[path]
-    if not isinstance(obj, h5py.Dataset):
-        raise StateError(f"{name}: /{path} is a group, expected a dataset")
-    a = obj[()]
-    a = np.asarray(a)
+    with h5_errors(name, f"/{path}"):
+        obj = root[path]
+        if not isinstance(obj, h5py.Dataset):
+            raise StateError(f"{name}: /{path} is a group, expected a dataset")
+        a = np.asarray(obj[()])
     if shape is not None and a.shape != tuple(shape):
         raise StateError(f"{name}: /{path} has shape {a.shape}, expected "
                          f"{tuple(shape)}{where}")

@@ -155,20 +155,36 @@ def _open(source):
     if isinstance(source, (str, Path)):
         if not Path(source).exists():
             raise FileNotFoundError(f"{source}: no such file")
-        return h5py.File(source, "r"), True
+        from .io import h5_errors
+        with h5_errors(source):
+            return h5py.File(source, "r"), True
     return source, False
+
+
+def _damaged(source):
+    """h5py errors of a damaged file -> one StateError naming the file (io.h5_errors)."""
+    from .io import h5_errors
+    name = source if isinstance(source, (str, Path)) else source.file.filename
+    return h5_errors(name, f"/{GROUP}")
 
 
 def n_frames(source) -> int:
     """Number of frames in /trajectory of a file (path or open h5py object)."""
     f, own = _open(source)
     try:
-        if GROUP not in f:
-            raise ValueError(f"{f.file.filename}: no /{GROUP} group")
-        return len(f[GROUP]["time"])
+        return _count(f, source)
     finally:
         if own:
             f.close()
+
+
+def _count(f, source) -> int:
+    with _damaged(source):
+        has = GROUP in f
+    if not has:
+        raise ValueError(f"{f.file.filename}: no /{GROUP} group")
+    with _damaged(source):
+        return len(f[GROUP]["time"])
 
 
 def read_frame(source, k: int) -> dict:
@@ -177,25 +193,24 @@ def read_frame(source, k: int) -> dict:
     pairs, image, normal_force, tangential_force, overlap for that frame)."""
     f, own = _open(source)
     try:
-        if GROUP not in f:
-            raise ValueError(f"{f.file.filename}: no /{GROUP} group")
-        g = f[GROUP]
-        nf = len(g["time"])
+        nf = _count(f, source)
         kk = k + nf if k < 0 else k
         if not 0 <= kk < nf:
             raise IndexError(f"frame {k} out of range: the trajectory has {nf} frames")
-        out = {"time": float(g["time"][kk]),
-               "dt": float(g.attrs.get("dt", np.nan))}
-        if "step" in g:
-            out["step"] = int(g["step"][kk])
-        for name in ("position", "velocity", "angular_velocity"):
-            if name in g:
-                out[name] = g[name][kk]
-        if "contacts" in g:
-            c = g["contacts"]
-            a, b = (int(x) for x in c["offsets"][kk:kk + 2])
-            out["contacts"] = {name: c[name][a:b] for name in _CONTACT_FIELDS if name in c}
-        return out
+        with _damaged(source):
+            g = f[GROUP]
+            out = {"time": float(g["time"][kk]),
+                   "dt": float(g.attrs.get("dt", np.nan))}
+            if "step" in g:
+                out["step"] = int(g["step"][kk])
+            for name in ("position", "velocity", "angular_velocity"):
+                if name in g:
+                    out[name] = g[name][kk]
+            if "contacts" in g:
+                c = g["contacts"]
+                a, b = (int(x) for x in c["offsets"][kk:kk + 2])
+                out["contacts"] = {name: c[name][a:b] for name in _CONTACT_FIELDS if name in c}
+            return out
     finally:
         if own:
             f.close()

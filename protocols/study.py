@@ -571,6 +571,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _main(args) -> int:
+    if Path(args.out).exists() and not Path(args.out).is_dir():
+        raise ProtocolError(f"--out {args.out}: is a file, not a study directory (give a "
+                            "new or an existing study directory)")
     text = Path(args.spec).read_text() if Path(args.spec).exists() else None
     spec = load_spec(args.spec)
     if args.workers is not None and args.workers < 1:
