@@ -6,7 +6,7 @@
     gran info STATE.h5 [--json]
     gran export IN.h5 --format lammps-dump|extxyz|vtu|lammps-data --out FILE [--frame all|state|K]
     gran import FILE --format lammps-data|lammps-dump --out OUT.h5 [--young PA ...]
-    gran plot TABLE.csv [--out FIG.png]
+    gran plot TABLE.csv [--out FIG.png|FIG.pdf|FIG.svg] [--dpi DPI] [--title TEXT]
 
 ``run`` continues the dynamics of IN with the cell held fixed and writes OUT.h5: the final
 state (``openmm-gran/state`` v1) plus ``/trajectory`` sampled every K steps, the first frame
@@ -21,8 +21,9 @@ x0, the backbone coordination z*, the stress tensor and pressure P of the contac
 stiffness number κ = (Ẽ/P)^(2/3) and the mean overlap h/a (a = diameter).
 
 ``export`` / ``import``: exchange with OVITO, ASE, ParaView and LAMMPS (docs/FORMATS.md
-section 4, :mod:`openmm_gran.exchange`). ``plot``: a PNG of a protocol's CSV table, the
-kind of table recognised from its columns (:mod:`openmm_gran.plotting`).
+section 4, :mod:`openmm_gran.exchange`). ``plot``: a figure of a protocol's CSV table in
+the format of the output's suffix, the kind of table recognised from its columns
+(:mod:`openmm_gran.plotting`).
 
 Bad inputs give a one-line message on standard error and exit status 2.
 """
@@ -40,6 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .clihelp import integer
 from .state import State, StateError
 
 EXIT_USAGE = 2
@@ -438,11 +440,15 @@ def cmd_import(args) -> int:
 
 def cmd_plot(args) -> int:
     from .io import check_writable
-    from .plotting import plot_table
+    from .plotting import check_image_path, plot_table
 
     out = args.out or str(Path(args.table).with_suffix(".png"))
+    check_image_path(out)
+    if not (math.isfinite(args.dpi) and args.dpi > 0):
+        raise CLIError(f"--dpi must be > 0, got {args.dpi:g}")
     check_writable(out, args.overwrite)
-    kind = plot_table(args.table, out, kind=args.kind, overwrite=args.overwrite)
+    kind = plot_table(args.table, out, kind=args.kind, overwrite=args.overwrite,
+                      title=args.title, dpi=args.dpi, dimension=args.dimension)
     print(f"wrote {out} ({kind} table)", file=sys.stderr)
     return 0
 
@@ -470,11 +476,11 @@ def build_parser() -> argparse.ArgumentParser:
                        "write the final state and /trajectory to OUT.")
     r.add_argument("input", metavar="IN.h5", help="input state file")
     r.add_argument("--out", required=True, metavar="OUT.h5", help="output state file")
-    r.add_argument("--steps", required=True, type=int, metavar="N",
-                   help="number of time steps (required)")
+    r.add_argument("--steps", required=True, type=integer, metavar="N",
+                   help="number of time steps (required; 100000 or 1e5)")
     r.add_argument("--dt", type=float, default=None, metavar="SECONDS",
                    help="time step (default: 0.05 sqrt(m/K_N), chosen by the engine)")
-    r.add_argument("--every", type=int, default=None, metavar="K",
+    r.add_argument("--every", type=integer, default=None, metavar="K",
                    help="steps between trajectory frames (default: steps/100)")
     r.add_argument("--platform", default="auto", metavar="NAME",
                    help="auto (default: CUDA if usable, else Numba), Numba, CUDA, OpenCL, "
@@ -500,7 +506,7 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Assemble N glass beads from a granular gas by "
                        "frictionless isotropic compression to PRESSURE, switch friction on, "
                        "equilibrate, and write OUT/example.h5 and OUT/example.rrd.")
-    e.add_argument("--grains", type=int, default=300, metavar="N",
+    e.add_argument("--grains", type=integer, default=300, metavar="N",
                    help="number of glass beads (diameter 1 mm)")
     e.add_argument("--pressure", type=float, default=1e4, metavar="PA",
                    help="isotropic pressure of the final state (Pa)")
@@ -586,16 +592,27 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--overwrite", action="store_true", help="replace an existing OUT.h5")
     m.set_defaults(func=cmd_import)
 
-    pl = sub.add_parser("plot", help="plot a protocol's CSV table to a PNG",
+    pl = sub.add_parser("plot", help="plot a protocol's CSV table (PNG, PDF, SVG, ...)",
                          description="Plot a CSV table written by a protocol (triaxial: "
                         "q/sigma3 and eps_v against eps_a; isotropic / oedometric: Phi, "
                         "z* and e against P; ...), recognising the kind of table from its "
-                        "columns.")
+                        "columns. The image format is that of the suffix of --out.")
     pl.add_argument("table", metavar="TABLE.csv", help="CSV table of a protocol")
     pl.add_argument("--out", default=None, metavar="FIG.png",
-                    help="output image (default: TABLE.png beside the table)")
+                    help="output image, in the format of its suffix (.png, .pdf, .svg, "
+                         ".eps, ...; default: TABLE.png beside the table)")
     pl.add_argument("--kind", default=None, choices=TABLE_KINDS,
                     help="kind of table (default: recognised from the columns)")
+    pl.add_argument("--dpi", type=float, default=120, metavar="DPI",
+                    help="resolution of raster images (dots per inch)")
+    pl.add_argument("--title", default=None,
+                    help="figure title (default: what the table is and its main "
+                         "parameter, e.g. 'triaxial compression at σ3 = 100 kPa')")
+    pl.add_argument("--dimension", type=int, default=None, choices=(2, 3),
+                    help="dimension of the states of the table, for the stress unit (3: "
+                         "Pa, 2: N/m); default: from the table (its sigma_zz column is NaN "
+                         "in 2D); an assembly table, which cannot tell, is labelled "
+                         "'Pa; N/m for disks'")
     pl.add_argument("--overwrite", action="store_true", help="replace an existing image")
     pl.set_defaults(func=cmd_plot)
     from .clihelp import use

@@ -331,8 +331,10 @@ def main(argv=None) -> int:
     if args.json:
         print(json.dumps(out))
     else:
-        print(f"B = {out['bulk_modulus']:.6g} Pa, G = {out['shear_modulus']:.6g} Pa, "
-              f"P = {out['pressure']:.6g} Pa, z = {out['coordination']:.4f}, "
+        # moduli and pressure of disks are forces per unit length (N/m)
+        unit = "Pa" if int(out.get("dimension", 3)) == 3 else "N/m"
+        print(f"B = {out['bulk_modulus']:.6g} {unit}, G = {out['shear_modulus']:.6g} {unit}, "
+              f"P = {out['pressure']:.6g} {unit}, z = {out['coordination']:.4f}, "
               f"z* = {out['backbone_coordination']:.4f}, x0 = {out['rattler_fraction']:.4f}")
     return 0
 

@@ -508,6 +508,7 @@ def _agitate(sim, steps, current, checkpoint, extras, progress, block):
 
 # ------------------------------------------------------------------ CLI
 def build_parser() -> argparse.ArgumentParser:
+    from openmm_gran.clihelp import integer
     p = argparse.ArgumentParser(  # HelpFormatter set by common.add_common_arguments
         prog="python -m protocols.assemble",
         description="Assemble an equilibrated isotropic packing of glass beads by recipe "
@@ -517,7 +518,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="assembly recipe of the reference studies (required; see the "
                         "module doc). L comes out at Φ ≈ 0.578 at 10 kPa on average, "
                         "above the reference's 0.571 ± 0.005 (README, 'Loose state L')")
-    p.add_argument("--grains", required=True, type=int, help="number of grains N")
+    p.add_argument("--grains", required=True, type=integer, metavar="N",
+                   help="number of grains (required)")
     p.add_argument("--pressure", type=float, default=None,
                    help="target pressure (Pa; required in 3D; in 2D, N/m, default K_N/kappa)")
     p.add_argument("--dimension", type=int, choices=(2, 3), default=3,
@@ -540,6 +542,7 @@ def build_parser() -> argparse.ArgumentParser:
                            "instead of --damping (converted to the damping ratio of the "
                            "Hertz contact, openmm_gran.models.damping; default: none)")
     p.add_argument("--polydispersity", type=float, default=None, dest="polydispersity_given",
+                   metavar="P",
                    help="diameters uniform in [a(1-p), a(1+p)] (default 0: monodisperse "
                         "spheres; 0.3 for disks: radii uniform in [R_min, 13 R_min/7])")
     p.add_argument("--diameter", type=float, default=common.DIAMETER, help="mean diameter (m)")
@@ -659,7 +662,8 @@ def _main(args) -> int:
     if table is not None:
         common.write_plot(args.plot, TABLE_COLUMNS, table, args.overwrite,
                           title=f"assembly, recipe {args.recipe}, N = {args.grains}, "
-                                f"P = {args.pressure:g} {common.stress_unit(args.dimension)}")
+                                f"P = {args.pressure:g} {common.stress_unit(args.dimension)}",
+                          dimension=args.dimension)
     ck.remove()
     print(f"recipe {args.recipe}: N={args.grains}  "
           + common.format_measures(m, int(getattr(state, "dimension", 3))))

@@ -657,19 +657,36 @@ def run_cli(prog: str, func, args) -> int:
             signal.signal(signal.SIGTERM, previous)
 
 
+def _plot_path(text: str) -> str:
+    """``type=`` of --plot: the suffix must be an image format (checked when the command
+    line is read, not after the run)."""
+    import argparse
+
+    from openmm_gran.plotting import PlotError, check_image_path
+    try:
+        check_image_path(text)
+    except PlotError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    return text
+
+
 def add_plot_argument(p, what: str = "the CSV table") -> None:
-    """``--plot FIG.png``: draw the table as a PNG (openmm_gran.plotting)."""
-    p.add_argument("--plot", default=None, metavar="FIG.png",
-                   help=f"also draw {what} as a PNG figure (matplotlib, units on the "
-                        "axes; the same as `gran plot TABLE.csv`); default: no figure")
+    """``--plot FIG.png``: draw the table as a figure (openmm_gran.plotting), in the
+    format of the suffix (.png, .pdf, .svg, ...)."""
+    p.add_argument("--plot", default=None, metavar="FIG.png", type=_plot_path,
+                   help=f"also draw {what} as a figure (matplotlib, units on the axes, "
+                        "the format of the suffix: .png, .pdf, .svg, ...; the same as "
+                        "`gran plot TABLE.csv`); default: no figure")
 
 
-def write_plot(path, columns, rows, overwrite: bool, title: str | None = None) -> None:
-    """Write the PNG of ``--plot`` (nothing when ``path`` is None)."""
+def write_plot(path, columns, rows, overwrite: bool, title: str | None = None,
+               dimension: int | None = None) -> None:
+    """Write the figure of ``--plot`` (nothing when ``path`` is None); ``dimension``: of
+    the states (stresses in Pa, or N/m for disks)."""
     if not path:
         return
     from openmm_gran.plotting import plot_rows
-    plot_rows(columns, rows, path, overwrite=overwrite, title=title)
+    plot_rows(columns, rows, path, overwrite=overwrite, title=title, dimension=dimension)
     print(f"wrote {path}", file=sys.stderr)
 
 
@@ -685,7 +702,8 @@ def add_common_arguments(p, inertial_default: float) -> None:
                    help="equilibrium: max net force / mean normal force (default 1e-3)")
     p.add_argument("--kinetic-tol", type=float, default=1e-6,
                    help="equilibrium: kinetic / elastic energy (default 1e-6)")
-    p.add_argument("--max-steps", type=int, default=50_000_000,
+    from openmm_gran.clihelp import HelpFormatter, integer, numbers
+    p.add_argument("--max-steps", type=integer, default=50_000_000,
                    help="give up equilibrating after this many time steps per stage")
     p.add_argument("--checkpoint-every", type=float, default=60.0, metavar="SECONDS",
                    help="write the checkpoint OUT.checkpoint.h5 every so many seconds "
@@ -697,8 +715,8 @@ def add_common_arguments(p, inertial_default: float) -> None:
                    help="write a rerun recording to this .rrd file (default: none)")
     p.add_argument("--overwrite", action="store_true", help="replace existing outputs")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
-    from openmm_gran.clihelp import HelpFormatter
     p.formatter_class = HelpFormatter
+    numbers(p)       # "--pressure -1e4" is a value (refused by its check), not an option
 
 
 def tolerances(args) -> Tolerances:

@@ -99,12 +99,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("input", metavar="IN.h5", help="initial state file (openmm-gran/state)")
     p.add_argument("--out", required=True, metavar="OUT.h5",
                    help="equilibrated state (HDF5, required)")
-    p.add_argument("--pressure", type=float, default=None,
-                   help="isotropic target stress (Pa); default: hold the cell as it is "
-                        "unless --stresses")
+    p.add_argument("--pressure", type=float, default=None, metavar="PA",
+                   help="isotropic target stress (Pa; N/m for a 2D state); default: the "
+                        "diagonal stress the state carries, unless --stresses")
     p.add_argument("--stresses", default=None, metavar="SXX,SYY,SZZ",
-                   help="principal stress targets (Pa, compression positive); default: "
-                        "--pressure")
+                   help="principal stress targets (Pa, compression positive; for a 2D "
+                        "state SXX,SYY in N/m); default: --pressure")
     p.add_argument("--friction", type=float, default=None, metavar="MU",
                    help="friction coefficient of the equilibrated state (-); default: "
                         "that of IN.h5")

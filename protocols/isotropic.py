@@ -1,7 +1,7 @@
 """Isotropic compression cycle ([Roux-review] section 3.2, Figs. 5-6; [Roux-lectures-2] "Solid fraction and
 coordination number in isotropic pressure cycle").
 
-    python -m protocols.isotropic IN.h5 --max-pressure PA --out-dir DIR --table OUT.csv
+    python -m protocols.isotropic IN.h5 --max-pressure PA --out DIR --table OUT.csv
         [--factor F] [--start-pressure PA] [--no-unload] [--inertial-number I]
         [--frozen-contacts] [--platform NAME] [--resume] [--overwrite]
 
@@ -10,7 +10,8 @@ factors ``F`` (default sqrt(10)) up to --max-pressure (100 MPa in the references
 level is exactly the maximum) and brought back down to P0 through the same levels. At each
 level the stress servo (strain rate bounded by the inertial number, default 1e-3) brings the
 cell to the level, the sample is equilibrated with the engine's criteria, and the state is
-saved as DIR/level-KK-{up,down}-P.h5. The table has one row per level: level, direction
+saved as DIR/level-KK-{up,down}-P.h5 (``--out DIR``; ``--out-dir``, its former name, is
+still accepted). The table has one row per level: level, direction
 (+1 up, -1 down), target pressure, measured pressure, phi, e, z, x0, z_star, kappa, eps_vol
 (1 - V/V0), equilibrated, steps.
 
@@ -28,6 +29,7 @@ files exist in DIR and continues from the last one with the time step of the run
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import sys
 from pathlib import Path
@@ -46,15 +48,18 @@ TABLE_COLUMNS = ["level", "direction", "target", "pressure", "phi", "e", "z", "x
 
 
 def pressure_levels(p0: float, p_max: float, factor: float = math.sqrt(10.0),
-                    unload: bool = True) -> list[tuple[float, int]]:
+                    unload: bool = True, unit: str = "Pa", names=("--max-pressure",
+                                                                  "the start pressure")
+                    ) -> list[tuple[float, int]]:
     """[(pressure, direction)]: p0 F, p0 F^2, ... up to p_max (included), then back down to
-    p0 through the same levels."""
-    common.positive("start pressure", p0)
+    p0 through the same levels. ``unit`` (Pa, N/m for disks) and ``names`` (of p_max and
+    p0) are those of the messages."""
+    common.positive(names[1], p0)
     if not factor > 1:
         raise ProtocolError(f"--factor must be > 1, got {factor}")
     if not p_max > p0:
-        raise ProtocolError(f"--max-pressure ({p_max:g} Pa) must exceed the start pressure "
-                            f"({p0:g} Pa)")
+        raise ProtocolError(f"{names[0]} ({p_max:g} {unit}) must exceed {names[1]} "
+                            f"({p0:g} {unit})")
     up = []
     p = p0
     while p * factor < p_max * (1 - 1e-9):
@@ -95,12 +100,11 @@ def stress_levels(state, levels, loading_for, *, out_dir=None, platform: str = "
             log(f"resuming after level {start - 1} ({levels[start - 1][0]:.4g} {unit})")
     rows = []
     if out_dir is not None:
+        _make_out_dir(out_dir, list(enumerate(levels))[start:], overwrite)
         for k in range(start):
             s = load_state(level_path(out_dir, k, *levels[k]))
             rows.append(_level_row(s, k, *levels[k], V0, bool(s.extras.get("equilibrated", 1)),
                                    0, axis))
-        for k in range(start, len(levels)):
-            check_writable(level_path(out_dir, k, *levels[k]), overwrite)
     states = []
     dt = float(state.extras.get("cycle_dt", 0.0)) or None if start else None
     sim = common.make_sim(state, platform, loading_for(levels[start][0]), dt) \
@@ -131,6 +135,22 @@ def stress_levels(state, levels, loading_for, *, out_dir=None, platform: str = "
     return final, rows, states
 
 
+def _make_out_dir(out_dir, levels, overwrite: bool) -> None:
+    """Make ``out_dir`` (when missing) and check that the files of ``levels`` [(k, (value,
+    direction))] can be written; a refusal leaves no directory behind."""
+    out_dir = Path(out_dir)
+    made = not out_dir.exists()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        for k, (p, d) in levels:
+            check_writable(level_path(out_dir, k, p, d), overwrite)
+    except BaseException:
+        if made:
+            with contextlib.suppress(OSError):
+                out_dir.rmdir()
+        raise
+
+
 def _level_row(st, k, p, d, V0, ok, steps, axis=2):
     """One row of TABLE_COLUMNS. Disks: stresses in N/m, sigma_zz NaN, K0 = σ_lateral/σ_axial
     with the one lateral axis, eps_vol = 1 - A/A0."""
@@ -159,7 +179,8 @@ def isotropic_cycle(state, max_pressure: float, *, factor: float = math.sqrt(10.
         sig = state.extras.get("cell/stress")
         p0 = float(np.trace(np.asarray(sig)[:dim, :dim]) / dim) if sig is not None else \
             common.state_measures(state)["pressure"]
-    levels = pressure_levels(p0, float(max_pressure), factor, unload)
+    levels = pressure_levels(p0, float(max_pressure), factor, unload,
+                             common.stress_unit(dim))
     return stress_levels(state, levels,
                          lambda p: Loading.isotropic(p, inertial_number, dimension=dim),
                          inertial_number=inertial_number, protocol="isotropic",
@@ -172,19 +193,30 @@ def build_parser() -> argparse.ArgumentParser:
                                             "sqrt(10), state saved at each level.")
     p.add_argument("input", metavar="IN.h5", help="initial state file (openmm-gran/state)")
     p.add_argument("--max-pressure", type=float, required=True, metavar="PA",
-                   help="highest pressure level (Pa, required)")
-    p.add_argument("--out-dir", required=True, help="directory of the level states")
-    p.add_argument("--table", required=True, help="CSV table, one row per level")
+                   help="highest pressure level (Pa; N/m for a 2D state; required)")
+    add_out_argument(p)
+    p.add_argument("--table", required=True, metavar="OUT.csv",
+                   help="CSV table, one row per level (required)")
     p.add_argument("--factor", type=float, default=math.sqrt(10.0),
                    help="ratio of two successive pressure levels (-)")
-    p.add_argument("--start-pressure", type=float, default=None,
-                   help="P0 (default: the target pressure of IN.h5 if it was assembled by "
-                        "protocols.assemble, else its measured pressure)")
+    p.add_argument("--start-pressure", type=float, default=None, metavar="PA",
+                   help="P0 (Pa; N/m for a 2D state; default: the target pressure of IN.h5 "
+                        "if it was assembled by protocols.assemble, else its measured "
+                        "pressure)")
     p.add_argument("--no-unload", action="store_true", help="loading branch only")
     common.add_plot_argument(p, "the table (Φ, z*, e, K0 against P)")
     common.add_frozen_argument(p)
     common.add_common_arguments(p, 1e-3)
     return p
+
+
+def add_out_argument(p) -> None:
+    """``--out DIR``, the directory of the level states (``--out-dir``, its former name,
+    accepted and left out of the help)."""
+    from openmm_gran.clihelp import hide_alias
+    hide_alias(p.add_argument("--out", "--out-dir", dest="out_dir", required=True,
+                              metavar="DIR", help="directory of the level states "
+                              "(required; made if missing)"), "--out-dir")
 
 
 def run_levels_command(args, cycle, target: float, start: float | None, describe) -> int:
@@ -193,8 +225,9 @@ def run_levels_command(args, cycle, target: float, start: float | None, describe
     (``describe(row)``), exit status 0 if every level reached equilibrium."""
     tol = common.tolerances(args)
     out_dir = Path(args.out_dir)
-    if not out_dir.is_dir():
-        out_dir.mkdir(parents=True)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ProtocolError(f"--out {out_dir}: is a file, not a directory for the level "
+                            "states")
     check_writable(args.table, args.overwrite)
     if getattr(args, "plot", None):
         check_writable(args.plot, args.overwrite)
@@ -206,9 +239,10 @@ def run_levels_command(args, cycle, target: float, start: float | None, describe
                        frozen_contacts=args.frozen_contacts,
                        log=lambda s: print(s, file=sys.stderr))
     common.write_csv(args.table, TABLE_COLUMNS, rows, args.overwrite)
-    common.write_plot(getattr(args, "plot", None), TABLE_COLUMNS, rows, args.overwrite,
-                      title=f"{Path(args.input).name}: stress levels")
     dim = int(getattr(state, "dimension", 3))
+    common.write_plot(getattr(args, "plot", None), TABLE_COLUMNS, rows, args.overwrite,
+                      title=f"{Path(args.input).name}: stress levels "
+                            f"({common.stress_unit(dim)})", dimension=dim)
     for r in rows:
         print(f"level {r[0]:2d} {'up  ' if r[1] > 0 else 'down'} {describe(r, dim)}")
     return 0 if all(r[15] for r in rows) else common.EXIT_NOT_EQUILIBRATED

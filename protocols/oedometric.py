@@ -1,7 +1,7 @@
 """Oedometric compression and unloading with K0 = σ_lateral/σ_axial recorded ([Roux-review] section
 3.2, Figs. 1, 3-4, 7).
 
-    python -m protocols.oedometric IN.h5 --max-axial-stress PA --out-dir DIR --table OUT.csv
+    python -m protocols.oedometric IN.h5 --max-axial-stress PA --out DIR --table OUT.csv
         [--factor F] [--start-stress PA] [--no-unload] [--inertial-number I]
         [--frozen-contacts] [--platform NAME] [--resume] [--overwrite]
 
@@ -9,7 +9,8 @@ The cell lengths along x and y are held fixed (ε2 = ε3 = 0) while σzz is serv
 through levels raised from the initial axial stress σ0 (or --start-stress) by factors F
 (default sqrt(10)) up to --max-axial-stress, then back down to σ0 (unloading). At each level
 the sample is equilibrated with the engine's criteria and saved as
-DIR/level-KK-{up,down}-S.h5. The table (columns of protocols.isotropic.TABLE_COLUMNS, with
+DIR/level-KK-{up,down}-S.h5 (``--out DIR``; ``--out-dir``, its former name, is still
+accepted). The table (columns of protocols.isotropic.TABLE_COLUMNS, with
 ``target`` the axial stress level) records K0 = (σxx + σyy)/(2 σzz) in column ``k0``, and
 phi, e (void ratio), z, x0, z*, kappa (of σzz... of the mean pressure), eps_vol = ε_axial.
 ``--frozen-contacts``: the contact list of the initial state is frozen for the whole cycle
@@ -30,7 +31,7 @@ import numpy as np
 from openmm_gran.cell import Loading
 
 from . import common
-from .isotropic import pressure_levels, run_levels_command, stress_levels
+from .isotropic import add_out_argument, pressure_levels, run_levels_command, stress_levels
 
 AXIS = 2      # the axial axis in 3D (z); disks: 1 (y), as in the biaxial test
 
@@ -58,7 +59,9 @@ def oedometric_cycle(state, max_axial_stress: float, *, factor: float = math.sqr
             from openmm_gran import measures
             sig = measures.network_stress(measures.contact_network(state))
         s0 = float(np.asarray(sig)[axis, axis])
-    levels = pressure_levels(s0, float(max_axial_stress), factor, unload)
+    levels = pressure_levels(s0, float(max_axial_stress), factor, unload,
+                             common.stress_unit(dim),
+                             ("--max-axial-stress", "the start axial stress"))
     return stress_levels(state, levels,
                          lambda s: oedometric_loading(s, inertial_number, dim),
                          inertial_number=inertial_number, protocol="oedometric", axis=axis,
@@ -71,15 +74,16 @@ def build_parser() -> argparse.ArgumentParser:
                                             "with K0 recorded, state saved at each level.")
     p.add_argument("input", metavar="IN.h5", help="initial state file (openmm-gran/state)")
     p.add_argument("--max-axial-stress", type=float, required=True, metavar="PA",
-                   help="highest axial stress level σzz (Pa, required)")
-    p.add_argument("--out-dir", required=True, metavar="DIR",
-                   help="directory of the level states (required)")
+                   help="highest axial stress level σzz (Pa; for a 2D state σyy, in N/m; "
+                        "required)")
+    add_out_argument(p)
     p.add_argument("--table", required=True, metavar="OUT.csv",
                    help="CSV table, one row per level (required)")
     p.add_argument("--factor", type=float, default=math.sqrt(10.0),
                    help="ratio of two successive axial stress levels (-)")
     p.add_argument("--start-stress", type=float, default=None, metavar="PA",
-                   help="first level σ0 (Pa); default: the measured σzz of IN.h5")
+                   help="first level σ0 (Pa; N/m for a 2D state); default: the measured "
+                        "axial stress of IN.h5 (σzz; σyy for disks)")
     p.add_argument("--no-unload", action="store_true",
                    help="loading branch only (default: load, then unload back to σ0)")
     common.add_plot_argument(p, "the table (Φ, z*, e, K0 against P)")

@@ -1,6 +1,6 @@
 """Triaxial compression at constant lateral stress ([Roux-lectures-2] "Triaxial compression", [Roux-review] 3.3, 5).
 
-    python -m protocols.triaxial IN.h5 --lateral-stress PA --axial-strain E --out OUT.h5
+    python -m protocols.triaxial IN.h5 [--lateral-stress PA] --axial-strain E --out OUT.h5
         --table OUT.csv [--inertial-number I] [--platform NAME]
         [--reversals E1,E2,...] [--stops E1,E2,...] [--row-strain D] [--rrd OUT.rrd]
         [--servo-relaxation R] [--frozen-contacts]
@@ -256,14 +256,15 @@ def triaxial(state, lateral_stress: float, axial_strain: float, *,
             # a run resumed while consolidating goes on consolidating (as it would have)
             if err > tol.stress or resume:
                 log(f"triaxial: initial stress off σ3 by {err:.2g}: isotropic "
-                    f"equilibration at {sig3:g} Pa first")
+                    f"equilibration at {sig3:g} {common.stress_unit(dim)} first")
                 rep, _ = common.equilibrate(
                     sim, tol, max_steps, progress=progress, desc="consolidating",
                     checkpoint=None if checkpoint is None
                     else (lambda s: checkpoint(s, ckpt_extras)))
                 if not rep.ok:
                     raise ProtocolError(f"could not equilibrate the sample at σ3 = {sig3:g} "
-                                        f"Pa within {max_steps} steps ({rep})")
+                                        f"{common.stress_unit(dim)} within {max_steps} steps "
+                                        f"({rep})")
             consolidated = True
             L0 = sim.lengths.copy()      # strains are counted from the consolidated state
             holder["L0"] = L0
@@ -395,7 +396,8 @@ def _creep_stop(sim, sig3, tol, max_steps, progress, log, perturbation=None, row
     sim.set_loading(Loading.mixed(_controls(sim.dimension, sig3, ("stress", szz)),
                                   max_inertial_number=1e-3))
     rep, steps = common.equilibrate(sim, tol, max_steps, progress=progress, desc="creep stop")
-    log(f"triaxial: creep stop at σzz={szz:.4g} Pa: "
+    log(f"triaxial: creep stop at σ{'zz' if ax == 2 else 'yy'}={szz:.4g} "
+        f"{common.stress_unit(sim.dimension)}: "
         f"{'equilibrium' if rep.ok else 'NOT equilibrated'} after {steps} steps")
     if row is not None:
         row(1)
@@ -472,8 +474,10 @@ def build_parser() -> argparse.ArgumentParser:
         description="Triaxial compression along z at constant lateral stress (strain-rate "
                     "controlled), writing the final state and a CSV table.")
     p.add_argument("input", metavar="IN.h5", help="initial state file (openmm-gran/state)")
-    p.add_argument("--lateral-stress", type=float, default=1e5,
-                   help="σxx = σyy (Pa, default 1e5)")
+    p.add_argument("--lateral-stress", type=float, default=None, metavar="SIGMA3",
+                   help="σxx = σyy, the confining stress (Pa; default 1e5 Pa for a 3D "
+                        "state); a 2D state (disks) needs it, in N/m: the biaxial test's "
+                        "σ1, no default")
     path = p.add_mutually_exclusive_group(required=True)
     path.add_argument("--axial-strain", type=float, default=None, metavar="E",
                       help="final axial strain E (relative length reduction, -, compression "
@@ -510,6 +514,33 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+#: --lateral-stress of a 3D state when not given (Pa); a 2D state has no default
+LATERAL_STRESS_3D = 1e5
+
+
+def lateral_stress_default(value, dimension: int, stress_controlled: bool = False):
+    """--lateral-stress as given, else LATERAL_STRESS_3D (Pa) for a 3D state; a 2D state
+    must be given one (N/m: a default in Pa would confine disks at P ~ 10 N/m by 1e5 N/m
+    and crush them). --stress-controlled does not use it (it keeps the state's p)."""
+    if value is not None or stress_controlled:
+        return value
+    if int(dimension) == 2:
+        raise ProtocolError("give --lateral-stress in N/m for a 2D state (disks: stresses "
+                            "are forces per unit length; the default 1e5 is in Pa, for "
+                            "spheres)")
+    return LATERAL_STRESS_3D
+
+
+def plot_title(path, dimension: int, lateral_stress, stress_controlled: bool = False) -> str:
+    """Title of the --plot figure: the test, the input file and the confining stress in
+    its unit (Pa, N/m for the biaxial test of disks, whose confining stress is σ1)."""
+    name = "biaxial" if int(dimension) == 2 else "triaxial"
+    if stress_controlled:
+        return f"stress-controlled {name} test: {Path(path).name}"
+    return (f"{name}: {Path(path).name}, {'σ1' if int(dimension) == 2 else 'σ3'} = "
+            f"{lateral_stress:g} {common.stress_unit(dimension)}")
+
+
 def _checkpoint_params(args, tol, reversals, stops) -> dict:
     """The parameters a checkpoint must share with the command that resumes it."""
     p = {"input_sha256": common.file_sha256(args.input),
@@ -532,6 +563,12 @@ def _main(args) -> int:
     stops = common.parse_floats(args.stops, "--stops")
     if not Path(args.input).exists():
         raise FileNotFoundError(f"{args.input}: no such file")
+    # the state first: its dimension decides the default of --lateral-stress, which the
+    # checkpoint parameters record
+    state = load_state(args.input)
+    args.lateral_stress = lateral_stress_default(args.lateral_stress, state.dimension,
+                                                 args.stress_controlled)
+    common.positive("--lateral-stress", args.lateral_stress)
     ck = common.Checkpoint(args.out, args.checkpoint_every,
                            enabled=args.checkpoint_every > 0 and not args.stress_controlled,
                            params=_checkpoint_params(args, tol, reversals, stops))
@@ -540,7 +577,6 @@ def _main(args) -> int:
     if Path(args.input).resolve() in [Path(o).resolve() for o in outs if o]:
         raise ProtocolError(f"{args.input}: the input cannot also be an output")
     args.resume = common.check_outputs(outs, args.overwrite, args.resume, ck)
-    state = load_state(args.input)
     log = lambda s: print(s, file=sys.stderr)  # noqa: E731
     if args.stress_controlled:
         if args.max_stress_ratio is None:
@@ -573,9 +609,10 @@ def _main(args) -> int:
             rec.close()
     save_state(final, args.out, overwrite=args.overwrite)
     common.write_csv(args.table, TABLE_COLUMNS, rows, args.overwrite)
+    dim = int(state.dimension)
     common.write_plot(args.plot, TABLE_COLUMNS, rows, args.overwrite,
-                      title=f"triaxial: {Path(args.input).name}, "
-                            f"σ3 = {args.lateral_stress:g} Pa")
+                      title=plot_title(args.input, dim, args.lateral_stress,
+                                       args.stress_controlled), dimension=dim)
     ck.remove()
     t = np.asarray(rows, float)
     k = int(np.argmax(t[:, 1]))
