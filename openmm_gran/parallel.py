@@ -34,6 +34,38 @@ class ParallelError(RuntimeError):
     """The Dask cluster could not be started or reached (the message says which)."""
 
 
+class _NoComputeFailed(logging.Filter):
+    """Drops the worker's "Compute Failed" record (the exception and a repr-escaped
+    traceback): the callers report a failed task themselves (protocols.study: one line,
+    and the readable traceback under DIR/failures/)."""
+
+    def filter(self, record) -> bool:
+        return not str(record.msg).startswith("Compute Failed")
+
+
+def quiet_worker_logs(dask_worker=None) -> None:
+    """In a worker process: drop its "Compute Failed" log records (idempotent)."""
+    lg = logging.getLogger("distributed.worker")
+    if not any(isinstance(f, _NoComputeFailed) for f in lg.filters):
+        lg.addFilter(_NoComputeFailed())
+
+
+try:
+    from distributed.diagnostics.plugin import WorkerPlugin as _WorkerPlugin
+except ImportError:       # pragma: no cover - a dependency
+    _WorkerPlugin = object
+
+
+class QuietWorkerLogs(_WorkerPlugin):
+    """Worker plugin applying :func:`quiet_worker_logs` on every worker of a cluster,
+    those restarted after a crash included (the scheduler gives them its plugins)."""
+
+    name = "openmm-gran-quiet-worker-logs"
+
+    def setup(self, worker) -> None:
+        quiet_worker_logs()
+
+
 def available_cores() -> int:
     """Cores this process may run on (CPU affinity, else os.cpu_count())."""
     try:
@@ -108,7 +140,9 @@ def dask_client(workers: int | None = None, scheduler: str | None = None, thread
     tcp://HOST:8786, or a scheduler file path ending in .json) when given, otherwise to a
     new LocalCluster of ``workers`` processes (default :func:`default_workers`) with one
     Dask thread each and the worker environment of :func:`worker_env`. The cluster is
-    closed on exit (an external one is left running)."""
+    closed on exit (an external one is left running). The workers of the LocalCluster do not
+    log the tasks that fail ("Compute Failed" with an escaped traceback,
+    :class:`QuietWorkerLogs`): the caller reports them."""
     try:
         from distributed import Client, LocalCluster
     except ImportError as exc:       # pragma: no cover - a dependency
@@ -131,11 +165,15 @@ def dask_client(workers: int | None = None, scheduler: str | None = None, thread
     n = int(workers) if workers else default_workers(threads)
     if n < 1:
         raise ParallelError(f"--workers must be >= 1, got {workers}")
+    # dashboard on a free port (":8787" warns when taken, e.g. by another study)
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           dashboard_address=None,
+                           dashboard_address=":0",
                            silence_logs=logging.ERROR if quiet else logging.WARNING,
                            env=worker_env(threads))
     client = Client(cluster)
+    # the workers are ours: their failures are reported by the caller, not as escaped
+    # tracebacks on the terminal
+    client.register_plugin(QuietWorkerLogs(), name=QuietWorkerLogs.name)
     try:
         yield client
     finally:
