@@ -88,6 +88,20 @@ reported by name (standard error, ``DIR/failures.csv``, its traceback under
 invocation tries the failed ones again. Tasks go to Dask as their inputs complete; a
 progress bar counts them.
 
+Runs that share DIR (a resubmitted cluster job while the old one still runs, two jobs of
+one campaign; :mod:`protocols.study_tasks` for the details): every task is computed under a
+lock on ``DIR/tasks/.locks/KEY.lock`` held by the worker process computing it. A second
+run neither removes a live task's temporary directory nor computes that task again: it
+says so, goes on with the other tasks, and asks again every :data:`HELD_POLL` seconds; it
+takes the result once the other run has it (counted ``by_other_run`` in last_run.json),
+or computes the task if the other run died first. Temporary directories of dead runs
+(lock free) are removed, with a message.
+A cached result that does not parse (truncated result.json or HDF5 file) is computed again
+after a one-line warning. A Dask worker killed during a task is replaced (LocalCluster) and
+the task run again; a task whose workers keep dying (``distributed.scheduler.allowed-failures``)
+is reported as failed. Ctrl-C or SIGTERM stops the run: finished tasks are kept, and the
+same command continues.
+
 Outputs (rewritten from the cache at every invocation): ``DIR/results.csv`` (one row per
 recipe, pressure and seed; columns :data:`RESULT_COLUMNS`, those of absent sections
 omitted), ``DIR/isotropic.csv`` and ``DIR/oedometric.csv`` (one row per level, with the
@@ -114,7 +128,6 @@ import hashlib
 import json
 import math
 import os
-import shutil
 import sys
 import time
 import traceback
@@ -123,9 +136,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import ProtocolError, run_cli
+from .common import Interrupted, ProtocolError, run_cli
 
 EXIT_TASKS_FAILED = 4
+#: seconds between two submissions of a task that another run is computing
+HELD_POLL = 2.0
 
 STUDY_KEYS = {"name": str, "recipes": list, "grains": int, "pressures": list,
               "seeds": list, "inertial_number": float, "platform": str, "threads": int,
@@ -447,17 +462,22 @@ def run_study(spec: dict, out, workers: int | None = None, scheduler: str | None
     out = Path(out).resolve()
     tasks_dir = out / "tasks"
     tasks_dir.mkdir(parents=True, exist_ok=True)
-    for left in tasks_dir.glob(".tmp-*"):       # leftovers of a killed run
-        shutil.rmtree(left, ignore_errors=True)
+    from .study_tasks import check_result, remove_leftovers
+    # leftovers of killed runs (their task lock is free); a live run's are kept
+    remove_leftovers(tasks_dir, log=log)
     threads = int(threads or spec["study"]["threads"])
     tasks = build_tasks(spec)
     by = {t.name: t for t in tasks}
     results: dict = {}
     for t in tasks:
-        f = tasks_dir / t.key / "result.json"
-        if f.exists():
-            results[t.name] = json.loads(f.read_text())
+        res, problem = check_result(tasks_dir / t.key, t.key)
+        if res is not None:
+            results[t.name] = res
+        elif problem is not None:
+            log(f"study: warning: cached {t.name} (tasks/{t.key}): {problem}; computing it "
+                "again")
     cached = sorted(results)
+    reused = []
     todo = [t for t in tasks if t.name not in results]
     failures: dict = {}
     computed = []
@@ -473,65 +493,112 @@ def run_study(spec: dict, out, workers: int | None = None, scheduler: str | None
         if progress:
             from tqdm.auto import tqdm
             bar = tqdm(total=len(todo), desc="study", unit="task", dynamic_ncols=True)
-        with dask_client(workers, scheduler, threads) as client:
-            log(f"study: Dask scheduler {client.scheduler.address}, "
-                f"{len(client.scheduler_info()['workers'])} workers")
-            futures, submitted = {}, set()
-            pending = as_completed()
+        try:
+            with dask_client(workers, scheduler, threads) as client:
+                log(f"study: Dask scheduler {client.scheduler.address}, "
+                    f"{len(client.scheduler_info()['workers'])} workers")
+                futures, submitted = {}, set()
+                held: dict = {}            # name -> (task, next try): held by another run
+                attempts: dict = {}
+                pending = as_completed()
 
-            def submit_ready():
-                for t in todo:
-                    if t.name in submitted or t.name in failures:
-                        continue
-                    bad = [n for n, _ in t.deps.values() if n in failures]
-                    if bad:
-                        failures[t.name] = ("skipped", f"input {bad[0]} failed")
-                        log(f"study: skipped {t.name}: input {bad[0]} failed")
-                        if bar is not None:
-                            bar.update(1)
-                        continue
-                    if all(n in results for n, _ in t.deps.values()):
-                        inputs = {r: str(tasks_dir / by[n].key / f)
-                                  for r, (n, f) in t.deps.items()}
-                        fut = client.submit(execute, t.kind, t.params, inputs,
-                                            str(tasks_dir), t.key, threads,
-                                            key=f"{t.kind}-{t.key}", pure=False)
-                        futures[fut.key] = t
-                        submitted.add(t.name)
-                        pending.add(fut)
+                def submit(t):
+                    inputs = {r: str(tasks_dir / by[n].key / f)
+                              for r, (n, f) in t.deps.items()}
+                    attempts[t.name] = attempts.get(t.name, 0) + 1
+                    fut = client.submit(execute, t.kind, t.params, inputs,
+                                        str(tasks_dir), t.key, threads,
+                                        key=f"{t.kind}-{t.key}-{attempts[t.name]}",
+                                        pure=False)
+                    futures[fut.key] = t
+                    submitted.add(t.name)
+                    pending.add(fut)
 
-            submit_ready()
-            for fut in pending:
-                t = futures[fut.key]
-                if fut.status == "error":
-                    exc = fut.exception()
-                    msg = f"{type(exc).__name__}: {exc}"
-                    failures[t.name] = ("failed", msg)
-                    fdir = out / "failures"
-                    fdir.mkdir(exist_ok=True)
-                    tb = "".join(traceback.format_exception(type(exc), exc, fut.traceback()))
-                    (fdir / f"{t.kind}-{t.key}.txt").write_text(f"{t.name}\n{tb}")
-                    log(f"study: FAILED {t.name}: {msg}")
-                else:
-                    results[t.name] = fut.result()
-                    computed.append(t.name)
-                    if bar is None:
-                        log(f"study: done {t.name} ({results[t.name]['seconds']:.1f} s)")
-                if bar is not None:
-                    bar.update(1)
-                    bar.set_postfix_str(t.name, refresh=False)
-                fut.release()
+                def submit_ready():
+                    for t in todo:
+                        if t.name in submitted or t.name in failures:
+                            continue
+                        bad = [n for n, _ in t.deps.values() if n in failures]
+                        if bad:
+                            failures[t.name] = ("skipped", f"input {bad[0]} failed")
+                            log(f"study: skipped {t.name}: input {bad[0]} failed")
+                            if bar is not None:
+                                bar.update(1)
+                            continue
+                        if all(n in results for n, _ in t.deps.values()):
+                            submit(t)
+
+                def finished(fut):
+                    t = futures.pop(fut.key)
+                    if fut.status == "error":
+                        exc = fut.exception()
+                        msg = f"{type(exc).__name__}: {exc}"
+                        failures[t.name] = ("failed", msg)
+                        fdir = out / "failures"
+                        fdir.mkdir(exist_ok=True)
+                        tb = "".join(traceback.format_exception(type(exc), exc,
+                                                                fut.traceback()))
+                        tbf = fdir / f"{t.kind}-{t.key}.txt"
+                        tbf.write_text(f"{t.name}\n{tb}")
+                        log(f"study: FAILED {t.name}: {msg} (traceback: {tbf})")
+                    else:
+                        res = fut.result()
+                        if "busy" in res:       # computed now by another run: ask later
+                            if t.name not in announced:
+                                announced.add(t.name)
+                                log(f"study: {t.name} is being computed by another run "
+                                    f"({res['busy']}); its result is taken when done")
+                            held[t.name] = (t, time.monotonic() + HELD_POLL)
+                            fut.release()
+                            return
+                        results[t.name] = res
+                        if res.get("reused"):
+                            reused.append(t.name)
+                            if bar is None:
+                                log(f"study: done {t.name} by another run ({res['reused']})")
+                        else:
+                            computed.append(t.name)
+                            if bar is None:
+                                log(f"study: done {t.name} ({res['seconds']:.1f} s)")
+                    if bar is not None:
+                        bar.update(1)
+                        bar.set_postfix_str(t.name, refresh=False)
+                    fut.release()
+
+                announced: set = set()
                 submit_ready()
+                while futures or held:
+                    got = pending.next_batch(block=False) if pending.has_ready() else []
+                    for fut in got:
+                        finished(fut)
+                    now = time.monotonic()
+                    for name, (t, when) in list(held.items()):
+                        if when <= now:         # finished by the other run, or free now
+                            del held[name]
+                            submit(t)
+                    if got:
+                        submit_ready()
+                    else:
+                        time.sleep(0.05)
+        except KeyboardInterrupt:
+            if bar is not None:
+                bar.close()
+            raise Interrupted(f"{len(computed)} tasks finished by this run are kept in "
+                              f"{tasks_dir}; run the same command again to continue "
+                              "(the tasks in progress are computed again)") from None
         if bar is not None:
             bar.close()
     write_outputs(out, spec, tasks, results, failures, spec_text)
     summary = dict(tasks=len(tasks), cached=cached, computed=sorted(computed),
+                   by_other_run=sorted(reused),
                    failed=sorted(n for n, (s, _) in failures.items() if s == "failed"),
                    skipped=sorted(n for n, (s, _) in failures.items() if s == "skipped"),
                    errors={n: e for n, (_, e) in failures.items()},
                    threads=threads, seconds=time.perf_counter() - t0)
     _write_json(out / "last_run.json", summary)
-    log(f"study: {len(computed)} computed, {len(cached)} cached, {len(summary['failed'])} "
+    log(f"study: {len(computed)} computed, {len(cached)} cached, "
+        + (f"{len(reused)} computed by another run, " if reused else "")
+        + f"{len(summary['failed'])} "
         f"failed, {len(summary['skipped'])} skipped in {summary['seconds']:.1f} s; "
         f"results in {out / 'results.csv'}")
     for n in summary["failed"]:
@@ -581,9 +648,10 @@ def _main(args) -> int:
         raise ProtocolError("--workers sizes a LocalCluster; it cannot be used with "
                             "--scheduler")
     if args.list:
+        from .study_tasks import check_result
         tdir = Path(args.out) / "tasks"
         for t in build_tasks(spec):
-            done = (tdir / t.key / "result.json").exists()
+            done = check_result(tdir / t.key, t.key)[0] is not None
             print(f"{t.key}  {'cached ' if done else 'to run '} {t.name}")
         return 0
     from openmm_gran.parallel import ParallelError

@@ -271,11 +271,22 @@ def _link_states(out: Path, tasks, results) -> None:
             except OSError:
                 shutil.copy2(a, b)
     old = out / "states"
-    trash = out / f".states-old-{uuid.uuid4().hex[:8]}"
-    if old.exists():
-        os.rename(old, trash)
-    os.rename(new, old)
-    shutil.rmtree(trash, ignore_errors=True)
+    # another run on DIR may swap its own states/ in at the same time: retry (the last
+    # one wins; both hold links to the same task files)
+    for attempt in range(20):
+        trash = out / f".states-old-{uuid.uuid4().hex[:8]}"
+        try:
+            os.rename(old, trash)
+        except FileNotFoundError:
+            pass
+        try:
+            os.rename(new, old)
+            break
+        except OSError:            # ENOTEMPTY/EEXIST: the other run's states/ came in
+            if attempt == 19:
+                raise
+        finally:
+            shutil.rmtree(trash, ignore_errors=True)
 
 
 # ------------------------------------------------------------------ figures
@@ -481,7 +492,8 @@ def _fig_moduli(path, cols, rows, cycles, spec):
         axs[row, 1].set_xlabel("z*")
         for ax in axs[row]:
             ax.set_ylabel(f"{name} (Pa)")
-    axs[0, 0].legend(fontsize=7)
+    if axs[0, 0].get_legend_handles_labels()[0]:   # none when every moduli task failed
+        axs[0, 0].legend(fontsize=7)
     fig.suptitle(_title(spec, "elastic moduli (assembled states and cycle levels)"))
     _save(fig, path)
 

@@ -1,10 +1,10 @@
 """The tasks of a study (:mod:`protocols.study`), as run on a Dask worker.
 
 :func:`execute` runs one task: it limits the threads (:func:`openmm_gran.parallel.limit_threads`),
-runs the protocol or probe in a temporary directory ``TASKS/.tmp-KEY-*``, writes
-``result.json`` there last, and renames the directory to ``TASKS/KEY`` (atomic on one file
-system): a task directory with a ``result.json`` is complete, and anything else is the
-leftover of a killed run. The task directory holds
+runs the protocol or probe in a temporary directory ``TASKS/.tmp-KEY-HOST-PID-*``, writes
+``result.json`` there last (fsynced), and renames the directory to ``TASKS/KEY`` (atomic on
+one file system): a task directory whose ``result.json`` parses and whose files are
+readable (:func:`check_result`) is complete. The task directory holds
 
 ===========  ================================================================
 assemble     state.h5 (protocols.assemble), result.json (measures, fabric)
@@ -21,14 +21,44 @@ fluctuation  result.json only (static stress probes of the creep-stop states, Θ
 
 Inputs are paths of files of other tasks (a shared file system between the client and the
 workers: the study directory). SI units throughout; compression positive.
+
+Several runs on one study directory (a resubmitted cluster job while the old one still
+runs, two jobs of one campaign): each task is computed under an exclusive lock,
+``fcntl.flock`` on ``TASKS/.locks/KEY.lock``, held by the worker process computing it
+(Dask runs each task in a worker *process*, so the lock is that process's, and the kernel
+releases it when the process dies, SIGKILL included). A task whose lock is held is live:
+
+* its temporary directory is never removed (:func:`remove_leftovers` removes only the
+  ``.tmp-KEY-*`` directories whose lock it could take: the leftovers of dead runs);
+* it is not computed twice: :func:`execute` returns ``{"busy": owner}`` at once instead
+  of waiting (a waiting worker would hold up the tasks queued behind it), and the driver
+  (protocols.study) goes on with the other tasks and submits the held one again every few
+  seconds: it then finds the result in ``TASKS/KEY`` (``reused`` in the returned dict), or,
+  if the holder died meanwhile, takes the lock, removes the leftovers and computes the
+  task itself.
+
+The lock file holds the owner (host, pid) for the messages; lock files are left in place
+(removing them would race with a process about to lock them). On a network file system the
+lock is only as good as its ``flock``: Linux NFS (v4, or v3 with lockd) maps it to a
+whole-file POSIX lock seen by every client; some parallel file systems (Lustre mounted
+without ``-o flock``, ``localflock``) give node-local locks or none. When the file system
+refuses ``flock`` the task runs unlocked, with a warning: then do not run two studies on
+one directory at once.
+
+A result that does not parse (a result.json or an HDF5 file of the task truncated by a
+crash or a full disk) is not trusted: :func:`check_result` says what is wrong, the driver
+warns in one line, and the task is computed again (the bad directory is removed under the
+task's lock).
 """
 from __future__ import annotations
 
+import errno
 import json
 import math
 import os
 import shutil
 import socket
+import sys
 import time
 import uuid
 from pathlib import Path
@@ -46,32 +76,221 @@ FABRIC_KEYS = ("c2", "A2", "A4", "f2", "k0_estimate", "stress_ratio", "Z_1_3",
                "n_contacts")
 
 
+LOCK_DIR = ".locks"
+#: seconds between two tries of :meth:`TaskLock.acquire`
+LOCK_POLL = 0.5
+_NO_FLOCK = (errno.ENOLCK, errno.EOPNOTSUPP, errno.ENOSYS, errno.EINVAL)
+
+
+class TaskLock:
+    """The exclusive lock of one task (module doc): ``fcntl.flock`` on
+    ``TASKS/.locks/KEY.lock``. :meth:`acquire` (blocking: polls every :data:`LOCK_POLL` s)
+    or :meth:`try_acquire`; :meth:`release`; also a context manager (blocking)."""
+
+    def __init__(self, tasks_dir, key: str):
+        self.path = Path(tasks_dir) / LOCK_DIR / f"{key}.lock"
+        self.key = key
+        self._fd = None
+        self.unsupported = False
+
+    def try_acquire(self) -> bool:
+        """Take the lock if it is free (True), else False (held by a live process)."""
+        import fcntl
+        if self._fd is not None:
+            return True
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            return False
+        except OSError as exc:
+            if exc.errno not in _NO_FLOCK:
+                os.close(fd)
+                raise
+            self.unsupported = True     # the file system has no flock: run unlocked
+            print(f"study: warning: {self.path.parent}: the file system refuses file locks "
+                  f"({exc.strerror}); task {self.key} runs unlocked: do not run two studies "
+                  "on this directory at once", file=sys.stderr, flush=True)
+        self._fd = fd
+        try:
+            os.ftruncate(fd, 0)
+            os.write(fd, f"{socket.gethostname()} {os.getpid()} {time.time():.0f}\n".encode())
+        except OSError:
+            pass
+        return True
+
+    def acquire(self, timeout: float | None = None) -> bool:
+        """Wait for the lock (at most ``timeout`` s when given); True when taken."""
+        t0 = time.monotonic()
+        while not self.try_acquire():
+            if timeout is not None and time.monotonic() - t0 > timeout:
+                return False
+            time.sleep(LOCK_POLL)
+        return True
+
+    def owner(self) -> str:
+        """'host pid' of the last process that took the lock ('' if unknown)."""
+        try:
+            return " ".join(self.path.read_text().split()[:2])
+        except OSError:
+            return ""
+
+    def release(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)          # closing the descriptor releases the flock
+            self._fd = None
+
+    def __enter__(self):
+        self.acquire()
+        return self
+
+    def __exit__(self, *exc):
+        self.release()
+
+
+def _tmp_key(name: str) -> str | None:
+    """The task key of a temporary directory name ``.tmp-KEY-...`` (None if not one)."""
+    if not name.startswith(".tmp-") or len(name) < 5 + 16:
+        return None
+    key = name[5:21]
+    return key if all(c in "0123456789abcdef" for c in key) else None
+
+
+def remove_leftovers(tasks_dir, key: str | None = None, log=None) -> list[str]:
+    """Remove the temporary directories ``.tmp-KEY-*`` of dead runs: those whose task lock
+    is free (taken here for the removal; a live run's are kept). ``key``: that task only
+    (its lock already held by the caller). Returns the names removed."""
+    tasks_dir = Path(tasks_dir)
+    by_key: dict = {}
+    for d in tasks_dir.glob(".tmp-*"):
+        k = _tmp_key(d.name)
+        if k is not None and (key is None or k == key):
+            by_key.setdefault(k, []).append(d)
+    removed = []
+    for k, dirs in sorted(by_key.items()):
+        lock = None
+        if key is None:
+            lock = TaskLock(tasks_dir, k)
+            if not lock.try_acquire():
+                if log is not None:
+                    log(f"study: task {k} is being computed by another run "
+                        f"({lock.owner() or 'owner unknown'}): its temporary directory "
+                        "is kept")
+                continue
+        try:
+            for d in dirs:
+                shutil.rmtree(d, ignore_errors=True)
+                removed.append(d.name)
+                if log is not None:
+                    log(f"study: removed {d.name}, left by a killed run")
+        finally:
+            if lock is not None:
+                lock.release()
+    return removed
+
+
+def check_result(task_dir, key: str):
+    """(result, problem) of a task directory: (dict, None) when complete, (None, None) when
+    absent, (None, 'what is wrong') when present but unreadable: result.json missing or not
+    parsing, of another task, or a file it lists missing or (HDF5) not opening."""
+    d = Path(task_dir)
+    if not d.exists():
+        return None, None
+    f = d / "result.json"
+    try:
+        res = json.loads(f.read_text())
+    except FileNotFoundError:
+        return None, f"{f.name} missing"
+    except (OSError, ValueError) as exc:     # JSONDecodeError, UnicodeDecodeError
+        return None, f"{f.name} does not parse ({type(exc).__name__}: {exc})"
+    if not isinstance(res, dict) or res.get("key", key) != key:
+        return None, f"{f.name} is not the result of task {key}"
+    files = res.get("files", {}) if isinstance(res.get("files", {}), dict) else {}
+    names = []
+    for v in files.values():
+        names += v if isinstance(v, list) else [v]
+    for name in names:
+        p = d / str(name)
+        if not p.exists():
+            return None, f"{name} missing"
+        if p.suffix == ".h5":
+            import h5py
+            try:
+                with h5py.File(p, "r"):
+                    pass
+            except OSError as exc:
+                return None, f"{name} does not parse ({str(exc).splitlines()[0]})"
+    return res, None
+
+
+def discard(task_dir) -> None:
+    """Remove a task directory (unreadable result; the caller holds the task's lock)."""
+    task_dir = Path(task_dir)
+    trash = task_dir.with_name(f".tmp-{task_dir.name}-bad-{uuid.uuid4().hex[:8]}")
+    try:
+        os.rename(task_dir, trash)
+    except FileNotFoundError:
+        return
+    shutil.rmtree(trash, ignore_errors=True)
+
+
+def _fsync(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
 def execute(kind: str, params: dict, inputs: dict, tasks_dir: str, key: str,
             threads: int = 1) -> dict:
-    """Run one task (module doc) and return its result dict (also in TASKS/KEY/result.json)."""
+    """Run one task (module doc) and return its result dict (also in TASKS/KEY/result.json).
+    A task that another run has finished meanwhile: its result, with ``reused`` = the host
+    that computed it. A task that another live run is computing (its lock held):
+    ``{"busy": "HOST PID", "key": key}`` at once, nothing done (the driver asks again
+    later)."""
     from openmm_gran.parallel import limit_threads
 
     final = Path(tasks_dir) / key
-    if (final / "result.json").exists():          # done meanwhile by another run
-        return json.loads((final / "result.json").read_text())
-    th = limit_threads(threads)
-    tmp = Path(tasks_dir) / f".tmp-{key}-{uuid.uuid4().hex[:8]}"
-    tmp.mkdir(parents=True)
+    res, _ = check_result(final, key)
+    if res is not None:                           # done meanwhile by another run
+        return dict(res, reused=str(res.get("host") or "another run"))
+    lock = TaskLock(tasks_dir, key)
+    if not lock.try_acquire():                    # a live run computes it: not twice
+        return {"busy": lock.owner() or "another run", "key": key}
     try:
-        t0 = time.perf_counter()
-        result = RUNNERS[kind](params, inputs, tmp)
-        result.update(kind=kind, key=key, params=params, inputs=inputs,
-                      seconds=time.perf_counter() - t0, threads=th,
-                      host=socket.gethostname(), finished=time.time())
-        (tmp / "result.json").write_text(json.dumps(json_ready(result), indent=1))
+        res, problem = check_result(final, key)
+        if res is not None:                       # finished by the run that held the lock
+            return dict(res, reused=str(res.get("host") or "another run"))
+        if problem is not None:
+            print(f"study: warning: {final}: {problem}; computing task {key} again",
+                  file=sys.stderr, flush=True)
+            discard(final)
+        remove_leftovers(tasks_dir, key)          # ours to remove: we hold the lock
+        th = limit_threads(threads)
+        tmp = Path(tasks_dir) / (f".tmp-{key}-{socket.gethostname()}-{os.getpid()}-"
+                                 f"{uuid.uuid4().hex[:8]}")
+        tmp.mkdir(parents=True)
         try:
-            os.rename(tmp, final)
-        except OSError:            # a concurrent run finished the same task first
+            t0 = time.perf_counter()
+            result = RUNNERS[kind](params, inputs, tmp)
+            result.update(kind=kind, key=key, params=params, inputs=inputs,
+                          seconds=time.perf_counter() - t0, threads=th,
+                          host=socket.gethostname(), finished=time.time())
+            (tmp / "result.json").write_text(json.dumps(json_ready(result), indent=1))
+            _fsync(tmp / "result.json")
+            try:
+                os.rename(tmp, final)
+            except OSError:       # finished first by a run without locks (module doc)
+                shutil.rmtree(tmp, ignore_errors=True)
+            return result
+        except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
-        return result
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+            raise
+    finally:
+        lock.release()
 
 
 def json_ready(v):
