@@ -50,7 +50,9 @@ re-equilibration).
 Stress-controlled frictionless variant ([Roux-lectures-2] "Triaxial tests on frictionless spheres"): at
 constant mean stress p = σ3 of the initial state, q/p is raised by ``--stress-ratio-step``
 (default 0.02), with σzz = p + 2q/3 and σxx = σyy = p - q/3, and the sample equilibrated at
-each step (all axes stress controlled); one row per step, q_over_sigma3 = q/σxx.
+each step (all axes stress controlled); one row per step, q_over_sigma3 = q/σxx. It
+checkpoints too (below): at every level boundary, inside a level between two equilibrium
+tests, and on Ctrl-C/SIGTERM; ``--resume`` continues inside the level where it stopped.
 
 A checkpoint OUT.checkpoint.h5 (state with servo integral, contact history and frozen
 list, time step, initial lengths, table so far, the command's parameters) is written at the
@@ -131,6 +133,23 @@ def _row(sim, L0, segment, stop=0):
             eps[0], eps[1], sim.step_count, sim.time, segment, stop]
 
 
+INT_COLUMNS = ("step", "segment", "stop")
+
+
+def _saved_rows(t) -> list:
+    """The rows of a table stored with a checkpoint (float array) as :func:`_row` makes
+    them: the integer columns as ints, so that the CSV of a resumed run is the same text."""
+    t = np.asarray(t if t is not None else np.zeros((0, len(TABLE_COLUMNS))), float)
+    ints = [TABLE_COLUMNS.index(c) for c in INT_COLUMNS]
+    rows = []
+    for r in t.reshape(-1, len(TABLE_COLUMNS)):
+        row = [float(x) for x in r]
+        for i in ints:
+            row[i] = int(row[i])
+        rows.append(row)
+    return rows
+
+
 SERVO_RELAXATION = 0.7
 
 
@@ -178,8 +197,7 @@ def triaxial(state, lateral_stress: float, axial_strain: float, *,
             raise ProtocolError("--resume needs a checkpoint")
         state = checkpoint.load()
         L0 = np.asarray(state.extras["triaxial/L0"], float)
-        t = np.asarray(state.extras.get("triaxial/table", np.zeros((0, len(TABLE_COLUMNS)))))
-        table = [list(r) for r in t.reshape(-1, len(TABLE_COLUMNS))]
+        table = _saved_rows(state.extras.get("triaxial/table"))
         segment = int(state.extras.get("checkpoint_segment", 0))
         stops_done = int(state.extras.get("checkpoint_stops_done", 0))
         consolidated = bool(int(state.extras.get("checkpoint_consolidated", 1)))
@@ -423,38 +441,98 @@ def _creep_stop(sim, sig3, tol, max_steps, progress, log, perturbation=None, row
 def stress_controlled(state, max_stress_ratio: float, *, step: float = 0.02,
                       platform: str = "auto", tol: Tolerances | None = None,
                       max_steps: int = 50_000_000, inertial_number: float = 1e-3,
-                      frozen_contacts: bool = False, progress: bool = False, log=None):
+                      frozen_contacts: bool = False, progress: bool = False,
+                      checkpoint: common.Checkpoint | None = None, resume: bool = False,
+                      log=None):
     """Frictionless stress-controlled triaxial test of [Roux-lectures-2]: q/p raised by ``step`` at
     constant p (the initial mean stress), equilibrium at each step. Rows of TABLE_COLUMNS
     (segment = step index, stop = 1 if equilibrium was reached). ``frozen_contacts``:
-    freeze the contact list of the initial state. Returns (state, rows)."""
+    freeze the contact list of the initial state. Returns (state, rows).
+
+    ``checkpoint`` (common.Checkpoint): written at every level boundary and, inside a
+    level, every ``checkpoint.interval`` seconds between two equilibrium tests, and on
+    Ctrl-C/SIGTERM (then Interrupted is raised); it holds the engine snapshot, the rows so
+    far, p, L0, the time step and the level in progress with the step its equilibrium
+    tests count from (common.equilibrate's anchor). ``resume``: continue from it (``state``
+    ignored) through the same steps as an uninterrupted run: same rows and final state, bit
+    for bit on a deterministic platform (Numba with one thread)."""
     tol = tol or Tolerances()
     log = log or (lambda s: None)
     common.positive("--max-stress-ratio", max_stress_ratio)
     common.positive("--stress-ratio-step", step)
-    dim = int(state.dimension)
-    sim = common.make_sim(state, platform, Loading.fixed(dim))
-    p = float(np.trace(sim.stress()) / dim)
-    if not p > 0:
-        raise ProtocolError("the initial state carries no stress (p <= 0)")
-    L0 = sim.lengths.copy()
+    dim = int(state.dimension) if state is not None else None
+    rows: list = []
+    # the level in progress and the step its equilibrium tests count from (-1: not started)
+    cur = {"level": -1, "anchor": -1}
+    if resume:
+        if checkpoint is None:
+            raise ProtocolError("--resume needs a checkpoint")
+        state = checkpoint.load()
+        ex = state.extras
+        if str(ex.get("checkpoint_stage", "")) != "stress-controlled":
+            raise ProtocolError(f"{checkpoint.path}: not a checkpoint of a stress-controlled "
+                                "test")
+        dim = int(state.dimension)
+        L0 = np.asarray(ex["triaxial/L0"], float)
+        p = float(ex["checkpoint_mean_stress"])
+        dt = float(ex["checkpoint_dt"])
+        rows = _saved_rows(ex.get("triaxial/table"))
+        cur = {"level": int(ex.get("checkpoint_level", -1)),
+               "anchor": int(ex.get("checkpoint_anchor", -1))}
+        for k in ("checkpoint_stage", "checkpoint_mean_stress", "checkpoint_dt",
+                  "checkpoint_level", "checkpoint_anchor", "triaxial/L0", "triaxial/table"):
+            ex.pop(k, None)
+        sim = common.make_sim(state, platform, _level_loading(dim, p, len(rows) * step,
+                                                              inertial_number), dt)
+        checkpoint.restore(sim)      # the engine data of the checkpoint, bit for bit
+        log(f"resuming the stress-controlled test at q/p = {len(rows) * step:.2f} "
+            f"({len(rows)} levels done, step {sim.step_count})")
+    else:
+        sim = common.make_sim(state, platform, Loading.fixed(dim))
+        p = float(np.trace(sim.stress()) / dim)
+        if not p > 0:
+            raise ProtocolError("the initial state carries no stress (p <= 0)")
+        L0 = sim.lengths.copy()
     n_frozen = common.freeze(sim, frozen_contacts, log)
-    rows = []
+
+    def ckpt_extras():
+        return {"checkpoint_stage": "stress-controlled", "checkpoint_mean_stress": p,
+                "checkpoint_dt": float(sim.dt), "checkpoint_level": int(cur["level"]),
+                "checkpoint_anchor": int(cur["anchor"]), "triaxial/L0": L0,
+                "triaxial/table": np.asarray(rows, float).reshape(-1, len(TABLE_COLUMNS))}
+
+    def periodic(s):
+        if checkpoint is not None:
+            checkpoint(s, ckpt_extras)
+
     n = int(math.floor(max_stress_ratio / step + 1e-9))
-    for k in range(n + 1):
-        q = k * step * p
-        # q = sigma_axial - sigma_lateral at constant p = trace/d
-        sim.set_loading(Loading.mixed(_controls(dim, p - q / dim,
-                                                ("stress", p + (dim - 1) * q / dim)),
-                                      inertial_number))
-        rep, steps = common.equilibrate(sim, tol, max_steps, progress=progress,
-                                        desc=f"q/p={k * step:.2f}")
-        log(f"q/p = {k * step:.2f}: {'equilibrium' if rep.ok else 'NOT equilibrated'} "
-            f"after {steps} steps")
-        rows.append(_row(sim, L0, k, stop=int(rep.ok)))
-        if not rep.ok:
-            log("no equilibrium: the sample fails at this stress ratio; stopping")
-            break
+    # a level without equilibrium ends the test (a run stopped just after it)
+    ended = bool(rows) and not int(rows[-1][TABLE_COLUMNS.index("stop")])
+    try:
+        for k in range(len(rows), -1 if ended else n + 1):
+            if not (cur["level"] == k and cur["anchor"] >= 0):
+                # a new level (a resumed one inside it keeps its loading and servo integral)
+                sim.set_loading(_level_loading(dim, p, k * step, inertial_number))
+                cur.update(level=k, anchor=int(sim.step_count))
+            rep, steps = common.equilibrate(sim, tol, max_steps, progress=progress,
+                                            desc=f"q/p={k * step:.2f}", checkpoint=periodic,
+                                            anchor=cur["anchor"])
+            log(f"q/p = {k * step:.2f}: {'equilibrium' if rep.ok else 'NOT equilibrated'} "
+                f"after {steps} steps")
+            rows.append(_row(sim, L0, k, stop=int(rep.ok)))
+            cur.update(level=k + 1, anchor=-1)
+            if checkpoint is not None:
+                checkpoint(sim, ckpt_extras, force=True)      # a level boundary
+            if not rep.ok:
+                log("no equilibrium: the sample fails at this stress ratio; stopping")
+                break
+    except KeyboardInterrupt:
+        if checkpoint is not None and checkpoint.enabled:
+            checkpoint(sim, ckpt_extras, force=True)
+            raise Interrupted(f"checkpoint {checkpoint.path} written at q/p = "
+                              f"{len(rows) * step:.2f} ({len(rows)} levels done); continue "
+                              "with the same command and --resume") from None
+        raise
     final = common.sim_state(sim)
     common.annotate(final, {"protocol": "triaxial stress-controlled", "mean_stress": p,
                             "stress_ratio_step": step,
@@ -463,6 +541,14 @@ def stress_controlled(state, max_stress_ratio: float, *, step: float = 0.02,
                             "frozen_count": n_frozen},
                     inertial_number=inertial_number)
     return final, rows
+
+
+def _level_loading(dim: int, p: float, ratio: float, inertial_number: float) -> Loading:
+    """All axes stress controlled: q = ratio p = σ_axial - σ_lateral at constant
+    p = trace/d."""
+    q = ratio * p
+    return Loading.mixed(_controls(dim, p - q / dim, ("stress", p + (dim - 1) * q / dim)),
+                         inertial_number)
 
 
 # ------------------------------------------------------------------ CLI
@@ -523,6 +609,9 @@ def _checkpoint_params(args, tol, reversals, stops) -> dict:
     pert = common.perturbation_from_args(args)
     if pert is not None:
         p.update(pert.as_dict())
+    if args.stress_controlled:
+        p.update(stress_controlled=1, max_stress_ratio=args.max_stress_ratio,
+                 stress_ratio_step=args.stress_ratio_step)
     return p
 
 
@@ -533,7 +622,7 @@ def _main(args) -> int:
     if not Path(args.input).exists():
         raise FileNotFoundError(f"{args.input}: no such file")
     ck = common.Checkpoint(args.out, args.checkpoint_every,
-                           enabled=args.checkpoint_every > 0 and not args.stress_controlled,
+                           enabled=args.checkpoint_every > 0,
                            params=_checkpoint_params(args, tol, reversals, stops))
     outs = [args.out, args.table, args.rrd, args.plot] + [stop_path(args.out, s)
                                                          for s in stops]
@@ -552,7 +641,8 @@ def _main(args) -> int:
                                         step=args.stress_ratio_step, platform=args.platform,
                                         tol=tol, max_steps=args.max_steps,
                                         frozen_contacts=args.frozen_contacts,
-                                        progress=not args.quiet, log=log)
+                                        progress=not args.quiet, checkpoint=ck,
+                                        resume=args.resume, log=log)
     else:
         if args.axial_strain is None:
             raise ProtocolError("--axial-strain is required")

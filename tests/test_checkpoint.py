@@ -18,7 +18,7 @@ import h5py
 import numpy as np
 import pytest
 
-from helpers import shared_data
+from helpers import data_file, shared_data
 
 from openmm_gran.cli import main
 
@@ -43,8 +43,10 @@ def wait_for(path: Path, proc: subprocess.Popen, timeout: float = 120.0) -> None
     t0 = time.monotonic()
     while not path.exists():
         if proc.poll() is not None:
+            err = proc.stderr.read()
+            err = err.decode() if isinstance(err, bytes) else err
             pytest.fail(f"the run ended (status {proc.returncode}) before {path} appeared: "
-                        f"{proc.stderr.read().decode()}")
+                        f"{err}")
         if time.monotonic() - t0 > timeout:
             proc.kill()
             pytest.fail(f"{path} did not appear within {timeout} s")
@@ -305,3 +307,93 @@ def test_resume_keeps_the_saved_frozen_list_open_pairs_included(tmp_path):
     assert common.freeze(b, True) == n0
     key = lambda s: set(map(tuple, s.extras["contacts/frozen_pairs"].tolist()))  # noqa: E731
     assert key(b.state()) == key(a.state()) and len(key(a.state())) == n0
+
+
+# ------------------------------------------------------------------ stress-controlled path
+# issue 26 item 9: a stress-controlled test stopped after 15 minutes wrote nothing. Four
+# levels of q/p (0, 0.1, 0.2, 0.3) on the frictionless 500-grain state, ~4500 steps each
+STRESS = [data_file("dense_500.h5"), "--stress-controlled", "--max-stress-ratio", "0.3",
+          "--stress-ratio-step", "0.1", "--platform", "Numba", "--quiet"]
+
+
+def start_single_thread(*argv) -> subprocess.Popen:
+    """protocols.triaxial in a subprocess on one engine thread (bit-exact reruns)."""
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]),
+               OPENMM_GRAN_THREADS="1", NUMBA_NUM_THREADS="1")
+    return subprocess.Popen([sys.executable, "-m", "protocols.triaxial", *map(str, argv)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=env)
+
+
+def run_single_thread(*argv) -> tuple[int, str]:
+    p = start_single_thread(*argv)
+    _, err = p.communicate(timeout=300)
+    return p.returncode, err
+
+
+def assert_same_run(ref_h5, ref_csv, h5, csv):
+    """Bit for bit: the table's text and the final state's positions, lengths, step."""
+    assert Path(csv).read_text() == Path(ref_csv).read_text()
+    with h5py.File(ref_h5, "r") as a, h5py.File(h5, "r") as b:
+        np.testing.assert_array_equal(b["grains/position"][()], a["grains/position"][()])
+        np.testing.assert_array_equal(b["cell/matrix"][()], a["cell/matrix"][()])
+        assert b.attrs["step"] == a.attrs["step"]
+
+
+@pytest.fixture(scope="module")
+def stress_reference(tmp_path_factory):
+    d = tmp_path_factory.mktemp("stress_ref")
+    rc, err = run_single_thread(*STRESS, "--out", d / "ref.h5", "--table", d / "ref.csv",
+                                "--checkpoint-every", "0")
+    assert rc == 0, err
+    assert len(np.loadtxt(d / "ref.csv", delimiter=",", skiprows=1)) == 4
+    return d / "ref.h5", d / "ref.csv"
+
+
+def test_stress_controlled_killed_then_resumed_equals_uninterrupted(stress_reference,
+                                                                    tmp_path):
+    out, csv = tmp_path / "sc.h5", tmp_path / "sc.csv"
+    argv = [*STRESS, "--out", out, "--table", csv, "--checkpoint-every", "0.05"]
+    proc = start_single_thread(*argv)
+    ck = tmp_path / "sc.checkpoint.h5"
+    wait_for(ck, proc)
+    time.sleep(0.5)                          # into the periodic checkpoints of a level
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=30)
+    assert proc.returncode == -signal.SIGKILL, "the run ended before it could be killed"
+    assert ck.exists() and not out.exists() and not csv.exists()
+    rc, err = run_single_thread(*argv)                   # no --resume: refused
+    assert rc == 2 and "--resume" in err
+    rc, err = run_single_thread(*[a if a != "0.3" else "0.4" for a in argv], "--resume")
+    assert rc == 2 and "cannot resume" in err and "max_stress_ratio" in err
+    rc, err = run_single_thread(*argv, "--resume")
+    assert rc == 0, err
+    assert "resuming the stress-controlled test" in err and not ck.exists()
+    assert_same_run(*stress_reference, out, csv)
+
+
+def test_stress_controlled_sigterm_checkpoints_inside_a_level_and_resumes(
+        stress_reference, tmp_path):
+    out, csv = tmp_path / "sc.h5", tmp_path / "sc.csv"
+    argv = [*STRESS, "--out", out, "--table", csv, "--checkpoint-every", "600"]
+    proc = start_single_thread(*argv)
+    for line in proc.stderr:                 # the second level is done
+        if line.startswith("q/p = 0.10"):
+            break
+    else:
+        pytest.fail(f"the run ended (status {proc.wait()}) before its second level")
+    time.sleep(0.3)                          # into the third one (~1 s)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "checkpoint" in err and "--resume" in err, err
+    ck = tmp_path / "sc.checkpoint.h5"
+    assert ck.exists() and not out.exists() and not csv.exists()
+    from openmm_gran.io import load_state
+    ex = load_state(ck).extras
+    # written where SIGTERM came: inside level 2 (q/p = 0.2), two levels in its table
+    assert int(ex["checkpoint_level"]) == 2 and int(ex["checkpoint_anchor"]) >= 0
+    assert np.asarray(ex["triaxial/table"]).reshape(-1, 19).shape[0] == 2
+    rc, err = run_single_thread(*argv, "--resume")
+    assert rc == 0, err
+    assert_same_run(*stress_reference, out, csv)
