@@ -230,6 +230,7 @@ def test_a_live_task_of_another_run_is_neither_removed_nor_recomputed(tmp_path):
     assert not list(tdir.glob(".tmp-*"))
 
 
+@pytest.mark.slow          # ~15-25 s; the fast version: test_a_live_task_of_another_run_...
 def test_two_drivers_on_one_directory_compute_each_task_once(tmp_path):
     """Two real drivers, the second started while the first computes (issue 26 item 7: the
     second one used to delete the first one's task in progress and compute it again)."""
