@@ -77,15 +77,14 @@ FABRIC_KEYS = ("c2", "A2", "A4", "f2", "k0_estimate", "stress_ratio", "Z_1_3",
 
 
 LOCK_DIR = ".locks"
-#: seconds between two tries of :meth:`TaskLock.acquire`
-LOCK_POLL = 0.5
 _NO_FLOCK = (errno.ENOLCK, errno.EOPNOTSUPP, errno.ENOSYS, errno.EINVAL)
+_WARNED: list = []
 
 
 class TaskLock:
     """The exclusive lock of one task (module doc): ``fcntl.flock`` on
-    ``TASKS/.locks/KEY.lock``. :meth:`acquire` (blocking: polls every :data:`LOCK_POLL` s)
-    or :meth:`try_acquire`; :meth:`release`; also a context manager (blocking)."""
+    ``TASKS/.locks/KEY.lock``, taken by :meth:`try_acquire` (never waits) and let go by
+    :meth:`release` or the death of the process."""
 
     def __init__(self, tasks_dir, key: str):
         self.path = Path(tasks_dir) / LOCK_DIR / f"{key}.lock"
@@ -110,24 +109,17 @@ class TaskLock:
                 os.close(fd)
                 raise
             self.unsupported = True     # the file system has no flock: run unlocked
-            print(f"study: warning: {self.path.parent}: the file system refuses file locks "
-                  f"({exc.strerror}); task {self.key} runs unlocked: do not run two studies "
-                  "on this directory at once", file=sys.stderr, flush=True)
+            if not _WARNED:             # once per process
+                _WARNED.append(1)
+                print(f"study: warning: {self.path.parent}: the file system refuses file "
+                      f"locks ({exc.strerror}); the tasks run unlocked: do not run two "
+                      "studies on this directory at once", file=sys.stderr, flush=True)
         self._fd = fd
         try:
             os.ftruncate(fd, 0)
             os.write(fd, f"{socket.gethostname()} {os.getpid()} {time.time():.0f}\n".encode())
         except OSError:
             pass
-        return True
-
-    def acquire(self, timeout: float | None = None) -> bool:
-        """Wait for the lock (at most ``timeout`` s when given); True when taken."""
-        t0 = time.monotonic()
-        while not self.try_acquire():
-            if timeout is not None and time.monotonic() - t0 > timeout:
-                return False
-            time.sleep(LOCK_POLL)
         return True
 
     def owner(self) -> str:
@@ -141,13 +133,6 @@ class TaskLock:
         if self._fd is not None:
             os.close(self._fd)          # closing the descriptor releases the flock
             self._fd = None
-
-    def __enter__(self):
-        self.acquire()
-        return self
-
-    def __exit__(self, *exc):
-        self.release()
 
 
 def _tmp_key(name: str) -> str | None:
