@@ -128,8 +128,8 @@ def cmd_info(args) -> int:
     p = info["pressure"]
     two = info["dimension"] == 2
     unit = "N/m" if two else "Pa"
-    kappa_def = ("K_N/P" if two else "K_N/(aP)") if state.contact_model.normal == "linear" \
-        else "((E/(1-nu^2))/P)^(2/3)"
+    from .models.normal import NORMAL
+    kappa_def = NORMAL[state.contact_model.normal].kappa_definition[2 if two else 3]
     lines = [
         f"file                 {args.state}" + ("   (2D: disks)" if two else ""),
         f"grains N             {info['n']}",

@@ -27,6 +27,7 @@ from . import contact_numpy as cnp
 from . import planar
 from .backends.base import Backend, Dynamics, Static
 from .cell import Loading
+from .interrupts import deferred_interrupts as _deferred_interrupts
 from .neighbors import find_pairs
 from .network import (ContactNetwork, branch_vectors, bridges_of_dynamics,
                       contacts_of_dynamics, lookup, match_pairs, pair_keys, wrap)
@@ -736,8 +737,9 @@ class Simulation:
 
 # ---------------------------------------------------------------- helpers
 def default_dt(state: State, loading: Loading | None = None, factor: float = 0.05) -> float:
-    """0.05 sqrt(m/K_N) with m the mean grain mass and K_N the normal stiffness: that of the
-    linear law (contact_model.normal_stiffness), or, for Hertz, the stiffness at the
+    """0.05 sqrt(m/K_N) with m the mean grain mass and K_N the normal sub-model's
+    reference stiffness: that of the linear law (contact_model.normal_stiffness), or, for
+    Hertz, the stiffness at the
     reference contact force: the larger of the mean force of the current contacts and
     the force π a² P/(z Φ) at the largest target stress (z = 6, Φ = 0.64), or at 100 kPa
     when the state has neither contacts nor a stress target (s)."""
@@ -745,8 +747,9 @@ def default_dt(state: State, loading: Loading | None = None, factor: float = 0.0
     a = 2 * r.mean()
     m = state.mass.mean()
     cm = state.contact_model
-    if cm.normal == "linear":   # constant stiffness: 0.05 sqrt(m/K_N), any dimension
-        return float(factor * math.sqrt(m / float(cm.normal_stiffness)))
+    normal = cm.law().normal
+    if not normal.needs_materials:   # constant stiffness: 0.05 sqrt(m/K_N), any dimension
+        return float(factor * math.sqrt(m / normal.reference_stiffness(cm, None, 0.0, a)))
     i, j, img, dist = find_pairs(state.position, r, state.lengths, 0.0)
     h = r[i] + r[j] - dist
     consts = cnp.pair_constants(i, j, r, state.material, state.materials, state.mass)
@@ -757,10 +760,7 @@ def default_dt(state: State, loading: Loading | None = None, factor: float = 0.0
     if f_mean == 0.0 and p_target == 0.0:
         p_target = 1e5
     f_ref = max(f_mean, math.pi * a * a * p_target / (6 * 0.64))
-    E = state.materials.young_modulus[0]
-    nu = state.materials.poisson_ratio[0]
-    et = E / (1 - nu ** 2)
-    kn = 3 ** (1 / 3) / 2 * et ** (2 / 3) * a ** (1 / 3) * f_ref ** (1 / 3)  # Eq. 2 of [Roux-review]
+    kn = normal.reference_stiffness(cm, state.materials, f_ref, a)
     return float(factor * math.sqrt(m / kn))
 
 
@@ -777,36 +777,3 @@ def _grain_forces(d: Dynamics, n: int):
     np.add.at(torque, d.pi, ti)
     np.add.at(torque, d.pj, tj)
     return force, torque
-
-
-class _deferred_interrupts:
-    """Hold SIGINT/SIGTERM while a chunk runs, so that an interruption (Ctrl-C) always
-    leaves a whole step; the signal is delivered (previous handler) when the chunk ends."""
-
-    _signals = ("SIGINT", "SIGTERM")
-
-    def __enter__(self):
-        import signal
-        import threading
-        self._pending = []
-        self._old = {}
-        if threading.current_thread() is not threading.main_thread():
-            return self
-        for name in self._signals:
-            sig = getattr(signal, name)
-            self._old[sig] = signal.signal(sig, lambda s, f: self._pending.append((s, f)))
-        return self
-
-    def __exit__(self, *exc):
-        import signal
-        for sig, old in self._old.items():
-            signal.signal(sig, old)
-        for sig, frame in self._pending:
-            old = self._old[sig]
-            if callable(old):
-                old(sig, frame)
-            elif old == signal.SIG_DFL and sig == signal.SIGINT:
-                raise KeyboardInterrupt
-            elif old == signal.SIG_DFL:
-                signal.raise_signal(sig)
-        return False

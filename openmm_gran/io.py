@@ -40,8 +40,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from .state import (COHESION_MODELS, NORMAL_MODELS, TANGENTIAL_MODELS, ContactModel,
-                    Contacts, Materials, State, StateError)
+from .models.registry import ROLES, file_attributes
+from .state import ContactModel, Contacts, Materials, State, StateError
 
 FORMAT = "openmm-gran/state"
 VERSION = 1
@@ -59,11 +59,10 @@ _SKIP_GROUPS = ("trajectory", "engine_snapshot")  # snapshot: openmm_gran.snapsh
 # ------------------------------------------------------------------------ reading
 #: optional float attributes of /contact_model (SI: N/m, rad, m^3, -), with ContactModel's
 #: defaults when absent
-_MODEL_FLOATS = ("surface_tension", "contact_angle", "bridge_volume", "tangential_ratio",
-                 "normal_stiffness")
+#: (the parameters the sub-models declare: openmm_gran.models.registry)
+_MODEL_FLOATS = file_attributes()
 #: string attributes of /contact_model naming a sub-model, with the names this code builds
-_MODEL_CHOICES = {"normal": NORMAL_MODELS, "tangential": TANGENTIAL_MODELS,
-                  "cohesion": COHESION_MODELS}
+_MODEL_CHOICES = {role: tuple(table) for role, table in ROLES.items()}
 #: every attribute of /contact_model this reader knows (any other one is refused)
 _MODEL_ATTRS = ("friction", "damping_ratio") + tuple(_MODEL_CHOICES) + _MODEL_FLOATS
 
@@ -511,9 +510,8 @@ def write_state(root: h5py.Group, state: State) -> None:
     g = root.require_group("contact_model")
     g.attrs["friction"] = np.float64(state.contact_model.friction)
     g.attrs["damping_ratio"] = np.float64(state.contact_model.damping_ratio)
-    g.attrs["tangential"] = str(state.contact_model.tangential)
-    g.attrs["cohesion"] = str(state.contact_model.cohesion)
-    g.attrs["normal"] = str(state.contact_model.normal)
+    for role in _MODEL_CHOICES:
+        g.attrs[role] = str(getattr(state.contact_model, role))
     for k in _MODEL_FLOATS:
         g.attrs[k] = np.float64(getattr(state.contact_model, k))
     c = state.contacts

@@ -170,12 +170,9 @@ def stiffness_number(contact_model, materials, pressure: float, mean_diameter: f
     inf at P <= 0."""
     if not pressure > 0:
         return float("inf")
-    if contact_model.normal == "linear":
-        return float(contact_model.normal_stiffness
-                     / (float(mean_diameter) ** (int(dimension) - 2) * pressure))
-    E = float(materials.young_modulus[0])
-    nu = float(materials.poisson_ratio[0])
-    return float((E / (1 - nu * nu) / pressure) ** (2.0 / 3.0))
+    from .models.normal import NORMAL
+    return NORMAL[contact_model.normal]().stiffness_number(
+        contact_model, materials, pressure, mean_diameter, dimension)
 
 
 def z_star_star(z_star: float, x2: float, x0: float) -> float:

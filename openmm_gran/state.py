@@ -29,13 +29,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-NORMAL_MODELS = ("hertz", "linear")
-TANGENTIAL_MODELS = ("mindlin", "linear", "none")
-COHESION_MODELS = ("none", "capillary")
+from .errors import StateError  # noqa: F401 (the error of bad input, here since v0.1)
+from .models.cohesion import COHESION
+from .models.normal import NORMAL
+from .models.tangential import TANGENTIAL
 
-
-class StateError(ValueError):
-    """A state is malformed: the message names the field and the problem."""
+NORMAL_MODELS = tuple(NORMAL)
+TANGENTIAL_MODELS = tuple(TANGENTIAL)
+COHESION_MODELS = tuple(COHESION)
 
 
 @dataclass
@@ -112,43 +113,12 @@ class ContactModel:
         return ContactLaw(self)
 
     def validate(self) -> None:
-        if not np.isfinite(self.friction) or self.friction < 0:
-            raise StateError(f"contact_model.friction must be >= 0, got {self.friction}")
-        if not np.isfinite(self.damping_ratio) or self.damping_ratio < 0:
-            raise StateError(
-                f"contact_model.damping_ratio must be >= 0, got {self.damping_ratio}")
-        if self.normal not in NORMAL_MODELS:
-            raise StateError(f"contact_model.normal must be one of {NORMAL_MODELS}, "
-                             f"got {self.normal!r}")
-        if self.normal == "linear":
-            if not (np.isfinite(self.normal_stiffness) and self.normal_stiffness > 0):
-                raise StateError("contact_model.normal_stiffness must be > 0 N/m with the "
-                                 f"linear normal law, got {self.normal_stiffness}")
-            if self.tangential == "mindlin":
-                raise StateError(
-                    "contact_model.tangential 'mindlin' rescales K_T with the Hertz "
-                    "stiffness; with normal 'linear' use tangential 'linear' (K_T = "
-                    "tangential_ratio K_N) or 'none'")
-        if self.tangential not in TANGENTIAL_MODELS:
-            raise StateError(
-                f"contact_model.tangential must be one of {TANGENTIAL_MODELS}, "
-                f"got {self.tangential!r}")
-        if self.cohesion not in COHESION_MODELS:
-            raise StateError(f"contact_model.cohesion must be one of {COHESION_MODELS}, "
-                             f"got {self.cohesion!r}")
-        if not (np.isfinite(self.tangential_ratio) and self.tangential_ratio >= 0):
-            raise StateError("contact_model.tangential_ratio must be > 0 (or 0 for "
-                             f"Mindlin's value), got {self.tangential_ratio}")
-        if self.cohesion == "capillary":
-            if not (np.isfinite(self.surface_tension) and self.surface_tension > 0):
-                raise StateError("contact_model.surface_tension must be > 0 N/m with "
-                                 f"capillary cohesion, got {self.surface_tension}")
-            if not (np.isfinite(self.bridge_volume) and self.bridge_volume > 0):
-                raise StateError("contact_model.bridge_volume must be > 0 m^3 with "
-                                 f"capillary cohesion, got {self.bridge_volume}")
-            if not (0 <= self.contact_angle < np.pi / 2):
-                raise StateError("contact_model.contact_angle must lie in [0, pi/2) rad "
-                                 f"(wetting liquid), got {self.contact_angle}")
+        """Refuse an unknown sub-model or a value its sub-model refuses (StateError naming
+        the field): the declarations of :mod:`openmm_gran.models.registry`."""
+        from .models.registry import refusal
+        msg = refusal(self)
+        if msg:
+            raise StateError(msg)
 
 
 #: K_T/K_N of the 2D linear law by default: 2(1-nu)/(2-nu) at nu = 0.3, the ratio of the 3D

@@ -144,31 +144,3 @@ def record_probes(path, result: dict, overwrite: bool = False) -> None:
                 _log_campaign(rec, f"dynamic_a{i}", c["probes"], c["relative_amplitude"])
         else:
             _log_campaign(rec, "static", result["probes"])
-
-
-def record_fluctuation(path, result: dict, overwrite: bool = False, n: int = 361) -> None:
-    """W2 circular diagrams along the path of :mod:`probes.fluctuation` (module doc)."""
-    from openmm_gran.recording import Recorder
-
-    from .fluctuation import FORWARD, w2
-
-    al = np.linspace(0.0, 360.0, n)
-    fw = (al >= FORWARD[0]) & (al <= FORWARD[1])
-    bp = _plane_blueprint("/fluctuation", "W2 circular diagram ([LaRagione2024] Fig. 6)")
-    with Recorder(path, application_id="probes-fluctuation", overwrite=overwrite,
-                  blueprint=bp) as rec:
-        rr, r = rec._rr, rec.rec
-        r.log("fluctuation/w2_zero", rr.LineStrips2D([_circle()], colors=[[150, 150, 150]]),
-              static=True)
-        for k, st in enumerate(result["path"]):
-            eta = np.array(st["eta"], float)
-            w = w2(eta, al)
-            wmax = float(np.max(np.abs(w))) or 1.0
-            r.set_time("path_state", sequence=k)
-            r.log("fluctuation/w2_diagram",
-                  rr.LineStrips2D([_polar(al, 1.0 + w / wmax)]))
-            r.log("fluctuation/gamma_over_theta0", rr.Scalars(float(st["gamma_over_theta0"])))
-            r.log("fluctuation/k", rr.Scalars(float(st["k"])))
-            r.log("fluctuation/discriminant", rr.Scalars(float(st["discriminant"])))
-            r.log("fluctuation/min_w2_forward",
-                  rr.Scalars(float(np.min(w[fw]) / (eta[1] + eta[2]))))

@@ -26,10 +26,10 @@ import numpy as np
 from .network import ProbeNetwork, layout_of
 from .rigidity import rigidity_matrix
 from .stiffness import contact_stiffness
+from .tensors import isotropic_averages
 
 
 def _isotropic(C):
-    from .moduli import isotropic_averages
     return isotropic_averages(C)
 
 

@@ -338,7 +338,6 @@ def main(argv=None) -> int:
                                "dE11 = dE22 = rho cos(alpha)/sqrt(2)",
                forward_range_deg=list(FORWARD), at_vanishing=res.get("state"), path=path)
     if args.rrd:
-        from ._rerun import record_fluctuation
         try:
             record_fluctuation(args.rrd, out, overwrite=args.overwrite)
         except FileExistsError as exc:
@@ -351,6 +350,34 @@ def main(argv=None) -> int:
         print(f"W2 first vanishes at gamma/Theta0 = {out['gamma_over_theta0']}, "
               f"alpha = {out['direction_deg']} deg")
     return 0
+
+
+def record_fluctuation(path, result: dict, overwrite: bool = False, n: int = 361) -> None:
+    """W2 circular diagrams along the path of :mod:`probes.fluctuation` (module doc)."""
+    from openmm_gran.recording import Recorder
+
+    from ._rerun import _circle, _plane_blueprint, _polar
+
+    al = np.linspace(0.0, 360.0, n)
+    fw = (al >= FORWARD[0]) & (al <= FORWARD[1])
+    bp = _plane_blueprint("/fluctuation", "W2 circular diagram ([LaRagione2024] Fig. 6)")
+    with Recorder(path, application_id="probes-fluctuation", overwrite=overwrite,
+                  blueprint=bp) as rec:
+        rr, r = rec._rr, rec.rec
+        r.log("fluctuation/w2_zero", rr.LineStrips2D([_circle()], colors=[[150, 150, 150]]),
+              static=True)
+        for k, st in enumerate(result["path"]):
+            eta = np.array(st["eta"], float)
+            w = w2(eta, al)
+            wmax = float(np.max(np.abs(w))) or 1.0
+            r.set_time("path_state", sequence=k)
+            r.log("fluctuation/w2_diagram",
+                  rr.LineStrips2D([_polar(al, 1.0 + w / wmax)]))
+            r.log("fluctuation/gamma_over_theta0", rr.Scalars(float(st["gamma_over_theta0"])))
+            r.log("fluctuation/k", rr.Scalars(float(st["k"])))
+            r.log("fluctuation/discriminant", rr.Scalars(float(st["discriminant"])))
+            r.log("fluctuation/min_w2_forward",
+                  rr.Scalars(float(np.min(w[fw]) / (eta[1] + eta[2]))))
 
 
 if __name__ == "__main__":

@@ -96,6 +96,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -127,6 +128,397 @@ DRYING_FACTOR = 2.0
 UNLOADING_FACTOR = 2.0
 
 
+@dataclass
+class Stage:
+    """One stage of a recipe, as data (:func:`recipe_stages`).
+
+    ``kind`` "equilibrate": a Simulation of the stage's state with Coulomb coefficient
+    ``friction`` and the bridges ``wet`` (capillary parameters, or {}) runs under
+    ``loading`` until equilibrium (the "fast" criteria when ``fast``: the quasi-static path
+    of L's wet stages). ``remove_menisci`` first removes the bridges; ``sets_dt`` keeps the
+    stage's time step for the later stages; ``checkpoint_first`` writes a checkpoint before
+    the run (unless the run resumes in this stage); ``report`` is printed before Φ at the
+    end. ``kind`` "agitate": recipe C's dilation and agitation."""
+
+    name: str
+    kind: str = "equilibrate"
+    friction: float = 0.3
+    wet: dict = field(default_factory=dict)
+    loading: object = None
+    fast: bool = False
+    remove_menisci: bool = False
+    sets_dt: bool = False
+    checkpoint_first: bool = False
+    report: str | None = None
+
+
+@dataclass
+class AssemblySpec:
+    """The checked parameters of an assembly (the arguments of :func:`assemble`)."""
+
+    recipe: str
+    grains: int
+    pressure: float
+    seed: int
+    inertial_number: float
+    damping: float
+    friction: float
+    assembly_friction: float
+    polydispersity: float
+    diameter: float
+    young: float
+    poisson: float
+    density: float
+    gas_fraction: float
+    dilation: float
+    agitation: float
+    agitation_time: float
+    reduced_pressure: float
+    bridge_volume: float
+    drying_steps: int
+    drying_factor: float
+    consolidation_pressure: float | None
+    unloading_factor: float
+    contact_angle: float
+    dimension: int
+    normal_stiffness: float
+
+    @property
+    def loading(self) -> Loading:
+        return Loading.isotropic(self.pressure, self.inertial_number, dimension=self.dimension)
+
+    def check(self) -> None:
+        """ProtocolError naming the first bad parameter, before anything runs."""
+        if self.recipe not in RECIPES:
+            raise ProtocolError(f"--recipe must be one of {', '.join(RECIPES)}, "
+                                f"got {self.recipe!r}")
+        if self.dimension not in (2, 3):
+            raise ProtocolError(f"--dimension must be 2 or 3, got {self.dimension}")
+        if self.dimension == 2 and self.recipe not in RECIPES_2D:
+            raise ProtocolError(f"--recipe {self.recipe} is not available in 2D (disks): "
+                                f"{', '.join(RECIPES_2D)}")
+        if self.dimension == 2:
+            common.positive("--normal-stiffness", self.normal_stiffness)
+        if int(self.grains) < 2:
+            raise ProtocolError(f"--grains must be >= 2, got {self.grains}")
+        for name, v in (("--pressure", self.pressure),
+                        ("--inertial-number", self.inertial_number),
+                        ("--diameter", self.diameter), ("dilation", self.dilation),
+                        ("agitation", self.agitation), ("agitation_time", self.agitation_time)):
+            common.positive(name, v)
+        common.positive("--damping", self.damping, allow_zero=True)
+        common.positive("friction", self.friction, allow_zero=True)
+        if self.recipe == "L":
+            self._check_wet()
+
+    def _check_wet(self) -> None:
+        for name, v in (("--reduced-pressure", self.reduced_pressure),
+                        ("--bridge-volume", self.bridge_volume)):
+            common.positive(name, v)
+        if int(self.drying_steps) != self.drying_steps or self.drying_steps < 0:
+            raise ProtocolError("--drying-steps must be an integer >= 0, got "
+                                f"{self.drying_steps}")
+        common.positive("--consolidation-pressure", self.consolidation)
+        if not self.drying_factor > 1:
+            raise ProtocolError(f"--drying-factor must be > 1, got {self.drying_factor}")
+        if self.consolidation > self.pressure and not self.unloading_factor > 1:
+            raise ProtocolError(f"--unloading-factor must be > 1, got {self.unloading_factor}")
+
+    # ---------------------------------------------------------------- recipe L
+    @property
+    def consolidation(self) -> float:
+        """P_c, where the wet packing is consolidated (default: the target pressure)."""
+        return float(self.pressure if self.consolidation_pressure is None
+                     else self.consolidation_pressure)
+
+    @property
+    def capillary_force(self) -> float:
+        """F0 giving the reduced pressure P* = P_c a^2/F0 at P_c."""
+        return self.consolidation * self.diameter ** 2 / self.reduced_pressure
+
+    def wet(self) -> dict:
+        """The capillary parameters of the consolidation (F0 = pi a gamma cos(theta))."""
+        gamma = self.capillary_force / (math.pi * self.diameter * math.cos(self.contact_angle))
+        return dict(cohesion="capillary", surface_tension=gamma,
+                    contact_angle=float(self.contact_angle),
+                    bridge_volume=float(self.bridge_volume) * self.diameter ** 3)
+
+    def unloading_pressures(self) -> list:
+        """P_c > P: the pressures of the unloading stages, geometric, ratio <= factor."""
+        p_c, p = self.consolidation, self.pressure
+        n = max(1, math.ceil(math.log(p_c / p) / math.log(self.unloading_factor) - 1e-9))
+        return [p_c * (p / p_c) ** (m / n) for m in range(1, n)]
+
+    def params(self, tol: Tolerances) -> dict:
+        """The protocol attributes written with the state (common.annotate)."""
+        out = dict(recipe=self.recipe, grains=int(self.grains),
+                   target_pressure=float(self.pressure), seed=int(self.seed),
+                   inertial_number=float(self.inertial_number),
+                   damping_ratio=float(self.damping), friction=float(self.friction),
+                   assembly_friction=self.assembly_friction,
+                   polydispersity=float(self.polydispersity), diameter=float(self.diameter),
+                   young_modulus=float(self.young), poisson_ratio=float(self.poisson),
+                   density=float(self.density), gas_fraction=float(self.gas_fraction),
+                   stress_tol=tol.stress, force_tol=tol.force, kinetic_tol=tol.kinetic)
+        if self.recipe == "C":
+            out.update(dilation=float(self.dilation), agitation=float(self.agitation),
+                       agitation_time=float(self.agitation_time))
+        if self.dimension == 2:
+            out.update(dimension=2, normal_stiffness=float(self.normal_stiffness),
+                       kappa=float(self.normal_stiffness) / float(self.pressure))
+            for k in ("young_modulus", "poisson_ratio"):
+                out.pop(k)
+        if self.recipe == "L":
+            out.update(self._wet_params())
+        return out
+
+    def _wet_params(self) -> dict:
+        w = self.wet()
+        p_c, p = self.consolidation, float(self.pressure)
+        out = dict(reduced_pressure=float(self.reduced_pressure),
+                   capillary_force=self.capillary_force, consolidation_pressure=p_c,
+                   bridge_volume=w["bridge_volume"], surface_tension=w["surface_tension"],
+                   contact_angle=float(self.contact_angle),
+                   drying_steps=int(self.drying_steps), drying_factor=float(self.drying_factor))
+        if p_c > p:
+            out.update(final_stage="unloading", unloading_factor=float(self.unloading_factor),
+                       unloading_pressures=self.unloading_pressures() + [p])
+        else:
+            out.update(final_stage="drying" if p_c == p else "dry compression")
+        return out
+
+
+def recipe_stages(spec: AssemblySpec) -> list:
+    """The stages of ``spec``'s recipe (module doc), as data."""
+    mu, loading = spec.friction, spec.loading
+    if spec.recipe != "L":
+        stages = [Stage("compress", friction=spec.assembly_friction, loading=loading,
+                        sets_dt=True, checkpoint_first=True)]
+        if spec.recipe == "C":
+            stages += [Stage("agitate", kind="agitate"),
+                       Stage("recompress", friction=mu, loading=loading)]
+        return stages + [Stage("final", friction=mu, loading=loading, sets_dt=True,
+                               checkpoint_first=True)]
+    wet, p_c, I = spec.wet(), spec.consolidation, spec.inertial_number
+    wet_loading = Loading.isotropic(p_c, I)
+    stages = [Stage("consolidate", friction=spec.assembly_friction, wet=wet,
+                    loading=wet_loading, fast=True, sets_dt=True, checkpoint_first=True,
+                    report=f"L:consolidate: P* = {spec.reduced_pressure:g} "
+                           f"(F0 = {spec.capillary_force:.4g} N), ")]
+    for k in range(1, int(spec.drying_steps) + 1):   # the menisci shrink, F0 halved
+        wet_k = dict(wet, surface_tension=wet["surface_tension"] / spec.drying_factor ** k)
+        stages.append(Stage(f"dry{k}", friction=mu, wet=wet_k, loading=wet_loading,
+                            fast=True, report=f"L:dry{k}: P* = "
+                            f"{spec.reduced_pressure * spec.drying_factor ** k:g}, "))
+    if p_c > spec.pressure:
+        # dried at P_c, then uncompressed quasi-statically to P: the menisci removed and
+        # the dry packing equilibrated at P_c ("removal"), then the pressure lowered
+        # geometrically, by at most ``unloading_factor`` per stage
+        for m, p_k in enumerate([p_c] + spec.unloading_pressures()):
+            name = "removal" if m == 0 else f"unload{m}"
+            stages.append(Stage(name, friction=mu, loading=Loading.isotropic(p_k, I),
+                                fast=True, remove_menisci=m == 0,
+                                report=f"L:{name}: dry, P = {p_k:.4g} Pa, "))
+    return stages + [Stage("final", friction=mu, loading=loading, remove_menisci=True,
+                           sets_dt=True, checkpoint_first=True)]
+
+
+#: the keys of an assembly's progress in its checkpoint's state extras
+_PROGRESS_KEYS = ("checkpoint_stage", "checkpoint_recipe", "checkpoint_dt",
+                  "checkpoint_agitate_start", "checkpoint_anchor", "assemble/table")
+
+
+@dataclass
+class AssemblyProgress:
+    """Where an assembly is, as its checkpoint stores it (state extras ``checkpoint_*``):
+    the stage, the recipe, the time step, the first step of the agitation, the step the
+    equilibrium tests of the stage count from, and the table rows so far."""
+
+    stage: str
+    recipe: str
+    dt: float | None = None
+    agitate_start: int = 0
+    sim: object = None          # the Simulation of the running stage (not stored)
+
+    def extras(self, table) -> dict:
+        sim = self.sim
+        ex = {"checkpoint_stage": self.stage, "checkpoint_recipe": self.recipe,
+              "checkpoint_dt": float(self.dt or 0.0),
+              "checkpoint_agitate_start": int(self.agitate_start),
+              # the step the equilibrium tests of the stage count from (common.equilibrate)
+              "checkpoint_anchor": int(getattr(sim, "equilibrate_anchor", -1)
+                                       if sim is not None else -1)}
+        if table is not None:
+            ex["assemble/table"] = np.asarray(table, float).reshape(-1, 7)
+        return ex
+
+    @classmethod
+    def restore(cls, state, recipe: str, names: list, path, table):
+        """(progress, anchor) of a checkpoint ``state`` (its keys removed from the extras);
+        ``table`` (a list or None) gets the stored rows."""
+        stage = str(state.extras.get("checkpoint_stage", ""))
+        if stage not in names:
+            raise ProtocolError(f"{path}: checkpoint stage {stage!r} is not one of recipe "
+                                f"{recipe}'s stages {names}")
+        old = state.extras.get("checkpoint_recipe")
+        if old is not None and str(old) != recipe:
+            raise ProtocolError(f"{path}: checkpoint of recipe {old}, not {recipe}")
+        agitated = int(state.step) - int(state.extras.get("checkpoint_agitate_start",
+                                                          state.step))
+        if table is not None:
+            t = np.asarray(state.extras.get("assemble/table", np.zeros((0, 7))), float)
+            table[:] = [list(r) for r in t.reshape(-1, 7)]
+        anchor = int(state.extras.get("checkpoint_anchor", -1))
+        progress = cls(stage, recipe, float(state.extras.get("checkpoint_dt", 0.0)) or None,
+                       state.step - agitated)
+        for k in _PROGRESS_KEYS:
+            state.extras.pop(k, None)
+        return progress, anchor
+
+
+class StageRunner:
+    """Runs the stages of a recipe once: checkpoints, resume, Ctrl-C and the log of every
+    stage (module doc). ``options``: the run options (platform, tolerances, limits,
+    progress, log); ``table`` (list or None) and ``recording`` receive the checks."""
+
+    def __init__(self, spec: AssemblySpec, stages: list, options: common.RunOptions,
+                 checkpoint=None, recording=None, table=None):
+        self.spec, self.stages, self.opt = spec, stages, options
+        self.names = [s.name for s in stages]
+        self.checkpoint, self.recording, self.table = checkpoint, recording, table
+        self.progress = AssemblyProgress(self.names[0], spec.recipe)
+        self.resumed_stage, self.anchor = None, -1
+
+    # ------------------------------------------------------------ start / resume
+    def initial_state(self):
+        s = self.spec
+        if s.dimension == 2:
+            return granular_gas_2d(int(s.grains),
+                                   ContactModel.linear(float(s.normal_stiffness),
+                                                       s.assembly_friction,
+                                                       damping_ratio=float(s.damping)),
+                                   float(s.gas_fraction), float(s.diameter),
+                                   float(s.polydispersity), int(s.seed),
+                                   materials=Materials.disks(float(s.density)))
+        wet = s.wet() if s.recipe == "L" else {}
+        state = granular_gas(int(s.grains), float(s.gas_fraction), float(s.diameter),
+                             float(s.polydispersity), int(s.seed),
+                             materials=common.glass(s.young, s.poisson, s.density),
+                             contact_model=ContactModel(s.assembly_friction, float(s.damping),
+                                                        "mindlin", **wet))
+        if s.recipe == "L" and s.consolidation < float(s.pressure):
+            # one time step for every stage, that of the larger (final) pressure
+            from openmm_gran.engine import default_dt
+            self.progress.dt = default_dt(state, s.loading)
+        return state
+
+    def resume(self):
+        if self.checkpoint is None:
+            raise ProtocolError("--resume needs a checkpoint")
+        state = self.checkpoint.load()
+        self.progress, self.anchor = AssemblyProgress.restore(
+            state, self.spec.recipe, self.names, self.checkpoint.path, self.table)
+        self.resumed_stage = self.progress.stage
+        self.opt.log(f"resuming recipe {self.spec.recipe} at stage "
+                     f"{self.progress.stage!r} (step {state.step})")
+        return state
+
+    # ------------------------------------------------------------ running
+    def run(self, state):
+        """Run the stages from the current one; returns (state, last EquilibriumReport)."""
+        rep = None
+        start = self.names.index(self.progress.stage)
+        try:
+            for stage in self.stages[start:]:
+                self.progress.stage = stage.name
+                self.progress.sim = None   # until the stage has its own
+                if stage.kind == "agitate":
+                    state = self._agitate(state)
+                else:
+                    state, rep = self._equilibrate(stage, state)
+        except KeyboardInterrupt:
+            self._interrupted()
+        return state, rep
+
+    def _interrupted(self):
+        sim, ck = self.progress.sim, self.checkpoint
+        if ck is not None and ck.enabled and sim is not None:
+            ck(sim, self._extras, force=True)
+            raise Interrupted(f"checkpoint {ck.path} written at stage "
+                              f"{self.progress.stage!r}; continue with --resume") from None
+        raise   # the KeyboardInterrupt being handled
+
+    def _extras(self):
+        return self.progress.extras(self.table)
+
+    def _periodic(self, sim):
+        if self.checkpoint is not None:
+            self.checkpoint(sim, self._extras)
+
+    def _equilibrate(self, stage: Stage, state):
+        s, here = self.spec, self.resumed_stage == stage.name
+        if stage.remove_menisci and s.recipe == "L":
+            state = common.with_contact_model(state, stage.friction, s.damping,
+                                              cohesion="none")
+            for k in ("contacts/bridge_pairs", "contacts/bridge_image",
+                      "contacts/normal_force"):
+                state.extras.pop(k, None)   # forces re-made without the bridges
+        sim = common.make_sim(common.with_contact_model(state, stage.friction, s.damping,
+                                                        **stage.wet),
+                              self.opt.platform, stage.loading, self.progress.dt)
+        if stage.sets_dt:
+            self.progress.dt = sim.dt
+        self.progress.sim = sim
+        if here and self.checkpoint is not None:
+            # the Simulation of the stage the checkpoint was taken in continues bit for bit
+            self.checkpoint.restore(sim)
+        if stage.checkpoint_first and self.checkpoint is not None and not here:
+            self.checkpoint(sim, self._extras, force=True)
+        rep = self._run_to_equilibrium(sim, stage, here)
+        state = sim.state()
+        if stage.report is not None:
+            self.opt.log(f"{stage.report}Φ = {state.solid_fraction:.4f}")
+        return state, rep
+
+    def _run_to_equilibrium(self, sim, stage: Stage, here: bool):
+        tol = Tolerances.fast() if stage.fast else self.opt.tol
+        # the stage a checkpoint was taken in keeps the cadence of its equilibrium tests
+        anchor = self.anchor if (here and self.anchor >= 0) else None
+        rep, steps = common.equilibrate(sim, tol, self.opt.max_steps, self.opt.check_every,
+                                        self.opt.progress,
+                                        desc=f"{self.spec.recipe}:{stage.name}",
+                                        checkpoint=self._periodic,
+                                        on_check=self._on_check, anchor=anchor)
+        self.opt.log(f"{self.spec.recipe}:{stage.name}: "
+                     f"{'equilibrium' if rep.ok else 'NOT equilibrated'} after {steps} steps "
+                     f"(stress err {rep.stress_error:.2g}, force ratio "
+                     f"{rep.max_force_ratio:.2g}, kinetic ratio {rep.kinetic_ratio:.2g})")
+        return rep
+
+    def _on_check(self, sim):
+        if self.table is not None:
+            phi = sim.state_solid_fraction()
+            c = sim.contacts()
+            self.table.append([self.names.index(self.progress.stage), sim.step_count,
+                               sim.time, sim.pressure(), phi,
+                               2.0 * len(c) / len(sim.static.radius),
+                               common.stress_error(sim)])
+        if self.recording is not None:
+            self.recording.frame(sim, pressure=sim.pressure())
+
+    def _agitate(self, state):
+        s, o = self.spec, self.opt
+        state = _dilate_and_agitate(state, o.platform, self.progress.dt, float(s.dilation),
+                                    float(s.agitation), float(s.agitation_time),
+                                    float(s.pressure), int(s.seed), o.log, o.progress,
+                                    self.progress, self.checkpoint, self._extras,
+                                    self.resumed_stage == "agitate", o.check_every)
+        self.progress.stage = "recompress"
+        if self.checkpoint is not None:
+            self.checkpoint.save(state.copy(), self._extras)
+        return state
+
+
 def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
              platform: str = "auto", inertial_number: float = 1e-3,
              damping: float = common.DAMPING, friction: float = common.FRICTION,
@@ -145,7 +537,8 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
              checkpoint: common.Checkpoint | None = None, resume: bool = False,
              recording: common.Recording | None = None, table: list | None = None,
              log=None):
-    """Assemble an equilibrated isotropic state by recipe A, B, C or D (module doc).
+    """Assemble an equilibrated isotropic state by recipe A, B, C, D or L (module doc):
+    the recipe's stages (:func:`recipe_stages`) run by a :class:`StageRunner`.
 
     ``dimension`` 2: disks (module doc, "Disks"), recipes A and C only; ``pressure`` is then
     a force per unit length (N/m), and the law is `ContactModel.linear(normal_stiffness)`
@@ -156,278 +549,27 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
     ``log`` (callable(str)) receives progress messages.
     """
     recipe = str(recipe).upper()
-    if recipe not in RECIPES:
-        raise ProtocolError(f"--recipe must be one of {', '.join(RECIPES)}, got {recipe!r}")
-    dimension = int(dimension)
-    if dimension not in (2, 3):
-        raise ProtocolError(f"--dimension must be 2 or 3, got {dimension}")
-    if dimension == 2 and recipe not in RECIPES_2D:
-        raise ProtocolError(f"--recipe {recipe} is not available in 2D (disks): "
-                            f"{', '.join(RECIPES_2D)}")
-    if dimension == 2:
-        common.positive("--normal-stiffness", normal_stiffness)
-    if int(grains) < 2:
-        raise ProtocolError(f"--grains must be >= 2, got {grains}")
-    for name, v in (("--pressure", pressure), ("--inertial-number", inertial_number),
-                    ("--diameter", diameter), ("dilation", dilation),
-                    ("agitation", agitation), ("agitation_time", agitation_time)):
-        common.positive(name, v)
-    common.positive("--damping", damping, allow_zero=True)
-    common.positive("friction", friction, allow_zero=True)
-    tol = tol or Tolerances()
-    log = log or (lambda s: None)
-    mu_a = ASSEMBLY_FRICTION[recipe] if assembly_friction is None else float(assembly_friction)
-    params = dict(recipe=recipe, grains=int(grains), target_pressure=float(pressure),
-                  seed=int(seed), inertial_number=float(inertial_number),
-                  damping_ratio=float(damping), friction=float(friction),
-                  assembly_friction=mu_a, polydispersity=float(polydispersity),
-                  diameter=float(diameter), young_modulus=float(young),
-                  poisson_ratio=float(poisson), density=float(density),
-                  gas_fraction=float(gas_fraction), stress_tol=tol.stress,
-                  force_tol=tol.force, kinetic_tol=tol.kinetic)
-    if recipe == "C":
-        params.update(dilation=float(dilation), agitation=float(agitation),
-                      agitation_time=float(agitation_time))
-    stages = ["compress"] + (["agitate", "recompress"] if recipe == "C" else []) + ["final"]
-    if dimension == 2:
-        params.update(dimension=2, normal_stiffness=float(normal_stiffness),
-                      kappa=float(normal_stiffness) / float(pressure))
-        for k in ("young_modulus", "poisson_ratio"):
-            params.pop(k)
-    loading = Loading.isotropic(float(pressure), float(inertial_number), dimension=dimension)
-    wet = {}
-    if recipe == "L":
-        for name, v in (("--reduced-pressure", reduced_pressure),
-                        ("--bridge-volume", bridge_volume)):
-            common.positive(name, v)
-        if int(drying_steps) != drying_steps or drying_steps < 0:
-            raise ProtocolError(f"--drying-steps must be an integer >= 0, got {drying_steps}")
-        # the wet packing is consolidated at P_c (default: the target pressure), where the
-        # capillary force F0 = pi a gamma cos(theta) gives it the reduced pressure
-        # P* = P_c a^2/F0
-        p_c = float(pressure if consolidation_pressure is None else consolidation_pressure)
-        common.positive("--consolidation-pressure", p_c)
-        f0 = p_c * float(diameter) ** 2 / float(reduced_pressure)
-        gamma = f0 / (math.pi * float(diameter) * math.cos(contact_angle))
-        wet = dict(cohesion="capillary", surface_tension=gamma,
-                   contact_angle=float(contact_angle),
-                   bridge_volume=float(bridge_volume) * float(diameter) ** 3)
-        params.update(reduced_pressure=float(reduced_pressure), capillary_force=f0,
-                      consolidation_pressure=p_c,
-                      bridge_volume=wet["bridge_volume"], surface_tension=gamma,
-                      contact_angle=float(contact_angle))
-        if not drying_factor > 1:
-            raise ProtocolError(f"--drying-factor must be > 1, got {drying_factor}")
-        params.update(drying_steps=int(drying_steps), drying_factor=float(drying_factor))
-        stages = ["consolidate"] + [f"dry{k}" for k in range(1, int(drying_steps) + 1)]
-        if p_c > float(pressure):
-            # dried at P_c, then uncompressed quasi-statically to P: the menisci are
-            # removed and the dry packing equilibrated at P_c ("removal"), then the pressure
-            # is lowered geometrically, by at most ``unloading_factor`` per stage
-            if not unloading_factor > 1:
-                raise ProtocolError(f"--unloading-factor must be > 1, got {unloading_factor}")
-            n_unload = max(1, math.ceil(math.log(p_c / float(pressure))
-                                        / math.log(float(unloading_factor)) - 1e-9))
-            unload_p = [p_c * (float(pressure) / p_c) ** (m / n_unload)
-                        for m in range(1, n_unload)]
-            stages += ["removal"] + [f"unload{m}" for m in range(1, n_unload)]
-            params.update(final_stage="unloading", unloading_factor=float(unloading_factor),
-                          unloading_pressures=unload_p + [float(pressure)])
-        else:
-            params.update(final_stage="drying" if p_c == float(pressure)
-                          else "dry compression")
-        stages += ["final"]
-
-    wet_loading = loading if recipe != "L" else Loading.isotropic(p_c, float(inertial_number))
-
-    # ---------------------------------------------------------------- start / resume
-    if resume:
-        if checkpoint is None:
-            raise ProtocolError("--resume needs a checkpoint")
-        state = checkpoint.load()
-        stage = str(state.extras.get("checkpoint_stage", ""))
-        if stage not in stages:
-            raise ProtocolError(f"{checkpoint.path}: checkpoint stage {stage!r} is not one "
-                                f"of recipe {recipe}'s stages {stages}")
-        old = state.extras.get("checkpoint_recipe")
-        if old is not None and str(old) != recipe:
-            raise ProtocolError(f"{checkpoint.path}: checkpoint of recipe {old}, not {recipe}")
-        dt = float(state.extras.get("checkpoint_dt", 0.0)) or None
-        agitated = int(state.step) - int(state.extras.get("checkpoint_agitate_start",
-                                                          state.step))
-        if table is not None:
-            t = np.asarray(state.extras.get("assemble/table", np.zeros((0, 7))), float)
-            table[:] = [list(r) for r in t.reshape(-1, 7)]
-        resume_anchor = int(state.extras.get("checkpoint_anchor", -1))
-        for k in ("checkpoint_stage", "checkpoint_recipe", "checkpoint_dt",
-                  "checkpoint_agitate_start", "checkpoint_anchor", "assemble/table"):
+    mu_a = ASSEMBLY_FRICTION.get(recipe, 0.0) if assembly_friction is None \
+        else float(assembly_friction)
+    spec = AssemblySpec(
+        recipe, int(grains), float(pressure), int(seed), float(inertial_number),
+        float(damping), float(friction), mu_a, float(polydispersity), float(diameter),
+        float(young), float(poisson), float(density), float(gas_fraction), float(dilation),
+        float(agitation), float(agitation_time), float(reduced_pressure),
+        float(bridge_volume), drying_steps, float(drying_factor), consolidation_pressure,
+        float(unloading_factor), float(contact_angle), int(dimension),
+        float(normal_stiffness))
+    spec.check()
+    options = common.RunOptions(platform, tol or Tolerances(), max_steps, check_every,
+                                progress, log or (lambda s: None))
+    runner = StageRunner(spec, recipe_stages(spec), options, checkpoint, recording, table)
+    state = runner.resume() if resume else runner.initial_state()
+    state, rep = runner.run(state)
+    for k in _PROGRESS_KEYS:
+        if k != "checkpoint_anchor":
             state.extras.pop(k, None)
-        log(f"resuming recipe {recipe} at stage {stage!r} (step {state.step})")
-    else:
-        if dimension == 2:
-            state = granular_gas_2d(int(grains),
-                                    ContactModel.linear(float(normal_stiffness), mu_a,
-                                                        damping_ratio=float(damping)),
-                                    float(gas_fraction), float(diameter),
-                                    float(polydispersity), int(seed),
-                                    materials=Materials.disks(float(density)))
-        else:
-            state = granular_gas(int(grains), float(gas_fraction), float(diameter),
-                                 float(polydispersity), int(seed),
-                                 materials=common.glass(young, poisson, density),
-                                 contact_model=ContactModel(mu_a, float(damping), "mindlin",
-                                                            **wet))
-        stage = stages[0]
-        dt = None
-        agitated = 0
-        resume_anchor = -1
-        if recipe == "L" and p_c < float(pressure):
-            # one time step for every stage, that of the larger (final) pressure
-            from openmm_gran.engine import default_dt
-            dt = default_dt(state, loading)
-
-    current = {"sim": None, "stage": stage, "dt": dt,
-               "agitate_start": (state.step - agitated) if resume else 0}
-
-    def ckpt_extras():
-        sim = current["sim"]
-        ex = {"checkpoint_stage": current["stage"], "checkpoint_recipe": recipe,
-              "checkpoint_dt": float(current["dt"] or 0.0),
-              "checkpoint_agitate_start": int(current["agitate_start"]),
-              # the step the equilibrium tests of the stage count from (common.equilibrate)
-              "checkpoint_anchor": int(getattr(sim, "equilibrate_anchor", -1)
-                                       if sim is not None else -1)}
-        if table is not None:
-            ex["assemble/table"] = np.asarray(table, float).reshape(-1, 7)
-        return ex
-
-    def resumed(sim, name):
-        # the Simulation of the stage the checkpoint was taken in continues bit for bit
-        if resume and name == stage and checkpoint is not None:
-            checkpoint.restore(sim)
-
-    def periodic(sim):
-        if checkpoint is not None:
-            checkpoint(sim, ckpt_extras)
-
-    def on_check(sim):
-        if table is not None:
-            phi = sim.state_solid_fraction()
-            c = sim.contacts()
-            table.append([stages.index(current["stage"]), sim.step_count, sim.time,
-                          sim.pressure(), phi, 2.0 * len(c) / len(sim.static.radius),
-                          common.stress_error(sim)])
-        if recording is not None:
-            recording.frame(sim, pressure=sim.pressure())
-
-    def run_stage(sim, name):
-        # the wet stages of L (consolidation, drying) need a quasi-static path, not the full
-        # equilibrium of the final state (frictional cohesive packings creep for millions
-        # of steps before they meet it)
-        t = Tolerances.fast() if (name == "consolidate" or name.startswith("dry")
-                                  or name == "removal" or name.startswith("unload")) else tol
-        # the stage a checkpoint was taken in keeps the cadence of its equilibrium tests
-        anchor = resume_anchor if (resume and name == stage and resume_anchor >= 0) else None
-        rep, steps = common.equilibrate(sim, t, max_steps, check_every, progress,
-                                        desc=f"{recipe}:{name}", checkpoint=periodic,
-                                        on_check=on_check, anchor=anchor)
-        log(f"{recipe}:{name}: {'equilibrium' if rep.ok else 'NOT equilibrated'} after "
-            f"{steps} steps (stress err {rep.stress_error:.2g}, force ratio "
-            f"{rep.max_force_ratio:.2g}, kinetic ratio {rep.kinetic_ratio:.2g})")
-        return rep
-
-    rep = None
-    try:
-        for name in stages[stages.index(stage):]:
-            current["stage"] = name
-            current["sim"] = None   # until the stage has its own (no checkpoint of another's)
-            if name in ("compress", "consolidate"):   # consolidate: recipe L, wet, at P_c
-                sim = common.make_sim(common.with_contact_model(state, mu_a, damping, **wet),
-                                      platform, wet_loading, dt)
-                dt = current["dt"] = sim.dt
-                current["sim"] = sim
-                resumed(sim, name)
-                if checkpoint is not None and not resume:
-                    checkpoint(sim, ckpt_extras, force=True)
-                rep = run_stage(sim, name)
-                state = sim.state()
-                if name == "consolidate":
-                    log(f"L:consolidate: P* = {reduced_pressure:g} (F0 = {f0:.4g} N), "
-                        f"Φ = {state.solid_fraction:.4f}")
-            elif name.startswith("dry"):   # recipe L: the menisci shrink, F0 halved
-                k = int(name[3:])
-                wet_k = dict(wet, surface_tension=wet["surface_tension"]
-                             / float(drying_factor) ** k)
-                sim = common.make_sim(common.with_contact_model(state, friction, damping,
-                                                                **wet_k),
-                                      platform, wet_loading, dt)
-                current["sim"] = sim
-                resumed(sim, name)
-                rep = run_stage(sim, name)
-                state = sim.state()
-                log(f"L:{name}: P* = {reduced_pressure * float(drying_factor) ** k:g}, "
-                    f"Φ = {state.solid_fraction:.4f}")
-            elif name == "removal" or name.startswith("unload"):
-                # recipe L, P_c > P: menisci removed at P_c, then uncompressed in stages
-                p_k = p_c if name == "removal" else float(unload_p[int(name[6:]) - 1])
-                if name == "removal":
-                    state = common.with_contact_model(state, friction, damping,
-                                                      cohesion="none")
-                    for k in ("contacts/bridge_pairs", "contacts/bridge_image",
-                              "contacts/normal_force"):
-                        state.extras.pop(k, None)
-                sim = common.make_sim(common.with_contact_model(state, friction, damping),
-                                      platform, Loading.isotropic(p_k, float(inertial_number)),
-                                      dt)
-                current["sim"] = sim
-                resumed(sim, name)
-                rep = run_stage(sim, name)
-                state = sim.state()
-                log(f"L:{name}: dry, P = {p_k:.4g} Pa, Φ = {state.solid_fraction:.4f}")
-            elif name == "agitate":
-                state = _dilate_and_agitate(state, platform, dt, float(dilation),
-                                            float(agitation), float(agitation_time),
-                                            float(pressure), int(seed), log, progress,
-                                            current, checkpoint, ckpt_extras,
-                                            resume and stage == "agitate", check_every)
-                current["stage"] = "recompress"
-                if checkpoint is not None:
-                    checkpoint.save(state.copy(), ckpt_extras)
-            elif name == "recompress":
-                sim = common.make_sim(common.with_contact_model(state, friction, damping),
-                                      platform, loading, dt)
-                current["sim"] = sim
-                resumed(sim, name)
-                rep = run_stage(sim, name)
-                state = sim.state()
-            elif name == "final":
-                if recipe == "L":   # the menisci are removed
-                    state = common.with_contact_model(state, friction, damping,
-                                                      cohesion="none")
-                    for k in ("contacts/bridge_pairs", "contacts/bridge_image",
-                              "contacts/normal_force"):
-                        state.extras.pop(k, None)   # forces re-made without the bridges
-                sim = common.make_sim(common.with_contact_model(state, friction, damping),
-                                      platform, loading, dt)
-                dt = current["dt"] = sim.dt
-                current["sim"] = sim
-                resumed(sim, name)
-                if checkpoint is not None and not (resume and stage == "final"):
-                    checkpoint(sim, ckpt_extras, force=True)
-                rep = run_stage(sim, name)
-                state = sim.state()
-    except KeyboardInterrupt:
-        sim = current["sim"]
-        if checkpoint is not None and checkpoint.enabled and sim is not None:
-            checkpoint(sim, ckpt_extras, force=True)
-            raise Interrupted(f"checkpoint {checkpoint.path} written at stage "
-                              f"{current['stage']!r}; continue with --resume") from None
-        raise
-
-    for k in ("checkpoint_stage", "checkpoint_recipe", "checkpoint_dt",
-              "checkpoint_agitate_start", "assemble/table"):
-        state.extras.pop(k, None)
-    params["dt"] = float(dt)
+    params = spec.params(options.tol)
+    params["dt"] = float(runner.progress.dt)
     m = common.annotate(state, params, inertial_number=float(inertial_number))
     state.extras["equilibrated"] = int(bool(rep.ok))
     m["equilibrated"] = bool(rep.ok)
@@ -448,8 +590,8 @@ def _dilate_and_agitate(state, platform, dt, dilation, agitation, agitation_time
     if resume:
         sim = common.make_sim(state, platform, Loading.fixed(state.dimension), dt)
         checkpoint.restore(sim)
-        current["sim"] = sim
-        log(f"C:agitate: resumed after {sim.step_count - current['agitate_start']} of "
+        current.sim = sim
+        log(f"C:agitate: resumed after {sim.step_count - current.agitate_start} of "
             f"{steps} steps")
         return _agitate(sim, steps, current, checkpoint, extras, progress, block)
     s = common.with_contact_model(state, 0.0, 0.0)
@@ -473,8 +615,8 @@ def _dilate_and_agitate(state, platform, dt, dilation, agitation, agitation_time
     a = 2.0 * float(s.radius.mean())
     steps = int(math.ceil(agitation_time * a / v0 / dt))
     sim = common.make_sim(s, platform, Loading.fixed(d), dt)
-    current["sim"] = sim
-    current["agitate_start"] = sim.step_count
+    current.sim = sim
+    current.agitate_start = sim.step_count
     log(f"C:agitate: dilated by {dilation:g}, Φ={s.solid_fraction:.4f}, v_rms={v0:.3g} m/s, "
         f"{steps} steps of elastic frictionless agitation")
     if checkpoint is not None:
@@ -483,22 +625,22 @@ def _dilate_and_agitate(state, platform, dt, dilation, agitation, agitation_time
 
 
 def _agitate(sim, steps, current, checkpoint, extras, progress, block):
-    """Run the agitation from current["agitated"] to ``steps`` steps, in blocks of
+    """Run the agitation from current.agitate_start to ``steps`` steps, in blocks of
     ``block`` (a multiple of the engine chunk, so that the chunks are those of one
     sim.run(steps)), checkpointing between blocks."""
     bar = None
     if progress:
         from openmm_gran.reporters import progress_bar
-        bar = progress_bar(steps, initial=sim.step_count - current["agitate_start"],
+        bar = progress_bar(steps, initial=sim.step_count - current.agitate_start,
                            desc="C:agitate")
     try:
-        while (done := sim.step_count - current["agitate_start"]) < steps:
+        while (done := sim.step_count - current.agitate_start) < steps:
             # blocks counted from the start of the agitation: the chunks of one run
             k = min(int(block) - done % int(block), steps - done)
             sim.run(k)
             if bar is not None:
                 bar.update(k)
-            if checkpoint is not None and sim.step_count - current["agitate_start"] < steps:
+            if checkpoint is not None and sim.step_count - current.agitate_start < steps:
                 checkpoint(sim, extras)
     finally:
         if bar is not None:

@@ -59,6 +59,25 @@ def glass(young: float = YOUNG, poisson: float = POISSON, density: float = DENSI
 
 
 @dataclass
+class RunOptions:
+    """How a protocol runs, passed as one object: the engine ``platform``, the equilibrium
+    tolerances ``tol`` (default `Tolerances()`), ``max_steps`` per stage, ``check_every``
+    steps between equilibrium tests, ``progress`` bars, and ``log`` (callable(str)) for its
+    messages (default: silent)."""
+
+    platform: str = "auto"
+    tol: "Tolerances | None" = None
+    max_steps: int = 50_000_000
+    check_every: int = 500
+    progress: bool = False
+    log: object = None
+
+    def __post_init__(self):
+        self.tol = self.tol or Tolerances()
+        self.log = self.log or (lambda s: None)
+
+
+@dataclass
 class Tolerances:
     """Equilibrium criteria of the engine (Simulation.equilibrium): relative stress error,
     max net force / <F_N>, kinetic / elastic energy."""

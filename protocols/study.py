@@ -137,6 +137,7 @@ from pathlib import Path
 import numpy as np
 
 from .common import Interrupted, ProtocolError, run_cli
+from .study_files import RESULT_COLUMNS, stop_file  # noqa: F401 (names of the study layout)
 
 EXIT_TASKS_FAILED = 4
 #: seconds between two submissions of a task that another run is computing
@@ -168,23 +169,6 @@ REQUIRED = {"study": ("recipes", "grains", "pressures", "seeds"),
             "oedometric": ("max_axial_stress",)}
 TOLERANCES = {"default": (1e-3, 1e-3, 1e-6), "fast": (1e-2, 1e-2, 1e-4)}
 
-#: results.csv columns (those of absent sections are left out)
-RESULT_COLUMNS = {
-    "study": ["recipe", "pressure", "seed", "grains", "phi", "e", "z", "z_star", "x0", "x2",
-              "z_star_star", "kappa", "measured_pressure", "c2", "A2", "A4", "f2",
-              "k0_estimate", "stress_ratio", "Z_1_3", "Z_tilde_5_3", "equilibrated",
-              "assembly_steps", "assembly_seconds"],
-    "moduli": ["bulk_modulus", "shear_modulus", "B_voigt", "G_voigt", "G_voigt_spin",
-               "B_reuss"],
-    "triaxial": ["peak_q_over_sigma3", "eps_axial_at_peak", "eps_vol_at_peak",
-                 "q_over_sigma3_final", "eps_vol_final", "triaxial_steps",
-                 "triaxial_seconds"],
-    "probes": ["min_normalized_second_order_work", "plastic_directions", "plastic_modulus"],
-    "fluctuation": ["theta0", "theta0_overlap", "k0", "k_fit_a", "k_fit_b", "k_fit_c",
-                    "k_fit_rms", "w2_vanishing_measured", "w2_direction_measured",
-                    "w2_vanishing_model", "w2_direction_model"],
-    "tail": ["failed_tasks"],
-}
 
 
 # ------------------------------------------------------------------ spec
@@ -442,11 +426,6 @@ def fluctuation_tasks(spec: dict, tag: str, grp: dict, asm: Task, tx: Task) -> l
                       tangential=f["tangential"], fit_max=f["fit_max"], g_max=f["g_max"]),
                  {"state": (asm.name, "state.h5"), "table": (tx.name, "table.csv"),
                   "stops": (tx.name, "stops")}, **grp)]
-
-
-def stop_file(k: int) -> str:
-    """The k-th creep-stop state in a triaxial task's directory."""
-    return f"stops/stop-{k:02d}.h5"
 
 
 # ------------------------------------------------------------------ running

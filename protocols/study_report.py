@@ -3,7 +3,7 @@
 Tables (CSV, SI units, compression positive; ``nan`` where a value is missing):
 
 * ``results.csv``: one row per (recipe, pressure, seed), columns
-  :data:`protocols.study.RESULT_COLUMNS` (assembled state: Φ, e, z, z*, x0, x2, z**, κ,
+  :data:`protocols.study_files.RESULT_COLUMNS` (assembled state: Φ, e, z, z*, x0, x2, z**, κ,
   the measured pressure, the fabric c~2, A2, A4 and force anisotropy f~2 of [Roux-review]
   Eqs. 14-19 about z, the K0 estimate of Eq. 20, the contact stress ratio, Z(1/3),
   Z~(5/3); moduli B, G of probes.moduli and the discrete Voigt (B_voigt, G_voigt, with the
@@ -54,7 +54,7 @@ LEVEL_MODULI = ["bulk_modulus", "shear_modulus", "B_voigt", "G_voigt", "G_voigt_
 
 def write_outputs(out: Path, spec: dict, tasks, results: dict, failures: dict,
                   spec_text: str | None = None) -> None:
-    from .study import RESULT_COLUMNS
+    from .study_files import RESULT_COLUMNS
 
     out = Path(out)
     if spec_text is not None:

@@ -322,7 +322,7 @@ def _triaxial(params, inputs, out: Path) -> dict:
     from . import common
     from .triaxial import TABLE_COLUMNS, triaxial
 
-    from .study import stop_file
+    from .study_files import stop_file
 
     state = load_state(inputs["state"])
     stops = params.get("stops", [])

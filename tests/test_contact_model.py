@@ -382,3 +382,45 @@ def test_nan_and_inf_are_reported_at_their_row(field, row, value, word):
     with pytest.raises(StateError, match=rf"grains/{field} contains {word} values "
                                          rf"\(first at row {row}\)"):
         st.validate()
+
+
+def test_contact_model_fields_are_the_declared_parameters():
+    """Every ContactModel field is a role naming a sub-model or a parameter that a
+    sub-model (or the law: friction) declares, and the reader and writer of state files
+    take exactly those attributes: adding a parameter without declaring it fails here."""
+    import dataclasses
+
+    from openmm_gran import io
+    from openmm_gran.models.registry import ROLES, declared_params, file_attributes
+    from openmm_gran.state import ContactModel
+
+    fields = {f.name: f.default for f in dataclasses.fields(ContactModel)}
+    params = declared_params()
+    assert set(fields) == set(params) | set(ROLES)
+    for name, p in params.items():     # the declared default is the dataclass default
+        assert fields[name] == p.default, name
+        assert p.unit and p.meaning
+    assert set(io._MODEL_FLOATS) == set(file_attributes()) == set(params) - {"friction",
+                                                                             "damping_ratio"}
+    assert set(io._MODEL_CHOICES) == set(ROLES)
+
+
+def test_each_declared_rule_refuses_a_bad_value():
+    """The generic validation runs the rule of the selected sub-model's parameters only."""
+    from openmm_gran.state import ContactModel, StateError
+
+    bad = {"friction": -1.0, "damping_ratio": -0.1}
+    for k, v in bad.items():
+        with pytest.raises(StateError, match=f"contact_model.{k} must be >= 0"):
+            ContactModel(**{k: v}).validate()
+    with pytest.raises(StateError, match="normal_stiffness must be > 0 N/m"):
+        ContactModel(normal="linear", tangential="linear").validate()
+    ContactModel(normal="hertz", normal_stiffness=0.0).validate()   # unused: not checked
+    with pytest.raises(StateError, match="contact_angle must lie in"):
+        ContactModel(cohesion="capillary", surface_tension=0.07, bridge_volume=1e-12,
+                     contact_angle=2.0).validate()
+    ContactModel(cohesion="none", contact_angle=2.0).validate()
+    with pytest.raises(StateError, match="tangential 'mindlin' rescales"):
+        ContactModel(normal="linear", normal_stiffness=1e5).validate()
+    with pytest.raises(StateError, match=r"contact_model.cohesion must be one of"):
+        ContactModel(cohesion="glue").validate()

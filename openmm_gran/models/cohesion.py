@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from .base import SubModel
+from .base import Param, SubModel, positive
 
 
 @dataclass
@@ -41,10 +41,13 @@ class NoCohesion(SubModel):
 @dataclass
 class Capillary(SubModel):
     name: str = "capillary"
-    parameters: dict = field(default_factory=lambda: {
-        "surface_tension": ("N/m", "gamma of the liquid"),
-        "contact_angle": ("rad", "theta"),
-        "bridge_volume": ("m^3", "liquid volume V of each bridge")})
+    params: tuple = (
+        Param("surface_tension", "N/m", 0.0, "gamma of the liquid", positive,
+              "be > 0 N/m with capillary cohesion"),
+        Param("contact_angle", "rad", 0.0, "theta", lambda v: 0 <= v < math.pi / 2,
+              "lie in [0, pi/2) rad (wetting liquid)"),
+        Param("bridge_volume", "m^3", 0.0, "liquid volume V of each bridge", positive,
+              "be > 0 m^3 with capillary cohesion"))
     history: tuple = ("bridge",)
     formulas: dict = field(default_factory=lambda: {
         "contact_force": "-cf",

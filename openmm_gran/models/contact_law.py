@@ -78,7 +78,7 @@ class ContactLaw:
     """The composed contact law of a `ContactModel` (see the module docstring)."""
 
     def __init__(self, model):
-        from ..state import StateError
+        from ..errors import StateError
 
         model.validate()
         self.model = model
@@ -178,7 +178,7 @@ class ContactLaw:
 
     def check_materials(self, materials) -> None:
         """StateError naming the field when E or nu are needed but absent or invalid."""
-        from ..state import StateError
+        from ..errors import StateError
         for name in ("young_modulus", "poisson_ratio"):
             a = np.asarray(getattr(materials, name), float)
             if a.size == 0 or not np.all(np.isfinite(a)):

@@ -29,14 +29,15 @@ import math
 from dataclasses import dataclass, field
 from functools import lru_cache
 
-from .base import SubModel
+from .base import Param, SubModel, non_negative
 
 
 @dataclass
 class Viscous(SubModel):
     name: str = "viscous"
-    parameters: dict = field(default_factory=lambda: {
-        "damping_ratio": ("-", "fraction zeta of the critical damping 2 sqrt(m* K_N)")})
+    params: tuple = (Param("damping_ratio", "-", 0.0,
+                           "fraction zeta of the critical damping 2 sqrt(m* K_N)",
+                           non_negative, "be >= 0"),)
     formulas: dict = field(default_factory=lambda: {
         "force": "-2*zeta*sqrt(ms*kn)*dn/gdt",
     })

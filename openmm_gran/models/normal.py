@@ -17,13 +17,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from .base import SubModel
+from .base import Param, SubModel, positive
 
 
 @dataclass
 class Hertz(SubModel):
     name: str = "hertz"
-    parameters: dict = field(default_factory=lambda: {
+    reads: dict = field(default_factory=lambda: {
         "materials": ("Pa, -", "E, nu of the grains give E* and k_H")})
     formulas: dict = field(default_factory=lambda: {
         "force": "kh*h*sqrt(h)",
@@ -34,12 +34,31 @@ class Hertz(SubModel):
     #: k_H needs the grains' elastic constants (E, nu)
     needs_materials: bool = True
 
+    def reference_stiffness(self, model, materials, force: float, diameter: float) -> float:
+        """K_N (N/m) of a contact carrying ``force`` (N) between grains of ``diameter``
+        (m) of material 0: (3^(1/3)/2) E~^(2/3) a^(1/3) F^(1/3), Eq. 2 of [Roux-review]."""
+        E = materials.young_modulus[0]
+        nu = materials.poisson_ratio[0]
+        et = E / (1 - nu ** 2)
+        return 3 ** (1 / 3) / 2 * et ** (2 / 3) * diameter ** (1 / 3) * force ** (1 / 3)
+
+    def stiffness_number(self, model, materials, pressure: float, diameter: float,
+                         dimension: int = 3) -> float:
+        """kappa = (E~/P)^(2/3), E~ = E/(1 - nu^2) of material 0 (Eq. 7 of [Roux-review])."""
+        E = float(materials.young_modulus[0])
+        nu = float(materials.poisson_ratio[0])
+        return float((E / (1 - nu * nu) / pressure) ** (2.0 / 3.0))
+
+    #: how `gran info` writes the definition of kappa
+    kappa_definition = {3: "((E/(1-nu^2))/P)^(2/3)", 2: "((E/(1-nu^2))/P)^(2/3)"}
+
 
 @dataclass
 class Linear(SubModel):
     name: str = "linear"
-    parameters: dict = field(default_factory=lambda: {
-        "normal_stiffness": ("N/m", "constant normal stiffness K_N (kh carries it)")})
+    params: tuple = (Param("normal_stiffness", "N/m", 0.0,
+                           "constant normal stiffness K_N (kh carries it)", positive,
+                           "be > 0 N/m with the linear normal law"),)
     formulas: dict = field(default_factory=lambda: {
         "force": "kh*h",
         "stiffness": "kh",
@@ -47,6 +66,17 @@ class Linear(SubModel):
     })
     stiffness: str = "K_N = normal_stiffness on the normal rows of G"
     needs_materials: bool = False
+
+    def reference_stiffness(self, model, materials, force: float, diameter: float) -> float:
+        """K_N itself (N/m): the stiffness does not depend on the force."""
+        return float(model.normal_stiffness)
+
+    def stiffness_number(self, model, materials, pressure: float, diameter: float,
+                         dimension: int = 3) -> float:
+        """kappa = K_N/(a^(d-2) P) (K_N/P in 2D, [Roux-lectures-1]; a the mean diameter)."""
+        return float(model.normal_stiffness / (float(diameter) ** (int(dimension) - 2) * pressure))
+
+    kappa_definition = {3: "K_N/(aP)", 2: "K_N/P"}
 
 
 NORMAL = {"hertz": Hertz, "linear": Linear}

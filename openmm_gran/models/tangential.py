@@ -19,15 +19,23 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from .base import SubModel
+from .base import Param, SubModel, non_negative
+
+#: K_T/K_N of the tangential spring (0: Mindlin's 4G*/E* from the materials)
+TANGENTIAL_RATIO = Param("tangential_ratio", "-", 0.0,
+                         "K_T/K_N (0: Mindlin's 4 G*/E*)", non_negative,
+                         "be > 0 (or 0 for Mindlin's value)")
 
 
 @dataclass
 class Mindlin(SubModel):
     name: str = "mindlin"
-    parameters: dict = field(default_factory=lambda: {
+    params: tuple = (TANGENTIAL_RATIO,)
+    reads: dict = field(default_factory=lambda: {
         "friction": ("-", "Coulomb coefficient mu"),
         "materials": ("Pa, -", "alpha_T = 4 G*/E* from E and nu")})
+    #: K_T is rescaled with the Hertz stiffness on unloading
+    requires_normal: tuple = ("hertz",)
     history: tuple = ("tangential_force",)
     formulas: dict = field(default_factory=lambda: {
         "stiffness": "at*kn",
@@ -37,13 +45,20 @@ class Mindlin(SubModel):
     })
     stiffness: str = "K_T = alpha_T K_N on the two tangential rows of G (0 where sliding)"
 
+    def validate(self, model):
+        if model.normal not in self.requires_normal:
+            return ("contact_model.tangential 'mindlin' rescales K_T with the Hertz "
+                    f"stiffness; with normal {model.normal!r} use tangential 'linear' (K_T = "
+                    "tangential_ratio K_N) or 'none'")
+        return super().validate(model)
+
 
 @dataclass
 class Linear(SubModel):
     name: str = "linear"
-    parameters: dict = field(default_factory=lambda: {
-        "friction": ("-", "Coulomb coefficient mu"),
-        "tangential_ratio": ("-", "K_T/K_N (default: Mindlin's 4 G*/E*)")})
+    params: tuple = (TANGENTIAL_RATIO,)
+    reads: dict = field(default_factory=lambda: {
+        "friction": ("-", "Coulomb coefficient mu")})
     history: tuple = ("tangential_force",)
     formulas: dict = field(default_factory=lambda: {
         "stiffness": "at*kn",
@@ -56,6 +71,7 @@ class Linear(SubModel):
 @dataclass
 class NoTangential(SubModel):
     name: str = "none"
+    params: tuple = (TANGENTIAL_RATIO,)   # stored in every file; unused here
     stiffness: str = "none: frictionless network, rotations do not enter"
 
 

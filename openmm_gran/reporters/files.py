@@ -129,7 +129,7 @@ class CheckpointReporter(Reporter):
 
     def save(self, sim) -> None:
         """Write the checkpoint now (a Ctrl-C keeps the work done this way)."""
-        from ..engine import _deferred_interrupts
-        with _deferred_interrupts():   # a checkpoint is written whole
+        from ..interrupts import deferred_interrupts
+        with deferred_interrupts():   # a checkpoint is written whole
             self.checkpoint.save(sim, self.group, self.done(sim))
         self._last = time.monotonic()

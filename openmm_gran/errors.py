@@ -1,0 +1,6 @@
+"""The error of bad input shared by every layer (state files, contact models, states)."""
+
+
+class StateError(ValueError):
+    """A state, state file or contact model that cannot be used (the message names the
+    field and the problem)."""
