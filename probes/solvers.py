@@ -435,3 +435,125 @@ def network_near_null(net, pinning, cols=None):
     agg, roots = grain_aggregates(net.n, net.i[a], net.j[a], g[g >= 0])
     B = rigid_body_modes(net.position, net.lengths, pinning.layout, P, agg, roots)
     return B, agg[g]
+
+
+def _lexico_argmin(rows, x, Binv, a, tol):
+    """Row of ``rows`` with the lexicographically smallest (x_i, Binv_i,:) / a_i (the ratio
+    test of a lexicographically perturbed right-hand side q + (eps, eps^2, ...)); ties within
+    ``tol`` (relative) go to the next key, the rows of Binv being independent."""
+    keys = x[rows] / a[rows]
+    for k in range(-1, Binv.shape[1]):
+        if k >= 0:
+            keys = Binv[rows, k] / a[rows]
+        best = keys.min()
+        near = keys <= best + tol * max(1.0, abs(best))
+        rows, keys = rows[near], keys[near]
+        if len(rows) == 1:
+            break
+    return int(rows[0])
+
+
+def lemke(M, q, d=None, max_pivots: int | None = None, refactor: int = 50,
+          tol: float = 1e-11) -> dict:
+    """Solve the linear complementarity problem LCP(q, M): find z with
+    z >= 0, w = q + M z >= 0, z.w = 0, by Lemke's complementary pivoting ([Cottle-Pang-Stone],
+    The Linear Complementarity Problem, Sect. 4.4) with covering vector ``d`` > 0 (default 1).
+
+    The path: w = q + M z + d z0 with the artificial z0 >= 0 started at max(-q_i/d_i), then
+    one pivot at a time, the variable entering being the complement of the one that left,
+    until z0 leaves (a solution) or the entering column has no positive entry (a secondary
+    ray: for a copositive-plus M the LCP then has no solution; for a general M no conclusion).
+    Degenerate steps are resolved by the lexicographic ratio test (the perturbation
+    q + (eps, eps^2, ...)): every basis on the path is then visited at most once and the
+    number of bases is finite, so the method terminates without cycling. Revised form: the
+    m x m basis inverse is updated at each pivot and recomputed from the basis columns every
+    ``refactor`` pivots (round-off); the solution is polished at the end by solving
+    M_SS z_S = -q_S on the final sliding set S (z_S basic, w_S = 0). ``max_pivots`` (default
+    max(1000, 20 m)) is a last guard against a floating-point loop.
+
+    Returns dict(z, w, pivots, status): status "solution" or "ray"; z and w of the last
+    complementary basis (status "solution" only; None otherwise) and "violation" =
+    max(-min z, -min w, max |z_i w_i|) of the problem scaled to max|q| = 1; on a ray,
+    "ray_z" is the z part of its direction (>= 0: the pairs whose z grows without bound)."""
+    M = np.asarray(M, float)
+    q = np.asarray(q, float)
+    m = len(q)
+    if m == 0 or q.min() >= 0:
+        return dict(z=np.zeros(m), w=q.copy(), pivots=0, status="solution", violation=0.0)
+    d = np.ones(m) if d is None else np.asarray(d, float)
+    if np.any(d <= 0):
+        raise ValueError("lemke: the covering vector must be positive")
+    max_pivots = max(1000, 20 * m) if max_pivots is None else int(max_pivots)
+    # scale invariance: the path is followed for q / max|q| (the tolerances are relative)
+    qscale = float(np.abs(q).max())
+    q = q / qscale
+
+    def column(v):
+        if v < m:
+            c = np.zeros(m)
+            c[v] = 1.0
+            return c
+        if v < 2 * m:
+            return -M[:, v - m]
+        return -d
+
+    Binv = np.eye(m)
+    basis = np.arange(m)            # variable per row: w_i = i, z_i = m + i, z0 = 2m
+    x = q.copy()
+    # z0 enters where q_i/d_i is (lexicographically) most negative: all w >= 0 afterwards
+    entering = 2 * m
+    a = -d.copy()
+    r = _lexico_argmin(np.arange(m), x, Binv, -a, tol)
+    pivots = 0
+    status = None
+    while True:
+        piv = a[r]
+        x[r] /= piv
+        Binv[r] /= piv
+        a_ = a.copy()
+        a_[r] = 0.0
+        x -= a_ * x[r]
+        Binv -= np.outer(a_, Binv[r])
+        leaving = int(basis[r])
+        basis[r] = entering
+        pivots += 1
+        if leaving == 2 * m:
+            status = "solution"
+            break
+        if pivots >= max_pivots:
+            raise SolveError(f"lemke: no termination in {max_pivots} pivots "
+                             f"({m} complementarity pairs): round-off loop")
+        if pivots % refactor == 0:
+            B = np.stack([column(v) for v in basis], axis=1)
+            Binv = np.linalg.inv(B)
+            x = Binv @ q
+        entering = leaving + m if leaving < m else leaving - m
+        a = Binv @ column(entering)
+        amax = np.abs(a).max()
+        rows = np.flatnonzero(a > tol * max(amax, 1e-300))
+        if len(rows) == 0:
+            status = "ray"
+            # the ray: the entering variable grows, the basic ones change by -a per unit
+            ray = np.zeros(2 * m + 1)
+            ray[entering] = 1.0
+            ray[basis] -= a
+            break
+        # basic values round-off negative count as 0 in the ratio test
+        x = np.maximum(x, 0.0)
+        r = _lexico_argmin(rows, x, Binv, a, tol)
+    if status == "ray":
+        return dict(z=None, w=None, pivots=pivots, status="ray", violation=float("inf"),
+                    ray_z=np.maximum(ray[m:2 * m], 0.0))
+    S = np.sort(basis[(basis >= m) & (basis < 2 * m)] - m)
+    z = np.zeros(m)
+    if len(S):
+        try:
+            z[S] = np.linalg.solve(M[np.ix_(S, S)], -q[S])
+        except np.linalg.LinAlgError:
+            for v, val in zip(basis, x):
+                if m <= v < 2 * m:
+                    z[v - m] = val
+    w = q + M @ z
+    viol = max(-z.min(), -w.min(), np.abs(z * w).max(), 0.0)
+    return dict(z=z * qscale, w=w * qscale, pivots=pivots, status=status,
+                violation=float(viol))
