@@ -7,12 +7,43 @@ V dsigma (Voigt) on the strain DOFs (H = G^T maps forces to V sigma conjugate to
 K(dU) = G^T Kc(dU) G uses the elastoplastic contact stiffness of
 :func:`probes.stiffness.contact_stiffness`: a contact at the Coulomb limit whose trial
 increment loads it (K_T dU_t1 - mu K_N dU_n > 0, t1 = F_T/|F_T|) slides, dF_t1 = mu dF_N.
-The sliding status and the increment are solved consistently by fixed-point iteration on
-the set of sliding contacts (solve, re-evaluate the status from the solution, repeat until
-the set is unchanged; when a set recurs, only the most violated contact of the difference is
-switched; iterations, single switches and the residual are reported, and no settlement
-within ``maxit`` iterations is an error). Each linear solve is GMRES preconditioned by the sparse LU of the
-elastic K (the elastoplastic K differs from it by a rank = number of sliding contacts).
+The rate problem (the frozen network, the status of each candidate contact unknown) is a
+linear complementarity problem (LCP). Candidates: the backbone contacts at the Coulomb limit.
+Each has a slip rate lambda_c >= 0 along s t1, dF_t1 = K_T (dU_t1 - s lambda_c) (the other
+rows elastic), and the trial criterion c_c(U) = s K_T dU_t1 - mu K_N dU_n; the rate
+conditions are w_c = K_T lambda_c - c_c >= 0 (d|F_T| <= mu dF_N), lambda_c >= 0,
+lambda_c w_c = 0: an elastic contact (lambda = 0) has c <= 0, a sliding one (lambda > 0)
+has c = K_T lambda > 0 and d|F_T| = mu dF_N, the t1-row (s mu K_N, 0[, 0]) of
+:func:`probes.stiffness.contact_stiffness`. With the elastic stiffness K_e and
+W = G_t1^T diag(s K_T) (the load of unit slips), equilibrium is K_e U = F + W lambda, so
+U = K_e^-1 (F + W lambda) and, scaled by K_T, w = q + M lambda with
+q = -A K_e^-1 F / K_T, M = (diag(K_T) - A K_e^-1 W) / K_T, A the criterion rows
+(candidates x free DOFs). M is small and dense (candidates x candidates), built once per
+network with the elastic factorisation (solvers.BorderedLU) and shared by all directions;
+each direction costs one elastic solve, one LCP and one solve for U. The LCP is solved by
+Lemke's complementary pivoting with the lexicographic ratio test
+(:func:`probes.solvers.lemke`): the path visits each basis at most once among finitely
+many, so it terminates (the former fixed-point iteration on the sliding set could cycle,
+issue 26), and it ends either on a solution (exact to round-off; equilibrium
+K(status) U = F and the Coulomb conditions are checked afresh on U, relative tolerance
+``rtol``) or on a secondary ray. Because sliding is not associated (the plastic flow along
+t1 differs from the normal of the cone), M is not symmetric and need not be a P-matrix: the
+LCP may have several solutions (Lemke returns one) or none. No solution happens when a
+contact's sliding destabilises the frozen network, e.g. M_cc < 0 (det K with c alone
+sliding is negative): in a stop state of the laragione-004-small study (seed 2, stop 5) a
+3-coordinated grain whose contact slides has a negative-stiffness mode, and in half of the
+directions no status satisfies equilibrium and Coulomb (checked by enumerating all
+2^13 statuses). On a ray, two other covering vectors are tried; then the fallback holds the
+contact with the largest component of the ray stuck (elastic), removes it from the
+candidates and solves again, one contact at a time (at most the number of candidates, and
+with none left the response is elastic, so it terminates). Held contacts are reported
+per direction (``held``, ``held_contacts``: network contact indices, ``held_criterion``:
+their largest trial criterion relative to the largest one, i.e. how far the held status is
+from the Coulomb conditions) and per campaign (``fallback_directions``); the command line
+prints a note, and ``strict`` (``--strict``) makes it a SolveError naming the state and the
+direction. Other outputs: ``status_iterations`` (Lemke pivots), ``covering_vectors``,
+``relative_residual``, ``coulomb_violation`` (the largest violation over the contacts free
+to slide, relative to the largest trial criterion).
 
 The response is positively homogeneous of degree 1 in dsigma (the status depends on the
 direction only), so static probes need one amplitude per direction; the amplitude only
@@ -69,7 +100,6 @@ from pathlib import Path
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from .network import ContactNetwork, pin
 from .rigidity import rigidity_matrix
@@ -120,58 +150,131 @@ class StressProbe:
         self.ME = np.zeros((self.n_strain, self.n_strain))
         self.ME[:ns, :ns] = self.lu.solve(F)[self.sc]
 
-    def solve(self, dsigma_voigt, maxit: int = 200, rtol: float = 1e-10,
-              return_increment: bool = False) -> dict:
-        """Increment for one stress increment (Voigt, Pa); with ``return_increment`` the
-        free-DOF vector U is returned under "increment" (not JSON)."""
+    def _rate_problem(self):
+        """The LCP of the sliding status, set up once per network (module doc, "The rate
+        problem"): candidate contacts c (G's row order), slip sign s, W (free DOFs x
+        candidates: the load of a unit slip at each), the criterion rows A (candidates x free
+        DOFs: c(U) = s K_T dU_t1 - mu K_N dU_n), the scale K_T of each row, and
+        M = diag(K_T) - A K_e^-1 W scaled by it. K_e^-1 W by the elastic factorisation,
+        in blocks of 256 columns (only M, candidates x candidates, is kept)."""
+        if getattr(self, "_lcp", None) is not None:
+            return self._lcp
+        net = self.net
+        sel = net.active
+        cand = np.flatnonzero(sliding_contacts(net)[sel])
+        m = rows_per_contact(net)
+        kn, kt = net.kn[sel][cand], net.kt[sel][cand]
+        s = slip_sign(net)[cand]
+        if len(cand):
+            Gt = sp.csr_matrix(self.Gf[m * cand + 1])
+            Gn = sp.csr_matrix(self.Gf[m * cand])
+        else:
+            Gt = Gn = sp.csr_matrix((0, self.Gf.shape[1]))
+        W = sp.csc_matrix(Gt.T @ sp.diags(s * kt))
+        A = sp.csr_matrix(sp.diags(s * kt) @ Gt - net.friction * sp.diags(kn) @ Gn)
+        scale = np.where(kt > 0, kt, kn)
+        nc = len(cand)
+        M = np.zeros((nc, nc))
+        for b in range(0, nc, 256):
+            cols = slice(b, min(nc, b + 256))
+            Y = self.lu.solve(W[:, cols].toarray())
+            M[:, cols] = -(A @ Y)
+        M[np.arange(nc), np.arange(nc)] += kt
+        M /= scale[:, None]
+        self._lcp = dict(cand=cand, W=W, A=A, scale=scale, M=M, kt=kt)
+        return self._lcp
+
+    @staticmethod
+    def _lemke(M, q, maxit):
+        """Lemke with the covering vector 1, then (on a secondary ray) two other positive
+        ones (deterministic): another path may reach a solution when M is not
+        copositive-plus. Returns (lemke's dict, covering vectors tried)."""
+        from .solvers import lemke
+
+        r = lemke(M, q, max_pivots=maxit)
+        rng = np.random.default_rng(len(q))
+        tried = 1
+        while r["status"] == "ray" and tried < 3:
+            tried += 1
+            r = lemke(M, q, d=rng.uniform(0.5, 2.0, len(q)), max_pivots=maxit)
+        return r, tried
+
+    def solve(self, dsigma_voigt, maxit: int | None = None, rtol: float = 1e-8,
+              return_increment: bool = False, label: str | None = None,
+              strict: bool = False) -> dict:
+        """Increment for one stress increment (Voigt, Pa; N/m in 2D): the rate problem of the
+        module doc as an LCP in the slips of the candidate contacts, solved by Lemke's
+        complementary pivoting (:func:`probes.solvers.lemke`), which terminates (no
+        cycling). When the LCP has no solution found (a secondary ray with 3 covering
+        vectors: no quasi-static response), the fallback of the module doc holds the contact
+        of the largest ray component stuck and solves again, one contact at a time (at most
+        the number of candidates, so it terminates); ``strict`` makes that a SolveError
+        instead. ``maxit``: most pivots per Lemke run (default that of lemke); ``rtol``:
+        tolerance of the checks of the answer (relative residual of K(status) U = F, and
+        Coulomb conditions of the contacts free to slide relative to the largest trial
+        criterion). With ``return_increment`` the free-DOF vector U is returned under
+        "increment" (not JSON). ``label`` (e.g. the state file and the direction) names the
+        probe in errors."""
         net = self.net
         n = self.Ke.shape[0]
+        ds = np.asarray(dsigma_voigt, float)
         F = np.zeros(n)
-        F[self.sc] = net.volume * np.asarray(dsigma_voigt, float)[:len(self.sc)]
-        U = self.lu.solve(F)
-        prev = None
-        seen = set()
-        Kc = None
-        toggles = 0
-        sel = net.active
-        kn, kt = net.kn[sel], net.kt[sel]
-        sgn = slip_sign(net)
-        for it in range(1, maxit + 1):
-            dU = self.Gf @ U
-            plastic = frozenset(np.flatnonzero(plastic_contacts(net, dU)).tolist())
-            if plastic == prev:
+        F[self.sc] = net.volume * ds[:len(self.sc)]
+        U0 = self.lu.solve(F)
+        lp = self._rate_problem()
+        cand, A, scale, M = lp["cand"], lp["A"], lp["scale"], lp["M"]
+        where = f" ({label})" if label else ""
+        q = -(A @ U0) / scale if len(cand) else np.zeros(0)
+        free = np.arange(len(cand))
+        held = []
+        pivots = 0
+        while True:
+            r, covering = self._lemke(M[np.ix_(free, free)], q[free], maxit)
+            pivots += r["pivots"]
+            if r["status"] == "solution":
                 break
-            if plastic in seen and prev is not None:
-                # a cycle: switch only the most violated contact of the difference
-                d = dU.reshape(-1, rows_per_contact(net))
-                crit = sgn * kt * d[:, 1] - net.friction * kn * d[:, 0]
-                diff = np.array(sorted(plastic ^ prev))
-                c = int(diff[np.argmax(np.abs(crit[diff]))])
-                plastic = prev ^ {c}
-                toggles += 1
-            seen.add(plastic)
-            prev = plastic
-            if not plastic:
-                U = self.lu.solve(F)
-                continue
-            Kc = _plastic_stiffness(net, plastic)
-            K = sp.csr_matrix(self.Gf.T @ Kc @ self.Gf)
-            M = spla.LinearOperator((n, n), matvec=self.lu.solve, dtype=float)
-            U, info = spla.gmres(K, F, x0=U, M=M, rtol=rtol, restart=200, maxiter=20)
-            if info != 0:
-                raise SolveError(f"stress probe: GMRES did not converge (info {info})")
-        else:
-            raise SolveError("stress probe: sliding status did not settle (cycling) in "
-                             f"{maxit} iterations")
-        Kc = _plastic_stiffness(net, prev or frozenset())
+            if strict:
+                bad = np.flatnonzero(net.active)[cand[M.diagonal() <= 0]]
+                unstable = f"{len(bad)} contact(s) {bad[:5].tolist()}"
+                raise SolveError(
+                    f"stress probe{where}: no quasi-static response: the rate problem (LCP "
+                    f"of {len(cand)} contacts at the Coulomb limit) has no solution found, "
+                    f"Lemke's method ends on a secondary ray with {covering} covering "
+                    f"vectors ({unstable} whose sliding alone is unstable, "
+                    "M_cc <= 0): a local instability or a limit state")
+            j = int(free[np.argmax(r["ray_z"])])
+            held.append(j)
+            free = free[free != j]
+        lam = np.zeros(len(cand))
+        lam[free] = np.maximum(r["z"], 0.0)
+        U = self.lu.solve(F + lp["W"] @ lam) if lam.any() else U0
+        plastic = frozenset(cand[lam > 0].tolist())
+        Kc = _plastic_stiffness(net, plastic)
         K = self.Gf.T @ Kc @ self.Gf
         res = float(np.linalg.norm(K @ U - F) / max(np.linalg.norm(F), 1e-300))
+        # the Coulomb rate conditions, evaluated afresh on U: elastic candidates have a
+        # non-positive trial criterion, sliding ones a non-negative slip equal to it / K_T
+        crit = A @ U if len(cand) else np.zeros(0)
+        ref = max(np.abs(crit).max(initial=0.0), np.abs(A @ U0).max(initial=0.0), 1e-300)
+        slip = lp["kt"] * lam
+        el = np.zeros(len(cand), bool)
+        el[free] = lam[free] == 0
+        cv = max(np.max(crit[el], initial=0.0) / ref,
+                 np.max(np.abs(crit - slip)[lam > 0], initial=0.0) / ref)
+        if res > rtol or cv > rtol:
+            raise SolveError(f"stress probe{where}: the answer of the rate problem fails its "
+                             f"checks (relative residual {res:.2g}, Coulomb violation "
+                             f"{cv:.2g}; tolerance {rtol:g}): ill-conditioned network")
         deps = np.zeros(self.n_strain)
         deps[:len(self.sc)] = U[self.sc]
-        de_el = self.ME @ np.asarray(dsigma_voigt, float)
+        de_el = self.ME @ ds
+        backbone = np.flatnonzero(net.active)
         out = dict(strain=deps.tolist(), elastic_strain=de_el.tolist(),
-                   plastic_strain=(deps - de_el).tolist(), sliding=len(prev or ()),
-                   status_iterations=it, single_toggles=toggles, relative_residual=res)
+                   plastic_strain=(deps - de_el).tolist(), sliding=len(plastic),
+                   status_iterations=int(pivots), covering_vectors=covering,
+                   relative_residual=res, coulomb_violation=float(cv), held=len(held),
+                   held_contacts=[int(backbone[cand[j]]) for j in held],
+                   held_criterion=float(np.max(crit[held], initial=0.0) / ref))
         if return_increment:
             out["increment"] = U
         return out
@@ -224,18 +327,28 @@ def _in_plane(v, axis: int, dimension: int) -> list:
     return [float(v[axis]), float((v[lat[0]] + v[lat[1]]) / np.sqrt(2))]
 
 
+def _direction_label(label, k, count) -> str:
+    """'STATE, direction k (alpha = ... deg)' for messages."""
+    d = f"direction {k} (alpha = {360.0 * k / count:g} deg)"
+    return f"{label}, {d}" if label else d
+
+
 def probe_campaign(net: ContactNetwork, count: int = 16, amplitude: float = 100.0,
                    axis: int = 2, probe: StressProbe | None = None,
-                   solved: dict | None = None) -> dict:
+                   solved: dict | None = None, label: str | None = None,
+                   strict: bool = False) -> dict:
     """All directions; ``solved`` (direction index -> result of StressProbe.solve, e.g.
-    from worker processes) skips those solves."""
+    from worker processes) skips those solves. ``label`` (the state file) and the direction
+    name the probe in errors; ``strict``: no fallback (StressProbe.solve).
+    ``fallback_directions`` lists the directions where the fallback held contacts."""
     t0 = time.perf_counter()
     probe = probe or StressProbe(net)
     dim = int(net.dimension)
     rows = []
     for k, d in enumerate(directions(count, axis, dim)):
         ds = amplitude * d
-        r = dict(solved[k]) if solved and k in solved else probe.solve(ds)
+        r = dict(solved[k]) if solved and k in solved else probe.solve(
+            ds, label=_direction_label(label, k, count), strict=strict)
         e = np.array(r["strain"])
         ep = np.array(r["plastic_strain"])
         r["alpha_deg"] = 360.0 * k / count
@@ -251,6 +364,7 @@ def probe_campaign(net: ContactNetwork, count: int = 16, amplitude: float = 100.
         rows.append(r)
     out = dict(probes=rows, amplitude=amplitude, axis=axis if dim == 3 else None,
                dimension=dim, n_directions=count,
+               fallback_directions=[k for k, r in enumerate(rows) if r.get("held")],
                sliding_candidates=probe.candidates, elastic_compliance=probe.ME.tolist())
     out.update(plastic_fit(rows))
     out["seconds"] = time.perf_counter() - t0
@@ -475,7 +589,7 @@ def _worker(args):
     from openmm_gran.parallel import limit_threads
 
     limit_threads(1)
-    path, tangential, count, amplitude, axis, idx = args
+    path, tangential, count, amplitude, axis, idx, strict = args
     from ._load import load_state
     from .network import contact_network
 
@@ -485,7 +599,8 @@ def _worker(args):
     dirs = directions(count, axis, net.dimension)
     for k in idx:
         d = dirs[k]
-        res.append((k, probe.solve(amplitude * d)))
+        res.append((k, probe.solve(amplitude * d, label=_direction_label(path, k, count),
+                                   strict=strict)))
     return res
 
 
@@ -527,6 +642,9 @@ def main(argv=None) -> int:
     ap.add_argument("--scheduler", default=None, metavar="ADDRESS",
                     help="address (tcp://HOST:PORT) or scheduler file of an existing Dask "
                          "cluster to run the probes on (shared file system for the state)")
+    ap.add_argument("--strict", action="store_true",
+                    help="static probes: a direction without quasi-static response is an "
+                         "error instead of the fallback that holds contacts stuck")
     ap.add_argument("--rrd", help="write the envelopes and W2 diagrams to this rerun file")
     ap.add_argument("--overwrite", action="store_true", help="replace an existing --rrd file")
     from openmm_gran.clihelp import use
@@ -573,7 +691,7 @@ def main(argv=None) -> int:
                           for w in range(args.workers)]
                 parts = map_tasks(_worker, [(str(Path(args.state).resolve()),
                                              args.tangential, args.directions,
-                                             args.amplitude, args.axis, c)
+                                             args.amplitude, args.axis, c, args.strict)
                                             for c in chunks if c],
                                   workers=None if args.scheduler else args.workers,
                                   scheduler=args.scheduler)
@@ -581,8 +699,17 @@ def main(argv=None) -> int:
                 out = probe_campaign(net, args.directions, args.amplitude, args.axis,
                                      solved=done)
             else:
-                out = probe_campaign(net, args.directions, args.amplitude, args.axis)
+                out = probe_campaign(net, args.directions, args.amplitude, args.axis,
+                                     label=args.state, strict=args.strict)
             out["mode"] = "static"
+            fb = out["fallback_directions"]
+            if fb:
+                held = sorted({c for k in fb for c in out["probes"][k]["held_contacts"]})
+                angles = ", ".join(f"{360.0 * k / args.directions:g}" for k in fb)
+                print(f"probes.stress_probes: note: {args.state}: no quasi-static response found in "
+                      f"{len(fb)} of {args.directions} directions (alpha = {angles} deg); "
+                      f"contacts {held} held stuck there (fallback, docs/PROBES.md; "
+                      "--strict makes it an error)", file=sys.stderr)
         out["file"] = args.state
         out["workers"] = args.workers
         if args.scheduler:

@@ -202,7 +202,7 @@ def _probes(params, inputs, out: Path) -> dict:
     net = contact_network(load_state(inputs["state"]), params["tangential"])
     p = float(np.trace(net.stress()) / 3.0)
     c = probe_campaign(net, params["directions"], params["relative_amplitude"] * p,
-                       params["axis"])
+                       params["axis"], label=str(inputs["state"]))
     rows = c["probes"]
     m = {"pressure": p, "amplitude": c["amplitude"],
          "alpha_deg": [r["alpha_deg"] for r in rows],
