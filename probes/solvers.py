@@ -466,8 +466,9 @@ def lemke(M, q, d=None, max_pivots: int | None = None, refactor: int = 50,
     Degenerate steps are resolved by the lexicographic ratio test (the perturbation
     q + (eps, eps^2, ...)): every basis on the path is then visited at most once and the
     number of bases is finite, so the method terminates without cycling. Revised form: the
-    m x m basis inverse is updated at each pivot and recomputed from the basis columns every
-    ``refactor`` pivots (round-off); the solution is polished at the end by solving
+    m x m basis inverse is updated in place at each pivot (BLAS dger) and, every ``refactor``
+    pivots, recomputed from the basis columns if B x = q has drifted by more than 1e-12
+    (q scaled to max|q| = 1); the solution is polished at the end by solving
     M_SS z_S = -q_S on the final sliding set S (z_S basic, w_S = 0). ``max_pivots`` (default
     max(1000, 20 m)) is a last guard against a floating-point loop.
 
@@ -497,7 +498,9 @@ def lemke(M, q, d=None, max_pivots: int | None = None, refactor: int = 50,
             return -M[:, v - m]
         return -d
 
-    Binv = np.eye(m)
+    from scipy.linalg.blas import dger
+
+    Binv = np.asfortranarray(np.eye(m))     # Fortran order: in-place rank-1 updates (dger)
     basis = np.arange(m)            # variable per row: w_i = i, z_i = m + i, z0 = 2m
     x = q.copy()
     # z0 enters where q_i/d_i is (lexicographically) most negative: all w >= 0 afterwards
@@ -513,7 +516,7 @@ def lemke(M, q, d=None, max_pivots: int | None = None, refactor: int = 50,
         a_ = a.copy()
         a_[r] = 0.0
         x -= a_ * x[r]
-        Binv -= np.outer(a_, Binv[r])
+        Binv = dger(-1.0, a_, Binv[r].copy(), a=Binv, overwrite_a=True)
         leaving = int(basis[r])
         basis[r] = entering
         pivots += 1
@@ -524,9 +527,12 @@ def lemke(M, q, d=None, max_pivots: int | None = None, refactor: int = 50,
             raise SolveError(f"lemke: no termination in {max_pivots} pivots "
                              f"({m} complementarity pairs): round-off loop")
         if pivots % refactor == 0:
+            # round-off check: the basic values against the basis columns (O(m^2)); the
+            # inverse is recomputed (O(m^3)) only when they drift
             B = np.stack([column(v) for v in basis], axis=1)
-            Binv = np.linalg.inv(B)
-            x = Binv @ q
+            if np.abs(B @ x - q).max() > 1e-12:
+                Binv = np.asfortranarray(np.linalg.inv(B))
+                x = Binv @ q
         entering = leaving + m if leaving < m else leaving - m
         a = Binv @ column(entering)
         amax = np.abs(a).max()
