@@ -242,6 +242,17 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
 
+    _add_run(sub)
+    _add_example(sub)
+    _add_info(sub)
+    _add_export(sub)
+    _add_import(sub)
+    _add_plot(sub)
+    from .clihelp import use
+    return use(p)
+
+
+def _add_run(sub) -> None:
     r = sub.add_parser("run", help="continue the dynamics of a state with the cell fixed",
                        description="Continue the dynamics of IN with the cell held fixed; "
                        "write the final state and /trajectory to OUT.")
@@ -277,6 +288,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="show a progress bar (default: when stderr is a terminal)")
     r.set_defaults(func=cmd_run)
 
+
+def _add_example(sub) -> None:
     e = sub.add_parser("example", help="assemble a small packing to a pressure (quick start)",
                        description="Assemble N glass beads from a granular gas by "
                        "frictionless isotropic compression to PRESSURE, switch friction on, "
@@ -297,14 +310,16 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--overwrite", action="store_true", help="replace existing outputs")
     e.set_defaults(func=_cmd_example)
 
+
+def _add_info(sub) -> None:
     i = sub.add_parser("info", help="summary of a state file (Φ, z, x0, z*, P, κ, ...)")
     i.add_argument("state", metavar="STATE.h5", help="state file (openmm-gran/state v1)")
     i.add_argument("--json", action="store_true", help="print one JSON object")
     i.set_defaults(func=cmd_info)
 
-    from .exchange import EXPORT_FORMATS, IMPORT_FORMATS
-    from .plotting import TABLE_KINDS
 
+def _add_export(sub) -> None:
+    from .exchange import EXPORT_FORMATS
     x = sub.add_parser("export", help="write a state or trajectory for OVITO, ASE, ParaView",
                        description="Export the state of IN.h5, or every frame of its "
                        "/trajectory, with radii, velocities, angular velocities and the "
@@ -328,6 +343,9 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--overwrite", action="store_true", help="replace existing outputs")
     x.set_defaults(func=cmd_export)
 
+
+def _add_import(sub) -> None:
+    from .exchange import IMPORT_FORMATS
     m = sub.add_parser("import", help="make a state file from a LAMMPS data or dump file",
                        description="Make a state file (openmm-gran/state v1) from a LAMMPS "
                        "granular data file or text dump (atom_style sphere, units si, "
@@ -367,6 +385,9 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--overwrite", action="store_true", help="replace an existing OUT.h5")
     m.set_defaults(func=cmd_import)
 
+
+def _add_plot(sub) -> None:
+    from .plotting import TABLE_KINDS
     pl = sub.add_parser("plot", help="plot a protocol's CSV table (PNG, PDF, SVG, ...)",
                          description="Plot a CSV table written by a protocol (triaxial: "
                         "q/sigma3 and eps_v against eps_a; isotropic / oedometric: Phi, "
@@ -390,8 +411,6 @@ def build_parser() -> argparse.ArgumentParser:
                          "'Pa; N/m for disks'")
     pl.add_argument("--overwrite", action="store_true", help="replace an existing image")
     pl.set_defaults(func=cmd_plot)
-    from .clihelp import use
-    return use(p)
 
 
 def _cmd_example(args) -> int:

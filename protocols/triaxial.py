@@ -70,6 +70,7 @@ import argparse
 import dataclasses
 import math
 import sys
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -154,6 +155,326 @@ def _saved_rows(t) -> list:
 SERVO_RELAXATION = 0.7
 
 
+#: the keys of a triaxial test's progress in its checkpoint's state extras
+_PROGRESS_KEYS = ("checkpoint_stage", "checkpoint_segment", "checkpoint_stops_done",
+                  "checkpoint_consolidated", "checkpoint_steps_total", "checkpoint_dt",
+                  "checkpoint_block_left", "checkpoint_block_eps",
+                  "triaxial/L0", "triaxial/table")
+
+
+@dataclass
+class TriaxialProgress:
+    """Where a strain-controlled test is, as its checkpoint stores it: the path segment
+    (reversals, then the final strain), the creep stops done, whether the sample was
+    consolidated, the steps so far, the time step, the steps left of a block cut by
+    Ctrl-C and the strain it started at, the reference lengths L0 and the table rows."""
+
+    segment: int = 0
+    stops_done: int = 0
+    consolidated: bool = False
+    steps_total: int = 0
+    dt: float | None = None
+    block_left: int = 0
+    block_eps: float = 0.0
+    L0: np.ndarray | None = None
+    table: list = field(default_factory=list)
+
+    @classmethod
+    def restore(cls, state) -> "TriaxialProgress":
+        x = state.extras
+        return cls(int(x.get("checkpoint_segment", 0)), int(x.get("checkpoint_stops_done", 0)),
+                   bool(int(x.get("checkpoint_consolidated", 1))),
+                   int(x.get("checkpoint_steps_total", 0)),
+                   float(x.get("checkpoint_dt", 0.0)) or None,
+                   int(x.get("checkpoint_block_left", 0)),
+                   float(x.get("checkpoint_block_eps", 0.0)),
+                   np.asarray(x["triaxial/L0"], float), _saved_rows(x.get("triaxial/table")))
+
+    def extras(self, sim, block_k: int, block_start: int) -> dict:
+        return {"checkpoint_stage": "triaxial", "checkpoint_segment": self.segment,
+                "checkpoint_stops_done": self.stops_done,
+                "checkpoint_consolidated": int(self.consolidated),
+                "checkpoint_steps_total": int(self.steps_total),
+                # steps of the running block still to do (a Ctrl-C checkpoint)
+                "checkpoint_block_left": int(block_k - (sim.step_count - block_start)
+                                             if block_k else 0),
+                "checkpoint_block_eps": float(self.block_eps),
+                "checkpoint_dt": float(sim.dt),
+                "triaxial/L0": self.L0,
+                "triaxial/table": np.asarray(self.table, float).reshape(-1, len(TABLE_COLUMNS))}
+
+
+@dataclass
+class TriaxialPath:
+    """The checked parameters of a strain-controlled test (the arguments of `triaxial`)."""
+
+    sig3: float
+    axial_strain: float
+    inertial_number: float
+    targets: list
+    stops: list
+    row_strain: float
+    lateral_inertial_factor: float
+    servo_relaxation: float
+    frozen_contacts: bool
+    perturbation: object
+    reversals: tuple
+
+    def check(self) -> None:
+        common.positive("--lateral-stress", self.sig3)
+        common.positive("--inertial-number", self.inertial_number)
+        common.positive("--row-strain", self.row_strain)
+        if not (0 < self.axial_strain < 1):
+            raise ProtocolError(f"--axial-strain must be in (0, 1), got {self.axial_strain}")
+        for r in list(self.reversals) + list(self.stops):
+            if not (-1 < r < 1):
+                raise ProtocolError("strains of --reversals/--stops must lie in (-1, 1), "
+                                    f"got {r}")
+
+    @property
+    def lateral_inertial_number(self) -> float:
+        return float(self.inertial_number) * float(self.lateral_inertial_factor)
+
+
+class TriaxialTest:
+    """One strain-controlled triaxial test run once: consolidation, the path segments
+    (blocks of ``row_strain``, a table row each), creep stops, checkpoints and Ctrl-C
+    (module doc)."""
+
+    def __init__(self, path: TriaxialPath, options: common.RunOptions, checkpoint=None,
+                 stop_out=None, overwrite: bool = False, recording=None):
+        self.path, self.opt = path, options
+        self.checkpoint, self.stop_out, self.overwrite = checkpoint, stop_out, overwrite
+        self.recording = recording
+        self.stop_states: list = []
+        self.in_stop = False
+        self.keep_integral = False
+        self.block_k, self.block_start = 0, 0
+        self.n_frozen = None
+
+    # ------------------------------------------------------------ start / resume
+    def start(self, state, resume: bool):
+        """Make the Simulation (from the checkpoint when ``resume``)."""
+        if resume:
+            if self.checkpoint is None:
+                raise ProtocolError("--resume needs a checkpoint")
+            state = self.checkpoint.load()
+            self.pr = TriaxialProgress.restore(state)
+            self.opt.log(f"resuming triaxial at segment {self.pr.segment}, "
+                         f"{len(self.pr.table)} rows, step {state.step}")
+        else:
+            self.pr = TriaxialProgress(L0=state.lengths.copy())
+        p = self.path
+        self.rate = strain_rate_for(state, p.sig3, p.inertial_number)
+        for k in _PROGRESS_KEYS:
+            state.extras.pop(k, None)
+        self.dim = int(state.dimension)
+        self.ax = axial_axis(self.dim)
+        iso = Loading.isotropic(p.sig3, max(p.lateral_inertial_number, 1e-3),
+                                dimension=self.dim)
+        if p.perturbation is not None and not p.stops:
+            raise ProtocolError("random perturbations are applied at creep stops: give --stops")
+        # a resumed run keeps its time step
+        self.sim = common.make_sim(state, self.opt.platform, iso, self.pr.dt)
+        if resume:
+            self.checkpoint.restore(self.sim)   # the engine data of the checkpoint, bit for bit
+        common.positive("--servo-relaxation", p.servo_relaxation)
+        if self.pr.consolidated:   # resumed after the consolidation: the loading continues now
+            self.n_frozen = common.freeze(self.sim, p.frozen_contacts, self.opt.log)
+        # The lateral stresses are held by the engine's PI servo alone (cell.Loading; its
+        # integral term removes the lag while the sample dilates; no second integrator here,
+        # two in series can oscillate). Time constant: servo_relaxation P-wave crossing
+        # times (module doc, bench/servo_tuning.py).
+        self.keep_integral = bool(resume)   # a resumed run keeps the integral term it saved
+        self.resumed = bool(resume)
+
+    def _set_axial_rate(self, axial_rate: float) -> None:
+        p = self.path
+        ctl = _controls(self.dim, p.sig3, ("strain_rate", float(axial_rate)))
+        new = dataclasses.replace(Loading.mixed(ctl, p.lateral_inertial_number),
+                                  relaxation=float(p.servo_relaxation))
+        if self.keep_integral:
+            self.sim.loading = new      # servo integral restored from the checkpoint kept
+            self.keep_integral = False
+        else:
+            self.sim.set_loading(new)
+
+    def _extras(self):
+        return self.pr.extras(self.sim, self.block_k, self.block_start)
+
+    # ------------------------------------------------------------ running
+    def run(self):
+        """Returns (final state, table rows, stop states)."""
+        try:
+            if not self.pr.consolidated:
+                self._consolidate()
+            self._load()
+        except KeyboardInterrupt:
+            self._interrupted()
+        return self._final(), self.pr.table, self.stop_states
+
+    def _consolidate(self):
+        sim, p, o, ck = self.sim, self.path, self.opt, self.checkpoint
+        err = common.stress_error(sim)
+        # a run resumed while consolidating goes on consolidating (as it would have)
+        if err > o.tol.stress or self.resumed:
+            unit = common.stress_unit(self.dim)
+            o.log(f"triaxial: initial stress off σ3 by {err:.2g}: isotropic equilibration "
+                  f"at {p.sig3:g} {unit} first")
+            rep, _ = common.equilibrate(
+                sim, o.tol, o.max_steps, progress=o.progress, desc="consolidating",
+                checkpoint=None if ck is None else (lambda s: ck(s, self._extras)))
+            if not rep.ok:
+                raise ProtocolError(f"could not equilibrate the sample at σ3 = {p.sig3:g} "
+                                    f"{unit} within {o.max_steps} steps ({rep})")
+        self.pr.consolidated = True
+        self.pr.L0 = sim.lengths.copy()      # strains are counted from the consolidated state
+        sim.reference_lengths = self.pr.L0.copy()
+        self.n_frozen = common.freeze(sim, p.frozen_contacts, o.log)
+        self.pr.table.append(_row(sim, self.pr.L0, 0))
+
+    def _load(self):
+        self.block = max(1, int(math.floor(self.path.row_strain / (self.rate * self.sim.dt))))
+        self.bar = self._bar() if self.opt.progress else None
+        self.ticks = 0.0
+        targets = self.path.targets
+        try:
+            while self.pr.segment < len(targets):
+                self._segment(targets[self.pr.segment])
+                self.pr.segment += 1
+        finally:
+            if self.bar is not None:
+                self._close_bar()
+
+    def _bar(self):
+        from openmm_gran.reporters import progress_bar
+        targets, seg, L0 = self.path.targets, self.pr.segment, self.pr.L0
+        total = sum(abs(b - a) for a, b in zip([0.0] + targets[:-1], targets))
+        # integer ticks of 1e-6 axial strain: rate and ETA in strain
+        bar = progress_bar(int(round(total * 1e6)), desc="triaxial", unit="με",
+                           dynamic_ncols=True)
+        done_before = sum(abs(b - a) for a, b in zip([0.0] + targets[:seg], targets[:seg]))
+        eps_now = 1.0 - self.sim.lengths[self.ax] / L0[self.ax]
+        if seg < len(targets):
+            prev = 0.0 if seg == 0 else targets[seg - 1]
+            done_before += abs(eps_now - prev)
+        bar.update(int(round(done_before * 1e6)))
+        return bar
+
+    def _close_bar(self):
+        bar = self.bar
+        if self.pr.segment >= len(self.path.targets):
+            # the strain ticks are rounded: the path is complete, say 100 %
+            bar.update(max(0, bar.total - bar.n))
+            bar.set_postfix_str(f"done: ε_a = {self.path.axial_strain:g}", refresh=False)
+        else:
+            bar.set_postfix_str("interrupted", refresh=False)
+        bar.close()
+
+    def _strain(self) -> float:
+        return 1.0 - self.sim.lengths[self.ax] / self.pr.L0[self.ax]
+
+    def _segment(self, target: float):
+        """Strain the sample at the test's rate to ``target``, a block (one row) at a time."""
+        sim, pr = self.sim, self.pr
+        eps = self._strain()
+        sign = 1.0 if target >= eps else -1.0
+        self._set_axial_rate(sign * self.rate)
+        while (target - eps) * sign > 1e-12:
+            # L_z = L_z(now) exp(-sign rate t): steps to the target strain
+            need = math.log((1.0 - eps) / (1.0 - target)) / (sign * self.rate * sim.dt)
+            k = int(min(self.block, max(1, math.ceil(need))))
+            if pr.block_left:      # the rest of a block cut by Ctrl-C/SIGTERM
+                k, pr.block_left = pr.block_left, 0
+                eps = pr.block_eps  # the strain where that block started
+            self.block_k, self.block_start, pr.block_eps = k, sim.step_count, eps
+            sim.run(k)
+            self.block_k = 0
+            pr.steps_total += k
+            if pr.steps_total > self.opt.max_steps:
+                raise ProtocolError(f"more than --max-steps {self.opt.max_steps} steps")
+            new = self._strain()
+            row = _row(sim, pr.L0, pr.segment)
+            pr.table.append(row)
+            self._show(row, new, eps)
+            crossed = [s for s in self.path.stops[pr.stops_done:]
+                       if (s - eps) * sign > 0 and (s - new) * sign <= 0]
+            eps = new
+            if crossed:
+                eps = self._stop(crossed, sign)
+            if self.checkpoint is not None:
+                self.checkpoint(sim, self._extras)
+
+    def _show(self, row, new: float, eps: float):
+        """The progress bar (strain ticks) and the recording after a block eps -> new."""
+        if self.bar is not None:
+            self.ticks += abs(new - eps) * 1e6
+            self.bar.update(int(self.ticks))
+            self.ticks -= int(self.ticks)
+            self.bar.set_postfix_str(f"ε_a={new:.5f} q/σ3={row[1]:.3f} "
+                                     f"εv={row[2]:.4f} z*={row[4]:.2f}", refresh=False)
+        if self.recording is not None:
+            self.recording.frame(self.sim, eps_axial=row[0], q_over_sigma3=row[1],
+                                 eps_vol=row[2], phi=row[3], z_star=row[4])
+
+    def _stop(self, crossed: list, sign: float) -> float:
+        """The creep stop at the last of the ``crossed`` stop strains; returns the strain."""
+        sim, pr, p, o = self.sim, self.pr, self.path, self.opt
+        self.in_stop = True
+        pr.stops_done += len(crossed)
+        st = _creep_stop(sim, p.sig3, o.tol, o.max_steps, o.progress, o.log,
+                         perturbation=p.perturbation,
+                         row=lambda flag: pr.table.append(_row(sim, pr.L0, pr.segment,
+                                                               stop=flag)))
+        eps = self._strain()
+        st.extras["triaxial_stop_strain"] = float(crossed[-1])
+        common.annotate(st, {"protocol": "triaxial creep stop", "lateral_stress": p.sig3,
+                             "stop_strain": float(crossed[-1]), "eps_axial": float(eps),
+                             "frozen_contacts": int(bool(p.frozen_contacts)),
+                             **(p.perturbation.as_dict() if p.perturbation else {})})
+        self.stop_states.append(st)
+        if self.stop_out is not None:
+            save_state(st, stop_path(self.stop_out, crossed[-1]), overwrite=self.overwrite)
+        self._set_axial_rate(sign * self.rate)
+        self.in_stop = False
+        return eps
+
+    def _interrupted(self):
+        ck = self.checkpoint
+        if ck is not None and ck.enabled:
+            if self.pr.consolidated and not self.in_stop:
+                # mid-block: the block's remaining steps are recorded, so that the resumed
+                # run ends this block where an uninterrupted run would
+                ck(self.sim, self._extras, force=True)
+                raise Interrupted(f"checkpoint {ck.path} written after "
+                                  f"{len(self.pr.table)} rows; continue with --resume") from None
+            if ck.path.exists():
+                # inside a consolidation or a creep stop: the last periodic checkpoint
+                # stands (an uninterrupted run's state passes through it exactly)
+                raise Interrupted("interrupted inside a consolidation or creep stop; "
+                                  f"continue from the last checkpoint {ck.path} "
+                                  "with --resume") from None
+        raise   # the KeyboardInterrupt being handled
+
+    def _final(self):
+        sim, p = self.sim, self.path
+        final = common.sim_state(sim)
+        params = {"protocol": "triaxial", "lateral_stress": p.sig3,
+                  "axial_strain": float(p.axial_strain),
+                  "inertial_number": float(p.inertial_number), "strain_rate": self.rate,
+                  "lateral_inertial_number": p.lateral_inertial_number,
+                  "reversals": list(p.reversals) or None, "stops": p.stops or None,
+                  "row_strain": float(p.row_strain), "dt": sim.dt,
+                  "servo_relaxation": float(p.servo_relaxation),
+                  "frozen_contacts": int(bool(p.frozen_contacts)),
+                  "frozen_count": self.n_frozen}
+        if p.perturbation is not None:
+            params.update(p.perturbation.as_dict())
+        common.annotate(final, params, inertial_number=float(p.inertial_number))
+        final.extras["triaxial/L0"] = self.pr.L0
+        return final
+
+
 def triaxial(state, lateral_stress: float, axial_strain: float, *,
              inertial_number: float = 1e-4, platform: str = "auto",
              reversals=(), stops=(), row_strain: float = 1e-4,
@@ -166,7 +487,7 @@ def triaxial(state, lateral_stress: float, axial_strain: float, *,
              checkpoint: common.Checkpoint | None = None, resume: bool = False,
              stop_out=None, overwrite: bool = False,
              recording: common.Recording | None = None, log=None):
-    """Strain-rate controlled triaxial compression (module doc).
+    """Strain-rate controlled triaxial compression (module doc): a `TriaxialTest`.
 
     ``state``: initial State (ignored when resuming from ``checkpoint``); ``stop_out``:
     output path from which the creep-stop files are named (None: stop states not saved);
@@ -175,234 +496,18 @@ def triaxial(state, lateral_stress: float, axial_strain: float, *,
     at each creep stop (common.Perturbation, module doc).
     Returns (final state, table rows, list of stop states).
     """
-    common.positive("--lateral-stress", lateral_stress)
-    common.positive("--inertial-number", inertial_number)
-    common.positive("--row-strain", row_strain)
-    if not (0 < axial_strain < 1):
-        raise ProtocolError(f"--axial-strain must be in (0, 1), got {axial_strain}")
-    for r in list(reversals) + list(stops):
-        if not (-1 < r < 1):
-            raise ProtocolError(f"strains of --reversals/--stops must lie in (-1, 1), got {r}")
-    tol = tol or Tolerances()
-    log = log or (lambda s: None)
-    sig3 = float(lateral_stress)
-    targets = [float(r) for r in reversals] + [float(axial_strain)]
-    stops = sorted(float(s) for s in stops)
-
-    table: list = []
-    segment = 0
-    stops_done = 0
-    consolidated = False
-    if resume:
-        if checkpoint is None:
-            raise ProtocolError("--resume needs a checkpoint")
-        state = checkpoint.load()
-        L0 = np.asarray(state.extras["triaxial/L0"], float)
-        table = _saved_rows(state.extras.get("triaxial/table"))
-        segment = int(state.extras.get("checkpoint_segment", 0))
-        stops_done = int(state.extras.get("checkpoint_stops_done", 0))
-        consolidated = bool(int(state.extras.get("checkpoint_consolidated", 1)))
-        steps_total = int(state.extras.get("checkpoint_steps_total", 0))
-        dt = float(state.extras.get("checkpoint_dt", 0.0)) or None
-        block_left = int(state.extras.get("checkpoint_block_left", 0))
-        block_eps = float(state.extras.get("checkpoint_block_eps", 0.0))
-        log(f"resuming triaxial at segment {segment}, {len(table)} rows, step {state.step}")
-    else:
-        L0 = state.lengths.copy()
-        steps_total = 0
-        dt = None
-        block_left, block_eps = 0, 0.0
-    rate = strain_rate_for(state, sig3, inertial_number)
-    lat_I = float(inertial_number) * float(lateral_inertial_factor)
-    for k in ("checkpoint_stage", "checkpoint_segment", "checkpoint_stops_done",
-              "checkpoint_consolidated", "checkpoint_steps_total", "checkpoint_dt",
-              "checkpoint_block_left", "checkpoint_block_eps",
-              "triaxial/L0", "triaxial/table"):
-        state.extras.pop(k, None)
-    dim = int(state.dimension)
-    ax = axial_axis(dim)
-    iso = Loading.isotropic(sig3, max(lat_I, 1e-3), dimension=dim)
-    if perturbation is not None and not stops:
-        raise ProtocolError("random perturbations are applied at creep stops: give --stops")
-    sim = common.make_sim(state, platform, iso, dt)   # a resumed run keeps its time step
-    if resume:
-        checkpoint.restore(sim)      # the engine data of the checkpoint, bit for bit
-    holder = {"L0": L0}
-    counter = {"steps": steps_total}
-    blk = {"k": 0, "start": 0,
-           "left": block_left, "eps": block_eps}
-    in_stop = [False]
-    common.positive("--servo-relaxation", servo_relaxation)
-    n_frozen = None
-    if consolidated:     # resumed after the consolidation: the loading continues now
-        n_frozen = common.freeze(sim, frozen_contacts, log)
-    # The lateral stresses are held by the engine's PI servo alone (cell.Loading; its
-    # integral term removes the lag while the sample dilates; no second integrator here,
-    # two in series can oscillate). Time constant: servo_relaxation P-wave crossing times
-    # (module doc, bench/servo_tuning.py).
-    keep_integral = [bool(resume)]   # a resumed run keeps the integral term it saved
-
-    def tx_loading(axial_rate):
-        ctl = _controls(dim, sig3, ("strain_rate", float(axial_rate)))
-        return dataclasses.replace(Loading.mixed(ctl, lat_I),
-                                   relaxation=float(servo_relaxation))
-
-    def set_tx(axial_rate):
-        new = tx_loading(axial_rate)
-        if keep_integral[0]:
-            sim.loading = new          # servo integral restored from the checkpoint kept
-            keep_integral[0] = False
-        else:
-            sim.set_loading(new)
-
-    def ckpt_extras():
-        return {"checkpoint_stage": "triaxial", "checkpoint_segment": segment,
-                "checkpoint_stops_done": stops_done,
-                "checkpoint_consolidated": int(consolidated),
-                "checkpoint_steps_total": int(counter["steps"]),
-                # steps of the running block still to do (a Ctrl-C checkpoint)
-                "checkpoint_block_left": int(blk["k"] - (sim.step_count - blk["start"])
-                                             if blk["k"] else 0),
-                "checkpoint_block_eps": float(blk["eps"]),
-                "checkpoint_dt": float(sim.dt),
-                "triaxial/L0": holder["L0"],
-                "triaxial/table": np.asarray(table, float).reshape(-1, len(TABLE_COLUMNS))}
-
-    stop_states = []
-    try:
-        if not consolidated:
-            err = common.stress_error(sim)
-            # a run resumed while consolidating goes on consolidating (as it would have)
-            if err > tol.stress or resume:
-                log(f"triaxial: initial stress off σ3 by {err:.2g}: isotropic "
-                    f"equilibration at {sig3:g} {common.stress_unit(dim)} first")
-                rep, _ = common.equilibrate(
-                    sim, tol, max_steps, progress=progress, desc="consolidating",
-                    checkpoint=None if checkpoint is None
-                    else (lambda s: checkpoint(s, ckpt_extras)))
-                if not rep.ok:
-                    raise ProtocolError(f"could not equilibrate the sample at σ3 = {sig3:g} "
-                                        f"{common.stress_unit(dim)} within {max_steps} steps "
-                                        f"({rep})")
-            consolidated = True
-            L0 = sim.lengths.copy()      # strains are counted from the consolidated state
-            holder["L0"] = L0
-            sim.reference_lengths = L0.copy()
-            n_frozen = common.freeze(sim, frozen_contacts, log)
-            table.append(_row(sim, L0, 0))
-        dt = sim.dt
-        block = max(1, int(math.floor(row_strain / (rate * dt))))
-        total = sum(abs(b - a) for a, b in zip([0.0] + targets[:-1], targets))
-        bar = None
-        if progress:
-            from openmm_gran.reporters import progress_bar
-            # integer ticks of 1e-6 axial strain: rate and ETA in strain
-            bar = progress_bar(int(round(total * 1e6)), desc="triaxial", unit="με",
-                               dynamic_ncols=True)
-            done_before = sum(abs(b - a) for a, b in
-                              zip([0.0] + targets[:segment], targets[:segment]))
-            eps_now = 1.0 - sim.lengths[ax] / L0[ax]
-            if segment < len(targets):
-                prev = 0.0 if segment == 0 else targets[segment - 1]
-                done_before += abs(eps_now - prev)
-            bar.update(int(round(done_before * 1e6)))
-        ticks = [0.0]
-        try:
-            while segment < len(targets):
-                target = targets[segment]
-                eps = 1.0 - sim.lengths[ax] / L0[ax]
-                sign = 1.0 if target >= eps else -1.0
-                set_tx(sign * rate)
-                while (target - eps) * sign > 1e-12:
-                    # L_z = L_z(now) exp(-sign rate t): steps to the target strain
-                    need = math.log((1.0 - eps) / (1.0 - target)) / (sign * rate * dt)
-                    k = int(min(block, max(1, math.ceil(need))))
-                    if blk["left"]:      # the rest of a block cut by Ctrl-C/SIGTERM
-                        k, blk["left"] = blk["left"], 0
-                        eps = blk["eps"]  # the strain where that block started
-                    blk["k"], blk["start"], blk["eps"] = k, sim.step_count, eps
-                    sim.run(k)
-                    blk["k"] = 0
-                    counter["steps"] += k
-                    if counter["steps"] > max_steps:
-                        raise ProtocolError(f"more than --max-steps {max_steps} steps")
-                    new = 1.0 - sim.lengths[ax] / L0[ax]
-                    row = _row(sim, L0, segment)
-                    table.append(row)
-                    if bar is not None:
-                        ticks[0] += abs(new - eps) * 1e6
-                        bar.update(int(ticks[0]))
-                        ticks[0] -= int(ticks[0])
-                        bar.set_postfix_str(f"ε_a={new:.5f} q/σ3={row[1]:.3f} εv={row[2]:.4f} "
-                                            f"z*={row[4]:.2f}", refresh=False)
-                    if recording is not None:
-                        recording.frame(sim, eps_axial=row[0], q_over_sigma3=row[1],
-                                        eps_vol=row[2], phi=row[3], z_star=row[4])
-                    crossed = [s for s in stops[stops_done:]
-                               if (s - eps) * sign > 0 and (s - new) * sign <= 0]
-                    eps = new
-                    if crossed:
-                        in_stop[0] = True
-                        stops_done += len(crossed)
-                        st = _creep_stop(sim, sig3, tol, max_steps, progress, log,
-                                         perturbation=perturbation,
-                                         row=lambda flag: table.append(
-                                             _row(sim, L0, segment, stop=flag)))
-                        eps = 1.0 - sim.lengths[ax] / L0[ax]
-                        st.extras["triaxial_stop_strain"] = float(crossed[-1])
-                        common.annotate(st, {"protocol": "triaxial creep stop",
-                                             "lateral_stress": sig3,
-                                             "stop_strain": float(crossed[-1]),
-                                             "eps_axial": float(eps),
-                                             "frozen_contacts": int(bool(frozen_contacts)),
-                                             **(perturbation.as_dict() if perturbation
-                                                else {})})
-                        stop_states.append(st)
-                        if stop_out is not None:
-                            save_state(st, stop_path(stop_out, crossed[-1]),
-                                       overwrite=overwrite)
-                        set_tx(sign * rate)
-                        in_stop[0] = False
-                    if checkpoint is not None:
-                        checkpoint(sim, ckpt_extras)
-                segment += 1
-        finally:
-            if bar is not None:
-                if segment >= len(targets):
-                    # the strain ticks are rounded: the path is complete, say 100 %
-                    bar.update(max(0, bar.total - bar.n))
-                    bar.set_postfix_str(f"done: ε_a = {axial_strain:g}", refresh=False)
-                else:
-                    bar.set_postfix_str("interrupted", refresh=False)
-                bar.close()
-    except KeyboardInterrupt:
-        if checkpoint is not None and checkpoint.enabled:
-            if consolidated and not in_stop[0]:
-                # mid-block: the block's remaining steps are recorded, so that the resumed
-                # run ends this block where an uninterrupted run would
-                checkpoint(sim, ckpt_extras, force=True)
-                raise Interrupted(f"checkpoint {checkpoint.path} written after "
-                                  f"{len(table)} rows; continue with --resume") from None
-            if checkpoint.path.exists():
-                # inside a consolidation or a creep stop: the last periodic checkpoint
-                # stands (an uninterrupted run's state passes through it exactly)
-                raise Interrupted(f"interrupted inside a consolidation or creep stop; "
-                                  f"continue from the last checkpoint {checkpoint.path} "
-                                  "with --resume") from None
-        raise
-    final = common.sim_state(sim)
-    params = {"protocol": "triaxial", "lateral_stress": sig3,
-              "axial_strain": float(axial_strain), "inertial_number": float(inertial_number),
-              "strain_rate": rate, "lateral_inertial_number": lat_I,
-              "reversals": list(reversals) or None, "stops": stops or None,
-              "row_strain": float(row_strain), "dt": sim.dt,
-              "servo_relaxation": float(servo_relaxation),
-              "frozen_contacts": int(bool(frozen_contacts)), "frozen_count": n_frozen}
-    if perturbation is not None:
-        params.update(perturbation.as_dict())
-    common.annotate(final, params, inertial_number=float(inertial_number))
-    final.extras["triaxial/L0"] = L0
-    return final, table, stop_states
+    path = TriaxialPath(lateral_stress, axial_strain, inertial_number, [], list(stops),
+                        row_strain, lateral_inertial_factor, servo_relaxation,
+                        frozen_contacts, perturbation, tuple(reversals))
+    path.check()
+    path.sig3 = float(lateral_stress)
+    path.targets = [float(r) for r in reversals] + [float(axial_strain)]
+    path.stops = sorted(float(s) for s in stops)
+    options = common.RunOptions(platform, tol or Tolerances(), max_steps, 500, progress,
+                                log or (lambda s: None))
+    test = TriaxialTest(path, options, checkpoint, stop_out, overwrite, recording)
+    test.start(state, resume)
+    return test.run()
 
 
 def _creep_stop(sim, sig3, tol, max_steps, progress, log, perturbation=None, row=None):

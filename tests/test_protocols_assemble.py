@@ -154,3 +154,69 @@ def test_recipe_L_dried_at_high_pressure_then_uncompressed(tmp_path):
     from openmm_gran.cell import Loading
     assert prot["dt"] < default_dt(state, Loading.isotropic(P))
     np.testing.assert_allclose(np.diag(state.extras["cell/stress"]), P, rtol=TOL.stress)
+
+
+def _spec(recipe, **kw):
+    from protocols.assemble import ASSEMBLY_FRICTION, AssemblySpec
+    base = dict(recipe=recipe, grains=100, pressure=1e4, seed=1, inertial_number=1e-3,
+                damping=0.5, friction=0.3, assembly_friction=ASSEMBLY_FRICTION[recipe],
+                polydispersity=0.0, diameter=1e-3, young=70e9, poisson=0.3, density=2500.0,
+                gas_fraction=0.35, dilation=0.01, agitation=0.3, agitation_time=5.0,
+                reduced_pressure=1.0, bridge_volume=1e-3, drying_steps=3, drying_factor=2.0,
+                consolidation_pressure=None, unloading_factor=2.0, contact_angle=0.0,
+                dimension=3, normal_stiffness=1e5)
+    base.update(kw)
+    s = AssemblySpec(**base)
+    s.check()
+    return s
+
+
+def test_recipes_are_data():
+    """The stages of each recipe, as data: names, frictions, the wet stages of L (F0
+    halved at each drying stage), and L's unloading stages geometric with ratio <= 2."""
+    from protocols.assemble import recipe_stages
+
+    names = {r: [s.name for s in recipe_stages(_spec(r))] for r in "ABCD"}
+    assert names["A"] == names["B"] == names["D"] == ["compress", "final"]
+    assert names["C"] == ["compress", "agitate", "recompress", "final"]
+    st = recipe_stages(_spec("B"))
+    assert st[0].friction == 0.02 and st[1].friction == 0.3 and st[0].checkpoint_first
+    L = recipe_stages(_spec("L"))
+    assert [s.name for s in L] == ["consolidate", "dry1", "dry2", "dry3", "final"]
+    g = [s.wet["surface_tension"] for s in L[:4]]
+    assert np.allclose(np.array(g[1:]) / g[:-1], 0.5, rtol=1e-14)
+    # F0 = pi a gamma cos(theta) gives P* = P a^2 / F0 = 1 at the consolidation
+    assert np.pi * 1e-3 * g[0] == pytest.approx(1e4 * 1e-6, rel=1e-12)
+    assert all(s.fast for s in L[:-1]) and not L[-1].fast and L[-1].remove_menisci
+    U = recipe_stages(_spec("L", consolidation_pressure=1e5))
+    names = [s.name for s in U]
+    assert names[4:] == ["removal", "unload1", "unload2", "unload3", "final"]
+    p = [s.loading.targets[0] for s in U[4:]]
+    assert p[0] == 1e5 and p[-1] == 1e4
+    ratios = np.array(p[:-1]) / np.array(p[1:])
+    assert np.all(ratios <= 2.0 + 1e-12) and np.allclose(ratios, ratios[0])
+
+
+def test_assembly_progress_round_trip():
+    """What a checkpoint stores of an assembly comes back as it was written."""
+    from protocols.assemble import AssemblyProgress
+    from openmm_gran.state import State
+
+    st = State(radius=np.full(2, 5e-4), position=np.array([[1e-3, 1e-3, 1e-3],
+                                                           [3e-3, 1e-3, 1e-3]]),
+               cell=np.diag([5e-3] * 3))
+    st.step = 1234
+    table = [[0, 10, 1e-6, 5.0, 0.5, 4.0, 0.1], [1, 20, 2e-6, 6.0, 0.6, 5.0, 0.01]]
+    pr = AssemblyProgress("recompress", "C", dt=3e-8, agitate_start=1000)
+    st.extras.update(pr.extras(table))
+    out = []
+    back, anchor = AssemblyProgress.restore(st, "C", ["compress", "agitate", "recompress",
+                                                      "final"], "ck.h5", out)
+    assert (back.stage, back.recipe, back.dt, back.agitate_start) == ("recompress", "C",
+                                                                      3e-8, 1000)
+    assert anchor == -1 and out == table
+    assert not any(k.startswith("checkpoint_") for k in st.extras)
+    st.extras.update(pr.extras(None))
+    with pytest.raises(Exception, match="checkpoint of recipe C, not A"):
+        AssemblyProgress.restore(st, "A", ["compress", "agitate", "recompress", "final"],
+                                 "ck.h5", None)
