@@ -16,9 +16,18 @@
 * :func:`block_pcg`: independent preconditioned conjugate gradients for several right-hand
   sides, vectorised (one sparse matrix times a dense block per iteration); convergence is
   checked per column on the true residual and reported, never assumed.
-* :func:`solve_spd`: direct (scipy splu: symmetric mode, minimum degree on A + A^T, no
-  pivoting, for symmetric positive definite matrices; COLAMD with partial pivoting
-  otherwise) for small systems, AMG-PCG otherwise.
+* :func:`solve_spd`: direct (:class:`SpdFactor` for symmetric positive definite matrices;
+  scipy splu with COLAMD and partial pivoting otherwise; ``method`` "direct", the backend
+  under ``factorization``) for small systems, AMG-PCG otherwise.
+* :class:`SpdFactor`: the direct factorisation of a sparse symmetric positive definite
+  matrix used by every direct solve of the probes (the moduli's direct path, the modes, the
+  stress probes' bordered system): a supernodal Cholesky with a nested-dissection (METIS)
+  ordering, Intel MKL PARDISO through the optional package pypardiso (``pip install
+  openmm-gran[fast]``; x86-64 wheels from PyPI, no system library), else scipy's SuperLU in
+  symmetric mode (:func:`splu_symmetric`, minimum degree, the fallback); an indefinite
+  matrix, which PARDISO's Cholesky refuses, also goes to SuperLU. ``PROBES_FACTOR=scipy``
+  in the environment forces the fallback. Both give the same solutions to round-off
+  (tests).
 * :class:`BorderedLU`: direct solves of a sparse symmetric matrix bordered by a few dense
   rows and columns (the strain DOFs of a stress-controlled stiffness): the sparse LU of the
   interior (as solve_spd) and the dense Schur complement of the border, without the fill
@@ -34,6 +43,7 @@ precision cycle; in exact arithmetic it equals the usual Fletcher-Reeves beta).
 """
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
@@ -170,10 +180,158 @@ def splu_symmetric(A):
                      options=dict(SymmetricMode=True))
 
 
+_PARDISO = []          # [the pardiso function of MKL] once found, [None] when absent
+
+
+def _pardiso_function():
+    """MKL's ``pardiso`` (ctypes, argument types set), or None without pypardiso or with
+    ``PROBES_FACTOR=scipy``."""
+    if os.environ.get("PROBES_FACTOR", "").strip().lower() in ("scipy", "splu"):
+        return None
+    if not _PARDISO:
+        try:
+            import pypardiso
+        except (ImportError, OSError):          # not installed, or no MKL library
+            _PARDISO.append(None)
+        else:
+            _PARDISO.append(pypardiso.ps._mkl_pardiso)   # its argtypes are already set
+    return _PARDISO[0]
+
+
+def factor_backend() -> str:
+    """Name of the backend :class:`SpdFactor` uses: "pardiso" or "scipy-splu"."""
+    return "pardiso" if _pardiso_function() is not None else "scipy-splu"
+
+
+class _NotPositiveDefinite(RuntimeError):
+    pass
+
+
+class _PardisoCholesky:
+    """Sparse Cholesky of an SPD matrix by MKL PARDISO (mtype 2: real symmetric positive
+    definite; default parameters: METIS nested dissection, supernodal factorisation). The
+    upper triangle of A is passed (CSR, one-based); solves for (n,) or (n, k) right-hand
+    sides."""
+
+    def __init__(self, A, fn):
+        import ctypes
+
+        self._fn = fn
+        self._ct = ctypes
+        U = sp.triu(A, format="csr")
+        U.sort_indices()
+        if np.any(np.diff(U.indptr) == 0):
+            raise _NotPositiveDefinite("empty row")
+        self.n = U.shape[0]
+        self._a = np.ascontiguousarray(U.data, dtype=np.float64)
+        self._ia = (U.indptr + 1).astype(np.int32)
+        self._ja = (U.indices + 1).astype(np.int32)
+        if len(self._a) >= 2 ** 31:
+            raise _NotPositiveDefinite("too many entries for 32-bit PARDISO indices")
+        self._pt = np.zeros(64, np.int64)
+        self._iparm = np.zeros(64, np.int32)          # iparm[0] = 0: PARDISO's defaults
+        self._perm = np.zeros(self.n, np.int32)
+        self._alive = True
+        err = self._call(12, np.zeros((self.n, 1), order="F"))[1]
+        if err:
+            self.free()
+            raise _NotPositiveDefinite(f"PARDISO error {err}")
+
+    def _call(self, phase, b):
+        ct = self._ct
+        ip = ct.POINTER(ct.c_int32)
+        dp = ct.POINTER(ct.c_double)
+        x = np.zeros_like(b, order="F")
+        err = ct.c_int32(0)
+        nrhs = 1 if b.ndim == 1 else b.shape[1]
+        self._fn(self._pt.ctypes.data_as(ct.POINTER(ct.c_int64)),
+                 ct.byref(ct.c_int32(1)), ct.byref(ct.c_int32(1)), ct.byref(ct.c_int32(2)),
+                 ct.byref(ct.c_int32(phase)), ct.byref(ct.c_int32(self.n)),
+                 self._a.ctypes.data_as(dp), self._ia.ctypes.data_as(ip),
+                 self._ja.ctypes.data_as(ip), self._perm.ctypes.data_as(ip),
+                 ct.byref(ct.c_int32(nrhs)), self._iparm.ctypes.data_as(ip),
+                 ct.byref(ct.c_int32(0)), b.ctypes.data_as(dp), x.ctypes.data_as(dp),
+                 ct.byref(err))
+        return x, int(err.value)
+
+    def solve(self, B):
+        B = np.asarray(B, np.float64)
+        X, err = self._call(33, np.asfortranarray(B))
+        if err:
+            raise SolveError(f"PARDISO solve failed (error {err})")
+        return np.ascontiguousarray(X)
+
+    @property
+    def factor_entries(self) -> int:
+        return int(self._iparm[17])            # iparm(18): nonzeros in the factor
+
+    def free(self):
+        if self._alive:
+            self._alive = False
+            self._call(-1, np.zeros((0, 1), order="F"))
+
+    def __del__(self):
+        try:
+            self.free()
+        except Exception:
+            pass
+
+
+class SpdFactor:
+    """Direct factorisation of a sparse symmetric positive definite matrix (module doc):
+    PARDISO's supernodal Cholesky (METIS ordering) when pypardiso is installed, else (or
+    for an indefinite matrix, or with ``backend="scipy-splu"``) :func:`splu_symmetric`.
+    ``solve(B)`` for (n,) or (n, k) B; ``backend`` names the one used; RuntimeError (the
+    scipy one: "Factor is exactly singular") for a singular matrix, as splu."""
+
+    def __init__(self, A, backend: str | None = None):
+        A = sp.csr_matrix(A, dtype=np.float64)
+        self.n = A.shape[0]
+        backend = backend or factor_backend()
+        if backend not in ("pardiso", "scipy-splu"):
+            raise ValueError(f"SpdFactor: unknown backend {backend!r} "
+                             "(pardiso, scipy-splu)")
+        self._f = None
+        if backend == "pardiso":
+            fn = _pardiso_function()
+            if fn is None:
+                raise ValueError("SpdFactor: backend pardiso needs the package pypardiso")
+            try:
+                self._f = _PardisoCholesky(A, fn)
+            except _NotPositiveDefinite:
+                backend = "scipy-splu"          # indefinite or singular: as before
+        if self._f is None:
+            self._lu = splu_symmetric(A)
+        self.backend = backend
+
+    def solve(self, B):
+        B = np.asarray(B, np.float64)
+        if self._f is not None:
+            return self._f.solve(B)
+        return self._lu.solve(np.ascontiguousarray(B))
+
+    @property
+    def positive_definite(self) -> bool:
+        """Whether the factorised matrix is positive definite (PARDISO's Cholesky: always,
+        it refuses others; SuperLU without pivoting, same row and column orders: the signs
+        of the pivots, diag(U), give the inertia by Sylvester's law)."""
+        if self._f is not None:
+            return True
+        lu = self._lu
+        return bool(np.array_equal(lu.perm_r, lu.perm_c) and np.all(lu.U.diagonal() > 0))
+
+    @property
+    def factor_entries(self) -> int:
+        """Entries of the factor(s) (PARDISO: L; SuperLU: L + U)."""
+        if self._f is not None:
+            return self._f.factor_entries
+        return int(self._lu.L.nnz + self._lu.U.nnz)
+
+
 class BorderedLU:
     """Direct solver of A x = r for a sparse symmetric positive (semi)definite A whose rows
     and columns ``border`` (a few, e.g. the strain DOFs) are dense: the interior block
-    A_ii by `splu_symmetric`, the border by its dense Schur complement
+    A_ii by `SpdFactor`, the border by its dense Schur complement
     S = A_bb - A_bi A_ii^-1 A_ib, then x_b = S^-1 (r_b - A_bi A_ii^-1 r_i) and
     x_i = A_ii^-1 r_i - (A_ii^-1 A_ib) x_b. The answers of an LU of the whole A, to
     round-off; an LU of the whole A fills in along the dense border (a stress-controlled
@@ -190,7 +348,7 @@ class BorderedLU:
         mask[self.border] = False
         self.interior = np.flatnonzero(mask)
         rows_i, rows_b = A[self.interior], A[self.border]
-        self.lu = splu_symmetric(rows_i[:, self.interior])
+        self.lu = SpdFactor(rows_i[:, self.interior])
         a_ib = rows_i[:, self.border].toarray()
         self.a_bi = rows_b[:, self.interior].toarray()
         self.y = self.lu.solve(a_ib)                       # A_ii^-1 A_ib
@@ -359,8 +517,8 @@ def solve_spd(A, B, direct_max=6000, rtol=1e-8, near_null=None, dof_aggregate=No
     """Solve A X = B (B (n, k)). Returns (X, info).
 
     ``symmetric``: A is symmetric positive definite (required above ``direct_max``); the
-    direct solver then factorises it without pivoting in symmetric mode, otherwise with
-    COLAMD and partial pivoting. Above ``direct_max``: AMG-preconditioned CG on the
+    direct solver is then :class:`SpdFactor`, otherwise scipy splu with COLAMD and partial
+    pivoting. Above ``direct_max``: AMG-preconditioned CG on the
     diagonally scaled S A S (S = diag(A)^-1/2), with ``amg_dtype`` the precision of the
     multigrid cycle (:class:`AmgPreconditioner`); ``overwrite_a`` lets the scaling be done in
     A's own arrays (A is then destroyed; saves one copy of the matrix). The relative residual
@@ -380,12 +538,14 @@ def solve_spd(A, B, direct_max=6000, rtol=1e-8, near_null=None, dof_aggregate=No
     if n <= direct_max:
         import scipy.sparse.linalg as spla
 
-        info["method"] = "splu"
+        info["method"] = "direct"
         try:
             if symmetric:
-                lu = splu_symmetric(A)
+                lu = SpdFactor(A)
+                info["factorization"] = lu.backend
             else:
                 lu = spla.splu(A.tocsc(), permc_spec="COLAMD")
+                info["factorization"] = "scipy-splu-colamd"
         except RuntimeError as exc:
             raise SolveError(f"stiffness matrix is singular ({exc}): the pinned network "
                              "still has mechanisms") from exc

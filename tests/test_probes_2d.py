@@ -621,10 +621,10 @@ def test_large_system_solvers_agree_with_direct(packing):
     net = net_2d(pos, radius, L, pairs, img, kt=0.5 * KN, mass=m)
     a = compute_moduli(net)
     b = compute_moduli(net, direct_max=10)
-    assert b["solver"]["method"] == "amg-pcg" and a["solver"]["method"] == "splu"
+    assert b["solver"]["method"] == "amg-pcg" and a["solver"]["method"] == "direct"
     assert np.abs(np.array(a["C"]) - np.array(b["C"])).max() < 1e-6 * np.abs(a["C"]).max()
     d = lowest_modes(net, count=4)
-    e = lowest_modes(net, count=4, dense_max=10)
+    e = lowest_modes(net, count=4, dense_max=10, factor_max=0)
     assert e["method"] == "lobpcg-amg"
     assert e["eigenvalues"] == pytest.approx(d["eigenvalues"], rel=1e-6)
 

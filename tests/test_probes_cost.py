@@ -61,7 +61,7 @@ def test_single_precision_cycle_gives_the_double_precision_solution():
     B = -Kue
     ref = Kuu.copy()
     X_lu, info_lu = solve_spd(Kuu, B, direct_max=10 ** 6)
-    assert info_lu["method"] == "splu"
+    assert info_lu["method"] == "direct"
     out = {}
     for dt in (np.float32, np.float64):
         A = Kuu.copy()
@@ -87,7 +87,7 @@ def test_moduli_by_cg_equal_moduli_by_lu():
     net = contact_network(load_state(DENSE))
     lu = compute_moduli(net)
     cg = compute_moduli(net, direct_max=0)
-    assert lu["solver"]["method"] == "splu" and cg["solver"]["method"] == "amg-pcg"
+    assert lu["solver"]["method"] == "direct" and cg["solver"]["method"] == "amg-pcg"
     np.testing.assert_allclose(cg["C"], lu["C"], rtol=0, atol=1e-8 * np.abs(lu["C"]).max())
 
 

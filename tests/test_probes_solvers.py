@@ -88,3 +88,105 @@ def test_elastoplastic_contact_stiffness():
     dU[0, 1] = -1e-9                                         # unloading: elastic again
     K = contact_stiffness(net, dU=dU.ravel()).toarray()
     assert K[1, 1] == pytest.approx(kt[0]) and K[1, 0] == 0
+
+
+def _grain_block():
+    """Kuu of dense_500 (free grain DOFs of the pinned K(1), strain pinned out) and the
+    right-hand sides -Kue of the moduli."""
+    from probes.moduli import structural_blocks
+    from probes.network import pin
+
+    net = contact_network(load_state(DENSE))
+    Kuu, Kue, _, _ = structural_blocks(net, pin(net, strain=True))
+    return Kuu, -Kue
+
+
+def _backends():
+    from probes import solvers
+
+    return ["scipy-splu"] + (["pardiso"] if solvers.factor_backend() == "pardiso" else [])
+
+
+def test_spd_factor_solves_the_grain_block():
+    """SpdFactor (each available backend) solves the dense_500 grain block: residual at
+    round-off, the same X as a dense Cholesky (LAPACK) written here, vectors and blocks."""
+    import scipy.linalg as sla
+
+    from probes.solvers import SpdFactor
+
+    A, B = _grain_block()
+    X_ref = sla.cho_solve(sla.cho_factor(A.toarray()), B)
+    for be in _backends():
+        f = SpdFactor(A, backend=be)
+        assert f.backend == be and f.positive_definite
+        X = f.solve(B)
+        assert np.linalg.norm(A @ X - B) < 1e-13 * np.linalg.norm(B)
+        assert np.abs(X - X_ref).max() < 1e-10 * np.abs(X_ref).max()
+        np.testing.assert_allclose(f.solve(B[:, 2]), X[:, 2], rtol=0,
+                                   atol=1e-12 * np.abs(X).max())
+
+
+def test_spd_factor_backends_agree():
+    """PARDISO's Cholesky and the SciPy fallback give the same solutions to 1e-10."""
+    pytest.importorskip("pypardiso")
+    from probes.solvers import SpdFactor
+
+    A, B = _grain_block()
+    Xp = SpdFactor(A, backend="pardiso").solve(B)
+    Xs = SpdFactor(A, backend="scipy-splu").solve(B)
+    assert np.abs(Xp - Xs).max() < 1e-10 * np.abs(Xs).max()
+
+
+def test_spd_factor_singular_and_indefinite():
+    """A singular matrix is a RuntimeError, as splu; an indefinite one is solved (LU
+    without pivoting, as before) and reported not positive definite (pivot signs)."""
+    from probes.solvers import SpdFactor
+
+    for be in _backends():
+        with pytest.raises(RuntimeError):
+            SpdFactor(sp.diags([1.0, 2.0, 0.0, 3.0]).tocsr(), backend=be)
+        rng = np.random.default_rng(3)
+        Q, _ = np.linalg.qr(rng.normal(size=(30, 30)))
+        A = sp.csr_matrix((Q * np.r_[-1.0, np.linspace(1, 5, 29)]) @ Q.T)
+        f = SpdFactor(A, backend=be)
+        assert not f.positive_definite and f.backend == "scipy-splu"
+        b = rng.normal(size=30)
+        np.testing.assert_allclose(A @ f.solve(b), b, atol=1e-10)
+        g = SpdFactor(sp.csr_matrix((Q * np.linspace(1, 5, 30)) @ Q.T), backend=be)
+        assert g.positive_definite and g.backend == be
+
+
+def test_bordered_lu_equals_whole_solve():
+    """BorderedLU of a stress-controlled K (dense strain rows and columns): the solution of
+    a dense solve of the whole matrix, and the Schur complement k - L^T Kt^-1 L written
+    here, with each backend."""
+    from probes import solvers
+    from probes.network import pin
+    from probes.rigidity import rigidity_matrix
+
+    net = contact_network(load_state(DENSE))
+    pinning = pin(net, strain=True)
+    Gf = sp.csr_matrix(rigidity_matrix(net, pinning.layout) @ pinning.basis)
+    K = sp.csr_matrix(Gf.T @ contact_stiffness(net) @ Gf)
+    sc = pinning.strain_cols
+    Kd = K.toarray()
+    rng = np.random.default_rng(5)
+    F = rng.normal(size=(K.shape[0], 2))
+    X_ref = np.linalg.solve(Kd, F)
+    ii = np.setdiff1d(np.arange(K.shape[0]), sc)
+    S_ref = Kd[np.ix_(sc, sc)] - Kd[np.ix_(sc, ii)] @ np.linalg.solve(Kd[np.ix_(ii, ii)],
+                                                                      Kd[np.ix_(ii, sc)])
+    for be in _backends():
+        saved = list(solvers._PARDISO)
+        if be == "scipy-splu":
+            solvers._PARDISO[:] = [None]
+        try:
+            lu = solvers.BorderedLU(K, sc)
+        finally:
+            solvers._PARDISO[:] = saved
+        assert lu.lu.backend == be
+        np.testing.assert_allclose(lu.schur, S_ref, rtol=1e-9, atol=1e-10 * np.abs(S_ref).max())
+        X = lu.solve(F)
+        assert np.abs(X - X_ref).max() < 1e-9 * np.abs(X_ref).max()
+        np.testing.assert_allclose(lu.solve(F[:, 0]), X[:, 0], rtol=0,
+                                   atol=1e-12 * np.abs(X).max())
