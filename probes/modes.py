@@ -13,9 +13,17 @@ second-order work dU.K.dU for every increment of the free DOFs ("stable"), a neg
 lambda_min an unstable direction (its eigenvector).
 
 Solvers: dense LAPACK eigh (all eigenvalues, so the full density of states) up to
-``dense_max`` DOFs; above, LOBPCG (scipy) on D preconditioned by the smoothed-aggregation
-V-cycle of :mod:`probes.solvers` built on K(1) (positive definite after pinning) with the
-aggregates' rigid-body modes. Every returned pair is checked: relative residual
+``dense_max`` DOFs; above, up to ``factor_max`` DOFs (:data:`FACTOR_MAX`), shift-invert at
+0 ("shift-invert"): D is factorised exactly (:class:`probes.solvers.SpdFactor`: PARDISO's
+supernodal Cholesky when pypardiso is installed, else SuperLU), with the deflated
+translations grounded (:class:`_FactorisedInverse`), and the lowest modes are the largest
+of D^+, found by a restarted block Krylov method with Rayleigh-Ritz on D (block size
+count + count/2, so degenerate eigenvalues keep all their copies). When D does not
+factorise as positive definite (K(2) of an unstable state: indefinite; mechanisms:
+singular), or above ``factor_max``, LOBPCG (scipy) on D, preconditioned by the exact
+factorisation of K(1) when it exists ("lobpcg-direct"), else by the smoothed-aggregation
+V-cycle of :mod:`probes.solvers` built on K(1) with the aggregates' rigid-body modes
+("lobpcg-amg"). Every returned pair is checked: relative residual
 ||D y - lambda y|| / (|lambda| ||y||), reported, and the command fails when it exceeds 1e-4.
 
 Participation ratio of a mode (mass-weighted vector y, e_g = sum of y^2 over the DOFs of
@@ -40,8 +48,8 @@ import scipy.sparse.linalg as spla
 
 from .network import ProbeNetwork, Pinning, pin, tangential_name
 from .rigidity import rigidity_matrix
-from .solvers import (AmgPreconditioner, SolveError, grain_aggregates, grain_of_free_dofs,
-                      rigid_body_modes)
+from .solvers import (AmgPreconditioner, SolveError, SpdFactor, factor_backend,
+                      grain_aggregates, grain_of_free_dofs, rigid_body_modes)
 from .stiffness import geometric_stiffness, structural_stiffness
 
 
@@ -109,10 +117,116 @@ def density_of_states(omega: np.ndarray, bins: int = 40) -> dict:
     return dict(bin_edges=edges.tolist(), density=hist.tolist())
 
 
+#: largest number of free DOFs for which the modes' preconditioner is an exact factorisation
+#: of K(1), per factorisation backend (:func:`probes.solvers.factor_backend`); above, AMG.
+#: PARDISO's Cholesky: N = 32,000 spheres (~190,000 DOFs) factorise in ~1 GB; SuperLU's
+#: minimum-degree LU fills ~3x more and is no faster than AMG beyond ~N = 4000.
+FACTOR_MAX = {"pardiso": 250_000, "scipy-splu": 30_000}
+
+
+class _FactorisedInverse:
+    """Exact inverse of the mass-weighted pinned stiffness D1 on the complement of the
+    deflated translations T (orthonormal columns spanning its null space, possibly none):
+    x = Q D1^+ Q b with Q = 1 - T T^T. D1 is factorised with d DOFs S removed ("grounded",
+    S the rows of T picked by a pivoted QR, T_S non-singular): the grounded matrix is
+    positive definite when the null space of D1 is span(T), and for b orthogonal to T its
+    solution padded with zeros on S solves D1 z = b exactly (the residual lives on S and is
+    orthogonal to T, so T_S^T r_S = 0, r_S = 0). Used as the preconditioner of LOBPCG: the
+    exact inverse makes each iteration a block inverse iteration (shift-invert at 0)."""
+
+    def __init__(self, D1, T):
+        import scipy.linalg as sla
+
+        t0 = time.perf_counter()
+        n = D1.shape[0]
+        self.T = T
+        keep = np.ones(n, bool)
+        if T.shape[1]:
+            _, _, piv = sla.qr(T.T, mode="economic", pivoting=True)
+            keep[piv[:T.shape[1]]] = False
+        self.keep = np.flatnonzero(keep)
+        D1 = sp.csr_matrix(D1)
+        self.factor = SpdFactor(D1[self.keep][:, self.keep])
+        self.n = n
+        self.info = dict(factorization=self.factor.backend,
+                         factor_entries=self.factor.factor_entries,
+                         grounded_dofs=int(n - len(self.keep)),
+                         factor_seconds=time.perf_counter() - t0)
+
+    def __call__(self, b):
+        b = np.asarray(b, float)
+        one = b.ndim == 1
+        B = b[:, None] if one else b
+        T = self.T
+        if T.shape[1]:
+            B = B - T @ (T.T @ B)
+        Z = np.zeros_like(B)
+        Z[self.keep] = self.factor.solve(B[self.keep])
+        if T.shape[1]:
+            Z -= T @ (T.T @ Z)
+        return Z[:, 0] if one else Z
+
+
+def _shift_invert(D, T, count, seed, tol=1e-8, steps=None, max_cycles=60):
+    """Lowest ``count`` eigenpairs of D on the complement of T by block shift-invert at 0:
+    block Krylov subspaces [X, D^+ X, ..., (D^+)^steps X] (steps 8) of the exact D^+
+    (:class:`_FactorisedInverse`), Rayleigh-Ritz with D on each, restarted from the lowest
+    Ritz vectors (block size count + max(5, count/2), as LOBPCG's: a degenerate eigenvalue
+    of any multiplicity up to it is found, which a single-vector Lanczos may miss), until
+    every relative residual ||D y - lambda y|| / |lambda| <= ``tol``. None when D (grounded)
+    does not factorise as positive definite (singular: mechanisms; with K(2), indefinite:
+    unstable) or does not converge, left to LOBPCG. Returns (lambda, Y, info)."""
+    import scipy.linalg as sla
+
+    t0 = time.perf_counter()
+    try:
+        inv = _FactorisedInverse(D, T)
+    except RuntimeError:
+        return None
+    if not inv.factor.positive_definite:
+        return None          # indefinite: 1/lambda of the negative lambda would be missed
+    n = D.shape[0]
+    b = count + max(5, count // 2)
+    if steps is None:       # Krylov depth 8, fewer where the basis would pass ~400 MB
+        steps = int(max(2, min(8, 400e6 / (8.0 * b * n) - 1)))
+    if (steps + 1) * b > n - T.shape[1]:
+        return None
+    rng = np.random.default_rng(seed)
+    X = inv(rng.standard_normal((n, b)))
+    solves = 1
+    for cycle in range(1, max_cycles + 1):
+        blocks = [sla.qr(X, mode="economic")[0]]
+        for _ in range(steps):
+            W = inv(blocks[-1])
+            solves += 1
+            for _ in range(2):                      # block Gram-Schmidt, twice
+                for Q in blocks:
+                    W -= Q @ (Q.T @ W)
+            blocks.append(sla.qr(W, mode="economic")[0])
+        V = np.hstack(blocks)
+        H = V.T @ (D @ V)
+        theta, S = np.linalg.eigh(0.5 * (H + H.T))
+        X = V @ S[:, :b]
+        lam = theta[:count]
+        Y = X[:, :count]
+        res = np.linalg.norm(D @ Y - Y * lam, axis=0) / np.maximum(np.abs(lam), 1e-300)
+        if res.max() <= tol:
+            break
+    else:
+        return None
+    info = dict(inv.info, method="shift-invert", block_size=int(b), krylov_steps=steps,
+                cycles=cycle, block_solves=solves, shift_invert_tol=tol,
+                eigen_seconds=time.perf_counter() - t0)
+    return lam, Y, info
+
+
 def lowest_modes(net: ProbeNetwork, count: int = 20, geometric: bool = False,
                  dense_max: int = 2500, tol: float = 1e-6, maxiter: int = 400,
-                 n_probes: int = 32, seed: int = 0, return_vectors: bool = False) -> dict:
-    """Lowest ``count`` eigenpairs of the pinned network at fixed cell (module doc)."""
+                 n_probes: int = 32, seed: int = 0, return_vectors: bool = False,
+                 factor_max: int | None = None) -> dict:
+    """Lowest ``count`` eigenpairs of the pinned network at fixed cell (module doc).
+    ``factor_max``: largest number of free DOFs for which LOBPCG is preconditioned by the
+    exact factorisation of K(1) (default :data:`FACTOR_MAX` of the backend), above by AMG."""
     t0 = time.perf_counter()
     K1, K, pinning = pinned_stiffness(net, geometric)
     n = K.shape[0]
@@ -150,36 +264,58 @@ def lowest_modes(net: ProbeNetwork, count: int = 20, geometric: bool = False,
         info["method"] = "dense-eigh"
     else:
         D1 = sp.csr_matrix(Wd @ K1 @ Wd)
-        P = sp.csc_matrix(pinning.basis)
-        g = grain_of_free_dofs(P, pinning.layout)
-        a = net.active
-        agg, roots = grain_aggregates(net.n, net.i[a], net.j[a], g)
-        B = rigid_body_modes(net.position, net.lengths, pinning.layout, P, agg, roots)
-        d1 = D1.diagonal()
-        D1 = D1 + sp.diags(1e-8 * d1) if nt else D1      # semi-definite: regularised
-        amg = AmgPreconditioner(D1, B / w[:, None], agg[g])
-        Mop = spla.LinearOperator(D.shape, matvec=amg, matmat=amg, dtype=float)
-        rng = np.random.default_rng(seed)
-        k = count + max(5, count // 2)
-        X = amg(rng.standard_normal((n, k)))
-        X -= T @ (T.T @ X)
-        # scipy's lobpcg tolerance is absolute on the residual norms of unit vectors: a few
-        # iterations first estimate the eigenvalues, then tol = rtol * lambda_count
-        its = 0
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", UserWarning)
-            for stage, (t_abs, mi) in enumerate([(None, 15), (None, maxiter)]):
-                if stage == 1:
-                    t_abs = tol * float(np.abs(lam[:count]).max())
-                lam, X = spla.lobpcg(D, X, M=Mop, Y=T if nt else None, largest=False,
-                                     tol=t_abs, maxiter=mi)
-                its += mi
-                r = np.linalg.norm(D @ X - X * lam, axis=0) / np.maximum(np.abs(lam), 1e-300)
-                if stage == 1 or np.sort(r)[:count].max() <= tol:
-                    break
-        order = np.argsort(lam)[:count]
-        lam, Y = lam[order], X[:, order]
-        info.update(amg.info, method="lobpcg-amg", block_size=k, lobpcg_tol=tol)
+        if factor_max is None:
+            factor_max = FACTOR_MAX[factor_backend()]
+        prec = None
+        si = None
+        if n <= factor_max and count < (n - nt) // 2:
+            si = _shift_invert(D, T, count, seed)       # None: D singular or indefinite
+        if si is not None:
+            lam, Y, si_info = si
+            info.update(si_info)
+        elif n <= factor_max:
+            try:
+                # K(1) is symmetric up to round-off: its symmetric part is factorised
+                prec = _FactorisedInverse(D if not geometric else 0.5 * (D1 + D1.T), T)
+            except RuntimeError:         # singular K(1) (mechanisms): the AMG path says so
+                prec = None
+        if si is None:
+            if prec is not None:
+                method = "lobpcg-direct"
+                info.update(prec.info)
+            else:
+                method = "lobpcg-amg"
+                P = sp.csc_matrix(pinning.basis)
+                g = grain_of_free_dofs(P, pinning.layout)
+                a = net.active
+                agg, roots = grain_aggregates(net.n, net.i[a], net.j[a], g)
+                B = rigid_body_modes(net.position, net.lengths, pinning.layout, P, agg, roots)
+                d1 = D1.diagonal()
+                D1 = D1 + sp.diags(1e-8 * d1) if nt else D1      # semi-definite: regularised
+                prec = AmgPreconditioner(D1, B / w[:, None], agg[g])
+                info.update(prec.info)
+            Mop = spla.LinearOperator(D.shape, matvec=prec, matmat=prec, dtype=float)
+            rng = np.random.default_rng(seed)
+            k = count + max(5, count // 2)
+            X = prec(rng.standard_normal((n, k)))
+            X -= T @ (T.T @ X)
+            # scipy's lobpcg tolerance is absolute on the residual norms of unit vectors: a few
+            # iterations first estimate the eigenvalues, then tol = rtol * lambda_count
+            its = 0
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)
+                for stage, (t_abs, mi) in enumerate([(None, 15), (None, maxiter)]):
+                    if stage == 1:
+                        t_abs = tol * float(np.abs(lam[:count]).max())
+                    lam, X, hist = spla.lobpcg(D, X, M=Mop, Y=T if nt else None, largest=False,
+                                               tol=t_abs, maxiter=mi, retResidualNormsHistory=True)
+                    its += len(hist)
+                    r = np.linalg.norm(D @ X - X * lam, axis=0) / np.maximum(np.abs(lam), 1e-300)
+                    if stage == 1 or np.sort(r)[:count].max() <= tol:
+                        break
+            order = np.argsort(lam)[:count]
+            lam, Y = lam[order], X[:, order]
+            info.update(method=method, block_size=k, lobpcg_tol=tol, lobpcg_iterations=its)
     res = np.linalg.norm(D @ Y - Y * lam, axis=0) / (np.maximum(np.abs(lam), 1e-300)
                                                       * np.linalg.norm(Y, axis=0))
     info["max_relative_residual"] = float(res.max())
@@ -265,7 +401,8 @@ def main(argv=None) -> int:
                          "none (central forces only); default: the state's contact model")
     ap.add_argument("--dense-max", type=int, default=2500,
                     help="largest number of degrees of freedom solved densely; above: "
-                         "LOBPCG with AMG")
+                         "shift-invert on an exact factorisation (LOBPCG with AMG for the "
+                         "largest systems)")
     ap.add_argument("--rrd", help="write the mode arrows to this rerun file")
     ap.add_argument("--overwrite", action="store_true", help="replace an existing --rrd file")
     from openmm_gran.clihelp import use

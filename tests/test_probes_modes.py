@@ -57,17 +57,63 @@ def test_fcc_full_spectrum_dense():
 
 def test_fcc_lowest_modes_lobpcg():
     net, ref = _fcc(3)                       # 108 grains, 324 DOFs
-    r = lowest_modes(net, count=12, dense_max=0)
+    r = lowest_modes(net, count=12, dense_max=0, factor_max=0)
     assert r["method"] == "lobpcg-amg"
     assert r["max_relative_residual"] < 1e-5
     np.testing.assert_allclose(r["eigenvalues"], ref[3:15], rtol=1e-5)
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_fcc_lowest_modes_shift_invert(seed):
+    """Shift-invert Lanczos on the exact (grounded) factorisation: the degenerate lattice
+    spectrum (multiplicities up to 6 among the lowest) to round-off, for any start vector."""
+    net, ref = _fcc(3)                       # 108 grains, 324 DOFs, 3 translations deflated
+    r = lowest_modes(net, count=12, dense_max=0, seed=seed)
+    assert r["method"] == "shift-invert" and r["solver"]["grounded_dofs"] == 3
+    assert r["max_relative_residual"] < 1e-8
+    np.testing.assert_allclose(r["eigenvalues"], ref[3:15], rtol=1e-10)
+
+
+def test_shift_invert_backends_agree():
+    """The modes with PARDISO and with the SciPy fallback factorisation agree to 1e-10."""
+    pytest.importorskip("pypardiso")
+    from probes import solvers
+
+    net, ref = _fcc(3)
+    a = lowest_modes(net, count=10, dense_max=0)
+    assert a["solver"]["factorization"] == "pardiso"
+    solvers._PARDISO[:] = [None]                # as if pypardiso were absent
+    try:
+        b = lowest_modes(net, count=10, dense_max=0)
+    finally:
+        solvers._PARDISO.clear()
+    assert b["solver"]["factorization"] == "scipy-splu"
+    np.testing.assert_allclose(a["eigenvalues"], b["eigenvalues"], rtol=1e-10)
+    np.testing.assert_allclose(a["eigenvalues"], ref[3:13], rtol=1e-10)
+
+
+def test_unstable_geometric_modes_beyond_dense():
+    """K(1) + K(2) indefinite (unstable sc chains): the factorisation is refused as not
+    positive definite and the iterative path finds the negative eigenvalues of the dense
+    solver."""
+    net = contact_network(lattices.simple_cubic(3, overlap=2e-6, tangential="none"))
+    d = lowest_modes(net, count=5, geometric=True)
+    r = lowest_modes(net, count=5, geometric=True, dense_max=0)
+    assert d["method"] == "dense-eigh" and r["method"] != "shift-invert"
+    assert r["stability"]["verdict"] == "unstable"
+    np.testing.assert_allclose(r["eigenvalues"][0], d["eigenvalues"][0], rtol=1e-5)
+
+
 def test_dense_lobpcg_matches_dense_and_geometric_softens():
     net = contact_network(load_state(DENSE), "none")
     d = lowest_modes(net, count=8)
-    it = lowest_modes(net, count=8, dense_max=0)
+    it = lowest_modes(net, count=8, dense_max=0, factor_max=0)
     assert d["method"] == "dense-eigh" and it["method"] == "lobpcg-amg"
+    si = lowest_modes(net, count=8, dense_max=0)
+    assert si["method"] == "shift-invert"
+    np.testing.assert_allclose(si["eigenvalues"], d["eigenvalues"], rtol=1e-10)
+    np.testing.assert_allclose(si["participation_ratios"], d["participation_ratios"],
+                               rtol=1e-6)
     np.testing.assert_allclose(it["eigenvalues"], d["eigenvalues"], rtol=1e-6)
     np.testing.assert_allclose(it["participation_ratios"], d["participation_ratios"],
                                rtol=1e-3)
