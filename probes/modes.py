@@ -13,8 +13,8 @@ second-order work dU.K.dU for every increment of the free DOFs ("stable"), a neg
 lambda_min an unstable direction (its eigenvector).
 
 Solvers: dense LAPACK eigh (all eigenvalues, so the full density of states) up to
-``dense_max`` DOFs; above, up to ``factor_max`` DOFs (:data:`FACTOR_MAX`), shift-invert at
-0 ("shift-invert"): D is factorised exactly (:class:`probes.solvers.SpdFactor`: PARDISO's
+``dense_max`` DOFs; above, up to ``factor_max`` DOFs (default :data:`FACTOR_MAX`, 0: off,
+slower than AMG as measured), shift-invert at 0 ("shift-invert"): D is factorised exactly (:class:`probes.solvers.SpdFactor`: PARDISO's
 supernodal Cholesky when pypardiso is installed, else SuperLU), with the deflated
 translations grounded (:class:`_FactorisedInverse`), and the lowest modes are the largest
 of D^+, found by a restarted block Krylov method with Rayleigh-Ritz on D (block size
@@ -117,11 +117,13 @@ def density_of_states(omega: np.ndarray, bins: int = 40) -> dict:
     return dict(bin_edges=edges.tolist(), density=hist.tolist())
 
 
-#: largest number of free DOFs for which the modes' preconditioner is an exact factorisation
-#: of K(1), per factorisation backend (:func:`probes.solvers.factor_backend`); above, AMG.
-#: PARDISO's Cholesky: N = 32,000 spheres (~190,000 DOFs) factorise in ~1 GB; SuperLU's
-#: minimum-degree LU fills ~3x more and is no faster than AMG beyond ~N = 4000.
-FACTOR_MAX = {"pardiso": 250_000, "scipy-splu": 30_000}
+#: default ``factor_max`` of :func:`lowest_modes` (free DOFs up to which the exact
+#: factorisation is used), per factorisation backend (:func:`probes.solvers.factor_backend`):
+#: 0, i.e. LOBPCG + AMG by default, because the shift-invert path was measured slower
+#: (docs/PERFORMANCE.md, issue 23: dense_500 1.16x the wall time with PARDISO; N = 4000
+#: 85 s with PARDISO, 230 s with SuperLU, against 62.5 s for LOBPCG + AMG, loaded machine):
+#: its 25 block solves with the factor cost more than LOBPCG's ~60 AMG cycles.
+FACTOR_MAX = {"pardiso": 0, "scipy-splu": 0}
 
 
 class _FactorisedInverse:
@@ -269,7 +271,7 @@ def lowest_modes(net: ProbeNetwork, count: int = 20, geometric: bool = False,
         prec = None
         si = None
         if n <= factor_max and count < (n - nt) // 2:
-            si = _shift_invert(D, T, count, seed)       # None: D singular or indefinite
+            si = _shift_invert(D, T, count, seed, tol=tol)     # None: singular, indefinite
         if si is not None:
             lam, Y, si_info = si
             info.update(si_info)
@@ -401,8 +403,7 @@ def main(argv=None) -> int:
                          "none (central forces only); default: the state's contact model")
     ap.add_argument("--dense-max", type=int, default=2500,
                     help="largest number of degrees of freedom solved densely; above: "
-                         "shift-invert on an exact factorisation (LOBPCG with AMG for the "
-                         "largest systems)")
+                         "LOBPCG with AMG")
     ap.add_argument("--rrd", help="write the mode arrows to this rerun file")
     ap.add_argument("--overwrite", action="store_true", help="replace an existing --rrd file")
     from openmm_gran.clihelp import use

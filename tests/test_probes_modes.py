@@ -68,9 +68,9 @@ def test_fcc_lowest_modes_shift_invert(seed):
     """Shift-invert Lanczos on the exact (grounded) factorisation: the degenerate lattice
     spectrum (multiplicities up to 6 among the lowest) to round-off, for any start vector."""
     net, ref = _fcc(3)                       # 108 grains, 324 DOFs, 3 translations deflated
-    r = lowest_modes(net, count=12, dense_max=0, seed=seed)
+    r = lowest_modes(net, count=12, dense_max=0, factor_max=10 ** 6, seed=seed, tol=1e-9)
     assert r["method"] == "shift-invert" and r["solver"]["grounded_dofs"] == 3
-    assert r["max_relative_residual"] < 1e-8
+    assert r["max_relative_residual"] <= 1e-9
     np.testing.assert_allclose(r["eigenvalues"], ref[3:15], rtol=1e-10)
 
 
@@ -80,11 +80,11 @@ def test_shift_invert_backends_agree():
     from probes import solvers
 
     net, ref = _fcc(3)
-    a = lowest_modes(net, count=10, dense_max=0)
+    a = lowest_modes(net, count=10, dense_max=0, factor_max=10 ** 6)
     assert a["solver"]["factorization"] == "pardiso"
     solvers._PARDISO[:] = [None]                # as if pypardiso were absent
     try:
-        b = lowest_modes(net, count=10, dense_max=0)
+        b = lowest_modes(net, count=10, dense_max=0, factor_max=10 ** 6)
     finally:
         solvers._PARDISO.clear()
     assert b["solver"]["factorization"] == "scipy-splu"
@@ -98,7 +98,7 @@ def test_unstable_geometric_modes_beyond_dense():
     solver."""
     net = contact_network(lattices.simple_cubic(3, overlap=2e-6, tangential="none"))
     d = lowest_modes(net, count=5, geometric=True)
-    r = lowest_modes(net, count=5, geometric=True, dense_max=0)
+    r = lowest_modes(net, count=5, geometric=True, dense_max=0, factor_max=10 ** 6)
     assert d["method"] == "dense-eigh" and r["method"] != "shift-invert"
     assert r["stability"]["verdict"] == "unstable"
     np.testing.assert_allclose(r["eigenvalues"][0], d["eigenvalues"][0], rtol=1e-5)
@@ -109,7 +109,7 @@ def test_dense_lobpcg_matches_dense_and_geometric_softens():
     d = lowest_modes(net, count=8)
     it = lowest_modes(net, count=8, dense_max=0, factor_max=0)
     assert d["method"] == "dense-eigh" and it["method"] == "lobpcg-amg"
-    si = lowest_modes(net, count=8, dense_max=0)
+    si = lowest_modes(net, count=8, dense_max=0, factor_max=10 ** 6)
     assert si["method"] == "shift-invert"
     np.testing.assert_allclose(si["eigenvalues"], d["eigenvalues"], rtol=1e-10)
     np.testing.assert_allclose(si["participation_ratios"], d["participation_ratios"],
