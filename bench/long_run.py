@@ -181,11 +181,20 @@ def run(state_path=DEFAULT_STATE, steps: int = 1_000_000, seed: int = 0,
         rebuilds=int(sim.rebuilds), wall_seconds=wall, steps_per_second=steps / wall,
         platform=sim.platform)
     return dict(summary=summary, series=series, checks=check_rows,
-                parameters=dict(state=str(state_path), steps=steps, seed=seed,
+                parameters=dict(state=_shown(state_path), steps=steps, seed=seed,
                                 agitation=agitation, checks=checks, records=records,
                                 platform=platform, skin=sim.static.skin, threads=os.environ.get(
                                     "OPENMM_GRAN_THREADS", "1"),
                                 machine=_platform.machine(), python=_platform.python_version()))
+
+
+def _shown(path) -> str:
+    """A path as written in the outputs: relative to the repository when inside it."""
+    p = Path(path).resolve()
+    try:
+        return str(p.relative_to(ROOT))
+    except ValueError:
+        return str(path)
 
 
 def figure(result: dict, out_dir: Path) -> list[Path]:
@@ -200,8 +209,9 @@ def figure(result: dict, out_dir: Path) -> list[Path]:
     a.axhline(0, color="0.6", lw=0.5)
     a.set_ylabel("relative energy error (E - E0)/E0 (-)")
     a.set_title(f"{sm['grains']} frictionless elastic spheres, fixed cell, dt = "
-                f"{sm['dt']:.3g} s; missed contacts: {sm['missed_contacts']} in "
-                f"{sm['checks']} brute-force checks", fontsize=9)
+                f"{sm['dt']:.3g} s, {sm['rebuilds']} list rebuilds\nmissed contacts: "
+                f"{sm['missed_contacts']} in {sm['checks']} brute-force checks "
+                f"({sm['contacts_checked']} contacts)", fontsize=9)
     b.plot(steps, sr["momentum"], lw=0.8, color="C1")
     b.set_ylabel("|Σ m v| / Σ m|v0| (-)")
     b.set_xlabel("steps")
@@ -232,6 +242,8 @@ def main(argv=None) -> int:
                     help="neighbour-list skin (m; default: the engine's, 0.1 mean diameter)")
     ap.add_argument("--overwrite", action="store_true", help="replace existing outputs")
     ap.add_argument("--progress", action="store_true", help="show a progress bar")
+    ap.add_argument("--replot", action="store_true",
+                    help="only redraw the figures of DIR/long_run.json (with --overwrite)")
     a = ap.parse_args(argv)
     err = None
     if a.steps < 1:
@@ -247,6 +259,14 @@ def main(argv=None) -> int:
     out = Path(a.out)
     if err is None and out.exists() and not out.is_dir():
         err = f"--out {out} exists and is not a folder"
+    if err is None and a.replot:
+        if not (out / "long_run.json").is_file():
+            err = f"--replot: {out / 'long_run.json'}: no such file"
+        elif not a.overwrite:
+            err = "--replot replaces the figures: add --overwrite"
+        else:
+            figure(json.loads((out / "long_run.json").read_text()), out)
+            return 0
     if err is None and not a.overwrite:
         there = [n for n in OUTPUTS if (out / n).exists()]
         if there:
