@@ -215,6 +215,98 @@ MUTATIONS = [
         ("openmm_gran/cell.py", "scale = mean_diameter ** (int(dimension) - 2)",
          "scale = mean_diameter"),
     ], TESTS_2D),
+    # ---- issue 26: the tests the audit showed missing (servo bound, kernel objectivity,
+    # the coefficients of the fluctuation model)
+    Mutation("servo_bound_x10", "servo strain-rate bound I sqrt(a P/m) x 10", [
+        ("openmm_gran/cell.py",
+         "return self.max_inertial_number / np.sqrt(mean_mass / (scale * stress_scale))",
+         "return 10 * self.max_inertial_number / np.sqrt(mean_mass / (scale * stress_scale))"),
+    ], ["tests/test_servo_bound.py"]),
+    Mutation("servo_bound_2d", "2D servo bound sqrt(m/(a sigma)) instead of sqrt(m/sigma)", [
+        ("openmm_gran/cell.py", "scale = mean_diameter ** (int(dimension) - 2)",
+         "scale = mean_diameter"),
+    ], ["tests/test_servo_bound.py"]),
+    Mutation("servo_median_mass", "servo bound with the median grain mass, not the mean", [
+        ("openmm_gran/engine.py", "self.mean_mass = float(state.mass.mean())",
+         "self.mean_mass = float(np.median(state.mass))"),
+    ], ["tests/test_servo_bound.py"]),
+    Mutation("servo_follow_factor", "stress axes follow 1x (not 2x) the prescribed rates", [
+        ("openmm_gran/cell.py", "                       2 * driven)",
+         "                       1 * driven)"),
+    ], ["tests/test_servo_bound.py"]),
+    Mutation("twist_numba", "twist (psi.n) left out of the rotation of F_T (Numba)", [
+        (NUMBA, "tw = 0.5 * ((psi[i, 0]", "tw = 0.0 * ((psi[i, 0]"),
+    ], ["tests/test_kernel_objectivity.py"]),
+    Mutation("no_objective_rotation_k", "tangential force not rotated with the pair (Numba), "
+             "against the kernel objectivity test", [
+        (NUMBA, "s1x = s0x + qx\ns1y = s0y + qy\ns1z = s0z + qz",
+         "s1x = s0x + 0 * qx\ns1y = s0y + 0 * qy\ns1z = s0z + 0 * qz"),
+    ], ["tests/test_kernel_objectivity.py"]),
+    Mutation("midstep_normal_numba", "rotation term of Delta with n, not (n + n_o)/2 (Numba)", [
+        (NUMBA, "_cross(ax, ay, az, 0.5 * (nx + nox), 0.5 * (ny + noy), 0.5 * (nz + noz))",
+         "_cross(ax, ay, az, nx, ny, nz)"),
+    ], ["tests/test_kernel_objectivity.py"]),
+    Mutation("twist_openmm", "twist (psi.n) left out of the rotation of F_T (OpenMM)", [
+        (OMM, 'hpsi = D("hpsi", f"0.5*{_dot(', 'hpsi = D("hpsi", f"0.0*{_dot('),
+    ], ["tests/test_kernel_objectivity.py"]),
+    Mutation("no_objective_rotation_openmm", "tangential force not rotated (OpenMM)", [
+        (OMM, 'sa = [f"({x}+{y})" for x, y in zip(s, _cross(phi, s))]',
+         'sa = [f"({x}+0*{y})" for x, y in zip(s, _cross(phi, s))]'),
+    ], ["tests/test_kernel_objectivity.py"]),
+    Mutation("midstep_normal_openmm", "rotation term of Delta with n, not (n + n_o)/2 "
+             "(OpenMM)", [
+        (OMM, 'nm = [f"(0.5*({c}+{o}))" for c, o in zip(n, no)]',
+         'nm = [f"({c})" for c, o in zip(n, no)]'),
+    ], ["tests/test_kernel_objectivity.py"]),
+    Mutation("eta1_10pct", "eta1 of [LaRagione2024] x 1.1", [
+        ("probes/fluctuation.py", "e1 = p * f * a1", "e1 = 1.1 * p * f * a1"),
+    ], ["tests/test_fluctuation_coefficients.py"]),
+    Mutation("eta2_10pct", "eta2 of [LaRagione2024] x 1.1", [
+        ("probes/fluctuation.py", "e2 = p * f * a2 - 2 * p * b2 * a4",
+         "e2 = 1.1 * (p * f * a2 - 2 * p * b2 * a4)"),
+    ], ["tests/test_fluctuation_coefficients.py"]),
+    Mutation("eta2_10pct_old_tests", "eta2 x 1.1 against the older fluctuation tests only", [
+        ("probes/fluctuation.py", "e2 = p * f * a2 - 2 * p * b2 * a4",
+         "e2 = 1.1 * (p * f * a2 - 2 * p * b2 * a4)"),
+    ], ["tests/test_probes_fluctuation.py"]),
+    Mutation("eta4_a4_for_a5", "eta4 with (a5 - a4) -> a4 (what the exact point cannot see)", [
+        ("probes/fluctuation.py", "e4 = p * f * a3 - 2 * p * b2 * (a5 - a4)",
+         "e4 = p * f * a3 - 2 * p * b2 * a4"),
+    ], ["tests/test_fluctuation_coefficients.py"]),
+    Mutation("eta5_10pct", "eta5 = eta6 of [LaRagione2024] x 1.1", [
+        ("probes/fluctuation.py", "e5 = p * f * a3\n", "e5 = 1.1 * p * f * a3\n"),
+    ], ["tests/test_fluctuation_coefficients.py"]),
+    Mutation("beta2_k15", "beta2 = -(3/k)(k + 15)/128 instead of (k + 14)", [
+        ("probes/fluctuation.py", "-3.0 / k * (k + 14) / 128", "-3.0 / k * (k + 15) / 128"),
+    ], ["tests/test_fluctuation_coefficients.py"]),
+    Mutation("w3_weight", "weight of a3: s^2 c^2/2 -> 0.45 s^2 c^2", [
+        ("probes/fluctuation.py", "lambda s, c: 0.5 * s ** 2 * c ** 2 - s ** 4 / 8,",
+         "lambda s, c: 0.45 * s ** 2 * c ** 2 - s ** 4 / 8,"),
+    ], ["tests/test_fluctuation_coefficients.py"]),
+    # ---- issue 26: property-based tests of the contact law, the long run
+    Mutation("coulomb_cap_numpy_1.1", "Coulomb cap mu F_N -> 1.1 mu F_N (NumPy form)", [
+        (LAW, "cap = mu * f_n", "cap = 1.1 * mu * f_n"),
+    ], ["tests/test_contact_law_property.py"]),
+    Mutation("lever_arm_R_numba", "lever arm R instead of R - h/2 (Numba only)", [
+        (NUMBA, "li = ri - 0.5 * h\n        lj = rj - 0.5 * h",
+         "li = ri - 0.0 * h\n        lj = rj - 0.0 * h"),
+    ], ["tests/test_contact_law_property.py"]),
+    Mutation("cross_sign_numba", "one component of the Numba cross product with a wrong sign", [
+        (NUMBA, "return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx",
+         "return ay * bz - az * by, az * bx + ax * bz, ax * by - ay * bx"),
+    ], ["tests/test_kernel_objectivity.py"]),
+    Mutation("dissipation_book_0.9", "trapezoidal work of the dissipation book x 0.9 (Numba)", [
+        (NUMBA, "de[0, c] = -0.5 * ((fox + fx)", "de[0, c] = -0.45 * ((fox + fx)"),
+    ], ["tests/test_contact_law_property.py"]),
+    Mutation("tangential_energy_new", "stored tangential energy |S|^2/(2.2 K_T) after the step "
+             "(Numba)", [
+        (NUMBA, "e_new += (sx * sx + sy * sy + sz * sz) / (2.0 * kt) if tang else 0.0",
+         "e_new += (sx * sx + sy * sy + sz * sz) / (2.2 * kt) if tang else 0.0"),
+    ], ["tests/test_contact_law_property.py"]),
+    Mutation("skin_criterion_numba", "neighbour-list validity 2 max|u| -> 0.2 max|u| (Numba)", [
+        (NUMBA, "if 2.0 * math.sqrt(umax2) + emax * reach >= skin:",
+         "if 0.2 * math.sqrt(umax2) + emax * reach >= skin:"),
+    ], ["tests/test_long_run.py"]),
 ]
 
 
