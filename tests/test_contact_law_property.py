@@ -19,7 +19,7 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from openmm_gran import contact_law as law
+from openmm_gran import contact_numpy as cnp
 from openmm_gran.engine import Simulation, available_platforms
 from openmm_gran.state import ContactModel, Contacts, Materials, State
 
@@ -66,7 +66,7 @@ def contact_situations(draw):
     nu = [draw(st.floats(0.0, 0.45)), draw(st.floats(0.0, 0.45))]
     mats = two_materials(E, nu)
     mass = np.array([draw(st.floats(1e-7, 1e-5)), draw(st.floats(1e-7, 1e-5))])
-    c = law.pair_constants(np.array([0]), np.array([1]), np.array([ri, rj]),
+    c = cnp.pair_constants(np.array([0]), np.array([1]), np.array([ri, rj]),
                            np.array([0, 1]), mats, mass)
     rs = ri * rj / (ri + rj)
     h_o = draw(st.floats(1e-6, 1e-2)) * rs
@@ -74,7 +74,7 @@ def contact_situations(draw):
     rb = (ri + rj - h_o) * n_o
     step = draw(st.floats(0.0, 1e-3)) * rs * unit(draw(vectors))   # relative motion
     r = rb + step
-    fn_o = law.normal_force(np.array([h_o]), c.hertz)[0]
+    fn_o = cnp.normal_force(np.array([h_o]), c.hertz)[0]
     t = tangent(n_o, draw(vectors))
     mu = draw(st.one_of(st.just(0.0), st.floats(1e-3, 1.0)))
     fc = fn_o * n_o + draw(st.floats(0.0, 1.5)) * max(mu, 0.1) * fn_o * t
@@ -90,9 +90,9 @@ def contact_situations(draw):
 @given(contact_situations(), quaternions)
 def test_contact_update_commutes_with_rotations(s, q):
     Q = rotation_of(q)
-    a = law.contact_update(s["r"], s["rb"], s["fc"], s["psi_i"], s["psi_j"], s["c"],
+    a = cnp.contact_update(s["r"], s["rb"], s["fc"], s["psi_i"], s["psi_j"], s["c"],
                            s["mu"], s["zeta"], s["dt"])
-    b = law.contact_update(s["r"] @ Q.T, s["rb"] @ Q.T, s["fc"] @ Q.T, s["psi_i"] @ Q.T,
+    b = cnp.contact_update(s["r"] @ Q.T, s["rb"] @ Q.T, s["fc"] @ Q.T, s["psi_i"] @ Q.T,
                            s["psi_j"] @ Q.T, s["c"], s["mu"], s["zeta"], s["dt"])
     scale = np.abs(s["fc"]).max() + np.abs(a.force).max()
     # round-off of the rotated inputs (a few eps of the centre distance d) is amplified
@@ -144,9 +144,9 @@ def pair_states(draw):
     nu = [draw(st.floats(0.05, 0.45)), draw(st.floats(0.05, 0.45))]
     mats = two_materials(E, nu, rho=draw(st.floats(1000.0, 8000.0)))
     mu = draw(st.floats(0.05, 1.0))
-    c = law.pair_constants(np.array([0]), np.array([1]), np.array([ri, rj]),
+    c = cnp.pair_constants(np.array([0]), np.array([1]), np.array([ri, rj]),
                            np.array([0, 1]), mats, np.ones(2))
-    fn = law.normal_force(np.array([h]), c.hertz)[0]
+    fn = cnp.normal_force(np.array([h]), c.hertz)[0]
     t = tangent(n, draw(vectors))
     ft = draw(st.floats(0.0, 1.5)) * mu * fn * t
     # dt well inside the stability limit of this pair; the grains move by at most 0.1 h
