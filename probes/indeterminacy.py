@@ -142,6 +142,32 @@ def reduced_shear_modulus(net: ProbeNetwork, shear_modulus: float) -> float:
                  / (net.solid_fraction * net.kn[net.active].mean()))
 
 
+def reduced_shear_modulus_lectures(net: ProbeNetwork, shear_modulus: float) -> float:
+    """g_a of [Roux-lectures-1] (the slide "G has anomalous scaling with pressure", used in
+    [Roux-review] Fig. 14 and by ``python -m protocols.reproduce ga-zstar``), 3D only:
+
+        g_a = G z^(1/3) / (Ẽ^(2/3) P^(1/3) Z(1/3) (1 - x0) Φ^(2/3))
+
+    z = 2 N_c/N (all grains), Ẽ = E/(1 - ν²), P the pressure of the network's stress,
+    Z(1/3) = <F_N^(1/3)>/<F_N>^(1/3) over the contacts carrying a force, x0 the rattler
+    fraction. It differs from :func:`reduced_shear_modulus` (G a/(Φ <K_N>)) by the (1 - x0)
+    factor and by expressing <K_N> through P: with the Hertz law (K_N = 3^(1/3) Ẽ^(2/3)
+    a^(1/3) F_N^(1/3)/2) and P = z Φ <F_N>/(π a²), G a/(Φ <K_N>) = 2 (1 - x0) g_a/(3π)^(1/3)
+    for monodisperse beads, to the difference between the backbone's and all contacts'
+    averages (tests/test_reproductions.py checks it)."""
+    if net.dimension != 3:
+        raise ValueError("the g_a of [Roux-lectures-1] is defined for spheres (3D)")
+    fn = np.asarray(net.fn, float)
+    fn = fn[fn > 0]
+    s = net.summary()
+    z, x0 = s["coordination"], s["rattler_fraction"]
+    z13 = float(np.mean(fn ** (1 / 3)) / np.mean(fn) ** (1 / 3))
+    e_tilde = net.young_modulus / (1 - net.poisson_ratio ** 2)
+    return float(shear_modulus * z ** (1 / 3)
+                 / (e_tilde ** (2 / 3) * net.pressure() ** (1 / 3) * z13 * (1 - x0)
+                    * net.solid_fraction ** (2 / 3)))
+
+
 def fit_ga(z, ga) -> dict:
     """Least-squares line g_a = c (z - z0); returns c, z0."""
     z, ga = np.asarray(z, float), np.asarray(ga, float)

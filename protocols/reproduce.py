@@ -1,0 +1,202 @@
+"""Reproductions of published results (docs/REPRODUCTIONS.md), one command each.
+
+    python -m protocols.reproduce NAME --out DIR [--size tiny|small|full | --spec FILE.toml]
+        [--seeds 1,2,3] [--pdf] [--overwrite] [--quiet] [--list]
+
+NAME is one of :data:`REPRODUCTIONS`:
+
+* ``triaxial-AC`` -- [Roux-review] sect. 4 (the triaxial part, "Quasistatic triaxial
+  compression"), Figs. 22-24, and the triaxial slides of [Roux-lectures-1]: triaxial
+  compression of states A and C at σ3 = 100 kPa (:mod:`protocols.reproduce_triaxial`);
+* ``ga-zstar`` -- [Roux-review] Fig. 14 and [Roux-lectures-1] ("G has anomalous
+  scaling"): the reduced shear modulus g_a against z* (frictionless) and z** (frictional C,
+  D) (:mod:`protocols.reproduce_ga`).
+
+The sizes are the specs ``reproductions/NAME-SIZE.toml`` (``tiny``: the chain test of the
+suite, seconds; ``small``: the reduced size that fits a 2-core machine; ``full``: the
+references' size, for a cluster); ``--spec`` takes another file of the same format.
+Every protocol run is a step (:mod:`protocols.reproduce_steps`): a ``python -m`` command
+run once, its record in ``DIR/steps/`` (command, wall and CPU seconds), so the same
+command again recomputes nothing and an interrupted reproduction continues where it
+stopped. States are kept in ``DIR/states/`` and shared by the reproductions run into the
+same DIR (an identical step is run once).
+
+Outputs in ``DIR/NAME/``: ``NAME.png`` (``--pdf``: also ``NAME.pdf``), the figure with the
+published values drawn in; ``NAME.json``, the measured values (mean, standard deviation,
+N and the per-sample values of every quantity), the published ones, the verdicts, the
+spec, the command and the cost (CPU seconds summed over the steps, cached ones included,
+and the wall time of this invocation).
+
+DIR may be new, or one of an earlier run of the same reproduction and size (then the
+cached steps are reused; other ``--seeds`` are allowed); a DIR holding a different spec's
+results for NAME is refused unless ``--overwrite``. Exit status: 0, 2 on a bad command line or spec, 5 when a step
+failed (its log is named).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+import tomllib
+from pathlib import Path
+
+from .reproduce_steps import StepError
+
+REPRODUCTIONS = ("triaxial-AC", "ga-zstar")
+SIZES = ("tiny", "small", "full")
+SPEC_DIR = Path(__file__).resolve().parent.parent / "reproductions"
+EXIT_STEP_FAILED = 5
+
+
+class SpecError(Exception):
+    """A spec file that cannot be used (the message names the key)."""
+
+
+def spec_path(name: str, size: str) -> Path:
+    return SPEC_DIR / f"{name}-{size}.toml"
+
+
+def load_spec(path: Path, name: str) -> dict:
+    try:
+        spec = tomllib.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise SpecError(f"no spec file {path}") from None
+    except tomllib.TOMLDecodeError as e:
+        raise SpecError(f"{path}: not TOML: {e}") from None
+    r = spec.get("reproduction")
+    if not isinstance(r, dict):
+        raise SpecError(f"{path}: no [reproduction] section")
+    if r.get("name") != name:
+        raise SpecError(f"{path}: [reproduction] name = {r.get('name')!r}, not {name!r}")
+    for key in ("grains", "seeds"):
+        if key not in r:
+            raise SpecError(f"{path}: [reproduction] needs {key!r}")
+    if not isinstance(r["grains"], int) or r["grains"] < 2:
+        raise SpecError(f"{path}: grains must be an integer >= 2")
+    if (not isinstance(r["seeds"], list) or not r["seeds"]
+            or not all(isinstance(s, int) for s in r["seeds"])):
+        raise SpecError(f"{path}: seeds must be a non-empty list of integers")
+    return spec
+
+
+def _same_but_seeds(a, b) -> bool:
+    """Whether two specs differ at most in their seeds (other seeds reuse the cache)."""
+    if not isinstance(a, dict) or not isinstance(b, dict):
+        return False
+    strip = lambda s: {**s, "reproduction": {k: v for k, v in s.get("reproduction", {}).items()
+                                             if k != "seeds"}}
+    return strip(a) == strip(b)
+
+
+def _seeds(text: str) -> list[int]:
+    try:
+        seeds = [int(s) for s in text.split(",") if s.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--seeds: not a list of integers: {text!r}") from None
+    if not seeds:
+        raise argparse.ArgumentTypeError("--seeds: empty")
+    return seeds
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m protocols.reproduce",
+        description="Run a reproduction of published results (docs/REPRODUCTIONS.md): its "
+                    "protocol runs (cached in DIR), the figure with the published values, "
+                    "the JSON of measured values and the cost.")
+    p.add_argument("name", choices=REPRODUCTIONS, help="which reproduction")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="directory of the runs and results (made if missing; reused)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--size", choices=SIZES, default="small",
+                   help="spec reproductions/NAME-SIZE.toml (default: small)")
+    g.add_argument("--spec", metavar="FILE.toml", help="another spec file of that format")
+    p.add_argument("--seeds", type=_seeds, default=None,
+                   help="comma-separated seeds, instead of the spec's")
+    p.add_argument("--pdf", action="store_true", help="also write the figure as PDF")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace results of another spec for NAME in DIR")
+    p.add_argument("--list", action="store_true",
+                   help="print the steps (commands) and exit without running them")
+    p.add_argument("--quiet", action="store_true", help="no step messages")
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    prog = "python -m protocols.reproduce"
+    path = Path(args.spec) if args.spec else spec_path(args.name, args.size)
+    try:
+        spec = load_spec(path, args.name)
+    except SpecError as e:
+        print(f"{prog}: error: {e}", file=sys.stderr)
+        return 2
+    if args.seeds:
+        spec["reproduction"]["seeds"] = args.seeds
+    if args.name == "triaxial-AC":
+        from . import reproduce_triaxial as mod
+    else:
+        from . import reproduce_ga as mod
+    root = Path(args.out)
+    if root.exists() and not root.is_dir():
+        print(f"{prog}: error: --out {root} is not a directory", file=sys.stderr)
+        return 2
+    try:
+        steps = mod.plan(spec)
+    except SpecError as e:
+        print(f"{prog}: error: {path}: {e}", file=sys.stderr)
+        return 2
+    if args.list:
+        for s in steps:
+            print(s.display())
+        return 0
+    outdir = root / args.name
+    marker = outdir / "spec.json"
+    if marker.exists() and not args.overwrite:
+        try:
+            old = json.loads(marker.read_text())
+        except (OSError, ValueError):
+            old = None
+        if not _same_but_seeds(old, spec):
+            print(f"{prog}: error: {outdir} holds results of another spec of {args.name}; "
+                  "use another --out or --overwrite", file=sys.stderr)
+            return 2
+    outdir.mkdir(parents=True, exist_ok=True)
+    marker.write_text(json.dumps(spec, indent=1))
+    t0 = time.perf_counter()
+    from .reproduce_steps import run_step
+    records = []
+    try:
+        for s in steps:
+            records.append(run_step(s, root, quiet=args.quiet))
+    except StepError as e:
+        print(f"{prog}: error: {e}", file=sys.stderr)
+        return EXIT_STEP_FAILED
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted; finished steps are kept (run the same command again)",
+              file=sys.stderr)
+        return 130
+    t_analysis = time.process_time()
+    result = mod.analyse(spec, root, outdir, pdf=args.pdf)
+    cost = dict(cpu_s_steps=round(sum(r["cpu_s"] for r in records), 1),
+                cpu_s_analysis=round(time.process_time() - t_analysis, 1),
+                wall_s_this_run=round(time.perf_counter() - t0, 1),
+                steps=len(records), steps_cached=sum(bool(r["cached"]) for r in records))
+    cost["core_hours"] = round((cost["cpu_s_steps"] + cost["cpu_s_analysis"]) / 3600, 4)
+    result.update(reproduction=args.name, spec_file=path.name, spec=spec, cost=cost,
+                  command=" ".join(["python -m protocols.reproduce", args.name,
+                                    "--out", "DIR"] + ([f"--spec {path.name}"] if args.spec
+                                                       else [f"--size {args.size}"])
+                                   + ([f"--seeds {','.join(map(str, args.seeds))}"]
+                                      if args.seeds else [])),
+                  steps=records)
+    (outdir / f"{args.name}.json").write_text(json.dumps(result, indent=1, default=float))
+    if not args.quiet:
+        print(f"wrote {outdir / (args.name + '.json')} and {outdir / (args.name + '.png')}; "
+              f"cost {cost['core_hours']:.3f} core-hours", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,88 @@
+"""Steps of the reproductions (:mod:`protocols.reproduce`): one protocol command each,
+run in a subprocess, cached in the output directory, timed.
+
+A step is a ``python -m MODULE ARGS`` command line whose outputs lie under the
+reproduction's directory. It is run once: its record ``DIR/steps/NAME.json`` (the command,
+the exit status, wall and CPU seconds of the child process) is written when it succeeded,
+and a later invocation with the same command finds the record and the outputs and skips
+it (a changed command runs again: the old outputs are replaced, they are the driver's own).
+CPU seconds are those of the child (``resource.getrusage(RUSAGE_CHILDREN)``), so the
+cost of a reproduction is the sum of its steps' CPU times however loaded the machine is.
+"""
+from __future__ import annotations
+
+import json
+import os
+import resource
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+
+class StepError(Exception):
+    """A step failed; the message names it and its log."""
+
+
+@dataclass
+class Step:
+    name: str                 # unique within a reproduction; the record's file name
+    module: str               # python -m MODULE
+    args: list[str]           # arguments (paths relative to the reproduction directory)
+    outputs: list[str] = field(default_factory=list)   # relative paths it writes
+
+    def argv(self) -> list[str]:
+        return [sys.executable, "-m", self.module, *self.args]
+
+    def display(self) -> str:
+        return " ".join(["python", "-m", self.module, *self.args])
+
+
+def _child_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def run_step(step: Step, root: Path, threads: int = 1, quiet: bool = False) -> dict:
+    """Run ``step`` in directory ``root`` (or take its cached record); returns the record."""
+    steps_dir = root / "steps"
+    steps_dir.mkdir(parents=True, exist_ok=True)
+    rec_path = steps_dir / f"{step.name}.json"
+    if rec_path.exists():
+        try:
+            rec = json.loads(rec_path.read_text())
+        except (OSError, ValueError):
+            rec = None
+        if (rec and rec.get("command") == step.display()
+                and all((root / o).exists() for o in step.outputs)):
+            rec["cached"] = True
+            return rec
+    for o in step.outputs:                      # the driver's own outputs: a rerun
+        p = root / o
+        if p.exists() and p.is_file():
+            p.unlink()
+        p.parent.mkdir(parents=True, exist_ok=True)
+    env = dict(os.environ)
+    for var in ("OPENMM_GRAN_THREADS", "NUMBA_NUM_THREADS", "OMP_NUM_THREADS",
+                "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        env[var] = str(threads)
+    here = str(Path(__file__).resolve().parent.parent)
+    env["PYTHONPATH"] = here + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    log = steps_dir / f"{step.name}.log"
+    if not quiet:
+        print(f"[{step.name}] {step.display()}", file=sys.stderr, flush=True)
+    cpu0, t0 = _child_cpu(), time.perf_counter()
+    with open(log, "w") as fh:
+        args = step.argv() + ([] if "--quiet" in step.args or step.module.startswith("probes")
+                              else ["--quiet"])
+        rc = subprocess.call(args, cwd=root, env=env, stdout=fh, stderr=subprocess.STDOUT)
+    wall, cpu = time.perf_counter() - t0, _child_cpu() - cpu0
+    if rc != 0:
+        tail = log.read_text().strip().splitlines()[-1:] or [""]
+        raise StepError(f"step {step.name} failed (exit {rc}): {tail[0]} "
+                        f"(log: {log.relative_to(root)})")
+    rec = dict(name=step.name, command=step.display(), rc=rc, wall_s=round(wall, 3),
+               cpu_s=round(cpu, 3), cached=False)
+    rec_path.write_text(json.dumps(rec, indent=1))
+    return rec
