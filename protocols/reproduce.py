@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 import tomllib
@@ -119,8 +120,36 @@ def build_parser() -> argparse.ArgumentParser:
                    help="replace results of another spec for NAME in DIR")
     p.add_argument("--list", action="store_true",
                    help="print the steps (commands) and exit without running them")
+    p.add_argument("--analyse-only", action="store_true",
+                   help="run no step: analyse the finished ones (a campaign in progress; "
+                        "quantities without their runs are reported as not run)")
+    p.add_argument("--markdown", action="store_true",
+                   help="also print the rows of docs/REPRODUCTIONS.md for the results")
     p.add_argument("--quiet", action="store_true", help="no step messages")
     return p
+
+
+def _fmt(x) -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "–"
+    return f"{x:.3g}"
+
+
+def markdown_rows(result: dict, labels: dict) -> str:
+    """One table row per quantity: quantity, published, ours (mean ± std, N), verdict."""
+    out = []
+    for key, q in result["quantities"].items():
+        what, pub = labels.get(key, (key, _fmt(q.get("published"))))
+        if "per_pressure" in q:
+            ns = sorted({v["n"] for v in q["per_pressure"].values()})
+            ours = (f"spread {_fmt(q.get('spread'))} over {q.get('n', 0)} pressures "
+                    f"({'/'.join(map(str, ns))} sample(s) each): "
+                    + ", ".join(f"{float(p) / 1e3:g} kPa: {_fmt(v['mean'])}"
+                                for p, v in q["per_pressure"].items()))
+        else:
+            ours = f"{_fmt(q.get('mean'))} ± {_fmt(q.get('std'))} (N = {q.get('n', 0)})"
+        out.append(f"| {what} | {pub} | {ours} | {q.get('verdict', '')} |")
+    return "\n".join(out)
 
 
 def main(argv=None) -> int:
@@ -169,6 +198,11 @@ def main(argv=None) -> int:
     records = []
     try:
         for s in steps:
+            if args.analyse_only:
+                rec = root / "steps" / f"{s.name}.json"
+                if rec.exists():
+                    records.append(dict(json.loads(rec.read_text()), cached=True))
+                continue
             records.append(run_step(s, root, quiet=args.quiet))
     except StepError as e:
         print(f"{prog}: error: {e}", file=sys.stderr)
@@ -182,16 +216,20 @@ def main(argv=None) -> int:
     cost = dict(cpu_s_steps=round(sum(r["cpu_s"] for r in records), 1),
                 cpu_s_analysis=round(time.process_time() - t_analysis, 1),
                 wall_s_this_run=round(time.perf_counter() - t0, 1),
-                steps=len(records), steps_cached=sum(bool(r["cached"]) for r in records))
+                steps=len(records), steps_cached=sum(bool(r["cached"]) for r in records),
+                steps_planned=len(steps))
     cost["core_hours"] = round((cost["cpu_s_steps"] + cost["cpu_s_analysis"]) / 3600, 4)
     result.update(reproduction=args.name, spec_file=path.name, spec=spec, cost=cost,
                   command=" ".join(["python -m protocols.reproduce", args.name,
                                     "--out", "DIR"] + ([f"--spec {path.name}"] if args.spec
                                                        else [f"--size {args.size}"])
                                    + ([f"--seeds {','.join(map(str, args.seeds))}"]
-                                      if args.seeds else [])),
+                                      if args.seeds else [])
+                                   + (["--analyse-only"] if args.analyse_only else [])),
                   steps=records)
     (outdir / f"{args.name}.json").write_text(json.dumps(result, indent=1, default=float))
+    if args.markdown:
+        print(markdown_rows(result, mod.LABELS))
     if not args.quiet:
         print(f"wrote {outdir / (args.name + '.json')} and {outdir / (args.name + '.png')}; "
               f"cost {cost['core_hours']:.3f} core-hours", file=sys.stderr)

@@ -29,6 +29,12 @@ import numpy as np
 
 from .reproduce_steps import Step
 
+LABELS = {
+    "z0_frictionless": ("frictionless: z* where the fitted g_a vanishes",
+                        "6 ([Roux-review] Fig. 14 left, Eq. 33; [Roux-lectures-1])"),
+    "z0_frictional": ("frictional C, D: z** where the fitted g_a vanishes",
+                      "4 ([Roux-review] Fig. 14 right, Eqs. 34-35)"),
+}
 PUBLISHED = dict(frictionless=6.0, frictional=4.0)
 #: verdict tolerances on z0 (decided before the runs): see docs/REPRODUCTIONS.md
 TOLERANCE = dict(frictionless=0.1, frictional=0.3)

@@ -60,8 +60,9 @@ def run_step(step: Step, root: Path, threads: int = 1, quiet: bool = False) -> d
             return rec
     for o in step.outputs:                      # the driver's own outputs: a rerun
         p = root / o
-        if p.exists() and p.is_file():
-            p.unlink()
+        for q in (p, p.with_suffix(".checkpoint.h5")):   # and an interrupted run's
+            if q.exists() and q.is_file() and q.suffix == p.suffix:   # checkpoint
+                q.unlink()
         p.parent.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ)
     for var in ("OPENMM_GRAN_THREADS", "NUMBA_NUM_THREADS", "OMP_NUM_THREADS",

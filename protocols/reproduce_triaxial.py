@@ -41,6 +41,38 @@ from .reproduce_steps import Step
 P0 = 1e5
 SLOPE_ROWS = 5
 #: tolerance of the verdicts (relative, or absolute for q/σ3 = 1.38): see docs/REPRODUCTIONS.md
+#: rows of docs/REPRODUCTIONS.md: quantity key -> (what, published value and where)
+LABELS = {
+    "eps_q1_A": ("A: ε_a at q/σ3 = 1", "≈ 4e-4 ([Roux-review] sect. 4, text on Figs. 22-23)"),
+    "eps_q1_C": ("C: ε_a at q/σ3 = 1", "≈ 8e-3 ([Roux-review] sect. 4, Fig. 23)"),
+    "peak_A": ("A: peak q/σ3", "≈ 1.38 ([Roux-review] sect. 4; Fig. 9)"),
+    "peak_C": ("C: peak q/σ3", "≈ 1.38 ([Roux-review] sect. 4)"),
+    "regime1_strain_A": ("A: end of regime I, ε_a (frozen network departs by 5 %)",
+                         "≈ 3e-4 ([Roux-review] Fig. 24)"),
+    "regime1_q_A": ("A: end of regime I, q/σ3", "≈ 0.9 ([Roux-review] Fig. 24)"),
+    "regime1_strain_C": ("C: end of regime I, ε_a (frozen network departs by 5 %)",
+                         "≈ 1e-4 ([Roux-review] Fig. 24)"),
+    "regime1_q_C": ("C: end of regime I, q/σ3", "≈ 0.15 ([Roux-review] Fig. 24)"),
+    "regime1_strain_1pct_A": ("A: ε_a where the frozen network departs by 1 % (suppl.)",
+                              "≈ 3e-4 (Fig. 24)"),
+    "regime1_q_1pct_A": ("A: q/σ3 there (suppl.)", "≈ 0.9 (Fig. 24)"),
+    "regime1_strain_1pct_C": ("C: ε_a where the frozen network departs by 1 % (suppl.)",
+                              "≈ 1e-4 (Fig. 24)"),
+    "regime1_q_1pct_C": ("C: q/σ3 there (suppl.)", "≈ 0.15 (Fig. 24)"),
+    "unloading_slope_ratio_A": ("A: unloading slope / initial slope",
+                                "1 ([Roux-review] sect. 4, on Fig. 24)"),
+    "unloading_slope_ratio_C": ("C: unloading slope / initial slope",
+                                "1 ([Roux-review] sect. 4, on Fig. 24)"),
+    "collapse_A_q0.5": ("A, 10 kPa-1 MPa: spread (max/min) of ε_a (P0/P)^(2/3) at q/σ3 = 0.5",
+                        "1 (collapse; [Roux-review] Fig. 22 right)"),
+    "collapse_A_q1": ("A, 10 kPa-1 MPa: spread of ε_a (P0/P)^(2/3) at q/σ3 = 1",
+                      "≈ 1 (collapse \"nearly up to 1\"; Fig. 22)"),
+    "kappa_C_eps_q1": ("C, 10 kPa-1 MPa: spread of ε_a at q/σ3 = 1",
+                       "≈ 1 (insensitive to κ; [Roux-review] Fig. 23)"),
+    "kappa_C_q_end": ("C, 10 kPa-1 MPa: spread of q/σ3 at the end (ε_a = 1.5 %)",
+                      "≈ 1 (insensitive to κ; Fig. 23)"),
+}
+
 PUBLISHED = {
     "A": dict(eps_q1=4e-4, peak=1.38, regime1=(3e-4, 0.9)),
     "C": dict(eps_q1=8e-3, peak=1.38, regime1=(1e-4, 0.15)),
@@ -249,31 +281,31 @@ def analyse(spec: dict, root: Path, outdir: Path, pdf: bool = False) -> dict:
         ms, ext, ratios = [], [], []
         for seed in r["seeds"]:
             tag = f"{_tag(recipe, s3, seed)}-N{N}"
-            t = read_table(runs / f"main-{tag}.csv")
-            curves.setdefault(("main", recipe), []).append(t)
-            ms.append(measure_main(t))
-            if recipe in reg:
+            if (runs / f"main-{tag}.csv").exists():
+                t = read_table(runs / f"main-{tag}.csv")
+                curves.setdefault(("main", recipe), []).append(t)
+                ms.append(measure_main(t))
+            if recipe in reg and (runs / f"frozen-{tag}.csv").exists():
                 full = read_table(runs / f"full-{tag}.csv")
                 frozen = read_table(runs / f"frozen-{tag}.csv")
                 curves.setdefault(("full", recipe), []).append(full)
                 curves.setdefault(("frozen", recipe), []).append(frozen)
                 ext.append(regime1_extent(full, frozen) + regime1_extent(full, frozen, 0.01))
-                if reg[recipe].get("reversals"):
-                    rv = read_table(runs / f"reversals-{tag}.csv")
-                    curves.setdefault(("reversals", recipe), []).append(rv)
-                    sl = reversal_slopes(rv)
-                    ratios.extend(sl["ratio"])
+            if reg.get(recipe, {}).get("reversals") and (runs / f"reversals-{tag}.csv").exists():
+                rv = read_table(runs / f"reversals-{tag}.csv")
+                curves.setdefault(("reversals", recipe), []).append(rv)
+                ratios.extend(reversal_slopes(rv)["ratio"])
         per[recipe] = ms
         st = _stats([m["eps_q1"] for m in ms])
         q[f"eps_q1_{recipe}"] = dict(**st, published=pub["eps_q1"],
                                      verdict=_strain_verdict(st["mean"], pub["eps_q1"]))
         pk = _stats([m["peak"] for m in ms])
-        reached = all(m["peak_reached"] for m in ms)
+        reached = bool(ms) and all(m["peak_reached"] for m in ms)
         q[f"peak_{recipe}"] = dict(
             **pk, published=pub["peak"], peak_strain=_stats([m["peak_strain"] for m in ms]),
             peak_reached=reached,
             verdict=(_verdict(pk["mean"], pub["peak"], absolute=TOL["peak_abs"]) if reached
-                     else "not reached (maximum on the last rows)"))
+                     else "not reached (maximum on the last rows)" if ms else "not run"))
         if ext:
             se, sq = _stats([e[0] for e in ext]), _stats([e[1] for e in ext])
             q[f"regime1_strain_{recipe}"] = dict(
@@ -293,7 +325,7 @@ def analyse(spec: dict, root: Path, outdir: Path, pdf: bool = False) -> dict:
             sr = _stats(ratios)
             q[f"unloading_slope_ratio_{recipe}"] = dict(
                 **sr, published=1.0, verdict=_verdict(sr["mean"], 1.0, rel=TOL["slope_rel"]),
-                note=f"{len(ratios)} unloading branches over {len(r['seeds'])} samples")
+                note=f"{len(ratios)} unloading branches over {len(ext)} samples")
     if ser:
         for recipe in ("A", "C"):
             g = ser.get(recipe)
@@ -359,6 +391,7 @@ def figure(curves, q, spec, path):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     fig, ax = plt.subplots(2, 2, figsize=(10, 7.5))
     a = ax[0, 0]
@@ -374,6 +407,7 @@ def figure(curves, q, spec, path):
                label=f"{recipe} published: q/σ3 = 1 at {PUBLISHED[recipe]['eps_q1']:g}")
     a.axhline(1.38, color="k", ls="--", lw=1, label="published peak 1.38 (A and C)")
     a.set_xscale("log")
+    a.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
     a.set_xlabel("ε_a")
     a.set_ylabel("q/σ3")
     a.set_title("σ3 = 100 kPa ([Roux-review] sect. 4, Figs. 22, 23, 9)", fontsize=9)
@@ -390,6 +424,7 @@ def figure(curves, q, spec, path):
         e1, q1 = PUBLISHED[recipe]["regime1"]
         a.plot(e1, q1, "*", color="C3", ms=12, mec="k",
                label=f"published end of regime I ({e1:g}, {q1:g})")
+        a.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
         a.set_xlabel("ε_a")
         a.set_ylabel("q/σ3")
         a.set_title(f"{recipe}: regime I, reversals and frozen network ([Roux-review] Fig. 24)",
@@ -407,26 +442,23 @@ def figure(curves, q, spec, path):
         t = tabs[0]
         a.plot(t["eps_axial"] / f, t["q_over_sigma3"], "-" if recipe == "A" else "--", lw=1,
                label=f"{recipe} {p / 1e3:g} kPa" + (" (ε/(P/P0)^(2/3))" if f != 1 else ""))
-    for recipe, c in (("A", "C0"), ("C", "C1")):
-        tabs = curves.get(("main", recipe))
-        if any_series and tabs and spec.get("series", {}).get(recipe):
-            a.plot(tabs[0]["eps_axial"], tabs[0]["q_over_sigma3"], color=c, lw=2, alpha=0.5,
-                   label=f"{recipe} 100 kPa")
     if any_series:
         a.axhline(1.0, color="k", lw=0.5)
         a.set_xscale("log")
         a.set_xlim(1e-5, None)
+        a.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         a.legend(fontsize=6)
-        a.set_title("A: strains rescaled, collapse up to q/σ3 ≈ 1 ([Roux-review] Fig. 22); "
-                    "C: insensitive to κ (Fig. 23)", fontsize=8)
+        a.set_title("published: A collapses up to q/σ3 ≈ 1 (Fig. 22);\n"
+                    "C insensitive to κ (Fig. 23)", fontsize=8)
     else:
         a.text(0.5, 0.5, "pressure series not run at this size", ha="center",
                transform=a.transAxes)
     a.set_xlabel("ε_a (A: ε_a (P0/P)^(2/3), P0 = 100 kPa)")
     a.set_ylabel("q/σ3")
     r = spec["reproduction"]
-    fig.suptitle(f"Triaxial compression of A and C, {r['grains']} grains, seeds "
-                 f"{r['seeds']}: stars and dashed line are the published values", fontsize=10)
+    n = max((len(curves.get(("main", x), [])) for x in "AC"), default=0)
+    fig.suptitle(f"Triaxial compression of A and C, {r['grains']} grains, {n} samples "
+                 "(bands: ± std): stars and dashed line are the published values", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=70)
     plt.close(fig)
