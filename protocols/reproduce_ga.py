@@ -195,15 +195,19 @@ def figure(rows, quantities, path):
             xs = np.array([min(pub, q["mean"]) - 0.1, max(x[xkey] for x in sel) + 0.1])
             for f in q["per_seed_fit"].values():
                 ax.plot(xs, f["slope"] * (xs - f["z0"]), ":", color="0.4", lw=1)
-            ax.set_title(f"{family}: z0 = {q['mean']:.2f} ± {q['std']:.2f} "
-                         f"(published {pub:g})", fontsize=9)
+            std = f" ± {q['std']:.2f}" if np.isfinite(q["std"]) else ""
+            ax.set_title(f"{family}: fitted z0 = {q['mean']:.2f}{std} (published {pub:g})",
+                         fontsize=9)
         ax.axvline(pub, color="C3", lw=1.5, label=f"published: g_a = 0 at {pub:g}")
         ax.axhline(0, color="k", lw=0.5)
         ax.set_xlabel(xlabel)
-        ax.set_ylabel("g_a = G z^(1/3) / (Ẽ^(2/3) P^(1/3) Z(1/3) (1−x₀) Φ^(2/3))")
+        ax.set_ylabel("g_a")
         ax.legend(fontsize=7)
-    fig.suptitle("Reduced shear modulus vs coordination ([Roux-review] Fig. 14; "
-                 "[Roux-lectures-1] g_a); dotted: fits per seed", fontsize=9)
-    fig.tight_layout()
+    n = len({x["seed"] for x in rows})
+    fig.suptitle("g_a = G z^(1/3) / (Ẽ^(2/3) P^(1/3) Z(1/3) (1−x₀) Φ^(2/3)) ([Roux-lectures-1]) "
+                 "against coordination, as in [Roux-review] Fig. 14\n"
+                 f"{n} sample(s) per state, isotropic compression by √10; dotted: linear "
+                 "fits per sample; red: published vanishing points", fontsize=8)
+    fig.tight_layout(rect=(0, 0, 1, 0.9))
     fig.savefig(path, dpi=80)
     plt.close(fig)
