@@ -72,6 +72,12 @@ def plan(spec: dict) -> list[Step]:
     chains = _chains(spec)
     if not chains:
         raise SpecError("needs [frictionless] and/or [frictional]")
+    for family, label, recipe, extra, p, pmax in chains:
+        if recipe not in "ABCD" or len(recipe) != 1:
+            raise SpecError(f"[{family}] recipe {recipe!r} is not one of A, B, C, D")
+        if not 0 < p < pmax:
+            raise SpecError(f"[{family}] needs 0 < pressure ({p:g} Pa) < max_pressure "
+                            f"({pmax:g} Pa)")
     n, steps = r["grains"], []
     for seed in r["seeds"]:
         for family, label, recipe, extra, p, pmax in chains:

@@ -127,6 +127,18 @@ def plan(spec: dict) -> list[Step]:
     main, reg, ser = spec.get("main"), spec.get("regime1", {}), spec.get("series")
     if not main or "axial_strain" not in main:
         raise SpecError("[main] needs axial_strain")
+    bad = [x for x in main.get("recipes", ["A", "C"]) if x not in PUBLISHED]
+    if bad:
+        raise SpecError(f"[main] recipes: {bad} not among {sorted(PUBLISHED)}")
+    if not s3 > 0:
+        raise SpecError(f"sigma3 = {s3:g} Pa must be positive")
+    for sec, g in [("main", main)] + [(f"regime1.{k}", v) for k, v in reg.items()] + \
+            [(f"series.{k}", v) for k, v in (ser or {}).items() if isinstance(v, dict)]:
+        for key in ("axial_strain", "row_strain", "reversal_end"):
+            if key in g and not float(g[key]) > 0:
+                raise SpecError(f"[{sec}] {key} = {g[key]} must be positive")
+        if any(not float(p) > 0 for p in g.get("pressures", [])):
+            raise SpecError(f"[{sec}] pressures must be positive (Pa)")
     N = r["grains"]
     steps: list[Step] = []
     tol = _tolerances(r)

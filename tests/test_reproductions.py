@@ -161,6 +161,23 @@ def test_bad_spec_is_one_line_error(tmp_path, capsys):
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.parametrize("name, section, text, word", [
+    ("triaxial-AC", "[main]", 'recipes = ["A", "X"]\naxial_strain = 0.01', "recipes"),
+    ("triaxial-AC", "[main]", "axial_strain = -0.01", "axial_strain"),
+    ("ga-zstar", "[frictional]", 'recipes = ["D"]\npressure = 1e5\nmax_pressure = 1e4',
+     "max_pressure"),
+])
+def test_bad_values_are_refused_before_anything_runs(tmp_path, capsys, name, section, text,
+                                                     word):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(f'[reproduction]\nname = "{name}"\ngrains = 40\nseeds = [1]\n'
+                   f"{section}\n{text}\n")
+    rc = reproduce.main([name, "--out", str(tmp_path / "o"), "--spec", str(bad)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and word in err[0], err
+    assert not (tmp_path / "o").exists()
+
+
 def test_another_spec_in_dir_is_refused(tmp_path, capsys):
     out = tmp_path / "o"
     (out / "triaxial-AC").mkdir(parents=True)
