@@ -148,6 +148,8 @@ def markdown_rows(result: dict, labels: dict) -> str:
                                 for p, v in q["per_pressure"].items()))
         else:
             ours = f"{_fmt(q.get('mean'))} ± {_fmt(q.get('std'))} (N = {q.get('n', 0)})"
+            if q.get("note"):
+                ours += f"; {q['note']}"
         out.append(f"| {what} | {pub} | {ours} | {q.get('verdict', '')} |")
     return "\n".join(out)
 

@@ -63,6 +63,12 @@ LABELS = {
                                 "1 ([Roux-review] sect. 4, on Fig. 24)"),
     "unloading_slope_ratio_C": ("C: unloading slope / initial slope",
                                 "1 ([Roux-review] sect. 4, on Fig. 24)"),
+    "unloading_slope_over_E_A": ("A: unloading slope / (E/σ3) of the stiffness matrix (suppl.)",
+                                 "1 (elastic prediction, insets of Fig. 23)"),
+    "initial_slope_over_E_A": ("A: initial slope / (E/σ3) (suppl.)", "1 (Fig. 23 insets)"),
+    "unloading_slope_over_E_C": ("C: unloading slope / (E/σ3) of the stiffness matrix (suppl.)",
+                                 "1 (elastic prediction, insets of Fig. 23)"),
+    "initial_slope_over_E_C": ("C: initial slope / (E/σ3) (suppl.)", "1 (Fig. 23 insets)"),
     "collapse_A_q0.5": ("A, 10 kPa-1 MPa: spread (max/min) of ε_a (P0/P)^(2/3) at q/σ3 = 0.5",
                         "1 (collapse; [Roux-review] Fig. 22 right)"),
     "collapse_A_q1": ("A, 10 kPa-1 MPa: spread of ε_a (P0/P)^(2/3) at q/σ3 = 1",
@@ -253,6 +259,19 @@ def reversal_slopes(t: dict, rows: int = SLOPE_ROWS) -> dict:
                 ratio=[u / init for u in unload] if init and np.isfinite(init) else [])
 
 
+def elastic_slope(state_path, sigma3: float) -> float:
+    """E/σ3, E = 9BG/(3B + G) the Young modulus of the assembled state's contact network
+    (:func:`probes.moduli.compute_moduli`): the slope d(q/σ3)/dε_a of the elastic response
+    at constant lateral stress (the straight lines in the insets of [Roux-review] Fig. 23)."""
+    from probes._load import load_state
+    from probes.moduli import compute_moduli
+    from probes.network import contact_network
+
+    m = compute_moduli(contact_network(load_state(str(state_path))))
+    b, g = m["bulk_modulus"], m["shear_modulus"]
+    return float(9 * b * g / (3 * b + g) / sigma3)
+
+
 def _stats(values) -> dict:
     v = np.asarray([x for x in values if x is not None and np.isfinite(x)], float)
     return dict(mean=float(v.mean()) if len(v) else math.nan,
@@ -290,7 +309,7 @@ def analyse(spec: dict, root: Path, outdir: Path, pdf: bool = False) -> dict:
     curves, q, per = {}, {}, {}
     for recipe in main.get("recipes", ["A", "C"]):
         pub = PUBLISHED[recipe]
-        ms, ext, ratios = [], [], []
+        ms, ext, ratios, over_e, init_e = [], [], [], [], []
         for seed in r["seeds"]:
             tag = f"{_tag(recipe, s3, seed)}-N{N}"
             if (runs / f"main-{tag}.csv").exists():
@@ -306,7 +325,11 @@ def analyse(spec: dict, root: Path, outdir: Path, pdf: bool = False) -> dict:
             if reg.get(recipe, {}).get("reversals") and (runs / f"reversals-{tag}.csv").exists():
                 rv = read_table(runs / f"reversals-{tag}.csv")
                 curves.setdefault(("reversals", recipe), []).append(rv)
-                ratios.extend(reversal_slopes(rv)["ratio"])
+                sl = reversal_slopes(rv)
+                ratios.extend(sl["ratio"])
+                e_pred = elastic_slope(root / "states" / f"{tag}.h5", s3)
+                over_e.extend(u / e_pred for u in sl["unloading"])
+                init_e.append(sl["initial"] / e_pred)
         per[recipe] = ms
         st = _stats([m["eps_q1"] for m in ms])
         q[f"eps_q1_{recipe}"] = dict(**st, published=pub["eps_q1"],
@@ -337,7 +360,12 @@ def analyse(spec: dict, root: Path, outdir: Path, pdf: bool = False) -> dict:
             sr = _stats(ratios)
             q[f"unloading_slope_ratio_{recipe}"] = dict(
                 **sr, published=1.0, verdict=_verdict(sr["mean"], 1.0, rel=TOL["slope_rel"]),
-                note=f"{len(ratios)} unloading branches over {len(ext)} samples")
+                note=f"N counts unloading branches, over {len(ext)} samples")
+            q[f"unloading_slope_over_E_{recipe}"] = dict(
+                **_stats(over_e), published=1.0, verdict="supplementary",
+                note=f"N counts unloading branches, over {len(ext)} samples")
+            q[f"initial_slope_over_E_{recipe}"] = dict(
+                **_stats(init_e), published=1.0, verdict="supplementary")
     if ser:
         for recipe in ("A", "C"):
             g = ser.get(recipe)

@@ -121,9 +121,11 @@ def test_triaxial_analysis_on_computed_tables(tmp_path):
     the figure and verdicts consistent with the computed curves."""
     spec = reproduce.load_spec(reproduce.spec_path("triaxial-AC", "tiny"), "triaxial-AC")
     runs = tmp_path / "triaxial-AC" / "runs"
+    (tmp_path / "states").mkdir()
     eps = np.linspace(0, 0.03, 301)
     for recipe, scale in (("A", 4e-4), ("C", 8e-3)):
         tag = f"{recipe}-P100000-s1-N40"
+        shutil.copy(DATA / "dense_500.h5", tmp_path / "states" / f"{tag}.h5")
         q = 1.38 * np.tanh(eps / scale / 1.62) * np.exp(-((eps - 0.02) / 0.05) ** 2 * 0)
         q = np.where(eps < 0.02, q, q[200] * (1 - (eps - 0.02)))
         _write_table(runs / f"main-{tag}.csv", eps, q)
@@ -146,6 +148,14 @@ def test_triaxial_analysis_on_computed_tables(tmp_path):
         assert qn[f"eps_q1_{recipe}"]["mean"] == pytest.approx(expect, rel=0.05)
         assert qn[f"unloading_slope_ratio_{recipe}"]["mean"] == pytest.approx(1.0)
         assert qn[f"regime1_q_{recipe}"]["mean"] == pytest.approx(0.3 / 0.95, rel=0.1)
+        # the slopes against E/σ3 of the state's stiffness matrix, computed here
+        from probes._load import load_state
+        from probes.moduli import compute_moduli
+        from probes.network import contact_network
+        m = compute_moduli(contact_network(load_state(str(DATA / "dense_500.h5"))))
+        e = 9 * m["bulk_modulus"] * m["shear_modulus"] / (
+            3 * m["bulk_modulus"] + m["shear_modulus"]) / 1e5
+        assert qn[f"unloading_slope_over_E_{recipe}"]["mean"] == pytest.approx(3000 / e)
     assert qn["collapse_A_q0.5"]["spread"] == pytest.approx(1.0, abs=0.02)
     assert qn["collapse_A_q0.5"]["verdict"] == "agrees"
     assert (out / "triaxial-AC.png").stat().st_size > 1000
