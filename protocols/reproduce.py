@@ -148,6 +148,9 @@ def markdown_rows(result: dict, labels: dict) -> str:
                                 for p, v in q["per_pressure"].items()))
         else:
             ours = f"{_fmt(q.get('mean'))} ± {_fmt(q.get('std'))} (N = {q.get('n', 0)})"
+            missing = len(q.get("values", [])) - q.get("n", 0)
+            if missing > 0:
+                ours += f" ({missing} more without a value: none within the run)"
             if q.get("note"):
                 ours += f"; {q['note']}"
         out.append(f"| {what} | {pub} | {ours} | {q.get('verdict', '')} |")
