@@ -89,7 +89,7 @@ def plan(spec: dict) -> list[Step]:
                  "--seed", str(seed),
                  "--inertial-number", f"{r.get('assembly_inertial_number', 1e-3):g}",
                  "--platform", r.get("platform", "auto"), *_tol(r), *extra,
-                 "--out", state, "--table", f"states/{tag}.csv"], [state]))
+                 "--out", state, "--table", f"states/{tag}.csv"], [state, f"states/{tag}.csv"]))
             table = f"ga-zstar/levels/{tag}.csv"
             steps.append(Step(
                 f"isotropic-{tag}", "protocols.isotropic",
@@ -97,7 +97,8 @@ def plan(spec: dict) -> list[Step]:
                  "--inertial-number", f"{r.get('compression_inertial_number', 1e-3):g}",
                  "--platform", r.get("platform", "auto"), *_tol(r),
                  "--checkpoint-every", "0",
-                 "--out", f"ga-zstar/levels/{tag}", "--table", table], [table]))
+                 "--out", f"ga-zstar/levels/{tag}", "--table", table],
+                [table, f"ga-zstar/levels/{tag}"]))
     return steps
 
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import os
 import resource
+import shutil
 import subprocess
 import sys
 import time
@@ -30,7 +31,7 @@ class Step:
     name: str                 # unique within a reproduction; the record's file name
     module: str               # python -m MODULE
     args: list[str]           # arguments (paths relative to the reproduction directory)
-    outputs: list[str] = field(default_factory=list)   # relative paths it writes
+    outputs: list[str] = field(default_factory=list)   # every relative path it writes
 
     def argv(self) -> list[str]:
         return [sys.executable, "-m", self.module, *self.args]
@@ -58,8 +59,10 @@ def run_step(step: Step, root: Path, threads: int = 1, quiet: bool = False) -> d
                 and all((root / o).exists() for o in step.outputs)):
             rec["cached"] = True
             return rec
-    for o in step.outputs:                      # the driver's own outputs: a rerun
-        p = root / o
+    for o in step.outputs:                      # the driver's own outputs (files or
+        p = root / o                            # directories): a changed step reruns
+        if p.is_dir():
+            shutil.rmtree(p)
         for q in (p, p.with_suffix(".checkpoint.h5")):   # and an interrupted run's
             if q.exists() and q.is_file() and q.suffix == p.suffix:   # checkpoint
                 q.unlink()

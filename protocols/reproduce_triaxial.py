@@ -107,7 +107,7 @@ def _assembly(r: dict, recipe: str, p: float, seed: int) -> tuple[Step, str]:
                  "--platform", r.get("platform", "auto"), *_tolerances(r),
                  "--out", f"states/{tag}-N{r['grains']}.h5",
                  "--table", f"states/{tag}-N{r['grains']}.csv"],
-                [f"states/{tag}-N{r['grains']}.h5"])
+                [f"states/{tag}-N{r['grains']}.h5", f"states/{tag}-N{r['grains']}.csv"])
     return step, f"states/{tag}-N{r['grains']}.h5"
 
 
@@ -120,7 +120,8 @@ def _test(r: dict, name: str, state: str, p: float, strain: float, row: float,
                  "--inertial-number", f"{r.get('test_inertial_number', 1e-4):g}",
                  "--platform", r.get("platform", "auto"), *extra,
                  "--checkpoint-every", "0",
-                 "--out", f"triaxial-AC/runs/{name}.h5", "--table", table], [table])
+                 "--out", f"triaxial-AC/runs/{name}.h5", "--table", table],
+                [table, f"triaxial-AC/runs/{name}.h5"])
     return step, table
 
 

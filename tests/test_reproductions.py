@@ -226,3 +226,29 @@ def test_chain_at_tiny_size(tmp_path, name):
     again = json.loads((tmp_path / name / f"{name}.json").read_text())
     assert again["cost"]["steps_cached"] == again["cost"]["steps"]
     assert again["quantities"].keys() == res["quantities"].keys()
+
+
+def test_a_changed_step_replaces_its_own_outputs_and_a_same_one_is_cached(tmp_path):
+    from protocols.reproduce_steps import Step, run_step
+
+    def step(text):
+        return Step("s", "tests.test_reproductions_helper", ["out/a.txt", text],
+                    ["out/a.txt"])
+    r1 = run_step(step("one"), tmp_path, quiet=True)
+    assert not r1["cached"] and (tmp_path / "out/a.txt").read_text() == "one"
+    assert run_step(step("one"), tmp_path, quiet=True)["cached"]
+    r2 = run_step(step("two"), tmp_path, quiet=True)      # the helper refuses existing files
+    assert not r2["cached"] and (tmp_path / "out/a.txt").read_text() == "two"
+    assert r2["cpu_s"] >= 0 and r2["command"].endswith("out/a.txt two")
+
+
+def test_every_written_path_is_a_declared_output():
+    """A changed step reruns only if it may replace what it wrote: whatever follows --out
+    or --table in a planned command is among the step's outputs."""
+    for name in reproduce.REPRODUCTIONS:
+        spec = reproduce.load_spec(reproduce.spec_path(name, "small"), name)
+        mod = rt if name == "triaxial-AC" else __import__("protocols.reproduce_ga",
+                                                          fromlist=["plan"])
+        for s in mod.plan(spec):
+            written = [s.args[i + 1] for i, a in enumerate(s.args) if a in ("--out", "--table")]
+            assert written and set(written) <= set(s.outputs), (s.name, written, s.outputs)
