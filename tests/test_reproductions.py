@@ -198,16 +198,19 @@ def test_another_spec_in_dir_is_refused(tmp_path, capsys):
     assert not (out / "steps").exists()          # nothing ran
 
 
+MACHINE_DIRS = tuple(f"/{d}/" for d in ("work", "tmp"))   # this machine's, not to be cited
+
+
 def test_specs_plan_and_carry_no_machine_paths(capsys):
     for name in reproduce.REPRODUCTIONS:
         for size in reproduce.SIZES:
             path = reproduce.spec_path(name, size)
             text = path.read_text()
-            assert "/work/" not in text and "/tmp/" not in text
+            assert not any(d in text for d in MACHINE_DIRS)
             assert reproduce.main([name, "--out", "unused", "--size", size, "--list"]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert lines and all(l.startswith("python -m protocols.") for l in lines)
-    assert not any("/tmp/" in l or "/work/" in l for l in lines)
+    assert not any(d in l for l in lines for d in MACHINE_DIRS)
 
 
 # ------------------------------------------------------------------ whole chains
