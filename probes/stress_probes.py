@@ -620,7 +620,9 @@ def main(argv=None) -> int:
     ap.add_argument("--directions", type=int, default=16,
                     help="number of stress-increment directions in the Rendulic plane")
     ap.add_argument("--amplitude", type=float, default=100.0,
-                    help="static probes: magnitude of the stress increments (Pa)")
+                    help="static probes: magnitude of the stress increments (Pa; N/m "
+                         "for a 2D state; the static probes are linear, it only scales "
+                         "the strains)")
     ap.add_argument("--dynamic", action="store_true",
                     help="apply the increments with the engine's stress servo")
     ap.add_argument("--amplitudes", default="1e-4,1e-3",

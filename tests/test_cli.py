@@ -205,7 +205,13 @@ def test_interrupted_run_keeps_the_state_reached(tmp_path):
     p = subprocess.Popen([sys.executable, "-m", "openmm_gran", "run", str(src), "--out",
                           str(out), "--steps", "100000000", "--every", "2000",
                           "--platform", "Numba"], stderr=subprocess.PIPE, text=True)
-    time.sleep(12)
+    # interrupt once the run is stepping (its temporary output exists), however long the
+    # start (imports, compilation) takes on a loaded machine
+    deadline = time.monotonic() + 180
+    while not list(tmp_path.glob(".out.h5.*")) and time.monotonic() < deadline \
+            and p.poll() is None:
+        time.sleep(0.2)
+    time.sleep(3)
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=120)
     assert p.returncode == 130, err

@@ -83,8 +83,13 @@ def test_interrupt_arrives_after_the_reports_of_its_chunk():
     sim = Simulation(dense_500(), platform="Numba", chunk=50)
     after = Steps(100)
     sim.reporters += [Kill(100), after]
-    with pytest.raises(KeyboardInterrupt):
-        sim.run(1000)
+    # Python's own SIGINT handler, whatever an earlier test left installed
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            sim.run(1000)
+    finally:
+        signal.signal(signal.SIGINT, previous)
     assert sim.step_count == 100
     assert after.steps == [100]
 
