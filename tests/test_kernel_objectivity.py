@@ -93,8 +93,18 @@ def drive_rigidly(sim, x0, axis, velocity, nsteps, angle):
     return rotation(nsteps * step)
 
 
-@pytest.mark.parametrize("platform", PLATFORMS)
-@pytest.mark.parametrize("n, seed", [(2, 0), (2, 1), (5, 2), (5, 3)])
+def _cases():
+    """Every platform on a pair and on the cluster; the OpenMM ones beyond one pair (CPU)
+    and one cluster (Reference) are marked slow (an OpenMM Context costs ~10 s each)."""
+    keep = {("CPU", 2, 0), ("Reference", 5, 2)}
+    for platform in PLATFORMS:
+        for n, seed in [(2, 0), (2, 1), (5, 2), (5, 3)]:
+            slow = platform != "Numba" and (platform, n, seed) not in keep
+            yield pytest.param(platform, n, seed,
+                               marks=[pytest.mark.slow] if slow else [])
+
+
+@pytest.mark.parametrize("platform, n, seed", list(_cases()))
 def test_rigid_rotation_rotates_forces_torques_and_history(platform, n, seed):
     s = cluster(n, seed)
     sim = Simulation(s, platform=platform, dt=DT, chunk=1)

@@ -289,7 +289,7 @@ def test_truncated_result_in_the_cache_is_recomputed_with_a_warning(tmp_path):
     assert re.search(rf"{mod.key}\s+cached\s+{re.escape(mod.name)}", r.stdout), r.stdout
 
 
-@pytest.mark.parametrize("allowed_failures", [3, 0])
+@pytest.mark.parametrize("allowed_failures", [pytest.param(3, marks=pytest.mark.slow), 0])
 def test_a_worker_killed_during_a_task_is_retried_or_reported(tmp_path, allowed_failures):
     """SIGKILL of the worker process computing a task: the nanny starts a new worker and
     the task runs again (Dask's allowed-failures, default 3), or, with none allowed, the
@@ -321,6 +321,7 @@ def test_a_worker_killed_during_a_task_is_retried_or_reported(tmp_path, allowed_
         assert "Compute Failed" not in err and "Traceback" not in err   # --quiet: one line
 
 
+@pytest.mark.slow          # ~25 s: the driver, its cluster and a restart
 def test_driver_killed_then_restarted_finishes_the_study(tmp_path):
     spec, tasks = _spec(tmp_path, "[moduli]\n" + PROBES.format(n=128))
     out = tmp_path / "study"
