@@ -188,6 +188,14 @@ def test_run_end_to_end(tmp_path, capsys):
     assert sorted(os.listdir(tmp_path)) == ["out.h5", "out.rrd"]  # no temporary files
 
 
+def _interactive_sigint():
+    """In the child: SIGINT as a shell gives it (default, unblocked), whatever the test
+    process inherited or left (an earlier test of the full suite left it undelivered)."""
+    import signal
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, [signal.SIGINT])
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_interrupted_run_keeps_the_state_reached(tmp_path):
     """SIGINT during `gran run`: exit 130, the output holds the frames so far and a whole
     state that can be continued."""
@@ -204,7 +212,8 @@ def test_interrupted_run_keeps_the_state_reached(tmp_path):
     out = tmp_path / "out.h5"
     p = subprocess.Popen([sys.executable, "-m", "openmm_gran", "run", str(src), "--out",
                           str(out), "--steps", "100000000", "--every", "2000",
-                          "--platform", "Numba"], stderr=subprocess.PIPE, text=True)
+                          "--platform", "Numba"], stderr=subprocess.PIPE, text=True,
+                         preexec_fn=_interactive_sigint)
     # interrupt once the run is stepping (its temporary output exists), however long the
     # start (imports, compilation) takes on a loaded machine
     deadline = time.monotonic() + 180

@@ -85,11 +85,13 @@ def test_interrupt_arrives_after_the_reports_of_its_chunk():
     sim.reporters += [Kill(100), after]
     # Python's own SIGINT handler, whatever an earlier test left installed
     previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    blocked = signal.pthread_sigmask(signal.SIG_UNBLOCK, [signal.SIGINT])
     try:
         with pytest.raises(KeyboardInterrupt):
             sim.run(1000)
     finally:
         signal.signal(signal.SIGINT, previous)
+        signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
     assert sim.step_count == 100
     assert after.steps == [100]
 
