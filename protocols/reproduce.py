@@ -42,16 +42,12 @@ import time
 import tomllib
 from pathlib import Path
 
-from .reproduce_steps import StepError
+from .reproduce_steps import SpecError, StepError  # noqa: F401 (SpecError: this module's API)
 
 REPRODUCTIONS = ("triaxial-AC", "ga-zstar")
 SIZES = ("tiny", "small", "full")
 SPEC_DIR = Path(__file__).resolve().parent.parent / "reproductions"
 EXIT_STEP_FAILED = 5
-
-
-class SpecError(Exception):
-    """A spec file that cannot be used (the message names the key)."""
 
 
 def spec_path(name: str, size: str) -> Path:

@@ -66,7 +66,7 @@ def _chains(spec):
 
 
 def plan(spec: dict) -> list[Step]:
-    from .reproduce import SpecError
+    from .reproduce_steps import SpecError
 
     r = spec["reproduction"]
     chains = _chains(spec)

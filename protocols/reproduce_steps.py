@@ -26,6 +26,10 @@ class StepError(Exception):
     """A step failed; the message names it and its log."""
 
 
+class SpecError(Exception):
+    """A spec file that cannot be used (the message names the key)."""
+
+
 @dataclass
 class Step:
     name: str                 # unique within a reproduction; the record's file name

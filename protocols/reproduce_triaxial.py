@@ -127,7 +127,7 @@ def _test(r: dict, name: str, state: str, p: float, strain: float, row: float,
 
 def plan(spec: dict) -> list[Step]:
     """The steps, in the order they run (seed by seed, so a partial run has whole seeds)."""
-    from .reproduce import SpecError
+    from .reproduce_steps import SpecError
 
     r = spec["reproduction"]
     s3 = float(r.get("sigma3", P0))
