@@ -125,8 +125,23 @@ def read_state(root: h5py.Group, name: str = "<hdf5>") -> State:
 
 
 def _read_state(root, name):
+    """One reader per group of the file (FORMATS §1), in the order of their checks."""
     with h5_errors(name, "the root attributes"):
         attrs = dict(root.attrs.items())
+    time, step, dim = _read_header(attrs, name)
+    where = " (dimension = 2)" if dim == 2 else ""
+    grains = _read_grains(root, name, dim, where)
+    materials = _read_materials(root, name, dim)
+    cell = _read_cell(root, name, dim, where)
+    cm = _read_contact_model(root, name)
+    contacts = _read_contacts(root, name, dim, where, grains["position"], cell)
+    extras = _read_extras(root, name, attrs)
+    return State(cell=cell, materials=materials, contact_model=cm, contacts=contacts,
+                 time=float(time), step=step, extras=extras, dimension=dim, **grains)
+
+
+def _read_header(attrs, name):
+    """The root attributes format, version, time, step and dimension."""
     fmt = _attr_str(attrs.get("format"))
     if fmt is None:
         raise StateError(f"{name}: missing root attribute 'format' (expected {FORMAT!r}); "
@@ -147,13 +162,14 @@ def _read_state(root, name):
     step = _attr_float(attrs, "step", 0, name, "/")
     if step != int(step):
         raise StateError(f"{name}: attribute step must be an integer, got {step}")
-    step = int(step)
     dim = _attr_float(attrs, "dimension", 3, name, "/")
     if dim not in (2, 3):
         raise StateError(f"{name}: root attribute dimension is {dim:g}, expected 2 or 3")
-    dim = int(dim)
-    where = " (dimension = 2)" if dim == 2 else ""
+    return time, int(step), int(dim)
 
+
+def _read_grains(root, name, dim, where):
+    """/grains: the State's per-grain keyword arguments."""
     radius = _dataset(root, "grains/radius", name, required=True, ndim=1)
     n = len(radius)
     position = _dataset(root, "grains/position", name, required=True, shape=(n, dim),
@@ -163,84 +179,105 @@ def _read_state(root, name):
                      shape=(n, 3) if dim == 3 else (n,), where=where)
     material = _dataset(root, "grains/material", name, shape=(n,), kind="int")
     fixed = _dataset(root, "grains/fixed", name, shape=(n,), kind="bool")
+    return dict(radius=radius, position=position, velocity=velocity,
+                angular_velocity=omega, material=material, fixed=fixed)
 
+
+def _read_materials(root, name, dim):
+    """/materials (in 2D E and nu are optional: the 2D law's parameters are in
+    /contact_model)."""
     if dim == 3:
         E = _dataset(root, "materials/young_modulus", name, required=True, ndim=1)
         m = len(E)
         nu = _dataset(root, "materials/poisson_ratio", name, required=True, shape=(m,))
         rho = _dataset(root, "materials/density", name, required=True, shape=(m,))
-    else:   # 2D: E and nu optional (the 2D law's parameters are in /contact_model)
+    else:
         rho = _dataset(root, "materials/density", name, required=True, ndim=1)
         m = len(rho)
         E = _dataset(root, "materials/young_modulus", name, shape=(m,))
         nu = _dataset(root, "materials/poisson_ratio", name, shape=(m,))
         E = np.full(m, np.nan) if E is None else E
         nu = np.full(m, np.nan) if nu is None else nu
-    cell = _dataset(root, "cell/matrix", name, required=True, shape=(dim, dim), where=where)
+    return Materials(E, nu, rho)
 
+
+def _read_cell(root, name, dim, where):
+    """/cell/matrix."""
+    return _dataset(root, "cell/matrix", name, required=True, shape=(dim, dim), where=where)
+
+
+def _read_contact_model(root, name):
+    """/contact_model's attributes (absent: the default ContactModel)."""
     cm = ContactModel()
-    if _exists(root, "contact_model", name):
-        with h5_errors(name, "/contact_model"):
-            g = root["contact_model"]
-            if not isinstance(g, h5py.Group):
-                raise StateError(f"{name}: /contact_model is a dataset, expected a group "
-                                 "with attributes")
-            ga = dict(g.attrs.items())
-        unknown = sorted(k for k in ga if k not in _MODEL_ATTRS)
-        if unknown:
-            raise StateError(
-                f"{name}: /contact_model has attribute{'s' if len(unknown) > 1 else ''} "
-                f"{', '.join(unknown)} that this version does not know (it knows "
-                f"{', '.join(_MODEL_ATTRS)}); a sub-model or parameter it cannot build "
-                "is refused rather than ignored")
-        subs = {}
-        for key, choices in _MODEL_CHOICES.items():
-            v = ga.get(key)
-            if v is None:
-                subs[key] = getattr(cm, key)
-                continue
-            text = _attr_str(v)
-            if not isinstance(text, str) or text not in choices:
-                raise StateError(f"{name}: attribute {key} of /contact_model is {text!r}: "
-                                 f"not a {key} sub-model this version knows "
-                                 f"({', '.join(choices)})")
-            subs[key] = text
-        cm = ContactModel(
-            friction=_attr_float(ga, "friction", cm.friction, name, "/contact_model"),
-            damping_ratio=_attr_float(ga, "damping_ratio", cm.damping_ratio, name,
-                                      "/contact_model"),
-            **subs,
-            **{k: _attr_float(ga, k, getattr(cm, k), name, "/contact_model")
-               for k in _MODEL_FLOATS})
-        if np.isnan(cm.tangential_ratio):   # "not set" written as NaN: Mindlin's value
-            cm.tangential_ratio = 0.0
+    if not _exists(root, "contact_model", name):
+        return cm
+    with h5_errors(name, "/contact_model"):
+        g = root["contact_model"]
+        if not isinstance(g, h5py.Group):
+            raise StateError(f"{name}: /contact_model is a dataset, expected a group "
+                             "with attributes")
+        ga = dict(g.attrs.items())
+    unknown = sorted(k for k in ga if k not in _MODEL_ATTRS)
+    if unknown:
+        raise StateError(
+            f"{name}: /contact_model has attribute{'s' if len(unknown) > 1 else ''} "
+            f"{', '.join(unknown)} that this version does not know (it knows "
+            f"{', '.join(_MODEL_ATTRS)}); a sub-model or parameter it cannot build "
+            "is refused rather than ignored")
+    subs = {}
+    for key, choices in _MODEL_CHOICES.items():
+        v = ga.get(key)
+        if v is None:
+            subs[key] = getattr(cm, key)
+            continue
+        text = _attr_str(v)
+        if not isinstance(text, str) or text not in choices:
+            raise StateError(f"{name}: attribute {key} of /contact_model is {text!r}: "
+                             f"not a {key} sub-model this version knows "
+                             f"({', '.join(choices)})")
+        subs[key] = text
+    cm = ContactModel(
+        friction=_attr_float(ga, "friction", cm.friction, name, "/contact_model"),
+        damping_ratio=_attr_float(ga, "damping_ratio", cm.damping_ratio, name,
+                                  "/contact_model"),
+        **subs,
+        **{k: _attr_float(ga, k, getattr(cm, k), name, "/contact_model")
+           for k in _MODEL_FLOATS})
+    if np.isnan(cm.tangential_ratio):   # "not set" written as NaN: Mindlin's value
+        cm.tangential_ratio = 0.0
+    return cm
 
-    contacts = Contacts()
-    if _exists(root, "contacts/pairs", name):
-        pairs = _dataset(root, "contacts/pairs", name, required=True, ndim=2, kind="int")
-        nc = len(pairs)
-        if pairs.shape[1] != 2:
-            raise StateError(f"{name}: /contacts/pairs has shape {pairs.shape}, "
-                             f"expected ({nc}, 2)")
-        image = _dataset(root, "contacts/image", name, shape=(nc, dim), kind="int",
-                         where=where)
-        if image is None:
-            # not stored: the nearest image of j for the stored positions
-            if nc and (pairs.min() < 0 or pairs.max() >= n):
-                raise StateError(f"{name}: /contacts/pairs refers to grains outside 0..{n - 1}")
-            d = position[pairs[:, 1]] - position[pairs[:, 0]]
-            image = -np.rint(d / np.diag(cell)).astype(np.int64)
-        tf = _dataset(root, "contacts/tangential_force", name, shape=(nc, dim), where=where)
-        contacts = Contacts(pairs, image, np.zeros((nc, dim)) if tf is None else tf)
-    else:
+
+def _read_contacts(root, name, dim, where, position, cell):
+    """/contacts: pairs, periodic images and tangential forces (the history)."""
+    if not _exists(root, "contacts/pairs", name):
         for other in ("contacts/image", "contacts/tangential_force"):
             if _exists(root, other, name):
                 raise StateError(f"{name}: /{other} is present but /contacts/pairs is missing")
+        return Contacts()
+    n = len(position)
+    pairs = _dataset(root, "contacts/pairs", name, required=True, ndim=2, kind="int")
+    nc = len(pairs)
+    if pairs.shape[1] != 2:
+        raise StateError(f"{name}: /contacts/pairs has shape {pairs.shape}, "
+                         f"expected ({nc}, 2)")
+    image = _dataset(root, "contacts/image", name, shape=(nc, dim), kind="int",
+                     where=where)
+    if image is None:
+        # not stored: the nearest image of j for the stored positions
+        if nc and (pairs.min() < 0 or pairs.max() >= n):
+            raise StateError(f"{name}: /contacts/pairs refers to grains outside 0..{n - 1}")
+        d = position[pairs[:, 1]] - position[pairs[:, 0]]
+        image = -np.rint(d / np.diag(cell)).astype(np.int64)
+    tf = _dataset(root, "contacts/tangential_force", name, shape=(nc, dim), where=where)
+    return Contacts(pairs, image, np.zeros((nc, dim)) if tf is None else tf)
 
-    extras = {}
-    for key, value in attrs.items():
-        if key not in _ROOT_ATTRS:
-            extras[key] = _attr_value(value)
+
+def _read_extras(root, name, attrs):
+    """Every root attribute, dataset and group attribute the format does not name, kept
+    in State.extras (/trajectory and the engine snapshot are read by their own modules)."""
+    extras = {key: _attr_value(value) for key, value in attrs.items()
+              if key not in _ROOT_ATTRS}
 
     def visit(p, obj):
         if isinstance(obj, h5py.Dataset) and p not in _KNOWN:
@@ -250,19 +287,13 @@ def _read_state(root, name):
 
     with h5_errors(name, "the list of items"):
         top = list(root.keys())
-    # /trajectory and the engine snapshot are read by their own modules, never here
     for key in (k for k in top if k not in _SKIP_GROUPS):
         with h5_errors(name, f"/{key}"):
             obj = root[key]
             visit(key, obj)
             if isinstance(obj, h5py.Group):
                 obj.visititems(lambda p, o: visit(f"{key}/{p}", o))
-
-    return State(radius=radius, position=position, cell=cell,
-                 materials=Materials(E, nu, rho), velocity=velocity,
-                 angular_velocity=omega, material=material, fixed=fixed,
-                 contact_model=cm, contacts=contacts, time=float(time), step=step,
-                 extras=extras, dimension=dim)
+    return extras
 
 
 def _exists(root, path, name) -> bool:
