@@ -637,18 +637,65 @@ def _disks_state(path, fmt, a: _Atoms, density, friction, damping_ratio, tangent
     return _validated(state, path, a, f"--format {fmt} --dimension 2")
 
 
+#: the section keywords of a LAMMPS data file
+_DATA_SECTIONS = ("Atoms", "Velocities", "Masses", "Ellipsoids", "Lines", "Triangles",
+                  "Bodies", "Bonds", "Angles", "Dihedrals", "Impropers", "Pair Coeffs",
+                  "PairIJ Coeffs", "Bond Coeffs", "Angle Coeffs", "Dihedral Coeffs",
+                  "Improper Coeffs")
+
+
 def _read_lammps_data(path: Path) -> _Atoms:
     with open(path) as fh:
         lines = fh.read().splitlines()
+    n_atoms, lo, hi, sections = _data_sections(lines, path)
+    if "Atoms" not in sections:
+        raise ExchangeError(f"{path}: no Atoms section")
+    ids, atoms = _data_atoms(sections["Atoms"], n_atoms, path)
+    x = atoms[:, 4:7].copy()
+    if atoms.shape[1] == 10:
+        x += atoms[:, 7:10] * (hi - lo)
+    vel = omega = None
+    if "Velocities" in sections:
+        _, vstart, vrows = sections["Velocities"]
+        v = _table(path, vstart, vrows, (7,), "Velocities (id vx vy vz omegax omegay "
+                   "omegaz)")
+        v = v[np.argsort(v[:, 0], kind="stable")]
+        if len(v) != len(ids) or np.any(v[:, 0].astype(np.int64) != ids):
+            raise ExchangeError(f"{path}: the Velocities section does not list the same "
+                                "atom ids as the Atoms section")
+        vel, omega = v[:, 1:4].copy(), v[:, 4:7].copy()
+    return _Atoms(ids, atoms[:, 1].astype(np.int64), 0.5 * atoms[:, 2], atoms[:, 3].copy(),
+                  x, vel, omega, lo, hi, 0, None)
+
+
+def _data_atoms(section, n_atoms: int, path):
+    """The ids and rows of the Atoms section (atom_style sphere), sorted by id."""
+    style, start, rows = section
+    if style and style.split()[0] != "sphere":
+        raise ExchangeError(f"{path}:{start}: Atoms section is 'atom_style {style}'; only "
+                            "atom_style sphere (id type diameter density x y z) is read")
+    atoms = _table(path, start, rows, (7, 10), "Atoms (id type diameter density x y z "
+                   "[ix iy iz])")
+    if len(atoms) != n_atoms:
+        raise ExchangeError(f"{path}: header says {n_atoms} atoms, the Atoms section "
+                            f"has {len(atoms)} lines")
+    order = np.argsort(atoms[:, 0], kind="stable")
+    atoms = atoms[order]
+    ids = atoms[:, 0].astype(np.int64)
+    if len(np.unique(ids)) != len(ids):
+        raise ExchangeError(f"{path}: duplicate atom ids in the Atoms section")
+    return ids, atoms
+
+
+def _data_sections(lines, path):
+    """The header of a data file (number of atoms, box lo and hi) and its sections, each
+    (comment of its keyword line, first line index, lines)."""
     n_atoms = None
     lo, hi = np.zeros(3), np.zeros(3)
     got_box = [False] * 3
     k = 1  # the first line is a title
     sections = {}
-    keywords = ("Atoms", "Velocities", "Masses", "Ellipsoids", "Lines", "Triangles",
-                "Bodies", "Bonds", "Angles", "Dihedrals", "Impropers", "Pair Coeffs",
-                "PairIJ Coeffs", "Bond Coeffs", "Angle Coeffs", "Dihedral Coeffs",
-                "Improper Coeffs")
+    keywords = _DATA_SECTIONS
     while k < len(lines):
         raw = lines[k]
         line = raw.split("#")[0].strip()
@@ -690,37 +737,7 @@ def _read_lammps_data(path: Path) -> _Atoms:
         raise ExchangeError(f"{path}: no 'N atoms' header line: not a LAMMPS data file")
     if not all(got_box):
         raise ExchangeError(f"{path}: the header lacks xlo xhi / ylo yhi / zlo zhi")
-    if "Atoms" not in sections:
-        raise ExchangeError(f"{path}: no Atoms section")
-    style, start, rows = sections["Atoms"]
-    if style and style.split()[0] != "sphere":
-        raise ExchangeError(f"{path}:{start}: Atoms section is 'atom_style {style}'; only "
-                            "atom_style sphere (id type diameter density x y z) is read")
-    atoms = _table(path, start, rows, (7, 10), "Atoms (id type diameter density x y z "
-                   "[ix iy iz])")
-    if len(atoms) != n_atoms:
-        raise ExchangeError(f"{path}: header says {n_atoms} atoms, the Atoms section "
-                            f"has {len(atoms)} lines")
-    order = np.argsort(atoms[:, 0], kind="stable")
-    atoms = atoms[order]
-    ids = atoms[:, 0].astype(np.int64)
-    if len(np.unique(ids)) != len(ids):
-        raise ExchangeError(f"{path}: duplicate atom ids in the Atoms section")
-    x = atoms[:, 4:7].copy()
-    if atoms.shape[1] == 10:
-        x += atoms[:, 7:10] * (hi - lo)
-    vel = omega = None
-    if "Velocities" in sections:
-        _, vstart, vrows = sections["Velocities"]
-        v = _table(path, vstart, vrows, (7,), "Velocities (id vx vy vz omegax omegay "
-                   "omegaz)")
-        v = v[np.argsort(v[:, 0], kind="stable")]
-        if len(v) != len(ids) or np.any(v[:, 0].astype(np.int64) != ids):
-            raise ExchangeError(f"{path}: the Velocities section does not list the same "
-                                "atom ids as the Atoms section")
-        vel, omega = v[:, 1:4].copy(), v[:, 4:7].copy()
-    return _Atoms(ids, atoms[:, 1].astype(np.int64), 0.5 * atoms[:, 2], atoms[:, 3].copy(),
-                  x, vel, omega, lo, hi, 0, None)
+    return n_atoms, lo, hi, sections
 
 
 def _table(path, start, rows, ncols, what) -> np.ndarray:
@@ -740,12 +757,26 @@ def _table(path, start, rows, ncols, what) -> np.ndarray:
 
 
 def _read_lammps_dump(path: Path, frame: int, dimension: int = 3) -> _Atoms:
-    blocks = []  # (line index of ITEM: TIMESTEP)
     with open(path) as fh:
         lines = fh.read().splitlines()
-    for k, line in enumerate(lines):
-        if line.startswith("ITEM: TIMESTEP"):
-            blocks.append(k)
+    k, end = _dump_frame(lines, path, frame)
+    step, time, lo, hi, cols, data = _parse_dump_frame(lines, k, end, path)
+    c = {name: data[:, j] for j, name in enumerate(cols)}
+    if "id" not in c:
+        raise ExchangeError(f"{path}: the dump has no 'id' column")
+    order = np.argsort(c["id"], kind="stable")
+    c = {name: v[order] for name, v in c.items()}
+    x = _dump_positions(c, lo, hi - lo, path)
+    radius, rho = _dump_radius_density(c, dimension, path)
+    typ = c["type"].astype(np.int64) if "type" in c else np.ones(len(radius), np.int64)
+    return _Atoms(c["id"].astype(np.int64), typ, radius, rho, x,
+                  _columns(c, ("vx", "vy", "vz")), _columns(c, ("omegax", "omegay", "omegaz")),
+                  lo, hi, step, time)
+
+
+def _dump_frame(lines, path, frame: int):
+    """The first line of frame ``frame`` of a dump and the line after it."""
+    blocks = [k for k, line in enumerate(lines) if line.startswith("ITEM: TIMESTEP")]
     if not blocks:
         raise ExchangeError(f"{path}: no 'ITEM: TIMESTEP' line: not a LAMMPS text dump")
     if not -len(blocks) <= frame < len(blocks):
@@ -753,45 +784,28 @@ def _read_lammps_dump(path: Path, frame: int, dimension: int = 3) -> _Atoms:
                             f"{len(blocks)} frames)")
     k = blocks[frame]
     end = blocks[blocks.index(k) + 1] if blocks.index(k) + 1 < len(blocks) else len(lines)
+    return k, end
+
+
+def _parse_dump_frame(lines, k: int, end: int, path):
+    """The items of the frame in lines k..end: step, time, box lo and hi, the names of the
+    atom columns and their values."""
     step, time, n, lo, hi, cols, data = 0, None, None, None, None, None, None
     i = k
     try:
         while i < end:
             line = lines[i]
             if line.startswith("ITEM: TIMESTEP"):
-                step = int(lines[i + 1].split()[0])
-                i += 2
+                step, i = int(lines[i + 1].split()[0]), i + 2
             elif line.startswith("ITEM: TIME"):
-                time = float(lines[i + 1].split()[0])
-                i += 2
+                time, i = float(lines[i + 1].split()[0]), i + 2
             elif line.startswith("ITEM: NUMBER OF ATOMS"):
-                n = int(lines[i + 1].split()[0])
-                i += 2
+                n, i = int(lines[i + 1].split()[0]), i + 2
             elif line.startswith("ITEM: BOX BOUNDS"):
-                flags = line.split()[3:]
-                if "xy" in flags:
-                    raise ExchangeError(f"{path}:{i + 1}: triclinic box: only orthorhombic "
-                                        "cells are supported")
-                if flags[-3:] != ["pp", "pp", "pp"]:
-                    raise ExchangeError(f"{path}:{i + 1}: box bounds {' '.join(flags)}: a "
-                                        "periodic box (pp pp pp) is needed for a state")
-                b = np.array([[float(v) for v in lines[i + 1 + a].split()[:2]]
-                              for a in range(3)])
-                lo, hi = b[:, 0], b[:, 1]
+                lo, hi = _dump_box(lines, i, path)
                 i += 4
             elif line.startswith("ITEM: ATOMS"):
-                cols = line.split()[2:]
-                if n is None:
-                    raise ExchangeError(f"{path}:{i + 1}: ITEM: ATOMS before NUMBER OF "
-                                        "ATOMS")
-                rows = lines[i + 1:i + 1 + n]
-                if len(rows) < n:
-                    raise ExchangeError(f"{path}: frame at line {k + 1} is truncated "
-                                        f"({len(rows)} of {n} atoms)")
-                data = np.loadtxt(rows, ndmin=2)
-                if data.shape[1] != len(cols):
-                    raise ExchangeError(f"{path}:{i + 2}: {data.shape[1]} values per row, "
-                                        f"but {len(cols)} columns are named")
+                cols, data = _dump_atoms(lines, i, n, k, path)
                 i += 1 + n
             else:
                 i += 1
@@ -801,29 +815,63 @@ def _read_lammps_dump(path: Path, frame: int, dimension: int = 3) -> _Atoms:
         raise ExchangeError(f"{path}:{i + 1}: malformed dump ({e})") from None
     if cols is None or lo is None:
         raise ExchangeError(f"{path}: frame at line {k + 1} lacks ITEM: ATOMS or BOX BOUNDS")
-    c = {name: data[:, j] for j, name in enumerate(cols)}
-    if "id" not in c:
-        raise ExchangeError(f"{path}: the dump has no 'id' column")
-    order = np.argsort(c["id"], kind="stable")
-    c = {name: v[order] for name, v in c.items()}
-    L = hi - lo
+    return step, time, lo, hi, cols, data
 
-    def vec(names):
-        return np.stack([c[s] for s in names], axis=1) if all(s in c for s in names) \
-            else None
 
-    x = vec(("xu", "yu", "zu"))
+def _dump_box(lines, i: int, path):
+    """lo, hi of the ITEM: BOX BOUNDS at line i (orthorhombic and periodic)."""
+    flags = lines[i].split()[3:]
+    if "xy" in flags:
+        raise ExchangeError(f"{path}:{i + 1}: triclinic box: only orthorhombic "
+                            "cells are supported")
+    if flags[-3:] != ["pp", "pp", "pp"]:
+        raise ExchangeError(f"{path}:{i + 1}: box bounds {' '.join(flags)}: a "
+                            "periodic box (pp pp pp) is needed for a state")
+    b = np.array([[float(v) for v in lines[i + 1 + a].split()[:2]] for a in range(3)])
+    return b[:, 0], b[:, 1]
+
+
+def _dump_atoms(lines, i: int, n, k: int, path):
+    """The column names and the n rows of the ITEM: ATOMS at line i (frame at line k)."""
+    cols = lines[i].split()[2:]
+    if n is None:
+        raise ExchangeError(f"{path}:{i + 1}: ITEM: ATOMS before NUMBER OF ATOMS")
+    rows = lines[i + 1:i + 1 + n]
+    if len(rows) < n:
+        raise ExchangeError(f"{path}: frame at line {k + 1} is truncated "
+                            f"({len(rows)} of {n} atoms)")
+    data = np.loadtxt(rows, ndmin=2)
+    if data.shape[1] != len(cols):
+        raise ExchangeError(f"{path}:{i + 2}: {data.shape[1]} values per row, "
+                            f"but {len(cols)} columns are named")
+    return cols, data
+
+
+def _columns(c: dict, names):
+    """The columns ``names`` of a dump side by side (None unless all are there)."""
+    return np.stack([c[s] for s in names], axis=1) if all(s in c for s in names) else None
+
+
+def _dump_positions(c: dict, lo, L, path):
+    """Unwrapped positions: xu yu zu, else x y z or scaled xs ys zs plus the images."""
+    x = _columns(c, ("xu", "yu", "zu"))
     if x is None:
-        x = vec(("x", "y", "z"))
+        x = _columns(c, ("x", "y", "z"))
         if x is None:
-            xs = vec(("xs", "ys", "zs"))
+            xs = _columns(c, ("xs", "ys", "zs"))
             if xs is None:
                 raise ExchangeError(f"{path}: no position columns (x y z, xu yu zu or "
                                     "xs ys zs)")
             x = lo + xs * L
-        img = vec(("ix", "iy", "iz"))
+        img = _columns(c, ("ix", "iy", "iz"))
         if img is not None:
             x = x + img * L
+    return x
+
+
+def _dump_radius_density(c: dict, dimension: int, path):
+    """The radii (radius or diameter column) and densities (density, or mass over volume
+    or, in 2D, over area: the LAMMPS convention; None without either)."""
     if "radius" in c:
         radius = c["radius"]
     elif "diameter" in c:
@@ -834,14 +882,10 @@ def _read_lammps_dump(path: Path, frame: int, dimension: int = 3) -> _Atoms:
     if "density" in c:
         rho = c["density"]
     elif "mass" in c:
-        # mass / volume, or mass / area in 2D (the LAMMPS convention)
         rho = c["mass"] / ((4.0 / 3.0) * math.pi * radius ** 3 if dimension == 3
                            else math.pi * radius ** 2)
         # 12 significant digits: the round-off of mass / volume must not split a material
         rho = np.array([float(f"{v:.12g}") for v in rho])
     else:
         rho = None
-    typ = c["type"].astype(np.int64) if "type" in c else np.ones(len(radius), np.int64)
-    return _Atoms(c["id"].astype(np.int64), typ, radius, rho, x,
-                  vec(("vx", "vy", "vz")), vec(("omegax", "omegay", "omegaz")), lo, hi,
-                  step, time)
+    return radius, rho
