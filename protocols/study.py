@@ -191,6 +191,21 @@ def load_spec(path) -> dict:
 
 def check_spec(raw: dict, where: str = "spec") -> dict:
     """Check the sections and keys of a parsed spec and fill in the defaults."""
+    spec = _check_sections(raw, where)
+    if "study" not in spec:
+        raise ProtocolError(f"{where}: the [study] section is required")
+    st = _check_study(spec["study"], where)
+    _section_defaults(spec, st, where)
+    if "triaxial" in spec:
+        _check_triaxial(spec["triaxial"], where)
+    if "fluctuation" in spec:
+        _check_fluctuation(spec, where)
+    return spec
+
+
+def _check_sections(raw: dict, where: str) -> dict:
+    """The known sections and keys of ``raw``, each value of its type, the required keys
+    present."""
     spec = {}
     for sec, val in raw.items():
         if sec not in SECTIONS:
@@ -209,9 +224,11 @@ def check_spec(raw: dict, where: str = "spec") -> dict:
             if k not in out:
                 raise ProtocolError(f"{where}: [{sec}] needs {k!r}")
         spec[sec] = out
-    if "study" not in spec:
-        raise ProtocolError(f"{where}: the [study] section is required")
-    st = spec["study"]
+    return spec
+
+
+def _check_study(st: dict, where: str) -> dict:
+    """[study]: the lists of recipes, pressures and seeds, and its defaults."""
     for k, typ in (("recipes", str), ("pressures", float), ("seeds", int)):
         if not st[k]:
             raise ProtocolError(f"{where}: [study] {k} is empty")
@@ -227,17 +244,25 @@ def check_spec(raw: dict, where: str = "spec") -> dict:
     st["tolerances"] = _tolerances(st["tolerances"], f"{where}: [study] tolerances")
     if st["threads"] < 1:
         raise ProtocolError(f"{where}: [study] threads must be >= 1, got {st['threads']}")
+    return st
+
+
+#: the defaults of the optional sections
+SECTION_DEFAULTS = (
+    ("triaxial", dict(inertial_number=1e-4, row_strain=1e-4)),
+    ("isotropic", dict(factor=math.sqrt(10.0), unload=True, inertial_number=1e-3)),
+    ("oedometric", dict(factor=math.sqrt(10.0), unload=True, inertial_number=1e-3)),
+    ("moduli", dict(geometric=False, tangential=None, levels=True)),
+    ("probes", dict(directions=16, relative_amplitude=1e-3, axis=2, tangential=None)),
+    ("fluctuation", dict(directions=36, relative_amplitude=1e-3, tangential=None,
+                         fit_max=3.0, g_max=3.0)))
+
+
+def _section_defaults(spec: dict, st: dict, where: str) -> None:
+    """The defaults of the sections present (their tolerances and step limits those of
+    [study] unless given)."""
     spec.setdefault("assembly", {})
-    for sec, defaults in (("triaxial", dict(inertial_number=1e-4, row_strain=1e-4)),
-                          ("isotropic", dict(factor=math.sqrt(10.0), unload=True,
-                                             inertial_number=1e-3)),
-                          ("oedometric", dict(factor=math.sqrt(10.0), unload=True,
-                                              inertial_number=1e-3)),
-                          ("moduli", dict(geometric=False, tangential=None, levels=True)),
-                          ("probes", dict(directions=16, relative_amplitude=1e-3, axis=2,
-                                          tangential=None)),
-                          ("fluctuation", dict(directions=36, relative_amplitude=1e-3,
-                                               tangential=None, fit_max=3.0, g_max=3.0))):
+    for sec, defaults in SECTION_DEFAULTS:
         if sec in spec:
             s = spec[sec]
             for k, v in defaults.items():
@@ -246,32 +271,36 @@ def check_spec(raw: dict, where: str = "spec") -> dict:
                 s["tolerances"] = _tolerances(s.get("tolerances", st["tolerances"]),
                                               f"{where}: [{sec}] tolerances")
                 s.setdefault("max_steps", st["max_steps"])
-    if "triaxial" in spec:
-        t = spec["triaxial"]
-        stops = [_typed(v, float, f"{where}: [triaxial] stops") for v in t.get("stops", [])]
-        if stops:
-            if any(b <= a for a, b in zip(stops, stops[1:])):
-                raise ProtocolError(f"{where}: [triaxial] stops must increase, got {stops}")
-            if not 0 < stops[0] or not stops[-1] < t["axial_strain"]:
-                raise ProtocolError(f"{where}: [triaxial] stops must lie in (0, axial_strain"
-                                    f" = {t['axial_strain']:g}), got {stops}")
-            gaps = np.diff([0.0] + stops)
-            if np.any(gaps <= t["row_strain"]):
-                raise ProtocolError(f"{where}: [triaxial] stops must be more than row_strain "
-                                    f"= {t['row_strain']:g} apart (and from 0), got {stops}")
-        t["stops"] = stops
-    if "fluctuation" in spec:
-        f = spec["fluctuation"]
-        if "triaxial" not in spec or not spec["triaxial"]["stops"]:
-            raise ProtocolError(f"{where}: [fluctuation] probes the creep stops of the "
-                                "triaxial test: it needs [triaxial] with stops")
-        for k in ("directions",):
-            if f[k] < 4:
-                raise ProtocolError(f"{where}: [fluctuation] {k} must be >= 4, got {f[k]}")
-        for k in ("relative_amplitude", "fit_max", "g_max"):
-            if not f[k] > 0:
-                raise ProtocolError(f"{where}: [fluctuation] {k} must be > 0, got {f[k]}")
-    return spec
+
+
+def _check_triaxial(t: dict, where: str) -> None:
+    """[triaxial] stops: increasing, inside (0, axial_strain), more than a row apart."""
+    stops = [_typed(v, float, f"{where}: [triaxial] stops") for v in t.get("stops", [])]
+    if stops:
+        if any(b <= a for a, b in zip(stops, stops[1:])):
+            raise ProtocolError(f"{where}: [triaxial] stops must increase, got {stops}")
+        if not 0 < stops[0] or not stops[-1] < t["axial_strain"]:
+            raise ProtocolError(f"{where}: [triaxial] stops must lie in (0, axial_strain"
+                                f" = {t['axial_strain']:g}), got {stops}")
+        gaps = np.diff([0.0] + stops)
+        if np.any(gaps <= t["row_strain"]):
+            raise ProtocolError(f"{where}: [triaxial] stops must be more than row_strain "
+                                f"= {t['row_strain']:g} apart (and from 0), got {stops}")
+    t["stops"] = stops
+
+
+def _check_fluctuation(spec: dict, where: str) -> None:
+    """[fluctuation] probes the creep stops: it needs them, and positive parameters."""
+    f = spec["fluctuation"]
+    if "triaxial" not in spec or not spec["triaxial"]["stops"]:
+        raise ProtocolError(f"{where}: [fluctuation] probes the creep stops of the "
+                            "triaxial test: it needs [triaxial] with stops")
+    for k in ("directions",):
+        if f[k] < 4:
+            raise ProtocolError(f"{where}: [fluctuation] {k} must be >= 4, got {f[k]}")
+    for k in ("relative_amplitude", "fit_max", "g_max"):
+        if not f[k] > 0:
+            raise ProtocolError(f"{where}: [fluctuation] {k} must be > 0, got {f[k]}")
 
 
 def _typed(v, typ, where):
@@ -441,12 +470,41 @@ def run_study(spec: dict, out, workers: int | None = None, scheduler: str | None
     out = Path(out).resolve()
     tasks_dir = out / "tasks"
     tasks_dir.mkdir(parents=True, exist_ok=True)
-    from .study_tasks import check_result, remove_leftovers
+    from .study_tasks import remove_leftovers
     # leftovers of killed runs (their task lock is free); a live run's are kept
     remove_leftovers(tasks_dir, log=log)
     threads = int(threads or spec["study"]["threads"])
     tasks = build_tasks(spec)
-    by = {t.name: t for t in tasks}
+    results = _cached_results(tasks, tasks_dir, log)
+    cached = sorted(results)
+    todo = [t for t in tasks if t.name not in results]
+    log(f"study: {len(tasks)} tasks, {len(cached)} already in {out}, {len(todo)} to run")
+    run = _TaskRun(out, tasks, todo, results, threads, log)
+    if todo:
+        run.run(workers, scheduler, progress)
+    write_outputs(out, spec, tasks, results, run.failures, spec_text)
+    failures = run.failures
+    summary = dict(tasks=len(tasks), cached=cached, computed=sorted(run.computed),
+                   by_other_run=sorted(run.reused),
+                   failed=sorted(n for n, (s, _) in failures.items() if s == "failed"),
+                   skipped=sorted(n for n, (s, _) in failures.items() if s == "skipped"),
+                   errors={n: e for n, (_, e) in failures.items()},
+                   threads=threads, seconds=time.perf_counter() - t0)
+    _write_json(out / "last_run.json", summary)
+    log(f"study: {len(run.computed)} computed, {len(cached)} cached, "
+        + (f"{len(run.reused)} computed by another run, " if run.reused else "")
+        + f"{len(summary['failed'])} "
+        f"failed, {len(summary['skipped'])} skipped in {summary['seconds']:.1f} s; "
+        f"results in {out / 'results.csv'}")
+    for n in summary["failed"]:
+        log(f"study: failed task {n}: {summary['errors'][n]}")
+    return summary
+
+
+def _cached_results(tasks, tasks_dir: Path, log) -> dict:
+    """The results of the tasks already in ``tasks_dir`` (a damaged one is computed
+    again, with a warning)."""
+    from .study_tasks import check_result
     results: dict = {}
     for t in tasks:
         res, problem = check_result(tasks_dir / t.key, t.key)
@@ -455,134 +513,134 @@ def run_study(spec: dict, out, workers: int | None = None, scheduler: str | None
         elif problem is not None:
             log(f"study: warning: cached {t.name} (tasks/{t.key}): {problem}; computing it "
                 "again")
-    cached = sorted(results)
-    reused = []
-    todo = [t for t in tasks if t.name not in results]
-    failures: dict = {}
-    computed = []
-    log(f"study: {len(tasks)} tasks, {len(cached)} already in {out}, {len(todo)} to run")
-    if todo:
-        from distributed import as_completed
+    return results
 
+
+class _TaskRun:
+    """The tasks of a study still to do, run on Dask: each submitted when its inputs are
+    done, a task held by another run asked again later, failures recorded (their
+    dependants skipped), one progress bar."""
+
+    def __init__(self, out: Path, tasks, todo, results: dict, threads: int, log):
+        self.out, self.tasks_dir, self.todo = out, out / "tasks", todo
+        self.by = {t.name: t for t in tasks}
+        self.results, self.threads, self.log = results, threads, log
+        self.failures: dict = {}
+        self.computed: list = []
+        self.reused: list = []
+        self.bar = None
+
+    def run(self, workers, scheduler, progress: bool) -> None:
         from openmm_gran.parallel import dask_client
-
-        from .study_tasks import execute
-
-        bar = None
         if progress:
             from openmm_gran.reporters import progress_bar
-            bar = progress_bar(len(todo), desc="study", unit="task", dynamic_ncols=True)
+            self.bar = progress_bar(len(self.todo), desc="study", unit="task",
+                                    dynamic_ncols=True)
         try:
-            with dask_client(workers, scheduler, threads) as client:
-                log(f"study: Dask scheduler {client.scheduler.address}, "
-                    f"{len(client.scheduler_info()['workers'])} workers")
-                futures, submitted = {}, set()
-                held: dict = {}            # name -> (task, next try): held by another run
-                attempts: dict = {}
-                pending = as_completed()
-
-                def submit(t):
-                    inputs = {r: str(tasks_dir / by[n].key / f)
-                              for r, (n, f) in t.deps.items()}
-                    attempts[t.name] = attempts.get(t.name, 0) + 1
-                    fut = client.submit(execute, t.kind, t.params, inputs,
-                                        str(tasks_dir), t.key, threads,
-                                        key=f"{t.kind}-{t.key}-{attempts[t.name]}",
-                                        pure=False)
-                    futures[fut.key] = t
-                    submitted.add(t.name)
-                    pending.add(fut)
-
-                def submit_ready():
-                    for t in todo:
-                        if t.name in submitted or t.name in failures:
-                            continue
-                        bad = [n for n, _ in t.deps.values() if n in failures]
-                        if bad:
-                            failures[t.name] = ("skipped", f"input {bad[0]} failed")
-                            log(f"study: skipped {t.name}: input {bad[0]} failed")
-                            if bar is not None:
-                                bar.update(1)
-                            continue
-                        if all(n in results for n, _ in t.deps.values()):
-                            submit(t)
-
-                def finished(fut):
-                    t = futures.pop(fut.key)
-                    if fut.status == "error":
-                        exc = fut.exception()
-                        msg = f"{type(exc).__name__}: {exc}"
-                        failures[t.name] = ("failed", msg)
-                        fdir = out / "failures"
-                        fdir.mkdir(exist_ok=True)
-                        tb = "".join(traceback.format_exception(type(exc), exc,
-                                                                fut.traceback()))
-                        tbf = fdir / f"{t.kind}-{t.key}.txt"
-                        tbf.write_text(f"{t.name}\n{tb}")
-                        log(f"study: FAILED {t.name}: {msg} (traceback: {tbf})")
-                    else:
-                        res = fut.result()
-                        if "busy" in res:       # computed now by another run: ask later
-                            if t.name not in announced:
-                                announced.add(t.name)
-                                log(f"study: {t.name} is being computed by another run "
-                                    f"({res['busy']}); its result is taken when done")
-                            held[t.name] = (t, time.monotonic() + HELD_POLL)
-                            fut.release()
-                            return
-                        results[t.name] = res
-                        if res.get("reused"):
-                            reused.append(t.name)
-                            if bar is None:
-                                log(f"study: done {t.name} by another run ({res['reused']})")
-                        else:
-                            computed.append(t.name)
-                            if bar is None:
-                                log(f"study: done {t.name} ({res['seconds']:.1f} s)")
-                    if bar is not None:
-                        bar.update(1)
-                        bar.set_postfix_str(t.name, refresh=False)
-                    fut.release()
-
-                announced: set = set()
-                submit_ready()
-                while futures or held:
-                    got = pending.next_batch(block=False) if pending.has_ready() else []
-                    for fut in got:
-                        finished(fut)
-                    now = time.monotonic()
-                    for name, (t, when) in list(held.items()):
-                        if when <= now:         # finished by the other run, or free now
-                            del held[name]
-                            submit(t)
-                    if got:
-                        submit_ready()
-                    else:
-                        time.sleep(0.05)
+            with dask_client(workers, scheduler, self.threads) as client:
+                self.log(f"study: Dask scheduler {client.scheduler.address}, "
+                         f"{len(client.scheduler_info()['workers'])} workers")
+                self._loop(client)
         except KeyboardInterrupt:
-            if bar is not None:
-                bar.close()
-            raise Interrupted(f"{len(computed)} tasks finished by this run are kept in "
-                              f"{tasks_dir}; run the same command again to continue "
-                              "(the tasks in progress are computed again)") from None
-        if bar is not None:
-            bar.close()
-    write_outputs(out, spec, tasks, results, failures, spec_text)
-    summary = dict(tasks=len(tasks), cached=cached, computed=sorted(computed),
-                   by_other_run=sorted(reused),
-                   failed=sorted(n for n, (s, _) in failures.items() if s == "failed"),
-                   skipped=sorted(n for n, (s, _) in failures.items() if s == "skipped"),
-                   errors={n: e for n, (_, e) in failures.items()},
-                   threads=threads, seconds=time.perf_counter() - t0)
-    _write_json(out / "last_run.json", summary)
-    log(f"study: {len(computed)} computed, {len(cached)} cached, "
-        + (f"{len(reused)} computed by another run, " if reused else "")
-        + f"{len(summary['failed'])} "
-        f"failed, {len(summary['skipped'])} skipped in {summary['seconds']:.1f} s; "
-        f"results in {out / 'results.csv'}")
-    for n in summary["failed"]:
-        log(f"study: failed task {n}: {summary['errors'][n]}")
-    return summary
+            if self.bar is not None:
+                self.bar.close()
+            raise Interrupted(f"{len(self.computed)} tasks finished by this run are kept "
+                              f"in {self.tasks_dir}; run the same command again to "
+                              "continue (the tasks in progress are computed again)") from None
+        if self.bar is not None:
+            self.bar.close()
+
+    def _loop(self, client) -> None:
+        from distributed import as_completed
+        self.client = client
+        self.futures, self.submitted = {}, set()
+        self.held: dict = {}            # name -> (task, next try): held by another run
+        self.attempts: dict = {}
+        self.announced: set = set()
+        self.pending = as_completed()
+        self._submit_ready()
+        while self.futures or self.held:
+            got = self.pending.next_batch(block=False) if self.pending.has_ready() else []
+            for fut in got:
+                self._finished(fut)
+            now = time.monotonic()
+            for name, (t, when) in list(self.held.items()):
+                if when <= now:         # finished by the other run, or free now
+                    del self.held[name]
+                    self._submit(t)
+            if got:
+                self._submit_ready()
+            else:
+                time.sleep(0.05)
+
+    def _submit(self, t) -> None:
+        from .study_tasks import execute
+        inputs = {r: str(self.tasks_dir / self.by[n].key / f)
+                  for r, (n, f) in t.deps.items()}
+        self.attempts[t.name] = self.attempts.get(t.name, 0) + 1
+        fut = self.client.submit(execute, t.kind, t.params, inputs, str(self.tasks_dir),
+                                 t.key, self.threads,
+                                 key=f"{t.kind}-{t.key}-{self.attempts[t.name]}",
+                                 pure=False)
+        self.futures[fut.key] = t
+        self.submitted.add(t.name)
+        self.pending.add(fut)
+
+    def _submit_ready(self) -> None:
+        for t in self.todo:
+            if t.name in self.submitted or t.name in self.failures:
+                continue
+            bad = [n for n, _ in t.deps.values() if n in self.failures]
+            if bad:
+                self.failures[t.name] = ("skipped", f"input {bad[0]} failed")
+                self.log(f"study: skipped {t.name}: input {bad[0]} failed")
+                if self.bar is not None:
+                    self.bar.update(1)
+                continue
+            if all(n in self.results for n, _ in t.deps.values()):
+                self._submit(t)
+
+    def _finished(self, fut) -> None:
+        t = self.futures.pop(fut.key)
+        if fut.status == "error":
+            self._failed(t, fut)
+        else:
+            res = fut.result()
+            if "busy" in res:       # computed now by another run: ask later
+                if t.name not in self.announced:
+                    self.announced.add(t.name)
+                    self.log(f"study: {t.name} is being computed by another run "
+                             f"({res['busy']}); its result is taken when done")
+                self.held[t.name] = (t, time.monotonic() + HELD_POLL)
+                fut.release()
+                return
+            self._done(t, res)
+        if self.bar is not None:
+            self.bar.update(1)
+            self.bar.set_postfix_str(t.name, refresh=False)
+        fut.release()
+
+    def _failed(self, t, fut) -> None:
+        exc = fut.exception()
+        msg = f"{type(exc).__name__}: {exc}"
+        self.failures[t.name] = ("failed", msg)
+        fdir = self.out / "failures"
+        fdir.mkdir(exist_ok=True)
+        tb = "".join(traceback.format_exception(type(exc), exc, fut.traceback()))
+        tbf = fdir / f"{t.kind}-{t.key}.txt"
+        tbf.write_text(f"{t.name}\n{tb}")
+        self.log(f"study: FAILED {t.name}: {msg} (traceback: {tbf})")
+
+    def _done(self, t, res: dict) -> None:
+        self.results[t.name] = res
+        if res.get("reused"):
+            self.reused.append(t.name)
+            if self.bar is None:
+                self.log(f"study: done {t.name} by another run ({res['reused']})")
+        else:
+            self.computed.append(t.name)
+            if self.bar is None:
+                self.log(f"study: done {t.name} ({res['seconds']:.1f} s)")
 
 
 def _write_json(path: Path, obj) -> None:
