@@ -25,16 +25,31 @@ resumption, the engine continues from the bit-exact snapshot of :mod:`openmm_gra
 stored in state.h5 (candidate list in its order, unwrapped positions, forces, servo
 integral), so that its neighbour-list rebuilds fall at the same steps and the trajectory
 equals the uninterrupted run's to the last bit on a deterministic backend.
+
+The protocols (``python -m protocols.assemble``, ``protocols.triaxial``) keep one file
+``OUT.checkpoint.h5`` instead (:class:`StateCheckpoint`, FORMATS §2b): a state file with
+the bit-exact engine snapshot, the command's parameters (group ``/checkpoint_params``), the
+engine platform (root attribute ``checkpoint_platform``) and the driver's progress. That
+progress is a typed record, a dataclass per driver (``RunProgress`` here,
+``AssemblyProgress``, ``TriaxialProgress``, ``StressControlledProgress`` in the
+protocols), written and read back generically from its fields (:func:`progress_extras`,
+:func:`read_progress`): each field under the key its metadata names (:func:`stored`; by
+default ``checkpoint_<field>``), so that the files written before the records existed
+resume unchanged. Both kinds of checkpoint are written by :func:`commit_state`, timed by
+:class:`Interval`, and compare their parameters with :func:`differences`.
 """
 from __future__ import annotations
 
+import dataclasses
 import fcntl
 import hashlib
 import math
 import os
 import shutil
 import time
+import typing
 import uuid
+from dataclasses import dataclass
 from pathlib import Path
 
 import h5py
@@ -70,6 +85,183 @@ def file_sha256(path) -> str:
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
+
+
+# ------------------------------------------------------------------ progress records
+#: the key of a progress field whose metadata names none
+PREFIX = "checkpoint_"
+
+
+def stored(default=dataclasses.MISSING, *, key: str | None = None,
+           missing=dataclasses.MISSING, none=None, dump=None, load=None,
+           default_factory=dataclasses.MISSING):
+    """A field of a progress record, with how the checkpoint stores it: under ``key``
+    (default ``checkpoint_<name>``); ``missing``: the value read when the file has no such
+    key (default: the field's default); ``none``: the value that stands for None in the
+    file (e.g. 0.0 for "no time step yet"); ``dump``/``load``: conversions of a value that
+    is not a number, a string, a bool or an array (e.g. table rows)."""
+    meta = {"key": key, "missing": missing, "none": none, "dump": dump, "load": load}
+    return dataclasses.field(default=default, default_factory=default_factory,
+                             metadata=meta)
+
+
+def not_stored(default=None):
+    """A field of a progress record that the checkpoint does not store (e.g. the running
+    Simulation)."""
+    return dataclasses.field(default=default, metadata={"stored": False})
+
+
+def _stored_fields(cls):
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        if f.metadata.get("stored", True):
+            yield f, f.metadata.get("key") or PREFIX + f.name, _base_type(hints[f.name])
+
+
+def _base_type(hint):
+    """float for ``float | None``, np.ndarray for ``np.ndarray | None`` ..."""
+    args = [a for a in typing.get_args(hint) if a is not type(None)]
+    return args[0] if typing.get_origin(hint) in (typing.Union, _UnionType) and \
+        len(args) == 1 else hint
+
+
+_UnionType = type(int | None)
+
+
+def progress_keys(cls) -> tuple:
+    """The keys of the state extras a progress record class writes."""
+    return tuple(key for _, key, _ in _stored_fields(cls))
+
+
+def progress_extras(record) -> dict:
+    """The state-extras items of a progress record (module doc): bools as 0/1, None as the
+    field's ``none`` value (omitted if it has none), arrays as float arrays."""
+    out = {}
+    for f, key, kind in _stored_fields(type(record)):
+        v, m = getattr(record, f.name), f.metadata
+        if m.get("dump") is not None:
+            v = m["dump"](v)
+        elif v is None:
+            v = m.get("none")
+        elif kind in (bool, int):
+            v = int(v)
+        elif kind in (float, str):
+            v = kind(v)
+        elif kind is np.ndarray:
+            v = np.asarray(v, float)
+        if v is not None:
+            out[key] = v
+    return out
+
+
+def read_progress(cls, extras: dict, pop: bool = True, **given):
+    """The progress record of class ``cls`` stored in ``extras`` (its keys removed with
+    ``pop``); ``given``: fields not read from the file."""
+    values = {}
+    for f, key, kind in _stored_fields(cls):
+        m = f.metadata
+        if key not in extras:
+            miss = m.get("missing", dataclasses.MISSING)
+            if miss is not dataclasses.MISSING:
+                values[f.name] = miss
+            continue
+        v = extras.pop(key) if pop else extras[key]
+        if m.get("load") is not None:
+            v = m["load"](v)
+        elif kind is bool:
+            v = bool(int(v))
+        elif kind in (int, float, str):
+            v = kind(v.decode() if isinstance(v, bytes) else v)
+        elif kind is np.ndarray:
+            v = np.asarray(v, float)
+        none = m.get("none")
+        values[f.name] = None if none is not None and not isinstance(v, np.ndarray) \
+            and v == none else v
+    values.update(given)
+    return cls(**values)
+
+
+@dataclass
+class RunProgress:
+    """Where a ``gran run`` is, as its checkpoint's ``/checkpoint`` attributes store it:
+    the steps done, the frames and segments committed, the Unix time it was written."""
+
+    done: int = stored(0, key="done")
+    frames: int = stored(0, key="frames")
+    segments: int = stored(0, key="segments")
+    written: float = stored(0.0, key="written")
+
+
+# ------------------------------------------------------------------ shared pieces
+def commit_state(path, state, sim=None, group: str | None = None,
+                 attrs: dict | None = None) -> None:
+    """Write the checkpoint file ``path`` kill-safe (temporary file, fsync, rename, fsync
+    of the directory): ``state``, the bit-exact engine snapshot of ``sim`` when given, and
+    ``attrs`` as the attributes of the group ``group`` (None values as NaN)."""
+    with atomic_h5(path, overwrite=True, durable=True) as f:
+        write_state(f, state)
+        if sim is not None:
+            write_snapshot(f, sim)
+        if group is not None:
+            g = f.create_group(group)
+            for k, v in (attrs or {}).items():
+                g.attrs[k] = np.nan if v is None else v
+
+
+class Interval:
+    """Wall-clock cadence of a checkpoint: :meth:`due` when ``seconds`` have passed since
+    the start or the last :meth:`mark`."""
+
+    def __init__(self, seconds: float):
+        self.seconds = float(seconds)
+        self._last = time.monotonic()
+
+    def due(self) -> bool:
+        return time.monotonic() - self._last >= self.seconds
+
+    def mark(self) -> None:
+        self._last = time.monotonic()
+
+
+def show(v) -> str:
+    """A parameter value as a message shows it."""
+    if v is None:
+        return "(absent)"
+    if isinstance(v, bytes):
+        v = v.decode()
+    a = np.asarray(v)
+    return str(a.tolist()) if a.ndim else repr(a.item() if a.dtype != object else v)
+
+
+def _same(a, b) -> bool:
+    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
+        return True
+    if a is None or b is None:
+        return a is None and b is None
+    return np.shape(a) == np.shape(b) and bool(np.all(np.asarray(a) == np.asarray(b)))
+
+
+def differences(saved: dict, current: dict, keys=None, label=None, shown=None) -> list:
+    """``"name: A at the checkpoint, B now"`` for each parameter of ``keys`` (default:
+    all of both) that differs; ``label(key)`` names it, ``shown(key, value)`` shows it."""
+    label = label or (lambda k: k)
+    shown = shown or (lambda k, v: show(v))
+    keys = sorted(set(saved) | set(current)) if keys is None else keys
+    return [f"{label(k)}: {shown(k, saved.get(k))} at the checkpoint, "
+            f"{shown(k, current.get(k))} now"
+            for k in keys if not _same(saved.get(k), current.get(k))]
+
+
+def _shown_run_param(key, v) -> str:
+    """A ``gran run`` parameter as its --resume refusal shows it."""
+    if key == "dt_requested":
+        return "the default" if v is None or (isinstance(v, float) and math.isnan(v)) \
+            else f"{v!r} s"
+    if key == "contacts":
+        return "contacts kept" if v else "--no-contacts"
+    if key == "input_sha256":
+        return f"sha256 {str(v)[:12]}..."
+    return f"{v}"
 
 
 class RunCheckpoint:
@@ -125,25 +317,7 @@ class RunCheckpoint:
 
     def mismatches(self, saved: dict, current: dict) -> list[str]:
         """Human-readable differences of the parameters that must agree to resume."""
-        out = []
-        for key, label in COMPATIBLE.items():
-            a, b = saved.get(key), current.get(key)
-            if isinstance(a, float) and isinstance(b, float) and math.isnan(a) \
-                    and math.isnan(b):
-                continue
-            if a != b:
-                if key == "dt_requested":
-                    a = "the default" if a is None or (isinstance(a, float) and
-                                                       math.isnan(a)) else f"{a!r} s"
-                    b = "the default" if b is None or (isinstance(b, float) and
-                                                       math.isnan(b)) else f"{b!r} s"
-                elif key == "contacts":
-                    a, b = ("contacts kept" if a else "--no-contacts",
-                            "contacts kept" if b else "--no-contacts")
-                elif key == "input_sha256":
-                    a, b = f"sha256 {str(a)[:12]}...", f"sha256 {str(b)[:12]}..."
-                out.append(f"{label}: {a} at the checkpoint, {b} now")
-        return out
+        return differences(saved, current, COMPATIBLE, COMPATIBLE.get, _shown_run_param)
 
     # -------------------------------------------------------------- locking
     def lock(self) -> None:
@@ -188,16 +362,9 @@ class RunCheckpoint:
                 copy_frames(group, w, self.frames, nf)
             self.segments += 1
             self.frames = nf
-        with atomic_h5(self.state_path, overwrite=True, durable=True) as f:
-            write_state(f, state)
-            write_snapshot(f, sim)
-            g = f.create_group("checkpoint")
-            for k, v in self.params.items():
-                g.attrs[k] = np.nan if v is None else v
-            g.attrs["done"] = np.int64(done)
-            g.attrs["frames"] = np.int64(self.frames)
-            g.attrs["segments"] = np.int64(self.segments)
-            g.attrs["written"] = float(time.time())
+        progress = RunProgress(int(done), self.frames, self.segments, float(time.time()))
+        commit_state(self.state_path, state, sim, "checkpoint",
+                     dict(self.params, **progress_extras(progress)))
 
     # -------------------------------------------------------------- resuming
     def resume(self, log=None):
@@ -208,8 +375,8 @@ class RunCheckpoint:
         p = self.read_params()
         for name in ("state.h5",):
             remove_stale_temporaries(self.dir / name, log)
-        self.segments = int(p["segments"])
-        self.frames = int(p["frames"])
+        progress = read_progress(RunProgress, dict(p))
+        self.segments, self.frames = progress.segments, progress.frames
         for seg in sorted(self.dir.glob("frames-*.h5")):
             try:
                 k = int(seg.stem.split("-")[1])
@@ -233,8 +400,7 @@ class RunCheckpoint:
         state.extras.pop("checkpoint", None)
         p = {k: (None if isinstance(v, float) and math.isnan(v) and k == "dt_requested"
                  else v) for k, v in p.items()}
-        self.params = {k: v for k, v in p.items()
-                       if k not in ("done", "frames", "segments", "written")}
+        self.params = {k: v for k, v in p.items() if k not in progress_keys(RunProgress)}
         return state, p
 
     def restore_engine(self, sim) -> None:
@@ -257,3 +423,108 @@ class RunCheckpoint:
         self.unlock()
         shutil.rmtree(self.dir, ignore_errors=True)
         fsync_path(self.dir.parent if str(self.dir.parent) else ".")
+
+
+# ------------------------------------------------------------------ the protocols' file
+def checkpoint_file(out) -> Path:
+    """``OUT.checkpoint.h5`` for ``OUT.h5``: the protocols' checkpoint (module doc)."""
+    out = Path(out)
+    name = out.name[:-3] if out.name.endswith(".h5") else out.name
+    return out.with_name(name + ".checkpoint.h5")
+
+
+def param_attr(v):
+    if isinstance(v, (bool, np.bool_)):
+        return int(v)
+    if isinstance(v, (list, tuple)):
+        return np.asarray(v, float)
+    return v
+
+
+class StateCheckpoint:
+    """A state file next to the output, rewritten every ``interval`` seconds of wall
+    time (and on demand), from which ``--resume`` continues. The progress stored with it
+    is a progress record (a dataclass of :func:`stored` fields), a dict of state extras,
+    or a callable returning either. Removed when the run completes.
+
+    Each write goes to a temporary file that is fsynced and renamed into place
+    (:func:`commit_state`), so that after a kill at any instant (SIGKILL included) the
+    file holds the last complete checkpoint. ``params`` (a dict of the command's
+    parameters: numbers, strings, lists of numbers) are stored in the group
+    ``/checkpoint_params`` and :meth:`load` refuses a checkpoint made with other ones;
+    the engine platform that ran it is stored too (:meth:`check_platform`). Refusals
+    raise ``error`` (a subclass may name its own exception)."""
+
+    error = CheckpointError
+
+    def __init__(self, out, interval: float = 60.0, enabled: bool = True,
+                 params: dict | None = None):
+        self.path = checkpoint_file(out)
+        self.interval = float(interval)
+        self.enabled = enabled
+        self.params = {k: param_attr(v) for k, v in (params or {}).items()
+                       if v is not None}
+        self._clock = Interval(self.interval)
+        self.written = 0
+        self.loaded_platform = None
+
+    def __call__(self, sim, progress=None, force: bool = False) -> None:
+        """Write the checkpoint of ``sim`` with ``progress`` if ``force`` or due."""
+        if not self.enabled or not (force or self._clock.due()):
+            return
+        state = sim.state()
+        state.extras["checkpoint_platform"] = str(sim.platform)
+        self.save(state, progress, sim=sim)
+
+    def save(self, state, progress=None, sim=None) -> None:
+        """Write ``state`` (with ``progress``); with ``sim``, also the bit-exact engine
+        snapshot of the Simulation it is the state of (openmm_gran.snapshot)."""
+        if not self.enabled:
+            return
+        progress = progress() if callable(progress) else progress
+        if dataclasses.is_dataclass(progress):
+            progress = progress_extras(progress)
+        state.extras.update(progress or {})
+        if self.params:
+            state.extras["checkpoint_params"] = dict(self.params)
+        state.validate()
+        commit_state(self.path, state, sim)
+        self._clock.mark()
+        self.written += 1
+
+    def restore(self, sim, log=None) -> None:
+        """Continue ``sim``, just made from the loaded checkpoint state, with the exact
+        engine data of the checkpoint when it has them (a checkpoint written between
+        stages holds a state only, from which the uninterrupted run also made a new
+        Simulation)."""
+        from .snapshot import has_snapshot
+        self.check_platform(sim)
+        if has_snapshot(self.path):
+            restore_snapshot(sim, self.path)
+
+    def load(self):
+        """The state of the checkpoint, its parameters checked against ``params``."""
+        from .io import load_state
+        if not self.path.exists():
+            raise self.error(f"{self.path}: no checkpoint to resume from")
+        state = load_state(self.path)
+        saved = state.extras.pop("checkpoint_params", None) or {}
+        problems = differences(saved, self.params) if self.params else []
+        if problems:
+            raise self.error(f"{self.path}: cannot resume with other parameters: "
+                             + "; ".join(problems) + ". Rerun the original command "
+                             "with --resume, or pass --overwrite to start afresh")
+        self.loaded_platform = state.extras.pop("checkpoint_platform", None)
+        return state
+
+    def check_platform(self, sim) -> None:
+        """Refuse to continue a checkpoint on another engine platform than the one that
+        wrote it (the round-off, hence the trajectory, would differ)."""
+        if self.loaded_platform is not None and str(self.loaded_platform) != sim.platform:
+            raise self.error(f"{self.path}: the checkpoint was computed on "
+                             f"{self.loaded_platform}, this run would use {sim.platform}; "
+                             f"pass --platform {self.loaded_platform} to resume it")
+
+    def remove(self) -> None:
+        if self.path.exists():
+            self.path.unlink()

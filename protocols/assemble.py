@@ -94,6 +94,7 @@ OUT.h5 is never replaced without --overwrite.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import sys
 from dataclasses import dataclass, field
@@ -101,6 +102,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from openmm_gran.cell import Loading
+from openmm_gran.checkpoint import (not_stored, progress_extras, progress_keys, read_progress,
+                                    stored)
 from openmm_gran.io import save_state
 from openmm_gran.packing import granular_gas, granular_gas_2d
 from openmm_gran.state import ContactModel, Materials
@@ -323,33 +326,27 @@ def recipe_stages(spec: AssemblySpec) -> list:
                            sets_dt=True, checkpoint_first=True)]
 
 
-#: the keys of an assembly's progress in its checkpoint's state extras
-_PROGRESS_KEYS = ("checkpoint_stage", "checkpoint_recipe", "checkpoint_dt",
-                  "checkpoint_agitate_start", "checkpoint_anchor", "assemble/table")
-
-
 @dataclass
 class AssemblyProgress:
-    """Where an assembly is, as its checkpoint stores it (state extras ``checkpoint_*``):
-    the stage, the recipe, the time step, the first step of the agitation, the step the
-    equilibrium tests of the stage count from, and the table rows so far."""
+    """Where an assembly is, as its checkpoint stores it (state extras ``checkpoint_*``,
+    written and read by openmm_gran.checkpoint from the fields): the stage, the recipe,
+    the time step, the first step of the agitation, the step the equilibrium tests of the
+    stage count from; the table rows so far go with it (``assemble/table``)."""
 
-    stage: str
-    recipe: str
-    dt: float | None = None
-    agitate_start: int = 0
-    sim: object = None          # the Simulation of the running stage (not stored)
+    stage: str = stored()
+    recipe: str = stored()
+    dt: float | None = stored(None, none=0.0)
+    agitate_start: int = stored(0, missing=None)    # absent: the checkpoint's step
+    anchor: int = stored(-1)
+    sim: object = not_stored()  # the Simulation of the running stage
 
     def extras(self, table) -> dict:
         sim = self.sim
-        ex = {"checkpoint_stage": self.stage, "checkpoint_recipe": self.recipe,
-              "checkpoint_dt": float(self.dt or 0.0),
-              "checkpoint_agitate_start": int(self.agitate_start),
-              # the step the equilibrium tests of the stage count from (common.equilibrate)
-              "checkpoint_anchor": int(getattr(sim, "equilibrate_anchor", -1)
-                                       if sim is not None else -1)}
+        # the step the equilibrium tests of the stage count from (common.equilibrate)
+        anchor = int(getattr(sim, "equilibrate_anchor", -1) if sim is not None else -1)
+        ex = progress_extras(dataclasses.replace(self, anchor=anchor))
         if table is not None:
-            ex["assemble/table"] = np.asarray(table, float).reshape(-1, 7)
+            ex[TABLE_KEY] = np.asarray(table, float).reshape(-1, 7)
         return ex
 
     @classmethod
@@ -363,17 +360,20 @@ class AssemblyProgress:
         old = state.extras.get("checkpoint_recipe")
         if old is not None and str(old) != recipe:
             raise ProtocolError(f"{path}: checkpoint of recipe {old}, not {recipe}")
-        agitated = int(state.step) - int(state.extras.get("checkpoint_agitate_start",
-                                                          state.step))
+        rows = state.extras.pop(TABLE_KEY, np.zeros((0, 7)))
         if table is not None:
-            t = np.asarray(state.extras.get("assemble/table", np.zeros((0, 7))), float)
-            table[:] = [list(r) for r in t.reshape(-1, 7)]
-        anchor = int(state.extras.get("checkpoint_anchor", -1))
-        progress = cls(stage, recipe, float(state.extras.get("checkpoint_dt", 0.0)) or None,
-                       state.step - agitated)
-        for k in _PROGRESS_KEYS:
-            state.extras.pop(k, None)
+            table[:] = [list(r) for r in np.asarray(rows, float).reshape(-1, 7)]
+        progress = read_progress(cls, state.extras, recipe=recipe)
+        if progress.agitate_start is None:
+            progress.agitate_start = int(state.step)
+        anchor, progress.anchor = progress.anchor, -1
         return progress, anchor
+
+
+#: the table rows of an assembly in its checkpoint's state extras
+TABLE_KEY = "assemble/table"
+#: the keys of an assembly's progress in its checkpoint's state extras
+_PROGRESS_KEYS = progress_keys(AssemblyProgress) + (TABLE_KEY,)
 
 
 class StageRunner:

@@ -13,7 +13,8 @@
   [Roux-review] Fig. 24) and states that record it;
 * :class:`Perturbation` / :func:`perturb`: repeated random force perturbations of all
   grains (``--perturb-amplitude``, [Roux-lectures-2] creep in regime II), applied as impulses;
-* :class:`Checkpoint`: the interruption-safe checkpoint file next to an output;
+* :class:`Checkpoint`: the interruption-safe checkpoint file next to an output
+  (:class:`openmm_gran.checkpoint.StateCheckpoint`);
 * :func:`run_cli`: error handling of the commands (one-line message on stderr, exit 2;
   Ctrl-C/SIGTERM: exit 130 after the last checkpoint was written).
 """
@@ -24,14 +25,14 @@ import os
 import signal
 import sys
 import threading
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from openmm_gran import measures
-from openmm_gran.io import check_writable, load_state
+from openmm_gran.checkpoint import StateCheckpoint, param_attr
+from openmm_gran.io import check_writable
 from openmm_gran.state import Materials, StateError
 
 DIAMETER = 1e-3          # m
@@ -157,12 +158,7 @@ def annotate(state, protocol: dict, inertial_number: float | None = None) -> dic
     return m
 
 
-def _attr(v):
-    if isinstance(v, (bool, np.bool_)):
-        return int(v)
-    if isinstance(v, (list, tuple)):
-        return np.asarray(v, float)
-    return v
+_attr = param_attr   # a parameter as an HDF5 attribute (bools 0/1, lists as arrays)
 
 
 def stress_unit(dimension: int = 3) -> str:
@@ -418,115 +414,11 @@ def with_contact_model(state, friction: float, damping: float | None = None, **m
 
 
 # ------------------------------------------------------------------ files
-def checkpoint_path(out) -> Path:
-    out = Path(out)
-    name = out.name[:-3] if out.name.endswith(".h5") else out.name
-    return out.with_name(name + ".checkpoint.h5")
+class Checkpoint(StateCheckpoint):
+    """The protocols' checkpoint file ``OUT.checkpoint.h5``
+    (:class:`openmm_gran.checkpoint.StateCheckpoint`), refusing with ProtocolError."""
 
-
-class Checkpoint:
-    """A state file next to the output, rewritten every ``interval`` seconds of wall
-    time (and on demand), from which ``--resume`` continues. ``extras`` (a dict, or a
-    callable returning one) are stored with it: the protocol stage and what is needed to
-    continue. Removed when the protocol completes.
-
-    Each write goes to a temporary file that is fsynced and renamed into place
-    (io.atomic_h5 durable), so that after a kill at any instant (SIGKILL included) the
-    file holds the last complete checkpoint. ``params`` (a dict of the command's
-    parameters: numbers, strings, lists of numbers) are stored in the group
-    ``/checkpoint_params`` and :meth:`load` refuses a checkpoint made with other ones;
-    the engine platform that ran it is stored too (:meth:`check_platform`)."""
-
-    def __init__(self, out, interval: float = 60.0, enabled: bool = True,
-                 params: dict | None = None):
-        self.path = checkpoint_path(out)
-        self.interval = float(interval)
-        self.enabled = enabled
-        self.params = {k: _attr(v) for k, v in (params or {}).items() if v is not None}
-        self._last = time.monotonic()
-        self.written = 0
-        self.loaded_platform = None
-
-    def __call__(self, sim, extras=None, force: bool = False) -> None:
-        if not self.enabled:
-            return
-        if not force and time.monotonic() - self._last < self.interval:
-            return
-        state = sim.state()
-        state.extras["checkpoint_platform"] = str(sim.platform)
-        self.save(state, extras, sim=sim)
-
-    def save(self, state, extras=None, sim=None) -> None:
-        """Write ``state`` (with ``extras``); with ``sim``, also the bit-exact engine
-        snapshot of the Simulation it is the state of (openmm_gran.snapshot)."""
-        if not self.enabled:
-            return
-        from openmm_gran.io import atomic_h5, write_state
-        from openmm_gran.snapshot import write_snapshot
-        extras = extras() if callable(extras) else (extras or {})
-        for k, v in extras.items():
-            state.extras[k] = v
-        if self.params:
-            state.extras["checkpoint_params"] = dict(self.params)
-        state.validate()
-        with atomic_h5(self.path, overwrite=True, durable=True) as f:
-            write_state(f, state)
-            if sim is not None:
-                write_snapshot(f, sim)
-        self._last = time.monotonic()
-        self.written += 1
-
-    def restore(self, sim, log=None) -> None:
-        """Continue ``sim``, just made from the loaded checkpoint state, with the exact
-        engine data of the checkpoint when it has them (a checkpoint written between
-        stages holds a state only, from which the uninterrupted run also made a new
-        Simulation)."""
-        from openmm_gran.snapshot import has_snapshot, restore_snapshot
-        self.check_platform(sim)
-        if has_snapshot(self.path):
-            restore_snapshot(sim, self.path)
-
-    def load(self):
-        if not self.path.exists():
-            raise ProtocolError(f"{self.path}: no checkpoint to resume from")
-        state = load_state(self.path)
-        saved = state.extras.pop("checkpoint_params", None) or {}
-        if self.params:
-            problems = []
-            for k in sorted(set(saved) | set(self.params)):
-                a, b = saved.get(k), self.params.get(k)
-                same = (a is None and b is None) or (
-                    a is not None and b is not None and np.shape(a) == np.shape(b)
-                    and np.all(np.asarray(a) == np.asarray(b)))
-                if not same:
-                    problems.append(f"{k}: {_show(a)} at the checkpoint, {_show(b)} now")
-            if problems:
-                raise ProtocolError(f"{self.path}: cannot resume with other parameters: "
-                                    + "; ".join(problems) + ". Rerun the original command "
-                                    "with --resume, or pass --overwrite to start afresh")
-        self.loaded_platform = state.extras.pop("checkpoint_platform", None)
-        return state
-
-    def check_platform(self, sim) -> None:
-        """Refuse to continue a checkpoint on another engine platform than the one that
-        wrote it (the round-off, hence the trajectory, would differ)."""
-        if self.loaded_platform is not None and str(self.loaded_platform) != sim.platform:
-            raise ProtocolError(f"{self.path}: the checkpoint was computed on "
-                                f"{self.loaded_platform}, this run would use {sim.platform}; "
-                                f"pass --platform {self.loaded_platform} to resume it")
-
-    def remove(self) -> None:
-        if self.path.exists():
-            self.path.unlink()
-
-
-def _show(v) -> str:
-    if v is None:
-        return "(absent)"
-    if isinstance(v, bytes):
-        v = v.decode()
-    a = np.asarray(v)
-    return str(a.tolist()) if a.ndim else repr(a.item() if a.dtype != object else v)
+    error = ProtocolError
 
 
 def check_outputs(paths, overwrite: bool, resume: bool = False, checkpoint=None,

@@ -70,14 +70,15 @@ import argparse
 import dataclasses
 import math
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from openmm_gran.cell import Loading
 from openmm_gran.io import load_state, save_state
-from openmm_gran.checkpoint import file_sha256
+from openmm_gran.checkpoint import (file_sha256, progress_extras, progress_keys,
+                                    read_progress, stored)
 
 from . import common
 from .common import Interrupted, ProtocolError, Tolerances
@@ -155,11 +156,8 @@ def _saved_rows(t) -> list:
 SERVO_RELAXATION = 0.7
 
 
-#: the keys of a triaxial test's progress in its checkpoint's state extras
-_PROGRESS_KEYS = ("checkpoint_stage", "checkpoint_segment", "checkpoint_stops_done",
-                  "checkpoint_consolidated", "checkpoint_steps_total", "checkpoint_dt",
-                  "checkpoint_block_left", "checkpoint_block_eps",
-                  "triaxial/L0", "triaxial/table")
+def _table_dump(rows):
+    return np.asarray(rows, float).reshape(-1, len(TABLE_COLUMNS))
 
 
 @dataclass
@@ -169,39 +167,47 @@ class TriaxialProgress:
     consolidated, the steps so far, the time step, the steps left of a block cut by
     Ctrl-C and the strain it started at, the reference lengths L0 and the table rows."""
 
-    segment: int = 0
-    stops_done: int = 0
-    consolidated: bool = False
-    steps_total: int = 0
-    dt: float | None = None
-    block_left: int = 0
-    block_eps: float = 0.0
-    L0: np.ndarray | None = None
-    table: list = field(default_factory=list)
+    segment: int = stored(0)
+    stops_done: int = stored(0)
+    consolidated: bool = stored(False, missing=True)   # a file from before the field
+    steps_total: int = stored(0)
+    dt: float | None = stored(None, none=0.0)
+    block_left: int = stored(0)
+    block_eps: float = stored(0.0)
+    L0: np.ndarray | None = stored(None, key="triaxial/L0")
+    table: list = stored(key="triaxial/table", dump=_table_dump, load=_saved_rows,
+                         default_factory=list)
+    stage: str = stored("triaxial")
 
     @classmethod
     def restore(cls, state) -> "TriaxialProgress":
-        x = state.extras
-        return cls(int(x.get("checkpoint_segment", 0)), int(x.get("checkpoint_stops_done", 0)),
-                   bool(int(x.get("checkpoint_consolidated", 1))),
-                   int(x.get("checkpoint_steps_total", 0)),
-                   float(x.get("checkpoint_dt", 0.0)) or None,
-                   int(x.get("checkpoint_block_left", 0)),
-                   float(x.get("checkpoint_block_eps", 0.0)),
-                   np.asarray(x["triaxial/L0"], float), _saved_rows(x.get("triaxial/table")))
+        """The progress stored in a checkpoint ``state`` (its keys removed)."""
+        return read_progress(cls, state.extras)
 
     def extras(self, sim, block_k: int, block_start: int) -> dict:
-        return {"checkpoint_stage": "triaxial", "checkpoint_segment": self.segment,
-                "checkpoint_stops_done": self.stops_done,
-                "checkpoint_consolidated": int(self.consolidated),
-                "checkpoint_steps_total": int(self.steps_total),
-                # steps of the running block still to do (a Ctrl-C checkpoint)
-                "checkpoint_block_left": int(block_k - (sim.step_count - block_start)
-                                             if block_k else 0),
-                "checkpoint_block_eps": float(self.block_eps),
-                "checkpoint_dt": float(sim.dt),
-                "triaxial/L0": self.L0,
-                "triaxial/table": np.asarray(self.table, float).reshape(-1, len(TABLE_COLUMNS))}
+        # the steps of the running block still to do (a Ctrl-C checkpoint)
+        left = int(block_k - (sim.step_count - block_start) if block_k else 0)
+        return progress_extras(dataclasses.replace(self, dt=float(sim.dt), block_left=left))
+
+
+#: the keys of a triaxial test's progress in its checkpoint's state extras
+_PROGRESS_KEYS = progress_keys(TriaxialProgress)
+
+
+@dataclass
+class StressControlledProgress:
+    """Where a stress-controlled test is, as its checkpoint stores it: p, the time step,
+    the level in progress and the step its equilibrium tests count from (-1: not
+    started), the reference lengths L0 and the table rows."""
+
+    mean_stress: float = stored(0.0)
+    dt: float | None = stored(None, none=0.0)
+    level: int = stored(-1)
+    anchor: int = stored(-1)
+    L0: np.ndarray | None = stored(None, key="triaxial/L0")
+    table: list = stored(key="triaxial/table", dump=_table_dump, load=_saved_rows,
+                         default_factory=list)
+    stage: str = stored("stress-controlled")
 
 
 @dataclass
@@ -568,87 +574,107 @@ def stress_controlled(state, max_stress_ratio: float, *, step: float = 0.02,
     log = log or (lambda s: None)
     common.positive("--max-stress-ratio", max_stress_ratio)
     common.positive("--stress-ratio-step", step)
-    dim = int(state.dimension) if state is not None else None
-    rows: list = []
-    # the level in progress and the step its equilibrium tests count from (-1: not started)
-    cur = {"level": -1, "anchor": -1}
     if resume:
-        if checkpoint is None:
-            raise ProtocolError("--resume needs a checkpoint")
-        state = checkpoint.load()
-        ex = state.extras
-        if str(ex.get("checkpoint_stage", "")) != "stress-controlled":
-            raise ProtocolError(f"{checkpoint.path}: not a checkpoint of a stress-controlled "
-                                "test")
-        dim = int(state.dimension)
-        L0 = np.asarray(ex["triaxial/L0"], float)
-        p = float(ex["checkpoint_mean_stress"])
-        dt = float(ex["checkpoint_dt"])
-        rows = _saved_rows(ex.get("triaxial/table"))
-        cur = {"level": int(ex.get("checkpoint_level", -1)),
-               "anchor": int(ex.get("checkpoint_anchor", -1))}
-        for k in ("checkpoint_stage", "checkpoint_mean_stress", "checkpoint_dt",
-                  "checkpoint_level", "checkpoint_anchor", "triaxial/L0", "triaxial/table"):
-            ex.pop(k, None)
-        sim = common.make_sim(state, platform, _level_loading(dim, p, len(rows) * step,
-                                                              inertial_number), dt)
-        checkpoint.restore(sim)      # the engine data of the checkpoint, bit for bit
-        log(f"resuming the stress-controlled test at q/p = {len(rows) * step:.2f} "
-            f"({len(rows)} levels done, step {sim.step_count})")
+        sim, pr, dim = _stress_controlled_resume(checkpoint, platform, step,
+                                                 inertial_number, log)
     else:
-        sim = common.make_sim(state, platform, Loading.fixed(dim))
-        p = float(np.trace(sim.stress()) / dim)
-        if not p > 0:
-            raise ProtocolError("the initial state carries no stress (p <= 0)")
-        L0 = sim.lengths.copy()
+        sim, pr, dim = _stress_controlled_start(state, platform)
     n_frozen = common.freeze(sim, frozen_contacts, log)
-
-    def ckpt_extras():
-        return {"checkpoint_stage": "stress-controlled", "checkpoint_mean_stress": p,
-                "checkpoint_dt": float(sim.dt), "checkpoint_level": int(cur["level"]),
-                "checkpoint_anchor": int(cur["anchor"]), "triaxial/L0": L0,
-                "triaxial/table": np.asarray(rows, float).reshape(-1, len(TABLE_COLUMNS))}
-
-    def periodic(s):
-        if checkpoint is not None:
-            checkpoint(s, ckpt_extras)
-
-    n = int(math.floor(max_stress_ratio / step + 1e-9))
-    # a level without equilibrium ends the test (a run stopped just after it)
-    ended = bool(rows) and not int(rows[-1][TABLE_COLUMNS.index("stop")])
-    try:
-        for k in range(len(rows), -1 if ended else n + 1):
-            if not (cur["level"] == k and cur["anchor"] >= 0):
-                # a new level (a resumed one inside it keeps its loading and servo integral)
-                sim.set_loading(_level_loading(dim, p, k * step, inertial_number))
-                cur.update(level=k, anchor=int(sim.step_count))
-            rep, steps = common.equilibrate(sim, tol, max_steps, progress=progress,
-                                            desc=f"q/p={k * step:.2f}", checkpoint=periodic,
-                                            anchor=cur["anchor"])
-            log(f"q/p = {k * step:.2f}: {'equilibrium' if rep.ok else 'NOT equilibrated'} "
-                f"after {steps} steps")
-            rows.append(_row(sim, L0, k, stop=int(rep.ok)))
-            cur.update(level=k + 1, anchor=-1)
-            if checkpoint is not None:
-                checkpoint(sim, ckpt_extras, force=True)      # a level boundary
-            if not rep.ok:
-                log("no equilibrium: the sample fails at this stress ratio; stopping")
-                break
-    except KeyboardInterrupt:
-        if checkpoint is not None and checkpoint.enabled:
-            checkpoint(sim, ckpt_extras, force=True)
-            raise Interrupted(f"checkpoint {checkpoint.path} written at q/p = "
-                              f"{len(rows) * step:.2f} ({len(rows)} levels done); continue "
-                              "with the same command and --resume") from None
-        raise
+    levels = _StressLevels(sim, pr, dim, step, inertial_number, checkpoint, log)
+    levels.run(max_stress_ratio, tol, max_steps, progress)
     final = common.sim_state(sim)
-    common.annotate(final, {"protocol": "triaxial stress-controlled", "mean_stress": p,
-                            "stress_ratio_step": step,
+    common.annotate(final, {"protocol": "triaxial stress-controlled",
+                            "mean_stress": pr.mean_stress, "stress_ratio_step": step,
                             "max_stress_ratio": float(max_stress_ratio),
                             "frozen_contacts": int(bool(frozen_contacts)),
                             "frozen_count": n_frozen},
                     inertial_number=inertial_number)
-    return final, rows
+    return final, pr.table
+
+
+def _stress_controlled_start(state, platform):
+    """(Simulation, progress, dimension) of a new stress-controlled test: p is the
+    state's mean stress, the lengths its reference lengths."""
+    dim = int(state.dimension)
+    sim = common.make_sim(state, platform, Loading.fixed(dim))
+    p = float(np.trace(sim.stress()) / dim)
+    if not p > 0:
+        raise ProtocolError("the initial state carries no stress (p <= 0)")
+    return sim, StressControlledProgress(mean_stress=p, L0=sim.lengths.copy()), dim
+
+
+def _stress_controlled_resume(checkpoint, platform, step: float, inertial_number: float,
+                              log):
+    """(Simulation, progress, dimension) of a stress-controlled test continued from its
+    checkpoint, bit for bit."""
+    if checkpoint is None:
+        raise ProtocolError("--resume needs a checkpoint")
+    state = checkpoint.load()
+    if str(state.extras.get("checkpoint_stage", "")) != "stress-controlled":
+        raise ProtocolError(f"{checkpoint.path}: not a checkpoint of a stress-controlled "
+                            "test")
+    pr = read_progress(StressControlledProgress, state.extras)
+    dim, done = int(state.dimension), len(pr.table)
+    sim = common.make_sim(state, platform, _level_loading(dim, pr.mean_stress, done * step,
+                                                          inertial_number), pr.dt)
+    checkpoint.restore(sim)      # the engine data of the checkpoint, bit for bit
+    log(f"resuming the stress-controlled test at q/p = {done * step:.2f} "
+        f"({done} levels done, step {sim.step_count})")
+    return sim, pr, dim
+
+
+class _StressLevels:
+    """The levels q/p = k step of a stress-controlled test, each equilibrated, a table row
+    each, checkpointed at the level boundaries, periodically and on Ctrl-C."""
+
+    def __init__(self, sim, pr, dim, step, inertial_number, checkpoint, log):
+        self.sim, self.pr, self.dim, self.step = sim, pr, dim, step
+        self.inertial_number, self.checkpoint, self.log = inertial_number, checkpoint, log
+
+    def _progress(self):
+        return dataclasses.replace(self.pr, dt=float(self.sim.dt))
+
+    def _periodic(self, s):
+        if self.checkpoint is not None:
+            self.checkpoint(s, self._progress)
+
+    def run(self, max_stress_ratio, tol, max_steps, progress) -> None:
+        rows, ck = self.pr.table, self.checkpoint
+        n = int(math.floor(max_stress_ratio / self.step + 1e-9))
+        # a level without equilibrium ends the test (a run stopped just after it)
+        ended = bool(rows) and not int(rows[-1][TABLE_COLUMNS.index("stop")])
+        try:
+            for k in range(len(rows), -1 if ended else n + 1):
+                if not self._level(k, tol, max_steps, progress):
+                    self.log("no equilibrium: the sample fails at this stress ratio; "
+                             "stopping")
+                    break
+        except KeyboardInterrupt:
+            if ck is not None and ck.enabled:
+                ck(self.sim, self._progress, force=True)
+                raise Interrupted(f"checkpoint {ck.path} written at q/p = "
+                                  f"{len(rows) * self.step:.2f} ({len(rows)} levels done); "
+                                  "continue with the same command and --resume") from None
+            raise
+
+    def _level(self, k, tol, max_steps, progress) -> bool:
+        """Equilibrate level k and add its row; whether it reached equilibrium."""
+        sim, pr = self.sim, self.pr
+        if not (pr.level == k and pr.anchor >= 0):
+            # a new level (a resumed one inside it keeps its loading and servo integral)
+            sim.set_loading(_level_loading(self.dim, pr.mean_stress, k * self.step,
+                                           self.inertial_number))
+            pr.level, pr.anchor = k, int(sim.step_count)
+        rep, steps = common.equilibrate(sim, tol, max_steps, progress=progress,
+                                        desc=f"q/p={k * self.step:.2f}",
+                                        checkpoint=self._periodic, anchor=pr.anchor)
+        self.log(f"q/p = {k * self.step:.2f}: "
+                 f"{'equilibrium' if rep.ok else 'NOT equilibrated'} after {steps} steps")
+        pr.table.append(_row(sim, pr.L0, k, stop=int(rep.ok)))
+        pr.level, pr.anchor = k + 1, -1
+        if self.checkpoint is not None:
+            self.checkpoint(sim, self._progress, force=True)      # a level boundary
+        return bool(rep.ok)
 
 
 def _level_loading(dim: int, p: float, ratio: float, inertial_number: float) -> Loading:

@@ -397,3 +397,106 @@ def test_stress_controlled_sigterm_checkpoints_inside_a_level_and_resumes(
     rc, err = run_single_thread(*argv, "--resume")
     assert rc == 0, err
     assert_same_run(*stress_reference, out, csv)
+
+
+# ------------------------------------------------------------------ one checkpoint mechanism
+# data/legacy/*.checkpoint.h5: protocol checkpoints written by the code before the typed
+# progress records (main 83b42bc: hand-written `checkpoint_*` extras), 2 grains each
+LEGACY = Path(data_file("dense_500.h5")).parent / "legacy"
+TRIAXIAL_PARAMS = {"input_sha256": "0123abcd", "lateral_stress": 1e5,
+                   "reversals": [0.002, 0.001], "frozen_contacts": False, "stops": None}
+
+
+def test_triaxial_checkpoint_of_the_previous_layout_resumes():
+    """A triaxial checkpoint written before the progress records reads back field by field,
+    and the record writes the same items again (the layout users' files have)."""
+    from types import SimpleNamespace
+
+    from openmm_gran.io import load_state
+    from protocols import common
+    from protocols.triaxial import INT_COLUMNS, TABLE_COLUMNS, TriaxialProgress
+    ck = common.Checkpoint(LEGACY / "triaxial.h5", params=TRIAXIAL_PARAMS)
+    state = ck.load()
+    assert ck.loaded_platform == "Numba"
+    pr = TriaxialProgress.restore(state)
+    assert (pr.segment, pr.stops_done, pr.consolidated, pr.steps_total, pr.dt,
+            pr.block_left, pr.block_eps, pr.stage) == (1, 1, True, 12345, 3.25e-8, 300,
+                                                       0.0021, "triaxial")
+    np.testing.assert_array_equal(pr.L0, [5e-3, 5e-3, 5.1e-3])
+    rows = [[0.001 * k] + [float(k)] * (len(TABLE_COLUMNS) - 1) for k in range(3)]
+    # the integer columns come back as ints (the CSV of a resumed run is the same text)
+    assert pr.table == [[int(v) if c in INT_COLUMNS else v for c, v in zip(TABLE_COLUMNS, r)]
+                        for r in rows]
+    assert all(type(r[TABLE_COLUMNS.index(c)]) is int for r in pr.table for c in INT_COLUMNS)
+    assert not any(k.startswith("checkpoint_") or k.startswith("triaxial/")
+                   for k in state.extras)
+    raw = load_state(ck.path).extras
+    again = pr.extras(SimpleNamespace(step_count=40000, dt=3.25e-8), 500, 39800)
+    assert sorted(again) == sorted(k for k in raw if k.startswith(("checkpoint_",
+                                                                     "triaxial/"))
+                                   and k not in ("checkpoint_params", "checkpoint_platform"))
+    for k, v in again.items():
+        np.testing.assert_array_equal(np.asarray(raw[k]), np.asarray(v), err_msg=k)
+    with pytest.raises(common.ProtocolError,
+                       match=r"lateral_stress: 100000.0 at the checkpoint, 200000.0 now"):
+        common.Checkpoint(LEGACY / "triaxial.h5",
+                          params=dict(TRIAXIAL_PARAMS, lateral_stress=2e5)).load()
+
+
+def test_assembly_and_stress_controlled_checkpoints_of_the_previous_layout_resume():
+    from protocols import common
+    from protocols.assemble import AssemblyProgress
+    from protocols.triaxial import StressControlledProgress
+    from openmm_gran.checkpoint import read_progress
+    state = common.Checkpoint(LEGACY / "assembly.h5",
+                              params={"recipe": "C", "pressure": 1e4}).load()
+    table = []
+    pr, anchor = AssemblyProgress.restore(state, "C", ["compress", "agitate", "recompress",
+                                                       "final"], "ck", table)
+    assert (pr.stage, pr.recipe, pr.dt, pr.agitate_start, anchor) == ("recompress", "C",
+                                                                      3e-8, 31000, -1)
+    assert table == [[0, 10, 1e-6, 5.0, 0.5, 4.0, 0.1], [2, 20, 2e-6, 6.0, 0.6, 5.0, 0.01]]
+    state = common.Checkpoint(LEGACY / "stress.h5").load()
+    sc = read_progress(StressControlledProgress, state.extras)
+    assert (sc.stage, sc.mean_stress, sc.dt, sc.level, sc.anchor, len(sc.table)) == (
+        "stress-controlled", 1.25e5, 3.25e-8, 2, 39000, 2)
+    assert isinstance(sc.table[1][1], float) and sc.table[1][1] == 1.0
+    assert not any(k.startswith(("checkpoint_", "triaxial/")) for k in state.extras)
+
+
+def test_progress_records_round_trip_through_a_state_file(tmp_path):
+    """A record written into a state file comes back equal; absent keys take the declared
+    value for files older than the field; None is stored as the declared stand-in."""
+    from openmm_gran.checkpoint import progress_extras, progress_keys, read_progress
+    from openmm_gran.io import load_state, save_state
+    from openmm_gran.state import State
+    from protocols.triaxial import TriaxialProgress
+    st = State(radius=np.full(2, 5e-4), position=np.array([[1e-3, 1e-3, 1e-3],
+                                                           [2.2e-3, 1e-3, 1e-3]]),
+               cell=np.diag([5e-3] * 3))
+    pr = TriaxialProgress(segment=3, stops_done=2, consolidated=False, steps_total=7,
+                          dt=None, block_left=4, block_eps=-0.5, L0=np.ones(3))
+    st.extras.update(progress_extras(pr))
+    assert st.extras["checkpoint_dt"] == 0.0 and st.extras["checkpoint_consolidated"] == 0
+    save_state(st, tmp_path / "s.h5")
+    back = read_progress(TriaxialProgress, load_state(tmp_path / "s.h5").extras)
+    assert back.dt is None and back.table == [] and back.consolidated is False
+    assert (back.segment, back.stops_done, back.steps_total, back.block_left,
+            back.block_eps) == (3, 2, 7, 4, -0.5)
+    assert type(back.segment) is int and type(back.block_eps) is float
+    old = read_progress(TriaxialProgress, {"triaxial/L0": np.ones(3)})
+    assert old.consolidated is True and old.segment == 0      # before the field existed
+    assert set(progress_keys(TriaxialProgress)) == set(progress_extras(pr))
+
+
+def test_one_checkpoint_implementation():
+    """The protocols' checkpoint file is openmm_gran.checkpoint's (it only names its error),
+    and the gran run checkpoint directory writes through the same commit."""
+    import inspect
+
+    from openmm_gran import checkpoint
+    from protocols import common
+    assert issubclass(common.Checkpoint, checkpoint.StateCheckpoint)
+    assert set(vars(common.Checkpoint)) <= {"__module__", "__doc__", "error", "__qualname__"}
+    assert "commit_state(" in inspect.getsource(checkpoint.RunCheckpoint.save)
+    assert "commit_state(" in inspect.getsource(checkpoint.StateCheckpoint.save)

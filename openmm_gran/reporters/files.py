@@ -3,11 +3,11 @@ checkpoint of ``gran run``."""
 from __future__ import annotations
 
 import math
-import time
 from pathlib import Path
 
 import numpy as np
 
+from ..checkpoint import Interval
 from .base import Reporter
 
 #: columns a TableReporter can write: name -> (unit in 3D, unit in 2D, measure of a Simulation)
@@ -118,13 +118,13 @@ class CheckpointReporter(Reporter):
         self.seconds = float(seconds)
         self.start_step = int(start_step)
         self.steps = int(steps)
-        self._last = time.monotonic()
+        self._clock = Interval(self.seconds)   # the protocols' checkpoints' cadence too
 
     def done(self, sim) -> int:
         return sim.step_count - self.start_step
 
     def report(self, sim) -> None:
-        if self.done(sim) < self.steps and time.monotonic() - self._last >= self.seconds:
+        if self.done(sim) < self.steps and self._clock.due():
             self.save(sim)
 
     def save(self, sim) -> None:
@@ -132,4 +132,4 @@ class CheckpointReporter(Reporter):
         from ..interrupts import deferred_interrupts
         with deferred_interrupts():   # a checkpoint is written whole
             self.checkpoint.save(sim, self.group, self.done(sim))
-        self._last = time.monotonic()
+        self._clock.mark()
