@@ -6,9 +6,11 @@
         [--servo-relaxation R] [--frozen-contacts]
         [--perturb-amplitude A [--perturb-every K] [--perturb-kicks N] [--perturb-seed S]]
         [--resume] [--overwrite]
-    python -m protocols.triaxial IN.h5 --stress-controlled --lateral-stress PA
-        --max-stress-ratio R --out OUT.h5 --table OUT.csv [--frozen-contacts]
-        (frictionless variant)
+    python -m protocols.triaxial IN.h5 --stress-controlled --max-stress-ratio R
+        [--stress-ratio-step D] [--inertial-number I] --out OUT.h5 --table OUT.csv
+        [--frozen-contacts]
+        (frictionless variant at the mean stress p of IN.h5, which --lateral-stress would
+        contradict: refused; I default 1e-3)
 
 Strain-rate controlled path (default): the sample is first brought to the isotropic
 pressure σ3 = lateral stress and equilibrated if its stress differs from σ3 by more than the
@@ -728,8 +730,39 @@ def build_parser() -> argparse.ArgumentParser:
     common.add_perturbation_arguments(p, "at each creep stop (--stops), after its "
                                          "equilibration")
     common.add_plot_argument(p, "the table (q/σ3, ε_v, Φ, z* against ε_a)")
-    common.add_common_arguments(p, 1e-4)
+    common.add_common_arguments(p, INERTIAL_NUMBER)
+    for a in p._actions:   # its default depends on the path (inertial_number_default)
+        if a.dest == "inertial_number":
+            a.default = None
+            a.help = (f"bound on the inertial number I (-) (default {INERTIAL_NUMBER:g}; "
+                      f"{INERTIAL_NUMBER_STRESS_CONTROLLED:g} with --stress-controlled)")
     return p
+
+
+#: --inertial-number of the strain-controlled test and of --stress-controlled when not given
+INERTIAL_NUMBER = 1e-4
+INERTIAL_NUMBER_STRESS_CONTROLLED = 1e-3
+
+
+def check_stress_controlled_options(args) -> None:
+    """What --stress-controlled takes: --inertial-number (default 1e-3, the bound of every
+    level's equilibration), not --lateral-stress (the test holds the state's mean stress
+    p), nor the options of the strain path. Fills in the default of --inertial-number."""
+    if args.inertial_number is None:
+        args.inertial_number = (INERTIAL_NUMBER_STRESS_CONTROLLED if args.stress_controlled
+                                else INERTIAL_NUMBER)
+    common.positive("--inertial-number", args.inertial_number)
+    if not args.stress_controlled:
+        return
+    if args.lateral_stress is not None:
+        raise ProtocolError("--lateral-stress does not apply to --stress-controlled, which "
+                            "raises q/p at the constant mean stress p of the input state; "
+                            "leave it out")
+    if args.max_stress_ratio is None:
+        raise ProtocolError("--stress-controlled needs --max-stress-ratio")
+    if args.perturb_amplitude is not None:
+        raise ProtocolError("--perturb-amplitude applies to the creep stops of the "
+                            "strain-controlled test, not to --stress-controlled")
 
 
 #: --lateral-stress of a 3D state when not given (Pa); a 2D state has no default
@@ -782,6 +815,7 @@ def _main(args) -> int:
     tol = common.tolerances(args)
     reversals = common.parse_floats(args.reversals, "--reversals")
     stops = common.parse_floats(args.stops, "--stops")
+    check_stress_controlled_options(args)
     if not Path(args.input).exists():
         raise FileNotFoundError(f"{args.input}: no such file")
     # the state first: its dimension decides the default of --lateral-stress, which the
@@ -800,14 +834,10 @@ def _main(args) -> int:
     args.resume = common.check_outputs(outs, args.overwrite, args.resume, ck)
     log = lambda s: print(s, file=sys.stderr)  # noqa: E731
     if args.stress_controlled:
-        if args.max_stress_ratio is None:
-            raise ProtocolError("--stress-controlled needs --max-stress-ratio")
-        if args.perturb_amplitude is not None:
-            raise ProtocolError("--perturb-amplitude applies to the creep stops of the "
-                                "strain-controlled test, not to --stress-controlled")
         final, rows = stress_controlled(state, args.max_stress_ratio,
                                         step=args.stress_ratio_step, platform=args.platform,
                                         tol=tol, max_steps=args.max_steps,
+                                        inertial_number=args.inertial_number,
                                         frozen_contacts=args.frozen_contacts,
                                         progress=not args.quiet, checkpoint=ck,
                                         resume=args.resume, log=log)

@@ -384,3 +384,55 @@ def test_equilibrate_command_with_perturbations(dense, tmp_path):
                         str(tmp_path / "x.h5"), "--table", str(tmp_path / "x.csv")],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "--perturb-amplitude" in r.stderr
+
+
+# ------------------------------------------------------------------ stress-controlled options
+class _Called(Exception):
+    pass
+
+
+def _stress_controlled_kwargs(monkeypatch, tmp_path, *extra):
+    """The arguments `python -m protocols.triaxial --stress-controlled ...` passes to
+    stress_controlled (stopped there)."""
+    from helpers import data_file
+
+    import protocols.triaxial as tx
+    got = {}
+
+    def fake(state, max_stress_ratio, **kw):
+        got.update(kw, max_stress_ratio=max_stress_ratio)
+        raise _Called
+    monkeypatch.setattr(tx, "stress_controlled", fake)
+    with pytest.raises(_Called):
+        tx.main([str(data_file("dense_500.h5")), "--stress-controlled", "--max-stress-ratio",
+                 "0.2", "--out", str(tmp_path / "sc.h5"), "--table", str(tmp_path / "sc.csv"),
+                 "--quiet", *extra])
+    return got
+
+
+def test_stress_controlled_honours_inertial_number(monkeypatch, tmp_path):
+    """--inertial-number reaches the stress-controlled test (it was dropped, every level
+    being equilibrated at I <= 1e-3 whatever was asked); without it, 1e-3 as before."""
+    assert _stress_controlled_kwargs(monkeypatch, tmp_path, "--inertial-number",
+                                     "0.02")["inertial_number"] == 0.02
+    assert _stress_controlled_kwargs(monkeypatch, tmp_path)["inertial_number"] == 1e-3
+
+
+def test_stress_controlled_refuses_lateral_stress(tmp_path, capsys):
+    """--lateral-stress with --stress-controlled (which holds the state's p) is refused in
+    one line before anything runs (it was silently ignored)."""
+    from helpers import data_file
+
+    import protocols.triaxial as tx
+    rc = tx.main([str(data_file("dense_500.h5")), "--stress-controlled", "--max-stress-ratio",
+                  "0.2", "--lateral-stress", "1e5", "--out", str(tmp_path / "sc.h5"),
+                  "--table", str(tmp_path / "sc.csv"), "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "--lateral-stress does not apply to --stress-controlled" in err
+    assert len(err.strip().splitlines()) == 1
+    assert not list(tmp_path.iterdir())
+    # the strain-controlled default of --inertial-number is unchanged
+    args = tx.build_parser().parse_args([str(data_file("dense_500.h5")), "--axial-strain",
+                                         "0.01", "--out", "o.h5", "--table", "o.csv"])
+    tx.check_stress_controlled_options(args)
+    assert args.inertial_number == 1e-4
