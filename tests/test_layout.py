@@ -102,3 +102,65 @@ def test_one_place_builds_a_progress_bar():
     users = [p for m, p in _modules().items() if "tqdm" in p.read_text()]
     assert [u.relative_to(ROOT).as_posix() for u in users] == [
         "openmm_gran/reporters/progress.py"]
+
+
+# ------------------------------------------------------------------ function lengths
+#: the functions over 80 lines still allowed, each owned by another piece of work; the list
+#: only shrinks (an entry that is no longer long fails test_long_function_allow_list_shrinks)
+LONG_ALLOWED = (
+    "probes/modes.py::lowest_modes",
+    "probes/stress_probes.py::main",
+    "probes/stress_probes.py::dynamic_campaign",
+    "probes/solvers.py::lemke",
+    "openmm_gran/backends/openmm_backend.py::OpenMMBackend._system",
+    "protocols/reproduce*.py::*",
+    "protocols/probe_study_2d.py::*",
+    "openmm_gran/bench.py::main",
+    "protocols/assemble.py::build_parser",
+    "bench/long_run.py::run",
+)
+
+
+def _long_functions():
+    import sys
+    sys.path.insert(0, str(ROOT / "bench"))
+    try:
+        from function_lengths import LIMIT, long_functions
+    finally:
+        sys.path.remove(str(ROOT / "bench"))
+    return LIMIT, [f"{rel}::{name}" for rel, name, _, _ in long_functions(root=ROOT)]
+
+
+def test_no_long_functions():
+    """No function over 80 lines (bench/function_lengths.py) outside the allow-list."""
+    from fnmatch import fnmatchcase
+    limit, found = _long_functions()
+    over = [f for f in found if not any(fnmatchcase(f, a) for a in LONG_ALLOWED)]
+    assert limit == 80
+    assert over == [], f"functions over {limit} lines: {over}"
+
+
+def test_long_function_allow_list_shrinks():
+    """Every allow-list entry still names a long function: a split one leaves the list."""
+    from fnmatch import fnmatchcase
+    _, found = _long_functions()
+    stale = [a for a in LONG_ALLOWED if not any(fnmatchcase(f, a) for f in found)]
+    assert stale == [], f"no longer over 80 lines, remove from LONG_ALLOWED: {stale}"
+
+
+def test_function_lengths_counts_nested_and_methods(tmp_path):
+    """The counter sees methods and nested functions, with their whole span."""
+    import sys
+    sys.path.insert(0, str(ROOT / "bench"))
+    try:
+        from function_lengths import function_lengths, long_functions
+    finally:
+        sys.path.remove(str(ROOT / "bench"))
+    body = "\n".join(f"        x{i} = {i}" for i in range(85))
+    (tmp_path / "pkg").mkdir()
+    f = tmp_path / "pkg" / "m.py"
+    f.write_text(f"class A:\n    def long(self):\n{body}\n        return 0\n\n"
+                 "def short():\n    def inner():\n        return 1\n    return inner\n")
+    got = {name: n for _, name, _, n in function_lengths(f, tmp_path)}
+    assert got == {"A.long": 87, "short": 4, "short.inner": 2}
+    assert [g[1] for g in long_functions(("pkg",), 80, tmp_path)] == ["A.long"]
