@@ -45,6 +45,13 @@ without ``-o flock``, ``localflock``) give node-local locks or none. When the fi
 refuses ``flock`` the task runs unlocked, with a warning: then do not run two studies on
 one directory at once.
 
+A task killed in the middle loses little: the assemble and triaxial tasks (those without
+creep stops) keep a checkpoint ``TASKS/.resume-KEY.checkpoint.h5`` (:func:`task_checkpoint`, the protocols'
+checkpoint file of :mod:`openmm_gran.checkpoint`, every ``CHECKPOINT_EVERY`` seconds), from
+which the next run computing the task continues, through the same steps as an
+uninterrupted task; one that cannot be continued (another platform) is discarded with a
+warning. It is removed once the result is in place.
+
 A result that does not parse (a result.json or an HDF5 file of the task truncated by a
 crash or a full disk) is not trusted: :func:`check_result` says what is wrong, the driver
 warns in one line, and the task is computed again (the bad directory is removed under the
@@ -248,19 +255,21 @@ def execute(kind: str, params: dict, inputs: dict, tasks_dir: str, key: str,
     try:
         res, problem = check_result(final, key)
         if res is not None:                       # finished by the run that held the lock
+            task_checkpoint(tasks_dir, key).remove()   # a leftover of a killed one
             return dict(res, reused=str(res.get("host") or "another run"))
         if problem is not None:
             print(f"study: warning: {final}: {problem}; computing task {key} again",
                   file=sys.stderr, flush=True)
             discard(final)
         remove_leftovers(tasks_dir, key)          # ours to remove: we hold the lock
+        ck = task_checkpoint(tasks_dir, key) if resumable(kind, params) else None
         th = limit_threads(threads)
         tmp = Path(tasks_dir) / (f".tmp-{key}-{socket.gethostname()}-{os.getpid()}-"
                                  f"{uuid.uuid4().hex[:8]}")
         tmp.mkdir(parents=True)
         try:
             t0 = time.perf_counter()
-            result = RUNNERS[kind](params, inputs, tmp)
+            result = _run(kind, params, inputs, tmp, ck)
             result.update(kind=kind, key=key, params=params, inputs=inputs,
                           seconds=time.perf_counter() - t0, threads=th,
                           host=socket.gethostname(), finished=time.time())
@@ -270,12 +279,55 @@ def execute(kind: str, params: dict, inputs: dict, tasks_dir: str, key: str,
                 os.rename(tmp, final)
             except OSError:       # finished first by a run without locks (module doc)
                 shutil.rmtree(tmp, ignore_errors=True)
+            if ck is not None:
+                ck.remove()
             return result
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
     finally:
         lock.release()
+
+
+#: the tasks that keep a checkpoint while they run (the protocols' checkpoint file of
+#: openmm_gran.checkpoint): computed again after their worker was killed, they continue
+#: from it, through the same steps as an uninterrupted task (bit for bit on Numba)
+RESUMABLE = ("assemble", "triaxial")
+
+
+def resumable(kind: str, params: dict) -> bool:
+    """Whether a task keeps a checkpoint: assemble, and triaxial without creep stops (the
+    stop states of a test are kept in memory until it ends, so that a resumed test would
+    lose those before its checkpoint)."""
+    return kind in RESUMABLE and not (kind == "triaxial" and params.get("stops"))
+#: seconds between two checkpoints of a running task
+CHECKPOINT_EVERY = 60.0
+
+
+def task_checkpoint(tasks_dir, key: str, interval: float = CHECKPOINT_EVERY):
+    """The checkpoint ``TASKS/.resume-KEY.checkpoint.h5`` of task ``key`` (the key names
+    its parameters and inputs: nothing else to compare on resuming)."""
+    from .common import Checkpoint
+    return Checkpoint(Path(tasks_dir) / f".resume-{key}.h5", interval)
+
+
+def _run(kind: str, params: dict, inputs: dict, out: Path, ck) -> dict:
+    """Run the task, continuing from its checkpoint ``ck`` when one is there (one that
+    cannot be continued, e.g. computed on another platform, is discarded with a warning)."""
+    if ck is None:
+        return RUNNERS[kind](params, inputs, out)
+    from openmm_gran.io import remove_stale_temporaries
+
+    from .common import ProtocolError
+    remove_stale_temporaries(ck.path)
+    if ck.path.exists():
+        try:
+            return RUNNERS[kind](params, inputs, out, checkpoint=ck, resume=True)
+        except ProtocolError as e:
+            print(f"study: warning: {ck.path}: cannot be continued ({e}); computing the "
+                  f"{kind} task from the beginning", file=sys.stderr, flush=True)
+            ck.remove()
+    return RUNNERS[kind](params, inputs, out, checkpoint=ck, resume=False)
 
 
 def json_ready(v):
@@ -300,7 +352,7 @@ def _tol(params):
     return Tolerances(**params["tolerances"])
 
 
-def _assemble(params, inputs, out: Path) -> dict:
+def _assemble(params, inputs, out: Path, checkpoint=None, resume: bool = False) -> dict:
     from openmm_gran import measures
     from openmm_gran.io import save_state
 
@@ -309,14 +361,15 @@ def _assemble(params, inputs, out: Path) -> dict:
     state, m = assemble(params["recipe"], params["grains"], params["pressure"],
                         seed=params["seed"], platform=params["platform"],
                         inertial_number=params["inertial_number"], tol=_tol(params),
-                        max_steps=params["max_steps"], **params.get("options", {}))
+                        max_steps=params["max_steps"], checkpoint=checkpoint,
+                        resume=resume, **params.get("options", {}))
     save_state(state, out / "state.h5")
     summ = measures.summary(state)
     m.update({k: summ[k] for k in FABRIC_KEYS if k in summ})
     return {"measures": m, "files": {"state": "state.h5"}}
 
 
-def _triaxial(params, inputs, out: Path) -> dict:
+def _triaxial(params, inputs, out: Path, checkpoint=None, resume: bool = False) -> dict:
     from openmm_gran.io import load_state, save_state
 
     from . import common
@@ -330,7 +383,7 @@ def _triaxial(params, inputs, out: Path) -> dict:
         state, params["lateral_stress"], params["axial_strain"],
         inertial_number=params["inertial_number"], platform=params["platform"],
         row_strain=params["row_strain"], stops=stops, tol=_tol(params),
-        max_steps=params["max_steps"])
+        max_steps=params["max_steps"], checkpoint=checkpoint, resume=resume)
     save_state(final, out / "state.h5")
     common.write_csv(out / "table.csv", TABLE_COLUMNS, table, overwrite=False)
     files = {"state": "state.h5", "table": "table.csv"}

@@ -378,3 +378,94 @@ def test_quiet_failed_task_is_one_line_and_the_traceback_a_file(tmp_path):
     text = tb.read_text()
     assert text.startswith("assemble[A P=-1000 seed=1]\n")
     assert "Traceback (most recent call last):\n" in text and "ProtocolError" in text
+
+
+# ------------------------------------------------------------------ resumable tasks
+SMALL = """
+[study]
+recipes = ["A"]
+grains = 30
+pressures = [1e4]
+seeds = [2]
+platform = "Numba"
+tolerances = "fast"
+inertial_number = 1e-2
+"""
+
+
+@pytest.mark.slow          # ~30 s on a quiet machine (three small assemblies); the fast
+#                            version: test_a_task_is_given_its_checkpoint_and_resumes_from_it
+def test_an_interrupted_assemble_task_continues_from_its_checkpoint(tmp_path, monkeypatch):
+    """A task stopped in the middle (its worker killed, here Ctrl-C after the third
+    equilibrium check) leaves TASKS/.resume-KEY.checkpoint.h5; computed again, it continues
+    from there to the same state, bit for bit, as the uninterrupted task; the checkpoint is
+    then removed."""
+    import tomllib
+
+    import numpy as np
+
+    from protocols import assemble as asm
+    from protocols.common import Interrupted
+    from protocols.study_tasks import execute, task_checkpoint
+    (task,) = build_tasks(check_spec(tomllib.loads(SMALL)))
+    ref = execute(task.kind, task.params, {}, str(tmp_path / "ref"), task.key)
+    tasks = tmp_path / "tasks"
+    calls = []
+    on_check = asm.StageRunner._on_check
+
+    def stop_at_third(self, sim):
+        calls.append(sim.step_count)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        on_check(self, sim)
+    monkeypatch.setattr(asm.StageRunner, "_on_check", stop_at_third)
+    with pytest.raises(Interrupted):
+        execute(task.kind, task.params, {}, str(tasks), task.key)
+    ck = task_checkpoint(tasks, task.key)
+    assert ck.path.exists() and not (tasks / task.key).exists()
+    assert not list(tasks.glob(".tmp-*"))
+    monkeypatch.setattr(asm.StageRunner, "_on_check", on_check)
+    res = execute(task.kind, task.params, {}, str(tasks), task.key)
+    assert not ck.path.exists() and check_result(tasks / task.key, task.key)[0] is not None
+    assert res["measures"] == ref["measures"]
+    with h5py.File(tmp_path / "ref" / task.key / "state.h5") as a, \
+            h5py.File(tasks / task.key / "state.h5") as b:
+        for item in ("grains/position", "grains/velocity", "cell/matrix"):
+            np.testing.assert_array_equal(b[item][()], a[item][()])
+        assert a.attrs["step"] == b.attrs["step"] and a.attrs["step"] > calls[-1]
+
+
+def test_a_task_is_given_its_checkpoint_and_resumes_from_it(tmp_path, monkeypatch, capsys):
+    """The wiring of resumable tasks: an assemble task runs with its checkpoint, resumes
+    when one is there, starts afresh (with a warning) when it cannot be continued, and
+    the checkpoint is gone once the task is done; a moduli task has none."""
+    import tomllib
+
+    from openmm_gran.io import load_state
+    from protocols.common import Interrupted, ProtocolError
+    from protocols.study_tasks import RESUMABLE, execute, resumable, task_checkpoint
+    (task,) = build_tasks(check_spec(tomllib.loads(SMALL)))
+    seen = []
+
+    def fake(params, inputs, out, checkpoint=None, resume=False):
+        seen.append((checkpoint.path.name, resume))
+        if len(seen) == 1:             # killed after its first checkpoint
+            checkpoint.save(load_state(data_file("dense_500.h5")))
+            raise Interrupted("stopped")
+        if len(seen) == 2:             # a checkpoint of another platform, say
+            raise ProtocolError("the checkpoint was computed on CUDA")
+        (out / "state.h5").write_bytes(b"")
+        return {"files": {}}
+    monkeypatch.setitem(RUNNERS, "assemble", fake)
+    with pytest.raises(Interrupted):
+        execute(task.kind, task.params, {}, str(tmp_path), task.key)
+    ck = task_checkpoint(tmp_path, task.key)
+    assert ck.path.exists() and ck.path.name == f".resume-{task.key}.checkpoint.h5"
+    execute(task.kind, task.params, {}, str(tmp_path), task.key)
+    assert seen == [(ck.path.name, False), (ck.path.name, True), (ck.path.name, False)]
+    assert "cannot be continued" in capsys.readouterr().err
+    assert not ck.path.exists() and (tmp_path / task.key / "result.json").exists()
+    assert set(RESUMABLE) == {"assemble", "triaxial"}
+    # a triaxial test with creep stops keeps their states in memory: not resumable
+    assert resumable("triaxial", {"stops": []}) and not resumable("triaxial", {"stops": [1e-3]})
+    assert not resumable("moduli", {}) and not resumable("probes", {})
