@@ -3,7 +3,7 @@ included) in the project's packages, counted with Python's ast.
 
     python bench/function_lengths.py [--limit 80] [--json] [DIR ...]
 
-DIR defaults to openmm_gran probes protocols bench. Prints one line per function over the
+DIR (a folder or a file) defaults to openmm_gran probes protocols bench. Prints one line per function over the
 limit, "path:line qualified.name lines", longest first, then the count; --json prints the
 list as JSON. tests/test_layout.py::test_no_long_functions holds the allow-list.
 """
@@ -44,7 +44,8 @@ def long_functions(dirs=DIRS, limit: int = LIMIT, root: Path = ROOT) -> list:
     """The functions of ``dirs`` over ``limit`` lines, longest first."""
     found = []
     for d in dirs:
-        for path in sorted((root / d).rglob("*.py")):
+        top = root / d
+        for path in [top] if top.is_file() else sorted(top.rglob("*.py")):
             found += [f for f in function_lengths(path, root) if f[3] > limit]
     return sorted(found, key=lambda f: (-f[3], f[0], f[1]))
 
