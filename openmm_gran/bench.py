@@ -248,13 +248,31 @@ def _ratios(results, lammps) -> list[dict]:
     return out
 
 
-def main(argv=None) -> int:
+#: the repository's data/ (a source checkout); an installed wheel has none
+REPO_DATA = Path(__file__).resolve().parents[1] / "data"
+#: the benchmark states shipped inside the package (dense_500, dense_4000; identical to data/)
+PACKAGE_DATA = Path(__file__).resolve().parent / "benchdata"
+
+
+def state_file(size: int, states: str | None = None) -> Path | None:
+    """The file dense_<size>.h5: in ``states`` when given, otherwise in the repository's
+    data/ (a source checkout) and then in the package's benchdata/ (an installed wheel);
+    None when there is none."""
+    dirs = [Path(states)] if states else [REPO_DATA, PACKAGE_DATA]
+    for d in dirs:
+        f = d / f"dense_{size}.h5"
+        if f.is_file():
+            return f
+    return None
+
+
+def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m openmm_gran.bench", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--states", default=str(Path(__file__).resolve().parents[1]
-                                            / "data"), metavar="DIR",
+    p.add_argument("--states", default=None, metavar="DIR",
                    help="directory of the states dense_N.h5 (default: the repository's "
-                        "data/)")
+                        "data/, else the states shipped in the package: N = 500, 4000; "
+                        "--tile 32000 builds the largest from them)")
     p.add_argument("--platforms", default="Numba",
                    help="comma-separated platforms to time (Numba, CUDA, OpenCL, CPU, "
                         "Reference)")
@@ -278,35 +296,34 @@ def main(argv=None) -> int:
                         "machine the speed of both codes drifts with the load)")
     from .clihelp import use
     use(p)
-    args = p.parse_args(argv)
+    return p
+
+
+def _load_states(sizes: str, states_dir: str | None, tile_n: int) -> dict:
+    """{N: State} of the sizes found (a missing one is named and skipped), plus the tiled
+    state of about ``tile_n`` grains."""
     states = {}
-    for size in [s for s in args.sizes.split(",") if s]:
-        f = Path(args.states) / f"dense_{size}.h5"
-        if not f.exists():
-            print(f"bench: {f} not found, skipped", file=sys.stderr)
+    for size in [s for s in sizes.split(",") if s]:
+        f = state_file(int(size), states_dir)
+        if f is None:
+            where = states_dir or f"{REPO_DATA} or {PACKAGE_DATA}"
+            print(f"bench: dense_{size}.h5 not found in {where}, skipped", file=sys.stderr)
             continue
         states[int(size)] = load_state(f)
-    if args.tile:
+    if tile_n and states:
         base = states[min(states)]
-        k = max(1, round((args.tile / base.n) ** (1 / 3)))
+        k = max(1, round((tile_n / base.n) ** (1 / 3)))
         states[base.n * k ** 3] = tile(base, (k, k, k))
-    load = os.getloadavg()
-    print(f"load average (1, 5, 15 min): {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on "
-          f"{os.cpu_count()} cores", flush=True)
-    threads = [int(t) for t in args.threads.split(",") if t]
-    lmp = find_lammps(args.lammps)
-    if lmp is None:
-        print("bench: no LAMMPS executable (pip install 'lammps[mpi]', or --lammps PATH): "
-              "no ratios", file=sys.stderr)
-    ranks = [int(k) for k in args.ranks.split(",") if k]
-    if args.rounds < 1:
-        p.error(f"--rounds must be >= 1, got {args.rounds}")
+    return states
+
+
+def _run_rounds(args, states, threads, lmp, ranks):
+    """Every round: the platforms (OpenMM in the first round only: the rounds are there
+    for the Numba / LAMMPS ratios), LAMMPS, the ratios of the round, printed."""
     results, lammps, ratios = [], [], []
     for rnd in range(args.rounds):
         if args.rounds > 1:
             print(f"round {rnd + 1} of {args.rounds}", flush=True)
-        # the other platforms (OpenMM) in the first round only: the rounds are there
-        # for the Numba / LAMMPS ratios
         plats = [q for q in args.platforms.split(",") if q and (rnd == 0 or q == "Numba")]
         res = _measure_platforms(states, plats, threads, args.seconds)
         lam = _measure_lammps(states, lmp, ranks, args.seconds, res) if lmp else []
@@ -319,15 +336,39 @@ def main(argv=None) -> int:
             ratios.append(q)
             print(f"ratio openmm-gran (Numba, {q['threads']} thread(s)) / LAMMPS "
                   f"({q['ranks']} rank(s)), N = {q['grains']}: {q['ratio']:.2f}")
+    return results, lammps, ratios
+
+
+def _median_ratios(ratios) -> list[dict]:
+    """The median over the rounds of the ratios of each (N, threads), printed."""
     summary = []
-    if args.rounds > 1:
-        for key in sorted({(q["grains"], q["threads"]) for q in ratios}):
-            qs = [q["ratio"] for q in ratios if (q["grains"], q["threads"]) == key]
-            summary.append({"grains": key[0], "threads": key[1], "ratios": qs,
-                            "median": float(np.median(qs))})
-            print(f"median ratio over {len(qs)} rounds, N = {key[0]}, {key[1]} thread(s) / "
-                  f"rank(s): {np.median(qs):.2f}  (rounds: "
-                  f"{', '.join(f'{x:.2f}' for x in qs)})")
+    for key in sorted({(q["grains"], q["threads"]) for q in ratios}):
+        qs = [q["ratio"] for q in ratios if (q["grains"], q["threads"]) == key]
+        summary.append({"grains": key[0], "threads": key[1], "ratios": qs,
+                        "median": float(np.median(qs))})
+        print(f"median ratio over {len(qs)} rounds, N = {key[0]}, {key[1]} thread(s) / "
+              f"rank(s): {np.median(qs):.2f}  (rounds: "
+              f"{', '.join(f'{x:.2f}' for x in qs)})")
+    return summary
+
+
+def main(argv=None) -> int:
+    p = build_parser()
+    args = p.parse_args(argv)
+    if args.rounds < 1:
+        p.error(f"--rounds must be >= 1, got {args.rounds}")
+    states = _load_states(args.sizes, args.states, args.tile)
+    load = os.getloadavg()
+    print(f"load average (1, 5, 15 min): {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on "
+          f"{os.cpu_count()} cores", flush=True)
+    threads = [int(t) for t in args.threads.split(",") if t]
+    lmp = find_lammps(args.lammps)
+    if lmp is None:
+        print("bench: no LAMMPS executable (pip install 'lammps[mpi]', or --lammps PATH): "
+              "no ratios", file=sys.stderr)
+    ranks = [int(k) for k in args.ranks.split(",") if k]
+    results, lammps, ratios = _run_rounds(args, states, threads, lmp, ranks)
+    summary = _median_ratios(ratios) if args.rounds > 1 else []
     load_end = os.getloadavg()
     print(f"load average at the end: {load_end[0]:.2f} {load_end[1]:.2f} {load_end[2]:.2f}")
     Path(args.json).write_text(json.dumps({"results": results, "lammps": lammps,

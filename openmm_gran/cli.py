@@ -239,6 +239,10 @@ def cmd_plot(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="gran", description="openmm-gran: DEM of granular "
                                 "materials on OpenMM (state files: openmm-gran/state v1).")
+    from . import __version__
+    p.add_argument("--version", action="version", version=f"gran (openmm-gran) {__version__}",
+                   default=None,  # nothing to default: it prints and exits
+                   help="print the version of openmm-gran and exit")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
 
