@@ -1,0 +1,68 @@
+"""# Disks and the stress-probe study of [Roux-review] Sect. 6
+
+2D states are assemblies of disks, simulated as the planar case of the 3D engine with
+the linear contact law of the 2D studies (K_N, K_T/K_N = 0.8235, μ = 0.3). In 2D the
+stresses and stiffnesses are forces per unit length, **N/m**, and the stiffness number
+is κ = K_N/P. This tutorial assembles disks by recipe A, runs the biaxial test (the 2D
+`protocols.triaxial`), and the incremental stress-probe study of [Roux-review] Sect. 6
+at one investigation point: probes of the stress in several directions, each
+re-equilibrated, split into an elastic and a plastic response, with the plastic flow
+direction and the yield direction ξ fitted (Eq. 38).
+
+Size: 100 disks, one investigation point, 8 directions, one amplitude (1 % of σ1:
+larger than the elastic "bubble", about 0.55 % of σ1 at ζ = 1.8 in docs/DISKS.md, so
+that the probes that load the sample have a plastic part). The study of
+docs/DISKS.md (1000 disks, two points, 16 directions, three amplitudes) takes about
+20 CPU-minutes.
+"""
+
+# %%
+import csv
+import shlex
+import subprocess
+import sys
+
+
+def run(cmd: str) -> str:
+    print(f"$ {cmd}")
+    args = shlex.split(cmd)
+    if args[0] == "python":
+        args[0] = sys.executable
+    out = subprocess.run(args, capture_output=True, text=True)
+    text = (out.stdout + out.stderr).strip()
+    if out.returncode != 0:
+        raise RuntimeError(f"{cmd} failed (exit {out.returncode}):\n{text}")
+    return out.stdout
+
+
+# %%
+# ## Assemble 100 disks at κ = 1e4
+#
+# With K_N = 1e5 N/m (the default) the pressure is P = K_N/κ = 10 N/m.
+print(run("python -m protocols.assemble --dimension 2 --recipe A --grains 100 "
+          "--kappa 1e4 --seed 1 --out disks.h5 --quiet"))
+print(run("gran info disks.h5"))
+
+# %%
+# ## The stress probes at σ2/σ1 = 1.8
+#
+# The study first runs the biaxial test (σ1 = P held on x, y compressed) to the
+# investigation point ζ = σ2/σ1, then applies stress increments of 1 % of σ1 in 8
+# directions of the (σ1, σ2) plane, re-equilibrates each, and splits each strain
+# response into its elastic part (the moduli of the point) and a plastic part.
+print(run("python -m protocols.probe_study_2d disks.h5 --out study2d --zeta 1.8 "
+          "--directions 8 --amplitudes 0.01 --inertial-number 1e-3 --quiet"))
+point = next(csv.DictReader(open("study2d/points.csv")))
+for k in ("zeta", "sigma_1", "sigma_2", "eps_axial", "z_star", "flow_deg", "xi_deg",
+          "xi_theory_deg", "plastic_modulus", "plastic_probes", "probes"):
+    print(f"{k:16s} {point[k]}")
+print("units: σ in N/m, angles in degrees, the plastic modulus E^P in N/m")
+
+# %%
+# The figures of the study (numbered after the figures of [Roux-review] Sect. 6):
+# the biaxial test, the stress increments, the elastic/plastic split, the plastic
+# strains against the loading.
+#
+# ![biaxial test](study2d/fig26_biaxial.png)
+#
+# ![probe responses](study2d/fig28_decomposition.png)

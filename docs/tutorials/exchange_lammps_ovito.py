@@ -1,0 +1,99 @@
+"""# Exchange with LAMMPS and OVITO
+
+`gran export` writes a state (or every frame of its trajectory) for OVITO, ParaView, ASE
+and LAMMPS, and `gran import` reads LAMMPS files back into a state: SI units in both
+directions, radii, velocities, angular velocities and the contact network
+(docs/EXCHANGE.md, docs/FORMATS.md §4). This tutorial exports the shipped 500-grain
+state, reads the LAMMPS dump back with ASE (as OVITO would), draws it with matplotlib,
+and makes a round trip through a LAMMPS data file.
+"""
+
+# %%
+from pathlib import Path
+
+import numpy as np
+
+import openmm_gran
+
+import shlex
+import subprocess
+import sys
+
+
+def run(cmd: str) -> str:
+    print(f"$ {cmd}")
+    args = shlex.split(cmd)
+    if args[0] == "python":
+        args[0] = sys.executable
+    out = subprocess.run(args, capture_output=True, text=True)
+    text = (out.stdout + out.stderr).strip()
+    if out.returncode != 0:
+        raise RuntimeError(f"{cmd} failed (exit {out.returncode}):\n{text}")
+    return out.stdout
+
+
+state = Path(openmm_gran.__file__).parent / "benchdata" / "dense_500.h5"
+
+# %%
+# ## Export
+#
+# A LAMMPS text dump (OVITO opens it directly; the contacts go to a LAMMPS local dump
+# beside it), an extended XYZ file (OVITO, ASE), a VTK unstructured grid (ParaView)
+# and a LAMMPS data file (`read_data`, atom_style sphere).
+for fmt, out in [("lammps-dump", "dense.dump"), ("extxyz", "dense.xyz"),
+                 ("vtu", "dense.vtu"), ("lammps-data", "dense.data")]:
+    run(f"gran export {state} --format {fmt} --out {out}")
+for f in sorted(Path(".").iterdir()):
+    print(f"{f.name:28s} {f.stat().st_size:>8d} bytes")
+print(Path("dense.dump").read_text().splitlines()[:10])
+
+# %%
+# ## Read it as another program would
+#
+# ASE reads the extended XYZ file; the positions are in metres.
+import ase.io  # noqa: E402
+
+atoms = ase.io.read("dense.xyz")
+print(atoms)
+print("cell lengths (m):", atoms.cell.lengths())
+
+# %%
+# ## A view of the exported file
+#
+# Drawn with matplotlib from the exported extended XYZ file (not an OVITO render): the
+# grains of a slab 4 diameters thick, as disks of their radius, coloured by height.
+import matplotlib  # noqa: E402
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+x = atoms.get_positions()
+r = atoms.arrays["radius"] if "radius" in atoms.arrays else np.full(len(x), 5e-4)
+L = atoms.cell.lengths()
+slab = np.abs(x[:, 1] - L[1] / 2) < 2 * r.mean() * 2
+fig, ax = plt.subplots(figsize=(4.5, 4.2), dpi=100)
+for (xi, _, zi), ri, yi in zip(x[slab], r[slab], x[slab, 1]):
+    ax.add_patch(plt.Circle((xi * 1e3, zi * 1e3), ri * 1e3,
+                            color=plt.cm.viridis((yi - L[1] / 2) / (4 * r.mean()) + 0.5)))
+ax.set(xlim=(0, L[0] * 1e3), ylim=(0, L[2] * 1e3), aspect="equal",
+       xlabel="x (mm)", ylabel="z (mm)",
+       title="dense_500.h5 exported to extended XYZ:\na slab of 4 diameters (matplotlib view)")
+fig.tight_layout()
+fig.savefig("slab.png")
+
+# %%
+# ![slab of the exported packing](slab.png)
+#
+# ## Round trip through LAMMPS
+#
+# `gran import` reads the LAMMPS data file back; the grains come back at the same
+# positions (the data file carries no contact history, so the tangential forces restart
+# from zero).
+print(run("gran import dense.data --format lammps-data --out back.h5"))
+import h5py  # noqa: E402
+
+with h5py.File(state) as a, h5py.File("back.h5") as b:
+    dx = np.abs(a["grains/position"][()] - b["grains/position"][()]).max()
+    dr = np.abs(a["grains/radius"][()] - b["grains/radius"][()]).max()
+print(f"largest change of a position: {dx:.3g} m, of a radius: {dr:.3g} m")
+assert dx < 1e-12 and dr < 1e-15
