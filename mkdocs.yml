@@ -9,6 +9,7 @@ repo_name: openmm-gran/openmm-gran
 edit_uri: edit/main/docs/
 copyright: Copyright &copy; The openmm-gran developers, MIT license
 docs_dir: docs
+site_dir: build/site  # ignored by git
 exclude_docs: |
   hooks.py
   griffe_prose.py

@@ -9,15 +9,14 @@ and makes a round trip through a LAMMPS data file.
 """
 
 # %%
+import shlex
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 
 import openmm_gran
-
-import shlex
-import subprocess
-import sys
 
 
 def run(cmd: str) -> str:
@@ -61,23 +60,30 @@ print("cell lengths (m):", atoms.cell.lengths())
 # ## A view of the exported file
 #
 # Drawn with matplotlib from the exported extended XYZ file (not an OVITO render): the
-# grains of a slab 4 diameters thick, as disks of their radius, coloured by height.
+# grains whose centres lie within half a diameter of the mid-plane y = L_y/2, as disks
+# of their radius, coloured by their distance to that plane.
 import matplotlib  # noqa: E402
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 x = atoms.get_positions()
-r = atoms.arrays["radius"] if "radius" in atoms.arrays else np.full(len(x), 5e-4)
+r = atoms.arrays["radius"]
 L = atoms.cell.lengths()
-slab = np.abs(x[:, 1] - L[1] / 2) < 2 * r.mean() * 2
-fig, ax = plt.subplots(figsize=(4.5, 4.2), dpi=100)
-for (xi, _, zi), ri, yi in zip(x[slab], r[slab], x[slab, 1]):
-    ax.add_patch(plt.Circle((xi * 1e3, zi * 1e3), ri * 1e3,
-                            color=plt.cm.viridis((yi - L[1] / 2) / (4 * r.mean()) + 0.5)))
+d = 2 * r.mean()
+dy = x[:, 1] - L[1] / 2
+slab = np.abs(dy) < d / 2
+norm = plt.Normalize(-d / 2 * 1e3, d / 2 * 1e3)
+fig, ax = plt.subplots(figsize=(5, 4.2), dpi=100)
+for (xi, _, zi), ri, yi in zip(x[slab], r[slab], dy[slab]):
+    ax.add_patch(plt.Circle((xi * 1e3, zi * 1e3), ri * 1e3, ec="k", lw=0.4,
+                            fc=plt.cm.coolwarm(norm(yi * 1e3))))
 ax.set(xlim=(0, L[0] * 1e3), ylim=(0, L[2] * 1e3), aspect="equal",
        xlabel="x (mm)", ylabel="z (mm)",
-       title="dense_500.h5 exported to extended XYZ:\na slab of 4 diameters (matplotlib view)")
+       title=f"dense_500.h5 exported to extended XYZ: the {slab.sum()} grains\n"
+             "of the mid-plane slab y = L_y/2 ± d/2 (matplotlib view)")
+fig.colorbar(plt.cm.ScalarMappable(norm=norm, cmap="coolwarm"), ax=ax,
+             label="y − L_y/2 (mm)")
 fig.tight_layout()
 fig.savefig("slab.png")
 

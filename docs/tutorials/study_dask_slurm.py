@@ -16,11 +16,10 @@ perfect FCC crystal, Φ = 0.7408 and z = 12): the spec gives the diameters a spr
 # %%
 import csv
 import json
-from pathlib import Path
-
 import shlex
 import subprocess
 import sys
+from pathlib import Path
 
 
 def run(cmd: str) -> str:
