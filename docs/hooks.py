@@ -53,9 +53,7 @@ def split_cells(source: str) -> tuple[str, list[tuple[str, str]]]:
     tree = ast.parse(source)
     doc = ast.get_docstring(tree) or ""
     lines = source.splitlines()
-    body_start = tree.body[1].lineno - 1 if doc and len(tree.body) > 1 else 0
-    if doc and len(tree.body) == 1:
-        body_start = len(lines)
+    body_start = tree.body[0].end_lineno if doc else 0  # the line after the docstring
     cells, cur = [], None
     for ln in lines[body_start:]:
         if ln.strip() == "# %%":

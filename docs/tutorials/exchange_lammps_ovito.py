@@ -74,14 +74,14 @@ d = 2 * r.mean()
 dy = x[:, 1] - L[1] / 2
 slab = np.abs(dy) < d / 2
 norm = plt.Normalize(-d / 2 * 1e3, d / 2 * 1e3)
-fig, ax = plt.subplots(figsize=(5, 4.2), dpi=100)
+fig, ax = plt.subplots(figsize=(5.6, 4.6), dpi=100)
 for (xi, _, zi), ri, yi in zip(x[slab], r[slab], dy[slab]):
     ax.add_patch(plt.Circle((xi * 1e3, zi * 1e3), ri * 1e3, ec="k", lw=0.4,
                             fc=plt.cm.coolwarm(norm(yi * 1e3))))
 ax.set(xlim=(0, L[0] * 1e3), ylim=(0, L[2] * 1e3), aspect="equal",
-       xlabel="x (mm)", ylabel="z (mm)",
-       title=f"dense_500.h5 exported to extended XYZ: the {slab.sum()} grains\n"
-             "of the mid-plane slab y = L_y/2 ± d/2 (matplotlib view)")
+       xlabel="x (mm)", ylabel="z (mm)")
+ax.set_title(f"dense_500.h5 exported to extended XYZ: the {slab.sum()} grains\n"
+             "of the mid-plane slab y = L_y/2 ± d/2 (matplotlib view)", fontsize=10)
 fig.colorbar(plt.cm.ScalarMappable(norm=norm, cmap="coolwarm"), ax=ax,
              label="y − L_y/2 (mm)")
 fig.tight_layout()
