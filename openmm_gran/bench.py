@@ -47,8 +47,9 @@ from .io import load_state
 from .state import State
 
 
-def tile(state: State, reps) -> State:
-    """Periodic tiling of a state reps = (a, b, c) times."""
+def tile(state: State, reps: tuple[int, int, int]) -> State:
+    """Periodic tiling of a state reps = (a, b, c) times: a·b·c·N grains in a cell of
+    lengths (a L1, b L2, c L3) m, velocities and spins copied."""
     L = state.lengths
     shifts = np.array([(i, j, k) for i in range(reps[0]) for j in range(reps[1])
                        for k in range(reps[2])], float) * L
@@ -149,6 +150,10 @@ def gpu_memory_gb() -> float | None:
 
 
 def measure(state: State, platform: str, seconds: float) -> dict:
+    """Particle-steps per second of fixed-cell dynamics of ``state`` on ``platform``, timed
+    for about ``seconds`` s after a 100-step warm-up (compilation, first list); also one
+    timed list rebuild (s), the precision, pairs, contacts, dt (s), pressure (Pa; N/m in
+    2D), threads, peak RSS and GPU memory (GB)."""
     t0 = time.perf_counter()
     sim = Simulation(state, platform=platform, chunk=100)
     sim.run(100)  # warm-up: compilation, first list
@@ -183,7 +188,8 @@ def measure(state: State, platform: str, seconds: float) -> dict:
             "max_rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2 ** 20}
 
 
-def _measure_platforms(states, platforms, threads, seconds) -> list[dict]:
+def _measure_platforms(states: dict, platforms: list[str], threads: list[int],
+                       seconds: float) -> list[dict]:
     """measure() for every platform, state and (Numba) thread count, printed."""
     results = []
     for plat in platforms:
@@ -267,6 +273,7 @@ def state_file(size: int, states: str | None = None) -> Path | None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The command line of ``python -m openmm_gran.bench`` (module doc)."""
     p = argparse.ArgumentParser(prog="python -m openmm_gran.bench", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--states", default=None, metavar="DIR",
@@ -352,7 +359,8 @@ def _median_ratios(ratios) -> list[dict]:
     return summary
 
 
-def main(argv=None) -> int:
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmark (module doc); writes the JSON file of ``--json`` and returns 0."""
     p = build_parser()
     args = p.parse_args(argv)
     if args.rounds < 1:

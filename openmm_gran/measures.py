@@ -32,6 +32,8 @@ keep 3 components with z = 0, stresses are in N/m, and `summary` uses the 2D for
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from . import network as _network
@@ -51,8 +53,11 @@ __all__ = [
 #: the contacts of a state: the project's one contact-network type (openmm_gran.network)
 ContactNetwork = _network.ContactNetwork
 
+if TYPE_CHECKING:  # the annotations only (no import at run time)
+    from .state import ContactModel, Materials, State
 
-def contact_network(state) -> ContactNetwork:
+
+def contact_network(state: State) -> ContactNetwork:
     """All touching pairs (h > 0) of ``state`` with their geometry and forces
     (:func:`openmm_gran.network.contacts_of_state`: elastic normal forces of the contact
     law plus bridges, tangential forces matched on (i, j, image) against
@@ -61,7 +66,7 @@ def contact_network(state) -> ContactNetwork:
 
 
 # ------------------------------------------------------------------- density, coordination
-def solid_fraction(state) -> float:
+def solid_fraction(state: State) -> float:
     """Phi = sum (4/3) pi R^3 / V (-), sum pi R^2 / A for disks."""
     return float(state.solid_fraction)
 
@@ -107,7 +112,8 @@ def rattlers(pairs: np.ndarray, n_grains: int, frictionless: bool,
 
 
 def backbone(pairs: np.ndarray, n_grains: int, frictionless: bool,
-             min_contacts: int | None = None, dimension: int = 3):
+             min_contacts: int | None = None,
+             dimension: int = 3) -> tuple[np.ndarray, np.ndarray]:
     """(rattler mask (N,), backbone contact mask (Nc,)): contacts between non-rattlers."""
     rat = rattlers(pairs, n_grains, frictionless, min_contacts, dimension)
     pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
@@ -115,7 +121,8 @@ def backbone(pairs: np.ndarray, n_grains: int, frictionless: bool,
     return rat, keep
 
 
-def free_spin_energy(net: ContactNetwork, radius, v, w, mass, inertia,
+def free_spin_energy(net: ContactNetwork, radius: np.ndarray, v: np.ndarray,
+                     w: np.ndarray, mass: np.ndarray, inertia: np.ndarray,
                      keep: np.ndarray | None = None) -> np.ndarray:
     """Kinetic energy (J, per grain (N,)) in the free spin of the grains with exactly two
     contacts: the rigid rotation about the line through their two contact points.
@@ -162,7 +169,8 @@ def free_spin_energy(net: ContactNetwork, radius, v, w, mass, inertia,
     return out
 
 
-def stiffness_number(contact_model, materials, pressure: float, mean_diameter: float,
+def stiffness_number(contact_model: ContactModel, materials: Materials, pressure: float,
+                     mean_diameter: float,
                      dimension: int = 3) -> float:
     """Stiffness number kappa (-) at pressure P (Pa; N/m in 2D): (E~/P)^(2/3) with
     E~ = E/(1 - nu^2) of material 0 for the Hertz law (Eq. 7 of [Roux-review]),
@@ -210,7 +218,8 @@ def force_moment(fn: np.ndarray, alpha: float) -> float:
     return float(np.mean(fn ** alpha) / m ** alpha)
 
 
-def z_tilde(fn: np.ndarray, ft: np.ndarray, alpha_t, exponent: float = 5.0 / 3.0) -> float:
+def z_tilde(fn: np.ndarray, ft: np.ndarray, alpha_t: float | np.ndarray,
+            exponent: float = 5.0 / 3.0) -> float:
     """Z~(5/3) = <F_N^{5/3} (1 + r_TN^2/alpha_T)> / <F_N>^{5/3} (Eq. 13 of [Roux-review]).
 
     fn (Nc,) N; ft tangential forces (Nc, 3) or magnitudes (Nc,) N; r_TN = |F_T|/F_N;
@@ -224,7 +233,8 @@ def z_tilde(fn: np.ndarray, ft: np.ndarray, alpha_t, exponent: float = 5.0 / 3.0
                  / fn.mean() ** exponent)
 
 
-def friction_mobilization(fn: np.ndarray, ft: np.ndarray, mu: float, tol: float = SLIDING_TOL):
+def friction_mobilization(fn: np.ndarray, ft: np.ndarray, mu: float,
+                          tol: float = SLIDING_TOL) -> tuple[float, float]:
     """(fraction of contacts with |F_T| >= (1 - tol) mu F_N, mean of |F_T| / (mu F_N)),
     tol the contact law's sliding tolerance (openmm_gran.models.contact_law.SLIDING_TOL).
 
@@ -240,7 +250,8 @@ def friction_mobilization(fn: np.ndarray, ft: np.ndarray, mu: float, tol: float 
     return float(np.mean(at_coulomb_limit(fn, ftm, mu, tol))), float(ratio.mean())
 
 
-def force_distribution(fn: np.ndarray, bins=50, range=None):
+def force_distribution(fn: np.ndarray, bins: int = 50, range: tuple[float, float] | None = None
+                       ) -> tuple[np.ndarray, np.ndarray]:
     """Histogram of f = F_N/<F_N>: (bin edges, probability density of f), integral 1."""
     fn = np.asarray(fn, float)
     f = fn / fn.mean()
@@ -330,7 +341,7 @@ def network_stress(net: ContactNetwork) -> np.ndarray:
 
 
 # ------------------------------------------------------------------ displacement fluctuation
-def displacement_fluctuation(state_a, state_b, mask: np.ndarray | None = None,
+def displacement_fluctuation(state_a: State, state_b: State, mask: np.ndarray | None = None,
                              length: float | None = None,
                              remove_translation: bool = True) -> float:
     """Delta^2 between two states of the same grains ([Roux-lectures-2]):
@@ -374,11 +385,11 @@ def displacement_fluctuation(state_a, state_b, mask: np.ndarray | None = None,
 
 
 # ------------------------------------------------------------------------------ summary
-def _is_frictionless(state) -> bool:
+def _is_frictionless(state: State) -> bool:
     return bool(state.contact_model.law().frictionless)
 
 
-def summary(state, axis: int = 2, frictionless: bool | None = None,
+def summary(state: State, axis: int = 2, frictionless: bool | None = None,
             backbone_only: bool = True) -> dict:
     """All scalar measures of ``state`` as a flat dict of Python scalars (JSON-ready).
 
