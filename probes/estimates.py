@@ -115,6 +115,9 @@ def voigt_discrete(net: ProbeNetwork) -> dict:
 
 
 def reuss_discrete(net: ProbeNetwork) -> dict:
+    """The discrete Reuss bound (module doc): S_P_reuss = sum_c (F_N^2/K_N + |F_T|^2/K_T) /
+    (V P^2) (1/Pa; m/N in 2D) over the backbone contacts, B_reuss = 1/S_P_reuss (Pa; N/m),
+    the stress direction s = sigma/P (Voigt order) and the backbone pressure P."""
     a = net.active
     fn, kn, kt = net.fn[a], net.kn[a], net.kt[a]
     ft2 = np.sum(net.ft[a] ** 2, axis=1)
@@ -129,6 +132,9 @@ def reuss_discrete(net: ProbeNetwork) -> dict:
 
 
 def estimates(net: ProbeNetwork) -> dict:
+    """All estimates of ``net``: the discrete Voigt and Reuss bounds, and in 3D the closed
+    formulas of [Roux-review] (:func:`voigt_formula`, :func:`reuss_formula`); moduli in Pa
+    (N/m in 2D), keys in docs/OUTPUTS.md (``estimates`` of probes.moduli)."""
     out = {}
     out.update(voigt_discrete(net))
     out.update(reuss_discrete(net))

@@ -20,6 +20,8 @@ def _state(pos, radius, L, tangential, materials):
 
 def simple_cubic(n: int, radius: float = 0.5e-3, overlap: float = 1e-7,
                  tangential: str = "mindlin", materials: Materials | None = None) -> State:
+    """n^3 spheres of ``radius`` (m) on a simple cubic lattice of spacing 2R - ``overlap``
+    (m) in a periodic cube: z = 6, every contact overlapping by ``overlap``."""
     a = 2 * radius - overlap
     g = np.arange(n) * a + 0.5 * a
     pos = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
@@ -28,6 +30,8 @@ def simple_cubic(n: int, radius: float = 0.5e-3, overlap: float = 1e-7,
 
 def fcc(n: int, radius: float = 0.5e-3, overlap: float = 1e-7,
         tangential: str = "mindlin", materials: Materials | None = None) -> State:
+    """4 n^3 spheres of ``radius`` (m) on a face-centred cubic lattice whose nearest
+    neighbours (distance 2R - ``overlap``, m) overlap by ``overlap``: z = 12."""
     d = 2 * radius - overlap
     a = np.sqrt(2.0) * d
     basis = np.array([[0, 0, 0], [0.5, 0.5, 0], [0.5, 0, 0.5], [0, 0.5, 0.5]])
