@@ -27,13 +27,13 @@ import numpy as np
 THICKNESS_FACTOR = 4.0
 
 
-def thickness(radius, reach: float = 0.0) -> float:
+def thickness(radius: np.ndarray, reach: float = 0.0) -> float:
     """Third cell length (m) of a 2D state in the engine: THICKNESS_FACTOR (2 R_max +
     reach), with reach the candidate cutoff beyond contact (skin + interaction range, m)."""
     return float(THICKNESS_FACTOR * (2.0 * float(np.max(radius)) + float(reach)))
 
 
-def embed_vectors(a) -> np.ndarray:
+def embed_vectors(a: np.ndarray) -> np.ndarray:
     """(N, 2) in-plane vectors -> (N, 3) with z = 0 (positions, velocities, forces)."""
     a = np.asarray(a, float)
     out = np.zeros((len(a), 3), dtype=a.dtype)
@@ -41,7 +41,7 @@ def embed_vectors(a) -> np.ndarray:
     return out
 
 
-def embed_images(img) -> np.ndarray:
+def embed_images(img: np.ndarray) -> np.ndarray:
     """(Nc, 2) periodic images -> (Nc, 3) int with z image 0."""
     img = np.asarray(img, np.int64).reshape(-1, 2)
     out = np.zeros((len(img), 3), np.int64)
@@ -49,7 +49,7 @@ def embed_images(img) -> np.ndarray:
     return out
 
 
-def embed_angular(w) -> np.ndarray:
+def embed_angular(w: np.ndarray) -> np.ndarray:
     """(N,) angular velocities about z -> (N, 3) vectors (0, 0, w)."""
     w = np.asarray(w, float).reshape(-1)
     out = np.zeros((len(w), 3))
@@ -57,13 +57,13 @@ def embed_angular(w) -> np.ndarray:
     return out
 
 
-def embed_lengths(lengths, radius, reach: float = 0.0) -> np.ndarray:
+def embed_lengths(lengths: np.ndarray, radius: np.ndarray, reach: float = 0.0) -> np.ndarray:
     """(L1, L2) -> (L1, L2, thickness) (m)."""
     L = np.asarray(lengths, float).reshape(-1)
     return np.array([L[0], L[1], thickness(radius, reach)])
 
 
-def embedded_geometry(state, reach: float = 0.0):
+def embedded_geometry(state, reach: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """(positions (N, 3), lengths (3,)) of a state as the 3D neighbour search needs them:
     a 3D state's own, a 2D state's embedded at z = 0 in a cell of `thickness`."""
     if getattr(state, "dimension", 3) == 3:
@@ -71,17 +71,17 @@ def embedded_geometry(state, reach: float = 0.0):
     return embed_vectors(state.position), embed_lengths(state.lengths, state.radius, reach)
 
 
-def embedded_contacts(contacts):
+def embedded_contacts(contacts) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(pairs, image (Nc, 3), tangential_force (Nc, 3)) of a 2D state's contact history."""
     return (contacts.pairs, embed_images(contacts.image),
             embed_vectors(np.asarray(contacts.tangential_force, float).reshape(-1, 2)))
 
 
-def project_vectors(a) -> np.ndarray:
+def project_vectors(a: np.ndarray) -> np.ndarray:
     """(N, 3) -> (N, 2): the in-plane components."""
     return np.asarray(a)[:, :2].copy()
 
 
-def project_angular(w) -> np.ndarray:
+def project_angular(w: np.ndarray) -> np.ndarray:
     """(N, 3) -> (N,): the z component (rad/s)."""
     return np.asarray(w)[:, 2].copy()

@@ -168,8 +168,9 @@ def reduced_shear_modulus_lectures(net: ProbeNetwork, shear_modulus: float) -> f
                     * net.solid_fraction ** (2 / 3)))
 
 
-def fit_ga(z, ga) -> dict:
-    """Least-squares line g_a = c (z - z0); returns c, z0."""
+def fit_ga(z: np.ndarray, ga: np.ndarray) -> dict:
+    """Least-squares line g_a = c (z - z0); returns {"slope": c, "z0": z0} (both -), or {}
+    with fewer than two distinct z."""
     z, ga = np.asarray(z, float), np.asarray(ga, float)
     if len(z) < 2 or np.ptp(z) == 0:
         return {}
@@ -177,7 +178,7 @@ def fit_ga(z, ga) -> dict:
     return dict(slope=float(c), z0=float(-b / c))
 
 
-def main(argv=None) -> int:
+def main(argv: list[str] | None = None) -> int:
     from ._load import ProbeInputError, load_state, require_backbone
     from .moduli import compute_moduli
     from .network import contact_network

@@ -28,13 +28,17 @@ import argparse
 import json
 import sys
 import time
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:  # the annotations only: the module imports the engine lazily
+    from openmm_gran.state import State
 
 DEFAULT_AMPLITUDES = (1e-6, 3e-6, 1e-5, 3e-5, 1e-4, 3e-4)
 
 
-def strain_response(state, eps: float, axis: int | None = None, relax_steps: int = 3000,
+def strain_response(state: State, eps: float, axis: int | None = None, relax_steps: int = 3000,
                     min_ramp: int = 1000, inertial_number: float = 1e-4,
                     pre_steps: int = 1000, platform: str = "Numba") -> dict:
     """Stress increment (the normal components: 3 in Pa, or 2 in N/m for disks) of the
@@ -77,7 +81,8 @@ def _check_axis(axis: int, dim: int) -> None:
                               f"{', '.join(map(str, range(dim)))}")
 
 
-def quasi_elastic_range(state, C=None, amplitudes=DEFAULT_AMPLITUDES,
+def quasi_elastic_range(state: State, C: np.ndarray | None = None,
+                        amplitudes: tuple[float, ...] = DEFAULT_AMPLITUDES,
                         axis: int | None = None,
                         tol: float = 0.05, directions=("loading", "unloading"),
                         **kw) -> dict:
@@ -119,7 +124,7 @@ def quasi_elastic_range(state, C=None, amplitudes=DEFAULT_AMPLITUDES,
     return out
 
 
-def main(argv=None) -> int:
+def main(argv: list[str] | None = None) -> int:
     from ._load import ProbeInputError, load_state
     from .solvers import SolveError
 
