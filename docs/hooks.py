@@ -48,24 +48,32 @@ _API_MODULES: dict[str, list[str]] = {}  # API page -> the modules documented on
 
 # ============================================================== tutorials: the runner
 def split_cells(source: str) -> tuple[str, list[tuple[str, str]]]:
-    """(docstring, [(markdown, code)]) of a tutorial script: cells start at ``# %%``
-    lines; a cell's leading comment lines (``# text``) are its Markdown."""
+    """(docstring, [(markdown, code)], [line of each cell's code]) of a tutorial script:
+    cells start at ``# %%`` lines; a cell's leading comment lines (``# text``) are its
+    Markdown."""
     tree = ast.parse(source)
     doc = ast.get_docstring(tree) or ""
     lines = source.splitlines()
     body_start = tree.body[0].end_lineno if doc else 0  # the line after the docstring
     cells, cur = [], None
-    for ln in lines[body_start:]:
+    for no, ln in enumerate(lines[body_start:], body_start + 1):
         if ln.strip() == "# %%":
-            cur = [[], []]
+            cur = [[], [], no + 1]
             cells.append(cur)
         elif cur is None:
             continue
         elif not cur[1] and (ln.startswith("# ") or ln == "#"):
             cur[0].append(ln[2:])
+            cur[2] = no + 1
         else:
             cur[1].append(ln)
-    return doc, [("\n".join(m), "\n".join(c).strip("\n")) for m, c in cells]
+    cells = [(m, c, start + _leading_blank(c)) for m, c, start in cells]
+    return doc, [("\n".join(m), "\n".join(c).strip("\n")) for m, c, _ in cells], \
+        [start for _, _, start in cells]
+
+
+def _leading_blank(code_lines: list[str]) -> int:
+    return next((k for k, ln in enumerate(code_lines) if ln.strip()), 0)
 
 
 def run_cells(script: Path, workdir: Path) -> dict:
@@ -74,15 +82,17 @@ def run_cells(script: Path, workdir: Path) -> dict:
     import contextlib
     import io
 
-    doc, cells = split_cells(script.read_text())
+    doc, cells, starts = split_cells(script.read_text())
     os.chdir(workdir)
     namespace = {"__name__": "__main__", "__file__": str(script)}
     out, t0 = [], time.perf_counter()
-    for md, code in cells:
+    for (md, code), start in zip(cells, starts):
         before = {p for p in workdir.rglob("*")}
         buf = io.StringIO()
+        # the code at its own lines of the script, so that a traceback points there
+        source = "\n" * (start - 1) + (code or "pass")
         with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(buf):
-            exec(compile(code or "pass", str(script), "exec"), namespace)
+            exec(compile(source, str(script), "exec"), namespace)
         made = sorted(str(p.relative_to(workdir)) for p in workdir.rglob("*.png")
                       if p not in before)
         out.append({"markdown": md, "code": code, "output": buf.getvalue(), "figures": made})

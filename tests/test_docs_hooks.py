@@ -24,9 +24,10 @@ hooks = _load("hooks")
 
 def test_cells_split_text_and_code():
     src = '"""# Title\n\nIntro."""\n\n# %%\nimport os\n\n# %%\n# ## Step\n#\n# text\nx = 1\n# a code comment\n'
-    doc, cells = hooks.split_cells(src)
+    doc, cells, starts = hooks.split_cells(src)
     assert doc == "# Title\n\nIntro."
     assert cells == [("", "import os"), ("## Step\n\ntext", "x = 1\n# a code comment")]
+    assert starts == [6, 12]  # the lines of `import os` and `x = 1`
 
 
 def test_cells_run_capture_output_and_figures(tmp_path):
@@ -44,8 +45,9 @@ def test_cells_run_capture_output_and_figures(tmp_path):
 def test_a_failing_tutorial_fails(tmp_path):
     script = tmp_path / "bad.py"
     script.write_text('"""# Bad"""\n# %%\nraise ValueError("broken tutorial")\n')
-    with pytest.raises(RuntimeError, match="broken tutorial"):
+    with pytest.raises(RuntimeError, match="broken tutorial") as err:
         hooks.run_tutorial(script, tmp_path)
+    assert 'bad.py", line 3' in str(err.value)  # the traceback points at the script
 
 
 def test_section_stops_at_same_level_and_ignores_code_fences():

@@ -9,7 +9,7 @@ at one investigation point: probes of the stress in several directions, each
 re-equilibrated, split into an elastic and a plastic response, with the plastic flow
 direction and the yield direction ξ fitted (Eq. 38).
 
-Size: 100 disks, one investigation point, 8 directions, one amplitude (1 % of σ1:
+Size: 60 disks, one investigation point, 8 directions, one amplitude (1 % of σ1:
 larger than the elastic "bubble", about 0.55 % of σ1 at ζ = 1.8 in docs/DISKS.md, so
 that the probes that load the sample have a plastic part). The study of
 docs/DISKS.md (1000 disks, two points, 16 directions, three amplitudes) takes about
@@ -36,12 +36,11 @@ def run(cmd: str) -> str:
 
 
 # %%
-# ## Assemble 100 disks at κ = 1e4
+# ## Assemble 60 disks at κ = 1e4
 #
 # With K_N = 1e5 N/m (the default) the pressure is P = K_N/κ = 10 N/m.
-print(run("python -m protocols.assemble --dimension 2 --recipe A --grains 100 "
+print(run("python -m protocols.assemble --dimension 2 --recipe A --grains 60 "
           "--kappa 1e4 --seed 1 --out disks.h5 --quiet"))
-print(run("gran info disks.h5"))
 
 # %%
 # ## The stress probes at σ2/σ1 = 1.8

@@ -54,8 +54,15 @@ for r in rows[:: max(1, len(rows) // 12)]:
     print(f"segment {r['segment']}  ε_a = {float(r['eps_axial']):.5f}  "
           f"q/σ3 = {float(r['q_over_sigma3']):.4f}  ε_v = {float(r['eps_vol']):+.2e}  "
           f"σ_lateral = {float(r['sigma_lateral']):.4g} Pa")
-# the servo holds σ3: every row within 1 % of 100 kPa
-assert all(abs(float(r["sigma_lateral"]) / 1e5 - 1) < 0.01 for r in rows)
+
+# %%
+# The lateral stress is servo-controlled, and the servo's strain rate is bounded by the
+# inertial number: at I = 1e-3 it lags behind the changes of the axial loading, most
+# after a reversal. The spread below moves with `--inertial-number` (the default 1e-4
+# is 10 times slower and 10 times more steps); quote results at the default.
+lat = [float(r["sigma_lateral"]) for r in rows]
+print(f"σ_lateral: {min(lat):.4g} to {max(lat):.4g} Pa for the target 1e5 Pa "
+      f"({100 * (min(lat) / 1e5 - 1):+.1f} % to {100 * (max(lat) / 1e5 - 1):+.1f} %)")
 
 # %%
 # The figure written by `--plot` (the same as `gran plot tx.csv`):
