@@ -23,7 +23,8 @@ hooks = _load("hooks")
 
 
 def test_cells_split_text_and_code():
-    src = '"""# Title\n\nIntro."""\n\n# %%\nimport os\n\n# %%\n# ## Step\n#\n# text\nx = 1\n# a code comment\n'
+    src = ('"""# Title\n\nIntro."""\n\n# %%\nimport os\n\n'
+           '# %%\n# ## Step\n#\n# text\nx = 1\n# a code comment\n')
     doc, cells, starts = hooks.split_cells(src)
     assert doc == "# Title\n\nIntro."
     assert cells == [("", "import os"), ("## Step\n\ntext", "x = 1\n# a code comment")]
