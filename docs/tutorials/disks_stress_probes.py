@@ -56,6 +56,18 @@ for k in ("zeta", "sigma_1", "sigma_2", "eps_axial", "z_star", "flow_deg", "xi_d
           "xi_theory_deg", "plastic_modulus", "plastic_probes", "probes"):
     print(f"{k:16s} {point[k]}")
 print("units: σ in N/m, angles in degrees, the plastic modulus E^P in N/m")
+print(f"angle between the fitted and the theoretical ξ: "
+      f"{abs((float(point['xi_deg']) - float(point['xi_theory_deg']) + 180) % 360 - 180):.1f}°")
+
+# %%
+# At this size, read the fitted directions with care: when this tutorial was written,
+# 60 and 100 disks gave a ξ nearly opposite to the theory (175–178° away), the largest
+# departures from the elastic response being those of the *unloading* probes (weak
+# contacts opening), as docs/DISKS.md reports for 1000 disks at ζ = 1.2. The agreement
+# of docs/DISKS.md (ξ within 0.3° of the theory at ζ = 1.8) was measured on 200 disks
+# with 2 amplitudes, and within 4.4° on 1000 disks with 16 directions and 3 amplitudes:
+# `--grains 1000`, `--directions 16 --amplitudes 0.002,0.004,0.008` and the default
+# inertial number 1e-4.
 
 # %%
 # The figures of the study (numbered after the figures of [Roux-review] Sect. 6):
