@@ -5,7 +5,8 @@ import numpy as np
 
 
 def isotropic_averages(C: np.ndarray) -> tuple[float, float]:
-    """(B, G) (the unit of C: Pa, N/m in 2D) of a 6x6 (3D, the contract's definitions) or 3x3 (2D, module doc) C."""
+    """(B, G) of a 6x6 (3D, the contract's definitions) or 3x3 (2D, module doc) C, in the
+    unit of C (Pa; N/m in 2D)."""
     C = np.asarray(C)
     if C.shape == (3, 3):
         B = (C[0, 0] + C[1, 1] + 2 * C[0, 1]) / 4.0
