@@ -13,18 +13,21 @@ second-order work dU.K.dU for every increment of the free DOFs ("stable"), a neg
 lambda_min an unstable direction (its eigenvector).
 
 Solvers: dense LAPACK eigh (all eigenvalues, so the full density of states) up to
-``dense_max`` DOFs; above, up to ``factor_max`` DOFs (default :data:`FACTOR_MAX`, 0: off,
-slower than AMG as measured), shift-invert at 0 ("shift-invert"): D is factorised exactly (:class:`probes.solvers.SpdFactor`: PARDISO's
-supernodal Cholesky when pypardiso is installed, else SuperLU), with the deflated
-translations grounded (:class:`_FactorisedInverse`), and the lowest modes are the largest
-of D^+, found by a restarted block Krylov method with Rayleigh-Ritz on D (block size
-count + count/2, so degenerate eigenvalues keep all their copies). When D does not
-factorise as positive definite (K(2) of an unstable state: indefinite; mechanisms:
-singular), or above ``factor_max``, LOBPCG (scipy) on D, preconditioned by the exact
-factorisation of K(1) when it exists ("lobpcg-direct"), else by the smoothed-aggregation
-V-cycle of :mod:`probes.solvers` built on K(1) with the aggregates' rigid-body modes
-("lobpcg-amg"). Every returned pair is checked: relative residual
-||D y - lambda y|| / (|lambda| ||y||), reported, and the command fails when it exceeds 1e-4.
+``dense_max`` DOFs. Above, up to ``factor_max`` DOFs (default :data:`FACTOR_MAX`, per
+factorisation backend), shift-invert at 0 ("shift-invert"): D is factorised exactly
+(:class:`probes.solvers.SpdFactor`: PARDISO's supernodal Cholesky when pypardiso is
+installed, else SuperLU), with the deflated translations grounded
+(:class:`_FactorisedInverse`), and the lowest modes are the largest eigenvalues of D^+,
+found by ARPACK's implicitly restarted Lanczos (scipy ``eigsh``), followed by a deflated
+pass that finds the copies of degenerate eigenvalues a single start vector misses
+(:func:`_missed_copies`); should that fail, by a restarted block Krylov method with
+Rayleigh-Ritz on D (:func:`_shift_invert`). When D does not factorise as positive definite
+(K(2) of an unstable state: indefinite; mechanisms: singular), or above ``factor_max``,
+LOBPCG (scipy) on D, preconditioned by the exact factorisation of K(1) when it exists
+("lobpcg-direct"), else by the smoothed-aggregation V-cycle of :mod:`probes.solvers` built
+on K(1) with the aggregates' rigid-body modes ("lobpcg-amg"). Every returned pair is
+checked: relative residual ||D y - lambda y|| / (|lambda| ||y||), reported, and the command
+fails when it exceeds 1e-4.
 
 Participation ratio of a mode (mass-weighted vector y, e_g = sum of y^2 over the DOFs of
 grain g, over the N_g grains having free DOFs): PR = (sum e_g)^2 / (N_g sum e_g^2), 1 for a
@@ -38,6 +41,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 import warnings
@@ -117,13 +121,13 @@ def density_of_states(omega: np.ndarray, bins: int = 40) -> dict:
     return dict(bin_edges=edges.tolist(), density=hist.tolist())
 
 
-#: default ``factor_max`` of :func:`lowest_modes` (free DOFs up to which the exact
-#: factorisation is used), per factorisation backend (:func:`probes.solvers.factor_backend`):
-#: 0, i.e. LOBPCG + AMG by default, because the shift-invert path was measured slower
-#: (docs/PERFORMANCE.md, issue 23: dense_500 1.16x the wall time with PARDISO; N = 4000
-#: 85 s with PARDISO, 230 s with SuperLU, against 62.5 s for LOBPCG + AMG, loaded machine):
-#: its 25 block solves with the factor cost more than LOBPCG's ~60 AMG cycles.
-FACTOR_MAX = {"pardiso": 0, "scipy-splu": 0}
+#: default ``factor_max`` of :func:`lowest_modes` (free DOFs up to which the lowest modes are
+#: found by shift-invert Lanczos on an exact factorisation), per factorisation backend
+#: (:func:`probes.solvers.factor_backend`), from the measurements of docs/PERFORMANCE.md
+#: (issue 23): PARDISO's Cholesky of the N = 4000 packing (23,610 DOFs) costs a fraction of
+#: LOBPCG + AMG; SciPy's SuperLU fills far more (45 M entries there, minutes), so it is used
+#: only up to about 1000 grains.
+FACTOR_MAX = {"pardiso": 60000, "scipy-splu": 8000}
 
 
 class _FactorisedInverse:
@@ -222,14 +226,112 @@ def _shift_invert(D, T, count, seed, tol=1e-8, steps=None, max_cycles=60):
     return lam, Y, info
 
 
-def lowest_modes(net: ProbeNetwork, count: int = 20, geometric: bool = False,
-                 dense_max: int = 2500, tol: float = 1e-6, maxiter: int = 400,
-                 n_probes: int = 32, seed: int = 0, return_vectors: bool = False,
-                 factor_max: int | None = None) -> dict:
-    """Lowest ``count`` eigenpairs of the pinned network at fixed cell (module doc).
-    ``factor_max``: largest number of free DOFs for which LOBPCG is preconditioned by the
-    exact factorisation of K(1) (default :data:`FACTOR_MAX` of the backend), above by AMG."""
+def _missed_copies(D, apply, lam, Y, count, rng, tol, detect_tol=1e-3):
+    """Copies of degenerate eigenvalues that single-vector Lanczos missed (in exact
+    arithmetic its Krylov space holds one direction per eigenspace; in floating point it
+    finds most copies, not always all: fcc lattices, tests). ARPACK is run again on D^+
+    deflated by the pairs found, (1 - Y Y^T) D^+ (1 - Y Y^T), for its 3 largest values to
+    ``detect_tol``: the largest values of an operator are the ones Lanczos finds first, and
+    every pair found so far lies below them. A value 1/mu with mu below 1 + 1e-3 times the
+    ``count``-th lambda flags a missed pair; the flagged ones are then computed to ``tol``,
+    those with mu <= lambda_count (1 + 1e-9) added to the basis (Rayleigh-Ritz of D on it),
+    and the test repeated until nothing is flagged. Returns (lambda, Y, rounds)."""
+    import scipy.sparse.linalg as spla
+
+    for rounds in range(1, count + 1):
+        def deflated(b, Y=Y):
+            b = b - Y @ (Y.T @ b)
+            z = apply(b)
+            return z - Y @ (Y.T @ z)
+
+        op = spla.LinearOperator(D.shape, matvec=deflated, dtype=float)
+        v0 = deflated(rng.standard_normal(D.shape[0]))
+        cut = np.sort(lam)[count - 1]
+        nu = spla.eigsh(op, k=1, which="LA", v0=v0, tol=detect_tol, return_eigenvectors=False)
+        flagged = int(np.sum(nu * cut * (1 + 10 * detect_tol) > 1.0))
+        if not flagged:
+            return lam, Y, rounds
+        nu, Z = spla.eigsh(op, k=flagged + 2, which="LA", v0=v0, tol=tol)
+        new = nu * cut * (1 + 1e-9) >= 1.0
+        if not new.any():
+            return lam, Y, rounds
+        Z = Z[:, new] - Y @ (Y.T @ Z[:, new])
+        V = np.hstack([Y, np.linalg.qr(Z)[0]])
+        theta, S = np.linalg.eigh(V.T @ (D @ V))
+        lam, Y = theta, V @ S
+    return lam, Y, rounds
+
+
+def _lanczos_shift_invert(D, T, count, seed, tol=1e-6):
+    """Lowest ``count`` eigenpairs of D on the complement of T by shift-invert at 0 with
+    ARPACK's implicitly restarted Lanczos (scipy ``eigsh(sigma=0, OPinv=...)``) on the exact
+    inverse of :class:`_FactorisedInverse`: the largest 1/lambda of D^+ (the translations T
+    are its null space, so they never come out). ``count + max(5, count/2)`` Ritz pairs are
+    asked for (as LOBPCG's block size), the start vector is a random one orthogonal to T.
+    ARPACK's own tolerance is 1e-4 ``tol`` on the Ritz values of D^+; the pairs kept must
+    meet ``tol`` on the relative residual ||D y - lambda y|| / |lambda| of D itself. None when
+    D (grounded) does not factorise as positive definite (mechanisms; K(2) of an unstable
+    state), when ARPACK does not converge or when the residuals miss ``tol``: the caller then
+    tries the block Krylov method (:func:`_shift_invert`, same factorisation) and LOBPCG.
+    Returns (lambda, Y, info) or (None, inverse or None)."""
+    import scipy.sparse.linalg as spla
+
     t0 = time.perf_counter()
+    try:
+        inv = _FactorisedInverse(D, T)
+    except RuntimeError:
+        return None, None
+    if not inv.factor.positive_definite:
+        return None, None    # indefinite: 1/lambda of the negative lambda would be missed
+    n, nt = D.shape[0], T.shape[1]
+    k = count + max(5, count // 2)
+    if k >= n - nt - 1:
+        return None, inv
+    rng = np.random.default_rng(seed)
+    v0 = rng.standard_normal(n)
+    v0 -= T @ (T.T @ v0) if nt else 0.0
+    solves = [0]
+
+    def apply(b):
+        solves[0] += 1
+        return inv(b)
+
+    op = spla.LinearOperator(D.shape, matvec=apply, dtype=float)
+    try:
+        lam, Y = spla.eigsh(D, k=k, sigma=0.0, which="LM", OPinv=op, v0=v0, tol=1e-4 * tol)
+        lam, Y, rounds = _missed_copies(D, apply, lam, Y, count, rng, 1e-4 * tol)
+    except spla.ArpackNoConvergence:
+        return None, inv
+    order = np.argsort(lam)[:count]
+    lam, Y = lam[order], Y[:, order]
+    res = np.linalg.norm(D @ Y - Y * lam, axis=0) / np.maximum(np.abs(lam), 1e-300)
+    if not np.all(np.isfinite(res)) or res.max() > tol:
+        return None, inv
+    info = dict(inv.info, method="shift-invert", eigensolver="arpack-lanczos",
+                ritz_pairs=int(k), solves=solves[0], arpack_tol=1e-4 * tol,
+                deflation_rounds=rounds,
+                eigen_seconds=time.perf_counter() - t0)
+    return (lam, Y, info), inv
+
+
+def _translations(net: ProbeNetwork, pinning: Pinning, w: np.ndarray) -> np.ndarray:
+    """(n_free, d) orthonormal mass-weighted uniform translations (a periodic cell without
+    supports: exact zero modes of K, deflated instead of pinning a grain, which would leave
+    d spurious soft modes with lambda ~ 1/N); (n_free, 0) when some grain is fixed."""
+    n = pinning.basis.shape[1]
+    if net.fixed.any():
+        return np.zeros((n, 0))
+    lay = pinning.layout
+    full = np.zeros((lay.size, lay.n_trans))
+    for a in range(lay.n_trans):
+        full[lay.trans(np.arange(net.n))[:, a], a] = 1.0
+    T = np.asarray(pinning.basis.T @ full) / w[:, None]
+    return np.linalg.qr(T)[0]
+
+
+def _dynamical_matrix(net: ProbeNetwork, geometric: bool) -> dict:
+    """The pinned problem: K(1), the analysed K, its symmetric part mass-weighted
+    (D = M^-1/2 K_s M^-1/2), the free masses, the weights M^-1/2, the translations T."""
     K1, K, pinning = pinned_stiffness(net, geometric)
     n = K.shape[0]
     if n == 0:
@@ -239,95 +341,102 @@ def lowest_modes(net: ProbeNetwork, count: int = 20, geometric: bool = False,
     mf = free_masses(net, pinning)
     w = 1.0 / np.sqrt(mf)
     Wd = sp.diags(w)
-    D = sp.csr_matrix(Wd @ Ks @ Wd)
-    # periodic cell without supports: the d uniform translations are exact zero modes of K
-    # (no relative displacement); they are deflated (exact eigenvectors of D in the mass-
-    # weighted variables) instead of pinning a grain, which would leave 3 spurious soft modes
-    # (all grains but one translating, lambda ~ 1/N)
-    T = np.zeros((n, 0))
-    if not net.fixed.any():
-        lay = pinning.layout
-        full = np.zeros((lay.size, lay.n_trans))
-        for a in range(lay.n_trans):
-            full[lay.trans(np.arange(net.n))[:, a], a] = 1.0
-        T = np.asarray(pinning.basis.T @ full) / w[:, None]
-        T, _ = np.linalg.qr(T)
+    return dict(K1=K1, K=K, D=sp.csr_matrix(Wd @ Ks @ Wd), Wd=Wd, w=w, mf=mf,
+                pinning=pinning, asym=asym, T=_translations(net, pinning, w), n=n)
+
+
+def _dense_modes(D, T, count):
+    """Every eigenpair of D by LAPACK (the translations shifted above the spectrum and
+    dropped): (lambda, Y, all lambda, info)."""
+    n, nt = D.shape[0], T.shape[1]
+    Dd = D.toarray()
+    shift = 2.0 * float(np.abs(Dd).sum(1).max()) + 1.0
+    lam_all, V = np.linalg.eigh(Dd + shift * (T @ T.T))
+    lam_all, V = lam_all[:n - nt], V[:, :n - nt]      # translations moved to the top
+    return lam_all[:count], V[:, :count], lam_all, dict(method="dense-eigh")
+
+
+def _lobpcg(D, T, prec, count, seed, tol, maxiter):
+    """LOBPCG (scipy) on D preconditioned by ``prec``, deflating T. Returns (lambda, Y,
+    block size, iterations). scipy's tolerance is absolute on the residual norms of unit
+    vectors: a few iterations first estimate the eigenvalues, then tol = rtol lambda_count."""
+    import scipy.sparse.linalg as spla
+
+    n, nt = D.shape[0], T.shape[1]
+    Mop = spla.LinearOperator(D.shape, matvec=prec, matmat=prec, dtype=float)
+    rng = np.random.default_rng(seed)
+    k = count + max(5, count // 2)
+    X = prec(rng.standard_normal((n, k)))
+    X -= T @ (T.T @ X)
+    its = 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        for stage, (t_abs, mi) in enumerate([(None, 15), (None, maxiter)]):
+            if stage == 1:
+                t_abs = tol * float(np.abs(lam[:count]).max())
+            lam, X, hist = spla.lobpcg(D, X, M=Mop, Y=T if nt else None, largest=False,
+                                       tol=t_abs, maxiter=mi, retResidualNormsHistory=True)
+            its += len(hist)
+            r = np.linalg.norm(D @ X - X * lam, axis=0) / np.maximum(np.abs(lam), 1e-300)
+            if stage == 1 or np.sort(r)[:count].max() <= tol:
+                break
+    order = np.argsort(lam)[:count]
+    return lam[order], X[:, order], k, its
+
+
+def _amg_preconditioner(net, P_, D1, w, nt):
+    """Smoothed-aggregation V-cycle on the mass-weighted K(1) (grain aggregates, their
+    rigid-body modes), regularised when the translations make it semi-definite."""
+    P = sp.csc_matrix(P_.basis)
+    g = grain_of_free_dofs(P, P_.layout)
+    a = net.active
+    agg, roots = grain_aggregates(net.n, net.i[a], net.j[a], g)
+    B = rigid_body_modes(net.position, net.lengths, P_.layout, P, agg, roots)
+    D1 = D1 + sp.diags(1e-8 * D1.diagonal()) if nt else D1      # semi-definite
+    return AmgPreconditioner(D1, B / w[:, None], agg[g])
+
+
+def _iterative_modes(net, pb, count, geometric, tol, maxiter, seed, factor_max):
+    """The lowest modes above ``dense_max``: shift-invert Lanczos up to ``factor_max`` free
+    DOFs, then the block Krylov shift-invert, then LOBPCG preconditioned by the exact
+    factorisation of K(1) ("lobpcg-direct") or by AMG ("lobpcg-amg"). (lambda, Y, info)."""
+    D, T, n = pb["D"], pb["T"], pb["n"]
     nt = T.shape[1]
-    count = int(min(count, n - nt))
-    info = dict(n_free=int(n), asymmetry=asym, deflated_translations=int(nt))
-    full_spectrum = None
-    if n <= dense_max:
-        Dd = D.toarray()
-        shift = 2.0 * float(np.abs(Dd).sum(1).max()) + 1.0
-        lam_all, V = np.linalg.eigh(Dd + shift * (T @ T.T))
-        lam_all, V = lam_all[:n - nt], V[:, :n - nt]      # translations moved to the top
-        lam, Y = lam_all[:count], V[:, :count]
-        full_spectrum = lam_all
-        info["method"] = "dense-eigh"
-    else:
-        D1 = sp.csr_matrix(Wd @ K1 @ Wd)
-        if factor_max is None:
-            factor_max = FACTOR_MAX[factor_backend()]
-        prec = None
-        si = None
-        if n <= factor_max and count < (n - nt) // 2:
-            si = _shift_invert(D, T, count, seed, tol=tol)     # None: singular, indefinite
-        if si is not None:
-            lam, Y, si_info = si
-            info.update(si_info)
-        elif n <= factor_max:
-            try:
-                # K(1) is symmetric up to round-off: its symmetric part is factorised
-                prec = _FactorisedInverse(D if not geometric else 0.5 * (D1 + D1.T), T)
-            except RuntimeError:         # singular K(1) (mechanisms): the AMG path says so
-                prec = None
-        if si is None:
-            if prec is not None:
-                method = "lobpcg-direct"
-                info.update(prec.info)
-            else:
-                method = "lobpcg-amg"
-                P = sp.csc_matrix(pinning.basis)
-                g = grain_of_free_dofs(P, pinning.layout)
-                a = net.active
-                agg, roots = grain_aggregates(net.n, net.i[a], net.j[a], g)
-                B = rigid_body_modes(net.position, net.lengths, pinning.layout, P, agg, roots)
-                d1 = D1.diagonal()
-                D1 = D1 + sp.diags(1e-8 * d1) if nt else D1      # semi-definite: regularised
-                prec = AmgPreconditioner(D1, B / w[:, None], agg[g])
-                info.update(prec.info)
-            Mop = spla.LinearOperator(D.shape, matvec=prec, matmat=prec, dtype=float)
-            rng = np.random.default_rng(seed)
-            k = count + max(5, count // 2)
-            X = prec(rng.standard_normal((n, k)))
-            X -= T @ (T.T @ X)
-            # scipy's lobpcg tolerance is absolute on the residual norms of unit vectors: a few
-            # iterations first estimate the eigenvalues, then tol = rtol * lambda_count
-            its = 0
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", UserWarning)
-                for stage, (t_abs, mi) in enumerate([(None, 15), (None, maxiter)]):
-                    if stage == 1:
-                        t_abs = tol * float(np.abs(lam[:count]).max())
-                    lam, X, hist = spla.lobpcg(D, X, M=Mop, Y=T if nt else None, largest=False,
-                                               tol=t_abs, maxiter=mi, retResidualNormsHistory=True)
-                    its += len(hist)
-                    r = np.linalg.norm(D @ X - X * lam, axis=0) / np.maximum(np.abs(lam), 1e-300)
-                    if stage == 1 or np.sort(r)[:count].max() <= tol:
-                        break
-            order = np.argsort(lam)[:count]
-            lam, Y = lam[order], X[:, order]
-            info.update(method=method, block_size=k, lobpcg_tol=tol, lobpcg_iterations=its)
-    res = np.linalg.norm(D @ Y - Y * lam, axis=0) / (np.maximum(np.abs(lam), 1e-300)
-                                                      * np.linalg.norm(Y, axis=0))
-    info["max_relative_residual"] = float(res.max())
-    g = grain_of_free_dofs(pinning.basis, pinning.layout)
-    pr = participation_ratios(Y, g)
-    # second-order work over probed directions: the modes and random increments
+    if factor_max is None:
+        factor_max = FACTOR_MAX[factor_backend()]
+    if n <= factor_max and count < (n - nt) // 2:
+        got, inv = _lanczos_shift_invert(D, T, count, seed, tol=tol)
+        if got is None and inv is not None:
+            got = _shift_invert(D, T, count, seed, tol=tol)     # None: singular, indefinite
+            if got is not None:
+                got[2]["eigensolver"] = "block-krylov"
+        if got is not None:
+            return got
+    D1 = sp.csr_matrix(pb["Wd"] @ pb["K1"] @ pb["Wd"])
+    prec = None
+    if n <= factor_max:
+        try:
+            # K(1) is symmetric up to round-off: its symmetric part is factorised
+            prec = _FactorisedInverse(D if not geometric else 0.5 * (D1 + D1.T), T)
+            method = "lobpcg-direct"
+        except RuntimeError:         # singular K(1) (mechanisms): the AMG path says so
+            prec = None
+    if prec is None:
+        prec = _amg_preconditioner(net, pb["pinning"], D1, pb["w"], nt)
+        method = "lobpcg-amg"
+    lam, Y, k, its = _lobpcg(D, T, prec, count, seed, tol, maxiter)
+    return lam, Y, dict(prec.info, method=method, block_size=k, lobpcg_tol=tol,
+                        lobpcg_iterations=its)
+
+
+def _stability(pb, lam, Y, count, seed, n_probes):
+    """The stability verdict from lambda_min and the second-order work dU.K.dU / dU.M.dU
+    over the modes and ``n_probes`` random increments (translations removed)."""
+    D, T, w, mf, K = pb["D"], pb["T"], pb["w"], pb["mf"], pb["K"]
     rng = np.random.default_rng(seed + 1)
-    R = rng.standard_normal((n, n_probes)) * w[:, None]      # random dU (physical units)
-    X = Y * w[:, None]                                         # modes as dU
-    R = R - (T @ (T.T @ (R / w[:, None]))) * w[:, None] if nt else R
+    R = rng.standard_normal((pb["n"], n_probes)) * w[:, None]     # random dU (physical)
+    X = Y * w[:, None]                                              # modes as dU
+    R = R - (T @ (T.T @ (R / w[:, None]))) * w[:, None] if T.shape[1] else R
     probes = np.concatenate([X, R], axis=1)
     w2 = np.einsum("ij,ij->j", probes, K @ probes) / np.einsum("ij,ij->j", probes,
                                                                  mf[:, None] * probes)
@@ -335,24 +444,53 @@ def lowest_modes(net: ProbeNetwork, count: int = 20, geometric: bool = False,
     lmin = float(lam[0])
     verdict = "stable" if lmin > 1e-9 * scale else ("marginal" if lmin > -1e-9 * scale
                                                      else "unstable")
+    return X, dict(verdict=verdict, smallest_eigenvalue=lmin, diagonal_scale=scale,
+                   second_order_work_min=float(w2.min()),
+                   second_order_work_min_random=float(w2[count:].min()),
+                   n_probe_directions=int(probes.shape[1]),
+                   note="lambda = omega^2 of M^-1/2 K_s M^-1/2 (s^-2); second-order"
+                        " work dU.K.dU / dU.M.dU over the modes and random dU")
+
+
+def lowest_modes(net: ProbeNetwork, count: int = 20, geometric: bool = False,
+                 dense_max: int = 2500, tol: float = 1e-6, maxiter: int = 400,
+                 n_probes: int = 32, seed: int = 0, return_vectors: bool = False,
+                 factor_max: int | None = None) -> dict:
+    """Lowest ``count`` eigenpairs of the pinned network at fixed cell (module doc).
+    ``factor_max``: largest number of free DOFs for which the exact factorisation is used
+    (shift-invert, else as LOBPCG's preconditioner; default :data:`FACTOR_MAX` of the
+    backend), above it LOBPCG with AMG."""
+    t0 = time.perf_counter()
+    pb = _dynamical_matrix(net, geometric)
+    D, T, n = pb["D"], pb["T"], pb["n"]
+    nt = T.shape[1]
+    count = int(min(count, n - nt))
+    info = dict(n_free=int(n), asymmetry=pb["asym"], deflated_translations=int(nt))
+    full_spectrum = None
+    if n <= dense_max:
+        lam, Y, full_spectrum, more = _dense_modes(D, T, count)
+    else:
+        lam, Y, more = _iterative_modes(net, pb, count, geometric, tol, maxiter, seed,
+                                        factor_max)
+    info.update(more)
+    res = np.linalg.norm(D @ Y - Y * lam, axis=0) / (np.maximum(np.abs(lam), 1e-300)
+                                                      * np.linalg.norm(Y, axis=0))
+    info["max_relative_residual"] = float(res.max())
+    pinning = pb["pinning"]
+    pr = participation_ratios(Y, grain_of_free_dofs(pinning.basis, pinning.layout))
+    X, stability = _stability(pb, lam, Y, count, seed, n_probes)
     omega = np.sqrt(np.maximum(lam, 0.0))
     out = dict(eigenvalues=lam.tolist(), angular_frequencies=omega.tolist(),
                frequencies_hz=(omega / (2 * np.pi)).tolist(),
                participation_ratios=pr.tolist(), relative_residuals=res.tolist(),
                max_relative_residual=info["max_relative_residual"],
                method=info["method"], solver=info, geometric=bool(geometric),
-               tangential=tangential_name(net),
-               pinning=pinning.report,
-               stability=dict(verdict=verdict, smallest_eigenvalue=lmin,
-                              diagonal_scale=scale,
-                              second_order_work_min=float(w2.min()),
-                              second_order_work_min_random=float(w2[count:].min()),
-                              n_probe_directions=int(probes.shape[1]),
-                              note="lambda = omega^2 of M^-1/2 K_s M^-1/2 (s^-2); second-order"
-                                   " work dU.K.dU / dU.M.dU over the modes and random dU"))
+               tangential=tangential_name(net), pinning=pinning.report,
+               stability=stability)
     if full_spectrum is not None:
         out["density_of_states"] = dict(
             density_of_states(np.sqrt(np.maximum(full_spectrum, 0))), complete=True)
+        scale = stability["diagonal_scale"]
         out["negative_eigenvalues"] = int(np.sum(full_spectrum < -1e-9 * scale))
     else:
         out["density_of_states"] = dict(density_of_states(omega, bins=min(10, count)),
@@ -403,7 +541,7 @@ def main(argv=None) -> int:
                          "none (central forces only); default: the state's contact model")
     ap.add_argument("--dense-max", type=int, default=2500,
                     help="largest number of degrees of freedom solved densely; above: "
-                         "LOBPCG with AMG")
+                         "shift-invert Lanczos on an exact factorisation, or LOBPCG")
     ap.add_argument("--rrd", help="write the mode arrows to this rerun file")
     ap.add_argument("--overwrite", action="store_true", help="replace an existing --rrd file")
     from openmm_gran.clihelp import use
@@ -412,6 +550,8 @@ def main(argv=None) -> int:
     try:
         if args.count < 1:
             raise ProbeInputError(f"--count must be >= 1, got {args.count}")
+        if args.rrd and not args.overwrite and os.path.exists(args.rrd):
+            raise FileExistsError(f"{args.rrd} exists (pass --overwrite to replace it)")
         state = load_state(args.state)
         net = contact_network(state, args.tangential)
         require_backbone(net, args.state)

@@ -155,3 +155,86 @@ def test_modes_cli(tmp_path):
     r = subprocess.run([sys.executable, "-m", "probes.modes", str(tmp_path / "no.h5")],
                        capture_output=True, text=True)
     assert r.returncode == 2 and "no.h5" in r.stderr and "Traceback" not in r.stderr
+
+
+def _clusters(lam, rel=1e-6):
+    """Index ranges of the groups of (numerically) equal eigenvalues of a sorted lam."""
+    cut = np.flatnonzero(np.diff(lam) > rel * np.abs(lam[1:])) + 1
+    return np.split(np.arange(len(lam)), cut)
+
+
+def _subspace_gaps(Xa, Xb, lam):
+    """sin of the largest principal angle between the spans of the columns of Xa and Xb
+    for each group of equal eigenvalues (the projectors' distance ||P_a - P_b||_2), the
+    last group left out (its copies may continue beyond the count)."""
+    out = []
+    for g in _clusters(np.asarray(lam))[:-1]:
+        Qa = np.linalg.qr(Xa[:, g])[0]
+        Qb = np.linalg.qr(Xb[:, g])[0]
+        out.append(np.linalg.norm(Qb - Qa @ (Qa.T @ Qb), 2))
+    return np.array(out)
+
+
+def test_dense_500_default_is_shift_invert_equal_to_lobpcg():
+    """dense_500 with Mindlin tangential stiffness (2952 free DOFs, above dense_max): the
+    default is shift-invert on the exact factorisation (issue 23) and gives the eigenvalues
+    of LOBPCG + AMG (the path before it) to 1e-10 relative, its eigenvectors within the
+    accuracy LOBPCG claims (residual / relative gap), and its own residuals to 1e-10."""
+    net = contact_network(load_state(DENSE))
+    a = lowest_modes(net, count=20, return_vectors=True)
+    b = lowest_modes(net, count=20, factor_max=0, return_vectors=True)
+    assert a["method"] == "shift-invert" and b["method"] == "lobpcg-amg"
+    assert a["solver"]["n_free"] > 2500 and a["max_relative_residual"] < 1e-10
+    la, lb = np.array(a["eigenvalues"]), np.array(b["eigenvalues"])
+    np.testing.assert_allclose(la, lb, rtol=1e-10)
+    gap = np.min(np.diff(la) / la[1:])
+    bound = 10 * b["max_relative_residual"] / gap
+    assert np.all(_subspace_gaps(a["_vectors"], b["_vectors"], la) < bound)
+    np.testing.assert_allclose(a["participation_ratios"], b["participation_ratios"],
+                               rtol=1e-3)
+    assert a["stability"]["verdict"] == b["stability"]["verdict"] == "stable"
+
+
+@pytest.mark.parametrize("seed", [0, 5])
+def test_fcc_shift_invert_eigenspaces_equal_dense(seed):
+    """The degenerate fcc spectrum (the 30 lowest: 12 equal, then a set of more than 18):
+    shift-invert Lanczos, with the deflation pass that finds the copies a single
+    start vector misses, spans the eigenspaces of the dense solver (projectors to 1e-8)."""
+    net, ref = _fcc(3)
+    d = lowest_modes(net, count=30, return_vectors=True)
+    s = lowest_modes(net, count=30, dense_max=0, seed=seed, tol=1e-9, return_vectors=True)
+    assert d["method"] == "dense-eigh" and s["solver"]["eigensolver"] == "arpack-lanczos"
+    np.testing.assert_allclose(s["eigenvalues"], ref[3:33], rtol=1e-10)
+    np.testing.assert_allclose(s["eigenvalues"], d["eigenvalues"], rtol=1e-10)
+    gaps = _subspace_gaps(s["_vectors"], d["_vectors"], d["eigenvalues"])
+    assert len(gaps) >= 1 and gaps.max() < 1e-8
+
+
+@pytest.mark.slow
+def test_dense_500_shift_invert_equals_dense_eigh():
+    """The reference: LAPACK on the whole 2952 x 2952 dynamical matrix (slow: ~10-40 s)
+    against shift-invert, eigenvalues to 1e-10 and eigenspaces to 1e-8."""
+    net = contact_network(load_state(DENSE))
+    a = lowest_modes(net, count=20, return_vectors=True)
+    d = lowest_modes(net, count=20, dense_max=10 ** 4, return_vectors=True)
+    assert a["method"] == "shift-invert" and d["method"] == "dense-eigh"
+    np.testing.assert_allclose(a["eigenvalues"], d["eigenvalues"], rtol=1e-10)
+    assert _subspace_gaps(a["_vectors"], d["_vectors"], a["eigenvalues"]).max() < 1e-8
+
+
+def test_modes_cli_refuses_existing_rrd_before_computing(tmp_path, monkeypatch, capsys):
+    """An existing --rrd file is refused (one line, exit 2) before any eigenmode is
+    computed, not after the whole computation."""
+    import probes.modes as modes
+
+    rrd = tmp_path / "m.rrd"
+    rrd.write_bytes(b"keep")
+
+    def boom(*a, **k):
+        raise AssertionError("lowest_modes called before the --rrd check")
+
+    monkeypatch.setattr(modes, "lowest_modes", boom)
+    assert modes.main([DENSE, "--json", "--rrd", str(rrd)]) == 2
+    err = capsys.readouterr().err
+    assert "exists" in err and str(rrd) in err and len(err.strip().splitlines()) == 1
+    assert rrd.read_bytes() == b"keep"
