@@ -14,7 +14,15 @@ with no tangential history). Each case runs in a fresh subprocess so that its pe
 (resource.getrusage maxrss of the child) is its own.
 
     python bench/probes_bench.py [--cases modes_500,stress_4000,...] [--factor scipy]
-                                 [--out F.json]
+                                 [--out F.json] [--ab DIR --rounds 3]
+
+A/B (``--ab DIR``): DIR is another checkout of the code (e.g. ``git archive BASE | tar -x -C
+DIR``); every case runs ``--rounds`` times alternately with this tree's probes (A) and DIR's
+(B), each in its own process, so that both sides see the same minutes of a shared, drifting
+machine. Each run records its wall and process CPU time (``cpu_seconds``: user + system of
+the child, less sensitive to the load than the wall time) and the load average when it
+ended; the summary gives per case the medians, the ratios A/B and the largest relative
+difference of the results (eigenvalues, moduli, stress-probe strain) between A and B.
 """
 from __future__ import annotations
 
@@ -50,7 +58,7 @@ def run_case(name: str) -> dict:
     kind, n = name.split("_")
     n = int(n)
     st = _state(n)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     from probes.network import contact_network
 
     net = contact_network(st)
@@ -65,9 +73,10 @@ def run_case(name: str) -> dict:
     elif kind == "stress":
         from probes.stress_probes import StressProbe
 
-        t1 = time.perf_counter()
+        t1, c1 = time.perf_counter(), time.process_time()
         sp_ = StressProbe(net)
         out["setup_seconds"] = time.perf_counter() - t1
+        out["setup_cpu_seconds"] = time.process_time() - c1
         out["factorization"] = sp_.lu.lu.backend
         out["factor_entries"] = sp_.lu.lu.factor_entries
         d = np.zeros(sp_.n_strain)
@@ -88,6 +97,7 @@ def run_case(name: str) -> dict:
                    relative_residual=r["max_relative_residual"], solver=r.get("solver"))
     out["network_seconds"] = t_net
     out["seconds"] = time.perf_counter() - t0
+    out["cpu_seconds"] = time.process_time() - c0
     out["target_seconds"] = TARGETS.get(name)
     out["within_target"] = bool(out[out.get("target_basis", "seconds")]
                                 <= TARGETS.get(name, np.inf))
@@ -95,6 +105,59 @@ def run_case(name: str) -> dict:
     if name in RSS_TARGETS:
         out["target_max_rss_mb"] = RSS_TARGETS[name]
         out["within_rss_target"] = bool(out["max_rss_mb"] <= RSS_TARGETS[name])
+    return out
+
+
+def _child(name: str, code: str, env: dict) -> dict:
+    """One case in a fresh process importing the probes of the tree ``code``."""
+    t = time.perf_counter()
+    env = dict(env, PYTHONPATH=code)
+    p = subprocess.run([sys.executable, __file__, "--case", name, "--code", code],
+                       capture_output=True, text=True, env=env)
+    if p.returncode != 0:
+        r = dict(case=name, error=p.stderr.strip().splitlines()[-1:])
+    else:
+        r = json.loads(p.stdout.strip().splitlines()[-1])
+    r["wall_seconds_with_startup"] = time.perf_counter() - t
+    r["load_average_after"] = os.getloadavg()[0]
+    r["code"] = code
+    return r
+
+
+#: the results compared between A and B, per case kind
+_RESULT_KEYS = {"modes": ["eigenvalues"], "modes-amg": ["eigenvalues"],
+                "moduli": ["bulk_modulus", "shear_modulus"], "stress": ["strain"]}
+
+
+def _max_rel_diff(a: dict, b: dict) -> float | None:
+    import numpy as np
+
+    diffs = []
+    for k in _RESULT_KEYS.get(a["case"].split("_")[0], []):
+        if k in a and k in b:
+            x, y = np.atleast_1d(a[k]).astype(float), np.atleast_1d(b[k]).astype(float)
+            diffs.append(float(np.max(np.abs(x - y)) / max(np.max(np.abs(y)), 1e-300)))
+    return max(diffs) if diffs else None
+
+
+def _ab_summary(name: str, runs_a: list, runs_b: list) -> dict:
+    """Medians of A and B, the ratios A/B pair by pair, the largest result difference."""
+    import numpy as np
+
+    ok = [(a, b) for a, b in zip(runs_a, runs_b) if "error" not in a and "error" not in b]
+    out = dict(case=name, pairs=len(ok))
+    for key in ("seconds", "cpu_seconds", "max_rss_mb"):
+        va = [a[key] for a, _ in ok]
+        vb = [b[key] for _, b in ok]
+        if ok:
+            out[key] = dict(a_median=float(np.median(va)), b_median=float(np.median(vb)),
+                            ratio_median=float(np.median(np.divide(va, vb))),
+                            a=va, b=vb)
+    out["max_relative_difference"] = max([_max_rel_diff(a, b) or 0.0 for a, b in ok],
+                                         default=None)
+    out["load_average"] = [r["load_average_after"] for r in runs_a + runs_b]
+    out["method_a"] = [a.get("method", a.get("factorization")) for a, _ in ok][:1]
+    out["method_b"] = [b.get("method", b.get("factorization")) for _, b in ok][:1]
     return out
 
 
@@ -116,30 +179,41 @@ def main(argv=None) -> int:
     ap.add_argument("--factor", choices=["default", "scipy"], default="default",
                     help="factorisation backend of the direct solves (PROBES_FACTOR): "
                          "default (PARDISO where pypardiso is installed) or scipy")
+    ap.add_argument("--ab", metavar="DIR",
+                    help="another checkout of the code: run each case alternately with this "
+                         "tree (A) and DIR (B), --rounds times")
+    ap.add_argument("--rounds", type=int, default=1, help="runs of each case (per side)")
     ap.add_argument("--case", help=argparse.SUPPRESS)     # child process: one case
+    ap.add_argument("--code", help=argparse.SUPPRESS)     # child: the tree it imports
     args = ap.parse_args(argv)
     if args.case:
         print(json.dumps(run_case(args.case)))
         return 0
-    results = []
+    if args.rounds < 1:
+        ap.error(f"--rounds must be >= 1, got {args.rounds}")
+    if args.ab and not os.path.isdir(os.path.join(args.ab, "probes")):
+        ap.error(f"--ab {args.ab}: no probes/ package there (a checkout of the code)")
+    env = dict(os.environ)
+    env.setdefault("OPENBLAS_NUM_THREADS", args.blas_threads)
+    env.setdefault("MKL_NUM_THREADS", args.blas_threads)
+    if args.factor == "scipy":
+        env["PROBES_FACTOR"] = "scipy"
+    here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    results, summary = [], []
     for name in args.cases.split(","):
-        t = time.perf_counter()
-        env = dict(os.environ)
-        env.setdefault("OPENBLAS_NUM_THREADS", args.blas_threads)
-        env.setdefault("MKL_NUM_THREADS", args.blas_threads)
-        if args.factor == "scipy":
-            env["PROBES_FACTOR"] = "scipy"
-        p = subprocess.run([sys.executable, __file__, "--case", name], capture_output=True,
-                           text=True, env=env)
-        if p.returncode != 0:
-            results.append(dict(case=name, error=p.stderr.strip().splitlines()[-1:]))
-        else:
-            results.append(json.loads(p.stdout.strip().splitlines()[-1]))
-        results[-1]["wall_seconds_with_startup"] = time.perf_counter() - t
-        print(json.dumps(results[-1]), flush=True)
+        runs = dict(a=[], b=[])
+        for _ in range(args.rounds):
+            for side, code in [("a", here)] + ([("b", args.ab)] if args.ab else []):
+                runs[side].append(dict(_child(name, code, env), side=side))
+                results.append(runs[side][-1])
+                print(json.dumps(results[-1]), flush=True)
+        if args.ab:
+            summary.append(_ab_summary(name, runs["a"], runs["b"]))
+            print(json.dumps(summary[-1]), flush=True)
     import platform
 
-    doc = dict(results=results, cpu_count=os.cpu_count(), python=platform.python_version(),
+    doc = dict(results=results, ab_summary=summary, code_a=here, code_b=args.ab,
+               cpu_count=os.cpu_count(), python=platform.python_version(),
                load_average=os.getloadavg(), state=os.path.basename(DENSE),
                factor=args.factor, pypardiso=_has_pypardiso(),
                openblas_num_threads=os.environ.get("OPENBLAS_NUM_THREADS", args.blas_threads))
@@ -149,5 +223,8 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    if "--code" in sys.argv:           # a child: the probes of that tree (A/B)
+        sys.path.insert(0, sys.argv[sys.argv.index("--code") + 1])
+    else:
+        sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     sys.exit(main())
