@@ -111,7 +111,8 @@ def run_case(name: str) -> dict:
 def _child(name: str, code: str, env: dict) -> dict:
     """One case in a fresh process importing the probes of the tree ``code``."""
     t = time.perf_counter()
-    env = dict(env, PYTHONPATH=code)
+    env = dict(env, PYTHONPATH=os.pathsep.join([code] + ([env["PYTHONPATH"]]
+                                                         if env.get("PYTHONPATH") else [])))
     p = subprocess.run([sys.executable, __file__, "--case", name, "--code", code],
                        capture_output=True, text=True, env=env)
     if p.returncode != 0:
