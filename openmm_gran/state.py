@@ -67,6 +67,17 @@ class ContactModel:
     tangential_ratio: float = 0.0
     normal: str = "hertz"
     normal_stiffness: float = 0.0
+    #: rolling and twisting resistance (LAMMPS' rolling sds, twisting marshall / sds;
+    #: openmm_gran.models.rolling, .twisting; docs/FORMATS.md)
+    rolling: str = "none"
+    rolling_stiffness: float = 0.0
+    rolling_damping: float = 0.0
+    rolling_friction: float = 0.0
+    rolling_length: float = 0.0
+    twisting: str = "none"
+    twisting_stiffness: float = 0.0
+    twisting_damping: float = 0.0
+    twisting_friction: float = 0.0
 
     @classmethod
     def with_restitution(cls, restitution: float, **kw) -> "ContactModel":

@@ -171,15 +171,16 @@ def _with_model_attrs(src, dst, **attrs):
 
 
 def test_unknown_contact_model_attributes_are_refused(tmp_path):
-    path = tmp_path / "rolling.h5"
-    _with_model_attrs(data_file("dense_500.h5"), path, rolling="sds",
-                      rolling_stiffness=1e3, rolling_damping=0.1, rolling_friction=0.05)
+    # (rolling and twisting exist since issue 21; LAMMPS' heat sub-model does not)
+    path = tmp_path / "heat.h5"
+    _with_model_attrs(data_file("dense_500.h5"), path, heat="area",
+                      heat_conductivity=1.0, heat_capacity=840.0)
     with pytest.raises(StateError) as e:
         load_state(path)
-    for name in ("rolling", "rolling_stiffness", "rolling_damping", "rolling_friction"):
+    for name in ("heat", "heat_conductivity", "heat_capacity"):
         assert name in str(e.value)
     p = cli("openmm_gran", "info", path)
-    one_line_error(p, "rolling_stiffness", "/contact_model")
+    one_line_error(p, "heat_conductivity", "/contact_model")
 
 
 @pytest.mark.parametrize("key,value", [("normal", "jkr"), ("tangential", "mindlin-deresiewicz"),

@@ -5,7 +5,8 @@ normal, damping, tangential, rolling and twisting models):
 * :mod:`.damping` — viscous, as a damping ratio or a coefficient of restitution;
 * :mod:`.tangential` — Mindlin (K_T rescaled on unloading), linear, none; Coulomb friction;
 * :mod:`.cohesion` — none, capillary (pendular liquid bridges);
-* :mod:`.rolling` — none (the place for rolling resistance);
+* :mod:`.rolling` — none, sds (LAMMPS' rolling resistance; the cap also as a length p);
+* :mod:`.twisting` — none, marshall, sds (LAMMPS' twisting resistance);
 * :mod:`.law` — `ContactLaw`, their composition, which answers "frictionless / sliding /
   cohesive" for the engine, the measures and the probes;
 * :mod:`.expr` — the expression language in which the formulas are written once and from

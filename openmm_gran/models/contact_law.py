@@ -27,6 +27,7 @@ from .expr import numpy_function
 from .normal import NORMAL
 from .rolling import ROLLING
 from .tangential import TANGENTIAL
+from .twisting import TWISTING
 
 #: relative tolerance of the Coulomb test |F_T| >= mu F_N (1 - SLIDING_TOL): a contact is
 #: sliding when its tangential force is at the cap to within round-off of the update
@@ -87,7 +88,8 @@ class ContactLaw:
             self.normal = NORMAL[model.normal]()
             self.tangential = TANGENTIAL[model.tangential]()
             self.cohesion = COHESION[model.cohesion]()
-            self.rolling = ROLLING["none"]()
+            self.rolling = ROLLING[model.rolling]()
+            self.twisting = TWISTING[model.twisting]()
         except KeyError as exc:  # validate() names the field; this is a safety net
             raise StateError(f"unknown contact sub-model {exc}") from None
         self._fn = numpy_function(self.normal.formula("force"), ("h", "kh"))
@@ -132,8 +134,15 @@ class ContactLaw:
     @property
     def kernel_key(self) -> tuple:
         """The variant of the generated kernels: which sub-models (not parameter values)."""
-        return (self.normal.name, self.damping.name, self.tangential.name,
-                self.cohesion.name, self.rolling.name)
+        key = (self.normal.name, self.damping.name, self.tangential.name,
+               self.cohesion.name, self.rolling.name)
+        # without twisting the key (and so the generated kernel) is that of before
+        return key + ((self.twisting.name,) if self.twisting.active else ())
+
+    @property
+    def rolls(self) -> bool:
+        """Rolling or twisting resistance acts (a moment history per contact)."""
+        return self.rolling.active or self.twisting.active
 
     # ------------------------------------------------------------ constants
     def pair_constants(self, i, j, radius, material, materials, mass) -> PairConstants:
@@ -241,7 +250,7 @@ class ContactLaw:
     def describe(self) -> dict:
         """Sub-models and their declarations (for docs, `gran info` and the state file)."""
         out = {}
-        for role in ("normal", "damping", "tangential", "cohesion", "rolling"):
+        for role in ("normal", "damping", "tangential", "cohesion", "rolling", "twisting"):
             s = getattr(self, role)
             out[role] = dict(name=s.name, parameters=s.parameters, history=list(s.history),
                              stiffness=s.stiffness)

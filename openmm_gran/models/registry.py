@@ -14,7 +14,7 @@ the Coulomb coefficient ``friction``. From these declarations come:
 * :data:`ROLES`: the names a state file may give each role.
 
 A new sub-model is one class in its role's module, registered in that module's table
-(``NORMAL``, ``TANGENTIAL``, ``COHESION``, ``ROLLING``), with its ``params``; its
+(``NORMAL``, ``TANGENTIAL``, ``COHESION``, ``ROLLING``, ``TWISTING``), with its ``params``; its
 parameters are also fields of ``ContactModel`` (tests/test_contact_model.py checks that the
 two lists are the same).
 """
@@ -24,10 +24,13 @@ from .base import Param, non_negative
 from .cohesion import COHESION
 from .damping import Viscous
 from .normal import NORMAL
+from .rolling import ROLLING
 from .tangential import TANGENTIAL
+from .twisting import TWISTING
 
 #: the roles a ContactModel names, and their sub-models (the state file's string attributes)
-ROLES = {"normal": NORMAL, "tangential": TANGENTIAL, "cohesion": COHESION}
+ROLES = {"normal": NORMAL, "tangential": TANGENTIAL, "cohesion": COHESION,
+         "rolling": ROLLING, "twisting": TWISTING}
 
 #: owned by the law: the Coulomb cap |F_T| <= mu F_N of every tangential model
 FRICTION = Param("friction", "-", 0.3, "Coulomb coefficient mu", non_negative, "be >= 0")
