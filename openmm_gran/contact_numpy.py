@@ -71,6 +71,9 @@ class ContactUpdate:
     arm_i: np.ndarray          # lever arm R_i - h/2 (P,), m (0 when not touching)
     arm_j: np.ndarray          # lever arm R_j - h/2 (P,), m
     cohesion: np.ndarray | None = None  # central bridge force (P,), N (attraction < 0)
+    #: rolling and twisting resistance (with law.rolls): history, moments, their energy
+    #: (not in elastic_energy and dissipated, which are those of the forces)
+    rolling: "RollingUpdate | None" = None
 
 
 _FORMS: dict = {}
@@ -91,14 +94,16 @@ def _forms(law: ContactLaw) -> dict:
 
 
 def contact_update(r, rb, fc, psi_i, psi_j, c: PairConstants, mu: float, zeta: float,
-                   dt: float, tangential: str = "mindlin", law: ContactLaw | None = None
-                   ) -> ContactUpdate:
+                   dt: float, tangential: str = "mindlin", law: ContactLaw | None = None,
+                   ur=None, tw=None) -> ContactUpdate:
     """One step of the contact law for every pair, vectorised (see docs/ENGINE.md).
 
     r: current branch vectors (P, 3); rb: branch vectors of the last step; fc: contact
     forces of the last step; psi_i, psi_j: rotation increments of the step (rad, (P, 3)).
     ``law`` gives the sub-models (default: ContactModel(mu, zeta, tangential)); mu and zeta
-    are always taken from the arguments.
+    are always taken from the arguments. ur (P, 3), tw (P,): the rolling displacement and
+    twist angle of the last step (zero when None) when the law has rolling or twisting
+    resistance (then ``rolling`` of the result holds the step of `rolling_update`).
     """
     if law is None:
         from .state import ContactModel
@@ -163,8 +168,102 @@ def contact_update(r, rb, fc, psi_i, psi_j, c: PairConstants, mu: float, zeta: f
     e_new = law.normal_energy(hp, c.hertz) + e_t + law.cohesion_energy(h, bridged, c)
     # dissipation: trapezoidal work of the contact force minus the change of stored energy
     dissip = -0.5 * np.einsum("ij,ij->i", fc + force, delta) - (e_new - e_old)
+    rolling = None
+    if law.rolls:
+        P = len(r)
+        rolling = rolling_update(law, n, n_o, psi_i, psi_j, c, h,
+                                 np.where(touching, f_n - f_coh, 0.0),
+                                 np.zeros((P, 3)) if ur is None else ur,
+                                 np.zeros(P) if tw is None else tw, dt)
     return ContactUpdate(force, n, h, f_n, f_el, s_new, sliding & touching, dissip, e_new,
-                         li, lj, f_coh)
+                         li, lj, f_coh, rolling)
+
+
+@dataclass
+class RollingUpdate:
+    """Result of one step of the rolling and twisting resistance (arrays of length P)."""
+
+    rolling_displacement: np.ndarray  # u_r after the step (P, 3), m
+    twist_angle: np.ndarray           # theta after the step (P,), rad
+    moment: np.ndarray                # moment on i (P, 3), N m (-moment on j)
+    energy: np.ndarray                # k_roll |u_r|^2/2 + k_t theta^2/2 (P,), J
+    at_cap: np.ndarray                # bool (P,): rolling or twisting at its cap
+
+
+def rolling_update(law: ContactLaw, n, n_o, psi_i, psi_j, c: PairConstants, h, f_crit,
+                   ur, tw, dt: float) -> RollingUpdate:
+    """One step of the rolling (``sds``) and twisting (``marshall``/``sds``) resistance,
+    vectorised: LAMMPS' definitions (openmm_gran.models.rolling, .twisting; docs/ENGINE.md).
+    n, n_o: normals now and at the last step (i to j); psi: rotation increments (rad);
+    h: overlaps; f_crit: LAMMPS' Fncrit (N); ur (P, 3), tw (P,): history of the last step."""
+    m = law.model
+    t = h > 0
+    rstar = c.ri * c.rj / (c.ri + c.rj)
+    rel = np.asarray(psi_i, float) - np.asarray(psi_j, float)
+    n_mid = -0.5 * (n + n_o)                       # LAMMPS' nx (j to i), over the step
+    moment = np.zeros_like(n)
+    energy = np.zeros(len(h))
+    cap = np.zeros(len(h), bool)
+    u_new = np.zeros_like(n)
+    th_new = np.zeros(len(h))
+    dot = lambda a, b: np.einsum("ij,ij->i", a, b)  # noqa: E731
+    if law.rolling.active:
+        from .models.rolling import rolling_cap_coefficient
+        kr, gr = float(m.rolling_stiffness), float(m.rolling_damping)
+        frc = rolling_cap_coefficient(m, rstar) * f_crit
+        u = np.array(ur, float)
+        ud = dot(u, n)
+        proj = u - ud[:, None] * n
+        pm = np.linalg.norm(proj, axis=1)
+        sc = np.where(pm > 0, np.linalg.norm(u, axis=1) / np.where(pm > 0, pm, 1.0), 0.0)
+        u = np.where((np.abs(ud) * kr > 1e-10 * frc)[:, None], proj * sc[:, None], u)
+        du = rstar[:, None] * np.cross(rel, n_mid)
+        v = du / dt
+        u = u + du
+        fr = -kr * u - gr * v
+        fm = np.linalg.norm(fr, axis=1)
+        over = fm > frc
+        nzu = np.linalg.norm(u, axis=1) != 0
+        fs = np.where(over, np.where(nzu, frc / np.where(fm > 0, fm, 1.0), 0.0), 1.0)
+        u = np.where((over & nzu)[:, None], (-fs[:, None] * fr - gr * v) / kr, u)
+        fr = fr * fs[:, None]
+        u_new = np.where(t[:, None], u, 0.0)
+        fr = np.where(t[:, None], fr, 0.0)
+        moment -= rstar[:, None] * np.cross(n, fr)
+        energy += 0.5 * kr * dot(u_new, u_new)
+        cap |= over & t
+    if law.twisting.active:
+        kt, gt, mt_ = _twisting_constants(law, c, h, rstar)
+        dth = dot(rel, n_mid)
+        om = dth / dt
+        th = np.asarray(tw, float) + dth
+        mt = -kt * th - gt * om
+        sg = np.sign(om)
+        mtc = mt_ * f_crit
+        over = np.abs(mt) > mtc
+        th = np.where(over, np.where(kt > 0, (mtc * sg - gt * om) / np.where(kt > 0, kt, 1.0),
+                                     0.0), th)
+        mt = np.where(over, -mtc * sg, mt)
+        th_new = np.where(t, th, 0.0)
+        moment -= np.where(t, mt, 0.0)[:, None] * n
+        energy += 0.5 * kt * th_new ** 2
+        cap |= over & t
+    return RollingUpdate(u_new, th_new, moment, energy, cap)
+
+
+def _twisting_constants(law: ContactLaw, c: PairConstants, h, rstar):
+    """(k_t, gamma_t, mu_t) per pair of the twisting sub-model (see models/twisting.py)."""
+    m = law.model
+    P = len(h)
+    if law.twisting.name == "sds":
+        return (np.full(P, float(m.twisting_stiffness)), np.full(P, float(m.twisting_damping)),
+                np.full(P, float(m.twisting_friction)))
+    from .models.twisting import marshall_ktang
+    a = np.sqrt(np.maximum(h, 0.0) * rstar)
+    kn = law.normal_stiffness(np.maximum(h, 0.0), c.hertz)
+    ktang = numpy_function(marshall_ktang(law.tangential.name), ("at", "kn", "a"))
+    k = np.where(a > 0, ktang(c.alpha_t, kn, np.where(a > 0, a, 1.0)), 0.0)
+    return 0.5 * k * a * a, np.zeros(P), (2.0 / 3.0) * law.friction * a
 
 
 def lever_arms(h, ri, rj):

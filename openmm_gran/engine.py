@@ -25,7 +25,7 @@ import numpy as np
 
 from . import contact_numpy as cnp
 from . import planar
-from .backends.base import Backend, Dynamics, Static
+from .backends.base import ROLLING_KEY, TWIST_KEY, Backend, Dynamics, Static
 from .cell import Loading
 from .interrupts import deferred_interrupts as _deferred_interrupts
 from .neighbors import find_pairs
@@ -71,7 +71,7 @@ def make_backend(platform: str, static: Static, properties: dict | None = None) 
     name = (platform or "auto").strip()
     lower = name.lower()
     if lower == "auto":
-        name = "CUDA" if _cuda_works() else "Numba"
+        name = "CUDA" if _cuda_works() and not static.law().rolls else "Numba"
         lower = name.lower()
     if lower == "numba":
         from .backends.numba_backend import NumbaBackend
@@ -218,6 +218,7 @@ class Simulation:
             bridged |= q >= 0
         fn = self.law.normal_force(h, consts.hertz) + self.law.cohesion_force(h, bridged, consts)
         fc = fn[:, None] * n
+        src = dst = np.zeros(0, np.int64)
         if len(c_pairs):
             old_img = c_image + shift[c_pairs[:, 1]] - shift[c_pairs[:, 0]]
             pos, found = lookup(pair_keys(c_pairs[:, 0], c_pairs[:, 1], old_img, s.n),
@@ -236,10 +237,29 @@ class Simulation:
                        force=np.zeros_like(x), torque=np.zeros_like(x), lengths=L.copy(),
                        pi=i, pj=j, img=img, fc=fc, rb=r, consts=consts, build_x=x.copy(),
                        build_lengths=L.copy(), time=float(s.time), step=int(s.step))
+        self._rolling_history_of_state(dyn, s, src, dst)
         dyn.force, dyn.torque = _grain_forces(dyn, s.n)
         dyn.v[self.static.fixed] = 0.0
         dyn.w[self.static.fixed] = 0.0
         return dyn
+
+    def _rolling_history_of_state(self, dyn: Dynamics, s: State, src, dst) -> None:
+        """The rolling displacement (P, 3) and twist angle (P,) of the pairs from the
+        state's /contacts/rolling_displacement, /contacts/twist_angle (rows src of the
+        state's contacts go to the pairs dst); zero where absent. Only with rolling or
+        twisting resistance (the history lives in ``Dynamics.extras``)."""
+        if not self.law.rolls:
+            return
+        P = len(dyn.pi)
+        ur, tw = np.zeros((P, 3)), np.zeros(P)
+        su = s.extras.get("contacts/" + ROLLING_KEY)
+        st = s.extras.get("contacts/" + TWIST_KEY)
+        if su is not None and len(src):
+            su = np.asarray(su, float).reshape(-1, 3)
+            ur[dst] = su[src]
+        if st is not None and len(src):
+            tw[dst] = np.asarray(st, float).reshape(-1)[src]
+        dyn.extras[ROLLING_KEY], dyn.extras[TWIST_KEY] = ur, tw
 
     def _rebuild(self) -> None:
         """New candidate list at the current positions; history carried over."""
@@ -262,6 +282,7 @@ class Simulation:
             pos, found = lookup(pair_keys(d.pi, d.pj, old_img, n), pair_keys(i, j, img, n))
             fc[pos[found]] = d.fc[found]
             rb[pos[found]] = d.rb[found]
+            _carry_rolling_history(d, pos, found, len(i))
         d.pi, d.pj, d.img, d.fc, d.rb = i, j, img, fc, rb
         d.consts = self.law.pair_constants(i, j, self.static.radius, self.static.material,
                                            self.static.materials, self.static.mass)
@@ -731,6 +752,10 @@ class Simulation:
             st.extras["contacts/bridge_pairs"] = bp
             st.extras["contacts/bridge_image"] = bimg[:, :k]
         st.extras["contacts/overlap"] = c.overlap.copy()
+        if self.law.rolls:
+            h, _ = cnp.overlap_from_branch(d.rb, d.consts.ri, d.consts.rj)
+            for key in (ROLLING_KEY, TWIST_KEY):
+                st.extras["contacts/" + key] = np.asarray(d.extras[key])[h > 0].copy()
         st.extras["dimensionless"] = self.dimensionless()
         return st
 
@@ -762,6 +787,18 @@ def default_dt(state: State, loading: Loading | None = None, factor: float = 0.0
     f_ref = max(f_mean, math.pi * a * a * p_target / (6 * 0.64))
     kn = normal.reference_stiffness(cm, state.materials, f_ref, a)
     return float(factor * math.sqrt(m / kn))
+
+
+def _carry_rolling_history(d: Dynamics, pos, found, n_pairs: int) -> None:
+    """Carry the rolling/twisting history (Dynamics.extras) of the old pairs ``found`` to
+    the new pairs ``pos[found]`` of a rebuild (zero for new pairs)."""
+    for key, shape in ((ROLLING_KEY, (n_pairs, 3)), (TWIST_KEY, (n_pairs,))):
+        old = d.extras.get(key)
+        if old is None:
+            continue
+        new = np.zeros(shape)
+        new[pos[found]] = np.asarray(old)[found]
+        d.extras[key] = new
 
 
 def _grain_forces(d: Dynamics, n: int):

@@ -14,6 +14,10 @@ import numpy as np
 
 from ..models.contact_law import PairConstants
 
+#: the rolling and twisting history of the pairs, in ``Dynamics.extras`` (only with rolling
+#: or twisting resistance): rolling displacement (P, 3) m, twist angle (P,) rad
+ROLLING_KEY, TWIST_KEY = "rolling_displacement", "twist_angle"
+
 
 @dataclass
 class Static:

@@ -37,7 +37,7 @@ import numba as nb
 import numpy as np
 
 from ..neighbors import spatial_order
-from .base import Backend, Dynamics, Static
+from .base import ROLLING_KEY, TWIST_KEY, Backend, Dynamics, Static
 from .numba_kernel import kernel
 
 #: below this many candidate pairs the contact pass runs on one thread
@@ -99,6 +99,7 @@ class NumbaBackend(Backend):
         self._fc = rows(dyn.fc)
         self._rb = rows(dyn.rb)
         self._consts = [take(getattr(dyn.consts, k), p) for k in _CONSTS]
+        self._rt = _rolling_rows(dyn, s, p)
         self._csr = None  # the pairs of every grain, built at the first step
 
     def advance(self, nsteps: int, strain_rate) -> tuple[int, bool]:
@@ -118,7 +119,7 @@ class NumbaBackend(Backend):
             self._pj, self._img, self._fc, self._rb, *self._consts, self._mass,
             self._inertia, self._fixed, self._build_x, d.build_lengths, s.skin, reach,
             float(s.friction), float(s.damping_ratio), s.dt, int(nsteps),
-            np.asarray(strain_rate, float), d.mid_step, energy, *self._csr)
+            np.asarray(strain_rate, float), d.mid_step, energy, *self._csr, *self._rt)
         d.mid_step = bool(rebuild)
         d.dissipated, d.cell_work = float(energy[0]), float(energy[1])
         d.step += int(done)
@@ -138,5 +139,26 @@ class NumbaBackend(Backend):
             d.torque[:] = np.take(self._torque, g, axis=0)
             d.fc[:] = np.take(self._fc, p, axis=1).T
             d.rb[:] = np.take(self._rb, p, axis=1).T
+            if self._rt:
+                d.extras[ROLLING_KEY] = np.take(self._rt[0], p, axis=1).T.copy()
+                d.extras[TWIST_KEY] = np.take(self._rt[1], p).copy()
             self._stale = False
         return d
+
+
+def _rolling_rows(dyn: Dynamics, s: Static, p) -> tuple:
+    """The rolling/twisting arguments of the kernel in the backend's pair order (see
+    numba_kernel._RT_ARGS): () when the law has neither."""
+    law = s.law()
+    if not law.rolls:
+        return ()
+    P = len(p)
+    ur = dyn.extras.get(ROLLING_KEY)
+    tw = dyn.extras.get(TWIST_KEY)
+    ur = np.zeros((P, 3)) if ur is None else np.asarray(ur, float)
+    tw = np.zeros(P) if tw is None else np.asarray(tw, float)
+    m = law.model
+    return (np.ascontiguousarray(np.take(ur, p, axis=0).T), np.ascontiguousarray(np.take(tw, p)),
+            float(m.rolling_stiffness), float(m.rolling_damping), float(m.rolling_friction),
+            float(m.rolling_length), float(m.twisting_stiffness), float(m.twisting_damping),
+            float(m.twisting_friction))

@@ -43,7 +43,7 @@ def _cross(ax, ay, az, bx, by, bz):
 
 @nb.njit(cache=True, error_model="numpy", parallel=True)
 def _pairs(c0, c1, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, rj_a, cf_a,
-           ca_a, cd_a, mu, zeta, dt, erate, estore, ti, tj, de):
+           ca_a, cd_a, mu, zeta, dt, erate, estore, ti, tj, de@@RT@@):
     """Contact update of the pairs c0 <= c < c1 (ENGINE.md 'Contact update'), written
     without branches so that the compiler runs it on SIMD lanes: every pair goes through
     the same arithmetic and `a if cond else b` selects what applies (apart, touching,
@@ -140,6 +140,7 @@ def _pairs(c0, c1, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, 
         @@TANGENTIAL@@
         fcoh = 0.0
         @@COHESION@@
+        @@ROLLING@@
         fx = (f_n + fcoh) * nx + sx
         fy = (f_n + fcoh) * ny + sy
         fz = (f_n + fcoh) * nz + sz
@@ -162,10 +163,11 @@ def _pairs(c0, c1, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, 
         tj[0, c] = -(ljt * tx)
         tj[1, c] = -(ljt * ty)
         tj[2, c] = -(ljt * tz)
+        @@ROLLING_TORQUE@@
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _stored_energy(fc, rb, hertz, alpha_t, ri_a, rj_a, cf_a, ca_a, cd_a, mu, estore):
+def _stored_energy(fc, rb, hertz, alpha_t, ri_a, rj_a, cf_a, ca_a, cd_a, mu, estore@@RT@@):
     """estore[c] = the energy stored in each contact (J) by the state (Fc, Rb) of the last
     step: the starting value of the dissipation book-keeping of a call. (Its loads repeat
     those of `_pairs` on purpose: a helper taking the arrays would, once inlined, make
@@ -202,6 +204,7 @@ def _stored_energy(fc, rb, hertz, alpha_t, ri_a, rj_a, cf_a, ca_a, cd_a, mu, est
             e_old = @@NORMAL_ENERGY_OLD@@
             @@TANGENTIAL_ENERGY_OLD@@
         @@COHESION_ENERGY_OLD@@
+        @@ROLLING_ENERGY_OLD@@
         estore[c] = e_old
 
 
@@ -340,7 +343,7 @@ def _cell_step(L, erate, dt, build_L, Lnew, ratio, scale):
 @nb.njit(cache=True)
 def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mstar, ri_a,
              rj_a, cf_a, ca_a, cd_a, mass, inertia, fixed, build_x, build_L, skin, reach,
-             mu, zeta, dt, nsteps, erate, skip_first_kick, energy, istart, jstart, jentry):
+             mu, zeta, dt, nsteps, erate, skip_first_kick, energy, istart, jstart, jentry@@RT@@):
     """Run up to nsteps; return (steps_done, needs_rebuild). energy[0] += dissipation,
     energy[1] += work of the cell (J).
 
@@ -365,7 +368,7 @@ def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mst
     de = np.empty((2, P))
     gsum = np.empty((N, 2))
     estore = np.empty(P)
-    _stored_energy(fc, rb, hertz, alpha_t, ri_a, rj_a, cf_a, ca_a, cd_a, mu, estore)
+    _stored_energy(fc, rb, hertz, alpha_t, ri_a, rj_a, cf_a, ca_a, cd_a, mu, estore@@RT@@)
     Lnew = np.empty(3)
     ratio = np.empty(3)
     scale = np.empty(3)
@@ -387,7 +390,7 @@ def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mst
         for a in range(3):
             L[a] = Lnew[a]
         _pairs(0, P, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, rj_a,
-               cf_a, ca_a, cd_a, mu, zeta, dt, erate, estore, ti, tj, de)
+               cf_a, ca_a, cd_a, mu, zeta, dt, erate, estore, ti, tj, de@@RT@@)
         more = step < nsteps - 1
         if more:
             emax = _cell_step(L, erate, dt, build_L, Lnew, ratio, scale)
@@ -470,6 +473,142 @@ e_new = e_new + e_c if contact else (e_d if bridged else 0.0)
 '''
 
 
+#: the rolling and twisting arguments of the kernels (only in the variants that have them)
+_RT_ARGS = ", ura, twa, kr, gr, mur, plen, ktw, gtw, mutw"
+
+#: rolling and twisting resistance (models/rolling.py, twisting.py: LAMMPS' rolling sds,
+#: twisting marshall / sds), without branches: moments mrx.. on i (-m on j), the work
+#: w_rt of the moments on the grains over the step, the history ura (3, P), twa (P,)
+_ROLLING = r'''
+fcrit = f_n - fcoh if contact else 0.0
+rstar = ri * rj / s
+wx = psi[i, 0] - psi[j, 0]
+wy = psi[i, 1] - psi[j, 1]
+wz = psi[i, 2] - psi[j, 2]
+mlx = -0.5 * (nx + nox)
+mly = -0.5 * (ny + noy)
+mlz = -0.5 * (nz + noz)
+mrx = 0.0
+mry = 0.0
+mrz = 0.0
+w_rt = 0.0
+@@ROLL@@
+@@TWIST@@
+'''
+
+_ROLL = r'''
+frc = (mur + plen / rstar) * fcrit
+ux = ura[0, c]
+uy = ura[1, c]
+uz = ura[2, c]
+ud = ux * nx + uy * ny + uz * nz
+pux = ux - ud * nx
+puy = uy - ud * ny
+puz = uz - ud * nz
+um2 = ux * ux + uy * uy + uz * uz
+pm2 = pux * pux + puy * puy + puz * puz
+sc = math.sqrt(um2 / pm2) if pm2 > 0.0 else 0.0
+fru = abs(ud) * kr > 1e-10 * frc
+ux = pux * sc if fru else ux
+uy = puy * sc if fru else uy
+uz = puz * sc if fru else uz
+dux, duy, duz = _cross(wx, wy, wz, mlx, mly, mlz)
+dux *= rstar
+duy *= rstar
+duz *= rstar
+vx = dux / dt
+vy = duy / dt
+vz = duz / dt
+ofx = -kr * ux - gr * vx
+ofy = -kr * uy - gr * vy
+ofz = -kr * uz - gr * vz
+ux += dux
+uy += duy
+uz += duz
+frx = -kr * ux - gr * vx
+fry = -kr * uy - gr * vy
+frz = -kr * uz - gr * vz
+fm2 = frx * frx + fry * fry + frz * frz
+over = fm2 > frc * frc
+nzu = (ux * ux + uy * uy + uz * uz) != 0.0
+fs = (frc / math.sqrt(fm2) if nzu else 0.0) if over else 1.0
+ux = (-fs * frx - gr * vx) / kr if over & nzu else ux
+uy = (-fs * fry - gr * vy) / kr if over & nzu else uy
+uz = (-fs * frz - gr * vz) / kr if over & nzu else uz
+frx = frx * fs if contact else 0.0
+fry = fry * fs if contact else 0.0
+frz = frz * fs if contact else 0.0
+ux = ux if contact else 0.0
+uy = uy if contact else 0.0
+uz = uz if contact else 0.0
+ura[0, c] = ux
+ura[1, c] = uy
+ura[2, c] = uz
+e_new += 0.5 * kr * (ux * ux + uy * uy + uz * uz)
+w_rt += 0.5 * ((ofx + frx) * dux + (ofy + fry) * duy + (ofz + frz) * duz)
+qrx, qry, qrz = _cross(nx, ny, nz, frx, fry, frz)
+mrx -= rstar * qrx
+mry -= rstar * qry
+mrz -= rstar * qrz
+'''
+
+_TWIST = r'''
+dth = wx * mlx + wy * mly + wz * mlz
+om = dth / dt
+th = twa[c]
+@@TWIST_CONSTANTS@@
+mo = -kt_ * th - gt_ * om
+th = th + dth
+mt = -kt_ * th - gt_ * om
+sg = (1.0 if om > 0.0 else 0.0) - (1.0 if om < 0.0 else 0.0)
+mtc = mt_ * fcrit
+ovt = abs(mt) > mtc
+th = ((mtc * sg - gt_ * om) / kt_ if kt_ > 0.0 else 0.0) if ovt else th
+mt = -mtc * sg if ovt else mt
+th = th if contact else 0.0
+mt = mt if contact else 0.0
+twa[c] = th
+e_new += 0.5 * kt_ * th * th
+w_rt += 0.5 * (mo + mt) * dth
+mrx -= mt * nx
+mry -= mt * ny
+mrz -= mt * nz
+'''
+
+#: twisting constants k_t, gamma_t, mu_t of 'sds' and of 'marshall' (from the tangential
+#: model and the contact radius a = sqrt(h R*))
+_TWIST_SDS = r'''
+kt_ = ktw
+gt_ = gtw
+mt_ = mutw
+'''
+
+_TWIST_MARSHALL = r'''
+a_c = math.sqrt(hc * rstar)
+kta = @@KTANG@@ if a_c > 0.0 else 0.0
+kt_ = 0.5 * kta * a_c * a_c
+gt_ = 0.0
+mt_ = (2.0 / 3.0) * mu * a_c
+'''
+
+_ROLLING_TORQUE = r'''
+ti[0, c] += mrx
+ti[1, c] += mry
+ti[2, c] += mrz
+tj[0, c] -= mrx
+tj[1, c] -= mry
+tj[2, c] -= mrz
+de[0, c] -= w_rt
+'''
+
+_ROLLING_ENERGY_OLD = r'''
+if h_o > 0.0:
+    rstar = ri_a[c] * rj_a[c] / s
+    e_old += @@ROLL_E_OLD@@
+    @@TWIST_E_OLD@@
+'''
+
+
 def _indent(block: str, spaces: int) -> str:
     lines = block.strip("\n").splitlines()
     pad = " " * spaces
@@ -517,11 +656,51 @@ def source(law) -> str:
     else:
         for k in ("COHESION_ENERGY_OLD", "COHESION"):
             body = body.replace(f"@@{k}@@", "pass")
+    body = _rolling_source(law, body, sc)
     for k, v in rep.items():
         body = body.replace(f"@@{k}@@", v)
     if "@@" in body:  # pragma: no cover - a template slot without a formula
         raise RuntimeError("unfilled slot in the Numba kernel template")
     return body.lstrip("\n")
+
+
+def _rolling_source(law, body: str, sc) -> str:
+    """Fill the rolling/twisting slots: nothing at all without them (the kernel of a model
+    without rolling and twisting is the very source of before), the blocks otherwise."""
+    if not law.rolls:
+        body = body.replace("@@RT@@", "")
+        for k in ("ROLLING", "ROLLING_TORQUE", "ROLLING_ENERGY_OLD"):
+            body = body.replace(f"        @@{k}@@\n", "")
+        return body
+    roll = _ROLL if law.rolling.active else ""
+    if law.twisting.name == "marshall":
+        from ..models.twisting import marshall_ktang
+        consts = _TWIST_MARSHALL.replace(
+            "@@KTANG@@", sc(marshall_ktang(law.tangential.name), a="a_c"))
+    else:
+        consts = _TWIST_SDS
+    twist = _TWIST.replace("@@TWIST_CONSTANTS@@", consts.strip("\n")) \
+        if law.twisting.active else ""
+    block = _ROLLING.replace("@@ROLL@@", roll.strip("\n")).replace("@@TWIST@@",
+                                                                    twist.strip("\n"))
+    e_roll = ("0.5 * kr * (ura[0, c] * ura[0, c] + ura[1, c] * ura[1, c] + ura[2, c] * ura[2, c])"
+              if law.rolling.active else "0.0")
+    e_twist = "pass"
+    if law.twisting.active:
+        k_old = "ktw"
+        if law.twisting.name == "marshall":
+            from ..models.twisting import marshall_ktang
+            a_o = "math.sqrt(h_o * rstar)"
+            kn_o = "(" + sc(law.normal.formula("stiffness"), h="h_o") + ")"
+            k_old = ("0.5 * (" + sc(marshall_ktang(law.tangential.name), a=a_o, kn=kn_o)
+                     + f") * {a_o} * {a_o}")
+        e_twist = f"e_old += 0.5 * ({k_old}) * twa[c] * twa[c]"
+    old = _ROLLING_ENERGY_OLD.replace("@@ROLL_E_OLD@@", e_roll).replace(
+        "@@TWIST_E_OLD@@", e_twist)
+    body = body.replace("@@RT@@", _RT_ARGS)
+    body = body.replace("@@ROLLING@@", _indent(block, 8))
+    body = body.replace("@@ROLLING_TORQUE@@", _indent(_ROLLING_TORQUE, 8))
+    return body.replace("@@ROLLING_ENERGY_OLD@@", _indent(old, 8))
 
 
 def cache_dir() -> Path:

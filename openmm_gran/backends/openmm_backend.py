@@ -388,6 +388,10 @@ class OpenMMBackend(Backend):
     def __init__(self, static: Static, platform: str = "Reference",
                  properties: dict | None = None):
         super().__init__(static)
+        if static.law().rolls:
+            raise ValueError("rolling and twisting resistance (contact_model.rolling, "
+                             "twisting) run on the Numba backend only so far: use "
+                             "platform 'Numba'")
         names = available_platforms()
         if platform not in names:
             raise ValueError(f"unknown OpenMM platform {platform!r}; available platforms: "

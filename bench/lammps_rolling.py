@@ -1,0 +1,159 @@
+"""openmm-gran beside LAMMPS, step by step, with rolling and twisting resistance.
+
+    python bench/lammps_rolling.py --lammps PATH/TO/lmp [--steps 2000] [--every 100]
+        [--seed 1] [--out bench/results/lammps_rolling.json]
+
+An agitated dense packing (data/dense_500.h5, glass beads at 100 kPa; every grain given a
+random velocity and spin, seed ``--seed``) is run for ``--steps`` steps of the same time step
+in openmm-gran (Numba, one thread) and in LAMMPS (`pair granular`, bench/lammps/in.rolling.lmp)
+twice: with the tangential law alone (rolling and twisting none: the baseline, how closely
+the two codes agree on Hertz-Mindlin) and with `rolling sds k_roll gamma_roll mu_roll
+twisting marshall` (contact_model rolling "sds", twisting "marshall"). At every ``--every``
+steps it reports the largest position difference (in grain radii), and the rms velocity and
+spin differences relative to their rms values: the same growth in both cases means the
+rolling and twisting resistance adds no disagreement of its own. Prints and writes JSON.
+
+LAMMPS: `pip install 'lammps[mpi]==2025.7.22.4.0'` in a virtual environment; the binary is
+site-packages/lammps/lmp, run with LD_LIBRARY_PATH=<venv>/lib (bench/lammps/README.md).
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+sys.path.insert(0, str(ROOT))
+
+#: the rolling/twisting parameters of the comparison (SI): k_roll N/m, gamma_roll N s/m, mu_roll
+ROLL = dict(rolling="sds", rolling_stiffness=1e6, rolling_damping=0.1, rolling_friction=0.1,
+            twisting="marshall")
+#: LAMMPS coeff_restitution equal to the damping ratio 0.5 of data/dense_500.h5
+ECOEF = 0.12788099647664924
+
+
+def agitated_state(seed: int, speed: float):
+    """data/dense_500.h5 with random velocities (rms ``speed`` m/s per component) and spins
+    (rms speed/R rad/s)."""
+    from openmm_gran.io import load_state
+    s = load_state(ROOT / "data" / "dense_500.h5")
+    rng = np.random.default_rng(seed)
+    s.velocity = rng.normal(0.0, speed, (s.n, 3))
+    s.angular_velocity = rng.normal(0.0, speed / float(s.radius.mean()), (s.n, 3))
+    return s
+
+
+def run_ours(state, model, dt: float, steps: int, every: int) -> list:
+    """[(x, v, w)] at steps 0, every, 2 every ... (Numba, one thread)."""
+    from openmm_gran.engine import Simulation
+    s = dataclasses.replace(state, contact_model=model)
+    sim = Simulation(s, platform="Numba", dt=dt, chunk=every)
+    out = [(sim.positions(), sim.velocities(), sim.angular_velocities())]
+    for _ in range(steps // every):
+        sim.run(every)
+        out.append((sim.positions(), sim.velocities(), sim.angular_velocities()))
+    return out
+
+
+def run_lammps(lmp: Path, data: Path, extra: str, dt: float, steps: int, every: int,
+               work: Path) -> list:
+    """[(x, v, w)] of LAMMPS at the same steps (dump of bench/lammps/in.rolling.lmp)."""
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    libdir = lmp.resolve().parents[3] if "site-packages" in str(lmp) else lmp.parent
+    env["LD_LIBRARY_PATH"] = f"{libdir}:{lmp.parent.parent / 'lib'}:" \
+                             f"{env.get('LD_LIBRARY_PATH', '')}"
+    dump = work / f"dump_{abs(hash(extra))}.txt"
+    cmd = [str(lmp), "-log", "none", "-screen", "none", "-in",
+           str(HERE / "lammps" / "in.rolling.lmp"), "-var", "data", str(data),
+           "-var", "dt", repr(dt), "-var", "ecoef", repr(ECOEF), "-var", "nsteps", str(steps),
+           "-var", "every", str(every), "-var", "dump", str(dump), "-var", "extra", extra]
+    p = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=work, timeout=3600)
+    if p.returncode != 0:
+        raise RuntimeError(f"LAMMPS failed (exit {p.returncode}): {(p.stdout + p.stderr)[-800:]}")
+    return read_dump(dump)
+
+
+def read_dump(path: Path) -> list:
+    frames, lines = [], path.read_text().splitlines()
+    k = 0
+    while k < len(lines):
+        if lines[k].startswith("ITEM: NUMBER OF ATOMS"):
+            n = int(lines[k + 1])
+            k += 2
+            while not lines[k].startswith("ITEM: ATOMS"):
+                k += 1
+            a = np.array([[float(v) for v in ln.split()] for ln in lines[k + 1:k + 1 + n]])
+            a = a[np.argsort(a[:, 0])]
+            frames.append((a[:, 1:4], a[:, 4:7], a[:, 7:10]))
+            k += 1 + n
+        else:
+            k += 1
+    return frames
+
+
+def differences(ours: list, theirs: list, lengths, radius: float, every: int) -> list:
+    rows = []
+    for k, ((x, v, w), (xl, vl, wl)) in enumerate(zip(ours, theirs)):
+        dx = x - xl
+        dx -= np.rint(dx / lengths) * lengths        # nearest image
+        rms = lambda a: float(np.sqrt(np.mean(np.sum(a * a, axis=1))))  # noqa: E731
+        rows.append({"step": k * every, "max_dx_over_R": float(np.abs(dx).max() / radius),
+                     "rms_dv_rel": rms(v - vl) / rms(vl), "rms_dw_rel": rms(w - wl) / rms(wl)})
+    return rows
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--lammps", required=True, type=Path, help="the LAMMPS executable (lmp)")
+    p.add_argument("--steps", type=int, default=2000)
+    p.add_argument("--every", type=int, default=100)
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--speed", type=float, default=0.01,
+                   help="rms agitation velocity per component (m/s; spins speed/R)")
+    p.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "lammps_rolling.json")
+    a = p.parse_args(argv)
+    from openmm_gran.engine import default_dt
+    from openmm_gran.exchange import export
+    from openmm_gran.io import save_state
+    state = agitated_state(a.seed, a.speed)
+    dt = default_dt(state)
+    lengths = np.diag(state.cell)
+    base = dataclasses.replace(state.contact_model)
+    cases = {"tangential only": (base, "rolling none twisting none"),
+             "rolling sds + twisting marshall": (
+                 dataclasses.replace(base, **ROLL),
+                 "rolling sds {rolling_stiffness!r} {rolling_damping!r} {rolling_friction!r} "
+                 "twisting marshall".format(**ROLL))}
+    result = {"state": "data/dense_500.h5 agitated", "seed": a.seed, "speed_m_s": a.speed,
+              "dt_s": dt, "steps": a.steps, "lammps": str(a.lammps), "parameters": ROLL,
+              "cases": {}}
+    with tempfile.TemporaryDirectory() as tmp:
+        work = Path(tmp)
+        save_state(state, work / "s.h5")
+        export(work / "s.h5", "lammps-data", work / "s.data")
+        runs = {}
+        for name, (model, extra) in cases.items():
+            ours = runs[name] = run_ours(state, model, dt, a.steps, a.every)
+            theirs = run_lammps(a.lammps, work / "s.data", extra, dt, a.steps, a.every, work)
+            result["cases"][name] = {"lammps_keywords": extra, "rows": differences(
+                ours, theirs, lengths, float(state.radius.mean()), a.every)}
+    # the size of what is compared: openmm-gran with against without the resistance
+    result["effect_of_rolling_and_twisting (openmm-gran, with vs without)"] = differences(
+        *runs.values(), lengths, float(state.radius.mean()), a.every)
+    text = json.dumps(result, indent=1)
+    print(text)
+    a.out.parent.mkdir(parents=True, exist_ok=True)
+    a.out.write_text(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
