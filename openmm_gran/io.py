@@ -258,11 +258,33 @@ def _read_state(root, name):
             if isinstance(obj, h5py.Group):
                 obj.visititems(lambda p, o: visit(f"{key}/{p}", o))
 
+    _check_rolling_history(extras, len(contacts.pairs), name)
     return State(radius=radius, position=position, cell=cell,
                  materials=Materials(E, nu, rho), velocity=velocity,
                  angular_velocity=omega, material=material, fixed=fixed,
                  contact_model=cm, contacts=contacts, time=float(time), step=step,
                  extras=extras, dimension=dim)
+
+
+#: the rolling and twisting history of the contacts (docs/FORMATS.md): shape per contact
+ROLLING_HISTORY = {"contacts/rolling_displacement": (3,), "contacts/twist_angle": ()}
+
+
+def _check_rolling_history(extras: dict, nc: int, name) -> None:
+    """Refuse a /contacts/rolling_displacement that is not (Nc, 3) or a /contacts/twist_angle
+    that is not (Nc,) floats, finite (one line naming it); they stay in ``extras``, aligned
+    with /contacts/pairs (the engine reads them there)."""
+    for key, tail in ROLLING_HISTORY.items():
+        if key not in extras:
+            continue
+        a = np.asarray(extras[key])
+        want = (nc,) + tail
+        if a.shape != want or a.dtype.kind not in "fi":
+            raise StateError(f"{name}: /{key} has shape {a.shape} ({a.dtype}), expected "
+                             f"{want} floats (one row per contact of /contacts/pairs)")
+        if not np.all(np.isfinite(a)):
+            raise StateError(f"{name}: /{key} has non-finite values")
+        extras[key] = a.astype(np.float64)
 
 
 def _exists(root, path, name) -> bool:

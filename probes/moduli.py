@@ -174,6 +174,10 @@ def structural_blocks(net, pinning, G=None):
     Gu.data *= np.repeat(k, np.diff(Gu.indptr))      # Kc Gu (Gu is not used afterwards)
     Kuu = sp.csr_matrix(GuT @ Gu)
     del GuT, Gu
+    if net.law is not None and net.law.rolls:   # rolling and twisting springs: no strain
+        from .stiffness import rotational_stiffness
+        Pu = P[:, np.flatnonzero(mask)]
+        Kuu = sp.csr_matrix(Kuu + Pu.T @ rotational_stiffness(net, pinning.layout) @ Pu)
     Kuu.sort_indices()
     return Kuu, Kue, Kue.T.copy(), Kee
 

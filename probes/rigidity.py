@@ -156,3 +156,44 @@ def indeterminacy(G, basis=None, rtol: float = 1e-9, max_dense: int = 12000) -> 
     h = nrow - rank_h
     return dict(n_free=ncol, n_rows=nrow, rank=rank_g, k=k, h=h, zero_columns=zero_cols,
                 identity_holds=bool(ncol + h == nrow + k))
+
+
+def rotation_directions(net: ProbeNetwork) -> list:
+    """The axes of the relative-rotation rows of the rolling and twisting springs per
+    contact, each (Nc, 3): [t1, t2, n] in 3D (two rolling axes, the twisting axis), [e_z]
+    in 2D (rolling only: a disk cannot twist)."""
+    if net.dimension == 2:
+        ez = np.zeros_like(net.normal)
+        ez[:, 2] = 1.0
+        return [ez]
+    return [*tangent_basis(net), net.normal]
+
+
+def rotation_rows(net: ProbeNetwork, layout: DofLayout | None = None,
+                  backbone_only: bool = True) -> sp.csr_matrix:
+    """Sparse G_rot (m_r Nc x layout.size): the relative rotations (theta_i - theta_j).a of
+    the (backbone) contacts along the axes of :func:`rotation_directions` (m_r = 3, or 1 in
+    2D), the conjugate of the rolling and twisting moments (M_i = -M_j). Zero rows when the
+    layout has no rotations."""
+    from .network import layout_of
+
+    if layout is None:
+        layout = layout_of(net)
+    sel = net.active if (backbone_only and net.active is not None) else np.ones(net.nc, bool)
+    i, j = net.i[sel], net.j[sel]
+    dirs = [v[sel] for v in rotation_directions(net)]
+    nc, m = len(i), len(dirs)
+    if not layout.rotations:
+        return sp.csr_matrix((m * nc, layout.size))
+    ax = list(layout.rotation_axes)
+    rows, cols, vals = [], [], []
+    for q, a in enumerate(dirs):
+        row = m * np.arange(nc) + q
+        for g, sign in ((i, 1.0), (j, -1.0)):
+            rows.append(np.repeat(row, len(ax)))
+            cols.append(layout.rot(g).ravel())
+            vals.append((sign * a[:, ax]).ravel())
+    G = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                      shape=(m * nc, layout.size))
+    G.sum_duplicates()
+    return G

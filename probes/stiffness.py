@@ -83,11 +83,15 @@ def contact_stiffness(net: ProbeNetwork, backbone_only: bool = True,
 
 def structural_stiffness(net: ProbeNetwork, layout: DofLayout | None = None,
                          G=None) -> sp.csr_matrix:
-    """K(1) = G^T Kc G with the elastic contact stiffness (sparse, symmetric)."""
+    """K(1) = G^T Kc G with the elastic contact stiffness (sparse, symmetric), plus
+    :func:`rotational_stiffness` (the rolling and twisting springs) when the law has them."""
     if G is None:
         G = rigidity_matrix(net, layout)
     Kc = contact_stiffness(net)
-    return sp.csr_matrix(G.T @ (Kc @ G))
+    K = sp.csr_matrix(G.T @ (Kc @ G))
+    if net.law is not None and net.law.rolls:   # the rolling and twisting springs
+        K = K + rotational_stiffness(net, layout if layout is not None else layout_of(net))
+    return sp.csr_matrix(K)
 
 
 def geometric_stiffness(net: ProbeNetwork, layout: DofLayout | None = None) -> sp.csr_matrix:
@@ -162,3 +166,47 @@ def geometric_stiffness(net: ProbeNetwork, layout: DofLayout | None = None) -> s
 def restrict(K, P):
     """P^T K P (free DOFs)."""
     return sp.csr_matrix(P.T @ K @ P)
+
+
+def rotational_springs(net: ProbeNetwork, backbone_only: bool = True) -> np.ndarray:
+    """Stiffnesses (N m/rad) of the rows of :func:`probes.rigidity.rotation_rows`, per
+    contact (Nc, 3) = (K_R, K_R, K_twist) in 3D, (Nc, 1) = K_R in 2D; zeros without rolling
+    and twisting resistance. K_R = k_roll R*^2 (moment R* n x F_r of the force -k_roll u_r,
+    u_r = R* (theta_i - theta_j) x n; R* = R_i R_j/(R_i + R_j)); K_twist = k_twist (sds)
+    or k_tang a^2/2 (marshall, a = sqrt(h R*), k_tang = K_T/a for mindlin, K_T for linear:
+    openmm_gran/models/twisting.py)."""
+    sel = net.active if (backbone_only and net.active is not None) else np.ones(net.nc, bool)
+    law = net.law
+    m = 1 if net.dimension == 2 else 3
+    out = np.zeros((int(sel.sum()), m))
+    if law is None or not law.rolls:
+        return out
+    ri, rj = net.radius[net.i[sel]], net.radius[net.j[sel]]
+    rstar = ri * rj / (ri + rj)
+    model = law.model
+    if law.rolling.active:
+        out[:, :min(m, 2)] = (model.rolling_stiffness * rstar ** 2)[:, None]
+    if law.twisting.active and m == 3:
+        if law.twisting.name == "sds":
+            out[:, 2] = model.twisting_stiffness
+        else:
+            a = np.sqrt(np.maximum(net.overlap[sel], 0.0) * rstar)
+            kt = np.asarray(net.kt[sel], float)
+            ktang = np.where(a > 0, kt / np.where(a > 0, a, 1.0), 0.0) \
+                if law.tangential.name == "mindlin" else kt
+            out[:, 2] = 0.5 * ktang * a * a
+    return out
+
+
+def rotational_stiffness(net: ProbeNetwork, layout: DofLayout | None = None) -> sp.csr_matrix:
+    """G_rot^T diag(K_R, K_R, K_twist) G_rot: the rolling and twisting springs in the DOFs
+    of the layout (zero without them or without rotations)."""
+    from .rigidity import rotation_rows
+
+    if layout is None:
+        layout = layout_of(net)
+    k = rotational_springs(net).ravel()
+    if not np.any(k) or not layout.rotations:
+        return sp.csr_matrix((layout.size, layout.size))
+    Gr = rotation_rows(net, layout)
+    return sp.csr_matrix(Gr.T @ (sp.diags(k) @ Gr))

@@ -178,3 +178,224 @@ def test_damped_rolling_spring_energy_book():
     e = inertia * np.sum(d.w[:, 2] ** 2) / 2 + 0.5 * k * np.sum(u * u)
     assert e < 0.5 * e0
     assert (e + sim.dissipated_energy) / e0 == pytest.approx(1.0, abs=2e-3)
+
+
+# ------------------------------------------------------------------------- objectivity
+def rolled_dense(seed=3, steps=60, **kw):
+    """data/dense_500.h5 agitated (velocities, spins), rolling and twisting resistance."""
+    from helpers import data_file
+    from openmm_gran.io import load_state
+    s = load_state(data_file("dense_500.h5"))
+    rng = np.random.default_rng(seed)
+    s.velocity = rng.normal(0, 0.02, (s.n, 3))
+    s.angular_velocity = rng.normal(0, 0.02 / R, (s.n, 3))
+    s.contact_model = dataclasses.replace(s.contact_model, **{**SDS, **kw})
+    return s
+
+
+def test_moments_are_frame_indifferent():
+    """The whole input of a rolled and twisted pair rotated by Q: the moments and the
+    history come out rotated by Q, the rolling in its spring, the twist at its cap (to the
+    round-off of the overlap, 1e-12 of the forces at the first step, growing with the
+    steps)."""
+    base = dict(rolling_stiffness=4e5, rolling_friction=0.05)
+    w0 = np.array([3.0, -2.0, 10.0])
+    for seed in (0, 1, 2):
+        Q = random_rotation(seed)
+        out = []
+        for rot in (np.eye(3), Q):
+            s = pair(rot @ w0, -(rot @ w0), model(**{**SDS, **base}))
+            c = s.position.mean(axis=0)
+            s.position = (s.position - c) @ rot.T + c
+            sim = Simulation(s, platform="Numba", dt=1e-7)
+            sim.run(60)
+            d = sim.backend.pull()
+            out.append((d.torque.copy(), d.extras["rolling_displacement"].copy(),
+                        d.extras["twist_angle"].copy()))
+        (t0, u0, th0), (t1, u1, th1) = out
+        scale = np.abs(t0).max()
+        np.testing.assert_allclose(t1, t0 @ Q.T, rtol=0, atol=1e-7 * scale)
+        np.testing.assert_allclose(u1, u0 @ Q.T, rtol=0, atol=1e-7 * np.abs(u0).max())
+        np.testing.assert_allclose(th1, th0, rtol=1e-7)
+
+
+def test_rigid_rotation_carries_the_rolling_spring():
+    """A loaded rolling spring (history u_r along e_y, n = e_x) and the pair turned
+    rigidly about e_z (spins equal, velocities Omega x r): no relative rotation, so |u_r|
+    and the moment magnitude stay, and u_r follows the pair (projected onto the new tangent
+    plane and rescaled, exact for rotations about an axis normal to n)."""
+    k, mu = 4e5, 0.05
+    s = pair((0, 0, 0), (0, 0, 0), model(**{**SDS, "rolling_stiffness": k,
+                                             "rolling_friction": mu}))
+    u0 = 0.3 * mu * hertz_force(H0) / k           # well within the cap
+    s.contacts = type(s.contacts)(np.array([[0, 1]]), np.zeros((1, 3), np.int64),
+                                  np.zeros((1, 3)))
+    s.extras["contacts/rolling_displacement"] = np.array([[0.0, u0, 0.0]])
+    s.extras["contacts/twist_angle"] = np.zeros(1)
+    omega = 2e3                                    # rad/s about z
+    c = s.position.mean(axis=0)
+    s.angular_velocity = np.array([[0, 0, omega]] * 2, float)
+    s.velocity = np.cross([0, 0, omega], s.position - c)
+    sim = Simulation(s, platform="Numba", dt=2e-8)
+    sim.run(250)
+    d = sim.backend.pull()
+    r = d.rb[0] / np.linalg.norm(d.rb[0])
+    u = d.extras["rolling_displacement"][0]
+    angle = math.atan2(r[1], r[0])
+    assert angle > 0.004                           # the pair turned
+    assert np.linalg.norm(u) == pytest.approx(u0, rel=1e-6)
+    assert abs(u @ r) < 1e-9 * u0
+    np.testing.assert_allclose(u / u0, [-math.sin(angle), math.cos(angle), 0], atol=1e-5)
+
+
+# ------------------------------------------------------------ against the NumPy reference
+def reference_steps(static, dyn, nsteps):
+    """docs/ENGINE.md with contact_numpy.contact_update (its rolling_update): returns w, the
+    torques and the rolling/twisting history after nsteps (no strain rate)."""
+    from openmm_gran.contact_numpy import contact_torques, contact_update
+    law = static.law()
+    dt = static.dt
+    m, inertia = static.mass[:, None], static.inertia[:, None]
+    x, v, w = dyn.x.copy(), dyn.v.copy(), dyn.w.copy()
+    F, T = dyn.force.copy(), dyn.torque.copy()
+    fc, rb, L = dyn.fc.copy(), dyn.rb.copy(), dyn.lengths
+    ur, tw = dyn.extras["rolling_displacement"].copy(), dyn.extras["twist_angle"].copy()
+    pi, pj, img, c = dyn.pi, dyn.pj, dyn.img, dyn.consts
+    for _ in range(nsteps):
+        v += (dt / 2) * F / m
+        w += (dt / 2) * T / inertia
+        x = x + dt * v
+        psi = dt * w
+        r = x[pj] + img * L - x[pi]
+        cu = contact_update(r, rb, fc, psi[pi], psi[pj], c, static.friction,
+                            static.damping_ratio, dt, law=law, ur=ur, tw=tw)
+        fc, rb = cu.force, r
+        ur, tw = cu.rolling.rolling_displacement, cu.rolling.twist_angle
+        F, T = np.zeros_like(x), np.zeros_like(x)
+        np.add.at(F, pj, fc)
+        np.add.at(F, pi, -fc)
+        ti, tj = contact_torques(fc, cu.normal, cu.arm_i, cu.arm_j)
+        np.add.at(T, pi, ti + cu.rolling.moment)
+        np.add.at(T, pj, tj - cu.rolling.moment)
+        v += (dt / 2) * F / m
+        w += (dt / 2) * T / inertia
+    return w, T, ur, tw, cu.rolling.at_cap
+
+
+@pytest.mark.parametrize("twisting", ["marshall", "sds"])
+def test_numba_step_matches_numpy_reference(twisting):
+    """Numba against the NumPy update on the agitated dense packing, some contacts at the
+    rolling or twisting cap: spins, torques and history to round-off."""
+    kw = dict(twisting=twisting, rolling_damping=0.05)
+    if twisting == "sds":
+        kw.update(twisting_stiffness=0.5, twisting_damping=1e-6, twisting_friction=3e-7)
+    s = rolled_dense(**kw)
+    sim = Simulation(s, platform="Numba", chunk=20)
+    sim.run(40)                                     # a loaded history to start from
+    d = copy.deepcopy(sim.backend.pull())
+    w, T, ur, tw, cap = reference_steps(sim.static, d, 20)
+    sim.run(20)
+    got = sim.backend.pull()
+    assert cap.any() and (~cap[np.linalg.norm(ur, axis=1) > 0]).any()
+    for a, b in ((got.w, w), (got.torque, T), (got.extras["rolling_displacement"], ur),
+                 (got.extras["twist_angle"], tw)):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-9 * np.abs(b).max())
+
+
+# ------------------------------------------------------------- state files and resuming
+def test_history_in_state_files_and_bit_exact_resume(tmp_path):
+    """The history is written to /contacts/rolling_displacement (Nc, 3) and
+    /contacts/twist_angle (Nc,), read back unchanged; a snapshot resumes bit for bit."""
+    import h5py
+    from openmm_gran.io import load_state, save_state
+    from openmm_gran.snapshot import restore_snapshot, write_snapshot
+    s = rolled_dense()
+    one = {"threads": 1}
+    ref = Simulation(s, platform="Numba", properties=one)
+    ref.run(600)
+    run = Simulation(s, platform="Numba", properties=one)
+    run.run(300)
+    st = run.state()
+    nc = len(st.contacts.pairs)
+    assert st.extras["contacts/rolling_displacement"].shape == (nc, 3)
+    assert st.extras["contacts/twist_angle"].shape == (nc,)
+    assert np.abs(st.extras["contacts/rolling_displacement"]).max() > 0
+    path = tmp_path / "s.h5"
+    save_state(st, path)
+    back = load_state(path)
+    assert back.contact_model == st.contact_model
+    for key in ("contacts/rolling_displacement", "contacts/twist_angle"):
+        assert np.array_equal(back.extras[key], st.extras[key])
+    # a Simulation from the file holds the same history on its contacts
+    again = Simulation(back, platform="Numba", dt=run.dt).state()
+    for key in ("contacts/rolling_displacement", "contacts/twist_angle"):
+        assert np.array_equal(again.extras[key], st.extras[key])
+    snap = tmp_path / "snap.h5"
+    with h5py.File(snap, "w") as f:
+        write_snapshot(f, run)
+    resumed = Simulation(st, platform="Numba", dt=run.dt, properties=one)
+    restore_snapshot(resumed, snap)
+    resumed.run(300)
+    a, b = ref.state(), resumed.state()
+    assert np.array_equal(a.position, b.position)
+    assert np.array_equal(a.angular_velocity, b.angular_velocity)
+    for key in ("contacts/rolling_displacement", "contacts/twist_angle"):
+        assert np.array_equal(a.extras[key], b.extras[key])
+
+
+def test_bad_history_and_parameters_are_refused(tmp_path):
+    import h5py
+    from openmm_gran.io import load_state, save_state
+    st = Simulation(rolled_dense(), platform="Numba").state()
+    path = tmp_path / "s.h5"
+    save_state(st, path)
+    with h5py.File(path, "a") as f:
+        del f["contacts/twist_angle"]
+        f["contacts/twist_angle"] = np.zeros(3)
+    with pytest.raises(StateError, match=r"/contacts/twist_angle has shape \(3,\)"):
+        load_state(path)
+    with pytest.raises(StateError, match="rolling_stiffness must be > 0"):
+        ContactModel(rolling="sds").validate()
+    with pytest.raises(StateError, match="rolling_length and rolling_friction"):
+        ContactModel(**{**SDS, "rolling_length": 1e-5}).validate()
+    with pytest.raises(StateError, match="twisting 'marshall' takes its constants"):
+        ContactModel(tangential="none", twisting="marshall").validate()
+    with pytest.raises(ValueError, match="Numba backend only"):
+        Simulation(st, platform="Reference")
+
+
+# ------------------------------------------------------------------------------ probes
+def test_probe_stiffness_of_a_grain_between_two_fixed_ones():
+    """A free grain between two fixed grains on the x axis: its 6x6 block of K(1) is,
+    by hand (lever arm R, contact axes n = e_x), translations diag(2K_N, 2K_T, 2K_T),
+    twist 2 k_twist about x, and for (u_z, theta_y) and (u_y, theta_z) the blocks
+    [[2K_T, 0], [0, 2 K_T R^2 + 2 K_R]] with K_R = k_roll R*^2 (the rolling springs of both
+    contacts); K_R = k_twist = 0 without the resistance."""
+    from probes.network import contact_network, layout_of
+    from probes.stiffness import structural_stiffness
+    k_roll, k_tw = 4e5, 0.5
+    box = 20 * R
+    c = box / 2
+    x = np.array([[c - 2 * R + H0, c, c], [c, c, c], [c + 2 * R - H0, c, c]])
+    mats = Materials(np.array([E]), np.array([NU]), np.array([2500.0]))
+    blocks = {}
+    for name, kw in (("none", {}), ("rolling", {**SDS, "twisting": "sds",
+                                                "rolling_stiffness": k_roll,
+                                                "twisting_stiffness": k_tw,
+                                                "twisting_friction": 1e-6})):
+        s = State(radius=np.full(3, R), position=x, cell=np.diag([box] * 3), materials=mats,
+                  fixed=np.array([True, False, True]), contact_model=model(**kw))
+        net = contact_network(s)
+        lay = layout_of(net)
+        K = structural_stiffness(net, lay).toarray()
+        dofs = np.concatenate([lay.trans(1), lay.rot(1)])
+        blocks[name] = (K[np.ix_(dofs, dofs)], net)
+    for name, kr, kt_w in (("none", 0.0, 0.0), ("rolling", k_roll * RSTAR ** 2, k_tw)):
+        B, net = blocks[name]
+        KN, KT = float(net.kn[0]), float(net.kt[0])
+        want = np.zeros((6, 6))
+        want[0, 0] = 2 * KN
+        want[1, 1] = want[2, 2] = 2 * KT
+        want[3, 3] = 2 * kt_w
+        want[4, 4] = want[5, 5] = 2 * KT * R ** 2 + 2 * kr
+        np.testing.assert_allclose(B, want, rtol=1e-12, atol=1e-12 * KN)
