@@ -110,6 +110,45 @@ def differences(ours: list, theirs: list, lengths, radius: float, every: int) ->
     return rows
 
 
+def pair_reference(lmp: Path, out: Path, nsteps: int = 300) -> dict:
+    """The torques and spins of LAMMPS on the rolled and twisted pair of
+    tests/test_rolling.py (spins +-(3, -2, 10) rad/s, overlap 1e-6 m, beads of radius
+    5e-4 m and density 1e15 kg/m^3, rolling sds 4e5 0 0.05, twisting marshall, dt 1e-7 s)
+    at every step: the small stored reference that the suite compares with."""
+    from openmm_gran.exchange import export
+    from openmm_gran.io import save_state
+    from openmm_gran.state import ContactModel, Materials, State
+    R, h, box = 5e-4, 1e-6, 1e-2
+    c = box / 2
+    w0 = np.array([3.0, -2.0, 10.0])
+    s = State(radius=np.array([R, R]), position=np.array([[c - R + h / 2, c, c],
+                                                          [c + R - h / 2, c, c]]),
+              cell=np.diag([box] * 3),
+              materials=Materials(np.array([70e9]), np.array([0.3]), np.array([1e15])),
+              angular_velocity=np.array([w0, -w0]), contact_model=ContactModel(0.3, 0.0))
+    extra = "rolling sds 400000.0 0.0 0.05 twisting marshall"
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    env["LD_LIBRARY_PATH"] = f"{lmp.resolve().parents[3]}:{env.get('LD_LIBRARY_PATH', '')}"
+    with tempfile.TemporaryDirectory() as tmp:
+        work = Path(tmp)
+        save_state(s, work / "p.h5")
+        export(work / "p.h5", "lammps-data", work / "p.data")
+        cmd = [str(lmp), "-log", "none", "-screen", "none", "-in",
+               str(HERE / "lammps" / "in.rolled_pair.lmp"), "-var", "data", "p.data",
+               "-var", "dt", "1e-07", "-var", "nsteps", str(nsteps), "-var", "dump",
+               "d.txt", "-var", "extra", extra]
+        p = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=work)
+        if p.returncode != 0:
+            raise RuntimeError(f"LAMMPS failed: {(p.stdout + p.stderr)[-800:]}")
+        frames = read_dump(work / "d.txt")
+    ref = {"what": pair_reference.__doc__.split("\n\n")[0].strip(), "lammps": "22 Jul 2025 - Update 4",
+           "input": "bench/lammps/in.rolled_pair.lmp", "pair_coeff_extra": extra,
+           "dt_s": 1e-7, "torque_0": [f[0][0].tolist() for f in frames],
+           "omega_0": [f[1][0].tolist() for f in frames]}
+    out.write_text(json.dumps(ref) + "\n")
+    return ref
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--lammps", required=True, type=Path, help="the LAMMPS executable (lmp)")
@@ -119,7 +158,13 @@ def main(argv=None) -> int:
     p.add_argument("--speed", type=float, default=0.01,
                    help="rms agitation velocity per component (m/s; spins speed/R)")
     p.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "lammps_rolling.json")
+    p.add_argument("--pair-reference", type=Path, default=None,
+                   help="only write the stored LAMMPS reference of the rolled pair "
+                        "(data/lammps_rolled_pair.json) and stop")
     a = p.parse_args(argv)
+    if a.pair_reference is not None:
+        pair_reference(a.lammps, a.pair_reference)
+        return 0
     from openmm_gran.engine import default_dt
     from openmm_gran.exchange import export
     from openmm_gran.io import save_state

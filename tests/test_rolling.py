@@ -399,3 +399,27 @@ def test_probe_stiffness_of_a_grain_between_two_fixed_ones():
         want[3, 3] = 2 * kt_w
         want[4, 4] = want[5, 5] = 2 * KT * R ** 2 + 2 * kr
         np.testing.assert_allclose(B, want, rtol=1e-12, atol=1e-12 * KN)
+
+
+# ----------------------------------------------------------------- LAMMPS, stored reference
+def test_rolled_pair_matches_stored_lammps_torques():
+    """The torques of LAMMPS 2025 (rolling sds, twisting marshall) on a rolled and twisted
+    pair, stored in data/lammps_rolled_pair.json by `python bench/lammps_rolling.py --lammps
+    LMP --pair-reference data/lammps_rolled_pair.json`: the twist at its cap from the first
+    step, the rolling in its spring, then at its cap. (No tangential force: opposite spins
+    of equal beads do not slip.)"""
+    import json
+    from helpers import data_file
+    ref = json.loads(data_file("lammps_rolled_pair.json").read_text())
+    w0 = np.array([3.0, -2.0, 10.0])
+    s = pair(w0, -w0, model(**SDS))
+    s.position = np.array([[5e-3 - R + H0 / 2, 5e-3, 5e-3], [5e-3 + R - H0 / 2, 5e-3, 5e-3]])
+    s.cell = np.diag([1e-2] * 3)
+    sim = Simulation(s, platform="Numba", dt=ref["dt_s"], chunk=50)
+    done = 0
+    for k in (1, 10, 50, 100, 200, 300):
+        sim.run(k - done)
+        done = k
+        t = sim.backend.pull().torque[0]
+        want = np.array(ref["torque_0"][k])
+        np.testing.assert_allclose(t, want, rtol=0, atol=1e-10 * np.abs(want).max())
