@@ -108,6 +108,8 @@ def describe_state(state: State) -> dict:
         "damping_ratio": float(state.contact_model.damping_ratio),
         "tangential": state.contact_model.tangential,
         "cohesion": state.contact_model.cohesion,
+        "rolling": state.contact_model.rolling,
+        "twisting": state.contact_model.twisting,
     }
 
 
@@ -150,8 +152,26 @@ def cmd_info(args) -> int:
         f"{info['damping_ratio']:g}, tangential = {info['tangential']}, "
         f"cohesion = {info['cohesion']}",
     ]
+    lines += _rolling_lines(state.contact_model)
     print("\n".join(lines))
     return 0
+
+
+def _rolling_lines(m) -> list:
+    """The rolling and twisting resistance of a model for `gran info` (none: no line)."""
+    out = []
+    if m.rolling != "none":
+        cap = (f"p = {m.rolling_length:g} m" if m.rolling_length > 0
+               else f"mu_roll = {m.rolling_friction:g}")
+        out.append(f"rolling              {m.rolling}: k_roll = {m.rolling_stiffness:g} N/m, "
+                   f"gamma_roll = {m.rolling_damping:g} N s/m, {cap}")
+    if m.twisting == "sds":
+        out.append(f"twisting             sds: k_twist = {m.twisting_stiffness:g} N m/rad, "
+                   f"gamma_twist = {m.twisting_damping:g} N m s/rad, "
+                   f"mu_twist = {m.twisting_friction:g}")
+    elif m.twisting != "none":
+        out.append(f"twisting             {m.twisting} (constants of the tangential model)")
+    return out
 
 
 def _jsonable(v):
