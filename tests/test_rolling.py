@@ -282,14 +282,14 @@ def reference_steps(static, dyn, nsteps):
     return w, T, ur, tw, cu.rolling.at_cap
 
 
-@pytest.mark.parametrize("twisting", ["marshall", "sds"])
-def test_numba_step_matches_numpy_reference(twisting):
+@pytest.mark.parametrize("twisting,seed", [("marshall", 3), ("sds", 3), ("marshall", 4)])
+def test_numba_step_matches_numpy_reference(twisting, seed):
     """Numba against the NumPy update on the agitated dense packing, some contacts at the
     rolling or twisting cap: spins, torques and history to round-off."""
     kw = dict(twisting=twisting, rolling_damping=0.05)
     if twisting == "sds":
         kw.update(twisting_stiffness=0.5, twisting_damping=1e-6, twisting_friction=3e-7)
-    s = rolled_dense(**kw)
+    s = rolled_dense(seed=seed, **kw)
     sim = Simulation(s, platform="Numba", chunk=20)
     sim.run(40)                                     # a loaded history to start from
     d = copy.deepcopy(sim.backend.pull())
@@ -423,3 +423,50 @@ def test_rolled_pair_matches_stored_lammps_torques():
         t = sim.backend.pull().torque[0]
         want = np.array(ref["torque_0"][k])
         np.testing.assert_allclose(t, want, rtol=0, atol=1e-10 * np.abs(want).max())
+
+
+def test_rolling_springs_leave_bravais_lattice_moduli_unchanged():
+    """In a Bravais lattice (fcc) a homogeneous strain rotates every grain alike: no
+    relative rotation, so the rolling and twisting springs, although present in K(1),
+    leave the moduli exactly as without them."""
+    from probes.lattices import fcc
+    from probes.moduli import compute_moduli
+    from probes.network import contact_network, layout_of
+    from probes.stiffness import rotational_stiffness
+    out = {}
+    for name, kw in (("none", {}), ("rolling", {**SDS, "rolling_stiffness": 1e6})):
+        st = fcc(2, overlap=1e-6)
+        st.contact_model = dataclasses.replace(st.contact_model, **kw)
+        net = contact_network(st)
+        out[name] = (np.array(compute_moduli(net)["C"]), net)
+    Kr = rotational_stiffness(out["rolling"][1], layout_of(out["rolling"][1]))
+    assert abs(Kr).sum() > 0                       # the springs are there
+    C0, C1 = out["none"][0], out["rolling"][0]
+    np.testing.assert_allclose(C1, C0, rtol=0, atol=1e-9 * np.abs(C0).max())
+
+
+def test_moduli_with_rolling_springs_match_dem_increment():
+    """dense_500 with rolling sds (k_roll = 1e6 N/m, a rolling dashpot, mu_roll = 1) and
+    twisting sds (mu_twist = 1e-3 m), so that no contact reaches a cap, no rolling history:
+    the moduli with K_R, k_twist in K(1) against the engine's stress response to a strain
+    increment of 1e-6 (the method of tests/test_probes_dem_crosscheck.py), and both away
+    from the moduli without the springs. (With twisting marshall, mu_t = (2/3) mu a is
+    small enough that the increment takes some twists to their cap: an elastoplastic
+    response that the elastic moduli do not describe.)"""
+    from helpers import data_file
+    from probes._load import load_state
+    from probes.moduli import compute_moduli
+    from probes.network import contact_network
+    from test_probes_dem_crosscheck import _dem_column
+    st = load_state(data_file("dense_500.h5"))
+    C0 = np.array(compute_moduli(contact_network(st))["C"])
+    st.contact_model = dataclasses.replace(st.contact_model, **{
+        **SDS, "rolling_stiffness": 1e6, "rolling_damping": 0.05, "rolling_friction": 1.0,
+        "twisting": "sds", "twisting_stiffness": 0.05, "twisting_damping": 1e-10,
+        "twisting_friction": 1e-3})
+    C = np.array(compute_moduli(contact_network(st))["C"])
+    col = _dem_column(st, 0)
+    # measured: DEM (538.4, 40.4, 40.1) MPa, moduli (537.9, 40.2, 39.9), without the
+    # springs (474.4, 69.6, 68.3)
+    np.testing.assert_allclose(col, C[:3, 0], rtol=0.02)
+    assert np.max(np.abs(C[:3, 0] / C0[:3, 0] - 1)) > 0.05   # the springs matter
