@@ -101,9 +101,7 @@ def contact_update(r, rb, fc, psi_i, psi_j, c: PairConstants, mu: float, zeta: f
     r: current branch vectors (P, 3); rb: branch vectors of the last step; fc: contact
     forces of the last step; psi_i, psi_j: rotation increments of the step (rad, (P, 3)).
     ``law`` gives the sub-models (default: ContactModel(mu, zeta, tangential)); mu and zeta
-    are always taken from the arguments. ur (P, 3), tw (P,): the rolling displacement and
-    twist angle of the last step (zero when None) when the law has rolling or twisting
-    resistance (then ``rolling`` of the result holds the step of `rolling_update`).
+    are always taken from the arguments. ur, tw: rolling history (`_rolling_step`).
     """
     if law is None:
         from .state import ContactModel
@@ -168,15 +166,21 @@ def contact_update(r, rb, fc, psi_i, psi_j, c: PairConstants, mu: float, zeta: f
     e_new = law.normal_energy(hp, c.hertz) + e_t + law.cohesion_energy(h, bridged, c)
     # dissipation: trapezoidal work of the contact force minus the change of stored energy
     dissip = -0.5 * np.einsum("ij,ij->i", fc + force, delta) - (e_new - e_old)
-    rolling = None
-    if law.rolls:
-        P = len(r)
-        rolling = rolling_update(law, n, n_o, psi_i, psi_j, c, h,
-                                 np.where(touching, f_n - f_coh, 0.0),
-                                 np.zeros((P, 3)) if ur is None else ur,
-                                 np.zeros(P) if tw is None else tw, dt)
+    rolling = _rolling_step(law, n, n_o, psi_i, psi_j, c, h, f_n - f_coh, ur, tw, dt)
     return ContactUpdate(force, n, h, f_n, f_el, s_new, sliding & touching, dissip, e_new,
                          li, lj, f_coh, rolling)
+
+
+def _rolling_step(law, n, n_o, psi_i, psi_j, c, h, f_crit, ur, tw, dt):
+    """`rolling_update` of a contact update when the law has rolling or twisting resistance
+    (else None): ur (P, 3), tw (P,) are the rolling displacement and twist angle of the
+    last step (zero when None); f_crit is taken where the pairs touch."""
+    if not law.rolls:
+        return None
+    P = len(h)
+    return rolling_update(law, n, n_o, psi_i, psi_j, c, h, np.where(h > 0, f_crit, 0.0),
+                          np.zeros((P, 3)) if ur is None else ur,
+                          np.zeros(P) if tw is None else tw, dt)
 
 
 @dataclass
