@@ -64,21 +64,34 @@ def run_ours(state, model, dt: float, steps: int, every: int) -> list:
 
 
 def run_lammps(lmp: Path, data: Path, extra: str, dt: float, steps: int, every: int,
-               work: Path) -> list:
+               work: Path, ecoef: float = ECOEF) -> list:
     """[(x, v, w)] of LAMMPS at the same steps (dump of bench/lammps/in.rolling.lmp)."""
-    env = dict(os.environ, OMP_NUM_THREADS="1")
-    libdir = lmp.resolve().parents[3] if "site-packages" in str(lmp) else lmp.parent
-    env["LD_LIBRARY_PATH"] = f"{libdir}:{lmp.parent.parent / 'lib'}:" \
-                             f"{env.get('LD_LIBRARY_PATH', '')}"
+    env = lammps_env(lmp)
     dump = work / f"dump_{abs(hash(extra))}.txt"
     cmd = [str(lmp), "-log", "none", "-screen", "none", "-in",
            str(HERE / "lammps" / "in.rolling.lmp"), "-var", "data", str(data),
-           "-var", "dt", repr(dt), "-var", "ecoef", repr(ECOEF), "-var", "nsteps", str(steps),
+           "-var", "dt", repr(dt), "-var", "ecoef", repr(ecoef), "-var", "nsteps", str(steps),
            "-var", "every", str(every), "-var", "dump", str(dump), "-var", "extra", extra]
     p = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=work, timeout=3600)
     if p.returncode != 0:
         raise RuntimeError(f"LAMMPS failed (exit {p.returncode}): {(p.stdout + p.stderr)[-800:]}")
     return read_dump(dump)
+
+
+def lammps_env(lmp: Path) -> dict:
+    """The environment of a LAMMPS run: one OpenMP thread, the libraries of its venv."""
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    libdir = lmp.resolve().parents[3] if "site-packages" in str(lmp) else lmp.parent
+    env["LD_LIBRARY_PATH"] = f"{libdir}:{lmp.parent.parent / 'lib'}:" \
+                             f"{env.get('LD_LIBRARY_PATH', '')}"
+    return env
+
+
+def lammps_version(lmp: Path) -> str:
+    """The version line of ``lmp -h`` (recorded instead of the path of the executable)."""
+    p = subprocess.run([str(lmp), "-h"], capture_output=True, text=True, env=lammps_env(lmp))
+    line = next((ln for ln in p.stdout.splitlines() if "Simulator" in ln), "LAMMPS")
+    return line.split(" - ", 1)[-1].strip()
 
 
 def read_dump(path: Path) -> list:
@@ -127,8 +140,7 @@ def pair_reference(lmp: Path, out: Path, nsteps: int = 300) -> dict:
               materials=Materials(np.array([70e9]), np.array([0.3]), np.array([1e15])),
               angular_velocity=np.array([w0, -w0]), contact_model=ContactModel(0.3, 0.0))
     extra = "rolling sds 400000.0 0.0 0.05 twisting marshall"
-    env = dict(os.environ, OMP_NUM_THREADS="1")
-    env["LD_LIBRARY_PATH"] = f"{lmp.resolve().parents[3]}:{env.get('LD_LIBRARY_PATH', '')}"
+    env = lammps_env(lmp)
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         save_state(s, work / "p.h5")
@@ -141,7 +153,7 @@ def pair_reference(lmp: Path, out: Path, nsteps: int = 300) -> dict:
         if p.returncode != 0:
             raise RuntimeError(f"LAMMPS failed: {(p.stdout + p.stderr)[-800:]}")
         frames = read_dump(work / "d.txt")
-    ref = {"what": pair_reference.__doc__.split("\n\n")[0].strip(), "lammps": "22 Jul 2025 - Update 4",
+    ref = {"what": pair_reference.__doc__.split("\n\n")[0].strip(), "lammps": lammps_version(lmp),
            "input": "bench/lammps/in.rolled_pair.lmp", "pair_coeff_extra": extra,
            "dt_s": 1e-7, "torque_0": [f[0][0].tolist() for f in frames],
            "omega_0": [f[1][0].tolist() for f in frames]}
@@ -158,6 +170,10 @@ def main(argv=None) -> int:
     p.add_argument("--speed", type=float, default=0.01,
                    help="rms agitation velocity per component (m/s; spins speed/R)")
     p.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "lammps_rolling.json")
+    p.add_argument("--rolling-damping", type=float, default=ROLL["rolling_damping"],
+                   help="gamma_roll (N s/m)")
+    p.add_argument("--undamped", action="store_true",
+                   help="normal damping 0 in both codes (LAMMPS coeff_restitution 1)")
     p.add_argument("--pair-reference", type=Path, default=None,
                    help="only write the stored LAMMPS reference of the rolled pair "
                         "(data/lammps_rolled_pair.json) and stop")
@@ -171,14 +187,18 @@ def main(argv=None) -> int:
     state = agitated_state(a.seed, a.speed)
     dt = default_dt(state)
     lengths = np.diag(state.cell)
-    base = dataclasses.replace(state.contact_model)
+    base = dataclasses.replace(state.contact_model,
+                               **({"damping_ratio": 0.0} if a.undamped else {}))
+    ecoef = 1.0 if a.undamped else ECOEF
+    roll = dict(ROLL, rolling_damping=a.rolling_damping)
     cases = {"tangential only": (base, "rolling none twisting none"),
              "rolling sds + twisting marshall": (
-                 dataclasses.replace(base, **ROLL),
+                 dataclasses.replace(base, **roll),
                  "rolling sds {rolling_stiffness!r} {rolling_damping!r} {rolling_friction!r} "
-                 "twisting marshall".format(**ROLL))}
+                 "twisting marshall".format(**roll))}
     result = {"state": "data/dense_500.h5 agitated", "seed": a.seed, "speed_m_s": a.speed,
-              "dt_s": dt, "steps": a.steps, "lammps": str(a.lammps), "parameters": ROLL,
+              "damping_ratio": base.damping_ratio, "lammps_coeff_restitution": ecoef,
+              "dt_s": dt, "steps": a.steps, "lammps": lammps_version(a.lammps), "parameters": roll,
               "cases": {}}
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
@@ -187,7 +207,8 @@ def main(argv=None) -> int:
         runs = {}
         for name, (model, extra) in cases.items():
             ours = runs[name] = run_ours(state, model, dt, a.steps, a.every)
-            theirs = run_lammps(a.lammps, work / "s.data", extra, dt, a.steps, a.every, work)
+            theirs = run_lammps(a.lammps, work / "s.data", extra, dt, a.steps, a.every, work,
+                                ecoef)
             result["cases"][name] = {"lammps_keywords": extra, "rows": differences(
                 ours, theirs, lengths, float(state.radius.mean()), a.every)}
     # the size of what is compared: openmm-gran with against without the resistance
