@@ -470,3 +470,28 @@ def test_moduli_with_rolling_springs_match_dem_increment():
     # springs (474.4, 69.6, 68.3)
     np.testing.assert_allclose(col, C[:3, 0], rtol=0.02)
     assert np.max(np.abs(C[:3, 0] / C0[:3, 0] - 1)) > 0.05   # the springs matter
+
+
+def test_probe_stiffness_of_a_disk_between_two_fixed_ones():
+    """2D (disks, linear law): the free disk's (u_x, u_y, theta_z) block of K(1) is
+    diag(2 K_N, 2 K_T, 2 K_T R^2 + 2 K_R), K_R = k_roll R*^2 (a disk cannot twist: the
+    twisting springs do not enter)."""
+    from probes.network import contact_network, layout_of
+    from probes.stiffness import structural_stiffness
+    kn, k_roll = 1e5, 3e4
+    box = 20 * R
+    c = box / 2
+    x = np.array([[c - 2 * R + H0, c], [c, c], [c + 2 * R - H0, c]])
+    for kw, kr in (({}, 0.0), ({**SDS, "twisting": "sds", "rolling_stiffness": k_roll,
+                                "twisting_stiffness": 1.0}, k_roll * RSTAR ** 2)):
+        m = dataclasses.replace(ContactModel.linear(kn), **kw)
+        s = State(radius=np.full(3, R), position=x, cell=np.diag([box] * 2), dimension=2,
+                  materials=Materials.disks(), fixed=np.array([True, False, True]),
+                  contact_model=m)
+        net = contact_network(s)
+        lay = layout_of(net)
+        K = structural_stiffness(net, lay).toarray()
+        dofs = np.concatenate([lay.trans(1), lay.rot(1)])
+        KT = float(net.kt[0])
+        want = np.diag([2 * kn, 2 * KT, 2 * KT * R ** 2 + 2 * kr])
+        np.testing.assert_allclose(K[np.ix_(dofs, dofs)], want, rtol=1e-12, atol=1e-12 * kn)
