@@ -177,7 +177,11 @@ def main(argv=None) -> int:
     p.add_argument("--pair-reference", type=Path, default=None,
                    help="only write the stored LAMMPS reference of the rolled pair "
                         "(data/lammps_rolled_pair.json) and stop")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing output")
     a = p.parse_args(argv)
+    target = a.pair_reference if a.pair_reference is not None else a.out
+    if target.exists() and not a.overwrite:
+        p.error(f"{target}: exists; refusing to replace it (pass --overwrite)")
     if a.pair_reference is not None:
         pair_reference(a.lammps, a.pair_reference)
         return 0
