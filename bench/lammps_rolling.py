@@ -1,7 +1,13 @@
 """openmm-gran beside LAMMPS, step by step, with rolling and twisting resistance.
 
     python bench/lammps_rolling.py --lammps PATH/TO/lmp [--steps 2000] [--every 100]
-        [--seed 1] [--out bench/results/lammps_rolling.json]
+        [--seed 1] [--undamped] [--rolling-damping G] [--out bench/results/lammps_rolling.json]
+        [--overwrite]
+    python bench/lammps_rolling.py --lammps PATH/TO/lmp --pair-reference data/lammps_rolled_pair.json
+
+The results in bench/results/: lammps_rolling.json (--steps 2000 --every 10),
+lammps_rolling_undamped.json (+ --undamped), lammps_rolling_undamped_no_dashpot.json
+(+ --undamped --rolling-damping 0).
 
 An agitated dense packing (data/dense_500.h5, glass beads at 100 kPa; every grain given a
 random velocity and spin, seed ``--seed``) is run for ``--steps`` steps of the same time step
