@@ -230,12 +230,12 @@ def _missed_copies(D, apply, lam, Y, count, rng, tol, detect_tol=1e-3):
     """Copies of degenerate eigenvalues that single-vector Lanczos missed (in exact
     arithmetic its Krylov space holds one direction per eigenspace; in floating point it
     finds most copies, not always all: fcc lattices, tests). ARPACK is run again on D^+
-    deflated by the pairs found, (1 - Y Y^T) D^+ (1 - Y Y^T), for its 3 largest values to
-    ``detect_tol``: the largest values of an operator are the ones Lanczos finds first, and
-    every pair found so far lies below them. A value 1/mu with mu below 1 + 1e-3 times the
-    ``count``-th lambda flags a missed pair; the flagged ones are then computed to ``tol``,
-    those with mu <= lambda_count (1 + 1e-9) added to the basis (Rayleigh-Ritz of D on it),
-    and the test repeated until nothing is flagged. Returns (lambda, Y, rounds)."""
+    deflated by the pairs found, (1 - Y Y^T) D^+ (1 - Y Y^T), for its largest value 1/mu to
+    ``detect_tol``: the largest value of an operator is the one Lanczos finds first, and a
+    missed pair would be it. mu below (1 + 10 ``detect_tol``) times the ``count``-th lambda
+    flags a missed pair; the 3 largest values are then computed to ``tol``, those with
+    mu <= lambda_count (1 + 1e-9) added to the basis (Rayleigh-Ritz of D on it), and the
+    test repeated until nothing is flagged. Returns (lambda, Y, rounds)."""
     import scipy.sparse.linalg as spla
 
     for rounds in range(1, count + 1):
