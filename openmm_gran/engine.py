@@ -111,6 +111,10 @@ class Simulation:
         self._initial_state = state
         #: 3 (spheres) or 2 (disks, run in the plane z = 0 of the 3D engine)
         self.dimension = int(state.dimension)
+        #: (3,) bool: the periodic axes (a bounded axis is never wrapped nor strained)
+        self.periodic = state.periodic_axes.copy()
+        if self.dimension == 2:
+            self.periodic[2] = True
         self.loading = self._check_loading(loading or Loading.fixed(self.dimension))
         self.chunk = int(chunk)
         r = state.radius
@@ -129,6 +133,7 @@ class Simulation:
                              damping_ratio=float(cm.damping_ratio), tangential=cm.tangential,
                              dt=float(dt), skin=float(skin), model=cm)
         self.law = self.static.law()
+        self._setup_walls(state)
         self.backend = make_backend(platform, self.static, properties)
         self.platform = self.backend.name
         self.reference_lengths = state.lengths.copy()
@@ -171,9 +176,9 @@ class Simulation:
         if self.dimension == 3:
             if n_ax != 3:
                 raise ValueError(f"a 3D simulation needs a Loading with 3 axes, got {n_ax}")
-            return loading
+            return self._check_bounded(loading)
         if n_ax == 2:
-            return loading
+            return self._check_bounded(loading)
         if n_ax == 3:
             z = loading.axes[2]
             if z.kind != "strain_rate" or z.value != 0.0:
@@ -184,6 +189,33 @@ class Simulation:
             import dataclasses
             return dataclasses.replace(loading, axes=tuple(loading.axes[:2]))
         raise ValueError(f"a 2D simulation needs a Loading with 2 axes, got {n_ax}")
+
+    def _check_bounded(self, loading: Loading) -> Loading:
+        """Refuse a Loading that would strain a bounded (non-periodic) axis."""
+        for a, ctl in enumerate(loading.axes):
+            if not self.periodic[a] and not (ctl.kind == "strain_rate" and ctl.value == 0):
+                raise ValueError(
+                    f"axis {a} is bounded (cell/periodic false: walls close it), and the "
+                    f"Loading drives it ({ctl}): a bounded axis is never strained; drive "
+                    "its walls instead (walls/velocity or walls/stress)")
+        return loading
+
+    def _setup_walls(self, state: State) -> None:
+        """Gravity and walls of the run (openmm_gran.walls): Static.walls when the state
+        has either, and the servo integral of the stress-controlled walls."""
+        from . import walls as wl
+        self._wall_integral = np.zeros(0)
+        if not state.has_walls_or_gravity:
+            return
+        s = state
+        if self.dimension == 2:
+            s = state.copy()
+            s.position = planar.embed_vectors(state.position)
+        self.static.walls = wl.wall_static(s, self.law)
+        nw = len(self.static.walls.axis)
+        saved = np.asarray(state.extras.get("walls/servo_integral", np.zeros(nw)), float)
+        self._wall_integral = saved.reshape(-1)[:nw].copy() if saved.size == nw \
+            else np.zeros(nw)
 
     def _planar_arrays(self, s: State):
         """Positions, velocities, angular velocities (N, 3), lengths (3,), contact history
@@ -199,8 +231,8 @@ class Simulation:
 
     def _dynamics_from_state(self, s: State) -> Dynamics:
         x_in, vel, omega, L, (c_pairs, c_image, c_tf) = self._planar_arrays(s)
-        x, shift = wrap(x_in, L)
-        i, j, img, _ = find_pairs(x, s.radius, L, self._cutoff())
+        x, shift = self._wrap(x_in, L)
+        i, j, img, _ = find_pairs(x, s.radius, L, self._cutoff(), periodic=self._bounded())
         r = branch_vectors(x, L, i, j, img)
         consts = self.law.pair_constants(i, j, s.radius, s.material, s.materials, s.mass)
         h, d = cnp.overlap_from_branch(r, consts.ri, consts.rj)
@@ -236,19 +268,55 @@ class Simulation:
                        force=np.zeros_like(x), torque=np.zeros_like(x), lengths=L.copy(),
                        pi=i, pj=j, img=img, fc=fc, rb=r, consts=consts, build_x=x.copy(),
                        build_lengths=L.copy(), time=float(s.time), step=int(s.step))
+        self._walls_of_state(dyn, s)
         dyn.force, dyn.torque = _grain_forces(dyn, s.n)
+        self._add_wall_forces(dyn)
         dyn.v[self.static.fixed] = 0.0
         dyn.w[self.static.fixed] = 0.0
         return dyn
+
+    def _bounded(self):
+        """The periodic axes for find_pairs: None when all are periodic (as before)."""
+        return None if self.periodic.all() else self.periodic
+
+    def _wrap(self, x, L):
+        """Positions wrapped into the cell along the periodic axes only (network.wrap's
+        arithmetic; a bounded coordinate is left as it is), and the shifts."""
+        if self.periodic.all():
+            return wrap(x, L)
+        shift = np.floor(x / L).astype(np.int64)
+        shift[:, ~self.periodic] = 0
+        return x - shift * L, shift
+
+    def _walls_of_state(self, dyn: Dynamics, s: State) -> None:
+        """The walls' positions, velocities and (grain, wall) history into dyn."""
+        ws = self.static.walls
+        if ws is None:
+            return
+        from . import walls as wl
+        wpos, wvel, wfc, wrb = wl.initial_history(s, ws, self.law, dyn.x)
+        dyn.wall_position, dyn.wall_velocity, dyn.wall_fc, dyn.wall_rb = wpos, wvel, wfc, wrb
+
+    def _add_wall_forces(self, dyn: Dynamics) -> None:
+        ws = self.static.walls
+        if ws is None or not ws.active:
+            return
+        from . import walls as wl
+        f, t = wl.forces(dyn.wall_fc, dyn.wall_rb, ws, self.static.mass)
+        dyn.force = dyn.force + f
+        dyn.torque = dyn.torque + t
 
     def _rebuild(self) -> None:
         """New candidate list at the current positions; history carried over."""
         d = self.backend.pull()
         n = len(d.x)
         L = d.lengths
-        d.x, shift = wrap(d.x, L)
+        d.x, shift = self._wrap(d.x, L)
+        if self.static.walls is not None:   # the (grain, wall) branch vectors follow
+            d.wall_rb = d.wall_rb - (shift * L)[:, None, :]
         old_img = d.img + shift[d.pj] - shift[d.pi]
-        i, j, img, _ = find_pairs(d.x, self.static.radius, L, self._cutoff())
+        i, j, img, _ = find_pairs(d.x, self.static.radius, L, self._cutoff(),
+                                  periodic=self._bounded())
         if self._frozen is not None:
             fi, fj, fimg = self._frozen
             fimg = fimg + shift[fj] - shift[fi]
@@ -285,6 +353,7 @@ class Simulation:
 
     def _advance_chunk(self, nsteps: int) -> None:
         self._update_strain_rate(nsteps)
+        self._update_wall_velocities(nsteps)
         remaining = nsteps
         stalled = 0
         while remaining > 0:
@@ -318,6 +387,45 @@ class Simulation:
         self._servo_integral = np.zeros(3)
         self._servo_integral[:k] = integral
         self._strain_rate = rates
+
+    def _update_wall_velocities(self, nsteps: int) -> None:
+        """The servo of the stress-controlled walls (walls.servo_velocities)."""
+        ws = self.static.walls
+        if ws is None or not np.isfinite(ws.stress).any():
+            return
+        from . import walls as wl
+        d = self.backend.pull()
+        k = self.dimension
+        vel = np.array(d.wall_velocity, float)
+        rho = float(np.sum(self.static.mass) / self.volume)
+        v, self._wall_integral = wl.servo_velocities(
+            ws, self.law, d.wall_fc, d.wall_rb, wl.face_areas(ws, d.lengths, k), d.lengths,
+            rho, nsteps * self.dt, self.loading, self.mean_mass, self.mean_diameter,
+            self._wall_integral, k)
+        servo = np.isfinite(ws.stress)
+        vel[servo] = v[servo]
+        self.backend.set_wall_velocities(vel)
+
+    def wall_positions(self) -> np.ndarray:
+        """(W,) positions of the walls' planes (m)."""
+        return np.array(self.backend.pull().wall_position, float)
+
+    def wall_forces(self) -> np.ndarray:
+        """(W,) normal force on each wall (N, positive when the grains push it)."""
+        ws = self.static.walls
+        if ws is None:
+            return np.zeros(0)
+        from . import walls as wl
+        return wl.wall_forces(self.backend.pull().wall_fc, ws)
+
+    def wall_stresses(self) -> np.ndarray:
+        """(W,) normal stress on each wall: force / area of the cell face (Pa; N/m in 2D)."""
+        ws = self.static.walls
+        if ws is None:
+            return np.zeros(0)
+        from . import walls as wl
+        return self.wall_forces() / wl.face_areas(ws, self.backend.pull().lengths,
+                                                  self.dimension)
 
     def _affine_modulus(self, d: Dynamics) -> np.ndarray:
         r = d.rb
@@ -674,6 +782,20 @@ class Simulation:
         return self.backend.pull().dissipated
 
     @property
+    def wall_work(self) -> float:
+        """Work done by the walls on the grains since the start (J); Numba backend only."""
+        if not self.backend.tracks_energy:
+            raise NotImplementedError(f"the {self.platform} backend does not track energy")
+        return self.backend.pull().wall_work
+
+    @property
+    def gravity_work(self) -> float:
+        """Work done by gravity on the grains since the start (J); Numba backend only."""
+        if not self.backend.tracks_energy:
+            raise NotImplementedError(f"the {self.platform} backend does not track energy")
+        return self.backend.pull().gravity_work
+
+    @property
     def cell_work(self) -> float:
         """Work done by the cell on the sample since the start (J); Numba backend only."""
         if not self.backend.tracks_energy:
@@ -732,7 +854,24 @@ class Simulation:
             st.extras["contacts/bridge_image"] = bimg[:, :k]
         st.extras["contacts/overlap"] = c.overlap.copy()
         st.extras["dimensionless"] = self.dimensionless()
+        self._state_walls(st, d)
         return st
+
+    def _state_walls(self, st: State, d: Dynamics) -> None:
+        """Gravity, periodic axes and walls (with their history) of the state now."""
+        s0 = self._initial_state
+        st.gravity = None if s0.gravity is None else np.array(s0.gravity, float)
+        st.periodic = None if s0.periodic is None else np.array(s0.periodic, bool)
+        ws = self.static.walls
+        if ws is None or s0.walls is None:
+            return
+        from . import walls as wl
+        st.walls, fn = wl.walls_of_run(s0.walls, ws, d.wall_position, d.wall_velocity,
+                                       d.wall_fc, d.wall_rb, self.dimension)
+        st.extras["walls/contacts/normal_force"] = fn
+        st.extras["walls/force"] = wl.wall_forces(d.wall_fc, ws)
+        if np.isfinite(ws.stress).any():
+            st.extras["walls/servo_integral"] = self._wall_integral.copy()
 
 
 # ---------------------------------------------------------------- helpers

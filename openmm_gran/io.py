@@ -258,11 +258,12 @@ def _read_state(root, name):
             if isinstance(obj, h5py.Group):
                 obj.visititems(lambda p, o: visit(f"{key}/{p}", o))
 
+    walls_items = _read_walls(root, name, extras)
     return State(radius=radius, position=position, cell=cell,
                  materials=Materials(E, nu, rho), velocity=velocity,
                  angular_velocity=omega, material=material, fixed=fixed,
                  contact_model=cm, contacts=contacts, time=float(time), step=step,
-                 extras=extras, dimension=dim)
+                 extras=extras, dimension=dim, **walls_items)
 
 
 def _exists(root, path, name) -> bool:
@@ -520,6 +521,7 @@ def write_state(root: h5py.Group, state: State) -> None:
     g.create_dataset("image", data=np.asarray(c.image, np.int64).reshape(-1, dim))
     g.create_dataset("tangential_force",
                      data=np.asarray(c.tangential_force, np.float64).reshape(-1, dim))
+    _write_walls(root, state)
     for key, value in (state.extras or {}).items():
         key = str(key).strip("/")
         if not key:
@@ -542,6 +544,66 @@ def write_state(root: h5py.Group, state: State) -> None:
             continue
         else:
             root.attrs[key] = _to_h5(value)
+
+
+#: the items of docs/FORMATS.md "Gravity and walls" (read by `_read_walls`, not extras)
+_WALL_ITEMS = ("cell/gravity", "cell/periodic", "walls/axis", "walls/position",
+               "walls/side", "walls/material", "walls/velocity", "walls/stress",
+               "walls/contacts/pairs", "walls/contacts/tangential_force")
+
+
+def _read_walls(root, name, extras) -> dict:
+    """The optional gravity, periodic and wall items as State keyword arguments (absent
+    items: None, the state is then as before); removed from ``extras``."""
+    from .walls import Walls
+    for key in _WALL_ITEMS:
+        extras.pop(key, None)
+    out = {"gravity": _dataset(root, "cell/gravity", name, shape=(3,)),
+           "periodic": _dataset(root, "cell/periodic", name, shape=(3,), kind="bool")}
+    if not _exists(root, "walls", name):
+        return out
+    axis = _dataset(root, "walls/axis", name, required=True, ndim=1, kind="int")
+    w = len(axis)
+    get = lambda key, kind="float": _dataset(root, f"walls/{key}", name,  # noqa: E731
+                                             shape=(w,), kind=kind)
+    position = _dataset(root, "walls/position", name, required=True, shape=(w,))
+    side = _dataset(root, "walls/side", name, required=True, shape=(w,), kind="int")
+    material = get("material", "int")
+    pairs = _dataset(root, "walls/contacts/pairs", name, ndim=2, kind="int")
+    pairs = np.zeros((0, 2), np.int64) if pairs is None else pairs
+    if pairs.shape[1] != 2:
+        raise StateError(f"{name}: /walls/contacts/pairs has shape {pairs.shape}, "
+                         f"expected ({len(pairs)}, 2)")
+    tf = _dataset(root, "walls/contacts/tangential_force", name, shape=(len(pairs), 3))
+    out["walls"] = Walls(axis, position, side,
+                         np.zeros(w, np.int64) if material is None else material,
+                         get("velocity"), get("stress"), pairs,
+                         np.zeros((len(pairs), 3)) if tf is None else tf)
+    return out
+
+
+def _write_walls(root, state) -> None:
+    """Write the gravity, periodic and wall items that the state has (none: nothing)."""
+    if state.gravity is not None:
+        root.require_group("cell").create_dataset(
+            "gravity", data=np.asarray(state.gravity, np.float64).reshape(3))
+    if state.periodic is not None:
+        root.require_group("cell").create_dataset(
+            "periodic", data=np.asarray(state.periodic, bool).reshape(3))
+    w = state.walls
+    if w is None:
+        return
+    g = root.require_group("walls")
+    g.create_dataset("axis", data=np.asarray(w.axis, np.int64))
+    g.create_dataset("position", data=np.asarray(w.position, np.float64))
+    g.create_dataset("side", data=np.asarray(w.side, np.int64))
+    g.create_dataset("material", data=np.asarray(w.material, np.int64))
+    g.create_dataset("velocity", data=np.asarray(w.velocity, np.float64))
+    g.create_dataset("stress", data=np.asarray(w.stress, np.float64))
+    c = g.require_group("contacts")
+    c.create_dataset("pairs", data=np.asarray(w.contact_pairs, np.int64).reshape(-1, 2))
+    c.create_dataset("tangential_force",
+                     data=np.asarray(w.tangential_force, np.float64).reshape(-1, 3))
 
 
 def _to_h5(value):

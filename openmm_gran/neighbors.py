@@ -26,8 +26,11 @@ PARALLEL_MIN_GRAINS = 20000
 
 
 def find_pairs(x: np.ndarray, radius: np.ndarray, lengths: np.ndarray, skin: float,
-               method: str = "auto"):
+               method: str = "auto", periodic=None):
     """Return (i, j, image, distance) of all pairs with surface gap < skin (m).
+
+    periodic: (3,) bool, the periodic axes (None: all). Along a bounded axis no image is
+    ever used (image 0), positions need not lie in [0, L), and L plays no part.
 
     i < j (int64), image (P, 3) int64, distance |x_j + image*L - x_i| (m), sorted by (i, j).
     method: "cells" (the Numba cell list), "kdtree" (SciPy's periodic k-d tree, the same
@@ -37,6 +40,8 @@ def find_pairs(x: np.ndarray, radius: np.ndarray, lengths: np.ndarray, skin: flo
     """
     if method not in ("auto", "cells", "kdtree"):
         raise ValueError(f"method must be auto, cells or kdtree, got {method!r}")
+    if periodic is not None and not np.all(periodic) and len(x) >= 2:
+        return _bounded_pairs(x, radius, lengths, skin, method, periodic)
     x = np.ascontiguousarray(x, dtype=np.float64)
     radius = np.ascontiguousarray(radius, dtype=np.float64)
     lengths = np.asarray(lengths, dtype=np.float64)
@@ -70,6 +75,23 @@ def find_pairs(x: np.ndarray, radius: np.ndarray, lengths: np.ndarray, skin: flo
     finally:
         nb.set_num_threads(threads)
     return _measured(x, radius, lengths, float(skin), i, j, img)
+
+
+def _bounded_pairs(x, radius, lengths, skin, method, periodic):
+    """find_pairs with bounded axes: along each, the positions are moved into a search
+    length of twice their extent plus two cut-offs, in which the nearest image is always
+    the grain itself (image 0); distances are then measured on the positions as given."""
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    radius = np.ascontiguousarray(radius, dtype=np.float64)
+    L = np.array(lengths, dtype=np.float64)
+    xs = x.copy()
+    cutoff = 2.0 * float(np.max(radius)) + float(skin)
+    for a in np.nonzero(~np.asarray(periodic, bool).reshape(3))[0]:
+        lo = float(np.min(x[:, a]))
+        xs[:, a] = x[:, a] - lo + cutoff
+        L[a] = 2.0 * (float(np.ptp(x[:, a])) + 2.0 * cutoff)
+    i, j, img, _ = find_pairs(xs, radius, L, skin, method)
+    return _measured(x, radius, L, float(skin), i, j, img)
 
 
 def _measured(x, radius, lengths, skin, i, j, image):

@@ -187,6 +187,12 @@ class State:
     extras: dict = field(default_factory=dict)
     #: 3 (spheres) or 2 (disks, see the module docstring)
     dimension: int = 3
+    #: gravity and walls (docs/FORMATS.md "Gravity and walls"): acceleration (3,) m/s^2 of
+    #: every free grain (None: none), periodic axes (3,) bool (None: all periodic), planar
+    #: walls (`openmm_gran.walls.Walls`, None: none)
+    gravity: np.ndarray | None = None
+    periodic: np.ndarray | None = None
+    walls: object = None
 
     def __post_init__(self) -> None:
         if self.dimension not in (2, 3):
@@ -248,6 +254,24 @@ class State:
         return (0.5 if self.dimension == 2 else 0.4) * self.mass * self.radius ** 2
 
     @property
+    def gravity_vector(self) -> np.ndarray:
+        """(3,) gravity (m/s^2), zeros when the state has none."""
+        return np.zeros(3) if self.gravity is None else np.asarray(self.gravity, float)
+
+    @property
+    def periodic_axes(self) -> np.ndarray:
+        """(3,) bool, the periodic axes (all when the state says nothing; in 2D the third
+        entry is that of the embedding, always periodic)."""
+        if self.periodic is None:
+            return np.ones(3, bool)
+        return np.asarray(self.periodic, bool).reshape(-1)
+
+    @property
+    def has_walls_or_gravity(self) -> bool:
+        return (self.walls is not None or self.gravity is not None
+                or self.periodic is not None)
+
+    @property
     def solid_fraction(self) -> float:
         """Sum of grain volumes (areas in 2D) over the cell volume (area) (-)."""
         if self.dimension == 2:
@@ -266,7 +290,10 @@ class State:
             contact_model=dataclasses.replace(self.contact_model),
             contacts=Contacts(self.contacts.pairs.copy(), self.contacts.image.copy(),
                               self.contacts.tangential_force.copy()),
-            extras=dict(self.extras), dimension=self.dimension)
+            extras=dict(self.extras), dimension=self.dimension,
+            gravity=None if self.gravity is None else np.array(self.gravity, float),
+            periodic=None if self.periodic is None else np.array(self.periodic, bool),
+            walls=None if self.walls is None else self.walls.copy())
 
     # --------------------------------------------------------------- validation
     def validate(self, max_overlap_fraction: float = 0.1) -> None:
@@ -338,6 +365,9 @@ class State:
             raise StateError("contacts/pairs refers to grains that do not exist")
         if nc and np.any(c.pairs[:, 0] >= c.pairs[:, 1]):
             raise StateError("contacts/pairs must have i < j in every row")
+        if self.has_walls_or_gravity:
+            from .walls import validate_state
+            validate_state(self)
         self.check_overlaps(max_overlap_fraction)
 
     def check_overlaps(self, max_overlap_fraction: float = 0.1) -> None:
@@ -345,7 +375,7 @@ class State:
         from .planar import embedded_geometry
 
         x, L = embedded_geometry(self)
-        i, j, img, dist = find_pairs(x, self.radius, L, 0.0)
+        i, j, img, dist = find_pairs(x, self.radius, L, 0.0, periodic=self.periodic)
         if len(i) == 0:
             return
         h = self.radius[i] + self.radius[j] - dist

@@ -34,6 +34,8 @@ class Static:
     #: ContactModel whose friction, damping_ratio and tangential are overridden by the
     #: fields above (which Simulation.set_friction changes); None = defaults
     model: object = None
+    #: gravity and walls (openmm_gran.walls.WallStatic), None: neither
+    walls: object = None
 
     def contact_model(self):
         """The ContactModel of the run (the three fields above win)."""
@@ -90,6 +92,15 @@ class Dynamics:
     #: stopped for a neighbour-list rebuild just before the drift)
     mid_step: bool = False
     extras: dict = field(default_factory=dict)
+    #: walls (openmm_gran.walls): positions (W,) m, velocities (W,) m/s, and per (grain,
+    #: wall) the force by the wall on the grain at the last step and the branch vector
+    #: r = x - position e_axis then (N, W, 3); work of the walls and of gravity (J)
+    wall_position: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    wall_velocity: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    wall_fc: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 3)))
+    wall_rb: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 3)))
+    wall_work: float = 0.0
+    gravity_work: float = 0.0
 
     def branch_vectors(self) -> np.ndarray:
         return self.x[self.pj] + self.img * self.lengths - self.x[self.pi]
@@ -119,3 +130,9 @@ class Backend:
 
     def pull(self) -> Dynamics:
         raise NotImplementedError
+
+    def set_wall_velocities(self, velocity: np.ndarray) -> None:
+        """Velocities (W,) of the walls for the next chunks (the engine's wall servo)."""
+        d = self.pull()
+        d.wall_velocity = np.array(velocity, float)
+        self.push(d)

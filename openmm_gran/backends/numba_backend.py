@@ -100,12 +100,35 @@ class NumbaBackend(Backend):
         self._rb = rows(dyn.rb)
         self._consts = [take(getattr(dyn.consts, k), p) for k in _CONSTS]
         self._csr = None  # the pairs of every grain, built at the first step
+        self._push_walls(dyn, g, take)
+
+    def _push_walls(self, dyn: Dynamics, g, take) -> None:
+        """The walls' arrays in the backend's grain order (numba_walls)."""
+        ws = self.static.walls
+        self._use_walls = ws is not None and ws.active
+        nw = 0 if ws is None else len(ws.axis)
+        n = len(dyn.x)
+        if ws is None:
+            z = np.zeros((n, 0))
+            self._wall_args = (np.zeros(3), np.zeros(0, np.int64), np.zeros(0), np.zeros(0),
+                               np.zeros(0), np.zeros((n, 0, 3)), np.zeros((n, 0, 3)),
+                               *([z] * 7))
+            return
+        wfc = np.asarray(dyn.wall_fc, float).reshape(n, nw, 3)
+        wrb = np.asarray(dyn.wall_rb, float).reshape(n, nw, 3)
+        self._wall_args = (
+            np.asarray(ws.gravity, float), np.asarray(ws.axis, np.int64),
+            np.asarray(ws.side, float), np.array(dyn.wall_position, float),
+            np.array(dyn.wall_velocity, float), take(wfc, g), take(wrb, g),
+            *[take(getattr(ws, k), g) for k in ("kh", "at", "ms", "rad", "cf", "ca", "cd")])
 
     def advance(self, nsteps: int, strain_rate) -> tuple[int, bool]:
         d = self._dyn
         s = self.static
         k = kernel(s.law())
-        energy = np.array([d.dissipated, d.cell_work])
+        energy = np.array([d.dissipated, d.cell_work, d.wall_work, d.gravity_work])
+        wa = self._wall_args
+        wa[4][:] = np.asarray(d.wall_velocity, float)   # the servo sets them between chunks
         reach = 2.0 * float(s.radius.max()) + s.skin
         # threads only pay for large systems (and hurt on a loaded machine otherwise)
         threads = self.threads if len(d.pi) >= PARALLEL_MIN_PAIRS else 1
@@ -118,12 +141,18 @@ class NumbaBackend(Backend):
             self._pj, self._img, self._fc, self._rb, *self._consts, self._mass,
             self._inertia, self._fixed, self._build_x, d.build_lengths, s.skin, reach,
             float(s.friction), float(s.damping_ratio), s.dt, int(nsteps),
-            np.asarray(strain_rate, float), d.mid_step, energy, *self._csr)
+            np.asarray(strain_rate, float), d.mid_step, energy, *self._csr,
+            self._use_walls, *wa)
         d.mid_step = bool(rebuild)
         d.dissipated, d.cell_work = float(energy[0]), float(energy[1])
+        d.wall_work, d.gravity_work = float(energy[2]), float(energy[3])
         d.step += int(done)
         d.time += int(done) * s.dt
         return int(done), bool(rebuild)
+
+    def set_wall_velocities(self, velocity) -> None:
+        """No new push: `advance` copies Dynamics.wall_velocity into the kernel's array."""
+        self.pull().wall_velocity = np.array(velocity, float)
 
     def pull(self) -> Dynamics:
         """The state in the engine's order (copied back from the backend's arrays when
@@ -138,5 +167,10 @@ class NumbaBackend(Backend):
             d.torque[:] = np.take(self._torque, g, axis=0)
             d.fc[:] = np.take(self._fc, p, axis=1).T
             d.rb[:] = np.take(self._rb, p, axis=1).T
+            if self.static.walls is not None:
+                wa = self._wall_args
+                d.wall_position = wa[3].copy()
+                d.wall_fc = np.take(wa[5], g, axis=0)
+                d.wall_rb = np.take(wa[6], g, axis=0)
             self._stale = False
         return d

@@ -24,6 +24,7 @@ import tempfile
 from pathlib import Path
 
 from ..models.expr import translate
+from . import numba_walls
 
 _LOADED: dict = {}
 
@@ -340,9 +341,13 @@ def _cell_step(L, erate, dt, build_L, Lnew, ratio, scale):
 @nb.njit(cache=True)
 def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mstar, ri_a,
              rj_a, cf_a, ca_a, cd_a, mass, inertia, fixed, build_x, build_L, skin, reach,
-             mu, zeta, dt, nsteps, erate, skip_first_kick, energy, istart, jstart, jentry):
+             mu, zeta, dt, nsteps, erate, skip_first_kick, energy, istart, jstart, jentry,
+             use_walls, gravity, waxis, wside, wpos, wvel, wfc, wrb, wkh, wat, wms, wrad,
+             wcf, wca, wcd):
     """Run up to nsteps; return (steps_done, needs_rebuild). energy[0] += dissipation,
-    energy[1] += work of the cell (J).
+    energy[1] += work of the cell, energy[2] += work of the walls, energy[3] += work of
+    gravity (J). With use_walls, the walls move (wpos += wvel dt with the drift) and
+    `_walls` adds their contact forces and gravity after the sums per grain.
 
     Two passes per step, each split over numba's threads (``numba.set_num_threads``): the
     pairs (`_pairs`: contact update, per-pair forces, torques and energy terms), then the
@@ -366,6 +371,8 @@ def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mst
     gsum = np.empty((N, 2))
     estore = np.empty(P)
     _stored_energy(fc, rb, hertz, alpha_t, ri_a, rj_a, cf_a, ca_a, cd_a, mu, estore)
+    wold = np.empty(wpos.shape[0])
+    wsum_w = np.zeros((N, 3))
     Lnew = np.empty(3)
     ratio = np.empty(3)
     scale = np.empty(3)
@@ -386,12 +393,19 @@ def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mst
         flipped = not flipped
         for a in range(3):
             L[a] = Lnew[a]
+        if use_walls:
+            for k in range(wpos.shape[0]):
+                wold[k] = wpos[k]
+                wpos[k] = wpos[k] + wvel[k] * dt
         _pairs(0, P, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, rj_a,
                cf_a, ca_a, cd_a, mu, zeta, dt, erate, estore, ti, tj, de)
         more = step < nsteps - 1
         if more:
             emax = _cell_step(L, erate, dt, build_L, Lnew, ratio, scale)
         _grains(istart, jstart, jentry, fc, ti, tj, de, force, torque, gsum)
+        if use_walls:
+            _walls(x, x_other, psi, force, torque, mass, fixed, gravity, waxis, wside, wpos,
+                   wold, wfc, wrb, wkh, wat, wms, wrad, wcf, wca, wcd, mu, zeta, dt, wsum_w)
         _move(x, x_other, v, w, psi, force, torque, hm, hi, fixed, build_x, ratio, scale, dt,
               True, more, more, u2)
         umax2 = _largest(u2)
@@ -402,6 +416,12 @@ def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mst
             wsum += gsum[g, 1]
         energy[0] += dsum
         energy[1] -= wsum * dt
+        if use_walls:
+            for e in range(3):
+                t = 0.0
+                for g in range(N):
+                    t += wsum_w[g, e]
+                energy[0 if e == 0 else e + 1] += t
     if flipped:
         x_other[:] = x
     return nsteps, False
@@ -519,6 +539,7 @@ def source(law) -> str:
             body = body.replace(f"@@{k}@@", "pass")
     for k, v in rep.items():
         body = body.replace(f"@@{k}@@", v)
+    body += numba_walls.source(law, sc)   # _walls: grain-wall contacts and gravity
     if "@@" in body:  # pragma: no cover - a template slot without a formula
         raise RuntimeError("unfilled slot in the Numba kernel template")
     return body.lstrip("\n")
