@@ -268,6 +268,25 @@ def _box_state(seed=0, n=27):
                  walls=walls)
 
 
+def _disk_box_state(seed=0, n=12):
+    """Disks (linear law) in a laterally periodic 2D box between a floor and a lid
+    moving down, under gravity."""
+    rng = np.random.default_rng(seed)
+    L = 8 * R
+    x = np.c_[(np.arange(n) % 4 + 0.5) * L / 4, 2 * R + 2.4 * R * (np.arange(n) // 4)]
+    x += rng.normal(0, 0.1 * R, (n, 2))
+    radii = R * rng.uniform(0.6, 0.9, n)
+    x[:4, 1] = radii[:4] * (1 - 1e-3)
+    v = rng.normal(0, 0.2, (n, 2))
+    v[:4, 1] = -0.05
+    walls = Walls([1, 1], [0.0, 9 * R], [1, -1], [0, 0], velocity=[0.0, -0.02])
+    return State(radius=radii, position=x, cell=np.diag([L, 10 * R]), velocity=v,
+                 angular_velocity=rng.normal(0, 50, n), dimension=2,
+                 contact_model=ContactModel.linear(1e4, friction=0.4, damping_ratio=0.3),
+                 gravity=np.array([0.5, -G, 0]), periodic=np.array([True, False, True]),
+                 walls=walls)
+
+
 def test_state_file_round_trip_and_items(tmp_path):
     st = _box_state()
     sim = Simulation(st, platform="Numba", dt=2e-7)
@@ -376,3 +395,28 @@ def test_bounded_axis_is_not_wrapped_nor_searched_through():
     sim.run(10)
     np.testing.assert_array_equal(sim.positions()[:, 2], st.position[:, 2])
     assert len(sim.backend.pull().pi) == 0
+
+
+# ------------------------------------------------------------------ backends agree
+@pytest.mark.parametrize("two_d", [pytest.param(False, marks=pytest.mark.slow), True])
+def test_numba_and_openmm_reference_agree(two_d):
+    """Grains pressed on a floor by a lid moving down, with gravity, friction and
+    damping: the Numba and OpenMM Reference trajectories agree to round-off over a few
+    hundred steps, wall forces and positions included."""
+    st = _disk_box_state(seed=4) if two_d else _box_state(seed=4, n=18)
+    out = {}
+    for plat in ("Numba", "Reference"):
+        sim = Simulation(st, platform=plat, dt=2e-7 if two_d else 4e-8, chunk=50)
+        frames = []
+        for _ in range(30):
+            sim.run(10)
+            frames.append((sim.positions(), sim.velocities(), sim.angular_velocities(),
+                           sim.wall_forces(), sim.wall_positions()))
+        out[plat] = frames
+    touched = 0
+    for fa, fb in zip(out["Numba"], out["Reference"]):
+        for a, b in zip(fa, fb):
+            scale = max(np.max(np.abs(a)), 1e-300)
+            assert np.max(np.abs(a - b)) <= 1e-10 * scale
+        touched += fa[3][0] > 0
+    assert touched >= 3       # the floor carried grains during the comparison

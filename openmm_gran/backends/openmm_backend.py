@@ -112,6 +112,7 @@ import openmm
 
 from ..models.expr import translate
 from ..models.contact_law import PairConstants
+from . import openmm_walls
 from .base import Backend, Dynamics, Static
 
 #: lower bound under square roots whose argument cannot vanish for a physical state
@@ -446,7 +447,7 @@ class OpenMMBackend(Backend):
             system.addParticle(float(st.mass[k]) if free[k] else 0.0)
         for k in range(n):
             system.addParticle(float(st.inertia[k]) if free[k] else 0.0)
-        for _ in range(n + len(self.ROLES) * npair):
+        for _ in range(n + len(self.ROLES) * npair + self._n_wall_helpers):
             system.addParticle(1.0)
 
         c = dyn.consts
@@ -482,6 +483,7 @@ class OpenMMBackend(Backend):
                     f.addBond(p, v)
             f.setForceGroup(group)
             system.addForce(f)
+        openmm_walls.add_forces(self, system, gate, apply_group=len(passes))
 
         it = openmm.CustomIntegrator(float(st.dt))
         for name in ("ex", "ey", "ez", "kc"):
@@ -503,6 +505,7 @@ class OpenMMBackend(Backend):
         it.addComputeGlobal("kc", "1")
         for lname, ename in (("lx", "ex"), ("ly", "ey"), ("lz", "ez")):
             it.addComputeGlobal(lname, f"{lname}*(1+{ename}*dt)")
+        openmm_walls.add_motion(self, it)
         # drift (helpers: v = 0, x unchanged); Om position = rotation increment ψ = dt ω
         it.addComputePerDof("x", f"select({om}, dt*v, x + dt*v/{lam})")
         # value passes, each followed by the assignment of the helpers it writes; the U
@@ -513,6 +516,7 @@ class OpenMMBackend(Backend):
             roles = written + (("U",) if g == 1 else ())
             w = "+".join(f"delta(role-{ROLE[r]})" for r in roles)
             it.addComputePerDof("x", f"select({w}, f{g}, x)")
+        openmm_walls.add_assignment(self, it)
         self._apply_group = len(passes)
         return system, it
 
@@ -530,6 +534,8 @@ class OpenMMBackend(Backend):
         index = {"i": pi, "j": pj, "Omi": n + pi, "Omj": n + pj, "U": 2 * n + np.arange(n)}
         index.update({name: base + k for k, name in enumerate(self.ROLES)})
         self._index = index
+        self._n_wall_helpers = openmm_walls.layout(self, n, self.npart)
+        self.npart += self._n_wall_helpers
         self.context, it = self._make_context(dyn)
         self._xb = self._xb_of(dyn)
         self.integrator = it
@@ -541,6 +547,7 @@ class OpenMMBackend(Backend):
         role[n:2 * n] = ROLE["om"]
         for name in self.ROLES + ("U",):
             role[index[name]] = ROLE[name]
+        openmm_walls.roles(self, role)
         it.setPerDofVariableByName("role", np.repeat(role[:, None], 3, axis=1))
         it.setPerDofVariableByName("axis", np.tile([0.0, 1.0, 2.0], (self.npart, 1)))
         self._free = free
@@ -616,6 +623,7 @@ class OpenMMBackend(Backend):
                                 / np.asarray(st.inertia, float)[:, None], w)
         pos[self._index["F"]] = np.asarray(dyn.fc, float).reshape(-1, 3)
         pos[self._index["R"]] = np.asarray(dyn.rb, float).reshape(-1, 3)
+        openmm_walls.push(self, dyn, pos)
         build_lengths = np.asarray(dyn.build_lengths, float)
         xb = self._xb_of(dyn)
         ctx, it = self.context, self.integrator
@@ -633,11 +641,18 @@ class OpenMMBackend(Backend):
             ctx.setParameter(name, float(val))
         self._umax = umax
         it.setGlobalVariableByName("kc", 0.0)
+        openmm_walls.push_parameters(self, dyn)
         self._build_lengths = build_lengths
         self._rmax = float(np.max(st.radius)) if len(st.radius) else 0.0
         self._time = float(dyn.time)
         self._step = int(dyn.step)
         self._dyn = dyn
+
+    def set_wall_velocities(self, velocity) -> None:
+        """The walls' velocities for the next chunks: integrator globals, no new push."""
+        self._dyn.wall_velocity = np.array(velocity, float)
+        for k, v in enumerate(self._dyn.wall_velocity):
+            self.integrator.setGlobalVariableByName(f"wv{k}", float(v))
 
     def _xb_of(self, dyn: Dynamics) -> np.ndarray:
         """Build positions of the list in the reference frame of the System (n, 3)."""
@@ -721,7 +736,9 @@ class OpenMMBackend(Backend):
                 consts=PairConstants(*[np.array(getattr(d.consts, f.name))
                                       for f in dataclasses.fields(d.consts)]),
                 build_x=np.array(d.build_x), build_lengths=np.array(d.build_lengths),
-                time=self._time, step=self._step, extras=dict(d.extras))
+                time=self._time, step=self._step, extras=dict(d.extras),
+                wall_position=np.array(d.wall_position), wall_fc=np.array(d.wall_fc),
+                wall_rb=np.array(d.wall_rb), wall_velocity=np.array(d.wall_velocity))
         s = self.context.getState(getPositions=True, getVelocities=True)
         pos = s.getPositions(asNumpy=True)._value
         vel = s.getVelocities(asNumpy=True)._value
@@ -754,4 +771,4 @@ class OpenMMBackend(Backend):
             build_x=np.array(d.build_x), build_lengths=np.array(d.build_lengths),
             time=self._time, step=self._step,
             mid_step=False,
-            extras=dict(d.extras))
+            extras=dict(d.extras), **openmm_walls.pull(self, pos))
