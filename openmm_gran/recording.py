@@ -9,6 +9,8 @@ Entities (world units are metres, time lines ``sim_time`` (duration, s) and ``fr
     cell              Boxes3D wireframe of the periodic cell, logged on the timeline in
                       every frame (the cell of a loading changes size; a recording without
                       any timeline gets it static)
+    walls             Boxes3D, one thin plate per planar wall (a run with walls), on the
+                      side of the plane away from the grains, spanning the cell's face
     legend            TextDocument (static, markdown): what the colours mean
 
     rec = Recorder("run.rrd")
@@ -284,15 +286,38 @@ class Recorder:
         counts = np.bincount(contacts.pairs.ravel(), minlength=n) if len(contacts) else \
             np.zeros(n, int)
         self.log_cell(lengths, time=t)
+        periodic = np.asarray(getattr(sim, "periodic", np.ones(3, bool)), bool)
         self.log_grains(t, x, radius, colors_by="coordination", coordination=counts,
-                        lengths=lengths)
+                        lengths=lengths, wrap=bool(periodic.all()))
+        ws = getattr(sim.static, "walls", None)
+        if ws is not None and len(ws.axis):
+            self.log_walls(t, ws.axis, sim.wall_positions(), ws.side, lengths)
         if len(contacts):
-            xw = x - np.floor(x / lengths) * lengths
+            xw = x - np.where(periodic, np.floor(x / lengths), 0.0) * lengths
             ends = force_network_endpoints(xw, contacts.pairs, contacts.branch)
             self.log_force_network(t, ends, contacts.normal_force)
         phi = sim.state_solid_fraction()
         self.log_scalars(t, kinetic_energy=sim.kinetic_energy(), pressure=sim.pressure(),
                          coordination=2.0 * len(contacts) / n, solid_fraction=phi)
+
+    def log_walls(self, time, axis, position, side, lengths) -> None:
+        """Planar walls (docs/FORMATS.md "Gravity and walls"): the plane x[axis] =
+        position drawn as a plate of thickness 2 % of the cell length along its axis,
+        behind the plane (on the side away from the grains, ``side`` +1: below), as wide
+        as the cell's face; brown, on the timeline (walls move)."""
+        L = np.asarray(lengths, float).reshape(3)
+        mins, sizes = [], []
+        for a, p, sd in zip(np.asarray(axis, int), np.asarray(position, float),
+                            np.asarray(side, float)):
+            lo, size = np.zeros(3), L.copy()
+            size[a] = 0.02 * L[a]
+            lo[a] = p - size[a] if sd > 0 else p
+            mins.append(lo)
+            sizes.append(size)
+        self._at(time)
+        self.rec.log("walls", self._rr.Boxes3D(mins=np.array(mins).reshape(-1, 3),
+                                               sizes=np.array(sizes).reshape(-1, 3),
+                                               colors=[[150, 100, 60]] * len(mins)))
 
     def close(self) -> None:
         if self._closed:

@@ -15,6 +15,8 @@ Layout (F frames of N grains; everything SI)::
     /trajectory/contacts/normal_force      (total,)   N
     /trajectory/contacts/tangential_force  (total, 3) N
     /trajectory/contacts/overlap           (total,)   m
+    /trajectory/wall_position      (F, W)    m, the planes of the walls (a run with walls)
+    /trajectory/wall_force         (F, W)    N, the normal force on each wall
 
 All datasets are chunked, compressed and resizable along their first axis.
 """
@@ -83,7 +85,7 @@ class TrajectoryWriter:
         return len(self.group["time"])
 
     def append(self, time, position, velocity=None, angular_velocity=None, contacts=None,
-               step: int | None = None) -> int:
+               step: int | None = None, walls=None) -> int:
         """Add one frame; ``contacts`` is an object (or dict) with pairs (Nc, 2) and
         optionally image, normal_force, tangential_force, overlap. Returns the frame index.
         Frames of a 2D run (positions, velocities (N, 2), angular velocities (N,)) are
@@ -114,13 +116,33 @@ class TrajectoryWriter:
         g["step"][k] = k * int(g.attrs["every"]) if step is None else int(step)
         if self.contacts:
             self._append_contacts(contacts)
+        if walls is not None:
+            self._append_walls(k, *walls)
         return k
+
+    def _append_walls(self, k: int, position, force) -> None:
+        """Frame k of wall_position and wall_force (W,), the datasets made at the first
+        frame that has walls (NaN in the frames before it)."""
+        g = self.group
+        position = np.asarray(position, np.float64).reshape(-1)
+        force = np.asarray(force, np.float64).reshape(-1)
+        w = len(position)
+        for name, a in (("wall_position", position), ("wall_force", force)):
+            if name not in g:
+                g.create_dataset(name, data=np.full((k, w), np.nan), maxshape=(None, w),
+                                 chunks=(1024, max(w, 1)))
+            d = g[name]
+            d.resize(k + 1, axis=0)
+            d[k] = a
 
     def append_sim(self, sim, step: int | None = None) -> int:
         """Add a frame from an :class:`openmm_gran.engine.Simulation`."""
         contacts = sim.contacts() if self.contacts else None
+        walls = None
+        if len(getattr(sim, "wall_positions", lambda: ())()):
+            walls = (sim.wall_positions(), sim.wall_forces())
         return self.append(sim.time, sim.positions(), sim.velocities(),
-                           sim.angular_velocities(), contacts, step=step)
+                           sim.angular_velocities(), contacts, step=step, walls=walls)
 
     def _append_contacts(self, contacts) -> None:
         c = self.group["contacts"]
@@ -210,6 +232,9 @@ def read_frame(source, k: int) -> dict:
                 c = g["contacts"]
                 a, b = (int(x) for x in c["offsets"][kk:kk + 2])
                 out["contacts"] = {name: c[name][a:b] for name in _CONTACT_FIELDS if name in c}
+            for name in ("wall_position", "wall_force"):
+                if name in g:
+                    out[name] = g[name][kk]
             return out
     finally:
         if own:
@@ -229,6 +254,8 @@ def copy_frames(group, writer: TrajectoryWriter, start: int = 0, stop: int | Non
     time_ = group["time"][sl]
     step = group["step"][sl] if "step" in group else None
     arrays = {name: group[name][sl] for name in ("position", "velocity", "angular_velocity")}
+    walls = (group["wall_position"][sl], group["wall_force"][sl]) \
+        if "wall_position" in group else None
     have_c = writer.contacts and "contacts" in group
     if have_c:
         c = group["contacts"]
@@ -242,5 +269,6 @@ def copy_frames(group, writer: TrajectoryWriter, start: int = 0, stop: int | Non
             contacts = {name: v[lo:hi] for name, v in fields.items()}
         writer.append(time_[k], arrays["position"][k], arrays["velocity"][k],
                       arrays["angular_velocity"][k], contacts,
-                      step=None if step is None else int(step[k]))
+                      step=None if step is None else int(step[k]),
+                      walls=None if walls is None else (walls[0][k], walls[1][k]))
     return stop - start

@@ -420,3 +420,36 @@ def test_numba_and_openmm_reference_agree(two_d):
             assert np.max(np.abs(a - b)) <= 1e-10 * scale
         touched += fa[3][0] > 0
     assert touched >= 3       # the floor carried grains during the comparison
+
+
+# ------------------------------------------------------------------ outputs
+def test_trajectory_and_recording_carry_the_walls(tmp_path):
+    """/trajectory gains wall_position and wall_force (F, W), the rerun recording draws
+    the walls as plates at their positions, frame by frame."""
+    from openmm_gran.reporters import RerunReporter, TrajectoryReporter
+    from openmm_gran.trajectory import TrajectoryWriter, read_frame
+    st = _box_state(seed=2)
+    sim = Simulation(st, platform="Numba", dt=2e-7, chunk=100)
+    with h5py.File(tmp_path / "t.h5", "w") as f:
+        w = TrajectoryWriter(f, st.n, 5, sim.dt)
+        sim.reporters.append(TrajectoryReporter(w, 5))
+        rep = RerunReporter(tmp_path / "r.rrd", 5, sim=sim)
+        sim.reporters.append(rep)
+        pos, force = [], []
+        for _ in range(3):
+            sim.run(5)
+            pos.append(sim.wall_positions())
+            force.append(sim.wall_forces())
+        rep.close()
+        np.testing.assert_array_equal(f["trajectory/wall_position"][()], pos)
+        np.testing.assert_array_equal(f["trajectory/wall_force"][()], force)
+        assert f["trajectory/wall_force"].shape == (3, 2)
+    assert read_frame(tmp_path / "t.h5", -1)["wall_position"][1] == pos[-1][1]
+    assert pos[-1][1] == pytest.approx(10 * R - 0.02 * 15 * sim.dt, rel=1e-12)
+    assert force[0][0] > 0
+    from test_recording import entity_rows
+    rows = entity_rows(tmp_path / "r.rrd", "/walls")
+    assert [r["frame"] for r in rows] == [0, 1, 2, 3]
+    lid = [np.asarray(r["Boxes3D:centers"][1])[2] - np.asarray(r["Boxes3D:half_sizes"][1])[2]
+           for r in rows[1:]]
+    np.testing.assert_allclose(lid, [p[1] for p in pos], rtol=1e-6)   # float32

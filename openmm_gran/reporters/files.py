@@ -34,8 +34,11 @@ class TrajectoryReporter(Reporter):
     def report(self, sim) -> None:
         w = self.writer
         contacts = sim.contacts() if w.contacts else None
+        walls = None
+        if len(sim.wall_positions()):   # a run with walls: their planes and forces
+            walls = (sim.wall_positions(), sim.wall_forces())
         w.append(sim.time, sim.positions(), sim.velocities(), sim.angular_velocities(),
-                 contacts, step=sim.step_count - self.anchor)
+                 contacts, step=sim.step_count - self.anchor, walls=walls)
 
 
 class RerunReporter(Reporter):
