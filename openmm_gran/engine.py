@@ -889,7 +889,8 @@ def default_dt(state: State, loading: Loading | None = None, factor: float = 0.0
     normal = cm.law().normal
     if not normal.needs_materials:   # constant stiffness: 0.05 sqrt(m/K_N), any dimension
         return float(factor * math.sqrt(m / normal.reference_stiffness(cm, None, 0.0, a)))
-    i, j, img, dist = find_pairs(state.position, r, state.lengths, 0.0)
+    i, j, img, dist = find_pairs(state.position, r, state.lengths, 0.0,
+                                 periodic=state.periodic)
     h = r[i] + r[j] - dist
     consts = cnp.pair_constants(i, j, r, state.material, state.materials, state.mass)
     f_mean = float(np.mean(cnp.normal_force(h, consts.hertz))) if len(i) else 0.0

@@ -8,8 +8,9 @@ round-off grows to ~1e-11 of the cell over a hundred thousand steps. A checkpoin
 next to the state, the engine's complete mutable data (the backend's
 :class:`~openmm_gran.backends.base.Dynamics`: unwrapped positions, velocities, the last
 forces and torques, the candidate list in its order with its contact forces and branch
-vectors, the positions and cell at the last build, time, step, energy book-keeping; the
-servo integral, the strain rates of the last chunk, the frozen list), so that a resumed
+vectors, the positions and cell at the last build, time, step, energy book-keeping, the
+walls' positions, velocities and (grain, wall) history; the servo integrals (cell,
+walls), the strain rates of the last chunk, the frozen list), so that a resumed
 run continues with the very same numbers: the same neighbour-list rebuilds at the same
 steps, and a final state equal to an uninterrupted run's to the last bit on a
 deterministic backend (Numba with one thread; OpenMM Reference/CPU/CUDA where their
@@ -106,6 +107,8 @@ def write_snapshot(root: h5py.Group, sim) -> None:
     g.create_dataset("servo_integral", data=np.asarray(sim._servo_integral, float))
     g.create_dataset("strain_rate", data=np.asarray(sim._strain_rate, float))
     g.create_dataset("reference_lengths", data=np.asarray(sim.reference_lengths, float))
+    # the walls' servo (their positions, velocities and history are Dynamics fields)
+    g.create_dataset("wall_integral", data=np.asarray(sim._wall_integral, float))
     if sim._frozen is not None:
         fi, fj, fimg = sim._frozen
         f = g.create_group("frozen")
@@ -145,9 +148,12 @@ def restore_snapshot(sim, path) -> None:
             fr = g["frozen"]
             frozen = (fr["i"][()], fr["j"][()], fr["image"][()])
         rebuilds = int(g.attrs["rebuilds"])
+        wall_integral = g["wall_integral"][()] if "wall_integral" in g else None
     sim.backend.push(d)
     sim._servo_integral = servo
     sim._strain_rate = rate
     sim.reference_lengths = ref
     sim._frozen = frozen
     sim.rebuilds = rebuilds
+    if wall_integral is not None:
+        sim._wall_integral = wall_integral

@@ -316,9 +316,15 @@ def test_state_file_round_trip_and_items(tmp_path):
     assert io.load_state(tmp_path / "p.h5").walls is None
 
 
-def test_resume_from_snapshot_bit_for_bit(tmp_path):
+@pytest.mark.parametrize("servo", [False, True])
+def test_resume_from_snapshot_bit_for_bit(tmp_path, servo):
+    """A run resumed from a checkpoint (state + engine snapshot) gives the bits of the
+    uninterrupted run: walls (moving or stress-controlled), their history, gravity."""
     from openmm_gran.snapshot import restore_snapshot, write_snapshot
     st = _box_state(seed=3)
+    if servo:
+        st.walls.velocity[1] = 0.0
+        st.walls.stress[1] = 50.0
     a = Simulation(st, platform="Numba", dt=2e-7, chunk=300)
     a.run(2000)
     with h5py.File(tmp_path / "ck.h5", "w") as f:
@@ -453,3 +459,20 @@ def test_trajectory_and_recording_carry_the_walls(tmp_path):
     lid = [np.asarray(r["Boxes3D:centers"][1])[2] - np.asarray(r["Boxes3D:half_sizes"][1])[2]
            for r in rows[1:]]
     np.testing.assert_allclose(lid, [p[1] for p in pos], rtol=1e-6)   # float32
+
+
+def test_gran_run_continues_a_state_with_walls(tmp_path):
+    """`gran run` continues the gravity and walls of a state: the output has them, the
+    lid moved at its velocity, and /trajectory has the wall columns."""
+    from openmm_gran.cli import main
+    st = _box_state(seed=5)
+    io.save_state(st, tmp_path / "in.h5")
+    rc = main(["run", str(tmp_path / "in.h5"), "--out", str(tmp_path / "out.h5"),
+               "--steps", "200", "--every", "50", "--dt", "2e-7", "--platform", "Numba"])
+    assert rc in (0, None)
+    out = io.load_state(tmp_path / "out.h5")
+    np.testing.assert_array_equal(out.gravity, st.gravity)
+    np.testing.assert_array_equal(out.periodic, st.periodic)
+    assert out.walls.position[1] == pytest.approx(10 * R - 0.02 * 200 * 2e-7, rel=1e-12)
+    with h5py.File(tmp_path / "out.h5") as f:
+        assert f["trajectory/wall_position"].shape == (5, 2)
