@@ -15,7 +15,7 @@ from openmm_gran import io
 from openmm_gran.cell import Loading
 from openmm_gran.engine import Simulation
 from openmm_gran.errors import StateError
-from openmm_gran.state import ContactModel, Materials, State
+from openmm_gran.state import ContactModel, State
 from openmm_gran.walls import Walls
 
 R = 1e-3           # m

@@ -3,7 +3,8 @@
 Layout, after the particles of `openmm_backend` (grains, Om's, U's, the helpers of the
 pairs): three helper particles per (grain, wall), WF (the force by the wall on the grain
 at the last step) and WR (the branch vector r = x - position e_axis then), which carry
-the history, and WQ (scratch), in the order g * W + w. Every (grain, wall) has them: no list, no validity criterion (W is a handful).
+the history, and WQ (scratch), in the order g * W + w. Every (grain, wall) has them: no
+list, no validity criterion (W is a handful).
 
 Per wall k (axis a and side s are literals of its expressions):
 
