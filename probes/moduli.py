@@ -40,7 +40,7 @@ M^E = C^-1 (3x3, m/N) is :func:`network_compliance` of a network, :func:`elastic
 of a C (the "compliance" key).
 
 Command line: ``python -m probes.moduli STATE.h5 --json [--tangential mindlin|none]
-[--geometric]`` (docs/FORMATS.md); a 2D state gives the 2D keys (docs/OUTPUTS.md).
+[--geometric] [--axis 0|1|2]`` (docs/FORMATS.md); a 2D state gives the 2D keys (docs/OUTPUTS.md).
 """
 from __future__ import annotations
 
@@ -94,11 +94,56 @@ def network_compliance(net, geometric: bool = False, **kw) -> np.ndarray:
     return elastic_compliance(np.array(compute_moduli(net, geometric=geometric, **kw)["C"]))
 
 
-def derived_constants(C: np.ndarray) -> dict:
+#: Voigt index (engineering order 11, 22, 33, 23, 13, 12) of the shear in the plane (i, j)
+_SHEAR_INDEX = {frozenset((1, 2)): 3, frozenset((0, 2)): 4, frozenset((0, 1)): 5}
+
+
+def transversely_isotropic(C: np.ndarray, axis: int = 2) -> dict:
+    """Transversely isotropic constants of the 6x6 C about the symmetry axis ``axis``
+    (0 = x, 1 = y, 2 = z; default z, the axis of the oedometric and triaxial loadings).
+
+    In [Roux-review]'s labels (Eq. 9, index 1 = the symmetry axis L, 2 and 3 the transverse
+    axes T): C11 = C_LL, C12 = C_LT, C22 = C_TT, C23 = C_TT', C44 the shear in the transverse
+    plane, C55 the axial-transverse shears; each averaged over its equivalent entries of the
+    symmetrised C. The engineering constants are those of the transversely isotropic
+    projection (S = the inverse of its normal 3x3 block): E_L = 1/S_LL, E_T = 1/S_TT,
+    nu_LT = -S_LT/S_LL (transverse contraction under an axial stress), nu_TT = -S_TT'/S_TT,
+    G_LT = C55, G_TT = C44; ``C44_eq10`` = (C22 - C23)/2 (Eq. 10, = C44 for an exactly
+    transversely isotropic C). Units: those of C."""
+    C = np.asarray(C, float)
+    if C.shape != (6, 6):
+        raise ValueError(f"transversely_isotropic: C must be 6x6, got {C.shape}")
+    if axis not in (0, 1, 2):
+        raise ValueError(f"transversely_isotropic: axis must be 0, 1 or 2, got {axis!r}")
+    Cs = 0.5 * (C + C.T)
+    b, c = [k for k in range(3) if k != axis]
+    s_lat = _SHEAR_INDEX[frozenset((b, c))]
+    s_ax = [_SHEAR_INDEX[frozenset((axis, b))], _SHEAR_INDEX[frozenset((axis, c))]]
+    c11, c12 = Cs[axis, axis], (Cs[axis, b] + Cs[axis, c]) / 2
+    c22, c23 = (Cs[b, b] + Cs[c, c]) / 2, Cs[b, c]
+    c44, c55 = Cs[s_lat, s_lat], (Cs[s_ax[0], s_ax[0]] + Cs[s_ax[1], s_ax[1]]) / 2
+    out = dict(axis=int(axis), C11=float(c11), C12=float(c12), C22=float(c22),
+               C23=float(c23), C44=float(c44), C55=float(c55),
+               C44_eq10=float((c22 - c23) / 2))
+    M = np.array([[c11, c12, c12], [c12, c22, c23], [c12, c23, c22]])
+    try:
+        S = np.linalg.inv(M)
+    except np.linalg.LinAlgError:
+        return out
+    out.update(E_L=float(1 / S[0, 0]), E_T=float(1 / S[1, 1]),
+               nu_LT=float(-S[0, 1] / S[0, 0]), nu_TT=float(-S[1, 2] / S[1, 1]),
+               G_LT=float(c55), G_TT=float(c44))
+    return out
+
+
+def derived_constants(C: np.ndarray, axis: int = 2) -> dict:
     """Compliances and the constants derived from C: Young moduli E_i and Poisson ratios
-    nu_ij = -S_ji/S_ii... (from the compliance S = C^-1), transversely isotropic constants
-    about axis 1 ([Roux-review] Eq. 9: C11, C12, C22, C23, C44, C55 with averages over equivalent
-    entries), bulk modulus of [Roux-review] Eq. 11 and the compliance S_P of Eq. 31 for K0 = 1.
+    nu_ij = -S_ji/S_ii... (from the compliance S = C^-1), the transversely isotropic
+    constants about the symmetry axis ``axis`` (default 2 = z, the loading axis of the
+    oedometric and triaxial tests; :func:`transversely_isotropic`, key
+    ``transversely_isotropic``, and under its former name ``transversely_isotropic_axis1``,
+    "axis 1" being [Roux-review]'s label of the symmetry axis), bulk modulus of
+    [Roux-review] Eq. 11 and the compliance S_P of Eq. 31 for K0 = 1.
     2D (3x3 C over (11, 22, 12)): compliance, E_1, E_2, nu12, nu21, the shear modulus C33
     and S_P = S11 + S22 + 2 S12 (area strain per unit isotropic stress increment)."""
     C = np.asarray(C)
@@ -118,10 +163,10 @@ def derived_constants(C: np.ndarray) -> dict:
         out["shear_modulus_C33"] = float(C[2, 2])
         return out
     out["shear_moduli_voigt_44_55_66"] = [float(C[3, 3]), float(C[4, 4]), float(C[5, 5])]
-    out["transversely_isotropic_axis1"] = dict(
-        C11=float(C[0, 0]), C12=float((C[0, 1] + C[0, 2]) / 2),
-        C22=float((C[1, 1] + C[2, 2]) / 2), C23=float(C[1, 2]),
-        C44=float(C[3, 3]), C55=float((C[4, 4] + C[5, 5]) / 2))
+    ti = transversely_isotropic(C, axis)
+    out["transversely_isotropic"] = ti
+    out["transversely_isotropic_axis1"] = {k: ti[k] for k in
+                                           ("C11", "C12", "C22", "C23", "C44", "C55")}
     out["bulk_modulus_eq11"] = float(
         (C[0, 0] + 2 * (C[0, 1] + C[0, 2]) + C[1, 1] + C[2, 2] + 2 * C[1, 2]) / 9.0)
     return out
@@ -209,9 +254,10 @@ def condense(K, strain_cols: np.ndarray, volume: float, direct_max: int = 6000,
 
 
 def compute_moduli(net, geometric: bool = False, direct_max: int = 6000,
-                   pinning=None) -> dict:
+                   pinning=None, axis: int = 2) -> dict:
     """Moduli of the pinned backbone network (a :class:`probes.network.ProbeNetwork`;
-    ``pinning``: its :class:`probes.network.Pinning`, default ``pin(net, strain=True)``);
+    ``pinning``: its :class:`probes.network.Pinning`, default ``pin(net, strain=True)``;
+    ``axis``: the symmetry axis of the transversely isotropic constants, default z);
     returns a dict (see the contract)."""
     import scipy.sparse as sp
 
@@ -256,7 +302,7 @@ def compute_moduli(net, geometric: bool = False, direct_max: int = 6000,
                sliding_contacts=int(sliding_contacts(net)[net.active].sum()),
                zero_modes=zero_modes(C))
     # the compliance and the constants derived from it exist only for a C without zero modes
-    out.update(derived_constants(C))
+    out.update(derived_constants(C, axis))
     # density of the sample: rho Phi in 3D (kg/m^3); in 2D the mass per unit area of the
     # cell (kg/m^2, masses per unit thickness), so that sqrt(modulus/density) is a speed
     if d == 3:
@@ -283,6 +329,10 @@ def main(argv=None) -> int:
                     help="tangential contact stiffness: mindlin (K_T of the contact law) or "
                          "none (central forces only); default: the state's contact model")
     ap.add_argument("--geometric", action="store_true", help="add the geometric stiffness K(2)")
+    ap.add_argument("--axis", type=int, default=2, choices=[0, 1, 2],
+                    help="symmetry axis of the transversely isotropic constants (0 = x, "
+                         "1 = y, 2 = z; default z, the axis of the oedometric and "
+                         "triaxial loadings)")
     ap.add_argument("--direct-max", type=int, default=6000,
                     help="largest system (degrees of freedom) solved by sparse LU, above: "
                          "AMG-preconditioned CG")
@@ -301,7 +351,8 @@ def main(argv=None) -> int:
         state = load_state(args.state)
         net = contact_network(state, args.tangential)
         require_backbone(net, args.state)
-        out = compute_moduli(net, geometric=args.geometric, direct_max=args.direct_max)
+        out = compute_moduli(net, geometric=args.geometric, direct_max=args.direct_max,
+                             axis=args.axis)
         out["estimates"] = estimates(net)
         out["file"] = args.state
         if args.rrd:
