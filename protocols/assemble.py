@@ -3,7 +3,8 @@
 
     python -m protocols.assemble --recipe A|B|C|D|L --grains N --pressure PA --out OUT.h5
         [--seed S] [--platform NAME] [--inertial-number I] [--damping Z]
-        [--polydispersity P] [--table OUT.csv] [--rrd OUT.rrd] [--overwrite] [--resume]
+        [--polydispersity P] [--gas-compression isotropic|oedometric] [--table OUT.csv]
+        [--rrd OUT.rrd] [--overwrite] [--resume]
 
 Every recipe starts from a granular gas (random non-overlapping positions, Φ = 0.35 by
 default, grains at rest) compressed isotropically to the target pressure P by the stress
@@ -75,6 +76,18 @@ every grain / <F_N>, kinetic / elastic energy). The final state always has μ = 
   packing is Φ ≈ 0.53 after drying and still collapses to ≈ 0.577 in the final dry
   equilibrium, so a rolling resistance of the wet stages would not lower it either.
 
+"o" states (``--gas-compression oedometric``, contract section 8; [Roux-review] sect. 3.1:
+"assembled by isotropically or oedometrically compressing the initial granular gas, which
+duplicates each initial state: DHi/DHo, DLi/DLo, LLi/LLo"): every compression stage of the
+recipe (A, B, D: compress and final; C: compress, recompress and final; L: every stage)
+runs under the loading of :func:`protocols.oedometric.oedometric_loading`: the cell lengths
+along x and y fixed (lateral strains zero), σzz servo-controlled to the stage's pressure,
+the strain rate bounded by the inertial number as in the isotropic case. A -> DHo,
+C -> DLo, D -> LLo. The target PA is then σzz (the lateral stresses are K0 σzz, measured),
+and the equilibrium criteria are the same. C's dilation and agitation stay homothetic and
+at fixed cell. /protocol stores ``gas_compression`` = "oedometric" (absent: isotropic, the
+default, whose runs are unchanged bit for bit).
+
 Stored in the output state: root attributes phi, e, z, x0, z_star, x2, z_star_star,
 pressure, kappa, inertial_number, friction, damping_ratio, equilibrated; the group
 /dimensionless (κ, I, μ, ζ); the group /protocol with the recipe and every parameter;
@@ -118,6 +131,9 @@ POLYDISPERSITY_2D = 0.3
 #: friction while compressing the gas, per recipe
 ASSEMBLY_FRICTION = {"A": 0.0, "B": 0.02, "C": 0.0, "D": 0.3, "L": 0.3}
 STAGES = ("compress", "agitate", "recompress", "final")
+#: how the granular gas is compressed (contract section 8): on every axis to P, or along z
+#: only to σzz = P with the lateral lengths fixed (the "o" states of [Roux-review] sect. 3.1)
+GAS_COMPRESSIONS = ("isotropic", "oedometric")
 #: recipe L: the liquid (water) and the bridges (contact angle 0, volume in units of a^3)
 CONTACT_ANGLE = 0.0
 BRIDGE_VOLUME = 1e-3
@@ -182,10 +198,21 @@ class AssemblySpec:
     contact_angle: float
     dimension: int
     normal_stiffness: float
+    gas_compression: str = "isotropic"
 
     @property
     def loading(self) -> Loading:
-        return Loading.isotropic(self.pressure, self.inertial_number, dimension=self.dimension)
+        return self.loading_at(self.pressure)
+
+    def loading_at(self, pressure: float) -> Loading:
+        """The loading of a compression stage to ``pressure``: isotropic (every axis
+        servo-controlled to it), or, with ``gas_compression`` "oedometric", σzz
+        servo-controlled to it with the lateral lengths fixed (the loading of
+        :func:`protocols.oedometric.oedometric_loading`)."""
+        if self.gas_compression == "oedometric":
+            from .oedometric import oedometric_loading
+            return oedometric_loading(pressure, self.inertial_number, self.dimension)
+        return Loading.isotropic(pressure, self.inertial_number, dimension=self.dimension)
 
     def check(self) -> None:
         """ProtocolError naming the first bad parameter, before anything runs."""
@@ -199,6 +226,11 @@ class AssemblySpec:
                                 f"{', '.join(RECIPES_2D)}")
         if self.dimension == 2:
             common.positive("--normal-stiffness", self.normal_stiffness)
+        if self.gas_compression not in GAS_COMPRESSIONS:
+            raise ProtocolError(f"--gas-compression must be one of "
+                                f"{', '.join(GAS_COMPRESSIONS)}, got {self.gas_compression!r}")
+        if self.gas_compression == "oedometric" and self.dimension != 3:
+            raise ProtocolError("--gas-compression oedometric is for the 3D recipes")
         if int(self.grains) < 2:
             raise ProtocolError(f"--grains must be >= 2, got {self.grains}")
         for name, v in (("--pressure", self.pressure),
@@ -270,6 +302,8 @@ class AssemblySpec:
                 out.pop(k)
         if self.recipe == "L":
             out.update(self._wet_params())
+        if self.gas_compression != "isotropic":     # absent: isotropic (as before)
+            out["gas_compression"] = self.gas_compression
         return out
 
     def _wet_params(self) -> dict:
@@ -299,8 +333,8 @@ def recipe_stages(spec: AssemblySpec) -> list:
                        Stage("recompress", friction=mu, loading=loading)]
         return stages + [Stage("final", friction=mu, loading=loading, sets_dt=True,
                                checkpoint_first=True)]
-    wet, p_c, I = spec.wet(), spec.consolidation, spec.inertial_number
-    wet_loading = Loading.isotropic(p_c, I)
+    wet, p_c = spec.wet(), spec.consolidation
+    wet_loading = spec.loading_at(p_c)
     stages = [Stage("consolidate", friction=spec.assembly_friction, wet=wet,
                     loading=wet_loading, fast=True, sets_dt=True, checkpoint_first=True,
                     report=f"L:consolidate: P* = {spec.reduced_pressure:g} "
@@ -316,7 +350,7 @@ def recipe_stages(spec: AssemblySpec) -> list:
         # geometrically, by at most ``unloading_factor`` per stage
         for m, p_k in enumerate([p_c] + spec.unloading_pressures()):
             name = "removal" if m == 0 else f"unload{m}"
-            stages.append(Stage(name, friction=mu, loading=Loading.isotropic(p_k, I),
+            stages.append(Stage(name, friction=mu, loading=spec.loading_at(p_k),
                                 fast=True, remove_menisci=m == 0,
                                 report=f"L:{name}: dry, P = {p_k:.4g} Pa, "))
     return stages + [Stage("final", friction=mu, loading=loading, remove_menisci=True,
@@ -536,9 +570,12 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
              max_steps: int = 50_000_000, check_every: int = 500, progress: bool = False,
              checkpoint: common.Checkpoint | None = None, resume: bool = False,
              recording: common.Recording | None = None, table: list | None = None,
-             log=None):
+             log=None, gas_compression: str = "isotropic"):
     """Assemble an equilibrated isotropic state by recipe A, B, C, D or L (module doc):
     the recipe's stages (:func:`recipe_stages`) run by a :class:`StageRunner`.
+    ``gas_compression`` "oedometric": every compression stage along z only, σzz servo-
+    controlled to the stage's pressure with the lateral lengths fixed (module doc, "o"
+    states).
 
     ``dimension`` 2: disks (module doc, "Disks"), recipes A and C only; ``pressure`` is then
     a force per unit length (N/m), and the law is `ContactModel.linear(normal_stiffness)`
@@ -558,7 +595,7 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
         float(agitation), float(agitation_time), float(reduced_pressure),
         float(bridge_volume), drying_steps, float(drying_factor), consolidation_pressure,
         float(unloading_factor), float(contact_angle), int(dimension),
-        float(normal_stiffness))
+        float(normal_stiffness), str(gas_compression))
     spec.check()
     options = common.RunOptions(platform, tol or Tolerances(), max_steps, check_every,
                                 progress, log or (lambda s: None))
@@ -650,12 +687,25 @@ def _agitate(sim, steps, current, checkpoint, extras, progress, block):
 
 # ------------------------------------------------------------------ CLI
 def build_parser() -> argparse.ArgumentParser:
-    from openmm_gran.clihelp import integer
     p = argparse.ArgumentParser(  # HelpFormatter set by common.add_common_arguments
         prog="python -m protocols.assemble",
         description="Assemble an equilibrated isotropic packing of glass beads by recipe "
                     "A, B, C, D or L (see the module documentation) and write it as an "
                     "openmm-gran state (final friction 0.3).")
+    _add_sample_arguments(p)
+    _add_contact_arguments(p)
+    _add_recipe_arguments(p)
+    p.add_argument("--table", default=None,
+                   help="CSV of the compression (stage, step, time, pressure, phi, z, "
+                        "stress_error)")
+    common.add_plot_argument(p, "the compression (P, Φ, z against time)")
+    common.add_common_arguments(p, 1e-3)
+    return p
+
+
+def _add_sample_arguments(p) -> None:
+    """Recipe, size, pressure, dimension, output, seed, gas compression."""
+    from openmm_gran.clihelp import integer
     p.add_argument("--recipe", required=True, type=str.upper, choices=RECIPES,
                    help="assembly recipe of the reference studies (required; see the "
                         "module doc). L comes out at Φ ≈ 0.578 at 10 kPa on average, "
@@ -676,6 +726,16 @@ def build_parser() -> argparse.ArgumentParser:
                         f"{NORMAL_STIFFNESS_2D:g})")
     p.add_argument("--out", required=True, help="output state (HDF5)")
     p.add_argument("--seed", type=int, default=0, help="random seed of the initial gas")
+    p.add_argument("--gas-compression", choices=GAS_COMPRESSIONS, default="isotropic",
+                   help="how the granular gas is compressed: isotropic (default), or "
+                        "oedometric, along z only to σzz = --pressure with the lateral "
+                        "lengths fixed, in every compression stage: the anisotropic 'o' "
+                        "states of [Roux-review] sect. 3.1 (A -> DHo, C -> DLo, D -> LLo; "
+                        "3D only)")
+
+
+def _add_contact_arguments(p) -> None:
+    """Damping or restitution, polydispersity, diameter, frictions."""
     damp = p.add_mutually_exclusive_group()
     damp.add_argument("--damping", type=float, default=common.DAMPING,
                       help="normal viscous damping ratio ζ (fraction of critical, default 0.5)")
@@ -693,6 +753,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--assembly-friction", type=float, default=None,
                    help="friction while compressing (default by recipe: A 0, B 0.02, C 0, "
                         "D 0.3)")
+
+
+def _add_recipe_arguments(p) -> None:
+    """The gas, and the parameters of recipes C and L."""
     p.add_argument("--gas-fraction", type=float, default=0.35,
                    help="solid fraction of the initial gas (default 0.35)")
     p.add_argument("--dilation", type=float, default=0.01,
@@ -726,12 +790,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--bridge-volume", type=float, default=BRIDGE_VOLUME,
                    help="recipe L: liquid volume per bridge in units of a^3 "
                         f"(default {BRIDGE_VOLUME:g})")
-    p.add_argument("--table", default=None,
-                   help="CSV of the compression (stage, step, time, pressure, phi, z, "
-                        "stress_error)")
-    common.add_plot_argument(p, "the compression (P, Φ, z against time)")
-    common.add_common_arguments(p, 1e-3)
-    return p
 
 
 TABLE_COLUMNS = ["stage", "step", "time", "pressure", "phi", "z", "stress_error"]
@@ -772,6 +830,8 @@ def _main(args) -> int:
         "bridge_volume", "drying_steps", "drying_factor", "consolidation_pressure",
         "unloading_factor",
         "dimension", "normal_stiffness")}
+    if args.gas_compression != "isotropic":    # absent: isotropic (older checkpoints)
+        params["gas_compression"] = args.gas_compression
     params.update(stress_tol=tol.stress, force_tol=tol.force, kinetic_tol=tol.kinetic,
                   table=bool(args.table))
     ck = common.Checkpoint(args.out, args.checkpoint_every, enabled=args.checkpoint_every > 0,
@@ -793,6 +853,7 @@ def _main(args) -> int:
             consolidation_pressure=args.consolidation_pressure,
             unloading_factor=args.unloading_factor, dimension=args.dimension,
             normal_stiffness=args.normal_stiffness, tol=tol,
+            gas_compression=args.gas_compression,
             max_steps=args.max_steps, progress=not args.quiet, checkpoint=ck,
             resume=args.resume, recording=rec, table=table,
             log=lambda s: print(s, file=sys.stderr))
