@@ -316,6 +316,11 @@ def compute_moduli(net, geometric: bool = False, direct_max: int = 6000,
         out["wave_speeds"] = dict(
             V_P=float(np.sqrt(max(mp, 0) / rho)), V_S=float(np.sqrt(max(Gm, 0) / rho)),
             V_P_axes=[float(np.sqrt(max(C[a, a], 0) / rho)) for a in range(d)])
+        if d == 3 and not out["zero_modes"]:
+            from openmm_gran.fabric import wave_speeds
+            # Christoffel speeds along the symmetry axis and across it (P, SV, SH)
+            w = wave_speeds(C, rho, axis)
+            out["wave_speeds"].update(axis=w["axis"], along=w["along"], across=w["across"])
     out["seconds"] = time.perf_counter() - t0
     return out
 

@@ -77,3 +77,21 @@ def test_bad_input():
         transversely_isotropic(np.eye(6), 3)
     with pytest.raises(ValueError, match="6x6"):
         transversely_isotropic(np.eye(3))
+
+
+def test_moduli_of_a_network_carry_the_axis_wave_speeds():
+    """compute_moduli: the Christoffel speeds about --axis from its own C and density."""
+    from openmm_gran.fabric import wave_speeds
+    from probes import lattices
+    from probes.moduli import compute_moduli
+    from probes.network import contact_network
+
+    net = contact_network(lattices.fcc(2, overlap=3e-7))
+    for axis in (0, 2):
+        m = compute_moduli(net, axis=axis)
+        w = wave_speeds(np.array(m["C"]), m["density"], axis)
+        assert m["wave_speeds"]["along"] == w["along"] and m["wave_speeds"]["axis"] == axis
+        assert m["transversely_isotropic"]["axis"] == axis
+        C = np.array(m["C"])
+        assert m["wave_speeds"]["along"]["V_P"] == pytest.approx(
+            np.sqrt(C[axis, axis] / m["density"]), rel=1e-10)    # cubic: along a cube axis
