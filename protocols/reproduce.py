@@ -10,7 +10,10 @@ NAME is one of :data:`REPRODUCTIONS`:
   compression of states A and C at σ3 = 100 kPa (:mod:`protocols.reproduce_triaxial`);
 * ``ga-zstar`` -- [Roux-review] Fig. 14 and [Roux-lectures-1] ("G has anomalous
   scaling"): the reduced shear modulus g_a against z* (frictionless) and z** (frictional C,
-  D) (:mod:`protocols.reproduce_ga`).
+  D) (:mod:`protocols.reproduce_ga`);
+* ``oedometric`` -- [Roux-review] sect. 3.1-3.2, 4, Figs. 1, 3, 4, 7, 13, 16: oedometric
+  compression of DHi/DHo, DLi/DLo, LLi/LLo to 30 MPa and back
+  (:mod:`protocols.reproduce_oedometric`).
 
 The sizes are the specs ``reproductions/NAME-SIZE.toml`` (``tiny``: the chain test of the
 suite, seconds; ``small``: the reduced size that fits a 2-core machine; ``full``: the
@@ -44,7 +47,7 @@ from pathlib import Path
 
 from .reproduce_steps import SpecError, StepError  # noqa: F401 (SpecError: this module's API)
 
-REPRODUCTIONS = ("triaxial-AC", "ga-zstar")
+REPRODUCTIONS = ("triaxial-AC", "ga-zstar", "oedometric")
 SIZES = ("tiny", "small", "full")
 SPEC_DIR = Path(__file__).resolve().parent.parent / "reproductions"
 EXIT_STEP_FAILED = 5
@@ -166,6 +169,8 @@ def main(argv=None) -> int:
         spec["reproduction"]["seeds"] = args.seeds
     if args.name == "triaxial-AC":
         from . import reproduce_triaxial as mod
+    elif args.name == "oedometric":
+        from . import reproduce_oedometric as mod
     else:
         from . import reproduce_ga as mod
     root = Path(args.out)
