@@ -50,7 +50,7 @@ LABELS = {
                       "maxima)", "> 1, up to about 1.5 ([Roux-review] sect. 3.2, Fig. 7)"),
     "k0_unload_max_top": ("largest K0 on unloading over those states",
                           "about 1.5 ([Roux-review] sect. 3.2, Fig. 7)"),
-    "eq20_error": ("|K0(Eq. 20) - K0| / K0, all levels and states",
+    "eq20_error": ("relative deviation of K0 from Eq. 20 (absolute value), all levels and states",
                    "small: K0 'in good approximation' ([Roux-review] Eq. 20, Fig. 4)"),
     "c44v_max": ("largest C44^V/C44 (state, level)",
                  "3.5, in DLo under low axial stress ([Roux-review] sect. 4.2, Fig. 13)"),
@@ -214,7 +214,7 @@ def k0_quantities(rows) -> dict:
     means = {st: _stats(v) for st, v in per.items()}
     if means:
         m = _stats([v["mean"] for v in means.values()])
-        q["k0_unload_max"] = dict(**m, per_state=means, published="> 1",
+        q["k0_unload_max"] = dict(**m, per_state=means, published=1.0,
                                   verdict=_verdict_k0(means))
         top = max(means.values(), key=lambda v: v["mean"] if np.isfinite(v["mean"]) else -1)
         q["k0_unload_max_top"] = dict(
@@ -283,7 +283,7 @@ def state_quantities(rows) -> dict:
     if allv:
         v = _stats(allv)
         v["note"] = "N counts samples of DHi and DHo"
-        q["dh_z_not_monotonic"] = dict(**v, published="> 0",
+        q["dh_z_not_monotonic"] = dict(**v, published=0.0,
                                        verdict="agrees" if v["mean"] > 0 else "disagrees")
     for key, col, tol in (("o_minus_i_phi", "phi", TOL["phi_abs"]),
                           ("o_minus_i_zstar", "z_star", TOL["zstar_abs"])):
