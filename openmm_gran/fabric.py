@@ -232,3 +232,72 @@ def wave_speeds(C, density: float, axis: int = 2) -> dict:
     out["across"] = {k: float(np.mean([r[k] for r in each])) for k in each[0] if k != "direction"}
     out["across_each"] = each
     return out
+
+
+# ------------------------------------------------------------------ command line
+def build_parser():
+    import argparse
+
+    p = argparse.ArgumentParser(
+        prog="python -m openmm_gran.fabric",
+        description="Anisotropy and homogeneity of a packing about an axis: P(|cos θ|) of "
+                    "the backbone contact normals with its Legendre fits to orders 4 and 6, "
+                    "and slab profiles of Φ, z, z*, x0 (keys: docs/OUTPUTS.md).")
+    p.add_argument("state", help="state file (openmm-gran/state HDF5, 3D)")
+    p.add_argument("--axis", type=int, default=2, choices=[0, 1, 2],
+                   help="symmetry axis (0 = x, 1 = y, 2 = z; default z)")
+    p.add_argument("--bins", type=int, default=20, help="bins of the histogram of |cos θ|")
+    p.add_argument("--slabs", type=int, default=10, help="slabs of the profiles")
+    p.add_argument("--bounds", default=None, metavar="LO,HI",
+                   help="extent (m) of a bounded axis for the profiles (default: the "
+                        "periodic cell)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    return p
+
+
+def main(argv=None) -> int:
+    import json
+    import sys
+
+    from .io import load_state
+    from .state import StateError
+
+    args = build_parser().parse_args(argv)
+    prog = "python -m openmm_gran.fabric"
+    try:
+        bounds = None if args.bounds is None else [float(v) for v in args.bounds.split(",")]
+        if bounds is not None and len(bounds) != 2:
+            raise ValueError(f"--bounds must be LO,HI, got {args.bounds!r}")
+        state = load_state(args.state)
+        if int(getattr(state, "dimension", 3)) != 3:
+            raise ValueError(f"{args.state}: a 2D state; P(cos θ) is for spheres")
+        out = _analyse(state, args.axis, args.bins, args.slabs, bounds)
+    except (OSError, StateError, ValueError) as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 2
+    out["file"] = args.state
+    if args.json:
+        print(json.dumps(out))
+    else:
+        o4 = out["orientation"]["order4"]
+        print(f"axis {args.axis}: A2 = {o4['A2']:.4f}, A4 = {o4['A4']:.4f}, "
+              f"A6 = {out['orientation']['order6']['A6']:.4f}; Φ per slab "
+              + " ".join(f"{v:.3f}" for v in out["profiles"]["phi"]))
+    return 0
+
+
+def _analyse(state, axis, bins, slabs, bounds) -> dict:
+    from . import measures
+
+    net = measures.contact_network(state)
+    fr = bool(state.contact_model.law().frictionless)
+    _, keep = measures.backbone(net.pairs, state.n, fr)
+    if not keep.any():
+        raise ValueError("no backbone contact: no orientation distribution")
+    return dict(orientation=orientation_distribution(net.normal[keep], axis, bins),
+                profiles=slab_profiles(state, axis, slabs, bounds))
+
+
+if __name__ == "__main__":
+    import sys
+    sys.exit(main())

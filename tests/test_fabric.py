@@ -161,3 +161,30 @@ def test_wave_speeds_2d_isotropic():
     w = wave_speeds(C, rho, 1)
     assert w["along"]["V_P"] == pytest.approx(np.sqrt((lam + 2 * mu) / rho))
     assert w["across"]["V_SV"] == pytest.approx(np.sqrt(mu / rho))
+
+
+def test_command_json_keys_documented_and_errors(tmp_path):
+    import json
+    import re
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from helpers import data_file
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "OUTPUTS.md").read_text()
+    part = doc.split("## `python -m openmm_gran.fabric", 1)[1].split("\n## ", 1)[0]
+    documented = set(re.findall(r"`([A-Za-z_0-9]+)`", part))
+    r = subprocess.run([sys.executable, "-m", "openmm_gran.fabric",
+                        str(data_file("dense_500.h5")), "--slabs", "4", "--json"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    keys = set(out) | set(out["orientation"]) | set(out["profiles"]) \
+        | set(out["orientation"]["order6"])
+    assert keys <= documented, keys - documented
+    assert len(out["profiles"]["phi"]) == 4 and out["orientation"]["n"] > 0
+    r = subprocess.run([sys.executable, "-m", "openmm_gran.fabric",
+                        str(data_file("dense_500.h5")), "--bounds", "1"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "--bounds" in r.stderr and "Traceback" not in r.stderr
