@@ -52,6 +52,8 @@ LABELS = {
                           "about 1.5 ([Roux-review] sect. 3.2, Fig. 7)"),
     "eq20_error": ("relative deviation of K0 from Eq. 20 (absolute value), all levels and states",
                    "small: K0 'in good approximation' ([Roux-review] Eq. 20, Fig. 4)"),
+    "eq20_error_normal": ("(suppl.) the same against K0 of the normal forces alone",
+                          "Eq. 20 ignores the tangential forces ([Roux-review] sect. 3.2)"),
     "c44v_max": ("largest C44^V/C44 (state, level)",
                  "3.5, in DLo under low axial stress ([Roux-review] sect. 4.2, Fig. 13)"),
     "c11c22_max_o": ("largest C11/C22 = C_zz/C_xx of the 'o' states",
@@ -131,7 +133,10 @@ def measure_state(path) -> dict:
 
     state = load_state(str(path))
     s = measures.summary(state, axis=2)
-    sig = np.diag(measures.network_stress(measures.contact_network(state)))
+    cn = measures.contact_network(state)
+    sig = np.diag(measures.network_stress(cn))
+    # the stress of the normal forces alone: Eq. 20 ignores the tangential forces
+    sn = np.diag(np.einsum("c,ca,cb->ab", cn.normal_force, cn.normal, cn.branch))
     net = contact_network(state)
     m = compute_moduli(net, axis=2)
     ti = transversely_isotropic(np.array(m["C"]), 2)
@@ -139,6 +144,7 @@ def measure_state(path) -> dict:
     c2f2 = s["c2"] + s["f2"]
     return dict(file=Path(path).name, sigma1=float(sig[2]), sigma_xx=float(sig[0]),
                 sigma_yy=float(sig[1]), k0=float((sig[0] + sig[1]) / (2 * sig[2])),
+                k0_normal=float((sn[0] + sn[1]) / (2 * sn[2])),
                 phi=s["phi"], e=s["e"], z=s["z"], x0=s["x0"], z_star=s["z_star"],
                 c2=s["c2"], A2=s["A2"], A4=s["A4"], f2=s["f2"], k0_eq20=s["k0_estimate"],
                 k0_eq20_printed=float((2 - 3 * c2f2) / (2 + 3 * c2f2)),
@@ -150,7 +156,7 @@ def measure_state(path) -> dict:
 
 
 COLUMNS = ["state", "seed", "level", "branch", "file", "sigma1", "sigma_xx", "sigma_yy",
-           "k0", "k0_eq20", "k0_eq20_printed", "phi", "e", "z", "x0", "z_star", "c2", "A2",
+           "k0", "k0_normal", "k0_eq20", "k0_eq20_printed", "phi", "e", "z", "x0", "z_star", "c2", "A2",
            "A4", "f2", "C11", "C12", "C22", "C23", "C44", "C55", "C11_voigt", "C22_voigt",
            "C44_voigt", "c11_c22", "c55_c44", "c44v_c44", "B_eq11", "zero_modes"]
 
@@ -229,6 +235,11 @@ def k0_quantities(rows) -> dict:
         q["eq20_error"] = dict(**e, published=0.0, tolerance=TOL["eq20_rel"],
                                verdict="agrees" if e["mean"] <= TOL["eq20_rel"]
                                else "disagrees")
+        en = _stats([abs(x["k0_eq20"] - x["k0_normal"]) / x["k0_normal"] for x in rows
+                     if x["k0"] > 0 and np.isfinite(x.get("k0_normal", math.nan))])
+        en["note"] = "K0 of the normal forces' stress alone: what Eq. 20 neglects is the " \
+                     "tangential forces' part"
+        q["eq20_error_normal"] = dict(**en, published=0.0, verdict="supplementary")
     return q
 
 
