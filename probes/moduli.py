@@ -253,6 +253,29 @@ def condense(K, strain_cols: np.ndarray, volume: float, direct_max: int = 6000,
     return C, info
 
 
+def _density_and_wave_speeds(out: dict, net, C, B, Gm, axis: int) -> None:
+    """The ``density`` and ``wave_speeds`` keys of :func:`compute_moduli`."""
+    d = net.dimension
+    # density of the sample: rho Phi in 3D (kg/m^3); in 2D the mass per unit area of the
+    # cell (kg/m^2, masses per unit thickness), so that sqrt(modulus/density) is a speed
+    if d == 3:
+        rho = net.density * net.solid_fraction
+    else:
+        rho = float(np.sum(net.mass)) / net.volume if net.mass is not None else float("nan")
+    if np.isfinite(rho) and rho > 0:
+        # P-wave modulus of the isotropic average: B + 4G/3 in 3D, lambda + 2 mu = B + G in 2D
+        mp = B + 4 * Gm / 3 if d == 3 else B + Gm
+        out["density"] = rho
+        out["wave_speeds"] = dict(
+            V_P=float(np.sqrt(max(mp, 0) / rho)), V_S=float(np.sqrt(max(Gm, 0) / rho)),
+            V_P_axes=[float(np.sqrt(max(C[a, a], 0) / rho)) for a in range(d)])
+        if d == 3 and not out["zero_modes"]:
+            from openmm_gran.fabric import wave_speeds
+            # Christoffel speeds along the symmetry axis and across it (P, SV, SH)
+            w = wave_speeds(C, rho, axis)
+            out["wave_speeds"].update(axis=w["axis"], along=w["along"], across=w["across"])
+
+
 def compute_moduli(net, geometric: bool = False, direct_max: int = 6000,
                    pinning=None, axis: int = 2) -> dict:
     """Moduli of the pinned backbone network (a :class:`probes.network.ProbeNetwork`;
@@ -303,24 +326,7 @@ def compute_moduli(net, geometric: bool = False, direct_max: int = 6000,
                zero_modes=zero_modes(C))
     # the compliance and the constants derived from it exist only for a C without zero modes
     out.update(derived_constants(C, axis))
-    # density of the sample: rho Phi in 3D (kg/m^3); in 2D the mass per unit area of the
-    # cell (kg/m^2, masses per unit thickness), so that sqrt(modulus/density) is a speed
-    if d == 3:
-        rho = net.density * net.solid_fraction
-    else:
-        rho = float(np.sum(net.mass)) / net.volume if net.mass is not None else float("nan")
-    if np.isfinite(rho) and rho > 0:
-        # P-wave modulus of the isotropic average: B + 4G/3 in 3D, lambda + 2 mu = B + G in 2D
-        mp = B + 4 * Gm / 3 if d == 3 else B + Gm
-        out["density"] = rho
-        out["wave_speeds"] = dict(
-            V_P=float(np.sqrt(max(mp, 0) / rho)), V_S=float(np.sqrt(max(Gm, 0) / rho)),
-            V_P_axes=[float(np.sqrt(max(C[a, a], 0) / rho)) for a in range(d)])
-        if d == 3 and not out["zero_modes"]:
-            from openmm_gran.fabric import wave_speeds
-            # Christoffel speeds along the symmetry axis and across it (P, SV, SH)
-            w = wave_speeds(C, rho, axis)
-            out["wave_speeds"].update(axis=w["axis"], along=w["along"], across=w["across"])
+    _density_and_wave_speeds(out, net, C, B, Gm, axis)
     out["seconds"] = time.perf_counter() - t0
     return out
 

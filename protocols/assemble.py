@@ -795,14 +795,9 @@ def _add_recipe_arguments(p) -> None:
 TABLE_COLUMNS = ["stage", "step", "time", "pressure", "phi", "z", "stress_error"]
 
 
-def _main(args) -> int:
-    if args.restitution is not None:
-        from openmm_gran.models.damping import damping_ratio_from_restitution
-        try:
-            args.damping = damping_ratio_from_restitution(
-                args.restitution, "linear" if args.dimension == 2 else "hertz")
-        except ValueError as exc:
-            raise ProtocolError(f"--restitution: {exc}") from None
+def _pressure_and_polydispersity(args) -> None:
+    """args.pressure (2D: from --kappa) and args.polydispersity, by dimension, or a
+    ProtocolError naming the missing or conflicting option."""
     if args.dimension == 2:
         if args.pressure is None:
             if args.kappa is None:
@@ -822,6 +817,17 @@ def _main(args) -> int:
                                 "--pressure")
         args.polydispersity = 0.0 if args.polydispersity_given is None \
             else args.polydispersity_given
+
+
+def _main(args) -> int:
+    if args.restitution is not None:
+        from openmm_gran.models.damping import damping_ratio_from_restitution
+        try:
+            args.damping = damping_ratio_from_restitution(
+                args.restitution, "linear" if args.dimension == 2 else "hertz")
+        except ValueError as exc:
+            raise ProtocolError(f"--restitution: {exc}") from None
+    _pressure_and_polydispersity(args)
     tol = common.tolerances(args)
     params = {k: getattr(args, k) for k in (
         "recipe", "grains", "pressure", "seed", "inertial_number", "damping",
