@@ -252,7 +252,8 @@ def build_parser():
                    help="extent (m) of a bounded axis for the profiles (default: the "
                         "periodic cell)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    return p
+    from .clihelp import use
+    return use(p)
 
 
 def main(argv=None) -> int:
