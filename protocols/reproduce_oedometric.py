@@ -397,7 +397,8 @@ def figure(rows, spec, path):
         a.legend(fontsize=6, ncol=2)
     r = spec["reproduction"]
     fig.suptitle(f"Oedometric compression to {float(r.get('max_axial_stress', 3e7)):.3g} Pa "
-                 f"and back, {r['grains']} grains, {len(r['seeds'])} seed(s): mean ± std over "
+                 f"and back, {r['grains']} grains, {len({x['seed'] for x in rows})} seed(s): "
+                 "mean ± std over "
                  "the samples; solid: loading, dashed: unloading; red: published values "
                  "([Roux-review] sect. 3-4)", fontsize=8)
     fig.tight_layout(rect=(0, 0, 1, 0.95))
