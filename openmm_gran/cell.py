@@ -61,10 +61,19 @@ class Loading:
     axes: tuple = field(default_factory=lambda: (AxisControl("strain_rate", 0.0),) * 3)
     max_inertial_number: float = 1e-3
     relaxation: float = 2.0
+    #: constant mean stress (Pa; N/m in 2D) of `Loading.constant_pressure`: when set, the
+    #: targets of the stress axes follow the strained axes (stress_targets); None: the
+    #: targets are the axes' values
+    mean_stress: float | None = None
 
     def __post_init__(self):
         if len(self.axes) not in (2, 3):
             raise ValueError(f"a Loading has 3 axes (2 for a 2D cell), got {len(self.axes)}")
+        if self.mean_stress is not None:
+            if not (np.isfinite(self.mean_stress) and self.mean_stress > 0):
+                raise ValueError(f"mean stress must be > 0, got {self.mean_stress}")
+            if not any(a.kind == "stress" for a in self.axes):
+                raise ValueError("a constant mean stress needs a stress-controlled axis")
 
     @property
     def dimension(self) -> int:
@@ -113,6 +122,35 @@ class Loading:
         return cls(tuple(axes), max_inertial_number)
 
     @classmethod
+    def constant_pressure(cls, mean_stress: float, axial_strain_rate: float, axis: int = 2,
+                          max_inertial_number: float = 1e-3,
+                          dimension: int = 3) -> "Loading":
+        """Axis `axis` strained at `axial_strain_rate` (1/s, compression positive), the
+        other axes servo-controlled to equal stresses such that the mean stress
+        p = tr σ / d stays at `mean_stress` (Pa; N/m in 2D): their common target is
+        (d p - σ_axial)/(d - 1), with σ_axial measured at each servo action (the
+        constant-pressure path of [LaRagione2024] Sect. 2). Same servo and bound as the
+        other loadings (ε̇_max from `mean_stress`), plus a feed-forward term on the stress
+        axes: the isochoric rate -Σ ε̇_strained/(number of stress axes), that holds p for
+        an isotropic elastic sample (the PI terms take up dilatancy and anisotropy)."""
+        d = _dim(dimension)
+        axes = [AxisControl("stress", mean_stress)] * d
+        axes[axis] = AxisControl("strain_rate", axial_strain_rate)
+        return cls(tuple(axes), max_inertial_number, mean_stress=float(mean_stress))
+
+    def stress_targets(self, stress_diag) -> np.ndarray:
+        """The targets (Pa) of the stress axes for the measured normal stresses
+        `stress_diag`, NaN on strain-rate axes: `targets`, or with a `mean_stress` the
+        common value (d p - Σ σ_strained)/(number of stress axes) that holds tr σ/d = p."""
+        t = self.targets
+        if self.mean_stress is None:
+            return t
+        ax = self.stress_axes
+        sig = np.asarray(stress_diag, float)[:len(self.axes)]
+        t[ax] = (len(self.axes) * self.mean_stress - float(np.sum(sig[~ax]))) / ax.sum()
+        return t
+
+    @classmethod
     def mixed(cls, controls, max_inertial_number: float = 1e-3) -> "Loading":
         """Per-axis controls, e.g. [("stress", 1e5), ("strain_rate", 0.0), ("stress", 2e5)]."""
         return cls(tuple(c if isinstance(c, AxisControl) else AxisControl(*c)
@@ -151,6 +189,12 @@ class Loading:
         rates = np.zeros(k)
         integral = np.zeros(k) if integral is None else np.array(integral, float)
         driven = max([abs(c.value) for c in self.axes if c.kind == "strain_rate"], default=0.0)
+        goal = self.stress_targets(stress_diag) if self.mean_stress is not None else None
+        if goal is not None:
+            # constant mean stress: feed forward the isochoric rate (dp = 0 of an isotropic
+            # elastic medium), the PI terms correcting for dilatancy and anisotropy
+            sa = self.stress_axes
+            feed = -sum(c.value for c in self.axes if c.kind == "strain_rate") / sa.sum()
         for a, ctl in enumerate(self.axes):
             if ctl.kind == "strain_rate":
                 rates[a] = ctl.value
@@ -159,7 +203,7 @@ class Loading:
             # stress axes must be able to follow the strained ones (dilatancy)
             emax = max(self.max_strain_rate(ctl.value, mean_mass, mean_diameter, dimension),
                        2 * driven)
-            err = ctl.value - stress_diag[a]
+            err = (ctl.value if goal is None else goal[a]) - stress_diag[a]
             if modulus[a] <= 0:
                 rates[a] = np.sign(err) * emax
                 integral[a] = 0.0
@@ -169,7 +213,8 @@ class Loading:
             tau = max(self.relaxation * crossing, 2.0 * chunk_time)
             prop = err / (modulus[a] * tau)
             integral[a] = np.clip(integral[a] + prop * chunk_time / (4 * tau), -emax, emax)
-            rates[a] = np.clip(prop + integral[a], -emax, emax)
+            rates[a] = np.clip(prop + integral[a] + (0.0 if goal is None else feed),
+                               -emax, emax)
         return rates, integral
 
 

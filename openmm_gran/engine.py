@@ -429,8 +429,8 @@ class Simulation:
         with two contacts left out: `measures.free_spin_energy`)."""
         d = self.backend.pull()
         c = self.contacts()
-        targets = self.loading.targets
         sig = np.diag(self.stress())
+        targets = self.loading.stress_targets(sig)   # (a constant mean stress moves them)
         ax = self.loading.stress_axes
         s_err = float(np.max(np.abs(sig[ax] - targets[ax]) / targets[ax])) if ax.any() else 0.0
         if len(c) == 0:

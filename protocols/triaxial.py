@@ -116,7 +116,7 @@ def stop_path(out, strain: float) -> Path:
     return out.with_name(f"{name}.stop-{strain:.5f}.h5")
 
 
-def _row(sim, L0, segment, stop=0):
+def _row(sim, L0, segment, stop=0, constant_pressure=False):
     """A table row (TABLE_COLUMNS). 2D (biaxial): axial = y, lateral = x, q/σ3 the
     q/P = (σ2 - σ1)/σ1 of [Roux-review] Sect. 6, ε_v = 1 - A/A0 = 1 - (1 - ε1)(1 - ε2),
     sigma_zz NaN, p = (σ1 + σ2)/2, eps_y = ε2 (stresses in N/m)."""
@@ -132,10 +132,54 @@ def _row(sim, L0, segment, stop=0):
     szz = sig[2, 2] if d == 3 else math.nan
     return [eps[ax], (sig[ax, ax] - lat) / lat, ev, phi, cm["z_star"], cm["z"], cm["x0"],
             sig[0, 0], sig[1, 1], szz, lat, np.trace(sig) / d, sig[ax, ax] - lat,
-            eps[0], eps[1], sim.step_count, sim.time, segment, stop]
+            eps[0], eps[1], sim.step_count, sim.time, segment, stop] + \
+        (_cp_row(sim, L0) if constant_pressure else [])
 
 
 INT_COLUMNS = ("step", "segment", "stop")
+
+#: the columns added by --constant-pressure ([LaRagione2024] Sect. 2; strains positive in
+#: compression, from the consolidated state): gamma = (ε_axial - ε_lateral)/2 and
+#: theta = ε_axial + 2 ε_lateral (their γ, Θ; ε_lateral the mean of the lateral strains),
+#: q_n and q_t the parts of q (= σ_axial - σ_lateral, the column q) carried by the normal
+#: and the tangential contact forces (Eq. 2 split by force component; q_n + q_t = q but
+#: for the kinetic stress), k = 2 Nc / N (the paper's coordination, = z) and
+#: phi_hat_over_phi_iso = (Φ_axial - mean lateral Φ) / (1/d) of the fabric Φ = <n n>
+#: (Eq. 3). The paper's q is (σ33 - σ11)/2, half of q.
+CP_COLUMNS = ["gamma", "theta", "q_n", "q_t", "k", "phi_hat_over_phi_iso"]
+
+
+def columns_for(constant_pressure: bool) -> list:
+    """The table columns of a test: TABLE_COLUMNS, and CP_COLUMNS at constant pressure."""
+    return TABLE_COLUMNS + (CP_COLUMNS if constant_pressure else [])
+
+
+def _cp_row(sim, L0) -> list:
+    """The CP_COLUMNS of the current state of ``sim``."""
+    from openmm_gran import contact_numpy as cnp
+    from openmm_gran.measures import fabric_tensor
+
+    d = int(sim.dimension)
+    ax = axial_axis(d)
+    lat_axes = [a for a in range(d) if a != ax]
+    eps = 1.0 - sim.lengths / L0
+    el = float(np.mean(eps[lat_axes]))
+    dyn = sim.backend.pull()
+    dist = np.linalg.norm(dyn.rb, axis=1)
+    nrm = dyn.rb / np.where(dist > 0, dist, 1.0)[:, None]
+    fn = np.einsum("ca,ca->c", dyn.fc, nrm)[:, None] * nrm
+    parts = []
+    for f in (fn, dyn.fc - fn):
+        s = cnp.contact_stress(f, dyn.rb, sim.volume)
+        parts.append(float(s[ax, ax] - np.mean([s[a, a] for a in lat_axes])))
+    c = sim.contacts()
+    if len(c):
+        fab = fabric_tensor(c.normal[:, :d])
+        hat = (fab[ax, ax] - np.mean([fab[a, a] for a in lat_axes])) * d
+    else:
+        hat = math.nan
+    k = 2.0 * len(c) / len(sim.static.radius)
+    return [(eps[ax] - el) / 2, eps[ax] + (d - 1) * el, parts[0], parts[1], k, float(hat)]
 
 
 def _saved_rows(t) -> list:
@@ -144,7 +188,7 @@ def _saved_rows(t) -> list:
     t = np.asarray(t if t is not None else np.zeros((0, len(TABLE_COLUMNS))), float)
     ints = [TABLE_COLUMNS.index(c) for c in INT_COLUMNS]
     rows = []
-    for r in t.reshape(-1, len(TABLE_COLUMNS)):
+    for r in t.reshape(-1, t.shape[-1] if t.ndim == 2 else len(TABLE_COLUMNS)):
         row = [float(x) for x in r]
         for i in ints:
             row[i] = int(row[i])
@@ -201,7 +245,8 @@ class TriaxialProgress:
                 "checkpoint_block_eps": float(self.block_eps),
                 "checkpoint_dt": float(sim.dt),
                 "triaxial/L0": self.L0,
-                "triaxial/table": np.asarray(self.table, float).reshape(-1, len(TABLE_COLUMNS))}
+                "triaxial/table": np.asarray(self.table, float).reshape(
+                    -1, len(self.table[0]) if self.table else len(TABLE_COLUMNS))}
 
 
 @dataclass
@@ -219,6 +264,8 @@ class TriaxialPath:
     frozen_contacts: bool
     perturbation: object
     reversals: tuple
+    #: p = tr σ / d held at sig3 instead of the lateral stresses (Loading.constant_pressure)
+    constant_pressure: bool = False
 
     def check(self) -> None:
         common.positive("--lateral-stress", self.sig3)
@@ -290,9 +337,13 @@ class TriaxialTest:
 
     def _set_axial_rate(self, axial_rate: float) -> None:
         p = self.path
-        ctl = _controls(self.dim, p.sig3, ("strain_rate", float(axial_rate)))
-        new = dataclasses.replace(Loading.mixed(ctl, p.lateral_inertial_number),
-                                  relaxation=float(p.servo_relaxation))
+        if p.constant_pressure:
+            load = Loading.constant_pressure(p.sig3, float(axial_rate), self.ax,
+                                             p.lateral_inertial_number, self.dim)
+        else:
+            ctl = _controls(self.dim, p.sig3, ("strain_rate", float(axial_rate)))
+            load = Loading.mixed(ctl, p.lateral_inertial_number)
+        new = dataclasses.replace(load, relaxation=float(p.servo_relaxation))
         if self.keep_integral:
             self.sim.loading = new      # servo integral restored from the checkpoint kept
             self.keep_integral = False
@@ -301,6 +352,9 @@ class TriaxialTest:
 
     def _extras(self):
         return self.pr.extras(self.sim, self.block_k, self.block_start)
+
+    def _row(self, stop: int = 0) -> list:
+        return _row(self.sim, self.pr.L0, self.pr.segment, stop, self.path.constant_pressure)
 
     # ------------------------------------------------------------ running
     def run(self):
@@ -331,7 +385,7 @@ class TriaxialTest:
         self.pr.L0 = sim.lengths.copy()      # strains are counted from the consolidated state
         sim.reference_lengths = self.pr.L0.copy()
         self.n_frozen = common.freeze(sim, p.frozen_contacts, o.log)
-        self.pr.table.append(_row(sim, self.pr.L0, 0))
+        self.pr.table.append(self._row())
 
     def _load(self):
         self.block = max(1, int(math.floor(self.path.row_strain / (self.rate * self.sim.dt))))
@@ -394,7 +448,7 @@ class TriaxialTest:
             if pr.steps_total > self.opt.max_steps:
                 raise ProtocolError(f"more than --max-steps {self.opt.max_steps} steps")
             new = self._strain()
-            row = _row(sim, pr.L0, pr.segment)
+            row = self._row()
             pr.table.append(row)
             self._show(row, new, eps)
             crossed = [s for s in self.path.stops[pr.stops_done:]
@@ -424,8 +478,8 @@ class TriaxialTest:
         pr.stops_done += len(crossed)
         st = _creep_stop(sim, p.sig3, o.tol, o.max_steps, o.progress, o.log,
                          perturbation=p.perturbation,
-                         row=lambda flag: pr.table.append(_row(sim, pr.L0, pr.segment,
-                                                               stop=flag)))
+                         row=lambda flag: pr.table.append(self._row(stop=flag)),
+                         constant_pressure=p.constant_pressure)
         eps = self._strain()
         st.extras["triaxial_stop_strain"] = float(crossed[-1])
         common.annotate(st, {"protocol": "triaxial creep stop", "lateral_stress": p.sig3,
@@ -468,6 +522,8 @@ class TriaxialTest:
                   "servo_relaxation": float(p.servo_relaxation),
                   "frozen_contacts": int(bool(p.frozen_contacts)),
                   "frozen_count": self.n_frozen}
+        if p.constant_pressure:
+            params["constant_pressure"] = 1
         if p.perturbation is not None:
             params.update(p.perturbation.as_dict())
         common.annotate(final, params, inertial_number=float(p.inertial_number))
@@ -486,19 +542,23 @@ def triaxial(state, lateral_stress: float, axial_strain: float, *,
              max_steps: int = 50_000_000, progress: bool = False,
              checkpoint: common.Checkpoint | None = None, resume: bool = False,
              stop_out=None, overwrite: bool = False,
-             recording: common.Recording | None = None, log=None):
+             recording: common.Recording | None = None, log=None,
+             constant_pressure: bool = False):
     """Strain-rate controlled triaxial compression (module doc): a `TriaxialTest`.
 
     ``state``: initial State (ignored when resuming from ``checkpoint``); ``stop_out``:
     output path from which the creep-stop files are named (None: stop states not saved);
     ``frozen_contacts``: freeze the contact list of the consolidated state for the whole
     loading (creep stops included); ``perturbation``: random force perturbations applied
-    at each creep stop (common.Perturbation, module doc).
+    at each creep stop (common.Perturbation, module doc); ``constant_pressure``: the mean
+    stress p = tr σ / d is held at ``lateral_stress`` instead of the lateral stresses
+    (module doc, --constant-pressure; rows of ``columns_for(True)``).
     Returns (final state, table rows, list of stop states).
     """
     path = TriaxialPath(lateral_stress, axial_strain, inertial_number, [], list(stops),
                         row_strain, lateral_inertial_factor, servo_relaxation,
-                        frozen_contacts, perturbation, tuple(reversals))
+                        frozen_contacts, perturbation, tuple(reversals),
+                        bool(constant_pressure))
     path.check()
     path.sig3 = float(lateral_stress)
     path.targets = [float(r) for r in reversals] + [float(axial_strain)]
@@ -510,14 +570,21 @@ def triaxial(state, lateral_stress: float, axial_strain: float, *,
     return test.run()
 
 
-def _creep_stop(sim, sig3, tol, max_steps, progress, log, perturbation=None, row=None):
-    """Equilibrate at constant stress (σxx = σyy = σ3, σzz its current value), a table row
-    (stop = 1); with a perturbation, then the random kicks at the same constant stress, a
-    new equilibration and a second row (stop = 2). Returns the final state."""
+def _creep_stop(sim, sig3, tol, max_steps, progress, log, perturbation=None, row=None,
+                constant_pressure=False):
+    """Equilibrate at constant stress (σxx = σyy = σ3, σzz its current value; with
+    ``constant_pressure`` the lateral stresses at (d σ3 - σzz)/(d - 1), so that p = σ3), a
+    table row (stop = 1); with a perturbation, then the random kicks at the same constant
+    stress, a new equilibration and a second row (stop = 2). Returns the final state."""
     sig = np.diag(sim.stress())
-    ax = axial_axis(sim.dimension)
+    d = int(sim.dimension)
+    ax = axial_axis(d)
     szz = float(max(sig[ax], 1e-6 * sig3))
-    sim.set_loading(Loading.mixed(_controls(sim.dimension, sig3, ("stress", szz)),
+    lat = (d * sig3 - szz) / (d - 1) if constant_pressure else sig3
+    if not lat > 0:
+        raise ProtocolError(f"creep stop at constant pressure {sig3:g}: the axial stress "
+                            f"{szz:g} leaves no positive lateral stress")
+    sim.set_loading(Loading.mixed(_controls(d, lat, ("stress", szz)),
                                   max_inertial_number=1e-3))
     rep, steps = common.equilibrate(sim, tol, max_steps, progress=progress, desc="creep stop")
     log(f"triaxial: creep stop at σ{'zz' if ax == 2 else 'yy'}={szz:.4g} "
@@ -693,6 +760,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="time constant of the lateral stress servo (the engine's PI "
                         "servo) in P-wave crossing times, default %(default)s (engine "
                         "default 2; 0.45 and below oscillate on small samples)")
+    p.add_argument("--constant-pressure", action="store_true",
+                   help="hold the mean stress p = tr σ/3 at --lateral-stress (the "
+                        "consolidation pressure) instead of the lateral stresses: the "
+                        "lateral axes are servo-controlled to equal stresses "
+                        "(3p - σzz)/2 ([LaRagione2024]); adds the table columns gamma, "
+                        "theta, q_n, q_t, k, phi_hat_over_phi_iso")
     common.add_frozen_argument(p)
     p.add_argument("--max-stress-ratio", type=float, default=None,
                    help="with --stress-controlled: last q/p")
@@ -746,6 +819,8 @@ def _checkpoint_params(args, tol, reversals, stops) -> dict:
     pert = common.perturbation_from_args(args)
     if pert is not None:
         p.update(pert.as_dict())
+    if args.constant_pressure:
+        p.update(constant_pressure=1)
     if args.stress_controlled:
         p.update(stress_controlled=1, max_stress_ratio=args.max_stress_ratio,
                  stress_ratio_step=args.stress_ratio_step)
@@ -776,6 +851,9 @@ def _main(args) -> int:
     if args.stress_controlled:
         if args.max_stress_ratio is None:
             raise ProtocolError("--stress-controlled needs --max-stress-ratio")
+        if args.constant_pressure:
+            raise ProtocolError("--constant-pressure is a strain-controlled path: give "
+                                "--axial-strain, not --stress-controlled")
         if args.perturb_amplitude is not None:
             raise ProtocolError("--perturb-amplitude applies to the creep stops of the "
                                 "strain-controlled test, not to --stress-controlled")
@@ -800,13 +878,14 @@ def _main(args) -> int:
                 perturbation=common.perturbation_from_args(args), tol=tol,
                 max_steps=args.max_steps, progress=not args.quiet, checkpoint=ck,
                 resume=args.resume, stop_out=args.out, overwrite=args.overwrite,
-                recording=rec, log=log)
+                recording=rec, log=log, constant_pressure=args.constant_pressure)
         finally:
             rec.close()
     save_state(final, args.out, overwrite=args.overwrite)
-    common.write_csv(args.table, TABLE_COLUMNS, rows, args.overwrite)
+    cols = columns_for(args.constant_pressure)
+    common.write_csv(args.table, cols, rows, args.overwrite)
     dim = int(state.dimension)
-    common.write_plot(args.plot, TABLE_COLUMNS, rows, args.overwrite,
+    common.write_plot(args.plot, cols, rows, args.overwrite,
                       title=plot_title(args.input, dim, args.lateral_stress,
                                        args.stress_controlled), dimension=dim)
     ck.remove()
