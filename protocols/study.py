@@ -149,9 +149,12 @@ STUDY_KEYS = {"name": str, "recipes": list, "grains": int, "pressures": list,
 ASSEMBLY_KEYS = {"damping": float, "friction": float, "assembly_friction": float,
                  "polydispersity": float, "diameter": float, "gas_fraction": float,
                  "dilation": float, "agitation": float, "agitation_time": float,
-                 "reduced_pressure": float, "bridge_volume": float}
+                 "reduced_pressure": float, "bridge_volume": float,
+                 # the grains' material (Pa, -, kg/m^3; default glass): [LaRagione2024]
+                 "young": float, "poisson": float, "density": float}
 TRIAXIAL_KEYS = {"axial_strain": float, "inertial_number": float, "row_strain": float,
-                 "max_steps": int, "tolerances": (str, dict), "stops": list}
+                 "max_steps": int, "tolerances": (str, dict), "stops": list,
+                 "constant_pressure": bool}
 CYCLE_KEYS = {"factor": float, "unload": bool, "inertial_number": float, "max_steps": int,
               "tolerances": (str, dict)}
 ISOTROPIC_KEYS = dict(CYCLE_KEYS, max_pressure=float)
@@ -159,11 +162,13 @@ OEDOMETRIC_KEYS = dict(CYCLE_KEYS, max_axial_stress=float)
 MODULI_KEYS = {"geometric": bool, "tangential": str, "levels": bool}
 PROBES_KEYS = {"directions": int, "relative_amplitude": float, "axis": int,
                "tangential": str}
+from .study_lara import KEYS as STRAIN_PROBES_KEYS  # noqa: E402 ([strain_probes])
 FLUCTUATION_KEYS = {"directions": int, "relative_amplitude": float, "tangential": str,
                     "fit_max": float, "g_max": float}
 SECTIONS = {"study": STUDY_KEYS, "assembly": ASSEMBLY_KEYS, "triaxial": TRIAXIAL_KEYS,
             "isotropic": ISOTROPIC_KEYS, "oedometric": OEDOMETRIC_KEYS,
-            "moduli": MODULI_KEYS, "probes": PROBES_KEYS, "fluctuation": FLUCTUATION_KEYS}
+            "moduli": MODULI_KEYS, "probes": PROBES_KEYS, "fluctuation": FLUCTUATION_KEYS,
+            "strain_probes": STRAIN_PROBES_KEYS}
 REQUIRED = {"study": ("recipes", "grains", "pressures", "seeds"),
             "triaxial": ("axial_strain",), "isotropic": ("max_pressure",),
             "oedometric": ("max_axial_stress",)}
@@ -271,6 +276,8 @@ def check_spec(raw: dict, where: str = "spec") -> dict:
         for k in ("relative_amplitude", "fit_max", "g_max"):
             if not f[k] > 0:
                 raise ProtocolError(f"{where}: [fluctuation] {k} must be > 0, got {f[k]}")
+    from .study_lara import check_spec as check_strain_probes
+    check_strain_probes(spec, where, ProtocolError)
     return spec
 
 
@@ -369,11 +376,16 @@ def build_tasks(spec: dict) -> list[Task]:
                               tolerances=t["tolerances"], max_steps=t["max_steps"])
                     if t["stops"]:             # (absent: the keys of earlier studies hold)
                         tp["stops"] = list(t["stops"])
+                    if t.get("constant_pressure"):     # (idem)
+                        tp["constant_pressure"] = True
                     tx = Task(f"triaxial[{tag}]", "triaxial", tp,
                               {"state": (asm.name, "state.h5")}, **grp)
                     tasks.append(tx)
                     if "fluctuation" in spec:
                         tasks += fluctuation_tasks(spec, tag, grp, asm, tx)
+                    if "strain_probes" in spec:
+                        from .study_lara import tasks as strain_probe_tasks
+                        tasks += strain_probe_tasks(spec, tag, grp, asm, tx, Task)
                 for path, hi in (("isotropic", "max_pressure"),
                                  ("oedometric", "max_axial_stress")):
                     if path not in spec:
@@ -568,6 +580,8 @@ def run_study(spec: dict, out, workers: int | None = None, scheduler: str | None
         if bar is not None:
             bar.close()
     write_outputs(out, spec, tasks, results, failures, spec_text)
+    from .study_lara import write_outputs as write_strain_probes
+    write_strain_probes(out, spec, tasks, results)
     summary = dict(tasks=len(tasks), cached=cached, computed=sorted(computed),
                    by_other_run=sorted(reused),
                    failed=sorted(n for n, (s, _) in failures.items() if s == "failed"),

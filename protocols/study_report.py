@@ -247,7 +247,8 @@ def _link_states(out: Path, tasks, results) -> None:
     new = out / f".states-{uuid.uuid4().hex[:8]}"
     new.mkdir()
     for t in tasks:
-        if t.name not in results or t.kind in ("moduli", "probes", "fluctuation"):
+        if t.name not in results or t.kind in ("moduli", "probes", "fluctuation",
+                                               "strain_probes"):
             continue
         base = f"{t.recipe}-P{t.pressure:g}-seed{t.seed}"
         src = out / "tasks" / t.key

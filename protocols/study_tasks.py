@@ -17,6 +17,8 @@ probes       result.json only (static stress probes, probes.stress_probes)
 fluctuation  result.json only (static stress probes of the creep-stop states, Θ0, γ/Θ0
              path, coordination fit, model and measured vanishing of the second-order
              work; probes.fluctuation)
+strain_probes result.json only (strain probes through the dynamics and static stress
+             probes of the creep stops of the constant-pressure path; protocols.study_lara)
 ===========  ================================================================
 
 Inputs are paths of files of other tasks (a shared file system between the client and the
@@ -68,7 +70,7 @@ import numpy as np
 #: bump a kind's version when its code changes what it computes: the keys change, so the
 #: tasks of that kind (and their dependants) are recomputed
 VERSIONS = {"assemble": 1, "triaxial": 1, "isotropic": 1, "oedometric": 1, "moduli": 1,
-            "probes": 1, "fluctuation": 1}
+            "probes": 1, "fluctuation": 1, "strain_probes": 1}
 
 #: fields of measures.summary kept with an assembled state (fabric and force statistics)
 FABRIC_KEYS = ("c2", "A2", "A4", "f2", "k0_estimate", "stress_ratio", "Z_1_3",
@@ -320,26 +322,27 @@ def _triaxial(params, inputs, out: Path) -> dict:
     from openmm_gran.io import load_state, save_state
 
     from . import common
-    from .triaxial import TABLE_COLUMNS, triaxial
+    from .triaxial import TABLE_COLUMNS, columns_for, triaxial
 
     from .study_files import stop_file
 
     state = load_state(inputs["state"])
     stops = params.get("stops", [])
+    cp = bool(params.get("constant_pressure", False))
     final, table, stop_states = triaxial(
         state, params["lateral_stress"], params["axial_strain"],
         inertial_number=params["inertial_number"], platform=params["platform"],
         row_strain=params["row_strain"], stops=stops, tol=_tol(params),
-        max_steps=params["max_steps"])
+        max_steps=params["max_steps"], constant_pressure=cp)
     save_state(final, out / "state.h5")
-    common.write_csv(out / "table.csv", TABLE_COLUMNS, table, overwrite=False)
+    common.write_csv(out / "table.csv", columns_for(cp), table, overwrite=False)
     files = {"state": "state.h5", "table": "table.csv"}
     if stops:         # the stops reached (one passed while creeping at another is not)
         (out / "stops").mkdir()
         files["stops"] = [stop_file(k) for k in range(len(stop_states))]
         for f, st in zip(files["stops"], stop_states):
             save_state(st, out / f)
-    t = np.asarray(table, float).reshape(-1, len(TABLE_COLUMNS))
+    t = np.asarray(table, float).reshape(-1, len(columns_for(cp)))
     c = {name: t[:, k] for k, name in enumerate(TABLE_COLUMNS)}
     k = int(np.argmax(c["q_over_sigma3"]))
     m = {"peak_q_over_sigma3": c["q_over_sigma3"][k], "eps_axial_at_peak": c["eps_axial"][k],
@@ -510,7 +513,14 @@ def fluctuation_reference(state) -> dict:
                 number_density=n_grains / V, young_modulus=E, poisson_ratio=nu)
 
 
+def _strain_probes(params, inputs, out: Path) -> dict:
+    """[LaRagione2024] as the paper made it (protocols.study_lara)."""
+    from .study_lara import run_task
+    return run_task(params, inputs, out, fluctuation_reference, _probes)
+
+
 RUNNERS = {"assemble": _assemble, "triaxial": _triaxial,
            "isotropic": lambda p, i, o: _levels(p, i, o, False),
            "oedometric": lambda p, i, o: _levels(p, i, o, True),
-           "moduli": _moduli, "probes": _probes, "fluctuation": _fluctuation}
+           "moduli": _moduli, "probes": _probes, "fluctuation": _fluctuation,
+           "strain_probes": _strain_probes}

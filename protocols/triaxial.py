@@ -3,7 +3,7 @@
     python -m protocols.triaxial IN.h5 [--lateral-stress PA] --axial-strain E --out OUT.h5
         --table OUT.csv [--inertial-number I] [--platform NAME]
         [--reversals E1,E2,...] [--stops E1,E2,...] [--row-strain D] [--rrd OUT.rrd]
-        [--servo-relaxation R] [--frozen-contacts]
+        [--servo-relaxation R] [--frozen-contacts] [--constant-pressure]
         [--perturb-amplitude A [--perturb-every K] [--perturb-kicks N] [--perturb-seed S]]
         [--resume] [--overwrite]
     python -m protocols.triaxial IN.h5 --stress-controlled --lateral-stress PA
@@ -25,6 +25,16 @@ ends at ``--axial-strain`` E. At each strain of ``--stops`` the axial strain rat
 and the sample is equilibrated at constant stress (σxx = σyy = σ3, σzz = its current value:
 creep) with the engine's criteria, saved as OUT.stop-<strain>.h5 for probing, and the
 loading resumes.
+
+``--constant-pressure``: the path of [LaRagione2024] Sect. 2, uniaxial compression "keeping
+the pressure constant": the lateral axes are servo-controlled to equal stresses
+(3 p0 - σzz)/2, so that p = tr σ/3 stays at p0 = --lateral-stress (the consolidation
+pressure): cell.Loading.constant_pressure, the same PI servo and bound, plus the isochoric
+feed-forward rate -ε̇_axial/2 on the lateral axes (on the 120-grain states of the paper's
+material at I = 1e-3, tests/test_constant_pressure.py, |p - p0|/p0 stays below 0.4 %;
+without the feed forward, on a 120-grain glass-bead state at 100 kPa, it reached 5.5 % at
+the start of the path). The creep stops hold σzz and p. The table gets the columns
+CP_COLUMNS (γ, Θ, q_N, q_T, k, Φ̂/Φ_iso).
 
 ``--perturb-amplitude A``: at each creep stop, after the equilibration, N kicks of random
 forces of magnitude A <F_N> on all grains every K steps (common.Perturbation; [Roux-lectures-2], creep

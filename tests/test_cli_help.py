@@ -11,7 +11,7 @@ from openmm_gran.clihelp import HelpFormatter, iter_options
 COMMANDS = ["openmm_gran.cli", "openmm_gran.bench", "protocols.assemble", "protocols.triaxial",
             "protocols.isotropic", "protocols.oedometric", "protocols.equilibrate", "protocols.study",
             "probes.moduli", "probes.fluctuation", "probes.modes", "probes.indeterminacy",
-            "probes.stress_probes", "probes.quasi_elastic"]
+            "probes.stress_probes", "probes.quasi_elastic", "probes.strain_probes"]
 
 
 def parser_of(module):
