@@ -517,6 +517,23 @@ def dynamic_campaign(state, count: int = 16, amplitudes=(1e-4,), axis: int = 2,
     dirs = directions(count, axis)
     amps = [float(a) for a in amplitudes]
     tasks = [((k, ia), a * p * dirs[k]) for ia, a in enumerate(amps) for k in range(count)]
+    done = _dynamic_runs(state, tasks, kw, workers, scheduler)
+    lat = [a for a in range(3) if a != axis]
+    campaigns = []
+    for ia, a in enumerate(amps):
+        rows = [_dynamic_row(dict(done[(k, ia)]), 360.0 * k / count, elastic, full, static,
+                             axis, lat) for k in range(count)]
+        campaigns.append(_dynamic_summary(rows, a, p, axis, lat, plastic_tol))
+    return dict(mode="dynamic", axis=axis, n_directions=count, pressure=p,
+                workers=workers, initial_equilibrium=eq, campaigns=campaigns,
+                elastic_compliance_mixed=elastic.ME[:3, :3].tolist(),
+                elastic_compliance=full.ME.tolist(), plastic_tol=plastic_tol,
+                sliding_candidates=full.candidates, seconds=time.perf_counter() - t0)
+
+
+def _dynamic_runs(state, tasks, kw, workers: int, scheduler) -> dict:
+    """{key: dynamic_response} of the (key, dsigma) ``tasks``, split over ``workers``
+    Dask worker processes (or the cluster at ``scheduler``) when asked."""
     if workers > 1 or scheduler:
         from openmm_gran.parallel import map_tasks
 
@@ -524,65 +541,62 @@ def dynamic_campaign(state, count: int = 16, amplitudes=(1e-4,), axis: int = 2,
         chunks = [tasks[w::n] for w in range(n)]
         parts = map_tasks(_dynamic_worker, [(state, c, kw) for c in chunks if c],
                           workers=None if scheduler else n, scheduler=scheduler)
-        done = dict(kv for part in parts for kv in part)
-    else:
-        done = dict(_dynamic_worker((state, tasks, kw)))
-    lat = [a for a in range(3) if a != axis]
-    campaigns = []
-    for ia, a in enumerate(amps):
-        rows = []
-        for k in range(count):
-            r = dict(done[(k, ia)])
-            e = np.array(r["strain"])
-            dsig = np.array(r["stress_increment"])
-            dsn = np.zeros(6)
-            dsn[:3] = dsig[:3]
-            de_el = elastic.ME @ dsn
-            r["alpha_deg"] = 360.0 * k / count
-            r["elastic_strain"] = de_el.tolist()
-            r["plastic_strain"] = (e - de_el).tolist()
-            r["plastic_fraction"] = float(np.linalg.norm(e - de_el)
-                                          / max(np.linalg.norm(de_el), 1e-300))
-            ce = full.ME @ dsig
-            r["compliance_strain"] = ce.tolist()
-            r["compliance_deviation"] = float(np.linalg.norm(e - ce)
-                                              / max(np.linalg.norm(ce), 1e-300))
-            if static:
-                st = elastic.solve(dsn)
-                r["static_strain"] = st["strain"]
-                r["static_sliding"] = st["sliding"]
-                r["static_deviation"] = float(np.linalg.norm(e - np.array(st["strain"]))
-                                              / max(np.linalg.norm(st["strain"]), 1e-300))
-            r["strain_plane"] = _plane(e, axis, lat)
-            r["stress_plane"] = _plane(dsig, axis, lat)
-            r["plastic_plane"] = _plane(e - de_el, axis, lat)
-            ax_, la_ = r["strain_plane"]
-            r["strain_direction_deg"] = float(np.degrees(np.arctan2(ax_, la_)) % 360.0)
-            w2 = float(np.dot(dsig[:3], e[:3]))      # shear strain is zero
-            r["second_order_work"] = w2
-            r["normalized_second_order_work"] = w2 / (np.linalg.norm(dsig[:3])
-                                                      * np.linalg.norm(e) + 1e-300)
-            rows.append(r)
-        c = dict(relative_amplitude=a, amplitude=a * p, probes=rows,
-                 envelope=[r["strain_plane"] for r in rows],
-                 max_plastic_fraction=max(r["plastic_fraction"] for r in rows),
-                 max_compliance_deviation=max(r["compliance_deviation"] for r in rows),
-                 all_converged=all(r["converged"] for r in rows))
-        # the fit uses the reached increments projected on the probing plane (the servo's
-        # tiny lateral differences would otherwise make the least squares ill-conditioned)
-        fit_rows = [dict(r, stress_increment=_embed(r["stress_plane"], axis, lat).tolist())
-                    for r in rows if r["plastic_fraction"] > plastic_tol]
-        c["plastic_directions"] = len(fit_rows)
-        if len(fit_rows) >= 2:
-            f = plastic_fit(fit_rows, tol=0.0)
-            f.pop("plastic_directions", None)
-            c.update(f)
-        campaigns.append(c)
-    return dict(mode="dynamic", axis=axis, n_directions=count, pressure=p,
-                workers=workers, initial_equilibrium=eq, campaigns=campaigns,
-                elastic_compliance_mixed=elastic.ME[:3, :3].tolist(),
-                elastic_compliance=full.ME.tolist(), plastic_tol=plastic_tol,
-                sliding_candidates=full.candidates, seconds=time.perf_counter() - t0)
+        return dict(kv for part in parts for kv in part)
+    return dict(_dynamic_worker((state, tasks, kw)))
+
+
+def _dynamic_row(r, alpha, elastic, full, static, axis, lat) -> dict:
+    """One dynamic probe's row (dynamic_campaign doc): elastic and plastic parts, the
+    full-compliance check, the static answer, the Rendulic-plane values and W2."""
+    e = np.array(r["strain"])
+    dsig = np.array(r["stress_increment"])
+    dsn = np.zeros(6)
+    dsn[:3] = dsig[:3]
+    de_el = elastic.ME @ dsn
+    r["alpha_deg"] = alpha
+    r["elastic_strain"] = de_el.tolist()
+    r["plastic_strain"] = (e - de_el).tolist()
+    r["plastic_fraction"] = float(np.linalg.norm(e - de_el)
+                                  / max(np.linalg.norm(de_el), 1e-300))
+    ce = full.ME @ dsig
+    r["compliance_strain"] = ce.tolist()
+    r["compliance_deviation"] = float(np.linalg.norm(e - ce)
+                                      / max(np.linalg.norm(ce), 1e-300))
+    if static:
+        st = elastic.solve(dsn)
+        r["static_strain"] = st["strain"]
+        r["static_sliding"] = st["sliding"]
+        r["static_deviation"] = float(np.linalg.norm(e - np.array(st["strain"]))
+                                      / max(np.linalg.norm(st["strain"]), 1e-300))
+    r["strain_plane"] = _plane(e, axis, lat)
+    r["stress_plane"] = _plane(dsig, axis, lat)
+    r["plastic_plane"] = _plane(e - de_el, axis, lat)
+    ax_, la_ = r["strain_plane"]
+    r["strain_direction_deg"] = float(np.degrees(np.arctan2(ax_, la_)) % 360.0)
+    w2 = float(np.dot(dsig[:3], e[:3]))      # shear strain is zero
+    r["second_order_work"] = w2
+    r["normalized_second_order_work"] = w2 / (np.linalg.norm(dsig[:3])
+                                              * np.linalg.norm(e) + 1e-300)
+    return r
+
+
+def _dynamic_summary(rows, a, p, axis, lat, plastic_tol) -> dict:
+    """The campaign of one relative amplitude ``a`` (dynamic_campaign doc)."""
+    c = dict(relative_amplitude=a, amplitude=a * p, probes=rows,
+             envelope=[r["strain_plane"] for r in rows],
+             max_plastic_fraction=max(r["plastic_fraction"] for r in rows),
+             max_compliance_deviation=max(r["compliance_deviation"] for r in rows),
+             all_converged=all(r["converged"] for r in rows))
+    # the fit uses the reached increments projected on the probing plane (the servo's
+    # tiny lateral differences would otherwise make the least squares ill-conditioned)
+    fit_rows = [dict(r, stress_increment=_embed(r["stress_plane"], axis, lat).tolist())
+                for r in rows if r["plastic_fraction"] > plastic_tol]
+    c["plastic_directions"] = len(fit_rows)
+    if len(fit_rows) >= 2:
+        f = plastic_fit(fit_rows, tol=0.0)
+        f.pop("plastic_directions", None)
+        c.update(f)
+    return c
 
 
 def _worker(args):
@@ -604,12 +618,8 @@ def _worker(args):
     return res
 
 
-def main(argv=None) -> int:
-    from openmm_gran.parallel import ParallelError
-
-    from ._load import ProbeInputError, load_state, require_backbone
-    from .network import contact_network
-
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of ``python -m probes.stress_probes`` (module doc)."""
     ap = argparse.ArgumentParser(prog="python -m probes.stress_probes",
                                  description="Directional stress probes: static elastoplastic "
                                              "(default) or dynamic through the engine "
@@ -649,80 +659,87 @@ def main(argv=None) -> int:
                          "error instead of the fallback that holds contacts stuck")
     ap.add_argument("--rrd", help="write the envelopes and W2 diagrams to this rerun file")
     ap.add_argument("--overwrite", action="store_true", help="replace an existing --rrd file")
-    from openmm_gran.clihelp import use
-    use(ap)
-    args = ap.parse_args(argv)
-    try:
-        if args.directions < 1:
-            raise ProbeInputError(f"--directions must be >= 1, got {args.directions}")
-        if args.workers < 1:
-            raise ProbeInputError(f"--workers must be >= 1, got {args.workers}")
-        if args.rrd:
-            if Path(args.rrd).exists() and not args.overwrite:
-                raise ProbeInputError(f"{args.rrd}: file exists; refusing to replace it "
-                                      "(pass --overwrite)")
-        state = load_state(args.state)
-        if int(getattr(state, "dimension", 3)) == 2:
-            if args.axis is not None:
-                raise ProbeInputError("--axis: the probes of a 2D state span the "
-                                      "(sigma11, sigma22) plane; there is no axis to choose")
-            if args.dynamic:
-                raise ProbeInputError("--dynamic: the dynamic probes of disks are the study "
-                                      "of python -m protocols.probe_study_2d")
-        if args.axis is None:
-            args.axis = 2
-        if args.dynamic:
-            try:
-                amps = [float(x) for x in args.amplitudes.split(",")]
-            except ValueError as exc:
-                raise ProbeInputError(f"--amplitudes: {exc}") from exc
-            if not amps or min(amps) <= 0 or not all(np.isfinite(amps)):
-                raise ProbeInputError(f"--amplitudes must be positive, got {args.amplitudes}")
-            net = contact_network(state, args.tangential)
-            require_backbone(net, args.state)
-            out = dynamic_campaign(state, args.directions, amps, args.axis, args.workers,
-                                   tangential=args.tangential, platform=args.platform,
-                                   max_steps=args.max_steps, scheduler=args.scheduler)
-        else:
-            net = contact_network(state, args.tangential)
-            require_backbone(net, args.state)
-            if args.workers > 1 or args.scheduler:
-                from openmm_gran.parallel import map_tasks
+    return ap
 
-                chunks = [list(range(w, args.directions, args.workers))
-                          for w in range(args.workers)]
-                parts = map_tasks(_worker, [(str(Path(args.state).resolve()),
-                                             args.tangential, args.directions,
-                                             args.amplitude, args.axis, c, args.strict)
-                                            for c in chunks if c],
-                                  workers=None if args.scheduler else args.workers,
-                                  scheduler=args.scheduler)
-                done = dict(kv for part in parts for kv in part)
-                out = probe_campaign(net, args.directions, args.amplitude, args.axis,
-                                     solved=done)
-            else:
-                out = probe_campaign(net, args.directions, args.amplitude, args.axis,
-                                     label=args.state, strict=args.strict)
-            out["mode"] = "static"
-            fb = out["fallback_directions"]
-            if fb:
-                held = sorted({c for k in fb for c in out["probes"][k]["held_contacts"]})
-                angles = ", ".join(f"{360.0 * k / args.directions:g}" for k in fb)
-                print(f"probes.stress_probes: note: {args.state}: no quasi-static response found in "
-                      f"{len(fb)} of {args.directions} directions (alpha = {angles} deg); "
-                      f"contacts {held} held stuck there (fallback, docs/PROBES.md; "
-                      "--strict makes it an error)", file=sys.stderr)
-        out["file"] = args.state
-        out["workers"] = args.workers
-        if args.scheduler:
-            out["scheduler"] = args.scheduler
-        if args.rrd:
-            from ._rerun import record_probes
-            record_probes(args.rrd, out, overwrite=args.overwrite)
-            out["rrd"] = args.rrd
-    except (ProbeInputError, SolveError, FileExistsError, ParallelError) as exc:
-        print(f"probes.stress_probes: error: {exc}", file=sys.stderr)
-        return 2
+
+def _checked_state(args):
+    """The state of the command, after the one-line checks of the options (module doc)."""
+    from ._load import ProbeInputError, load_state
+
+    if args.directions < 1:
+        raise ProbeInputError(f"--directions must be >= 1, got {args.directions}")
+    if args.workers < 1:
+        raise ProbeInputError(f"--workers must be >= 1, got {args.workers}")
+    if args.rrd:
+        if Path(args.rrd).exists() and not args.overwrite:
+            raise ProbeInputError(f"{args.rrd}: file exists; refusing to replace it "
+                                  "(pass --overwrite)")
+    state = load_state(args.state)
+    if int(getattr(state, "dimension", 3)) == 2:
+        if args.axis is not None:
+            raise ProbeInputError("--axis: the probes of a 2D state span the "
+                                  "(sigma11, sigma22) plane; there is no axis to choose")
+        if args.dynamic:
+            raise ProbeInputError("--dynamic: the dynamic probes of disks are the study "
+                                  "of python -m protocols.probe_study_2d")
+    if args.axis is None:
+        args.axis = 2
+    return state
+
+
+def _dynamic_command(args, state) -> dict:
+    from ._load import ProbeInputError, require_backbone
+    from .network import contact_network
+
+    try:
+        amps = [float(x) for x in args.amplitudes.split(",")]
+    except ValueError as exc:
+        raise ProbeInputError(f"--amplitudes: {exc}") from exc
+    if not amps or min(amps) <= 0 or not all(np.isfinite(amps)):
+        raise ProbeInputError(f"--amplitudes must be positive, got {args.amplitudes}")
+    net = contact_network(state, args.tangential)
+    require_backbone(net, args.state)
+    return dynamic_campaign(state, args.directions, amps, args.axis, args.workers,
+                            tangential=args.tangential, platform=args.platform,
+                            max_steps=args.max_steps, scheduler=args.scheduler)
+
+
+def _static_command(args, state) -> dict:
+    from ._load import require_backbone
+    from .network import contact_network
+
+    net = contact_network(state, args.tangential)
+    require_backbone(net, args.state)
+    if args.workers > 1 or args.scheduler:
+        from openmm_gran.parallel import map_tasks
+
+        chunks = [list(range(w, args.directions, args.workers))
+                  for w in range(args.workers)]
+        parts = map_tasks(_worker, [(str(Path(args.state).resolve()),
+                                     args.tangential, args.directions,
+                                     args.amplitude, args.axis, c, args.strict)
+                                    for c in chunks if c],
+                          workers=None if args.scheduler else args.workers,
+                          scheduler=args.scheduler)
+        done = dict(kv for part in parts for kv in part)
+        out = probe_campaign(net, args.directions, args.amplitude, args.axis,
+                             solved=done)
+    else:
+        out = probe_campaign(net, args.directions, args.amplitude, args.axis,
+                             label=args.state, strict=args.strict)
+    out["mode"] = "static"
+    fb = out["fallback_directions"]
+    if fb:
+        held = sorted({c for k in fb for c in out["probes"][k]["held_contacts"]})
+        angles = ", ".join(f"{360.0 * k / args.directions:g}" for k in fb)
+        print(f"probes.stress_probes: note: {args.state}: no quasi-static response found in "
+              f"{len(fb)} of {args.directions} directions (alpha = {angles} deg); "
+              f"contacts {held} held stuck there (fallback, docs/PROBES.md; "
+              "--strict makes it an error)", file=sys.stderr)
+    return out
+
+
+def _print_summary(args, out) -> None:
     if args.json:
         print(json.dumps(out))
     elif args.dynamic:
@@ -736,6 +753,32 @@ def main(argv=None) -> int:
         w = [r["normalized_second_order_work"] for r in out["probes"]]
         print(f"{args.directions} directions, min normalised W2 = {min(w):.4g}, "
               f"plastic in {out['plastic_directions']}")
+
+
+def main(argv=None) -> int:
+    from openmm_gran.clihelp import use
+    from openmm_gran.parallel import ParallelError
+
+    from ._load import ProbeInputError
+
+    ap = build_parser()
+    use(ap)
+    args = ap.parse_args(argv)
+    try:
+        state = _checked_state(args)
+        out = _dynamic_command(args, state) if args.dynamic else _static_command(args, state)
+        out["file"] = args.state
+        out["workers"] = args.workers
+        if args.scheduler:
+            out["scheduler"] = args.scheduler
+        if args.rrd:
+            from ._rerun import record_probes
+            record_probes(args.rrd, out, overwrite=args.overwrite)
+            out["rrd"] = args.rrd
+    except (ProbeInputError, SolveError, FileExistsError, ParallelError) as exc:
+        print(f"probes.stress_probes: error: {exc}", file=sys.stderr)
+        return 2
+    _print_summary(args, out)
     return 0
 
 

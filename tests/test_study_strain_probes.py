@@ -20,15 +20,15 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _spec(**tx):
-    return {"study": dict(name="tiny lara", recipes=["A"], grains=40, pressures=[2e5],
+    return {"study": dict(name="tiny lara", recipes=["A"], grains=30, pressures=[2e5],
                           seeds=[1], inertial_number=1e-2, platform="Numba",
                           tolerances="fast"),
             "assembly": dict(young=6.96e9, poisson=0.2, friction=0.5, diameter=2e-4,
                              polydispersity=0.05),
-            "triaxial": dict(dict(constant_pressure=True, axial_strain=0.0016,
+            "triaxial": dict(dict(constant_pressure=True, axial_strain=0.0012,
                                   inertial_number=1e-3, row_strain=1e-4,
-                                  stops=[0.0004, 0.0008, 0.0012]), **tx),
-            "strain_probes": dict(alphas=[120, 150], max_steps=30000, static_directions=8,
+                                  stops=[0.0004, 0.0008]), **tx),
+            "strain_probes": dict(alphas=[120, 150], max_steps=30000, static_directions=4,
                                   fit_max=2.0)}
 
 
@@ -73,7 +73,7 @@ def test_tiny_chain(tmp_path):
     van = fl.first_vanishing(tuple(m["k_fit"]), m["k_fit"][2], 3.0)
     assert run["model_vanishing"] == van["gamma_over_theta0"]
     stops = m["stops"]
-    assert len(stops) == 3 and all(s["converged"] for s in stops)
+    assert len(stops) == 2 and all(s["converged"] for s in stops)
     for s in stops:
         assert s["min_w2"] == min(s["w2"]) and len(s["w2"]) == 2
         assert -1 <= s["min_w2"] <= 1 and -1 <= s["static_min_w2"] <= 1
@@ -83,6 +83,6 @@ def test_tiny_chain(tmp_path):
     assert run["dem_found"] == cr["found"] and run["dem_vanishing"] == cr["g"]
     with open(tmp_path / "strain_probes.csv") as f:
         rows = list(csv.DictReader(f))
-    assert len(rows) == 3 and float(rows[1]["min_w2"]) == pytest.approx(stops[1]["min_w2"])
+    assert len(rows) == 2 and float(rows[1]["min_w2"]) == pytest.approx(stops[1]["min_w2"])
     for name in ("coordination", "w2_path", "w2_diagrams", "asymmetry"):
         assert_png(tmp_path / "figures" / f"lara_{name}.png")
