@@ -226,11 +226,11 @@ def _jsonable(v):
 
 def _csv(path: Path, cols, rows) -> None:
     def fmt(v):
-        if v is None or (isinstance(v, float) and not math.isfinite(v)):
-            return "nan"
-        if isinstance(v, bool):
+        if isinstance(v, (bool, np.bool_)):
             return str(int(v))
-        return repr(v) if isinstance(v, float) else str(v)
+        if isinstance(v, (float, np.floating)):
+            return repr(float(v)) if math.isfinite(float(v)) else "nan"
+        return "nan" if v is None else str(v)
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(",".join(cols) + "\n" + "".join(",".join(fmt(v) for v in r) + "\n"
                                                      for r in rows))

@@ -85,7 +85,7 @@ def _diagrams(path, spec, runs):
     t, m = runs[0]
     stops = [s for s in m["stops"] if s.get("w2")]
     pick = stops[::max(1, -(-len(stops) // 8))]
-    fig = plt.figure(figsize=(7.5, 7.0))
+    fig = plt.figure(figsize=(6.5, 6.2))
     ax = fig.add_axes([0.22, 0.12, 0.7, 0.7], projection="polar")
     circ = np.linspace(np.pi / 2, np.pi, 91)
     ax.plot(circ, np.ones_like(circ), color="k", lw=0.8, label="W2 = 0")
@@ -107,7 +107,7 @@ def _diagrams(path, spec, runs):
                               "[LaRagione2024] Fig. 6:\nfirst W2 < 0 at γ/Θ0 = 0.55, "
                               "α_ε = 130°"), fontsize=9)
     from openmm_gran.plotting import save_figure
-    save_figure(fig, path, overwrite=True)      # no tight_layout: it misplaces a quadrant
+    save_figure(fig, path, overwrite=True, dpi=100)   # no tight_layout: it misplaces a quadrant
 
 
 def _asymmetry(path, spec, runs):

@@ -1,0 +1,13 @@
+"""The strain probes of one stop state at three probe sizes rho (1e-6, 1e-5, 1e-4) and six
+directions (docs/REPRODUCTIONS.md, "La Ragione 2024": what moves the disagreement).
+
+    python bench/lara_rho_scan.py STOP.h5
+"""
+import sys, json, time
+from openmm_gran.io import load_state
+from probes.strain_probes import strain_campaign
+st = load_state(sys.argv[1])
+for rho in (1e-6, 1e-5, 1e-4):
+    c0 = time.process_time()
+    c = strain_campaign(st, [110., 120., 130., 140., 150., 160.], rho)
+    print(rho, "minW2 %.4f at %g" % (c["min_normalized_w2"], c["min_direction_deg"]), [round(p["normalized_second_order_work"], 4) for p in c["probes"]], "steps", [p["steps"] for p in c["probes"]], "drift %.3g" % c["drift_ratio"], "asym %.3g" % c["asymmetry_ratio"], "resid %.3g" % c["fit_residual"], "cpu %.1f" % (time.process_time() - c0), flush=True)
