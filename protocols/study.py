@@ -28,9 +28,11 @@ The spec (TOML; every key optional unless marked; SI units)::
     [assembly]                    # extra options of protocols.assemble.assemble:
     damping = 0.5                 # damping, friction, assembly_friction, polydispersity,
                                   # diameter, gas_fraction, dilation, agitation,
-                                  # agitation_time, reduced_pressure, bridge_volume
+                                  # agitation_time, reduced_pressure, bridge_volume,
+                                  # young, poisson, density (the grains' material)
 
     [triaxial]                    # one test per assembled state, σ3 = its pressure
+    constant_pressure = false     # true: p = tr σ/3 held at the pressure instead of σ3
     axial_strain = 0.01           # required in the section
     inertial_number = 1e-4
     row_strain = 1e-4
@@ -63,6 +65,11 @@ The spec (TOML; every key optional unless marked; SI units)::
     relative_amplitude = 1e-3     # |dσ| / p
     fit_max = 3.0                 # coordination fit k(γ/Θ0) over 0 <= γ/Θ0 <= fit_max
     g_max = 3.0                   # model searched for W2 = 0 up to γ/Θ0 = g_max
+
+    [strain_probes]               # [LaRagione2024] as the paper made it (protocols.study_lara):
+    alphas = [110, 115, 120]      # strain probes (degrees, Rendulic plane; default 110-160
+    rho = 1e-6                    # by 5) at every creep stop of [triaxial] with
+                                  # constant_pressure = true, static stress probes beside them
 
 The [fluctuation] section (needs [triaxial] with ``stops``) adds, per assembled state, a
 ``fluctuation`` task: static stress probes (:mod:`probes.stress_probes`) of every creep-stop
