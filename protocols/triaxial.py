@@ -32,8 +32,8 @@ the pressure constant": the lateral axes are servo-controlled to equal stresses
 pressure): cell.Loading.constant_pressure, the same PI servo and bound, plus the isochoric
 feed-forward rate -ε̇_axial/2 on the lateral axes (on the 120-grain states of the paper's
 material at I = 1e-3, tests/test_constant_pressure.py, |p - p0|/p0 stays below 0.4 %;
-without the feed forward, on a 120-grain glass-bead state at 100 kPa, it reached 5.5 % at
-the start of the path). The creep stops hold σzz and p. The table gets the columns
+without the feed forward it reached 2.3 % on them, 5.5 % on a 120-grain glass-bead state at
+100 kPa, at the start of the path). The creep stops hold σzz and p. The table gets the columns
 CP_COLUMNS (γ, Θ, q_N, q_T, k, Φ̂/Φ_iso).
 
 ``--perturb-amplitude A``: at each creep stop, after the equilibration, N kicks of random
