@@ -51,6 +51,7 @@ def test_spec_checks():
         assert full["strain_probes"]["alphas"] == [float(a) for a in range(110, 161, 5)]
 
 
+@pytest.mark.slow     # measured 20 s CPU (45 s wall at load 10): assembly, path, probes, Dask
 def test_tiny_chain(tmp_path):
     spec = check_spec(_spec())
     summ = run_study(spec, tmp_path, workers=1, progress=False)
