@@ -28,9 +28,11 @@ The spec (TOML; every key optional unless marked; SI units)::
     [assembly]                    # extra options of protocols.assemble.assemble:
     damping = 0.5                 # damping, friction, assembly_friction, polydispersity,
                                   # diameter, gas_fraction, dilation, agitation,
-                                  # agitation_time, reduced_pressure, bridge_volume
+                                  # agitation_time, reduced_pressure, bridge_volume,
+                                  # young, poisson, density (the grains' material)
 
     [triaxial]                    # one test per assembled state, σ3 = its pressure
+    constant_pressure = false     # true: p = tr σ/3 held at the pressure instead of σ3
     axial_strain = 0.01           # required in the section
     inertial_number = 1e-4
     row_strain = 1e-4
@@ -63,6 +65,11 @@ The spec (TOML; every key optional unless marked; SI units)::
     relative_amplitude = 1e-3     # |dσ| / p
     fit_max = 3.0                 # coordination fit k(γ/Θ0) over 0 <= γ/Θ0 <= fit_max
     g_max = 3.0                   # model searched for W2 = 0 up to γ/Θ0 = g_max
+
+    [strain_probes]               # [LaRagione2024] as the paper made it (protocols.study_lara):
+    alphas = [110, 115, 120]      # strain probes (degrees, Rendulic plane; default 110-160
+    rho = 1e-6                    # by 5) at every creep stop of [triaxial] with
+                                  # constant_pressure = true, static stress probes beside them
 
 The [fluctuation] section (needs [triaxial] with ``stops``) adds, per assembled state, a
 ``fluctuation`` task: static stress probes (:mod:`probes.stress_probes`) of every creep-stop
@@ -149,9 +156,12 @@ STUDY_KEYS = {"name": str, "recipes": list, "grains": int, "pressures": list,
 ASSEMBLY_KEYS = {"damping": float, "friction": float, "assembly_friction": float,
                  "polydispersity": float, "diameter": float, "gas_fraction": float,
                  "dilation": float, "agitation": float, "agitation_time": float,
-                 "reduced_pressure": float, "bridge_volume": float}
+                 "reduced_pressure": float, "bridge_volume": float,
+                 # the grains' material (Pa, -, kg/m^3; default glass): [LaRagione2024]
+                 "young": float, "poisson": float, "density": float}
 TRIAXIAL_KEYS = {"axial_strain": float, "inertial_number": float, "row_strain": float,
-                 "max_steps": int, "tolerances": (str, dict), "stops": list}
+                 "max_steps": int, "tolerances": (str, dict), "stops": list,
+                 "constant_pressure": bool}
 CYCLE_KEYS = {"factor": float, "unload": bool, "inertial_number": float, "max_steps": int,
               "tolerances": (str, dict)}
 ISOTROPIC_KEYS = dict(CYCLE_KEYS, max_pressure=float)
@@ -159,11 +169,13 @@ OEDOMETRIC_KEYS = dict(CYCLE_KEYS, max_axial_stress=float)
 MODULI_KEYS = {"geometric": bool, "tangential": str, "levels": bool}
 PROBES_KEYS = {"directions": int, "relative_amplitude": float, "axis": int,
                "tangential": str}
+from .study_lara import KEYS as STRAIN_PROBES_KEYS  # noqa: E402 ([strain_probes])
 FLUCTUATION_KEYS = {"directions": int, "relative_amplitude": float, "tangential": str,
                     "fit_max": float, "g_max": float}
 SECTIONS = {"study": STUDY_KEYS, "assembly": ASSEMBLY_KEYS, "triaxial": TRIAXIAL_KEYS,
             "isotropic": ISOTROPIC_KEYS, "oedometric": OEDOMETRIC_KEYS,
-            "moduli": MODULI_KEYS, "probes": PROBES_KEYS, "fluctuation": FLUCTUATION_KEYS}
+            "moduli": MODULI_KEYS, "probes": PROBES_KEYS, "fluctuation": FLUCTUATION_KEYS,
+            "strain_probes": STRAIN_PROBES_KEYS}
 REQUIRED = {"study": ("recipes", "grains", "pressures", "seeds"),
             "triaxial": ("axial_strain",), "isotropic": ("max_pressure",),
             "oedometric": ("max_axial_stress",)}
@@ -200,6 +212,8 @@ def check_spec(raw: dict, where: str = "spec") -> dict:
         _check_triaxial(spec["triaxial"], where)
     if "fluctuation" in spec:
         _check_fluctuation(spec, where)
+    from .study_lara import check_spec as check_strain_probes
+    check_strain_probes(spec, where, ProtocolError)
     return spec
 
 
@@ -398,11 +412,16 @@ def build_tasks(spec: dict) -> list[Task]:
                               tolerances=t["tolerances"], max_steps=t["max_steps"])
                     if t["stops"]:             # (absent: the keys of earlier studies hold)
                         tp["stops"] = list(t["stops"])
+                    if t.get("constant_pressure"):     # (idem)
+                        tp["constant_pressure"] = True
                     tx = Task(f"triaxial[{tag}]", "triaxial", tp,
                               {"state": (asm.name, "state.h5")}, **grp)
                     tasks.append(tx)
                     if "fluctuation" in spec:
                         tasks += fluctuation_tasks(spec, tag, grp, asm, tx)
+                    if "strain_probes" in spec:
+                        from .study_lara import tasks as strain_probe_tasks
+                        tasks += strain_probe_tasks(spec, tag, grp, asm, tx, Task)
                 for path, hi in (("isotropic", "max_pressure"),
                                  ("oedometric", "max_axial_stress")):
                     if path not in spec:
@@ -483,6 +502,8 @@ def run_study(spec: dict, out, workers: int | None = None, scheduler: str | None
     if todo:
         run.run(workers, scheduler, progress)
     write_outputs(out, spec, tasks, results, run.failures, spec_text)
+    from .study_lara import write_outputs as write_strain_probes
+    write_strain_probes(out, spec, tasks, results)
     failures = run.failures
     summary = dict(tasks=len(tasks), cached=cached, computed=sorted(run.computed),
                    by_other_run=sorted(run.reused),
