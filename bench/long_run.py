@@ -133,8 +133,8 @@ def run(state_path=DEFAULT_STATE, steps: int = 1_000_000, seed: int = 0,
     done = 0
     bar = None
     if progress:
-        from tqdm.auto import tqdm
-        bar = tqdm(total=steps, unit="step", mininterval=1.0)
+        from openmm_gran.reporters import progress_bar
+        bar = progress_bar(steps, desc="long run", mininterval=1.0)
     for stop in stops:
         sim.run(stop - done)
         if bar is not None:
@@ -157,6 +157,17 @@ def run(state_path=DEFAULT_STATE, steps: int = 1_000_000, seed: int = 0,
     wall = time.perf_counter() - t0
     if bar is not None:
         bar.close()
+    summary = _summary(series, check_rows, steps, s, sim, e0, wall)
+    return dict(summary=summary, series=series, checks=check_rows,
+                parameters=dict(state=_shown(state_path), steps=steps, seed=seed,
+                                agitation=agitation, checks=checks, records=records,
+                                platform=platform, skin=sim.static.skin, threads=os.environ.get(
+                                    "OPENMM_GRAN_THREADS", "1"),
+                                machine=_platform.machine(), python=_platform.python_version()))
+
+
+def _summary(series: dict, check_rows: list, steps: int, s, sim, e0: float, wall: float) -> dict:
+    """The summary of a long run: energy error and drift, momentum, the contact checks."""
     err = np.array(series["relative_energy_error"])
     st = np.array(series["step"], float)
     half = len(err) // 2
@@ -180,12 +191,7 @@ def run(state_path=DEFAULT_STATE, steps: int = 1_000_000, seed: int = 0,
         contacts_min=int(min(series["contacts"])), contacts_max=int(max(series["contacts"])),
         rebuilds=int(sim.rebuilds), wall_seconds=wall, steps_per_second=steps / wall,
         platform=sim.platform)
-    return dict(summary=summary, series=series, checks=check_rows,
-                parameters=dict(state=_shown(state_path), steps=steps, seed=seed,
-                                agitation=agitation, checks=checks, records=records,
-                                platform=platform, skin=sim.static.skin, threads=os.environ.get(
-                                    "OPENMM_GRAN_THREADS", "1"),
-                                machine=_platform.machine(), python=_platform.python_version()))
+    return summary
 
 
 def _shown(path) -> str:

@@ -648,18 +648,43 @@ def lemke(M, q, d=None, max_pivots: int | None = None, refactor: int = 50,
     # scale invariance: the path is followed for q / max|q| (the tolerances are relative)
     qscale = float(np.abs(q).max())
     q = q / qscale
+    status, basis, x, pivots, ray = _lemke_path(M, q, d, tol, max_pivots, refactor)
+    if status == "ray":
+        return dict(z=None, w=None, pivots=pivots, status="ray", violation=float("inf"),
+                    ray_z=np.maximum(ray[m:2 * m], 0.0))
+    return _lemke_solution(M, q, qscale, basis, x, pivots)
 
-    def column(v):
-        if v < m:
-            c = np.zeros(m)
-            c[v] = 1.0
-            return c
-        if v < 2 * m:
-            return -M[:, v - m]
-        return -d
 
+def _lcp_column(M, d, v):
+    """The column of variable ``v`` in w - M z - d z0 = q: w_i = i, z_i = m + i, z0 = 2m."""
+    m = len(d)
+    if v < m:
+        c = np.zeros(m)
+        c[v] = 1.0
+        return c
+    if v < 2 * m:
+        return -M[:, v - m]
+    return -d
+
+
+def _pivot(x, Binv, a, r):
+    """Pivot on row ``r`` with the entering column ``a`` (= Binv times the column): the
+    basic values ``x`` in place, the basis inverse by a rank-1 update (BLAS dger), returned."""
     from scipy.linalg.blas import dger
 
+    piv = a[r]
+    x[r] /= piv
+    Binv[r] /= piv
+    a_ = a.copy()
+    a_[r] = 0.0
+    x -= a_ * x[r]
+    return dger(-1.0, a_, Binv[r].copy(), a=Binv, overwrite_a=True)
+
+
+def _lemke_path(M, q, d, tol, max_pivots, refactor):
+    """Lemke's path from z0 entering to z0 leaving ("solution") or a secondary ray ("ray"):
+    (status, basis, x, pivots, ray direction or None); see :func:`lemke`."""
+    m = len(q)
     Binv = np.asfortranarray(np.eye(m))     # Fortran order: in-place rank-1 updates (dger)
     basis = np.arange(m)            # variable per row: w_i = i, z_i = m + i, z0 = 2m
     x = q.copy()
@@ -668,48 +693,42 @@ def lemke(M, q, d=None, max_pivots: int | None = None, refactor: int = 50,
     a = -d.copy()
     r = _lexico_argmin(np.arange(m), x, Binv, -a, tol)
     pivots = 0
-    status = None
     while True:
-        piv = a[r]
-        x[r] /= piv
-        Binv[r] /= piv
-        a_ = a.copy()
-        a_[r] = 0.0
-        x -= a_ * x[r]
-        Binv = dger(-1.0, a_, Binv[r].copy(), a=Binv, overwrite_a=True)
+        Binv = _pivot(x, Binv, a, r)
         leaving = int(basis[r])
         basis[r] = entering
         pivots += 1
         if leaving == 2 * m:
-            status = "solution"
-            break
+            return "solution", basis, x, pivots, None
         if pivots >= max_pivots:
             raise SolveError(f"lemke: no termination in {max_pivots} pivots "
                              f"({m} complementarity pairs): round-off loop")
         if pivots % refactor == 0:
             # round-off check: the basic values against the basis columns (O(m^2)); the
             # inverse is recomputed (O(m^3)) only when they drift
-            B = np.stack([column(v) for v in basis], axis=1)
+            B = np.stack([_lcp_column(M, d, v) for v in basis], axis=1)
             if np.abs(B @ x - q).max() > 1e-12:
                 Binv = np.asfortranarray(np.linalg.inv(B))
                 x = Binv @ q
         entering = leaving + m if leaving < m else leaving - m
-        a = Binv @ column(entering)
+        a = Binv @ _lcp_column(M, d, entering)
         amax = np.abs(a).max()
         rows = np.flatnonzero(a > tol * max(amax, 1e-300))
         if len(rows) == 0:
-            status = "ray"
             # the ray: the entering variable grows, the basic ones change by -a per unit
             ray = np.zeros(2 * m + 1)
             ray[entering] = 1.0
             ray[basis] -= a
-            break
+            return "ray", basis, x, pivots, ray
         # basic values round-off negative count as 0 in the ratio test
         x = np.maximum(x, 0.0)
         r = _lexico_argmin(rows, x, Binv, a, tol)
-    if status == "ray":
-        return dict(z=None, w=None, pivots=pivots, status="ray", violation=float("inf"),
-                    ray_z=np.maximum(ray[m:2 * m], 0.0))
+
+
+def _lemke_solution(M, q, qscale, basis, x, pivots) -> dict:
+    """The solution of the final complementary basis, polished by solving
+    M_SS z_S = -q_S on its sliding set S (basic values where that system is singular)."""
+    m = len(q)
     S = np.sort(basis[(basis >= m) & (basis < 2 * m)] - m)
     z = np.zeros(m)
     if len(S):
@@ -721,5 +740,5 @@ def lemke(M, q, d=None, max_pivots: int | None = None, refactor: int = 50,
                     z[v - m] = val
     w = q + M @ z
     viol = max(-z.min(), -w.min(), np.abs(z * w).max(), 0.0)
-    return dict(z=z * qscale, w=w * qscale, pivots=pivots, status=status,
+    return dict(z=z * qscale, w=w * qscale, pivots=pivots, status="solution",
                 violation=float(viol))

@@ -441,8 +441,17 @@ class OpenMMBackend(Backend):
 
     def _system(self, dyn: Dynamics, gate: int):
         """The System (grains, Om's, helpers; the two force groups) and its integrator."""
+        system = self._particles()
+        passes = self._passes(gate)
+        self._add_pair_forces(system, dyn, gate, passes)
+        it = self._integrator(passes)
+        self._apply_group = len(passes)
+        return system, it
+
+    def _particles(self):
+        """A System with the grains, their Om's and the helper particles."""
         st = self.static
-        n, npair, index = self.n, self.npair, self._index
+        n, npair = self.n, self.npair
         system = openmm.System()
         # fixed grains and their Om have mass 0: the integrator leaves them alone (OpenMM
         # skips massless particles in every per-DOF computation); forces on them are computed
@@ -454,6 +463,12 @@ class OpenMMBackend(Backend):
         for _ in range(n + len(self.ROLES) * npair + self._n_wall_helpers):
             system.addParticle(1.0)
 
+        return system
+
+    def _add_pair_forces(self, system, dyn: Dynamics, gate: int, passes) -> None:
+        """The umax bonds, the value passes (one force group each) and the walls' forces."""
+        st = self.static
+        npair, index = self.npair, self._index
         c = dyn.consts
         off = np.asarray(dyn.img, float).reshape(-1, 3) * self.L0
         bond_values = {"kh": c.hertz, "at": c.alpha_t, "ms": c.mstar, "ri": c.ri, "rj": c.rj,
@@ -461,7 +476,6 @@ class OpenMMBackend(Backend):
                        "cf": c.cap_force, "ca": c.cap_a, "cd": c.cap_rupture}
         globals_ = {"lx": 1.0, "ly": 1.0, "lz": 1.0, "mu": float(st.friction),
                     "zeta": float(st.damping_ratio), "gdt": float(st.dt)}
-        passes = self._passes(gate)
         fu = openmm.CustomCompoundBondForce(2, umax_expression(gate))
         for name in ("lx", "ly", "lz"):
             fu.addGlobalParameter(name, 1.0)
@@ -489,6 +503,10 @@ class OpenMMBackend(Backend):
             system.addForce(f)
         openmm_walls.add_forces(self, system, gate, apply_group=len(passes))
 
+
+    def _integrator(self, passes):
+        """The leapfrog CustomIntegrator: kick, cell, walls, drift, the passes' assignments."""
+        st = self.static
         it = openmm.CustomIntegrator(float(st.dt))
         for name in ("ex", "ey", "ez", "kc"):
             it.addGlobalVariable(name, 0.0)
@@ -521,8 +539,7 @@ class OpenMMBackend(Backend):
             w = "+".join(f"delta(role-{ROLE[r]})" for r in roles)
             it.addComputePerDof("x", f"select({w}, f{g}, x)")
         openmm_walls.add_assignment(self, it)
-        self._apply_group = len(passes)
-        return system, it
+        return it
 
     def _build(self, dyn: Dynamics) -> None:
         st = self.static
