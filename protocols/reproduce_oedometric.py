@@ -402,7 +402,7 @@ def figure(rows, spec, path):
                  "the samples; solid: loading, dashed: unloading; red: published values "
                  "([Roux-review] sect. 3-4)", fontsize=8)
     fig.tight_layout(rect=(0, 0, 1, 0.95))
-    fig.savefig(path, dpi=70)
+    fig.savefig(path, dpi=60)
     plt.close(fig)
 
 
