@@ -10,7 +10,11 @@ NAME is one of :data:`REPRODUCTIONS`:
   compression of states A and C at σ3 = 100 kPa (:mod:`protocols.reproduce_triaxial`);
 * ``ga-zstar`` -- [Roux-review] Fig. 14 and [Roux-lectures-1] ("G has anomalous
   scaling"): the reduced shear modulus g_a against z* (frictionless) and z** (frictional C,
-  D) (:mod:`protocols.reproduce_ga`).
+  D) (:mod:`protocols.reproduce_ga`);
+* ``isotropic-ABCD`` -- [Roux-review] sect. 3.1-3.2, Figs. 5, 6, 11, 12: isotropic
+  compression cycles of A, B, C, D, the force moments, P(f) of the frictionless A0, and
+  recipe D against Agnolin & Roux 2007, one change at a time
+  (:mod:`protocols.reproduce_isotropic`).
 
 The sizes are the specs ``reproductions/NAME-SIZE.toml`` (``tiny``: the chain test of the
 suite, seconds; ``small``: the reduced size that fits a 2-core machine; ``full``: the
@@ -44,7 +48,9 @@ from pathlib import Path
 
 from .reproduce_steps import SpecError, StepError  # noqa: F401 (SpecError: this module's API)
 
-REPRODUCTIONS = ("triaxial-AC", "ga-zstar")
+REPRODUCTIONS = ("triaxial-AC", "ga-zstar", "isotropic-ABCD")
+MODULES = {"triaxial-AC": ".reproduce_triaxial", "ga-zstar": ".reproduce_ga",
+           "isotropic-ABCD": ".reproduce_isotropic"}
 SIZES = ("tiny", "small", "full")
 SPEC_DIR = Path(__file__).resolve().parent.parent / "reproductions"
 EXIT_STEP_FAILED = 5
@@ -153,81 +159,106 @@ def markdown_rows(result: dict, labels: dict) -> str:
     return "\n".join(out)
 
 
-def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
-    prog = "python -m protocols.reproduce"
-    path = Path(args.spec) if args.spec else spec_path(args.name, args.size)
-    try:
-        spec = load_spec(path, args.name)
-    except SpecError as e:
-        print(f"{prog}: error: {e}", file=sys.stderr)
-        return 2
-    if args.seeds:
-        spec["reproduction"]["seeds"] = args.seeds
-    if args.name == "triaxial-AC":
-        from . import reproduce_triaxial as mod
-    else:
-        from . import reproduce_ga as mod
-    root = Path(args.out)
-    if root.exists() and not root.is_dir():
-        print(f"{prog}: error: --out {root} is not a directory", file=sys.stderr)
-        return 2
-    try:
-        steps = mod.plan(spec)
-    except SpecError as e:
-        print(f"{prog}: error: {path}: {e}", file=sys.stderr)
-        return 2
-    if args.list:
-        for s in steps:
-            print(s.display())
-        return 0
-    outdir = root / args.name
+def _module(name: str):
+    """The module of reproduction ``name`` (its ``plan``, ``analyse`` and ``LABELS``)."""
+    import importlib
+
+    return importlib.import_module(MODULES[name], __package__)
+
+
+PROG = "python -m protocols.reproduce"
+
+
+def _error(msg: str, rc: int = 2) -> int:
+    print(f"{PROG}: error: {msg}", file=sys.stderr)
+    return rc
+
+
+def _refuses_dir(outdir: Path, spec: dict, name: str, overwrite: bool) -> bool:
+    """Whether ``outdir`` holds another spec's results for ``name`` (and no --overwrite)."""
     marker = outdir / "spec.json"
-    if marker.exists() and not args.overwrite:
-        try:
-            old = json.loads(marker.read_text())
-        except (OSError, ValueError):
-            old = None
-        if not _same_but_seeds(old, spec):
-            print(f"{prog}: error: {outdir} holds results of another spec of {args.name}; "
-                  "use another --out or --overwrite", file=sys.stderr)
-            return 2
-    outdir.mkdir(parents=True, exist_ok=True)
-    marker.write_text(json.dumps(spec, indent=1))
-    t0 = time.perf_counter()
-    from .reproduce_steps import run_step
-    records = []
+    if not marker.exists() or overwrite:
+        return False
     try:
-        for s in steps:
-            if args.analyse_only:
-                rec = root / "steps" / f"{s.name}.json"
-                if rec.exists():
-                    records.append(dict(json.loads(rec.read_text()), cached=True))
-                continue
-            records.append(run_step(s, root, quiet=args.quiet))
-    except StepError as e:
-        print(f"{prog}: error: {e}", file=sys.stderr)
-        return EXIT_STEP_FAILED
-    except KeyboardInterrupt:
-        print(f"{prog}: interrupted; finished steps are kept (run the same command again)",
-              file=sys.stderr)
-        return 130
-    t_analysis = time.process_time()
-    result = mod.analyse(spec, root, outdir, pdf=args.pdf)
+        old = json.loads(marker.read_text())
+    except (OSError, ValueError):
+        old = None
+    return not _same_but_seeds(old, spec)
+
+
+def _run_steps(steps, root: Path, args) -> list:
+    """The records of ``steps`` (run, cached, or with --analyse-only the finished ones)."""
+    from .reproduce_steps import run_step
+
+    records = []
+    for s in steps:
+        if args.analyse_only:
+            rec = root / "steps" / f"{s.name}.json"
+            if rec.exists():
+                records.append(dict(json.loads(rec.read_text()), cached=True))
+            continue
+        records.append(run_step(s, root, quiet=args.quiet))
+    return records
+
+
+def _cost(records, steps, t0: float, t_analysis: float) -> dict:
     cost = dict(cpu_s_steps=round(sum(r["cpu_s"] for r in records), 1),
                 cpu_s_analysis=round(time.process_time() - t_analysis, 1),
                 wall_s_this_run=round(time.perf_counter() - t0, 1),
                 steps=len(records), steps_cached=sum(bool(r["cached"]) for r in records),
                 steps_planned=len(steps))
     cost["core_hours"] = round((cost["cpu_s_steps"] + cost["cpu_s_analysis"]) / 3600, 4)
+    return cost
+
+
+def _command(args, path: Path) -> str:
+    return " ".join([PROG, args.name, "--out", "DIR"]
+                    + ([f"--spec {path.name}"] if args.spec else [f"--size {args.size}"])
+                    + ([f"--seeds {','.join(map(str, args.seeds))}"] if args.seeds else [])
+                    + (["--analyse-only"] if args.analyse_only else []))
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    path = Path(args.spec) if args.spec else spec_path(args.name, args.size)
+    try:
+        spec = load_spec(path, args.name)
+    except SpecError as e:
+        return _error(str(e))
+    if args.seeds:
+        spec["reproduction"]["seeds"] = args.seeds
+    mod = _module(args.name)
+    root = Path(args.out)
+    if root.exists() and not root.is_dir():
+        return _error(f"--out {root} is not a directory")
+    try:
+        steps = mod.plan(spec)
+    except SpecError as e:
+        return _error(f"{path}: {e}")
+    if args.list:
+        for s in steps:
+            print(s.display())
+        return 0
+    outdir = root / args.name
+    if _refuses_dir(outdir, spec, args.name, args.overwrite):
+        return _error(f"{outdir} holds results of another spec of {args.name}; "
+                      "use another --out or --overwrite")
+    outdir.mkdir(parents=True, exist_ok=True)
+    (outdir / "spec.json").write_text(json.dumps(spec, indent=1))
+    t0 = time.perf_counter()
+    try:
+        records = _run_steps(steps, root, args)
+    except StepError as e:
+        return _error(str(e), EXIT_STEP_FAILED)
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted; finished steps are kept (run the same command again)",
+              file=sys.stderr)
+        return 130
+    t_analysis = time.process_time()
+    result = mod.analyse(spec, root, outdir, pdf=args.pdf)
+    cost = _cost(records, steps, t0, t_analysis)
     result.update(reproduction=args.name, spec_file=path.name, spec=spec, cost=cost,
-                  command=" ".join(["python -m protocols.reproduce", args.name,
-                                    "--out", "DIR"] + ([f"--spec {path.name}"] if args.spec
-                                                       else [f"--size {args.size}"])
-                                   + ([f"--seeds {','.join(map(str, args.seeds))}"]
-                                      if args.seeds else [])
-                                   + (["--analyse-only"] if args.analyse_only else [])),
-                  steps=records)
+                  command=_command(args, path), steps=records)
     (outdir / f"{args.name}.json").write_text(json.dumps(result, indent=1, default=float))
     if args.markdown:
         print(markdown_rows(result, mod.LABELS))
