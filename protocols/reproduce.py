@@ -14,7 +14,9 @@ NAME is one of :data:`REPRODUCTIONS`:
 * ``isotropic-ABCD`` -- [Roux-review] sect. 3.1-3.2, Figs. 5, 6, 11, 12: isotropic
   compression cycles of A, B, C, D, the force moments, P(f) of the frictionless A0, and
   recipe D against Agnolin & Roux 2007, one change at a time
-  (:mod:`protocols.reproduce_isotropic`).
+  (:mod:`protocols.reproduce_isotropic`);
+* ``disks-kappa`` -- [Roux-review] sect. 6, Figs. 26-29: disks at κ = 1e3, 1e4, 1e5, the
+  stress probes and the σ12 increments (:mod:`protocols.reproduce_disks`).
 
 The sizes are the specs ``reproductions/NAME-SIZE.toml`` (``tiny``: the chain test of the
 suite, seconds; ``small``: the reduced size that fits a 2-core machine; ``full``: the
@@ -48,9 +50,9 @@ from pathlib import Path
 
 from .reproduce_steps import SpecError, StepError  # noqa: F401 (SpecError: this module's API)
 
-REPRODUCTIONS = ("triaxial-AC", "ga-zstar", "isotropic-ABCD")
+REPRODUCTIONS = ("triaxial-AC", "ga-zstar", "isotropic-ABCD", "disks-kappa")
 MODULES = {"triaxial-AC": ".reproduce_triaxial", "ga-zstar": ".reproduce_ga",
-           "isotropic-ABCD": ".reproduce_isotropic"}
+           "isotropic-ABCD": ".reproduce_isotropic", "disks-kappa": ".reproduce_disks"}
 SIZES = ("tiny", "small", "full")
 SPEC_DIR = Path(__file__).resolve().parent.parent / "reproductions"
 EXIT_STEP_FAILED = 5
