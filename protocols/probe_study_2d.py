@@ -88,18 +88,11 @@ def investigation_points(state, zetas, *, inertial_number: float = 1e-4,
     Returns (table rows of protocols.triaxial.TABLE_COLUMNS, [(ζ, state), ...])."""
     from openmm_gran.cell import Loading
 
-    from .triaxial import SERVO_RELAXATION, _row, strain_rate_for
+    from .triaxial import _row, strain_rate_for
 
-    if int(state.dimension) != 2:
-        raise ProtocolError("the stress-probe study of [Roux-review] Sect. 6 is on disks: "
-                            "give a 2D state (protocols.assemble --dimension 2)")
-    zetas = [float(z) for z in zetas]
-    if not zetas or any(z <= 1 for z in zetas) or zetas != sorted(zetas):
-        raise ProtocolError(f"--zeta: increasing stress ratios sigma2/sigma1 > 1, got {zetas}")
+    zetas = _check_points(state, zetas)
     tol = tol or Tolerances()
     log = log or (lambda s: None)
-    import dataclasses
-
     sim = common.make_sim(state, platform, Loading.fixed(2))
     p = float(sim.pressure())
     if not p > 0:
@@ -109,63 +102,93 @@ def investigation_points(state, zetas, *, inertial_number: float = 1e-4,
     if not rep.ok:
         raise ProtocolError("the initial state does not equilibrate at its pressure")
     rate = strain_rate_for(state, p, inertial_number)
-
-    def biaxial(r):
-        return dataclasses.replace(Loading.biaxial(p, r, axis=1,
-                                                   max_inertial_number=10 * inertial_number),
-                                   relaxation=SERVO_RELAXATION)
-
     L0 = sim.lengths.copy()
     rows = [_row(sim, L0, 0)]
     points = []
-    sim.set_loading(biaxial(rate))
-    base = max(1, int(round(row_strain / (rate * sim.dt))))
-    block = min(base, 50)           # the first response is stiff: q/P ~ kappa eps
-    steps = 0
-    zeta_prev = 1.0
+    walk = dict(base=max(1, int(round(row_strain / (rate * sim.dt)))), steps=0, zeta_prev=1.0)
+    walk["block"] = min(walk["base"], 50)       # the first response is stiff: q/P ~ kappa eps
+    sim.set_loading(_biaxial_loading(p, rate, inertial_number))
     for z in zetas:
-        while True:
-            sim.run(block)
-            steps += block
-            rows.append(_row(sim, L0, 0))
-            s = np.diag(sim.stress())
-            zeta = s[1] / p          # the axial stress against its target z P
-            if zeta >= z:
-                break
-            # next block: at most half the steps a linear extrapolation needs to reach z
-            # (so the point is approached within a small fraction of the last increment)
-            rise = (zeta - zeta_prev) / block
-            zeta_prev = zeta
-            need = (z - zeta) / rise if rise > 0 else math.inf
-            block = int(max(20, min(base, 0.5 * need)))
-            if steps > max_steps:
-                raise ProtocolError(f"σ2/σ1 = {s[1] / s[0]:.3f} after {steps} steps: "
-                                    f"ζ = {z} not reached (peak below it?)")
-            if progress:
-                print(f"\rbiaxial: ε_a = {rows[-1][0]:.5f}, ζ = {s[1] / s[0]:.4f}",
-                      end="", file=sys.stderr)
-        s2 = z * p                  # the investigation point: sigma1 = P, sigma2 = z P
-        sim.set_loading(Loading.mixed([("stress", p), ("stress", s2)], 1e-3))
-        rep, n = common.equilibrate(sim, tol, max_steps, progress=progress,
-                                    desc=f"point ζ={z:g}")
-        log(f"investigation point ζ = {z:g}: σ2/σ1 = {sim.stress()[1, 1] / sim.stress()[0, 0]:.4f}, "
-            f"{'equilibrium' if rep.ok else 'NOT equilibrated'} after {n} steps")
-        if not rep.ok:
-            raise ProtocolError(f"investigation point ζ = {z}: no equilibrium within "
-                                f"{max_steps} steps (the sample fails there?)")
-        # then to the criteria of the probes, so that a probe measures its own response and
-        # not the end of the creep (what is left of it is well below their increments)
-        rep = sim.equilibrate(max_steps, **PROBE_EQUILIBRIUM)
-        if not rep.ok:
-            raise ProtocolError(f"investigation point ζ = {z}: the probes' equilibrium "
-                                f"criteria {PROBE_EQUILIBRIUM} not met within {max_steps} "
-                                f"steps")
+        _load_to(sim, z, p, L0, rows, walk, max_steps, progress)
+        st = _equilibrate_point(sim, z, p, tol, max_steps, progress, log)
         rows.append(_row(sim, L0, 0, stop=1))
-        st = common.sim_state(sim)
-        st.extras["equilibrated"] = 1
         points.append((z, st))
-        sim.set_loading(biaxial(rate))
+        sim.set_loading(_biaxial_loading(p, rate, inertial_number))
     return rows, points
+
+
+def _check_points(state, zetas) -> list:
+    if int(state.dimension) != 2:
+        raise ProtocolError("the stress-probe study of [Roux-review] Sect. 6 is on disks: "
+                            "give a 2D state (protocols.assemble --dimension 2)")
+    zetas = [float(z) for z in zetas]
+    if not zetas or any(z <= 1 for z in zetas) or zetas != sorted(zetas):
+        raise ProtocolError(f"--zeta: increasing stress ratios sigma2/sigma1 > 1, got {zetas}")
+    return zetas
+
+
+def _biaxial_loading(p, rate, inertial_number):
+    import dataclasses
+
+    from openmm_gran.cell import Loading
+
+    from .triaxial import SERVO_RELAXATION
+
+    return dataclasses.replace(Loading.biaxial(p, rate, axis=1,
+                                               max_inertial_number=10 * inertial_number),
+                               relaxation=SERVO_RELAXATION)
+
+
+def _load_to(sim, z, p, L0, rows, walk, max_steps, progress):
+    """Compress axis 2 (the biaxial loading set on ``sim``) until σ2 >= z P, appending
+    table rows; ``walk`` carries the block length and step count from point to point."""
+    from .triaxial import _row
+
+    while True:
+        sim.run(walk["block"])
+        walk["steps"] += walk["block"]
+        rows.append(_row(sim, L0, 0))
+        s = np.diag(sim.stress())
+        zeta = s[1] / p          # the axial stress against its target z P
+        if zeta >= z:
+            return
+        # next block: at most half the steps a linear extrapolation needs to reach z
+        # (so the point is approached within a small fraction of the last increment)
+        rise = (zeta - walk["zeta_prev"]) / walk["block"]
+        walk["zeta_prev"] = zeta
+        need = (z - zeta) / rise if rise > 0 else math.inf
+        walk["block"] = int(max(20, min(walk["base"], 0.5 * need)))
+        if walk["steps"] > max_steps:
+            raise ProtocolError(f"σ2/σ1 = {s[1] / s[0]:.3f} after {walk['steps']} steps: "
+                                f"ζ = {z} not reached (peak below it?)")
+        if progress:
+            print(f"\rbiaxial: ε_a = {rows[-1][0]:.5f}, ζ = {s[1] / s[0]:.4f}",
+                  end="", file=sys.stderr)
+
+
+def _equilibrate_point(sim, z, p, tol, max_steps, progress, log):
+    """The investigation point σ1 = P, σ2 = z P: equilibrated with the full criteria
+    (creep), then to the probes' criteria; returns its state."""
+    from openmm_gran.cell import Loading
+
+    sim.set_loading(Loading.mixed([("stress", p), ("stress", z * p)], 1e-3))
+    rep, n = common.equilibrate(sim, tol, max_steps, progress=progress,
+                                desc=f"point ζ={z:g}")
+    log(f"investigation point ζ = {z:g}: σ2/σ1 = {sim.stress()[1, 1] / sim.stress()[0, 0]:.4f}, "
+        f"{'equilibrium' if rep.ok else 'NOT equilibrated'} after {n} steps")
+    if not rep.ok:
+        raise ProtocolError(f"investigation point ζ = {z}: no equilibrium within "
+                            f"{max_steps} steps (the sample fails there?)")
+    # then to the criteria of the probes, so that a probe measures its own response and
+    # not the end of the creep (what is left of it is well below their increments)
+    rep = sim.equilibrate(max_steps, **PROBE_EQUILIBRIUM)
+    if not rep.ok:
+        raise ProtocolError(f"investigation point ζ = {z}: the probes' equilibrium "
+                            f"criteria {PROBE_EQUILIBRIUM} not met within {max_steps} "
+                            f"steps")
+    st = common.sim_state(sim)
+    st.extras["equilibrated"] = 1
+    return st
 
 
 # ------------------------------------------------------------------ probes
@@ -413,6 +436,13 @@ def figures(res: dict, out: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    _fig26(res, out, plt)
+    _fig27(res, out, plt)
+    _fig28(res, out, plt)
+    _fig29(res, out, plt)
+
+
+def _fig26(res, out, plt):
     from .triaxial import TABLE_COLUMNS
 
     t = np.asarray(res["biaxial"], float)
@@ -430,6 +460,9 @@ def figures(res: dict, out: Path) -> None:
     fig.savefig(out / "fig26_biaxial.png", dpi=110)
     plt.close(fig)
 
+
+def _fig27(res, out, plt):
+    pts = res["points"]
     pr = res["probes"]
     amps = sorted({r["amplitude"] for r in pr})
     fig, axs = plt.subplots(len(pts), 2, figsize=(8, 3.8 * len(pts)), squeeze=False)
@@ -452,6 +485,10 @@ def figures(res: dict, out: Path) -> None:
     fig.savefig(out / "fig27_increments.png", dpi=110)
     plt.close(fig)
 
+
+def _fig28(res, out, plt):
+    pts, pr = res["points"], res["probes"]
+    amps = sorted({r["amplitude"] for r in pr})
     fig, axs = plt.subplots(1, len(pts), figsize=(4.2 * len(pts), 4), squeeze=False)
     for ip, p in enumerate(pts):
         a0 = amps[-1]
@@ -473,6 +510,9 @@ def figures(res: dict, out: Path) -> None:
     fig.savefig(out / "fig28_decomposition.png", dpi=110)
     plt.close(fig)
 
+
+def _fig29(res, out, plt):
+    pts, pr = res["points"], res["probes"]
     fig, ax = plt.subplots(figsize=(5, 4))
     for p in pts:
         rr = [r for r in pr if r["zeta"] == p["zeta"] and math.isfinite(r["xi_dot_dsigma"])]
