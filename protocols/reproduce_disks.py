@@ -216,7 +216,7 @@ def figure(spec, root, rows, path):
             v = x["static"][kind]
             ax[2].semilogy([x["kappa"] * (1 + 0.1 * (x["zeta"] - 1.5))] * len(v),
                            np.maximum(v, 1e-6), mk, ms=4, mfc="none" if j else None,
-                           color=f"C{j + 3}", label=(f"±σ12 probes" if kind == "shear" else
+                           color=f"C{j + 3}", label=("±σ12 probes" if kind == "shear" else
                                                      "unloading probes") if x is rows[0] else None)
     ax[2].axhline(PLASTIC_TOL, color="k", ls=":", label="plastic threshold (5 %)")
     ax[2].set(xscale="log", xlabel="κ (–), points ζ = 1.2 left of 1.8",

@@ -309,116 +309,124 @@ def analyse(spec: dict, root: Path, outdir: Path, pdf: bool = False) -> dict:
     main, reg, ser = spec["main"], spec.get("regime1", {}), spec.get("series")
     curves, q, per = {}, {}, {}
     for recipe in main.get("recipes", ["A", "C"]):
-        pub = PUBLISHED[recipe]
-        ms, ext, ratios, over_e, init_e = [], [], [], [], []
-        for seed in r["seeds"]:
-            tag = f"{_tag(recipe, s3, seed)}-N{N}"
-            if (runs / f"main-{tag}.csv").exists():
-                t = read_table(runs / f"main-{tag}.csv")
-                curves.setdefault(("main", recipe), []).append(t)
-                ms.append(measure_main(t))
-            if recipe in reg and (runs / f"frozen-{tag}.csv").exists():
-                full = read_table(runs / f"full-{tag}.csv")
-                frozen = read_table(runs / f"frozen-{tag}.csv")
-                curves.setdefault(("full", recipe), []).append(full)
-                curves.setdefault(("frozen", recipe), []).append(frozen)
-                ext.append(regime1_extent(full, frozen) + regime1_extent(full, frozen, 0.01))
-            if reg.get(recipe, {}).get("reversals") and (runs / f"reversals-{tag}.csv").exists():
-                rv = read_table(runs / f"reversals-{tag}.csv")
-                curves.setdefault(("reversals", recipe), []).append(rv)
-                sl = reversal_slopes(rv)
-                ratios.extend(sl["ratio"])
-                e_pred = elastic_slope(root / "states" / f"{tag}.h5", s3)
-                over_e.extend(u / e_pred for u in sl["unloading"])
-                init_e.append(sl["initial"] / e_pred)
-        per[recipe] = ms
-        st = _stats([m["eps_q1"] for m in ms])
-        q[f"eps_q1_{recipe}"] = dict(**st, published=pub["eps_q1"],
-                                     verdict=_strain_verdict(st["mean"], pub["eps_q1"]))
-        pk = _stats([m["peak"] for m in ms])
-        reached = bool(ms) and all(m["peak_reached"] for m in ms)
-        q[f"peak_{recipe}"] = dict(
-            **pk, published=pub["peak"], peak_strain=_stats([m["peak_strain"] for m in ms]),
-            peak_reached=reached,
-            verdict=(_verdict(pk["mean"], pub["peak"], absolute=TOL["peak_abs"]) if reached
-                     else "not reached (maximum on the last rows)" if ms else "not run"))
-        if ext:
-            se, sq = _stats([e[0] for e in ext]), _stats([e[1] for e in ext])
-            q[f"regime1_strain_{recipe}"] = dict(
-                **se, published=pub["regime1"][0],
-                verdict=_strain_verdict(se["mean"], pub["regime1"][0]))
-            q[f"regime1_q_{recipe}"] = dict(
-                **sq, published=pub["regime1"][1],
-                verdict=_verdict(sq["mean"], pub["regime1"][1], rel=0.5))
-            # supplementary (not a verdict): the same with a 1 % departure
-            q[f"regime1_strain_1pct_{recipe}"] = dict(
-                **_stats([e[2] for e in ext]), published=pub["regime1"][0],
-                verdict="supplementary")
-            q[f"regime1_q_1pct_{recipe}"] = dict(
-                **_stats([e[3] for e in ext]), published=pub["regime1"][1],
-                verdict="supplementary")
-        if ratios:
-            sr = _stats(ratios)
-            q[f"unloading_slope_ratio_{recipe}"] = dict(
-                **sr, published=1.0, verdict=_verdict(sr["mean"], 1.0, rel=TOL["slope_rel"]),
-                note=f"N counts unloading branches, over {len(ext)} samples")
-            q[f"unloading_slope_over_E_{recipe}"] = dict(
-                **_stats(over_e), published=1.0, verdict="supplementary",
-                note=f"N counts unloading branches, over {len(ext)} samples")
-            q[f"initial_slope_over_E_{recipe}"] = dict(
-                **_stats(init_e), published=1.0, verdict="supplementary")
+        m = _recipe_runs(recipe, r["seeds"], s3, N, runs, root, reg, curves)
+        per[recipe] = m["main"]
+        _recipe_quantities(q, recipe, m)
     if ser:
         for recipe in ("A", "C"):
-            g = ser.get(recipe)
-            if not g:
-                continue
-            seeds = ser.get("seeds", r["seeds"][:1])
-            pressures = sorted(set(g["pressures"]) | {s3})
-            by_p = {}
-            for p in pressures:
-                vals = []
-                for seed in seeds:
-                    name = (f"series-{_tag(recipe, p, seed)}-N{N}" if p != s3
-                            else f"main-{_tag(recipe, p, seed)}-N{N}")
-                    path = runs / f"{name}.csv"
-                    if not path.exists():
-                        continue
-                    t = read_table(path)
-                    curves.setdefault(("series", recipe, p), []).append(t)
-                    f = (p / P0) ** (2 / 3) if g.get("scale_strains") else 1.0
-                    if recipe == "A":
-                        vals.append((first_crossing(t["eps_axial"] / f, t["q_over_sigma3"], 0.5),
-                                     first_crossing(t["eps_axial"] / f, t["q_over_sigma3"], 1.0)))
-                    else:
-                        end = g["axial_strain"]
-                        k = np.flatnonzero(t["eps_axial"] <= end + 1e-12)
-                        vals.append((first_crossing(t["eps_axial"], t["q_over_sigma3"], 1.0),
-                                     float(t["q_over_sigma3"][k[-1]])))
-                by_p[p] = vals
-            if recipe == "A":
-                for j, lev in ((0, "0.5"), (1, "1")):
-                    m = {p: _stats([v[j] for v in vals]) for p, vals in by_p.items() if vals}
-                    means = [x["mean"] for x in m.values() if np.isfinite(x["mean"])]
-                    spread = max(means) / min(means) if len(means) > 1 else math.nan
-                    q[f"collapse_A_q{lev}"] = dict(
-                        per_pressure={f"{p:g}": x for p, x in m.items()}, spread=spread,
-                        mean=spread, std=math.nan, n=len(means), published=1.0,
-                        verdict=("agrees" if np.isfinite(spread) and spread <= TOL["spread"]
-                                 else "disagrees" if np.isfinite(spread) else "not measured"))
-            else:
-                for j, what in ((0, "eps_q1"), (1, "q_end")):
-                    m = {p: _stats([v[j] for v in vals]) for p, vals in by_p.items() if vals}
-                    means = [x["mean"] for x in m.values() if np.isfinite(x["mean"])]
-                    spread = max(means) / min(means) if len(means) > 1 else math.nan
-                    q[f"kappa_C_{what}"] = dict(
-                        per_pressure={f"{p:g}": x for p, x in m.items()}, spread=spread,
-                        mean=spread, std=math.nan, n=len(means), published=1.0,
-                        verdict=("agrees" if np.isfinite(spread) and spread <= TOL["spread"]
-                                 else "disagrees" if np.isfinite(spread) else "not measured"))
+            if ser.get(recipe):
+                _series_quantities(q, recipe, ser, r, s3, N, runs, curves)
     figure(curves, q, spec, outdir / "triaxial-AC.png")
     if pdf:
         figure(curves, q, spec, outdir / "triaxial-AC.pdf")
     return dict(quantities=q, per_sample=per, tolerances=TOL)
+
+
+def _recipe_runs(recipe, seeds, s3, N, runs, root, reg, curves) -> dict:
+    """The measures of one recipe's runs (main tests, regime I, reversals) over the seeds;
+    the tables go into ``curves``."""
+    m = dict(main=[], ext=[], ratios=[], over_e=[], init_e=[])
+    for seed in seeds:
+        tag = f"{_tag(recipe, s3, seed)}-N{N}"
+        if (runs / f"main-{tag}.csv").exists():
+            t = read_table(runs / f"main-{tag}.csv")
+            curves.setdefault(("main", recipe), []).append(t)
+            m["main"].append(measure_main(t))
+        if recipe in reg and (runs / f"frozen-{tag}.csv").exists():
+            full = read_table(runs / f"full-{tag}.csv")
+            frozen = read_table(runs / f"frozen-{tag}.csv")
+            curves.setdefault(("full", recipe), []).append(full)
+            curves.setdefault(("frozen", recipe), []).append(frozen)
+            m["ext"].append(regime1_extent(full, frozen) + regime1_extent(full, frozen, 0.01))
+        if reg.get(recipe, {}).get("reversals") and (runs / f"reversals-{tag}.csv").exists():
+            rv = read_table(runs / f"reversals-{tag}.csv")
+            curves.setdefault(("reversals", recipe), []).append(rv)
+            sl = reversal_slopes(rv)
+            m["ratios"].extend(sl["ratio"])
+            e_pred = elastic_slope(root / "states" / f"{tag}.h5", s3)
+            m["over_e"].extend(u / e_pred for u in sl["unloading"])
+            m["init_e"].append(sl["initial"] / e_pred)
+    return m
+
+
+def _recipe_quantities(q, recipe, m) -> None:
+    pub, ms, ext = PUBLISHED[recipe], m["main"], m["ext"]
+    st = _stats([x["eps_q1"] for x in ms])
+    q[f"eps_q1_{recipe}"] = dict(**st, published=pub["eps_q1"],
+                                 verdict=_strain_verdict(st["mean"], pub["eps_q1"]))
+    pk = _stats([x["peak"] for x in ms])
+    reached = bool(ms) and all(x["peak_reached"] for x in ms)
+    q[f"peak_{recipe}"] = dict(
+        **pk, published=pub["peak"], peak_strain=_stats([x["peak_strain"] for x in ms]),
+        peak_reached=reached,
+        verdict=(_verdict(pk["mean"], pub["peak"], absolute=TOL["peak_abs"]) if reached
+                 else "not reached (maximum on the last rows)" if ms else "not run"))
+    if ext:
+        se, sq = _stats([e[0] for e in ext]), _stats([e[1] for e in ext])
+        q[f"regime1_strain_{recipe}"] = dict(
+            **se, published=pub["regime1"][0],
+            verdict=_strain_verdict(se["mean"], pub["regime1"][0]))
+        q[f"regime1_q_{recipe}"] = dict(
+            **sq, published=pub["regime1"][1],
+            verdict=_verdict(sq["mean"], pub["regime1"][1], rel=0.5))
+        # supplementary (not a verdict): the same with a 1 % departure
+        q[f"regime1_strain_1pct_{recipe}"] = dict(
+            **_stats([e[2] for e in ext]), published=pub["regime1"][0],
+            verdict="supplementary")
+        q[f"regime1_q_1pct_{recipe}"] = dict(
+            **_stats([e[3] for e in ext]), published=pub["regime1"][1],
+            verdict="supplementary")
+    if m["ratios"]:
+        sr = _stats(m["ratios"])
+        q[f"unloading_slope_ratio_{recipe}"] = dict(
+            **sr, published=1.0, verdict=_verdict(sr["mean"], 1.0, rel=TOL["slope_rel"]),
+            note=f"N counts unloading branches, over {len(ext)} samples")
+        q[f"unloading_slope_over_E_{recipe}"] = dict(
+            **_stats(m["over_e"]), published=1.0, verdict="supplementary",
+            note=f"N counts unloading branches, over {len(ext)} samples")
+        q[f"initial_slope_over_E_{recipe}"] = dict(
+            **_stats(m["init_e"]), published=1.0, verdict="supplementary")
+
+
+def _series_values(recipe, g, p, seeds, s3, N, runs, curves) -> list:
+    """(A: rescaled strains at q/σ3 = 0.5 and 1; C: strain at q/σ3 = 1, q/σ3 at the end)
+    of the series runs at pressure ``p``, one pair per seed."""
+    vals = []
+    for seed in seeds:
+        name = (f"series-{_tag(recipe, p, seed)}-N{N}" if p != s3
+                else f"main-{_tag(recipe, p, seed)}-N{N}")
+        path = runs / f"{name}.csv"
+        if not path.exists():
+            continue
+        t = read_table(path)
+        curves.setdefault(("series", recipe, p), []).append(t)
+        f = (p / P0) ** (2 / 3) if g.get("scale_strains") else 1.0
+        if recipe == "A":
+            vals.append((first_crossing(t["eps_axial"] / f, t["q_over_sigma3"], 0.5),
+                         first_crossing(t["eps_axial"] / f, t["q_over_sigma3"], 1.0)))
+        else:
+            k = np.flatnonzero(t["eps_axial"] <= g["axial_strain"] + 1e-12)
+            vals.append((first_crossing(t["eps_axial"], t["q_over_sigma3"], 1.0),
+                         float(t["q_over_sigma3"][k[-1]])))
+    return vals
+
+
+def _series_quantities(q, recipe, ser, r, s3, N, runs, curves) -> None:
+    g = ser[recipe]
+    seeds = ser.get("seeds", r["seeds"][:1])
+    pressures = sorted(set(g["pressures"]) | {s3})
+    by_p = {p: _series_values(recipe, g, p, seeds, s3, N, runs, curves) for p in pressures}
+    keys = ((0, "collapse_A_q0.5"), (1, "collapse_A_q1")) if recipe == "A" else \
+        ((0, "kappa_C_eps_q1"), (1, "kappa_C_q_end"))
+    for j, key in keys:
+        m = {p: _stats([v[j] for v in vals]) for p, vals in by_p.items() if vals}
+        means = [x["mean"] for x in m.values() if np.isfinite(x["mean"])]
+        spread = max(means) / min(means) if len(means) > 1 else math.nan
+        q[key] = dict(
+            per_pressure={f"{p:g}": x for p, x in m.items()}, spread=spread,
+            mean=spread, std=math.nan, n=len(means), published=1.0,
+            verdict=("agrees" if np.isfinite(spread) and spread <= TOL["spread"]
+                     else "disagrees" if np.isfinite(spread) else "not measured"))
 
 
 def _mean_curve(tables, key="q_over_sigma3"):
