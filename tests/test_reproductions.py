@@ -250,8 +250,7 @@ def test_every_written_path_is_a_declared_output():
     or --table in a planned command is among the step's outputs."""
     for name in reproduce.REPRODUCTIONS:
         spec = reproduce.load_spec(reproduce.spec_path(name, "small"), name)
-        mod = rt if name == "triaxial-AC" else __import__("protocols.reproduce_ga",
-                                                          fromlist=["plan"])
+        mod = reproduce._module(name)
         for s in mod.plan(spec):
             written = [s.args[i + 1] for i, a in enumerate(s.args) if a in ("--out", "--table")]
             assert written and set(written) <= set(s.outputs), (s.name, written, s.outputs)
