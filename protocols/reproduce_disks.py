@@ -30,9 +30,9 @@ from .reproduce_steps import SpecError, Step
 NAME = "disks-kappa"
 PLASTIC_TOL = 0.05
 LABELS = {
-    "xi_angle": ("ζ = 1.8: angle between the fitted ξ and ⊥(σ1, σ2), per κ",
+    "xi_angle": ("last investigation point (ζ = 1.8): angle of the fitted ξ to ⊥(σ1, σ2), degrees",
                  "≈ 0 ('in good approximation … orthogonal', [Roux-review] sect. 6, Fig. 29)"),
-    "EP": ("ζ = 1.8: E^P/σ1 per κ (suppl.)", "– (Fig. 29a slopes)"),
+    "EP": ("last investigation point: E^P/σ1 (suppl.)", "– (Fig. 29a slopes)"),
     "shear_plastic": ("σ12 probes (static, ±a σ1) with plastic strain, fraction", "1: 'always cause plastic strains' (sect. 6, end)"),
     "unloading_plastic": ("unloading probes −(σ1, σ2) with plastic strain, fraction (control)", "0 (elastic unloading, sect. 6)"),
     "eps_zeta": ("ε_a at the investigation points, per κ (suppl.)", "type I strains ∝ 1/κ (sect. 5; Fig. 26)"),
@@ -136,7 +136,8 @@ def collect(spec, root):
             res = json.loads((sdir / "study.json").read_text())
             for pt in res["points"]:
                 st = static_probes(sdir / f"point-{pt['zeta']:g}.h5", amps)
-                rows.append(dict(kappa=float(k), seed=seed, tag=tag, **pt, static=st))
+                rows.append(dict(pt, kappa_measured=pt["kappa"], kappa=float(k), seed=seed,
+                                 tag=tag, static=st))
     return rows
 
 
@@ -160,11 +161,16 @@ def quantities(rows, zeta_hi):
                    per_kappa=_per_kappa(ep, "ep", zeta_hi), verdict="supplementary")
     sh = [v > PLASTIC_TOL for x in rows for v in x["static"]["shear"]]
     un = [v > PLASTIC_TOL for x in rows for v in x["static"]["unloading"]]
-    q["shear_plastic"] = _verdict(dict(_stats([float(np.mean(sh))]), probes=len(sh),
-                                       note=f"{sum(sh)} of {len(sh)} probes"), "shear_plastic")
-    q["unloading_plastic"] = _verdict(dict(_stats([float(np.mean(un))]), probes=len(un),
-                                           note=f"{sum(un)} of {len(un)} probes"),
-                                      "unloading_plastic")
+    cand = sum(x["static"]["sliding_candidates"] for x in rows)
+    note = (f"; {cand} contacts at the Coulomb limit over the {len(rows)} states" if cand else
+            "; no contact at the Coulomb limit in any state: the static rate probes are "
+            "elastic by construction")
+    for key, flags in (("shear_plastic", sh), ("unloading_plastic", un)):
+        q[key] = _verdict(dict(_stats([float(np.mean(flags))]), probes=len(flags),
+                               candidates=cand, note=f"{sum(flags)} of {len(flags)} probes"
+                               + note), key)
+        if not cand:
+            q[key]["verdict"] = "not measurable (static probes, no sliding candidates)"
     q["eps_zeta"] = dict(_stats([x["eps_axial"] for x in rows]), verdict="supplementary",
                          per_kappa_zeta={f"{x['kappa']:g}, ζ={x['zeta']:g}, s{x['seed']}":
                                          x["eps_axial"] for x in rows})

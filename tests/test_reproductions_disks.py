@@ -115,3 +115,10 @@ def test_chain_at_tiny_size(tmp_path):
     res = json.loads((tmp_path / rd.NAME / f"{rd.NAME}.json").read_text())
     assert {"xi_angle", "shear_plastic", "unloading_plastic"} <= set(res["quantities"])
     assert (tmp_path / rd.NAME / f"{rd.NAME}.png").stat().st_size < 150_000
+
+
+def test_static_probes_without_candidates_are_not_a_verdict():
+    rows = [_pt(1e3, 1.8, 4.0, [0.0, 0.0], [0.0])]
+    rows[0]["static"]["sliding_candidates"] = 0
+    q = rd.quantities(rows, 1.8)
+    assert q["shear_plastic"]["verdict"].startswith("not measurable")
