@@ -48,8 +48,8 @@ LABELS = {
     "zstar_change_C": ("C: z* back at P0 − initial z*", "small (Fig. 6 left)"),
     "zstar_change_D": ("D: z* back at P0 − initial z*", "small (Fig. 6 left)"),
     "zstar_gap_AC": ("z*_A − z*_C after the cycle", "> 0: the A–C gap survives (Fig. 6 left)"),
-    "B_phi": ("state B: Φ at 10 kPa", "≈ 0.625–0.628 ([Roux-review] sect. 3.1, 3.2)"),
-    "B_z": ("state B: z at 10 kPa", "≈ 5.8 (sect. 3.1; z*_B ≃ 5.8 in sect. 3.2)"),
+    "B_phi": ("state B: Φ as assembled (10 kPa)", "≈ 0.625–0.628 ([Roux-review] sect. 3.1, 3.2)"),
+    "B_z": ("state B: z as assembled (10 kPa)", "≈ 5.8 (sect. 3.1; z*_B ≃ 5.8 in sect. 3.2)"),
     "slope_B_A": ("A: d ln B / d ln P, loading branch", "≈ 1/3 (Eq. 22, Fig. 11 left)"),
     "slope_G_A": ("A: d ln G / d ln P, loading branch (suppl.)", "≥ 1/3 (Fig. 11 right)"),
     "slope_B_C": ("C: d ln B / d ln P, loading branch (suppl.)", "> 1/3 for poorly coordinated (Fig. 11)"),
@@ -61,8 +61,8 @@ LABELS = {
     "Z2": ("Z(2), frictional states", "1.45–1.65 (sect. 3.2)"),
     "Zt53": ("Z̃(5/3), frictional states", "1.1–1.4 (sect. 3.2)"),
     "pf_narrowing": ("A0: Z(2) − 1 (variance of f/⟨f⟩) at P_max over that at P0", "< 1: P(f) narrows with pressure"),
-    "D_phi": ("recipe D: Φ at 10 kPa (500 grains)", "≃ 0.593 ([AgnolinRoux2007], abstract)"),
-    "D_zstar": ("recipe D: z* at 10 kPa (500 grains)", "≃ 4.5 ([AgnolinRoux2007], abstract)"),
+    "D_phi": ("recipe D: Φ, [d_causes] defaults (small: 500 grains, 10 kPa)", "≃ 0.593 ([AgnolinRoux2007], abstract)"),
+    "D_zstar": ("recipe D: z*, [d_causes] defaults", "≃ 4.5 ([AgnolinRoux2007], abstract)"),
     "D_dphi_damping": ("D: Φ change with the damping ratio 0.98 (default 0.5), same seeds",
                        "– (diagnostic)"),
     "D_dphi_criteria": ("D: Φ change with criteria 10× stricter (kinetic 100×)", "– (diagnostic)"),
@@ -293,9 +293,10 @@ def cycle_quantities(rows, pmax):
             continue
         full = {s: p for s, p in paths.items() if p[-1]["branch"] == "down"}
         top = [max(p, key=lambda x: x["pressure"])["phi"] - p[0]["phi"] for p in paths.values()]
-        q[f"phi_rise_{rec}"] = _verdict(
-            _stats(top), "phi_rise",
-            f"to {pmax / 1e6:g} MPa, not the published 100 MPa: not comparable" if short else "")
+        q[f"phi_rise_{rec}"] = _verdict(_stats(top), "phi_rise")
+        if short:
+            q[f"phi_rise_{rec}"]["verdict"] = (f"not comparable (the cycle stops at "
+                                               f"{pmax / 1e6:g} MPa, published: to 100 MPa)")
         q[f"phi_irrev_{rec}"] = _verdict(_stats([p[-1]["phi"] - p[0]["phi"]
                                                  for p in full.values()]), "phi_irrev")
         rule = "zstar_change_high" if rec in "AB" else "zstar_change_low"
