@@ -352,8 +352,13 @@ def _moduli_quantities(q, rows):
                                  note=f"N counts states (A, B, every level), over "
                                       f"{len({x['seed'] for x in hi})} samples"), "voigt_B")
     q["reuss_B"] = _verdict(dict(_stats([x["BR"] / x["B"] for x in fr]),
-                                 note="N counts states (every level)",
-                                 largest=float(max(x["BR"] / x["B"] for x in fr))), "reuss_B")
+                                 note="N counts states (every level)"), "reuss_B")
+    for key in ("voigt_B", "reuss_B"):          # "every state": the verdict on the extremes
+        v, (lo, hi) = q[key]["values"], RULES[key]
+        if v:
+            q[key].update(smallest=min(v), largest=max(v))
+            q[key]["verdict"] = "agrees" if lo <= min(v) and max(v) <= hi else "disagrees"
+            q[key]["note"] += f"; from {min(v):.3g} to {max(v):.3g}"
     for key in ("Z13", "Z2", "Zt53"):
         q[key] = _verdict(dict(_stats([x[key] for x in fr]),
                                note="N counts states (A-D, every level)"), key)

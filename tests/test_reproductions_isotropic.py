@@ -60,6 +60,9 @@ def test_cycle_quantities_of_constructed_paths():
     assert q["reuss_B"]["mean"] == pytest.approx(0.9)
     # a cycle that stops at 10 MPa is not compared with the published rise to 100 MPa
     assert "not comparable" in ri.cycle_quantities(rows, 1e7)["phi_rise_A"]["verdict"]
+    # every state counts for Voigt and Reuss: one Reuss estimate above B disagrees
+    one = [dict(x, BR=1.05 * x["B"]) if k == 3 else x for k, x in enumerate(rows)]
+    assert ri.cycle_quantities(one, 1e8)["reuss_B"]["verdict"] == "disagrees"
     # z* rising on A's cycle disagrees
     up = [dict(x, z_star=x["z_star"] + (1.0 if x["order"] == 6 else 0)) for x in rows]
     assert ri.cycle_quantities(up, 1e8)["zstar_change_A"]["verdict"] == "disagrees"
