@@ -1,7 +1,7 @@
 """Reproduction ``isotropic-ABCD``: isotropic compression cycles of states A, B, C, D
 ([Roux-review] sect. 3.1-3.2, Figs. 5, 6, 11, 12; the moments of the normal forces, Eq. 12
 and the text of sect. 3.2), the distribution of normal forces P(f) of the frictionless A0,
-and recipe D against Agnolin & Roux 2007 ([AgnolinRoux2007], arXiv 0705.3194: "with
+and recipe D against Agnolin & Roux 2007 ([Agnolin-Roux2007], arXiv 0705.3194: "with
 μ = 0.3 packings stabilize in a loose state with Φ ≃ 0.593 and z* ≃ 4.5"). Run by
 ``python -m protocols.reproduce isotropic-ABCD`` (:mod:`protocols.reproduce`).
 
@@ -61,8 +61,8 @@ LABELS = {
     "Z2": ("Z(2), frictional states", "1.45–1.65 (sect. 3.2)"),
     "Zt53": ("Z̃(5/3), frictional states", "1.1–1.4 (sect. 3.2)"),
     "pf_narrowing": ("A0: Z(2) − 1 (variance of f/⟨f⟩) at P_max over that at P0", "< 1: P(f) narrows with pressure"),
-    "D_phi": ("recipe D: Φ, [d_causes] defaults (small: 500 grains, 10 kPa)", "≃ 0.593 ([AgnolinRoux2007], abstract)"),
-    "D_zstar": ("recipe D: z*, [d_causes] defaults", "≃ 4.5 ([AgnolinRoux2007], abstract)"),
+    "D_phi": ("recipe D: Φ, [d_causes] defaults (small: 500 grains, 10 kPa)", "≃ 0.593 ([Agnolin-Roux2007], abstract)"),
+    "D_zstar": ("recipe D: z*, [d_causes] defaults", "≃ 4.5 ([Agnolin-Roux2007], abstract)"),
     "D_dphi_damping": ("D: Φ change with the damping ratio 0.98 (default 0.5), same seeds",
                        "– (diagnostic)"),
     "D_dphi_criteria": ("D: Φ change with criteria 10× stricter (kinetic 100×)", "– (diagnostic)"),
