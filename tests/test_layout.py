@@ -107,18 +107,7 @@ def test_one_place_builds_a_progress_bar():
 # ------------------------------------------------------------------ function lengths
 #: the functions over 80 lines still allowed, each owned by another piece of work; the list
 #: only shrinks (an entry that is no longer long fails test_long_function_allow_list_shrinks)
-LONG_ALLOWED = (
-    "probes/modes.py::lowest_modes",
-    "probes/stress_probes.py::main",
-    "probes/stress_probes.py::dynamic_campaign",
-    "probes/solvers.py::lemke",
-    "openmm_gran/backends/openmm_backend.py::OpenMMBackend._system",
-    "protocols/reproduce*.py::*",
-    "protocols/probe_study_2d.py::*",
-    "openmm_gran/bench.py::main",
-    "protocols/assemble.py::build_parser",
-    "bench/long_run.py::run",
-)
+LONG_ALLOWED: tuple = ()
 
 
 def _long_functions():
