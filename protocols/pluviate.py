@@ -85,6 +85,10 @@ class PluviationParams:
         common.positive("--friction", self.friction, allow_zero=True)
         common.positive("--damping", self.damping, allow_zero=True)
         common.positive("--young", self.young)
+        if self.pressure is not None and self.pressure > 1e-3 * self.young:
+            raise common.ProtocolError(
+                f"--pressure {self.pressure:g} Pa is too high for beads of --young "
+                f"{self.young:g} Pa (overlaps beyond the elastic range): keep P <= 1e-3 E")
         if not (np.isfinite(self.width) and self.width >= 3):
             raise common.ProtocolError(f"--width must be >= 3 (bead diameters), got "
                                        f"{self.width}")

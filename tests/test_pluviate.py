@@ -115,6 +115,24 @@ def test_too_dense_rain_reports_the_flux_it_achieved():
     assert achieved < 0.8 * 3
 
 
+def test_pressure_lid_holds_its_stress_and_the_floor_carries_it():
+    """--pressure: the stress-controlled lid reaches σzz = P and, at rest, the floor
+    carries P W^2 plus the weight; the lateral period is unchanged (oedometric)."""
+    p = pl.PluviationParams(grains=30, fall_height=2, flow_rate=1, width=4, young=1e6,
+                            pressure=100.0, seed=1)
+    opts = common.RunOptions(platform="Numba", tol=common.Tolerances.fast(),
+                             max_steps=3_000_000)
+    sim, _, _ = pl.rain(p, opts)
+    assert pl.settle(sim, opts, A)
+    sim, ok = pl.compress(sim, p, opts)
+    assert ok
+    area = (4 * A) ** 2
+    assert sim.wall_stresses()[1] == pytest.approx(100.0, rel=1e-2)
+    weight = float(np.sum(sim.static.mass)) * G
+    assert sim.wall_forces()[0] == pytest.approx(100.0 * area + weight, rel=1e-2)
+    np.testing.assert_allclose(sim.lengths[:2], 4 * A)
+
+
 @pytest.mark.parametrize("args, message", [
     (["--grains", "1"], "--grains"),
     (["--fall-height", "-1"], "--fall-height"),
@@ -122,6 +140,7 @@ def test_too_dense_rain_reports_the_flux_it_achieved():
     (["--flow-rate", "nan"], "--flow-rate"),
     (["--pressure", "-5"], "--pressure"),
     (["--width", "2"], "--width"),
+    (["--pressure", "1e8"], "--pressure"),
 ])
 def test_bad_input_refused_in_one_line(tmp_path, args, message):
     base = {"--grains": "30", "--fall-height": "2", "--flow-rate": "1"}
