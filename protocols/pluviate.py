@@ -246,18 +246,15 @@ def settle(sim, opts: common.RunOptions, diameter: float, load=None, desc="settl
 
 
 # ------------------------------------------------------------------ the protocol
-def rain(p: PluviationParams, opts: common.RunOptions):
-    """Deposit the p.grains beads (module doc). Returns (Simulation, table rows, info)."""
-    from openmm_gran.engine import Simulation
-    p.check()
-    rng = np.random.default_rng(int(p.seed))
+def rain_plan(p: PluviationParams, rng) -> tuple[np.ndarray, State, dict]:
+    """The radii (placed grains first), the box with the first batch, and the batches'
+    discretisation (module doc): batch_size, batch_steps, time_step, ... (OUT.json)."""
     a = p.diameter
     W = p.width * a
     radius = 0.5 * a * rng.uniform(1 - POLYDISPERSITY, 1 + POLYDISPERSITY, int(p.grains))
     m = common.DENSITY * math.pi * a ** 3 / 6
     n_b = max(1, math.ceil(BATCH_COVER * p.width ** 2))
     q = p.flow_rate * common.DENSITY * math.sqrt(a * G)       # kg m^-2 s^-1
-    dt_batch = n_b * m / (q * W * W)
     clearance = min(p.fall_height * a, a)
     speed = math.sqrt(2 * G * max(p.fall_height * a - clearance, 0.0))
     H = ceiling_height(p)
@@ -265,10 +262,23 @@ def rain(p: PluviationParams, opts: common.RunOptions):
     radius = np.r_[radius[used], np.delete(radius, used)]
     state = _box(p, radius[:len(first)], first, np.tile([0, 0, -speed], (len(first), 1)), H)
     dt = time_step(p, state)
-    steps = max(1, int(round(dt_batch / dt)))
-    info = dict(batch_size=n_b, batch_interval=steps * dt, time_step=dt,
+    steps = max(1, int(round(n_b * m / (q * W * W) / dt)))
+    info = dict(batch_size=n_b, batch_steps=steps, batch_interval=steps * dt, time_step=dt,
                 flow_rate_si=q, release_speed=speed, clearance=clearance, width=W,
                 box_height=H)
+    return radius, state, info
+
+
+def rain(p: PluviationParams, opts: common.RunOptions):
+    """Deposit the p.grains beads (module doc). Returns (Simulation, table rows, info)."""
+    from openmm_gran.engine import Simulation
+    p.check()
+    rng = np.random.default_rng(int(p.seed))
+    a = p.diameter
+    radius, state, info = rain_plan(p, rng)
+    first = state.position
+    W, n_b, steps, dt = info["width"], info["batch_size"], info["batch_steps"], info["time_step"]
+    speed, clearance, q = info["release_speed"], info["clearance"], info["flow_rate_si"]
     opts.log(f"pluviation: {p.grains} grains, batches of {n_b} every {steps} steps "
              f"({steps * dt:.3g} s, dt={dt:.3g} s), Q={q:.4g} kg/m^2/s, release speed "
              f"{speed:.3g} m/s at {clearance / a:.2g} a above the top")

@@ -133,6 +133,33 @@ def test_pressure_lid_holds_its_stress_and_the_floor_carries_it():
     np.testing.assert_allclose(sim.lengths[:2], 4 * A)
 
 
+def test_zero_fall_height_lays_the_grains_at_rest_on_the_top():
+    p = pl.PluviationParams(grains=10, fall_height=0, flow_rate=1, width=4)
+    radius, state, info = pl.rain_plan(p, np.random.default_rng(0))
+    assert info["release_speed"] == 0 and info["clearance"] == 0
+    np.testing.assert_allclose(state.position[:, 2], state.radius)     # on the floor
+    np.testing.assert_array_equal(state.velocity, 0)
+    np.testing.assert_array_equal(radius[:state.n], state.radius)   # placed radii first
+    d = state.position[:, None, :2] - state.position[None, :, :2]
+    d -= np.rint(d / state.lengths[:2]) * state.lengths[:2]
+    gap = np.hypot(d[..., 0], d[..., 1]) - (state.radius[:, None] + state.radius[None, :])
+    assert np.all(gap[~np.eye(state.n, dtype=bool)] >= 0)         # no overlap
+
+
+def test_rain_gains_no_energy():
+    """Glass beads: the kinetic energy never exceeds the work of gravity since the
+    release, Σ m g (H_p + height) (each grain falls at most from H_p above the top):
+    inserting a grain with the radius drawn for another one overlaps its neighbours and
+    makes the packing explode (a bug this catches)."""
+    p = pl.PluviationParams(grains=16, fall_height=2, flow_rate=4, width=4, seed=0)
+    sim, rows, info = pl.rain(p, common.RunOptions(platform="Numba"))
+    for r in rows:
+        bound = p.fall_height + info["box_height"] / A
+        assert r[pl.TABLE_COLUMNS.index("kinetic_ratio")] <= bound
+    assert np.max(np.linalg.norm(sim.velocities(), axis=1)) < math.sqrt(
+        2 * G * info["box_height"])
+
+
 @pytest.mark.parametrize("args, message", [
     (["--grains", "1"], "--grains"),
     (["--fall-height", "-1"], "--fall-height"),
