@@ -1,12 +1,12 @@
 """Pluviation: beads rained under gravity onto a floor at a constant free-fall height and a
-controlled mass flow rate (001, "Pluviation: principle, control parameters" and "Simulating
-the pluviation process: results"; contract section 8).
+controlled mass flow rate ([Roux-lectures-2], "Pluviation: principle, control parameters"
+and "Simulating the pluviation process: results"; contract section 8).
 
     python -m protocols.pluviate --grains N --fall-height H_STAR --flow-rate Q_STAR
         --out OUT.h5 [--seed S] [--pressure PA] [--width W] [--overwrite] ...
 
-Control parameters (001): H_p* = H_p/a, the free-fall height over the bead diameter a, and
-Q* = Q/(ρ_p sqrt(a g)), Q the mass flow rate per unit area (kg m^-2 s^-1).
+Control parameters ([Roux-lectures-2]): H_p* = H_p/a, the free-fall height over the bead
+diameter a, and Q* = Q/(ρ_p sqrt(a g)), Q the mass flow rate per unit area (kg m^-2 s^-1).
 
 The box: x and y periodic, of side W a (``--width``, default 8), z bounded by a floor wall
 (z = 0, the grains above it) and a ceiling wall far above the rain (never touched in
@@ -383,7 +383,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Pluviation: glass beads rained under gravity at a constant free-fall "
                     "height H_p* = H_p/a and reduced flow rate Q* = Q/(ρ_p sqrt(a g)) onto "
                     "a floor in a laterally periodic box, equilibrated under their weight "
-                    "(001, 'Pluviation'); optionally compressed oedometrically.")
+                    "([Roux-lectures-2], 'Pluviation'); optionally compressed oedometrically.")
     ap.add_argument("--grains", type=int, required=True, metavar="N",
                     help="number of beads (required)")
     ap.add_argument("--fall-height", type=float, required=True, metavar="H_STAR",
