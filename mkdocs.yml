@@ -98,6 +98,7 @@ nav:
       - Studies: STUDIES.md
       - Exchange: EXCHANGE.md
       - Assembly recipes: RECIPES.md
+      - Pluviation: PLUVIATION.md
       - Architecture: ARCHITECTURE.md
       - The time step, exactly: ENGINE.md
       - Probes, all conventions: PROBES.md
