@@ -25,6 +25,8 @@ from pathlib import Path
 
 from ..models.expr import translate
 from . import numba_walls
+from .kernel_slots import fill_contact_blocks, normal_slots
+from .kernel_slots import indent as _indent
 
 _LOADED: dict = {}
 
@@ -629,53 +631,12 @@ if h_o > 0.0:
 '''
 
 
-def _indent(block: str, spaces: int) -> str:
-    lines = block.strip("\n").splitlines()
-    pad = " " * spaces
-    return ("\n" + pad).join(lines)
-
-
 def source(law) -> str:
     """The Python source of the Numba kernels of ``law``'s variant."""
     sc = lambda expr, **ren: translate(expr, "scalar", ren)  # noqa: E731
-    N = law.normal
-    rep = {
-        "KEY": repr(law.kernel_key),
-        # the contact formulas at hc (h where touching, 0 where apart)
-        "NORMAL_FORCE": sc(N.formula("force"), h="hc"),
-        "NORMAL_STIFFNESS": sc(N.formula("stiffness"), h="hc"),
-        "NORMAL_ENERGY": sc(N.formula("energy"), h="hc"),
-        "NORMAL_ENERGY_OLD": sc(N.formula("energy"), h="h_o"),
-        "DAMPING_FORCE": sc(law.damping.formula("force"), ms="mstar[c]", gdt="dt"),
-    }
-    body = TEMPLATE
-    if law.tangential.active:
-        T = law.tangential
-        tang = _TANGENTIAL.replace("@@KT@@", sc(T.formula("stiffness"))).replace(
-            "@@RESCALE@@", sc(T.formula("rescale"), h="hc", ho="h_o"))
-        old = _TANGENTIAL_ENERGY_OLD.replace(
-            "@@NORMAL_STIFFNESS_OLD@@", sc(N.formula("stiffness"), h="h_o")).replace(
-            "@@KT_OLD@@", sc(T.formula("energy_coefficient"), kn="kn_o"))
-        body = body.replace("@@TANGENTIAL@@", _indent(tang, 8))
-        body = body.replace("@@TANGENTIAL_ENERGY_OLD@@", _indent(old, 12))
-    else:
-        body = body.replace("@@TANGENTIAL@@", "pass")
-        body = body.replace("@@TANGENTIAL_ENERGY_OLD@@", "pass")
-    if law.cohesive:
-        C = law.cohesion
-        coh_old = _COHESION_ENERGY_OLD.replace(
-            "@@COH_CONTACT_ENERGY_OLD@@", sc(C.formula("contact_energy"), h="h_o")).replace(
-            "@@COH_DISTANT_ENERGY_OLD@@", sc(C.formula("distant_energy"), g="g_o"))
-        coh = _COHESION.replace(
-            "@@COH_CONTACT_FORCE@@", sc(C.formula("contact_force"))).replace(
-            "@@COH_DISTANT_FORCE@@", sc(C.formula("distant_force"))).replace(
-            "@@COH_CONTACT_ENERGY@@", sc(C.formula("contact_energy"))).replace(
-            "@@COH_DISTANT_ENERGY@@", sc(C.formula("distant_energy")))
-        body = body.replace("@@COHESION_ENERGY_OLD@@", _indent(coh_old, 8))
-        body = body.replace("@@COHESION@@", _indent(coh, 8))
-    else:
-        for k in ("COHESION_ENERGY_OLD", "COHESION"):
-            body = body.replace(f"@@{k}@@", "pass")
+    rep = {"KEY": repr(law.kernel_key), **normal_slots(law, sc, "mstar[c]")}
+    body = fill_contact_blocks(TEMPLATE, law, sc, (_TANGENTIAL, _TANGENTIAL_ENERGY_OLD,
+                                                   _COHESION, _COHESION_ENERGY_OLD), 8)
     body = _rolling_source(law, body, sc)
     for k, v in rep.items():
         body = body.replace(f"@@{k}@@", v)

@@ -16,6 +16,8 @@ bits with any number of threads.
 """
 from __future__ import annotations
 
+from .kernel_slots import fill_contact_blocks, normal_slots
+
 WALL_TEMPLATE = r'''
 
 @nb.njit(cache=True, error_model="numpy", parallel=True)
@@ -180,49 +182,14 @@ elif bridged_o and gap < cd:
 '''
 
 
-def _indent(block: str, spaces: int) -> str:
-    lines = block.strip("\n").splitlines()
-    return ("\n" + " " * spaces).join(lines)
-
-
 def source(law, sc) -> str:
     """The source of ``_walls`` for ``law``'s variant; ``sc(expr, **rename)`` translates a
     sub-model formula to scalar Python (numba_kernel.source)."""
-    N = law.normal
-    body = WALL_TEMPLATE
-    if law.tangential.active:
-        T = law.tangential
-        tang = _TANGENTIAL.replace("@@KT@@", sc(T.formula("stiffness"))).replace(
-            "@@RESCALE@@", sc(T.formula("rescale"), h="hc", ho="h_o"))
-        old = _TANGENTIAL_ENERGY_OLD.replace(
-            "@@NORMAL_STIFFNESS_OLD@@", sc(N.formula("stiffness"), h="h_o")).replace(
-            "@@KT_OLD@@", sc(T.formula("energy_coefficient"), kn="kn_o"))
-        body = body.replace("@@TANGENTIAL@@", _indent(tang, 12))
-        body = body.replace("@@TANGENTIAL_ENERGY_OLD@@", _indent(old, 16))
-    else:
-        body = body.replace("@@TANGENTIAL@@", "pass")
-        body = body.replace("@@TANGENTIAL_ENERGY_OLD@@", "pass")
-    if law.cohesive:
-        C = law.cohesion
-        old = _COHESION_ENERGY_OLD.replace(
-            "@@COH_CONTACT_ENERGY_OLD@@", sc(C.formula("contact_energy"), h="h_o")).replace(
-            "@@COH_DISTANT_ENERGY_OLD@@", sc(C.formula("distant_energy"), g="g_o"))
-        coh = _COHESION
-        for key, formula, ren in (("COH_CONTACT_FORCE", "contact_force", {"h": "hc"}),
-                                  ("COH_CONTACT_ENERGY", "contact_energy", {"h": "hc"}),
-                                  ("COH_DISTANT_FORCE", "distant_force", {"g": "gap"}),
-                                  ("COH_DISTANT_ENERGY", "distant_energy", {"g": "gap"})):
-            coh = coh.replace(f"@@{key}@@", sc(C.formula(formula), **ren))
-        body = body.replace("@@COHESION_ENERGY_OLD@@", _indent(old, 12))
-        body = body.replace("@@COHESION@@", _indent(coh, 12))
-    else:
-        body = body.replace("@@COHESION_ENERGY_OLD@@", "pass")
-        body = body.replace("@@COHESION@@", "pass")
-    rep = {"NORMAL_FORCE": sc(N.formula("force"), h="hc"),
-           "NORMAL_STIFFNESS": sc(N.formula("stiffness"), h="hc"),
-           "NORMAL_ENERGY": sc(N.formula("energy"), h="hc"),
-           "NORMAL_ENERGY_OLD": sc(N.formula("energy"), h="h_o"),
-           "DAMPING_FORCE": sc(law.damping.formula("force"), ms="msw", gdt="dt")}
+    body = fill_contact_blocks(WALL_TEMPLATE, law, sc, (_TANGENTIAL, _TANGENTIAL_ENERGY_OLD,
+                                                        _COHESION, _COHESION_ENERGY_OLD), 12,
+                               {"contact_force": {"h": "hc"}, "contact_energy": {"h": "hc"},
+                                "distant_force": {"g": "gap"}, "distant_energy": {"g": "gap"}})
+    rep = normal_slots(law, sc, "msw")
     for k, v in rep.items():
         body = body.replace(f"@@{k}@@", v)
     return body
