@@ -293,15 +293,21 @@ def rotation_expression(law=None, gate: int = 600) -> str:
     h, ho, sm = q
     D("san", _dot(sa, n))
     s1 = D.vec("sb", [f"({x}-san*{c})" for x, c in zip(sa, n)])
+    return D.expression(_write([(_rescaled(D, law, s1, h, ho, sm, "ri+rj"), 1)]))
+
+
+def _rescaled(D, law, s1, h, ho, sm, h_apart: str):
+    """S' of the rotation passes (pairs and walls): the projected ``s1`` with its magnitude
+    restored to |S| = ``sm``, times the tangential sub-model's rescale where 0 < h and
+    0 < h_o (``h_apart``: the h the rescale is evaluated at where apart, never used)."""
     D("touch", f"select(step(-{h}),0,1)")
-    D("hm", f"select(touch,{h},ri+rj)")
+    D("hm", f"select(touch,{h},{h_apart})")
     D("s12", _dot(s1, s1))
     D("ratio", f"select(s12,{sm}/sqrt(s12),0)")
     D("pos", f"select(step(-{ho}),0,1)*touch")
     D("hog", f"select(pos,{ho},1)")
     D("scale", f"select(pos,{_lep(law.tangential.formula('rescale'), h='hm', ho='hog')},1)")
-    sp = [f"(({x}*ratio)*scale)" for x in s1]
-    return D.expression(_write([(sp, 1)]))
+    return [f"(({x}*ratio)*scale)" for x in s1]
 
 
 def force_expression(law=None, gate: int = 600) -> str:
@@ -310,19 +316,13 @@ def force_expression(law=None, gate: int = 600) -> str:
     S' - K_T Δ_t, Coulomb cap, cohesion; writes F = Fc_new and R = r."""
     law = _law(law)
     tangential = not law.frictionless
-    cohesion = law.cohesion if law.cohesive else None
     D = _Defs()
     xi, xj, sp, dl, n, q = (_gated(D, k, gate) for k in range(1, 7))
     r = D.vec("r", [f"{lam}*({b}-{a}+o{c})"
                     for lam, a, b, c in zip(("lx", "ly", "lz"), xi, xj, "xyz")])
     h = q[0]
     dn = D("dn", _dot(dl, n))
-    D("touch", f"select(step(-{h}),0,1)")
-    D("hs", f"select(touch,{h},1)")
-    D("fel", _lep(law.normal.formula("force"), h="hs"))
-    D("kn", _lep(law.normal.formula("stiffness"), h="hs"))
-    D("fd", _lep(law.damping.formula("force"), dn=dn))
-    fn = D("fn", "max(fel+fd,0)")
+    fn = _normal_force(D, law, h, dn)
     tang = ["", "", ""]
     if tangential:
         kt = D("kt", _lep(law.tangential.formula("stiffness")))
@@ -336,16 +336,34 @@ def force_expression(law=None, gate: int = 600) -> str:
         # cap and trm in the expanded tree instead of two (Lepton compile time)
         D("fac", "min(1,cap/trm)")
         tang = [f"+{t}*fac" for t in tr]
-    if cohesion is not None:
-        # bridge at the last step: h_o != 0 (geometry_expression)
-        g = D("gs", f"select(touch,cd,-{h})")
-        live = f"select({q[1]},1,0)*select(step({g}-cd),0,1)*select(step(-{g}),0,1)"
-        D("fcin", _lep(cohesion.formula("contact_force")))
-        D("fcout", f"select({live},{_lep(cohesion.formula('distant_force'), g='gs')},0)")
-        fc = [f"select(touch,({fn}+fcin)*{c}{t},fcout*{c})" for c, t in zip(n, tang)]
-    else:
-        fc = [f"select(touch,{fn}*{c}{t},0)" for c, t in zip(n, tang)]
+    fc = _contact_force(D, law, h, q[1], fn, n, tang)
     return D.expression(_write([(fc, 3), (r, 4)]))
+
+
+def _normal_force(D, law, h, dn) -> str:
+    """The normal force of the force passes (pairs and walls), ENGINE.md step 4: F_el and
+    K_N of the normal sub-model at h (1 where apart: finite, unused), the damping F_d of
+    the normal step ``dn``, F_N = max(F_el + F_d, 0). Defines touch, hs, fel, kn, fd, fn."""
+    D("touch", f"select(step(-{h}),0,1)")
+    D("hs", f"select(touch,{h},1)")
+    D("fel", _lep(law.normal.formula("force"), h="hs"))
+    D("kn", _lep(law.normal.formula("stiffness"), h="hs"))
+    D("fd", _lep(law.damping.formula("force"), dn=dn))
+    return D("fn", "max(fel+fd,0)")
+
+
+def _contact_force(D, law, h, bridged, fn, n, tang) -> list:
+    """Fc_new of the force passes: (F_N + cohesion) n + the capped tangential force
+    ``tang`` in contact; the capillary force of a live bridge at a gap (``bridged``: the
+    last step's h_o != 0, geometry_expression), else 0."""
+    if not law.cohesive:
+        return [f"select(touch,{fn}*{c}{t},0)" for c, t in zip(n, tang)]
+    cohesion = law.cohesion
+    g = D("gs", f"select(touch,cd,-{h})")
+    live = f"select({bridged},1,0)*select(step({g}-cd),0,1)*select(step(-{g}),0,1)"
+    D("fcin", _lep(cohesion.formula("contact_force")))
+    D("fcout", f"select({live},{_lep(cohesion.formula('distant_force'), g='gs')},0)")
+    return [f"select(touch,({fn}+fcin)*{c}{t},fcout*{c})" for c, t in zip(n, tang)]
 
 
 def apply_expression(gate: int = 600) -> str:

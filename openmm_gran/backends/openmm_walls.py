@@ -108,21 +108,15 @@ def rotation_expression(law, gate: int, axis: int, side: float) -> str:
     """Wall pass 2 (friction only). Bond (1 WF, 2 WQ), WF = S + φ×S: WF = S' = its
     projection on the plane, its magnitude restored to |S|, times the sub-model's rescale
     where 0 < h and 0 < h_o."""
-    _Defs, _dot, _gated, _write = _ops('_Defs', '_dot', '_gated', '_write')
+    _Defs, _dot, _gated, _write, _rescaled = _ops('_Defs', '_dot', '_gated', '_write',
+                                                  '_rescaled')
     D = _Defs()
     sa, q = _gated(D, 1, gate), _gated(D, 2, gate)
     h, ho, sm = q
     n = _vec(axis, side)
     D("san", _dot(sa, n))
     s1 = D.vec("sb", [f"({x}-san*{c})" for x, c in zip(sa, n)])
-    D("touch", f"select(step(-{h}),0,1)")
-    D("hm", f"select(touch,{h},rad)")
-    D("s12", _dot(s1, s1))
-    D("ratio", f"select(s12,{sm}/sqrt(s12),0)")
-    D("pos", f"select(step(-{ho}),0,1)*touch")
-    D("hog", f"select(pos,{ho},1)")
-    D("scale", f"select(pos,{_lep(law.tangential.formula('rescale'), h='hm', ho='hog')},1)")
-    return D.expression(_write([([f"(({x}*ratio)*scale)" for x in s1], 1)]))
+    return D.expression(_write([(_rescaled(D, law, s1, h, ho, sm, "rad"), 1)]))
 
 
 def force_expression(law, gate: int, k: int, axis: int, side: float) -> str:
@@ -130,18 +124,14 @@ def force_expression(law, gate: int, k: int, axis: int, side: float) -> str:
     (normal and damping sub-models), the trial tangential force S' - K_T Δ_t and its
     Coulomb cap, cohesion; writes WF = Fc_new, WR = r."""
     _Defs, _dot, _gated, _write, _TINY = _ops('_Defs', '_dot', '_gated', '_write', '_TINY')
+    _normal_force, _contact_force = _ops('_normal_force', '_contact_force')
     D = _Defs()
     xg, sp, dl, q = (_gated(D, i, gate) for i in range(1, 5))
     n = _vec(axis, side)
     r = _branch(D, xg, k, axis)
     h = q[0]
     dn = D("dn", _dot(dl, n))
-    D("touch", f"select(step(-{h}),0,1)")
-    D("hs", f"select(touch,{h},1)")
-    D("fel", _lep(law.normal.formula("force"), h="hs"))
-    D("kn", _lep(law.normal.formula("stiffness"), h="hs"))
-    D("fd", _lep(law.damping.formula("force"), dn=dn))
-    fn = D("fn", "max(fel+fd,0)")
+    fn = _normal_force(D, law, h, dn)
     tang = ["", "", ""]
     if not law.frictionless:
         kt = D("kt", _lep(law.tangential.formula("stiffness")))
@@ -150,15 +140,7 @@ def force_expression(law, gate: int, k: int, axis: int, side: float) -> str:
         D("trm", f"sqrt(max(tr2,{_TINY}))")
         D("fac", f"min(1,mu*{fn}/trm)")
         tang = [f"+{t}*fac" for t in tr]
-    if law.cohesive:
-        C = law.cohesion
-        g = D("gs", f"select(touch,cd,-{h})")
-        live = f"select({q[1]},1,0)*select(step({g}-cd),0,1)*select(step(-{g}),0,1)"
-        D("fcin", _lep(C.formula("contact_force")))
-        D("fcout", f"select({live},{_lep(C.formula('distant_force'), g='gs')},0)")
-        fc = [f"select(touch,({fn}+fcin)*{c}{t},fcout*{c})" for c, t in zip(n, tang)]
-    else:
-        fc = [f"select(touch,{fn}*{c}{t},0)" for c, t in zip(n, tang)]
+    fc = _contact_force(D, law, h, q[1], fn, n, tang)
     return D.expression(_write([(fc, 2), (r, 3)]))
 
 
