@@ -35,16 +35,25 @@ class ParallelError(RuntimeError):
 
 
 class _NoComputeFailed(logging.Filter):
-    """Drops the worker's "Compute Failed" record (the exception and a repr-escaped
-    traceback): the callers report a failed task themselves (protocols.study: one line,
-    and the readable traceback under DIR/failures/)."""
+    """Drops two records of the workers of our own LocalCluster:
+
+    * "Compute Failed" (the exception and a repr-escaped traceback): the callers report a
+      failed task themselves (protocols.study: one line, and the readable traceback under
+      DIR/failures/);
+    * "Failed to communicate with scheduler during heartbeat" (with a traceback): the
+      scheduler of a LocalCluster lives in the driver and only goes away when the driver
+      closes it (Ctrl-C, SIGTERM, the end of the run), while a worker busy in a task may
+      still send a heartbeat; the driver says itself that it was interrupted.
+    """
+
+    DROPPED = ("Compute Failed", "Failed to communicate with scheduler during heartbeat")
 
     def filter(self, record) -> bool:
-        return not str(record.msg).startswith("Compute Failed")
+        return not str(record.msg).startswith(self.DROPPED)
 
 
 def quiet_worker_logs(dask_worker=None) -> None:
-    """In a worker process: drop its "Compute Failed" log records (idempotent)."""
+    """In a worker process: drop the records of :class:`_NoComputeFailed` (idempotent)."""
     lg = logging.getLogger("distributed.worker")
     if not any(isinstance(f, _NoComputeFailed) for f in lg.filters):
         lg.addFilter(_NoComputeFailed())

@@ -44,3 +44,31 @@ def test_limit_threads_overrides_an_oversubscribing_environment():
     assert rep["engine"] == 1 and rep["numba"] == 1 and rep["backend"] == 1, rep
     assert rep["blas"] <= 1, rep
     assert rep["dask_worker_threads"] is None      # not in a Dask worker
+
+
+def test_worker_logs_drop_the_records_the_driver_reports_itself():
+    """The workers of our own LocalCluster drop "Compute Failed" (the study reports the
+    failure in one line) and the heartbeat error of a worker still busy when the driver,
+    interrupted, closes the scheduler (the driver says it was interrupted); other worker
+    records pass."""
+    import logging
+
+    from openmm_gran.parallel import _NoComputeFailed, quiet_worker_logs
+    lg = logging.getLogger("distributed.worker")
+    before = list(lg.filters)
+    try:
+        quiet_worker_logs()
+        quiet_worker_logs()                  # idempotent
+        ours = [f for f in lg.filters if isinstance(f, _NoComputeFailed)]
+        assert len(ours) == 1
+
+        def rec(msg):
+            return logging.LogRecord("distributed.worker", logging.ERROR, __file__, 1, msg,
+                                     None, None)
+        assert not ours[0].filter(rec("Compute Failed\nKey: x\nFunction: f"))
+        assert not ours[0].filter(rec("Failed to communicate with scheduler during "
+                                      "heartbeat."))
+        assert ours[0].filter(rec("Worker stream died during communication"))
+        assert ours[0].filter(rec("Unexpected exception during heartbeat. Closing worker."))
+    finally:
+        lg.filters[:] = before
