@@ -42,11 +42,11 @@ def independent_z_star(path):
 
 
 def main(argv=None):
-    from openmm_gran.cell import Loading
-    from openmm_gran.engine import Simulation
-    from openmm_gran.io import save_state
-    from openmm_gran.packing import granular_gas_2d
-    from openmm_gran.state import ContactModel
+    from openmm_gran.engine.cell import Loading
+    from openmm_gran.engine.simulation import Simulation
+    from openmm_gran.files.state_file import save_state
+    from openmm_gran.state.packing import granular_gas_2d
+    from openmm_gran.state.state import ContactModel
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--grains", type=int, default=500)

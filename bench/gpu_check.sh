@@ -49,7 +49,7 @@ class Block:
         if name.split(".")[0] in ("pyamg", "rerun", "dask", "distributed"):
             raise ImportError(f"{name} blocked (not on the device machines)")
 sys.meta_path.insert(0, Block())
-import openmm_gran, openmm_gran.engine, openmm_gran.bench, openmm_gran.backends.openmm_backend
+import openmm_gran, openmm_gran.engine.simulation, openmm_gran.bench, openmm_gran.engine.backends.openmm_backend
 print("engine imports without pyamg/rerun/dask: ok")
 EOF
 

@@ -83,8 +83,8 @@ def main(argv=None) -> int:
                         "rolling resistance kept in the final state)")
     a = p.parse_args(argv)
     os.environ.setdefault("OPENMM_GRAN_THREADS", "1")
-    from openmm_gran.cell import Loading
-    from openmm_gran.io import load_state, save_state
+    from openmm_gran.engine.cell import Loading
+    from openmm_gran.files.state_file import load_state, save_state
     from protocols import assemble, common
 
     a.out.mkdir(parents=True, exist_ok=True)

@@ -49,7 +49,7 @@ ECOEF = 0.12788099647664924
 def agitated_state(seed: int, speed: float):
     """data/dense_500.h5 with random velocities (rms ``speed`` m/s per component) and spins
     (rms speed/R rad/s)."""
-    from openmm_gran.io import load_state
+    from openmm_gran.files.state_file import load_state
     s = load_state(ROOT / "data" / "dense_500.h5")
     rng = np.random.default_rng(seed)
     s.velocity = rng.normal(0.0, speed, (s.n, 3))
@@ -59,7 +59,7 @@ def agitated_state(seed: int, speed: float):
 
 def run_ours(state, model, dt: float, steps: int, every: int) -> list:
     """[(x, v, w)] at steps 0, every, 2 every ... (Numba, one thread)."""
-    from openmm_gran.engine import Simulation
+    from openmm_gran.engine.simulation import Simulation
     s = dataclasses.replace(state, contact_model=model)
     sim = Simulation(s, platform="Numba", dt=dt, chunk=every)
     out = [(sim.positions(), sim.velocities(), sim.angular_velocities())]
@@ -134,9 +134,9 @@ def pair_reference(lmp: Path, out: Path, nsteps: int = 300) -> dict:
     tests/test_rolling.py (spins +-(3, -2, 10) rad/s, overlap 1e-6 m, beads of radius
     5e-4 m and density 1e15 kg/m^3, rolling sds 4e5 0 0.05, twisting marshall, dt 1e-7 s)
     at every step: the small stored reference that the suite compares with."""
-    from openmm_gran.exchange import export
-    from openmm_gran.io import save_state
-    from openmm_gran.state import ContactModel, Materials, State
+    from openmm_gran.files.exchange import export
+    from openmm_gran.files.state_file import save_state
+    from openmm_gran.state.state import ContactModel, Materials, State
     R, h, box = 5e-4, 1e-6, 1e-2
     c = box / 2
     w0 = np.array([3.0, -2.0, 10.0])
@@ -191,9 +191,9 @@ def main(argv=None) -> int:
     if a.pair_reference is not None:
         pair_reference(a.lammps, a.pair_reference)
         return 0
-    from openmm_gran.engine import default_dt
-    from openmm_gran.exchange import export
-    from openmm_gran.io import save_state
+    from openmm_gran.engine.simulation import default_dt
+    from openmm_gran.files.exchange import export
+    from openmm_gran.files.state_file import save_state
     state = agitated_state(a.seed, a.speed)
     dt = default_dt(state)
     lengths = np.diag(state.cell)

@@ -3,14 +3,16 @@ probe size rho (docs/REPRODUCTIONS.md, "La Ragione 2024": what moves the disagre
 
     python bench/lara_rho.py RHO OUT.json [STUDY_DIR] [SEED]
 
-It runs protocols.study_lara.run_task on the cached stop states of STUDY_DIR (default
+It runs protocols.studies.laragione.run_task on the cached stop states of STUDY_DIR (default
 laragione-004) with [strain_probes] rho = RHO and prints the smallest W2 per stop."""
 import json
 import sys
 from pathlib import Path
-from protocols.study import load_spec, build_tasks
-from protocols.study_tasks import fluctuation_reference, _probes, json_ready
-from protocols.study_lara import run_task
+
+from protocols.studies.laragione import run_task
+from protocols.studies.tasks import _probes, fluctuation_reference, json_ready
+from protocols.study import build_tasks, load_spec
+
 spec = load_spec("studies/laragione-004.toml")
 tasks = build_tasks(spec)
 d = Path(sys.argv[3] if len(sys.argv) > 3 else "laragione-004") / "tasks"

@@ -3,9 +3,13 @@ directions (docs/REPRODUCTIONS.md, "La Ragione 2024": what moves the disagreemen
 
     python bench/lara_rho_scan.py STOP.h5
 """
-import sys, json, time
-from openmm_gran.io import load_state
+import json
+import sys
+import time
+
+from openmm_gran.files.state_file import load_state
 from probes.strain_probes import strain_campaign
+
 st = load_state(sys.argv[1])
 for rho in (1e-6, 1e-5, 1e-4):
     c0 = time.process_time()

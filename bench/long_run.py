@@ -79,9 +79,9 @@ def engine_contacts(sim) -> dict:
 def prepare(state_path, seed: int, agitation: float):
     """The frictionless undamped packing, agitated (zero momentum, KE = agitation x
     elastic energy)."""
-    from openmm_gran.engine import Simulation
-    from openmm_gran.io import load_state
-    from openmm_gran.state import ContactModel, Contacts
+    from openmm_gran.engine.simulation import Simulation
+    from openmm_gran.files.state_file import load_state
+    from openmm_gran.state.state import ContactModel, Contacts
 
     s = load_state(state_path)
     if s.dimension != 3:
@@ -106,7 +106,7 @@ def prepare(state_path, seed: int, agitation: float):
 def run(state_path=DEFAULT_STATE, steps: int = 1_000_000, seed: int = 0,
         agitation: float = 0.5, checks: int = 100, records: int = 1000,
         platform: str = "Numba", skin: float | None = None, progress: bool = False) -> dict:
-    from openmm_gran.engine import Simulation
+    from openmm_gran.engine.simulation import Simulation
 
     s = prepare(state_path, seed, agitation)
     sim = Simulation(s, platform=platform, skin=skin)
@@ -206,7 +206,7 @@ def _shown(path) -> str:
 def figure(result: dict, out_dir: Path) -> list[Path]:
     import matplotlib
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib import pyplot as plt
 
     sr, sm = result["series"], result["summary"]
     steps = np.array(sr["step"])

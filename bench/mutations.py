@@ -34,11 +34,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-LAW = "openmm_gran/contact_numpy.py"          # NumPy form: geometry, torques, stresses
+LAW = "openmm_gran/contact/numpy_law.py"          # NumPy form: geometry, torques, stresses
 MODELS = "openmm_gran/models"                # the sub-model formulas, written once
-CONSTS = "openmm_gran/models/contact_law.py"         # pair constants, the frictionless/sliding answers
-NUMBA = "openmm_gran/backends/numba_kernel.py"   # the kinematics template of the Numba step
-OMM = "openmm_gran/backends/openmm_backend.py"
+CONSTS = "openmm_gran/contact/law.py"         # pair constants, the frictionless/sliding answers
+NUMBA = "openmm_gran/engine/backends/numba_kernel.py"   # the kinematics template of the Numba step
+OMM = "openmm_gran/engine/backends/openmm_backend.py"
 
 CONTACT_TESTS = ["tests/test_theory_contact.py", "tests/test_collisions.py"]
 ENGINE_TESTS = CONTACT_TESTS + ["tests/test_engine.py"]
@@ -184,14 +184,14 @@ MUTATIONS = [
     ], PROBE_TESTS),
     # ---- 2D (issue 9): disks, the linear law, the planar engine
     Mutation("disk_inertia_2_5", "disk moment of inertia (2/5) m R^2 instead of m R^2/2", [
-        ("openmm_gran/state.py", "(0.5 if self.dimension == 2 else 0.4)", "0.4"),
+        ("openmm_gran/state/state.py", "(0.5 if self.dimension == 2 else 0.4)", "0.4"),
     ], TESTS_2D),
     Mutation("disk_mass", "disk mass rho_a pi R^2 x 1.05", [
-        ("openmm_gran/state.py", "return self.grain_density * np.pi * self.radius ** 2",
+        ("openmm_gran/state/state.py", "return self.grain_density * np.pi * self.radius ** 2",
          "return 1.05 * self.grain_density * np.pi * self.radius ** 2"),
     ], TESTS_2D),
     Mutation("area_with_thickness", "2D cell area replaced by the embedding volume", [
-        ("openmm_gran/engine.py",
+        ("openmm_gran/engine/simulation.py",
          "return float(np.prod(self.backend.pull().lengths[:self.dimension]))",
          "return float(np.prod(self.backend.pull().lengths))"),
     ], TESTS_2D),
@@ -207,31 +207,31 @@ MUTATIONS = [
          "return math.exp(-math.pi / y)"),
     ], TESTS_2D),
     Mutation("rattlers_2d_rule", "frictionless rattler rule d + 1 -> 4 in 2D", [
-        ("openmm_gran/measures.py", "k = ((dimension + 1) if frictionless else 2)",
+        ("openmm_gran/analysis/measures.py", "k = ((dimension + 1) if frictionless else 2)",
          "k = (4 if frictionless else 2)"),
     ], TESTS_2D),
     Mutation("inertial_number_2d", "2D strain-rate bound sqrt(m/(a sigma)) instead of "
              "sqrt(m/sigma)", [
-        ("openmm_gran/cell.py", "scale = mean_diameter ** (int(dimension) - 2)",
+        ("openmm_gran/engine/cell.py", "scale = mean_diameter ** (int(dimension) - 2)",
          "scale = mean_diameter"),
     ], TESTS_2D),
     # ---- issue 26: the tests the audit showed missing (servo bound, kernel objectivity,
     # the coefficients of the fluctuation model)
     Mutation("servo_bound_x10", "servo strain-rate bound I sqrt(a P/m) x 10", [
-        ("openmm_gran/cell.py",
+        ("openmm_gran/engine/cell.py",
          "return self.max_inertial_number / np.sqrt(mean_mass / (scale * stress_scale))",
          "return 10 * self.max_inertial_number / np.sqrt(mean_mass / (scale * stress_scale))"),
     ], ["tests/test_servo_bound.py"]),
     Mutation("servo_bound_2d", "2D servo bound sqrt(m/(a sigma)) instead of sqrt(m/sigma)", [
-        ("openmm_gran/cell.py", "scale = mean_diameter ** (int(dimension) - 2)",
+        ("openmm_gran/engine/cell.py", "scale = mean_diameter ** (int(dimension) - 2)",
          "scale = mean_diameter"),
     ], ["tests/test_servo_bound.py"]),
     Mutation("servo_median_mass", "servo bound with the median grain mass, not the mean", [
-        ("openmm_gran/engine.py", "self.mean_mass = float(state.mass.mean())",
+        ("openmm_gran/engine/simulation.py", "self.mean_mass = float(state.mass.mean())",
          "self.mean_mass = float(np.median(state.mass))"),
     ], ["tests/test_servo_bound.py"]),
     Mutation("servo_follow_factor", "stress axes follow 1x (not 2x) the prescribed rates", [
-        ("openmm_gran/cell.py", "                       2 * driven)",
+        ("openmm_gran/engine/cell.py", "                       2 * driven)",
          "                       1 * driven)"),
     ], ["tests/test_servo_bound.py"]),
     Mutation("twist_numba", "twist (psi.n) left out of the rotation of F_T (Numba)", [

@@ -24,8 +24,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from openmm_gran.engine import Simulation  # noqa: E402
-from openmm_gran.io import load_state  # noqa: E402
+from openmm_gran.engine.simulation import Simulation  # noqa: E402
+from openmm_gran.files.state_file import load_state  # noqa: E402
 
 
 def best(fn, repeat):

@@ -29,7 +29,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from openmm_gran.io import load_state, save_state  # noqa: E402
+from openmm_gran.files.state_file import load_state, save_state  # noqa: E402
 from protocols import common  # noqa: E402
 from protocols.assemble import assemble  # noqa: E402
 from protocols.triaxial import TABLE_COLUMNS, triaxial  # noqa: E402

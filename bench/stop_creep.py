@@ -14,9 +14,9 @@ import argparse
 
 import numpy as np
 
-from openmm_gran.cell import Loading
-from openmm_gran.engine import Simulation
-from openmm_gran.io import load_state
+from openmm_gran.engine.cell import Loading
+from openmm_gran.engine.simulation import Simulation
+from openmm_gran.files.state_file import load_state
 from probes.stress_probes import _voigt, directions, equilibrated_state
 
 

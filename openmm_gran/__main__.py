@@ -1,7 +1,7 @@
 """``python -m openmm_gran ...`` is the ``gran`` command line."""
 import sys
 
-from .cli import main
+from openmm_gran.cli.main import main
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -42,9 +42,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .engine import Simulation
-from .io import load_state
-from .state import State
+from openmm_gran.engine.simulation import Simulation
+from openmm_gran.files.state_file import load_state
+from openmm_gran.state.state import State
 
 
 def tile(state: State, reps: tuple[int, int, int]) -> State:
@@ -301,7 +301,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="measure the Numba and LAMMPS cases this many times, alternating, "
                         "and print the median of the ratios of each round (on a shared "
                         "machine the speed of both codes drifts with the load)")
-    from .clihelp import use
+    from openmm_gran.cli.arguments import use
     use(p)
     return p
 

@@ -61,7 +61,7 @@ def _plt():
     import matplotlib
 
     matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
+    from matplotlib import pyplot as plt
 
     return plt
 
@@ -244,7 +244,7 @@ def check_image_path(out) -> str:
 def save_figure(fig, out, overwrite: bool = False, dpi: float = 120) -> None:
     """Write a matplotlib figure to ``out`` atomically, in the format of its suffix
     (:func:`check_image_path`), and close it."""
-    from .io import _commit, check_writable
+    from openmm_gran.files.state_file import _commit, check_writable
 
     out = Path(out)
     try:

@@ -1,9 +1,9 @@
-"""Reading state files for the probes: :func:`openmm_gran.io.load_state`, with its errors
+"""Reading state files for the probes: :func:`openmm_gran.files.state_file.load_state`, with its errors
 (missing file, unreadable HDF5, missing or malformed field) turned into ProbeInputError,
 whose message names the file and the problem."""
 from __future__ import annotations
 
-from openmm_gran.state import State, StateError
+from openmm_gran.state.state import State, StateError
 
 
 class ProbeInputError(Exception):
@@ -12,7 +12,7 @@ class ProbeInputError(Exception):
 
 def load_state(path: str) -> State:
     """Load and validate a state file; raise ProbeInputError naming the problem."""
-    from openmm_gran.io import load_state as _io_load
+    from openmm_gran.files.state_file import load_state as _io_load
 
     try:
         return _io_load(path)

@@ -1,5 +1,5 @@
 """rerun recordings of the probes (``--rrd`` of the commands), written with
-:class:`openmm_gran.recording.Recorder` (same file conventions; an existing file is refused
+:class:`openmm_gran.files.recording.Recorder` (same file conventions; an existing file is refused
 unless ``overwrite``).
 
 Entity paths:
@@ -8,7 +8,7 @@ Entity paths:
                                        (:func:`record_network`; one frame per state,
                                        timeline ``frame``; the cell of each state in
                                        its frame)
-    legend                             what the colours mean (openmm_gran.recording)
+    legend                             what the colours mean (openmm_gran.files.recording)
     scalars/<name>                     per-state numbers (pressure, moduli, z*, ...)
     probes/<campaign>/strain_envelope  LineStrips2D: the closed response envelope, strain
                                        increments in the Rendulic plane (x: lateral
@@ -60,7 +60,7 @@ def record_network(path, nets, labels=None, overwrite: bool = False, scalars=Non
     """Grains (coloured by backbone coordination, rattlers grey) and the force chains of the
     backbone contacts (segment radius ~ F_N) of each network in ``nets``, one frame each;
     ``scalars``: optional list (one dict per network) logged as scalars/<name>."""
-    from openmm_gran.recording import Recorder
+    from openmm_gran.files.recording import Recorder
 
     nets = list(nets)
     with Recorder(path, cell=nets[0].lengths, application_id=application_id,
@@ -122,7 +122,7 @@ def _log_campaign(rec, name: str, rows, amplitude=None) -> None:
 
 def _plane_blueprint(origin: str, title: str):
     """Layout of the 2D diagrams: one 2D view per campaign / diagram and the time series."""
-    import rerun.blueprint as rrb
+    from rerun import blueprint as rrb
 
     return rrb.Blueprint(
         rrb.Horizontal(rrb.Spatial2DView(name=title, origin=origin),
@@ -134,7 +134,7 @@ def _plane_blueprint(origin: str, title: str):
 def record_probes(path, result: dict, overwrite: bool = False) -> None:
     """Envelopes and W2 diagrams of a static (:func:`probes.stress_probes.probe_campaign`)
     or dynamic (:func:`probes.stress_probes.dynamic_campaign`) campaign."""
-    from openmm_gran.recording import Recorder
+    from openmm_gran.files.recording import Recorder
 
     bp = _plane_blueprint("/probes", "response envelopes and W2 diagrams (Rendulic plane)")
     with Recorder(path, application_id="probes-stress-probes", overwrite=overwrite,

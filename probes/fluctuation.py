@@ -310,7 +310,7 @@ def main(argv=None) -> int:
     ap.add_argument("--rrd", help="write the W2 circular diagrams along the path to this "
                                   "rerun file")
     ap.add_argument("--overwrite", action="store_true", help="replace an existing --rrd file")
-    from openmm_gran.clihelp import use
+    from openmm_gran.cli.arguments import use
     use(ap)
     args = ap.parse_args(argv)
     try:
@@ -354,7 +354,7 @@ def main(argv=None) -> int:
 
 def record_fluctuation(path, result: dict, overwrite: bool = False, n: int = 361) -> None:
     """W2 circular diagrams along the path of :mod:`probes.fluctuation` (module doc)."""
-    from openmm_gran.recording import Recorder
+    from openmm_gran.files.recording import Recorder
 
     from ._rerun import _circle, _plane_blueprint, _polar
 

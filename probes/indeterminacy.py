@@ -35,15 +35,15 @@ with several states a linear fit g_a = c (z - z0) (z = z* frictionless, z** fric
 """
 from __future__ import annotations
 
-import dataclasses
 import argparse
+import dataclasses
 import json
 import sys
 import time
 
 import numpy as np
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
+from scipy import sparse as sp
+from scipy.sparse import linalg as spla
 
 from .network import ProbeNetwork, pin
 from .rigidity import rigidity_matrix
@@ -200,7 +200,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rrd", help="write the contact networks (one frame per state) with "
                                   "their force chains to this rerun file")
     ap.add_argument("--overwrite", action="store_true", help="replace an existing --rrd file")
-    from openmm_gran.clihelp import use
+    from openmm_gran.cli.arguments import use
     use(ap)
     args = ap.parse_args(argv)
     rows, nets = [], []

@@ -1,14 +1,14 @@
 """Regular packings of equal Hertzian spheres in periodic cells (test and benchmark states).
 
 ``simple_cubic(n, radius, overlap)`` and ``fcc(n, radius, overlap)`` return a
-:class:`openmm_gran.state.State` with n x n x n cubic unit cells whose nearest neighbours
+:class:`openmm_gran.state.state.State` with n x n x n cubic unit cells whose nearest neighbours
 overlap by ``overlap`` (m), glass by default, no tangential history.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from openmm_gran.state import ContactModel, Materials, State
+from openmm_gran.state.state import ContactModel, Materials, State
 
 
 def _state(pos, radius, L, tangential, materials):

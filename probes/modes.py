@@ -47,13 +47,20 @@ import time
 import warnings
 
 import numpy as np
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
+from scipy import sparse as sp
+from scipy.sparse import linalg as spla
 
-from .network import ProbeNetwork, Pinning, pin, tangential_name
+from .network import Pinning, ProbeNetwork, pin, tangential_name
 from .rigidity import rigidity_matrix
-from .solvers import (AmgPreconditioner, SolveError, SpdFactor, factor_backend,
-                      grain_aggregates, grain_of_free_dofs, rigid_body_modes)
+from .solvers import (
+    AmgPreconditioner,
+    SolveError,
+    SpdFactor,
+    factor_backend,
+    grain_aggregates,
+    grain_of_free_dofs,
+    rigid_body_modes,
+)
 from .stiffness import geometric_stiffness, structural_stiffness
 
 
@@ -141,7 +148,7 @@ class _FactorisedInverse:
     exact inverse makes each iteration a block inverse iteration (shift-invert at 0)."""
 
     def __init__(self, D1, T):
-        import scipy.linalg as sla
+        from scipy import linalg as sla
 
         t0 = time.perf_counter()
         n = D1.shape[0]
@@ -182,7 +189,7 @@ def _shift_invert(D, T, count, seed, tol=1e-8, steps=None, max_cycles=60):
     every relative residual ||D y - lambda y|| / |lambda| <= ``tol``. None when D (grounded)
     does not factorise as positive definite (singular: mechanisms; with K(2), indefinite:
     unstable) or does not converge, left to LOBPCG. Returns (lambda, Y, info)."""
-    import scipy.linalg as sla
+    from scipy import linalg as sla
 
     t0 = time.perf_counter()
     try:
@@ -236,7 +243,7 @@ def _missed_copies(D, apply, lam, Y, count, rng, tol, detect_tol=1e-3):
     flags a missed pair; the 3 largest values are then computed to ``tol``, those with
     mu <= lambda_count (1 + 1e-9) added to the basis (Rayleigh-Ritz of D on it), and the
     test repeated until nothing is flagged. Returns (lambda, Y, rounds)."""
-    import scipy.sparse.linalg as spla
+    from scipy.sparse import linalg as spla
 
     for rounds in range(1, count + 1):
         def deflated(b, Y=Y):
@@ -274,7 +281,7 @@ def _lanczos_shift_invert(D, T, count, seed, tol=1e-6):
     state), when ARPACK does not converge or when the residuals miss ``tol``: the caller then
     tries the block Krylov method (:func:`_shift_invert`, same factorisation) and LOBPCG.
     Returns (lambda, Y, info) or (None, inverse or None)."""
-    import scipy.sparse.linalg as spla
+    from scipy.sparse import linalg as spla
 
     t0 = time.perf_counter()
     try:
@@ -360,7 +367,7 @@ def _lobpcg(D, T, prec, count, seed, tol, maxiter):
     """LOBPCG (scipy) on D preconditioned by ``prec``, deflating T. Returns (lambda, Y,
     block size, iterations). scipy's tolerance is absolute on the residual norms of unit
     vectors: a few iterations first estimate the eigenvalues, then tol = rtol lambda_count."""
-    import scipy.sparse.linalg as spla
+    from scipy.sparse import linalg as spla
 
     n, nt = D.shape[0], T.shape[1]
     Mop = spla.LinearOperator(D.shape, matvec=prec, matmat=prec, dtype=float)
@@ -505,7 +512,7 @@ def lowest_modes(net: ProbeNetwork, count: int = 20, geometric: bool = False,
 def record_modes(path, net: ProbeNetwork, result: dict, overwrite: bool = False,
                  max_modes: int = 20) -> None:
     """Grains and the translation field of each mode as arrows (rerun)."""
-    from openmm_gran.recording import Recorder
+    from openmm_gran.files.recording import Recorder
 
     V, lay = result["_vectors"], result["_layout"]
     x = np.mod(net.position, net.lengths)
@@ -544,7 +551,7 @@ def main(argv=None) -> int:
                          "shift-invert Lanczos on an exact factorisation, or LOBPCG")
     ap.add_argument("--rrd", help="write the mode arrows to this rerun file")
     ap.add_argument("--overwrite", action="store_true", help="replace an existing --rrd file")
-    from openmm_gran.clihelp import use
+    from openmm_gran.cli.arguments import use
     use(ap)
     args = ap.parse_args(argv)
     try:

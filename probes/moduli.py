@@ -18,7 +18,7 @@ near-nullspace, Chebyshev-smoothed V-cycle); relative residuals ||Kuu X + Kue|| 
 are computed afresh and reported, and a solve whose residual exceeds 1e-6 is an error.
 
 Lever arms: the stiffness matrices use the grain radii R as lever arms, as the references
-do; the engine uses R - h/2 (openmm_gran.contact_numpy.lever_arms), a relative difference
+do; the engine uses R - h/2 (openmm_gran.contact.numpy_law.lever_arms), a relative difference
 O(h/R) ~ 1e-4 on the rotational couplings.
 
 Assembly: with K(1) alone (the default), the blocks Kuu, Kue, Kee of the pinned stiffness
@@ -175,7 +175,7 @@ def derived_constants(C: np.ndarray, axis: int = 2) -> dict:
 def split_blocks(K, strain_cols: np.ndarray):
     """(Kuu (CSR), Kue, Keu, Kee (dense)) of a pinned stiffness K: u the free grain DOFs, e
     the strain columns."""
-    import scipy.sparse as sp
+    from scipy import sparse as sp
 
     K = sp.csr_matrix(K)
     nf = K.shape[0]
@@ -194,7 +194,7 @@ def split_blocks(K, strain_cols: np.ndarray):
 def structural_blocks(net, pinning, G=None):
     """(Kuu, Kue, Keu, Kee) of the pinned structural stiffness K(1) = G^T Kc G (elastic
     contact stiffness), formed from the pinned rigidity matrix (module doc, "Assembly")."""
-    import scipy.sparse as sp
+    from scipy import sparse as sp
 
     from .rigidity import rigidity_matrix
     from .stiffness import contact_stiffness
@@ -274,7 +274,7 @@ def _density_and_wave_speeds(out: dict, net, C, B, Gm, axis: int) -> None:
             V_P=float(np.sqrt(max(mp, 0) / rho)), V_S=float(np.sqrt(max(Gm, 0) / rho)),
             V_P_axes=[float(np.sqrt(max(C[a, a], 0) / rho)) for a in range(d)])
         if d == 3 and not out["zero_modes"]:
-            from openmm_gran.fabric import wave_speeds
+            from openmm_gran.analysis.fabric import wave_speeds
             # Christoffel speeds along the symmetry axis and across it (P, SV, SH)
             w = wave_speeds(C, rho, axis)
             out["wave_speeds"].update(axis=w["axis"], along=w["along"], across=w["across"])
@@ -286,7 +286,7 @@ def compute_moduli(net, geometric: bool = False, direct_max: int = 6000,
     ``pinning``: its :class:`probes.network.Pinning`, default ``pin(net, strain=True)``;
     ``axis``: the symmetry axis of the transversely isotropic constants, default z);
     returns a dict (see the contract)."""
-    import scipy.sparse as sp
+    from scipy import sparse as sp
 
     from .network import pin, tangential_name
     from .rigidity import rigidity_matrix
@@ -354,7 +354,7 @@ def main(argv=None) -> int:
     ap.add_argument("--rrd", help="write the contact network with its force chains to this "
                                   "rerun file")
     ap.add_argument("--overwrite", action="store_true", help="replace an existing --rrd file")
-    from openmm_gran.clihelp import use
+    from openmm_gran.cli.arguments import use
     use(ap)
     args = ap.parse_args(argv)
     from ._load import ProbeInputError, load_state, require_backbone

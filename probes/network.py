@@ -1,10 +1,10 @@
 """The contact network of a state and its pinned degrees of freedom.
 
-Contacts are the pairs with overlap h > 0 of :func:`openmm_gran.network.contacts_of_state`
+Contacts are the pairs with overlap h > 0 of :func:`openmm_gran.analysis.network.contacts_of_state`
 (the project's one builder). For each contact c = (i, j) with i < j: branch vector
 r = x_j + image*L - x_i, unit normal n = r/|r| (from i to j), normal force F_N (elastic, plus
 the capillary attraction of bridges), K_N and K_T from the contact law
-(:class:`openmm_gran.models.ContactLaw`: K_T = 0 when it is frictionless, mu = 0 or tangential
+(:class:`openmm_gran.contact.ContactLaw`: K_T = 0 when it is frictionless, mu = 0 or tangential
 "none"), tangential force F_T (force by i on j, tangential part) from the state's contact
 history when the pair (i, j, image) is listed there, 0 otherwise, and the sliding status
 from the law.
@@ -47,11 +47,10 @@ import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.sparse as sp
+from scipy import sparse as sp
 
-from openmm_gran.network import ContactNetwork
-from openmm_gran.state import State
-
+from openmm_gran.analysis.network import ContactNetwork
+from openmm_gran.state.state import State
 
 #: engineering Voigt pairs (a, b) of the strain/stress components, per dimension:
 #: gamma_I = (2 - delta_ab) e_ab, sigma_I = sigma_ab, in this order.
@@ -76,7 +75,7 @@ def rattler_min_contacts(dimension: int, frictional: bool) -> int:
 @dataclass
 class ProbeNetwork:
     """The contact network as the probes see it: a view of the project's one contact type
-    (:class:`openmm_gran.network.ContactNetwork`, ``contacts``, not a copy of it) with the
+    (:class:`openmm_gran.analysis.network.ContactNetwork`, ``contacts``, not a copy of it) with the
     grain data and the backbone: the rattlers (N,) and the ``active`` contacts (Nc,) that
     the pinning (:func:`pin`) keeps.
 
@@ -88,7 +87,7 @@ class ProbeNetwork:
     ``dimension`` 3 (spheres) or 2 (disks in the plane z = 0: every z component of the
     (Nc, 3) and (N, 3) arrays is 0, ``volume`` is the area L_x L_y in m^2; module doc)."""
 
-    contacts: ContactNetwork    # the one contact type (openmm_gran.network)
+    contacts: ContactNetwork    # the one contact type (openmm_gran.analysis.network)
     radius: np.ndarray          # (N,)
     lengths: np.ndarray         # (3,)
     fixed: np.ndarray           # (N,) bool
@@ -101,7 +100,7 @@ class ProbeNetwork:
     active: np.ndarray = field(default=None)    # (Nc,) bool: contact of the backbone
     position: np.ndarray = field(default=None)  # (N, 3) grain centres (wrapped as stored)
     mass: np.ndarray = field(default=None)      # (N,) kg
-    law: object = field(default=None)           # the ContactLaw (openmm_gran.models)
+    law: object = field(default=None)           # the ContactLaw (openmm_gran.contact)
     dimension: int = 3                          # 3 spheres, 2 disks (module doc)
 
     def __post_init__(self):
@@ -220,16 +219,16 @@ def contact_network(state: State, tangential: str | None = None,
     """Build the contact network of ``state`` and flag its rattlers.
 
     The contacts, K_N, K_T, forces and the frictionless/sliding status come from the one
-    builder :func:`openmm_gran.network.contacts_of_state` and the state's contact law
-    (:class:`openmm_gran.models.ContactLaw`). A state whose friction is 0 is frictionless
+    builder :func:`openmm_gran.analysis.network.contacts_of_state` and the state's contact law
+    (:class:`openmm_gran.contact.ContactLaw`). A state whose friction is 0 is frictionless
     whatever its tangential model says. The dimension (3, or 2 for disks) is the state's.
     tangential: "mindlin" | "linear" | "none" overrides the state's tangential model; with
     "none" (or mu = 0) the network is frictionless (K_T = 0, no rotations, F_T ignored).
     rattler_rule: "frictional" (< 2 contacts) | "frictionless" (< d + 1 contacts); default
     follows the law.
     """
-    from openmm_gran.network import contacts_of_state
-    from openmm_gran.state import TANGENTIAL_MODELS
+    from openmm_gran.analysis.network import contacts_of_state
+    from openmm_gran.state.state import TANGENTIAL_MODELS
 
     model = state.contact_model
     if tangential is not None:
@@ -280,7 +279,7 @@ def from_contacts(contacts, radius, lengths, position=None, mass=None, fixed=Non
                   young_modulus: float = float("nan"), poisson_ratio: float = float("nan"),
                   density: float = float("nan"), rattler_rule: str | None = None,
                   frictional: bool | None = None) -> ProbeNetwork:
-    """The probes' network of an :class:`openmm_gran.network.ContactNetwork` (the project's
+    """The probes' network of an :class:`openmm_gran.analysis.network.ContactNetwork` (the project's
     one contact type, with its ``dimension``) plus the grain data, rattlers flagged.
 
     radius (N,) m; lengths (3,) or, in 2D, (2,) cell lengths (m; a 2D network's volume is
@@ -297,7 +296,7 @@ def from_contacts(contacts, radius, lengths, position=None, mass=None, fixed=Non
     L = np.asarray(lengths, float).ravel()
     if len(L) == 2 and dim == 2:
         # a drawing thickness (rerun), no part of any volume: one largest diameter, as the
-        # engine draws 2D runs (openmm_gran.recording.drawing_geometry)
+        # engine draws 2D runs (openmm_gran.files.recording.drawing_geometry)
         L = np.concatenate([L, [2.0 * float(radius.max()) if n else 1.0]])
     if len(L) != 3:
         raise ValueError(f"lengths: expected 3 cell lengths (2 in 2D), got {len(L)}")
@@ -321,13 +320,13 @@ def from_contacts(contacts, radius, lengths, position=None, mass=None, fixed=Non
 
 
 def remove_rattlers(net: ProbeNetwork, min_contacts: int) -> int:
-    """Flag rattlers with :func:`openmm_gran.measures.rattlers` (iterative removal of grains
+    """Flag rattlers with :func:`openmm_gran.analysis.measures.rattlers` (iterative removal of grains
     with fewer than ``min_contacts`` contacts with the remaining grains) and deactivate their
     contacts. Fixed grains are supports, never rattlers: each gets ``min_contacts`` dummy
     self-pairs (i, i) (counted twice by the bincount of measures.rattlers, touching no other
     grain), so they are never removed; contacts between two fixed grains are left out (they
     never deform). Returns the number of rattlers."""
-    from openmm_gran.measures import rattlers
+    from openmm_gran.analysis.measures import rattlers
 
     mobile = ~(net.fixed[net.i] & net.fixed[net.j])
     pairs = np.stack([net.i[mobile], net.j[mobile]], axis=1)

@@ -33,7 +33,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:  # the annotations only: the module imports the engine lazily
-    from openmm_gran.state import State
+    from openmm_gran.state.state import State
 
 DEFAULT_AMPLITUDES = (1e-6, 3e-6, 1e-5, 3e-5, 1e-4, 3e-4)
 
@@ -44,8 +44,8 @@ def strain_response(state: State, eps: float, axis: int | None = None, relax_ste
     """Stress increment (the normal components: 3 in Pa, or 2 in N/m for disks) of the
     engine for a strain eps along ``axis`` (compression positive) applied to ``state``
     (module doc)."""
-    from openmm_gran.cell import Loading
-    from openmm_gran.engine import Simulation
+    from openmm_gran.engine.cell import Loading
+    from openmm_gran.engine.simulation import Simulation
 
     dim = int(getattr(state, "dimension", 3))
     axis = dim - 1 if axis is None else int(axis)
@@ -143,7 +143,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--tol", type=float, default=0.05,
                     help="largest relative deviation from the static moduli C still "
                          "called quasi-elastic (-)")
-    from openmm_gran.clihelp import use
+    from openmm_gran.cli.arguments import use
     use(ap)
     args = ap.parse_args(argv)
     try:

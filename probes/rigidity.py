@@ -26,9 +26,9 @@ R theta_z to t.dU (m = 2 frictional, 1 frictionless); columns of
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sp
+from scipy import sparse as sp
 
-from .network import ProbeNetwork, DofLayout
+from .network import DofLayout, ProbeNetwork
 
 
 def tangent_basis(net: ProbeNetwork):

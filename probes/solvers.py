@@ -4,7 +4,7 @@
   to the free DOFs, per grain aggregate: 3 translations (u~ = e_a, theta = 0) and 3 rotations
   (u~ = w x (x_i - x_root), theta = w, with minimum-image positions relative to the aggregate
   root). A rigid rotation of a cluster changes the relative displacement at a contact by
-  h (w x n) only ([Roux-lectures-1] / lever arms R - h/2 of openmm_gran.contact_numpy: exactly 0),
+  h (w x n) only ([Roux-lectures-1] / lever arms R - h/2 of openmm_gran.contact.numpy_law: exactly 0),
   hence these are the low-energy modes smoothed aggregation must reproduce.
 * :class:`AmgPreconditioner`: smoothed aggregation (pyamg) with the first level aggregated
   grain by grain (all DOFs of a grain in the same aggregate, aggregates from the contact
@@ -47,7 +47,7 @@ import os
 import time
 
 import numpy as np
-import scipy.sparse as sp
+from scipy import sparse as sp
 
 
 class SolveError(RuntimeError):
@@ -174,7 +174,7 @@ def _lambda_max(A, dinv, iters=12, seed=0):
 def splu_symmetric(A):
     """scipy splu of a symmetric positive definite sparse matrix: symmetric mode, minimum
     degree ordering on A + A^T, no pivoting."""
-    import scipy.sparse.linalg as spla
+    from scipy.sparse import linalg as spla
 
     return spla.splu(sp.csc_matrix(A), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                      options=dict(SymmetricMode=True))
@@ -370,7 +370,7 @@ class _CoarseSolver:
     sparse LU."""
 
     def __init__(self, A):
-        import scipy.linalg as sla
+        from scipy import linalg as sla
 
         if A.shape[0] <= 5000:
             D = A.toarray()
@@ -380,7 +380,7 @@ class _CoarseSolver:
                 return
             except np.linalg.LinAlgError:
                 pass
-        import scipy.sparse.linalg as spla
+        from scipy.sparse import linalg as spla
 
         self._lu = spla.splu(sp.csc_matrix(A))
         self.solve = lambda b: self._lu.solve(np.ascontiguousarray(b))
@@ -536,7 +536,7 @@ def solve_spd(A, B, direct_max=6000, rtol=1e-8, near_null=None, dof_aggregate=No
     if n == 0:
         return np.zeros((0, B.shape[1])), dict(info, method="none", relative_residual=0.0)
     if n <= direct_max:
-        import scipy.sparse.linalg as spla
+        from scipy.sparse import linalg as spla
 
         info["method"] = "direct"
         try:

@@ -9,15 +9,15 @@ the free (pinned) DOFs with ``P.T @ K @ P`` (:func:`restrict`). Every function h
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sp
+from scipy import sparse as sp
 
-from .network import ProbeNetwork, DofLayout, layout_of
+from .network import DofLayout, ProbeNetwork, layout_of
 from .rigidity import contact_directions, rigidity_matrix, strain_coefficients
 
 
 def sliding_contacts(net: ProbeNetwork) -> np.ndarray:
     """Contacts at the Coulomb limit, as the contact law decides
-    (:meth:`openmm_gran.models.ContactLaw.sliding`, carried by the network)."""
+    (:meth:`openmm_gran.contact.ContactLaw.sliding`, carried by the network)."""
     return net.sliding
 
 
@@ -174,7 +174,7 @@ def rotational_springs(net: ProbeNetwork, backbone_only: bool = True) -> np.ndar
     and twisting resistance. K_R = k_roll R*^2 (moment R* n x F_r of the force -k_roll u_r,
     u_r = R* (theta_i - theta_j) x n; R* = R_i R_j/(R_i + R_j)); K_twist = k_twist (sds)
     or k_tang a^2/2 (marshall, a = sqrt(h R*), k_tang = K_T/a for mindlin, K_T for linear:
-    openmm_gran/models/twisting.py)."""
+    openmm_gran/contact/twisting.py)."""
     sel = net.active if (backbone_only and net.active is not None) else np.ones(net.nc, bool)
     law = net.law
     m = 1 if net.dimension == 2 else 3

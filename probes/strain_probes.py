@@ -88,8 +88,8 @@ def strain_response(state, alpha_deg: float, rho: float = 1e-6, platform: str = 
     null probe (the same ramp time, then the same re-equilibration). ``frozen``: freeze
     the contact list first (no contact forms). Returns the imposed and measured strain,
     dsigma (Voigt, Pa), W2, its normalised form, the steps and the final report."""
-    from openmm_gran.cell import Loading
-    from openmm_gran.engine import Simulation
+    from openmm_gran.engine.cell import Loading
+    from openmm_gran.engine.simulation import Simulation
 
     t0 = time.perf_counter()
     sim = Simulation(state.copy(), platform=platform)
@@ -202,7 +202,7 @@ def strain_campaign(state, alphas=FORWARD, rho: float = 1e-6, workers: int = 1,
 
 
 def _stress_of(state) -> np.ndarray:
-    from openmm_gran.measures import contact_network, network_stress
+    from openmm_gran.analysis.measures import contact_network, network_stress
 
     return network_stress(contact_network(state))
 
@@ -273,7 +273,7 @@ def _main(args) -> dict:
 
 
 def main(argv=None) -> int:
-    from openmm_gran.clihelp import use
+    from openmm_gran.cli.arguments import use
     from openmm_gran.parallel import ParallelError
 
     from ._load import ProbeInputError

@@ -99,13 +99,18 @@ import time
 from pathlib import Path
 
 import numpy as np
-import scipy.sparse as sp
+from scipy import sparse as sp
 
 from .network import ProbeNetwork, pin
 from .rigidity import rigidity_matrix
 from .solvers import BorderedLU, SolveError
-from .stiffness import (contact_stiffness, plastic_contacts, rows_per_contact, slip_sign,
-                        sliding_contacts)
+from .stiffness import (
+    contact_stiffness,
+    plastic_contacts,
+    rows_per_contact,
+    sliding_contacts,
+    slip_sign,
+)
 
 
 class StressProbe:
@@ -406,7 +411,7 @@ def equilibrated_state(state, platform: str = "Numba", max_steps: int = 50000,
     dict). The dynamic probes all start from this state."""
     from dataclasses import asdict
 
-    from openmm_gran.engine import Simulation
+    from openmm_gran.engine.simulation import Simulation
 
     sim = Simulation(state.copy(), platform=platform)
     rep = sim.equilibrate(max_steps, force_tol=force_tol, kinetic_tol=kinetic_tol,
@@ -430,8 +435,8 @@ def dynamic_response(state, dsigma, platform: str = "Numba", max_steps: int = 60
     force and kinetic criteria hold. Returns the strain increment (Voigt, engineering,
     compression positive; shear 0), the stress increment reached (6 components: the shear
     stresses change freely), the steps and the equilibrium report."""
-    from openmm_gran.cell import Loading
-    from openmm_gran.engine import Simulation
+    from openmm_gran.engine.cell import Loading
+    from openmm_gran.engine.simulation import Simulation
 
     t0 = time.perf_counter()
     ds = np.zeros(3)
@@ -756,7 +761,7 @@ def _print_summary(args, out) -> None:
 
 
 def main(argv=None) -> int:
-    from openmm_gran.clihelp import use
+    from openmm_gran.cli.arguments import use
     from openmm_gran.parallel import ParallelError
 
     from ._load import ProbeInputError

@@ -18,3 +18,4 @@ compression. Shared machinery (glass defaults, equilibration loop with progress 
 checkpoints, measures written into states, CLI error handling) is in
 :mod:`protocols.common`.
 """
+import openmm_gran  # noqa: F401,E402  (the module paths of before the subpackages)

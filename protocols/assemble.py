@@ -38,7 +38,7 @@ every grain / <F_N>, kinetic / elastic energy). The final state always has μ = 
   Roux-lectures-1, "cohesive systems"]: "a compression cycle applied to initially wet beads,
   the liquid menisci being removed in the final state".
   1. consolidate: the gas, with μ = 0.3 and capillary cohesion (pendular bridges of
-     :mod:`openmm_gran.models.cohesion`, contact angle 0, bridge volume ``bridge_volume``
+     :mod:`openmm_gran.contact.cohesion`, contact angle 0, bridge volume ``bridge_volume``
      = 1e-3 a³ by default), is compressed to the target pressure P and equilibrated there.
      (to the loose criteria of `Tolerances.fast`, like the drying stages). The capillary
      force F0 = π a γ cos θ is set by the reduced pressure of the
@@ -114,12 +114,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from openmm_gran.cell import Loading
-from openmm_gran.checkpoint import (not_stored, progress_extras, progress_keys, read_progress,
-                                    stored)
-from openmm_gran.io import save_state
-from openmm_gran.packing import granular_gas, granular_gas_2d
-from openmm_gran.state import ContactModel, Materials
+from openmm_gran.engine.cell import Loading
+from openmm_gran.files.checkpoint import (
+    not_stored,
+    progress_extras,
+    progress_keys,
+    read_progress,
+    stored,
+    stored_field,
+)
+from openmm_gran.files.state_file import save_state
+from openmm_gran.state.packing import granular_gas, granular_gas_2d
+from openmm_gran.state.state import ContactModel, Materials
 
 from . import common
 from .common import Interrupted, ProtocolError, Tolerances
@@ -363,7 +369,7 @@ def recipe_stages(spec: AssemblySpec) -> list:
 @dataclass
 class AssemblyProgress:
     """Where an assembly is, as its checkpoint stores it (state extras ``checkpoint_*``,
-    written and read by openmm_gran.checkpoint from the fields): the stage, the recipe,
+    written and read by openmm_gran.files.checkpoint from the fields): the stage, the recipe,
     the time step, the first step of the agitation, the step the equilibrium tests of the
     stage count from; the table rows so far go with it (``assemble/table``)."""
 
@@ -387,11 +393,11 @@ class AssemblyProgress:
     def restore(cls, state, recipe: str, names: list, path, table):
         """(progress, anchor) of a checkpoint ``state`` (its keys removed from the extras);
         ``table`` (a list or None) gets the stored rows."""
-        stage = str(state.extras.get("checkpoint_stage", ""))
+        stage = str(stored_field(state.extras, "stage", ""))
         if stage not in names:
             raise ProtocolError(f"{path}: checkpoint stage {stage!r} is not one of recipe "
                                 f"{recipe}'s stages {names}")
-        old = state.extras.get("checkpoint_recipe")
+        old = stored_field(state.extras, "recipe")
         if old is not None and str(old) != recipe:
             raise ProtocolError(f"{path}: checkpoint of recipe {old}, not {recipe}")
         rows = state.extras.pop(TABLE_KEY, np.zeros((0, 7)))
@@ -442,7 +448,7 @@ class StageRunner:
                                                         "mindlin", **wet))
         if s.recipe == "L" and s.consolidation < float(s.pressure):
             # one time step for every stage, that of the larger (final) pressure
-            from openmm_gran.engine import default_dt
+            from openmm_gran.engine.simulation import default_dt
             self.progress.dt = default_dt(state, s.loading)
         return state
 
@@ -705,7 +711,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _add_sample_arguments(p) -> None:
     """Recipe, size, pressure, dimension, output, seed, gas compression."""
-    from openmm_gran.clihelp import integer
+    from openmm_gran.cli.arguments import integer
     p.add_argument("--recipe", required=True, type=str.upper, choices=RECIPES,
                    help="assembly recipe of the reference studies (required; see the "
                         "module doc). L comes out at Φ ≈ 0.578 at 10 kPa on average, "
@@ -742,7 +748,7 @@ def _add_contact_arguments(p) -> None:
     damp.add_argument("--restitution", type=float, default=None, metavar="E",
                       help="coefficient of restitution of binary collisions (0 < e <= 1), "
                            "instead of --damping (converted to the damping ratio of the "
-                           "Hertz contact, openmm_gran.models.damping; default: none)")
+                           "Hertz contact, openmm_gran.contact.damping; default: none)")
     p.add_argument("--polydispersity", type=float, default=None, dest="polydispersity_given",
                    metavar="P",
                    help="diameters uniform in [a(1-p), a(1+p)] (default 0: monodisperse "
@@ -821,7 +827,7 @@ def _pressure_and_polydispersity(args) -> None:
 
 def _main(args) -> int:
     if args.restitution is not None:
-        from openmm_gran.models.damping import damping_ratio_from_restitution
+        from openmm_gran.contact.damping import damping_ratio_from_restitution
         try:
             args.damping = damping_ratio_from_restitution(
                 args.restitution, "linear" if args.dimension == 2 else "hertz")

@@ -7,14 +7,14 @@
   criteria hold, with a progress bar (pressure, solid fraction, stress error, rate), and
   periodic checkpoints;
 * :func:`state_measures` / :func:`annotate`: the internal-state numbers (Phi, z, z*, x0, x2,
-  kappa, I, mu, zeta) computed with :mod:`openmm_gran.measures` and written into the state
+  kappa, I, mu, zeta) computed with :mod:`openmm_gran.analysis.measures` and written into the state
   (root attributes, and a ``/protocol`` group with the protocol parameters);
 * :func:`freeze` / :func:`sim_state`: the frozen contact list option (``--frozen-contacts``,
   [Roux-review] Fig. 24) and states that record it;
 * :class:`Perturbation` / :func:`perturb`: repeated random force perturbations of all
   grains (``--perturb-amplitude``, [Roux-lectures-2] creep in regime II), applied as impulses;
 * :class:`Checkpoint`: the interruption-safe checkpoint file next to an output
-  (:class:`openmm_gran.checkpoint.StateCheckpoint`);
+  (:class:`openmm_gran.files.checkpoint.StateCheckpoint`);
 * :func:`run_cli`: error handling of the commands (one-line message on stderr, exit 2;
   Ctrl-C/SIGTERM: exit 130 after the last checkpoint was written).
 """
@@ -30,10 +30,10 @@ from pathlib import Path
 
 import numpy as np
 
-from openmm_gran import measures
-from openmm_gran.checkpoint import StateCheckpoint, param_attr
-from openmm_gran.io import check_writable
-from openmm_gran.state import Materials, StateError
+from openmm_gran.analysis import measures
+from openmm_gran.files.checkpoint import StateCheckpoint, param_attr
+from openmm_gran.files.state_file import check_writable
+from openmm_gran.state.state import Materials, StateError
 
 DIAMETER = 1e-3          # m
 YOUNG = 70e9             # Pa
@@ -256,7 +256,7 @@ def equilibrate(sim, tol: Tolerances, max_steps: int, check_every: int = 500,
 
 
 def make_sim(state, platform: str, loading, dt: float | None = None):
-    from openmm_gran.engine import Simulation
+    from openmm_gran.engine.simulation import Simulation
     return Simulation(state, platform=platform, loading=loading, dt=dt)
 
 
@@ -416,7 +416,7 @@ def with_contact_model(state, friction: float, damping: float | None = None, **m
 # ------------------------------------------------------------------ files
 class Checkpoint(StateCheckpoint):
     """The protocols' checkpoint file ``OUT.checkpoint.h5``
-    (:class:`openmm_gran.checkpoint.StateCheckpoint`), refusing with ProtocolError."""
+    (:class:`openmm_gran.files.checkpoint.StateCheckpoint`), refusing with ProtocolError."""
 
     error = ProtocolError
 
@@ -430,7 +430,7 @@ def check_outputs(paths, overwrite: bool, resume: bool = False, checkpoint=None,
     Returns whether to resume: ``resume`` and a checkpoint exists (``--resume`` without a
     checkpoint starts from the beginning, saying so), so that a job killed at any time can
     be rerun with the same command line."""
-    from openmm_gran.io import remove_stale_temporaries
+    from openmm_gran.files.state_file import remove_stale_temporaries
     if log is None:
         log = lambda m: print(m, file=sys.stderr)  # noqa: E731
     for p in list(paths) + ([checkpoint.path] if checkpoint is not None else []):
@@ -519,7 +519,7 @@ class Recording:
     def __init__(self, path, overwrite: bool = False, every_s: float = 0.0):
         self.rec = None
         if path:
-            from openmm_gran.recording import Recorder
+            from openmm_gran.files.recording import Recorder
             self.rec = Recorder(path, overwrite=overwrite, application_id="openmm-gran-protocols")
 
     def frame(self, sim, **scalars) -> None:
@@ -606,7 +606,7 @@ def add_common_arguments(p, inertial_default: float) -> None:
                    help="equilibrium: max net force / mean normal force (default 1e-3)")
     p.add_argument("--kinetic-tol", type=float, default=1e-6,
                    help="equilibrium: kinetic / elastic energy (default 1e-6)")
-    from openmm_gran.clihelp import HelpFormatter, integer, numbers
+    from openmm_gran.cli.arguments import HelpFormatter, integer, numbers
     p.add_argument("--max-steps", type=integer, default=50_000_000,
                    help="give up equilibrating after this many time steps per stage")
     p.add_argument("--checkpoint-every", type=float, default=60.0, metavar="SECONDS",

@@ -35,9 +35,9 @@ import sys
 
 import numpy as np
 
-from openmm_gran import measures
-from openmm_gran.cell import Loading
-from openmm_gran.io import load_state, save_state
+from openmm_gran.analysis import measures
+from openmm_gran.engine.cell import Loading
+from openmm_gran.files.state_file import load_state, save_state
 
 from . import common
 from .common import ProtocolError, Tolerances

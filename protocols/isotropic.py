@@ -36,8 +36,8 @@ from pathlib import Path
 
 import numpy as np
 
-from openmm_gran.cell import Loading
-from openmm_gran.io import check_writable, load_state, save_state
+from openmm_gran.engine.cell import Loading
+from openmm_gran.files.state_file import check_writable, load_state, save_state
 
 from . import common
 from .common import ProtocolError, Tolerances
@@ -213,7 +213,7 @@ def build_parser() -> argparse.ArgumentParser:
 def add_out_argument(p) -> None:
     """``--out DIR``, the directory of the level states (``--out-dir``, its former name,
     accepted and left out of the help)."""
-    from openmm_gran.clihelp import hide_alias
+    from openmm_gran.cli.arguments import hide_alias
     hide_alias(p.add_argument("--out", "--out-dir", dest="out_dir", required=True,
                               metavar="DIR", help="directory of the level states "
                               "(required; made if missing)"), "--out-dir")

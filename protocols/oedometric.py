@@ -28,7 +28,7 @@ import sys
 
 import numpy as np
 
-from openmm_gran.cell import Loading
+from openmm_gran.engine.cell import Loading
 
 from . import common
 from .isotropic import add_out_argument, pressure_levels, run_levels_command, stress_levels
@@ -56,7 +56,7 @@ def oedometric_cycle(state, max_axial_stress: float, *, factor: float = math.sqr
     if s0 is None:
         sig = state.extras.get("cell/stress")
         if sig is None:
-            from openmm_gran import measures
+            from openmm_gran.analysis import measures
             sig = measures.network_stress(measures.contact_network(state))
         s0 = float(np.asarray(sig)[axis, axis])
     levels = pressure_levels(s0, float(max_axial_stress), factor, unload,

@@ -35,7 +35,7 @@ criteria hold with the floor carrying P W^2 a^2 + the weight.
 
 Outputs: OUT.h5 (the state), OUT.csv (the deposition, one row per batch, columns
 TABLE_COLUMNS), OUT.json (the parameters, the final measures, the slab profiles of Φ and z
-along z (openmm_gran.fabric.slab_profiles), P(|cos θ|) about z with its Legendre fits to
+along z (openmm_gran.analysis.fabric.slab_profiles), P(|cos θ|) about z with its Legendre fits to
 orders 4 and 6, over all contacts and over the bulk slab, keys in docs/OUTPUTS.md).
 """
 from __future__ import annotations
@@ -49,8 +49,8 @@ from pathlib import Path
 
 import numpy as np
 
-from openmm_gran.state import ContactModel, State
-from openmm_gran.walls import Walls
+from openmm_gran.engine.walls import Walls
+from openmm_gran.state.state import ContactModel, State
 
 from . import common
 
@@ -117,8 +117,8 @@ def ceiling_height(p: PluviationParams) -> float:
 def time_step(p: PluviationParams, state: State) -> float:
     """The engine's default time step at the stiffness of the larger of 100 kPa and the
     peak Hertz force of a bead hitting the floor at sqrt(2 g H_p) (as a pressure)."""
-    from openmm_gran.cell import Loading
-    from openmm_gran.engine import default_dt
+    from openmm_gran.engine.cell import Loading
+    from openmm_gran.engine.simulation import default_dt
     a = p.diameter
     m = common.DENSITY * math.pi * a ** 3 / 6
     R = a / 2
@@ -271,7 +271,7 @@ def rain_plan(p: PluviationParams, rng) -> tuple[np.ndarray, State, dict]:
 
 def rain(p: PluviationParams, opts: common.RunOptions):
     """Deposit the p.grains beads (module doc). Returns (Simulation, table rows, info)."""
-    from openmm_gran.engine import Simulation
+    from openmm_gran.engine.simulation import Simulation
     p.check()
     rng = np.random.default_rng(int(p.seed))
     a = p.diameter
@@ -325,7 +325,7 @@ def compress(sim, p: PluviationParams, opts: common.RunOptions):
     """Oedometric compression of the deposit of ``sim`` to σzz = p.pressure by a
     stress-controlled lid (module doc). Returns the Simulation of the compressed deposit
     and whether it came to rest."""
-    from openmm_gran.engine import Simulation
+    from openmm_gran.engine.simulation import Simulation
     st = sim.state()
     top, _ = deposit_top(st.position, st.radius, st.contacts.pairs)
     top = max(top, float(np.max(st.position[:, 2] + st.radius)))
@@ -343,7 +343,7 @@ def compress(sim, p: PluviationParams, opts: common.RunOptions):
 def bulk_contacts(state, margin: float):
     """Unit normals of the grain-grain contacts of ``state`` whose both grains lie more
     than ``margin`` above the floor and below the top of the deposit (the bulk slab)."""
-    from openmm_gran import measures
+    from openmm_gran.analysis import measures
     net = measures.contact_network(state)
     top, _ = deposit_top(state.position, state.radius, net.pairs)
     z = np.asarray(state.position)[:, 2]
@@ -355,7 +355,7 @@ def bulk_contacts(state, margin: float):
 
 def analyse(state, p: PluviationParams, slabs: int = 8) -> dict:
     """The measures of OUT.json (docs/OUTPUTS.md, "protocols.pluviate")."""
-    from openmm_gran import fabric, measures
+    from openmm_gran.analysis import fabric, measures
     a = p.diameter
     net = measures.contact_network(state)
     top, _ = deposit_top(state.position, state.radius, net.pairs)
@@ -423,7 +423,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="give up settling (and compressing) after this many time steps")
     ap.add_argument("--overwrite", action="store_true", help="replace existing outputs")
     ap.add_argument("--quiet", action="store_true", help="no progress bars")
-    from openmm_gran.clihelp import HelpFormatter, numbers
+    from openmm_gran.cli.arguments import HelpFormatter, numbers
     ap.formatter_class = HelpFormatter
     numbers(ap)
     return ap
@@ -437,7 +437,7 @@ def output_paths(out) -> tuple[Path, Path, Path]:
 
 
 def _main(args) -> int:
-    from openmm_gran.io import save_state
+    from openmm_gran.files.state_file import save_state
     p = PluviationParams(args.grains, args.fall_height, args.flow_rate, args.seed,
                          args.pressure, args.width, args.friction, args.damping,
                          young=args.young).check()
@@ -481,7 +481,7 @@ def _main(args) -> int:
 
 
 def _write_json(path, res, overwrite) -> None:
-    from openmm_gran.io import check_writable
+    from openmm_gran.files.state_file import check_writable
     check_writable(path, overwrite)
     tmp = Path(path).with_name(f".{Path(path).name}.tmp")
     tmp.write_text(json.dumps(res, indent=1, default=float))

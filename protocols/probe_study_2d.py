@@ -86,7 +86,7 @@ def investigation_points(state, zetas, *, inertial_number: float = 1e-4,
     """Biaxial test of the 2D ``state`` at σ1 = its pressure, stopped and equilibrated at
     constant stresses where σ2/σ1 first reaches each ζ of ``zetas`` (increasing, > 1).
     Returns (table rows of protocols.triaxial.TABLE_COLUMNS, [(ζ, state), ...])."""
-    from openmm_gran.cell import Loading
+    from openmm_gran.engine.cell import Loading
 
     from .triaxial import _row, strain_rate_for
 
@@ -130,7 +130,7 @@ def _check_points(state, zetas) -> list:
 def _biaxial_loading(p, rate, inertial_number):
     import dataclasses
 
-    from openmm_gran.cell import Loading
+    from openmm_gran.engine.cell import Loading
 
     from .triaxial import SERVO_RELAXATION
 
@@ -169,7 +169,7 @@ def _load_to(sim, z, p, L0, rows, walk, max_steps, progress):
 def _equilibrate_point(sim, z, p, tol, max_steps, progress, log):
     """The investigation point σ1 = P, σ2 = z P: equilibrated with the full criteria
     (creep), then to the probes' criteria; returns its state."""
-    from openmm_gran.cell import Loading
+    from openmm_gran.engine.cell import Loading
 
     sim.set_loading(Loading.mixed([("stress", p), ("stress", z * p)], 1e-3))
     rep, n = common.equilibrate(sim, tol, max_steps, progress=progress,
@@ -200,10 +200,10 @@ def probe_response(state, dsigma, platform: str = "Numba", max_steps: int = 200_
     σ0 + δσ (shear strain stays 0) and re-equilibrated (normal stresses within
     ``stress_tol`` |δσ|, force and kinetic criteria). Also the fraction of the backbone
     contacts of ``state`` that opened."""
-    from openmm_gran.cell import Loading
-    from openmm_gran.engine import Simulation
-    from openmm_gran.measures import backbone
-    from openmm_gran.network import pair_keys
+    from openmm_gran.analysis.measures import backbone
+    from openmm_gran.analysis.network import pair_keys
+    from openmm_gran.engine.cell import Loading
+    from openmm_gran.engine.simulation import Simulation
 
     t0 = time.perf_counter()
     sim = Simulation(state.copy(), platform=platform)
@@ -412,9 +412,9 @@ def run_study(state, zetas=(1.2, 1.8), directions: int = 16,
 
 # ------------------------------------------------------------------ outputs
 def write_outputs(res: dict, out: Path, overwrite: bool = False) -> None:
-    from openmm_gran.io import save_state
+    from openmm_gran.files.state_file import save_state
+    from protocols.studies.tasks import json_ready
 
-    from .study_tasks import json_ready
     from .triaxial import TABLE_COLUMNS
 
     out.mkdir(parents=True, exist_ok=True)
@@ -434,7 +434,7 @@ def figures(res: dict, out: Path) -> None:
     """The four figures beside [Roux-review] Figs. 26-29 (module doc)."""
     import matplotlib
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib import pyplot as plt
 
     _fig26(res, out, plt)
     _fig27(res, out, plt)
@@ -562,7 +562,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _main(args) -> int:
-    from openmm_gran.io import load_state
+    from openmm_gran.files.state_file import load_state
 
     out = Path(args.out)
     if out.exists() and any(out.iterdir()) and not args.overwrite:

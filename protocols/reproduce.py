@@ -7,24 +7,24 @@ NAME is one of :data:`REPRODUCTIONS`:
 
 * ``triaxial-AC`` -- [Roux-review] sect. 4 (the triaxial part, "Quasistatic triaxial
   compression"), Figs. 22-24, and the triaxial slides of [Roux-lectures-1]: triaxial
-  compression of states A and C at σ3 = 100 kPa (:mod:`protocols.reproduce_triaxial`);
+  compression of states A and C at σ3 = 100 kPa (:mod:`protocols.reproductions.triaxial`);
 * ``ga-zstar`` -- [Roux-review] Fig. 14 and [Roux-lectures-1] ("G has anomalous
   scaling"): the reduced shear modulus g_a against z* (frictionless) and z** (frictional C,
-  D) (:mod:`protocols.reproduce_ga`);
+  D) (:mod:`protocols.reproductions.ga`);
 * ``oedometric`` -- [Roux-review] sect. 3.1-3.2, 4, Figs. 1, 3, 4, 7, 13, 16: oedometric
   compression of DHi/DHo, DLi/DLo, LLi/LLo to 30 MPa and back
-  (:mod:`protocols.reproduce_oedometric`);
+  (:mod:`protocols.reproductions.oedometric`);
 * ``isotropic-ABCD`` -- [Roux-review] sect. 3.1-3.2, Figs. 5, 6, 11, 12: isotropic
   compression cycles of A, B, C, D, the force moments, P(f) of the frictionless A0, and
   recipe D against Agnolin & Roux 2007, one change at a time
-  (:mod:`protocols.reproduce_isotropic`);
+  (:mod:`protocols.reproductions.isotropic`);
 * ``disks-kappa`` -- [Roux-review] sect. 6, Figs. 26-29: disks at κ = 1e3, 1e4, 1e5, the
-  stress probes and the σ12 increments (:mod:`protocols.reproduce_disks`).
+  stress probes and the σ12 increments (:mod:`protocols.reproductions.disks`).
 
 The sizes are the specs ``reproductions/NAME-SIZE.toml`` (``tiny``: the chain test of the
 suite, seconds; ``small``: the reduced size that fits a 2-core machine; ``full``: the
 references' size, for a cluster); ``--spec`` takes another file of the same format.
-Every protocol run is a step (:mod:`protocols.reproduce_steps`): a ``python -m`` command
+Every protocol run is a step (:mod:`protocols.reproductions.steps`): a ``python -m`` command
 run once, its record in ``DIR/steps/`` (command, wall and CPU seconds), so the same
 command again recomputes nothing and an interrupted reproduction continues where it
 stopped. States are kept in ``DIR/states/`` and shared by the reproductions run into the
@@ -48,15 +48,19 @@ import json
 import math
 import sys
 import time
-import tomllib
 from pathlib import Path
 
-from .reproduce_steps import SpecError, StepError  # noqa: F401 (SpecError: this module's API)
+import tomllib
+
+from protocols.reproductions.steps import (
+    SpecError,  # noqa: F401 (SpecError: this module's API)
+    StepError,
+)
 
 REPRODUCTIONS = ("triaxial-AC", "ga-zstar", "oedometric", "isotropic-ABCD", "disks-kappa")
-MODULES = {"triaxial-AC": ".reproduce_triaxial", "ga-zstar": ".reproduce_ga",
-           "oedometric": ".reproduce_oedometric",
-           "isotropic-ABCD": ".reproduce_isotropic", "disks-kappa": ".reproduce_disks"}
+MODULES = {"triaxial-AC": ".reproductions.triaxial", "ga-zstar": ".reproductions.ga",
+           "oedometric": ".reproductions.oedometric",
+           "isotropic-ABCD": ".reproductions.isotropic", "disks-kappa": ".reproductions.disks"}
 SIZES = ("tiny", "small", "full")
 SPEC_DIR = Path(__file__).resolve().parent.parent / "reproductions"
 EXIT_STEP_FAILED = 5
@@ -194,7 +198,7 @@ def _refuses_dir(outdir: Path, spec: dict, name: str, overwrite: bool) -> bool:
 
 def _run_steps(steps, root: Path, args) -> list:
     """The records of ``steps`` (run, cached, or with --analyse-only the finished ones)."""
-    from .reproduce_steps import run_step
+    from protocols.reproductions.steps import run_step
 
     records = []
     for s in steps:

@@ -48,8 +48,8 @@ SIZE_COLUMNS = ["n", "samples", "z_star_mean", "z_star_std", "intervals", "dq_me
 
 
 def _backbone_keys(sim) -> np.ndarray:
-    from openmm_gran.measures import backbone
-    from openmm_gran.network import pair_keys
+    from openmm_gran.analysis.measures import backbone
+    from openmm_gran.analysis.network import pair_keys
 
     c = sim.contacts()
     n = len(sim.static.radius)
@@ -64,8 +64,8 @@ def stability_ranges(state, *, step: float = 0.002, max_stress_ratio: float = 0.
     """The stress-controlled biaxial test of a frictionless 2D ``state`` (module doc):
     rows of STEP_COLUMNS[2:] (q/p, z*, contacts changed, rearrangement, equilibrated,
     MD steps)."""
-    from openmm_gran.cell import Loading
-    from openmm_gran.measures import coordination_measures
+    from openmm_gran.analysis.measures import coordination_measures
+    from openmm_gran.engine.cell import Loading
 
     if int(state.dimension) != 2 or not state.contact_model.law().frictionless:
         raise ProtocolError("the rigid-disk limit is for frictionless 2D states")
@@ -113,7 +113,7 @@ def run(sizes, seeds: int = 2, kappa: float = 1e5, *, step: float = 0.002,
         max_stress_ratio: float = 0.3, inertial_number: float = 1e-3,
         platform: str = "auto", tol: Tolerances | None = None, out: Path | None = None,
         log=None) -> dict:
-    from openmm_gran.io import save_state
+    from openmm_gran.files.state_file import save_state
 
     from .assemble import NORMAL_STIFFNESS_2D, POLYDISPERSITY_2D, assemble
 
@@ -161,7 +161,7 @@ def run(sizes, seeds: int = 2, kappa: float = 1e5, *, step: float = 0.002,
 def figure(res: dict, path: Path) -> None:
     import matplotlib
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib import pyplot as plt
 
     s = np.asarray(res["sizes"], float)
     fig, ax = plt.subplots(1, 2, figsize=(8.5, 3.5))

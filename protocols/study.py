@@ -66,7 +66,7 @@ The spec (TOML; every key optional unless marked; SI units)::
     fit_max = 3.0                 # coordination fit k(γ/Θ0) over 0 <= γ/Θ0 <= fit_max
     g_max = 3.0                   # model searched for W2 = 0 up to γ/Θ0 = g_max
 
-    [strain_probes]               # [LaRagione2024] as the paper made it (protocols.study_lara):
+    [strain_probes]               # [LaRagione2024] as the paper made it (protocols.studies.laragione):
     alphas = [110, 115, 120]      # strain probes (degrees, Rendulic plane; default 110-160
     rho = 1e-6                    # by 5) at every creep stop of [triaxial] with
                                   # constant_pressure = true, static stress probes beside them
@@ -86,7 +86,7 @@ linearly in γ/Θ0 from the stop before. ``DIR/second_order_work.csv`` and
 
 Tasks and the cache: each task (one protocol or probe run) is keyed by a hash of its kind,
 its parameters, the keys of its inputs and the version of its code
-(:data:`protocols.study_tasks.VERSIONS`); its outputs live in ``DIR/tasks/KEY/``, written
+(:data:`protocols.studies.tasks.VERSIONS`); its outputs live in ``DIR/tasks/KEY/``, written
 in a temporary directory and renamed into place when complete. A task whose directory
 exists is not run again: a second invocation recomputes nothing, and changing a parameter
 changes the keys of that task and of the tasks depending on it only. A failed task is
@@ -96,7 +96,7 @@ invocation tries the failed ones again. Tasks go to Dask as their inputs complet
 progress bar counts them.
 
 Runs that share DIR (a resubmitted cluster job while the old one still runs, two jobs of
-one campaign; :mod:`protocols.study_tasks` for the details): every task is computed under a
+one campaign; :mod:`protocols.studies.tasks` for the details): every task is computed under a
 lock on ``DIR/tasks/.locks/KEY.lock`` held by the worker process computing it. A second
 run neither removes a live task's temporary directory nor computes that task again: it
 says so, goes on with the other tasks, and asks again every :data:`HELD_POLL` seconds; it
@@ -114,7 +114,7 @@ recipe, pressure and seed; columns :data:`RESULT_COLUMNS`, those of absent secti
 omitted), ``DIR/isotropic.csv`` and ``DIR/oedometric.csv`` (one row per level, with the
 moduli of the level), ``DIR/stress_probes.csv``, ``DIR/second_order_work.csv``
 ([fluctuation]: one row per creep stop), ``DIR/states/`` (hard links to the task
-states under readable names), ``DIR/figures/*.png`` (:mod:`protocols.study_report`),
+states under readable names), ``DIR/figures/*.png`` (:mod:`protocols.studies.report`),
 ``DIR/failures.csv``, ``DIR/spec.toml`` (the spec of the last invocation) and
 ``DIR/last_run.json`` (which tasks were cached, computed, failed, skipped; wall time).
 
@@ -143,8 +143,12 @@ from pathlib import Path
 
 import numpy as np
 
+from protocols.studies.files import (
+    RESULT_COLUMNS,  # noqa: F401 (names of the study layout)
+    stop_file,
+)
+
 from .common import Interrupted, ProtocolError, run_cli
-from .study_files import RESULT_COLUMNS, stop_file  # noqa: F401 (names of the study layout)
 
 EXIT_TASKS_FAILED = 4
 #: seconds between two submissions of a task that another run is computing
@@ -169,7 +173,8 @@ OEDOMETRIC_KEYS = dict(CYCLE_KEYS, max_axial_stress=float)
 MODULI_KEYS = {"geometric": bool, "tangential": str, "levels": bool}
 PROBES_KEYS = {"directions": int, "relative_amplitude": float, "axis": int,
                "tangential": str}
-from .study_lara import KEYS as STRAIN_PROBES_KEYS  # noqa: E402 ([strain_probes])
+from protocols.studies.laragione import KEYS as STRAIN_PROBES_KEYS  # noqa: E402 ([strain_probes])
+
 FLUCTUATION_KEYS = {"directions": int, "relative_amplitude": float, "tangential": str,
                     "fit_max": float, "g_max": float}
 SECTIONS = {"study": STUDY_KEYS, "assembly": ASSEMBLY_KEYS, "triaxial": TRIAXIAL_KEYS,
@@ -212,7 +217,7 @@ def check_spec(raw: dict, where: str = "spec") -> dict:
         _check_triaxial(spec["triaxial"], where)
     if "fluctuation" in spec:
         _check_fluctuation(spec, where)
-    from .study_lara import check_spec as check_strain_probes
+    from protocols.studies.laragione import check_spec as check_strain_probes
     check_strain_probes(spec, where, ProtocolError)
     return spec
 
@@ -350,7 +355,7 @@ def _tolerances(v, where) -> dict:
 # ------------------------------------------------------------------ task graph
 @dataclasses.dataclass
 class Task:
-    """One run: ``kind`` (a key of study_tasks.RUNNERS), its parameters, its inputs
+    """One run: ``kind`` (a key of studies.tasks.RUNNERS), its parameters, its inputs
     (role -> (name of the input task, file in that task's directory)), and the
     (recipe, pressure, seed, path, level) it belongs to."""
 
@@ -368,7 +373,7 @@ class Task:
 
 def task_key(kind: str, params: dict, dep_keys: dict) -> str:
     """Hash of the kind, its code version, the parameters and the inputs' keys (16 hex)."""
-    from .study_tasks import VERSIONS
+    from protocols.studies.tasks import VERSIONS
     blob = json.dumps({"kind": kind, "version": VERSIONS[kind], "params": _canon(params),
                        "inputs": dep_keys}, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
@@ -420,7 +425,7 @@ def build_tasks(spec: dict) -> list[Task]:
                     if "fluctuation" in spec:
                         tasks += fluctuation_tasks(spec, tag, grp, asm, tx)
                     if "strain_probes" in spec:
-                        from .study_lara import tasks as strain_probe_tasks
+                        from protocols.studies.laragione import tasks as strain_probe_tasks
                         tasks += strain_probe_tasks(spec, tag, grp, asm, tx, Task)
                 for path, hi in (("isotropic", "max_pressure"),
                                  ("oedometric", "max_axial_stress")):
@@ -482,14 +487,14 @@ def run_study(spec: dict, out, workers: int | None = None, scheduler: str | None
               log=None) -> dict:
     """Run (or complete) the study of a checked ``spec`` in directory ``out`` (module doc).
     Returns the summary also written to DIR/last_run.json."""
-    from .study_report import write_outputs
+    from protocols.studies.report import write_outputs
 
     log = log or (lambda s: print(s, file=sys.stderr, flush=True))
     t0 = time.perf_counter()
     out = Path(out).resolve()
     tasks_dir = out / "tasks"
     tasks_dir.mkdir(parents=True, exist_ok=True)
-    from .study_tasks import remove_leftovers
+    from protocols.studies.tasks import remove_leftovers
     # leftovers of killed runs (their task lock is free); a live run's are kept
     remove_leftovers(tasks_dir, log=log)
     threads = int(threads or spec["study"]["threads"])
@@ -502,7 +507,7 @@ def run_study(spec: dict, out, workers: int | None = None, scheduler: str | None
     if todo:
         run.run(workers, scheduler, progress)
     write_outputs(out, spec, tasks, results, run.failures, spec_text)
-    from .study_lara import write_outputs as write_strain_probes
+    from protocols.studies.laragione import write_outputs as write_strain_probes
     write_strain_probes(out, spec, tasks, results)
     failures = run.failures
     summary = dict(tasks=len(tasks), cached=cached, computed=sorted(run.computed),
@@ -525,7 +530,7 @@ def run_study(spec: dict, out, workers: int | None = None, scheduler: str | None
 def _cached_results(tasks, tasks_dir: Path, log) -> dict:
     """The results of the tasks already in ``tasks_dir`` (a damaged one is computed
     again, with a warning)."""
-    from .study_tasks import check_result
+    from protocols.studies.tasks import check_result
     results: dict = {}
     for t in tasks:
         res, problem = check_result(tasks_dir / t.key, t.key)
@@ -595,7 +600,7 @@ class _TaskRun:
                 time.sleep(0.05)
 
     def _submit(self, t) -> None:
-        from .study_tasks import execute
+        from protocols.studies.tasks import execute
         inputs = {r: str(self.tasks_dir / self.by[n].key / f)
                   for r, (n, f) in t.deps.items()}
         self.attempts[t.name] = self.attempts.get(t.name, 0) + 1
@@ -672,7 +677,7 @@ def _write_json(path: Path, obj) -> None:
 
 # ------------------------------------------------------------------ CLI
 def build_parser() -> argparse.ArgumentParser:
-    from openmm_gran.clihelp import use
+    from openmm_gran.cli.arguments import use
     p = argparse.ArgumentParser(
         prog="python -m protocols.study",
         description="Run a study (recipes x pressures x seeds; triaxial tests, cycles, "
@@ -709,7 +714,7 @@ def _main(args) -> int:
         raise ProtocolError("--workers sizes a LocalCluster; it cannot be used with "
                             "--scheduler")
     if args.list:
-        from .study_tasks import check_result
+        from protocols.studies.tasks import check_result
         tdir = Path(args.out) / "tasks"
         for t in build_tasks(spec):
             done = check_result(tdir / t.key, t.key)[0] is not None

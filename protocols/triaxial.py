@@ -87,10 +87,16 @@ from pathlib import Path
 
 import numpy as np
 
-from openmm_gran.cell import Loading
-from openmm_gran.io import load_state, save_state
-from openmm_gran.checkpoint import (file_sha256, progress_extras, progress_keys,
-                                    read_progress, stored)
+from openmm_gran.engine.cell import Loading
+from openmm_gran.files.checkpoint import (
+    file_sha256,
+    progress_extras,
+    progress_keys,
+    read_progress,
+    stored,
+    stored_field,
+)
+from openmm_gran.files.state_file import load_state, save_state
 
 from . import common
 from .common import Interrupted, ProtocolError, Tolerances
@@ -169,8 +175,8 @@ def columns_for(constant_pressure: bool) -> list:
 
 def _cp_row(sim, L0) -> list:
     """The CP_COLUMNS of the current state of ``sim``."""
-    from openmm_gran import contact_numpy as cnp
-    from openmm_gran.measures import fabric_tensor
+    from openmm_gran.analysis.measures import fabric_tensor
+    from openmm_gran.contact import numpy_law as cnp
 
     d = int(sim.dimension)
     ax = axial_axis(d)
@@ -688,7 +694,7 @@ def _stress_controlled_resume(checkpoint, platform, step: float, inertial_number
     if checkpoint is None:
         raise ProtocolError("--resume needs a checkpoint")
     state = checkpoint.load()
-    if str(state.extras.get("checkpoint_stage", "")) != "stress-controlled":
+    if str(stored_field(state.extras, "stage", "")) != "stress-controlled":
         raise ProtocolError(f"{checkpoint.path}: not a checkpoint of a stress-controlled "
                             "test")
     pr = read_progress(StressControlledProgress, state.extras)

@@ -6,7 +6,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from openmm_gran.state import ContactModel, Materials, State
+from openmm_gran.state.state import ContactModel, Materials, State
 
 DATA = Path(__file__).resolve().parents[1] / "data"  # the repository's data/ folder
 R = 5e-4  # radius of the test beads (m)
@@ -44,7 +44,7 @@ def rrd_reader():
 
 
 def load_h5(path) -> State:
-    """Minimal reader for the benchmark states (independent of openmm_gran.io)."""
+    """Minimal reader for the benchmark states (independent of openmm_gran.files.state_file)."""
     with h5py.File(path, "r") as f:
         cm = f["contact_model"].attrs
         return State(radius=f["grains/radius"][()], position=f["grains/position"][()],
@@ -92,7 +92,7 @@ def numba_and_openmm_agree(state, loading, platform: str, skin: float,
     more, chunks of 25 steps; assert both rebuilt their list, some contacts slide, and the
     two runs agree (positions to 1e-12 of the cell, velocities, and with ``spins`` the
     angular velocities, to 1e-9, cell lengths to 1e-13). Returns the two Simulations."""
-    from openmm_gran.engine import Simulation
+    from openmm_gran.engine.simulation import Simulation
 
     runs = {}
     for plat in ("Numba", platform):
@@ -118,8 +118,9 @@ def numba_and_openmm_agree(state, loading, platform: str, skin: float,
 def disks_40(friction=0.3):
     """40 frictional disks (radii in [R, 13R/7]) relaxed at kappa = K_N/P ~ 1e4 with the
     linear law (test_probes_2d.packing_at_kappa: in equilibrium with F_T = 0)."""
-    from openmm_gran.state import ContactModel, Materials, State
     from test_probes_2d import KN, packing_at_kappa
+
+    from openmm_gran.state.state import ContactModel, Materials, State
     pos, radius, L, pairs, img, P = packing_at_kappa()
     return State(radius=radius, position=pos, cell=np.diag(L), dimension=2,
                  materials=Materials.disks(),

@@ -11,15 +11,14 @@ import math
 import h5py
 import numpy as np
 import pytest
-
 from helpers import numba_and_openmm_agree
 
-from openmm_gran.cell import Loading
-from openmm_gran.engine import Simulation
-from openmm_gran.io import load_state, save_state
-from openmm_gran.measures import coordination_measures, rattlers
-from openmm_gran.packing import granular_gas_2d
-from openmm_gran.state import ContactModel, Materials, State, StateError
+from openmm_gran.analysis.measures import coordination_measures, rattlers
+from openmm_gran.engine.cell import Loading
+from openmm_gran.engine.simulation import Simulation
+from openmm_gran.files.state_file import load_state, save_state
+from openmm_gran.state.packing import granular_gas_2d
+from openmm_gran.state.state import ContactModel, Materials, State, StateError
 
 R = 1e-3          # disk radius (m)
 RHO_A = 2.0       # areal density (kg/m^2)
@@ -588,8 +587,8 @@ def test_summary_of_a_2d_state(packing):
     """measures.summary in 2D: Phi from areas, P = tr sigma / 2 (N/m), and the 2D form of
     Eq. 6, P = z Phi <F_N>/(pi a) (from (1/2A) sum F_N |r| with |r| ~ a, N/A = 4 Phi/(pi
     a^2)), which a polydisperse packing meets to a few per cent."""
-    from openmm_gran.measures import summary
-    from openmm_gran.network import contacts_of_state
+    from openmm_gran.analysis.measures import summary
+    from openmm_gran.analysis.network import contacts_of_state
     s = summary(packing)
     net = contacts_of_state(packing)
     assert net.dimension == 2 and np.all(net.branch[:, 2] == 0)

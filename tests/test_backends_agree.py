@@ -5,13 +5,12 @@ import os
 
 import numpy as np
 import pytest
-
 from helpers import numba_and_openmm_agree
 
-from openmm_gran.cell import Loading
-from openmm_gran.engine import Simulation
-from openmm_gran.packing import granular_gas
-from openmm_gran.state import ContactModel
+from openmm_gran.engine.cell import Loading
+from openmm_gran.engine.simulation import Simulation
+from openmm_gran.state.packing import granular_gas
+from openmm_gran.state.state import ContactModel
 
 
 def small_dense_state():

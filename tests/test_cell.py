@@ -3,10 +3,10 @@ import math
 
 import numpy as np
 import pytest
-
 from helpers import dense_500
-from openmm_gran.cell import AxisControl, Loading
-from openmm_gran.engine import Simulation
+
+from openmm_gran.engine.cell import AxisControl, Loading
+from openmm_gran.engine.simulation import Simulation
 
 
 def test_triaxial_servo_holds_lateral_stress():

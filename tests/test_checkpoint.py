@@ -17,10 +17,9 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-
 from helpers import data_file, shared_data
 
-from openmm_gran.cli import main
+from openmm_gran.cli.main import main
 
 DENSE_500 = shared_data("dense_500.h5")
 STEPS, EVERY = "20000", "1000"
@@ -234,7 +233,7 @@ def test_assemble_killed_then_resumed_equals_uninterrupted(assembled, tmp_path, 
     rc, err = protocol_main("protocols.assemble", argv + ["--resume"], capsys)
     assert rc == 0, err
     assert "resuming" in err and not ck.exists()
-    from openmm_gran.io import load_state
+    from openmm_gran.files.state_file import load_state
     a, b = load_state(ref), load_state(out)
     assert b.step == a.step and b.time == a.time
     d = wrapped_diff(a.position, b.position, a.lengths)
@@ -272,7 +271,7 @@ def test_triaxial_killed_then_resumed_equals_uninterrupted(assembled, tmp_path, 
     rc, err = protocol_main("protocols.triaxial", argv + ["--resume"], capsys)
     assert rc == 0, err
     assert "restored from the saved state" in err
-    from openmm_gran.io import load_state
+    from openmm_gran.files.state_file import load_state
     a, b = load_state(tmp_path / "ref.h5"), load_state(out)
     d = wrapped_diff(a.position, b.position, a.lengths)
     assert np.abs(d).max() <= 1e-12 * np.abs(a.position).max()
@@ -291,9 +290,10 @@ def test_resume_keeps_the_saved_frozen_list_open_pairs_included(tmp_path):
     """A frozen list whose pairs are partly open at the checkpoint is restored whole by
     the protocols' freeze() (it used to re-freeze only the pairs touching then)."""
     from helpers import dense_500
-    from openmm_gran.cell import Loading
-    from openmm_gran.engine import Simulation
-    from openmm_gran.io import load_state, save_state
+
+    from openmm_gran.engine.cell import Loading
+    from openmm_gran.engine.simulation import Simulation
+    from openmm_gran.files.state_file import load_state, save_state
     from protocols import common
     expand = Loading.mixed([("strain_rate", -30.0)] * 3)  # dilation opens contacts
     a = Simulation(dense_500(), platform="Numba", loading=expand)
@@ -389,7 +389,7 @@ def test_stress_controlled_sigterm_checkpoints_inside_a_level_and_resumes(
     assert "checkpoint" in err and "--resume" in err, err
     ck = tmp_path / "sc.checkpoint.h5"
     assert ck.exists() and not out.exists() and not csv.exists()
-    from openmm_gran.io import load_state
+    from openmm_gran.files.state_file import load_state
     ex = load_state(ck).extras
     # written where SIGTERM came: inside level 2 (q/p = 0.2), two levels in its table
     assert int(ex["checkpoint_level"]) == 2 and int(ex["checkpoint_anchor"]) >= 0
@@ -412,7 +412,7 @@ def test_triaxial_checkpoint_of_the_previous_layout_resumes():
     and the record writes the same items again (the layout users' files have)."""
     from types import SimpleNamespace
 
-    from openmm_gran.io import load_state
+    from openmm_gran.files.state_file import load_state
     from protocols import common
     from protocols.triaxial import INT_COLUMNS, TABLE_COLUMNS, TriaxialProgress
     ck = common.Checkpoint(LEGACY / "triaxial.h5", params=TRIAXIAL_PARAMS)
@@ -444,10 +444,10 @@ def test_triaxial_checkpoint_of_the_previous_layout_resumes():
 
 
 def test_assembly_and_stress_controlled_checkpoints_of_the_previous_layout_resume():
+    from openmm_gran.files.checkpoint import read_progress
     from protocols import common
     from protocols.assemble import AssemblyProgress
     from protocols.triaxial import StressControlledProgress
-    from openmm_gran.checkpoint import read_progress
     state = common.Checkpoint(LEGACY / "assembly.h5",
                               params={"recipe": "C", "pressure": 1e4}).load()
     table = []
@@ -467,9 +467,9 @@ def test_assembly_and_stress_controlled_checkpoints_of_the_previous_layout_resum
 def test_progress_records_round_trip_through_a_state_file(tmp_path):
     """A record written into a state file comes back equal; absent keys take the declared
     value for files older than the field; None is stored as the declared stand-in."""
-    from openmm_gran.checkpoint import progress_extras, progress_keys, read_progress
-    from openmm_gran.io import load_state, save_state
-    from openmm_gran.state import State
+    from openmm_gran.files.checkpoint import progress_extras, progress_keys, read_progress
+    from openmm_gran.files.state_file import load_state, save_state
+    from openmm_gran.state.state import State
     from protocols.triaxial import TriaxialProgress
     st = State(radius=np.full(2, 5e-4), position=np.array([[1e-3, 1e-3, 1e-3],
                                                            [2.2e-3, 1e-3, 1e-3]]),
@@ -490,11 +490,11 @@ def test_progress_records_round_trip_through_a_state_file(tmp_path):
 
 
 def test_one_checkpoint_implementation():
-    """The protocols' checkpoint file is openmm_gran.checkpoint's (it only names its error),
+    """The protocols' checkpoint file is openmm_gran.files.checkpoint's (it only names its error),
     and the gran run checkpoint directory writes through the same commit."""
     import inspect
 
-    from openmm_gran import checkpoint
+    from openmm_gran.files import checkpoint
     from protocols import common
     assert issubclass(common.Checkpoint, checkpoint.StateCheckpoint)
     assert set(vars(common.Checkpoint)) <= {"__module__", "__doc__", "error", "__qualname__"}

@@ -10,12 +10,11 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-
 from helpers import shared_data
 
-from openmm_gran.cli import describe_state, main
-from openmm_gran.io import load_state, save_state
-from openmm_gran.state import State
+from openmm_gran.cli.main import describe_state, main
+from openmm_gran.files.state_file import load_state, save_state
+from openmm_gran.state.state import State
 
 DENSE_500 = Path(shared_data("dense_500.h5"))
 REPO = Path(__file__).resolve().parents[1]
@@ -120,7 +119,7 @@ def test_python_m_entry_point(tmp_path):
 # ------------------------------------------------------------------ run
 def _fake_engine(monkeypatch):
     """Fail loudly if a Simulation is built (for the checks done before any work)."""
-    import openmm_gran.engine as engine
+    from openmm_gran.engine import simulation as engine
 
     class Boom:
         def __init__(self, *a, **k):
@@ -206,7 +205,7 @@ def test_interrupted_run_keeps_the_state_reached(tmp_path):
 
     import h5py
 
-    from openmm_gran.io import load_state
+    from openmm_gran.files.state_file import load_state
 
     src = Path(shared_data("dense_500.h5"))
     out = tmp_path / "out.h5"

@@ -18,11 +18,10 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-
 from helpers import data_file
 
-from openmm_gran.io import load_state, save_state
-from openmm_gran.state import ContactModel, Materials, State, StateError
+from openmm_gran.files.state_file import load_state, save_state
+from openmm_gran.state.state import ContactModel, Materials, State, StateError
 
 REPO = Path(__file__).resolve().parents[1]
 KN = 1e5            # N/m, the 2D linear law
@@ -73,7 +72,7 @@ def disks(tmp_path_factory):
 # ================================================================ item 4: damaged files
 def _state_with_trajectory(path):
     """dense_500 with a 3-frame /trajectory (TrajectoryWriter)."""
-    from openmm_gran.trajectory import TrajectoryWriter
+    from openmm_gran.files.trajectory import TrajectoryWriter
 
     s = load_state(data_file("dense_500.h5"))
     save_state(s, path)
@@ -147,7 +146,7 @@ def test_study_out_is_a_file(tmp_path):
 
 
 def test_plot_of_a_text_file_says_it_is_not_a_table(tmp_path, capsys):
-    from openmm_gran.cli import main
+    from openmm_gran.cli.main import main
 
     notes = tmp_path / "notes.txt"
     notes.write_text("sample C2: biaxial test at 10 N/m\n")
@@ -322,8 +321,8 @@ def test_example_refused_leaves_no_directory(tmp_path):
 def test_example_interrupted_leaves_nothing(tmp_path, monkeypatch, capsys):
     """Ctrl-C while compressing: neither example.rrd (begun at the start) nor the directory
     made for it stays; the next run is not refused."""
-    import openmm_gran.engine as engine
-    from openmm_gran.cli import main
+    from openmm_gran.cli.main import main
+    from openmm_gran.engine import simulation as engine
 
     started = {}
 
@@ -375,7 +374,7 @@ def _png_size(path):
 
 def test_plot_format_from_the_suffix_dpi_and_title(tmp_path, capsys, monkeypatch):
     from openmm_gran import plotting
-    from openmm_gran.cli import main
+    from openmm_gran.cli.main import main
 
     csv = tmp_path / "t.csv"
     _triaxial_csv(csv)
@@ -417,7 +416,7 @@ def test_negative_numbers_are_values_for_every_command(tmp_path):
     p = cli("protocols.equilibrate", data_file("dense_500.h5"), "--out", tmp_path / "o.h5",
             "--pressure", "-1e4")
     one_line_error(p, "--pressure must be > 0")
-    from openmm_gran.clihelp import use
+    from openmm_gran.cli.arguments import use
     for text, value in (("-1e4", -1e4), ("-2.5E-3", -2.5e-3), ("-.5", -0.5), ("-3", -3.0)):
         ap = use(argparse.ArgumentParser())
         ap.add_argument("--x", type=float)
@@ -425,7 +424,7 @@ def test_negative_numbers_are_values_for_every_command(tmp_path):
 
 
 def test_integer_options_take_integral_floats():
-    from openmm_gran.cli import build_parser
+    from openmm_gran.cli.main import build_parser
 
     p = build_parser()
     a = p.parse_args(["run", "in.h5", "--out", "o.h5", "--steps", "1e5", "--every", "2.5e3"])
@@ -447,7 +446,7 @@ def test_isotropic_takes_out_and_the_old_out_dir(capsys):
     assert "--out-dir" not in oedo().format_help()
 
 
-COMMANDS = ["openmm_gran.cli", "protocols.assemble", "protocols.triaxial",
+COMMANDS = ["openmm_gran.cli.main", "protocols.assemble", "protocols.triaxial",
             "protocols.isotropic", "protocols.oedometric", "protocols.equilibrate",
             "protocols.study", "probes.moduli", "probes.stress_probes"]
 
@@ -459,7 +458,7 @@ def test_help_shows_no_internal_names(module):
     its own name."""
     from test_cli_help import parser_of
 
-    from openmm_gran.clihelp import iter_options
+    from openmm_gran.cli.arguments import iter_options
     bad = []
     for cmd, a in iter_options(parser_of(module)):
         if not a.option_strings or a.nargs == 0 or a.metavar is not None or a.choices:

@@ -3,10 +3,10 @@ import math
 
 import numpy as np
 import pytest
+from helpers import R, pair_state
 from scipy.integrate import solve_ivp
 
-from helpers import R, pair_state
-from openmm_gran.engine import Simulation
+from openmm_gran.engine.simulation import Simulation
 
 E, NU, RHO = 70e9, 0.3, 2500.0
 M = RHO * 4 / 3 * math.pi * R ** 3

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from helpers import shared_data
 
-from openmm_gran.cell import Loading
-from openmm_gran.io import load_state, save_state
+from openmm_gran.engine.cell import Loading
+from openmm_gran.files.state_file import load_state, save_state
 from protocols import common
 from protocols.common import Tolerances
 from protocols.triaxial import CP_COLUMNS, TABLE_COLUMNS, columns_for, triaxial
@@ -65,7 +65,7 @@ def states():
 def _independent_q_parts(state):
     """q_N, q_T (Pa) of a state from its geometric contacts: (1/V) sum F n r and
     (1/V) sum F_T r, zz minus the mean of xx, yy."""
-    from openmm_gran.measures import contact_network
+    from openmm_gran.analysis.measures import contact_network
 
     net = contact_network(state)
     fn = net.normal_force[:, None] * net.normal

@@ -19,9 +19,9 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from openmm_gran import contact_numpy as cnp
-from openmm_gran.engine import Simulation, available_platforms
-from openmm_gran.state import ContactModel, Contacts, Materials, State
+from openmm_gran.contact import numpy_law as cnp
+from openmm_gran.engine.simulation import Simulation, available_platforms
+from openmm_gran.state.state import ContactModel, Contacts, Materials, State
 
 SETTINGS = dict(deadline=None, database=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])

@@ -9,12 +9,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from helpers import R, dense_500, pair_state, shared_data
-from openmm_gran.engine import Simulation
-from openmm_gran.io import load_state, save_state
-from openmm_gran.models import expr
-from openmm_gran.state import ContactModel, StateError
+
+from openmm_gran.contact import expr
+from openmm_gran.engine.simulation import Simulation
+from openmm_gran.files.state_file import load_state, save_state
+from openmm_gran.state.state import ContactModel, StateError
 
 ROOT = Path(__file__).resolve().parents[1]
 E, NU, RHO = 70e9, 0.3, 2500.0
@@ -79,7 +79,7 @@ def _code_lines(path):
 
 
 def test_one_place_decides_frictionless_and_sliding():
-    """Outside openmm_gran/models/contact_law.py no code decides 'frictionless' from the friction
+    """Outside openmm_gran/contact/law.py no code decides 'frictionless' from the friction
     or the tangential model, or compares a tangential force with mu F_N."""
     pat_fr = re.compile(r"friction\s*==\s*0|friction\s*>\s*0\b|tangential\s*[!=]=\s*[\"']"
                         r"|tangential\s*[!=]=\s*$")
@@ -87,7 +87,7 @@ def test_one_place_decides_frictionless_and_sliding():
     offenders = []
     for pkg in ("openmm_gran", "probes", "protocols"):
         for f in (ROOT / pkg).rglob("*.py"):
-            if f.name == "contact_law.py" and f.parent.name == "models":
+            if f.name == "law.py" and f.parent.name == "contact":
                 continue
             for k, code in _code_lines(f).items():
                 if pat_fr.search(code) or pat_sl.search(code):
@@ -149,7 +149,7 @@ def test_restitution_coefficient_against_an_independent_collision():
     2 zeta sqrt(m* K_N), force never tensile), and the engine's own collision."""
     from scipy.integrate import solve_ivp
 
-    from openmm_gran.models.damping import damping_ratio_from_restitution
+    from openmm_gran.contact.damping import damping_ratio_from_restitution
     estar = 1 / (2 * (1 - NU ** 2) / E)
     kh = 4 / 3 * estar * math.sqrt(R / 2)
     ms = M / 2
@@ -305,7 +305,7 @@ def test_cohesive_cluster_backends_agree_and_restart_exactly(tmp_path):
     st = dense_500(friction=0.3, damping=0.3)
     st.contact_model = ContactModel(friction=0.3, damping_ratio=0.3, **capillary())
     keep = np.linalg.norm(st.position - st.position.mean(0), axis=1) < 2.2e-3
-    from openmm_gran.state import State
+    from openmm_gran.state.state import State
     x = st.position[keep]
     out = (x - x.mean(0)) / np.linalg.norm(x - x.mean(0), axis=1)[:, None]
     sub = State(radius=st.radius[keep], position=x, cell=st.cell, materials=st.materials,
@@ -319,7 +319,7 @@ def test_cohesive_cluster_backends_agree_and_restart_exactly(tmp_path):
     da, db = a.backend.pull(), b.backend.pull()
     assert np.allclose(da.fc, db.fc, rtol=1e-8, atol=1e-12 * F0)
     # bridges between distant grains exist and survive a state file
-    from openmm_gran.network import bridges_of_dynamics
+    from openmm_gran.analysis.network import bridges_of_dynamics
     assert len(bridges_of_dynamics(da)[0]) > 0
     save_state(a.state(), tmp_path / "c.h5")
     c = Simulation(load_state(tmp_path / "c.h5"), platform="Numba", dt=5e-8, chunk=20)
@@ -349,7 +349,7 @@ def test_bad_capillary_parameters_are_named():
 def test_openmm_friction_and_impulses_change_the_context_in_place():
     s = dense_500(friction=0.3, damping=0.2)
     keep = np.linalg.norm(s.position - s.position.mean(0), axis=1) < 1.6e-3
-    from openmm_gran.state import State
+    from openmm_gran.state.state import State
     sub = State(radius=s.radius[keep], position=s.position[keep], cell=s.cell,
                 materials=s.materials, contact_model=s.contact_model)
     sim = Simulation(sub, platform="Reference", dt=5e-8, chunk=10, skin=2e-4)
@@ -390,9 +390,9 @@ def test_contact_model_fields_are_the_declared_parameters():
     take exactly those attributes: adding a parameter without declaring it fails here."""
     import dataclasses
 
-    from openmm_gran import io
-    from openmm_gran.models.registry import ROLES, declared_params, file_attributes
-    from openmm_gran.state import ContactModel
+    from openmm_gran.contact.registry import ROLES, declared_params, file_attributes
+    from openmm_gran.files import state_file as io
+    from openmm_gran.state.state import ContactModel
 
     fields = {f.name: f.default for f in dataclasses.fields(ContactModel)}
     params = declared_params()
@@ -407,7 +407,7 @@ def test_contact_model_fields_are_the_declared_parameters():
 
 def test_each_declared_rule_refuses_a_bad_value():
     """The generic validation runs the rule of the selected sub-model's parameters only."""
-    from openmm_gran.state import ContactModel, StateError
+    from openmm_gran.state.state import ContactModel, StateError
 
     bad = {"friction": -1.0, "damping_ratio": -0.1}
     for k, v in bad.items():

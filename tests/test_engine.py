@@ -2,13 +2,13 @@
 neighbour-list rebuilds, bad input."""
 import numpy as np
 import pytest
-
 from helpers import R, dense_500, random_rotation
-from openmm_gran import contact_numpy as cnp
-from openmm_gran.cell import Loading
-from openmm_gran.engine import Simulation
-from openmm_gran.neighbors import find_pairs
-from openmm_gran.state import State, StateError
+
+from openmm_gran.contact import numpy_law as cnp
+from openmm_gran.engine.cell import Loading
+from openmm_gran.engine.neighbors import find_pairs
+from openmm_gran.engine.simulation import Simulation
+from openmm_gran.state.state import State, StateError
 
 
 def agitated(state, seed=0, v=1e-3, w=1.0):
@@ -124,10 +124,10 @@ def test_objectivity_rotated_cluster():
 def test_tangential_force_follows_rigid_rotation_of_the_pair():
     """Rigid rotation of a contact (orbit + spin, with a component about the normal): the
     tangential force rotates with the pair, keeps its magnitude and stays tangential."""
-    from openmm_gran.contact_numpy import PairConstants
+    from openmm_gran.contact.numpy_law import PairConstants
     rng = np.random.default_rng(0)
     c = cnp.pair_constants(np.array([0]), np.array([1]), np.array([R, R]), np.array([0, 0]),
-                           __import__("openmm_gran.state", fromlist=["Materials"]).Materials
+                           __import__("openmm_gran.state.state", fromlist=["Materials"]).Materials
                            .glass(), np.array([1e-6, 1e-6]))
     assert isinstance(c, PairConstants)
     h = 1e-6
@@ -179,8 +179,8 @@ def test_no_missed_contacts_across_rebuilds():
 
 
 def test_isotropic_compression_of_gas_reaches_equilibrium():
-    from openmm_gran.packing import granular_gas
-    from openmm_gran.state import ContactModel
+    from openmm_gran.state.packing import granular_gas
+    from openmm_gran.state.state import ContactModel
     s = granular_gas(150, 0.3, seed=2, contact_model=ContactModel(0.3, 0.5, "mindlin"))
     sim = Simulation(s, platform="Numba", loading=Loading.isotropic(1e5, 1e-2))
     rep = sim.equilibrate(max_steps=600_000, stress_tol=1e-2, force_tol=1e-2,
@@ -273,7 +273,7 @@ def test_kinetic_criterion_ignores_the_free_translation_of_the_backbone():
     s.velocity -= np.average(s.velocity, axis=0, weights=s.mass)
     sim = Simulation(s, platform="Numba")
     c = sim.contacts()
-    from openmm_gran.measures import rattlers
+    from openmm_gran.analysis.measures import rattlers
     keep = ~rattlers(c.pairs, s.n, False)
     vb = s.velocity[keep] - np.average(s.velocity[keep], axis=0, weights=s.mass[keep])
     expected = 0.5 * np.sum(s.mass[keep] * np.sum(vb ** 2, axis=1))

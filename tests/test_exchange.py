@@ -9,17 +9,16 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-
 from helpers import data_file, load_h5
 
-from openmm_gran.cli import main
-from openmm_gran.io import load_state, save_state
+from openmm_gran.cli.main import main
+from openmm_gran.files.state_file import load_state, save_state
 
 REPO = Path(__file__).resolve().parents[1]
 LAMMPS_DATA = REPO / "bench" / "lammps" / "dense_4000.data"
 
-import ase.io as ase_io  # noqa: E402  (dependencies of the package, not optional)
 import meshio  # noqa: E402
+from ase import io as ase_io  # noqa: E402  (dependencies of the package, not optional)
 
 
 def gran(capsys, *argv):
@@ -275,7 +274,7 @@ def test_dump_round_trip(tmp_path, capsys, moving):
 
 
 def test_import_data_file_with_velocities_images_and_two_types(tmp_path):
-    from openmm_gran.exchange import import_lammps
+    from openmm_gran.files.exchange import import_lammps
     text = """polydisperse test (hand written)
 
 3 atoms
@@ -342,7 +341,7 @@ def test_export_never_replaces(tmp_path, capsys):
 def disks(tmp_path_factory):
     """A small periodic 2D packing written by hand: disks on a perturbed square lattice
     pressed together (overlaps 1 % of the radius along x), random velocities and spins."""
-    from openmm_gran.state import ContactModel, Materials, State
+    from openmm_gran.state.state import ContactModel, Materials, State
 
     rng = np.random.default_rng(5)
     nx, r = 6, 1e-3
@@ -426,7 +425,7 @@ def test_2d_lammps_files_import_back_as_disks(tmp_path, capsys, disks):
     spins about z), a 2D state with the linear law of K_N = --normal-stiffness, and the same
     touching pairs (brute force). Without --dimension 2 the thin-box error says to give it;
     without --normal-stiffness, and for a file whose atoms are not at one z, a clear error."""
-    from openmm_gran.io import load_state as load
+    from openmm_gran.files.state_file import load_state as load
     path, s = disks
     L = s.lengths
     wrap = lambda x: x - np.floor(x / L) * L          # noqa: E731

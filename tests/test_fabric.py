@@ -1,14 +1,18 @@
-"""openmm_gran.fabric: P(cos θ) and its Legendre fits, slab profiles of Φ and z, wave
+"""openmm_gran.analysis.fabric: P(cos θ) and its Legendre fits, slab profiles of Φ and z, wave
 speeds, each against a computation written here."""
 import numpy as np
 import pytest
-
-from openmm_gran import measures
-from openmm_gran.fabric import (legendre_coefficients, orientation_distribution,
-                                slab_profiles, wave_speeds)
-from openmm_gran.packing import granular_gas
-from probes import lattices
 from test_transverse_isotropy import CONST, ti_stiffness
+
+from openmm_gran.analysis import measures
+from openmm_gran.analysis.fabric import (
+    legendre_coefficients,
+    orientation_distribution,
+    slab_profiles,
+    wave_speeds,
+)
+from openmm_gran.state.packing import granular_gas
+from probes import lattices
 
 
 def _sample_normals(A2, A4, n, axis, seed):
@@ -173,9 +177,9 @@ def test_command_json_keys_documented_and_errors(tmp_path):
     from helpers import data_file
 
     doc = (Path(__file__).resolve().parents[1] / "docs" / "OUTPUTS.md").read_text()
-    part = doc.split("## `python -m openmm_gran.fabric", 1)[1].split("\n## ", 1)[0]
+    part = doc.split("## `python -m openmm_gran.analysis.fabric", 1)[1].split("\n## ", 1)[0]
     documented = set(re.findall(r"`([A-Za-z_0-9]+)`", part))
-    r = subprocess.run([sys.executable, "-m", "openmm_gran.fabric",
+    r = subprocess.run([sys.executable, "-m", "openmm_gran.analysis.fabric",
                         str(data_file("dense_500.h5")), "--slabs", "4", "--json"],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
@@ -184,7 +188,7 @@ def test_command_json_keys_documented_and_errors(tmp_path):
         | set(out["orientation"]["order6"])
     assert keys <= documented, keys - documented
     assert len(out["profiles"]["phi"]) == 4 and out["orientation"]["n"] > 0
-    r = subprocess.run([sys.executable, "-m", "openmm_gran.fabric",
+    r = subprocess.run([sys.executable, "-m", "openmm_gran.analysis.fabric",
                         str(data_file("dense_500.h5")), "--bounds", "1"],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "--bounds" in r.stderr and "Traceback" not in r.stderr

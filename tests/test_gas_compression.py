@@ -10,11 +10,11 @@ import sys
 
 import numpy as np
 import pytest
+from test_protocols_assemble import _spec
 
-from openmm_gran.packing import granular_gas
+from openmm_gran.state.packing import granular_gas
 from protocols.assemble import assemble, recipe_stages
 from protocols.common import Tolerances
-from test_protocols_assemble import _spec
 
 P = 1e5
 TOL = Tolerances.fast()

@@ -9,9 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from openmm_gran.engine import Simulation
-from openmm_gran.state import ContactModel, State
-from openmm_gran.walls import Walls
+from openmm_gran.engine.simulation import Simulation
+from openmm_gran.engine.walls import Walls
+from openmm_gran.state.state import ContactModel, State
 
 R = 1e-3
 G = 9.81

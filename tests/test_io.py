@@ -1,4 +1,4 @@
-"""State files (openmm_gran.io), trajectories and rerun recordings."""
+"""State files (openmm_gran.files.state_file), trajectories and rerun recordings."""
 from __future__ import annotations
 
 import os
@@ -7,11 +7,10 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-
 from helpers import shared_data
 
-from openmm_gran.io import atomic_h5, load_state, save_state
-from openmm_gran.state import ContactModel, Contacts, Materials, State, StateError
+from openmm_gran.files.state_file import atomic_h5, load_state, save_state
+from openmm_gran.state.state import ContactModel, Contacts, Materials, State, StateError
 
 DENSE_500 = Path(shared_data("dense_500.h5"))
 
@@ -222,7 +221,7 @@ def test_dense_500_loads():
 
 # ------------------------------------------------------------------ trajectories
 def test_trajectory_ragged_contacts(tmp_path):
-    from openmm_gran.trajectory import TrajectoryWriter, n_frames, read_frame
+    from openmm_gran.files.trajectory import TrajectoryWriter, n_frames, read_frame
 
     p = tmp_path / "t.h5"
     n = 5
@@ -263,8 +262,8 @@ def test_trajectory_ragged_contacts(tmp_path):
 
 
 def test_state_file_with_trajectory_still_loads(tmp_path):
-    from openmm_gran.io import write_state
-    from openmm_gran.trajectory import TrajectoryWriter
+    from openmm_gran.files.state_file import write_state
+    from openmm_gran.files.trajectory import TrajectoryWriter
 
     s = tiny_state(n_extra=False)
     p = tmp_path / "st.h5"
@@ -279,7 +278,7 @@ def test_state_file_with_trajectory_still_loads(tmp_path):
 
 # ------------------------------------------------------------------ rerun
 def test_rerun_recording(tmp_path):
-    from openmm_gran.recording import Recorder
+    from openmm_gran.files.recording import Recorder
 
     p = tmp_path / "r.rrd"
     s = tiny_state()

@@ -19,10 +19,10 @@ backend's output.
 """
 import numpy as np
 import pytest
-
 from helpers import R, random_rotation
-from openmm_gran.engine import Simulation, available_platforms
-from openmm_gran.state import ContactModel, Contacts, State
+
+from openmm_gran.engine.simulation import Simulation, available_platforms
+from openmm_gran.state.state import ContactModel, Contacts, State
 
 PLATFORMS = ["Numba"] + [p for p in ("Reference", "CPU") if p in available_platforms()]
 BOX = 40 * R

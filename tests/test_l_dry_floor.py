@@ -6,10 +6,10 @@ import importlib.util
 from pathlib import Path
 
 import numpy as np
-
 from helpers import R, pair_state
-from openmm_gran.cell import Loading
-from openmm_gran.engine import Simulation
+
+from openmm_gran.engine.cell import Loading
+from openmm_gran.engine.simulation import Simulation
 
 spec = importlib.util.spec_from_file_location(
     "l_dry_floor", Path(__file__).resolve().parents[1] / "bench" / "l_dry_floor.py")

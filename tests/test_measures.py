@@ -1,4 +1,4 @@
-"""Tests of openmm_gran.measures on configurations whose answers are known by construction."""
+"""Tests of openmm_gran.analysis.measures on configurations whose answers are known by construction."""
 from __future__ import annotations
 
 from math import gamma
@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from openmm_gran import measures as M
-from openmm_gran.state import ContactModel, Contacts, Materials, State
+from openmm_gran.analysis import measures as M
+from openmm_gran.state.state import ContactModel, Contacts, Materials, State
 
 R = 0.5e-3              # grain radius (m)
 D = 2 * R
@@ -341,8 +341,8 @@ def test_dense_500():
 def test_free_spin_energy_is_the_undamped_rotation_about_the_contact_axis():
     """A grain with two contacts: the rigid motion that leaves both contact points at rest
     is counted whole; a motion that moves a contact point keeps its other part."""
-    from openmm_gran.measures import free_spin_energy
-    from openmm_gran.network import ContactNetwork
+    from openmm_gran.analysis.measures import free_spin_energy
+    from openmm_gran.analysis.network import ContactNetwork
     rng = np.random.default_rng(3)
     R = np.array([1.0, 0.9, 1.1])
     n1 = np.array([1.0, 0.2, -0.3]); n1 /= np.linalg.norm(n1)

@@ -1,4 +1,4 @@
-"""The neighbour search (openmm_gran.neighbors: the Numba cell list and the SciPy k-d tree)
+"""The neighbour search (openmm_gran.engine.neighbors: the Numba cell list and the SciPy k-d tree)
 against the O(N^2) search over all images, in cubic, elongated and flat cells (a single
 layer of grains with L3 >> L1, L2), and the spatial order of the Numba backend."""
 import subprocess
@@ -7,8 +7,12 @@ import sys
 import numpy as np
 import pytest
 
-from openmm_gran.neighbors import (_find_pairs_bruteforce, cell_bins, find_pairs,
-                                   spatial_order)
+from openmm_gran.engine.neighbors import (
+    _find_pairs_bruteforce,
+    cell_bins,
+    find_pairs,
+    spatial_order,
+)
 
 
 def _random_grains(n, lengths, rmin, rmax, seed, flat=False):
@@ -91,7 +95,7 @@ def test_spatial_order_is_a_permutation_that_keeps_neighbours_close():
 
 
 def test_neighbors_does_not_import_numba_unless_the_cell_list_runs():
-    code = ("import sys, numpy as np; from openmm_gran.neighbors import find_pairs; "
+    code = ("import sys, numpy as np; from openmm_gran.engine.neighbors import find_pairs; "
             "find_pairs(np.random.rand(50, 3), np.full(50, 0.05), np.ones(3), 0.01); "
             "print('numba' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)

@@ -1,11 +1,11 @@
 """The layout of the Numba backend: its own spatial order of grains and pairs is invisible
 to the engine, and threads give bit for bit the run of one thread, rebuilds included."""
 import numpy as np
-
 from helpers import data_file, dense_500, load_h5
-from openmm_gran.cell import Loading
-from openmm_gran.engine import Simulation
-from openmm_gran.state import State
+
+from openmm_gran.engine.cell import Loading
+from openmm_gran.engine.simulation import Simulation
+from openmm_gran.state.state import State
 
 
 def _agitate(s, v=2e-2, w=20.0, seed=0):

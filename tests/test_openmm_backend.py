@@ -1,24 +1,27 @@
 """OpenMMBackend against a plain NumPy implementation of the time step of docs/ENGINE.md.
 
-The reference loop below is written from ENGINE.md with openmm_gran.contact_numpy only; it
+The reference loop below is written from ENGINE.md with openmm_gran.contact.numpy_law only; it
 shares no code with the backend.
 """
 from __future__ import annotations
 
 import copy
-
 import os
 
 import numpy as np
 import openmm
 import pytest
 
-from openmm_gran.backends.base import Dynamics, Static
-from openmm_gran.backends.openmm_backend import OpenMMBackend, available_platforms
-from openmm_gran.contact_numpy import (contact_torques, contact_update, lever_arms,
-                                     pair_constants)
-from openmm_gran.neighbors import find_pairs
-from openmm_gran.state import Materials
+from openmm_gran.contact.numpy_law import (
+    contact_torques,
+    contact_update,
+    lever_arms,
+    pair_constants,
+)
+from openmm_gran.engine.backends.base import Dynamics, Static
+from openmm_gran.engine.backends.openmm_backend import OpenMMBackend, available_platforms
+from openmm_gran.engine.neighbors import find_pairs
+from openmm_gran.state.state import Materials
 
 R0 = 5e-4
 DENSITY = 2500.0
@@ -247,7 +250,7 @@ def test_rebuild_requested_and_state_restored():
 
 
 def test_agrees_with_numba_backend():
-    from openmm_gran.backends.numba_backend import NumbaBackend
+    from openmm_gran.engine.backends.numba_backend import NumbaBackend
 
     static, dyn = dense_case(seed=7, m=3)      # 27 grains, periodic, every grain in contact
     erate = np.array([20.0, -10.0, -10.0])

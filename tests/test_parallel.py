@@ -28,7 +28,7 @@ def test_limit_threads_overrides_an_oversubscribing_environment():
         "import json, numpy\n"
         "from openmm_gran.parallel import limit_threads\n"
         "from helpers import dense_500\n"
-        "from openmm_gran.engine import Simulation\n"
+        "from openmm_gran.engine.simulation import Simulation\n"
         "rep = limit_threads(1)\n"
         "sim = Simulation(dense_500(), platform='Numba')\n"
         "rep['backend'] = sim.backend.threads\n"

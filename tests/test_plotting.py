@@ -3,10 +3,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from pngcheck import assert_png
 
-from openmm_gran.cli import main
+from openmm_gran.cli.main import main
 from openmm_gran.plotting import PlotError, table_figure, table_kind
 from protocols import common
 from protocols.assemble import TABLE_COLUMNS as ASSEMBLY

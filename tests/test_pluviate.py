@@ -13,7 +13,7 @@ import sys
 import numpy as np
 import pytest
 
-from openmm_gran.io import load_state
+from openmm_gran.files.state_file import load_state
 from protocols import common
 from protocols import pluviate as pl
 

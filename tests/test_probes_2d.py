@@ -2,7 +2,7 @@
 rattlers, indeterminacy, moduli (3x3 over (11, 22, 12)), Voigt/Reuss bounds, modes.
 
 Every network is built here from positions, independently of the engine: an
-:class:`openmm_gran.network.ContactNetwork` with ``dimension = 2`` (branch vectors, normals,
+:class:`openmm_gran.analysis.network.ContactNetwork` with ``dimension = 2`` (branch vectors, normals,
 overlaps computed in this file), turned into the probes' network by
 :func:`probes.network.from_contacts`. The expected values are derived in the docstrings
 (triangular lattice: counts, Bloch spectra, closed-form moduli) or computed independently
@@ -16,19 +16,21 @@ import sys
 
 import numpy as np
 import pytest
-import scipy.optimize as so
+from scipy import optimize as so
 
-from openmm_gran.network import ContactNetwork as Contacts
+from openmm_gran.analysis.network import ContactNetwork as Contacts
 from probes.estimates import reuss_discrete, voigt_discrete
 from probes.indeterminacy import network_indeterminacy, sparse_indeterminacy
 from probes.modes import lowest_modes
-from probes.moduli import (compute_moduli, elastic_compliance, isotropic_averages,
-                           network_compliance)
-from probes.network import (ProbeNetwork, DofLayout, Pinning, from_contacts, layout_of,
-                            pin)
+from probes.moduli import compute_moduli, elastic_compliance, isotropic_averages, network_compliance
+from probes.network import DofLayout, Pinning, ProbeNetwork, from_contacts, layout_of, pin
 from probes.rigidity import indeterminacy, rigidity_matrix
-from probes.stiffness import (contact_stiffness, geometric_stiffness, plastic_contacts,
-                              structural_stiffness)
+from probes.stiffness import (
+    contact_stiffness,
+    geometric_stiffness,
+    plastic_contacts,
+    structural_stiffness,
+)
 
 KN = 1.0e5          # N/m (2D contact stiffness)
 S3 = np.sqrt(3.0)
@@ -552,7 +554,7 @@ def test_in_plane_moduli_equal_those_of_the_3d_code(packing):
     the test pins them (keeps the in-plane columns of the 3D layout) instead."""
     import dataclasses
 
-    import scipy.sparse as sp
+    from scipy import sparse as sp
 
     pos, radius, L, pairs, img = packing
     rng = np.random.default_rng(4)
@@ -634,7 +636,7 @@ def test_rigid_body_modes_2d():
     the translations leave every contact unchanged, and the rigid rotation
     u = w e_z x (x - x_root), theta_z = w changes the normal approach by 0 and the tangential
     one by w (R_i + R_j - |r|) = w h (lever arms R, probes.rigidity) - computed here."""
-    import scipy.sparse as sp
+    from scipy import sparse as sp
 
     from probes.solvers import rigid_body_modes
 
@@ -707,7 +709,7 @@ def test_elastoplastic_sign_in_2d():
     """A contact at the Coulomb limit with F_T = -mu F_N t (t = e_z x n): a tangential
     increment along +t unloads it (elastic), one along -t slides (plastic) and then
     dF_t = -mu K_N dU_n, so that |F_T| follows mu F_N."""
-    from openmm_gran.state import ContactModel
+    from openmm_gran.state.state import ContactModel
 
     pos = np.array([[0.4, 0.5], [0.4 + 0.999e-3, 0.5]])
     radius = np.full(2, 0.5e-3)
@@ -809,7 +811,7 @@ def test_2d_network_checks():
 def _state_2d_or_skip(tmp_path):
     """A triangular-lattice 2D State written to a file, or skip when the engine does not
     know 2D states yet (issue 9, part 1)."""
-    from openmm_gran.state import ContactModel, Materials, State
+    from openmm_gran.state.state import ContactModel, Materials, State
     pos, radius, L, _, _ = triangular(6, 6)
     if not (hasattr(ContactModel, "linear") and hasattr(Materials, "disks")):
         pytest.skip("the engine has no 2D contact law yet (ContactModel.linear, "
@@ -818,8 +820,8 @@ def _state_2d_or_skip(tmp_path):
         st = State(radius=radius, position=pos, cell=np.diag(L), dimension=2,
                    materials=Materials.disks(), contact_model=ContactModel.linear(KN))
     except TypeError as exc:
-        pytest.skip(f"openmm_gran.state.State does not accept dimension=2 yet ({exc})")
-    from openmm_gran.io import save_state
+        pytest.skip(f"openmm_gran.state.state.State does not accept dimension=2 yet ({exc})")
+    from openmm_gran.files.state_file import save_state
     path = tmp_path / "tri2d.h5"
     save_state(st, str(path))
     return st, path
@@ -860,7 +862,7 @@ def test_2d_moduli_match_dem_strain_increment():
     increments over the strain give one column of C (three components, (11, 22, 12)).
     Differences expected: lever arms R vs R - h/2 and the prestress terms (K(2), the change
     of area in sigma = (1/A) sum f r), all O(1/kappa) ~ 1e-4 of C11."""
-    from openmm_gran.state import ContactModel, Materials, State
+    from openmm_gran.state.state import ContactModel, Materials, State
     if not (hasattr(ContactModel, "linear") and hasattr(Materials, "disks")):
         pytest.skip("the engine has no 2D contact law yet (ContactModel.linear, "
                     "Materials.disks: issue 9, part 1)")
@@ -870,9 +872,9 @@ def test_2d_moduli_match_dem_strain_increment():
                    materials=Materials.disks(),
                    contact_model=ContactModel.linear(KN, friction=0.3))
     except TypeError as exc:
-        pytest.skip(f"openmm_gran.state.State does not accept dimension=2 yet ({exc})")
-    from openmm_gran.cell import Loading
-    from openmm_gran.engine import Simulation
+        pytest.skip(f"openmm_gran.state.state.State does not accept dimension=2 yet ({exc})")
+    from openmm_gran.engine.cell import Loading
+    from openmm_gran.engine.simulation import Simulation
     from probes.network import contact_network
 
     net = contact_network(st)
@@ -932,7 +934,7 @@ def test_stress_probe_2d_sliding_contacts_consistent(packing):
     a stress increment, every contact the probe lets slide is loaded plastically by the
     criterion written here, s K_T dU_t - mu K_N dU_n > 0, every other limit contact is not,
     the sliding ones follow d|F_T| = mu dF_N, and the increment balances the load."""
-    from openmm_gran.state import ContactModel
+    from openmm_gran.state.state import ContactModel
     from probes.stress_probes import StressProbe
 
     pos, radius, L, pairs, img = packing
@@ -979,7 +981,8 @@ def test_floppy_frictionless_network_reports_zero_modes_and_no_compliance(tmp_pa
     moduli report them and no compliance (its inverse would be round-off), the static stress
     probes refuse with a message, while the frictional network has none."""
     from helpers import disks_40
-    from openmm_gran.io import save_state
+
+    from openmm_gran.files.state_file import save_state
     floppy = tmp_path / "floppy.h5"
     save_state(disks_40(friction=0.0), floppy)
     stiff = tmp_path / "stiff.h5"
@@ -1005,8 +1008,8 @@ def test_empty_frictionless_backbone_is_explained(tmp_path):
     """A ring of 8 touching disks: a frictional backbone (2 contacts each), but under the
     frictionless rule (fewer than 3 contacts: rattler) nothing is left; the probes say that,
     not "no overlaps"."""
-    from openmm_gran.io import save_state
-    from openmm_gran.state import ContactModel, Materials, State
+    from openmm_gran.files.state_file import save_state
+    from openmm_gran.state.state import ContactModel, Materials, State
     pos, radius, L, pairs, img = ring()
     path = tmp_path / "ring.h5"
     save_state(State(radius=radius, position=pos, cell=np.diag(L), dimension=2,

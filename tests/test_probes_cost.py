@@ -7,7 +7,8 @@ import sys
 
 import numpy as np
 import pytest
-import scipy.sparse as sp
+from helpers import shared_data  # noqa: E402
+from scipy import sparse as sp
 
 from probes import lattices
 from probes._load import load_state
@@ -15,7 +16,6 @@ from probes.moduli import compute_moduli, split_blocks, structural_blocks
 from probes.network import contact_network, pin
 from probes.rigidity import rigidity_matrix
 from probes.solvers import SolveError, network_near_null, solve_spd
-from helpers import shared_data  # noqa: E402
 
 DENSE = shared_data("dense_500.h5")
 

@@ -13,14 +13,14 @@ K(2) ~ P/C ~ 2e-4 are also far below the 2% tolerance.
 """
 import numpy as np
 import pytest
+from helpers import shared_data  # noqa: E402
 
-from openmm_gran.cell import Loading
-from openmm_gran.engine import Simulation
+from openmm_gran.engine.cell import Loading
+from openmm_gran.engine.simulation import Simulation
 from probes._load import load_state
 from probes.estimates import estimates
 from probes.moduli import compute_moduli
 from probes.network import contact_network
-from helpers import shared_data  # noqa: E402
 
 DENSE = shared_data("dense_500.h5")
 

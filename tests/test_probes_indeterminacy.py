@@ -5,16 +5,22 @@ import sys
 
 import numpy as np
 import pytest
+from helpers import shared_data  # noqa: E402
 
-from openmm_gran.state import ContactModel, State
+from openmm_gran.state.state import ContactModel, State
 from probes import lattices
 from probes._load import load_state
-from probes.indeterminacy import (count_below, dilute, fit_ga, network_indeterminacy,
-                                  reduced_shear_modulus, sparse_indeterminacy)
+from probes.indeterminacy import (
+    count_below,
+    dilute,
+    fit_ga,
+    network_indeterminacy,
+    reduced_shear_modulus,
+    sparse_indeterminacy,
+)
 from probes.moduli import compute_moduli
 from probes.network import DofLayout, contact_network, pin
 from probes.rigidity import indeterminacy, rigidity_matrix
-from helpers import shared_data  # noqa: E402
 
 DENSE = shared_data("dense_500.h5")
 
@@ -24,7 +30,7 @@ def test_count_below_is_inertia():
     Q, _ = np.linalg.qr(rng.normal(size=(40, 40)))
     lam = np.r_[np.zeros(7), 10.0 ** rng.uniform(-4, 1, 33)]
     A = (Q * lam) @ Q.T
-    import scipy.sparse as sp
+    from scipy import sparse as sp
     assert count_below(sp.csc_matrix(A), 1e-9) == 7
     assert count_below(sp.csc_matrix(A), 1.0) == int(np.sum(lam < 1.0))
 

@@ -5,12 +5,12 @@ import sys
 
 import numpy as np
 import pytest
+from helpers import shared_data  # noqa: E402
 
 from probes import lattices
 from probes._load import load_state
 from probes.modes import lowest_modes
 from probes.network import contact_network
-from helpers import shared_data  # noqa: E402
 
 DENSE = shared_data("dense_500.h5")
 
@@ -225,7 +225,7 @@ def test_dense_500_shift_invert_equals_dense_eigh():
 def test_modes_cli_refuses_existing_rrd_before_computing(tmp_path, monkeypatch, capsys):
     """An existing --rrd file is refused (one line, exit 2) before any eigenmode is
     computed, not after the whole computation."""
-    import probes.modes as modes
+    from probes import modes
 
     rrd = tmp_path / "m.rrd"
     rrd.write_bytes(b"keep")

@@ -5,15 +5,15 @@ import sys
 
 import numpy as np
 import pytest
+from helpers import shared_data  # noqa: E402
 
-from openmm_gran.contact_numpy import normal_energy, pair_constants
+from openmm_gran.contact.numpy_law import normal_energy, pair_constants
 from probes import lattices
 from probes._load import load_state
 from probes.estimates import estimates
 from probes.moduli import compute_moduli, isotropic_averages
 from probes.network import DofLayout, contact_network
 from probes.stiffness import geometric_stiffness, structural_stiffness
-from helpers import shared_data  # noqa: E402
 
 DENSE = shared_data("dense_500.h5")
 

@@ -1,13 +1,13 @@
 """Contact network, rattlers, pinning, rigidity matrix ranks (probes.network, probes.rigidity)."""
 import numpy as np
 import pytest
+from helpers import shared_data  # noqa: E402
 
-from openmm_gran.state import ContactModel, State
+from openmm_gran.state.state import ContactModel, State
 from probes import lattices
 from probes._load import load_state
 from probes.network import DofLayout, contact_network, pin
 from probes.rigidity import indeterminacy, rigidity_matrix
-from helpers import shared_data  # noqa: E402
 
 DENSE = shared_data("dense_500.h5")
 

@@ -4,10 +4,10 @@ import sys
 
 import numpy as np
 import pytest
+from helpers import disks_40, shared_data  # noqa: E402
 
 from probes._load import load_state
 from probes.quasi_elastic import quasi_elastic_range
-from helpers import disks_40, shared_data  # noqa: E402
 
 DENSE = shared_data("dense_500.h5")
 
@@ -74,12 +74,12 @@ def test_disks_small_steps_follow_the_2d_moduli_and_large_ones_do_not(disks):
 
 
 def disks_stress(state):
-    from openmm_gran.engine import Simulation
+    from openmm_gran.engine.simulation import Simulation
     return Simulation(state.copy(), platform="Numba").stress()
 
 
 def test_cli_refuses_an_axis_the_disks_do_not_have(disks, tmp_path):
-    from openmm_gran.io import save_state
+    from openmm_gran.files.state_file import save_state
     path = tmp_path / "disks.h5"
     save_state(disks, path)
     r = subprocess.run([sys.executable, "-m", "probes.quasi_elastic", str(path), "--axis",

@@ -2,16 +2,16 @@
 stiffness."""
 import numpy as np
 import pytest
-import scipy.sparse as sp
+from helpers import shared_data  # noqa: E402
+from scipy import sparse as sp
 
-from openmm_gran.state import Contacts
+from openmm_gran.state.state import Contacts
 from probes import lattices
 from probes._load import load_state
 from probes.moduli import compute_moduli
 from probes.network import contact_network
 from probes.solvers import SolveError, block_pcg, solve_spd
 from probes.stiffness import contact_stiffness
-from helpers import shared_data  # noqa: E402
 
 DENSE = shared_data("dense_500.h5")
 
@@ -110,7 +110,7 @@ def _backends():
 def test_spd_factor_solves_the_grain_block():
     """SpdFactor (each available backend) solves the dense_500 grain block: residual at
     round-off, the same X as a dense Cholesky (LAPACK) written here, vectors and blocks."""
-    import scipy.linalg as sla
+    from scipy import linalg as sla
 
     from probes.solvers import SpdFactor
 

@@ -5,13 +5,13 @@ import sys
 
 import numpy as np
 import pytest
+from helpers import shared_data  # noqa: E402
 
 from probes._load import load_state
 from probes.moduli import compute_moduli
 from probes.network import contact_network
 from probes.stiffness import contact_stiffness, plastic_contacts, sliding_contacts
 from probes.stress_probes import StressProbe, directions, probe_campaign
-from helpers import shared_data  # noqa: E402
 
 DENSE = shared_data("dense_500.h5")
 
@@ -89,7 +89,8 @@ def test_disk_campaign_spans_the_sigma1_sigma2_plane_and_is_elastic(tmp_path):
     is elastic and its strain is C^-1 dsigma with C of the 3x3 moduli (computed here);
     the command takes the 2D state, refuses --axis and --dynamic."""
     from helpers import disks_40
-    from openmm_gran.io import save_state
+
+    from openmm_gran.files.state_file import save_state
     st = disks_40()
     net = contact_network(st)
     C = np.array(compute_moduli(net)["C"])

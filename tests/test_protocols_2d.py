@@ -12,7 +12,7 @@ import sys
 import numpy as np
 import pytest
 
-from openmm_gran.io import load_state, save_state
+from openmm_gran.files.state_file import load_state, save_state
 from protocols.assemble import assemble
 from protocols.common import Tolerances
 from protocols.triaxial import TABLE_COLUMNS, triaxial
@@ -262,7 +262,8 @@ def test_isotropic_and_oedometric_cycles_of_disks(disks, tmp_path):
     """The stress-level cycles on disks: isotropic on both axes, oedometric along y with x
     fixed; stresses in N/m, sigma_zz NaN, K0 = σxx/σyy; eps_vol = 1 - A/A0, checked against
     the solid fractions (Φ A is the disks' area)."""
-    from protocols.isotropic import TABLE_COLUMNS as COLS, isotropic_cycle
+    from protocols.isotropic import TABLE_COLUMNS as COLS
+    from protocols.isotropic import isotropic_cycle
     from protocols.oedometric import oedometric_cycle
     path, m = disks["C"]
     st = load_state(path)

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from pngcheck import assert_png
 
-from openmm_gran.io import load_state, save_state
+from openmm_gran.files.state_file import load_state, save_state
 from protocols.assemble import assemble
 from protocols.common import Tolerances
 
@@ -150,8 +150,8 @@ def test_recipe_L_dried_at_high_pressure_then_uncompressed(tmp_path):
     assert prot["capillary_force"] == pytest.approx(4 * P * 1e-6)
     assert prot["final_stage"] == "unloading"
     np.testing.assert_allclose(prot["unloading_pressures"], [2 * P, P])
-    from openmm_gran.engine import default_dt
-    from openmm_gran.cell import Loading
+    from openmm_gran.engine.cell import Loading
+    from openmm_gran.engine.simulation import default_dt
     assert prot["dt"] < default_dt(state, Loading.isotropic(P))
     np.testing.assert_allclose(np.diag(state.extras["cell/stress"]), P, rtol=TOL.stress)
 
@@ -199,8 +199,8 @@ def test_recipes_are_data():
 
 def test_assembly_progress_round_trip():
     """What a checkpoint stores of an assembly comes back as it was written."""
+    from openmm_gran.state.state import State
     from protocols.assemble import AssemblyProgress
-    from openmm_gran.state import State
 
     st = State(radius=np.full(2, 5e-4), position=np.array([[1e-3, 1e-3, 1e-3],
                                                            [3e-3, 1e-3, 1e-3]]),

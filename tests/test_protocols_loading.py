@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from pngcheck import assert_png
 
-from openmm_gran.io import load_state, save_state
+from openmm_gran.files.state_file import load_state, save_state
 from protocols import common
 from protocols.assemble import assemble
 from protocols.common import Interrupted, Tolerances
@@ -299,7 +299,7 @@ def test_triaxial_command_rrd_and_stress_controlled(dense, tmp_path):
 
 # ------------------------------------------------------------------ random perturbations
 def test_perturbation_amplitude_zero_is_a_plain_run_and_a_seed_reproduces(dense):
-    from openmm_gran.cell import Loading
+    from openmm_gran.engine.cell import Loading
     state = load_state(dense)
 
     def run(amplitude=None, seed=0):
@@ -396,7 +396,7 @@ def _stress_controlled_kwargs(monkeypatch, tmp_path, *extra):
     stress_controlled (stopped there)."""
     from helpers import data_file
 
-    import protocols.triaxial as tx
+    from protocols import triaxial as tx
     got = {}
 
     def fake(state, max_stress_ratio, **kw):
@@ -423,7 +423,7 @@ def test_stress_controlled_refuses_lateral_stress(tmp_path, capsys):
     one line before anything runs (it was silently ignored)."""
     from helpers import data_file
 
-    import protocols.triaxial as tx
+    from protocols import triaxial as tx
     rc = tx.main([str(data_file("dense_500.h5")), "--stress-controlled", "--max-stress-ratio",
                   "0.2", "--lateral-stress", "1e5", "--out", str(tmp_path / "sc.h5"),
                   "--table", str(tmp_path / "sc.csv"), "--quiet"])

@@ -20,10 +20,10 @@ import time
 
 import numpy as np
 import pytest
-
-from openmm_gran.io import load_state
-from protocols.study import build_tasks, check_spec
 from pngcheck import assert_png
+
+from openmm_gran.files.state_file import load_state
+from protocols.study import build_tasks, check_spec
 
 SPEC = """
 [study]

@@ -1,4 +1,4 @@
-"""rerun recordings (openmm_gran.recording): the cell box follows the timeline, a blueprint
+"""rerun recordings (openmm_gran.files.recording): the cell box follows the timeline, a blueprint
 and a colour legend are shipped, application ids are valid entry names. The .rrd files are
 read back with rerun's own reader (rerun.chunk.RrdReader) and checked by value."""
 from __future__ import annotations
@@ -8,12 +8,11 @@ import sys
 
 import numpy as np
 import pytest
-
 from helpers import data_file
 
 from openmm_gran import Loading, Simulation, load_state
-from openmm_gran.cli import main
-from openmm_gran.recording import Recorder, application_id_name
+from openmm_gran.cli.main import main
+from openmm_gran.files.recording import Recorder, application_id_name
 
 rc = pytest.importorskip("rerun.chunk")
 
@@ -87,7 +86,8 @@ def test_gran_run_rrd_of_disks_draws_them_in_the_plane(tmp_path):
     """A 2D state: `gran run --rrd` draws the disks at z = 0 in a box of the cell's two
     lengths and one largest diameter (recording.drawing_geometry)."""
     from helpers import disks_40
-    from openmm_gran.io import save_state
+
+    from openmm_gran.files.state_file import save_state
     st = disks_40()
     inp, out, rrd = tmp_path / "d.h5", tmp_path / "run.h5", tmp_path / "run.rrd"
     save_state(st, inp)
@@ -114,7 +114,7 @@ def test_static_picture_gets_a_static_box(tmp_path):
 
 def test_blueprint_legend_and_application_id(tmp_path):
     path = tmp_path / "bp.rrd"
-    code = ("import numpy as np; from openmm_gran.recording import Recorder\n"
+    code = ("import numpy as np; from openmm_gran.files.recording import Recorder\n"
             f"with Recorder({str(path)!r}, cell=[1, 1, 1], application_id="
             "'openmm-gran/protocols') as r:\n"
             "    r.log_grains(0.0, np.zeros((1, 3)), 0.1)\n"

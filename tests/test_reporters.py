@@ -8,13 +8,17 @@ import signal
 
 import numpy as np
 import pytest
-
 from helpers import dense_500, disks_40, shared_data
 
-from openmm_gran.cli import main
-from openmm_gran.engine import Simulation
-from openmm_gran.reporters import (CallbackReporter, LogReporter, ProgressReporter,
-                                   Reporter, TableReporter)
+from openmm_gran.cli.main import main
+from openmm_gran.engine.simulation import Simulation
+from openmm_gran.reporters import (
+    CallbackReporter,
+    LogReporter,
+    ProgressReporter,
+    Reporter,
+    TableReporter,
+)
 
 
 class Steps(Reporter):

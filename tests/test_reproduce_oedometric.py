@@ -1,4 +1,4 @@
-"""The oedometric reproduction (protocols.reproduce_oedometric): its plan, its measures on
+"""The oedometric reproduction (protocols.reproductions.oedometric): its plan, its measures on
 rows computed here, its figure; the whole chain at the tiny size (slow)."""
 import json
 import math
@@ -10,8 +10,8 @@ import pytest
 from pngcheck import assert_png
 
 from protocols import reproduce
-from protocols import reproduce_oedometric as ro
-from protocols.reproduce_steps import SpecError
+from protocols.reproductions import oedometric as ro
+from protocols.reproductions.steps import SpecError
 
 
 def _spec(size="small"):

@@ -20,7 +20,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from protocols import reproduce, reproduce_triaxial as rt
+from protocols import reproduce
+from protocols.reproductions import triaxial as rt
 
 REPO = Path(__file__).resolve().parent.parent
 DATA = REPO / "data"
@@ -86,7 +87,7 @@ def test_ga_of_the_lectures_against_the_probes_normalisation():
     """Hertz: K_N = 3^(1/3) Ẽ^(2/3) a^(1/3) F^(1/3)/2 and P = z Φ <F>/(π a²) give
     G a/(Φ <K_N>) = 2 (1 - x0) g_a / (3π)^(1/3) for monodisperse beads (module doc of
     probes.indeterminacy); the two normalisations are computed independently."""
-    from protocols.reproduce_ga import measure_state
+    from protocols.reproductions.ga import measure_state
 
     r = measure_state(DATA / "dense_500.h5")
     expect = 2 * (1 - r["x0"]) / (3 * math.pi) ** (1 / 3)
@@ -232,7 +233,7 @@ def test_chain_at_tiny_size(tmp_path, name):
 
 
 def test_a_changed_step_replaces_its_own_outputs_and_a_same_one_is_cached(tmp_path):
-    from protocols.reproduce_steps import Step, run_step
+    from protocols.reproductions.steps import Step, run_step
 
     def step(text):
         return Step("s", "tests.test_reproductions_helper", ["out/a.txt", text],

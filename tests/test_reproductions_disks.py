@@ -1,4 +1,4 @@
-"""The reproduction ``disks-kappa`` (protocols.reproduce_disks, docs/REPRODUCTIONS.md
+"""The reproduction ``disks-kappa`` (protocols.reproductions.disks, docs/REPRODUCTIONS.md
 section 8): the static σ12 and unloading probes against the moduli of the network, the
 quantities of constructed points, the plan; slow: the chain at the tiny size."""
 from __future__ import annotations
@@ -12,8 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from openmm_gran.io import save_state
-from protocols import reproduce, reproduce_disks as rd
+from openmm_gran.files.state_file import save_state
+from protocols import reproduce
+from protocols.reproductions import disks as rd
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -33,7 +34,7 @@ def disk_state(tmp_path_factory):
 
 
 def test_static_probes_elastic_part_is_the_compliance_of_the_network(disk_state):
-    from openmm_gran.io import load_state
+    from openmm_gran.files.state_file import load_state
     from probes.moduli import compute_moduli
     from probes.network import contact_network
     from probes.stress_probes import StressProbe
@@ -53,7 +54,7 @@ def test_static_probes_elastic_part_is_the_compliance_of_the_network(disk_state)
 
 
 def test_static_probes_without_sliding_are_elastic(disk_state, tmp_path):
-    from openmm_gran.io import load_state
+    from openmm_gran.files.state_file import load_state
 
     s = load_state(str(disk_state))
     import dataclasses

@@ -1,4 +1,4 @@
-"""The reproduction ``isotropic-ABCD`` (protocols.reproduce_isotropic, docs/REPRODUCTIONS.md
+"""The reproduction ``isotropic-ABCD`` (protocols.reproductions.isotropic, docs/REPRODUCTIONS.md
 section 2): the measures against values computed here, the quantities of constructed
 cycles, the plan of the specs; slow: the whole chain at the tiny size."""
 from __future__ import annotations
@@ -12,7 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from protocols import reproduce, reproduce_isotropic as ri
+from protocols import reproduce
+from protocols.reproductions import isotropic as ri
 
 REPO = Path(__file__).resolve().parent.parent
 DATA = REPO / "data"

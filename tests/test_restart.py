@@ -1,11 +1,11 @@
 """Exact restart through the state file: 2N steps == N steps, save, load, N steps."""
 import numpy as np
 import pytest
-
 from helpers import dense_500
-from openmm_gran.cell import Loading
-from openmm_gran.engine import Simulation
-from openmm_gran.io import load_state, save_state
+
+from openmm_gran.engine.cell import Loading
+from openmm_gran.engine.simulation import Simulation
+from openmm_gran.files.state_file import load_state, save_state
 
 
 @pytest.mark.parametrize("platform", ["Numba"])

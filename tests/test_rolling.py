@@ -1,7 +1,7 @@
 """Rolling ('sds') and twisting ('marshall', 'sds') resistance against theory: a pair rolled
 and twisted by a known relative rotation (spring law, then the cap), the period and energy
 of an elastic rolling spring, objectivity, the NumPy reference step, the history through
-state files and snapshots. LAMMPS' definitions (openmm_gran/models/rolling.py, twisting.py)
+state files and snapshots. LAMMPS' definitions (openmm_gran/contact/rolling.py, twisting.py)
 are re-derived here from the formulas of LAMMPS' pair granular documentation."""
 from __future__ import annotations
 
@@ -11,10 +11,10 @@ import math
 
 import numpy as np
 import pytest
-
 from helpers import R, random_rotation
-from openmm_gran.engine import Simulation
-from openmm_gran.state import ContactModel, Materials, State, StateError
+
+from openmm_gran.engine.simulation import Simulation
+from openmm_gran.state.state import ContactModel, Materials, State, StateError
 
 E, NU = 70e9, 0.3
 RSTAR = R / 2                        # LAMMPS' Reff = R_i R_j / (R_i + R_j), equal spheres
@@ -184,7 +184,8 @@ def test_damped_rolling_spring_energy_book():
 def rolled_dense(seed=3, steps=60, **kw):
     """data/dense_500.h5 agitated (velocities, spins), rolling and twisting resistance."""
     from helpers import data_file
-    from openmm_gran.io import load_state
+
+    from openmm_gran.files.state_file import load_state
     s = load_state(data_file("dense_500.h5"))
     rng = np.random.default_rng(seed)
     s.velocity = rng.normal(0, 0.02, (s.n, 3))
@@ -252,7 +253,7 @@ def test_rigid_rotation_carries_the_rolling_spring():
 def reference_steps(static, dyn, nsteps):
     """docs/ENGINE.md with contact_numpy.contact_update (its rolling_update): returns w, the
     torques and the rolling/twisting history after nsteps (no strain rate)."""
-    from openmm_gran.contact_numpy import contact_torques, contact_update
+    from openmm_gran.contact.numpy_law import contact_torques, contact_update
     law = static.law()
     dt = static.dt
     m, inertia = static.mass[:, None], static.inertia[:, None]
@@ -307,8 +308,9 @@ def test_history_in_state_files_and_bit_exact_resume(tmp_path):
     """The history is written to /contacts/rolling_displacement (Nc, 3) and
     /contacts/twist_angle (Nc,), read back unchanged; a snapshot resumes bit for bit."""
     import h5py
-    from openmm_gran.io import load_state, save_state
-    from openmm_gran.snapshot import restore_snapshot, write_snapshot
+
+    from openmm_gran.engine.snapshot import restore_snapshot, write_snapshot
+    from openmm_gran.files.state_file import load_state, save_state
     s = rolled_dense()
     one = {"threads": 1}
     ref = Simulation(s, platform="Numba", properties=one)
@@ -345,7 +347,8 @@ def test_history_in_state_files_and_bit_exact_resume(tmp_path):
 
 def test_bad_history_and_parameters_are_refused(tmp_path):
     import h5py
-    from openmm_gran.io import load_state, save_state
+
+    from openmm_gran.files.state_file import load_state, save_state
     st = Simulation(rolled_dense(), platform="Numba").state()
     path = tmp_path / "s.h5"
     save_state(st, path)
@@ -409,6 +412,7 @@ def test_rolled_pair_matches_stored_lammps_torques():
     step, the rolling in its spring, then at its cap. (No tangential force: opposite spins
     of equal beads do not slip.)"""
     import json
+
     from helpers import data_file
     ref = json.loads(data_file("lammps_rolled_pair.json").read_text())
     w0 = np.array([3.0, -2.0, 10.0])
@@ -454,10 +458,11 @@ def test_moduli_with_rolling_springs_match_dem_increment():
     small enough that the increment takes some twists to their cap: an elastoplastic
     response that the elastic moduli do not describe.)"""
     from helpers import data_file
+    from test_probes_dem_crosscheck import _dem_column
+
     from probes._load import load_state
     from probes.moduli import compute_moduli
     from probes.network import contact_network
-    from test_probes_dem_crosscheck import _dem_column
     st = load_state(data_file("dense_500.h5"))
     C0 = np.array(compute_moduli(contact_network(st))["C"])
     st.contact_model = dataclasses.replace(st.contact_model, **{

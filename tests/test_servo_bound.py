@@ -1,4 +1,4 @@
-"""The stress servo's inertial-number bound on the strain rate (openmm_gran/cell.py).
+"""The stress servo's inertial-number bound on the strain rate (openmm_gran/engine/cell.py).
 
 A dilute gas (no contact, so no affine modulus) under a stress target far from its kinetic
 stress saturates the servo: every stress-controlled axis is then driven at exactly the
@@ -18,10 +18,10 @@ import math
 import numpy as np
 import pytest
 
-from openmm_gran.cell import Loading
-from openmm_gran.engine import Simulation
-from openmm_gran.packing import granular_gas, granular_gas_2d
-from openmm_gran.state import ContactModel, Materials
+from openmm_gran.engine.cell import Loading
+from openmm_gran.engine.simulation import Simulation
+from openmm_gran.state.packing import granular_gas, granular_gas_2d
+from openmm_gran.state.state import ContactModel, Materials
 
 
 def mean_mass_3d(state):

@@ -1,4 +1,4 @@
-"""Checkpoint snapshots continue a run bit for bit (openmm_gran/snapshot.py).
+"""Checkpoint snapshots continue a run bit for bit (openmm_gran/engine/snapshot.py).
 
 A Simulation made from the checkpoint's state and given its engine snapshot must add its
 floating-point sums in the order of the uninterrupted run: the Numba backend orders the
@@ -7,13 +7,12 @@ list build (restored with the snapshot), not from the positions at the moment of
 restore."""
 import h5py
 import numpy as np
-
 from helpers import data_file
 
-from openmm_gran.engine import Simulation
-from openmm_gran.io import load_state
-from openmm_gran.neighbors import spatial_order
-from openmm_gran.snapshot import restore_snapshot, write_snapshot
+from openmm_gran.engine.neighbors import spatial_order
+from openmm_gran.engine.simulation import Simulation
+from openmm_gran.engine.snapshot import restore_snapshot, write_snapshot
+from openmm_gran.files.state_file import load_state
 
 
 def test_restored_snapshot_continues_bit_for_bit(tmp_path):
@@ -48,7 +47,7 @@ def test_equilibrate_resumed_mid_block_keeps_the_cadence_of_its_tests():
     the middle of a 500-step block) and continued with the anchor of the interrupted call
     tests at the same steps, stops at the same step and ends in the same state as the
     uninterrupted call."""
-    from openmm_gran.cell import Loading
+    from openmm_gran.engine.cell import Loading
     from protocols.common import Tolerances, equilibrate
 
     state = load_state(data_file("dense_500.h5"))

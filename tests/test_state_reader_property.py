@@ -1,4 +1,4 @@
-"""Property-based tests of the state-file reader (openmm_gran.io.load_state, hypothesis).
+"""Property-based tests of the state-file reader (openmm_gran.files.state_file.load_state, hypothesis).
 
 From a valid small file (3D spheres or 2D disks, every item of docs/FORMATS.md present),
 one item is dropped, reshaped, retyped, given a bad value, replaced by a group, or an
@@ -21,8 +21,8 @@ hypothesis = pytest.importorskip("hypothesis")   # in the test extra of pyprojec
 from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
-from openmm_gran.io import load_state  # noqa: E402
-from openmm_gran.state import StateError  # noqa: E402
+from openmm_gran.files.state_file import load_state  # noqa: E402
+from openmm_gran.state.state import StateError  # noqa: E402
 
 SETTINGS = settings(max_examples=150, deadline=None, derandomize=True, database=None,
                     suppress_health_check=[HealthCheck.too_slow])

@@ -10,13 +10,13 @@ from functools import lru_cache
 import numpy as np
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
+from test_probes_2d import KN, contacts_2d, relaxed_packing
+from test_stress_probes_lcp import check_rate_conditions, lcp_solutions
 
-from openmm_gran.state import ContactModel
+from openmm_gran.state.state import ContactModel
 from probes.network import from_contacts
 from probes.stiffness import sliding_contacts, slip_sign
 from probes.stress_probes import StressProbe
-from test_probes_2d import KN, contacts_2d, relaxed_packing
-from test_stress_probes_lcp import check_rate_conditions, lcp_solutions
 
 
 @lru_cache(maxsize=None)

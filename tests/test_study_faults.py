@@ -1,4 +1,4 @@
-"""Faults of the study layer (protocols.study, protocols.study_tasks; issue 26 items 7, 10):
+"""Faults of the study layer (protocols.study, protocols.studies.tasks; issue 26 items 7, 10):
 two drivers on one directory, a task held by a live run, leftovers of dead runs, a
 truncated result in the cache, a Dask worker killed with SIGKILL during a task, the driver
 killed and restarted, and the worker logs of --quiet.
@@ -23,11 +23,10 @@ from pathlib import Path
 
 import h5py
 import pytest
-
 from helpers import data_file
 
+from protocols.studies.tasks import RUNNERS, TaskLock, check_result, remove_leftovers
 from protocols.study import build_tasks, check_spec
-from protocols.study_tasks import RUNNERS, TaskLock, check_result, remove_leftovers
 
 ROOT = Path(__file__).resolve().parents[1]
 SPEC = """
@@ -162,7 +161,7 @@ def test_leftovers_removed_only_when_their_lock_is_free(tmp_path):
     # separate process is the honest test)
     holder = subprocess.Popen(
         [sys.executable, "-c", "import sys, time\n"
-         "from protocols.study_tasks import TaskLock\n"
+         "from protocols.studies.tasks import TaskLock\n"
          f"l = TaskLock({str(tmp_path)!r}, 'aaaaaaaaaaaaaaaa'); assert l.try_acquire()\n"
          "print('locked', flush=True); time.sleep(60)"],
         stdout=subprocess.PIPE, text=True, env=_env())
@@ -400,13 +399,12 @@ def test_an_interrupted_assemble_task_continues_from_its_checkpoint(tmp_path, mo
     equilibrium check) leaves TASKS/.resume-KEY.checkpoint.h5; computed again, it continues
     from there to the same state, bit for bit, as the uninterrupted task; the checkpoint is
     then removed."""
-    import tomllib
-
     import numpy as np
+    import tomllib
 
     from protocols import assemble as asm
     from protocols.common import Interrupted
-    from protocols.study_tasks import execute, task_checkpoint
+    from protocols.studies.tasks import execute, task_checkpoint
     (task,) = build_tasks(check_spec(tomllib.loads(SMALL)))
     ref = execute(task.kind, task.params, {}, str(tmp_path / "ref"), task.key)
     tasks = tmp_path / "tasks"
@@ -441,9 +439,9 @@ def test_a_task_is_given_its_checkpoint_and_resumes_from_it(tmp_path, monkeypatc
     the checkpoint is gone once the task is done; a moduli task has none."""
     import tomllib
 
-    from openmm_gran.io import load_state
+    from openmm_gran.files.state_file import load_state
     from protocols.common import Interrupted, ProtocolError
-    from protocols.study_tasks import RESUMABLE, execute, resumable, task_checkpoint
+    from protocols.studies.tasks import RESUMABLE, execute, resumable, task_checkpoint
     (task,) = build_tasks(check_spec(tomllib.loads(SMALL)))
     seen = []
 

@@ -14,13 +14,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from pngcheck import assert_png
 
-from openmm_gran.io import load_state
+from openmm_gran.files.state_file import load_state
 from probes import fluctuation as fl
 from probes import lattices
 from protocols.common import ProtocolError
 from protocols.study import build_tasks, check_spec, run_study
-from pngcheck import assert_png
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -30,7 +30,7 @@ def test_theta0_of_eq42_is_three_overlaps_over_d_on_a_cubic_lattice():
     Hertz force F = (2/3) G D^1/2 h^3/2 / (1 - nu) (written here from E*, R*) and a = D - h,
     n = 1/a^3, k0 = 6. Eq. 42 (with D^3) then gives Theta0 = 3h/D (1 + O(h/D)): the
     average-strain deflection D Theta0/3 is the overlap."""
-    from protocols.study_tasks import fluctuation_reference
+    from protocols.studies.tasks import fluctuation_reference
 
     R, h = 0.5e-3, 2e-7
     st = lattices.simple_cubic(4, radius=R, overlap=h)

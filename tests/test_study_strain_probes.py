@@ -1,4 +1,4 @@
-"""The [strain_probes] study section (protocols.study_lara, studies/laragione-004.toml):
+"""The [strain_probes] study section (protocols.studies.laragione, studies/laragione-004.toml):
 the spec checks, and a tiny chain (assembly of the paper's material, the constant-pressure
 path with creep stops, strain and static probes at each stop, the outputs) whose numbers
 are recomputed here from its tables and from the model."""
@@ -10,11 +10,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from pngcheck import assert_png
 
 from probes import fluctuation as fl
 from protocols.common import ProtocolError
 from protocols.study import build_tasks, check_spec, load_spec, run_study
-from pngcheck import assert_png
 
 ROOT = Path(__file__).resolve().parents[1]
 

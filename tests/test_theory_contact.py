@@ -22,8 +22,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from openmm_gran.engine import Simulation
-from openmm_gran.state import ContactModel, Contacts, Materials, State
+from openmm_gran.engine.simulation import Simulation
+from openmm_gran.state.state import ContactModel, Contacts, Materials, State
 
 BOX = 0.02          # periodic cube (m), large enough for the grains to be isolated
 HEAVY = 1e15        # kg/m^3, see the module docstring

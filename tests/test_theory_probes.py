@@ -14,9 +14,9 @@ import copy
 
 import numpy as np
 import pytest
-
 from helpers import shared_data
-from openmm_gran.state import ContactModel, Contacts, Materials, State
+
+from openmm_gran.state.state import ContactModel, Contacts, Materials, State
 from probes._load import load_state
 from probes.estimates import estimates
 from probes.moduli import compute_moduli

@@ -81,7 +81,7 @@ def test_bad_input():
 
 def test_moduli_of_a_network_carry_the_axis_wave_speeds():
     """compute_moduli: the Christoffel speeds about --axis from its own C and density."""
-    from openmm_gran.fabric import wave_speeds
+    from openmm_gran.analysis.fabric import wave_speeds
     from probes import lattices
     from probes.moduli import compute_moduli
     from probes.network import contact_network

@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 from scipy.integrate import quad, solve_ivp
 
-from openmm_gran import io
-from openmm_gran.cell import Loading
-from openmm_gran.engine import Simulation
+from openmm_gran.engine.cell import Loading
+from openmm_gran.engine.simulation import Simulation
+from openmm_gran.engine.walls import Walls
 from openmm_gran.errors import StateError
-from openmm_gran.state import ContactModel, State
-from openmm_gran.walls import Walls
+from openmm_gran.files import state_file as io
+from openmm_gran.state.state import ContactModel, State
 
 R = 1e-3           # m
 E, NU, RHO = 70e9, 0.3, 2500.0
@@ -320,7 +320,7 @@ def test_state_file_round_trip_and_items(tmp_path):
 def test_resume_from_snapshot_bit_for_bit(tmp_path, servo):
     """A run resumed from a checkpoint (state + engine snapshot) gives the bits of the
     uninterrupted run: walls (moving or stress-controlled), their history, gravity."""
-    from openmm_gran.snapshot import restore_snapshot, write_snapshot
+    from openmm_gran.engine.snapshot import restore_snapshot, write_snapshot
     st = _box_state(seed=3)
     if servo:
         st.walls.velocity[1] = 0.0
@@ -388,7 +388,7 @@ def test_bounded_axis_is_not_wrapped_nor_searched_through():
     """Two grains at the bottom and the top of a bounded axis of a short cell are no
     pair (they would be through the periodic image), and a grain above the cell length
     stays there."""
-    from openmm_gran.neighbors import find_pairs
+    from openmm_gran.engine.neighbors import find_pairs
     L = 6 * R
     x = np.array([[BOX / 2, BOX / 2, 1.05 * R], [BOX / 2, BOX / 2, L - 1.05 * R]])
     r = np.full(2, R)
@@ -432,8 +432,8 @@ def test_numba_and_openmm_reference_agree(two_d):
 def test_trajectory_and_recording_carry_the_walls(tmp_path):
     """/trajectory gains wall_position and wall_force (F, W), the rerun recording draws
     the walls as plates at their positions, frame by frame."""
+    from openmm_gran.files.trajectory import TrajectoryWriter, read_frame
     from openmm_gran.reporters import RerunReporter, TrajectoryReporter
-    from openmm_gran.trajectory import TrajectoryWriter, read_frame
     st = _box_state(seed=2)
     sim = Simulation(st, platform="Numba", dt=2e-7, chunk=100)
     with h5py.File(tmp_path / "t.h5", "w") as f:
@@ -464,7 +464,7 @@ def test_trajectory_and_recording_carry_the_walls(tmp_path):
 def test_gran_run_continues_a_state_with_walls(tmp_path):
     """`gran run` continues the gravity and walls of a state: the output has them, the
     lid moved at its velocity, and /trajectory has the wall columns."""
-    from openmm_gran.cli import main
+    from openmm_gran.cli.main import main
     st = _box_state(seed=5)
     io.save_state(st, tmp_path / "in.h5")
     rc = main(["run", str(tmp_path / "in.h5"), "--out", str(tmp_path / "out.h5"),

@@ -10,9 +10,9 @@ import matplotlib
 import numpy as np
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib import pyplot as plt  # noqa: E402
 
-from openmm_gran.fabric import legendre_density  # noqa: E402
+from openmm_gran.analysis.fabric import legendre_density  # noqa: E402
 
 
 def main(paths, out):

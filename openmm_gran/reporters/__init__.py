@@ -25,13 +25,18 @@ Reporters of this package: :class:`TrajectoryReporter` (frames in HDF5),
 :class:`RerunReporter` (.rrd recording), :class:`TableReporter` (CSV of scalars),
 :class:`ProgressReporter` (the one place that builds a progress bar, :func:`progress_bar`),
 :class:`LogReporter` (a line of measures every so often), :class:`CheckpointReporter`
-(the ``gran run`` checkpoint, :mod:`openmm_gran.checkpoint`), :class:`CallbackReporter`.
+(the ``gran run`` checkpoint, :mod:`openmm_gran.files.checkpoint`), :class:`CallbackReporter`.
 """
 from __future__ import annotations
 
-from .base import CallbackReporter, Reporter
-from .progress import LogReporter, ProgressReporter, progress_bar
-from .files import CheckpointReporter, RerunReporter, TableReporter, TrajectoryReporter
+from openmm_gran.reporters.base import CallbackReporter, Reporter
+from openmm_gran.reporters.files import (
+    CheckpointReporter,
+    RerunReporter,
+    TableReporter,
+    TrajectoryReporter,
+)
+from openmm_gran.reporters.progress import LogReporter, ProgressReporter, progress_bar
 
 __all__ = ["Reporter", "CallbackReporter", "ProgressReporter", "LogReporter",
            "progress_bar", "TrajectoryReporter", "RerunReporter", "TableReporter",

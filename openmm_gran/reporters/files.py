@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..checkpoint import Interval
-from .base import Reporter
+from openmm_gran.files.checkpoint import Interval
+from openmm_gran.reporters.base import Reporter
 
 #: columns a TableReporter can write: name -> (unit in 3D, unit in 2D, measure of a Simulation)
 TABLE_COLUMNS = {
@@ -24,7 +24,7 @@ TABLE_COLUMNS = {
 
 class TrajectoryReporter(Reporter):
     """A frame (time, positions, velocities, spins, and the contacts when the writer keeps
-    them) appended to a :class:`openmm_gran.trajectory.TrajectoryWriter` every ``interval``
+    them) appended to a :class:`openmm_gran.files.trajectory.TrajectoryWriter` every ``interval``
     steps from ``anchor``; the frame's step is counted from ``anchor``."""
 
     def __init__(self, writer, interval: int, anchor: int = 0):
@@ -43,14 +43,14 @@ class TrajectoryReporter(Reporter):
 
 class RerunReporter(Reporter):
     """A rerun (.rrd) recording: grains coloured by coordination, the force network and
-    the time series (:meth:`openmm_gran.recording.Recorder.log_simulation`) every
+    the time series (:meth:`openmm_gran.files.recording.Recorder.log_simulation`) every
     ``interval`` steps. ``cell``: the box drawn (default: the simulation's drawing
     geometry); ``first``: log the current frame now."""
 
     def __init__(self, path, interval: int, sim=None, anchor: int = 0, cell=None,
                  overwrite: bool = False, first: bool = True):
         super().__init__(interval, anchor)
-        from ..recording import Recorder, drawing_geometry
+        from openmm_gran.files.recording import Recorder, drawing_geometry
         if cell is None and sim is not None:
             cell = np.diag(drawing_geometry(sim)[1])
         self.recorder = Recorder(path, cell=cell, overwrite=overwrite)
@@ -109,7 +109,7 @@ def _fmt(v) -> str:
 
 
 class CheckpointReporter(Reporter):
-    """The checkpoint of a ``gran run`` (:class:`openmm_gran.checkpoint.RunCheckpoint`):
+    """The checkpoint of a ``gran run`` (:class:`openmm_gran.files.checkpoint.RunCheckpoint`):
     after a chunk, when ``seconds`` of wall time have passed since the last one and the run
     is not finished, commit the frames of ``group`` and the state (bit-exact engine
     snapshot). ``start_step``: the step the run's count starts at; ``steps``: its length."""
@@ -132,7 +132,7 @@ class CheckpointReporter(Reporter):
 
     def save(self, sim) -> None:
         """Write the checkpoint now (a Ctrl-C keeps the work done this way)."""
-        from ..interrupts import deferred_interrupts
+        from openmm_gran.interrupts import deferred_interrupts
         with deferred_interrupts():   # a checkpoint is written whole
             self.checkpoint.save(sim, self.group, self.done(sim))
         self._clock.mark()

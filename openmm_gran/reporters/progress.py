@@ -4,7 +4,7 @@ from __future__ import annotations
 import sys
 import time
 
-from .base import Reporter
+from openmm_gran.reporters.base import Reporter
 
 
 def progress_bar(total=None, desc: str = "steps", unit: str = "step", initial: int = 0,
