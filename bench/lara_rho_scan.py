@@ -3,7 +3,6 @@ directions (docs/REPRODUCTIONS.md, "La Ragione 2024": what moves the disagreemen
 
     python bench/lara_rho_scan.py STOP.h5
 """
-import json
 import sys
 import time
 

@@ -243,8 +243,6 @@ def _missed_copies(D, apply, lam, Y, count, rng, tol, detect_tol=1e-3):
     flags a missed pair; the 3 largest values are then computed to ``tol``, those with
     mu <= lambda_count (1 + 1e-9) added to the basis (Rayleigh-Ritz of D on it), and the
     test repeated until nothing is flagged. Returns (lambda, Y, rounds)."""
-    from scipy.sparse import linalg as spla
-
     for rounds in range(1, count + 1):
         def deflated(b, Y=Y):
             b = b - Y @ (Y.T @ b)
@@ -281,8 +279,6 @@ def _lanczos_shift_invert(D, T, count, seed, tol=1e-6):
     state), when ARPACK does not converge or when the residuals miss ``tol``: the caller then
     tries the block Krylov method (:func:`_shift_invert`, same factorisation) and LOBPCG.
     Returns (lambda, Y, info) or (None, inverse or None)."""
-    from scipy.sparse import linalg as spla
-
     t0 = time.perf_counter()
     try:
         inv = _FactorisedInverse(D, T)
@@ -367,8 +363,6 @@ def _lobpcg(D, T, prec, count, seed, tol, maxiter):
     """LOBPCG (scipy) on D preconditioned by ``prec``, deflating T. Returns (lambda, Y,
     block size, iterations). scipy's tolerance is absolute on the residual norms of unit
     vectors: a few iterations first estimate the eigenvalues, then tol = rtol lambda_count."""
-    from scipy.sparse import linalg as spla
-
     n, nt = D.shape[0], T.shape[1]
     Mop = spla.LinearOperator(D.shape, matvec=prec, matmat=prec, dtype=float)
     rng = np.random.default_rng(seed)

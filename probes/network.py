@@ -180,7 +180,7 @@ class ProbeNetwork:
         return (np.bincount(self.i[a], minlength=self.n)
                 + np.bincount(self.j[a], minlength=self.n))
 
-    def backbone(self) -> "ProbeNetwork":
+    def backbone(self) -> ProbeNetwork:
         """The same network restricted to backbone contacts (grains keep their indices)."""
         a = self.active
         return dataclasses.replace(self, contacts=self.contacts.subset(a),
@@ -402,7 +402,7 @@ class DofLayout:
         return self.rot0 + self.n_rot * np.asarray(g)[..., None] + np.arange(self.n_rot)
 
 
-def layout_of(net: "ProbeNetwork", strain: bool = True) -> DofLayout:
+def layout_of(net: ProbeNetwork, strain: bool = True) -> DofLayout:
     """The full DOF layout of a network (rotations when frictional, its dimension)."""
     return DofLayout(net.n, rotations=net.frictional, strain=strain, dimension=net.dimension)
 

@@ -106,7 +106,6 @@ from .rigidity import rigidity_matrix
 from .solvers import BorderedLU, SolveError
 from .stiffness import (
     contact_stiffness,
-    plastic_contacts,
     rows_per_contact,
     sliding_contacts,
     slip_sign,

@@ -67,7 +67,7 @@ class RunOptions:
     messages (default: silent)."""
 
     platform: str = "auto"
-    tol: "Tolerances | None" = None
+    tol: Tolerances | None = None
     max_steps: int = 50_000_000
     check_every: int = 500
     progress: bool = False
@@ -88,7 +88,7 @@ class Tolerances:
     kinetic: float = 1e-6
 
     @classmethod
-    def fast(cls) -> "Tolerances":
+    def fast(cls) -> Tolerances:
         """Looser criteria used by the quick tests (as in tests/test_engine.py)."""
         return cls(1e-2, 1e-2, 1e-4)
 

@@ -143,10 +143,7 @@ from pathlib import Path
 
 import numpy as np
 
-from protocols.studies.files import (
-    RESULT_COLUMNS,  # noqa: F401 (names of the study layout)
-    stop_file,
-)
+from protocols.studies.files import RESULT_COLUMNS  # noqa: F401 (names of the study layout)
 
 from .common import Interrupted, ProtocolError, run_cli
 

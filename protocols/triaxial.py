@@ -242,7 +242,7 @@ class TriaxialProgress:
     stage: str = stored("triaxial")
 
     @classmethod
-    def restore(cls, state) -> "TriaxialProgress":
+    def restore(cls, state) -> TriaxialProgress:
         """The progress stored in a checkpoint ``state`` (its keys removed)."""
         return read_progress(cls, state.extras)
 

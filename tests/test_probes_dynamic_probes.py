@@ -11,12 +11,12 @@ import sys
 
 import numpy as np
 import pytest
+from helpers import shared_data  # noqa: E402
 
 from probes._load import load_state
 from probes.moduli import compute_moduli
 from probes.network import contact_network
 from probes.stress_probes import directions, dynamic_campaign
-from helpers import shared_data  # noqa: E402
 
 DENSE = shared_data("dense_500.h5")
 

@@ -5,10 +5,10 @@ import subprocess
 import sys
 
 import numpy as np
+from helpers import rrd_reader, shared_data
 
 from probes._load import load_state
 from probes.network import contact_network
-from helpers import rrd_reader, shared_data  # noqa: E402
 
 DENSE = shared_data("dense_500.h5")
 

@@ -21,7 +21,7 @@ import pytest
 from openmm_gran.engine.cell import Loading
 from openmm_gran.engine.simulation import Simulation
 from openmm_gran.state.packing import granular_gas, granular_gas_2d
-from openmm_gran.state.state import ContactModel, Materials
+from openmm_gran.state.state import ContactModel
 
 
 def mean_mass_3d(state):

@@ -12,13 +12,18 @@ import sys
 
 import numpy as np
 import pytest
-
 from helpers import shared_data
+
 from probes._load import load_state
 from probes.moduli import compute_moduli
 from probes.network import contact_network
-from probes.strain_probes import (second_order_work, stiffness_fit, strain_campaign,
-                                  strain_direction, strain_response)
+from probes.strain_probes import (
+    second_order_work,
+    stiffness_fit,
+    strain_campaign,
+    strain_direction,
+    strain_response,
+)
 from probes.stress_probes import equilibrated_state
 
 DENSE = shared_data("dense_500.h5")

@@ -5,7 +5,7 @@ StressProbe.solve terminates, its answer satisfies equilibrium K(status) U = F a
 Coulomb rate conditions (checked in tests/test_stress_probes_lcp.py's check_rate_conditions,
 written independently of the solver), and the fallback (contacts held stuck) is used only
 where the rate problem has no solution (every status enumerated)."""
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 from hypothesis import HealthCheck, event, given, settings
@@ -19,7 +19,7 @@ from probes.stiffness import sliding_contacts, slip_sign
 from probes.stress_probes import StressProbe
 
 
-@lru_cache(maxsize=None)
+@cache
 def packing(n, seed):
     return relaxed_packing(n=n, seed=seed)
 

@@ -10,13 +10,13 @@ import sys
 
 import numpy as np
 import pytest
+from helpers import data_file
 
 from probes._load import load_state
 from probes.network import contact_network
 from probes.solvers import SolveError, lemke
 from probes.stiffness import contact_stiffness, plastic_contacts, sliding_contacts, slip_sign
 from probes.stress_probes import StressProbe, _plastic_stiffness, directions
-from helpers import data_file
 
 SEED1 = str(data_file("lara004_seed1_stop05.h5"))
 SEED2 = str(data_file("lara004_seed2_stop05.h5"))

@@ -133,7 +133,7 @@ class ContactNetwork:
         """Contact stress (1/V) sum_c F_c ⊗ r_c (Pa, compression positive)."""
         return np.einsum("ca,cb->ab", self.force, self.branch) / self.volume
 
-    def subset(self, keep: np.ndarray) -> "ContactNetwork":
+    def subset(self, keep: np.ndarray) -> ContactNetwork:
         """The network restricted to the contacts where ``keep`` (bool (Nc,)) is true."""
         keep = np.asarray(keep, bool)
         return ContactNetwork(

@@ -17,8 +17,8 @@ A sub-model is a small object with
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 #: variables a formula may use, with their units (per pair unless noted)
 KERNEL_VARIABLES = {

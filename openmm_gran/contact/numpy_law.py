@@ -19,7 +19,6 @@ from openmm_gran.contact.expr import numpy_function
 from openmm_gran.contact.law import (
     ContactLaw,  # noqa: F401 (re-export)
     PairConstants,
-    effective_moduli,
 )
 from openmm_gran.contact.normal import Hertz
 
@@ -77,7 +76,7 @@ class ContactUpdate:
     cohesion: np.ndarray | None = None  # central bridge force (P,), N (attraction < 0)
     #: rolling and twisting resistance (with law.rolls): history, moments, their energy
     #: (not in elastic_energy and dissipated, which are those of the forces)
-    rolling: "RollingUpdate | None" = None
+    rolling: RollingUpdate | None = None
 
 
 _FORMS: dict = {}

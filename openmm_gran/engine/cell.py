@@ -82,20 +82,20 @@ class Loading:
 
     # ------------------------------------------------------------ named loadings
     @classmethod
-    def fixed(cls, dimension: int = 3) -> "Loading":
+    def fixed(cls, dimension: int = 3) -> Loading:
         """Cell held fixed (the loading of `gran run`)."""
         return cls((AxisControl("strain_rate", 0.0),) * _dim(dimension))
 
     @classmethod
     def isotropic(cls, pressure: float, max_inertial_number: float = 1e-3,
-                  dimension: int = 3) -> "Loading":
+                  dimension: int = 3) -> Loading:
         """Isotropic compression or decompression to `pressure` (Pa; N/m in 2D) on all
         axes."""
         return cls((AxisControl("stress", pressure),) * _dim(dimension), max_inertial_number)
 
     @classmethod
     def oedometric(cls, axial_strain_rate: float, axis: int = 2,
-                   dimension: int = 3) -> "Loading":
+                   dimension: int = 3) -> Loading:
         """One axis strained at `axial_strain_rate` (1/s, compression positive; negative
         unloads), the others fixed."""
         axes = [AxisControl("strain_rate", 0.0)] * _dim(dimension)
@@ -104,7 +104,7 @@ class Loading:
 
     @classmethod
     def biaxial(cls, lateral_stress: float, axial_strain_rate: float, axis: int = 1,
-                max_inertial_number: float = 1e-3) -> "Loading":
+                max_inertial_number: float = 1e-3) -> Loading:
         """2D biaxial test: axis `axis` (default 1, "axis 2" of [Roux-review] Sect. 6)
         strained at `axial_strain_rate` (1/s, compression positive), the other axis
         servo-controlled to `lateral_stress` (N/m)."""
@@ -114,7 +114,7 @@ class Loading:
 
     @classmethod
     def triaxial(cls, lateral_stress: float, axial_strain_rate: float, axis: int = 2,
-                 max_inertial_number: float = 1e-3) -> "Loading":
+                 max_inertial_number: float = 1e-3) -> Loading:
         """Axis `axis` strained at `axial_strain_rate` (compression positive), the other two
         servo-controlled to `lateral_stress` (Pa)."""
         axes = [AxisControl("stress", lateral_stress)] * 3
@@ -124,7 +124,7 @@ class Loading:
     @classmethod
     def constant_pressure(cls, mean_stress: float, axial_strain_rate: float, axis: int = 2,
                           max_inertial_number: float = 1e-3,
-                          dimension: int = 3) -> "Loading":
+                          dimension: int = 3) -> Loading:
         """Axis `axis` strained at `axial_strain_rate` (1/s, compression positive), the
         other axes servo-controlled to equal stresses such that the mean stress
         p = tr σ / d stays at `mean_stress` (Pa; N/m in 2D): their common target is
@@ -151,7 +151,7 @@ class Loading:
         return t
 
     @classmethod
-    def mixed(cls, controls, max_inertial_number: float = 1e-3) -> "Loading":
+    def mixed(cls, controls, max_inertial_number: float = 1e-3) -> Loading:
         """Per-axis controls, e.g. [("stress", 1e5), ("strain_rate", 0.0), ("stress", 2e5)]."""
         return cls(tuple(c if isinstance(c, AxisControl) else AxisControl(*c)
                          for c in controls), max_inertial_number)

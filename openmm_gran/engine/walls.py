@@ -59,7 +59,7 @@ class Walls:
     def __len__(self) -> int:
         return len(self.axis)
 
-    def copy(self) -> "Walls":
+    def copy(self) -> Walls:
         return Walls(self.axis.copy(), self.position.copy(), self.side.copy(),
                      self.material.copy(), self.velocity.copy(), self.stress.copy(),
                      self.contact_pairs.copy(), self.tangential_force.copy())

@@ -40,7 +40,7 @@ class ProgressReporter(Reporter):
         if self.postfix is not None:
             self.bar.set_postfix_str(self.postfix(sim), refresh=False)
 
-    def start(self, sim) -> "ProgressReporter":
+    def start(self, sim) -> ProgressReporter:
         """Count steps from the current one (call before the run)."""
         self._last = sim.step_count
         return self

@@ -80,7 +80,7 @@ class ContactModel:
     twisting_friction: float = 0.0
 
     @classmethod
-    def with_restitution(cls, restitution: float, **kw) -> "ContactModel":
+    def with_restitution(cls, restitution: float, **kw) -> ContactModel:
         """A model whose damping ratio gives binary collisions (of its normal sub-model,
         ``normal`` in ``kw``, default Hertz) the coefficient of restitution
         ``restitution`` (0 < e <= 1, velocity independent)."""
@@ -91,7 +91,7 @@ class ContactModel:
     @classmethod
     def linear(cls, normal_stiffness: float, friction: float = 0.3,
                tangential_ratio: float | None = None, damping_ratio: float | None = None,
-               **kw) -> "ContactModel":
+               **kw) -> ContactModel:
         """The linear law of the 2D disk studies of [Roux-review] Sect. 6 (valid in 3D too):
         F_N = K_N h with K_N = ``normal_stiffness`` (N/m; the stiffness number is
         kappa = K_N/P in 2D, P in N/m), K_T = tangential_ratio K_N (tangential "linear",
@@ -148,12 +148,12 @@ class Materials:
     density: np.ndarray
 
     @classmethod
-    def glass(cls) -> "Materials":
+    def glass(cls) -> Materials:
         """Glass beads of the reference studies: E = 70 GPa, nu = 0.3, 2500 kg/m^3."""
         return cls(np.array([70e9]), np.array([0.3]), np.array([2500.0]))
 
     @classmethod
-    def disks(cls, areal_density: float = 1.0) -> "Materials":
+    def disks(cls, areal_density: float = 1.0) -> Materials:
         """Disks of a 2D state: areal density rho_a (kg/m^2; default 1, a unit mass scale:
         the 2D studies are stated in the dimensionless kappa, I, mu, zeta, which it does
         not change); E and nu absent (NaN): the 2D law's parameters are in the contact
@@ -289,7 +289,7 @@ class State:
             return float(np.pi * np.sum(self.radius ** 2) / self.volume)
         return float((4.0 / 3.0) * np.pi * np.sum(self.radius ** 3) / self.volume)
 
-    def copy(self) -> "State":
+    def copy(self) -> State:
         return dataclasses.replace(
             self,
             radius=self.radius.copy(), position=self.position.copy(), cell=self.cell.copy(),
