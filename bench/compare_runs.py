@@ -2,7 +2,8 @@
 
 Every HDF5 dataset and attribute, every CSV byte and every JSON value must be equal,
 except what records when and where a run was made (wall-clock times, absolute paths,
-run ids, the step at which a killed run was resumed). Prints one line per difference; exit 1 when there is any.
+run ids, the step at which a killed run was resumed). Prints one line per difference; exit 1 when
+there is any.
 
     python bench/compare_runs.py BEFORE AFTER
 """

@@ -3,9 +3,9 @@ included) in the project's packages, counted with Python's ast.
 
     python bench/function_lengths.py [--limit 80] [--json] [DIR ...]
 
-DIR (a folder or a file) defaults to openmm_gran probes protocols bench. Prints one line per function over the
-limit, "path:line qualified.name lines", longest first, then the count; --json prints the
-list as JSON. tests/test_layout.py::test_no_long_functions holds the allow-list.
+DIR (a folder or a file) defaults to openmm_gran probes protocols bench. Prints one line per
+function over the limit, "path:line qualified.name lines", longest first, then the count; --json
+prints the list as JSON. tests/test_layout.py::test_no_long_functions holds the allow-list.
 """
 from __future__ import annotations
 

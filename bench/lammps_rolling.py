@@ -3,7 +3,8 @@
     python bench/lammps_rolling.py --lammps PATH/TO/lmp [--steps 2000] [--every 100]
         [--seed 1] [--undamped] [--rolling-damping G] [--out bench/results/lammps_rolling.json]
         [--overwrite]
-    python bench/lammps_rolling.py --lammps PATH/TO/lmp --pair-reference data/lammps_rolled_pair.json
+    python bench/lammps_rolling.py --lammps PATH/TO/lmp
+        --pair-reference data/lammps_rolled_pair.json
 
 The results in bench/results/: lammps_rolling.json (--steps 2000 --every 10),
 lammps_rolling_undamped.json (+ --undamped), lammps_rolling_undamped_no_dashpot.json

@@ -1,4 +1,5 @@
-"""Reference experiment of [Roux-lectures-2]/[Roux-review]: triaxial compression of states A and C at σ3 = 100 kPa.
+"""Reference experiment of [Roux-lectures-2]/[Roux-review]: triaxial compression of states A and C
+at σ3 = 100 kPa.
 
     python bench/reference_triaxial.py [--grains 4000] [--out-dir bench_out]
         [--platform auto] [--assembly-pressure 1e4] [--lateral-stress 1e5]
@@ -36,7 +37,7 @@ from protocols.triaxial import TABLE_COLUMNS, triaxial  # noqa: E402
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--grains", type=int, default=4000)
     p.add_argument("--out-dir", default="bench_out")
     p.add_argument("--platform", default="auto")

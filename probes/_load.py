@@ -1,5 +1,5 @@
-"""Reading state files for the probes: :func:`openmm_gran.files.state_file.load_state`, with its errors
-(missing file, unreadable HDF5, missing or malformed field) turned into ProbeInputError,
+"""Reading state files for the probes: :func:`openmm_gran.files.state_file.load_state`, with its
+errors (missing file, unreadable HDF5, missing or malformed field) turned into ProbeInputError,
 whose message names the file and the problem."""
 from __future__ import annotations
 

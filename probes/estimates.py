@@ -2,8 +2,8 @@
 
 Two forms of each:
 
-* the closed formulas of [Roux-review] for equal spheres of diameter a (Eqs. 12-13, 23-29 Voigt, 30-32
-  Reuss), using z (backbone contacts per grain of the whole sample), Phi, P, E~ = E/(1-nu^2),
+* the closed formulas of [Roux-review] for equal spheres of diameter a (Eqs. 12-13, 23-29 Voigt,
+  30-32 Reuss), using z (backbone contacts per grain of the whole sample), Phi, P, E~ = E/(1-nu^2),
   alpha_T = K_T/K_N and the reduced moments of the normal forces;
 * the exact discrete bounds of the same network the moduli are computed on: Voigt =
   affine trial field (u~ = 0, theta = 0): C^V = k/V with k the strain block of K(1), and the

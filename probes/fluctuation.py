@@ -14,9 +14,10 @@ positive), alpha in [110, 160] degrees: axial compression with lateral extension
 paper's "dE33 < 0, dE11 = dE22 > 0" in its tension-positive wording and the appendix's
 E3 = -sin(alpha), E1 = -cos(alpha)/sqrt(2) (strain negative in compression). The text's
 "dE11 = -rho cos(alpha)/sqrt(2)" with compression positive would make these probes laterally
-compressive, contradicting both, so we take it as a sign typo. chi = dE33/dE11 = sqrt2 tan(alpha). Quantities are reduced: Theta0 = 1 (strains in units of the initial volume
-strain Theta0) and omega = 1, which scales all eta by the same positive factor and so changes
-neither the sign of W2 nor the place where it vanishes.
+compressive, contradicting both, so we take it as a sign typo. chi = dE33/dE11 = sqrt2 tan(alpha).
+Quantities are reduced: Theta0 = 1 (strains in units of the initial volume strain Theta0) and
+omega = 1, which scales all eta by the same positive factor and so changes neither the sign of W2
+nor the place where it vanishes.
 
 Along the constant-pressure path, Theta(gamma) solves Eq. 43,
 int_0^theta1 R^(3/2) sin(theta) dtheta = (k0/k) Theta0^(3/2), with the coordination

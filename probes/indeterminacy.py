@@ -10,12 +10,12 @@ the diagonal of U is D when the row and column permutations coincide, which is c
 Likewise h from D_r G G^T D_r. Before that, G is scaled to unit columns then unit rows
 (kernel dimensions unchanged; rotation columns would otherwise carry R ~ 5e-4 and put
 genuine eigenvalues near 1e-7). The count is repeated at tau and 1e-3 tau; equal counts mean
-no eigenvalue lies in between (numerical zeros are ~1e-15: "gap_ok"). Both are computed independently, so the identity
-N_f + h = m N_c + k is a check, not an assumption.
+no eigenvalue lies in between (numerical zeros are ~1e-15: "gap_ok"). Both are computed
+independently, so the identity N_f + h = m N_c + k is a check, not an assumption.
 
-Reduced shear modulus ([Roux-review], Fig. 14: "G divided by density and average contact stiffness"):
-g_a = G a / (Phi <K_N>) with a the mean diameter and <K_N> the mean normal stiffness of the
-backbone contacts (dimensionless; our reading of the figure's normalisation, which only
+Reduced shear modulus ([Roux-review], Fig. 14: "G divided by density and average contact
+stiffness"): g_a = G a / (Phi <K_N>) with a the mean diameter and <K_N> the mean normal stiffness of
+the backbone contacts (dimensionless; our reading of the figure's normalisation, which only
 fixes the constant in G proportional to H). Predicted degrees of force indeterminacy:
 frictionless H = n (1 - x0)(z* - 6)/2 (Eq. 33), frictional H = 3 n (1 - x0)(z** - 4)/2 with
 z** = z* + 2 x2 / (3 (1 - x0)) (Eqs. 34, 35); periodic cells add O(1) global terms (the 3

@@ -1,4 +1,5 @@
-"""Tensor of elastic moduli of the pinned contact network ([Roux-lectures-1], [Roux-review] Sect. 2.3).
+"""Tensor of elastic moduli of the pinned contact network ([Roux-lectures-1],
+[Roux-review] Sect. 2.3).
 
 With U = (U1, gamma), U1 the free grain DOFs and gamma the engineering Voigt strain, the
 stiffness matrix is [[Kt, L], [L^T, k]]. For each unit strain the non-affine relaxation solves

@@ -9,13 +9,13 @@ the capillary attraction of bridges), K_N and K_T from the contact law
 history when the pair (i, j, image) is listed there, 0 otherwise, and the sliding status
 from the law.
 
-Rattlers ([Roux-lectures-1], [Roux-lectures-2], [Roux-review]: grains carrying no force; the backbone is the force
-carrying network of the other grains) are removed iteratively by coordination: a grain
-cannot carry force in equilibrium with fewer than 2 contacts when contacts are frictional
+Rattlers ([Roux-lectures-1], [Roux-lectures-2], [Roux-review]: grains carrying no force; the
+backbone is the force carrying network of the other grains) are removed iteratively by coordination:
+a grain cannot carry force in equilibrium with fewer than 2 contacts when contacts are frictional
 (two contacts can transmit a force along the line joining them, which is why 2-coordinated
-grains enter z** of [Roux-review] Eq. 34), and fewer than d+1 = 4 contacts when they are frictionless
-(central forces on a sphere must not all lie in a half-space). Removing a rattler can make its
-neighbours rattlers, hence the iteration. Fixed grains are supports, never rattlers;
+grains enter z** of [Roux-review] Eq. 34), and fewer than d+1 = 4 contacts when they are
+frictionless (central forces on a sphere must not all lie in a half-space). Removing a rattler can
+make its neighbours rattlers, hence the iteration. Fixed grains are supports, never rattlers;
 contacts between two fixed grains are left out of the backbone (they cannot deform).
 
 The pinned network ([Roux-lectures-1], "Computation of elastic moduli in simulations"): rattler DOFs
@@ -320,8 +320,8 @@ def from_contacts(contacts, radius, lengths, position=None, mass=None, fixed=Non
 
 
 def remove_rattlers(net: ProbeNetwork, min_contacts: int) -> int:
-    """Flag rattlers with :func:`openmm_gran.analysis.measures.rattlers` (iterative removal of grains
-    with fewer than ``min_contacts`` contacts with the remaining grains) and deactivate their
+    """Flag rattlers with :func:`openmm_gran.analysis.measures.rattlers` (iterative removal of
+    grains with fewer than ``min_contacts`` contacts with the remaining grains) and deactivate their
     contacts. Fixed grains are supports, never rattlers: each gets ``min_contacts`` dummy
     self-pairs (i, i) (counted twice by the bincount of measures.rattlers, touching no other
     grain), so they are never removed; contacts between two fixed grains are left out (they

@@ -8,8 +8,8 @@ displacements at the contacts, the approach of i towards j ([Roux-lectures-1], p
 with eps the symmetric strain tensor (compression positive) given by its engineering Voigt
 components gamma = (e11, e22, e33, 2e23, 2e13, 2e12). Rows are, per contact, the normal
 component n.dU then (frictional networks) the tangential components t1.dU, t2.dU, with
-t1 = F_T/|F_T| when the contact carries a tangential force ([Roux-lectures-1]'s basis) and any unit tangent
-otherwise, t2 = n x t1. Frictionless: one row per contact, normal only.
+t1 = F_T/|F_T| when the contact carries a tangential force ([Roux-lectures-1]'s basis) and any unit
+tangent otherwise, t2 = n x t1. Frictionless: one row per contact, normal only.
 H = G^T maps contact forces (force by i on j, same basis) to the external load
 (forces, torques, V*sigma conjugate to gamma).
 

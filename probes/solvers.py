@@ -4,8 +4,8 @@
   to the free DOFs, per grain aggregate: 3 translations (u~ = e_a, theta = 0) and 3 rotations
   (u~ = w x (x_i - x_root), theta = w, with minimum-image positions relative to the aggregate
   root). A rigid rotation of a cluster changes the relative displacement at a contact by
-  h (w x n) only ([Roux-lectures-1] / lever arms R - h/2 of openmm_gran.contact.numpy_law: exactly 0),
-  hence these are the low-energy modes smoothed aggregation must reproduce.
+  h (w x n) only ([Roux-lectures-1] / lever arms R - h/2 of openmm_gran.contact.numpy_law: exactly
+  0), hence these are the low-energy modes smoothed aggregation must reproduce.
 * :class:`AmgPreconditioner`: smoothed aggregation (pyamg) with the first level aggregated
   grain by grain (all DOFs of a grain in the same aggregate, aggregates from the contact
   graph), the rigid-body modes as candidates B, local (Gershgorin) weighting of the Jacobi

@@ -106,9 +106,10 @@ def geometric_stiffness(net: ProbeNetwork, layout: DofLayout | None = None) -> s
     Tangential forces: dF_T = +[F_T.(du_i - du_j)] n/r
     + 1/2 [(dtheta_i + dtheta_j).n] (n x F_T), transmitted to the grains by G^T (not
     symmetric). The sign of the first term keeps F_T normal to n (dF_T.n = -F_T.dn, with
-    dn = (1 - nn)(du_j - du_i)/r); the slide of 000 prints it with the opposite sign. The change of the torque arms R_i n under rotation of n is not included.
-    In 2D D has the in-plane components only (1 - nn is then the 2x2 projector t t) and the
-    spin term vanishes (theta = theta_z e_z is normal to n).
+    dn = (1 - nn)(du_j - du_i)/r); the slide of 000 prints it with the opposite sign. The change of
+    the torque arms R_i n under rotation of n is not included. In 2D D has the in-plane components
+    only (1 - nn is then the 2x2 projector t t) and the spin term vanishes (theta = theta_z e_z is
+    normal to n).
     """
     if layout is None:
         layout = layout_of(net)

@@ -84,8 +84,8 @@ amplitude) run is independent; ``workers`` spreads them over the worker processe
 Dask cluster (:mod:`openmm_gran.parallel`, the layer of :mod:`protocols.study`).
 
 Command line: ``python -m probes.stress_probes STATE.h5 --json [--directions 16]
-[--amplitude PA] [--axis 2] [--workers N] [--scheduler ADDRESS] [--rrd FILE [--overwrite]]``; dynamic:
-``--dynamic [--amplitudes 1e-4,1e-3] [--platform Numba] [--max-steps 60000]``.
+[--amplitude PA] [--axis 2] [--workers N] [--scheduler ADDRESS] [--rrd FILE [--overwrite]]``;
+dynamic: ``--dynamic [--amplitudes 1e-4,1e-3] [--platform Numba] [--max-steps 60000]``.
 ``--workers`` splits the directions (dynamic: the direction x amplitude runs) over
 independent processes; ``--rrd`` records the envelopes and W2 diagrams
 (:mod:`probes._rerun`).

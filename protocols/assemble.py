@@ -101,8 +101,8 @@ leaves the last complete one; Ctrl-C/SIGTERM writes it before exiting (status 13
 ``--resume`` continues from it and ends with the state and table of an uninterrupted run
 (docs/FORMATS.md 2b; a Ctrl-C checkpoint taken between two checks continues exactly: the
 resumed stage keeps the cadence of its equilibrium tests, `common.equilibrate`'s anchor,
-and the engine its order of sums, bit for bit on Numba with one thread); it refuses a checkpoint made with other parameters. An existing
-OUT.h5 is never replaced without --overwrite.
+and the engine its order of sums, bit for bit on Numba with one thread); it refuses a checkpoint
+made with other parameters. An existing OUT.h5 is never replaced without --overwrite.
 """
 from __future__ import annotations
 

@@ -16,8 +16,8 @@ kinetic/elastic energy ratio of the non-rattlers are all below their tolerances;
 is written with the measures (Φ, z, z*, x0, κ, I, μ, ζ) and the attribute equilibrated.
 Exit status 3 when the criteria are not met within --max-steps (the state is still written).
 
-Random force perturbations ([Roux-lectures-2], "Sensitivity to perturbations and creep": repeated random
-forces on all grains make the sample creep in regime II, not in regime I):
+Random force perturbations ([Roux-lectures-2], "Sensitivity to perturbations and creep": repeated
+random forces on all grains make the sample creep in regime II, not in regime I):
 ``--perturb-amplitude A`` adds, after the equilibration, N kicks (``--perturb-kicks``,
 default 100), every K time steps (``--perturb-every``, default 50), of random forces of
 magnitude A <F_N> in random directions on all grains (no net force), each held for K steps

@@ -1,5 +1,5 @@
-"""Isotropic compression cycle ([Roux-review] section 3.2, Figs. 5-6; [Roux-lectures-2] "Solid fraction and
-coordination number in isotropic pressure cycle").
+"""Isotropic compression cycle ([Roux-review] section 3.2, Figs. 5-6; [Roux-lectures-2] "Solid
+fraction and coordination number in isotropic pressure cycle").
 
     python -m protocols.isotropic IN.h5 --max-pressure PA --out DIR --table OUT.csv
         [--factor F] [--start-pressure PA] [--no-unload] [--inertial-number I]

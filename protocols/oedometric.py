@@ -14,8 +14,8 @@ accepted). The table (columns of protocols.isotropic.TABLE_COLUMNS, with
 ``target`` the axial stress level) records K0 = (σxx + σyy)/(2 σzz) in column ``k0``, and
 phi, e (void ratio), z, x0, z*, kappa (of σzz... of the mean pressure), eps_vol = ε_axial.
 ``--frozen-contacts``: the contact list of the initial state is frozen for the whole cycle
-(no new contact forms, existing ones may open; [Roux-review] Fig. 24). ``--resume`` continues after the
-last saved level (freezing, with --frozen-contacts, the contacts touching there).
+(no new contact forms, existing ones may open; [Roux-review] Fig. 24). ``--resume`` continues after
+the last saved level (freezing, with --frozen-contacts, the contacts touching there).
 
 Disks (a 2D state): the axial axis is y (as in the biaxial test), x is held fixed, stresses
 in N/m, K0 = σxx/σyy, ``sigma_zz`` NaN in the table.

@@ -30,8 +30,9 @@ the pressure P (N/m). The study:
    b >= 0 of Eq. 38, ||δε^P|| = (ξ.δσ - b)_+ / E^P (|ξ| = 1), fitted by least squares on
    every probe with the positive part (:func:`hinge_fit`: no prior choice of which probes
    are plastic; unloading probes keep small elastic misfits, ~10 % of δε^E on 1000 disks,
-   which a fit on "plastic" probes only would take for plastic strain). The reference result: ξ orthogonal to (σ1, σ2), pointing to growing σ2/σ1,
-   i.e. ξ_th = (-σ2, σ1)/|σ|; the angle between the fitted ξ and ξ_th is reported.
+   which a fit on "plastic" probes only would take for plastic strain). The reference result: ξ
+   orthogonal to (σ1, σ2), pointing to growing σ2/σ1, i.e. ξ_th = (-σ2, σ1)/|σ|; the angle between
+   the fitted ξ and ξ_th is reported.
 4. **Type I / type II** responses: type II strains are set by rearrangements of the
    contact network ([Roux-review] Fig. 28 right, Fig. 29b). A probe is classified type II
    when the backbone lost more than ``--rearrangement`` (default 5 %) of the contacts it had

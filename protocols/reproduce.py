@@ -38,8 +38,8 @@ and the wall time of this invocation).
 
 DIR may be new, or one of an earlier run of the same reproduction and size (then the
 cached steps are reused; other ``--seeds`` are allowed); a DIR holding a different spec's
-results for NAME is refused unless ``--overwrite``. Exit status: 0, 2 on a bad command line or spec, 5 when a step
-failed (its log is named).
+results for NAME is refused unless ``--overwrite``. Exit status: 0, 2 on a bad command line or spec,
+5 when a step failed (its log is named).
 """
 from __future__ import annotations
 

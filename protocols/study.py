@@ -66,10 +66,11 @@ The spec (TOML; every key optional unless marked; SI units)::
     fit_max = 3.0                 # coordination fit k(γ/Θ0) over 0 <= γ/Θ0 <= fit_max
     g_max = 3.0                   # model searched for W2 = 0 up to γ/Θ0 = g_max
 
-    [strain_probes]               # [LaRagione2024] as the paper made it (protocols.studies.laragione):
-    alphas = [110, 115, 120]      # strain probes (degrees, Rendulic plane; default 110-160
-    rho = 1e-6                    # by 5) at every creep stop of [triaxial] with
-                                  # constant_pressure = true, static stress probes beside them
+    [strain_probes]               # [LaRagione2024] as the paper made it
+    alphas = [110, 115, 120]      # (protocols.studies.laragione): strain probes (degrees,
+    rho = 1e-6                    # Rendulic plane; default 110-160 by 5) at every creep stop
+                                  # of [triaxial] with constant_pressure = true, static stress
+                                  # probes beside them
 
 The [fluctuation] section (needs [triaxial] with ``stops``) adds, per assembled state, a
 ``fluctuation`` task: static stress probes (:mod:`probes.stress_probes`) of every creep-stop

@@ -1,4 +1,5 @@
-"""Triaxial compression at constant lateral stress ([Roux-lectures-2] "Triaxial compression", [Roux-review] 3.3, 5).
+"""Triaxial compression at constant lateral stress ([Roux-lectures-2] "Triaxial compression",
+[Roux-review] 3.3, 5).
 
     python -m protocols.triaxial IN.h5 [--lateral-stress PA] --axial-strain E --out OUT.h5
         --table OUT.csv [--inertial-number I] [--platform NAME]
@@ -21,11 +22,11 @@ while σxx and σyy are held at σ3 by the engine's proportional-integral stress
 and its time constant ``--servo-relaxation`` P-wave crossing times (default 0.7: on 30-150
 grain samples at I = 1e-3 the mean of σlat stays within 0.1% of σ3, its row-to-row
 fluctuations 0.4-0.8%, those of σxx, σyy 0.7-1.3%; 0.45 and below can oscillate, the engine
-default 2 leaves fluctuations of 3-5% and a mean error up to 1.7%; bench/servo_tuning.py). The path goes through the axial strains of
-``--reversals`` (load reversals: the direction of the axial strain rate flips there) and
-ends at ``--axial-strain`` E. At each strain of ``--stops`` the axial strain rate is stopped
-and the sample is equilibrated at constant stress (σxx = σyy = σ3, σzz = its current value:
-creep) with the engine's criteria, saved as OUT.stop-<strain>.h5 for probing, and the
+default 2 leaves fluctuations of 3-5% and a mean error up to 1.7%; bench/servo_tuning.py). The path
+goes through the axial strains of ``--reversals`` (load reversals: the direction of the axial strain
+rate flips there) and ends at ``--axial-strain`` E. At each strain of ``--stops`` the axial strain
+rate is stopped and the sample is equilibrated at constant stress (σxx = σyy = σ3, σzz = its current
+value: creep) with the engine's criteria, saved as OUT.stop-<strain>.h5 for probing, and the
 loading resumes.
 
 ``--constant-pressure``: the path of [LaRagione2024] Sect. 2, uniaxial compression "keeping
@@ -39,8 +40,8 @@ without the feed forward it reached 2.3 % on them, 5.5 % on a 120-grain glass-be
 CP_COLUMNS (γ, Θ, q_N, q_T, k, Φ̂/Φ_iso).
 
 ``--perturb-amplitude A``: at each creep stop, after the equilibration, N kicks of random
-forces of magnitude A <F_N> on all grains every K steps (common.Perturbation; [Roux-lectures-2], creep
-in regime II) at the same constant stress, then a new equilibration; the stop state then
+forces of magnitude A <F_N> on all grains every K steps (common.Perturbation; [Roux-lectures-2],
+creep in regime II) at the same constant stress, then a new equilibration; the stop state then
 carries /perturbation/creep_strain (strain during kicks and re-equilibration, per axis)
 and /perturbation/table (one row per kick, common.PERTURBATION_COLUMNS).
 
@@ -59,8 +60,8 @@ eps_vol, phi, z_star (backbone coordination, frictional rattler rule), z, x0, th
 written at the end of a creep stop's equilibration, 2 after its perturbation and
 re-equilibration).
 
-Stress-controlled frictionless variant ([Roux-lectures-2] "Triaxial tests on frictionless spheres"): at
-constant mean stress p = σ3 of the initial state, q/p is raised by ``--stress-ratio-step``
+Stress-controlled frictionless variant ([Roux-lectures-2] "Triaxial tests on frictionless spheres"):
+at constant mean stress p = σ3 of the initial state, q/p is raised by ``--stress-ratio-step``
 (default 0.02), with σzz = p + 2q/3 and σxx = σyy = p - q/3, and the sample equilibrated at
 each step (all axes stress controlled); one row per step, q_over_sigma3 = q/σxx. It
 checkpoints too (below): at every level boundary, inside a level between two equilibrium

@@ -2,8 +2,8 @@
 rattlers, indeterminacy, moduli (3x3 over (11, 22, 12)), Voigt/Reuss bounds, modes.
 
 Every network is built here from positions, independently of the engine: an
-:class:`openmm_gran.analysis.network.ContactNetwork` with ``dimension = 2`` (branch vectors, normals,
-overlaps computed in this file), turned into the probes' network by
+:class:`openmm_gran.analysis.network.ContactNetwork` with ``dimension = 2`` (branch vectors,
+normals, overlaps computed in this file), turned into the probes' network by
 :func:`probes.network.from_contacts`. The expected values are derived in the docstrings
 (triangular lattice: counts, Bloch spectra, closed-form moduli) or computed independently
 (finite differences of an energy written here, a tensor rotation, the 3D code).

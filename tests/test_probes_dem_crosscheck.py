@@ -2,12 +2,12 @@
 the same equilibrated state (issue 3, "Tests that must exist").
 
 dense_500 (frictional, mu = 0.3, Hertz-Mindlin) is equilibrated (max force ratio 2.5e-5 as
-stored, ~1e-7 after 1000 steps at fixed cell, checked below) and has no tangential history, so the increment's tangential forces
-start from zero: K_T dU_t with the fresh-contact Mindlin stiffness, which is what the elastic
-K(1) assumes, and none reaches the Coulomb limit at 1e-6. The cell is strained by 1e-6 along
-one axis over 1000 steps (strain-rate loading, the other axes fixed), then held fixed for
-3000 steps while the damped dynamics relaxes (kinetic/elastic energy ~1e-14); the stress
-increments divided by the strain give one column of C. The stiffness matrices use lever arms
+stored, ~1e-7 after 1000 steps at fixed cell, checked below) and has no tangential history, so the
+increment's tangential forces start from zero: K_T dU_t with the fresh-contact Mindlin stiffness,
+which is what the elastic K(1) assumes, and none reaches the Coulomb limit at 1e-6. The cell is
+strained by 1e-6 along one axis over 1000 steps (strain-rate loading, the other axes fixed), then
+held fixed for 3000 steps while the damped dynamics relaxes (kinetic/elastic energy ~1e-14); the
+stress increments divided by the strain give one column of C. The stiffness matrices use lever arms
 R, the engine R - h/2 (O(h/R) ~ 2e-4 difference); Hertz non-linearity at dh/h ~ 5e-3 and
 K(2) ~ P/C ~ 2e-4 are also far below the 2% tolerance.
 """

@@ -3,8 +3,8 @@
 Small samples (150 grains, 100 kPa) at a *higher* inertial number than the quasistatic
 default (I = 1e-2 instead of 1e-3) and the loose equilibrium criteria of the engine tests
 (1e-2, 1e-2, 1e-4), so that the four recipes take ~1 min on one core. The orderings of
-[Roux-lectures-2]/[Roux-review] (A denser and better coordinated than D; C nearly as dense as A with a much lower
-z*) are large effects that survive these settings.
+[Roux-lectures-2]/[Roux-review] (A denser and better coordinated than D; C nearly as dense as A with
+a much lower z*) are large effects that survive these settings.
 """
 from __future__ import annotations
 

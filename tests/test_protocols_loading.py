@@ -180,8 +180,8 @@ def test_equilibrate_command(dense, tmp_path):
 
 # ------------------------------------------------------------------ isotropic cycle of A
 def test_isotropic_cycle_of_A_returns_phi_while_z_star_drops(dense):
-    """[Roux-review] section 3.2 / [Roux-lectures-2]: over a cycle 100 kPa -> 10 MPa -> 100 kPa the dense, well
-    coordinated state A comes back to nearly the same Φ, but with fewer force-carrying
+    """[Roux-review] section 3.2 / [Roux-lectures-2]: over a cycle 100 kPa -> 10 MPa -> 100 kPa the
+    dense, well coordinated state A comes back to nearly the same Φ, but with fewer force-carrying
     contacts (measured at 150 grains: Φ 0.6306 -> 0.6306, z* 6.11 -> 6.56 at 10 MPa ->
     5.66). Quasistatic settings (I = 1e-3, the default equilibrium criteria)."""
     state = load_state(dense)

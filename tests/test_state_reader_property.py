@@ -1,4 +1,5 @@
-"""Property-based tests of the state-file reader (openmm_gran.files.state_file.load_state, hypothesis).
+"""Property-based tests of the state-file reader (openmm_gran.files.state_file.load_state,
+hypothesis).
 
 From a valid small file (3D spheres or 2D disks, every item of docs/FORMATS.md present),
 one item is dropped, reshaped, retyped, given a bad value, replaced by a group, or an

@@ -1,9 +1,10 @@
 """Internal state measures of a packing, shared by protocols and probes.
 
-Pure NumPy functions on contact arrays. References: [Roux-review] (docs/REFERENCES.md) (Eqs. 6, 12-20,
-34) and [Roux-lectures-2] (rattlers, backbone, z*, displacement fluctuation Delta^2).
+Pure NumPy functions on contact arrays. References: [Roux-review] (docs/REFERENCES.md) (Eqs. 6,
+12-20, 34) and [Roux-lectures-2] (rattlers, backbone, z*, displacement fluctuation Delta^2).
 
-Conventions (SI throughout, as in :mod:`openmm_gran.state.state` and :mod:`openmm_gran.contact.numpy_law`):
+Conventions (SI throughout, as in :mod:`openmm_gran.state.state` and
+:mod:`openmm_gran.contact.numpy_law`):
 
 * a contact is a pair i < j with ``image``; the branch vector is
   ``r_ij = x_j + image @ cell - x_i`` (m), the unit normal ``n = r_ij/|r_ij|`` points from i
@@ -18,9 +19,9 @@ Conventions (SI throughout, as in :mod:`openmm_gran.state.state` and :mod:`openm
 * orientation statistics refer to one axis (``axis`` = 0, 1, 2 for x, y, z; default 2, the
   axis of oedometric and triaxial compression in :mod:`protocols`), called "1" in [Roux-review].
 
-Rattlers ([Roux-lectures-2], [Roux-review]): grains that carry no force. They are found by iterative removal: a grain
-with fewer than ``k`` contacts with the remaining grains cannot be in equilibrium under
-non-zero contact forces, so it is removed with its contacts, and the removal is repeated until
+Rattlers ([Roux-lectures-2], [Roux-review]): grains that carry no force. They are found by iterative
+removal: a grain with fewer than ``k`` contacts with the remaining grains cannot be in equilibrium
+under non-zero contact forces, so it is removed with its contacts, and the removal is repeated until
 no such grain remains. k = 2 for frictional grains (one contact force cannot be balanced; two
 opposite ones can, inside the Coulomb cones) and k = d + 1 for frictionless ones (central
 forces need at least d + 1 contacts in generic positions): 4 for spheres, 3 for disks. The
@@ -270,7 +271,8 @@ def fabric_tensor(normals: np.ndarray, weights: np.ndarray | None = None) -> np.
 
 
 def orientation_coefficients(normals: np.ndarray, axis: int = 2) -> dict:
-    """Legendre coefficients of the density P(x) of x = |n_axis| on [0, 1] (Eq. 14 of [Roux-review]):
+    """Legendre coefficients of the density P(x) of x = |n_axis| on [0, 1] (Eq. 14 of
+    [Roux-review]):
 
     P(x) = 1 + A2 (3x^2 - 1) + A4 (35x^4 - 30x^2 + 3), with
     c2 = <x^2> - 1/3 (Eq. 16), A2 = (15/4) c2 (Eq. 15), A4 = (9/64)(35<x^4> - 30<x^2> + 3)
@@ -294,7 +296,8 @@ def _q(k, x):
 
 def force_anisotropy(normals: np.ndarray, fn: np.ndarray, axis: int = 2,
                      order: int = 2) -> float:
-    """f~2 of Eq. 19 of [Roux-review]: (1/4pi) int F(|n1|) n1^2 d^2n - 1/3 = int_0^1 F(x) x^2 dx - 1/3.
+    """f~2 of Eq. 19 of [Roux-review]: (1/4pi) int F(|n1|) n1^2 d^2n - 1/3 = int_0^1 F(x) x^2
+    dx - 1/3.
 
     F(x) is the mean normal force of the contacts with |n_axis| = x divided by the global
     mean <F_N>, hence int_0^1 P(x) F(x) dx = 1 (Eq. 18) where P is the orientation density.
@@ -349,8 +352,8 @@ def displacement_fluctuation(state_a: State, state_b: State, mask: np.ndarray | 
     Delta^2 = sum_{i in mask} |u~_i|^2 / (n* a^2 ||eps||^2), with u~_i = x_i^B - x_i^A T the
     non-affine displacement, T = cell_A^-1 cell_B the affine map of the cell (rows are cell
     vectors, x_B = x_A T for an affine motion), eps = I - sym(T) the strain (compression
-    positive, as u~ = u + eps.r in [Roux-lectures-2]), ||eps|| its Frobenius norm, n* the number of grains
-    in ``mask`` (default: the non-rattlers of state A, frictionless if A's contact model is),
+    positive, as u~ = u + eps.r in [Roux-lectures-2]), ||eps|| its Frobenius norm, n* the number of
+    grains in ``mask`` (default: the non-rattlers of state A, frictionless if A's contact model is),
     and a = ``length`` (default the mean grain diameter 2<R> of those grains), so Delta^2 is
     dimensionless. u~ is taken to the nearest periodic image in cell B (positions may be
     wrapped differently in A and B; non-affine displacements must stay below half a cell).

@@ -1,8 +1,8 @@
 """Cohesion: pendular liquid bridges (capillary attraction).
 
 Model [Pitois2000; Lian1993; as used by [Khamseh2015] and by the wet-bead
-assemblies of [Roux-review], ref. 49 [Than2017]]: a bridge of liquid volume V, surface tension gamma and
-contact angle theta between spheres of radii R_i, R_j forms when they touch and then attracts
+assemblies of [Roux-review], ref. 49 [Than2017]]: a bridge of liquid volume V, surface tension gamma
+and contact angle theta between spheres of radii R_i, R_j forms when they touch and then attracts
 them with a central force (N, attraction negative)
 
 * in contact (h > 0): F_c = -F0, F0 = 2 pi R~ gamma cos(theta), R~ = 2 R_i R_j/(R_i + R_j)

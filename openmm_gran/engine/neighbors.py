@@ -5,8 +5,8 @@ closer than ``skin``: |x_j + image*L - x_i| < R_i + R_j + skin. ``image`` is the
 of j relative to i for the positions *as given* (unwrapped positions are fine: the image is
 computed from the raw coordinate difference). Pairs are sorted by (i, j).
 
-The search is a cell list compiled with Numba (`openmm_gran.engine.cell_list`): cubic-ish bins of side at
-least the cut-off 2 R_max + skin, each grain compared with the grains of the 27 bins around
+The search is a cell list compiled with Numba (`openmm_gran.engine.cell_list`): cubic-ish bins of
+side at least the cut-off 2 R_max + skin, each grain compared with the grains of the 27 bins around
 its own (fewer when an axis has only one or two bins). The number of bins is bounded by
 about 2 N whatever the shape of the cell: an axis along which all grains lie within one
 cut-off (a single layer of grains in a flat cell, L3 >> L1, L2) gets a single bin, and the

@@ -8,8 +8,8 @@ Export (:func:`export`) writes a state file, or every frame of its ``/trajectory
 * ``lammps-dump``: a LAMMPS text dump (``ITEM: TIMESTEP / TIME / NUMBER OF ATOMS /
   BOX BOUNDS pp pp pp / ATOMS``), one block per frame, with the columns
   ``id type x y z radius vx vy vz omegax omegay omegaz mass ix iy iz`` (ids 1..N in grain
-  order, type = material + 1, mass in kg, positions wrapped into the box ``[0, L)`` with the periodic
-  image flags ix iy iz of the unwrapped position, the cell as the box bounds). OVITO and
+  order, type = material + 1, mass in kg, positions wrapped into the box ``[0, L)`` with the
+  periodic image flags ix iy iz of the unwrapped position, the cell as the box bounds). OVITO and
   ASE read it. The contact network goes to a LAMMPS *local* dump beside it
   (``FILE.contacts.dump`` for ``FILE.dump``): ``ITEM: NUMBER OF ENTRIES / ENTRIES id1 id2
   fx fy fz fn ftx fty ftz ft overlap``, one row per contact (force exerted by grain id1 on

@@ -16,11 +16,12 @@ Steps (cached ``python -m protocols.*`` commands):
   (``baseline``) and with each ``variants`` entry (extra options of
   :mod:`protocols.assemble`), one change at a time.
 
-Measured on every state (analysis here, seconds): Φ, z, z*, x0 (:func:`openmm_gran.analysis.measures.summary`),
-the moments Z(1/3), Z(2), Z̃(5/3) over the backbone contacts, B and G of the backbone
-network (:func:`probes.moduli.compute_moduli`) and the Voigt and Reuss estimates of B
-(the closed formulas of [Roux-review] Eqs. 23-32, :func:`probes.estimates.estimates`).
-Quantities and verdict rules (fixed before the runs) are in :data:`RULES`.
+Measured on every state (analysis here, seconds): Φ, z, z*, x0
+(:func:`openmm_gran.analysis.measures.summary`), the moments Z(1/3), Z(2), Z̃(5/3) over the backbone
+contacts, B and G of the backbone network (:func:`probes.moduli.compute_moduli`) and the Voigt and
+Reuss estimates of B (the closed formulas of [Roux-review] Eqs. 23-32,
+:func:`probes.estimates.estimates`). Quantities and verdict rules (fixed before the runs) are in
+:data:`RULES`.
 """
 from __future__ import annotations
 

@@ -48,9 +48,9 @@ refuses ``flock`` the task runs unlocked, with a warning: then do not run two st
 one directory at once.
 
 A task killed in the middle loses little: the assemble and triaxial tasks (those without
-creep stops) keep a checkpoint ``TASKS/.resume-KEY.checkpoint.h5`` (:func:`task_checkpoint`, the protocols'
-checkpoint file of :mod:`openmm_gran.files.checkpoint`, every ``CHECKPOINT_EVERY`` seconds), from
-which the next run computing the task continues, through the same steps as an
+creep stops) keep a checkpoint ``TASKS/.resume-KEY.checkpoint.h5`` (:func:`task_checkpoint`, the
+protocols' checkpoint file of :mod:`openmm_gran.files.checkpoint`, every ``CHECKPOINT_EVERY``
+seconds), from which the next run computing the task continues, through the same steps as an
 uninterrupted task; one that cannot be continued (another platform) is discarded with a
 warning. It is removed once the result is in place.
 

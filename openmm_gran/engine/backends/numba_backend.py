@@ -3,9 +3,9 @@
 Layout. At every `push` (start, neighbour-list rebuild, impulses ...) the backend copies
 the state into its own arrays: grains in a spatial (Morton) order of cells of about one
 interaction range (`neighbors.spatial_order`) of their positions at the last list build (so
-that a resumed checkpoint sums in the order of the uninterrupted run), pairs sorted by their first then second
-grain in that order, indices as uint32 and images as int8 when they fit. Neighbouring grains
-then sit close in memory, whatever the order of the file. `pull` copies the state back into
+that a resumed checkpoint sums in the order of the uninterrupted run), pairs sorted by their first
+then second grain in that order, indices as uint32 and images as int8 when they fit. Neighbouring
+grains then sit close in memory, whatever the order of the file. `pull` copies the state back into
 the engine's `Dynamics` in its own order (only when steps ran since the last pull), so the
 engine never sees the permutation.
 
