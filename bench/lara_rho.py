@@ -26,4 +26,5 @@ Path(sys.argv[2]).write_text(json.dumps(json_ready(res), indent=1))
 m = res["measures"]
 print("dem", m["dem_vanishing"], "model", m["model_vanishing"], m["model_direction_deg"])
 for s in m["stops"]:
-    print(round(s["gamma_over_theta0"], 3), s["min_w2"] and round(s["min_w2"], 4), s["min_w2_direction_deg"], s.get("asymmetry_ratio"), s.get("converged"))
+    print(round(s["gamma_over_theta0"], 3), s["min_w2"] and round(s["min_w2"], 4),
+          s["min_w2_direction_deg"], s.get("asymmetry_ratio"), s.get("converged"))

@@ -13,4 +13,8 @@ st = load_state(sys.argv[1])
 for rho in (1e-6, 1e-5, 1e-4):
     c0 = time.process_time()
     c = strain_campaign(st, [110., 120., 130., 140., 150., 160.], rho)
-    print(rho, "minW2 %.4f at %g" % (c["min_normalized_w2"], c["min_direction_deg"]), [round(p["normalized_second_order_work"], 4) for p in c["probes"]], "steps", [p["steps"] for p in c["probes"]], "drift %.3g" % c["drift_ratio"], "asym %.3g" % c["asymmetry_ratio"], "resid %.3g" % c["fit_residual"], "cpu %.1f" % (time.process_time() - c0), flush=True)
+    print(rho, f"minW2 {c['min_normalized_w2']:.4f} at {c['min_direction_deg']:g}",
+          [round(p["normalized_second_order_work"], 4) for p in c["probes"]],
+          "steps", [p["steps"] for p in c["probes"]], f"drift {c['drift_ratio']:.3g}",
+          f"asym {c['asymmetry_ratio']:.3g}", f"resid {c['fit_residual']:.3g}",
+          f"cpu {time.process_time() - c0:.1f}", flush=True)

@@ -123,8 +123,10 @@ MUTATIONS = [
         (f"{MODELS}/normal.py", '"force": "kh*h*sqrt(h)"', '"force": "kh*h**1.45"'),
     ], ENGINE_TESTS),
     Mutation("gstar_factor", "G* of Mindlin: 2(2-nu)(1+nu) -> 2(2-nu)(1+nu)*1.1", [
-        (CONSTS, "gstar = 1.0 / (2 * (2 - nu_i) * (1 + nu_i) / E_i + 2 * (2 - nu_j) * (1 + nu_j) / E_j)",
-         "gstar = 1.0 / (2.2 * (2 - nu_i) * (1 + nu_i) / E_i + 2.2 * (2 - nu_j) * (1 + nu_j) / E_j)"),
+        (CONSTS, "gstar = 1.0 / (2 * (2 - nu_i) * (1 + nu_i) / E_i"
+                 " + 2 * (2 - nu_j) * (1 + nu_j) / E_j)",
+         "gstar = 1.0 / (2.2 * (2 - nu_i) * (1 + nu_i) / E_i"
+         " + 2.2 * (2 - nu_j) * (1 + nu_j) / E_j)"),
     ], CONTACT_TESTS + ["tests/test_probes_moduli.py"]),
     Mutation("rstar_sum", "R* = R_i R_j/(R_i + R_j) -> R_i R_j/(R_i + R_j) * (R_i/R_j)^0.1", [
         (CONSTS, "rstar = ri * rj / (ri + rj)", "rstar = ri * rj / (ri + rj) * (ri / rj) ** 0.1"),
@@ -398,8 +400,8 @@ def main(argv=None) -> int:
         r = run_one(m, a.timeout)
         r["description"] = m.description
         results.append(r)
-        print(f"{r['status']:9s} {m.name:28s} {r['seconds']:7.1f} s  {r.get('failed') or r['detail']}",
-              flush=True)
+        print(f"{r['status']:9s} {m.name:28s} {r['seconds']:7.1f} s  "
+              f"{r.get('failed') or r['detail']}", flush=True)
     killed = sum(r["status"] in ("killed", "timeout") for r in results)
     survived = sum(r["status"] == "survived" for r in results)
     stale = sum(r["status"] == "stale" for r in results)

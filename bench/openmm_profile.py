@@ -63,7 +63,8 @@ def profile(n: int, platform: str, steps: int, repeat: int) -> dict:
         per_group[g] = best(lambda: ctx.getState(getForces=True, groups={g}), repeat) - empty
     step = best(lambda: it.step(steps), repeat) / steps
     out = {"grains": n, "pairs": be.npair, "particles": system.getNumParticles(),
-           "forces": system.getNumForces(), "setup_s": setup, "context_s": build, "context_cpu_s": build_cpu,
+           "forces": system.getNumForces(), "setup_s": setup, "context_s": build,
+           "context_cpu_s": build_cpu,
            "step_s": step, "steps_per_s": 1.0 / step,
            "group_s": per_group, "integrator_s": step - sum(per_group.values()),
            "loadavg": os.getloadavg()}

@@ -34,7 +34,8 @@ import sys
 import time
 from pathlib import Path
 
-DENSE = os.environ.get("PROBES_BENCH_STATE", str(Path(__file__).resolve().parents[1] / "data" / "dense_500.h5"))
+DENSE = os.environ.get("PROBES_BENCH_STATE",
+                       str(Path(__file__).resolve().parents[1] / "data" / "dense_500.h5"))
 TILES = {500: (1, 1, 1), 4000: (2, 2, 2), 32000: (4, 4, 4), 100000: (5, 5, 8)}
 # s (issue 13; issue 23: modes 1 s / 3 s / 60 s, stress-probe set-up 2 s, moduli 1e5 20 s)
 TARGETS = {"moduli_4000": 2.0, "moduli_100000": 20.0, "modes_500": 1.0, "modes_4000": 3.0,

@@ -21,7 +21,8 @@ def data_file(name: str) -> Path:
     """Path of a state of the repository's data/ folder; missing data is an error, not a skip."""
     path = DATA / name
     if not path.exists():
-        raise FileNotFoundError(f"test state {name} missing from {DATA}: the repository is incomplete")
+        raise FileNotFoundError(
+            f"test state {name} missing from {DATA}: the repository is incomplete")
     return path
 
 

@@ -557,7 +557,7 @@ def test_frozen_contact_list_and_impulses_in_2d(packing, tmp_path):
     np.testing.assert_allclose(sim.velocities() - v0, j / m[:, None], rtol=1e-9)
     np.testing.assert_allclose(sim.angular_velocities() - w0,
                                jw / (0.5 * m * packing.radius ** 2), rtol=1e-9)
-    with pytest.raises(ValueError, match=r"shape \(%d, 2\)" % packing.n):
+    with pytest.raises(ValueError, match=rf"shape \({packing.n}, 2\)"):
         sim.apply_impulses(np.zeros((packing.n, 3)))
 
 

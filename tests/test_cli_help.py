@@ -8,8 +8,9 @@ import pytest
 
 from openmm_gran.cli.arguments import HelpFormatter, iter_options
 
-COMMANDS = ["openmm_gran.cli.main", "openmm_gran.bench", "protocols.assemble", "protocols.triaxial",
-            "protocols.isotropic", "protocols.oedometric", "protocols.equilibrate", "protocols.study",
+COMMANDS = ["openmm_gran.cli.main", "openmm_gran.bench", "protocols.assemble",
+            "protocols.triaxial", "protocols.isotropic", "protocols.oedometric",
+            "protocols.equilibrate", "protocols.study",
             "probes.moduli", "probes.fluctuation", "probes.modes", "probes.indeterminacy",
             "probes.stress_probes", "probes.quasi_elastic", "openmm_gran.analysis.fabric",
             "probes.strain_probes"]

@@ -1,4 +1,5 @@
-"""Tests of openmm_gran.analysis.measures on configurations whose answers are known by construction."""
+"""Tests of openmm_gran.analysis.measures on configurations whose answers are known by
+construction."""
 from __future__ import annotations
 
 from math import gamma

@@ -43,8 +43,8 @@ def test_plan_makes_the_six_states_and_their_cycles():
 
 def _row(state, seed, level, branch, k0, **kw):
     base = dict(state=state, seed=seed, level=level, branch=branch, k0=k0, k0_eq20=k0,
-                k0_eq20_printed=k0, k0_normal=k0, sigma1=1e4 * 10 ** min(level, 8 - level), sigma_xx=0,
-                sigma_yy=0, phi=0.63, e=0.58, z=5.0, x0=0.05, z_star=5.2, c2=0.01, A2=0,
+                k0_eq20_printed=k0, k0_normal=k0, sigma1=1e4 * 10 ** min(level, 8 - level),
+                sigma_xx=0, sigma_yy=0, phi=0.63, e=0.58, z=5.0, x0=0.05, z_star=5.2, c2=0.01, A2=0,
                 A4=0, f2=0.01, C11=2e8, C12=5e7, C22=1e8, C23=4e7, C44=3e7, C55=4e7,
                 C11_voigt=3e8, C22_voigt=2e8, C44_voigt=9e7, c11_c22=2.0, c55_c44=1.3,
                 c44v_c44=3.0, B_eq11=1e8, zero_modes=0, file="f.h5")

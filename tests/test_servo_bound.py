@@ -108,8 +108,8 @@ def test_lateral_axes_follow_the_bound_or_twice_the_axial_rate():
     P = 1e5
     bound = 1e-3 * math.sqrt(2.0 * float(np.mean(s.radius)) * P / mean_mass_3d(s))
     for axial in (0.1 * bound, 3.0 * bound):
-        sim = Simulation(s, platform="Numba", loading=Loading.triaxial(P, axial, max_inertial_number=1e-3),
-                         chunk=25)
+        sim = Simulation(s, platform="Numba",
+                         loading=Loading.triaxial(P, axial, max_inertial_number=1e-3), chunk=25)
         lateral = max(bound, 2 * axial)
         run_and_check(sim, [lateral, lateral, axial], 100, 25)
 
@@ -118,6 +118,6 @@ def test_2d_biaxial_lateral_axis_bound():
     s = gas_2d(1, speed=1e-3)
     P = 10.0
     bound = 1e-3 * math.sqrt(P / mean_mass_2d(s))
-    sim = Simulation(s, platform="Numba", loading=Loading.biaxial(P, 0.2 * bound, max_inertial_number=1e-3),
-                     chunk=25)
+    sim = Simulation(s, platform="Numba",
+                     loading=Loading.biaxial(P, 0.2 * bound, max_inertial_number=1e-3), chunk=25)
     run_and_check(sim, [bound, 0.2 * bound], 100, 25)

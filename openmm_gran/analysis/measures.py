@@ -185,7 +185,8 @@ def stiffness_number(contact_model: ContactModel, materials: Materials, pressure
 
 
 def z_star_star(z_star: float, x2: float, x0: float) -> float:
-    """z** = z* + 2 x2 / (3 (1 - x0)) (Eq. 34 of [Roux-review]), x2 and x0 fractions of all N grains."""
+    """z** = z* + 2 x2 / (3 (1 - x0)) (Eq. 34 of [Roux-review]), x2 and x0 fractions of all N
+    grains."""
     return z_star + 2.0 * x2 / (3.0 * (1.0 - x0))
 
 
@@ -213,7 +214,8 @@ def coordination_measures(pairs: np.ndarray, n_grains: int, frictionless: bool,
 
 # ------------------------------------------------------------------------ force statistics
 def force_moment(fn: np.ndarray, alpha: float) -> float:
-    """Reduced moment Z(alpha) = <F_N^alpha> / <F_N>^alpha (Eq. 12 of [Roux-review]), forces >= 0."""
+    """Reduced moment Z(alpha) = <F_N^alpha> / <F_N>^alpha (Eq. 12 of [Roux-review]), forces
+    >= 0."""
     fn = np.asarray(fn, float)
     m = fn.mean()
     return float(np.mean(fn ** alpha) / m ** alpha)

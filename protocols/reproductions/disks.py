@@ -33,9 +33,12 @@ LABELS = {
     "xi_angle": ("last investigation point (ζ = 1.8): angle of the fitted ξ to ⊥(σ1, σ2), degrees",
                  "≈ 0 ('in good approximation … orthogonal', [Roux-review] sect. 6, Fig. 29)"),
     "EP": ("last investigation point: E^P/σ1 (suppl.)", "– (Fig. 29a slopes)"),
-    "shear_plastic": ("σ12 probes (static, ±a σ1) with plastic strain, fraction", "1: 'always cause plastic strains' (sect. 6, end)"),
-    "unloading_plastic": ("unloading probes −(σ1, σ2) with plastic strain, fraction (control)", "0 (elastic unloading, sect. 6)"),
-    "eps_zeta": ("ε_a at the investigation points, per κ (suppl.)", "type I strains ∝ 1/κ (sect. 5; Fig. 26)"),
+    "shear_plastic": ("σ12 probes (static, ±a σ1) with plastic strain, fraction",
+                      "1: 'always cause plastic strains' (sect. 6, end)"),
+    "unloading_plastic": ("unloading probes −(σ1, σ2) with plastic strain, fraction (control)",
+                          "0 (elastic unloading, sect. 6)"),
+    "eps_zeta": ("ε_a at the investigation points, per κ (suppl.)",
+                 "type I strains ∝ 1/κ (sect. 5; Fig. 26)"),
 }
 RULES = dict(xi_angle=(0.0, 10.0), shear_plastic=(0.95, 1.0), unloading_plastic=(0.0, 0.05))
 
@@ -75,9 +78,11 @@ def plan(spec: dict) -> list[Step]:
             out = f"{NAME}/study/{tag}"
             steps.append(Step(
                 f"study-{tag}", "protocols.probe_study_2d",
-                [state, "--out", out, "--zeta", ",".join(f"{z:g}" for z in d.get("zeta", [1.2, 1.8])),
+                [state, "--out", out,
+                 "--zeta", ",".join(f"{z:g}" for z in d.get("zeta", [1.2, 1.8])),
                  "--directions", str(d.get("directions", 16)),
-                 "--amplitudes", ",".join(f"{a:g}" for a in d.get("amplitudes", [2e-3, 4e-3, 8e-3])),
+                 "--amplitudes",
+                 ",".join(f"{a:g}" for a in d.get("amplitudes", [2e-3, 4e-3, 8e-3])),
                  "--inertial-number", f"{d.get('inertial_number', 1e-4):g}",
                  "--platform", r.get("platform", "auto"), "--workers", "1", "--quiet"],
                 [out]))

@@ -35,16 +35,21 @@ from protocols.reproductions.steps import SpecError, Step
 
 NAME = "isotropic-ABCD"
 LABELS = {
-    "phi_rise_A": ("A: Φ(P_max) − Φ(P0) on the cycle", "2–5e-2 to 100 MPa ([Roux-review] Fig. 5 left)"),
+    "phi_rise_A": ("A: Φ(P_max) − Φ(P0) on the cycle",
+                   "2–5e-2 to 100 MPa ([Roux-review] Fig. 5 left)"),
     "phi_rise_B": ("B: Φ(P_max) − Φ(P0)", "2–5e-2 to 100 MPa (Fig. 5 left)"),
     "phi_rise_C": ("C: Φ(P_max) − Φ(P0)", "2–5e-2 to 100 MPa (Fig. 5 left)"),
     "phi_rise_D": ("D: Φ(P_max) − Φ(P0)", "2–5e-2 to 100 MPa (Fig. 5 left)"),
-    "phi_irrev_A": ("A: Φ back at P0 − initial Φ", "≈ 0, 'very nearly reversed' (sect. 3.2, Fig. 5)"),
+    "phi_irrev_A": ("A: Φ back at P0 − initial Φ",
+                    "≈ 0, 'very nearly reversed' (sect. 3.2, Fig. 5)"),
     "phi_irrev_B": ("B: Φ back at P0 − initial Φ", "≈ 0 (Fig. 5)"),
     "phi_irrev_C": ("C: Φ back at P0 − initial Φ", "≈ 0 (Fig. 5)"),
-    "phi_irrev_D": ("D: Φ back at P0 − initial Φ", "'only D exhibits a notable density change' (Fig. 5)"),
-    "phi_gap_AC": ("Φ_A − Φ_C at P0, before and after the cycle", "small, > 0, survives the cycle (sect. 3.2)"),
-    "zstar_change_A": ("A: z* back at P0 − initial z*", "< 0: 'considerably decreased' in highly coordinated systems (Fig. 6 left)"),
+    "phi_irrev_D": ("D: Φ back at P0 − initial Φ",
+                    "'only D exhibits a notable density change' (Fig. 5)"),
+    "phi_gap_AC": ("Φ_A − Φ_C at P0, before and after the cycle",
+                   "small, > 0, survives the cycle (sect. 3.2)"),
+    "zstar_change_A": ("A: z* back at P0 − initial z*",
+                       "< 0: 'considerably decreased' in highly coordinated systems (Fig. 6 left)"),
     "zstar_change_B": ("B: z* back at P0 − initial z*", "< 0 (Fig. 6 left)"),
     "zstar_change_C": ("C: z* back at P0 − initial z*", "small (Fig. 6 left)"),
     "zstar_change_D": ("D: z* back at P0 − initial z*", "small (Fig. 6 left)"),
@@ -53,16 +58,21 @@ LABELS = {
     "B_z": ("state B: z as assembled (10 kPa)", "≈ 5.8 (sect. 3.1; z*_B ≃ 5.8 in sect. 3.2)"),
     "slope_B_A": ("A: d ln B / d ln P, loading branch", "≈ 1/3 (Eq. 22, Fig. 11 left)"),
     "slope_G_A": ("A: d ln G / d ln P, loading branch (suppl.)", "≥ 1/3 (Fig. 11 right)"),
-    "slope_B_C": ("C: d ln B / d ln P, loading branch (suppl.)", "> 1/3 for poorly coordinated (Fig. 11)"),
+    "slope_B_C": ("C: d ln B / d ln P, loading branch (suppl.)",
+                  "> 1/3 for poorly coordinated (Fig. 11)"),
     "slope_B_D": ("D: d ln B / d ln P, loading branch (suppl.)", "> 1/3 (Fig. 11)"),
-    "gr_vs_z": ("G/B against z* over all states: Spearman correlation", "> 0: 'G increases significantly faster with z' (Fig. 12)"),
-    "voigt_B": ("B^V/B − 1 (Voigt, Eqs. 23-29), A and B", "0 to 0.15 ('by less than 15 %', sect. 3.2, Fig. 12)"),
+    "gr_vs_z": ("G/B against z* over all states: Spearman correlation",
+                "> 0: 'G increases significantly faster with z' (Fig. 12)"),
+    "voigt_B": ("B^V/B − 1 (Voigt, Eqs. 23-29), A and B",
+                "0 to 0.15 ('by less than 15 %', sect. 3.2, Fig. 12)"),
     "reuss_B": ("B^R/B (Reuss, Eqs. 30-32), all states", "< 1 (sect. 3.2)"),
     "Z13": ("Z(1/3), frictional states", "0.92–0.96 (sect. 3.2)"),
     "Z2": ("Z(2), frictional states", "1.45–1.65 (sect. 3.2)"),
     "Zt53": ("Z̃(5/3), frictional states", "1.1–1.4 (sect. 3.2)"),
-    "pf_narrowing": ("A0: Z(2) − 1 (variance of f/⟨f⟩) at P_max over that at P0", "< 1: P(f) narrows with pressure"),
-    "D_phi": ("recipe D: Φ, [d_causes] defaults (small: 500 grains, 10 kPa)", "≃ 0.593 ([Agnolin-Roux2007], abstract)"),
+    "pf_narrowing": ("A0: Z(2) − 1 (variance of f/⟨f⟩) at P_max over that at P0",
+                     "< 1: P(f) narrows with pressure"),
+    "D_phi": ("recipe D: Φ, [d_causes] defaults (small: 500 grains, 10 kPa)",
+              "≃ 0.593 ([Agnolin-Roux2007], abstract)"),
     "D_zstar": ("recipe D: z*, [d_causes] defaults", "≃ 4.5 ([Agnolin-Roux2007], abstract)"),
     "D_dphi_damping": ("D: Φ change with the damping ratio 0.98 (default 0.5), same seeds",
                        "– (diagnostic)"),
@@ -244,7 +254,8 @@ def _collect_d(spec, root):
     out, only = [], d.get("variant_seeds") or {}
     for name, extra in d_variants(spec):
         for seed in only.get(name, d["seeds"]):
-            f = root / NAME / "d_causes" / f"D-{name}-P{float(d['pressure']):g}-s{seed}-N{d['grains']}.h5"
+            f = (root / NAME / "d_causes"
+                 / f"D-{name}-P{float(d['pressure']):g}-s{seed}-N{d['grains']}.h5")
             if f.exists():
                 s = measures.summary(load_state(str(f)))
                 out.append(dict(variant=name, options=" ".join(extra), seed=seed,

@@ -156,8 +156,8 @@ def measure_state(path) -> dict:
 
 
 COLUMNS = ["state", "seed", "level", "branch", "file", "sigma1", "sigma_xx", "sigma_yy",
-           "k0", "k0_normal", "k0_eq20", "k0_eq20_printed", "phi", "e", "z", "x0", "z_star", "c2", "A2",
-           "A4", "f2", "C11", "C12", "C22", "C23", "C44", "C55", "C11_voigt", "C22_voigt",
+           "k0", "k0_normal", "k0_eq20", "k0_eq20_printed", "phi", "e", "z", "x0", "z_star", "c2",
+           "A2", "A4", "f2", "C11", "C12", "C22", "C23", "C44", "C55", "C11_voigt", "C22_voigt",
            "C44_voigt", "c11_c22", "c55_c44", "c44v_c44", "B_eq11", "zero_modes"]
 
 

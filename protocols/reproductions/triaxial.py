@@ -468,7 +468,8 @@ def figure(curves, q, spec, path):
             if not tabs:
                 continue
             t = tabs[0]
-            a.plot(t["eps_axial"], t["q_over_sigma3"], style, lw=1.2 if kind != "reversals" else 0.8,
+            a.plot(t["eps_axial"], t["q_over_sigma3"], style,
+                   lw=1.2 if kind != "reversals" else 0.8,
                    label=f"{lab} (seed {spec['reproduction']['seeds'][0]})")
         e1, q1 = PUBLISHED[recipe]["regime1"]
         a.plot(e1, q1, "*", color="C3", ms=12, mec="k",
