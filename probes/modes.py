@@ -207,7 +207,7 @@ def _shift_invert(D, T, count, seed, tol=1e-8, steps=None, max_cycles=60):
     rng = np.random.default_rng(seed)
     X = inv(rng.standard_normal((n, b)))
     solves = 1
-    for cycle in range(1, max_cycles + 1):
+    for cycle in range(1, max_cycles + 1):  # noqa: B007 (reported after the loop)
         blocks = [sla.qr(X, mode="economic")[0]]
         for _ in range(steps):
             W = inv(blocks[-1])

@@ -365,7 +365,7 @@ def run_study(state, zetas=(1.2, 1.8), directions: int = 16,
                                         log=log)
     probe_platform = "Numba" if platform == "auto" else platform
     jobs = []
-    for ip, (z, st) in enumerate(points):
+    for ip, (_z, st) in enumerate(points):
         s1 = float(np.diag(st.extras["cell/stress"])[0])
         for k in range(int(directions)):
             al = 2 * math.pi * k / int(directions)
@@ -380,7 +380,7 @@ def run_study(state, zetas=(1.2, 1.8), directions: int = 16,
         from openmm_gran.parallel import map_tasks
 
         parts = []
-        for ip, (z, st) in enumerate(points):
+        for ip, (_z, st) in enumerate(points):
             mine = [j for j in jobs if j[0][0] == ip]
             chunks = [mine[w::n] for w in range(n)]
             parts += map_tasks(_probe_worker, [(st, c, kw) for c in chunks if c],
@@ -388,7 +388,7 @@ def run_study(state, zetas=(1.2, 1.8), directions: int = 16,
         done = dict(kv for part in parts for kv in part)
     else:
         done = {}
-        for ip, (z, st) in enumerate(points):
+        for ip, (_z, st) in enumerate(points):
             mine = [j for j in jobs if j[0][0] == ip]
             for key, ds in mine:
                 done[key] = probe_response(st, ds, **kw)

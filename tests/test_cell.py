@@ -21,7 +21,7 @@ def test_triaxial_servo_holds_lateral_stress():
     rate = 3e-4 * math.sqrt(1e5 * a / m)  # inertial number 3e-4
     sim = Simulation(s, platform="Numba", loading=Loading.triaxial(1e5, rate))
     lateral, axial = [], []
-    for k in range(40):
+    for _k in range(40):
         sim.run(500)
         sig = np.diag(sim.stress())
         lateral.append(sig[:2])

@@ -33,7 +33,7 @@ def collide(v0, damping=0.0, friction=0.0, vt=0.0, nsub=400):
     hs, times = [], []
     in_contact = False
     t_start = t_end = None
-    for k in range(4 * nsub):
+    for _k in range(4 * nsub):
         sim.run(1)
         x = sim.positions()
         h = 2 * R - np.linalg.norm(x[1] - x[0])
@@ -102,7 +102,7 @@ def test_oblique_sliding_impact_obeys_coulomb_impulse():
     impulse = np.zeros(3)
     spin = np.zeros(3)
     v_start = sim.velocities()
-    for k in range(2000):
+    for _k in range(2000):
         sim.run(1)
         c = sim.contacts()
         if len(c) == 0:
@@ -138,7 +138,7 @@ def test_tangential_spring_then_coulomb_sliding():
     sim = Simulation(s, platform="Numba", dt=1e-7, chunk=1)
     alpha = 2 * (1 - NU) / (2 - NU)
     slid = False
-    for k in range(400):
+    for _k in range(400):
         sim.run(1)
         c = sim.contacts()
         assert len(c) == 1

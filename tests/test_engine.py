@@ -140,7 +140,7 @@ def test_tangential_force_follows_rigid_rotation_of_the_pair():
     nsteps = 2000
     theta = 0.5  # total rotation angle (rad)
     rb = r.copy()
-    for k in range(nsteps):
+    for _k in range(nsteps):
         ang = omega / np.linalg.norm(omega) * theta / nsteps
         rot = _rotation(ang)
         r_new = r @ rot.T
@@ -165,7 +165,7 @@ def test_no_missed_contacts_across_rebuilds():
     s = agitated(dense_500(friction=0.3, damping=0.1), v=0.5, w=500.0)
     sim = Simulation(s, platform="Numba", skin=2e-5, loading=Loading.mixed(
         [("strain_rate", 20.0), ("strain_rate", 10.0), ("strain_rate", -5.0)]), chunk=7)
-    for k in range(200):
+    for _k in range(200):
         sim.run(7)
         d = sim.backend.pull()
         i, j, img, dist = find_pairs(d.x, sim.static.radius, d.lengths, 0.0)

@@ -73,7 +73,7 @@ def test_single_precision_cycle_gives_the_double_precision_solution():
         assert info["relative_residual"] == pytest.approx(true.max(), rel=1e-3)
         out[dt] = (X, info["cg_iterations"])
     scale = np.abs(X_lu).max()
-    for dt, (X, _) in out.items():
+    for X, _ in out.values():
         assert np.abs(X - X_lu).max() < 1e-7 * scale
     # single precision in the cycle costs no extra iterations here
     assert max(out[np.float32][1]) <= max(out[np.float64][1]) + 1

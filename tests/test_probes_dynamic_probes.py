@@ -38,7 +38,7 @@ def test_small_dynamic_probes_are_elastic(campaign):
                                rtol=1e-6)
     np.testing.assert_allclose(campaign["elastic_compliance"], Cinv, rtol=1e-6,
                                atol=1e-9 * np.abs(Cinv).max())
-    for k, (r, d) in enumerate(zip(c["probes"], directions(4))):
+    for _k, (r, d) in enumerate(zip(c["probes"], directions(4))):
         e = np.array(r["strain"])
         ds = np.array(r["stress_increment"])
         # the servo reached the prescribed normal increment

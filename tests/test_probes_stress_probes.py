@@ -52,7 +52,7 @@ def test_sliding_status_is_consistent(net):
     assert probe.candidates == len(sel)
     cand = sliding_contacts(n2)[n2.active]
     plastic_seen = 0
-    for k, d in enumerate(directions(8)):
+    for _k, d in enumerate(directions(8)):
         ds = 100.0 * d
         r = probe.solve(ds, return_increment=True)
         F = np.zeros(probe.Ke.shape[0])

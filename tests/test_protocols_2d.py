@@ -273,7 +273,7 @@ def test_isotropic_and_oedometric_cycles_of_disks(disks, tmp_path):
                                       platform="Numba", tol=TOL)
     assert [r[1] for r in rows] == [1, -1]
     phi0 = st.solid_fraction
-    for r, s in zip(rows, states):
+    for r, _s in zip(rows, states):
         row = dict(zip(COLS, r))
         assert np.isnan(row["sigma_zz"]) and row["equilibrated"] == 1
         assert row["pressure"] == pytest.approx(row["target"], rel=1e-2)

@@ -72,7 +72,7 @@ def plan(spec: dict) -> list[Step]:
     chains = _chains(spec)
     if not chains:
         raise SpecError("needs [frictionless] and/or [frictional]")
-    for family, label, recipe, extra, p, pmax in chains:
+    for family, _label, recipe, _extra, p, pmax in chains:
         if recipe not in "ABCD" or len(recipe) != 1:
             raise SpecError(f"[{family}] recipe {recipe!r} is not one of A, B, C, D")
         if not 0 < p < pmax:
@@ -80,7 +80,7 @@ def plan(spec: dict) -> list[Step]:
                             f"({pmax:g} Pa)")
     n, steps = r["grains"], []
     for seed in r["seeds"]:
-        for family, label, recipe, extra, p, pmax in chains:
+        for _family, label, recipe, extra, p, pmax in chains:
             tag = _tag(label, p, seed, n)
             state = f"states/{tag}.h5"
             steps.append(Step(
@@ -144,7 +144,7 @@ def analyse(spec: dict, root: Path, outdir: Path, pdf: bool = False) -> dict:
     n = r["grains"]
     rows = []
     for seed in r["seeds"]:
-        for family, label, recipe, extra, p, pmax in _chains(spec):
+        for family, label, _recipe, _extra, p, _pmax in _chains(spec):
             tag = _tag(label, p, seed, n)
             files = [root / "states" / f"{tag}.h5"]
             files += sorted((root / "ga-zstar" / "levels" / tag).glob("level-*-up-*.h5"))

@@ -139,7 +139,7 @@ def _check(spec):
     r = spec["reproduction"]
     if not chains(spec) and not spec.get("d_causes"):
         raise SpecError("needs [cycle], [frictionless] and/or [d_causes]")
-    for family, label, recipe, extra, p, pmax, _ in chains(spec):
+    for family, _label, recipe, _extra, p, pmax, _ in chains(spec):
         if recipe not in ("A", "B", "C", "D"):
             raise SpecError(f"[{family}] recipe {recipe!r} is not one of A, B, C, D")
         if not 0 < p < pmax:
@@ -157,7 +157,7 @@ def plan(spec: dict) -> list[Step]:
     r = _check(spec)
     n, steps = r["grains"], []
     for seed in r["seeds"]:
-        for family, label, recipe, extra, p, pmax, unload in chains(spec):
+        for _family, label, recipe, extra, p, pmax, unload in chains(spec):
             tag = _tag(label, p, seed, n)
             state = f"states/{tag}.h5"
             steps.append(Step(f"assemble-{tag}", "protocols.assemble",
@@ -232,7 +232,7 @@ def collect(spec, root):
     r = spec["reproduction"]
     rows = []
     for seed in r["seeds"]:
-        for family, label, recipe, extra, p, pmax, unload in chains(spec):
+        for family, label, _recipe, _extra, p, _pmax, _unload in chains(spec):
             tag = _tag(label, p, seed, r["grains"])
             first = root / "states" / f"{tag}.h5"
             files = ([first] if first.exists() else []) + _level_files(root, tag)

@@ -351,7 +351,7 @@ def _level_groups(ccols, crows, recipe, key):
         if r[0] == recipe:
             by[(r[1], int(r[c["level"]]))].append(r)
     out = []
-    for (p0, lev), rs in sorted(by.items()):
+    for (_p0, _lev), rs in sorted(by.items()):
         pm, _ = _stats([x[c["pressure"]] for x in rs])
         ym, ys = _stats([x[c[key]] for x in rs])
         zm, zs = _stats([x[c["z_star"]] for x in rs])
@@ -461,7 +461,7 @@ def _fig_moduli(path, cols, rows, cycles, spec):
             if x[0] == r:
                 by[x[1]].append(x)
         agg = []
-        for gid, xs in by.items():
+        for _gid, xs in by.items():
             agg.append([_stats([x[i] for x in xs]) for i in range(2, 9)])
         agg = [a for a in agg if np.isfinite(a[2][0])]
         if not agg:

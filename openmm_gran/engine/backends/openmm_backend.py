@@ -504,7 +504,7 @@ class OpenMMBackend(Backend):
         fu.setForceGroup(1)
         system.addForce(fu)
         self._umax_force = fu
-        for group, (expr, broles, written, params) in enumerate(passes, start=1):
+        for group, (expr, broles, _written, params) in enumerate(passes, start=1):
             f = openmm.CustomCompoundBondForce(len(broles), expr)
             for name, value in globals_.items():
                 if re.search(rf"\b{name}\b", expr):
