@@ -60,7 +60,7 @@ def profile(n: int, platform: str, steps: int, repeat: int) -> dict:
     # getState(forces) copies every particle's force: its cost, measured with an empty group
     empty = best(lambda: ctx.getState(getForces=True, groups={30}), repeat)
     for g in groups:
-        per_group[g] = best(lambda: ctx.getState(getForces=True, groups={g}), repeat) - empty
+        per_group[g] = best(lambda g=g: ctx.getState(getForces=True, groups={g}), repeat) - empty
     step = best(lambda: it.step(steps), repeat) / steps
     out = {"grains": n, "pairs": be.npair, "particles": system.getNumParticles(),
            "forces": system.getNumForces(), "setup_s": setup, "context_s": build,

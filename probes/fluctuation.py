@@ -80,7 +80,8 @@ def integrals(theta_v: float, gamma: float) -> np.ndarray:
     t1 = deletion_angle(theta_v, gamma)
     out = []
     for w in _WEIGHTS:
-        f = lambda th, w=w: np.sqrt(_R(theta_v, gamma, th)) * w(np.sin(th), np.cos(th)) * np.sin(th)
+        def f(th, w=w):
+            return np.sqrt(_R(theta_v, gamma, th)) * w(np.sin(th), np.cos(th)) * np.sin(th)
         out.append(quad(f, 0.0, t1, epsabs=1e-14, epsrel=1e-10, limit=200)[0])
     return np.array(out)
 
@@ -94,7 +95,8 @@ def pressure_integral(theta_v: float, gamma: float) -> float:
 def volume_strain(gamma: float, k: float, k0: float = 6.0, theta0: float = 1.0) -> float:
     """Theta solving Eq. 43 for a given gamma and coordination k."""
     rhs = (k0 / k) * theta0 ** 1.5
-    f = lambda t: pressure_integral(t, gamma) - rhs
+    def f(t):
+        return pressure_integral(t, gamma) - rhs
     lo, hi = -4 * gamma, max(theta0, 1.0)   # at Theta = -4 gamma the integral is 0
     while f(hi) < 0:
         hi *= 2

@@ -51,7 +51,8 @@ def random_tree(n: int, radius: float = 0.5e-3, overlap: float = 1e-7, seed: int
     pos = [np.full(3, 0.5 * box)]
     while len(pos) < n:
         parent = pos[rng.integers(len(pos))]
-        v = rng.normal(size=3); v /= np.linalg.norm(v)
+        v = rng.normal(size=3)
+        v /= np.linalg.norm(v)
         x = parent + d * v
         dist = np.linalg.norm(np.array(pos) - x, axis=1)
         if np.sum(dist < 2 * radius + 0.05 * radius) == 1:

@@ -374,7 +374,7 @@ def _lobpcg(D, T, prec, count, seed, tol, maxiter):
         warnings.simplefilter("ignore", UserWarning)
         for stage, (t_abs, mi) in enumerate([(None, 15), (None, maxiter)]):
             if stage == 1:
-                t_abs = tol * float(np.abs(lam[:count]).max())
+                t_abs = tol * float(np.abs(lam[:count]).max())  # noqa: F821 (lam of stage 0)
             lam, X, hist = spla.lobpcg(D, X, M=Mop, Y=T if nt else None, largest=False,
                                        tol=t_abs, maxiter=mi, retResidualNormsHistory=True)
             its += len(hist)

@@ -180,7 +180,8 @@ def split_blocks(K, strain_cols: np.ndarray):
 
     K = sp.csr_matrix(K)
     nf = K.shape[0]
-    mask = np.ones(nf, bool); mask[strain_cols] = False
+    mask = np.ones(nf, bool)
+    mask[strain_cols] = False
     uu = np.flatnonzero(mask)
     Kr = K[uu]
     Kuu = Kr[:, uu]

@@ -497,6 +497,8 @@ def _two_contact_axes(net: ProbeNetwork, grains: np.ndarray) -> np.ndarray:
 
 def _orthonormal_complement(a: np.ndarray):
     k = int(np.argmin(np.abs(a)))
-    e = np.zeros(3); e[k] = 1.0
-    e1 = np.cross(a, e); e1 /= np.linalg.norm(e1)
+    e = np.zeros(3)
+    e[k] = 1.0
+    e1 = np.cross(a, e)
+    e1 /= np.linalg.norm(e1)
     return e1, np.cross(a, e1)

@@ -39,7 +39,8 @@ def tangent_basis(net: ProbeNetwork):
     ftn = np.linalg.norm(net.ft, axis=1)
     use_f = ftn > 1e-12 * np.maximum(net.fn, 1e-300)
     k = np.argmin(np.abs(n), axis=1)
-    e = np.zeros_like(n); e[np.arange(len(n)), k] = 1.0
+    e = np.zeros_like(n)
+    e[np.arange(len(n)), k] = 1.0
     t1 = np.cross(n, e)
     t1 /= np.linalg.norm(t1, axis=1)[:, None]
     t1[use_f] = net.ft[use_f] / ftn[use_f, None]

@@ -97,8 +97,9 @@ def _same_but_seeds(a, b) -> bool:
     """Whether two specs differ at most in their seeds (other seeds reuse the cache)."""
     if not isinstance(a, dict) or not isinstance(b, dict):
         return False
-    strip = lambda s: {**s, "reproduction": {k: v for k, v in s.get("reproduction", {}).items()
-                                             if k != "seeds"}}
+    def strip(s):
+        return {**s, "reproduction": {k: v for k, v in s.get("reproduction", {}).items()
+                                      if k != "seeds"}}
     return strip(a) == strip(b)
 
 

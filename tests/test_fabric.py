@@ -19,7 +19,8 @@ def _sample_normals(A2, A4, n, axis, seed):
     """n unit normals whose x = |n_axis| has the density 1 + A2 Q2 + A4 Q4 on [0, 1]
     (rejection sampling), random azimuth and sign."""
     rng = np.random.default_rng(seed)
-    q = lambda x: 1 + A2 * (3 * x ** 2 - 1) + A4 * (35 * x ** 4 - 30 * x ** 2 + 3)
+    def q(x):
+        return 1 + A2 * (3 * x ** 2 - 1) + A4 * (35 * x ** 4 - 30 * x ** 2 + 3)
     top = q(np.linspace(0, 1, 2001)).max()
     xs = []
     while sum(len(a) for a in xs) < n:

@@ -346,22 +346,26 @@ def test_free_spin_energy_is_the_undamped_rotation_about_the_contact_axis():
     from openmm_gran.analysis.network import ContactNetwork
     rng = np.random.default_rng(3)
     R = np.array([1.0, 0.9, 1.1])
-    n1 = np.array([1.0, 0.2, -0.3]); n1 /= np.linalg.norm(n1)
-    n2 = np.array([-0.4, 1.0, 0.5]); n2 /= np.linalg.norm(n2)
+    n1 = np.array([1.0, 0.2, -0.3])
+    n1 /= np.linalg.norm(n1)
+    n2 = np.array([-0.4, 1.0, 0.5])
+    n2 /= np.linalg.norm(n2)
     h = np.array([1e-3, 2e-3])
     # grain 0 touches 1 along n1 and 2 along n2 (normals from 0 to the neighbour)
     net = ContactNetwork(3, np.array([[0, 1], [0, 2]]), np.zeros((2, 3), int),
                          np.stack([n1 * (R[0] + R[1] - h[0]), n2 * (R[0] + R[2] - h[1])]),
                          np.stack([n1, n2]), h, np.ones(2), np.zeros((2, 3)),
                          np.zeros(2), 0.3, 1.0)
-    m = np.array([2.0, 1.5, 2.5]); inertia = 0.4 * m * R ** 2
+    m = np.array([2.0, 1.5, 2.5])
+    inertia = 0.4 * m * R ** 2
     p1, p2 = (R[0] - h[0] / 2) * n1, (R[0] - h[1] / 2) * n2
     # the spin, written independently: an angular velocity along p2 - p1 and the centre
     # velocity that keeps p1 (hence p2) at rest
     w0 = 0.7 * (p2 - p1) / np.linalg.norm(p2 - p1)
     v0 = -np.cross(w0, p1)
     assert np.allclose(v0 + np.cross(w0, p1), 0) and np.allclose(v0 + np.cross(w0, p2), 0)
-    v = np.zeros((3, 3)); w = np.zeros((3, 3))
+    v = np.zeros((3, 3))
+    w = np.zeros((3, 3))
     v[0], w[0] = v0, w0
     e = free_spin_energy(net, R, v, w, m, inertia)
     ke = 0.5 * (m[0] * v0 @ v0 + inertia[0] * w0 @ w0)

@@ -92,7 +92,9 @@ def test_ga_vanishes_with_indeterminacy():
         b = dilute(net, d, seed=1)
         r = network_indeterminacy(b)
         m = compute_moduli(b)
-        z.append(r["z_for_fit"]); h.append(r["h"]); G.append(m["shear_modulus"])
+        z.append(r["z_for_fit"])
+        h.append(r["h"])
+        G.append(m["shear_modulus"])
         ga.append(reduced_shear_modulus(b, m["shear_modulus"]))
     assert h == sorted(h, reverse=True) and G == sorted(G, reverse=True)
     assert np.corrcoef(h, G)[0, 1] > 0.97

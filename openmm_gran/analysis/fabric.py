@@ -112,10 +112,12 @@ def _part_volume(radius, t0, t1, dimension: int):
     R = np.asarray(radius, float)
     a, b = np.clip(t0, -R, R), np.clip(t1, -R, R)
     if dimension == 3:
-        F = lambda t: np.pi * (R ** 2 * t - t ** 3 / 3.0)
+        def F(t):
+            return np.pi * (R ** 2 * t - t ** 3 / 3.0)
     else:
-        F = lambda t: t * np.sqrt(np.maximum(R ** 2 - t ** 2, 0.0)) \
-            + R ** 2 * np.arcsin(np.clip(t / R, -1.0, 1.0))
+        def F(t):
+            return t * np.sqrt(np.maximum(R ** 2 - t ** 2, 0.0)) \
+                + R ** 2 * np.arcsin(np.clip(t / R, -1.0, 1.0))
     return np.where(b > a, F(b) - F(a), 0.0)
 
 

@@ -150,10 +150,14 @@ def _find_pairs_bruteforce(x, radius, lengths, skin):
         r = d0 + img * lengths
         dist = np.sqrt(np.einsum("ij,ij->i", r, r))
         keep = dist < radius[iu] + radius[ju] + skin
-        out_i.append(iu[keep]); out_j.append(ju[keep]); out_img.append(img[keep])
+        out_i.append(iu[keep])
+        out_j.append(ju[keep])
+        out_img.append(img[keep])
         out_d.append(dist[keep])
-    i = np.concatenate(out_i).astype(np.int64); j = np.concatenate(out_j).astype(np.int64)
-    img = np.concatenate(out_img).reshape(-1, 3); d = np.concatenate(out_d)
+    i = np.concatenate(out_i).astype(np.int64)
+    j = np.concatenate(out_j).astype(np.int64)
+    img = np.concatenate(out_img).reshape(-1, 3)
+    d = np.concatenate(out_d)
     order = np.lexsort((img[:, 2], img[:, 1], img[:, 0], j, i))
     return i[order], j[order], img[order], d[order]
 

@@ -295,7 +295,7 @@ def _read_extras(root, name, attrs):
             obj = root[key]
             visit(key, obj)
             if isinstance(obj, h5py.Group):
-                obj.visititems(lambda p, o: visit(f"{key}/{p}", o))
+                obj.visititems(lambda p, o, key=key: visit(f"{key}/{p}", o))
     return extras
 
 

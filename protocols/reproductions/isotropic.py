@@ -469,7 +469,8 @@ def _reduced_panel(ax, rows, key, voigt):
         if not sel:
             continue
         zp = [(x["z"] * x["phi"]) ** (2 / 3) for x in sel]
-        red = lambda x, v: v / (x["Et"] ** (2 / 3) * x["pressure"] ** (1 / 3))
+        def red(x, v):
+            return v / (x["Et"] ** (2 / 3) * x["pressure"] ** (1 / 3))
         ax.plot(zp, [red(x, x[key]) for x in sel], "o", ms=3, color=COLORS[rec], label=rec)
         if voigt:
             ax.plot(zp, [red(x, x["BV"]) for x in sel], ".", ms=3, color=COLORS[rec],

@@ -99,7 +99,6 @@ def _tolerances(r: dict) -> list[str]:
 
 def _assembly(r: dict, recipe: str, p: float, seed: int) -> tuple[Step, str]:
     tag = _tag(recipe, p, seed)
-    out = f"states/{tag}.h5"
     step = Step(f"assemble-{tag}-N{r['grains']}", "protocols.assemble",
                 ["--recipe", recipe, "--grains", str(r["grains"]), "--pressure", f"{p:g}",
                  "--seed", str(seed),

@@ -332,7 +332,9 @@ def _fig_states(path, cols, rows, spec):
             for p in st["pressures"]:
                 m, s = _stats([row[c[key]] for row in rows
                                if row[c["recipe"]] == r and row[c["pressure"]] == p])
-                xs.append(p); ms.append(m); ss.append(s)
+                xs.append(p)
+                ms.append(m)
+                ss.append(s)
             ax.errorbar(xs, ms, yerr=ss, marker="o", capsize=3, color=col[r], label=r)
         if len(st["pressures"]) > 1:
             ax.set_xscale("log")

@@ -643,8 +643,10 @@ class OpenMMBackend(Backend):
         n = self.n
         fixed = ~self._free
         x = np.asarray(dyn.x, float)
-        v = np.array(dyn.v, float); v[fixed] = 0.0
-        w = np.array(dyn.w, float); w[fixed] = 0.0
+        v = np.array(dyn.v, float)
+        v[fixed] = 0.0
+        w = np.array(dyn.w, float)
+        w[fixed] = 0.0
         # reference-frame positions X = x/lam with lam = L/L0 (L0: lengths at the build;
         # lam = 1 right after a build, and the System's per-bond offsets img∘L0 stay valid)
         lam = np.asarray(dyn.lengths, float) / self.L0
