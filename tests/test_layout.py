@@ -153,3 +153,45 @@ def test_function_lengths_counts_nested_and_methods(tmp_path):
     got = {name: n for _, name, _, n in function_lengths(f, tmp_path)}
     assert got == {"A.long": 87, "short": 4, "short.inner": 2}
     assert [g[1] for g in long_functions(("pkg",), 80, tmp_path)] == ["A.long"]
+
+
+def test_the_module_paths_of_0_1_give_the_same_modules(tmp_path):
+    """The layout in subpackages kept the module paths of 0.1 importable (openmm_gran._moved):
+    an old path is the new module itself (one class, one monkeypatch), with a
+    DeprecationWarning naming the new path; an old module that became a package forwards
+    its names; ``python -m`` of an old path runs the new module."""
+    import importlib
+    import subprocess
+    import sys
+    import warnings
+
+    from openmm_gran._moved import MOVED, MOVED_PACKAGES, new_path
+    pairs = [("openmm_gran.io", "openmm_gran.files.state_file"),
+             ("openmm_gran.models.normal", "openmm_gran.contact.normal"),
+             ("openmm_gran.models.contact_law", "openmm_gran.contact.law"),
+             ("openmm_gran.backends.base", "openmm_gran.engine.backends.base"),
+             ("protocols.study_tasks", "protocols.studies.tasks")]
+    for old, new in pairs:
+        assert new_path(old) == new
+        sys.modules.pop(old, None)
+        with warnings.catch_warnings(record=True) as w:
+            warnings.simplefilter("always")
+            mod = importlib.import_module(old)
+        assert mod is importlib.import_module(new), old
+        assert mod.__name__ == new and mod.__spec__.name == new    # the real module untouched
+        assert any(issubclass(x.category, DeprecationWarning) and new in str(x.message)
+                   for x in w), old
+    # every entry of the table points at a module that exists, and no old path does
+    for old, new in list(MOVED.items()) + list(MOVED_PACKAGES.items()):
+        assert importlib.util.find_spec(new) is not None, new
+        if not new.startswith(old + "."):
+            assert not (ROOT / (old.replace(".", "/") + ".py")).exists(), old
+    from openmm_gran.engine import Simulation
+    from openmm_gran.engine.simulation import Simulation as S2
+    from openmm_gran.state import State
+    from openmm_gran.state.state import State as T2
+    assert Simulation is S2 and State is T2
+    r = subprocess.run([sys.executable, "-m", "openmm_gran.fabric", "--help"],
+                       capture_output=True, text=True, cwd=tmp_path,
+                       env={**__import__("os").environ, "PYTHONPATH": str(ROOT)})
+    assert r.returncode == 0 and "usage" in r.stdout.lower(), r.stderr[-2000:]
