@@ -206,7 +206,7 @@ def _shown(path) -> str:
 def figure(result: dict, out_dir: Path) -> list[Path]:
     import matplotlib
     matplotlib.use("Agg")
-    from matplotlib import pyplot as plt
+    import matplotlib.pyplot as plt
 
     sr, sm = result["series"], result["summary"]
     steps = np.array(sr["step"])

@@ -61,7 +61,7 @@ def _plt():
     import matplotlib
 
     matplotlib.use("Agg", force=True)
-    from matplotlib import pyplot as plt
+    import matplotlib.pyplot as plt
 
     return plt
 

@@ -122,7 +122,7 @@ def _log_campaign(rec, name: str, rows, amplitude=None) -> None:
 
 def _plane_blueprint(origin: str, title: str):
     """Layout of the 2D diagrams: one 2D view per campaign / diagram and the time series."""
-    from rerun import blueprint as rrb
+    import rerun.blueprint as rrb
 
     return rrb.Blueprint(
         rrb.Horizontal(rrb.Spatial2DView(name=title, origin=origin),

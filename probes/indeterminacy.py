@@ -42,8 +42,8 @@ import sys
 import time
 
 import numpy as np
-from scipy import sparse as sp
-from scipy.sparse import linalg as spla
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 from .network import ProbeNetwork, pin
 from .rigidity import rigidity_matrix

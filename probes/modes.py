@@ -47,8 +47,8 @@ import time
 import warnings
 
 import numpy as np
-from scipy import sparse as sp
-from scipy.sparse import linalg as spla
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 from .network import Pinning, ProbeNetwork, pin, tangential_name
 from .rigidity import rigidity_matrix
@@ -148,7 +148,7 @@ class _FactorisedInverse:
     exact inverse makes each iteration a block inverse iteration (shift-invert at 0)."""
 
     def __init__(self, D1, T):
-        from scipy import linalg as sla
+        import scipy.linalg as sla
 
         t0 = time.perf_counter()
         n = D1.shape[0]
@@ -189,7 +189,7 @@ def _shift_invert(D, T, count, seed, tol=1e-8, steps=None, max_cycles=60):
     every relative residual ||D y - lambda y|| / |lambda| <= ``tol``. None when D (grounded)
     does not factorise as positive definite (singular: mechanisms; with K(2), indefinite:
     unstable) or does not converge, left to LOBPCG. Returns (lambda, Y, info)."""
-    from scipy import linalg as sla
+    import scipy.linalg as sla
 
     t0 = time.perf_counter()
     try:

@@ -176,7 +176,7 @@ def derived_constants(C: np.ndarray, axis: int = 2) -> dict:
 def split_blocks(K, strain_cols: np.ndarray):
     """(Kuu (CSR), Kue, Keu, Kee (dense)) of a pinned stiffness K: u the free grain DOFs, e
     the strain columns."""
-    from scipy import sparse as sp
+    import scipy.sparse as sp
 
     K = sp.csr_matrix(K)
     nf = K.shape[0]
@@ -196,7 +196,7 @@ def split_blocks(K, strain_cols: np.ndarray):
 def structural_blocks(net, pinning, G=None):
     """(Kuu, Kue, Keu, Kee) of the pinned structural stiffness K(1) = G^T Kc G (elastic
     contact stiffness), formed from the pinned rigidity matrix (module doc, "Assembly")."""
-    from scipy import sparse as sp
+    import scipy.sparse as sp
 
     from .rigidity import rigidity_matrix
     from .stiffness import contact_stiffness
@@ -288,7 +288,7 @@ def compute_moduli(net, geometric: bool = False, direct_max: int = 6000,
     ``pinning``: its :class:`probes.network.Pinning`, default ``pin(net, strain=True)``;
     ``axis``: the symmetry axis of the transversely isotropic constants, default z);
     returns a dict (see the contract)."""
-    from scipy import sparse as sp
+    import scipy.sparse as sp
 
     from .network import pin, tangential_name
     from .rigidity import rigidity_matrix

@@ -47,7 +47,7 @@ import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import sparse as sp
+import scipy.sparse as sp
 
 from openmm_gran.analysis.network import ContactNetwork
 from openmm_gran.state.state import State

@@ -26,7 +26,7 @@ R theta_z to t.dU (m = 2 frictional, 1 frictionless); columns of
 from __future__ import annotations
 
 import numpy as np
-from scipy import sparse as sp
+import scipy.sparse as sp
 
 from .network import DofLayout, ProbeNetwork
 

@@ -47,7 +47,7 @@ import os
 import time
 
 import numpy as np
-from scipy import sparse as sp
+import scipy.sparse as sp
 
 
 class SolveError(RuntimeError):
@@ -174,7 +174,7 @@ def _lambda_max(A, dinv, iters=12, seed=0):
 def splu_symmetric(A):
     """scipy splu of a symmetric positive definite sparse matrix: symmetric mode, minimum
     degree ordering on A + A^T, no pivoting."""
-    from scipy.sparse import linalg as spla
+    import scipy.sparse.linalg as spla
 
     return spla.splu(sp.csc_matrix(A), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                      options=dict(SymmetricMode=True))
@@ -370,7 +370,7 @@ class _CoarseSolver:
     sparse LU."""
 
     def __init__(self, A):
-        from scipy import linalg as sla
+        import scipy.linalg as sla
 
         if A.shape[0] <= 5000:
             D = A.toarray()
@@ -380,7 +380,7 @@ class _CoarseSolver:
                 return
             except np.linalg.LinAlgError:
                 pass
-        from scipy.sparse import linalg as spla
+        import scipy.sparse.linalg as spla
 
         self._lu = spla.splu(sp.csc_matrix(A))
         self.solve = lambda b: self._lu.solve(np.ascontiguousarray(b))
@@ -536,7 +536,7 @@ def solve_spd(A, B, direct_max=6000, rtol=1e-8, near_null=None, dof_aggregate=No
     if n == 0:
         return np.zeros((0, B.shape[1])), dict(info, method="none", relative_residual=0.0)
     if n <= direct_max:
-        from scipy.sparse import linalg as spla
+        import scipy.sparse.linalg as spla
 
         info["method"] = "direct"
         try:

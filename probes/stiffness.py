@@ -9,7 +9,7 @@ the free (pinned) DOFs with ``P.T @ K @ P`` (:func:`restrict`). Every function h
 from __future__ import annotations
 
 import numpy as np
-from scipy import sparse as sp
+import scipy.sparse as sp
 
 from .network import DofLayout, ProbeNetwork, layout_of
 from .rigidity import contact_directions, rigidity_matrix, strain_coefficients

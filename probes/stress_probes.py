@@ -99,7 +99,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from scipy import sparse as sp
+import scipy.sparse as sp
 
 from .network import ProbeNetwork, pin
 from .rigidity import rigidity_matrix

@@ -435,7 +435,7 @@ def figures(res: dict, out: Path) -> None:
     """The four figures beside [Roux-review] Figs. 26-29 (module doc)."""
     import matplotlib
     matplotlib.use("Agg")
-    from matplotlib import pyplot as plt
+    import matplotlib.pyplot as plt
 
     _fig26(res, out, plt)
     _fig27(res, out, plt)

@@ -161,7 +161,7 @@ def run(sizes, seeds: int = 2, kappa: float = 1e5, *, step: float = 0.002,
 def figure(res: dict, path: Path) -> None:
     import matplotlib
     matplotlib.use("Agg")
-    from matplotlib import pyplot as plt
+    import matplotlib.pyplot as plt
 
     s = np.asarray(res["sizes"], float)
     fig, ax = plt.subplots(1, 2, figsize=(8.5, 3.5))

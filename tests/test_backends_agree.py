@@ -28,7 +28,11 @@ def small_dense_state():
 EXTRA = [p for p in os.environ.get("OPENMM_GRAN_TEST_PLATFORMS", "").split(",") if p]
 
 
-@pytest.mark.parametrize("platform", ["Reference", "CPU"] + EXTRA)
+#: CPU is marked slow: each rebuild of this run (skin 1e-6) makes a new OpenMM Context, about
+#: 5 s on the 2-core machine, and CPU = Reference is checked on its own by
+#: test_openmm_backend.py::test_reference_and_cpu_agree
+@pytest.mark.parametrize("platform", ["Reference", pytest.param("CPU", marks=pytest.mark.slow)]
+                         + EXTRA)
 def test_openmm_and_numba_runs_agree(platform):
     st = small_dense_state()
     ld = Loading.mixed([("stress", 1e5), ("strain_rate", 2.0), ("strain_rate", -1.0)])

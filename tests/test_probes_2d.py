@@ -16,7 +16,7 @@ import sys
 
 import numpy as np
 import pytest
-from scipy import optimize as so
+import scipy.optimize as so
 
 from openmm_gran.analysis.network import ContactNetwork as Contacts
 from probes.estimates import reuss_discrete, voigt_discrete
@@ -554,7 +554,7 @@ def test_in_plane_moduli_equal_those_of_the_3d_code(packing):
     the test pins them (keeps the in-plane columns of the 3D layout) instead."""
     import dataclasses
 
-    from scipy import sparse as sp
+    import scipy.sparse as sp
 
     pos, radius, L, pairs, img = packing
     rng = np.random.default_rng(4)

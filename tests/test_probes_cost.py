@@ -7,8 +7,8 @@ import sys
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 from helpers import shared_data  # noqa: E402
-from scipy import sparse as sp
 
 from probes import lattices
 from probes._load import load_state

@@ -30,7 +30,7 @@ def test_count_below_is_inertia():
     Q, _ = np.linalg.qr(rng.normal(size=(40, 40)))
     lam = np.r_[np.zeros(7), 10.0 ** rng.uniform(-4, 1, 33)]
     A = (Q * lam) @ Q.T
-    from scipy import sparse as sp
+    import scipy.sparse as sp
     assert count_below(sp.csc_matrix(A), 1e-9) == 7
     assert count_below(sp.csc_matrix(A), 1.0) == int(np.sum(lam < 1.0))
 

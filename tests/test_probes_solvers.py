@@ -2,8 +2,8 @@
 stiffness."""
 import numpy as np
 import pytest
+import scipy.sparse as sp
 from helpers import shared_data  # noqa: E402
-from scipy import sparse as sp
 
 from openmm_gran.state.state import Contacts
 from probes import lattices
@@ -110,7 +110,7 @@ def _backends():
 def test_spd_factor_solves_the_grain_block():
     """SpdFactor (each available backend) solves the dense_500 grain block: residual at
     round-off, the same X as a dense Cholesky (LAPACK) written here, vectors and blocks."""
-    from scipy import linalg as sla
+    import scipy.linalg as sla
 
     from probes.solvers import SpdFactor
 

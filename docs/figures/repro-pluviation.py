@@ -10,7 +10,7 @@ import matplotlib
 import numpy as np
 
 matplotlib.use("Agg")
-from matplotlib import pyplot as plt  # noqa: E402
+import matplotlib.pyplot as plt  # noqa: E402
 
 from openmm_gran.analysis.fabric import legendre_density  # noqa: E402
 

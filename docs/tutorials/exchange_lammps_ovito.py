@@ -65,7 +65,7 @@ print("cell lengths (m):", atoms.cell.lengths())
 import matplotlib  # noqa: E402
 
 matplotlib.use("Agg")
-from matplotlib import pyplot as plt  # noqa: E402
+import matplotlib.pyplot as plt  # noqa: E402
 
 x = atoms.get_positions()
 r = atoms.arrays["radius"]

@@ -101,7 +101,7 @@ def blueprint(scalars=("kinetic_energy", "pressure", "coordination", "solid_frac
               time_series: bool = True):
     """The default layout: 3D view (grains, force chains, cell) beside the colour legend,
     and one time-series panel per scalar below (rerun.blueprint)."""
-    from rerun import blueprint as rrb
+    import rerun.blueprint as rrb
 
     view3d = rrb.Spatial3DView(name="grains and force chains", origin="/",
                                contents=["/grains", "/contacts/**", "/cell", "/vectors/**"])

@@ -203,7 +203,7 @@ def _biaxial(path):
 def figure(spec, root, rows, path):
     import matplotlib
     matplotlib.use("Agg")
-    from matplotlib import pyplot as plt
+    import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(1, 3, figsize=(13, 4))
     tags = list(dict.fromkeys((x["tag"], x["kappa"]) for x in rows))

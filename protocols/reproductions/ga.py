@@ -186,7 +186,7 @@ def analyse(spec: dict, root: Path, outdir: Path, pdf: bool = False) -> dict:
 def figure(rows, quantities, path):
     import matplotlib
     matplotlib.use("Agg")
-    from matplotlib import pyplot as plt
+    import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.8))
     for ax, family, xkey, xlabel, pub in (

@@ -532,7 +532,7 @@ def _d_panel(ax, drows):
 def figure(rows, drows, path):
     import matplotlib
     matplotlib.use("Agg")
-    from matplotlib import pyplot as plt
+    import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(2, 4, figsize=(15, 7))
     _cycle_panel(ax[0, 0], rows, "phi", "Φ")

@@ -367,7 +367,7 @@ def _curves(ax, rows, ycol, xcol="sigma1", unload=True):
 def figure(rows, spec, path):
     import matplotlib
     matplotlib.use("Agg")
-    from matplotlib import pyplot as plt
+    import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(2, 3, figsize=(11, 6.6))
     panels = [(ax[0, 0], "z", "coordination number z", "Fig. 1 left"),

@@ -438,8 +438,8 @@ def _mean_curve(tables, key="q_over_sigma3"):
 def figure(curves, q, spec, path):
     import matplotlib
     matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
     import matplotlib.ticker
-    from matplotlib import pyplot as plt
 
     fig, ax = plt.subplots(2, 2, figsize=(10, 7.5))
     a = ax[0, 0]
