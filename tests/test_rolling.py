@@ -363,8 +363,6 @@ def test_bad_history_and_parameters_are_refused(tmp_path):
         ContactModel(**{**SDS, "rolling_length": 1e-5}).validate()
     with pytest.raises(StateError, match="twisting 'marshall' takes its constants"):
         ContactModel(tangential="none", twisting="marshall").validate()
-    with pytest.raises(ValueError, match="Numba backend only"):
-        Simulation(st, platform="Reference")
 
 
 # ------------------------------------------------------------------------------ probes

@@ -42,7 +42,11 @@ written particles in brackets:
    numbers as pass 1), E = -Fc·(X_j - X_i + img∘L0) + l_i ψ_i·(n×Fc) + l_j ψ_j·(n×Fc),
    linear in the raw X and ψ: force +Fc on j, -Fc on i, the torques on Om.
 Without friction, pass 3 and the S parts are left out. With cohesion, h_o <= 0 carries the
-bridge flag (-1 bridge, 0 none). Was 13 helpers per pair and 8 force groups.
+bridge flag (-1 bridge, 0 none). Was 13 helpers per pair and 8 force groups. With rolling
+or twisting resistance, openmm_rolling adds three helpers per pair (W, M, T: the rolling
+displacement, the moment, the twist angle), a bond in the kinematics group, the force pass
+reads and writes T, and two groups (carry, moment) run before the apply pass, which adds the
+moments to the torques; a model without them builds the very System of before.
 
 The step (one CustomIntegrator step; per-DOF variables role and axis only):
 
@@ -112,8 +116,8 @@ import openmm
 
 from openmm_gran.contact.expr import translate
 from openmm_gran.contact.law import PairConstants
-from openmm_gran.engine.backends import openmm_walls
-from openmm_gran.engine.backends.base import Backend, Dynamics, Static
+from openmm_gran.engine.backends import openmm_rolling, openmm_walls
+from openmm_gran.engine.backends.base import ROLLING_KEY, TWIST_KEY, Backend, Dynamics, Static
 
 #: lower bound under square roots whose argument cannot vanish for a physical state
 _TINY = "1e-300"
@@ -168,7 +172,10 @@ def _pos(k):
 
 
 #: per-DOF code of the particles' roles (grains, rotation helpers, helpers of a pair)
-ROLE = {"grain": 1, "om": 3, "U": 4, "F": 5, "R": 6, "N": 7, "Q": 8}
+ROLE = {"grain": 1, "om": 3, "U": 4, "F": 5, "R": 6, "N": 7, "Q": 8,
+        # rolling/twisting helpers (only with rolling or twisting resistance; the wall
+        # helpers of openmm_walls use 9-11)
+        "W": 12, "M": 13, "T": 14}
 
 #: exponent e of the gate scale 2^e, per precision of the force kernels (see `_gated`)
 GATE_EXPONENT = {"double": 600, "mixed": 100, "single": 100}
@@ -337,7 +344,14 @@ def force_expression(law=None, gate: int = 600) -> str:
         D("fac", "min(1,cap/trm)")
         tang = [f"+{t}*fac" for t in tr]
     fc = _contact_force(D, law, h, q[1], fn, n, tang)
-    return D.expression(_write([(fc, 3), (r, 4)]))
+    out = [(fc, 3), (r, 4)]
+    if law.rolls:
+        # 7th particle T: (theta, -, -) -> (theta, F_crit, 0), F_crit = LAMMPS' Fncrit
+        # (repulsive F_N, plus F0 in contact with capillary cohesion: F_N - F_c)
+        t = _gated(D, 7, gate)
+        fcoh = "-fcin" if law.cohesive else ""
+        out.append(((t[0], D("fcrit", f"select(touch,{fn}{fcoh},0)"), "0"), 7))
+    return D.expression(_write(out))
 
 
 def _normal_force(D, law, h, dn) -> str:
@@ -366,13 +380,15 @@ def _contact_force(D, law, h, bridged, fn, n, tang) -> list:
     return [f"select(touch,({fn}+fcin)*{c}{t},fcout*{c})" for c, t in zip(n, tang)]
 
 
-def apply_expression(gate: int = 600) -> str:
+def apply_expression(gate: int = 600, moment: bool = False) -> str:
     """Forces and torques. Bond (1 i, 2 j, 3 Om_i, 4 Om_j, 5 F, 6 R), F = Fc, R = r (pass 4
     wrote them; after a push, the state's Fc and Rb) read through the gate, n and h computed
     from R by the geometry's formulas (bit for bit those of the passes, r being the same
     number): E = -Fc·(X_j - X_i + img∘L0) + (l_i ψ_i + l_j ψ_j)·(n×Fc) is linear in the raw X
     and ψ, so its force on j is exactly +Fc, on i -Fc, on Om_i the torque -l_i n×Fc, whatever
-    the value of ψ."""
+    the value of ψ. With ``moment`` (rolling/twisting variants) a 7th particle M holds the
+    rolling and twisting moment on i (pass `moment_expression`): E += -ψ_i·M + ψ_j·M, the
+    torque +M on Om_i and -M on Om_j."""
     D = _Defs()
     fc, rr = _gated(D, 5, gate), _gated(D, 6, gate)
     r = D.vec("r", rr)
@@ -380,7 +396,11 @@ def apply_expression(gate: int = 600) -> str:
     li, lj = _lever(D, h)
     dx = [f"({c}2-{c}1+o{c})" for c in "xyz"]
     t = D.vec("t", _cross(n, fc))
-    return D.expression(f"-{_dot(fc, dx)}+{li}*{_dot(_pos(3), t)}+{lj}*{_dot(_pos(4), t)}")
+    energy = f"-{_dot(fc, dx)}+{li}*{_dot(_pos(3), t)}+{lj}*{_dot(_pos(4), t)}"
+    if moment:
+        m = _gated(D, 7, gate)
+        energy += f"-{_dot(_pos(3), m)}+{_dot(_pos(4), m)}"
+    return D.expression(energy)
 
 
 def umax_expression(gate: int = 600) -> str:
@@ -407,10 +427,6 @@ class OpenMMBackend(Backend):
     def __init__(self, static: Static, platform: str = "Reference",
                  properties: dict | None = None):
         super().__init__(static)
-        if static.law().rolls:
-            raise ValueError("rolling and twisting resistance (contact_model.rolling, "
-                             "twisting) run on the Numba backend only so far: use "
-                             "platform 'Numba'")
         names = available_platforms()
         if platform not in names:
             raise ValueError(f"unknown OpenMM platform {platform!r}; available platforms: "
@@ -434,27 +450,38 @@ class OpenMMBackend(Backend):
         self._dyn = None
 
     # ------------------------------------------------------------------ system
-    #: helper particles of a pair, in this order (per pair, after the 2N grains and Om's)
+    #: helper particles of a pair, in this order (per pair, after the 2N grains and Om's);
+    #: with rolling or twisting resistance followed by openmm_rolling.ROLES (`_roles`)
     ROLES = ("F", "R", "N", "Q")
 
+    def _roles(self) -> tuple:
+        return self.ROLES + (openmm_rolling.ROLES if self.law.rolls else ())
+
     def _passes(self, gate: int):
-        """(expression, bond roles, roles written, per-bond parameters) of the force groups,
-        in evaluation order; the apply force comes last."""
+        """The force groups in evaluation order, each a list of bonds (expression, bond
+        roles, roles written, per-bond parameters); the apply group comes last. With rolling
+        or twisting, openmm_rolling adds its bonds (and two groups before the apply)."""
         law = self.law
         geo = geo_params()
         coh = ("cf", "ca", "cd") if law.cohesive else ()
-        passes = [(geometry_expression(law, gate), ("i", "j", "R", "F", "N", "Q"),
-                   ("N", "Q") if law.frictionless else ("N", "Q", "F"), geo),
-                  (kinematics_expression(law, gate),
-                   ("i", "j", "Omi", "Omj", "F", "R", "N", "Q"),
-                   ("R",) if law.frictionless else ("R", "F", "Q"), geo)]
+        rt = openmm_rolling.bonds(law, gate) if law.rolls else None
+        tr = ("T",) if law.rolls else ()
+        passes = [[(geometry_expression(law, gate), ("i", "j", "R", "F", "N", "Q"),
+                    ("N", "Q") if law.frictionless else ("N", "Q", "F"), geo)],
+                  [(kinematics_expression(law, gate),
+                    ("i", "j", "Omi", "Omj", "F", "R", "N", "Q"),
+                    ("R",) if law.frictionless else ("R", "F", "Q"), geo)]
+                  + (rt["kinematics"] if rt else [])]
         if not law.frictionless:
-            passes.append((rotation_expression(law, gate), ("F", "N", "Q"), ("F",),
-                           ("ri", "rj")))
-        passes.append((force_expression(law, gate), ("i", "j", "F", "R", "N", "Q"),
-                       ("F", "R"), ("ox", "oy", "oz", "kh", "at", "ms") + coh))
-        passes.append((apply_expression(gate), ("i", "j", "Omi", "Omj", "F", "R"), (),
-                       ("ri", "rj", "ox", "oy", "oz")))
+            passes.append([(rotation_expression(law, gate), ("F", "N", "Q"), ("F",),
+                            ("ri", "rj"))])
+        passes.append([(force_expression(law, gate), ("i", "j", "F", "R", "N", "Q") + tr,
+                        ("F", "R") + tr, ("ox", "oy", "oz", "kh", "at", "ms") + coh)])
+        if rt:
+            passes += [rt["carry"], rt["moment"]]
+        passes.append([(apply_expression(gate, moment=law.rolls),
+                        ("i", "j", "Omi", "Omj", "F", "R") + (("M",) if law.rolls else ()), (),
+                        ("ri", "rj", "ox", "oy", "oz"))])
         return passes
 
     def _system(self, dyn: Dynamics, gate: int):
@@ -478,7 +505,7 @@ class OpenMMBackend(Backend):
             system.addParticle(float(st.mass[k]) if free[k] else 0.0)
         for k in range(n):
             system.addParticle(float(st.inertia[k]) if free[k] else 0.0)
-        for _ in range(n + len(self.ROLES) * npair + self._n_wall_helpers):
+        for _ in range(n + len(self._roles()) * npair + self._n_wall_helpers):
             system.addParticle(1.0)
 
         return system
@@ -493,7 +520,8 @@ class OpenMMBackend(Backend):
                        "ox": off[:, 0], "oy": off[:, 1], "oz": off[:, 2],
                        "cf": c.cap_force, "ca": c.cap_a, "cd": c.cap_rupture}
         globals_ = {"lx": 1.0, "ly": 1.0, "lz": 1.0, "mu": float(st.friction),
-                    "zeta": float(st.damping_ratio), "gdt": float(st.dt)}
+                    "zeta": float(st.damping_ratio), "gdt": float(st.dt),
+                    **openmm_rolling.global_values(st.contact_model())}
         fu = openmm.CustomCompoundBondForce(2, umax_expression(gate))
         for name in ("lx", "ly", "lz"):
             fu.addGlobalParameter(name, 1.0)
@@ -504,7 +532,8 @@ class OpenMMBackend(Backend):
         fu.setForceGroup(1)
         system.addForce(fu)
         self._umax_force = fu
-        for group, (expr, broles, _written, params) in enumerate(passes, start=1):
+        bonds = [(g, b) for g, group in enumerate(passes, start=1) for b in group]
+        for group, (expr, broles, _written, params) in bonds:
             f = openmm.CustomCompoundBondForce(len(broles), expr)
             for name, value in globals_.items():
                 if re.search(rf"\b{name}\b", expr):
@@ -514,7 +543,7 @@ class OpenMMBackend(Backend):
             if npair:
                 parts = np.stack([index[r] for r in broles], axis=1).tolist()
                 vals = np.stack([np.asarray(bond_values[q], float) for q in params],
-                                axis=1).tolist()
+                                axis=1).tolist() if params else [[]] * npair
                 for p, v in zip(parts, vals):
                     f.addBond(p, v)
             f.setForceGroup(group)
@@ -552,7 +581,8 @@ class OpenMMBackend(Backend):
         # helpers (umax bonds) are written with pass 1. The Om positions keep ψ until the
         # next drift: pass 2 reads them, the apply energy is linear in them (its torque
         # does not depend on their value)
-        for g, (_, _, written, _) in enumerate(passes[:-1], start=1):
+        for g, group in enumerate(passes[:-1], start=1):
+            written = tuple(r for b in group for r in b[2])
             roles = written + (("U",) if g == 1 else ())
             w = "+".join(f"delta(role-{ROLE[r]})" for r in roles)
             it.addComputePerDof("x", f"select({w}, f{g}, x)")
@@ -565,13 +595,13 @@ class OpenMMBackend(Backend):
         pi = np.asarray(dyn.pi, np.int64)
         pj = np.asarray(dyn.pj, np.int64)
         npair = len(pi)
-        nh = len(self.ROLES)
+        nh = len(self._roles())
         self.n, self.npair = n, npair
         self.npart = 3 * n + nh * npair
         self.L0 = np.asarray(dyn.lengths, float).copy()
         base = 3 * n + nh * np.arange(npair)
         index = {"i": pi, "j": pj, "Omi": n + pi, "Omj": n + pj, "U": 2 * n + np.arange(n)}
-        index.update({name: base + k for k, name in enumerate(self.ROLES)})
+        index.update({name: base + k for k, name in enumerate(self._roles())})
         self._index = index
         self._n_wall_helpers = openmm_walls.layout(self, n, self.npart)
         self.npart += self._n_wall_helpers
@@ -584,7 +614,7 @@ class OpenMMBackend(Backend):
         role = np.empty(self.npart)
         role[:n] = ROLE["grain"]
         role[n:2 * n] = ROLE["om"]
-        for name in self.ROLES + ("U",):
+        for name in self._roles() + ("U",):
             role[index[name]] = ROLE[name]
         openmm_walls.roles(self, role)
         it.setPerDofVariableByName("role", np.repeat(role[:, None], 3, axis=1))
@@ -635,7 +665,9 @@ class OpenMMBackend(Backend):
             self._build(dyn)
             self._built_for = key
         else:
-            for name, val in (("mu", st.friction), ("zeta", st.damping_ratio)):
+            params = {"mu": st.friction, "zeta": st.damping_ratio,
+                      **openmm_rolling.global_values(st.contact_model())}
+            for name, val in params.items():
                 try:
                     self.context.setParameter(name, float(val))
                 except Exception:  # noqa: BLE001 - a parameter no pass of this variant uses
@@ -664,6 +696,8 @@ class OpenMMBackend(Backend):
                                 / np.asarray(st.inertia, float)[:, None], w)
         pos[self._index["F"]] = np.asarray(dyn.fc, float).reshape(-1, 3)
         pos[self._index["R"]] = np.asarray(dyn.rb, float).reshape(-1, 3)
+        if self.law.rolls:
+            self._push_rolling(dyn, pos)
         openmm_walls.push(self, dyn, pos)
         build_lengths = np.asarray(dyn.build_lengths, float)
         xb = self._xb_of(dyn)
@@ -688,6 +722,24 @@ class OpenMMBackend(Backend):
         self._time = float(dyn.time)
         self._step = int(dyn.step)
         self._dyn = dyn
+
+    def _push_rolling(self, dyn: Dynamics, pos) -> None:
+        """The rolling displacement (W helpers) and twist angle (T, first coordinate) of
+        the pairs from ``dyn.extras`` (zero where absent); M and the rest of T are scratch."""
+        P = self.npair
+        ur = dyn.extras.get(ROLLING_KEY)
+        tw = dyn.extras.get(TWIST_KEY)
+        pos[self._index["W"]] = 0.0 if ur is None else np.asarray(ur, float).reshape(P, 3)
+        pos[self._index["T"]] = 0.0
+        if tw is not None:
+            pos[self._index["T"], 0] = np.asarray(tw, float).reshape(P)
+
+    def _pull_rolling(self, pos) -> dict:
+        """The extras of a pulled state: the history of the W and T helpers."""
+        if not self.law.rolls:
+            return {}
+        return {ROLLING_KEY: np.array(pos[self._index["W"]]).reshape(-1, 3),
+                TWIST_KEY: np.array(pos[self._index["T"], 0]).reshape(-1)}
 
     def set_wall_velocities(self, velocity) -> None:
         """The walls' velocities for the next chunks: integrator globals, no new push."""
@@ -812,4 +864,4 @@ class OpenMMBackend(Backend):
             build_x=np.array(d.build_x), build_lengths=np.array(d.build_lengths),
             time=self._time, step=self._step,
             mid_step=False,
-            extras=dict(d.extras), **openmm_walls.pull(self, pos))
+            extras={**d.extras, **self._pull_rolling(pos)}, **openmm_walls.pull(self, pos))
