@@ -45,7 +45,7 @@ step() {
   local t0=$EPOCHREALTIME rc=0
   # a subshell outside any || list, so that set -e holds in the step's functions
   set +e
-  ( "$@" ) >"$LOGS/$name.log" 2>&1
+  ( set -e; "$@" ) >"$LOGS/$name.log" 2>&1
   rc=$?
   set -e
   local dt
