@@ -1,11 +1,13 @@
 """Release readiness: the one version (package, `gran --version`, pyproject, CITATION.cff,
-CHANGELOG) and the benchmark's states found without the repository's data/ (an installed
-wheel), from any directory."""
+CHANGELOG), the benchmark's states found without the repository's data/ (an installed
+wheel), from any directory, and the built wheel itself in a fresh venv (bench/wheel_check.sh,
+slow)."""
 from __future__ import annotations
 
 import json
 import os
 import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -79,3 +81,31 @@ def test_bench_refuses_bad_rounds_before_loading(tmp_path, monkeypatch):
     monkeypatch.setattr(bench, "_load_states", lambda *a: pytest.fail("states loaded"))
     with pytest.raises(SystemExit):
         bench.main(["--rounds", "0", "--json", str(tmp_path / "b.json")])
+
+
+WHEEL_CHECK = ROOT / "bench" / "wheel_check.sh"
+
+
+def test_wheel_check_script_parses():
+    if shutil.which("bash") is None:
+        pytest.skip("no bash")
+    out = subprocess.run(["bash", "-n", str(WHEEL_CHECK)], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+
+
+@pytest.mark.slow
+def test_built_wheel_runs_in_a_fresh_venv(tmp_path):
+    """Issue 25's Done-when: the wheel, installed in a fresh venv outside the repository, runs
+    `gran example` and `python -m openmm_gran.bench --sizes 500` (minutes: the build, the
+    venv and the Numba compilation of the fresh install; bench/wheel_check.sh)."""
+    if shutil.which("bash") is None:
+        pytest.skip("no bash")
+    env = dict(os.environ, PYTHON=sys.executable, TMPDIR=str(tmp_path))
+    env.pop("PYTHONPATH", None)
+    out = subprocess.run(["bash", str(WHEEL_CHECK)], capture_output=True, text=True,
+                         cwd=tmp_path, env=env, timeout=1800)
+    assert out.returncode == 0, out.stdout[-4000:] + out.stderr[-4000:]
+    assert "wheel_check: passed" in out.stdout
+    for name in ("build", "install", "imports", "version", "example", "bench"):
+        assert f"wheel_check: {name} ok" in out.stdout
+    assert not list(tmp_path.glob("gran-wheel-check.*")), "temporaries left"
