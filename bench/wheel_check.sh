@@ -43,7 +43,8 @@ TIMES=()
 step() {
   local name=$1; shift
   local t0=$EPOCHREALTIME rc=0
-  # a subshell outside any || list, so that set -e holds in the step's functions
+  # set -e again inside the subshell (set +e around it only to catch its status), so that a
+  # failing command fails its step
   set +e
   ( set -e; "$@" ) >"$LOGS/$name.log" 2>&1
   rc=$?
