@@ -17,6 +17,7 @@ Used to check the acceptance numbers of the assembly recipes (e.g. state L: Φ =
 0.005, z* ≈ 4.7 at 10 kPa, [Roux-review] Sect. 3.1) by a route that shares nothing with the
 engine's neighbour search and measures.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -32,11 +33,11 @@ def contacts(x, radius, lengths, block=256):
     n = len(x)
     out_i, out_j = [], []
     for a in range(0, n, block):
-        xa = x[a:a + block]
+        xa = x[a : a + block]
         d = x[None, :, :] - xa[:, None, :]
         d -= lengths * np.round(d / lengths)
         dist = np.sqrt(np.sum(d * d, axis=-1))
-        over = radius[a:a + block, None] + radius[None, :] - dist
+        over = radius[a : a + block, None] + radius[None, :] - dist
         ii, jj = np.nonzero(over > 0)
         ii = ii + a
         keep = jj > ii
@@ -60,8 +61,11 @@ def backbone(n, i, j, min_contacts):
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("state")
-    p.add_argument("--frictionless", action="store_true",
-                   help="rattler rule of frictionless grains (< 4 contacts; < 3 for disks)")
+    p.add_argument(
+        "--frictionless",
+        action="store_true",
+        help="rattler rule of frictionless grains (< 4 contacts; < 3 for disks)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     a = p.parse_args(argv)
     with h5py.File(a.state, "r") as f:
@@ -78,15 +82,23 @@ def main(argv=None) -> int:
     i, j = contacts(x, radius, lengths)
     alive, active = backbone(n, i, j, dim + 1 if a.frictionless else 2)
     x0 = 1.0 - alive.mean()
-    grains = np.pi * radius ** 2 if dim == 2 else 4 / 3 * np.pi * radius ** 3
-    out = dict(n=int(n), dimension=dim, phi=float(np.sum(grains) / np.prod(lengths)),
-               z=float(2 * len(i) / n), x0=float(x0),
-               z_star=float(2 * active.sum() / alive.sum()) if alive.any() else 0.0)
+    grains = np.pi * radius**2 if dim == 2 else 4 / 3 * np.pi * radius**3
+    out = dict(
+        n=int(n),
+        dimension=dim,
+        phi=float(np.sum(grains) / np.prod(lengths)),
+        z=float(2 * len(i) / n),
+        x0=float(x0),
+        z_star=float(2 * active.sum() / alive.sum()) if alive.any() else 0.0,
+    )
     if a.json:
         print(json.dumps(out))
     else:
-        print("  ".join(f"{k}={v:.4f}" if isinstance(v, float) else f"{k}={v}"
-                        for k, v in out.items()))
+        print(
+            "  ".join(
+                f"{k}={v:.4f}" if isinstance(v, float) else f"{k}={v}" for k, v in out.items()
+            )
+        )
     return 0
 
 

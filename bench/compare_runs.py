@@ -7,6 +7,7 @@ there is any.
 
     python bench/compare_runs.py BEFORE AFTER
 """
+
 from __future__ import annotations
 
 import json
@@ -17,9 +18,27 @@ import h5py
 import numpy as np
 
 #: attributes and JSON keys that record the machine or the clock, not the physics
-VOLATILE = {"written", "run_id", "source", "input", "created", "wall_time", "wall_s",
-            "elapsed", "elapsed_s", "seconds", "time_s", "setup_s", "solve_s", "hostname",
-            "path", "state", "file", "platform_properties", "resumed_at_step"}
+VOLATILE = {
+    "written",
+    "run_id",
+    "source",
+    "input",
+    "created",
+    "wall_time",
+    "wall_s",
+    "elapsed",
+    "elapsed_s",
+    "seconds",
+    "time_s",
+    "setup_s",
+    "solve_s",
+    "hostname",
+    "path",
+    "state",
+    "file",
+    "platform_properties",
+    "resumed_at_step",
+}
 
 
 def _h5_items(path):
@@ -31,6 +50,7 @@ def _h5_items(path):
                 items[f"{name}@{k}"] = np.asarray(v)
         if isinstance(obj, h5py.Dataset):
             items[name] = obj[()]
+
     with h5py.File(path, "r") as f:
         for k, v in f.attrs.items():
             if k not in VOLATILE:
@@ -50,8 +70,11 @@ def _same(a, b) -> bool:
 
 def _json_strip(v):
     if isinstance(v, dict):
-        return {k: _json_strip(x) for k, x in v.items()
-                if k not in VOLATILE and not k.endswith("seconds")}
+        return {
+            k: _json_strip(x)
+            for k, x in v.items()
+            if k not in VOLATILE and not k.endswith("seconds")
+        }
     if isinstance(v, list):
         return [_json_strip(x) for x in v]
     return v

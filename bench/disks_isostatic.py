@@ -9,6 +9,7 @@ brute-force overlaps, iterative removal of disks with fewer than 3 contacts).
 Not an assembly protocol (protocols.assemble --dimension 2 is that); a check that the 2D
 engine reaches the isostatic state of frictionless disks.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -38,7 +39,7 @@ def independent_z_star(path):
             break
         alive &= ~new
     k = alive[i] & alive[j]
-    return 2 * k.sum() / alive.sum(), 1 - alive.mean(), np.pi * np.sum(r ** 2) / np.prod(L)
+    return 2 * k.sum() / alive.sum(), 1 - alive.mean(), np.pi * np.sum(r**2) / np.prod(L)
 
 
 def main(argv=None):
@@ -54,21 +55,31 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--out", default="disks_isostatic.h5")
     a = ap.parse_args(argv)
-    kn = 1e5                                   # N/m; only kappa matters
+    kn = 1e5  # N/m; only kappa matters
     p = kn / a.kappa
-    gas = granular_gas_2d(a.grains, ContactModel.linear(kn, friction=0.0, damping_ratio=0.5),
-                          0.45, diameter=2e-3, polydispersity=0.3, seed=a.seed)
+    gas = granular_gas_2d(
+        a.grains,
+        ContactModel.linear(kn, friction=0.0, damping_ratio=0.5),
+        0.45,
+        diameter=2e-3,
+        polydispersity=0.3,
+        seed=a.seed,
+    )
     sim = Simulation(gas, platform="Numba")
     t0 = time.time()
-    for stage, (ftol, ktol, inertial) in enumerate([(1e-2, 1e-5, 1e-2), (1e-3, 1e-7, 1e-3),
-                                                    (1e-4, 1e-9, 1e-4)]):
+    for stage, (ftol, ktol, inertial) in enumerate(
+        [(1e-2, 1e-5, 1e-2), (1e-3, 1e-7, 1e-3), (1e-4, 1e-9, 1e-4)]
+    ):
         sim.set_loading(Loading.isotropic(p, inertial, dimension=2), keep_integral=True)
-        rep = sim.equilibrate(3_000_000, stress_tol=1e-3, force_tol=ftol, kinetic_tol=ktol,
-                              check_every=5000)
-        print(f"stage {stage}: equilibrated {rep.ok} at step {sim.step_count}, "
-              f"{time.time() - t0:.0f} s, P/P* = {sim.pressure() / p:.6f}, "
-              f"force ratio {rep.max_force_ratio:.2g}, kinetic ratio {rep.kinetic_ratio:.2g}",
-              flush=True)
+        rep = sim.equilibrate(
+            3_000_000, stress_tol=1e-3, force_tol=ftol, kinetic_tol=ktol, check_every=5000
+        )
+        print(
+            f"stage {stage}: equilibrated {rep.ok} at step {sim.step_count}, "
+            f"{time.time() - t0:.0f} s, P/P* = {sim.pressure() / p:.6f}, "
+            f"force ratio {rep.max_force_ratio:.2g}, kinetic ratio {rep.kinetic_ratio:.2g}",
+            flush=True,
+        )
     save_state(sim.state(), a.out, overwrite=True)
     zs, x0, phi = independent_z_star(a.out)
     print(f"{a.out}: z* = {zs:.4f} (isostatic: 4), x0 = {x0:.3f}, Phi = {phi:.4f}")

@@ -7,6 +7,7 @@ DIR (a folder or a file) defaults to openmm_gran probes protocols bench. Prints 
 function over the limit, "path:line qualified.name lines", longest first, then the count; --json
 prints the list as JSON. tests/test_layout.py::test_no_long_functions holds the allow-list.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -36,6 +37,7 @@ def function_lengths(path: Path, root: Path = ROOT):
                 walk(child, prefix + child.name + ".")
             else:
                 walk(child, prefix)
+
     walk(tree, "")
     return out
 
@@ -51,16 +53,20 @@ def long_functions(dirs=DIRS, limit: int = LIMIT, root: Path = ROOT) -> list:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python bench/function_lengths.py",
-                                description="Functions over a number of lines.")
+    p = argparse.ArgumentParser(
+        prog="python bench/function_lengths.py", description="Functions over a number of lines."
+    )
     p.add_argument("dirs", nargs="*", default=list(DIRS), metavar="DIR")
     p.add_argument("--limit", type=int, default=LIMIT, help="lines (default %(default)s)")
     p.add_argument("--json", action="store_true", help="print the list as JSON")
     args = p.parse_args(argv)
     found = long_functions(args.dirs, args.limit)
     if args.json:
-        print(json.dumps([dict(path=f[0], function=f[1], line=f[2], lines=f[3])
-                          for f in found], indent=1))
+        print(
+            json.dumps(
+                [dict(path=f[0], function=f[1], line=f[2], lines=f[3]) for f in found], indent=1
+            )
+        )
     else:
         for rel, name, line, n in found:
             print(f"{rel}:{line} {name} {n}")

@@ -25,6 +25,7 @@ wet stages cannot make L looser; the dry μ = 0.3 packing's own stability sets �
 This is a measurement script: it reaches into the Numba backend's private arrays
 (``_inertia``), which are not an interface.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -51,22 +52,31 @@ def blocked_rotations(sim) -> None:
     def push_blocked(dyn):
         dyn.w[:] = 0.0
         push(dyn)
-        b._inertia[:] = np.inf      # hi = dt/(2 I) = 0 in the step: w stays 0
+        b._inertia[:] = np.inf  # hi = dt/(2 I) = 0 in the step: w stays 0
+
     b.push = push_blocked
     b.push(b.pull())
     equilibrium = sim.equilibrium
 
     def without_torque(stress_tol=1e-3, force_tol=1e-3, kinetic_tol=1e-6):
         r = equilibrium(stress_tol, force_tol, kinetic_tol)
-        ok = (r.stress_error <= stress_tol and r.max_force_ratio <= force_tol
-              and r.kinetic_ratio <= kinetic_tol)
+        ok = (
+            r.stress_error <= stress_tol
+            and r.max_force_ratio <= force_tol
+            and r.kinetic_ratio <= kinetic_tol
+        )
         return dataclasses.replace(r, ok=bool(ok))
+
     sim.equilibrium = without_torque
 
 
 def check(path) -> dict:
-    out = subprocess.run([sys.executable, str(HERE / "check_state.py"), str(path), "--json"],
-                         check=True, capture_output=True, text=True).stdout
+    out = subprocess.run(
+        [sys.executable, str(HERE / "check_state.py"), str(path), "--json"],
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout
     return json.loads(out)
 
 
@@ -78,9 +88,12 @@ def main(argv=None) -> int:
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--final-inertial-number", type=float, nargs="*", default=[])
     p.add_argument("--final-damping", type=float, nargs="*", default=[])
-    p.add_argument("--keep-blocked", action="store_true",
-                   help="block the rotations in the recipe's final stage too (the infinite "
-                        "rolling resistance kept in the final state)")
+    p.add_argument(
+        "--keep-blocked",
+        action="store_true",
+        help="block the rotations in the recipe's final stage too (the infinite "
+        "rolling resistance kept in the final state)",
+    )
     a = p.parse_args(argv)
     os.environ.setdefault("OPENMM_GRAN_THREADS", "1")
     from openmm_gran.engine.cell import Loading
@@ -93,7 +106,7 @@ def main(argv=None) -> int:
     seen = {}
 
     def make_sim_blocked(state, platform, loading, dt=None):
-        if state.contact_model.cohesion == "none":    # the final stage
+        if state.contact_model.cohesion == "none":  # the final stage
             save_state(state, pre, overwrite=True)
             seen["pre_phi"] = float(state.solid_fraction)
             seen["dt"] = dt
@@ -107,34 +120,49 @@ def main(argv=None) -> int:
 
     common.make_sim = make_sim_blocked
     try:
-        state, _ = assemble.assemble("L", a.grains, a.pressure, seed=a.seed,
-                                     platform="Numba")
+        state, _ = assemble.assemble("L", a.grains, a.pressure, seed=a.seed, platform="Numba")
     finally:
         common.make_sim = make_sim
     recipe_out = a.out / f"L_blocked_wet_{a.seed}.h5"
     save_state(state, recipe_out, overwrite=True)
-    rows = [dict(variant="recipe final stage" + (", rotations still blocked"
-                                                 if a.keep_blocked else ""),
-                 **check(recipe_out))]
-    variants = [("inertial_number", x) for x in a.final_inertial_number] + \
-               [("damping", z) for z in a.final_damping]
+    rows = [
+        dict(
+            variant="recipe final stage" + (", rotations still blocked" if a.keep_blocked else ""),
+            **check(recipe_out),
+        )
+    ]
+    variants = [("inertial_number", x) for x in a.final_inertial_number] + [
+        ("damping", z) for z in a.final_damping
+    ]
     for kind, value in variants:
         st = load_state(pre)
         zeta = value if kind == "damping" else common.DAMPING
         inertial = value if kind == "inertial_number" else 1e-3
         st = common.with_contact_model(st, common.FRICTION, zeta)
-        sim = common.make_sim(st, "Numba", Loading.isotropic(a.pressure, inertial),
-                              seen["dt"])
+        sim = common.make_sim(st, "Numba", Loading.isotropic(a.pressure, inertial), seen["dt"])
         rep, steps = common.equilibrate(sim, common.Tolerances(), 50_000_000, 500)
         path = a.out / f"final_{kind}_{value:g}_{a.seed}.h5"
         save_state(sim.state(), path, overwrite=True)
-        rows.append(dict(variant=f"final stage, {kind} = {value:g}", equilibrated=rep.ok,
-                         steps=steps, **check(path)))
-    result = dict(seed=a.seed, grains=a.grains, pressure=a.pressure,
-                  phi_before_final=seen["pre_phi"], finals=rows)
+        rows.append(
+            dict(
+                variant=f"final stage, {kind} = {value:g}",
+                equilibrated=rep.ok,
+                steps=steps,
+                **check(path),
+            )
+        )
+    result = dict(
+        seed=a.seed,
+        grains=a.grains,
+        pressure=a.pressure,
+        phi_before_final=seen["pre_phi"],
+        finals=rows,
+    )
     for r in rows:
-        print(f"seed {a.seed}: Φ before final {seen['pre_phi']:.4f}; {r['variant']}: "
-              f"Φ = {r['phi']:.4f}, z* = {r['z_star']:.3f}, x0 = {r['x0']:.3f}")
+        print(
+            f"seed {a.seed}: Φ before final {seen['pre_phi']:.4f}; {r['variant']}: "
+            f"Φ = {r['phi']:.4f}, z* = {r['z_star']:.3f}, x0 = {r['x0']:.3f}"
+        )
     (a.out / f"l_dry_floor_{a.seed}.json").write_text(json.dumps(result, indent=1))
     return 0
 

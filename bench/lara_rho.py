@@ -5,6 +5,7 @@ probe size rho (docs/REPRODUCTIONS.md, "La Ragione 2024": what moves the disagre
 
 It runs protocols.studies.laragione.run_task on the cached stop states of STUDY_DIR (default
 laragione-004) with [strain_probes] rho = RHO and prints the smallest W2 per stop."""
+
 import json
 import sys
 from pathlib import Path
@@ -26,5 +27,10 @@ Path(sys.argv[2]).write_text(json.dumps(json_ready(res), indent=1))
 m = res["measures"]
 print("dem", m["dem_vanishing"], "model", m["model_vanishing"], m["model_direction_deg"])
 for s in m["stops"]:
-    print(round(s["gamma_over_theta0"], 3), s["min_w2"] and round(s["min_w2"], 4),
-          s["min_w2_direction_deg"], s.get("asymmetry_ratio"), s.get("converged"))
+    print(
+        round(s["gamma_over_theta0"], 3),
+        s["min_w2"] and round(s["min_w2"], 4),
+        s["min_w2_direction_deg"],
+        s.get("asymmetry_ratio"),
+        s.get("converged"),
+    )

@@ -25,6 +25,7 @@ and DIR/long_run.pdf (relative energy error and momentum against steps, the miss
 count); prints the summary. An existing DIR/long_run.json is not replaced without
 --overwrite. docs/VALIDATION.md gives the figures of a 1e6-step run.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -65,15 +66,23 @@ def compare_contacts(brute: dict, engine: dict) -> dict:
     spurious = sorted(set(engine) - set(brute))
     common = set(brute) & set(engine)
     dh = max((abs(brute[k] - engine[k]) for k in common), default=0.0)
-    return dict(missed=len(missed), spurious=len(spurious), common=len(common),
-                max_overlap_difference=dh, missed_pairs=missed[:10],
-                spurious_pairs=spurious[:10])
+    return dict(
+        missed=len(missed),
+        spurious=len(spurious),
+        common=len(common),
+        max_overlap_difference=dh,
+        missed_pairs=missed[:10],
+        spurious_pairs=spurious[:10],
+    )
 
 
 def engine_contacts(sim) -> dict:
     c = sim.contacts()
-    return {(int(min(a, b)), int(max(a, b))): float(h)
-            for (a, b), h in zip(c.pairs.tolist(), c.overlap.tolist()) if h > 0}
+    return {
+        (int(min(a, b)), int(max(a, b))): float(h)
+        for (a, b), h in zip(c.pairs.tolist(), c.overlap.tolist())
+        if h > 0
+    }
 
 
 def prepare(state_path, seed: int, agitation: float):
@@ -103,14 +112,22 @@ def prepare(state_path, seed: int, agitation: float):
     return s
 
 
-def run(state_path=DEFAULT_STATE, steps: int = 1_000_000, seed: int = 0,
-        agitation: float = 0.5, checks: int = 100, records: int = 1000,
-        platform: str = "Numba", skin: float | None = None, progress: bool = False) -> dict:
+def run(
+    state_path=DEFAULT_STATE,
+    steps: int = 1_000_000,
+    seed: int = 0,
+    agitation: float = 0.5,
+    checks: int = 100,
+    records: int = 1000,
+    platform: str = "Numba",
+    skin: float | None = None,
+    progress: bool = False,
+) -> dict:
     from openmm_gran.engine.simulation import Simulation
 
     s = prepare(state_path, seed, agitation)
     sim = Simulation(s, platform=platform, skin=skin)
-    sim.backend.advance(0, [0.0, 0.0, 0.0])   # compile the kernel before the clock starts
+    sim.backend.advance(0, [0.0, 0.0, 0.0])  # compile the kernel before the clock starts
     m = sim.static.mass[:, None]
 
     def energy():
@@ -125,8 +142,14 @@ def run(state_path=DEFAULT_STATE, steps: int = 1_000_000, seed: int = 0,
     rng = np.random.default_rng(seed + 1)
     check_steps = set(rng.integers(1, steps + 1, size=min(checks, steps)).tolist())
     stops = sorted(set(range(record_every, steps + 1, record_every)) | check_steps | {steps})
-    series = dict(step=[0], relative_energy_error=[0.0], momentum=[0.0], contacts=[],
-                  kinetic_fraction=[sim.kinetic_energy() / e0], dissipated=[0.0])
+    series = dict(
+        step=[0],
+        relative_energy_error=[0.0],
+        momentum=[0.0],
+        contacts=[],
+        kinetic_fraction=[sim.kinetic_energy() / e0],
+        dissipated=[0.0],
+    )
     series["contacts"].append(len(sim.contacts()))
     check_rows = []
     t0 = time.perf_counter()
@@ -134,6 +157,7 @@ def run(state_path=DEFAULT_STATE, steps: int = 1_000_000, seed: int = 0,
     bar = None
     if progress:
         from openmm_gran.reporters import progress_bar
+
         bar = progress_bar(steps, desc="long run", mininterval=1.0)
     for stop in stops:
         sim.run(stop - done)
@@ -142,8 +166,9 @@ def run(state_path=DEFAULT_STATE, steps: int = 1_000_000, seed: int = 0,
         done = stop
         if stop in check_steps:
             d = sim.backend.pull()
-            row = compare_contacts(brute_force_contacts(d.x, sim.static.radius, d.lengths),
-                                   engine_contacts(sim))
+            row = compare_contacts(
+                brute_force_contacts(d.x, sim.static.radius, d.lengths), engine_contacts(sim)
+            )
             row["step"] = stop
             check_rows.append(row)
         if stop % record_every == 0 or stop == steps:
@@ -152,18 +177,31 @@ def run(state_path=DEFAULT_STATE, steps: int = 1_000_000, seed: int = 0,
             series["momentum"].append(float(np.linalg.norm(momentum())) / p_scale)
             series["contacts"].append(len(sim.contacts()))
             series["kinetic_fraction"].append(sim.kinetic_energy() / e0)
-            series["dissipated"].append(sim.dissipated_energy / e0
-                                        if sim.backend.tracks_energy else float("nan"))
+            series["dissipated"].append(
+                sim.dissipated_energy / e0 if sim.backend.tracks_energy else float("nan")
+            )
     wall = time.perf_counter() - t0
     if bar is not None:
         bar.close()
     summary = _summary(series, check_rows, steps, s, sim, e0, wall)
-    return dict(summary=summary, series=series, checks=check_rows,
-                parameters=dict(state=_shown(state_path), steps=steps, seed=seed,
-                                agitation=agitation, checks=checks, records=records,
-                                platform=platform, skin=sim.static.skin, threads=os.environ.get(
-                                    "OPENMM_GRAN_THREADS", "1"),
-                                machine=_platform.machine(), python=_platform.python_version()))
+    return dict(
+        summary=summary,
+        series=series,
+        checks=check_rows,
+        parameters=dict(
+            state=_shown(state_path),
+            steps=steps,
+            seed=seed,
+            agitation=agitation,
+            checks=checks,
+            records=records,
+            platform=platform,
+            skin=sim.static.skin,
+            threads=os.environ.get("OPENMM_GRAN_THREADS", "1"),
+            machine=_platform.machine(),
+            python=_platform.python_version(),
+        ),
+    )
 
 
 def _summary(series: dict, check_rows: list, steps: int, s, sim, e0: float, wall: float) -> dict:
@@ -172,25 +210,37 @@ def _summary(series: dict, check_rows: list, steps: int, s, sim, e0: float, wall
     st = np.array(series["step"], float)
     half = len(err) // 2
     summary = dict(
-        steps=steps, grains=int(s.n), dt=sim.dt, simulated_time=steps * sim.dt,
-        initial_energy=e0, initial_kinetic_fraction=series["kinetic_fraction"][0],
+        steps=steps,
+        grains=int(s.n),
+        dt=sim.dt,
+        simulated_time=steps * sim.dt,
+        initial_energy=e0,
+        initial_kinetic_fraction=series["kinetic_fraction"][0],
         max_abs_relative_energy_error=float(np.max(np.abs(err))),
         final_relative_energy_error=float(err[-1]),
         # drift: the mean error of the second half minus that of the first half
         energy_drift_between_halves=float(np.mean(err[half:]) - np.mean(err[1:half]))
-        if half > 1 else float("nan"),
+        if half > 1
+        else float("nan"),
         energy_error_slope_per_million_steps=float(np.polyfit(st, err, 1)[0] * 1e6)
-        if len(st) > 2 else float("nan"),
+        if len(st) > 2
+        else float("nan"),
         max_relative_momentum=float(np.max(series["momentum"])),
         final_dissipated_fraction=float(series["dissipated"][-1]),
-        checks=len(check_rows), missed_contacts=int(sum(r["missed"] for r in check_rows)),
+        checks=len(check_rows),
+        missed_contacts=int(sum(r["missed"] for r in check_rows)),
         spurious_contacts=int(sum(r["spurious"] for r in check_rows)),
         contacts_checked=int(sum(r["common"] for r in check_rows)),
-        max_overlap_difference=float(max((r["max_overlap_difference"] for r in check_rows),
-                                         default=0.0)),
-        contacts_min=int(min(series["contacts"])), contacts_max=int(max(series["contacts"])),
-        rebuilds=int(sim.rebuilds), wall_seconds=wall, steps_per_second=steps / wall,
-        platform=sim.platform)
+        max_overlap_difference=float(
+            max((r["max_overlap_difference"] for r in check_rows), default=0.0)
+        ),
+        contacts_min=int(min(series["contacts"])),
+        contacts_max=int(max(series["contacts"])),
+        rebuilds=int(sim.rebuilds),
+        wall_seconds=wall,
+        steps_per_second=steps / wall,
+        platform=sim.platform,
+    )
     return summary
 
 
@@ -205,6 +255,7 @@ def _shown(path) -> str:
 
 def figure(result: dict, out_dir: Path) -> list[Path]:
     import matplotlib
+
     matplotlib.use("Agg")
     from matplotlib import pyplot as plt
 
@@ -214,10 +265,13 @@ def figure(result: dict, out_dir: Path) -> list[Path]:
     a.plot(steps, sr["relative_energy_error"], lw=0.8)
     a.axhline(0, color="0.6", lw=0.5)
     a.set_ylabel("relative energy error (E - E0)/E0 (-)")
-    a.set_title(f"{sm['grains']} frictionless elastic spheres, fixed cell, dt = "
-                f"{sm['dt']:.3g} s, {sm['rebuilds']} list rebuilds\nmissed contacts: "
-                f"{sm['missed_contacts']} in {sm['checks']} brute-force checks "
-                f"({sm['contacts_checked']} contacts)", fontsize=9)
+    a.set_title(
+        f"{sm['grains']} frictionless elastic spheres, fixed cell, dt = "
+        f"{sm['dt']:.3g} s, {sm['rebuilds']} list rebuilds\nmissed contacts: "
+        f"{sm['missed_contacts']} in {sm['checks']} brute-force checks "
+        f"({sm['contacts_checked']} contacts)",
+        fontsize=9,
+    )
     b.plot(steps, sr["momentum"], lw=0.8, color="C1")
     b.set_ylabel("|Σ m v| / Σ m|v0| (-)")
     b.set_xlabel("steps")
@@ -230,26 +284,49 @@ def figure(result: dict, out_dir: Path) -> list[Path]:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python bench/long_run.py",
-                                 description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(
+        prog="python bench/long_run.py", description=__doc__.split("\n")[0]
+    )
     ap.add_argument("--steps", type=int, default=1_000_000, help="number of steps")
     ap.add_argument("--out", required=True, help="output folder (created if missing)")
-    ap.add_argument("--state", default=str(DEFAULT_STATE),
-                    help="3D state file (default: the repository's data/dense_500.h5)")
+    ap.add_argument(
+        "--state",
+        default=str(DEFAULT_STATE),
+        help="3D state file (default: the repository's data/dense_500.h5)",
+    )
     ap.add_argument("--seed", type=int, default=0, help="seed of the velocities and checks")
-    ap.add_argument("--agitation", type=float, default=0.5,
-                    help="initial kinetic energy / elastic energy of the contacts (-)")
-    ap.add_argument("--checks", type=int, default=100,
-                    help="number of brute-force contact checks at random steps")
-    ap.add_argument("--records", type=int, default=1000,
-                    help="number of points of the energy and momentum series")
+    ap.add_argument(
+        "--agitation",
+        type=float,
+        default=0.5,
+        help="initial kinetic energy / elastic energy of the contacts (-)",
+    )
+    ap.add_argument(
+        "--checks",
+        type=int,
+        default=100,
+        help="number of brute-force contact checks at random steps",
+    )
+    ap.add_argument(
+        "--records",
+        type=int,
+        default=1000,
+        help="number of points of the energy and momentum series",
+    )
     ap.add_argument("--platform", default="Numba", help="engine platform (default Numba)")
-    ap.add_argument("--skin", type=float, default=None,
-                    help="neighbour-list skin (m; default: the engine's, 0.1 mean diameter)")
+    ap.add_argument(
+        "--skin",
+        type=float,
+        default=None,
+        help="neighbour-list skin (m; default: the engine's, 0.1 mean diameter)",
+    )
     ap.add_argument("--overwrite", action="store_true", help="replace existing outputs")
     ap.add_argument("--progress", action="store_true", help="show a progress bar")
-    ap.add_argument("--replot", action="store_true",
-                    help="only redraw the figures of DIR/long_run.json (with --overwrite)")
+    ap.add_argument(
+        "--replot",
+        action="store_true",
+        help="only redraw the figures of DIR/long_run.json (with --overwrite)",
+    )
     a = ap.parse_args(argv)
     err = None
     if a.steps < 1:
@@ -282,24 +359,36 @@ def main(argv=None) -> int:
         return 2
     out.mkdir(parents=True, exist_ok=True)
     try:
-        res = run(a.state, a.steps, a.seed, a.agitation, a.checks, a.records, a.platform,
-                  skin=a.skin, progress=a.progress)
+        res = run(
+            a.state,
+            a.steps,
+            a.seed,
+            a.agitation,
+            a.checks,
+            a.records,
+            a.platform,
+            skin=a.skin,
+            progress=a.progress,
+        )
     except (ValueError, OSError) as exc:
         print(f"long_run: error: {exc}", file=sys.stderr)
         return 2
     res["command"] = "python bench/long_run.py " + " ".join(
-        argv if argv is not None else sys.argv[1:])
+        argv if argv is not None else sys.argv[1:]
+    )
     (out / "long_run.json").write_text(json.dumps(res, indent=1))
     figure(res, out)
     sm = res["summary"]
-    print(f"{sm['steps']} steps of {sm['grains']} grains ({sm['platform']}, "
-          f"{sm['steps_per_second']:.0f} steps/s, {sm['rebuilds']} list rebuilds): "
-          f"max |dE/E0| = {sm['max_abs_relative_energy_error']:.3g}, final dE/E0 = "
-          f"{sm['final_relative_energy_error']:.3g}, drift between halves = "
-          f"{sm['energy_drift_between_halves']:.3g}; max |P|/P0 = "
-          f"{sm['max_relative_momentum']:.3g}; contacts: {sm['missed_contacts']} missed, "
-          f"{sm['spurious_contacts']} spurious in {sm['checks']} checks "
-          f"({sm['contacts_checked']} contacts compared)")
+    print(
+        f"{sm['steps']} steps of {sm['grains']} grains ({sm['platform']}, "
+        f"{sm['steps_per_second']:.0f} steps/s, {sm['rebuilds']} list rebuilds): "
+        f"max |dE/E0| = {sm['max_abs_relative_energy_error']:.3g}, final dE/E0 = "
+        f"{sm['final_relative_energy_error']:.3g}, drift between halves = "
+        f"{sm['energy_drift_between_halves']:.3g}; max |P|/P0 = "
+        f"{sm['max_relative_momentum']:.3g}; contacts: {sm['missed_contacts']} missed, "
+        f"{sm['spurious_contacts']} spurious in {sm['checks']} checks "
+        f"({sm['contacts_checked']} contacts compared)"
+    )
     return 0
 
 

@@ -10,6 +10,7 @@ times of the process (least of the repeats); Threads=1 on the CPU platform (its
 bonded custom forces and CustomIntegrator run on the Reference kernels, one thread). The load
 average is printed: on a shared machine compare only figures taken in one run.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -62,12 +63,20 @@ def profile(n: int, platform: str, steps: int, repeat: int) -> dict:
     for g in groups:
         per_group[g] = best(lambda g=g: ctx.getState(getForces=True, groups={g}), repeat) - empty
     step = best(lambda: it.step(steps), repeat) / steps
-    out = {"grains": n, "pairs": be.npair, "particles": system.getNumParticles(),
-           "forces": system.getNumForces(), "setup_s": setup, "context_s": build,
-           "context_cpu_s": build_cpu,
-           "step_s": step, "steps_per_s": 1.0 / step,
-           "group_s": per_group, "integrator_s": step - sum(per_group.values()),
-           "loadavg": os.getloadavg()}
+    out = {
+        "grains": n,
+        "pairs": be.npair,
+        "particles": system.getNumParticles(),
+        "forces": system.getNumForces(),
+        "setup_s": setup,
+        "context_s": build,
+        "context_cpu_s": build_cpu,
+        "step_s": step,
+        "steps_per_s": 1.0 / step,
+        "group_s": per_group,
+        "integrator_s": step - sum(per_group.values()),
+        "loadavg": os.getloadavg(),
+    }
     return out
 
 

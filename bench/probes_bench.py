@@ -24,6 +24,7 @@ the child, less sensitive to the load than the wall time) and the load average w
 ended; the summary gives per case the medians, the ratios A/B and the largest relative
 difference of the results (eigenvalues, moduli, stress-probe strain) between A and B.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -34,13 +35,20 @@ import sys
 import time
 from pathlib import Path
 
-DENSE = os.environ.get("PROBES_BENCH_STATE",
-                       str(Path(__file__).resolve().parents[1] / "data" / "dense_500.h5"))
+DENSE = os.environ.get(
+    "PROBES_BENCH_STATE", str(Path(__file__).resolve().parents[1] / "data" / "dense_500.h5")
+)
 TILES = {500: (1, 1, 1), 4000: (2, 2, 2), 32000: (4, 4, 4), 100000: (5, 5, 8)}
 # s (issue 13; issue 23: modes 1 s / 3 s / 60 s, stress-probe set-up 2 s, moduli 1e5 20 s)
-TARGETS = {"moduli_4000": 2.0, "moduli_100000": 20.0, "modes_500": 1.0, "modes_4000": 3.0,
-           "modes_100000": 60.0, "stress_4000": 2.0}
-RSS_TARGETS = {"moduli_100000": 1536.0}     # MiB (ru_maxrss / 1024; issue 13: 1.5 GB)
+TARGETS = {
+    "moduli_4000": 2.0,
+    "moduli_100000": 20.0,
+    "modes_500": 1.0,
+    "modes_4000": 3.0,
+    "modes_100000": 60.0,
+    "stress_4000": 2.0,
+}
+RSS_TARGETS = {"moduli_100000": 1536.0}  # MiB (ru_maxrss / 1024; issue 13: 1.5 GB)
 
 
 def _state(n):
@@ -69,8 +77,12 @@ def run_case(name: str) -> dict:
         from probes.moduli import compute_moduli
 
         m = compute_moduli(net)
-        out.update(bulk_modulus=m["bulk_modulus"], shear_modulus=m["shear_modulus"],
-                   solver=m["solver"], relative_residual=m["solver"]["relative_residual"])
+        out.update(
+            bulk_modulus=m["bulk_modulus"],
+            shear_modulus=m["shear_modulus"],
+            solver=m["solver"],
+            relative_residual=m["solver"]["relative_residual"],
+        )
     elif kind == "stress":
         from probes.stress_probes import StressProbe
 
@@ -81,27 +93,35 @@ def run_case(name: str) -> dict:
         out["factorization"] = sp_.lu.lu.backend
         out["factor_entries"] = sp_.lu.lu.factor_entries
         d = np.zeros(sp_.n_strain)
-        d[:net.dimension] = -1.0
-        d[net.dimension - 1] = 2.0 * (net.dimension - 1)        # a deviatoric increment
+        d[: net.dimension] = -1.0
+        d[net.dimension - 1] = 2.0 * (net.dimension - 1)  # a deviatoric increment
         t1 = time.perf_counter()
         r = sp_.solve(d * 1e3)
         out["solve_seconds"] = time.perf_counter() - t1
-        out.update(strain=r["strain"], compliance_diagonal=np.diag(sp_.ME).tolist(),
-                   relative_residual=r["relative_residual"])
+        out.update(
+            strain=r["strain"],
+            compliance_diagonal=np.diag(sp_.ME).tolist(),
+            relative_residual=r["relative_residual"],
+        )
         # the set-up is what the target is about (issue 23)
         out["target_basis"] = "setup_seconds"
     else:
         from probes.modes import lowest_modes
 
         r = lowest_modes(net, count=20, **(dict(factor_max=0) if kind == "modes-amg" else {}))
-        out.update(eigenvalues=r["eigenvalues"], method=r["method"],
-                   relative_residual=r["max_relative_residual"], solver=r.get("solver"))
+        out.update(
+            eigenvalues=r["eigenvalues"],
+            method=r["method"],
+            relative_residual=r["max_relative_residual"],
+            solver=r.get("solver"),
+        )
     out["network_seconds"] = t_net
     out["seconds"] = time.perf_counter() - t0
     out["cpu_seconds"] = time.process_time() - c0
     out["target_seconds"] = TARGETS.get(name)
-    out["within_target"] = bool(out[out.get("target_basis", "seconds")]
-                                <= TARGETS.get(name, np.inf))
+    out["within_target"] = bool(
+        out[out.get("target_basis", "seconds")] <= TARGETS.get(name, np.inf)
+    )
     out["max_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     if name in RSS_TARGETS:
         out["target_max_rss_mb"] = RSS_TARGETS[name]
@@ -112,10 +132,16 @@ def run_case(name: str) -> dict:
 def _child(name: str, code: str, env: dict) -> dict:
     """One case in a fresh process importing the probes of the tree ``code``."""
     t = time.perf_counter()
-    env = dict(env, PYTHONPATH=os.pathsep.join([code] + ([env["PYTHONPATH"]]
-                                                         if env.get("PYTHONPATH") else [])))
-    p = subprocess.run([sys.executable, __file__, "--case", name, "--code", code],
-                       capture_output=True, text=True, env=env)
+    env = dict(
+        env,
+        PYTHONPATH=os.pathsep.join([code] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else [])),
+    )
+    p = subprocess.run(
+        [sys.executable, __file__, "--case", name, "--code", code],
+        capture_output=True,
+        text=True,
+        env=env,
+    )
     if p.returncode != 0:
         r = dict(case=name, error=p.stderr.strip().splitlines()[-1:])
     else:
@@ -127,8 +153,12 @@ def _child(name: str, code: str, env: dict) -> dict:
 
 
 #: the results compared between A and B, per case kind
-_RESULT_KEYS = {"modes": ["eigenvalues"], "modes-amg": ["eigenvalues"],
-                "moduli": ["bulk_modulus", "shear_modulus"], "stress": ["strain"]}
+_RESULT_KEYS = {
+    "modes": ["eigenvalues"],
+    "modes-amg": ["eigenvalues"],
+    "moduli": ["bulk_modulus", "shear_modulus"],
+    "stress": ["strain"],
+}
 
 
 def _max_rel_diff(a: dict, b: dict) -> float | None:
@@ -152,11 +182,14 @@ def _ab_summary(name: str, runs_a: list, runs_b: list) -> dict:
         va = [a[key] for a, _ in ok]
         vb = [b[key] for _, b in ok]
         if ok:
-            out[key] = dict(a_median=float(np.median(va)), b_median=float(np.median(vb)),
-                            ratio_median=float(np.median(np.divide(va, vb))),
-                            a=va, b=vb)
-    out["max_relative_difference"] = max([_max_rel_diff(a, b) or 0.0 for a, b in ok],
-                                         default=None)
+            out[key] = dict(
+                a_median=float(np.median(va)),
+                b_median=float(np.median(vb)),
+                ratio_median=float(np.median(np.divide(va, vb))),
+                a=va,
+                b=vb,
+            )
+    out["max_relative_difference"] = max([_max_rel_diff(a, b) or 0.0 for a, b in ok], default=None)
     out["load_average"] = [r["load_average_after"] for r in runs_a + runs_b]
     out["method_a"] = [a.get("method", a.get("factorization")) for a, _ in ok][:1]
     out["method_b"] = [b.get("method", b.get("factorization")) for _, b in ok][:1]
@@ -171,22 +204,31 @@ def _has_pypardiso() -> bool:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python bench/probes_bench.py")
-    ap.add_argument("--cases", default="modes_500,modes_4000,stress_4000,moduli_4000,"
-                                       "moduli_100000")
+    ap.add_argument("--cases", default="modes_500,modes_4000,stress_4000,moduli_4000,moduli_100000")
     ap.add_argument("--out", default="probes_bench.json")
-    ap.add_argument("--blas-threads", default="1",
-                    help="OPENBLAS_NUM_THREADS of the cases unless already set (default 1: "
-                         "on a shared 2-core machine threaded BLAS on the small dense blocks "
-                         "of LOBPCG is oversubscribed and up to 15x slower)")
-    ap.add_argument("--factor", choices=["default", "scipy"], default="default",
-                    help="factorisation backend of the direct solves (PROBES_FACTOR): "
-                         "default (PARDISO where pypardiso is installed) or scipy")
-    ap.add_argument("--ab", metavar="DIR",
-                    help="another checkout of the code: run each case alternately with this "
-                         "tree (A) and DIR (B), --rounds times")
+    ap.add_argument(
+        "--blas-threads",
+        default="1",
+        help="OPENBLAS_NUM_THREADS of the cases unless already set (default 1: "
+        "on a shared 2-core machine threaded BLAS on the small dense blocks "
+        "of LOBPCG is oversubscribed and up to 15x slower)",
+    )
+    ap.add_argument(
+        "--factor",
+        choices=["default", "scipy"],
+        default="default",
+        help="factorisation backend of the direct solves (PROBES_FACTOR): "
+        "default (PARDISO where pypardiso is installed) or scipy",
+    )
+    ap.add_argument(
+        "--ab",
+        metavar="DIR",
+        help="another checkout of the code: run each case alternately with this "
+        "tree (A) and DIR (B), --rounds times",
+    )
     ap.add_argument("--rounds", type=int, default=1, help="runs of each case (per side)")
-    ap.add_argument("--case", help=argparse.SUPPRESS)     # child process: one case
-    ap.add_argument("--code", help=argparse.SUPPRESS)     # child: the tree it imports
+    ap.add_argument("--case", help=argparse.SUPPRESS)  # child process: one case
+    ap.add_argument("--code", help=argparse.SUPPRESS)  # child: the tree it imports
     args = ap.parse_args(argv)
     if args.case:
         print(json.dumps(run_case(args.case)))
@@ -214,18 +256,26 @@ def main(argv=None) -> int:
             print(json.dumps(summary[-1]), flush=True)
     import platform
 
-    doc = dict(results=results, ab_summary=summary, code_a=here, code_b=args.ab,
-               cpu_count=os.cpu_count(), python=platform.python_version(),
-               load_average=os.getloadavg(), state=os.path.basename(DENSE),
-               factor=args.factor, pypardiso=_has_pypardiso(),
-               openblas_num_threads=os.environ.get("OPENBLAS_NUM_THREADS", args.blas_threads))
+    doc = dict(
+        results=results,
+        ab_summary=summary,
+        code_a=here,
+        code_b=args.ab,
+        cpu_count=os.cpu_count(),
+        python=platform.python_version(),
+        load_average=os.getloadavg(),
+        state=os.path.basename(DENSE),
+        factor=args.factor,
+        pypardiso=_has_pypardiso(),
+        openblas_num_threads=os.environ.get("OPENBLAS_NUM_THREADS", args.blas_threads),
+    )
     with open(args.out, "w") as f:
         json.dump(doc, f, indent=1)
     return 0 if all("error" not in r for r in results) else 1
 
 
 if __name__ == "__main__":
-    if "--code" in sys.argv:           # a child: the probes of that tree (A/B)
+    if "--code" in sys.argv:  # a child: the probes of that tree (A/B)
         sys.path.insert(0, sys.argv[sys.argv.index("--code") + 1])
     else:
         sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))

@@ -18,6 +18,7 @@ GPU platform). ``--fast`` (I = 1e-2 / 1e-3, loose equilibrium criteria) is a smo
 Existing files are reused (an assembled RECIPE.h5 is not recomputed); ``--resume``
 continues interrupted steps from their checkpoints.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -66,10 +67,19 @@ def main(argv=None) -> int:
             log(f"{recipe}: reusing {path}")
         else:
             ck = common.Checkpoint(path, 600.0)
-            state, _ = assemble(recipe, args.grains, args.assembly_pressure, seed=args.seed,
-                                platform=args.platform, inertial_number=ia, tol=tol,
-                                progress=True, checkpoint=ck,
-                                resume=args.resume and ck.path.exists(), log=log)
+            state, _ = assemble(
+                recipe,
+                args.grains,
+                args.assembly_pressure,
+                seed=args.seed,
+                platform=args.platform,
+                inertial_number=ia,
+                tol=tol,
+                progress=True,
+                checkpoint=ck,
+                resume=args.resume and ck.path.exists(),
+                log=log,
+            )
             save_state(state, path)
             ck.remove()
         t_asm = time.time() - t0
@@ -78,35 +88,57 @@ def main(argv=None) -> int:
         tx = out / f"{recipe}-triaxial.h5"
         csv = out / f"{recipe}-triaxial.csv"
         ck = common.Checkpoint(tx, 600.0)
-        final, rows, _ = triaxial(state, args.lateral_stress, args.axial_strain,
-                                  inertial_number=it, platform=args.platform, tol=tol,
-                                  progress=True, checkpoint=ck,
-                                  resume=args.resume and ck.path.exists(), log=log)
+        final, rows, _ = triaxial(
+            state,
+            args.lateral_stress,
+            args.axial_strain,
+            inertial_number=it,
+            platform=args.platform,
+            tol=tol,
+            progress=True,
+            checkpoint=ck,
+            resume=args.resume and ck.path.exists(),
+            log=log,
+        )
         save_state(final, tx, overwrite=True)
         common.write_csv(csv, TABLE_COLUMNS, rows, overwrite=True)
         ck.remove()
         t = np.asarray(rows, float)
         col = {c: t[:, k] for k, c in enumerate(TABLE_COLUMNS)}
         k = int(np.argmax(col["q_over_sigma3"]))
-        results.append({
-            "recipe": recipe, "grains": state.n, "assembly_pressure": args.assembly_pressure,
-            "phi": m["phi"], "z_star": m["z_star"], "x0": m["x0"], "z": m["z"],
-            "peak_q_over_sigma3": float(col["q_over_sigma3"][k]),
-            "eps_axial_at_peak": float(col["eps_axial"][k]),
-            "final_q_over_sigma3": float(col["q_over_sigma3"][-1]),
-            "final_eps_vol": float(col["eps_vol"][-1]), "final_phi": float(col["phi"][-1]),
-            "final_z_star": float(col["z_star"][-1]),
-            "assembly_inertial_number": ia, "triaxial_inertial_number": it,
-            "wall_s_assembly": t_asm, "wall_s_triaxial": time.time() - t0})
+        results.append(
+            {
+                "recipe": recipe,
+                "grains": state.n,
+                "assembly_pressure": args.assembly_pressure,
+                "phi": m["phi"],
+                "z_star": m["z_star"],
+                "x0": m["x0"],
+                "z": m["z"],
+                "peak_q_over_sigma3": float(col["q_over_sigma3"][k]),
+                "eps_axial_at_peak": float(col["eps_axial"][k]),
+                "final_q_over_sigma3": float(col["q_over_sigma3"][-1]),
+                "final_eps_vol": float(col["eps_vol"][-1]),
+                "final_phi": float(col["phi"][-1]),
+                "final_z_star": float(col["z_star"][-1]),
+                "assembly_inertial_number": ia,
+                "triaxial_inertial_number": it,
+                "wall_s_assembly": t_asm,
+                "wall_s_triaxial": time.time() - t0,
+            }
+        )
         log(json.dumps(results[-1]))
     keys = list(results[0])
-    common.write_csv(out / "results.csv", keys, [[r[k] for k in keys] for r in results],
-                     overwrite=True)
+    common.write_csv(
+        out / "results.csv", keys, [[r[k] for k in keys] for r in results], overwrite=True
+    )
     (out / "results.json").write_text(json.dumps(results, indent=1))
     for r in results:
-        print(f"{r['recipe']}: N={r['grains']} Φ={r['phi']:.4f} z*={r['z_star']:.3f} "
-              f"x0={r['x0']:.3f}  peak q/σ3={r['peak_q_over_sigma3']:.3f} at "
-              f"ε_a={r['eps_axial_at_peak']:.4f}")
+        print(
+            f"{r['recipe']}: N={r['grains']} Φ={r['phi']:.4f} z*={r['z_star']:.3f} "
+            f"x0={r['x0']:.3f}  peak q/σ3={r['peak_q_over_sigma3']:.3f} at "
+            f"ε_a={r['eps_axial_at_peak']:.4f}"
+        )
     return 0
 
 

@@ -16,6 +16,7 @@ relaxation 0.35 oscillates on A150 (std of σxx, σyy 5%, max 47%), 0.45 on A60 
 3-5%, max 13-25%, mean error 0.3-1.7%. Mean error of σlat at 0.5-1.0: below 0.1%.
 protocols.triaxial uses 0.7.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -52,24 +53,40 @@ def main(argv=None) -> int:
     for recipe in [r.strip().upper() for r in args.recipes.split(",") if r.strip()]:
         path = out / f"{recipe}{args.grains}-seed{args.seed}.h5"
         if not path.exists():
-            s, _ = assemble(recipe, args.grains, P, seed=args.seed, platform=args.platform,
-                            inertial_number=1e-2, tol=tol)
+            s, _ = assemble(
+                recipe,
+                args.grains,
+                P,
+                seed=args.seed,
+                platform=args.platform,
+                inertial_number=1e-2,
+                tol=tol,
+            )
             save_state(s, path)
         state = load_state(path)
         for relax in [float(x) for x in args.relaxations.split(",")]:
             t0 = time.time()
-            _, rows, _ = triaxial(state, P, args.axial_strain,
-                                  inertial_number=args.inertial_number,
-                                  platform=args.platform, tol=tol, servo_relaxation=relax)
+            _, rows, _ = triaxial(
+                state,
+                P,
+                args.axial_strain,
+                inertial_number=args.inertial_number,
+                platform=args.platform,
+                tol=tol,
+                servo_relaxation=relax,
+            )
             t = np.asarray(rows, float)
             c = {k: t[10:, i] for i, k in enumerate(TABLE_COLUMNS)}
             lat = c["sigma_lateral"] / P - 1
             xy = np.concatenate([c["sigma_xx"], c["sigma_yy"]]) / P - 1
-            print(f"{recipe}{args.grains} I={args.inertial_number:g} relaxation={relax:g}: "
-                  f"mean err σlat {lat.mean():+.4f}, std σlat {lat.std():.4f}, "
-                  f"std σxx,σyy {xy.std():.4f}, max {np.abs(xy).max():.3f}, "
-                  f"peak q/σ3 {t[:, 1].max():.3f}, final ε_v {t[-1, 2]:.4f} "
-                  f"({time.time() - t0:.1f} s)", flush=True)
+            print(
+                f"{recipe}{args.grains} I={args.inertial_number:g} relaxation={relax:g}: "
+                f"mean err σlat {lat.mean():+.4f}, std σlat {lat.std():.4f}, "
+                f"std σxx,σyy {xy.std():.4f}, max {np.abs(xy).max():.3f}, "
+                f"peak q/σ3 {t[:, 1].max():.3f}, final ε_v {t[-1, 2]:.4f} "
+                f"({time.time() - t0:.1f} s)",
+                flush=True,
+            )
     return 0
 
 

@@ -10,6 +10,7 @@ exactly as dynamic_response does it, and every 2000 steps the equilibrium test o
 strain are printed: the stress error against its tolerance, and how the strain keeps
 moving (creep) after the test has passed.
 """
+
 import argparse
 
 import numpy as np
@@ -39,9 +40,12 @@ def main():
     for _ in range(a.blocks):
         sim.run(2000)
         r = sim.equilibrium(tol, 1e-4, 1e-10)
-        print(f"step {sim.step_count}: ok {int(r.ok)} stress error {r.stress_error:.3g} "
-              f"force {r.max_force_ratio:.3g} kinetic {r.kinetic_ratio:.3g} strain "
-              + " ".join(f"{e:.4g}" for e in sim.strain), flush=True)
+        print(
+            f"step {sim.step_count}: ok {int(r.ok)} stress error {r.stress_error:.3g} "
+            f"force {r.max_force_ratio:.3g} kinetic {r.kinetic_ratio:.3g} strain "
+            + " ".join(f"{e:.4g}" for e in sim.strain),
+            flush=True,
+        )
 
 
 if __name__ == "__main__":

@@ -2,6 +2,7 @@
 prose with reStructuredText roles (``:func:`x```) and brackets (``[, the strains]``,
 ``[Roux-review]``); they are shown as Markdown with the roles made code and the brackets
 escaped, so that no bracket is taken for a cross-reference."""
+
 from __future__ import annotations
 
 import re

@@ -18,6 +18,7 @@
 
 Run one tutorial by hand as the build does: ``python docs/hooks.py docs/tutorials/X.py OUT``.
 """
+
 from __future__ import annotations
 
 import ast
@@ -68,8 +69,11 @@ def split_cells(source: str) -> tuple[str, list[tuple[str, str]]]:
         else:
             cur[1].append(ln)
     cells = [(m, c, start + _leading_blank(c)) for m, c, start in cells]
-    return doc, [("\n".join(m), "\n".join(c).strip("\n")) for m, c, _ in cells], \
-        [start for _, _, start in cells]
+    return (
+        doc,
+        [("\n".join(m), "\n".join(c).strip("\n")) for m, c, _ in cells],
+        [start for _, _, start in cells],
+    )
 
 
 def _leading_blank(code_lines: list[str]) -> int:
@@ -93,36 +97,51 @@ def run_cells(script: Path, workdir: Path) -> dict:
         source = "\n" * (start - 1) + (code or "pass")
         with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(buf):
             exec(compile(source, str(script), "exec"), namespace)
-        made = sorted(str(p.relative_to(workdir)) for p in workdir.rglob("*.png")
-                      if p not in before)
+        made = sorted(
+            str(p.relative_to(workdir)) for p in workdir.rglob("*.png") if p not in before
+        )
         out.append({"markdown": md, "code": code, "output": buf.getvalue(), "figures": made})
     ru = [resource.getrusage(w) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)]
     cpu = sum(r.ru_utime + r.ru_stime for r in ru)
-    return {"doc": doc, "cells": out, "cpu_seconds": cpu, "wall_seconds":
-            time.perf_counter() - t0}
+    return {"doc": doc, "cells": out, "cpu_seconds": cpu, "wall_seconds": time.perf_counter() - t0}
 
 
 def run_tutorial(script: Path, workdir: Path) -> dict:
     """Run ``script`` as the build does (a fresh interpreter, one engine thread, the
     repository first on the path); RuntimeError with its traceback when it fails."""
-    env = dict(os.environ, OPENMM_GRAN_THREADS="1", NUMBA_NUM_THREADS="1", MPLBACKEND="Agg",
-               OMP_NUM_THREADS="1", PYTHONPATH=os.pathsep.join(
-                   [str(ROOT)] + [p for p in [os.environ.get("PYTHONPATH")] if p]))
+    env = dict(
+        os.environ,
+        OPENMM_GRAN_THREADS="1",
+        NUMBA_NUM_THREADS="1",
+        MPLBACKEND="Agg",
+        OMP_NUM_THREADS="1",
+        PYTHONPATH=os.pathsep.join([str(ROOT)] + [p for p in [os.environ.get("PYTHONPATH")] if p]),
+    )
     res = workdir / "_result.json"
-    p = subprocess.run([sys.executable, str(Path(__file__).resolve()), str(script),
-                        str(workdir), str(res)], env=env, capture_output=True, text=True,
-                       timeout=TUTORIAL_TIMEOUT)
+    p = subprocess.run(
+        [sys.executable, str(Path(__file__).resolve()), str(script), str(workdir), str(res)],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=TUTORIAL_TIMEOUT,
+    )
     if p.returncode != 0 or not res.exists():
-        raise RuntimeError(f"tutorial {script.name} failed (exit {p.returncode}):\n"
-                           f"{p.stdout[-3000:]}{p.stderr[-3000:]}")
+        raise RuntimeError(
+            f"tutorial {script.name} failed (exit {p.returncode}):\n"
+            f"{p.stdout[-3000:]}{p.stderr[-3000:]}"
+        )
     return json.loads(res.read_text())
 
 
 def tutorial_markdown(name: str, r: dict) -> str:
     """The page of a tutorial: its docstring, each cell's text, code, output, figures."""
-    parts = [r["doc"], "",
-             f"*This page was made by running [`{name}.py`]({name}.py) when the site was "
-             f"built: {r['cpu_seconds']:.0f} s of CPU, {r['wall_seconds']:.0f} s wall.*", ""]
+    parts = [
+        r["doc"],
+        "",
+        f"*This page was made by running [`{name}.py`]({name}.py) when the site was "
+        f"built: {r['cpu_seconds']:.0f} s of CPU, {r['wall_seconds']:.0f} s wall.*",
+        "",
+    ]
     shown = "".join(c["markdown"] for c in r["cells"])
     for c in r["cells"]:
         md = c["markdown"]
@@ -135,8 +154,7 @@ def tutorial_markdown(name: str, r: dict) -> str:
         if c["output"].strip():
             parts += ['```text title="output"', c["output"].rstrip(), "```", ""]
         # a figure the text does not show is shown after the cell that made it
-        parts += [f"![{fig}]({name}/{fig})\n" for fig in c["figures"]
-                  if f"]({fig})" not in shown]
+        parts += [f"![{fig}]({name}/{fig})\n" for fig in c["figures"] if f"]({fig})" not in shown]
     return "\n".join(parts)
 
 
@@ -155,8 +173,10 @@ def _run_tutorials(config) -> None:
             r["figure_bytes"] = figs
             _RESULTS[script.stem] = r
             total += r["cpu_seconds"]
-            log.info(f"tutorial {script.name}: {r['cpu_seconds']:.1f} s CPU, "
-                     f"{time.perf_counter() - t:.1f} s wall")
+            log.info(
+                f"tutorial {script.name}: {r['cpu_seconds']:.1f} s CPU, "
+                f"{time.perf_counter() - t:.1f} s wall"
+            )
         finally:
             shutil.rmtree(work, ignore_errors=True)
     log.info(f"tutorials: {len(scripts)} run, {total:.1f} s CPU in all")
@@ -190,9 +210,15 @@ def api_markdown(package: str) -> str:
     mods = public_modules(package)
     _API_MODULES[f"api/{package}.md"] = mods
     doc = (importlib.import_module(package).__doc__ or "").strip().split("\n\n")[0]
-    parts = [f"# `{package}`", "", doc, "",
-             "Generated from the docstrings. Units are SI unless a docstring says "
-             "otherwise; in 2D, stresses and stiffnesses are in N/m.", ""]
+    parts = [
+        f"# `{package}`",
+        "",
+        doc,
+        "",
+        "Generated from the docstrings. Units are SI unless a docstring says "
+        "otherwise; in 2D, stresses and stiffnesses are in N/m.",
+        "",
+    ]
     parts += [f"- [`{m}`](#{m})" for m in mods] + [""]
     parts += [f"::: {m}" for m in mods]
     return "\n\n".join(parts) + "\n"
@@ -205,8 +231,10 @@ def _check_api_page(page, html: str) -> None:
             if f'id="{mod}.{name}"' not in html:
                 missing.append(f"{mod}.{name}")
     if missing:
-        raise RuntimeError(f"{page.file.src_uri}: public names missing from the API "
-                           f"reference: {', '.join(missing)}")
+        raise RuntimeError(
+            f"{page.file.src_uri}: public names missing from the API "
+            f"reference: {', '.join(missing)}"
+        )
 
 
 # ============================================================== includes and links
@@ -224,7 +252,7 @@ def section(text: str, heading: str) -> str:
         m = re.match(r"(#+) (.*)", ln) if not fence else None
         if m and m.group(2).startswith(heading):
             level, out = len(m.group(1)), [ln]
-            for ln2 in lines[i + 1:]:
+            for ln2 in lines[i + 1 :]:
                 fence ^= ln2.startswith("```")
                 m2 = re.match(r"(#+) ", ln2) if not fence else None
                 if m2 and len(m2.group(1)) <= level:
@@ -236,6 +264,7 @@ def section(text: str, heading: str) -> str:
 
 def rebase_links(text: str, src: str, dst: str) -> str:
     """Relative links of docs/``src`` rewritten for the page docs/``dst``."""
+
     def fix(m):
         target = m.group(2)
         if re.match(r"[a-z]+:|#|/", target):
@@ -244,11 +273,13 @@ def rebase_links(text: str, src: str, dst: str) -> str:
         full = posixpath.normpath(posixpath.join(posixpath.dirname(src), path))
         new = posixpath.relpath(full, posixpath.dirname(dst) or ".")
         return m.group(1) + new + ("#" + anchor if anchor else "") + m.group(3)
+
     return LINK.sub(fix, text)
 
 
 def outside_links(text: str, page_uri: str, repo: str) -> str:
     """Relative links that leave docs/ point to the file in the repository."""
+
     def fix(m):
         target = m.group(2)
         if re.match(r"[a-z]+:|#|/", target):
@@ -257,6 +288,7 @@ def outside_links(text: str, page_uri: str, repo: str) -> str:
         if not full.startswith("../"):
             return m.group(0)
         return m.group(1) + f"{repo}/blob/main/{full[3:]}" + m.group(3)
+
     return LINK.sub(fix, text)
 
 
@@ -270,6 +302,7 @@ def expand_includes(markdown: str, page_uri: str) -> str:
             except KeyError:
                 raise RuntimeError(f"{page_uri}: no section '{heading}' in {src}") from None
         return rebase_links(text, src, page_uri)
+
     return INCLUDE.sub(inc, markdown)
 
 
@@ -280,6 +313,7 @@ def gallery(pattern: str, page_uri: str, table: str = "REPRODUCTIONS.md") -> str
     """A figure per file of docs/``pattern``, each captioned by the heading of the
     section of ``table`` that shows it and linked to that section."""
     from markdown.extensions.toc import slugify
+
     figs = sorted(DOCS.glob(pattern))
     if not figs:
         raise RuntimeError(f"{page_uri}: no figure matches {pattern}")
@@ -293,11 +327,9 @@ def gallery(pattern: str, page_uri: str, table: str = "REPRODUCTIONS.md") -> str
             if f.name in ln and f.name not in where:
                 where[f.name] = heading
     for f in figs:
-        rel = posixpath.relpath(f.relative_to(DOCS).as_posix(),
-                                posixpath.dirname(page_uri) or ".")
+        rel = posixpath.relpath(f.relative_to(DOCS).as_posix(), posixpath.dirname(page_uri) or ".")
         h = where.get(f.name)
-        link = (f"[{h}]({table}#{slugify(h, '-')})" if h else
-                f"not yet shown in [{table}]({table})")
+        link = f"[{h}]({table}#{slugify(h, '-')})" if h else f"not yet shown in [{table}]({table})"
         out += [f"## {f.stem}", "", f"![{f.stem}]({rel})", "", f"Section: {link}.", ""]
     return "\n".join(out)
 
@@ -305,6 +337,7 @@ def gallery(pattern: str, page_uri: str, table: str = "REPRODUCTIONS.md") -> str
 # ============================================================== the MkDocs events
 def on_files(files, config):
     from mkdocs.structure.files import File
+
     if sys.path[0] != str(ROOT):  # the packages of this checkout, not an installed copy
         sys.path.insert(0, str(ROOT))
     if os.environ.get("GRAN_DOCS_TUTORIALS", "run") == "skip":
@@ -312,8 +345,9 @@ def on_files(files, config):
     else:
         _run_tutorials(config)
     for name, r in _RESULTS.items():
-        files.append(File.generated(config, f"tutorials/{name}.md",
-                                    content=tutorial_markdown(name, r)))
+        files.append(
+            File.generated(config, f"tutorials/{name}.md", content=tutorial_markdown(name, r))
+        )
         for fig, data in r["figure_bytes"].items():
             files.append(File.generated(config, f"tutorials/{name}/{fig}", content=data))
     for pkg in PACKAGES:

@@ -1,4 +1,5 @@
 """``python -m openmm_gran ...`` is the ``gran`` command line."""
+
 import sys
 
 from openmm_gran.cli.main import main

@@ -6,6 +6,7 @@ itself (the same module object, so a monkeypatch or an ``isinstance`` sees one c
 The table is :data:`MOVED` (and the subpackages renamed whole, :data:`MOVED_PACKAGES`);
 docs/ARCHITECTURE.md draws the layout.
 """
+
 from __future__ import annotations
 
 import importlib
@@ -52,8 +53,10 @@ MOVED = {
     "protocols.reproduce_triaxial": "protocols.reproductions.triaxial",
 }
 #: old package -> new package (their modules keep their names)
-MOVED_PACKAGES = {"openmm_gran.models": "openmm_gran.contact",
-                  "openmm_gran.backends": "openmm_gran.engine.backends"}
+MOVED_PACKAGES = {
+    "openmm_gran.models": "openmm_gran.contact",
+    "openmm_gran.backends": "openmm_gran.engine.backends",
+}
 
 
 def new_path(name: str) -> str | None:
@@ -62,7 +65,7 @@ def new_path(name: str) -> str | None:
         return MOVED[name]
     for old, new in MOVED_PACKAGES.items():
         if name == old or name.startswith(old + "."):
-            return new + name[len(old):]
+            return new + name[len(old) :]
     return None
 
 
@@ -75,13 +78,13 @@ class _Alias(importlib.abc.Loader):
     def create_module(self, spec):
         warnings.warn(f"{self.old} is now {self.new}", DeprecationWarning, stacklevel=2)
         module = importlib.import_module(self.new)
-        self._spec = module.__spec__        # restored in exec_module (import sets __spec__)
+        self._spec = module.__spec__  # restored in exec_module (import sets __spec__)
         return module
 
     def exec_module(self, module) -> None:
         module.__spec__ = self._spec
 
-    def get_code(self, fullname):             # python -m OLD
+    def get_code(self, fullname):  # python -m OLD
         return importlib.util.find_spec(self.new).loader.get_code(self.new)
 
     def is_package(self, fullname) -> bool:
@@ -103,8 +106,11 @@ class _Finder(importlib.abc.MetaPathFinder):
         if real is None:
             return None
         return importlib.util.spec_from_loader(
-            fullname, _Alias(fullname, new), origin=real.origin,
-            is_package=real.submodule_search_locations is not None)
+            fullname,
+            _Alias(fullname, new),
+            origin=real.origin,
+            is_package=real.submodule_search_locations is not None,
+        )
 
 
 def install() -> None:

@@ -25,6 +25,7 @@ times, the two codes alternating, and the median of the R ratios is printed (and
 "median_ratios"): the speed of a shared virtual machine drifts by tens of per cent within
 minutes, for both codes.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -51,16 +52,26 @@ def tile(state: State, reps: tuple[int, int, int]) -> State:
     """Periodic tiling of a state reps = (a, b, c) times: a·b·c·N grains in a cell of
     lengths (a L1, b L2, c L3) m, velocities and spins copied."""
     L = state.lengths
-    shifts = np.array([(i, j, k) for i in range(reps[0]) for j in range(reps[1])
-                       for k in range(reps[2])], float) * L
+    shifts = (
+        np.array(
+            [(i, j, k) for i in range(reps[0]) for j in range(reps[1]) for k in range(reps[2])],
+            float,
+        )
+        * L
+    )
     x = (state.position[None, :, :] + shifts[:, None, :]).reshape(-1, 3)
     rep = len(shifts)
-    return State(radius=np.tile(state.radius, rep), position=x,
-                 cell=np.diag(L * np.array(reps)), materials=state.materials,
-                 velocity=np.tile(state.velocity, (rep, 1)),
-                 angular_velocity=np.tile(state.angular_velocity, (rep, 1)),
-                 material=np.tile(state.material, rep), fixed=np.tile(state.fixed, rep),
-                 contact_model=state.contact_model)
+    return State(
+        radius=np.tile(state.radius, rep),
+        position=x,
+        cell=np.diag(L * np.array(reps)),
+        materials=state.materials,
+        velocity=np.tile(state.velocity, (rep, 1)),
+        angular_velocity=np.tile(state.angular_velocity, (rep, 1)),
+        material=np.tile(state.material, rep),
+        fixed=np.tile(state.fixed, rep),
+        contact_model=state.contact_model,
+    )
 
 
 #: LAMMPS files of the benchmark (bench/lammps/README.md)
@@ -100,8 +111,16 @@ def lammps_data(n: int, workdir: Path) -> Path | None:
     return out
 
 
-def measure_lammps(lmp: Path, data: Path, n: int, dt: float, ecoef: float, ranks: int,
-                   seconds: float, steps_guess: int) -> dict:
+def measure_lammps(
+    lmp: Path,
+    data: Path,
+    n: int,
+    dt: float,
+    ecoef: float,
+    ranks: int,
+    seconds: float,
+    steps_guess: int,
+) -> dict:
     """Particle-steps/s of LAMMPS on ``ranks`` MPI ranks (one OpenMP thread each), from the
     "Loop time" of a timed run of about ``seconds`` s after a warm-up run."""
     env = dict(os.environ, OMP_NUM_THREADS="1")
@@ -118,19 +137,50 @@ def measure_lammps(lmp: Path, data: Path, n: int, dt: float, ecoef: float, ranks
             raise RuntimeError("no mpirun next to lmp nor on PATH")
         cmd = [str(mpirun), "-np", str(ranks)] + cmd
     steps = max(100, int(steps_guess))
-    cmd += ["-log", "none", "-in", str(LAMMPS_DIR / "in.b1.lmp"), "-var", "data", str(data),
-            "-var", "dt", repr(dt), "-var", "ecoef", repr(ecoef), "-var", "nsteps",
-            str(steps), "-var", "warm", "10"]
-    out = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=data.parent,
-                         timeout=max(600, 20 * seconds))
-    loops = re.findall(r"Loop time of ([0-9.eE+-]+) on (\d+) procs for (\d+) steps",
-                       out.stdout)
+    cmd += [
+        "-log",
+        "none",
+        "-in",
+        str(LAMMPS_DIR / "in.b1.lmp"),
+        "-var",
+        "data",
+        str(data),
+        "-var",
+        "dt",
+        repr(dt),
+        "-var",
+        "ecoef",
+        repr(ecoef),
+        "-var",
+        "nsteps",
+        str(steps),
+        "-var",
+        "warm",
+        "10",
+    ]
+    out = subprocess.run(
+        cmd,
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=data.parent,
+        timeout=max(600, 20 * seconds),
+    )
+    loops = re.findall(r"Loop time of ([0-9.eE+-]+) on (\d+) procs for (\d+) steps", out.stdout)
     if out.returncode != 0 or len(loops) < 2:
-        raise RuntimeError(f"LAMMPS failed (exit {out.returncode}): "
-                           f"{(out.stdout + out.stderr)[-500:]}")
+        raise RuntimeError(
+            f"LAMMPS failed (exit {out.returncode}): {(out.stdout + out.stderr)[-500:]}"
+        )
     t, procs, k = float(loops[-1][0]), int(loops[-1][1]), int(loops[-1][2])
-    return {"code": "LAMMPS", "ranks": procs, "grains": n, "steps": k, "seconds": t,
-            "particle_steps_per_second": n * k / t, "steps_per_second": k / t}
+    return {
+        "code": "LAMMPS",
+        "ranks": procs,
+        "grains": n,
+        "steps": k,
+        "seconds": t,
+        "particle_steps_per_second": n * k / t,
+        "steps_per_second": k / t,
+    }
 
 
 def gpu_memory_gb() -> float | None:
@@ -139,13 +189,19 @@ def gpu_memory_gb() -> float | None:
     if not exe:
         return None
     try:
-        out = subprocess.run([exe, "--query-compute-apps=pid,used_memory",
-                              "--format=csv,noheader,nounits"], capture_output=True,
-                             text=True, timeout=30).stdout
+        out = subprocess.run(
+            [exe, "--query-compute-apps=pid,used_memory", "--format=csv,noheader,nounits"],
+            capture_output=True,
+            text=True,
+            timeout=30,
+        ).stdout
     except (OSError, subprocess.SubprocessError):
         return None
-    used = [float(m) for pid, m in (ln.split(",")[:2] for ln in out.splitlines() if "," in ln)
-            if int(pid) == os.getpid()]
+    used = [
+        float(m)
+        for pid, m in (ln.split(",")[:2] for ln in out.splitlines() if "," in ln)
+        if int(pid) == os.getpid()
+    ]
     return sum(used) / 1024 if used else None
 
 
@@ -177,24 +233,34 @@ def measure(state: State, platform: str, seconds: float) -> dict:
     sim._rebuild()
     rebuild = time.perf_counter() - t
     sim.run(1)
-    return {"platform": sim.platform, "rebuild_seconds": rebuild,
-            "gpu_memory_gb": gpu_memory_gb(), "precision": sim.backend.precision, "grains": state.n,
-            "candidate_pairs": int(len(d.pi)), "contacts": int(len(sim.contacts())),
-            "dt": sim.dt, "steps": steps, "seconds": el, "setup_seconds": setup,
-            "particle_steps_per_second": state.n * steps / el,
-            "steps_per_second": steps / el,
-            "pressure": sim.pressure(),
-            "threads": getattr(sim.backend, "threads", None),
-            "max_rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2 ** 20}
+    return {
+        "platform": sim.platform,
+        "rebuild_seconds": rebuild,
+        "gpu_memory_gb": gpu_memory_gb(),
+        "precision": sim.backend.precision,
+        "grains": state.n,
+        "candidate_pairs": int(len(d.pi)),
+        "contacts": int(len(sim.contacts())),
+        "dt": sim.dt,
+        "steps": steps,
+        "seconds": el,
+        "setup_seconds": setup,
+        "particle_steps_per_second": state.n * steps / el,
+        "steps_per_second": steps / el,
+        "pressure": sim.pressure(),
+        "threads": getattr(sim.backend, "threads", None),
+        "max_rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20,
+    }
 
 
-def _measure_platforms(states: dict, platforms: list[str], threads: list[int],
-                       seconds: float) -> list[dict]:
+def _measure_platforms(
+    states: dict, platforms: list[str], threads: list[int], seconds: float
+) -> list[dict]:
     """measure() for every platform, state and (Numba) thread count, printed."""
     results = []
     for plat in platforms:
         for n, st in sorted(states.items()):
-            for th in (threads if plat == "Numba" else [None]):
+            for th in threads if plat == "Numba" else [None]:
                 if th is not None:
                     os.environ["OPENMM_GRAN_THREADS"] = str(th)
                 try:
@@ -203,13 +269,15 @@ def _measure_platforms(states: dict, platforms: list[str], threads: list[int],
                     print(f"bench: {plat} N={n}: {e}", file=sys.stderr)
                     continue
                 results.append(r)
-                print(f"{r['platform']:>9} {r['precision']:>6}  N = {n:>8}  "
-                      f"{r['particle_steps_per_second']:.3g} particle-steps/s  "
-                      f"({r['steps_per_second']:.0f} steps/s, {r['candidate_pairs']} pairs, "
-                      f"threads {r['threads'] or '-'}, RSS {r['max_rss_gb']:.2f} GB, GPU "
-                      f"{r['gpu_memory_gb'] if r['gpu_memory_gb'] is not None else '-'} GB, "
-                      f"rebuild {r['rebuild_seconds']:.2f} s)",
-                      flush=True)
+                print(
+                    f"{r['platform']:>9} {r['precision']:>6}  N = {n:>8}  "
+                    f"{r['particle_steps_per_second']:.3g} particle-steps/s  "
+                    f"({r['steps_per_second']:.0f} steps/s, {r['candidate_pairs']} pairs, "
+                    f"threads {r['threads'] or '-'}, RSS {r['max_rss_gb']:.2f} GB, GPU "
+                    f"{r['gpu_memory_gb'] if r['gpu_memory_gb'] is not None else '-'} GB, "
+                    f"rebuild {r['rebuild_seconds']:.2f} s)",
+                    flush=True,
+                )
     return results
 
 
@@ -221,8 +289,11 @@ def _measure_lammps(states, lmp, ranks, seconds, results) -> list[dict]:
             data = lammps_data(n, Path(tmp))
             zeta = float(st.contact_model.damping_ratio)
             if data is None or zeta not in LAMMPS_ECOEF:
-                print(f"bench: no LAMMPS data file for N = {n} (or damping ratio "
-                      f"{zeta} has no LAMMPS equivalent here): skipped", file=sys.stderr)
+                print(
+                    f"bench: no LAMMPS data file for N = {n} (or damping ratio "
+                    f"{zeta} has no LAMMPS equivalent here): skipped",
+                    file=sys.stderr,
+                )
                 continue
             mine = [r for r in results if r["grains"] == n]
             dt = mine[0]["dt"] if mine else Simulation(st, platform="Numba").dt
@@ -234,9 +305,12 @@ def _measure_lammps(states, lmp, ranks, seconds, results) -> list[dict]:
                     print(f"bench: LAMMPS N={n} ranks={k}: {e}", file=sys.stderr)
                     continue
                 lammps.append(r)
-                print(f"   LAMMPS double  N = {n:>8}  "
-                      f"{r['particle_steps_per_second']:.3g} particle-steps/s  "
-                      f"({r['steps_per_second']:.0f} steps/s, {k} MPI rank(s))", flush=True)
+                print(
+                    f"   LAMMPS double  N = {n:>8}  "
+                    f"{r['particle_steps_per_second']:.3g} particle-steps/s  "
+                    f"({r['steps_per_second']:.0f} steps/s, {k} MPI rank(s))",
+                    flush=True,
+                )
     return lammps
 
 
@@ -245,12 +319,19 @@ def _ratios(results, lammps) -> list[dict]:
     out = []
     for lr in lammps:
         for r in results:
-            if r["grains"] == lr["grains"] and r["platform"] == "Numba" \
-                    and r["threads"] == lr["ranks"]:
-                out.append({"grains": lr["grains"], "threads": r["threads"],
-                            "ranks": lr["ranks"],
-                            "ratio": r["particle_steps_per_second"]
-                            / lr["particle_steps_per_second"]})
+            if (
+                r["grains"] == lr["grains"]
+                and r["platform"] == "Numba"
+                and r["threads"] == lr["ranks"]
+            ):
+                out.append(
+                    {
+                        "grains": lr["grains"],
+                        "threads": r["threads"],
+                        "ranks": lr["ranks"],
+                        "ratio": r["particle_steps_per_second"] / lr["particle_steps_per_second"],
+                    }
+                )
     return out
 
 
@@ -274,34 +355,64 @@ def state_file(size: int, states: str | None = None) -> Path | None:
 
 def build_parser() -> argparse.ArgumentParser:
     """The command line of ``python -m openmm_gran.bench`` (module doc)."""
-    p = argparse.ArgumentParser(prog="python -m openmm_gran.bench", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--states", default=None, metavar="DIR",
-                   help="directory of the states dense_N.h5 (default: the repository's "
-                        "data/, else the states shipped in the package: N = 500, 4000; "
-                        "--tile 32000 builds the largest from them)")
-    p.add_argument("--platforms", default="Numba",
-                   help="comma-separated platforms to time (Numba, CUDA, OpenCL, CPU, "
-                        "Reference)")
-    p.add_argument("--sizes", default="500,4000,32000",
-                   help="comma-separated numbers of grains N of the states timed")
-    p.add_argument("--tile", type=int, default=0, metavar="N",
-                   help="also a tiled state of about N grains")
+    p = argparse.ArgumentParser(
+        prog="python -m openmm_gran.bench",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "--states",
+        default=None,
+        metavar="DIR",
+        help="directory of the states dense_N.h5 (default: the repository's "
+        "data/, else the states shipped in the package: N = 500, 4000; "
+        "--tile 32000 builds the largest from them)",
+    )
+    p.add_argument(
+        "--platforms",
+        default="Numba",
+        help="comma-separated platforms to time (Numba, CUDA, OpenCL, CPU, Reference)",
+    )
+    p.add_argument(
+        "--sizes",
+        default="500,4000,32000",
+        help="comma-separated numbers of grains N of the states timed",
+    )
+    p.add_argument(
+        "--tile", type=int, default=0, metavar="N", help="also a tiled state of about N grains"
+    )
     p.add_argument("--seconds", type=float, default=10.0, help="timed seconds per case")
-    p.add_argument("--json", default="bench.json", metavar="FILE",
-                   help="JSON file of the results (particle-steps/s, s, bytes)")
-    p.add_argument("--threads", default="1",
-                   help="comma-separated Numba thread counts (OPENMM_GRAN_THREADS) timed")
-    p.add_argument("--lammps", default="auto", metavar="auto|none|PATH",
-                   help="LAMMPS executable for the side-by-side ratio (auto: the lammps "
-                        "Python package's lmp, or lmp on PATH)")
-    p.add_argument("--ranks", default="1",
-                   help="comma-separated LAMMPS MPI rank counts (mpirun next to lmp)")
-    p.add_argument("--rounds", type=int, default=1,
-                   help="measure the Numba and LAMMPS cases this many times, alternating, "
-                        "and print the median of the ratios of each round (on a shared "
-                        "machine the speed of both codes drifts with the load)")
+    p.add_argument(
+        "--json",
+        default="bench.json",
+        metavar="FILE",
+        help="JSON file of the results (particle-steps/s, s, bytes)",
+    )
+    p.add_argument(
+        "--threads",
+        default="1",
+        help="comma-separated Numba thread counts (OPENMM_GRAN_THREADS) timed",
+    )
+    p.add_argument(
+        "--lammps",
+        default="auto",
+        metavar="auto|none|PATH",
+        help="LAMMPS executable for the side-by-side ratio (auto: the lammps "
+        "Python package's lmp, or lmp on PATH)",
+    )
+    p.add_argument(
+        "--ranks", default="1", help="comma-separated LAMMPS MPI rank counts (mpirun next to lmp)"
+    )
+    p.add_argument(
+        "--rounds",
+        type=int,
+        default=1,
+        help="measure the Numba and LAMMPS cases this many times, alternating, "
+        "and print the median of the ratios of each round (on a shared "
+        "machine the speed of both codes drifts with the load)",
+    )
     from openmm_gran.cli.arguments import use
+
     use(p)
     return p
 
@@ -320,7 +431,7 @@ def _load_states(sizes: str, states_dir: str | None, tile_n: int) -> dict:
     if tile_n and states:
         base = states[min(states)]
         k = max(1, round((tile_n / base.n) ** (1 / 3)))
-        states[base.n * k ** 3] = tile(base, (k, k, k))
+        states[base.n * k**3] = tile(base, (k, k, k))
     return states
 
 
@@ -341,8 +452,10 @@ def _run_rounds(args, states, threads, lmp, ranks):
         for q in _ratios(res, lam):
             q["round"] = rnd + 1
             ratios.append(q)
-            print(f"ratio openmm-gran (Numba, {q['threads']} thread(s)) / LAMMPS "
-                  f"({q['ranks']} rank(s)), N = {q['grains']}: {q['ratio']:.2f}")
+            print(
+                f"ratio openmm-gran (Numba, {q['threads']} thread(s)) / LAMMPS "
+                f"({q['ranks']} rank(s)), N = {q['grains']}: {q['ratio']:.2f}"
+            )
     return results, lammps, ratios
 
 
@@ -351,11 +464,14 @@ def _median_ratios(ratios) -> list[dict]:
     summary = []
     for key in sorted({(q["grains"], q["threads"]) for q in ratios}):
         qs = [q["ratio"] for q in ratios if (q["grains"], q["threads"]) == key]
-        summary.append({"grains": key[0], "threads": key[1], "ratios": qs,
-                        "median": float(np.median(qs))})
-        print(f"median ratio over {len(qs)} rounds, N = {key[0]}, {key[1]} thread(s) / "
-              f"rank(s): {np.median(qs):.2f}  (rounds: "
-              f"{', '.join(f'{x:.2f}' for x in qs)})")
+        summary.append(
+            {"grains": key[0], "threads": key[1], "ratios": qs, "median": float(np.median(qs))}
+        )
+        print(
+            f"median ratio over {len(qs)} rounds, N = {key[0]}, {key[1]} thread(s) / "
+            f"rank(s): {np.median(qs):.2f}  (rounds: "
+            f"{', '.join(f'{x:.2f}' for x in qs)})"
+        )
     return summary
 
 
@@ -367,22 +483,36 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--rounds must be >= 1, got {args.rounds}")
     states = _load_states(args.sizes, args.states, args.tile)
     load = os.getloadavg()
-    print(f"load average (1, 5, 15 min): {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on "
-          f"{os.cpu_count()} cores", flush=True)
+    print(
+        f"load average (1, 5, 15 min): {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on "
+        f"{os.cpu_count()} cores",
+        flush=True,
+    )
     threads = [int(t) for t in args.threads.split(",") if t]
     lmp = find_lammps(args.lammps)
     if lmp is None:
-        print("bench: no LAMMPS executable (pip install 'lammps[mpi]', or --lammps PATH): "
-              "no ratios", file=sys.stderr)
+        print(
+            "bench: no LAMMPS executable (pip install 'lammps[mpi]', or --lammps PATH): no ratios",
+            file=sys.stderr,
+        )
     ranks = [int(k) for k in args.ranks.split(",") if k]
     results, lammps, ratios = _run_rounds(args, states, threads, lmp, ranks)
     summary = _median_ratios(ratios) if args.rounds > 1 else []
     load_end = os.getloadavg()
     print(f"load average at the end: {load_end[0]:.2f} {load_end[1]:.2f} {load_end[2]:.2f}")
-    Path(args.json).write_text(json.dumps({"results": results, "lammps": lammps,
-                                           "ratios": ratios, "median_ratios": summary,
-                                           "load_average": {"start": load, "end": load_end},
-                                           "cores": os.cpu_count()}, indent=2))
+    Path(args.json).write_text(
+        json.dumps(
+            {
+                "results": results,
+                "lammps": lammps,
+                "ratios": ratios,
+                "median_ratios": summary,
+                "load_average": {"start": load, "end": load_end},
+                "cores": os.cpu_count(),
+            },
+            indent=2,
+        )
+    )
     print(f"wrote {args.json}")
     return 0
 

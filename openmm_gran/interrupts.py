@@ -1,4 +1,5 @@
 """Signals held while a chunk of steps and its reports run (the run loop's guard)."""
+
 from __future__ import annotations
 
 
@@ -11,6 +12,7 @@ class deferred_interrupts:
     def __enter__(self):
         import signal
         import threading
+
         self._pending = []
         self._old = {}
         if threading.current_thread() is not threading.main_thread():
@@ -22,6 +24,7 @@ class deferred_interrupts:
 
     def __exit__(self, *exc):
         import signal
+
         for sig, old in self._old.items():
             signal.signal(sig, old)
         for sig, frame in self._pending:

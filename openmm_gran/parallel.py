@@ -19,6 +19,7 @@ cores``, one thread each), and the tasks limit themselves to ``threads`` as abov
 pool cannot grow beyond ``NUMBA_NUM_THREADS`` (fixed when Numba starts): ``threads`` larger
 than that is capped, and :func:`thread_report` says what a task really ran with.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -61,7 +62,7 @@ def quiet_worker_logs(dask_worker=None) -> None:
 
 try:
     from distributed.diagnostics.plugin import WorkerPlugin as _WorkerPlugin
-except ImportError:       # pragma: no cover - a dependency
+except ImportError:  # pragma: no cover - a dependency
     _WorkerPlugin = object
 
 
@@ -105,13 +106,15 @@ def limit_threads(threads: int = 1) -> dict:
         os.environ[k] = str(t)
     try:
         import numba
+
         numba.set_num_threads(min(t, numba.config.NUMBA_NUM_THREADS))
-    except ImportError:       # pragma: no cover - numba is a dependency
+    except ImportError:  # pragma: no cover - numba is a dependency
         pass
     try:
         import threadpoolctl
+
         threadpoolctl.threadpool_limits(t)
-    except ImportError:       # pragma: no cover - threadpoolctl is a dependency
+    except ImportError:  # pragma: no cover - threadpoolctl is a dependency
         pass
     return thread_report()
 
@@ -124,17 +127,20 @@ def thread_report() -> dict:
     out = {"engine": int(os.environ.get("OPENMM_GRAN_THREADS", "1") or 1), "pid": os.getpid()}
     try:
         import numba
+
         out["numba"] = int(numba.get_num_threads())
-    except ImportError:       # pragma: no cover
+    except ImportError:  # pragma: no cover
         out["numba"] = None
     try:
         import threadpoolctl
+
         pools = threadpoolctl.threadpool_info()
         out["blas"] = max((int(p.get("num_threads", 0)) for p in pools), default=0)
-    except ImportError:       # pragma: no cover
+    except ImportError:  # pragma: no cover
         out["blas"] = None
     try:
         from distributed import get_worker
+
         w = get_worker()
         out["dask_worker_threads"] = int(getattr(w.state, "nthreads", None) or w.nthreads)
     except (ImportError, ValueError, AttributeError):
@@ -143,8 +149,9 @@ def thread_report() -> dict:
 
 
 @contextlib.contextmanager
-def dask_client(workers: int | None = None, scheduler: str | None = None, threads: int = 1,
-                quiet: bool = True):
+def dask_client(
+    workers: int | None = None, scheduler: str | None = None, threads: int = 1, quiet: bool = True
+):
     """A ``distributed.Client``: connected to ``scheduler`` (an address such as
     tcp://HOST:8786, or a scheduler file path ending in .json) when given, otherwise to a
     new LocalCluster of ``workers`` processes (default :func:`default_workers`) with one
@@ -154,9 +161,10 @@ def dask_client(workers: int | None = None, scheduler: str | None = None, thread
     :class:`QuietWorkerLogs`): the caller reports them."""
     try:
         from distributed import Client, LocalCluster
-    except ImportError as exc:       # pragma: no cover - a dependency
-        raise ParallelError("dask.distributed is not installed: pip install "
-                            "'dask[distributed]'") from exc
+    except ImportError as exc:  # pragma: no cover - a dependency
+        raise ParallelError(
+            "dask.distributed is not installed: pip install 'dask[distributed]'"
+        ) from exc
     if scheduler:
         try:
             if str(scheduler).endswith(".json"):
@@ -164,8 +172,9 @@ def dask_client(workers: int | None = None, scheduler: str | None = None, thread
             else:
                 client = Client(str(scheduler), timeout="30s")
         except (OSError, TimeoutError) as exc:
-            raise ParallelError(f"--scheduler {scheduler}: cannot connect to the Dask "
-                                f"scheduler ({exc})") from None
+            raise ParallelError(
+                f"--scheduler {scheduler}: cannot connect to the Dask scheduler ({exc})"
+            ) from None
         try:
             yield client
         finally:
@@ -175,10 +184,14 @@ def dask_client(workers: int | None = None, scheduler: str | None = None, thread
     if n < 1:
         raise ParallelError(f"--workers must be >= 1, got {workers}")
     # dashboard on a free port (":8787" warns when taken, e.g. by another study)
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           dashboard_address=":0",
-                           silence_logs=logging.ERROR if quiet else logging.WARNING,
-                           env=worker_env(threads))
+    cluster = LocalCluster(
+        n_workers=n,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=":0",
+        silence_logs=logging.ERROR if quiet else logging.WARNING,
+        env=worker_env(threads),
+    )
     client = Client(cluster)
     # the workers are ours: their failures are reported by the caller, not as escaped
     # tracebacks on the terminal
@@ -190,15 +203,24 @@ def dask_client(workers: int | None = None, scheduler: str | None = None, thread
         cluster.close()
 
 
-def map_tasks(func, items, workers: int | None = None, scheduler: str | None = None,
-              threads: int = 1, client=None) -> list:
+def map_tasks(
+    func,
+    items,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    threads: int = 1,
+    client=None,
+) -> list:
     """[func(item) for item in items] on Dask workers (order kept): the helper of commands
     that spread independent runs (probes.stress_probes --workers). ``func`` must be
     importable by the workers; it should call :func:`limit_threads` itself. The first
     exception of an item is raised here."""
     items = list(items)
-    ctx = contextlib.nullcontext(client) if client is not None else \
-        dask_client(workers, scheduler, threads)
+    ctx = (
+        contextlib.nullcontext(client)
+        if client is not None
+        else dask_client(workers, scheduler, threads)
+    )
     with ctx as cl:
         futs = cl.map(func, items, pure=False)
         return [f.result() for f in futs]

@@ -34,6 +34,7 @@ formats). The default title says what the table is and its main parameter (e.g.
 The probes' curves (density of states, response envelopes, W2 diagrams) are drawn in their
 rerun recordings (``--rrd``), not yet as PNGs.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -72,10 +73,11 @@ def table_kind(columns) -> str:
     for kind, need in _SIGNATURES.items():
         if all(c in cols for c in need):
             return kind
-    raise PlotError("unrecognised table: columns " + ", ".join(columns) + "; expected "
-                    "those of a triaxial, isotropic/oedometric, assembly or perturbation "
-                    "table (" + "; ".join(f"{k}: {', '.join(v)}"
-                                           for k, v in _SIGNATURES.items()) + ")")
+    raise PlotError(
+        "unrecognised table: columns " + ", ".join(columns) + "; expected "
+        "those of a triaxial, isotropic/oedometric, assembly or perturbation "
+        "table (" + "; ".join(f"{k}: {', '.join(v)}" for k, v in _SIGNATURES.items()) + ")"
+    )
 
 
 def read_table(path, kind: str | None = None):
@@ -92,8 +94,7 @@ def read_table(path, kind: str | None = None):
             header = f.readline().strip()
             has_rows = any(line.strip() for line in f)
     except UnicodeDecodeError:
-        raise PlotError(f"{path}: not a text file, so not a CSV table of a protocol") \
-            from None
+        raise PlotError(f"{path}: not a text file, so not a CSV table of a protocol") from None
     if not header:
         raise PlotError(f"{path}: empty file (no header line)")
     columns = [c.strip() for c in header.split(",")]
@@ -104,8 +105,9 @@ def read_table(path, kind: str | None = None):
             _check_kind(kind, columns)
     except PlotError as e:
         shown = header if len(header) <= 60 else header[:57] + "..."
-        raise PlotError(f"{path}: not a protocol table: its first line {shown!r} is not "
-                        f"the header of one ({e})") from None
+        raise PlotError(
+            f"{path}: not a protocol table: its first line {shown!r} is not the header of one ({e})"
+        ) from None
     if not has_rows:
         raise PlotError(f"{path}: the table has no rows (only its header)")
     try:
@@ -115,28 +117,48 @@ def read_table(path, kind: str | None = None):
     if data.size == 0:
         raise PlotError(f"{path}: the table has no rows")
     if data.shape[1] != len(columns):
-        raise PlotError(f"{path}: {data.shape[1]} values per row but {len(columns)} "
-                        "column names")
+        raise PlotError(f"{path}: {data.shape[1]} values per row but {len(columns)} column names")
     return columns, data
 
 
-def plot_table(path, out, kind: str | None = None, overwrite: bool = False,
-               title: str | None = None, dpi: float = 120,
-               dimension: int | None = None) -> str:
+def plot_table(
+    path,
+    out,
+    kind: str | None = None,
+    overwrite: bool = False,
+    title: str | None = None,
+    dpi: float = 120,
+    dimension: int | None = None,
+) -> str:
     """Plot the CSV table ``path`` to the image ``out`` (format of its suffix); returns
     the kind of table. ``title``: default, what the table is (module doc)."""
     check_image_path(out)
     columns, data = read_table(path, kind)
     try:
-        return plot_rows(columns, data, out, kind=kind, overwrite=overwrite, title=title,
-                         dpi=dpi, dimension=dimension)
+        return plot_rows(
+            columns,
+            data,
+            out,
+            kind=kind,
+            overwrite=overwrite,
+            title=title,
+            dpi=dpi,
+            dimension=dimension,
+        )
     except PlotError as e:
         raise PlotError(f"{path}: {e}") from None
 
 
-def plot_rows(columns, rows, out, kind: str | None = None, overwrite: bool = False,
-              title: str | None = None, dpi: float = 120,
-              dimension: int | None = None) -> str:
+def plot_rows(
+    columns,
+    rows,
+    out,
+    kind: str | None = None,
+    overwrite: bool = False,
+    title: str | None = None,
+    dpi: float = 120,
+    dimension: int | None = None,
+) -> str:
     """Plot rows (sequence of sequences, in the order of ``columns``) to the image ``out``;
     returns the kind of table."""
     check_image_path(out)
@@ -183,12 +205,16 @@ def default_title(kind: str, col: dict, dimension: int | None) -> str:
         return f"{name} at {sym} = {_stress(lat[0], dimension)}"
     if kind == "levels":
         p = col["target"] if "target" in col else col["pressure"]
-        return (f"stress levels (isotropic or oedometric cycle), {len(p)} levels from "
-                f"{_stress(np.min(p), dimension)} to {_stress(np.max(p), dimension)}")
+        return (
+            f"stress levels (isotropic or oedometric cycle), {len(p)} levels from "
+            f"{_stress(np.min(p), dimension)} to {_stress(np.max(p), dimension)}"
+        )
     if kind == "assembly":
         p = col["pressure"]
-        return (f"assembly: final P = {p[-1]:.4g} {unit}, Φ = {col['phi'][-1]:.4f}, "
-                f"z = {col['z'][-1]:.3f}")
+        return (
+            f"assembly: final P = {p[-1]:.4g} {unit}, Φ = {col['phi'][-1]:.4f}, "
+            f"z = {col['z'][-1]:.3f}"
+        )
     if kind == "perturbation":
         return f"random force perturbations: {len(col['kick'])} kicks"
     return kind
@@ -201,8 +227,9 @@ def _stress(v, dimension):
     return f"{v:.4g} {stress_unit_label(dimension)}"
 
 
-def table_figure(columns, rows, kind: str | None = None, title: str | None = None,
-                 dimension: int | None = None):
+def table_figure(
+    columns, rows, kind: str | None = None, title: str | None = None, dimension: int | None = None
+):
     """(matplotlib Figure, kind) of a table (see module doc); the caller closes it.
     ``dimension``: of the states of the table (units of the stresses; default: from the
     table, :func:`table_dimension`); ``title``: default :func:`default_title`."""
@@ -214,8 +241,12 @@ def table_figure(columns, rows, kind: str | None = None, title: str | None = Non
     dim = table_dimension(columns, data, dimension)
     col = {c: data[:, k] for k, c in enumerate(columns)}
     plt = _plt()
-    fig = {"triaxial": _triaxial, "levels": _levels, "assembly": _assembly,
-           "perturbation": _perturbation}[kind](plt, col, dim)
+    fig = {
+        "triaxial": _triaxial,
+        "levels": _levels,
+        "assembly": _assembly,
+        "perturbation": _perturbation,
+    }[kind](plt, col, dim)
     fig.suptitle(title or default_title(kind, col, dim))
     fig.tight_layout()
     return fig, kind
@@ -225,6 +256,7 @@ def image_formats() -> dict:
     """{suffix: description} of the image formats the figures can be written in."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+
     return dict(FigureCanvasAgg(Figure()).get_supported_filetypes())
 
 
@@ -236,8 +268,10 @@ def check_image_path(out) -> str:
     formats = image_formats()
     if suffix not in formats:
         what = f"suffix .{suffix}" if suffix else "no suffix"
-        raise PlotError(f"{out}: {what}, not an image format; name the figure with one of "
-                        + ", ".join("." + k for k in sorted(formats)))
+        raise PlotError(
+            f"{out}: {what}, not an image format; name the figure with one of "
+            + ", ".join("." + k for k in sorted(formats))
+        )
     return suffix
 
 
@@ -286,13 +320,16 @@ def _triaxial(plt, c, dim=None):
     stop = c.get("stop", np.zeros_like(ea))
     ax[0, 0].plot(ea, c["q_over_sigma3"], "-", color="C0", lw=1.2)
     if np.any(stop > 0):
-        ax[0, 0].plot(ea[stop > 0], c["q_over_sigma3"][stop > 0], "o", color="C3", ms=4,
-                      label="creep stop")
+        ax[0, 0].plot(
+            ea[stop > 0], c["q_over_sigma3"][stop > 0], "o", color="C3", ms=4, label="creep stop"
+        )
         ax[0, 0].legend()
-    if dim == 2:     # a 2D (biaxial) table
+    if dim == 2:  # a 2D (biaxial) table
         ax[0, 0].set_ylabel(r"$q/P = (\sigma_2-\sigma_1)/\sigma_1$ (-)")
-        ax[0, 1].set_ylabel(r"$\varepsilon_v = 1-(1-\varepsilon_1)(1-\varepsilon_2)$ "
-                            "(%, compression > 0)")
+        ax[0, 1].set_ylabel(
+            r"$\varepsilon_v = 1-(1-\varepsilon_1)(1-\varepsilon_2)$ "
+            "(%, compression > 0)"
+        )
     else:
         ax[0, 0].set_ylabel(r"$q/\sigma_3 = (\sigma_{zz}-\sigma_3)/\sigma_3$ (-)")
         ax[0, 1].set_ylabel(r"volumetric strain $\varepsilon_v$ (%, compression > 0)")
@@ -322,14 +359,13 @@ def _levels(plt, c, dim=None):
     # 3D: kPa; disks: N/m as they are
     p = c["pressure"] / 1e3 if dim != 2 else np.asarray(c["pressure"], float)
     for mask, label, style in _branches(c):
-        mask = mask & np.isfinite(p) & (p > 0)     # a log axis: positive pressures only
+        mask = mask & np.isfinite(p) & (p > 0)  # a log axis: positive pressures only
         if not mask.any():
             continue
         ax[0, 0].plot(p[mask], c["phi"][mask], style, ms=4, label=label)
         ax[0, 1].plot(p[mask], c["z_star"][mask], style, ms=4, label=f"z*, {label}")
         if "z" in c:
-            ax[0, 1].plot(p[mask], c["z"][mask], style, ms=3, alpha=0.5,
-                          label=f"z, {label}")
+            ax[0, 1].plot(p[mask], c["z"][mask], style, ms=3, alpha=0.5, label=f"z, {label}")
         if "e" in c:
             ax[1, 0].plot(p[mask], c["e"][mask], style, ms=4, label=label)
         ax[1, 1].plot(p[mask], c["k0"][mask], style, ms=4, label=label)

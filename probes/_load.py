@@ -1,6 +1,7 @@
 """Reading state files for the probes: :func:`openmm_gran.files.state_file.load_state`, with its
 errors (missing file, unreadable HDF5, missing or malformed field) turned into ProbeInputError,
 whose message names the file and the problem."""
+
 from __future__ import annotations
 
 from openmm_gran.state.state import State, StateError
@@ -32,10 +33,12 @@ def require_backbone(net, path) -> None:
     if net.nc == 0:
         raise ProbeInputError(f"{path}: no backbone contacts (no overlaps h > 0)")
     from .network import rattler_min_contacts
+
     k = rattler_min_contacts(net.dimension, net.frictional)
     law = "frictional" if net.frictional else "frictionless (mu = 0 or tangential none)"
     raise ProbeInputError(
         f"{path}: no backbone left: the {net.nc} touching pairs all go with the rattlers, "
         f"grains with fewer than {k} contacts being removed iteratively as the {law} "
         f"law requires (z = {2.0 * net.nc / net.n:.3f}); such a network carries no "
-        "load and has no moduli")
+        "load and has no moduli"
+    )

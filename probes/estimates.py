@@ -19,6 +19,7 @@ Two dimensions (disks): the discrete bounds hold as they are, with C^V a 3x3 mat
 s = (s11, s22, s12); C <= C^V and s.M.s <= S_P^R as before. The closed formulas of
 [Roux-review] are for Hertzian spheres and are not evaluated in 2D.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -41,7 +42,7 @@ def voigt_formula(net: ProbeNetwork) -> dict:
     z = 2.0 * a.sum() / nb
     phi = net.solid_fraction
     P = _backbone_pressure(net)
-    Et = net.young_modulus / (1 - net.poisson_ratio ** 2)
+    Et = net.young_modulus / (1 - net.poisson_ratio**2)
     nu = net.poisson_ratio
     alpha = (2 - 2 * nu) / (2 - nu) if net.frictional else 0.0
     Z13 = np.mean(fn ** (1 / 3)) / np.mean(fn) ** (1 / 3)
@@ -50,8 +51,12 @@ def voigt_formula(net: ProbeNetwork) -> dict:
     C0 = 3 ** (4 / 3) / (2 * np.pi ** (2 / 3)) * (z * phi) ** (2 / 3) * Et ** (2 / 3) * P ** (1 / 3)
     f = fn / fn.mean()
     A = np.array([np.mean(f ** (1 / 3) * nn[:, k] ** 2) for k in range(3)])
-    Bm = np.array([[np.mean(f ** (1 / 3) * nn[:, p] ** 2 * nn[:, q] ** 2) for q in range(3)]
-                   for p in range(3)])
+    Bm = np.array(
+        [
+            [np.mean(f ** (1 / 3) * nn[:, p] ** 2 * nn[:, q] ** 2) for q in range(3)]
+            for p in range(3)
+        ]
+    )
     C = np.zeros((6, 6))
     for p in range(3):
         C[p, p] = C0 * ((1 - alpha) * Bm[p, p] + alpha * A[p])
@@ -64,9 +69,16 @@ def voigt_formula(net: ProbeNetwork) -> dict:
         C[I, I] = C0 * ((1 - alpha) * Bm[p, q] + 0.25 * alpha * (A[p] + A[q]))
         C_spin[I, I] = C0 * ((1 - alpha) * Bm[p, q] + alpha * A[p] * A[q] / (A[p] + A[q]))
     B, G = _isotropic(C_spin)
-    return dict(B_voigt_eq23=float(BV), G_voigt_eq23=float(GV), C0=float(C0), Z_1_3=float(Z13),
-                C_voigt_eq26_29=C_spin.tolist(), B_voigt_eq26_29=B, G_voigt_eq26_29=G,
-                C44_voigt_eq28_no_spin=[float(C[k, k]) for k in (3, 4, 5)])
+    return dict(
+        B_voigt_eq23=float(BV),
+        G_voigt_eq23=float(GV),
+        C0=float(C0),
+        Z_1_3=float(Z13),
+        C_voigt_eq26_29=C_spin.tolist(),
+        B_voigt_eq26_29=B,
+        G_voigt_eq26_29=G,
+        C44_voigt_eq28_no_spin=[float(C[k, k]) for k in (3, 4, 5)],
+    )
 
 
 def reuss_formula(net: ProbeNetwork) -> dict:
@@ -77,11 +89,11 @@ def reuss_formula(net: ProbeNetwork) -> dict:
     z = 2.0 * a.sum() / net.n
     phi = net.solid_fraction
     P = _backbone_pressure(net)
-    Et = net.young_modulus / (1 - net.poisson_ratio ** 2)
+    Et = net.young_modulus / (1 - net.poisson_ratio**2)
     nu = net.poisson_ratio
     alpha = (2 - 2 * nu) / (2 - nu) if net.frictional else np.inf
     rtn = np.where(fn > 0, ftn / np.where(fn > 0, fn, 1), 0)
-    Zt = np.mean(fn ** (5 / 3) * (1 + rtn ** 2 / alpha)) / np.mean(fn) ** (5 / 3)
+    Zt = np.mean(fn ** (5 / 3) * (1 + rtn**2 / alpha)) / np.mean(fn) ** (5 / 3)
     SP = 2 * (3 * np.pi / (z * phi)) ** (2 / 3) * Zt / (Et ** (2 / 3) * P ** (1 / 3))
     return dict(Z_tilde_5_3=float(Zt), S_P_reuss_eq32=float(SP), B_reuss_eq32=float(1 / SP))
 
@@ -98,14 +110,19 @@ def voigt_discrete(net: ProbeNetwork) -> dict:
     lay = layout_of(net)
     G = rigidity_matrix(net, lay)
     Kc = contact_stiffness(net)
-    Ge = G[:, lay.strain0:lay.strain0 + lay.n_strain].toarray()
+    Ge = G[:, lay.strain0 : lay.strain0 + lay.n_strain].toarray()
     CV = Ge.T @ (Kc @ Ge) / net.volume
     B, Gm = _isotropic(CV)
     out = dict(C_voigt=CV.tolist(), B_voigt=B, G_voigt=Gm)
     if lay.rotations:
         nr = lay.n_rot
-        Gw = np.stack([np.asarray(G[:, lay.rot0 + a:lay.strain0:nr].sum(axis=1)).ravel()
-                       for a in range(nr)], axis=1)
+        Gw = np.stack(
+            [
+                np.asarray(G[:, lay.rot0 + a : lay.strain0 : nr].sum(axis=1)).ravel()
+                for a in range(nr)
+            ],
+            axis=1,
+        )
         Kww = Gw.T @ (Kc @ Gw)
         Kwe = Gw.T @ (Kc @ Ge)
         CVs = CV - Kwe.T @ np.linalg.lstsq(Kww, Kwe, rcond=None)[0] / net.volume
@@ -122,13 +139,12 @@ def reuss_discrete(net: ProbeNetwork) -> dict:
     fn, kn, kt = net.fn[a], net.kn[a], net.kt[a]
     ft2 = np.sum(net.ft[a] ** 2, axis=1)
     P = _backbone_pressure(net)
-    w = fn ** 2 / kn + np.where(kt > 0, ft2 / np.where(kt > 0, kt, 1), 0)
-    SP = float(w.sum() / (net.volume * P ** 2))
+    w = fn**2 / kn + np.where(kt > 0, ft2 / np.where(kt > 0, kt, 1), 0)
+    SP = float(w.sum() / (net.volume * P**2))
     f = fn[:, None] * net.normal[a] + net.ft[a]
     sig = np.einsum("ca,cb->ab", f, net.branch[a]) / net.volume
     s = np.array([sig[a, b] for a, b in layout_of(net).voigt]) / P
-    return dict(S_P_reuss=SP, B_reuss=1.0 / SP, stress_direction=s.tolist(),
-                backbone_pressure=P)
+    return dict(S_P_reuss=SP, B_reuss=1.0 / SP, stress_direction=s.tolist(), backbone_pressure=P)
 
 
 def estimates(net: ProbeNetwork) -> dict:
@@ -138,7 +154,7 @@ def estimates(net: ProbeNetwork) -> dict:
     out = {}
     out.update(voigt_discrete(net))
     out.update(reuss_discrete(net))
-    if net.dimension == 2:          # the closed formulas are those of Hertzian spheres
+    if net.dimension == 2:  # the closed formulas are those of Hertzian spheres
         return out
     out.update(voigt_formula(net))
     out.update(reuss_formula(net))

@@ -35,6 +35,7 @@ p = n k0 F D / 6 (Eq. 2, isotropic) it reads p = n G D^3 k0 Theta0^(3/2) / (27 s
 
 Command line: ``python -m probes.fluctuation --json [--k-fit A,B,C] [--k0 K0]``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -57,7 +58,7 @@ def deletion_angle(theta_v: float, gamma: float) -> float:
     """Eqs. 34-35."""
     if theta_v - 2 * gamma >= 0:
         return np.pi / 2
-    if theta_v + 4 * gamma <= 0:       # no contact direction is compressed
+    if theta_v + 4 * gamma <= 0:  # no contact direction is compressed
         return 0.0
     return float(np.arccos(np.sqrt((2 * gamma - theta_v) / (6 * gamma))))
 
@@ -67,11 +68,11 @@ def _R(theta_v, gamma, th):
 
 
 _WEIGHTS = (
-    lambda s, c: c ** 4 - 3 * s ** 2 * c ** 2 + 3 / 8 * s ** 4,
-    lambda s, c: s ** 4 / 8,
-    lambda s, c: 0.5 * s ** 2 * c ** 2 - s ** 4 / 8,
-    lambda s, c: 0.5 * s ** 2,
-    lambda s, c: c ** 2,
+    lambda s, c: c**4 - 3 * s**2 * c**2 + 3 / 8 * s**4,
+    lambda s, c: s**4 / 8,
+    lambda s, c: 0.5 * s**2 * c**2 - s**4 / 8,
+    lambda s, c: 0.5 * s**2,
+    lambda s, c: c**2,
 )
 
 
@@ -80,27 +81,37 @@ def integrals(theta_v: float, gamma: float) -> np.ndarray:
     t1 = deletion_angle(theta_v, gamma)
     out = []
     for w in _WEIGHTS:
+
         def f(th, w=w):
             return np.sqrt(_R(theta_v, gamma, th)) * w(np.sin(th), np.cos(th)) * np.sin(th)
+
         out.append(quad(f, 0.0, t1, epsabs=1e-14, epsrel=1e-10, limit=200)[0])
     return np.array(out)
 
 
 def pressure_integral(theta_v: float, gamma: float) -> float:
     t1 = deletion_angle(theta_v, gamma)
-    return quad(lambda th: _R(theta_v, gamma, th) ** 1.5 * np.sin(th), 0.0, t1,
-                epsabs=1e-14, epsrel=1e-10, limit=200)[0]
+    return quad(
+        lambda th: _R(theta_v, gamma, th) ** 1.5 * np.sin(th),
+        0.0,
+        t1,
+        epsabs=1e-14,
+        epsrel=1e-10,
+        limit=200,
+    )[0]
 
 
 def volume_strain(gamma: float, k: float, k0: float = 6.0, theta0: float = 1.0) -> float:
     """Theta solving Eq. 43 for a given gamma and coordination k."""
-    rhs = (k0 / k) * theta0 ** 1.5
+    rhs = (k0 / k) * theta0**1.5
+
     def f(t):
         return pressure_integral(t, gamma) - rhs
-    lo, hi = -4 * gamma, max(theta0, 1.0)   # at Theta = -4 gamma the integral is 0
+
+    lo, hi = -4 * gamma, max(theta0, 1.0)  # at Theta = -4 gamma the integral is 0
     while f(hi) < 0:
         hi *= 2
-    if f(lo) >= 0:   # cannot happen for gamma > 0: the integral vanishes at Theta = -2 gamma
+    if f(lo) >= 0:  # cannot happen for gamma > 0: the integral vanishes at Theta = -2 gamma
         return lo
     return brentq(f, lo, hi, xtol=1e-14, rtol=1e-13)
 
@@ -124,11 +135,20 @@ def stiffness_tensor(eta) -> np.ndarray:
     e1, e2, e3, e4, e5, e6 = eta
     d = np.eye(3)
     h = np.array([0.0, 0.0, 1.0])
-    A = (e1 * np.einsum("m,k,j,i->ijkm", h, h, h, h) + e2 * np.einsum("ij,km->ijkm", d, d)
-         + e3 * (np.einsum("ik,jm->ijkm", d, d) + np.einsum("im,jk->ijkm", d, d))
-         + e4 * np.einsum("km,i,j->ijkm", d, h, h) + e5 * np.einsum("m,k,ij->ijkm", h, h, d)
-         + e6 * (np.einsum("ik,j,m->ijkm", d, h, h) + np.einsum("jm,k,i->ijkm", d, h, h)
-                 + np.einsum("im,k,j->ijkm", d, h, h) + np.einsum("jk,i,m->ijkm", d, h, h)))
+    A = (
+        e1 * np.einsum("m,k,j,i->ijkm", h, h, h, h)
+        + e2 * np.einsum("ij,km->ijkm", d, d)
+        + e3 * (np.einsum("ik,jm->ijkm", d, d) + np.einsum("im,jk->ijkm", d, d))
+        + e4 * np.einsum("km,i,j->ijkm", d, h, h)
+        + e5 * np.einsum("m,k,ij->ijkm", h, h, d)
+        + e6
+        * (
+            np.einsum("ik,j,m->ijkm", d, h, h)
+            + np.einsum("jm,k,i->ijkm", d, h, h)
+            + np.einsum("im,k,j->ijkm", d, h, h)
+            + np.einsum("jk,i,m->ijkm", d, h, h)
+        )
+    )
     return A
 
 
@@ -139,8 +159,13 @@ def w2(eta, alpha_deg, rho: float = 1.0):
     E33 = rho * np.sin(a)
     E11 = rho * np.cos(a) / np.sqrt(2)
     tr = 2 * E11 + E33
-    return (e1 * E33 ** 2 + e2 * tr ** 2 + 2 * e3 * (2 * E11 ** 2 + E33 ** 2)
-            + (e4 + e5) * tr * E33 + 4 * e6 * E33 ** 2)
+    return (
+        e1 * E33**2
+        + e2 * tr**2
+        + 2 * e3 * (2 * E11**2 + E33**2)
+        + (e4 + e5) * tr * E33
+        + 4 * e6 * E33**2
+    )
 
 
 def quadratic(eta):
@@ -149,7 +174,7 @@ def quadratic(eta):
     A1 = e1 + e2 + 2 * e3 + e4 + e5 + 4 * e6
     A2 = 4 * e2 + 2 * e4 + 2 * e5
     A3 = 4 * (e2 + e3)
-    return A1, A2, A3, A2 ** 2 - 4 * A1 * A3
+    return A1, A2, A3, A2**2 - 4 * A1 * A3
 
 
 def state_at(g: float, k_fit=(0.5, -1.6, 6.0), k0: float = 6.0) -> dict:
@@ -160,9 +185,19 @@ def state_at(g: float, k_fit=(0.5, -1.6, 6.0), k0: float = 6.0) -> dict:
     eta = etas(th, g, k)
     A1, A2, A3, disc = quadratic(eta)
     b1, b2 = betas(k)
-    return dict(gamma_over_theta0=g, theta_over_theta0=th, k=k, beta1=b1, beta2=b2,
-                eta=eta.tolist(), A1=A1, A2=A2, A3=A3, discriminant=disc,
-                theta1=deletion_angle(th, g))
+    return dict(
+        gamma_over_theta0=g,
+        theta_over_theta0=th,
+        k=k,
+        beta1=b1,
+        beta2=b2,
+        eta=eta.tolist(),
+        A1=A1,
+        A2=A2,
+        A3=A3,
+        discriminant=disc,
+        theta1=deletion_angle(th, g),
+    )
 
 
 def _min_forward(eta, n=501):
@@ -172,10 +207,12 @@ def _min_forward(eta, n=501):
     return w[k], al[k]
 
 
-def first_vanishing(k_fit=(0.5, -1.6, 6.0), k0: float = 6.0, g_max: float = 3.0,
-                    dg: float = 0.01) -> dict:
+def first_vanishing(
+    k_fit=(0.5, -1.6, 6.0), k0: float = 6.0, g_max: float = 3.0, dg: float = 0.01
+) -> dict:
     """First g = gamma/Theta0 where min over forward directions of W2 (normalised by
     rho^2 and the isotropic stiffness) reaches 0, and that direction alpha (degrees)."""
+
     def m(g):
         st = state_at(g, k_fit, k0)
         eta = np.array(st["eta"])
@@ -202,21 +239,38 @@ def first_vanishing(k_fit=(0.5, -1.6, 6.0), k0: float = 6.0, g_max: float = 3.0,
     return dict(gamma_over_theta0=None, direction_deg=None, found=False)
 
 
-def theta0_from_pressure(pressure: float, number_density: float, shear_modulus: float,
-                         poisson_ratio: float, diameter: float, k0: float) -> float:
+def theta0_from_pressure(
+    pressure: float,
+    number_density: float,
+    shear_modulus: float,
+    poisson_ratio: float,
+    diameter: float,
+    k0: float,
+) -> float:
     """Theta0 (-) of Eq. 42 (with D^3, module doc): the volume strain whose average-strain
     contact deflection delta = D Theta0 / 3 carries the isotropic pressure ``pressure`` (Pa)
     with ``number_density`` n (grains/m^3), grain shear modulus G (Pa), Poisson ratio nu,
     diameter D (m) and coordination k0 (contacts per grain)."""
-    for name, v in (("pressure", pressure), ("number_density", number_density),
-                    ("shear_modulus", shear_modulus), ("diameter", diameter), ("k0", k0)):
+    for name, v in (
+        ("pressure", pressure),
+        ("number_density", number_density),
+        ("shear_modulus", shear_modulus),
+        ("diameter", diameter),
+        ("k0", k0),
+    ):
         if not v > 0:
             raise ValueError(f"theta0_from_pressure: {name} must be > 0, got {v}")
     if not -1.0 < poisson_ratio < 0.5:
-        raise ValueError(f"theta0_from_pressure: poisson_ratio must be in (-1, 0.5), got "
-                         f"{poisson_ratio}")
-    c = number_density * shear_modulus * diameter ** 3 * k0 / (27 * np.sqrt(3.0)
-                                                               * (1 - poisson_ratio))
+        raise ValueError(
+            f"theta0_from_pressure: poisson_ratio must be in (-1, 0.5), got {poisson_ratio}"
+        )
+    c = (
+        number_density
+        * shear_modulus
+        * diameter**3
+        * k0
+        / (27 * np.sqrt(3.0) * (1 - poisson_ratio))
+    )
     return float((pressure / c) ** (2.0 / 3.0))
 
 
@@ -227,8 +281,7 @@ def reduced_path(eps_axial, eps_lateral, theta0: float) -> dict:
     Theta = -(E33 + 2 E11) = eps_axial + 2 eps_lateral (small strains)."""
     ea = np.asarray(eps_axial, float)
     el = np.asarray(eps_lateral, float)
-    return dict(gamma_over_theta0=(ea - el) / 2 / theta0,
-                theta_over_theta0=(ea + 2 * el) / theta0)
+    return dict(gamma_over_theta0=(ea - el) / 2 / theta0, theta_over_theta0=(ea + 2 * el) / theta0)
 
 
 def fit_coordination(g, k, g_max: float | None = None):
@@ -241,8 +294,10 @@ def fit_coordination(g, k, g_max: float | None = None):
     if g_max is not None:
         sel &= g <= g_max
     if sel.sum() < 3 or np.ptp(g[sel]) == 0:
-        raise ValueError(f"fit_coordination: need 3 or more distinct points with 0 <= "
-                         f"gamma/Theta0 <= {g_max}, got {int(sel.sum())}")
+        raise ValueError(
+            f"fit_coordination: need 3 or more distinct points with 0 <= "
+            f"gamma/Theta0 <= {g_max}, got {int(sel.sum())}"
+        )
     A, B, C = np.polyfit(g[sel], k[sel], 2)
     rms = float(np.sqrt(np.mean((np.polyval([A, B, C], g[sel]) - k[sel]) ** 2)))
     return (float(A), float(B), float(C)), rms
@@ -291,29 +346,48 @@ def model_path(k_fit, k0: float, gs) -> list[dict]:
         st = state_at(float(g), tuple(k_fit), k0)
         al, c = forward_cosines(np.array(st["eta"]))
         i = int(np.argmin(c))
-        out.append(dict(gamma_over_theta0=float(g), k=st["k"],
-                        theta_over_theta0=st["theta_over_theta0"],
-                        min_normalized_w2=float(c[i]), direction_deg=float(al[i])))
+        out.append(
+            dict(
+                gamma_over_theta0=float(g),
+                k=st["k"],
+                theta_over_theta0=st["theta_over_theta0"],
+                min_normalized_w2=float(c[i]),
+                direction_deg=float(al[i]),
+            )
+        )
     return out
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m probes.fluctuation",
-                                 description="Fluctuation model of [LaRagione2024]")
-    ap.add_argument("--json", action="store_true",
-                    help="print one JSON object (keys: docs/OUTPUTS.md)")
-    ap.add_argument("--k-fit", default="0.5,-1.6,6", metavar="A,B,C",
-                    help="coordination along the path, k = A g^2 + B g + C with "
-                         "g = gamma/Theta0 (-); default: the fit of [LaRagione2024], "
-                         "0.5,-1.6,6 (a negative A needs the form --k-fit=-0.2,1,6)")
-    ap.add_argument("--k0", type=float, default=6.0,
-                    help="initial coordination k0 of the model (-)")
-    ap.add_argument("--g-max", type=float, default=3.0,
-                    help="largest gamma/Theta0 (-) searched for the first vanishing of W2")
-    ap.add_argument("--rrd", help="write the W2 circular diagrams along the path to this "
-                                  "rerun file")
+    ap = argparse.ArgumentParser(
+        prog="python -m probes.fluctuation", description="Fluctuation model of [LaRagione2024]"
+    )
+    ap.add_argument(
+        "--json", action="store_true", help="print one JSON object (keys: docs/OUTPUTS.md)"
+    )
+    ap.add_argument(
+        "--k-fit",
+        default="0.5,-1.6,6",
+        metavar="A,B,C",
+        help="coordination along the path, k = A g^2 + B g + C with "
+        "g = gamma/Theta0 (-); default: the fit of [LaRagione2024], "
+        "0.5,-1.6,6 (a negative A needs the form --k-fit=-0.2,1,6)",
+    )
+    ap.add_argument(
+        "--k0", type=float, default=6.0, help="initial coordination k0 of the model (-)"
+    )
+    ap.add_argument(
+        "--g-max",
+        type=float,
+        default=3.0,
+        help="largest gamma/Theta0 (-) searched for the first vanishing of W2",
+    )
+    ap.add_argument(
+        "--rrd", help="write the W2 circular diagrams along the path to this rerun file"
+    )
     ap.add_argument("--overwrite", action="store_true", help="replace an existing --rrd file")
     from openmm_gran.cli.arguments import use
+
     use(ap)
     args = ap.parse_args(argv)
     try:
@@ -321,25 +395,40 @@ def main(argv=None) -> int:
         if len(fit) != 3:
             raise ValueError
     except ValueError:
-        print(f"probes.fluctuation: error: --k-fit must be three numbers A,B,C, got "
-              f"{args.k_fit!r}", file=sys.stderr)
+        print(
+            f"probes.fluctuation: error: --k-fit must be three numbers A,B,C, got {args.k_fit!r}",
+            file=sys.stderr,
+        )
         return 2
     if not args.k0 > 0:
         print(f"probes.fluctuation: error: --k0 must be > 0, got {args.k0}", file=sys.stderr)
         return 2
     try:
         res = first_vanishing(fit, args.k0, args.g_max)
-        path = [state_at(g, fit, args.k0) for g in np.linspace(0, args.g_max, 31)
-                if fit[0] * g * g + fit[1] * g + fit[2] > 0]
+        path = [
+            state_at(g, fit, args.k0)
+            for g in np.linspace(0, args.g_max, 31)
+            if fit[0] * g * g + fit[1] * g + fit[2] > 0
+        ]
     except (ValueError, ZeroDivisionError, FloatingPointError) as exc:
-        print(f"probes.fluctuation: error: model evaluation failed ({exc}) for k-fit "
-              f"{fit}, k0 {args.k0}", file=sys.stderr)
+        print(
+            f"probes.fluctuation: error: model evaluation failed ({exc}) for k-fit "
+            f"{fit}, k0 {args.k0}",
+            file=sys.stderr,
+        )
         return 2
-    out = dict(gamma_over_theta0=res["gamma_over_theta0"], direction_deg=res["direction_deg"],
-               found=res["found"], k_fit=list(fit), k0=args.k0,
-               sign_convention="strain positive in compression; dE33 = rho sin(alpha), "
-                               "dE11 = dE22 = rho cos(alpha)/sqrt(2)",
-               forward_range_deg=list(FORWARD), at_vanishing=res.get("state"), path=path)
+    out = dict(
+        gamma_over_theta0=res["gamma_over_theta0"],
+        direction_deg=res["direction_deg"],
+        found=res["found"],
+        k_fit=list(fit),
+        k0=args.k0,
+        sign_convention="strain positive in compression; dE33 = rho sin(alpha), "
+        "dE11 = dE22 = rho cos(alpha)/sqrt(2)",
+        forward_range_deg=list(FORWARD),
+        at_vanishing=res.get("state"),
+        path=path,
+    )
     if args.rrd:
         try:
             record_fluctuation(args.rrd, out, overwrite=args.overwrite)
@@ -350,8 +439,10 @@ def main(argv=None) -> int:
     if args.json:
         print(json.dumps(out))
     else:
-        print(f"W2 first vanishes at gamma/Theta0 = {out['gamma_over_theta0']}, "
-              f"alpha = {out['direction_deg']} deg")
+        print(
+            f"W2 first vanishes at gamma/Theta0 = {out['gamma_over_theta0']}, "
+            f"alpha = {out['direction_deg']} deg"
+        )
     return 0
 
 
@@ -364,23 +455,27 @@ def record_fluctuation(path, result: dict, overwrite: bool = False, n: int = 361
     al = np.linspace(0.0, 360.0, n)
     fw = (al >= FORWARD[0]) & (al <= FORWARD[1])
     bp = _plane_blueprint("/fluctuation", "W2 circular diagram ([LaRagione2024] Fig. 6)")
-    with Recorder(path, application_id="probes-fluctuation", overwrite=overwrite,
-                  blueprint=bp) as rec:
+    with Recorder(
+        path, application_id="probes-fluctuation", overwrite=overwrite, blueprint=bp
+    ) as rec:
         rr, r = rec._rr, rec.rec
-        r.log("fluctuation/w2_zero", rr.LineStrips2D([_circle()], colors=[[150, 150, 150]]),
-              static=True)
+        r.log(
+            "fluctuation/w2_zero",
+            rr.LineStrips2D([_circle()], colors=[[150, 150, 150]]),
+            static=True,
+        )
         for k, st in enumerate(result["path"]):
             eta = np.array(st["eta"], float)
             w = w2(eta, al)
             wmax = float(np.max(np.abs(w))) or 1.0
             r.set_time("path_state", sequence=k)
-            r.log("fluctuation/w2_diagram",
-                  rr.LineStrips2D([_polar(al, 1.0 + w / wmax)]))
+            r.log("fluctuation/w2_diagram", rr.LineStrips2D([_polar(al, 1.0 + w / wmax)]))
             r.log("fluctuation/gamma_over_theta0", rr.Scalars(float(st["gamma_over_theta0"])))
             r.log("fluctuation/k", rr.Scalars(float(st["k"])))
             r.log("fluctuation/discriminant", rr.Scalars(float(st["discriminant"])))
-            r.log("fluctuation/min_w2_forward",
-                  rr.Scalars(float(np.min(w[fw]) / (eta[1] + eta[2]))))
+            r.log(
+                "fluctuation/min_w2_forward", rr.Scalars(float(np.min(w[fw]) / (eta[1] + eta[2])))
+            )
 
 
 if __name__ == "__main__":

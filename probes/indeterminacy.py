@@ -33,6 +33,7 @@ Command line: ``python -m probes.indeterminacy STATE.h5 [STATE2.h5 ...] --json
 [--tangential mindlin|none] [--strain]``: k, h, the identity, Eq. 33/35, g_a per state, and
 with several states a linear fit g_a = c (z - z0) (z = z* frictionless, z** frictional).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -57,11 +58,14 @@ def count_below(A, tau: float) -> int:
     if n == 0:
         return 0
     M = sp.csc_matrix(A - tau * sp.eye(n, format="csc"))
-    lu = spla.splu(M, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                   options=dict(SymmetricMode=True))
+    lu = spla.splu(
+        M, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options=dict(SymmetricMode=True)
+    )
     if not np.array_equal(lu.perm_r, lu.perm_c):
-        raise SolveError("inertia count: the factorisation left the diagonal (row and "
-                         "column permutations differ)")
+        raise SolveError(
+            "inertia count: the factorisation left the diagonal (row and "
+            "column permutations differ)"
+        )
     d = lu.U.diagonal()
     if not np.all(np.isfinite(d)) or np.any(d == 0):
         raise SolveError("inertia count: zero pivot (tau is an eigenvalue)")
@@ -102,8 +106,9 @@ def sparse_indeterminacy(G, basis=None, tau: float = 1e-9) -> dict:
     return out
 
 
-def network_indeterminacy(net: ProbeNetwork, strain: bool = False, tau: float = 1e-9,
-                          pin_translation: bool = False) -> dict:
+def network_indeterminacy(
+    net: ProbeNetwork, strain: bool = False, tau: float = 1e-9, pin_translation: bool = False
+) -> dict:
     """k and h of the pinned backbone (rattlers out, 2-coordinated spins and frictionless
     rotations pinned; global translations free unless ``pin_translation``; strain DOFs
     only with ``strain``), with the predictions of [Roux-review] Eqs. 33-35."""
@@ -113,8 +118,8 @@ def network_indeterminacy(net: ProbeNetwork, strain: bool = False, tau: float = 
     s = net.summary()
     n, x0, zs = s["n_grains"], s["rattler_fraction"], s["backbone_coordination"]
     d = net.dimension
-    m = p.layout.n_trans if net.frictional else 1           # rows per contact
-    f = p.layout.n_trans + (p.layout.n_rot if net.frictional else 0)   # DOFs per grain
+    m = p.layout.n_trans if net.frictional else 1  # rows per contact
+    f = p.layout.n_trans + (p.layout.n_rot if net.frictional else 0)  # DOFs per grain
     if net.frictional and d == 3:
         zss = s["corrected_coordination_zss"]
         r["H_eq35"] = 1.5 * n * (1 - x0) * (zss - 4)
@@ -138,8 +143,9 @@ def network_indeterminacy(net: ProbeNetwork, strain: bool = False, tau: float = 
 def reduced_shear_modulus(net: ProbeNetwork, shear_modulus: float) -> float:
     """g_a = G a^(d-2) / (Phi <K_N>) (module doc): G a/(Phi <K_N>) in 3D, G/(Phi <K_N>) in 2D."""
     a = 2.0 * net.radius[~net.rattler].mean()
-    return float(shear_modulus * a ** (net.dimension - 2)
-                 / (net.solid_fraction * net.kn[net.active].mean()))
+    return float(
+        shear_modulus * a ** (net.dimension - 2) / (net.solid_fraction * net.kn[net.active].mean())
+    )
 
 
 def reduced_shear_modulus_lectures(net: ProbeNetwork, shear_modulus: float) -> float:
@@ -162,10 +168,18 @@ def reduced_shear_modulus_lectures(net: ProbeNetwork, shear_modulus: float) -> f
     s = net.summary()
     z, x0 = s["coordination"], s["rattler_fraction"]
     z13 = float(np.mean(fn ** (1 / 3)) / np.mean(fn) ** (1 / 3))
-    e_tilde = net.young_modulus / (1 - net.poisson_ratio ** 2)
-    return float(shear_modulus * z ** (1 / 3)
-                 / (e_tilde ** (2 / 3) * net.pressure() ** (1 / 3) * z13 * (1 - x0)
-                    * net.solid_fraction ** (2 / 3)))
+    e_tilde = net.young_modulus / (1 - net.poisson_ratio**2)
+    return float(
+        shear_modulus
+        * z ** (1 / 3)
+        / (
+            e_tilde ** (2 / 3)
+            * net.pressure() ** (1 / 3)
+            * z13
+            * (1 - x0)
+            * net.solid_fraction ** (2 / 3)
+        )
+    )
 
 
 def fit_ga(z: np.ndarray, ga: np.ndarray) -> dict:
@@ -183,24 +197,41 @@ def main(argv: list[str] | None = None) -> int:
     from .moduli import compute_moduli
     from .network import contact_network
 
-    ap = argparse.ArgumentParser(prog="python -m probes.indeterminacy",
-                                 description="Degrees of indeterminacy k, h of the pinned "
-                                             "contact network, and g_a vs z*")
+    ap = argparse.ArgumentParser(
+        prog="python -m probes.indeterminacy",
+        description="Degrees of indeterminacy k, h of the pinned contact network, and g_a vs z*",
+    )
     ap.add_argument("states", nargs="+", metavar="STATE.h5", help="one or more state files")
-    ap.add_argument("--json", action="store_true",
-                    help="print one JSON object (keys: docs/OUTPUTS.md)")
-    ap.add_argument("--tangential", choices=["mindlin", "none"], default=None,
-                    help="tangential contact stiffness: mindlin (K_T of the contact law) or "
-                         "none (central forces only); default: the state's contact model")
-    ap.add_argument("--strain", action="store_true",
-                    help="include the 6 strain degrees of freedom (default: cell fixed)")
-    ap.add_argument("--tau", type=float, default=1e-9,
-                    help="eigenvalue threshold of the inertia counts, relative to the "
-                         "largest diagonal entry (-)")
-    ap.add_argument("--rrd", help="write the contact networks (one frame per state) with "
-                                  "their force chains to this rerun file")
+    ap.add_argument(
+        "--json", action="store_true", help="print one JSON object (keys: docs/OUTPUTS.md)"
+    )
+    ap.add_argument(
+        "--tangential",
+        choices=["mindlin", "none"],
+        default=None,
+        help="tangential contact stiffness: mindlin (K_T of the contact law) or "
+        "none (central forces only); default: the state's contact model",
+    )
+    ap.add_argument(
+        "--strain",
+        action="store_true",
+        help="include the 6 strain degrees of freedom (default: cell fixed)",
+    )
+    ap.add_argument(
+        "--tau",
+        type=float,
+        default=1e-9,
+        help="eigenvalue threshold of the inertia counts, relative to the "
+        "largest diagonal entry (-)",
+    )
+    ap.add_argument(
+        "--rrd",
+        help="write the contact networks (one frame per state) with "
+        "their force chains to this rerun file",
+    )
     ap.add_argument("--overwrite", action="store_true", help="replace an existing --rrd file")
     from openmm_gran.cli.arguments import use
+
     use(ap)
     args = ap.parse_args(argv)
     rows, nets = [], []
@@ -218,23 +249,37 @@ def main(argv: list[str] | None = None) -> int:
                 nets.append(net)
         if args.rrd:
             from ._rerun import record_network
-            record_network(args.rrd, nets, labels=args.states, overwrite=args.overwrite,
-                           scalars=[dict(k=float(r["k"]), h=float(r["h"]), g_a=r["g_a"],
-                                         shear_modulus=r["shear_modulus"]) for r in rows],
-                           application_id="probes-indeterminacy")
+
+            record_network(
+                args.rrd,
+                nets,
+                labels=args.states,
+                overwrite=args.overwrite,
+                scalars=[
+                    dict(
+                        k=float(r["k"]),
+                        h=float(r["h"]),
+                        g_a=r["g_a"],
+                        shear_modulus=r["shear_modulus"],
+                    )
+                    for r in rows
+                ],
+                application_id="probes-indeterminacy",
+            )
     except (ProbeInputError, SolveError, FileExistsError) as exc:
         print(f"probes.indeterminacy: error: {exc}", file=sys.stderr)
         return 2
-    out = dict(states=rows, fit=fit_ga([r["z_for_fit"] for r in rows],
-                                       [r["g_a"] for r in rows]))
+    out = dict(states=rows, fit=fit_ga([r["z_for_fit"] for r in rows], [r["g_a"] for r in rows]))
     if args.rrd:
         out["rrd"] = args.rrd
     if args.json:
         print(json.dumps(out))
     else:
         for r in rows:
-            print(f"{r['file']}: k = {r['k']}, h = {r['h']}, identity "
-                  f"{'holds' if r['identity_holds'] else 'FAILS'}, g_a = {r['g_a']:.4g}")
+            print(
+                f"{r['file']}: k = {r['k']}, h = {r['h']}, identity "
+                f"{'holds' if r['identity_holds'] else 'FAILS'}, g_a = {r['g_a']:.4g}"
+            )
     return 0
 
 
@@ -253,7 +298,6 @@ def dilute(net: ProbeNetwork, n_remove: int, seed: int = 0) -> ProbeNetwork:
     drop = rng.choice(act, size=min(int(n_remove), len(act)), replace=False)
     keep = np.ones(net.nc, bool)
     keep[drop] = False
-    b = dataclasses.replace(net, contacts=net.contacts.subset(keep), rattler=None,
-                            active=None)
+    b = dataclasses.replace(net, contacts=net.contacts.subset(keep), rattler=None, active=None)
     remove_rattlers(b, rattler_min_contacts(net.dimension, net.frictional))
     return b

@@ -4,6 +4,7 @@
 :class:`openmm_gran.state.state.State` with n x n x n cubic unit cells whose nearest neighbours
 overlap by ``overlap`` (m), glass by default, no tangential history.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -13,13 +14,22 @@ from openmm_gran.state.state import ContactModel, Materials, State
 
 def _state(pos, radius, L, tangential, materials):
     n = len(pos)
-    return State(radius=np.full(n, radius), position=pos, cell=np.diag([L, L, L]),
-                 materials=materials or Materials.glass(),
-                 contact_model=ContactModel(friction=0.3, tangential=tangential))
+    return State(
+        radius=np.full(n, radius),
+        position=pos,
+        cell=np.diag([L, L, L]),
+        materials=materials or Materials.glass(),
+        contact_model=ContactModel(friction=0.3, tangential=tangential),
+    )
 
 
-def simple_cubic(n: int, radius: float = 0.5e-3, overlap: float = 1e-7,
-                 tangential: str = "mindlin", materials: Materials | None = None) -> State:
+def simple_cubic(
+    n: int,
+    radius: float = 0.5e-3,
+    overlap: float = 1e-7,
+    tangential: str = "mindlin",
+    materials: Materials | None = None,
+) -> State:
     """n^3 spheres of ``radius`` (m) on a simple cubic lattice of spacing 2R - ``overlap``
     (m) in a periodic cube: z = 6, every contact overlapping by ``overlap``."""
     a = 2 * radius - overlap
@@ -28,8 +38,13 @@ def simple_cubic(n: int, radius: float = 0.5e-3, overlap: float = 1e-7,
     return _state(pos, radius, n * a, tangential, materials)
 
 
-def fcc(n: int, radius: float = 0.5e-3, overlap: float = 1e-7,
-        tangential: str = "mindlin", materials: Materials | None = None) -> State:
+def fcc(
+    n: int,
+    radius: float = 0.5e-3,
+    overlap: float = 1e-7,
+    tangential: str = "mindlin",
+    materials: Materials | None = None,
+) -> State:
     """4 n^3 spheres of ``radius`` (m) on a face-centred cubic lattice whose nearest
     neighbours (distance 2R - ``overlap``, m) overlap by ``overlap``: z = 12."""
     d = 2 * radius - overlap
@@ -41,8 +56,14 @@ def fcc(n: int, radius: float = 0.5e-3, overlap: float = 1e-7,
     return _state(pos, radius, n * a, tangential, materials)
 
 
-def random_tree(n: int, radius: float = 0.5e-3, overlap: float = 1e-7, seed: int = 0,
-                box: float = 1.0, tangential: str = "mindlin") -> State:
+def random_tree(
+    n: int,
+    radius: float = 0.5e-3,
+    overlap: float = 1e-7,
+    seed: int = 0,
+    box: float = 1.0,
+    tangential: str = "mindlin",
+) -> State:
     """A random open chain/tree of n touching spheres in a large cell (no loops, no periodic
     contacts): grain k > 0 touches one earlier grain; grains that would touch other grains
     are re-drawn."""
@@ -75,8 +96,14 @@ def tile(state: State, reps=(2, 2, 2)) -> State:
     def rep(a):
         return np.concatenate([np.asarray(a)] * k)
 
-    return State(radius=rep(state.radius), position=(state.position[None] + shift).reshape(-1, 3),
-                 cell=np.diag(L * reps), velocity=rep(state.velocity),
-                 angular_velocity=rep(state.angular_velocity), material=rep(state.material),
-                 fixed=rep(state.fixed), materials=state.materials,
-                 contact_model=state.contact_model)
+    return State(
+        radius=rep(state.radius),
+        position=(state.position[None] + shift).reshape(-1, 3),
+        cell=np.diag(L * reps),
+        velocity=rep(state.velocity),
+        angular_velocity=rep(state.angular_velocity),
+        material=rep(state.material),
+        fixed=rep(state.fixed),
+        materials=state.materials,
+        contact_model=state.contact_model,
+    )

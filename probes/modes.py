@@ -37,6 +37,7 @@ Command line: ``python -m probes.modes STATE.h5 --json [--count 20] [--geometric
 [--tangential mindlin|none] [--rrd FILE [--overwrite]]``; the rerun file holds the grains
 and, for each mode, the translations as arrows on the grains (Recorder.log_vectors).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -64,8 +65,7 @@ from .solvers import (
 from .stiffness import geometric_stiffness, structural_stiffness
 
 
-def pinned_stiffness(net: ProbeNetwork, geometric: bool = False,
-                     pinning: Pinning | None = None):
+def pinned_stiffness(net: ProbeNetwork, geometric: bool = False, pinning: Pinning | None = None):
     """(K1_free, K_free, pinning) at fixed cell: K(1) and the matrix analysed (K(1) or
     K(1) + K(2)) restricted to the free DOFs."""
     pinning = pinning or pin(net, strain=False, pin_translation=False)
@@ -89,9 +89,10 @@ def grain_masses(net: ProbeNetwork) -> np.ndarray:
     if net.mass is not None:
         return np.asarray(net.mass, float)
     if net.dimension != 3:
-        raise ValueError("modes: a 2D network needs its grain masses (net.mass, kg per unit "
-                         "thickness)")
-    return net.density * 4 / 3 * np.pi * net.radius ** 3
+        raise ValueError(
+            "modes: a 2D network needs its grain masses (net.mass, kg per unit thickness)"
+        )
+    return net.density * 4 / 3 * np.pi * net.radius**3
 
 
 def free_masses(net: ProbeNetwork, pinning: Pinning) -> np.ndarray:
@@ -100,10 +101,11 @@ def free_masses(net: ProbeNetwork, pinning: Pinning) -> np.ndarray:
     lay = pinning.layout
     m = grain_masses(net)
     full = np.zeros(lay.size)
-    full[:lay.rot0] = np.repeat(m, lay.n_trans)
+    full[: lay.rot0] = np.repeat(m, lay.n_trans)
     if lay.rotations:
-        full[lay.rot0:lay.strain0] = np.repeat(
-            INERTIA_FACTOR[lay.dimension] * m * net.radius ** 2, lay.n_rot)
+        full[lay.rot0 : lay.strain0] = np.repeat(
+            INERTIA_FACTOR[lay.dimension] * m * net.radius**2, lay.n_rot
+        )
     P = sp.csr_matrix(pinning.basis)
     return np.asarray(P.multiply(P).T @ full).ravel()
 
@@ -112,8 +114,8 @@ def participation_ratios(Y: np.ndarray, grain: np.ndarray) -> np.ndarray:
     """PR of each column of Y (mass-weighted modes), DOFs grouped by ``grain``."""
     g, inv = np.unique(grain, return_inverse=True)
     e = np.zeros((len(g), Y.shape[1]))
-    np.add.at(e, inv, Y ** 2)
-    return (e.sum(0) ** 2) / (len(g) * np.maximum((e ** 2).sum(0), 1e-300))
+    np.add.at(e, inv, Y**2)
+    return (e.sum(0) ** 2) / (len(g) * np.maximum((e**2).sum(0), 1e-300))
 
 
 def density_of_states(omega: np.ndarray, bins: int = 40) -> dict:
@@ -122,7 +124,7 @@ def density_of_states(omega: np.ndarray, bins: int = 40) -> dict:
     if w.size == 0:
         return dict(bin_edges=[], density=[])
     lo, hi = float(w.min()), float(w.max())
-    if hi - lo <= 1e-6 * max(abs(hi), 1e-300):        # one (degenerate) frequency
+    if hi - lo <= 1e-6 * max(abs(hi), 1e-300):  # one (degenerate) frequency
         lo, hi = lo * (1 - 1e-6), hi * (1 + 1e-6) + 1e-300
     hist, edges = np.histogram(w, bins=bins, range=(lo, hi), density=True)
     return dict(bin_edges=edges.tolist(), density=hist.tolist())
@@ -156,15 +158,17 @@ class _FactorisedInverse:
         keep = np.ones(n, bool)
         if T.shape[1]:
             _, _, piv = sla.qr(T.T, mode="economic", pivoting=True)
-            keep[piv[:T.shape[1]]] = False
+            keep[piv[: T.shape[1]]] = False
         self.keep = np.flatnonzero(keep)
         D1 = sp.csr_matrix(D1)
         self.factor = SpdFactor(D1[self.keep][:, self.keep])
         self.n = n
-        self.info = dict(factorization=self.factor.backend,
-                         factor_entries=self.factor.factor_entries,
-                         grounded_dofs=int(n - len(self.keep)),
-                         factor_seconds=time.perf_counter() - t0)
+        self.info = dict(
+            factorization=self.factor.backend,
+            factor_entries=self.factor.factor_entries,
+            grounded_dofs=int(n - len(self.keep)),
+            factor_seconds=time.perf_counter() - t0,
+        )
 
     def __call__(self, b):
         b = np.asarray(b, float)
@@ -197,10 +201,10 @@ def _shift_invert(D, T, count, seed, tol=1e-8, steps=None, max_cycles=60):
     except RuntimeError:
         return None
     if not inv.factor.positive_definite:
-        return None          # indefinite: 1/lambda of the negative lambda would be missed
+        return None  # indefinite: 1/lambda of the negative lambda would be missed
     n = D.shape[0]
     b = count + max(5, count // 2)
-    if steps is None:       # Krylov depth 8, fewer where the basis would pass ~400 MB
+    if steps is None:  # Krylov depth 8, fewer where the basis would pass ~400 MB
         steps = int(max(2, min(8, 400e6 / (8.0 * b * n) - 1)))
     if (steps + 1) * b > n - T.shape[1]:
         return None
@@ -212,7 +216,7 @@ def _shift_invert(D, T, count, seed, tol=1e-8, steps=None, max_cycles=60):
         for _ in range(steps):
             W = inv(blocks[-1])
             solves += 1
-            for _ in range(2):                      # block Gram-Schmidt, twice
+            for _ in range(2):  # block Gram-Schmidt, twice
                 for Q in blocks:
                     W -= Q @ (Q.T @ W)
             blocks.append(sla.qr(W, mode="economic")[0])
@@ -227,9 +231,16 @@ def _shift_invert(D, T, count, seed, tol=1e-8, steps=None, max_cycles=60):
             break
     else:
         return None
-    info = dict(inv.info, method="shift-invert", block_size=int(b), krylov_steps=steps,
-                cycles=cycle, block_solves=solves, shift_invert_tol=tol,
-                eigen_seconds=time.perf_counter() - t0)
+    info = dict(
+        inv.info,
+        method="shift-invert",
+        block_size=int(b),
+        krylov_steps=steps,
+        cycles=cycle,
+        block_solves=solves,
+        shift_invert_tol=tol,
+        eigen_seconds=time.perf_counter() - t0,
+    )
     return lam, Y, info
 
 
@@ -244,6 +255,7 @@ def _missed_copies(D, apply, lam, Y, count, rng, tol, detect_tol=1e-3):
     mu <= lambda_count (1 + 1e-9) added to the basis (Rayleigh-Ritz of D on it), and the
     test repeated until nothing is flagged. Returns (lambda, Y, rounds)."""
     for rounds in range(1, count + 1):
+
         def deflated(b, Y=Y):
             b = b - Y @ (Y.T @ b)
             z = apply(b)
@@ -285,7 +297,7 @@ def _lanczos_shift_invert(D, T, count, seed, tol=1e-6):
     except RuntimeError:
         return None, None
     if not inv.factor.positive_definite:
-        return None, None    # indefinite: 1/lambda of the negative lambda would be missed
+        return None, None  # indefinite: 1/lambda of the negative lambda would be missed
     n, nt = D.shape[0], T.shape[1]
     k = count + max(5, count // 2)
     if k >= n - nt - 1:
@@ -310,10 +322,16 @@ def _lanczos_shift_invert(D, T, count, seed, tol=1e-6):
     res = np.linalg.norm(D @ Y - Y * lam, axis=0) / np.maximum(np.abs(lam), 1e-300)
     if not np.all(np.isfinite(res)) or res.max() > tol:
         return None, inv
-    info = dict(inv.info, method="shift-invert", eigensolver="arpack-lanczos",
-                ritz_pairs=int(k), solves=solves[0], arpack_tol=1e-4 * tol,
-                deflation_rounds=rounds,
-                eigen_seconds=time.perf_counter() - t0)
+    info = dict(
+        inv.info,
+        method="shift-invert",
+        eigensolver="arpack-lanczos",
+        ritz_pairs=int(k),
+        solves=solves[0],
+        arpack_tol=1e-4 * tol,
+        deflation_rounds=rounds,
+        eigen_seconds=time.perf_counter() - t0,
+    )
     return (lam, Y, info), inv
 
 
@@ -344,8 +362,18 @@ def _dynamical_matrix(net: ProbeNetwork, geometric: bool) -> dict:
     mf = free_masses(net, pinning)
     w = 1.0 / np.sqrt(mf)
     Wd = sp.diags(w)
-    return dict(K1=K1, K=K, D=sp.csr_matrix(Wd @ Ks @ Wd), Wd=Wd, w=w, mf=mf,
-                pinning=pinning, asym=asym, T=_translations(net, pinning, w), n=n)
+    return dict(
+        K1=K1,
+        K=K,
+        D=sp.csr_matrix(Wd @ Ks @ Wd),
+        Wd=Wd,
+        w=w,
+        mf=mf,
+        pinning=pinning,
+        asym=asym,
+        T=_translations(net, pinning, w),
+        n=n,
+    )
 
 
 def _dense_modes(D, T, count):
@@ -355,7 +383,7 @@ def _dense_modes(D, T, count):
     Dd = D.toarray()
     shift = 2.0 * float(np.abs(Dd).sum(1).max()) + 1.0
     lam_all, V = np.linalg.eigh(Dd + shift * (T @ T.T))
-    lam_all, V = lam_all[:n - nt], V[:, :n - nt]      # translations moved to the top
+    lam_all, V = lam_all[: n - nt], V[:, : n - nt]  # translations moved to the top
     return lam_all[:count], V[:, :count], lam_all, dict(method="dense-eigh")
 
 
@@ -375,8 +403,16 @@ def _lobpcg(D, T, prec, count, seed, tol, maxiter):
         for stage, (t_abs, mi) in enumerate([(None, 15), (None, maxiter)]):
             if stage == 1:
                 t_abs = tol * float(np.abs(lam[:count]).max())  # noqa: F821 (lam of stage 0)
-            lam, X, hist = spla.lobpcg(D, X, M=Mop, Y=T if nt else None, largest=False,
-                                       tol=t_abs, maxiter=mi, retResidualNormsHistory=True)
+            lam, X, hist = spla.lobpcg(
+                D,
+                X,
+                M=Mop,
+                Y=T if nt else None,
+                largest=False,
+                tol=t_abs,
+                maxiter=mi,
+                retResidualNormsHistory=True,
+            )
             its += len(hist)
             r = np.linalg.norm(D @ X - X * lam, axis=0) / np.maximum(np.abs(lam), 1e-300)
             if stage == 1 or np.sort(r)[:count].max() <= tol:
@@ -393,7 +429,7 @@ def _amg_preconditioner(net, P_, D1, w, nt):
     a = net.active
     agg, roots = grain_aggregates(net.n, net.i[a], net.j[a], g)
     B = rigid_body_modes(net.position, net.lengths, P_.layout, P, agg, roots)
-    D1 = D1 + sp.diags(1e-8 * D1.diagonal()) if nt else D1      # semi-definite
+    D1 = D1 + sp.diags(1e-8 * D1.diagonal()) if nt else D1  # semi-definite
     return AmgPreconditioner(D1, B / w[:, None], agg[g])
 
 
@@ -408,7 +444,7 @@ def _iterative_modes(net, pb, count, geometric, tol, maxiter, seed, factor_max):
     if n <= factor_max and count < (n - nt) // 2:
         got, inv = _lanczos_shift_invert(D, T, count, seed, tol=tol)
         if got is None and inv is not None:
-            got = _shift_invert(D, T, count, seed, tol=tol)     # None: singular, indefinite
+            got = _shift_invert(D, T, count, seed, tol=tol)  # None: singular, indefinite
             if got is not None:
                 got[2]["eigensolver"] = "block-krylov"
         if got is not None:
@@ -420,14 +456,17 @@ def _iterative_modes(net, pb, count, geometric, tol, maxiter, seed, factor_max):
             # K(1) is symmetric up to round-off: its symmetric part is factorised
             prec = _FactorisedInverse(D if not geometric else 0.5 * (D1 + D1.T), T)
             method = "lobpcg-direct"
-        except RuntimeError:         # singular K(1) (mechanisms): the AMG path says so
+        except RuntimeError:  # singular K(1) (mechanisms): the AMG path says so
             prec = None
     if prec is None:
         prec = _amg_preconditioner(net, pb["pinning"], D1, pb["w"], nt)
         method = "lobpcg-amg"
     lam, Y, k, its = _lobpcg(D, T, prec, count, seed, tol, maxiter)
-    return lam, Y, dict(prec.info, method=method, block_size=k, lobpcg_tol=tol,
-                        lobpcg_iterations=its)
+    return (
+        lam,
+        Y,
+        dict(prec.info, method=method, block_size=k, lobpcg_tol=tol, lobpcg_iterations=its),
+    )
 
 
 def _stability(pb, lam, Y, count, seed, n_probes):
@@ -435,28 +474,42 @@ def _stability(pb, lam, Y, count, seed, n_probes):
     over the modes and ``n_probes`` random increments (translations removed)."""
     D, T, w, mf, K = pb["D"], pb["T"], pb["w"], pb["mf"], pb["K"]
     rng = np.random.default_rng(seed + 1)
-    R = rng.standard_normal((pb["n"], n_probes)) * w[:, None]     # random dU (physical)
-    X = Y * w[:, None]                                              # modes as dU
+    R = rng.standard_normal((pb["n"], n_probes)) * w[:, None]  # random dU (physical)
+    X = Y * w[:, None]  # modes as dU
     R = R - (T @ (T.T @ (R / w[:, None]))) * w[:, None] if T.shape[1] else R
     probes = np.concatenate([X, R], axis=1)
-    w2 = np.einsum("ij,ij->j", probes, K @ probes) / np.einsum("ij,ij->j", probes,
-                                                                 mf[:, None] * probes)
+    w2 = np.einsum("ij,ij->j", probes, K @ probes) / np.einsum(
+        "ij,ij->j", probes, mf[:, None] * probes
+    )
     scale = float(np.median(D.diagonal()))
     lmin = float(lam[0])
-    verdict = "stable" if lmin > 1e-9 * scale else ("marginal" if lmin > -1e-9 * scale
-                                                     else "unstable")
-    return X, dict(verdict=verdict, smallest_eigenvalue=lmin, diagonal_scale=scale,
-                   second_order_work_min=float(w2.min()),
-                   second_order_work_min_random=float(w2[count:].min()),
-                   n_probe_directions=int(probes.shape[1]),
-                   note="lambda = omega^2 of M^-1/2 K_s M^-1/2 (s^-2); second-order"
-                        " work dU.K.dU / dU.M.dU over the modes and random dU")
+    verdict = (
+        "stable" if lmin > 1e-9 * scale else ("marginal" if lmin > -1e-9 * scale else "unstable")
+    )
+    return X, dict(
+        verdict=verdict,
+        smallest_eigenvalue=lmin,
+        diagonal_scale=scale,
+        second_order_work_min=float(w2.min()),
+        second_order_work_min_random=float(w2[count:].min()),
+        n_probe_directions=int(probes.shape[1]),
+        note="lambda = omega^2 of M^-1/2 K_s M^-1/2 (s^-2); second-order"
+        " work dU.K.dU / dU.M.dU over the modes and random dU",
+    )
 
 
-def lowest_modes(net: ProbeNetwork, count: int = 20, geometric: bool = False,
-                 dense_max: int = 2500, tol: float = 1e-6, maxiter: int = 400,
-                 n_probes: int = 32, seed: int = 0, return_vectors: bool = False,
-                 factor_max: int | None = None) -> dict:
+def lowest_modes(
+    net: ProbeNetwork,
+    count: int = 20,
+    geometric: bool = False,
+    dense_max: int = 2500,
+    tol: float = 1e-6,
+    maxiter: int = 400,
+    n_probes: int = 32,
+    seed: int = 0,
+    return_vectors: bool = False,
+    factor_max: int | None = None,
+) -> dict:
     """Lowest ``count`` eigenpairs of the pinned network at fixed cell (module doc).
     ``factor_max``: largest number of free DOFs for which the exact factorisation is used
     (shift-invert, else as LOBPCG's preconditioner; default :data:`FACTOR_MAX` of the
@@ -471,53 +524,69 @@ def lowest_modes(net: ProbeNetwork, count: int = 20, geometric: bool = False,
     if n <= dense_max:
         lam, Y, full_spectrum, more = _dense_modes(D, T, count)
     else:
-        lam, Y, more = _iterative_modes(net, pb, count, geometric, tol, maxiter, seed,
-                                        factor_max)
+        lam, Y, more = _iterative_modes(net, pb, count, geometric, tol, maxiter, seed, factor_max)
     info.update(more)
-    res = np.linalg.norm(D @ Y - Y * lam, axis=0) / (np.maximum(np.abs(lam), 1e-300)
-                                                      * np.linalg.norm(Y, axis=0))
+    res = np.linalg.norm(D @ Y - Y * lam, axis=0) / (
+        np.maximum(np.abs(lam), 1e-300) * np.linalg.norm(Y, axis=0)
+    )
     info["max_relative_residual"] = float(res.max())
     pinning = pb["pinning"]
     pr = participation_ratios(Y, grain_of_free_dofs(pinning.basis, pinning.layout))
     X, stability = _stability(pb, lam, Y, count, seed, n_probes)
     omega = np.sqrt(np.maximum(lam, 0.0))
-    out = dict(eigenvalues=lam.tolist(), angular_frequencies=omega.tolist(),
-               frequencies_hz=(omega / (2 * np.pi)).tolist(),
-               participation_ratios=pr.tolist(), relative_residuals=res.tolist(),
-               max_relative_residual=info["max_relative_residual"],
-               method=info["method"], solver=info, geometric=bool(geometric),
-               tangential=tangential_name(net), pinning=pinning.report,
-               stability=stability)
+    out = dict(
+        eigenvalues=lam.tolist(),
+        angular_frequencies=omega.tolist(),
+        frequencies_hz=(omega / (2 * np.pi)).tolist(),
+        participation_ratios=pr.tolist(),
+        relative_residuals=res.tolist(),
+        max_relative_residual=info["max_relative_residual"],
+        method=info["method"],
+        solver=info,
+        geometric=bool(geometric),
+        tangential=tangential_name(net),
+        pinning=pinning.report,
+        stability=stability,
+    )
     if full_spectrum is not None:
         out["density_of_states"] = dict(
-            density_of_states(np.sqrt(np.maximum(full_spectrum, 0))), complete=True)
+            density_of_states(np.sqrt(np.maximum(full_spectrum, 0))), complete=True
+        )
         scale = stability["diagonal_scale"]
         out["negative_eigenvalues"] = int(np.sum(full_spectrum < -1e-9 * scale))
     else:
-        out["density_of_states"] = dict(density_of_states(omega, bins=min(10, count)),
-                                        complete=False)
+        out["density_of_states"] = dict(
+            density_of_states(omega, bins=min(10, count)), complete=False
+        )
     out["seconds"] = time.perf_counter() - t0
     if return_vectors:
-        out["_vectors"] = np.asarray(pinning.basis @ X)   # full-layout dU of each mode
+        out["_vectors"] = np.asarray(pinning.basis @ X)  # full-layout dU of each mode
         out["_layout"] = pinning.layout
     return out
 
 
-def record_modes(path, net: ProbeNetwork, result: dict, overwrite: bool = False,
-                 max_modes: int = 20) -> None:
+def record_modes(
+    path, net: ProbeNetwork, result: dict, overwrite: bool = False, max_modes: int = 20
+) -> None:
     """Grains and the translation field of each mode as arrows (rerun)."""
     from openmm_gran.files.recording import Recorder
 
     V, lay = result["_vectors"], result["_layout"]
     x = np.mod(net.position, net.lengths)
     alive = ~net.rattler
-    with Recorder(path, cell=net.lengths, application_id="probes-modes",
-                  overwrite=overwrite) as rec:
-        rec.log_grains(0.0, x, net.radius, colors_by="coordination",
-                       coordination=net.coordination_counts(net.active))
+    with Recorder(
+        path, cell=net.lengths, application_id="probes-modes", overwrite=overwrite
+    ) as rec:
+        rec.log_grains(
+            0.0,
+            x,
+            net.radius,
+            colors_by="coordination",
+            coordination=net.coordination_counts(net.active),
+        )
         for k in range(min(max_modes, V.shape[1])):
             u = np.zeros((lay.n, 3))
-            u[:, :lay.n_trans] = V[:lay.rot0, k].reshape(-1, lay.n_trans)
+            u[:, : lay.n_trans] = V[: lay.rot0, k].reshape(-1, lay.n_trans)
             umax = np.linalg.norm(u, axis=1).max()
             scale = 2.0 * net.radius.mean() / umax if umax > 0 else 1.0
             rec.log_vectors(f"mode_{k:02d}", x[alive], u[alive], scale=scale)
@@ -527,25 +596,38 @@ def main(argv=None) -> int:
     from ._load import ProbeInputError, load_state, require_backbone
     from .network import contact_network
 
-    ap = argparse.ArgumentParser(prog="python -m probes.modes",
-                                 description="Lowest eigenmodes and stability of the pinned "
-                                             "contact network (cell fixed)")
+    ap = argparse.ArgumentParser(
+        prog="python -m probes.modes",
+        description="Lowest eigenmodes and stability of the pinned contact network (cell fixed)",
+    )
     ap.add_argument("state", help="state file (openmm-gran/state HDF5)")
-    ap.add_argument("--json", action="store_true",
-                    help="print one JSON object (keys: docs/OUTPUTS.md)")
-    ap.add_argument("--count", type=int, default=20,
-                    help="number of lowest eigenmodes computed")
-    ap.add_argument("--geometric", action="store_true",
-                    help="add the geometric stiffness K(2) (default: K(1) only)")
-    ap.add_argument("--tangential", choices=["mindlin", "none"], default=None,
-                    help="tangential contact stiffness: mindlin (K_T of the contact law) or "
-                         "none (central forces only); default: the state's contact model")
-    ap.add_argument("--dense-max", type=int, default=2500,
-                    help="largest number of degrees of freedom solved densely; above: "
-                         "shift-invert Lanczos on an exact factorisation, or LOBPCG")
+    ap.add_argument(
+        "--json", action="store_true", help="print one JSON object (keys: docs/OUTPUTS.md)"
+    )
+    ap.add_argument("--count", type=int, default=20, help="number of lowest eigenmodes computed")
+    ap.add_argument(
+        "--geometric",
+        action="store_true",
+        help="add the geometric stiffness K(2) (default: K(1) only)",
+    )
+    ap.add_argument(
+        "--tangential",
+        choices=["mindlin", "none"],
+        default=None,
+        help="tangential contact stiffness: mindlin (K_T of the contact law) or "
+        "none (central forces only); default: the state's contact model",
+    )
+    ap.add_argument(
+        "--dense-max",
+        type=int,
+        default=2500,
+        help="largest number of degrees of freedom solved densely; above: "
+        "shift-invert Lanczos on an exact factorisation, or LOBPCG",
+    )
     ap.add_argument("--rrd", help="write the mode arrows to this rerun file")
     ap.add_argument("--overwrite", action="store_true", help="replace an existing --rrd file")
     from openmm_gran.cli.arguments import use
+
     use(ap)
     args = ap.parse_args(argv)
     try:
@@ -556,11 +638,13 @@ def main(argv=None) -> int:
         state = load_state(args.state)
         net = contact_network(state, args.tangential)
         require_backbone(net, args.state)
-        out = lowest_modes(net, args.count, args.geometric, dense_max=args.dense_max,
-                           return_vectors=bool(args.rrd))
+        out = lowest_modes(
+            net, args.count, args.geometric, dense_max=args.dense_max, return_vectors=bool(args.rrd)
+        )
         if out["max_relative_residual"] > 1e-4:
-            raise SolveError(f"eigenpairs not converged: relative residual "
-                             f"{out['max_relative_residual']:.3g}")
+            raise SolveError(
+                f"eigenpairs not converged: relative residual {out['max_relative_residual']:.3g}"
+            )
         if args.rrd:
             record_modes(args.rrd, net, out, overwrite=args.overwrite)
             out["rrd"] = args.rrd
@@ -574,9 +658,11 @@ def main(argv=None) -> int:
     if args.json:
         print(json.dumps(out))
     else:
-        print(f"{out['method']}: lambda_min = {out['stability']['smallest_eigenvalue']:.6g}"
-              f" s^-2 ({out['stability']['verdict']}), lowest f = "
-              f"{out['frequencies_hz'][0]:.6g} Hz, residual {out['max_relative_residual']:.2g}")
+        print(
+            f"{out['method']}: lambda_min = {out['stability']['smallest_eigenvalue']:.6g}"
+            f" s^-2 ({out['stability']['verdict']}), lowest f = "
+            f"{out['frequencies_hz'][0]:.6g} Hz, residual {out['max_relative_residual']:.2g}"
+        )
     return 0
 
 

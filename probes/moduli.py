@@ -43,6 +43,7 @@ of a C (the "compliance" key).
 Command line: ``python -m probes.moduli STATE.h5 --json [--tangential mindlin|none]
 [--geometric] [--axis 0|1|2]`` (docs/FORMATS.md); a 2D state gives the 2D keys (docs/OUTPUTS.md).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -79,13 +80,16 @@ def elastic_compliance(C: np.ndarray) -> np.ndarray:
     C = np.asarray(C, float)
     k = zero_modes(C)
     if k:
-        raise ValueError(f"moduli: C ({C.shape[0]}x{C.shape[1]}) is singular, {k} zero "
-                         "mode(s): a floppy network, no elastic compliance")
+        raise ValueError(
+            f"moduli: C ({C.shape[0]}x{C.shape[1]}) is singular, {k} zero "
+            "mode(s): a floppy network, no elastic compliance"
+        )
     try:
         return np.linalg.inv(C)
     except np.linalg.LinAlgError as exc:
-        raise ValueError(f"moduli: C ({C.shape[0]}x{C.shape[1]}) is singular: no elastic "
-                         "compliance") from exc
+        raise ValueError(
+            f"moduli: C ({C.shape[0]}x{C.shape[1]}) is singular: no elastic compliance"
+        ) from exc
 
 
 def network_compliance(net, geometric: bool = False, **kw) -> np.ndarray:
@@ -123,17 +127,29 @@ def transversely_isotropic(C: np.ndarray, axis: int = 2) -> dict:
     c11, c12 = Cs[axis, axis], (Cs[axis, b] + Cs[axis, c]) / 2
     c22, c23 = (Cs[b, b] + Cs[c, c]) / 2, Cs[b, c]
     c44, c55 = Cs[s_lat, s_lat], (Cs[s_ax[0], s_ax[0]] + Cs[s_ax[1], s_ax[1]]) / 2
-    out = dict(axis=int(axis), C11=float(c11), C12=float(c12), C22=float(c22),
-               C23=float(c23), C44=float(c44), C55=float(c55),
-               C44_eq10=float((c22 - c23) / 2))
+    out = dict(
+        axis=int(axis),
+        C11=float(c11),
+        C12=float(c12),
+        C22=float(c22),
+        C23=float(c23),
+        C44=float(c44),
+        C55=float(c55),
+        C44_eq10=float((c22 - c23) / 2),
+    )
     M = np.array([[c11, c12, c12], [c12, c22, c23], [c12, c23, c22]])
     try:
         S = np.linalg.inv(M)
     except np.linalg.LinAlgError:
         return out
-    out.update(E_L=float(1 / S[0, 0]), E_T=float(1 / S[1, 1]),
-               nu_LT=float(-S[0, 1] / S[0, 0]), nu_TT=float(-S[1, 2] / S[1, 1]),
-               G_LT=float(c55), G_TT=float(c44))
+    out.update(
+        E_L=float(1 / S[0, 0]),
+        E_T=float(1 / S[1, 1]),
+        nu_LT=float(-S[0, 1] / S[0, 0]),
+        nu_TT=float(-S[1, 2] / S[1, 1]),
+        G_LT=float(c55),
+        G_TT=float(c44),
+    )
     return out
 
 
@@ -157,19 +173,22 @@ def derived_constants(C: np.ndarray, axis: int = 2) -> dict:
     d = 2 if C.shape == (3, 3) else 3
     E = 1.0 / np.diag(S)[:d]
     out["young_moduli"] = E.tolist()
-    out["poisson_ratios"] = {f"nu{a + 1}{b + 1}": float(-S[a, b] * E[a])
-                             for a in range(d) for b in range(d) if a != b}
-    out["S_P"] = float(S[:d, :d].sum())     # response to a stress increment prop. to 1
+    out["poisson_ratios"] = {
+        f"nu{a + 1}{b + 1}": float(-S[a, b] * E[a]) for a in range(d) for b in range(d) if a != b
+    }
+    out["S_P"] = float(S[:d, :d].sum())  # response to a stress increment prop. to 1
     if d == 2:
         out["shear_modulus_C33"] = float(C[2, 2])
         return out
     out["shear_moduli_voigt_44_55_66"] = [float(C[3, 3]), float(C[4, 4]), float(C[5, 5])]
     ti = transversely_isotropic(C, axis)
     out["transversely_isotropic"] = ti
-    out["transversely_isotropic_axis1"] = {k: ti[k] for k in
-                                           ("C11", "C12", "C22", "C23", "C44", "C55")}
+    out["transversely_isotropic_axis1"] = {
+        k: ti[k] for k in ("C11", "C12", "C22", "C23", "C44", "C55")
+    }
     out["bulk_modulus_eq11"] = float(
-        (C[0, 0] + 2 * (C[0, 1] + C[0, 2]) + C[1, 1] + C[2, 2] + 2 * C[1, 2]) / 9.0)
+        (C[0, 0] + 2 * (C[0, 1] + C[0, 2]) + C[1, 1] + C[2, 2] + 2 * C[1, 2]) / 9.0
+    )
     return out
 
 
@@ -218,20 +237,30 @@ def structural_blocks(net, pinning, G=None):
     GuT = Gu.T.tocsr()
     Kue = np.asarray(GuT @ kGe)
     del kGe, Ge
-    Gu.data *= np.repeat(k, np.diff(Gu.indptr))      # Kc Gu (Gu is not used afterwards)
+    Gu.data *= np.repeat(k, np.diff(Gu.indptr))  # Kc Gu (Gu is not used afterwards)
     Kuu = sp.csr_matrix(GuT @ Gu)
     del GuT, Gu
-    if net.law is not None and net.law.rolls:   # rolling and twisting springs: no strain
+    if net.law is not None and net.law.rolls:  # rolling and twisting springs: no strain
         from .stiffness import rotational_stiffness
+
         Pu = P[:, np.flatnonzero(mask)]
         Kuu = sp.csr_matrix(Kuu + Pu.T @ rotational_stiffness(net, pinning.layout) @ Pu)
     Kuu.sort_indices()
     return Kuu, Kue, Kue.T.copy(), Kee
 
 
-def condense(K, strain_cols: np.ndarray, volume: float, direct_max: int = 6000,
-             rtol: float = 1e-8, symmetric: bool = True, near_null=None, dof_aggregate=None,
-             blocks=None, amg_dtype=np.float32):
+def condense(
+    K,
+    strain_cols: np.ndarray,
+    volume: float,
+    direct_max: int = 6000,
+    rtol: float = 1e-8,
+    symmetric: bool = True,
+    near_null=None,
+    dof_aggregate=None,
+    blocks=None,
+    amg_dtype=np.float32,
+):
     """Static condensation of K onto the strain columns: C = (Kee - Keu Kuu^-1 Kue) / V.
     Kuu is factorised once (splu) or solved by AMG-preconditioned CG (:mod:`probes.solvers`,
     multigrid cycle in ``amg_dtype``) for the 6 right-hand sides together. ``blocks``: the
@@ -246,13 +275,23 @@ def condense(K, strain_cols: np.ndarray, volume: float, direct_max: int = 6000,
     nu = Kuu.shape[0]
     t0 = time.perf_counter()
     if not symmetric:
-        direct_max = max(direct_max, nu)       # CG needs a symmetric matrix
+        direct_max = max(direct_max, nu)  # CG needs a symmetric matrix
         if nu > 50000:
-            raise SolveError("non-symmetric stiffness (K(2) with tangential forces) too large "
-                             "for the direct solver")
-    X, info = solve_spd(Kuu, -Kue, direct_max=direct_max, rtol=rtol, near_null=near_null,
-                        dof_aggregate=dof_aggregate, symmetric=symmetric, overwrite_a=True,
-                        amg_dtype=amg_dtype)
+            raise SolveError(
+                "non-symmetric stiffness (K(2) with tangential forces) too large "
+                "for the direct solver"
+            )
+    X, info = solve_spd(
+        Kuu,
+        -Kue,
+        direct_max=direct_max,
+        rtol=rtol,
+        near_null=near_null,
+        dof_aggregate=dof_aggregate,
+        symmetric=symmetric,
+        overwrite_a=True,
+        amg_dtype=amg_dtype,
+    )
     info["solve_seconds"] = time.perf_counter() - t0
     C = (Kee + Keu @ X) / volume
     info["asymmetry"] = float(np.abs(C - C.T).max() / max(np.abs(C).max(), 1e-300))
@@ -273,17 +312,21 @@ def _density_and_wave_speeds(out: dict, net, C, B, Gm, axis: int) -> None:
         mp = B + 4 * Gm / 3 if d == 3 else B + Gm
         out["density"] = rho
         out["wave_speeds"] = dict(
-            V_P=float(np.sqrt(max(mp, 0) / rho)), V_S=float(np.sqrt(max(Gm, 0) / rho)),
-            V_P_axes=[float(np.sqrt(max(C[a, a], 0) / rho)) for a in range(d)])
+            V_P=float(np.sqrt(max(mp, 0) / rho)),
+            V_S=float(np.sqrt(max(Gm, 0) / rho)),
+            V_P_axes=[float(np.sqrt(max(C[a, a], 0) / rho)) for a in range(d)],
+        )
         if d == 3 and not out["zero_modes"]:
             from openmm_gran.analysis.fabric import wave_speeds
+
             # Christoffel speeds along the symmetry axis and across it (P, SV, SH)
             w = wave_speeds(C, rho, axis)
             out["wave_speeds"].update(axis=w["axis"], along=w["along"], across=w["across"])
 
 
-def compute_moduli(net, geometric: bool = False, direct_max: int = 6000,
-                   pinning=None, axis: int = 2) -> dict:
+def compute_moduli(
+    net, geometric: bool = False, direct_max: int = 6000, pinning=None, axis: int = 2
+) -> dict:
     """Moduli of the pinned backbone network (a :class:`probes.network.ProbeNetwork`;
     ``pinning``: its :class:`probes.network.Pinning`, default ``pin(net, strain=True)``;
     ``axis``: the symmetry axis of the transversely isotropic constants, default z);
@@ -299,8 +342,7 @@ def compute_moduli(net, geometric: bool = False, direct_max: int = 6000,
     pinning = pinning or pin(net, strain=True)
     G = rigidity_matrix(net, pinning.layout)
     if geometric:
-        K = structural_stiffness(net, pinning.layout, G) + \
-            geometric_stiffness(net, pinning.layout)
+        K = structural_stiffness(net, pinning.layout, G) + geometric_stiffness(net, pinning.layout)
         del G
         P = pinning.basis
         blocks = split_blocks(sp.csr_matrix(P.T @ K @ P), pinning.strain_cols)
@@ -312,24 +354,40 @@ def compute_moduli(net, geometric: bool = False, direct_max: int = 6000,
     if blocks[0].shape[0] > direct_max and net.position is not None:
         nn, agg = network_near_null(net, pinning)
     t_asm = time.perf_counter() - t0
-    C, info = condense(None, pinning.strain_cols, net.volume, direct_max=direct_max,
-                       symmetric=not geometric or not np.any(net.ft), near_null=nn,
-                       dof_aggregate=agg, blocks=blocks)
+    C, info = condense(
+        None,
+        pinning.strain_cols,
+        net.volume,
+        direct_max=direct_max,
+        symmetric=not geometric or not np.any(net.ft),
+        near_null=nn,
+        dof_aggregate=agg,
+        blocks=blocks,
+    )
     del blocks
     info["assembly_seconds"] = t_asm
     B, Gm = isotropic_averages(C)
     summ = net.summary()
     d = net.dimension
-    out = dict(C=C.tolist(), bulk_modulus=B, shear_modulus=Gm, pressure=net.pressure(),
-               coordination=summ["coordination"],
-               backbone_coordination=summ["backbone_coordination"],
-               rattler_fraction=summ["rattler_fraction"],
-               stress=net.stress().tolist(), solid_fraction=net.solid_fraction,
-               tangential=tangential_name(net), geometric=bool(geometric),
-               dimension=d,
-               network=summ, pinning=pinning.report, solver=info,
-               sliding_contacts=int(sliding_contacts(net)[net.active].sum()),
-               zero_modes=zero_modes(C))
+    out = dict(
+        C=C.tolist(),
+        bulk_modulus=B,
+        shear_modulus=Gm,
+        pressure=net.pressure(),
+        coordination=summ["coordination"],
+        backbone_coordination=summ["backbone_coordination"],
+        rattler_fraction=summ["rattler_fraction"],
+        stress=net.stress().tolist(),
+        solid_fraction=net.solid_fraction,
+        tangential=tangential_name(net),
+        geometric=bool(geometric),
+        dimension=d,
+        network=summ,
+        pinning=pinning.report,
+        solver=info,
+        sliding_contacts=int(sliding_contacts(net)[net.active].sum()),
+        zero_modes=zero_modes(C),
+    )
     # the compliance and the constants derived from it exist only for a C without zero modes
     out.update(derived_constants(C, axis))
     _density_and_wave_speeds(out, net, C, B, Gm, axis)
@@ -338,25 +396,41 @@ def compute_moduli(net, geometric: bool = False, direct_max: int = 6000,
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m probes.moduli",
-                                 description="Elastic moduli of the pinned contact network")
+    ap = argparse.ArgumentParser(
+        prog="python -m probes.moduli", description="Elastic moduli of the pinned contact network"
+    )
     ap.add_argument("state", help="state file (openmm-gran/state HDF5)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
-    ap.add_argument("--tangential", choices=["mindlin", "none"], default=None,
-                    help="tangential contact stiffness: mindlin (K_T of the contact law) or "
-                         "none (central forces only); default: the state's contact model")
+    ap.add_argument(
+        "--tangential",
+        choices=["mindlin", "none"],
+        default=None,
+        help="tangential contact stiffness: mindlin (K_T of the contact law) or "
+        "none (central forces only); default: the state's contact model",
+    )
     ap.add_argument("--geometric", action="store_true", help="add the geometric stiffness K(2)")
-    ap.add_argument("--axis", type=int, default=2, choices=[0, 1, 2],
-                    help="symmetry axis of the transversely isotropic constants (0 = x, "
-                         "1 = y, 2 = z; default z, the axis of the oedometric and "
-                         "triaxial loadings)")
-    ap.add_argument("--direct-max", type=int, default=6000,
-                    help="largest system (degrees of freedom) solved by sparse LU, above: "
-                         "AMG-preconditioned CG")
-    ap.add_argument("--rrd", help="write the contact network with its force chains to this "
-                                  "rerun file")
+    ap.add_argument(
+        "--axis",
+        type=int,
+        default=2,
+        choices=[0, 1, 2],
+        help="symmetry axis of the transversely isotropic constants (0 = x, "
+        "1 = y, 2 = z; default z, the axis of the oedometric and "
+        "triaxial loadings)",
+    )
+    ap.add_argument(
+        "--direct-max",
+        type=int,
+        default=6000,
+        help="largest system (degrees of freedom) solved by sparse LU, above: "
+        "AMG-preconditioned CG",
+    )
+    ap.add_argument(
+        "--rrd", help="write the contact network with its force chains to this rerun file"
+    )
     ap.add_argument("--overwrite", action="store_true", help="replace an existing --rrd file")
     from openmm_gran.cli.arguments import use
+
     use(ap)
     args = ap.parse_args(argv)
     from ._load import ProbeInputError, load_state, require_backbone
@@ -368,17 +442,28 @@ def main(argv=None) -> int:
         state = load_state(args.state)
         net = contact_network(state, args.tangential)
         require_backbone(net, args.state)
-        out = compute_moduli(net, geometric=args.geometric, direct_max=args.direct_max,
-                             axis=args.axis)
+        out = compute_moduli(
+            net, geometric=args.geometric, direct_max=args.direct_max, axis=args.axis
+        )
         out["estimates"] = estimates(net)
         out["file"] = args.state
         if args.rrd:
             from ._rerun import record_network
-            record_network(args.rrd, [net], labels=[args.state], overwrite=args.overwrite,
-                           scalars=[dict(bulk_modulus=out["bulk_modulus"],
-                                         shear_modulus=out["shear_modulus"],
-                                         backbone_coordination=out["backbone_coordination"])],
-                           application_id="probes-moduli")
+
+            record_network(
+                args.rrd,
+                [net],
+                labels=[args.state],
+                overwrite=args.overwrite,
+                scalars=[
+                    dict(
+                        bulk_modulus=out["bulk_modulus"],
+                        shear_modulus=out["shear_modulus"],
+                        backbone_coordination=out["backbone_coordination"],
+                    )
+                ],
+                application_id="probes-moduli",
+            )
             out["rrd"] = args.rrd
     except (ProbeInputError, SolveError, FileExistsError) as exc:
         print(f"probes.moduli: error: {exc}", file=sys.stderr)
@@ -388,9 +473,11 @@ def main(argv=None) -> int:
     else:
         # moduli and pressure of disks are forces per unit length (N/m)
         unit = "Pa" if int(out.get("dimension", 3)) == 3 else "N/m"
-        print(f"B = {out['bulk_modulus']:.6g} {unit}, G = {out['shear_modulus']:.6g} {unit}, "
-              f"P = {out['pressure']:.6g} {unit}, z = {out['coordination']:.4f}, "
-              f"z* = {out['backbone_coordination']:.4f}, x0 = {out['rattler_fraction']:.4f}")
+        print(
+            f"B = {out['bulk_modulus']:.6g} {unit}, G = {out['shear_modulus']:.6g} {unit}, "
+            f"P = {out['pressure']:.6g} {unit}, z = {out['coordination']:.4f}, "
+            f"z* = {out['backbone_coordination']:.4f}, x0 = {out['rattler_fraction']:.4f}"
+        )
     return 0
 
 

@@ -41,6 +41,7 @@ disk has no free rotation to pin (its only rotation, about z, moves both contact
 tangentially: u.t + R theta = 0 and -u.t + R theta = 0 at two contacts force theta = 0),
 so the 3D two-contact pinning does not apply.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -54,8 +55,7 @@ from openmm_gran.state.state import State
 
 #: engineering Voigt pairs (a, b) of the strain/stress components, per dimension:
 #: gamma_I = (2 - delta_ab) e_ab, sigma_I = sigma_ab, in this order.
-VOIGT = {3: ((0, 0), (1, 1), (2, 2), (1, 2), (0, 2), (0, 1)),
-         2: ((0, 0), (1, 1), (0, 1))}
+VOIGT = {3: ((0, 0), (1, 1), (2, 2), (1, 2), (0, 2), (0, 1)), 2: ((0, 0), (1, 1), (0, 1))}
 #: rotation axes of a grain (components of theta that are DOFs), per dimension
 ROTATION_AXES = {3: (0, 1, 2), 2: (2,)}
 
@@ -87,21 +87,21 @@ class ProbeNetwork:
     ``dimension`` 3 (spheres) or 2 (disks in the plane z = 0: every z component of the
     (Nc, 3) and (N, 3) arrays is 0, ``volume`` is the area L_x L_y in m^2; module doc)."""
 
-    contacts: ContactNetwork    # the one contact type (openmm_gran.analysis.network)
-    radius: np.ndarray          # (N,)
-    lengths: np.ndarray         # (3,)
-    fixed: np.ndarray           # (N,) bool
-    frictional: bool = True     # tangential stiffness and rotations enter
+    contacts: ContactNetwork  # the one contact type (openmm_gran.analysis.network)
+    radius: np.ndarray  # (N,)
+    lengths: np.ndarray  # (3,)
+    fixed: np.ndarray  # (N,) bool
+    frictional: bool = True  # tangential stiffness and rotations enter
     solid_fraction: float = float("nan")
     young_modulus: float = float("nan")
     poisson_ratio: float = float("nan")
     density: float = float("nan")
-    rattler: np.ndarray = field(default=None)   # (N,) bool
-    active: np.ndarray = field(default=None)    # (Nc,) bool: contact of the backbone
+    rattler: np.ndarray = field(default=None)  # (N,) bool
+    active: np.ndarray = field(default=None)  # (Nc,) bool: contact of the backbone
     position: np.ndarray = field(default=None)  # (N, 3) grain centres (wrapped as stored)
-    mass: np.ndarray = field(default=None)      # (N,) kg
-    law: object = field(default=None)           # the ContactLaw (openmm_gran.contact)
-    dimension: int = 3                          # 3 spheres, 2 disks (module doc)
+    mass: np.ndarray = field(default=None)  # (N,) kg
+    law: object = field(default=None)  # the ContactLaw (openmm_gran.contact)
+    dimension: int = 3  # 3 spheres, 2 disks (module doc)
 
     def __post_init__(self):
         self.dimension = check_dimension(self.dimension)
@@ -110,8 +110,10 @@ class ProbeNetwork:
             for name in ("branch", "normal", "ft", "position"):
                 a = getattr(self, name)
                 if a is not None and len(a) and np.any(np.asarray(a)[:, 2] != 0):
-                    raise ValueError(f"2D network: {name} has non-zero z components "
-                                     "(disks lie in the plane z = 0)")
+                    raise ValueError(
+                        f"2D network: {name} has non-zero z components "
+                        "(disks lie in the plane z = 0)"
+                    )
 
     # ------------------------------------------------ the contacts' arrays (views)
     i = property(lambda self: self.contacts.pairs[:, 0])
@@ -159,7 +161,7 @@ class ProbeNetwork:
     @property
     def volume(self) -> float:
         """Cell volume (m^3), or area (m^2) in 2D."""
-        return float(np.prod(self.lengths[:self.dimension]))
+        return float(np.prod(self.lengths[: self.dimension]))
 
     @property
     def force(self) -> np.ndarray:
@@ -177,15 +179,17 @@ class ProbeNetwork:
 
     def coordination_counts(self, active=None) -> np.ndarray:
         a = np.ones(self.nc, bool) if active is None else active
-        return (np.bincount(self.i[a], minlength=self.n)
-                + np.bincount(self.j[a], minlength=self.n))
+        return np.bincount(self.i[a], minlength=self.n) + np.bincount(self.j[a], minlength=self.n)
 
     def backbone(self) -> ProbeNetwork:
         """The same network restricted to backbone contacts (grains keep their indices)."""
         a = self.active
-        return dataclasses.replace(self, contacts=self.contacts.subset(a),
-                                   rattler=self.rattler.copy(),
-                                   active=np.ones(int(a.sum()), bool))
+        return dataclasses.replace(
+            self,
+            contacts=self.contacts.subset(a),
+            rattler=self.rattler.copy(),
+            active=np.ones(int(a.sum()), bool),
+        )
 
     def summary(self) -> dict:
         """z, z*, x0, x2 and counts (definitions of [Roux-lectures-2], [Roux-review])."""
@@ -197,10 +201,16 @@ class ProbeNetwork:
         x2 = float(np.sum((counts == 2) & ~self.rattler) / n) if n else 0.0
         z = 2.0 * self.nc / n
         zs = 2.0 * ncb / nb if nb else 0.0
-        out = dict(n_grains=n, n_contacts=self.nc, n_backbone_grains=nb,
-                   n_backbone_contacts=ncb, coordination=z,
-                   backbone_coordination=zs, rattler_fraction=x0,
-                   two_coordinated_fraction=x2)
+        out = dict(
+            n_grains=n,
+            n_contacts=self.nc,
+            n_backbone_grains=nb,
+            n_backbone_contacts=ncb,
+            coordination=z,
+            backbone_coordination=zs,
+            rattler_fraction=x0,
+            two_coordinated_fraction=x2,
+        )
         if self.frictional and self.dimension == 3:
             out["corrected_coordination_zss"] = zs + 2 * x2 / (3 * (1 - x0)) if nb else 0.0
         return out
@@ -214,8 +224,9 @@ def tangential_name(net) -> str:
     return getattr(t, "name", "unknown") if t is not None else "given"
 
 
-def contact_network(state: State, tangential: str | None = None,
-                    rattler_rule: str | None = None) -> ProbeNetwork:
+def contact_network(
+    state: State, tangential: str | None = None, rattler_rule: str | None = None
+) -> ProbeNetwork:
     """Build the contact network of ``state`` and flag its rattlers.
 
     The contacts, K_N, K_T, forces and the frictionless/sliding status come from the one
@@ -246,12 +257,20 @@ def contact_network(state: State, tangential: str | None = None,
         v = getattr(state.materials, name, None)
         return float(np.asarray(v)[m0]) if v is not None and np.size(v) > m0 else float("nan")
 
-    return from_contacts(c, state.radius, state.lengths, position=state.position,
-                         mass=state.mass, fixed=state.fixed, law=law,
-                         solid_fraction=state.solid_fraction,
-                         young_modulus=material("young_modulus"),
-                         poisson_ratio=material("poisson_ratio"),
-                         density=material("density"), rattler_rule=rattler_rule)
+    return from_contacts(
+        c,
+        state.radius,
+        state.lengths,
+        position=state.position,
+        mass=state.mass,
+        fixed=state.fixed,
+        law=law,
+        solid_fraction=state.solid_fraction,
+        young_modulus=material("young_modulus"),
+        poisson_ratio=material("poisson_ratio"),
+        density=material("density"),
+        rattler_rule=rattler_rule,
+    )
 
 
 def _pad3(a, name, rows):
@@ -274,11 +293,21 @@ def _in_3d(contacts: ContactNetwork) -> ContactNetwork:
     return dataclasses.replace(contacts, **padded)
 
 
-def from_contacts(contacts, radius, lengths, position=None, mass=None, fixed=None,
-                  law=None, solid_fraction: float = float("nan"),
-                  young_modulus: float = float("nan"), poisson_ratio: float = float("nan"),
-                  density: float = float("nan"), rattler_rule: str | None = None,
-                  frictional: bool | None = None) -> ProbeNetwork:
+def from_contacts(
+    contacts,
+    radius,
+    lengths,
+    position=None,
+    mass=None,
+    fixed=None,
+    law=None,
+    solid_fraction: float = float("nan"),
+    young_modulus: float = float("nan"),
+    poisson_ratio: float = float("nan"),
+    density: float = float("nan"),
+    rattler_rule: str | None = None,
+    frictional: bool | None = None,
+) -> ProbeNetwork:
     """The probes' network of an :class:`openmm_gran.analysis.network.ContactNetwork` (the project's
     one contact type, with its ``dimension``) plus the grain data, rattlers flagged.
 
@@ -301,19 +330,30 @@ def from_contacts(contacts, radius, lengths, position=None, mass=None, fixed=Non
     if len(L) != 3:
         raise ValueError(f"lengths: expected 3 cell lengths (2 in 2D), got {len(L)}")
     if dim == 2 and not np.isclose(float(np.prod(L[:2])), float(contacts.volume), rtol=1e-9):
-        raise ValueError(f"2D network: contacts.volume = {contacts.volume} is not the cell "
-                         f"area L_x L_y = {np.prod(L[:2])}")
+        raise ValueError(
+            f"2D network: contacts.volume = {contacts.volume} is not the cell "
+            f"area L_x L_y = {np.prod(L[:2])}"
+        )
     frictional = (not contacts.frictionless) if frictional is None else bool(frictional)
     net = ProbeNetwork(
-        _in_3d(contacts), radius, L,
+        _in_3d(contacts),
+        radius,
+        L,
         np.zeros(n, bool) if fixed is None else np.asarray(fixed, bool).copy(),
-        frictional, float(solid_fraction), young_modulus, poisson_ratio, density,
+        frictional,
+        float(solid_fraction),
+        young_modulus,
+        poisson_ratio,
+        density,
         position=None if position is None else _pad3(position, "position", n),
-        mass=None if mass is None else np.asarray(mass, float).copy(), law=law,
-        dimension=dim)
+        mass=None if mass is None else np.asarray(mass, float).copy(),
+        law=law,
+        dimension=dim,
+    )
     if rattler_rule not in (None, "frictional", "frictionless"):
-        raise ValueError(f"rattler_rule must be 'frictional' or 'frictionless', got "
-                         f"{rattler_rule!r}")
+        raise ValueError(
+            f"rattler_rule must be 'frictional' or 'frictionless', got {rattler_rule!r}"
+        )
     rule = rattler_rule or ("frictional" if frictional else "frictionless")
     remove_rattlers(net, rattler_min_contacts(dim, rule == "frictional"))
     return net
@@ -414,15 +454,19 @@ class Pinning:
     layout: DofLayout
     basis: sp.csr_matrix
     report: dict
-    strain_cols: np.ndarray      # columns of P that are the 6 strain DOFs (empty if none)
+    strain_cols: np.ndarray  # columns of P that are the 6 strain DOFs (empty if none)
 
     @property
     def n_free(self) -> int:
         return self.basis.shape[1]
 
 
-def pin(net: ProbeNetwork, strain: bool = True, pin_translation: bool = True,
-        pin_two_coordinated: bool = True) -> Pinning:
+def pin(
+    net: ProbeNetwork,
+    strain: bool = True,
+    pin_translation: bool = True,
+    pin_two_coordinated: bool = True,
+) -> Pinning:
     """Pinned DOF basis of the backbone network (see the module docstring). In 2D there is
     no two-contact rotation to pin (module doc): ``pin_two_coordinated`` acts in 3D only."""
     rot = net.frictional
@@ -431,9 +475,13 @@ def pin(net: ProbeNetwork, strain: bool = True, pin_translation: bool = True,
     col = 0
     counts = net.coordination_counts(net.active)
     alive = ~net.rattler & ~net.fixed
-    report = dict(rattlers=int(net.rattler.sum()), fixed_grains=int(net.fixed.sum()),
-                  rotations_pinned_frictionless=int(alive.sum()) if not rot else 0,
-                  two_coordinated_spins_pinned=0, translation_pinned_grain=None)
+    report = dict(
+        rattlers=int(net.rattler.sum()),
+        fixed_grains=int(net.fixed.sum()),
+        rotations_pinned_frictionless=int(alive.sum()) if not rot else 0,
+        two_coordinated_spins_pinned=0,
+        translation_pinned_grain=None,
+    )
     trans_pinned = -1
     if pin_translation and not net.fixed.any() and alive.any():
         cand = np.flatnonzero(alive)
@@ -452,8 +500,11 @@ def pin(net: ProbeNetwork, strain: bool = True, pin_translation: bool = True,
 
     unit_columns(lay.trans(free_t))
     if rot:
-        two = (np.flatnonzero(alive & (counts == 2))
-               if pin_two_coordinated and net.dimension == 3 else np.zeros(0, int))
+        two = (
+            np.flatnonzero(alive & (counts == 2))
+            if pin_two_coordinated and net.dimension == 3
+            else np.zeros(0, int)
+        )
         full = np.flatnonzero(alive & ~np.isin(np.arange(net.n), two))
         unit_columns(lay.rot(full))
         if len(two):
@@ -471,8 +522,9 @@ def pin(net: ProbeNetwork, strain: bool = True, pin_translation: bool = True,
     if strain:
         strain_cols = col + np.arange(lay.n_strain)
         unit_columns(lay.strain0 + np.arange(lay.n_strain))
-    P = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                      shape=(lay.size, col))
+    P = sp.csr_matrix(
+        (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(lay.size, col)
+    )
     report["n_dof_full"] = lay.size
     report["n_dof_free"] = col
     return Pinning(lay, P, report, strain_cols)
@@ -491,7 +543,7 @@ def _two_contact_axes(net: ProbeNetwork, grains: np.ndarray) -> np.ndarray:
     d = vec[start + 1] - vec[start]
     norm = np.linalg.norm(d, axis=1)
     bad = norm < 1e-12
-    d[bad] = vec[start][bad]       # coincident contact directions cannot happen physically
+    d[bad] = vec[start][bad]  # coincident contact directions cannot happen physically
     return d / np.linalg.norm(d, axis=1)[:, None]
 
 

@@ -22,6 +22,7 @@ inertial number I = ε̇ sqrt(m/σ) (m per unit thickness, Loading.max_strain_ra
 Command line: ``python -m probes.quasi_elastic STATE.h5 --json [--axis 2 (3D), 1 (2D)]
 [--amplitudes 1e-6,3e-6,...] [--relax-steps 3000] [--tol 0.05]``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -38,9 +39,16 @@ if TYPE_CHECKING:  # the annotations only: the module imports the engine lazily
 DEFAULT_AMPLITUDES = (1e-6, 3e-6, 1e-5, 3e-5, 1e-4, 3e-4)
 
 
-def strain_response(state: State, eps: float, axis: int | None = None, relax_steps: int = 3000,
-                    min_ramp: int = 1000, inertial_number: float = 1e-4,
-                    pre_steps: int = 1000, platform: str = "Numba") -> dict:
+def strain_response(
+    state: State,
+    eps: float,
+    axis: int | None = None,
+    relax_steps: int = 3000,
+    min_ramp: int = 1000,
+    inertial_number: float = 1e-4,
+    pre_steps: int = 1000,
+    platform: str = "Numba",
+) -> dict:
     """Stress increment (the normal components: 3 in Pa, or 2 in N/m for disks) of the
     engine for a strain eps along ``axis`` (compression positive) applied to ``state``
     (module doc)."""
@@ -52,14 +60,15 @@ def strain_response(state: State, eps: float, axis: int | None = None, relax_ste
     _check_axis(axis, dim)
     sim = Simulation(state.copy(), platform=platform)
     if pre_steps:
-        sim.run(pre_steps)                 # settle the stored (rounded) forces, cell fixed
+        sim.run(pre_steps)  # settle the stored (rounded) forces, cell fixed
     s0 = np.diag(sim.stress()).copy()
     e0 = sim.strain.copy()
     p = float(np.trace(sim.stress()) / dim)
     m = float(np.mean(state.mass))
     a = float(2 * np.mean(state.radius))
-    rate_max = Loading.isotropic(max(p, 1e-300), inertial_number, dimension=dim) \
-        .max_strain_rate(max(p, 1e-300), m, a, dim)
+    rate_max = Loading.isotropic(max(p, 1e-300), inertial_number, dimension=dim).max_strain_rate(
+        max(p, 1e-300), m, a, dim
+    )
     nramp = int(max(min_ramp, np.ceil(abs(eps) / (rate_max * sim.dt))))
     rates = [0.0] * dim
     rates[axis] = eps / (nramp * sim.dt)
@@ -69,23 +78,35 @@ def strain_response(state: State, eps: float, axis: int | None = None, relax_ste
     sim.run(relax_steps)
     de = sim.strain - e0
     eq = sim.equilibrium()
-    return dict(eps=float(de[axis]), dsigma=(np.diag(sim.stress()) - s0).tolist(), pressure=p,
-                ramp_steps=nramp, relax_steps=relax_steps, kinetic_ratio=eq.kinetic_ratio,
-                max_force_ratio=eq.max_force_ratio)
+    return dict(
+        eps=float(de[axis]),
+        dsigma=(np.diag(sim.stress()) - s0).tolist(),
+        pressure=p,
+        ramp_steps=nramp,
+        relax_steps=relax_steps,
+        kinetic_ratio=eq.kinetic_ratio,
+        max_force_ratio=eq.max_force_ratio,
+    )
 
 
 def _check_axis(axis: int, dim: int) -> None:
     from ._load import ProbeInputError
+
     if int(axis) not in range(dim):
-        raise ProbeInputError(f"--axis {axis}: a {dim}D state has axes "
-                              f"{', '.join(map(str, range(dim)))}")
+        raise ProbeInputError(
+            f"--axis {axis}: a {dim}D state has axes {', '.join(map(str, range(dim)))}"
+        )
 
 
-def quasi_elastic_range(state: State, C: np.ndarray | None = None,
-                        amplitudes: tuple[float, ...] = DEFAULT_AMPLITUDES,
-                        axis: int | None = None,
-                        tol: float = 0.05, directions=("loading", "unloading"),
-                        **kw) -> dict:
+def quasi_elastic_range(
+    state: State,
+    C: np.ndarray | None = None,
+    amplitudes: tuple[float, ...] = DEFAULT_AMPLITUDES,
+    axis: int | None = None,
+    tol: float = 0.05,
+    directions=("loading", "unloading"),
+    **kw,
+) -> dict:
     """Quasi-elastic range along ``axis`` (default the last: z, or y for disks) in each of
     ``directions`` (module doc); C (Voigt 6x6, or 3x3 over (11, 22, 12) for disks) from
     probes.moduli unless given."""
@@ -107,19 +128,23 @@ def quasi_elastic_range(state: State, C: np.ndarray | None = None,
             r = strain_response(state, sign * amp, axis, **kw)
             pred = C[:dim, axis] * r["eps"]
             dev = float(np.linalg.norm(np.array(r["dsigma"]) - pred) / np.linalg.norm(pred))
-            r.update(amplitude=amp, deviation=dev,
-                     secant_modulus=r["dsigma"][axis] / r["eps"],
-                     relative_stress=r["dsigma"][axis] / r["pressure"])
+            r.update(
+                amplitude=amp,
+                deviation=dev,
+                secant_modulus=r["dsigma"][axis] / r["eps"],
+                relative_stress=r["dsigma"][axis] / r["pressure"],
+            )
             rows.append(r)
             if ok and dev <= tol:
                 limit = r
             else:
                 ok = False
-        out[d] = dict(responses=rows,
-                      strain_limit=None if limit is None else limit["amplitude"],
-                      relative_stress_limit=None if limit is None else
-                      abs(limit["relative_stress"]),
-                      exceeded_within_tested=not ok)
+        out[d] = dict(
+            responses=rows,
+            strain_limit=None if limit is None else limit["amplitude"],
+            relative_stress_limit=None if limit is None else abs(limit["relative_stress"]),
+            exceeded_within_tested=not ok,
+        )
     out["seconds"] = time.perf_counter() - t0
     return out
 
@@ -128,22 +153,41 @@ def main(argv: list[str] | None = None) -> int:
     from ._load import ProbeInputError, load_state
     from .solvers import SolveError
 
-    ap = argparse.ArgumentParser(prog="python -m probes.quasi_elastic",
-                                 description="Quasi-elastic strain range (DEM vs static C)")
+    ap = argparse.ArgumentParser(
+        prog="python -m probes.quasi_elastic",
+        description="Quasi-elastic strain range (DEM vs static C)",
+    )
     ap.add_argument("state", help="state file (openmm-gran/state HDF5)")
-    ap.add_argument("--json", action="store_true",
-                    help="print one JSON object (keys: docs/OUTPUTS.md)")
-    ap.add_argument("--axis", type=int, default=None, choices=[0, 1, 2],
-                    help="axis of the strain steps (0 = x, 1 = y, 2 = z; default: the "
-                         "last, z in 3D, y for disks)")
-    ap.add_argument("--amplitudes", default=",".join(map(str, DEFAULT_AMPLITUDES)),
-                    help="comma-separated strain amplitudes (-, compression positive)")
-    ap.add_argument("--relax-steps", type=int, default=3000,
-                    help="time steps of relaxation at fixed cell after each strain step")
-    ap.add_argument("--tol", type=float, default=0.05,
-                    help="largest relative deviation from the static moduli C still "
-                         "called quasi-elastic (-)")
+    ap.add_argument(
+        "--json", action="store_true", help="print one JSON object (keys: docs/OUTPUTS.md)"
+    )
+    ap.add_argument(
+        "--axis",
+        type=int,
+        default=None,
+        choices=[0, 1, 2],
+        help="axis of the strain steps (0 = x, 1 = y, 2 = z; default: the "
+        "last, z in 3D, y for disks)",
+    )
+    ap.add_argument(
+        "--amplitudes",
+        default=",".join(map(str, DEFAULT_AMPLITUDES)),
+        help="comma-separated strain amplitudes (-, compression positive)",
+    )
+    ap.add_argument(
+        "--relax-steps",
+        type=int,
+        default=3000,
+        help="time steps of relaxation at fixed cell after each strain step",
+    )
+    ap.add_argument(
+        "--tol",
+        type=float,
+        default=0.05,
+        help="largest relative deviation from the static moduli C still called quasi-elastic (-)",
+    )
     from openmm_gran.cli.arguments import use
+
     use(ap)
     args = ap.parse_args(argv)
     try:
@@ -154,8 +198,9 @@ def main(argv: list[str] | None = None) -> int:
         if not amps or min(amps) <= 0:
             raise ProbeInputError(f"--amplitudes must be positive, got {args.amplitudes}")
         state = load_state(args.state)
-        out = quasi_elastic_range(state, amplitudes=amps, axis=args.axis, tol=args.tol,
-                                  relax_steps=args.relax_steps)
+        out = quasi_elastic_range(
+            state, amplitudes=amps, axis=args.axis, tol=args.tol, relax_steps=args.relax_steps
+        )
         out["file"] = args.state
     except (ProbeInputError, SolveError) as exc:
         print(f"probes.quasi_elastic: error: {exc}", file=sys.stderr)

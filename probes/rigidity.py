@@ -23,6 +23,7 @@ t = e_z x n = (-n_y, n_x, 0), so that (R_i theta_i + R_j theta_j) e_z x n contri
 R theta_z to t.dU (m = 2 frictional, 1 frictionless); columns of
 :class:`probes.network.DofLayout` with d = 2 (u_x, u_y, theta_z, gamma = (e11, e22, 2e12)).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -72,12 +73,18 @@ def strain_coefficients(v: np.ndarray, r: np.ndarray, dimension: int = 3) -> np.
     v_a r_a for a normal component, (v_a r_b + v_b r_a)/2 for a shear one."""
     from .network import VOIGT, check_dimension
 
-    return np.stack([v[:, a] * r[:, a] if a == b else 0.5 * (v[:, a] * r[:, b] + v[:, b] * r[:, a])
-                     for a, b in VOIGT[check_dimension(dimension)]], axis=1)
+    return np.stack(
+        [
+            v[:, a] * r[:, a] if a == b else 0.5 * (v[:, a] * r[:, b] + v[:, b] * r[:, a])
+            for a, b in VOIGT[check_dimension(dimension)]
+        ],
+        axis=1,
+    )
 
 
-def rigidity_matrix(net: ProbeNetwork, layout: DofLayout | None = None,
-                    backbone_only: bool = True) -> sp.csr_matrix:
+def rigidity_matrix(
+    net: ProbeNetwork, layout: DofLayout | None = None, backbone_only: bool = True
+) -> sp.csr_matrix:
     """Sparse G (m*Nc x layout.size) of the (backbone) contacts of ``net``.
 
     Built row by row in CSR form (every row of one kind has the same number of entries:
@@ -88,8 +95,10 @@ def rigidity_matrix(net: ProbeNetwork, layout: DofLayout | None = None,
     if layout is None:
         layout = layout_of(net)
     if layout.dimension != net.dimension:
-        raise ValueError(f"rigidity_matrix: layout of dimension {layout.dimension} for a "
-                         f"network of dimension {net.dimension}")
+        raise ValueError(
+            f"rigidity_matrix: layout of dimension {layout.dimension} for a "
+            f"network of dimension {net.dimension}"
+        )
     sel = net.active if (backbone_only and net.active is not None) else np.ones(net.nc, bool)
     i, j = net.i[sel], net.j[sel]
     n, r = net.normal[sel], net.branch[sel]
@@ -100,7 +109,7 @@ def rigidity_matrix(net: ProbeNetwork, layout: DofLayout | None = None,
     Ri, Rj = net.radius[i], net.radius[j]
     ns = layout.n_strain
     strain_cols = layout.strain0 + np.arange(ns) if layout.strain else np.zeros(0, np.int64)
-    blocks_c, blocks_v = [], []            # per row kind q: (nc, width) columns and values
+    blocks_c, blocks_v = [], []  # per row kind q: (nc, width) columns and values
     for q, v in enumerate(dirs):
         cols = [layout.trans(i), layout.trans(j)]
         vals = [v[:, :dt], -v[:, :dt]]
@@ -125,7 +134,7 @@ def rigidity_matrix(net: ProbeNetwork, layout: DofLayout | None = None,
     indptr = np.concatenate([[0], np.cumsum(np.tile(widths, nc))]).astype(np.int64)
     G = sp.csr_matrix((data, indices, indptr), shape=(m * nc, layout.size))
     G.has_sorted_indices = True
-    if np.any(i == j):            # a grain touching its own periodic image: u~_i - u~_i
+    if np.any(i == j):  # a grain touching its own periodic image: u~_i - u~_i
         G.sum_duplicates()
     return G
 
@@ -155,8 +164,15 @@ def indeterminacy(G, basis=None, rtol: float = 1e-9, max_dense: int = 12000) -> 
     rank_h = rank(D.T.copy())
     k = ncol - rank_g
     h = nrow - rank_h
-    return dict(n_free=ncol, n_rows=nrow, rank=rank_g, k=k, h=h, zero_columns=zero_cols,
-                identity_holds=bool(ncol + h == nrow + k))
+    return dict(
+        n_free=ncol,
+        n_rows=nrow,
+        rank=rank_g,
+        k=k,
+        h=h,
+        zero_columns=zero_cols,
+        identity_holds=bool(ncol + h == nrow + k),
+    )
 
 
 def rotation_directions(net: ProbeNetwork) -> list:
@@ -170,8 +186,9 @@ def rotation_directions(net: ProbeNetwork) -> list:
     return [*tangent_basis(net), net.normal]
 
 
-def rotation_rows(net: ProbeNetwork, layout: DofLayout | None = None,
-                  backbone_only: bool = True) -> sp.csr_matrix:
+def rotation_rows(
+    net: ProbeNetwork, layout: DofLayout | None = None, backbone_only: bool = True
+) -> sp.csr_matrix:
     """Sparse G_rot (m_r Nc x layout.size): the relative rotations (theta_i - theta_j).a of
     the (backbone) contacts along the axes of :func:`rotation_directions` (m_r = 3, or 1 in
     2D), the conjugate of the rolling and twisting moments (M_i = -M_j). Zero rows when the
@@ -194,7 +211,9 @@ def rotation_rows(net: ProbeNetwork, layout: DofLayout | None = None,
             rows.append(np.repeat(row, len(ax)))
             cols.append(layout.rot(g).ravel())
             vals.append((sign * a[:, ax]).ravel())
-    G = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                      shape=(m * nc, layout.size))
+    G = sp.csr_matrix(
+        (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+        shape=(m * nc, layout.size),
+    )
     G.sum_duplicates()
     return G

@@ -41,6 +41,7 @@ the preconditioner depends on it, not the accuracy of the solution (the CG uses 
 flexible Polak-Ribiere beta, which tolerates the slightly non-symmetric rounding of a single
 precision cycle; in exact arithmetic it equals the usual Fletcher-Reeves beta).
 """
+
 from __future__ import annotations
 
 import os
@@ -59,8 +60,9 @@ def grain_of_free_dofs(P, layout) -> np.ndarray:
     strain columns get -1)."""
     Pc = sp.csc_matrix(P)
     first = Pc.indices[Pc.indptr[:-1]]
-    g = np.where(first < layout.rot0, first // layout.n_trans,
-                 (first - layout.rot0) // layout.n_rot)
+    g = np.where(
+        first < layout.rot0, first // layout.n_trans, (first - layout.rot0) // layout.n_rot
+    )
     if layout.strain:
         g = np.where(first >= layout.strain0, -1, g)
     return g
@@ -162,7 +164,7 @@ def _chebyshev(A, dinv, b, x, lmax, degree, lower=1 / 30.0):
 def _lambda_max(A, dinv, iters=12, seed=0):
     """Upper estimate of the largest eigenvalue of D^-1 A by power iteration (x 1.1)."""
     rng = np.random.default_rng(seed)
-    v = rng.standard_normal((A.shape[0], 2)).astype(A.dtype)     # no upcast of A
+    v = rng.standard_normal((A.shape[0], 2)).astype(A.dtype)  # no upcast of A
     lam = 1.0
     for _ in range(iters):
         w = dinv * (A @ v)
@@ -176,11 +178,15 @@ def splu_symmetric(A):
     degree ordering on A + A^T, no pivoting."""
     from scipy.sparse import linalg as spla
 
-    return spla.splu(sp.csc_matrix(A), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                     options=dict(SymmetricMode=True))
+    return spla.splu(
+        sp.csc_matrix(A),
+        permc_spec="MMD_AT_PLUS_A",
+        diag_pivot_thresh=0.0,
+        options=dict(SymmetricMode=True),
+    )
 
 
-_PARDISO = []          # [the pardiso function of MKL] once found, [None] when absent
+_PARDISO = []  # [the pardiso function of MKL] once found, [None] when absent
 
 
 def _pardiso_function():
@@ -191,10 +197,10 @@ def _pardiso_function():
     if not _PARDISO:
         try:
             import pypardiso
-        except (ImportError, OSError):          # not installed, or no MKL library
+        except (ImportError, OSError):  # not installed, or no MKL library
             _PARDISO.append(None)
         else:
-            _PARDISO.append(pypardiso.ps._mkl_pardiso)   # its argtypes are already set
+            _PARDISO.append(pypardiso.ps._mkl_pardiso)  # its argtypes are already set
     return _PARDISO[0]
 
 
@@ -226,10 +232,10 @@ class _PardisoCholesky:
         self._a = np.ascontiguousarray(U.data, dtype=np.float64)
         self._ia = (U.indptr + 1).astype(np.int32)
         self._ja = (U.indices + 1).astype(np.int32)
-        if len(self._a) >= 2 ** 31:
+        if len(self._a) >= 2**31:
             raise _NotPositiveDefinite("too many entries for 32-bit PARDISO indices")
         self._pt = np.zeros(64, np.int64)
-        self._iparm = np.zeros(64, np.int32)          # iparm[0] = 0: PARDISO's defaults
+        self._iparm = np.zeros(64, np.int32)  # iparm[0] = 0: PARDISO's defaults
         self._perm = np.zeros(self.n, np.int32)
         self._alive = True
         err = self._call(12, np.zeros((self.n, 1), order="F"))[1]
@@ -244,14 +250,24 @@ class _PardisoCholesky:
         x = np.zeros_like(b, order="F")
         err = ct.c_int32(0)
         nrhs = 1 if b.ndim == 1 else b.shape[1]
-        self._fn(self._pt.ctypes.data_as(ct.POINTER(ct.c_int64)),
-                 ct.byref(ct.c_int32(1)), ct.byref(ct.c_int32(1)), ct.byref(ct.c_int32(2)),
-                 ct.byref(ct.c_int32(phase)), ct.byref(ct.c_int32(self.n)),
-                 self._a.ctypes.data_as(dp), self._ia.ctypes.data_as(ip),
-                 self._ja.ctypes.data_as(ip), self._perm.ctypes.data_as(ip),
-                 ct.byref(ct.c_int32(nrhs)), self._iparm.ctypes.data_as(ip),
-                 ct.byref(ct.c_int32(0)), b.ctypes.data_as(dp), x.ctypes.data_as(dp),
-                 ct.byref(err))
+        self._fn(
+            self._pt.ctypes.data_as(ct.POINTER(ct.c_int64)),
+            ct.byref(ct.c_int32(1)),
+            ct.byref(ct.c_int32(1)),
+            ct.byref(ct.c_int32(2)),
+            ct.byref(ct.c_int32(phase)),
+            ct.byref(ct.c_int32(self.n)),
+            self._a.ctypes.data_as(dp),
+            self._ia.ctypes.data_as(ip),
+            self._ja.ctypes.data_as(ip),
+            self._perm.ctypes.data_as(ip),
+            ct.byref(ct.c_int32(nrhs)),
+            self._iparm.ctypes.data_as(ip),
+            ct.byref(ct.c_int32(0)),
+            b.ctypes.data_as(dp),
+            x.ctypes.data_as(dp),
+            ct.byref(err),
+        )
         return x, int(err.value)
 
     def solve(self, B):
@@ -263,7 +279,7 @@ class _PardisoCholesky:
 
     @property
     def factor_entries(self) -> int:
-        return int(self._iparm[17])            # iparm(18): nonzeros in the factor
+        return int(self._iparm[17])  # iparm(18): nonzeros in the factor
 
     def free(self):
         if self._alive:
@@ -289,8 +305,7 @@ class SpdFactor:
         self.n = A.shape[0]
         backend = backend or factor_backend()
         if backend not in ("pardiso", "scipy-splu"):
-            raise ValueError(f"SpdFactor: unknown backend {backend!r} "
-                             "(pardiso, scipy-splu)")
+            raise ValueError(f"SpdFactor: unknown backend {backend!r} (pardiso, scipy-splu)")
         self._f = None
         if backend == "pardiso":
             fn = _pardiso_function()
@@ -299,7 +314,7 @@ class SpdFactor:
             try:
                 self._f = _PardisoCholesky(A, fn)
             except _NotPositiveDefinite:
-                backend = "scipy-splu"          # indefinite or singular: as before
+                backend = "scipy-splu"  # indefinite or singular: as before
         if self._f is None:
             self._lu = splu_symmetric(A)
         self.backend = backend
@@ -351,7 +366,7 @@ class BorderedLU:
         self.lu = SpdFactor(rows_i[:, self.interior])
         a_ib = rows_i[:, self.border].toarray()
         self.a_bi = rows_b[:, self.interior].toarray()
-        self.y = self.lu.solve(a_ib)                       # A_ii^-1 A_ib
+        self.y = self.lu.solve(a_ib)  # A_ii^-1 A_ib
         self.schur = rows_b[:, self.border].toarray() - self.a_bi @ self.y
 
     def solve(self, r):
@@ -395,36 +410,67 @@ class AmgPreconditioner:
     level when its aggregates are given (``dof_aggregate``): with predefined aggregates and
     an unfiltered Jacobi prolongation smoother pyamg does not use it."""
 
-    def __init__(self, A, B, dof_aggregate=None, max_coarse: int = 60, degree: int = 3,
-                 max_levels: int = 10, dtype=np.float64):
+    def __init__(
+        self,
+        A,
+        B,
+        dof_aggregate=None,
+        max_coarse: int = 60,
+        degree: int = 3,
+        max_levels: int = 10,
+        dtype=np.float64,
+    ):
         import pyamg
 
         t0 = time.perf_counter()
         A = sp.csr_matrix(A)
         n = A.shape[0]
         self.dtype = np.dtype(dtype)
-        agg = [("predefined", {"AggOp": sp.csr_matrix(
-            (np.ones(n), (np.arange(n), dof_aggregate)),
-            shape=(n, int(dof_aggregate.max()) + 1))})] if dof_aggregate is not None else []
+        agg = (
+            [
+                (
+                    "predefined",
+                    {
+                        "AggOp": sp.csr_matrix(
+                            (np.ones(n), (np.arange(n), dof_aggregate)),
+                            shape=(n, int(dof_aggregate.max()) + 1),
+                        )
+                    },
+                )
+            ]
+            if dof_aggregate is not None
+            else []
+        )
         agg += ["standard"] * max_levels
         strength = ([None] if dof_aggregate is not None else []) + ["symmetric"] * max_levels
         ml = pyamg.smoothed_aggregation_solver(
-            A, B=B, symmetry="hermitian", strength=strength, aggregate=agg,
-            max_levels=max_levels, max_coarse=max_coarse, coarse_solver="splu",
+            A,
+            B=B,
+            symmetry="hermitian",
+            strength=strength,
+            aggregate=agg,
+            max_levels=max_levels,
+            max_coarse=max_coarse,
+            coarse_solver="splu",
             smooth=("jacobi", {"omega": 4.0 / 3.0, "weighting": "local"}),
-            improve_candidates=None, keep=False)
-        self.info = dict(amg_levels=len(ml.levels),
-                         amg_unknowns=[int(lv.A.shape[0]) for lv in ml.levels],
-                         amg_operator_complexity=float(ml.operator_complexity()),
-                         smoother=f"chebyshev{degree}", amg_precision=self.dtype.name)
+            improve_candidates=None,
+            keep=False,
+        )
+        self.info = dict(
+            amg_levels=len(ml.levels),
+            amg_unknowns=[int(lv.A.shape[0]) for lv in ml.levels],
+            amg_operator_complexity=float(ml.operator_complexity()),
+            smoother=f"chebyshev{degree}",
+            amg_precision=self.dtype.name,
+        )
         self.levels = []
         for k, lev in enumerate(ml.levels[:-1]):
-            Al = lev.A if k == 0 else sp.csr_matrix(lev.A)     # level 0: A itself
+            Al = lev.A if k == 0 else sp.csr_matrix(lev.A)  # level 0: A itself
             Ac_ = self._cast(Al)
             dinv = (1.0 / Al.diagonal())[:, None].astype(self.dtype)
-            lmax = _lambda_max(Ac_, dinv)            # in the cycle's precision
+            lmax = _lambda_max(Ac_, dinv)  # in the cycle's precision
             Pl = sp.csr_matrix(lev.P, dtype=self.dtype)
-            lev.A = lev.P = lev.R = None                     # free pyamg's copies
+            lev.A = lev.P = lev.R = None  # free pyamg's copies
             # restriction R = P^T applied as the transpose of P (CSC view, no copy)
             self.levels.append(dict(A=Ac_, P=Pl, R=Pl.T, dinv=dinv, lmax=lmax))
         Ac = sp.csc_matrix(ml.levels[-1].A)
@@ -473,7 +519,7 @@ def block_pcg(A, B, M, rtol=1e-8, maxiter=1000):
     bn = np.linalg.norm(B, axis=0)
     R = B.copy()
 
-    def apply(R):           # the preconditioned residual, never an alias of R
+    def apply(R):  # the preconditioned residual, never an alias of R
         Z = M(R)
         return Z.copy() if np.shares_memory(Z, R) else Z
 
@@ -488,8 +534,10 @@ def block_pcg(A, B, M, rtol=1e-8, maxiter=1000):
         AP = A @ Pd
         pap = np.einsum("ij,ij->j", Pd, AP)
         if np.any((pap <= 0) & ~done):
-            raise SolveError("conjugate gradients: non-positive curvature p.Ap <= 0 (matrix not"
-                             " positive definite: mechanisms left in the pinned network)")
+            raise SolveError(
+                "conjugate gradients: non-positive curvature p.Ap <= 0 (matrix not"
+                " positive definite: mechanisms left in the pinned network)"
+            )
         alpha = np.where(done, 0.0, rz / np.where(pap > 0, pap, 1.0))
         X += alpha * Pd
         R -= alpha * AP
@@ -512,8 +560,18 @@ def block_pcg(A, B, M, rtol=1e-8, maxiter=1000):
     return X, its, res
 
 
-def solve_spd(A, B, direct_max=6000, rtol=1e-8, near_null=None, dof_aggregate=None,
-              check=1e-6, symmetric=True, overwrite_a=False, amg_dtype=np.float64):
+def solve_spd(
+    A,
+    B,
+    direct_max=6000,
+    rtol=1e-8,
+    near_null=None,
+    dof_aggregate=None,
+    check=1e-6,
+    symmetric=True,
+    overwrite_a=False,
+    amg_dtype=np.float64,
+):
     """Solve A X = B (B (n, k)). Returns (X, info).
 
     ``symmetric``: A is symmetric positive definite (required above ``direct_max``); the
@@ -547,8 +605,9 @@ def solve_spd(A, B, direct_max=6000, rtol=1e-8, near_null=None, dof_aggregate=No
                 lu = spla.splu(A.tocsc(), permc_spec="COLAMD")
                 info["factorization"] = "scipy-splu-colamd"
         except RuntimeError as exc:
-            raise SolveError(f"stiffness matrix is singular ({exc}): the pinned network "
-                             "still has mechanisms") from exc
+            raise SolveError(
+                f"stiffness matrix is singular ({exc}): the pinned network still has mechanisms"
+            ) from exc
         with np.errstate(all="ignore"):
             X = lu.solve(B)
             res = np.linalg.norm(A @ X - B, axis=0) / bn
@@ -576,8 +635,10 @@ def solve_spd(A, B, direct_max=6000, rtol=1e-8, near_null=None, dof_aggregate=No
     info["relative_residual"] = float(res.max()) if np.all(np.isfinite(res)) else float("inf")
     info["solve_seconds"] = time.perf_counter() - t0
     if not np.all(np.isfinite(X)) or info["relative_residual"] > check:
-        raise SolveError(f"solve failed: relative residual {info['relative_residual']:.3g}"
-                         " (singular or ill-conditioned pinned stiffness: mechanisms left)")
+        raise SolveError(
+            f"solve failed: relative residual {info['relative_residual']:.3g}"
+            " (singular or ill-conditioned pinned stiffness: mechanisms left)"
+        )
     return X, info
 
 
@@ -613,8 +674,9 @@ def _lexico_argmin(rows, x, Binv, a, tol):
     return int(rows[0])
 
 
-def lemke(M, q, d=None, max_pivots: int | None = None, refactor: int = 50,
-          tol: float = 1e-11) -> dict:
+def lemke(
+    M, q, d=None, max_pivots: int | None = None, refactor: int = 50, tol: float = 1e-11
+) -> dict:
     """Solve the linear complementarity problem LCP(q, M): find z with
     z >= 0, w = q + M z >= 0, z.w = 0, by Lemke's complementary pivoting ([Cottle-Pang-Stone],
     The Linear Complementarity Problem, Sect. 4.4) with covering vector ``d`` > 0 (default 1).
@@ -650,8 +712,14 @@ def lemke(M, q, d=None, max_pivots: int | None = None, refactor: int = 50,
     q = q / qscale
     status, basis, x, pivots, ray = _lemke_path(M, q, d, tol, max_pivots, refactor)
     if status == "ray":
-        return dict(z=None, w=None, pivots=pivots, status="ray", violation=float("inf"),
-                    ray_z=np.maximum(ray[m:2 * m], 0.0))
+        return dict(
+            z=None,
+            w=None,
+            pivots=pivots,
+            status="ray",
+            violation=float("inf"),
+            ray_z=np.maximum(ray[m : 2 * m], 0.0),
+        )
     return _lemke_solution(M, q, qscale, basis, x, pivots)
 
 
@@ -685,8 +753,8 @@ def _lemke_path(M, q, d, tol, max_pivots, refactor):
     """Lemke's path from z0 entering to z0 leaving ("solution") or a secondary ray ("ray"):
     (status, basis, x, pivots, ray direction or None); see :func:`lemke`."""
     m = len(q)
-    Binv = np.asfortranarray(np.eye(m))     # Fortran order: in-place rank-1 updates (dger)
-    basis = np.arange(m)            # variable per row: w_i = i, z_i = m + i, z0 = 2m
+    Binv = np.asfortranarray(np.eye(m))  # Fortran order: in-place rank-1 updates (dger)
+    basis = np.arange(m)  # variable per row: w_i = i, z_i = m + i, z0 = 2m
     x = q.copy()
     # z0 enters where q_i/d_i is (lexicographically) most negative: all w >= 0 afterwards
     entering = 2 * m
@@ -701,8 +769,10 @@ def _lemke_path(M, q, d, tol, max_pivots, refactor):
         if leaving == 2 * m:
             return "solution", basis, x, pivots, None
         if pivots >= max_pivots:
-            raise SolveError(f"lemke: no termination in {max_pivots} pivots "
-                             f"({m} complementarity pairs): round-off loop")
+            raise SolveError(
+                f"lemke: no termination in {max_pivots} pivots "
+                f"({m} complementarity pairs): round-off loop"
+            )
         if pivots % refactor == 0:
             # round-off check: the basic values against the basis columns (O(m^2)); the
             # inverse is recomputed (O(m^3)) only when they drift
@@ -740,5 +810,4 @@ def _lemke_solution(M, q, qscale, basis, x, pivots) -> dict:
                     z[v - m] = val
     w = q + M @ z
     viol = max(-z.min(), -w.min(), np.abs(z * w).max(), 0.0)
-    return dict(z=z * qscale, w=w * qscale, pivots=pivots, status="solution",
-                violation=float(viol))
+    return dict(z=z * qscale, w=w * qscale, pivots=pivots, status="solution", violation=float(viol))

@@ -6,6 +6,7 @@ All matrices use the full DOF layout of :class:`probes.network.DofLayout`; restr
 the free (pinned) DOFs with ``P.T @ K @ P`` (:func:`restrict`). Every function holds in 2D
 (disks, rows (n, t = e_z x n) per contact, :mod:`probes.rigidity`) with the same formulas.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -50,8 +51,9 @@ def plastic_contacts(net: ProbeNetwork, dU, backbone_only: bool = True) -> np.nd
     return sliding_contacts(net)[sel] & (s * kt * d[:, 1] - net.friction * kn * d[:, 0] > 0)
 
 
-def contact_stiffness(net: ProbeNetwork, backbone_only: bool = True,
-                      dU: np.ndarray | None = None) -> sp.spmatrix:
+def contact_stiffness(
+    net: ProbeNetwork, backbone_only: bool = True, dU: np.ndarray | None = None
+) -> sp.spmatrix:
     """Contact stiffness matrix Kc in the row basis of G ((n, t1, t2) per contact in 3D,
     (n, t) in 2D, or n frictionless).
 
@@ -81,15 +83,16 @@ def contact_stiffness(net: ProbeNetwork, backbone_only: bool = True,
     return sp.csr_matrix((vals, (rows, cols)), shape=(m * nc, m * nc))
 
 
-def structural_stiffness(net: ProbeNetwork, layout: DofLayout | None = None,
-                         G=None) -> sp.csr_matrix:
+def structural_stiffness(
+    net: ProbeNetwork, layout: DofLayout | None = None, G=None
+) -> sp.csr_matrix:
     """K(1) = G^T Kc G with the elastic contact stiffness (sparse, symmetric), plus
     :func:`rotational_stiffness` (the rolling and twisting springs) when the law has them."""
     if G is None:
         G = rigidity_matrix(net, layout)
     Kc = contact_stiffness(net)
     K = sp.csr_matrix(G.T @ (Kc @ G))
-    if net.law is not None and net.law.rolls:   # the rolling and twisting springs
+    if net.law is not None and net.law.rolls:  # the rolling and twisting springs
         K = K + rotational_stiffness(net, layout if layout is not None else layout_of(net))
     return sp.csr_matrix(K)
 
@@ -133,8 +136,10 @@ def geometric_stiffness(net: ProbeNetwork, layout: DofLayout | None = None) -> s
             rows.append(np.repeat(row, ns))
             cols.append(np.tile(layout.strain0 + np.arange(ns), nc))
             vals.append(strain_coefficients(np.tile(eye[a], (nc, 1)), r, d).ravel())
-    D = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                      shape=(d * nc, layout.size))
+    D = sp.csr_matrix(
+        (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+        shape=(d * nc, layout.size),
+    )
     proj = (np.eye(d)[None] - n[:, :, None] * n[:, None, :]) * (fn / rn)[:, None, None]
     Pb = sp.block_diag(list(proj), format="csr") if nc else sp.csr_matrix((0, 0))
     K2 = -(D.T @ Pb @ D)
@@ -142,7 +147,7 @@ def geometric_stiffness(net: ProbeNetwork, layout: DofLayout | None = None) -> s
         ft = ft[:, :d]
         # dF_T (vector, d Nc) = A U; then contact-basis components and G^T
         # F_T stays normal to n: dF_T.n = -F_T.dn = -F_T.dr/r = +(F_T . DU)/r (dr = -DU)
-        M1 = (n[:, :, None] * ft[:, None, :]) / rn[:, None, None]   # +(F_T . DU) n / r
+        M1 = (n[:, :, None] * ft[:, None, :]) / rn[:, None, None]  # +(F_T . DU) n / r
         A = sp.block_diag(list(M1), format="csr") @ D
         if d == 3:
             nxf = np.cross(n, ft)
@@ -153,9 +158,10 @@ def geometric_stiffness(net: ProbeNetwork, layout: DofLayout | None = None) -> s
                     rows.append(np.repeat(row, 3))
                     cols.append(layout.rot(g).ravel())
                     vals.append((0.5 * nxf[:, a][:, None] * n).ravel())
-            A = A + sp.csr_matrix((np.concatenate(vals),
-                                   (np.concatenate(rows), np.concatenate(cols))),
-                                  shape=(3 * nc, layout.size))
+            A = A + sp.csr_matrix(
+                (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                shape=(3 * nc, layout.size),
+            )
         # to the contact basis (n, t1[, t2]) used by G
         Bm = np.stack([v[sel][:, :d] for v in contact_directions(net)], axis=1)
         Q = sp.block_diag(list(Bm), format="csr")
@@ -186,15 +192,18 @@ def rotational_springs(net: ProbeNetwork, backbone_only: bool = True) -> np.ndar
     rstar = ri * rj / (ri + rj)
     model = law.model
     if law.rolling.active:
-        out[:, :min(m, 2)] = (model.rolling_stiffness * rstar ** 2)[:, None]
+        out[:, : min(m, 2)] = (model.rolling_stiffness * rstar**2)[:, None]
     if law.twisting.active and m == 3:
         if law.twisting.name == "sds":
             out[:, 2] = model.twisting_stiffness
         else:
             a = np.sqrt(np.maximum(net.overlap[sel], 0.0) * rstar)
             kt = np.asarray(net.kt[sel], float)
-            ktang = np.where(a > 0, kt / np.where(a > 0, a, 1.0), 0.0) \
-                if law.tangential.name == "mindlin" else kt
+            ktang = (
+                np.where(a > 0, kt / np.where(a > 0, a, 1.0), 0.0)
+                if law.tangential.name == "mindlin"
+                else kt
+            )
             out[:, 2] = 0.5 * ktang * a * a
     return out
 

@@ -36,6 +36,7 @@ Command line: ``python -m probes.strain_probes STATE.h5 --json [--alphas 110:160
 [--scheduler ADDRESS]``; keys in docs/OUTPUTS.md. ``--workers`` spreads the directions
 over Dask worker processes (:func:`openmm_gran.parallel.map_tasks`).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -74,16 +75,25 @@ def second_order_work(dsigma, dstrain) -> tuple[float, float]:
     or Voigt strains with engineering shear (6,)."""
     ds = np.asarray(dsigma, float)
     de = np.zeros(6)
-    de[:len(dstrain)] = np.asarray(dstrain, float)
+    de[: len(dstrain)] = np.asarray(dstrain, float)
     w = float(ds[:3] @ de[:3] + ds[3:] @ de[3:])
     n = _norm_voigt(ds) * math.sqrt(np.sum(de[:3] ** 2) + 0.5 * np.sum(de[3:] ** 2))
     return w, (w / n if n > 0 else math.nan)
 
 
-def strain_response(state, alpha_deg: float, rho: float = 1e-6, platform: str = "Numba",
-                    inertial_number: float = 1e-4, max_steps: int = 100_000,
-                    force_tol: float = 1e-4, kinetic_tol: float = 1e-10,
-                    check_every: int = 500, axis: int = 2, frozen: bool = False) -> dict:
+def strain_response(
+    state,
+    alpha_deg: float,
+    rho: float = 1e-6,
+    platform: str = "Numba",
+    inertial_number: float = 1e-4,
+    max_steps: int = 100_000,
+    force_tol: float = 1e-4,
+    kinetic_tol: float = 1e-10,
+    check_every: int = 500,
+    axis: int = 2,
+    frozen: bool = False,
+) -> dict:
     """One strain probe (module doc) of the equilibrated ``state``; ``rho = 0`` is the
     null probe (the same ramp time, then the same re-equilibration). ``frozen``: freeze
     the contact list first (no contact forms). Returns the imposed and measured strain,
@@ -106,22 +116,33 @@ def strain_response(state, alpha_deg: float, rho: float = 1e-6, platform: str = 
     sim.set_loading(Loading.mixed([("strain_rate", float(r)) for r in rates]))
     sim.run(n)
     sim.set_loading(Loading.fixed())
-    rep = sim.equilibrate(max_steps, force_tol=force_tol, kinetic_tol=kinetic_tol,
-                          check_every=check_every)
+    rep = sim.equilibrate(
+        max_steps, force_tol=force_tol, kinetic_tol=kinetic_tol, check_every=check_every
+    )
     de = sim.strain - e0
     ds = _voigt(sim.stress()) - s0
     w, wn = second_order_work(ds, de)
-    return dict(alpha_deg=float(alpha_deg), rho=float(rho), target_strain=target.tolist(),
-                strain=de.tolist(), stress_increment=ds.tolist(), second_order_work=w,
-                normalized_second_order_work=wn, converged=bool(rep.ok), ramp_steps=n,
-                steps=int(sim.step_count - state.step), max_force_ratio=rep.max_force_ratio,
-                kinetic_ratio=rep.kinetic_ratio, seconds=time.perf_counter() - t0)
+    return dict(
+        alpha_deg=float(alpha_deg),
+        rho=float(rho),
+        target_strain=target.tolist(),
+        strain=de.tolist(),
+        stress_increment=ds.tolist(),
+        second_order_work=w,
+        normalized_second_order_work=wn,
+        converged=bool(rep.ok),
+        ramp_steps=n,
+        steps=int(sim.step_count - state.step),
+        max_force_ratio=rep.max_force_ratio,
+        kinetic_ratio=rep.kinetic_ratio,
+        seconds=time.perf_counter() - t0,
+    )
 
 
 def _worker(args):
     from openmm_gran.parallel import limit_threads
 
-    limit_threads(1)            # one engine thread per Dask worker (openmm_gran.parallel)
+    limit_threads(1)  # one engine thread per Dask worker (openmm_gran.parallel)
     state, alphas, kw = args
     return [strain_response(state, a, **kw) for a in alphas]
 
@@ -131,9 +152,12 @@ def _run_all(state, tasks, kw, workers: int, scheduler) -> list:
     if workers > 1 or scheduler:
         from openmm_gran.parallel import map_tasks
 
-        parts = map_tasks(_worker_pairs, [(state, tasks[w::workers], kw)
-                                          for w in range(workers) if tasks[w::workers]],
-                          workers=None if scheduler else workers, scheduler=scheduler)
+        parts = map_tasks(
+            _worker_pairs,
+            [(state, tasks[w::workers], kw) for w in range(workers) if tasks[w::workers]],
+            workers=None if scheduler else workers,
+            scheduler=scheduler,
+        )
         done = {}
         for w, part in enumerate(parts):
             for k, r in zip(range(w, len(tasks), workers), part):
@@ -157,21 +181,32 @@ def stiffness_fit(probes) -> dict:
     that asymmetry = (M[0,1]/2 - M[1,0]) is η4 - η5 (Pa), reported also relative to
     η2 + η3 = (A_1111 + A_1122)/2 = M[1,1]/2 (``asymmetry_ratio``)."""
     E = np.array([[r["strain"][2], (r["strain"][0] + r["strain"][1]) / 2] for r in probes])
-    S = np.array([[r["stress_increment"][2],
-                   (r["stress_increment"][0] + r["stress_increment"][1]) / 2]
-                  for r in probes])
+    S = np.array(
+        [
+            [r["stress_increment"][2], (r["stress_increment"][0] + r["stress_increment"][1]) / 2]
+            for r in probes
+        ]
+    )
     if len(E) < 2 or np.linalg.matrix_rank(E) < 2:
         return dict(tangent=None, asymmetry=None, asymmetry_ratio=None)
     M = np.linalg.lstsq(E, S, rcond=None)[0].T
     asym = float(M[0, 1] / 2 - M[1, 0])
     resid = float(np.linalg.norm(E @ M.T - S) / max(np.linalg.norm(S), 1e-300))
-    return dict(tangent=M.tolist(), asymmetry=asym, asymmetry_ratio=asym / (M[1, 1] / 2),
-                fit_residual=resid)
+    return dict(
+        tangent=M.tolist(), asymmetry=asym, asymmetry_ratio=asym / (M[1, 1] / 2), fit_residual=resid
+    )
 
 
-def strain_campaign(state, alphas=FORWARD, rho: float = 1e-6, workers: int = 1,
-                    scheduler: str | None = None, equilibrate: bool = True,
-                    null_probe: bool = True, **kw) -> dict:
+def strain_campaign(
+    state,
+    alphas=FORWARD,
+    rho: float = 1e-6,
+    workers: int = 1,
+    scheduler: str | None = None,
+    equilibrate: bool = True,
+    null_probe: bool = True,
+    **kw,
+) -> dict:
     """The strain probes of ``alphas`` (degrees) of one state (module doc), with the
     null probe; the state is first equilibrated at fixed cell (``equilibrate``, with the
     probes' criteria). Returns the probes, the smallest normalised W2 and its direction,
@@ -188,11 +223,19 @@ def strain_campaign(state, alphas=FORWARD, rho: float = 1e-6, workers: int = 1,
     probes, null = (rows[:-1], rows[-1]) if null_probe else (rows, None)
     w = [r["normalized_second_order_work"] for r in probes]
     k = int(np.nanargmin(w))
-    out = dict(mode="strain", rho=float(rho), n_directions=len(probes), probes=probes,
-               min_normalized_w2=float(w[k]), min_direction_deg=probes[k]["alpha_deg"],
-               all_converged=all(r["converged"] for r in rows),
-               pressure=float(np.trace(_stress_of(state)) / 3), initial_equilibrium=eq,
-               workers=int(workers), **stiffness_fit(probes))
+    out = dict(
+        mode="strain",
+        rho=float(rho),
+        n_directions=len(probes),
+        probes=probes,
+        min_normalized_w2=float(w[k]),
+        min_direction_deg=probes[k]["alpha_deg"],
+        all_converged=all(r["converged"] for r in rows),
+        pressure=float(np.trace(_stress_of(state)) / 3),
+        initial_equilibrium=eq,
+        workers=int(workers),
+        **stiffness_fit(probes),
+    )
     if null is not None:
         ref = float(np.median([_norm_voigt(r["stress_increment"]) for r in probes]))
         out["null_probe"] = null
@@ -218,31 +261,56 @@ def _alphas(text: str) -> list:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="python -m probes.strain_probes",
-                                 description="Strain probes through the dynamics "
-                                             "([LaRagione2024] Fig. 6): W2 of imposed "
-                                             "strain increments in the Rendulic plane")
+    ap = argparse.ArgumentParser(
+        prog="python -m probes.strain_probes",
+        description="Strain probes through the dynamics "
+        "([LaRagione2024] Fig. 6): W2 of imposed "
+        "strain increments in the Rendulic plane",
+    )
     ap.add_argument("state", help="state file (openmm-gran/state HDF5), equilibrated")
-    ap.add_argument("--json", action="store_true",
-                    help="print one JSON object (keys: docs/OUTPUTS.md)")
-    ap.add_argument("--alphas", default="110:160:5",
-                    help="directions alpha (deg) of the Rendulic strain plane, a,b,c or "
-                         "start:stop:step (default 110:160:5, the paper's)")
-    ap.add_argument("--rho", type=float, default=1e-6,
-                    help="size of the strain increment (-), default 1e-6 (the paper's)")
-    ap.add_argument("--inertial-number", type=float, default=1e-4,
-                    help="inertial number of the strain ramp (-)")
-    ap.add_argument("--max-steps", type=int, default=100_000,
-                    help="most steps to re-equilibrate one probe")
-    ap.add_argument("--force-tol", type=float, default=1e-4,
-                    help="equilibrium: largest net force / mean normal force (-)")
-    ap.add_argument("--kinetic-tol", type=float, default=1e-10,
-                    help="equilibrium: kinetic / elastic energy (-)")
+    ap.add_argument(
+        "--json", action="store_true", help="print one JSON object (keys: docs/OUTPUTS.md)"
+    )
+    ap.add_argument(
+        "--alphas",
+        default="110:160:5",
+        help="directions alpha (deg) of the Rendulic strain plane, a,b,c or "
+        "start:stop:step (default 110:160:5, the paper's)",
+    )
+    ap.add_argument(
+        "--rho",
+        type=float,
+        default=1e-6,
+        help="size of the strain increment (-), default 1e-6 (the paper's)",
+    )
+    ap.add_argument(
+        "--inertial-number", type=float, default=1e-4, help="inertial number of the strain ramp (-)"
+    )
+    ap.add_argument(
+        "--max-steps", type=int, default=100_000, help="most steps to re-equilibrate one probe"
+    )
+    ap.add_argument(
+        "--force-tol",
+        type=float,
+        default=1e-4,
+        help="equilibrium: largest net force / mean normal force (-)",
+    )
+    ap.add_argument(
+        "--kinetic-tol", type=float, default=1e-10, help="equilibrium: kinetic / elastic energy (-)"
+    )
     ap.add_argument("--platform", default="Numba", help="engine platform")
-    ap.add_argument("--workers", type=int, default=1,
-                    help="Dask worker processes over which the probes are spread")
-    ap.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                    help="address or scheduler file of an existing Dask cluster")
+    ap.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="Dask worker processes over which the probes are spread",
+    )
+    ap.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="address or scheduler file of an existing Dask cluster",
+    )
     return ap
 
 
@@ -253,8 +321,12 @@ def _main(args) -> dict:
         alphas = _alphas(args.alphas)
     except ValueError as exc:
         raise ProbeInputError(f"--alphas: {exc}") from None
-    for name, v in (("--rho", args.rho), ("--inertial-number", args.inertial_number),
-                    ("--force-tol", args.force_tol), ("--kinetic-tol", args.kinetic_tol)):
+    for name, v in (
+        ("--rho", args.rho),
+        ("--inertial-number", args.inertial_number),
+        ("--force-tol", args.force_tol),
+        ("--kinetic-tol", args.kinetic_tol),
+    ):
         if not (np.isfinite(v) and v > 0):
             raise ProbeInputError(f"{name} must be > 0, got {v}")
     if not alphas:
@@ -264,10 +336,18 @@ def _main(args) -> dict:
     state = load_state(args.state)
     if int(getattr(state, "dimension", 3)) != 3:
         raise ProbeInputError(f"{args.state}: strain probes are for 3D states (spheres)")
-    out = strain_campaign(state, alphas, args.rho, args.workers, args.scheduler,
-                          platform=args.platform, inertial_number=args.inertial_number,
-                          max_steps=args.max_steps, force_tol=args.force_tol,
-                          kinetic_tol=args.kinetic_tol)
+    out = strain_campaign(
+        state,
+        alphas,
+        args.rho,
+        args.workers,
+        args.scheduler,
+        platform=args.platform,
+        inertial_number=args.inertial_number,
+        max_steps=args.max_steps,
+        force_tol=args.force_tol,
+        kinetic_tol=args.kinetic_tol,
+    )
     out["file"] = args.state
     return out
 
@@ -290,10 +370,12 @@ def main(argv=None) -> int:
     if args.json:
         print(json.dumps(out))
     else:
-        print(f"{out['n_directions']} strain probes (rho = {out['rho']:g}): min normalised "
-              f"W2 = {out['min_normalized_w2']:.4g} at alpha = {out['min_direction_deg']:g} "
-              f"deg; all converged: {out['all_converged']}; null-probe drift "
-              f"{out.get('drift_ratio', float('nan')):.3g} of |dsigma|")
+        print(
+            f"{out['n_directions']} strain probes (rho = {out['rho']:g}): min normalised "
+            f"W2 = {out['min_normalized_w2']:.4g} at alpha = {out['min_direction_deg']:g} "
+            f"deg; all converged: {out['all_converged']}; null-probe drift "
+            f"{out.get('drift_ratio', float('nan')):.3g} of |dsigma|"
+        )
     return 0
 
 

@@ -90,6 +90,7 @@ dynamic: ``--dynamic [--amplitudes 1e-4,1e-3] [--platform Numba] [--max-steps 60
 independent processes; ``--rrd`` records the envelopes and W2 diagrams
 (:mod:`probes._rerun`).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -122,13 +123,13 @@ class StressProbe:
         lay = self.pinning.layout
         G = rigidity_matrix(net, lay)
         basis = self.pinning.basis
-        self.n_strain = lay.n_strain              # 6, or 3 in 2D
-        n_shear = lay.n_strain - lay.dimension     # 3, or 1 in 2D
+        self.n_strain = lay.n_strain  # 6, or 3 in 2D
+        n_shear = lay.n_strain - lay.dimension  # 3, or 1 in 2D
         ns = lay.n_strain if shear_free else lay.dimension
         if not shear_free:
             # the shear strain DOFs (the last columns) held at zero: the mixed control
             # of an orthorhombic cell (normal stresses prescribed, no shear strain)
-            basis = sp.csr_matrix(basis)[:, :basis.shape[1] - n_shear]
+            basis = sp.csr_matrix(basis)[:, : basis.shape[1] - n_shear]
         self.Gf = sp.csr_matrix(G @ basis)
         self.Ke = sp.csc_matrix(self.Gf.T @ contact_stiffness(net) @ self.Gf)
         self.sc = self.pinning.strain_cols[:ns]
@@ -139,12 +140,15 @@ class StressProbe:
         except RuntimeError as exc:
             raise SolveError(f"elastic stiffness is singular ({exc})") from exc
         from .moduli import zero_modes
+
         k = zero_modes(self.lu.schur)
         if k:
-            raise SolveError(f"the network is floppy: its moduli C have {k} zero mode(s) "
-                             f"under this control ({'all' if shear_free else 'normal'} "
-                             "stresses prescribed), so a stress increment has no elastic "
-                             "response (a frictionless network below isostaticity?)")
+            raise SolveError(
+                f"the network is floppy: its moduli C have {k} zero mode(s) "
+                f"under this control ({'all' if shear_free else 'normal'} "
+                "stresses prescribed), so a stress increment has no elastic "
+                "response (a frictionless network below isostaticity?)"
+            )
         self.candidates = int(sliding_contacts(net)[net.active].sum())
         # elastic compliance M^E = C^-1 from 6 (2D: 3) stress solves (shear fixed: the
         # normal block of the mixed-control compliance, zero elsewhere)
@@ -203,9 +207,15 @@ class StressProbe:
             r = lemke(M, q, d=rng.uniform(0.5, 2.0, len(q)), max_pivots=maxit)
         return r, tried
 
-    def solve(self, dsigma_voigt, maxit: int | None = None, rtol: float = 1e-8,
-              return_increment: bool = False, label: str | None = None,
-              strict: bool = False) -> dict:
+    def solve(
+        self,
+        dsigma_voigt,
+        maxit: int | None = None,
+        rtol: float = 1e-8,
+        return_increment: bool = False,
+        label: str | None = None,
+        strict: bool = False,
+    ) -> dict:
         """Increment for one stress increment (Voigt, Pa; N/m in 2D): the rate problem of the
         module doc as an LCP in the slips of the candidate contacts, solved by Lemke's
         complementary pivoting (:func:`probes.solvers.lemke`), which terminates (no
@@ -223,7 +233,7 @@ class StressProbe:
         n = self.Ke.shape[0]
         ds = np.asarray(dsigma_voigt, float)
         F = np.zeros(n)
-        F[self.sc] = net.volume * ds[:len(self.sc)]
+        F[self.sc] = net.volume * ds[: len(self.sc)]
         U0 = self.lu.solve(F)
         lp = self._rate_problem()
         cand, A, scale, M = lp["cand"], lp["A"], lp["scale"], lp["M"]
@@ -245,7 +255,8 @@ class StressProbe:
                     f"of {len(cand)} contacts at the Coulomb limit) has no solution found, "
                     f"Lemke's method ends on a secondary ray with {covering} covering "
                     f"vectors ({unstable} whose sliding alone is unstable, "
-                    "M_cc <= 0): a local instability or a limit state")
+                    "M_cc <= 0): a local instability or a limit state"
+                )
             j = int(free[np.argmax(r["ray_z"])])
             held.append(j)
             free = free[free != j]
@@ -263,22 +274,33 @@ class StressProbe:
         slip = lp["kt"] * lam
         el = np.zeros(len(cand), bool)
         el[free] = lam[free] == 0
-        cv = max(np.max(crit[el], initial=0.0) / ref,
-                 np.max(np.abs(crit - slip)[lam > 0], initial=0.0) / ref)
+        cv = max(
+            np.max(crit[el], initial=0.0) / ref,
+            np.max(np.abs(crit - slip)[lam > 0], initial=0.0) / ref,
+        )
         if res > rtol or cv > rtol:
-            raise SolveError(f"stress probe{where}: the answer of the rate problem fails its "
-                             f"checks (relative residual {res:.2g}, Coulomb violation "
-                             f"{cv:.2g}; tolerance {rtol:g}): ill-conditioned network")
+            raise SolveError(
+                f"stress probe{where}: the answer of the rate problem fails its "
+                f"checks (relative residual {res:.2g}, Coulomb violation "
+                f"{cv:.2g}; tolerance {rtol:g}): ill-conditioned network"
+            )
         deps = np.zeros(self.n_strain)
-        deps[:len(self.sc)] = U[self.sc]
+        deps[: len(self.sc)] = U[self.sc]
         de_el = self.ME @ ds
         backbone = np.flatnonzero(net.active)
-        out = dict(strain=deps.tolist(), elastic_strain=de_el.tolist(),
-                   plastic_strain=(deps - de_el).tolist(), sliding=len(plastic),
-                   status_iterations=int(pivots), covering_vectors=covering,
-                   relative_residual=res, coulomb_violation=float(cv), held=len(held),
-                   held_contacts=[int(backbone[cand[j]]) for j in held],
-                   held_criterion=float(np.max(crit[held], initial=0.0) / ref))
+        out = dict(
+            strain=deps.tolist(),
+            elastic_strain=de_el.tolist(),
+            plastic_strain=(deps - de_el).tolist(),
+            sliding=len(plastic),
+            status_iterations=int(pivots),
+            covering_vectors=covering,
+            relative_residual=res,
+            coulomb_violation=float(cv),
+            held=len(held),
+            held_contacts=[int(backbone[cand[j]]) for j in held],
+            held_criterion=float(np.max(crit[held], initial=0.0) / ref),
+        )
         if return_increment:
             out["increment"] = U
         return out
@@ -337,10 +359,16 @@ def _direction_label(label, k, count) -> str:
     return f"{label}, {d}" if label else d
 
 
-def probe_campaign(net: ProbeNetwork, count: int = 16, amplitude: float = 100.0,
-                   axis: int = 2, probe: StressProbe | None = None,
-                   solved: dict | None = None, label: str | None = None,
-                   strict: bool = False) -> dict:
+def probe_campaign(
+    net: ProbeNetwork,
+    count: int = 16,
+    amplitude: float = 100.0,
+    axis: int = 2,
+    probe: StressProbe | None = None,
+    solved: dict | None = None,
+    label: str | None = None,
+    strict: bool = False,
+) -> dict:
     """All directions; ``solved`` (direction index -> result of StressProbe.solve, e.g.
     from worker processes) skips those solves. ``label`` (the state file) and the direction
     name the probe in errors; ``strict``: no fallback (StressProbe.solve).
@@ -351,8 +379,11 @@ def probe_campaign(net: ProbeNetwork, count: int = 16, amplitude: float = 100.0,
     rows = []
     for k, d in enumerate(directions(count, axis, dim)):
         ds = amplitude * d
-        r = dict(solved[k]) if solved and k in solved else probe.solve(
-            ds, label=_direction_label(label, k, count), strict=strict)
+        r = (
+            dict(solved[k])
+            if solved and k in solved
+            else probe.solve(ds, label=_direction_label(label, k, count), strict=strict)
+        )
         e = np.array(r["strain"])
         ep = np.array(r["plastic_strain"])
         r["alpha_deg"] = 360.0 * k / count
@@ -363,13 +394,18 @@ def probe_campaign(net: ProbeNetwork, count: int = 16, amplitude: float = 100.0,
         r["strain_direction_deg"] = float(np.degrees(np.arctan2(*r["strain_plane"])) % 360.0)
         w2 = _tensor_dot(ds, e)
         r["second_order_work"] = w2
-        r["normalized_second_order_work"] = w2 / (np.linalg.norm(ds) * np.linalg.norm(e)
-                                                   + 1e-300)
+        r["normalized_second_order_work"] = w2 / (np.linalg.norm(ds) * np.linalg.norm(e) + 1e-300)
         rows.append(r)
-    out = dict(probes=rows, amplitude=amplitude, axis=axis if dim == 3 else None,
-               dimension=dim, n_directions=count,
-               fallback_directions=[k for k, r in enumerate(rows) if r.get("held")],
-               sliding_candidates=probe.candidates, elastic_compliance=probe.ME.tolist())
+    out = dict(
+        probes=rows,
+        amplitude=amplitude,
+        axis=axis if dim == 3 else None,
+        dimension=dim,
+        n_directions=count,
+        fallback_directions=[k for k, r in enumerate(rows) if r.get("held")],
+        sliding_candidates=probe.candidates,
+        elastic_compliance=probe.ME.tolist(),
+    )
     out.update(plastic_fit(rows))
     out["seconds"] = time.perf_counter() - t0
     return out
@@ -393,7 +429,6 @@ def plastic_fit(rows, tol: float = 1e-6) -> dict:
     return out
 
 
-
 # ---------------------------------------------------------------------------------------
 # (b) dynamic probes through the engine
 # ---------------------------------------------------------------------------------------
@@ -402,9 +437,14 @@ def _voigt(t) -> np.ndarray:
     return np.array([t[0, 0], t[1, 1], t[2, 2], t[1, 2], t[0, 2], t[0, 1]])
 
 
-def equilibrated_state(state, platform: str = "Numba", max_steps: int = 50000,
-                       force_tol: float = 1e-4, kinetic_tol: float = 1e-10,
-                       check_every: int = 500):
+def equilibrated_state(
+    state,
+    platform: str = "Numba",
+    max_steps: int = 50000,
+    force_tol: float = 1e-4,
+    kinetic_tol: float = 1e-10,
+    check_every: int = 500,
+):
     """Run ``state`` at fixed cell until equilibrium (force_tol, kinetic_tol as in
     Simulation.equilibrium); return (the equilibrated State, the equilibrium report as a
     dict). The dynamic probes all start from this state."""
@@ -413,19 +453,29 @@ def equilibrated_state(state, platform: str = "Numba", max_steps: int = 50000,
     from openmm_gran.engine.simulation import Simulation
 
     sim = Simulation(state.copy(), platform=platform)
-    rep = sim.equilibrate(max_steps, force_tol=force_tol, kinetic_tol=kinetic_tol,
-                          check_every=check_every)
+    rep = sim.equilibrate(
+        max_steps, force_tol=force_tol, kinetic_tol=kinetic_tol, check_every=check_every
+    )
     if not rep.ok:
-        raise SolveError(f"the initial state did not equilibrate at fixed cell within "
-                         f"{max_steps} steps (force ratio {rep.max_force_ratio:.3g}, "
-                         f"kinetic ratio {rep.kinetic_ratio:.3g})")
+        raise SolveError(
+            f"the initial state did not equilibrate at fixed cell within "
+            f"{max_steps} steps (force ratio {rep.max_force_ratio:.3g}, "
+            f"kinetic ratio {rep.kinetic_ratio:.3g})"
+        )
     return sim.state(), asdict(rep)
 
 
-def dynamic_response(state, dsigma, platform: str = "Numba", max_steps: int = 60000,
-                     stress_tol: float = 2e-3, force_tol: float = 1e-4,
-                     kinetic_tol: float = 1e-10, check_every: int = 500,
-                     max_inertial_number: float = 1e-3) -> dict:
+def dynamic_response(
+    state,
+    dsigma,
+    platform: str = "Numba",
+    max_steps: int = 60000,
+    stress_tol: float = 2e-3,
+    force_tol: float = 1e-4,
+    kinetic_tol: float = 1e-10,
+    check_every: int = 500,
+    max_inertial_number: float = 1e-3,
+) -> dict:
     """Strain response of the engine to the normal stress increment ``dsigma`` (3 or 6
     Voigt components, Pa, compression positive; shear components are ignored: the cell is
     orthorhombic, its shear strain stays zero) applied to the equilibrated ``state``: each
@@ -445,26 +495,39 @@ def dynamic_response(state, dsigma, platform: str = "Numba", max_steps: int = 60
     e0 = sim.strain.copy()
     target = s0[:3] + ds
     if np.any(target <= 0):
-        raise SolveError(f"stress increment {ds.tolist()} Pa leaves a non-positive target "
-                         f"stress {target.tolist()} (no tension)")
+        raise SolveError(
+            f"stress increment {ds.tolist()} Pa leaves a non-positive target "
+            f"stress {target.tolist()} (no tension)"
+        )
     sim.set_loading(Loading.mixed([("stress", v) for v in target], max_inertial_number))
     rel = stress_tol * float(np.linalg.norm(ds)) / float(np.max(target))
-    rep = sim.equilibrate(max_steps, stress_tol=max(rel, 1e-12), force_tol=force_tol,
-                          kinetic_tol=kinetic_tol, check_every=check_every)
+    rep = sim.equilibrate(
+        max_steps,
+        stress_tol=max(rel, 1e-12),
+        force_tol=force_tol,
+        kinetic_tol=kinetic_tol,
+        check_every=check_every,
+    )
     de = np.zeros(6)
     de[:3] = sim.strain - e0
     dsig = _voigt(sim.stress()) - s0
-    return dict(strain=de.tolist(), stress_increment=dsig.tolist(),
-                target_increment=ds.tolist(), converged=bool(rep.ok),
-                steps=int(rep.step - state.step), stress_error=rep.stress_error,
-                max_force_ratio=rep.max_force_ratio, kinetic_ratio=rep.kinetic_ratio,
-                seconds=time.perf_counter() - t0)
+    return dict(
+        strain=de.tolist(),
+        stress_increment=dsig.tolist(),
+        target_increment=ds.tolist(),
+        converged=bool(rep.ok),
+        steps=int(rep.step - state.step),
+        stress_error=rep.stress_error,
+        max_force_ratio=rep.max_force_ratio,
+        kinetic_ratio=rep.kinetic_ratio,
+        seconds=time.perf_counter() - t0,
+    )
 
 
 def _dynamic_worker(args):
     from openmm_gran.parallel import limit_threads
 
-    limit_threads(1)            # one engine thread per Dask worker (openmm_gran.parallel)
+    limit_threads(1)  # one engine thread per Dask worker (openmm_gran.parallel)
     state, tasks, kw = args
     return [(key, dynamic_response(state, ds, **kw)) for key, ds in tasks]
 
@@ -481,10 +544,18 @@ def _plane(v, axis, lat):
     return [float(v[axis]), float((v[lat[0]] + v[lat[1]]) / np.sqrt(2))]
 
 
-def dynamic_campaign(state, count: int = 16, amplitudes=(1e-4,), axis: int = 2,
-                     workers: int = 1, equilibrate: bool = True, static: bool = True,
-                     tangential: str | None = None, scheduler: str | None = None,
-                     **kw) -> dict:
+def dynamic_campaign(
+    state,
+    count: int = 16,
+    amplitudes=(1e-4,),
+    axis: int = 2,
+    workers: int = 1,
+    equilibrate: bool = True,
+    static: bool = True,
+    tangential: str | None = None,
+    scheduler: str | None = None,
+    **kw,
+) -> dict:
     """Dynamic directional stress probes (issue 3 (b)): from the state equilibrated at fixed
     cell, for each of ``count`` directions of :func:`directions` and each relative amplitude
     a (stress increment a * p * direction, p the mean stress), :func:`dynamic_response`;
@@ -525,14 +596,25 @@ def dynamic_campaign(state, count: int = 16, amplitudes=(1e-4,), axis: int = 2,
     lat = [a for a in range(3) if a != axis]
     campaigns = []
     for ia, a in enumerate(amps):
-        rows = [_dynamic_row(dict(done[(k, ia)]), 360.0 * k / count, elastic, full, static,
-                             axis, lat) for k in range(count)]
+        rows = [
+            _dynamic_row(dict(done[(k, ia)]), 360.0 * k / count, elastic, full, static, axis, lat)
+            for k in range(count)
+        ]
         campaigns.append(_dynamic_summary(rows, a, p, axis, lat, plastic_tol))
-    return dict(mode="dynamic", axis=axis, n_directions=count, pressure=p,
-                workers=workers, initial_equilibrium=eq, campaigns=campaigns,
-                elastic_compliance_mixed=elastic.ME[:3, :3].tolist(),
-                elastic_compliance=full.ME.tolist(), plastic_tol=plastic_tol,
-                sliding_candidates=full.candidates, seconds=time.perf_counter() - t0)
+    return dict(
+        mode="dynamic",
+        axis=axis,
+        n_directions=count,
+        pressure=p,
+        workers=workers,
+        initial_equilibrium=eq,
+        campaigns=campaigns,
+        elastic_compliance_mixed=elastic.ME[:3, :3].tolist(),
+        elastic_compliance=full.ME.tolist(),
+        plastic_tol=plastic_tol,
+        sliding_candidates=full.candidates,
+        seconds=time.perf_counter() - t0,
+    )
 
 
 def _dynamic_runs(state, tasks, kw, workers: int, scheduler) -> dict:
@@ -543,8 +625,12 @@ def _dynamic_runs(state, tasks, kw, workers: int, scheduler) -> dict:
 
         n = max(1, workers)
         chunks = [tasks[w::n] for w in range(n)]
-        parts = map_tasks(_dynamic_worker, [(state, c, kw) for c in chunks if c],
-                          workers=None if scheduler else n, scheduler=scheduler)
+        parts = map_tasks(
+            _dynamic_worker,
+            [(state, c, kw) for c in chunks if c],
+            workers=None if scheduler else n,
+            scheduler=scheduler,
+        )
         return dict(kv for part in parts for kv in part)
     return dict(_dynamic_worker((state, tasks, kw)))
 
@@ -560,41 +646,46 @@ def _dynamic_row(r, alpha, elastic, full, static, axis, lat) -> dict:
     r["alpha_deg"] = alpha
     r["elastic_strain"] = de_el.tolist()
     r["plastic_strain"] = (e - de_el).tolist()
-    r["plastic_fraction"] = float(np.linalg.norm(e - de_el)
-                                  / max(np.linalg.norm(de_el), 1e-300))
+    r["plastic_fraction"] = float(np.linalg.norm(e - de_el) / max(np.linalg.norm(de_el), 1e-300))
     ce = full.ME @ dsig
     r["compliance_strain"] = ce.tolist()
-    r["compliance_deviation"] = float(np.linalg.norm(e - ce)
-                                      / max(np.linalg.norm(ce), 1e-300))
+    r["compliance_deviation"] = float(np.linalg.norm(e - ce) / max(np.linalg.norm(ce), 1e-300))
     if static:
         st = elastic.solve(dsn)
         r["static_strain"] = st["strain"]
         r["static_sliding"] = st["sliding"]
-        r["static_deviation"] = float(np.linalg.norm(e - np.array(st["strain"]))
-                                      / max(np.linalg.norm(st["strain"]), 1e-300))
+        r["static_deviation"] = float(
+            np.linalg.norm(e - np.array(st["strain"])) / max(np.linalg.norm(st["strain"]), 1e-300)
+        )
     r["strain_plane"] = _plane(e, axis, lat)
     r["stress_plane"] = _plane(dsig, axis, lat)
     r["plastic_plane"] = _plane(e - de_el, axis, lat)
     ax_, la_ = r["strain_plane"]
     r["strain_direction_deg"] = float(np.degrees(np.arctan2(ax_, la_)) % 360.0)
-    w2 = float(np.dot(dsig[:3], e[:3]))      # shear strain is zero
+    w2 = float(np.dot(dsig[:3], e[:3]))  # shear strain is zero
     r["second_order_work"] = w2
-    r["normalized_second_order_work"] = w2 / (np.linalg.norm(dsig[:3])
-                                              * np.linalg.norm(e) + 1e-300)
+    r["normalized_second_order_work"] = w2 / (np.linalg.norm(dsig[:3]) * np.linalg.norm(e) + 1e-300)
     return r
 
 
 def _dynamic_summary(rows, a, p, axis, lat, plastic_tol) -> dict:
     """The campaign of one relative amplitude ``a`` (dynamic_campaign doc)."""
-    c = dict(relative_amplitude=a, amplitude=a * p, probes=rows,
-             envelope=[r["strain_plane"] for r in rows],
-             max_plastic_fraction=max(r["plastic_fraction"] for r in rows),
-             max_compliance_deviation=max(r["compliance_deviation"] for r in rows),
-             all_converged=all(r["converged"] for r in rows))
+    c = dict(
+        relative_amplitude=a,
+        amplitude=a * p,
+        probes=rows,
+        envelope=[r["strain_plane"] for r in rows],
+        max_plastic_fraction=max(r["plastic_fraction"] for r in rows),
+        max_compliance_deviation=max(r["compliance_deviation"] for r in rows),
+        all_converged=all(r["converged"] for r in rows),
+    )
     # the fit uses the reached increments projected on the probing plane (the servo's
     # tiny lateral differences would otherwise make the least squares ill-conditioned)
-    fit_rows = [dict(r, stress_increment=_embed(r["stress_plane"], axis, lat).tolist())
-                for r in rows if r["plastic_fraction"] > plastic_tol]
+    fit_rows = [
+        dict(r, stress_increment=_embed(r["stress_plane"], axis, lat).tolist())
+        for r in rows
+        if r["plastic_fraction"] > plastic_tol
+    ]
     c["plastic_directions"] = len(fit_rows)
     if len(fit_rows) >= 2:
         f = plastic_fit(fit_rows, tol=0.0)
@@ -617,50 +708,89 @@ def _worker(args):
     dirs = directions(count, axis, net.dimension)
     for k in idx:
         d = dirs[k]
-        res.append((k, probe.solve(amplitude * d, label=_direction_label(path, k, count),
-                                   strict=strict)))
+        res.append(
+            (k, probe.solve(amplitude * d, label=_direction_label(path, k, count), strict=strict))
+        )
     return res
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The command line of ``python -m probes.stress_probes`` (module doc)."""
-    ap = argparse.ArgumentParser(prog="python -m probes.stress_probes",
-                                 description="Directional stress probes: static elastoplastic "
-                                             "(default) or dynamic through the engine "
-                                             "(--dynamic)")
+    ap = argparse.ArgumentParser(
+        prog="python -m probes.stress_probes",
+        description="Directional stress probes: static elastoplastic "
+        "(default) or dynamic through the engine "
+        "(--dynamic)",
+    )
     ap.add_argument("state", help="state file (openmm-gran/state HDF5)")
-    ap.add_argument("--json", action="store_true",
-                    help="print one JSON object (keys: docs/OUTPUTS.md)")
-    ap.add_argument("--directions", type=int, default=16,
-                    help="number of stress-increment directions in the Rendulic plane")
-    ap.add_argument("--amplitude", type=float, default=100.0,
-                    help="static probes: magnitude of the stress increments (Pa; N/m "
-                         "for a 2D state; the static probes are linear, it only scales "
-                         "the strains)")
-    ap.add_argument("--dynamic", action="store_true",
-                    help="apply the increments with the engine's stress servo")
-    ap.add_argument("--amplitudes", default="1e-4,1e-3",
-                    help="dynamic probes: comma-separated amplitudes relative to the "
-                         "pressure p (-)")
+    ap.add_argument(
+        "--json", action="store_true", help="print one JSON object (keys: docs/OUTPUTS.md)"
+    )
+    ap.add_argument(
+        "--directions",
+        type=int,
+        default=16,
+        help="number of stress-increment directions in the Rendulic plane",
+    )
+    ap.add_argument(
+        "--amplitude",
+        type=float,
+        default=100.0,
+        help="static probes: magnitude of the stress increments (Pa; N/m "
+        "for a 2D state; the static probes are linear, it only scales "
+        "the strains)",
+    )
+    ap.add_argument(
+        "--dynamic", action="store_true", help="apply the increments with the engine's stress servo"
+    )
+    ap.add_argument(
+        "--amplitudes",
+        default="1e-4,1e-3",
+        help="dynamic probes: comma-separated amplitudes relative to the pressure p (-)",
+    )
     ap.add_argument("--platform", default="Numba", help="dynamic probes: engine platform")
-    ap.add_argument("--max-steps", type=int, default=60000,
-                    help="dynamic probes: most steps to re-equilibrate one probe")
-    ap.add_argument("--axis", type=int, default=None, choices=[0, 1, 2],
-                    help="axial direction of the Rendulic plane (0 = x, 1 = y, 2 = z; "
-                         "default z). Disks: not used, the directions span the "
-                         "(sigma11, sigma22) plane")
-    ap.add_argument("--tangential", choices=["mindlin", "none"], default=None,
-                    help="tangential contact stiffness: mindlin (K_T of the contact law) or "
-                         "none (central forces only); default: the state's contact model")
-    ap.add_argument("--workers", type=int, default=1,
-                    help="Dask worker processes (a LocalCluster, one thread each) over "
-                         "which the probes are spread")
-    ap.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                    help="address (tcp://HOST:PORT) or scheduler file of an existing Dask "
-                         "cluster to run the probes on (shared file system for the state)")
-    ap.add_argument("--strict", action="store_true",
-                    help="static probes: a direction without quasi-static response is an "
-                         "error instead of the fallback that holds contacts stuck")
+    ap.add_argument(
+        "--max-steps",
+        type=int,
+        default=60000,
+        help="dynamic probes: most steps to re-equilibrate one probe",
+    )
+    ap.add_argument(
+        "--axis",
+        type=int,
+        default=None,
+        choices=[0, 1, 2],
+        help="axial direction of the Rendulic plane (0 = x, 1 = y, 2 = z; "
+        "default z). Disks: not used, the directions span the "
+        "(sigma11, sigma22) plane",
+    )
+    ap.add_argument(
+        "--tangential",
+        choices=["mindlin", "none"],
+        default=None,
+        help="tangential contact stiffness: mindlin (K_T of the contact law) or "
+        "none (central forces only); default: the state's contact model",
+    )
+    ap.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="Dask worker processes (a LocalCluster, one thread each) over "
+        "which the probes are spread",
+    )
+    ap.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="address (tcp://HOST:PORT) or scheduler file of an existing Dask "
+        "cluster to run the probes on (shared file system for the state)",
+    )
+    ap.add_argument(
+        "--strict",
+        action="store_true",
+        help="static probes: a direction without quasi-static response is an "
+        "error instead of the fallback that holds contacts stuck",
+    )
     ap.add_argument("--rrd", help="write the envelopes and W2 diagrams to this rerun file")
     ap.add_argument("--overwrite", action="store_true", help="replace an existing --rrd file")
     return ap
@@ -676,16 +806,21 @@ def _checked_state(args):
         raise ProbeInputError(f"--workers must be >= 1, got {args.workers}")
     if args.rrd:
         if Path(args.rrd).exists() and not args.overwrite:
-            raise ProbeInputError(f"{args.rrd}: file exists; refusing to replace it "
-                                  "(pass --overwrite)")
+            raise ProbeInputError(
+                f"{args.rrd}: file exists; refusing to replace it (pass --overwrite)"
+            )
     state = load_state(args.state)
     if int(getattr(state, "dimension", 3)) == 2:
         if args.axis is not None:
-            raise ProbeInputError("--axis: the probes of a 2D state span the "
-                                  "(sigma11, sigma22) plane; there is no axis to choose")
+            raise ProbeInputError(
+                "--axis: the probes of a 2D state span the "
+                "(sigma11, sigma22) plane; there is no axis to choose"
+            )
         if args.dynamic:
-            raise ProbeInputError("--dynamic: the dynamic probes of disks are the study "
-                                  "of python -m protocols.probe_study_2d")
+            raise ProbeInputError(
+                "--dynamic: the dynamic probes of disks are the study "
+                "of python -m protocols.probe_study_2d"
+            )
     if args.axis is None:
         args.axis = 2
     return state
@@ -703,9 +838,17 @@ def _dynamic_command(args, state) -> dict:
         raise ProbeInputError(f"--amplitudes must be positive, got {args.amplitudes}")
     net = contact_network(state, args.tangential)
     require_backbone(net, args.state)
-    return dynamic_campaign(state, args.directions, amps, args.axis, args.workers,
-                            tangential=args.tangential, platform=args.platform,
-                            max_steps=args.max_steps, scheduler=args.scheduler)
+    return dynamic_campaign(
+        state,
+        args.directions,
+        amps,
+        args.axis,
+        args.workers,
+        tangential=args.tangential,
+        platform=args.platform,
+        max_steps=args.max_steps,
+        scheduler=args.scheduler,
+    )
 
 
 def _static_command(args, state) -> dict:
@@ -717,29 +860,43 @@ def _static_command(args, state) -> dict:
     if args.workers > 1 or args.scheduler:
         from openmm_gran.parallel import map_tasks
 
-        chunks = [list(range(w, args.directions, args.workers))
-                  for w in range(args.workers)]
-        parts = map_tasks(_worker, [(str(Path(args.state).resolve()),
-                                     args.tangential, args.directions,
-                                     args.amplitude, args.axis, c, args.strict)
-                                    for c in chunks if c],
-                          workers=None if args.scheduler else args.workers,
-                          scheduler=args.scheduler)
+        chunks = [list(range(w, args.directions, args.workers)) for w in range(args.workers)]
+        parts = map_tasks(
+            _worker,
+            [
+                (
+                    str(Path(args.state).resolve()),
+                    args.tangential,
+                    args.directions,
+                    args.amplitude,
+                    args.axis,
+                    c,
+                    args.strict,
+                )
+                for c in chunks
+                if c
+            ],
+            workers=None if args.scheduler else args.workers,
+            scheduler=args.scheduler,
+        )
         done = dict(kv for part in parts for kv in part)
-        out = probe_campaign(net, args.directions, args.amplitude, args.axis,
-                             solved=done)
+        out = probe_campaign(net, args.directions, args.amplitude, args.axis, solved=done)
     else:
-        out = probe_campaign(net, args.directions, args.amplitude, args.axis,
-                             label=args.state, strict=args.strict)
+        out = probe_campaign(
+            net, args.directions, args.amplitude, args.axis, label=args.state, strict=args.strict
+        )
     out["mode"] = "static"
     fb = out["fallback_directions"]
     if fb:
         held = sorted({c for k in fb for c in out["probes"][k]["held_contacts"]})
         angles = ", ".join(f"{360.0 * k / args.directions:g}" for k in fb)
-        print(f"probes.stress_probes: note: {args.state}: no quasi-static response found in "
-              f"{len(fb)} of {args.directions} directions (alpha = {angles} deg); "
-              f"contacts {held} held stuck there (fallback, docs/PROBES.md; "
-              "--strict makes it an error)", file=sys.stderr)
+        print(
+            f"probes.stress_probes: note: {args.state}: no quasi-static response found in "
+            f"{len(fb)} of {args.directions} directions (alpha = {angles} deg); "
+            f"contacts {held} held stuck there (fallback, docs/PROBES.md; "
+            "--strict makes it an error)",
+            file=sys.stderr,
+        )
     return out
 
 
@@ -749,14 +906,18 @@ def _print_summary(args, out) -> None:
     elif args.dynamic:
         for c in out["campaigns"]:
             w = [r["normalized_second_order_work"] for r in c["probes"]]
-            print(f"amplitude {c['relative_amplitude']:g} p: min normalised W2 = {min(w):.4g}, "
-                  f"largest plastic fraction {c['max_plastic_fraction']:.3g}, deviation "
-                  f"from C^-1 {c['max_compliance_deviation']:.3g}, plastic in "
-                  f"{c['plastic_directions']}")
+            print(
+                f"amplitude {c['relative_amplitude']:g} p: min normalised W2 = {min(w):.4g}, "
+                f"largest plastic fraction {c['max_plastic_fraction']:.3g}, deviation "
+                f"from C^-1 {c['max_compliance_deviation']:.3g}, plastic in "
+                f"{c['plastic_directions']}"
+            )
     else:
         w = [r["normalized_second_order_work"] for r in out["probes"]]
-        print(f"{args.directions} directions, min normalised W2 = {min(w):.4g}, "
-              f"plastic in {out['plastic_directions']}")
+        print(
+            f"{args.directions} directions, min normalised W2 = {min(w):.4g}, "
+            f"plastic in {out['plastic_directions']}"
+        )
 
 
 def main(argv=None) -> int:
@@ -777,6 +938,7 @@ def main(argv=None) -> int:
             out["scheduler"] = args.scheduler
         if args.rrd:
             from ._rerun import record_probes
+
             record_probes(args.rrd, out, overwrite=args.overwrite)
             out["rrd"] = args.rrd
     except (ProbeInputError, SolveError, FileExistsError, ParallelError) as exc:

@@ -1,4 +1,5 @@
 """Isotropic averages of a tensor of elastic moduli (NumPy only: light to import)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -15,6 +16,13 @@ def isotropic_averages(C: np.ndarray) -> tuple[float, float]:
     if C.shape != (6, 6):
         raise ValueError(f"moduli: C must be 6x6 (3D) or 3x3 (2D), got {C.shape}")
     B = (C[0, 0] + C[1, 1] + C[2, 2] + 2 * (C[0, 1] + C[0, 2] + C[1, 2])) / 9.0
-    G = (C[0, 0] + C[1, 1] + C[2, 2] - C[0, 1] - C[0, 2] - C[1, 2]
-         + 3 * (C[3, 3] + C[4, 4] + C[5, 5])) / 15.0
+    G = (
+        C[0, 0]
+        + C[1, 1]
+        + C[2, 2]
+        - C[0, 1]
+        - C[0, 2]
+        - C[1, 2]
+        + 3 * (C[3, 3] + C[4, 4] + C[5, 5])
+    ) / 15.0
     return float(B), float(G)

@@ -18,4 +18,5 @@ compression. Shared machinery (glass defaults, equilibration loop with progress 
 checkpoints, measures written into states, CLI error handling) is in
 :mod:`protocols.common`.
 """
+
 import openmm_gran  # noqa: F401,E402  (the module paths of before the subpackages)

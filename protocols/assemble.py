@@ -104,6 +104,7 @@ resumed stage keeps the cadence of its equilibrium tests, `common.equilibrate`'s
 and the engine its order of sums, bit for bit on Numba with one thread); it refuses a checkpoint
 made with other parameters. An existing OUT.h5 is never replaced without --overwrite.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -220,32 +221,41 @@ class AssemblySpec:
         :func:`protocols.oedometric.oedometric_loading`)."""
         if self.gas_compression == "oedometric":
             from .oedometric import oedometric_loading
+
             return oedometric_loading(pressure, self.inertial_number, self.dimension)
         return Loading.isotropic(pressure, self.inertial_number, dimension=self.dimension)
 
     def check(self) -> None:
         """ProtocolError naming the first bad parameter, before anything runs."""
         if self.recipe not in RECIPES:
-            raise ProtocolError(f"--recipe must be one of {', '.join(RECIPES)}, "
-                                f"got {self.recipe!r}")
+            raise ProtocolError(
+                f"--recipe must be one of {', '.join(RECIPES)}, got {self.recipe!r}"
+            )
         if self.dimension not in (2, 3):
             raise ProtocolError(f"--dimension must be 2 or 3, got {self.dimension}")
         if self.dimension == 2 and self.recipe not in RECIPES_2D:
-            raise ProtocolError(f"--recipe {self.recipe} is not available in 2D (disks): "
-                                f"{', '.join(RECIPES_2D)}")
+            raise ProtocolError(
+                f"--recipe {self.recipe} is not available in 2D (disks): {', '.join(RECIPES_2D)}"
+            )
         if self.dimension == 2:
             common.positive("--normal-stiffness", self.normal_stiffness)
         if self.gas_compression not in GAS_COMPRESSIONS:
-            raise ProtocolError(f"--gas-compression must be one of "
-                                f"{', '.join(GAS_COMPRESSIONS)}, got {self.gas_compression!r}")
+            raise ProtocolError(
+                f"--gas-compression must be one of "
+                f"{', '.join(GAS_COMPRESSIONS)}, got {self.gas_compression!r}"
+            )
         if self.gas_compression == "oedometric" and self.dimension != 3:
             raise ProtocolError("--gas-compression oedometric is for the 3D recipes")
         if int(self.grains) < 2:
             raise ProtocolError(f"--grains must be >= 2, got {self.grains}")
-        for name, v in (("--pressure", self.pressure),
-                        ("--inertial-number", self.inertial_number),
-                        ("--diameter", self.diameter), ("dilation", self.dilation),
-                        ("agitation", self.agitation), ("agitation_time", self.agitation_time)):
+        for name, v in (
+            ("--pressure", self.pressure),
+            ("--inertial-number", self.inertial_number),
+            ("--diameter", self.diameter),
+            ("dilation", self.dilation),
+            ("agitation", self.agitation),
+            ("agitation_time", self.agitation_time),
+        ):
             common.positive(name, v)
         common.positive("--damping", self.damping, allow_zero=True)
         common.positive("friction", self.friction, allow_zero=True)
@@ -253,12 +263,13 @@ class AssemblySpec:
             self._check_wet()
 
     def _check_wet(self) -> None:
-        for name, v in (("--reduced-pressure", self.reduced_pressure),
-                        ("--bridge-volume", self.bridge_volume)):
+        for name, v in (
+            ("--reduced-pressure", self.reduced_pressure),
+            ("--bridge-volume", self.bridge_volume),
+        ):
             common.positive(name, v)
         if int(self.drying_steps) != self.drying_steps or self.drying_steps < 0:
-            raise ProtocolError("--drying-steps must be an integer >= 0, got "
-                                f"{self.drying_steps}")
+            raise ProtocolError(f"--drying-steps must be an integer >= 0, got {self.drying_steps}")
         common.positive("--consolidation-pressure", self.consolidation)
         if not self.drying_factor > 1:
             raise ProtocolError(f"--drying-factor must be > 1, got {self.drying_factor}")
@@ -269,20 +280,24 @@ class AssemblySpec:
     @property
     def consolidation(self) -> float:
         """P_c, where the wet packing is consolidated (default: the target pressure)."""
-        return float(self.pressure if self.consolidation_pressure is None
-                     else self.consolidation_pressure)
+        return float(
+            self.pressure if self.consolidation_pressure is None else self.consolidation_pressure
+        )
 
     @property
     def capillary_force(self) -> float:
         """F0 giving the reduced pressure P* = P_c a^2/F0 at P_c."""
-        return self.consolidation * self.diameter ** 2 / self.reduced_pressure
+        return self.consolidation * self.diameter**2 / self.reduced_pressure
 
     def wet(self) -> dict:
         """The capillary parameters of the consolidation (F0 = pi a gamma cos(theta))."""
         gamma = self.capillary_force / (math.pi * self.diameter * math.cos(self.contact_angle))
-        return dict(cohesion="capillary", surface_tension=gamma,
-                    contact_angle=float(self.contact_angle),
-                    bridge_volume=float(self.bridge_volume) * self.diameter ** 3)
+        return dict(
+            cohesion="capillary",
+            surface_tension=gamma,
+            contact_angle=float(self.contact_angle),
+            bridge_volume=float(self.bridge_volume) * self.diameter**3,
+        )
 
     def unloading_pressures(self) -> list:
         """P_c > P: the pressures of the unloading stages, geometric, ratio <= factor."""
@@ -292,40 +307,64 @@ class AssemblySpec:
 
     def params(self, tol: Tolerances) -> dict:
         """The protocol attributes written with the state (common.annotate)."""
-        out = dict(recipe=self.recipe, grains=int(self.grains),
-                   target_pressure=float(self.pressure), seed=int(self.seed),
-                   inertial_number=float(self.inertial_number),
-                   damping_ratio=float(self.damping), friction=float(self.friction),
-                   assembly_friction=self.assembly_friction,
-                   polydispersity=float(self.polydispersity), diameter=float(self.diameter),
-                   young_modulus=float(self.young), poisson_ratio=float(self.poisson),
-                   density=float(self.density), gas_fraction=float(self.gas_fraction),
-                   stress_tol=tol.stress, force_tol=tol.force, kinetic_tol=tol.kinetic)
+        out = dict(
+            recipe=self.recipe,
+            grains=int(self.grains),
+            target_pressure=float(self.pressure),
+            seed=int(self.seed),
+            inertial_number=float(self.inertial_number),
+            damping_ratio=float(self.damping),
+            friction=float(self.friction),
+            assembly_friction=self.assembly_friction,
+            polydispersity=float(self.polydispersity),
+            diameter=float(self.diameter),
+            young_modulus=float(self.young),
+            poisson_ratio=float(self.poisson),
+            density=float(self.density),
+            gas_fraction=float(self.gas_fraction),
+            stress_tol=tol.stress,
+            force_tol=tol.force,
+            kinetic_tol=tol.kinetic,
+        )
         if self.recipe == "C":
-            out.update(dilation=float(self.dilation), agitation=float(self.agitation),
-                       agitation_time=float(self.agitation_time))
+            out.update(
+                dilation=float(self.dilation),
+                agitation=float(self.agitation),
+                agitation_time=float(self.agitation_time),
+            )
         if self.dimension == 2:
-            out.update(dimension=2, normal_stiffness=float(self.normal_stiffness),
-                       kappa=float(self.normal_stiffness) / float(self.pressure))
+            out.update(
+                dimension=2,
+                normal_stiffness=float(self.normal_stiffness),
+                kappa=float(self.normal_stiffness) / float(self.pressure),
+            )
             for k in ("young_modulus", "poisson_ratio"):
                 out.pop(k)
         if self.recipe == "L":
             out.update(self._wet_params())
-        if self.gas_compression != "isotropic":     # absent: isotropic (as before)
+        if self.gas_compression != "isotropic":  # absent: isotropic (as before)
             out["gas_compression"] = self.gas_compression
         return out
 
     def _wet_params(self) -> dict:
         w = self.wet()
         p_c, p = self.consolidation, float(self.pressure)
-        out = dict(reduced_pressure=float(self.reduced_pressure),
-                   capillary_force=self.capillary_force, consolidation_pressure=p_c,
-                   bridge_volume=w["bridge_volume"], surface_tension=w["surface_tension"],
-                   contact_angle=float(self.contact_angle),
-                   drying_steps=int(self.drying_steps), drying_factor=float(self.drying_factor))
+        out = dict(
+            reduced_pressure=float(self.reduced_pressure),
+            capillary_force=self.capillary_force,
+            consolidation_pressure=p_c,
+            bridge_volume=w["bridge_volume"],
+            surface_tension=w["surface_tension"],
+            contact_angle=float(self.contact_angle),
+            drying_steps=int(self.drying_steps),
+            drying_factor=float(self.drying_factor),
+        )
         if p_c > p:
-            out.update(final_stage="unloading", unloading_factor=float(self.unloading_factor),
-                       unloading_pressures=self.unloading_pressures() + [p])
+            out.update(
+                final_stage="unloading",
+                unloading_factor=float(self.unloading_factor),
+                unloading_pressures=self.unloading_pressures() + [p],
+            )
         else:
             out.update(final_stage="drying" if p_c == p else "dry compression")
         return out
@@ -335,35 +374,76 @@ def recipe_stages(spec: AssemblySpec) -> list:
     """The stages of ``spec``'s recipe (module doc), as data."""
     mu, loading = spec.friction, spec.loading
     if spec.recipe != "L":
-        stages = [Stage("compress", friction=spec.assembly_friction, loading=loading,
-                        sets_dt=True, checkpoint_first=True)]
+        stages = [
+            Stage(
+                "compress",
+                friction=spec.assembly_friction,
+                loading=loading,
+                sets_dt=True,
+                checkpoint_first=True,
+            )
+        ]
         if spec.recipe == "C":
-            stages += [Stage("agitate", kind="agitate"),
-                       Stage("recompress", friction=mu, loading=loading)]
-        return stages + [Stage("final", friction=mu, loading=loading, sets_dt=True,
-                               checkpoint_first=True)]
+            stages += [
+                Stage("agitate", kind="agitate"),
+                Stage("recompress", friction=mu, loading=loading),
+            ]
+        return stages + [
+            Stage("final", friction=mu, loading=loading, sets_dt=True, checkpoint_first=True)
+        ]
     wet, p_c = spec.wet(), spec.consolidation
     wet_loading = spec.loading_at(p_c)
-    stages = [Stage("consolidate", friction=spec.assembly_friction, wet=wet,
-                    loading=wet_loading, fast=True, sets_dt=True, checkpoint_first=True,
-                    report=f"L:consolidate: P* = {spec.reduced_pressure:g} "
-                           f"(F0 = {spec.capillary_force:.4g} N), ")]
-    for k in range(1, int(spec.drying_steps) + 1):   # the menisci shrink, F0 halved
-        wet_k = dict(wet, surface_tension=wet["surface_tension"] / spec.drying_factor ** k)
-        stages.append(Stage(f"dry{k}", friction=mu, wet=wet_k, loading=wet_loading,
-                            fast=True, report=f"L:dry{k}: P* = "
-                            f"{spec.reduced_pressure * spec.drying_factor ** k:g}, "))
+    stages = [
+        Stage(
+            "consolidate",
+            friction=spec.assembly_friction,
+            wet=wet,
+            loading=wet_loading,
+            fast=True,
+            sets_dt=True,
+            checkpoint_first=True,
+            report=f"L:consolidate: P* = {spec.reduced_pressure:g} "
+            f"(F0 = {spec.capillary_force:.4g} N), ",
+        )
+    ]
+    for k in range(1, int(spec.drying_steps) + 1):  # the menisci shrink, F0 halved
+        wet_k = dict(wet, surface_tension=wet["surface_tension"] / spec.drying_factor**k)
+        stages.append(
+            Stage(
+                f"dry{k}",
+                friction=mu,
+                wet=wet_k,
+                loading=wet_loading,
+                fast=True,
+                report=f"L:dry{k}: P* = {spec.reduced_pressure * spec.drying_factor**k:g}, ",
+            )
+        )
     if p_c > spec.pressure:
         # dried at P_c, then uncompressed quasi-statically to P: the menisci removed and
         # the dry packing equilibrated at P_c ("removal"), then the pressure lowered
         # geometrically, by at most ``unloading_factor`` per stage
         for m, p_k in enumerate([p_c] + spec.unloading_pressures()):
             name = "removal" if m == 0 else f"unload{m}"
-            stages.append(Stage(name, friction=mu, loading=spec.loading_at(p_k),
-                                fast=True, remove_menisci=m == 0,
-                                report=f"L:{name}: dry, P = {p_k:.4g} Pa, "))
-    return stages + [Stage("final", friction=mu, loading=loading, remove_menisci=True,
-                           sets_dt=True, checkpoint_first=True)]
+            stages.append(
+                Stage(
+                    name,
+                    friction=mu,
+                    loading=spec.loading_at(p_k),
+                    fast=True,
+                    remove_menisci=m == 0,
+                    report=f"L:{name}: dry, P = {p_k:.4g} Pa, ",
+                )
+            )
+    return stages + [
+        Stage(
+            "final",
+            friction=mu,
+            loading=loading,
+            remove_menisci=True,
+            sets_dt=True,
+            checkpoint_first=True,
+        )
+    ]
 
 
 @dataclass
@@ -376,7 +456,7 @@ class AssemblyProgress:
     stage: str = stored()
     recipe: str = stored()
     dt: float | None = stored(None, none=0.0)
-    agitate_start: int = stored(0, missing=None)    # absent: the checkpoint's step
+    agitate_start: int = stored(0, missing=None)  # absent: the checkpoint's step
     anchor: int = stored(-1)
     sim: object = not_stored()  # the Simulation of the running stage
 
@@ -395,8 +475,9 @@ class AssemblyProgress:
         ``table`` (a list or None) gets the stored rows."""
         stage = str(stored_field(state.extras, "stage", ""))
         if stage not in names:
-            raise ProtocolError(f"{path}: checkpoint stage {stage!r} is not one of recipe "
-                                f"{recipe}'s stages {names}")
+            raise ProtocolError(
+                f"{path}: checkpoint stage {stage!r} is not one of recipe {recipe}'s stages {names}"
+            )
         old = stored_field(state.extras, "recipe")
         if old is not None and str(old) != recipe:
             raise ProtocolError(f"{path}: checkpoint of recipe {old}, not {recipe}")
@@ -421,8 +502,15 @@ class StageRunner:
     stage (module doc). ``options``: the run options (platform, tolerances, limits,
     progress, log); ``table`` (list or None) and ``recording`` receive the checks."""
 
-    def __init__(self, spec: AssemblySpec, stages: list, options: common.RunOptions,
-                 checkpoint=None, recording=None, table=None):
+    def __init__(
+        self,
+        spec: AssemblySpec,
+        stages: list,
+        options: common.RunOptions,
+        checkpoint=None,
+        recording=None,
+        table=None,
+    ):
         self.spec, self.stages, self.opt = spec, stages, options
         self.names = [s.name for s in stages]
         self.checkpoint, self.recording, self.table = checkpoint, recording, table
@@ -433,22 +521,31 @@ class StageRunner:
     def initial_state(self):
         s = self.spec
         if s.dimension == 2:
-            return granular_gas_2d(int(s.grains),
-                                   ContactModel.linear(float(s.normal_stiffness),
-                                                       s.assembly_friction,
-                                                       damping_ratio=float(s.damping)),
-                                   float(s.gas_fraction), float(s.diameter),
-                                   float(s.polydispersity), int(s.seed),
-                                   materials=Materials.disks(float(s.density)))
+            return granular_gas_2d(
+                int(s.grains),
+                ContactModel.linear(
+                    float(s.normal_stiffness), s.assembly_friction, damping_ratio=float(s.damping)
+                ),
+                float(s.gas_fraction),
+                float(s.diameter),
+                float(s.polydispersity),
+                int(s.seed),
+                materials=Materials.disks(float(s.density)),
+            )
         wet = s.wet() if s.recipe == "L" else {}
-        state = granular_gas(int(s.grains), float(s.gas_fraction), float(s.diameter),
-                             float(s.polydispersity), int(s.seed),
-                             materials=common.glass(s.young, s.poisson, s.density),
-                             contact_model=ContactModel(s.assembly_friction, float(s.damping),
-                                                        "mindlin", **wet))
+        state = granular_gas(
+            int(s.grains),
+            float(s.gas_fraction),
+            float(s.diameter),
+            float(s.polydispersity),
+            int(s.seed),
+            materials=common.glass(s.young, s.poisson, s.density),
+            contact_model=ContactModel(s.assembly_friction, float(s.damping), "mindlin", **wet),
+        )
         if s.recipe == "L" and s.consolidation < float(s.pressure):
             # one time step for every stage, that of the larger (final) pressure
             from openmm_gran.engine.simulation import default_dt
+
             self.progress.dt = default_dt(state, s.loading)
         return state
 
@@ -457,10 +554,13 @@ class StageRunner:
             raise ProtocolError("--resume needs a checkpoint")
         state = self.checkpoint.load()
         self.progress, self.anchor = AssemblyProgress.restore(
-            state, self.spec.recipe, self.names, self.checkpoint.path, self.table)
+            state, self.spec.recipe, self.names, self.checkpoint.path, self.table
+        )
         self.resumed_stage = self.progress.stage
-        self.opt.log(f"resuming recipe {self.spec.recipe} at stage "
-                     f"{self.progress.stage!r} (step {state.step})")
+        self.opt.log(
+            f"resuming recipe {self.spec.recipe} at stage "
+            f"{self.progress.stage!r} (step {state.step})"
+        )
         return state
 
     # ------------------------------------------------------------ running
@@ -471,7 +571,7 @@ class StageRunner:
         try:
             for stage in self.stages[start:]:
                 self.progress.stage = stage.name
-                self.progress.sim = None   # until the stage has its own
+                self.progress.sim = None  # until the stage has its own
                 if stage.kind == "agitate":
                     state = self._agitate(state)
                 else:
@@ -484,9 +584,11 @@ class StageRunner:
         sim, ck = self.progress.sim, self.checkpoint
         if ck is not None and ck.enabled and sim is not None:
             ck(sim, self._extras, force=True)
-            raise Interrupted(f"checkpoint {ck.path} written at stage "
-                              f"{self.progress.stage!r}; continue with --resume") from None
-        raise   # the KeyboardInterrupt being handled
+            raise Interrupted(
+                f"checkpoint {ck.path} written at stage "
+                f"{self.progress.stage!r}; continue with --resume"
+            ) from None
+        raise  # the KeyboardInterrupt being handled
 
     def _extras(self):
         return self.progress.extras(self.table)
@@ -498,14 +600,15 @@ class StageRunner:
     def _equilibrate(self, stage: Stage, state):
         s, here = self.spec, self.resumed_stage == stage.name
         if stage.remove_menisci and s.recipe == "L":
-            state = common.with_contact_model(state, stage.friction, s.damping,
-                                              cohesion="none")
-            for k in ("contacts/bridge_pairs", "contacts/bridge_image",
-                      "contacts/normal_force"):
-                state.extras.pop(k, None)   # forces re-made without the bridges
-        sim = common.make_sim(common.with_contact_model(state, stage.friction, s.damping,
-                                                        **stage.wet),
-                              self.opt.platform, stage.loading, self.progress.dt)
+            state = common.with_contact_model(state, stage.friction, s.damping, cohesion="none")
+            for k in ("contacts/bridge_pairs", "contacts/bridge_image", "contacts/normal_force"):
+                state.extras.pop(k, None)  # forces re-made without the bridges
+        sim = common.make_sim(
+            common.with_contact_model(state, stage.friction, s.damping, **stage.wet),
+            self.opt.platform,
+            stage.loading,
+            self.progress.dt,
+        )
         if stage.sets_dt:
             self.progress.dt = sim.dt
         self.progress.sim = sim
@@ -524,59 +627,108 @@ class StageRunner:
         tol = Tolerances.fast() if stage.fast else self.opt.tol
         # the stage a checkpoint was taken in keeps the cadence of its equilibrium tests
         anchor = self.anchor if (here and self.anchor >= 0) else None
-        rep, steps = common.equilibrate(sim, tol, self.opt.max_steps, self.opt.check_every,
-                                        self.opt.progress,
-                                        desc=f"{self.spec.recipe}:{stage.name}",
-                                        checkpoint=self._periodic,
-                                        on_check=self._on_check, anchor=anchor)
-        self.opt.log(f"{self.spec.recipe}:{stage.name}: "
-                     f"{'equilibrium' if rep.ok else 'NOT equilibrated'} after {steps} steps "
-                     f"(stress err {rep.stress_error:.2g}, force ratio "
-                     f"{rep.max_force_ratio:.2g}, kinetic ratio {rep.kinetic_ratio:.2g})")
+        rep, steps = common.equilibrate(
+            sim,
+            tol,
+            self.opt.max_steps,
+            self.opt.check_every,
+            self.opt.progress,
+            desc=f"{self.spec.recipe}:{stage.name}",
+            checkpoint=self._periodic,
+            on_check=self._on_check,
+            anchor=anchor,
+        )
+        self.opt.log(
+            f"{self.spec.recipe}:{stage.name}: "
+            f"{'equilibrium' if rep.ok else 'NOT equilibrated'} after {steps} steps "
+            f"(stress err {rep.stress_error:.2g}, force ratio "
+            f"{rep.max_force_ratio:.2g}, kinetic ratio {rep.kinetic_ratio:.2g})"
+        )
         return rep
 
     def _on_check(self, sim):
         if self.table is not None:
             phi = sim.state_solid_fraction()
             c = sim.contacts()
-            self.table.append([self.names.index(self.progress.stage), sim.step_count,
-                               sim.time, sim.pressure(), phi,
-                               2.0 * len(c) / len(sim.static.radius),
-                               common.stress_error(sim)])
+            self.table.append(
+                [
+                    self.names.index(self.progress.stage),
+                    sim.step_count,
+                    sim.time,
+                    sim.pressure(),
+                    phi,
+                    2.0 * len(c) / len(sim.static.radius),
+                    common.stress_error(sim),
+                ]
+            )
         if self.recording is not None:
             self.recording.frame(sim, pressure=sim.pressure())
 
     def _agitate(self, state):
         s, o = self.spec, self.opt
-        state = _dilate_and_agitate(state, o.platform, self.progress.dt, float(s.dilation),
-                                    float(s.agitation), float(s.agitation_time),
-                                    float(s.pressure), int(s.seed), o.log, o.progress,
-                                    self.progress, self.checkpoint, self._extras,
-                                    self.resumed_stage == "agitate", o.check_every)
+        state = _dilate_and_agitate(
+            state,
+            o.platform,
+            self.progress.dt,
+            float(s.dilation),
+            float(s.agitation),
+            float(s.agitation_time),
+            float(s.pressure),
+            int(s.seed),
+            o.log,
+            o.progress,
+            self.progress,
+            self.checkpoint,
+            self._extras,
+            self.resumed_stage == "agitate",
+            o.check_every,
+        )
         self.progress.stage = "recompress"
         if self.checkpoint is not None:
             self.checkpoint.save(state.copy(), self._extras)
         return state
 
 
-def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
-             platform: str = "auto", inertial_number: float = 1e-3,
-             damping: float = common.DAMPING, friction: float = common.FRICTION,
-             assembly_friction: float | None = None, polydispersity: float = 0.0,
-             diameter: float = common.DIAMETER, young: float = common.YOUNG,
-             poisson: float = common.POISSON, density: float = common.DENSITY,
-             gas_fraction: float = 0.35, dilation: float = 0.01, agitation: float = 0.3,
-             agitation_time: float = 5.0, reduced_pressure: float = REDUCED_PRESSURE,
-             bridge_volume: float = BRIDGE_VOLUME, drying_steps: int = DRYING_STEPS,
-             drying_factor: float = DRYING_FACTOR,
-             consolidation_pressure: float | None = None,
-             unloading_factor: float = UNLOADING_FACTOR,
-             contact_angle: float = CONTACT_ANGLE, dimension: int = 3,
-             normal_stiffness: float = NORMAL_STIFFNESS_2D, tol: Tolerances | None = None,
-             max_steps: int = 50_000_000, check_every: int = 500, progress: bool = False,
-             checkpoint: common.Checkpoint | None = None, resume: bool = False,
-             recording: common.Recording | None = None, table: list | None = None,
-             log=None, gas_compression: str = "isotropic"):
+def assemble(
+    recipe: str,
+    grains: int,
+    pressure: float = 1e4,
+    *,
+    seed: int = 0,
+    platform: str = "auto",
+    inertial_number: float = 1e-3,
+    damping: float = common.DAMPING,
+    friction: float = common.FRICTION,
+    assembly_friction: float | None = None,
+    polydispersity: float = 0.0,
+    diameter: float = common.DIAMETER,
+    young: float = common.YOUNG,
+    poisson: float = common.POISSON,
+    density: float = common.DENSITY,
+    gas_fraction: float = 0.35,
+    dilation: float = 0.01,
+    agitation: float = 0.3,
+    agitation_time: float = 5.0,
+    reduced_pressure: float = REDUCED_PRESSURE,
+    bridge_volume: float = BRIDGE_VOLUME,
+    drying_steps: int = DRYING_STEPS,
+    drying_factor: float = DRYING_FACTOR,
+    consolidation_pressure: float | None = None,
+    unloading_factor: float = UNLOADING_FACTOR,
+    contact_angle: float = CONTACT_ANGLE,
+    dimension: int = 3,
+    normal_stiffness: float = NORMAL_STIFFNESS_2D,
+    tol: Tolerances | None = None,
+    max_steps: int = 50_000_000,
+    check_every: int = 500,
+    progress: bool = False,
+    checkpoint: common.Checkpoint | None = None,
+    resume: bool = False,
+    recording: common.Recording | None = None,
+    table: list | None = None,
+    log=None,
+    gas_compression: str = "isotropic",
+):
     """Assemble an equilibrated isotropic state by recipe A, B, C, D or L (module doc):
     the recipe's stages (:func:`recipe_stages`) run by a :class:`StageRunner`.
     ``gas_compression`` "oedometric": every compression stage along z only, σzz servo-
@@ -592,19 +744,44 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
     ``log`` (callable(str)) receives progress messages.
     """
     recipe = str(recipe).upper()
-    mu_a = ASSEMBLY_FRICTION.get(recipe, 0.0) if assembly_friction is None \
+    mu_a = (
+        ASSEMBLY_FRICTION.get(recipe, 0.0)
+        if assembly_friction is None
         else float(assembly_friction)
+    )
     spec = AssemblySpec(
-        recipe, int(grains), float(pressure), int(seed), float(inertial_number),
-        float(damping), float(friction), mu_a, float(polydispersity), float(diameter),
-        float(young), float(poisson), float(density), float(gas_fraction), float(dilation),
-        float(agitation), float(agitation_time), float(reduced_pressure),
-        float(bridge_volume), drying_steps, float(drying_factor), consolidation_pressure,
-        float(unloading_factor), float(contact_angle), int(dimension),
-        float(normal_stiffness), str(gas_compression))
+        recipe,
+        int(grains),
+        float(pressure),
+        int(seed),
+        float(inertial_number),
+        float(damping),
+        float(friction),
+        mu_a,
+        float(polydispersity),
+        float(diameter),
+        float(young),
+        float(poisson),
+        float(density),
+        float(gas_fraction),
+        float(dilation),
+        float(agitation),
+        float(agitation_time),
+        float(reduced_pressure),
+        float(bridge_volume),
+        drying_steps,
+        float(drying_factor),
+        consolidation_pressure,
+        float(unloading_factor),
+        float(contact_angle),
+        int(dimension),
+        float(normal_stiffness),
+        str(gas_compression),
+    )
     spec.check()
-    options = common.RunOptions(platform, tol or Tolerances(), max_steps, check_every,
-                                progress, log or (lambda s: None))
+    options = common.RunOptions(
+        platform, tol or Tolerances(), max_steps, check_every, progress, log or (lambda s: None)
+    )
     runner = StageRunner(spec, recipe_stages(spec), options, checkpoint, recording, table)
     state = runner.resume() if resume else runner.initial_state()
     state, rep = runner.run(state)
@@ -620,9 +797,23 @@ def assemble(recipe: str, grains: int, pressure: float = 1e4, *, seed: int = 0,
     return state, m
 
 
-def _dilate_and_agitate(state, platform, dt, dilation, agitation, agitation_time, pressure,
-                        seed, log, progress, current, checkpoint=None, extras=None,
-                        resume=False, block=500):
+def _dilate_and_agitate(
+    state,
+    platform,
+    dt,
+    dilation,
+    agitation,
+    agitation_time,
+    pressure,
+    seed,
+    log,
+    progress,
+    current,
+    checkpoint=None,
+    extras=None,
+    resume=False,
+    block=500,
+):
     """Stage 2-3 of recipe C (module doc): homothetic dilation, elastic frictionless
     agitation at fixed cell, in blocks of ``block`` steps with periodic checkpoints
     (``resume``: ``state`` is a checkpoint taken during the agitation, which continues).
@@ -634,22 +825,22 @@ def _dilate_and_agitate(state, platform, dt, dilation, agitation, agitation_time
         sim = common.make_sim(state, platform, Loading.fixed(state.dimension), dt)
         checkpoint.restore(sim)
         current.sim = sim
-        log(f"C:agitate: resumed after {sim.step_count - current.agitate_start} of "
-            f"{steps} steps")
+        log(f"C:agitate: resumed after {sim.step_count - current.agitate_start} of {steps} steps")
         return _agitate(sim, steps, current, checkpoint, extras, progress, block)
     s = common.with_contact_model(state, 0.0, 0.0)
     f = 1.0 + dilation
     s.position = s.position * f
     s.cell = s.cell * f
     d = int(s.dimension)
-    s.contacts = type(s.contacts)(np.zeros((0, 2), np.int64), np.zeros((0, d), np.int64),
-                                  np.zeros((0, d)))          # every contact is open now
+    s.contacts = type(s.contacts)(
+        np.zeros((0, 2), np.int64), np.zeros((0, d), np.int64), np.zeros((0, d))
+    )  # every contact is open now
     for k in list(s.extras):
         if k.startswith("contacts/") or k == "cell/stress":
             s.extras.pop(k)
     rng = np.random.default_rng(seed + 7919)
     rho = float(s.materials.density[0])
-    sd = agitation * math.sqrt(pressure / rho)        # per component (m/s)
+    sd = agitation * math.sqrt(pressure / rho)  # per component (m/s)
     v = rng.normal(0.0, sd, size=(s.n, d))
     v -= np.average(v, axis=0, weights=s.mass)
     s.velocity = v
@@ -660,8 +851,10 @@ def _dilate_and_agitate(state, platform, dt, dilation, agitation, agitation_time
     sim = common.make_sim(s, platform, Loading.fixed(d), dt)
     current.sim = sim
     current.agitate_start = sim.step_count
-    log(f"C:agitate: dilated by {dilation:g}, Φ={s.solid_fraction:.4f}, v_rms={v0:.3g} m/s, "
-        f"{steps} steps of elastic frictionless agitation")
+    log(
+        f"C:agitate: dilated by {dilation:g}, Φ={s.solid_fraction:.4f}, v_rms={v0:.3g} m/s, "
+        f"{steps} steps of elastic frictionless agitation"
+    )
     if checkpoint is not None:
         checkpoint(sim, extras, force=True)
     return _agitate(sim, steps, current, checkpoint, extras, progress, block)
@@ -674,8 +867,8 @@ def _agitate(sim, steps, current, checkpoint, extras, progress, block):
     bar = None
     if progress:
         from openmm_gran.reporters import progress_bar
-        bar = progress_bar(steps, initial=sim.step_count - current.agitate_start,
-                           desc="C:agitate")
+
+        bar = progress_bar(steps, initial=sim.step_count - current.agitate_start, desc="C:agitate")
     try:
         while (done := sim.step_count - current.agitate_start) < steps:
             # blocks counted from the start of the agitation: the chunks of one run
@@ -696,14 +889,17 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(  # HelpFormatter set by common.add_common_arguments
         prog="python -m protocols.assemble",
         description="Assemble an equilibrated isotropic packing of glass beads by recipe "
-                    "A, B, C, D or L (see the module documentation) and write it as an "
-                    "openmm-gran state (final friction 0.3).")
+        "A, B, C, D or L (see the module documentation) and write it as an "
+        "openmm-gran state (final friction 0.3).",
+    )
     _add_sample_arguments(p)
     _add_contact_arguments(p)
     _add_recipe_arguments(p)
-    p.add_argument("--table", default=None,
-                   help="CSV of the compression (stage, step, time, pressure, phi, z, "
-                        "stress_error)")
+    p.add_argument(
+        "--table",
+        default=None,
+        help="CSV of the compression (stage, step, time, pressure, phi, z, stress_error)",
+    )
     common.add_plot_argument(p, "the compression (P, Φ, z against time)")
     common.add_common_arguments(p, 1e-3)
     return p
@@ -712,90 +908,178 @@ def build_parser() -> argparse.ArgumentParser:
 def _add_sample_arguments(p) -> None:
     """Recipe, size, pressure, dimension, output, seed, gas compression."""
     from openmm_gran.cli.arguments import integer
-    p.add_argument("--recipe", required=True, type=str.upper, choices=RECIPES,
-                   help="assembly recipe of the reference studies (required; see the "
-                        "module doc). L comes out at Φ ≈ 0.578 at 10 kPa on average, "
-                        "above the reference's 0.571 ± 0.005 (README, 'Loose state L')")
-    p.add_argument("--grains", required=True, type=integer, metavar="N",
-                   help="number of grains (required)")
-    p.add_argument("--pressure", type=float, default=None,
-                   help="target pressure (Pa; required in 3D; in 2D, N/m, default K_N/kappa)")
-    p.add_argument("--dimension", type=int, choices=(2, 3), default=3,
-                   help="3: spheres (default); 2: polydisperse disks, radii uniform in "
-                        "[R_min, 13 R_min/7] (recipes A, C; the linear law of "
-                        "ContactModel.linear; module doc, 'Disks')")
-    p.add_argument("--kappa", type=float, default=None,
-                   help="2D: stiffness number kappa = K_N/P that sets the pressure "
-                        "(required in 2D unless --pressure is given)")
-    p.add_argument("--normal-stiffness", type=float, default=NORMAL_STIFFNESS_2D,
-                   help=f"2D: normal stiffness K_N of the linear law (N/m, default "
-                        f"{NORMAL_STIFFNESS_2D:g})")
+
+    p.add_argument(
+        "--recipe",
+        required=True,
+        type=str.upper,
+        choices=RECIPES,
+        help="assembly recipe of the reference studies (required; see the "
+        "module doc). L comes out at Φ ≈ 0.578 at 10 kPa on average, "
+        "above the reference's 0.571 ± 0.005 (README, 'Loose state L')",
+    )
+    p.add_argument(
+        "--grains", required=True, type=integer, metavar="N", help="number of grains (required)"
+    )
+    p.add_argument(
+        "--pressure",
+        type=float,
+        default=None,
+        help="target pressure (Pa; required in 3D; in 2D, N/m, default K_N/kappa)",
+    )
+    p.add_argument(
+        "--dimension",
+        type=int,
+        choices=(2, 3),
+        default=3,
+        help="3: spheres (default); 2: polydisperse disks, radii uniform in "
+        "[R_min, 13 R_min/7] (recipes A, C; the linear law of "
+        "ContactModel.linear; module doc, 'Disks')",
+    )
+    p.add_argument(
+        "--kappa",
+        type=float,
+        default=None,
+        help="2D: stiffness number kappa = K_N/P that sets the pressure "
+        "(required in 2D unless --pressure is given)",
+    )
+    p.add_argument(
+        "--normal-stiffness",
+        type=float,
+        default=NORMAL_STIFFNESS_2D,
+        help=f"2D: normal stiffness K_N of the linear law (N/m, default {NORMAL_STIFFNESS_2D:g})",
+    )
     p.add_argument("--out", required=True, help="output state (HDF5)")
     p.add_argument("--seed", type=int, default=0, help="random seed of the initial gas")
-    p.add_argument("--gas-compression", choices=GAS_COMPRESSIONS, default="isotropic",
-                   help="how the granular gas is compressed: isotropic (default), or "
-                        "oedometric, along z only to σzz = --pressure with the lateral "
-                        "lengths fixed, in every compression stage: the anisotropic 'o' "
-                        "states of [Roux-review] sect. 3.1 (A -> DHo, C -> DLo, D -> LLo; "
-                        "3D only)")
+    p.add_argument(
+        "--gas-compression",
+        choices=GAS_COMPRESSIONS,
+        default="isotropic",
+        help="how the granular gas is compressed: isotropic (default), or "
+        "oedometric, along z only to σzz = --pressure with the lateral "
+        "lengths fixed, in every compression stage: the anisotropic 'o' "
+        "states of [Roux-review] sect. 3.1 (A -> DHo, C -> DLo, D -> LLo; "
+        "3D only)",
+    )
 
 
 def _add_contact_arguments(p) -> None:
     """Damping or restitution, polydispersity, diameter, frictions."""
     damp = p.add_mutually_exclusive_group()
-    damp.add_argument("--damping", type=float, default=common.DAMPING,
-                      help="normal viscous damping ratio ζ (fraction of critical, default 0.5)")
-    damp.add_argument("--restitution", type=float, default=None, metavar="E",
-                      help="coefficient of restitution of binary collisions (0 < e <= 1), "
-                           "instead of --damping (converted to the damping ratio of the "
-                           "Hertz contact, openmm_gran.contact.damping; default: none)")
-    p.add_argument("--polydispersity", type=float, default=None, dest="polydispersity_given",
-                   metavar="P",
-                   help="diameters uniform in [a(1-p), a(1+p)] (default 0: monodisperse "
-                        "spheres; 0.3 for disks: radii uniform in [R_min, 13 R_min/7])")
+    damp.add_argument(
+        "--damping",
+        type=float,
+        default=common.DAMPING,
+        help="normal viscous damping ratio ζ (fraction of critical, default 0.5)",
+    )
+    damp.add_argument(
+        "--restitution",
+        type=float,
+        default=None,
+        metavar="E",
+        help="coefficient of restitution of binary collisions (0 < e <= 1), "
+        "instead of --damping (converted to the damping ratio of the "
+        "Hertz contact, openmm_gran.contact.damping; default: none)",
+    )
+    p.add_argument(
+        "--polydispersity",
+        type=float,
+        default=None,
+        dest="polydispersity_given",
+        metavar="P",
+        help="diameters uniform in [a(1-p), a(1+p)] (default 0: monodisperse "
+        "spheres; 0.3 for disks: radii uniform in [R_min, 13 R_min/7])",
+    )
     p.add_argument("--diameter", type=float, default=common.DIAMETER, help="mean diameter (m)")
-    p.add_argument("--friction", type=float, default=common.FRICTION,
-                   help="friction of the final state (default 0.3)")
-    p.add_argument("--assembly-friction", type=float, default=None,
-                   help="friction while compressing (default by recipe: A 0, B 0.02, C 0, "
-                        "D 0.3)")
+    p.add_argument(
+        "--friction",
+        type=float,
+        default=common.FRICTION,
+        help="friction of the final state (default 0.3)",
+    )
+    p.add_argument(
+        "--assembly-friction",
+        type=float,
+        default=None,
+        help="friction while compressing (default by recipe: A 0, B 0.02, C 0, D 0.3)",
+    )
 
 
 def _add_recipe_arguments(p) -> None:
     """The gas, and the parameters of recipes C and L."""
-    p.add_argument("--gas-fraction", type=float, default=0.35,
-                   help="solid fraction of the initial gas (default 0.35)")
-    p.add_argument("--dilation", type=float, default=0.01,
-                   help="recipe C: relative dilation of the frictionless packing")
-    p.add_argument("--agitation", type=float, default=0.3,
-                   help="recipe C: r.m.s. velocity per component in units of sqrt(P/ρ)")
-    p.add_argument("--agitation-time", type=float, default=5.0,
-                   help="recipe C: agitation duration in units of a/v_rms")
-    p.add_argument("--reduced-pressure", type=float, default=REDUCED_PRESSURE,
-                   help="recipe L: reduced pressure P* = P_c a^2/F0 of the wet packing at "
-                        "the consolidation pressure P_c (default: the target pressure), "
-                        "which sets the capillary force F0 "
-                        f"(default {REDUCED_PRESSURE:g})")
-    p.add_argument("--consolidation-pressure", type=float, default=None, metavar="PC",
-                   help="recipe L: pressure (Pa) at which the wet packing is consolidated "
-                        "and dried, before it is brought to --pressure dry: uncompressed "
-                        "in stages (--unloading-factor) if PC is larger, compressed if it "
-                        "is smaller (default: --pressure)")
-    p.add_argument("--unloading-factor", type=float, default=UNLOADING_FACTOR,
-                   help="recipe L with --consolidation-pressure above --pressure: the dry "
-                        "packing is uncompressed from PC to --pressure in geometric stages "
-                        "of at most this pressure ratio, each equilibrated "
-                        f"(default {UNLOADING_FACTOR:g})")
-    p.add_argument("--drying-steps", type=int, default=DRYING_STEPS,
-                   help="recipe L: the menisci are dried in this many stages, F0 halved and "
-                        "the packing re-equilibrated at each, before they are removed "
-                        f"(default {DRYING_STEPS})")
-    p.add_argument("--drying-factor", type=float, default=DRYING_FACTOR,
-                   help="recipe L: F0 is divided by this factor at each drying stage "
-                        f"(default {DRYING_FACTOR:g})")
-    p.add_argument("--bridge-volume", type=float, default=BRIDGE_VOLUME,
-                   help="recipe L: liquid volume per bridge in units of a^3 "
-                        f"(default {BRIDGE_VOLUME:g})")
+    p.add_argument(
+        "--gas-fraction",
+        type=float,
+        default=0.35,
+        help="solid fraction of the initial gas (default 0.35)",
+    )
+    p.add_argument(
+        "--dilation",
+        type=float,
+        default=0.01,
+        help="recipe C: relative dilation of the frictionless packing",
+    )
+    p.add_argument(
+        "--agitation",
+        type=float,
+        default=0.3,
+        help="recipe C: r.m.s. velocity per component in units of sqrt(P/ρ)",
+    )
+    p.add_argument(
+        "--agitation-time",
+        type=float,
+        default=5.0,
+        help="recipe C: agitation duration in units of a/v_rms",
+    )
+    p.add_argument(
+        "--reduced-pressure",
+        type=float,
+        default=REDUCED_PRESSURE,
+        help="recipe L: reduced pressure P* = P_c a^2/F0 of the wet packing at "
+        "the consolidation pressure P_c (default: the target pressure), "
+        "which sets the capillary force F0 "
+        f"(default {REDUCED_PRESSURE:g})",
+    )
+    p.add_argument(
+        "--consolidation-pressure",
+        type=float,
+        default=None,
+        metavar="PC",
+        help="recipe L: pressure (Pa) at which the wet packing is consolidated "
+        "and dried, before it is brought to --pressure dry: uncompressed "
+        "in stages (--unloading-factor) if PC is larger, compressed if it "
+        "is smaller (default: --pressure)",
+    )
+    p.add_argument(
+        "--unloading-factor",
+        type=float,
+        default=UNLOADING_FACTOR,
+        help="recipe L with --consolidation-pressure above --pressure: the dry "
+        "packing is uncompressed from PC to --pressure in geometric stages "
+        "of at most this pressure ratio, each equilibrated "
+        f"(default {UNLOADING_FACTOR:g})",
+    )
+    p.add_argument(
+        "--drying-steps",
+        type=int,
+        default=DRYING_STEPS,
+        help="recipe L: the menisci are dried in this many stages, F0 halved and "
+        "the packing re-equilibrated at each, before they are removed "
+        f"(default {DRYING_STEPS})",
+    )
+    p.add_argument(
+        "--drying-factor",
+        type=float,
+        default=DRYING_FACTOR,
+        help="recipe L: F0 is divided by this factor at each drying stage "
+        f"(default {DRYING_FACTOR:g})",
+    )
+    p.add_argument(
+        "--bridge-volume",
+        type=float,
+        default=BRIDGE_VOLUME,
+        help=f"recipe L: liquid volume per bridge in units of a^3 (default {BRIDGE_VOLUME:g})",
+    )
 
 
 TABLE_COLUMNS = ["stage", "step", "time", "pressure", "phi", "z", "stress_error"]
@@ -807,85 +1091,140 @@ def _pressure_and_polydispersity(args) -> None:
     if args.dimension == 2:
         if args.pressure is None:
             if args.kappa is None:
-                raise ProtocolError("2D: give --kappa (kappa = K_N/P sets the pressure) or "
-                                    "--pressure (N/m)")
+                raise ProtocolError(
+                    "2D: give --kappa (kappa = K_N/P sets the pressure) or --pressure (N/m)"
+                )
             common.positive("--kappa", args.kappa)
             args.pressure = args.normal_stiffness / args.kappa
         elif args.kappa is not None:
             raise ProtocolError("2D: give --kappa or --pressure, not both")
-        args.polydispersity = POLYDISPERSITY_2D if args.polydispersity_given is None \
-            else args.polydispersity_given
+        args.polydispersity = (
+            POLYDISPERSITY_2D if args.polydispersity_given is None else args.polydispersity_given
+        )
     else:
         if args.pressure is None:
             raise ProtocolError("--pressure is required (3D)")
         if args.kappa is not None:
-            raise ProtocolError("--kappa is for 2D packings (--dimension 2); in 3D give "
-                                "--pressure")
-        args.polydispersity = 0.0 if args.polydispersity_given is None \
-            else args.polydispersity_given
+            raise ProtocolError("--kappa is for 2D packings (--dimension 2); in 3D give --pressure")
+        args.polydispersity = (
+            0.0 if args.polydispersity_given is None else args.polydispersity_given
+        )
 
 
 def _main(args) -> int:
     if args.restitution is not None:
         from openmm_gran.contact.damping import damping_ratio_from_restitution
+
         try:
             args.damping = damping_ratio_from_restitution(
-                args.restitution, "linear" if args.dimension == 2 else "hertz")
+                args.restitution, "linear" if args.dimension == 2 else "hertz"
+            )
         except ValueError as exc:
             raise ProtocolError(f"--restitution: {exc}") from None
     _pressure_and_polydispersity(args)
     tol = common.tolerances(args)
-    params = {k: getattr(args, k) for k in (
-        "recipe", "grains", "pressure", "seed", "inertial_number", "damping",
-        "polydispersity", "diameter", "friction", "assembly_friction", "gas_fraction",
-        "dilation", "agitation", "agitation_time", "reduced_pressure",
-        "bridge_volume", "drying_steps", "drying_factor", "consolidation_pressure",
-        "unloading_factor",
-        "dimension", "normal_stiffness")}
-    if args.gas_compression != "isotropic":    # absent: isotropic (older checkpoints)
+    params = {
+        k: getattr(args, k)
+        for k in (
+            "recipe",
+            "grains",
+            "pressure",
+            "seed",
+            "inertial_number",
+            "damping",
+            "polydispersity",
+            "diameter",
+            "friction",
+            "assembly_friction",
+            "gas_fraction",
+            "dilation",
+            "agitation",
+            "agitation_time",
+            "reduced_pressure",
+            "bridge_volume",
+            "drying_steps",
+            "drying_factor",
+            "consolidation_pressure",
+            "unloading_factor",
+            "dimension",
+            "normal_stiffness",
+        )
+    }
+    if args.gas_compression != "isotropic":  # absent: isotropic (older checkpoints)
         params["gas_compression"] = args.gas_compression
-    params.update(stress_tol=tol.stress, force_tol=tol.force, kinetic_tol=tol.kinetic,
-                  table=bool(args.table))
-    ck = common.Checkpoint(args.out, args.checkpoint_every, enabled=args.checkpoint_every > 0,
-                           params=params)
-    args.resume = common.check_outputs([args.out, args.table, args.rrd, args.plot], args.overwrite,
-                                       args.resume, ck)
+    params.update(
+        stress_tol=tol.stress, force_tol=tol.force, kinetic_tol=tol.kinetic, table=bool(args.table)
+    )
+    ck = common.Checkpoint(
+        args.out, args.checkpoint_every, enabled=args.checkpoint_every > 0, params=params
+    )
+    args.resume = common.check_outputs(
+        [args.out, args.table, args.rrd, args.plot], args.overwrite, args.resume, ck
+    )
     rec = common.Recording(args.rrd, overwrite=args.overwrite)
     table = [] if (args.table or args.plot) else None
     try:
         state, m = assemble(
-            args.recipe, args.grains, args.pressure, seed=args.seed, platform=args.platform,
-            inertial_number=args.inertial_number, damping=args.damping,
-            friction=args.friction, assembly_friction=args.assembly_friction,
-            polydispersity=args.polydispersity, diameter=args.diameter,
-            gas_fraction=args.gas_fraction, dilation=args.dilation,
-            agitation=args.agitation, agitation_time=args.agitation_time,
-            reduced_pressure=args.reduced_pressure, bridge_volume=args.bridge_volume,
-            drying_steps=args.drying_steps, drying_factor=args.drying_factor,
+            args.recipe,
+            args.grains,
+            args.pressure,
+            seed=args.seed,
+            platform=args.platform,
+            inertial_number=args.inertial_number,
+            damping=args.damping,
+            friction=args.friction,
+            assembly_friction=args.assembly_friction,
+            polydispersity=args.polydispersity,
+            diameter=args.diameter,
+            gas_fraction=args.gas_fraction,
+            dilation=args.dilation,
+            agitation=args.agitation,
+            agitation_time=args.agitation_time,
+            reduced_pressure=args.reduced_pressure,
+            bridge_volume=args.bridge_volume,
+            drying_steps=args.drying_steps,
+            drying_factor=args.drying_factor,
             consolidation_pressure=args.consolidation_pressure,
-            unloading_factor=args.unloading_factor, dimension=args.dimension,
-            normal_stiffness=args.normal_stiffness, tol=tol,
+            unloading_factor=args.unloading_factor,
+            dimension=args.dimension,
+            normal_stiffness=args.normal_stiffness,
+            tol=tol,
             gas_compression=args.gas_compression,
-            max_steps=args.max_steps, progress=not args.quiet, checkpoint=ck,
-            resume=args.resume, recording=rec, table=table,
-            log=lambda s: print(s, file=sys.stderr))
+            max_steps=args.max_steps,
+            progress=not args.quiet,
+            checkpoint=ck,
+            resume=args.resume,
+            recording=rec,
+            table=table,
+            log=lambda s: print(s, file=sys.stderr),
+        )
     finally:
         rec.close()
     save_state(state, args.out, overwrite=args.overwrite)
     if table is not None and args.table:
         common.write_csv(args.table, TABLE_COLUMNS, table, args.overwrite)
     if table is not None:
-        common.write_plot(args.plot, TABLE_COLUMNS, table, args.overwrite,
-                          title=f"assembly, recipe {args.recipe}, N = {args.grains}, "
-                                f"P = {args.pressure:g} {common.stress_unit(args.dimension)}",
-                          dimension=args.dimension)
+        common.write_plot(
+            args.plot,
+            TABLE_COLUMNS,
+            table,
+            args.overwrite,
+            title=f"assembly, recipe {args.recipe}, N = {args.grains}, "
+            f"P = {args.pressure:g} {common.stress_unit(args.dimension)}",
+            dimension=args.dimension,
+        )
     ck.remove()
-    print(f"recipe {args.recipe}: N={args.grains}  "
-          + common.format_measures(m, int(getattr(state, "dimension", 3))))
+    print(
+        f"recipe {args.recipe}: N={args.grains}  "
+        + common.format_measures(m, int(getattr(state, "dimension", 3)))
+    )
     if not m["equilibrated"]:
-        print(f"python -m protocols.assemble: warning: equilibrium criteria not met within "
-              f"--max-steps {args.max_steps}; {args.out} written with attribute "
-              f"equilibrated = 0", file=sys.stderr)
+        print(
+            f"python -m protocols.assemble: warning: equilibrium criteria not met within "
+            f"--max-steps {args.max_steps}; {args.out} written with attribute "
+            f"equilibrated = 0",
+            file=sys.stderr,
+        )
         return common.EXIT_NOT_EQUILIBRATED
     return 0
 

@@ -18,6 +18,7 @@
 * :func:`run_cli`: error handling of the commands (one-line message on stderr, exit 2;
   Ctrl-C/SIGTERM: exit 130 after the last checkpoint was written).
 """
+
 from __future__ import annotations
 
 import math
@@ -35,12 +36,12 @@ from openmm_gran.files.checkpoint import StateCheckpoint, param_attr
 from openmm_gran.files.state_file import check_writable
 from openmm_gran.state.state import Materials, StateError
 
-DIAMETER = 1e-3          # m
-YOUNG = 70e9             # Pa
+DIAMETER = 1e-3  # m
+YOUNG = 70e9  # Pa
 POISSON = 0.3
-DENSITY = 2500.0         # kg/m^3
+DENSITY = 2500.0  # kg/m^3
 FRICTION = 0.3
-DAMPING = 0.5            # normal viscous damping, fraction of critical
+DAMPING = 0.5  # normal viscous damping, fraction of critical
 EXIT_USAGE = 2
 EXIT_NOT_EQUILIBRATED = 3
 EXIT_INTERRUPTED = 130
@@ -55,8 +56,9 @@ class Interrupted(Exception):
 
 
 def glass(young: float = YOUNG, poisson: float = POISSON, density: float = DENSITY):
-    return Materials(np.array([float(young)]), np.array([float(poisson)]),
-                     np.array([float(density)]))
+    return Materials(
+        np.array([float(young)]), np.array([float(poisson)]), np.array([float(density)])
+    )
 
 
 @dataclass
@@ -104,8 +106,9 @@ def contact_measures(sim) -> dict:
     current friction)."""
     c = sim.contacts()
     fr = sim.law.frictionless
-    return measures.coordination_measures(c.pairs, len(sim.static.radius), fr,
-                                          dimension=sim.dimension)
+    return measures.coordination_measures(
+        c.pairs, len(sim.static.radius), fr, dimension=sim.dimension
+    )
 
 
 def state_measures(state) -> dict:
@@ -124,16 +127,26 @@ def state_measures(state) -> dict:
     if sig is None:
         sig = measures.network_stress(measures.contact_network(state))
     dim = int(state.dimension)
-    cm = measures.coordination_measures(pairs, state.n, is_frictionless(state.contact_model),
-                                        dimension=dim)
+    cm = measures.coordination_measures(
+        pairs, state.n, is_frictionless(state.contact_model), dimension=dim
+    )
     phi = measures.solid_fraction(state)
     sig = np.asarray(sig)[:dim, :dim]
     p = float(np.trace(sig) / dim)
-    kappa = measures.stiffness_number(state.contact_model, state.materials, p,
-                                      2.0 * float(state.radius.mean()), dim)
-    out = {"phi": phi, "e": measures.void_ratio(phi), "z": cm["z"], "x0": cm["x0"],
-           "z_star": cm["z_star"], "x2": cm["x2"], "z_star_star": cm["z_star_star"],
-           "pressure": p, "kappa": kappa}
+    kappa = measures.stiffness_number(
+        state.contact_model, state.materials, p, 2.0 * float(state.radius.mean()), dim
+    )
+    out = {
+        "phi": phi,
+        "e": measures.void_ratio(phi),
+        "z": cm["z"],
+        "x0": cm["x0"],
+        "z_star": cm["z_star"],
+        "x2": cm["x2"],
+        "z_star_star": cm["z_star_star"],
+        "pressure": p,
+        "kappa": kappa,
+    }
     return out
 
 
@@ -149,8 +162,9 @@ def annotate(state, protocol: dict, inertial_number: float | None = None) -> dic
     for k, v in m.items():
         state.extras[k] = float(v)
     dim = dict(state.extras.get("dimensionless") or {})
-    dim.update({"kappa": m["kappa"], "friction": m["friction"],
-                "damping_ratio": m["damping_ratio"]})
+    dim.update(
+        {"kappa": m["kappa"], "friction": m["friction"], "damping_ratio": m["damping_ratio"]}
+    )
     if inertial_number is not None:
         dim["inertial_number"] = float(inertial_number)
     state.extras["dimensionless"] = dim
@@ -158,7 +172,7 @@ def annotate(state, protocol: dict, inertial_number: float | None = None) -> dic
     return m
 
 
-_attr = param_attr   # a parameter as an HDF5 attribute (bools 0/1, lists as arrays)
+_attr = param_attr  # a parameter as an HDF5 attribute (bools 0/1, lists as arrays)
 
 
 def stress_unit(dimension: int = 3) -> str:
@@ -169,10 +183,17 @@ def stress_unit(dimension: int = 3) -> str:
 def format_measures(m: dict, dimension: int = 3) -> str:
     """One line of the measures ``m`` (annotate); the pressure in Pa, or N/m for disks."""
     unit = stress_unit(dimension)
-    keys = [("phi", "Φ", ".4f"), ("z", "z", ".3f"), ("z_star", "z*", ".3f"),
-            ("x0", "x0", ".3f"), ("pressure", f"P[{unit}]", ".4g"), ("kappa", "κ", ".4g"),
-            ("inertial_number", "I", ".2g"), ("friction", "μ", ".3g"),
-            ("damping_ratio", "ζ", ".3g")]
+    keys = [
+        ("phi", "Φ", ".4f"),
+        ("z", "z", ".3f"),
+        ("z_star", "z*", ".3f"),
+        ("x0", "x0", ".3f"),
+        ("pressure", f"P[{unit}]", ".4g"),
+        ("kappa", "κ", ".4g"),
+        ("inertial_number", "I", ".2g"),
+        ("friction", "μ", ".3g"),
+        ("damping_ratio", "ζ", ".3g"),
+    ]
     return "  ".join(f"{lab}={m[k]:{fmt}}" for k, lab, fmt in keys if k in m)
 
 
@@ -187,9 +208,17 @@ def stress_error(sim) -> float:
     return float(np.max(np.abs(sig[ax] - t[ax]) / t[ax]))
 
 
-def equilibrate(sim, tol: Tolerances, max_steps: int, check_every: int = 500,
-                progress: bool = False, desc: str = "equilibrating", checkpoint=None,
-                on_check=None, anchor: int | None = None):
+def equilibrate(
+    sim,
+    tol: Tolerances,
+    max_steps: int,
+    check_every: int = 500,
+    progress: bool = False,
+    desc: str = "equilibrating",
+    checkpoint=None,
+    on_check=None,
+    anchor: int | None = None,
+):
     """Run ``sim`` under its loading until Simulation.equilibrium(tol) holds or max_steps.
 
     The (costly) full equilibrium test runs only when the cheap stress test passes, every
@@ -206,6 +235,7 @@ def equilibrate(sim, tol: Tolerances, max_steps: int, check_every: int = 500,
     bar = None
     if progress:
         from openmm_gran.reporters import progress_bar
+
         # no honest ETA for an equilibration: steps, rate, and the current P, Φ, error
         bar = progress_bar(None, desc=desc, dynamic_ncols=True)
     start = int(sim.step_count)
@@ -233,9 +263,10 @@ def equilibrate(sim, tol: Tolerances, max_steps: int, check_every: int = 500,
             if bar is not None:
                 bar.update(k)
                 phi = sim.state_solid_fraction()
-                bar.set_postfix_str(f"P={sim.pressure():.4g} Pa Φ={phi:.4f} "
-                                    f"err={err:.2g}", refresh=False)
-            if on_check is not None:   # before the checkpoint, which stores its rows
+                bar.set_postfix_str(
+                    f"P={sim.pressure():.4g} Pa Φ={phi:.4f} err={err:.2g}", refresh=False
+                )
+            if on_check is not None:  # before the checkpoint, which stores its rows
                 on_check(sim)
             if checkpoint is not None:
                 checkpoint(sim)
@@ -245,8 +276,9 @@ def equilibrate(sim, tol: Tolerances, max_steps: int, check_every: int = 500,
             if rep is not None and rep.ok:
                 bar.set_postfix_str(f"equilibrium reached after {done} steps", refresh=False)
             elif done >= max_steps:
-                bar.set_postfix_str(f"stopped: --max-steps {max_steps} reached without "
-                                    "equilibrium", refresh=False)
+                bar.set_postfix_str(
+                    f"stopped: --max-steps {max_steps} reached without equilibrium", refresh=False
+                )
             else:
                 bar.set_postfix_str("interrupted", refresh=False)
             bar.close()
@@ -257,6 +289,7 @@ def equilibrate(sim, tol: Tolerances, max_steps: int, check_every: int = 500,
 
 def make_sim(state, platform: str, loading, dt: float | None = None):
     from openmm_gran.engine.simulation import Simulation
+
     return Simulation(state, platform=platform, loading=loading, dt=dt)
 
 
@@ -325,13 +358,29 @@ class Perturbation:
             raise ProtocolError(f"--perturb-kicks must be an integer >= 1, got {self.kicks}")
 
     def as_dict(self) -> dict:
-        return {"perturb_amplitude": float(self.amplitude), "perturb_every": int(self.every),
-                "perturb_kicks": int(self.kicks), "perturb_seed": int(self.seed)}
+        return {
+            "perturb_amplitude": float(self.amplitude),
+            "perturb_every": int(self.every),
+            "perturb_kicks": int(self.kicks),
+            "perturb_seed": int(self.seed),
+        }
 
 
-PERTURBATION_COLUMNS = ["kick", "step", "time", "eps_x", "eps_y", "eps_z", "eps_vol", "p",
-                        "sigma_xx", "sigma_yy", "sigma_zz", "kinetic_after_kick",
-                        "kinetic_ratio"]
+PERTURBATION_COLUMNS = [
+    "kick",
+    "step",
+    "time",
+    "eps_x",
+    "eps_y",
+    "eps_z",
+    "eps_vol",
+    "p",
+    "sigma_xx",
+    "sigma_yy",
+    "sigma_zz",
+    "kinetic_after_kick",
+    "kinetic_ratio",
+]
 
 
 def perturb(sim, pert: Perturbation, on_kick=None):
@@ -363,53 +412,88 @@ def perturb(sim, pert: Perturbation, on_kick=None):
         L = sim.lengths
         sig = np.diag(sim.stress())
         eps = 1.0 - L / L0
-        rows.append([k + 1, sim.step_count, sim.time, eps[0], eps[1], eps[2],
-                     1.0 - float(np.prod(L) / np.prod(L0)), float(sig.mean()), sig[0], sig[1],
-                     sig[2], ke0, ke1])
+        rows.append(
+            [
+                k + 1,
+                sim.step_count,
+                sim.time,
+                eps[0],
+                eps[1],
+                eps[2],
+                1.0 - float(np.prod(L) / np.prod(L0)),
+                float(sig.mean()),
+                sig[0],
+                sig[1],
+                sig[2],
+                ke0,
+                ke1,
+            ]
+        )
         if on_kick is not None:
             on_kick(sim)
     return rows
 
 
 def add_perturbation_arguments(p, where: str) -> None:
-    g = p.add_argument_group("random force perturbations ([Roux-lectures-2], creep in regime II)",
-                             f"Applied {where}: N times, every K steps, random forces of "
-                             "magnitude A x <F_N> (random directions, no net force) held "
-                             "for K steps, as impulses F K dt; then the sample is "
-                             "equilibrated again.")
-    g.add_argument("--perturb-amplitude", type=float, default=None, metavar="A",
-                   help="relative amplitude of the random forces, fraction of the mean "
-                        "normal contact force (default: no perturbation)")
-    g.add_argument("--perturb-every", type=int, default=50, metavar="K",
-                   help="time steps between two kicks (default 50)")
-    g.add_argument("--perturb-kicks", type=int, default=100, metavar="N",
-                   help="number of kicks (default 100)")
+    g = p.add_argument_group(
+        "random force perturbations ([Roux-lectures-2], creep in regime II)",
+        f"Applied {where}: N times, every K steps, random forces of "
+        "magnitude A x <F_N> (random directions, no net force) held "
+        "for K steps, as impulses F K dt; then the sample is "
+        "equilibrated again.",
+    )
+    g.add_argument(
+        "--perturb-amplitude",
+        type=float,
+        default=None,
+        metavar="A",
+        help="relative amplitude of the random forces, fraction of the mean "
+        "normal contact force (default: no perturbation)",
+    )
+    g.add_argument(
+        "--perturb-every",
+        type=int,
+        default=50,
+        metavar="K",
+        help="time steps between two kicks (default 50)",
+    )
+    g.add_argument(
+        "--perturb-kicks", type=int, default=100, metavar="N", help="number of kicks (default 100)"
+    )
     g.add_argument("--perturb-seed", type=int, default=0, help="random seed (default 0)")
 
 
 def perturbation_from_args(args) -> Perturbation | None:
     if args.perturb_amplitude is None:
         return None
-    return Perturbation(args.perturb_amplitude, args.perturb_every, args.perturb_kicks,
-                        args.perturb_seed)
+    return Perturbation(
+        args.perturb_amplitude, args.perturb_every, args.perturb_kicks, args.perturb_seed
+    )
 
 
 def add_frozen_argument(p) -> None:
-    p.add_argument("--frozen-contacts", action="store_true",
-                   help="freeze the contact list when the loading starts: existing "
-                        "contacts may open (and close again), no new contact forms "
-                        "(fixed-network response, [Roux-review] Fig. 24)")
+    p.add_argument(
+        "--frozen-contacts",
+        action="store_true",
+        help="freeze the contact list when the loading starts: existing "
+        "contacts may open (and close again), no new contact forms "
+        "(fixed-network response, [Roux-review] Fig. 24)",
+    )
 
 
 def with_contact_model(state, friction: float, damping: float | None = None, **model):
     """A copy of ``state`` with its friction (and damping ratio, and any other ContactModel
     field given in ``model``, e.g. cohesion="none") changed; the other fields are kept."""
     import dataclasses
+
     s = state.copy()
     cm = s.contact_model
     s.contact_model = dataclasses.replace(
-        cm, friction=float(friction),
-        damping_ratio=cm.damping_ratio if damping is None else float(damping), **model)
+        cm,
+        friction=float(friction),
+        damping_ratio=cm.damping_ratio if damping is None else float(damping),
+        **model,
+    )
     return s
 
 
@@ -421,8 +505,7 @@ class Checkpoint(StateCheckpoint):
     error = ProtocolError
 
 
-def check_outputs(paths, overwrite: bool, resume: bool = False, checkpoint=None,
-                  log=None) -> bool:
+def check_outputs(paths, overwrite: bool, resume: bool = False, checkpoint=None, log=None) -> bool:
     """Refuse early to replace any existing output (FileExistsError) unless overwrite;
     refuse to start afresh over an existing checkpoint unless resume or overwrite.
     Temporary files of killed writes of the outputs and of the checkpoint
@@ -431,6 +514,7 @@ def check_outputs(paths, overwrite: bool, resume: bool = False, checkpoint=None,
     checkpoint starts from the beginning, saying so), so that a job killed at any time can
     be rerun with the same command line."""
     from openmm_gran.files.state_file import remove_stale_temporaries
+
     if log is None:
         log = lambda m: print(m, file=sys.stderr)  # noqa: E731
     for p in list(paths) + ([checkpoint.path] if checkpoint is not None else []):
@@ -441,12 +525,15 @@ def check_outputs(paths, overwrite: bool, resume: bool = False, checkpoint=None,
             check_writable(p, overwrite)
     exists = checkpoint is not None and checkpoint.enabled and checkpoint.path.exists()
     if exists and not (resume or overwrite):
-        raise FileExistsError(f"{checkpoint.path}: a checkpoint of an interrupted run "
-                              "exists; pass --resume to continue it or --overwrite to "
-                              "start afresh")
+        raise FileExistsError(
+            f"{checkpoint.path}: a checkpoint of an interrupted run "
+            "exists; pass --resume to continue it or --overwrite to "
+            "start afresh"
+        )
     if exists and overwrite and not resume:
-        log(f"discarding the checkpoint {checkpoint.path} of an interrupted run as "
-            "--overwrite asks")
+        log(
+            f"discarding the checkpoint {checkpoint.path} of an interrupted run as --overwrite asks"
+        )
         checkpoint.remove()
     if resume and not exists:
         where = checkpoint.path if checkpoint is not None else "the checkpoint"
@@ -457,10 +544,12 @@ def check_outputs(paths, overwrite: bool, resume: bool = False, checkpoint=None,
 def write_csv(path, columns: list[str], rows, overwrite: bool) -> None:
     """Write a CSV table atomically (temporary file renamed into place)."""
     import tempfile
+
     path = Path(path)
     check_writable(path, overwrite)
-    fd, tmp = tempfile.mkstemp(dir=path.parent if str(path.parent) else ".",
-                               prefix=f".{path.name}.", suffix=".tmp")
+    fd, tmp = tempfile.mkstemp(
+        dir=path.parent if str(path.parent) else ".", prefix=f".{path.name}.", suffix=".tmp"
+    )
     try:
         with os.fdopen(fd, "w") as f:
             f.write(",".join(columns) + "\n")
@@ -520,6 +609,7 @@ class Recording:
         self.rec = None
         if path:
             from openmm_gran.files.recording import Recorder
+
             self.rec = Recorder(path, overwrite=overwrite, application_id="openmm-gran-protocols")
 
     def frame(self, sim, **scalars) -> None:
@@ -546,8 +636,15 @@ def run_cli(prog: str, func, args) -> int:
         previous = signal.signal(signal.SIGTERM, _terminate)
     try:
         return int(func(args) or 0)
-    except (ProtocolError, StateError, FileNotFoundError, FileExistsError, ValueError,
-            IsADirectoryError, PermissionError) as e:
+    except (
+        ProtocolError,
+        StateError,
+        FileNotFoundError,
+        FileExistsError,
+        ValueError,
+        IsADirectoryError,
+        PermissionError,
+    ) as e:
         print(f"{prog}: error: {e}", file=sys.stderr)
         return EXIT_USAGE
     except Interrupted as e:
@@ -567,6 +664,7 @@ def _plot_path(text: str) -> str:
     import argparse
 
     from openmm_gran.plotting import PlotError, check_image_path
+
     try:
         check_image_path(text)
     except PlotError as e:
@@ -577,50 +675,92 @@ def _plot_path(text: str) -> str:
 def add_plot_argument(p, what: str = "the CSV table") -> None:
     """``--plot FIG.png``: draw the table as a figure (openmm_gran.plotting), in the
     format of the suffix (.png, .pdf, .svg, ...)."""
-    p.add_argument("--plot", default=None, metavar="FIG.png", type=_plot_path,
-                   help=f"also draw {what} as a figure (matplotlib, units on the axes, "
-                        "the format of the suffix: .png, .pdf, .svg, ...; the same as "
-                        "`gran plot TABLE.csv`); default: no figure")
+    p.add_argument(
+        "--plot",
+        default=None,
+        metavar="FIG.png",
+        type=_plot_path,
+        help=f"also draw {what} as a figure (matplotlib, units on the axes, "
+        "the format of the suffix: .png, .pdf, .svg, ...; the same as "
+        "`gran plot TABLE.csv`); default: no figure",
+    )
 
 
-def write_plot(path, columns, rows, overwrite: bool, title: str | None = None,
-               dimension: int | None = None) -> None:
+def write_plot(
+    path, columns, rows, overwrite: bool, title: str | None = None, dimension: int | None = None
+) -> None:
     """Write the figure of ``--plot`` (nothing when ``path`` is None); ``dimension``: of
     the states (stresses in Pa, or N/m for disks)."""
     if not path:
         return
     from openmm_gran.plotting import plot_rows
+
     plot_rows(columns, rows, path, overwrite=overwrite, title=title, dimension=dimension)
     print(f"wrote {path}", file=sys.stderr)
 
 
 def add_common_arguments(p, inertial_default: float) -> None:
-    p.add_argument("--platform", default="auto",
-                   help="Numba, CUDA, OpenCL, CPU, Reference or auto (default: CUDA if "
-                        "usable, else Numba)")
-    p.add_argument("--inertial-number", type=float, default=inertial_default,
-                   help=f"bound on the inertial number I (-) (default {inertial_default:g})")
-    p.add_argument("--stress-tol", type=float, default=1e-3,
-                   help="equilibrium: relative stress error (default 1e-3)")
-    p.add_argument("--force-tol", type=float, default=1e-3,
-                   help="equilibrium: max net force / mean normal force (default 1e-3)")
-    p.add_argument("--kinetic-tol", type=float, default=1e-6,
-                   help="equilibrium: kinetic / elastic energy (default 1e-6)")
+    p.add_argument(
+        "--platform",
+        default="auto",
+        help="Numba, CUDA, OpenCL, CPU, Reference or auto (default: CUDA if usable, else Numba)",
+    )
+    p.add_argument(
+        "--inertial-number",
+        type=float,
+        default=inertial_default,
+        help=f"bound on the inertial number I (-) (default {inertial_default:g})",
+    )
+    p.add_argument(
+        "--stress-tol",
+        type=float,
+        default=1e-3,
+        help="equilibrium: relative stress error (default 1e-3)",
+    )
+    p.add_argument(
+        "--force-tol",
+        type=float,
+        default=1e-3,
+        help="equilibrium: max net force / mean normal force (default 1e-3)",
+    )
+    p.add_argument(
+        "--kinetic-tol",
+        type=float,
+        default=1e-6,
+        help="equilibrium: kinetic / elastic energy (default 1e-6)",
+    )
     from openmm_gran.cli.arguments import HelpFormatter, integer, numbers
-    p.add_argument("--max-steps", type=integer, default=50_000_000,
-                   help="give up equilibrating after this many time steps per stage")
-    p.add_argument("--checkpoint-every", type=float, default=60.0, metavar="SECONDS",
-                   help="write the checkpoint OUT.checkpoint.h5 every so many seconds "
-                        "(default 60; 0 disables checkpoints)")
-    p.add_argument("--resume", action="store_true",
-                   help="continue an interrupted run from OUT.checkpoint.h5 (the same "
-                        "parameters are required; starts afresh if there is none)")
-    p.add_argument("--rrd", default=None, metavar="FILE.rrd",
-                   help="write a rerun recording to this .rrd file (default: none)")
+
+    p.add_argument(
+        "--max-steps",
+        type=integer,
+        default=50_000_000,
+        help="give up equilibrating after this many time steps per stage",
+    )
+    p.add_argument(
+        "--checkpoint-every",
+        type=float,
+        default=60.0,
+        metavar="SECONDS",
+        help="write the checkpoint OUT.checkpoint.h5 every so many seconds "
+        "(default 60; 0 disables checkpoints)",
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue an interrupted run from OUT.checkpoint.h5 (the same "
+        "parameters are required; starts afresh if there is none)",
+    )
+    p.add_argument(
+        "--rrd",
+        default=None,
+        metavar="FILE.rrd",
+        help="write a rerun recording to this .rrd file (default: none)",
+    )
     p.add_argument("--overwrite", action="store_true", help="replace existing outputs")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.formatter_class = HelpFormatter
-    numbers(p)       # "--pressure -1e4" is a value (refused by its check), not an option
+    numbers(p)  # "--pressure -1e4" is a value (refused by its check), not an option
 
 
 def tolerances(args) -> Tolerances:

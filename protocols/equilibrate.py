@@ -28,6 +28,7 @@ positive, from the first equilibrium to the last) is printed and stored as
 kinetic/elastic energy) as /perturbation/table and, with ``--table``, as a CSV file.
 ``--perturb-seed`` makes the sequence reproducible; amplitude 0 is a plain run of N K steps.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -43,11 +44,18 @@ from . import common
 from .common import ProtocolError, Tolerances
 
 
-def equilibrate_state(state, stresses=None, *, friction: float | None = None,
-                      platform: str = "auto", inertial_number: float = 1e-3,
-                      tol: Tolerances | None = None, max_steps: int = 50_000_000,
-                      perturbation: common.Perturbation | None = None,
-                      progress: bool = False):
+def equilibrate_state(
+    state,
+    stresses=None,
+    *,
+    friction: float | None = None,
+    platform: str = "auto",
+    inertial_number: float = 1e-3,
+    tol: Tolerances | None = None,
+    max_steps: int = 50_000_000,
+    perturbation: common.Perturbation | None = None,
+    progress: bool = False,
+):
     """Equilibrate ``state`` at constant stresses (3 values, Pa; for disks 2, N/m; default:
     its own diagonal stress); with ``perturbation`` (common.Perturbation), then apply its
     random kicks at the same stresses and equilibrate again (module doc). Returns (state,
@@ -56,9 +64,11 @@ def equilibrate_state(state, stresses=None, *, friction: float | None = None,
     dim = int(getattr(state, "dimension", 3))
     unit = common.stress_unit(dim)
     if dim == 2 and perturbation is not None:
-        raise ProtocolError("--perturb-amplitude: the random force perturbations (and their "
-                            "table of x, y, z strains) are written for 3D states; this "
-                            "state is 2D")
+        raise ProtocolError(
+            "--perturb-amplitude: the random force perturbations (and their "
+            "table of x, y, z strains) are written for 3D states; this "
+            "state is 2D"
+        )
     if friction is not None:
         common.positive("--friction", friction, allow_zero=True)
         state = common.with_contact_model(state, friction)
@@ -69,9 +79,11 @@ def equilibrate_state(state, stresses=None, *, friction: float | None = None,
         stresses = np.diag(np.asarray(sig, float))[:dim]
     stresses = [float(s) for s in stresses]
     if len(stresses) != dim or min(stresses) <= 0:
-        raise ProtocolError(f"target stresses must be {dim} values > 0 {unit} (one per axis "
-                            f"of this {dim}D state), got {stresses} (a state without contact "
-                            "forces needs --pressure or --stresses)")
+        raise ProtocolError(
+            f"target stresses must be {dim} values > 0 {unit} (one per axis "
+            f"of this {dim}D state), got {stresses} (a state without contact "
+            "forces needs --pressure or --stresses)"
+        )
     loading = Loading.mixed([("stress", s) for s in stresses], inertial_number)
     sim = common.make_sim(state, platform, loading)
     rep, steps = common.equilibrate(sim, tol, max_steps, progress=progress)
@@ -80,10 +92,13 @@ def equilibrate_state(state, stresses=None, *, friction: float | None = None,
     if perturbation is not None:
         L_eq = sim.lengths
         rows = common.perturb(sim, perturbation)
-        rep, steps2 = common.equilibrate(sim, tol, max_steps, progress=progress,
-                                         desc="after perturbation")
-        extras = {"perturbation/creep_strain": 1.0 - sim.lengths / L_eq,
-                  "perturbation/table": np.asarray(rows, float)}
+        rep, steps2 = common.equilibrate(
+            sim, tol, max_steps, progress=progress, desc="after perturbation"
+        )
+        extras = {
+            "perturbation/creep_strain": 1.0 - sim.lengths / L_eq,
+            "perturbation/table": np.asarray(rows, float),
+        }
         params.update(perturbation.as_dict())
         params["steps_after_perturbation"] = steps2
     st = sim.state()
@@ -94,25 +109,45 @@ def equilibrate_state(state, stresses=None, *, friction: float | None = None,
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m protocols.equilibrate",
-                                description="Equilibrate a state at constant stress.")
+    p = argparse.ArgumentParser(
+        prog="python -m protocols.equilibrate",
+        description="Equilibrate a state at constant stress.",
+    )
     p.add_argument("input", metavar="IN.h5", help="initial state file (openmm-gran/state)")
-    p.add_argument("--out", required=True, metavar="OUT.h5",
-                   help="equilibrated state (HDF5, required)")
-    p.add_argument("--pressure", type=float, default=None, metavar="PA",
-                   help="isotropic target stress (Pa; N/m for a 2D state); default: the "
-                        "diagonal stress the state carries, unless --stresses")
-    p.add_argument("--stresses", default=None, metavar="SXX,SYY,SZZ",
-                   help="principal stress targets (Pa, compression positive; for a 2D "
-                        "state SXX,SYY in N/m); default: --pressure")
-    p.add_argument("--friction", type=float, default=None, metavar="MU",
-                   help="friction coefficient of the equilibrated state (-); default: "
-                        "that of IN.h5")
+    p.add_argument(
+        "--out", required=True, metavar="OUT.h5", help="equilibrated state (HDF5, required)"
+    )
+    p.add_argument(
+        "--pressure",
+        type=float,
+        default=None,
+        metavar="PA",
+        help="isotropic target stress (Pa; N/m for a 2D state); default: the "
+        "diagonal stress the state carries, unless --stresses",
+    )
+    p.add_argument(
+        "--stresses",
+        default=None,
+        metavar="SXX,SYY,SZZ",
+        help="principal stress targets (Pa, compression positive; for a 2D "
+        "state SXX,SYY in N/m); default: --pressure",
+    )
+    p.add_argument(
+        "--friction",
+        type=float,
+        default=None,
+        metavar="MU",
+        help="friction coefficient of the equilibrated state (-); default: that of IN.h5",
+    )
     common.add_perturbation_arguments(p, "after the equilibration")
-    p.add_argument("--table", default=None,
-                   help="with --perturb-amplitude: CSV table of the kicks (one row each)")
-    common.add_plot_argument(p, "the kicks of --perturb-amplitude (creep strain, kinetic "
-                                "energy against kick)")
+    p.add_argument(
+        "--table",
+        default=None,
+        help="with --perturb-amplitude: CSV table of the kicks (one row each)",
+    )
+    common.add_plot_argument(
+        p, "the kicks of --perturb-amplitude (creep strain, kinetic energy against kick)"
+    )
     common.add_common_arguments(p, 1e-3)
     return p
 
@@ -135,26 +170,57 @@ def _main(args) -> int:
     state = load_state(args.input)
     if args.pressure is not None:
         stresses = [args.pressure] * int(getattr(state, "dimension", 3))
-    st, rep = equilibrate_state(state, stresses, friction=args.friction,
-                                platform=args.platform, inertial_number=args.inertial_number,
-                                tol=tol, max_steps=args.max_steps, perturbation=pert,
-                                progress=not args.quiet)
+    st, rep = equilibrate_state(
+        state,
+        stresses,
+        friction=args.friction,
+        platform=args.platform,
+        inertial_number=args.inertial_number,
+        tol=tol,
+        max_steps=args.max_steps,
+        perturbation=pert,
+        progress=not args.quiet,
+    )
     save_state(st, args.out, overwrite=args.overwrite)
     if pert is not None:
         if args.table:
-            common.write_csv(args.table, common.PERTURBATION_COLUMNS,
-                             st.extras["perturbation/table"], args.overwrite)
-        common.write_plot(args.plot, common.PERTURBATION_COLUMNS,
-                          st.extras["perturbation/table"], args.overwrite,
-                          title=f"random force perturbations, amplitude {pert.amplitude:g}")
+            common.write_csv(
+                args.table,
+                common.PERTURBATION_COLUMNS,
+                st.extras["perturbation/table"],
+                args.overwrite,
+            )
+        common.write_plot(
+            args.plot,
+            common.PERTURBATION_COLUMNS,
+            st.extras["perturbation/table"],
+            args.overwrite,
+            title=f"random force perturbations, amplitude {pert.amplitude:g}",
+        )
         e = st.extras["perturbation/creep_strain"]
-        print(f"perturbation: {pert.kicks} kicks of amplitude {pert.amplitude:g} <F_N> "
-              f"every {pert.every} steps: creep strain ε = {e[0]:.3g}, {e[1]:.3g}, "
-              f"{e[2]:.3g}, ε_v = {1 - np.prod(1 - e):.3g}")
-    m = {k: st.extras[k] for k in ("phi", "z", "z_star", "x0", "pressure", "kappa",
-                                   "inertial_number", "friction", "damping_ratio")}
-    print(("equilibrium: " if rep.ok else "NOT equilibrated: ")
-          + common.format_measures(m, int(getattr(st, "dimension", 3))))
+        print(
+            f"perturbation: {pert.kicks} kicks of amplitude {pert.amplitude:g} <F_N> "
+            f"every {pert.every} steps: creep strain ε = {e[0]:.3g}, {e[1]:.3g}, "
+            f"{e[2]:.3g}, ε_v = {1 - np.prod(1 - e):.3g}"
+        )
+    m = {
+        k: st.extras[k]
+        for k in (
+            "phi",
+            "z",
+            "z_star",
+            "x0",
+            "pressure",
+            "kappa",
+            "inertial_number",
+            "friction",
+            "damping_ratio",
+        )
+    }
+    print(
+        ("equilibrium: " if rep.ok else "NOT equilibrated: ")
+        + common.format_measures(m, int(getattr(st, "dimension", 3)))
+    )
     return 0 if rep.ok else common.EXIT_NOT_EQUILIBRATED
 
 

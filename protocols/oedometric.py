@@ -20,6 +20,7 @@ the last saved level (freezing, with --frozen-contacts, the contacts touching th
 Disks (a 2D state): the axial axis is y (as in the biaxial test), x is held fixed, stresses
 in N/m, K0 = σxx/σyy, ``sigma_zz`` NaN in the table.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -33,11 +34,12 @@ from openmm_gran.engine.cell import Loading
 from . import common
 from .isotropic import add_out_argument, pressure_levels, run_levels_command, stress_levels
 
-AXIS = 2      # the axial axis in 3D (z); disks: 1 (y), as in the biaxial test
+AXIS = 2  # the axial axis in 3D (z); disks: 1 (y), as in the biaxial test
 
 
-def oedometric_loading(axial_stress: float, inertial_number: float = 1e-3,
-                       dimension: int = 3) -> Loading:
+def oedometric_loading(
+    axial_stress: float, inertial_number: float = 1e-3, dimension: int = 3
+) -> Loading:
     """Lateral lengths fixed, the axial stress (Pa; N/m for disks) servo-controlled."""
     axis = AXIS if int(dimension) == 3 else 1
     controls = [("strain_rate", 0.0)] * int(dimension)
@@ -45,9 +47,16 @@ def oedometric_loading(axial_stress: float, inertial_number: float = 1e-3,
     return Loading.mixed(controls, inertial_number)
 
 
-def oedometric_cycle(state, max_axial_stress: float, *, factor: float = math.sqrt(10.0),
-                     start_stress: float | None = None, unload: bool = True,
-                     inertial_number: float = 1e-3, **kw):
+def oedometric_cycle(
+    state,
+    max_axial_stress: float,
+    *,
+    factor: float = math.sqrt(10.0),
+    start_stress: float | None = None,
+    unload: bool = True,
+    inertial_number: float = 1e-3,
+    **kw,
+):
     """Oedometric compression cycle (module doc). Returns (final, rows, level states)."""
     common.positive("--inertial-number", inertial_number)
     s0 = start_stress
@@ -57,35 +66,65 @@ def oedometric_cycle(state, max_axial_stress: float, *, factor: float = math.sqr
         sig = state.extras.get("cell/stress")
         if sig is None:
             from openmm_gran.analysis import measures
+
             sig = measures.network_stress(measures.contact_network(state))
         s0 = float(np.asarray(sig)[axis, axis])
-    levels = pressure_levels(s0, float(max_axial_stress), factor, unload,
-                             common.stress_unit(dim),
-                             ("--max-axial-stress", "the start axial stress"))
-    return stress_levels(state, levels,
-                         lambda s: oedometric_loading(s, inertial_number, dim),
-                         inertial_number=inertial_number, protocol="oedometric", axis=axis,
-                         **kw)
+    levels = pressure_levels(
+        s0,
+        float(max_axial_stress),
+        factor,
+        unload,
+        common.stress_unit(dim),
+        ("--max-axial-stress", "the start axial stress"),
+    )
+    return stress_levels(
+        state,
+        levels,
+        lambda s: oedometric_loading(s, inertial_number, dim),
+        inertial_number=inertial_number,
+        protocol="oedometric",
+        axis=axis,
+        **kw,
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m protocols.oedometric",
-                                description="Oedometric compression/unloading cycle along z "
-                                            "with K0 recorded, state saved at each level.")
+    p = argparse.ArgumentParser(
+        prog="python -m protocols.oedometric",
+        description="Oedometric compression/unloading cycle along z "
+        "with K0 recorded, state saved at each level.",
+    )
     p.add_argument("input", metavar="IN.h5", help="initial state file (openmm-gran/state)")
-    p.add_argument("--max-axial-stress", type=float, required=True, metavar="PA",
-                   help="highest axial stress level σzz (Pa; for a 2D state σyy, in N/m; "
-                        "required)")
+    p.add_argument(
+        "--max-axial-stress",
+        type=float,
+        required=True,
+        metavar="PA",
+        help="highest axial stress level σzz (Pa; for a 2D state σyy, in N/m; required)",
+    )
     add_out_argument(p)
-    p.add_argument("--table", required=True, metavar="OUT.csv",
-                   help="CSV table, one row per level (required)")
-    p.add_argument("--factor", type=float, default=math.sqrt(10.0),
-                   help="ratio of two successive axial stress levels (-)")
-    p.add_argument("--start-stress", type=float, default=None, metavar="PA",
-                   help="first level σ0 (Pa; N/m for a 2D state); default: the measured "
-                        "axial stress of IN.h5 (σzz; σyy for disks)")
-    p.add_argument("--no-unload", action="store_true",
-                   help="loading branch only (default: load, then unload back to σ0)")
+    p.add_argument(
+        "--table", required=True, metavar="OUT.csv", help="CSV table, one row per level (required)"
+    )
+    p.add_argument(
+        "--factor",
+        type=float,
+        default=math.sqrt(10.0),
+        help="ratio of two successive axial stress levels (-)",
+    )
+    p.add_argument(
+        "--start-stress",
+        type=float,
+        default=None,
+        metavar="PA",
+        help="first level σ0 (Pa; N/m for a 2D state); default: the measured "
+        "axial stress of IN.h5 (σzz; σyy for disks)",
+    )
+    p.add_argument(
+        "--no-unload",
+        action="store_true",
+        help="loading branch only (default: load, then unload back to σ0)",
+    )
     common.add_plot_argument(p, "the table (Φ, z*, e, K0 against P)")
     common.add_frozen_argument(p)
     common.add_common_arguments(p, 1e-3)
@@ -94,10 +133,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _main(args) -> int:
     return run_levels_command(
-        args, lambda st, t, s0, **kw: oedometric_cycle(st, t, start_stress=s0, **kw),
-        args.max_axial_stress, args.start_stress,
-        lambda r, dim: (f"σzz={r[13]:.4g} Pa" if dim == 3 else f"σyy={r[12]:.4g} N/m")
-        + f" K0={r[14]:.3f} e={r[5]:.4f} z*={r[8]:.3f}")
+        args,
+        lambda st, t, s0, **kw: oedometric_cycle(st, t, start_stress=s0, **kw),
+        args.max_axial_stress,
+        args.start_stress,
+        lambda r, dim: (
+            (f"σzz={r[13]:.4g} Pa" if dim == 3 else f"σyy={r[12]:.4g} N/m")
+            + f" K0={r[14]:.3f} e={r[5]:.4f} z*={r[8]:.3f}"
+        ),
+    )
 
 
 def main(argv=None) -> int:

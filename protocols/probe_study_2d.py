@@ -50,6 +50,7 @@ strain ellipse M^E δσ), fig28_decomposition.png (δε and δε^P per point, fl
 fig29_plastic.png (||δε^P|| against [ξ.δσ]_+). An existing DIR is refused unless
 ``--overwrite``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -64,14 +65,50 @@ import numpy as np
 from . import common
 from .common import ProtocolError, Tolerances
 
-POINT_COLUMNS = ["zeta", "pressure", "kappa", "sigma_1", "sigma_2", "q_over_p", "eps_axial",
-                 "z_star", "ME_11", "ME_12", "ME_21", "ME_22", "flow_deg", "xi_deg",
-                 "xi_theory_deg", "xi_angle_to_theory_deg", "plastic_modulus",
-                 "bubble", "plastic_probes", "type2_probes", "probes"]
-PROBE_COLUMNS = ["zeta", "alpha_deg", "amplitude", "dsigma_1", "dsigma_2", "deps_1",
-                 "deps_2", "deps_el_1", "deps_el_2", "deps_pl_1", "deps_pl_2",
-                 "norm_deps_pl", "xi_dot_dsigma", "plastic_to_elastic", "kappa_strain",
-                 "opened_fraction", "type", "converged", "steps"]
+POINT_COLUMNS = [
+    "zeta",
+    "pressure",
+    "kappa",
+    "sigma_1",
+    "sigma_2",
+    "q_over_p",
+    "eps_axial",
+    "z_star",
+    "ME_11",
+    "ME_12",
+    "ME_21",
+    "ME_22",
+    "flow_deg",
+    "xi_deg",
+    "xi_theory_deg",
+    "xi_angle_to_theory_deg",
+    "plastic_modulus",
+    "bubble",
+    "plastic_probes",
+    "type2_probes",
+    "probes",
+]
+PROBE_COLUMNS = [
+    "zeta",
+    "alpha_deg",
+    "amplitude",
+    "dsigma_1",
+    "dsigma_2",
+    "deps_1",
+    "deps_2",
+    "deps_el_1",
+    "deps_el_2",
+    "deps_pl_1",
+    "deps_pl_2",
+    "norm_deps_pl",
+    "xi_dot_dsigma",
+    "plastic_to_elastic",
+    "kappa_strain",
+    "opened_fraction",
+    "type",
+    "converged",
+    "steps",
+]
 
 
 #: equilibrium of the investigation points before they are probed (relative stress error,
@@ -80,10 +117,18 @@ PROBE_EQUILIBRIUM = dict(stress_tol=1e-6, force_tol=1e-4, kinetic_tol=1e-10)
 
 
 # ------------------------------------------------------------------ investigation points
-def investigation_points(state, zetas, *, inertial_number: float = 1e-4,
-                         platform: str = "auto", tol: Tolerances | None = None,
-                         max_steps: int = 50_000_000, row_strain: float = 2e-4,
-                         progress: bool = False, log=None):
+def investigation_points(
+    state,
+    zetas,
+    *,
+    inertial_number: float = 1e-4,
+    platform: str = "auto",
+    tol: Tolerances | None = None,
+    max_steps: int = 50_000_000,
+    row_strain: float = 2e-4,
+    progress: bool = False,
+    log=None,
+):
     """Biaxial test of the 2D ``state`` at σ1 = its pressure, stopped and equilibrated at
     constant stresses where σ2/σ1 first reaches each ζ of ``zetas`` (increasing, > 1).
     Returns (table rows of protocols.triaxial.TABLE_COLUMNS, [(ζ, state), ...])."""
@@ -107,7 +152,7 @@ def investigation_points(state, zetas, *, inertial_number: float = 1e-4,
     rows = [_row(sim, L0, 0)]
     points = []
     walk = dict(base=max(1, int(round(row_strain / (rate * sim.dt)))), steps=0, zeta_prev=1.0)
-    walk["block"] = min(walk["base"], 50)       # the first response is stiff: q/P ~ kappa eps
+    walk["block"] = min(walk["base"], 50)  # the first response is stiff: q/P ~ kappa eps
     sim.set_loading(_biaxial_loading(p, rate, inertial_number))
     for z in zetas:
         _load_to(sim, z, p, L0, rows, walk, max_steps, progress)
@@ -120,8 +165,10 @@ def investigation_points(state, zetas, *, inertial_number: float = 1e-4,
 
 def _check_points(state, zetas) -> list:
     if int(state.dimension) != 2:
-        raise ProtocolError("the stress-probe study of [Roux-review] Sect. 6 is on disks: "
-                            "give a 2D state (protocols.assemble --dimension 2)")
+        raise ProtocolError(
+            "the stress-probe study of [Roux-review] Sect. 6 is on disks: "
+            "give a 2D state (protocols.assemble --dimension 2)"
+        )
     zetas = [float(z) for z in zetas]
     if not zetas or any(z <= 1 for z in zetas) or zetas != sorted(zetas):
         raise ProtocolError(f"--zeta: increasing stress ratios sigma2/sigma1 > 1, got {zetas}")
@@ -135,9 +182,10 @@ def _biaxial_loading(p, rate, inertial_number):
 
     from .triaxial import SERVO_RELAXATION
 
-    return dataclasses.replace(Loading.biaxial(p, rate, axis=1,
-                                               max_inertial_number=10 * inertial_number),
-                               relaxation=SERVO_RELAXATION)
+    return dataclasses.replace(
+        Loading.biaxial(p, rate, axis=1, max_inertial_number=10 * inertial_number),
+        relaxation=SERVO_RELAXATION,
+    )
 
 
 def _load_to(sim, z, p, L0, rows, walk, max_steps, progress):
@@ -150,7 +198,7 @@ def _load_to(sim, z, p, L0, rows, walk, max_steps, progress):
         walk["steps"] += walk["block"]
         rows.append(_row(sim, L0, 0))
         s = np.diag(sim.stress())
-        zeta = s[1] / p          # the axial stress against its target z P
+        zeta = s[1] / p  # the axial stress against its target z P
         if zeta >= z:
             return
         # next block: at most half the steps a linear extrapolation needs to reach z
@@ -160,11 +208,16 @@ def _load_to(sim, z, p, L0, rows, walk, max_steps, progress):
         need = (z - zeta) / rise if rise > 0 else math.inf
         walk["block"] = int(max(20, min(walk["base"], 0.5 * need)))
         if walk["steps"] > max_steps:
-            raise ProtocolError(f"σ2/σ1 = {s[1] / s[0]:.3f} after {walk['steps']} steps: "
-                                f"ζ = {z} not reached (peak below it?)")
+            raise ProtocolError(
+                f"σ2/σ1 = {s[1] / s[0]:.3f} after {walk['steps']} steps: "
+                f"ζ = {z} not reached (peak below it?)"
+            )
         if progress:
-            print(f"\rbiaxial: ε_a = {rows[-1][0]:.5f}, ζ = {s[1] / s[0]:.4f}",
-                  end="", file=sys.stderr)
+            print(
+                f"\rbiaxial: ε_a = {rows[-1][0]:.5f}, ζ = {s[1] / s[0]:.4f}",
+                end="",
+                file=sys.stderr,
+            )
 
 
 def _equilibrate_point(sim, z, p, tol, max_steps, progress, log):
@@ -173,29 +226,41 @@ def _equilibrate_point(sim, z, p, tol, max_steps, progress, log):
     from openmm_gran.engine.cell import Loading
 
     sim.set_loading(Loading.mixed([("stress", p), ("stress", z * p)], 1e-3))
-    rep, n = common.equilibrate(sim, tol, max_steps, progress=progress,
-                                desc=f"point ζ={z:g}")
-    log(f"investigation point ζ = {z:g}: σ2/σ1 = {sim.stress()[1, 1] / sim.stress()[0, 0]:.4f}, "
-        f"{'equilibrium' if rep.ok else 'NOT equilibrated'} after {n} steps")
+    rep, n = common.equilibrate(sim, tol, max_steps, progress=progress, desc=f"point ζ={z:g}")
+    log(
+        f"investigation point ζ = {z:g}: σ2/σ1 = {sim.stress()[1, 1] / sim.stress()[0, 0]:.4f}, "
+        f"{'equilibrium' if rep.ok else 'NOT equilibrated'} after {n} steps"
+    )
     if not rep.ok:
-        raise ProtocolError(f"investigation point ζ = {z}: no equilibrium within "
-                            f"{max_steps} steps (the sample fails there?)")
+        raise ProtocolError(
+            f"investigation point ζ = {z}: no equilibrium within "
+            f"{max_steps} steps (the sample fails there?)"
+        )
     # then to the criteria of the probes, so that a probe measures its own response and
     # not the end of the creep (what is left of it is well below their increments)
     rep = sim.equilibrate(max_steps, **PROBE_EQUILIBRIUM)
     if not rep.ok:
-        raise ProtocolError(f"investigation point ζ = {z}: the probes' equilibrium "
-                            f"criteria {PROBE_EQUILIBRIUM} not met within {max_steps} "
-                            f"steps")
+        raise ProtocolError(
+            f"investigation point ζ = {z}: the probes' equilibrium "
+            f"criteria {PROBE_EQUILIBRIUM} not met within {max_steps} "
+            f"steps"
+        )
     st = common.sim_state(sim)
     st.extras["equilibrated"] = 1
     return st
 
 
 # ------------------------------------------------------------------ probes
-def probe_response(state, dsigma, platform: str = "Numba", max_steps: int = 200_000,
-                   stress_tol: float = 2e-3, force_tol: float = 1e-4,
-                   kinetic_tol: float = 1e-10, check_every: int = 500) -> dict:
+def probe_response(
+    state,
+    dsigma,
+    platform: str = "Numba",
+    max_steps: int = 200_000,
+    stress_tol: float = 2e-3,
+    force_tol: float = 1e-4,
+    kinetic_tol: float = 1e-10,
+    check_every: int = 500,
+) -> dict:
     """Strain response (2,) of the 2D ``state`` to the principal stress increment
     ``dsigma`` (2,) N/m, compression positive: both normal stresses servo-controlled to
     σ0 + δσ (shear strain stays 0) and re-equilibrated (normal stresses within
@@ -219,15 +284,24 @@ def probe_response(state, dsigma, platform: str = "Numba", max_steps: int = 200_
         raise ProtocolError(f"stress increment {ds.tolist()} leaves a non-positive stress")
     sim.set_loading(Loading.mixed([("stress", v) for v in target], 1e-3))
     rel = stress_tol * float(np.linalg.norm(ds)) / float(np.max(target))
-    rep = sim.equilibrate(max_steps, stress_tol=max(rel, 1e-12), force_tol=force_tol,
-                          kinetic_tol=kinetic_tol, check_every=check_every)
+    rep = sim.equilibrate(
+        max_steps,
+        stress_tol=max(rel, 1e-12),
+        force_tol=force_tol,
+        kinetic_tol=kinetic_tol,
+        check_every=check_every,
+    )
     c1 = sim.contacts()
     k1 = pair_keys(c1.pairs[:, 0], c1.pairs[:, 1], c1.image, state.n)
     opened = float(np.mean(~np.isin(k0, k1))) if len(k0) else 0.0
-    return dict(strain=(sim.strain - e0).tolist(),
-                stress_increment=(np.diag(sim.stress()) - s0).tolist(),
-                converged=bool(rep.ok), steps=int(rep.step - state.step),
-                opened_fraction=opened, seconds=time.perf_counter() - t0)
+    return dict(
+        strain=(sim.strain - e0).tolist(),
+        stress_increment=(np.diag(sim.stress()) - s0).tolist(),
+        converged=bool(rep.ok),
+        steps=int(rep.step - state.step),
+        opened_fraction=opened,
+        seconds=time.perf_counter() - t0,
+    )
 
 
 def _probe_worker(args):
@@ -245,7 +319,7 @@ def mixed_compliance(state) -> np.ndarray:
     from probes.network import contact_network
 
     C = np.asarray(compute_moduli(contact_network(state))["C"], float)
-    return elastic_compliance(C[:2, :2])     # a floppy normal block is an error naming it
+    return elastic_compliance(C[:2, :2])  # a floppy normal block is an error naming it
 
 
 def hinge_fit(dsigma, deps_pl, angles: int = 3600, thresholds: int = 40) -> dict:
@@ -268,8 +342,9 @@ def hinge_fit(dsigma, deps_pl, angles: int = 3600, thresholds: int = 40) -> dict
         pos = np.sort(x[x > 0])
         if len(pos) < 2:
             continue
-        cands = np.unique(np.concatenate([[0.0], np.quantile(pos[:-1], np.linspace(
-            0, 1, int(thresholds)))]))
+        cands = np.unique(
+            np.concatenate([[0.0], np.quantile(pos[:-1], np.linspace(0, 1, int(thresholds)))])
+        )
         for b in cands:
             on = x > b
             u = x[on] - b
@@ -284,8 +359,13 @@ def hinge_fit(dsigma, deps_pl, angles: int = 3600, thresholds: int = 40) -> dict
     xi = np.array([math.cos(th), math.sin(th)])
     load = ds @ xi > b
     flow = pl[load].sum(0)
-    out = dict(xi=xi.tolist(), plastic_modulus=1.0 / g, bubble=b,
-               residual=math.sqrt(res / len(y)), loading=int(load.sum()))
+    out = dict(
+        xi=xi.tolist(),
+        plastic_modulus=1.0 / g,
+        bubble=b,
+        residual=math.sqrt(res / len(y)),
+        loading=int(load.sum()),
+    )
     if np.linalg.norm(flow) > 0:
         out["flow"] = (flow / np.linalg.norm(flow)).tolist()
     return out
@@ -295,8 +375,9 @@ def _deg(v) -> float:
     return float(np.degrees(np.arctan2(v[1], v[0])) % 360.0)
 
 
-def analyse_point(zeta, state, probes, ME, rearrangement: float = 0.05,
-                  plastic_tol: float = 0.05) -> tuple[dict, list]:
+def analyse_point(
+    zeta, state, probes, ME, rearrangement: float = 0.05, plastic_tol: float = 0.05
+) -> tuple[dict, list]:
     """The decomposition of one investigation point (module doc, 3-4): a points.csv row
     and the probes.csv rows."""
     s = np.diag(np.asarray(state.extras["cell/stress"], float))[:2]
@@ -312,13 +393,29 @@ def analyse_point(zeta, state, probes, ME, rearrangement: float = 0.05,
         ratio = float(np.linalg.norm(pl) / max(np.linalg.norm(el), 1e-300))
         ks = kappa * float(np.linalg.norm(de)) / max(float(np.linalg.norm(ds)) / s[0], 1e-300)
         t2 = r["opened_fraction"] > rearrangement
-        rows.append(dict(zeta=zeta, alpha_deg=alpha, amplitude=amp, dsigma_1=ds[0],
-                         dsigma_2=ds[1], deps_1=de[0], deps_2=de[1], deps_el_1=el[0],
-                         deps_el_2=el[1], deps_pl_1=pl[0], deps_pl_2=pl[1],
-                         norm_deps_pl=float(np.linalg.norm(pl)), xi_dot_dsigma=math.nan,
-                         plastic_to_elastic=ratio, kappa_strain=ks,
-                         opened_fraction=r["opened_fraction"], type=2 if t2 else 1,
-                         converged=int(r["converged"]), steps=r["steps"]))
+        rows.append(
+            dict(
+                zeta=zeta,
+                alpha_deg=alpha,
+                amplitude=amp,
+                dsigma_1=ds[0],
+                dsigma_2=ds[1],
+                deps_1=de[0],
+                deps_2=de[1],
+                deps_el_1=el[0],
+                deps_el_2=el[1],
+                deps_pl_1=pl[0],
+                deps_pl_2=pl[1],
+                norm_deps_pl=float(np.linalg.norm(pl)),
+                xi_dot_dsigma=math.nan,
+                plastic_to_elastic=ratio,
+                kappa_strain=ks,
+                opened_fraction=r["opened_fraction"],
+                type=2 if t2 else 1,
+                converged=int(r["converged"]),
+                steps=r["steps"],
+            )
+        )
         ds_all.append(ds)
         pl_all.append(pl)
         plastic.append(ratio > plastic_tol and r["converged"])
@@ -327,31 +424,60 @@ def analyse_point(zeta, state, probes, ME, rearrangement: float = 0.05,
     conv = np.array([r["converged"] for r in rows], bool)
     fit = hinge_fit(np.array(ds_all)[conv], pl_all[conv]) if conv.any() else {}
     xi_th = np.array([-s[1], s[0]]) / np.linalg.norm(s)
-    pt = dict(zeta=zeta, pressure=p, kappa=kappa, sigma_1=s[0], sigma_2=s[1],
-              q_over_p=(s[1] - s[0]) / s[0], eps_axial=math.nan, z_star=math.nan,
-              ME_11=ME[0, 0], ME_12=ME[0, 1], ME_21=ME[1, 0], ME_22=ME[1, 1],
-              flow_deg=math.nan, xi_deg=math.nan, xi_theory_deg=_deg(xi_th),
-              xi_angle_to_theory_deg=math.nan, plastic_modulus=math.nan, bubble=math.nan,
-              plastic_probes=int(plastic.sum()),
-              type2_probes=int(sum(r["type"] == 2 for r in rows)), probes=len(rows))
+    pt = dict(
+        zeta=zeta,
+        pressure=p,
+        kappa=kappa,
+        sigma_1=s[0],
+        sigma_2=s[1],
+        q_over_p=(s[1] - s[0]) / s[0],
+        eps_axial=math.nan,
+        z_star=math.nan,
+        ME_11=ME[0, 0],
+        ME_12=ME[0, 1],
+        ME_21=ME[1, 0],
+        ME_22=ME[1, 1],
+        flow_deg=math.nan,
+        xi_deg=math.nan,
+        xi_theory_deg=_deg(xi_th),
+        xi_angle_to_theory_deg=math.nan,
+        plastic_modulus=math.nan,
+        bubble=math.nan,
+        plastic_probes=int(plastic.sum()),
+        type2_probes=int(sum(r["type"] == 2 for r in rows)),
+        probes=len(rows),
+    )
     if fit.get("flow") is not None:
         pt["flow_deg"] = _deg(fit["flow"])
     if fit:
         xi = np.array(fit["xi"])
-        pt.update(xi_deg=_deg(xi), plastic_modulus=fit["plastic_modulus"],
-                  bubble=fit["bubble"],
-                  xi_angle_to_theory_deg=float(np.degrees(np.arccos(
-                      np.clip(xi @ xi_th, -1.0, 1.0)))))
+        pt.update(
+            xi_deg=_deg(xi),
+            plastic_modulus=fit["plastic_modulus"],
+            bubble=fit["bubble"],
+            xi_angle_to_theory_deg=float(np.degrees(np.arccos(np.clip(xi @ xi_th, -1.0, 1.0)))),
+        )
         for r in rows:
             r["xi_dot_dsigma"] = float(xi @ np.array([r["dsigma_1"], r["dsigma_2"]]))
     return pt, rows
 
 
-def run_study(state, zetas=(1.2, 1.8), directions: int = 16,
-              amplitudes=(2e-3, 4e-3, 8e-3), *, inertial_number: float = 1e-4,
-              platform: str = "auto", workers: int = 1, scheduler: str | None = None,
-              max_steps: int = 200_000, rearrangement: float = 0.05,
-              tol: Tolerances | None = None, progress: bool = False, log=None) -> dict:
+def run_study(
+    state,
+    zetas=(1.2, 1.8),
+    directions: int = 16,
+    amplitudes=(2e-3, 4e-3, 8e-3),
+    *,
+    inertial_number: float = 1e-4,
+    platform: str = "auto",
+    workers: int = 1,
+    scheduler: str | None = None,
+    max_steps: int = 200_000,
+    rearrangement: float = 0.05,
+    tol: Tolerances | None = None,
+    progress: bool = False,
+    log=None,
+) -> dict:
     """The whole study (module doc); returns its results (study.json)."""
     log = log or (lambda s: None)
     t0 = time.perf_counter()
@@ -360,9 +486,15 @@ def run_study(state, zetas=(1.2, 1.8), directions: int = 16,
     amps = [float(a) for a in amplitudes]
     if not amps or any(a <= 0 for a in amps):
         raise ProtocolError(f"--amplitudes must be > 0 (relative to sigma1), got {amps}")
-    rows, points = investigation_points(state, zetas, inertial_number=inertial_number,
-                                        platform=platform, tol=tol, progress=progress,
-                                        log=log)
+    rows, points = investigation_points(
+        state,
+        zetas,
+        inertial_number=inertial_number,
+        platform=platform,
+        tol=tol,
+        progress=progress,
+        log=log,
+    )
     probe_platform = "Numba" if platform == "auto" else platform
     jobs = []
     for ip, (_z, st) in enumerate(points):
@@ -370,11 +502,17 @@ def run_study(state, zetas=(1.2, 1.8), directions: int = 16,
         for k in range(int(directions)):
             al = 2 * math.pi * k / int(directions)
             for a in amps:
-                jobs.append(((ip, 360.0 * k / int(directions), a),
-                             a * s1 * np.array([math.cos(al), math.sin(al)])))
+                jobs.append(
+                    (
+                        (ip, 360.0 * k / int(directions), a),
+                        a * s1 * np.array([math.cos(al), math.sin(al)]),
+                    )
+                )
     kw = dict(platform=probe_platform, max_steps=int(max_steps))
-    log(f"{len(jobs)} stress probes ({len(points)} points x {directions} directions x "
-        f"{len(amps)} amplitudes)")
+    log(
+        f"{len(jobs)} stress probes ({len(points)} points x {directions} directions x "
+        f"{len(amps)} amplitudes)"
+    )
     n = max(1, int(workers))
     if n > 1 or scheduler:
         from openmm_gran.parallel import map_tasks
@@ -383,8 +521,12 @@ def run_study(state, zetas=(1.2, 1.8), directions: int = 16,
         for ip, (_z, st) in enumerate(points):
             mine = [j for j in jobs if j[0][0] == ip]
             chunks = [mine[w::n] for w in range(n)]
-            parts += map_tasks(_probe_worker, [(st, c, kw) for c in chunks if c],
-                               workers=None if scheduler else n, scheduler=scheduler)
+            parts += map_tasks(
+                _probe_worker,
+                [(st, c, kw) for c in chunks if c],
+                workers=None if scheduler else n,
+                scheduler=scheduler,
+            )
         done = dict(kv for part in parts for kv in part)
     else:
         done = {}
@@ -396,6 +538,7 @@ def run_study(state, zetas=(1.2, 1.8), directions: int = 16,
                     print(f"\rprobes: {len(done)}/{len(jobs)}", end="", file=sys.stderr)
     point_rows, probe_rows = [], []
     from .triaxial import TABLE_COLUMNS
+
     stop_rows = [r for r in rows if r[TABLE_COLUMNS.index("stop")] == 1]
     for ip, (z, st) in enumerate(points):
         ME = mixed_compliance(st)
@@ -405,10 +548,17 @@ def run_study(state, zetas=(1.2, 1.8), directions: int = 16,
         pt["z_star"] = stop_rows[ip][TABLE_COLUMNS.index("z_star")]
         point_rows.append(pt)
         probe_rows += pr
-    return dict(biaxial=rows, points=point_rows, probes=probe_rows,
-                states=[st for _, st in points], directions=int(directions),
-                amplitudes=amps, inertial_number=float(inertial_number),
-                rearrangement=float(rearrangement), seconds=time.perf_counter() - t0)
+    return dict(
+        biaxial=rows,
+        points=point_rows,
+        probes=probe_rows,
+        states=[st for _, st in points],
+        directions=int(directions),
+        amplitudes=amps,
+        inertial_number=float(inertial_number),
+        rearrangement=float(rearrangement),
+        seconds=time.perf_counter() - t0,
+    )
 
 
 # ------------------------------------------------------------------ outputs
@@ -420,10 +570,18 @@ def write_outputs(res: dict, out: Path, overwrite: bool = False) -> None:
 
     out.mkdir(parents=True, exist_ok=True)
     common.write_csv(out / "biaxial.csv", TABLE_COLUMNS, res["biaxial"], overwrite)
-    common.write_csv(out / "points.csv", POINT_COLUMNS,
-                     [[r[k] for k in POINT_COLUMNS] for r in res["points"]], overwrite)
-    common.write_csv(out / "probes.csv", PROBE_COLUMNS,
-                     [[r[k] for k in PROBE_COLUMNS] for r in res["probes"]], overwrite)
+    common.write_csv(
+        out / "points.csv",
+        POINT_COLUMNS,
+        [[r[k] for k in POINT_COLUMNS] for r in res["points"]],
+        overwrite,
+    )
+    common.write_csv(
+        out / "probes.csv",
+        PROBE_COLUMNS,
+        [[r[k] for k in PROBE_COLUMNS] for r in res["probes"]],
+        overwrite,
+    )
     for pt, st in zip(res["points"], res["states"]):
         save_state(st, out / f"point-{pt['zeta']:g}.h5", overwrite=overwrite)
     js = {k: v for k, v in res.items() if k != "states"}
@@ -434,6 +592,7 @@ def write_outputs(res: dict, out: Path, overwrite: bool = False) -> None:
 def figures(res: dict, out: Path) -> None:
     """The four figures beside [Roux-review] Figs. 26-29 (module doc)."""
     import matplotlib
+
     matplotlib.use("Agg")
     from matplotlib import pyplot as plt
 
@@ -478,8 +637,9 @@ def _fig27(res, out, plt):
             axs[ip, 1].plot(ee[:, 0], ee[:, 1], "-", lw=1)
             axs[ip, 1].plot(de[:, 0], de[:, 1], "o", ms=3)
         axs[ip, 0].set(xlabel="δσ1/σ1", ylabel="δσ2/σ1", title=f"ζ = {p['zeta']:g}: δσ")
-        axs[ip, 1].set(xlabel="δε1", ylabel="δε2",
-                       title="δε (points), elastic M^E δσ (lines) (cf. Fig. 27)")
+        axs[ip, 1].set(
+            xlabel="δε1", ylabel="δε2", title="δε (points), elastic M^E δσ (lines) (cf. Fig. 27)"
+        )
         axs[ip, 0].set_aspect("equal")
         axs[ip, 0].legend(fontsize=7)
     fig.tight_layout()
@@ -500,11 +660,15 @@ def _fig28(res, out, plt):
         if math.isfinite(p["flow_deg"]):
             m = max(max(abs(r["deps_pl_1"]), abs(r["deps_pl_2"])) for r in rr) or 1.0
             f = np.radians(p["flow_deg"])
-            axs[0, ip].plot([0, m * math.cos(f)], [0, m * math.sin(f)], "--k", lw=1.5,
-                            label="flow direction")
+            axs[0, ip].plot(
+                [0, m * math.cos(f)], [0, m * math.sin(f)], "--k", lw=1.5, label="flow direction"
+            )
             axs[0, ip].legend(fontsize=7)
-        axs[0, ip].set(xlabel="δε1", ylabel="δε2",
-                       title=f"ζ = {p['zeta']:g}, a = {a0:g}: δε^E (blue), δε^P (red)")
+        axs[0, ip].set(
+            xlabel="δε1",
+            ylabel="δε2",
+            title=f"ζ = {p['zeta']:g}, a = {a0:g}: δε^E (blue), δε^P (red)",
+        )
         axs[0, ip].set_aspect("equal", adjustable="datalim")
     fig.suptitle("elastic and plastic parts (cf. Fig. 28)")
     fig.tight_layout()
@@ -534,27 +698,49 @@ def _fig29(res, out, plt):
 
 # ------------------------------------------------------------------ CLI
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m protocols.probe_study_2d",
-                                description="The incremental stress-probe study of "
-                                            "[Roux-review] Sect. 6 on a 2D disk state "
-                                            "(module doc).")
+    p = argparse.ArgumentParser(
+        prog="python -m protocols.probe_study_2d",
+        description="The incremental stress-probe study of "
+        "[Roux-review] Sect. 6 on a 2D disk state "
+        "(module doc).",
+    )
     p.add_argument("state", help="equilibrated isotropic 2D state (HDF5)")
     p.add_argument("--out", required=True, help="output directory")
-    p.add_argument("--zeta", default="1.2,1.8",
-                   help="investigation points: stress ratios sigma2/sigma1 (default 1.2,1.8)")
+    p.add_argument(
+        "--zeta",
+        default="1.2,1.8",
+        help="investigation points: stress ratios sigma2/sigma1 (default 1.2,1.8)",
+    )
     p.add_argument("--directions", type=int, default=16, help="directions (default 16)")
-    p.add_argument("--amplitudes", default="0.002,0.004,0.008",
-                   help="stress-increment amplitudes relative to sigma1 (default "
-                        "0.002,0.004,0.008)")
-    p.add_argument("--inertial-number", type=float, default=1e-4,
-                   help="biaxial test strain rate (default 1e-4)")
-    p.add_argument("--rearrangement", type=float, default=0.05,
-                   help="type II when more than this fraction of the backbone contacts "
-                        "opened (default 0.05)")
-    p.add_argument("--max-steps", type=int, default=200_000,
-                   help="most steps to re-equilibrate one probe (default 200000)")
-    p.add_argument("--workers", type=int, default=1,
-                   help="Dask worker processes for the probes (default 1: in-process)")
+    p.add_argument(
+        "--amplitudes",
+        default="0.002,0.004,0.008",
+        help="stress-increment amplitudes relative to sigma1 (default 0.002,0.004,0.008)",
+    )
+    p.add_argument(
+        "--inertial-number",
+        type=float,
+        default=1e-4,
+        help="biaxial test strain rate (default 1e-4)",
+    )
+    p.add_argument(
+        "--rearrangement",
+        type=float,
+        default=0.05,
+        help="type II when more than this fraction of the backbone contacts opened (default 0.05)",
+    )
+    p.add_argument(
+        "--max-steps",
+        type=int,
+        default=200_000,
+        help="most steps to re-equilibrate one probe (default 200000)",
+    )
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="Dask worker processes for the probes (default 1: in-process)",
+    )
     p.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler")
     p.add_argument("--platform", default="auto", help="engine platform (default auto)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing DIR")
@@ -567,26 +753,38 @@ def _main(args) -> int:
 
     out = Path(args.out)
     if out.exists() and any(out.iterdir()) and not args.overwrite:
-        raise ProtocolError(f"{out} exists and is not empty (give --overwrite to replace "
-                            "its files)")
+        raise ProtocolError(
+            f"{out} exists and is not empty (give --overwrite to replace its files)"
+        )
     state = load_state(args.state)
     try:
         zetas = [float(z) for z in args.zeta.split(",")]
         amps = [float(a) for a in args.amplitudes.split(",")]
     except ValueError as exc:
         raise ProtocolError(f"--zeta/--amplitudes: comma-separated numbers ({exc})") from None
-    res = run_study(state, zetas, args.directions, amps,
-                    inertial_number=args.inertial_number, platform=args.platform,
-                    workers=args.workers, scheduler=args.scheduler,
-                    max_steps=args.max_steps, rearrangement=args.rearrangement,
-                    progress=not args.quiet, log=lambda s: print(s, file=sys.stderr))
+    res = run_study(
+        state,
+        zetas,
+        args.directions,
+        amps,
+        inertial_number=args.inertial_number,
+        platform=args.platform,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        max_steps=args.max_steps,
+        rearrangement=args.rearrangement,
+        progress=not args.quiet,
+        log=lambda s: print(s, file=sys.stderr),
+    )
     write_outputs(res, out, overwrite=True)
     for p in res["points"]:
-        print(f"ζ = {p['zeta']:g}: flow {p['flow_deg']:.1f}°, ξ {p['xi_deg']:.1f}° "
-              f"(theory {p['xi_theory_deg']:.1f}°, off by "
-              f"{p['xi_angle_to_theory_deg']:.1f}°), E^P/σ1 = "
-              f"{p['plastic_modulus'] / p['sigma_1']:.4g}, {p['plastic_probes']} plastic, "
-              f"{p['type2_probes']} type II of {p['probes']}")
+        print(
+            f"ζ = {p['zeta']:g}: flow {p['flow_deg']:.1f}°, ξ {p['xi_deg']:.1f}° "
+            f"(theory {p['xi_theory_deg']:.1f}°, off by "
+            f"{p['xi_angle_to_theory_deg']:.1f}°), E^P/σ1 = "
+            f"{p['plastic_modulus'] / p['sigma_1']:.4g}, {p['plastic_probes']} plastic, "
+            f"{p['type2_probes']} type II of {p['probes']}"
+        )
     print(f"written: {out} ({res['seconds']:.0f} s)")
     return 0
 

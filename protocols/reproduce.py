@@ -41,6 +41,7 @@ cached steps are reused; other ``--seeds`` are allowed); a DIR holding a differe
 results for NAME is refused unless ``--overwrite``. Exit status: 0, 2 on a bad command line or spec,
 5 when a step failed (its log is named).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -58,9 +59,13 @@ from protocols.reproductions.steps import (
 )
 
 REPRODUCTIONS = ("triaxial-AC", "ga-zstar", "oedometric", "isotropic-ABCD", "disks-kappa")
-MODULES = {"triaxial-AC": ".reproductions.triaxial", "ga-zstar": ".reproductions.ga",
-           "oedometric": ".reproductions.oedometric",
-           "isotropic-ABCD": ".reproductions.isotropic", "disks-kappa": ".reproductions.disks"}
+MODULES = {
+    "triaxial-AC": ".reproductions.triaxial",
+    "ga-zstar": ".reproductions.ga",
+    "oedometric": ".reproductions.oedometric",
+    "isotropic-ABCD": ".reproductions.isotropic",
+    "disks-kappa": ".reproductions.disks",
+}
 SIZES = ("tiny", "small", "full")
 SPEC_DIR = Path(__file__).resolve().parent.parent / "reproductions"
 EXIT_STEP_FAILED = 5
@@ -87,8 +92,11 @@ def load_spec(path: Path, name: str) -> dict:
             raise SpecError(f"{path}: [reproduction] needs {key!r}")
     if not isinstance(r["grains"], int) or r["grains"] < 2:
         raise SpecError(f"{path}: grains must be an integer >= 2")
-    if (not isinstance(r["seeds"], list) or not r["seeds"]
-            or not all(isinstance(s, int) for s in r["seeds"])):
+    if (
+        not isinstance(r["seeds"], list)
+        or not r["seeds"]
+        or not all(isinstance(s, int) for s in r["seeds"])
+    ):
         raise SpecError(f"{path}: seeds must be a non-empty list of integers")
     return spec
 
@@ -97,9 +105,13 @@ def _same_but_seeds(a, b) -> bool:
     """Whether two specs differ at most in their seeds (other seeds reuse the cache)."""
     if not isinstance(a, dict) or not isinstance(b, dict):
         return False
+
     def strip(s):
-        return {**s, "reproduction": {k: v for k, v in s.get("reproduction", {}).items()
-                                      if k != "seeds"}}
+        return {
+            **s,
+            "reproduction": {k: v for k, v in s.get("reproduction", {}).items() if k != "seeds"},
+        }
+
     return strip(a) == strip(b)
 
 
@@ -117,27 +129,47 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m protocols.reproduce",
         description="Run a reproduction of published results (docs/REPRODUCTIONS.md): its "
-                    "protocol runs (cached in DIR), the figure with the published values, "
-                    "the JSON of measured values and the cost.")
+        "protocol runs (cached in DIR), the figure with the published values, "
+        "the JSON of measured values and the cost.",
+    )
     p.add_argument("name", choices=REPRODUCTIONS, help="which reproduction")
-    p.add_argument("--out", required=True, metavar="DIR",
-                   help="directory of the runs and results (made if missing; reused)")
+    p.add_argument(
+        "--out",
+        required=True,
+        metavar="DIR",
+        help="directory of the runs and results (made if missing; reused)",
+    )
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--size", choices=SIZES, default="small",
-                   help="spec reproductions/NAME-SIZE.toml (default: small)")
+    g.add_argument(
+        "--size",
+        choices=SIZES,
+        default="small",
+        help="spec reproductions/NAME-SIZE.toml (default: small)",
+    )
     g.add_argument("--spec", metavar="FILE.toml", help="another spec file of that format")
-    p.add_argument("--seeds", type=_seeds, default=None,
-                   help="comma-separated seeds, instead of the spec's")
+    p.add_argument(
+        "--seeds", type=_seeds, default=None, help="comma-separated seeds, instead of the spec's"
+    )
     p.add_argument("--pdf", action="store_true", help="also write the figure as PDF")
-    p.add_argument("--overwrite", action="store_true",
-                   help="replace results of another spec for NAME in DIR")
-    p.add_argument("--list", action="store_true",
-                   help="print the steps (commands) and exit without running them")
-    p.add_argument("--analyse-only", action="store_true",
-                   help="run no step: analyse the finished ones (a campaign in progress; "
-                        "quantities without their runs are reported as not run)")
-    p.add_argument("--markdown", action="store_true",
-                   help="also print the rows of docs/REPRODUCTIONS.md for the results")
+    p.add_argument(
+        "--overwrite", action="store_true", help="replace results of another spec for NAME in DIR"
+    )
+    p.add_argument(
+        "--list",
+        action="store_true",
+        help="print the steps (commands) and exit without running them",
+    )
+    p.add_argument(
+        "--analyse-only",
+        action="store_true",
+        help="run no step: analyse the finished ones (a campaign in progress; "
+        "quantities without their runs are reported as not run)",
+    )
+    p.add_argument(
+        "--markdown",
+        action="store_true",
+        help="also print the rows of docs/REPRODUCTIONS.md for the results",
+    )
     p.add_argument("--quiet", action="store_true", help="no step messages")
     return p
 
@@ -155,10 +187,14 @@ def markdown_rows(result: dict, labels: dict) -> str:
         what, pub = labels.get(key, (key, _fmt(q.get("published"))))
         if "per_pressure" in q:
             ns = sorted({v["n"] for v in q["per_pressure"].values()})
-            ours = (f"spread {_fmt(q.get('spread'))} over {q.get('n', 0)} pressures "
-                    f"({'/'.join(map(str, ns))} sample(s) each): "
-                    + ", ".join(f"{float(p) / 1e3:g} kPa: {_fmt(v['mean'])}"
-                                for p, v in q["per_pressure"].items()))
+            ours = (
+                f"spread {_fmt(q.get('spread'))} over {q.get('n', 0)} pressures "
+                f"({'/'.join(map(str, ns))} sample(s) each): "
+                + ", ".join(
+                    f"{float(p) / 1e3:g} kPa: {_fmt(v['mean'])}"
+                    for p, v in q["per_pressure"].items()
+                )
+            )
         else:
             ours = f"{_fmt(q.get('mean'))} ± {_fmt(q.get('std'))} (N = {q.get('n', 0)})"
             missing = len(q.get("values", [])) - q.get("n", 0)
@@ -213,20 +249,25 @@ def _run_steps(steps, root: Path, args) -> list:
 
 
 def _cost(records, steps, t0: float, t_analysis: float) -> dict:
-    cost = dict(cpu_s_steps=round(sum(r["cpu_s"] for r in records), 1),
-                cpu_s_analysis=round(time.process_time() - t_analysis, 1),
-                wall_s_this_run=round(time.perf_counter() - t0, 1),
-                steps=len(records), steps_cached=sum(bool(r["cached"]) for r in records),
-                steps_planned=len(steps))
+    cost = dict(
+        cpu_s_steps=round(sum(r["cpu_s"] for r in records), 1),
+        cpu_s_analysis=round(time.process_time() - t_analysis, 1),
+        wall_s_this_run=round(time.perf_counter() - t0, 1),
+        steps=len(records),
+        steps_cached=sum(bool(r["cached"]) for r in records),
+        steps_planned=len(steps),
+    )
     cost["core_hours"] = round((cost["cpu_s_steps"] + cost["cpu_s_analysis"]) / 3600, 4)
     return cost
 
 
 def _command(args, path: Path) -> str:
-    return " ".join([PROG, args.name, "--out", "DIR"]
-                    + ([f"--spec {path.name}"] if args.spec else [f"--size {args.size}"])
-                    + ([f"--seeds {','.join(map(str, args.seeds))}"] if args.seeds else [])
-                    + (["--analyse-only"] if args.analyse_only else []))
+    return " ".join(
+        [PROG, args.name, "--out", "DIR"]
+        + ([f"--spec {path.name}"] if args.spec else [f"--size {args.size}"])
+        + ([f"--seeds {','.join(map(str, args.seeds))}"] if args.seeds else [])
+        + (["--analyse-only"] if args.analyse_only else [])
+    )
 
 
 def main(argv=None) -> int:
@@ -252,8 +293,10 @@ def main(argv=None) -> int:
         return 0
     outdir = root / args.name
     if _refuses_dir(outdir, spec, args.name, args.overwrite):
-        return _error(f"{outdir} holds results of another spec of {args.name}; "
-                      "use another --out or --overwrite")
+        return _error(
+            f"{outdir} holds results of another spec of {args.name}; "
+            "use another --out or --overwrite"
+        )
     outdir.mkdir(parents=True, exist_ok=True)
     (outdir / "spec.json").write_text(json.dumps(spec, indent=1))
     t0 = time.perf_counter()
@@ -262,20 +305,31 @@ def main(argv=None) -> int:
     except StepError as e:
         return _error(str(e), EXIT_STEP_FAILED)
     except KeyboardInterrupt:
-        print(f"{PROG}: interrupted; finished steps are kept (run the same command again)",
-              file=sys.stderr)
+        print(
+            f"{PROG}: interrupted; finished steps are kept (run the same command again)",
+            file=sys.stderr,
+        )
         return 130
     t_analysis = time.process_time()
     result = mod.analyse(spec, root, outdir, pdf=args.pdf)
     cost = _cost(records, steps, t0, t_analysis)
-    result.update(reproduction=args.name, spec_file=path.name, spec=spec, cost=cost,
-                  command=_command(args, path), steps=records)
+    result.update(
+        reproduction=args.name,
+        spec_file=path.name,
+        spec=spec,
+        cost=cost,
+        command=_command(args, path),
+        steps=records,
+    )
     (outdir / f"{args.name}.json").write_text(json.dumps(result, indent=1, default=float))
     if args.markdown:
         print(markdown_rows(result, mod.LABELS))
     if not args.quiet:
-        print(f"wrote {outdir / (args.name + '.json')} and {outdir / (args.name + '.png')}; "
-              f"cost {cost['core_hours']:.3f} core-hours", file=sys.stderr)
+        print(
+            f"wrote {outdir / (args.name + '.json')} and {outdir / (args.name + '.png')}; "
+            f"cost {cost['core_hours']:.3f} core-hours",
+            file=sys.stderr,
+        )
     return 0
 
 

@@ -27,6 +27,7 @@ per stress step: N, seed, q/p, z*, contacts changed, rearrangement flag), DIR/si
 all intervals, the fitted exponent of dq ~ N^-a), DIR/rigid_disk_limit.png (z* and dq
 against N), and the assembled states DIR/state-N<N>-s<seed>.h5.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -39,12 +40,40 @@ import numpy as np
 from . import common
 from .common import ProtocolError, Tolerances
 
-SAMPLE_COLUMNS = ["n", "seed", "kappa", "phi", "z", "z_star", "x0", "stress_steps",
-                  "rearrangements", "mean_dq", "median_dq", "max_q_over_p"]
-STEP_COLUMNS = ["n", "seed", "q_over_p", "z_star", "contacts_changed", "rearrangement",
-                "equilibrated", "md_steps"]
-SIZE_COLUMNS = ["n", "samples", "z_star_mean", "z_star_std", "intervals", "dq_mean",
-                "dq_sem", "exponent"]
+SAMPLE_COLUMNS = [
+    "n",
+    "seed",
+    "kappa",
+    "phi",
+    "z",
+    "z_star",
+    "x0",
+    "stress_steps",
+    "rearrangements",
+    "mean_dq",
+    "median_dq",
+    "max_q_over_p",
+]
+STEP_COLUMNS = [
+    "n",
+    "seed",
+    "q_over_p",
+    "z_star",
+    "contacts_changed",
+    "rearrangement",
+    "equilibrated",
+    "md_steps",
+]
+SIZE_COLUMNS = [
+    "n",
+    "samples",
+    "z_star_mean",
+    "z_star_std",
+    "intervals",
+    "dq_mean",
+    "dq_sem",
+    "exponent",
+]
 
 
 def _backbone_keys(sim) -> np.ndarray:
@@ -57,10 +86,17 @@ def _backbone_keys(sim) -> np.ndarray:
     return np.sort(pair_keys(c.pairs[bb, 0], c.pairs[bb, 1], c.image[bb], n))
 
 
-def stability_ranges(state, *, step: float = 0.002, max_stress_ratio: float = 0.3,
-                     platform: str = "auto", tol: Tolerances | None = None,
-                     max_steps: int = 5_000_000, inertial_number: float = 1e-3,
-                     log=None) -> list:
+def stability_ranges(
+    state,
+    *,
+    step: float = 0.002,
+    max_stress_ratio: float = 0.3,
+    platform: str = "auto",
+    tol: Tolerances | None = None,
+    max_steps: int = 5_000_000,
+    inertial_number: float = 1e-3,
+    log=None,
+) -> list:
     """The stress-controlled biaxial test of a frictionless 2D ``state`` (module doc):
     rows of STEP_COLUMNS[2:] (q/p, z*, contacts changed, rearrangement, equilibrated,
     MD steps)."""
@@ -84,8 +120,9 @@ def stability_ranges(state, *, step: float = 0.002, max_stress_ratio: float = 0.
         if r > max_stress_ratio + 1e-12:
             break
         q = r * p
-        sim.set_loading(Loading.mixed([("stress", p - q / 2), ("stress", p + q / 2)],
-                                      inertial_number))
+        sim.set_loading(
+            Loading.mixed([("stress", p - q / 2), ("stress", p + q / 2)], inertial_number)
+        )
         rep, n = common.equilibrate(sim, tol, max_steps)
         now = _backbone_keys(sim)
         changed = int(len(np.setxor1d(prev, now, assume_unique=True)))
@@ -109,10 +146,19 @@ def intervals(rows) -> np.ndarray:
     return np.diff(marks)
 
 
-def run(sizes, seeds: int = 2, kappa: float = 1e5, *, step: float = 0.002,
-        max_stress_ratio: float = 0.3, inertial_number: float = 1e-3,
-        platform: str = "auto", tol: Tolerances | None = None, out: Path | None = None,
-        log=None) -> dict:
+def run(
+    sizes,
+    seeds: int = 2,
+    kappa: float = 1e5,
+    *,
+    step: float = 0.002,
+    max_stress_ratio: float = 0.3,
+    inertial_number: float = 1e-3,
+    platform: str = "auto",
+    tol: Tolerances | None = None,
+    out: Path | None = None,
+    log=None,
+) -> dict:
     from openmm_gran.files.state_file import save_state
 
     from .assemble import NORMAL_STIFFNESS_2D, POLYDISPERSITY_2D, assemble
@@ -121,23 +167,49 @@ def run(sizes, seeds: int = 2, kappa: float = 1e5, *, step: float = 0.002,
     samples, steps, by_n = [], [], {}
     for n in sizes:
         for seed in range(int(seeds)):
-            st, m = assemble("A", int(n), NORMAL_STIFFNESS_2D / float(kappa), seed=seed,
-                             platform=platform, inertial_number=inertial_number,
-                             friction=0.0, dimension=2, tol=tol,
-                             polydispersity=POLYDISPERSITY_2D, density=1.0)
+            st, m = assemble(
+                "A",
+                int(n),
+                NORMAL_STIFFNESS_2D / float(kappa),
+                seed=seed,
+                platform=platform,
+                inertial_number=inertial_number,
+                friction=0.0,
+                dimension=2,
+                tol=tol,
+                polydispersity=POLYDISPERSITY_2D,
+                density=1.0,
+            )
             if out is not None:
                 save_state(st, out / f"state-N{n}-s{seed}.h5", overwrite=True)
             log(f"N = {n}, seed {seed}: Φ = {m['phi']:.4f}, z* = {m['z_star']:.4f}")
-            rows = stability_ranges(st, step=step, max_stress_ratio=max_stress_ratio,
-                                    platform=platform, tol=tol,
-                                    inertial_number=inertial_number, log=log)
+            rows = stability_ranges(
+                st,
+                step=step,
+                max_stress_ratio=max_stress_ratio,
+                platform=platform,
+                tol=tol,
+                inertial_number=inertial_number,
+                log=log,
+            )
             dq = intervals(rows)
             steps += [[n, seed] + r for r in rows]
-            samples.append([n, seed, m["kappa"], m["phi"], m["z"], m["z_star"], m["x0"],
-                            len(rows), int(sum(r[3] for r in rows if r[4])),
-                            float(dq.mean()) if len(dq) else math.nan,
-                            float(np.median(dq)) if len(dq) else math.nan,
-                            max([r[0] for r in rows if r[4]], default=0.0)])
+            samples.append(
+                [
+                    n,
+                    seed,
+                    m["kappa"],
+                    m["phi"],
+                    m["z"],
+                    m["z_star"],
+                    m["x0"],
+                    len(rows),
+                    int(sum(r[3] for r in rows if r[4])),
+                    float(dq.mean()) if len(dq) else math.nan,
+                    float(np.median(dq)) if len(dq) else math.nan,
+                    max([r[0] for r in rows if r[4]], default=0.0),
+                ]
+            )
             d = by_n.setdefault(int(n), {"z": [], "dq": []})
             d["z"].append(m["z_star"])
             d["dq"] += dq.tolist()
@@ -147,19 +219,27 @@ def run(sizes, seeds: int = 2, kappa: float = 1e5, *, step: float = 0.002,
     ok = [i for i, v in enumerate(means) if np.isfinite(v) and v > 0]
     expo = math.nan
     if len(ok) >= 2:
-        expo = float(-np.polyfit(np.log([ns[i] for i in ok]), np.log([means[i] for i in ok]),
-                                 1)[0])
+        expo = float(-np.polyfit(np.log([ns[i] for i in ok]), np.log([means[i] for i in ok]), 1)[0])
     for n, mdq in zip(ns, means):
         dq = np.asarray(by_n[n]["dq"])
-        size_rows.append([n, len(by_n[n]["z"]), float(np.mean(by_n[n]["z"])),
-                          float(np.std(by_n[n]["z"])), len(dq), mdq,
-                          float(dq.std(ddof=1) / math.sqrt(len(dq))) if len(dq) > 1
-                          else math.nan, expo])
+        size_rows.append(
+            [
+                n,
+                len(by_n[n]["z"]),
+                float(np.mean(by_n[n]["z"])),
+                float(np.std(by_n[n]["z"])),
+                len(dq),
+                mdq,
+                float(dq.std(ddof=1) / math.sqrt(len(dq))) if len(dq) > 1 else math.nan,
+                expo,
+            ]
+        )
     return dict(samples=samples, steps=steps, sizes=size_rows)
 
 
 def figure(res: dict, path: Path) -> None:
     import matplotlib
+
     matplotlib.use("Agg")
     from matplotlib import pyplot as plt
 
@@ -169,28 +249,42 @@ def figure(res: dict, path: Path) -> None:
     ax[0].axhline(4.0, color="k", lw=0.8, ls="--")
     ax[0].set(xscale="log", xlabel="N", ylabel="z*", title="frictionless disks: z* -> 4")
     ax[1].errorbar(s[:, 0], s[:, 5], yerr=s[:, 6], fmt="o-")
-    ax[1].set(xscale="log", yscale="log", xlabel="N", ylabel="dq (of q/p)",
-              title=f"stability range (exponent {s[0, 7]:.2f})")
+    ax[1].set(
+        xscale="log",
+        yscale="log",
+        xlabel="N",
+        ylabel="dq (of q/p)",
+        title=f"stability range (exponent {s[0, 7]:.2f})",
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m protocols.rigid_disk_limit",
-                                description="Frictionless rigid-disk limit: z* and the "
-                                            "deviator intervals between rearrangements "
-                                            "against N (module doc).")
+    p = argparse.ArgumentParser(
+        prog="python -m protocols.rigid_disk_limit",
+        description="Frictionless rigid-disk limit: z* and the "
+        "deviator intervals between rearrangements "
+        "against N (module doc).",
+    )
     p.add_argument("--sizes", required=True, help="comma-separated numbers of disks")
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--seeds", type=int, default=2, help="samples per size (default 2)")
     p.add_argument("--kappa", type=float, default=1e5, help="stiffness number (default 1e5)")
-    p.add_argument("--stress-ratio-step", type=float, default=0.002,
-                   help="step of q/p (default 0.002): the resolution of dq")
-    p.add_argument("--max-stress-ratio", type=float, default=0.3,
-                   help="largest q/p (default 0.3)")
-    p.add_argument("--inertial-number", type=float, default=1e-3,
-                   help="bound of the strain rates (default 1e-3)")
+    p.add_argument(
+        "--stress-ratio-step",
+        type=float,
+        default=0.002,
+        help="step of q/p (default 0.002): the resolution of dq",
+    )
+    p.add_argument("--max-stress-ratio", type=float, default=0.3, help="largest q/p (default 0.3)")
+    p.add_argument(
+        "--inertial-number",
+        type=float,
+        default=1e-3,
+        help="bound of the strain rates (default 1e-3)",
+    )
     p.add_argument("--platform", default="auto", help="engine platform (default auto)")
     p.add_argument("--stress-tol", type=float, default=1e-3)
     p.add_argument("--force-tol", type=float, default=1e-3)
@@ -213,17 +307,27 @@ def _main(args) -> int:
         raise ProtocolError(f"{out} exists and is not empty (give --overwrite)")
     out.mkdir(parents=True, exist_ok=True)
     tol = Tolerances(args.stress_tol, args.force_tol, args.kinetic_tol)
-    res = run(sizes, args.seeds, args.kappa, step=args.stress_ratio_step,
-              max_stress_ratio=args.max_stress_ratio, inertial_number=args.inertial_number,
-              platform=args.platform, tol=tol, out=out,
-              log=lambda s: print(s, file=sys.stderr))
+    res = run(
+        sizes,
+        args.seeds,
+        args.kappa,
+        step=args.stress_ratio_step,
+        max_stress_ratio=args.max_stress_ratio,
+        inertial_number=args.inertial_number,
+        platform=args.platform,
+        tol=tol,
+        out=out,
+        log=lambda s: print(s, file=sys.stderr),
+    )
     common.write_csv(out / "samples.csv", SAMPLE_COLUMNS, res["samples"], True)
     common.write_csv(out / "steps.csv", STEP_COLUMNS, res["steps"], True)
     common.write_csv(out / "sizes.csv", SIZE_COLUMNS, res["sizes"], True)
     figure(res, out / "rigid_disk_limit.png")
     for r in res["sizes"]:
-        print(f"N = {r[0]}: z* = {r[2]:.4f} ± {r[3]:.4f}, dq = {r[5]:.4g} ± {r[6]:.2g} "
-              f"({r[4]} intervals)")
+        print(
+            f"N = {r[0]}: z* = {r[2]:.4f} ± {r[3]:.4f}, dq = {r[5]:.4g} ± {r[6]:.2g} "
+            f"({r[4]} intervals)"
+        )
     return 0
 
 

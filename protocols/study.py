@@ -128,6 +128,7 @@ workers must share DIR's file system and should be started with one thread each
 Exit status: 0 when every task succeeded, 4 when some failed (the other results are
 written), 2 on a bad spec or command line.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -152,38 +153,82 @@ EXIT_TASKS_FAILED = 4
 #: seconds between two submissions of a task that another run is computing
 HELD_POLL = 2.0
 
-STUDY_KEYS = {"name": str, "recipes": list, "grains": int, "pressures": list,
-              "seeds": list, "inertial_number": float, "platform": str, "threads": int,
-              "tolerances": (str, dict), "max_steps": int}
-ASSEMBLY_KEYS = {"damping": float, "friction": float, "assembly_friction": float,
-                 "polydispersity": float, "diameter": float, "gas_fraction": float,
-                 "dilation": float, "agitation": float, "agitation_time": float,
-                 "reduced_pressure": float, "bridge_volume": float,
-                 # the grains' material (Pa, -, kg/m^3; default glass): [LaRagione2024]
-                 "young": float, "poisson": float, "density": float}
-TRIAXIAL_KEYS = {"axial_strain": float, "inertial_number": float, "row_strain": float,
-                 "max_steps": int, "tolerances": (str, dict), "stops": list,
-                 "constant_pressure": bool}
-CYCLE_KEYS = {"factor": float, "unload": bool, "inertial_number": float, "max_steps": int,
-              "tolerances": (str, dict)}
+STUDY_KEYS = {
+    "name": str,
+    "recipes": list,
+    "grains": int,
+    "pressures": list,
+    "seeds": list,
+    "inertial_number": float,
+    "platform": str,
+    "threads": int,
+    "tolerances": (str, dict),
+    "max_steps": int,
+}
+ASSEMBLY_KEYS = {
+    "damping": float,
+    "friction": float,
+    "assembly_friction": float,
+    "polydispersity": float,
+    "diameter": float,
+    "gas_fraction": float,
+    "dilation": float,
+    "agitation": float,
+    "agitation_time": float,
+    "reduced_pressure": float,
+    "bridge_volume": float,
+    # the grains' material (Pa, -, kg/m^3; default glass): [LaRagione2024]
+    "young": float,
+    "poisson": float,
+    "density": float,
+}
+TRIAXIAL_KEYS = {
+    "axial_strain": float,
+    "inertial_number": float,
+    "row_strain": float,
+    "max_steps": int,
+    "tolerances": (str, dict),
+    "stops": list,
+    "constant_pressure": bool,
+}
+CYCLE_KEYS = {
+    "factor": float,
+    "unload": bool,
+    "inertial_number": float,
+    "max_steps": int,
+    "tolerances": (str, dict),
+}
 ISOTROPIC_KEYS = dict(CYCLE_KEYS, max_pressure=float)
 OEDOMETRIC_KEYS = dict(CYCLE_KEYS, max_axial_stress=float)
 MODULI_KEYS = {"geometric": bool, "tangential": str, "levels": bool}
-PROBES_KEYS = {"directions": int, "relative_amplitude": float, "axis": int,
-               "tangential": str}
+PROBES_KEYS = {"directions": int, "relative_amplitude": float, "axis": int, "tangential": str}
 from protocols.studies.laragione import KEYS as STRAIN_PROBES_KEYS  # noqa: E402 ([strain_probes])
 
-FLUCTUATION_KEYS = {"directions": int, "relative_amplitude": float, "tangential": str,
-                    "fit_max": float, "g_max": float}
-SECTIONS = {"study": STUDY_KEYS, "assembly": ASSEMBLY_KEYS, "triaxial": TRIAXIAL_KEYS,
-            "isotropic": ISOTROPIC_KEYS, "oedometric": OEDOMETRIC_KEYS,
-            "moduli": MODULI_KEYS, "probes": PROBES_KEYS, "fluctuation": FLUCTUATION_KEYS,
-            "strain_probes": STRAIN_PROBES_KEYS}
-REQUIRED = {"study": ("recipes", "grains", "pressures", "seeds"),
-            "triaxial": ("axial_strain",), "isotropic": ("max_pressure",),
-            "oedometric": ("max_axial_stress",)}
+FLUCTUATION_KEYS = {
+    "directions": int,
+    "relative_amplitude": float,
+    "tangential": str,
+    "fit_max": float,
+    "g_max": float,
+}
+SECTIONS = {
+    "study": STUDY_KEYS,
+    "assembly": ASSEMBLY_KEYS,
+    "triaxial": TRIAXIAL_KEYS,
+    "isotropic": ISOTROPIC_KEYS,
+    "oedometric": OEDOMETRIC_KEYS,
+    "moduli": MODULI_KEYS,
+    "probes": PROBES_KEYS,
+    "fluctuation": FLUCTUATION_KEYS,
+    "strain_probes": STRAIN_PROBES_KEYS,
+}
+REQUIRED = {
+    "study": ("recipes", "grains", "pressures", "seeds"),
+    "triaxial": ("axial_strain",),
+    "isotropic": ("max_pressure",),
+    "oedometric": ("max_axial_stress",),
+}
 TOLERANCES = {"default": (1e-3, 1e-3, 1e-6), "fast": (1e-2, 1e-2, 1e-4)}
-
 
 
 # ------------------------------------------------------------------ spec
@@ -192,7 +237,7 @@ def load_spec(path) -> dict:
     defaults filled in. Errors name the file, section and key."""
     try:
         import tomllib
-    except ModuleNotFoundError:      # Python 3.10
+    except ModuleNotFoundError:  # Python 3.10
         import tomli as tomllib
     path = Path(path)
     try:
@@ -216,6 +261,7 @@ def check_spec(raw: dict, where: str = "spec") -> dict:
     if "fluctuation" in spec:
         _check_fluctuation(spec, where)
     from protocols.studies.laragione import check_spec as check_strain_probes
+
     check_strain_probes(spec, where, ProtocolError)
     return spec
 
@@ -226,16 +272,16 @@ def _check_sections(raw: dict, where: str) -> dict:
     spec = {}
     for sec, val in raw.items():
         if sec not in SECTIONS:
-            raise ProtocolError(f"{where}: unknown section [{sec}] (known: "
-                                f"{', '.join(SECTIONS)})")
+            raise ProtocolError(f"{where}: unknown section [{sec}] (known: {', '.join(SECTIONS)})")
         if not isinstance(val, dict):
             raise ProtocolError(f"{where}: [{sec}] must be a table")
         keys = SECTIONS[sec]
         out = {}
         for k, v in val.items():
             if k not in keys:
-                raise ProtocolError(f"{where}: unknown key {k!r} in [{sec}] (known: "
-                                    f"{', '.join(keys)})")
+                raise ProtocolError(
+                    f"{where}: unknown key {k!r} in [{sec}] (known: {', '.join(keys)})"
+                )
             out[k] = _typed(v, keys[k], f"{where}: [{sec}] {k}")
         for k in REQUIRED.get(sec, ()):
             if k not in out:
@@ -271,8 +317,11 @@ SECTION_DEFAULTS = (
     ("oedometric", dict(factor=math.sqrt(10.0), unload=True, inertial_number=1e-3)),
     ("moduli", dict(geometric=False, tangential=None, levels=True)),
     ("probes", dict(directions=16, relative_amplitude=1e-3, axis=2, tangential=None)),
-    ("fluctuation", dict(directions=36, relative_amplitude=1e-3, tangential=None,
-                         fit_max=3.0, g_max=3.0)))
+    (
+        "fluctuation",
+        dict(directions=36, relative_amplitude=1e-3, tangential=None, fit_max=3.0, g_max=3.0),
+    ),
+)
 
 
 def _section_defaults(spec: dict, st: dict, where: str) -> None:
@@ -285,8 +334,9 @@ def _section_defaults(spec: dict, st: dict, where: str) -> None:
             for k, v in defaults.items():
                 s.setdefault(k, v)
             if "tolerances" in SECTIONS[sec]:
-                s["tolerances"] = _tolerances(s.get("tolerances", st["tolerances"]),
-                                              f"{where}: [{sec}] tolerances")
+                s["tolerances"] = _tolerances(
+                    s.get("tolerances", st["tolerances"]), f"{where}: [{sec}] tolerances"
+                )
                 s.setdefault("max_steps", st["max_steps"])
 
 
@@ -297,12 +347,16 @@ def _check_triaxial(t: dict, where: str) -> None:
         if any(b <= a for a, b in zip(stops, stops[1:])):
             raise ProtocolError(f"{where}: [triaxial] stops must increase, got {stops}")
         if not 0 < stops[0] or not stops[-1] < t["axial_strain"]:
-            raise ProtocolError(f"{where}: [triaxial] stops must lie in (0, axial_strain"
-                                f" = {t['axial_strain']:g}), got {stops}")
+            raise ProtocolError(
+                f"{where}: [triaxial] stops must lie in (0, axial_strain"
+                f" = {t['axial_strain']:g}), got {stops}"
+            )
         gaps = np.diff([0.0] + stops)
         if np.any(gaps <= t["row_strain"]):
-            raise ProtocolError(f"{where}: [triaxial] stops must be more than row_strain "
-                                f"= {t['row_strain']:g} apart (and from 0), got {stops}")
+            raise ProtocolError(
+                f"{where}: [triaxial] stops must be more than row_strain "
+                f"= {t['row_strain']:g} apart (and from 0), got {stops}"
+            )
     t["stops"] = stops
 
 
@@ -310,8 +364,10 @@ def _check_fluctuation(spec: dict, where: str) -> None:
     """[fluctuation] probes the creep stops: it needs them, and positive parameters."""
     f = spec["fluctuation"]
     if "triaxial" not in spec or not spec["triaxial"]["stops"]:
-        raise ProtocolError(f"{where}: [fluctuation] probes the creep stops of the "
-                            "triaxial test: it needs [triaxial] with stops")
+        raise ProtocolError(
+            f"{where}: [fluctuation] probes the creep stops of the "
+            "triaxial test: it needs [triaxial] with stops"
+        )
     for k in ("directions",):
         if f[k] < 4:
             raise ProtocolError(f"{where}: [fluctuation] {k} must be >= 4, got {f[k]}")
@@ -323,8 +379,9 @@ def _check_fluctuation(spec: dict, where: str) -> None:
 def _typed(v, typ, where):
     if isinstance(typ, tuple):
         if not isinstance(v, typ):
-            raise ProtocolError(f"{where}: expected {' or '.join(t.__name__ for t in typ)}, "
-                                f"got {v!r}")
+            raise ProtocolError(
+                f"{where}: expected {' or '.join(t.__name__ for t in typ)}, got {v!r}"
+            )
         return v
     if typ is float and isinstance(v, (int, float)) and not isinstance(v, bool):
         return float(v)
@@ -340,13 +397,11 @@ def _tolerances(v, where) -> dict:
         t = dict(zip(("stress", "force", "kinetic"), TOLERANCES["default"]))
         for k, x in v.items():
             if k not in t:
-                raise ProtocolError(f"{where}: unknown criterion {k!r} (stress, force, "
-                                    "kinetic)")
+                raise ProtocolError(f"{where}: unknown criterion {k!r} (stress, force, kinetic)")
             t[k] = _typed(x, float, f"{where}.{k}")
         return t
     if v not in TOLERANCES:
-        raise ProtocolError(f"{where}: {v!r} is not one of {', '.join(TOLERANCES)} or a "
-                            "table")
+        raise ProtocolError(f"{where}: {v!r} is not one of {', '.join(TOLERANCES)} or a table")
     return dict(zip(("stress", "force", "kinetic"), TOLERANCES[v]))
 
 
@@ -372,8 +427,11 @@ class Task:
 def task_key(kind: str, params: dict, dep_keys: dict) -> str:
     """Hash of the kind, its code version, the parameters and the inputs' keys (16 hex)."""
     from protocols.studies.tasks import VERSIONS
-    blob = json.dumps({"kind": kind, "version": VERSIONS[kind], "params": _canon(params),
-                       "inputs": dep_keys}, sort_keys=True)
+
+    blob = json.dumps(
+        {"kind": kind, "version": VERSIONS[kind], "params": _canon(params), "inputs": dep_keys},
+        sort_keys=True,
+    )
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
@@ -399,66 +457,108 @@ def build_tasks(spec: dict) -> list[Task]:
             for seed in st["seeds"]:
                 tag = f"{recipe} P={p:g} seed={seed}"
                 grp = dict(recipe=recipe, pressure=p, seed=seed)
-                asm = Task(f"assemble[{tag}]", "assemble",
-                           dict(recipe=recipe, grains=st["grains"], pressure=p, seed=seed,
-                                inertial_number=st["inertial_number"],
-                                platform=st["platform"], tolerances=st["tolerances"],
-                                max_steps=st["max_steps"], options=dict(spec["assembly"])),
-                           {}, **grp)
+                asm = Task(
+                    f"assemble[{tag}]",
+                    "assemble",
+                    dict(
+                        recipe=recipe,
+                        grains=st["grains"],
+                        pressure=p,
+                        seed=seed,
+                        inertial_number=st["inertial_number"],
+                        platform=st["platform"],
+                        tolerances=st["tolerances"],
+                        max_steps=st["max_steps"],
+                        options=dict(spec["assembly"]),
+                    ),
+                    {},
+                    **grp,
+                )
                 tasks.append(asm)
                 states = [(asm, "state.h5", "", None)]
                 if "triaxial" in spec:
                     t = spec["triaxial"]
-                    tp = dict(lateral_stress=p, axial_strain=t["axial_strain"],
-                              inertial_number=t["inertial_number"],
-                              row_strain=t["row_strain"], platform=st["platform"],
-                              tolerances=t["tolerances"], max_steps=t["max_steps"])
-                    if t["stops"]:             # (absent: the keys of earlier studies hold)
+                    tp = dict(
+                        lateral_stress=p,
+                        axial_strain=t["axial_strain"],
+                        inertial_number=t["inertial_number"],
+                        row_strain=t["row_strain"],
+                        platform=st["platform"],
+                        tolerances=t["tolerances"],
+                        max_steps=t["max_steps"],
+                    )
+                    if t["stops"]:  # (absent: the keys of earlier studies hold)
                         tp["stops"] = list(t["stops"])
-                    if t.get("constant_pressure"):     # (idem)
+                    if t.get("constant_pressure"):  # (idem)
                         tp["constant_pressure"] = True
-                    tx = Task(f"triaxial[{tag}]", "triaxial", tp,
-                              {"state": (asm.name, "state.h5")}, **grp)
+                    tx = Task(
+                        f"triaxial[{tag}]", "triaxial", tp, {"state": (asm.name, "state.h5")}, **grp
+                    )
                     tasks.append(tx)
                     if "fluctuation" in spec:
                         tasks += fluctuation_tasks(spec, tag, grp, asm, tx)
                     if "strain_probes" in spec:
                         from protocols.studies.laragione import tasks as strain_probe_tasks
+
                         tasks += strain_probe_tasks(spec, tag, grp, asm, tx, Task)
-                for path, hi in (("isotropic", "max_pressure"),
-                                 ("oedometric", "max_axial_stress")):
+                for path, hi in (("isotropic", "max_pressure"), ("oedometric", "max_axial_stress")):
                     if path not in spec:
                         continue
                     c = spec[path]
-                    cyc = Task(f"{path}[{tag}]", path,
-                               dict(max_stress=c[hi], start=p, factor=c["factor"],
-                                    unload=c["unload"], inertial_number=c["inertial_number"],
-                                    platform=st["platform"], tolerances=c["tolerances"],
-                                    max_steps=c["max_steps"]),
-                               {"state": (asm.name, "state.h5")}, **grp, path=path)
+                    cyc = Task(
+                        f"{path}[{tag}]",
+                        path,
+                        dict(
+                            max_stress=c[hi],
+                            start=p,
+                            factor=c["factor"],
+                            unload=c["unload"],
+                            inertial_number=c["inertial_number"],
+                            platform=st["platform"],
+                            tolerances=c["tolerances"],
+                            max_steps=c["max_steps"],
+                        ),
+                        {"state": (asm.name, "state.h5")},
+                        **grp,
+                        path=path,
+                    )
                     tasks.append(cyc)
                     levels = pressure_levels(p, c[hi], c["factor"], c["unload"])
                     for k, (lp, d) in enumerate(levels):
-                        states.append((cyc, "levels/" + level_path(".", k, lp, d).name,
-                                       path, k))
+                        states.append((cyc, "levels/" + level_path(".", k, lp, d).name, path, k))
                 if "moduli" in spec:
                     m = spec["moduli"]
                     for src, f, path, k in states:
                         if k is not None and not m["levels"]:
                             continue
                         lab = tag if k is None else f"{tag} {path} level {k}"
-                        tasks.append(Task(f"moduli[{lab}]", "moduli",
-                                          dict(geometric=m["geometric"],
-                                               tangential=m["tangential"]),
-                                          {"state": (src.name, f)}, **grp, path=path,
-                                          level=k))
+                        tasks.append(
+                            Task(
+                                f"moduli[{lab}]",
+                                "moduli",
+                                dict(geometric=m["geometric"], tangential=m["tangential"]),
+                                {"state": (src.name, f)},
+                                **grp,
+                                path=path,
+                                level=k,
+                            )
+                        )
                 if "probes" in spec:
                     pr = spec["probes"]
-                    tasks.append(Task(f"probes[{tag}]", "probes",
-                                      dict(directions=pr["directions"],
-                                           relative_amplitude=pr["relative_amplitude"],
-                                           axis=pr["axis"], tangential=pr["tangential"]),
-                                      {"state": (asm.name, "state.h5")}, **grp))
+                    tasks.append(
+                        Task(
+                            f"probes[{tag}]",
+                            "probes",
+                            dict(
+                                directions=pr["directions"],
+                                relative_amplitude=pr["relative_amplitude"],
+                                axis=pr["axis"],
+                                tangential=pr["tangential"],
+                            ),
+                            {"state": (asm.name, "state.h5")},
+                            **grp,
+                        )
+                    )
     by = {}
     for t in tasks:
         t.key = task_key(t.kind, t.params, {r: [by[n].key, f] for r, (n, f) in t.deps.items()})
@@ -472,17 +572,38 @@ def fluctuation_tasks(spec: dict, tag: str, grp: dict, asm: Task, tx: Task) -> l
     creep of an earlier one is skipped by the protocol, so there may be fewer states than
     stops) and compares their second-order work with [LaRagione2024]."""
     f = spec["fluctuation"]
-    return [Task(f"fluctuation[{tag}]", "fluctuation",
-                 dict(directions=f["directions"], relative_amplitude=f["relative_amplitude"],
-                      tangential=f["tangential"], fit_max=f["fit_max"], g_max=f["g_max"]),
-                 {"state": (asm.name, "state.h5"), "table": (tx.name, "table.csv"),
-                  "stops": (tx.name, "stops")}, **grp)]
+    return [
+        Task(
+            f"fluctuation[{tag}]",
+            "fluctuation",
+            dict(
+                directions=f["directions"],
+                relative_amplitude=f["relative_amplitude"],
+                tangential=f["tangential"],
+                fit_max=f["fit_max"],
+                g_max=f["g_max"],
+            ),
+            {
+                "state": (asm.name, "state.h5"),
+                "table": (tx.name, "table.csv"),
+                "stops": (tx.name, "stops"),
+            },
+            **grp,
+        )
+    ]
 
 
 # ------------------------------------------------------------------ running
-def run_study(spec: dict, out, workers: int | None = None, scheduler: str | None = None,
-              threads: int | None = None, progress: bool = True, spec_text: str | None = None,
-              log=None) -> dict:
+def run_study(
+    spec: dict,
+    out,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    threads: int | None = None,
+    progress: bool = True,
+    spec_text: str | None = None,
+    log=None,
+) -> dict:
     """Run (or complete) the study of a checked ``spec`` in directory ``out`` (module doc).
     Returns the summary also written to DIR/last_run.json."""
     from protocols.studies.report import write_outputs
@@ -493,6 +614,7 @@ def run_study(spec: dict, out, workers: int | None = None, scheduler: str | None
     tasks_dir = out / "tasks"
     tasks_dir.mkdir(parents=True, exist_ok=True)
     from protocols.studies.tasks import remove_leftovers
+
     # leftovers of killed runs (their task lock is free); a live run's are kept
     remove_leftovers(tasks_dir, log=log)
     threads = int(threads or spec["study"]["threads"])
@@ -506,20 +628,28 @@ def run_study(spec: dict, out, workers: int | None = None, scheduler: str | None
         run.run(workers, scheduler, progress)
     write_outputs(out, spec, tasks, results, run.failures, spec_text)
     from protocols.studies.laragione import write_outputs as write_strain_probes
+
     write_strain_probes(out, spec, tasks, results)
     failures = run.failures
-    summary = dict(tasks=len(tasks), cached=cached, computed=sorted(run.computed),
-                   by_other_run=sorted(run.reused),
-                   failed=sorted(n for n, (s, _) in failures.items() if s == "failed"),
-                   skipped=sorted(n for n, (s, _) in failures.items() if s == "skipped"),
-                   errors={n: e for n, (_, e) in failures.items()},
-                   threads=threads, seconds=time.perf_counter() - t0)
+    summary = dict(
+        tasks=len(tasks),
+        cached=cached,
+        computed=sorted(run.computed),
+        by_other_run=sorted(run.reused),
+        failed=sorted(n for n, (s, _) in failures.items() if s == "failed"),
+        skipped=sorted(n for n, (s, _) in failures.items() if s == "skipped"),
+        errors={n: e for n, (_, e) in failures.items()},
+        threads=threads,
+        seconds=time.perf_counter() - t0,
+    )
     _write_json(out / "last_run.json", summary)
-    log(f"study: {len(run.computed)} computed, {len(cached)} cached, "
+    log(
+        f"study: {len(run.computed)} computed, {len(cached)} cached, "
         + (f"{len(run.reused)} computed by another run, " if run.reused else "")
         + f"{len(summary['failed'])} "
         f"failed, {len(summary['skipped'])} skipped in {summary['seconds']:.1f} s; "
-        f"results in {out / 'results.csv'}")
+        f"results in {out / 'results.csv'}"
+    )
     for n in summary["failed"]:
         log(f"study: failed task {n}: {summary['errors'][n]}")
     return summary
@@ -529,14 +659,14 @@ def _cached_results(tasks, tasks_dir: Path, log) -> dict:
     """The results of the tasks already in ``tasks_dir`` (a damaged one is computed
     again, with a warning)."""
     from protocols.studies.tasks import check_result
+
     results: dict = {}
     for t in tasks:
         res, problem = check_result(tasks_dir / t.key, t.key)
         if res is not None:
             results[t.name] = res
         elif problem is not None:
-            log(f"study: warning: cached {t.name} (tasks/{t.key}): {problem}; computing it "
-                "again")
+            log(f"study: warning: cached {t.name} (tasks/{t.key}): {problem}; computing it again")
     return results
 
 
@@ -556,29 +686,35 @@ class _TaskRun:
 
     def run(self, workers, scheduler, progress: bool) -> None:
         from openmm_gran.parallel import dask_client
+
         if progress:
             from openmm_gran.reporters import progress_bar
-            self.bar = progress_bar(len(self.todo), desc="study", unit="task",
-                                    dynamic_ncols=True)
+
+            self.bar = progress_bar(len(self.todo), desc="study", unit="task", dynamic_ncols=True)
         try:
             with dask_client(workers, scheduler, self.threads) as client:
-                self.log(f"study: Dask scheduler {client.scheduler.address}, "
-                         f"{len(client.scheduler_info()['workers'])} workers")
+                self.log(
+                    f"study: Dask scheduler {client.scheduler.address}, "
+                    f"{len(client.scheduler_info()['workers'])} workers"
+                )
                 self._loop(client)
         except KeyboardInterrupt:
             if self.bar is not None:
                 self.bar.close()
-            raise Interrupted(f"{len(self.computed)} tasks finished by this run are kept "
-                              f"in {self.tasks_dir}; run the same command again to "
-                              "continue (the tasks in progress are computed again)") from None
+            raise Interrupted(
+                f"{len(self.computed)} tasks finished by this run are kept "
+                f"in {self.tasks_dir}; run the same command again to "
+                "continue (the tasks in progress are computed again)"
+            ) from None
         if self.bar is not None:
             self.bar.close()
 
     def _loop(self, client) -> None:
         from distributed import as_completed
+
         self.client = client
         self.futures, self.submitted = {}, set()
-        self.held: dict = {}            # name -> (task, next try): held by another run
+        self.held: dict = {}  # name -> (task, next try): held by another run
         self.attempts: dict = {}
         self.announced: set = set()
         self.pending = as_completed()
@@ -589,7 +725,7 @@ class _TaskRun:
                 self._finished(fut)
             now = time.monotonic()
             for name, (t, when) in list(self.held.items()):
-                if when <= now:         # finished by the other run, or free now
+                if when <= now:  # finished by the other run, or free now
                     del self.held[name]
                     self._submit(t)
             if got:
@@ -599,13 +735,20 @@ class _TaskRun:
 
     def _submit(self, t) -> None:
         from protocols.studies.tasks import execute
-        inputs = {r: str(self.tasks_dir / self.by[n].key / f)
-                  for r, (n, f) in t.deps.items()}
+
+        inputs = {r: str(self.tasks_dir / self.by[n].key / f) for r, (n, f) in t.deps.items()}
         self.attempts[t.name] = self.attempts.get(t.name, 0) + 1
-        fut = self.client.submit(execute, t.kind, t.params, inputs, str(self.tasks_dir),
-                                 t.key, self.threads,
-                                 key=f"{t.kind}-{t.key}-{self.attempts[t.name]}",
-                                 pure=False)
+        fut = self.client.submit(
+            execute,
+            t.kind,
+            t.params,
+            inputs,
+            str(self.tasks_dir),
+            t.key,
+            self.threads,
+            key=f"{t.kind}-{t.key}-{self.attempts[t.name]}",
+            pure=False,
+        )
         self.futures[fut.key] = t
         self.submitted.add(t.name)
         self.pending.add(fut)
@@ -630,11 +773,13 @@ class _TaskRun:
             self._failed(t, fut)
         else:
             res = fut.result()
-            if "busy" in res:       # computed now by another run: ask later
+            if "busy" in res:  # computed now by another run: ask later
                 if t.name not in self.announced:
                     self.announced.add(t.name)
-                    self.log(f"study: {t.name} is being computed by another run "
-                             f"({res['busy']}); its result is taken when done")
+                    self.log(
+                        f"study: {t.name} is being computed by another run "
+                        f"({res['busy']}); its result is taken when done"
+                    )
                 self.held[t.name] = (t, time.monotonic() + HELD_POLL)
                 fut.release()
                 return
@@ -676,23 +821,44 @@ def _write_json(path: Path, obj) -> None:
 # ------------------------------------------------------------------ CLI
 def build_parser() -> argparse.ArgumentParser:
     from openmm_gran.cli.arguments import use
+
     p = argparse.ArgumentParser(
         prog="python -m protocols.study",
         description="Run a study (recipes x pressures x seeds; triaxial tests, cycles, "
-                    "moduli, stress probes) as Dask tasks, cached in DIR; see the module "
-                    "documentation for the spec.")
+        "moduli, stress probes) as Dask tasks, cached in DIR; see the module "
+        "documentation for the spec.",
+    )
     p.add_argument("spec", metavar="SPEC.toml", help="study specification (TOML)")
-    p.add_argument("--out", required=True, metavar="DIR",
-                   help="study directory: task cache, results.csv, states/, figures/")
-    p.add_argument("--workers", type=int, default=None,
-                   help="worker processes of the LocalCluster (default: cores // threads)")
-    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="address (tcp://HOST:PORT) or scheduler file (.json) of an existing "
-                        "Dask cluster instead of a LocalCluster")
-    p.add_argument("--threads", type=int, default=None,
-                   help="engine and BLAS threads per task (default: [study] threads, 1)")
-    p.add_argument("--list", action="store_true",
-                   help="list the tasks, their keys and whether they are cached; run nothing")
+    p.add_argument(
+        "--out",
+        required=True,
+        metavar="DIR",
+        help="study directory: task cache, results.csv, states/, figures/",
+    )
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="worker processes of the LocalCluster (default: cores // threads)",
+    )
+    p.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="address (tcp://HOST:PORT) or scheduler file (.json) of an existing "
+        "Dask cluster instead of a LocalCluster",
+    )
+    p.add_argument(
+        "--threads",
+        type=int,
+        default=None,
+        help="engine and BLAS threads per task (default: [study] threads, 1)",
+    )
+    p.add_argument(
+        "--list",
+        action="store_true",
+        help="list the tasks, their keys and whether they are cached; run nothing",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     use(p)
     return p
@@ -700,8 +866,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _main(args) -> int:
     if Path(args.out).exists() and not Path(args.out).is_dir():
-        raise ProtocolError(f"--out {args.out}: is a file, not a study directory (give a "
-                            "new or an existing study directory)")
+        raise ProtocolError(
+            f"--out {args.out}: is a file, not a study directory (give a "
+            "new or an existing study directory)"
+        )
     text = Path(args.spec).read_text() if Path(args.spec).exists() else None
     spec = load_spec(args.spec)
     if args.workers is not None and args.workers < 1:
@@ -709,19 +877,27 @@ def _main(args) -> int:
     if args.threads is not None and args.threads < 1:
         raise ProtocolError(f"--threads must be >= 1, got {args.threads}")
     if args.workers and args.scheduler:
-        raise ProtocolError("--workers sizes a LocalCluster; it cannot be used with "
-                            "--scheduler")
+        raise ProtocolError("--workers sizes a LocalCluster; it cannot be used with --scheduler")
     if args.list:
         from protocols.studies.tasks import check_result
+
         tdir = Path(args.out) / "tasks"
         for t in build_tasks(spec):
             done = check_result(tdir / t.key, t.key)[0] is not None
             print(f"{t.key}  {'cached ' if done else 'to run '} {t.name}")
         return 0
     from openmm_gran.parallel import ParallelError
+
     try:
-        s = run_study(spec, args.out, args.workers, args.scheduler, args.threads,
-                      progress=not args.quiet, spec_text=text)
+        s = run_study(
+            spec,
+            args.out,
+            args.workers,
+            args.scheduler,
+            args.threads,
+            progress=not args.quiet,
+            spec_text=text,
+        )
     except ParallelError as exc:
         raise ProtocolError(str(exc)) from None
     return EXIT_TASKS_FAILED if s["failed"] or s["skipped"] else 0

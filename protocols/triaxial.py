@@ -77,6 +77,7 @@ run, so the final state and table equal that run's (positions to round-off, ~1e-
 lost or repeated). It refuses a checkpoint made with other parameters. A kill inside a
 creep stop resumes from the last checkpoint before the stop.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -102,9 +103,27 @@ from openmm_gran.files.state_file import load_state, save_state
 from . import common
 from .common import Interrupted, ProtocolError, Tolerances
 
-TABLE_COLUMNS = ["eps_axial", "q_over_sigma3", "eps_vol", "phi", "z_star", "z", "x0",
-                 "sigma_xx", "sigma_yy", "sigma_zz", "sigma_lateral", "p", "q", "eps_x",
-                 "eps_y", "step", "time", "segment", "stop"]
+TABLE_COLUMNS = [
+    "eps_axial",
+    "q_over_sigma3",
+    "eps_vol",
+    "phi",
+    "z_star",
+    "z",
+    "x0",
+    "sigma_xx",
+    "sigma_yy",
+    "sigma_zz",
+    "sigma_lateral",
+    "p",
+    "q",
+    "eps_x",
+    "eps_y",
+    "step",
+    "time",
+    "segment",
+    "stop",
+]
 AXIS = 2
 
 
@@ -150,10 +169,27 @@ def _row(sim, L0, segment, stop=0, constant_pressure=False):
     cm = common.contact_measures(sim)
     phi = sim.state_solid_fraction()
     szz = sig[2, 2] if d == 3 else math.nan
-    return [eps[ax], (sig[ax, ax] - lat) / lat, ev, phi, cm["z_star"], cm["z"], cm["x0"],
-            sig[0, 0], sig[1, 1], szz, lat, np.trace(sig) / d, sig[ax, ax] - lat,
-            eps[0], eps[1], sim.step_count, sim.time, segment, stop] + \
-        (_cp_row(sim, L0) if constant_pressure else [])
+    return [
+        eps[ax],
+        (sig[ax, ax] - lat) / lat,
+        ev,
+        phi,
+        cm["z_star"],
+        cm["z"],
+        cm["x0"],
+        sig[0, 0],
+        sig[1, 1],
+        szz,
+        lat,
+        np.trace(sig) / d,
+        sig[ax, ax] - lat,
+        eps[0],
+        eps[1],
+        sim.step_count,
+        sim.time,
+        segment,
+        stop,
+    ] + (_cp_row(sim, L0) if constant_pressure else [])
 
 
 INT_COLUMNS = ("step", "segment", "stop")
@@ -232,14 +268,15 @@ class TriaxialProgress:
 
     segment: int = stored(0)
     stops_done: int = stored(0)
-    consolidated: bool = stored(False, missing=True)   # a file from before the field
+    consolidated: bool = stored(False, missing=True)  # a file from before the field
     steps_total: int = stored(0)
     dt: float | None = stored(None, none=0.0)
     block_left: int = stored(0)
     block_eps: float = stored(0.0)
     L0: np.ndarray | None = stored(None, key="triaxial/L0")
-    table: list = stored(key="triaxial/table", dump=_table_dump, load=_saved_rows,
-                         default_factory=list)
+    table: list = stored(
+        key="triaxial/table", dump=_table_dump, load=_saved_rows, default_factory=list
+    )
     stage: str = stored("triaxial")
 
     @classmethod
@@ -268,8 +305,9 @@ class StressControlledProgress:
     level: int = stored(-1)
     anchor: int = stored(-1)
     L0: np.ndarray | None = stored(None, key="triaxial/L0")
-    table: list = stored(key="triaxial/table", dump=_table_dump, load=_saved_rows,
-                         default_factory=list)
+    table: list = stored(
+        key="triaxial/table", dump=_table_dump, load=_saved_rows, default_factory=list
+    )
     stage: str = stored("stress-controlled")
 
 
@@ -299,8 +337,7 @@ class TriaxialPath:
             raise ProtocolError(f"--axial-strain must be in (0, 1), got {self.axial_strain}")
         for r in list(self.reversals) + list(self.stops):
             if not (-1 < r < 1):
-                raise ProtocolError("strains of --reversals/--stops must lie in (-1, 1), "
-                                    f"got {r}")
+                raise ProtocolError(f"strains of --reversals/--stops must lie in (-1, 1), got {r}")
 
     @property
     def lateral_inertial_number(self) -> float:
@@ -312,8 +349,15 @@ class TriaxialTest:
     (blocks of ``row_strain``, a table row each), creep stops, checkpoints and Ctrl-C
     (module doc)."""
 
-    def __init__(self, path: TriaxialPath, options: common.RunOptions, checkpoint=None,
-                 stop_out=None, overwrite: bool = False, recording=None):
+    def __init__(
+        self,
+        path: TriaxialPath,
+        options: common.RunOptions,
+        checkpoint=None,
+        stop_out=None,
+        overwrite: bool = False,
+        recording=None,
+    ):
         self.path, self.opt = path, options
         self.checkpoint, self.stop_out, self.overwrite = checkpoint, stop_out, overwrite
         self.recording = recording
@@ -331,8 +375,10 @@ class TriaxialTest:
                 raise ProtocolError("--resume needs a checkpoint")
             state = self.checkpoint.load()
             self.pr = TriaxialProgress.restore(state)
-            self.opt.log(f"resuming triaxial at segment {self.pr.segment}, "
-                         f"{len(self.pr.table)} rows, step {state.step}")
+            self.opt.log(
+                f"resuming triaxial at segment {self.pr.segment}, "
+                f"{len(self.pr.table)} rows, step {state.step}"
+            )
         else:
             self.pr = TriaxialProgress(L0=state.lengths.copy())
         p = self.path
@@ -341,35 +387,35 @@ class TriaxialTest:
             state.extras.pop(k, None)
         self.dim = int(state.dimension)
         self.ax = axial_axis(self.dim)
-        iso = Loading.isotropic(p.sig3, max(p.lateral_inertial_number, 1e-3),
-                                dimension=self.dim)
+        iso = Loading.isotropic(p.sig3, max(p.lateral_inertial_number, 1e-3), dimension=self.dim)
         if p.perturbation is not None and not p.stops:
             raise ProtocolError("random perturbations are applied at creep stops: give --stops")
         # a resumed run keeps its time step
         self.sim = common.make_sim(state, self.opt.platform, iso, self.pr.dt)
         if resume:
-            self.checkpoint.restore(self.sim)   # the engine data of the checkpoint, bit for bit
+            self.checkpoint.restore(self.sim)  # the engine data of the checkpoint, bit for bit
         common.positive("--servo-relaxation", p.servo_relaxation)
-        if self.pr.consolidated:   # resumed after the consolidation: the loading continues now
+        if self.pr.consolidated:  # resumed after the consolidation: the loading continues now
             self.n_frozen = common.freeze(self.sim, p.frozen_contacts, self.opt.log)
         # The lateral stresses are held by the engine's PI servo alone (cell.Loading; its
         # integral term removes the lag while the sample dilates; no second integrator here,
         # two in series can oscillate). Time constant: servo_relaxation P-wave crossing
         # times (module doc, bench/servo_tuning.py).
-        self.keep_integral = bool(resume)   # a resumed run keeps the integral term it saved
+        self.keep_integral = bool(resume)  # a resumed run keeps the integral term it saved
         self.resumed = bool(resume)
 
     def _set_axial_rate(self, axial_rate: float) -> None:
         p = self.path
         if p.constant_pressure:
-            load = Loading.constant_pressure(p.sig3, float(axial_rate), self.ax,
-                                             p.lateral_inertial_number, self.dim)
+            load = Loading.constant_pressure(
+                p.sig3, float(axial_rate), self.ax, p.lateral_inertial_number, self.dim
+            )
         else:
             ctl = _controls(self.dim, p.sig3, ("strain_rate", float(axial_rate)))
             load = Loading.mixed(ctl, p.lateral_inertial_number)
         new = dataclasses.replace(load, relaxation=float(p.servo_relaxation))
         if self.keep_integral:
-            self.sim.loading = new      # servo integral restored from the checkpoint kept
+            self.sim.loading = new  # servo integral restored from the checkpoint kept
             self.keep_integral = False
         else:
             self.sim.set_loading(new)
@@ -397,16 +443,25 @@ class TriaxialTest:
         # a run resumed while consolidating goes on consolidating (as it would have)
         if err > o.tol.stress or self.resumed:
             unit = common.stress_unit(self.dim)
-            o.log(f"triaxial: initial stress off σ3 by {err:.2g}: isotropic equilibration "
-                  f"at {p.sig3:g} {unit} first")
+            o.log(
+                f"triaxial: initial stress off σ3 by {err:.2g}: isotropic equilibration "
+                f"at {p.sig3:g} {unit} first"
+            )
             rep, _ = common.equilibrate(
-                sim, o.tol, o.max_steps, progress=o.progress, desc="consolidating",
-                checkpoint=None if ck is None else (lambda s: ck(s, self._extras)))
+                sim,
+                o.tol,
+                o.max_steps,
+                progress=o.progress,
+                desc="consolidating",
+                checkpoint=None if ck is None else (lambda s: ck(s, self._extras)),
+            )
             if not rep.ok:
-                raise ProtocolError(f"could not equilibrate the sample at σ3 = {p.sig3:g} "
-                                    f"{unit} within {o.max_steps} steps ({rep})")
+                raise ProtocolError(
+                    f"could not equilibrate the sample at σ3 = {p.sig3:g} "
+                    f"{unit} within {o.max_steps} steps ({rep})"
+                )
         self.pr.consolidated = True
-        self.pr.L0 = sim.lengths.copy()      # strains are counted from the consolidated state
+        self.pr.L0 = sim.lengths.copy()  # strains are counted from the consolidated state
         sim.reference_lengths = self.pr.L0.copy()
         self.n_frozen = common.freeze(sim, p.frozen_contacts, o.log)
         self.pr.table.append(self._row())
@@ -426,11 +481,11 @@ class TriaxialTest:
 
     def _bar(self):
         from openmm_gran.reporters import progress_bar
+
         targets, seg, L0 = self.path.targets, self.pr.segment, self.pr.L0
         total = sum(abs(b - a) for a, b in zip([0.0] + targets[:-1], targets))
         # integer ticks of 1e-6 axial strain: rate and ETA in strain
-        bar = progress_bar(int(round(total * 1e6)), desc="triaxial", unit="με",
-                           dynamic_ncols=True)
+        bar = progress_bar(int(round(total * 1e6)), desc="triaxial", unit="με", dynamic_ncols=True)
         done_before = sum(abs(b - a) for a, b in zip([0.0] + targets[:seg], targets[:seg]))
         eps_now = 1.0 - self.sim.lengths[self.ax] / L0[self.ax]
         if seg < len(targets):
@@ -462,7 +517,7 @@ class TriaxialTest:
             # L_z = L_z(now) exp(-sign rate t): steps to the target strain
             need = math.log((1.0 - eps) / (1.0 - target)) / (sign * self.rate * sim.dt)
             k = int(min(self.block, max(1, math.ceil(need))))
-            if pr.block_left:      # the rest of a block cut by Ctrl-C/SIGTERM
+            if pr.block_left:  # the rest of a block cut by Ctrl-C/SIGTERM
                 k, pr.block_left = pr.block_left, 0
                 eps = pr.block_eps  # the strain where that block started
             self.block_k, self.block_start, pr.block_eps = k, sim.step_count, eps
@@ -475,8 +530,11 @@ class TriaxialTest:
             row = self._row()
             pr.table.append(row)
             self._show(row, new, eps)
-            crossed = [s for s in self.path.stops[pr.stops_done:]
-                       if (s - eps) * sign > 0 and (s - new) * sign <= 0]
+            crossed = [
+                s
+                for s in self.path.stops[pr.stops_done :]
+                if (s - eps) * sign > 0 and (s - new) * sign <= 0
+            ]
             eps = new
             if crossed:
                 eps = self._stop(crossed, sign)
@@ -489,27 +547,48 @@ class TriaxialTest:
             self.ticks += abs(new - eps) * 1e6
             self.bar.update(int(self.ticks))
             self.ticks -= int(self.ticks)
-            self.bar.set_postfix_str(f"ε_a={new:.5f} q/σ3={row[1]:.3f} "
-                                     f"εv={row[2]:.4f} z*={row[4]:.2f}", refresh=False)
+            self.bar.set_postfix_str(
+                f"ε_a={new:.5f} q/σ3={row[1]:.3f} εv={row[2]:.4f} z*={row[4]:.2f}", refresh=False
+            )
         if self.recording is not None:
-            self.recording.frame(self.sim, eps_axial=row[0], q_over_sigma3=row[1],
-                                 eps_vol=row[2], phi=row[3], z_star=row[4])
+            self.recording.frame(
+                self.sim,
+                eps_axial=row[0],
+                q_over_sigma3=row[1],
+                eps_vol=row[2],
+                phi=row[3],
+                z_star=row[4],
+            )
 
     def _stop(self, crossed: list, sign: float) -> float:
         """The creep stop at the last of the ``crossed`` stop strains; returns the strain."""
         sim, pr, p, o = self.sim, self.pr, self.path, self.opt
         self.in_stop = True
         pr.stops_done += len(crossed)
-        st = _creep_stop(sim, p.sig3, o.tol, o.max_steps, o.progress, o.log,
-                         perturbation=p.perturbation,
-                         row=lambda flag: pr.table.append(self._row(stop=flag)),
-                         constant_pressure=p.constant_pressure)
+        st = _creep_stop(
+            sim,
+            p.sig3,
+            o.tol,
+            o.max_steps,
+            o.progress,
+            o.log,
+            perturbation=p.perturbation,
+            row=lambda flag: pr.table.append(self._row(stop=flag)),
+            constant_pressure=p.constant_pressure,
+        )
         eps = self._strain()
         st.extras["triaxial_stop_strain"] = float(crossed[-1])
-        common.annotate(st, {"protocol": "triaxial creep stop", "lateral_stress": p.sig3,
-                             "stop_strain": float(crossed[-1]), "eps_axial": float(eps),
-                             "frozen_contacts": int(bool(p.frozen_contacts)),
-                             **(p.perturbation.as_dict() if p.perturbation else {})})
+        common.annotate(
+            st,
+            {
+                "protocol": "triaxial creep stop",
+                "lateral_stress": p.sig3,
+                "stop_strain": float(crossed[-1]),
+                "eps_axial": float(eps),
+                "frozen_contacts": int(bool(p.frozen_contacts)),
+                **(p.perturbation.as_dict() if p.perturbation else {}),
+            },
+        )
         self.stop_states.append(st)
         if self.stop_out is not None:
             save_state(st, stop_path(self.stop_out, crossed[-1]), overwrite=self.overwrite)
@@ -524,28 +603,38 @@ class TriaxialTest:
                 # mid-block: the block's remaining steps are recorded, so that the resumed
                 # run ends this block where an uninterrupted run would
                 ck(self.sim, self._extras, force=True)
-                raise Interrupted(f"checkpoint {ck.path} written after "
-                                  f"{len(self.pr.table)} rows; continue with --resume") from None
+                raise Interrupted(
+                    f"checkpoint {ck.path} written after "
+                    f"{len(self.pr.table)} rows; continue with --resume"
+                ) from None
             if ck.path.exists():
                 # inside a consolidation or a creep stop: the last periodic checkpoint
                 # stands (an uninterrupted run's state passes through it exactly)
-                raise Interrupted("interrupted inside a consolidation or creep stop; "
-                                  f"continue from the last checkpoint {ck.path} "
-                                  "with --resume") from None
-        raise   # the KeyboardInterrupt being handled
+                raise Interrupted(
+                    "interrupted inside a consolidation or creep stop; "
+                    f"continue from the last checkpoint {ck.path} "
+                    "with --resume"
+                ) from None
+        raise  # the KeyboardInterrupt being handled
 
     def _final(self):
         sim, p = self.sim, self.path
         final = common.sim_state(sim)
-        params = {"protocol": "triaxial", "lateral_stress": p.sig3,
-                  "axial_strain": float(p.axial_strain),
-                  "inertial_number": float(p.inertial_number), "strain_rate": self.rate,
-                  "lateral_inertial_number": p.lateral_inertial_number,
-                  "reversals": list(p.reversals) or None, "stops": p.stops or None,
-                  "row_strain": float(p.row_strain), "dt": sim.dt,
-                  "servo_relaxation": float(p.servo_relaxation),
-                  "frozen_contacts": int(bool(p.frozen_contacts)),
-                  "frozen_count": self.n_frozen}
+        params = {
+            "protocol": "triaxial",
+            "lateral_stress": p.sig3,
+            "axial_strain": float(p.axial_strain),
+            "inertial_number": float(p.inertial_number),
+            "strain_rate": self.rate,
+            "lateral_inertial_number": p.lateral_inertial_number,
+            "reversals": list(p.reversals) or None,
+            "stops": p.stops or None,
+            "row_strain": float(p.row_strain),
+            "dt": sim.dt,
+            "servo_relaxation": float(p.servo_relaxation),
+            "frozen_contacts": int(bool(p.frozen_contacts)),
+            "frozen_count": self.n_frozen,
+        }
         if p.constant_pressure:
             params["constant_pressure"] = 1
         if p.perturbation is not None:
@@ -555,19 +644,31 @@ class TriaxialTest:
         return final
 
 
-def triaxial(state, lateral_stress: float, axial_strain: float, *,
-             inertial_number: float = 1e-4, platform: str = "auto",
-             reversals=(), stops=(), row_strain: float = 1e-4,
-             lateral_inertial_factor: float = 10.0,
-             servo_relaxation: float = SERVO_RELAXATION,
-             frozen_contacts: bool = False,
-             perturbation: common.Perturbation | None = None,
-             tol: Tolerances | None = None,
-             max_steps: int = 50_000_000, progress: bool = False,
-             checkpoint: common.Checkpoint | None = None, resume: bool = False,
-             stop_out=None, overwrite: bool = False,
-             recording: common.Recording | None = None, log=None,
-             constant_pressure: bool = False):
+def triaxial(
+    state,
+    lateral_stress: float,
+    axial_strain: float,
+    *,
+    inertial_number: float = 1e-4,
+    platform: str = "auto",
+    reversals=(),
+    stops=(),
+    row_strain: float = 1e-4,
+    lateral_inertial_factor: float = 10.0,
+    servo_relaxation: float = SERVO_RELAXATION,
+    frozen_contacts: bool = False,
+    perturbation: common.Perturbation | None = None,
+    tol: Tolerances | None = None,
+    max_steps: int = 50_000_000,
+    progress: bool = False,
+    checkpoint: common.Checkpoint | None = None,
+    resume: bool = False,
+    stop_out=None,
+    overwrite: bool = False,
+    recording: common.Recording | None = None,
+    log=None,
+    constant_pressure: bool = False,
+):
     """Strain-rate controlled triaxial compression (module doc): a `TriaxialTest`.
 
     ``state``: initial State (ignored when resuming from ``checkpoint``); ``stop_out``:
@@ -579,23 +680,35 @@ def triaxial(state, lateral_stress: float, axial_strain: float, *,
     (module doc, --constant-pressure; rows of ``columns_for(True)``).
     Returns (final state, table rows, list of stop states).
     """
-    path = TriaxialPath(lateral_stress, axial_strain, inertial_number, [], list(stops),
-                        row_strain, lateral_inertial_factor, servo_relaxation,
-                        frozen_contacts, perturbation, tuple(reversals),
-                        bool(constant_pressure))
+    path = TriaxialPath(
+        lateral_stress,
+        axial_strain,
+        inertial_number,
+        [],
+        list(stops),
+        row_strain,
+        lateral_inertial_factor,
+        servo_relaxation,
+        frozen_contacts,
+        perturbation,
+        tuple(reversals),
+        bool(constant_pressure),
+    )
     path.check()
     path.sig3 = float(lateral_stress)
     path.targets = [float(r) for r in reversals] + [float(axial_strain)]
     path.stops = sorted(float(s) for s in stops)
-    options = common.RunOptions(platform, tol or Tolerances(), max_steps, 500, progress,
-                                log or (lambda s: None))
+    options = common.RunOptions(
+        platform, tol or Tolerances(), max_steps, 500, progress, log or (lambda s: None)
+    )
     test = TriaxialTest(path, options, checkpoint, stop_out, overwrite, recording)
     test.start(state, resume)
     return test.run()
 
 
-def _creep_stop(sim, sig3, tol, max_steps, progress, log, perturbation=None, row=None,
-                constant_pressure=False):
+def _creep_stop(
+    sim, sig3, tol, max_steps, progress, log, perturbation=None, row=None, constant_pressure=False
+):
     """Equilibrate at constant stress (σxx = σyy = σ3, σzz its current value; with
     ``constant_pressure`` the lateral stresses at (d σ3 - σzz)/(d - 1), so that p = σ3), a
     table row (stop = 1); with a perturbation, then the random kicks at the same constant
@@ -606,29 +719,34 @@ def _creep_stop(sim, sig3, tol, max_steps, progress, log, perturbation=None, row
     szz = float(max(sig[ax], 1e-6 * sig3))
     lat = (d * sig3 - szz) / (d - 1) if constant_pressure else sig3
     if not lat > 0:
-        raise ProtocolError(f"creep stop at constant pressure {sig3:g}: the axial stress "
-                            f"{szz:g} leaves no positive lateral stress")
-    sim.set_loading(Loading.mixed(_controls(d, lat, ("stress", szz)),
-                                  max_inertial_number=1e-3))
+        raise ProtocolError(
+            f"creep stop at constant pressure {sig3:g}: the axial stress "
+            f"{szz:g} leaves no positive lateral stress"
+        )
+    sim.set_loading(Loading.mixed(_controls(d, lat, ("stress", szz)), max_inertial_number=1e-3))
     rep, steps = common.equilibrate(sim, tol, max_steps, progress=progress, desc="creep stop")
-    log(f"triaxial: creep stop at σ{'zz' if ax == 2 else 'yy'}={szz:.4g} "
+    log(
+        f"triaxial: creep stop at σ{'zz' if ax == 2 else 'yy'}={szz:.4g} "
         f"{common.stress_unit(sim.dimension)}: "
-        f"{'equilibrium' if rep.ok else 'NOT equilibrated'} after {steps} steps")
+        f"{'equilibrium' if rep.ok else 'NOT equilibrated'} after {steps} steps"
+    )
     if row is not None:
         row(1)
     extras = {}
     if perturbation is not None:
         L_before = sim.lengths
         prow = common.perturb(sim, perturbation)
-        rep, steps = common.equilibrate(sim, tol, max_steps, progress=progress,
-                                        desc="after perturbation")
+        rep, steps = common.equilibrate(
+            sim, tol, max_steps, progress=progress, desc="after perturbation"
+        )
         creep = 1.0 - sim.lengths / L_before
-        log(f"triaxial: {perturbation.kicks} random kicks (amplitude "
+        log(
+            f"triaxial: {perturbation.kicks} random kicks (amplitude "
             f"{perturbation.amplitude:g} <F_N>) then {steps} steps: creep ε_z = "
             f"{creep[ax]:.3g}, ε_v = {1 - np.prod(1 - creep):.3g}; "
-            f"{'equilibrium' if rep.ok else 'NOT equilibrated'}")
-        extras = {"perturbation/creep_strain": creep,
-                  "perturbation/table": np.asarray(prow, float)}
+            f"{'equilibrium' if rep.ok else 'NOT equilibrated'}"
+        )
+        extras = {"perturbation/creep_strain": creep, "perturbation/table": np.asarray(prow, float)}
         if row is not None:
             row(2)
     st = common.sim_state(sim)
@@ -637,12 +755,21 @@ def _creep_stop(sim, sig3, tol, max_steps, progress, log, perturbation=None, row
     return st
 
 
-def stress_controlled(state, max_stress_ratio: float, *, step: float = 0.02,
-                      platform: str = "auto", tol: Tolerances | None = None,
-                      max_steps: int = 50_000_000, inertial_number: float = 1e-3,
-                      frozen_contacts: bool = False, progress: bool = False,
-                      checkpoint: common.Checkpoint | None = None, resume: bool = False,
-                      log=None):
+def stress_controlled(
+    state,
+    max_stress_ratio: float,
+    *,
+    step: float = 0.02,
+    platform: str = "auto",
+    tol: Tolerances | None = None,
+    max_steps: int = 50_000_000,
+    inertial_number: float = 1e-3,
+    frozen_contacts: bool = False,
+    progress: bool = False,
+    checkpoint: common.Checkpoint | None = None,
+    resume: bool = False,
+    log=None,
+):
     """Frictionless stress-controlled triaxial test of [Roux-lectures-2]: q/p raised by ``step`` at
     constant p (the initial mean stress), equilibrium at each step. Rows of TABLE_COLUMNS
     (segment = step index, stop = 1 if equilibrium was reached). ``frozen_contacts``:
@@ -660,20 +787,25 @@ def stress_controlled(state, max_stress_ratio: float, *, step: float = 0.02,
     common.positive("--max-stress-ratio", max_stress_ratio)
     common.positive("--stress-ratio-step", step)
     if resume:
-        sim, pr, dim = _stress_controlled_resume(checkpoint, platform, step,
-                                                 inertial_number, log)
+        sim, pr, dim = _stress_controlled_resume(checkpoint, platform, step, inertial_number, log)
     else:
         sim, pr, dim = _stress_controlled_start(state, platform)
     n_frozen = common.freeze(sim, frozen_contacts, log)
     levels = _StressLevels(sim, pr, dim, step, inertial_number, checkpoint, log)
     levels.run(max_stress_ratio, tol, max_steps, progress)
     final = common.sim_state(sim)
-    common.annotate(final, {"protocol": "triaxial stress-controlled",
-                            "mean_stress": pr.mean_stress, "stress_ratio_step": step,
-                            "max_stress_ratio": float(max_stress_ratio),
-                            "frozen_contacts": int(bool(frozen_contacts)),
-                            "frozen_count": n_frozen},
-                    inertial_number=inertial_number)
+    common.annotate(
+        final,
+        {
+            "protocol": "triaxial stress-controlled",
+            "mean_stress": pr.mean_stress,
+            "stress_ratio_step": step,
+            "max_stress_ratio": float(max_stress_ratio),
+            "frozen_contacts": int(bool(frozen_contacts)),
+            "frozen_count": n_frozen,
+        },
+        inertial_number=inertial_number,
+    )
     return final, pr.table
 
 
@@ -688,23 +820,24 @@ def _stress_controlled_start(state, platform):
     return sim, StressControlledProgress(mean_stress=p, L0=sim.lengths.copy()), dim
 
 
-def _stress_controlled_resume(checkpoint, platform, step: float, inertial_number: float,
-                              log):
+def _stress_controlled_resume(checkpoint, platform, step: float, inertial_number: float, log):
     """(Simulation, progress, dimension) of a stress-controlled test continued from its
     checkpoint, bit for bit."""
     if checkpoint is None:
         raise ProtocolError("--resume needs a checkpoint")
     state = checkpoint.load()
     if str(stored_field(state.extras, "stage", "")) != "stress-controlled":
-        raise ProtocolError(f"{checkpoint.path}: not a checkpoint of a stress-controlled "
-                            "test")
+        raise ProtocolError(f"{checkpoint.path}: not a checkpoint of a stress-controlled test")
     pr = read_progress(StressControlledProgress, state.extras)
     dim, done = int(state.dimension), len(pr.table)
-    sim = common.make_sim(state, platform, _level_loading(dim, pr.mean_stress, done * step,
-                                                          inertial_number), pr.dt)
-    checkpoint.restore(sim)      # the engine data of the checkpoint, bit for bit
-    log(f"resuming the stress-controlled test at q/p = {done * step:.2f} "
-        f"({done} levels done, step {sim.step_count})")
+    sim = common.make_sim(
+        state, platform, _level_loading(dim, pr.mean_stress, done * step, inertial_number), pr.dt
+    )
+    checkpoint.restore(sim)  # the engine data of the checkpoint, bit for bit
+    log(
+        f"resuming the stress-controlled test at q/p = {done * step:.2f} "
+        f"({done} levels done, step {sim.step_count})"
+    )
     return sim, pr, dim
 
 
@@ -731,15 +864,16 @@ class _StressLevels:
         try:
             for k in range(len(rows), -1 if ended else n + 1):
                 if not self._level(k, tol, max_steps, progress):
-                    self.log("no equilibrium: the sample fails at this stress ratio; "
-                             "stopping")
+                    self.log("no equilibrium: the sample fails at this stress ratio; stopping")
                     break
         except KeyboardInterrupt:
             if ck is not None and ck.enabled:
                 ck(self.sim, self._progress, force=True)
-                raise Interrupted(f"checkpoint {ck.path} written at q/p = "
-                                  f"{len(rows) * self.step:.2f} ({len(rows)} levels done); "
-                                  "continue with the same command and --resume") from None
+                raise Interrupted(
+                    f"checkpoint {ck.path} written at q/p = "
+                    f"{len(rows) * self.step:.2f} ({len(rows)} levels done); "
+                    "continue with the same command and --resume"
+                ) from None
             raise
 
     def _level(self, k, tol, max_steps, progress) -> bool:
@@ -747,18 +881,27 @@ class _StressLevels:
         sim, pr = self.sim, self.pr
         if not (pr.level == k and pr.anchor >= 0):
             # a new level (a resumed one inside it keeps its loading and servo integral)
-            sim.set_loading(_level_loading(self.dim, pr.mean_stress, k * self.step,
-                                           self.inertial_number))
+            sim.set_loading(
+                _level_loading(self.dim, pr.mean_stress, k * self.step, self.inertial_number)
+            )
             pr.level, pr.anchor = k, int(sim.step_count)
-        rep, steps = common.equilibrate(sim, tol, max_steps, progress=progress,
-                                        desc=f"q/p={k * self.step:.2f}",
-                                        checkpoint=self._periodic, anchor=pr.anchor)
-        self.log(f"q/p = {k * self.step:.2f}: "
-                 f"{'equilibrium' if rep.ok else 'NOT equilibrated'} after {steps} steps")
+        rep, steps = common.equilibrate(
+            sim,
+            tol,
+            max_steps,
+            progress=progress,
+            desc=f"q/p={k * self.step:.2f}",
+            checkpoint=self._periodic,
+            anchor=pr.anchor,
+        )
+        self.log(
+            f"q/p = {k * self.step:.2f}: "
+            f"{'equilibrium' if rep.ok else 'NOT equilibrated'} after {steps} steps"
+        )
         pr.table.append(_row(sim, pr.L0, k, stop=int(rep.ok)))
         pr.level, pr.anchor = k + 1, -1
         if self.checkpoint is not None:
-            self.checkpoint(sim, self._progress, force=True)      # a level boundary
+            self.checkpoint(sim, self._progress, force=True)  # a level boundary
         return bool(rep.ok)
 
 
@@ -766,8 +909,9 @@ def _level_loading(dim: int, p: float, ratio: float, inertial_number: float) -> 
     """All axes stress controlled: q = ratio p = σ_axial - σ_lateral at constant
     p = trace/d."""
     q = ratio * p
-    return Loading.mixed(_controls(dim, p - q / dim, ("stress", p + (dim - 1) * q / dim)),
-                         inertial_number)
+    return Loading.mixed(
+        _controls(dim, p - q / dim, ("stress", p + (dim - 1) * q / dim)), inertial_number
+    )
 
 
 # ------------------------------------------------------------------ CLI
@@ -775,56 +919,96 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m protocols.triaxial",
         description="Triaxial compression along z at constant lateral stress (strain-rate "
-                    "controlled), writing the final state and a CSV table.")
+        "controlled), writing the final state and a CSV table.",
+    )
     p.add_argument("input", metavar="IN.h5", help="initial state file (openmm-gran/state)")
-    p.add_argument("--lateral-stress", type=float, default=None, metavar="SIGMA3",
-                   help="σxx = σyy, the confining stress (Pa; default 1e5 Pa for a 3D "
-                        "state); a 2D state (disks) needs it, in N/m: the biaxial test's "
-                        "σ1, no default")
+    p.add_argument(
+        "--lateral-stress",
+        type=float,
+        default=None,
+        metavar="SIGMA3",
+        help="σxx = σyy, the confining stress (Pa; default 1e5 Pa for a 3D "
+        "state); a 2D state (disks) needs it, in N/m: the biaxial test's "
+        "σ1, no default",
+    )
     path = p.add_mutually_exclusive_group(required=True)
-    path.add_argument("--axial-strain", type=float, default=None, metavar="E",
-                      help="final axial strain E (relative length reduction, -, compression "
-                           "positive); required unless --stress-controlled")
-    path.add_argument("--stress-controlled", action="store_true",
-                      help="instead of --axial-strain: the frictionless variant of "
-                           "[Roux-lectures-2], q/p raised stepwise at constant p (needs "
-                           "--max-stress-ratio)")
+    path.add_argument(
+        "--axial-strain",
+        type=float,
+        default=None,
+        metavar="E",
+        help="final axial strain E (relative length reduction, -, compression "
+        "positive); required unless --stress-controlled",
+    )
+    path.add_argument(
+        "--stress-controlled",
+        action="store_true",
+        help="instead of --axial-strain: the frictionless variant of "
+        "[Roux-lectures-2], q/p raised stepwise at constant p (needs "
+        "--max-stress-ratio)",
+    )
     p.add_argument("--out", required=True, help="final state (HDF5)")
     p.add_argument("--table", required=True, help="CSV table")
-    p.add_argument("--reversals", default=None,
-                   help="comma-separated axial strains where the loading direction flips")
-    p.add_argument("--stops", default=None,
-                   help="comma-separated axial strains of creep stops (equilibration at "
-                        "constant stress, state saved as OUT.stop-STRAIN.h5)")
-    p.add_argument("--row-strain", type=float, default=1e-4,
-                   help="axial strain between two rows of the table (default 1e-4)")
-    p.add_argument("--lateral-inertial-factor", type=float, default=10.0,
-                   help="bound on the lateral strain rates, in units of the axial one")
-    p.add_argument("--servo-relaxation", type=float, default=SERVO_RELAXATION,
-                   help="time constant of the lateral stress servo (the engine's PI "
-                        "servo) in P-wave crossing times, default %(default)s (engine "
-                        "default 2; 0.45 and below oscillate on small samples)")
-    p.add_argument("--constant-pressure", action="store_true",
-                   help="hold the mean stress p = tr σ/3 at --lateral-stress (the "
-                        "consolidation pressure) instead of the lateral stresses: the "
-                        "lateral axes are servo-controlled to equal stresses "
-                        "(3p - σzz)/2 ([LaRagione2024]); adds the table columns gamma, "
-                        "theta, q_n, q_t, k, phi_hat_over_phi_iso")
+    p.add_argument(
+        "--reversals",
+        default=None,
+        help="comma-separated axial strains where the loading direction flips",
+    )
+    p.add_argument(
+        "--stops",
+        default=None,
+        help="comma-separated axial strains of creep stops (equilibration at "
+        "constant stress, state saved as OUT.stop-STRAIN.h5)",
+    )
+    p.add_argument(
+        "--row-strain",
+        type=float,
+        default=1e-4,
+        help="axial strain between two rows of the table (default 1e-4)",
+    )
+    p.add_argument(
+        "--lateral-inertial-factor",
+        type=float,
+        default=10.0,
+        help="bound on the lateral strain rates, in units of the axial one",
+    )
+    p.add_argument(
+        "--servo-relaxation",
+        type=float,
+        default=SERVO_RELAXATION,
+        help="time constant of the lateral stress servo (the engine's PI "
+        "servo) in P-wave crossing times, default %(default)s (engine "
+        "default 2; 0.45 and below oscillate on small samples)",
+    )
+    p.add_argument(
+        "--constant-pressure",
+        action="store_true",
+        help="hold the mean stress p = tr σ/3 at --lateral-stress (the "
+        "consolidation pressure) instead of the lateral stresses: the "
+        "lateral axes are servo-controlled to equal stresses "
+        "(3p - σzz)/2 ([LaRagione2024]); adds the table columns gamma, "
+        "theta, q_n, q_t, k, phi_hat_over_phi_iso",
+    )
     common.add_frozen_argument(p)
-    p.add_argument("--max-stress-ratio", type=float, default=None,
-                   help="with --stress-controlled: last q/p")
-    p.add_argument("--stress-ratio-step", type=float, default=0.02,
-                   help="with --stress-controlled: increment of q/p between two "
-                        "equilibria (-)")
-    common.add_perturbation_arguments(p, "at each creep stop (--stops), after its "
-                                         "equilibration")
+    p.add_argument(
+        "--max-stress-ratio", type=float, default=None, help="with --stress-controlled: last q/p"
+    )
+    p.add_argument(
+        "--stress-ratio-step",
+        type=float,
+        default=0.02,
+        help="with --stress-controlled: increment of q/p between two equilibria (-)",
+    )
+    common.add_perturbation_arguments(p, "at each creep stop (--stops), after its equilibration")
     common.add_plot_argument(p, "the table (q/σ3, ε_v, Φ, z* against ε_a)")
     common.add_common_arguments(p, INERTIAL_NUMBER)
-    for a in p._actions:   # its default depends on the path (inertial_number_default)
+    for a in p._actions:  # its default depends on the path (inertial_number_default)
         if a.dest == "inertial_number":
             a.default = None
-            a.help = (f"bound on the inertial number I (-) (default {INERTIAL_NUMBER:g}; "
-                      f"{INERTIAL_NUMBER_STRESS_CONTROLLED:g} with --stress-controlled)")
+            a.help = (
+                f"bound on the inertial number I (-) (default {INERTIAL_NUMBER:g}; "
+                f"{INERTIAL_NUMBER_STRESS_CONTROLLED:g} with --stress-controlled)"
+            )
     return p
 
 
@@ -838,23 +1022,30 @@ def check_stress_controlled_options(args) -> None:
     level's equilibration), not --lateral-stress (the test holds the state's mean stress
     p), nor the options of the strain path. Fills in the default of --inertial-number."""
     if args.inertial_number is None:
-        args.inertial_number = (INERTIAL_NUMBER_STRESS_CONTROLLED if args.stress_controlled
-                                else INERTIAL_NUMBER)
+        args.inertial_number = (
+            INERTIAL_NUMBER_STRESS_CONTROLLED if args.stress_controlled else INERTIAL_NUMBER
+        )
     common.positive("--inertial-number", args.inertial_number)
     if not args.stress_controlled:
         return
     if args.lateral_stress is not None:
-        raise ProtocolError("--lateral-stress does not apply to --stress-controlled, which "
-                            "raises q/p at the constant mean stress p of the input state; "
-                            "leave it out")
+        raise ProtocolError(
+            "--lateral-stress does not apply to --stress-controlled, which "
+            "raises q/p at the constant mean stress p of the input state; "
+            "leave it out"
+        )
     if args.max_stress_ratio is None:
         raise ProtocolError("--stress-controlled needs --max-stress-ratio")
     if args.constant_pressure:
-        raise ProtocolError("--constant-pressure is a strain-controlled path: give "
-                            "--axial-strain, not --stress-controlled")
+        raise ProtocolError(
+            "--constant-pressure is a strain-controlled path: give "
+            "--axial-strain, not --stress-controlled"
+        )
     if args.perturb_amplitude is not None:
-        raise ProtocolError("--perturb-amplitude applies to the creep stops of the "
-                            "strain-controlled test, not to --stress-controlled")
+        raise ProtocolError(
+            "--perturb-amplitude applies to the creep stops of the "
+            "strain-controlled test, not to --stress-controlled"
+        )
 
 
 #: --lateral-stress of a 3D state when not given (Pa); a 2D state has no default
@@ -868,9 +1059,11 @@ def lateral_stress_default(value, dimension: int, stress_controlled: bool = Fals
     if value is not None or stress_controlled:
         return value
     if int(dimension) == 2:
-        raise ProtocolError("give --lateral-stress in N/m for a 2D state (disks: stresses "
-                            "are forces per unit length; the default 1e5 is in Pa, for "
-                            "spheres)")
+        raise ProtocolError(
+            "give --lateral-stress in N/m for a 2D state (disks: stresses "
+            "are forces per unit length; the default 1e5 is in Pa, for "
+            "spheres)"
+        )
     return LATERAL_STRESS_3D
 
 
@@ -880,28 +1073,40 @@ def plot_title(path, dimension: int, lateral_stress, stress_controlled: bool = F
     name = "biaxial" if int(dimension) == 2 else "triaxial"
     if stress_controlled:
         return f"stress-controlled {name} test: {Path(path).name}"
-    return (f"{name}: {Path(path).name}, {'σ1' if int(dimension) == 2 else 'σ3'} = "
-            f"{lateral_stress:g} {common.stress_unit(dimension)}")
+    return (
+        f"{name}: {Path(path).name}, {'σ1' if int(dimension) == 2 else 'σ3'} = "
+        f"{lateral_stress:g} {common.stress_unit(dimension)}"
+    )
 
 
 def _checkpoint_params(args, tol, reversals, stops) -> dict:
     """The parameters a checkpoint must share with the command that resumes it."""
-    p = {"input_sha256": file_sha256(args.input),
-         "lateral_stress": args.lateral_stress, "axial_strain": args.axial_strain,
-         "inertial_number": args.inertial_number, "reversals": reversals or None,
-         "stops": stops or None, "row_strain": args.row_strain,
-         "lateral_inertial_factor": args.lateral_inertial_factor,
-         "servo_relaxation": args.servo_relaxation,
-         "frozen_contacts": bool(args.frozen_contacts), "stress_tol": tol.stress,
-         "force_tol": tol.force, "kinetic_tol": tol.kinetic}
+    p = {
+        "input_sha256": file_sha256(args.input),
+        "lateral_stress": args.lateral_stress,
+        "axial_strain": args.axial_strain,
+        "inertial_number": args.inertial_number,
+        "reversals": reversals or None,
+        "stops": stops or None,
+        "row_strain": args.row_strain,
+        "lateral_inertial_factor": args.lateral_inertial_factor,
+        "servo_relaxation": args.servo_relaxation,
+        "frozen_contacts": bool(args.frozen_contacts),
+        "stress_tol": tol.stress,
+        "force_tol": tol.force,
+        "kinetic_tol": tol.kinetic,
+    }
     pert = common.perturbation_from_args(args)
     if pert is not None:
         p.update(pert.as_dict())
     if args.constant_pressure:
         p.update(constant_pressure=1)
     if args.stress_controlled:
-        p.update(stress_controlled=1, max_stress_ratio=args.max_stress_ratio,
-                 stress_ratio_step=args.stress_ratio_step)
+        p.update(
+            stress_controlled=1,
+            max_stress_ratio=args.max_stress_ratio,
+            stress_ratio_step=args.stress_ratio_step,
+        )
     return p
 
 
@@ -915,57 +1120,87 @@ def _main(args) -> int:
     # the state first: its dimension decides the default of --lateral-stress, which the
     # checkpoint parameters record
     state = load_state(args.input)
-    args.lateral_stress = lateral_stress_default(args.lateral_stress, state.dimension,
-                                                 args.stress_controlled)
+    args.lateral_stress = lateral_stress_default(
+        args.lateral_stress, state.dimension, args.stress_controlled
+    )
     common.positive("--lateral-stress", args.lateral_stress)
-    ck = common.Checkpoint(args.out, args.checkpoint_every,
-                           enabled=args.checkpoint_every > 0,
-                           params=_checkpoint_params(args, tol, reversals, stops))
-    outs = [args.out, args.table, args.rrd, args.plot] + [stop_path(args.out, s)
-                                                         for s in stops]
+    ck = common.Checkpoint(
+        args.out,
+        args.checkpoint_every,
+        enabled=args.checkpoint_every > 0,
+        params=_checkpoint_params(args, tol, reversals, stops),
+    )
+    outs = [args.out, args.table, args.rrd, args.plot] + [stop_path(args.out, s) for s in stops]
     if Path(args.input).resolve() in [Path(o).resolve() for o in outs if o]:
         raise ProtocolError(f"{args.input}: the input cannot also be an output")
     args.resume = common.check_outputs(outs, args.overwrite, args.resume, ck)
     log = lambda s: print(s, file=sys.stderr)  # noqa: E731
     if args.stress_controlled:
-        final, rows = stress_controlled(state, args.max_stress_ratio,
-                                        step=args.stress_ratio_step, platform=args.platform,
-                                        tol=tol, max_steps=args.max_steps,
-                                        inertial_number=args.inertial_number,
-                                        frozen_contacts=args.frozen_contacts,
-                                        progress=not args.quiet, checkpoint=ck,
-                                        resume=args.resume, log=log)
+        final, rows = stress_controlled(
+            state,
+            args.max_stress_ratio,
+            step=args.stress_ratio_step,
+            platform=args.platform,
+            tol=tol,
+            max_steps=args.max_steps,
+            inertial_number=args.inertial_number,
+            frozen_contacts=args.frozen_contacts,
+            progress=not args.quiet,
+            checkpoint=ck,
+            resume=args.resume,
+            log=log,
+        )
     else:
         if args.axial_strain is None:
             raise ProtocolError("--axial-strain is required")
         rec = common.Recording(args.rrd, overwrite=args.overwrite)
         try:
             final, rows, _ = triaxial(
-                state, args.lateral_stress, args.axial_strain,
-                inertial_number=args.inertial_number, platform=args.platform,
-                reversals=reversals, stops=stops, row_strain=args.row_strain,
+                state,
+                args.lateral_stress,
+                args.axial_strain,
+                inertial_number=args.inertial_number,
+                platform=args.platform,
+                reversals=reversals,
+                stops=stops,
+                row_strain=args.row_strain,
                 lateral_inertial_factor=args.lateral_inertial_factor,
                 servo_relaxation=args.servo_relaxation,
                 frozen_contacts=args.frozen_contacts,
-                perturbation=common.perturbation_from_args(args), tol=tol,
-                max_steps=args.max_steps, progress=not args.quiet, checkpoint=ck,
-                resume=args.resume, stop_out=args.out, overwrite=args.overwrite,
-                recording=rec, log=log, constant_pressure=args.constant_pressure)
+                perturbation=common.perturbation_from_args(args),
+                tol=tol,
+                max_steps=args.max_steps,
+                progress=not args.quiet,
+                checkpoint=ck,
+                resume=args.resume,
+                stop_out=args.out,
+                overwrite=args.overwrite,
+                recording=rec,
+                log=log,
+                constant_pressure=args.constant_pressure,
+            )
         finally:
             rec.close()
     save_state(final, args.out, overwrite=args.overwrite)
     cols = columns_for(args.constant_pressure)
     common.write_csv(args.table, cols, rows, args.overwrite)
     dim = int(state.dimension)
-    common.write_plot(args.plot, cols, rows, args.overwrite,
-                      title=plot_title(args.input, dim, args.lateral_stress,
-                                       args.stress_controlled), dimension=dim)
+    common.write_plot(
+        args.plot,
+        cols,
+        rows,
+        args.overwrite,
+        title=plot_title(args.input, dim, args.lateral_stress, args.stress_controlled),
+        dimension=dim,
+    )
     ck.remove()
     t = np.asarray(rows, float)
     k = int(np.argmax(t[:, 1]))
-    print(f"triaxial: {len(rows)} rows; peak q/σ3 = {t[k, 1]:.4f} at ε_a = {t[k, 0]:.4f}; "
-          f"final ε_a = {t[-1, 0]:.4f}, ε_v = {t[-1, 2]:.4f}, Φ = {t[-1, 3]:.4f}, "
-          f"z* = {t[-1, 4]:.3f}")
+    print(
+        f"triaxial: {len(rows)} rows; peak q/σ3 = {t[k, 1]:.4f} at ε_a = {t[k, 0]:.4f}; "
+        f"final ε_a = {t[-1, 0]:.4f}, ε_v = {t[-1, 2]:.4f}, Φ = {t[-1, 3]:.4f}, "
+        f"z* = {t[-1, 4]:.3f}"
+    )
     return 0
 
 

@@ -1,4 +1,5 @@
 """Small states shared by the tests (glass beads, SI units)."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -22,7 +23,8 @@ def data_file(name: str) -> Path:
     path = DATA / name
     if not path.exists():
         raise FileNotFoundError(
-            f"test state {name} missing from {DATA}: the repository is incomplete")
+            f"test state {name} missing from {DATA}: the repository is incomplete"
+        )
     return path
 
 
@@ -34,13 +36,18 @@ def rrd_reader():
         from rerun.chunk import RrdReader
     except ImportError as exc:
         import pytest
+
         try:
             import rerun
+
             version = getattr(rerun, "__version__", "unknown")
         except ImportError:
             version = "not installed"
-        pytest.fail(f"reading .rrd recordings back needs rerun-sdk with rerun.chunk.RrdReader "
-                    f"(installed: {version}; tested with 0.46): {exc}", pytrace=False)
+        pytest.fail(
+            f"reading .rrd recordings back needs rerun-sdk with rerun.chunk.RrdReader "
+            f"(installed: {version}; tested with 0.46): {exc}",
+            pytrace=False,
+        )
     return RrdReader
 
 
@@ -48,14 +55,19 @@ def load_h5(path) -> State:
     """Minimal reader for the benchmark states (independent of openmm_gran.files.state_file)."""
     with h5py.File(path, "r") as f:
         cm = f["contact_model"].attrs
-        return State(radius=f["grains/radius"][()], position=f["grains/position"][()],
-                     cell=f["cell/matrix"][()],
-                     materials=Materials(f["materials/young_modulus"][()],
-                                         f["materials/poisson_ratio"][()],
-                                         f["materials/density"][()]),
-                     contact_model=ContactModel(float(cm["friction"]),
-                                                float(cm["damping_ratio"]),
-                                                str(cm["tangential"])))
+        return State(
+            radius=f["grains/radius"][()],
+            position=f["grains/position"][()],
+            cell=f["cell/matrix"][()],
+            materials=Materials(
+                f["materials/young_modulus"][()],
+                f["materials/poisson_ratio"][()],
+                f["materials/density"][()],
+            ),
+            contact_model=ContactModel(
+                float(cm["friction"]), float(cm["damping_ratio"]), str(cm["tangential"])
+            ),
+        )
 
 
 def dense_500(friction=0.3, damping=0.5, tangential="mindlin") -> State:
@@ -64,8 +76,15 @@ def dense_500(friction=0.3, damping=0.5, tangential="mindlin") -> State:
     return s
 
 
-def pair_state(gap_x: float, v_rel=(0.0, 0.0, 0.0), friction=0.3, damping=0.0,
-               box=20 * R, density=2500.0, tangential="mindlin") -> State:
+def pair_state(
+    gap_x: float,
+    v_rel=(0.0, 0.0, 0.0),
+    friction=0.3,
+    damping=0.0,
+    box=20 * R,
+    density=2500.0,
+    tangential="mindlin",
+) -> State:
     """Two equal beads on the x axis in a large periodic cube, centre distance
     2R + gap_x (negative gap = overlap), grain 1 moving at v_rel relative to grain 0
     (velocities split symmetrically)."""
@@ -73,8 +92,14 @@ def pair_state(gap_x: float, v_rel=(0.0, 0.0, 0.0), friction=0.3, damping=0.0,
     x = np.array([[c - R - gap_x / 2, c, c], [c + R + gap_x / 2, c, c]])
     v = np.array([-0.5 * np.asarray(v_rel), 0.5 * np.asarray(v_rel)])
     mats = Materials(np.array([70e9]), np.array([0.3]), np.array([density]))
-    return State(radius=np.array([R, R]), position=x, cell=np.diag([box] * 3), materials=mats,
-                 velocity=v, contact_model=ContactModel(friction, damping, tangential))
+    return State(
+        radius=np.array([R, R]),
+        position=x,
+        cell=np.diag([box] * 3),
+        materials=mats,
+        velocity=v,
+        contact_model=ContactModel(friction, damping, tangential),
+    )
 
 
 def random_rotation(seed=0) -> np.ndarray:
@@ -86,8 +111,7 @@ def random_rotation(seed=0) -> np.ndarray:
     return q
 
 
-def numba_and_openmm_agree(state, loading, platform: str, skin: float,
-                           spins: bool = False) -> dict:
+def numba_and_openmm_agree(state, loading, platform: str, skin: float, spins: bool = False) -> dict:
     """Run ``state`` under ``loading`` on Numba and on the OpenMM ``platform``: 150 steps
     frictionless, then friction 0.3 switched on mid-run (the Context updated in place), 150
     more, chunks of 25 steps; assert both rebuilt their list, some contacts slide, and the
@@ -107,11 +131,16 @@ def numba_and_openmm_agree(state, loading, platform: str, skin: float,
     assert a.contacts().sliding.any()
     scale = np.abs(a.positions()).max()
     np.testing.assert_allclose(b.positions(), a.positions(), rtol=0, atol=1e-12 * scale)
-    np.testing.assert_allclose(b.velocities(), a.velocities(), rtol=0,
-                               atol=1e-9 * np.abs(a.velocities()).max())
+    np.testing.assert_allclose(
+        b.velocities(), a.velocities(), rtol=0, atol=1e-9 * np.abs(a.velocities()).max()
+    )
     if spins:
-        np.testing.assert_allclose(b.angular_velocities(), a.angular_velocities(), rtol=0,
-                                   atol=1e-9 * np.abs(a.angular_velocities()).max())
+        np.testing.assert_allclose(
+            b.angular_velocities(),
+            a.angular_velocities(),
+            rtol=0,
+            atol=1e-9 * np.abs(a.angular_velocities()).max(),
+        )
     np.testing.assert_allclose(b.lengths, a.lengths, rtol=1e-13)
     return {"Numba": a, platform: b}
 
@@ -122,7 +151,13 @@ def disks_40(friction=0.3):
     from test_probes_2d import KN, packing_at_kappa
 
     from openmm_gran.state.state import ContactModel, Materials, State
+
     pos, radius, L, pairs, img, P = packing_at_kappa()
-    return State(radius=radius, position=pos, cell=np.diag(L), dimension=2,
-                 materials=Materials.disks(),
-                 contact_model=ContactModel.linear(KN, friction=friction))
+    return State(
+        radius=radius,
+        position=pos,
+        cell=np.diag(L),
+        dimension=2,
+        materials=Materials.disks(),
+        contact_model=ContactModel.linear(KN, friction=friction),
+    )

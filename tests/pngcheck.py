@@ -1,4 +1,5 @@
 """Checks that a file is a valid PNG image with non-trivial content (shared by tests)."""
+
 from __future__ import annotations
 
 from pathlib import Path

@@ -1,6 +1,7 @@
 """End to end through Simulation: the OpenMM custom-force path (Reference, CPU) and the
 Numba path give the same run — servo-controlled cell, neighbour-list rebuilds, friction
 switched on mid-run."""
+
 import os
 
 import numpy as np
@@ -34,8 +35,7 @@ def test_openmm_and_numba_runs_agree(platform):
     ld = Loading.mixed([("stress", 1e5), ("strain_rate", 2.0), ("strain_rate", -1.0)])
     runs = numba_and_openmm_agree(st, ld, platform, skin=1e-6)
     a, b = runs["Numba"], runs[platform]
-    np.testing.assert_allclose(b.stress(), a.stress(), rtol=0,
-                               atol=1e-8 * np.abs(a.stress()).max())
+    np.testing.assert_allclose(b.stress(), a.stress(), rtol=0, atol=1e-8 * np.abs(a.stress()).max())
 
 
 @pytest.mark.slow
@@ -44,8 +44,10 @@ def test_opencl_runs_the_same_simulation():
     PoCL keeps positions in float32 even with Precision=double, so agreement is at that
     level. Slow (kernel compilation at every rebuild); run with `pytest -m slow`."""
     import openmm
-    names = [openmm.Platform.getPlatform(k).getName()
-             for k in range(openmm.Platform.getNumPlatforms())]
+
+    names = [
+        openmm.Platform.getPlatform(k).getName() for k in range(openmm.Platform.getNumPlatforms())
+    ]
     if "OpenCL" not in names:
         pytest.skip("no OpenCL platform")
     st = small_dense_state()
@@ -61,13 +63,15 @@ def test_opencl_runs_the_same_simulation():
     tol = 1e-12 if b.backend.precision == "double" and "pocl" not in _opencl_vendor() else 1e-4
     scale = np.abs(a.positions()).max()
     np.testing.assert_allclose(b.positions(), a.positions(), rtol=0, atol=tol * scale)
-    np.testing.assert_allclose(b.stress(), a.stress(), rtol=0,
-                               atol=max(tol, 3e-2) * np.abs(a.stress()).max())
+    np.testing.assert_allclose(
+        b.stress(), a.stress(), rtol=0, atol=max(tol, 3e-2) * np.abs(a.stress()).max()
+    )
 
 
 def _opencl_vendor() -> str:
     try:
         import subprocess
+
         return subprocess.run(["clinfo"], capture_output=True, text=True).stdout.lower()
     except OSError:
         return "pocl"

@@ -1,4 +1,5 @@
 """Cell controller: named loadings, servo at its targets, strain-rate bound."""
+
 import math
 
 import numpy as np

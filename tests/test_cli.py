@@ -1,4 +1,5 @@
 """The `gran` command line: info numbers, run end-to-end, error handling."""
+
 from __future__ import annotations
 
 import json
@@ -52,8 +53,16 @@ def test_info_dense_500_json(capsys):
 def test_info_text(capsys):
     rc, out, _ = run_main(capsys, "info", DENSE_500)
     assert rc == 0
-    for word in ("500", "solid fraction", "coordination", "rattler", "z*", "pressure",
-                 "kappa", "h/a"):
+    for word in (
+        "500",
+        "solid fraction",
+        "coordination",
+        "rattler",
+        "z*",
+        "pressure",
+        "kappa",
+        "h/a",
+    ):
         assert word in out
 
 
@@ -65,8 +74,8 @@ def test_info_hand_computed(tmp_path):
     assert d["rattler_fraction"] == 0.0 and d["backbone_coordination"] == 2.0
     # a chain along x: only sigma_xx, = 3 F d / V with the Hertz force
     h = 1e-6
-    E = 70e9 / (2 * (1 - 0.3 ** 2))
-    f = (4 / 3) * E * np.sqrt(0.5e-3) * h ** 1.5
+    E = 70e9 / (2 * (1 - 0.3**2))
+    f = (4 / 3) * E * np.sqrt(0.5e-3) * h**1.5
     sxx = 3 * f * (2e-3 - h) / s.volume
     assert d["stress"][0][0] == pytest.approx(sxx, rel=1e-6)
     assert d["pressure"] == pytest.approx(sxx / 3, rel=1e-6)
@@ -86,7 +95,8 @@ def test_info_uses_stored_tangential_forces():
     assert d["tangential_contacts_used"] == 1
     # sigma_yx = F_y r_x / V
     assert d["stress"][1][0] - base["stress"][1][0] == pytest.approx(
-        0.5 * (2e-3 - 1e-6) / s.volume, rel=1e-6)
+        0.5 * (2e-3 - 1e-6) / s.volume, rel=1e-6
+    )
 
 
 # ------------------------------------------------------------------ errors
@@ -110,8 +120,14 @@ def test_errors_exit_2_without_traceback(tmp_path, capsys):
 
 def test_python_m_entry_point(tmp_path):
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    p = subprocess.run([sys.executable, "-m", "openmm_gran", "info", str(tmp_path / "x.h5")],
-                       capture_output=True, text=True, env=env, cwd=tmp_path, timeout=120)
+    p = subprocess.run(
+        [sys.executable, "-m", "openmm_gran", "info", str(tmp_path / "x.h5")],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=tmp_path,
+        timeout=120,
+    )
     assert p.returncode == 2
     assert "x.h5" in p.stderr and "Traceback" not in p.stderr
 
@@ -139,16 +155,30 @@ def test_run_refuses_existing_output_before_running(tmp_path, capsys, monkeypatc
     assert out.read_bytes() == b"precious"
     rrd = tmp_path / "r.rrd"
     rrd.write_bytes(b"x")
-    rc, _, err = run_main(capsys, "run", inp, "--out", tmp_path / "new.h5", "--steps", 10,
-                          "--rrd", rrd)
+    rc, _, err = run_main(
+        capsys, "run", inp, "--out", tmp_path / "new.h5", "--steps", 10, "--rrd", rrd
+    )
     assert rc == 2 and "r.rrd" in err and not (tmp_path / "new.h5").exists()
 
 
 def test_run_end_to_end(tmp_path, capsys):
     out = tmp_path / "out.h5"
     rrd = tmp_path / "out.rrd"
-    rc, _, err = run_main(capsys, "run", DENSE_500, "--out", out, "--steps", 20,
-                          "--every", 10, "--platform", "Numba", "--rrd", rrd)
+    rc, _, err = run_main(
+        capsys,
+        "run",
+        DENSE_500,
+        "--out",
+        out,
+        "--steps",
+        20,
+        "--every",
+        10,
+        "--platform",
+        "Numba",
+        "--rrd",
+        rrd,
+    )
     assert rc == 0, err
     s0 = load_state(DENSE_500)
     s1 = load_state(out)
@@ -175,11 +205,24 @@ def test_run_end_to_end(tmp_path, capsys):
     assert rrd.stat().st_size > 0
     # the output is never replaced without --overwrite, and is with it
     before = out.read_bytes()
-    rc, _, err = run_main(capsys, "run", DENSE_500, "--out", out, "--steps", 5,
-                          "--platform", "Numba")
+    rc, _, err = run_main(
+        capsys, "run", DENSE_500, "--out", out, "--steps", 5, "--platform", "Numba"
+    )
     assert rc == 2 and out.read_bytes() == before
-    rc, _, err = run_main(capsys, "run", DENSE_500, "--out", out, "--steps", 5,
-                          "--dt", "5e-8", "--platform", "Numba", "--overwrite")
+    rc, _, err = run_main(
+        capsys,
+        "run",
+        DENSE_500,
+        "--out",
+        out,
+        "--steps",
+        5,
+        "--dt",
+        "5e-8",
+        "--platform",
+        "Numba",
+        "--overwrite",
+    )
     assert rc == 0, err
     with h5py.File(out, "r") as f:
         assert f["trajectory"].attrs["dt"] == 5e-8
@@ -191,6 +234,7 @@ def _interactive_sigint():
     """In the child: SIGINT as a shell gives it (default, unblocked), whatever the test
     process inherited or left (an earlier test of the full suite left it undelivered)."""
     import signal
+
     signal.pthread_sigmask(signal.SIG_UNBLOCK, [signal.SIGINT])
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
@@ -209,15 +253,30 @@ def test_interrupted_run_keeps_the_state_reached(tmp_path):
 
     src = Path(shared_data("dense_500.h5"))
     out = tmp_path / "out.h5"
-    p = subprocess.Popen([sys.executable, "-m", "openmm_gran", "run", str(src), "--out",
-                          str(out), "--steps", "100000000", "--every", "2000",
-                          "--platform", "Numba"], stderr=subprocess.PIPE, text=True,
-                         preexec_fn=_interactive_sigint)
+    p = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "openmm_gran",
+            "run",
+            str(src),
+            "--out",
+            str(out),
+            "--steps",
+            "100000000",
+            "--every",
+            "2000",
+            "--platform",
+            "Numba",
+        ],
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=_interactive_sigint,
+    )
     # interrupt once the run is stepping (its temporary output exists), however long the
     # start (imports, compilation) takes on a loaded machine
     deadline = time.monotonic() + 180
-    while not list(tmp_path.glob(".out.h5.*")) and time.monotonic() < deadline \
-            and p.poll() is None:
+    while not list(tmp_path.glob(".out.h5.*")) and time.monotonic() < deadline and p.poll() is None:
         time.sleep(0.2)
     time.sleep(3)
     p.send_signal(signal.SIGINT)

@@ -1,4 +1,5 @@
 """Every option of every command has a help text, and the help states the default."""
+
 from __future__ import annotations
 
 import argparse
@@ -8,12 +9,24 @@ import pytest
 
 from openmm_gran.cli.arguments import HelpFormatter, iter_options
 
-COMMANDS = ["openmm_gran.cli.main", "openmm_gran.bench", "protocols.assemble",
-            "protocols.triaxial", "protocols.isotropic", "protocols.oedometric",
-            "protocols.equilibrate", "protocols.study",
-            "probes.moduli", "probes.fluctuation", "probes.modes", "probes.indeterminacy",
-            "probes.stress_probes", "probes.quasi_elastic", "openmm_gran.analysis.fabric",
-            "probes.strain_probes"]
+COMMANDS = [
+    "openmm_gran.cli.main",
+    "openmm_gran.bench",
+    "protocols.assemble",
+    "protocols.triaxial",
+    "protocols.isotropic",
+    "protocols.oedometric",
+    "protocols.equilibrate",
+    "protocols.study",
+    "probes.moduli",
+    "probes.fluctuation",
+    "probes.modes",
+    "probes.indeterminacy",
+    "probes.stress_probes",
+    "probes.quasi_elastic",
+    "openmm_gran.analysis.fabric",
+    "probes.strain_probes",
+]
 
 
 def parser_of(module):
@@ -27,6 +40,7 @@ def parser_of(module):
     def grab(self, *a, **k):
         captured["p"] = self
         raise SystemExit(0)
+
     argparse.ArgumentParser.parse_args = grab
     try:
         with pytest.raises(SystemExit):
@@ -56,5 +70,6 @@ def test_every_option_has_help_with_default(module):
 
 def test_triaxial_axial_strain_shown_as_required():
     from protocols.triaxial import build_parser
+
     usage = build_parser().format_usage()
     assert "(--axial-strain E | --stress-controlled)" in usage

@@ -4,6 +4,7 @@ unknown contact-model attributes, negative numbers and integers as option values
 
 Every check runs before any simulation (or on a tiny one), so the module takes seconds.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -24,16 +25,26 @@ from openmm_gran.files.state_file import load_state, save_state
 from openmm_gran.state.state import ContactModel, Materials, State, StateError
 
 REPO = Path(__file__).resolve().parents[1]
-KN = 1e5            # N/m, the 2D linear law
-R = 5e-4            # m
+KN = 1e5  # N/m, the 2D linear law
+R = 5e-4  # m
 
 
 def cli(*argv, cwd=None, timeout=120):
     """Run ``python -m MODULE ARGS`` with this checkout first on the path."""
-    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""),
-               OPENMM_GRAN_THREADS="1", NUMBA_NUM_THREADS="1")
-    return subprocess.run([sys.executable, "-m", *map(str, argv)], capture_output=True,
-                          text=True, env=env, cwd=cwd, timeout=timeout)
+    env = dict(
+        os.environ,
+        PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""),
+        OPENMM_GRAN_THREADS="1",
+        NUMBA_NUM_THREADS="1",
+    )
+    return subprocess.run(
+        [sys.executable, "-m", *map(str, argv)],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=cwd,
+        timeout=timeout,
+    )
 
 
 def one_line_error(p, *words):
@@ -54,12 +65,19 @@ def triangular_disks(nx=6, ny=6, overlap=1e-3, friction=0.3, tangential="linear"
     non-affine relaxation)."""
     l = 2 * R * (1 - overlap)
     h = l * math.sqrt(3) / 2
-    x = np.array([[(i + 0.5 * (j % 2) + 0.25) * l, (j + 0.5) * h]
-                  for j in range(ny) for i in range(nx)])
+    x = np.array(
+        [[(i + 0.5 * (j % 2) + 0.25) * l, (j + 0.5) * h] for j in range(ny) for i in range(nx)]
+    )
     cm = ContactModel.linear(KN, friction=friction)
     cm.tangential = tangential
-    return State(radius=np.full(len(x), R), position=x, cell=np.diag([nx * l, ny * h]),
-                 materials=Materials.disks(1.0), contact_model=cm, dimension=2)
+    return State(
+        radius=np.full(len(x), R),
+        position=x,
+        cell=np.diag([nx * l, ny * h]),
+        materials=Materials.disks(1.0),
+        contact_model=cm,
+        dimension=2,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -112,19 +130,31 @@ def test_damaged_state_is_one_line_error_in_load_state(damaged):
     assert str(state_hit) in msg and "damaged" in msg and "\n" not in msg
 
 
-@pytest.mark.parametrize("argv", [
-    ["openmm_gran", "info", "{f}"],
-    ["openmm_gran", "run", "{f}", "--out", "{d}/out.h5", "--steps", "10"],
-    ["openmm_gran", "export", "{f}", "--format", "extxyz", "--out", "{d}/x.xyz"],
-    ["protocols.triaxial", "{f}", "--axial-strain", "0.001", "--out", "{d}/t.h5", "--table",
-     "{d}/t.csv"],
-    ["probes.moduli", "{f}"],
-], ids=["info", "run", "export", "triaxial", "moduli"])
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["openmm_gran", "info", "{f}"],
+        ["openmm_gran", "run", "{f}", "--out", "{d}/out.h5", "--steps", "10"],
+        ["openmm_gran", "export", "{f}", "--format", "extxyz", "--out", "{d}/x.xyz"],
+        [
+            "protocols.triaxial",
+            "{f}",
+            "--axial-strain",
+            "0.001",
+            "--out",
+            "{d}/t.h5",
+            "--table",
+            "{d}/t.csv",
+        ],
+        ["probes.moduli", "{f}"],
+    ],
+    ids=["info", "run", "export", "triaxial", "moduli"],
+)
 def test_damaged_state_file_commands(damaged, tmp_path, argv):
     f = damaged[0]
     p = cli(*[a.format(f=f, d=tmp_path) for a in argv], cwd=tmp_path)
     one_line_error(p, f.name)
-    assert sorted(os.listdir(tmp_path)) == []      # nothing written
+    assert sorted(os.listdir(tmp_path)) == []  # nothing written
 
 
 def test_damaged_trajectory(damaged, tmp_path):
@@ -172,8 +202,9 @@ def _with_model_attrs(src, dst, **attrs):
 def test_unknown_contact_model_attributes_are_refused(tmp_path):
     # (rolling and twisting exist since issue 21; LAMMPS' heat sub-model does not)
     path = tmp_path / "heat.h5"
-    _with_model_attrs(data_file("dense_500.h5"), path, heat="area",
-                      heat_conductivity=1.0, heat_capacity=840.0)
+    _with_model_attrs(
+        data_file("dense_500.h5"), path, heat="area", heat_conductivity=1.0, heat_capacity=840.0
+    )
     with pytest.raises(StateError) as e:
         load_state(path)
     for name in ("heat", "heat_conductivity", "heat_capacity"):
@@ -182,8 +213,15 @@ def test_unknown_contact_model_attributes_are_refused(tmp_path):
     one_line_error(p, "heat_conductivity", "/contact_model")
 
 
-@pytest.mark.parametrize("key,value", [("normal", "jkr"), ("tangential", "mindlin-deresiewicz"),
-                                       ("cohesion", "van_der_waals"), ("tangential", "")])
+@pytest.mark.parametrize(
+    "key,value",
+    [
+        ("normal", "jkr"),
+        ("tangential", "mindlin-deresiewicz"),
+        ("cohesion", "van_der_waals"),
+        ("tangential", ""),
+    ],
+)
 def test_unknown_sub_model_names_are_refused(tmp_path, key, value):
     path = tmp_path / "m.h5"
     _with_model_attrs(data_file("dense_500.h5"), path, **{key: value})
@@ -197,10 +235,20 @@ def test_every_written_model_still_reads(tmp_path):
     for name in ("dense_500.h5", "dense_4000.h5", "dense_32000.h5"):
         assert load_state(data_file(name), validate=False).contact_model.tangential == "mindlin"
     s = load_state(data_file("dense_500.h5"))
-    models = [ContactModel(0.3, 0.5, "mindlin"),
-              ContactModel(0.3, 0.5, "linear", cohesion="capillary", surface_tension=0.07,
-                           contact_angle=0.1, bridge_volume=1e-12, tangential_ratio=0.5),
-              ContactModel(0.0, 0.0, "none")]
+    models = [
+        ContactModel(0.3, 0.5, "mindlin"),
+        ContactModel(
+            0.3,
+            0.5,
+            "linear",
+            cohesion="capillary",
+            surface_tension=0.07,
+            contact_angle=0.1,
+            bridge_volume=1e-12,
+            tangential_ratio=0.5,
+        ),
+        ContactModel(0.0, 0.0, "none"),
+    ]
     for k, cm in enumerate(models):
         s.contact_model = cm
         save_state(s, tmp_path / f"{k}.h5")
@@ -212,8 +260,18 @@ def test_every_written_model_still_reads(tmp_path):
 
 # ================================================================ item 2: 2D defaults
 def test_triaxial_on_disks_needs_a_lateral_stress_in_n_per_m(disks, tmp_path):
-    p = cli("protocols.triaxial", disks, "--axial-strain", "0.001", "--out", tmp_path / "o.h5",
-            "--table", tmp_path / "o.csv", "--platform", "Numba")
+    p = cli(
+        "protocols.triaxial",
+        disks,
+        "--axial-strain",
+        "0.001",
+        "--out",
+        tmp_path / "o.h5",
+        "--table",
+        tmp_path / "o.csv",
+        "--platform",
+        "Numba",
+    )
     one_line_error(p, "give --lateral-stress in N/m for a 2D state")
     assert sorted(os.listdir(tmp_path)) == []
 
@@ -262,16 +320,25 @@ def test_2d_figures_label_stresses_in_n_per_m():
     # assembly: P starts at exactly 0 (the gas); the log axis draws the positive values
     t = np.linspace(0, 1, 20)
     p = np.concatenate([[0.0], np.logspace(-2, 1, 19)])
-    rows = np.column_stack([np.zeros(20), np.arange(20), t, p, np.linspace(0.4, 0.8, 20),
-                            np.linspace(0, 4, 20), np.zeros(20)])
+    rows = np.column_stack(
+        [
+            np.zeros(20),
+            np.arange(20),
+            t,
+            p,
+            np.linspace(0.4, 0.8, 20),
+            np.linspace(0, 4, 20),
+            np.zeros(20),
+        ]
+    )
     fig, _ = table_figure(ASSEMBLY, rows, dimension=2)
     ax = fig.axes[0]
     assert "(N/m)" in ax.get_ylabel() and "Pa" not in ax.get_ylabel()
     y = ax.get_lines()[0].get_ydata()
     assert np.all(y > 0) and len(y) == 19
-    assert ax.get_ylim()[0] > 1e-4, ax.get_ylim()       # not 1e-300
+    assert ax.get_ylim()[0] > 1e-4, ax.get_ylim()  # not 1e-300
     assert "N/m" in fig._suptitle.get_text()
-    fig, _ = table_figure(ASSEMBLY, rows)                  # dimension unknown: both
+    fig, _ = table_figure(ASSEMBLY, rows)  # dimension unknown: both
     assert "N/m for disks" in fig.axes[0].get_ylabel()
     # levels of disks (sigma_zz NaN): P in N/m, not kPa; K0 = σxx/σyy
     lv = np.zeros((3, len(LEVELS)))
@@ -299,19 +366,27 @@ def test_protocol_titles_and_messages_use_the_2d_unit(disks):
 
     assert plot_title("C2.h5", 2, 10.0) == "biaxial: C2.h5, σ1 = 10 N/m"
     assert plot_title("A.h5", 3, 1e5) == "triaxial: A.h5, σ3 = 100000 Pa"
-    with pytest.raises(ProtocolError, match=r"\(5 N/m\) must exceed the start pressure "
-                                            r"\(10 N/m\)"):
+    with pytest.raises(
+        ProtocolError,
+        match=r"\(5 N/m\) must exceed the start pressure "
+        r"\(10 N/m\)",
+    ):
         pressure_levels(10.0, 5.0, unit="N/m")
     s = load_state(disks)
-    with pytest.raises(ProtocolError, match="N/m"):        # refused before any run
+    with pytest.raises(ProtocolError, match="N/m"):  # refused before any run
         isotropic_cycle(s, 1.0, start_pressure=10.0)
 
 
 # ================================================================ item 5: files left behind
 def test_example_refused_leaves_no_directory(tmp_path):
     out = tmp_path / "ex"
-    for argv in (["--pressure", "-5"], ["--pressure", "-1e4"], ["--pressure=-1e4"],
-                 ["--grains", "1"], ["--inertial-number", "0"]):
+    for argv in (
+        ["--pressure", "-5"],
+        ["--pressure", "-1e4"],
+        ["--pressure=-1e4"],
+        ["--grains", "1"],
+        ["--inertial-number", "0"],
+    ):
         p = cli("openmm_gran", "example", "--out", out, *argv)
         one_line_error(p, argv[0].split("=")[0])
         assert "expected one argument" not in p.stderr
@@ -331,23 +406,37 @@ def test_example_interrupted_leaves_nothing(tmp_path, monkeypatch, capsys):
         raise KeyboardInterrupt
 
     monkeypatch.setattr(engine.Simulation, "run_until", interrupted)
-    assert main(["example", "--grains", "20", "--out", str(tmp_path / "ex"),
-                 "--platform", "Numba"]) == 130
+    assert (
+        main(["example", "--grains", "20", "--out", str(tmp_path / "ex"), "--platform", "Numba"])
+        == 130
+    )
     assert "no output written" in capsys.readouterr().err
     assert started["rrd"], "the recording was begun before the interruption"
     assert not (tmp_path / "ex").exists()
     # an existing directory is kept, with what it held
     (tmp_path / "ex").mkdir()
     (tmp_path / "ex" / "mine.txt").write_text("x")
-    assert main(["example", "--grains", "20", "--out", str(tmp_path / "ex"),
-                 "--platform", "Numba"]) == 130
+    assert (
+        main(["example", "--grains", "20", "--out", str(tmp_path / "ex"), "--platform", "Numba"])
+        == 130
+    )
     assert sorted(os.listdir(tmp_path / "ex")) == ["mine.txt"]
 
 
 def test_isotropic_refused_leaves_no_directory(disks, tmp_path):
     out = tmp_path / "levels"
-    p = cli("protocols.isotropic", disks, "--max-pressure", "1", "--start-pressure", "10",
-            "--out", out, "--table", tmp_path / "t.csv")
+    p = cli(
+        "protocols.isotropic",
+        disks,
+        "--max-pressure",
+        "1",
+        "--start-pressure",
+        "10",
+        "--out",
+        out,
+        "--table",
+        tmp_path / "t.csv",
+    )
     one_line_error(p, "N/m")
     assert not out.exists()
 
@@ -356,6 +445,7 @@ def test_isotropic_refused_leaves_no_directory(disks, tmp_path):
 def _triaxial_csv(path):
     from protocols import common
     from protocols.triaxial import TABLE_COLUMNS
+
     rows = np.zeros((5, len(TABLE_COLUMNS)))
     c = {k: i for i, k in enumerate(TABLE_COLUMNS)}
     rows[:, c["eps_axial"]] = np.linspace(0, 0.01, 5)
@@ -386,8 +476,9 @@ def test_plot_format_from_the_suffix_dpi_and_title(tmp_path, capsys, monkeypatch
     assert "not an image format" in capsys.readouterr().err
     assert not (tmp_path / "x.txt").exists()
     for dpi in (50, 200):
-        assert main(["plot", str(csv), "--out", str(tmp_path / f"d{dpi}.png"),
-                     "--dpi", str(dpi)]) == 0
+        assert (
+            main(["plot", str(csv), "--out", str(tmp_path / f"d{dpi}.png"), "--dpi", str(dpi)]) == 0
+        )
     w50, h50 = _png_size(tmp_path / "d50.png")
     w200, h200 = _png_size(tmp_path / "d200.png")
     assert w200 == pytest.approx(4 * w50, rel=0.02) and h200 == pytest.approx(4 * h50, rel=0.02)
@@ -395,28 +486,48 @@ def test_plot_format_from_the_suffix_dpi_and_title(tmp_path, capsys, monkeypatch
     # titles: what the table is, not its file name; --title replaces it
     titles = []
     real = plotting.save_figure
-    monkeypatch.setattr(plotting, "save_figure",
-                        lambda fig, *a, **k: (titles.append(fig._suptitle.get_text()),
-                                              real(fig, *a, **k)))
+    monkeypatch.setattr(
+        plotting,
+        "save_figure",
+        lambda fig, *a, **k: (titles.append(fig._suptitle.get_text()), real(fig, *a, **k)),
+    )
     assert main(["plot", str(csv), "--out", str(tmp_path / "t1.png")]) == 0
     assert main(["plot", str(csv), "--out", str(tmp_path / "t2.png"), "--title", "run 7"]) == 0
     assert titles == ["triaxial compression at σ3 = 100 kPa", "run 7"]
 
 
 def test_protocol_plot_suffix_checked_before_the_run(disks, tmp_path):
-    p = cli("protocols.triaxial", disks, "--lateral-stress", "10", "--axial-strain", "0.001",
-            "--out", tmp_path / "o.h5", "--table", tmp_path / "o.csv", "--plot",
-            tmp_path / "fig.tiff2")
+    p = cli(
+        "protocols.triaxial",
+        disks,
+        "--lateral-stress",
+        "10",
+        "--axial-strain",
+        "0.001",
+        "--out",
+        tmp_path / "o.h5",
+        "--table",
+        tmp_path / "o.csv",
+        "--plot",
+        tmp_path / "fig.tiff2",
+    )
     assert p.returncode == 2 and "not an image format" in p.stderr
     assert sorted(os.listdir(tmp_path)) == []
 
 
 # ================================================================ item 10: small ones
 def test_negative_numbers_are_values_for_every_command(tmp_path):
-    p = cli("protocols.equilibrate", data_file("dense_500.h5"), "--out", tmp_path / "o.h5",
-            "--pressure", "-1e4")
+    p = cli(
+        "protocols.equilibrate",
+        data_file("dense_500.h5"),
+        "--out",
+        tmp_path / "o.h5",
+        "--pressure",
+        "-1e4",
+    )
     one_line_error(p, "--pressure must be > 0")
     from openmm_gran.cli.arguments import use
+
     for text, value in (("-1e4", -1e4), ("-2.5E-3", -2.5e-3), ("-.5", -0.5), ("-3", -3.0)):
         ap = use(argparse.ArgumentParser())
         ap.add_argument("--x", type=float)
@@ -443,12 +554,21 @@ def test_isotropic_takes_out_and_the_old_out_dir(capsys):
     text = p.format_help()
     assert "--out DIR" in text and "--out-dir" not in text
     from protocols.oedometric import build_parser as oedo
+
     assert "--out-dir" not in oedo().format_help()
 
 
-COMMANDS = ["openmm_gran.cli.main", "protocols.assemble", "protocols.triaxial",
-            "protocols.isotropic", "protocols.oedometric", "protocols.equilibrate",
-            "protocols.study", "probes.moduli", "probes.stress_probes"]
+COMMANDS = [
+    "openmm_gran.cli.main",
+    "protocols.assemble",
+    "protocols.triaxial",
+    "protocols.isotropic",
+    "protocols.oedometric",
+    "protocols.equilibrate",
+    "protocols.study",
+    "probes.moduli",
+    "probes.stress_probes",
+]
 
 
 @pytest.mark.parametrize("module", COMMANDS)
@@ -459,6 +579,7 @@ def test_help_shows_no_internal_names(module):
     from test_cli_help import parser_of
 
     from openmm_gran.cli.arguments import iter_options
+
     bad = []
     for cmd, a in iter_options(parser_of(module)):
         if not a.option_strings or a.nargs == 0 or a.metavar is not None or a.choices:

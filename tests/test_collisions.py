@@ -1,4 +1,5 @@
 """Binary collisions against theory: Hertz impact, damping, tangential spring + Coulomb."""
+
 import math
 
 import numpy as np
@@ -9,17 +10,17 @@ from scipy.integrate import solve_ivp
 from openmm_gran.engine.simulation import Simulation
 
 E, NU, RHO = 70e9, 0.3, 2500.0
-M = RHO * 4 / 3 * math.pi * R ** 3
+M = RHO * 4 / 3 * math.pi * R**3
 MSTAR = M / 2
 # Hertz constants written here from E and nu (not from the code's contact_numpy, so that a
 # wrong E* in the code cannot pass on both sides): 1/E* = 2 (1 - nu^2)/E, R* = R/2.
-ESTAR = 1.0 / (2 * (1 - NU ** 2) / E)
+ESTAR = 1.0 / (2 * (1 - NU**2) / E)
 KH = 4 / 3 * ESTAR * math.sqrt(R / 2)
 
 
 def hertz_theory(v0):
     """Maximum overlap and contact duration of an undamped Hertz impact (Landau-Lifshitz)."""
-    hmax = (15 * MSTAR * v0 ** 2 / (16 * ESTAR * math.sqrt(R / 2))) ** 0.4
+    hmax = (15 * MSTAR * v0**2 / (16 * ESTAR * math.sqrt(R / 2))) ** 0.4
     tc = 2.9432 * hmax / v0
     return hmax, tc
 
@@ -46,8 +47,14 @@ def collide(v0, damping=0.0, friction=0.0, vt=0.0, nsub=400):
             t_end = sim.time
             break
     v = sim.velocities()
-    return dict(hmax=max(hs), tc=t_end - t_start, v=v, w=sim.angular_velocities(), sim=sim,
-                theory=(hmax, tc))
+    return dict(
+        hmax=max(hs),
+        tc=t_end - t_start,
+        v=v,
+        w=sim.angular_velocities(),
+        sim=sim,
+        theory=(hmax, tc),
+    )
 
 
 @pytest.mark.parametrize("v0", [0.01, 0.3])
@@ -68,13 +75,12 @@ def restitution_ode(zeta):
     def rhs(t, y):
         h, hd = y
         hp = max(h, 0.0)
-        f = KH * hp ** 1.5 + 2 * zeta * math.sqrt(MSTAR * 1.5 * KH * math.sqrt(hp)) * hd
+        f = KH * hp**1.5 + 2 * zeta * math.sqrt(MSTAR * 1.5 * KH * math.sqrt(hp)) * hd
         return [hd, -max(f, 0.0) / MSTAR]
 
     ev = lambda t, y: y[0] if t > 0 else 1.0  # noqa: E731
     ev.terminal, ev.direction = True, -1
-    sol = solve_ivp(rhs, [0, 1], [0.0, v0], events=ev, rtol=1e-11, atol=1e-16,
-                    max_step=1e-8)
+    sol = solve_ivp(rhs, [0, 1], [0.0, v0], events=ev, rtol=1e-11, atol=1e-16, max_step=1e-8)
     return -sol.y_events[0][0][1] / v0
 
 
@@ -118,7 +124,7 @@ def test_oblique_sliding_impact_obeys_coulomb_impulse():
     assert jt / jn == pytest.approx(mu, rel=1e-9)
     np.testing.assert_allclose(M * (v[1] - v_start[1]), impulse, rtol=1e-3, atol=1e-6 * jn)
     np.testing.assert_allclose(M * (v[0] - v_start[0]), -impulse, rtol=1e-3, atol=1e-6 * jn)
-    inertia = 0.4 * M * R ** 2
+    inertia = 0.4 * M * R**2
     np.testing.assert_allclose(inertia * w[1], spin, rtol=1e-3, atol=1e-6 * jn * R)
     np.testing.assert_allclose(w[0], w[1], rtol=1e-9)
     slip = (v[1, 1] - v[0, 1]) - R * (w[0, 2] + w[1, 2])
@@ -150,8 +156,9 @@ def test_tangential_spring_then_coulomb_sliding():
         # projected on the tangent plane of the current normal
         n = c.normal[0]
         ty = np.array([0.0, 1.0, 0.0]) - n[1] * n
-        np.testing.assert_allclose(c.tangential_force[0], -ft * ty / np.linalg.norm(ty),
-                                   rtol=0, atol=1e-9 * ft)
+        np.testing.assert_allclose(
+            c.tangential_force[0], -ft * ty / np.linalg.norm(ty), rtol=0, atol=1e-9 * ft
+        )
         if ft < mu * fn * (1 - 1e-9):
             assert not slid, "sliding stopped while the motion went on"
             assert ft == pytest.approx(kt * disp, rel=2e-2)

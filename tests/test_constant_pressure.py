@@ -2,6 +2,7 @@
 (Loading.constant_pressure, protocols.triaxial --constant-pressure): the servo's targets, p
 held at p0 while the axial strain grows (several seeds), the table columns γ, Θ, q_N, q_T,
 k, Φ̂/Φ_iso against computations written here from the final state's contacts."""
+
 from __future__ import annotations
 
 import subprocess
@@ -34,8 +35,7 @@ def test_constant_pressure_targets_hold_the_trace():
     # axis extends more than y), on top of the isochoric feed forward -ε̇_axial/2: with
     # errors of opposite signs the PI terms cancel in the mean
     sig = np.array([1.45e5 + 2e4, 1.45e5 - 2e4, 3.1e5])
-    rates, _ = load.compression_rates(sig, np.full(3, 1e8), np.ones(3), 1500.0, 1e-3,
-                                      1e-6, 1e-3)
+    rates, _ = load.compression_rates(sig, np.full(3, 1e8), np.ones(3), 1500.0, 1e-3, 1e-6, 1e-3)
     assert rates[2] == 5.0 and rates[0] < -2.5 < rates[1]
     assert rates[0] + rates[1] == pytest.approx(-5.0, rel=1e-12)
     # 2D: one lateral axis, target 2 p0 - σ_axial
@@ -44,8 +44,11 @@ def test_constant_pressure_targets_hold_the_trace():
 
 
 def test_other_loadings_keep_their_targets():
-    for load in (Loading.triaxial(1e5, 1.0), Loading.isotropic(1e5),
-                 Loading.mixed([("stress", 1e5), ("strain_rate", 0.0), ("stress", 2e5)])):
+    for load in (
+        Loading.triaxial(1e5, 1.0),
+        Loading.isotropic(1e5),
+        Loading.mixed([("stress", 1e5), ("strain_rate", 0.0), ("stress", 2e5)]),
+    ):
         assert load.mean_stress is None
         t = load.stress_targets(np.array([3e5, 4e5, 5e5]))
         np.testing.assert_array_equal(np.isnan(t), np.isnan(load.targets))
@@ -58,8 +61,7 @@ def test_other_loadings_keep_their_targets():
 def states():
     """Dense states of the paper's material (data/README.md: recipe A, 120 grains,
     p0 = 200 kPa, μ = 0.5), three seeds."""
-    return {seed: load_state(shared_data(f"lara004_paper120_seed{seed}.h5"))
-            for seed in (1, 2, 3)}
+    return {seed: load_state(shared_data(f"lara004_paper120_seed{seed}.h5")) for seed in (1, 2, 3)}
 
 
 def _independent_q_parts(state):
@@ -78,17 +80,26 @@ def _independent_q_parts(state):
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_constant_pressure_path_holds_p_while_the_axial_strain_grows(states, seed):
-    final, rows, _ = triaxial(states[seed], P0, 0.004, inertial_number=1e-3,
-                              platform="Numba", row_strain=2e-4, tol=TOL,
-                              constant_pressure=True)
+    final, rows, _ = triaxial(
+        states[seed],
+        P0,
+        0.004,
+        inertial_number=1e-3,
+        platform="Numba",
+        row_strain=2e-4,
+        tol=TOL,
+        constant_pressure=True,
+    )
     cols = columns_for(True)
     t = {c: np.array([r[k] for r in rows]) for k, c in enumerate(cols)}
     assert len(rows[0]) == len(cols) == len(TABLE_COLUMNS) + len(CP_COLUMNS)
     assert t["eps_axial"][-1] == pytest.approx(0.004, abs=1e-6)
     p = (t["sigma_xx"] + t["sigma_yy"] + t["sigma_zz"]) / 3
     dev = np.abs(p - P0) / P0
-    print(f"seed {seed}: |p - p0|/p0 max {dev.max():.4f} mean {dev.mean():.4f}, "
-          f"q/p0 final {t['q'][-1] / P0:.3f}, lateral {t['sigma_lateral'][-1]:.4g}")
+    print(
+        f"seed {seed}: |p - p0|/p0 max {dev.max():.4f} mean {dev.mean():.4f}, "
+        f"q/p0 final {t['q'][-1] / P0:.3f}, lateral {t['sigma_lateral'][-1]:.4g}"
+    )
     assert dev.max() < 0.01 and dev.mean() < 0.005
     # a deviator builds up and the lateral stresses drop below p0 (not the σ3 path)
     assert t["q"][-1] > 0.3 * P0
@@ -114,16 +125,39 @@ def test_constant_pressure_path_holds_p_while_the_axial_strain_grows(states, see
     assert t["phi_hat_over_phi_iso"][-1] > t["phi_hat_over_phi_iso"][0]
 
 
-@pytest.mark.slow     # two subprocesses: ~20 s on the shared machine
+@pytest.mark.slow  # two subprocesses: ~20 s on the shared machine
 def test_constant_pressure_command(states, tmp_path):
     src = tmp_path / "in.h5"
     save_state(states[1], src)
     out, csv = tmp_path / "cp.h5", tmp_path / "cp.csv"
-    cmd = [sys.executable, "-m", "protocols.triaxial", str(src), "--lateral-stress", "2e5",
-           "--axial-strain", "0.0008", "--constant-pressure", "--stops", "0.0004",
-           "--out", str(out), "--table", str(csv), "--inertial-number", "1e-3",
-           "--platform", "Numba", "--quiet", "--stress-tol", "1e-2", "--force-tol", "1e-2",
-           "--kinetic-tol", "1e-4"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "protocols.triaxial",
+        str(src),
+        "--lateral-stress",
+        "2e5",
+        "--axial-strain",
+        "0.0008",
+        "--constant-pressure",
+        "--stops",
+        "0.0004",
+        "--out",
+        str(out),
+        "--table",
+        str(csv),
+        "--inertial-number",
+        "1e-3",
+        "--platform",
+        "Numba",
+        "--quiet",
+        "--stress-tol",
+        "1e-2",
+        "--force-tol",
+        "1e-2",
+        "--kinetic-tol",
+        "1e-4",
+    ]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     cols, data = common.read_csv(csv)
@@ -136,7 +170,10 @@ def test_constant_pressure_command(states, tmp_path):
     assert abs(p[stop][0] - P0) / P0 < 1.5e-2
     st = load_state(str(out.with_name("cp.stop-0.00040.h5")))
     assert int(st.extras["equilibrated"]) == 1
-    r = subprocess.run(cmd[:-7] + ["--stress-controlled", "--max-stress-ratio", "0.1",
-                                   "--overwrite"],
-                       capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        cmd[:-7] + ["--stress-controlled", "--max-stress-ratio", "0.1", "--overwrite"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode != 0 and "--constant-pressure" in r.stderr

@@ -12,6 +12,7 @@ cover the space of radii, materials, overlaps, histories and motions.
   angular momentum conserved, and, frictionless, no dissipation and the Hertz contact
   duration t_c = 2.943 (15 m* / (16 E* sqrt R*))^(2/5) v_n^(-1/5) (computed here).
 """
+
 import math
 
 import numpy as np
@@ -23,8 +24,11 @@ from openmm_gran.contact import numpy_law as cnp
 from openmm_gran.engine.simulation import Simulation, available_platforms
 from openmm_gran.state.state import ContactModel, Contacts, Materials, State
 
-SETTINGS = dict(deadline=None, database=None,
-                suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+SETTINGS = dict(
+    deadline=None,
+    database=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+)
 
 
 def unit(v):
@@ -40,17 +44,27 @@ def tangent(n, v):
     return unit(t)
 
 
-vectors = st.lists(st.floats(-1, 1), min_size=3, max_size=3).map(np.array).filter(
-    lambda v: np.linalg.norm(v) > 0.1)
-quaternions = st.lists(st.floats(-1, 1), min_size=4, max_size=4).map(np.array).filter(
-    lambda q: np.linalg.norm(q) > 0.1)
+vectors = (
+    st.lists(st.floats(-1, 1), min_size=3, max_size=3)
+    .map(np.array)
+    .filter(lambda v: np.linalg.norm(v) > 0.1)
+)
+quaternions = (
+    st.lists(st.floats(-1, 1), min_size=4, max_size=4)
+    .map(np.array)
+    .filter(lambda q: np.linalg.norm(q) > 0.1)
+)
 
 
 def rotation_of(q):
     w, x, y, z = unit(q)
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def two_materials(E, nu, rho=2500.0):
@@ -66,13 +80,14 @@ def contact_situations(draw):
     nu = [draw(st.floats(0.0, 0.45)), draw(st.floats(0.0, 0.45))]
     mats = two_materials(E, nu)
     mass = np.array([draw(st.floats(1e-7, 1e-5)), draw(st.floats(1e-7, 1e-5))])
-    c = cnp.pair_constants(np.array([0]), np.array([1]), np.array([ri, rj]),
-                           np.array([0, 1]), mats, mass)
+    c = cnp.pair_constants(
+        np.array([0]), np.array([1]), np.array([ri, rj]), np.array([0, 1]), mats, mass
+    )
     rs = ri * rj / (ri + rj)
     h_o = draw(st.floats(1e-6, 1e-2)) * rs
     n_o = unit(draw(vectors))
     rb = (ri + rj - h_o) * n_o
-    step = draw(st.floats(0.0, 1e-3)) * rs * unit(draw(vectors))   # relative motion
+    step = draw(st.floats(0.0, 1e-3)) * rs * unit(draw(vectors))  # relative motion
     r = rb + step
     fn_o = cnp.normal_force(np.array([h_o]), c.hertz)[0]
     t = tangent(n_o, draw(vectors))
@@ -82,18 +97,37 @@ def contact_situations(draw):
     psi_j = draw(st.floats(0.0, 1e-2)) * unit(draw(vectors))
     zeta = draw(st.floats(0.0, 0.9))
     dt = draw(st.floats(1e-8, 1e-6))
-    return dict(r=r[None], rb=rb[None], fc=fc[None], psi_i=psi_i[None], psi_j=psi_j[None],
-                c=c, mu=mu, zeta=zeta, dt=dt)
+    return dict(
+        r=r[None],
+        rb=rb[None],
+        fc=fc[None],
+        psi_i=psi_i[None],
+        psi_j=psi_j[None],
+        c=c,
+        mu=mu,
+        zeta=zeta,
+        dt=dt,
+    )
 
 
 @settings(max_examples=300, **SETTINGS)
 @given(contact_situations(), quaternions)
 def test_contact_update_commutes_with_rotations(s, q):
     Q = rotation_of(q)
-    a = cnp.contact_update(s["r"], s["rb"], s["fc"], s["psi_i"], s["psi_j"], s["c"],
-                           s["mu"], s["zeta"], s["dt"])
-    b = cnp.contact_update(s["r"] @ Q.T, s["rb"] @ Q.T, s["fc"] @ Q.T, s["psi_i"] @ Q.T,
-                           s["psi_j"] @ Q.T, s["c"], s["mu"], s["zeta"], s["dt"])
+    a = cnp.contact_update(
+        s["r"], s["rb"], s["fc"], s["psi_i"], s["psi_j"], s["c"], s["mu"], s["zeta"], s["dt"]
+    )
+    b = cnp.contact_update(
+        s["r"] @ Q.T,
+        s["rb"] @ Q.T,
+        s["fc"] @ Q.T,
+        s["psi_i"] @ Q.T,
+        s["psi_j"] @ Q.T,
+        s["c"],
+        s["mu"],
+        s["zeta"],
+        s["dt"],
+    )
     scale = np.abs(s["fc"]).max() + np.abs(a.force).max()
     # round-off of the rotated inputs (a few eps of the centre distance d) is amplified
     # by the conditioning of the law: d/h in the Hertz force, K_T and the viscous
@@ -101,7 +135,7 @@ def test_contact_update_commutes_with_rotations(s, q):
     c = s["c"]
     d = float(np.linalg.norm(s["r"]))
     h_o = float(c.ri[0] + c.rj[0]) - float(np.linalg.norm(s["rb"]))
-    h = min(x for x in (float(a.overlap[0]), h_o) if x > 0)   # the contact may open
+    h = min(x for x in (float(a.overlap[0]), h_o) if x > 0)  # the contact may open
     kn = 1.5 * float(c.hertz[0]) * np.sqrt(h)
     stiff = float(c.alpha_t[0]) * kn + 2 * s["zeta"] * np.sqrt(float(c.mstar[0]) * kn) / s["dt"]
     ftol = 1e-10 * scale + 1e-14 * (d / h) * scale + 1e-14 * d * stiff
@@ -111,10 +145,11 @@ def test_contact_update_commutes_with_rotations(s, q):
     np.testing.assert_allclose(b.overlap, a.overlap, rtol=0, atol=1e-14 * d)
     np.testing.assert_allclose(b.normal_force, a.normal_force, rtol=0, atol=ftol)
     # energies: the force tolerance times the displacements they multiply
-    e = float(np.abs(a.elastic_energy).max()) + 0.4 * float(c.hertz[0]) * h_o ** 2.5
+    e = float(np.abs(a.elastic_energy).max()) + 0.4 * float(c.hertz[0]) * h_o**2.5
     # the step's displacement of the contact points: the translation plus the rotations
     move = float(np.linalg.norm(s["r"] - s["rb"])) + float(
-        c.ri[0] * np.linalg.norm(s["psi_i"]) + c.rj[0] * np.linalg.norm(s["psi_j"]))
+        c.ri[0] * np.linalg.norm(s["psi_i"]) + c.rj[0] * np.linalg.norm(s["psi_j"])
+    )
     etol = (1e-10 + 1e-14 * d / h) * (e + scale * move) + ftol * (h + move)
     np.testing.assert_allclose(b.elastic_energy, a.elastic_energy, rtol=0, atol=etol)
     np.testing.assert_allclose(b.dissipated, a.dissipated, rtol=0, atol=etol)
@@ -126,8 +161,9 @@ def test_contact_update_commutes_with_rotations(s, q):
 
 # --------------------------------------------------------------------- action-reaction
 # OpenMM Reference builds a Context per example (seconds each on a loaded machine): slow
-PAIR_PLATFORMS = ["Numba"] + [pytest.param(p, marks=pytest.mark.slow)
-                              for p in ("Reference",) if p in available_platforms()]
+PAIR_PLATFORMS = ["Numba"] + [
+    pytest.param(p, marks=pytest.mark.slow) for p in ("Reference",) if p in available_platforms()
+]
 
 
 @st.composite
@@ -144,8 +180,9 @@ def pair_states(draw):
     nu = [draw(st.floats(0.05, 0.45)), draw(st.floats(0.05, 0.45))]
     mats = two_materials(E, nu, rho=draw(st.floats(1000.0, 8000.0)))
     mu = draw(st.floats(0.05, 1.0))
-    c = cnp.pair_constants(np.array([0]), np.array([1]), np.array([ri, rj]),
-                           np.array([0, 1]), mats, np.ones(2))
+    c = cnp.pair_constants(
+        np.array([0]), np.array([1]), np.array([ri, rj]), np.array([0, 1]), mats, np.ones(2)
+    )
     fn = cnp.normal_force(np.array([h]), c.hertz)[0]
     t = tangent(n, draw(vectors))
     ft = draw(st.floats(0.0, 1.5)) * mu * fn * t
@@ -157,11 +194,17 @@ def pair_states(draw):
     vscale = draw(st.floats(1e-3, 2e-2)) * h / dt
     v = vscale * np.array([draw(vectors), draw(vectors)])
     w = vscale / rs * np.array([draw(vectors), draw(vectors)])
-    return State(radius=np.array([ri, rj]), position=x, cell=np.diag([box] * 3),
-                 materials=mats, material=np.array([0, 1]), velocity=v, angular_velocity=w,
-                 contact_model=ContactModel(mu, draw(st.floats(0.0, 0.9)), "mindlin"),
-                 contacts=Contacts(np.array([[0, 1]]), np.zeros((1, 3), np.int64),
-                                   ft[None])), dt
+    return State(
+        radius=np.array([ri, rj]),
+        position=x,
+        cell=np.diag([box] * 3),
+        materials=mats,
+        material=np.array([0, 1]),
+        velocity=v,
+        angular_velocity=w,
+        contact_model=ContactModel(mu, draw(st.floats(0.0, 0.9)), "mindlin"),
+        contacts=Contacts(np.array([[0, 1]]), np.zeros((1, 3), np.int64), ft[None]),
+    ), dt
 
 
 @pytest.mark.parametrize("platform", PAIR_PLATFORMS)
@@ -190,12 +233,12 @@ def hertz_duration(state, vn):
     t_c = 2.943 (15 m* / (16 E* sqrt(R*)))^(2/5) vn^(-1/5)."""
     E = state.materials.young_modulus[state.material]
     nu = state.materials.poisson_ratio[state.material]
-    estar = 1.0 / np.sum((1 - nu ** 2) / E)
+    estar = 1.0 / np.sum((1 - nu**2) / E)
     ri, rj = state.radius
     rstar = ri * rj / (ri + rj)
     m = state.mass
     mstar = m[0] * m[1] / (m[0] + m[1])
-    return 2.943 * (15 * mstar / (16 * estar * math.sqrt(rstar))) ** 0.4 * vn ** -0.2
+    return 2.943 * (15 * mstar / (16 * estar * math.sqrt(rstar))) ** 0.4 * vn**-0.2
 
 
 @st.composite
@@ -215,9 +258,14 @@ def collisions(draw):
 
     def state(gap):
         x = np.array([np.full(3, box / 2), box / 2 + (ri + rj + gap) * e])
-        return State(radius=np.array([ri, rj]), position=x, cell=np.diag([box] * 3),
-                     materials=mats, material=np.array([0, 1]),
-                     contact_model=ContactModel(mu, 0.0, "mindlin" if mu > 0 else "none"))
+        return State(
+            radius=np.array([ri, rj]),
+            position=x,
+            cell=np.diag([box] * 3),
+            materials=mats,
+            material=np.array([0, 1]),
+            contact_model=ContactModel(mu, 0.0, "mindlin" if mu > 0 else "none"),
+        )
 
     dt = hertz_duration(state(0.0), vn) / 400
     s = state(3 * vn * dt)
@@ -225,15 +273,21 @@ def collisions(draw):
     vrel = -vn * e + vt
     drift = draw(st.floats(0, 1)) * vn * unit(draw(vectors))
     s.velocity = np.array([-m[1] / m.sum() * vrel, m[0] / m.sum() * vrel]) + drift
-    s.angular_velocity = draw(st.floats(0.0, 2.0)) * vn / np.array([[ri], [rj]]) * np.array(
-        [unit(draw(vectors)), unit(draw(vectors))])
+    s.angular_velocity = (
+        draw(st.floats(0.0, 2.0))
+        * vn
+        / np.array([[ri], [rj]])
+        * np.array([unit(draw(vectors)), unit(draw(vectors))])
+    )
     return s, vn, dt
 
 
 def kinetic(sim):
     v, w = sim.velocities(), sim.angular_velocities()
-    return 0.5 * float(np.sum(sim.static.mass * np.einsum("ij,ij->i", v, v))
-                       + np.sum(sim.static.inertia * np.einsum("ij,ij->i", w, w)))
+    return 0.5 * float(
+        np.sum(sim.static.mass * np.einsum("ij,ij->i", v, v))
+        + np.sum(sim.static.inertia * np.einsum("ij,ij->i", w, w))
+    )
 
 
 def momenta(sim):
@@ -263,8 +317,10 @@ def test_random_elastic_collisions_keep_the_energy_books(case):
     p1, l1 = momenta(sim)
     pscale = float(np.sum(s.mass * np.linalg.norm(s.velocity, axis=1)))
     np.testing.assert_allclose(p1, p0, rtol=0, atol=1e-12 * pscale)
-    lscale = float(np.sum(s.mass * np.linalg.norm(np.cross(s.position, s.velocity), axis=1))
-                   + np.sum(s.inertia * np.linalg.norm(s.angular_velocity, axis=1)))
+    lscale = float(
+        np.sum(s.mass * np.linalg.norm(np.cross(s.position, s.velocity), axis=1))
+        + np.sum(s.inertia * np.linalg.norm(s.angular_velocity, axis=1))
+    )
     np.testing.assert_allclose(l1, l0, rtol=0, atol=1e-9 * lscale)
     # the books close (velocity Verlet: O(dt^2))
     assert abs(ke1 + diss - ke0) <= 1e-4 * ke0, (ke0, ke1, diss)

@@ -1,5 +1,6 @@
 """The contact model of sub-models: one law for everyone, the formulas in every backend,
 capillary cohesion against closed forms, restitution, the mu = 0 network, error rows."""
+
 import json
 import math
 import re
@@ -18,39 +19,46 @@ from openmm_gran.state.state import ContactModel, StateError
 
 ROOT = Path(__file__).resolve().parents[1]
 E, NU, RHO = 70e9, 0.3, 2500.0
-M = RHO * 4 / 3 * math.pi * R ** 3
-GAMMA, THETA, VOLUME = 0.0725, 0.2, 1e-12          # water-like bridge, V = 1e-3 a^3
+M = RHO * 4 / 3 * math.pi * R**3
+GAMMA, THETA, VOLUME = 0.0725, 0.2, 1e-12  # water-like bridge, V = 1e-3 a^3
 
 
 def capillary(**kw):
-    return dict(cohesion="capillary", surface_tension=GAMMA, contact_angle=THETA,
-                bridge_volume=VOLUME, **kw)
+    return dict(
+        cohesion="capillary", surface_tension=GAMMA, contact_angle=THETA, bridge_volume=VOLUME, **kw
+    )
 
 
 # closed forms of the capillary model, written here independently of the code
-F0 = 2 * math.pi * R * GAMMA * math.cos(THETA)          # equal spheres: R~ = R
+F0 = 2 * math.pi * R * GAMMA * math.cos(THETA)  # equal spheres: R~ = R
 A_CAP = 2 * VOLUME / (math.pi * R)
 D0 = (1 + THETA / 2) * VOLUME ** (1 / 3)
 
 
 def f_gap(D):
-    return -F0 * (1 - 1 / math.sqrt(1 + A_CAP / D ** 2))
+    return -F0 * (1 - 1 / math.sqrt(1 + A_CAP / D**2))
 
 
 def work_to_rupture_from(h0):
     """Work done against the bridge from overlap h0 > 0 to rupture: F0 h0 + int_0^D0 |F|."""
-    return F0 * h0 + F0 * (D0 - math.sqrt(D0 ** 2 + A_CAP) + math.sqrt(A_CAP))
+    return F0 * h0 + F0 * (D0 - math.sqrt(D0**2 + A_CAP) + math.sqrt(A_CAP))
 
 
 # ------------------------------------------------------------------ expression language
 def test_formulas_translate_to_the_same_numbers_everywhere():
     rng = np.random.default_rng(1)
     f = "select(step(h-ho), 1.0, sqrt(h/ho)) + max(kh, 2.0)*h**1.5 - abs(-dn)/min(ho, 3.0)"
-    vals = dict(h=rng.uniform(0.1, 2, 50), ho=rng.uniform(0.1, 2, 50),
-                kh=rng.uniform(0, 4, 50), dn=rng.normal(size=50))
-    ref = (np.where(vals["h"] >= vals["ho"], 1.0, np.sqrt(vals["h"] / vals["ho"]))
-           + np.maximum(vals["kh"], 2.0) * vals["h"] ** 1.5
-           - np.abs(vals["dn"]) / np.minimum(vals["ho"], 3.0))
+    vals = dict(
+        h=rng.uniform(0.1, 2, 50),
+        ho=rng.uniform(0.1, 2, 50),
+        kh=rng.uniform(0, 4, 50),
+        dn=rng.normal(size=50),
+    )
+    ref = (
+        np.where(vals["h"] >= vals["ho"], 1.0, np.sqrt(vals["h"] / vals["ho"]))
+        + np.maximum(vals["kh"], 2.0) * vals["h"] ** 1.5
+        - np.abs(vals["dn"]) / np.minimum(vals["ho"], 3.0)
+    )
     npf = expr.numpy_function(f, tuple(vals))
     assert np.allclose(npf(*vals.values()), ref, rtol=1e-14)
     scalar = expr.translate(f, "scalar")
@@ -68,6 +76,7 @@ def _code_lines(path):
     """(line number, code) of a Python file with strings and comments blanked out."""
     import io
     import tokenize
+
     lines = {}
     with open(path, "rb") as f:
         for tok in tokenize.tokenize(f.readline):
@@ -81,8 +90,10 @@ def _code_lines(path):
 def test_one_place_decides_frictionless_and_sliding():
     """Outside openmm_gran/contact/law.py no code decides 'frictionless' from the friction
     or the tangential model, or compares a tangential force with mu F_N."""
-    pat_fr = re.compile(r"friction\s*==\s*0|friction\s*>\s*0\b|tangential\s*[!=]=\s*[\"']"
-                        r"|tangential\s*[!=]=\s*$")
+    pat_fr = re.compile(
+        r"friction\s*==\s*0|friction\s*>\s*0\b|tangential\s*[!=]=\s*[\"']"
+        r"|tangential\s*[!=]=\s*$"
+    )
     pat_sl = re.compile(r"(>=|<=)[^=]*\b(friction|mu)\s*\*|\b(friction|mu)\s*\*[^=]*(>=|<=)")
     offenders = []
     for pkg in ("openmm_gran", "probes", "protocols"):
@@ -121,22 +132,37 @@ def test_moduli_of_a_state_with_zero_friction_are_frictionless(tmp_path):
     net0 = contact_network(st)
     net_none = contact_network(load_state(shared_data("dense_500.h5")), "none")
     assert not net0.frictional and np.all(net0.kt == 0)
-    assert net0.rattler.sum() == net_none.rattler.sum()      # frictionless rattler rule
+    assert net0.rattler.sum() == net_none.rattler.sum()  # frictionless rattler rule
     m0 = compute_moduli(net0)
     m1 = compute_moduli(net_none)
     assert m0["shear_modulus"] == pytest.approx(m1["shear_modulus"], rel=1e-10)
-    assert m0["shear_modulus"] < 0.1 * m0["bulk_modulus"]    # nearly isostatic: G << B
-    out = subprocess.run([sys.executable, "-m", "probes.moduli", str(path), "--json"],
-                         capture_output=True, text=True, check=True)
+    assert m0["shear_modulus"] < 0.1 * m0["bulk_modulus"]  # nearly isostatic: G << B
+    out = subprocess.run(
+        [sys.executable, "-m", "probes.moduli", str(path), "--json"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     g = json.loads(out.stdout)["shear_modulus"]
     assert g == pytest.approx(m1["shear_modulus"], rel=1e-8)
-    assert 5e6 < g < 2e7                                      # 9.7 MPa, not the 206 MPa
+    assert 5e6 < g < 2e7  # 9.7 MPa, not the 206 MPa
     for cmd in ("probes.indeterminacy",):
-        a = json.loads(subprocess.run([sys.executable, "-m", cmd, str(path), "--json"],
-                                      capture_output=True, text=True, check=True).stdout)
-        b = json.loads(subprocess.run([sys.executable, "-m", cmd, str(path), "--json",
-                                       "--tangential", "none"], capture_output=True,
-                                      text=True, check=True).stdout)
+        a = json.loads(
+            subprocess.run(
+                [sys.executable, "-m", cmd, str(path), "--json"],
+                capture_output=True,
+                text=True,
+                check=True,
+            ).stdout
+        )
+        b = json.loads(
+            subprocess.run(
+                [sys.executable, "-m", cmd, str(path), "--json", "--tangential", "none"],
+                capture_output=True,
+                text=True,
+                check=True,
+            ).stdout
+        )
         for d in (a, b):
             for row in d["states"]:
                 row.pop("seconds", None)
@@ -150,7 +176,8 @@ def test_restitution_coefficient_against_an_independent_collision():
     from scipy.integrate import solve_ivp
 
     from openmm_gran.contact.damping import damping_ratio_from_restitution
-    estar = 1 / (2 * (1 - NU ** 2) / E)
+
+    estar = 1 / (2 * (1 - NU**2) / E)
     kh = 4 / 3 * estar * math.sqrt(R / 2)
     ms = M / 2
     e_target = 0.6
@@ -160,8 +187,9 @@ def test_restitution_coefficient_against_an_independent_collision():
     def rhs(t, y):
         h, v = y
         hp = max(h, 0.0)
-        f = kh * hp ** 1.5 + 2 * zeta * math.sqrt(ms * 1.5 * kh * math.sqrt(hp)) * v
+        f = kh * hp**1.5 + 2 * zeta * math.sqrt(ms * 1.5 * kh * math.sqrt(hp)) * v
         return [v, -max(f, 0.0) / ms]
+
     ev = lambda t, y: y[0] if t > 1e-9 else 1.0  # noqa: E731
     ev.terminal, ev.direction = True, -1
     v0 = 0.2
@@ -199,23 +227,23 @@ def pair_force(sim):
 @pytest.mark.parametrize("platform", ["Numba", "Reference"])
 def test_capillary_force_at_contact_and_at_a_gap(platform):
     # in contact: Hertz repulsion minus F0
-    def gap(sim):   # the gap after the step (the grains move a little in it)
+    def gap(sim):  # the gap after the step (the grains move a little in it)
         x = sim.positions()
         return np.linalg.norm(x[1] - x[0]) - 2 * R
 
     sim = bridged_pair(-2e-7, platform=platform)
     sim.run(1)
-    estar = 1 / (2 * (1 - NU ** 2) / E)
+    estar = 1 / (2 * (1 - NU**2) / E)
     hertz = 4 / 3 * estar * math.sqrt(R / 2) * (-gap(sim)) ** 1.5
     assert pair_force(sim) == pytest.approx(hertz - F0, rel=1e-9)
     for D in (0.05 * D0, 0.5 * D0, 0.95 * D0):
         sim = bridged_pair(D, platform=platform)
         sim.run(1)
         assert pair_force(sim) == pytest.approx(f_gap(gap(sim)), rel=1e-9)
-    sim = bridged_pair(1.05 * D0, platform=platform)        # beyond rupture: no force
+    sim = bridged_pair(1.05 * D0, platform=platform)  # beyond rupture: no force
     sim.run(1)
     assert pair_force(sim) == 0.0
-    sim = bridged_pair(0.5 * D0, platform=platform, bridge=False)   # no bridge formed yet
+    sim = bridged_pair(0.5 * D0, platform=platform, bridge=False)  # no bridge formed yet
     sim.run(1)
     assert pair_force(sim) == 0.0
 
@@ -249,7 +277,7 @@ def test_bridge_ruptures_at_the_rupture_distance_and_reforms_only_at_contact():
         else:
             break
     assert min(seen_gaps) < 0.2 * D0
-    assert gap <= 0 and pair_force(sim) != 0.0        # touching: Hertz and the new bridge
+    assert gap <= 0 and pair_force(sim) != 0.0  # touching: Hertz and the new bridge
 
 
 @pytest.mark.parametrize("platform", ["Numba", "Reference"])
@@ -262,8 +290,8 @@ def test_energy_of_a_bridge_separating_from_contact(platform):
     s.contact_model = ContactModel(friction=0.0, damping_ratio=0.0, **capillary())
     sim = Simulation(s, platform=platform, dt=5e-8, chunk=200)
     ke0 = 0.5 * M * np.sum(sim.velocities() ** 2)
-    estar = 1 / (2 * (1 - NU ** 2) / E)
-    e_hertz = 0.4 * 4 / 3 * estar * math.sqrt(R / 2) * h0 ** 2.5
+    estar = 1 / (2 * (1 - NU**2) / E)
+    e_hertz = 0.4 * 4 / 3 * estar * math.sqrt(R / 2) * h0**2.5
     for _ in range(200):
         sim.run(200)
         x = sim.positions()
@@ -272,7 +300,7 @@ def test_energy_of_a_bridge_separating_from_contact(platform):
     ke1 = 0.5 * M * np.sum(sim.velocities() ** 2)
     w = work_to_rupture_from(h0)
     assert ke0 - ke1 == pytest.approx(w - e_hertz, rel=2e-3)
-    if platform == "Numba":   # conservative: nothing dissipated by the book-keeping
+    if platform == "Numba":  # conservative: nothing dissipated by the book-keeping
         assert abs(sim.dissipated_energy) < 2e-3 * w
 
 
@@ -306,11 +334,17 @@ def test_cohesive_cluster_backends_agree_and_restart_exactly(tmp_path):
     st.contact_model = ContactModel(friction=0.3, damping_ratio=0.3, **capillary())
     keep = np.linalg.norm(st.position - st.position.mean(0), axis=1) < 2.2e-3
     from openmm_gran.state.state import State
+
     x = st.position[keep]
     out = (x - x.mean(0)) / np.linalg.norm(x - x.mean(0), axis=1)[:, None]
-    sub = State(radius=st.radius[keep], position=x, cell=st.cell, materials=st.materials,
-                contact_model=st.contact_model,   # touching, then flying apart
-                velocity=0.05 * out + rng.normal(0, 5e-3, (keep.sum(), 3)))
+    sub = State(
+        radius=st.radius[keep],
+        position=x,
+        cell=st.cell,
+        materials=st.materials,
+        contact_model=st.contact_model,  # touching, then flying apart
+        velocity=0.05 * out + rng.normal(0, 5e-3, (keep.sum(), 3)),
+    )
     a = Simulation(sub, platform="Numba", dt=5e-8, chunk=20)
     b = Simulation(sub, platform="Reference", dt=5e-8, chunk=20)
     a.run(400)
@@ -320,6 +354,7 @@ def test_cohesive_cluster_backends_agree_and_restart_exactly(tmp_path):
     assert np.allclose(da.fc, db.fc, rtol=1e-8, atol=1e-12 * F0)
     # bridges between distant grains exist and survive a state file
     from openmm_gran.analysis.network import bridges_of_dynamics
+
     assert len(bridges_of_dynamics(da)[0]) > 0
     save_state(a.state(), tmp_path / "c.h5")
     c = Simulation(load_state(tmp_path / "c.h5"), platform="Numba", dt=5e-8, chunk=20)
@@ -350,8 +385,14 @@ def test_openmm_friction_and_impulses_change_the_context_in_place():
     s = dense_500(friction=0.3, damping=0.2)
     keep = np.linalg.norm(s.position - s.position.mean(0), axis=1) < 1.6e-3
     from openmm_gran.state.state import State
-    sub = State(radius=s.radius[keep], position=s.position[keep], cell=s.cell,
-                materials=s.materials, contact_model=s.contact_model)
+
+    sub = State(
+        radius=s.radius[keep],
+        position=s.position[keep],
+        cell=s.cell,
+        materials=s.materials,
+        contact_model=s.contact_model,
+    )
     sim = Simulation(sub, platform="Reference", dt=5e-8, chunk=10, skin=2e-4)
     sim.run(20)
     made = sim.backend.contexts_created
@@ -369,9 +410,15 @@ def test_openmm_friction_and_impulses_change_the_context_in_place():
 
 
 # ------------------------------------------------------------------ error messages
-@pytest.mark.parametrize("field,row,value,word", [
-    ("position", 3, np.nan, "NaN"), ("position", 137, np.inf, "infinite"),
-    ("velocity", 42, -np.inf, "infinite"), ("radius", 7, np.nan, "NaN")])
+@pytest.mark.parametrize(
+    "field,row,value,word",
+    [
+        ("position", 3, np.nan, "NaN"),
+        ("position", 137, np.inf, "infinite"),
+        ("velocity", 42, -np.inf, "infinite"),
+        ("radius", 7, np.nan, "NaN"),
+    ],
+)
 def test_nan_and_inf_are_reported_at_their_row(field, row, value, word):
     st = load_state(shared_data("dense_500.h5"))
     arr = getattr(st, field)
@@ -379,8 +426,11 @@ def test_nan_and_inf_are_reported_at_their_row(field, row, value, word):
         arr[row, 1] = value
     else:
         arr[row] = value
-    with pytest.raises(StateError, match=rf"grains/{field} contains {word} values "
-                                         rf"\(first at row {row}\)"):
+    with pytest.raises(
+        StateError,
+        match=rf"grains/{field} contains {word} values "
+        rf"\(first at row {row}\)",
+    ):
         st.validate()
 
 
@@ -397,11 +447,14 @@ def test_contact_model_fields_are_the_declared_parameters():
     fields = {f.name: f.default for f in dataclasses.fields(ContactModel)}
     params = declared_params()
     assert set(fields) == set(params) | set(ROLES)
-    for name, p in params.items():     # the declared default is the dataclass default
+    for name, p in params.items():  # the declared default is the dataclass default
         assert fields[name] == p.default, name
         assert p.unit and p.meaning
-    assert set(io._MODEL_FLOATS) == set(file_attributes()) == set(params) - {"friction",
-                                                                             "damping_ratio"}
+    assert (
+        set(io._MODEL_FLOATS)
+        == set(file_attributes())
+        == set(params) - {"friction", "damping_ratio"}
+    )
     assert set(io._MODEL_CHOICES) == set(ROLES)
 
 
@@ -415,10 +468,11 @@ def test_each_declared_rule_refuses_a_bad_value():
             ContactModel(**{k: v}).validate()
     with pytest.raises(StateError, match="normal_stiffness must be > 0 N/m"):
         ContactModel(normal="linear", tangential="linear").validate()
-    ContactModel(normal="hertz", normal_stiffness=0.0).validate()   # unused: not checked
+    ContactModel(normal="hertz", normal_stiffness=0.0).validate()  # unused: not checked
     with pytest.raises(StateError, match="contact_angle must lie in"):
-        ContactModel(cohesion="capillary", surface_tension=0.07, bridge_volume=1e-12,
-                     contact_angle=2.0).validate()
+        ContactModel(
+            cohesion="capillary", surface_tension=0.07, bridge_volume=1e-12, contact_angle=2.0
+        ).validate()
     ContactModel(cohesion="none", contact_angle=2.0).validate()
     with pytest.raises(StateError, match="tangential 'mindlin' rescales"):
         ContactModel(normal="linear", normal_stiffness=1e5).validate()

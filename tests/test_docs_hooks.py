@@ -2,6 +2,7 @@
 cells, the section includes and their links, the links out of docs/, the gallery, the
 public names the API pages must show, the escaping of the docstrings. The build itself
 (`mkdocs build --strict`, tutorials run) is CI's, not a test's."""
+
 from __future__ import annotations
 
 import importlib.util
@@ -23,8 +24,10 @@ hooks = _load("hooks")
 
 
 def test_cells_split_text_and_code():
-    src = ('"""# Title\n\nIntro."""\n\n# %%\nimport os\n\n'
-           '# %%\n# ## Step\n#\n# text\nx = 1\n# a code comment\n')
+    src = (
+        '"""# Title\n\nIntro."""\n\n# %%\nimport os\n\n'
+        "# %%\n# ## Step\n#\n# text\nx = 1\n# a code comment\n"
+    )
     doc, cells, starts = hooks.split_cells(src)
     assert doc == "# Title\n\nIntro."
     assert cells == [("", "import os"), ("## Step\n\ntext", "x = 1\n# a code comment")]
@@ -61,8 +64,9 @@ def test_section_stops_at_same_level_and_ignores_code_fences():
 def test_links_rebased_for_the_including_page():
     text = "see [F](FORMATS.md#x), ![f](figures/a.png), [w](https://x.org/a.md), [s](#s)"
     out = hooks.rebase_links(text, "ENGINE.md", "concepts/time-step.md")
-    assert out == ("see [F](../FORMATS.md#x), ![f](../figures/a.png), "
-                   "[w](https://x.org/a.md), [s](#s)")
+    assert out == (
+        "see [F](../FORMATS.md#x), ![f](../figures/a.png), [w](https://x.org/a.md), [s](#s)"
+    )
 
 
 def test_links_out_of_docs_go_to_the_repository():
@@ -90,5 +94,7 @@ def test_public_members_are_the_module_own():
 
 def test_docstring_brackets_escaped_outside_code():
     prose = _load("griffe_prose").prose
-    assert prose("u~ [, the strains] :func:`probes.pin` ``a[0]``") == \
-        r"u~ \[, the strains] `probes.pin` ``a[0]``"
+    assert (
+        prose("u~ [, the strains] :func:`probes.pin` ``a[0]``")
+        == r"u~ \[, the strains] `probes.pin` ``a[0]``"
+    )

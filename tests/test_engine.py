@@ -1,5 +1,6 @@
 """Engine invariants: forces vs the NumPy contact law, energy balance, objectivity,
 neighbour-list rebuilds, bad input."""
+
 import numpy as np
 import pytest
 from helpers import R, dense_500, random_rotation
@@ -22,13 +23,22 @@ def test_engine_forces_equal_numpy_contact_law():
     """One step of the compiled backend against contact_numpy.contact_update evaluated with
     NumPy on the same state (with tangential history from a previous sheared run)."""
     s = agitated(dense_500(friction=0.3, damping=0.5))
-    sim = Simulation(s, platform="Numba", loading=Loading.mixed(
-        [("strain_rate", 5.0), ("strain_rate", -3.0), ("strain_rate", 0.0)]), chunk=10)
+    sim = Simulation(
+        s,
+        platform="Numba",
+        loading=Loading.mixed([("strain_rate", 5.0), ("strain_rate", -3.0), ("strain_rate", 0.0)]),
+        chunk=10,
+    )
     sim.run(200)  # builds tangential history, some sliding
     d = sim.backend.pull()
     x0, v0, w0 = d.x.copy(), d.v.copy(), d.w.copy()
-    f0, t0, fc0, rb0, L0 = d.force.copy(), d.torque.copy(), d.fc.copy(), d.rb.copy(), \
-        d.lengths.copy()
+    f0, t0, fc0, rb0, L0 = (
+        d.force.copy(),
+        d.torque.copy(),
+        d.fc.copy(),
+        d.rb.copy(),
+        d.lengths.copy(),
+    )
     assert np.count_nonzero(np.linalg.norm(fc0, axis=1)) > 1000
     dt = sim.dt
     m, inertia = sim.static.mass[:, None], sim.static.inertia[:, None]
@@ -56,16 +66,20 @@ def test_engine_forces_equal_numpy_contact_law():
     np.testing.assert_allclose(d1.force, f, rtol=0, atol=1e-11 * scale)
     np.testing.assert_allclose(d1.torque, t, rtol=0, atol=1e-11 * scale * R)
     np.testing.assert_allclose(d1.x, x1, rtol=1e-14)
-    np.testing.assert_allclose(d1.v, vh + 0.5 * dt * f / m, rtol=1e-12,
-                               atol=1e-10 * dt * scale / m.min())
+    np.testing.assert_allclose(
+        d1.v, vh + 0.5 * dt * f / m, rtol=1e-12, atol=1e-10 * dt * scale / m.min()
+    )
 
 
 @pytest.mark.parametrize("loading", ["fixed", "compress"])
 def test_energy_balance_dense_packing(loading):
     """Work of the cell = change of (kinetic + elastic) energy + dissipated energy, 1%."""
     s = agitated(dense_500(friction=0.3, damping=0.3), v=0.08, w=80.0)
-    ld = Loading.fixed() if loading == "fixed" else Loading.mixed(
-        [("strain_rate", 2.0), ("strain_rate", 1.0), ("strain_rate", -0.5)])
+    ld = (
+        Loading.fixed()
+        if loading == "fixed"
+        else Loading.mixed([("strain_rate", 2.0), ("strain_rate", 1.0), ("strain_rate", -0.5)])
+    )
     sim = Simulation(s, platform="Numba", loading=ld)
     e0 = sim.kinetic_energy() + sim.elastic_energy()
     sim.run(6000)
@@ -99,8 +113,13 @@ def test_objectivity_rotated_cluster():
     c = np.full(3, box / 2)
 
     def run(pos, vel, om):
-        s = State(radius=np.full(n, R), position=pos, cell=np.diag([box] * 3), velocity=vel,
-                  angular_velocity=om)
+        s = State(
+            radius=np.full(n, R),
+            position=pos,
+            cell=np.diag([box] * 3),
+            velocity=vel,
+            angular_velocity=om,
+        )
         s.contact_model.damping_ratio = 0.2
         sim = Simulation(s, platform="Numba", dt=2e-8)
         sim.run(100)
@@ -109,26 +128,37 @@ def test_objectivity_rotated_cluster():
     a = run(x, v, w)
     b = run((x - c) @ q.T + c, v @ q.T, w @ q.T)
     assert len(a.contacts()) >= 5
-    np.testing.assert_allclose((a.positions() - c) @ q.T + c, b.positions(), rtol=0,
-                               atol=1e-12 * box)
-    np.testing.assert_allclose(a.velocities() @ q.T, b.velocities(), rtol=0,
-                               atol=1e-8 * np.abs(a.velocities()).max())
-    np.testing.assert_allclose(a.angular_velocities() @ q.T, b.angular_velocities(), rtol=0,
-                               atol=1e-8 * np.abs(a.angular_velocities()).max())
+    np.testing.assert_allclose(
+        (a.positions() - c) @ q.T + c, b.positions(), rtol=0, atol=1e-12 * box
+    )
+    np.testing.assert_allclose(
+        a.velocities() @ q.T, b.velocities(), rtol=0, atol=1e-8 * np.abs(a.velocities()).max()
+    )
+    np.testing.assert_allclose(
+        a.angular_velocities() @ q.T,
+        b.angular_velocities(),
+        rtol=0,
+        atol=1e-8 * np.abs(a.angular_velocities()).max(),
+    )
     fa, fb = a.contacts(), b.contacts()
     np.testing.assert_array_equal(fa.pairs, fb.pairs)
-    np.testing.assert_allclose(fa.force @ q.T, fb.force, rtol=0,
-                               atol=1e-8 * np.abs(fa.force).max())
+    np.testing.assert_allclose(fa.force @ q.T, fb.force, rtol=0, atol=1e-8 * np.abs(fa.force).max())
 
 
 def test_tangential_force_follows_rigid_rotation_of_the_pair():
     """Rigid rotation of a contact (orbit + spin, with a component about the normal): the
     tangential force rotates with the pair, keeps its magnitude and stays tangential."""
     from openmm_gran.contact.numpy_law import PairConstants
+
     rng = np.random.default_rng(0)
-    c = cnp.pair_constants(np.array([0]), np.array([1]), np.array([R, R]), np.array([0, 0]),
-                           __import__("openmm_gran.state.state", fromlist=["Materials"]).Materials
-                           .glass(), np.array([1e-6, 1e-6]))
+    c = cnp.pair_constants(
+        np.array([0]),
+        np.array([1]),
+        np.array([R, R]),
+        np.array([0, 0]),
+        __import__("openmm_gran.state.state", fromlist=["Materials"]).Materials.glass(),
+        np.array([1e-6, 1e-6]),
+    )
     assert isinstance(c, PairConstants)
     h = 1e-6
     r = np.array([[2 * R - h, 0, 0]])
@@ -144,8 +174,17 @@ def test_tangential_force_follows_rigid_rotation_of_the_pair():
         ang = omega / np.linalg.norm(omega) * theta / nsteps
         rot = _rotation(ang)
         r_new = r @ rot.T
-        up = cnp.contact_update(r_new, rb, fc[None, :] if fc.ndim == 1 else fc, ang[None, :],
-                                ang[None, :], c, mu=0.5, zeta=0.0, dt=1e-7)
+        up = cnp.contact_update(
+            r_new,
+            rb,
+            fc[None, :] if fc.ndim == 1 else fc,
+            ang[None, :],
+            ang[None, :],
+            c,
+            mu=0.5,
+            zeta=0.0,
+            dt=1e-7,
+        )
         fc, rb, r = up.force[0], r_new, r_new
     q = _rotation(omega / np.linalg.norm(omega) * theta)
     np.testing.assert_allclose(fc, (fn * n0 + s0) @ q.T, rtol=1e-4, atol=1e-9)
@@ -163,16 +202,24 @@ def test_no_missed_contacts_across_rebuilds():
     """Violent agitation + compression: at every check, every touching pair found by a
     fresh search is a candidate of the engine and carries the force of the contact cnp."""
     s = agitated(dense_500(friction=0.3, damping=0.1), v=0.5, w=500.0)
-    sim = Simulation(s, platform="Numba", skin=2e-5, loading=Loading.mixed(
-        [("strain_rate", 20.0), ("strain_rate", 10.0), ("strain_rate", -5.0)]), chunk=7)
+    sim = Simulation(
+        s,
+        platform="Numba",
+        skin=2e-5,
+        loading=Loading.mixed(
+            [("strain_rate", 20.0), ("strain_rate", 10.0), ("strain_rate", -5.0)]
+        ),
+        chunk=7,
+    )
     for _k in range(200):
         sim.run(7)
         d = sim.backend.pull()
         i, j, img, dist = find_pairs(d.x, sim.static.radius, d.lengths, 0.0)
         touching = set(zip(i.tolist(), j.tolist(), map(tuple, img.tolist())))
         c = sim.contacts()
-        engine = set(zip(c.pairs[:, 0].tolist(), c.pairs[:, 1].tolist(),
-                         map(tuple, c.image.tolist())))
+        engine = set(
+            zip(c.pairs[:, 0].tolist(), c.pairs[:, 1].tolist(), map(tuple, c.image.tolist()))
+        )
         assert touching == engine
         assert np.all(np.einsum("ij,ij->i", c.force, c.normal) >= 0)
     assert sim.rebuilds >= 3
@@ -181,20 +228,23 @@ def test_no_missed_contacts_across_rebuilds():
 def test_isotropic_compression_of_gas_reaches_equilibrium():
     from openmm_gran.state.packing import granular_gas
     from openmm_gran.state.state import ContactModel
+
     s = granular_gas(150, 0.3, seed=2, contact_model=ContactModel(0.3, 0.5, "mindlin"))
     sim = Simulation(s, platform="Numba", loading=Loading.isotropic(1e5, 1e-2))
-    rep = sim.equilibrate(max_steps=600_000, stress_tol=1e-2, force_tol=1e-2,
-                          kinetic_tol=1e-4)
+    rep = sim.equilibrate(max_steps=600_000, stress_tol=1e-2, force_tol=1e-2, kinetic_tol=1e-4)
     assert rep.ok, rep
     np.testing.assert_allclose(np.diag(sim.stress()), 1e5, rtol=1e-2)
     assert 0.55 < sim.state().solid_fraction < 0.66
 
 
-@pytest.mark.parametrize("mutate, message", [
-    (lambda s: s.radius.__setitem__(3, -1e-4), "radius"),
-    (lambda s: s.position.__setitem__((2, 1), np.nan), "NaN"),
-    (lambda s: s.position.__setitem__(1, s.position[0] + [1.5 * R, 0, 0]), "overlap"),
-])
+@pytest.mark.parametrize(
+    "mutate, message",
+    [
+        (lambda s: s.radius.__setitem__(3, -1e-4), "radius"),
+        (lambda s: s.position.__setitem__((2, 1), np.nan), "NaN"),
+        (lambda s: s.position.__setitem__(1, s.position[0] + [1.5 * R, 0, 0]), "overlap"),
+    ],
+)
 def test_bad_states_are_refused_with_a_clear_message(mutate, message):
     s = dense_500()
     mutate(s)
@@ -210,6 +260,7 @@ def test_unknown_platform():
 def test_parallel_contact_pass_gives_identical_results():
     """Two threads over pairs (large systems) reproduce one thread bit for bit."""
     from helpers import data_file, load_h5
+
     s = agitated(load_h5(data_file("dense_4000.h5")), v=1e-2, w=10.0)
     runs = []
     for threads in (1, 2):
@@ -226,10 +277,13 @@ def test_frozen_contact_list_forms_no_new_contact():
     open); unfrozen, the same compression creates new contacts."""
     counts = {}
     for frozen in (True, False):
-        sim = Simulation(dense_500(), platform="Numba", skin=2e-5,
-                         loading=Loading.mixed([("strain_rate", 30.0)] * 3))
-        before = {tuple(p) + tuple(m) for p, m in zip(sim.contacts().pairs,
-                                                       sim.contacts().image)}
+        sim = Simulation(
+            dense_500(),
+            platform="Numba",
+            skin=2e-5,
+            loading=Loading.mixed([("strain_rate", 30.0)] * 3),
+        )
+        before = {tuple(p) + tuple(m) for p, m in zip(sim.contacts().pairs, sim.contacts().image)}
         if frozen:
             assert sim.freeze_contacts() == len(before)
         sim.run(3000)
@@ -274,7 +328,8 @@ def test_kinetic_criterion_ignores_the_free_translation_of_the_backbone():
     sim = Simulation(s, platform="Numba")
     c = sim.contacts()
     from openmm_gran.analysis.measures import rattlers
+
     keep = ~rattlers(c.pairs, s.n, False)
     vb = s.velocity[keep] - np.average(s.velocity[keep], axis=0, weights=s.mass[keep])
-    expected = 0.5 * np.sum(s.mass[keep] * np.sum(vb ** 2, axis=1))
+    expected = 0.5 * np.sum(s.mass[keep] * np.sum(vb**2, axis=1))
     assert sim.kinetic_energy(exclude_rattlers=True) == pytest.approx(expected, rel=1e-12)

@@ -1,5 +1,6 @@
 """openmm_gran.analysis.fabric: P(cos θ) and its Legendre fits, slab profiles of Φ and z, wave
 speeds, each against a computation written here."""
+
 import numpy as np
 import pytest
 from test_transverse_isotropy import CONST, ti_stiffness
@@ -19,8 +20,10 @@ def _sample_normals(A2, A4, n, axis, seed):
     """n unit normals whose x = |n_axis| has the density 1 + A2 Q2 + A4 Q4 on [0, 1]
     (rejection sampling), random azimuth and sign."""
     rng = np.random.default_rng(seed)
+
     def q(x):
-        return 1 + A2 * (3 * x ** 2 - 1) + A4 * (35 * x ** 4 - 30 * x ** 2 + 3)
+        return 1 + A2 * (3 * x**2 - 1) + A4 * (35 * x**4 - 30 * x**2 + 3)
+
     top = q(np.linspace(0, 1, 2001)).max()
     xs = []
     while sum(len(a) for a in xs) < n:
@@ -28,7 +31,7 @@ def _sample_normals(A2, A4, n, axis, seed):
         xs.append(x[rng.random(4 * n) * top < q(x)])
     x = np.concatenate(xs)[:n] * rng.choice([-1.0, 1.0], n)
     phi = rng.uniform(0, 2 * np.pi, n)
-    s = np.sqrt(1 - x ** 2)
+    s = np.sqrt(1 - x**2)
     lat = np.stack([s * np.cos(phi), s * np.sin(phi)], 1)
     out = np.empty((n, 3))
     out[:, axis] = x
@@ -43,14 +46,14 @@ def test_known_legendre_coefficients_recovered(axis, seed):
     d = orientation_distribution(nrm, axis, bins=25)
     x = np.abs(nrm[:, axis])
     # standard errors of the moment estimators, computed from the sample
-    se2 = 5 / 2 * np.std((3 * x ** 2 - 1) / 2) / np.sqrt(n)
-    se4 = 9 / 8 * np.std((35 * x ** 4 - 30 * x ** 2 + 3) / 8) / np.sqrt(n)
-    se6 = 13 / 16 * np.std((231 * x ** 6 - 315 * x ** 4 + 105 * x ** 2 - 5) / 16) / np.sqrt(n)
+    se2 = 5 / 2 * np.std((3 * x**2 - 1) / 2) / np.sqrt(n)
+    se4 = 9 / 8 * np.std((35 * x**4 - 30 * x**2 + 3) / 8) / np.sqrt(n)
+    se6 = 13 / 16 * np.std((231 * x**6 - 315 * x**4 + 105 * x**2 - 5) / 16) / np.sqrt(n)
     for order in ("order4", "order6"):
         assert abs(d[order]["A2"] - A2) < 4 * se2
         assert abs(d[order]["A4"] - A4) < 4 * se4
-    assert abs(d["order6"]["A6"]) < 4 * se6                 # the density has no order 6
-    assert d["order4"]["A2"] == d["order6"]["A2"]           # orthogonal projections
+    assert abs(d["order6"]["A6"]) < 4 * se6  # the density has no order 6
+    assert d["order4"]["A2"] == d["order6"]["A2"]  # orthogonal projections
     # [Roux-review] Eqs. 15, 17 as measures.orientation_coefficients writes them
     oc = measures.orientation_coefficients(nrm, axis)
     assert d["order4"]["A2"] == pytest.approx(oc["A2"], rel=1e-10)
@@ -59,7 +62,7 @@ def test_known_legendre_coefficients_recovered(axis, seed):
     assert np.sum(dens * np.diff(d["edges"])) == pytest.approx(1.0)
     # the histogram follows the fit within its counting noise
     xc = np.array(d["centres"])
-    expected = 1 + A2 * (3 * xc ** 2 - 1) + A4 * (35 * xc ** 4 - 30 * xc ** 2 + 3)
+    expected = 1 + A2 * (3 * xc**2 - 1) + A4 * (35 * xc**4 - 30 * xc**2 + 3)
     assert d["order4"]["rms_deviation"] < 0.03 and np.abs(dens - expected).max() < 0.06
 
 
@@ -77,7 +80,7 @@ def test_aligned_and_isotropic_limits():
 def _shifted_cubic(n, axis):
     st = lattices.simple_cubic(n)
     a = st.cell[0, 0] / n
-    st.position[:, axis] += a / 4        # layer planes at the centres of the odd slabs
+    st.position[:, axis] += a / 4  # layer planes at the centres of the odd slabs
     return st, a
 
 
@@ -89,15 +92,15 @@ def test_profiles_of_a_simple_cubic_lattice(axis):
     st, a = _shifted_cubic(n, axis)
     R = float(st.radius[0])
     prof = slab_profiles(st, axis, n_slabs=2 * n)
-    mid = np.pi * (R ** 2 * a / 2 - 2 * (a / 4) ** 3 / 3)        # |t| <= a/4
-    outer = 4 / 3 * np.pi * R ** 3 - mid
+    mid = np.pi * (R**2 * a / 2 - 2 * (a / 4) ** 3 / 3)  # |t| <= a/4
+    outer = 4 / 3 * np.pi * R**3 - mid
     slab = n * n * a * a * a / 2
     phi = np.array(prof["phi"])
     np.testing.assert_allclose(phi[1::2], n * n * mid / slab, rtol=1e-12)
     np.testing.assert_allclose(phi[0::2], n * n * outer / slab, rtol=1e-12)
-    assert np.mean(phi) == pytest.approx(4 / 3 * np.pi * R ** 3 / a ** 3, rel=1e-12)
+    assert np.mean(phi) == pytest.approx(4 / 3 * np.pi * R**3 / a**3, rel=1e-12)
     assert prof["z"][1::2] == [6.0] * n and prof["grains"][1::2] == [n * n] * n
-    assert prof["grains"][0::2] == [0] * n                 # no centre in the even slabs
+    assert prof["grains"][0::2] == [0] * n  # no centre in the even slabs
 
 
 @pytest.mark.parametrize("seed", [1, 2])
@@ -108,7 +111,7 @@ def test_profiles_of_a_gas_against_monte_carlo(seed):
     L = np.diag(st.cell)
     prof = slab_profiles(st, 2, n_slabs=4)
     vol = np.sum(np.array(prof["phi"]) * L[0] * L[1] * L[2] / 4)
-    assert vol == pytest.approx(np.sum(4 / 3 * np.pi * st.radius ** 3), rel=1e-12)
+    assert vol == pytest.approx(np.sum(4 / 3 * np.pi * st.radius**3), rel=1e-12)
     rng = np.random.default_rng(seed + 10)
     pts = rng.random((60_000, 3)) * L
     inside = np.zeros(len(pts), bool)
@@ -161,7 +164,7 @@ def test_wave_speeds_isotropic_and_transversely_isotropic():
 
 
 def test_wave_speeds_2d_isotropic():
-    lam, mu, rho = 3e4, 2e4, 0.8          # N/m and kg/m^2
+    lam, mu, rho = 3e4, 2e4, 0.8  # N/m and kg/m^2
     C = np.array([[lam + 2 * mu, lam, 0], [lam, lam + 2 * mu, 0], [0, 0, mu]])
     w = wave_speeds(C, rho, 1)
     assert w["along"]["V_P"] == pytest.approx(np.sqrt((lam + 2 * mu) / rho))
@@ -180,16 +183,41 @@ def test_command_json_keys_documented_and_errors(tmp_path):
     doc = (Path(__file__).resolve().parents[1] / "docs" / "OUTPUTS.md").read_text()
     part = doc.split("## `python -m openmm_gran.analysis.fabric", 1)[1].split("\n## ", 1)[0]
     documented = set(re.findall(r"`([A-Za-z_0-9]+)`", part))
-    r = subprocess.run([sys.executable, "-m", "openmm_gran.analysis.fabric",
-                        str(data_file("dense_500.h5")), "--slabs", "4", "--json"],
-                       capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "openmm_gran.analysis.fabric",
+            str(data_file("dense_500.h5")),
+            "--slabs",
+            "4",
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
-    keys = set(out) | set(out["orientation"]) | set(out["profiles"]) \
+    keys = (
+        set(out)
+        | set(out["orientation"])
+        | set(out["profiles"])
         | set(out["orientation"]["order6"])
+    )
     assert keys <= documented, keys - documented
     assert len(out["profiles"]["phi"]) == 4 and out["orientation"]["n"] > 0
-    r = subprocess.run([sys.executable, "-m", "openmm_gran.analysis.fabric",
-                        str(data_file("dense_500.h5")), "--bounds", "1"],
-                       capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "openmm_gran.analysis.fabric",
+            str(data_file("dense_500.h5")),
+            "--bounds",
+            "1",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 2 and "--bounds" in r.stderr and "Traceback" not in r.stderr

@@ -24,6 +24,7 @@ a = (-1/48, 1/48, 1/48, 1/8, 1/4); with k = 6, beta1 = 25/64, beta2 = -5/64, f =
 Point 2 (Theta = 0.2, gamma = 0.5, k = 5.3, deletion active) and point 3 (Theta = 1,
 gamma = 0.3, k = 6.7) are generic (eta2 != eta4 there): the a_i by Gauss-Legendre in x.
 """
+
 import numpy as np
 import pytest
 
@@ -49,9 +50,14 @@ def hand_integrals(T, g, order=600):
     assert R.min() > -1e-12
     R = np.maximum(R, 0.0)
     s2 = 1 - x * x
-    weights = [x ** 4 - 3 * s2 * x * x + 3 / 8 * s2 ** 2, s2 ** 2 / 8,
-               0.5 * s2 * x * x - s2 ** 2 / 8, 0.5 * s2, x * x]
-    return np.array([np.sum(w * np.sqrt(R) * f) for f in weights]), np.sum(w * R ** 1.5)
+    weights = [
+        x**4 - 3 * s2 * x * x + 3 / 8 * s2**2,
+        s2**2 / 8,
+        0.5 * s2 * x * x - s2**2 / 8,
+        0.5 * s2,
+        x * x,
+    ]
+    return np.array([np.sum(w * np.sqrt(R) * f) for f in weights]), np.sum(w * R**1.5)
 
 
 def hand_etas(a, k):
@@ -59,8 +65,16 @@ def hand_etas(a, k):
     f = 1 - 2 * b1 - 4 * b2
     a1, a2, a3, a4, a5 = a
     p = TWO_PI
-    return np.array([p * f * a1, p * f * a2 - 2 * p * b2 * a4, p * f * a2,
-                     p * f * a3 - 2 * p * b2 * (a5 - a4), p * f * a3, p * f * a3])
+    return np.array(
+        [
+            p * f * a1,
+            p * f * a2 - 2 * p * b2 * a4,
+            p * f * a2,
+            p * f * a3 - 2 * p * b2 * (a5 - a4),
+            p * f * a3,
+            p * f * a3,
+        ]
+    )
 
 
 def test_exact_point_theta_equals_two_gamma():
@@ -75,8 +89,9 @@ def test_exact_point_theta_equals_two_gamma():
     assert fl.pressure_integral(T, g) == pytest.approx(0.25, rel=1e-10)
     assert fl.volume_strain(g, 24.0, 6.0) == pytest.approx(T, rel=1e-10)
     f = 17 / 32
-    eta = TWO_PI * np.array([-f / 48, f / 48 + 10 / 64 / 8, f / 48,
-                             f / 48 + 10 / 64 * (1 / 4 - 1 / 8), f / 48, f / 48])
+    eta = TWO_PI * np.array(
+        [-f / 48, f / 48 + 10 / 64 / 8, f / 48, f / 48 + 10 / 64 * (1 / 4 - 1 / 8), f / 48, f / 48]
+    )
     got = fl.etas(T, g, k)
     for i in range(6):
         assert got[i] == pytest.approx(eta[i], rel=1e-9), f"eta{i + 1}"
@@ -90,7 +105,7 @@ def test_each_eta_by_hand_at_a_generic_point(T, g, k):
     b1, b2 = hand_betas(k)
     assert fl.betas(k) == pytest.approx((b1, b2), rel=1e-14)
     eta = hand_etas(a, k)
-    assert abs(eta[1] - eta[3]) > 0.05 * abs(eta[1])     # the point tells eta2 from eta4
+    assert abs(eta[1] - eta[3]) > 0.05 * abs(eta[1])  # the point tells eta2 from eta4
     got = fl.etas(T, g, k)
     for i in range(6):
         assert got[i] == pytest.approx(eta[i], rel=1e-9), f"eta{i + 1}"
@@ -112,14 +127,15 @@ def test_quadratic_coefficients_from_the_tensor(T, g, k):
     assert got[0] == pytest.approx(A1, rel=1e-7)
     assert got[1] == pytest.approx(A2, rel=1e-7)
     assert got[2] == pytest.approx(A3, rel=1e-7)
-    assert got[3] == pytest.approx(A2 ** 2 - 4 * A1 * A3, rel=1e-6, abs=1e-12 * A2 ** 2)
+    assert got[3] == pytest.approx(A2**2 - 4 * A1 * A3, rel=1e-6, abs=1e-12 * A2**2)
     # W2 along dE = (cos a/sqrt 2, cos a/sqrt 2, sin a): the same quadratic
     for alpha in (120.0, 150.0):
         r = np.radians(alpha)
         e11, e33 = np.cos(r) / np.sqrt(2), np.sin(r)
         chi = e33 / e11
         assert fl.w2(fl.etas(T, g, k), alpha) == pytest.approx(
-            e11 ** 2 * (A1 * chi ** 2 + A2 * chi + A3), rel=1e-7)
+            e11**2 * (A1 * chi**2 + A2 * chi + A3), rel=1e-7
+        )
 
 
 def test_theta0_from_pressure_by_hand():
@@ -127,8 +143,8 @@ def test_theta0_from_pressure_by_hand():
     1e-3 -> p; the inverse must return Theta0."""
     E, nu, D, k0, th0 = 70e9, 0.3, 1e-3, 6.0, 1e-3
     G = E / (2 * (1 + nu))
-    n = 0.6 / (np.pi / 6 * D ** 3)
-    p = n * G * D ** 3 * k0 * th0 ** 1.5 / (27 * np.sqrt(3) * (1 - nu))
+    n = 0.6 / (np.pi / 6 * D**3)
+    p = n * G * D**3 * k0 * th0**1.5 / (27 * np.sqrt(3) * (1 - nu))
     assert fl.theta0_from_pressure(p, n, G, nu, D, k0) == pytest.approx(th0, rel=1e-12)
     # the Hertz route it stands for (module doc): F = (2/3) G D^0.5 delta^1.5/(1 - nu),
     # delta = D Theta0/3, p = n k0 F D/6: (2/3)(1/3^1.5)(1/6) = 1/(27 sqrt 3), the same p

@@ -1,4 +1,5 @@
 """State files (openmm_gran.files.state_file), trajectories and rerun recordings."""
+
 from __future__ import annotations
 
 import os
@@ -18,20 +19,28 @@ DENSE_500 = Path(shared_data("dense_500.h5"))
 def tiny_state(n_extra: bool = True) -> State:
     """4 grains of radius 1 mm (one slightly larger) in a 4.5 mm cell, 2 contacts."""
     rng = np.random.default_rng(1)
-    x = np.array([[1.0, 1.0, 1.0], [2.999, 1.0, 1.0], [1.0, 2.999, 1.0],
-                  [3.0, 3.0, 3.2]]) * 1e-3
+    x = np.array([[1.0, 1.0, 1.0], [2.999, 1.0, 1.0], [1.0, 2.999, 1.0], [3.0, 3.0, 3.2]]) * 1e-3
     r = np.array([1e-3, 1e-3, 1e-3, 1.1e-3])
-    s = State(radius=r, position=x, cell=np.diag([4.5e-3, 4.6e-3, 4.7e-3]),
-              materials=Materials(np.array([70e9, 50e9]), np.array([0.3, 0.25]),
-                                  np.array([2500.0, 2600.0])),
-              velocity=rng.normal(size=(4, 3)) * 1e-3,
-              angular_velocity=rng.normal(size=(4, 3)),
-              material=np.array([0, 1, 0, 1]), fixed=np.array([False, True, False, False]),
-              contact_model=ContactModel(friction=0.45, damping_ratio=0.2,
-                                         tangential="mindlin"),
-              contacts=Contacts(np.array([[0, 1], [0, 2]]), np.array([[0, 0, 0], [0, 0, 0]]),
-                                rng.normal(size=(2, 3)) * 1e-3),
-              time=1.234567890123e-5, step=178)
+    s = State(
+        radius=r,
+        position=x,
+        cell=np.diag([4.5e-3, 4.6e-3, 4.7e-3]),
+        materials=Materials(
+            np.array([70e9, 50e9]), np.array([0.3, 0.25]), np.array([2500.0, 2600.0])
+        ),
+        velocity=rng.normal(size=(4, 3)) * 1e-3,
+        angular_velocity=rng.normal(size=(4, 3)),
+        material=np.array([0, 1, 0, 1]),
+        fixed=np.array([False, True, False, False]),
+        contact_model=ContactModel(friction=0.45, damping_ratio=0.2, tangential="mindlin"),
+        contacts=Contacts(
+            np.array([[0, 1], [0, 2]]),
+            np.array([[0, 0, 0], [0, 0, 0]]),
+            rng.normal(size=(2, 3)) * 1e-3,
+        ),
+        time=1.234567890123e-5,
+        step=178,
+    )
     if n_extra:
         s.extras["cell/stress"] = rng.normal(size=(3, 3)) * 1e5
         s.extras["contacts/normal_force"] = np.array([0.1, 0.2])
@@ -42,8 +51,7 @@ def tiny_state(n_extra: bool = True) -> State:
 
 
 def assert_same(a: State, b: State) -> None:
-    for name in ("radius", "position", "cell", "velocity", "angular_velocity", "material",
-                 "fixed"):
+    for name in ("radius", "position", "cell", "velocity", "angular_velocity", "material", "fixed"):
         x, y = getattr(a, name), getattr(b, name)
         assert x.dtype == y.dtype and np.array_equal(x, y), name
     for name in ("young_modulus", "poisson_ratio", "density"):
@@ -106,17 +114,29 @@ def test_defaults_of_optional_items(tmp_path):
 
 def test_contacts_without_image_or_force(tmp_path):
     p = tmp_path / "c.h5"
-    write_minimal(p, {"contacts/pairs": np.array([[0, 1]]),
-                      "grains/position": np.array([[0.5e-3, 1e-3, 1e-3],
-                                                   [3.45e-3, 1e-3, 1e-3]])})
+    write_minimal(
+        p,
+        {
+            "contacts/pairs": np.array([[0, 1]]),
+            "grains/position": np.array([[0.5e-3, 1e-3, 1e-3], [3.45e-3, 1e-3, 1e-3]]),
+        },
+    )
     s = load_state(p)
     assert np.array_equal(s.contacts.image, [[-1, 0, 0]])  # j seen through the boundary
     assert np.array_equal(s.contacts.tangential_force, np.zeros((1, 3)))
 
 
-@pytest.mark.parametrize("field", ["grains/radius", "grains/position",
-                                   "materials/young_modulus", "materials/poisson_ratio",
-                                   "materials/density", "cell/matrix"])
+@pytest.mark.parametrize(
+    "field",
+    [
+        "grains/radius",
+        "grains/position",
+        "materials/young_modulus",
+        "materials/poisson_ratio",
+        "materials/density",
+        "cell/matrix",
+    ],
+)
 def test_missing_required_field(tmp_path, field):
     p = tmp_path / "bad.h5"
     write_minimal(p, drop={field})
@@ -125,13 +145,16 @@ def test_missing_required_field(tmp_path, field):
     assert str(p) in str(e.value) and field in str(e.value)
 
 
-@pytest.mark.parametrize("field,value", [
-    ("grains/position", np.zeros((2, 2))),
-    ("grains/velocity", np.zeros((3, 3))),
-    ("materials/density", np.array([2500.0, 1.0])),
-    ("cell/matrix", np.eye(2)),
-    ("grains/material", np.array([0.5, 0.0])),
-])
+@pytest.mark.parametrize(
+    "field,value",
+    [
+        ("grains/position", np.zeros((2, 2))),
+        ("grains/velocity", np.zeros((3, 3))),
+        ("materials/density", np.array([2500.0, 1.0])),
+        ("cell/matrix", np.eye(2)),
+        ("grains/material", np.array([0.5, 0.0])),
+    ],
+)
 def test_wrong_shapes_and_types(tmp_path, field, value):
     p = tmp_path / "bad.h5"
     write_minimal(p, {field: value})
@@ -164,11 +187,14 @@ def test_format_and_version_checked(tmp_path):
         load_state(tmp_path / "nope.h5")
 
 
-@pytest.mark.parametrize("field,value,match", [
-    ("grains/radius", np.array([1e-3, -1e-3]), "radius"),
-    ("grains/position", np.array([[np.nan, 1e-3, 1e-3], [3e-3, 3e-3, 3e-3]]), "position"),
-    ("grains/position", np.array([[1e-3, 1e-3, 1e-3], [2.7e-3, 1e-3, 1e-3]]), "overlap"),
-])
+@pytest.mark.parametrize(
+    "field,value,match",
+    [
+        ("grains/radius", np.array([1e-3, -1e-3]), "radius"),
+        ("grains/position", np.array([[np.nan, 1e-3, 1e-3], [3e-3, 3e-3, 3e-3]]), "position"),
+        ("grains/position", np.array([[1e-3, 1e-3, 1e-3], [2.7e-3, 1e-3, 1e-3]]), "overlap"),
+    ],
+)
 def test_bad_physics_rejected(tmp_path, field, value, match):
     p = tmp_path / "bad.h5"
     write_minimal(p, {field: value})
@@ -231,10 +257,13 @@ def test_trajectory_ragged_contacts(tmp_path):
         w = TrajectoryWriter(f, n, every=10, dt=1e-7)
         for k, nc in enumerate([3, 0, 2]):
             x, v, o = (rng.normal(size=(n, 3)) for _ in range(3))
-            c = {"pairs": rng.integers(0, n, size=(nc, 2)),
-                 "image": rng.integers(-1, 2, size=(nc, 3)),
-                 "normal_force": rng.random(nc), "tangential_force": rng.normal(size=(nc, 3)),
-                 "overlap": rng.random(nc) * 1e-6}
+            c = {
+                "pairs": rng.integers(0, n, size=(nc, 2)),
+                "image": rng.integers(-1, 2, size=(nc, 3)),
+                "normal_force": rng.random(nc),
+                "tangential_force": rng.normal(size=(nc, 3)),
+                "overlap": rng.random(nc) * 1e-6,
+            }
             w.append(k * 1e-6, x, v, o, c)
             frames.append((x, v, o, c))
         assert w.frames == 3
@@ -296,7 +325,7 @@ def test_rerun_recording(tmp_path):
     with pytest.raises(FileExistsError):
         Recorder(p)
     from helpers import rrd_reader
+
     summary = str(rrd_reader()(str(p)).store().summary())
-    for entity in ("/grains", "/contacts/forces", "/scalars/pressure", "/vectors/mode0",
-                   "/cell"):
+    for entity in ("/grains", "/contacts/forces", "/scalars/pressure", "/vectors/mode0", "/cell"):
         assert entity in summary

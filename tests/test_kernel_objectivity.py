@@ -17,6 +17,7 @@ displacement of the contact points (the law's Delta is O(psi^3)), so after a rot
 The reference values are the initial forces rotated by Q (computed here), not another
 backend's output.
 """
+
 import numpy as np
 import pytest
 from helpers import R, random_rotation
@@ -27,8 +28,8 @@ from openmm_gran.state.state import ContactModel, Contacts, State
 PLATFORMS = ["Numba"] + [p for p in ("Reference", "CPU") if p in available_platforms()]
 BOX = 40 * R
 NSTEPS = 300
-ANGLE = 0.6          # rad, total rotation
-DT = 1e-7            # s (the motion is imposed: dt only scales the velocities)
+ANGLE = 0.6  # rad, total rotation
+DT = 1e-7  # s (the motion is imposed: dt only scales the velocities)
 
 
 def rotation(vec):
@@ -56,7 +57,7 @@ def cluster(n, seed):
     x += BOX / 2
     mu = 0.5
     E, nu = 70e9, 0.3
-    kh = 4.0 / 3.0 * (E / (2 * (1 - nu ** 2))) * np.sqrt(R / 2)
+    kh = 4.0 / 3.0 * (E / (2 * (1 - nu**2))) * np.sqrt(R / 2)
     pairs, tf = [], []
     for i in range(n):
         for j in range(i + 1, n):
@@ -67,12 +68,17 @@ def cluster(n, seed):
                 t = rng.normal(size=3)
                 t -= (t @ nrm) * nrm
                 pairs.append((i, j))
-                tf.append(0.4 * mu * kh * h ** 1.5 * t / np.linalg.norm(t))
+                tf.append(0.4 * mu * kh * h**1.5 * t / np.linalg.norm(t))
     assert len(pairs) >= n - 1
-    s = State(radius=np.full(n, R), position=x, cell=np.diag([BOX] * 3),
-              contact_model=ContactModel(mu, 0.3, "mindlin"),
-              contacts=Contacts(np.array(pairs, np.int64), np.zeros((len(pairs), 3), np.int64),
-                                np.array(tf)))
+    s = State(
+        radius=np.full(n, R),
+        position=x,
+        cell=np.diag([BOX] * 3),
+        contact_model=ContactModel(mu, 0.3, "mindlin"),
+        contacts=Contacts(
+            np.array(pairs, np.int64), np.zeros((len(pairs), 3), np.int64), np.array(tf)
+        ),
+    )
     return s
 
 
@@ -100,8 +106,7 @@ def _cases():
     for platform in PLATFORMS:
         for n, seed in [(2, 0), (2, 1), (5, 2), (5, 3)]:
             slow = platform != "Numba" and (platform, n, seed) not in keep
-            yield pytest.param(platform, n, seed,
-                               marks=[pytest.mark.slow] if slow else [])
+            yield pytest.param(platform, n, seed, marks=[pytest.mark.slow] if slow else [])
 
 
 @pytest.mark.parametrize("platform, n, seed", list(_cases()))
@@ -115,12 +120,11 @@ def test_rigid_rotation_rotates_forces_torques_and_history(platform, n, seed):
     assert len(c0) >= n - 1 and np.all(ft0 > 0.1 * c0.normal_force)
     rng = np.random.default_rng(seed + 10)
     axis = random_rotation(seed) @ np.array([0.3, -0.5, 0.8])
-    q = drive_rigidly(sim, s.position.copy(), axis, rng.normal(scale=1e-3, size=3),
-                      NSTEPS, ANGLE)
+    q = drive_rigidly(sim, s.position.copy(), axis, rng.normal(scale=1e-3, size=3), NSTEPS, ANGLE)
     d = sim.backend.pull()
     # the motion was imposed exactly: the branch vectors are the rotated ones
     np.testing.assert_allclose(d.rb, rb0 @ q.T, rtol=0, atol=1e-12 * R)
-    assert sim.rebuilds >= 1          # the history also went through list rebuilds
+    assert sim.rebuilds >= 1  # the history also went through list rebuilds
     c = sim.contacts()
     np.testing.assert_array_equal(c.pairs, c0.pairs)
     assert not c.sliding.any()
@@ -130,23 +134,25 @@ def test_rigid_rotation_rotates_forces_torques_and_history(platform, n, seed):
     psi = ANGLE / NSTEPS
     dist = np.linalg.norm(c.branch, axis=1)
     zeta, mstar = s.contact_model.damping_ratio, s.mass[0] / 2
-    viscous = 2 * zeta * np.sqrt(mstar * c.kn) * dist * psi ** 4 / 24 / DT
-    assert np.all(np.abs(c.normal_force - c0.normal_force)
-                  <= 1.5 * viscous + 1e-12 * c0.normal_force)
+    viscous = 2 * zeta * np.sqrt(mstar * c.kn) * dist * psi**4 / 24 / DT
+    assert np.all(
+        np.abs(c.normal_force - c0.normal_force) <= 1.5 * viscous + 1e-12 * c0.normal_force
+    )
     # The step's relative displacement of a rigidly rotated contact is not exactly 0:
     # with the mid-step normal, Delta = (r - rb) - d psi x (n + n_o)/2 leaves
     # d (psi^3/12) k x r/d + O(psi^4) (Taylor expansion of the rotation of r by psi about
     # k), so the tangential force drifts by at most K_T d psi^3/12 per step. The kernels
     # must rotate the history within that bound (measured: just below it, and it scales
     # as psi^2 at fixed total angle).
-    bound = NSTEPS * c.kt * dist * psi ** 3 / 12
+    bound = NSTEPS * c.kt * dist * psi**3 / 12
     tol = 1.2 * bound + 1e-9 * np.abs(fc0).max()
     err = np.linalg.norm(c.tangential_force - c0.tangential_force @ q.T, axis=1)
     assert np.all(err <= tol), (err, bound)
     err = np.linalg.norm(d.fc - fc0 @ q.T, axis=1)
     assert np.all(err <= tol), (err, bound)
-    assert np.all(np.abs(np.einsum("ij,ij->i", c.tangential_force, c.normal))
-                  < 1e-9 * np.abs(fc0).max())
+    assert np.all(
+        np.abs(np.einsum("ij,ij->i", c.tangential_force, c.normal)) < 1e-9 * np.abs(fc0).max()
+    )
     # grain forces and torques: sums of the contact forces (lever arms <= R)
     per_grain = np.zeros(n)
     np.add.at(per_grain, c.pairs[:, 0], tol)

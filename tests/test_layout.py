@@ -1,6 +1,7 @@
 """The layout of the packages: no module imports another in a circle (module-level and
 deferred imports alike), the run loop is the one place that advances time, and the one
 place that builds a progress bar is openmm_gran.reporters.progress."""
+
 from __future__ import annotations
 
 import ast
@@ -32,13 +33,12 @@ def _imports(name: str, path: Path, known: set) -> set:
             targets = [a.name for a in node.names]
         elif isinstance(node, ast.ImportFrom):
             if node.level:
-                stem = base[:len(base) - node.level + 1]
+                stem = base[: len(base) - node.level + 1]
                 mod = ".".join(stem + ([node.module] if node.module else []))
             else:
                 mod = node.module or ""
             # `from pkg import mod` imports the module; `from pkg import name`, the package
-            targets = [f"{mod}.{a.name}" if f"{mod}.{a.name}" in known else mod
-                       for a in node.names]
+            targets = [f"{mod}.{a.name}" if f"{mod}.{a.name}" in known else mod for a in node.names]
         for t in targets:
             while t and t not in known:
                 t = t.rpartition(".")[0]
@@ -100,8 +100,7 @@ def test_the_cycle_finder_finds_a_circle(tmp_path, monkeypatch):
 
 def test_one_place_builds_a_progress_bar():
     users = [p for m, p in _modules().items() if "tqdm" in p.read_text()]
-    assert [u.relative_to(ROOT).as_posix() for u in users] == [
-        "openmm_gran/reporters/progress.py"]
+    assert [u.relative_to(ROOT).as_posix() for u in users] == ["openmm_gran/reporters/progress.py"]
 
 
 # ------------------------------------------------------------------ function lengths
@@ -112,6 +111,7 @@ LONG_ALLOWED: tuple = ()
 
 def _long_functions():
     import sys
+
     sys.path.insert(0, str(ROOT / "bench"))
     try:
         from function_lengths import LIMIT, long_functions
@@ -123,6 +123,7 @@ def _long_functions():
 def test_no_long_functions():
     """No function over 80 lines (bench/function_lengths.py) outside the allow-list."""
     from fnmatch import fnmatchcase
+
     limit, found = _long_functions()
     over = [f for f in found if not any(fnmatchcase(f, a) for a in LONG_ALLOWED)]
     assert limit == 80
@@ -132,6 +133,7 @@ def test_no_long_functions():
 def test_long_function_allow_list_shrinks():
     """Every allow-list entry still names a long function: a split one leaves the list."""
     from fnmatch import fnmatchcase
+
     _, found = _long_functions()
     stale = [a for a in LONG_ALLOWED if not any(fnmatchcase(f, a) for f in found)]
     assert stale == [], f"no longer over 80 lines, remove from LONG_ALLOWED: {stale}"
@@ -140,6 +142,7 @@ def test_long_function_allow_list_shrinks():
 def test_function_lengths_counts_nested_and_methods(tmp_path):
     """The counter sees methods and nested functions, with their whole span."""
     import sys
+
     sys.path.insert(0, str(ROOT / "bench"))
     try:
         from function_lengths import function_lengths, long_functions
@@ -148,8 +151,10 @@ def test_function_lengths_counts_nested_and_methods(tmp_path):
     body = "\n".join(f"        x{i} = {i}" for i in range(85))
     (tmp_path / "pkg").mkdir()
     f = tmp_path / "pkg" / "m.py"
-    f.write_text(f"class A:\n    def long(self):\n{body}\n        return 0\n\n"
-                 "def short():\n    def inner():\n        return 1\n    return inner\n")
+    f.write_text(
+        f"class A:\n    def long(self):\n{body}\n        return 0\n\n"
+        "def short():\n    def inner():\n        return 1\n    return inner\n"
+    )
     got = {name: n for _, name, _, n in function_lengths(f, tmp_path)}
     assert got == {"A.long": 87, "short": 4, "short.inner": 2}
     assert [g[1] for g in long_functions(("pkg",), 80, tmp_path)] == ["A.long"]
@@ -166,11 +171,14 @@ def test_the_module_paths_of_0_1_give_the_same_modules(tmp_path):
     import warnings
 
     from openmm_gran._moved import MOVED, MOVED_PACKAGES, new_path
-    pairs = [("openmm_gran.io", "openmm_gran.files.state_file"),
-             ("openmm_gran.models.normal", "openmm_gran.contact.normal"),
-             ("openmm_gran.models.contact_law", "openmm_gran.contact.law"),
-             ("openmm_gran.backends.base", "openmm_gran.engine.backends.base"),
-             ("protocols.study_tasks", "protocols.studies.tasks")]
+
+    pairs = [
+        ("openmm_gran.io", "openmm_gran.files.state_file"),
+        ("openmm_gran.models.normal", "openmm_gran.contact.normal"),
+        ("openmm_gran.models.contact_law", "openmm_gran.contact.law"),
+        ("openmm_gran.backends.base", "openmm_gran.engine.backends.base"),
+        ("protocols.study_tasks", "protocols.studies.tasks"),
+    ]
     for old, new in pairs:
         assert new_path(old) == new
         sys.modules.pop(old, None)
@@ -178,9 +186,10 @@ def test_the_module_paths_of_0_1_give_the_same_modules(tmp_path):
             warnings.simplefilter("always")
             mod = importlib.import_module(old)
         assert mod is importlib.import_module(new), old
-        assert mod.__name__ == new and mod.__spec__.name == new    # the real module untouched
-        assert any(issubclass(x.category, DeprecationWarning) and new in str(x.message)
-                   for x in w), old
+        assert mod.__name__ == new and mod.__spec__.name == new  # the real module untouched
+        assert any(
+            issubclass(x.category, DeprecationWarning) and new in str(x.message) for x in w
+        ), old
     # every entry of the table points at a module that exists, and no old path does
     for old, new in list(MOVED.items()) + list(MOVED_PACKAGES.items()):
         assert importlib.util.find_spec(new) is not None, new
@@ -190,8 +199,13 @@ def test_the_module_paths_of_0_1_give_the_same_modules(tmp_path):
     from openmm_gran.engine.simulation import Simulation as S2
     from openmm_gran.state import State
     from openmm_gran.state.state import State as T2
+
     assert Simulation is S2 and State is T2
-    r = subprocess.run([sys.executable, "-m", "openmm_gran.fabric", "--help"],
-                       capture_output=True, text=True, cwd=tmp_path,
-                       env={**__import__("os").environ, "PYTHONPATH": str(ROOT)})
+    r = subprocess.run(
+        [sys.executable, "-m", "openmm_gran.fabric", "--help"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        env={**__import__("os").environ, "PYTHONPATH": str(ROOT)},
+    )
     assert r.returncode == 0 and "usage" in r.stdout.lower(), r.stderr[-2000:]

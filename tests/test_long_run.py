@@ -6,6 +6,7 @@ energy stays within the O(dt^2) band of velocity Verlet and does not drift, the 
 stays 0, and a brute-force all-pairs search at random steps finds no contact the engine
 misses. The brute-force comparison itself is checked on hand-made configurations.
 """
+
 import importlib.util
 import json
 from pathlib import Path
@@ -24,8 +25,9 @@ def test_brute_force_search_and_comparison_by_hand():
     1-2 are 1 um apart; a list missing 0-1 or holding 1-2 is caught."""
     L = np.full(3, 10e-3)
     R = np.full(3, 0.5e-3)
-    x = np.array([[0.2e-3, 5e-3, 5e-3], [10e-3 - 0.799e-3, 5e-3, 5e-3],
-                  [10e-3 - 0.799e-3, 6.001e-3, 5e-3]])
+    x = np.array(
+        [[0.2e-3, 5e-3, 5e-3], [10e-3 - 0.799e-3, 5e-3, 5e-3], [10e-3 - 0.799e-3, 6.001e-3, 5e-3]]
+    )
     brute = long_run.brute_force_contacts(x, R, L)
     assert set(brute) == {(0, 1)}
     assert brute[(0, 1)] == pytest.approx(1e-6, rel=1e-6)
@@ -40,8 +42,20 @@ def test_brute_force_search_and_comparison_by_hand():
 @pytest.mark.parametrize("seed", [0, 1])
 def test_short_long_run(tmp_path, seed):
     out = tmp_path / "lr"
-    args = ["--steps", "3000", "--out", str(out), "--seed", str(seed), "--checks", "15",
-            "--records", "30", "--skin", "2e-6"]
+    args = [
+        "--steps",
+        "3000",
+        "--out",
+        str(out),
+        "--seed",
+        str(seed),
+        "--checks",
+        "15",
+        "--records",
+        "30",
+        "--skin",
+        "2e-6",
+    ]
     assert long_run.main(args) == 0
     res = json.loads((out / "long_run.json").read_text())
     sm = res["summary"]
@@ -56,7 +70,7 @@ def test_short_long_run(tmp_path, seed):
     assert sm["max_abs_relative_energy_error"] < 1e-3
     assert abs(sm["energy_drift_between_halves"]) < 2e-5
     assert sm["max_relative_momentum"] < 1e-13
-    assert 0.3 < sm["initial_kinetic_fraction"] < 0.4    # KE = 0.5 E_el, E = 1.5 E_el
+    assert 0.3 < sm["initial_kinetic_fraction"] < 0.4  # KE = 0.5 E_el, E = 1.5 E_el
     for name in ("long_run.svg", "long_run.pdf"):
         assert (out / name).stat().st_size > 1000
     svg = (out / "long_run.svg").read_text()
@@ -66,12 +80,15 @@ def test_short_long_run(tmp_path, seed):
     assert long_run.main(args + ["--overwrite", "--steps", "10", "--checks", "2"]) == 0
 
 
-@pytest.mark.parametrize("bad, message", [
-    (["--steps", "0"], "--steps"),
-    (["--skin", "-1"], "--skin"),
-    (["--state", "missing.h5"], "no such file"),
-    (["--agitation", "0"], "--agitation"),
-])
+@pytest.mark.parametrize(
+    "bad, message",
+    [
+        (["--steps", "0"], "--steps"),
+        (["--skin", "-1"], "--skin"),
+        (["--state", "missing.h5"], "no such file"),
+        (["--agitation", "0"], "--agitation"),
+    ],
+)
 def test_bad_input_is_refused_in_one_line(tmp_path, capsys, bad, message):
     assert long_run.main(["--out", str(tmp_path / "o")] + bad) == 2
     err = capsys.readouterr().err.strip()

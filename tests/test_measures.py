@@ -1,5 +1,6 @@
 """Tests of openmm_gran.analysis.measures on configurations whose answers are known by
 construction."""
+
 from __future__ import annotations
 
 from math import gamma
@@ -11,7 +12,7 @@ import pytest
 from openmm_gran.analysis import measures as M
 from openmm_gran.state.state import ContactModel, Contacts, Materials, State
 
-R = 0.5e-3              # grain radius (m)
+R = 0.5e-3  # grain radius (m)
 D = 2 * R
 E, NU = 70e9, 0.3
 DATA = Path(__file__).resolve().parents[1] / "data" / "dense_500.h5"
@@ -31,22 +32,26 @@ def lattice_state(kind: str, cells: int, squeeze: float = 1e-4, friction: float 
     # a small offset, so that some contacts cross the periodic boundary with image != 0
     x += 0.3 * a
     n = len(x)
-    return State(radius=np.full(n, R), position=x, cell=np.eye(3) * cells * a,
-                 contact_model=ContactModel(friction=friction)), a
+    return State(
+        radius=np.full(n, R),
+        position=x,
+        cell=np.eye(3) * cells * a,
+        contact_model=ContactModel(friction=friction),
+    ), a
 
 
 def hertz_force(h):
     """Hertz force of two equal glass spheres, written out independently of contact_numpy."""
-    estar = E / (2 * (1 - NU ** 2))
-    return 4.0 / 3.0 * estar * np.sqrt(R / 2) * h ** 1.5
+    estar = E / (2 * (1 - NU**2))
+    return 4.0 / 3.0 * estar * np.sqrt(R / 2) * h**1.5
 
 
 def q2(x):
-    return 3 * x ** 2 - 1
+    return 3 * x**2 - 1
 
 
 def q4(x):
-    return 35 * x ** 4 - 30 * x ** 2 + 3
+    return 35 * x**4 - 30 * x**2 + 3
 
 
 def sample_density(a2, a4, m=20000):
@@ -63,7 +68,7 @@ def normals_from_x(x, axis=2, seed=0):
     """Unit vectors with |n_axis| = x, random signs and azimuths."""
     rng = np.random.default_rng(seed)
     phi = rng.uniform(0, 2 * np.pi, len(x))
-    s = np.sqrt(1 - x ** 2)
+    s = np.sqrt(1 - x**2)
     n = np.empty((len(x), 3))
     others = [k for k in range(3) if k != axis]
     n[:, axis] = x * rng.choice([-1, 1], len(x))
@@ -88,9 +93,9 @@ def test_lattice_coordination_fabric_forces(kind, z, a4):
     for axis in range(3):
         oc = M.orientation_coefficients(net.normal, axis)
         assert abs(oc["c2"]) < 1e-12 and abs(oc["A2"]) < 1e-12
-        assert oc["A4"] == pytest.approx(a4, abs=1e-12)   # cubic lattices are not isotropic
+        assert oc["A4"] == pytest.approx(a4, abs=1e-12)  # cubic lattices are not isotropic
     # all overlaps equal: Hertz forces equal to the closed form, Z(alpha) = 1
-    h = (D - (a if kind == "sc" else a / np.sqrt(2)))
+    h = D - (a if kind == "sc" else a / np.sqrt(2))
     np.testing.assert_allclose(net.overlap, h, rtol=1e-6)
     np.testing.assert_allclose(net.normal_force, hertz_force(h), rtol=1e-6)
     for alpha in (1 / 3, 2.0, 5 / 3):
@@ -100,17 +105,18 @@ def test_lattice_coordination_fabric_forces(kind, z, a4):
     # stress of a cubic lattice from first principles; Eq. 6 of [Roux-review] (up to h/a)
     sig = M.network_stress(net)
     if kind == "sc":
-        expected = hertz_force(h) / a ** 2          # one contact along x per grain and cell a^3
+        expected = hertz_force(h) / a**2  # one contact along x per grain and cell a^3
     else:
-        expected = 4 * 4 * hertz_force(h) * (a / np.sqrt(2)) * 0.5 / a ** 3
+        expected = 4 * 4 * hertz_force(h) * (a / np.sqrt(2)) * 0.5 / a**3
     np.testing.assert_allclose(np.diag(sig), expected, rtol=1e-6)
     assert np.max(np.abs(sig - np.diag(np.diag(sig)))) < 1e-9 * expected
     s = M.summary(st)
     assert s["pressure"] == pytest.approx(expected, rel=1e-6)
     assert s["pressure_eq6"] == pytest.approx(expected, rel=2e-4)
     assert s["z"] == z and s["Z_2"] == pytest.approx(1.0) and s["stress_ratio"] == pytest.approx(1)
-    assert s["phi"] == pytest.approx((np.pi / 6 if kind == "sc" else np.pi / (3 * np.sqrt(2)))
-                                     / (1 - 1e-4) ** 3, rel=1e-12)
+    assert s["phi"] == pytest.approx(
+        (np.pi / 6 if kind == "sc" else np.pi / (3 * np.sqrt(2))) / (1 - 1e-4) ** 3, rel=1e-12
+    )
     assert s["e"] == pytest.approx((1 - s["phi"]) / s["phi"])
 
 
@@ -148,23 +154,35 @@ def test_legendre_coefficients_recover_a_known_density(a2, a4):
 
 # ------------------------------------------------------------------------------- rattlers
 def test_rattlers_iterative_removal():
-    core = [(i, j) for i in range(5) for j in range(i + 1, 5)]        # K5: degree 4
-    pairs = core + [(0, 5), (1, 5), (5, 10),                         # d = 5
-                    (0, 6), (6, 7), (7, 8),                          # chain 6-7-8
-                    (0, 9), (1, 9), (2, 9), (3, 9),                  # e = 9 (4 contacts)
-                    (1, 10), (2, 10), (3, 10),                       # f = 10 (with d: 4)
-                    (2, 11), (3, 11)]                                # g = 11 (2 contacts)
-    pairs = np.array(pairs)                                          # 12 is isolated
+    core = [(i, j) for i in range(5) for j in range(i + 1, 5)]  # K5: degree 4
+    pairs = core + [
+        (0, 5),
+        (1, 5),
+        (5, 10),  # d = 5
+        (0, 6),
+        (6, 7),
+        (7, 8),  # chain 6-7-8
+        (0, 9),
+        (1, 9),
+        (2, 9),
+        (3, 9),  # e = 9 (4 contacts)
+        (1, 10),
+        (2, 10),
+        (3, 10),  # f = 10 (with d: 4)
+        (2, 11),
+        (3, 11),
+    ]  # g = 11 (2 contacts)
+    pairs = np.array(pairs)  # 12 is isolated
     n = 13
     assert M.coordination(pairs, n) == pytest.approx(50 / 13)
     rat = M.rattlers(pairs, n, frictionless=False)
-    assert set(np.flatnonzero(rat)) == {6, 7, 8, 12}   # the chain needs three passes
+    assert set(np.flatnonzero(rat)) == {6, 7, 8, 12}  # the chain needs three passes
     cf = M.coordination_measures(pairs, n, frictionless=False)
     assert cf["x0"] == pytest.approx(4 / 13) and cf["z_star"] == pytest.approx(44 / 9)
     assert cf["x2"] == pytest.approx(1 / 13) and cf["n_backbone_contacts"] == 22
     assert cf["z_star_star"] == pytest.approx(44 / 9 + 2 / 13 / (3 * 9 / 13))
     rat0 = M.rattlers(pairs, n, frictionless=True)
-    assert set(np.flatnonzero(rat0)) == {5, 6, 7, 8, 10, 11, 12}   # f falls once d is gone
+    assert set(np.flatnonzero(rat0)) == {5, 6, 7, 8, 10, 11, 12}  # f falls once d is gone
     c0 = M.coordination_measures(pairs, n, frictionless=True)
     assert c0["z_star"] == pytest.approx(28 / 6) and c0["x0"] == pytest.approx(7 / 13)
 
@@ -172,7 +190,7 @@ def test_rattlers_iterative_removal():
 # -------------------------------------------------------------------------- force measures
 def test_force_moments_of_exponential_distribution():
     m = 200000
-    f = -np.log(1 - (np.arange(m) + 0.5) / m) * 0.7        # exponential, mean 0.7 N
+    f = -np.log(1 - (np.arange(m) + 0.5) / m) * 0.7  # exponential, mean 0.7 N
     assert M.force_moment(f, 2.0) == pytest.approx(2.0, rel=2e-3)
     assert M.force_moment(f, 1 / 3) == pytest.approx(gamma(4 / 3), rel=1e-3)
     assert M.force_moment(f, 1.0) == pytest.approx(1.0)
@@ -187,18 +205,19 @@ def test_z_tilde_and_mobilization():
     mu = 0.3
     ft = np.zeros((10, 3))
     ft[:, 0] = 0.5 * mu * fn
-    ft[:4, 0] = mu * fn[:4]                      # 4 sliding contacts
-    ft[4, 0] = 0.9999 * mu * fn[4]               # within tol: counted as sliding
+    ft[:4, 0] = mu * fn[:4]  # 4 sliding contacts
+    ft[4, 0] = 0.9999 * mu * fn[4]  # within tol: counted as sliding
     alpha_t = 2 * (1 - NU) / (2 - NU)
     r = np.linalg.norm(ft, axis=1) / fn
-    assert M.z_tilde(fn, ft, alpha_t) == pytest.approx(np.mean(1 + r ** 2 / alpha_t))
+    assert M.z_tilde(fn, ft, alpha_t) == pytest.approx(np.mean(1 + r**2 / alpha_t))
     slide, mob = M.friction_mobilization(fn, ft, mu, tol=1e-3)
     assert slide == pytest.approx(0.5)
     assert mob == pytest.approx((4 + 0.9999 + 5 * 0.5) / 10)
     assert np.isnan(M.friction_mobilization(fn, ft, 0.0)[0])
     # Z~ weighs F_N^{5/3}: two forces 1 and 3 without tangential force
     assert M.z_tilde(np.array([1.0, 3.0]), np.zeros(2), 0.8) == pytest.approx(
-        (1 + 3 ** (5 / 3)) / 2 / 2 ** (5 / 3))
+        (1 + 3 ** (5 / 3)) / 2 / 2 ** (5 / 3)
+    )
 
 
 def test_force_anisotropy_isotropic_fabric():
@@ -219,7 +238,7 @@ def test_force_anisotropy_is_not_the_force_weighted_fabric():
     f = np.full(len(n), 1.3)
     assert M.force_anisotropy(n, f) == pytest.approx(0.0, abs=1e-12)
     weighted = M.fabric_tensor(n, f)[2, 2] - 1 / 3
-    assert weighted == pytest.approx(4 * 0.4 / 15, abs=1e-4)   # what a naive f2 would give
+    assert weighted == pytest.approx(4 * 0.4 / 15, abs=1e-4)  # what a naive f2 would give
     # both anisotropic: F(x) = (1 + b Q2)/(1 + b <Q2>), f2 = int F x^2 - 1/3
     b, a2 = -0.15, 0.4
     x = np.abs(n[:, 2])
@@ -243,8 +262,8 @@ def test_k0_estimate_against_stress_of_constructed_network():
     # with s = <F n1^2>/<F> - 1/3 the formula is exact (trace identity) ...
     assert M.k0_estimate(sig[0, 0] - 1 / 3, 0.0) == pytest.approx(k0, rel=1e-12)
     # ... and s = c2 + f2 holds to first order: the error is O(s^2) (about 6 s^2 here)
-    assert M.k0_estimate(c2, f2) == pytest.approx(k0, abs=8 * s ** 2)
-    assert abs((2 - 3 * s) / (2 + 3 * s) - k0) > 1.2 * s    # the misprinted form is O(s) off
+    assert M.k0_estimate(c2, f2) == pytest.approx(k0, abs=8 * s**2)
+    assert abs((2 - 3 * s) / (2 + 3 * s) - k0) > 1.2 * s  # the misprinted form is O(s) off
     assert M.k0_estimate(0.0, 0.0) == 1.0
 
 
@@ -255,7 +274,7 @@ def test_contact_network_tangential_history():
     wrap = np.flatnonzero(np.abs(net.image).sum(axis=1) > 0)[0]
     k = [0, wrap]
     ft = np.array([[0.0, 1e-3, 0.0], [2e-3, 0.0, 0.0], [5.0, 5.0, 5.0]])
-    pairs = np.vstack([net.pairs[k], [[0, st.n - 1]]])   # last pair does not touch
+    pairs = np.vstack([net.pairs[k], [[0, st.n - 1]]])  # last pair does not touch
     image = np.vstack([net.image[k], [[0, 0, 0]]])
     st.contacts = Contacts(pairs[[1, 0, 2]], image[[1, 0, 2]], ft[[1, 0, 2]])
     net2 = M.contact_network(st)
@@ -274,24 +293,26 @@ def test_displacement_fluctuation():
     st, a = lattice_state("fcc", 3)
     rng = np.random.default_rng(1)
     st.position += rng.normal(scale=1e-6, size=st.position.shape)  # keeps every contact
-    eps = np.array([1e-3, -4e-4, -5e-4])               # compression positive
+    eps = np.array([1e-3, -4e-4, -5e-4])  # compression positive
     b = st.copy()
     b.cell = st.cell * (1 - eps)[None, :]
     shift = np.array([3e-5, -2e-4, 1e-3])
-    b.position = st.position * (1 - eps) + shift                          # + translation
-    b.position -= np.floor(b.position / b.lengths) * b.lengths            # rewrapped
+    b.position = st.position * (1 - eps) + shift  # + translation
+    b.position -= np.floor(b.position / b.lengths) * b.lengths  # rewrapped
     assert M.displacement_fluctuation(st, b) == pytest.approx(0.0, abs=1e-20)
     # one grain moved by d on top of the affine motion
     d = np.array([2e-6, -1e-6, 3e-6])
     b.position[7] += d
     n = st.n
-    expected = np.sum(d ** 2) * (1 - 1 / n) / (n * D ** 2 * np.sum(eps ** 2))
+    expected = np.sum(d**2) * (1 - 1 / n) / (n * D**2 * np.sum(eps**2))
     assert M.displacement_fluctuation(st, b) == pytest.approx(expected, rel=1e-6)
     mask = np.zeros(n, bool)
     mask[[7, 8]] = True
-    assert M.displacement_fluctuation(st, b, mask=mask, remove_translation=False,
-                                      length=1.0) == pytest.approx(
-        (np.sum((shift + d) ** 2) + np.sum(shift ** 2)) / (2 * np.sum(eps ** 2)), rel=1e-6)
+    assert M.displacement_fluctuation(
+        st, b, mask=mask, remove_translation=False, length=1.0
+    ) == pytest.approx(
+        (np.sum((shift + d) ** 2) + np.sum(shift**2)) / (2 * np.sum(eps**2)), rel=1e-6
+    )
     with pytest.raises(ValueError, match="zero strain"):
         M.displacement_fluctuation(st, st.copy())
     small = State(radius=st.radius[:5], position=st.position[:5], cell=b.cell)
@@ -302,16 +323,24 @@ def test_displacement_fluctuation():
 # ------------------------------------------------------------------------- real packing
 def load_h5(path):
     import h5py
+
     with h5py.File(path, "r") as f:
         cm = f["contact_model"].attrs
         st = State(
-            radius=f["grains/radius"][()], position=f["grains/position"][()],
+            radius=f["grains/radius"][()],
+            position=f["grains/position"][()],
             cell=f["cell/matrix"][()],
-            materials=Materials(f["materials/young_modulus"][()],
-                                f["materials/poisson_ratio"][()], f["materials/density"][()]),
-            contact_model=ContactModel(float(cm.get("friction", 0.3)),
-                                       float(cm.get("damping_ratio", 0.0)),
-                                       str(cm.get("tangential", "mindlin"))))
+            materials=Materials(
+                f["materials/young_modulus"][()],
+                f["materials/poisson_ratio"][()],
+                f["materials/density"][()],
+            ),
+            contact_model=ContactModel(
+                float(cm.get("friction", 0.3)),
+                float(cm.get("damping_ratio", 0.0)),
+                str(cm.get("tangential", "mindlin")),
+            ),
+        )
         stress = f["cell/stress"][()] if "cell/stress" in f else None
     return st, stress
 
@@ -335,7 +364,7 @@ def test_dense_500():
         assert abs(s[k]) < 0.02
     assert s["k0_estimate"] == pytest.approx(1, abs=0.05)
     assert s["stress_ratio"] == pytest.approx(1, abs=0.01)
-    assert s["sliding_fraction"] == 0 and s["mobilization"] == 0   # no tangential history
+    assert s["sliding_fraction"] == 0 and s["mobilization"] == 0  # no tangential history
     assert all(np.isfinite(v) for v in s.values() if isinstance(v, float))
 
 
@@ -344,6 +373,7 @@ def test_free_spin_energy_is_the_undamped_rotation_about_the_contact_axis():
     is counted whole; a motion that moves a contact point keeps its other part."""
     from openmm_gran.analysis.measures import free_spin_energy
     from openmm_gran.analysis.network import ContactNetwork
+
     rng = np.random.default_rng(3)
     R = np.array([1.0, 0.9, 1.1])
     n1 = np.array([1.0, 0.2, -0.3])
@@ -352,12 +382,21 @@ def test_free_spin_energy_is_the_undamped_rotation_about_the_contact_axis():
     n2 /= np.linalg.norm(n2)
     h = np.array([1e-3, 2e-3])
     # grain 0 touches 1 along n1 and 2 along n2 (normals from 0 to the neighbour)
-    net = ContactNetwork(3, np.array([[0, 1], [0, 2]]), np.zeros((2, 3), int),
-                         np.stack([n1 * (R[0] + R[1] - h[0]), n2 * (R[0] + R[2] - h[1])]),
-                         np.stack([n1, n2]), h, np.ones(2), np.zeros((2, 3)),
-                         np.zeros(2), 0.3, 1.0)
+    net = ContactNetwork(
+        3,
+        np.array([[0, 1], [0, 2]]),
+        np.zeros((2, 3), int),
+        np.stack([n1 * (R[0] + R[1] - h[0]), n2 * (R[0] + R[2] - h[1])]),
+        np.stack([n1, n2]),
+        h,
+        np.ones(2),
+        np.zeros((2, 3)),
+        np.zeros(2),
+        0.3,
+        1.0,
+    )
     m = np.array([2.0, 1.5, 2.5])
-    inertia = 0.4 * m * R ** 2
+    inertia = 0.4 * m * R**2
     p1, p2 = (R[0] - h[0] / 2) * n1, (R[0] - h[1] / 2) * n2
     # the spin, written independently: an angular velocity along p2 - p1 and the centre
     # velocity that keeps p1 (hence p2) at rest
@@ -374,7 +413,9 @@ def test_free_spin_energy_is_the_undamped_rotation_about_the_contact_axis():
     v[0], w[0] = rng.normal(size=3), rng.normal(size=3)
     e = free_spin_energy(net, R, v, w, m, inertia)
     a = np.linspace(-5, 5, 200001)
-    left = 0.5 * (m[0] * np.sum((v[0] - a[:, None] * v0 / 0.7) ** 2, axis=1)
-                  + inertia[0] * np.sum((w[0] - a[:, None] * w0 / 0.7) ** 2, axis=1))
+    left = 0.5 * (
+        m[0] * np.sum((v[0] - a[:, None] * v0 / 0.7) ** 2, axis=1)
+        + inertia[0] * np.sum((w[0] - a[:, None] * w0 / 0.7) ** 2, axis=1)
+    )
     ke = 0.5 * (m[0] * v[0] @ v[0] + inertia[0] * w[0] @ w[0])
     assert ke - e[0] == pytest.approx(left.min(), rel=1e-6)

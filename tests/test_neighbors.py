@@ -1,6 +1,7 @@
 """The neighbour search (openmm_gran.engine.neighbors: the Numba cell list and the SciPy k-d tree)
 against the O(N^2) search over all images, in cubic, elongated and flat cells (a single
 layer of grains with L3 >> L1, L2), and the spatial order of the Numba backend."""
+
 import subprocess
 import sys
 
@@ -30,12 +31,15 @@ def _as_set(i, j, img):
 
 
 @pytest.mark.parametrize("method", ["cells", "kdtree"])
-@pytest.mark.parametrize("lengths, flat", [
-    (np.array([1.0, 1.0, 1.0]), False),
-    (np.array([0.5, 0.7, 2.3]), False),       # elongated, 4..20 bins per axis
-    (np.array([0.25, 0.3, 0.26]), False),     # two bins along an axis (2 x cut-off < L)
-    (np.array([1.2, 1.0, 1000.0]), True),     # flat: one layer, L3 >> L1, L2
-])
+@pytest.mark.parametrize(
+    "lengths, flat",
+    [
+        (np.array([1.0, 1.0, 1.0]), False),
+        (np.array([0.5, 0.7, 2.3]), False),  # elongated, 4..20 bins per axis
+        (np.array([0.25, 0.3, 0.26]), False),  # two bins along an axis (2 x cut-off < L)
+        (np.array([1.2, 1.0, 1000.0]), True),  # flat: one layer, L3 >> L1, L2
+    ],
+)
 def test_search_finds_the_pairs_of_the_all_images_search(lengths, flat, method):
     x, r = _random_grains(700, lengths, 0.02, 0.05, seed=3, flat=flat)
     skin = 0.01
@@ -45,7 +49,7 @@ def test_search_finds_the_pairs_of_the_all_images_search(lengths, flat, method):
     assert _as_set(i, j, img) == _as_set(bi, bj, bimg)
     assert np.all(i < j)
     order = np.lexsort((j, i))
-    np.testing.assert_array_equal(order, np.arange(len(i)))   # sorted by (i, j)
+    np.testing.assert_array_equal(order, np.arange(len(i)))  # sorted by (i, j)
     rr = x[j] + img * lengths - x[i]
     np.testing.assert_allclose(d, np.linalg.norm(rr, axis=1), rtol=0, atol=1e-14 * lengths.max())
     assert np.all(d < r[i] + r[j] + skin)
@@ -77,7 +81,7 @@ def test_bins_are_bounded_for_a_long_cell_of_a_few_grains():
     nbin = cell_bins(x, lengths, 0.06)
     assert np.prod(nbin) <= 2 * 3 + 27
     i, j, img, d = find_pairs(x, np.full(3, 0.02), lengths, 0.02, method="cells")
-    assert _as_set(i, j, img) == {(0, 2, 0, 0, -1)}      # across the boundary along z
+    assert _as_set(i, j, img) == {(0, 2, 0, 0, -1)}  # across the boundary along z
     np.testing.assert_allclose(d, [np.hypot(0.03, 0.01)], rtol=1e-6)  # ulp(1e9) ~ 1e-7
 
 
@@ -95,9 +99,11 @@ def test_spatial_order_is_a_permutation_that_keeps_neighbours_close():
 
 
 def test_neighbors_does_not_import_numba_unless_the_cell_list_runs():
-    code = ("import sys, numpy as np; from openmm_gran.engine.neighbors import find_pairs; "
-            "find_pairs(np.random.rand(50, 3), np.full(50, 0.05), np.ones(3), 0.01); "
-            "print('numba' in sys.modules)")
+    code = (
+        "import sys, numpy as np; from openmm_gran.engine.neighbors import find_pairs; "
+        "find_pairs(np.random.rand(50, 3), np.full(50, 0.05), np.ones(3), 0.01); "
+        "print('numba' in sys.modules)"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "False"

@@ -1,5 +1,6 @@
 """The layout of the Numba backend: its own spatial order of grains and pairs is invisible
 to the engine, and threads give bit for bit the run of one thread, rebuilds included."""
+
 import numpy as np
 from helpers import data_file, dense_500, load_h5
 
@@ -16,10 +17,17 @@ def _agitate(s, v=2e-2, w=20.0, seed=0):
 
 
 def _permuted(s: State, perm) -> State:
-    return State(radius=s.radius[perm], position=s.position[perm], cell=s.cell,
-                 materials=s.materials, velocity=s.velocity[perm],
-                 angular_velocity=s.angular_velocity[perm], material=s.material[perm],
-                 fixed=s.fixed[perm], contact_model=s.contact_model)
+    return State(
+        radius=s.radius[perm],
+        position=s.position[perm],
+        cell=s.cell,
+        materials=s.materials,
+        velocity=s.velocity[perm],
+        angular_velocity=s.angular_velocity[perm],
+        material=s.material[perm],
+        fixed=s.fixed[perm],
+        contact_model=s.contact_model,
+    )
 
 
 def test_grain_order_of_the_file_does_not_change_the_run():
@@ -38,11 +46,11 @@ def test_grain_order_of_the_file_does_not_change_the_run():
     np.testing.assert_allclose(b.velocities(), a.velocities()[perm], rtol=0, atol=1e-9 * vs)
     # net forces on grains: differences of contact forces (the scale of the round-off)
     da, db = a.backend.pull(), b.backend.pull()
-    np.testing.assert_allclose(db.force, da.force[perm], rtol=0,
-                               atol=1e-9 * np.abs(da.fc).max())
+    np.testing.assert_allclose(db.force, da.force[perm], rtol=0, atol=1e-9 * np.abs(da.fc).max())
     assert len(a.contacts()) == len(b.contacts()) > 0
-    assert b.dissipated_energy == a.dissipated_energy or \
-        abs(b.dissipated_energy - a.dissipated_energy) <= 1e-9 * abs(a.dissipated_energy)
+    assert b.dissipated_energy == a.dissipated_energy or abs(
+        b.dissipated_energy - a.dissipated_energy
+    ) <= 1e-9 * abs(a.dissipated_energy)
 
 
 def test_threads_reproduce_one_thread_through_rebuilds_and_fixed_grains():
@@ -53,13 +61,28 @@ def test_threads_reproduce_one_thread_through_rebuilds_and_fixed_grains():
     s.fixed[::97] = True
     runs = []
     for threads in (1, 2):
-        sim = Simulation(s, platform="Numba", skin=1e-6, properties={"threads": threads},
-                         loading=Loading.mixed([("strain_rate", 20.0)] * 3))
+        sim = Simulation(
+            s,
+            platform="Numba",
+            skin=1e-6,
+            properties={"threads": threads},
+            loading=Loading.mixed([("strain_rate", 20.0)] * 3),
+        )
         sim.run(150)
         d = sim.backend.pull()
         assert sim.rebuilds >= 1
-        runs.append((sim.positions(), sim.velocities(), sim.angular_velocities(), d.force,
-                     d.torque, d.fc, d.rb, np.array([sim.dissipated_energy, sim.cell_work])))
+        runs.append(
+            (
+                sim.positions(),
+                sim.velocities(),
+                sim.angular_velocities(),
+                d.force,
+                d.torque,
+                d.fc,
+                d.rb,
+                np.array([sim.dissipated_energy, sim.cell_work]),
+            )
+        )
     for a, b in zip(*runs):
         np.testing.assert_array_equal(a, b)
     assert np.all(runs[0][1][s.fixed] == 0.0)

@@ -3,6 +3,7 @@
 The reference loop below is written from ENGINE.md with openmm_gran.contact.numpy_law only; it
 shares no code with the backend.
 """
+
 from __future__ import annotations
 
 import copy
@@ -27,19 +28,29 @@ R0 = 5e-4
 DENSITY = 2500.0
 DT = 1e-7
 PLATFORMS = [p for p in ("Reference", "CPU") if p in available_platforms()] + [
-    p for p in os.environ.get("OPENMM_GRAN_TEST_PLATFORMS", "").split(",") if p]
+    p for p in os.environ.get("OPENMM_GRAN_TEST_PLATFORMS", "").split(",") if p
+]
 
 
 # ------------------------------------------------------------------ configurations
-def make_static(radius, friction=0.3, damping=0.1, tangential="mindlin", fixed=None,
-                skin=1e-4, dt=DT):
+def make_static(
+    radius, friction=0.3, damping=0.1, tangential="mindlin", fixed=None, skin=1e-4, dt=DT
+):
     n = len(radius)
-    mass = DENSITY * (4.0 / 3.0) * np.pi * radius ** 3
-    return Static(radius=radius, mass=mass, inertia=0.4 * mass * radius ** 2,
-                  fixed=np.zeros(n, bool) if fixed is None else fixed,
-                  material=np.zeros(n, np.int64), materials=Materials.glass(),
-                  friction=friction, damping_ratio=damping, tangential=tangential, dt=dt,
-                  skin=skin)
+    mass = DENSITY * (4.0 / 3.0) * np.pi * radius**3
+    return Static(
+        radius=radius,
+        mass=mass,
+        inertia=0.4 * mass * radius**2,
+        fixed=np.zeros(n, bool) if fixed is None else fixed,
+        material=np.zeros(n, np.int64),
+        materials=Materials.glass(),
+        friction=friction,
+        damping_ratio=damping,
+        tangential=tangential,
+        dt=dt,
+        skin=skin,
+    )
 
 
 def lattice(m, rng, spacing=2 * R0 - 1e-6, jitter=4e-7, polydisperse=0.0):
@@ -73,7 +84,7 @@ def make_dynamics(static, x, lengths, rng, vscale=0.02, wscale=20.0, history=Tru
         t = rng.normal(0, 1, r.shape)
         t -= np.einsum("ij,ij->i", t, nrm)[:, None] * nrm
         t /= np.linalg.norm(t, axis=1)[:, None]
-        mag = static.friction * fn * rng.uniform(0.2, 1.2, len(fn))   # some beyond the cap
+        mag = static.friction * fn * rng.uniform(0.2, 1.2, len(fn))  # some beyond the cap
         fc += mag[:, None] * t
     fc[h <= 0] = 0
     force = np.zeros((n, 3))
@@ -83,9 +94,22 @@ def make_dynamics(static, x, lengths, rng, vscale=0.02, wscale=20.0, history=Tru
     ti, tj = contact_torques(fc, nrm, *lever_arms(h, consts.ri, consts.rj))
     np.add.at(torque, i, ti)
     np.add.at(torque, j, tj)
-    return Dynamics(x=x.copy(), v=v, w=w, force=force, torque=torque, lengths=lengths.copy(),
-                    pi=i, pj=j, img=img, fc=fc, rb=rb, consts=consts, build_x=x.copy(),
-                    build_lengths=lengths.copy())
+    return Dynamics(
+        x=x.copy(),
+        v=v,
+        w=w,
+        force=force,
+        torque=torque,
+        lengths=lengths.copy(),
+        pi=i,
+        pj=j,
+        img=img,
+        fc=fc,
+        rb=rb,
+        consts=consts,
+        build_x=x.copy(),
+        build_lengths=lengths.copy(),
+    )
 
 
 # ------------------------------------------------------------ NumPy reference step
@@ -111,8 +135,18 @@ def reference_steps(static: Static, dyn: Dynamics, nsteps: int, erate):
         x = x + dt * v
         psi = dt * w
         r = x[pj] + img * L - x[pi]
-        cu = contact_update(r, rb, fc, psi[pi], psi[pj], c, static.friction,
-                            static.damping_ratio, dt, static.tangential)
+        cu = contact_update(
+            r,
+            rb,
+            fc,
+            psi[pi],
+            psi[pj],
+            c,
+            static.friction,
+            static.damping_ratio,
+            dt,
+            static.tangential,
+        )
         fc, rb = cu.force, r
         F = np.zeros_like(x)
         T = np.zeros_like(x)
@@ -132,8 +166,9 @@ def rel_err(a, b):
     return float(np.max(np.abs(a - b)) / scale) if scale > 0 else float(np.max(np.abs(a)))
 
 
-def assert_close(got: Dynamics, ref: dict, tol, fields=("x", "v", "w", "fc", "rb", "force",
-                                                          "torque", "lengths")):
+def assert_close(
+    got: Dynamics, ref: dict, tol, fields=("x", "v", "w", "fc", "rb", "force", "torque", "lengths")
+):
     errs = {k: rel_err(getattr(got, k), ref[k]) for k in fields}
     bad = {k: e for k, e in errs.items() if not e <= tol}
     assert not bad, f"relative errors above {tol}: {bad} (all: {errs})"
@@ -170,7 +205,7 @@ def test_matches_numpy_reference(platform):
     assert np.all(np.isfinite(got.force))
     # the tangential history was active: some contact slides, some sticks
     cu_n = np.einsum("ij,ij->i", got.fc, got.rb / np.linalg.norm(got.rb, axis=1)[:, None])
-    assert np.any(np.linalg.norm(got.fc, axis=1) ** 2 - cu_n ** 2 > 0)
+    assert np.any(np.linalg.norm(got.fc, axis=1) ** 2 - cu_n**2 > 0)
 
 
 def test_fixed_grains_and_push_pull_roundtrip():
@@ -252,12 +287,12 @@ def test_rebuild_requested_and_state_restored():
 def test_agrees_with_numba_backend():
     from openmm_gran.engine.backends.numba_backend import NumbaBackend
 
-    static, dyn = dense_case(seed=7, m=3)      # 27 grains, periodic, every grain in contact
+    static, dyn = dense_case(seed=7, m=3)  # 27 grains, periodic, every grain in contact
     erate = np.array([20.0, -10.0, -10.0])
     out = []
     ref = reference_steps(static, dyn, 50, erate)
     for be in (OpenMMBackend(static, "Reference"), NumbaBackend(static)):
-        be.push(copy.deepcopy(dyn))          # a backend may work in the pushed arrays
+        be.push(copy.deepcopy(dyn))  # a backend may work in the pushed arrays
         done = 0
         while done < 50:
             k, rebuild = be.advance(50 - done, erate)
@@ -271,7 +306,7 @@ def test_agrees_with_numba_backend():
 def test_no_nan_in_any_force_group():
     """The derivative expressions Lepton generates stay finite (touching, apart, S = 0)."""
     static, dyn = dense_case(seed=8, m=2)
-    dyn.fc[::3] = 0.0                            # zero history on some contacts
+    dyn.fc[::3] = 0.0  # zero history on some contacts
     be = OpenMMBackend(static, "Reference")
     be.push(dyn)
     be.advance(2, np.array([1.0, 0.0, -1.0]))
@@ -313,8 +348,8 @@ def test_layout_stays_lean(friction):
     it, system = be.integrator, be.context.getSystem()
     per_dof = [it.getComputationStep(k) for k in range(it.getNumComputations())]
     per_dof = [c for c in per_dof if c[0] == openmm.CustomIntegrator.ComputePerDof]
-    passes = 4 if friction else 3          # value passes; + the apply pass
-    assert len(per_dof) == 2 + passes      # kick, drift, one assignment per value pass
+    passes = 4 if friction else 3  # value passes; + the apply pass
+    assert len(per_dof) == 2 + passes  # kick, drift, one assignment per value pass
     assert it.getNumPerDofVariables() == 2
     n, npair = len(static.radius), len(dyn.pi)
     assert system.getNumParticles() == 3 * n + 4 * npair

@@ -1,5 +1,6 @@
 """docs/OUTPUTS.md and the JSON the commands print agree (keys of gran info and
 probes.moduli, both directions)."""
+
 from __future__ import annotations
 
 import json
@@ -23,6 +24,7 @@ def documented_keys(heading: str) -> set:
 
 def test_gran_info_keys_documented(capsys):
     from openmm_gran.cli.main import main
+
     assert main(["info", str(data_file("dense_500.h5")), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     doc = documented_keys("## `gran info STATE.h5 --json`")
@@ -31,6 +33,7 @@ def test_gran_info_keys_documented(capsys):
 
 def test_moduli_keys_documented(capsys):
     from probes.moduli import main
+
     assert main([str(data_file("dense_500.h5")), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     doc = documented_keys("## `python -m probes.moduli STATE.h5 --json`")

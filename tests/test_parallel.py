@@ -1,6 +1,7 @@
 """The thread policy of the Dask layer (openmm_gran/parallel.py): workers x threads never
 exceeds the cores, and inside a task the engine and BLAS run with the threads asked for,
 whatever the environment the worker was started with."""
+
 from __future__ import annotations
 
 import json
@@ -32,18 +33,24 @@ def test_limit_threads_overrides_an_oversubscribing_environment():
         "rep = limit_threads(1)\n"
         "sim = Simulation(dense_500(), platform='Numba')\n"
         "rep['backend'] = sim.backend.threads\n"
-        "print(json.dumps(rep))\n")
-    env = dict(os.environ, OPENMM_GRAN_THREADS="8", OMP_NUM_THREADS="8",
-               OPENBLAS_NUM_THREADS="8", NUMBA_NUM_THREADS="2")
-    env["PYTHONPATH"] = os.pathsep.join([os.path.dirname(__file__),
-                                         env.get("PYTHONPATH", "")])
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                       env=env, timeout=120)
+        "print(json.dumps(rep))\n"
+    )
+    env = dict(
+        os.environ,
+        OPENMM_GRAN_THREADS="8",
+        OMP_NUM_THREADS="8",
+        OPENBLAS_NUM_THREADS="8",
+        NUMBA_NUM_THREADS="2",
+    )
+    env["PYTHONPATH"] = os.pathsep.join([os.path.dirname(__file__), env.get("PYTHONPATH", "")])
+    r = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120
+    )
     assert r.returncode == 0, r.stderr[-2000:]
     rep = json.loads(r.stdout.strip().splitlines()[-1])
     assert rep["engine"] == 1 and rep["numba"] == 1 and rep["backend"] == 1, rep
     assert rep["blas"] <= 1, rep
-    assert rep["dask_worker_threads"] is None      # not in a Dask worker
+    assert rep["dask_worker_threads"] is None  # not in a Dask worker
 
 
 def test_worker_logs_drop_the_records_the_driver_reports_itself():
@@ -54,20 +61,22 @@ def test_worker_logs_drop_the_records_the_driver_reports_itself():
     import logging
 
     from openmm_gran.parallel import _NoComputeFailed, quiet_worker_logs
+
     lg = logging.getLogger("distributed.worker")
     before = list(lg.filters)
     try:
         quiet_worker_logs()
-        quiet_worker_logs()                  # idempotent
+        quiet_worker_logs()  # idempotent
         ours = [f for f in lg.filters if isinstance(f, _NoComputeFailed)]
         assert len(ours) == 1
 
         def rec(msg):
-            return logging.LogRecord("distributed.worker", logging.ERROR, __file__, 1, msg,
-                                     None, None)
+            return logging.LogRecord(
+                "distributed.worker", logging.ERROR, __file__, 1, msg, None, None
+            )
+
         assert not ours[0].filter(rec("Compute Failed\nKey: x\nFunction: f"))
-        assert not ours[0].filter(rec("Failed to communicate with scheduler during "
-                                      "heartbeat."))
+        assert not ours[0].filter(rec("Failed to communicate with scheduler during heartbeat."))
         assert ours[0].filter(rec("Worker stream died during communication"))
         assert ours[0].filter(rec("Unexpected exception during heartbeat. Closing worker."))
     finally:

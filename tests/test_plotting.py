@@ -1,4 +1,5 @@
 """Figures: `gran plot TABLE.csv`, the kinds of tables, units on the axes, valid PNGs."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -59,7 +60,7 @@ def test_axes_carry_units():
     fig, kind = table_figure(TRIAXIAL, triaxial_rows())
     labels = [(a.get_xlabel(), a.get_ylabel()) for a in fig.axes]
     assert kind == "triaxial"
-    assert all("(%" in x for x, _ in labels[2:])           # ε_a in %
+    assert all("(%" in x for x, _ in labels[2:])  # ε_a in %
     assert all(y.rstrip().endswith(")") for _, y in labels)  # every y label has its unit
     assert any("q/\\sigma_3" in y for _, y in labels)
     # the curve drawn is the table's
@@ -73,8 +74,7 @@ def test_axes_carry_units():
     assert len(fig.axes[0].get_lines()) == 2
 
 
-@pytest.mark.parametrize("columns, rows", [(TRIAXIAL, triaxial_rows()),
-                                           (LEVELS, level_rows())])
+@pytest.mark.parametrize("columns, rows", [(TRIAXIAL, triaxial_rows()), (LEVELS, level_rows())])
 def test_gran_plot_writes_a_png(tmp_path, capsys, columns, rows):
     csv = tmp_path / "t.csv"
     common.write_csv(csv, columns, rows.tolist(), overwrite=False)

@@ -2,6 +2,7 @@
 computed here from the radii and the density), every grain is inserted, the rain has the
 requested mass flux, the profiles account for every grain, the table is monotone, bad
 input is refused before anything runs, and OUT.json has its keys (docs/OUTPUTS.md)."""
+
 from __future__ import annotations
 
 import json
@@ -21,22 +22,42 @@ G = 9.81
 A = 1e-3
 # a soft bead (E = 1 MPa) keeps the runs to a few seconds: the statics tested do not
 # depend on E; the tolerances are the quick tests' ones
-FAST = ["--grains", "30", "--width", "4", "--young", "1e6", "--platform", "Numba",
-        "--force-tol", "1e-2", "--kinetic-tol", "1e-4", "--stress-tol", "1e-2",
-        "--max-steps", "3000000", "--quiet"]
+FAST = [
+    "--grains",
+    "30",
+    "--width",
+    "4",
+    "--young",
+    "1e6",
+    "--platform",
+    "Numba",
+    "--force-tol",
+    "1e-2",
+    "--kinetic-tol",
+    "1e-4",
+    "--stress-tol",
+    "1e-2",
+    "--max-steps",
+    "3000000",
+    "--quiet",
+]
 
 
 def run_cli(*args, cwd=None):
     env = dict(os.environ, OPENMM_GRAN_THREADS="1", NUMBA_NUM_THREADS="1")
-    return subprocess.run([sys.executable, "-m", "protocols.pluviate", *args],
-                          capture_output=True, text=True, env=env, cwd=cwd)
+    return subprocess.run(
+        [sys.executable, "-m", "protocols.pluviate", *args],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=cwd,
+    )
 
 
 @pytest.fixture(scope="module")
 def deposit(tmp_path_factory):
     out = tmp_path_factory.mktemp("pluv") / "dep.h5"
-    r = run_cli(*FAST, "--fall-height", "2", "--flow-rate", "4", "--seed", "3",
-                "--out", str(out))
+    r = run_cli(*FAST, "--fall-height", "2", "--flow-rate", "4", "--seed", "3", "--out", str(out))
     assert r.returncode == 0, r.stderr
     return out
 
@@ -44,7 +65,7 @@ def deposit(tmp_path_factory):
 def test_deposit_at_rest_floor_carries_the_weight(deposit):
     st = load_state(deposit)
     assert st.n == 30
-    weight = float(np.sum(common.DENSITY * 4 / 3 * math.pi * st.radius ** 3) * G)
+    weight = float(np.sum(common.DENSITY * 4 / 3 * math.pi * st.radius**3) * G)
     res = json.loads(deposit.with_suffix(".json").read_text())
     assert res["at_rest"] is True
     assert res["floor_force_over_weight"] == pytest.approx(1.0, abs=1e-2)
@@ -70,8 +91,17 @@ def test_table_monotone_and_complete(deposit):
 
 def test_json_keys_and_profiles_account_for_the_grains(deposit):
     res = json.loads(deposit.with_suffix(".json").read_text())
-    for k in ("parameters", "discretisation", "height", "profiles", "orientation", "bulk",
-              "phi_mean", "at_rest", "floor_force_over_weight"):
+    for k in (
+        "parameters",
+        "discretisation",
+        "height",
+        "profiles",
+        "orientation",
+        "bulk",
+        "phi_mean",
+        "at_rest",
+        "floor_force_over_weight",
+    ):
         assert k in res
     o = res["orientation"]
     assert set(o["order4"]) >= {"A2", "A4", "rms_deviation"}
@@ -83,7 +113,7 @@ def test_json_keys_and_profiles_account_for_the_grains(deposit):
     pr = res["profiles"]
     dz = np.diff(pr["edges"])
     vol = float(np.sum(np.asarray(pr["phi"]) * dz) * st.lengths[0] * st.lengths[1])
-    assert vol == pytest.approx(float(np.sum(4 / 3 * math.pi * st.radius ** 3)), rel=1e-3)
+    assert vol == pytest.approx(float(np.sum(4 / 3 * math.pi * st.radius**3)), rel=1e-3)
     assert sum(pr["grains"]) == 30
 
 
@@ -118,10 +148,10 @@ def test_too_dense_rain_reports_the_flux_it_achieved():
 def test_pressure_lid_holds_its_stress_and_the_floor_carries_it():
     """--pressure: the stress-controlled lid reaches σzz = P and, at rest, the floor
     carries P W^2 plus the weight; the lateral period is unchanged (oedometric)."""
-    p = pl.PluviationParams(grains=30, fall_height=2, flow_rate=1, width=4, young=1e6,
-                            pressure=100.0, seed=1)
-    opts = common.RunOptions(platform="Numba", tol=common.Tolerances.fast(),
-                             max_steps=3_000_000)
+    p = pl.PluviationParams(
+        grains=30, fall_height=2, flow_rate=1, width=4, young=1e6, pressure=100.0, seed=1
+    )
+    opts = common.RunOptions(platform="Numba", tol=common.Tolerances.fast(), max_steps=3_000_000)
     sim, _, _ = pl.rain(p, opts)
     assert pl.settle(sim, opts, A)
     sim, ok = pl.compress(sim, p, opts)
@@ -137,13 +167,13 @@ def test_zero_fall_height_lays_the_grains_at_rest_on_the_top():
     p = pl.PluviationParams(grains=10, fall_height=0, flow_rate=1, width=4)
     radius, state, info = pl.rain_plan(p, np.random.default_rng(0))
     assert info["release_speed"] == 0 and info["clearance"] == 0
-    np.testing.assert_allclose(state.position[:, 2], state.radius)     # on the floor
+    np.testing.assert_allclose(state.position[:, 2], state.radius)  # on the floor
     np.testing.assert_array_equal(state.velocity, 0)
-    np.testing.assert_array_equal(radius[:state.n], state.radius)   # placed radii first
+    np.testing.assert_array_equal(radius[: state.n], state.radius)  # placed radii first
     d = state.position[:, None, :2] - state.position[None, :, :2]
     d -= np.rint(d / state.lengths[:2]) * state.lengths[:2]
     gap = np.hypot(d[..., 0], d[..., 1]) - (state.radius[:, None] + state.radius[None, :])
-    assert np.all(gap[~np.eye(state.n, dtype=bool)] >= 0)         # no overlap
+    assert np.all(gap[~np.eye(state.n, dtype=bool)] >= 0)  # no overlap
 
 
 def test_rain_gains_no_energy():
@@ -156,19 +186,21 @@ def test_rain_gains_no_energy():
     for r in rows:
         bound = p.fall_height + info["box_height"] / A
         assert r[pl.TABLE_COLUMNS.index("kinetic_ratio")] <= bound
-    assert np.max(np.linalg.norm(sim.velocities(), axis=1)) < math.sqrt(
-        2 * G * info["box_height"])
+    assert np.max(np.linalg.norm(sim.velocities(), axis=1)) < math.sqrt(2 * G * info["box_height"])
 
 
-@pytest.mark.parametrize("args, message", [
-    (["--grains", "1"], "--grains"),
-    (["--fall-height", "-1"], "--fall-height"),
-    (["--flow-rate", "0"], "--flow-rate"),
-    (["--flow-rate", "nan"], "--flow-rate"),
-    (["--pressure", "-5"], "--pressure"),
-    (["--width", "2"], "--width"),
-    (["--pressure", "1e8"], "--pressure"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--grains", "1"], "--grains"),
+        (["--fall-height", "-1"], "--fall-height"),
+        (["--flow-rate", "0"], "--flow-rate"),
+        (["--flow-rate", "nan"], "--flow-rate"),
+        (["--pressure", "-5"], "--pressure"),
+        (["--width", "2"], "--width"),
+        (["--pressure", "1e8"], "--pressure"),
+    ],
+)
 def test_bad_input_refused_in_one_line(tmp_path, args, message):
     base = {"--grains": "30", "--fall-height": "2", "--flow-rate": "1"}
     for k, v in zip(args[::2], args[1::2]):
@@ -187,8 +219,17 @@ def test_bad_input_refused_in_one_line(tmp_path, args, message):
 
 def test_existing_outputs_not_overwritten(tmp_path):
     (tmp_path / "x.csv").write_text("mine")
-    r = run_cli("--grains", "30", "--fall-height", "2", "--flow-rate", "1",
-                "--out", str(tmp_path / "x.h5"), "--quiet")
+    r = run_cli(
+        "--grains",
+        "30",
+        "--fall-height",
+        "2",
+        "--flow-rate",
+        "1",
+        "--out",
+        str(tmp_path / "x.h5"),
+        "--quiet",
+    )
     assert r.returncode == 2 and "x.csv" in r.stderr
     assert (tmp_path / "x.csv").read_text() == "mine"
     assert not (tmp_path / "x.h5").exists()

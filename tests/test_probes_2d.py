@@ -8,6 +8,7 @@ normals, overlaps computed in this file), turned into the probes' network by
 (triangular lattice: counts, Bloch spectra, closed-form moduli) or computed independently
 (finite differences of an energy written here, a tensor rotation, the 3D code).
 """
+
 from __future__ import annotations
 
 import json
@@ -32,7 +33,7 @@ from probes.stiffness import (
     structural_stiffness,
 )
 
-KN = 1.0e5          # N/m (2D contact stiffness)
+KN = 1.0e5  # N/m (2D contact stiffness)
 S3 = np.sqrt(3.0)
 
 
@@ -51,10 +52,25 @@ def contacts_2d(pos, radius, L, pairs, image, kn=KN, kt=0.0, ft=None, friction=0
     img3 = np.zeros((nc, 3), np.int64)
     img3[:, :2] = image
     ft = np.zeros((nc, 3)) if ft is None else np.asarray(ft, float)
-    return Contacts(len(radius), pairs, img3, r, r / d[:, None], h, kn * h, ft,
-                    np.full(nc, kt / kn), friction, float(np.prod(L2)),
-                    np.full(nc, kn), np.full(nc, kt), np.zeros(nc), np.zeros(nc, bool),
-                    frictionless=kt == 0.0, dimension=2)
+    return Contacts(
+        len(radius),
+        pairs,
+        img3,
+        r,
+        r / d[:, None],
+        h,
+        kn * h,
+        ft,
+        np.full(nc, kt / kn),
+        friction,
+        float(np.prod(L2)),
+        np.full(nc, kn),
+        np.full(nc, kt),
+        np.zeros(nc),
+        np.zeros(nc, bool),
+        frictionless=kt == 0.0,
+        dimension=2,
+    )
 
 
 def net_2d(pos, radius, L, pairs, image, mass=None, **kw) -> ProbeNetwork:
@@ -99,8 +115,13 @@ def random_tree(n=20, R=0.5e-3, overlap=1e-6, seed=1):
         if np.sum(np.linalg.norm(np.array(pos) - x, axis=1) < 2 * R + 0.05 * R) == 1:
             pairs.append((p, len(pos)))
             pos.append(x)
-    return np.array(pos), np.full(n, R), np.array([1.0, 1.0]), np.array(pairs), \
-        np.zeros((n - 1, 2), int)
+    return (
+        np.array(pos),
+        np.full(n, R),
+        np.array([1.0, 1.0]),
+        np.array(pairs),
+        np.zeros((n - 1, 2), int),
+    )
 
 
 def harmonic_energy_grad(x, radius, L, kn=KN):
@@ -113,7 +134,7 @@ def harmonic_energy_grad(x, radius, L, kn=KN):
     h = radius[i] + radius[j] - d
     c = h > 0
     e = 0.5 * kn * np.sum(h[c] ** 2)
-    f = (kn * h[c] / d[c])[:, None] * r[c]          # force by i on j (repulsion)
+    f = (kn * h[c] / d[c])[:, None] * r[c]  # force by i on j (repulsion)
     g = np.zeros_like(p)
     np.add.at(g, i[c], f)
     np.add.at(g, j[c], -f)
@@ -126,11 +147,17 @@ def relaxed_packing(n=40, phi=0.88, seed=3):
     rng = np.random.default_rng(seed)
     R0 = 0.5e-3
     radius = rng.uniform(R0, 13 * R0 / 7, n)
-    side = np.sqrt(np.pi * np.sum(radius ** 2) / phi)
+    side = np.sqrt(np.pi * np.sum(radius**2) / phi)
     L = np.array([side, side])
     x0 = rng.uniform(0, side, (n, 2)).ravel()
-    res = so.minimize(harmonic_energy_grad, x0, args=(radius, L), jac=True, method="L-BFGS-B",
-                      options=dict(maxiter=20000, gtol=1e-14, ftol=1e-300, maxcor=30))
+    res = so.minimize(
+        harmonic_energy_grad,
+        x0,
+        args=(radius, L),
+        jac=True,
+        method="L-BFGS-B",
+        options=dict(maxiter=20000, gtol=1e-14, ftol=1e-300, maxcor=30),
+    )
     pos = np.mod(res.x.reshape(-1, 2), L)
     pairs, img = periodic_pairs(pos, radius, L)
     return pos, radius, L, pairs, img
@@ -140,11 +167,16 @@ def relax_disks(radius, xr, phi, gtol: float, maxcor: int):
     """Minimise the harmonic overlap energy of disks of ``radius`` in a square periodic
     cell at packing fraction ``phi``, from reduced coordinates ``xr`` (L-BFGS-B).
     Returns (energy (J), positions wrapped into the cell (m), cell lengths (m))."""
-    side = np.sqrt(np.pi * np.sum(radius ** 2) / phi)
+    side = np.sqrt(np.pi * np.sum(radius**2) / phi)
     L = np.array([side, side])
-    res = so.minimize(harmonic_energy_grad, (xr * side).ravel(), args=(radius, L),
-                      jac=True, method="L-BFGS-B",
-                      options=dict(maxiter=50000, gtol=gtol, ftol=1e-300, maxcor=maxcor))
+    res = so.minimize(
+        harmonic_energy_grad,
+        (xr * side).ravel(),
+        args=(radius, L),
+        jac=True,
+        method="L-BFGS-B",
+        options=dict(maxiter=50000, gtol=gtol, ftol=1e-300, maxcor=maxcor),
+    )
     return res.fun, np.mod(res.x.reshape(-1, 2), L), L
 
 
@@ -163,8 +195,9 @@ def packing_at_kappa(n=40, kappa=1e4, seed=3):
         side = L[0]
         pairs, img = periodic_pairs(pos, radius, L)
         c = contacts_2d(pos, radius, L, pairs, img)
-        P = float(np.einsum("c,c->", c.normal_force, np.linalg.norm(c.branch, axis=1))
-                  / (2 * np.prod(L)))
+        P = float(
+            np.einsum("c,c->", c.normal_force, np.linalg.norm(c.branch, axis=1)) / (2 * np.prod(L))
+        )
         return P, pos / side, (pos, radius, L, pairs, img, P)
 
     phis, Ps = [0.87, 0.86], []
@@ -204,8 +237,9 @@ def voigt_to_tensor(C):
 
 
 def tensor_to_voigt(T):
-    return np.array([[T[a, b, c, d] for c, d in ((0, 0), (1, 1), (0, 1))]
-                     for a, b in ((0, 0), (1, 1), (0, 1))])
+    return np.array(
+        [[T[a, b, c, d] for c, d in ((0, 0), (1, 1), (0, 1))] for a, b in ((0, 0), (1, 1), (0, 1))]
+    )
 
 
 # ------------------------------------------------------------------ rigidity matrix
@@ -221,9 +255,9 @@ def test_rigidity_rows_are_contact_kinematics():
     G = rigidity_matrix(net, lay, backbone_only=False).toarray()
     rng = np.random.default_rng(0)
     U = rng.normal(size=lay.size)
-    u = U[:2 * net.n].reshape(-1, 2)
-    th = U[2 * net.n:3 * net.n]
-    e11, e22, g12 = U[3 * net.n:]
+    u = U[: 2 * net.n].reshape(-1, 2)
+    th = U[2 * net.n : 3 * net.n]
+    e11, e22, g12 = U[3 * net.n :]
     eps = np.array([[e11, g12 / 2], [g12 / 2, e22]])
     for c in range(net.nc):
         i, j = net.i[c], net.j[c]
@@ -256,7 +290,7 @@ def test_triangular_lattice_ranks_by_hand():
         assert (rs["k"], rs["h"]) == (r["k"], r["h"]) and rs["identity_holds"]
         # the two zero modes are the uniform translations
         T = np.zeros((f * N, 2))
-        T[0:2 * N:2, 0] = T[1:2 * N:2, 1] = 1.0
+        T[0 : 2 * N : 2, 0] = T[1 : 2 * N : 2, 1] = 1.0
         assert np.abs(G @ T).max() == 0.0
     net = net_2d(pos, radius, L, pairs, img)
     r = indeterminacy(rigidity_matrix(net, layout_of(net, strain=True)))
@@ -291,8 +325,13 @@ def ring(n=8, R=0.5e-3, overlap=1e-6, tail=False):
     if tail:
         pos = np.vstack([pos, pos[0] + d * np.array([1.0, 0.0])])
         pairs.append((0, n))
-    return pos, np.full(len(pos), R), np.array([1.0, 1.0]), np.array(pairs), \
-        np.zeros((len(pairs), 2), int)
+    return (
+        pos,
+        np.full(len(pos), R),
+        np.array([1.0, 1.0]),
+        np.array(pairs),
+        np.zeros((len(pairs), 2), int),
+    )
 
 
 def test_disk_rattler_rules():
@@ -354,7 +393,7 @@ def test_pinning_removes_free_motions(packing):
         assert len(p.strain_cols) == 3
         K = (p.basis.T @ structural_stiffness(net, p.layout) @ p.basis).toarray()
         Kuu = np.delete(np.delete(K, p.strain_cols, 0), p.strain_cols, 1)
-        assert np.linalg.eigvalsh(Kuu).min() > 1e-8 * KN     # no mechanism left
+        assert np.linalg.eigvalsh(Kuu).min() > 1e-8 * KN  # no mechanism left
 
 
 # ------------------------------------------------------------------ statics of a packing
@@ -369,12 +408,13 @@ def test_equilibrium_operator_and_stress(packing):
     f = net.fn
     load = G.T @ f
     fmax = f.max()
-    assert np.abs(load[:lay.strain0]).max() < 1e-6 * fmax
+    assert np.abs(load[: lay.strain0]).max() < 1e-6 * fmax
     r = net.branch[:, :2]
     F = f[:, None] * net.normal[:, :2]
     sig = np.einsum("ca,cb->ab", F, r) / np.prod(L)
-    assert load[lay.strain0:] / np.prod(L) == pytest.approx(
-        [sig[0, 0], sig[1, 1], sig[0, 1]], rel=1e-10, abs=1e-12 * sig[0, 0])
+    assert load[lay.strain0 :] / np.prod(L) == pytest.approx(
+        [sig[0, 0], sig[1, 1], sig[0, 1]], rel=1e-10, abs=1e-12 * sig[0, 0]
+    )
     assert net.pressure() == pytest.approx(np.trace(sig) / 2, rel=1e-12)
 
 
@@ -393,7 +433,7 @@ def test_frictionless_packing_counts(packing):
     assert r["isostatic_coordination"] == 4
     f = net.fn[net.active]
     G = rigidity_matrix(net, layout_of(net, strain=False))
-    assert np.abs(G.T @ f).max() < 1e-6 * f.max()        # f is in Ker G^T
+    assert np.abs(G.T @ f).max() < 1e-6 * f.max()  # f is in Ker G^T
 
 
 def test_frictionless_disks_isostatic_at_jamming():
@@ -406,11 +446,12 @@ def test_frictionless_disks_isostatic_at_jamming():
     n = 32
     R0 = 0.5e-3
     radius = rng.uniform(R0, 13 * R0 / 7, n)
-    x = rng.uniform(0, 1, (n, 2))                       # reduced coordinates
+    x = rng.uniform(0, 1, (n, 2))  # reduced coordinates
 
     def relax(phi, xr):
         energy, pos, L = relax_disks(radius, xr, phi, gtol=1e-16, maxcor=40)
-        return energy / (n * KN * R0 ** 2), pos / L[0], L
+        return energy / (n * KN * R0**2), pos / L[0], L
+
     lo, hi = 0.80, 0.90
     e, x, _ = relax(hi, x)
     assert e > 1e-10
@@ -458,7 +499,7 @@ def test_triangular_lattice_moduli_closed_form(alpha):
     Cth = lattice_moduli(KN, alpha * KN)
     assert np.abs(C - Cth).max() < 1e-9 * KN
     lam, mu = Cth[0, 1], Cth[2, 2]
-    assert out["bulk_modulus"] == pytest.approx(lam + mu, rel=1e-9)     # = sqrt(3) K_N / 2
+    assert out["bulk_modulus"] == pytest.approx(lam + mu, rel=1e-9)  # = sqrt(3) K_N / 2
     assert out["bulk_modulus"] == pytest.approx(S3 * KN / 2, rel=1e-9)
     assert out["shear_modulus"] == pytest.approx(mu, rel=1e-9)
     assert out["dimension"] == 2
@@ -483,7 +524,7 @@ def test_isotropic_averages_2d_are_the_isotropic_projection():
     I4 = 0.5 * (np.einsum("ik,jl->ijkl", d, d) + np.einsum("il,jk->ijkl", d, d))
     J = 0.5 * np.einsum("ij,kl->ijkl", d, d)
     K = I4 - J
-    ip = lambda X, Y: np.einsum("ijkl,ijkl->", X, Y)      # noqa: E731
+    ip = lambda X, Y: np.einsum("ijkl,ijkl->", X, Y)  # noqa: E731
     B = ip(T, J) / ip(J, J) / 2
     Gm = ip(T, K) / ip(K, K) / 2
     assert isotropic_averages(C) == pytest.approx((B, Gm), rel=1e-12)
@@ -507,7 +548,7 @@ def test_voigt_reuss_bounds_symmetry_random_packing(phi, seed, alpha):
     for key in ("C_voigt", "C_voigt_spin"):
         CV = np.array(v[key])
         assert np.linalg.eigvalsh(0.5 * (CV + CV.T) - C).min() > -1e-10 * np.abs(C).max()
-        assert np.linalg.eigvalsh(CV - C).max() > 1e-3 * np.abs(C).max()   # not attained
+        assert np.linalg.eigvalsh(CV - C).max() > 1e-3 * np.abs(C).max()  # not attained
     assert v["B_voigt"] >= out["bulk_modulus"] and v["G_voigt"] >= out["shear_modulus"]
     ru = reuss_discrete(net)
     sig = net.stress()
@@ -516,16 +557,20 @@ def test_voigt_reuss_bounds_symmetry_random_packing(phi, seed, alpha):
     assert ru["stress_direction"] == pytest.approx(s.tolist(), rel=1e-12, abs=1e-14)
     assert s @ elastic_compliance(C) @ s <= ru["S_P_reuss"]
     # the trial field by hand: sum F_N^2/K_N over A P^2
-    assert ru["S_P_reuss"] == pytest.approx(np.sum(net.fn ** 2 / KN) / (np.prod(L) * P ** 2),
-                                            rel=1e-12)
+    assert ru["S_P_reuss"] == pytest.approx(np.sum(net.fn**2 / KN) / (np.prod(L) * P**2), rel=1e-12)
 
 
 def rotated(net: ProbeNetwork, phi: float) -> ProbeNetwork:
     Q = np.eye(3)
     Q[:2, :2] = rot2(phi)
     import dataclasses
-    c = dataclasses.replace(net.contacts, branch=net.branch @ Q.T, normal=net.normal @ Q.T,
-                            tangential_force=net.ft @ Q.T)
+
+    c = dataclasses.replace(
+        net.contacts,
+        branch=net.branch @ Q.T,
+        normal=net.normal @ Q.T,
+        tangential_force=net.ft @ Q.T,
+    )
     return dataclasses.replace(net, contacts=c, position=net.position @ Q.T)
 
 
@@ -569,8 +614,9 @@ def test_in_plane_moduli_equal_those_of_the_3d_code(packing):
     g0 = p2.report["translation_pinned_grain"]
     cols = [lay.trans(g)[:2] for g in alive if g != g0] + [lay.rot(alive)[:, 2]]
     cols = np.concatenate([np.ravel(x) for x in cols] + [lay.strain0 + np.array([0, 1, 5])])
-    P = sp.csr_matrix((np.ones(len(cols)), (cols, np.arange(len(cols)))),
-                      shape=(lay.size, len(cols)))
+    P = sp.csr_matrix(
+        (np.ones(len(cols)), (cols, np.arange(len(cols)))), shape=(lay.size, len(cols))
+    )
     p3 = Pinning(lay, P, dict(p2.report), np.arange(len(cols) - 3, len(cols)))
     C3 = np.array(compute_moduli(net3, pinning=p3)["C"])
     assert C3.shape == (3, 3)
@@ -596,20 +642,24 @@ def test_geometric_stiffness_is_the_harmonic_hessian(packing):
     s = radius[i] + radius[j]
 
     def energy(U):
-        u = U[:2 * net.n].reshape(-1, 2)
-        e11, e22, g12 = U[2 * net.n:]
+        u = U[: 2 * net.n].reshape(-1, 2)
+        e11, e22, g12 = U[2 * net.n :]
         eps = np.array([[e11, g12 / 2], [g12 / 2, e22]])
         r = r0 - (u[i] - u[j]) - r0 @ eps.T
         h = s - np.linalg.norm(r, axis=1)
-        return 0.5 * KN * np.sum(h ** 2)
+        return 0.5 * KN * np.sum(h**2)
 
     rng = np.random.default_rng(7)
     scale = np.r_[np.full(2 * net.n, 1e-6), np.full(3, 1e-3)]
     for _ in range(6):
         v, w = rng.normal(size=(2, lay.size)) * scale
         eps = 1e-3
-        fd = (energy(eps * (v + w)) - energy(eps * (v - w)) - energy(eps * (w - v))
-              + energy(-eps * (v + w))) / (4 * eps ** 2)
+        fd = (
+            energy(eps * (v + w))
+            - energy(eps * (v - w))
+            - energy(eps * (w - v))
+            + energy(-eps * (v + w))
+        ) / (4 * eps**2)
         assert v @ K @ w == pytest.approx(fd, rel=1e-5)
     assert np.abs(K - K.T).max() < 1e-9 * np.abs(K).max()
 
@@ -619,7 +669,7 @@ def test_large_system_solvers_agree_with_direct(packing):
     with AMG for the modes, both with the 2D rigid-body near-nullspace of each aggregate:
     u_x, u_y and the rotation about z) give the direct results."""
     pos, radius, L, pairs, img = packing
-    m = np.pi * radius ** 2 * 2500.0           # kg per unit thickness (any density)
+    m = np.pi * radius**2 * 2500.0  # kg per unit thickness (any density)
     net = net_2d(pos, radius, L, pairs, img, kt=0.5 * KN, mass=m)
     a = compute_moduli(net)
     b = compute_moduli(net, direct_max=10)
@@ -643,8 +693,14 @@ def test_rigid_body_modes_2d():
     pos, radius, L, pairs, img = ring(n=8, overlap=2e-5)
     net = net_2d(pos, radius, L, pairs, img, kt=0.5 * KN)
     lay = layout_of(net, strain=False)
-    B = rigid_body_modes(net.position, net.lengths, lay, sp.eye(lay.size, format="csc"),
-                         np.zeros(net.n, int), np.array([3]))
+    B = rigid_body_modes(
+        net.position,
+        net.lengths,
+        lay,
+        sp.eye(lay.size, format="csc"),
+        np.zeros(net.n, int),
+        np.array([3]),
+    )
     assert B.shape == (3 * net.n, 3)
     dU = rigidity_matrix(net, lay) @ B
     assert np.abs(dU[:, :2]).max() < 1e-18
@@ -659,8 +715,7 @@ def test_2d_cell_depth_is_not_a_volume():
     c = contacts_2d(pos, radius, L, pairs, img)
     net = from_contacts(c, radius, np.r_[L, 0.123], position=pos)
     assert net.volume == pytest.approx(np.prod(L), rel=1e-15)
-    assert np.abs(np.array(compute_moduli(net)["C"]) - lattice_moduli(KN, 0.0)).max() \
-        < 1e-9 * KN
+    assert np.abs(np.array(compute_moduli(net)["C"]) - lattice_moduli(KN, 0.0)).max() < 1e-9 * KN
 
 
 def test_geometric_stiffness_tangential_2d_vs_finite_difference():
@@ -679,9 +734,10 @@ def test_geometric_stiffness_tangential_2d_vs_finite_difference():
     def make(ft_mag):
         ft = np.zeros((1, 3))
         ft[0, :2] = ft_mag * np.array([-n0[1], n0[0]])
-        net = net_2d(np.array([x0, x1]), radius, np.array([1.0, 1.0]), [(0, 1)], [(0, 0)],
-                     kt=0.5 * KN, ft=ft)
-        net.active[:] = True            # an isolated pair: keep it
+        net = net_2d(
+            np.array([x0, x1]), radius, np.array([1.0, 1.0]), [(0, 1)], [(0, 0)], kt=0.5 * KN, ft=ft
+        )
+        net.active[:] = True  # an isolated pair: keep it
         net.rattler[:] = False
         return net
 
@@ -714,14 +770,12 @@ def test_elastoplastic_sign_in_2d():
     pos = np.array([[0.4, 0.5], [0.4 + 0.999e-3, 0.5]])
     radius = np.full(2, 0.5e-3)
     mu = 0.3
-    c = contacts_2d(pos, radius, np.array([1.0, 1.0]), [(0, 1)], [(0, 0)], kt=0.5 * KN,
-                    friction=mu)
+    c = contacts_2d(pos, radius, np.array([1.0, 1.0]), [(0, 1)], [(0, 0)], kt=0.5 * KN, friction=mu)
     ft = np.zeros((1, 3))
-    ft[0, 1] = -mu * c.normal_force[0]      # t = e_z x e_x = e_y
+    ft[0, 1] = -mu * c.normal_force[0]  # t = e_z x e_x = e_y
     c.tangential_force = ft
     law = ContactModel(friction=mu, tangential="linear").law()
-    net = from_contacts(c, radius, [1.0, 1.0], position=pos, law=law,
-                        rattler_rule="frictional")
+    net = from_contacts(c, radius, [1.0, 1.0], position=pos, law=law, rattler_rule="frictional")
     net.active = np.ones(1, bool)
     assert net.sliding.tolist() == [True]
     dn = 1e-9
@@ -745,7 +799,7 @@ def bloch_spectrum(kn, kt, R, a, m, nx, ny):
     Lx, Ly = nx * a, ny * a * S3 / 2
     phis = np.deg2rad([0, 60, 120])
     f = 3 if kt else 2
-    mass = np.array([m, m, 0.5 * m * R ** 2])[:f]
+    mass = np.array([m, m, 0.5 * m * R**2])[:f]
     out = []
     for m1 in range(nx):
         for m2 in range(ny):
@@ -773,7 +827,7 @@ def test_triangular_lattice_modes_bloch(alpha):
     nx = ny = 4
     a, h = 1e-3, 1e-6
     pos, radius, L, pairs, img = triangular(nx, ny, a, h)
-    m = 2.5e-3                       # kg per unit thickness, any value
+    m = 2.5e-3  # kg per unit thickness, any value
     net = net_2d(pos, radius, L, pairs, img, kt=alpha * KN, mass=np.full(len(pos), m))
     nf = (3 if alpha else 2) * len(pos)
     out = lowest_modes(net, count=nf - 2)
@@ -812,16 +866,26 @@ def _state_2d_or_skip(tmp_path):
     """A triangular-lattice 2D State written to a file, or skip when the engine does not
     know 2D states yet (issue 9, part 1)."""
     from openmm_gran.state.state import ContactModel, Materials, State
+
     pos, radius, L, _, _ = triangular(6, 6)
     if not (hasattr(ContactModel, "linear") and hasattr(Materials, "disks")):
-        pytest.skip("the engine has no 2D contact law yet (ContactModel.linear, "
-                    "Materials.disks: issue 9, part 1)")
+        pytest.skip(
+            "the engine has no 2D contact law yet (ContactModel.linear, "
+            "Materials.disks: issue 9, part 1)"
+        )
     try:
-        st = State(radius=radius, position=pos, cell=np.diag(L), dimension=2,
-                   materials=Materials.disks(), contact_model=ContactModel.linear(KN))
+        st = State(
+            radius=radius,
+            position=pos,
+            cell=np.diag(L),
+            dimension=2,
+            materials=Materials.disks(),
+            contact_model=ContactModel.linear(KN),
+        )
     except TypeError as exc:
         pytest.skip(f"openmm_gran.state.state.State does not accept dimension=2 yet ({exc})")
     from openmm_gran.files.state_file import save_state
+
     path = tmp_path / "tri2d.h5"
     save_state(st, str(path))
     return st, path
@@ -831,24 +895,34 @@ def test_moduli_cli_on_a_2d_state(tmp_path):
     """python -m probes.moduli on a 2D state: the 3x3 C of the network (K_N, K_T of the
     state's contact law) equals the triangular-lattice closed form."""
     from probes.network import contact_network
+
     st, path = _state_2d_or_skip(tmp_path)
     net = contact_network(st)
     assert net.dimension == 2
     kn, kt = float(net.kn.mean()), float(net.kt.mean())
     assert np.ptp(net.kn) <= 1e-12 * kn
-    p = subprocess.run([sys.executable, "-m", "probes.moduli", str(path), "--json"],
-                       capture_output=True, text=True, timeout=300)
+    p = subprocess.run(
+        [sys.executable, "-m", "probes.moduli", str(path), "--json"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert p.returncode == 0, p.stderr
     out = json.loads(p.stdout)
     assert out["dimension"] == 2
     from test_outputs_doc import documented_keys
+
     doc = documented_keys("## `python -m probes.moduli STATE.h5 --json`")
-    assert set(out) - doc == {"shear_modulus_C33"}       # the 2D key of the prose
+    assert set(out) - doc == {"shear_modulus_C33"}  # the 2D key of the prose
     C = np.array(out["C"])
     assert np.abs(C - lattice_moduli(kn, kt)).max() < 1e-6 * kn
     for mod in ("probes.indeterminacy", "probes.modes"):
-        q = subprocess.run([sys.executable, "-m", mod, str(path), "--json"],
-                           capture_output=True, text=True, timeout=300)
+        q = subprocess.run(
+            [sys.executable, "-m", mod, str(path), "--json"],
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
         assert q.returncode == 0, (mod, q.stderr)
 
 
@@ -863,14 +937,22 @@ def test_2d_moduli_match_dem_strain_increment():
     Differences expected: lever arms R vs R - h/2 and the prestress terms (K(2), the change
     of area in sigma = (1/A) sum f r), all O(1/kappa) ~ 1e-4 of C11."""
     from openmm_gran.state.state import ContactModel, Materials, State
+
     if not (hasattr(ContactModel, "linear") and hasattr(Materials, "disks")):
-        pytest.skip("the engine has no 2D contact law yet (ContactModel.linear, "
-                    "Materials.disks: issue 9, part 1)")
+        pytest.skip(
+            "the engine has no 2D contact law yet (ContactModel.linear, "
+            "Materials.disks: issue 9, part 1)"
+        )
     pos, radius, L, pairs, img, P = packing_at_kappa()
     try:
-        st = State(radius=radius, position=pos, cell=np.diag(L), dimension=2,
-                   materials=Materials.disks(),
-                   contact_model=ContactModel.linear(KN, friction=0.3))
+        st = State(
+            radius=radius,
+            position=pos,
+            cell=np.diag(L),
+            dimension=2,
+            materials=Materials.disks(),
+            contact_model=ContactModel.linear(KN, friction=0.3),
+        )
     except TypeError as exc:
         pytest.skip(f"openmm_gran.state.state.State does not accept dimension=2 yet ({exc})")
     from openmm_gran.engine.cell import Loading
@@ -919,7 +1001,7 @@ def test_stress_probe_2d_elastic_and_mixed_control(packing):
     net = net_2d(pos, radius, L, pairs, img, kt=0.5 * KN)
     C = np.array(compute_moduli(net)["C"])
     pr = StressProbe(net)
-    ds = np.array([3.0, -1.0, 0.5])           # N/m
+    ds = np.array([3.0, -1.0, 0.5])  # N/m
     r = pr.solve(ds)
     assert r["sliding"] == 0
     assert np.array(r["strain"]) == pytest.approx(np.linalg.solve(C, ds), rel=1e-8)
@@ -954,7 +1036,7 @@ def test_stress_probe_2d_sliding_contacts_consistent(packing):
     nslid = []
     for ds in ([1.0, 0.0, 0.0], [0.0, -1.0, 0.3], [-0.5, 0.5, -0.2]):
         r = pr.solve(np.array(ds), return_increment=True)
-        dU = (rigidity_matrix(net, pr.pinning.layout) @ (pr.pinning.basis @ r["increment"]))
+        dU = rigidity_matrix(net, pr.pinning.layout) @ (pr.pinning.basis @ r["increment"])
         dU = dU.reshape(-1, 2)
         crit = s[a] * KN * 0.5 * dU[:, 1] - mu * KN * dU[:, 0]
         slide = lim[a] & (crit > 0)
@@ -963,8 +1045,7 @@ def test_stress_probe_2d_sliding_contacts_consistent(packing):
         # incremental forces: elastic ones K dU, sliding ones df_t = s mu K_N dU_n
         df_n = KN * dU[:, 0]
         df_t = np.where(slide, s[a] * mu * df_n, 0.5 * KN * dU[:, 1])
-        load = (rigidity_matrix(net, pr.pinning.layout).T
-                @ np.stack([df_n, df_t], axis=1).ravel())
+        load = rigidity_matrix(net, pr.pinning.layout).T @ np.stack([df_n, df_t], axis=1).ravel()
         P = pr.pinning.basis
         F = P.T @ load
         F_exp = np.zeros(P.shape[1])
@@ -983,14 +1064,20 @@ def test_floppy_frictionless_network_reports_zero_modes_and_no_compliance(tmp_pa
     from helpers import disks_40
 
     from openmm_gran.files.state_file import save_state
+
     floppy = tmp_path / "floppy.h5"
     save_state(disks_40(friction=0.0), floppy)
     stiff = tmp_path / "stiff.h5"
     save_state(disks_40(friction=0.3), stiff)
 
     def run(mod, path, *extra):
-        return subprocess.run([sys.executable, "-m", mod, str(path), *extra],
-                              capture_output=True, text=True, timeout=300)
+        return subprocess.run(
+            [sys.executable, "-m", mod, str(path), *extra],
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+
     ind = json.loads(run("probes.indeterminacy", floppy, "--json").stdout)["states"][0]
     assert ind["k"] > 0
     m = json.loads(run("probes.moduli", floppy, "--json").stdout)
@@ -1010,15 +1097,27 @@ def test_empty_frictionless_backbone_is_explained(tmp_path):
     not "no overlaps"."""
     from openmm_gran.files.state_file import save_state
     from openmm_gran.state.state import ContactModel, Materials, State
+
     pos, radius, L, pairs, img = ring()
     path = tmp_path / "ring.h5"
-    save_state(State(radius=radius, position=pos, cell=np.diag(L), dimension=2,
-                     materials=Materials.disks(),
-                     contact_model=ContactModel.linear(KN, friction=0.0)), path)
-    for mod in ("probes.moduli", "probes.modes", "probes.indeterminacy",
-                "probes.stress_probes"):
-        p = subprocess.run([sys.executable, "-m", mod, str(path), "--json"],
-                           capture_output=True, text=True, timeout=300)
+    save_state(
+        State(
+            radius=radius,
+            position=pos,
+            cell=np.diag(L),
+            dimension=2,
+            materials=Materials.disks(),
+            contact_model=ContactModel.linear(KN, friction=0.0),
+        ),
+        path,
+    )
+    for mod in ("probes.moduli", "probes.modes", "probes.indeterminacy", "probes.stress_probes"):
+        p = subprocess.run(
+            [sys.executable, "-m", mod, str(path), "--json"],
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
         assert p.returncode == 2, (mod, p.stdout)
         assert "no backbone left" in p.stderr and "8 touching pairs" in p.stderr, mod
         assert "fewer than 3 contacts" in p.stderr and "Traceback" not in p.stderr, mod

@@ -2,6 +2,7 @@
 rigidity matrix equal those of the full P^T K(1) P, the single-precision multigrid cycle
 leaves the solution and the true residual those of double precision, the direct solver's
 symmetric mode, and the command's start-up imports."""
+
 import subprocess
 import sys
 
@@ -60,13 +61,21 @@ def test_single_precision_cycle_gives_the_double_precision_solution():
     nn, agg = network_near_null(net, pinning)
     B = -Kue
     ref = Kuu.copy()
-    X_lu, info_lu = solve_spd(Kuu, B, direct_max=10 ** 6)
+    X_lu, info_lu = solve_spd(Kuu, B, direct_max=10**6)
     assert info_lu["method"] == "direct"
     out = {}
     for dt in (np.float32, np.float64):
         A = Kuu.copy()
-        X, info = solve_spd(A, B, direct_max=0, rtol=1e-10, near_null=nn, dof_aggregate=agg,
-                            overwrite_a=True, amg_dtype=dt)
+        X, info = solve_spd(
+            A,
+            B,
+            direct_max=0,
+            rtol=1e-10,
+            near_null=nn,
+            dof_aggregate=agg,
+            overwrite_a=True,
+            amg_dtype=dt,
+        )
         assert info["method"] == "amg-pcg" and info["amg_precision"] == np.dtype(dt).name
         true = np.linalg.norm(ref @ X - B, axis=0) / np.linalg.norm(B, axis=0)
         assert true.max() < 1e-9
@@ -98,18 +107,23 @@ def test_symmetric_mode_lu_refuses_a_singular_matrix_and_is_exact_otherwise():
     B = rng.normal(size=(300, 2))
     X, info = solve_spd(A, B, direct_max=1000)
     np.testing.assert_allclose(A @ X, B, atol=1e-10 * np.abs(B).max())
-    S = sp.csr_matrix(sp.diags(np.r_[np.ones(299), 0.0]) @ A @ sp.diags(np.r_[np.ones(299),
-                                                                             0.0]))
+    S = sp.csr_matrix(sp.diags(np.r_[np.ones(299), 0.0]) @ A @ sp.diags(np.r_[np.ones(299), 0.0]))
     with pytest.raises(SolveError):
         solve_spd(S, B, direct_max=1000)
 
 
 def _imports(args):
     """Modules imported by ``python -X importtime -m probes.moduli ARGS``."""
-    p = subprocess.run([sys.executable, "-X", "importtime", "-m", "probes.moduli", *args],
-                       capture_output=True, text=True)
-    mods = {line.rsplit("|", 1)[-1].strip() for line in p.stderr.splitlines()
-            if line.startswith("import time:")}
+    p = subprocess.run(
+        [sys.executable, "-X", "importtime", "-m", "probes.moduli", *args],
+        capture_output=True,
+        text=True,
+    )
+    mods = {
+        line.rsplit("|", 1)[-1].strip()
+        for line in p.stderr.splitlines()
+        if line.startswith("import time:")
+    }
     return p, mods
 
 
@@ -123,6 +137,6 @@ def test_help_imports_neither_scipy_nor_h5py_nor_pyamg():
 def test_small_run_imports_no_multigrid_rerun_dask_or_matplotlib():
     p, mods = _imports([DENSE, "--json"])
     assert p.returncode == 0, p.stderr[-2000:]
-    assert "scipy.sparse" in mods and "h5py" in mods      # what the run needs
+    assert "scipy.sparse" in mods and "h5py" in mods  # what the run needs
     for unused in ("pyamg", "rerun", "dask", "distributed", "matplotlib", "numba"):
         assert unused not in mods, unused

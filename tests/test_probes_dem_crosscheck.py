@@ -11,6 +11,7 @@ stress increments divided by the strain give one column of C. The stiffness matr
 R, the engine R - h/2 (O(h/R) ~ 2e-4 difference); Hertz non-linearity at dh/h ~ 5e-3 and
 K(2) ~ P/C ~ 2e-4 are also far below the 2% tolerance.
 """
+
 import numpy as np
 import pytest
 from helpers import shared_data  # noqa: E402
@@ -34,7 +35,7 @@ def state_and_moduli():
 
 def _dem_column(st, axis, eps=1e-6, nramp=1000, nrelax=3000):
     sim = Simulation(st.copy(), platform="Numba")
-    sim.run(1000)        # brief equilibration at fixed cell (the file's forces are rounded)
+    sim.run(1000)  # brief equilibration at fixed cell (the file's forces are rounded)
     eq = sim.equilibrium()
     assert eq.max_force_ratio < 1e-5 and eq.kinetic_ratio < 1e-10
     s0 = np.diag(sim.stress()).copy()

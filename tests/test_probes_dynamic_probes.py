@@ -5,6 +5,7 @@ with stress increments of 1e-4 p: the engine's strain response must be the elast
 C^-1 dsigma (the full compliance applied to the 6 measured stress components, the shear
 stresses included that the orthorhombic cell picks up) and the mixed-control static answer,
 within 2%; the answer must not depend on the number of worker processes."""
+
 import json
 import subprocess
 import sys
@@ -27,23 +28,25 @@ def campaign():
 
 
 def test_small_dynamic_probes_are_elastic(campaign):
-    c, = campaign["campaigns"]
+    (c,) = campaign["campaigns"]
     p = campaign["pressure"]
     assert c["all_converged"] and len(c["probes"]) == 4
     C = np.array(compute_moduli(contact_network(load_state(DENSE)))["C"])
     Cinv = np.linalg.inv(C)
     # mixed control (normal stresses prescribed, shear strain zero): inverse of C's
     # normal block; the full compliance is the inverse of C
-    np.testing.assert_allclose(campaign["elastic_compliance_mixed"], np.linalg.inv(C[:3, :3]),
-                               rtol=1e-6)
-    np.testing.assert_allclose(campaign["elastic_compliance"], Cinv, rtol=1e-6,
-                               atol=1e-9 * np.abs(Cinv).max())
+    np.testing.assert_allclose(
+        campaign["elastic_compliance_mixed"], np.linalg.inv(C[:3, :3]), rtol=1e-6
+    )
+    np.testing.assert_allclose(
+        campaign["elastic_compliance"], Cinv, rtol=1e-6, atol=1e-9 * np.abs(Cinv).max()
+    )
     for _k, (r, d) in enumerate(zip(c["probes"], directions(4))):
         e = np.array(r["strain"])
         ds = np.array(r["stress_increment"])
         # the servo reached the prescribed normal increment
         np.testing.assert_allclose(ds[:3], 1e-4 * p * d[:3], atol=5e-3 * 1e-4 * p)
-        assert np.all(e[3:] == 0)                       # orthorhombic cell
+        assert np.all(e[3:] == 0)  # orthorhombic cell
         pred = Cinv @ ds
         assert np.abs(pred[3:]).max() < 0.02 * np.abs(pred[:3]).max()
         assert np.linalg.norm(e - pred) < 0.02 * np.linalg.norm(pred)
@@ -56,17 +59,33 @@ def test_small_dynamic_probes_are_elastic(campaign):
     assert e1[2] < 0 and e1[0] > 0 and e1[1] > 0
     # strain direction ([LaRagione2024] convention: axial = rho sin, lateral = rho cos)
     ax, la = c["probes"][0]["strain_plane"]
-    assert np.isclose(c["probes"][0]["strain_direction_deg"],
-                      np.degrees(np.arctan2(ax, la)) % 360)
+    assert np.isclose(c["probes"][0]["strain_direction_deg"], np.degrees(np.arctan2(ax, la)) % 360)
     assert c["plastic_directions"] == 0 and "plastic_modulus" not in c
 
 
 def test_dynamic_cli_workers_and_rrd(campaign, tmp_path):
     rrd = tmp_path / "dyn.rrd"
-    r = subprocess.run([sys.executable, "-m", "probes.stress_probes", DENSE, "--dynamic",
-                        "--directions", "4", "--amplitudes", "1e-4", "--workers", "2",
-                        "--json", "--rrd", str(rrd)], capture_output=True, text=True,
-                       timeout=120)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "probes.stress_probes",
+            DENSE,
+            "--dynamic",
+            "--directions",
+            "4",
+            "--amplitudes",
+            "1e-4",
+            "--workers",
+            "2",
+            "--json",
+            "--rrd",
+            str(rrd),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 0, r.stderr
     two = json.loads(r.stdout)
     assert two["workers"] == 2 and two["mode"] == "dynamic"
@@ -77,14 +96,22 @@ def test_dynamic_cli_workers_and_rrd(campaign, tmp_path):
     from test_probes_rerun import rrd_columns
 
     cols = rrd_columns(rrd)
-    for name in ("strain_envelope", "w2_diagram", "w2_zero", "stress_directions", "w2",
-                 "plastic_fraction", "strain_direction_deg"):
+    for name in (
+        "strain_envelope",
+        "w2_diagram",
+        "w2_zero",
+        "stress_directions",
+        "w2",
+        "plastic_fraction",
+        "strain_direction_deg",
+    ):
         assert f"/probes/dynamic_a0/{name}" in cols, name
     w2 = [x[0] for x in cols["/probes/dynamic_a0/w2"]["Scalars:scalars"]]
-    np.testing.assert_allclose(w2, [q["normalized_second_order_work"]
-                                    for q in two["campaigns"][0]["probes"]], rtol=1e-12)
+    np.testing.assert_allclose(
+        w2, [q["normalized_second_order_work"] for q in two["campaigns"][0]["probes"]], rtol=1e-12
+    )
     env = cols["/probes/dynamic_a0/strain_envelope"]["LineStrips2D:strips"][0][0]
-    assert len(env) == 5 and np.allclose(env[0], env[-1])     # closed, 4 directions
+    assert len(env) == 5 and np.allclose(env[0], env[-1])  # closed, 4 directions
 
 
 def test_dynamic_cli_rejects_bad_input(tmp_path):
@@ -94,6 +121,5 @@ def test_dynamic_cli_rejects_bad_input(tmp_path):
     r = subprocess.run(base + ["--amplitudes=-1e-4"], capture_output=True, text=True)
     assert r.returncode == 2 and "positive" in r.stderr
     (tmp_path / "x.rrd").write_bytes(b"x")
-    r = subprocess.run(base + ["--rrd", str(tmp_path / "x.rrd")], capture_output=True,
-                       text=True)
+    r = subprocess.run(base + ["--rrd", str(tmp_path / "x.rrd")], capture_output=True, text=True)
     assert r.returncode == 2 and "exists" in r.stderr

@@ -1,4 +1,5 @@
 """Sparse degrees of indeterminacy and g_a vs z* (probes.indeterminacy)."""
+
 import json
 import subprocess
 import sys
@@ -31,6 +32,7 @@ def test_count_below_is_inertia():
     lam = np.r_[np.zeros(7), 10.0 ** rng.uniform(-4, 1, 33)]
     A = (Q * lam) @ Q.T
     from scipy import sparse as sp
+
     assert count_below(sp.csc_matrix(A), 1e-9) == 7
     assert count_below(sp.csc_matrix(A), 1.0) == int(np.sum(lam < 1.0))
 
@@ -40,9 +42,13 @@ def _table(nlegs):
     s, c = np.sin(0.6), np.cos(0.6)
     legs = [[s, 0, -c], [-s, 0, -c], [0, s, -c], [0, -s, -c]][:nlegs]
     pos = np.array([[0, 0, 0]] + [np.multiply(d, v) for v in legs]) + 0.05
-    return State(radius=np.full(len(pos), 0.5e-3), position=pos, cell=np.diag([0.1] * 3),
-                 fixed=np.array([0] + [1] * nlegs, bool),
-                 contact_model=ContactModel(tangential="none"))
+    return State(
+        radius=np.full(len(pos), 0.5e-3),
+        position=pos,
+        cell=np.diag([0.1] * 3),
+        fixed=np.array([0] + [1] * nlegs, bool),
+        contact_model=ContactModel(tangential="none"),
+    )
 
 
 @pytest.mark.parametrize("case", ["table4", "table3", "tree", "sc", "fcc_none", "fcc_mindlin"])
@@ -103,11 +109,18 @@ def test_ga_vanishes_with_indeterminacy():
 
 
 def test_indeterminacy_cli(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "probes.indeterminacy", DENSE, "--json"],
-                         capture_output=True, text=True, check=True)
+    out = subprocess.run(
+        [sys.executable, "-m", "probes.indeterminacy", DENSE, "--json"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     d = json.loads(out.stdout)
     s = d["states"][0]
     assert s["k"] == 3 and s["h"] > 0 and s["identity_holds"] and s["g_a"] > 0
-    r = subprocess.run([sys.executable, "-m", "probes.indeterminacy", str(tmp_path / "x.h5")],
-                       capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, "-m", "probes.indeterminacy", str(tmp_path / "x.h5")],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 2 and "x.h5" in r.stderr and "Traceback" not in r.stderr

@@ -1,4 +1,5 @@
 """Eigenmodes and stability (probes.modes)."""
+
 import json
 import subprocess
 import sys
@@ -20,13 +21,20 @@ def _fcc_bloch_spectrum(n, kn, m, a):
     kn between nearest neighbours: D(q) = (kn/m) sum_12 (1 - cos q.r) n n^T, q = 2 pi k/(n a).
     k over {0..2n-1}^3 covers the Brillouin zone exactly twice (the cube of side 4 pi/a holds
     2 cells of the bcc reciprocal lattice), so every value appears twice."""
-    nb = np.array([[s1, s2, 0] for s1 in (1, -1) for s2 in (1, -1)]
-                  + [[s1, 0, s2] for s1 in (1, -1) for s2 in (1, -1)]
-                  + [[0, s1, s2] for s1 in (1, -1) for s2 in (1, -1)], float) * a / 2
+    nb = (
+        np.array(
+            [[s1, s2, 0] for s1 in (1, -1) for s2 in (1, -1)]
+            + [[s1, 0, s2] for s1 in (1, -1) for s2 in (1, -1)]
+            + [[0, s1, s2] for s1 in (1, -1) for s2 in (1, -1)],
+            float,
+        )
+        * a
+        / 2
+    )
     nn = nb / np.linalg.norm(nb, axis=1)[:, None]
     k = np.stack(np.meshgrid(*[np.arange(2 * n)] * 3, indexing="ij"), -1).reshape(-1, 3)
     q = 2 * np.pi * k / (n * a)
-    c = 1 - np.cos(q @ nb.T)                                    # (nq, 12)
+    c = 1 - np.cos(q @ nb.T)  # (nq, 12)
     Dq = kn / m * np.einsum("qc,ca,cb->qab", c, nn, nn)
     lam = np.sort(np.linalg.eigvalsh(Dq).ravel())
     assert np.allclose(lam[0::2], lam[1::2], rtol=1e-9, atol=1e-6 * lam.max())
@@ -43,8 +51,8 @@ def _fcc(n):
 
 
 def test_fcc_full_spectrum_dense():
-    net, ref = _fcc(2)                       # 32 grains, 96 DOFs, 3 translations deflated
-    r = lowest_modes(net, count=10 ** 6)
+    net, ref = _fcc(2)  # 32 grains, 96 DOFs, 3 translations deflated
+    r = lowest_modes(net, count=10**6)
     lam = np.array(r["eigenvalues"])
     assert r["method"] == "dense-eigh" and len(lam) == 93
     np.testing.assert_allclose(lam, ref[3:], rtol=1e-9, atol=1e-9 * ref.max())
@@ -56,7 +64,7 @@ def test_fcc_full_spectrum_dense():
 
 
 def test_fcc_lowest_modes_lobpcg():
-    net, ref = _fcc(3)                       # 108 grains, 324 DOFs
+    net, ref = _fcc(3)  # 108 grains, 324 DOFs
     r = lowest_modes(net, count=12, dense_max=0, factor_max=0)
     assert r["method"] == "lobpcg-amg"
     assert r["max_relative_residual"] < 1e-5
@@ -67,8 +75,8 @@ def test_fcc_lowest_modes_lobpcg():
 def test_fcc_lowest_modes_shift_invert(seed):
     """Shift-invert Lanczos on the exact (grounded) factorisation: the degenerate lattice
     spectrum (multiplicities up to 6 among the lowest) to round-off, for any start vector."""
-    net, ref = _fcc(3)                       # 108 grains, 324 DOFs, 3 translations deflated
-    r = lowest_modes(net, count=12, dense_max=0, factor_max=10 ** 6, seed=seed, tol=1e-9)
+    net, ref = _fcc(3)  # 108 grains, 324 DOFs, 3 translations deflated
+    r = lowest_modes(net, count=12, dense_max=0, factor_max=10**6, seed=seed, tol=1e-9)
     assert r["method"] == "shift-invert" and r["solver"]["grounded_dofs"] == 3
     assert r["max_relative_residual"] <= 1e-9
     np.testing.assert_allclose(r["eigenvalues"], ref[3:15], rtol=1e-10)
@@ -80,11 +88,11 @@ def test_shift_invert_backends_agree():
     from probes import solvers
 
     net, ref = _fcc(3)
-    a = lowest_modes(net, count=10, dense_max=0, factor_max=10 ** 6)
+    a = lowest_modes(net, count=10, dense_max=0, factor_max=10**6)
     assert a["solver"]["factorization"] == "pardiso"
-    solvers._PARDISO[:] = [None]                # as if pypardiso were absent
+    solvers._PARDISO[:] = [None]  # as if pypardiso were absent
     try:
-        b = lowest_modes(net, count=10, dense_max=0, factor_max=10 ** 6)
+        b = lowest_modes(net, count=10, dense_max=0, factor_max=10**6)
     finally:
         solvers._PARDISO.clear()
     assert b["solver"]["factorization"] == "scipy-splu"
@@ -98,7 +106,7 @@ def test_unstable_geometric_modes_beyond_dense():
     solver."""
     net = contact_network(lattices.simple_cubic(3, overlap=2e-6, tangential="none"))
     d = lowest_modes(net, count=5, geometric=True)
-    r = lowest_modes(net, count=5, geometric=True, dense_max=0, factor_max=10 ** 6)
+    r = lowest_modes(net, count=5, geometric=True, dense_max=0, factor_max=10**6)
     assert d["method"] == "dense-eigh" and r["method"] != "shift-invert"
     assert r["stability"]["verdict"] == "unstable"
     np.testing.assert_allclose(r["eigenvalues"][0], d["eigenvalues"][0], rtol=1e-5)
@@ -109,14 +117,12 @@ def test_dense_lobpcg_matches_dense_and_geometric_softens():
     d = lowest_modes(net, count=8)
     it = lowest_modes(net, count=8, dense_max=0, factor_max=0)
     assert d["method"] == "dense-eigh" and it["method"] == "lobpcg-amg"
-    si = lowest_modes(net, count=8, dense_max=0, factor_max=10 ** 6)
+    si = lowest_modes(net, count=8, dense_max=0, factor_max=10**6)
     assert si["method"] == "shift-invert"
     np.testing.assert_allclose(si["eigenvalues"], d["eigenvalues"], rtol=1e-10)
-    np.testing.assert_allclose(si["participation_ratios"], d["participation_ratios"],
-                               rtol=1e-6)
+    np.testing.assert_allclose(si["participation_ratios"], d["participation_ratios"], rtol=1e-6)
     np.testing.assert_allclose(it["eigenvalues"], d["eigenvalues"], rtol=1e-6)
-    np.testing.assert_allclose(it["participation_ratios"], d["participation_ratios"],
-                               rtol=1e-3)
+    np.testing.assert_allclose(it["participation_ratios"], d["participation_ratios"], rtol=1e-3)
     assert d["stability"]["verdict"] == "stable"
     # second-order work over the probes is bounded below by lambda_min and attains it
     s = d["stability"]
@@ -144,16 +150,26 @@ def test_simple_cubic_marginal_then_unstable_with_k2():
 
 def test_modes_cli(tmp_path):
     rrd = tmp_path / "modes.rrd"
-    out = subprocess.run([sys.executable, "-m", "probes.modes", DENSE, "--json", "--count", "4",
-                          "--rrd", str(rrd)], capture_output=True, text=True, check=True)
+    out = subprocess.run(
+        [sys.executable, "-m", "probes.modes", DENSE, "--json", "--count", "4", "--rrd", str(rrd)],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     d = json.loads(out.stdout)
     assert len(d["eigenvalues"]) == 4 and d["stability"]["verdict"] == "stable"
     assert d["tangential"] == "mindlin" and rrd.stat().st_size > 1000
-    r = subprocess.run([sys.executable, "-m", "probes.modes", DENSE, "--json", "--rrd",
-                        str(rrd)], capture_output=True, text=True)      # exists: refused
+    r = subprocess.run(
+        [sys.executable, "-m", "probes.modes", DENSE, "--json", "--rrd", str(rrd)],
+        capture_output=True,
+        text=True,
+    )  # exists: refused
     assert r.returncode == 2 and "exists" in r.stderr and r.stdout == ""
-    r = subprocess.run([sys.executable, "-m", "probes.modes", str(tmp_path / "no.h5")],
-                       capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, "-m", "probes.modes", str(tmp_path / "no.h5")],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 2 and "no.h5" in r.stderr and "Traceback" not in r.stderr
 
 
@@ -190,8 +206,7 @@ def test_dense_500_default_is_shift_invert_equal_to_lobpcg():
     gap = np.min(np.diff(la) / la[1:])
     bound = 10 * b["max_relative_residual"] / gap
     assert np.all(_subspace_gaps(a["_vectors"], b["_vectors"], la) < bound)
-    np.testing.assert_allclose(a["participation_ratios"], b["participation_ratios"],
-                               rtol=1e-3)
+    np.testing.assert_allclose(a["participation_ratios"], b["participation_ratios"], rtol=1e-3)
     assert a["stability"]["verdict"] == b["stability"]["verdict"] == "stable"
 
 
@@ -216,7 +231,7 @@ def test_dense_500_shift_invert_equals_dense_eigh():
     against shift-invert, eigenvalues to 1e-10 and eigenspaces to 1e-8."""
     net = contact_network(load_state(DENSE))
     a = lowest_modes(net, count=20, return_vectors=True)
-    d = lowest_modes(net, count=20, dense_max=10 ** 4, return_vectors=True)
+    d = lowest_modes(net, count=20, dense_max=10**4, return_vectors=True)
     assert a["method"] == "shift-invert" and d["method"] == "dense-eigh"
     np.testing.assert_allclose(a["eigenvalues"], d["eigenvalues"], rtol=1e-10)
     assert _subspace_gaps(a["_vectors"], d["_vectors"], a["eigenvalues"]).max() < 1e-8

@@ -1,4 +1,5 @@
 """Stiffness matrices and elastic moduli (probes.stiffness, probes.moduli, probes.estimates)."""
+
 import json
 import subprocess
 import sys
@@ -63,7 +64,7 @@ def test_fcc_closed_form(tangential):
     assert m["bulk_modulus"] == pytest.approx(B)
     # Hertz: K_N = 1.5 k_H h^0.5 with k_H = (4/3) E* sqrt(R/2)
     E, nu, R = 70e9, 0.3, 0.5e-3
-    kH = 4 / 3 * E / (2 * (1 - nu ** 2)) * np.sqrt(R / 2)
+    kH = 4 / 3 * E / (2 * (1 - nu**2)) * np.sqrt(R / 2)
     assert kn == pytest.approx(1.5 * kH * np.sqrt(3e-7), rel=1e-12)
 
 
@@ -106,7 +107,7 @@ def test_rotation_invariance(dense, dense_moduli):
     assert m2["bulk_modulus"] == pytest.approx(m["bulk_modulus"], rel=1e-9)
     assert m2["shear_modulus"] == pytest.approx(m["shear_modulus"], rel=1e-9)
     # C'_IJ = C_perm(I) perm(J): new axis a is old axis perm[a]
-    vp = [1, 2, 0, 4, 5, 3]   # Voigt: 23->31(=13), 13->21(=12), 12->32(=23)
+    vp = [1, 2, 0, 4, 5, 3]  # Voigt: 23->31(=13), 13->21(=12), 12->32(=23)
     C, C2 = np.array(m["C"]), np.array(m2["C"])
     np.testing.assert_allclose(C2, C[np.ix_(vp, vp)], rtol=1e-8, atol=1e-9 * np.abs(C).max())
 
@@ -135,7 +136,7 @@ def test_frictionless_dense(dense):
 def test_geometric_stiffness_is_hertz_hessian():
     """Frictionless: U.(K1+K2).U equals the second derivative of the Hertz energy along U
     (strain DOFs included), computed by finite differences."""
-    st = lattices.fcc(2, overlap=2e-5, tangential="none")   # large h: K2/K1 ~ h/r
+    st = lattices.fcc(2, overlap=2e-5, tangential="none")  # large h: K2/K1 ~ h/r
     rng = np.random.default_rng(0)
     st.position = st.position + rng.normal(size=st.position.shape) * 1e-6
     net = contact_network(st)
@@ -145,39 +146,52 @@ def test_geometric_stiffness_is_hertz_hessian():
     c = pair_constants(net.i, net.j, st.radius, st.material, st.materials, st.mass)
 
     def energy(U):
-        u = U[:3 * net.n].reshape(-1, 3)
-        g = U[lay.strain0:]
-        eps = np.array([[g[0], g[5] / 2, g[4] / 2], [g[5] / 2, g[1], g[3] / 2],
-                        [g[4] / 2, g[3] / 2, g[2]]])
+        u = U[: 3 * net.n].reshape(-1, 3)
+        g = U[lay.strain0 :]
+        eps = np.array(
+            [[g[0], g[5] / 2, g[4] / 2], [g[5] / 2, g[1], g[3] / 2], [g[4] / 2, g[3] / 2, g[2]]]
+        )
         r = net.branch - (u[net.i] - u[net.j] + net.branch @ eps.T)
         h = net.radius[net.i] + net.radius[net.j] - np.linalg.norm(r, axis=1)
         return normal_energy(h, c.hertz).sum()
 
     for _ in range(3):
         U = rng.normal(size=lay.size)
-        U[:3 * net.n] *= 1e-7
-        U[lay.strain0:] *= 1e-4
+        U[: 3 * net.n] *= 1e-7
+        U[lay.strain0 :] *= 1e-4
         s = 1e-2
-        fd = (energy(s * U) - 2 * energy(0 * U) + energy(-s * U)) / s ** 2
+        fd = (energy(s * U) - 2 * energy(0 * U) + energy(-s * U)) / s**2
         assert U @ (K @ U) == pytest.approx(fd, rel=2e-5)
         K1 = structural_stiffness(net, lay)
-        assert abs(U @ (K1 @ U) - fd) > 1e-3 * abs(fd)   # K2 matters at this U
-        assert U @ (K1 @ U) > fd                           # K2 negative ([Roux-lectures-1])
+        assert abs(U @ (K1 @ U) - fd) > 1e-3 * abs(fd)  # K2 matters at this U
+        assert U @ (K1 @ U) > fd  # K2 negative ([Roux-lectures-1])
 
 
 def test_cli_json_and_errors(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "probes.moduli", DENSE, "--json",
-                          "--tangential", "none"], capture_output=True, text=True, check=True)
+    out = subprocess.run(
+        [sys.executable, "-m", "probes.moduli", DENSE, "--json", "--tangential", "none"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     d = json.loads(out.stdout)
-    for k in ("C", "bulk_modulus", "shear_modulus", "pressure", "coordination",
-              "backbone_coordination", "rattler_fraction"):
+    for k in (
+        "C",
+        "bulk_modulus",
+        "shear_modulus",
+        "pressure",
+        "coordination",
+        "backbone_coordination",
+        "rattler_fraction",
+    ):
         assert k in d
     assert np.array(d["C"]).shape == (6, 6)
     assert d["tangential"] == "none"
     bad = tmp_path / "bad.h5"
     bad.write_text("not hdf5")
     for path in (str(bad), str(tmp_path / "missing.h5")):
-        r = subprocess.run([sys.executable, "-m", "probes.moduli", path, "--json"],
-                           capture_output=True, text=True)
+        r = subprocess.run(
+            [sys.executable, "-m", "probes.moduli", path, "--json"], capture_output=True, text=True
+        )
         assert r.returncode == 2 and r.stdout == ""
         assert path in r.stderr and "Traceback" not in r.stderr

@@ -1,4 +1,5 @@
 """Contact network, rattlers, pinning, rigidity matrix ranks (probes.network, probes.rigidity)."""
+
 import numpy as np
 import pytest
 from helpers import shared_data  # noqa: E402
@@ -14,9 +15,13 @@ DENSE = shared_data("dense_500.h5")
 
 def _cluster(pos, fixed, tangential, radius=0.5e-3, box=0.1):
     pos = np.asarray(pos, float) + box / 2
-    return State(radius=np.full(len(pos), radius), position=pos, cell=np.diag([box] * 3),
-                 fixed=np.asarray(fixed, bool),
-                 contact_model=ContactModel(tangential=tangential))
+    return State(
+        radius=np.full(len(pos), radius),
+        position=pos,
+        cell=np.diag([box] * 3),
+        fixed=np.asarray(fixed, bool),
+        contact_model=ContactModel(tangential=tangential),
+    )
 
 
 def test_dense_500_network_summary():
@@ -40,13 +45,22 @@ def test_dense_500_network_summary():
 def test_rattlers_removed_iteratively():
     d = 1e-3 - 1e-7
     # a chain 0-1-2 hanging on grain 3 held by fixed supports: 0 has one contact, then 1, then 2
-    pos = [[0, 0, 3 * d], [0, 0, 2 * d], [0, 0, d], [0, 0, 0],
-           [d, 0, 0], [-d, 0, 0], [0, d, 0], [0, -d, 0], [0, 0, -d]]
+    pos = [
+        [0, 0, 3 * d],
+        [0, 0, 2 * d],
+        [0, 0, d],
+        [0, 0, 0],
+        [d, 0, 0],
+        [-d, 0, 0],
+        [0, d, 0],
+        [0, -d, 0],
+        [0, 0, -d],
+    ]
     st = _cluster(pos, [0, 0, 0, 0, 1, 1, 1, 1, 1], "none")
     net = contact_network(st)
     assert net.rattler.tolist() == [True, True, True, False] + [False] * 5
-    assert net.active.sum() == 5                # the 5 supports of grain 3
-    fr = contact_network(st, "mindlin")          # frictional: same cascade
+    assert net.active.sum() == 5  # the 5 supports of grain 3
+    fr = contact_network(st, "mindlin")  # frictional: same cascade
     assert fr.rattler.tolist() == [True, True, True, False] + [False] * 5
     # a grain between two fixed ones: frictional -> kept (2 contacts), frictionless -> rattler
     st2 = _cluster([[0, 0, 0], [d, 0, 0], [-0.6 * d, 0.8 * d, 0]], [0, 1, 1], "mindlin")
@@ -90,8 +104,9 @@ def test_two_coordinated_spin_is_pinned():
     assert (r["n_free"], r["k"], r["h"]) == (5, 0, 1)
 
 
-@pytest.mark.parametrize("tangential, k_of_n", [("mindlin", lambda n: 3 * n + 3),
-                                                ("none", lambda n: 2 * n + 1)])
+@pytest.mark.parametrize(
+    "tangential, k_of_n", [("mindlin", lambda n: 3 * n + 3), ("none", lambda n: 2 * n + 1)]
+)
 def test_random_tree_ranks(tangential, k_of_n):
     """An open tree of N spheres: every contact independent, h = 0, k = N_f - m (N - 1)."""
     n = 12
@@ -110,7 +125,7 @@ def test_simple_cubic_ranks():
     (3 L^2 mechanisms) plus 3 shear strains; each line carries a self-stress, less 3."""
     L = 3
     net = contact_network(lattices.simple_cubic(L, tangential="none"))
-    assert net.nc == 3 * L ** 3
+    assert net.nc == 3 * L**3
     G = rigidity_matrix(net, DofLayout(net.n, rotations=False, strain=True))
     r = indeterminacy(G)
     assert (r["k"], r["h"]) == (3 * L * L + 3, 3 * L * L - 3)
@@ -139,14 +154,15 @@ def test_rigidity_matches_finite_displacements():
     U = rng.normal(size=lay.size) * 1e-9
     G = rigidity_matrix(net, lay)
     dU = (G @ U).reshape(-1, 3)
-    u = U[:3 * net.n].reshape(-1, 3)
-    th = U[lay.rot0:lay.strain0].reshape(-1, 3)
-    g = U[lay.strain0:]
-    eps = np.array([[g[0], g[5] / 2, g[4] / 2], [g[5] / 2, g[1], g[3] / 2],
-                    [g[4] / 2, g[3] / 2, g[2]]])
+    u = U[: 3 * net.n].reshape(-1, 3)
+    th = U[lay.rot0 : lay.strain0].reshape(-1, 3)
+    g = U[lay.strain0 :]
+    eps = np.array(
+        [[g[0], g[5] / 2, g[4] / 2], [g[5] / 2, g[1], g[3] / 2], [g[4] / 2, g[3] / 2, g[2]]]
+    )
     i, j, n, r = net.i, net.j, net.normal, net.branch
     R = net.radius
-    vec = (u[i] - u[j] + np.cross(R[i, None] * th[i] + R[j, None] * th[j], n) + r @ eps.T)
+    vec = u[i] - u[j] + np.cross(R[i, None] * th[i] + R[j, None] * th[j], n) + r @ eps.T
     np.testing.assert_allclose(dU[:, 0], np.einsum("ca,ca->c", vec, n), atol=1e-20)
     tang = np.linalg.norm(vec - np.einsum("ca,ca->c", vec, n)[:, None] * n, axis=1)
     np.testing.assert_allclose(np.hypot(dU[:, 1], dU[:, 2]), tang, rtol=1e-9)

@@ -1,4 +1,5 @@
 """Quasi-elastic range from engine strain increments (probes.quasi_elastic)."""
+
 import subprocess
 import sys
 
@@ -39,8 +40,11 @@ def test_range_is_bounded_and_consistent(result):
 
 
 def test_cli_rejects_bad_amplitudes():
-    r = subprocess.run([sys.executable, "-m", "probes.quasi_elastic", DENSE, "--amplitudes",
-                        "1e-6,abc"], capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, "-m", "probes.quasi_elastic", DENSE, "--amplitudes", "1e-6,abc"],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 2 and "amplitudes" in r.stderr and "Traceback" not in r.stderr
 
 
@@ -57,10 +61,16 @@ def test_disks_small_steps_follow_the_2d_moduli_and_large_ones_do_not(disks):
     the contacts: far outside the range."""
     from probes.moduli import compute_moduli
     from probes.network import contact_network
+
     C = np.array(compute_moduli(contact_network(disks))["C"])
     assert C.shape == (3, 3)
-    out = quasi_elastic_range(disks, amplitudes=(1e-6, 1e-3), axis=0,
-                              directions=("loading", "unloading"), relax_steps=3000)
+    out = quasi_elastic_range(
+        disks,
+        amplitudes=(1e-6, 1e-3),
+        axis=0,
+        directions=("loading", "unloading"),
+        relax_steps=3000,
+    )
     assert out["C_column"] == pytest.approx(C[:2, 0].tolist())
     for d in ("loading", "unloading"):
         small = out[d]["responses"][0]
@@ -75,14 +85,28 @@ def test_disks_small_steps_follow_the_2d_moduli_and_large_ones_do_not(disks):
 
 def disks_stress(state):
     from openmm_gran.engine.simulation import Simulation
+
     return Simulation(state.copy(), platform="Numba").stress()
 
 
 def test_cli_refuses_an_axis_the_disks_do_not_have(disks, tmp_path):
     from openmm_gran.files.state_file import save_state
+
     path = tmp_path / "disks.h5"
     save_state(disks, path)
-    r = subprocess.run([sys.executable, "-m", "probes.quasi_elastic", str(path), "--axis",
-                        "2", "--amplitudes", "1e-6"], capture_output=True, text=True)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "probes.quasi_elastic",
+            str(path),
+            "--axis",
+            "2",
+            "--amplitudes",
+            "1e-6",
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 2 and "--axis 2" in r.stderr and "2D" in r.stderr
     assert "Traceback" not in r.stderr

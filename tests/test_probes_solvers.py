@@ -1,5 +1,6 @@
 """Solvers (probes.solvers), tiling, contact-history matching, elastoplastic contact
 stiffness."""
+
 import numpy as np
 import pytest
 from helpers import shared_data  # noqa: E402
@@ -59,7 +60,8 @@ def test_contact_history_matched_to_contacts():
     st.contacts = Contacts(
         pairs=np.array([[net0.i[c[1]], net0.j[c[1]]], [0, 0], [net0.i[c[0]], net0.j[c[0]]]]),
         image=np.array([net0.image[c[1]], [5, 5, 5], net0.image[c[0]]]),
-        tangential_force=np.array([f[1], [9.0, 9, 9], f[0]]))
+        tangential_force=np.array([f[1], [9.0, 9, 9], f[0]]),
+    )
     net = contact_network(st)
     for k, fk in zip(c, f):
         n = net.normal[k]
@@ -76,16 +78,16 @@ def test_elastoplastic_contact_stiffness():
     n = net.normal[0]
     t = np.cross(n, [1.0, 0, 0]) if abs(n[0]) < 0.9 else np.cross(n, [0, 1.0, 0])
     t /= np.linalg.norm(t)
-    net.ft[0] = net.friction * net.fn[0] * t               # contact 0 at the limit
+    net.ft[0] = net.friction * net.fn[0] * t  # contact 0 at the limit
     nc = net.nc
     dU = np.zeros((nc, 3))
-    dU[:, 1] = 1e-9                                          # slip along t1 everywhere
+    dU[:, 1] = 1e-9  # slip along t1 everywhere
     K = contact_stiffness(net, dU=dU.ravel()).toarray()
     kn, kt = net.kn, net.kt
     assert K[1, 1] == 0 and K[1, 0] == pytest.approx(net.friction * kn[0])
     assert K[2, 2] == pytest.approx(kt[0])
-    assert K[4, 4] == pytest.approx(kt[1]) and K[4, 3] == 0      # elastic contact
-    dU[0, 1] = -1e-9                                         # unloading: elastic again
+    assert K[4, 4] == pytest.approx(kt[1]) and K[4, 3] == 0  # elastic contact
+    dU[0, 1] = -1e-9  # unloading: elastic again
     K = contact_stiffness(net, dU=dU.ravel()).toarray()
     assert K[1, 1] == pytest.approx(kt[0]) and K[1, 0] == 0
 
@@ -122,8 +124,7 @@ def test_spd_factor_solves_the_grain_block():
         X = f.solve(B)
         assert np.linalg.norm(A @ X - B) < 1e-13 * np.linalg.norm(B)
         assert np.abs(X - X_ref).max() < 1e-10 * np.abs(X_ref).max()
-        np.testing.assert_allclose(f.solve(B[:, 2]), X[:, 2], rtol=0,
-                                   atol=1e-12 * np.abs(X).max())
+        np.testing.assert_allclose(f.solve(B[:, 2]), X[:, 2], rtol=0, atol=1e-12 * np.abs(X).max())
 
 
 def test_spd_factor_backends_agree():
@@ -174,8 +175,9 @@ def test_bordered_lu_equals_whole_solve():
     F = rng.normal(size=(K.shape[0], 2))
     X_ref = np.linalg.solve(Kd, F)
     ii = np.setdiff1d(np.arange(K.shape[0]), sc)
-    S_ref = Kd[np.ix_(sc, sc)] - Kd[np.ix_(sc, ii)] @ np.linalg.solve(Kd[np.ix_(ii, ii)],
-                                                                      Kd[np.ix_(ii, sc)])
+    S_ref = Kd[np.ix_(sc, sc)] - Kd[np.ix_(sc, ii)] @ np.linalg.solve(
+        Kd[np.ix_(ii, ii)], Kd[np.ix_(ii, sc)]
+    )
     for be in _backends():
         saved = list(solvers._PARDISO)
         if be == "scipy-splu":
@@ -188,5 +190,4 @@ def test_bordered_lu_equals_whole_solve():
         np.testing.assert_allclose(lu.schur, S_ref, rtol=1e-9, atol=1e-10 * np.abs(S_ref).max())
         X = lu.solve(F)
         assert np.abs(X - X_ref).max() < 1e-9 * np.abs(X_ref).max()
-        np.testing.assert_allclose(lu.solve(F[:, 0]), X[:, 0], rtol=0,
-                                   atol=1e-12 * np.abs(X).max())
+        np.testing.assert_allclose(lu.solve(F[:, 0]), X[:, 0], rtol=0, atol=1e-12 * np.abs(X).max())

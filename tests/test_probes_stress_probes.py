@@ -1,4 +1,5 @@
 """Static elastoplastic directional stress probes (probes.stress_probes)."""
+
 import json
 import subprocess
 import sys
@@ -30,8 +31,9 @@ def test_elastic_state_probes_are_elastic(net):
     np.testing.assert_allclose(ME, np.linalg.inv(C), rtol=1e-8, atol=1e-10 * np.abs(ME).max())
     assert out["sliding_candidates"] == 0 and out["plastic_directions"] == 0
     for r in out["probes"]:
-        np.testing.assert_allclose(r["strain"], ME @ np.array(r["stress_increment"]),
-                                   rtol=1e-8, atol=1e-12)
+        np.testing.assert_allclose(
+            r["strain"], ME @ np.array(r["stress_increment"]), rtol=1e-8, atol=1e-12
+        )
         assert r["sliding"] == 0 and r["normalized_second_order_work"] > 0.5
     d = directions(16)
     assert np.allclose(np.linalg.norm(d, axis=1), 1) and np.allclose(d[:, 0], d[:, 1])
@@ -73,8 +75,9 @@ def test_sliding_status_is_consistent(net):
 def test_stress_probes_cli_workers():
     base = [sys.executable, "-m", "probes.stress_probes", DENSE, "--json", "--directions", "4"]
     one = json.loads(subprocess.run(base, capture_output=True, text=True, check=True).stdout)
-    two = json.loads(subprocess.run(base + ["--workers", "2"], capture_output=True, text=True,
-                                    check=True).stdout)
+    two = json.loads(
+        subprocess.run(base + ["--workers", "2"], capture_output=True, text=True, check=True).stdout
+    )
     assert len(one["probes"]) == len(two["probes"]) == 4 and two["workers"] == 2
     for p, q in zip(one["probes"], two["probes"]):
         np.testing.assert_allclose(p["strain"], q["strain"], rtol=1e-10)
@@ -91,6 +94,7 @@ def test_disk_campaign_spans_the_sigma1_sigma2_plane_and_is_elastic(tmp_path):
     from helpers import disks_40
 
     from openmm_gran.files.state_file import save_state
+
     st = disks_40()
     net = contact_network(st)
     C = np.array(compute_moduli(net)["C"])
@@ -107,11 +111,19 @@ def test_disk_campaign_spans_the_sigma1_sigma2_plane_and_is_elastic(tmp_path):
         assert r["normalized_second_order_work"] > 0.5
     path = tmp_path / "disks.h5"
     save_state(st, path)
-    p = subprocess.run([sys.executable, "-m", "probes.stress_probes", str(path), "--json",
-                        "--directions", "4"], capture_output=True, text=True, timeout=300)
+    p = subprocess.run(
+        [sys.executable, "-m", "probes.stress_probes", str(path), "--json", "--directions", "4"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert p.returncode == 0, p.stderr
     assert json.loads(p.stdout)["dimension"] == 2
     for bad in (["--axis", "1"], ["--dynamic"]):
-        q = subprocess.run([sys.executable, "-m", "probes.stress_probes", str(path)] + bad,
-                           capture_output=True, text=True, timeout=300)
+        q = subprocess.run(
+            [sys.executable, "-m", "probes.stress_probes", str(path)] + bad,
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
         assert q.returncode == 2 and bad[0] in q.stderr and "Traceback" not in q.stderr

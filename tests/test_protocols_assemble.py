@@ -6,6 +6,7 @@ default (I = 1e-2 instead of 1e-3) and the loose equilibrium criteria of the eng
 [Roux-lectures-2]/[Roux-review] (A denser and better coordinated than D; C nearly as dense as A with
 a much lower z*) are large effects that survive these settings.
 """
+
 from __future__ import annotations
 
 import subprocess
@@ -30,8 +31,7 @@ def packings(tmp_path_factory):
     d = tmp_path_factory.mktemp("packings")
     out = {}
     for recipe in "ABCD":
-        state, m = assemble(recipe, N, P, seed=3, platform="Numba", inertial_number=I_TEST,
-                            tol=TOL)
+        state, m = assemble(recipe, N, P, seed=3, platform="Numba", inertial_number=I_TEST, tol=TOL)
         path = d / f"{recipe}.h5"
         save_state(state, path)
         out[recipe] = (path, m)
@@ -43,10 +43,19 @@ def test_all_recipes_reach_the_target_stress_with_final_friction(packings):
         s = load_state(path)
         assert m["equilibrated"], recipe
         assert s.contact_model.friction == pytest.approx(0.3), recipe
-        np.testing.assert_allclose(np.diag(s.extras["cell/stress"]), P, rtol=TOL.stress,
-                                   err_msg=recipe)
-        for key in ("phi", "z", "z_star", "x0", "kappa", "inertial_number", "friction",
-                    "damping_ratio"):
+        np.testing.assert_allclose(
+            np.diag(s.extras["cell/stress"]), P, rtol=TOL.stress, err_msg=recipe
+        )
+        for key in (
+            "phi",
+            "z",
+            "z_star",
+            "x0",
+            "kappa",
+            "inertial_number",
+            "friction",
+            "damping_ratio",
+        ):
             assert np.isfinite(s.extras[key]), (recipe, key)
         assert s.extras["phi"] == pytest.approx(s.solid_fraction)
         assert s.extras["inertial_number"] == pytest.approx(I_TEST)
@@ -80,11 +89,36 @@ def test_B_lies_between(packings):
 
 def test_assemble_command_writes_state_and_never_overwrites(tmp_path):
     out = tmp_path / "D.h5"
-    cmd = [sys.executable, "-m", "protocols.assemble", "--recipe", "D", "--grains", "60",
-           "--pressure", "1e5", "--out", str(out), "--seed", "1", "--platform", "Numba",
-           "--inertial-number", "1e-2", "--stress-tol", "1e-2", "--force-tol", "1e-2",
-           "--kinetic-tol", "1e-4", "--quiet", "--table", str(tmp_path / "D.csv"),
-           "--plot", str(tmp_path / "D.png")]
+    cmd = [
+        sys.executable,
+        "-m",
+        "protocols.assemble",
+        "--recipe",
+        "D",
+        "--grains",
+        "60",
+        "--pressure",
+        "1e5",
+        "--out",
+        str(out),
+        "--seed",
+        "1",
+        "--platform",
+        "Numba",
+        "--inertial-number",
+        "1e-2",
+        "--stress-tol",
+        "1e-2",
+        "--force-tol",
+        "1e-2",
+        "--kinetic-tol",
+        "1e-4",
+        "--quiet",
+        "--table",
+        str(tmp_path / "D.csv"),
+        "--plot",
+        str(tmp_path / "D.png"),
+    ]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert_png(tmp_path / "D.png")
@@ -103,9 +137,24 @@ def test_assemble_command_writes_state_and_never_overwrites(tmp_path):
 
 def test_bad_recipe_is_refused(tmp_path):
     out = tmp_path / "never.h5"
-    r = subprocess.run([sys.executable, "-m", "protocols.assemble", "--recipe", "E",
-                        "--grains", "10", "--pressure", "1e5", "--out", str(out)],
-                       capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "protocols.assemble",
+            "--recipe",
+            "E",
+            "--grains",
+            "10",
+            "--pressure",
+            "1e5",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode == 2 and "recipe" in r.stderr and not out.exists()
 
 
@@ -113,8 +162,17 @@ def test_recipe_L_wet_consolidation_then_dry(packings, tmp_path):
     """Recipe L at 150 grains: the wet packing (capillary bridges, P* = 1 at the target
     pressure) ends loose, cohesionless, at μ = 0.3 and the target stress; the capillary
     force follows from P* = P a²/F0; the loosest of the recipes' states here."""
-    state, m = assemble("L", N, P, seed=3, platform="Numba", inertial_number=I_TEST, tol=TOL,
-                        reduced_pressure=1.0, drying_steps=2)
+    state, m = assemble(
+        "L",
+        N,
+        P,
+        seed=3,
+        platform="Numba",
+        inertial_number=I_TEST,
+        tol=TOL,
+        reduced_pressure=1.0,
+        drying_steps=2,
+    )
     assert m["equilibrated"]
     cm = state.contact_model
     assert cm.cohesion == "none" and cm.friction == pytest.approx(0.3)
@@ -122,7 +180,7 @@ def test_recipe_L_wet_consolidation_then_dry(packings, tmp_path):
     prot = state.extras["protocol"]
     a = 1e-3
     assert prot["capillary_force"] == pytest.approx(P * a * a / 1.0)
-    assert prot["surface_tension"] == pytest.approx(P * a / np.pi)   # F0 = π a γ (θ = 0)
+    assert prot["surface_tension"] == pytest.approx(P * a / np.pi)  # F0 = π a γ (θ = 0)
     assert prot["drying_steps"] == 2
     assert prot["consolidation_pressure"] == pytest.approx(P)
     assert prot["final_stage"] == "drying" and "unloading_pressures" not in prot
@@ -138,9 +196,19 @@ def test_recipe_L_dried_at_high_pressure_then_uncompressed(tmp_path):
     removed at P_c, the dry packing uncompressed in stages of at most a factor 2 (here
     P_c -> 2 P -> P), the time step that of P_c; /protocol says what was done."""
     log = []
-    state, m = assemble("L", N, P, seed=3, platform="Numba", inertial_number=I_TEST, tol=TOL,
-                        reduced_pressure=1.0, drying_steps=1, consolidation_pressure=4 * P,
-                        log=log.append)
+    state, m = assemble(
+        "L",
+        N,
+        P,
+        seed=3,
+        platform="Numba",
+        inertial_number=I_TEST,
+        tol=TOL,
+        reduced_pressure=1.0,
+        drying_steps=1,
+        consolidation_pressure=4 * P,
+        log=log.append,
+    )
     assert m["equilibrated"]
     assert state.contact_model.cohesion == "none"
     stages = [s.split(":")[1] for s in log if s.startswith("L:") and "equilibri" in s]
@@ -152,19 +220,42 @@ def test_recipe_L_dried_at_high_pressure_then_uncompressed(tmp_path):
     np.testing.assert_allclose(prot["unloading_pressures"], [2 * P, P])
     from openmm_gran.engine.cell import Loading
     from openmm_gran.engine.simulation import default_dt
+
     assert prot["dt"] < default_dt(state, Loading.isotropic(P))
     np.testing.assert_allclose(np.diag(state.extras["cell/stress"]), P, rtol=TOL.stress)
 
 
 def _spec(recipe, **kw):
     from protocols.assemble import ASSEMBLY_FRICTION, AssemblySpec
-    base = dict(recipe=recipe, grains=100, pressure=1e4, seed=1, inertial_number=1e-3,
-                damping=0.5, friction=0.3, assembly_friction=ASSEMBLY_FRICTION[recipe],
-                polydispersity=0.0, diameter=1e-3, young=70e9, poisson=0.3, density=2500.0,
-                gas_fraction=0.35, dilation=0.01, agitation=0.3, agitation_time=5.0,
-                reduced_pressure=1.0, bridge_volume=1e-3, drying_steps=3, drying_factor=2.0,
-                consolidation_pressure=None, unloading_factor=2.0, contact_angle=0.0,
-                dimension=3, normal_stiffness=1e5)
+
+    base = dict(
+        recipe=recipe,
+        grains=100,
+        pressure=1e4,
+        seed=1,
+        inertial_number=1e-3,
+        damping=0.5,
+        friction=0.3,
+        assembly_friction=ASSEMBLY_FRICTION[recipe],
+        polydispersity=0.0,
+        diameter=1e-3,
+        young=70e9,
+        poisson=0.3,
+        density=2500.0,
+        gas_fraction=0.35,
+        dilation=0.01,
+        agitation=0.3,
+        agitation_time=5.0,
+        reduced_pressure=1.0,
+        bridge_volume=1e-3,
+        drying_steps=3,
+        drying_factor=2.0,
+        consolidation_pressure=None,
+        unloading_factor=2.0,
+        contact_angle=0.0,
+        dimension=3,
+        normal_stiffness=1e5,
+    )
     base.update(kw)
     s = AssemblySpec(**base)
     s.check()
@@ -202,21 +293,24 @@ def test_assembly_progress_round_trip():
     from openmm_gran.state.state import State
     from protocols.assemble import AssemblyProgress
 
-    st = State(radius=np.full(2, 5e-4), position=np.array([[1e-3, 1e-3, 1e-3],
-                                                           [3e-3, 1e-3, 1e-3]]),
-               cell=np.diag([5e-3] * 3))
+    st = State(
+        radius=np.full(2, 5e-4),
+        position=np.array([[1e-3, 1e-3, 1e-3], [3e-3, 1e-3, 1e-3]]),
+        cell=np.diag([5e-3] * 3),
+    )
     st.step = 1234
     table = [[0, 10, 1e-6, 5.0, 0.5, 4.0, 0.1], [1, 20, 2e-6, 6.0, 0.6, 5.0, 0.01]]
     pr = AssemblyProgress("recompress", "C", dt=3e-8, agitate_start=1000)
     st.extras.update(pr.extras(table))
     out = []
-    back, anchor = AssemblyProgress.restore(st, "C", ["compress", "agitate", "recompress",
-                                                      "final"], "ck.h5", out)
-    assert (back.stage, back.recipe, back.dt, back.agitate_start) == ("recompress", "C",
-                                                                      3e-8, 1000)
+    back, anchor = AssemblyProgress.restore(
+        st, "C", ["compress", "agitate", "recompress", "final"], "ck.h5", out
+    )
+    assert (back.stage, back.recipe, back.dt, back.agitate_start) == ("recompress", "C", 3e-8, 1000)
     assert anchor == -1 and out == table
     assert not any(k.startswith("checkpoint_") for k in st.extras)
     st.extras.update(pr.extras(None))
     with pytest.raises(Exception, match="checkpoint of recipe C, not A"):
-        AssemblyProgress.restore(st, "A", ["compress", "agitate", "recompress", "final"],
-                                 "ck.h5", None)
+        AssemblyProgress.restore(
+            st, "A", ["compress", "agitate", "recompress", "final"], "ck.h5", None
+        )

@@ -1,6 +1,7 @@
 """rerun recordings (openmm_gran.files.recording): the cell box follows the timeline, a blueprint
 and a colour legend are shipped, application ids are valid entry names. The .rrd files are
 read back with rerun's own reader (rerun.chunk.RrdReader) and checked by value."""
+
 from __future__ import annotations
 
 import subprocess
@@ -30,7 +31,7 @@ def entity_rows(path, entity, store=None):
         cols = {}
         for n in names:
             c = rb.column(n)
-            if n == "sim_time":   # a duration in ns: read the integers
+            if n == "sim_time":  # a duration in ns: read the integers
                 c = c.cast("int64")
             cols[n] = c.to_pylist()
         for k in range(rb.num_rows):
@@ -39,7 +40,7 @@ def entity_rows(path, entity, store=None):
             if r.get("sim_time") is not None:
                 r["sim_time"] = r["sim_time"] * 1e-9
             rows.append(r)
-    return sorted(rows, key=lambda r: (-1 if r["frame"] is None else r["frame"]))
+    return sorted(rows, key=lambda r: -1 if r["frame"] is None else r["frame"])
 
 
 def box_sizes(rows):
@@ -60,13 +61,14 @@ def test_cell_box_follows_the_timeline_of_a_compression(tmp_path):
             times.append(sim.time)
             sim.run(200)
     lengths = np.array(lengths)
-    assert np.all(np.diff(lengths[:, 0]) < 0)          # the cell does shrink
+    assert np.all(np.diff(lengths[:, 0]) < 0)  # the cell does shrink
     rows = entity_rows(path, "/cell")
-    assert [r["frame"] for r in rows] == [0, 1, 2, 3]   # one per frame, none static
+    assert [r["frame"] for r in rows] == [0, 1, 2, 3]  # one per frame, none static
     # rerun stores boxes in float32
     np.testing.assert_allclose(box_sizes(rows), lengths, rtol=2e-7)
-    np.testing.assert_allclose([2 * np.asarray(r["Boxes3D:centers"][0]) for r in rows],
-                               lengths, rtol=2e-7)
+    np.testing.assert_allclose(
+        [2 * np.asarray(r["Boxes3D:centers"][0]) for r in rows], lengths, rtol=2e-7
+    )
     np.testing.assert_allclose([r["sim_time"] for r in rows], times, atol=1e-9)
     grains = entity_rows(path, "/grains")
     assert [r["frame"] for r in grains] == [0, 1, 2, 3]
@@ -74,8 +76,23 @@ def test_cell_box_follows_the_timeline_of_a_compression(tmp_path):
 
 def test_gran_run_rrd_logs_the_cell_in_every_frame(tmp_path):
     out, rrd = tmp_path / "run.h5", tmp_path / "run.rrd"
-    assert main(["run", str(data_file("dense_500.h5")), "--out", str(out), "--steps", "20",
-                 "--every", "10", "--rrd", str(rrd)]) == 0
+    assert (
+        main(
+            [
+                "run",
+                str(data_file("dense_500.h5")),
+                "--out",
+                str(out),
+                "--steps",
+                "20",
+                "--every",
+                "10",
+                "--rrd",
+                str(rrd),
+            ]
+        )
+        == 0
+    )
     rows = entity_rows(rrd, "/cell")
     L = load_state(out).lengths
     assert [r["frame"] for r in rows] == [0, 1, 2]
@@ -88,16 +105,31 @@ def test_gran_run_rrd_of_disks_draws_them_in_the_plane(tmp_path):
     from helpers import disks_40
 
     from openmm_gran.files.state_file import save_state
+
     st = disks_40()
     inp, out, rrd = tmp_path / "d.h5", tmp_path / "run.h5", tmp_path / "run.rrd"
     save_state(st, inp)
-    assert main(["run", str(inp), "--out", str(out), "--steps", "20", "--every", "10",
-                 "--rrd", str(rrd)]) == 0
+    assert (
+        main(
+            [
+                "run",
+                str(inp),
+                "--out",
+                str(out),
+                "--steps",
+                "20",
+                "--every",
+                "10",
+                "--rrd",
+                str(rrd),
+            ]
+        )
+        == 0
+    )
     L = load_state(out).lengths
     rows = entity_rows(rrd, "/cell")
     assert [r["frame"] for r in rows] == [0, 1, 2]
-    np.testing.assert_allclose(box_sizes(rows), [[L[0], L[1], 2 * st.radius.max()]] * 3,
-                               rtol=2e-7)
+    np.testing.assert_allclose(box_sizes(rows), [[L[0], L[1], 2 * st.radius.max()]] * 3, rtol=2e-7)
     grains = entity_rows(rrd, "/grains")
     x = np.asarray(grains[-1]["Points3D:positions"], float)
     assert x.shape == (len(st.radius), 3) and np.all(x[:, 2] == 0.0)
@@ -114,13 +146,14 @@ def test_static_picture_gets_a_static_box(tmp_path):
 
 def test_blueprint_legend_and_application_id(tmp_path):
     path = tmp_path / "bp.rrd"
-    code = ("import numpy as np; from openmm_gran.files.recording import Recorder\n"
-            f"with Recorder({str(path)!r}, cell=[1, 1, 1], application_id="
-            "'openmm-gran/protocols') as r:\n"
-            "    r.log_grains(0.0, np.zeros((1, 3)), 0.1)\n"
-            "    r.log_scalars(0.0, pressure=1.0)\n")
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         timeout=120)
+    code = (
+        "import numpy as np; from openmm_gran.files.recording import Recorder\n"
+        f"with Recorder({str(path)!r}, cell=[1, 1, 1], application_id="
+        "'openmm-gran/protocols') as r:\n"
+        "    r.log_grains(0.0, np.zeros((1, 3)), 0.1)\n"
+        "    r.log_scalars(0.0, pressure=1.0)\n"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
     assert "requires migration" not in res.stderr + res.stdout
     reader = rc.RrdReader(str(path))
@@ -143,9 +176,14 @@ def test_blueprint_legend_and_application_id(tmp_path):
     assert "rattlers" in text and "viridis" in text
 
 
-@pytest.mark.parametrize("name, expected", [("openmm-gran", "openmm-gran"),
-                                            ("openmm-gran/protocols", "openmm-gran-protocols"),
-                                            ("probes moduli", "probes-moduli"),
-                                            ("///", "openmm-gran")])
+@pytest.mark.parametrize(
+    "name, expected",
+    [
+        ("openmm-gran", "openmm-gran"),
+        ("openmm-gran/protocols", "openmm-gran-protocols"),
+        ("probes moduli", "probes-moduli"),
+        ("///", "openmm-gran"),
+    ],
+)
 def test_application_id_names(name, expected):
     assert application_id_name(name) == expected

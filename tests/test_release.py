@@ -1,6 +1,7 @@
 """Release readiness: the one version (package, `gran --version`, pyproject, CITATION.cff,
 CHANGELOG) and the benchmark's states found without the repository's data/ (an installed
 wheel), from any directory."""
+
 from __future__ import annotations
 
 import json
@@ -28,17 +29,20 @@ def test_version_is_read_from_one_place():
     assert re.fullmatch(r"\d+\.\d+\.\d+([ab]\d+|rc\d+|\.dev\d+)?", v), v
     meta = tomllib.loads((ROOT / "pyproject.toml").read_text())
     assert "version" not in meta["project"] and "version" in meta["project"]["dynamic"]
-    assert meta["tool"]["setuptools"]["dynamic"]["version"] == {
-        "attr": "openmm_gran.__version__"}
+    assert meta["tool"]["setuptools"]["dynamic"]["version"] == {"attr": "openmm_gran.__version__"}
     cff = (ROOT / "CITATION.cff").read_text()
     assert re.search(rf"^version: {re.escape(v)}$", cff, re.M), "CITATION.cff version"
     assert f"## [{v}]" in (ROOT / "CHANGELOG.md").read_text()
 
 
 def test_gran_version_prints_the_package_version():
-    out = subprocess.run([sys.executable, "-m", "openmm_gran", "--version"],
-                         capture_output=True, text=True, cwd=ROOT,
-                         env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    out = subprocess.run(
+        [sys.executable, "-m", "openmm_gran", "--version"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+    )
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == f"gran (openmm-gran) {openmm_gran.__version__}"
 

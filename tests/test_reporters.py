@@ -1,4 +1,5 @@
 """Reporters (openmm_gran.reporters) and the one run loop of Simulation.run."""
+
 from __future__ import annotations
 
 import csv
@@ -40,8 +41,9 @@ def test_interval_reporters_see_exactly_their_steps_and_cut_the_chunks():
     assert every70.steps == [70, 140, 210, 280]
     assert every30_from5.steps == list(range(5, 301, 30))
     # a chunk ends at every report of either, and at most `chunk` steps after the last end
-    ends = sorted(set([50 * k for k in range(1, 7)]) | set(every70.steps)
-                  | set(every30_from5.steps))
+    ends = sorted(
+        set([50 * k for k in range(1, 7)]) | set(every70.steps) | set(every30_from5.steps)
+    )
     assert chunks.steps[-1] == 300
     assert set(every70.steps + every30_from5.steps) <= set(chunks.steps)
     assert np.max(np.diff([0] + chunks.steps)) <= 50
@@ -65,7 +67,7 @@ def test_callback_shortcut_is_a_callback_reporter():
     sim = Simulation(dense_500(), platform="Numba")
     sim.run(200, every=60, callback=lambda s: seen.append(s.step_count))
     assert seen == [60, 120, 180]
-    assert sim.reporters == []   # the shortcut is not left attached
+    assert sim.reporters == []  # the shortcut is not left attached
     r = CallbackReporter(25, lambda s: seen.append(-s.step_count))
     sim.reporters.append(r)
     sim.run(50)
@@ -80,6 +82,7 @@ def test_bad_interval_is_refused():
 def test_interrupt_arrives_after_the_reports_of_its_chunk():
     """SIGINT raised inside a report: the other reporters of that chunk still report,
     then KeyboardInterrupt stops the run at that step."""
+
     class Kill(Reporter):
         def report(self, sim):
             os.kill(os.getpid(), signal.SIGINT)
@@ -118,8 +121,14 @@ def test_table_reporter_units_and_rows_2d(tmp_path, capsys):
     sim.run(120)
     tab.close()
     rows = list(csv.reader(path.open()))
-    assert rows[0] == ["step", "time[s]", "pressure[N/m]", "solid_fraction", "coordination",
-                       "kinetic_energy[J]"]
+    assert rows[0] == [
+        "step",
+        "time[s]",
+        "pressure[N/m]",
+        "solid_fraction",
+        "coordination",
+        "kinetic_energy[J]",
+    ]
     assert [int(r[0]) for r in rows[1:]] == [40, 80, 120]
     assert float(rows[-1][2]) == pytest.approx(sim.pressure(), rel=1e-12)
     assert float(rows[-1][1]) == pytest.approx(120 * sim.dt, rel=1e-12)
@@ -133,14 +142,37 @@ def test_table_reporter_units_and_rows_2d(tmp_path, capsys):
 
 def test_gran_run_table(tmp_path, capsys):
     out, tab = tmp_path / "o.h5", tmp_path / "o.csv"
-    rc = main(["run", shared_data("dense_500.h5"), "--out", str(out), "--steps", "300",
-               "--every", "100", "--table", str(tab)])
+    rc = main(
+        [
+            "run",
+            shared_data("dense_500.h5"),
+            "--out",
+            str(out),
+            "--steps",
+            "300",
+            "--every",
+            "100",
+            "--table",
+            str(tab),
+        ]
+    )
     assert rc == 0, capsys.readouterr().err
     rows = list(csv.reader(tab.open()))
     assert rows[0][2] == "pressure[Pa]"
     assert [int(r[0]) for r in rows[1:]] == [0, 100, 200, 300]
-    rc = main(["run", shared_data("dense_500.h5"), "--out", str(tmp_path / "p.h5"),
-               "--steps", "300", "--table", str(tmp_path / "p.csv"),
-               "--checkpoint-every", "10"])
+    rc = main(
+        [
+            "run",
+            shared_data("dense_500.h5"),
+            "--out",
+            str(tmp_path / "p.h5"),
+            "--steps",
+            "300",
+            "--table",
+            str(tmp_path / "p.csv"),
+            "--checkpoint-every",
+            "10",
+        ]
+    )
     assert rc == 2 and "--table cannot be combined" in capsys.readouterr().err
     assert not (tmp_path / "p.csv").exists()

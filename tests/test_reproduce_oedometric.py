@@ -1,5 +1,6 @@
 """The oedometric reproduction (protocols.reproductions.oedometric): its plan, its measures on
 rows computed here, its figure; the whole chain at the tiny size (slow)."""
+
 import json
 import math
 import subprocess
@@ -26,8 +27,9 @@ def test_plan_makes_the_six_states_and_their_cycles():
         st = s.name.split("-")[2]
         a = s.args
         assert a[a.index("--recipe") + 1] == ro.RECIPE[st[:2]]
-        assert a[a.index("--gas-compression") + 1] == ("oedometric" if st[2] == "o"
-                                                       else "isotropic")
+        assert a[a.index("--gas-compression") + 1] == (
+            "oedometric" if st[2] == "o" else "isotropic"
+        )
     for s in steps[1::2]:
         a = s.args
         assert s.module == "protocols.oedometric"
@@ -42,12 +44,43 @@ def test_plan_makes_the_six_states_and_their_cycles():
 
 
 def _row(state, seed, level, branch, k0, **kw):
-    base = dict(state=state, seed=seed, level=level, branch=branch, k0=k0, k0_eq20=k0,
-                k0_eq20_printed=k0, k0_normal=k0, sigma1=1e4 * 10 ** min(level, 8 - level),
-                sigma_xx=0, sigma_yy=0, phi=0.63, e=0.58, z=5.0, x0=0.05, z_star=5.2, c2=0.01, A2=0,
-                A4=0, f2=0.01, C11=2e8, C12=5e7, C22=1e8, C23=4e7, C44=3e7, C55=4e7,
-                C11_voigt=3e8, C22_voigt=2e8, C44_voigt=9e7, c11_c22=2.0, c55_c44=1.3,
-                c44v_c44=3.0, B_eq11=1e8, zero_modes=0, file="f.h5")
+    base = dict(
+        state=state,
+        seed=seed,
+        level=level,
+        branch=branch,
+        k0=k0,
+        k0_eq20=k0,
+        k0_eq20_printed=k0,
+        k0_normal=k0,
+        sigma1=1e4 * 10 ** min(level, 8 - level),
+        sigma_xx=0,
+        sigma_yy=0,
+        phi=0.63,
+        e=0.58,
+        z=5.0,
+        x0=0.05,
+        z_star=5.2,
+        c2=0.01,
+        A2=0,
+        A4=0,
+        f2=0.01,
+        C11=2e8,
+        C12=5e7,
+        C22=1e8,
+        C23=4e7,
+        C44=3e7,
+        C55=4e7,
+        C11_voigt=3e8,
+        C22_voigt=2e8,
+        C44_voigt=9e7,
+        c11_c22=2.0,
+        c55_c44=1.3,
+        c44v_c44=3.0,
+        B_eq11=1e8,
+        zero_modes=0,
+        file="f.h5",
+    )
     base.update(kw)
     return base
 
@@ -61,9 +94,18 @@ def _rows():
                 branch = "assembled" if k == 0 else ("loading" if k <= 4 else "unloading")
                 z = 6.0 - 0.1 * k if st.startswith("DH") and branch != "unloading" else 5.0
                 k0 = k0_up if k <= 4 else 1.0 + 0.1 * (k - 4) * (st in ro.K0_ABOVE_1)
-                rows.append(_row(st, seed, k, branch, k0, z=z,
-                                 phi=0.63 + 0.001 * (st.endswith("o")),
-                                 c44v_c44=3.0 + 0.2 * (st == "DLo" and k == 0) + 0.1 * seed))
+                rows.append(
+                    _row(
+                        st,
+                        seed,
+                        k,
+                        branch,
+                        k0,
+                        z=z,
+                        phi=0.63 + 0.001 * (st.endswith("o")),
+                        c44v_c44=3.0 + 0.2 * (st == "DLo" and k == 0) + 0.1 * seed,
+                    )
+                )
     return rows
 
 
@@ -71,8 +113,10 @@ def test_measures_on_computed_rows(tmp_path):
     rows = _rows()
     q = ro.k0_quantities(rows)
     # K0 on unloading of the four states rises to 1.4 at the last level
-    assert q["k0_unload_max"]["mean"] == pytest.approx(1.4) and \
-        q["k0_unload_max"]["verdict"] == "agrees"
+    assert (
+        q["k0_unload_max"]["mean"] == pytest.approx(1.4)
+        and q["k0_unload_max"]["verdict"] == "agrees"
+    )
     assert q["k0_unload_max_top"]["verdict"] == "agrees"
     assert q["eq20_error"]["mean"] == 0.0 and q["eq20_error"]["verdict"] == "agrees"
     assert q["eq20_error_normal"]["mean"] == 0.0
@@ -96,8 +140,17 @@ def test_measures_on_computed_rows(tmp_path):
 def test_chain_at_tiny_size(tmp_path):
     from test_reproductions import _env
 
-    cmd = [sys.executable, "-m", "protocols.reproduce", "oedometric", "--out", str(tmp_path),
-           "--size", "tiny", "--quiet"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "protocols.reproduce",
+        "oedometric",
+        "--out",
+        str(tmp_path),
+        "--size",
+        "tiny",
+        "--quiet",
+    ]
     r = subprocess.run(cmd, env=_env(), capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stderr
     res = json.loads((tmp_path / "oedometric" / "oedometric.json").read_text())

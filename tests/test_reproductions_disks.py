@@ -1,6 +1,7 @@
 """The reproduction ``disks-kappa`` (protocols.reproductions.disks, docs/REPRODUCTIONS.md
 section 8): the static σ12 and unloading probes against the moduli of the network, the
 quantities of constructed points, the plan; slow: the chain at the tiny size."""
+
 from __future__ import annotations
 
 import json
@@ -25,9 +26,19 @@ def disk_state(tmp_path_factory):
     from protocols.common import Tolerances
 
     kn = 1e5
-    state, _ = assemble("C", 40, kn / 1e4, seed=3, platform="Numba", inertial_number=1e-2,
-                        tol=Tolerances.fast(), dimension=2, normal_stiffness=kn,
-                        polydispersity=0.3, density=1.0)
+    state, _ = assemble(
+        "C",
+        40,
+        kn / 1e4,
+        seed=3,
+        platform="Numba",
+        inertial_number=1e-2,
+        tol=Tolerances.fast(),
+        dimension=2,
+        normal_stiffness=kn,
+        polydispersity=0.3,
+        density=1.0,
+    )
     path = tmp_path_factory.mktemp("disks") / "C.h5"
     save_state(state, path)
     return path
@@ -43,14 +54,16 @@ def test_static_probes_elastic_part_is_the_compliance_of_the_network(disk_state)
     C = np.asarray(compute_moduli(net)["C"], float)
     s1 = net.stress()[0, 0]
     r = StressProbe(net, shear_free=True).solve([0.0, 0.0, 4e-3 * s1])
-    np.testing.assert_allclose(r["elastic_strain"], np.linalg.solve(C, [0, 0, 4e-3 * s1]),
-                               rtol=1e-6, atol=1e-15)
+    np.testing.assert_allclose(
+        r["elastic_strain"], np.linalg.solve(C, [0, 0, 4e-3 * s1]), rtol=1e-6, atol=1e-15
+    )
     out = rd.static_probes(disk_state, [4e-3])
     assert len(out["shear"]) == 2 and len(out["unloading"]) == 1
     assert all(np.isfinite(out["shear"])) and all(v >= 0 for v in out["shear"])
     # ratio of plastic to elastic: the same as from the probe's own outputs
     assert out["shear"][0] == pytest.approx(
-        np.linalg.norm(r["plastic_strain"]) / np.linalg.norm(r["elastic_strain"]), rel=1e-9)
+        np.linalg.norm(r["plastic_strain"]) / np.linalg.norm(r["elastic_strain"]), rel=1e-9
+    )
 
 
 def test_static_probes_without_sliding_are_elastic(disk_state, tmp_path):
@@ -68,20 +81,31 @@ def test_static_probes_without_sliding_are_elastic(disk_state, tmp_path):
 
 
 def _pt(kappa, zeta, angle, shear, unloading, seed=1):
-    return dict(kappa=kappa, seed=seed, tag=f"C2-k{kappa:g}-s{seed}-N40", zeta=zeta,
-                xi_angle_to_theory_deg=angle, plastic_modulus=25.0, sigma_1=10.0,
-                eps_axial=1e-3 * 1e4 / kappa, q_over_p=zeta - 1,
-                static=dict(shear=shear, unloading=unloading, sliding_candidates=5))
+    return dict(
+        kappa=kappa,
+        seed=seed,
+        tag=f"C2-k{kappa:g}-s{seed}-N40",
+        zeta=zeta,
+        xi_angle_to_theory_deg=angle,
+        plastic_modulus=25.0,
+        sigma_1=10.0,
+        eps_axial=1e-3 * 1e4 / kappa,
+        q_over_p=zeta - 1,
+        static=dict(shear=shear, unloading=unloading, sliding_candidates=5),
+    )
 
 
 def test_quantities_of_constructed_points():
-    rows = [_pt(1e3, 1.8, 4.0, [0.5, 0.7], [0.01]), _pt(1e4, 1.8, 6.0, [0.2, 0.01], [0.0]),
-            _pt(1e4, 1.2, 50.0, [0.3, 0.3], [0.2])]
+    rows = [
+        _pt(1e3, 1.8, 4.0, [0.5, 0.7], [0.01]),
+        _pt(1e4, 1.8, 6.0, [0.2, 0.01], [0.0]),
+        _pt(1e4, 1.2, 50.0, [0.3, 0.3], [0.2]),
+    ]
     q = rd.quantities(rows, 1.8)
     assert q["xi_angle"]["mean"] == pytest.approx(5.0) and q["xi_angle"]["verdict"] == "agrees"
     assert set(q["xi_angle"]["per_kappa"]) == {"1000", "10000"}
     assert q["EP"]["mean"] == pytest.approx(2.5)
-    assert q["shear_plastic"]["mean"] == pytest.approx(5 / 6)       # one of 6 is elastic
+    assert q["shear_plastic"]["mean"] == pytest.approx(5 / 6)  # one of 6 is elastic
     assert q["shear_plastic"]["verdict"] == "disagrees"
     assert q["unloading_plastic"]["mean"] == pytest.approx(1 / 3)
 
@@ -96,8 +120,11 @@ def test_specs_plan(size):
 
 
 def test_bad_kappas_are_refused(tmp_path, capsys):
-    text = reproduce.spec_path(rd.NAME, "tiny").read_text().replace(
-        "kappas = [1e3, 1e4]", "kappas = [-1e3]")
+    text = (
+        reproduce.spec_path(rd.NAME, "tiny")
+        .read_text()
+        .replace("kappas = [1e3, 1e4]", "kappas = [-1e3]")
+    )
     p = tmp_path / "bad.toml"
     p.write_text(text)
     rc = reproduce.main([rd.NAME, "--out", str(tmp_path / "o"), "--spec", str(p), "--list"])
@@ -107,11 +134,29 @@ def test_bad_kappas_are_refused(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_chain_at_tiny_size(tmp_path):
-    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""),
-               OPENMM_GRAN_THREADS="1", NUMBA_NUM_THREADS="1")
-    r = subprocess.run([sys.executable, "-m", "protocols.reproduce", rd.NAME, "--out",
-                        str(tmp_path), "--size", "tiny", "--quiet"], env=env,
-                       capture_output=True, text=True, timeout=900)
+    env = dict(
+        os.environ,
+        PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""),
+        OPENMM_GRAN_THREADS="1",
+        NUMBA_NUM_THREADS="1",
+    )
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "protocols.reproduce",
+            rd.NAME,
+            "--out",
+            str(tmp_path),
+            "--size",
+            "tiny",
+            "--quiet",
+        ],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
     assert r.returncode == 0, r.stderr[-2000:]
     res = json.loads((tmp_path / rd.NAME / f"{rd.NAME}.json").read_text())
     assert {"xi_angle", "shear_plastic", "unloading_plastic"} <= set(res["quantities"])

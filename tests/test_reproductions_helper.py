@@ -1,5 +1,6 @@
 """A step for tests/test_reproductions.py: ``python -m tests.test_reproductions_helper OUT
 TEXT`` writes TEXT to OUT and, like the protocols, refuses to replace an existing OUT."""
+
 import sys
 from pathlib import Path
 

@@ -1,6 +1,7 @@
 """The reproduction ``isotropic-ABCD`` (protocols.reproductions.isotropic, docs/REPRODUCTIONS.md
 section 2): the measures against values computed here, the quantities of constructed
 cycles, the plan of the specs; slow: the whole chain at the tiny size."""
+
 from __future__ import annotations
 
 import math
@@ -22,9 +23,25 @@ DATA = REPO / "data"
 def _row(recipe, seed, order, branch, p, phi, z_star, B=None, G=None, **kw):
     B = 1e8 * (p / 1e4) ** (1 / 3) if B is None else B
     G = 0.6 * B if G is None else G
-    row = dict(family="cycle", recipe=recipe, seed=seed, order=order, branch=branch,
-               pressure=p, phi=phi, z=z_star, z_star=z_star, B=B, G=G, BV=1.1 * B,
-               BR=0.9 * B, Z13=0.94, Z2=1.5, Zt53=1.2, Et=7.7e10)
+    row = dict(
+        family="cycle",
+        recipe=recipe,
+        seed=seed,
+        order=order,
+        branch=branch,
+        pressure=p,
+        phi=phi,
+        z=z_star,
+        z_star=z_star,
+        B=B,
+        G=G,
+        BV=1.1 * B,
+        BR=0.9 * B,
+        Z13=0.94,
+        Z2=1.5,
+        Zt53=1.2,
+        Et=7.7e10,
+    )
     row.update(kw)
     return row
 
@@ -37,9 +54,17 @@ def _cycle(recipe, seed, phi0, z0, dphi, dz, end_phi=0.0):
         rows.append(_row(recipe, seed, k, "up", p, phi0 + dphi * k / 3, z0 + 0.1 * k))
     for k, p in enumerate(reversed(ps[:-1]), 4):
         last = p == 1e4
-        rows.append(_row(recipe, seed, k, "down", p,
-                         phi0 + (end_phi if last else dphi * (6 - k) / 3),
-                         z0 + (dz if last else 0.1 * (6 - k))))
+        rows.append(
+            _row(
+                recipe,
+                seed,
+                k,
+                "down",
+                p,
+                phi0 + (end_phi if last else dphi * (6 - k) / 3),
+                z0 + (dz if last else 0.1 * (6 - k)),
+            )
+        )
     return rows
 
 
@@ -53,10 +78,10 @@ def test_cycle_quantities_of_constructed_paths():
     assert q["phi_rise_A"]["verdict"] == "agrees"
     assert q["phi_irrev_C"]["mean"] == pytest.approx(0.002)
     assert q["zstar_change_A"]["mean"] == pytest.approx(-0.5)
-    assert q["zstar_change_A"]["verdict"] == "agrees"        # falls: high coordination
+    assert q["zstar_change_A"]["verdict"] == "agrees"  # falls: high coordination
     assert q["phi_gap_AC"]["mean"] == pytest.approx(0.636 + 0.001 - 0.633 - 0.002)
     assert q["zstar_gap_AC"]["mean"] == pytest.approx(6.1 - 0.5 - 4.7 - 0.05)
-    assert q["slope_B_A"]["mean"] == pytest.approx(1 / 3, rel=1e-9)   # B ∝ P^(1/3) built in
+    assert q["slope_B_A"]["mean"] == pytest.approx(1 / 3, rel=1e-9)  # B ∝ P^(1/3) built in
     assert q["voigt_B"]["mean"] == pytest.approx(0.1)
     assert q["reuss_B"]["mean"] == pytest.approx(0.9)
     # a cycle that stops at 10 MPa is not compared with the published rise to 100 MPa
@@ -70,8 +95,10 @@ def test_cycle_quantities_of_constructed_paths():
 
 
 def test_shear_over_bulk_growing_with_z_is_a_positive_correlation():
-    rows = [_row("A", 1, k, "up", 1e4 * 10 ** k, 0.63, z, G=0.1 * z * 1e8)
-            for k, z in enumerate([4.5, 5.0, 5.5, 6.0])]
+    rows = [
+        _row("A", 1, k, "up", 1e4 * 10**k, 0.63, z, G=0.1 * z * 1e8)
+        for k, z in enumerate([4.5, 5.0, 5.5, 6.0])
+    ]
     for x in rows:
         x["B"] = 1e8
     q = ri.cycle_quantities(rows, 1e8)
@@ -86,7 +113,7 @@ def test_measures_of_a_state_against_its_contact_forces():
     f = np.asarray(row["f"])
     assert f.mean() == pytest.approx(1.0)
     # the moments of the summary are those of the backbone forces the probes use
-    assert row["Z2"] == pytest.approx(np.mean(f ** 2), rel=1e-9)
+    assert row["Z2"] == pytest.approx(np.mean(f**2), rel=1e-9)
     assert row["Z13"] == pytest.approx(np.mean(f ** (1 / 3)), rel=1e-9)
     # Reuss below B (Eq. 32 is a lower bound for the isotropic cycle's states), B and G > 0
     assert 0 < row["BR"] < row["B"] and row["G"] > 0
@@ -96,17 +123,23 @@ def test_measures_of_a_state_against_its_contact_forces():
 
 
 def test_pf_narrowing_is_the_variance_ratio():
-    rows = [dict(_row("A0", 1, 0, "start", 1e4, 0.64, 6.2, Z2=1.6), family="frictionless"),
-            dict(_row("A0", 1, 1, "up", 1e7, 0.65, 6.8, Z2=1.3), family="frictionless")]
+    rows = [
+        dict(_row("A0", 1, 0, "start", 1e4, 0.64, 6.2, Z2=1.6), family="frictionless"),
+        dict(_row("A0", 1, 1, "up", 1e7, 0.65, 6.8, Z2=1.3), family="frictionless"),
+    ]
     q = ri.pf_quantities(rows)["pf_narrowing"]
     assert q["mean"] == pytest.approx(0.3 / 0.6) and q["verdict"] == "agrees"
 
 
 def test_d_variants_are_measured_against_the_baseline_seed_by_seed():
-    d = [dict(variant="baseline", options="", seed=s, phi=p, z=4.3, z_star=4.6, x0=0.1)
-         for s, p in ((7, 0.578), (8, 0.588))]
-    d += [dict(variant="damping", options="--damping 0.98", seed=s, phi=p, z=4.3, z_star=4.6,
-               x0=0.1) for s, p in ((7, 0.581), (8, 0.586))]
+    d = [
+        dict(variant="baseline", options="", seed=s, phi=p, z=4.3, z_star=4.6, x0=0.1)
+        for s, p in ((7, 0.578), (8, 0.588))
+    ]
+    d += [
+        dict(variant="damping", options="--damping 0.98", seed=s, phi=p, z=4.3, z_star=4.6, x0=0.1)
+        for s, p in ((7, 0.581), (8, 0.586))
+    ]
     q = ri.d_quantities(d)
     assert q["D_phi"]["mean"] == pytest.approx(0.583) and q["D_phi"]["verdict"] == "disagrees"
     assert q["D_dphi_damping"]["values"] == pytest.approx([0.003, -0.002])
@@ -127,8 +160,11 @@ def test_specs_plan(size):
 
 
 def test_a_variant_that_is_not_a_list_of_options_is_refused(tmp_path, capsys):
-    text = reproduce.spec_path(ri.NAME, "tiny").read_text().replace(
-        'variants = { damping = ["--damping", "0.98"] }', 'variants = { damping = 0.98 }')
+    text = (
+        reproduce.spec_path(ri.NAME, "tiny")
+        .read_text()
+        .replace('variants = { damping = ["--damping", "0.98"] }', "variants = { damping = 0.98 }")
+    )
     p = tmp_path / "bad.toml"
     p.write_text(text)
     rc = reproduce.main([ri.NAME, "--out", str(tmp_path / "o"), "--spec", str(p), "--list"])
@@ -138,16 +174,31 @@ def test_a_variant_that_is_not_a_list_of_options_is_refused(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_chain_at_tiny_size(tmp_path):
-    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""),
-               OPENMM_GRAN_THREADS="1", NUMBA_NUM_THREADS="1")
-    cmd = [sys.executable, "-m", "protocols.reproduce", ri.NAME, "--out", str(tmp_path),
-           "--size", "tiny", "--quiet"]
+    env = dict(
+        os.environ,
+        PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""),
+        OPENMM_GRAN_THREADS="1",
+        NUMBA_NUM_THREADS="1",
+    )
+    cmd = [
+        sys.executable,
+        "-m",
+        "protocols.reproduce",
+        ri.NAME,
+        "--out",
+        str(tmp_path),
+        "--size",
+        "tiny",
+        "--quiet",
+    ]
     r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stderr[-2000:]
     import json
+
     res = json.loads((tmp_path / ri.NAME / f"{ri.NAME}.json").read_text())
     assert {"phi_irrev_A", "B_phi", "pf_narrowing", "D_phi", "D_dphi_damping"} <= set(
-        res["quantities"])
+        res["quantities"]
+    )
     assert (tmp_path / ri.NAME / f"{ri.NAME}.png").stat().st_size < 150_000
     assert all(math.isfinite(x["B"]) for x in res["states"])
 
@@ -162,8 +213,10 @@ def test_analysis_on_copied_states(tmp_path):
     n = spec["reproduction"]["grains"]
     src = DATA / "dense_500.h5"
     (tmp_path / "states").mkdir()
-    for label, levels in (("A", ["level-00-up-1e+06Pa.h5", "level-01-down-1e+05Pa.h5"]),
-                          ("A0", ["level-00-up-1e+06Pa.h5"])):
+    for label, levels in (
+        ("A", ["level-00-up-1e+06Pa.h5", "level-01-down-1e+05Pa.h5"]),
+        ("A0", ["level-00-up-1e+06Pa.h5"]),
+    ):
         tag = ri._tag(label, 1e5, 1, n)
         shutil.copy(src, tmp_path / "states" / f"{tag}.h5")
         d = tmp_path / ri.NAME / "levels" / tag

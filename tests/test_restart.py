@@ -1,4 +1,5 @@
 """Exact restart through the state file: 2N steps == N steps, save, load, N steps."""
+
 import numpy as np
 import pytest
 from helpers import dense_500
@@ -29,10 +30,15 @@ def test_exact_restart(tmp_path, platform):
     d -= np.rint(d / a.lengths) * a.lengths
     assert np.max(np.abs(d)) <= 1e-12 * np.max(np.abs(x_a))
     # velocities: same to round-off (the restarted run sums forces in another pair order)
-    np.testing.assert_allclose(c.velocities(), a.velocities(), rtol=0,
-                               atol=1e-8 * np.abs(a.velocities()).max())
-    np.testing.assert_allclose(c.angular_velocities(), a.angular_velocities(), rtol=0,
-                               atol=1e-8 * np.abs(a.angular_velocities()).max())
+    np.testing.assert_allclose(
+        c.velocities(), a.velocities(), rtol=0, atol=1e-8 * np.abs(a.velocities()).max()
+    )
+    np.testing.assert_allclose(
+        c.angular_velocities(),
+        a.angular_velocities(),
+        rtol=0,
+        atol=1e-8 * np.abs(a.angular_velocities()).max(),
+    )
     assert c.time == pytest.approx(a.time, rel=1e-12)
     assert c.step_count == a.step_count
 
@@ -53,16 +59,23 @@ def test_restart_under_a_moving_cell(tmp_path):
 
 def test_frozen_contact_list_survives_the_file(tmp_path):
     s = dense_500()
-    a = Simulation(s, platform="Numba", skin=2e-5,
-                   loading=Loading.mixed([("strain_rate", 30.0)] * 3))
+    a = Simulation(
+        s, platform="Numba", skin=2e-5, loading=Loading.mixed([("strain_rate", 30.0)] * 3)
+    )
     n = a.freeze_contacts()
     a.run(500)
     save_state(a.state(), tmp_path / "frozen.h5")
-    b = Simulation(load_state(tmp_path / "frozen.h5"), platform="Numba", skin=2e-5,
-                   loading=Loading.mixed([("strain_rate", 30.0)] * 3), dt=a.dt)
+    b = Simulation(
+        load_state(tmp_path / "frozen.h5"),
+        platform="Numba",
+        skin=2e-5,
+        loading=Loading.mixed([("strain_rate", 30.0)] * 3),
+        dt=a.dt,
+    )
     assert b.contacts_frozen
     a.run(1500)
     b.run(1500)
-    assert set(map(tuple, b.contacts().pairs.tolist())) == \
-        set(map(tuple, a.contacts().pairs.tolist()))
+    assert set(map(tuple, b.contacts().pairs.tolist())) == set(
+        map(tuple, a.contacts().pairs.tolist())
+    )
     assert len(b.backend.pull().pi) <= n

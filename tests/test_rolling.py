@@ -3,6 +3,7 @@ and twisted by a known relative rotation (spring law, then the cap), the period 
 of an elastic rolling spring, objectivity, the NumPy reference step, the history through
 state files and snapshots. LAMMPS' definitions (openmm_gran/contact/rolling.py, twisting.py)
 are re-derived here from the formulas of LAMMPS' pair granular documentation."""
+
 from __future__ import annotations
 
 import copy
@@ -17,14 +18,14 @@ from openmm_gran.engine.simulation import Simulation
 from openmm_gran.state.state import ContactModel, Materials, State, StateError
 
 E, NU = 70e9, 0.3
-RSTAR = R / 2                        # LAMMPS' Reff = R_i R_j / (R_i + R_j), equal spheres
-ESTAR = E / (2 * (1 - NU ** 2))
+RSTAR = R / 2  # LAMMPS' Reff = R_i R_j / (R_i + R_j), equal spheres
+ESTAR = E / (2 * (1 - NU**2))
 GSTAR = E / (4 * (2 - NU) * (1 + NU))
-H0 = 1e-6                            # overlap of the pairs (m)
+H0 = 1e-6  # overlap of the pairs (m)
 
 
 def hertz_force(h):
-    return 4 / 3 * ESTAR * math.sqrt(RSTAR) * h ** 1.5
+    return 4 / 3 * ESTAR * math.sqrt(RSTAR) * h**1.5
 
 
 def pair(spin0, spin1, model: ContactModel, density=1e15, h=H0) -> State:
@@ -35,8 +36,14 @@ def pair(spin0, spin1, model: ContactModel, density=1e15, h=H0) -> State:
     c = box / 2
     x = np.array([[c - R + h / 2, c, c], [c + R - h / 2, c, c]])
     mats = Materials(np.array([E]), np.array([NU]), np.array([density]))
-    return State(radius=np.array([R, R]), position=x, cell=np.diag([box] * 3), materials=mats,
-                 angular_velocity=np.array([spin0, spin1], float), contact_model=model)
+    return State(
+        radius=np.array([R, R]),
+        position=x,
+        cell=np.diag([box] * 3),
+        materials=mats,
+        angular_velocity=np.array([spin0, spin1], float),
+        contact_model=model,
+    )
 
 
 def model(**kw) -> ContactModel:
@@ -45,8 +52,13 @@ def model(**kw) -> ContactModel:
 
 #: the two kernel variants of these tests (each compiles once): rolling sds with twisting
 #: marshall (LAMMPS' comparison, bench/lammps_rolling.py) or sds
-SDS = dict(rolling="sds", rolling_stiffness=4e5, rolling_damping=0.0, rolling_friction=0.05,
-           twisting="marshall")
+SDS = dict(
+    rolling="sds",
+    rolling_stiffness=4e5,
+    rolling_damping=0.0,
+    rolling_friction=0.05,
+    twisting="marshall",
+)
 
 
 def steps(sim, n, every=1):
@@ -67,16 +79,16 @@ def test_rolled_pair_spring_law_then_cap(cap):
     -2 k R*^2 w t e_z (K_R = k R*^2 N m/rad), until |M| = mu_roll R* F_N."""
     w, dt, k, mu = 10.0, 1e-7, SDS["rolling_stiffness"], SDS["rolling_friction"]
     kw = dict(SDS)
-    if cap == "length":   # the same cap as a length: p = mu_roll R*
+    if cap == "length":  # the same cap as a length: p = mu_roll R*
         kw.update(rolling_friction=0.0, rolling_length=mu * RSTAR)
     sim = Simulation(pair((0, 0, w), (0, 0, -w), model(**kw)), platform="Numba", dt=dt)
     cap_moment = mu * RSTAR * hertz_force(H0)
     seen_spring = seen_cap = 0
     for n, tq, fn, _ in steps(sim, 400, 10):
-        assert fn == pytest.approx(hertz_force(H0), rel=1e-5)   # the beads part slowly
+        assert fn == pytest.approx(hertz_force(H0), rel=1e-5)  # the beads part slowly
         assert abs(tq[0]) < 1e-12 * cap_moment and abs(tq[1]) < 1e-12 * cap_moment
         cap_moment = mu * RSTAR * fn
-        spring = 2 * k * RSTAR ** 2 * w * n * dt
+        spring = 2 * k * RSTAR**2 * w * n * dt
         if spring < 0.99 * cap_moment:
             assert -tq[2] == pytest.approx(spring, rel=1e-5)
             seen_spring += 1
@@ -100,14 +112,13 @@ def test_twisted_pair_spring_then_cap(kind):
     mu_t = (2/3) mu a."""
     w, dt = 0.01, 1e-7
     if kind == "sds":
-        m = model(**{**SDS, "twisting": "sds"}, twisting_stiffness=0.5,
-                  twisting_friction=3e-7)
+        m = model(**{**SDS, "twisting": "sds"}, twisting_stiffness=0.5, twisting_friction=3e-7)
     else:
         m = model(**SDS)
     sim = Simulation(pair((w, 0, 0), (-w, 0, 0), m), platform="Numba", dt=dt)
     seen = {"spring": 0, "cap": 0}
     for n, tq, fn, h in steps(sim, 400, 10):
-        a = math.sqrt(h * RSTAR)     # the current contact radius (the beads part slowly)
+        a = math.sqrt(h * RSTAR)  # the current contact radius (the beads part slowly)
         kt, mut = (0.5, 3e-7) if kind == "sds" else (0.5 * 8 * GSTAR * a * a, 2 / 3 * 0.3 * a)
         cap = mut * fn
         spring = 2 * kt * w * n * dt
@@ -130,9 +141,14 @@ def chain(spin, kw, density=2500.0) -> State:
     L = np.array([2 * d, 20 * R, 20 * R])
     x = np.array([[0.25 * L[0], 10 * R, 10 * R], [0.75 * L[0], 10 * R, 10 * R]])
     mats = Materials(np.array([E]), np.array([NU]), np.array([density]))
-    return State(radius=np.array([R, R]), position=x, cell=np.diag(L), materials=mats,
-                 angular_velocity=np.array([(0, 0, spin), (0, 0, -spin)], float),
-                 contact_model=model(**kw))
+    return State(
+        radius=np.array([R, R]),
+        position=x,
+        cell=np.diag(L),
+        materials=mats,
+        angular_velocity=np.array([(0, 0, spin), (0, 0, -spin)], float),
+        contact_model=model(**kw),
+    )
 
 
 def test_elastic_rolling_spring_period_and_energy():
@@ -143,8 +159,8 @@ def test_elastic_rolling_spring_period_and_energy():
     s = chain(w0, {**SDS, "rolling_stiffness": k, "rolling_friction": 10.0})
     sim = Simulation(s, platform="Numba", chunk=20)
     inertia = float(s.inertia[0])
-    period = 2 * math.pi * math.sqrt(inertia / (4 * k * RSTAR ** 2))
-    e0 = inertia * w0 ** 2                         # two grains, 2 * I w^2 / 2
+    period = 2 * math.pi * math.sqrt(inertia / (4 * k * RSTAR**2))
+    e0 = inertia * w0**2  # two grains, 2 * I w^2 / 2
     t, wz, energy = [], [], []
     nsteps = int(1.6 * period / sim.dt)
     for _ in range(nsteps // 20):
@@ -167,11 +183,12 @@ def test_damped_rolling_spring_energy_book():
     """With a rolling dashpot the rotational energy decays and the engine's dissipation
     accounts for it: kinetic + stored + dissipated stays the initial energy."""
     k, w0 = 1e3, 5.0
-    s = chain(w0, {**SDS, "rolling_stiffness": k, "rolling_damping": 1e-2,
-                   "rolling_friction": 10.0})
+    s = chain(
+        w0, {**SDS, "rolling_stiffness": k, "rolling_damping": 1e-2, "rolling_friction": 10.0}
+    )
     sim = Simulation(s, platform="Numba", chunk=50)
     inertia = float(s.inertia[0])
-    e0 = inertia * w0 ** 2
+    e0 = inertia * w0**2
     sim.run(3000)
     d = sim.backend.pull()
     u = d.extras["rolling_displacement"]
@@ -186,6 +203,7 @@ def rolled_dense(seed=3, steps=60, **kw):
     from helpers import data_file
 
     from openmm_gran.files.state_file import load_state
+
     s = load_state(data_file("dense_500.h5"))
     rng = np.random.default_rng(seed)
     s.velocity = rng.normal(0, 0.02, (s.n, 3))
@@ -211,8 +229,13 @@ def test_moments_are_frame_indifferent():
             sim = Simulation(s, platform="Numba", dt=1e-7)
             sim.run(60)
             d = sim.backend.pull()
-            out.append((d.torque.copy(), d.extras["rolling_displacement"].copy(),
-                        d.extras["twist_angle"].copy()))
+            out.append(
+                (
+                    d.torque.copy(),
+                    d.extras["rolling_displacement"].copy(),
+                    d.extras["twist_angle"].copy(),
+                )
+            )
         (t0, u0, th0), (t1, u1, th1) = out
         scale = np.abs(t0).max()
         np.testing.assert_allclose(t1, t0 @ Q.T, rtol=0, atol=1e-7 * scale)
@@ -226,14 +249,12 @@ def test_rigid_rotation_carries_the_rolling_spring():
     and the moment magnitude stay, and u_r follows the pair (projected onto the new tangent
     plane and rescaled, exact for rotations about an axis normal to n)."""
     k, mu = 4e5, 0.05
-    s = pair((0, 0, 0), (0, 0, 0), model(**{**SDS, "rolling_stiffness": k,
-                                             "rolling_friction": mu}))
-    u0 = 0.3 * mu * hertz_force(H0) / k           # well within the cap
-    s.contacts = type(s.contacts)(np.array([[0, 1]]), np.zeros((1, 3), np.int64),
-                                  np.zeros((1, 3)))
+    s = pair((0, 0, 0), (0, 0, 0), model(**{**SDS, "rolling_stiffness": k, "rolling_friction": mu}))
+    u0 = 0.3 * mu * hertz_force(H0) / k  # well within the cap
+    s.contacts = type(s.contacts)(np.array([[0, 1]]), np.zeros((1, 3), np.int64), np.zeros((1, 3)))
     s.extras["contacts/rolling_displacement"] = np.array([[0.0, u0, 0.0]])
     s.extras["contacts/twist_angle"] = np.zeros(1)
-    omega = 2e3                                    # rad/s about z
+    omega = 2e3  # rad/s about z
     c = s.position.mean(axis=0)
     s.angular_velocity = np.array([[0, 0, omega]] * 2, float)
     s.velocity = np.cross([0, 0, omega], s.position - c)
@@ -243,7 +264,7 @@ def test_rigid_rotation_carries_the_rolling_spring():
     r = d.rb[0] / np.linalg.norm(d.rb[0])
     u = d.extras["rolling_displacement"][0]
     angle = math.atan2(r[1], r[0])
-    assert angle > 0.004                           # the pair turned
+    assert angle > 0.004  # the pair turned
     assert np.linalg.norm(u) == pytest.approx(u0, rel=1e-6)
     assert abs(u @ r) < 1e-9 * u0
     np.testing.assert_allclose(u / u0, [-math.sin(angle), math.cos(angle), 0], atol=1e-5)
@@ -254,6 +275,7 @@ def reference_steps(static, dyn, nsteps):
     """docs/ENGINE.md with contact_numpy.contact_update (its rolling_update): returns w, the
     torques and the rolling/twisting history after nsteps (no strain rate)."""
     from openmm_gran.contact.numpy_law import contact_torques, contact_update
+
     law = static.law()
     dt = static.dt
     m, inertia = static.mass[:, None], static.inertia[:, None]
@@ -268,8 +290,20 @@ def reference_steps(static, dyn, nsteps):
         x = x + dt * v
         psi = dt * w
         r = x[pj] + img * L - x[pi]
-        cu = contact_update(r, rb, fc, psi[pi], psi[pj], c, static.friction,
-                            static.damping_ratio, dt, law=law, ur=ur, tw=tw)
+        cu = contact_update(
+            r,
+            rb,
+            fc,
+            psi[pi],
+            psi[pj],
+            c,
+            static.friction,
+            static.damping_ratio,
+            dt,
+            law=law,
+            ur=ur,
+            tw=tw,
+        )
         fc, rb = cu.force, r
         ur, tw = cu.rolling.rolling_displacement, cu.rolling.twist_angle
         F, T = np.zeros_like(x), np.zeros_like(x)
@@ -292,14 +326,18 @@ def test_numba_step_matches_numpy_reference(twisting, seed):
         kw.update(twisting_stiffness=0.5, twisting_damping=1e-6, twisting_friction=3e-7)
     s = rolled_dense(seed=seed, **kw)
     sim = Simulation(s, platform="Numba", chunk=20)
-    sim.run(40)                                     # a loaded history to start from
+    sim.run(40)  # a loaded history to start from
     d = copy.deepcopy(sim.backend.pull())
     w, T, ur, tw, cap = reference_steps(sim.static, d, 20)
     sim.run(20)
     got = sim.backend.pull()
     assert cap.any() and (~cap[np.linalg.norm(ur, axis=1) > 0]).any()
-    for a, b in ((got.w, w), (got.torque, T), (got.extras["rolling_displacement"], ur),
-                 (got.extras["twist_angle"], tw)):
+    for a, b in (
+        (got.w, w),
+        (got.torque, T),
+        (got.extras["rolling_displacement"], ur),
+        (got.extras["twist_angle"], tw),
+    ):
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-9 * np.abs(b).max())
 
 
@@ -311,6 +349,7 @@ def test_history_in_state_files_and_bit_exact_resume(tmp_path):
 
     from openmm_gran.engine.snapshot import restore_snapshot, write_snapshot
     from openmm_gran.files.state_file import load_state, save_state
+
     s = rolled_dense()
     one = {"threads": 1}
     ref = Simulation(s, platform="Numba", properties=one)
@@ -349,6 +388,7 @@ def test_bad_history_and_parameters_are_refused(tmp_path):
     import h5py
 
     from openmm_gran.files.state_file import load_state, save_state
+
     st = Simulation(rolled_dense(), platform="Numba").state()
     path = tmp_path / "s.h5"
     save_state(st, path)
@@ -376,31 +416,47 @@ def test_probe_stiffness_of_a_grain_between_two_fixed_ones():
     contacts); K_R = k_twist = 0 without the resistance."""
     from probes.network import contact_network, layout_of
     from probes.stiffness import structural_stiffness
+
     k_roll, k_tw = 4e5, 0.5
     box = 20 * R
     c = box / 2
     x = np.array([[c - 2 * R + H0, c, c], [c, c, c], [c + 2 * R - H0, c, c]])
     mats = Materials(np.array([E]), np.array([NU]), np.array([2500.0]))
     blocks = {}
-    for name, kw in (("none", {}), ("rolling", {**SDS, "twisting": "sds",
-                                                "rolling_stiffness": k_roll,
-                                                "twisting_stiffness": k_tw,
-                                                "twisting_friction": 1e-6})):
-        s = State(radius=np.full(3, R), position=x, cell=np.diag([box] * 3), materials=mats,
-                  fixed=np.array([True, False, True]), contact_model=model(**kw))
+    for name, kw in (
+        ("none", {}),
+        (
+            "rolling",
+            {
+                **SDS,
+                "twisting": "sds",
+                "rolling_stiffness": k_roll,
+                "twisting_stiffness": k_tw,
+                "twisting_friction": 1e-6,
+            },
+        ),
+    ):
+        s = State(
+            radius=np.full(3, R),
+            position=x,
+            cell=np.diag([box] * 3),
+            materials=mats,
+            fixed=np.array([True, False, True]),
+            contact_model=model(**kw),
+        )
         net = contact_network(s)
         lay = layout_of(net)
         K = structural_stiffness(net, lay).toarray()
         dofs = np.concatenate([lay.trans(1), lay.rot(1)])
         blocks[name] = (K[np.ix_(dofs, dofs)], net)
-    for name, kr, kt_w in (("none", 0.0, 0.0), ("rolling", k_roll * RSTAR ** 2, k_tw)):
+    for name, kr, kt_w in (("none", 0.0, 0.0), ("rolling", k_roll * RSTAR**2, k_tw)):
         B, net = blocks[name]
         KN, KT = float(net.kn[0]), float(net.kt[0])
         want = np.zeros((6, 6))
         want[0, 0] = 2 * KN
         want[1, 1] = want[2, 2] = 2 * KT
         want[3, 3] = 2 * kt_w
-        want[4, 4] = want[5, 5] = 2 * KT * R ** 2 + 2 * kr
+        want[4, 4] = want[5, 5] = 2 * KT * R**2 + 2 * kr
         np.testing.assert_allclose(B, want, rtol=1e-12, atol=1e-12 * KN)
 
 
@@ -414,6 +470,7 @@ def test_rolled_pair_matches_stored_lammps_torques():
     import json
 
     from helpers import data_file
+
     ref = json.loads(data_file("lammps_rolled_pair.json").read_text())
     w0 = np.array([3.0, -2.0, 10.0])
     s = pair(w0, -w0, model(**SDS))
@@ -437,6 +494,7 @@ def test_rolling_springs_leave_bravais_lattice_moduli_unchanged():
     from probes.moduli import compute_moduli
     from probes.network import contact_network, layout_of
     from probes.stiffness import rotational_stiffness
+
     out = {}
     for name, kw in (("none", {}), ("rolling", {**SDS, "rolling_stiffness": 1e6})):
         st = fcc(2, overlap=1e-6)
@@ -444,7 +502,7 @@ def test_rolling_springs_leave_bravais_lattice_moduli_unchanged():
         net = contact_network(st)
         out[name] = (np.array(compute_moduli(net)["C"]), net)
     Kr = rotational_stiffness(out["rolling"][1], layout_of(out["rolling"][1]))
-    assert abs(Kr).sum() > 0                       # the springs are there
+    assert abs(Kr).sum() > 0  # the springs are there
     C0, C1 = out["none"][0], out["rolling"][0]
     np.testing.assert_allclose(C1, C0, rtol=0, atol=1e-9 * np.abs(C0).max())
 
@@ -463,18 +521,28 @@ def test_moduli_with_rolling_springs_match_dem_increment():
     from probes._load import load_state
     from probes.moduli import compute_moduli
     from probes.network import contact_network
+
     st = load_state(data_file("dense_500.h5"))
     C0 = np.array(compute_moduli(contact_network(st))["C"])
-    st.contact_model = dataclasses.replace(st.contact_model, **{
-        **SDS, "rolling_stiffness": 1e6, "rolling_damping": 0.05, "rolling_friction": 1.0,
-        "twisting": "sds", "twisting_stiffness": 0.05, "twisting_damping": 1e-10,
-        "twisting_friction": 1e-3})
+    st.contact_model = dataclasses.replace(
+        st.contact_model,
+        **{
+            **SDS,
+            "rolling_stiffness": 1e6,
+            "rolling_damping": 0.05,
+            "rolling_friction": 1.0,
+            "twisting": "sds",
+            "twisting_stiffness": 0.05,
+            "twisting_damping": 1e-10,
+            "twisting_friction": 1e-3,
+        },
+    )
     C = np.array(compute_moduli(contact_network(st))["C"])
     col = _dem_column(st, 0)
     # measured: DEM (538.4, 40.4, 40.1) MPa, moduli (537.9, 40.2, 39.9), without the
     # springs (474.4, 69.6, 68.3)
     np.testing.assert_allclose(col, C[:3, 0], rtol=0.02)
-    assert np.max(np.abs(C[:3, 0] / C0[:3, 0] - 1)) > 0.05   # the springs matter
+    assert np.max(np.abs(C[:3, 0] / C0[:3, 0] - 1)) > 0.05  # the springs matter
 
 
 def test_probe_stiffness_of_a_disk_between_two_fixed_ones():
@@ -483,20 +551,32 @@ def test_probe_stiffness_of_a_disk_between_two_fixed_ones():
     twisting springs do not enter)."""
     from probes.network import contact_network, layout_of
     from probes.stiffness import structural_stiffness
+
     kn, k_roll = 1e5, 3e4
     box = 20 * R
     c = box / 2
     x = np.array([[c - 2 * R + H0, c], [c, c], [c + 2 * R - H0, c]])
-    for kw, kr in (({}, 0.0), ({**SDS, "twisting": "sds", "rolling_stiffness": k_roll,
-                                "twisting_stiffness": 1.0}, k_roll * RSTAR ** 2)):
+    for kw, kr in (
+        ({}, 0.0),
+        (
+            {**SDS, "twisting": "sds", "rolling_stiffness": k_roll, "twisting_stiffness": 1.0},
+            k_roll * RSTAR**2,
+        ),
+    ):
         m = dataclasses.replace(ContactModel.linear(kn), **kw)
-        s = State(radius=np.full(3, R), position=x, cell=np.diag([box] * 2), dimension=2,
-                  materials=Materials.disks(), fixed=np.array([True, False, True]),
-                  contact_model=m)
+        s = State(
+            radius=np.full(3, R),
+            position=x,
+            cell=np.diag([box] * 2),
+            dimension=2,
+            materials=Materials.disks(),
+            fixed=np.array([True, False, True]),
+            contact_model=m,
+        )
         net = contact_network(s)
         lay = layout_of(net)
         K = structural_stiffness(net, lay).toarray()
         dofs = np.concatenate([lay.trans(1), lay.rot(1)])
         KT = float(net.kt[0])
-        want = np.diag([2 * kn, 2 * KT, 2 * KT * R ** 2 + 2 * kr])
+        want = np.diag([2 * kn, 2 * KT, 2 * KT * R**2 + 2 * kr])
         np.testing.assert_allclose(K[np.ix_(dofs, dofs)], want, rtol=1e-12, atol=1e-12 * kn)

@@ -13,6 +13,7 @@ with m and a "the mean grain mass and diameter" (cell.py docstring): m = <rho (4
 the material. Polydisperse gases make the mean mass differ from the mass of the mean
 diameter, so that the choice of m is tested too.
 """
+
 import math
 
 import numpy as np
@@ -26,24 +27,36 @@ from openmm_gran.state.state import ContactModel
 
 def mean_mass_3d(state):
     rho = float(state.materials.density[0])
-    return float(np.mean(rho * 4.0 / 3.0 * math.pi * state.radius ** 3))
+    return float(np.mean(rho * 4.0 / 3.0 * math.pi * state.radius**3))
 
 
 def mean_mass_2d(state):
     rho_a = float(state.materials.density[0])
-    return float(np.mean(rho_a * math.pi * state.radius ** 2))
+    return float(np.mean(rho_a * math.pi * state.radius**2))
 
 
 def gas_3d(seed, speed):
-    s = granular_gas(40, 0.05, diameter=1e-3, polydispersity=0.4, seed=seed,
-                     contact_model=ContactModel(0.3, 0.0, "mindlin"))
+    s = granular_gas(
+        40,
+        0.05,
+        diameter=1e-3,
+        polydispersity=0.4,
+        seed=seed,
+        contact_model=ContactModel(0.3, 0.0, "mindlin"),
+    )
     s.velocity = np.random.default_rng(seed).normal(scale=speed, size=(s.n, 3))
     return s
 
 
 def gas_2d(seed, speed):
-    s = granular_gas_2d(40, ContactModel.linear(1e4, friction=0.3), packing_fraction=0.08,
-                        diameter=1e-3, polydispersity=0.4, seed=seed)
+    s = granular_gas_2d(
+        40,
+        ContactModel.linear(1e4, friction=0.3),
+        packing_fraction=0.08,
+        diameter=1e-3,
+        polydispersity=0.4,
+        seed=seed,
+    )
     s.velocity = np.random.default_rng(seed).normal(scale=speed, size=(s.n, 2))
     return s
 
@@ -65,16 +78,17 @@ def run_and_check(sim, expected_rate, nsteps, chunk):
 @pytest.mark.parametrize("inertial", [1e-3, 1e-2])
 def test_isotropic_compression_of_a_gas_saturates_at_the_inertial_bound(seed, inertial):
     s = gas_3d(seed, speed=1e-3)
-    P = 1e5                      # Pa, far above the gas's kinetic pressure
+    P = 1e5  # Pa, far above the gas's kinetic pressure
     sim = Simulation(s, platform="Numba", loading=Loading.isotropic(P, inertial), chunk=25)
     assert sim.pressure() < 1e-6 * P
     m = mean_mass_3d(s)
     a = 2.0 * float(np.mean(s.radius))
-    rate = inertial * math.sqrt(a * P / m)      # Eq. 4 of [Roux-review] solved for eps_dot
+    rate = inertial * math.sqrt(a * P / m)  # Eq. 4 of [Roux-review] solved for eps_dot
     run_and_check(sim, [rate] * 3, 200, 25)
     # the engine reports the inertial number it imposed, the same definition
     assert sim.dimensionless()["inertial_number"] == pytest.approx(
-        inertial * math.sqrt(P / sim.pressure()), rel=1e-9)
+        inertial * math.sqrt(P / sim.pressure()), rel=1e-9
+    )
 
 
 @pytest.mark.parametrize("seed", [0, 1])
@@ -93,11 +107,10 @@ def test_decompression_of_a_hot_gas_saturates_at_minus_the_bound(seed):
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_2d_isotropic_compression_of_a_gas_saturates_at_the_2d_bound(seed):
     s = gas_2d(seed, speed=1e-3)
-    P = 10.0                      # N/m
-    sim = Simulation(s, platform="Numba", loading=Loading.isotropic(P, 1e-3, dimension=2),
-                     chunk=25)
+    P = 10.0  # N/m
+    sim = Simulation(s, platform="Numba", loading=Loading.isotropic(P, 1e-3, dimension=2), chunk=25)
     assert sim.pressure() < 1e-6 * P
-    rate = 1e-3 * math.sqrt(P / mean_mass_2d(s))   # I = eps_dot sqrt(m/P), P in N/m
+    rate = 1e-3 * math.sqrt(P / mean_mass_2d(s))  # I = eps_dot sqrt(m/P), P in N/m
     run_and_check(sim, [rate] * 2, 200, 25)
 
 
@@ -108,8 +121,12 @@ def test_lateral_axes_follow_the_bound_or_twice_the_axial_rate():
     P = 1e5
     bound = 1e-3 * math.sqrt(2.0 * float(np.mean(s.radius)) * P / mean_mass_3d(s))
     for axial in (0.1 * bound, 3.0 * bound):
-        sim = Simulation(s, platform="Numba",
-                         loading=Loading.triaxial(P, axial, max_inertial_number=1e-3), chunk=25)
+        sim = Simulation(
+            s,
+            platform="Numba",
+            loading=Loading.triaxial(P, axial, max_inertial_number=1e-3),
+            chunk=25,
+        )
         lateral = max(bound, 2 * axial)
         run_and_check(sim, [lateral, lateral, axial], 100, 25)
 
@@ -118,6 +135,10 @@ def test_2d_biaxial_lateral_axis_bound():
     s = gas_2d(1, speed=1e-3)
     P = 10.0
     bound = 1e-3 * math.sqrt(P / mean_mass_2d(s))
-    sim = Simulation(s, platform="Numba",
-                     loading=Loading.biaxial(P, 0.2 * bound, max_inertial_number=1e-3), chunk=25)
+    sim = Simulation(
+        s,
+        platform="Numba",
+        loading=Loading.biaxial(P, 0.2 * bound, max_inertial_number=1e-3),
+        chunk=25,
+    )
     run_and_check(sim, [bound, 0.2 * bound], 100, 25)

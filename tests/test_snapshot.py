@@ -5,6 +5,7 @@ floating-point sums in the order of the uninterrupted run: the Numba backend ord
 grains spatially at every push, so that order has to come from the positions of the last
 list build (restored with the snapshot), not from the positions at the moment of the
 restore."""
+
 import h5py
 import numpy as np
 from helpers import data_file
@@ -27,8 +28,9 @@ def test_restored_snapshot_continues_bit_for_bit(tmp_path):
     cell = 2.0 * float(s.radius.max()) + s.skin
     # the grains moved since the last build enough to change their spatial order (else
     # this test would not test the order)
-    assert np.any(spatial_order(d.x, d.lengths, cell)
-                  != spatial_order(d.build_x, d.build_lengths, cell))
+    assert np.any(
+        spatial_order(d.x, d.lengths, cell) != spatial_order(d.build_x, d.build_lengths, cell)
+    )
     path = tmp_path / "snap.h5"
     with h5py.File(path, "w") as f:
         write_snapshot(f, run)
@@ -51,7 +53,7 @@ def test_equilibrate_resumed_mid_block_keeps_the_cadence_of_its_tests():
     from protocols.common import Tolerances, equilibrate
 
     state = load_state(data_file("dense_500.h5"))
-    loading = Loading.isotropic(2e5, 1e-2)     # never in equilibrium within 2000 steps
+    loading = Loading.isotropic(2e5, 1e-2)  # never in equilibrium within 2000 steps
     tol = Tolerances(stress=1e-12, force=1e-12, kinetic=1e-20)
     one = {"threads": 1}
 
@@ -61,9 +63,9 @@ def test_equilibrate_resumed_mid_block_keeps_the_cadence_of_its_tests():
         on = lambda s: checked.append(s.step_count)  # noqa: E731
         anchor = None
         if pre:
-            equilibrate(sim, tol, pre, 500, on_check=on)   # first block(s), as far as pre
+            equilibrate(sim, tol, pre, 500, on_check=on)  # first block(s), as far as pre
             anchor = sim.equilibrate_anchor
-            sim.run(700 - pre)                              # ... interrupted at 700
+            sim.run(700 - pre)  # ... interrupted at 700
         rep, done = equilibrate(sim, tol, 2000, 500, on_check=on, anchor=anchor)
         return sim, checked, done
 

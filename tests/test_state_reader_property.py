@@ -8,6 +8,7 @@ the change, the reader either loads the file (the change was harmless: an option
 dropped, bytes in data that stay valid) or raises one StateError: a single line that names
 the file and the item. Never another exception (a traceback at the command line).
 """
+
 from __future__ import annotations
 
 import os
@@ -18,15 +19,20 @@ import h5py
 import numpy as np
 import pytest
 
-hypothesis = pytest.importorskip("hypothesis")   # in the test extra of pyproject.toml
+hypothesis = pytest.importorskip("hypothesis")  # in the test extra of pyproject.toml
 from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 from openmm_gran.files.state_file import load_state  # noqa: E402
 from openmm_gran.state.state import StateError  # noqa: E402
 
-SETTINGS = settings(max_examples=150, deadline=None, derandomize=True, database=None,
-                    suppress_health_check=[HealthCheck.too_slow])
+SETTINGS = settings(
+    max_examples=150,
+    deadline=None,
+    derandomize=True,
+    database=None,
+    suppress_health_check=[HealthCheck.too_slow],
+)
 
 R = 1e-3
 
@@ -38,49 +44,85 @@ def base(dim):
     cell = np.diag([5.997e-3, 4e-3, 4e-3])
     pairs = np.array([[0, 1], [1, 2], [0, 2]])
     image = np.array([[0, 0, 0], [0, 0, 0], [-1, 0, 0]])
-    d = {"grains/radius": np.full(3, R), "grains/position": x[:, :dim],
-         "grains/velocity": np.zeros((3, dim)),
-         "grains/angular_velocity": np.zeros((3, 3)) if dim == 3 else np.zeros(3),
-         "grains/material": np.zeros(3, np.int64), "grains/fixed": np.zeros(3, bool),
-         "materials/density": np.array([2500.0 if dim == 3 else 1.0]),
-         "cell/matrix": cell[:dim, :dim], "contacts/pairs": pairs,
-         "contacts/image": image[:, :dim], "contacts/tangential_force": np.zeros((3, dim))}
+    d = {
+        "grains/radius": np.full(3, R),
+        "grains/position": x[:, :dim],
+        "grains/velocity": np.zeros((3, dim)),
+        "grains/angular_velocity": np.zeros((3, 3)) if dim == 3 else np.zeros(3),
+        "grains/material": np.zeros(3, np.int64),
+        "grains/fixed": np.zeros(3, bool),
+        "materials/density": np.array([2500.0 if dim == 3 else 1.0]),
+        "cell/matrix": cell[:dim, :dim],
+        "contacts/pairs": pairs,
+        "contacts/image": image[:, :dim],
+        "contacts/tangential_force": np.zeros((3, dim)),
+    }
     root = {"format": "openmm-gran/state", "version": 1, "time": 0.5, "step": 10}
     if dim == 3:
         d["materials/young_modulus"] = np.array([70e9])
         d["materials/poisson_ratio"] = np.array([0.3])
-        cm = {"friction": 0.3, "damping_ratio": 0.5, "tangential": "mindlin",
-              "cohesion": "none", "normal": "hertz"}
+        cm = {
+            "friction": 0.3,
+            "damping_ratio": 0.5,
+            "tangential": "mindlin",
+            "cohesion": "none",
+            "normal": "hertz",
+        }
     else:
         root["dimension"] = 2
-        cm = {"friction": 0.3, "damping_ratio": 0.5, "tangential": "linear",
-              "cohesion": "none", "normal": "linear", "normal_stiffness": 1e5,
-              "tangential_ratio": 0.5}
+        cm = {
+            "friction": 0.3,
+            "damping_ratio": 0.5,
+            "tangential": "linear",
+            "cohesion": "none",
+            "normal": "linear",
+            "normal_stiffness": 1e5,
+            "tangential_ratio": 0.5,
+        }
     return d, root, cm
 
 
-REQUIRED = {3: {"grains/radius", "grains/position", "materials/young_modulus",
-                "materials/poisson_ratio", "materials/density", "cell/matrix"},
-            2: {"grains/radius", "grains/position", "materials/density", "cell/matrix"}}
+REQUIRED = {
+    3: {
+        "grains/radius",
+        "grains/position",
+        "materials/young_modulus",
+        "materials/poisson_ratio",
+        "materials/density",
+        "cell/matrix",
+    },
+    2: {"grains/radius", "grains/position", "materials/density", "cell/matrix"},
+}
 #: a bad value for one entry of each dataset (the reader or State.validate refuses it)
-BAD_VALUES = {"grains/radius": [0.0, -R, np.nan, np.inf],
-              "grains/position": [np.nan, np.inf],
-              "grains/velocity": [np.nan, -np.inf],
-              "grains/angular_velocity": [np.nan],
-              "grains/material": [-1, 7, 0.5],
-              "materials/young_modulus": [-1.0, 0.0],
-              "materials/poisson_ratio": [0.5, -1.0, 0.7],
-              "materials/density": [0.0, -1.0, np.nan],
-              "cell/matrix": [np.nan, -1e-3, 0.0],
-              "contacts/pairs": [-1, 3, 99],
-              "contacts/image": [0.5, np.nan],
-              "contacts/tangential_force": [np.nan, np.inf]}
+BAD_VALUES = {
+    "grains/radius": [0.0, -R, np.nan, np.inf],
+    "grains/position": [np.nan, np.inf],
+    "grains/velocity": [np.nan, -np.inf],
+    "grains/angular_velocity": [np.nan],
+    "grains/material": [-1, 7, 0.5],
+    "materials/young_modulus": [-1.0, 0.0],
+    "materials/poisson_ratio": [0.5, -1.0, 0.7],
+    "materials/density": [0.0, -1.0, np.nan],
+    "cell/matrix": [np.nan, -1e-3, 0.0],
+    "contacts/pairs": [-1, 3, 99],
+    "contacts/image": [0.5, np.nan],
+    "contacts/tangential_force": [np.nan, np.inf],
+}
 #: bad values of the attributes
-BAD_ATTRS = {"friction": [-0.1, np.nan, "abc"], "damping_ratio": [-1.0, "x"],
-             "tangential": ["sds", "", 3.0], "cohesion": ["jkr"], "normal": ["dmt", "Hertz"],
-             "tangential_ratio": [-1.0, "k"], "normal_stiffness": ["stiff"],
-             "format": ["openmm-gran/trajectory", 1.0], "version": [2, "one", 0],
-             "time": ["now"], "step": [1.5, "ten"], "dimension": [4, 1, "3D"]}
+BAD_ATTRS = {
+    "friction": [-0.1, np.nan, "abc"],
+    "damping_ratio": [-1.0, "x"],
+    "tangential": ["sds", "", 3.0],
+    "cohesion": ["jkr"],
+    "normal": ["dmt", "Hertz"],
+    "tangential_ratio": [-1.0, "k"],
+    "normal_stiffness": ["stiff"],
+    "format": ["openmm-gran/trajectory", 1.0],
+    "version": [2, "one", 0],
+    "time": ["now"],
+    "step": [1.5, "ten"],
+    "dimension": [4, 1, "3D"],
+}
 
 
 def write(path, d, root, cm, group=None):
@@ -122,8 +164,7 @@ def tmpfile():
 def change(draw):
     dim = draw(st.sampled_from([3, 2]))
     d, root, cm = base(dim)
-    kind = draw(st.sampled_from(["drop", "shape", "type", "value", "group", "attr",
-                                 "unknown"]))
+    kind = draw(st.sampled_from(["drop", "shape", "type", "value", "group", "attr", "unknown"]))
     return dim, d, root, cm, kind, draw(st.data())
 
 
@@ -144,13 +185,17 @@ def test_one_malformed_item_is_one_line_naming_it(case):
                 # image and forces without their pairs: refused, naming both
                 check_error(path, ["contacts/pairs"])
             else:
-                s = load_state(path)   # optional: the documented default
+                s = load_state(path)  # optional: the documented default
                 assert s.n == 3 and s.dimension == dim
             return
         if kind == "shape":
             a = d[item]
-            shape = data.draw(st.lists(st.integers(0, 4), min_size=0, max_size=3)
-                              .map(tuple).filter(lambda s: s != a.shape), label="shape")
+            shape = data.draw(
+                st.lists(st.integers(0, 4), min_size=0, max_size=3)
+                .map(tuple)
+                .filter(lambda s: s != a.shape),
+                label="shape",
+            )
             d[item] = np.ones(shape, a.dtype)
             write(path, d, root, cm)
             # a wrong shape is named where it shows: the item or one sized by it
@@ -163,12 +208,12 @@ def test_one_malformed_item_is_one_line_naming_it(case):
             return
         if kind == "value":
             values = BAD_VALUES.get(item)
-            if values is None:          # grains/fixed: any value is a valid boolean
+            if values is None:  # grains/fixed: any value is a valid boolean
                 return
             v = data.draw(st.sampled_from(values), label="value")
             fractional = isinstance(v, float) and not (np.isfinite(v) and v == int(v))
             a = np.array(d[item], dtype=float if fractional else d[item].dtype)
-            if item == "cell/matrix":   # a diagonal entry (0 off the diagonal is valid)
+            if item == "cell/matrix":  # a diagonal entry (0 off the diagonal is valid)
                 k = data.draw(st.integers(0, dim - 1), label="axis") * (dim + 1)
             else:
                 k = data.draw(st.integers(0, a.size - 1), label="entry")
@@ -193,15 +238,20 @@ def test_one_malformed_item_is_one_line_naming_it(case):
                 cm[key] = v
             write(path, d, root, cm)
             names = [key]
-            if key == "dimension":      # read as 3 or 2, the shapes then disagree
+            if key == "dimension":  # read as 3 or 2, the shapes then disagree
                 names += list(d)
             check_error(path, names)
             return
         if kind == "unknown":
-            key = data.draw(st.from_regex(r"[a-z][a-z_]{0,15}", fullmatch=True)
-                            .filter(lambda k: k not in BAD_ATTRS and k not in (
-                                "surface_tension", "contact_angle", "bridge_volume")),
-                            label="name")
+            key = data.draw(
+                st.from_regex(r"[a-z][a-z_]{0,15}", fullmatch=True).filter(
+                    lambda k: (
+                        k not in BAD_ATTRS
+                        and k not in ("surface_tension", "contact_angle", "bridge_volume")
+                    )
+                ),
+                label="name",
+            )
             text = st.text(st.characters(blacklist_characters="\x00"), max_size=5)
             cm[key] = data.draw(st.one_of(st.floats(allow_nan=False), text), label="value")
             write(path, d, root, cm)
@@ -220,15 +270,14 @@ def valid_file(tmp_path_factory):
 
 
 @SETTINGS
-@given(offset=st.floats(0, 1), size=st.integers(1, 4096), fill=st.binary(min_size=1,
-                                                                          max_size=64))
+@given(offset=st.floats(0, 1), size=st.integers(1, 4096), fill=st.binary(min_size=1, max_size=64))
 def test_overwritten_bytes_load_or_give_one_line(valid_file, offset, size, fill):
     """Bytes overwritten anywhere: the file loads (the bytes hit data that stays valid) or
     gives one StateError line naming the file; no other exception."""
     blob = bytearray(valid_file.read_bytes())
     start = int(offset * (len(blob) - 1))
     stop = min(len(blob), start + size)
-    blob[start:stop] = (fill * (size // len(fill) + 1))[:stop - start]
+    blob[start:stop] = (fill * (size // len(fill) + 1))[: stop - start]
     path = tmpfile()
     try:
         path.write_bytes(bytes(blob))

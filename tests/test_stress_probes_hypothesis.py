@@ -5,6 +5,7 @@ StressProbe.solve terminates, its answer satisfies equilibrium K(status) U = F a
 Coulomb rate conditions (checked in tests/test_stress_probes_lcp.py's check_rate_conditions,
 written independently of the solver), and the fallback (contacts held stuck) is used only
 where the rate problem has no solution (every status enumerated)."""
+
 from functools import cache
 
 import numpy as np
@@ -39,14 +40,22 @@ def lcp_2d(net, probe, ds):
     return np.diag(kt) - A @ Y[:, 1:], -A @ Y[:, 0]
 
 
-@settings(max_examples=30, deadline=None, derandomize=True,
-          suppress_health_check=[HealthCheck.too_slow])
-@given(n=st.sampled_from([16, 24]), seed=st.sampled_from([1, 2]),
-       mu=st.floats(0.05, 1.0), alpha=st.floats(0.2, 1.0),
-       n_limit=st.integers(1, 12), pick=st.integers(0, 2 ** 32 - 1),
-       a=st.floats(0.0, 2 * np.pi), b=st.floats(-np.pi / 2, np.pi / 2))
+@settings(
+    max_examples=30, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow]
+)
+@given(
+    n=st.sampled_from([16, 24]),
+    seed=st.sampled_from([1, 2]),
+    mu=st.floats(0.05, 1.0),
+    alpha=st.floats(0.2, 1.0),
+    n_limit=st.integers(1, 12),
+    pick=st.integers(0, 2**32 - 1),
+    a=st.floats(0.0, 2 * np.pi),
+    b=st.floats(-np.pi / 2, np.pi / 2),
+)
 def test_static_probe_solver_terminates_and_satisfies_equilibrium_and_coulomb(
-        n, seed, mu, alpha, n_limit, pick, a, b):
+    n, seed, mu, alpha, n_limit, pick, a, b
+):
     pos, radius, L, pairs, img = packing(n, seed)
     c = contacts_2d(pos, radius, L, pairs, img, kt=alpha * KN, friction=mu)
     rng = np.random.default_rng(pick)
@@ -56,8 +65,9 @@ def test_static_probe_solver_terminates_and_satisfies_equilibrium_and_coulomb(
     t = np.zeros((len(pairs), 3))
     t[:, 0], t[:, 1] = -c.normal[:, 1], c.normal[:, 0]
     c.tangential_force = np.where(lim[:, None], (s * mu * c.normal_force)[:, None] * t, 0.0)
-    net = from_contacts(c, radius, L, position=pos,
-                        law=ContactModel(friction=mu, tangential="linear").law())
+    net = from_contacts(
+        c, radius, L, position=pos, law=ContactModel(friction=mu, tangential="linear").law()
+    )
     probe = StressProbe(net)
     # a unit direction of (dsigma11, dsigma22, dsigma12), 1e-3 p (N/m)
     ds = np.array([np.cos(b) * np.cos(a), np.cos(b) * np.sin(a), np.sin(b)])

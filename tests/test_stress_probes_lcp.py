@@ -3,6 +3,7 @@
 
 The states data/lara004_seed{1,2}_stop05.h5 are stop 5 of the laragione-004-small study
 (seeds 1 and 2): the former fixed-point iteration on the sliding set cycled there."""
+
 import itertools
 import json
 import subprocess
@@ -37,8 +38,11 @@ def lcp_solutions(M, q, tol=1e-9):
                 except np.linalg.LinAlgError:
                     continue
             w = q + M @ z
-            if z.min() >= -tol * sc and w.min() >= -tol * sc and not any(
-                    np.allclose(z, y, rtol=1e-9, atol=tol * sc) for y in out):
+            if (
+                z.min() >= -tol * sc
+                and w.min() >= -tol * sc
+                and not any(np.allclose(z, y, rtol=1e-9, atol=tol * sc) for y in out)
+            ):
                 out.append(z)
     return out
 
@@ -89,7 +93,7 @@ def test_lemke_general_matrices_solution_or_ray():
 
 def _F(probe, ds):
     F = np.zeros(probe.Ke.shape[0])
-    F[probe.sc] = probe.net.volume * np.asarray(ds)[:len(probe.sc)]
+    F[probe.sc] = probe.net.volume * np.asarray(ds)[: len(probe.sc)]
     return F
 
 
@@ -129,8 +133,9 @@ def check_rate_conditions(net, probe, ds, r, tol=1e-8):
     # the incremental contact forces: sliding d(s F_t) = mu dF_N, elastic ones K_T dU_t
     df_n = kn * d[:, 0]
     df_t = np.where(slide, s * net.friction * df_n, kt * d[:, 1])
-    assert np.all(s[cand & ~held] * df_t[cand & ~held]
-                  <= net.friction * df_n[cand & ~held] + tol * ref)
+    assert np.all(
+        s[cand & ~held] * df_t[cand & ~held] <= net.friction * df_n[cand & ~held] + tol * ref
+    )
     return slide
 
 
@@ -185,10 +190,12 @@ def test_seed2_stop5_has_no_response_in_some_directions_and_the_fallback_is_flag
     ds = 1e-3 * p * directions(36)[0]
     M, q, cand = _lcp_by_hand(net, probe, ds)
     assert len(cand) == 13 and lcp_solutions(M, q) == []
-    with pytest.raises(SolveError, match=r"lara004_seed2_stop05\.h5, direction 0 "
-                                         r"\(alpha = 0 deg\).*no quasi-static response"):
-        probe.solve(ds, strict=True, label="lara004_seed2_stop05.h5, direction 0 "
-                                           "(alpha = 0 deg)")
+    with pytest.raises(
+        SolveError,
+        match=r"lara004_seed2_stop05\.h5, direction 0 "
+        r"\(alpha = 0 deg\).*no quasi-static response",
+    ):
+        probe.solve(ds, strict=True, label="lara004_seed2_stop05.h5, direction 0 (alpha = 0 deg)")
     r = probe.solve(ds, return_increment=True)
     assert r["held"] == 1
     c = r["held_contacts"][0]

@@ -9,6 +9,7 @@ so that the driver runs only static stress probes of it (``probes``: a few secon
 many directions) and moduli. Every driver is a real ``python -m protocols.study`` with its
 own LocalCluster (one worker process).
 """
+
 from __future__ import annotations
 
 import json
@@ -47,6 +48,7 @@ def _spec(tmp: Path, sections: str) -> tuple[Path, dict]:
     f = tmp / "spec.toml"
     f.write_text(text)
     import tomllib
+
     return f, {t.name: t for t in build_tasks(check_spec(tomllib.loads(text)))}
 
 
@@ -56,22 +58,45 @@ def _cache_assembly(out: Path, tasks: dict) -> None:
     d = out / "tasks" / t.key
     d.mkdir(parents=True)
     shutil.copy(data_file("dense_500.h5"), d / "state.h5")
-    (d / "result.json").write_text(json.dumps(
-        {"kind": "assemble", "key": t.key, "measures": {"phi": 0.64}, "seconds": 0.0,
-         "files": {"state": "state.h5"}}))
+    (d / "result.json").write_text(
+        json.dumps(
+            {
+                "kind": "assemble",
+                "key": t.key,
+                "measures": {"phi": 0.64},
+                "seconds": 0.0,
+                "files": {"state": "state.h5"},
+            }
+        )
+    )
 
 
 def _env(**extra) -> dict:
-    return dict(os.environ, PYTHONPATH=str(ROOT), OPENMM_GRAN_THREADS="1",
-                NUMBA_NUM_THREADS="1", **extra)
+    return dict(
+        os.environ, PYTHONPATH=str(ROOT), OPENMM_GRAN_THREADS="1", NUMBA_NUM_THREADS="1", **extra
+    )
 
 
 def _start(spec: Path, out: Path, **env) -> subprocess.Popen:
     # own session: the test can end the driver and the worker processes it started
-    return subprocess.Popen([sys.executable, "-m", "protocols.study", str(spec), "--out",
-                             str(out), "--workers", "1", "--quiet"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=_env(**env), start_new_session=True)
+    return subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "protocols.study",
+            str(spec),
+            "--out",
+            str(out),
+            "--workers",
+            "1",
+            "--quiet",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=_env(**env),
+        start_new_session=True,
+    )
 
 
 def _finish(proc: subprocess.Popen, timeout: float = 120.0) -> str:
@@ -115,8 +140,11 @@ def _last(out: Path) -> dict:
 
 def _counts(err: str) -> tuple[int, int, int]:
     """(computed, cached, computed by another run) of a driver's summary line."""
-    m = re.search(r"study: (\d+) computed, (\d+) cached, (?:(\d+) computed by another "
-                  r"run, )?\d+ failed", err)
+    m = re.search(
+        r"study: (\d+) computed, (\d+) cached, (?:(\d+) computed by another "
+        r"run, )?\d+ failed",
+        err,
+    )
     assert m, err[-2000:]
     return int(m.group(1)), int(m.group(2)), int(m.group(3) or 0)
 
@@ -136,13 +164,13 @@ def test_check_result_finds_truncated_json_and_hdf5(tmp_path):
     assert "result.json missing" in check_result(d, key)[1]
     shutil.copy(data_file("dense_500.h5"), d / "state.h5")
     full = json.dumps({"kind": "assemble", "key": key, "files": {"state": "state.h5"}})
-    (d / "result.json").write_text(full[:len(full) // 2])           # cut by a crash
+    (d / "result.json").write_text(full[: len(full) // 2])  # cut by a crash
     assert "does not parse" in check_result(d, key)[1]
     (d / "result.json").write_text(full)
     res, problem = check_result(d, key)
     assert problem is None and res["key"] == key
     assert "is not the result" in check_result(d, "fedcba9876543210")[1]
-    with open(d / "state.h5", "r+b") as f:                            # truncated HDF5
+    with open(d / "state.h5", "r+b") as f:  # truncated HDF5
         f.truncate(os.path.getsize(d / "state.h5") // 2)
     res, problem = check_result(d, key)
     assert res is None and "state.h5 does not parse" in problem
@@ -153,28 +181,36 @@ def test_check_result_finds_truncated_json_and_hdf5(tmp_path):
 def test_leftovers_removed_only_when_their_lock_is_free(tmp_path):
     live = tmp_path / ".tmp-aaaaaaaaaaaaaaaa-node1-4242-0badcafe"
     dead = tmp_path / ".tmp-bbbbbbbbbbbbbbbb-node2-4343-deadbeef"
-    old = tmp_path / ".tmp-cccccccccccccccc-1234abcd"         # name of earlier versions
+    old = tmp_path / ".tmp-cccccccccccccccc-1234abcd"  # name of earlier versions
     for d in (live, dead, old):
         d.mkdir()
         (d / "state.h5").write_bytes(b"partial")
     # the live run is another process holding the lock (flock: per open file, so a
     # separate process is the honest test)
     holder = subprocess.Popen(
-        [sys.executable, "-c", "import sys, time\n"
-         "from protocols.studies.tasks import TaskLock\n"
-         f"l = TaskLock({str(tmp_path)!r}, 'aaaaaaaaaaaaaaaa'); assert l.try_acquire()\n"
-         "print('locked', flush=True); time.sleep(60)"],
-        stdout=subprocess.PIPE, text=True, env=_env())
+        [
+            sys.executable,
+            "-c",
+            "import sys, time\n"
+            "from protocols.studies.tasks import TaskLock\n"
+            f"l = TaskLock({str(tmp_path)!r}, 'aaaaaaaaaaaaaaaa'); assert l.try_acquire()\n"
+            "print('locked', flush=True); time.sleep(60)",
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+        env=_env(),
+    )
     try:
         assert holder.stdout.readline().strip() == "locked"
         msgs = []
         removed = remove_leftovers(tmp_path, log=msgs.append)
         assert sorted(removed) == sorted([dead.name, old.name])
         assert live.exists() and not dead.exists() and not old.exists()
-        assert any("being computed by another run" in m and str(holder.pid) in m
-                   for m in msgs), msgs
+        assert any("being computed by another run" in m and str(holder.pid) in m for m in msgs), (
+            msgs
+        )
         lock = TaskLock(tmp_path, "aaaaaaaaaaaaaaaa")
-        assert not lock.try_acquire()                  # held by the live process
+        assert not lock.try_acquire()  # held by the live process
     finally:
         holder.kill()
         holder.wait()
@@ -207,14 +243,16 @@ def test_a_live_task_of_another_run_is_neither_removed_nor_recomputed(tmp_path):
             assert proc.poll() is None, proc.stderr.read()
             assert time.monotonic() - t0 < 120, "the probes task did not finish"
             time.sleep(0.05)
-        time.sleep(1.0)                     # the driver has had time to do wrong things
+        time.sleep(1.0)  # the driver has had time to do wrong things
         assert live.exists(), "the driver removed a live run's temporary directory"
         assert not (tdir / mod.key).exists(), "the driver computed a task held by a live run"
-        assert proc.poll() is None          # it waits for the live run
+        assert proc.poll() is None  # it waits for the live run
         # the live run completes its task, as execute() does, and lets go of the lock
-        res = RUNNERS["moduli"](mod.params,
-                                {"state": str(tdir / tasks["assemble[A P=100000 seed=1]"].key
-                                              / "state.h5")}, live)
+        res = RUNNERS["moduli"](
+            mod.params,
+            {"state": str(tdir / tasks["assemble[A P=100000 seed=1]"].key / "state.h5")},
+            live,
+        )
         res.update(kind="moduli", key=mod.key, seconds=0.0, host="othernode")
         (live / "result.json").write_text(json.dumps(res))
         os.rename(live, tdir / mod.key)
@@ -229,7 +267,7 @@ def test_a_live_task_of_another_run_is_neither_removed_nor_recomputed(tmp_path):
     assert not list(tdir.glob(".tmp-*"))
 
 
-@pytest.mark.slow          # ~15-25 s; the fast version: test_a_live_task_of_another_run_...
+@pytest.mark.slow  # ~15-25 s; the fast version: test_a_live_task_of_another_run_...
 def test_two_drivers_on_one_directory_compute_each_task_once(tmp_path):
     """Two real drivers, the second started while the first computes (issue 26 item 7: the
     second one used to delete the first one's task in progress and compute it again)."""
@@ -281,8 +319,12 @@ def test_truncated_result_in_the_cache_is_recomputed_with_a_warning(tmp_path):
     st = out / "tasks" / asm.key / "state.h5"
     with open(st, "r+b") as f:
         f.truncate(st.stat().st_size - 100)
-    r = subprocess.run([sys.executable, "-m", "protocols.study", str(spec), "--out",
-                        str(out), "--list"], capture_output=True, text=True, env=_env())
+    r = subprocess.run(
+        [sys.executable, "-m", "protocols.study", str(spec), "--out", str(out), "--list"],
+        capture_output=True,
+        text=True,
+        env=_env(),
+    )
     assert r.returncode == 0, r.stderr
     assert re.search(rf"{asm.key}\s+to run\s+{re.escape(asm.name)}", r.stdout), r.stdout
     assert re.search(rf"{mod.key}\s+cached\s+{re.escape(mod.name)}", r.stdout), r.stdout
@@ -297,8 +339,7 @@ def test_a_worker_killed_during_a_task_is_retried_or_reported(tmp_path, allowed_
     out = tmp_path / "study"
     _cache_assembly(out, tasks)
     pro = tasks["probes[A P=100000 seed=1]"]
-    proc = _start(spec, out, DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES=str(
-        allowed_failures))
+    proc = _start(spec, out, DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES=str(allowed_failures))
     try:
         tmp = _wait_tmp(out / "tasks", pro.key, proc)
         pid = _tmp_pid(tmp)
@@ -312,15 +353,15 @@ def test_a_worker_killed_during_a_task_is_retried_or_reported(tmp_path, allowed_
         assert proc.returncode == 0, err[-3000:]
         assert last["computed"] == [pro.name], last
         assert check_result(out / "tasks" / pro.key, pro.key)[1] is None
-        assert not tmp.exists()          # the killed worker's leftover removed on the retry
+        assert not tmp.exists()  # the killed worker's leftover removed on the retry
     else:
         assert proc.returncode == 4, err[-3000:]
         assert last["failed"] == [pro.name], last
         assert f"FAILED {pro.name}" in err and "KilledWorker" in err
-        assert "Compute Failed" not in err and "Traceback" not in err   # --quiet: one line
+        assert "Compute Failed" not in err and "Traceback" not in err  # --quiet: one line
 
 
-@pytest.mark.slow          # ~25 s: the driver, its cluster and a restart
+@pytest.mark.slow  # ~25 s: the driver, its cluster and a restart
 def test_driver_killed_then_restarted_finishes_the_study(tmp_path):
     spec, tasks = _spec(tmp_path, "[moduli]\n" + PROBES.format(n=128))
     out = tmp_path / "study"
@@ -329,7 +370,7 @@ def test_driver_killed_then_restarted_finishes_the_study(tmp_path):
     proc = _start(spec, out)
     try:
         _wait_tmp(out / "tasks", pro.key, proc)
-        os.kill(proc.pid, signal.SIGKILL)       # the driver only: its workers are orphans
+        os.kill(proc.pid, signal.SIGKILL)  # the driver only: its workers are orphans
         proc.wait(timeout=30)
         again = _start(spec, out)
         err = _finish(again)
@@ -366,8 +407,7 @@ def test_quiet_failed_task_is_one_line_and_the_traceback_a_file(tmp_path):
     """Issue 26 item 10: a failing task used to be logged by the Dask worker as "Compute
     Failed" with a repr-escaped traceback, --quiet or not."""
     f = tmp_path / "spec.toml"
-    f.write_text(SPEC.format(sections="").replace("pressures = [1e5]",
-                                                  "pressures = [-1e3]"))
+    f.write_text(SPEC.format(sections="").replace("pressures = [1e5]", "pressures = [-1e3]"))
     err = _finish(_start(f, tmp_path / "study"))
     assert "Compute Failed" not in err and "Traceback" not in err and "\\n" not in err, err
     failed = [line for line in err.splitlines() if "FAILED" in line]
@@ -392,7 +432,7 @@ inertial_number = 1e-2
 """
 
 
-@pytest.mark.slow          # ~30 s on a quiet machine (three small assemblies); the fast
+@pytest.mark.slow  # ~30 s on a quiet machine (three small assemblies); the fast
 #                            version: test_a_task_is_given_its_checkpoint_and_resumes_from_it
 def test_an_interrupted_assemble_task_continues_from_its_checkpoint(tmp_path, monkeypatch):
     """A task stopped in the middle (its worker killed, here Ctrl-C after the third
@@ -405,6 +445,7 @@ def test_an_interrupted_assemble_task_continues_from_its_checkpoint(tmp_path, mo
     from protocols import assemble as asm
     from protocols.common import Interrupted
     from protocols.studies.tasks import execute, task_checkpoint
+
     (task,) = build_tasks(check_spec(tomllib.loads(SMALL)))
     ref = execute(task.kind, task.params, {}, str(tmp_path / "ref"), task.key)
     tasks = tmp_path / "tasks"
@@ -416,6 +457,7 @@ def test_an_interrupted_assemble_task_continues_from_its_checkpoint(tmp_path, mo
         if len(calls) == 3:
             raise KeyboardInterrupt
         on_check(self, sim)
+
     monkeypatch.setattr(asm.StageRunner, "_on_check", stop_at_third)
     with pytest.raises(Interrupted):
         execute(task.kind, task.params, {}, str(tasks), task.key)
@@ -426,8 +468,10 @@ def test_an_interrupted_assemble_task_continues_from_its_checkpoint(tmp_path, mo
     res = execute(task.kind, task.params, {}, str(tasks), task.key)
     assert not ck.path.exists() and check_result(tasks / task.key, task.key)[0] is not None
     assert res["measures"] == ref["measures"]
-    with h5py.File(tmp_path / "ref" / task.key / "state.h5") as a, \
-            h5py.File(tasks / task.key / "state.h5") as b:
+    with (
+        h5py.File(tmp_path / "ref" / task.key / "state.h5") as a,
+        h5py.File(tasks / task.key / "state.h5") as b,
+    ):
         for item in ("grains/position", "grains/velocity", "cell/matrix"):
             np.testing.assert_array_equal(b[item][()], a[item][()])
         assert a.attrs["step"] == b.attrs["step"] and a.attrs["step"] > calls[-1]
@@ -442,18 +486,20 @@ def test_a_task_is_given_its_checkpoint_and_resumes_from_it(tmp_path, monkeypatc
     from openmm_gran.files.state_file import load_state
     from protocols.common import Interrupted, ProtocolError
     from protocols.studies.tasks import RESUMABLE, execute, resumable, task_checkpoint
+
     (task,) = build_tasks(check_spec(tomllib.loads(SMALL)))
     seen = []
 
     def fake(params, inputs, out, checkpoint=None, resume=False):
         seen.append((checkpoint.path.name, resume))
-        if len(seen) == 1:             # killed after its first checkpoint
+        if len(seen) == 1:  # killed after its first checkpoint
             checkpoint.save(load_state(data_file("dense_500.h5")))
             raise Interrupted("stopped")
-        if len(seen) == 2:             # a checkpoint of another platform, say
+        if len(seen) == 2:  # a checkpoint of another platform, say
             raise ProtocolError("the checkpoint was computed on CUDA")
         (out / "state.h5").write_bytes(b"")
         return {"files": {}}
+
     monkeypatch.setitem(RUNNERS, "assemble", fake)
     with pytest.raises(Interrupted):
         execute(task.kind, task.params, {}, str(tmp_path), task.key)

@@ -2,6 +2,7 @@
 Θ0 of Eq. 42 against a lattice where the average-strain contact deflection is known, the
 reduced strains, the coordination fit, the first crossing, and a tiny study whose outputs
 are recomputed here from its states and tables and from ``python -m probes.fluctuation``."""
+
 from __future__ import annotations
 
 import csv
@@ -37,12 +38,12 @@ def test_theta0_of_eq42_is_three_overlaps_over_d_on_a_cubic_lattice():
     E = float(st.materials.young_modulus[0])
     nu = float(st.materials.poisson_ratio[0])
     D, a = 2 * R, 2 * R - h
-    Es, Rs = E / (2 * (1 - nu ** 2)), R / 2
-    F = 4 / 3 * Es * np.sqrt(Rs) * h ** 1.5
-    p = F / a ** 2
-    th = fl.theta0_from_pressure(p, 1 / a ** 3, E / (2 * (1 + nu)), nu, D, 6.0)
+    Es, Rs = E / (2 * (1 - nu**2)), R / 2
+    F = 4 / 3 * Es * np.sqrt(Rs) * h**1.5
+    p = F / a**2
+    th = fl.theta0_from_pressure(p, 1 / a**3, E / (2 * (1 + nu)), nu, D, 6.0)
     assert th == pytest.approx(3 * h / D, rel=3 * h / D)
-    ref = fluctuation_reference(st)           # from the state: measured p, n, k0, D, G
+    ref = fluctuation_reference(st)  # from the state: measured p, n, k0, D, G
     assert ref["k0"] == pytest.approx(6.0)
     assert ref["pressure"] == pytest.approx(p, rel=1e-9)
     assert ref["theta0"] == pytest.approx(th, rel=1e-9)
@@ -61,8 +62,8 @@ def test_reduced_strains_follow_the_paper_definitions():
 def test_coordination_fit_recovers_a_known_quadratic_within_its_range():
     rng = np.random.default_rng(1)
     g = np.linspace(0, 5, 400)
-    k = 0.5 * g ** 2 - 1.6 * g + 6 + rng.normal(0, 0.02, g.size)
-    k[g > 3] += 5.0                                # outside fit_max: must not matter
+    k = 0.5 * g**2 - 1.6 * g + 6 + rng.normal(0, 0.02, g.size)
+    k[g > 3] += 5.0  # outside fit_max: must not matter
     (A, B, C), rms = fl.fit_coordination(g, k, 3.0)
     assert (A, B, C) == pytest.approx((0.5, -1.6, 6.0), abs=0.02)
     assert rms == pytest.approx(0.02, rel=0.2)
@@ -96,26 +97,29 @@ def test_spec_needs_triaxial_stops_and_checks_them():
     with pytest.raises(ProtocolError, match="needs \\[triaxial\\] with stops"):
         check_spec(dict(base, fluctuation={}))
     with pytest.raises(ProtocolError, match="stops must increase"):
-        check_spec(dict(base, triaxial={"axial_strain": 0.01, "stops": [0.002, 0.001]},
-                        fluctuation={}))
+        check_spec(
+            dict(base, triaxial={"axial_strain": 0.01, "stops": [0.002, 0.001]}, fluctuation={})
+        )
     with pytest.raises(ProtocolError, match="more than row_strain"):
-        check_spec(dict(base, triaxial={"axial_strain": 0.01, "stops": [0.001, 0.00105]},
-                        fluctuation={}))
+        check_spec(
+            dict(base, triaxial={"axial_strain": 0.01, "stops": [0.001, 0.00105]}, fluctuation={})
+        )
     with pytest.raises(ProtocolError, match="lie in"):
-        check_spec(dict(base, triaxial={"axial_strain": 0.01, "stops": [0.02]},
-                        fluctuation={}))
+        check_spec(dict(base, triaxial={"axial_strain": 0.01, "stops": [0.02]}, fluctuation={}))
     # a triaxial test without stops keeps the task key it had before stops existed
     a = build_tasks(check_spec(dict(base, triaxial={"axial_strain": 0.01})))
     b = build_tasks(check_spec(dict(base, triaxial={"axial_strain": 0.01, "stops": []})))
     assert [t.key for t in a] == [t.key for t in b]
-    s = check_spec(dict(base, triaxial={"axial_strain": 0.01, "stops": [0.001, 0.002]},
-                        fluctuation={}))
+    s = check_spec(
+        dict(base, triaxial={"axial_strain": 0.01, "stops": [0.001, 0.002]}, fluctuation={})
+    )
     kinds = [t.kind for t in build_tasks(s)]
     assert kinds == ["assemble", "triaxial", "fluctuation"]
 
 
 def test_ready_made_spec_is_valid():
     from protocols.study import load_spec
+
     s = load_spec(ROOT / "studies" / "laragione-004-small.toml")
     assert s["study"]["recipes"] == ["A"] and len(s["triaxial"]["stops"]) >= 5
     assert "fluctuation" in s
@@ -148,9 +152,11 @@ def tiny(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("tiny004")
     (tmp / "spec.toml").write_text(TINY)
     from protocols.study import load_spec
+
     t0 = time.perf_counter()
-    summary = run_study(load_spec(tmp / "spec.toml"), tmp / "out", workers=1,
-                        progress=False, log=lambda s: None)
+    summary = run_study(
+        load_spec(tmp / "spec.toml"), tmp / "out", workers=1, progress=False, log=lambda s: None
+    )
     return tmp / "out", summary, time.perf_counter() - t0
 
 
@@ -166,8 +172,11 @@ def test_tiny_study_measured_and_model_vanishing_side_by_side(tiny):
     out, summary, wall = tiny
     assert not summary["failed"] and not summary["skipped"], summary["errors"]
     row = _rows(out / "results.csv")[0]
-    fluct = next(json.loads(p.read_text()) for p in (out / "tasks").glob("*/result.json")
-                 if json.loads(p.read_text())["kind"] == "fluctuation")["measures"]
+    fluct = next(
+        json.loads(p.read_text())
+        for p in (out / "tasks").glob("*/result.json")
+        if json.loads(p.read_text())["kind"] == "fluctuation"
+    )["measures"]
     # Θ0 recomputed from the assembled state (Eq. 42 with the measured p, n, z, D, G)
     st = load_state(out / "states" / "A-P100000-seed3.h5")
     net = contact_network(st)
@@ -176,8 +185,7 @@ def test_tiny_study_measured_and_model_vanishing_side_by_side(tiny):
     p = np.trace(net.stress()) / 3
     k0 = 2 * net.nc / st.n
     D = 2 * st.radius.mean()
-    th0 = (27 * np.sqrt(3) * (1 - nu) * p / (st.n / V * E / (2 * (1 + nu)) * D ** 3 * k0)) \
-        ** (2 / 3)
+    th0 = (27 * np.sqrt(3) * (1 - nu) * p / (st.n / V * E / (2 * (1 + nu)) * D**3 * k0)) ** (2 / 3)
     assert float(row["theta0"]) == pytest.approx(th0, rel=1e-9)
     assert float(row["k0"]) == pytest.approx(k0, rel=1e-12)
     # γ/Θ0 of each stop recomputed from the triaxial table's stop rows
@@ -199,8 +207,11 @@ def test_tiny_study_measured_and_model_vanishing_side_by_side(tiny):
     got = [float(row[k]) for k in ("k_fit_a", "k_fit_b", "k_fit_c")]
     np.testing.assert_allclose(got, fit, rtol=1e-9, atol=1e-9)
     # the measured W2 of the last stop recomputed by probing its state here
-    c = probe_campaign(contact_network(load_state(states[-1])), 12,
-                       1e-3 * np.trace(contact_network(load_state(states[-1])).stress()) / 3)
+    c = probe_campaign(
+        contact_network(load_state(states[-1])),
+        12,
+        1e-3 * np.trace(contact_network(load_state(states[-1])).stress()) / 3,
+    )
     w = min(x["normalized_second_order_work"] for x in c["probes"])
     assert float(sow[-1]["min_normalized_w2"]) == pytest.approx(w, rel=1e-6, abs=1e-9)
     # the measured vanishing point from the table's rows, as first_crossing defines it
@@ -213,16 +224,27 @@ def test_tiny_study_measured_and_model_vanishing_side_by_side(tiny):
         assert math.isnan(float(row["w2_vanishing_measured"]))
     # the model's vanishing point is the command's, with that fit and k0 = the fit's C
     # (--k-fit=..., the form a fit whose first coefficient is negative needs)
-    cmd = subprocess.run([sys.executable, "-m", "probes.fluctuation", "--json",
-                          "--k-fit=" + ",".join(repr(x) for x in got), "--k0", repr(got[2])],
-                         capture_output=True, text=True, timeout=120)
+    cmd = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "probes.fluctuation",
+            "--json",
+            "--k-fit=" + ",".join(repr(x) for x in got),
+            "--k0",
+            repr(got[2]),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert cmd.returncode == 0, cmd.stderr
     model = json.loads(cmd.stdout)
     if model["found"]:
         assert float(row["w2_vanishing_model"]) == pytest.approx(
-            model["gamma_over_theta0"], rel=1e-9)
-        assert float(row["w2_direction_model"]) == pytest.approx(model["direction_deg"],
-                                                                 rel=1e-9)
+            model["gamma_over_theta0"], rel=1e-9
+        )
+        assert float(row["w2_direction_model"]) == pytest.approx(model["direction_deg"], rel=1e-9)
     else:
         assert math.isnan(float(row["w2_vanishing_model"]))
     assert fluct["model"] and all(m["k"] > 0 for m in fluct["model"])

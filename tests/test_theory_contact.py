@@ -16,6 +16,7 @@ and its tangential part F_T are the force exerted by i on j, h is the overlap. S
 forces of ~1 N moves by < 1e-15 m and turns by < 1e-12 rad over the few hundred steps of a
 test, so its velocity, set with apply_impulses, prescribes its motion.
 """
+
 import math
 
 import numpy as np
@@ -25,12 +26,12 @@ from scipy.integrate import solve_ivp
 from openmm_gran.engine.simulation import Simulation
 from openmm_gran.state.state import ContactModel, Contacts, Materials, State
 
-BOX = 0.02          # periodic cube (m), large enough for the grains to be isolated
-HEAVY = 1e15        # kg/m^3, see the module docstring
+BOX = 0.02  # periodic cube (m), large enough for the grains to be isolated
+HEAVY = 1e15  # kg/m^3, see the module docstring
 
 
 def estar(E1, nu1, E2, nu2):
-    return 1.0 / ((1 - nu1 ** 2) / E1 + (1 - nu2 ** 2) / E2)
+    return 1.0 / ((1 - nu1**2) / E1 + (1 - nu2**2) / E2)
 
 
 def hertz_constant(E1, nu1, E2, nu2, R1, R2):
@@ -39,22 +40,43 @@ def hertz_constant(E1, nu1, E2, nu2, R1, R2):
 
 
 def sphere_mass(rho, R):
-    return rho * 4.0 / 3.0 * math.pi * R ** 3
+    return rho * 4.0 / 3.0 * math.pi * R**3
 
 
-def two_grains(R0, R1, x0, x1, E=(70e9, 70e9), nu=(0.3, 0.3), rho=(2500.0, 2500.0), v=None,
-               friction=0.3, damping=0.0, fixed=(False, False), tangential_force=None):
+def two_grains(
+    R0,
+    R1,
+    x0,
+    x1,
+    E=(70e9, 70e9),
+    nu=(0.3, 0.3),
+    rho=(2500.0, 2500.0),
+    v=None,
+    friction=0.3,
+    damping=0.0,
+    fixed=(False, False),
+    tangential_force=None,
+):
     """Two grains (materials 0 and 1) in a periodic cube of side BOX."""
     mats = Materials(np.array(E, float), np.array(nu, float), np.array(rho, float))
     contacts = Contacts()
     if tangential_force is not None:
-        contacts = Contacts(np.array([[0, 1]]), np.zeros((1, 3), np.int64),
-                            np.asarray(tangential_force, float).reshape(1, 3))
-    return State(radius=np.array([R0, R1]), position=np.array([x0, x1], float),
-                 cell=np.diag([BOX] * 3), materials=mats, material=np.array([0, 1]),
-                 velocity=None if v is None else np.asarray(v, float),
-                 fixed=np.array(fixed), contact_model=ContactModel(friction, damping, "mindlin"),
-                 contacts=contacts)
+        contacts = Contacts(
+            np.array([[0, 1]]),
+            np.zeros((1, 3), np.int64),
+            np.asarray(tangential_force, float).reshape(1, 3),
+        )
+    return State(
+        radius=np.array([R0, R1]),
+        position=np.array([x0, x1], float),
+        cell=np.diag([BOX] * 3),
+        materials=mats,
+        material=np.array([0, 1]),
+        velocity=None if v is None else np.asarray(v, float),
+        fixed=np.array(fixed),
+        contact_model=ContactModel(friction, damping, "mindlin"),
+        contacts=contacts,
+    )
 
 
 def set_velocity(sim, grain, v, mass):
@@ -82,8 +104,7 @@ def test_mindlin_load_shear_unload_matches_rescaled_spring():
     kH = hertz_constant(E, nu, E, nu, R, R)
     alpha = 2 * (1 - nu) / (2 - nu)
     c = np.full(3, BOX / 2)
-    s = two_grains(R, R, c, c + [2 * R, 0, 0], rho=(HEAVY, HEAVY), friction=mu,
-                   fixed=(True, False))
+    s = two_grains(R, R, c, c + [2 * R, 0, 0], rho=(HEAVY, HEAVY), friction=mu, fixed=(True, False))
     m1 = sphere_mass(HEAVY, R)
     dt = 1e-7
     sim = Simulation(s, platform="Numba", dt=dt, chunk=1)
@@ -91,7 +112,7 @@ def test_mindlin_load_shear_unload_matches_rescaled_spring():
     n1, n2, n3 = 200, 200, 400
     x_prev = sim.positions()
     S = np.zeros(3)
-    rows = []   # (phase, h, engine F_T, stepwise F_T)
+    rows = []  # (phase, h, engine F_T, stepwise F_T)
 
     def advance(phase, nsteps):
         nonlocal x_prev, S
@@ -128,7 +149,7 @@ def test_mindlin_load_shear_unload_matches_rescaled_spring():
     x = sim.positions()
     n_end = (x[1] - x[0]) / np.linalg.norm(x[1] - x[0])
     h_b = 2 * R - np.linalg.norm(x[1] - x[0])
-    set_velocity(sim, 1, (h_b - h_end) / (n3 * dt) * n_end, m1)   # recede along n
+    set_velocity(sim, 1, (h_b - h_end) / (n3 * dt) * n_end, m1)  # recede along n
     advance(3, n3)
 
     ft_engine = np.array([r[2] for r in rows])
@@ -144,15 +165,14 @@ def test_mindlin_load_shear_unload_matches_rescaled_spring():
     assert h[end2] == pytest.approx(h0, rel=1e-4)
     kt0 = alpha * 1.5 * kH * math.sqrt(h0)
     # direction and size: -K_T u_t along y (force by the fixed grain 0 on grain 1)
-    np.testing.assert_allclose(ft_engine[end2], [0, -kt0 * ut, 0], rtol=0,
-                               atol=2e-4 * kt0 * ut)
+    np.testing.assert_allclose(ft_engine[end2], [0, -kt0 * ut, 0], rtol=0, atol=2e-4 * kt0 * ut)
     hs = h[ph == 3]
     mag = np.linalg.norm(ft_engine[ph == 3], axis=1)
     h_star = 1.5 * alpha * ut / mu
-    expected = np.where(hs > h_star, alpha * 1.5 * kH * np.sqrt(hs) * ut, mu * kH * hs ** 1.5)
-    near = np.abs(hs - h_star) < 0.02 * h_star   # switch step: either branch within 2 steps
+    expected = np.where(hs > h_star, alpha * 1.5 * kH * np.sqrt(hs) * ut, mu * kH * hs**1.5)
+    near = np.abs(hs - h_star) < 0.02 * h_star  # switch step: either branch within 2 steps
     np.testing.assert_allclose(mag[~near], expected[~near], rtol=2e-4)
-    assert hs.min() < 0.5 * h_star < h_star < 0.6 * h0   # both branches are exercised
+    assert hs.min() < 0.5 * h_star < h_star < 0.6 * h0  # both branches are exercised
     # unloading at fixed u_t keeps F_T along -y
     ft3 = ft_engine[ph == 3]
     np.testing.assert_allclose(ft3[:, 1], -mag, rtol=1e-6)
@@ -174,10 +194,10 @@ def test_torque_lever_arm_from_hertz_geometry():
     x0 = np.full(3, BOX / 2)
     x1 = x0 + (R0 + R1 - h) * n
     kH = hertz_constant(E, nu, E, nu, R0, R1)
-    fn = kH * h ** 1.5
+    fn = kH * h**1.5
     t = np.cross(n, [1.0, 0, 0])
     t /= np.linalg.norm(t)
-    ft = 0.5 * 0.3 * fn * t     # inside the Coulomb cone
+    ft = 0.5 * 0.3 * fn * t  # inside the Coulomb cone
     s = two_grains(R0, R1, x0, x1, rho=(HEAVY, HEAVY), tangential_force=ft)
     dt = 1e-7
     sim = Simulation(s, platform="Numba", dt=dt, chunk=1)
@@ -185,13 +205,13 @@ def test_torque_lever_arm_from_hertz_geometry():
     for _ in range(4):
         sim.run(1)
         w.append(sim.angular_velocities())
-    dw = np.diff(np.array(w), axis=0).mean(axis=0)      # (2, 3) per step
-    fc = fn * n + ft                                      # force by 0 on 1
+    dw = np.diff(np.array(w), axis=0).mean(axis=0)  # (2, 3) per step
+    fc = fn * n + ft  # force by 0 on 1
     l0, l1 = R0 - h / 2, R1 - h / 2
-    T0 = np.cross(l0 * n, -fc)          # contact point of 0 at +l0 n, force -fc on 0
-    T1 = np.cross(-l1 * n, fc)          # contact point of 1 at -l1 n, force +fc on 1
-    I0 = 0.4 * sphere_mass(HEAVY, R0) * R0 ** 2
-    I1 = 0.4 * sphere_mass(HEAVY, R1) * R1 ** 2
+    T0 = np.cross(l0 * n, -fc)  # contact point of 0 at +l0 n, force -fc on 0
+    T1 = np.cross(-l1 * n, fc)  # contact point of 1 at -l1 n, force +fc on 1
+    I0 = 0.4 * sphere_mass(HEAVY, R0) * R0**2
+    I1 = 0.4 * sphere_mass(HEAVY, R1) * R1**2
     np.testing.assert_allclose(dw[0] * I0 / dt, T0, rtol=1e-6)
     np.testing.assert_allclose(dw[1] * I1 / dt, T1, rtol=1e-6)
     # the test discriminates R from R - h/2 by far more than its tolerance
@@ -208,13 +228,14 @@ def test_sliding_friction_opposes_relative_sliding():
     h0 = 1e-6
     kH = hertz_constant(E, nu, E, nu, R, R)
     c = np.full(3, BOX / 2)
-    s = two_grains(R, R, c, c + [2 * R - h0, 0, 0], rho=(HEAVY, HEAVY), friction=mu,
-                   fixed=(True, False))
+    s = two_grains(
+        R, R, c, c + [2 * R - h0, 0, 0], rho=(HEAVY, HEAVY), friction=mu, fixed=(True, False)
+    )
     dt = 1e-7
     sim = Simulation(s, platform="Numba", dt=dt, chunk=1)
     e = np.array([0.0, 0.6, -0.8])
     set_velocity(sim, 1, 0.1 * e, sphere_mass(HEAVY, R))
-    sim.run(100)   # 1e-6 m of travel: beyond the elastic range (~2.4e-7 m)
+    sim.run(100)  # 1e-6 m of travel: beyond the elastic range (~2.4e-7 m)
     w_a = sim.angular_velocities()[1]
     sim.run(1)
     w_b = sim.angular_velocities()[1]
@@ -222,12 +243,12 @@ def test_sliding_friction_opposes_relative_sliding():
     x = sim.positions()
     n = (x[1] - x[0]) / np.linalg.norm(x[1] - x[0])
     hh = 2 * R - np.linalg.norm(x[1] - x[0])
-    fn = kH * hh ** 1.5
+    fn = kH * hh**1.5
     assert cs.sliding[0]
     et = e - (e @ n) * n
     et /= np.linalg.norm(et)
     np.testing.assert_allclose(cs.tangential_force[0], -mu * fn * et, rtol=0, atol=1e-6 * fn)
-    torque = (w_b - w_a) * 0.4 * sphere_mass(HEAVY, R) * R ** 2 / dt
+    torque = (w_b - w_a) * 0.4 * sphere_mass(HEAVY, R) * R**2 / dt
     expect = np.cross(-(R - hh / 2) * n, cs.force[0])
     np.testing.assert_allclose(torque, expect, rtol=0, atol=1e-5 * np.linalg.norm(expect))
 
@@ -240,7 +261,7 @@ def _collide(R0, R1, E, nu, rho, v0, damping=0.0, nsub=400):
     rs = R0 * R1 / (R0 + R1)
     m0, m1 = sphere_mass(rho[0], R0), sphere_mass(rho[1], R1)
     ms = m0 * m1 / (m0 + m1)
-    hmax = (15 * ms * v0 ** 2 / (16 * es * math.sqrt(rs))) ** 0.4   # Landau-Lifshitz
+    hmax = (15 * ms * v0**2 / (16 * es * math.sqrt(rs))) ** 0.4  # Landau-Lifshitz
     tc = 2.9432 * hmax / v0
     c = np.full(3, BOX / 2)
     gap = 0.2 * hmax
@@ -248,7 +269,7 @@ def _collide(R0, R1, E, nu, rho, v0, damping=0.0, nsub=400):
     v = np.array([[m1 * v0 / (m0 + m1), 0, 0], [-m0 * v0 / (m0 + m1), 0, 0]])  # zero momentum
     s = two_grains(R0, R1, x0, x1, E=E, nu=nu, rho=rho, v=v, friction=0.0, damping=damping)
     sim = Simulation(s, platform="Numba", dt=tc / nsub, chunk=1)
-    rec = dict(h=[], t=[], x=[], v=[], diss=[])   # every step, from the start
+    rec = dict(h=[], t=[], x=[], v=[], diss=[])  # every step, from the start
     started = False
     for _ in range(4 * nsub):
         sim.run(1)
@@ -263,8 +284,7 @@ def _collide(R0, R1, E, nu, rho, v0, damping=0.0, nsub=400):
         if started and h <= 0:
             break
     rec = {k: np.array(a) for k, a in rec.items()}
-    rec.update(hmax=hmax, tc=tc, mstar=ms, v0=v0, sim=sim,
-               kH=4 / 3 * es * math.sqrt(rs))
+    rec.update(hmax=hmax, tc=tc, mstar=ms, v0=v0, sim=sim, kH=4 / 3 * es * math.sqrt(rs))
     return rec
 
 
@@ -275,23 +295,27 @@ UNEQUAL = dict(R0=5e-4, R1=3e-4, E=(70e9, 200e9), nu=(0.3, 0.28), rho=(2500.0, 7
 def test_hertz_impact_with_constants_from_E_nu(case):
     """Undamped head-on impact: maximum overlap and contact duration of Hertz theory with
     E*, R*, m* computed here (equal glass beads; glass bead 0.5 mm on steel bead 0.3 mm)."""
-    p = dict(R0=5e-4, R1=5e-4, E=(70e9, 70e9), nu=(0.3, 0.3), rho=(2500.0, 2500.0)) \
-        if case == "glass" else UNEQUAL
+    p = (
+        dict(R0=5e-4, R1=5e-4, E=(70e9, 70e9), nu=(0.3, 0.3), rho=(2500.0, 2500.0))
+        if case == "glass"
+        else UNEQUAL
+    )
     r = _collide(v0=0.1, **p)
-    assert r["h"].max() == pytest.approx(r["hmax"], rel=1e-4)   # measured: 1.6e-6
+    assert r["h"].max() == pytest.approx(r["hmax"], rel=1e-4)  # measured: 1.6e-6
     inside = np.flatnonzero(r["h"] > 0)
     duration = r["t"][inside[-1] + 1] - r["t"][inside[0]]
-    assert duration == pytest.approx(r["tc"], rel=5e-3)   # 2 steps of tc/400
+    assert duration == pytest.approx(r["tc"], rel=5e-3)  # 2 steps of tc/400
     vrel = r["v"][-1][1] - r["v"][-1][0]
     assert vrel[0] == pytest.approx(0.1, rel=1e-3)
 
 
 def _restitution_ode(zeta, kH, ms, v0=0.1):
     """e of m* h'' = -k_H h^1.5 - 2 zeta sqrt(m* 1.5 k_H h^0.5) h', force >= 0."""
+
     def rhs(t, y):
         h, hd = y
         hp = max(h, 0.0)
-        f = kH * hp ** 1.5 + 2 * zeta * math.sqrt(ms * 1.5 * kH * math.sqrt(hp)) * hd
+        f = kH * hp**1.5 + 2 * zeta * math.sqrt(ms * 1.5 * kH * math.sqrt(hp)) * hd
         return [hd, -max(f, 0.0) / ms]
 
     ev = lambda t, y: y[0] if t > 0 else 1.0  # noqa: E731
@@ -313,24 +337,24 @@ def test_damped_unequal_collision_restitution_and_dissipation():
     r = _collide(v0=v0, damping=zeta, nsub=800, **UNEQUAL)
     ms, kH = r["mstar"], r["kH"]
     vrel = r["v"][-1][1] - r["v"][-1][0]
-    e = vrel[0] / v0   # grain 1 recedes along +x after the bounce
+    e = vrel[0] / v0  # grain 1 recedes along +x after the bounce
     assert e == pytest.approx(_restitution_ode(zeta, kH, ms, v0), rel=1.5e-3)  # meas. 4e-4
     x = r["x"]
     sep = np.linalg.norm(x[:, 1] - x[:, 0], axis=1)
-    dsep = np.diff(sep)          # change of centre distance over each step
+    dsep = np.diff(sep)  # change of centre distance over each step
     r["h"] = r["h"][1:]
     h = r["h"]
     dt = r["sim"].dt
     touching = h > 0
     hp = np.where(touching, h, 0.0)
-    f_el = kH * hp ** 1.5
+    f_el = kH * hp**1.5
     f_d = -2 * zeta * np.sqrt(ms * 1.5 * kH * np.sqrt(hp)) * dsep / dt
-    f_damp = np.maximum(f_el + f_d, 0.0) - f_el     # damping part actually applied
+    f_damp = np.maximum(f_el + f_d, 0.0) - f_el  # damping part actually applied
     direct = float(np.sum(np.where(touching, -f_damp * dsep, 0.0)))
-    lost = 0.5 * ms * (v0 ** 2 - vrel[0] ** 2)
-    assert direct == pytest.approx(lost, rel=3e-3)   # measured 1.1e-3 (first order in dt)
+    lost = 0.5 * ms * (v0**2 - vrel[0] ** 2)
+    assert direct == pytest.approx(lost, rel=3e-3)  # measured 1.1e-3 (first order in dt)
     assert r["diss"][-1] == pytest.approx(lost, rel=1e-3)
-    assert lost > 0.3 * 0.5 * ms * v0 ** 2   # strongly damped: the test is not vacuous
+    assert lost > 0.3 * 0.5 * ms * v0**2  # strongly damped: the test is not vacuous
 
 
 # --------------------------------------------------------------------------- kinetic stress
@@ -343,11 +367,16 @@ def test_kinetic_stress_of_a_gas_is_compressive():
     g = np.array([[a, b, c] for a in (0.25, 0.75) for b in (0.25, 0.75) for c in (0.25, 0.75)])
     x = g * BOX
     v = rng.normal(scale=0.3, size=(n, 3))
-    st = State(radius=np.full(n, R), position=x, cell=np.diag([BOX] * 3), velocity=v,
-               materials=Materials(np.array([70e9]), np.array([0.3]), np.array([2500.0])))
+    st = State(
+        radius=np.full(n, R),
+        position=x,
+        cell=np.diag([BOX] * 3),
+        velocity=v,
+        materials=Materials(np.array([70e9]), np.array([0.3]), np.array([2500.0])),
+    )
     sim = Simulation(st, platform="Numba")
     m = sphere_mass(2500.0, R)
-    V = BOX ** 3
+    V = BOX**3
     expected = m * np.einsum("ia,ib->ab", v, v) / V
     np.testing.assert_allclose(sim.stress(), expected, rtol=1e-12)
     ekin = 0.5 * m * np.sum(v * v)

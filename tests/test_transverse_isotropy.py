@@ -2,6 +2,7 @@
 
 C is built here from five engineering constants (E_L, E_T, nu_LT, nu_TT, G_LT) about each
 axis in turn, by inverting the textbook compliance, and the constants are recovered."""
+
 import numpy as np
 import pytest
 
@@ -37,7 +38,7 @@ def test_constants_recovered_about_each_axis(axis):
         assert ti[k] == pytest.approx(v, rel=1e-10), k
     G_TT = CONST["E_T"] / (2 * (1 + CONST["nu_TT"]))
     assert ti["G_TT"] == pytest.approx(G_TT, rel=1e-10)
-    assert ti["C44"] == pytest.approx(ti["C44_eq10"], rel=1e-10)   # Eq. 10
+    assert ti["C44"] == pytest.approx(ti["C44_eq10"], rel=1e-10)  # Eq. 10
     assert ti["C11"] == pytest.approx(C[axis, axis], rel=1e-12)
     assert ti["axis"] == axis
 
@@ -55,7 +56,7 @@ def test_derived_constants_default_axis_is_z():
         assert t["C22"] == pytest.approx(C[0, 0], rel=1e-12)
         assert t["C12"] == pytest.approx(C[0, 2], rel=1e-12)
         assert t["C23"] == pytest.approx(C[0, 1], rel=1e-12)
-        assert t["C44"] == pytest.approx(C[5, 5], rel=1e-12)     # shear in the xy plane
+        assert t["C44"] == pytest.approx(C[5, 5], rel=1e-12)  # shear in the xy plane
         assert t["C55"] == pytest.approx(C[3, 3], rel=1e-12)
     assert ti["E_L"] == pytest.approx(CONST["E_L"], rel=1e-10)
     # an isotropic medium: C11 = C22 = B + 4G/3, C44 = C55 = G whatever the axis
@@ -94,4 +95,5 @@ def test_moduli_of_a_network_carry_the_axis_wave_speeds():
         assert m["transversely_isotropic"]["axis"] == axis
         C = np.array(m["C"])
         assert m["wave_speeds"]["along"]["V_P"] == pytest.approx(
-            np.sqrt(C[axis, axis] / m["density"]), rel=1e-10)    # cubic: along a cube axis
+            np.sqrt(C[axis, axis] / m["density"]), rel=1e-10
+        )  # cubic: along a cube axis

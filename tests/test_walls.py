@@ -2,6 +2,7 @@
 2/7 law of a sliding sphere), walls at rest, moving and stress-controlled, the refusals,
 the file items and the bit-exact resume. Closed forms are computed here, independently of
 the engine (docs/ENGINE.md "Walls")."""
+
 from __future__ import annotations
 
 import math
@@ -18,31 +19,46 @@ from openmm_gran.errors import StateError
 from openmm_gran.files import state_file as io
 from openmm_gran.state.state import ContactModel, State
 
-R = 1e-3           # m
+R = 1e-3  # m
 E, NU, RHO = 70e9, 0.3, 2500.0
 G = 9.81
-BOX = 1e-2         # m
+BOX = 1e-2  # m
 
 
 def mass(r=R):
-    return RHO * 4.0 / 3.0 * math.pi * r ** 3
+    return RHO * 4.0 / 3.0 * math.pi * r**3
 
 
 def hertz_constant(r=R, e_wall=E, nu_wall=NU):
     """k_H = (4/3) E* sqrt(R) of a sphere on a plane (R* = R)."""
-    estar = 1.0 / ((1 - NU ** 2) / E + (1 - nu_wall ** 2) / e_wall)
+    estar = 1.0 / ((1 - NU**2) / E + (1 - nu_wall**2) / e_wall)
     return 4.0 / 3.0 * estar * math.sqrt(r)
 
 
-def sphere_on_floor(z, v=(0, 0, 0), w=(0, 0, 0), gravity=(0, 0, -G), friction=0.3,
-                    damping=0.0, walls=None, materials=None, **kw) -> State:
+def sphere_on_floor(
+    z,
+    v=(0, 0, 0),
+    w=(0, 0, 0),
+    gravity=(0, 0, -G),
+    friction=0.3,
+    damping=0.0,
+    walls=None,
+    materials=None,
+    **kw,
+) -> State:
     walls = walls or Walls([2], [0.0], [1], [0])
-    return State(radius=[R], position=[[BOX / 2, BOX / 2, z]], cell=np.diag([BOX] * 3),
-                 velocity=[list(v)], angular_velocity=[list(w)],
-                 materials=materials,
-                 contact_model=ContactModel(friction=friction, damping_ratio=damping, **kw),
-                 gravity=None if gravity is None else np.array(gravity, float),
-                 periodic=np.array([True, True, False]), walls=walls)
+    return State(
+        radius=[R],
+        position=[[BOX / 2, BOX / 2, z]],
+        cell=np.diag([BOX] * 3),
+        velocity=[list(v)],
+        angular_velocity=[list(w)],
+        materials=materials,
+        contact_model=ContactModel(friction=friction, damping_ratio=damping, **kw),
+        gravity=None if gravity is None else np.array(gravity, float),
+        periodic=np.array([True, True, False]),
+        walls=walls,
+    )
 
 
 def run_while(sim, cond, chunk, limit):
@@ -62,8 +78,8 @@ def test_drop_impact_speed_hertz_contact_and_rebound():
     H = 2e-4
     m, kh = mass(), hertz_constant()
     v_in = math.sqrt(2 * G * H)
-    h_max = (5 * m * v_in ** 2 / (4 * kh)) ** 0.4
-    t_c = 2 * h_max / v_in * quad(lambda x: 1 / math.sqrt(1 - x ** 2.5), 0, 1)[0]
+    h_max = (5 * m * v_in**2 / (4 * kh)) ** 0.4
+    t_c = 2 * h_max / v_in * quad(lambda x: 1 / math.sqrt(1 - x**2.5), 0, 1)[0]
     dt = t_c / 200
     sim = Simulation(sphere_on_floor(R + H), platform="Numba", dt=dt, chunk=2000)
     t_fall = math.sqrt(2 * H / G)
@@ -79,26 +95,26 @@ def test_drop_impact_speed_hertz_contact_and_rebound():
         steps += 1
         zmin = min(zmin, sim.positions()[0, 2])
     assert R - zmin == pytest.approx(h_max, rel=2e-3)
-    assert steps * dt == pytest.approx(t_c, rel=1.5e-2)   # dt = t_c/200 resolution
+    assert steps * dt == pytest.approx(t_c, rel=1.5e-2)  # dt = t_c/200 resolution
     sim.chunk = 500
-    run_while(sim, lambda s: s.velocities()[0, 2] > 0, 500, 10 ** 6)
+    run_while(sim, lambda s: s.velocities()[0, 2] > 0, 500, 10**6)
     assert sim.positions()[0, 2] - R == pytest.approx(H, rel=1e-4)
 
 
 def hertz_restitution(zeta):
     """e of the dimensionless Hertz collision h'' = -max(h^1.5 + 2 zeta sqrt(1.5) h^0.25
     h', 0) from h = 0, h' = 1, integrated here (unit m* and k_H)."""
+
     def rhs(t, y):
         h, u = y
-        f = max(h ** 1.5 + 2 * zeta * math.sqrt(1.5) * max(h, 0) ** 0.25 * u, 0.0) \
-            if h > 0 else 0.0
+        f = max(h**1.5 + 2 * zeta * math.sqrt(1.5) * max(h, 0) ** 0.25 * u, 0.0) if h > 0 else 0.0
         return [u, -f]
 
     def out(t, y):
         return y[0] + 1e-12 if t > 1e-3 else 1.0
+
     out.terminal = True
-    sol = solve_ivp(rhs, (0, 50), [0, 1], events=out, rtol=1e-11, atol=1e-13,
-                    max_step=1e-3)
+    sol = solve_ivp(rhs, (0, 50), [0, 1], events=out, rtol=1e-11, atol=1e-13, max_step=1e-3)
     return -sol.y[1, -1]
 
 
@@ -107,12 +123,16 @@ def test_restitution_hertz_sphere_on_plane(zeta):
     """Normal impact without gravity: v_out/v_in is the damped Hertz oscillator's e."""
     v0 = 0.2
     m, kh = mass(), hertz_constant()
-    h_max = (5 * m * v0 ** 2 / (4 * kh)) ** 0.4
+    h_max = (5 * m * v0**2 / (4 * kh)) ** 0.4
     dt = h_max / v0 / 100
-    sim = Simulation(sphere_on_floor(R + 0.02 * h_max, v=(0, 0, -v0), gravity=None,
-                                     damping=zeta), platform="Numba", dt=dt, chunk=20)
+    sim = Simulation(
+        sphere_on_floor(R + 0.02 * h_max, v=(0, 0, -v0), gravity=None, damping=zeta),
+        platform="Numba",
+        dt=dt,
+        chunk=20,
+    )
     run_while(sim, lambda s: s.wall_forces()[0] == 0, 1, 10)
-    run_while(sim, lambda s: s.wall_forces()[0] > 0, 20, 10 ** 5)
+    run_while(sim, lambda s: s.wall_forces()[0] > 0, 20, 10**5)
     e = sim.velocities()[0, 2] / v0
     assert e == pytest.approx(hertz_restitution(zeta), rel=3e-3)
 
@@ -121,15 +141,22 @@ def test_restitution_linear_law():
     """Linear law (K_N constant): e = exp(-beta (pi - 2 arctan beta)), beta = zeta /
     sqrt(1 - zeta^2) (the no-tension rule ends the force where K_N h + F_d = 0)."""
     zeta, kn, v0 = 0.3, 1e5, 0.1
-    beta = zeta / math.sqrt(1 - zeta ** 2)
+    beta = zeta / math.sqrt(1 - zeta**2)
     e_th = math.exp(-beta * (math.pi - 2 * math.atan(beta)))
     dt = math.sqrt(mass() / kn) / 200
-    st = sphere_on_floor(R + v0 * dt * 0.5, v=(0, 0, -v0), gravity=None, damping=zeta,
-                         normal="linear", normal_stiffness=kn, tangential="linear",
-                         tangential_ratio=0.8)
+    st = sphere_on_floor(
+        R + v0 * dt * 0.5,
+        v=(0, 0, -v0),
+        gravity=None,
+        damping=zeta,
+        normal="linear",
+        normal_stiffness=kn,
+        tangential="linear",
+        tangential_ratio=0.8,
+    )
     sim = Simulation(st, platform="Numba", dt=dt, chunk=10)
     run_while(sim, lambda s: s.positions()[0, 2] > R, 1, 100)
-    run_while(sim, lambda s: s.positions()[0, 2] < R, 10, 10 ** 5)
+    run_while(sim, lambda s: s.positions()[0, 2] < R, 10, 10**5)
     # first order in dt: -1.0e-3, -5.1e-4, -2.5e-4 at dt = T/100, T/200, T/400
     assert sim.velocities()[0, 2] / v0 == pytest.approx(e_th, rel=1e-3)
 
@@ -144,8 +171,12 @@ def test_sliding_then_rolling_two_sevenths_law(mu):
     h_eq = (m * G / kh) ** (2 / 3)
     kn = 1.5 * kh * math.sqrt(h_eq)
     dt = 2 * math.pi * math.sqrt(m / kn) / 60
-    sim = Simulation(sphere_on_floor(R - h_eq, v=(v0, 0, 0), friction=mu, damping=0.5),
-                     platform="Numba", dt=dt, chunk=1000)
+    sim = Simulation(
+        sphere_on_floor(R - h_eq, v=(v0, 0, 0), friction=mu, damping=0.5),
+        platform="Numba",
+        dt=dt,
+        chunk=1000,
+    )
     t_roll = 2 * v0 / (7 * mu * G)
     sim.run(int(0.5 * t_roll / dt))
     # sliding: v = v0 - mu g t, omega R = (5/2) mu g t
@@ -168,18 +199,22 @@ def test_stack_at_rest_floor_carries_the_weight():
     radii = np.array([1.0, 0.8, 1.2, 0.9, 1.0]) * R
     z = np.cumsum(2 * radii) - radii - 1e-9 * np.arange(1, 6)
     n = len(radii)
-    st = State(radius=radii, position=np.c_[np.full(n, BOX / 2), np.full(n, BOX / 2), z],
-               cell=np.diag([BOX, BOX, 4 * BOX]),
-               contact_model=ContactModel(friction=0.3, damping_ratio=0.7),
-               gravity=np.array([0, 0, -G]), periodic=np.array([True, True, False]),
-               walls=Walls([2], [0.0], [1], [0]))
+    st = State(
+        radius=radii,
+        position=np.c_[np.full(n, BOX / 2), np.full(n, BOX / 2), z],
+        cell=np.diag([BOX, BOX, 4 * BOX]),
+        contact_model=ContactModel(friction=0.3, damping_ratio=0.7),
+        gravity=np.array([0, 0, -G]),
+        periodic=np.array([True, True, False]),
+        walls=Walls([2], [0.0], [1], [0]),
+    )
     sim = Simulation(st, platform="Numba")
     weights = st.mass * G
     sim.run(40000)
     assert sim.wall_forces()[0] == pytest.approx(weights.sum(), rel=1e-6)
     c = sim.contacts()
     order = np.argsort(c.pairs[:, 0])
-    above = [weights[k + 1:].sum() for k in c.pairs[order, 0]]
+    above = [weights[k + 1 :].sum() for k in c.pairs[order, 0]]
     np.testing.assert_allclose(c.normal_force[order], above, rtol=1e-6)
     # the horizontal position of the stack is untouched (exact symmetry)
     np.testing.assert_array_equal(sim.positions()[:, :2], st.position[:, :2])
@@ -191,8 +226,7 @@ def test_moving_wall_carries_a_sphere():
     m, kh = mass(), hertz_constant()
     h_eq = (m * G / kh) ** (2 / 3)
     vw = 1e-3
-    st = sphere_on_floor(R - h_eq, damping=0.7,
-                         walls=Walls([2], [0.0], [1], [0], velocity=[vw]))
+    st = sphere_on_floor(R - h_eq, damping=0.7, walls=Walls([2], [0.0], [1], [0], velocity=[vw]))
     sim = Simulation(st, platform="Numba")
     n = 20000
     sim.run(n)
@@ -204,8 +238,9 @@ def test_moving_wall_carries_a_sphere():
     e_el = 0.4 * kh * (R - (sim.positions()[0, 2] - p)) ** 2.5
     total = sim.kinetic_energy() + e_el + sim.dissipated_energy
     assert total == pytest.approx(sim.wall_work + sim.gravity_work, rel=1e-6)
-    assert sim.gravity_work == pytest.approx(-m * G * (sim.positions()[0, 2] - st.position[0, 2]),
-                                             rel=1e-9)
+    assert sim.gravity_work == pytest.approx(
+        -m * G * (sim.positions()[0, 2] - st.position[0, 2]), rel=1e-9
+    )
 
 
 def test_stress_controlled_wall_reaches_its_stress():
@@ -218,9 +253,14 @@ def test_stress_controlled_wall_reaches_its_stress():
     F = sigma * area
     h = (F / hertz_constant()) ** (2 / 3)
     walls = Walls([2, 2], [0.0, 2 * R + 5e-6], [1, -1], [0, 0], stress=[np.nan, sigma])
-    st = State(radius=[R], position=[[L / 2, L / 2, R + 1e-6]], cell=np.diag([L, L, L]),
-               contact_model=ContactModel(friction=0.3, damping_ratio=0.7),
-               periodic=np.array([True, True, False]), walls=walls)
+    st = State(
+        radius=[R],
+        position=[[L / 2, L / 2, R + 1e-6]],
+        cell=np.diag([L, L, L]),
+        contact_model=ContactModel(friction=0.3, damping_ratio=0.7),
+        periodic=np.array([True, True, False]),
+        walls=walls,
+    )
     sim = Simulation(st, platform="Numba", loading=Loading.fixed(), chunk=50)
     sim.loading = Loading(max_inertial_number=1e-2)
     sim.run(60000)
@@ -236,13 +276,14 @@ def test_energy_balance_oblique_bounces_with_spin():
     """Damped, frictional, oblique bounces with spin under gravity: after the bounces,
     in flight, kinetic + dissipated = work of gravity + initial kinetic (no stored
     energy); dissipation > 0."""
-    st = sphere_on_floor(R + 1e-5, v=(0.05, -0.02, -0.1), w=(30.0, 10.0, 5.0),
-                         friction=0.4, damping=0.3)
+    st = sphere_on_floor(
+        R + 1e-5, v=(0.05, -0.02, -0.1), w=(30.0, 10.0, 5.0), friction=0.4, damping=0.3
+    )
     sim = Simulation(st, platform="Numba", dt=2e-8, chunk=500)
     ke0 = sim.kinetic_energy()
     sim.run(20000)
     assert sim.dissipated_energy > 0.01 * ke0
-    run_while(sim, lambda s: s.wall_forces()[0] > 0, 100, 10 ** 6)
+    run_while(sim, lambda s: s.wall_forces()[0] > 0, 100, 10**6)
     balance = sim.kinetic_energy() + sim.dissipated_energy - sim.gravity_work
     assert balance == pytest.approx(ke0, rel=1e-5)
     assert sim.wall_work == 0.0
@@ -257,15 +298,20 @@ def _box_state(seed=0, n=27):
     x = np.c_[(g[0] % 3 + 0.5) * L / 3, (g[0] // 3 + 0.5) * L / 3, 2 * R + 2.4 * R * g[1]]
     x += rng.normal(0, 0.1 * R, (n, 3))
     radii = R * rng.uniform(0.3, 0.45, n)
-    x[:9, 2] = radii[:9] * (1 - 1e-4)     # the first layer touches the floor
+    x[:9, 2] = radii[:9] * (1 - 1e-4)  # the first layer touches the floor
     v = rng.normal(0, 0.2, (n, 3))
     v[:9, 2] = -0.05
     walls = Walls([2, 2], [0.0, 10 * R], [1, -1], [0, 0], velocity=[0.0, -0.02])
-    return State(radius=radii, position=x, cell=np.diag([L, L, 10 * R]),
-                 velocity=v,
-                 contact_model=ContactModel(friction=0.4, damping_ratio=0.3),
-                 gravity=np.array([0.5, 0, -G]), periodic=np.array([True, True, False]),
-                 walls=walls)
+    return State(
+        radius=radii,
+        position=x,
+        cell=np.diag([L, L, 10 * R]),
+        velocity=v,
+        contact_model=ContactModel(friction=0.4, damping_ratio=0.3),
+        gravity=np.array([0.5, 0, -G]),
+        periodic=np.array([True, True, False]),
+        walls=walls,
+    )
 
 
 def _disk_box_state(seed=0, n=12):
@@ -280,11 +326,18 @@ def _disk_box_state(seed=0, n=12):
     v = rng.normal(0, 0.2, (n, 2))
     v[:4, 1] = -0.05
     walls = Walls([1, 1], [0.0, 9 * R], [1, -1], [0, 0], velocity=[0.0, -0.02])
-    return State(radius=radii, position=x, cell=np.diag([L, 10 * R]), velocity=v,
-                 angular_velocity=rng.normal(0, 50, n), dimension=2,
-                 contact_model=ContactModel.linear(1e4, friction=0.4, damping_ratio=0.3),
-                 gravity=np.array([0.5, -G, 0]), periodic=np.array([True, False, True]),
-                 walls=walls)
+    return State(
+        radius=radii,
+        position=x,
+        cell=np.diag([L, 10 * R]),
+        velocity=v,
+        angular_velocity=rng.normal(0, 50, n),
+        dimension=2,
+        contact_model=ContactModel.linear(1e4, friction=0.4, damping_ratio=0.3),
+        gravity=np.array([0.5, -G, 0]),
+        periodic=np.array([True, False, True]),
+        walls=walls,
+    )
 
 
 def test_state_file_round_trip_and_items(tmp_path):
@@ -296,16 +349,32 @@ def test_state_file_round_trip_and_items(tmp_path):
     p = tmp_path / "w.h5"
     io.save_state(s1, p)
     with h5py.File(p) as f:
-        for key in ("cell/gravity", "cell/periodic", "walls/axis", "walls/position",
-                    "walls/side", "walls/material", "walls/velocity", "walls/stress",
-                    "walls/contacts/pairs", "walls/contacts/tangential_force"):
+        for key in (
+            "cell/gravity",
+            "cell/periodic",
+            "walls/axis",
+            "walls/position",
+            "walls/side",
+            "walls/material",
+            "walls/velocity",
+            "walls/stress",
+            "walls/contacts/pairs",
+            "walls/contacts/tangential_force",
+        ):
             assert key in f, key
         assert f["walls/contacts/tangential_force"].shape[1] == 3
     s2 = io.load_state(p)
     np.testing.assert_array_equal(s2.gravity, s1.gravity)
     np.testing.assert_array_equal(s2.periodic, [True, True, False])
-    for k in ("axis", "position", "side", "material", "velocity", "contact_pairs",
-              "tangential_force"):
+    for k in (
+        "axis",
+        "position",
+        "side",
+        "material",
+        "velocity",
+        "contact_pairs",
+        "tangential_force",
+    ):
         np.testing.assert_array_equal(getattr(s2.walls, k), getattr(s1.walls, k))
     assert not any(k.startswith("walls/axis") for k in s2.extras)
     # a state without the items writes none of them
@@ -321,6 +390,7 @@ def test_resume_from_snapshot_bit_for_bit(tmp_path, servo):
     """A run resumed from a checkpoint (state + engine snapshot) gives the bits of the
     uninterrupted run: walls (moving or stress-controlled), their history, gravity."""
     from openmm_gran.engine.snapshot import restore_snapshot, write_snapshot
+
     st = _box_state(seed=3)
     if servo:
         st.walls.velocity[1] = 0.0
@@ -357,16 +427,19 @@ def test_state_file_continuation_follows_the_run(tmp_path, seed):
 
 
 # ------------------------------------------------------------------ refusals
-@pytest.mark.parametrize("change, words", [
-    (lambda s: setattr(s.walls, "position", np.array([R * 1.5])), "behind wall 0"),
-    (lambda s: setattr(s, "periodic", np.array([True, True, True])), "periodic"),
-    (lambda s: setattr(s, "gravity", np.array([0, np.nan, -G])), "cell/gravity contains NaN"),
-    (lambda s: setattr(s.walls, "side", np.array([0])), "walls/side"),
-    (lambda s: setattr(s.walls, "axis", np.array([3])), "walls/axis"),
-    (lambda s: setattr(s.walls, "material", np.array([1])), "walls/material"),
-    (lambda s: setattr(s.walls, "position", np.array([np.inf])), "walls/position"),
-    (lambda s: setattr(s.walls, "velocity", np.array([np.nan])), "walls/velocity"),
-])
+@pytest.mark.parametrize(
+    "change, words",
+    [
+        (lambda s: setattr(s.walls, "position", np.array([R * 1.5])), "behind wall 0"),
+        (lambda s: setattr(s, "periodic", np.array([True, True, True])), "periodic"),
+        (lambda s: setattr(s, "gravity", np.array([0, np.nan, -G])), "cell/gravity contains NaN"),
+        (lambda s: setattr(s.walls, "side", np.array([0])), "walls/side"),
+        (lambda s: setattr(s.walls, "axis", np.array([3])), "walls/axis"),
+        (lambda s: setattr(s.walls, "material", np.array([1])), "walls/material"),
+        (lambda s: setattr(s.walls, "position", np.array([np.inf])), "walls/position"),
+        (lambda s: setattr(s.walls, "velocity", np.array([np.nan])), "walls/velocity"),
+    ],
+)
 def test_bad_walls_are_refused_with_one_line(change, words):
     st = sphere_on_floor(R)
     change(st)
@@ -379,9 +452,11 @@ def test_loading_that_strains_a_bounded_axis_is_refused():
     with pytest.raises(ValueError, match="axis 2 is bounded"):
         Simulation(sphere_on_floor(R), platform="Numba", loading=Loading.isotropic(1e5))
     # the periodic axes may be loaded
-    Simulation(sphere_on_floor(R), platform="Numba",
-               loading=Loading.mixed([("strain_rate", 1.0), ("strain_rate", 0.0),
-                                      ("strain_rate", 0.0)]))
+    Simulation(
+        sphere_on_floor(R),
+        platform="Numba",
+        loading=Loading.mixed([("strain_rate", 1.0), ("strain_rate", 0.0), ("strain_rate", 0.0)]),
+    )
 
 
 def test_bounded_axis_is_not_wrapped_nor_searched_through():
@@ -389,14 +464,20 @@ def test_bounded_axis_is_not_wrapped_nor_searched_through():
     pair (they would be through the periodic image), and a grain above the cell length
     stays there."""
     from openmm_gran.engine.neighbors import find_pairs
+
     L = 6 * R
     x = np.array([[BOX / 2, BOX / 2, 1.05 * R], [BOX / 2, BOX / 2, L - 1.05 * R]])
     r = np.full(2, R)
     Lv = np.array([BOX, BOX, L])
     assert len(find_pairs(x, r, Lv, 0.2 * R)[0]) == 1
     assert len(find_pairs(x, r, Lv, 0.2 * R, periodic=[True, True, False])[0]) == 0
-    st = State(radius=r, position=x + [0, 0, 2 * L], cell=np.diag(Lv),
-               periodic=np.array([True, True, False]), gravity=np.zeros(3))
+    st = State(
+        radius=r,
+        position=x + [0, 0, 2 * L],
+        cell=np.diag(Lv),
+        periodic=np.array([True, True, False]),
+        gravity=np.zeros(3),
+    )
     sim = Simulation(st, platform="Numba", dt=1e-7)
     sim.run(10)
     np.testing.assert_array_equal(sim.positions()[:, 2], st.position[:, 2])
@@ -416,8 +497,15 @@ def test_numba_and_openmm_reference_agree(two_d):
         frames = []
         for _ in range(30):
             sim.run(10)
-            frames.append((sim.positions(), sim.velocities(), sim.angular_velocities(),
-                           sim.wall_forces(), sim.wall_positions()))
+            frames.append(
+                (
+                    sim.positions(),
+                    sim.velocities(),
+                    sim.angular_velocities(),
+                    sim.wall_forces(),
+                    sim.wall_positions(),
+                )
+            )
         out[plat] = frames
     touched = 0
     for fa, fb in zip(out["Numba"], out["Reference"]):
@@ -425,7 +513,7 @@ def test_numba_and_openmm_reference_agree(two_d):
             scale = max(np.max(np.abs(a)), 1e-300)
             assert np.max(np.abs(a - b)) <= 1e-10 * scale
         touched += fa[3][0] > 0
-    assert touched >= 3       # the floor carried grains during the comparison
+    assert touched >= 3  # the floor carried grains during the comparison
 
 
 # ------------------------------------------------------------------ outputs
@@ -434,6 +522,7 @@ def test_trajectory_and_recording_carry_the_walls(tmp_path):
     the walls as plates at their positions, frame by frame."""
     from openmm_gran.files.trajectory import TrajectoryWriter, read_frame
     from openmm_gran.reporters import RerunReporter, TrajectoryReporter
+
     st = _box_state(seed=2)
     sim = Simulation(st, platform="Numba", dt=2e-7, chunk=100)
     with h5py.File(tmp_path / "t.h5", "w") as f:
@@ -454,21 +543,39 @@ def test_trajectory_and_recording_carry_the_walls(tmp_path):
     assert pos[-1][1] == pytest.approx(10 * R - 0.02 * 15 * sim.dt, rel=1e-12)
     assert force[0][0] > 0
     from test_recording import entity_rows
+
     rows = entity_rows(tmp_path / "r.rrd", "/walls")
     assert [r["frame"] for r in rows] == [0, 1, 2, 3]
-    lid = [np.asarray(r["Boxes3D:centers"][1])[2] - np.asarray(r["Boxes3D:half_sizes"][1])[2]
-           for r in rows[1:]]
-    np.testing.assert_allclose(lid, [p[1] for p in pos], rtol=1e-6)   # float32
+    lid = [
+        np.asarray(r["Boxes3D:centers"][1])[2] - np.asarray(r["Boxes3D:half_sizes"][1])[2]
+        for r in rows[1:]
+    ]
+    np.testing.assert_allclose(lid, [p[1] for p in pos], rtol=1e-6)  # float32
 
 
 def test_gran_run_continues_a_state_with_walls(tmp_path):
     """`gran run` continues the gravity and walls of a state: the output has them, the
     lid moved at its velocity, and /trajectory has the wall columns."""
     from openmm_gran.cli.main import main
+
     st = _box_state(seed=5)
     io.save_state(st, tmp_path / "in.h5")
-    rc = main(["run", str(tmp_path / "in.h5"), "--out", str(tmp_path / "out.h5"),
-               "--steps", "200", "--every", "50", "--dt", "2e-7", "--platform", "Numba"])
+    rc = main(
+        [
+            "run",
+            str(tmp_path / "in.h5"),
+            "--out",
+            str(tmp_path / "out.h5"),
+            "--steps",
+            "200",
+            "--every",
+            "50",
+            "--dt",
+            "2e-7",
+            "--platform",
+            "Numba",
+        ]
+    )
     assert rc in (0, None)
     out = io.load_state(tmp_path / "out.h5")
     np.testing.assert_array_equal(out.gravity, st.gravity)

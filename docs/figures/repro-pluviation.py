@@ -3,6 +3,7 @@
 left: Φ per slab against the height z/a; right: P(|cos θ|) of the bulk contacts with its
 Legendre fits to orders 4 (solid) and 6 (dotted), as in 001 "Final state (simulations):
 contact orientations"."""
+
 import json
 import sys
 
@@ -37,8 +38,7 @@ def main(paths, out):
     ax1.legend(fontsize=7)
     ax2.set_xlabel("|cos θ| (θ: contact normal to vertical) (-)")
     ax2.set_ylabel("P(|cos θ|) (-)")
-    ax2.set_title("bulk contact orientations\n(fits: order 4 solid, 6 dotted; cf. 001)",
-                  fontsize=9)
+    ax2.set_title("bulk contact orientations\n(fits: order 4 solid, 6 dotted; cf. 001)", fontsize=9)
     ax2.axhline(1.0, color="grey", lw=0.5)
     ax2.legend(fontsize=7)
     fig.suptitle("Pluviated deposits, 500 beads, μ = 0.3 (this code)", fontsize=10)

@@ -37,8 +37,12 @@ def run(cmd: str) -> str:
 # Recipe A at 100 kPa. The pressure is in Pa (SI everywhere); the command prints the
 # state it reached: solid fraction Φ, coordination z, backbone coordination z*,
 # rattler fraction x0, and the stiffness number κ = (E*/((1-ν²)P))^(2/3).
-print(run("python -m protocols.assemble --recipe A --grains 60 --pressure 1e5 --seed 1 "
-          "--out state.h5 --quiet"))
+print(
+    run(
+        "python -m protocols.assemble --recipe A --grains 60 --pressure 1e5 --seed 1 "
+        "--out state.h5 --quiet"
+    )
+)
 
 # %%
 # ## Read the state
@@ -46,8 +50,10 @@ print(run("python -m protocols.assemble --recipe A --grains 60 --pressure 1e5 --
 # `gran info STATE.h5` prints the same measures for a human (and the stress tensor);
 # `--json` makes them easy to script (keys and units: docs/OUTPUTS.md).
 info = json.loads(run("gran info state.h5 --json"))
-print(f"N = {info['n']}, Φ = {info['solid_fraction']:.4f}, z = {info['coordination']:.3f}, "
-      f"P = {info['pressure']:.4g} Pa, κ = {info['kappa']:.0f}")
+print(
+    f"N = {info['n']}, Φ = {info['solid_fraction']:.4f}, z = {info['coordination']:.3f}, "
+    f"P = {info['pressure']:.4g} Pa, κ = {info['kappa']:.0f}"
+)
 
 # %%
 # ## The elastic moduli of the contact network
@@ -58,8 +64,10 @@ print(f"N = {info['n']}, Φ = {info['solid_fraction']:.4f}, z = {info['coordinat
 m = json.loads(run("python -m probes.moduli state.h5 --json"))
 P = m["pressure"]
 print(f"P = {P:.4g} Pa, z = {m['coordination']:.3f}, z* = {m['backbone_coordination']:.3f}")
-print(f"B = {m['bulk_modulus']:.4g} Pa  (Voigt {m['estimates']['B_voigt']:.4g}, "
-      f"Reuss {m['estimates']['B_reuss']:.4g})")
+print(
+    f"B = {m['bulk_modulus']:.4g} Pa  (Voigt {m['estimates']['B_voigt']:.4g}, "
+    f"Reuss {m['estimates']['B_reuss']:.4g})"
+)
 print(f"G = {m['shear_modulus']:.4g} Pa  (Voigt {m['estimates']['G_voigt']:.4g})")
 print(f"B/P = {m['bulk_modulus'] / P:.0f}, G/P = {m['shear_modulus'] / P:.0f}")
 # the estimates bound the moduli: Reuss <= B <= Voigt
@@ -72,8 +80,7 @@ assert m["estimates"]["B_reuss"] <= m["bulk_modulus"] <= m["estimates"]["B_voigt
 # M^-1/2 K M^-1/2 of the pinned network, their frequencies (Hz) and participation
 # ratios: a rigid network has no zero mode once the rattlers are pinned.
 modes = json.loads(run("python -m probes.modes state.h5 --json --count 5"))
-for lam, f, pr in zip(modes["eigenvalues"], modes["frequencies_hz"],
-                      modes["participation_ratios"]):
+for lam, f, pr in zip(modes["eigenvalues"], modes["frequencies_hz"], modes["participation_ratios"]):
     print(f"λ = {lam:.4g} s⁻²   f = {f:.4g} Hz   participation ratio {pr:.2f}")
 print("stability:", modes["stability"]["verdict"])
 assert min(modes["eigenvalues"]) > 0

@@ -39,8 +39,12 @@ def run(cmd: str) -> str:
 # ## Assemble 60 disks at κ = 1e4
 #
 # With K_N = 1e5 N/m (the default) the pressure is P = K_N/κ = 10 N/m.
-print(run("python -m protocols.assemble --dimension 2 --recipe A --grains 60 "
-          "--kappa 1e4 --seed 1 --out disks.h5 --quiet"))
+print(
+    run(
+        "python -m protocols.assemble --dimension 2 --recipe A --grains 60 "
+        "--kappa 1e4 --seed 1 --out disks.h5 --quiet"
+    )
+)
 
 # %%
 # ## The stress probes at σ2/σ1 = 1.8
@@ -49,15 +53,32 @@ print(run("python -m protocols.assemble --dimension 2 --recipe A --grains 60 "
 # investigation point ζ = σ2/σ1, then applies stress increments of 1 % of σ1 in 8
 # directions of the (σ1, σ2) plane, re-equilibrates each, and splits each strain
 # response into its elastic part (the moduli of the point) and a plastic part.
-print(run("python -m protocols.probe_study_2d disks.h5 --out study2d --zeta 1.8 "
-          "--directions 8 --amplitudes 0.01 --inertial-number 1e-3 --quiet"))
+print(
+    run(
+        "python -m protocols.probe_study_2d disks.h5 --out study2d --zeta 1.8 "
+        "--directions 8 --amplitudes 0.01 --inertial-number 1e-3 --quiet"
+    )
+)
 point = next(csv.DictReader(open("study2d/points.csv")))
-for k in ("zeta", "sigma_1", "sigma_2", "eps_axial", "z_star", "flow_deg", "xi_deg",
-          "xi_theory_deg", "plastic_modulus", "plastic_probes", "probes"):
+for k in (
+    "zeta",
+    "sigma_1",
+    "sigma_2",
+    "eps_axial",
+    "z_star",
+    "flow_deg",
+    "xi_deg",
+    "xi_theory_deg",
+    "plastic_modulus",
+    "plastic_probes",
+    "probes",
+):
     print(f"{k:16s} {point[k]}")
 print("units: σ in N/m, angles in degrees, the plastic modulus E^P in N/m")
-print(f"angle between the fitted and the theoretical ξ: "
-      f"{abs((float(point['xi_deg']) - float(point['xi_theory_deg']) + 180) % 360 - 180):.1f}°")
+print(
+    f"angle between the fitted and the theoretical ξ: "
+    f"{abs((float(point['xi_deg']) - float(point['xi_theory_deg']) + 180) % 360 - 180):.1f}°"
+)
 
 # %%
 # At this size, read the fitted directions with care: when this tutorial was written,

@@ -39,8 +39,12 @@ state = Path(openmm_gran.__file__).parent / "benchdata" / "dense_500.h5"
 # A LAMMPS text dump (OVITO opens it directly; the contacts go to a LAMMPS local dump
 # beside it), an extended XYZ file (OVITO, ASE), a VTK unstructured grid (ParaView)
 # and a LAMMPS data file (`read_data`, atom_style sphere).
-for fmt, out in [("lammps-dump", "dense.dump"), ("extxyz", "dense.xyz"),
-                 ("vtu", "dense.vtu"), ("lammps-data", "dense.data")]:
+for fmt, out in [
+    ("lammps-dump", "dense.dump"),
+    ("extxyz", "dense.xyz"),
+    ("vtu", "dense.vtu"),
+    ("lammps-data", "dense.data"),
+]:
     run(f"gran export {state} --format {fmt} --out {out}")
 for f in sorted(Path(".").iterdir()):
     print(f"{f.name:28s} {f.stat().st_size:>8d} bytes")
@@ -76,14 +80,18 @@ slab = np.abs(dy) < d / 2
 norm = plt.Normalize(-d / 2 * 1e3, d / 2 * 1e3)
 fig, ax = plt.subplots(figsize=(5.6, 4.6), dpi=100)
 for (xi, _, zi), ri, yi in zip(x[slab], r[slab], dy[slab]):
-    ax.add_patch(plt.Circle((xi * 1e3, zi * 1e3), ri * 1e3, ec="k", lw=0.4,
-                            fc=plt.cm.coolwarm(norm(yi * 1e3))))
-ax.set(xlim=(0, L[0] * 1e3), ylim=(0, L[2] * 1e3), aspect="equal",
-       xlabel="x (mm)", ylabel="z (mm)")
-ax.set_title(f"dense_500.h5 exported to extended XYZ: the {slab.sum()} grains\n"
-             "of the mid-plane slab y = L_y/2 ± d/2 (matplotlib view)", fontsize=10)
-fig.colorbar(plt.cm.ScalarMappable(norm=norm, cmap="coolwarm"), ax=ax,
-             label="y − L_y/2 (mm)")
+    ax.add_patch(
+        plt.Circle(
+            (xi * 1e3, zi * 1e3), ri * 1e3, ec="k", lw=0.4, fc=plt.cm.coolwarm(norm(yi * 1e3))
+        )
+    )
+ax.set(xlim=(0, L[0] * 1e3), ylim=(0, L[2] * 1e3), aspect="equal", xlabel="x (mm)", ylabel="z (mm)")
+ax.set_title(
+    f"dense_500.h5 exported to extended XYZ: the {slab.sum()} grains\n"
+    "of the mid-plane slab y = L_y/2 ± d/2 (matplotlib view)",
+    fontsize=10,
+)
+fig.colorbar(plt.cm.ScalarMappable(norm=norm, cmap="coolwarm"), ax=ax, label="y − L_y/2 (mm)")
 fig.tight_layout()
 fig.savefig("slab.png")
 

@@ -39,7 +39,7 @@ def run(cmd: str) -> str:
 #
 # SI units: the pressures in Pa. `tolerances = "fast"` relaxes the equilibrium criteria
 # (relative stress error 1e-2, force ratio 1e-2, kinetic ratio 1e-4).
-spec = '''
+spec = """
 [study]
 name = "tutorial"
 recipes = ["A"]
@@ -54,7 +54,7 @@ tolerances = "fast"
 polydispersity = 0.2
 
 [moduli]
-'''
+"""
 Path("tutorial.toml").write_text(spec)
 
 # %%
@@ -65,10 +65,12 @@ Path("tutorial.toml").write_text(spec)
 print(run("python -m protocols.study tutorial.toml --out study --workers 1 --quiet"))
 rows = list(csv.DictReader(open("study/results.csv")))
 for r in rows:
-    print(f"recipe {r['recipe']}  P = {float(r['pressure']):.3g} Pa  seed {r['seed']}:  "
-          f"Φ = {float(r['phi']):.4f}  z* = {float(r['z_star']):.3f}  "
-          f"x0 = {float(r['x0']):.3f}  B = {float(r['bulk_modulus']):.4g} Pa  "
-          f"G = {float(r['shear_modulus']):.4g} Pa  (Voigt {float(r['G_voigt']):.4g} Pa)")
+    print(
+        f"recipe {r['recipe']}  P = {float(r['pressure']):.3g} Pa  seed {r['seed']}:  "
+        f"Φ = {float(r['phi']):.4f}  z* = {float(r['z_star']):.3f}  "
+        f"x0 = {float(r['x0']):.3f}  B = {float(r['bulk_modulus']):.4g} Pa  "
+        f"G = {float(r['shear_modulus']):.4g} Pa  (Voigt {float(r['G_voigt']):.4g} Pa)"
+    )
     assert float(r["phi"]) < 0.70, "a crystal: see the text above"
 first = json.loads(Path("study/last_run.json").read_text())
 print("computed:", first["computed"])
@@ -90,9 +92,14 @@ assert again["computed"] == []
 # `cluster.scale`), so this runs without SLURM.
 from dask_jobqueue import SLURMCluster  # noqa: E402
 
-cluster = SLURMCluster(cores=16, processes=16, memory="64GB", walltime="24:00:00",
-                       queue="normal",   # your partition; account="..." if needed
-                       job_script_prologue=["export OPENMM_GRAN_THREADS=1 OMP_NUM_THREADS=1"])
+cluster = SLURMCluster(
+    cores=16,
+    processes=16,
+    memory="64GB",
+    walltime="24:00:00",
+    queue="normal",  # your partition; account="..." if needed
+    job_script_prologue=["export OPENMM_GRAN_THREADS=1 OMP_NUM_THREADS=1"],
+)
 print(cluster.job_script())
 address = cluster.scheduler_address
 cluster.close()

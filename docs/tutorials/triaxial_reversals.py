@@ -40,9 +40,13 @@ state = Path(openmm_gran.__file__).parent / "benchdata" / "dense_500.h5"
 # ## The test
 #
 # σ3 = 100 kPa (Pa), the axial strain goes to 0.1 %, back to 0.05 % and on to 0.2 %.
-print(run(f"python -m protocols.triaxial {state} --lateral-stress 1e5 "
-          "--axial-strain 0.002 --reversals 0.001,0.0005 --inertial-number 1e-3 "
-          "--out tx.h5 --table tx.csv --plot triaxial.png --quiet"))
+print(
+    run(
+        f"python -m protocols.triaxial {state} --lateral-stress 1e5 "
+        "--axial-strain 0.002 --reversals 0.001,0.0005 --inertial-number 1e-3 "
+        "--out tx.h5 --table tx.csv --plot triaxial.png --quiet"
+    )
+)
 
 # %%
 # ## The table
@@ -51,9 +55,11 @@ print(run(f"python -m protocols.triaxial {state} --lateral-stress 1e5 "
 rows = list(csv.DictReader(open("tx.csv")))
 print(list(rows[0]))
 for r in rows[:: max(1, len(rows) // 12)]:
-    print(f"segment {r['segment']}  ε_a = {float(r['eps_axial']):.5f}  "
-          f"q/σ3 = {float(r['q_over_sigma3']):.4f}  ε_v = {float(r['eps_vol']):+.2e}  "
-          f"σ_lateral = {float(r['sigma_lateral']):.4g} Pa")
+    print(
+        f"segment {r['segment']}  ε_a = {float(r['eps_axial']):.5f}  "
+        f"q/σ3 = {float(r['q_over_sigma3']):.4f}  ε_v = {float(r['eps_vol']):+.2e}  "
+        f"σ_lateral = {float(r['sigma_lateral']):.4g} Pa"
+    )
 
 # %%
 # The lateral stress is servo-controlled, and the servo's strain rate is bounded by the
@@ -61,8 +67,10 @@ for r in rows[:: max(1, len(rows) // 12)]:
 # after a reversal. The spread below moves with `--inertial-number` (the default 1e-4
 # is 10 times slower and 10 times more steps); quote results at the default.
 lat = [float(r["sigma_lateral"]) for r in rows]
-print(f"σ_lateral: {min(lat):.4g} to {max(lat):.4g} Pa for the target 1e5 Pa "
-      f"({100 * (min(lat) / 1e5 - 1):+.1f} % to {100 * (max(lat) / 1e5 - 1):+.1f} %)")
+print(
+    f"σ_lateral: {min(lat):.4g} to {max(lat):.4g} Pa for the target 1e5 Pa "
+    f"({100 * (min(lat) / 1e5 - 1):+.1f} % to {100 * (max(lat) / 1e5 - 1):+.1f} %)"
+)
 
 # %%
 # The figure written by `--plot` (the same as `gran plot tx.csv`):

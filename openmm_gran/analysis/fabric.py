@@ -36,6 +36,7 @@ without the probes; the wave speeds take the tensor C as an array (from
   [Roux-review] Eq. 9, 1 = the axis). ρ is the density of the sample, ρ_grain Φ (kg/m³;
   in 2D the mass per unit area, C in N/m).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -54,8 +55,10 @@ def legendre_coefficients(x, order: int = 6) -> dict:
     x = np.asarray(x, float)
     if x.size == 0:
         raise ValueError("legendre_coefficients: no orientations")
-    return {f"A{l}": float((2 * l + 1) * np.mean(_legendre(l, x)) / _LEADING[l])
-            for l in range(2, int(order) + 1, 2)}
+    return {
+        f"A{l}": float((2 * l + 1) * np.mean(_legendre(l, x)) / _LEADING[l])
+        for l in range(2, int(order) + 1, 2)
+    }
 
 
 def legendre_density(x, coefficients: dict):
@@ -84,14 +87,19 @@ def orientation_distribution(normals, axis: int = 2, bins: int = 20) -> dict:
     counts, edges = np.histogram(x, bins=int(bins), range=(0.0, 1.0))
     density = counts / (len(x) * np.diff(edges))
     centres = 0.5 * (edges[1:] + edges[:-1])
-    out = dict(axis=int(axis), n=int(len(x)), edges=edges.tolist(), centres=centres.tolist(),
-               counts=counts.tolist(), density=density.tolist())
+    out = dict(
+        axis=int(axis),
+        n=int(len(x)),
+        edges=edges.tolist(),
+        centres=centres.tolist(),
+        counts=counts.tolist(),
+        density=density.tolist(),
+    )
     for order in (4, 6):
         c = legendre_coefficients(x, order)
         # the mean of the fit over each bin (exact: the antiderivative of a polynomial)
         fit = _bin_means(c, edges)
-        out[f"order{order}"] = dict(c, rms_deviation=float(np.sqrt(np.mean((fit - density)
-                                                                            ** 2))))
+        out[f"order{order}"] = dict(c, rms_deviation=float(np.sqrt(np.mean((fit - density) ** 2))))
     return out
 
 
@@ -100,7 +108,8 @@ def _bin_means(coefficients: dict, edges) -> np.ndarray:
     for key, a in coefficients.items():
         l = int(key[1:])
         p = p + a * _LEADING[l] * np.polynomial.Polynomial(
-            np.polynomial.legendre.leg2poly(np.eye(l + 1)[l]))
+            np.polynomial.legendre.leg2poly(np.eye(l + 1)[l])
+        )
     P = p.integ()
     edges = np.asarray(edges, float)
     return (P(edges[1:]) - P(edges[:-1])) / np.diff(edges)
@@ -112,17 +121,22 @@ def _part_volume(radius, t0, t1, dimension: int):
     R = np.asarray(radius, float)
     a, b = np.clip(t0, -R, R), np.clip(t1, -R, R)
     if dimension == 3:
+
         def F(t):
-            return np.pi * (R ** 2 * t - t ** 3 / 3.0)
+            return np.pi * (R**2 * t - t**3 / 3.0)
     else:
+
         def F(t):
-            return t * np.sqrt(np.maximum(R ** 2 - t ** 2, 0.0)) \
-                + R ** 2 * np.arcsin(np.clip(t / R, -1.0, 1.0))
+            return t * np.sqrt(np.maximum(R**2 - t**2, 0.0)) + R**2 * np.arcsin(
+                np.clip(t / R, -1.0, 1.0)
+            )
+
     return np.where(b > a, F(b) - F(a), 0.0)
 
 
-def slab_profiles(state, axis: int = 2, n_slabs: int = 10, bounds=None,
-                  frictionless: bool | None = None) -> dict:
+def slab_profiles(
+    state, axis: int = 2, n_slabs: int = 10, bounds=None, frictionless: bool | None = None
+) -> dict:
     """Φ, z, z*, x0 and the grain count of ``n_slabs`` slabs normal to ``axis`` (module doc;
     ``bounds`` = (lo, hi) for a bounded axis, default the periodic cell [0, L))."""
     from openmm_gran.analysis import measures
@@ -150,15 +164,21 @@ def slab_profiles(state, axis: int = 2, n_slabs: int = 10, bounds=None,
         vol += _part_volume(R[:, None], t0, t1, d).sum(axis=0)
     cross = float(np.prod(np.delete(L, axis)))
     phi = vol / (cross * np.diff(edges))
-    return dict(axis=int(axis), periodic=periodic, edges=edges.tolist(),
-                centres=(0.5 * (edges[1:] + edges[:-1])).tolist(), phi=phi.tolist(),
-                **_slab_coordination(state, c, edges, frictionless, d, measures))
+    return dict(
+        axis=int(axis),
+        periodic=periodic,
+        edges=edges.tolist(),
+        centres=(0.5 * (edges[1:] + edges[:-1])).tolist(),
+        phi=phi.tolist(),
+        **_slab_coordination(state, c, edges, frictionless, d, measures),
+    )
 
 
 def _slab_coordination(state, c, edges, frictionless, d, measures) -> dict:
     net = measures.contact_network(state)
-    fr = bool(state.contact_model.law().frictionless) if frictionless is None \
-        else bool(frictionless)
+    fr = (
+        bool(state.contact_model.law().frictionless) if frictionless is None else bool(frictionless)
+    )
     counts = measures.contact_counts(net.pairs, state.n)
     rat, keep = measures.backbone(net.pairs, state.n, fr, dimension=d)
     bb = measures.contact_counts(np.asarray(net.pairs).reshape(-1, 2)[keep], state.n)
@@ -177,8 +197,7 @@ def _slab_coordination(state, c, edges, frictionless, d, measures) -> dict:
 
 # ------------------------------------------------------------------ wave speeds
 def _voigt_pairs(d: int):
-    return [(0, 0), (1, 1), (2, 2), (1, 2), (0, 2), (0, 1)] if d == 3 else \
-        [(0, 0), (1, 1), (0, 1)]
+    return [(0, 0), (1, 1), (2, 2), (1, 2), (0, 2), (0, 1)] if d == 3 else [(0, 0), (1, 1), (0, 1)]
 
 
 def full_tensor(C) -> np.ndarray:
@@ -220,8 +239,9 @@ def wave_speeds(C, density: float, axis: int = 2) -> dict:
     V, pol = christoffel(C, e[axis], density)
     p = int(np.argmax(np.abs(pol[axis])))
     shear = [float(V[k]) for k in range(d) if k != p]
-    out = dict(axis=int(axis), along=dict(V_P=float(V[p]), V_S=float(np.mean(shear)),
-                                          V_S_modes=shear))
+    out = dict(
+        axis=int(axis), along=dict(V_P=float(V[p]), V_S=float(np.mean(shear)), V_S_modes=shear)
+    )
     each = []
     for b in (k for k in range(d) if k != axis):
         V, pol = christoffel(C, e[b], density)
@@ -243,18 +263,28 @@ def build_parser():
     p = argparse.ArgumentParser(
         prog="python -m openmm_gran.analysis.fabric",
         description="Anisotropy and homogeneity of a packing about an axis: P(|cos θ|) of "
-                    "the backbone contact normals with its Legendre fits to orders 4 and 6, "
-                    "and slab profiles of Φ, z, z*, x0 (keys: docs/OUTPUTS.md).")
+        "the backbone contact normals with its Legendre fits to orders 4 and 6, "
+        "and slab profiles of Φ, z, z*, x0 (keys: docs/OUTPUTS.md).",
+    )
     p.add_argument("state", help="state file (openmm-gran/state HDF5, 3D)")
-    p.add_argument("--axis", type=int, default=2, choices=[0, 1, 2],
-                   help="symmetry axis (0 = x, 1 = y, 2 = z; default z)")
+    p.add_argument(
+        "--axis",
+        type=int,
+        default=2,
+        choices=[0, 1, 2],
+        help="symmetry axis (0 = x, 1 = y, 2 = z; default z)",
+    )
     p.add_argument("--bins", type=int, default=20, help="bins of the histogram of |cos θ|")
     p.add_argument("--slabs", type=int, default=10, help="slabs of the profiles")
-    p.add_argument("--bounds", default=None, metavar="LO,HI",
-                   help="extent (m) of a bounded axis for the profiles (default: the "
-                        "periodic cell)")
+    p.add_argument(
+        "--bounds",
+        default=None,
+        metavar="LO,HI",
+        help="extent (m) of a bounded axis for the profiles (default: the periodic cell)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     from openmm_gran.cli.arguments import use
+
     return use(p)
 
 
@@ -283,9 +313,11 @@ def main(argv=None) -> int:
         print(json.dumps(out))
     else:
         o4 = out["orientation"]["order4"]
-        print(f"axis {args.axis}: A2 = {o4['A2']:.4f}, A4 = {o4['A4']:.4f}, "
-              f"A6 = {out['orientation']['order6']['A6']:.4f}; Φ per slab "
-              + " ".join(f"{v:.3f}" for v in out["profiles"]["phi"]))
+        print(
+            f"axis {args.axis}: A2 = {o4['A2']:.4f}, A4 = {o4['A4']:.4f}, "
+            f"A6 = {out['orientation']['order6']['A6']:.4f}; Φ per slab "
+            + " ".join(f"{v:.3f}" for v in out["profiles"]["phi"])
+        )
     return 0
 
 
@@ -297,10 +329,13 @@ def _analyse(state, axis, bins, slabs, bounds) -> dict:
     _, keep = measures.backbone(net.pairs, state.n, fr)
     if not keep.any():
         raise ValueError("no backbone contact: no orientation distribution")
-    return dict(orientation=orientation_distribution(net.normal[keep], axis, bins),
-                profiles=slab_profiles(state, axis, slabs, bounds))
+    return dict(
+        orientation=orientation_distribution(net.normal[keep], axis, bins),
+        profiles=slab_profiles(state, axis, slabs, bounds),
+    )
 
 
 if __name__ == "__main__":
     import sys
+
     sys.exit(main())

@@ -31,6 +31,7 @@ remaining grains and contacts form the backbone (the force-carrying network).
 keep 3 components with z = 0, stresses are in N/m, and `summary` uses the 2D forms
 (pressure = trace/2, Eq. 6 as P = z Phi <F_N>/(pi a)).
 """
+
 from __future__ import annotations
 
 from typing import TYPE_CHECKING
@@ -42,11 +43,27 @@ from openmm_gran.contact.law import SLIDING_TOL, at_coulomb_limit
 from openmm_gran.contact.numpy_law import contact_stress
 
 __all__ = [
-    "ContactNetwork", "contact_network", "solid_fraction", "void_ratio", "coordination",
-    "contact_counts", "rattlers", "backbone", "coordination_measures", "z_star_star",
-    "force_moment", "z_tilde", "friction_mobilization", "fabric_tensor",
-    "orientation_coefficients", "force_anisotropy", "k0_estimate", "force_distribution",
-    "network_stress", "displacement_fluctuation", "summary",
+    "ContactNetwork",
+    "contact_network",
+    "solid_fraction",
+    "void_ratio",
+    "coordination",
+    "contact_counts",
+    "rattlers",
+    "backbone",
+    "coordination_measures",
+    "z_star_star",
+    "force_moment",
+    "z_tilde",
+    "friction_mobilization",
+    "fabric_tensor",
+    "orientation_coefficients",
+    "force_anisotropy",
+    "k0_estimate",
+    "force_distribution",
+    "network_stress",
+    "displacement_fluctuation",
+    "summary",
 ]
 
 
@@ -88,8 +105,13 @@ def coordination(pairs: np.ndarray, n_grains: int) -> float:
     return 2.0 * len(pairs) / n_grains
 
 
-def rattlers(pairs: np.ndarray, n_grains: int, frictionless: bool,
-             min_contacts: int | None = None, dimension: int = 3) -> np.ndarray:
+def rattlers(
+    pairs: np.ndarray,
+    n_grains: int,
+    frictionless: bool,
+    min_contacts: int | None = None,
+    dimension: int = 3,
+) -> np.ndarray:
     """Bool (N,) mask of the rattlers, by iterative removal (module doc).
 
     A grain is removed while it has fewer than ``min_contacts`` contacts with non-removed
@@ -98,8 +120,7 @@ def rattlers(pairs: np.ndarray, n_grains: int, frictionless: bool,
     """
     if dimension not in (2, 3):
         raise ValueError(f"dimension must be 2 or 3, got {dimension!r}")
-    k = ((dimension + 1) if frictionless else 2) if min_contacts is None \
-        else int(min_contacts)
+    k = ((dimension + 1) if frictionless else 2) if min_contacts is None else int(min_contacts)
     pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
     removed = np.zeros(n_grains, bool)
     active = np.ones(len(pairs), bool)
@@ -112,9 +133,13 @@ def rattlers(pairs: np.ndarray, n_grains: int, frictionless: bool,
         active &= ~(removed[pairs[:, 0]] | removed[pairs[:, 1]])
 
 
-def backbone(pairs: np.ndarray, n_grains: int, frictionless: bool,
-             min_contacts: int | None = None,
-             dimension: int = 3) -> tuple[np.ndarray, np.ndarray]:
+def backbone(
+    pairs: np.ndarray,
+    n_grains: int,
+    frictionless: bool,
+    min_contacts: int | None = None,
+    dimension: int = 3,
+) -> tuple[np.ndarray, np.ndarray]:
     """(rattler mask (N,), backbone contact mask (Nc,)): contacts between non-rattlers."""
     rat = rattlers(pairs, n_grains, frictionless, min_contacts, dimension)
     pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
@@ -122,9 +147,15 @@ def backbone(pairs: np.ndarray, n_grains: int, frictionless: bool,
     return rat, keep
 
 
-def free_spin_energy(net: ContactNetwork, radius: np.ndarray, v: np.ndarray,
-                     w: np.ndarray, mass: np.ndarray, inertia: np.ndarray,
-                     keep: np.ndarray | None = None) -> np.ndarray:
+def free_spin_energy(
+    net: ContactNetwork,
+    radius: np.ndarray,
+    v: np.ndarray,
+    w: np.ndarray,
+    mass: np.ndarray,
+    inertia: np.ndarray,
+    keep: np.ndarray | None = None,
+) -> np.ndarray:
     """Kinetic energy (J, per grain (N,)) in the free spin of the grains with exactly two
     contacts: the rigid rotation about the line through their two contact points.
 
@@ -166,13 +197,17 @@ def free_spin_energy(net: ContactNetwork, radius: np.ndarray, v: np.ndarray,
     m, inn = mass[k], inertia[k]
     norm2 = m * np.einsum("ij,ij->i", vm, vm) + inn
     proj = m * np.einsum("ij,ij->i", v[k], vm) + inn * np.einsum("ij,ij->i", w[k], e)
-    out[k] = 0.5 * proj ** 2 / norm2
+    out[k] = 0.5 * proj**2 / norm2
     return out
 
 
-def stiffness_number(contact_model: ContactModel, materials: Materials, pressure: float,
-                     mean_diameter: float,
-                     dimension: int = 3) -> float:
+def stiffness_number(
+    contact_model: ContactModel,
+    materials: Materials,
+    pressure: float,
+    mean_diameter: float,
+    dimension: int = 3,
+) -> float:
     """Stiffness number kappa (-) at pressure P (Pa; N/m in 2D): (E~/P)^(2/3) with
     E~ = E/(1 - nu^2) of material 0 for the Hertz law (Eq. 7 of [Roux-review]),
     K_N/(a^(d-2) P) for the linear law (K_N/P in 2D, [Roux-lectures-1]; a the mean diameter).
@@ -180,8 +215,10 @@ def stiffness_number(contact_model: ContactModel, materials: Materials, pressure
     if not pressure > 0:
         return float("inf")
     from openmm_gran.contact.normal import NORMAL
+
     return NORMAL[contact_model.normal]().stiffness_number(
-        contact_model, materials, pressure, mean_diameter, dimension)
+        contact_model, materials, pressure, mean_diameter, dimension
+    )
 
 
 def z_star_star(z_star: float, x2: float, x0: float) -> float:
@@ -190,8 +227,13 @@ def z_star_star(z_star: float, x2: float, x0: float) -> float:
     return z_star + 2.0 * x2 / (3.0 * (1.0 - x0))
 
 
-def coordination_measures(pairs: np.ndarray, n_grains: int, frictionless: bool,
-                          min_contacts: int | None = None, dimension: int = 3) -> dict:
+def coordination_measures(
+    pairs: np.ndarray,
+    n_grains: int,
+    frictionless: bool,
+    min_contacts: int | None = None,
+    dimension: int = 3,
+) -> dict:
     """z, x0, z*, x2, z** of a contact list.
 
     z = 2 Nc / N over all contacts; x0 = rattler fraction; z* = 2 Nc_b / N_b over the
@@ -207,9 +249,15 @@ def coordination_measures(pairs: np.ndarray, n_grains: int, frictionless: bool,
     x0 = float(rat.mean())
     x2 = float(np.sum((~rat) & (counts_b == 2)) / n_grains)
     zs = 2.0 * ncb / nb if nb else float("nan")
-    return {"z": coordination(pairs, n_grains), "x0": x0, "z_star": zs, "x2": x2,
-            "z_star_star": z_star_star(zs, x2, x0) if nb else float("nan"),
-            "n_rattlers": int(rat.sum()), "n_backbone_contacts": ncb}
+    return {
+        "z": coordination(pairs, n_grains),
+        "x0": x0,
+        "z_star": zs,
+        "x2": x2,
+        "z_star_star": z_star_star(zs, x2, x0) if nb else float("nan"),
+        "n_rattlers": int(rat.sum()),
+        "n_backbone_contacts": ncb,
+    }
 
 
 # ------------------------------------------------------------------------ force statistics
@@ -218,11 +266,12 @@ def force_moment(fn: np.ndarray, alpha: float) -> float:
     >= 0."""
     fn = np.asarray(fn, float)
     m = fn.mean()
-    return float(np.mean(fn ** alpha) / m ** alpha)
+    return float(np.mean(fn**alpha) / m**alpha)
 
 
-def z_tilde(fn: np.ndarray, ft: np.ndarray, alpha_t: float | np.ndarray,
-            exponent: float = 5.0 / 3.0) -> float:
+def z_tilde(
+    fn: np.ndarray, ft: np.ndarray, alpha_t: float | np.ndarray, exponent: float = 5.0 / 3.0
+) -> float:
     """Z~(5/3) = <F_N^{5/3} (1 + r_TN^2/alpha_T)> / <F_N>^{5/3} (Eq. 13 of [Roux-review]).
 
     fn (Nc,) N; ft tangential forces (Nc, 3) or magnitudes (Nc,) N; r_TN = |F_T|/F_N;
@@ -232,12 +281,14 @@ def z_tilde(fn: np.ndarray, ft: np.ndarray, alpha_t: float | np.ndarray,
     ft = np.asarray(ft, float)
     ftm = np.linalg.norm(ft, axis=-1) if ft.ndim == 2 else np.abs(ft)
     r = np.divide(ftm, fn, out=np.zeros_like(fn), where=fn > 0)
-    return float(np.mean(fn ** exponent * (1.0 + r ** 2 / np.asarray(alpha_t, float)))
-                 / fn.mean() ** exponent)
+    return float(
+        np.mean(fn**exponent * (1.0 + r**2 / np.asarray(alpha_t, float))) / fn.mean() ** exponent
+    )
 
 
-def friction_mobilization(fn: np.ndarray, ft: np.ndarray, mu: float,
-                          tol: float = SLIDING_TOL) -> tuple[float, float]:
+def friction_mobilization(
+    fn: np.ndarray, ft: np.ndarray, mu: float, tol: float = SLIDING_TOL
+) -> tuple[float, float]:
     """(fraction of contacts with |F_T| >= (1 - tol) mu F_N, mean of |F_T| / (mu F_N)),
     tol the contact law's sliding tolerance (openmm_gran.contact.law.SLIDING_TOL).
 
@@ -253,8 +304,9 @@ def friction_mobilization(fn: np.ndarray, ft: np.ndarray, mu: float,
     return float(np.mean(at_coulomb_limit(fn, ftm, mu, tol))), float(ratio.mean())
 
 
-def force_distribution(fn: np.ndarray, bins: int = 50, range: tuple[float, float] | None = None
-                       ) -> tuple[np.ndarray, np.ndarray]:
+def force_distribution(
+    fn: np.ndarray, bins: int = 50, range: tuple[float, float] | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Histogram of f = F_N/<F_N>: (bin edges, probability density of f), integral 1."""
     fn = np.asarray(fn, float)
     f = fn / fn.mean()
@@ -281,10 +333,13 @@ def orientation_coefficients(normals: np.ndarray, axis: int = 2) -> dict:
     (Eq. 17). All vanish for an isotropic orientation distribution.
     """
     x = np.abs(np.asarray(normals, float)[:, axis])
-    m2, m4 = np.mean(x ** 2), np.mean(x ** 4)
+    m2, m4 = np.mean(x**2), np.mean(x**4)
     c2 = m2 - 1.0 / 3.0
-    return {"c2": float(c2), "A2": float(15.0 / 4.0 * c2),
-            "A4": float(9.0 / 64.0 * (35.0 * m4 - 30.0 * m2 + 3.0))}
+    return {
+        "c2": float(c2),
+        "A2": float(15.0 / 4.0 * c2),
+        "A4": float(9.0 / 64.0 * (35.0 * m4 - 30.0 * m2 + 3.0)),
+    }
 
 
 def _q(k, x):
@@ -292,12 +347,11 @@ def _q(k, x):
     if k == 0:
         return np.ones_like(x)
     if k == 2:
-        return 3.0 * x ** 2 - 1.0
-    return 35.0 * x ** 4 - 30.0 * x ** 2 + 3.0
+        return 3.0 * x**2 - 1.0
+    return 35.0 * x**4 - 30.0 * x**2 + 3.0
 
 
-def force_anisotropy(normals: np.ndarray, fn: np.ndarray, axis: int = 2,
-                     order: int = 2) -> float:
+def force_anisotropy(normals: np.ndarray, fn: np.ndarray, axis: int = 2, order: int = 2) -> float:
     """f~2 of Eq. 19 of [Roux-review]: (1/4pi) int F(|n1|) n1^2 d^2n - 1/3 = int_0^1 F(x) x^2
     dx - 1/3.
 
@@ -315,13 +369,13 @@ def force_anisotropy(normals: np.ndarray, fn: np.ndarray, axis: int = 2,
     fn = np.asarray(fn, float)
     oc = orientation_coefficients(normals, axis)
     ks = [0, 2] if order == 2 else [0, 2, 4]
-    xg, wg = np.polynomial.legendre.leggauss(12)       # exact for degree <= 23 on [-1, 1]
-    xg, wg = 0.5 * (xg + 1.0), 0.5 * wg                 # mapped to [0, 1]
+    xg, wg = np.polynomial.legendre.leggauss(12)  # exact for degree <= 23 on [-1, 1]
+    xg, wg = 0.5 * (xg + 1.0), 0.5 * wg  # mapped to [0, 1]
     p = 1.0 + oc["A2"] * _q(2, xg) + oc["A4"] * _q(4, xg)
     m = np.array([[np.sum(wg * p * _q(k, xg) * _q(l, xg)) for l in ks] for k in ks])
     b = np.array([np.mean(fn * _q(k, x)) for k in ks]) / fn.mean()
     c = np.linalg.solve(m, b)
-    integral = sum(ck * np.sum(wg * _q(k, xg) * xg ** 2) for ck, k in zip(c, ks))
+    integral = sum(ck * np.sum(wg * _q(k, xg) * xg**2) for ck, k in zip(c, ks))
     return float(integral - 1.0 / 3.0)
 
 
@@ -346,9 +400,13 @@ def network_stress(net: ContactNetwork) -> np.ndarray:
 
 
 # ------------------------------------------------------------------ displacement fluctuation
-def displacement_fluctuation(state_a: State, state_b: State, mask: np.ndarray | None = None,
-                             length: float | None = None,
-                             remove_translation: bool = True) -> float:
+def displacement_fluctuation(
+    state_a: State,
+    state_b: State,
+    mask: np.ndarray | None = None,
+    length: float | None = None,
+    remove_translation: bool = True,
+) -> float:
     """Delta^2 between two states of the same grains ([Roux-lectures-2]):
 
     Delta^2 = sum_{i in mask} |u~_i|^2 / (n* a^2 ||eps||^2), with u~_i = x_i^B - x_i^A T the
@@ -364,14 +422,18 @@ def displacement_fluctuation(state_a: State, state_b: State, mask: np.ndarray | 
     Raises ValueError when the grain counts differ or eps = 0 (Delta^2 undefined).
     """
     if state_a.n != state_b.n:
-        raise ValueError(f"displacement_fluctuation: the states have {state_a.n} and "
-                         f"{state_b.n} grains; they must describe the same grains")
-    ta = np.linalg.solve(state_a.cell, state_b.cell)   # cell_A^-1 cell_B
+        raise ValueError(
+            f"displacement_fluctuation: the states have {state_a.n} and "
+            f"{state_b.n} grains; they must describe the same grains"
+        )
+    ta = np.linalg.solve(state_a.cell, state_b.cell)  # cell_A^-1 cell_B
     eps = np.eye(len(ta)) - 0.5 * (ta + ta.T)
-    enorm2 = float(np.sum(eps ** 2))
+    enorm2 = float(np.sum(eps**2))
     if enorm2 == 0.0:
-        raise ValueError("displacement_fluctuation: the cells are equal (zero strain): "
-                         "Delta^2 is normalized by ||eps||^2 and is undefined")
+        raise ValueError(
+            "displacement_fluctuation: the cells are equal (zero strain): "
+            "Delta^2 is normalized by ||eps||^2 and is undefined"
+        )
     if mask is None:
         net = contact_network(state_a)
         fr = _is_frictionless(state_a)
@@ -380,13 +442,13 @@ def displacement_fluctuation(state_a: State, state_b: State, mask: np.ndarray | 
     if not mask.any():
         raise ValueError("displacement_fluctuation: no grain selected (empty mask)")
     u = state_b.position - state_a.position @ ta
-    s = np.linalg.solve(state_b.cell.T, u.T).T           # fractional coordinates in cell B
+    s = np.linalg.solve(state_b.cell.T, u.T).T  # fractional coordinates in cell B
     u = (s - np.rint(s)) @ state_b.cell
     u = u[mask]
     if remove_translation:
         u = u - u.mean(axis=0)
     a = 2.0 * float(np.mean(state_a.radius[mask])) if length is None else float(length)
-    return float(np.sum(u ** 2) / (len(u) * a * a * enorm2))
+    return float(np.sum(u**2) / (len(u) * a * a * enorm2))
 
 
 # ------------------------------------------------------------------------------ summary
@@ -394,8 +456,9 @@ def _is_frictionless(state: State) -> bool:
     return bool(state.contact_model.law().frictionless)
 
 
-def summary(state: State, axis: int = 2, frictionless: bool | None = None,
-            backbone_only: bool = True) -> dict:
+def summary(
+    state: State, axis: int = 2, frictionless: bool | None = None, backbone_only: bool = True
+) -> dict:
     """All scalar measures of ``state`` as a flat dict of Python scalars (JSON-ready).
 
     ``frictionless`` selects the rattler criterion (default: from state.contact_model, mu = 0
@@ -409,14 +472,20 @@ def summary(state: State, axis: int = 2, frictionless: bool | None = None,
     fr = _is_frictionless(state) if frictionless is None else bool(frictionless)
     dim = int(getattr(state, "dimension", 3))
     if dim == 2 and axis == 2:
-        axis = 1      # the compression axis of the 2D biaxial test ("2" of [Roux-review])
+        axis = 1  # the compression axis of the 2D biaxial test ("2" of [Roux-review])
     net = contact_network(state)
     phi = solid_fraction(state)
     cm = coordination_measures(net.pairs, state.n, fr, dimension=dim)
     _, keep = backbone(net.pairs, state.n, fr, dimension=dim)
     sub = net.subset(keep) if backbone_only else net
-    out = {"phi": phi, "e": void_ratio(phi), "frictionless_rattler_rule": fr, "axis": axis,
-           "n_grains": state.n, "n_contacts": net.n_contacts}
+    out = {
+        "phi": phi,
+        "e": void_ratio(phi),
+        "frictionless_rattler_rule": fr,
+        "axis": axis,
+        "n_grains": state.n,
+        "n_contacts": net.n_contacts,
+    }
     out.update(cm)
     nan = float("nan")
     if sub.n_contacts and dim == 2:
@@ -424,24 +493,55 @@ def summary(state: State, axis: int = 2, frictionless: bool | None = None,
         # in 2D only the fabric c2 = <n_axis^2> - 1/2 is reported
         fn, ft = sub.normal_force, sub.tangential_force
         slide, mob = friction_mobilization(fn, ft, net.friction)
-        out.update({"mean_normal_force": float(fn.mean()), "Z_1_3": force_moment(fn, 1 / 3),
-                    "Z_2": force_moment(fn, 2.0), "Z_tilde_5_3": z_tilde(fn, ft, sub.alpha_t),
-                    "sliding_fraction": slide, "mobilization": mob,
-                    "c2": float(np.mean(sub.normal[:, axis] ** 2) - 0.5), "A2": nan,
-                    "A4": nan, "f2": nan, "k0_estimate": nan})
+        out.update(
+            {
+                "mean_normal_force": float(fn.mean()),
+                "Z_1_3": force_moment(fn, 1 / 3),
+                "Z_2": force_moment(fn, 2.0),
+                "Z_tilde_5_3": z_tilde(fn, ft, sub.alpha_t),
+                "sliding_fraction": slide,
+                "mobilization": mob,
+                "c2": float(np.mean(sub.normal[:, axis] ** 2) - 0.5),
+                "A2": nan,
+                "A4": nan,
+                "f2": nan,
+                "k0_estimate": nan,
+            }
+        )
     elif sub.n_contacts:
         fn, ft = sub.normal_force, sub.tangential_force
         oc = orientation_coefficients(sub.normal, axis)
         f2 = force_anisotropy(sub.normal, fn, axis)
         slide, mob = friction_mobilization(fn, ft, net.friction)
-        out.update({"mean_normal_force": float(fn.mean()), "Z_1_3": force_moment(fn, 1 / 3),
-                    "Z_2": force_moment(fn, 2.0), "Z_tilde_5_3": z_tilde(fn, ft, sub.alpha_t),
-                    "sliding_fraction": slide, "mobilization": mob,
-                    "c2": oc["c2"], "A2": oc["A2"], "A4": oc["A4"], "f2": f2,
-                    "k0_estimate": k0_estimate(oc["c2"], f2)})
+        out.update(
+            {
+                "mean_normal_force": float(fn.mean()),
+                "Z_1_3": force_moment(fn, 1 / 3),
+                "Z_2": force_moment(fn, 2.0),
+                "Z_tilde_5_3": z_tilde(fn, ft, sub.alpha_t),
+                "sliding_fraction": slide,
+                "mobilization": mob,
+                "c2": oc["c2"],
+                "A2": oc["A2"],
+                "A4": oc["A4"],
+                "f2": f2,
+                "k0_estimate": k0_estimate(oc["c2"], f2),
+            }
+        )
     else:
-        for k in ("mean_normal_force", "Z_1_3", "Z_2", "Z_tilde_5_3", "sliding_fraction",
-                  "mobilization", "c2", "A2", "A4", "f2", "k0_estimate"):
+        for k in (
+            "mean_normal_force",
+            "Z_1_3",
+            "Z_2",
+            "Z_tilde_5_3",
+            "sliding_fraction",
+            "mobilization",
+            "c2",
+            "A2",
+            "A4",
+            "f2",
+            "k0_estimate",
+        ):
             out[k] = nan
     sig = network_stress(net)[:dim, :dim]
     out["pressure"] = float(np.trace(sig) / dim)
@@ -450,6 +550,9 @@ def summary(state: State, axis: int = 2, frictionless: bool | None = None,
     out["stress_ratio"] = lateral / float(sig[axis, axis]) if sig[axis, axis] != 0 else nan
     a = 2.0 * float(state.radius.mean())
     # Eq. 6: P = z Phi <F_N>/(pi a^2) (3D); its 2D form z Phi <F_N>/(pi a) (N/m)
-    out["pressure_eq6"] = (out["z"] * phi * float(net.normal_force.mean())
-                           / (np.pi * a ** (dim - 1)) if net.n_contacts else 0.0)
+    out["pressure_eq6"] = (
+        out["z"] * phi * float(net.normal_force.mean()) / (np.pi * a ** (dim - 1))
+        if net.n_contacts
+        else 0.0
+    )
     return out

@@ -12,6 +12,7 @@ K_N, K_T (N/m) and the sliding status come from the contact law
 Used by the engine (`Simulation.contacts`), the measures (`openmm_gran.analysis.measures`) and the
 probes (`probes.network`, which adds rattlers and the pinning).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -50,7 +51,7 @@ def pair_keys(i, j, image, n) -> np.ndarray:
     if image.size and np.abs(image).max() >= 32:
         raise StateError("periodic image index out of range (positions far outside the cell)")
     code = ((image[:, 0] + 32) * 64 + (image[:, 1] + 32)) * 64 + (image[:, 2] + 32)
-    return (np.asarray(i, np.int64) * n + np.asarray(j, np.int64)) * (64 ** 3) + code
+    return (np.asarray(i, np.int64) * n + np.asarray(j, np.int64)) * (64**3) + code
 
 
 def lookup(keys_old, keys_new):
@@ -137,24 +138,51 @@ class ContactNetwork:
         """The network restricted to the contacts where ``keep`` (bool (Nc,)) is true."""
         keep = np.asarray(keep, bool)
         return ContactNetwork(
-            self.n_grains, self.pairs[keep], self.image[keep], self.branch[keep],
-            self.normal[keep], self.overlap[keep], self.normal_force[keep],
-            self.tangential_force[keep], self.alpha_t[keep], self.friction, self.volume,
-            self.kn[keep], self.kt[keep], self.cohesion_force[keep], self.sliding[keep],
-            self.frictionless, self.dimension)
+            self.n_grains,
+            self.pairs[keep],
+            self.image[keep],
+            self.branch[keep],
+            self.normal[keep],
+            self.overlap[keep],
+            self.normal_force[keep],
+            self.tangential_force[keep],
+            self.alpha_t[keep],
+            self.friction,
+            self.volume,
+            self.kn[keep],
+            self.kt[keep],
+            self.cohesion_force[keep],
+            self.sliding[keep],
+            self.frictionless,
+            self.dimension,
+        )
 
 
-def _finish(law, n_grains, i, j, image, r, h, dist, consts, fn_net, ft, fcoh, volume,
-            dimension=3):
+def _finish(law, n_grains, i, j, image, r, h, dist, consts, fn_net, ft, fcoh, volume, dimension=3):
     n = r / np.where(dist > 0, dist, 1.0)[:, None]
     kn, kt = law.stiffness(h, consts)
     if law.frictionless:
         ft = np.zeros_like(ft)
     sliding = law.sliding(fn_net - fcoh, ft)
-    return ContactNetwork(int(n_grains), np.stack([i, j], axis=1).astype(np.int64),
-                          np.asarray(image, np.int64).reshape(-1, 3), r, n, h, fn_net, ft,
-                          np.asarray(consts.alpha_t, float), law.friction, float(volume),
-                          kn, kt, fcoh, sliding, law.frictionless, int(dimension))
+    return ContactNetwork(
+        int(n_grains),
+        np.stack([i, j], axis=1).astype(np.int64),
+        np.asarray(image, np.int64).reshape(-1, 3),
+        r,
+        n,
+        h,
+        fn_net,
+        ft,
+        np.asarray(consts.alpha_t, float),
+        law.friction,
+        float(volume),
+        kn,
+        kt,
+        fcoh,
+        sliding,
+        law.frictionless,
+        int(dimension),
+    )
 
 
 def contacts_of_state(state, law=None) -> ContactNetwork:
@@ -169,14 +197,13 @@ def contacts_of_state(state, law=None) -> ContactNetwork:
     from openmm_gran.state.planar import embedded_contacts, embedded_geometry
 
     law = state.contact_model.law() if law is None else law
-    x, L = embedded_geometry(state)     # a 2D state at z = 0 (openmm_gran.state.planar)
+    x, L = embedded_geometry(state)  # a 2D state at z = 0 (openmm_gran.state.planar)
     i, j, img, _ = find_pairs(x, state.radius, L, 0.0)
     r = branch_vectors(x, L, i, j, img)
     h, dist = overlap_from_branch(r, state.radius[i], state.radius[j])
     keep = h > 0
     i, j, img, r, h, dist = i[keep], j[keep], img[keep], r[keep], h[keep], dist[keep]
-    consts = law.pair_constants(i, j, state.radius, state.material, state.materials,
-                                state.mass)
+    consts = law.pair_constants(i, j, state.radius, state.material, state.materials, state.mass)
     fcoh = law.cohesion_force(h, np.ones(len(h), bool), consts)
     fn = law.normal_force(h, consts.hertz) + fcoh
     ft = np.zeros((len(i), 3))
@@ -191,8 +218,22 @@ def contacts_of_state(state, law=None) -> ContactNetwork:
         s = np.asarray(h_tf, float)[q[hit]]
         nh = r[hit] / dist[hit, None]
         ft[hit] = s - np.einsum("ca,ca->c", s, nh)[:, None] * nh
-    return _finish(law, state.n, i, j, img, r, h, dist, consts, fn, ft, fcoh, state.volume,
-                   getattr(state, "dimension", 3))
+    return _finish(
+        law,
+        state.n,
+        i,
+        j,
+        img,
+        r,
+        h,
+        dist,
+        consts,
+        fn,
+        ft,
+        fcoh,
+        state.volume,
+        getattr(state, "dimension", 3),
+    )
 
 
 def contacts_of_dynamics(d, law, n_grains: int, dimension: int = 3) -> ContactNetwork:
@@ -208,9 +249,22 @@ def contacts_of_dynamics(d, law, n_grains: int, dimension: int = 3) -> ContactNe
     ft = fc - fn[:, None] * n
     consts = _subset_consts(d.consts, t)
     fcoh = law.cohesion_force(h[t], np.ones(int(t.sum()), bool), consts)
-    return _finish(law, n_grains, d.pi[t], d.pj[t], d.img[t], r[t], h[t], dist[t], consts,
-                   fn, ft, fcoh, float(np.prod(np.asarray(d.lengths)[:int(dimension)])),
-                   dimension)
+    return _finish(
+        law,
+        n_grains,
+        d.pi[t],
+        d.pj[t],
+        d.img[t],
+        r[t],
+        h[t],
+        dist[t],
+        consts,
+        fn,
+        ft,
+        fcoh,
+        float(np.prod(np.asarray(d.lengths)[: int(dimension)])),
+        dimension,
+    )
 
 
 def bridges_of_dynamics(d):
@@ -222,5 +276,7 @@ def bridges_of_dynamics(d):
 
 def _subset_consts(c, keep):
     import dataclasses
-    return dataclasses.replace(c, **{f.name: np.asarray(getattr(c, f.name))[keep]
-                                     for f in dataclasses.fields(c)})
+
+    return dataclasses.replace(
+        c, **{f.name: np.asarray(getattr(c, f.name))[keep] for f in dataclasses.fields(c)}
+    )

@@ -14,6 +14,7 @@ test of a negative number (``-\\d+$|-\\d*\\.\\d+$``) knows no exponent; the pars
 :func:`integer` is the ``type=`` of integer options: it accepts "100000", "1e5" and
 "1.0e5" (integral values), and refuses "1.5" naming it.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -21,8 +22,7 @@ import math
 import re
 
 #: what the parsers of :func:`use` read as a negative number rather than an option
-NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-inf(inity)?$",
-                             re.IGNORECASE)
+NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-inf(inity)?$", re.IGNORECASE)
 
 
 class HelpFormatter(argparse.RawDescriptionHelpFormatter):
@@ -31,8 +31,13 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
 
     def _get_help_string(self, action):
         h = action.help or ""
-        if (h is argparse.SUPPRESS or "default" in h.lower() or not action.option_strings
-                or action.required or action.default in (None, False, argparse.SUPPRESS)):
+        if (
+            h is argparse.SUPPRESS
+            or "default" in h.lower()
+            or not action.option_strings
+            or action.required
+            or action.default in (None, False, argparse.SUPPRESS)
+        ):
             return h
         return h + " (default: %(default)s)"
 
@@ -42,6 +47,7 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
             return super()._format_action_invocation(action)
         shown = [o for o in action.option_strings if o not in hidden]
         import copy
+
         a = copy.copy(action)
         a.option_strings = shown
         return super()._format_action_invocation(a)
@@ -69,7 +75,7 @@ def integer(text: str) -> int:
     return int(v)
 
 
-integer.__name__ = "integer"   # argparse names the type in its messages
+integer.__name__ = "integer"  # argparse names the type in its messages
 
 
 def iter_options(parser: argparse.ArgumentParser, prefix: str = ""):

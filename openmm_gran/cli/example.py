@@ -1,5 +1,6 @@
 """The quick-start job of the README: gas -> frictionless isotropic compression to a
 pressure -> friction switched on -> equilibrium -> state file + rerun recording."""
+
 from __future__ import annotations
 
 import contextlib
@@ -32,9 +33,17 @@ def check_example_arguments(grains, pressure, inertial_number, friction, damping
         raise ValueError(f"damping ratio must be >= 0, got {damping:g}")
 
 
-def run_example(grains: int = 300, pressure: float = 1e4, out: str = "example_out",
-                seed: int = 0, platform: str = "auto", inertial_number: float = 1e-2,
-                overwrite: bool = False, friction: float = 0.3, damping: float = 0.5) -> dict:
+def run_example(
+    grains: int = 300,
+    pressure: float = 1e4,
+    out: str = "example_out",
+    seed: int = 0,
+    platform: str = "auto",
+    inertial_number: float = 1e-2,
+    overwrite: bool = False,
+    friction: float = 0.3,
+    damping: float = 0.5,
+) -> dict:
     """Run the example; returns the printed summary as a dict (SI units).
 
     The arguments are checked before anything is made; the outputs appear only when the
@@ -52,58 +61,94 @@ def run_example(grains: int = 300, pressure: float = 1e4, out: str = "example_ou
     out.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=out, prefix=".example.rrd.", suffix=".tmp")
     os.close(fd)
-    os.unlink(tmp)      # the recorder makes it
+    os.unlink(tmp)  # the recorder makes it
     try:
-        summary = _run(grains, pressure, h5, rrd, Path(tmp), seed, platform,
-                       inertial_number, overwrite, friction, damping)
+        summary = _run(
+            grains,
+            pressure,
+            h5,
+            rrd,
+            Path(tmp),
+            seed,
+            platform,
+            inertial_number,
+            overwrite,
+            friction,
+            damping,
+        )
     except BaseException:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         if made:
             with contextlib.suppress(OSError):
-                out.rmdir()      # only when empty: nothing else is removed
+                out.rmdir()  # only when empty: nothing else is removed
         raise
     return summary
 
 
-def _run(grains, pressure, h5, rrd, tmp, seed, platform, inertial_number, overwrite,
-         friction, damping) -> dict:
+def _run(
+    grains, pressure, h5, rrd, tmp, seed, platform, inertial_number, overwrite, friction, damping
+) -> dict:
     t0 = time.time()
     gas = granular_gas(grains, 0.3, seed=seed, contact_model=ContactModel(0.0, damping))
-    sim = Simulation(gas, platform=platform,
-                     loading=Loading.isotropic(pressure, inertial_number))
-    print(f"{grains} glass beads (d = 1 mm), gas at Φ = {gas.solid_fraction:.3f}, "
-          f"compressing to {pressure:.4g} Pa on {sim.platform}, dt = {sim.dt:.3g} s",
-          file=sys.stderr)
+    sim = Simulation(gas, platform=platform, loading=Loading.isotropic(pressure, inertial_number))
+    print(
+        f"{grains} glass beads (d = 1 mm), gas at Φ = {gas.solid_fraction:.3f}, "
+        f"compressing to {pressure:.4g} Pa on {sim.platform}, dt = {sim.dt:.3g} s",
+        file=sys.stderr,
+    )
     sim.record(tmp, every=2000)
     try:
         steps = int(2e5 * max(1.0, 1e-3 / inertial_number))
-        sim.run_until(lambda s: s.equilibrium(1e-3, 1e-2, 1e-4).ok, max_steps=10 * steps,
-                      check_every=2000, progress=True, desc="compressing (μ = 0)")
+        sim.run_until(
+            lambda s: s.equilibrium(1e-3, 1e-2, 1e-4).ok,
+            max_steps=10 * steps,
+            check_every=2000,
+            progress=True,
+            desc="compressing (μ = 0)",
+        )
         sim.set_friction(friction)
-        rep = sim.equilibrate(max_steps=steps, stress_tol=1e-3, force_tol=1e-3,
-                              kinetic_tol=1e-5, check_every=2000, progress=True)
+        rep = sim.equilibrate(
+            max_steps=steps,
+            stress_tol=1e-3,
+            force_tol=1e-3,
+            kinetic_tol=1e-5,
+            check_every=2000,
+            progress=True,
+        )
     finally:
         sim.close_recording()
     st = sim.state()
     c = sim.contacts()
     cm = coordination_measures(c.pairs, grains, frictionless=False)
     dims = sim.dimensionless()
-    summary = {"grains": grains, "solid_fraction": st.solid_fraction,
-               "coordination": 2 * len(c) / grains, "backbone_coordination": cm["z_star"],
-               "rattler_fraction": cm["x0"], "pressure": sim.pressure(),
-               "kappa": dims["kappa"], "friction": friction, "damping_ratio": damping,
-               "equilibrium": rep.ok, "steps": sim.step_count,
-               "wall_seconds": time.time() - t0}
+    summary = {
+        "grains": grains,
+        "solid_fraction": st.solid_fraction,
+        "coordination": 2 * len(c) / grains,
+        "backbone_coordination": cm["z_star"],
+        "rattler_fraction": cm["x0"],
+        "pressure": sim.pressure(),
+        "kappa": dims["kappa"],
+        "friction": friction,
+        "damping_ratio": damping,
+        "equilibrium": rep.ok,
+        "steps": sim.step_count,
+        "wall_seconds": time.time() - t0,
+    }
     st.extras["example"] = {k: float(v) for k, v in summary.items()}
     save_state(st, h5, overwrite=overwrite)
     _commit(str(tmp), rrd, overwrite)
-    print(f"Φ = {summary['solid_fraction']:.4f}   z = {summary['coordination']:.3f}   "
-          f"z* = {summary['backbone_coordination']:.3f}   x0 = {summary['rattler_fraction']:.3f}"
-          f"   P = {summary['pressure']:.5g} Pa   κ = {summary['kappa']:.4g}")
-    print(f"equilibrium: {'yes' if rep.ok else 'NO'} after {sim.step_count} steps "
-          f"({summary['wall_seconds']:.0f} s); wrote {h5} and {rrd} "
-          f"(open it with: rerun {rrd})")
+    print(
+        f"Φ = {summary['solid_fraction']:.4f}   z = {summary['coordination']:.3f}   "
+        f"z* = {summary['backbone_coordination']:.3f}   x0 = {summary['rattler_fraction']:.3f}"
+        f"   P = {summary['pressure']:.5g} Pa   κ = {summary['kappa']:.4g}"
+    )
+    print(
+        f"equilibrium: {'yes' if rep.ok else 'NO'} after {sim.step_count} steps "
+        f"({summary['wall_seconds']:.0f} s); wrote {h5} and {rrd} "
+        f"(open it with: rerun {rrd})"
+    )
     if not rep.ok:
         print(f"warning: not equilibrated within the step budget: {rep}", file=sys.stderr)
     return summary

@@ -7,6 +7,7 @@ steps from the run's start), the rerun recording (``--rrd``), the CSV table of m
 (``--checkpoint-every``, :mod:`openmm_gran.files.checkpoint`) from which ``--resume`` continues
 after any kill, to the last bit on a deterministic backend.
 """
+
 from __future__ import annotations
 
 import math
@@ -33,6 +34,7 @@ class _Stopped(Exception):
 @dataclass
 class _Plan:
     """What one ``gran run`` does, decided before any step is run."""
+
     out: Path
     steps: int
     every: int
@@ -64,6 +66,7 @@ def _run_id(path) -> str | None:
     """The run id recorded in /trajectory of a gran run output (None if absent)."""
     try:
         import h5py
+
         with h5py.File(path, "r") as f:
             v = f["trajectory"].attrs.get("run_id") if "trajectory" in f else None
     except OSError:
@@ -75,14 +78,17 @@ def _settle_checkpoint(args, ck, out: Path) -> str:
     """Decide what to do with OUT.checkpoint/: "fresh", "resume" or "complete" (OUT is
     the finished output of the checkpointed run: nothing to do)."""
     from openmm_gran.files.checkpoint import CheckpointError
+
     if ck.exists() and not ck.state_path.exists():
         try:  # killed before its first checkpoint: nothing to resume
             ck.lock()
         except CheckpointError as e:
             raise RunError(str(e)) from None
         ck.remove()
-        _say(f"removed {ck.dir}: an interrupted run's checkpoint directory without any "
-             "checkpoint (killed before the first one)")
+        _say(
+            f"removed {ck.dir}: an interrupted run's checkpoint directory without any "
+            "checkpoint (killed before the first one)"
+        )
     if not ck.exists():
         if args.resume:
             _say(f"no checkpoint {ck.dir} to resume from: starting from the beginning")
@@ -94,35 +100,47 @@ def _settle_checkpoint(args, ck, out: Path) -> str:
             saved_id = None
         if out.exists() and saved_id is not None and _run_id(out) == saved_id:
             ck.remove()
-            _say(f"{out} is the complete output of the checkpointed run; removed the "
-                 f"leftover checkpoint {ck.dir}")
+            _say(
+                f"{out} is the complete output of the checkpointed run; removed the "
+                f"leftover checkpoint {ck.dir}"
+            )
             return "complete"
         return "resume"
     if args.overwrite:
-        _say(f"discarding the checkpoint {ck.dir} of an interrupted run "
-             f"({ck.describe()}) as --overwrite asks")
+        _say(
+            f"discarding the checkpoint {ck.dir} of an interrupted run "
+            f"({ck.describe()}) as --overwrite asks"
+        )
         ck.remove()
         return "fresh"
-    raise RunError(f"{ck.dir}: a checkpoint of an interrupted run exists "
-                   f"({ck.describe()}); pass --resume to continue it or "
-                   "--overwrite to discard it and start afresh")
+    raise RunError(
+        f"{ck.dir}: a checkpoint of an interrupted run exists "
+        f"({ck.describe()}); pass --resume to continue it or "
+        "--overwrite to discard it and start afresh"
+    )
 
 
 def _check_outputs(args, plan: _Plan) -> None:
     """Every output is checked before any work is done."""
     from openmm_gran.files.state_file import check_writable
+
     check_writable(plan.out, args.overwrite)
     for opt, path in (("--rrd", args.rrd), ("--table", args.table)):
         if path is None:
             continue
         if plan.checkpointing:
-            raise RunError(f"{opt} cannot be combined with --checkpoint-every/--resume "
-                           f"(it cannot be resumed); record a separate run")
+            raise RunError(
+                f"{opt} cannot be combined with --checkpoint-every/--resume "
+                f"(it cannot be resumed); record a separate run"
+            )
         check_writable(path, args.overwrite)
         if Path(path).resolve() == plan.out.resolve():
             raise RunError(f"{opt} and --out name the same file")
-    if args.rrd is not None and args.table is not None and \
-            Path(args.rrd).resolve() == Path(args.table).resolve():
+    if (
+        args.rrd is not None
+        and args.table is not None
+        and Path(args.rrd).resolve() == Path(args.table).resolve()
+    ):
         raise RunError("--rrd and --table name the same file")
 
 
@@ -130,10 +148,15 @@ def plan_run(args, ck) -> _Plan | None:
     """Validate the arguments and outputs and settle the checkpoint (None: nothing to do)."""
     from openmm_gran.files.checkpoint import file_sha256
     from openmm_gran.files.state_file import remove_stale_temporaries
+
     check_arguments(args)
     out = Path(args.out)
-    plan = _Plan(out=out, steps=args.steps, every=args.every or max(1, args.steps // 100),
-                 interval=args.checkpoint_every)
+    plan = _Plan(
+        out=out,
+        steps=args.steps,
+        every=args.every or max(1, args.steps // 100),
+        interval=args.checkpoint_every,
+    )
     # leftovers of killed runs: temporary files of OUT nobody holds any more
     if (out.parent if str(out.parent) else Path(".")).is_dir():
         remove_stale_temporaries(out, _say)
@@ -145,9 +168,13 @@ def plan_run(args, ck) -> _Plan | None:
     _check_outputs(args, plan)
     if not Path(args.input).exists():
         raise FileNotFoundError(f"{args.input}: no such file")
-    plan.params = {"input": os.path.abspath(args.input), "steps": np.int64(plan.steps),
-                   "every": np.int64(plan.every), "dt_requested": args.dt,
-                   "contacts": not args.no_contacts}
+    plan.params = {
+        "input": os.path.abspath(args.input),
+        "steps": np.int64(plan.steps),
+        "every": np.int64(plan.every),
+        "dt_requested": args.dt,
+        "contacts": not args.no_contacts,
+    }
     if plan.checkpointing:
         plan.params["input_sha256"] = file_sha256(args.input)
     return plan
@@ -156,30 +183,39 @@ def plan_run(args, ck) -> _Plan | None:
 def _resume_simulation(args, ck, plan: _Plan):
     from openmm_gran.engine.simulation import Simulation
     from openmm_gran.files.checkpoint import CheckpointError
+
     try:
         cstate, saved = ck.resume(_say)
     except CheckpointError as e:
         raise RunError(f"cannot resume: {e}") from None
     sim = Simulation(cstate, platform=args.platform, dt=float(saved["dt"]))
     plan.params["platform"] = str(sim.platform)
-    problems = ck.mismatches(saved, {k: (v.item() if isinstance(v, np.generic) else v)
-                                     for k, v in plan.params.items()})
+    problems = ck.mismatches(
+        saved, {k: (v.item() if isinstance(v, np.generic) else v) for k, v in plan.params.items()}
+    )
     if problems:
         ck.unlock()
-        raise RunError(f"{ck.dir}: cannot resume with other parameters: "
-                       + "; ".join(problems) + ". Rerun the original command with "
-                       "--resume, or pass --overwrite to discard the checkpoint")
+        raise RunError(
+            f"{ck.dir}: cannot resume with other parameters: "
+            + "; ".join(problems)
+            + ". Rerun the original command with "
+            "--resume, or pass --overwrite to discard the checkpoint"
+        )
     try:
         ck.restore_engine(sim)
     except Exception as e:  # noqa: BLE001 - the state alone restarts physically exactly
-        _say(f"{ck.state_path}: engine snapshot not restored ({e}); continuing from the "
-             "state (equal to round-off)")
+        _say(
+            f"{ck.state_path}: engine snapshot not restored ({e}); continuing from the "
+            "state (equal to round-off)"
+        )
     if plan.interval is None:
         plan.interval = float(saved.get("interval", 60.0))
     plan.start_step = int(saved["start_step"])
     plan.saved = saved
-    _say(f"resuming from {ck.dir} at step {int(saved['done'])} of {plan.steps} "
-         f"({int(saved['frames'])} frames)")
+    _say(
+        f"resuming from {ck.dir} at step {int(saved['done'])} of {plan.steps} "
+        f"({int(saved['frames'])} frames)"
+    )
     return sim
 
 
@@ -188,6 +224,7 @@ def make_simulation(args, ck, plan: _Plan):
     from openmm_gran.engine.simulation import Simulation
     from openmm_gran.files.checkpoint import CheckpointError
     from openmm_gran.files.state_file import load_state
+
     state = load_state(args.input)
     plan.params["n"] = np.int64(state.n)
     plan.start_step = state.step
@@ -197,8 +234,14 @@ def make_simulation(args, ck, plan: _Plan):
     plan.params["platform"] = str(sim.platform)
     if plan.checkpointing:
         try:
-            ck.start(dict(plan.params, dt=float(sim.dt), start_step=np.int64(plan.start_step),
-                          interval=float(plan.interval)))
+            ck.start(
+                dict(
+                    plan.params,
+                    dt=float(sim.dt),
+                    start_step=np.int64(plan.start_step),
+                    interval=float(plan.interval),
+                )
+            )
         except CheckpointError as e:
             raise RunError(str(e)) from None
     return sim, state
@@ -206,6 +249,7 @@ def make_simulation(args, ck, plan: _Plan):
 
 def _open_trajectory(f, args, sim, ck, plan: _Plan, n: int):
     from openmm_gran.files.trajectory import TrajectoryWriter
+
     writer = TrajectoryWriter(f, n, plan.every, sim.dt, contacts=not args.no_contacts)
     g = writer.group
     g.attrs["platform"] = str(sim.platform)
@@ -224,23 +268,32 @@ def attach_reporters(args, sim, writer, ck, plan: _Plan, state) -> list:
     """The reporters of the run, in the order they report: trajectory, rerun, table,
     progress, checkpoint (after the frame it commits)."""
     from openmm_gran import reporters as rp
+
     a = plan.start_step
     reps = [rp.TrajectoryReporter(writer, plan.every, anchor=a)]
     if not plan.resuming:
-        reps[0].report(sim)   # frame 0: the initial state
+        reps[0].report(sim)  # frame 0: the initial state
     if args.rrd is not None:
-        reps.append(rp.RerunReporter(args.rrd, plan.every, sim=sim, anchor=a,
-                                     cell=state.cell, overwrite=args.overwrite))
+        reps.append(
+            rp.RerunReporter(
+                args.rrd, plan.every, sim=sim, anchor=a, cell=state.cell, overwrite=args.overwrite
+            )
+        )
     if args.table is not None:
-        reps.append(rp.TableReporter(args.table, plan.every, anchor=a,
-                                     overwrite=args.overwrite, dimension=sim.dimension))
+        reps.append(
+            rp.TableReporter(
+                args.table, plan.every, anchor=a, overwrite=args.overwrite, dimension=sim.dimension
+            )
+        )
         reps[-1].report(sim)
-    show = args.progress or (args.progress is None and sys.stderr.isatty()
-                             and plan.steps >= 1000)
+    show = args.progress or (args.progress is None and sys.stderr.isatty() and plan.steps >= 1000)
     if show:
         initial = int(plan.saved["done"]) if plan.saved else 0
-        reps.append(rp.ProgressReporter(plan.steps, desc="gran run", initial=initial,
-                                        file=sys.stderr).start(sim))
+        reps.append(
+            rp.ProgressReporter(
+                plan.steps, desc="gran run", initial=initial, file=sys.stderr
+            ).start(sim)
+        )
     if plan.checkpointing:
         reps.append(rp.CheckpointReporter(ck, writer.group, plan.interval, a, plan.steps))
     sim.reporters.extend(reps)
@@ -251,6 +304,7 @@ def _finish(f, sim, writer, plan: _Plan, interrupted: bool):
     """Write the run's end into OUT (open): steps done, the final state. Returns a
     problem message or None."""
     from openmm_gran.files.state_file import write_state
+
     g = writer.group
     g.attrs["steps_done"] = np.int64(sim.step_count - plan.start_step)
     g.attrs["interrupted"] = interrupted
@@ -259,8 +313,7 @@ def _finish(f, sim, writer, plan: _Plan, interrupted: bool):
     try:
         final.validate()
     except StateError as e:
-        problem = f"the final state is invalid ({e}); the run is unstable " \
-                  "(try a smaller --dt)"
+        problem = f"the final state is invalid ({e}); the run is unstable (try a smaller --dt)"
     write_state(f, final)
     return problem
 
@@ -269,6 +322,7 @@ def _execute(args, sim, ck, plan: _Plan, state):
     """Run with the reporters attached into OUT (written atomically). Returns
     (interrupted, problem, frames)."""
     from openmm_gran.files.state_file import atomic_h5
+
     reps = []
     try:
         with atomic_h5(plan.out, overwrite=args.overwrite) as f:
@@ -297,6 +351,7 @@ def cmd_run(args) -> int:
     """gran run: plan (every check before any step), make the Simulation, run with
     reporters, report."""
     from openmm_gran.files.checkpoint import RunCheckpoint
+
     ck = RunCheckpoint(Path(args.out))
     plan = plan_run(args, ck)
     if plan is None:
@@ -307,8 +362,10 @@ def cmd_run(args) -> int:
         interrupted, problem, frames = _execute(args, sim, ck, plan, state)
     except _Stopped:
         ck.unlock()
-        _say(f"interrupted after {done()} of {plan.steps} steps; checkpoint {ck.dir} "
-             f"written ({ck.frames} frames); continue with the same command and --resume")
+        _say(
+            f"interrupted after {done()} of {plan.steps} steps; checkpoint {ck.dir} "
+            f"written ({ck.frames} frames); continue with the same command and --resume"
+        )
         return 130
     if plan.checkpointing:
         ck.remove()
@@ -316,10 +373,15 @@ def cmd_run(args) -> int:
         _say(f"error: {problem}; written anyway to {plan.out}")
         return EXIT_INVALID_RESULT
     if interrupted:
-        _say(f"interrupted after {done()} of {plan.steps} steps; wrote {plan.out} with "
-             f"the state reached ({frames} frames): continue with "
-             f"`gran run {plan.out} --out NEW.h5 --steps N`")
+        _say(
+            f"interrupted after {done()} of {plan.steps} steps; wrote {plan.out} with "
+            f"the state reached ({frames} frames): continue with "
+            f"`gran run {plan.out} --out NEW.h5 --steps N`"
+        )
         return 130
-    print(f"wrote {plan.out}: {plan.steps} steps of {sim.dt:.4g} s on {sim.platform}, "
-          f"{frames} frames", file=sys.stderr)
+    print(
+        f"wrote {plan.out}: {plan.steps} steps of {sim.dt:.4g} s on {sim.platform}, "
+        f"{frames} frames",
+        file=sys.stderr,
+    )
     return 0

@@ -12,6 +12,7 @@ normal, damping, tangential, rolling and twisting models):
 * :mod:`.expr` — the expression language in which the formulas are written once and from
   which the Numba kernel, the OpenMM passes and the NumPy update are generated.
 """
+
 from openmm_gran.contact.law import SLIDING_TOL, ContactLaw, PairConstants, at_coulomb_limit
 
 __all__ = ["ContactLaw", "PairConstants", "SLIDING_TOL", "at_coulomb_limit"]

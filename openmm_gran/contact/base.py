@@ -14,6 +14,7 @@ A sub-model is a small object with
   NumPy) is generated from these strings, so a formula exists once;
 * ``stiffness``: what it contributes to the contact stiffness matrix of the probes.
 """
+
 from __future__ import annotations
 
 import math
@@ -104,5 +105,6 @@ class SubModel:
         try:
             return self.formulas[slot]
         except KeyError:
-            raise KeyError(f"sub-model {type(self).__name__}({self.name!r}) has no formula "
-                           f"{slot!r}") from None
+            raise KeyError(
+                f"sub-model {type(self).__name__}({self.name!r}) has no formula {slot!r}"
+            ) from None

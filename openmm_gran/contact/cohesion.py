@@ -25,6 +25,7 @@ Candidate lists reach D0 beyond the skin, so that no bridge is lost at a rebuild
 
 Reduced pressure of the references: P* = P a^2 / F0 (a the diameter).
 """
+
 from __future__ import annotations
 
 import math
@@ -42,21 +43,41 @@ class NoCohesion(SubModel):
 class Capillary(SubModel):
     name: str = "capillary"
     params: tuple = (
-        Param("surface_tension", "N/m", 0.0, "gamma of the liquid", positive,
-              "be > 0 N/m with capillary cohesion"),
-        Param("contact_angle", "rad", 0.0, "theta", lambda v: 0 <= v < math.pi / 2,
-              "lie in [0, pi/2) rad (wetting liquid)"),
-        Param("bridge_volume", "m^3", 0.0, "liquid volume V of each bridge", positive,
-              "be > 0 m^3 with capillary cohesion"))
+        Param(
+            "surface_tension",
+            "N/m",
+            0.0,
+            "gamma of the liquid",
+            positive,
+            "be > 0 N/m with capillary cohesion",
+        ),
+        Param(
+            "contact_angle",
+            "rad",
+            0.0,
+            "theta",
+            lambda v: 0 <= v < math.pi / 2,
+            "lie in [0, pi/2) rad (wetting liquid)",
+        ),
+        Param(
+            "bridge_volume",
+            "m^3",
+            0.0,
+            "liquid volume V of each bridge",
+            positive,
+            "be > 0 m^3 with capillary cohesion",
+        ),
+    )
     history: tuple = ("bridge",)
-    formulas: dict = field(default_factory=lambda: {
-        "contact_force": "-cf",
-        "distant_force": "-cf*(1.0 - 1.0/sqrt(1.0 + ca/(g*g)))",
-        "contact_energy": "-cf*((cd - sqrt(cd*cd + ca) + sqrt(ca)) + h)",
-        "distant_energy": "-cf*((cd - g) - sqrt(cd*cd + ca) + sqrt(g*g + ca))",
-    })
-    stiffness: str = ("none in contact (constant force); enters K(2) through the net "
-                      "normal force")
+    formulas: dict = field(
+        default_factory=lambda: {
+            "contact_force": "-cf",
+            "distant_force": "-cf*(1.0 - 1.0/sqrt(1.0 + ca/(g*g)))",
+            "contact_energy": "-cf*((cd - sqrt(cd*cd + ca) + sqrt(ca)) + h)",
+            "distant_energy": "-cf*((cd - g) - sqrt(cd*cd + ca) + sqrt(g*g + ca))",
+        }
+    )
+    stiffness: str = "none in contact (constant force); enters K(2) through the net normal force"
 
 
 COHESION = {"none": NoCohesion, "capillary": Capillary}
@@ -65,6 +86,7 @@ COHESION = {"none": NoCohesion, "capillary": Capillary}
 def capillary_constants(ri, rj, surface_tension, contact_angle, volume):
     """Per-pair (F0 (N), a = 2V/(pi R~) (m^2), D0 (m)) of the capillary model."""
     import numpy as np
+
     ri = np.asarray(ri, float)
     rj = np.asarray(rj, float)
     rt = 2.0 * ri * rj / (ri + rj)

@@ -23,6 +23,7 @@ t = pi/w_d, e = exp(-zeta pi/sqrt(1 - zeta^2)) belong to a dashpot allowed to pu
 coincide with these to first order in zeta. `restitution(zeta, normal)` and
 `damping_ratio(e, normal)` dispatch on the normal sub-model.
 """
+
 from __future__ import annotations
 
 import math
@@ -35,12 +36,21 @@ from openmm_gran.contact.base import Param, SubModel, non_negative
 @dataclass
 class Viscous(SubModel):
     name: str = "viscous"
-    params: tuple = (Param("damping_ratio", "-", 0.0,
-                           "fraction zeta of the critical damping 2 sqrt(m* K_N)",
-                           non_negative, "be >= 0"),)
-    formulas: dict = field(default_factory=lambda: {
-        "force": "-2*zeta*sqrt(ms*kn)*dn/gdt",
-    })
+    params: tuple = (
+        Param(
+            "damping_ratio",
+            "-",
+            0.0,
+            "fraction zeta of the critical damping 2 sqrt(m* K_N)",
+            non_negative,
+            "be >= 0",
+        ),
+    )
+    formulas: dict = field(
+        default_factory=lambda: {
+            "force": "-2*zeta*sqrt(ms*kn)*dn/gdt",
+        }
+    )
     stiffness: str = "none (no static stiffness)"
 
 
@@ -64,19 +74,28 @@ def restitution_coefficient(zeta: float) -> float:
         h, v = y
         hp = max(h, 0.0)
         # K_N = 1.5 hp^0.5 with k_H = 1 and m* = 1: 2 zeta sqrt(K_N) = 2 zeta sqrt(1.5) hp^0.25
-        f = hp ** 1.5 + 2.0 * zeta * math.sqrt(1.5) * hp ** 0.25 * v
+        f = hp**1.5 + 2.0 * zeta * math.sqrt(1.5) * hp**0.25 * v
         return [v, -max(f, 0.0)]
 
     def force_zero(t, y):
         hp = max(y[0], 0.0)
-        return hp ** 1.5 + 2.0 * zeta * math.sqrt(1.5) * hp ** 0.25 * y[1] if t > 1e-9 else 1.0
+        return hp**1.5 + 2.0 * zeta * math.sqrt(1.5) * hp**0.25 * y[1] if t > 1e-9 else 1.0
+
     force_zero.terminal, force_zero.direction = True, -1
 
     def separated(t, y):
         return y[0] if t > 1e-9 else 1.0
+
     separated.terminal, separated.direction = True, -1
-    sol = solve_ivp(rhs, (0.0, 100.0), [0.0, 1.0], events=(force_zero, separated),
-                    rtol=1e-11, atol=1e-13, max_step=0.01)
+    sol = solve_ivp(
+        rhs,
+        (0.0, 100.0),
+        [0.0, 1.0],
+        events=(force_zero, separated),
+        rtol=1e-11,
+        atol=1e-13,
+        max_step=0.01,
+    )
     ends = [ev for ev in sol.t_events if len(ev)]
     if not ends:
         raise RuntimeError(f"collision with damping ratio {zeta} did not end")
@@ -100,8 +119,10 @@ def damping_ratio_from_restitution(e: float, normal: str = "hertz") -> float:
     while f(hi) > e:
         hi *= 2.0
         if hi > 1e3:
-            raise ValueError(f"coefficient of restitution {e} is below what viscous damping "
-                             f"of a {normal} contact can give")
+            raise ValueError(
+                f"coefficient of restitution {e} is below what viscous damping "
+                f"of a {normal} contact can give"
+            )
     return float(brentq(lambda z: f(z) - e, 0.0, hi, xtol=1e-12))
 
 
@@ -139,7 +160,6 @@ def restitution_function(normal: str):
     """e(zeta) of the normal sub-model ``normal`` ("hertz": integrated, "linear": closed
     form)."""
     try:
-        return {"hertz": restitution_coefficient, "linear": linear_restitution_coefficient}[
-            normal]
+        return {"hertz": restitution_coefficient, "linear": linear_restitution_coefficient}[normal]
     except KeyError:
         raise ValueError(f"no restitution relation for normal model {normal!r}") from None

@@ -17,6 +17,7 @@ Each formula is translated, from its syntax tree, into the three forms the proje
 Names may be renamed on the way (``rename``), so that a sub-model formula can be bound to
 whatever variable holds a quantity in each backend.
 """
+
 from __future__ import annotations
 
 import ast
@@ -52,8 +53,11 @@ def _parse(expr: str) -> ast.Expression:
 
 def _emit(node, t: str, ren: dict) -> str:
     e = lambda n: _emit(n, t, ren)  # noqa: E731
-    if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)) \
-            and not isinstance(node.value, bool):
+    if (
+        isinstance(node, ast.Constant)
+        and isinstance(node.value, (int, float))
+        and not isinstance(node.value, bool)
+    ):
         return repr(float(node.value))
     if isinstance(node, ast.Name):
         if node.id in FUNCTIONS:
@@ -68,8 +72,12 @@ def _emit(node, t: str, ren: dict) -> str:
             return f"({e(node.left)}{op}{e(node.right)})"
         if type(node.op) in _BINOPS:
             return f"({e(node.left)}{_BINOPS[type(node.op)]}{e(node.right)})"
-    if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) \
-            and node.func.id in FUNCTIONS and not node.keywords:
+    if (
+        isinstance(node, ast.Call)
+        and isinstance(node.func, ast.Name)
+        and node.func.id in FUNCTIONS
+        and not node.keywords
+    ):
         f, args = node.func.id, [e(a) for a in node.args]
         if len(args) != FUNCTIONS[f]:
             raise ExpressionError(f"{f} takes {FUNCTIONS[f]} arguments, got {len(args)}")
@@ -109,5 +117,6 @@ def numpy_function(expr: str, args: tuple[str, ...]):
         env = dict(zip(args, (np.asarray(v, float) for v in values)))
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
             return np.asarray(eval(code, {"np": np}, env), float)  # noqa: S307 - own formulas
+
     f.__doc__ = f"{expr}  (arguments: {', '.join(args)})"
     return f

@@ -15,6 +15,7 @@ The backends are generated from the same formulas (``kernel_key`` names the vari
 :mod:`openmm_gran.engine.backends.numba_kernel` writes the Numba step, the OpenMM backend writes its
 Lepton passes, :mod:`openmm_gran.contact.numpy_law` evaluates the update with NumPy.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -34,8 +35,9 @@ from openmm_gran.contact.twisting import TWISTING
 SLIDING_TOL = 1e-9
 
 
-def at_coulomb_limit(repulsive_normal_force, tangential_magnitude, mu: float,
-                     tol: float = SLIDING_TOL) -> np.ndarray:
+def at_coulomb_limit(
+    repulsive_normal_force, tangential_magnitude, mu: float, tol: float = SLIDING_TOL
+) -> np.ndarray:
     """The one sliding test: |F_T| >= mu F_N (1 - tol) with F_N > 0 (N, arrays)."""
     fn = np.asarray(repulsive_normal_force, float)
     return (np.asarray(tangential_magnitude, float) >= mu * fn * (1 - tol)) & (fn > 0)
@@ -70,7 +72,7 @@ class PairConstants:
 def effective_moduli(E_i, nu_i, E_j, nu_j):
     """E* and G* of two elastic spheres (Pa): 1/E* = sum (1-nu^2)/E,
     1/G* = sum 2(2-nu)(1+nu)/E (Mindlin)."""
-    estar = 1.0 / ((1 - nu_i ** 2) / E_i + (1 - nu_j ** 2) / E_j)
+    estar = 1.0 / ((1 - nu_i**2) / E_i + (1 - nu_j**2) / E_j)
     gstar = 1.0 / (2 * (2 - nu_i) * (1 + nu_i) / E_i + 2 * (2 - nu_j) * (1 + nu_j) / E_j)
     return estar, gstar
 
@@ -98,8 +100,10 @@ class ContactLaw:
         if self.cohesive:
             args = ("h", "g", "cf", "ca", "cd")
             c = self.cohesion
-            self._coh = [numpy_function(c.formula(s), args) for s in
-                         ("contact_force", "distant_force", "contact_energy", "distant_energy")]
+            self._coh = [
+                numpy_function(c.formula(s), args)
+                for s in ("contact_force", "distant_force", "contact_energy", "distant_energy")
+            ]
 
     # ------------------------------------------------------------ the questions
     @property
@@ -134,8 +138,13 @@ class ContactLaw:
     @property
     def kernel_key(self) -> tuple:
         """The variant of the generated kernels: which sub-models (not parameter values)."""
-        key = (self.normal.name, self.damping.name, self.tangential.name,
-               self.cohesion.name, self.rolling.name)
+        key = (
+            self.normal.name,
+            self.damping.name,
+            self.tangential.name,
+            self.cohesion.name,
+            self.rolling.name,
+        )
         # without twisting the key (and so the generated kernel) is that of before
         return key + ((self.twisting.name,) if self.twisting.active else ())
 
@@ -156,7 +165,7 @@ class ContactLaw:
             self.check_materials(materials)
         E = np.asarray(materials.young_modulus, float)[material]
         nu = np.asarray(materials.poisson_ratio, float)[material]
-        with np.errstate(invalid="ignore"):   # NaN E, nu (2D files) where they are unused
+        with np.errstate(invalid="ignore"):  # NaN E, nu (2D files) where they are unused
             estar, gstar = effective_moduli(E[i], nu[i], E[j], nu[j])
         if self.normal.needs_materials:
             rstar = ri * rj / (ri + rj)
@@ -174,7 +183,8 @@ class ContactLaw:
         if self.cohesive:
             m = self.model
             pc.cap_force, pc.cap_a, pc.cap_rupture = capillary_constants(
-                ri, rj, m.surface_tension, m.contact_angle, m.bridge_volume)
+                ri, rj, m.surface_tension, m.contact_angle, m.bridge_volume
+            )
         return pc
 
     @property
@@ -182,20 +192,29 @@ class ContactLaw:
         """Whether the grains' E and nu enter the law: Hertz's k_H, or Mindlin's
         K_T/K_N = 4G*/E* (tangential "mindlin", or "linear" with tangential_ratio 0)."""
         t = self.tangential
-        return bool(self.normal.needs_materials or t.name == "mindlin"
-                    or (t.name == "linear" and not self.model.tangential_ratio > 0))
+        return bool(
+            self.normal.needs_materials
+            or t.name == "mindlin"
+            or (t.name == "linear" and not self.model.tangential_ratio > 0)
+        )
 
     def check_materials(self, materials) -> None:
         """StateError naming the field when E or nu are needed but absent or invalid."""
         from openmm_gran.errors import StateError
+
         for name in ("young_modulus", "poisson_ratio"):
             a = np.asarray(getattr(materials, name), float)
             if a.size == 0 or not np.all(np.isfinite(a)):
-                why = ("normal 'hertz'" if self.normal.needs_materials else
-                       f"tangential {self.tangential.name!r} with tangential_ratio "
-                       f"{self.model.tangential_ratio:g} (Mindlin's 4G*/E*)")
-                raise StateError(f"materials/{name} is required by the contact model "
-                                 f"({why}) but is absent or not finite")
+                why = (
+                    "normal 'hertz'"
+                    if self.normal.needs_materials
+                    else f"tangential {self.tangential.name!r} with tangential_ratio "
+                    f"{self.model.tangential_ratio:g} (Mindlin's 4G*/E*)"
+                )
+                raise StateError(
+                    f"materials/{name} is required by the contact model "
+                    f"({why}) but is absent or not finite"
+                )
 
     def interaction_range(self, radius) -> float:
         """How far beyond contact a pair may interact (m): the largest rupture distance."""
@@ -226,17 +245,22 @@ class ContactLaw:
             return kn, np.zeros_like(kn)
         return kn, np.asarray(consts.alpha_t, float) * kn
 
-    def _bridges(self, h, bridged, consts: PairConstants, contact: int, distant: int,
-                 at_zero_gap: bool):
+    def _bridges(
+        self, h, bridged, consts: PairConstants, contact: int, distant: int, at_zero_gap: bool
+    ):
         h = np.asarray(h, float)
         if not self.cohesive:
             return np.zeros_like(h)
         g = -h
         args = (h, g, consts.cap_force, consts.cap_a, consts.cap_rupture)
-        live = np.asarray(bridged, bool) & (g < consts.cap_rupture) \
+        live = (
+            np.asarray(bridged, bool)
+            & (g < consts.cap_rupture)
             & ((g >= 0) if at_zero_gap else (g > 0))
-        return np.where(h > 0, self._coh[contact](*args),
-                        np.where(live, self._coh[distant](*args), 0.0))
+        )
+        return np.where(
+            h > 0, self._coh[contact](*args), np.where(live, self._coh[distant](*args), 0.0)
+        )
 
     def cohesion_force(self, h, bridged, consts: PairConstants):
         """Central capillary force (N, attraction negative) of pairs with overlap h (m);
@@ -252,6 +276,7 @@ class ContactLaw:
         out = {}
         for role in ("normal", "damping", "tangential", "cohesion", "rolling", "twisting"):
             s = getattr(self, role)
-            out[role] = dict(name=s.name, parameters=s.parameters, history=list(s.history),
-                             stiffness=s.stiffness)
+            out[role] = dict(
+                name=s.name, parameters=s.parameters, history=list(s.history), stiffness=s.stiffness
+            )
         return out

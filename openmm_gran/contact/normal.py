@@ -13,6 +13,7 @@ kernels carry: k_H of Hertz (N/m^1.5), or K_N itself for the linear law (N/m), s
 Numba kernel and the OpenMM passes take either law from these strings without a new
 argument (`ContactLaw.pair_constants` fills ``kh``).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -23,13 +24,16 @@ from openmm_gran.contact.base import Param, SubModel, positive
 @dataclass
 class Hertz(SubModel):
     name: str = "hertz"
-    reads: dict = field(default_factory=lambda: {
-        "materials": ("Pa, -", "E, nu of the grains give E* and k_H")})
-    formulas: dict = field(default_factory=lambda: {
-        "force": "kh*h*sqrt(h)",
-        "stiffness": "1.5*kh*sqrt(h)",
-        "energy": "0.4*kh*h*h*sqrt(h)",
-    })
+    reads: dict = field(
+        default_factory=lambda: {"materials": ("Pa, -", "E, nu of the grains give E* and k_H")}
+    )
+    formulas: dict = field(
+        default_factory=lambda: {
+            "force": "kh*h*sqrt(h)",
+            "stiffness": "1.5*kh*sqrt(h)",
+            "energy": "0.4*kh*h*h*sqrt(h)",
+        }
+    )
     stiffness: str = "K_N = (3/2) k_H h^(1/2) on the normal rows of G"
     #: k_H needs the grains' elastic constants (E, nu)
     needs_materials: bool = True
@@ -39,11 +43,12 @@ class Hertz(SubModel):
         (m) of material 0: (3^(1/3)/2) E~^(2/3) a^(1/3) F^(1/3), Eq. 2 of [Roux-review]."""
         E = materials.young_modulus[0]
         nu = materials.poisson_ratio[0]
-        et = E / (1 - nu ** 2)
+        et = E / (1 - nu**2)
         return 3 ** (1 / 3) / 2 * et ** (2 / 3) * diameter ** (1 / 3) * force ** (1 / 3)
 
-    def stiffness_number(self, model, materials, pressure: float, diameter: float,
-                         dimension: int = 3) -> float:
+    def stiffness_number(
+        self, model, materials, pressure: float, diameter: float, dimension: int = 3
+    ) -> float:
         """kappa = (E~/P)^(2/3), E~ = E/(1 - nu^2) of material 0 (Eq. 7 of [Roux-review])."""
         E = float(materials.young_modulus[0])
         nu = float(materials.poisson_ratio[0])
@@ -56,14 +61,23 @@ class Hertz(SubModel):
 @dataclass
 class Linear(SubModel):
     name: str = "linear"
-    params: tuple = (Param("normal_stiffness", "N/m", 0.0,
-                           "constant normal stiffness K_N (kh carries it)", positive,
-                           "be > 0 N/m with the linear normal law"),)
-    formulas: dict = field(default_factory=lambda: {
-        "force": "kh*h",
-        "stiffness": "kh",
-        "energy": "0.5*kh*h*h",
-    })
+    params: tuple = (
+        Param(
+            "normal_stiffness",
+            "N/m",
+            0.0,
+            "constant normal stiffness K_N (kh carries it)",
+            positive,
+            "be > 0 N/m with the linear normal law",
+        ),
+    )
+    formulas: dict = field(
+        default_factory=lambda: {
+            "force": "kh*h",
+            "stiffness": "kh",
+            "energy": "0.5*kh*h*h",
+        }
+    )
     stiffness: str = "K_N = normal_stiffness on the normal rows of G"
     needs_materials: bool = False
 
@@ -71,8 +85,9 @@ class Linear(SubModel):
         """K_N itself (N/m): the stiffness does not depend on the force."""
         return float(model.normal_stiffness)
 
-    def stiffness_number(self, model, materials, pressure: float, diameter: float,
-                         dimension: int = 3) -> float:
+    def stiffness_number(
+        self, model, materials, pressure: float, diameter: float, dimension: int = 3
+    ) -> float:
         """kappa = K_N/(a^(d-2) P) (K_N/P in 2D, [Roux-lectures-1]; a the mean diameter)."""
         return float(model.normal_stiffness / (float(diameter) ** (int(dimension) - 2) * pressure))
 

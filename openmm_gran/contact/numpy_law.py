@@ -8,6 +8,7 @@ Units: SI. Sign conventions: n points from i to j, r = x_j + img∘L - x_i is th
 vector, h = R_i + R_j - |r| the overlap (> 0 in contact), Fc the force exerted by i on j
 (repulsive normal part along +n), S its tangential part.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -28,12 +29,14 @@ _kn = numpy_function(_HERTZ.formula("stiffness"), ("h", "kh"))
 _en = numpy_function(_HERTZ.formula("energy"), ("h", "kh"))
 
 
-def pair_constants(i, j, radius, material, materials, mass, law: ContactLaw | None = None
-                   ) -> PairConstants:
+def pair_constants(
+    i, j, radius, material, materials, mass, law: ContactLaw | None = None
+) -> PairConstants:
     """Constants of the pairs (i[k], j[k]) (see `ContactLaw.pair_constants`); without a law,
     those of the default (cohesionless Hertz-Mindlin) model."""
     if law is None:
         from openmm_gran.state.state import ContactModel
+
         law = ContactLaw(ContactModel())
     return law.pair_constants(i, j, radius, material, materials, mass)
 
@@ -62,17 +65,17 @@ def normal_energy(h, hertz):
 class ContactUpdate:
     """Result of one contact update (arrays of length P)."""
 
-    force: np.ndarray          # Fc_new (P, 3), N, exerted by i on j
-    normal: np.ndarray         # n (P, 3)
-    overlap: np.ndarray        # h (P,), m
-    normal_force: np.ndarray   # repulsive F_N (P,), damping included, >= 0
+    force: np.ndarray  # Fc_new (P, 3), N, exerted by i on j
+    normal: np.ndarray  # n (P, 3)
+    overlap: np.ndarray  # h (P,), m
+    normal_force: np.ndarray  # repulsive F_N (P,), damping included, >= 0
     elastic_normal: np.ndarray  # elastic normal force of the law, e.g. k_H h^1.5 (P,)
-    tangential: np.ndarray     # S_new (P, 3)
-    sliding: np.ndarray        # bool (P,), Coulomb cap active
-    dissipated: np.ndarray     # energy dissipated in this step (P,), J
+    tangential: np.ndarray  # S_new (P, 3)
+    sliding: np.ndarray  # bool (P,), Coulomb cap active
+    dissipated: np.ndarray  # energy dissipated in this step (P,), J
     elastic_energy: np.ndarray  # E_N + E_T (+ bridge potential) after the step (P,), J
-    arm_i: np.ndarray          # lever arm R_i - h/2 (P,), m (0 when not touching)
-    arm_j: np.ndarray          # lever arm R_j - h/2 (P,), m
+    arm_i: np.ndarray  # lever arm R_i - h/2 (P,), m (0 when not touching)
+    arm_j: np.ndarray  # lever arm R_j - h/2 (P,), m
     cohesion: np.ndarray | None = None  # central bridge force (P,), N (attraction < 0)
     #: rolling and twisting resistance (with law.rolls): history, moments, their energy
     #: (not in elastic_energy and dissipated, which are those of the forces)
@@ -86,8 +89,7 @@ def _forms(law: ContactLaw) -> dict:
     """NumPy functions of the law's formulas (cached by kernel variant)."""
     key = law.kernel_key
     if key not in _FORMS:
-        f = {"fd": numpy_function(law.damping.formula("force"),
-                                  ("dn", "kn", "ms", "zeta", "gdt"))}
+        f = {"fd": numpy_function(law.damping.formula("force"), ("dn", "kn", "ms", "zeta", "gdt"))}
         if law.tangential.active:
             t = law.tangential
             f["kt"] = numpy_function(t.formula("stiffness"), ("at", "kn"))
@@ -96,9 +98,21 @@ def _forms(law: ContactLaw) -> dict:
     return _FORMS[key]
 
 
-def contact_update(r, rb, fc, psi_i, psi_j, c: PairConstants, mu: float, zeta: float,
-                   dt: float, tangential: str = "mindlin", law: ContactLaw | None = None,
-                   ur=None, tw=None) -> ContactUpdate:
+def contact_update(
+    r,
+    rb,
+    fc,
+    psi_i,
+    psi_j,
+    c: PairConstants,
+    mu: float,
+    zeta: float,
+    dt: float,
+    tangential: str = "mindlin",
+    law: ContactLaw | None = None,
+    ur=None,
+    tw=None,
+) -> ContactUpdate:
     """One step of the contact law for every pair, vectorised (see docs/ENGINE.md).
 
     r: current branch vectors (P, 3); rb: branch vectors of the last step; fc: contact
@@ -108,6 +122,7 @@ def contact_update(r, rb, fc, psi_i, psi_j, c: PairConstants, mu: float, zeta: f
     """
     if law is None:
         from openmm_gran.state.state import ContactModel
+
         law = ContactLaw(ContactModel(friction=mu, damping_ratio=zeta, tangential=tangential))
     F = _forms(law)
     r = np.asarray(r, float)
@@ -135,7 +150,7 @@ def contact_update(r, rb, fc, psi_i, psi_j, c: PairConstants, mu: float, zeta: f
     e_old = law.normal_energy(h_o, c.hertz) + law.cohesion_energy(h_o, bridged_o, c)
     if frictional:
         kt_o = F["kt"](c.alpha_t, law.normal_stiffness(h_o, c.hertz))
-        e_old = e_old + np.where(h_o > 0, s_mag ** 2 / (2 * np.where(kt_o > 0, kt_o, 1.0)), 0.0)
+        e_old = e_old + np.where(h_o > 0, s_mag**2 / (2 * np.where(kt_o > 0, kt_o, 1.0)), 0.0)
 
     s_new = np.zeros_like(r)
     sliding = np.zeros(len(r), bool)
@@ -148,8 +163,7 @@ def contact_update(r, rb, fc, psi_i, psi_j, c: PairConstants, mu: float, zeta: f
         s1_mag = np.sqrt(np.einsum("ij,ij->i", s1, s1))
         s1 *= np.where(s1_mag > 0, s_mag / np.where(s1_mag > 0, s1_mag, 1.0), 0.0)[:, None]
         both = (h_o > 0) & touching
-        scale = np.where(both, F["rescale"](np.where(both, hp, 1.0),
-                                            np.where(both, h_o, 1.0)), 1.0)
+        scale = np.where(both, F["rescale"](np.where(both, hp, 1.0), np.where(both, h_o, 1.0)), 1.0)
         kt_safe = np.where(kt > 0, kt, 1.0)
         s1 *= scale[:, None]
         s_tr = s1 - kt[:, None] * dt_vec
@@ -170,8 +184,9 @@ def contact_update(r, rb, fc, psi_i, psi_j, c: PairConstants, mu: float, zeta: f
     # dissipation: trapezoidal work of the contact force minus the change of stored energy
     dissip = -0.5 * np.einsum("ij,ij->i", fc + force, delta) - (e_new - e_old)
     rolling = _rolling_step(law, n, n_o, psi_i, psi_j, c, h, f_n - f_coh, ur, tw, dt)
-    return ContactUpdate(force, n, h, f_n, f_el, s_new, sliding & touching, dissip, e_new,
-                         li, lj, f_coh, rolling)
+    return ContactUpdate(
+        force, n, h, f_n, f_el, s_new, sliding & touching, dissip, e_new, li, lj, f_coh, rolling
+    )
 
 
 def _rolling_step(law, n, n_o, psi_i, psi_j, c, h, f_crit, ur, tw, dt):
@@ -181,9 +196,19 @@ def _rolling_step(law, n, n_o, psi_i, psi_j, c, h, f_crit, ur, tw, dt):
     if not law.rolls:
         return None
     P = len(h)
-    return rolling_update(law, n, n_o, psi_i, psi_j, c, h, np.where(h > 0, f_crit, 0.0),
-                          np.zeros((P, 3)) if ur is None else ur,
-                          np.zeros(P) if tw is None else tw, dt)
+    return rolling_update(
+        law,
+        n,
+        n_o,
+        psi_i,
+        psi_j,
+        c,
+        h,
+        np.where(h > 0, f_crit, 0.0),
+        np.zeros((P, 3)) if ur is None else ur,
+        np.zeros(P) if tw is None else tw,
+        dt,
+    )
 
 
 @dataclass
@@ -191,14 +216,15 @@ class RollingUpdate:
     """Result of one step of the rolling and twisting resistance (arrays of length P)."""
 
     rolling_displacement: np.ndarray  # u_r after the step (P, 3), m
-    twist_angle: np.ndarray           # theta after the step (P,), rad
-    moment: np.ndarray                # moment on i (P, 3), N m (-moment on j)
-    energy: np.ndarray                # k_roll |u_r|^2/2 + k_t theta^2/2 (P,), J
-    at_cap: np.ndarray                # bool (P,): rolling or twisting at its cap
+    twist_angle: np.ndarray  # theta after the step (P,), rad
+    moment: np.ndarray  # moment on i (P, 3), N m (-moment on j)
+    energy: np.ndarray  # k_roll |u_r|^2/2 + k_t theta^2/2 (P,), J
+    at_cap: np.ndarray  # bool (P,): rolling or twisting at its cap
 
 
-def rolling_update(law: ContactLaw, n, n_o, psi_i, psi_j, c: PairConstants, h, f_crit,
-                   ur, tw, dt: float) -> RollingUpdate:
+def rolling_update(
+    law: ContactLaw, n, n_o, psi_i, psi_j, c: PairConstants, h, f_crit, ur, tw, dt: float
+) -> RollingUpdate:
     """One step of the rolling (``sds``) and twisting (``marshall``/``sds``) resistance,
     vectorised: LAMMPS' definitions (openmm_gran.contact.rolling, .twisting; docs/ENGINE.md).
     n, n_o: normals now and at the last step (i to j); psi: rotation increments (rad);
@@ -207,7 +233,7 @@ def rolling_update(law: ContactLaw, n, n_o, psi_i, psi_j, c: PairConstants, h, f
     t = h > 0
     rstar = c.ri * c.rj / (c.ri + c.rj)
     rel = np.asarray(psi_i, float) - np.asarray(psi_j, float)
-    n_mid = -0.5 * (n + n_o)                       # LAMMPS' nx (j to i), over the step
+    n_mid = -0.5 * (n + n_o)  # LAMMPS' nx (j to i), over the step
     moment = np.zeros_like(n)
     energy = np.zeros(len(h))
     cap = np.zeros(len(h), bool)
@@ -216,6 +242,7 @@ def rolling_update(law: ContactLaw, n, n_o, psi_i, psi_j, c: PairConstants, h, f
     dot = lambda a, b: np.einsum("ij,ij->i", a, b)  # noqa: E731
     if law.rolling.active:
         from openmm_gran.contact.rolling import rolling_cap_coefficient
+
         kr, gr = float(m.rolling_stiffness), float(m.rolling_damping)
         frc = rolling_cap_coefficient(m, rstar) * f_crit
         u = np.array(ur, float)
@@ -248,12 +275,13 @@ def rolling_update(law: ContactLaw, n, n_o, psi_i, psi_j, c: PairConstants, h, f
         sg = np.sign(om)
         mtc = mt_ * f_crit
         over = np.abs(mt) > mtc
-        th = np.where(over, np.where(kt > 0, (mtc * sg - gt * om) / np.where(kt > 0, kt, 1.0),
-                                     0.0), th)
+        th = np.where(
+            over, np.where(kt > 0, (mtc * sg - gt * om) / np.where(kt > 0, kt, 1.0), 0.0), th
+        )
         mt = np.where(over, -mtc * sg, mt)
         th_new = np.where(t, th, 0.0)
         moment -= np.where(t, mt, 0.0)[:, None] * n
-        energy += 0.5 * kt * th_new ** 2
+        energy += 0.5 * kt * th_new**2
         cap |= over & t
     return RollingUpdate(u_new, th_new, moment, energy, cap)
 
@@ -263,9 +291,13 @@ def _twisting_constants(law: ContactLaw, c: PairConstants, h, rstar):
     m = law.model
     P = len(h)
     if law.twisting.name == "sds":
-        return (np.full(P, float(m.twisting_stiffness)), np.full(P, float(m.twisting_damping)),
-                np.full(P, float(m.twisting_friction)))
+        return (
+            np.full(P, float(m.twisting_stiffness)),
+            np.full(P, float(m.twisting_damping)),
+            np.full(P, float(m.twisting_friction)),
+        )
     from openmm_gran.contact.twisting import marshall_ktang
+
     a = np.sqrt(np.maximum(h, 0.0) * rstar)
     kn = law.normal_stiffness(np.maximum(h, 0.0), c.hertz)
     ktang = numpy_function(marshall_ktang(law.tangential.name), ("at", "kn", "a"))

@@ -18,6 +18,7 @@ A new sub-model is one class in its role's module, registered in that module's t
 parameters are also fields of ``ContactModel`` (tests/test_contact_model.py checks that the
 two lists are the same).
 """
+
 from __future__ import annotations
 
 from openmm_gran.contact.base import Param, non_negative
@@ -29,8 +30,13 @@ from openmm_gran.contact.tangential import TANGENTIAL
 from openmm_gran.contact.twisting import TWISTING
 
 #: the roles a ContactModel names, and their sub-models (the state file's string attributes)
-ROLES = {"normal": NORMAL, "tangential": TANGENTIAL, "cohesion": COHESION,
-         "rolling": ROLLING, "twisting": TWISTING}
+ROLES = {
+    "normal": NORMAL,
+    "tangential": TANGENTIAL,
+    "cohesion": COHESION,
+    "rolling": ROLLING,
+    "twisting": TWISTING,
+}
 
 #: owned by the law: the Coulomb cap |F_T| <= mu F_N of every tangential model
 FRICTION = Param("friction", "-", 0.3, "Coulomb coefficient mu", non_negative, "be >= 0")

@@ -24,6 +24,7 @@ capillary cohesion, the bridge force F0 at contact (LAMMPS' DMT/JKR:
 diameter): |M| <= p F_crit, that is mu_roll = p/R* per pair (then ``rolling_friction``
 must be 0). History: ``rolling_displacement`` (Nc, 3), m.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -31,15 +32,33 @@ from dataclasses import dataclass, field
 from openmm_gran.contact.base import Param, SubModel, non_negative, positive
 
 ROLLING_PARAMS = (
-    Param("rolling_stiffness", "N/m", 0.0, "k_roll of the rolling spring", positive,
-          "be > 0 N/m with rolling 'sds'"),
-    Param("rolling_damping", "N s/m", 0.0, "gamma_roll of the rolling dashpot",
-          non_negative, "be >= 0 N s/m"),
-    Param("rolling_friction", "-", 0.0, "mu_roll: |F_r| <= mu_roll F_crit", non_negative,
-          "be >= 0"),
-    Param("rolling_length", "m", 0.0,
-          "p: |M_roll| <= p F_crit (mu_roll = p/R*; 0: use rolling_friction)", non_negative,
-          "be >= 0 m"),
+    Param(
+        "rolling_stiffness",
+        "N/m",
+        0.0,
+        "k_roll of the rolling spring",
+        positive,
+        "be > 0 N/m with rolling 'sds'",
+    ),
+    Param(
+        "rolling_damping",
+        "N s/m",
+        0.0,
+        "gamma_roll of the rolling dashpot",
+        non_negative,
+        "be >= 0 N s/m",
+    ),
+    Param(
+        "rolling_friction", "-", 0.0, "mu_roll: |F_r| <= mu_roll F_crit", non_negative, "be >= 0"
+    ),
+    Param(
+        "rolling_length",
+        "m",
+        0.0,
+        "p: |M_roll| <= p F_crit (mu_roll = p/R*; 0: use rolling_friction)",
+        non_negative,
+        "be >= 0 m",
+    ),
 )
 
 
@@ -53,21 +72,24 @@ class SDS(SubModel):
     name: str = "sds"
     params: tuple = ROLLING_PARAMS
     history: tuple = ("rolling_displacement",)
-    formulas: dict = field(default_factory=lambda: {
-        "stiffness": "kr",            # k_roll (N/m) on R* (psi_i - psi_j) x n_L
-        "energy": "0.5*kr*u2",        # k_roll |u_r|^2 / 2 (J)
-    })
-    stiffness: str = ("K_R = k_roll R*^2 (N m/rad) on the two rolling rows (0 at the "
-                      "rolling cap)")
+    formulas: dict = field(
+        default_factory=lambda: {
+            "stiffness": "kr",  # k_roll (N/m) on R* (psi_i - psi_j) x n_L
+            "energy": "0.5*kr*u2",  # k_roll |u_r|^2 / 2 (J)
+        }
+    )
+    stiffness: str = "K_R = k_roll R*^2 (N m/rad) on the two rolling rows (0 at the rolling cap)"
 
     def validate(self, model):
         msg = super().validate(model)
         if msg:
             return msg
         if min(model.rolling_length, model.rolling_friction) > 0:
-            return ("contact_model.rolling_length and rolling_friction are two forms of "
-                    "the same cap: give one (the other 0), got "
-                    f"{model.rolling_length} m and {model.rolling_friction}")
+            return (
+                "contact_model.rolling_length and rolling_friction are two forms of "
+                "the same cap: give one (the other 0), got "
+                f"{model.rolling_length} m and {model.rolling_friction}"
+            )
         return None
 
 
@@ -78,6 +100,7 @@ def rolling_cap_coefficient(model, rstar):
     """mu_roll of the pairs of reduced radii ``rstar`` (m): rolling_friction, or
     rolling_length / R* when the cap is given as a length."""
     import numpy as np
+
     rstar = np.asarray(rstar, float)
     if model.rolling_length > 0:
         return model.rolling_length / rstar

@@ -15,6 +15,7 @@ force (elastic + viscous, >= 0). Sub-models differ by K_T and by the rescale:
 
 History: the tangential force S of the last step (N), per contact.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -22,34 +23,46 @@ from dataclasses import dataclass, field
 from openmm_gran.contact.base import Param, SubModel, non_negative
 
 #: K_T/K_N of the tangential spring (0: Mindlin's 4G*/E* from the materials)
-TANGENTIAL_RATIO = Param("tangential_ratio", "-", 0.0,
-                         "K_T/K_N (0: Mindlin's 4 G*/E*)", non_negative,
-                         "be > 0 (or 0 for Mindlin's value)")
+TANGENTIAL_RATIO = Param(
+    "tangential_ratio",
+    "-",
+    0.0,
+    "K_T/K_N (0: Mindlin's 4 G*/E*)",
+    non_negative,
+    "be > 0 (or 0 for Mindlin's value)",
+)
 
 
 @dataclass
 class Mindlin(SubModel):
     name: str = "mindlin"
     params: tuple = (TANGENTIAL_RATIO,)
-    reads: dict = field(default_factory=lambda: {
-        "friction": ("-", "Coulomb coefficient mu"),
-        "materials": ("Pa, -", "alpha_T = 4 G*/E* from E and nu")})
+    reads: dict = field(
+        default_factory=lambda: {
+            "friction": ("-", "Coulomb coefficient mu"),
+            "materials": ("Pa, -", "alpha_T = 4 G*/E* from E and nu"),
+        }
+    )
     #: K_T is rescaled with the Hertz stiffness on unloading
     requires_normal: tuple = ("hertz",)
     history: tuple = ("tangential_force",)
-    formulas: dict = field(default_factory=lambda: {
-        "stiffness": "at*kn",
-        # K_T(h)/K_T(h_o) when unloading; used with 0 < h, 0 < ho
-        "rescale": "select(step(h-ho), 1.0, sqrt(h/ho))",
-        "energy_coefficient": "at*kn",   # E_T = |S|^2 / (2 K_T)
-    })
+    formulas: dict = field(
+        default_factory=lambda: {
+            "stiffness": "at*kn",
+            # K_T(h)/K_T(h_o) when unloading; used with 0 < h, 0 < ho
+            "rescale": "select(step(h-ho), 1.0, sqrt(h/ho))",
+            "energy_coefficient": "at*kn",  # E_T = |S|^2 / (2 K_T)
+        }
+    )
     stiffness: str = "K_T = alpha_T K_N on the two tangential rows of G (0 where sliding)"
 
     def validate(self, model):
         if model.normal not in self.requires_normal:
-            return ("contact_model.tangential 'mindlin' rescales K_T with the Hertz "
-                    f"stiffness; with normal {model.normal!r} use tangential 'linear' (K_T = "
-                    "tangential_ratio K_N) or 'none'")
+            return (
+                "contact_model.tangential 'mindlin' rescales K_T with the Hertz "
+                f"stiffness; with normal {model.normal!r} use tangential 'linear' (K_T = "
+                "tangential_ratio K_N) or 'none'"
+            )
         return super().validate(model)
 
 
@@ -57,21 +70,22 @@ class Mindlin(SubModel):
 class Linear(SubModel):
     name: str = "linear"
     params: tuple = (TANGENTIAL_RATIO,)
-    reads: dict = field(default_factory=lambda: {
-        "friction": ("-", "Coulomb coefficient mu")})
+    reads: dict = field(default_factory=lambda: {"friction": ("-", "Coulomb coefficient mu")})
     history: tuple = ("tangential_force",)
-    formulas: dict = field(default_factory=lambda: {
-        "stiffness": "at*kn",
-        "rescale": "1.0",
-        "energy_coefficient": "at*kn",
-    })
+    formulas: dict = field(
+        default_factory=lambda: {
+            "stiffness": "at*kn",
+            "rescale": "1.0",
+            "energy_coefficient": "at*kn",
+        }
+    )
     stiffness: str = "K_T = tangential_ratio K_N on the tangential rows of G"
 
 
 @dataclass
 class NoTangential(SubModel):
     name: str = "none"
-    params: tuple = (TANGENTIAL_RATIO,)   # stored in every file; unused here
+    params: tuple = (TANGENTIAL_RATIO,)  # stored in every file; unused here
     stiffness: str = "none: frictionless network, rotations do not enter"
 
 

@@ -25,19 +25,32 @@ has it, so that runs compare step by step.)
 F_crit: as for the rolling resistance (openmm_gran.contact.rolling). History:
 ``twist_angle`` (Nc,), rad.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
 from openmm_gran.contact.base import Param, SubModel, non_negative, positive
 
-_K = Param("twisting_stiffness", "N m/rad", 0.0, "k_twist of 'sds'", positive,
-           "be > 0 N m/rad with twisting 'sds'")
-_G = Param("twisting_damping", "N m s/rad", 0.0, "gamma_twist of 'sds'", non_negative,
-           "be >= 0 N m s/rad")
-_MU = Param("twisting_friction", "-", 0.0,
-            "mu_twist of 'sds': |M_t| <= mu_twist F_crit (N m: LAMMPS' mu_twist, a length)",
-            non_negative, "be >= 0")
+_K = Param(
+    "twisting_stiffness",
+    "N m/rad",
+    0.0,
+    "k_twist of 'sds'",
+    positive,
+    "be > 0 N m/rad with twisting 'sds'",
+)
+_G = Param(
+    "twisting_damping", "N m s/rad", 0.0, "gamma_twist of 'sds'", non_negative, "be >= 0 N m s/rad"
+)
+_MU = Param(
+    "twisting_friction",
+    "-",
+    0.0,
+    "mu_twist of 'sds': |M_t| <= mu_twist F_crit (N m: LAMMPS' mu_twist, a length)",
+    non_negative,
+    "be >= 0",
+)
 
 
 @dataclass
@@ -58,18 +71,23 @@ class TwistSDS(SubModel):
 class Marshall(SubModel):
     name: str = "marshall"
     params: tuple = ()
-    reads: dict = field(default_factory=lambda: {
-        "friction": ("-", "mu of the tangential model: mu_t = (2/3) mu a"),
-        "tangential": ("-", "k_tang: K_T/a (mindlin) or K_T (linear)")})
+    reads: dict = field(
+        default_factory=lambda: {
+            "friction": ("-", "mu of the tangential model: mu_t = (2/3) mu a"),
+            "tangential": ("-", "k_tang: K_T/a (mindlin) or K_T (linear)"),
+        }
+    )
     history: tuple = ("twist_angle",)
     formulas: dict = field(default_factory=lambda: {"stiffness": "0.5*ktang*a*a"})
     stiffness: str = "k_tang a^2/2 on the twisting row (0 at the twisting cap)"
 
     def validate(self, model):
         if model.tangential not in ("mindlin", "linear"):
-            return ("contact_model.twisting 'marshall' takes its constants from the "
-                    f"tangential model; tangential {model.tangential!r} has none (use "
-                    "'mindlin' or 'linear', or twisting 'sds')")
+            return (
+                "contact_model.twisting 'marshall' takes its constants from the "
+                f"tangential model; tangential {model.tangential!r} has none (use "
+                "'mindlin' or 'linear', or twisting 'sds')"
+            )
         return super().validate(model)
 
 

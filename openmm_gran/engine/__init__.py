@@ -5,6 +5,7 @@ and walls (:mod:`~openmm_gran.engine.walls`), neighbour lists (:mod:`~openmm_gra
 and the backends that step the grains (:mod:`openmm_gran.engine.backends`: Numba, OpenMM).
 
 ``from openmm_gran.engine import Simulation`` (the module of before 0.2) still works."""
+
 from openmm_gran._moved import forward as _forward
 
 __getattr__ = _forward(__name__, "openmm_gran.engine.simulation")

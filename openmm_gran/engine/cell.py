@@ -24,6 +24,7 @@ and moduli in N/m, ρΦ an areal density (kg/m²) and ε̇_max = I_max / sqrt(m/
 inertial number I = ε̇ sqrt(m/P), m the disk mass, P in N/m): a Loading then has 2 axes
 (`Loading.biaxial`, or ``dimension=2`` in the named loadings).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -41,13 +42,15 @@ class AxisControl:
 
     def __post_init__(self):
         if self.kind not in ("strain_rate", "stress"):
-            raise ValueError(f"axis control kind must be 'strain_rate' or 'stress', "
-                             f"got {self.kind!r}")
+            raise ValueError(
+                f"axis control kind must be 'strain_rate' or 'stress', got {self.kind!r}"
+            )
         if not np.isfinite(self.value):
             raise ValueError(f"axis control value must be finite, got {self.value}")
         if self.kind == "stress" and self.value <= 0:
-            raise ValueError(f"target stress must be > 0 Pa (no tension in a granular "
-                             f"sample), got {self.value}")
+            raise ValueError(
+                f"target stress must be > 0 Pa (no tension in a granular sample), got {self.value}"
+            )
 
 
 @dataclass(frozen=True)
@@ -87,15 +90,15 @@ class Loading:
         return cls((AxisControl("strain_rate", 0.0),) * _dim(dimension))
 
     @classmethod
-    def isotropic(cls, pressure: float, max_inertial_number: float = 1e-3,
-                  dimension: int = 3) -> Loading:
+    def isotropic(
+        cls, pressure: float, max_inertial_number: float = 1e-3, dimension: int = 3
+    ) -> Loading:
         """Isotropic compression or decompression to `pressure` (Pa; N/m in 2D) on all
         axes."""
         return cls((AxisControl("stress", pressure),) * _dim(dimension), max_inertial_number)
 
     @classmethod
-    def oedometric(cls, axial_strain_rate: float, axis: int = 2,
-                   dimension: int = 3) -> Loading:
+    def oedometric(cls, axial_strain_rate: float, axis: int = 2, dimension: int = 3) -> Loading:
         """One axis strained at `axial_strain_rate` (1/s, compression positive; negative
         unloads), the others fixed."""
         axes = [AxisControl("strain_rate", 0.0)] * _dim(dimension)
@@ -103,8 +106,13 @@ class Loading:
         return cls(tuple(axes))
 
     @classmethod
-    def biaxial(cls, lateral_stress: float, axial_strain_rate: float, axis: int = 1,
-                max_inertial_number: float = 1e-3) -> Loading:
+    def biaxial(
+        cls,
+        lateral_stress: float,
+        axial_strain_rate: float,
+        axis: int = 1,
+        max_inertial_number: float = 1e-3,
+    ) -> Loading:
         """2D biaxial test: axis `axis` (default 1, "axis 2" of [Roux-review] Sect. 6)
         strained at `axial_strain_rate` (1/s, compression positive), the other axis
         servo-controlled to `lateral_stress` (N/m)."""
@@ -113,8 +121,13 @@ class Loading:
         return cls(tuple(axes), max_inertial_number)
 
     @classmethod
-    def triaxial(cls, lateral_stress: float, axial_strain_rate: float, axis: int = 2,
-                 max_inertial_number: float = 1e-3) -> Loading:
+    def triaxial(
+        cls,
+        lateral_stress: float,
+        axial_strain_rate: float,
+        axis: int = 2,
+        max_inertial_number: float = 1e-3,
+    ) -> Loading:
         """Axis `axis` strained at `axial_strain_rate` (compression positive), the other two
         servo-controlled to `lateral_stress` (Pa)."""
         axes = [AxisControl("stress", lateral_stress)] * 3
@@ -122,9 +135,14 @@ class Loading:
         return cls(tuple(axes), max_inertial_number)
 
     @classmethod
-    def constant_pressure(cls, mean_stress: float, axial_strain_rate: float, axis: int = 2,
-                          max_inertial_number: float = 1e-3,
-                          dimension: int = 3) -> Loading:
+    def constant_pressure(
+        cls,
+        mean_stress: float,
+        axial_strain_rate: float,
+        axis: int = 2,
+        max_inertial_number: float = 1e-3,
+        dimension: int = 3,
+    ) -> Loading:
         """Axis `axis` strained at `axial_strain_rate` (1/s, compression positive), the
         other axes servo-controlled to equal stresses such that the mean stress
         p = tr σ / d stays at `mean_stress` (Pa; N/m in 2D): their common target is
@@ -146,15 +164,17 @@ class Loading:
         if self.mean_stress is None:
             return t
         ax = self.stress_axes
-        sig = np.asarray(stress_diag, float)[:len(self.axes)]
+        sig = np.asarray(stress_diag, float)[: len(self.axes)]
         t[ax] = (len(self.axes) * self.mean_stress - float(np.sum(sig[~ax]))) / ax.sum()
         return t
 
     @classmethod
     def mixed(cls, controls, max_inertial_number: float = 1e-3) -> Loading:
         """Per-axis controls, e.g. [("stress", 1e5), ("strain_rate", 0.0), ("stress", 2e5)]."""
-        return cls(tuple(c if isinstance(c, AxisControl) else AxisControl(*c)
-                         for c in controls), max_inertial_number)
+        return cls(
+            tuple(c if isinstance(c, AxisControl) else AxisControl(*c) for c in controls),
+            max_inertial_number,
+        )
 
     # ------------------------------------------------------------ servo
     @property
@@ -172,8 +192,18 @@ class Loading:
         scale = mean_diameter ** (int(dimension) - 2)
         return self.max_inertial_number / np.sqrt(mean_mass / (scale * stress_scale))
 
-    def compression_rates(self, stress_diag, modulus, lengths, density, chunk_time,
-                          mean_mass, mean_diameter, integral=None, dimension: int = 3):
+    def compression_rates(
+        self,
+        stress_diag,
+        modulus,
+        lengths,
+        density,
+        chunk_time,
+        mean_mass,
+        mean_diameter,
+        integral=None,
+        dimension: int = 3,
+    ):
         """Compression strain rates (1/s) for the next chunk, and the new integral term.
 
         stress_diag: measured σ_αα (Pa); modulus: affine modulus estimates M_α (Pa);
@@ -201,8 +231,9 @@ class Loading:
                 integral[a] = 0.0
                 continue
             # stress axes must be able to follow the strained ones (dilatancy)
-            emax = max(self.max_strain_rate(ctl.value, mean_mass, mean_diameter, dimension),
-                       2 * driven)
+            emax = max(
+                self.max_strain_rate(ctl.value, mean_mass, mean_diameter, dimension), 2 * driven
+            )
             err = (ctl.value if goal is None else goal[a]) - stress_diag[a]
             if modulus[a] <= 0:
                 rates[a] = np.sign(err) * emax
@@ -213,8 +244,7 @@ class Loading:
             tau = max(self.relaxation * crossing, 2.0 * chunk_time)
             prop = err / (modulus[a] * tau)
             integral[a] = np.clip(integral[a] + prop * chunk_time / (4 * tau), -emax, emax)
-            rates[a] = np.clip(prop + integral[a] + (0.0 if goal is None else feed),
-                               -emax, emax)
+            rates[a] = np.clip(prop + integral[a] + (0.0 if goal is None else feed), -emax, emax)
         return rates, integral
 
 

@@ -3,6 +3,7 @@
 Kept apart so that importing :mod:`openmm_gran.engine.neighbors` does not import Numba (the probes
 and state validation use the SciPy k-d tree path and never load it).
 """
+
 from __future__ import annotations
 
 import numba as nb
@@ -29,8 +30,9 @@ def _offsets(n):
 
 
 @nb.njit(cache=True)
-def _scan(i, x, wrapped, radius, L, skin, nbin, ox, oy, oz, start, members, fill, out_j,
-          out_img, out_d):
+def _scan(
+    i, x, wrapped, radius, L, skin, nbin, ox, oy, oz, start, members, fill, out_j, out_img, out_d
+):
     """Pairs (i, j > i) of grain i from its neighbour bins (offsets ox, oy, oz); written
     from fill on when out_j has room, counted anyway; returns the count.
 
@@ -132,8 +134,24 @@ def _cell_pairs(x, wrapped, radius, L, skin, nbin):
     none_d = np.empty(0)
     count = np.zeros(N + 1, np.int64)
     for i in nb.prange(N):
-        count[i + 1] = _scan(i, x, wrapped, radius, L, skin, nbin, ox, oy, oz, start,
-                             members, 0, none_j, none_img, none_d)
+        count[i + 1] = _scan(
+            i,
+            x,
+            wrapped,
+            radius,
+            L,
+            skin,
+            nbin,
+            ox,
+            oy,
+            oz,
+            start,
+            members,
+            0,
+            none_j,
+            none_img,
+            none_d,
+        )
     for i in range(N):
         count[i + 1] += count[i]
     P = count[N]
@@ -143,8 +161,24 @@ def _cell_pairs(x, wrapped, radius, L, skin, nbin):
     out_d = np.empty(P)
     for i in nb.prange(N):
         c0 = count[i]
-        _scan(i, x, wrapped, radius, L, skin, nbin, ox, oy, oz, start, members, c0, out_j,
-              out_img, out_d)
+        _scan(
+            i,
+            x,
+            wrapped,
+            radius,
+            L,
+            skin,
+            nbin,
+            ox,
+            oy,
+            oz,
+            start,
+            members,
+            c0,
+            out_j,
+            out_img,
+            out_d,
+        )
         c1 = count[i + 1]
         for q in range(c0, c1):
             out_i[q] = i

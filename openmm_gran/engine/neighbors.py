@@ -15,6 +15,7 @@ ever allocated. Cells smaller than two cut-offs along an axis (several images of
 within reach) go to an O(N^2) search over all images (tiny test systems). Without Numba
 loaded, SciPy's periodic k-d tree gives the same pairs (``method``).
 """
+
 from __future__ import annotations
 
 import sys
@@ -25,8 +26,14 @@ import numpy as np
 PARALLEL_MIN_GRAINS = 20000
 
 
-def find_pairs(x: np.ndarray, radius: np.ndarray, lengths: np.ndarray, skin: float,
-               method: str = "auto", periodic=None):
+def find_pairs(
+    x: np.ndarray,
+    radius: np.ndarray,
+    lengths: np.ndarray,
+    skin: float,
+    method: str = "auto",
+    periodic=None,
+):
     """Return (i, j, image, distance) of all pairs with surface gap < skin (m).
 
     periodic: (3,) bool, the periodic axes (None: all). Along a bounded axis no image is
@@ -46,8 +53,7 @@ def find_pairs(x: np.ndarray, radius: np.ndarray, lengths: np.ndarray, skin: flo
     radius = np.ascontiguousarray(radius, dtype=np.float64)
     lengths = np.asarray(lengths, dtype=np.float64)
     if x.ndim != 2 or x.shape[1] != 3 or len(radius) != len(x):
-        raise ValueError(f"positions must be (N, 3) with N radii, got {x.shape} and "
-                         f"{radius.shape}")
+        raise ValueError(f"positions must be (N, 3) with N radii, got {x.shape} and {radius.shape}")
     if len(x) < 2:
         e = np.zeros(0, np.int64)
         return e, e, np.zeros((0, 3), np.int64), np.zeros(0)
@@ -61,6 +67,7 @@ def find_pairs(x: np.ndarray, radius: np.ndarray, lengths: np.ndarray, skin: flo
     import numba as nb
 
     from openmm_gran.engine.cell_list import _cell_pairs
+
     nbin = cell_bins(wrapped, lengths, cutoff)
     threads = nb.get_num_threads()
     if len(x) < PARALLEL_MIN_GRAINS and threads > 1:
@@ -70,8 +77,7 @@ def find_pairs(x: np.ndarray, radius: np.ndarray, lengths: np.ndarray, skin: flo
         # candidates with a margin of 1e-12 on the reach; the final test below is the k-d
         # tree path's, in the same arithmetic, so both give the same pairs and the same
         # distances to the last bit (default_dt depends on them)
-        i, j, img, _ = _cell_pairs(x, wrapped, radius, lengths, float(skin) + 1e-12 * cutoff,
-                                   nbin)
+        i, j, img, _ = _cell_pairs(x, wrapped, radius, lengths, float(skin) + 1e-12 * cutoff, nbin)
     finally:
         nb.set_num_threads(threads)
     return _measured(x, radius, lengths, float(skin), i, j, img)
@@ -107,6 +113,7 @@ def _measured(x, radius, lengths, skin, i, j, image):
 def _kdtree_pairs(x, wrapped, radius, lengths, skin, cutoff):
     """The same pairs with SciPy's periodic k-d tree."""
     from scipy.spatial import cKDTree
+
     tree = cKDTree(wrapped, boxsize=lengths)
     pairs = tree.query_pairs(cutoff, output_type="ndarray")
     if len(pairs) == 0:
@@ -139,9 +146,14 @@ def _find_pairs_bruteforce(x, radius, lengths, skin):
     out_i, out_j, out_img, out_d = [], [], [], []
     cutoff = 2.0 * float(np.max(radius)) + float(skin)
     reach = np.ceil(cutoff / lengths).astype(int)
-    shifts = np.array([(a, b, c) for a in range(-reach[0], reach[0] + 1)
-                       for b in range(-reach[1], reach[1] + 1)
-                       for c in range(-reach[2], reach[2] + 1)])
+    shifts = np.array(
+        [
+            (a, b, c)
+            for a in range(-reach[0], reach[0] + 1)
+            for b in range(-reach[1], reach[1] + 1)
+            for c in range(-reach[2], reach[2] + 1)
+        ]
+    )
     iu, ju = np.triu_indices(n, k=1)
     d0 = x[ju] - x[iu]
     base = -np.rint(d0 / lengths).astype(np.int64)
@@ -171,7 +183,7 @@ def spatial_order(x: np.ndarray, lengths: np.ndarray, cell: float) -> np.ndarray
     lengths = np.asarray(lengths, dtype=np.float64)
     if len(x) == 0:
         return np.zeros(0, np.int64)
-    n = np.clip(np.floor(lengths / cell), 1, 2 ** 21 - 1).astype(np.int64)
+    n = np.clip(np.floor(lengths / cell), 1, 2**21 - 1).astype(np.int64)
     ci = np.floor((x / lengths - np.floor(x / lengths)) * n).astype(np.int64)
     ci = np.clip(ci, 0, n - 1)
     key = np.zeros(len(x), np.int64)
@@ -179,4 +191,3 @@ def spatial_order(x: np.ndarray, lengths: np.ndarray, cell: float) -> np.ndarray
         for a in range(3):
             key |= ((ci[:, a] >> b) & 1) << (3 * b + a)
     return np.argsort(key, kind="stable")
-

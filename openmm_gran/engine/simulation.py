@@ -16,6 +16,7 @@ velocities (N,), stress (2, 2) in N/m (the cell area in place of the volume), le
 strains (2,), Loadings with 2 axes (Loading.biaxial, Loading.isotropic(P, dimension=2), or a
 3-axis Loading whose third axis is strain rate 0), states written in 2D.
 """
+
 from __future__ import annotations
 
 import math
@@ -53,6 +54,7 @@ def available_platforms() -> list[str]:
     out = ["Numba"]
     try:
         import openmm
+
         for k in range(openmm.Platform.getNumPlatforms()):
             out.append(openmm.Platform.getPlatform(k).getName())
     except ImportError:  # pragma: no cover
@@ -63,6 +65,7 @@ def available_platforms() -> list[str]:
 def _cuda_works() -> bool:
     try:
         import openmm
+
         plat = openmm.Platform.getPlatformByName("CUDA")
         sys = openmm.System()
         sys.addParticle(1.0)
@@ -83,23 +86,27 @@ def make_backend(platform: str, static: Static, properties: dict | None = None) 
         lower = name.lower()
     if lower == "numba":
         from openmm_gran.engine.backends.numba_backend import NumbaBackend
+
         return NumbaBackend(static, threads=(properties or {}).get("threads"))
     for p in OPENMM_PLATFORMS:
         if lower == p.lower():
             from openmm_gran.engine.backends.openmm_backend import OpenMMBackend
+
             return OpenMMBackend(static, platform=p, properties=properties)
-    raise ValueError(f"unknown platform {platform!r}: choose one of "
-                     f"{', '.join(('auto',) + PLATFORMS)} (available here: "
-                     f"{', '.join(available_platforms())})")
+    raise ValueError(
+        f"unknown platform {platform!r}: choose one of "
+        f"{', '.join(('auto',) + PLATFORMS)} (available here: "
+        f"{', '.join(available_platforms())})"
+    )
 
 
 @dataclass
 class EquilibriumReport:
     ok: bool
-    stress_error: float      # max relative error on stress-controlled axes
-    max_force_ratio: float   # max_i |F_i| / <F_N>
+    stress_error: float  # max relative error on stress-controlled axes
+    max_force_ratio: float  # max_i |F_i| / <F_N>
     max_torque_ratio: float  # max_i |T_i| / (<F_N> <R>)
-    kinetic_ratio: float     # (translational + rotational KE) / elastic energy
+    kinetic_ratio: float  # (translational + rotational KE) / elastic energy
     step: int
 
 
@@ -112,9 +119,16 @@ class Simulation:
     between two actions of Python); properties (OpenMM platform properties).
     """
 
-    def __init__(self, state: State, platform: str = "auto", dt: float | None = None,
-                 skin: float | None = None, loading: Loading | None = None, chunk: int = 50,
-                 properties: dict | None = None):
+    def __init__(
+        self,
+        state: State,
+        platform: str = "auto",
+        dt: float | None = None,
+        skin: float | None = None,
+        loading: Loading | None = None,
+        chunk: int = 50,
+        properties: dict | None = None,
+    ):
         state.validate()
         self._initial_state = state
         #: 3 (spheres) or 2 (disks, run in the plane z = 0 of the 3D engine)
@@ -135,21 +149,29 @@ class Simulation:
         if not (dt > 0 and np.isfinite(dt)):
             raise ValueError(f"time step must be > 0 s, got {dt}")
         cm = state.contact_model
-        self.static = Static(radius=r.copy(), mass=state.mass, inertia=state.inertia,
-                             fixed=state.fixed.copy(), material=state.material.copy(),
-                             materials=state.materials, friction=float(cm.friction),
-                             damping_ratio=float(cm.damping_ratio), tangential=cm.tangential,
-                             dt=float(dt), skin=float(skin), model=cm)
+        self.static = Static(
+            radius=r.copy(),
+            mass=state.mass,
+            inertia=state.inertia,
+            fixed=state.fixed.copy(),
+            material=state.material.copy(),
+            materials=state.materials,
+            friction=float(cm.friction),
+            damping_ratio=float(cm.damping_ratio),
+            tangential=cm.tangential,
+            dt=float(dt),
+            skin=float(skin),
+            model=cm,
+        )
         self.law = self.static.law()
         self._setup_walls(state)
         self.backend = make_backend(platform, self.static, properties)
         self.platform = self.backend.name
         self.reference_lengths = state.lengths.copy()
-        self._strain_rate = np.zeros(3)   # compression rates of the current chunk
+        self._strain_rate = np.zeros(3)  # compression rates of the current chunk
         integral = np.zeros(3)
-        saved = np.asarray(state.extras.get("cell/servo_integral", np.zeros(3)),
-                           float).reshape(-1)
-        integral[:len(saved)] = saved[:3]
+        saved = np.asarray(state.extras.get("cell/servo_integral", np.zeros(3)), float).reshape(-1)
+        integral[: len(saved)] = saved[:3]
         self._servo_integral = integral
         self._dyn = self._dynamics_from_state(state)
         self.rebuilds = 0
@@ -161,11 +183,11 @@ class Simulation:
             # images were written for the positions of the file; the engine wrapped them
             d = self.dimension
             fp = np.asarray(state.extras["contacts/frozen_pairs"], np.int64).reshape(-1, 2)
-            fimg = np.asarray(state.extras.get("contacts/frozen_image",
-                                               np.zeros((len(fp), d))), np.int64)
+            fimg = np.asarray(
+                state.extras.get("contacts/frozen_image", np.zeros((len(fp), d))), np.int64
+            )
             shift = np.floor(state.position / state.lengths).astype(np.int64)
-            self.freeze_contacts(True, fp, fimg.reshape(-1, d) + shift[fp[:, 1]]
-                                 - shift[fp[:, 0]])
+            self.freeze_contacts(True, fp, fimg.reshape(-1, d) + shift[fp[:, 1]] - shift[fp[:, 0]])
             # the forces of the first half kick are those of the frozen list only
             d = self.backend.pull()
             d.force, d.torque = _grain_forces(d, state.n)
@@ -193,8 +215,10 @@ class Simulation:
                 raise ValueError(
                     f"a 2D simulation cannot load axis 3 (z, out of the plane): got {z}; "
                     "give a Loading with 2 axes (Loading.biaxial, Loading.isotropic(P, "
-                    "dimension=2), Loading.mixed with 2 controls)")
+                    "dimension=2), Loading.mixed with 2 controls)"
+                )
             import dataclasses
+
             return dataclasses.replace(loading, axes=tuple(loading.axes[:2]))
         raise ValueError(f"a 2D simulation needs a Loading with 2 axes, got {n_ax}")
 
@@ -205,13 +229,15 @@ class Simulation:
                 raise ValueError(
                     f"axis {a} is bounded (cell/periodic false: walls close it), and the "
                     f"Loading drives it ({ctl}): a bounded axis is never strained; drive "
-                    "its walls instead (walls/velocity or walls/stress)")
+                    "its walls instead (walls/velocity or walls/stress)"
+                )
         return loading
 
     def _setup_walls(self, state: State) -> None:
         """Gravity and walls of the run (openmm_gran.engine.walls): Static.walls when the state
         has either, and the servo integral of the stress-controlled walls."""
         from openmm_gran.engine import walls as wl
+
         self._wall_integral = np.zeros(0)
         if not state.has_walls_or_gravity:
             return
@@ -222,8 +248,7 @@ class Simulation:
         self.static.walls = wl.wall_static(s, self.law)
         nw = len(self.static.walls.axis)
         saved = np.asarray(state.extras.get("walls/servo_integral", np.zeros(nw)), float)
-        self._wall_integral = saved.reshape(-1)[:nw].copy() if saved.size == nw \
-            else np.zeros(nw)
+        self._wall_integral = saved.reshape(-1)[:nw].copy() if saved.size == nw else np.zeros(nw)
 
     def _planar_arrays(self, s: State):
         """Positions, velocities, angular velocities (N, 3), lengths (3,), contact history
@@ -231,11 +256,21 @@ class Simulation:
         form (a 2D state embedded at z = 0, openmm_gran.state.planar)."""
         c = s.contacts
         if self.dimension == 3:
-            return (s.position, s.velocity, s.angular_velocity, s.lengths,
-                    (c.pairs, c.image, c.tangential_force))
+            return (
+                s.position,
+                s.velocity,
+                s.angular_velocity,
+                s.lengths,
+                (c.pairs, c.image, c.tangential_force),
+            )
         L = planar.embed_lengths(s.lengths, s.radius, self._cutoff())
-        return (planar.embed_vectors(s.position), planar.embed_vectors(s.velocity),
-                planar.embed_angular(s.angular_velocity), L, planar.embedded_contacts(c))
+        return (
+            planar.embed_vectors(s.position),
+            planar.embed_vectors(s.velocity),
+            planar.embed_angular(s.angular_velocity),
+            L,
+            planar.embedded_contacts(c),
+        )
 
     def _dynamics_from_state(self, s: State) -> Dynamics:
         x_in, vel, omega, L, (c_pairs, c_image, c_tf) = self._planar_arrays(s)
@@ -249,8 +284,9 @@ class Simulation:
         fb = s.extras.get("contacts/bridge_pairs")
         if fb is not None and len(fb):
             fb = np.asarray(fb, np.int64).reshape(-1, 2)
-            bimg = np.asarray(s.extras.get("contacts/bridge_image",
-                                           np.zeros((len(fb), s.dimension))), np.int64)
+            bimg = np.asarray(
+                s.extras.get("contacts/bridge_image", np.zeros((len(fb), s.dimension))), np.int64
+            )
             if self.dimension == 2:
                 bimg = planar.embed_images(bimg)
             bimg = bimg + shift[fb[:, 1]] - shift[fb[:, 0]]
@@ -261,8 +297,9 @@ class Simulation:
         src = dst = np.zeros(0, np.int64)
         if len(c_pairs):
             old_img = c_image + shift[c_pairs[:, 1]] - shift[c_pairs[:, 0]]
-            pos, found = lookup(pair_keys(c_pairs[:, 0], c_pairs[:, 1], old_img, s.n),
-                                pair_keys(i, j, img, s.n))
+            pos, found = lookup(
+                pair_keys(c_pairs[:, 0], c_pairs[:, 1], old_img, s.n), pair_keys(i, j, img, s.n)
+            )
             src, dst = np.nonzero(found)[0], pos[found]
             touch = h[dst] > 0
             src, dst = src[touch], dst[touch]
@@ -273,10 +310,24 @@ class Simulation:
             fn_old = s.extras.get("contacts/normal_force")
             f_n = fn[dst] if fn_old is None else np.asarray(fn_old, float)[src]
             fc[dst] = f_n[:, None] * nd + ft
-        dyn = Dynamics(x=x, v=np.array(vel, float), w=np.array(omega, float),
-                       force=np.zeros_like(x), torque=np.zeros_like(x), lengths=L.copy(),
-                       pi=i, pj=j, img=img, fc=fc, rb=r, consts=consts, build_x=x.copy(),
-                       build_lengths=L.copy(), time=float(s.time), step=int(s.step))
+        dyn = Dynamics(
+            x=x,
+            v=np.array(vel, float),
+            w=np.array(omega, float),
+            force=np.zeros_like(x),
+            torque=np.zeros_like(x),
+            lengths=L.copy(),
+            pi=i,
+            pj=j,
+            img=img,
+            fc=fc,
+            rb=r,
+            consts=consts,
+            build_x=x.copy(),
+            build_lengths=L.copy(),
+            time=float(s.time),
+            step=int(s.step),
+        )
         self._rolling_history_of_state(dyn, s, src, dst)
         self._walls_of_state(dyn, s)
         dyn.force, dyn.torque = _grain_forces(dyn, s.n)
@@ -322,6 +373,7 @@ class Simulation:
         if ws is None:
             return
         from openmm_gran.engine import walls as wl
+
         wpos, wvel, wfc, wrb = wl.initial_history(s, ws, self.law, dyn.x)
         dyn.wall_position, dyn.wall_velocity, dyn.wall_fc, dyn.wall_rb = wpos, wvel, wfc, wrb
 
@@ -330,6 +382,7 @@ class Simulation:
         if ws is None or not ws.active:
             return
         from openmm_gran.engine import walls as wl
+
         f, t = wl.forces(dyn.wall_fc, dyn.wall_rb, ws, self.static.mass)
         dyn.force = dyn.force + f
         dyn.torque = dyn.torque + t
@@ -340,11 +393,12 @@ class Simulation:
         n = len(d.x)
         L = d.lengths
         d.x, shift = self._wrap(d.x, L)
-        if self.static.walls is not None:   # the (grain, wall) branch vectors follow
+        if self.static.walls is not None:  # the (grain, wall) branch vectors follow
             d.wall_rb = d.wall_rb - (shift * L)[:, None, :]
         old_img = d.img + shift[d.pj] - shift[d.pi]
-        i, j, img, _ = find_pairs(d.x, self.static.radius, L, self._cutoff(),
-                                  periodic=self._bounded())
+        i, j, img, _ = find_pairs(
+            d.x, self.static.radius, L, self._cutoff(), periodic=self._bounded()
+        )
         if self._frozen is not None:
             fi, fj, fimg = self._frozen
             fimg = fimg + shift[fj] - shift[fi]
@@ -360,8 +414,9 @@ class Simulation:
             rb[pos[found]] = d.rb[found]
             _carry_rolling_history(d, pos, found, len(i))
         d.pi, d.pj, d.img, d.fc, d.rb = i, j, img, fc, rb
-        d.consts = self.law.pair_constants(i, j, self.static.radius, self.static.material,
-                                           self.static.materials, self.static.mass)
+        d.consts = self.law.pair_constants(
+            i, j, self.static.radius, self.static.material, self.static.materials, self.static.mass
+        )
         d.build_x = d.x.copy()
         d.build_lengths = L.copy()
         self.rebuilds += 1
@@ -393,7 +448,8 @@ class Simulation:
                 raise RuntimeError(
                     "the neighbour list is invalid right after a rebuild: grains move more "
                     f"than the skin ({self.static.skin:.3g} m) in one step; use a larger "
-                    "skin or a smaller time step")
+                    "skin or a smaller time step"
+                )
             if rebuild:
                 self._rebuild()
         if self.backend.pull().mid_step:  # pragma: no cover - backends finish their steps
@@ -401,7 +457,7 @@ class Simulation:
 
     def _update_strain_rate(self, nsteps: int) -> None:
         k = self.dimension
-        rates = np.zeros(3)         # axis 3 of a 2D cell never moves
+        rates = np.zeros(3)  # axis 3 of a 2D cell never moves
         if not self.loading.stress_axes.any():
             rates[:k] = [a.value for a in self.loading.axes]
             self._strain_rate = rates
@@ -409,10 +465,18 @@ class Simulation:
         d = self.backend.pull()
         sig = np.diag(self.stress())
         modulus = self._affine_modulus(d)[:k]
-        rho = float(np.sum(self.static.mass) / self.volume)   # kg/m^3 (kg/m^2 in 2D)
+        rho = float(np.sum(self.static.mass) / self.volume)  # kg/m^3 (kg/m^2 in 2D)
         rates[:k], integral = self.loading.compression_rates(
-            sig, modulus, d.lengths[:k], rho, nsteps * self.dt, self.mean_mass,
-            self.mean_diameter, self._servo_integral[:k], dimension=k)
+            sig,
+            modulus,
+            d.lengths[:k],
+            rho,
+            nsteps * self.dt,
+            self.mean_mass,
+            self.mean_diameter,
+            self._servo_integral[:k],
+            dimension=k,
+        )
         self._servo_integral = np.zeros(3)
         self._servo_integral[:k] = integral
         self._strain_rate = rates
@@ -423,14 +487,26 @@ class Simulation:
         if ws is None or not np.isfinite(ws.stress).any():
             return
         from openmm_gran.engine import walls as wl
+
         d = self.backend.pull()
         k = self.dimension
         vel = np.array(d.wall_velocity, float)
         rho = float(np.sum(self.static.mass) / self.volume)
         v, self._wall_integral = wl.servo_velocities(
-            ws, self.law, d.wall_fc, d.wall_rb, wl.face_areas(ws, d.lengths, k), d.lengths,
-            rho, nsteps * self.dt, self.loading, self.mean_mass, self.mean_diameter,
-            self._wall_integral, k)
+            ws,
+            self.law,
+            d.wall_fc,
+            d.wall_rb,
+            wl.face_areas(ws, d.lengths, k),
+            d.lengths,
+            rho,
+            nsteps * self.dt,
+            self.loading,
+            self.mean_mass,
+            self.mean_diameter,
+            self._wall_integral,
+            k,
+        )
         servo = np.isfinite(ws.stress)
         vel[servo] = v[servo]
         self.backend.set_wall_velocities(vel)
@@ -445,6 +521,7 @@ class Simulation:
         if ws is None:
             return np.zeros(0)
         from openmm_gran.engine import walls as wl
+
         return wl.wall_forces(self.backend.pull().wall_fc, ws)
 
     def wall_stresses(self) -> np.ndarray:
@@ -453,8 +530,8 @@ class Simulation:
         if ws is None:
             return np.zeros(0)
         from openmm_gran.engine import walls as wl
-        return self.wall_forces() / wl.face_areas(ws, self.backend.pull().lengths,
-                                                  self.dimension)
+
+        return self.wall_forces() / wl.face_areas(ws, self.backend.pull().lengths, self.dimension)
 
     def _affine_modulus(self, d: Dynamics) -> np.ndarray:
         r = d.rb
@@ -463,7 +540,7 @@ class Simulation:
         dist2 = np.einsum("ij,ij->i", r, r)
         with np.errstate(invalid="ignore", divide="ignore"):
             w = np.where(h > 0, kn / np.where(dist2 > 0, dist2, 1.0), 0.0)
-        return np.einsum("c,ca->a", w, r ** 4) / self.volume
+        return np.einsum("c,ca->a", w, r**4) / self.volume
 
     def record(self, path, every: int = 1000, overwrite: bool = False):
         """Record the run to a rerun file (.rrd): the current frame now, then one frame every
@@ -471,6 +548,7 @@ class Simulation:
         :class:`~openmm_gran.reporters.RerunReporter` attached to ``reporters``. Returns its
         Recorder; call `close_recording()` (or let the process end) to finish the file."""
         from openmm_gran.reporters import RerunReporter
+
         self.close_recording()
         rep = RerunReporter(path, every, sim=self, overwrite=overwrite)
         self.reporters.append(rep)
@@ -479,12 +557,19 @@ class Simulation:
     def close_recording(self) -> None:
         """Close and detach the rerun recordings that `record` attached."""
         from openmm_gran.reporters import RerunReporter
+
         for rep in [r for r in self.reporters if isinstance(r, RerunReporter)]:
             rep.close()
             self.reporters.remove(rep)
 
-    def run(self, nsteps: int, every: int | None = None, callback=None,
-            progress: bool = False, desc: str = "steps") -> None:
+    def run(
+        self,
+        nsteps: int,
+        every: int | None = None,
+        callback=None,
+        progress: bool = False,
+        desc: str = "steps",
+    ) -> None:
         """Advance nsteps: the one run loop of the project.
 
         Each chunk (at most ``chunk`` steps) ends at the nearest report of a reporter of
@@ -494,6 +579,7 @@ class Simulation:
         state (KeyboardInterrupt). Shortcuts for a single call: callback(sim) every
         `every` steps; progress shows a bar with rate and ETA."""
         from openmm_gran.reporters import CallbackReporter, ProgressReporter
+
         nsteps = int(nsteps)
         if nsteps < 0:
             raise ValueError(f"number of steps must be >= 0, got {nsteps}")
@@ -526,11 +612,18 @@ class Simulation:
                     if rep.is_due(step):
                         rep.report(self)
 
-    def run_until(self, predicate, max_steps: int, check_every: int | None = None,
-                  progress: bool = False, desc: str = "steps") -> bool:
+    def run_until(
+        self,
+        predicate,
+        max_steps: int,
+        check_every: int | None = None,
+        progress: bool = False,
+        desc: str = "steps",
+    ) -> bool:
         """Run until predicate(sim) is true (checked every check_every steps, default
         chunk) or max_steps are done. Returns whether the predicate was met."""
         from openmm_gran.reporters import ProgressReporter
+
         check_every = int(check_every or self.chunk)
         bar = ProgressReporter(max_steps, desc=desc).start(self) if progress else None
         if bar is not None:
@@ -549,16 +642,28 @@ class Simulation:
                 self.reporters.remove(bar)
                 bar.close()
 
-    def equilibrate(self, max_steps: int, stress_tol: float = 1e-3, force_tol: float = 1e-3,
-                    kinetic_tol: float = 1e-6, check_every: int | None = None,
-                    progress: bool = False) -> EquilibriumReport:
+    def equilibrate(
+        self,
+        max_steps: int,
+        stress_tol: float = 1e-3,
+        force_tol: float = 1e-3,
+        kinetic_tol: float = 1e-6,
+        check_every: int | None = None,
+        progress: bool = False,
+    ) -> EquilibriumReport:
         """Run under the current loading until `equilibrium` holds (or max_steps)."""
-        self.run_until(lambda s: s.equilibrium(stress_tol, force_tol, kinetic_tol).ok,
-                       max_steps, check_every, progress, desc="equilibrating")
+        self.run_until(
+            lambda s: s.equilibrium(stress_tol, force_tol, kinetic_tol).ok,
+            max_steps,
+            check_every,
+            progress,
+            desc="equilibrating",
+        )
         return self.equilibrium(stress_tol, force_tol, kinetic_tol)
 
-    def equilibrium(self, stress_tol: float = 1e-3, force_tol: float = 1e-3,
-                    kinetic_tol: float = 1e-6) -> EquilibriumReport:
+    def equilibrium(
+        self, stress_tol: float = 1e-3, force_tol: float = 1e-3, kinetic_tol: float = 1e-6
+    ) -> EquilibriumReport:
         """The equilibrium test of protocols: stress within stress_tol (relative) of its
         target on stress-controlled axes; net force (torque) on every grain below force_tol
         times the mean normal contact force (times the mean radius); kinetic energy of the
@@ -567,7 +672,7 @@ class Simulation:
         d = self.backend.pull()
         c = self.contacts()
         sig = np.diag(self.stress())
-        targets = self.loading.stress_targets(sig)   # (a constant mean stress moves them)
+        targets = self.loading.stress_targets(sig)  # (a constant mean stress moves them)
         ax = self.loading.stress_axes
         s_err = float(np.max(np.abs(sig[ax] - targets[ax]) / targets[ax])) if ax.any() else 0.0
         if len(c) == 0:
@@ -578,13 +683,18 @@ class Simulation:
         tmax = float(np.max(np.linalg.norm(d.torque[free], axis=1))) if free.any() else 0.0
         e_el = self.elastic_energy()
         # the free spins of two-contact grains carry no force and no contact damps them
-        ke = self.kinetic_energy(exclude_rattlers=True, contacts=c,
-                                 exclude_free_spins=not self.law.frictionless)
+        ke = self.kinetic_energy(
+            exclude_rattlers=True, contacts=c, exclude_free_spins=not self.law.frictionless
+        )
         kin = ke / e_el if e_el > 0 else math.inf
         f_ratio = fmax / fmean if fmean > 0 else math.inf
         t_ratio = tmax / (fmean * float(self.static.radius.mean())) if fmean > 0 else math.inf
-        ok = s_err <= stress_tol and f_ratio <= force_tol and t_ratio <= force_tol \
+        ok = (
+            s_err <= stress_tol
+            and f_ratio <= force_tol
+            and t_ratio <= force_tol
             and kin <= kinetic_tol
+        )
         return EquilibriumReport(bool(ok), s_err, f_ratio, t_ratio, kin, d.step)
 
     # ------------------------------------------------------------ control
@@ -610,13 +720,18 @@ class Simulation:
             c = self.contacts()
             pairs, image = c.pairs, c.image
         pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
-        image = np.zeros((len(pairs), 3), np.int64) if image is None else \
-            np.asarray(image, np.int64).reshape(len(pairs), -1)
-        if image.shape[1] == 2 and self.dimension == 2:    # 2D images: z image 0
+        image = (
+            np.zeros((len(pairs), 3), np.int64)
+            if image is None
+            else np.asarray(image, np.int64).reshape(len(pairs), -1)
+        )
+        if image.shape[1] == 2 and self.dimension == 2:  # 2D images: z image 0
             image = planar.embed_images(image)
         if image.shape[1] != 3 or (self.dimension == 2 and np.any(image[:, 2] != 0)):
-            raise ValueError(f"frozen contact images must have shape ({len(pairs)}, "
-                             f"{self.dimension}), got {image.shape}")
+            raise ValueError(
+                f"frozen contact images must have shape ({len(pairs)}, "
+                f"{self.dimension}), got {image.shape}"
+            )
         self._frozen = (pairs[:, 0].copy(), pairs[:, 1].copy(), image.copy())
         self._rebuild()
         return len(pairs)
@@ -665,17 +780,23 @@ class Simulation:
         its parameters (surface_tension N/m, contact_angle rad, bridge_volume m^3).
         Existing bridges are removed when cohesion is switched off."""
         import dataclasses
+
         d = self.backend.pull()
-        model = dataclasses.replace(self.static.contact_model(), cohesion=cohesion,
-                                    **parameters)
+        model = dataclasses.replace(self.static.contact_model(), cohesion=cohesion, **parameters)
         law_new = model.law()
         self.static.model = model
         self.law = law_new
-        d.consts = law_new.pair_constants(d.pi, d.pj, self.static.radius, self.static.material,
-                                          self.static.materials, self.static.mass)
+        d.consts = law_new.pair_constants(
+            d.pi,
+            d.pj,
+            self.static.radius,
+            self.static.material,
+            self.static.materials,
+            self.static.mass,
+        )
         if not law_new.cohesive:
             h, dist = cnp.overlap_from_branch(d.rb, d.consts.ri, d.consts.rj)
-            d.fc[h <= 0] = 0.0     # no bridge survives; contact forces lose the attraction
+            d.fc[h <= 0] = 0.0  # no bridge survives; contact forces lose the attraction
         self.backend.push(d)
         self._rebuild()
 
@@ -698,18 +819,17 @@ class Simulation:
     @property
     def lengths(self) -> np.ndarray:
         """Cell lengths (m), (3,) or (2,) in 2D."""
-        return self.backend.pull().lengths[:self.dimension].copy()
+        return self.backend.pull().lengths[: self.dimension].copy()
 
     @property
     def volume(self) -> float:
         """Cell volume (m^3), the area L1 L2 (m^2) in 2D."""
-        return float(np.prod(self.backend.pull().lengths[:self.dimension]))
+        return float(np.prod(self.backend.pull().lengths[: self.dimension]))
 
     def state_solid_fraction(self) -> float:
         """Solid fraction now: sum (4/3) pi R^3 / V, or sum pi R^2 / A in 2D (-)."""
         r = self.static.radius
-        grains = np.pi * np.sum(r ** 2) if self.dimension == 2 else \
-            (4.0 / 3.0) * np.pi * np.sum(r ** 3)
+        grains = np.pi * np.sum(r**2) if self.dimension == 2 else (4.0 / 3.0) * np.pi * np.sum(r**3)
         return float(grains / self.volume)
 
     @property
@@ -720,14 +840,15 @@ class Simulation:
     @property
     def strain_rate(self) -> np.ndarray:
         """Compression strain rates (1/s) applied in the last chunk ((2,) in 2D)."""
-        return self._strain_rate[:self.dimension].copy()
+        return self._strain_rate[: self.dimension].copy()
 
     def contacts(self) -> ContactNetwork:
         """The touching contacts now (`openmm_gran.analysis.network.ContactNetwork`): net normal
         forces (damping and cohesion included), tangential forces, K_N, K_T and the sliding
         status from the contact cnp."""
-        return contacts_of_dynamics(self.backend.pull(), self.law, len(self.static.radius),
-                                    dimension=self.dimension)
+        return contacts_of_dynamics(
+            self.backend.pull(), self.law, len(self.static.radius), dimension=self.dimension
+        )
 
     def stress(self) -> np.ndarray:
         """Stress tensor (Pa, compression positive): contact + kinetic terms (Eq. 5 of
@@ -746,8 +867,9 @@ class Simulation:
         """Mean stress trace/d (Pa; N/m in 2D)."""
         return float(np.trace(self.stress()) / self.dimension)
 
-    def kinetic_energy(self, exclude_rattlers: bool = False, contacts=None,
-                       exclude_free_spins: bool = False) -> float:
+    def kinetic_energy(
+        self, exclude_rattlers: bool = False, contacts=None, exclude_free_spins: bool = False
+    ) -> float:
         """Translational + rotational kinetic energy (J), velocities relative to the
         affine flow; optionally of the force-carrying backbone only (rattlers, which may
         rattle in their cages for a long time, excluded, and the backbone's velocities taken
@@ -761,9 +883,11 @@ class Simulation:
         v = d.v
         if exclude_rattlers or exclude_free_spins:
             from openmm_gran.analysis.measures import backbone
+
             c = contacts if contacts is not None else self.contacts()
-            rat, bb = backbone(c.pairs, len(d.v), frictionless=self.law.frictionless,
-                                dimension=self.dimension)
+            rat, bb = backbone(
+                c.pairs, len(d.v), frictionless=self.law.frictionless, dimension=self.dimension
+            )
             if exclude_rattlers:
                 keep = ~rat
                 m = self.static.mass[keep]
@@ -771,12 +895,16 @@ class Simulation:
                     # the backbone's translation as a whole: a free motion of the periodic
                     # packing (momentum the rattlers carry is balanced by it), undamped
                     v = d.v - (m[:, None] * d.v[keep]).sum(0) / m.sum()
-        e = 0.5 * (self.static.mass * np.einsum("ij,ij->i", v, v)
-                   + self.static.inertia * np.einsum("ij,ij->i", d.w, d.w))
+        e = 0.5 * (
+            self.static.mass * np.einsum("ij,ij->i", v, v)
+            + self.static.inertia * np.einsum("ij,ij->i", d.w, d.w)
+        )
         if exclude_free_spins:
             from openmm_gran.analysis.measures import free_spin_energy
-            e = e - free_spin_energy(c, self.static.radius, v, d.w, self.static.mass,
-                                     self.static.inertia, bb)
+
+            e = e - free_spin_energy(
+                c, self.static.radius, v, d.w, self.static.mass, self.static.inertia, bb
+            )
         return float(np.sum(e[keep]))
 
     def elastic_energy(self) -> float:
@@ -790,8 +918,12 @@ class Simulation:
         e = float(np.sum(self.law.normal_energy(h[t], d.consts.hertz[t])))
         if not self.law.frictionless and np.any(t):
             c = self.contacts()
-            e += float(np.sum(np.einsum("ij,ij->i", c.tangential_force, c.tangential_force)
-                              / (2 * np.where(c.kt > 0, c.kt, np.inf))))
+            e += float(
+                np.sum(
+                    np.einsum("ij,ij->i", c.tangential_force, c.tangential_force)
+                    / (2 * np.where(c.kt > 0, c.kt, np.inf))
+                )
+            )
         return e
 
     def bridge_energy(self) -> float:
@@ -837,21 +969,39 @@ class Simulation:
         I = max|ε̇| sqrt(m/(a^(d-2) P)) (sqrt(m/(aP)) in 3D, sqrt(m/P) in 2D), friction μ,
         damping ratio ζ."""
         p = self.pressure()
-        scale = self.mean_diameter ** (self.dimension - 2)    # a in 3D, 1 in 2D
+        scale = self.mean_diameter ** (self.dimension - 2)  # a in 3D, 1 in 2D
         from openmm_gran.analysis.measures import stiffness_number
-        kappa = stiffness_number(self.static.contact_model(), self.static.materials, p,
-                                 self.mean_diameter, self.dimension)
+
+        kappa = stiffness_number(
+            self.static.contact_model(),
+            self.static.materials,
+            p,
+            self.mean_diameter,
+            self.dimension,
+        )
         rate = float(np.max(np.abs(self._strain_rate)))
-        inertial = rate * math.sqrt(self.mean_mass / (scale * p)) if p > 0 \
-            else math.inf
-        out = {"kappa": kappa, "inertial_number": inertial, "friction": self.static.friction,
-               "damping_ratio": self.static.damping_ratio,
-               "restitution": self.static.contact_model().restitution}
-        if self.law.cohesive:   # reduced pressure P* = P a^2 / F0 of the cohesive studies
-            f0 = float(np.max(self.law.pair_constants(
-                np.array([0]), np.array([0]), np.array([self.mean_diameter / 2]),
-                np.array([0]), self.static.materials, np.array([self.mean_mass])).cap_force))
-            out["reduced_pressure"] = p * self.mean_diameter ** 2 / f0 if f0 > 0 else math.inf
+        inertial = rate * math.sqrt(self.mean_mass / (scale * p)) if p > 0 else math.inf
+        out = {
+            "kappa": kappa,
+            "inertial_number": inertial,
+            "friction": self.static.friction,
+            "damping_ratio": self.static.damping_ratio,
+            "restitution": self.static.contact_model().restitution,
+        }
+        if self.law.cohesive:  # reduced pressure P* = P a^2 / F0 of the cohesive studies
+            f0 = float(
+                np.max(
+                    self.law.pair_constants(
+                        np.array([0]),
+                        np.array([0]),
+                        np.array([self.mean_diameter / 2]),
+                        np.array([0]),
+                        self.static.materials,
+                        np.array([self.mean_mass]),
+                    ).cap_force
+                )
+            )
+            out["reduced_pressure"] = p * self.mean_diameter**2 / f0 if f0 > 0 else math.inf
         return out
 
     def state(self) -> State:
@@ -862,14 +1012,23 @@ class Simulation:
         s0 = self._initial_state
         k = self.dimension
         cell = np.diag(d.lengths[:k])
-        st = State(radius=self.static.radius.copy(), position=self.positions(), cell=cell,
-                   materials=s0.materials, velocity=self.velocities(),
-                   angular_velocity=self.angular_velocities(),
-                   material=self.static.material.copy(), fixed=self.static.fixed.copy(),
-                   contact_model=self.static.contact_model(),
-                   contacts=Contacts(c.pairs.copy(), c.image[:, :k].copy(),
-                                     c.tangential_force[:, :k].copy()),
-                   time=d.time, step=d.step, dimension=k)
+        st = State(
+            radius=self.static.radius.copy(),
+            position=self.positions(),
+            cell=cell,
+            materials=s0.materials,
+            velocity=self.velocities(),
+            angular_velocity=self.angular_velocities(),
+            material=self.static.material.copy(),
+            fixed=self.static.fixed.copy(),
+            contact_model=self.static.contact_model(),
+            contacts=Contacts(
+                c.pairs.copy(), c.image[:, :k].copy(), c.tangential_force[:, :k].copy()
+            ),
+            time=d.time,
+            step=d.step,
+            dimension=k,
+        )
         st.extras["cell/stress"] = self.stress()
         st.extras["cell/servo_integral"] = self._servo_integral[:k].copy()
         if self._frozen is not None:
@@ -899,8 +1058,10 @@ class Simulation:
         if ws is None or s0.walls is None:
             return
         from openmm_gran.engine import walls as wl
-        st.walls, fn = wl.walls_of_run(s0.walls, ws, d.wall_position, d.wall_velocity,
-                                       d.wall_fc, d.wall_rb, self.dimension)
+
+        st.walls, fn = wl.walls_of_run(
+            s0.walls, ws, d.wall_position, d.wall_velocity, d.wall_fc, d.wall_rb, self.dimension
+        )
         st.extras["walls/contacts/normal_force"] = fn
         st.extras["walls/force"] = wl.wall_forces(d.wall_fc, ws)
         if np.isfinite(ws.stress).any():
@@ -920,10 +1081,9 @@ def default_dt(state: State, loading: Loading | None = None, factor: float = 0.0
     m = state.mass.mean()
     cm = state.contact_model
     normal = cm.law().normal
-    if not normal.needs_materials:   # constant stiffness: 0.05 sqrt(m/K_N), any dimension
+    if not normal.needs_materials:  # constant stiffness: 0.05 sqrt(m/K_N), any dimension
         return float(factor * math.sqrt(m / normal.reference_stiffness(cm, None, 0.0, a)))
-    i, j, img, dist = find_pairs(state.position, r, state.lengths, 0.0,
-                                 periodic=state.periodic)
+    i, j, img, dist = find_pairs(state.position, r, state.lengths, 0.0, periodic=state.periodic)
     h = r[i] + r[j] - dist
     consts = cnp.pair_constants(i, j, r, state.material, state.materials, state.mass)
     f_mean = float(np.mean(cnp.normal_force(h, consts.hertz))) if len(i) else 0.0

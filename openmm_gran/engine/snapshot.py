@@ -24,6 +24,7 @@ for the same run; a snapshot that does not fit the Simulation (other N, other pl
 other time step, another step) raises SnapshotError and the caller falls back on the
 state file.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -54,15 +55,15 @@ def _write_obj(g: h5py.Group, obj) -> None:
                 elif isinstance(x, (bool, int, float, np.generic)):
                     sub.attrs[str(k)] = x
                 else:
-                    raise SnapshotError(f"cannot store Dynamics.extras[{k!r}] of type "
-                                        f"{type(x).__name__}")
+                    raise SnapshotError(
+                        f"cannot store Dynamics.extras[{k!r}] of type {type(x).__name__}"
+                    )
         elif isinstance(v, np.ndarray):
             g.create_dataset(f.name, data=v)
         elif isinstance(v, (bool, int, float, np.generic)):
             g.attrs[f.name] = v
         else:
-            raise SnapshotError(f"cannot store Dynamics field {f.name} of type "
-                                f"{type(v).__name__}")
+            raise SnapshotError(f"cannot store Dynamics field {f.name} of type {type(v).__name__}")
 
 
 def _read_obj(g: h5py.Group, cls):
@@ -71,9 +72,10 @@ def _read_obj(g: h5py.Group, cls):
         if f.name in g and isinstance(g[f.name], h5py.Group):
             sub = g[f.name]
             if "__dict__" in sub.attrs:
-                kw[f.name] = {**{k: v[()] for k, v in sub.items()},
-                              **{k: _scalar(v) for k, v in sub.attrs.items()
-                                 if k != "__dict__"}}
+                kw[f.name] = {
+                    **{k: v[()] for k, v in sub.items()},
+                    **{k: _scalar(v) for k, v in sub.attrs.items() if k != "__dict__"},
+                }
             else:
                 kw[f.name] = _read_obj(sub, _field_type(cls, f))
         elif f.name in g:
@@ -87,6 +89,7 @@ def _read_obj(g: h5py.Group, cls):
 
 def _field_type(cls, f):
     import typing
+
     hints = typing.get_type_hints(cls)
     return hints[f.name]
 
@@ -130,16 +133,20 @@ def restore_snapshot(sim, path) -> None:
             raise SnapshotError(f"{path}: no /{GROUP}")
         g = f[GROUP]
         if str(_scalar(g.attrs["platform"])) != sim.platform:
-            raise SnapshotError(f"{path}: snapshot of platform {g.attrs['platform']}, "
-                                f"the run uses {sim.platform}")
+            raise SnapshotError(
+                f"{path}: snapshot of platform {g.attrs['platform']}, the run uses {sim.platform}"
+            )
         if float(g.attrs["dt"]) != sim.dt:
-            raise SnapshotError(f"{path}: snapshot with time step {g.attrs['dt']} s, the "
-                                f"run uses {sim.dt} s")
+            raise SnapshotError(
+                f"{path}: snapshot with time step {g.attrs['dt']} s, the run uses {sim.dt} s"
+            )
         now = sim.backend.pull()
         d = _read_obj(g["dynamics"], Dynamics)
         if len(d.x) != len(now.x) or d.step != now.step:
-            raise SnapshotError(f"{path}: snapshot of {len(d.x)} grains at step {d.step} "
-                                f"does not fit a run of {len(now.x)} at step {now.step}")
+            raise SnapshotError(
+                f"{path}: snapshot of {len(d.x)} grains at step {d.step} "
+                f"does not fit a run of {len(now.x)} at step {now.step}"
+            )
         servo = g["servo_integral"][()]
         rate = g["strain_rate"][()]
         ref = g["reference_lengths"][()]

@@ -19,6 +19,7 @@ This module holds the data (`Walls`), its validation, the per-(grain, wall) cons
 the NumPy forms the engine uses between chunks; the kernels are in
 ``engine/backends/numba_walls.py`` and the OpenMM backend's wall forces.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -49,10 +50,14 @@ class Walls:
         self.position = np.asarray(self.position, float).reshape(-1)
         self.side = np.asarray(self.side).reshape(-1)
         self.material = np.asarray(self.material).reshape(-1)
-        self.velocity = (np.zeros(w) if self.velocity is None
-                         else np.asarray(self.velocity, float).reshape(-1))
-        self.stress = (np.full(w, np.nan) if self.stress is None
-                       else np.asarray(self.stress, float).reshape(-1))
+        self.velocity = (
+            np.zeros(w) if self.velocity is None else np.asarray(self.velocity, float).reshape(-1)
+        )
+        self.stress = (
+            np.full(w, np.nan)
+            if self.stress is None
+            else np.asarray(self.stress, float).reshape(-1)
+        )
         self.contact_pairs = np.asarray(self.contact_pairs).reshape(-1, 2)
         self.tangential_force = np.asarray(self.tangential_force, float)
 
@@ -60,9 +65,16 @@ class Walls:
         return len(self.axis)
 
     def copy(self) -> Walls:
-        return Walls(self.axis.copy(), self.position.copy(), self.side.copy(),
-                     self.material.copy(), self.velocity.copy(), self.stress.copy(),
-                     self.contact_pairs.copy(), self.tangential_force.copy())
+        return Walls(
+            self.axis.copy(),
+            self.position.copy(),
+            self.side.copy(),
+            self.material.copy(),
+            self.velocity.copy(),
+            self.stress.copy(),
+            self.contact_pairs.copy(),
+            self.tangential_force.copy(),
+        )
 
     @property
     def normal(self) -> np.ndarray:
@@ -97,8 +109,10 @@ def validate_state(state) -> None:
     if per.shape != (3,):
         raise StateError(f"cell/periodic has shape {per.shape}, expected (3,)")
     if d == 2 and g[2] != 0:
-        raise StateError(f"cell/gravity has a z component {g[2]} in a 2D state (disks "
-                         "in the plane z = 0): it must be 0")
+        raise StateError(
+            f"cell/gravity has a z component {g[2]} in a 2D state (disks "
+            "in the plane z = 0): it must be 0"
+        )
     w = state.walls
     if w is None:
         return
@@ -121,21 +135,29 @@ def _check_walls(w: Walls, state) -> None:
     ok = np.isin(w.axis, np.arange(d))
     if not ok.all():
         k = int(np.argmin(ok))
-        raise StateError(f"walls/axis of wall {k} is {w.axis[k]}: expected 0"
-                         f"{', 1 or 2' if d == 3 else ' or 1 (a 2D state)'}")
+        raise StateError(
+            f"walls/axis of wall {k} is {w.axis[k]}: expected 0"
+            f"{', 1 or 2' if d == 3 else ' or 1 (a 2D state)'}"
+        )
     if not np.isin(w.side, (-1, 1)).all():
         k = int(np.argmin(np.isin(w.side, (-1, 1))))
-        raise StateError(f"walls/side of wall {k} is {w.side[k]}: expected +1 (grains "
-                         "above the plane) or -1 (below)")
+        raise StateError(
+            f"walls/side of wall {k} is {w.side[k]}: expected +1 (grains "
+            "above the plane) or -1 (below)"
+        )
     m = len(state.materials.density)
     if nw and (w.material.min() < 0 or w.material.max() >= m):
-        raise StateError(f"walls/material refers to rows outside /materials (0..{m - 1}): "
-                         f"{w.material.min()}..{w.material.max()}")
+        raise StateError(
+            f"walls/material refers to rows outside /materials (0..{m - 1}): "
+            f"{w.material.min()}..{w.material.max()}"
+        )
     per = state.periodic_axes
     for k in range(nw):
         if per[int(w.axis[k])]:
-            raise StateError(f"wall {k} is on axis {int(w.axis[k])}, which is periodic "
-                             "(cell/periodic): a wall needs a bounded axis")
+            raise StateError(
+                f"wall {k} is on axis {int(w.axis[k])}, which is periodic "
+                "(cell/periodic): a wall needs a bounded axis"
+            )
     if np.any(w.stress[np.isfinite(w.stress)] <= 0):
         raise StateError("walls/stress must be > 0 (compression) where finite")
 
@@ -143,8 +165,10 @@ def _check_walls(w: Walls, state) -> None:
 def _check_wall_history(w: Walls, state) -> None:
     nc = len(w.contact_pairs)
     if w.tangential_force.shape != (nc, 3):
-        raise StateError(f"walls/contacts/tangential_force has shape "
-                         f"{w.tangential_force.shape}, expected ({nc}, 3)")
+        raise StateError(
+            f"walls/contacts/tangential_force has shape "
+            f"{w.tangential_force.shape}, expected ({nc}, 3)"
+        )
     _finite("walls/contacts/tangential_force", w.tangential_force)
     p = w.contact_pairs
     if nc and (p[:, 0].min() < 0 or p[:, 0].max() >= state.n):
@@ -164,10 +188,12 @@ def _check_grain_sides(w: Walls, state) -> None:
         bad = dist <= 0
         if bad.any():
             g = int(np.argmax(bad))
-            raise StateError(f"grain {g} is behind wall {k} (its centre at x[{a}] = "
-                             f"{x[g, a]:.6g} m, the wall at {w.position[k]:.6g} m with the "
-                             f"grains on the side {'+' if w.side[k] > 0 else '-'}): it "
-                             "overlaps the wall by more than its radius")
+            raise StateError(
+                f"grain {g} is behind wall {k} (its centre at x[{a}] = "
+                f"{x[g, a]:.6g} m, the wall at {w.position[k]:.6g} m with the "
+                f"grains on the side {'+' if w.side[k] > 0 else '-'}): it "
+                "overlaps the wall by more than its radius"
+            )
 
 
 # ------------------------------------------------------------------ engine data
@@ -175,10 +201,10 @@ def _check_grain_sides(w: Walls, state) -> None:
 class WallStatic:
     """What the backends need of the walls and gravity for a run (embedded in 3D)."""
 
-    gravity: np.ndarray          # (3,) m/s^2
-    axis: np.ndarray             # (W,) int64
-    side: np.ndarray             # (W,) float +-1
-    stress: np.ndarray           # (W,) target (Pa; N/m in 2D), NaN: velocity-controlled
+    gravity: np.ndarray  # (3,) m/s^2
+    axis: np.ndarray  # (W,) int64
+    side: np.ndarray  # (W,) float +-1
+    stress: np.ndarray  # (W,) target (Pa; N/m in 2D), NaN: velocity-controlled
     # per (grain, wall) constants (N, W): k_H (or K_N), K_T/K_N, m* = m, R, capillary
     kh: np.ndarray
     at: np.ndarray
@@ -205,6 +231,7 @@ def wall_static(state, law) -> WallStatic:
     with each wall as the grain-grain ones with R_wall, m_wall -> infinity."""
     from openmm_gran.contact.cohesion import capillary_constants
     from openmm_gran.contact.law import effective_moduli
+
     w = state.walls
     n = state.n
     nw = 0 if w is None else len(w)
@@ -229,16 +256,16 @@ def wall_static(state, law) -> WallStatic:
         at = np.nan_to_num(4.0 * gstar / estar, nan=0.0)
     z = np.zeros((n, nw))
     cf, ca, cd = z, z.copy(), z.copy()
-    if law.cohesive:   # R~ = 2 R_i R_j/(R_i + R_j) -> 2R: the constants of two radii 2R
-        cf, ca, cd = capillary_constants(2 * R, 2 * R, model.surface_tension,
-                                         model.contact_angle, model.bridge_volume)
+    if law.cohesive:  # R~ = 2 R_i R_j/(R_i + R_j) -> 2R: the constants of two radii 2R
+        cf, ca, cd = capillary_constants(
+            2 * R, 2 * R, model.surface_tension, model.contact_angle, model.bridge_volume
+        )
     g = np.zeros(3) if state.gravity is None else np.asarray(state.gravity, float)
     axis = np.zeros(0, np.int64) if w is None else w.axis.astype(np.int64)
     side = np.zeros(0) if w is None else w.side.astype(float)
     stress = np.zeros(0) if w is None else w.stress.astype(float)
     c = lambda a: np.ascontiguousarray(a, float).reshape(n, nw)  # noqa: E731
-    return WallStatic(g.copy(), axis, side, stress, c(kh), c(at), c(m), c(R), c(cf),
-                      c(ca), c(cd))
+    return WallStatic(g.copy(), axis, side, stress, c(kh), c(at), c(m), c(R), c(cf), c(ca), c(cd))
 
 
 def branch(x, wpos, ws: WallStatic) -> np.ndarray:
@@ -317,14 +344,34 @@ def walls_of_run(w0: Walls, ws: WallStatic, wpos, wvel, wfc, wrb, dimension: int
     ft = fc - fnorm[:, None] * nrm[k]
     if dimension == 2:
         ft[:, 2] = 0.0
-    out = Walls(w0.axis.copy(), np.array(wpos, float), w0.side.copy(), w0.material.copy(),
-                np.array(wvel, float), w0.stress.copy(),
-                np.stack([g, k], axis=1).astype(np.int64), ft)
+    out = Walls(
+        w0.axis.copy(),
+        np.array(wpos, float),
+        w0.side.copy(),
+        w0.material.copy(),
+        np.array(wvel, float),
+        w0.stress.copy(),
+        np.stack([g, k], axis=1).astype(np.int64),
+        ft,
+    )
     return out, fnorm
 
 
-def servo_velocities(ws: WallStatic, law, wfc, wrb, area, lengths, density, chunk_time,
-                     loading, mean_mass, mean_diameter, integral, dimension: int):
+def servo_velocities(
+    ws: WallStatic,
+    law,
+    wfc,
+    wrb,
+    area,
+    lengths,
+    density,
+    chunk_time,
+    loading,
+    mean_mass,
+    mean_diameter,
+    integral,
+    dimension: int,
+):
     """Velocities (m/s) of the stress-controlled walls for the next chunk, and the new
     integral term: the cell's proportional-integral law (`cell.Loading.compression_rates`)
     on the wall's axis, with the wall's normal stress F/A (A: the area of the cell face,
@@ -332,6 +379,7 @@ def servo_velocities(ws: WallStatic, law, wfc, wrb, area, lengths, density, chun
     the wall if the grains behind its contacts were held: an upper bound, no overshoot).
     The compression rate times L_axis is the wall's speed towards the grains."""
     from openmm_gran.engine.cell import AxisControl, Loading
+
     nw = len(ws.axis)
     vel = np.zeros(nw)
     integral = np.array(integral, float).reshape(nw)
@@ -341,13 +389,23 @@ def servo_velocities(ws: WallStatic, law, wfc, wrb, area, lengths, density, chun
         t = h[:, k] > 0
         kn = float(np.sum(law.normal_stiffness(h[t, k], ws.kh[t, k]))) if t.any() else 0.0
         a = int(ws.axis[k])
-        one = Loading((AxisControl("stress", float(ws.stress[k])),) * 2,
-                      loading.max_inertial_number, loading.relaxation)
+        one = Loading(
+            (AxisControl("stress", float(ws.stress[k])),) * 2,
+            loading.max_inertial_number,
+            loading.relaxation,
+        )
         two = lambda v: np.array([v, v], float)  # noqa: E731 (a 2-axis Loading of one)
         rate, integ = one.compression_rates(
-            two(fw[k] / area[k]), two(lengths[a] * kn / area[k]), two(lengths[a]),
-            density, chunk_time, mean_mass, mean_diameter, two(integral[k]),
-            dimension=dimension)
+            two(fw[k] / area[k]),
+            two(lengths[a] * kn / area[k]),
+            two(lengths[a]),
+            density,
+            chunk_time,
+            mean_mass,
+            mean_diameter,
+            two(integral[k]),
+            dimension=dimension,
+        )
         vel[k] = ws.side[k] * rate[0] * lengths[a]
         integral[k] = integ[0]
     return vel, integral

@@ -38,6 +38,7 @@ default ``checkpoint_<field>``), so that the files written before the records ex
 resume unchanged. Both kinds of checkpoint are written by :func:`commit_state`, timed by
 :class:`Interval`, and compare their parameters with :func:`differences`.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -69,9 +70,15 @@ FORMAT = "openmm-gran/run-checkpoint"
 VERSION = 1
 
 #: parameters that must be the same to resume (name: what the message calls it)
-COMPATIBLE = {"input_sha256": "input file content", "steps": "--steps", "every": "--every",
-              "dt_requested": "--dt", "platform": "platform", "contacts": "--no-contacts",
-              "n": "number of grains"}
+COMPATIBLE = {
+    "input_sha256": "input file content",
+    "steps": "--steps",
+    "every": "--every",
+    "dt_requested": "--dt",
+    "platform": "platform",
+    "contacts": "--no-contacts",
+    "n": "number of grains",
+}
 
 
 class CheckpointError(Exception):
@@ -98,17 +105,23 @@ def file_sha256(path) -> str:
 PREFIX = "checkpoint_"
 
 
-def stored(default=dataclasses.MISSING, *, key: str | None = None,
-           missing=dataclasses.MISSING, none=None, dump=None, load=None,
-           default_factory=dataclasses.MISSING):
+def stored(
+    default=dataclasses.MISSING,
+    *,
+    key: str | None = None,
+    missing=dataclasses.MISSING,
+    none=None,
+    dump=None,
+    load=None,
+    default_factory=dataclasses.MISSING,
+):
     """A field of a progress record, with how the checkpoint stores it: under ``key``
     (default ``checkpoint_<name>``); ``missing``: the value read when the file has no such
     key (default: the field's default); ``none``: the value that stands for None in the
     file (e.g. 0.0 for "no time step yet"); ``dump``/``load``: conversions of a value that
     is not a number, a string, a bool or an array (e.g. table rows)."""
     meta = {"key": key, "missing": missing, "none": none, "dump": dump, "load": load}
-    return dataclasses.field(default=default, default_factory=default_factory,
-                             metadata=meta)
+    return dataclasses.field(default=default, default_factory=default_factory, metadata=meta)
 
 
 def not_stored(default=None):
@@ -127,8 +140,11 @@ def _stored_fields(cls):
 def _base_type(hint):
     """float for ``float | None``, np.ndarray for ``np.ndarray | None`` ..."""
     args = [a for a in typing.get_args(hint) if a is not type(None)]
-    return args[0] if typing.get_origin(hint) in (typing.Union, _UnionType) and \
-        len(args) == 1 else hint
+    return (
+        args[0]
+        if typing.get_origin(hint) in (typing.Union, _UnionType) and len(args) == 1
+        else hint
+    )
 
 
 _UnionType = type(int | None)
@@ -189,8 +205,9 @@ def read_progress(cls, extras: dict, pop: bool = True, **given):
         elif kind is np.ndarray:
             v = np.asarray(v, float)
         none = m.get("none")
-        values[f.name] = None if none is not None and not isinstance(v, np.ndarray) \
-            and v == none else v
+        values[f.name] = (
+            None if none is not None and not isinstance(v, np.ndarray) and v == none else v
+        )
     values.update(given)
     return cls(**values)
 
@@ -207,8 +224,9 @@ class RunProgress:
 
 
 # ------------------------------------------------------------------ shared pieces
-def commit_state(path, state, sim=None, group: str | None = None,
-                 attrs: dict | None = None) -> None:
+def commit_state(
+    path, state, sim=None, group: str | None = None, attrs: dict | None = None
+) -> None:
     """Write the checkpoint file ``path`` kill-safe (temporary file, fsync, rename, fsync
     of the directory): ``state``, the bit-exact engine snapshot of ``sim`` when given, and
     ``attrs`` as the attributes of the group ``group`` (None values as NaN)."""
@@ -261,16 +279,19 @@ def differences(saved: dict, current: dict, keys=None, label=None, shown=None) -
     label = label or (lambda k: k)
     shown = shown or (lambda k, v: show(v))
     keys = sorted(set(saved) | set(current)) if keys is None else keys
-    return [f"{label(k)}: {shown(k, saved.get(k))} at the checkpoint, "
-            f"{shown(k, current.get(k))} now"
-            for k in keys if not _same(saved.get(k), current.get(k))]
+    return [
+        f"{label(k)}: {shown(k, saved.get(k))} at the checkpoint, {shown(k, current.get(k))} now"
+        for k in keys
+        if not _same(saved.get(k), current.get(k))
+    ]
 
 
 def _shown_run_param(key, v) -> str:
     """A ``gran run`` parameter as its --resume refusal shows it."""
     if key == "dt_requested":
-        return "the default" if v is None or (isinstance(v, float) and math.isnan(v)) \
-            else f"{v!r} s"
+        return (
+            "the default" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v!r} s"
+        )
     if key == "contacts":
         return "contacts kept" if v else "--no-contacts"
     if key == "input_sha256":
@@ -285,8 +306,8 @@ class RunCheckpoint:
         self.out = Path(out)
         self.dir = checkpoint_dir(out)
         self.state_path = self.dir / "state.h5"
-        self.segments = 0          # segments committed
-        self.frames = 0            # frames committed in segments
+        self.segments = 0  # segments committed
+        self.frames = 0  # frames committed in segments
         self.params: dict = {}
         self._lock_fd = None
 
@@ -300,8 +321,9 @@ class RunCheckpoint:
     def read_params(self) -> dict:
         """The /checkpoint attributes of state.h5 (CheckpointError if unreadable)."""
         if not self.state_path.exists():
-            raise CheckpointError(f"{self.dir}: holds no state.h5 (killed before its first "
-                                  "checkpoint completed)")
+            raise CheckpointError(
+                f"{self.dir}: holds no state.h5 (killed before its first checkpoint completed)"
+            )
         try:
             with h5py.File(self.state_path, "r") as f:
                 if "checkpoint" not in f:
@@ -317,8 +339,9 @@ class RunCheckpoint:
                 v = v.item()
             out[k] = v
         if out.get("format") != FORMAT:
-            raise CheckpointError(f"{self.state_path}: format {out.get('format')!r}, "
-                                  f"expected {FORMAT!r}")
+            raise CheckpointError(
+                f"{self.state_path}: format {out.get('format')!r}, expected {FORMAT!r}"
+            )
         return out
 
     def describe(self) -> str:
@@ -327,7 +350,7 @@ class RunCheckpoint:
         except CheckpointError as e:
             return str(e)
         when = time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(float(p["written"])))
-        return (f"step {p['done']} of {p['steps']}, {p['frames']} frames, written {when}")
+        return f"step {p['done']} of {p['steps']}, {p['frames']} frames, written {when}"
 
     def mismatches(self, saved: dict, current: dict) -> list[str]:
         """Human-readable differences of the parameters that must agree to resume."""
@@ -343,8 +366,10 @@ class RunCheckpoint:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
             os.close(fd)
-            raise CheckpointError(f"{self.dir}: another running process holds this "
-                                  "checkpoint (lock); wait for it or stop it") from None
+            raise CheckpointError(
+                f"{self.dir}: another running process holds this "
+                "checkpoint (lock); wait for it or stop it"
+            ) from None
         self._lock_fd = fd
 
     def unlock(self) -> None:
@@ -368,17 +393,22 @@ class RunCheckpoint:
         nf = len(group["time"])
         if nf > self.frames:
             a = group.attrs
-            with atomic_h5(self.segment_path(self.segments), overwrite=True,
-                           durable=True) as f:
-                w = TrajectoryWriter(f, int(a["n"]), int(a["every"]), float(a["dt"]),
-                                     contacts="contacts" in group)
+            with atomic_h5(self.segment_path(self.segments), overwrite=True, durable=True) as f:
+                w = TrajectoryWriter(
+                    f, int(a["n"]), int(a["every"]), float(a["dt"]), contacts="contacts" in group
+                )
                 w.group.attrs["first_frame"] = np.int64(self.frames)
                 copy_frames(group, w, self.frames, nf)
             self.segments += 1
             self.frames = nf
         progress = RunProgress(int(done), self.frames, self.segments, float(time.time()))
-        commit_state(self.state_path, state, sim, "checkpoint",
-                     dict(self.params, **progress_extras(progress)))
+        commit_state(
+            self.state_path,
+            state,
+            sim,
+            "checkpoint",
+            dict(self.params, **progress_extras(progress)),
+        )
 
     # -------------------------------------------------------------- resuming
     def resume(self, log=None):
@@ -404,16 +434,19 @@ class RunCheckpoint:
             remove_stale_temporaries(self.segment_path(k), log)
         for k in range(self.segments):
             if not self.segment_path(k).exists():
-                raise CheckpointError(f"{self.dir}: segment {self.segment_path(k).name} of "
-                                      "the checkpoint is missing")
+                raise CheckpointError(
+                    f"{self.dir}: segment {self.segment_path(k).name} of the checkpoint is missing"
+                )
         try:
             with h5py.File(self.state_path, "r") as f:
                 state = read_state(f, name=str(self.state_path))
         except OSError as e:
             raise CheckpointError(f"{self.state_path}: unreadable ({e})") from None
         state.extras.pop("checkpoint", None)
-        p = {k: (None if isinstance(v, float) and math.isnan(v) and k == "dt_requested"
-                 else v) for k, v in p.items()}
+        p = {
+            k: (None if isinstance(v, float) and math.isnan(v) and k == "dt_requested" else v)
+            for k, v in p.items()
+        }
         self.params = {k: v for k, v in p.items() if k not in progress_keys(RunProgress)}
         return state, p
 
@@ -429,8 +462,9 @@ class RunCheckpoint:
             with h5py.File(self.segment_path(k), "r") as f:
                 n += copy_frames(f[GROUP], writer)
         if n != self.frames:
-            raise CheckpointError(f"{self.dir}: the segments hold {n} frames, the state "
-                                  f"counts {self.frames}")
+            raise CheckpointError(
+                f"{self.dir}: the segments hold {n} frames, the state counts {self.frames}"
+            )
         return n
 
     def remove(self) -> None:
@@ -471,13 +505,13 @@ class StateCheckpoint:
 
     error = CheckpointError
 
-    def __init__(self, out, interval: float = 60.0, enabled: bool = True,
-                 params: dict | None = None):
+    def __init__(
+        self, out, interval: float = 60.0, enabled: bool = True, params: dict | None = None
+    ):
         self.path = checkpoint_file(out)
         self.interval = float(interval)
         self.enabled = enabled
-        self.params = {k: param_attr(v) for k, v in (params or {}).items()
-                       if v is not None}
+        self.params = {k: param_attr(v) for k, v in (params or {}).items() if v is not None}
         self._clock = Interval(self.interval)
         self.written = 0
         self.loaded_platform = None
@@ -512,6 +546,7 @@ class StateCheckpoint:
         stages holds a state only, from which the uninterrupted run also made a new
         Simulation)."""
         from openmm_gran.engine.snapshot import has_snapshot
+
         self.check_platform(sim)
         if has_snapshot(self.path):
             restore_snapshot(sim, self.path)
@@ -519,15 +554,19 @@ class StateCheckpoint:
     def load(self):
         """The state of the checkpoint, its parameters checked against ``params``."""
         from openmm_gran.files.state_file import load_state
+
         if not self.path.exists():
             raise self.error(f"{self.path}: no checkpoint to resume from")
         state = load_state(self.path)
         saved = state.extras.pop("checkpoint_params", None) or {}
         problems = differences(saved, self.params) if self.params else []
         if problems:
-            raise self.error(f"{self.path}: cannot resume with other parameters: "
-                             + "; ".join(problems) + ". Rerun the original command "
-                             "with --resume, or pass --overwrite to start afresh")
+            raise self.error(
+                f"{self.path}: cannot resume with other parameters: "
+                + "; ".join(problems)
+                + ". Rerun the original command "
+                "with --resume, or pass --overwrite to start afresh"
+            )
         self.loaded_platform = state.extras.pop("checkpoint_platform", None)
         return state
 
@@ -535,9 +574,11 @@ class StateCheckpoint:
         """Refuse to continue a checkpoint on another engine platform than the one that
         wrote it (the round-off, hence the trajectory, would differ)."""
         if self.loaded_platform is not None and str(self.loaded_platform) != sim.platform:
-            raise self.error(f"{self.path}: the checkpoint was computed on "
-                             f"{self.loaded_platform}, this run would use {sim.platform}; "
-                             f"pass --platform {self.loaded_platform} to resume it")
+            raise self.error(
+                f"{self.path}: the checkpoint was computed on "
+                f"{self.loaded_platform}, this run would use {sim.platform}; "
+                f"pass --platform {self.loaded_platform} to resume it"
+            )
 
     def remove(self) -> None:
         if self.path.exists():

@@ -58,6 +58,7 @@ omegax omegay omegaz``) and LAMMPS text dumps (columns ``id``, positions ``x y z
 (``units si``). One material per distinct (type, density); elastic constants and friction
 are given by the caller (LAMMPS data files do not carry them).
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -77,8 +78,10 @@ EXPORT_FORMATS = ("lammps-dump", "extxyz", "vtu", "lammps-data")
 IMPORT_FORMATS = ("lammps-data", "lammps-dump")
 
 # ASE accepts only element symbols as species: placeholder symbol of element k + 1
-_SYMBOLS = ("H He Li Be B C N O F Ne Na Mg Al Si P S Cl Ar K Ca Sc Ti V Cr Mn Fe Co Ni Cu "
-            "Zn Ga Ge As Se Br Kr").split()
+_SYMBOLS = (
+    "H He Li Be B C N O F Ne Na Mg Al Si P S Cl Ar K Ca Sc Ti V Cr Mn Fe Co Ni Cu "
+    "Zn Ga Ge As Se Br Kr"
+).split()
 
 
 class ExchangeError(ValueError):
@@ -136,21 +139,23 @@ def read_frames(path, frames="all"):
     path = Path(path)
     state = load_state(path)
     from openmm_gran.files.state_file import h5_errors
+
     with h5_errors(path, "/trajectory"), h5py.File(path, "r") as f:
         has_traj = "trajectory" in f
     if frames == "state" or (frames == "all" and not has_traj):
         return state, [_state_frame(state)], None
     if not has_traj:
-        raise ExchangeError(f"{path}: no /trajectory, so there is no frame {frames}; "
-                            "use --frame state (or all) to export the state")
+        raise ExchangeError(
+            f"{path}: no /trajectory, so there is no frame {frames}; "
+            "use --frame state (or all) to export the state"
+        )
     nf = n_frames(path)
     if frames == "all":
         ks = range(nf)
     else:
         k = int(frames)
         if not -nf <= k < nf:
-            raise ExchangeError(f"{path}: frame {k} out of range (the trajectory has "
-                                f"{nf} frames)")
+            raise ExchangeError(f"{path}: frame {k} out of range (the trajectory has {nf} frames)")
         ks = [k % nf]
     out, missing = [], False
     for k in ks:
@@ -162,24 +167,41 @@ def read_frames(path, frames="all"):
             x = np.asarray(fr["position"], float)
             img = np.asarray(c.get("image", np.zeros((len(pairs), 3))), float)
             branch = x[pairs[:, 1]] + img * _box(state)[1] - x[pairs[:, 0]]
-            fc = FrameContacts(pairs, branch, np.asarray(c["normal_force"], float),
-                               np.asarray(c["tangential_force"], float).reshape(-1, 3),
-                               np.asarray(c["overlap"], float))
+            fc = FrameContacts(
+                pairs,
+                branch,
+                np.asarray(c["normal_force"], float),
+                np.asarray(c["tangential_force"], float).reshape(-1, 3),
+                np.asarray(c["overlap"], float),
+            )
         else:
             missing = True
-        out.append(Frame(fr["time"], int(fr.get("step", k)), np.asarray(fr["position"]),
-                         np.asarray(fr["velocity"]), np.asarray(fr["angular_velocity"]), fc))
-    note = (f"{path}: /trajectory has no stored contacts (written with --no-contacts): "
-            "no contact network exported") if missing else None
+        out.append(
+            Frame(
+                fr["time"],
+                int(fr.get("step", k)),
+                np.asarray(fr["position"]),
+                np.asarray(fr["velocity"]),
+                np.asarray(fr["angular_velocity"]),
+                fc,
+            )
+        )
+    note = (
+        (
+            f"{path}: /trajectory has no stored contacts (written with --no-contacts): "
+            "no contact network exported"
+        )
+        if missing
+        else None
+    )
     return state, out, note
 
 
 def _state_frame(state: State) -> Frame:
     from openmm_gran.analysis import measures
 
-    net = measures.contact_network(state)   # 3D vectors in 2D too (planar embedding)
-    fc = FrameContacts(net.pairs, net.branch, net.normal_force, net.tangential_force,
-                       net.overlap)
+    net = measures.contact_network(state)  # 3D vectors in 2D too (planar embedding)
+    fc = FrameContacts(net.pairs, net.branch, net.normal_force, net.tangential_force, net.overlap)
     x, v, w = state.position, state.velocity, state.angular_velocity
     if state.dimension == 2:
         x, v, w = planar.embed_vectors(x), planar.embed_vectors(v), planar.embed_angular(w)
@@ -220,8 +242,9 @@ def output_paths(out, fmt: str, n_frames: int, contacts: bool) -> list[Path]:
     return paths
 
 
-def export(path, fmt: str, out, frames="all", contacts: bool = True,
-           overwrite: bool = False) -> dict:
+def export(
+    path, fmt: str, out, frames="all", contacts: bool = True, overwrite: bool = False
+) -> dict:
     """Export the state (or trajectory) of ``path`` to ``out`` in ``fmt`` (see module doc).
 
     Returns {"files": [...], "frames": F, "grains": N, "contacts": [Nc per frame] or None,
@@ -231,21 +254,23 @@ def export(path, fmt: str, out, frames="all", contacts: bool = True,
     from openmm_gran.files.state_file import check_writable
 
     if fmt not in EXPORT_FORMATS:
-        raise ExchangeError(f"unknown export format {fmt!r} (choose from "
-                            f"{', '.join(EXPORT_FORMATS)})")
+        raise ExchangeError(
+            f"unknown export format {fmt!r} (choose from {', '.join(EXPORT_FORMATS)})"
+        )
     state, frs, note = read_frames(path, frames)
     if fmt == "lammps-data" and len(frs) > 1:
-        raise ExchangeError(f"{path}: a LAMMPS data file holds one configuration, and "
-                            f"the trajectory has {len(frs)} frames: choose one with "
-                            "--frame K (or --frame state)")
+        raise ExchangeError(
+            f"{path}: a LAMMPS data file holds one configuration, and "
+            f"the trajectory has {len(frs)} frames: choose one with "
+            "--frame K (or --frame state)"
+        )
     want_contacts = contacts and fmt in ("lammps-dump", "vtu")
     have_contacts = want_contacts and all(f.contacts is not None for f in frs)
     paths = output_paths(out, fmt, len(frs), have_contacts)
     for p in paths:
         if p.suffix == "" and p.name.endswith("_frames"):
             if p.exists() and not overwrite:
-                raise FileExistsError(f"{p}: exists; refusing to replace it "
-                                      "(pass --overwrite)")
+                raise FileExistsError(f"{p}: exists; refusing to replace it (pass --overwrite)")
         else:
             check_writable(p, overwrite)
     if fmt == "lammps-dump":
@@ -268,11 +293,17 @@ def export(path, fmt: str, out, frames="all", contacts: bool = True,
     if want_contacts and not have_contacts and note is None:
         note = "no contact network exported"
     if fmt == "extxyz" and contacts:
-        note = ("extended XYZ has no bonds: the contact network is not written "
-                "(use --format lammps-dump or vtu for force chains)")
-    return {"files": [str(p) for p in paths], "frames": len(frs), "grains": state.n,
-            "contacts": [len(f.contacts.pairs) for f in frs] if have_contacts else None,
-            "note": note}
+        note = (
+            "extended XYZ has no bonds: the contact network is not written "
+            "(use --format lammps-dump or vtu for force chains)"
+        )
+    return {
+        "files": [str(p) for p in paths],
+        "frames": len(frs),
+        "grains": state.n,
+        "contacts": [len(f.contacts.pairs) for f in frs] if have_contacts else None,
+        "note": note,
+    }
 
 
 @contextlib.contextmanager
@@ -292,6 +323,7 @@ def _atomic_text(path: Path, overwrite: bool):
 
 def _commit(tmp, path: Path, overwrite: bool) -> None:
     from openmm_gran.files.state_file import _commit as commit  # same rule as the state files
+
     commit(tmp, path, overwrite)
 
 
@@ -321,15 +353,32 @@ def write_lammps_dump_frame(fh, state: State, fr: Frame) -> None:
     """One ``ITEM:`` block of a LAMMPS text dump (SI units, see module doc)."""
     n = state.n
     xw, img = _wrap(state, np.asarray(fr.position, float))
-    fh.write(f"ITEM: TIMESTEP\n{int(fr.step)}\nITEM: TIME\n{fr.time!r}\n"
-             f"ITEM: NUMBER OF ATOMS\n{n}\nITEM: BOX BOUNDS pp pp pp\n")
+    fh.write(
+        f"ITEM: TIMESTEP\n{int(fr.step)}\nITEM: TIME\n{fr.time!r}\n"
+        f"ITEM: NUMBER OF ATOMS\n{n}\nITEM: BOX BOUNDS pp pp pp\n"
+    )
     for b in _bounds(state):
         fh.write(b + "\n")
     fh.write("ITEM: ATOMS id type x y z radius vx vy vz omegax omegay omegaz mass ix iy iz\n")
     v, w = np.asarray(fr.velocity, float), np.asarray(fr.angular_velocity, float)
-    cols = [np.arange(1, n + 1), state.material + 1, xw[:, 0], xw[:, 1], xw[:, 2],
-            state.radius, v[:, 0], v[:, 1], v[:, 2], w[:, 0], w[:, 1], w[:, 2],
-            state.mass, img[:, 0], img[:, 1], img[:, 2]]
+    cols = [
+        np.arange(1, n + 1),
+        state.material + 1,
+        xw[:, 0],
+        xw[:, 1],
+        xw[:, 2],
+        state.radius,
+        v[:, 0],
+        v[:, 1],
+        v[:, 2],
+        w[:, 0],
+        w[:, 1],
+        w[:, 2],
+        state.mass,
+        img[:, 0],
+        img[:, 1],
+        img[:, 2],
+    ]
     _fmt_rows(fh, cols, ["%d", "%d"] + [_R] * 11 + ["%d"] * 3)
 
 
@@ -337,15 +386,28 @@ def write_lammps_local_frame(fh, state: State, fr: Frame) -> None:
     """One block of a LAMMPS local dump of the contacts (see module doc)."""
     c = fr.contacts
     nc = len(c.pairs)
-    fh.write(f"ITEM: TIMESTEP\n{int(fr.step)}\nITEM: TIME\n{fr.time!r}\n"
-             f"ITEM: NUMBER OF ENTRIES\n{nc}\nITEM: BOX BOUNDS pp pp pp\n")
+    fh.write(
+        f"ITEM: TIMESTEP\n{int(fr.step)}\nITEM: TIME\n{fr.time!r}\n"
+        f"ITEM: NUMBER OF ENTRIES\n{nc}\nITEM: BOX BOUNDS pp pp pp\n"
+    )
     for b in _bounds(state):
         fh.write(b + "\n")
     fh.write("ITEM: ENTRIES id1 id2 fx fy fz fn ftx fty ftz ft overlap\n")
     f = c.force
     ft = c.tangential_force
-    cols = [c.pairs[:, 0] + 1, c.pairs[:, 1] + 1, f[:, 0], f[:, 1], f[:, 2], c.normal_force,
-            ft[:, 0], ft[:, 1], ft[:, 2], np.linalg.norm(ft, axis=1), c.overlap]
+    cols = [
+        c.pairs[:, 0] + 1,
+        c.pairs[:, 1] + 1,
+        f[:, 0],
+        f[:, 1],
+        f[:, 2],
+        c.normal_force,
+        ft[:, 0],
+        ft[:, 1],
+        ft[:, 2],
+        np.linalg.norm(ft, axis=1),
+        c.overlap,
+    ]
     _fmt_rows(fh, cols, ["%d", "%d"] + [_R] * 9)
 
 
@@ -355,14 +417,25 @@ def write_lammps_data(fh, state: State, fr: Frame, title: str = "openmm-gran") -
     xw, img = _wrap(state, np.asarray(fr.position, float))
     ntypes = int(state.material.max()) + 1
     dim = "; 2D: dimension 2, areal density" if state.dimension == 2 else ""
-    fh.write(f"LAMMPS data file from {title} (units si, atom_style sphere{dim})\n\n"
-             f"{n} atoms\n{ntypes} atom types\n\n")
+    fh.write(
+        f"LAMMPS data file from {title} (units si, atom_style sphere{dim})\n\n"
+        f"{n} atoms\n{ntypes} atom types\n\n"
+    )
     for b, s in zip(_bounds(state), "xyz"):
         fh.write(f"{b} {s}lo {s}hi\n")
     fh.write("\nAtoms # sphere\n\n")
-    cols = [np.arange(1, n + 1), state.material + 1, 2.0 * state.radius,
-            state.grain_density, xw[:, 0], xw[:, 1], xw[:, 2], img[:, 0], img[:, 1],
-            img[:, 2]]
+    cols = [
+        np.arange(1, n + 1),
+        state.material + 1,
+        2.0 * state.radius,
+        state.grain_density,
+        xw[:, 0],
+        xw[:, 1],
+        xw[:, 2],
+        img[:, 0],
+        img[:, 1],
+        img[:, 2],
+    ]
     _fmt_rows(fh, cols, ["%d", "%d"] + [_R] * 5 + ["%d"] * 3)
     fh.write("\nVelocities\n\n")
     v, w = np.asarray(fr.velocity, float), np.asarray(fr.angular_velocity, float)
@@ -380,16 +453,30 @@ def write_extxyz_frame(fh, state: State, fr: Frame) -> None:
     origin = f'Origin="{" ".join(repr(float(v)) for v in lo)}" ' if lo.any() else ""
     pbc = '"T T F"' if state.dimension == 2 else '"T T T"'
     fh.write(f"{n}\n")
-    fh.write(f'Lattice="{lattice}" {origin}'
-             "Properties=species:S:1:pos:R:3:radius:R:1:velocities:R:3:"
-             "angular_velocity:R:3:material:I:1 "
-             f'pbc={pbc} Time={fr.time!r} Step={int(fr.step)} '
-             'units="SI: m, m/s, rad/s, s"\n')
+    fh.write(
+        f'Lattice="{lattice}" {origin}'
+        "Properties=species:S:1:pos:R:3:radius:R:1:velocities:R:3:"
+        "angular_velocity:R:3:material:I:1 "
+        f"pbc={pbc} Time={fr.time!r} Step={int(fr.step)} "
+        'units="SI: m, m/s, rad/s, s"\n'
+    )
     x = np.asarray(fr.position, float)
     v, w = np.asarray(fr.velocity, float), np.asarray(fr.angular_velocity, float)
     species = np.array(_SYMBOLS, dtype=object)[state.material]
-    cols = [species, x[:, 0], x[:, 1], x[:, 2], state.radius, v[:, 0], v[:, 1], v[:, 2],
-            w[:, 0], w[:, 1], w[:, 2], state.material]
+    cols = [
+        species,
+        x[:, 0],
+        x[:, 1],
+        x[:, 2],
+        state.radius,
+        v[:, 0],
+        v[:, 1],
+        v[:, 2],
+        w[:, 0],
+        w[:, 1],
+        w[:, 2],
+        state.material,
+    ]
     _fmt_rows(fh, cols, ["%s"] + [_R] * 10 + ["%d"])
 
 
@@ -398,12 +485,16 @@ def _grain_mesh(state: State, fr: Frame):
 
     n = state.n
     return meshio.Mesh(
-        np.asarray(fr.position, float), [("vertex", np.arange(n, dtype=np.int64)[:, None])],
-        point_data={"radius": state.radius.copy(),
-                    "velocity": np.asarray(fr.velocity, float),
-                    "angular_velocity": np.asarray(fr.angular_velocity, float),
-                    "material": state.material.astype(np.int32),
-                    "id": np.arange(1, n + 1, dtype=np.int32)})
+        np.asarray(fr.position, float),
+        [("vertex", np.arange(n, dtype=np.int64)[:, None])],
+        point_data={
+            "radius": state.radius.copy(),
+            "velocity": np.asarray(fr.velocity, float),
+            "angular_velocity": np.asarray(fr.angular_velocity, float),
+            "material": state.material.astype(np.int32),
+            "id": np.arange(1, n + 1, dtype=np.int32),
+        },
+    )
 
 
 def _contact_mesh(state: State, fr: Frame):
@@ -415,10 +506,14 @@ def _contact_mesh(state: State, fr: Frame):
     a = x[c.pairs[:, 0]]
     pts = np.concatenate([a, a + c.branch]) if nc else np.zeros((0, 3))
     lines = np.stack([np.arange(nc), nc + np.arange(nc)], axis=1).astype(np.int64)
-    cd = {"normal_force": c.normal_force, "tangential_force": c.tangential_force,
-          "force": c.force, "overlap": c.overlap,
-          "id1": (c.pairs[:, 0] + 1).astype(np.int32),
-          "id2": (c.pairs[:, 1] + 1).astype(np.int32)}
+    cd = {
+        "normal_force": c.normal_force,
+        "tangential_force": c.tangential_force,
+        "force": c.force,
+        "overlap": c.overlap,
+        "id1": (c.pairs[:, 0] + 1).astype(np.int32),
+        "id2": (c.pairs[:, 1] + 1).astype(np.int32),
+    }
     return meshio.Mesh(pts, [("line", lines)], cell_data={k: [v] for k, v in cd.items()})
 
 
@@ -447,8 +542,9 @@ def _export_vtu(state: State, frs, out: Path, contacts: bool, overwrite: bool) -
 
     base = out.with_suffix("")
     final_dir = base.with_name(base.name + "_frames")
-    tmp_dir = Path(tempfile.mkdtemp(dir=out.parent if str(out.parent) else ".",
-                                    prefix=f".{final_dir.name}."))
+    tmp_dir = Path(
+        tempfile.mkdtemp(dir=out.parent if str(out.parent) else ".", prefix=f".{final_dir.name}.")
+    )
     try:
         entries = []
         for k, fr in enumerate(frs):
@@ -460,11 +556,15 @@ def _export_vtu(state: State, frs, out: Path, contacts: bool, overwrite: bool) -
                 _write_mesh(_contact_mesh(state, fr), tmp_dir / c, False)
                 entries.append((fr.time, 1, c))
         rel = final_dir.name
-        pvd = ['<?xml version="1.0"?>',
-               '<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">',
-               "  <Collection>"]
-        pvd += [f'    <DataSet timestep="{t!r}" group="" part="{part}" '
-                f'file="{rel}/{name}"/>' for t, part, name in entries]
+        pvd = [
+            '<?xml version="1.0"?>',
+            '<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">',
+            "  <Collection>",
+        ]
+        pvd += [
+            f'    <DataSet timestep="{t!r}" group="" part="{part}" file="{rel}/{name}"/>'
+            for t, part, name in entries
+        ]
         pvd += ["  </Collection>", "</VTKFile>", ""]
         if final_dir.exists():
             if not overwrite:
@@ -501,11 +601,20 @@ class _Atoms:
     time: float | None
 
 
-def import_lammps(path, fmt: str, *, young: float = 70e9, poisson: float = 0.3,
-                  density: float | None = None, friction: float = 0.3,
-                  damping_ratio: float = 0.0, tangential: str | None = None,
-                  frame: int = -1, dimension: int = 3,
-                  normal_stiffness: float | None = None) -> State:
+def import_lammps(
+    path,
+    fmt: str,
+    *,
+    young: float = 70e9,
+    poisson: float = 0.3,
+    density: float | None = None,
+    friction: float = 0.3,
+    damping_ratio: float = 0.0,
+    tangential: str | None = None,
+    frame: int = -1,
+    dimension: int = 3,
+    normal_stiffness: float | None = None,
+) -> State:
     """A State from a LAMMPS data file or text dump (atom_style sphere, units si).
 
     ``young`` (Pa), ``poisson`` (-): elastic constants of every material; ``density``
@@ -530,11 +639,12 @@ def import_lammps(path, fmt: str, *, young: float = 70e9, poisson: float = 0.3,
         raise ExchangeError(f"--dimension must be 2 or 3, got {dimension}")
     tangential = tangential or ("mindlin" if dimension == 3 else "linear")
     if dimension == 2:
-        if normal_stiffness is None or not (np.isfinite(normal_stiffness)
-                                            and normal_stiffness > 0):
-            raise ExchangeError(f"{path}: a 2D import needs --normal-stiffness K_N > 0 (N/m):"
-                                " the linear contact law of disks is not in LAMMPS files "
-                                f"(got {normal_stiffness})")
+        if normal_stiffness is None or not (np.isfinite(normal_stiffness) and normal_stiffness > 0):
+            raise ExchangeError(
+                f"{path}: a 2D import needs --normal-stiffness K_N > 0 (N/m):"
+                " the linear contact law of disks is not in LAMMPS files "
+                f"(got {normal_stiffness})"
+            )
         if tangential not in ("linear", "none"):
             raise ExchangeError(f"--tangential {tangential}: disks take 'linear' or 'none'")
     elif tangential not in ("mindlin", "none"):
@@ -544,24 +654,32 @@ def import_lammps(path, fmt: str, *, young: float = 70e9, poisson: float = 0.3,
     elif fmt == "lammps-dump":
         a = _read_lammps_dump(path, frame, dimension)
     else:
-        raise ExchangeError(f"unknown import format {fmt!r} (choose from "
-                            f"{', '.join(IMPORT_FORMATS)})")
+        raise ExchangeError(
+            f"unknown import format {fmt!r} (choose from {', '.join(IMPORT_FORMATS)})"
+        )
     if dimension == 2:
-        return _disks_state(path, fmt, a, density, friction, damping_ratio, tangential,
-                            float(normal_stiffness))
+        return _disks_state(
+            path, fmt, a, density, friction, damping_ratio, tangential, float(normal_stiffness)
+        )
     rho = _densities(path, a, density, "kg/m^3")
     materials, material = _materials(a, rho, float(young), float(poisson))
     L = a.hi - a.lo
     n = len(a.ids)
-    state = State(radius=a.radius, position=a.position - a.lo, cell=np.diag(L),
-                  materials=materials,
-                  velocity=a.velocity if a.velocity is not None else np.zeros((n, 3)),
-                  angular_velocity=(a.angular_velocity if a.angular_velocity is not None
-                                    else np.zeros((n, 3))),
-                  material=material,
-                  contact_model=ContactModel(float(friction), float(damping_ratio),
-                                             tangential),
-                  contacts=Contacts(), time=float(a.time or 0.0), step=int(a.step))
+    state = State(
+        radius=a.radius,
+        position=a.position - a.lo,
+        cell=np.diag(L),
+        materials=materials,
+        velocity=a.velocity if a.velocity is not None else np.zeros((n, 3)),
+        angular_velocity=(
+            a.angular_velocity if a.angular_velocity is not None else np.zeros((n, 3))
+        ),
+        material=material,
+        contact_model=ContactModel(float(friction), float(damping_ratio), tangential),
+        contacts=Contacts(),
+        time=float(a.time or 0.0),
+        step=int(a.step),
+    )
     hint = ""
     if np.ptp(a.position[:, 2]) == 0.0 and L[2] <= 2.0 * float(a.radius.max()):
         hint = " (all atoms at one z in a thin box: a 2D file? give --dimension 2)"
@@ -573,8 +691,10 @@ def _materials(a: _Atoms, rho, young: float, poisson: float):
     keys = np.stack([a.type.astype(float), rho], axis=1)
     uniq, material = np.unique(keys, axis=0, return_inverse=True)
     m = len(uniq)
-    return (Materials(np.full(m, young), np.full(m, poisson), uniq[:, 1].copy()),
-            np.asarray(material).reshape(-1))
+    return (
+        Materials(np.full(m, young), np.full(m, poisson), uniq[:, 1].copy()),
+        np.asarray(material).reshape(-1),
+    )
 
 
 def _validated(state: State, path, a: _Atoms, args: str, hint: str = "") -> State:
@@ -585,9 +705,10 @@ def _validated(state: State, path, a: _Atoms, args: str, hint: str = "") -> Stat
     try:
         state.validate()
     except StateError as e:
-        raise ExchangeError(f"{path}: the imported packing is not a valid "
-                            f"{'2D ' if state.dimension == 2 else ''}state: {e}{hint}") \
-            from None
+        raise ExchangeError(
+            f"{path}: the imported packing is not a valid "
+            f"{'2D ' if state.dimension == 2 else ''}state: {e}{hint}"
+        ) from None
     return state
 
 
@@ -602,21 +723,25 @@ def _densities(path, a: _Atoms, density, unit: str) -> np.ndarray:
         raise ExchangeError(f"{path}: densities must be > 0 {unit} (got {rho.min()})")
     if np.any(a.radius <= 0):
         k = int(np.argmax(a.radius <= 0))
-        raise ExchangeError(f"{path}: atom id {a.ids[k]} has diameter 0 (a point "
-                            "particle): not a granular sphere")
+        raise ExchangeError(
+            f"{path}: atom id {a.ids[k]} has diameter 0 (a point particle): not a granular sphere"
+        )
     return rho
 
 
-def _disks_state(path, fmt, a: _Atoms, density, friction, damping_ratio, tangential,
-                 normal_stiffness) -> State:
+def _disks_state(
+    path, fmt, a: _Atoms, density, friction, damping_ratio, tangential, normal_stiffness
+) -> State:
     """The 2D State of a LAMMPS ``dimension 2`` file (import_lammps)."""
     rho = _densities(path, a, density, "kg/m^2 (areal, 2D)")
     L = a.hi - a.lo
     scale = float(max(L[0], L[1]))
     z = a.position[:, 2]
     if np.ptp(z) > 1e-9 * scale:
-        raise ExchangeError(f"{path}: not a 2D file: the atoms' z spans {np.ptp(z):.3g} m "
-                            "(LAMMPS dimension 2 puts every atom at one z)")
+        raise ExchangeError(
+            f"{path}: not a 2D file: the atoms' z spans {np.ptp(z):.3g} m "
+            "(LAMMPS dimension 2 puts every atom at one z)"
+        )
     n = len(a.ids)
     v = a.velocity if a.velocity is not None else np.zeros((n, 3))
     w = a.angular_velocity if a.angular_velocity is not None else np.zeros((n, 3))
@@ -627,21 +752,45 @@ def _disks_state(path, fmt, a: _Atoms, density, friction, damping_ratio, tangent
     if np.any(np.abs(w[:, :2]) > 1e-12 * max(wmax, 1e-300)):
         raise ExchangeError(f"{path}: not a 2D file: some atoms spin about x or y")
     materials, material = _materials(a, rho, np.nan, np.nan)
-    cm = ContactModel.linear(normal_stiffness, float(friction),
-                             damping_ratio=float(damping_ratio), tangential=tangential)
-    state = State(radius=a.radius, position=(a.position - a.lo)[:, :2],
-                  cell=np.diag(L[:2]), dimension=2, materials=materials,
-                  velocity=v[:, :2].copy(), angular_velocity=w[:, 2].copy(),
-                  material=material, contact_model=cm,
-                  time=float(a.time or 0.0), step=int(a.step))
+    cm = ContactModel.linear(
+        normal_stiffness, float(friction), damping_ratio=float(damping_ratio), tangential=tangential
+    )
+    state = State(
+        radius=a.radius,
+        position=(a.position - a.lo)[:, :2],
+        cell=np.diag(L[:2]),
+        dimension=2,
+        materials=materials,
+        velocity=v[:, :2].copy(),
+        angular_velocity=w[:, 2].copy(),
+        material=material,
+        contact_model=cm,
+        time=float(a.time or 0.0),
+        step=int(a.step),
+    )
     return _validated(state, path, a, f"--format {fmt} --dimension 2")
 
 
 #: the section keywords of a LAMMPS data file
-_DATA_SECTIONS = ("Atoms", "Velocities", "Masses", "Ellipsoids", "Lines", "Triangles",
-                  "Bodies", "Bonds", "Angles", "Dihedrals", "Impropers", "Pair Coeffs",
-                  "PairIJ Coeffs", "Bond Coeffs", "Angle Coeffs", "Dihedral Coeffs",
-                  "Improper Coeffs")
+_DATA_SECTIONS = (
+    "Atoms",
+    "Velocities",
+    "Masses",
+    "Ellipsoids",
+    "Lines",
+    "Triangles",
+    "Bodies",
+    "Bonds",
+    "Angles",
+    "Dihedrals",
+    "Impropers",
+    "Pair Coeffs",
+    "PairIJ Coeffs",
+    "Bond Coeffs",
+    "Angle Coeffs",
+    "Dihedral Coeffs",
+    "Improper Coeffs",
+)
 
 
 def _read_lammps_data(path: Path) -> _Atoms:
@@ -657,28 +806,42 @@ def _read_lammps_data(path: Path) -> _Atoms:
     vel = omega = None
     if "Velocities" in sections:
         _, vstart, vrows = sections["Velocities"]
-        v = _table(path, vstart, vrows, (7,), "Velocities (id vx vy vz omegax omegay "
-                   "omegaz)")
+        v = _table(path, vstart, vrows, (7,), "Velocities (id vx vy vz omegax omegay omegaz)")
         v = v[np.argsort(v[:, 0], kind="stable")]
         if len(v) != len(ids) or np.any(v[:, 0].astype(np.int64) != ids):
-            raise ExchangeError(f"{path}: the Velocities section does not list the same "
-                                "atom ids as the Atoms section")
+            raise ExchangeError(
+                f"{path}: the Velocities section does not list the same "
+                "atom ids as the Atoms section"
+            )
         vel, omega = v[:, 1:4].copy(), v[:, 4:7].copy()
-    return _Atoms(ids, atoms[:, 1].astype(np.int64), 0.5 * atoms[:, 2], atoms[:, 3].copy(),
-                  x, vel, omega, lo, hi, 0, None)
+    return _Atoms(
+        ids,
+        atoms[:, 1].astype(np.int64),
+        0.5 * atoms[:, 2],
+        atoms[:, 3].copy(),
+        x,
+        vel,
+        omega,
+        lo,
+        hi,
+        0,
+        None,
+    )
 
 
 def _data_atoms(section, n_atoms: int, path):
     """The ids and rows of the Atoms section (atom_style sphere), sorted by id."""
     style, start, rows = section
     if style and style.split()[0] != "sphere":
-        raise ExchangeError(f"{path}:{start}: Atoms section is 'atom_style {style}'; only "
-                            "atom_style sphere (id type diameter density x y z) is read")
-    atoms = _table(path, start, rows, (7, 10), "Atoms (id type diameter density x y z "
-                   "[ix iy iz])")
+        raise ExchangeError(
+            f"{path}:{start}: Atoms section is 'atom_style {style}'; only "
+            "atom_style sphere (id type diameter density x y z) is read"
+        )
+    atoms = _table(path, start, rows, (7, 10), "Atoms (id type diameter density x y z [ix iy iz])")
     if len(atoms) != n_atoms:
-        raise ExchangeError(f"{path}: header says {n_atoms} atoms, the Atoms section "
-                            f"has {len(atoms)} lines")
+        raise ExchangeError(
+            f"{path}: header says {n_atoms} atoms, the Atoms section has {len(atoms)} lines"
+        )
     order = np.argsort(atoms[:, 0], kind="stable")
     atoms = atoms[order]
     ids = atoms[:, 0].astype(np.int64)
@@ -700,8 +863,14 @@ def _data_sections(lines, path):
         raw = lines[k]
         line = raw.split("#")[0].strip()
         head = raw.strip()
-        name = next((kw for kw in keywords if head.startswith(kw)
-                     and (len(head) == len(kw) or head[len(kw)] in " #\t")), None)
+        name = next(
+            (
+                kw
+                for kw in keywords
+                if head.startswith(kw) and (len(head) == len(kw) or head[len(kw)] in " #\t")
+            ),
+            None,
+        )
         if name is not None:
             comment = raw.split("#", 1)[1].strip() if "#" in raw else ""
             k += 1
@@ -717,21 +886,21 @@ def _data_sections(lines, path):
             try:
                 if len(w) == 2 and w[1] == "atoms":
                     n_atoms = int(w[0])
-                elif len(w) == 4 and w[2:] in (["xlo", "xhi"], ["ylo", "yhi"],
-                                               ["zlo", "zhi"]):
+                elif len(w) == 4 and w[2:] in (["xlo", "xhi"], ["ylo", "yhi"], ["zlo", "zhi"]):
                     a = "xyz".index(w[2][0])
                     lo[a], hi[a] = float(w[0]), float(w[1])
                     got_box[a] = True
                 elif len(w) >= 6 and w[3:6] == ["xy", "xz", "yz"]:
                     if any(float(v) != 0 for v in w[:3]):
-                        raise ExchangeError(f"{path}:{k + 1}: triclinic box (xy xz yz "
-                                            "tilt factors): only orthorhombic cells are "
-                                            "supported")
+                        raise ExchangeError(
+                            f"{path}:{k + 1}: triclinic box (xy xz yz "
+                            "tilt factors): only orthorhombic cells are "
+                            "supported"
+                        )
             except ExchangeError:
                 raise
             except ValueError:
-                raise ExchangeError(f"{path}:{k + 1}: cannot read header line "
-                                    f"{raw!r}") from None
+                raise ExchangeError(f"{path}:{k + 1}: cannot read header line {raw!r}") from None
         k += 1
     if n_atoms is None:
         raise ExchangeError(f"{path}: no 'N atoms' header line: not a LAMMPS data file")
@@ -745,14 +914,15 @@ def _table(path, start, rows, ncols, what) -> np.ndarray:
     for i, raw in enumerate(rows):
         w = raw.split("#")[0].split()
         if len(w) not in ncols:
-            raise ExchangeError(f"{path}:{start + i + 1}: expected "
-                                f"{' or '.join(map(str, ncols))} columns for {what}, got "
-                                f"{len(w)}")
+            raise ExchangeError(
+                f"{path}:{start + i + 1}: expected "
+                f"{' or '.join(map(str, ncols))} columns for {what}, got "
+                f"{len(w)}"
+            )
         try:
             out.append([float(v) for v in w])
         except ValueError:
-            raise ExchangeError(f"{path}:{start + i + 1}: not a number in {raw!r}") \
-                from None
+            raise ExchangeError(f"{path}:{start + i + 1}: not a number in {raw!r}") from None
     return np.array(out, float).reshape(-1, ncols[0] if not out else len(out[0]))
 
 
@@ -769,9 +939,19 @@ def _read_lammps_dump(path: Path, frame: int, dimension: int = 3) -> _Atoms:
     x = _dump_positions(c, lo, hi - lo, path)
     radius, rho = _dump_radius_density(c, dimension, path)
     typ = c["type"].astype(np.int64) if "type" in c else np.ones(len(radius), np.int64)
-    return _Atoms(c["id"].astype(np.int64), typ, radius, rho, x,
-                  _columns(c, ("vx", "vy", "vz")), _columns(c, ("omegax", "omegay", "omegaz")),
-                  lo, hi, step, time)
+    return _Atoms(
+        c["id"].astype(np.int64),
+        typ,
+        radius,
+        rho,
+        x,
+        _columns(c, ("vx", "vy", "vz")),
+        _columns(c, ("omegax", "omegay", "omegaz")),
+        lo,
+        hi,
+        step,
+        time,
+    )
 
 
 def _dump_frame(lines, path, frame: int):
@@ -780,8 +960,9 @@ def _dump_frame(lines, path, frame: int):
     if not blocks:
         raise ExchangeError(f"{path}: no 'ITEM: TIMESTEP' line: not a LAMMPS text dump")
     if not -len(blocks) <= frame < len(blocks):
-        raise ExchangeError(f"{path}: frame {frame} out of range (the dump has "
-                            f"{len(blocks)} frames)")
+        raise ExchangeError(
+            f"{path}: frame {frame} out of range (the dump has {len(blocks)} frames)"
+        )
     k = blocks[frame]
     end = blocks[blocks.index(k) + 1] if blocks.index(k) + 1 < len(blocks) else len(lines)
     return k, end
@@ -822,11 +1003,12 @@ def _dump_box(lines, i: int, path):
     """lo, hi of the ITEM: BOX BOUNDS at line i (orthorhombic and periodic)."""
     flags = lines[i].split()[3:]
     if "xy" in flags:
-        raise ExchangeError(f"{path}:{i + 1}: triclinic box: only orthorhombic "
-                            "cells are supported")
+        raise ExchangeError(f"{path}:{i + 1}: triclinic box: only orthorhombic cells are supported")
     if flags[-3:] != ["pp", "pp", "pp"]:
-        raise ExchangeError(f"{path}:{i + 1}: box bounds {' '.join(flags)}: a "
-                            "periodic box (pp pp pp) is needed for a state")
+        raise ExchangeError(
+            f"{path}:{i + 1}: box bounds {' '.join(flags)}: a "
+            "periodic box (pp pp pp) is needed for a state"
+        )
     b = np.array([[float(v) for v in lines[i + 1 + a].split()[:2]] for a in range(3)])
     return b[:, 0], b[:, 1]
 
@@ -836,14 +1018,16 @@ def _dump_atoms(lines, i: int, n, k: int, path):
     cols = lines[i].split()[2:]
     if n is None:
         raise ExchangeError(f"{path}:{i + 1}: ITEM: ATOMS before NUMBER OF ATOMS")
-    rows = lines[i + 1:i + 1 + n]
+    rows = lines[i + 1 : i + 1 + n]
     if len(rows) < n:
-        raise ExchangeError(f"{path}: frame at line {k + 1} is truncated "
-                            f"({len(rows)} of {n} atoms)")
+        raise ExchangeError(
+            f"{path}: frame at line {k + 1} is truncated ({len(rows)} of {n} atoms)"
+        )
     data = np.loadtxt(rows, ndmin=2)
     if data.shape[1] != len(cols):
-        raise ExchangeError(f"{path}:{i + 2}: {data.shape[1]} values per row, "
-                            f"but {len(cols)} columns are named")
+        raise ExchangeError(
+            f"{path}:{i + 2}: {data.shape[1]} values per row, but {len(cols)} columns are named"
+        )
     return cols, data
 
 
@@ -860,8 +1044,7 @@ def _dump_positions(c: dict, lo, L, path):
         if x is None:
             xs = _columns(c, ("xs", "ys", "zs"))
             if xs is None:
-                raise ExchangeError(f"{path}: no position columns (x y z, xu yu zu or "
-                                    "xs ys zs)")
+                raise ExchangeError(f"{path}: no position columns (x y z, xu yu zu or xs ys zs)")
             x = lo + xs * L
         img = _columns(c, ("ix", "iy", "iz"))
         if img is not None:
@@ -877,13 +1060,15 @@ def _dump_radius_density(c: dict, dimension: int, path):
     elif "diameter" in c:
         radius = 0.5 * c["diameter"]
     else:
-        raise ExchangeError(f"{path}: no 'radius' or 'diameter' column (atom_style sphere "
-                            "dumps need one)")
+        raise ExchangeError(
+            f"{path}: no 'radius' or 'diameter' column (atom_style sphere dumps need one)"
+        )
     if "density" in c:
         rho = c["density"]
     elif "mass" in c:
-        rho = c["mass"] / ((4.0 / 3.0) * math.pi * radius ** 3 if dimension == 3
-                           else math.pi * radius ** 2)
+        rho = c["mass"] / (
+            (4.0 / 3.0) * math.pi * radius**3 if dimension == 3 else math.pi * radius**2
+        )
         # 12 significant digits: the round-off of mass / volume must not split a material
         rho = np.array([float(f"{v:.12g}") for v in rho])
     else:

@@ -24,6 +24,7 @@ and cell, time-series panels of the scalars, and the colour legend. The applicat
 made a valid rerun entry name (letters, digits, ``-`` and ``_``), so that the viewer does not
 warn "Application ID requires migration".
 """
+
 from __future__ import annotations
 
 import re
@@ -32,14 +33,39 @@ from pathlib import Path
 import numpy as np
 
 # viridis, 9 control points (RGB 0..255)
-_VIRIDIS = np.array([
-    [68, 1, 84], [71, 44, 122], [59, 81, 139], [44, 113, 142], [33, 144, 141],
-    [39, 173, 129], [92, 200, 99], [170, 220, 50], [253, 231, 37]], float)
+_VIRIDIS = np.array(
+    [
+        [68, 1, 84],
+        [71, 44, 122],
+        [59, 81, 139],
+        [44, 113, 142],
+        [33, 144, 141],
+        [39, 173, 129],
+        [92, 200, 99],
+        [170, 220, 50],
+        [253, 231, 37],
+    ],
+    float,
+)
 # discrete colours by number of contacts (0, 1, ..., >= 12); 0-1 contacts grey
-_COORD = np.array([
-    [150, 150, 150], [150, 150, 150], [49, 54, 149], [69, 117, 180], [116, 173, 209],
-    [171, 217, 233], [224, 243, 248], [254, 224, 144], [253, 174, 97], [244, 109, 67],
-    [215, 48, 39], [165, 0, 38], [103, 0, 13]], np.uint8)
+_COORD = np.array(
+    [
+        [150, 150, 150],
+        [150, 150, 150],
+        [49, 54, 149],
+        [69, 117, 180],
+        [116, 173, 209],
+        [171, 217, 233],
+        [224, 243, 248],
+        [254, 224, 144],
+        [253, 174, 97],
+        [244, 109, 67],
+        [215, 48, 39],
+        [165, 0, 38],
+        [103, 0, 13],
+    ],
+    np.uint8,
+)
 
 
 def colormap(values, vmin=None, vmax=None) -> np.ndarray:
@@ -97,23 +123,32 @@ def application_id_name(name: str) -> str:
     return s or "openmm-gran"
 
 
-def blueprint(scalars=("kinetic_energy", "pressure", "coordination", "solid_fraction"),
-              time_series: bool = True):
+def blueprint(
+    scalars=("kinetic_energy", "pressure", "coordination", "solid_fraction"),
+    time_series: bool = True,
+):
     """The default layout: 3D view (grains, force chains, cell) beside the colour legend,
     and one time-series panel per scalar below (rerun.blueprint)."""
     from rerun import blueprint as rrb
 
-    view3d = rrb.Spatial3DView(name="grains and force chains", origin="/",
-                               contents=["/grains", "/contacts/**", "/cell", "/vectors/**"])
-    top = rrb.Horizontal(view3d, rrb.TextDocumentView(name="legend", origin="/legend"),
-                         column_shares=[4, 1])
+    view3d = rrb.Spatial3DView(
+        name="grains and force chains",
+        origin="/",
+        contents=["/grains", "/contacts/**", "/cell", "/vectors/**"],
+    )
+    top = rrb.Horizontal(
+        view3d, rrb.TextDocumentView(name="legend", origin="/legend"), column_shares=[4, 1]
+    )
     if not time_series:
         return rrb.Blueprint(top, collapse_panels=False)
-    panels = [rrb.TimeSeriesView(name=name.replace("_", " "), origin=f"/scalars/{name}")
-              for name in scalars]
+    panels = [
+        rrb.TimeSeriesView(name=name.replace("_", " "), origin=f"/scalars/{name}")
+        for name in scalars
+    ]
     panels.append(rrb.TimeSeriesView(name="all scalars", origin="/scalars"))
-    return rrb.Blueprint(rrb.Vertical(top, rrb.Grid(*panels), row_shares=[3, 2]),
-                         collapse_panels=False)
+    return rrb.Blueprint(
+        rrb.Vertical(top, rrb.Grid(*panels), row_shares=[3, 2]), collapse_panels=False
+    )
 
 
 class Recorder:
@@ -123,29 +158,35 @@ class Recorder:
     ``blueprint``: the layout sent with the recording (default :func:`blueprint`; None:
     none)."""
 
-    def __init__(self, path, cell=None, application_id: str = "openmm-gran",
-                 overwrite: bool = False, blueprint="default"):
+    def __init__(
+        self,
+        path,
+        cell=None,
+        application_id: str = "openmm-gran",
+        overwrite: bool = False,
+        blueprint="default",
+    ):
         import rerun as rr
 
         self._rr = rr
         self.path = Path(path)
         if self.path.exists() and not overwrite:
-            raise FileExistsError(f"{self.path}: file exists; refusing to replace it "
-                                  "(pass --overwrite)")
+            raise FileExistsError(
+                f"{self.path}: file exists; refusing to replace it (pass --overwrite)"
+            )
         self.rec = rr.RecordingStream(application_id_name(application_id))
         self.rec.save(str(self.path))
         self._frame = -1
         self._last_time = None
         self._closed = False
-        self._cell = None          # lengths (3,) drawn in every frame
+        self._cell = None  # lengths (3,) drawn in every frame
         self._cell_key = None
         self._cell_written = None  # (frame, lengths) last logged
         if blueprint == "default":
             blueprint = globals()["blueprint"]()
         if blueprint is not None:
             self.rec.send_blueprint(blueprint)
-        self.rec.log("legend", rr.TextDocument(LEGEND, media_type="text/markdown"),
-                     static=True)
+        self.rec.log("legend", rr.TextDocument(LEGEND, media_type="text/markdown"), static=True)
         if cell is not None:
             self.log_cell(cell)
 
@@ -163,8 +204,11 @@ class Recorder:
             self._write_cell()
 
     def _write_cell(self, static: bool = False) -> None:
-        self.rec.log("cell", self._rr.Boxes3D(mins=[[0.0, 0.0, 0.0]], sizes=[self._cell],
-                                              colors=[[200, 200, 200]]), static=static)
+        self.rec.log(
+            "cell",
+            self._rr.Boxes3D(mins=[[0.0, 0.0, 0.0]], sizes=[self._cell], colors=[[200, 200, 200]]),
+            static=static,
+        )
         self._cell_written = (self._frame, self._cell_key)
 
     def log_cell(self, cell, time=None) -> None:
@@ -178,18 +222,28 @@ class Recorder:
         if c.shape == (2,):
             c = np.array([c[0], c[1], 0.0])
         if c.shape != (3,):
-            raise ValueError(f"cell: (3, 3), (3,), (2, 2) or (2,) expected, got "
-                             f"{np.shape(cell)}")
+            raise ValueError(f"cell: (3, 3), (3,), (2, 2) or (2,) expected, got {np.shape(cell)}")
         self._cell = c.copy()
         self._cell_key = tuple(self._cell.tolist())
         if time is not None:
-            self._at(time)       # a new frame logs the cell by itself
+            self._at(time)  # a new frame logs the cell by itself
         if self._frame >= 0 and self._cell_written != (self._frame, self._cell_key):
             self._write_cell()
 
     # ------------------------------------------------------------------ logging
-    def log_grains(self, time, positions, radii, colors_by=None, *, coordination=None,
-                   velocities=None, values=None, lengths=None, wrap: bool = True) -> None:
+    def log_grains(
+        self,
+        time,
+        positions,
+        radii,
+        colors_by=None,
+        *,
+        coordination=None,
+        velocities=None,
+        values=None,
+        lengths=None,
+        wrap: bool = True,
+    ) -> None:
         """Grains as spheres of their true radii.
 
         colors_by: None (uniform), "coordination" (number of contacts per grain: pass
@@ -206,9 +260,9 @@ class Recorder:
         if colors_by == "coordination":
             if coordination is None:
                 if lengths is None:
-                    raise ValueError("colors_by='coordination' needs coordination= or "
-                                     "lengths=")
+                    raise ValueError("colors_by='coordination' needs coordination= or lengths=")
                 from openmm_gran.engine.neighbors import find_pairs
+
                 i, j, _, _ = find_pairs(x, r, lengths, 0.0)
                 coordination = np.bincount(np.concatenate([i, j]), minlength=len(x))
             colors = coordination_colors(coordination)
@@ -219,16 +273,17 @@ class Recorder:
         elif colors_by == "values":
             colors = colormap(values)
         elif colors_by is not None:
-            raise ValueError(f"colors_by must be None, 'coordination', 'speed' or "
-                             f"'values', got {colors_by!r}")
+            raise ValueError(
+                f"colors_by must be None, 'coordination', 'speed' or 'values', got {colors_by!r}"
+            )
         if lengths is not None and wrap:
             x = x - np.floor(x / lengths) * lengths
         self._at(time)
-        self.rec.log("grains", self._rr.Points3D(x, radii=r.astype(np.float32),
-                                                 colors=colors))
+        self.rec.log("grains", self._rr.Points3D(x, radii=r.astype(np.float32), colors=colors))
 
-    def log_force_network(self, time, endpoints, normal_force, max_radius=None,
-                          min_fraction: float = 0.0) -> None:
+    def log_force_network(
+        self, time, endpoints, normal_force, max_radius=None, min_fraction: float = 0.0
+    ) -> None:
         """Force chains: one segment per contact from ``endpoints`` (Nc, 2, 3) (centre of i,
         centre of j in its periodic image), radius proportional to the normal force
         (``max_radius`` for the largest; default 15% of the median segment length) and
@@ -245,12 +300,12 @@ class Recorder:
         keep = f >= min_fraction * fmax
         seg, f = seg[keep], f[keep]
         if max_radius is None:
-            max_radius = 0.15 * float(np.median(np.linalg.norm(seg[:, 1] - seg[:, 0],
-                                                               axis=1)))
+            max_radius = 0.15 * float(np.median(np.linalg.norm(seg[:, 1] - seg[:, 0], axis=1)))
         radii = (max_radius * np.maximum(f, 0.0) / fmax).astype(np.float32)
-        self.rec.log("contacts/forces",
-                     self._rr.LineStrips3D(seg, radii=radii,
-                                           colors=colormap(f, 0.0, fmax)))
+        self.rec.log(
+            "contacts/forces",
+            self._rr.LineStrips3D(seg, radii=radii, colors=colormap(f, 0.0, fmax)),
+        )
 
     def log_scalars(self, time, **values) -> None:
         """Time series: ``log_scalars(t, kinetic_energy=..., pressure=..., z=...)``."""
@@ -260,8 +315,9 @@ class Recorder:
                 continue
             self.rec.log(f"scalars/{name}", self._rr.Scalars(float(v)))
 
-    def log_vectors(self, name, origins, vectors, time=None, scale: float = 1.0,
-                    colors=None) -> None:
+    def log_vectors(
+        self, name, origins, vectors, time=None, scale: float = 1.0, colors=None
+    ) -> None:
         """Arrows from ``origins`` (n, 3) along ``vectors`` * scale (static if time is None)."""
         o = np.asarray(origins, float).reshape(-1, 3)
         v = np.asarray(vectors, float).reshape(-1, 3) * scale
@@ -283,12 +339,20 @@ class Recorder:
         radius = sim.static.radius
         n = len(radius)
         contacts = sim.contacts()
-        counts = np.bincount(contacts.pairs.ravel(), minlength=n) if len(contacts) else \
-            np.zeros(n, int)
+        counts = (
+            np.bincount(contacts.pairs.ravel(), minlength=n) if len(contacts) else np.zeros(n, int)
+        )
         self.log_cell(lengths, time=t)
         periodic = np.asarray(getattr(sim, "periodic", np.ones(3, bool)), bool)
-        self.log_grains(t, x, radius, colors_by="coordination", coordination=counts,
-                        lengths=lengths, wrap=bool(periodic.all()))
+        self.log_grains(
+            t,
+            x,
+            radius,
+            colors_by="coordination",
+            coordination=counts,
+            lengths=lengths,
+            wrap=bool(periodic.all()),
+        )
         ws = getattr(sim.static, "walls", None)
         if ws is not None and len(ws.axis):
             self.log_walls(t, ws.axis, sim.wall_positions(), ws.side, lengths)
@@ -297,8 +361,13 @@ class Recorder:
             ends = force_network_endpoints(xw, contacts.pairs, contacts.branch)
             self.log_force_network(t, ends, contacts.normal_force)
         phi = sim.state_solid_fraction()
-        self.log_scalars(t, kinetic_energy=sim.kinetic_energy(), pressure=sim.pressure(),
-                         coordination=2.0 * len(contacts) / n, solid_fraction=phi)
+        self.log_scalars(
+            t,
+            kinetic_energy=sim.kinetic_energy(),
+            pressure=sim.pressure(),
+            coordination=2.0 * len(contacts) / n,
+            solid_fraction=phi,
+        )
 
     def log_walls(self, time, axis, position, side, lengths) -> None:
         """Planar walls (docs/FORMATS.md "Gravity and walls"): the plane x[axis] =
@@ -307,24 +376,30 @@ class Recorder:
         as the cell's face; brown, on the timeline (walls move)."""
         L = np.asarray(lengths, float).reshape(3)
         mins, sizes = [], []
-        for a, p, sd in zip(np.asarray(axis, int), np.asarray(position, float),
-                            np.asarray(side, float)):
+        for a, p, sd in zip(
+            np.asarray(axis, int), np.asarray(position, float), np.asarray(side, float)
+        ):
             lo, size = np.zeros(3), L.copy()
             size[a] = 0.02 * L[a]
             lo[a] = p - size[a] if sd > 0 else p
             mins.append(lo)
             sizes.append(size)
         self._at(time)
-        self.rec.log("walls", self._rr.Boxes3D(mins=np.array(mins).reshape(-1, 3),
-                                               sizes=np.array(sizes).reshape(-1, 3),
-                                               colors=[[150, 100, 60]] * len(mins)))
+        self.rec.log(
+            "walls",
+            self._rr.Boxes3D(
+                mins=np.array(mins).reshape(-1, 3),
+                sizes=np.array(sizes).reshape(-1, 3),
+                colors=[[150, 100, 60]] * len(mins),
+            ),
+        )
 
     def close(self) -> None:
         if self._closed:
             return
         self._closed = True
         if self._frame < 0 and self._cell is not None:
-            self._write_cell(static=True)   # a recording without timeline
+            self._write_cell(static=True)  # a recording without timeline
         self.rec.flush()
         self.rec.disconnect()
 
@@ -342,6 +417,7 @@ def drawing_geometry(sim):
     lengths = np.asarray(sim.lengths, float)
     if x.shape[1] == 2:
         from openmm_gran.state.planar import embed_vectors
+
         x = embed_vectors(x)
         lengths = np.array([lengths[0], lengths[1], 2.0 * float(np.max(sim.static.radius))])
     return x, lengths

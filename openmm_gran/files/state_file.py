@@ -30,6 +30,7 @@ tangential_force (Nc, 2); /materials/density is an areal density (kg/m^2) and
 young_modulus, poisson_ratio are optional (NaN when absent: the 2D law's parameters are in
 /contact_model: normal = "linear", normal_stiffness K_N in N/m, tangential_ratio ...).
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -48,10 +49,19 @@ VERSION = 1
 
 _ROOT_ATTRS = ("format", "version", "time", "step", "dimension")
 _KNOWN = {
-    "grains/radius", "grains/position", "grains/velocity", "grains/angular_velocity",
-    "grains/material", "grains/fixed",
-    "materials/young_modulus", "materials/poisson_ratio", "materials/density",
-    "cell/matrix", "contacts/pairs", "contacts/image", "contacts/tangential_force",
+    "grains/radius",
+    "grains/position",
+    "grains/velocity",
+    "grains/angular_velocity",
+    "grains/material",
+    "grains/fixed",
+    "materials/young_modulus",
+    "materials/poisson_ratio",
+    "materials/density",
+    "cell/matrix",
+    "contacts/pairs",
+    "contacts/image",
+    "contacts/tangential_force",
 }
 _SKIP_GROUPS = ("trajectory", "engine_snapshot")  # snapshot: openmm_gran.engine.snapshot
 
@@ -81,8 +91,9 @@ def h5_errors(name, item: str | None = None):
         raise
     except _H5_ERRORS as e:
         what = f" while reading {item}" if item else ""
-        raise StateError(f"{name}: damaged or unreadable HDF5 file{what} "
-                         f"({type(e).__name__}: {_one_line(e)})") from None
+        raise StateError(
+            f"{name}: damaged or unreadable HDF5 file{what} ({type(e).__name__}: {_one_line(e)})"
+        ) from None
 
 
 def _one_line(e) -> str:
@@ -138,17 +149,28 @@ def _read_state(root, name):
     extras = _read_extras(root, name, attrs)
     _check_rolling_history(extras, len(contacts.pairs), name)
     walls_items = _read_walls(root, name, extras)
-    return State(cell=cell, materials=materials, contact_model=cm, contacts=contacts,
-                 time=float(time), step=step, extras=extras, dimension=dim, **grains,
-                 **walls_items)
+    return State(
+        cell=cell,
+        materials=materials,
+        contact_model=cm,
+        contacts=contacts,
+        time=float(time),
+        step=step,
+        extras=extras,
+        dimension=dim,
+        **grains,
+        **walls_items,
+    )
 
 
 def _read_header(attrs, name):
     """The root attributes format, version, time, step and dimension."""
     fmt = _attr_str(attrs.get("format"))
     if fmt is None:
-        raise StateError(f"{name}: missing root attribute 'format' (expected {FORMAT!r}); "
-                         "not an openmm-gran state file")
+        raise StateError(
+            f"{name}: missing root attribute 'format' (expected {FORMAT!r}); "
+            "not an openmm-gran state file"
+        )
     if fmt != FORMAT:
         raise StateError(f"{name}: attribute format is {fmt!r}, expected {FORMAT!r}")
     if "version" not in attrs:
@@ -156,11 +178,14 @@ def _read_header(attrs, name):
     try:
         version = int(np.asarray(attrs["version"]).reshape(()))
     except (TypeError, ValueError):
-        raise StateError(f"{name}: attribute version is {attrs['version']!r}, "
-                         f"expected the integer {VERSION}") from None
+        raise StateError(
+            f"{name}: attribute version is {attrs['version']!r}, expected the integer {VERSION}"
+        ) from None
     if version != VERSION:
-        raise StateError(f"{name}: unsupported state format version {version} "
-                         f"(this reader knows version {VERSION})")
+        raise StateError(
+            f"{name}: unsupported state format version {version} "
+            f"(this reader knows version {VERSION})"
+        )
     time = _attr_float(attrs, "time", 0.0, name, "/")
     step = _attr_float(attrs, "step", 0, name, "/")
     if step != int(step):
@@ -175,15 +200,21 @@ def _read_grains(root, name, dim, where):
     """/grains: the State's per-grain keyword arguments."""
     radius = _dataset(root, "grains/radius", name, required=True, ndim=1)
     n = len(radius)
-    position = _dataset(root, "grains/position", name, required=True, shape=(n, dim),
-                        where=where)
+    position = _dataset(root, "grains/position", name, required=True, shape=(n, dim), where=where)
     velocity = _dataset(root, "grains/velocity", name, shape=(n, dim), where=where)
-    omega = _dataset(root, "grains/angular_velocity", name,
-                     shape=(n, 3) if dim == 3 else (n,), where=where)
+    omega = _dataset(
+        root, "grains/angular_velocity", name, shape=(n, 3) if dim == 3 else (n,), where=where
+    )
     material = _dataset(root, "grains/material", name, shape=(n,), kind="int")
     fixed = _dataset(root, "grains/fixed", name, shape=(n,), kind="bool")
-    return dict(radius=radius, position=position, velocity=velocity,
-                angular_velocity=omega, material=material, fixed=fixed)
+    return dict(
+        radius=radius,
+        position=position,
+        velocity=velocity,
+        angular_velocity=omega,
+        material=material,
+        fixed=fixed,
+    )
 
 
 def _read_materials(root, name, dim):
@@ -217,8 +248,9 @@ def _read_contact_model(root, name):
     with h5_errors(name, "/contact_model"):
         g = root["contact_model"]
         if not isinstance(g, h5py.Group):
-            raise StateError(f"{name}: /contact_model is a dataset, expected a group "
-                             "with attributes")
+            raise StateError(
+                f"{name}: /contact_model is a dataset, expected a group with attributes"
+            )
         ga = dict(g.attrs.items())
     unknown = sorted(k for k in ga if k not in _MODEL_ATTRS)
     if unknown:
@@ -226,7 +258,8 @@ def _read_contact_model(root, name):
             f"{name}: /contact_model has attribute{'s' if len(unknown) > 1 else ''} "
             f"{', '.join(unknown)} that this version does not know (it knows "
             f"{', '.join(_MODEL_ATTRS)}); a sub-model or parameter it cannot build "
-            "is refused rather than ignored")
+            "is refused rather than ignored"
+        )
     subs = {}
     for key, choices in _MODEL_CHOICES.items():
         v = ga.get(key)
@@ -235,18 +268,19 @@ def _read_contact_model(root, name):
             continue
         text = _attr_str(v)
         if not isinstance(text, str) or text not in choices:
-            raise StateError(f"{name}: attribute {key} of /contact_model is {text!r}: "
-                             f"not a {key} sub-model this version knows "
-                             f"({', '.join(choices)})")
+            raise StateError(
+                f"{name}: attribute {key} of /contact_model is {text!r}: "
+                f"not a {key} sub-model this version knows "
+                f"({', '.join(choices)})"
+            )
         subs[key] = text
     cm = ContactModel(
         friction=_attr_float(ga, "friction", cm.friction, name, "/contact_model"),
-        damping_ratio=_attr_float(ga, "damping_ratio", cm.damping_ratio, name,
-                                  "/contact_model"),
+        damping_ratio=_attr_float(ga, "damping_ratio", cm.damping_ratio, name, "/contact_model"),
         **subs,
-        **{k: _attr_float(ga, k, getattr(cm, k), name, "/contact_model")
-           for k in _MODEL_FLOATS})
-    if np.isnan(cm.tangential_ratio):   # "not set" written as NaN: Mindlin's value
+        **{k: _attr_float(ga, k, getattr(cm, k), name, "/contact_model") for k in _MODEL_FLOATS},
+    )
+    if np.isnan(cm.tangential_ratio):  # "not set" written as NaN: Mindlin's value
         cm.tangential_ratio = 0.0
     return cm
 
@@ -262,10 +296,8 @@ def _read_contacts(root, name, dim, where, position, cell):
     pairs = _dataset(root, "contacts/pairs", name, required=True, ndim=2, kind="int")
     nc = len(pairs)
     if pairs.shape[1] != 2:
-        raise StateError(f"{name}: /contacts/pairs has shape {pairs.shape}, "
-                         f"expected ({nc}, 2)")
-    image = _dataset(root, "contacts/image", name, shape=(nc, dim), kind="int",
-                     where=where)
+        raise StateError(f"{name}: /contacts/pairs has shape {pairs.shape}, expected ({nc}, 2)")
+    image = _dataset(root, "contacts/image", name, shape=(nc, dim), kind="int", where=where)
     if image is None:
         # not stored: the nearest image of j for the stored positions
         if nc and (pairs.min() < 0 or pairs.max() >= n):
@@ -279,8 +311,7 @@ def _read_contacts(root, name, dim, where, position, cell):
 def _read_extras(root, name, attrs):
     """Every root attribute, dataset and group attribute the format does not name, kept
     in State.extras (/trajectory and the engine snapshot are read by their own modules)."""
-    extras = {key: _attr_value(value) for key, value in attrs.items()
-              if key not in _ROOT_ATTRS}
+    extras = {key: _attr_value(value) for key, value in attrs.items() if key not in _ROOT_ATTRS}
 
     def visit(p, obj):
         if isinstance(obj, h5py.Dataset) and p not in _KNOWN:
@@ -313,8 +344,10 @@ def _check_rolling_history(extras: dict, nc: int, name) -> None:
         a = np.asarray(extras[key])
         want = (nc,) + tail
         if a.shape != want or a.dtype.kind not in "fi":
-            raise StateError(f"{name}: /{key} has shape {a.shape} ({a.dtype}), expected "
-                             f"{want} floats (one row per contact of /contacts/pairs)")
+            raise StateError(
+                f"{name}: /{key} has shape {a.shape} ({a.dtype}), expected "
+                f"{want} floats (one row per contact of /contacts/pairs)"
+            )
         if not np.all(np.isfinite(a)):
             raise StateError(f"{name}: /{key} has non-finite values")
         extras[key] = a.astype(np.float64)
@@ -325,8 +358,7 @@ def _exists(root, path, name) -> bool:
         return path in root
 
 
-def _dataset(root, path, name, required=False, shape=None, ndim=None, kind="float",
-             where=""):
+def _dataset(root, path, name, required=False, shape=None, ndim=None, kind="float", where=""):
     if not _exists(root, path, name):
         if required:
             raise StateError(f"{name}: required dataset /{path} is missing")
@@ -337,8 +369,7 @@ def _dataset(root, path, name, required=False, shape=None, ndim=None, kind="floa
             raise StateError(f"{name}: /{path} is a group, expected a dataset")
         a = np.asarray(obj[()])
     if shape is not None and a.shape != tuple(shape):
-        raise StateError(f"{name}: /{path} has shape {a.shape}, expected "
-                         f"{tuple(shape)}{where}")
+        raise StateError(f"{name}: /{path} has shape {a.shape}, expected {tuple(shape)}{where}")
     if ndim is not None and a.ndim != ndim:
         raise StateError(f"{name}: /{path} has shape {a.shape}, expected {ndim} dimension(s)")
     if kind == "float":
@@ -376,8 +407,9 @@ def _attr_float(attrs, key, default, name, where):
     try:
         return float(np.asarray(v, dtype=np.float64).reshape(()))
     except (TypeError, ValueError):
-        raise StateError(f"{name}: attribute {key} of {where} is {v!r}, expected a number"
-                         ) from None
+        raise StateError(
+            f"{name}: attribute {key} of {where} is {v!r}, expected a number"
+        ) from None
 
 
 def _attr_value(v):
@@ -424,8 +456,7 @@ def atomic_h5(path, overwrite: bool = False, durable: bool = False):
 def fsync_path(path) -> None:
     """fsync a file or a directory (its entries) by name; a no-op where the system does
     not allow it (directories on some file systems)."""
-    flags = os.O_RDONLY | getattr(os, "O_DIRECTORY", 0) if Path(path).is_dir() \
-        else os.O_RDONLY
+    flags = os.O_RDONLY | getattr(os, "O_DIRECTORY", 0) if Path(path).is_dir() else os.O_RDONLY
     try:
         fd = os.open(path, flags)
     except OSError:
@@ -460,7 +491,7 @@ def stale_temporaries(path) -> list[Path]:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
-            continue          # locked: a live writer
+            continue  # locked: a live writer
         else:
             out.append(cand)
         finally:
@@ -480,13 +511,16 @@ def remove_stale_temporaries(path, log=None) -> list[Path]:
             continue
         removed.append(cand)
         if log is not None:
-            log(f"removed {cand}: temporary file ({size} bytes) of an earlier write of "
-                f"{Path(path).name} that was killed before it completed")
+            log(
+                f"removed {cand}: temporary file ({size} bytes) of an earlier write of "
+                f"{Path(path).name} that was killed before it completed"
+            )
     return removed
 
 
 def glob_escape(name: str) -> str:
     import glob
+
     return glob.escape(name)
 
 
@@ -496,8 +530,9 @@ def check_writable(path, overwrite: bool = False) -> None:
     if path.is_dir():
         raise FileExistsError(f"{path}: is a directory")
     if path.exists() and not overwrite:
-        raise FileExistsError(f"{path}: file exists; refusing to replace it "
-                              "(pass overwrite=True / --overwrite)")
+        raise FileExistsError(
+            f"{path}: file exists; refusing to replace it (pass overwrite=True / --overwrite)"
+        )
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.is_dir():
         raise FileNotFoundError(f"{path}: directory {parent} does not exist")
@@ -509,11 +544,13 @@ def _commit(tmp, path: Path, overwrite: bool) -> None:
         os.replace(tmp, path)
         return
     try:
-        os.link(tmp, path)          # atomic and never clobbers an existing file
+        os.link(tmp, path)  # atomic and never clobbers an existing file
     except FileExistsError:
-        raise FileExistsError(f"{path}: file appeared while writing; refusing to replace "
-                              "it (pass overwrite=True / --overwrite)") from None
-    except OSError:                 # file system without hard links
+        raise FileExistsError(
+            f"{path}: file appeared while writing; refusing to replace "
+            "it (pass overwrite=True / --overwrite)"
+        ) from None
+    except OSError:  # file system without hard links
         if path.exists():
             raise FileExistsError(f"{path}: file exists; refusing to replace it") from None
         os.replace(tmp, path)
@@ -527,8 +564,9 @@ def _umask() -> int:
     return mask
 
 
-def save_state(state: State, path, overwrite: bool = False, validate: bool = True,
-               durable: bool = False) -> None:
+def save_state(
+    state: State, path, overwrite: bool = False, validate: bool = True, durable: bool = False
+) -> None:
     """Write ``state`` to ``path`` atomically; FileExistsError if it exists (unless
     ``overwrite``). With ``validate`` (default) an invalid state raises StateError and
     nothing is written. ``durable``: fsync before and after the rename (checkpoints)."""
@@ -546,7 +584,7 @@ def write_state(root: h5py.Group, state: State) -> None:
     root.attrs["step"] = np.int64(state.step)
     dim = int(getattr(state, "dimension", 3))
     if dim == 2:
-        root.attrs["dimension"] = np.int64(2)   # absent = 3 (docs/FORMATS.md section 5)
+        root.attrs["dimension"] = np.int64(2)  # absent = 3 (docs/FORMATS.md section 5)
     g = root.require_group("grains")
     g.create_dataset("radius", data=np.asarray(state.radius, np.float64))
     g.create_dataset("position", data=np.asarray(state.position, np.float64))
@@ -557,7 +595,7 @@ def write_state(root: h5py.Group, state: State) -> None:
     g = root.require_group("materials")
     for key in ("young_modulus", "poisson_ratio"):
         a = np.asarray(getattr(state.materials, key), float)
-        if dim == 3 or np.all(np.isfinite(a)):    # 2D: absent when not given
+        if dim == 3 or np.all(np.isfinite(a)):  # 2D: absent when not given
             g.create_dataset(key, data=a)
     g.create_dataset("density", data=np.asarray(state.materials.density, float))
     g = root.require_group("cell")
@@ -573,8 +611,9 @@ def write_state(root: h5py.Group, state: State) -> None:
     g = root.require_group("contacts")
     g.create_dataset("pairs", data=np.asarray(c.pairs, np.int64).reshape(-1, 2))
     g.create_dataset("image", data=np.asarray(c.image, np.int64).reshape(-1, dim))
-    g.create_dataset("tangential_force",
-                     data=np.asarray(c.tangential_force, np.float64).reshape(-1, dim))
+    g.create_dataset(
+        "tangential_force", data=np.asarray(c.tangential_force, np.float64).reshape(-1, dim)
+    )
     _write_walls(root, state)
     for key, value in (state.extras or {}).items():
         key = str(key).strip("/")
@@ -601,38 +640,58 @@ def write_state(root: h5py.Group, state: State) -> None:
 
 
 #: the items of docs/FORMATS.md "Gravity and walls" (read by `_read_walls`, not extras)
-_WALL_ITEMS = ("cell/gravity", "cell/periodic", "walls/axis", "walls/position",
-               "walls/side", "walls/material", "walls/velocity", "walls/stress",
-               "walls/contacts/pairs", "walls/contacts/tangential_force")
+_WALL_ITEMS = (
+    "cell/gravity",
+    "cell/periodic",
+    "walls/axis",
+    "walls/position",
+    "walls/side",
+    "walls/material",
+    "walls/velocity",
+    "walls/stress",
+    "walls/contacts/pairs",
+    "walls/contacts/tangential_force",
+)
 
 
 def _read_walls(root, name, extras) -> dict:
     """The optional gravity, periodic and wall items as State keyword arguments (absent
     items: None, the state is then as before); removed from ``extras``."""
     from openmm_gran.engine.walls import Walls
+
     for key in _WALL_ITEMS:
         extras.pop(key, None)
-    out = {"gravity": _dataset(root, "cell/gravity", name, shape=(3,)),
-           "periodic": _dataset(root, "cell/periodic", name, shape=(3,), kind="bool")}
+    out = {
+        "gravity": _dataset(root, "cell/gravity", name, shape=(3,)),
+        "periodic": _dataset(root, "cell/periodic", name, shape=(3,), kind="bool"),
+    }
     if not _exists(root, "walls", name):
         return out
     axis = _dataset(root, "walls/axis", name, required=True, ndim=1, kind="int")
     w = len(axis)
-    get = lambda key, kind="float": _dataset(root, f"walls/{key}", name,  # noqa: E731
-                                             shape=(w,), kind=kind)
+    get = lambda key, kind="float": _dataset(  # noqa: E731
+        root, f"walls/{key}", name, shape=(w,), kind=kind
+    )
     position = _dataset(root, "walls/position", name, required=True, shape=(w,))
     side = _dataset(root, "walls/side", name, required=True, shape=(w,), kind="int")
     material = get("material", "int")
     pairs = _dataset(root, "walls/contacts/pairs", name, ndim=2, kind="int")
     pairs = np.zeros((0, 2), np.int64) if pairs is None else pairs
     if pairs.shape[1] != 2:
-        raise StateError(f"{name}: /walls/contacts/pairs has shape {pairs.shape}, "
-                         f"expected ({len(pairs)}, 2)")
+        raise StateError(
+            f"{name}: /walls/contacts/pairs has shape {pairs.shape}, expected ({len(pairs)}, 2)"
+        )
     tf = _dataset(root, "walls/contacts/tangential_force", name, shape=(len(pairs), 3))
-    out["walls"] = Walls(axis, position, side,
-                         np.zeros(w, np.int64) if material is None else material,
-                         get("velocity"), get("stress"), pairs,
-                         np.zeros((len(pairs), 3)) if tf is None else tf)
+    out["walls"] = Walls(
+        axis,
+        position,
+        side,
+        np.zeros(w, np.int64) if material is None else material,
+        get("velocity"),
+        get("stress"),
+        pairs,
+        np.zeros((len(pairs), 3)) if tf is None else tf,
+    )
     return out
 
 
@@ -640,10 +699,12 @@ def _write_walls(root, state) -> None:
     """Write the gravity, periodic and wall items that the state has (none: nothing)."""
     if state.gravity is not None:
         root.require_group("cell").create_dataset(
-            "gravity", data=np.asarray(state.gravity, np.float64).reshape(3))
+            "gravity", data=np.asarray(state.gravity, np.float64).reshape(3)
+        )
     if state.periodic is not None:
         root.require_group("cell").create_dataset(
-            "periodic", data=np.asarray(state.periodic, bool).reshape(3))
+            "periodic", data=np.asarray(state.periodic, bool).reshape(3)
+        )
     w = state.walls
     if w is None:
         return
@@ -656,8 +717,9 @@ def _write_walls(root, state) -> None:
     g.create_dataset("stress", data=np.asarray(w.stress, np.float64))
     c = g.require_group("contacts")
     c.create_dataset("pairs", data=np.asarray(w.contact_pairs, np.int64).reshape(-1, 2))
-    c.create_dataset("tangential_force",
-                     data=np.asarray(w.tangential_force, np.float64).reshape(-1, 3))
+    c.create_dataset(
+        "tangential_force", data=np.asarray(w.tangential_force, np.float64).reshape(-1, 3)
+    )
 
 
 def _to_h5(value):

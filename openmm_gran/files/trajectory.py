@@ -20,6 +20,7 @@ Layout (F frames of N grains; everything SI)::
 
 All datasets are chunked, compressed and resizable along their first axis.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -46,8 +47,15 @@ class TrajectoryWriter:
     ``compression``: "gzip" (portable, default) or "lzf" (faster, h5py only) or None.
     """
 
-    def __init__(self, target, n: int, every: int, dt: float, contacts: bool = True,
-                 compression: str | None = "gzip"):
+    def __init__(
+        self,
+        target,
+        n: int,
+        every: int,
+        dt: float,
+        contacts: bool = True,
+        compression: str | None = "gzip",
+    ):
         self._own = None
         if isinstance(target, (str, Path)):
             self._own = h5py.File(target, "a")
@@ -62,30 +70,48 @@ class TrajectoryWriter:
         self._comp = dict(compression=compression)
         if compression == "gzip":
             self._comp.update(compression_opts=4, shuffle=True)
-        rows = max(1, min(256, 2 ** 16 // max(1, 3 * self.n)))
-        g.create_dataset("time", shape=(0,), maxshape=(None,), dtype=np.float64,
-                         chunks=(1024,))
-        g.create_dataset("step", shape=(0,), maxshape=(None,), dtype=np.int64,
-                         chunks=(1024,))
+        rows = max(1, min(256, 2**16 // max(1, 3 * self.n)))
+        g.create_dataset("time", shape=(0,), maxshape=(None,), dtype=np.float64, chunks=(1024,))
+        g.create_dataset("step", shape=(0,), maxshape=(None,), dtype=np.int64, chunks=(1024,))
         for name in ("position", "velocity", "angular_velocity"):
-            g.create_dataset(name, shape=(0, self.n, 3), maxshape=(None, self.n, 3),
-                             dtype=np.float64, chunks=(rows, self.n, 3), **self._comp)
+            g.create_dataset(
+                name,
+                shape=(0, self.n, 3),
+                maxshape=(None, self.n, 3),
+                dtype=np.float64,
+                chunks=(rows, self.n, 3),
+                **self._comp,
+            )
         self.contacts = bool(contacts)
         if self.contacts:
             c = g.create_group("contacts")
-            c.create_dataset("offsets", data=np.zeros(1, np.int64), maxshape=(None,),
-                             chunks=(1024,))
+            c.create_dataset(
+                "offsets", data=np.zeros(1, np.int64), maxshape=(None,), chunks=(1024,)
+            )
             for name, (tail, dtype) in _CONTACT_FIELDS.items():
-                c.create_dataset(name, shape=(0,) + tail, maxshape=(None,) + tail,
-                                 dtype=dtype, chunks=(max(1, 8192 // max(1, int(np.prod(tail)))),)
-                                 + tail, **self._comp)
+                c.create_dataset(
+                    name,
+                    shape=(0,) + tail,
+                    maxshape=(None,) + tail,
+                    dtype=dtype,
+                    chunks=(max(1, 8192 // max(1, int(np.prod(tail)))),) + tail,
+                    **self._comp,
+                )
 
     @property
     def frames(self) -> int:
         return len(self.group["time"])
 
-    def append(self, time, position, velocity=None, angular_velocity=None, contacts=None,
-               step: int | None = None, walls=None) -> int:
+    def append(
+        self,
+        time,
+        position,
+        velocity=None,
+        angular_velocity=None,
+        contacts=None,
+        step: int | None = None,
+        walls=None,
+    ) -> int:
         """Add one frame; ``contacts`` is an object (or dict) with pairs (Nc, 2) and
         optionally image, normal_force, tangential_force, overlap. Returns the frame index.
         Frames of a 2D run (positions, velocities (N, 2), angular velocities (N,)) are
@@ -94,8 +120,7 @@ class TrajectoryWriter:
 
         g = self.group
         k = self.frames
-        arrays = {"position": position, "velocity": velocity,
-                  "angular_velocity": angular_velocity}
+        arrays = {"position": position, "velocity": velocity, "angular_velocity": angular_velocity}
         for name, a in arrays.items():
             a = np.zeros((self.n, 3)) if a is None else np.asarray(a, np.float64)
             if name == "angular_velocity" and a.shape == (self.n,):
@@ -103,8 +128,7 @@ class TrajectoryWriter:
             elif a.shape == (self.n, 2):
                 a = embed_vectors(a)
             if a.shape != (self.n, 3):
-                raise ValueError(f"trajectory {name} has shape {a.shape}, "
-                                 f"expected ({self.n}, 3)")
+                raise ValueError(f"trajectory {name} has shape {a.shape}, expected ({self.n}, 3)")
             arrays[name] = a
         for name, a in arrays.items():
             d = g[name]
@@ -129,8 +153,9 @@ class TrajectoryWriter:
         w = len(position)
         for name, a in (("wall_position", position), ("wall_force", force)):
             if name not in g:
-                g.create_dataset(name, data=np.full((k, w), np.nan), maxshape=(None, w),
-                                 chunks=(1024, max(w, 1)))
+                g.create_dataset(
+                    name, data=np.full((k, w), np.nan), maxshape=(None, w), chunks=(1024, max(w, 1))
+                )
             d = g[name]
             d.resize(k + 1, axis=0)
             d[k] = a
@@ -141,22 +166,38 @@ class TrajectoryWriter:
         walls = None
         if len(getattr(sim, "wall_positions", lambda: ())()):
             walls = (sim.wall_positions(), sim.wall_forces())
-        return self.append(sim.time, sim.positions(), sim.velocities(),
-                           sim.angular_velocities(), contacts, step=step, walls=walls)
+        return self.append(
+            sim.time,
+            sim.positions(),
+            sim.velocities(),
+            sim.angular_velocities(),
+            contacts,
+            step=step,
+            walls=walls,
+        )
 
     def _append_contacts(self, contacts) -> None:
         c = self.group["contacts"]
         offsets = c["offsets"]
         start = int(offsets[-1])
-        get = (contacts.get if isinstance(contacts, dict)
-               else (lambda key: getattr(contacts, key, None)))
-        pairs = (np.zeros((0, 2), np.int64) if contacts is None
-                 else np.asarray(get("pairs"), np.int64).reshape(-1, 2))
+        get = (
+            contacts.get
+            if isinstance(contacts, dict)
+            else (lambda key: getattr(contacts, key, None))
+        )
+        pairs = (
+            np.zeros((0, 2), np.int64)
+            if contacts is None
+            else np.asarray(get("pairs"), np.int64).reshape(-1, 2)
+        )
         nc = len(pairs)
         for name, (tail, dtype) in _CONTACT_FIELDS.items():
             a = pairs if name == "pairs" else (None if contacts is None else get(name))
-            a = (np.zeros((nc,) + tail, dtype) if a is None
-                 else np.asarray(a, dtype).reshape((nc,) + tail))
+            a = (
+                np.zeros((nc,) + tail, dtype)
+                if a is None
+                else np.asarray(a, dtype).reshape((nc,) + tail)
+            )
             d = c[name]
             d.resize(start + nc, axis=0)
             if nc:
@@ -178,6 +219,7 @@ def _open(source):
         if not Path(source).exists():
             raise FileNotFoundError(f"{source}: no such file")
         from openmm_gran.files.state_file import h5_errors
+
         with h5_errors(source):
             return h5py.File(source, "r"), True
     return source, False
@@ -186,6 +228,7 @@ def _open(source):
 def _damaged(source):
     """h5py errors of a damaged file -> one StateError naming the file (io.h5_errors)."""
     from openmm_gran.files.state_file import h5_errors
+
     name = source if isinstance(source, (str, Path)) else source.file.filename
     return h5_errors(name, f"/{GROUP}")
 
@@ -221,8 +264,7 @@ def read_frame(source, k: int) -> dict:
             raise IndexError(f"frame {k} out of range: the trajectory has {nf} frames")
         with _damaged(source):
             g = f[GROUP]
-            out = {"time": float(g["time"][kk]),
-                   "dt": float(g.attrs.get("dt", np.nan))}
+            out = {"time": float(g["time"][kk]), "dt": float(g.attrs.get("dt", np.nan))}
             if "step" in g:
                 out["step"] = int(g["step"][kk])
             for name in ("position", "velocity", "angular_velocity"):
@@ -230,7 +272,7 @@ def read_frame(source, k: int) -> dict:
                     out[name] = g[name][kk]
             if "contacts" in g:
                 c = g["contacts"]
-                a, b = (int(x) for x in c["offsets"][kk:kk + 2])
+                a, b = (int(x) for x in c["offsets"][kk : kk + 2])
                 out["contacts"] = {name: c[name][a:b] for name in _CONTACT_FIELDS if name in c}
             for name in ("wall_position", "wall_force"):
                 if name in g:
@@ -254,12 +296,13 @@ def copy_frames(group, writer: TrajectoryWriter, start: int = 0, stop: int | Non
     time_ = group["time"][sl]
     step = group["step"][sl] if "step" in group else None
     arrays = {name: group[name][sl] for name in ("position", "velocity", "angular_velocity")}
-    walls = (group["wall_position"][sl], group["wall_force"][sl]) \
-        if "wall_position" in group else None
+    walls = (
+        (group["wall_position"][sl], group["wall_force"][sl]) if "wall_position" in group else None
+    )
     have_c = writer.contacts and "contacts" in group
     if have_c:
         c = group["contacts"]
-        offsets = c["offsets"][start:stop + 1]
+        offsets = c["offsets"][start : stop + 1]
         a, b = int(offsets[0]), int(offsets[-1])
         fields = {name: c[name][a:b] for name in _CONTACT_FIELDS if name in c}
     for k in range(stop - start):
@@ -267,8 +310,13 @@ def copy_frames(group, writer: TrajectoryWriter, start: int = 0, stop: int | Non
         if have_c:
             lo, hi = int(offsets[k]) - a, int(offsets[k + 1]) - a
             contacts = {name: v[lo:hi] for name, v in fields.items()}
-        writer.append(time_[k], arrays["position"][k], arrays["velocity"][k],
-                      arrays["angular_velocity"][k], contacts,
-                      step=None if step is None else int(step[k]),
-                      walls=None if walls is None else (walls[0][k], walls[1][k]))
+        writer.append(
+            time_[k],
+            arrays["position"][k],
+            arrays["velocity"][k],
+            arrays["angular_velocity"][k],
+            contacts,
+            step=None if step is None else int(step[k]),
+            walls=None if walls is None else (walls[0][k], walls[1][k]),
+        )
     return stop - start

@@ -27,6 +27,7 @@ Reporters of this package: :class:`TrajectoryReporter` (frames in HDF5),
 :class:`LogReporter` (a line of measures every so often), :class:`CheckpointReporter`
 (the ``gran run`` checkpoint, :mod:`openmm_gran.files.checkpoint`), :class:`CallbackReporter`.
 """
+
 from __future__ import annotations
 
 from openmm_gran.reporters.base import CallbackReporter, Reporter
@@ -38,6 +39,14 @@ from openmm_gran.reporters.files import (
 )
 from openmm_gran.reporters.progress import LogReporter, ProgressReporter, progress_bar
 
-__all__ = ["Reporter", "CallbackReporter", "ProgressReporter", "LogReporter",
-           "progress_bar", "TrajectoryReporter", "RerunReporter", "TableReporter",
-           "CheckpointReporter"]
+__all__ = [
+    "Reporter",
+    "CallbackReporter",
+    "ProgressReporter",
+    "LogReporter",
+    "progress_bar",
+    "TrajectoryReporter",
+    "RerunReporter",
+    "TableReporter",
+    "CheckpointReporter",
+]

@@ -1,4 +1,5 @@
 """The reporter contract of :mod:`openmm_gran.reporters`."""
+
 from __future__ import annotations
 
 

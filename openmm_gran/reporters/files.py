@@ -1,5 +1,6 @@
 """Reporters that write files: trajectory frames, rerun recordings, CSV tables, and the
 checkpoint of ``gran run``."""
+
 from __future__ import annotations
 
 import math
@@ -35,10 +36,17 @@ class TrajectoryReporter(Reporter):
         w = self.writer
         contacts = sim.contacts() if w.contacts else None
         walls = None
-        if len(sim.wall_positions()):   # a run with walls: their planes and forces
+        if len(sim.wall_positions()):  # a run with walls: their planes and forces
             walls = (sim.wall_positions(), sim.wall_forces())
-        w.append(sim.time, sim.positions(), sim.velocities(), sim.angular_velocities(),
-                 contacts, step=sim.step_count - self.anchor, walls=walls)
+        w.append(
+            sim.time,
+            sim.positions(),
+            sim.velocities(),
+            sim.angular_velocities(),
+            contacts,
+            step=sim.step_count - self.anchor,
+            walls=walls,
+        )
 
 
 class RerunReporter(Reporter):
@@ -47,10 +55,19 @@ class RerunReporter(Reporter):
     ``interval`` steps. ``cell``: the box drawn (default: the simulation's drawing
     geometry); ``first``: log the current frame now."""
 
-    def __init__(self, path, interval: int, sim=None, anchor: int = 0, cell=None,
-                 overwrite: bool = False, first: bool = True):
+    def __init__(
+        self,
+        path,
+        interval: int,
+        sim=None,
+        anchor: int = 0,
+        cell=None,
+        overwrite: bool = False,
+        first: bool = True,
+    ):
         super().__init__(interval, anchor)
         from openmm_gran.files.recording import Recorder, drawing_geometry
+
         if cell is None and sim is not None:
             cell = np.diag(drawing_geometry(sim)[1])
         self.recorder = Recorder(path, cell=cell, overwrite=overwrite)
@@ -70,21 +87,29 @@ class TableReporter(Reporter):
     (``[N/m]`` for disks), then one row per report, flushed as it is written. ``columns``:
     names of :data:`TABLE_COLUMNS`. An existing file is refused unless ``overwrite``."""
 
-    def __init__(self, path, interval: int, columns=("step", "time", "pressure",
-                 "solid_fraction", "coordination", "kinetic_energy"), anchor: int = 0,
-                 overwrite: bool = False, dimension: int = 3):
+    def __init__(
+        self,
+        path,
+        interval: int,
+        columns=("step", "time", "pressure", "solid_fraction", "coordination", "kinetic_energy"),
+        anchor: int = 0,
+        overwrite: bool = False,
+        dimension: int = 3,
+    ):
         unknown = [c for c in columns if c not in TABLE_COLUMNS]
         if unknown:
-            raise ValueError(f"unknown table column(s) {', '.join(unknown)}; known: "
-                             + ", ".join(TABLE_COLUMNS))
+            raise ValueError(
+                f"unknown table column(s) {', '.join(unknown)}; known: " + ", ".join(TABLE_COLUMNS)
+            )
         super().__init__(interval, anchor)
         self.path = Path(path)
         if self.path.exists() and not overwrite:
             raise FileExistsError(f"{self.path} exists (pass overwrite to replace it)")
         self.columns = tuple(columns)
         k = 1 if dimension == 2 else 0
-        header = [f"{c}[{TABLE_COLUMNS[c][k]}]" if TABLE_COLUMNS[c][k] != "-" else c
-                  for c in self.columns]
+        header = [
+            f"{c}[{TABLE_COLUMNS[c][k]}]" if TABLE_COLUMNS[c][k] != "-" else c for c in self.columns
+        ]
         self._file = open(self.path, "w", encoding="utf-8")
         self._file.write(",".join(header) + "\n")
         self._file.flush()
@@ -121,7 +146,7 @@ class CheckpointReporter(Reporter):
         self.seconds = float(seconds)
         self.start_step = int(start_step)
         self.steps = int(steps)
-        self._clock = Interval(self.seconds)   # the protocols' checkpoints' cadence too
+        self._clock = Interval(self.seconds)  # the protocols' checkpoints' cadence too
 
     def done(self, sim) -> int:
         return sim.step_count - self.start_step
@@ -133,6 +158,7 @@ class CheckpointReporter(Reporter):
     def save(self, sim) -> None:
         """Write the checkpoint now (a Ctrl-C keeps the work done this way)."""
         from openmm_gran.interrupts import deferred_interrupts
-        with deferred_interrupts():   # a checkpoint is written whole
+
+        with deferred_interrupts():  # a checkpoint is written whole
             self.checkpoint.save(sim, self.group, self.done(sim))
         self._clock.mark()

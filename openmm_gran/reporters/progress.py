@@ -1,4 +1,5 @@
 """Progress bars and log lines: the one place of the project that builds a progress bar."""
+
 from __future__ import annotations
 
 import sys
@@ -7,13 +8,14 @@ import time
 from openmm_gran.reporters.base import Reporter
 
 
-def progress_bar(total=None, desc: str = "steps", unit: str = "step", initial: int = 0,
-                 file=None, **options):
+def progress_bar(
+    total=None, desc: str = "steps", unit: str = "step", initial: int = 0, file=None, **options
+):
     """A tqdm bar with the project's settings (rate smoothed, redrawn at most twice a
     second). ``total`` None: no ETA (an equilibration has none); ``file`` default stderr."""
     from tqdm.auto import tqdm
-    opts = dict(total=total, desc=desc, unit=unit, initial=initial, smoothing=0.1,
-                mininterval=0.5)
+
+    opts = dict(total=total, desc=desc, unit=unit, initial=initial, smoothing=0.1, mininterval=0.5)
     if file is not None:
         opts["file"] = file
     opts.update(options)
@@ -25,8 +27,9 @@ class ProgressReporter(Reporter):
     ``initial`` steps already done (a resumed run); ``postfix(sim)`` optionally returns a
     short text shown beside the bar."""
 
-    def __init__(self, total=None, desc: str = "steps", initial: int = 0, postfix=None,
-                 file=None, **options):
+    def __init__(
+        self, total=None, desc: str = "steps", initial: int = 0, postfix=None, file=None, **options
+    ):
         super().__init__(None)
         self.bar = progress_bar(total, desc=desc, initial=initial, file=file, **options)
         self.postfix = postfix
@@ -57,8 +60,13 @@ class LogReporter(Reporter):
     ``interval`` steps or at most every ``seconds`` of wall time (whichever is given),
     to ``stream`` (default stderr): the non-interactive twin of the progress bar."""
 
-    def __init__(self, interval: int | None = None, seconds: float | None = None,
-                 stream=None, prefix: str = ""):
+    def __init__(
+        self,
+        interval: int | None = None,
+        seconds: float | None = None,
+        stream=None,
+        prefix: str = "",
+    ):
         if interval is None and seconds is None:
             raise ValueError("LogReporter needs an interval (steps) or seconds")
         super().__init__(interval)
@@ -75,7 +83,9 @@ class LogReporter(Reporter):
         unit = "N/m" if sim.dimension == 2 else "Pa"
         n = len(sim.static.radius)
         z = 2.0 * len(sim.contacts()) / n
-        print(f"{self.prefix}step {sim.step_count}  t={sim.time:.6g} s  "
-              f"P={sim.pressure():.6g} {unit}  Φ={sim.state_solid_fraction():.5f}  "
-              f"z={z:.4f}  Ek={sim.kinetic_energy():.4g} J",
-              file=self.stream or sys.stderr)
+        print(
+            f"{self.prefix}step {sim.step_count}  t={sim.time:.6g} s  "
+            f"P={sim.pressure():.6g} {unit}  Φ={sim.state_solid_fraction():.5f}  "
+            f"z={z:.4f}  Ek={sim.kinetic_energy():.4g} J",
+            file=self.stream or sys.stderr,
+        )

@@ -1,6 +1,7 @@
 """Initial configurations: granular gases of non-overlapping spheres in a periodic cube
 (`granular_gas`) or of disks in a periodic square or rectangle (`granular_gas_2d`), by
 random sequential addition."""
+
 from __future__ import annotations
 
 import math
@@ -72,6 +73,7 @@ def _rsa(radius, L, seed, max_tries, offsets):
 
 def _offsets(d: int) -> np.ndarray:
     import itertools
+
     return np.array(list(itertools.product((-1, 0, 1), repeat=d)), np.int64)
 
 
@@ -80,14 +82,22 @@ def _diameters(n, diameter, polydispersity, rng):
         raise ValueError(f"polydispersity must be in [0, 1), got {polydispersity}")
     if not (np.isfinite(diameter) and diameter > 0):
         raise ValueError(f"diameter must be > 0 m, got {diameter}")
-    return diameter * (1 + polydispersity * (2 * rng.random(n) - 1)) if polydispersity \
+    return (
+        diameter * (1 + polydispersity * (2 * rng.random(n) - 1))
+        if polydispersity
         else np.full(n, float(diameter))
+    )
 
 
-def granular_gas(n: int, solid_fraction: float = 0.3, diameter: float = 1e-3,
-                 polydispersity: float = 0.0, seed: int = 0,
-                 materials: Materials | None = None,
-                 contact_model: ContactModel | None = None) -> State:
+def granular_gas(
+    n: int,
+    solid_fraction: float = 0.3,
+    diameter: float = 1e-3,
+    polydispersity: float = 0.0,
+    seed: int = 0,
+    materials: Materials | None = None,
+    contact_model: ContactModel | None = None,
+) -> State:
     """n spheres at random non-overlapping positions in a periodic cube, at rest.
 
     diameter: mean diameter (m); polydispersity: diameters uniform in
@@ -101,21 +111,34 @@ def granular_gas(n: int, solid_fraction: float = 0.3, diameter: float = 1e-3,
     rng = np.random.default_rng(seed)
     d = _diameters(n, diameter, polydispersity, rng)
     radius = np.sort(d / 2)[::-1].copy()  # big first: RSA succeeds more easily
-    volume = (4 / 3) * math.pi * np.sum(radius ** 3) / solid_fraction
+    volume = (4 / 3) * math.pi * np.sum(radius**3) / solid_fraction
     L = volume ** (1 / 3)
-    x, placed = _rsa(radius, np.full(3, L), int(seed) % (2 ** 31), 1000000, _offsets(3))
+    x, placed = _rsa(radius, np.full(3, L), int(seed) % (2**31), 1000000, _offsets(3))
     if placed < n:
-        raise RuntimeError(f"could only place {placed} of {n} grains at solid fraction "
-                           f"{solid_fraction}; use a lower one")
+        raise RuntimeError(
+            f"could only place {placed} of {n} grains at solid fraction "
+            f"{solid_fraction}; use a lower one"
+        )
     perm = rng.permutation(n)
-    return State(radius=radius[perm], position=x[perm], cell=np.diag([L, L, L]),
-                 materials=materials or Materials.glass(),
-                 contact_model=contact_model or ContactModel(0.3, 0.0, "mindlin"))
+    return State(
+        radius=radius[perm],
+        position=x[perm],
+        cell=np.diag([L, L, L]),
+        materials=materials or Materials.glass(),
+        contact_model=contact_model or ContactModel(0.3, 0.0, "mindlin"),
+    )
 
 
-def granular_gas_2d(n: int, contact_model: ContactModel, packing_fraction: float = 0.3,
-                    diameter: float = 1e-3, polydispersity: float = 0.0, seed: int = 0,
-                    aspect_ratio: float = 1.0, materials: Materials | None = None) -> State:
+def granular_gas_2d(
+    n: int,
+    contact_model: ContactModel,
+    packing_fraction: float = 0.3,
+    diameter: float = 1e-3,
+    polydispersity: float = 0.0,
+    seed: int = 0,
+    aspect_ratio: float = 1.0,
+    materials: Materials | None = None,
+) -> State:
     """n disks at random non-overlapping positions in a periodic rectangle, at rest: a 2D
     `State` (dimension 2).
 
@@ -136,19 +159,28 @@ def granular_gas_2d(n: int, contact_model: ContactModel, packing_fraction: float
     rng = np.random.default_rng(seed)
     d = _diameters(n, diameter, polydispersity, rng)
     radius = np.sort(d / 2)[::-1].copy()  # big first: RSA succeeds more easily
-    area = math.pi * np.sum(radius ** 2) / packing_fraction
+    area = math.pi * np.sum(radius**2) / packing_fraction
     L1 = math.sqrt(area / aspect_ratio)
     L = np.array([L1, aspect_ratio * L1])
     if np.any(L <= 2 * radius.max()):
-        raise ValueError(f"cell {L} m is too small for disks of diameter "
-                         f"{2 * radius.max():.3g} m: use more disks or a smaller aspect ratio")
-    x, placed = _rsa(radius, L, int(seed) % (2 ** 31), 1000000, _offsets(2))
+        raise ValueError(
+            f"cell {L} m is too small for disks of diameter "
+            f"{2 * radius.max():.3g} m: use more disks or a smaller aspect ratio"
+        )
+    x, placed = _rsa(radius, L, int(seed) % (2**31), 1000000, _offsets(2))
     if placed < n:
-        raise RuntimeError(f"could only place {placed} of {n} disks at packing fraction "
-                           f"{packing_fraction}; use a lower one")
+        raise RuntimeError(
+            f"could only place {placed} of {n} disks at packing fraction "
+            f"{packing_fraction}; use a lower one"
+        )
     perm = rng.permutation(n)
-    st = State(radius=radius[perm], position=x[perm], cell=np.diag(L),
-               materials=materials or Materials.disks(), contact_model=contact_model,
-               dimension=2)
+    st = State(
+        radius=radius[perm],
+        position=x[perm],
+        cell=np.diag(L),
+        materials=materials or Materials.disks(),
+        contact_model=contact_model,
+        dimension=2,
+    )
     st.validate()
     return st

@@ -19,6 +19,7 @@ This module holds the conversions both ways (``embed_*``: 2D arrays -> the engin
 arrays; ``project_*``: back), shared by the engine, the contact-network builders and the
 state checks.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -73,8 +74,11 @@ def embedded_geometry(state, reach: float = 0.0) -> tuple[np.ndarray, np.ndarray
 
 def embedded_contacts(contacts) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(pairs, image (Nc, 3), tangential_force (Nc, 3)) of a 2D state's contact history."""
-    return (contacts.pairs, embed_images(contacts.image),
-            embed_vectors(np.asarray(contacts.tangential_force, float).reshape(-1, 2)))
+    return (
+        contacts.pairs,
+        embed_images(contacts.image),
+        embed_vectors(np.asarray(contacts.tangential_force, float).reshape(-1, 2)),
+    )
 
 
 def project_vectors(a: np.ndarray) -> np.ndarray:

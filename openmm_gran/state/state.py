@@ -22,6 +22,7 @@ engine runs a 2D state as the planar case of the 3D one (:mod:`openmm_gran.state
 The file format (``openmm-gran/state`` version 1) is read and written by
 :mod:`openmm_gran.files.state_file`; this module only holds and validates the data.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -85,13 +86,19 @@ class ContactModel:
         ``normal`` in ``kw``, default Hertz) the coefficient of restitution
         ``restitution`` (0 < e <= 1, velocity independent)."""
         from openmm_gran.contact.damping import damping_ratio_from_restitution
+
         normal = kw.get("normal", cls.normal)
         return cls(damping_ratio=damping_ratio_from_restitution(restitution, normal), **kw)
 
     @classmethod
-    def linear(cls, normal_stiffness: float, friction: float = 0.3,
-               tangential_ratio: float | None = None, damping_ratio: float | None = None,
-               **kw) -> ContactModel:
+    def linear(
+        cls,
+        normal_stiffness: float,
+        friction: float = 0.3,
+        tangential_ratio: float | None = None,
+        damping_ratio: float | None = None,
+        **kw,
+    ) -> ContactModel:
         """The linear law of the 2D disk studies of [Roux-review] Sect. 6 (valid in 3D too):
         F_N = K_N h with K_N = ``normal_stiffness`` (N/m; the stiffness number is
         kappa = K_N/P in 2D, P in N/m), K_T = tangential_ratio K_N (tangential "linear",
@@ -108,25 +115,34 @@ class ContactModel:
         tr = DISK_TANGENTIAL_RATIO if tangential_ratio is None else float(tangential_ratio)
         zeta = DISK_DAMPING_RATIO if damping_ratio is None else float(damping_ratio)
         kw.setdefault("tangential", "linear")
-        return cls(friction=float(friction), damping_ratio=zeta, normal="linear",
-                   normal_stiffness=float(normal_stiffness), tangential_ratio=tr, **kw)
+        return cls(
+            friction=float(friction),
+            damping_ratio=zeta,
+            normal="linear",
+            normal_stiffness=float(normal_stiffness),
+            tangential_ratio=tr,
+            **kw,
+        )
 
     @property
     def restitution(self) -> float:
         """Coefficient of restitution of a binary collision with this damping ratio (the
         relation of the normal sub-model: openmm_gran.contact.damping)."""
         from openmm_gran.contact.damping import restitution_function
+
         return restitution_function(self.normal)(float(self.damping_ratio))
 
     def law(self):
         """The composed `openmm_gran.contact.ContactLaw`."""
         from openmm_gran.contact.law import ContactLaw
+
         return ContactLaw(self)
 
     def validate(self) -> None:
         """Refuse an unknown sub-model or a value its sub-model refuses (StateError naming
         the field): the declarations of :mod:`openmm_gran.contact.registry`."""
         from openmm_gran.contact.registry import refusal
+
         msg = refusal(self)
         if msg:
             raise StateError(msg)
@@ -221,8 +237,9 @@ class State:
         if self.angular_velocity is None:
             self.angular_velocity = np.zeros((n, 3)) if d == 3 else np.zeros(n)
         if d == 2 and len(self.contacts) == 0 and np.shape(self.contacts.image) == (0, 3):
-            self.contacts = Contacts(np.zeros((0, 2), np.int64), np.zeros((0, 2), np.int64),
-                                     np.zeros((0, 2)))
+            self.contacts = Contacts(
+                np.zeros((0, 2), np.int64), np.zeros((0, 2), np.int64), np.zeros((0, 2))
+            )
         if self.material is None:
             self.material = np.zeros(n, dtype=np.int64)
         if self.fixed is None:
@@ -256,13 +273,13 @@ class State:
     def mass(self) -> np.ndarray:
         """Grain masses (kg): rho (4/3) pi R^3, or rho_a pi R^2 for disks."""
         if self.dimension == 2:
-            return self.grain_density * np.pi * self.radius ** 2
-        return self.grain_density * (4.0 / 3.0) * np.pi * self.radius ** 3
+            return self.grain_density * np.pi * self.radius**2
+        return self.grain_density * (4.0 / 3.0) * np.pi * self.radius**3
 
     @property
     def inertia(self) -> np.ndarray:
         """Moments of inertia (kg m^2): (2/5) m R^2 (spheres), m R^2/2 (disks)."""
-        return (0.5 if self.dimension == 2 else 0.4) * self.mass * self.radius ** 2
+        return (0.5 if self.dimension == 2 else 0.4) * self.mass * self.radius**2
 
     @property
     def gravity_vector(self) -> np.ndarray:
@@ -279,32 +296,42 @@ class State:
 
     @property
     def has_walls_or_gravity(self) -> bool:
-        return (self.walls is not None or self.gravity is not None
-                or self.periodic is not None)
+        return self.walls is not None or self.gravity is not None or self.periodic is not None
 
     @property
     def solid_fraction(self) -> float:
         """Sum of grain volumes (areas in 2D) over the cell volume (area) (-)."""
         if self.dimension == 2:
-            return float(np.pi * np.sum(self.radius ** 2) / self.volume)
-        return float((4.0 / 3.0) * np.pi * np.sum(self.radius ** 3) / self.volume)
+            return float(np.pi * np.sum(self.radius**2) / self.volume)
+        return float((4.0 / 3.0) * np.pi * np.sum(self.radius**3) / self.volume)
 
     def copy(self) -> State:
         return dataclasses.replace(
             self,
-            radius=self.radius.copy(), position=self.position.copy(), cell=self.cell.copy(),
-            materials=Materials(self.materials.young_modulus.copy(),
-                                self.materials.poisson_ratio.copy(),
-                                self.materials.density.copy()),
-            velocity=self.velocity.copy(), angular_velocity=self.angular_velocity.copy(),
-            material=self.material.copy(), fixed=self.fixed.copy(),
+            radius=self.radius.copy(),
+            position=self.position.copy(),
+            cell=self.cell.copy(),
+            materials=Materials(
+                self.materials.young_modulus.copy(),
+                self.materials.poisson_ratio.copy(),
+                self.materials.density.copy(),
+            ),
+            velocity=self.velocity.copy(),
+            angular_velocity=self.angular_velocity.copy(),
+            material=self.material.copy(),
+            fixed=self.fixed.copy(),
             contact_model=dataclasses.replace(self.contact_model),
-            contacts=Contacts(self.contacts.pairs.copy(), self.contacts.image.copy(),
-                              self.contacts.tangential_force.copy()),
-            extras=dict(self.extras), dimension=self.dimension,
+            contacts=Contacts(
+                self.contacts.pairs.copy(),
+                self.contacts.image.copy(),
+                self.contacts.tangential_force.copy(),
+            ),
+            extras=dict(self.extras),
+            dimension=self.dimension,
             gravity=None if self.gravity is None else np.array(self.gravity, float),
             periodic=None if self.periodic is None else np.array(self.periodic, bool),
-            walls=None if self.walls is None else self.walls.copy())
+            walls=None if self.walls is None else self.walls.copy(),
+        )
 
     # --------------------------------------------------------------- validation
     def validate(self, max_overlap_fraction: float = 0.1) -> None:
@@ -322,8 +349,9 @@ class State:
             raise StateError("grains/radius is empty: a state needs at least one grain")
         _check_array("grains/position", self.position, (n, d), where)
         _check_array("grains/velocity", self.velocity, (n, d), where)
-        _check_array("grains/angular_velocity", self.angular_velocity,
-                     (n, 3) if d == 3 else (n,), where)
+        _check_array(
+            "grains/angular_velocity", self.angular_velocity, (n, 3) if d == 3 else (n,), where
+        )
         _check_array("grains/radius", self.radius, (n,))
         if np.any(self.radius <= 0):
             k = int(np.argmax(self.radius <= 0))
@@ -336,22 +364,24 @@ class State:
         _check_array("materials/density", self.materials.density, (m,))
         for name in ("young_modulus", "poisson_ratio"):
             # 2D: absent (NaN) unless the contact law needs them (checked below)
-            _check_array(f"materials/{name}", getattr(self.materials, name), (m,),
-                         finite=d == 3)
+            _check_array(f"materials/{name}", getattr(self.materials, name), (m,), finite=d == 3)
         E = self.materials.young_modulus
         nu = self.materials.poisson_ratio
         if np.any(E[np.isfinite(E)] <= 0):
             raise StateError("materials/young_modulus must be > 0 Pa")
         if np.any(self.materials.density <= 0):
-            raise StateError("materials/density must be > 0 " + ("kg/m^2 (areal density "
-                             "of the disks)" if d == 2 else "kg/m^3"))
+            raise StateError(
+                "materials/density must be > 0 "
+                + ("kg/m^2 (areal density of the disks)" if d == 2 else "kg/m^3")
+            )
         nuf = nu[np.isfinite(nu)]
         if np.any(nuf <= -1) or np.any(nuf >= 0.5):
             raise StateError(f"materials/poisson_ratio must lie in (-1, 0.5), got {nu}")
         if n and (self.material.min() < 0 or self.material.max() >= m):
             raise StateError(
                 f"grains/material refers to rows outside /materials (0..{m - 1}): "
-                f"{self.material.min()}..{self.material.max()}")
+                f"{self.material.min()}..{self.material.max()}"
+            )
         _check_array("cell/matrix", self.cell, (d, d), where)
         if np.any(np.abs(self.cell - np.diag(np.diag(self.cell))) > 0):
             raise StateError("cell/matrix must be diagonal (orthorhombic cells only for now)")
@@ -363,7 +393,8 @@ class State:
         if d == 2 and self.contact_model.normal != "linear":
             raise StateError(
                 f"contact_model.normal is {self.contact_model.normal!r}: the Hertz law is "
-                "that of spheres; 2D disks need normal 'linear' (ContactModel.linear(K_N))")
+                "that of spheres; 2D disks need normal 'linear' (ContactModel.linear(K_N))"
+            )
         law = self.contact_model.law()
         if law.needs_elastic_constants:
             law.check_materials(self.materials)
@@ -378,6 +409,7 @@ class State:
             raise StateError("contacts/pairs must have i < j in every row")
         if self.has_walls_or_gravity:
             from openmm_gran.engine.walls import validate_state
+
             validate_state(self)
         self.check_overlaps(max_overlap_fraction)
 
@@ -398,11 +430,13 @@ class State:
             raise StateError(
                 f"grains {i[k]} and {j[k]} overlap by {rel[k]:.3g} of the smaller radius "
                 f"(more than {max_overlap_fraction:g}): far beyond the elastic range of "
-                f"the contact law")
+                f"the contact law"
+            )
 
 
-def _check_array(name: str, a: np.ndarray, shape: tuple, where: str = "",
-                 finite: bool = True) -> None:
+def _check_array(
+    name: str, a: np.ndarray, shape: tuple, where: str = "", finite: bool = True
+) -> None:
     a = np.asarray(a)
     if a.shape != tuple(shape):
         raise StateError(f"{name} has shape {a.shape}, expected {tuple(shape)}{where}")

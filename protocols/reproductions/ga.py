@@ -19,6 +19,7 @@ normalisation of ``probes.indeterminacy`` (G a/(Φ <K_N>)) beside it. Fitted: th
 g_a = c (z* - z0) through the frictionless states, and through the frictional ones against
 z**, per seed; the published z0 are 6 and 4.
 """
+
 from __future__ import annotations
 
 import csv
@@ -30,10 +31,14 @@ import numpy as np
 from protocols.reproductions.steps import Step
 
 LABELS = {
-    "z0_frictionless": ("frictionless: z* where the fitted g_a vanishes",
-                        "6 ([Roux-review] Fig. 14 left, Eq. 33; [Roux-lectures-1])"),
-    "z0_frictional": ("frictional C, D: z** where the fitted g_a vanishes",
-                      "4 ([Roux-review] Fig. 14 right, Eqs. 34-35)"),
+    "z0_frictionless": (
+        "frictionless: z* where the fitted g_a vanishes",
+        "6 ([Roux-review] Fig. 14 left, Eq. 33; [Roux-lectures-1])",
+    ),
+    "z0_frictional": (
+        "frictional C, D: z** where the fitted g_a vanishes",
+        "4 ([Roux-review] Fig. 14 right, Eqs. 34-35)",
+    ),
 }
 PUBLISHED = dict(frictionless=6.0, frictional=4.0)
 #: verdict tolerances on z0 (decided before the runs): see docs/REPRODUCTIONS.md
@@ -46,8 +51,12 @@ def _tag(label, p, seed, n):
 
 def _tol(r):
     t = r.get("tolerances") or {}
-    return [a for k in ("stress", "force", "kinetic") if k in t
-            for a in (f"--{k}-tol", f"{float(t[k]):g}")]
+    return [
+        a
+        for k in ("stress", "force", "kinetic")
+        if k in t
+        for a in (f"--{k}-tol", f"{float(t[k]):g}")
+    ]
 
 
 def _chains(spec):
@@ -55,13 +64,20 @@ def _chains(spec):
     out = []
     f = spec.get("frictionless")
     if f:
-        out.append(("frictionless", f.get("recipe", "A") + "0", f.get("recipe", "A"),
-                    ["--friction", "0"], float(f["pressure"]), float(f["max_pressure"])))
+        out.append(
+            (
+                "frictionless",
+                f.get("recipe", "A") + "0",
+                f.get("recipe", "A"),
+                ["--friction", "0"],
+                float(f["pressure"]),
+                float(f["max_pressure"]),
+            )
+        )
     g = spec.get("frictional")
     if g:
         for rec in g.get("recipes", ["C", "D"]):
-            out.append(("frictional", rec, rec, [], float(g["pressure"]),
-                        float(g["max_pressure"])))
+            out.append(("frictional", rec, rec, [], float(g["pressure"]), float(g["max_pressure"])))
     return out
 
 
@@ -76,29 +92,66 @@ def plan(spec: dict) -> list[Step]:
         if recipe not in "ABCD" or len(recipe) != 1:
             raise SpecError(f"[{family}] recipe {recipe!r} is not one of A, B, C, D")
         if not 0 < p < pmax:
-            raise SpecError(f"[{family}] needs 0 < pressure ({p:g} Pa) < max_pressure "
-                            f"({pmax:g} Pa)")
+            raise SpecError(
+                f"[{family}] needs 0 < pressure ({p:g} Pa) < max_pressure ({pmax:g} Pa)"
+            )
     n, steps = r["grains"], []
     for seed in r["seeds"]:
         for _family, label, recipe, extra, p, pmax in chains:
             tag = _tag(label, p, seed, n)
             state = f"states/{tag}.h5"
-            steps.append(Step(
-                f"assemble-{tag}", "protocols.assemble",
-                ["--recipe", recipe, "--grains", str(n), "--pressure", f"{p:g}",
-                 "--seed", str(seed),
-                 "--inertial-number", f"{r.get('assembly_inertial_number', 1e-3):g}",
-                 "--platform", r.get("platform", "auto"), *_tol(r), *extra,
-                 "--out", state, "--table", f"states/{tag}.csv"], [state, f"states/{tag}.csv"]))
+            steps.append(
+                Step(
+                    f"assemble-{tag}",
+                    "protocols.assemble",
+                    [
+                        "--recipe",
+                        recipe,
+                        "--grains",
+                        str(n),
+                        "--pressure",
+                        f"{p:g}",
+                        "--seed",
+                        str(seed),
+                        "--inertial-number",
+                        f"{r.get('assembly_inertial_number', 1e-3):g}",
+                        "--platform",
+                        r.get("platform", "auto"),
+                        *_tol(r),
+                        *extra,
+                        "--out",
+                        state,
+                        "--table",
+                        f"states/{tag}.csv",
+                    ],
+                    [state, f"states/{tag}.csv"],
+                )
+            )
             table = f"ga-zstar/levels/{tag}.csv"
-            steps.append(Step(
-                f"isotropic-{tag}", "protocols.isotropic",
-                [state, "--max-pressure", f"{pmax:g}", "--no-unload",
-                 "--inertial-number", f"{r.get('compression_inertial_number', 1e-3):g}",
-                 "--platform", r.get("platform", "auto"), *_tol(r),
-                 "--checkpoint-every", "0",
-                 "--out", f"ga-zstar/levels/{tag}", "--table", table],
-                [table, f"ga-zstar/levels/{tag}"]))
+            steps.append(
+                Step(
+                    f"isotropic-{tag}",
+                    "protocols.isotropic",
+                    [
+                        state,
+                        "--max-pressure",
+                        f"{pmax:g}",
+                        "--no-unload",
+                        "--inertial-number",
+                        f"{r.get('compression_inertial_number', 1e-3):g}",
+                        "--platform",
+                        r.get("platform", "auto"),
+                        *_tol(r),
+                        "--checkpoint-every",
+                        "0",
+                        "--out",
+                        f"ga-zstar/levels/{tag}",
+                        "--table",
+                        table,
+                    ],
+                    [table, f"ga-zstar/levels/{tag}"],
+                )
+            )
     return steps
 
 
@@ -113,14 +166,25 @@ def measure_state(path) -> dict:
     m = compute_moduli(net)
     s = net.summary()
     G = float(m["shear_modulus"])
-    zss = s.get("corrected_coordination_zss",
-                s["backbone_coordination"] + 2 * s["two_coordinated_fraction"]
-                / (3 * (1 - s["rattler_fraction"])))
-    return dict(file=Path(path).name, pressure=net.pressure(), phi=float(net.solid_fraction),
-                z=s["coordination"], z_star=s["backbone_coordination"],
-                x0=s["rattler_fraction"], x2=s["two_coordinated_fraction"], z_ss=float(zss),
-                G=G, g_a=reduced_shear_modulus_lectures(net, G),
-                g_a_probes=reduced_shear_modulus(net, G), frictional=bool(net.frictional))
+    zss = s.get(
+        "corrected_coordination_zss",
+        s["backbone_coordination"]
+        + 2 * s["two_coordinated_fraction"] / (3 * (1 - s["rattler_fraction"])),
+    )
+    return dict(
+        file=Path(path).name,
+        pressure=net.pressure(),
+        phi=float(net.solid_fraction),
+        z=s["coordination"],
+        z_star=s["backbone_coordination"],
+        x0=s["rattler_fraction"],
+        x2=s["two_coordinated_fraction"],
+        z_ss=float(zss),
+        G=G,
+        g_a=reduced_shear_modulus_lectures(net, G),
+        g_a_probes=reduced_shear_modulus(net, G),
+        frictional=bool(net.frictional),
+    )
 
 
 def _fit(x, y):
@@ -134,9 +198,12 @@ def _fit(x, y):
 
 def _stats(v):
     v = np.asarray([x for x in v if np.isfinite(x)], float)
-    return dict(mean=float(v.mean()) if len(v) else math.nan,
-                std=float(v.std(ddof=1)) if len(v) > 1 else math.nan, n=int(len(v)),
-                values=[float(x) for x in v])
+    return dict(
+        mean=float(v.mean()) if len(v) else math.nan,
+        std=float(v.std(ddof=1)) if len(v) > 1 else math.nan,
+        n=int(len(v)),
+        values=[float(x) for x in v],
+    )
 
 
 def analyse(spec: dict, root: Path, outdir: Path, pdf: bool = False) -> dict:
@@ -153,8 +220,22 @@ def analyse(spec: dict, root: Path, outdir: Path, pdf: bool = False) -> dict:
                 row.update(family=family, recipe=label, seed=seed)
                 rows.append(row)
     with open(outdir / "ga-zstar.csv", "w", newline="") as fh:
-        cols = ["family", "recipe", "seed", "file", "pressure", "phi", "z", "z_star", "x0",
-                "x2", "z_ss", "G", "g_a", "g_a_probes"]
+        cols = [
+            "family",
+            "recipe",
+            "seed",
+            "file",
+            "pressure",
+            "phi",
+            "z",
+            "z_star",
+            "x0",
+            "x2",
+            "z_ss",
+            "G",
+            "g_a",
+            "g_a_probes",
+        ]
         w = csv.DictWriter(fh, cols, extrasaction="ignore")
         w.writeheader()
         w.writerows(rows)
@@ -169,14 +250,22 @@ def analyse(spec: dict, root: Path, outdir: Path, pdf: bool = False) -> dict:
             continue
         z0 = _stats([f["z0"] for f in fits.values()])
         pub, tol = PUBLISHED[family], TOLERANCE[family]
-        verdict = ("agrees" if np.isfinite(z0["mean"]) and abs(z0["mean"] - pub) <= tol
-                   else "disagrees")
+        verdict = (
+            "agrees" if np.isfinite(z0["mean"]) and abs(z0["mean"] - pub) <= tol else "disagrees"
+        )
         sel = [x for x in rows if x["family"] == family]
         quantities[f"z0_{family}"] = dict(
-            **z0, published=pub, tolerance=tol, verdict=verdict,
-            per_seed_fit=fits, samples=len(r["seeds"]), points=len(sel),
-            x=xkey, x_range=[float(min(x[xkey] for x in sel)), float(max(x[xkey] for x in sel))],
-            g_a_range=[float(min(x["g_a"] for x in sel)), float(max(x["g_a"] for x in sel))])
+            **z0,
+            published=pub,
+            tolerance=tol,
+            verdict=verdict,
+            per_seed_fit=fits,
+            samples=len(r["seeds"]),
+            points=len(sel),
+            x=xkey,
+            x_range=[float(min(x[xkey] for x in sel)), float(max(x[xkey] for x in sel))],
+            g_a_range=[float(min(x["g_a"] for x in sel)), float(max(x["g_a"] for x in sel))],
+        )
     figure(rows, quantities, outdir / "ga-zstar.png")
     if pdf:
         figure(rows, quantities, outdir / "ga-zstar.pdf")
@@ -185,36 +274,41 @@ def analyse(spec: dict, root: Path, outdir: Path, pdf: bool = False) -> dict:
 
 def figure(rows, quantities, path):
     import matplotlib
+
     matplotlib.use("Agg")
     from matplotlib import pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.8))
     for ax, family, xkey, xlabel, pub in (
-            (axes[0], "frictionless", "z_star", "z*", 6.0),
-            (axes[1], "frictional", "z_ss", "z** = z* + 2x₂/(3(1−x₀))", 4.0)):
+        (axes[0], "frictionless", "z_star", "z*", 6.0),
+        (axes[1], "frictional", "z_ss", "z** = z* + 2x₂/(3(1−x₀))", 4.0),
+    ):
         sel = [x for x in rows if x["family"] == family]
         for rec, mk in zip(sorted({x["recipe"] for x in sel}), "osd^v"):
             pts = [x for x in sel if x["recipe"] == rec]
-            ax.plot([x[xkey] for x in pts], [x["g_a"] for x in pts], mk, ms=4, label=rec,
-                    alpha=0.8)
+            ax.plot([x[xkey] for x in pts], [x["g_a"] for x in pts], mk, ms=4, label=rec, alpha=0.8)
         q = quantities.get(f"z0_{family}")
         if q and np.isfinite(q["mean"]):
             xs = np.array([min(pub, q["mean"]) - 0.1, max(x[xkey] for x in sel) + 0.1])
             for f in q["per_seed_fit"].values():
                 ax.plot(xs, f["slope"] * (xs - f["z0"]), ":", color="0.4", lw=1)
             std = f" ± {q['std']:.2f}" if np.isfinite(q["std"]) else ""
-            ax.set_title(f"{family}: fitted z0 = {q['mean']:.2f}{std} (published {pub:g})",
-                         fontsize=9)
+            ax.set_title(
+                f"{family}: fitted z0 = {q['mean']:.2f}{std} (published {pub:g})", fontsize=9
+            )
         ax.axvline(pub, color="C3", lw=1.5, label=f"published: g_a = 0 at {pub:g}")
         ax.axhline(0, color="k", lw=0.5)
         ax.set_xlabel(xlabel)
         ax.set_ylabel("g_a")
         ax.legend(fontsize=7)
     n = len({x["seed"] for x in rows})
-    fig.suptitle("g_a = G z^(1/3) / (Ẽ^(2/3) P^(1/3) Z(1/3) (1−x₀) Φ^(2/3)) ([Roux-lectures-1]) "
-                 "against coordination, as in [Roux-review] Fig. 14\n"
-                 f"{n} sample(s) per state, isotropic compression by √10; dotted: linear "
-                 "fits per sample; red: published vanishing points", fontsize=8)
+    fig.suptitle(
+        "g_a = G z^(1/3) / (Ẽ^(2/3) P^(1/3) Z(1/3) (1−x₀) Φ^(2/3)) ([Roux-lectures-1]) "
+        "against coordination, as in [Roux-review] Fig. 14\n"
+        f"{n} sample(s) per state, isotropic compression by √10; dotted: linear "
+        "fits per sample; red: published vanishing points",
+        fontsize=8,
+    )
     fig.tight_layout(rect=(0, 0, 1, 0.9))
     fig.savefig(path, dpi=80)
     plt.close(fig)

@@ -23,6 +23,7 @@ Reuss estimates of B (the closed formulas of [Roux-review] Eqs. 23-32,
 :func:`probes.estimates.estimates`). Quantities and verdict rules (fixed before the runs) are in
 :data:`RULES`.
 """
+
 from __future__ import annotations
 
 import csv
@@ -35,21 +36,31 @@ from protocols.reproductions.steps import SpecError, Step
 
 NAME = "isotropic-ABCD"
 LABELS = {
-    "phi_rise_A": ("A: Φ(P_max) − Φ(P0) on the cycle",
-                   "2–5e-2 to 100 MPa ([Roux-review] Fig. 5 left)"),
+    "phi_rise_A": (
+        "A: Φ(P_max) − Φ(P0) on the cycle",
+        "2–5e-2 to 100 MPa ([Roux-review] Fig. 5 left)",
+    ),
     "phi_rise_B": ("B: Φ(P_max) − Φ(P0)", "2–5e-2 to 100 MPa (Fig. 5 left)"),
     "phi_rise_C": ("C: Φ(P_max) − Φ(P0)", "2–5e-2 to 100 MPa (Fig. 5 left)"),
     "phi_rise_D": ("D: Φ(P_max) − Φ(P0)", "2–5e-2 to 100 MPa (Fig. 5 left)"),
-    "phi_irrev_A": ("A: Φ back at P0 − initial Φ",
-                    "≈ 0, 'very nearly reversed' (sect. 3.2, Fig. 5)"),
+    "phi_irrev_A": (
+        "A: Φ back at P0 − initial Φ",
+        "≈ 0, 'very nearly reversed' (sect. 3.2, Fig. 5)",
+    ),
     "phi_irrev_B": ("B: Φ back at P0 − initial Φ", "≈ 0 (Fig. 5)"),
     "phi_irrev_C": ("C: Φ back at P0 − initial Φ", "≈ 0 (Fig. 5)"),
-    "phi_irrev_D": ("D: Φ back at P0 − initial Φ",
-                    "'only D exhibits a notable density change' (Fig. 5)"),
-    "phi_gap_AC": ("Φ_A − Φ_C at P0, before and after the cycle",
-                   "small, > 0, survives the cycle (sect. 3.2)"),
-    "zstar_change_A": ("A: z* back at P0 − initial z*",
-                       "< 0: 'considerably decreased' in highly coordinated systems (Fig. 6 left)"),
+    "phi_irrev_D": (
+        "D: Φ back at P0 − initial Φ",
+        "'only D exhibits a notable density change' (Fig. 5)",
+    ),
+    "phi_gap_AC": (
+        "Φ_A − Φ_C at P0, before and after the cycle",
+        "small, > 0, survives the cycle (sect. 3.2)",
+    ),
+    "zstar_change_A": (
+        "A: z* back at P0 − initial z*",
+        "< 0: 'considerably decreased' in highly coordinated systems (Fig. 6 left)",
+    ),
     "zstar_change_B": ("B: z* back at P0 − initial z*", "< 0 (Fig. 6 left)"),
     "zstar_change_C": ("C: z* back at P0 − initial z*", "small (Fig. 6 left)"),
     "zstar_change_D": ("D: z* back at P0 − initial z*", "small (Fig. 6 left)"),
@@ -58,42 +69,72 @@ LABELS = {
     "B_z": ("state B: z as assembled (10 kPa)", "≈ 5.8 (sect. 3.1; z*_B ≃ 5.8 in sect. 3.2)"),
     "slope_B_A": ("A: d ln B / d ln P, loading branch", "≈ 1/3 (Eq. 22, Fig. 11 left)"),
     "slope_G_A": ("A: d ln G / d ln P, loading branch (suppl.)", "≥ 1/3 (Fig. 11 right)"),
-    "slope_B_C": ("C: d ln B / d ln P, loading branch (suppl.)",
-                  "> 1/3 for poorly coordinated (Fig. 11)"),
+    "slope_B_C": (
+        "C: d ln B / d ln P, loading branch (suppl.)",
+        "> 1/3 for poorly coordinated (Fig. 11)",
+    ),
     "slope_B_D": ("D: d ln B / d ln P, loading branch (suppl.)", "> 1/3 (Fig. 11)"),
-    "gr_vs_z": ("G/B against z* over all states: Spearman correlation",
-                "> 0: 'G increases significantly faster with z' (Fig. 12)"),
-    "voigt_B": ("B^V/B − 1 (Voigt, Eqs. 23-29), A and B",
-                "0 to 0.15 ('by less than 15 %', sect. 3.2, Fig. 12)"),
+    "gr_vs_z": (
+        "G/B against z* over all states: Spearman correlation",
+        "> 0: 'G increases significantly faster with z' (Fig. 12)",
+    ),
+    "voigt_B": (
+        "B^V/B − 1 (Voigt, Eqs. 23-29), A and B",
+        "0 to 0.15 ('by less than 15 %', sect. 3.2, Fig. 12)",
+    ),
     "reuss_B": ("B^R/B (Reuss, Eqs. 30-32), all states", "< 1 (sect. 3.2)"),
     "Z13": ("Z(1/3), frictional states", "0.92–0.96 (sect. 3.2)"),
     "Z2": ("Z(2), frictional states", "1.45–1.65 (sect. 3.2)"),
     "Zt53": ("Z̃(5/3), frictional states", "1.1–1.4 (sect. 3.2)"),
-    "pf_narrowing": ("A0: Z(2) − 1 (variance of f/⟨f⟩) at P_max over that at P0",
-                     "< 1: P(f) narrows with pressure"),
-    "D_phi": ("recipe D: Φ, [d_causes] defaults (small: 500 grains, 10 kPa)",
-              "≃ 0.593 ([Agnolin-Roux2007], abstract)"),
+    "pf_narrowing": (
+        "A0: Z(2) − 1 (variance of f/⟨f⟩) at P_max over that at P0",
+        "< 1: P(f) narrows with pressure",
+    ),
+    "D_phi": (
+        "recipe D: Φ, [d_causes] defaults (small: 500 grains, 10 kPa)",
+        "≃ 0.593 ([Agnolin-Roux2007], abstract)",
+    ),
     "D_zstar": ("recipe D: z*, [d_causes] defaults", "≃ 4.5 ([Agnolin-Roux2007], abstract)"),
-    "D_dphi_damping": ("D: Φ change with the damping ratio 0.98 (default 0.5), same seeds",
-                       "– (diagnostic)"),
+    "D_dphi_damping": (
+        "D: Φ change with the damping ratio 0.98 (default 0.5), same seeds",
+        "– (diagnostic)",
+    ),
     "D_dphi_criteria": ("D: Φ change with criteria 10× stricter (kinetic 100×)", "– (diagnostic)"),
     "D_dphi_gas": ("D: Φ change with an initial gas at Φ = 0.2 (default 0.35)", "– (diagnostic)"),
     "D_dphi_servo": ("D: Φ change with I = 1e-4 (default 1e-3)", "– (diagnostic)"),
 }
 #: the verdict rules (decided before the runs): key -> (low, high) of "agrees"
-RULES = dict(phi_rise=(0.02, 0.05), phi_irrev=(-0.005, 0.005), phi_gap_AC=(0.0, 0.02),
-             zstar_change_high=(-math.inf, -0.05), zstar_change_low=(-0.3, 0.3),
-             zstar_gap_AC=(0.0, math.inf), B_phi=(0.620, 0.633), B_z=(5.6, 6.0),
-             slope_B_A=(0.28, 0.39), gr_vs_z=(0.3, 1.0), voigt_B=(0.0, 0.15),
-             reuss_B=(0.0, 1.0), Z13=(0.92, 0.96), Z2=(1.45, 1.65), Zt53=(1.1, 1.4),
-             pf_narrowing=(0.0, 1.0), D_phi=(0.588, 0.598), D_zstar=(4.3, 4.7))
+RULES = dict(
+    phi_rise=(0.02, 0.05),
+    phi_irrev=(-0.005, 0.005),
+    phi_gap_AC=(0.0, 0.02),
+    zstar_change_high=(-math.inf, -0.05),
+    zstar_change_low=(-0.3, 0.3),
+    zstar_gap_AC=(0.0, math.inf),
+    B_phi=(0.620, 0.633),
+    B_z=(5.6, 6.0),
+    slope_B_A=(0.28, 0.39),
+    gr_vs_z=(0.3, 1.0),
+    voigt_B=(0.0, 0.15),
+    reuss_B=(0.0, 1.0),
+    Z13=(0.92, 0.96),
+    Z2=(1.45, 1.65),
+    Zt53=(1.1, 1.4),
+    pf_narrowing=(0.0, 1.0),
+    D_phi=(0.588, 0.598),
+    D_zstar=(4.3, 4.7),
+)
 PUBLISHED_100MPA = 1e8
 
 
 def _tol(r):
     t = r.get("tolerances") or {}
-    return [a for k in ("stress", "force", "kinetic") if k in t
-            for a in (f"--{k}-tol", f"{float(t[k]):g}")]
+    return [
+        a
+        for k in ("stress", "force", "kinetic")
+        if k in t
+        for a in (f"--{k}-tol", f"{float(t[k]):g}")
+    ]
 
 
 def _tag(label, p, seed, n):
@@ -101,10 +142,26 @@ def _tag(label, p, seed, n):
 
 
 def _assemble(r, recipe, n, p, seed, state, extra=()):
-    return ["--recipe", recipe, "--grains", str(n), "--pressure", f"{p:g}", "--seed", str(seed),
-            "--inertial-number", f"{r.get('assembly_inertial_number', 1e-3):g}",
-            "--platform", r.get("platform", "auto"), *_tol(r), *extra,
-            "--out", state, "--table", state[:-3] + ".csv"]
+    return [
+        "--recipe",
+        recipe,
+        "--grains",
+        str(n),
+        "--pressure",
+        f"{p:g}",
+        "--seed",
+        str(seed),
+        "--inertial-number",
+        f"{r.get('assembly_inertial_number', 1e-3):g}",
+        "--platform",
+        r.get("platform", "auto"),
+        *_tol(r),
+        *extra,
+        "--out",
+        state,
+        "--table",
+        state[:-3] + ".csv",
+    ]
 
 
 def chains(spec):
@@ -113,12 +170,22 @@ def chains(spec):
     c = spec.get("cycle")
     if c:
         for rec in c.get("recipes", ["A", "B", "C", "D"]):
-            out.append(("cycle", rec, rec, [], float(c["pressure"]), float(c["max_pressure"]),
-                        True))
+            out.append(
+                ("cycle", rec, rec, [], float(c["pressure"]), float(c["max_pressure"]), True)
+            )
     f = spec.get("frictionless")
     if f:
-        out.append(("frictionless", "A0", "A", ["--friction", "0"], float(f["pressure"]),
-                    float(f["max_pressure"]), False))
+        out.append(
+            (
+                "frictionless",
+                "A0",
+                "A",
+                ["--friction", "0"],
+                float(f["pressure"]),
+                float(f["max_pressure"]),
+                False,
+            )
+        )
     return out
 
 
@@ -143,8 +210,9 @@ def _check(spec):
         if recipe not in ("A", "B", "C", "D"):
             raise SpecError(f"[{family}] recipe {recipe!r} is not one of A, B, C, D")
         if not 0 < p < pmax:
-            raise SpecError(f"[{family}] needs 0 < pressure ({p:g} Pa) < max_pressure "
-                            f"({pmax:g} Pa)")
+            raise SpecError(
+                f"[{family}] needs 0 < pressure ({p:g} Pa) < max_pressure ({pmax:g} Pa)"
+            )
     d = spec.get("d_causes")
     if d:
         for key in ("grains", "seeds", "pressure"):
@@ -160,17 +228,39 @@ def plan(spec: dict) -> list[Step]:
         for _family, label, recipe, extra, p, pmax, unload in chains(spec):
             tag = _tag(label, p, seed, n)
             state = f"states/{tag}.h5"
-            steps.append(Step(f"assemble-{tag}", "protocols.assemble",
-                              _assemble(r, recipe, n, p, seed, state, extra),
-                              [state, f"states/{tag}.csv"]))
+            steps.append(
+                Step(
+                    f"assemble-{tag}",
+                    "protocols.assemble",
+                    _assemble(r, recipe, n, p, seed, state, extra),
+                    [state, f"states/{tag}.csv"],
+                )
+            )
             lv = f"{NAME}/levels/{tag}"
-            steps.append(Step(
-                f"isotropic-{tag}", "protocols.isotropic",
-                [state, "--max-pressure", f"{pmax:g}", *([] if unload else ["--no-unload"]),
-                 "--inertial-number", f"{r.get('compression_inertial_number', 1e-3):g}",
-                 "--platform", r.get("platform", "auto"), *_tol(r),
-                 "--checkpoint-every", "0", "--out", lv, "--table", lv + ".csv"],
-                [lv + ".csv", lv]))
+            steps.append(
+                Step(
+                    f"isotropic-{tag}",
+                    "protocols.isotropic",
+                    [
+                        state,
+                        "--max-pressure",
+                        f"{pmax:g}",
+                        *([] if unload else ["--no-unload"]),
+                        "--inertial-number",
+                        f"{r.get('compression_inertial_number', 1e-3):g}",
+                        "--platform",
+                        r.get("platform", "auto"),
+                        *_tol(r),
+                        "--checkpoint-every",
+                        "0",
+                        "--out",
+                        lv,
+                        "--table",
+                        lv + ".csv",
+                    ],
+                    [lv + ".csv", lv],
+                )
+            )
     steps += _d_steps(spec, r)
     return steps
 
@@ -185,10 +275,14 @@ def _d_steps(spec, r):
         for seed in only.get(name, d["seeds"]):
             tag = f"D-{name}-P{float(d['pressure']):g}-s{seed}-N{d['grains']}"
             state = f"{NAME}/d_causes/{tag}.h5"
-            steps.append(Step(f"assemble-{tag}", "protocols.assemble",
-                              _assemble(r, "D", int(d["grains"]), float(d["pressure"]), seed,
-                                        state, extra),
-                              [state, state[:-3] + ".csv"]))
+            steps.append(
+                Step(
+                    f"assemble-{tag}",
+                    "protocols.assemble",
+                    _assemble(r, "D", int(d["grains"]), float(d["pressure"]), seed, state, extra),
+                    [state, state[:-3] + ".csv"],
+                )
+            )
     return steps
 
 
@@ -206,11 +300,21 @@ def measure_state(path, forces: bool = False) -> dict:
     s = measures.summary(state)
     net = contact_network(state)
     m = compute_moduli(net)
-    row = dict(file=Path(path).name, pressure=float(net.pressure()), phi=s["phi"], z=s["z"],
-               z_star=s["z_star"], x0=s["x0"], Z13=s["Z_1_3"], Z2=s["Z_2"],
-               Zt53=s["Z_tilde_5_3"], B=float(m["bulk_modulus"]), G=float(m["shear_modulus"]),
-               frictional=bool(net.frictional),
-               Et=float(net.young_modulus / (1 - net.poisson_ratio ** 2)))
+    row = dict(
+        file=Path(path).name,
+        pressure=float(net.pressure()),
+        phi=s["phi"],
+        z=s["z"],
+        z_star=s["z_star"],
+        x0=s["x0"],
+        Z13=s["Z_1_3"],
+        Z2=s["Z_2"],
+        Zt53=s["Z_tilde_5_3"],
+        B=float(m["bulk_modulus"]),
+        G=float(m["shear_modulus"]),
+        frictional=bool(net.frictional),
+        Et=float(net.young_modulus / (1 - net.poisson_ratio**2)),
+    )
     if net.frictional:
         row.update(BV=voigt_formula(net)["B_voigt_eq23"], BR=reuss_formula(net)["B_reuss_eq32"])
     else:
@@ -254,28 +358,46 @@ def _collect_d(spec, root):
     out, only = [], d.get("variant_seeds") or {}
     for name, extra in d_variants(spec):
         for seed in only.get(name, d["seeds"]):
-            f = (root / NAME / "d_causes"
-                 / f"D-{name}-P{float(d['pressure']):g}-s{seed}-N{d['grains']}.h5")
+            f = (
+                root
+                / NAME
+                / "d_causes"
+                / f"D-{name}-P{float(d['pressure']):g}-s{seed}-N{d['grains']}.h5"
+            )
             if f.exists():
                 s = measures.summary(load_state(str(f)))
-                out.append(dict(variant=name, options=" ".join(extra), seed=seed,
-                                phi=s["phi"], z=s["z"], z_star=s["z_star"], x0=s["x0"]))
+                out.append(
+                    dict(
+                        variant=name,
+                        options=" ".join(extra),
+                        seed=seed,
+                        phi=s["phi"],
+                        z=s["z"],
+                        z_star=s["z_star"],
+                        x0=s["x0"],
+                    )
+                )
     return out
 
 
 def _stats(v, **extra):
     v = np.asarray([x for x in v if x is not None and np.isfinite(x)], float)
-    return dict(mean=float(v.mean()) if len(v) else math.nan,
-                std=float(v.std(ddof=1)) if len(v) > 1 else math.nan, n=int(len(v)),
-                values=[float(x) for x in v], **extra)
+    return dict(
+        mean=float(v.mean()) if len(v) else math.nan,
+        std=float(v.std(ddof=1)) if len(v) > 1 else math.nan,
+        n=int(len(v)),
+        values=[float(x) for x in v],
+        **extra,
+    )
 
 
 def _verdict(q, rule, note=""):
     lo, hi = RULES[rule]
     m = q["mean"]
     q["rule"] = [lo, hi]
-    q["verdict"] = ("not run" if not np.isfinite(m) else
-                    "agrees" if lo <= m <= hi else "disagrees") + (f" ({note})" if note else "")
+    q["verdict"] = (
+        "not run" if not np.isfinite(m) else "agrees" if lo <= m <= hi else "disagrees"
+    ) + (f" ({note})" if note else "")
     return q
 
 
@@ -292,8 +414,9 @@ def _loglog_slope(path, key):
     up = [x for x in path if x["branch"] in ("start", "up") and x[key] > 0]
     if len(up) < 2 or np.ptp([x["pressure"] for x in up]) == 0:
         return math.nan
-    return float(np.polyfit(np.log([x["pressure"] for x in up]),
-                            np.log([x[key] for x in up]), 1)[0])
+    return float(
+        np.polyfit(np.log([x["pressure"] for x in up]), np.log([x[key] for x in up]), 1)[0]
+    )
 
 
 def cycle_quantities(rows, pmax):
@@ -307,20 +430,24 @@ def cycle_quantities(rows, pmax):
         top = [max(p, key=lambda x: x["pressure"])["phi"] - p[0]["phi"] for p in paths.values()]
         q[f"phi_rise_{rec}"] = _verdict(_stats(top), "phi_rise")
         if short:
-            q[f"phi_rise_{rec}"]["verdict"] = (f"not comparable (the cycle stops at "
-                                               f"{pmax / 1e6:g} MPa, published: to 100 MPa)")
-        q[f"phi_irrev_{rec}"] = _verdict(_stats([p[-1]["phi"] - p[0]["phi"]
-                                                 for p in full.values()]), "phi_irrev")
+            q[f"phi_rise_{rec}"]["verdict"] = (
+                f"not comparable (the cycle stops at {pmax / 1e6:g} MPa, published: to 100 MPa)"
+            )
+        q[f"phi_irrev_{rec}"] = _verdict(
+            _stats([p[-1]["phi"] - p[0]["phi"] for p in full.values()]), "phi_irrev"
+        )
         rule = "zstar_change_high" if rec in "AB" else "zstar_change_low"
-        q[f"zstar_change_{rec}"] = _verdict(_stats([p[-1]["z_star"] - p[0]["z_star"]
-                                                    for p in full.values()]), rule)
+        q[f"zstar_change_{rec}"] = _verdict(
+            _stats([p[-1]["z_star"] - p[0]["z_star"] for p in full.values()]), rule
+        )
         if rec in "ACD":
             key = "slope_B_A" if rec == "A" else None
             sl = _stats([_loglog_slope(p, "B") for p in paths.values()])
             q[f"slope_B_{rec}"] = _verdict(sl, key) if key else dict(sl, verdict="supplementary")
         if rec == "A":
-            q["slope_G_A"] = dict(_stats([_loglog_slope(p, "G") for p in paths.values()]),
-                                  verdict="supplementary")
+            q["slope_G_A"] = dict(
+                _stats([_loglog_slope(p, "G") for p in paths.values()]), verdict="supplementary"
+            )
         if rec == "B":
             q["B_phi"] = _verdict(_stats([p[0]["phi"] for p in paths.values()]), "B_phi")
             q["B_z"] = _verdict(_stats([p[0]["z"] for p in paths.values()]), "B_z")
@@ -338,8 +465,9 @@ def _gaps(q, rows):
     after = [a[s][-1]["phi"] - c[s][-1]["phi"] for s in seeds]
     q["phi_gap_AC"] = _verdict(_stats(after, before=_stats(before)), "phi_gap_AC")
     q["phi_gap_AC"]["note"] = f"before the cycle {np.mean(before):.4f}"
-    q["zstar_gap_AC"] = _verdict(_stats([a[s][-1]["z_star"] - c[s][-1]["z_star"]
-                                         for s in seeds]), "zstar_gap_AC")
+    q["zstar_gap_AC"] = _verdict(
+        _stats([a[s][-1]["z_star"] - c[s][-1]["z_star"] for s in seeds]), "zstar_gap_AC"
+    )
 
 
 def _spearman(x, y):
@@ -360,20 +488,28 @@ def _moduli_quantities(q, rows):
     gb = np.array([x["G"] / x["B"] for x in fr])
     q["gr_vs_z"] = _verdict(dict(_stats([_spearman(zs, gb)]), points=len(fr)), "gr_vs_z")
     hi = [x for x in fr if x["recipe"] in ("A", "B")]
-    q["voigt_B"] = _verdict(dict(_stats([x["BV"] / x["B"] - 1 for x in hi]),
-                                 note=f"N counts states (A, B, every level), over "
-                                      f"{len({x['seed'] for x in hi})} samples"), "voigt_B")
-    q["reuss_B"] = _verdict(dict(_stats([x["BR"] / x["B"] for x in fr]),
-                                 note="N counts states (every level)"), "reuss_B")
-    for key in ("voigt_B", "reuss_B"):          # "every state": the verdict on the extremes
+    q["voigt_B"] = _verdict(
+        dict(
+            _stats([x["BV"] / x["B"] - 1 for x in hi]),
+            note=f"N counts states (A, B, every level), over "
+            f"{len({x['seed'] for x in hi})} samples",
+        ),
+        "voigt_B",
+    )
+    q["reuss_B"] = _verdict(
+        dict(_stats([x["BR"] / x["B"] for x in fr]), note="N counts states (every level)"),
+        "reuss_B",
+    )
+    for key in ("voigt_B", "reuss_B"):  # "every state": the verdict on the extremes
         v, (lo, hi) = q[key]["values"], RULES[key]
         if v:
             q[key].update(smallest=min(v), largest=max(v))
             q[key]["verdict"] = "agrees" if lo <= min(v) and max(v) <= hi else "disagrees"
             q[key]["note"] += f"; from {min(v):.3g} to {max(v):.3g}"
     for key in ("Z13", "Z2", "Zt53"):
-        q[key] = _verdict(dict(_stats([x[key] for x in fr]),
-                               note="N counts states (A-D, every level)"), key)
+        q[key] = _verdict(
+            dict(_stats([x[key] for x in fr]), note="N counts states (A-D, every level)"), key
+        )
 
 
 def pf_quantities(rows):
@@ -395,14 +531,36 @@ def d_quantities(drows):
     for v in sorted({x["variant"] for x in drows} - {"baseline"}):
         sel = [x for x in drows if x["variant"] == v]
         d = [x["phi"] - bphi[x["seed"]] for x in sel if x["seed"] in bphi]
-        q[f"D_dphi_{v}"] = dict(_stats(d), verdict="diagnostic", options=sel[0]["options"],
-                                phi=_stats([x["phi"] for x in sel]),
-                                z_star=_stats([x["z_star"] for x in sel]))
+        q[f"D_dphi_{v}"] = dict(
+            _stats(d),
+            verdict="diagnostic",
+            options=sel[0]["options"],
+            phi=_stats([x["phi"] for x in sel]),
+            z_star=_stats([x["z_star"] for x in sel]),
+        )
     return q
 
 
-COLUMNS = ["family", "recipe", "seed", "order", "branch", "file", "pressure", "phi", "z",
-           "z_star", "x0", "Z13", "Z2", "Zt53", "B", "G", "BV", "BR"]
+COLUMNS = [
+    "family",
+    "recipe",
+    "seed",
+    "order",
+    "branch",
+    "file",
+    "pressure",
+    "phi",
+    "z",
+    "z_star",
+    "x0",
+    "Z13",
+    "Z2",
+    "Zt53",
+    "B",
+    "G",
+    "BV",
+    "BR",
+]
 
 
 def analyse(spec: dict, root: Path, outdir: Path, pdf: bool = False) -> dict:
@@ -435,10 +593,21 @@ def _cycle_panel(ax, rows, key, ylabel):
             up = [x for x in path if x["branch"] != "down"]
             down = [up[-1]] + [x for x in path if x["branch"] == "down"] if up else []
             kw = dict(color=COLORS[rec], ms=3, lw=1, alpha=0.8)
-            ax.plot([x["pressure"] for x in up], [x[key] for x in up], "o-", **kw,
-                    label=f"{rec} (loading)" if i == 0 else None)
-            ax.plot([x["pressure"] for x in down], [x[key] for x in down], "s--", mfc="none",
-                    **kw, label=f"{rec} (unloading)" if i == 0 else None)
+            ax.plot(
+                [x["pressure"] for x in up],
+                [x[key] for x in up],
+                "o-",
+                **kw,
+                label=f"{rec} (loading)" if i == 0 else None,
+            )
+            ax.plot(
+                [x["pressure"] for x in down],
+                [x[key] for x in down],
+                "s--",
+                mfc="none",
+                **kw,
+                label=f"{rec} (unloading)" if i == 0 else None,
+            )
     ax.set_xscale("log")
     ax.set_xlabel("P (Pa)")
     ax.set_ylabel(ylabel)
@@ -448,16 +617,34 @@ def _moduli_panel(ax, rows):
     for rec in "ABCD":
         sel = [x for x in rows if x["recipe"] == rec and x["branch"] != "down"]
         if sel:
-            ax.loglog([x["pressure"] for x in sel], [x["B"] for x in sel], "o", ms=3,
-                      color=COLORS[rec], label=f"B, {rec}")
-            ax.loglog([x["pressure"] for x in sel], [x["G"] for x in sel], "^", ms=3,
-                      mfc="none", color=COLORS[rec], label=f"G, {rec}")
+            ax.loglog(
+                [x["pressure"] for x in sel],
+                [x["B"] for x in sel],
+                "o",
+                ms=3,
+                color=COLORS[rec],
+                label=f"B, {rec}",
+            )
+            ax.loglog(
+                [x["pressure"] for x in sel],
+                [x["G"] for x in sel],
+                "^",
+                ms=3,
+                mfc="none",
+                color=COLORS[rec],
+                label=f"G, {rec}",
+            )
     ps = np.array(sorted(x["pressure"] for x in rows if x["family"] == "cycle"))
     if len(ps):
-        b0 = np.median([x["B"] for x in rows if x["recipe"] == "A" and x["branch"] == "start"]
-                       or [1e8])
-        ax.loglog(ps[[0, -1]], 1.3 * b0 * (ps[[0, -1]] / ps[0]) ** (1 / 3), "k:",
-                  label="slope 1/3 (Eq. 22)")
+        b0 = np.median(
+            [x["B"] for x in rows if x["recipe"] == "A" and x["branch"] == "start"] or [1e8]
+        )
+        ax.loglog(
+            ps[[0, -1]],
+            1.3 * b0 * (ps[[0, -1]] / ps[0]) ** (1 / 3),
+            "k:",
+            label="slope 1/3 (Eq. 22)",
+        )
     ax.set_xlabel("P (Pa)")
     ax.set_ylabel("B, G (Pa)")
     ax.set_title("moduli, loading branch (Fig. 11)", fontsize=8)
@@ -469,28 +656,48 @@ def _reduced_panel(ax, rows, key, voigt):
         if not sel:
             continue
         zp = [(x["z"] * x["phi"]) ** (2 / 3) for x in sel]
+
         def red(x, v):
             return v / (x["Et"] ** (2 / 3) * x["pressure"] ** (1 / 3))
+
         ax.plot(zp, [red(x, x[key]) for x in sel], "o", ms=3, color=COLORS[rec], label=rec)
         if voigt:
-            ax.plot(zp, [red(x, x["BV"]) for x in sel], ".", ms=3, color=COLORS[rec],
-                    alpha=0.5, label=f"Voigt, {rec}" if rec == "A" else None)
+            ax.plot(
+                zp,
+                [red(x, x["BV"]) for x in sel],
+                ".",
+                ms=3,
+                color=COLORS[rec],
+                alpha=0.5,
+                label=f"Voigt, {rec}" if rec == "A" else None,
+            )
     ax.set_xlabel("(zΦ)^(2/3)")
     name = "b_r = B" if key == "B" else "g_r = G"
     ax.set_ylabel(f"{name}/(Ẽ^(2/3) P^(1/3))")
-    ax.set_title(f"reduced {'bulk' if key == 'B' else 'shear'} modulus (Fig. 12)"
-                 + (", small dots: Voigt Eq. 23" if voigt else ""), fontsize=8)
+    ax.set_title(
+        f"reduced {'bulk' if key == 'B' else 'shear'} modulus (Fig. 12)"
+        + (", small dots: Voigt Eq. 23" if voigt else ""),
+        fontsize=8,
+    )
 
 
 def _moments_panel(ax, rows):
     fr = [x for x in rows if x["family"] == "cycle"]
-    for key, band, mk, lab in (("Z13", (0.92, 0.96), "o", "Z(1/3)"),
-                               ("Z2", (1.45, 1.65), "s", "Z(2)"),
-                               ("Zt53", (1.1, 1.4), "^", "Z̃(5/3)")):
+    for key, band, mk, lab in (
+        ("Z13", (0.92, 0.96), "o", "Z(1/3)"),
+        ("Z2", (1.45, 1.65), "s", "Z(2)"),
+        ("Zt53", (1.1, 1.4), "^", "Z̃(5/3)"),
+    ):
         c = {"Z13": "C0", "Z2": "C1", "Zt53": "C2"}[key]
         ax.axhspan(*band, color=c, alpha=0.15)
-        ax.plot([x["pressure"] for x in fr], [x[key] for x in fr], mk, ms=3, color=c,
-                label=f"{lab} (band: published)")
+        ax.plot(
+            [x["pressure"] for x in fr],
+            [x[key] for x in fr],
+            mk,
+            ms=3,
+            color=c,
+            label=f"{lab} (band: published)",
+        )
     ax.set_xscale("log")
     ax.set_xlabel("P (Pa)")
     ax.set_ylabel("reduced moment (–)")
@@ -506,8 +713,16 @@ def _pf_panel(ax, rows):
     lo, hi = min(x["pressure"] for x in a0), max(x["pressure"] for x in a0)
     for p, ls in ((lo, "-"), (hi, "--")):
         f = np.concatenate([x["f"] for x in a0 if abs(x["pressure"] / p - 1) < 0.2])
-        ax.hist(f, bins=30, range=(0, 4), density=True, histtype="step", ls=ls, lw=1.5,
-                label=f"P ≈ {p:.3g} Pa ({len(f)} contacts)")
+        ax.hist(
+            f,
+            bins=30,
+            range=(0, 4),
+            density=True,
+            histtype="step",
+            ls=ls,
+            lw=1.5,
+            label=f"P ≈ {p:.3g} Pa ({len(f)} contacts)",
+        )
     ax.set_xlabel("f = F_N/⟨F_N⟩")
     ax.set_ylabel("P(f)")
     ax.set_title(f"A0 (frictionless): P(f), {len(ps)} levels run", fontsize=8)
@@ -525,12 +740,12 @@ def _d_panel(ax, drows):
     ax.axhline(0.593, color="C0", lw=1.5, label="Agnolin & Roux 2007: Φ ≃ 0.593")
     ax.set_xticks(range(len(names)), names, fontsize=7)
     ax.set_ylabel("Φ of recipe D")
-    ax.set_title("recipe D at 10 kPa, one change at a time (dots: seeds; bars: means)",
-                 fontsize=8)
+    ax.set_title("recipe D at 10 kPa, one change at a time (dots: seeds; bars: means)", fontsize=8)
 
 
 def figure(rows, drows, path):
     import matplotlib
+
     matplotlib.use("Agg")
     from matplotlib import pyplot as plt
 
@@ -551,9 +766,12 @@ def figure(rows, drows, path):
         if a.get_visible():
             a.legend(fontsize=6)
     n = len({x["seed"] for x in rows})
-    fig.suptitle(f"Isotropic compression cycles of A–D ({n} samples), as [Roux-review] "
-                 "sect. 3.1–3.2, Figs. 5, 6, 11, 12; published values drawn in "
-                 "(bands, lines); recipe D against Agnolin & Roux 2007", fontsize=9)
+    fig.suptitle(
+        f"Isotropic compression cycles of A–D ({n} samples), as [Roux-review] "
+        "sect. 3.1–3.2, Figs. 5, 6, 11, 12; published values drawn in "
+        "(bands, lines); recipe D against Agnolin & Roux 2007",
+        fontsize=9,
+    )
     fig.tight_layout(rect=(0, 0, 1, 0.95))
     fig.savefig(path, dpi=65)
     plt.close(fig)

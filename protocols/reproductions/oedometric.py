@@ -24,6 +24,7 @@ and the affine (Voigt) estimate C^V of the same network (``C_voigt`` of
 The quantities and their verdict tolerances (:data:`TOL`, decided before the runs) are in
 :data:`LABELS` and docs/REPRODUCTIONS.md (group 5).
 """
+
 from __future__ import annotations
 
 import csv
@@ -41,31 +42,46 @@ STATES = ("DHi", "DHo", "DLi", "DLo", "LLi", "LLo")
 #: ([Roux-review] sect. 3.2: "DHo, as well as initially isotropic systems DHi, DLi, LLi")
 K0_ABOVE_1 = ("DHi", "DHo", "DLi", "LLi")
 #: verdict tolerances, decided before the runs (docs/REPRODUCTIONS.md, group 5)
-TOL = dict(k0_max=0.25, eq20_rel=0.10, c44v_rel=0.30, c11c22_abs=0.5, phi_abs=0.005,
-           zstar_abs=0.2)
+TOL = dict(k0_max=0.25, eq20_rel=0.10, c44v_rel=0.30, c11c22_abs=0.5, phi_abs=0.005, zstar_abs=0.2)
 PUBLISHED = dict(k0_max=1.5, eq20_rel=0.0, c44v=3.5, c11c22=2.0)
 
 LABELS = {
-    "k0_unload_max": ("largest K0 on unloading, DHo, DHi, DLi, LLi (mean of the states' "
-                      "maxima)", "> 1, up to about 1.5 ([Roux-review] sect. 3.2, Fig. 7)"),
-    "k0_unload_max_top": ("largest K0 on unloading over those states",
-                          "about 1.5 ([Roux-review] sect. 3.2, Fig. 7)"),
-    "eq20_error": ("relative deviation of K0 from Eq. 20 (absolute value), all levels and states",
-                   "small: K0 'in good approximation' ([Roux-review] Eq. 20, Fig. 4)"),
-    "eq20_error_normal": ("(suppl.) the same against K0 of the normal forces alone",
-                          "Eq. 20 ignores the tangential forces ([Roux-review] sect. 3.2)"),
-    "c44v_max": ("largest C44^V/C44 (state, level)",
-                 "3.5, in DLo under low axial stress ([Roux-review] sect. 4.2, Fig. 13)"),
-    "c11c22_max_o": ("largest C11/C22 = C_zz/C_xx of the 'o' states",
-                     "about 2 ([Roux-review] sect. 5 on Fig. 21, 'compare with Fig. 16')"),
-    "dh_z_not_monotonic": ("DHi, DHo: largest drop of z between successive loading levels",
-                           "> 0: z 'does not increase monotonically' ([Roux-review] sect. "
-                           "3.2, Fig. 1)"),
-    "o_minus_i_phi": ("Φ(o) - Φ(i) of the assembled states, per type",
-                      "≈ 0: 'does not significantly affect the density' ([Roux-review] "
-                      "sect. 3.1)"),
-    "o_minus_i_zstar": ("z*(o) - z*(i) of the assembled states, per type",
-                        "≈ 0: nor 'the coordination number' ([Roux-review] sect. 3.1)"),
+    "k0_unload_max": (
+        "largest K0 on unloading, DHo, DHi, DLi, LLi (mean of the states' maxima)",
+        "> 1, up to about 1.5 ([Roux-review] sect. 3.2, Fig. 7)",
+    ),
+    "k0_unload_max_top": (
+        "largest K0 on unloading over those states",
+        "about 1.5 ([Roux-review] sect. 3.2, Fig. 7)",
+    ),
+    "eq20_error": (
+        "relative deviation of K0 from Eq. 20 (absolute value), all levels and states",
+        "small: K0 'in good approximation' ([Roux-review] Eq. 20, Fig. 4)",
+    ),
+    "eq20_error_normal": (
+        "(suppl.) the same against K0 of the normal forces alone",
+        "Eq. 20 ignores the tangential forces ([Roux-review] sect. 3.2)",
+    ),
+    "c44v_max": (
+        "largest C44^V/C44 (state, level)",
+        "3.5, in DLo under low axial stress ([Roux-review] sect. 4.2, Fig. 13)",
+    ),
+    "c11c22_max_o": (
+        "largest C11/C22 = C_zz/C_xx of the 'o' states",
+        "about 2 ([Roux-review] sect. 5 on Fig. 21, 'compare with Fig. 16')",
+    ),
+    "dh_z_not_monotonic": (
+        "DHi, DHo: largest drop of z between successive loading levels",
+        "> 0: z 'does not increase monotonically' ([Roux-review] sect. 3.2, Fig. 1)",
+    ),
+    "o_minus_i_phi": (
+        "Φ(o) - Φ(i) of the assembled states, per type",
+        "≈ 0: 'does not significantly affect the density' ([Roux-review] sect. 3.1)",
+    ),
+    "o_minus_i_zstar": (
+        "z*(o) - z*(i) of the assembled states, per type",
+        "≈ 0: nor 'the coordination number' ([Roux-review] sect. 3.1)",
+    ),
 }
 
 
@@ -75,8 +91,12 @@ def _tag(state, p, seed, n):
 
 def _tol(r):
     t = r.get("tolerances") or {}
-    return [a for k in ("stress", "force", "kinetic") if k in t
-            for a in (f"--{k}-tol", f"{float(t[k]):g}")]
+    return [
+        a
+        for k in ("stress", "force", "kinetic")
+        if k in t
+        for a in (f"--{k}-tol", f"{float(t[k]):g}")
+    ]
 
 
 def _states(r):
@@ -105,21 +125,60 @@ def plan(spec: dict) -> list[Step]:
             tag = _tag(st, p, seed, n)
             state = f"states/oed-{tag}.h5"
             gas = "oedometric" if st.endswith("o") else "isotropic"
-            steps.append(Step(
-                f"assemble-oed-{tag}", "protocols.assemble",
-                ["--recipe", RECIPE[st[:2]], "--grains", str(n), "--pressure", f"{p:g}",
-                 "--seed", str(seed), "--gas-compression", gas,
-                 "--inertial-number", f"{r.get('assembly_inertial_number', 1e-3):g}",
-                 "--platform", plat, *_tol(r), "--out", state,
-                 "--table", f"states/oed-{tag}.csv"], [state, f"states/oed-{tag}.csv"]))
+            steps.append(
+                Step(
+                    f"assemble-oed-{tag}",
+                    "protocols.assemble",
+                    [
+                        "--recipe",
+                        RECIPE[st[:2]],
+                        "--grains",
+                        str(n),
+                        "--pressure",
+                        f"{p:g}",
+                        "--seed",
+                        str(seed),
+                        "--gas-compression",
+                        gas,
+                        "--inertial-number",
+                        f"{r.get('assembly_inertial_number', 1e-3):g}",
+                        "--platform",
+                        plat,
+                        *_tol(r),
+                        "--out",
+                        state,
+                        "--table",
+                        f"states/oed-{tag}.csv",
+                    ],
+                    [state, f"states/oed-{tag}.csv"],
+                )
+            )
             table = f"oedometric/levels/{tag}.csv"
-            steps.append(Step(
-                f"oedometric-{tag}", "protocols.oedometric",
-                [state, "--max-axial-stress", f"{smax:g}", "--factor", f"{factor:g}",
-                 "--inertial-number", f"{r.get('compression_inertial_number', 1e-3):g}",
-                 "--platform", plat, *_tol(r), "--checkpoint-every", "0",
-                 "--out", f"oedometric/levels/{tag}", "--table", table],
-                [table, f"oedometric/levels/{tag}"]))
+            steps.append(
+                Step(
+                    f"oedometric-{tag}",
+                    "protocols.oedometric",
+                    [
+                        state,
+                        "--max-axial-stress",
+                        f"{smax:g}",
+                        "--factor",
+                        f"{factor:g}",
+                        "--inertial-number",
+                        f"{r.get('compression_inertial_number', 1e-3):g}",
+                        "--platform",
+                        plat,
+                        *_tol(r),
+                        "--checkpoint-every",
+                        "0",
+                        "--out",
+                        f"oedometric/levels/{tag}",
+                        "--table",
+                        table,
+                    ],
+                    [table, f"oedometric/levels/{tag}"],
+                )
+            )
     return steps
 
 
@@ -142,23 +201,78 @@ def measure_state(path) -> dict:
     ti = transversely_isotropic(np.array(m["C"]), 2)
     tv = transversely_isotropic(np.array(estimates(net)["C_voigt"]), 2)
     c2f2 = s["c2"] + s["f2"]
-    return dict(file=Path(path).name, sigma1=float(sig[2]), sigma_xx=float(sig[0]),
-                sigma_yy=float(sig[1]), k0=float((sig[0] + sig[1]) / (2 * sig[2])),
-                k0_normal=float((sn[0] + sn[1]) / (2 * sn[2])),
-                phi=s["phi"], e=s["e"], z=s["z"], x0=s["x0"], z_star=s["z_star"],
-                c2=s["c2"], A2=s["A2"], A4=s["A4"], f2=s["f2"], k0_eq20=s["k0_estimate"],
-                k0_eq20_printed=float((2 - 3 * c2f2) / (2 + 3 * c2f2)),
-                C11=ti["C11"], C12=ti["C12"], C22=ti["C22"], C23=ti["C23"], C44=ti["C44"],
-                C55=ti["C55"], C44_voigt=tv["C44"], C11_voigt=tv["C11"],
-                C22_voigt=tv["C22"], c11_c22=ti["C11"] / ti["C22"],
-                c55_c44=ti["C55"] / ti["C44"], c44v_c44=tv["C44"] / ti["C44"],
-                B_eq11=m.get("bulk_modulus_eq11", math.nan), zero_modes=m["zero_modes"])
+    return dict(
+        file=Path(path).name,
+        sigma1=float(sig[2]),
+        sigma_xx=float(sig[0]),
+        sigma_yy=float(sig[1]),
+        k0=float((sig[0] + sig[1]) / (2 * sig[2])),
+        k0_normal=float((sn[0] + sn[1]) / (2 * sn[2])),
+        phi=s["phi"],
+        e=s["e"],
+        z=s["z"],
+        x0=s["x0"],
+        z_star=s["z_star"],
+        c2=s["c2"],
+        A2=s["A2"],
+        A4=s["A4"],
+        f2=s["f2"],
+        k0_eq20=s["k0_estimate"],
+        k0_eq20_printed=float((2 - 3 * c2f2) / (2 + 3 * c2f2)),
+        C11=ti["C11"],
+        C12=ti["C12"],
+        C22=ti["C22"],
+        C23=ti["C23"],
+        C44=ti["C44"],
+        C55=ti["C55"],
+        C44_voigt=tv["C44"],
+        C11_voigt=tv["C11"],
+        C22_voigt=tv["C22"],
+        c11_c22=ti["C11"] / ti["C22"],
+        c55_c44=ti["C55"] / ti["C44"],
+        c44v_c44=tv["C44"] / ti["C44"],
+        B_eq11=m.get("bulk_modulus_eq11", math.nan),
+        zero_modes=m["zero_modes"],
+    )
 
 
-COLUMNS = ["state", "seed", "level", "branch", "file", "sigma1", "sigma_xx", "sigma_yy",
-           "k0", "k0_normal", "k0_eq20", "k0_eq20_printed", "phi", "e", "z", "x0", "z_star", "c2",
-           "A2", "A4", "f2", "C11", "C12", "C22", "C23", "C44", "C55", "C11_voigt", "C22_voigt",
-           "C44_voigt", "c11_c22", "c55_c44", "c44v_c44", "B_eq11", "zero_modes"]
+COLUMNS = [
+    "state",
+    "seed",
+    "level",
+    "branch",
+    "file",
+    "sigma1",
+    "sigma_xx",
+    "sigma_yy",
+    "k0",
+    "k0_normal",
+    "k0_eq20",
+    "k0_eq20_printed",
+    "phi",
+    "e",
+    "z",
+    "x0",
+    "z_star",
+    "c2",
+    "A2",
+    "A4",
+    "f2",
+    "C11",
+    "C12",
+    "C22",
+    "C23",
+    "C44",
+    "C55",
+    "C11_voigt",
+    "C22_voigt",
+    "C44_voigt",
+    "c11_c22",
+    "c55_c44",
+    "c44v_c44",
+    "B_eq11",
+    "zero_modes",
+]
 
 
 def _level_files(root, tag):
@@ -187,9 +301,12 @@ def collect(spec: dict, root: Path) -> list[dict]:
 
 def _stats(v):
     v = np.asarray([x for x in v if x is not None and np.isfinite(x)], float)
-    return dict(mean=float(v.mean()) if len(v) else math.nan,
-                std=float(v.std(ddof=1)) if len(v) > 1 else math.nan, n=int(len(v)),
-                values=[float(x) for x in v])
+    return dict(
+        mean=float(v.mean()) if len(v) else math.nan,
+        std=float(v.std(ddof=1)) if len(v) > 1 else math.nan,
+        n=int(len(v)),
+        values=[float(x) for x in v],
+    )
 
 
 def _per_sample(rows, fn, states):
@@ -215,30 +332,45 @@ def k0_quantities(rows) -> dict:
     """K0 on unloading (largest per sample) for the states of small initial anisotropy,
     and the agreement of Eq. 20 with the measured K0 over every level."""
     q = {}
-    per = _per_sample(rows, lambda s: max([x["k0"] for x in _unloading(s)], default=math.nan),
-                      K0_ABOVE_1)
+    per = _per_sample(
+        rows, lambda s: max([x["k0"] for x in _unloading(s)], default=math.nan), K0_ABOVE_1
+    )
     means = {st: _stats(v) for st, v in per.items()}
     if means:
         m = _stats([v["mean"] for v in means.values()])
-        q["k0_unload_max"] = dict(**m, per_state=means, published=1.0,
-                                  verdict=_verdict_k0(means))
+        q["k0_unload_max"] = dict(**m, per_state=means, published=1.0, verdict=_verdict_k0(means))
         top = max(means.values(), key=lambda v: v["mean"] if np.isfinite(v["mean"]) else -1)
         q["k0_unload_max_top"] = dict(
-            **top, state=[s for s, v in means.items() if v is top][0],
-            published=PUBLISHED["k0_max"], tolerance=TOL["k0_max"],
-            verdict=_verdict(top["mean"], PUBLISHED["k0_max"], TOL["k0_max"]))
+            **top,
+            state=[s for s, v in means.items() if v is top][0],
+            published=PUBLISHED["k0_max"],
+            tolerance=TOL["k0_max"],
+            verdict=_verdict(top["mean"], PUBLISHED["k0_max"], TOL["k0_max"]),
+        )
     err = [abs(x["k0_eq20"] - x["k0"]) / x["k0"] for x in rows if x["k0"] > 0]
     if err:
         e = _stats(err)
-        e["note"] = f"{len(rows)} states over {len({(x['state'], x['seed']) for x in rows})} " \
-                    "samples; N counts states"
-        q["eq20_error"] = dict(**e, published=0.0, tolerance=TOL["eq20_rel"],
-                               verdict="agrees" if e["mean"] <= TOL["eq20_rel"]
-                               else "disagrees")
-        en = _stats([abs(x["k0_eq20"] - x["k0_normal"]) / x["k0_normal"] for x in rows
-                     if x["k0"] > 0 and np.isfinite(x.get("k0_normal", math.nan))])
-        en["note"] = "K0 of the normal forces' stress alone: what Eq. 20 neglects is the " \
-                     "tangential forces' part"
+        e["note"] = (
+            f"{len(rows)} states over {len({(x['state'], x['seed']) for x in rows})} "
+            "samples; N counts states"
+        )
+        q["eq20_error"] = dict(
+            **e,
+            published=0.0,
+            tolerance=TOL["eq20_rel"],
+            verdict="agrees" if e["mean"] <= TOL["eq20_rel"] else "disagrees",
+        )
+        en = _stats(
+            [
+                abs(x["k0_eq20"] - x["k0_normal"]) / x["k0_normal"]
+                for x in rows
+                if x["k0"] > 0 and np.isfinite(x.get("k0_normal", math.nan))
+            ]
+        )
+        en["note"] = (
+            "K0 of the normal forces' stress alone: what Eq. 20 neglects is the "
+            "tangential forces' part"
+        )
         q["eq20_error_normal"] = dict(**en, published=0.0, verdict="supplementary")
     return q
 
@@ -270,51 +402,80 @@ def moduli_quantities(rows) -> dict:
         v = _stats([b["c44v_c44"] for b in per.values()])
         where = ", ".join(f"{b['state']} at σ1 = {b['sigma1']:.3g} Pa" for b in per.values())
         tol = TOL["c44v_rel"] * PUBLISHED["c44v"]
-        q["c44v_max"] = dict(**v, note=f"per sample: {where}", published=PUBLISHED["c44v"],
-                             tolerance=tol, verdict=_verdict(v["mean"], PUBLISHED["c44v"], tol))
+        q["c44v_max"] = dict(
+            **v,
+            note=f"per sample: {where}",
+            published=PUBLISHED["c44v"],
+            tolerance=tol,
+            verdict=_verdict(v["mean"], PUBLISHED["c44v"], tol),
+        )
     o = [x for x in ok if x["state"].endswith("o")]
     if o:
-        per = [max(x["c11_c22"] for x in o if x["seed"] == s) for s in sorted({x["seed"]
-                                                                               for x in o})]
+        per = [
+            max(x["c11_c22"] for x in o if x["seed"] == s) for s in sorted({x["seed"] for x in o})
+        ]
         v = _stats(per)
-        q["c11c22_max_o"] = dict(**v, published=PUBLISHED["c11c22"],
-                                 tolerance=TOL["c11c22_abs"],
-                                 verdict=_verdict(v["mean"], PUBLISHED["c11c22"],
-                                                  TOL["c11c22_abs"]))
+        q["c11c22_max_o"] = dict(
+            **v,
+            published=PUBLISHED["c11c22"],
+            tolerance=TOL["c11c22_abs"],
+            verdict=_verdict(v["mean"], PUBLISHED["c11c22"], TOL["c11c22_abs"]),
+        )
     return q
 
 
 def state_quantities(rows) -> dict:
     """DH's z not monotonic on loading; o against i at assembly (Φ, z*)."""
     q = {}
-    drops = _per_sample(rows, lambda s: max(
-        [a["z"] - b["z"] for a, b in zip(_loading(s), _loading(s)[1:])], default=math.nan),
-        ("DHi", "DHo"))
+    drops = _per_sample(
+        rows,
+        lambda s: max(
+            [a["z"] - b["z"] for a, b in zip(_loading(s), _loading(s)[1:])], default=math.nan
+        ),
+        ("DHi", "DHo"),
+    )
     allv = [d for v in drops.values() for d in v]
     if allv:
         v = _stats(allv)
         v["note"] = "N counts samples of DHi and DHo"
-        q["dh_z_not_monotonic"] = dict(**v, published=0.0,
-                                       verdict="agrees" if v["mean"] > 0 else "disagrees")
-    for key, col, tol in (("o_minus_i_phi", "phi", TOL["phi_abs"]),
-                          ("o_minus_i_zstar", "z_star", TOL["zstar_abs"])):
+        q["dh_z_not_monotonic"] = dict(
+            **v, published=0.0, verdict="agrees" if v["mean"] > 0 else "disagrees"
+        )
+    for key, col, tol in (
+        ("o_minus_i_phi", "phi", TOL["phi_abs"]),
+        ("o_minus_i_zstar", "z_star", TOL["zstar_abs"]),
+    ):
         per = {}
         for t in ("DH", "DL", "LL"):
             for seed in sorted({x["seed"] for x in rows}):
-                a = [x[col] for x in rows if x["state"] == t + "o" and x["seed"] == seed
-                     and x["branch"] == "assembled"]
-                b = [x[col] for x in rows if x["state"] == t + "i" and x["seed"] == seed
-                     and x["branch"] == "assembled"]
+                a = [
+                    x[col]
+                    for x in rows
+                    if x["state"] == t + "o" and x["seed"] == seed and x["branch"] == "assembled"
+                ]
+                b = [
+                    x[col]
+                    for x in rows
+                    if x["state"] == t + "i" and x["seed"] == seed and x["branch"] == "assembled"
+                ]
                 if a and b:
                     per.setdefault(t, []).append(a[0] - b[0])
         if per:
             stats = {t: _stats(v) for t, v in per.items()}
             worst = max(abs(s["mean"]) for s in stats.values())
             v = _stats([d for vals in per.values() for d in vals])
-            v["note"] = "per type: " + ", ".join(
-                f"{t} {s['mean']:+.3g}" for t, s in stats.items()) + "; N counts pairs"
-            q[key] = dict(**v, per_type=stats, published=0.0, tolerance=tol,
-                          verdict="agrees" if worst <= tol else "disagrees")
+            v["note"] = (
+                "per type: "
+                + ", ".join(f"{t} {s['mean']:+.3g}" for t, s in stats.items())
+                + "; N counts pairs"
+            )
+            q[key] = dict(
+                **v,
+                per_type=stats,
+                published=0.0,
+                tolerance=tol,
+                verdict="agrees" if worst <= tol else "disagrees",
+            )
     return q
 
 
@@ -335,8 +496,14 @@ def analyse(spec: dict, root: Path, outdir: Path, pdf: bool = False) -> dict:
     return dict(quantities=quantities, states=rows)
 
 
-_STYLE = {"DHi": ("C0", "o"), "DHo": ("C0", "s"), "DLi": ("C1", "o"), "DLo": ("C1", "s"),
-          "LLi": ("C2", "o"), "LLo": ("C2", "s")}
+_STYLE = {
+    "DHi": ("C0", "o"),
+    "DHo": ("C0", "s"),
+    "DLi": ("C1", "o"),
+    "DLo": ("C1", "s"),
+    "LLi": ("C2", "o"),
+    "LLo": ("C2", "s"),
+}
 
 
 def _curves(ax, rows, ycol, xcol="sigma1", unload=True):
@@ -350,31 +517,43 @@ def _curves(ax, rows, ycol, xcol="sigma1", unload=True):
         for branch, ls in (("loading", "-"), ("unloading", "--")):
             if branch == "unloading" and not unload:
                 continue
-            pts = [x for x in sel if (x["branch"] in ("assembled", "loading")) ==
-                   (branch == "loading")]
-            if branch == "unloading" and pts:     # from the top of the loading branch
+            pts = [
+                x for x in sel if (x["branch"] in ("assembled", "loading")) == (branch == "loading")
+            ]
+            if branch == "unloading" and pts:  # from the top of the loading branch
                 top = max(x["level"] for x in sel if x["branch"] != "unloading")
                 pts += [x for x in sel if x["level"] == top]
             levels = sorted({x["level"] for x in pts})
             xs = [np.mean([x[xcol] for x in pts if x["level"] == k]) for k in levels]
             ys = [[x[ycol] for x in pts if x["level"] == k] for k in levels]
-            ax.errorbar(xs, [np.mean(y) for y in ys],
-                        yerr=[np.std(y, ddof=1) if len(y) > 1 else 0 for y in ys],
-                        color=color, marker=mk, ms=3, ls=ls, lw=1, capsize=2,
-                        label=st if branch == "loading" else None)
+            ax.errorbar(
+                xs,
+                [np.mean(y) for y in ys],
+                yerr=[np.std(y, ddof=1) if len(y) > 1 else 0 for y in ys],
+                color=color,
+                marker=mk,
+                ms=3,
+                ls=ls,
+                lw=1,
+                capsize=2,
+                label=st if branch == "loading" else None,
+            )
 
 
 def figure(rows, spec, path):
     import matplotlib
+
     matplotlib.use("Agg")
     from matplotlib import pyplot as plt
 
     fig, ax = plt.subplots(2, 3, figsize=(11, 6.6))
-    panels = [(ax[0, 0], "z", "coordination number z", "Fig. 1 left"),
-              (ax[0, 1], "x0", "rattler fraction x0", "Fig. 1 right"),
-              (ax[0, 2], "k0", "K0 = σ2/σ1", "Figs. 4, 7"),
-              (ax[1, 0], "c2", "fabric c~2 = <n_z²> − 1/3", "Fig. 3"),
-              (ax[1, 1], "c11_c22", "C11/C22 = C_zz/C_xx", "Fig. 16")]
+    panels = [
+        (ax[0, 0], "z", "coordination number z", "Fig. 1 left"),
+        (ax[0, 1], "x0", "rattler fraction x0", "Fig. 1 right"),
+        (ax[0, 2], "k0", "K0 = σ2/σ1", "Figs. 4, 7"),
+        (ax[1, 0], "c2", "fabric c~2 = <n_z²> − 1/3", "Fig. 3"),
+        (ax[1, 1], "c11_c22", "C11/C22 = C_zz/C_xx", "Fig. 16"),
+    ]
     for a, col, label, where in panels:
         _curves(a, rows, col)
         a.set_xscale("log")
@@ -386,21 +565,29 @@ def figure(rows, spec, path):
     for st in STATES:
         sel = [x for x in rows if x["state"] == st and x["zero_modes"] == 0]
         if sel:
-            a.plot([x["z_star"] for x in sel], [x["c44v_c44"] for x in sel],
-                   _STYLE[st][1], color=_STYLE[st][0], ms=3, label=st)
-    a.axhline(PUBLISHED["c44v"], color="C3", lw=1.2,
-              label="published max 3.5 (DLo, low σ1)")
+            a.plot(
+                [x["z_star"] for x in sel],
+                [x["c44v_c44"] for x in sel],
+                _STYLE[st][1],
+                color=_STYLE[st][0],
+                ms=3,
+                label=st,
+            )
+    a.axhline(PUBLISHED["c44v"], color="C3", lw=1.2, label="published max 3.5 (DLo, low σ1)")
     a.set_xlabel("z* (backbone coordination)")
     a.set_ylabel("C44^V / C44")
     a.set_title("C44^V/C44 against z* ([Roux-review] Fig. 13 right)", fontsize=8)
     for a in ax.flat:
         a.legend(fontsize=6, ncol=2)
     r = spec["reproduction"]
-    fig.suptitle(f"Oedometric compression to {float(r.get('max_axial_stress', 3e7)):.3g} Pa "
-                 f"and back, {r['grains']} grains, {len({x['seed'] for x in rows})} seed(s): "
-                 "mean ± std over "
-                 "the samples; solid: loading, dashed: unloading; red: published values "
-                 "([Roux-review] sect. 3-4)", fontsize=8)
+    fig.suptitle(
+        f"Oedometric compression to {float(r.get('max_axial_stress', 3e7)):.3g} Pa "
+        f"and back, {r['grains']} grains, {len({x['seed'] for x in rows})} seed(s): "
+        "mean ± std over "
+        "the samples; solid: loading, dashed: unloading; red: published values "
+        "([Roux-review] sect. 3-4)",
+        fontsize=8,
+    )
     fig.tight_layout(rect=(0, 0, 1, 0.95))
     fig.savefig(path, dpi=60)
     plt.close(fig)
@@ -412,8 +599,13 @@ def _published(ax, rows):
     about 1.5 on unloading (sect. 3.2); C11/C22 up to about 2 (sect. 5 on Figs. 16, 21);
     and, dotted, K0 from Eq. 20 of the measured c~2, f~2 (Fig. 4)."""
     lo = min(x["sigma1"] for x in rows)
-    ax[0, 0].plot([lo, lo], [6.0, 4.6], "r*", ms=8,
-                  label="published z* (not z) ≈ 6 (DH), 4.6 (DL, LL), sect. 3.1")
+    ax[0, 0].plot(
+        [lo, lo],
+        [6.0, 4.6],
+        "r*",
+        ms=8,
+        label="published z* (not z) ≈ 6 (DH), 4.6 (DL, LL), sect. 3.1",
+    )
     ax[0, 1].plot([lo], [0.10], "r*", ms=8, label="x0 ≈ 10 % (DL, LL)")
     ax[0, 2].axhline(1.5, color="C3", lw=1.2, label="published: up to ≈ 1.5 (unloading)")
     ax[0, 2].axhline(1.0, color="k", lw=0.5)
@@ -423,9 +615,16 @@ def _published(ax, rows):
 
 def _curves_eq20(a, rows):
     for st in STATES:
-        sel = sorted([x for x in rows if x["state"] == st and x["seed"] == rows[0]["seed"]],
-                     key=lambda x: x["level"])
+        sel = sorted(
+            [x for x in rows if x["state"] == st and x["seed"] == rows[0]["seed"]],
+            key=lambda x: x["level"],
+        )
         if sel:
-            a.plot([x["sigma1"] for x in sel], [x["k0_eq20"] for x in sel], ":",
-                   color=_STYLE[st][0], lw=1)
+            a.plot(
+                [x["sigma1"] for x in sel],
+                [x["k0_eq20"] for x in sel],
+                ":",
+                color=_STYLE[st][0],
+                lw=1,
+            )
     a.plot([], [], "k:", label="Eq. 20 from c~2, f~2 (1st seed)")

@@ -9,6 +9,7 @@ it (a changed command runs again: the old outputs are replaced, they are the dri
 CPU seconds are those of the child (``resource.getrusage(RUSAGE_CHILDREN)``), so the
 cost of a reproduction is the sum of its steps' CPU times however loaded the machine is.
 """
+
 from __future__ import annotations
 
 import json
@@ -32,10 +33,10 @@ class SpecError(Exception):
 
 @dataclass
 class Step:
-    name: str                 # unique within a reproduction; the record's file name
-    module: str               # python -m MODULE
-    args: list[str]           # arguments (paths relative to the reproduction directory)
-    outputs: list[str] = field(default_factory=list)   # every relative path it writes
+    name: str  # unique within a reproduction; the record's file name
+    module: str  # python -m MODULE
+    args: list[str]  # arguments (paths relative to the reproduction directory)
+    outputs: list[str] = field(default_factory=list)  # every relative path it writes
 
     def argv(self) -> list[str]:
         return [sys.executable, "-m", self.module, *self.args]
@@ -59,21 +60,29 @@ def run_step(step: Step, root: Path, threads: int = 1, quiet: bool = False) -> d
             rec = json.loads(rec_path.read_text())
         except (OSError, ValueError):
             rec = None
-        if (rec and rec.get("command") == step.display()
-                and all((root / o).exists() for o in step.outputs)):
+        if (
+            rec
+            and rec.get("command") == step.display()
+            and all((root / o).exists() for o in step.outputs)
+        ):
             rec["cached"] = True
             return rec
-    for o in step.outputs:                      # the driver's own outputs (files or
-        p = root / o                            # directories): a changed step reruns
+    for o in step.outputs:  # the driver's own outputs (files or
+        p = root / o  # directories): a changed step reruns
         if p.is_dir():
             shutil.rmtree(p)
-        for q in (p, p.with_suffix(".checkpoint.h5")):   # and an interrupted run's
-            if q.exists() and q.is_file() and q.suffix == p.suffix:   # checkpoint
+        for q in (p, p.with_suffix(".checkpoint.h5")):  # and an interrupted run's
+            if q.exists() and q.is_file() and q.suffix == p.suffix:  # checkpoint
                 q.unlink()
         p.parent.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ)
-    for var in ("OPENMM_GRAN_THREADS", "NUMBA_NUM_THREADS", "OMP_NUM_THREADS",
-                "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    for var in (
+        "OPENMM_GRAN_THREADS",
+        "NUMBA_NUM_THREADS",
+        "OMP_NUM_THREADS",
+        "OPENBLAS_NUM_THREADS",
+        "MKL_NUM_THREADS",
+    ):
         env[var] = str(threads)
     here = str(Path(__file__).resolve().parent.parent)
     env["PYTHONPATH"] = here + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
@@ -82,15 +91,23 @@ def run_step(step: Step, root: Path, threads: int = 1, quiet: bool = False) -> d
         print(f"[{step.name}] {step.display()}", file=sys.stderr, flush=True)
     cpu0, t0 = _child_cpu(), time.perf_counter()
     with open(log, "w") as fh:
-        args = step.argv() + ([] if "--quiet" in step.args or step.module.startswith("probes")
-                              else ["--quiet"])
+        args = step.argv() + (
+            [] if "--quiet" in step.args or step.module.startswith("probes") else ["--quiet"]
+        )
         rc = subprocess.call(args, cwd=root, env=env, stdout=fh, stderr=subprocess.STDOUT)
     wall, cpu = time.perf_counter() - t0, _child_cpu() - cpu0
     if rc != 0:
         tail = log.read_text().strip().splitlines()[-1:] or [""]
-        raise StepError(f"step {step.name} failed (exit {rc}): {tail[0]} "
-                        f"(log: {log.relative_to(root)})")
-    rec = dict(name=step.name, command=step.display(), rc=rc, wall_s=round(wall, 3),
-               cpu_s=round(cpu, 3), cached=False)
+        raise StepError(
+            f"step {step.name} failed (exit {rc}): {tail[0]} (log: {log.relative_to(root)})"
+        )
+    rec = dict(
+        name=step.name,
+        command=step.display(),
+        rc=rc,
+        wall_s=round(wall, 3),
+        cpu_s=round(cpu, 3),
+        cached=False,
+    )
     rec_path.write_text(json.dumps(rec, indent=1))
     return rec

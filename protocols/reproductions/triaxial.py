@@ -28,6 +28,7 @@ Measured (definitions, decided before the runs; :func:`measure_main` etc.):
   ratio of the largest to the smallest over the pressures (collapse: near 1); C's natural
   ε_a at q/σ3 = 1 and q/σ3 at the end of the run per pressure (insensitive to κ).
 """
+
 from __future__ import annotations
 
 import csv
@@ -47,36 +48,60 @@ LABELS = {
     "eps_q1_C": ("C: ε_a at q/σ3 = 1", "≈ 8e-3 ([Roux-review] sect. 4, Fig. 23)"),
     "peak_A": ("A: peak q/σ3", "≈ 1.38 ([Roux-review] sect. 4; Fig. 9)"),
     "peak_C": ("C: peak q/σ3", "≈ 1.38 ([Roux-review] sect. 4)"),
-    "regime1_strain_A": ("A: end of regime I, ε_a (frozen network departs by 5 %)",
-                         "≈ 3e-4 ([Roux-review] Fig. 24)"),
+    "regime1_strain_A": (
+        "A: end of regime I, ε_a (frozen network departs by 5 %)",
+        "≈ 3e-4 ([Roux-review] Fig. 24)",
+    ),
     "regime1_q_A": ("A: end of regime I, q/σ3", "≈ 0.9 ([Roux-review] Fig. 24)"),
-    "regime1_strain_C": ("C: end of regime I, ε_a (frozen network departs by 5 %)",
-                         "≈ 1e-4 ([Roux-review] Fig. 24)"),
+    "regime1_strain_C": (
+        "C: end of regime I, ε_a (frozen network departs by 5 %)",
+        "≈ 1e-4 ([Roux-review] Fig. 24)",
+    ),
     "regime1_q_C": ("C: end of regime I, q/σ3", "≈ 0.15 ([Roux-review] Fig. 24)"),
-    "regime1_strain_1pct_A": ("A: ε_a where the frozen network departs by 1 % (suppl.)",
-                              "≈ 3e-4 (Fig. 24)"),
+    "regime1_strain_1pct_A": (
+        "A: ε_a where the frozen network departs by 1 % (suppl.)",
+        "≈ 3e-4 (Fig. 24)",
+    ),
     "regime1_q_1pct_A": ("A: q/σ3 there (suppl.)", "≈ 0.9 (Fig. 24)"),
-    "regime1_strain_1pct_C": ("C: ε_a where the frozen network departs by 1 % (suppl.)",
-                              "≈ 1e-4 (Fig. 24)"),
+    "regime1_strain_1pct_C": (
+        "C: ε_a where the frozen network departs by 1 % (suppl.)",
+        "≈ 1e-4 (Fig. 24)",
+    ),
     "regime1_q_1pct_C": ("C: q/σ3 there (suppl.)", "≈ 0.15 (Fig. 24)"),
-    "unloading_slope_ratio_A": ("A: unloading slope / initial slope",
-                                "1 ([Roux-review] sect. 4, on Fig. 24)"),
-    "unloading_slope_ratio_C": ("C: unloading slope / initial slope",
-                                "1 ([Roux-review] sect. 4, on Fig. 24)"),
-    "unloading_slope_over_E_A": ("A: unloading slope / (E/σ3) of the stiffness matrix (suppl.)",
-                                 "1 (elastic prediction, insets of Fig. 23)"),
+    "unloading_slope_ratio_A": (
+        "A: unloading slope / initial slope",
+        "1 ([Roux-review] sect. 4, on Fig. 24)",
+    ),
+    "unloading_slope_ratio_C": (
+        "C: unloading slope / initial slope",
+        "1 ([Roux-review] sect. 4, on Fig. 24)",
+    ),
+    "unloading_slope_over_E_A": (
+        "A: unloading slope / (E/σ3) of the stiffness matrix (suppl.)",
+        "1 (elastic prediction, insets of Fig. 23)",
+    ),
     "initial_slope_over_E_A": ("A: initial slope / (E/σ3) (suppl.)", "1 (Fig. 23 insets)"),
-    "unloading_slope_over_E_C": ("C: unloading slope / (E/σ3) of the stiffness matrix (suppl.)",
-                                 "1 (elastic prediction, insets of Fig. 23)"),
+    "unloading_slope_over_E_C": (
+        "C: unloading slope / (E/σ3) of the stiffness matrix (suppl.)",
+        "1 (elastic prediction, insets of Fig. 23)",
+    ),
     "initial_slope_over_E_C": ("C: initial slope / (E/σ3) (suppl.)", "1 (Fig. 23 insets)"),
-    "collapse_A_q0.5": ("A, 10 kPa-1 MPa: spread (max/min) of ε_a (P0/P)^(2/3) at q/σ3 = 0.5",
-                        "1 (collapse; [Roux-review] Fig. 22 right)"),
-    "collapse_A_q1": ("A, 10 kPa-1 MPa: spread of ε_a (P0/P)^(2/3) at q/σ3 = 1",
-                      "≈ 1 (collapse \"nearly up to 1\"; Fig. 22)"),
-    "kappa_C_eps_q1": ("C, 10 kPa-1 MPa: spread of ε_a at q/σ3 = 1",
-                       "≈ 1 (insensitive to κ; [Roux-review] Fig. 23)"),
-    "kappa_C_q_end": ("C, 10 kPa-1 MPa: spread of q/σ3 at the end (ε_a = 1.5 %)",
-                      "≈ 1 (insensitive to κ; Fig. 23)"),
+    "collapse_A_q0.5": (
+        "A, 10 kPa-1 MPa: spread (max/min) of ε_a (P0/P)^(2/3) at q/σ3 = 0.5",
+        "1 (collapse; [Roux-review] Fig. 22 right)",
+    ),
+    "collapse_A_q1": (
+        "A, 10 kPa-1 MPa: spread of ε_a (P0/P)^(2/3) at q/σ3 = 1",
+        '≈ 1 (collapse "nearly up to 1"; Fig. 22)',
+    ),
+    "kappa_C_eps_q1": (
+        "C, 10 kPa-1 MPa: spread of ε_a at q/σ3 = 1",
+        "≈ 1 (insensitive to κ; [Roux-review] Fig. 23)",
+    ),
+    "kappa_C_q_end": (
+        "C, 10 kPa-1 MPa: spread of q/σ3 at the end (ε_a = 1.5 %)",
+        "≈ 1 (insensitive to κ; Fig. 23)",
+    ),
 }
 
 PUBLISHED = {
@@ -93,34 +118,72 @@ def _tolerances(r: dict) -> list[str]:
     """--stress-tol/--force-tol/--kinetic-tol from the spec's ``tolerances`` table (the
     tiny chain test loosens them; the small and full specs keep the defaults)."""
     t = r.get("tolerances") or {}
-    return [a for k in ("stress", "force", "kinetic") if k in t
-            for a in (f"--{k}-tol", f"{float(t[k]):g}")]
+    return [
+        a
+        for k in ("stress", "force", "kinetic")
+        if k in t
+        for a in (f"--{k}-tol", f"{float(t[k]):g}")
+    ]
 
 
 def _assembly(r: dict, recipe: str, p: float, seed: int) -> tuple[Step, str]:
     tag = _tag(recipe, p, seed)
-    step = Step(f"assemble-{tag}-N{r['grains']}", "protocols.assemble",
-                ["--recipe", recipe, "--grains", str(r["grains"]), "--pressure", f"{p:g}",
-                 "--seed", str(seed),
-                 "--inertial-number", f"{r.get('assembly_inertial_number', 1e-3):g}",
-                 "--platform", r.get("platform", "auto"), *_tolerances(r),
-                 "--out", f"states/{tag}-N{r['grains']}.h5",
-                 "--table", f"states/{tag}-N{r['grains']}.csv"],
-                [f"states/{tag}-N{r['grains']}.h5", f"states/{tag}-N{r['grains']}.csv"])
+    step = Step(
+        f"assemble-{tag}-N{r['grains']}",
+        "protocols.assemble",
+        [
+            "--recipe",
+            recipe,
+            "--grains",
+            str(r["grains"]),
+            "--pressure",
+            f"{p:g}",
+            "--seed",
+            str(seed),
+            "--inertial-number",
+            f"{r.get('assembly_inertial_number', 1e-3):g}",
+            "--platform",
+            r.get("platform", "auto"),
+            *_tolerances(r),
+            "--out",
+            f"states/{tag}-N{r['grains']}.h5",
+            "--table",
+            f"states/{tag}-N{r['grains']}.csv",
+        ],
+        [f"states/{tag}-N{r['grains']}.h5", f"states/{tag}-N{r['grains']}.csv"],
+    )
     return step, f"states/{tag}-N{r['grains']}.h5"
 
 
-def _test(r: dict, name: str, state: str, p: float, strain: float, row: float,
-          extra=()) -> tuple[Step, str]:
+def _test(
+    r: dict, name: str, state: str, p: float, strain: float, row: float, extra=()
+) -> tuple[Step, str]:
     table = f"triaxial-AC/runs/{name}.csv"
-    step = Step(name, "protocols.triaxial",
-                [state, "--lateral-stress", f"{p:g}", "--axial-strain", f"{strain:g}",
-                 "--row-strain", f"{row:g}",
-                 "--inertial-number", f"{r.get('test_inertial_number', 1e-4):g}",
-                 "--platform", r.get("platform", "auto"), *extra,
-                 "--checkpoint-every", "0",
-                 "--out", f"triaxial-AC/runs/{name}.h5", "--table", table],
-                [table, f"triaxial-AC/runs/{name}.h5"])
+    step = Step(
+        name,
+        "protocols.triaxial",
+        [
+            state,
+            "--lateral-stress",
+            f"{p:g}",
+            "--axial-strain",
+            f"{strain:g}",
+            "--row-strain",
+            f"{row:g}",
+            "--inertial-number",
+            f"{r.get('test_inertial_number', 1e-4):g}",
+            "--platform",
+            r.get("platform", "auto"),
+            *extra,
+            "--checkpoint-every",
+            "0",
+            "--out",
+            f"triaxial-AC/runs/{name}.h5",
+            "--table",
+            table,
+        ],
+        [table, f"triaxial-AC/runs/{name}.h5"],
+    )
     return step, table
 
 
@@ -138,8 +201,11 @@ def plan(spec: dict) -> list[Step]:
         raise SpecError(f"[main] recipes: {bad} not among {sorted(PUBLISHED)}")
     if not s3 > 0:
         raise SpecError(f"sigma3 = {s3:g} Pa must be positive")
-    for sec, g in [("main", main)] + [(f"regime1.{k}", v) for k, v in reg.items()] + \
-            [(f"series.{k}", v) for k, v in (ser or {}).items() if isinstance(v, dict)]:
+    for sec, g in (
+        [("main", main)]
+        + [(f"regime1.{k}", v) for k, v in reg.items()]
+        + [(f"series.{k}", v) for k, v in (ser or {}).items() if isinstance(v, dict)]
+    ):
         for key in ("axial_strain", "row_strain", "reversal_end"):
             if key in g and not float(g[key]) > 0:
                 raise SpecError(f"[{sec}] {key} = {g[key]} must be positive")
@@ -151,27 +217,53 @@ def plan(spec: dict) -> list[Step]:
     for seed in r["seeds"]:
         recipes = main.get("recipes", ["A", "C"])
         states = {}
-        for recipe in recipes:                      # assemblies first, then the cheap
-            a, states[recipe] = _assembly(r, recipe, s3, seed)      # regime-I runs,
-            steps.append(a)                         # then the long monotonic tests
+        for recipe in recipes:  # assemblies first, then the cheap
+            a, states[recipe] = _assembly(r, recipe, s3, seed)  # regime-I runs,
+            steps.append(a)  # then the long monotonic tests
         for recipe in recipes:
             g = reg.get(recipe)
             tag = f"{_tag(recipe, s3, seed)}-N{N}"
             if g:
                 row = g.get("row_strain", 1e-6)
-                steps.append(_test(r, f"full-{tag}", states[recipe], s3, g["axial_strain"],
-                                   row, tol)[0])
-                steps.append(_test(r, f"frozen-{tag}", states[recipe], s3, g["axial_strain"],
-                                   row, tol + ["--frozen-contacts"])[0])
+                steps.append(
+                    _test(r, f"full-{tag}", states[recipe], s3, g["axial_strain"], row, tol)[0]
+                )
+                steps.append(
+                    _test(
+                        r,
+                        f"frozen-{tag}",
+                        states[recipe],
+                        s3,
+                        g["axial_strain"],
+                        row,
+                        tol + ["--frozen-contacts"],
+                    )[0]
+                )
                 if g.get("reversals"):
-                    steps.append(_test(
-                        r, f"reversals-{tag}", states[recipe], s3, g["reversal_end"],
-                        g.get("reversal_row_strain", row),
-                        tol + ["--reversals", ",".join(f"{e:g}" for e in g["reversals"])])[0])
+                    steps.append(
+                        _test(
+                            r,
+                            f"reversals-{tag}",
+                            states[recipe],
+                            s3,
+                            g["reversal_end"],
+                            g.get("reversal_row_strain", row),
+                            tol + ["--reversals", ",".join(f"{e:g}" for e in g["reversals"])],
+                        )[0]
+                    )
         for recipe in recipes:
             tag = f"{_tag(recipe, s3, seed)}-N{N}"
-            steps.append(_test(r, f"main-{tag}", states[recipe], s3, main["axial_strain"],
-                               main.get("row_strain", 1e-4), tol)[0])
+            steps.append(
+                _test(
+                    r,
+                    f"main-{tag}",
+                    states[recipe],
+                    s3,
+                    main["axial_strain"],
+                    main.get("row_strain", 1e-4),
+                    tol,
+                )[0]
+            )
     if ser:
         for seed in ser.get("seeds", r["seeds"][:1]):
             for recipe in ("A", "C"):
@@ -182,8 +274,17 @@ def plan(spec: dict) -> list[Step]:
                     a, state = _assembly(r, recipe, p, seed)
                     f = (p / P0) ** (2 / 3) if g.get("scale_strains") else 1.0
                     steps.append(a)
-                    steps.append(_test(r, f"series-{_tag(recipe, p, seed)}-N{N}", state, p,
-                                       g["axial_strain"] * f, g["row_strain"] * f, tol)[0])
+                    steps.append(
+                        _test(
+                            r,
+                            f"series-{_tag(recipe, p, seed)}-N{N}",
+                            state,
+                            p,
+                            g["axial_strain"] * f,
+                            g["row_strain"] * f,
+                            tol,
+                        )[0]
+                    )
     return steps
 
 
@@ -212,9 +313,12 @@ def first_crossing(eps, y, level: float) -> float:
 def measure_main(t: dict) -> dict:
     eps, q = t["eps_axial"], t["q_over_sigma3"]
     k = int(np.nanargmax(q))
-    return dict(eps_q1=first_crossing(eps, q, 1.0), peak=float(q[k]),
-                peak_strain=float(eps[k]), peak_reached=bool(k < len(q) - 1 and
-                                                             eps[-1] - eps[k] > 0.1 * eps[-1]))
+    return dict(
+        eps_q1=first_crossing(eps, q, 1.0),
+        peak=float(q[k]),
+        peak_strain=float(eps[k]),
+        peak_reached=bool(k < len(q) - 1 and eps[-1] - eps[k] > 0.1 * eps[-1]),
+    )
 
 
 def regime1_extent(full: dict, frozen: dict, rel: float = 0.05) -> tuple[float, float]:
@@ -250,13 +354,16 @@ def reversal_slopes(t: dict, rows: int = SLOPE_ROWS) -> dict:
         if len(idx) < rows or not len(prev):
             continue
         de = e[idx[min(rows, len(idx)) - 1]] - e[prev[-1]]
-        if de >= 0:                       # a reloading branch
+        if de >= 0:  # a reloading branch
             continue
         ee = np.concatenate([[e[prev[-1]]], e[idx[:rows]]])
         qq = np.concatenate([[q[prev[-1]]], q[idx[:rows]]])
         unload.append(_slope(ee, qq))
-    return dict(initial=init, unloading=unload,
-                ratio=[u / init for u in unload] if init and np.isfinite(init) else [])
+    return dict(
+        initial=init,
+        unloading=unload,
+        ratio=[u / init for u in unload] if init and np.isfinite(init) else [],
+    )
 
 
 def elastic_slope(state_path, sigma3: float) -> float:
@@ -274,9 +381,12 @@ def elastic_slope(state_path, sigma3: float) -> float:
 
 def _stats(values) -> dict:
     v = np.asarray([x for x in values if x is not None and np.isfinite(x)], float)
-    return dict(mean=float(v.mean()) if len(v) else math.nan,
-                std=float(v.std(ddof=1)) if len(v) > 1 else math.nan, n=int(len(v)),
-                values=[float(x) for x in values])
+    return dict(
+        mean=float(v.mean()) if len(v) else math.nan,
+        std=float(v.std(ddof=1)) if len(v) > 1 else math.nan,
+        n=int(len(v)),
+        values=[float(x) for x in values],
+    )
 
 
 def _verdict(mean, published, rel=None, absolute=None) -> str:
@@ -351,40 +461,60 @@ def _recipe_runs(recipe, seeds, s3, N, runs, root, reg, curves) -> dict:
 def _recipe_quantities(q, recipe, m) -> None:
     pub, ms, ext = PUBLISHED[recipe], m["main"], m["ext"]
     st = _stats([x["eps_q1"] for x in ms])
-    q[f"eps_q1_{recipe}"] = dict(**st, published=pub["eps_q1"],
-                                 verdict=_strain_verdict(st["mean"], pub["eps_q1"]))
+    q[f"eps_q1_{recipe}"] = dict(
+        **st, published=pub["eps_q1"], verdict=_strain_verdict(st["mean"], pub["eps_q1"])
+    )
     pk = _stats([x["peak"] for x in ms])
     reached = bool(ms) and all(x["peak_reached"] for x in ms)
     q[f"peak_{recipe}"] = dict(
-        **pk, published=pub["peak"], peak_strain=_stats([x["peak_strain"] for x in ms]),
+        **pk,
+        published=pub["peak"],
+        peak_strain=_stats([x["peak_strain"] for x in ms]),
         peak_reached=reached,
-        verdict=(_verdict(pk["mean"], pub["peak"], absolute=TOL["peak_abs"]) if reached
-                 else "not reached (maximum on the last rows)" if ms else "not run"))
+        verdict=(
+            _verdict(pk["mean"], pub["peak"], absolute=TOL["peak_abs"])
+            if reached
+            else "not reached (maximum on the last rows)"
+            if ms
+            else "not run"
+        ),
+    )
     if ext:
         se, sq = _stats([e[0] for e in ext]), _stats([e[1] for e in ext])
         q[f"regime1_strain_{recipe}"] = dict(
-            **se, published=pub["regime1"][0],
-            verdict=_strain_verdict(se["mean"], pub["regime1"][0]))
+            **se,
+            published=pub["regime1"][0],
+            verdict=_strain_verdict(se["mean"], pub["regime1"][0]),
+        )
         q[f"regime1_q_{recipe}"] = dict(
-            **sq, published=pub["regime1"][1],
-            verdict=_verdict(sq["mean"], pub["regime1"][1], rel=0.5))
+            **sq,
+            published=pub["regime1"][1],
+            verdict=_verdict(sq["mean"], pub["regime1"][1], rel=0.5),
+        )
         # supplementary (not a verdict): the same with a 1 % departure
         q[f"regime1_strain_1pct_{recipe}"] = dict(
-            **_stats([e[2] for e in ext]), published=pub["regime1"][0],
-            verdict="supplementary")
+            **_stats([e[2] for e in ext]), published=pub["regime1"][0], verdict="supplementary"
+        )
         q[f"regime1_q_1pct_{recipe}"] = dict(
-            **_stats([e[3] for e in ext]), published=pub["regime1"][1],
-            verdict="supplementary")
+            **_stats([e[3] for e in ext]), published=pub["regime1"][1], verdict="supplementary"
+        )
     if m["ratios"]:
         sr = _stats(m["ratios"])
         q[f"unloading_slope_ratio_{recipe}"] = dict(
-            **sr, published=1.0, verdict=_verdict(sr["mean"], 1.0, rel=TOL["slope_rel"]),
-            note=f"N counts unloading branches, over {len(ext)} samples")
+            **sr,
+            published=1.0,
+            verdict=_verdict(sr["mean"], 1.0, rel=TOL["slope_rel"]),
+            note=f"N counts unloading branches, over {len(ext)} samples",
+        )
         q[f"unloading_slope_over_E_{recipe}"] = dict(
-            **_stats(m["over_e"]), published=1.0, verdict="supplementary",
-            note=f"N counts unloading branches, over {len(ext)} samples")
+            **_stats(m["over_e"]),
+            published=1.0,
+            verdict="supplementary",
+            note=f"N counts unloading branches, over {len(ext)} samples",
+        )
         q[f"initial_slope_over_E_{recipe}"] = dict(
-            **_stats(m["init_e"]), published=1.0, verdict="supplementary")
+            **_stats(m["init_e"]), published=1.0, verdict="supplementary"
+        )
 
 
 def _series_values(recipe, g, p, seeds, s3, N, runs, curves) -> list:
@@ -392,8 +522,11 @@ def _series_values(recipe, g, p, seeds, s3, N, runs, curves) -> list:
     of the series runs at pressure ``p``, one pair per seed."""
     vals = []
     for seed in seeds:
-        name = (f"series-{_tag(recipe, p, seed)}-N{N}" if p != s3
-                else f"main-{_tag(recipe, p, seed)}-N{N}")
+        name = (
+            f"series-{_tag(recipe, p, seed)}-N{N}"
+            if p != s3
+            else f"main-{_tag(recipe, p, seed)}-N{N}"
+        )
         path = runs / f"{name}.csv"
         if not path.exists():
             continue
@@ -401,12 +534,20 @@ def _series_values(recipe, g, p, seeds, s3, N, runs, curves) -> list:
         curves.setdefault(("series", recipe, p), []).append(t)
         f = (p / P0) ** (2 / 3) if g.get("scale_strains") else 1.0
         if recipe == "A":
-            vals.append((first_crossing(t["eps_axial"] / f, t["q_over_sigma3"], 0.5),
-                         first_crossing(t["eps_axial"] / f, t["q_over_sigma3"], 1.0)))
+            vals.append(
+                (
+                    first_crossing(t["eps_axial"] / f, t["q_over_sigma3"], 0.5),
+                    first_crossing(t["eps_axial"] / f, t["q_over_sigma3"], 1.0),
+                )
+            )
         else:
             k = np.flatnonzero(t["eps_axial"] <= g["axial_strain"] + 1e-12)
-            vals.append((first_crossing(t["eps_axial"], t["q_over_sigma3"], 1.0),
-                         float(t["q_over_sigma3"][k[-1]])))
+            vals.append(
+                (
+                    first_crossing(t["eps_axial"], t["q_over_sigma3"], 1.0),
+                    float(t["q_over_sigma3"][k[-1]]),
+                )
+            )
     return vals
 
 
@@ -415,17 +556,30 @@ def _series_quantities(q, recipe, ser, r, s3, N, runs, curves) -> None:
     seeds = ser.get("seeds", r["seeds"][:1])
     pressures = sorted(set(g["pressures"]) | {s3})
     by_p = {p: _series_values(recipe, g, p, seeds, s3, N, runs, curves) for p in pressures}
-    keys = ((0, "collapse_A_q0.5"), (1, "collapse_A_q1")) if recipe == "A" else \
-        ((0, "kappa_C_eps_q1"), (1, "kappa_C_q_end"))
+    keys = (
+        ((0, "collapse_A_q0.5"), (1, "collapse_A_q1"))
+        if recipe == "A"
+        else ((0, "kappa_C_eps_q1"), (1, "kappa_C_q_end"))
+    )
     for j, key in keys:
         m = {p: _stats([v[j] for v in vals]) for p, vals in by_p.items() if vals}
         means = [x["mean"] for x in m.values() if np.isfinite(x["mean"])]
         spread = max(means) / min(means) if len(means) > 1 else math.nan
         q[key] = dict(
-            per_pressure={f"{p:g}": x for p, x in m.items()}, spread=spread,
-            mean=spread, std=math.nan, n=len(means), published=1.0,
-            verdict=("agrees" if np.isfinite(spread) and spread <= TOL["spread"]
-                     else "disagrees" if np.isfinite(spread) else "not measured"))
+            per_pressure={f"{p:g}": x for p, x in m.items()},
+            spread=spread,
+            mean=spread,
+            std=math.nan,
+            n=len(means),
+            published=1.0,
+            verdict=(
+                "agrees"
+                if np.isfinite(spread) and spread <= TOL["spread"]
+                else "disagrees"
+                if np.isfinite(spread)
+                else "not measured"
+            ),
+        )
 
 
 def _mean_curve(tables, key="q_over_sigma3"):
@@ -437,6 +591,7 @@ def _mean_curve(tables, key="q_over_sigma3"):
 
 def figure(curves, q, spec, path):
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.ticker
     from matplotlib import pyplot as plt
@@ -451,8 +606,15 @@ def figure(curves, q, spec, path):
         ok = e > 0
         a.plot(e[ok], m[ok], color=c, label=f"{recipe}: mean of {len(tabs)}")
         a.fill_between(e[ok], (m - s)[ok], (m + s)[ok], color=c, alpha=0.2)
-        a.plot(PUBLISHED[recipe]["eps_q1"], 1.0, "*", color=c, ms=12, mec="k",
-               label=f"{recipe} published: q/σ3 = 1 at {PUBLISHED[recipe]['eps_q1']:g}")
+        a.plot(
+            PUBLISHED[recipe]["eps_q1"],
+            1.0,
+            "*",
+            color=c,
+            ms=12,
+            mec="k",
+            label=f"{recipe} published: q/σ3 = 1 at {PUBLISHED[recipe]['eps_q1']:g}",
+        )
     a.axhline(1.38, color="k", ls="--", lw=1, label="published peak 1.38 (A and C)")
     a.set_xscale("log")
     a.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
@@ -461,23 +623,38 @@ def figure(curves, q, spec, path):
     a.set_title("σ3 = 100 kPa ([Roux-review] sect. 4, Figs. 22, 23, 9)", fontsize=9)
     a.legend(fontsize=7)
     for a, recipe in ((ax[0, 1], "A"), (ax[1, 0], "C")):
-        for kind, style, lab in (("full", "-", "full"), ("frozen", ":", "frozen network"),
-                                 ("reversals", "-", "reversals")):
+        for kind, style, lab in (
+            ("full", "-", "full"),
+            ("frozen", ":", "frozen network"),
+            ("reversals", "-", "reversals"),
+        ):
             tabs = curves.get((kind, recipe))
             if not tabs:
                 continue
             t = tabs[0]
-            a.plot(t["eps_axial"], t["q_over_sigma3"], style,
-                   lw=1.2 if kind != "reversals" else 0.8,
-                   label=f"{lab} (seed {spec['reproduction']['seeds'][0]})")
+            a.plot(
+                t["eps_axial"],
+                t["q_over_sigma3"],
+                style,
+                lw=1.2 if kind != "reversals" else 0.8,
+                label=f"{lab} (seed {spec['reproduction']['seeds'][0]})",
+            )
         e1, q1 = PUBLISHED[recipe]["regime1"]
-        a.plot(e1, q1, "*", color="C3", ms=12, mec="k",
-               label=f"published end of regime I ({e1:g}, {q1:g})")
+        a.plot(
+            e1,
+            q1,
+            "*",
+            color="C3",
+            ms=12,
+            mec="k",
+            label=f"published end of regime I ({e1:g}, {q1:g})",
+        )
         a.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
         a.set_xlabel("ε_a")
         a.set_ylabel("q/σ3")
-        a.set_title(f"{recipe}: regime I, reversals and frozen network ([Roux-review] Fig. 24)",
-                    fontsize=9)
+        a.set_title(
+            f"{recipe}: regime I, reversals and frozen network ([Roux-review] Fig. 24)", fontsize=9
+        )
         a.legend(fontsize=7)
     a = ax[1, 1]
     any_series = False
@@ -489,25 +666,34 @@ def figure(curves, q, spec, path):
         g = spec["series"][recipe]
         f = (p / P0) ** (2 / 3) if g.get("scale_strains") else 1.0
         t = tabs[0]
-        a.plot(t["eps_axial"] / f, t["q_over_sigma3"], "-" if recipe == "A" else "--", lw=1,
-               label=f"{recipe} {p / 1e3:g} kPa" + (" (ε/(P/P0)^(2/3))" if f != 1 else ""))
+        a.plot(
+            t["eps_axial"] / f,
+            t["q_over_sigma3"],
+            "-" if recipe == "A" else "--",
+            lw=1,
+            label=f"{recipe} {p / 1e3:g} kPa" + (" (ε/(P/P0)^(2/3))" if f != 1 else ""),
+        )
     if any_series:
         a.axhline(1.0, color="k", lw=0.5)
         a.set_xscale("log")
         a.set_xlim(1e-5, None)
         a.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         a.legend(fontsize=6)
-        a.set_title("published: A collapses up to q/σ3 ≈ 1 (Fig. 22);\n"
-                    "C insensitive to κ (Fig. 23)", fontsize=8)
+        a.set_title(
+            "published: A collapses up to q/σ3 ≈ 1 (Fig. 22);\nC insensitive to κ (Fig. 23)",
+            fontsize=8,
+        )
     else:
-        a.text(0.5, 0.5, "pressure series not run at this size", ha="center",
-               transform=a.transAxes)
+        a.text(0.5, 0.5, "pressure series not run at this size", ha="center", transform=a.transAxes)
     a.set_xlabel("ε_a (A: ε_a (P0/P)^(2/3), P0 = 100 kPa)")
     a.set_ylabel("q/σ3")
     r = spec["reproduction"]
     n = max((len(curves.get(("main", x), [])) for x in "AC"), default=0)
-    fig.suptitle(f"Triaxial compression of A and C, {r['grains']} grains, {n} samples "
-                 "(bands: ± std): stars and dashed line are the published values", fontsize=10)
+    fig.suptitle(
+        f"Triaxial compression of A and C, {r['grains']} grains, {n} samples "
+        "(bands: ± std): stars and dashed line are the published values",
+        fontsize=10,
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=70)
     plt.close(fig)

@@ -22,6 +22,7 @@ vanishing, beside the paper's numbers :data:`PAPER`), and the figures
 ``DIR/figures/lara_coordination.png``, ``lara_w2_path.png``, ``lara_w2_diagrams.png``
 (Fig. 6), ``lara_asymmetry.png`` (Fig. 7).
 """
+
 from __future__ import annotations
 
 import json
@@ -31,22 +32,62 @@ from pathlib import Path
 import numpy as np
 
 #: the keys of [strain_probes] and their defaults (SI units; angles in degrees)
-KEYS = {"alphas": list, "rho": float, "inertial_number": float, "max_steps": int,
-        "force_tol": float, "kinetic_tol": float, "static_directions": int,
-        "static_relative_amplitude": float, "fit_max": float, "g_max": float}
-DEFAULTS = dict(alphas=[float(a) for a in range(110, 161, 5)], rho=1e-6,
-                inertial_number=1e-4, max_steps=100_000, force_tol=1e-4, kinetic_tol=1e-10,
-                static_directions=36, static_relative_amplitude=1e-3, fit_max=1.2,
-                g_max=3.0)
+KEYS = {
+    "alphas": list,
+    "rho": float,
+    "inertial_number": float,
+    "max_steps": int,
+    "force_tol": float,
+    "kinetic_tol": float,
+    "static_directions": int,
+    "static_relative_amplitude": float,
+    "fit_max": float,
+    "g_max": float,
+}
+DEFAULTS = dict(
+    alphas=[float(a) for a in range(110, 161, 5)],
+    rho=1e-6,
+    inertial_number=1e-4,
+    max_steps=100_000,
+    force_tol=1e-4,
+    kinetic_tol=1e-10,
+    static_directions=36,
+    static_relative_amplitude=1e-3,
+    fit_max=1.2,
+    g_max=3.0,
+)
 #: [LaRagione2024]: the coordination fit (Fig. 3), the DEM's first W2 < 0 (Fig. 6), the
 #: model's (Sect. 3)
-PAPER = dict(k_fit=[0.5, -1.6, 6.0], dem_vanishing=0.55, dem_direction_deg=130.0,
-             model_vanishing=0.93, model_direction_deg=150.0)
-STOP_COLUMNS = ["recipe", "pressure", "seed", "stop", "eps_axial", "gamma_over_theta0",
-                "theta_over_theta0", "q_over_p0", "q_n_over_p0", "q_t_over_p0", "k",
-                "phi_hat_over_phi_iso", "min_w2", "min_w2_direction_deg", "static_min_w2",
-                "asymmetry_ratio", "model_asymmetry_ratio", "model_min_w2", "drift_ratio",
-                "converged", "steps_max"]
+PAPER = dict(
+    k_fit=[0.5, -1.6, 6.0],
+    dem_vanishing=0.55,
+    dem_direction_deg=130.0,
+    model_vanishing=0.93,
+    model_direction_deg=150.0,
+)
+STOP_COLUMNS = [
+    "recipe",
+    "pressure",
+    "seed",
+    "stop",
+    "eps_axial",
+    "gamma_over_theta0",
+    "theta_over_theta0",
+    "q_over_p0",
+    "q_n_over_p0",
+    "q_t_over_p0",
+    "k",
+    "phi_hat_over_phi_iso",
+    "min_w2",
+    "min_w2_direction_deg",
+    "static_min_w2",
+    "asymmetry_ratio",
+    "model_asymmetry_ratio",
+    "model_min_w2",
+    "drift_ratio",
+    "converged",
+    "steps_max",
+]
 
 
 def check_spec(spec: dict, where: str, error) -> None:
@@ -58,30 +99,48 @@ def check_spec(spec: dict, where: str, error) -> None:
         s.setdefault(k, list(v) if isinstance(v, list) else v)
     t = spec.get("triaxial")
     if t is None or not t.get("stops") or not t.get("constant_pressure"):
-        raise error(f"{where}: [strain_probes] probes the creep stops of the constant-"
-                    "pressure path: it needs [triaxial] with stops and constant_pressure "
-                    "= true")
+        raise error(
+            f"{where}: [strain_probes] probes the creep stops of the constant-"
+            "pressure path: it needs [triaxial] with stops and constant_pressure "
+            "= true"
+        )
     try:
         s["alphas"] = [float(a) for a in s["alphas"]]
     except (TypeError, ValueError):
         raise error(f"{where}: [strain_probes] alphas must be numbers (degrees)") from None
     if len(s["alphas"]) < 2:
         raise error(f"{where}: [strain_probes] alphas needs 2 or more directions")
-    for k in ("rho", "inertial_number", "force_tol", "kinetic_tol",
-              "static_relative_amplitude", "fit_max", "g_max"):
+    for k in (
+        "rho",
+        "inertial_number",
+        "force_tol",
+        "kinetic_tol",
+        "static_relative_amplitude",
+        "fit_max",
+        "g_max",
+    ):
         if not (math.isfinite(s[k]) and s[k] > 0):
             raise error(f"{where}: [strain_probes] {k} must be > 0, got {s[k]}")
     if s["static_directions"] < 4 or s["max_steps"] < 1:
-        raise error(f"{where}: [strain_probes] static_directions must be >= 4 and "
-                    "max_steps >= 1")
+        raise error(f"{where}: [strain_probes] static_directions must be >= 4 and max_steps >= 1")
 
 
 def tasks(spec: dict, tag: str, grp: dict, asm, tx, task_cls) -> list:
     """The strain_probes task of the triaxial test ``tx`` (module doc)."""
     s = dict(spec["strain_probes"], platform=spec["study"]["platform"])
-    return [task_cls(f"strain_probes[{tag}]", "strain_probes", s,
-                     {"state": (asm.name, "state.h5"), "table": (tx.name, "table.csv"),
-                      "stops": (tx.name, "stops")}, **grp)]
+    return [
+        task_cls(
+            f"strain_probes[{tag}]",
+            "strain_probes",
+            s,
+            {
+                "state": (asm.name, "state.h5"),
+                "table": (tx.name, "table.csv"),
+                "stops": (tx.name, "stops"),
+            },
+            **grp,
+        )
+    ]
 
 
 # ------------------------------------------------------------------ the task
@@ -103,8 +162,10 @@ def run_task(params, inputs, out: Path, reference, static) -> dict:
     sdir = Path(inputs["stops"])
     files = sorted(sdir.glob("stop-*.h5")) if sdir.is_dir() else []
     if len(rows) != len(files) or len(files) < 2:
-        raise RuntimeError(f"strain_probes: {len(rows)} creep-stop rows in the table, "
-                           f"{len(files)} stop states in {sdir} (2 or more needed)")
+        raise RuntimeError(
+            f"strain_probes: {len(rows)} creep-stop rows in the table, "
+            f"{len(files)} stop states in {sdir} (2 or more needed)"
+        )
     stops = []
     for k, (r, f) in enumerate(zip(rows, files)):
         row = {name: float(c[name][r]) for name in c}
@@ -112,17 +173,29 @@ def run_task(params, inputs, out: Path, reference, static) -> dict:
     cross = _crossing([s["gamma_over_theta0"] for s in stops], [s["min_w2"] for s in stops])
     if cross["found"]:
         cross["direction_deg"] = stops[cross["index"]]["min_w2_direction_deg"]
-    scross = _crossing([s["gamma_over_theta0"] for s in stops],
-                       [s["static_min_w2"] for s in stops])
-    return {"measures": dict(
-        theta0=ref["theta0"], k0=ref["k0"], pressure=p0, k_fit=list(fit), k_fit_rms=rms,
-        model_vanishing=van["gamma_over_theta0"], model_direction_deg=van["direction_deg"],
-        dem_vanishing=cross, static_vanishing=scross, stops=stops,
-        path=dict(gamma_over_theta0=g.tolist(), k=c["k"].tolist(),
-                  theta_over_theta0=(c["theta"] / ref["theta0"]).tolist(),
-                  q_over_p0=(c["q"] / (2 * p0)).tolist(),
-                  q_n_over_p0=(c["q_n"] / (2 * p0)).tolist(),
-                  q_t_over_p0=(c["q_t"] / (2 * p0)).tolist()))}
+    scross = _crossing([s["gamma_over_theta0"] for s in stops], [s["static_min_w2"] for s in stops])
+    return {
+        "measures": dict(
+            theta0=ref["theta0"],
+            k0=ref["k0"],
+            pressure=p0,
+            k_fit=list(fit),
+            k_fit_rms=rms,
+            model_vanishing=van["gamma_over_theta0"],
+            model_direction_deg=van["direction_deg"],
+            dem_vanishing=cross,
+            static_vanishing=scross,
+            stops=stops,
+            path=dict(
+                gamma_over_theta0=g.tolist(),
+                k=c["k"].tolist(),
+                theta_over_theta0=(c["theta"] / ref["theta0"]).tolist(),
+                q_over_p0=(c["q"] / (2 * p0)).tolist(),
+                q_n_over_p0=(c["q_n"] / (2 * p0)).tolist(),
+                q_t_over_p0=(c["q_t"] / (2 * p0)).tolist(),
+            ),
+        )
+    }
 
 
 def _crossing(g, w) -> dict:
@@ -136,7 +209,8 @@ def _crossing(g, w) -> dict:
     res = fl.first_crossing([a for a, _ in ok], [b for _, b in ok])
     if res["found"]:
         res["index"] = [k for k, x in enumerate(w) if x is not None and np.isfinite(x)][
-            res["index"]]
+            res["index"]
+        ]
     res["smallest"] = float(min(b for _, b in ok))
     res["last"] = float(ok[-1][0])
     return res
@@ -149,29 +223,53 @@ def _probe_stop(k, f, row, g, ref, p0, fit, params, static, out) -> dict:
     from probes.strain_probes import strain_campaign
 
     th0 = ref["theta0"]
-    res = dict(stop=k, file=f.name, eps_axial=row["eps_axial"], gamma_over_theta0=float(g),
-               theta_over_theta0=row["theta"] / th0, q_over_p0=row["q"] / (2 * p0),
-               q_n_over_p0=row["q_n"] / (2 * p0), q_t_over_p0=row["q_t"] / (2 * p0),
-               k=row["k"], phi_hat_over_phi_iso=row["phi_hat_over_phi_iso"])
+    res = dict(
+        stop=k,
+        file=f.name,
+        eps_axial=row["eps_axial"],
+        gamma_over_theta0=float(g),
+        theta_over_theta0=row["theta"] / th0,
+        q_over_p0=row["q"] / (2 * p0),
+        q_n_over_p0=row["q_n"] / (2 * p0),
+        q_t_over_p0=row["q_t"] / (2 * p0),
+        k=row["k"],
+        phi_hat_over_phi_iso=row["phi_hat_over_phi_iso"],
+    )
     try:
-        camp = strain_campaign(load_state(str(f)), params["alphas"], params["rho"],
-                               platform=params["platform"],
-                               inertial_number=params["inertial_number"],
-                               max_steps=params["max_steps"], force_tol=params["force_tol"],
-                               kinetic_tol=params["kinetic_tol"])
-        res.update(min_w2=camp["min_normalized_w2"],
-                   min_w2_direction_deg=camp["min_direction_deg"],
-                   w2=[p["normalized_second_order_work"] for p in camp["probes"]],
-                   alphas=[p["alpha_deg"] for p in camp["probes"]],
-                   converged=camp["all_converged"], drift_ratio=camp.get("drift_ratio"),
-                   asymmetry_ratio=camp["asymmetry_ratio"], tangent=camp["tangent"],
-                   steps_max=max(p["steps"] for p in camp["probes"]),
-                   seconds=camp["seconds"])
-    except SolveError as exc:          # the stop did not come to rest: recorded, not fatal
+        camp = strain_campaign(
+            load_state(str(f)),
+            params["alphas"],
+            params["rho"],
+            platform=params["platform"],
+            inertial_number=params["inertial_number"],
+            max_steps=params["max_steps"],
+            force_tol=params["force_tol"],
+            kinetic_tol=params["kinetic_tol"],
+        )
+        res.update(
+            min_w2=camp["min_normalized_w2"],
+            min_w2_direction_deg=camp["min_direction_deg"],
+            w2=[p["normalized_second_order_work"] for p in camp["probes"]],
+            alphas=[p["alpha_deg"] for p in camp["probes"]],
+            converged=camp["all_converged"],
+            drift_ratio=camp.get("drift_ratio"),
+            asymmetry_ratio=camp["asymmetry_ratio"],
+            tangent=camp["tangent"],
+            steps_max=max(p["steps"] for p in camp["probes"]),
+            seconds=camp["seconds"],
+        )
+    except SolveError as exc:  # the stop did not come to rest: recorded, not fatal
         res.update(min_w2=None, min_w2_direction_deg=None, converged=False, error=str(exc))
-    sp = static(dict(directions=params["static_directions"], axis=2,
-                     relative_amplitude=params["static_relative_amplitude"],
-                     tangential=None), {"state": str(f)}, out)["measures"]
+    sp = static(
+        dict(
+            directions=params["static_directions"],
+            axis=2,
+            relative_amplitude=params["static_relative_amplitude"],
+            tangential=None,
+        ),
+        {"state": str(f)},
+        out,
+    )["measures"]
     res["static_min_w2"] = sp["min_normalized_second_order_work"]
     res.update(_model_at(g, fit, params["alphas"]))
     return res
@@ -187,8 +285,10 @@ def _model_at(g, fit, alphas) -> dict:
     st = fl.state_at(float(g), tuple(fit), fit[2])
     eta = np.array(st["eta"])
     _, cosw = fl.forward_cosines(eta, np.asarray(alphas, float))
-    return dict(model_min_w2=float(np.min(cosw)),
-                model_asymmetry_ratio=float((eta[3] - eta[4]) / (eta[1] + eta[2])))
+    return dict(
+        model_min_w2=float(np.min(cosw)),
+        model_asymmetry_ratio=float((eta[3] - eta[4]) / (eta[1] + eta[2])),
+    )
 
 
 # ------------------------------------------------------------------ outputs
@@ -197,16 +297,22 @@ def write_outputs(out, spec: dict, tasks_, results: dict) -> None:
     if "strain_probes" not in spec:
         return
     out = Path(out)
-    runs = [(t, results[t.name]["measures"]) for t in tasks_
-            if t.kind == "strain_probes" and t.name in results]
+    runs = [
+        (t, results[t.name]["measures"])
+        for t in tasks_
+        if t.kind == "strain_probes" and t.name in results
+    ]
     alphas = spec["strain_probes"]["alphas"]
     cols = STOP_COLUMNS + [f"w2_{a:g}" for a in alphas]
     rows = []
     for t, m in runs:
         for s in m["stops"]:
             w = dict(zip(s.get("alphas", []), s.get("w2", [])))
-            rows.append([t.recipe, t.pressure, t.seed] + [s.get(c) for c in STOP_COLUMNS[3:]]
-                        + [w.get(a) for a in alphas])
+            rows.append(
+                [t.recipe, t.pressure, t.seed]
+                + [s.get(c) for c in STOP_COLUMNS[3:]]
+                + [w.get(a) for a in alphas]
+            )
     _csv(out / "strain_probes.csv", cols, rows)
     summary = _summary(runs)
     tmp = out / ".laragione.json.tmp"
@@ -214,6 +320,7 @@ def write_outputs(out, spec: dict, tasks_, results: dict) -> None:
     tmp.replace(out / "laragione.json")
     if runs:
         from protocols.studies.laragione_figures import figures
+
         figures(out / "figures", spec, runs, summary)
 
 
@@ -230,9 +337,11 @@ def _csv(path: Path, cols, rows) -> None:
         if isinstance(v, (float, np.floating)):
             return repr(float(v)) if math.isfinite(float(v)) else "nan"
         return "nan" if v is None else str(v)
+
     tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(",".join(cols) + "\n" + "".join(",".join(fmt(v) for v in r) + "\n"
-                                                     for r in rows))
+    tmp.write_text(
+        ",".join(cols) + "\n" + "".join(",".join(fmt(v) for v in r) + "\n" for r in rows)
+    )
     tmp.replace(path)
 
 
@@ -242,25 +351,52 @@ def _summary(runs) -> dict:
     per = []
     for t, m in runs:
         d, s = m["dem_vanishing"], m["static_vanishing"]
-        per.append(dict(seed=t.seed, recipe=t.recipe, pressure=t.pressure,
-                        theta0=m["theta0"], k0=m["k0"], k_fit=m["k_fit"],
-                        k_fit_rms=m["k_fit_rms"], model_vanishing=m["model_vanishing"],
-                        model_direction_deg=m["model_direction_deg"],
-                        dem_vanishing=d.get("g"), dem_direction_deg=d.get("direction_deg"),
-                        dem_found=d["found"], dem_smallest_w2=d.get("smallest"),
-                        dem_last_probed=d.get("last"), static_vanishing=s.get("g"),
-                        static_smallest_w2=s.get("smallest"),
-                        all_converged=all(x.get("converged") for x in m["stops"])))
+        per.append(
+            dict(
+                seed=t.seed,
+                recipe=t.recipe,
+                pressure=t.pressure,
+                theta0=m["theta0"],
+                k0=m["k0"],
+                k_fit=m["k_fit"],
+                k_fit_rms=m["k_fit_rms"],
+                model_vanishing=m["model_vanishing"],
+                model_direction_deg=m["model_direction_deg"],
+                dem_vanishing=d.get("g"),
+                dem_direction_deg=d.get("direction_deg"),
+                dem_found=d["found"],
+                dem_smallest_w2=d.get("smallest"),
+                dem_last_probed=d.get("last"),
+                static_vanishing=s.get("g"),
+                static_smallest_w2=s.get("smallest"),
+                all_converged=all(x.get("converged") for x in m["stops"]),
+            )
+        )
 
     def ms(key):
         v = [x[key] for x in per if x[key] is not None]
         if not v:
             return None
         v = np.asarray(v, float)
-        return dict(mean=v.mean(axis=0).tolist(), sd=(v.std(axis=0, ddof=1).tolist()
-                                                     if len(v) > 1 else None), n=len(v))
-    pooled = {k: ms(k) for k in ("theta0", "k_fit", "model_vanishing", "model_direction_deg",
-                                 "dem_vanishing", "dem_direction_deg", "dem_smallest_w2",
-                                 "static_vanishing", "static_smallest_w2")}
+        return dict(
+            mean=v.mean(axis=0).tolist(),
+            sd=(v.std(axis=0, ddof=1).tolist() if len(v) > 1 else None),
+            n=len(v),
+        )
+
+    pooled = {
+        k: ms(k)
+        for k in (
+            "theta0",
+            "k_fit",
+            "model_vanishing",
+            "model_direction_deg",
+            "dem_vanishing",
+            "dem_direction_deg",
+            "dem_smallest_w2",
+            "static_vanishing",
+            "static_smallest_w2",
+        )
+    }
     pooled["dem_found"] = f"{sum(x['dem_found'] for x in per)} of {len(per)}"
     return dict(paper=PAPER, realisations=per, pooled=pooled)

@@ -35,6 +35,7 @@ seeds, i.e. the realisations):
   with both vanishing points marked; and the coordination k against γ/Θ0 with its fit and
   the paper's (0.5, -1.6, 6).
 """
+
 from __future__ import annotations
 
 import os
@@ -48,12 +49,20 @@ import numpy as np
 from protocols import common
 
 NAN = float("nan")
-LEVEL_MODULI = ["bulk_modulus", "shear_modulus", "B_voigt", "G_voigt", "G_voigt_spin",
-                "B_reuss", "backbone_coordination"]
+LEVEL_MODULI = [
+    "bulk_modulus",
+    "shear_modulus",
+    "B_voigt",
+    "G_voigt",
+    "G_voigt_spin",
+    "B_reuss",
+    "backbone_coordination",
+]
 
 
-def write_outputs(out: Path, spec: dict, tasks, results: dict, failures: dict,
-                  spec_text: str | None = None) -> None:
+def write_outputs(
+    out: Path, spec: dict, tasks, results: dict, failures: dict, spec_text: str | None = None
+) -> None:
     from protocols.studies.files import RESULT_COLUMNS
 
     out = Path(out)
@@ -75,11 +84,17 @@ def write_outputs(out: Path, spec: dict, tasks, results: dict, failures: dict,
         for p in st["pressures"]:
             for seed in st["seeds"]:
                 g = groups.get((recipe, p, seed), {})
-                rows.append(_result_row(cols, recipe, p, seed, st["grains"], g,
-                                        failed_by.get((recipe, p, seed), [])))
+                rows.append(
+                    _result_row(
+                        cols, recipe, p, seed, st["grains"], g, failed_by.get((recipe, p, seed), [])
+                    )
+                )
     common.write_csv(out / "results.csv", cols, rows, overwrite=True)
-    fails = [[t.name, t.kind, t.key, failures[t.name][0], failures[t.name][1]]
-             for t in tasks if t.name in failures]
+    fails = [
+        [t.name, t.kind, t.key, failures[t.name][0], failures[t.name][1]]
+        for t in tasks
+        if t.name in failures
+    ]
     _write_rows(out / "failures.csv", ["task", "kind", "key", "status", "error"], fails)
     cycles = {}
     for path in ("isotropic", "oedometric"):
@@ -114,6 +129,7 @@ def _write_rows(path: Path, columns, rows) -> None:
     """CSV with quoted free-text fields (task names and errors contain commas)."""
     import csv
     import io
+
     buf = io.StringIO()
     w = csv.writer(buf)
     w.writerow(columns)
@@ -147,26 +163,63 @@ def _result_row(cols, recipe, p, seed, grains, g, failed):
     tx_res = g.get(("triaxial", "", None), (None, {}))[1]
     pr = _m(g, "probes")
     fl = _m(g, "fluctuation")
-    v = dict(recipe=recipe, pressure=p, seed=seed, grains=grains,
-             measured_pressure=a.get("pressure"), assembly_steps=a.get("steps"),
-             assembly_seconds=asm_res.get("seconds"),
-             equilibrated=a.get("equilibrated"),
-             triaxial_steps=tx.get("steps"), triaxial_seconds=tx_res.get("seconds"),
-             failed_tasks=";".join(failed))
-    for k in ("phi", "e", "z", "z_star", "x0", "x2", "z_star_star", "kappa", "c2", "A2",
-              "A4", "f2", "k0_estimate", "stress_ratio", "Z_1_3", "Z_tilde_5_3"):
+    v = dict(
+        recipe=recipe,
+        pressure=p,
+        seed=seed,
+        grains=grains,
+        measured_pressure=a.get("pressure"),
+        assembly_steps=a.get("steps"),
+        assembly_seconds=asm_res.get("seconds"),
+        equilibrated=a.get("equilibrated"),
+        triaxial_steps=tx.get("steps"),
+        triaxial_seconds=tx_res.get("seconds"),
+        failed_tasks=";".join(failed),
+    )
+    for k in (
+        "phi",
+        "e",
+        "z",
+        "z_star",
+        "x0",
+        "x2",
+        "z_star_star",
+        "kappa",
+        "c2",
+        "A2",
+        "A4",
+        "f2",
+        "k0_estimate",
+        "stress_ratio",
+        "Z_1_3",
+        "Z_tilde_5_3",
+    ):
         v[k] = a.get(k)
-    for k in ("bulk_modulus", "shear_modulus", "B_voigt", "G_voigt", "G_voigt_spin",
-              "B_reuss"):
+    for k in ("bulk_modulus", "shear_modulus", "B_voigt", "G_voigt", "G_voigt_spin", "B_reuss"):
         v[k] = mo.get(k)
-    for k in ("peak_q_over_sigma3", "eps_axial_at_peak", "eps_vol_at_peak",
-              "q_over_sigma3_final", "eps_vol_final"):
+    for k in (
+        "peak_q_over_sigma3",
+        "eps_axial_at_peak",
+        "eps_vol_at_peak",
+        "q_over_sigma3_final",
+        "eps_vol_final",
+    ):
         v[k] = tx.get(k)
     for k in ("min_normalized_second_order_work", "plastic_directions", "plastic_modulus"):
         v[k] = pr.get(k)
-    for k in ("theta0", "theta0_overlap", "k0", "k_fit_a", "k_fit_b", "k_fit_c", "k_fit_rms",
-              "w2_vanishing_measured", "w2_direction_measured", "w2_vanishing_model",
-              "w2_direction_model"):
+    for k in (
+        "theta0",
+        "theta0_overlap",
+        "k0",
+        "k_fit_a",
+        "k_fit_b",
+        "k_fit_c",
+        "k_fit_rms",
+        "w2_vanishing_measured",
+        "w2_direction_measured",
+        "w2_vanishing_model",
+        "w2_direction_model",
+    ):
         v[k] = fl.get(k)
     row = []
     for c in cols:
@@ -179,6 +232,7 @@ def _result_row(cols, recipe, p, seed, grains, g, failed):
 
 def _cycle_table(out, path, spec, groups):
     from protocols.isotropic import TABLE_COLUMNS
+
     cols = ["recipe", "start_pressure", "seed"] + TABLE_COLUMNS
     if "moduli" in spec and spec["moduli"]["levels"]:
         cols += LEVEL_MODULI
@@ -202,8 +256,17 @@ def _cycle_table(out, path, spec, groups):
 
 
 def _probe_table(out, spec, groups):
-    cols = ["recipe", "pressure", "seed", "alpha_deg", "deps_axial", "deps_lateral",
-            "deps_axial_plastic", "deps_lateral_plastic", "normalized_second_order_work"]
+    cols = [
+        "recipe",
+        "pressure",
+        "seed",
+        "alpha_deg",
+        "deps_axial",
+        "deps_lateral",
+        "deps_axial_plastic",
+        "deps_lateral_plastic",
+        "normalized_second_order_work",
+    ]
     rows = []
     st = spec["study"]
     for recipe in st["recipes"]:
@@ -211,16 +274,36 @@ def _probe_table(out, spec, groups):
             for seed in st["seeds"]:
                 m = _m(groups.get((recipe, p, seed), {}), "probes")
                 for k, al in enumerate(m.get("alpha_deg", [])):
-                    rows.append([recipe, p, seed, al, *m["strain_plane"][k],
-                                 *m["plastic_plane"][k],
-                                 m["normalized_second_order_work"][k]])
+                    rows.append(
+                        [
+                            recipe,
+                            p,
+                            seed,
+                            al,
+                            *m["strain_plane"][k],
+                            *m["plastic_plane"][k],
+                            m["normalized_second_order_work"][k],
+                        ]
+                    )
     common.write_csv(out / "stress_probes.csv", cols, rows, overwrite=True)
     return rows
 
 
-SOW_COLUMNS = ["recipe", "pressure", "seed", "stop", "eps_axial", "gamma_over_theta0",
-               "theta_over_theta0", "z", "q_over_sigma3", "min_normalized_w2",
-               "stress_direction_deg", "strain_direction_deg", "model_min_normalized_w2"]
+SOW_COLUMNS = [
+    "recipe",
+    "pressure",
+    "seed",
+    "stop",
+    "eps_axial",
+    "gamma_over_theta0",
+    "theta_over_theta0",
+    "z",
+    "q_over_sigma3",
+    "min_normalized_w2",
+    "stress_direction_deg",
+    "strain_direction_deg",
+    "model_min_normalized_w2",
+]
 
 
 def _second_order_work_table(out, spec, groups):
@@ -247,23 +330,25 @@ def _link_states(out: Path, tasks, results) -> None:
     new = out / f".states-{uuid.uuid4().hex[:8]}"
     new.mkdir()
     for t in tasks:
-        if t.name not in results or t.kind in ("moduli", "probes", "fluctuation",
-                                               "strain_probes"):
+        if t.name not in results or t.kind in ("moduli", "probes", "fluctuation", "strain_probes"):
             continue
         base = f"{t.recipe}-P{t.pressure:g}-seed{t.seed}"
         src = out / "tasks" / t.key
         if t.kind == "assemble":
             pairs = [(src / "state.h5", new / f"{base}.h5")]
         elif t.kind == "triaxial":
-            pairs = [(src / "state.h5", new / f"{base}-triaxial.h5"),
-                     (src / "table.csv", new / f"{base}-triaxial.csv")]
+            pairs = [
+                (src / "state.h5", new / f"{base}-triaxial.h5"),
+                (src / "table.csv", new / f"{base}-triaxial.csv"),
+            ]
             for f in results[t.name].get("files", {}).get("stops", []):
                 pairs.append((src / f, new / f"{base}-triaxial-{Path(f).name}"))
         else:
             d = new / f"{base}-{t.kind}"
             d.mkdir()
-            pairs = [(src / "table.csv", d / "table.csv")] + \
-                [(src / f, d / Path(f).name) for f in results[t.name]["files"]["levels"]]
+            pairs = [(src / "table.csv", d / "table.csv")] + [
+                (src / f, d / Path(f).name) for f in results[t.name]["files"]["levels"]
+            ]
         for a, b in pairs:
             if not a.exists():
                 continue
@@ -283,7 +368,7 @@ def _link_states(out: Path, tasks, results) -> None:
         try:
             os.rename(new, old)
             break
-        except OSError:            # ENOTEMPTY/EEXIST: the other run's states/ came in
+        except OSError:  # ENOTEMPTY/EEXIST: the other run's states/ came in
             if attempt == 19:
                 raise
         finally:
@@ -293,11 +378,13 @@ def _link_states(out: Path, tasks, results) -> None:
 # ------------------------------------------------------------------ figures
 def _plt():
     from openmm_gran.plotting import _plt as plt
+
     return plt()
 
 
 def _save(fig, path):
     from openmm_gran.plotting import save_figure
+
     fig.tight_layout()
     save_figure(fig, path, overwrite=True)
 
@@ -316,8 +403,10 @@ def _colours(recipes):
 
 def _title(spec, what):
     st = spec["study"]
-    return (f"{st.get('name', 'study')}: {what}, N = {st['grains']}, "
-            f"mean ± s.d. over {len(st['seeds'])} seed(s)")
+    return (
+        f"{st.get('name', 'study')}: {what}, N = {st['grains']}, "
+        f"mean ± s.d. over {len(st['seeds'])} seed(s)"
+    )
 
 
 def _fig_states(path, cols, rows, spec):
@@ -330,8 +419,13 @@ def _fig_states(path, cols, rows, spec):
         for r in st["recipes"]:
             xs, ms, ss = [], [], []
             for p in st["pressures"]:
-                m, s = _stats([row[c[key]] for row in rows
-                               if row[c["recipe"]] == r and row[c["pressure"]] == p])
+                m, s = _stats(
+                    [
+                        row[c[key]]
+                        for row in rows
+                        if row[c["recipe"]] == r and row[c["pressure"]] == p
+                    ]
+                )
                 xs.append(p)
                 ms.append(m)
                 ss.append(s)
@@ -372,15 +466,23 @@ def _fig_cycle(path, kind, ccols, crows, spec):
             pts = _level_groups(ccols, crows, r, key)
             for d, ls, mk in ((1, "-", "o"), (-1, "--", "s")):
                 q = [x for x in pts if x[1] == d]
-                if d < 0 and pts:            # unloading starts at the top level
+                if d < 0 and pts:  # unloading starts at the top level
                     top = [x for x in pts if x[1] == 1]
                     q = top[-1:] + q
                 if not q:
                     continue
-                xi = 2 if kind == "isotropic" else 0      # measured P, or the σzz level
-                ax.errorbar([x[xi] for x in q], [x[3] for x in q], yerr=[x[4] for x in q],
-                            ls=ls, marker=mk, capsize=2, color=col[r], ms=4,
-                            label=f"{r} {'loading' if d > 0 else 'unloading'}")
+                xi = 2 if kind == "isotropic" else 0  # measured P, or the σzz level
+                ax.errorbar(
+                    [x[xi] for x in q],
+                    [x[3] for x in q],
+                    yerr=[x[4] for x in q],
+                    ls=ls,
+                    marker=mk,
+                    capsize=2,
+                    color=col[r],
+                    ms=4,
+                    label=f"{r} {'loading' if d > 0 else 'unloading'}",
+                )
         ax.set_xscale("log")
         ax.set_xlabel("P (Pa)" if kind == "isotropic" else "σzz (Pa)")
         ax.set_ylabel(lab)
@@ -391,6 +493,7 @@ def _fig_cycle(path, kind, ccols, crows, spec):
 
 def _fig_triaxial(path, out, spec, groups):
     from protocols.triaxial import TABLE_COLUMNS
+
     plt = _plt()
     st = spec["study"]
     col = _colours(st["recipes"])
@@ -406,8 +509,9 @@ def _fig_triaxial(path, out, spec, groups):
                 v = groups.get((r, p, seed), {}).get(("triaxial", "", None))
                 if not v:
                     continue
-                t = np.loadtxt(out / "tasks" / v[0].key / "table.csv", delimiter=",",
-                               skiprows=1, ndmin=2)
+                t = np.loadtxt(
+                    out / "tasks" / v[0].key / "table.csv", delimiter=",", skiprows=1, ndmin=2
+                )
                 ea = t[:, ci["eps_axial"]]
                 for k in curves:
                     curves[k].append(np.interp(grid, ea, t[:, ci[k]]))
@@ -418,8 +522,13 @@ def _fig_triaxial(path, out, spec, groups):
                 m = y.mean(0)
                 s = y.std(0, ddof=1) if len(y) > 1 else np.zeros_like(m)
                 lab = f"{r}, σ3 = {p:g} Pa" if len(st["pressures"]) > 1 else r
-                ax.plot(100 * grid, 100 * m if k == "eps_vol" else m, color=col[r],
-                        ls=styles[ip % 4], label=lab)
+                ax.plot(
+                    100 * grid,
+                    100 * m if k == "eps_vol" else m,
+                    color=col[r],
+                    ls=styles[ip % 4],
+                    label=lab,
+                )
                 f = 100.0 if k == "eps_vol" else 1.0
                 ax.fill_between(100 * grid, f * (m - s), f * (m + s), color=col[r], alpha=0.2)
     axs[0].set_ylabel("q/σ3")
@@ -436,18 +545,37 @@ def _moduli_points(cols, rows, cycles, spec):
     c = {k: i for i, k in enumerate(cols)}
     pts = []
     for r in rows:
-        pts.append((r[c["recipe"]], ("assembled", r[c["pressure"]]), r[c["measured_pressure"]],
-                    r[c["z_star"]], r[c["bulk_modulus"]], r[c["shear_modulus"]],
-                    r[c["B_voigt"]], r[c["G_voigt_spin"]], r[c["B_reuss"]]))
+        pts.append(
+            (
+                r[c["recipe"]],
+                ("assembled", r[c["pressure"]]),
+                r[c["measured_pressure"]],
+                r[c["z_star"]],
+                r[c["bulk_modulus"]],
+                r[c["shear_modulus"]],
+                r[c["B_voigt"]],
+                r[c["G_voigt_spin"]],
+                r[c["B_reuss"]],
+            )
+        )
     for path, (ccols, crows) in cycles.items():
         if "bulk_modulus" not in ccols:
             continue
         k = {n: i for i, n in enumerate(ccols)}
         for r in crows:
-            pts.append((r[0], (path, r[1], int(r[k["level"]])), r[k["pressure"]],
-                        r[k["backbone_coordination"]], r[k["bulk_modulus"]],
-                        r[k["shear_modulus"]], r[k["B_voigt"]], r[k["G_voigt_spin"]],
-                        r[k["B_reuss"]]))
+            pts.append(
+                (
+                    r[0],
+                    (path, r[1], int(r[k["level"]])),
+                    r[k["pressure"]],
+                    r[k["backbone_coordination"]],
+                    r[k["bulk_modulus"]],
+                    r[k["shear_modulus"]],
+                    r[k["B_voigt"]],
+                    r[k["G_voigt_spin"]],
+                    r[k["B_reuss"]],
+                )
+            )
     return pts
 
 
@@ -475,18 +603,42 @@ def _fig_moduli(path, cols, rows, cycles, spec):
             M = np.array([a[im] for a in agg])
             V = np.array([a[iv] for a in agg])
             for ax, x, xerr in ((axs[row, 0], P, None), (axs[row, 1], Z[:, 0], Z[:, 1])):
-                ax.errorbar(x, M[:, 0], yerr=M[:, 1], xerr=xerr, ls="none", marker="o",
-                            ms=4, capsize=2, color=col[r], label=f"{r}: {name}")
-                ax.plot(x, V[:, 0], ls="none", marker="v", mfc="none", color=col[r],
-                        label=f"{r}: Voigt" + (" (common spin)" if name == "G" else ""))
+                ax.errorbar(
+                    x,
+                    M[:, 0],
+                    yerr=M[:, 1],
+                    xerr=xerr,
+                    ls="none",
+                    marker="o",
+                    ms=4,
+                    capsize=2,
+                    color=col[r],
+                    label=f"{r}: {name}",
+                )
+                ax.plot(
+                    x,
+                    V[:, 0],
+                    ls="none",
+                    marker="v",
+                    mfc="none",
+                    color=col[r],
+                    label=f"{r}: Voigt" + (" (common spin)" if name == "G" else ""),
+                )
                 if ir is not None:
                     R = np.array([a[ir] for a in agg])
-                    ax.plot(x, R[:, 0], ls="none", marker="^", mfc="none", color=col[r],
-                            label=f"{r}: Reuss")
+                    ax.plot(
+                        x,
+                        R[:, 0],
+                        ls="none",
+                        marker="^",
+                        mfc="none",
+                        color=col[r],
+                        label=f"{r}: Reuss",
+                    )
     ps = [x[2] for x in pts if x[2] is not None and np.isfinite(x[2]) and x[2] > 0]
     wide = bool(ps) and max(ps) > 1.5 * min(ps)
     for row, name in enumerate(("B", "G")):
-        if wide:                       # several decades: log-log, as in [Roux-review]
+        if wide:  # several decades: log-log, as in [Roux-review]
             axs[row, 0].set_xscale("log")
             axs[row, 0].set_yscale("log")
         axs[row, 0].set_xlabel("P (Pa)")
@@ -495,7 +647,7 @@ def _fig_moduli(path, cols, rows, cycles, spec):
         axs[row, 1].set_xlabel("z*")
         for ax in axs[row]:
             ax.set_ylabel(f"{name} (Pa)")
-    if axs[0, 0].get_legend_handles_labels()[0]:   # none when every moduli task failed
+    if axs[0, 0].get_legend_handles_labels()[0]:  # none when every moduli task failed
         axs[0, 0].legend(fontsize=7)
     fig.suptitle(_title(spec, "elastic moduli (assembled states and cycle levels)"))
     _save(fig, path)
@@ -515,11 +667,19 @@ def _fig_probes(path, spec, groups):
                     continue
                 e = np.array(m["strain_plane"] + m["strain_plane"][:1])
                 lab = f"{r} P={p:g}" if js == 0 else None
-                axs[0].plot(e[:, 1], e[:, 0], color=col[r], ls=styles[ip % 4], lw=1,
-                            label=lab, marker=".")
+                axs[0].plot(
+                    e[:, 1], e[:, 0], color=col[r], ls=styles[ip % 4], lw=1, label=lab, marker="."
+                )
                 a = np.array(m["alpha_deg"])
-                axs[1].plot(a, m["normalized_second_order_work"], color=col[r],
-                            ls=styles[ip % 4], lw=1, label=lab, marker=".")
+                axs[1].plot(
+                    a,
+                    m["normalized_second_order_work"],
+                    color=col[r],
+                    ls=styles[ip % 4],
+                    lw=1,
+                    label=lab,
+                    marker=".",
+                )
     axs[0].set_xlabel("(dε_xx + dε_yy)/√2")
     axs[0].set_ylabel("dε_axial")
     axs[0].set_aspect("equal", adjustable="datalim")
@@ -527,8 +687,11 @@ def _fig_probes(path, spec, groups):
     axs[1].set_ylabel("dσ:dε / (|dσ||dε|)")
     axs[1].axhline(0.0, color="k", lw=0.5)
     axs[0].legend(fontsize=7)
-    fig.suptitle(_title(spec, "static stress probes: response envelopes").replace(
-        "mean ± s.d. over", "one curve per seed,"))
+    fig.suptitle(
+        _title(spec, "static stress probes: response envelopes").replace(
+            "mean ± s.d. over", "one curve per seed,"
+        )
+    )
     _save(fig, path)
 
 
@@ -553,25 +716,48 @@ def _fig_second_order_work(path, spec, groups):
                 ls = styles[(ip * len(st["seeds"]) + js) % 4]
                 g = [x["gamma_over_theta0"] for x in m["measured"]]
                 w = [x["min_normalized_w2"] for x in m["measured"]]
-                axs[0].plot(g, w, color=col[r], ls=ls, marker="o", ms=4,
-                            label=f"DEM probes, {lab}")
+                axs[0].plot(g, w, color=col[r], ls=ls, marker="o", ms=4, label=f"DEM probes, {lab}")
                 mg = [x["gamma_over_theta0"] for x in m["model"]]
                 mw = [x["min_normalized_w2"] for x in m["model"]]
-                axs[0].plot(mg, mw, color=col[r], ls=ls, lw=2.2, alpha=0.5,
-                            label=f"model, k fit {m['k_fit_a']:.2f}, {m['k_fit_b']:.2f}, "
-                                  f"{m['k_fit_c']:.2f}")
+                axs[0].plot(
+                    mg,
+                    mw,
+                    color=col[r],
+                    ls=ls,
+                    lw=2.2,
+                    alpha=0.5,
+                    label=f"model, k fit {m['k_fit_a']:.2f}, {m['k_fit_b']:.2f}, "
+                    f"{m['k_fit_c']:.2f}",
+                )
                 for key, mk in (("w2_vanishing_measured", "v"), ("w2_vanishing_model", "s")):
                     if m.get(key) is not None:
                         axs[0].axvline(m[key], color=col[r], ls=ls, lw=0.8)
                         axs[0].plot([m[key]], [0.0], marker=mk, color=col[r], ms=8, mfc="none")
                 pth = m["path"]
-                axs[1].plot(pth["gamma_over_theta0"], pth["z"], color=col[r], ls=ls, lw=0.8,
-                            label=f"measured, {lab}")
-                axs[1].plot(paper, np.polyval([m["k_fit_a"], m["k_fit_b"], m["k_fit_c"]],
-                                              paper), color=col[r], ls=ls, lw=2, alpha=0.6,
-                            label="its fit")
-    axs[1].plot(paper, np.polyval([0.5, -1.6, 6.0], paper), color="k", ls=":",
-                label="[LaRagione2024] fit 0.5, -1.6, 6")
+                axs[1].plot(
+                    pth["gamma_over_theta0"],
+                    pth["z"],
+                    color=col[r],
+                    ls=ls,
+                    lw=0.8,
+                    label=f"measured, {lab}",
+                )
+                axs[1].plot(
+                    paper,
+                    np.polyval([m["k_fit_a"], m["k_fit_b"], m["k_fit_c"]], paper),
+                    color=col[r],
+                    ls=ls,
+                    lw=2,
+                    alpha=0.6,
+                    label="its fit",
+                )
+    axs[1].plot(
+        paper,
+        np.polyval([0.5, -1.6, 6.0], paper),
+        color="k",
+        ls=":",
+        label="[LaRagione2024] fit 0.5, -1.6, 6",
+    )
     axs[0].axhline(0.0, color="k", lw=0.5)
     axs[0].set_xlabel("γ/Θ0")
     axs[0].set_ylabel("min dσ:dε / (|dσ||dε|)")
@@ -582,6 +768,9 @@ def _fig_second_order_work(path, spec, groups):
     axs[1].set_xlim(0.0, gmax)
     for ax in axs:
         ax.legend(fontsize=6)
-    fig.suptitle(_title(spec, "[LaRagione2024] second-order work along the triaxial path")
-                 .replace("mean ± s.d. over", "one curve per realisation,"))
+    fig.suptitle(
+        _title(spec, "[LaRagione2024] second-order work along the triaxial path").replace(
+            "mean ± s.d. over", "one curve per realisation,"
+        )
+    )
     _save(fig, path)

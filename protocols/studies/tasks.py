@@ -59,6 +59,7 @@ crash or a full disk) is not trusted: :func:`check_result` says what is wrong, t
 warns in one line, and the task is computed again (the bad directory is removed under the
 task's lock).
 """
+
 from __future__ import annotations
 
 import errno
@@ -76,13 +77,32 @@ import numpy as np
 
 #: bump a kind's version when its code changes what it computes: the keys change, so the
 #: tasks of that kind (and their dependants) are recomputed
-VERSIONS = {"assemble": 1, "triaxial": 1, "isotropic": 1, "oedometric": 1, "moduli": 1,
-            "probes": 1, "fluctuation": 1, "strain_probes": 1}
+VERSIONS = {
+    "assemble": 1,
+    "triaxial": 1,
+    "isotropic": 1,
+    "oedometric": 1,
+    "moduli": 1,
+    "probes": 1,
+    "fluctuation": 1,
+    "strain_probes": 1,
+}
 
 #: fields of measures.summary kept with an assembled state (fabric and force statistics)
-FABRIC_KEYS = ("c2", "A2", "A4", "f2", "k0_estimate", "stress_ratio", "Z_1_3",
-               "Z_tilde_5_3", "mean_normal_force", "sliding_fraction", "mobilization",
-               "n_contacts")
+FABRIC_KEYS = (
+    "c2",
+    "A2",
+    "A4",
+    "f2",
+    "k0_estimate",
+    "stress_ratio",
+    "Z_1_3",
+    "Z_tilde_5_3",
+    "mean_normal_force",
+    "sliding_fraction",
+    "mobilization",
+    "n_contacts",
+)
 
 
 LOCK_DIR = ".locks"
@@ -104,6 +124,7 @@ class TaskLock:
     def try_acquire(self) -> bool:
         """Take the lock if it is free (True), else False (held by a live process)."""
         import fcntl
+
         if self._fd is not None:
             return True
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -117,12 +138,16 @@ class TaskLock:
             if exc.errno not in _NO_FLOCK:
                 os.close(fd)
                 raise
-            self.unsupported = True     # the file system has no flock: run unlocked
-            if not _WARNED:             # once per process
+            self.unsupported = True  # the file system has no flock: run unlocked
+            if not _WARNED:  # once per process
                 _WARNED.append(1)
-                print(f"study: warning: {self.path.parent}: the file system refuses file "
-                      f"locks ({exc.strerror}); the tasks run unlocked: do not run two "
-                      "studies on this directory at once", file=sys.stderr, flush=True)
+                print(
+                    f"study: warning: {self.path.parent}: the file system refuses file "
+                    f"locks ({exc.strerror}); the tasks run unlocked: do not run two "
+                    "studies on this directory at once",
+                    file=sys.stderr,
+                    flush=True,
+                )
         self._fd = fd
         try:
             os.ftruncate(fd, 0)
@@ -140,7 +165,7 @@ class TaskLock:
 
     def release(self) -> None:
         if self._fd is not None:
-            os.close(self._fd)          # closing the descriptor releases the flock
+            os.close(self._fd)  # closing the descriptor releases the flock
             self._fd = None
 
 
@@ -169,9 +194,11 @@ def remove_leftovers(tasks_dir, key: str | None = None, log=None) -> list[str]:
             lock = TaskLock(tasks_dir, k)
             if not lock.try_acquire():
                 if log is not None:
-                    log(f"study: task {k} is being computed by another run "
+                    log(
+                        f"study: task {k} is being computed by another run "
                         f"({lock.owner() or 'owner unknown'}): its temporary directory "
-                        "is kept")
+                        "is kept"
+                    )
                 continue
         try:
             for d in dirs:
@@ -197,7 +224,7 @@ def check_result(task_dir, key: str):
         res = json.loads(f.read_text())
     except FileNotFoundError:
         return None, f"{f.name} missing"
-    except (OSError, ValueError) as exc:     # JSONDecodeError, UnicodeDecodeError
+    except (OSError, ValueError) as exc:  # JSONDecodeError, UnicodeDecodeError
         return None, f"{f.name} does not parse ({type(exc).__name__}: {exc})"
     if not isinstance(res, dict) or res.get("key", key) != key:
         return None, f"{f.name} is not the result of task {key}"
@@ -211,6 +238,7 @@ def check_result(task_dir, key: str):
             return None, f"{name} missing"
         if p.suffix == ".h5":
             import h5py
+
             try:
                 with h5py.File(p, "r"):
                     pass
@@ -238,8 +266,9 @@ def _fsync(path: Path) -> None:
         os.close(fd)
 
 
-def execute(kind: str, params: dict, inputs: dict, tasks_dir: str, key: str,
-            threads: int = 1) -> dict:
+def execute(
+    kind: str, params: dict, inputs: dict, tasks_dir: str, key: str, threads: int = 1
+) -> dict:
     """Run one task (module doc) and return its result dict (also in TASKS/KEY/result.json).
     A task that another run has finished meanwhile: its result, with ``reused`` = the host
     that computed it. A task that another live run is computing (its lock held):
@@ -249,37 +278,48 @@ def execute(kind: str, params: dict, inputs: dict, tasks_dir: str, key: str,
 
     final = Path(tasks_dir) / key
     res, _ = check_result(final, key)
-    if res is not None:                           # done meanwhile by another run
+    if res is not None:  # done meanwhile by another run
         return dict(res, reused=str(res.get("host") or "another run"))
     lock = TaskLock(tasks_dir, key)
-    if not lock.try_acquire():                    # a live run computes it: not twice
+    if not lock.try_acquire():  # a live run computes it: not twice
         return {"busy": lock.owner() or "another run", "key": key}
     try:
         res, problem = check_result(final, key)
-        if res is not None:                       # finished by the run that held the lock
-            task_checkpoint(tasks_dir, key).remove()   # a leftover of a killed one
+        if res is not None:  # finished by the run that held the lock
+            task_checkpoint(tasks_dir, key).remove()  # a leftover of a killed one
             return dict(res, reused=str(res.get("host") or "another run"))
         if problem is not None:
-            print(f"study: warning: {final}: {problem}; computing task {key} again",
-                  file=sys.stderr, flush=True)
+            print(
+                f"study: warning: {final}: {problem}; computing task {key} again",
+                file=sys.stderr,
+                flush=True,
+            )
             discard(final)
-        remove_leftovers(tasks_dir, key)          # ours to remove: we hold the lock
+        remove_leftovers(tasks_dir, key)  # ours to remove: we hold the lock
         ck = task_checkpoint(tasks_dir, key) if resumable(kind, params) else None
         th = limit_threads(threads)
-        tmp = Path(tasks_dir) / (f".tmp-{key}-{socket.gethostname()}-{os.getpid()}-"
-                                 f"{uuid.uuid4().hex[:8]}")
+        tmp = Path(tasks_dir) / (
+            f".tmp-{key}-{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+        )
         tmp.mkdir(parents=True)
         try:
             t0 = time.perf_counter()
             result = _run(kind, params, inputs, tmp, ck)
-            result.update(kind=kind, key=key, params=params, inputs=inputs,
-                          seconds=time.perf_counter() - t0, threads=th,
-                          host=socket.gethostname(), finished=time.time())
+            result.update(
+                kind=kind,
+                key=key,
+                params=params,
+                inputs=inputs,
+                seconds=time.perf_counter() - t0,
+                threads=th,
+                host=socket.gethostname(),
+                finished=time.time(),
+            )
             (tmp / "result.json").write_text(json.dumps(json_ready(result), indent=1))
             _fsync(tmp / "result.json")
             try:
                 os.rename(tmp, final)
-            except OSError:       # finished first by a run without locks (module doc)
+            except OSError:  # finished first by a run without locks (module doc)
                 shutil.rmtree(tmp, ignore_errors=True)
             if ck is not None:
                 ck.remove()
@@ -302,6 +342,8 @@ def resumable(kind: str, params: dict) -> bool:
     stop states of a test are kept in memory until it ends, so that a resumed test would
     lose those before its checkpoint)."""
     return kind in RESUMABLE and not (kind == "triaxial" and params.get("stops"))
+
+
 #: seconds between two checkpoints of a running task
 CHECKPOINT_EVERY = 60.0
 
@@ -310,6 +352,7 @@ def task_checkpoint(tasks_dir, key: str, interval: float = CHECKPOINT_EVERY):
     """The checkpoint ``TASKS/.resume-KEY.checkpoint.h5`` of task ``key`` (the key names
     its parameters and inputs: nothing else to compare on resuming)."""
     from protocols.common import Checkpoint
+
     return Checkpoint(Path(tasks_dir) / f".resume-{key}.h5", interval)
 
 
@@ -320,13 +363,18 @@ def _run(kind: str, params: dict, inputs: dict, out: Path, ck) -> dict:
         return RUNNERS[kind](params, inputs, out)
     from openmm_gran.files.state_file import remove_stale_temporaries
     from protocols.common import ProtocolError
+
     remove_stale_temporaries(ck.path)
     if ck.path.exists():
         try:
             return RUNNERS[kind](params, inputs, out, checkpoint=ck, resume=True)
         except ProtocolError as e:
-            print(f"study: warning: {ck.path}: cannot be continued ({e}); computing the "
-                  f"{kind} task from the beginning", file=sys.stderr, flush=True)
+            print(
+                f"study: warning: {ck.path}: cannot be continued ({e}); computing the "
+                f"{kind} task from the beginning",
+                file=sys.stderr,
+                flush=True,
+            )
             ck.remove()
     return RUNNERS[kind](params, inputs, out, checkpoint=ck, resume=False)
 
@@ -350,6 +398,7 @@ def json_ready(v):
 
 def _tol(params):
     from protocols.common import Tolerances
+
     return Tolerances(**params["tolerances"])
 
 
@@ -358,11 +407,19 @@ def _assemble(params, inputs, out: Path, checkpoint=None, resume: bool = False) 
     from openmm_gran.files.state_file import save_state
     from protocols.assemble import assemble
 
-    state, m = assemble(params["recipe"], params["grains"], params["pressure"],
-                        seed=params["seed"], platform=params["platform"],
-                        inertial_number=params["inertial_number"], tol=_tol(params),
-                        max_steps=params["max_steps"], checkpoint=checkpoint,
-                        resume=resume, **params.get("options", {}))
+    state, m = assemble(
+        params["recipe"],
+        params["grains"],
+        params["pressure"],
+        seed=params["seed"],
+        platform=params["platform"],
+        inertial_number=params["inertial_number"],
+        tol=_tol(params),
+        max_steps=params["max_steps"],
+        checkpoint=checkpoint,
+        resume=resume,
+        **params.get("options", {}),
+    )
     save_state(state, out / "state.h5")
     summ = measures.summary(state)
     m.update({k: summ[k] for k in FABRIC_KEYS if k in summ})
@@ -379,15 +436,23 @@ def _triaxial(params, inputs, out: Path, checkpoint=None, resume: bool = False) 
     stops = params.get("stops", [])
     cp = bool(params.get("constant_pressure", False))
     final, table, stop_states = triaxial(
-        state, params["lateral_stress"], params["axial_strain"],
-        inertial_number=params["inertial_number"], platform=params["platform"],
-        row_strain=params["row_strain"], stops=stops, tol=_tol(params),
-        max_steps=params["max_steps"], checkpoint=checkpoint, resume=resume,
-        constant_pressure=cp)
+        state,
+        params["lateral_stress"],
+        params["axial_strain"],
+        inertial_number=params["inertial_number"],
+        platform=params["platform"],
+        row_strain=params["row_strain"],
+        stops=stops,
+        tol=_tol(params),
+        max_steps=params["max_steps"],
+        checkpoint=checkpoint,
+        resume=resume,
+        constant_pressure=cp,
+    )
     save_state(final, out / "state.h5")
     common.write_csv(out / "table.csv", columns_for(cp), table, overwrite=False)
     files = {"state": "state.h5", "table": "table.csv"}
-    if stops:         # the stops reached (one passed while creeping at another is not)
+    if stops:  # the stops reached (one passed while creeping at another is not)
         (out / "stops").mkdir()
         files["stops"] = [stop_file(k) for k in range(len(stop_states))]
         for f, st in zip(files["stops"], stop_states):
@@ -395,11 +460,17 @@ def _triaxial(params, inputs, out: Path, checkpoint=None, resume: bool = False) 
     t = np.asarray(table, float).reshape(-1, len(columns_for(cp)))
     c = {name: t[:, k] for k, name in enumerate(TABLE_COLUMNS)}
     k = int(np.argmax(c["q_over_sigma3"]))
-    m = {"peak_q_over_sigma3": c["q_over_sigma3"][k], "eps_axial_at_peak": c["eps_axial"][k],
-         "eps_vol_at_peak": c["eps_vol"][k], "q_over_sigma3_final": c["q_over_sigma3"][-1],
-         "eps_vol_final": c["eps_vol"][-1], "z_star_final": c["z_star"][-1],
-         "phi_final": c["phi"][-1], "steps": int(c["step"][-1] - c["step"][0]),
-         "rows": len(t)}
+    m = {
+        "peak_q_over_sigma3": c["q_over_sigma3"][k],
+        "eps_axial_at_peak": c["eps_axial"][k],
+        "eps_vol_at_peak": c["eps_vol"][k],
+        "q_over_sigma3_final": c["q_over_sigma3"][-1],
+        "eps_vol_final": c["eps_vol"][-1],
+        "z_star_final": c["z_star"][-1],
+        "phi_final": c["phi"][-1],
+        "steps": int(c["step"][-1] - c["step"][0]),
+        "rows": len(t),
+    }
     return {"measures": m, "files": files}
 
 
@@ -410,22 +481,36 @@ def _levels(params, inputs, out: Path, oedometric: bool) -> dict:
     from protocols.oedometric import oedometric_cycle
 
     state = load_state(inputs["state"])
-    kw = dict(factor=params["factor"], unload=params["unload"],
-              inertial_number=params["inertial_number"], out_dir=out / "levels",
-              platform=params["platform"], tol=_tol(params), max_steps=params["max_steps"])
+    kw = dict(
+        factor=params["factor"],
+        unload=params["unload"],
+        inertial_number=params["inertial_number"],
+        out_dir=out / "levels",
+        platform=params["platform"],
+        tol=_tol(params),
+        max_steps=params["max_steps"],
+    )
     (out / "levels").mkdir()
     if oedometric:
-        _, rows, _ = oedometric_cycle(state, params["max_stress"],
-                                      start_stress=params["start"], **kw)
+        _, rows, _ = oedometric_cycle(
+            state, params["max_stress"], start_stress=params["start"], **kw
+        )
     else:
-        _, rows, _ = isotropic_cycle(state, params["max_stress"],
-                                     start_pressure=params["start"], **kw)
+        _, rows, _ = isotropic_cycle(
+            state, params["max_stress"], start_pressure=params["start"], **kw
+        )
     common.write_csv(out / "table.csv", TABLE_COLUMNS, rows, overwrite=False)
     files = sorted(str(p.relative_to(out)) for p in (out / "levels").glob("level-*.h5"))
-    return {"columns": TABLE_COLUMNS, "rows": [list(map(float, r)) for r in rows],
-            "files": {"table": "table.csv", "levels": files},
-            "measures": {"equilibrated_levels": int(sum(r[15] for r in rows)),
-                         "levels": len(rows), "steps": int(sum(r[16] for r in rows))}}
+    return {
+        "columns": TABLE_COLUMNS,
+        "rows": [list(map(float, r)) for r in rows],
+        "files": {"table": "table.csv", "levels": files},
+        "measures": {
+            "equilibrated_levels": int(sum(r[15] for r in rows)),
+            "levels": len(rows),
+            "steps": int(sum(r[16] for r in rows)),
+        },
+    }
 
 
 def _moduli(params, inputs, out: Path) -> dict:
@@ -439,11 +524,27 @@ def _moduli(params, inputs, out: Path) -> dict:
         raise ValueError(f"{inputs['state']}: no backbone contacts, no moduli")
     mo = compute_moduli(net, geometric=params["geometric"])
     est = estimates(net)
-    keep = ("bulk_modulus", "shear_modulus", "pressure", "coordination",
-            "backbone_coordination", "rattler_fraction", "solid_fraction", "C")
+    keep = (
+        "bulk_modulus",
+        "shear_modulus",
+        "pressure",
+        "coordination",
+        "backbone_coordination",
+        "rattler_fraction",
+        "solid_fraction",
+        "C",
+    )
     m = {k: mo[k] for k in keep}
-    for k in ("B_voigt", "G_voigt", "B_voigt_spin", "G_voigt_spin", "B_reuss",
-              "B_voigt_eq23", "G_voigt_eq23", "B_reuss_eq32"):
+    for k in (
+        "B_voigt",
+        "G_voigt",
+        "B_voigt_spin",
+        "G_voigt_spin",
+        "B_reuss",
+        "B_voigt_eq23",
+        "G_voigt_eq23",
+        "B_reuss_eq32",
+    ):
         if k in est:
             m[k] = est[k]
     m["relative_residual"] = mo["solver"].get("relative_residual")
@@ -457,18 +558,26 @@ def _probes(params, inputs, out: Path) -> dict:
 
     net = contact_network(load_state(inputs["state"]), params["tangential"])
     p = float(np.trace(net.stress()) / 3.0)
-    c = probe_campaign(net, params["directions"], params["relative_amplitude"] * p,
-                       params["axis"], label=str(inputs["state"]))
+    c = probe_campaign(
+        net,
+        params["directions"],
+        params["relative_amplitude"] * p,
+        params["axis"],
+        label=str(inputs["state"]),
+    )
     rows = c["probes"]
-    m = {"pressure": p, "amplitude": c["amplitude"],
-         "alpha_deg": [r["alpha_deg"] for r in rows],
-         "strain_plane": [r["strain_plane"] for r in rows],
-         "plastic_plane": [r["plastic_plane"] for r in rows],
-         "normalized_second_order_work": [r["normalized_second_order_work"] for r in rows],
-         "plastic_directions": c["plastic_directions"],
-         "plastic_modulus": c.get("plastic_modulus"), "flow_direction": c.get("flow_direction"),
-         "min_normalized_second_order_work": min(r["normalized_second_order_work"]
-                                                 for r in rows)}
+    m = {
+        "pressure": p,
+        "amplitude": c["amplitude"],
+        "alpha_deg": [r["alpha_deg"] for r in rows],
+        "strain_plane": [r["strain_plane"] for r in rows],
+        "plastic_plane": [r["plastic_plane"] for r in rows],
+        "normalized_second_order_work": [r["normalized_second_order_work"] for r in rows],
+        "plastic_directions": c["plastic_directions"],
+        "plastic_modulus": c.get("plastic_modulus"),
+        "flow_direction": c.get("flow_direction"),
+        "min_normalized_second_order_work": min(r["normalized_second_order_work"] for r in rows),
+    }
     return {"measures": m}
 
 
@@ -485,51 +594,87 @@ def _fluctuation(params, inputs, out: Path) -> dict:
     red = fl.reduced_path(c["eps_axial"], 0.5 * (c["eps_x"] + c["eps_y"]), m["theta0"])
     g = red["gamma_over_theta0"]
     fit, rms = fl.fit_coordination(g, c["z"], params["fit_max"])
-    k0_model = fit[2]                  # the fit at gamma = 0: Theta = Theta0 there
+    k0_model = fit[2]  # the fit at gamma = 0: Theta = Theta0 there
     van = fl.first_vanishing(fit, k0_model, params["g_max"])
     path = fl.model_path(fit, k0_model, np.linspace(0.0, params["g_max"], 61))
     stop_rows = np.flatnonzero(c["stop"] == 1)
-    files = sorted(Path(inputs["stops"]).glob("stop-*.h5")) if Path(inputs["stops"]).is_dir() \
-        else []
+    files = (
+        sorted(Path(inputs["stops"]).glob("stop-*.h5")) if Path(inputs["stops"]).is_dir() else []
+    )
     if len(stop_rows) != len(files):
-        raise RuntimeError(f"fluctuation: the triaxial table has {len(stop_rows)} creep-stop "
-                           f"rows and {inputs['stops']} {len(files)} stop states")
+        raise RuntimeError(
+            f"fluctuation: the triaxial table has {len(stop_rows)} creep-stop "
+            f"rows and {inputs['stops']} {len(files)} stop states"
+        )
     if len(files) < 2:
-        raise RuntimeError(f"fluctuation: {len(files)} creep-stop states in {inputs['stops']}"
-                           " (2 or more needed: give more [triaxial] stops, or a lower "
-                           "triaxial inertial number so that the creep at a stop does not "
-                           "pass the next ones)")
+        raise RuntimeError(
+            f"fluctuation: {len(files)} creep-stop states in {inputs['stops']}"
+            " (2 or more needed: give more [triaxial] stops, or a lower "
+            "triaxial inertial number so that the creep at a stop does not "
+            "pass the next ones)"
+        )
     measured = []
     for k, (r, f) in enumerate(zip(stop_rows, files)):
-        pr = _probes(dict(directions=params["directions"], axis=2,
-                          relative_amplitude=params["relative_amplitude"],
-                          tangential=params["tangential"]), {"state": str(f)}, out)["measures"]
+        pr = _probes(
+            dict(
+                directions=params["directions"],
+                axis=2,
+                relative_amplitude=params["relative_amplitude"],
+                tangential=params["tangential"],
+            ),
+            {"state": str(f)},
+            out,
+        )["measures"]
         w = np.asarray(pr["normalized_second_order_work"], float)
         i = int(np.argmin(w))
         e = pr["strain_plane"][i]
-        measured.append(dict(stop=k, file=f.name, eps_axial=float(c["eps_axial"][r]),
-                             eps_vol=float(c["eps_vol"][r]),
-                             q_over_sigma3=float(c["q_over_sigma3"][r]),
-                             gamma_over_theta0=float(g[r]),
-                             theta_over_theta0=float(red["theta_over_theta0"][r]),
-                             z=float(c["z"][r]), min_normalized_w2=float(w[i]),
-                             stress_direction_deg=float(pr["alpha_deg"][i]),
-                             strain_direction_deg=float(np.degrees(np.arctan2(*e)) % 360.0),
-                             probes={k2: pr[k2] for k2 in ("alpha_deg", "strain_plane",
-                                                           "normalized_second_order_work",
-                                                           "plastic_directions")}))
-    cross = fl.first_crossing([x["gamma_over_theta0"] for x in measured],
-                              [x["min_normalized_w2"] for x in measured])
+        measured.append(
+            dict(
+                stop=k,
+                file=f.name,
+                eps_axial=float(c["eps_axial"][r]),
+                eps_vol=float(c["eps_vol"][r]),
+                q_over_sigma3=float(c["q_over_sigma3"][r]),
+                gamma_over_theta0=float(g[r]),
+                theta_over_theta0=float(red["theta_over_theta0"][r]),
+                z=float(c["z"][r]),
+                min_normalized_w2=float(w[i]),
+                stress_direction_deg=float(pr["alpha_deg"][i]),
+                strain_direction_deg=float(np.degrees(np.arctan2(*e)) % 360.0),
+                probes={
+                    k2: pr[k2]
+                    for k2 in (
+                        "alpha_deg",
+                        "strain_plane",
+                        "normalized_second_order_work",
+                        "plastic_directions",
+                    )
+                },
+            )
+        )
+    cross = fl.first_crossing(
+        [x["gamma_over_theta0"] for x in measured], [x["min_normalized_w2"] for x in measured]
+    )
     at = measured[cross["index"]] if cross["found"] else None
-    m.update(k_fit_a=fit[0], k_fit_b=fit[1], k_fit_c=fit[2], k_fit_rms=rms,
-             k0_model=k0_model,
-             w2_vanishing_measured=cross["g"], w2_bracket_measured=cross["bracket"],
-             w2_direction_measured=at["strain_direction_deg"] if at else None,
-             w2_vanishing_model=van["gamma_over_theta0"],
-             w2_direction_model=van["direction_deg"],
-             measured=measured, model=path,
-             path=dict(gamma_over_theta0=g.tolist(), z=c["z"].tolist(),
-                       theta_over_theta0=red["theta_over_theta0"].tolist()))
+    m.update(
+        k_fit_a=fit[0],
+        k_fit_b=fit[1],
+        k_fit_c=fit[2],
+        k_fit_rms=rms,
+        k0_model=k0_model,
+        w2_vanishing_measured=cross["g"],
+        w2_bracket_measured=cross["bracket"],
+        w2_direction_measured=at["strain_direction_deg"] if at else None,
+        w2_vanishing_model=van["gamma_over_theta0"],
+        w2_direction_model=van["direction_deg"],
+        measured=measured,
+        model=path,
+        path=dict(
+            gamma_over_theta0=g.tolist(),
+            z=c["z"].tolist(),
+            theta_over_theta0=red["theta_over_theta0"].tolist(),
+        ),
+    )
     return {"measures": m}
 
 
@@ -545,8 +690,9 @@ def fluctuation_reference(state) -> dict:
     mats = state.materials
     used = np.unique(state.material)
     if len(used) != 1:
-        raise ValueError("fluctuation: the model is for one grain material, the state "
-                         f"uses {len(used)}")
+        raise ValueError(
+            f"fluctuation: the model is for one grain material, the state uses {len(used)}"
+        )
     E = float(mats.young_modulus[used[0]])
     nu = float(mats.poisson_ratio[used[0]])
     net = contact_network(state)
@@ -557,18 +703,32 @@ def fluctuation_reference(state) -> dict:
     D = 2.0 * float(np.mean(state.radius))
     th0 = fl.theta0_from_pressure(p, n_grains / V, E / (2 * (1 + nu)), nu, D, k0)
     th0_h = 3.0 * float(np.mean(net.overlap / (net.radius[net.i] + net.radius[net.j])))
-    return dict(theta0=th0, theta0_overlap=th0_h, k0=k0, pressure=p, diameter=D,
-                number_density=n_grains / V, young_modulus=E, poisson_ratio=nu)
+    return dict(
+        theta0=th0,
+        theta0_overlap=th0_h,
+        k0=k0,
+        pressure=p,
+        diameter=D,
+        number_density=n_grains / V,
+        young_modulus=E,
+        poisson_ratio=nu,
+    )
 
 
 def _strain_probes(params, inputs, out: Path) -> dict:
     """[LaRagione2024] as the paper made it (protocols.studies.laragione)."""
     from protocols.studies.laragione import run_task
+
     return run_task(params, inputs, out, fluctuation_reference, _probes)
 
 
-RUNNERS = {"assemble": _assemble, "triaxial": _triaxial,
-           "isotropic": lambda p, i, o: _levels(p, i, o, False),
-           "oedometric": lambda p, i, o: _levels(p, i, o, True),
-           "moduli": _moduli, "probes": _probes, "fluctuation": _fluctuation,
-           "strain_probes": _strain_probes}
+RUNNERS = {
+    "assemble": _assemble,
+    "triaxial": _triaxial,
+    "isotropic": lambda p, i, o: _levels(p, i, o, False),
+    "oedometric": lambda p, i, o: _levels(p, i, o, True),
+    "moduli": _moduli,
+    "probes": _probes,
+    "fluctuation": _fluctuation,
+    "strain_probes": _strain_probes,
+}

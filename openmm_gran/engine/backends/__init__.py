@@ -1,2 +1,3 @@
 """Backends that advance the dynamics (docs/ENGINE.md): all implement `Backend`."""
+
 from openmm_gran.engine.backends.base import Backend, Dynamics, Static  # noqa: F401

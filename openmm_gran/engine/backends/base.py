@@ -5,6 +5,7 @@ backends that run the time steps of docs/ENGINE.md.
 A backend owns a copy of the state while it runs; `push` hands it a state (at start and
 after every neighbour-list rebuild), `advance` runs steps, `pull` returns the state.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -26,14 +27,14 @@ class Static:
     radius: np.ndarray
     mass: np.ndarray
     inertia: np.ndarray
-    fixed: np.ndarray            # bool (N,)
-    material: np.ndarray         # int (N,)
-    materials: object            # openmm_gran.state.state.Materials
+    fixed: np.ndarray  # bool (N,)
+    material: np.ndarray  # int (N,)
+    materials: object  # openmm_gran.state.state.Materials
     friction: float
     damping_ratio: float
-    tangential: str              # "mindlin" | "none"
+    tangential: str  # "mindlin" | "none"
     dt: float
-    skin: float                  # neighbour-list skin (m)
+    skin: float  # neighbour-list skin (m)
     #: the other parameters of the contact model (cohesion, tangential_ratio ...): a
     #: ContactModel whose friction, damping_ratio and tangential are overridden by the
     #: fields above (which Simulation.set_friction changes); None = defaults
@@ -44,10 +45,14 @@ class Static:
     def contact_model(self):
         """The ContactModel of the run (the three fields above win)."""
         from openmm_gran.state.state import ContactModel
+
         base = self.model if self.model is not None else ContactModel()
-        return dataclasses.replace(base, friction=float(self.friction),
-                                   damping_ratio=float(self.damping_ratio),
-                                   tangential=self.tangential)
+        return dataclasses.replace(
+            base,
+            friction=float(self.friction),
+            damping_ratio=float(self.damping_ratio),
+            tangential=self.tangential,
+        )
 
     def law(self):
         """The composed ContactLaw of the run (openmm_gran.contact); built once per set of

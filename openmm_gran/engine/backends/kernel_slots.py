@@ -1,6 +1,7 @@
 """The contact-law slots that the Numba templates share: the pair pass (numba_kernel) and
 the grain-wall pass (numba_walls) are filled from the same sub-model formulas, each with
 its own blocks, indentation and reduced-mass expression."""
+
 from __future__ import annotations
 
 
@@ -10,8 +11,9 @@ def indent(block: str, spaces: int) -> str:
     return ("\n" + " " * spaces).join(lines)
 
 
-def fill_contact_blocks(body: str, law, sc, blocks, spaces: int,
-                        cohesion_renames: dict | None = None) -> str:
+def fill_contact_blocks(
+    body: str, law, sc, blocks, spaces: int, cohesion_renames: dict | None = None
+) -> str:
     """Fill @@TANGENTIAL@@, @@TANGENTIAL_ENERGY_OLD@@, @@COHESION@@ and
     @@COHESION_ENERGY_OLD@@ of ``body`` from ``blocks`` = (tangential, tangential energy
     of the last step, cohesion, cohesion energy of the last step) and the law's formulas
@@ -23,10 +25,11 @@ def fill_contact_blocks(body: str, law, sc, blocks, spaces: int,
     if law.tangential.active:
         T = law.tangential
         tang = tang_t.replace("@@KT@@", sc(T.formula("stiffness"))).replace(
-            "@@RESCALE@@", sc(T.formula("rescale"), h="hc", ho="h_o"))
+            "@@RESCALE@@", sc(T.formula("rescale"), h="hc", ho="h_o")
+        )
         old = tang_old_t.replace(
-            "@@NORMAL_STIFFNESS_OLD@@", sc(N.formula("stiffness"), h="h_o")).replace(
-            "@@KT_OLD@@", sc(T.formula("energy_coefficient"), kn="kn_o"))
+            "@@NORMAL_STIFFNESS_OLD@@", sc(N.formula("stiffness"), h="h_o")
+        ).replace("@@KT_OLD@@", sc(T.formula("energy_coefficient"), kn="kn_o"))
         body = body.replace("@@TANGENTIAL@@", indent(tang, spaces))
         body = body.replace("@@TANGENTIAL_ENERGY_OLD@@", indent(old, spaces + 4))
     else:
@@ -36,13 +39,15 @@ def fill_contact_blocks(body: str, law, sc, blocks, spaces: int,
         C = law.cohesion
         ren = cohesion_renames or {}
         old = coh_old_t.replace(
-            "@@COH_CONTACT_ENERGY_OLD@@", sc(C.formula("contact_energy"), h="h_o")).replace(
-            "@@COH_DISTANT_ENERGY_OLD@@", sc(C.formula("distant_energy"), g="g_o"))
+            "@@COH_CONTACT_ENERGY_OLD@@", sc(C.formula("contact_energy"), h="h_o")
+        ).replace("@@COH_DISTANT_ENERGY_OLD@@", sc(C.formula("distant_energy"), g="g_o"))
         coh = coh_t
-        for key, formula in (("COH_CONTACT_FORCE", "contact_force"),
-                             ("COH_DISTANT_FORCE", "distant_force"),
-                             ("COH_CONTACT_ENERGY", "contact_energy"),
-                             ("COH_DISTANT_ENERGY", "distant_energy")):
+        for key, formula in (
+            ("COH_CONTACT_FORCE", "contact_force"),
+            ("COH_DISTANT_FORCE", "distant_force"),
+            ("COH_CONTACT_ENERGY", "contact_energy"),
+            ("COH_DISTANT_ENERGY", "distant_energy"),
+        ):
             coh = coh.replace(f"@@{key}@@", sc(C.formula(formula), **ren.get(formula, {})))
         body = body.replace("@@COHESION_ENERGY_OLD@@", indent(old, spaces))
         body = body.replace("@@COHESION@@", indent(coh, spaces))
@@ -56,8 +61,10 @@ def normal_slots(law, sc, ms: str) -> dict:
     """The normal and damping formulas at hc (h where touching, 0 where apart) and at the
     last step's h_o, with the reduced mass written ``ms``."""
     N = law.normal
-    return {"NORMAL_FORCE": sc(N.formula("force"), h="hc"),
-            "NORMAL_STIFFNESS": sc(N.formula("stiffness"), h="hc"),
-            "NORMAL_ENERGY": sc(N.formula("energy"), h="hc"),
-            "NORMAL_ENERGY_OLD": sc(N.formula("energy"), h="h_o"),
-            "DAMPING_FORCE": sc(law.damping.formula("force"), ms=ms, gdt="dt")}
+    return {
+        "NORMAL_FORCE": sc(N.formula("force"), h="hc"),
+        "NORMAL_STIFFNESS": sc(N.formula("stiffness"), h="hc"),
+        "NORMAL_ENERGY": sc(N.formula("energy"), h="hc"),
+        "NORMAL_ENERGY_OLD": sc(N.formula("energy"), h="h_o"),
+        "DAMPING_FORCE": sc(law.damping.formula("force"), ms=ms, gdt="dt"),
+    }

@@ -29,6 +29,7 @@ list rebuild (cell list, history carried over by the engine, the spatial order a
 here) costs 2 ms at N = 500, 14 to 20 ms at N = 4000, 100 to 160 ms at N = 32000 (about 30
 steps), and is rare in dense states.
 """
+
 from __future__ import annotations
 
 import os
@@ -76,7 +77,7 @@ class NumbaBackend(Backend):
         p = np.argsort(pi * max(n, 1) + pj, kind="stable")  # by (pi, pj)
         pinv = np.empty(len(p), np.int64)
         pinv[p] = np.arange(len(p))
-        itype = np.uint32 if n < 2 ** 32 - 1 else np.uint64  # unsigned: see numba_kernel
+        itype = np.uint32 if n < 2**32 - 1 else np.uint64  # unsigned: see numba_kernel
         img = np.take(dyn.img, p, axis=0)
         if len(img) == 0 or np.abs(img).max() < 127:
             img = img.astype(np.int8)
@@ -111,17 +112,29 @@ class NumbaBackend(Backend):
         n = len(dyn.x)
         if ws is None:
             z = np.zeros((n, 0))
-            self._wall_args = (np.zeros(3), np.zeros(0, np.int64), np.zeros(0), np.zeros(0),
-                               np.zeros(0), np.zeros((n, 0, 3)), np.zeros((n, 0, 3)),
-                               *([z] * 7))
+            self._wall_args = (
+                np.zeros(3),
+                np.zeros(0, np.int64),
+                np.zeros(0),
+                np.zeros(0),
+                np.zeros(0),
+                np.zeros((n, 0, 3)),
+                np.zeros((n, 0, 3)),
+                *([z] * 7),
+            )
             return
         wfc = np.asarray(dyn.wall_fc, float).reshape(n, nw, 3)
         wrb = np.asarray(dyn.wall_rb, float).reshape(n, nw, 3)
         self._wall_args = (
-            np.asarray(ws.gravity, float), np.asarray(ws.axis, np.int64),
-            np.asarray(ws.side, float), np.array(dyn.wall_position, float),
-            np.array(dyn.wall_velocity, float), take(wfc, g), take(wrb, g),
-            *[take(getattr(ws, k), g) for k in ("kh", "at", "ms", "rad", "cf", "ca", "cd")])
+            np.asarray(ws.gravity, float),
+            np.asarray(ws.axis, np.int64),
+            np.asarray(ws.side, float),
+            np.array(dyn.wall_position, float),
+            np.array(dyn.wall_velocity, float),
+            take(wfc, g),
+            take(wrb, g),
+            *[take(getattr(ws, k), g) for k in ("kh", "at", "ms", "rad", "cf", "ca", "cd")],
+        )
 
     def advance(self, nsteps: int, strain_rate) -> tuple[int, bool]:
         d = self._dyn
@@ -129,7 +142,7 @@ class NumbaBackend(Backend):
         k = kernel(s.law())
         energy = np.array([d.dissipated, d.cell_work, d.wall_work, d.gravity_work])
         wa = self._wall_args
-        wa[4][:] = np.asarray(d.wall_velocity, float)   # the servo sets them between chunks
+        wa[4][:] = np.asarray(d.wall_velocity, float)  # the servo sets them between chunks
         reach = 2.0 * float(s.radius.max()) + s.skin
         # threads only pay for large systems (and hurt on a loaded machine otherwise)
         threads = self.threads if len(d.pi) >= PARALLEL_MIN_PAIRS else 1
@@ -138,12 +151,37 @@ class NumbaBackend(Backend):
             self._csr = k.csr_of_pairs(self._pi, self._pj, len(self._x))
         self._stale = True
         done, rebuild = k._advance(
-            self._x, self._v, self._w, self._force, self._torque, d.lengths, self._pi,
-            self._pj, self._img, self._fc, self._rb, *self._consts, self._mass,
-            self._inertia, self._fixed, self._build_x, d.build_lengths, s.skin, reach,
-            float(s.friction), float(s.damping_ratio), s.dt, int(nsteps),
-            np.asarray(strain_rate, float), d.mid_step, energy, *self._csr,
-            self._use_walls, *wa, *self._rt)
+            self._x,
+            self._v,
+            self._w,
+            self._force,
+            self._torque,
+            d.lengths,
+            self._pi,
+            self._pj,
+            self._img,
+            self._fc,
+            self._rb,
+            *self._consts,
+            self._mass,
+            self._inertia,
+            self._fixed,
+            self._build_x,
+            d.build_lengths,
+            s.skin,
+            reach,
+            float(s.friction),
+            float(s.damping_ratio),
+            s.dt,
+            int(nsteps),
+            np.asarray(strain_rate, float),
+            d.mid_step,
+            energy,
+            *self._csr,
+            self._use_walls,
+            *wa,
+            *self._rt,
+        )
         d.mid_step = bool(rebuild)
         d.dissipated, d.cell_work = float(energy[0]), float(energy[1])
         d.wall_work, d.gravity_work = float(energy[2]), float(energy[3])
@@ -192,7 +230,14 @@ def _rolling_rows(dyn: Dynamics, s: Static, p) -> tuple:
     ur = np.zeros((P, 3)) if ur is None else np.asarray(ur, float)
     tw = np.zeros(P) if tw is None else np.asarray(tw, float)
     m = law.model
-    return (np.ascontiguousarray(np.take(ur, p, axis=0).T), np.ascontiguousarray(np.take(tw, p)),
-            float(m.rolling_stiffness), float(m.rolling_damping), float(m.rolling_friction),
-            float(m.rolling_length), float(m.twisting_stiffness), float(m.twisting_damping),
-            float(m.twisting_friction))
+    return (
+        np.ascontiguousarray(np.take(ur, p, axis=0).T),
+        np.ascontiguousarray(np.take(tw, p)),
+        float(m.rolling_stiffness),
+        float(m.rolling_damping),
+        float(m.rolling_friction),
+        float(m.rolling_length),
+        float(m.twisting_stiffness),
+        float(m.twisting_damping),
+        float(m.twisting_friction),
+    )

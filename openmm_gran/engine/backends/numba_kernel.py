@@ -14,6 +14,7 @@ The generated source is written to a cache folder (``OPENMM_GRAN_KERNEL_CACHE``,
 from there, so that Numba's own cache (``cache=True``) keeps the machine code between
 processes.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -434,7 +435,7 @@ def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mst
 
 #: the tangential force, without branches (see `_pairs`): sx, sy, sz and its energy
 #: where the pair touches and mu > 0, zero elsewhere
-_TANGENTIAL = r'''
+_TANGENTIAL = r"""
 kt = @@KT@@
 tw = 0.5 * ((psi[i, 0] + psi[j, 0]) * nx + (psi[i, 1] + psi[j, 1]) * ny
             + (psi[i, 2] + psi[j, 2]) * nz)
@@ -466,24 +467,24 @@ sx = trx * fac if tang else 0.0
 sy = try_ * fac if tang else 0.0
 sz = trz * fac if tang else 0.0
 e_new += (sx * sx + sy * sy + sz * sz) / (2.0 * kt) if tang else 0.0
-'''
+"""
 
-_TANGENTIAL_ENERGY_OLD = r'''
+_TANGENTIAL_ENERGY_OLD = r"""
 if mu > 0.0:
     kn_o = @@NORMAL_STIFFNESS_OLD@@
     e_old += (s0x * s0x + s0y * s0y + s0z * s0z) / (2.0 * (@@KT_OLD@@))
-'''
+"""
 
-_COHESION_ENERGY_OLD = r'''
+_COHESION_ENERGY_OLD = r"""
 if h_o > 0.0:
     e_old += @@COH_CONTACT_ENERGY_OLD@@
 elif bridged_o and -h_o < cd:
     g_o = -h_o
     e_old += @@COH_DISTANT_ENERGY_OLD@@
-'''
+"""
 
 #: the bridge force, without branches: in contact, at a gap while the bridge holds, or none
-_COHESION = r'''
+_COHESION = r"""
 g = -h
 bridged = bridged_o & (g < cd)
 fcoh_c = @@COH_CONTACT_FORCE@@
@@ -492,7 +493,7 @@ e_c = @@COH_CONTACT_ENERGY@@
 e_d = @@COH_DISTANT_ENERGY@@
 fcoh = fcoh_c if contact else (fcoh_d if bridged else 0.0)
 e_new = e_new + e_c if contact else (e_d if bridged else 0.0)
-'''
+"""
 
 
 #: the rolling and twisting arguments of the kernels (only in the variants that have them)
@@ -501,7 +502,7 @@ _RT_ARGS = ", ura, twa, kr, gr, mur, plen, ktw, gtw, mutw"
 #: rolling and twisting resistance (contact/rolling.py, twisting.py: LAMMPS' rolling sds,
 #: twisting marshall / sds), without branches: moments mrx.. on i (-m on j), the work
 #: w_rt of the moments on the grains over the step, the history ura (3, P), twa (P,)
-_ROLLING = r'''
+_ROLLING = r"""
 fcrit = f_n - fcoh if contact else 0.0
 rstar = ri * rj / s
 wx = psi[i, 0] - psi[j, 0]
@@ -516,9 +517,9 @@ mrz = 0.0
 w_rt = 0.0
 @@ROLL@@
 @@TWIST@@
-'''
+"""
 
-_ROLL = r'''
+_ROLL = r"""
 frc = (mur + plen / rstar) * fcrit
 ux = ura[0, c]
 uy = ura[1, c]
@@ -572,9 +573,9 @@ qrx, qry, qrz = _cross(nx, ny, nz, frx, fry, frz)
 mrx -= rstar * qrx
 mry -= rstar * qry
 mrz -= rstar * qrz
-'''
+"""
 
-_TWIST = r'''
+_TWIST = r"""
 dth = wx * mlx + wy * mly + wz * mlz
 om = dth / dt
 th = twa[c]
@@ -595,25 +596,25 @@ w_rt += 0.5 * (mo + mt) * dth
 mrx -= mt * nx
 mry -= mt * ny
 mrz -= mt * nz
-'''
+"""
 
 #: twisting constants k_t, gamma_t, mu_t of 'sds' and of 'marshall' (from the tangential
 #: model and the contact radius a = sqrt(h R*))
-_TWIST_SDS = r'''
+_TWIST_SDS = r"""
 kt_ = ktw
 gt_ = gtw
 mt_ = mutw
-'''
+"""
 
-_TWIST_MARSHALL = r'''
+_TWIST_MARSHALL = r"""
 a_c = math.sqrt(hc * rstar)
 kta = @@KTANG@@ if a_c > 0.0 else 0.0
 kt_ = 0.5 * kta * a_c * a_c
 gt_ = 0.0
 mt_ = (2.0 / 3.0) * mu * a_c
-'''
+"""
 
-_ROLLING_TORQUE = r'''
+_ROLLING_TORQUE = r"""
 ti[0, c] += mrx
 ti[1, c] += mry
 ti[2, c] += mrz
@@ -621,26 +622,27 @@ tj[0, c] -= mrx
 tj[1, c] -= mry
 tj[2, c] -= mrz
 de[0, c] -= w_rt
-'''
+"""
 
-_ROLLING_ENERGY_OLD = r'''
+_ROLLING_ENERGY_OLD = r"""
 if h_o > 0.0:
     rstar = ri_a[c] * rj_a[c] / s
     e_old += @@ROLL_E_OLD@@
     @@TWIST_E_OLD@@
-'''
+"""
 
 
 def source(law) -> str:
     """The Python source of the Numba kernels of ``law``'s variant."""
     sc = lambda expr, **ren: translate(expr, "scalar", ren)  # noqa: E731
     rep = {"KEY": repr(law.kernel_key), **normal_slots(law, sc, "mstar[c]")}
-    body = fill_contact_blocks(TEMPLATE, law, sc, (_TANGENTIAL, _TANGENTIAL_ENERGY_OLD,
-                                                   _COHESION, _COHESION_ENERGY_OLD), 8)
+    body = fill_contact_blocks(
+        TEMPLATE, law, sc, (_TANGENTIAL, _TANGENTIAL_ENERGY_OLD, _COHESION, _COHESION_ENERGY_OLD), 8
+    )
     body = _rolling_source(law, body, sc)
     for k, v in rep.items():
         body = body.replace(f"@@{k}@@", v)
-    body += numba_walls.source(law, sc)   # _walls: grain-wall contacts and gravity
+    body += numba_walls.source(law, sc)  # _walls: grain-wall contacts and gravity
     if "@@" in body:  # pragma: no cover - a template slot without a formula
         raise RuntimeError("unfilled slot in the Numba kernel template")
     return body.lstrip("\n")
@@ -657,28 +659,34 @@ def _rolling_source(law, body: str, sc) -> str:
     roll = _ROLL if law.rolling.active else ""
     if law.twisting.name == "marshall":
         from openmm_gran.contact.twisting import marshall_ktang
+
         consts = _TWIST_MARSHALL.replace(
-            "@@KTANG@@", sc(marshall_ktang(law.tangential.name), a="a_c"))
+            "@@KTANG@@", sc(marshall_ktang(law.tangential.name), a="a_c")
+        )
     else:
         consts = _TWIST_SDS
-    twist = _TWIST.replace("@@TWIST_CONSTANTS@@", consts.strip("\n")) \
-        if law.twisting.active else ""
-    block = _ROLLING.replace("@@ROLL@@", roll.strip("\n")).replace("@@TWIST@@",
-                                                                    twist.strip("\n"))
-    e_roll = ("0.5 * kr * (ura[0, c] * ura[0, c] + ura[1, c] * ura[1, c] + ura[2, c] * ura[2, c])"
-              if law.rolling.active else "0.0")
+    twist = _TWIST.replace("@@TWIST_CONSTANTS@@", consts.strip("\n")) if law.twisting.active else ""
+    block = _ROLLING.replace("@@ROLL@@", roll.strip("\n")).replace("@@TWIST@@", twist.strip("\n"))
+    e_roll = (
+        "0.5 * kr * (ura[0, c] * ura[0, c] + ura[1, c] * ura[1, c] + ura[2, c] * ura[2, c])"
+        if law.rolling.active
+        else "0.0"
+    )
     e_twist = "pass"
     if law.twisting.active:
         k_old = "ktw"
         if law.twisting.name == "marshall":
             from openmm_gran.contact.twisting import marshall_ktang
+
             a_o = "math.sqrt(h_o * rstar)"
             kn_o = "(" + sc(law.normal.formula("stiffness"), h="h_o") + ")"
-            k_old = ("0.5 * (" + sc(marshall_ktang(law.tangential.name), a=a_o, kn=kn_o)
-                     + f") * {a_o} * {a_o}")
+            k_old = (
+                "0.5 * ("
+                + sc(marshall_ktang(law.tangential.name), a=a_o, kn=kn_o)
+                + f") * {a_o} * {a_o}"
+            )
         e_twist = f"e_old += 0.5 * ({k_old}) * twa[c] * twa[c]"
-    old = _ROLLING_ENERGY_OLD.replace("@@ROLL_E_OLD@@", e_roll).replace(
-        "@@TWIST_E_OLD@@", e_twist)
+    old = _ROLLING_ENERGY_OLD.replace("@@ROLL_E_OLD@@", e_roll).replace("@@TWIST_E_OLD@@", e_twist)
     body = body.replace("@@RT@@", _RT_ARGS)
     body = body.replace("@@ROLLING@@", _indent(block, 8))
     body = body.replace("@@ROLLING_TORQUE@@", _indent(_ROLLING_TORQUE, 8))

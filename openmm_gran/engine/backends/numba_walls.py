@@ -14,6 +14,7 @@ Unlike the pair pass it is scalar code with branches (W is a handful of walls): 
 energy terms of each grain in its own row, summed in a fixed order by the caller: the same
 bits with any number of threads.
 """
+
 from __future__ import annotations
 
 from openmm_gran.engine.backends.kernel_slots import fill_contact_blocks, normal_slots
@@ -130,7 +131,7 @@ def _walls(x, x_old, psi, force, torque, mass, fixed, gravity, waxis, wside, wpo
 '''
 
 #: the tangential force of a wall contact (the pair block with psi_i = 0, n_o = n)
-_TANGENTIAL = r'''
+_TANGENTIAL = r"""
 if contact and mu > 0.0:
     kt = @@KT@@
     tw = 0.5 * (psi[g, 0] * nx + psi[g, 1] * ny + psi[g, 2] * nz)
@@ -155,23 +156,23 @@ if contact and mu > 0.0:
     sy = try_ * fac
     sz = trz * fac
     e_new += (sx * sx + sy * sy + sz * sz) / (2.0 * kt)
-'''
+"""
 
-_TANGENTIAL_ENERGY_OLD = r'''
+_TANGENTIAL_ENERGY_OLD = r"""
 if mu > 0.0:
     kn_o = @@NORMAL_STIFFNESS_OLD@@
     e_old += (s0x * s0x + s0y * s0y + s0z * s0z) / (2.0 * (@@KT_OLD@@))
-'''
+"""
 
-_COHESION_ENERGY_OLD = r'''
+_COHESION_ENERGY_OLD = r"""
 if touch_o:
     e_old += @@COH_CONTACT_ENERGY_OLD@@
 elif bridged_o and -h_o < cd:
     g_o = -h_o
     e_old += @@COH_DISTANT_ENERGY_OLD@@
-'''
+"""
 
-_COHESION = r'''
+_COHESION = r"""
 gap = -h
 if contact:
     fcoh = @@COH_CONTACT_FORCE@@
@@ -179,16 +180,25 @@ if contact:
 elif bridged_o and gap < cd:
     fcoh = @@COH_DISTANT_FORCE@@
     e_new = @@COH_DISTANT_ENERGY@@
-'''
+"""
 
 
 def source(law, sc) -> str:
     """The source of ``_walls`` for ``law``'s variant; ``sc(expr, **rename)`` translates a
     sub-model formula to scalar Python (numba_kernel.source)."""
-    body = fill_contact_blocks(WALL_TEMPLATE, law, sc, (_TANGENTIAL, _TANGENTIAL_ENERGY_OLD,
-                                                        _COHESION, _COHESION_ENERGY_OLD), 12,
-                               {"contact_force": {"h": "hc"}, "contact_energy": {"h": "hc"},
-                                "distant_force": {"g": "gap"}, "distant_energy": {"g": "gap"}})
+    body = fill_contact_blocks(
+        WALL_TEMPLATE,
+        law,
+        sc,
+        (_TANGENTIAL, _TANGENTIAL_ENERGY_OLD, _COHESION, _COHESION_ENERGY_OLD),
+        12,
+        {
+            "contact_force": {"h": "hc"},
+            "contact_energy": {"h": "hc"},
+            "distant_force": {"g": "gap"},
+            "distant_energy": {"g": "gap"},
+        },
+    )
     rep = normal_slots(law, sc, "msw")
     for k, v in rep.items():
         body = body.replace(f"@@{k}@@", v)

@@ -102,6 +102,7 @@ estimated by a linear extrapolation of the bound with a safety factor of 1/2; if
 restored again and `advance` returns (0, True). No contact can be missed, at the cost of at
 most two extra chunk runs around each rebuild.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -120,8 +121,9 @@ _TINY = "1e-300"
 
 
 def available_platforms() -> list[str]:
-    return [openmm.Platform.getPlatform(k).getName()
-            for k in range(openmm.Platform.getNumPlatforms())]
+    return [
+        openmm.Platform.getPlatform(k).getName() for k in range(openmm.Platform.getNumPlatforms())
+    ]
 
 
 # --------------------------------------------------------------------------- expressions
@@ -154,9 +156,11 @@ class _Defs:
 
 
 def _cross(a, b):
-    return (f"({a[1]}*{b[2]}-{a[2]}*{b[1]})",
-            f"({a[2]}*{b[0]}-{a[0]}*{b[2]})",
-            f"({a[0]}*{b[1]}-{a[1]}*{b[0]})")
+    return (
+        f"({a[1]}*{b[2]}-{a[2]}*{b[1]})",
+        f"({a[2]}*{b[0]}-{a[0]}*{b[2]})",
+        f"({a[0]}*{b[1]}-{a[1]}*{b[0]})",
+    )
 
 
 def _dot(a, b):
@@ -184,7 +188,7 @@ def _gated(D: _Defs, k: int, exponent: int = 600) -> tuple[str, str, str]:
     a multiple of 2^-e, a change far below any physical value (in single precision, e = 100:
     below 2^-77). So a pass reads its inputs at no derivative cost, its force on every input
     is 0, and it may write its output into the particle it reads it from."""
-    s, si = repr(2.0 ** exponent), repr(2.0 ** -exponent)
+    s, si = repr(2.0**exponent), repr(2.0**-exponent)
     return D.vec(f"g{k}", [f"floor({c}*{s})*{si}" for c in _pos(k)])
 
 
@@ -203,8 +207,9 @@ def _lep(expr: str, **rename) -> str:
 
 def _geometry(D: _Defs, xi, xj):
     """Branch vector r = lam∘(X_j - X_i + img∘L0), |r|, overlap h, normal n."""
-    r = D.vec("r", [f"{lam}*({b}-{a}+o{c})"
-                    for lam, a, b, c in zip(("lx", "ly", "lz"), xi, xj, "xyz")])
+    r = D.vec(
+        "r", [f"{lam}*({b}-{a}+o{c})" for lam, a, b, c in zip(("lx", "ly", "lz"), xi, xj, "xyz")]
+    )
     return _branch(D, r)
 
 
@@ -227,6 +232,7 @@ def _lever(D: _Defs, h: str):
 def _law(law):
     if law is None:
         from openmm_gran.state.state import ContactModel
+
         law = ContactModel().law()
     return law
 
@@ -267,8 +273,9 @@ def kinematics_expression(law=None, gate: int = 600) -> str:
     law = _law(law)
     D = _Defs()
     xi, xj, psi_i, psi_j, s, rb, n, q = (_gated(D, k, gate) for k in range(1, 9))
-    r = D.vec("r", [f"{lam}*({b}-{a}+o{c})"
-                    for lam, a, b, c in zip(("lx", "ly", "lz"), xi, xj, "xyz")])
+    r = D.vec(
+        "r", [f"{lam}*({b}-{a}+o{c})" for lam, a, b, c in zip(("lx", "ly", "lz"), xi, xj, "xyz")]
+    )
     no = _old_normal(D, rb)
     li, lj = _lever(D, q[0])
     a = [f"({li}*{p}+{lj}*{w})" for p, w in zip(psi_i, psi_j)]
@@ -318,8 +325,9 @@ def force_expression(law=None, gate: int = 600) -> str:
     tangential = not law.frictionless
     D = _Defs()
     xi, xj, sp, dl, n, q = (_gated(D, k, gate) for k in range(1, 7))
-    r = D.vec("r", [f"{lam}*({b}-{a}+o{c})"
-                    for lam, a, b, c in zip(("lx", "ly", "lz"), xi, xj, "xyz")])
+    r = D.vec(
+        "r", [f"{lam}*({b}-{a}+o{c})" for lam, a, b, c in zip(("lx", "ly", "lz"), xi, xj, "xyz")]
+    )
     h = q[0]
     dn = D("dn", _dot(dl, n))
     fn = _normal_force(D, law, h, dn)
@@ -389,8 +397,10 @@ def umax_expression(gate: int = 600) -> str:
     the per-bond parameters (bx, by, bz). Both read through the gate: no force on the grain."""
     D = _Defs()
     x, u = _gated(D, 1, gate), _gated(D, 2, gate)
-    vals = [f"max({uc},abs({lam}*({xc}-b{c})))"
-            for uc, lam, xc, c in zip(u, ("lx", "ly", "lz"), x, "xyz")]
+    vals = [
+        f"max({uc},abs({lam}*({xc}-b{c})))"
+        for uc, lam, xc, c in zip(u, ("lx", "ly", "lz"), x, "xyz")
+    ]
     return D.expression(_write([(vals, 2)]))
 
 
@@ -404,17 +414,19 @@ class OpenMMBackend(Backend):
     name = "openmm"
     tracks_energy = False
 
-    def __init__(self, static: Static, platform: str = "Reference",
-                 properties: dict | None = None):
+    def __init__(self, static: Static, platform: str = "Reference", properties: dict | None = None):
         super().__init__(static)
         if static.law().rolls:
-            raise ValueError("rolling and twisting resistance (contact_model.rolling, "
-                             "twisting) run on the Numba backend only so far: use "
-                             "platform 'Numba'")
+            raise ValueError(
+                "rolling and twisting resistance (contact_model.rolling, "
+                "twisting) run on the Numba backend only so far: use "
+                "platform 'Numba'"
+            )
         names = available_platforms()
         if platform not in names:
-            raise ValueError(f"unknown OpenMM platform {platform!r}; available platforms: "
-                             f"{', '.join(names)}")
+            raise ValueError(
+                f"unknown OpenMM platform {platform!r}; available platforms: {', '.join(names)}"
+            )
         self.platform_name = platform
         self.name = f"OpenMM-{platform}"
         self.platform = openmm.Platform.getPlatformByName(platform)
@@ -428,7 +440,7 @@ class OpenMMBackend(Backend):
         self.law = static.law()
         self.tangential = not self.law.frictionless
         self.context = None
-        self.contexts_created = 0     # new Contexts are made only when the pair list changes
+        self.contexts_created = 0  # new Contexts are made only when the pair list changes
         self._built_for = None
         self.integrator = None
         self._dyn = None
@@ -443,18 +455,38 @@ class OpenMMBackend(Backend):
         law = self.law
         geo = geo_params()
         coh = ("cf", "ca", "cd") if law.cohesive else ()
-        passes = [(geometry_expression(law, gate), ("i", "j", "R", "F", "N", "Q"),
-                   ("N", "Q") if law.frictionless else ("N", "Q", "F"), geo),
-                  (kinematics_expression(law, gate),
-                   ("i", "j", "Omi", "Omj", "F", "R", "N", "Q"),
-                   ("R",) if law.frictionless else ("R", "F", "Q"), geo)]
+        passes = [
+            (
+                geometry_expression(law, gate),
+                ("i", "j", "R", "F", "N", "Q"),
+                ("N", "Q") if law.frictionless else ("N", "Q", "F"),
+                geo,
+            ),
+            (
+                kinematics_expression(law, gate),
+                ("i", "j", "Omi", "Omj", "F", "R", "N", "Q"),
+                ("R",) if law.frictionless else ("R", "F", "Q"),
+                geo,
+            ),
+        ]
         if not law.frictionless:
-            passes.append((rotation_expression(law, gate), ("F", "N", "Q"), ("F",),
-                           ("ri", "rj")))
-        passes.append((force_expression(law, gate), ("i", "j", "F", "R", "N", "Q"),
-                       ("F", "R"), ("ox", "oy", "oz", "kh", "at", "ms") + coh))
-        passes.append((apply_expression(gate), ("i", "j", "Omi", "Omj", "F", "R"), (),
-                       ("ri", "rj", "ox", "oy", "oz")))
+            passes.append((rotation_expression(law, gate), ("F", "N", "Q"), ("F",), ("ri", "rj")))
+        passes.append(
+            (
+                force_expression(law, gate),
+                ("i", "j", "F", "R", "N", "Q"),
+                ("F", "R"),
+                ("ox", "oy", "oz", "kh", "at", "ms") + coh,
+            )
+        )
+        passes.append(
+            (
+                apply_expression(gate),
+                ("i", "j", "Omi", "Omj", "F", "R"),
+                (),
+                ("ri", "rj", "ox", "oy", "oz"),
+            )
+        )
         return passes
 
     def _system(self, dyn: Dynamics, gate: int):
@@ -489,11 +521,27 @@ class OpenMMBackend(Backend):
         npair, index = self.npair, self._index
         c = dyn.consts
         off = np.asarray(dyn.img, float).reshape(-1, 3) * self.L0
-        bond_values = {"kh": c.hertz, "at": c.alpha_t, "ms": c.mstar, "ri": c.ri, "rj": c.rj,
-                       "ox": off[:, 0], "oy": off[:, 1], "oz": off[:, 2],
-                       "cf": c.cap_force, "ca": c.cap_a, "cd": c.cap_rupture}
-        globals_ = {"lx": 1.0, "ly": 1.0, "lz": 1.0, "mu": float(st.friction),
-                    "zeta": float(st.damping_ratio), "gdt": float(st.dt)}
+        bond_values = {
+            "kh": c.hertz,
+            "at": c.alpha_t,
+            "ms": c.mstar,
+            "ri": c.ri,
+            "rj": c.rj,
+            "ox": off[:, 0],
+            "oy": off[:, 1],
+            "oz": off[:, 2],
+            "cf": c.cap_force,
+            "ca": c.cap_a,
+            "cd": c.cap_rupture,
+        }
+        globals_ = {
+            "lx": 1.0,
+            "ly": 1.0,
+            "lz": 1.0,
+            "mu": float(st.friction),
+            "zeta": float(st.damping_ratio),
+            "gdt": float(st.dt),
+        }
         fu = openmm.CustomCompoundBondForce(2, umax_expression(gate))
         for name in ("lx", "ly", "lz"):
             fu.addGlobalParameter(name, 1.0)
@@ -513,14 +561,14 @@ class OpenMMBackend(Backend):
                 f.addPerBondParameter(name)
             if npair:
                 parts = np.stack([index[r] for r in broles], axis=1).tolist()
-                vals = np.stack([np.asarray(bond_values[q], float) for q in params],
-                                axis=1).tolist()
+                vals = np.stack(
+                    [np.asarray(bond_values[q], float) for q in params], axis=1
+                ).tolist()
                 for p, v in zip(parts, vals):
                     f.addBond(p, v)
             f.setForceGroup(group)
             system.addForce(f)
         openmm_walls.add_forces(self, system, gate, apply_group=len(passes))
-
 
     def _integrator(self, passes):
         """The leapfrog CustomIntegrator: kick, cell, walls, drift, the passes' assignments."""
@@ -583,7 +631,7 @@ class OpenMMBackend(Backend):
         free = ~np.asarray(st.fixed, bool)
         role = np.empty(self.npart)
         role[:n] = ROLE["grain"]
-        role[n:2 * n] = ROLE["om"]
+        role[n : 2 * n] = ROLE["om"]
         for name in self.ROLES + ("U",):
             role[index[name]] = ROLE[name]
         openmm_walls.roles(self, role)
@@ -619,9 +667,14 @@ class OpenMMBackend(Backend):
         """What the System depends on: the pair list, its constants, the kernel variant."""
         c = dyn.consts
         arrays = (dyn.pi, dyn.pj, dyn.img) + tuple(
-            getattr(c, f.name) for f in dataclasses.fields(c))
-        return (self.law.kernel_key, self.tangential, float(self.static.dt),
-                tuple(np.asarray(a).tobytes() for a in arrays))
+            getattr(c, f.name) for f in dataclasses.fields(c)
+        )
+        return (
+            self.law.kernel_key,
+            self.tangential,
+            float(self.static.dt),
+            tuple(np.asarray(a).tobytes() for a in arrays),
+        )
 
     def push(self, dyn: Dynamics) -> None:
         st = self.static
@@ -658,10 +711,14 @@ class OpenMMBackend(Backend):
         # apply force of the helpers, and its first step after a push kicks by 0 (kc = 0)
         half = 0.0 if getattr(dyn, "mid_step", False) else 0.5 * float(st.dt)
         free = self._free[:, None]
-        vel[:n] = np.where(free, v + half * np.asarray(dyn.force, float)
-                           / np.asarray(st.mass, float)[:, None], v)
-        vel[n:2 * n] = np.where(free, w + half * np.asarray(dyn.torque, float)
-                                / np.asarray(st.inertia, float)[:, None], w)
+        vel[:n] = np.where(
+            free, v + half * np.asarray(dyn.force, float) / np.asarray(st.mass, float)[:, None], v
+        )
+        vel[n : 2 * n] = np.where(
+            free,
+            w + half * np.asarray(dyn.torque, float) / np.asarray(st.inertia, float)[:, None],
+            w,
+        )
         pos[self._index["F"]] = np.asarray(dyn.fc, float).reshape(-1, 3)
         pos[self._index["R"]] = np.asarray(dyn.rb, float).reshape(-1, 3)
         openmm_walls.push(self, dyn, pos)
@@ -719,8 +776,9 @@ class OpenMMBackend(Backend):
     def _bound(self, lam_a: np.ndarray, lam_b: np.ndarray, umax: np.ndarray) -> float:
         """Left side of the validity criterion over a chunk with cell factors lam_a -> lam_b."""
         u = float(np.sqrt(np.max(np.einsum("ij,ij->i", umax, umax)))) if len(umax) else 0.0
-        cell = max(np.max(np.abs(lam * self.L0 / self._build_lengths - 1.0))
-                   for lam in (lam_a, lam_b))
+        cell = max(
+            np.max(np.abs(lam * self.L0 / self._build_lengths - 1.0)) for lam in (lam_a, lam_b)
+        )
         return 2.0 * u + cell * (2.0 * self._rmax + self.static.skin)
 
     def _run(self, k: int):
@@ -770,46 +828,72 @@ class OpenMMBackend(Backend):
             v[~self._free] = 0.0
             w[~self._free] = 0.0
             return dataclasses.replace(
-                d, x=np.array(d.x), v=v, w=w,
-                force=np.array(d.force), torque=np.array(d.torque),
-                lengths=np.array(d.lengths), pi=np.array(d.pi), pj=np.array(d.pj),
-                img=np.array(d.img), fc=np.array(d.fc), rb=np.array(d.rb),
-                consts=PairConstants(*[np.array(getattr(d.consts, f.name))
-                                      for f in dataclasses.fields(d.consts)]),
-                build_x=np.array(d.build_x), build_lengths=np.array(d.build_lengths),
-                time=self._time, step=self._step, extras=dict(d.extras),
-                wall_position=np.array(d.wall_position), wall_fc=np.array(d.wall_fc),
-                wall_rb=np.array(d.wall_rb), wall_velocity=np.array(d.wall_velocity))
+                d,
+                x=np.array(d.x),
+                v=v,
+                w=w,
+                force=np.array(d.force),
+                torque=np.array(d.torque),
+                lengths=np.array(d.lengths),
+                pi=np.array(d.pi),
+                pj=np.array(d.pj),
+                img=np.array(d.img),
+                fc=np.array(d.fc),
+                rb=np.array(d.rb),
+                consts=PairConstants(
+                    *[np.array(getattr(d.consts, f.name)) for f in dataclasses.fields(d.consts)]
+                ),
+                build_x=np.array(d.build_x),
+                build_lengths=np.array(d.build_lengths),
+                time=self._time,
+                step=self._step,
+                extras=dict(d.extras),
+                wall_position=np.array(d.wall_position),
+                wall_fc=np.array(d.wall_fc),
+                wall_rb=np.array(d.wall_rb),
+                wall_velocity=np.array(d.wall_velocity),
+            )
         s = self.context.getState(getPositions=True, getVelocities=True)
         pos = s.getPositions(asNumpy=True)._value
         vel = s.getVelocities(asNumpy=True)._value
         # force and torque of the last step: the apply pass at the present helpers
-        fsave = self.context.getState(getForces=True, groups={self._apply_group}) \
-            .getForces(asNumpy=True)._value
+        fsave = (
+            self.context.getState(getForces=True, groups={self._apply_group})
+            .getForces(asNumpy=True)
+            ._value
+        )
         lam = self._lam()
         sf, sr = self._index["F"], self._index["R"]
-        v, w = np.array(vel[:n]), np.array(vel[n:2 * n])
+        v, w = np.array(vel[:n]), np.array(vel[n : 2 * n])
         # leapfrog: the Context holds the velocities of mid-step (t - dt/2); add the second
         # half kick of the last step with its force (free grains)
         half = 0.5 * float(self.static.dt)
         free = self._free[:, None]
         v = np.where(free, v + half * fsave[:n] / np.asarray(self.static.mass)[:, None], v)
-        w = np.where(free, w + half * fsave[n:2 * n]
-                     / np.asarray(self.static.inertia)[:, None], w)
+        w = np.where(
+            free, w + half * fsave[n : 2 * n] / np.asarray(self.static.inertia)[:, None], w
+        )
         return dataclasses.replace(
             d,
             x=np.array(pos[:n]) * lam,
             v=v,
             w=w,
             force=fsave[:n].copy(),
-            torque=fsave[n:2 * n].copy(),
+            torque=fsave[n : 2 * n].copy(),
             lengths=lam * self.L0,
-            pi=np.array(d.pi), pj=np.array(d.pj), img=np.array(d.img),
+            pi=np.array(d.pi),
+            pj=np.array(d.pj),
+            img=np.array(d.img),
             fc=np.array(pos[sf]).reshape(-1, 3),
             rb=np.array(pos[sr]).reshape(-1, 3),
-            consts=PairConstants(*[np.array(getattr(d.consts, f.name))
-                                  for f in dataclasses.fields(d.consts)]),
-            build_x=np.array(d.build_x), build_lengths=np.array(d.build_lengths),
-            time=self._time, step=self._step,
+            consts=PairConstants(
+                *[np.array(getattr(d.consts, f.name)) for f in dataclasses.fields(d.consts)]
+            ),
+            build_x=np.array(d.build_x),
+            build_lengths=np.array(d.build_lengths),
+            time=self._time,
+            step=self._step,
             mid_step=False,
-            extras=dict(d.extras), **openmm_walls.pull(self, pos))
+            extras=dict(d.extras),
+            **openmm_walls.pull(self, pos),
+        )

@@ -25,6 +25,7 @@ Gravity: a CustomExternalForce -m g·X on the grains in the apply group (force m
 the reference-frame position, and the apply forces are taken as the forces, as the pair
 apply bonds are).
 """
+
 from __future__ import annotations
 
 import re
@@ -62,6 +63,7 @@ def layout(backend, n: int, first: int) -> int:
 
 def _lep(expr: str, **rename) -> str:
     from openmm_gran.contact.expr import translate
+
     return translate(expr, "lepton", rename)
 
 
@@ -71,8 +73,7 @@ def _vec(axis: int, side: float):
 
 def _branch(D, xg, k: int, axis: int):
     lam = ("lx", "ly", "lz")
-    return D.vec("r", [f"{lam[c]}*{xg[c]}" + (f"-wp{k}" if c == axis else "")
-                       for c in range(3)])
+    return D.vec("r", [f"{lam[c]}*{xg[c]}" + (f"-wp{k}" if c == axis else "") for c in range(3)])
 
 
 def kinematics_expression(law, gate: int, k: int, axis: int, side: float) -> str:
@@ -80,7 +81,7 @@ def kinematics_expression(law, gate: int, k: int, axis: int, side: float) -> str
     (r - Rb) - l ψ × n, WQ = (h, h_o, |S|) (h_o <= 0 replaced by -1 where a distant
     bridge holds, 0 where none, with cohesion), with friction WF = S + φ×S, S the
     tangential part of the old force where the grain touched, φ = ½(ψ·n) n."""
-    _cross, _Defs, _dot, _gated, _write = _ops('_cross', '_Defs', '_dot', '_gated', '_write')
+    _cross, _Defs, _dot, _gated, _write = _ops("_cross", "_Defs", "_dot", "_gated", "_write")
     D = _Defs()
     xg, psi, fo, rb, _ = (_gated(D, q, gate) for q in range(1, 6))
     n = _vec(axis, side)
@@ -108,8 +109,7 @@ def rotation_expression(law, gate: int, axis: int, side: float) -> str:
     """Wall pass 2 (friction only). Bond (1 WF, 2 WQ), WF = S + φ×S: WF = S' = its
     projection on the plane, its magnitude restored to |S|, times the sub-model's rescale
     where 0 < h and 0 < h_o."""
-    _Defs, _dot, _gated, _write, _rescaled = _ops('_Defs', '_dot', '_gated', '_write',
-                                                  '_rescaled')
+    _Defs, _dot, _gated, _write, _rescaled = _ops("_Defs", "_dot", "_gated", "_write", "_rescaled")
     D = _Defs()
     sa, q = _gated(D, 1, gate), _gated(D, 2, gate)
     h, ho, sm = q
@@ -123,8 +123,8 @@ def force_expression(law, gate: int, k: int, axis: int, side: float) -> str:
     """Wall pass 3. Bond (1 grain X, 2 WF, 3 WR, 4 WQ), WF = S', WR = Δ: the normal force
     (normal and damping sub-models), the trial tangential force S' - K_T Δ_t and its
     Coulomb cap, cohesion; writes WF = Fc_new, WR = r."""
-    _Defs, _dot, _gated, _write, _TINY = _ops('_Defs', '_dot', '_gated', '_write', '_TINY')
-    _normal_force, _contact_force = _ops('_normal_force', '_contact_force')
+    _Defs, _dot, _gated, _write, _TINY = _ops("_Defs", "_dot", "_gated", "_write", "_TINY")
+    _normal_force, _contact_force = _ops("_normal_force", "_contact_force")
     D = _Defs()
     xg, sp, dl, q = (_gated(D, i, gate) for i in range(1, 5))
     n = _vec(axis, side)
@@ -146,7 +146,7 @@ def force_expression(law, gate: int, k: int, axis: int, side: float) -> str:
 
 def wall_apply_expression(gate: int, axis: int, side: float) -> str:
     """Force and torque of a wall contact: bond (1 grain, 2 Om, 3 WF, 4 WR)."""
-    _cross, _Defs, _dot, _gated, _pos = _ops('_cross', '_Defs', '_dot', '_gated', '_pos')
+    _cross, _Defs, _dot, _gated, _pos = _ops("_cross", "_Defs", "_dot", "_gated", "_pos")
     D = _Defs()
     fc, rr = _gated(D, 3, gate), _gated(D, 4, gate)
     n = _vec(axis, side)
@@ -174,22 +174,36 @@ def add_forces(backend, system, gate: int, apply_group: int) -> None:
         f.setForceGroup(apply_group)
         system.addForce(f)
     coh = ("cf", "ca", "cd") if law.cohesive else ()
-    globals_ = {"lx": 1.0, "ly": 1.0, "lz": 1.0, "mu": float(st.friction),
-                "zeta": float(st.damping_ratio), "gdt": float(st.dt)}
+    globals_ = {
+        "lx": 1.0,
+        "ly": 1.0,
+        "lz": 1.0,
+        "mu": float(st.friction),
+        "zeta": float(st.damping_ratio),
+        "gdt": float(st.dt),
+    }
     for k in range(nw):
         a, s = int(ws.axis[k]), float(ws.side[k])
         slot = np.arange(n) * nw + k
         part = {"X": np.arange(n), "Om": n + np.arange(n)}
         part.update({name: index[name][slot] for name in ROLES})
-        passes = [(kinematics_expression(law, gate, k, a, s), ("X", "Om", "WF", "WR", "WQ"),
-                   GROUPS[0], ("rad",)),
-                  (force_expression(law, gate, k, a, s), ("X", "WF", "WR", "WQ"),
-                   GROUPS[2], ("rad", "kh", "at", "ms") + coh),
-                  (wall_apply_expression(gate, a, s), ("X", "Om", "WF", "WR"), apply_group,
-                   ("rad",))]
+        passes = [
+            (
+                kinematics_expression(law, gate, k, a, s),
+                ("X", "Om", "WF", "WR", "WQ"),
+                GROUPS[0],
+                ("rad",),
+            ),
+            (
+                force_expression(law, gate, k, a, s),
+                ("X", "WF", "WR", "WQ"),
+                GROUPS[2],
+                ("rad", "kh", "at", "ms") + coh,
+            ),
+            (wall_apply_expression(gate, a, s), ("X", "Om", "WF", "WR"), apply_group, ("rad",)),
+        ]
         if not law.frictionless:
-            passes.append((rotation_expression(law, gate, a, s), ("WF", "WQ"), GROUPS[1],
-                           ("rad",)))
+            passes.append((rotation_expression(law, gate, a, s), ("WF", "WQ"), GROUPS[1], ("rad",)))
         for expr, roles_, group, params in passes:
             f = openmm.CustomCompoundBondForce(len(roles_), expr)
             for name, value in dict(globals_, **{f"wp{k}": 0.0}).items():
@@ -219,8 +233,11 @@ def add_assignment(backend, it) -> None:
     if ws is None or not len(ws.axis):
         return
     frictionless = backend.law.frictionless
-    written = [("WR", "WQ") if frictionless else ("WR", "WQ", "WF"),
-               () if frictionless else ("WF",), ("WF", "WR")]
+    written = [
+        ("WR", "WQ") if frictionless else ("WR", "WQ", "WF"),
+        () if frictionless else ("WF",),
+        ("WF", "WR"),
+    ]
     for group, roles_ in zip(GROUPS, written):
         if roles_:
             w = "+".join(f"delta(role-{ROLES[r]})" for r in roles_)
@@ -256,9 +273,11 @@ def pull(backend, pos) -> dict:
     if nw == 0:
         return {}
     n = backend.n
-    return {"wall_position": np.array([backend.context.getParameter(f"wp{k}")
-                                       for k in range(nw)]),
-            "wall_velocity": np.array([backend.integrator.getGlobalVariableByName(f"wv{k}")
-                                       for k in range(nw)]),
-            "wall_fc": np.array(pos[backend._index["WF"]]).reshape(n, nw, 3),
-            "wall_rb": np.array(pos[backend._index["WR"]]).reshape(n, nw, 3)}
+    return {
+        "wall_position": np.array([backend.context.getParameter(f"wp{k}") for k in range(nw)]),
+        "wall_velocity": np.array(
+            [backend.integrator.getGlobalVariableByName(f"wv{k}") for k in range(nw)]
+        ),
+        "wall_fc": np.array(pos[backend._index["WF"]]).reshape(n, nw, 3),
+        "wall_rb": np.array(pos[backend._index["WR"]]).reshape(n, nw, 3),
+    }
