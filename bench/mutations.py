@@ -115,8 +115,8 @@ MUTATIONS = [
         [
             (
                 CONSTS,
-                "estar = 1.0 / ((1 - nu_i ** 2) / E_i + (1 - nu_j ** 2) / E_j)",
-                "estar = 1.2 / ((1 - nu_i ** 2) / E_i + (1 - nu_j ** 2) / E_j)",
+                "estar = 1.0 / ((1 - nu_i**2) / E_i + (1 - nu_j**2) / E_j)",
+                "estar = 1.2 / ((1 - nu_i**2) / E_i + (1 - nu_j**2) / E_j)",
             ),
         ],
         CONTACT_TESTS,
@@ -187,8 +187,8 @@ MUTATIONS = [
         [
             (
                 "probes/estimates.py",
-                "w = fn ** 2 / kn + np.where(kt > 0, ft2 / np.where(kt > 0, kt, 1), 0)",
-                "w = fn ** 2 / kn",
+                "w = fn**2 / kn + np.where(kt > 0, ft2 / np.where(kt > 0, kt, 1), 0)",
+                "w = fn**2 / kn",
             ),
         ],
         PROBE_TESTS,
@@ -224,8 +224,8 @@ MUTATIONS = [
         [
             (
                 "probes/estimates.py",
-                "Zt = np.mean(fn ** (5 / 3) * (1 + rtn ** 2 / alpha))",
-                "Zt = np.mean(fn ** (5 / 3) * (1 + 0 * rtn ** 2 / alpha))",
+                "Zt = np.mean(fn ** (5 / 3) * (1 + rtn**2 / alpha))",
+                "Zt = np.mean(fn ** (5 / 3) * (1 + 0 * rtn**2 / alpha))",
             ),
         ],
         PROBE_TESTS,
@@ -428,8 +428,8 @@ MUTATIONS = [
         [
             (
                 "openmm_gran/state/state.py",
-                "return self.grain_density * np.pi * self.radius ** 2",
-                "return 1.05 * self.grain_density * np.pi * self.radius ** 2",
+                "return self.grain_density * np.pi * self.radius**2",
+                "return 1.05 * self.grain_density * np.pi * self.radius**2",
             ),
         ],
         TESTS_2D,
@@ -440,7 +440,7 @@ MUTATIONS = [
         [
             (
                 "openmm_gran/engine/simulation.py",
-                "return float(np.prod(self.backend.pull().lengths[:self.dimension]))",
+                "return float(np.prod(self.backend.pull().lengths[: self.dimension]))",
                 "return float(np.prod(self.backend.pull().lengths))",
             ),
         ],
@@ -544,8 +544,8 @@ MUTATIONS = [
         [
             (
                 "openmm_gran/engine/cell.py",
-                "                       2 * driven)",
-                "                       1 * driven)",
+                "mean_diameter, dimension), 2 * driven",
+                "mean_diameter, dimension), 1 * driven",
             ),
         ],
         ["tests/test_servo_bound.py"],
@@ -680,8 +680,8 @@ MUTATIONS = [
         [
             (
                 "probes/fluctuation.py",
-                "lambda s, c: 0.5 * s ** 2 * c ** 2 - s ** 4 / 8,",
-                "lambda s, c: 0.45 * s ** 2 * c ** 2 - s ** 4 / 8,",
+                "lambda s, c: 0.5 * s**2 * c**2 - s**4 / 8,",
+                "lambda s, c: 0.45 * s**2 * c**2 - s**4 / 8,",
             ),
         ],
         ["tests/test_fluctuation_coefficients.py"],
