@@ -448,14 +448,8 @@ def analyse(state, p: PluviationParams, slabs: int = 8) -> dict:
 
 
 # ------------------------------------------------------------------ command line
-def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
-        prog="python -m protocols.pluviate",
-        description="Pluviation: glass beads rained under gravity at a constant free-fall "
-        "height H_p* = H_p/a and reduced flow rate Q* = Q/(ρ_p sqrt(a g)) onto "
-        "a floor in a laterally periodic box, equilibrated under their weight "
-        "([Roux-lectures-2], 'Pluviation'); optionally compressed oedometrically.",
-    )
+def _add_deposit_options(ap) -> None:
+    """The beads, the rain and the deposit: N, H_p*, Q*, the output, the seed, the lid."""
     ap.add_argument(
         "--grains", type=int, required=True, metavar="N", help="number of beads (required)"
     )
@@ -496,6 +490,10 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="W",
         help="lateral period of the box in bead diameters (default 8)",
     )
+
+
+def _add_material_options(ap) -> None:
+    """The contact law of the beads and the walls, and the platform."""
     ap.add_argument(
         "--friction",
         type=float,
@@ -522,6 +520,10 @@ def build_parser() -> argparse.ArgumentParser:
         default="auto",
         help="Numba, CUDA, OpenCL, CPU, Reference or auto (default: CUDA if usable, else Numba)",
     )
+
+
+def _add_rest_options(ap) -> None:
+    """When the deposit is at rest, when to give up, and the outputs."""
     ap.add_argument(
         "--stress-tol",
         type=float,
@@ -548,6 +550,19 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ap.add_argument("--overwrite", action="store_true", help="replace existing outputs")
     ap.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="python -m protocols.pluviate",
+        description="Pluviation: glass beads rained under gravity at a constant free-fall "
+        "height H_p* = H_p/a and reduced flow rate Q* = Q/(ρ_p sqrt(a g)) onto "
+        "a floor in a laterally periodic box, equilibrated under their weight "
+        "([Roux-lectures-2], 'Pluviation'); optionally compressed oedometrically.",
+    )
+    _add_deposit_options(ap)
+    _add_material_options(ap)
+    _add_rest_options(ap)
     from openmm_gran.cli.arguments import HelpFormatter, numbers
 
     ap.formatter_class = HelpFormatter

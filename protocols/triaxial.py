@@ -915,12 +915,8 @@ def _level_loading(dim: int, p: float, ratio: float, inertial_number: float) -> 
 
 
 # ------------------------------------------------------------------ CLI
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="python -m protocols.triaxial",
-        description="Triaxial compression along z at constant lateral stress (strain-rate "
-        "controlled), writing the final state and a CSV table.",
-    )
+def _add_path_options(p) -> None:
+    """The input, the lateral stress, the loading path (strain or stress), the outputs."""
     p.add_argument("input", metavar="IN.h5", help="initial state file (openmm-gran/state)")
     p.add_argument(
         "--lateral-stress",
@@ -949,6 +945,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--out", required=True, help="final state (HDF5)")
     p.add_argument("--table", required=True, help="CSV table")
+
+
+def _add_stop_and_servo_options(p) -> None:
+    """Reversals, creep stops, rows, the lateral servo, constant pressure, stress-ratio steps."""
     p.add_argument(
         "--reversals",
         default=None,
@@ -999,6 +999,16 @@ def build_parser() -> argparse.ArgumentParser:
         default=0.02,
         help="with --stress-controlled: increment of q/p between two equilibria (-)",
     )
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m protocols.triaxial",
+        description="Triaxial compression along z at constant lateral stress (strain-rate "
+        "controlled), writing the final state and a CSV table.",
+    )
+    _add_path_options(p)
+    _add_stop_and_servo_options(p)
     common.add_perturbation_arguments(p, "at each creep stop (--stops), after its equilibration")
     common.add_plot_argument(p, "the table (q/σ3, ε_v, Φ, z* against ε_a)")
     common.add_common_arguments(p, INERTIAL_NUMBER)
@@ -1110,31 +1120,8 @@ def _checkpoint_params(args, tol, reversals, stops) -> dict:
     return p
 
 
-def _main(args) -> int:
-    tol = common.tolerances(args)
-    reversals = common.parse_floats(args.reversals, "--reversals")
-    stops = common.parse_floats(args.stops, "--stops")
-    check_stress_controlled_options(args)
-    if not Path(args.input).exists():
-        raise FileNotFoundError(f"{args.input}: no such file")
-    # the state first: its dimension decides the default of --lateral-stress, which the
-    # checkpoint parameters record
-    state = load_state(args.input)
-    args.lateral_stress = lateral_stress_default(
-        args.lateral_stress, state.dimension, args.stress_controlled
-    )
-    common.positive("--lateral-stress", args.lateral_stress)
-    ck = common.Checkpoint(
-        args.out,
-        args.checkpoint_every,
-        enabled=args.checkpoint_every > 0,
-        params=_checkpoint_params(args, tol, reversals, stops),
-    )
-    outs = [args.out, args.table, args.rrd, args.plot] + [stop_path(args.out, s) for s in stops]
-    if Path(args.input).resolve() in [Path(o).resolve() for o in outs if o]:
-        raise ProtocolError(f"{args.input}: the input cannot also be an output")
-    args.resume = common.check_outputs(outs, args.overwrite, args.resume, ck)
-    log = lambda s: print(s, file=sys.stderr)  # noqa: E731
+def _run_path(args, state, tol, reversals, stops, ck, log):
+    """The stress-controlled path or the triaxial test of the arguments: (final state, rows)."""
     if args.stress_controlled:
         final, rows = stress_controlled(
             state,
@@ -1181,6 +1168,11 @@ def _main(args) -> int:
             )
         finally:
             rec.close()
+    return final, rows
+
+
+def _write_outputs(args, state, final, rows, ck) -> int:
+    """The final state, the table, the plot; the checkpoint removed; the summary line printed."""
     save_state(final, args.out, overwrite=args.overwrite)
     cols = columns_for(args.constant_pressure)
     common.write_csv(args.table, cols, rows, args.overwrite)
@@ -1202,6 +1194,35 @@ def _main(args) -> int:
         f"z* = {t[-1, 4]:.3f}"
     )
     return 0
+
+
+def _main(args) -> int:
+    tol = common.tolerances(args)
+    reversals = common.parse_floats(args.reversals, "--reversals")
+    stops = common.parse_floats(args.stops, "--stops")
+    check_stress_controlled_options(args)
+    if not Path(args.input).exists():
+        raise FileNotFoundError(f"{args.input}: no such file")
+    # the state first: its dimension decides the default of --lateral-stress, which the
+    # checkpoint parameters record
+    state = load_state(args.input)
+    args.lateral_stress = lateral_stress_default(
+        args.lateral_stress, state.dimension, args.stress_controlled
+    )
+    common.positive("--lateral-stress", args.lateral_stress)
+    ck = common.Checkpoint(
+        args.out,
+        args.checkpoint_every,
+        enabled=args.checkpoint_every > 0,
+        params=_checkpoint_params(args, tol, reversals, stops),
+    )
+    outs = [args.out, args.table, args.rrd, args.plot] + [stop_path(args.out, s) for s in stops]
+    if Path(args.input).resolve() in [Path(o).resolve() for o in outs if o]:
+        raise ProtocolError(f"{args.input}: the input cannot also be an output")
+    args.resume = common.check_outputs(outs, args.overwrite, args.resume, ck)
+    log = lambda s: print(s, file=sys.stderr)  # noqa: E731
+    final, rows = _run_path(args, state, tol, reversals, stops, ck, log)
+    return _write_outputs(args, state, final, rows, ck)
 
 
 def main(argv=None) -> int:
