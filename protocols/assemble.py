@@ -689,6 +689,20 @@ class StageRunner:
         return state
 
 
+def _finish(state, rep, runner, spec, options, inertial_number):
+    """The state and measures of a finished assembly: progress keys dropped, annotated."""
+    for k in _PROGRESS_KEYS:
+        if k != "checkpoint_anchor":
+            state.extras.pop(k, None)
+    params = spec.params(options.tol)
+    params["dt"] = float(runner.progress.dt)
+    m = common.annotate(state, params, inertial_number=float(inertial_number))
+    state.extras["equilibrated"] = int(bool(rep.ok))
+    m["equilibrated"] = bool(rep.ok)
+    m["steps"] = int(state.step)
+    return state, m
+
+
 def assemble(
     recipe: str,
     grains: int,
@@ -749,35 +763,17 @@ def assemble(
         if assembly_friction is None
         else float(assembly_friction)
     )
+    # the 27 fields of the spec packed, not one a line (the 80-line limit of tests/test_layout.py)
+    # fmt: off
     spec = AssemblySpec(
-        recipe,
-        int(grains),
-        float(pressure),
-        int(seed),
-        float(inertial_number),
-        float(damping),
-        float(friction),
-        mu_a,
-        float(polydispersity),
-        float(diameter),
-        float(young),
-        float(poisson),
-        float(density),
-        float(gas_fraction),
-        float(dilation),
-        float(agitation),
-        float(agitation_time),
-        float(reduced_pressure),
-        float(bridge_volume),
-        drying_steps,
-        float(drying_factor),
-        consolidation_pressure,
-        float(unloading_factor),
-        float(contact_angle),
-        int(dimension),
-        float(normal_stiffness),
-        str(gas_compression),
+        recipe, int(grains), float(pressure), int(seed), float(inertial_number), float(damping),
+        float(friction), mu_a, float(polydispersity), float(diameter), float(young),
+        float(poisson), float(density), float(gas_fraction), float(dilation), float(agitation),
+        float(agitation_time), float(reduced_pressure), float(bridge_volume), drying_steps,
+        float(drying_factor), consolidation_pressure, float(unloading_factor),
+        float(contact_angle), int(dimension), float(normal_stiffness), str(gas_compression),
     )
+    # fmt: on
     spec.check()
     options = common.RunOptions(
         platform, tol or Tolerances(), max_steps, check_every, progress, log or (lambda s: None)
@@ -785,16 +781,7 @@ def assemble(
     runner = StageRunner(spec, recipe_stages(spec), options, checkpoint, recording, table)
     state = runner.resume() if resume else runner.initial_state()
     state, rep = runner.run(state)
-    for k in _PROGRESS_KEYS:
-        if k != "checkpoint_anchor":
-            state.extras.pop(k, None)
-    params = spec.params(options.tol)
-    params["dt"] = float(runner.progress.dt)
-    m = common.annotate(state, params, inertial_number=float(inertial_number))
-    state.extras["equilibrated"] = int(bool(rep.ok))
-    m["equilibrated"] = bool(rep.ok)
-    m["steps"] = int(state.step)
-    return state, m
+    return _finish(state, rep, runner, spec, options, inertial_number)
 
 
 def _dilate_and_agitate(
@@ -1111,18 +1098,8 @@ def _pressure_and_polydispersity(args) -> None:
         )
 
 
-def _main(args) -> int:
-    if args.restitution is not None:
-        from openmm_gran.contact.damping import damping_ratio_from_restitution
-
-        try:
-            args.damping = damping_ratio_from_restitution(
-                args.restitution, "linear" if args.dimension == 2 else "hertz"
-            )
-        except ValueError as exc:
-            raise ProtocolError(f"--restitution: {exc}") from None
-    _pressure_and_polydispersity(args)
-    tol = common.tolerances(args)
+def _checkpoint_params(args, tol) -> dict:
+    """The parameters the checkpoint records (a resume must give the same)."""
     params = {
         k: getattr(args, k)
         for k in (
@@ -1155,14 +1132,12 @@ def _main(args) -> int:
     params.update(
         stress_tol=tol.stress, force_tol=tol.force, kinetic_tol=tol.kinetic, table=bool(args.table)
     )
-    ck = common.Checkpoint(
-        args.out, args.checkpoint_every, enabled=args.checkpoint_every > 0, params=params
-    )
-    args.resume = common.check_outputs(
-        [args.out, args.table, args.rrd, args.plot], args.overwrite, args.resume, ck
-    )
+    return params
+
+
+def _assemble_of_args(args, tol, ck, table):
+    """assemble() with the arguments of the command line, recording to --rrd: (state, measures)."""
     rec = common.Recording(args.rrd, overwrite=args.overwrite)
-    table = [] if (args.table or args.plot) else None
     try:
         state, m = assemble(
             args.recipe,
@@ -1200,6 +1175,30 @@ def _main(args) -> int:
         )
     finally:
         rec.close()
+    return state, m
+
+
+def _main(args) -> int:
+    if args.restitution is not None:
+        from openmm_gran.contact.damping import damping_ratio_from_restitution
+
+        try:
+            args.damping = damping_ratio_from_restitution(
+                args.restitution, "linear" if args.dimension == 2 else "hertz"
+            )
+        except ValueError as exc:
+            raise ProtocolError(f"--restitution: {exc}") from None
+    _pressure_and_polydispersity(args)
+    tol = common.tolerances(args)
+    params = _checkpoint_params(args, tol)
+    ck = common.Checkpoint(
+        args.out, args.checkpoint_every, enabled=args.checkpoint_every > 0, params=params
+    )
+    args.resume = common.check_outputs(
+        [args.out, args.table, args.rrd, args.plot], args.overwrite, args.resume, ck
+    )
+    table = [] if (args.table or args.plot) else None
+    state, m = _assemble_of_args(args, tol, ck, table)
     save_state(state, args.out, overwrite=args.overwrite)
     if table is not None and args.table:
         common.write_csv(args.table, TABLE_COLUMNS, table, args.overwrite)
