@@ -446,10 +446,115 @@ def _canon(v):
     return v
 
 
-def build_tasks(spec: dict) -> list[Task]:
-    """The tasks of a checked spec, inputs before the tasks using them; keys filled in."""
+def _probe_tasks(spec, st, tag, grp, asm) -> list[Task]:
+    """The probes task of a state (a list: none without the [probes] section)."""
+    tasks = []
+    if "probes" in spec:
+        pr = spec["probes"]
+        tasks.append(
+            Task(
+                f"probes[{tag}]",
+                "probes",
+                dict(
+                    directions=pr["directions"],
+                    relative_amplitude=pr["relative_amplitude"],
+                    axis=pr["axis"],
+                    tangential=pr["tangential"],
+                ),
+                {"state": (asm.name, "state.h5")},
+                **grp,
+            )
+        )
+    return tasks
+
+
+def _moduli_tasks(spec, tag, grp, states) -> list[Task]:
+    """The moduli tasks of the states (the assembled one, and the levels of the cycles if asked)."""
+    tasks = []
+    if "moduli" in spec:
+        m = spec["moduli"]
+        for src, f, path, k in states:
+            if k is not None and not m["levels"]:
+                continue
+            lab = tag if k is None else f"{tag} {path} level {k}"
+            tasks.append(
+                Task(
+                    f"moduli[{lab}]",
+                    "moduli",
+                    dict(geometric=m["geometric"], tangential=m["tangential"]),
+                    {"state": (src.name, f)},
+                    **grp,
+                    path=path,
+                    level=k,
+                )
+            )
+    return tasks
+
+
+def _cycle_tasks(spec, st, tag, grp, p, asm, states) -> list[Task]:
+    """The isotropic and oedometric cycles of a state; their levels appended to ``states``."""
     from .isotropic import level_path, pressure_levels
 
+    tasks = []
+    for path, hi in (("isotropic", "max_pressure"), ("oedometric", "max_axial_stress")):
+        if path not in spec:
+            continue
+        c = spec[path]
+        cyc = Task(
+            f"{path}[{tag}]",
+            path,
+            dict(
+                max_stress=c[hi],
+                start=p,
+                factor=c["factor"],
+                unload=c["unload"],
+                inertial_number=c["inertial_number"],
+                platform=st["platform"],
+                tolerances=c["tolerances"],
+                max_steps=c["max_steps"],
+            ),
+            {"state": (asm.name, "state.h5")},
+            **grp,
+            path=path,
+        )
+        tasks.append(cyc)
+        levels = pressure_levels(p, c[hi], c["factor"], c["unload"])
+        for k, (lp, d) in enumerate(levels):
+            states.append((cyc, "levels/" + level_path(".", k, lp, d).name, path, k))
+    return tasks
+
+
+def _triaxial_tasks(spec, st, tag, grp, p, asm) -> list[Task]:
+    """The triaxial test of a state and the tasks on it (fluctuation, strain probes)."""
+    tasks = []
+    if "triaxial" in spec:
+        t = spec["triaxial"]
+        tp = dict(
+            lateral_stress=p,
+            axial_strain=t["axial_strain"],
+            inertial_number=t["inertial_number"],
+            row_strain=t["row_strain"],
+            platform=st["platform"],
+            tolerances=t["tolerances"],
+            max_steps=t["max_steps"],
+        )
+        if t["stops"]:  # (absent: the keys of earlier studies hold)
+            tp["stops"] = list(t["stops"])
+        if t.get("constant_pressure"):  # (idem)
+            tp["constant_pressure"] = True
+        tx = Task(f"triaxial[{tag}]", "triaxial", tp, {"state": (asm.name, "state.h5")}, **grp)
+        tasks.append(tx)
+        if "fluctuation" in spec:
+            tasks += fluctuation_tasks(spec, tag, grp, asm, tx)
+        if "strain_probes" in spec:
+            from protocols.studies.laragione import tasks as strain_probe_tasks
+
+            tasks += strain_probe_tasks(spec, tag, grp, asm, tx, Task)
+    return tasks
+
+
+def build_tasks(spec: dict) -> list[Task]:
+    """The tasks of a checked spec, inputs before the tasks using them; keys filled in."""
     st = spec["study"]
     tasks: list[Task] = []
     for recipe in st["recipes"]:
@@ -476,89 +581,10 @@ def build_tasks(spec: dict) -> list[Task]:
                 )
                 tasks.append(asm)
                 states = [(asm, "state.h5", "", None)]
-                if "triaxial" in spec:
-                    t = spec["triaxial"]
-                    tp = dict(
-                        lateral_stress=p,
-                        axial_strain=t["axial_strain"],
-                        inertial_number=t["inertial_number"],
-                        row_strain=t["row_strain"],
-                        platform=st["platform"],
-                        tolerances=t["tolerances"],
-                        max_steps=t["max_steps"],
-                    )
-                    if t["stops"]:  # (absent: the keys of earlier studies hold)
-                        tp["stops"] = list(t["stops"])
-                    if t.get("constant_pressure"):  # (idem)
-                        tp["constant_pressure"] = True
-                    tx = Task(
-                        f"triaxial[{tag}]", "triaxial", tp, {"state": (asm.name, "state.h5")}, **grp
-                    )
-                    tasks.append(tx)
-                    if "fluctuation" in spec:
-                        tasks += fluctuation_tasks(spec, tag, grp, asm, tx)
-                    if "strain_probes" in spec:
-                        from protocols.studies.laragione import tasks as strain_probe_tasks
-
-                        tasks += strain_probe_tasks(spec, tag, grp, asm, tx, Task)
-                for path, hi in (("isotropic", "max_pressure"), ("oedometric", "max_axial_stress")):
-                    if path not in spec:
-                        continue
-                    c = spec[path]
-                    cyc = Task(
-                        f"{path}[{tag}]",
-                        path,
-                        dict(
-                            max_stress=c[hi],
-                            start=p,
-                            factor=c["factor"],
-                            unload=c["unload"],
-                            inertial_number=c["inertial_number"],
-                            platform=st["platform"],
-                            tolerances=c["tolerances"],
-                            max_steps=c["max_steps"],
-                        ),
-                        {"state": (asm.name, "state.h5")},
-                        **grp,
-                        path=path,
-                    )
-                    tasks.append(cyc)
-                    levels = pressure_levels(p, c[hi], c["factor"], c["unload"])
-                    for k, (lp, d) in enumerate(levels):
-                        states.append((cyc, "levels/" + level_path(".", k, lp, d).name, path, k))
-                if "moduli" in spec:
-                    m = spec["moduli"]
-                    for src, f, path, k in states:
-                        if k is not None and not m["levels"]:
-                            continue
-                        lab = tag if k is None else f"{tag} {path} level {k}"
-                        tasks.append(
-                            Task(
-                                f"moduli[{lab}]",
-                                "moduli",
-                                dict(geometric=m["geometric"], tangential=m["tangential"]),
-                                {"state": (src.name, f)},
-                                **grp,
-                                path=path,
-                                level=k,
-                            )
-                        )
-                if "probes" in spec:
-                    pr = spec["probes"]
-                    tasks.append(
-                        Task(
-                            f"probes[{tag}]",
-                            "probes",
-                            dict(
-                                directions=pr["directions"],
-                                relative_amplitude=pr["relative_amplitude"],
-                                axis=pr["axis"],
-                                tangential=pr["tangential"],
-                            ),
-                            {"state": (asm.name, "state.h5")},
-                            **grp,
-                        )
-                    )
+                tasks += _triaxial_tasks(spec, st, tag, grp, p, asm)
+                tasks += _cycle_tasks(spec, st, tag, grp, p, asm, states)
+                tasks += _moduli_tasks(spec, tag, grp, states)
+                tasks += _probe_tasks(spec, st, tag, grp, asm)
     by = {}
     for t in tasks:
         t.key = task_key(t.kind, t.params, {r: [by[n].key, f] for r, (n, f) in t.deps.items()})
