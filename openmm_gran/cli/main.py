@@ -329,6 +329,44 @@ def build_parser() -> argparse.ArgumentParser:
     return use(p)
 
 
+def _add_run_output_options(r) -> None:
+    """gran run: checkpoints and resume, the table, contacts in the output, the progress bar."""
+    r.add_argument(
+        "--checkpoint-every",
+        type=float,
+        default=None,
+        metavar="SECONDS",
+        help="write the checkpoint OUT.checkpoint/ (state and frames so far) "
+        "at least this often (wall-clock seconds, at chunk boundaries); after a "
+        "kill, the same command with --resume continues from it",
+    )
+    r.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue from the checkpoint OUT.checkpoint/ of an interrupted "
+        "run (the same parameters are required); starts afresh if there is none",
+    )
+    r.add_argument(
+        "--table",
+        default=None,
+        metavar="FILE.csv",
+        help="also write a CSV table of measures every K steps (step, time, "
+        "pressure, solid fraction, coordination, kinetic energy; units in the "
+        "header)",
+    )
+    r.add_argument(
+        "--no-contacts",
+        action="store_true",
+        help="do not store per-frame contacts in /trajectory/contacts",
+    )
+    r.add_argument(
+        "--progress",
+        action="store_true",
+        default=None,
+        help="show a progress bar (default: when stderr is a terminal)",
+    )
+
+
 def _add_run(sub) -> None:
     r = sub.add_parser(
         "run",
@@ -376,40 +414,7 @@ def _add_run(sub) -> None:
         action="store_true",
         help="replace existing outputs (and discard a checkpoint of OUT)",
     )
-    r.add_argument(
-        "--checkpoint-every",
-        type=float,
-        default=None,
-        metavar="SECONDS",
-        help="write the checkpoint OUT.checkpoint/ (state and frames so far) "
-        "at least this often (wall-clock seconds, at chunk boundaries); after a "
-        "kill, the same command with --resume continues from it",
-    )
-    r.add_argument(
-        "--resume",
-        action="store_true",
-        help="continue from the checkpoint OUT.checkpoint/ of an interrupted "
-        "run (the same parameters are required); starts afresh if there is none",
-    )
-    r.add_argument(
-        "--table",
-        default=None,
-        metavar="FILE.csv",
-        help="also write a CSV table of measures every K steps (step, time, "
-        "pressure, solid fraction, coordination, kinetic energy; units in the "
-        "header)",
-    )
-    r.add_argument(
-        "--no-contacts",
-        action="store_true",
-        help="do not store per-frame contacts in /trajectory/contacts",
-    )
-    r.add_argument(
-        "--progress",
-        action="store_true",
-        default=None,
-        help="show a progress bar (default: when stderr is a terminal)",
-    )
+    _add_run_output_options(r)
     r.set_defaults(func=cmd_run)
 
 
@@ -503,23 +508,8 @@ def _add_export(sub) -> None:
     x.set_defaults(func=cmd_export)
 
 
-def _add_import(sub) -> None:
-    from openmm_gran.files.exchange import IMPORT_FORMATS
-
-    m = sub.add_parser(
-        "import",
-        help="make a state file from a LAMMPS data or dump file",
-        description="Make a state file (openmm-gran/state v1) from a LAMMPS "
-        "granular data file or text dump (atom_style sphere, units si, "
-        "periodic orthorhombic box). One material per distinct (type, "
-        "density); the elastic constants and contact model are not in "
-        "LAMMPS files and are given here (defaults: glass beads).",
-    )
-    m.add_argument("input", metavar="FILE", help="LAMMPS data file or text dump")
-    m.add_argument(
-        "--format", required=True, choices=IMPORT_FORMATS, help="input format (required)"
-    )
-    m.add_argument("--out", required=True, metavar="OUT.h5", help="output state file (required)")
+def _add_import_material_options(m) -> None:
+    """gran import: the materials and the contact law given to the imported grains."""
     m.add_argument(
         "--young",
         type=float,
@@ -568,6 +558,26 @@ def _add_import(sub) -> None:
         choices=("mindlin", "linear", "none"),
         help="tangential contact law (default mindlin; linear for disks)",
     )
+
+
+def _add_import(sub) -> None:
+    from openmm_gran.files.exchange import IMPORT_FORMATS
+
+    m = sub.add_parser(
+        "import",
+        help="make a state file from a LAMMPS data or dump file",
+        description="Make a state file (openmm-gran/state v1) from a LAMMPS "
+        "granular data file or text dump (atom_style sphere, units si, "
+        "periodic orthorhombic box). One material per distinct (type, "
+        "density); the elastic constants and contact model are not in "
+        "LAMMPS files and are given here (defaults: glass beads).",
+    )
+    m.add_argument("input", metavar="FILE", help="LAMMPS data file or text dump")
+    m.add_argument(
+        "--format", required=True, choices=IMPORT_FORMATS, help="input format (required)"
+    )
+    m.add_argument("--out", required=True, metavar="OUT.h5", help="output state file (required)")
+    _add_import_material_options(m)
     m.add_argument(
         "--dimension",
         type=int,
