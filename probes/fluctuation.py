@@ -358,7 +358,8 @@ def model_path(k_fit, k0: float, gs) -> list[dict]:
     return out
 
 
-def main(argv=None) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of the probe."""
     ap = argparse.ArgumentParser(
         prog="python -m probes.fluctuation", description="Fluctuation model of [LaRagione2024]"
     )
@@ -389,6 +390,11 @@ def main(argv=None) -> int:
     from openmm_gran.cli.arguments import use
 
     use(ap)
+    return ap
+
+
+def main(argv=None) -> int:
+    ap = build_parser()
     args = ap.parse_args(argv)
     try:
         fit = tuple(float(x) for x in args.k_fit.split(","))

@@ -192,11 +192,8 @@ def fit_ga(z: np.ndarray, ga: np.ndarray) -> dict:
     return dict(slope=float(c), z0=float(-b / c))
 
 
-def main(argv: list[str] | None = None) -> int:
-    from ._load import ProbeInputError, load_state, require_backbone
-    from .moduli import compute_moduli
-    from .network import contact_network
-
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of the probe."""
     ap = argparse.ArgumentParser(
         prog="python -m probes.indeterminacy",
         description="Degrees of indeterminacy k, h of the pinned contact network, and g_a vs z*",
@@ -233,6 +230,15 @@ def main(argv: list[str] | None = None) -> int:
     from openmm_gran.cli.arguments import use
 
     use(ap)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    from ._load import ProbeInputError, load_state, require_backbone
+    from .moduli import compute_moduli
+    from .network import contact_network
+
+    ap = build_parser()
     args = ap.parse_args(argv)
     rows, nets = [], []
     try:

@@ -395,7 +395,8 @@ def compute_moduli(
     return out
 
 
-def main(argv=None) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of the probe."""
     ap = argparse.ArgumentParser(
         prog="python -m probes.moduli", description="Elastic moduli of the pinned contact network"
     )
@@ -432,6 +433,11 @@ def main(argv=None) -> int:
     from openmm_gran.cli.arguments import use
 
     use(ap)
+    return ap
+
+
+def main(argv=None) -> int:
+    ap = build_parser()
     args = ap.parse_args(argv)
     from ._load import ProbeInputError, load_state, require_backbone
     from .estimates import estimates
