@@ -80,7 +80,8 @@ def check(path) -> dict:
     return json.loads(out)
 
 
-def main(argv=None) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of the benchmark."""
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--grains", type=int, default=500)
@@ -94,6 +95,11 @@ def main(argv=None) -> int:
         help="block the rotations in the recipe's final stage too (the infinite "
         "rolling resistance kept in the final state)",
     )
+    return p
+
+
+def main(argv=None) -> int:
+    p = build_parser()
     a = p.parse_args(argv)
     os.environ.setdefault("OPENMM_GRAN_THREADS", "1")
     from openmm_gran.engine.cell import Loading

@@ -246,7 +246,8 @@ def pair_reference(lmp: Path, out: Path, nsteps: int = 300) -> dict:
     return ref
 
 
-def main(argv=None) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of the benchmark."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--lammps", required=True, type=Path, help="the LAMMPS executable (lmp)")
     p.add_argument("--steps", type=int, default=2000)
@@ -275,6 +276,11 @@ def main(argv=None) -> int:
         "(data/lammps_rolled_pair.json) and stop",
     )
     p.add_argument("--overwrite", action="store_true", help="replace an existing output")
+    return p
+
+
+def main(argv=None) -> int:
+    p = build_parser()
     a = p.parse_args(argv)
     target = a.pair_reference if a.pair_reference is not None else a.out
     if target.exists() and not a.overwrite:

@@ -283,7 +283,8 @@ def figure(result: dict, out_dir: Path) -> list[Path]:
     return paths
 
 
-def main(argv=None) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of the long run."""
     ap = argparse.ArgumentParser(
         prog="python bench/long_run.py", description=__doc__.split("\n")[0]
     )
@@ -327,6 +328,11 @@ def main(argv=None) -> int:
         action="store_true",
         help="only redraw the figures of DIR/long_run.json (with --overwrite)",
     )
+    return ap
+
+
+def main(argv=None) -> int:
+    ap = build_parser()
     a = ap.parse_args(argv)
     err = None
     if a.steps < 1:

@@ -37,7 +37,8 @@ from protocols.assemble import assemble  # noqa: E402
 from protocols.triaxial import TABLE_COLUMNS, triaxial  # noqa: E402
 
 
-def main(argv=None) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of the benchmark."""
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--grains", type=int, default=4000)
     p.add_argument("--out-dir", default="bench_out")
@@ -51,6 +52,11 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--fast", action="store_true", help="smoke-test settings")
     p.add_argument("--resume", action="store_true")
+    return p
+
+
+def main(argv=None) -> int:
+    p = build_parser()
     args = p.parse_args(argv)
     out = Path(args.out_dir)
     out.mkdir(parents=True, exist_ok=True)
