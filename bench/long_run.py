@@ -112,6 +112,30 @@ def prepare(state_path, seed: int, agitation: float):
     return s
 
 
+def _record(series, sim, stop, steps, record_every, e0, p_scale, energy, momentum) -> None:
+    """Append the measures of the run at stop to series, at each record step and the last."""
+    if stop % record_every == 0 or stop == steps:
+        series["step"].append(stop)
+        series["relative_energy_error"].append((energy() - e0) / e0)
+        series["momentum"].append(float(np.linalg.norm(momentum())) / p_scale)
+        series["contacts"].append(len(sim.contacts()))
+        series["kinetic_fraction"].append(sim.kinetic_energy() / e0)
+        series["dissipated"].append(
+            sim.dissipated_energy / e0 if sim.backend.tracks_energy else float("nan")
+        )
+
+
+def _check(sim, stop, check_steps, check_rows) -> None:
+    """At a check step, append the comparison of the engine contacts with brute force."""
+    if stop in check_steps:
+        d = sim.backend.pull()
+        row = compare_contacts(
+            brute_force_contacts(d.x, sim.static.radius, d.lengths), engine_contacts(sim)
+        )
+        row["step"] = stop
+        check_rows.append(row)
+
+
 def run(
     state_path=DEFAULT_STATE,
     steps: int = 1_000_000,
@@ -164,22 +188,8 @@ def run(
         if bar is not None:
             bar.update(stop - done)
         done = stop
-        if stop in check_steps:
-            d = sim.backend.pull()
-            row = compare_contacts(
-                brute_force_contacts(d.x, sim.static.radius, d.lengths), engine_contacts(sim)
-            )
-            row["step"] = stop
-            check_rows.append(row)
-        if stop % record_every == 0 or stop == steps:
-            series["step"].append(stop)
-            series["relative_energy_error"].append((energy() - e0) / e0)
-            series["momentum"].append(float(np.linalg.norm(momentum())) / p_scale)
-            series["contacts"].append(len(sim.contacts()))
-            series["kinetic_fraction"].append(sim.kinetic_energy() / e0)
-            series["dissipated"].append(
-                sim.dissipated_energy / e0 if sim.backend.tracks_energy else float("nan")
-            )
+        _check(sim, stop, check_steps, check_rows)
+        _record(series, sim, stop, steps, record_every, e0, p_scale, energy, momentum)
     wall = time.perf_counter() - t0
     if bar is not None:
         bar.close()

@@ -55,6 +55,31 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _assembled(recipe, path, args, ia, tol, log):
+    """The state of recipe: read from path if there, else assembled and written there."""
+    if path.exists():
+        state = load_state(path)
+        log(f"{recipe}: reusing {path}")
+    else:
+        ck = common.Checkpoint(path, 600.0)
+        state, _ = assemble(
+            recipe,
+            args.grains,
+            args.assembly_pressure,
+            seed=args.seed,
+            platform=args.platform,
+            inertial_number=ia,
+            tol=tol,
+            progress=True,
+            checkpoint=ck,
+            resume=args.resume and ck.path.exists(),
+            log=log,
+        )
+        save_state(state, path)
+        ck.remove()
+    return state
+
+
 def main(argv=None) -> int:
     p = build_parser()
     args = p.parse_args(argv)
@@ -68,26 +93,7 @@ def main(argv=None) -> int:
     for recipe in [r.strip().upper() for r in args.recipes.split(",") if r.strip()]:
         path = out / f"{recipe}.h5"
         t0 = time.time()
-        if path.exists():
-            state = load_state(path)
-            log(f"{recipe}: reusing {path}")
-        else:
-            ck = common.Checkpoint(path, 600.0)
-            state, _ = assemble(
-                recipe,
-                args.grains,
-                args.assembly_pressure,
-                seed=args.seed,
-                platform=args.platform,
-                inertial_number=ia,
-                tol=tol,
-                progress=True,
-                checkpoint=ck,
-                resume=args.resume and ck.path.exists(),
-                log=log,
-            )
-            save_state(state, path)
-            ck.remove()
+        state = _assembled(recipe, path, args, ia, tol, log)
         t_asm = time.time() - t0
         m = common.state_measures(state)
         t0 = time.time()
