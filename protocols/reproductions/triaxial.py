@@ -589,14 +589,10 @@ def _mean_curve(tables, key="q_over_sigma3"):
     return e, y.mean(0), (y.std(0, ddof=1) if len(tables) > 1 else np.zeros(n))
 
 
-def figure(curves, q, spec, path):
-    import matplotlib
-
-    matplotlib.use("Agg")
+def _panel_main(ax, curves) -> None:
+    """Upper left: q/σ3 of the main runs of A and C, mean ± std, against the published values."""
     import matplotlib.ticker
-    from matplotlib import pyplot as plt
 
-    fig, ax = plt.subplots(2, 2, figsize=(10, 7.5))
     a = ax[0, 0]
     for recipe, c in (("A", "C0"), ("C", "C1")):
         tabs = curves.get(("main", recipe))
@@ -622,6 +618,10 @@ def figure(curves, q, spec, path):
     a.set_ylabel("q/σ3")
     a.set_title("σ3 = 100 kPa ([Roux-review] sect. 4, Figs. 22, 23, 9)", fontsize=9)
     a.legend(fontsize=7)
+
+
+def _panels_regime_one(ax, curves, spec) -> None:
+    """Upper right (A) and lower left (C): regime I, reversals and the frozen network."""
     for a, recipe in ((ax[0, 1], "A"), (ax[1, 0], "C")):
         for kind, style, lab in (
             ("full", "-", "full"),
@@ -656,6 +656,12 @@ def figure(curves, q, spec, path):
             f"{recipe}: regime I, reversals and frozen network ([Roux-review] Fig. 24)", fontsize=9
         )
         a.legend(fontsize=7)
+
+
+def _panel_series(ax, curves, spec) -> None:
+    """Lower right: the pressure series (A with its strains rescaled)."""
+    import matplotlib.ticker
+
     a = ax[1, 1]
     any_series = False
     for key, tabs in curves.items():
@@ -687,6 +693,19 @@ def figure(curves, q, spec, path):
         a.text(0.5, 0.5, "pressure series not run at this size", ha="center", transform=a.transAxes)
     a.set_xlabel("ε_a (A: ε_a (P0/P)^(2/3), P0 = 100 kPa)")
     a.set_ylabel("q/σ3")
+
+
+def figure(curves, q, spec, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.ticker
+    from matplotlib import pyplot as plt
+
+    fig, ax = plt.subplots(2, 2, figsize=(10, 7.5))
+    _panel_main(ax, curves)
+    _panels_regime_one(ax, curves, spec)
+    _panel_series(ax, curves, spec)
     r = spec["reproduction"]
     n = max((len(curves.get(("main", x), [])) for x in "AC"), default=0)
     fig.suptitle(
