@@ -187,13 +187,10 @@ def _test(
     return step, table
 
 
-def plan(spec: dict) -> list[Step]:
-    """The steps, in the order they run (seed by seed, so a partial run has whole seeds)."""
+def _check_plan(main, reg, ser, s3) -> None:
+    """SpecError for a missing [main] axial_strain, an unknown recipe, a value not positive."""
     from protocols.reproductions.steps import SpecError
 
-    r = spec["reproduction"]
-    s3 = float(r.get("sigma3", P0))
-    main, reg, ser = spec.get("main"), spec.get("regime1", {}), spec.get("series")
     if not main or "axial_strain" not in main:
         raise SpecError("[main] needs axial_strain")
     bad = [x for x in main.get("recipes", ["A", "C"]) if x not in PUBLISHED]
@@ -211,6 +208,41 @@ def plan(spec: dict) -> list[Step]:
                 raise SpecError(f"[{sec}] {key} = {g[key]} must be positive")
         if any(not float(p) > 0 for p in g.get("pressures", [])):
             raise SpecError(f"[{sec}] pressures must be positive (Pa)")
+
+
+def _series_steps(r, ser, N, tol) -> list[Step]:
+    """The pressure series: an assembly and a test per recipe, pressure and seed (or none)."""
+    steps = []
+    if ser:
+        for seed in ser.get("seeds", r["seeds"][:1]):
+            for recipe in ("A", "C"):
+                g = ser.get(recipe)
+                if not g:
+                    continue
+                for p in g["pressures"]:
+                    a, state = _assembly(r, recipe, p, seed)
+                    f = (p / P0) ** (2 / 3) if g.get("scale_strains") else 1.0
+                    steps.append(a)
+                    steps.append(
+                        _test(
+                            r,
+                            f"series-{_tag(recipe, p, seed)}-N{N}",
+                            state,
+                            p,
+                            g["axial_strain"] * f,
+                            g["row_strain"] * f,
+                            tol,
+                        )[0]
+                    )
+    return steps
+
+
+def plan(spec: dict) -> list[Step]:
+    """The steps, in the order they run (seed by seed, so a partial run has whole seeds)."""
+    r = spec["reproduction"]
+    s3 = float(r.get("sigma3", P0))
+    main, reg, ser = spec.get("main"), spec.get("regime1", {}), spec.get("series")
+    _check_plan(main, reg, ser, s3)
     N = r["grains"]
     steps: list[Step] = []
     tol = _tolerances(r)
@@ -264,27 +296,7 @@ def plan(spec: dict) -> list[Step]:
                     tol,
                 )[0]
             )
-    if ser:
-        for seed in ser.get("seeds", r["seeds"][:1]):
-            for recipe in ("A", "C"):
-                g = ser.get(recipe)
-                if not g:
-                    continue
-                for p in g["pressures"]:
-                    a, state = _assembly(r, recipe, p, seed)
-                    f = (p / P0) ** (2 / 3) if g.get("scale_strains") else 1.0
-                    steps.append(a)
-                    steps.append(
-                        _test(
-                            r,
-                            f"series-{_tag(recipe, p, seed)}-N{N}",
-                            state,
-                            p,
-                            g["axial_strain"] * f,
-                            g["row_strain"] * f,
-                            tol,
-                        )[0]
-                    )
+    steps += _series_steps(r, ser, N, tol)
     return steps
 
 
