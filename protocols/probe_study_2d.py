@@ -375,6 +375,31 @@ def _deg(v) -> float:
     return float(np.degrees(np.arctan2(v[1], v[0])) % 360.0)
 
 
+def _probe_row(zeta, alpha, amp, ds, de, el, pl, ratio, ks, t2, r) -> dict:
+    """A probes.csv row of analyse_point (its xi_dot_dsigma filled in later)."""
+    return dict(
+        zeta=zeta,
+        alpha_deg=alpha,
+        amplitude=amp,
+        dsigma_1=ds[0],
+        dsigma_2=ds[1],
+        deps_1=de[0],
+        deps_2=de[1],
+        deps_el_1=el[0],
+        deps_el_2=el[1],
+        deps_pl_1=pl[0],
+        deps_pl_2=pl[1],
+        norm_deps_pl=float(np.linalg.norm(pl)),
+        xi_dot_dsigma=math.nan,
+        plastic_to_elastic=ratio,
+        kappa_strain=ks,
+        opened_fraction=r["opened_fraction"],
+        type=2 if t2 else 1,
+        converged=int(r["converged"]),
+        steps=r["steps"],
+    )
+
+
 def analyse_point(
     zeta, state, probes, ME, rearrangement: float = 0.05, plastic_tol: float = 0.05
 ) -> tuple[dict, list]:
@@ -393,29 +418,7 @@ def analyse_point(
         ratio = float(np.linalg.norm(pl) / max(np.linalg.norm(el), 1e-300))
         ks = kappa * float(np.linalg.norm(de)) / max(float(np.linalg.norm(ds)) / s[0], 1e-300)
         t2 = r["opened_fraction"] > rearrangement
-        rows.append(
-            dict(
-                zeta=zeta,
-                alpha_deg=alpha,
-                amplitude=amp,
-                dsigma_1=ds[0],
-                dsigma_2=ds[1],
-                deps_1=de[0],
-                deps_2=de[1],
-                deps_el_1=el[0],
-                deps_el_2=el[1],
-                deps_pl_1=pl[0],
-                deps_pl_2=pl[1],
-                norm_deps_pl=float(np.linalg.norm(pl)),
-                xi_dot_dsigma=math.nan,
-                plastic_to_elastic=ratio,
-                kappa_strain=ks,
-                opened_fraction=r["opened_fraction"],
-                type=2 if t2 else 1,
-                converged=int(r["converged"]),
-                steps=r["steps"],
-            )
-        )
+        rows.append(_probe_row(zeta, alpha, amp, ds, de, el, pl, ratio, ks, t2, r))
         ds_all.append(ds)
         pl_all.append(pl)
         plastic.append(ratio > plastic_tol and r["converged"])
@@ -462,6 +465,51 @@ def analyse_point(
     return pt, rows
 
 
+def _probe_jobs(points, directions, amps) -> list:
+    """The probes of every point: ((point, direction in degrees, amplitude), stress increment)."""
+    jobs = []
+    for ip, (_z, st) in enumerate(points):
+        s1 = float(np.diag(st.extras["cell/stress"])[0])
+        for k in range(int(directions)):
+            al = 2 * math.pi * k / int(directions)
+            for a in amps:
+                jobs.append(
+                    (
+                        (ip, 360.0 * k / int(directions), a),
+                        a * s1 * np.array([math.cos(al), math.sin(al)]),
+                    )
+                )
+    return jobs
+
+
+def _run_probes(jobs, points, kw, workers, scheduler, progress) -> dict:
+    """The responses of the probes, by key: on Dask workers, or one after the other here."""
+    n = max(1, int(workers))
+    if n > 1 or scheduler:
+        from openmm_gran.parallel import map_tasks
+
+        parts = []
+        for ip, (_z, st) in enumerate(points):
+            mine = [j for j in jobs if j[0][0] == ip]
+            chunks = [mine[w::n] for w in range(n)]
+            parts += map_tasks(
+                _probe_worker,
+                [(st, c, kw) for c in chunks if c],
+                workers=None if scheduler else n,
+                scheduler=scheduler,
+            )
+        done = dict(kv for part in parts for kv in part)
+    else:
+        done = {}
+        for ip, (_z, st) in enumerate(points):
+            mine = [j for j in jobs if j[0][0] == ip]
+            for key, ds in mine:
+                done[key] = probe_response(st, ds, **kw)
+                if progress:
+                    print(f"\rprobes: {len(done)}/{len(jobs)}", end="", file=sys.stderr)
+    return done
+
+
 def run_study(
     state,
     zetas=(1.2, 1.8),
@@ -496,46 +544,13 @@ def run_study(
         log=log,
     )
     probe_platform = "Numba" if platform == "auto" else platform
-    jobs = []
-    for ip, (_z, st) in enumerate(points):
-        s1 = float(np.diag(st.extras["cell/stress"])[0])
-        for k in range(int(directions)):
-            al = 2 * math.pi * k / int(directions)
-            for a in amps:
-                jobs.append(
-                    (
-                        (ip, 360.0 * k / int(directions), a),
-                        a * s1 * np.array([math.cos(al), math.sin(al)]),
-                    )
-                )
+    jobs = _probe_jobs(points, directions, amps)
     kw = dict(platform=probe_platform, max_steps=int(max_steps))
     log(
         f"{len(jobs)} stress probes ({len(points)} points x {directions} directions x "
         f"{len(amps)} amplitudes)"
     )
-    n = max(1, int(workers))
-    if n > 1 or scheduler:
-        from openmm_gran.parallel import map_tasks
-
-        parts = []
-        for ip, (_z, st) in enumerate(points):
-            mine = [j for j in jobs if j[0][0] == ip]
-            chunks = [mine[w::n] for w in range(n)]
-            parts += map_tasks(
-                _probe_worker,
-                [(st, c, kw) for c in chunks if c],
-                workers=None if scheduler else n,
-                scheduler=scheduler,
-            )
-        done = dict(kv for part in parts for kv in part)
-    else:
-        done = {}
-        for ip, (_z, st) in enumerate(points):
-            mine = [j for j in jobs if j[0][0] == ip]
-            for key, ds in mine:
-                done[key] = probe_response(st, ds, **kw)
-                if progress:
-                    print(f"\rprobes: {len(done)}/{len(jobs)}", end="", file=sys.stderr)
+    done = _run_probes(jobs, points, kw, workers, scheduler, progress)
     point_rows, probe_rows = [], []
     from .triaxial import TABLE_COLUMNS
 
