@@ -581,38 +581,8 @@ def _probes(params, inputs, out: Path) -> dict:
     return {"measures": m}
 
 
-def _fluctuation(params, inputs, out: Path) -> dict:
-    """[LaRagione2024] comparison (protocols.study module doc, [fluctuation])."""
-    from openmm_gran.files.state_file import load_state
-    from probes import fluctuation as fl
-    from protocols.triaxial import TABLE_COLUMNS
-
-    state = load_state(inputs["state"])
-    m = fluctuation_reference(state)
-    t = np.loadtxt(inputs["table"], delimiter=",", skiprows=1, ndmin=2)
-    c = {name: t[:, k] for k, name in enumerate(TABLE_COLUMNS)}
-    red = fl.reduced_path(c["eps_axial"], 0.5 * (c["eps_x"] + c["eps_y"]), m["theta0"])
-    g = red["gamma_over_theta0"]
-    fit, rms = fl.fit_coordination(g, c["z"], params["fit_max"])
-    k0_model = fit[2]  # the fit at gamma = 0: Theta = Theta0 there
-    van = fl.first_vanishing(fit, k0_model, params["g_max"])
-    path = fl.model_path(fit, k0_model, np.linspace(0.0, params["g_max"], 61))
-    stop_rows = np.flatnonzero(c["stop"] == 1)
-    files = (
-        sorted(Path(inputs["stops"]).glob("stop-*.h5")) if Path(inputs["stops"]).is_dir() else []
-    )
-    if len(stop_rows) != len(files):
-        raise RuntimeError(
-            f"fluctuation: the triaxial table has {len(stop_rows)} creep-stop "
-            f"rows and {inputs['stops']} {len(files)} stop states"
-        )
-    if len(files) < 2:
-        raise RuntimeError(
-            f"fluctuation: {len(files)} creep-stop states in {inputs['stops']}"
-            " (2 or more needed: give more [triaxial] stops, or a lower "
-            "triaxial inertial number so that the creep at a stop does not "
-            "pass the next ones)"
-        )
+def _measured_stops(params, stop_rows, files, c, g, red, out) -> list:
+    """The W2 probes of each creep-stop state: its least normalized W2 and the directions."""
     measured = []
     for k, (r, f) in enumerate(zip(stop_rows, files)):
         pr = _probes(
@@ -652,6 +622,42 @@ def _fluctuation(params, inputs, out: Path) -> dict:
                 },
             )
         )
+    return measured
+
+
+def _fluctuation(params, inputs, out: Path) -> dict:
+    """[LaRagione2024] comparison (protocols.study module doc, [fluctuation])."""
+    from openmm_gran.files.state_file import load_state
+    from probes import fluctuation as fl
+    from protocols.triaxial import TABLE_COLUMNS
+
+    state = load_state(inputs["state"])
+    m = fluctuation_reference(state)
+    t = np.loadtxt(inputs["table"], delimiter=",", skiprows=1, ndmin=2)
+    c = {name: t[:, k] for k, name in enumerate(TABLE_COLUMNS)}
+    red = fl.reduced_path(c["eps_axial"], 0.5 * (c["eps_x"] + c["eps_y"]), m["theta0"])
+    g = red["gamma_over_theta0"]
+    fit, rms = fl.fit_coordination(g, c["z"], params["fit_max"])
+    k0_model = fit[2]  # the fit at gamma = 0: Theta = Theta0 there
+    van = fl.first_vanishing(fit, k0_model, params["g_max"])
+    path = fl.model_path(fit, k0_model, np.linspace(0.0, params["g_max"], 61))
+    stop_rows = np.flatnonzero(c["stop"] == 1)
+    files = (
+        sorted(Path(inputs["stops"]).glob("stop-*.h5")) if Path(inputs["stops"]).is_dir() else []
+    )
+    if len(stop_rows) != len(files):
+        raise RuntimeError(
+            f"fluctuation: the triaxial table has {len(stop_rows)} creep-stop "
+            f"rows and {inputs['stops']} {len(files)} stop states"
+        )
+    if len(files) < 2:
+        raise RuntimeError(
+            f"fluctuation: {len(files)} creep-stop states in {inputs['stops']}"
+            " (2 or more needed: give more [triaxial] stops, or a lower "
+            "triaxial inertial number so that the creep at a stop does not "
+            "pass the next ones)"
+        )
+    measured = _measured_stops(params, stop_rows, files, c, g, red, out)
     cross = fl.first_crossing(
         [x["gamma_over_theta0"] for x in measured], [x["min_normalized_w2"] for x in measured]
     )
