@@ -146,6 +146,32 @@ def intervals(rows) -> np.ndarray:
     return np.diff(marks)
 
 
+def _size_rows(by_n) -> list:
+    """One row per size: samples, z* mean and std, the stability intervals and the size exponent."""
+    size_rows = []
+    ns = sorted(by_n)
+    means = [np.mean(by_n[n]["dq"]) if by_n[n]["dq"] else math.nan for n in ns]
+    ok = [i for i, v in enumerate(means) if np.isfinite(v) and v > 0]
+    expo = math.nan
+    if len(ok) >= 2:
+        expo = float(-np.polyfit(np.log([ns[i] for i in ok]), np.log([means[i] for i in ok]), 1)[0])
+    for n, mdq in zip(ns, means):
+        dq = np.asarray(by_n[n]["dq"])
+        size_rows.append(
+            [
+                n,
+                len(by_n[n]["z"]),
+                float(np.mean(by_n[n]["z"])),
+                float(np.std(by_n[n]["z"])),
+                len(dq),
+                mdq,
+                float(dq.std(ddof=1) / math.sqrt(len(dq))) if len(dq) > 1 else math.nan,
+                expo,
+            ]
+        )
+    return size_rows
+
+
 def run(
     sizes,
     seeds: int = 2,
@@ -213,27 +239,7 @@ def run(
             d = by_n.setdefault(int(n), {"z": [], "dq": []})
             d["z"].append(m["z_star"])
             d["dq"] += dq.tolist()
-    size_rows = []
-    ns = sorted(by_n)
-    means = [np.mean(by_n[n]["dq"]) if by_n[n]["dq"] else math.nan for n in ns]
-    ok = [i for i, v in enumerate(means) if np.isfinite(v) and v > 0]
-    expo = math.nan
-    if len(ok) >= 2:
-        expo = float(-np.polyfit(np.log([ns[i] for i in ok]), np.log([means[i] for i in ok]), 1)[0])
-    for n, mdq in zip(ns, means):
-        dq = np.asarray(by_n[n]["dq"])
-        size_rows.append(
-            [
-                n,
-                len(by_n[n]["z"]),
-                float(np.mean(by_n[n]["z"])),
-                float(np.std(by_n[n]["z"])),
-                len(dq),
-                mdq,
-                float(dq.std(ddof=1) / math.sqrt(len(dq))) if len(dq) > 1 else math.nan,
-                expo,
-            ]
-        )
+    size_rows = _size_rows(by_n)
     return dict(samples=samples, steps=steps, sizes=size_rows)
 
 
