@@ -96,6 +96,36 @@ def level_path(out_dir, k: int, p: float, direction: int) -> Path:
     return Path(out_dir) / f"level-{k:02d}-{'up' if direction > 0 else 'down'}-{p:.4g}Pa.h5"
 
 
+def _resume_point(state, levels, out_dir, resume, V0, unit, log):
+    """With resume: the first level not written yet, the state of the last one written, its V0."""
+    start = 0
+    if resume and out_dir is not None:
+        for k, (p, d) in enumerate(levels):
+            if level_path(out_dir, k, p, d).exists():
+                start = k + 1
+        if start:
+            state = load_state(level_path(out_dir, start - 1, *levels[start - 1]))
+            V0 = float(state.extras.get("cycle_initial_volume", V0))
+            log(f"resuming after level {start - 1} ({levels[start - 1][0]:.4g} {unit})")
+    return start, state, V0
+
+
+def _annotate_level(st, protocol, k, p, d, frozen_contacts, n_frozen, inertial_number):
+    """The attributes of a level state: its protocol, level, target, direction, frozen contacts."""
+    common.annotate(
+        st,
+        {
+            "protocol": protocol,
+            "level": k,
+            "target": p,
+            "direction": d,
+            "frozen_contacts": int(bool(frozen_contacts)),
+            "frozen_count": n_frozen,
+        },
+        inertial_number=inertial_number,
+    )
+
+
 def stress_levels(
     state,
     levels,
@@ -122,15 +152,7 @@ def stress_levels(
     log = log or (lambda s: None)
     unit = common.stress_unit(getattr(state, "dimension", 3))
     V0 = state.volume
-    start = 0
-    if resume and out_dir is not None:
-        for k, (p, d) in enumerate(levels):
-            if level_path(out_dir, k, p, d).exists():
-                start = k + 1
-        if start:
-            state = load_state(level_path(out_dir, start - 1, *levels[start - 1]))
-            V0 = float(state.extras.get("cycle_initial_volume", V0))
-            log(f"resuming after level {start - 1} ({levels[start - 1][0]:.4g} {unit})")
+    start, state, V0 = _resume_point(state, levels, out_dir, resume, V0, unit, log)
     rows = []
     if out_dir is not None:
         _make_out_dir(out_dir, list(enumerate(levels))[start:], overwrite)
@@ -157,18 +179,7 @@ def stress_levels(
         st.extras["equilibrated"] = int(rep.ok)
         st.extras["cycle_initial_volume"] = float(V0)
         st.extras["cycle_dt"] = float(sim.dt)  # a resumed cycle keeps its time step
-        common.annotate(
-            st,
-            {
-                "protocol": protocol,
-                "level": k,
-                "target": p,
-                "direction": d,
-                "frozen_contacts": int(bool(frozen_contacts)),
-                "frozen_count": n_frozen,
-            },
-            inertial_number=inertial_number,
-        )
+        _annotate_level(st, protocol, k, p, d, frozen_contacts, n_frozen, inertial_number)
         row = _level_row(st, k, p, d, V0, rep.ok, steps, axis)
         rows.append(row)
         log(
