@@ -456,37 +456,9 @@ def _is_frictionless(state: State) -> bool:
     return bool(state.contact_model.law().frictionless)
 
 
-def summary(
-    state: State, axis: int = 2, frictionless: bool | None = None, backbone_only: bool = True
-) -> dict:
-    """All scalar measures of ``state`` as a flat dict of Python scalars (JSON-ready).
-
-    ``frictionless`` selects the rattler criterion (default: from state.contact_model, mu = 0
-    or tangential "none"). Force and orientation statistics use the backbone contacts
-    (``backbone_only``) or all contacts. Keys: phi, e, z, x0, z_star, x2, z_star_star,
-    n_contacts, n_rattlers, mean_normal_force (N), Z_1_3, Z_2, Z_tilde_5_3,
-    sliding_fraction, mobilization, c2, A2, A4, f2, k0_estimate, pressure (Pa, from the
-    contact forces), stress_ratio (mean of the two transverse contact stresses over the one
-    along ``axis``), pressure_eq6 (z Phi <F_N>/(pi a^2), Eq. 6, with a = mean diameter).
-    """
-    fr = _is_frictionless(state) if frictionless is None else bool(frictionless)
-    dim = int(getattr(state, "dimension", 3))
-    if dim == 2 and axis == 2:
-        axis = 1  # the compression axis of the 2D biaxial test ("2" of [Roux-review])
-    net = contact_network(state)
-    phi = solid_fraction(state)
-    cm = coordination_measures(net.pairs, state.n, fr, dimension=dim)
-    _, keep = backbone(net.pairs, state.n, fr, dimension=dim)
-    sub = net.subset(keep) if backbone_only else net
-    out = {
-        "phi": phi,
-        "e": void_ratio(phi),
-        "frictionless_rattler_rule": fr,
-        "axis": axis,
-        "n_grains": state.n,
-        "n_contacts": net.n_contacts,
-    }
-    out.update(cm)
+def _force_measures(sub, net, dim: int, axis: int) -> dict:
+    """The force and orientation measures of summary (NaN where the contacts do not give them)."""
+    out = {}
     nan = float("nan")
     if sub.n_contacts and dim == 2:
         # the orientation expansions below (Legendre polynomials on the sphere) are 3D;
@@ -543,6 +515,42 @@ def summary(
             "k0_estimate",
         ):
             out[k] = nan
+    return out
+
+
+def summary(
+    state: State, axis: int = 2, frictionless: bool | None = None, backbone_only: bool = True
+) -> dict:
+    """All scalar measures of ``state`` as a flat dict of Python scalars (JSON-ready).
+
+    ``frictionless`` selects the rattler criterion (default: from state.contact_model, mu = 0
+    or tangential "none"). Force and orientation statistics use the backbone contacts
+    (``backbone_only``) or all contacts. Keys: phi, e, z, x0, z_star, x2, z_star_star,
+    n_contacts, n_rattlers, mean_normal_force (N), Z_1_3, Z_2, Z_tilde_5_3,
+    sliding_fraction, mobilization, c2, A2, A4, f2, k0_estimate, pressure (Pa, from the
+    contact forces), stress_ratio (mean of the two transverse contact stresses over the one
+    along ``axis``), pressure_eq6 (z Phi <F_N>/(pi a^2), Eq. 6, with a = mean diameter).
+    """
+    fr = _is_frictionless(state) if frictionless is None else bool(frictionless)
+    dim = int(getattr(state, "dimension", 3))
+    if dim == 2 and axis == 2:
+        axis = 1  # the compression axis of the 2D biaxial test ("2" of [Roux-review])
+    net = contact_network(state)
+    phi = solid_fraction(state)
+    cm = coordination_measures(net.pairs, state.n, fr, dimension=dim)
+    _, keep = backbone(net.pairs, state.n, fr, dimension=dim)
+    sub = net.subset(keep) if backbone_only else net
+    out = {
+        "phi": phi,
+        "e": void_ratio(phi),
+        "frictionless_rattler_rule": fr,
+        "axis": axis,
+        "n_grains": state.n,
+        "n_contacts": net.n_contacts,
+    }
+    out.update(cm)
+    nan = float("nan")
+    out.update(_force_measures(sub, net, dim, axis))
     sig = network_stress(net)[:dim, :dim]
     out["pressure"] = float(np.trace(sig) / dim)
     others = [k for k in range(dim) if k != axis]
