@@ -601,6 +601,26 @@ class _Atoms:
     time: float | None
 
 
+def _import_options(path, dimension, tangential, normal_stiffness):
+    """The dimension and tangential law of an import, checked (ExchangeError), with defaults."""
+    dimension = int(dimension)
+    if dimension not in (2, 3):
+        raise ExchangeError(f"--dimension must be 2 or 3, got {dimension}")
+    tangential = tangential or ("mindlin" if dimension == 3 else "linear")
+    if dimension == 2:
+        if normal_stiffness is None or not (np.isfinite(normal_stiffness) and normal_stiffness > 0):
+            raise ExchangeError(
+                f"{path}: a 2D import needs --normal-stiffness K_N > 0 (N/m):"
+                " the linear contact law of disks is not in LAMMPS files "
+                f"(got {normal_stiffness})"
+            )
+        if tangential not in ("linear", "none"):
+            raise ExchangeError(f"--tangential {tangential}: disks take 'linear' or 'none'")
+    elif tangential not in ("mindlin", "none"):
+        raise ExchangeError(f"--tangential {tangential}: spheres take 'mindlin' or 'none'")
+    return dimension, tangential
+
+
 def import_lammps(
     path,
     fmt: str,
@@ -634,21 +654,7 @@ def import_lammps(
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"{path}: no such file")
-    dimension = int(dimension)
-    if dimension not in (2, 3):
-        raise ExchangeError(f"--dimension must be 2 or 3, got {dimension}")
-    tangential = tangential or ("mindlin" if dimension == 3 else "linear")
-    if dimension == 2:
-        if normal_stiffness is None or not (np.isfinite(normal_stiffness) and normal_stiffness > 0):
-            raise ExchangeError(
-                f"{path}: a 2D import needs --normal-stiffness K_N > 0 (N/m):"
-                " the linear contact law of disks is not in LAMMPS files "
-                f"(got {normal_stiffness})"
-            )
-        if tangential not in ("linear", "none"):
-            raise ExchangeError(f"--tangential {tangential}: disks take 'linear' or 'none'")
-    elif tangential not in ("mindlin", "none"):
-        raise ExchangeError(f"--tangential {tangential}: spheres take 'mindlin' or 'none'")
+    dimension, tangential = _import_options(path, dimension, tangential, normal_stiffness)
     if fmt == "lammps-data":
         a = _read_lammps_data(path)
     elif fmt == "lammps-dump":
