@@ -98,6 +98,36 @@ def _forms(law: ContactLaw) -> dict:
     return _FORMS[key]
 
 
+def _tangential_step(
+    r, frictional, F, c, kn, n, n_o, psi_i, psi_j, s, s_mag, h_o, hp, touching, dt_vec, mu, f_n
+):
+    """The tangential force of the step (rotated, rescaled, Coulomb-capped), the sliding mask
+    and the tangential energy of contact_update (zeros without friction)."""
+    s_new = np.zeros_like(r)
+    sliding = np.zeros(len(r), bool)
+    e_t = np.zeros(len(r))
+    if frictional:
+        kt = F["kt"](c.alpha_t, kn)
+        phi = np.cross(n_o, n) + (0.5 * np.einsum("ij,ij->i", psi_i + psi_j, n))[:, None] * n
+        s1 = s + np.cross(phi, s)
+        s1 -= np.einsum("ij,ij->i", s1, n)[:, None] * n
+        s1_mag = np.sqrt(np.einsum("ij,ij->i", s1, s1))
+        s1 *= np.where(s1_mag > 0, s_mag / np.where(s1_mag > 0, s1_mag, 1.0), 0.0)[:, None]
+        both = (h_o > 0) & touching
+        scale = np.where(both, F["rescale"](np.where(both, hp, 1.0), np.where(both, h_o, 1.0)), 1.0)
+        kt_safe = np.where(kt > 0, kt, 1.0)
+        s1 *= scale[:, None]
+        s_tr = s1 - kt[:, None] * dt_vec
+        tr_mag = np.sqrt(np.einsum("ij,ij->i", s_tr, s_tr))
+        cap = mu * f_n
+        sliding = tr_mag > cap
+        factor = np.where(sliding, cap / np.where(tr_mag > 0, tr_mag, 1.0), 1.0)
+        s_new = s_tr * factor[:, None]
+        new_mag2 = np.einsum("ij,ij->i", s_new, s_new)
+        e_t = np.where(touching, new_mag2 / (2 * kt_safe), 0.0)
+    return s_new, sliding, e_t
+
+
 def contact_update(
     r,
     rb,
@@ -152,28 +182,9 @@ def contact_update(
         kt_o = F["kt"](c.alpha_t, law.normal_stiffness(h_o, c.hertz))
         e_old = e_old + np.where(h_o > 0, s_mag**2 / (2 * np.where(kt_o > 0, kt_o, 1.0)), 0.0)
 
-    s_new = np.zeros_like(r)
-    sliding = np.zeros(len(r), bool)
-    e_t = np.zeros(len(r))
-    if frictional:
-        kt = F["kt"](c.alpha_t, kn)
-        phi = np.cross(n_o, n) + (0.5 * np.einsum("ij,ij->i", psi_i + psi_j, n))[:, None] * n
-        s1 = s + np.cross(phi, s)
-        s1 -= np.einsum("ij,ij->i", s1, n)[:, None] * n
-        s1_mag = np.sqrt(np.einsum("ij,ij->i", s1, s1))
-        s1 *= np.where(s1_mag > 0, s_mag / np.where(s1_mag > 0, s1_mag, 1.0), 0.0)[:, None]
-        both = (h_o > 0) & touching
-        scale = np.where(both, F["rescale"](np.where(both, hp, 1.0), np.where(both, h_o, 1.0)), 1.0)
-        kt_safe = np.where(kt > 0, kt, 1.0)
-        s1 *= scale[:, None]
-        s_tr = s1 - kt[:, None] * dt_vec
-        tr_mag = np.sqrt(np.einsum("ij,ij->i", s_tr, s_tr))
-        cap = mu * f_n
-        sliding = tr_mag > cap
-        factor = np.where(sliding, cap / np.where(tr_mag > 0, tr_mag, 1.0), 1.0)
-        s_new = s_tr * factor[:, None]
-        new_mag2 = np.einsum("ij,ij->i", s_new, s_new)
-        e_t = np.where(touching, new_mag2 / (2 * kt_safe), 0.0)
+    s_new, sliding, e_t = _tangential_step(
+        r, frictional, F, c, kn, n, n_o, psi_i, psi_j, s, s_mag, h_o, hp, touching, dt_vec, mu, f_n
+    )
     f_coh = law.cohesion_force(h, bridged_o | touching, c)
     force = (f_n + f_coh)[:, None] * n + s_new
     force[~touching] = f_coh[~touching, None] * n[~touching]
