@@ -104,12 +104,10 @@ def _nearest(r, n, L):
     return r
 
 
-@nb.njit(cache=True, parallel=True)
-def _cell_pairs(x, wrapped, radius, L, skin, nbin):
-    N = x.shape[0]
-    ncell = nbin[0] * nbin[1] * nbin[2]
-    # bins: counting sort of the grains (members of bin c: members[start[c]:start[c+1]],
-    # ascending)
+@nb.njit(cache=True)
+def _bin_sort(wrapped, L, nbin, N, ncell):
+    """The bins: counting sort of the grains (members of bin c: members[start[c]:start[c+1]],
+    ascending)."""
     cell_of = np.empty(N, np.int64)
     start = np.zeros(ncell + 1, np.int64)
     for i in range(N):
@@ -125,6 +123,38 @@ def _cell_pairs(x, wrapped, radius, L, skin, nbin):
         c = cell_of[i]
         members[pos[c]] = i
         pos[c] += 1
+    return start, members
+
+
+@nb.njit(cache=True, inline="always")
+def _sort_slice(out_j, out_img, out_d, c0, c1):
+    """Insertion sort of the slice c0:c1 of the pairs by j (a few pairs per grain)."""
+    for q in range(c0 + 1, c1):
+        jq = out_j[q]
+        iq0 = out_img[q, 0]
+        iq1 = out_img[q, 1]
+        iq2 = out_img[q, 2]
+        dq = out_d[q]
+        r = q - 1
+        while r >= c0 and out_j[r] > jq:
+            out_j[r + 1] = out_j[r]
+            out_img[r + 1, 0] = out_img[r, 0]
+            out_img[r + 1, 1] = out_img[r, 1]
+            out_img[r + 1, 2] = out_img[r, 2]
+            out_d[r + 1] = out_d[r]
+            r -= 1
+        out_j[r + 1] = jq
+        out_img[r + 1, 0] = iq0
+        out_img[r + 1, 1] = iq1
+        out_img[r + 1, 2] = iq2
+        out_d[r + 1] = dq
+
+
+@nb.njit(cache=True, parallel=True)
+def _cell_pairs(x, wrapped, radius, L, skin, nbin):
+    N = x.shape[0]
+    ncell = nbin[0] * nbin[1] * nbin[2]
+    start, members = _bin_sort(wrapped, L, nbin, N, ncell)
     # count, then fill (each grain's pairs in its own slice), then sort each slice by j
     ox = _offsets(nbin[0])
     oy = _offsets(nbin[1])
@@ -182,24 +212,5 @@ def _cell_pairs(x, wrapped, radius, L, skin, nbin):
         c1 = count[i + 1]
         for q in range(c0, c1):
             out_i[q] = i
-        # insertion sort of the slice by j (a few pairs per grain)
-        for q in range(c0 + 1, c1):
-            jq = out_j[q]
-            iq0 = out_img[q, 0]
-            iq1 = out_img[q, 1]
-            iq2 = out_img[q, 2]
-            dq = out_d[q]
-            r = q - 1
-            while r >= c0 and out_j[r] > jq:
-                out_j[r + 1] = out_j[r]
-                out_img[r + 1, 0] = out_img[r, 0]
-                out_img[r + 1, 1] = out_img[r, 1]
-                out_img[r + 1, 2] = out_img[r, 2]
-                out_d[r + 1] = out_d[r]
-                r -= 1
-            out_j[r + 1] = jq
-            out_img[r + 1, 0] = iq0
-            out_img[r + 1, 1] = iq1
-            out_img[r + 1, 2] = iq2
-            out_d[r + 1] = dq
+        _sort_slice(out_j, out_img, out_d, c0, c1)
     return out_i, out_j, out_img, out_d
