@@ -113,6 +113,58 @@ from .stiffness import (
 )
 
 
+def _answer_checks(A, U, U0, F, K, lp, lam, free, cand, rtol, where):
+    """The checks of the answer of the rate problem (StressProbe.solve): the relative residual
+    and the Coulomb violation (SolveError past rtol), the criteria crit and their scale ref."""
+    res = float(np.linalg.norm(K @ U - F) / max(np.linalg.norm(F), 1e-300))
+    # the Coulomb rate conditions, evaluated afresh on U: elastic candidates have a
+    # non-positive trial criterion, sliding ones a non-negative slip equal to it / K_T
+    crit = A @ U if len(cand) else np.zeros(0)
+    ref = max(np.abs(crit).max(initial=0.0), np.abs(A @ U0).max(initial=0.0), 1e-300)
+    slip = lp["kt"] * lam
+    el = np.zeros(len(cand), bool)
+    el[free] = lam[free] == 0
+    cv = max(
+        np.max(crit[el], initial=0.0) / ref,
+        np.max(np.abs(crit - slip)[lam > 0], initial=0.0) / ref,
+    )
+    if res > rtol or cv > rtol:
+        raise SolveError(
+            f"stress probe{where}: the answer of the rate problem fails its "
+            f"checks (relative residual {res:.2g}, Coulomb violation "
+            f"{cv:.2g}; tolerance {rtol:g}): ill-conditioned network"
+        )
+    return res, cv, crit, ref
+
+
+def _lcp_with_fallback(lemke, net, M, q, cand, maxit, strict, where):
+    """Lemke on the LCP of the candidates; on a secondary ray hold the contact of the largest
+    ray component stuck and solve again (SolveError instead with strict): the last answer,
+    its covering vectors, the free and held candidates, the pivots."""
+    free = np.arange(len(cand))
+    held = []
+    pivots = 0
+    while True:
+        r, covering = lemke(M[np.ix_(free, free)], q[free], maxit)
+        pivots += r["pivots"]
+        if r["status"] == "solution":
+            break
+        if strict:
+            bad = np.flatnonzero(net.active)[cand[M.diagonal() <= 0]]
+            unstable = f"{len(bad)} contact(s) {bad[:5].tolist()}"
+            raise SolveError(
+                f"stress probe{where}: no quasi-static response: the rate problem (LCP "
+                f"of {len(cand)} contacts at the Coulomb limit) has no solution found, "
+                f"Lemke's method ends on a secondary ray with {covering} covering "
+                f"vectors ({unstable} whose sliding alone is unstable, "
+                "M_cc <= 0): a local instability or a limit state"
+            )
+        j = int(free[np.argmax(r["ray_z"])])
+        held.append(j)
+        free = free[free != j]
+    return r, covering, free, held, pivots
+
+
 class StressProbe:
     """The pinned network with free strain, ready for stress increments."""
 
@@ -239,51 +291,16 @@ class StressProbe:
         cand, A, scale, M = lp["cand"], lp["A"], lp["scale"], lp["M"]
         where = f" ({label})" if label else ""
         q = -(A @ U0) / scale if len(cand) else np.zeros(0)
-        free = np.arange(len(cand))
-        held = []
-        pivots = 0
-        while True:
-            r, covering = self._lemke(M[np.ix_(free, free)], q[free], maxit)
-            pivots += r["pivots"]
-            if r["status"] == "solution":
-                break
-            if strict:
-                bad = np.flatnonzero(net.active)[cand[M.diagonal() <= 0]]
-                unstable = f"{len(bad)} contact(s) {bad[:5].tolist()}"
-                raise SolveError(
-                    f"stress probe{where}: no quasi-static response: the rate problem (LCP "
-                    f"of {len(cand)} contacts at the Coulomb limit) has no solution found, "
-                    f"Lemke's method ends on a secondary ray with {covering} covering "
-                    f"vectors ({unstable} whose sliding alone is unstable, "
-                    "M_cc <= 0): a local instability or a limit state"
-                )
-            j = int(free[np.argmax(r["ray_z"])])
-            held.append(j)
-            free = free[free != j]
+        r, covering, free, held, pivots = _lcp_with_fallback(
+            self._lemke, net, M, q, cand, maxit, strict, where
+        )
         lam = np.zeros(len(cand))
         lam[free] = np.maximum(r["z"], 0.0)
         U = self.lu.solve(F + lp["W"] @ lam) if lam.any() else U0
         plastic = frozenset(cand[lam > 0].tolist())
         Kc = _plastic_stiffness(net, plastic)
         K = self.Gf.T @ Kc @ self.Gf
-        res = float(np.linalg.norm(K @ U - F) / max(np.linalg.norm(F), 1e-300))
-        # the Coulomb rate conditions, evaluated afresh on U: elastic candidates have a
-        # non-positive trial criterion, sliding ones a non-negative slip equal to it / K_T
-        crit = A @ U if len(cand) else np.zeros(0)
-        ref = max(np.abs(crit).max(initial=0.0), np.abs(A @ U0).max(initial=0.0), 1e-300)
-        slip = lp["kt"] * lam
-        el = np.zeros(len(cand), bool)
-        el[free] = lam[free] == 0
-        cv = max(
-            np.max(crit[el], initial=0.0) / ref,
-            np.max(np.abs(crit - slip)[lam > 0], initial=0.0) / ref,
-        )
-        if res > rtol or cv > rtol:
-            raise SolveError(
-                f"stress probe{where}: the answer of the rate problem fails its "
-                f"checks (relative residual {res:.2g}, Coulomb violation "
-                f"{cv:.2g}; tolerance {rtol:g}): ill-conditioned network"
-            )
+        res, cv, crit, ref = _answer_checks(A, U, U0, F, K, lp, lam, free, cand, rtol, where)
         deps = np.zeros(self.n_strain)
         deps[: len(self.sc)] = U[self.sc]
         de_el = self.ME @ ds
