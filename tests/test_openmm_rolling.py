@@ -1,6 +1,7 @@
 """Rolling (sds) and twisting (marshall, sds) resistance on the OpenMM backend
 (engine/backends/openmm_rolling.py): the Reference and CPU platforms against the Numba
 backend and against the analytic spring law and cap of tests/test_rolling.py."""
+
 import math
 
 import numpy as np
@@ -30,7 +31,7 @@ def test_rolled_pair_spring_law_then_cap_as_numba(platform):
         assert n == m
         np.testing.assert_allclose(tb, ta, rtol=0, atol=1e-9 * np.abs(ta).max())
         assert fb == pytest.approx(fa, rel=1e-12)
-        spring, cap = 2 * k * RSTAR ** 2 * w * n * dt, mu * RSTAR * fb
+        spring, cap = 2 * k * RSTAR**2 * w * n * dt, mu * RSTAR * fb
         if spring < 0.99 * cap:
             assert -tb[2] == pytest.approx(spring, rel=1e-5)
             seen["spring"] += 1
@@ -50,9 +51,11 @@ def test_twisted_pair_spring_then_cap_as_numba(kind):
     """Opposite spins about the normal: M_t = -k_t theta along n_L, capped at mu_t F_N
     (marshall: k_t = 4 G* a^2, mu_t = (2/3) mu a), on Reference as on Numba."""
     w, dt = 0.01, 1e-7
-    kw = dict(SDS) if kind == "marshall" else {**SDS, "twisting": "sds",
-                                                 "twisting_stiffness": 0.5,
-                                                 "twisting_friction": 3e-7}
+    kw = (
+        dict(SDS)
+        if kind == "marshall"
+        else {**SDS, "twisting": "sds", "twisting_stiffness": 0.5, "twisting_friction": 3e-7}
+    )
     st = pair((w, 0, 0), (-w, 0, 0), model(**kw))
     a_sim, a = torques(st, "Numba")
     b_sim, b = torques(st, "Reference")
@@ -60,8 +63,9 @@ def test_twisted_pair_spring_then_cap_as_numba(kind):
     for (n, ta, _, _), (_, tb, fb, h) in zip(a, b):
         np.testing.assert_allclose(tb, ta, rtol=0, atol=1e-9 * np.abs(ta).max())
         ac = math.sqrt(h * RSTAR)
-        kt, mut = (0.5 * 8 * GSTAR * ac * ac, 2 / 3 * 0.3 * ac) if kind == "marshall" \
-            else (0.5, 3e-7)
+        kt, mut = (
+            (0.5 * 8 * GSTAR * ac * ac, 2 / 3 * 0.3 * ac) if kind == "marshall" else (0.5, 3e-7)
+        )
         spring, cap = 2 * kt * w * n * dt, mut * fb
         if spring < 0.99 * cap:
             assert -tb[0] == pytest.approx(spring, rel=1e-5)
@@ -116,8 +120,10 @@ def test_saved_and_resumed_state_continues_the_run(tmp_path):
     """A run saved after 150 steps, loaded and resumed for 150 more: Reference as Numba
     through the same file path (the history is in the file)."""
     from openmm_gran.files.state_file import load_state, save_state
-    s = rolled_dense(twisting="sds", twisting_stiffness=0.5, twisting_damping=1e-6,
-                     twisting_friction=3e-7)
+
+    s = rolled_dense(
+        twisting="sds", twisting_stiffness=0.5, twisting_damping=1e-6, twisting_friction=3e-7
+    )
     runs = []
     for plat in ("Numba", "Reference"):
         first = Simulation(s, platform=plat, chunk=50)

@@ -2,6 +2,7 @@
 CHANGELOG), the benchmark's states found without the repository's data/ (an installed
 wheel), from any directory, and the built wheel itself in a fresh venv (bench/wheel_check.sh,
 slow)."""
+
 from __future__ import annotations
 
 import json
@@ -30,17 +31,20 @@ def test_version_is_read_from_one_place():
     assert re.fullmatch(r"\d+\.\d+\.\d+([ab]\d+|rc\d+|\.dev\d+)?", v), v
     meta = tomllib.loads((ROOT / "pyproject.toml").read_text())
     assert "version" not in meta["project"] and "version" in meta["project"]["dynamic"]
-    assert meta["tool"]["setuptools"]["dynamic"]["version"] == {
-        "attr": "openmm_gran.__version__"}
+    assert meta["tool"]["setuptools"]["dynamic"]["version"] == {"attr": "openmm_gran.__version__"}
     cff = (ROOT / "CITATION.cff").read_text()
     assert re.search(rf"^version: {re.escape(v)}$", cff, re.M), "CITATION.cff version"
     assert f"## [{v}]" in (ROOT / "CHANGELOG.md").read_text()
 
 
 def test_gran_version_prints_the_package_version():
-    out = subprocess.run([sys.executable, "-m", "openmm_gran", "--version"],
-                         capture_output=True, text=True, cwd=ROOT,
-                         env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    out = subprocess.run(
+        [sys.executable, "-m", "openmm_gran", "--version"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+    )
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == f"gran (openmm-gran) {openmm_gran.__version__}"
 
@@ -102,8 +106,14 @@ def test_built_wheel_runs_in_a_fresh_venv(tmp_path):
         pytest.skip("no bash")
     env = dict(os.environ, PYTHON=sys.executable, TMPDIR=str(tmp_path))
     env.pop("PYTHONPATH", None)
-    out = subprocess.run(["bash", str(WHEEL_CHECK)], capture_output=True, text=True,
-                         cwd=tmp_path, env=env, timeout=1800)
+    out = subprocess.run(
+        ["bash", str(WHEEL_CHECK)],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        env=env,
+        timeout=1800,
+    )
     assert out.returncode == 0, out.stdout[-4000:] + out.stderr[-4000:]
     assert "wheel_check: passed" in out.stdout
     for name in ("build", "install", "imports", "version", "example", "bench"):

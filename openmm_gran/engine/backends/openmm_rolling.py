@@ -27,15 +27,22 @@ Cut into these pieces so that Lepton's expanded trees stay small (compile time, 
 openmm_backend). The moment group recomputes Δu from ψ and n̄_L (the same formula, the same
 numbers) instead of storing it.
 """
+
 from __future__ import annotations
 
 import sys
 
 #: the global parameters of the rolling and twisting passes and the ContactModel fields
 #: that give them (mu and gdt come with the other passes' globals)
-GLOBALS = {"kr": "rolling_stiffness", "gr": "rolling_damping", "mur": "rolling_friction",
-           "plen": "rolling_length", "ktw": "twisting_stiffness",
-           "gtw": "twisting_damping", "mutw": "twisting_friction"}
+GLOBALS = {
+    "kr": "rolling_stiffness",
+    "gr": "rolling_damping",
+    "mur": "rolling_friction",
+    "plen": "rolling_length",
+    "ktw": "twisting_stiffness",
+    "gtw": "twisting_damping",
+    "mutw": "twisting_friction",
+}
 
 #: helper particles of a pair with rolling or twisting, after openmm_backend's F, R, N, Q
 ROLES = ("W", "M", "T")
@@ -66,7 +73,7 @@ def midnormal_expression(gate: int = 600) -> str:
 
 def _rel_rotation(D, psi_i, psi_j, ml):
     """ψ_r = ψ_i - ψ_j, R* and Δu = R* ψ_r × n̄_L (definitions w*, rstar, du*)."""
-    _cross, = _ops("_cross")
+    (_cross,) = _ops("_cross")
     w = D.vec("w", [f"({a}-{b})" for a, b in zip(psi_i, psi_j)])
     D("rstar", "ri*rj/(ri+rj)")
     return w, D.vec("du", [f"(rstar*{c})" for c in _cross(w, ml)])
@@ -121,7 +128,8 @@ def _twist_constants(D, law, h: str) -> None:
         D("mt_", "mutw")
         return
     from openmm_gran.contact.twisting import marshall_ktang
-    _lep, = _ops("_lep")
+
+    (_lep,) = _ops("_lep")
     D("hs", f"select(touch,{h},1)")
     D("kn", _lep(law.normal.formula("stiffness"), h="hs"))
     D("a_c", f"sqrt(select(touch,{h},0)*rstar)")
@@ -151,8 +159,9 @@ def moment_expression(law, gate: int = 600) -> str:
     D("over", "select(step(frc*frc-fm2),0,1)")
     D("nzu", f"select({_dot(u, u)},1,0)")
     D("fs", "select(over,select(nzu,frc/sqrt(fm2),0),1)")
-    un = [f"select(touch,select(over*nzu,(-(fs*{f})-gr*{b})/kr,{a}),0)"
-          for f, b, a in zip(fr, v, u)]
+    un = [
+        f"select(touch,select(over*nzu,(-(fs*{f})-gr*{b})/kr,{a}),0)" for f, b, a in zip(fr, v, u)
+    ]
     frf = D.vec("frf", [f"select(touch,{f}*fs,0)" for f in fr])
     m = [f"(-(rstar*{c}){tw})" for c, tw in zip(_cross(n, frf), twist)]
     return D.expression(_write([(un, 6), (m, 5)]))
@@ -163,12 +172,27 @@ def bonds(law, gate: int) -> dict:
     each (expression, bond roles, roles written, per-bond parameters)."""
     carry = []
     if law.rolling.active:
-        carry.append((carry_expression(gate), ("Omi", "Omj", "N", "M", "W", "T"), ("W",),
-                      ("ri", "rj")))
+        carry.append(
+            (carry_expression(gate), ("Omi", "Omj", "N", "M", "W", "T"), ("W",), ("ri", "rj"))
+        )
     if law.twisting.active:
-        carry.append((twist_expression(law, gate), ("Omi", "Omj", "M", "Q", "T"), ("T",),
-                      ("ri", "rj", "kh", "at")))
-    return {"kinematics": [(midnormal_expression(gate), ("R", "N", "M"), ("M",), ())],
-            "carry": carry,
-            "moment": [(moment_expression(law, gate), ("Omi", "Omj", "N", "Q", "M", "W", "T"),
-                        ("W", "M") if law.rolling.active else ("M",), ("ri", "rj"))]}
+        carry.append(
+            (
+                twist_expression(law, gate),
+                ("Omi", "Omj", "M", "Q", "T"),
+                ("T",),
+                ("ri", "rj", "kh", "at"),
+            )
+        )
+    return {
+        "kinematics": [(midnormal_expression(gate), ("R", "N", "M"), ("M",), ())],
+        "carry": carry,
+        "moment": [
+            (
+                moment_expression(law, gate),
+                ("Omi", "Omj", "N", "Q", "M", "W", "T"),
+                ("W", "M") if law.rolling.active else ("M",),
+                ("ri", "rj"),
+            )
+        ],
+    }
