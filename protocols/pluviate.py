@@ -57,6 +57,9 @@ from . import common
 G = 9.81
 BATCH_COVER = 0.2          # grains per batch per a^2 of cross-section
 POLYDISPERSITY = 0.05      # diameters uniform in a (1 ± this)
+BULK_MARGIN = 2.0          # the bulk slab: more than this many a above the floor, below the top
+MIN_SLAB = 3.0             # --periodic-pressure: the thinnest slab cut (bead diameters)
+LOOSEST_PHI = 0.45         # looser than any frictional packing (bounds of the deposit height)
 TABLE_COLUMNS = ["time", "inserted", "deposited", "height", "phi", "kinetic_energy",
                  "kinetic_ratio", "floor_force_ratio"]
 
@@ -75,6 +78,7 @@ class PluviationParams:
     damping: float = common.DAMPING
     diameter: float = common.DIAMETER
     young: float = common.YOUNG
+    periodic_pressure: float | None = None
 
     def check(self) -> PluviationParams:
         if int(self.grains) != self.grains or self.grains < 2:
@@ -92,7 +96,27 @@ class PluviationParams:
         if not (np.isfinite(self.width) and self.width >= 3):
             raise common.ProtocolError(f"--width must be >= 3 (bead diameters), got "
                                        f"{self.width}")
+        self._check_periodic()
         return self
+
+    def _check_periodic(self) -> None:
+        """--periodic-pressure: > 0, elastic, and a deposit thick enough to leave a slab of
+        MIN_SLAB a between the margins even at its loosest (Φ = LOOSEST_PHI)."""
+        P = common.positive("--periodic-pressure", self.periodic_pressure)
+        if P is None:
+            return
+        if P > 1e-3 * self.young:
+            raise common.ProtocolError(
+                f"--periodic-pressure {P:g} Pa is too high for beads of --young "
+                f"{self.young:g} Pa (overlaps beyond the elastic range): keep P <= 1e-3 E")
+        r_max = 0.5 * (1 + POLYDISPERSITY)
+        h_max = self.grains * 4 / 3 * math.pi * r_max ** 3 / (LOOSEST_PHI * self.width ** 2)
+        if h_max - 2 * BULK_MARGIN < MIN_SLAB:
+            raise common.ProtocolError(
+                f"--periodic-pressure: {self.grains} grains on a {self.width:g} a wide floor "
+                f"make a deposit at most {h_max:.2f} a high, too thin to leave a slab of "
+                f"{MIN_SLAB:g} a between the margins of {BULK_MARGIN:g} a (more --grains or a "
+                "smaller --width)")
 
 
 # ------------------------------------------------------------------ the box
@@ -340,14 +364,24 @@ def compress(sim, p: PluviationParams, opts: common.RunOptions):
     return out, ok
 
 
+def bulk_grains(state, margin: float, pairs=None):
+    """(mask of the grains whose centres lie more than ``margin`` above the floor and below
+    the top of the deposit (the bulk slab), top); ``pairs``: the contacts (default: the
+    state's contact network)."""
+    if pairs is None:
+        from openmm_gran.analysis import measures
+        pairs = measures.contact_network(state).pairs
+    top, _ = deposit_top(state.position, state.radius, pairs)
+    z = np.asarray(state.position)[:, 2]
+    return (z > margin) & (z < top - margin), top
+
+
 def bulk_contacts(state, margin: float):
     """Unit normals of the grain-grain contacts of ``state`` whose both grains lie more
     than ``margin`` above the floor and below the top of the deposit (the bulk slab)."""
     from openmm_gran.analysis import measures
     net = measures.contact_network(state)
-    top, _ = deposit_top(state.position, state.radius, net.pairs)
-    z = np.asarray(state.position)[:, 2]
-    inside = (z > margin) & (z < top - margin)
+    inside, top = bulk_grains(state, margin, net.pairs)
     pairs = np.asarray(net.pairs).reshape(-1, 2)
     keep = inside[pairs[:, 0]] & inside[pairs[:, 1]]
     return np.asarray(net.normal)[keep], inside, top
@@ -362,11 +396,12 @@ def analyse(state, p: PluviationParams, slabs: int = 8) -> dict:
     out = dict(height=top, height_over_a=top / a,
                profiles=fabric.slab_profiles(state, 2, slabs, bounds=(0.0, top)))
     out["orientation"] = fabric.orientation_distribution(np.asarray(net.normal), 2)
-    normals, inside, _ = bulk_contacts(state, 2 * a)
+    m = BULK_MARGIN * a
+    normals, inside, _ = bulk_contacts(state, m)
     W2 = float(state.lengths[0] * state.lengths[1])
-    bulk = dict(bounds=[2 * a, top - 2 * a], grains=int(inside.sum()), contacts=len(normals))
-    if top > 4 * a and len(normals):
-        prof = fabric.slab_profiles(state, 2, 1, bounds=(2 * a, top - 2 * a))
+    bulk = dict(bounds=[m, top - m], grains=int(inside.sum()), contacts=len(normals))
+    if top > 2 * m and len(normals):
+        prof = fabric.slab_profiles(state, 2, 1, bounds=(m, top - m))
         bulk.update(phi=prof["phi"][0], z=prof["z"][0], z_star=prof["z_star"][0],
                     x0=prof["x0"][0],
                     orientation=fabric.orientation_distribution(normals, 2))
@@ -374,6 +409,131 @@ def analyse(state, p: PluviationParams, slabs: int = 8) -> dict:
     r = np.asarray(state.radius)
     out["phi_mean"] = float(np.sum(4 / 3 * math.pi * r ** 3) / (W2 * top))
     return out
+
+
+
+# ------------------------------------------------------------------ the periodic slab
+def seam_height(position, radius, width: float, thickness: float, overlap: float) -> float:
+    """The smallest period along z, >= ``thickness``, at which no grain overlaps an image of
+    another across the seam by more than ``overlap`` (m): max over the ordered pairs (i, j)
+    of z_i - z_j + sqrt((R_i + R_j - overlap)^2 - d_xy^2), d_xy their lateral distance
+    (minimum image of the lateral period ``width``)."""
+    x = np.asarray(position, float)
+    r = np.asarray(radius, float)
+    d = x[:, None, :2] - x[None, :, :2]
+    d -= np.rint(d / width) * width
+    dxy2 = np.einsum("ijk,ijk->ij", d, d)
+    reach2 = (r[:, None] + r[None, :] - overlap) ** 2 - dxy2
+    dz = x[:, None, 2] - x[None, :, 2]
+    need = np.where(reach2 > 0, dz + np.sqrt(np.maximum(reach2, 0.0)), -np.inf)
+    np.fill_diagonal(need, -np.inf)
+    return float(max(thickness, need.max()))
+
+
+def cut_periodic(state, margin: float) -> tuple[State, dict]:
+    """The bulk slab of the deposit ``state`` (:func:`bulk_grains`) closed periodically
+    along z: no walls, no gravity, the grains shifted down by the lower bound of the slab,
+    the period along z the slab thickness, lengthened to :func:`seam_height` so that the
+    grains meeting across the seam overlap no more than the slab's own deepest contact.
+    The contact history of the slab's pairs is kept. Returns (state, info)."""
+    from openmm_gran.analysis import measures
+    from openmm_gran.state.state import Contacts
+    net = measures.contact_network(state)
+    inside, top = bulk_grains(state, margin, net.pairs)
+    lo, hi = margin, top - margin
+    keep = np.flatnonzero(inside)
+    if hi - lo < MIN_SLAB * 2 * float(np.mean(state.radius)) or len(keep) < 2:
+        raise common.ProtocolError(
+            f"--periodic-pressure: the deposit is {top:.3g} m high, too thin to leave a slab "
+            f"of {MIN_SLAB:g} a between the margins of {margin:.3g} m")
+    x = np.asarray(state.position, float)[keep].copy()
+    x[:, 2] -= lo
+    r = np.asarray(state.radius, float)[keep]
+    pairs = np.asarray(net.pairs).reshape(-1, 2)
+    own = inside[pairs[:, 0]] & inside[pairs[:, 1]]
+    overlap = float(np.max(net.overlap[own])) if own.any() else 0.0
+    W = float(state.lengths[0])
+    H = seam_height(x, r, W, hi - lo, overlap)
+    new = np.full(state.n, -1, np.int64)
+    new[keep] = np.arange(len(keep))
+    c = state.contacts
+    ci = np.asarray(c.pairs).reshape(-1, 2)
+    ck = inside[ci[:, 0]] & inside[ci[:, 1]] if len(ci) else np.zeros(0, bool)
+    contacts = Contacts(new[ci[ck]], np.asarray(c.image)[ck].copy(),
+                        np.asarray(c.tangential_force)[ck].copy())
+    ang = state.angular_velocity
+    st = State(radius=r, position=x, velocity=np.asarray(state.velocity)[keep].copy(),
+               angular_velocity=None if ang is None else np.asarray(ang)[keep].copy(),
+               cell=np.diag([W, float(state.lengths[1]), H]), materials=state.materials,
+               contact_model=state.contact_model, contacts=contacts)
+    info = dict(bounds=[lo, hi], thickness=hi - lo, cell_height=H, seam_gap=H - (hi - lo),
+                seam_overlap=overlap, grains=len(keep))
+    return st, info
+
+
+def periodic_measures(state) -> dict:
+    """Φ, z, z*, x0, pressure, κ (protocols.common.state_measures) and the P(|cos θ|) fits
+    about z of all the contacts (A2, A4 of the order-4 fit, A6 of the order-6 one)."""
+    from openmm_gran.analysis import fabric, measures
+    out = {k: float(v) for k, v in common.state_measures(state).items()}
+    normals = np.asarray(measures.contact_network(state).normal)
+    if len(normals):
+        o = fabric.orientation_distribution(normals, 2)
+        out.update(contacts=len(normals), A2=o["order4"]["A2"], A4=o["order4"]["A4"],
+                   A6=o["order6"]["A6"])
+    return out
+
+
+def periodic_moduli(state) -> dict:
+    """probes.moduli of the periodic slab (its C, as ``python -m probes.moduli`` gives it),
+    the transversely isotropic constants about z, the ratio C33/C11 of the longitudinal
+    moduli along z and across (``longitudinal_ratio`` = C_LL/C_TT of
+    probes.moduli.transversely_isotropic) and the wave speeds along z and across it
+    (openmm_gran.analysis.fabric.wave_speeds at the density ρ_p Φ of the packing)."""
+    from openmm_gran.analysis.fabric import wave_speeds
+    from probes.moduli import compute_moduli, transversely_isotropic
+    from probes.network import contact_network
+    net = contact_network(state)
+    if not net.active.sum():
+        raise common.ProtocolError("--periodic-pressure: the compressed slab has no "
+                                   "backbone contacts (no moduli)")
+    m = compute_moduli(net, axis=2)
+    C = np.asarray(m["C"])
+    ti = transversely_isotropic(C, axis=2)
+    rho = float(net.density * net.solid_fraction)
+    out = dict(C=C.tolist(), transversely_isotropic=ti, longitudinal_ratio=ti["C11"] / ti["C22"],
+               C33_over_C11=float(C[2, 2] / C[0, 0]), bulk_modulus=m["bulk_modulus"],
+               shear_modulus=m["shear_modulus"], zero_modes=m["zero_modes"], density=rho,
+               backbone_coordination=m["backbone_coordination"],
+               rattler_fraction=m["rattler_fraction"], pressure=m["pressure"])
+    out["wave_speeds"] = wave_speeds(C, rho, 2) if not m["zero_modes"] else None
+    return out
+
+
+def periodic_compression(state, p: PluviationParams, opts: common.RunOptions):
+    """Cut the bulk slab of the deposit ``state`` (:func:`cut_periodic`), compress it
+    isotropically to p.periodic_pressure in the stress-controlled periodic cell with the
+    equilibration of protocols.equilibrate (the same criteria, opts.tol), and measure it
+    before and after, with its moduli. Returns (compressed state, dict for OUT.json, ok)."""
+    from .equilibrate import equilibrate_state
+    P = float(p.periodic_pressure)
+    cut, info = cut_periodic(state, BULK_MARGIN * p.diameter)
+    opts.log(f"periodic slab: {info['grains']} grains, {info['thickness'] / p.diameter:.2f} a "
+             f"thick, cell height {info['cell_height'] / p.diameter:.2f} a; compressing "
+             f"isotropically to {P:g} Pa")
+    info["cut"] = periodic_measures(cut)
+    st, rep = equilibrate_state(cut, [P, P, P], platform=opts.platform, tol=opts.tol,
+                                max_steps=opts.max_steps, progress=opts.progress)
+    info.update(pressure_target=P, equilibrated=bool(rep.ok),
+                steps=int(st.extras["protocol"]["steps"]),
+                stress=np.diag(np.asarray(st.extras["cell/stress"], float)).tolist(),
+                lengths=np.asarray(st.lengths, float).tolist())
+    info["compressed"] = periodic_measures(st)
+    info["moduli"] = periodic_moduli(st)
+    st.extras["protocol"] = {k: common._attr(v) for k, v in asdict(p).items()
+                             if v is not None}
+    st.extras["protocol"]["name"] = "pluviate-periodic"
+    return st, info, bool(rep.ok)
 
 
 # ------------------------------------------------------------------ command line
@@ -399,6 +559,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--pressure", type=float, default=None, metavar="PA",
                     help="then compress oedometrically under a stress-controlled top wall "
                          "to σzz = PA (Pa; default: no compression)")
+    ap.add_argument("--periodic-pressure", type=float, default=None, metavar="PA",
+                    help="then cut the bulk slab (2 a above the floor, 2 a below the top), "
+                         "close it periodically along z without walls or gravity, compress "
+                         "it isotropically to PA (Pa) in the stress-controlled cell and "
+                         "measure its moduli and wave speeds: OUT-periodic.h5, key "
+                         "'periodic' of OUT.json (default: not done)")
     ap.add_argument("--width", type=float, default=8.0, metavar="W",
                     help="lateral period of the box in bead diameters (default 8)")
     ap.add_argument("--friction", type=float, default=common.FRICTION,
@@ -436,15 +602,22 @@ def output_paths(out) -> tuple[Path, Path, Path]:
     return out, out.with_suffix(".csv"), out.with_suffix(".json")
 
 
+def periodic_path(out) -> Path:
+    """OUT-periodic.h5: the periodic slab of --periodic-pressure."""
+    out = Path(out)
+    return out.with_name(f"{out.stem}-periodic.h5")
+
+
 def _main(args) -> int:
     from openmm_gran.files.state_file import save_state
     p = PluviationParams(args.grains, args.fall_height, args.flow_rate, args.seed,
                          args.pressure, args.width, args.friction, args.damping,
-                         young=args.young).check()
+                         young=args.young, periodic_pressure=args.periodic_pressure).check()
     if not (args.max_steps >= 1):
         raise common.ProtocolError(f"--max-steps must be >= 1, got {args.max_steps}")
     paths = output_paths(args.out)
-    common.check_outputs(paths, args.overwrite)
+    extra = [periodic_path(args.out)] if p.periodic_pressure is not None else []
+    common.check_outputs([*paths, *extra], args.overwrite)
     log = (lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr))
     opts = common.RunOptions(platform=args.platform, tol=common.tolerances(args),
                              max_steps=args.max_steps, progress=not args.quiet, log=log)
@@ -459,7 +632,11 @@ def _main(args) -> int:
                table=str(paths[1].name), state=str(paths[0].name), steps=int(sim.step_count),
                lid_stress=(float(sim.wall_stresses()[1]) if p.pressure else None),
                floor_force=float(sim.wall_forces()[0]),
-               floor_force_over_weight=float(sim.wall_forces()[0]) / weight(sim))
+               floor_force_over_weight=float(sim.wall_forces()[0]) / weight(sim), periodic=None)
+    slab, ok_periodic = None, True
+    if ok and extra:
+        slab, res["periodic"], ok_periodic = periodic_compression(state, p, opts)
+        res["periodic"]["state"] = extra[0].name
     state.extras["protocol"] = {k: common._attr(v) for k, v in asdict(p).items()
                                 if v is not None}
     state.extras["protocol"]["name"] = "pluviate"
@@ -467,17 +644,30 @@ def _main(args) -> int:
         if k in res["bulk"]:
             state.extras[f"bulk_{k}"] = float(res["bulk"][k])
     save_state(state, paths[0], overwrite=args.overwrite)
+    if slab is not None:
+        save_state(slab, extra[0], overwrite=args.overwrite)
     common.write_csv(paths[1], TABLE_COLUMNS, rows, args.overwrite)
     _write_json(paths[2], res, args.overwrite)
+    _log_result(log, res, paths + tuple(extra if slab is not None else ()))
+    if not ok or not ok_periodic:
+        what = "the deposit" if not ok else "the periodic slab"
+        print(f"python -m protocols.pluviate: warning: {what} not at rest after --max-steps "
+              f"{args.max_steps} (outputs written, at_rest or periodic.equilibrated false)",
+              file=sys.stderr)
+        return common.EXIT_NOT_EQUILIBRATED
+    return 0
+
+
+def _log_result(log, res, paths) -> None:
     b = res["bulk"]
     log(f"deposit: height {res['height_over_a']:.2f} a, Φ(bulk)={b.get('phi', float('nan')):.4f}"
         f" z(bulk)={b.get('z', float('nan')):.3f}, A2={res['orientation']['order4']['A2']:.4f}"
         f" A4={res['orientation']['order4']['A4']:.4f}; wrote {', '.join(map(str, paths))}")
-    if not ok:
-        print("python -m protocols.pluviate: warning: not at rest after --max-steps "
-              f"{args.max_steps} (outputs written, at_rest false)", file=sys.stderr)
-        return common.EXIT_NOT_EQUILIBRATED
-    return 0
+    per = res.get("periodic")
+    if per:
+        c, m = per["compressed"], per["moduli"]
+        log(f"periodic slab at {per['pressure_target']:g} Pa: Φ={c['phi']:.4f} z={c['z']:.3f} "
+            f"A2={c.get('A2', float('nan')):.4f}, C33/C11={m['longitudinal_ratio']:.3f}")
 
 
 def _write_json(path, res, overwrite) -> None:
