@@ -168,6 +168,10 @@ def test_rain_gains_no_energy():
     (["--pressure", "-5"], "--pressure"),
     (["--width", "2"], "--width"),
     (["--pressure", "1e8"], "--pressure"),
+    (["--periodic-pressure", "-5"], "--periodic-pressure"),
+    (["--periodic-pressure", "1e8"], "--periodic-pressure"),
+    # 30 grains on the default 8 a floor: at most 0.6 a high, no slab between the margins
+    (["--periodic-pressure", "1000"], "too thin"),
 ])
 def test_bad_input_refused_in_one_line(tmp_path, args, message):
     base = {"--grains": "30", "--fall-height": "2", "--flow-rate": "1"}
@@ -192,3 +196,131 @@ def test_existing_outputs_not_overwritten(tmp_path):
     assert r.returncode == 2 and "x.csv" in r.stderr
     assert (tmp_path / "x.csv").read_text() == "mine"
     assert not (tmp_path / "x.h5").exists()
+
+
+def test_existing_periodic_state_not_overwritten(tmp_path):
+    (tmp_path / "x-periodic.h5").write_text("mine")
+    r = run_cli("--grains", "80", "--width", "3", "--fall-height", "2", "--flow-rate", "1",
+                "--periodic-pressure", "100", "--out", str(tmp_path / "x.h5"), "--quiet")
+    assert r.returncode == 2 and "x-periodic.h5" in r.stderr
+    assert (tmp_path / "x-periodic.h5").read_text() == "mine"
+    assert not (tmp_path / "x.h5").exists()
+
+
+# ------------------------------------------------------------------ --periodic-pressure
+SLAB_P = 100.0     # Pa: ~ twice the weight's stress at the bottom of the soft deposit below
+
+
+@pytest.fixture(scope="module")
+def slab(tmp_path_factory):
+    """80 soft beads on a 3 a floor (about 7 a high, a slab of about 4 a between the
+    margins), the slab compressed to SLAB_P."""
+    out = tmp_path_factory.mktemp("slab") / "dep.h5"
+    fast = [x if x != "30" else "80" for x in FAST]
+    fast[fast.index("--width") + 1] = "3"
+    r = run_cli(*fast, "--fall-height", "2", "--flow-rate", "4", "--seed", "3",
+                "--periodic-pressure", str(SLAB_P), "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    return out
+
+
+def test_seam_height_of_two_aligned_grains():
+    """Two grains of diameter a on one vertical, 0.1 a from the top and bottom faces of a
+    slab t thick: across the seam they touch at the period t + 0.8 a (+ the overlap
+    allowed); laterally a apart, they never meet and the period is the thickness."""
+    r = np.array([A / 2, A / 2])
+    t = 4 * A
+    x = np.array([[0.0, 0.0, t - 0.1 * A], [0.0, 0.0, 0.1 * A]])
+    assert pl.seam_height(x, r, 3 * A, t, 0.0) == pytest.approx(t + 0.8 * A)
+    assert pl.seam_height(x, r, 3 * A, t, 0.01 * A) == pytest.approx(t + 0.79 * A)
+    x[1, 0] = 1.5 * A         # the lateral minimum image: 1.5 a away either way
+    assert pl.seam_height(x, r, 3 * A, t, 0.0) == pytest.approx(t)
+
+
+def test_cut_slab_is_periodic_without_walls_or_gravity(slab):
+    """The slab cut from the deposit: its grains are the bulk ones (more than 2 a above
+    the floor and below the top), periodic along every axis, no wall, no gravity, every
+    grain inside the cell, the deposit's contacts inside the slab kept, and no pair across
+    the seam deeper than the slab's deepest contact."""
+    from openmm_gran.analysis import measures
+    dep = load_state(slab)
+    cut, info = pl.cut_periodic(dep, 2 * A)
+    inside, top = pl.bulk_grains(dep, 2 * A)
+    assert cut.n == inside.sum() == info["grains"] > 10
+    np.testing.assert_array_equal(np.sort(cut.radius), np.sort(dep.radius[inside]))
+    assert cut.walls is None and cut.gravity is None and bool(np.all(cut.periodic_axes))
+    L = cut.lengths
+    assert np.all(cut.position >= 0) and np.all(cut.position < L)
+    assert L[2] == pytest.approx(info["cell_height"]) and L[2] >= top - 4 * A
+    assert info["thickness"] == pytest.approx(top - 4 * A)
+    net_dep = measures.contact_network(dep)
+    pairs = np.asarray(net_dep.pairs)
+    own = inside[pairs[:, 0]] & inside[pairs[:, 1]]
+    net = measures.contact_network(cut)
+    assert len(net.pairs) >= own.sum()
+    assert float(np.max(net.overlap)) <= float(np.max(net_dep.overlap[own])) * (1 + 1e-9)
+    assert len(cut.contacts.pairs) and np.max(cut.contacts.pairs) < cut.n
+    saved = load_state(pl.periodic_path(slab))
+    assert saved.walls is None and saved.gravity is None and saved.n == cut.n
+    assert np.all(saved.position >= 0) and np.all(saved.position < saved.lengths)
+
+
+def test_periodic_slab_at_the_target_pressure(slab):
+    """The written slab carries the target pressure on each axis within --stress-tol (the
+    stress of its contact forces, computed here), and OUT.json reports it."""
+    from openmm_gran.analysis import measures
+    st = load_state(pl.periodic_path(slab))
+    sig = np.diag(measures.network_stress(measures.contact_network(st)))
+    np.testing.assert_allclose(sig, SLAB_P, rtol=1e-2)
+    per = json.loads(slab.with_suffix(".json").read_text())["periodic"]
+    assert per["equilibrated"] is True and per["pressure_target"] == SLAB_P
+    assert per["compressed"]["pressure"] == pytest.approx(SLAB_P, rel=1e-2)
+    assert per["state"] == pl.periodic_path(slab).name
+    for k in ("phi", "z", "z_star", "A2", "A4", "A6"):
+        assert k in per["cut"] and k in per["compressed"]
+    vol = float(np.sum(4 / 3 * math.pi * st.radius ** 3)) / float(np.prod(st.lengths))
+    assert per["compressed"]["phi"] == pytest.approx(vol, rel=1e-9)
+
+
+def test_moduli_of_the_slab_are_those_of_probes_moduli(slab):
+    path = pl.periodic_path(slab)
+    env = dict(os.environ, OPENMM_GRAN_THREADS="1", NUMBA_NUM_THREADS="1")
+    r = subprocess.run([sys.executable, "-m", "probes.moduli", str(path), "--json"],
+                       capture_output=True, text=True, env=env)
+    assert r.returncode == 0, r.stderr
+    ref = json.loads(r.stdout)
+    m = json.loads(slab.with_suffix(".json").read_text())["periodic"]["moduli"]
+    np.testing.assert_allclose(m["C"], ref["C"], rtol=1e-9, atol=1e-9 * np.max(ref["C"]))
+    C = np.asarray(m["C"])
+    assert m["longitudinal_ratio"] == pytest.approx(C[2, 2] / ((C[0, 0] + C[1, 1]) / 2))
+    assert m["transversely_isotropic"]["C11"] == pytest.approx(C[2, 2])
+
+
+def test_wave_speeds_are_those_of_the_christoffel_matrix(slab):
+    """ρ = ρ_p Φ of the slab; along z the Christoffel matrix is Γ_ik = C_i3k3 (Voigt:
+    [[C55, C45, C35], [C45, C44, C34], [C35, C34, C33]]): ρ V_P^2 is its eigenvalue
+    polarised along z, ≈ C33 (up to the small couplings C34, C35), and the two others
+    are ρ V_S^2; across (along x): Γ = [[C11, C16, C15], [C16, C66, C56], [C15, C56, C55]]."""
+    st = load_state(pl.periodic_path(slab))
+    m = json.loads(slab.with_suffix(".json").read_text())["periodic"]["moduli"]
+    C = np.asarray(m["C"])
+    phi = float(np.sum(4 / 3 * math.pi * st.radius ** 3)) / float(np.prod(st.lengths))
+    rho = common.DENSITY * phi
+    assert m["density"] == pytest.approx(rho, rel=1e-9)
+    G = np.array([[C[4, 4], C[3, 4], C[2, 4]], [C[3, 4], C[3, 3], C[2, 3]],
+                  [C[2, 4], C[2, 3], C[2, 2]]])
+    G = 0.5 * (G + G.T)
+    w, v = np.linalg.eigh(G)
+    p = int(np.argmax(np.abs(v[2])))
+    along = m["wave_speeds"]["along"]
+    assert rho * along["V_P"] ** 2 == pytest.approx(w[p], rel=1e-9)
+    assert rho * along["V_P"] ** 2 == pytest.approx(C[2, 2], rel=0.05)
+    shear = np.sqrt(np.delete(w, p) / rho)
+    np.testing.assert_allclose(sorted(along["V_S_modes"]), sorted(shear), rtol=1e-9)
+    Gx = np.array([[C[0, 0], C[0, 5], C[0, 4]], [C[0, 5], C[5, 5], C[4, 5]],
+                   [C[0, 4], C[4, 5], C[4, 4]]])
+    wx, vx = np.linalg.eigh(0.5 * (Gx + Gx.T))
+    px = int(np.argmax(np.abs(vx[0])))
+    across_x = m["wave_speeds"]["across_each"][0]
+    assert across_x["direction"] == 0
+    assert rho * across_x["V_P"] ** 2 == pytest.approx(wx[px], rel=1e-9)
