@@ -33,6 +33,14 @@ compressed oedometrically (lateral periodic lengths fixed) by a stress-controlle
 brought down onto it and holding σzz = P (walls/stress, the cell's servo), until the same
 criteria hold with the floor carrying P W^2 a^2 + the weight.
 
+``--periodic-pressure P`` (docs/PLUVIATION.md, "The periodic slab"): then the bulk slab (the
+grains more than BULK_MARGIN a above the floor and below the top) is cut, freed of walls and
+gravity, closed periodically along z (the period its thickness, lengthened just enough that
+no pair across the seam overlaps more than the slab's deepest contact), compressed
+isotropically to P in the stress-controlled cell (protocols.equilibrate.equilibrate_state)
+and written as OUT-periodic.h5, with its measures before and after, its moduli
+(probes.moduli), transversely isotropic constants about z and wave speeds in OUT.json.
+
 Outputs: OUT.h5 (the state), OUT.csv (the deposition, one row per batch, columns
 TABLE_COLUMNS), OUT.json (the parameters, the final measures, the slab profiles of Φ and z
 along z (openmm_gran.analysis.fabric.slab_profiles), P(|cos θ|) about z with its Legendre fits to
