@@ -67,6 +67,7 @@ BATCH_COVER = 0.2          # grains per batch per a^2 of cross-section
 POLYDISPERSITY = 0.05      # diameters uniform in a (1 ± this)
 BULK_MARGIN = 2.0          # the bulk slab: more than this many a above the floor, below the top
 MIN_SLAB = 3.0             # --periodic-pressure: the thinnest slab cut (bead diameters)
+SEAM_CLOSINGS = ("oedometric", "isotropic")   # --periodic-seam (docs/PLUVIATION.md)
 LOOSEST_PHI = 0.45         # looser than any frictional packing (bounds of the deposit height)
 TABLE_COLUMNS = ["time", "inserted", "deposited", "height", "phi", "kinetic_energy",
                  "kinetic_ratio", "floor_force_ratio"]
@@ -87,6 +88,7 @@ class PluviationParams:
     diameter: float = common.DIAMETER
     young: float = common.YOUNG
     periodic_pressure: float | None = None
+    periodic_seam: str = "oedometric"
 
     def check(self) -> PluviationParams:
         if int(self.grains) != self.grains or self.grains < 2:
@@ -110,6 +112,9 @@ class PluviationParams:
     def _check_periodic(self) -> None:
         """--periodic-pressure: > 0, elastic, and a deposit thick enough to leave a slab of
         MIN_SLAB a between the margins even at its loosest (Φ = LOOSEST_PHI)."""
+        if self.periodic_seam not in SEAM_CLOSINGS:
+            raise common.ProtocolError(f"--periodic-seam must be one of "
+                                       f"{', '.join(SEAM_CLOSINGS)}, got {self.periodic_seam!r}")
         P = common.positive("--periodic-pressure", self.periodic_pressure)
         if P is None:
             return
@@ -518,21 +523,51 @@ def periodic_moduli(state) -> dict:
     return out
 
 
+def close_seam(cut, opts: common.RunOptions):
+    """The seam of the slab ``cut`` closed oedometrically: the lateral lengths fixed, σzz
+    servoed to the mean lateral stress the slab carries as cut (its own), equilibrated with
+    the criteria of opts.tol. Returns (state, dict: seam_stress, steps, equilibrated,
+    lengths, stress and the measures of :func:`periodic_measures`)."""
+    from openmm_gran.analysis import measures
+    from openmm_gran.engine.cell import Loading
+    sig = np.diag(measures.network_stress(measures.contact_network(cut)))
+    s0 = float(np.mean(sig[:2]))
+    if not s0 > 0:
+        raise common.ProtocolError("--periodic-seam oedometric: the slab as cut carries no "
+                                   "lateral stress to close its seam at")
+    load = Loading.mixed([("strain_rate", 0.0), ("strain_rate", 0.0), ("stress", s0)], 1e-3)
+    sim = common.make_sim(cut, opts.platform, load)
+    rep, steps = common.equilibrate(sim, opts.tol, opts.max_steps, progress=opts.progress,
+                                    desc="closing the seam")
+    st = sim.state()
+    info = dict(seam_stress=s0, steps=int(steps), equilibrated=bool(rep.ok),
+                lengths=np.asarray(st.lengths, float).tolist(),
+                stress=np.diag(np.asarray(st.extras["cell/stress"], float)).tolist())
+    info.update(periodic_measures(st))
+    return st, info
+
+
 def periodic_compression(state, p: PluviationParams, opts: common.RunOptions):
-    """Cut the bulk slab of the deposit ``state`` (:func:`cut_periodic`), compress it
-    isotropically to p.periodic_pressure in the stress-controlled periodic cell with the
-    equilibration of protocols.equilibrate (the same criteria, opts.tol), and measure it
-    before and after, with its moduli. Returns (compressed state, dict for OUT.json, ok)."""
+    """Cut the bulk slab of the deposit ``state`` (:func:`cut_periodic`), close its seam
+    (p.periodic_seam "oedometric": :func:`close_seam` first; "isotropic": by the
+    compression itself), compress it isotropically to p.periodic_pressure in the
+    stress-controlled periodic cell with the equilibration of protocols.equilibrate (the
+    same criteria, opts.tol), and measure it as cut, closed and compressed, with its moduli.
+    Returns (compressed state, dict for OUT.json, ok)."""
     from .equilibrate import equilibrate_state
     P = float(p.periodic_pressure)
     cut, info = cut_periodic(state, BULK_MARGIN * p.diameter)
     opts.log(f"periodic slab: {info['grains']} grains, {info['thickness'] / p.diameter:.2f} a "
-             f"thick, cell height {info['cell_height'] / p.diameter:.2f} a; compressing "
-             f"isotropically to {P:g} Pa")
-    info["cut"] = periodic_measures(cut)
+             f"thick, cell height {info['cell_height'] / p.diameter:.2f} a; seam closed "
+             f"{p.periodic_seam}, compressed isotropically to {P:g} Pa")
+    info.update(seam_closing=p.periodic_seam, cut=periodic_measures(cut), closed=None)
+    ok = True
+    if p.periodic_seam == "oedometric":
+        cut, info["closed"] = close_seam(cut, opts)
+        ok = info["closed"]["equilibrated"]
     st, rep = equilibrate_state(cut, [P, P, P], platform=opts.platform, tol=opts.tol,
                                 max_steps=opts.max_steps, progress=opts.progress)
-    info.update(pressure_target=P, equilibrated=bool(rep.ok),
+    info.update(pressure_target=P, equilibrated=bool(rep.ok and ok),
                 steps=int(st.extras["protocol"]["steps"]),
                 stress=np.diag(np.asarray(st.extras["cell/stress"], float)).tolist(),
                 lengths=np.asarray(st.lengths, float).tolist())
@@ -541,7 +576,7 @@ def periodic_compression(state, p: PluviationParams, opts: common.RunOptions):
     st.extras["protocol"] = {k: common._attr(v) for k, v in asdict(p).items()
                              if v is not None}
     st.extras["protocol"]["name"] = "pluviate-periodic"
-    return st, info, bool(rep.ok)
+    return st, info, bool(rep.ok and ok)
 
 
 # ------------------------------------------------------------------ command line
@@ -573,6 +608,10 @@ def build_parser() -> argparse.ArgumentParser:
                          "it isotropically to PA (Pa) in the stress-controlled cell and "
                          "measure its moduli and wave speeds: OUT-periodic.h5, key "
                          "'periodic' of OUT.json (default: not done)")
+    ap.add_argument("--periodic-seam", default="oedometric", metavar="|".join(SEAM_CLOSINGS),
+                    help="how the seam of --periodic-pressure is closed: oedometric (first, "
+                         "the lateral lengths fixed and σzz at the slab's own lateral "
+                         "stress; default) or isotropic (by the compression to PA itself)")
     ap.add_argument("--width", type=float, default=8.0, metavar="W",
                     help="lateral period of the box in bead diameters (default 8)")
     ap.add_argument("--friction", type=float, default=common.FRICTION,
@@ -620,7 +659,8 @@ def _main(args) -> int:
     from openmm_gran.files.state_file import save_state
     p = PluviationParams(args.grains, args.fall_height, args.flow_rate, args.seed,
                          args.pressure, args.width, args.friction, args.damping,
-                         young=args.young, periodic_pressure=args.periodic_pressure).check()
+                         young=args.young, periodic_pressure=args.periodic_pressure,
+                         periodic_seam=args.periodic_seam).check()
     if not (args.max_steps >= 1):
         raise common.ProtocolError(f"--max-steps must be >= 1, got {args.max_steps}")
     paths = output_paths(args.out)

@@ -172,6 +172,7 @@ def test_rain_gains_no_energy():
     (["--periodic-pressure", "1e8"], "--periodic-pressure"),
     # 30 grains on the default 8 a floor: at most 0.6 a high, no slab between the margins
     (["--periodic-pressure", "1000"], "too thin"),
+    (["--periodic-pressure", "100", "--periodic-seam", "glue"], "--periodic-seam"),
 ])
 def test_bad_input_refused_in_one_line(tmp_path, args, message):
     base = {"--grains": "30", "--fall-height": "2", "--flow-rate": "1"}
@@ -324,3 +325,18 @@ def test_wave_speeds_are_those_of_the_christoffel_matrix(slab):
     across_x = m["wave_speeds"]["across_each"][0]
     assert across_x["direction"] == 0
     assert rho * across_x["V_P"] ** 2 == pytest.approx(wx[px], rel=1e-9)
+
+
+def test_seam_closed_oedometrically_before_the_compression(slab):
+    """The default --periodic-seam oedometric: the seam is first closed with the lateral
+    lengths of the cut unchanged and σzz at the slab's own lateral stress (within
+    --stress-tol), denser than the cut; then compressed to SLAB_P."""
+    per = json.loads(slab.with_suffix(".json").read_text())["periodic"]
+    assert per["seam_closing"] == "oedometric"
+    closed = per["closed"]
+    assert closed["equilibrated"] is True
+    cut, _ = pl.cut_periodic(load_state(slab), 2 * A)
+    np.testing.assert_allclose(closed["lengths"][:2], cut.lengths[:2], rtol=1e-12)
+    assert closed["lengths"][2] < cut.lengths[2]
+    assert closed["stress"][2] == pytest.approx(closed["seam_stress"], rel=1e-2)
+    assert closed["phi"] > per["cut"]["phi"]
