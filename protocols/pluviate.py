@@ -37,8 +37,9 @@ criteria hold with the floor carrying P W^2 a^2 + the weight.
 grains more than BULK_MARGIN a above the floor and below the top) is cut, freed of walls and
 gravity, closed periodically along z (the period its thickness, lengthened just enough that
 no pair across the seam overlaps more than the slab's deepest contact), its seam closed
-oedometrically at its own lateral stress (``--periodic-seam``), compressed isotropically to P in the stress-controlled cell (protocols.equilibrate.equilibrate_state)
-and written as OUT-periodic.h5, with its measures before and after, its moduli
+oedometrically at its own lateral stress (``--periodic-seam``), compressed isotropically
+to P in the stress-controlled cell (protocols.equilibrate.equilibrate_state) and written as
+OUT-periodic.h5, with its measures as cut, closed and compressed, its moduli
 (probes.moduli), transversely isotropic constants about z and wave speeds in OUT.json.
 
 Outputs: OUT.h5 (the state), OUT.csv (the deposition, one row per batch, columns
