@@ -340,3 +340,17 @@ def test_seam_closed_oedometrically_before_the_compression(slab):
     assert closed["lengths"][2] < cut.lengths[2]
     assert closed["stress"][2] == pytest.approx(closed["seam_stress"], rel=1e-2)
     assert closed["phi"] > per["cut"]["phi"]
+
+
+def test_periodic_keys_documented(slab):
+    """Every key of OUT.json's ``periodic`` (and of its cut, closed, compressed, moduli)
+    is named in its row of docs/OUTPUTS.md."""
+    import re
+    from pathlib import Path
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "OUTPUTS.md").read_text()
+    row = next(line for line in doc.splitlines() if line.startswith("| `periodic` |"))
+    named = set(re.findall(r"`([A-Za-z_0-9]+)`", row))
+    per = json.loads(slab.with_suffix(".json").read_text())["periodic"]
+    keys = set(per) | set(per["cut"]) | set(per["closed"]) | set(per["compressed"])
+    keys |= set(per["moduli"]) | set(per["moduli"]["wave_speeds"])
+    assert keys - named == set(), keys - named
