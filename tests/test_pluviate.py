@@ -354,3 +354,18 @@ def test_periodic_keys_documented(slab):
     keys = set(per) | set(per["cut"]) | set(per["closed"]) | set(per["compressed"])
     keys |= set(per["moduli"]) | set(per["moduli"]["wave_speeds"])
     assert keys - named == set(), keys - named
+
+
+def test_isotropic_seam_closing_reaches_the_pressure(slab):
+    """--periodic-seam isotropic: no oedometric stage (``closed`` null), the slab compressed
+    straight from the cut to SLAB_P, the same pressure test."""
+    from openmm_gran.analysis import measures
+    p = pl.PluviationParams(grains=80, fall_height=2, flow_rate=4, width=3, young=1e6,
+                            periodic_pressure=SLAB_P, periodic_seam="isotropic").check()
+    opts = common.RunOptions(platform="Numba", tol=common.Tolerances.fast(),
+                             max_steps=3_000_000)
+    st, info, ok = pl.periodic_compression(load_state(slab), p, opts)
+    assert ok and info["closed"] is None and info["seam_closing"] == "isotropic"
+    sig = np.diag(measures.network_stress(measures.contact_network(st)))
+    np.testing.assert_allclose(sig, SLAB_P, rtol=1e-2)
+    assert st.walls is None and st.gravity is None
