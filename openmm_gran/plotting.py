@@ -80,7 +80,7 @@ def table_kind(columns) -> str:
     )
 
 
-def read_table(path, kind: str | None = None):
+def read_table(path: str | Path, kind: str | None = None):
     """(columns, data (rows, columns) float) of a CSV table with a header line. The header
     is checked to be that of a protocol table (``kind``, or any kind) before the rows, so
     that a file that is not a table is called so."""
@@ -122,7 +122,7 @@ def read_table(path, kind: str | None = None):
 
 
 def plot_table(
-    path,
+    path: str | Path,
     out,
     kind: str | None = None,
     overwrite: bool = False,

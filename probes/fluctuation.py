@@ -41,10 +41,14 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.integrate import quad
 from scipy.optimize import brentq
+
+if TYPE_CHECKING:  # the annotations only
+    from pathlib import Path
 
 FORWARD = (110.0, 160.0)
 
@@ -393,7 +397,7 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def main(argv=None) -> int:
+def main(argv: list[str] | None = None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
     try:
@@ -452,7 +456,9 @@ def main(argv=None) -> int:
     return 0
 
 
-def record_fluctuation(path, result: dict, overwrite: bool = False, n: int = 361) -> None:
+def record_fluctuation(
+    path: str | Path, result: dict, overwrite: bool = False, n: int = 361
+) -> None:
     """W2 circular diagrams along the path of :mod:`probes.fluctuation` (module doc)."""
     from openmm_gran.files.recording import Recorder
 

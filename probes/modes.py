@@ -46,6 +46,7 @@ import os
 import sys
 import time
 import warnings
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
@@ -63,6 +64,9 @@ from .solvers import (
     rigid_body_modes,
 )
 from .stiffness import geometric_stiffness, structural_stiffness
+
+if TYPE_CHECKING:  # the annotations only
+    from pathlib import Path
 
 
 def pinned_stiffness(net: ProbeNetwork, geometric: bool = False, pinning: Pinning | None = None):
@@ -566,7 +570,7 @@ def lowest_modes(
 
 
 def record_modes(
-    path, net: ProbeNetwork, result: dict, overwrite: bool = False, max_modes: int = 20
+    path: str | Path, net: ProbeNetwork, result: dict, overwrite: bool = False, max_modes: int = 20
 ) -> None:
     """Grains and the translation field of each mode as arrows (rerun)."""
     from openmm_gran.files.recording import Recorder
@@ -592,7 +596,7 @@ def record_modes(
             rec.log_vectors(f"mode_{k:02d}", x[alive], u[alive], scale=scale)
 
 
-def main(argv=None) -> int:
+def main(argv: list[str] | None = None) -> int:
     from ._load import ProbeInputError, load_state, require_backbone
     from .network import contact_network
 

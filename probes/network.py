@@ -46,12 +46,16 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
 
 from openmm_gran.analysis.network import ContactNetwork
 from openmm_gran.state.state import State
+
+if TYPE_CHECKING:  # the annotations only
+    from openmm_gran.contact.law import ContactLaw
 
 #: engineering Voigt pairs (a, b) of the strain/stress components, per dimension:
 #: gamma_I = (2 - delta_ab) e_ab, sigma_I = sigma_ab, in this order.
@@ -296,11 +300,11 @@ def _in_3d(contacts: ContactNetwork) -> ContactNetwork:
 def from_contacts(
     contacts,
     radius,
-    lengths,
+    lengths: np.ndarray,
     position=None,
     mass=None,
     fixed=None,
-    law=None,
+    law: ContactLaw | None = None,
     solid_fraction: float = float("nan"),
     young_modulus: float = float("nan"),
     poisson_ratio: float = float("nan"),

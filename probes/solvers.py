@@ -97,7 +97,7 @@ def grain_aggregates(n_grains: int, i: np.ndarray, j: np.ndarray, grains: np.nda
     return agg, grains[roots]
 
 
-def rigid_body_modes(position, lengths, layout, P, agg, roots) -> np.ndarray:
+def rigid_body_modes(position, lengths: np.ndarray, layout, P, agg, roots) -> np.ndarray:
     """(n_free, 6) rigid-body modes of each aggregate in the free DOFs (P^T of the full
     layout vectors; P has orthonormal columns); (n_free, 3) in 2D (u_x, u_y and the
     rotation about z: u = w e_z x (x_i - x_root), theta_z = w)."""

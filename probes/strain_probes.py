@@ -44,8 +44,12 @@ import json
 import math
 import sys
 import time
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:  # the annotations only
+    from openmm_gran.state.state import State
 
 #: the paper's forward probes (degrees)
 FORWARD = tuple(float(a) for a in np.arange(110.0, 160.0 + 1e-9, 5.0))
@@ -82,7 +86,7 @@ def second_order_work(dsigma, dstrain) -> tuple[float, float]:
 
 
 def strain_response(
-    state,
+    state: State,
     alpha_deg: float,
     rho: float = 1e-6,
     platform: str = "Numba",
@@ -198,7 +202,7 @@ def stiffness_fit(probes) -> dict:
 
 
 def strain_campaign(
-    state,
+    state: State,
     alphas=FORWARD,
     rho: float = 1e-6,
     workers: int = 1,
@@ -352,7 +356,7 @@ def _main(args) -> dict:
     return out
 
 
-def main(argv=None) -> int:
+def main(argv: list[str] | None = None) -> int:
     from openmm_gran.cli.arguments import use
     from openmm_gran.parallel import ParallelError
 

@@ -98,6 +98,7 @@ import json
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
@@ -111,6 +112,9 @@ from .stiffness import (
     sliding_contacts,
     slip_sign,
 )
+
+if TYPE_CHECKING:  # the annotations only
+    from openmm_gran.state.state import State
 
 
 def _answer_checks(A, U, U0, F, K, lp, lam, free, cand, rtol, where):
@@ -455,7 +459,7 @@ def _voigt(t) -> np.ndarray:
 
 
 def equilibrated_state(
-    state,
+    state: State,
     platform: str = "Numba",
     max_steps: int = 50000,
     force_tol: float = 1e-4,
@@ -483,7 +487,7 @@ def equilibrated_state(
 
 
 def dynamic_response(
-    state,
+    state: State,
     dsigma,
     platform: str = "Numba",
     max_steps: int = 60000,
@@ -562,7 +566,7 @@ def _plane(v, axis, lat):
 
 
 def dynamic_campaign(
-    state,
+    state: State,
     count: int = 16,
     amplitudes=(1e-4,),
     axis: int = 2,
@@ -937,7 +941,7 @@ def _print_summary(args, out) -> None:
         )
 
 
-def main(argv=None) -> int:
+def main(argv: list[str] | None = None) -> int:
     from openmm_gran.cli.arguments import use
     from openmm_gran.parallel import ParallelError
 

@@ -112,6 +112,7 @@ import dataclasses
 import math
 import sys
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -130,6 +131,12 @@ from openmm_gran.state.state import ContactModel, Materials
 
 from . import common
 from .common import Interrupted, ProtocolError, Tolerances
+
+if TYPE_CHECKING:  # the annotations only
+    from collections.abc import Callable
+    from pathlib import Path
+
+    from openmm_gran.state.state import State
 
 RECIPES = ("A", "B", "C", "D", "L")
 #: recipes of the disk packings ([Roux-review] Sect. 6: dense well (A) and poorly (C) coordinated)
@@ -470,7 +477,7 @@ class AssemblyProgress:
         return ex
 
     @classmethod
-    def restore(cls, state, recipe: str, names: list, path, table):
+    def restore(cls, state: State, recipe: str, names: list, path: str | Path, table):
         """(progress, anchor) of a checkpoint ``state`` (its keys removed from the extras);
         ``table`` (a list or None) gets the stored rows."""
         stage = str(stored_field(state.extras, "stage", ""))
@@ -564,7 +571,7 @@ class StageRunner:
         return state
 
     # ------------------------------------------------------------ running
-    def run(self, state):
+    def run(self, state: State):
         """Run the stages from the current one; returns (state, last EquilibriumReport)."""
         rep = None
         start = self.names.index(self.progress.stage)
@@ -740,7 +747,7 @@ def assemble(
     resume: bool = False,
     recording: common.Recording | None = None,
     table: list | None = None,
-    log=None,
+    log: Callable[[str], None] | None = None,
     gas_compression: str = "isotropic",
 ):
     """Assemble an equilibrated isotropic state by recipe A, B, C, D or L (module doc):
@@ -1228,7 +1235,7 @@ def _main(args) -> int:
     return 0
 
 
-def main(argv=None) -> int:
+def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     return common.run_cli("python -m protocols.assemble", _main, args)
 

@@ -28,6 +28,7 @@ import sys
 import threading
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -35,6 +36,13 @@ from openmm_gran.analysis import measures
 from openmm_gran.files.checkpoint import StateCheckpoint, param_attr
 from openmm_gran.files.state_file import check_writable
 from openmm_gran.state.state import Materials, StateError
+
+if TYPE_CHECKING:  # the annotations only
+    import argparse
+    from collections.abc import Callable
+
+    from openmm_gran.engine.simulation import Simulation
+    from openmm_gran.state.state import ContactModel, State
 
 DIAMETER = 1e-3  # m
 YOUNG = 70e9  # Pa
@@ -101,7 +109,7 @@ def is_frictionless(contact_model) -> bool:
     return bool(contact_model.law().frictionless)
 
 
-def contact_measures(sim) -> dict:
+def contact_measures(sim: Simulation) -> dict:
     """z, x0, z*, x2 of the current contacts of a Simulation (rattler rule from its
     current friction)."""
     c = sim.contacts()
@@ -111,7 +119,7 @@ def contact_measures(sim) -> dict:
     )
 
 
-def state_measures(state) -> dict:
+def state_measures(state: State) -> dict:
     """Phi, e, z, x0, z*, x2, z**, pressure, kappa of a state (frictional rattler rule when
     its friction is > 0)."""
     sig = state.extras.get("cell/stress")
@@ -150,7 +158,7 @@ def state_measures(state) -> dict:
     return out
 
 
-def annotate(state, protocol: dict, inertial_number: float | None = None) -> dict:
+def annotate(state: State, protocol: dict, inertial_number: float | None = None) -> dict:
     """Store the measures and the dimensionless numbers (kappa, I, mu, zeta) in
     ``state.extras`` (root attributes) and the protocol parameters in ``/protocol``;
     returns the measures."""
@@ -198,7 +206,7 @@ def format_measures(m: dict, dimension: int = 3) -> str:
 
 
 # ------------------------------------------------------------------ running
-def stress_error(sim) -> float:
+def stress_error(sim: Simulation) -> float:
     """Max relative error on the stress-controlled axes of the current loading."""
     ax = sim.loading.stress_axes
     if not ax.any():
@@ -209,7 +217,7 @@ def stress_error(sim) -> float:
 
 
 def equilibrate(
-    sim,
+    sim: Simulation,
     tol: Tolerances,
     max_steps: int,
     check_every: int = 500,
@@ -287,14 +295,14 @@ def equilibrate(
     return rep, done
 
 
-def make_sim(state, platform: str, loading, dt: float | None = None):
+def make_sim(state: State, platform: str, loading, dt: float | None = None):
     from openmm_gran.engine.simulation import Simulation
 
     return Simulation(state, platform=platform, loading=loading, dt=dt)
 
 
 # ------------------------------------------------------------------ frozen contact list
-def freeze(sim, frozen: bool, log=None) -> int | None:
+def freeze(sim: Simulation, frozen: bool, log: Callable[[str], None] | None = None) -> int | None:
     """Freeze the contact list of ``sim`` when ``frozen`` (Simulation.freeze_contacts: the
     pairs touching now keep interacting and may open and close again, no new contact
     forms; the fixed-network response of [Roux-review] Fig. 24). Returns the number of frozen
@@ -318,7 +326,7 @@ def freeze(sim, frozen: bool, log=None) -> int | None:
     return n
 
 
-def sim_state(sim):
+def sim_state(sim: Simulation):
     """sim.state(), flagged ``contacts_frozen`` = 1 when its contact list is frozen (then
     :func:`state_measures` counts the contacts of the engine's list, not the geometric
     overlaps: pairs outside a frozen list may interpenetrate without interacting)."""
@@ -383,7 +391,7 @@ PERTURBATION_COLUMNS = [
 ]
 
 
-def perturb(sim, pert: Perturbation, on_kick=None):
+def perturb(sim: Simulation, pert: Perturbation, on_kick=None):
     """Run ``pert.kicks`` x ``pert.every`` steps of ``sim`` under its current loading with
     the random impulses of ``pert`` (Perturbation). Strains are counted from the lengths
     at the start of the phase (compression positive). Rows of PERTURBATION_COLUMNS, one
@@ -463,7 +471,7 @@ def add_perturbation_arguments(p, where: str) -> None:
     g.add_argument("--perturb-seed", type=int, default=0, help="random seed (default 0)")
 
 
-def perturbation_from_args(args) -> Perturbation | None:
+def perturbation_from_args(args: argparse.Namespace) -> Perturbation | None:
     if args.perturb_amplitude is None:
         return None
     return Perturbation(
@@ -481,7 +489,9 @@ def add_frozen_argument(p) -> None:
     )
 
 
-def with_contact_model(state, friction: float, damping: float | None = None, **model):
+def with_contact_model(
+    state: State, friction: float, damping: float | None = None, **model: ContactModel
+):
     """A copy of ``state`` with its friction (and damping ratio, and any other ContactModel
     field given in ``model``, e.g. cohesion="none") changed; the other fields are kept."""
     import dataclasses
@@ -505,7 +515,13 @@ class Checkpoint(StateCheckpoint):
     error = ProtocolError
 
 
-def check_outputs(paths, overwrite: bool, resume: bool = False, checkpoint=None, log=None) -> bool:
+def check_outputs(
+    paths,
+    overwrite: bool,
+    resume: bool = False,
+    checkpoint=None,
+    log: Callable[[str], None] | None = None,
+) -> bool:
     """Refuse early to replace any existing output (FileExistsError) unless overwrite;
     refuse to start afresh over an existing checkpoint unless resume or overwrite.
     Temporary files of killed writes of the outputs and of the checkpoint
@@ -541,7 +557,7 @@ def check_outputs(paths, overwrite: bool, resume: bool = False, checkpoint=None,
     return bool(resume and exists)
 
 
-def write_csv(path, columns: list[str], rows, overwrite: bool) -> None:
+def write_csv(path: str | Path, columns: list[str], rows, overwrite: bool) -> None:
     """Write a CSV table atomically (temporary file renamed into place)."""
     import tempfile
 
@@ -577,7 +593,7 @@ def _fmt(v) -> str:
     return repr(float(v))
 
 
-def read_csv(path):
+def read_csv(path: str | Path):
     """(columns, array) of a table written by write_csv."""
     with open(path) as f:
         cols = f.readline().strip().split(",")
@@ -612,7 +628,7 @@ class Recording:
 
             self.rec = Recorder(path, overwrite=overwrite, application_id="openmm-gran-protocols")
 
-    def frame(self, sim, **scalars) -> None:
+    def frame(self, sim: Simulation, **scalars) -> None:
         if self.rec is None:
             return
         self.rec.log_simulation(sim)
@@ -629,7 +645,7 @@ def _terminate(signum, frame):
     raise KeyboardInterrupt
 
 
-def run_cli(prog: str, func, args) -> int:
+def run_cli(prog: str, func, args: argparse.Namespace) -> int:
     """Call func(args) -> int with the commands' error policy."""
     previous = None
     if threading.current_thread() is threading.main_thread():
@@ -687,7 +703,12 @@ def add_plot_argument(p, what: str = "the CSV table") -> None:
 
 
 def write_plot(
-    path, columns, rows, overwrite: bool, title: str | None = None, dimension: int | None = None
+    path: str | Path,
+    columns,
+    rows,
+    overwrite: bool,
+    title: str | None = None,
+    dimension: int | None = None,
 ) -> None:
     """Write the figure of ``--plot`` (nothing when ``path`` is None); ``dimension``: of
     the states (stresses in Pa, or N/m for disks)."""
@@ -763,7 +784,7 @@ def add_common_arguments(p, inertial_default: float) -> None:
     numbers(p)  # "--pressure -1e4" is a value (refused by its check), not an option
 
 
-def tolerances(args) -> Tolerances:
+def tolerances(args: argparse.Namespace) -> Tolerances:
     for name in ("stress_tol", "force_tol", "kinetic_tol"):
         positive("--" + name.replace("_", "-"), getattr(args, name))
     return Tolerances(args.stress_tol, args.force_tol, args.kinetic_tol)

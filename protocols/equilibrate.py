@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -43,9 +44,12 @@ from openmm_gran.files.state_file import load_state, save_state
 from . import common
 from .common import ProtocolError, Tolerances
 
+if TYPE_CHECKING:  # the annotations only
+    from openmm_gran.state.state import State
+
 
 def equilibrate_state(
-    state,
+    state: State,
     stresses=None,
     *,
     friction: float | None = None,
@@ -224,7 +228,7 @@ def _main(args) -> int:
     return 0 if rep.ok else common.EXIT_NOT_EQUILIBRATED
 
 
-def main(argv=None) -> int:
+def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     return common.run_cli("python -m protocols.equilibrate", _main, args)
 

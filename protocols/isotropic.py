@@ -34,6 +34,7 @@ import contextlib
 import math
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -42,6 +43,11 @@ from openmm_gran.files.state_file import check_writable, load_state, save_state
 
 from . import common
 from .common import ProtocolError, Tolerances
+
+if TYPE_CHECKING:  # the annotations only
+    from collections.abc import Callable
+
+    from openmm_gran.state.state import State
 
 TABLE_COLUMNS = [
     "level",
@@ -127,7 +133,7 @@ def _annotate_level(st, protocol, k, p, d, frozen_contacts, n_frozen, inertial_n
 
 
 def stress_levels(
-    state,
+    state: State,
     levels,
     loading_for,
     *,
@@ -142,7 +148,7 @@ def stress_levels(
     protocol: str = "isotropic",
     axis: int = 2,
     frozen_contacts: bool = False,
-    log=None,
+    log: Callable[[str], None] | None = None,
 ):
     """Drive ``state`` through stress levels [(value, direction)], equilibrating at each:
     ``loading_for(value)`` gives the Loading. Saves each level to out_dir (if given).
@@ -241,7 +247,7 @@ def _level_row(st, k, p, d, V0, ok, steps, axis=2):
 
 
 def isotropic_cycle(
-    state,
+    state: State,
     max_pressure: float,
     *,
     factor: float = math.sqrt(10.0),
@@ -334,7 +340,9 @@ def add_out_argument(p) -> None:
     )
 
 
-def run_levels_command(args, cycle, target: float, start: float | None, describe) -> int:
+def run_levels_command(
+    args: argparse.Namespace, cycle, target: float, start: float | None, describe
+) -> int:
     """Shared body of the level-cycle commands (isotropic, oedometric): run
     ``cycle(state, target, start, **options)``, write the table, print one line per level
     (``describe(row)``), exit status 0 if every level reached equilibrium."""
@@ -391,7 +399,7 @@ def _main(args) -> int:
     )
 
 
-def main(argv=None) -> int:
+def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     return common.run_cli("python -m protocols.isotropic", _main, args)
 

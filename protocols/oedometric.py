@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -33,6 +34,9 @@ from openmm_gran.engine.cell import Loading
 
 from . import common
 from .isotropic import add_out_argument, pressure_levels, run_levels_command, stress_levels
+
+if TYPE_CHECKING:  # the annotations only
+    from openmm_gran.state.state import State
 
 AXIS = 2  # the axial axis in 3D (z); disks: 1 (y), as in the biaxial test
 
@@ -48,7 +52,7 @@ def oedometric_loading(
 
 
 def oedometric_cycle(
-    state,
+    state: State,
     max_axial_stress: float,
     *,
     factor: float = math.sqrt(10.0),
@@ -144,7 +148,7 @@ def _main(args) -> int:
     )
 
 
-def main(argv=None) -> int:
+def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     return common.run_cli("python -m protocols.oedometric", _main, args)
 

@@ -56,6 +56,7 @@ import math
 import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -63,6 +64,9 @@ from openmm_gran.engine.walls import Walls
 from openmm_gran.state.state import ContactModel, State
 
 from . import common
+
+if TYPE_CHECKING:  # the annotations only
+    from openmm_gran.engine.simulation import Simulation
 
 G = 9.81
 BATCH_COVER = 0.2  # grains per batch per a^2 of cross-section
@@ -254,11 +258,11 @@ def add_grains(state: State, radius, position, speed: float) -> State:
 
 
 # ------------------------------------------------------------------ measures of a run
-def weight(sim) -> float:
+def weight(sim: Simulation) -> float:
     return float(np.sum(sim.static.mass) * G)
 
 
-def deposition_row(sim, inserted: int, diameter: float) -> list:
+def deposition_row(sim: Simulation, inserted: int, diameter: float) -> list:
     """One row of TABLE_COLUMNS at the current time of ``sim``."""
     x = sim.positions()
     r = sim.static.radius
@@ -280,7 +284,7 @@ def deposition_row(sim, inserted: int, diameter: float) -> list:
     ]
 
 
-def at_rest(sim, tol: common.Tolerances, diameter: float, load: float = 0.0) -> bool:
+def at_rest(sim: Simulation, tol: common.Tolerances, diameter: float, load: float = 0.0) -> bool:
     """The equilibrium criteria of the module doc; ``load``: the force of the top wall."""
     rep = sim.equilibrium(1.0, tol.force, math.inf)
     w = weight(sim)
@@ -293,7 +297,7 @@ def at_rest(sim, tol: common.Tolerances, diameter: float, load: float = 0.0) -> 
     )
 
 
-def settle(sim, opts: common.RunOptions, diameter: float, load=None, desc="settling"):
+def settle(sim: Simulation, opts: common.RunOptions, diameter: float, load=None, desc="settling"):
     """Run ``sim`` until :func:`at_rest` (``load``: callable(sim) -> expected top wall force)
     or opts.max_steps; returns whether it came to rest."""
     bar = None
@@ -413,7 +417,7 @@ def rain(p: PluviationParams, opts: common.RunOptions):
     return sim, rows, info
 
 
-def compress(sim, p: PluviationParams, opts: common.RunOptions):
+def compress(sim: Simulation, p: PluviationParams, opts: common.RunOptions):
     """Oedometric compression of the deposit of ``sim`` to σzz = p.pressure by a
     stress-controlled lid (module doc). Returns the Simulation of the compressed deposit
     and whether it came to rest."""
@@ -444,7 +448,7 @@ def compress(sim, p: PluviationParams, opts: common.RunOptions):
     return out, ok
 
 
-def bulk_grains(state, margin: float, pairs=None):
+def bulk_grains(state: State, margin: float, pairs=None):
     """(mask of the grains whose centres lie more than ``margin`` above the floor and below
     the top of the deposit (the bulk slab), top); ``pairs``: the contacts (default: the
     state's contact network)."""
@@ -457,7 +461,7 @@ def bulk_grains(state, margin: float, pairs=None):
     return (z > margin) & (z < top - margin), top
 
 
-def bulk_contacts(state, margin: float):
+def bulk_contacts(state: State, margin: float):
     """Unit normals of the grain-grain contacts of ``state`` whose both grains lie more
     than ``margin`` above the floor and below the top of the deposit (the bulk slab)."""
     from openmm_gran.analysis import measures
@@ -469,7 +473,7 @@ def bulk_contacts(state, margin: float):
     return np.asarray(net.normal)[keep], inside, top
 
 
-def analyse(state, p: PluviationParams, slabs: int = 8) -> dict:
+def analyse(state: State, p: PluviationParams, slabs: int = 8) -> dict:
     """The measures of OUT.json (docs/OUTPUTS.md, "protocols.pluviate")."""
     from openmm_gran.analysis import fabric, measures
 
@@ -519,7 +523,7 @@ def seam_height(position, radius, width: float, thickness: float, overlap: float
     return float(max(thickness, need.max()))
 
 
-def cut_periodic(state, margin: float) -> tuple[State, dict]:
+def cut_periodic(state: State, margin: float) -> tuple[State, dict]:
     """The bulk slab of the deposit ``state`` (:func:`bulk_grains`) closed periodically
     along z: no walls, no gravity, the grains shifted down by the lower bound of the slab,
     the period along z the slab thickness, lengthened to :func:`seam_height` so that the
@@ -575,7 +579,7 @@ def cut_periodic(state, margin: float) -> tuple[State, dict]:
     return st, info
 
 
-def periodic_measures(state) -> dict:
+def periodic_measures(state: State) -> dict:
     """Φ, z, z*, x0, pressure, κ (protocols.common.state_measures) and the P(|cos θ|) fits
     about z of all the contacts (A2, A4 of the order-4 fit, A6 of the order-6 one)."""
     from openmm_gran.analysis import fabric, measures
@@ -590,7 +594,7 @@ def periodic_measures(state) -> dict:
     return out
 
 
-def periodic_moduli(state) -> dict:
+def periodic_moduli(state: State) -> dict:
     """probes.moduli of the periodic slab (its C, as ``python -m probes.moduli`` gives it),
     the transversely isotropic constants about z, the ratio C33/C11 of the longitudinal
     moduli along z and across (``longitudinal_ratio`` = C_LL/C_TT of
@@ -658,7 +662,7 @@ def close_seam(cut, opts: common.RunOptions):
     return st, info
 
 
-def periodic_compression(state, p: PluviationParams, opts: common.RunOptions):
+def periodic_compression(state: State, p: PluviationParams, opts: common.RunOptions):
     """Cut the bulk slab of the deposit ``state`` (:func:`cut_periodic`), close its seam
     (p.periodic_seam "oedometric": :func:`close_seam` first; "isotropic": by the
     compression itself), compress it isotropically to p.periodic_pressure in the
@@ -960,7 +964,7 @@ def _write_json(path, res, overwrite) -> None:
     tmp.replace(path)
 
 
-def main(argv=None) -> int:
+def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     return common.run_cli("python -m protocols.pluviate", _main, args)
 

@@ -59,11 +59,17 @@ import math
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from . import common
 from .common import ProtocolError, Tolerances
+
+if TYPE_CHECKING:  # the annotations only
+    from collections.abc import Callable
+
+    from openmm_gran.state.state import State
 
 POINT_COLUMNS = [
     "zeta",
@@ -118,7 +124,7 @@ PROBE_EQUILIBRIUM = dict(stress_tol=1e-6, force_tol=1e-4, kinetic_tol=1e-10)
 
 # ------------------------------------------------------------------ investigation points
 def investigation_points(
-    state,
+    state: State,
     zetas,
     *,
     inertial_number: float = 1e-4,
@@ -127,7 +133,7 @@ def investigation_points(
     max_steps: int = 50_000_000,
     row_strain: float = 2e-4,
     progress: bool = False,
-    log=None,
+    log: Callable[[str], None] | None = None,
 ):
     """Biaxial test of the 2D ``state`` at σ1 = its pressure, stopped and equilibrated at
     constant stresses where σ2/σ1 first reaches each ζ of ``zetas`` (increasing, > 1).
@@ -252,7 +258,7 @@ def _equilibrate_point(sim, z, p, tol, max_steps, progress, log):
 
 # ------------------------------------------------------------------ probes
 def probe_response(
-    state,
+    state: State,
     dsigma,
     platform: str = "Numba",
     max_steps: int = 200_000,
@@ -312,7 +318,7 @@ def _probe_worker(args):
     return [(key, probe_response(state, ds, **kw)) for key, ds in jobs]
 
 
-def mixed_compliance(state) -> np.ndarray:
+def mixed_compliance(state: State) -> np.ndarray:
     """M^E (2x2, m/N) of the contact network of ``state`` under principal-stress control with
     zero shear strain: the inverse of the normal block of its 3x3 moduli (probes.moduli)."""
     from probes.moduli import compute_moduli, elastic_compliance
@@ -401,7 +407,7 @@ def _probe_row(zeta, alpha, amp, ds, de, el, pl, ratio, ks, t2, r) -> dict:
 
 
 def analyse_point(
-    zeta, state, probes, ME, rearrangement: float = 0.05, plastic_tol: float = 0.05
+    zeta, state: State, probes, ME, rearrangement: float = 0.05, plastic_tol: float = 0.05
 ) -> tuple[dict, list]:
     """The decomposition of one investigation point (module doc, 3-4): a points.csv row
     and the probes.csv rows."""
@@ -511,7 +517,7 @@ def _run_probes(jobs, points, kw, workers, scheduler, progress) -> dict:
 
 
 def run_study(
-    state,
+    state: State,
     zetas=(1.2, 1.8),
     directions: int = 16,
     amplitudes=(2e-3, 4e-3, 8e-3),
@@ -524,7 +530,7 @@ def run_study(
     rearrangement: float = 0.05,
     tol: Tolerances | None = None,
     progress: bool = False,
-    log=None,
+    log: Callable[[str], None] | None = None,
 ) -> dict:
     """The whole study (module doc); returns its results (study.json)."""
     log = log or (lambda s: None)
@@ -804,7 +810,7 @@ def _main(args) -> int:
     return 0
 
 
-def main(argv=None) -> int:
+def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     return common.run_cli("python -m protocols.probe_study_2d", _main, args)
 

@@ -270,7 +270,7 @@ def _command(args, path: Path) -> str:
     )
 
 
-def main(argv=None) -> int:
+def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     path = Path(args.spec) if args.spec else spec_path(args.name, args.size)
     try:

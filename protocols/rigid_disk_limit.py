@@ -34,11 +34,17 @@ import argparse
 import math
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from . import common
 from .common import ProtocolError, Tolerances
+
+if TYPE_CHECKING:  # the annotations only
+    from collections.abc import Callable
+
+    from openmm_gran.state.state import State
 
 SAMPLE_COLUMNS = [
     "n",
@@ -87,7 +93,7 @@ def _backbone_keys(sim) -> np.ndarray:
 
 
 def stability_ranges(
-    state,
+    state: State,
     *,
     step: float = 0.002,
     max_stress_ratio: float = 0.3,
@@ -95,7 +101,7 @@ def stability_ranges(
     tol: Tolerances | None = None,
     max_steps: int = 5_000_000,
     inertial_number: float = 1e-3,
-    log=None,
+    log: Callable[[str], None] | None = None,
 ) -> list:
     """The stress-controlled biaxial test of a frictionless 2D ``state`` (module doc):
     rows of STEP_COLUMNS[2:] (q/p, z*, contacts changed, rearrangement, equilibrated,
@@ -183,7 +189,7 @@ def run(
     platform: str = "auto",
     tol: Tolerances | None = None,
     out: Path | None = None,
-    log=None,
+    log: Callable[[str], None] | None = None,
 ) -> dict:
     from openmm_gran.files.state_file import save_state
 
@@ -337,7 +343,7 @@ def _main(args) -> int:
     return 0
 
 
-def main(argv=None) -> int:
+def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     return common.run_cli("python -m protocols.rigid_disk_limit", _main, args)
 

@@ -142,12 +142,16 @@ import time
 import traceback
 import uuid
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from protocols.studies.files import RESULT_COLUMNS  # noqa: F401 (names of the study layout)
 
 from .common import Interrupted, ProtocolError, run_cli
+
+if TYPE_CHECKING:  # the annotations only
+    from collections.abc import Callable
 
 EXIT_TASKS_FAILED = 4
 #: seconds between two submissions of a task that another run is computing
@@ -232,7 +236,7 @@ TOLERANCES = {"default": (1e-3, 1e-3, 1e-6), "fast": (1e-2, 1e-2, 1e-4)}
 
 
 # ------------------------------------------------------------------ spec
-def load_spec(path) -> dict:
+def load_spec(path: str | Path) -> dict:
     """Read and check a study spec (module doc); returns a dict of sections with the
     defaults filled in. Errors name the file, section and key."""
     try:
@@ -628,7 +632,7 @@ def run_study(
     threads: int | None = None,
     progress: bool = True,
     spec_text: str | None = None,
-    log=None,
+    log: Callable[[str], None] | None = None,
 ) -> dict:
     """Run (or complete) the study of a checked ``spec`` in directory ``out`` (module doc).
     Returns the summary also written to DIR/last_run.json."""
@@ -929,7 +933,7 @@ def _main(args) -> int:
     return EXIT_TASKS_FAILED if s["failed"] or s["skipped"] else 0
 
 
-def main(argv=None) -> int:
+def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     return run_cli("python -m protocols.study", _main, args)
 

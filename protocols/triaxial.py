@@ -86,6 +86,7 @@ import math
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -102,6 +103,12 @@ from openmm_gran.files.state_file import load_state, save_state
 
 from . import common
 from .common import Interrupted, ProtocolError, Tolerances
+
+if TYPE_CHECKING:  # the annotations only
+    from collections.abc import Callable
+
+    from openmm_gran.engine.simulation import Simulation
+    from openmm_gran.state.state import State
 
 TABLE_COLUMNS = [
     "eps_axial",
@@ -141,7 +148,7 @@ def _controls(dimension: int, lateral: float, axial):
     return ctl
 
 
-def strain_rate_for(state, lateral_stress: float, inertial_number: float) -> float:
+def strain_rate_for(state: State, lateral_stress: float, inertial_number: float) -> float:
     """ε̇ = I sqrt(a σ3/m) (1/s), a and m the mean diameter and grain mass; in 2D
     ε̇ = I sqrt(σ1/m) (σ1 in N/m, m the mass of a disk)."""
     a = 2.0 * float(state.radius.mean()) if int(state.dimension) == 3 else 1.0
@@ -280,11 +287,11 @@ class TriaxialProgress:
     stage: str = stored("triaxial")
 
     @classmethod
-    def restore(cls, state) -> TriaxialProgress:
+    def restore(cls, state: State) -> TriaxialProgress:
         """The progress stored in a checkpoint ``state`` (its keys removed)."""
         return read_progress(cls, state.extras)
 
-    def extras(self, sim, block_k: int, block_start: int) -> dict:
+    def extras(self, sim: Simulation, block_k: int, block_start: int) -> dict:
         # the steps of the running block still to do (a Ctrl-C checkpoint)
         left = int(block_k - (sim.step_count - block_start) if block_k else 0)
         return progress_extras(dataclasses.replace(self, dt=float(sim.dt), block_left=left))
@@ -368,7 +375,7 @@ class TriaxialTest:
         self.n_frozen = None
 
     # ------------------------------------------------------------ start / resume
-    def start(self, state, resume: bool):
+    def start(self, state: State, resume: bool) -> None:
         """Make the Simulation (from the checkpoint when ``resume``)."""
         if resume:
             if self.checkpoint is None:
@@ -645,7 +652,7 @@ class TriaxialTest:
 
 
 def triaxial(
-    state,
+    state: State,
     lateral_stress: float,
     axial_strain: float,
     *,
@@ -666,7 +673,7 @@ def triaxial(
     stop_out=None,
     overwrite: bool = False,
     recording: common.Recording | None = None,
-    log=None,
+    log: Callable[[str], None] | None = None,
     constant_pressure: bool = False,
 ):
     """Strain-rate controlled triaxial compression (module doc): a `TriaxialTest`.
@@ -756,7 +763,7 @@ def _creep_stop(
 
 
 def stress_controlled(
-    state,
+    state: State,
     max_stress_ratio: float,
     *,
     step: float = 0.02,
@@ -768,7 +775,7 @@ def stress_controlled(
     progress: bool = False,
     checkpoint: common.Checkpoint | None = None,
     resume: bool = False,
-    log=None,
+    log: Callable[[str], None] | None = None,
 ):
     """Frictionless stress-controlled triaxial test of [Roux-lectures-2]: q/p raised by ``step`` at
     constant p (the initial mean stress), equilibrium at each step. Rows of TABLE_COLUMNS
@@ -1027,7 +1034,7 @@ INERTIAL_NUMBER = 1e-4
 INERTIAL_NUMBER_STRESS_CONTROLLED = 1e-3
 
 
-def check_stress_controlled_options(args) -> None:
+def check_stress_controlled_options(args: argparse.Namespace) -> None:
     """What --stress-controlled takes: --inertial-number (default 1e-3, the bound of every
     level's equilibration), not --lateral-stress (the test holds the state's mean stress
     p), nor the options of the strain path. Fills in the default of --inertial-number."""
@@ -1077,7 +1084,9 @@ def lateral_stress_default(value, dimension: int, stress_controlled: bool = Fals
     return LATERAL_STRESS_3D
 
 
-def plot_title(path, dimension: int, lateral_stress, stress_controlled: bool = False) -> str:
+def plot_title(
+    path: str | Path, dimension: int, lateral_stress, stress_controlled: bool = False
+) -> str:
     """Title of the --plot figure: the test, the input file and the confining stress in
     its unit (Pa, N/m for the biaxial test of disks, whose confining stress is σ1)."""
     name = "biaxial" if int(dimension) == 2 else "triaxial"
@@ -1225,7 +1234,7 @@ def _main(args) -> int:
     return _write_outputs(args, state, final, rows, ck)
 
 
-def main(argv=None) -> int:
+def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     return common.run_cli("python -m protocols.triaxial", _main, args)
 

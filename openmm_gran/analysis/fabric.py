@@ -39,7 +39,12 @@ without the probes; the wave speeds take the tensor C as an array (from
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+
+if TYPE_CHECKING:  # the annotations only
+    from openmm_gran.state.state import State
 
 #: leading coefficient k_l of Q_l = k_l P_l (Q2 = 3x² − 1, Q4 = 35x⁴ − ..., Q6 = 231x⁶ − ...)
 _LEADING = {2: 2.0, 4: 8.0, 6: 16.0}
@@ -135,7 +140,7 @@ def _part_volume(radius, t0, t1, dimension: int):
 
 
 def slab_profiles(
-    state, axis: int = 2, n_slabs: int = 10, bounds=None, frictionless: bool | None = None
+    state: State, axis: int = 2, n_slabs: int = 10, bounds=None, frictionless: bool | None = None
 ) -> dict:
     """Φ, z, z*, x0 and the grain count of ``n_slabs`` slabs normal to ``axis`` (module doc;
     ``bounds`` = (lo, hi) for a bounded axis, default the periodic cell [0, L))."""
@@ -288,7 +293,7 @@ def build_parser():
     return use(p)
 
 
-def main(argv=None) -> int:
+def main(argv: list[str] | None = None) -> int:
     import json
     import sys
 

@@ -16,20 +16,25 @@ probes (`probes.network`, which adds rattlers and the pinning).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from openmm_gran.engine.neighbors import find_pairs
 
+if TYPE_CHECKING:  # the annotations only
+    from openmm_gran.contact.law import ContactLaw
+    from openmm_gran.state.state import State
+
 
 # ---------------------------------------------------------------- periodic geometry
-def wrap(x, lengths):
+def wrap(x, lengths: np.ndarray):
     """Positions wrapped into [0, L) and the integer shifts removed: x = x_w + shift∘L."""
     shift = np.floor(x / lengths).astype(np.int64)
     return x - shift * lengths, shift
 
 
-def branch_vectors(x, lengths, i, j, image):
+def branch_vectors(x, lengths: np.ndarray, i, j, image):
     """r = x_j + image∘L - x_i (m), (P, 3)."""
     return x[j] + np.asarray(image) * lengths - x[i]
 
@@ -185,7 +190,7 @@ def _finish(law, n_grains, i, j, image, r, h, dist, consts, fn_net, ft, fcoh, vo
     )
 
 
-def contacts_of_state(state, law=None) -> ContactNetwork:
+def contacts_of_state(state: State, law: ContactLaw | None = None) -> ContactNetwork:
     """All touching pairs (h > 0) of a `State`, with their geometry and forces.
 
     Normal forces are the elastic ones of the law (a state file stores no velocities of the
@@ -236,7 +241,7 @@ def contacts_of_state(state, law=None) -> ContactNetwork:
     )
 
 
-def contacts_of_dynamics(d, law, n_grains: int, dimension: int = 3) -> ContactNetwork:
+def contacts_of_dynamics(d, law: ContactLaw, n_grains: int, dimension: int = 3) -> ContactNetwork:
     """The touching pairs of the engine's state `Dynamics` (forces of the last step, the
     viscous part included). ``dimension`` 2: the disks of a 2D run (z = 0), whose network
     volume is the cell area L1 L2 (m^2)."""

@@ -124,7 +124,7 @@ def _fmt_tensor(s) -> str:
     return "\n".join("    [" + "  ".join(f"{v: .6e}" for v in row) + "]" for row in s)
 
 
-def cmd_info(args) -> int:
+def cmd_info(args: argparse.Namespace) -> int:
     from openmm_gran.files.state_file import load_state
 
     state = load_state(args.state)
@@ -199,7 +199,7 @@ def _jsonable(v):
 
 
 # ============================================================== gran run
-def cmd_run(args) -> int:
+def cmd_run(args: argparse.Namespace) -> int:
     """``gran run``: load, attach reporters, run (:mod:`openmm_gran.cli.run`)."""
     from openmm_gran.cli.run import RunError
     from openmm_gran.cli.run import cmd_run as run
@@ -211,7 +211,7 @@ def cmd_run(args) -> int:
 
 
 # ============================================================== gran export / import
-def cmd_export(args) -> int:
+def cmd_export(args: argparse.Namespace) -> int:
     from openmm_gran.files import exchange
 
     frame = args.frame
@@ -242,7 +242,7 @@ def cmd_export(args) -> int:
     return 0
 
 
-def cmd_import(args) -> int:
+def cmd_import(args: argparse.Namespace) -> int:
     from openmm_gran.files import exchange
     from openmm_gran.files.state_file import check_writable, save_state
 
@@ -277,7 +277,7 @@ def cmd_import(args) -> int:
     return 0
 
 
-def cmd_plot(args) -> int:
+def cmd_plot(args: argparse.Namespace) -> int:
     from openmm_gran.files.state_file import check_writable
     from openmm_gran.plotting import check_image_path, plot_table
 
@@ -675,7 +675,7 @@ def _terminate(signum, frame):  # SIGTERM: unwind so that temporary files are re
     raise KeyboardInterrupt
 
 
-def main(argv=None) -> int:
+def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     previous = None

@@ -15,10 +15,17 @@ import os
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from openmm_gran.state.state import StateError
+
+if TYPE_CHECKING:  # the annotations only
+    import argparse
+
+    from openmm_gran.engine.simulation import Simulation
+    from openmm_gran.state.state import State
 
 EXIT_INVALID_RESULT = 1
 
@@ -50,7 +57,7 @@ def _say(message: str) -> None:
     print(f"gran run: {message}", file=sys.stderr)
 
 
-def check_arguments(args) -> None:
+def check_arguments(args: argparse.Namespace) -> None:
     if args.steps < 0:
         raise RunError(f"--steps must be >= 0, got {args.steps}")
     if args.every is not None and args.every < 1:
@@ -144,7 +151,7 @@ def _check_outputs(args, plan: _Plan) -> None:
         raise RunError("--rrd and --table name the same file")
 
 
-def plan_run(args, ck) -> _Plan | None:
+def plan_run(args: argparse.Namespace, ck) -> _Plan | None:
     """Validate the arguments and outputs and settle the checkpoint (None: nothing to do)."""
     from openmm_gran.files.checkpoint import file_sha256
     from openmm_gran.files.state_file import remove_stale_temporaries
@@ -219,7 +226,7 @@ def _resume_simulation(args, ck, plan: _Plan):
     return sim
 
 
-def make_simulation(args, ck, plan: _Plan):
+def make_simulation(args: argparse.Namespace, ck, plan: _Plan):
     """The Simulation of the run: from the checkpoint when resuming, else from IN."""
     from openmm_gran.engine.simulation import Simulation
     from openmm_gran.files.checkpoint import CheckpointError
@@ -264,7 +271,9 @@ def _open_trajectory(f, args, sim, ck, plan: _Plan, n: int):
     return writer
 
 
-def attach_reporters(args, sim, writer, ck, plan: _Plan, state) -> list:
+def attach_reporters(
+    args: argparse.Namespace, sim: Simulation, writer, ck, plan: _Plan, state: State
+) -> list:
     """The reporters of the run, in the order they report: trajectory, rerun, table,
     progress, checkpoint (after the frame it commits)."""
     from openmm_gran import reporters as rp
@@ -347,7 +356,7 @@ def _execute(args, sim, ck, plan: _Plan, state):
                 sim.reporters.remove(r)
 
 
-def cmd_run(args) -> int:
+def cmd_run(args: argparse.Namespace) -> int:
     """gran run: plan (every check before any step), make the Simulation, run with
     reporters, report."""
     from openmm_gran.files.checkpoint import RunCheckpoint

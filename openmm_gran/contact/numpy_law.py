@@ -12,6 +12,7 @@ vector, h = R_i + R_j - |r| the overlap (> 0 in contact), Fc the force exerted b
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -23,6 +24,9 @@ from openmm_gran.contact.law import (
 )
 from openmm_gran.contact.normal import Hertz
 
+if TYPE_CHECKING:  # the annotations only
+    from openmm_gran.state.state import Materials
+
 _HERTZ = Hertz()
 _fn = numpy_function(_HERTZ.formula("force"), ("h", "kh"))
 _kn = numpy_function(_HERTZ.formula("stiffness"), ("h", "kh"))
@@ -30,7 +34,7 @@ _en = numpy_function(_HERTZ.formula("energy"), ("h", "kh"))
 
 
 def pair_constants(
-    i, j, radius, material, materials, mass, law: ContactLaw | None = None
+    i, j, radius, material, materials: Materials, mass, law: ContactLaw | None = None
 ) -> PairConstants:
     """Constants of the pairs (i[k], j[k]) (see `ContactLaw.pair_constants`); without a law,
     those of the default (cohesionless Hertz-Mindlin) model."""

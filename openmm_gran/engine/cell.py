@@ -196,7 +196,7 @@ class Loading:
         self,
         stress_diag,
         modulus,
-        lengths,
+        lengths: np.ndarray,
         density,
         chunk_time,
         mean_mass,

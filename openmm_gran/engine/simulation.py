@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -41,6 +42,9 @@ from openmm_gran.engine.neighbors import find_pairs
 from openmm_gran.interrupts import deferred_interrupts as _deferred_interrupts
 from openmm_gran.state import planar
 from openmm_gran.state.state import Contacts, State
+
+if TYPE_CHECKING:  # the annotations only
+    from pathlib import Path
 
 #: the engine's contacts are the one contact-network type of the project
 ContactSet = ContactNetwork
@@ -542,7 +546,7 @@ class Simulation:
             w = np.where(h > 0, kn / np.where(dist2 > 0, dist2, 1.0), 0.0)
         return np.einsum("c,ca->a", w, r**4) / self.volume
 
-    def record(self, path, every: int = 1000, overwrite: bool = False):
+    def record(self, path: str | Path, every: int = 1000, overwrite: bool = False):
         """Record the run to a rerun file (.rrd): the current frame now, then one frame every
         `every` steps of later runs (grains, force network, time series): a
         :class:`~openmm_gran.reporters.RerunReporter` attached to ``reporters``. Returns its

@@ -28,11 +28,15 @@ state file.
 from __future__ import annotations
 
 import dataclasses
+from typing import TYPE_CHECKING
 
 import h5py
 import numpy as np
 
 from openmm_gran.engine.backends.base import Dynamics
+
+if TYPE_CHECKING:  # the annotations only
+    from pathlib import Path
 
 GROUP = "engine_snapshot"
 
@@ -120,12 +124,12 @@ def write_snapshot(root: h5py.Group, sim) -> None:
         f.create_dataset("image", data=fimg)
 
 
-def has_snapshot(path) -> bool:
+def has_snapshot(path: str | Path) -> bool:
     with h5py.File(path, "r") as f:
         return GROUP in f
 
 
-def restore_snapshot(sim, path) -> None:
+def restore_snapshot(sim, path: str | Path) -> None:
     """Replace the engine data of ``sim`` (just made from the state of the same checkpoint
     file ``path``) by the snapshot stored there. SnapshotError if it does not fit."""
     with h5py.File(path, "r") as f:

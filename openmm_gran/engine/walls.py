@@ -363,7 +363,7 @@ def servo_velocities(
     wfc,
     wrb,
     area,
-    lengths,
+    lengths: np.ndarray,
     density,
     chunk_time,
     loading,
@@ -411,7 +411,7 @@ def servo_velocities(
     return vel, integral
 
 
-def face_areas(ws: WallStatic, lengths, dimension: int) -> np.ndarray:
+def face_areas(ws: WallStatic, lengths: np.ndarray, dimension: int) -> np.ndarray:
     """(W,) area of the cell face of each wall (m^2; its length in m in 2D)."""
     L = np.asarray(lengths, float)[:dimension]
     return np.array([float(np.prod(np.delete(L, a))) for a in ws.axis])

@@ -52,6 +52,7 @@ import typing
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import h5py
 import numpy as np
@@ -65,6 +66,11 @@ from openmm_gran.files.state_file import (
     write_state,
 )
 from openmm_gran.files.trajectory import GROUP, TrajectoryWriter, copy_frames
+
+if TYPE_CHECKING:  # the annotations only
+    from collections.abc import Callable
+
+    from openmm_gran.state.state import State
 
 FORMAT = "openmm-gran/run-checkpoint"
 VERSION = 1
@@ -92,7 +98,7 @@ def checkpoint_dir(out) -> Path:
     return out.with_name(name + ".checkpoint")
 
 
-def file_sha256(path) -> str:
+def file_sha256(path: str | Path) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for block in iter(lambda: f.read(1 << 20), b""):
@@ -225,7 +231,7 @@ class RunProgress:
 
 # ------------------------------------------------------------------ shared pieces
 def commit_state(
-    path, state, sim=None, group: str | None = None, attrs: dict | None = None
+    path: str | Path, state: State, sim=None, group: str | None = None, attrs: dict | None = None
 ) -> None:
     """Write the checkpoint file ``path`` kill-safe (temporary file, fsync, rename, fsync
     of the directory): ``state``, the bit-exact engine snapshot of ``sim`` when given, and
@@ -411,7 +417,7 @@ class RunCheckpoint:
         )
 
     # -------------------------------------------------------------- resuming
-    def resume(self, log=None):
+    def resume(self, log: Callable[[str], None] | None = None):
         """Lock, clean and read the checkpoint: returns (state, params). Orphan segments
         (committed after the last state) and temporary files of killed writes inside the
         directory are removed."""
@@ -524,7 +530,7 @@ class StateCheckpoint:
         state.extras["checkpoint_platform"] = str(sim.platform)
         self.save(state, progress, sim=sim)
 
-    def save(self, state, progress=None, sim=None) -> None:
+    def save(self, state: State, progress=None, sim=None) -> None:
         """Write ``state`` (with ``progress``); with ``sim``, also the bit-exact engine
         snapshot of the Simulation it is the state of (openmm_gran.engine.snapshot)."""
         if not self.enabled:
@@ -540,7 +546,7 @@ class StateCheckpoint:
         self._clock.mark()
         self.written += 1
 
-    def restore(self, sim, log=None) -> None:
+    def restore(self, sim, log: Callable[[str], None] | None = None) -> None:
         """Continue ``sim``, just made from the loaded checkpoint state, with the exact
         engine data of the checkpoint when it has them (a checkpoint written between
         stages holds a state only, from which the uninterrupted run also made a new

@@ -124,7 +124,7 @@ class Frame:
     contacts: FrameContacts | None
 
 
-def read_frames(path, frames="all"):
+def read_frames(path: str | Path, frames="all"):
     """(state, list of Frame, note) for an openmm-gran file.
 
     ``frames``: "all" (every /trajectory frame when the file has one, else the state),
@@ -243,7 +243,7 @@ def output_paths(out, fmt: str, n_frames: int, contacts: bool) -> list[Path]:
 
 
 def export(
-    path, fmt: str, out, frames="all", contacts: bool = True, overwrite: bool = False
+    path: str | Path, fmt: str, out, frames="all", contacts: bool = True, overwrite: bool = False
 ) -> dict:
     """Export the state (or trajectory) of ``path`` to ``out`` in ``fmt`` (see module doc).
 
@@ -622,7 +622,7 @@ def _import_options(path, dimension, tangential, normal_stiffness):
 
 
 def import_lammps(
-    path,
+    path: str | Path,
     fmt: str,
     *,
     young: float = 70e9,

@@ -241,7 +241,7 @@ class Recorder:
         coordination=None,
         velocities=None,
         values=None,
-        lengths=None,
+        lengths: np.ndarray | None = None,
         wrap: bool = True,
     ) -> None:
         """Grains as spheres of their true radii.
@@ -369,7 +369,7 @@ class Recorder:
             solid_fraction=phi,
         )
 
-    def log_walls(self, time, axis, position, side, lengths) -> None:
+    def log_walls(self, time, axis, position, side, lengths: np.ndarray) -> None:
         """Planar walls (docs/FORMATS.md "Gravity and walls"): the plane x[axis] =
         position drawn as a plate of thickness 2 % of the cell length along its axis,
         behind the plane (on the side away from the grains, ``side`` +1: below), as wide

@@ -37,12 +37,16 @@ import contextlib
 import os
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import h5py
 import numpy as np
 
 from openmm_gran.contact.registry import ROLES, file_attributes
 from openmm_gran.state.state import ContactModel, Contacts, Materials, State, StateError
+
+if TYPE_CHECKING:  # the annotations only
+    from collections.abc import Callable
 
 FORMAT = "openmm-gran/state"
 VERSION = 1
@@ -101,7 +105,7 @@ def _one_line(e) -> str:
     return " ".join(text.split()) or "no message"
 
 
-def load_state(path, validate: bool = True) -> State:
+def load_state(path: str | Path, validate: bool = True) -> State:
     """Read a state file; raise StateError naming the file and field on any problem.
 
     FileNotFoundError if the file does not exist. With ``validate`` (default) the state is
@@ -422,7 +426,7 @@ def _attr_value(v):
 
 # ------------------------------------------------------------------------ writing
 @contextlib.contextmanager
-def atomic_h5(path, overwrite: bool = False, durable: bool = False):
+def atomic_h5(path: str | Path, overwrite: bool = False, durable: bool = False):
     """Context manager yielding a new HDF5 file that appears at ``path`` only on success.
 
     The file is written under a temporary name ``.NAME.<random>.tmp`` in the same
@@ -453,7 +457,7 @@ def atomic_h5(path, overwrite: bool = False, durable: bool = False):
         raise
 
 
-def fsync_path(path) -> None:
+def fsync_path(path: str | Path) -> None:
     """fsync a file or a directory (its entries) by name; a no-op where the system does
     not allow it (directories on some file systems)."""
     flags = os.O_RDONLY | getattr(os, "O_DIRECTORY", 0) if Path(path).is_dir() else os.O_RDONLY
@@ -469,7 +473,7 @@ def fsync_path(path) -> None:
         os.close(fd)
 
 
-def stale_temporaries(path) -> list[Path]:
+def stale_temporaries(path: str | Path) -> list[Path]:
     """Temporary files ``.NAME.<random>.tmp`` of writes of ``path`` (see :func:`atomic_h5`)
     that no live process holds: leftovers of a killed writer. A file still locked (an HDF5
     writer holds its file locked while it is open) is left out. Without ``fcntl``
@@ -499,7 +503,9 @@ def stale_temporaries(path) -> list[Path]:
     return out
 
 
-def remove_stale_temporaries(path, log=None) -> list[Path]:
+def remove_stale_temporaries(
+    path: str | Path, log: Callable[[str], None] | None = None
+) -> list[Path]:
     """Remove :func:`stale_temporaries` of ``path``; ``log(message)`` is told about each
     (e.g. a print to stderr). Returns the removed paths."""
     removed = []
@@ -524,7 +530,7 @@ def glob_escape(name: str) -> str:
     return glob.escape(name)
 
 
-def check_writable(path, overwrite: bool = False) -> None:
+def check_writable(path: str | Path, overwrite: bool = False) -> None:
     """Raise FileExistsError (or FileNotFoundError for a missing directory) early."""
     path = Path(path)
     if path.is_dir():
@@ -565,7 +571,11 @@ def _umask() -> int:
 
 
 def save_state(
-    state: State, path, overwrite: bool = False, validate: bool = True, durable: bool = False
+    state: State,
+    path: str | Path,
+    overwrite: bool = False,
+    validate: bool = True,
+    durable: bool = False,
 ) -> None:
     """Write ``state`` to ``path`` atomically; FileExistsError if it exists (unless
     ``overwrite``). With ``validate`` (default) an invalid state raises StateError and

@@ -136,7 +136,7 @@ def plan(spec: dict) -> list[Step]:
     return steps
 
 
-def static_probes(path, amplitudes) -> dict:
+def static_probes(path: str | Path, amplitudes) -> dict:
     """Plastic-to-elastic ratios of the static probes along ±σ12 and along the unloading
     direction of the state at ``path`` (module doc)."""
     from openmm_gran.files.state_file import load_state
@@ -279,7 +279,7 @@ def _biaxial(path):
     }
 
 
-def figure(spec, root, rows, path):
+def figure(spec, root, rows, path: str | Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")

@@ -155,7 +155,7 @@ def plan(spec: dict) -> list[Step]:
     return steps
 
 
-def measure_state(path) -> dict:
+def measure_state(path: str | Path) -> dict:
     """G, the coordinations and both normalisations of g_a of one state file."""
     from probes._load import load_state
     from probes.indeterminacy import reduced_shear_modulus, reduced_shear_modulus_lectures
@@ -272,7 +272,7 @@ def analyse(spec: dict, root: Path, outdir: Path, pdf: bool = False) -> dict:
     return dict(quantities=quantities, states=rows)
 
 
-def figure(rows, quantities, path):
+def figure(rows, quantities, path: str | Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")

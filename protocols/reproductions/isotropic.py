@@ -287,7 +287,7 @@ def _d_steps(spec, r):
 
 
 # ------------------------------------------------------------------ analysis
-def measure_state(path, forces: bool = False) -> dict:
+def measure_state(path: str | Path, forces: bool = False) -> dict:
     """Φ, coordinations, moments, B, G, Voigt and Reuss B of one state file (probes, seconds);
     ``forces``: also the normal forces of the backbone contacts (f/<f>) for P(f)."""
     from openmm_gran.analysis import measures
@@ -743,7 +743,7 @@ def _d_panel(ax, drows):
     ax.set_title("recipe D at 10 kPa, one change at a time (dots: seeds; bars: means)", fontsize=8)
 
 
-def figure(rows, drows, path):
+def figure(rows, drows, path: str | Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")

@@ -182,7 +182,7 @@ def plan(spec: dict) -> list[Step]:
     return steps
 
 
-def measure_state(path) -> dict:
+def measure_state(path: str | Path) -> dict:
     """The measures of one state file (module doc)."""
     from openmm_gran.analysis import measures
     from probes._load import load_state
@@ -540,7 +540,7 @@ def _curves(ax, rows, ycol, xcol="sigma1", unload=True):
             )
 
 
-def figure(rows, spec, path):
+def figure(rows, spec, path: str | Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")

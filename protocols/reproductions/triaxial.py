@@ -301,7 +301,7 @@ def plan(spec: dict) -> list[Step]:
 
 
 # ------------------------------------------------------------------ analysis
-def read_table(path) -> dict:
+def read_table(path: str | Path) -> dict:
     with open(path, newline="") as fh:
         rows = list(csv.DictReader(fh))
     out = {}
@@ -707,7 +707,7 @@ def _panel_series(ax, curves, spec) -> None:
     a.set_ylabel("q/σ3")
 
 
-def figure(curves, q, spec, path):
+def figure(curves, q, spec, path: str | Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")

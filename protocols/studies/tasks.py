@@ -72,8 +72,14 @@ import sys
 import time
 import uuid
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:  # the annotations only
+    from collections.abc import Callable
+
+    from openmm_gran.state.state import State
 
 #: bump a kind's version when its code changes what it computes: the keys change, so the
 #: tasks of that kind (and their dependants) are recomputed
@@ -177,7 +183,9 @@ def _tmp_key(name: str) -> str | None:
     return key if all(c in "0123456789abcdef" for c in key) else None
 
 
-def remove_leftovers(tasks_dir, key: str | None = None, log=None) -> list[str]:
+def remove_leftovers(
+    tasks_dir, key: str | None = None, log: Callable[[str], None] | None = None
+) -> list[str]:
     """Remove the temporary directories ``.tmp-KEY-*`` of dead runs: those whose task lock
     is free (taken here for the removal; a live run's are kept). ``key``: that task only
     (its lock already held by the caller). Returns the names removed."""
@@ -684,7 +692,7 @@ def _fluctuation(params, inputs, out: Path) -> dict:
     return {"measures": m}
 
 
-def fluctuation_reference(state) -> dict:
+def fluctuation_reference(state: State) -> dict:
     """Θ0 of [LaRagione2024] Eq. 42 (probes.fluctuation.theta0_from_pressure) for an
     isotropic state: its measured pressure p (Pa), number density n = N/V, coordination
     k0 = z (contacts with h > 0 per grain, all grains), mean diameter D and the grains'

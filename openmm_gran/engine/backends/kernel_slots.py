@@ -4,6 +4,11 @@ its own blocks, indentation and reduced-mass expression."""
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # the annotations only
+    from openmm_gran.contact.law import ContactLaw
+
 
 def indent(block: str, spaces: int) -> str:
     """``block`` (stripped of its outer newlines) with every line after the first indented."""
@@ -12,7 +17,7 @@ def indent(block: str, spaces: int) -> str:
 
 
 def fill_contact_blocks(
-    body: str, law, sc, blocks, spaces: int, cohesion_renames: dict | None = None
+    body: str, law: ContactLaw, sc, blocks, spaces: int, cohesion_renames: dict | None = None
 ) -> str:
     """Fill @@TANGENTIAL@@, @@TANGENTIAL_ENERGY_OLD@@, @@COHESION@@ and
     @@COHESION_ENERGY_OLD@@ of ``body`` from ``blocks`` = (tangential, tangential energy
@@ -57,7 +62,7 @@ def fill_contact_blocks(
     return body
 
 
-def normal_slots(law, sc, ms: str) -> dict:
+def normal_slots(law: ContactLaw, sc, ms: str) -> dict:
     """The normal and damping formulas at hc (h where touching, 0 where apart) and at the
     last step's h_o, with the reduced mass written ``ms``."""
     N = law.normal

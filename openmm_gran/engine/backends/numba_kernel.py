@@ -23,11 +23,15 @@ import os
 import sys
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from openmm_gran.contact.expr import translate
 from openmm_gran.engine.backends import numba_walls
 from openmm_gran.engine.backends.kernel_slots import fill_contact_blocks, normal_slots
 from openmm_gran.engine.backends.kernel_slots import indent as _indent
+
+if TYPE_CHECKING:  # the annotations only
+    from openmm_gran.contact.law import ContactLaw
 
 _LOADED: dict = {}
 
@@ -632,7 +636,7 @@ if h_o > 0.0:
 """
 
 
-def source(law) -> str:
+def source(law: ContactLaw) -> str:
     """The Python source of the Numba kernels of ``law``'s variant."""
     sc = lambda expr, **ren: translate(expr, "scalar", ren)  # noqa: E731
     rep = {"KEY": repr(law.kernel_key), **normal_slots(law, sc, "mstar[c]")}
@@ -700,7 +704,7 @@ def cache_dir() -> Path:
     return base
 
 
-def kernel(law):
+def kernel(law: ContactLaw):
     """The compiled kernel module of ``law``'s variant (generated and imported once)."""
     mod = _LOADED.get(law.kernel_key)
     if mod is not None:

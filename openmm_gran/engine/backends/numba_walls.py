@@ -17,7 +17,12 @@ bits with any number of threads.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from openmm_gran.engine.backends.kernel_slots import fill_contact_blocks, normal_slots
+
+if TYPE_CHECKING:  # the annotations only
+    from openmm_gran.contact.law import ContactLaw
 
 WALL_TEMPLATE = r'''
 
@@ -183,7 +188,7 @@ elif bridged_o and gap < cd:
 """
 
 
-def source(law, sc) -> str:
+def source(law: ContactLaw, sc) -> str:
     """The source of ``_walls`` for ``law``'s variant; ``sc(expr, **rename)`` translates a
     sub-model formula to scalar Python (numba_kernel.source)."""
     body = fill_contact_blocks(

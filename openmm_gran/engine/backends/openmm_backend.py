@@ -111,6 +111,7 @@ from __future__ import annotations
 
 import dataclasses
 import re
+from typing import TYPE_CHECKING
 
 import numpy as np
 import openmm
@@ -119,6 +120,9 @@ from openmm_gran.contact.expr import translate
 from openmm_gran.contact.law import PairConstants
 from openmm_gran.engine.backends import openmm_rolling, openmm_walls
 from openmm_gran.engine.backends.base import ROLLING_KEY, TWIST_KEY, Backend, Dynamics, Static
+
+if TYPE_CHECKING:  # the annotations only
+    from openmm_gran.contact.law import ContactLaw
 
 #: lower bound under square roots whose argument cannot vanish for a physical state
 _TINY = "1e-300"
@@ -261,7 +265,7 @@ def _old_normal(D: _Defs, rb):
     return D.vec("no", [f"{c}/rbn" for c in rb])
 
 
-def geometry_expression(law=None, gate: int = 600) -> str:
+def geometry_expression(law: ContactLaw | None = None, gate: int = 600) -> str:
     """Pass 1, geometry and old tangential force. Bond (1 i, 2 j, 3 R, 4 F, 5 N, 6 Q):
     N = n, Q = (h, h_o, 0) with h_o = R_i + R_j - |Rb| (R_i + R_j where Rb = 0); with
     friction F = S = Fc - (Fc·n_o) n_o. With cohesion, h_o <= 0 is replaced by -1 where a
@@ -282,7 +286,7 @@ def geometry_expression(law=None, gate: int = 600) -> str:
     return D.expression(_write(out))
 
 
-def kinematics_expression(law=None, gate: int = 600) -> str:
+def kinematics_expression(law: ContactLaw | None = None, gate: int = 600) -> str:
     """Pass 2, relative displacement and rotation of the old tangential force. Bond (1 i,
     2 j, 3 Om_i, 4 Om_j, 5 F, 6 R, 7 N, 8 Q), F = S: R = Δ = (r - Rb) - (l_i ψ_i + l_j ψ_j)
     × (n + n_o)/2 with lever arms l = R - h/2; with friction also F = S + φ×S, with
@@ -307,7 +311,7 @@ def kinematics_expression(law=None, gate: int = 600) -> str:
     return D.expression(_write([(dl, 6), (sa, 5), ((q[0], q[1], sm), 8)]))
 
 
-def rotation_expression(law=None, gate: int = 600) -> str:
+def rotation_expression(law: ContactLaw | None = None, gate: int = 600) -> str:
     """Pass 3 (friction only), objectivity and unloading. Bond (1 F, 2 N, 3 Q), F = S + φ×S:
     F = S' = P_n(S + φ×S) |S|/|P_n(S + φ×S)| times the tangential sub-model's rescale
     where 0 < h and 0 < h_o."""
@@ -334,7 +338,7 @@ def _rescaled(D, law, s1, h, ho, sm, h_apart: str):
     return [f"(({x}*ratio)*scale)" for x in s1]
 
 
-def force_expression(law=None, gate: int = 600) -> str:
+def force_expression(law: ContactLaw | None = None, gate: int = 600) -> str:
     """Pass 4, the new contact force. Bond (1 i, 2 j, 3 F, 4 R, 5 N, 6 Q), F = S', R = Δ:
     normal force from the normal and damping sub-models, trial tangential force
     S' - K_T Δ_t, Coulomb cap, cohesion; writes F = Fc_new and R = r."""

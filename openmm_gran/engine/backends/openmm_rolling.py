@@ -31,6 +31,11 @@ numbers) instead of storing it.
 from __future__ import annotations
 
 import sys
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # the annotations only
+    from openmm_gran.contact.law import ContactLaw
+    from openmm_gran.state.state import ContactModel
 
 #: the global parameters of the rolling and twisting passes and the ContactModel fields
 #: that give them (mu and gdt come with the other passes' globals)
@@ -55,7 +60,7 @@ def _ops(*names):
     return tuple(getattr(mod, n) for n in names)
 
 
-def global_values(model) -> dict:
+def global_values(model: ContactModel) -> dict:
     """The values of `GLOBALS` for a ContactModel."""
     return {k: float(getattr(model, f)) for k, f in GLOBALS.items()}
 
@@ -98,7 +103,7 @@ def carry_expression(gate: int = 600) -> str:
     return D.expression(_write([(out, 5)]))
 
 
-def twist_expression(law, gate: int = 600) -> str:
+def twist_expression(law: ContactLaw, gate: int = 600) -> str:
     """Twisting, bond (1 Om_i, 2 Om_j, 3 M, 4 Q, 5 T), per bond (ri, rj, kh, at): θ += Δθ,
     Δθ = ψ_r·n̄_L, M_t = -k_t θ - γ_t ω_T, capped at μ_t F_crit; writes T = (θ, F_crit, M_t),
     θ and M_t 0 where apart. k_t, γ_t, μ_t: sds (globals) or marshall (contact radius)."""
@@ -139,7 +144,7 @@ def _twist_constants(D, law, h: str) -> None:
     D("mt_", "(2.0/3.0)*mu*a_c")
 
 
-def moment_expression(law, gate: int = 600) -> str:
+def moment_expression(law: ContactLaw, gate: int = 600) -> str:
     """Bond (1 Om_i, 2 Om_j, 3 N, 4 Q, 5 M, 6 W, 7 T), per bond (ri, rj): with rolling the
     force F_r = -k_roll u_r - γ_roll Δu/dt, capped at F_r,crit = μ_roll F_crit (u_r then
     -(F_r + γ_roll v_rl)/k_roll), W = u_r (0 where apart); M = -R* n × F_r - M_t n, the
@@ -167,7 +172,7 @@ def moment_expression(law, gate: int = 600) -> str:
     return D.expression(_write([(un, 6), (m, 5)]))
 
 
-def bonds(law, gate: int) -> dict:
+def bonds(law: ContactLaw, gate: int) -> dict:
     """The rolling/twisting bonds: {"kinematics": [...], "carry": [...], "moment": [...]},
     each (expression, bond roles, roles written, per-bond parameters)."""
     carry = []
