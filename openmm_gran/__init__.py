@@ -1,5 +1,7 @@
 """openmm-gran: DEM of elastic-frictional spheres on OpenMM (see docs/ARCHITECTURE.md)."""
 
+from __future__ import annotations
+
 from openmm_gran import _moved
 from openmm_gran.engine.cell import AxisControl, Loading  # noqa: F401
 from openmm_gran.state.state import ContactModel, Contacts, Materials, State, StateError  # noqa: F401

@@ -1,5 +1,7 @@
 """``python -m openmm_gran ...`` is the ``gran`` command line."""
 
+from __future__ import annotations
+
 import sys
 
 from openmm_gran.cli.main import main

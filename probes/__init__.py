@@ -22,3 +22,5 @@ stress_probes (static elastoplastic directional probes; CLI), quasi_elastic (eng
 increments vs C; CLI), estimates (Voigt/Reuss), fluctuation ([LaRagione2024]; CLI), lattices (test
 states, tiling).
 """
+
+from __future__ import annotations

@@ -19,4 +19,6 @@ checkpoints, measures written into states, CLI error handling) is in
 :mod:`protocols.common`.
 """
 
+from __future__ import annotations
+
 import openmm_gran  # noqa: F401,E402  (the module paths of before the subpackages)

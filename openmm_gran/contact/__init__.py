@@ -13,6 +13,8 @@ normal, damping, tangential, rolling and twisting models):
   which the Numba kernel, the OpenMM passes and the NumPy update are generated.
 """
 
+from __future__ import annotations
+
 from openmm_gran.contact.law import SLIDING_TOL, ContactLaw, PairConstants, at_coulomb_limit
 
 __all__ = ["ContactLaw", "PairConstants", "SLIDING_TOL", "at_coulomb_limit"]

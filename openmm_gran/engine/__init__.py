@@ -6,6 +6,8 @@ and the backends that step the grains (:mod:`openmm_gran.engine.backends`: Numba
 
 ``from openmm_gran.engine import Simulation`` (the module of before 0.2) still works."""
 
+from __future__ import annotations
+
 from openmm_gran._moved import forward as _forward
 
 __getattr__ = _forward(__name__, "openmm_gran.engine.simulation")

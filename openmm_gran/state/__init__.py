@@ -6,6 +6,8 @@ model, contacts with their history, walls, gravity), the initial granular gases
 
 ``from openmm_gran.state import State`` (the module of before 0.2) still works."""
 
+from __future__ import annotations
+
 from openmm_gran._moved import forward as _forward
 
 __getattr__ = _forward(__name__, "openmm_gran.state.state")
