@@ -101,7 +101,9 @@ def assert_runs_agree(a, b, steps=True):
         np.testing.assert_allclose(hb, ha, rtol=0, atol=1e-7 * np.abs(ha).max())
 
 
-@pytest.mark.parametrize("platform", PLATFORMS)
+#: CPU marked slow (about 20 s): the rolled pair runs on both platforms, and CPU = Reference
+#: is checked on its own (test_openmm_backend.py::test_reference_and_cpu_agree)
+@pytest.mark.parametrize("platform", ["Reference", pytest.param("CPU", marks=pytest.mark.slow)])
 def test_agitated_packing_agrees_with_numba(platform):
     """data/dense_500.h5 agitated, rolling sds (with a dashpot) + twisting marshall, 300
     steps in chunks of 50, some contacts at the rolling cap."""
