@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from openmm_gran.cli.main import main
+from openmm_gran.cli.gran import main
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -36,7 +36,7 @@ MOVED = {
     "openmm_gran.recording": "openmm_gran.files.recording",
     "openmm_gran.exchange": "openmm_gran.files.exchange",
     "openmm_gran.checkpoint": "openmm_gran.files.checkpoint",
-    "openmm_gran.cli": "openmm_gran.cli.main",
+    "openmm_gran.cli": "openmm_gran.cli.gran",
     "openmm_gran.clihelp": "openmm_gran.cli.arguments",
     "openmm_gran.gran_run": "openmm_gran.cli.run",
     "openmm_gran.example": "openmm_gran.cli.example",

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 from helpers import data_file, shared_data
 
-from openmm_gran.cli.main import main
+from openmm_gran.cli.gran import main
 
 DENSE_500 = shared_data("dense_500.h5")
 STEPS, EVERY = "20000", "1000"

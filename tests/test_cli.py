@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from helpers import shared_data
 
-from openmm_gran.cli.main import describe_state, main
+from openmm_gran.cli.gran import describe_state, main
 from openmm_gran.files.state_file import load_state, save_state
 from openmm_gran.state.state import State
 

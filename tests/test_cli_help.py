@@ -10,7 +10,7 @@ import pytest
 from openmm_gran.cli.arguments import HelpFormatter, iter_options
 
 COMMANDS = [
-    "openmm_gran.cli.main",
+    "openmm_gran.cli.gran",
     "openmm_gran.bench",
     "protocols.assemble",
     "protocols.triaxial",

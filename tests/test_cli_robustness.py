@@ -176,7 +176,7 @@ def test_study_out_is_a_file(tmp_path):
 
 
 def test_plot_of_a_text_file_says_it_is_not_a_table(tmp_path, capsys):
-    from openmm_gran.cli.main import main
+    from openmm_gran.cli.gran import main
 
     notes = tmp_path / "notes.txt"
     notes.write_text("sample C2: biaxial test at 10 N/m\n")
@@ -396,7 +396,7 @@ def test_example_refused_leaves_no_directory(tmp_path):
 def test_example_interrupted_leaves_nothing(tmp_path, monkeypatch, capsys):
     """Ctrl-C while compressing: neither example.rrd (begun at the start) nor the directory
     made for it stays; the next run is not refused."""
-    from openmm_gran.cli.main import main
+    from openmm_gran.cli.gran import main
     from openmm_gran.engine import simulation as engine
 
     started = {}
@@ -464,7 +464,7 @@ def _png_size(path):
 
 def test_plot_format_from_the_suffix_dpi_and_title(tmp_path, capsys, monkeypatch):
     from openmm_gran import plotting
-    from openmm_gran.cli.main import main
+    from openmm_gran.cli.gran import main
 
     csv = tmp_path / "t.csv"
     _triaxial_csv(csv)
@@ -535,7 +535,7 @@ def test_negative_numbers_are_values_for_every_command(tmp_path):
 
 
 def test_integer_options_take_integral_floats():
-    from openmm_gran.cli.main import build_parser
+    from openmm_gran.cli.gran import build_parser
 
     p = build_parser()
     a = p.parse_args(["run", "in.h5", "--out", "o.h5", "--steps", "1e5", "--every", "2.5e3"])
@@ -559,7 +559,7 @@ def test_isotropic_takes_out_and_the_old_out_dir(capsys):
 
 
 COMMANDS = [
-    "openmm_gran.cli.main",
+    "openmm_gran.cli.gran",
     "protocols.assemble",
     "protocols.triaxial",
     "protocols.isotropic",

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from helpers import data_file, load_h5
 
-from openmm_gran.cli.main import main
+from openmm_gran.cli.gran import main
 from openmm_gran.files.state_file import load_state, save_state
 
 REPO = Path(__file__).resolve().parents[1]

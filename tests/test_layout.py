@@ -209,3 +209,24 @@ def test_the_module_paths_of_0_1_give_the_same_modules(tmp_path):
         env={**__import__("os").environ, "PYTHONPATH": str(ROOT)},
     )
     assert r.returncode == 0 and "usage" in r.stdout.lower(), r.stderr[-2000:]
+
+
+def test_old_entry_point_of_gran_still_gives_the_function():
+    """`from openmm_gran.cli import main` (the console script of an install made before the
+    layout, entry point openmm_gran.cli:main) must give the function, not a submodule: no
+    module of openmm_gran.cli may be named like a name the old module exported."""
+    import importlib
+    import subprocess
+    import sys
+
+    code = "from openmm_gran.cli import main; import sys; sys.exit(0 if callable(main) else 3)"
+    r = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        env={**__import__("os").environ, "PYTHONPATH": str(ROOT)},
+    )
+    assert r.returncode == 0, r.stderr[-2000:]
+    gran = importlib.import_module("openmm_gran.cli.gran")
+    subs = {p.stem for p in (ROOT / "openmm_gran" / "cli").glob("*.py")}
+    assert not subs & {n for n in dir(gran) if not n.startswith("_")}, subs

@@ -23,7 +23,7 @@ def documented_keys(heading: str) -> set:
 
 
 def test_gran_info_keys_documented(capsys):
-    from openmm_gran.cli.main import main
+    from openmm_gran.cli.gran import main
 
     assert main(["info", str(data_file("dense_500.h5")), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)

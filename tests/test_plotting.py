@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from pngcheck import assert_png
 
-from openmm_gran.cli.main import main
+from openmm_gran.cli.gran import main
 from openmm_gran.plotting import PlotError, table_figure, table_kind
 from protocols import common
 from protocols.assemble import TABLE_COLUMNS as ASSEMBLY

@@ -12,7 +12,7 @@ import pytest
 from helpers import data_file
 
 from openmm_gran import Loading, Simulation, load_state
-from openmm_gran.cli.main import main
+from openmm_gran.cli.gran import main
 from openmm_gran.files.recording import Recorder, application_id_name
 
 rc = pytest.importorskip("rerun.chunk")

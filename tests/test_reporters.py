@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from helpers import dense_500, disks_40, shared_data
 
-from openmm_gran.cli.main import main
+from openmm_gran.cli.gran import main
 from openmm_gran.engine.simulation import Simulation
 from openmm_gran.reporters import (
     CallbackReporter,

@@ -556,7 +556,7 @@ def test_trajectory_and_recording_carry_the_walls(tmp_path):
 def test_gran_run_continues_a_state_with_walls(tmp_path):
     """`gran run` continues the gravity and walls of a state: the output has them, the
     lid moved at its velocity, and /trajectory has the wall columns."""
-    from openmm_gran.cli.main import main
+    from openmm_gran.cli.gran import main
 
     st = _box_state(seed=5)
     io.save_state(st, tmp_path / "in.h5")
