@@ -84,7 +84,9 @@ def run_step(step: Step, root: Path, threads: int = 1, quiet: bool = False) -> d
         "MKL_NUM_THREADS",
     ):
         env[var] = str(threads)
-    here = str(Path(__file__).resolve().parent.parent)
+    # the checkout's root (protocols/reproductions/steps.py -> ..): the steps import the
+    # project (and the tests' helpers) from it even where it is not installed
+    here = str(Path(__file__).resolve().parents[2])
     env["PYTHONPATH"] = here + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     log = steps_dir / f"{step.name}.log"
     if not quiet:
