@@ -39,9 +39,11 @@ from openmm_gran.state.state import Materials, StateError
 
 if TYPE_CHECKING:  # the annotations only
     import argparse
-    from collections.abc import Callable
+    from collections.abc import Callable, Iterable
+    from typing import Any
 
-    from openmm_gran.engine.simulation import Simulation
+    from openmm_gran.engine.cell import Loading
+    from openmm_gran.engine.simulation import EquilibriumReport, Simulation
     from openmm_gran.state.state import ContactModel, State
 
 DIAMETER = 1e-3  # m
@@ -63,7 +65,7 @@ class Interrupted(Exception):
     """Raised after Ctrl-C once the checkpoint has been written."""
 
 
-def glass(young: float = YOUNG, poisson: float = POISSON, density: float = DENSITY):
+def glass(young: float = YOUNG, poisson: float = POISSON, density: float = DENSITY) -> Materials:
     return Materials(
         np.array([float(young)]), np.array([float(poisson)]), np.array([float(density)])
     )
@@ -104,7 +106,7 @@ class Tolerances:
 
 
 # ------------------------------------------------------------------ measures
-def is_frictionless(contact_model) -> bool:
+def is_frictionless(contact_model: ContactModel) -> bool:
     """Whether the contact law of ``contact_model`` is frictionless (the law decides)."""
     return bool(contact_model.law().frictionless)
 
@@ -223,10 +225,10 @@ def equilibrate(
     check_every: int = 500,
     progress: bool = False,
     desc: str = "equilibrating",
-    checkpoint=None,
-    on_check=None,
+    checkpoint: Callable[[Simulation], None] | None = None,
+    on_check: Callable[[Simulation], None] | None = None,
     anchor: int | None = None,
-):
+) -> tuple[EquilibriumReport, int]:
     """Run ``sim`` under its loading until Simulation.equilibrium(tol) holds or max_steps.
 
     The (costly) full equilibrium test runs only when the cheap stress test passes, every
@@ -295,7 +297,7 @@ def equilibrate(
     return rep, done
 
 
-def make_sim(state: State, platform: str, loading, dt: float | None = None):
+def make_sim(state: State, platform: str, loading: Loading, dt: float | None = None) -> Simulation:
     from openmm_gran.engine.simulation import Simulation
 
     return Simulation(state, platform=platform, loading=loading, dt=dt)
@@ -326,7 +328,7 @@ def freeze(sim: Simulation, frozen: bool, log: Callable[[str], None] | None = No
     return n
 
 
-def sim_state(sim: Simulation):
+def sim_state(sim: Simulation) -> State:
     """sim.state(), flagged ``contacts_frozen`` = 1 when its contact list is frozen (then
     :func:`state_measures` counts the contacts of the engine's list, not the geometric
     overlaps: pairs outside a frozen list may interpenetrate without interacting)."""
@@ -391,7 +393,9 @@ PERTURBATION_COLUMNS = [
 ]
 
 
-def perturb(sim: Simulation, pert: Perturbation, on_kick=None):
+def perturb(
+    sim: Simulation, pert: Perturbation, on_kick: Callable[[Simulation], None] | None = None
+) -> list:
     """Run ``pert.kicks`` x ``pert.every`` steps of ``sim`` under its current loading with
     the random impulses of ``pert`` (Perturbation). Strains are counted from the lengths
     at the start of the phase (compression positive). Rows of PERTURBATION_COLUMNS, one
@@ -442,7 +446,7 @@ def perturb(sim: Simulation, pert: Perturbation, on_kick=None):
     return rows
 
 
-def add_perturbation_arguments(p, where: str) -> None:
+def add_perturbation_arguments(p: argparse.ArgumentParser, where: str) -> None:
     g = p.add_argument_group(
         "random force perturbations ([Roux-lectures-2], creep in regime II)",
         f"Applied {where}: N times, every K steps, random forces of "
@@ -479,7 +483,7 @@ def perturbation_from_args(args: argparse.Namespace) -> Perturbation | None:
     )
 
 
-def add_frozen_argument(p) -> None:
+def add_frozen_argument(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--frozen-contacts",
         action="store_true",
@@ -490,8 +494,8 @@ def add_frozen_argument(p) -> None:
 
 
 def with_contact_model(
-    state: State, friction: float, damping: float | None = None, **model: ContactModel
-):
+    state: State, friction: float, damping: float | None = None, **model: Any
+) -> State:
     """A copy of ``state`` with its friction (and damping ratio, and any other ContactModel
     field given in ``model``, e.g. cohesion="none") changed; the other fields are kept."""
     import dataclasses
@@ -516,10 +520,10 @@ class Checkpoint(StateCheckpoint):
 
 
 def check_outputs(
-    paths,
+    paths: Iterable[str | Path | None],
     overwrite: bool,
     resume: bool = False,
-    checkpoint=None,
+    checkpoint: StateCheckpoint | None = None,
     log: Callable[[str], None] | None = None,
 ) -> bool:
     """Refuse early to replace any existing output (FileExistsError) unless overwrite;
@@ -593,7 +597,7 @@ def _fmt(v) -> str:
     return repr(float(v))
 
 
-def read_csv(path: str | Path):
+def read_csv(path: str | Path) -> tuple[list[str], np.ndarray]:
     """(columns, array) of a table written by write_csv."""
     with open(path) as f:
         cols = f.readline().strip().split(",")
@@ -610,7 +614,7 @@ def parse_floats(text: str | None, name: str) -> list[float]:
         raise ProtocolError(f"{name}: expected comma-separated numbers, got {text!r}") from None
 
 
-def positive(name: str, value, allow_zero: bool = False):
+def positive(name: str, value: float | None, allow_zero: bool = False) -> float | None:
     if value is None:
         return value
     if not np.isfinite(value) or value < 0 or (value == 0 and not allow_zero):
@@ -628,7 +632,7 @@ class Recording:
 
             self.rec = Recorder(path, overwrite=overwrite, application_id="openmm-gran-protocols")
 
-    def frame(self, sim: Simulation, **scalars) -> None:
+    def frame(self, sim: Simulation, **scalars: float) -> None:
         if self.rec is None:
             return
         self.rec.log_simulation(sim)
@@ -645,7 +649,9 @@ def _terminate(signum, frame):
     raise KeyboardInterrupt
 
 
-def run_cli(prog: str, func, args: argparse.Namespace) -> int:
+def run_cli(
+    prog: str, func: Callable[[argparse.Namespace], int | None], args: argparse.Namespace
+) -> int:
     """Call func(args) -> int with the commands' error policy."""
     previous = None
     if threading.current_thread() is threading.main_thread():
@@ -688,7 +694,7 @@ def _plot_path(text: str) -> str:
     return text
 
 
-def add_plot_argument(p, what: str = "the CSV table") -> None:
+def add_plot_argument(p: argparse.ArgumentParser, what: str = "the CSV table") -> None:
     """``--plot FIG.png``: draw the table as a figure (openmm_gran.plotting), in the
     format of the suffix (.png, .pdf, .svg, ...)."""
     p.add_argument(
@@ -720,7 +726,7 @@ def write_plot(
     print(f"wrote {path}", file=sys.stderr)
 
 
-def add_common_arguments(p, inertial_default: float) -> None:
+def add_common_arguments(p: argparse.ArgumentParser, inertial_default: float) -> None:
     p.add_argument(
         "--platform",
         default="auto",

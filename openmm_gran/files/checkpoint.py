@@ -68,9 +68,12 @@ from openmm_gran.files.state_file import (
 from openmm_gran.files.trajectory import GROUP, TrajectoryWriter, copy_frames
 
 if TYPE_CHECKING:  # the annotations only
-    from collections.abc import Callable
+    from collections.abc import Callable, Iterable
+    from typing import Any, TypeVar
 
     from openmm_gran.state.state import State
+
+    _T = TypeVar("_T")
 
 FORMAT = "openmm-gran/run-checkpoint"
 VERSION = 1
@@ -91,7 +94,7 @@ class CheckpointError(Exception):
     """A checkpoint that cannot be used (the message names the file and the problem)."""
 
 
-def checkpoint_dir(out) -> Path:
+def checkpoint_dir(out: str | Path) -> Path:
     """``OUT.checkpoint/`` for ``OUT.h5`` (``OUT`` without a .h5 suffix: ``OUT.checkpoint``)."""
     out = Path(out)
     name = out.name[:-3] if out.name.endswith(".h5") else out.name
@@ -112,15 +115,15 @@ PREFIX = "checkpoint_"
 
 
 def stored(
-    default=dataclasses.MISSING,
+    default: Any = dataclasses.MISSING,
     *,
     key: str | None = None,
-    missing=dataclasses.MISSING,
-    none=None,
-    dump=None,
-    load=None,
-    default_factory=dataclasses.MISSING,
-):
+    missing: Any = dataclasses.MISSING,
+    none: Any = None,
+    dump: Callable[[Any], Any] | None = None,
+    load: Callable[[Any], Any] | None = None,
+    default_factory: Any = dataclasses.MISSING,
+) -> Any:
     """A field of a progress record, with how the checkpoint stores it: under ``key``
     (default ``checkpoint_<name>``); ``missing``: the value read when the file has no such
     key (default: the field's default); ``none``: the value that stands for None in the
@@ -130,7 +133,7 @@ def stored(
     return dataclasses.field(default=default, default_factory=default_factory, metadata=meta)
 
 
-def not_stored(default=None):
+def not_stored(default: Any = None) -> Any:
     """A field of a progress record that the checkpoint does not store (e.g. the running
     Simulation)."""
     return dataclasses.field(default=default, metadata={"stored": False})
@@ -156,7 +159,7 @@ def _base_type(hint):
 _UnionType = type(int | None)
 
 
-def progress_keys(cls) -> tuple:
+def progress_keys(cls: type) -> tuple:
     """The keys of the state extras a progress record class writes."""
     return tuple(key for _, key, _ in _stored_fields(cls))
 
@@ -182,7 +185,7 @@ def progress_extras(record) -> dict:
     return out
 
 
-def stored_field(extras: dict, name: str, default=None):
+def stored_field(extras: dict, name: str, default: Any = None) -> Any:
     """The stored value of the progress field ``name`` in ``extras`` (as the file holds it,
     ``default`` when absent): what a driver checks before reading its whole record, such
     as the stage a checkpoint was written in."""
@@ -190,7 +193,7 @@ def stored_field(extras: dict, name: str, default=None):
     return v.decode() if isinstance(v, bytes) else v
 
 
-def read_progress(cls, extras: dict, pop: bool = True, **given):
+def read_progress(cls: type[_T], extras: dict, pop: bool = True, **given: Any) -> _T:
     """The progress record of class ``cls`` stored in ``extras`` (its keys removed with
     ``pop``); ``given``: fields not read from the file."""
     values = {}
@@ -231,7 +234,11 @@ class RunProgress:
 
 # ------------------------------------------------------------------ shared pieces
 def commit_state(
-    path: str | Path, state: State, sim=None, group: str | None = None, attrs: dict | None = None
+    path: str | Path,
+    state: State,
+    sim=None,
+    group: str | None = None,
+    attrs: dict | None = None,
 ) -> None:
     """Write the checkpoint file ``path`` kill-safe (temporary file, fsync, rename, fsync
     of the directory): ``state``, the bit-exact engine snapshot of ``sim`` when given, and
@@ -261,7 +268,7 @@ class Interval:
         self._last = time.monotonic()
 
 
-def show(v) -> str:
+def show(v: Any) -> str:
     """A parameter value as a message shows it."""
     if v is None:
         return "(absent)"
@@ -279,7 +286,13 @@ def _same(a, b) -> bool:
     return np.shape(a) == np.shape(b) and bool(np.all(np.asarray(a) == np.asarray(b)))
 
 
-def differences(saved: dict, current: dict, keys=None, label=None, shown=None) -> list:
+def differences(
+    saved: dict,
+    current: dict,
+    keys: Iterable[str] | None = None,
+    label: Callable[[str], str] | None = None,
+    shown: Callable[[str, Any], str] | None = None,
+) -> list:
     """``"name: A at the checkpoint, B now"`` for each parameter of ``keys`` (default:
     all of both) that differs; ``label(key)`` names it, ``shown(key, value)`` shows it."""
     label = label or (lambda k: k)
@@ -391,7 +404,7 @@ class RunCheckpoint:
         self.segments = 0
         self.frames = 0
 
-    def save(self, sim, group, done: int) -> None:
+    def save(self, sim, group: h5py.Group, done: int) -> None:
         """Commit the frames of the trajectory ``group`` (an open /trajectory group) not yet
         in a segment, then the state of ``sim`` (after ``done`` steps) with its bit-exact
         engine snapshot (:mod:`openmm_gran.engine.snapshot`)."""
@@ -417,7 +430,7 @@ class RunCheckpoint:
         )
 
     # -------------------------------------------------------------- resuming
-    def resume(self, log: Callable[[str], None] | None = None):
+    def resume(self, log: Callable[[str], None] | None = None) -> tuple[State, dict]:
         """Lock, clean and read the checkpoint: returns (state, params). Orphan segments
         (committed after the last state) and temporary files of killed writes inside the
         directory are removed."""
@@ -480,14 +493,14 @@ class RunCheckpoint:
 
 
 # ------------------------------------------------------------------ the protocols' file
-def checkpoint_file(out) -> Path:
+def checkpoint_file(out: str | Path) -> Path:
     """``OUT.checkpoint.h5`` for ``OUT.h5``: the protocols' checkpoint (module doc)."""
     out = Path(out)
     name = out.name[:-3] if out.name.endswith(".h5") else out.name
     return out.with_name(name + ".checkpoint.h5")
 
 
-def param_attr(v):
+def param_attr(v: Any) -> Any:
     if isinstance(v, (bool, np.bool_)):
         return int(v)
     if isinstance(v, (list, tuple)):
@@ -557,7 +570,7 @@ class StateCheckpoint:
         if has_snapshot(self.path):
             restore_snapshot(sim, self.path)
 
-    def load(self):
+    def load(self) -> State:
         """The state of the checkpoint, its parameters checked against ``params``."""
         from openmm_gran.files.state_file import load_state
 
