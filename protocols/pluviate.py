@@ -66,6 +66,8 @@ from openmm_gran.state.state import ContactModel, State
 from . import common
 
 if TYPE_CHECKING:  # the annotations only
+    from collections.abc import Callable
+
     from openmm_gran.engine.simulation import Simulation
 
 G = 9.81
@@ -197,7 +199,9 @@ def time_step(p: PluviationParams, state: State) -> float:
 
 
 # ------------------------------------------------------------------ the rain
-def deposit_top(x, radius, pairs, floor: float = 0.0) -> tuple[float, np.ndarray]:
+def deposit_top(
+    x: np.ndarray, radius: np.ndarray, pairs: np.ndarray, floor: float = 0.0
+) -> tuple[float, np.ndarray]:
     """(top of the deposit, mask of the deposited grains): the grains touching the floor or
     a grain; top = the highest z + R among them (the floor when none)."""
     on = (x[:, 2] - radius) <= floor
@@ -207,7 +211,16 @@ def deposit_top(x, radius, pairs, floor: float = 0.0) -> tuple[float, np.ndarray
     return top, on
 
 
-def place_batch(rng, n: int, radius_new, x_old, r_old, top: float, W: float, clearance):
+def place_batch(
+    rng: np.random.Generator,
+    n: int,
+    radius_new: np.ndarray,
+    x_old,
+    r_old,
+    top: float,
+    W: float,
+    clearance: float,
+) -> tuple[np.ndarray, np.ndarray]:
     """Random lateral positions of up to ``n`` new grains of radii ``radius_new`` with
     their bottom at ``clearance`` above ``top``, overlapping neither each other nor the
     grains ``x_old`` (periodic in x, y). Returns (positions (k, 3), indices (k,) of the
@@ -232,7 +245,7 @@ def place_batch(rng, n: int, radius_new, x_old, r_old, top: float, W: float, cle
     return np.asarray(out).reshape(-1, 3), np.asarray(used, np.int64)
 
 
-def add_grains(state: State, radius, position, speed: float) -> State:
+def add_grains(state: State, radius: np.ndarray, position: np.ndarray, speed: float) -> State:
     """``state`` with grains appended (at rest but for the downward ``speed``); the contact
     and wall history of the grains already there is kept (their indices do not change)."""
     s = state.copy()
@@ -297,7 +310,13 @@ def at_rest(sim: Simulation, tol: common.Tolerances, diameter: float, load: floa
     )
 
 
-def settle(sim: Simulation, opts: common.RunOptions, diameter: float, load=None, desc="settling"):
+def settle(
+    sim: Simulation,
+    opts: common.RunOptions,
+    diameter: float,
+    load: Callable[[Simulation], float] | None = None,
+    desc: str = "settling",
+) -> bool:
     """Run ``sim`` until :func:`at_rest` (``load``: callable(sim) -> expected top wall force)
     or opts.max_steps; returns whether it came to rest."""
     bar = None
@@ -329,7 +348,7 @@ def settle(sim: Simulation, opts: common.RunOptions, diameter: float, load=None,
 
 
 # ------------------------------------------------------------------ the protocol
-def rain_plan(p: PluviationParams, rng) -> tuple[np.ndarray, State, dict]:
+def rain_plan(p: PluviationParams, rng: np.random.Generator) -> tuple[np.ndarray, State, dict]:
     """The radii (placed grains first), the box with the first batch, and the batches'
     discretisation (module doc): batch_size, batch_steps, time_step, ... (OUT.json)."""
     a = p.diameter
@@ -360,7 +379,7 @@ def rain_plan(p: PluviationParams, rng) -> tuple[np.ndarray, State, dict]:
     return radius, state, info
 
 
-def rain(p: PluviationParams, opts: common.RunOptions):
+def rain(p: PluviationParams, opts: common.RunOptions) -> tuple[Simulation, list, dict]:
     """Deposit the p.grains beads (module doc). Returns (Simulation, table rows, info)."""
     from openmm_gran.engine.simulation import Simulation
 
@@ -417,7 +436,9 @@ def rain(p: PluviationParams, opts: common.RunOptions):
     return sim, rows, info
 
 
-def compress(sim: Simulation, p: PluviationParams, opts: common.RunOptions):
+def compress(
+    sim: Simulation, p: PluviationParams, opts: common.RunOptions
+) -> tuple[Simulation, bool]:
     """Oedometric compression of the deposit of ``sim`` to σzz = p.pressure by a
     stress-controlled lid (module doc). Returns the Simulation of the compressed deposit
     and whether it came to rest."""
@@ -448,7 +469,9 @@ def compress(sim: Simulation, p: PluviationParams, opts: common.RunOptions):
     return out, ok
 
 
-def bulk_grains(state: State, margin: float, pairs=None):
+def bulk_grains(
+    state: State, margin: float, pairs: np.ndarray | None = None
+) -> tuple[np.ndarray, float]:
     """(mask of the grains whose centres lie more than ``margin`` above the floor and below
     the top of the deposit (the bulk slab), top); ``pairs``: the contacts (default: the
     state's contact network)."""
@@ -461,7 +484,7 @@ def bulk_grains(state: State, margin: float, pairs=None):
     return (z > margin) & (z < top - margin), top
 
 
-def bulk_contacts(state: State, margin: float):
+def bulk_contacts(state: State, margin: float) -> tuple[np.ndarray, np.ndarray, float]:
     """Unit normals of the grain-grain contacts of ``state`` whose both grains lie more
     than ``margin`` above the floor and below the top of the deposit (the bulk slab)."""
     from openmm_gran.analysis import measures
@@ -506,7 +529,9 @@ def analyse(state: State, p: PluviationParams, slabs: int = 8) -> dict:
 
 
 # ------------------------------------------------------------------ the periodic slab
-def seam_height(position, radius, width: float, thickness: float, overlap: float) -> float:
+def seam_height(
+    position: np.ndarray, radius: np.ndarray, width: float, thickness: float, overlap: float
+) -> float:
     """The smallest period along z, >= ``thickness``, at which no grain overlaps an image of
     another across the seam by more than ``overlap`` (m): max over the ordered pairs (i, j)
     of z_i - z_j + sqrt((R_i + R_j - overlap)^2 - d_xy^2), d_xy their lateral distance
@@ -630,7 +655,7 @@ def periodic_moduli(state: State) -> dict:
     return out
 
 
-def close_seam(cut, opts: common.RunOptions):
+def close_seam(cut: State, opts: common.RunOptions) -> tuple[State, dict]:
     """The seam of the slab ``cut`` closed oedometrically: the lateral lengths fixed, σzz
     servoed to the mean lateral stress the slab carries as cut (its own), equilibrated with
     the criteria of opts.tol. Returns (state, dict: seam_stress, steps, equilibrated,
@@ -662,7 +687,9 @@ def close_seam(cut, opts: common.RunOptions):
     return st, info
 
 
-def periodic_compression(state: State, p: PluviationParams, opts: common.RunOptions):
+def periodic_compression(
+    state: State, p: PluviationParams, opts: common.RunOptions
+) -> tuple[State, dict, bool]:
     """Cut the bulk slab of the deposit ``state`` (:func:`cut_periodic`), close its seam
     (p.periodic_seam "oedometric": :func:`close_seam` first; "isotropic": by the
     compression itself), compress it isotropically to p.periodic_pressure in the
@@ -852,14 +879,14 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def output_paths(out) -> tuple[Path, Path, Path]:
+def output_paths(out: str | Path) -> tuple[Path, Path, Path]:
     out = Path(out)
     if out.suffix != ".h5":
         raise common.ProtocolError(f"--out must end in .h5, got {out}")
     return out, out.with_suffix(".csv"), out.with_suffix(".json")
 
 
-def periodic_path(out) -> Path:
+def periodic_path(out: str | Path) -> Path:
     """OUT-periodic.h5: the periodic slab of --periodic-pressure."""
     out = Path(out)
     return out.with_name(f"{out.stem}-periodic.h5")

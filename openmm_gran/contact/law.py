@@ -36,7 +36,10 @@ SLIDING_TOL = 1e-9
 
 
 def at_coulomb_limit(
-    repulsive_normal_force, tangential_magnitude, mu: float, tol: float = SLIDING_TOL
+    repulsive_normal_force: np.ndarray,
+    tangential_magnitude: np.ndarray,
+    mu: float,
+    tol: float = SLIDING_TOL,
 ) -> np.ndarray:
     """The one sliding test: |F_T| >= mu F_N (1 - tol) with F_N > 0 (N, arrays)."""
     fn = np.asarray(repulsive_normal_force, float)
@@ -69,7 +72,9 @@ class PairConstants:
                 setattr(self, name, z.copy())
 
 
-def effective_moduli(E_i, nu_i, E_j, nu_j):
+def effective_moduli(
+    E_i: np.ndarray, nu_i: np.ndarray, E_j: np.ndarray, nu_j: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """E* and G* of two elastic spheres (Pa): 1/E* = sum (1-nu^2)/E,
     1/G* = sum 2(2-nu)(1+nu)/E (Mindlin)."""
     estar = 1.0 / ((1 - nu_i**2) / E_i + (1 - nu_j**2) / E_j)
@@ -124,7 +129,9 @@ class ContactLaw:
     def rescales_on_unloading(self) -> bool:
         return self.tangential.formulas.get("rescale", "1.0") != "1.0"
 
-    def sliding(self, repulsive_normal_force, tangential_force) -> np.ndarray:
+    def sliding(
+        self, repulsive_normal_force: np.ndarray, tangential_force: np.ndarray
+    ) -> np.ndarray:
         """Contacts at the Coulomb limit: |F_T| >= mu F_N (1 - SLIDING_TOL) with F_N the
         repulsive normal force (N, (Nc,)), F_T (Nc, 3) or magnitudes (Nc,). All False
         when frictionless; never for contacts without a repulsive force."""
@@ -154,7 +161,15 @@ class ContactLaw:
         return self.rolling.active or self.twisting.active
 
     # ------------------------------------------------------------ constants
-    def pair_constants(self, i, j, radius, material, materials, mass) -> PairConstants:
+    def pair_constants(
+        self,
+        i: np.ndarray,
+        j: np.ndarray,
+        radius: np.ndarray,
+        material: np.ndarray,
+        materials,
+        mass: np.ndarray,
+    ) -> PairConstants:
         """Constants of the pairs (i[k], j[k]) from grain radii (m), materials and masses."""
         i = np.asarray(i, np.int64)
         j = np.asarray(j, np.int64)
@@ -216,7 +231,7 @@ class ContactLaw:
                     f"({why}) but is absent or not finite"
                 )
 
-    def interaction_range(self, radius) -> float:
+    def interaction_range(self, radius: np.ndarray) -> float:
         """How far beyond contact a pair may interact (m): the largest rupture distance."""
         if not self.cohesive:
             return 0.0
@@ -224,21 +239,21 @@ class ContactLaw:
         return float((1.0 + 0.5 * m.contact_angle) * m.bridge_volume ** (1.0 / 3.0))
 
     # ------------------------------------------------------------ NumPy forms
-    def normal_force(self, h, hertz):
+    def normal_force(self, h: np.ndarray, hertz: np.ndarray) -> np.ndarray:
         """Elastic normal force (N), 0 where h <= 0."""
         h = np.asarray(h, float)
         return np.where(h > 0, self._fn(np.maximum(h, 0.0), hertz), 0.0)
 
-    def normal_stiffness(self, h, hertz):
+    def normal_stiffness(self, h: np.ndarray, hertz: np.ndarray) -> np.ndarray:
         """K_N (N/m), 0 where h <= 0."""
         h = np.asarray(h, float)
         return np.where(h > 0, self._kn(np.maximum(h, 0.0), hertz), 0.0)
 
-    def normal_energy(self, h, hertz):
+    def normal_energy(self, h: np.ndarray, hertz: np.ndarray) -> np.ndarray:
         h = np.asarray(h, float)
         return np.where(h > 0, self._en(np.maximum(h, 0.0), hertz), 0.0)
 
-    def stiffness(self, h, consts: PairConstants):
+    def stiffness(self, h: np.ndarray, consts: PairConstants) -> tuple[np.ndarray, np.ndarray]:
         """(K_N, K_T) of contacts (N/m); K_T = 0 when frictionless."""
         kn = self.normal_stiffness(h, consts.hertz)
         if self.frictionless:
@@ -262,12 +277,16 @@ class ContactLaw:
             h > 0, self._coh[contact](*args), np.where(live, self._coh[distant](*args), 0.0)
         )
 
-    def cohesion_force(self, h, bridged, consts: PairConstants):
+    def cohesion_force(
+        self, h: np.ndarray, bridged: np.ndarray, consts: PairConstants
+    ) -> np.ndarray:
         """Central capillary force (N, attraction negative) of pairs with overlap h (m);
         ``bridged`` (bool) says whether a bridge joins each pair (always for h > 0)."""
         return self._bridges(h, bridged, consts, 0, 1, at_zero_gap=False)
 
-    def cohesion_energy(self, h, bridged, consts: PairConstants):
+    def cohesion_energy(
+        self, h: np.ndarray, bridged: np.ndarray, consts: PairConstants
+    ) -> np.ndarray:
         """Potential energy of the bridges (J, <= 0; see openmm_gran.contact.cohesion)."""
         return self._bridges(h, bridged, consts, 2, 3, at_zero_gap=True)
 

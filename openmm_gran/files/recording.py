@@ -29,8 +29,12 @@ from __future__ import annotations
 
 import re
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:  # the annotations only
+    from collections.abc import Sequence
 
 # viridis, 9 control points (RGB 0..255)
 _VIRIDIS = np.array(
@@ -68,7 +72,9 @@ _COORD = np.array(
 )
 
 
-def colormap(values, vmin=None, vmax=None) -> np.ndarray:
+def colormap(
+    values: np.ndarray, vmin: float | None = None, vmax: float | None = None
+) -> np.ndarray:
     """Map values to viridis RGB colours (uint8, (n, 3))."""
     v = np.asarray(values, float).reshape(-1)
     if v.size == 0:
@@ -84,7 +90,7 @@ def colormap(values, vmin=None, vmax=None) -> np.ndarray:
     return ((1 - w) * _VIRIDIS[k] + w * _VIRIDIS[k + 1]).round().astype(np.uint8)
 
 
-def coordination_colors(counts) -> np.ndarray:
+def coordination_colors(counts: np.ndarray) -> np.ndarray:
     c = np.clip(np.asarray(counts, int).reshape(-1), 0, len(_COORD) - 1)
     return _COORD[c]
 
@@ -124,7 +130,7 @@ def application_id_name(name: str) -> str:
 
 
 def blueprint(
-    scalars=("kinetic_energy", "pressure", "coordination", "solid_fraction"),
+    scalars: Sequence[str] = ("kinetic_energy", "pressure", "coordination", "solid_fraction"),
     time_series: bool = True,
 ):
     """The default layout: 3D view (grains, force chains, cell) beside the colour legend,
@@ -211,7 +217,7 @@ class Recorder:
         )
         self._cell_written = (self._frame, self._cell_key)
 
-    def log_cell(self, cell, time=None) -> None:
+    def log_cell(self, cell: np.ndarray, time: float | None = None) -> None:
         """The periodic cell ((3, 3) matrix or (3,) lengths, m; a 2D cell, (2, 2) or (2,),
         is drawn flat in the plane z = 0) from now on: logged at ``time`` (s), or at the
         current frame, and again in every later frame until changed. Before the first frame
@@ -233,14 +239,14 @@ class Recorder:
     # ------------------------------------------------------------------ logging
     def log_grains(
         self,
-        time,
-        positions,
-        radii,
-        colors_by=None,
+        time: float,
+        positions: np.ndarray,
+        radii: np.ndarray | float,
+        colors_by: str | None = None,
         *,
-        coordination=None,
-        velocities=None,
-        values=None,
+        coordination: np.ndarray | None = None,
+        velocities: np.ndarray | None = None,
+        values: np.ndarray | None = None,
         lengths: np.ndarray | None = None,
         wrap: bool = True,
     ) -> None:
@@ -282,7 +288,12 @@ class Recorder:
         self.rec.log("grains", self._rr.Points3D(x, radii=r.astype(np.float32), colors=colors))
 
     def log_force_network(
-        self, time, endpoints, normal_force, max_radius=None, min_fraction: float = 0.0
+        self,
+        time: float,
+        endpoints: np.ndarray,
+        normal_force: np.ndarray,
+        max_radius: float | None = None,
+        min_fraction: float = 0.0,
     ) -> None:
         """Force chains: one segment per contact from ``endpoints`` (Nc, 2, 3) (centre of i,
         centre of j in its periodic image), radius proportional to the normal force
@@ -307,7 +318,7 @@ class Recorder:
             self._rr.LineStrips3D(seg, radii=radii, colors=colormap(f, 0.0, fmax)),
         )
 
-    def log_scalars(self, time, **values) -> None:
+    def log_scalars(self, time: float, **values: float | None) -> None:
         """Time series: ``log_scalars(t, kinetic_energy=..., pressure=..., z=...)``."""
         self._at(time)
         for name, v in values.items():
@@ -316,7 +327,13 @@ class Recorder:
             self.rec.log(f"scalars/{name}", self._rr.Scalars(float(v)))
 
     def log_vectors(
-        self, name, origins, vectors, time=None, scale: float = 1.0, colors=None
+        self,
+        name: str,
+        origins: np.ndarray,
+        vectors: np.ndarray,
+        time: float | None = None,
+        scale: float = 1.0,
+        colors: np.ndarray | None = None,
     ) -> None:
         """Arrows from ``origins`` (n, 3) along ``vectors`` * scale (static if time is None)."""
         o = np.asarray(origins, float).reshape(-1, 3)
@@ -369,7 +386,14 @@ class Recorder:
             solid_fraction=phi,
         )
 
-    def log_walls(self, time, axis, position, side, lengths: np.ndarray) -> None:
+    def log_walls(
+        self,
+        time: float,
+        axis: np.ndarray,
+        position: np.ndarray,
+        side: np.ndarray,
+        lengths: np.ndarray,
+    ) -> None:
         """Planar walls (docs/FORMATS.md "Gravity and walls"): the plane x[axis] =
         position drawn as a plate of thickness 2 % of the cell length along its axis,
         behind the plane (on the side away from the grains, ``side`` +1: below), as wide
@@ -410,7 +434,7 @@ class Recorder:
         self.close()
 
 
-def drawing_geometry(sim):
+def drawing_geometry(sim) -> tuple[np.ndarray, np.ndarray]:
     """(positions (N, 3), cell lengths (3,)) to draw: a 2D run's disks at z = 0 in a slab
     one largest diameter thick (the engine's embedding thickness is not drawn)."""
     x = np.asarray(sim.positions(), float)
@@ -423,7 +447,9 @@ def drawing_geometry(sim):
     return x, lengths
 
 
-def force_network_endpoints(position, pairs, branch) -> np.ndarray:
+def force_network_endpoints(
+    position: np.ndarray, pairs: np.ndarray, branch: np.ndarray
+) -> np.ndarray:
     """Segments (Nc, 2, 3) from x_i to x_i + r_ij for contacts with branch vectors."""
     x = np.asarray(position, float)
     p = np.asarray(pairs, np.int64).reshape(-1, 2)
