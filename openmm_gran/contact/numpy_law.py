@@ -34,7 +34,13 @@ _en = numpy_function(_HERTZ.formula("energy"), ("h", "kh"))
 
 
 def pair_constants(
-    i, j, radius, material, materials: Materials, mass, law: ContactLaw | None = None
+    i: np.ndarray,
+    j: np.ndarray,
+    radius: np.ndarray,
+    material: np.ndarray,
+    materials: Materials,
+    mass: np.ndarray,
+    law: ContactLaw | None = None,
 ) -> PairConstants:
     """Constants of the pairs (i[k], j[k]) (see `ContactLaw.pair_constants`); without a law,
     those of the default (cohesionless Hertz-Mindlin) model."""
@@ -47,19 +53,19 @@ def pair_constants(
 
 # The three functions below are the Hertz law's (the default model); the law of a run is
 # `ContactLaw.normal_force` etc., which `contact_update` uses.
-def normal_force(h, hertz):
+def normal_force(h: np.ndarray, hertz: np.ndarray) -> np.ndarray:
     """Elastic Hertz force k_H h^1.5 (N), zero for h <= 0."""
     hp = np.maximum(h, 0.0)
     return np.where(hp > 0, _fn(hp, hertz), 0.0)
 
 
-def normal_stiffness(h, hertz):
+def normal_stiffness(h: np.ndarray, hertz: np.ndarray) -> np.ndarray:
     """K_N = dF_N/dh = (3/2) k_H h^0.5 (N/m), zero for h <= 0."""
     hp = np.maximum(h, 0.0)
     return np.where(hp > 0, _kn(hp, hertz), 0.0)
 
 
-def normal_energy(h, hertz):
+def normal_energy(h: np.ndarray, hertz: np.ndarray) -> np.ndarray:
     """Elastic energy (2/5) k_H h^2.5 (J)."""
     hp = np.maximum(h, 0.0)
     return np.where(hp > 0, _en(hp, hertz), 0.0)
@@ -133,19 +139,19 @@ def _tangential_step(
 
 
 def contact_update(
-    r,
-    rb,
-    fc,
-    psi_i,
-    psi_j,
+    r: np.ndarray,
+    rb: np.ndarray,
+    fc: np.ndarray,
+    psi_i: np.ndarray,
+    psi_j: np.ndarray,
     c: PairConstants,
     mu: float,
     zeta: float,
     dt: float,
     tangential: str = "mindlin",
     law: ContactLaw | None = None,
-    ur=None,
-    tw=None,
+    ur: np.ndarray | None = None,
+    tw: np.ndarray | None = None,
 ) -> ContactUpdate:
     """One step of the contact law for every pair, vectorised (see docs/ENGINE.md).
 
@@ -238,7 +244,17 @@ class RollingUpdate:
 
 
 def rolling_update(
-    law: ContactLaw, n, n_o, psi_i, psi_j, c: PairConstants, h, f_crit, ur, tw, dt: float
+    law: ContactLaw,
+    n: np.ndarray,
+    n_o: np.ndarray,
+    psi_i: np.ndarray,
+    psi_j: np.ndarray,
+    c: PairConstants,
+    h: np.ndarray,
+    f_crit: np.ndarray,
+    ur: np.ndarray,
+    tw: np.ndarray,
+    dt: float,
 ) -> RollingUpdate:
     """One step of the rolling (``sds``) and twisting (``marshall``/``sds``) resistance,
     vectorised: LAMMPS' definitions (openmm_gran.contact.rolling, .twisting; docs/ENGINE.md).
@@ -320,7 +336,7 @@ def _twisting_constants(law: ContactLaw, c: PairConstants, h, rstar):
     return 0.5 * k * a * a, np.zeros(P), (2.0 / 3.0) * law.friction * a
 
 
-def lever_arms(h, ri, rj):
+def lever_arms(h: np.ndarray, ri: np.ndarray, rj: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Distances from the centres to the contact point, R - h/2 (m), zero when h <= 0.
     They sum to the centre distance, which makes a rigid rotation of a pair produce no
     relative displacement of the contact points (objectivity)."""
@@ -328,19 +344,21 @@ def lever_arms(h, ri, rj):
     return np.where(t, ri - 0.5 * h, 0.0), np.where(t, rj - 0.5 * h, 0.0)
 
 
-def contact_torques(fc, n, arm_i, arm_j):
+def contact_torques(
+    fc: np.ndarray, n: np.ndarray, arm_i: np.ndarray, arm_j: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Torques on i and j of contact forces fc (by i on j): T_i = -l_i n×Fc,
     T_j = -l_j n×Fc, with l the lever arms (see `lever_arms`)."""
     nxf = np.cross(n, fc)
     return -arm_i[:, None] * nxf, -arm_j[:, None] * nxf
 
 
-def contact_stress(fc, r, volume):
+def contact_stress(fc: np.ndarray, r: np.ndarray, volume: float) -> np.ndarray:
     """Contact part of Eq. 5 of [Roux-review]: (1/V) sum_c Fc_a r_b (Pa, compression positive)."""
     return np.einsum("ca,cb->ab", fc, r) / volume
 
 
-def kinetic_stress(mass, v, volume):
+def kinetic_stress(mass: np.ndarray, v: np.ndarray, volume: float) -> np.ndarray:
     """Kinetic part of Eq. 5 of [Roux-review]: (1/V) sum_i m v_a v_b (Pa)."""
     return np.einsum("i,ia,ib->ab", mass, v, v) / volume
 

@@ -23,10 +23,15 @@ the NumPy forms the engine uses between chunks; the kernels are in
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from openmm_gran.errors import StateError
+
+if TYPE_CHECKING:  # the annotations only
+    from openmm_gran.contact.law import ContactLaw
+    from openmm_gran.engine.cell import Loading
 
 
 @dataclass
@@ -226,7 +231,7 @@ class WallStatic:
         return n
 
 
-def wall_static(state, law) -> WallStatic:
+def wall_static(state, law: ContactLaw) -> WallStatic:
     """The WallStatic of a State under a ContactLaw: the pair constants of each grain
     with each wall as the grain-grain ones with R_wall, m_wall -> infinity."""
     from openmm_gran.contact.cohesion import capillary_constants
@@ -268,7 +273,7 @@ def wall_static(state, law) -> WallStatic:
     return WallStatic(g.copy(), axis, side, stress, c(kh), c(at), c(m), c(R), c(cf), c(ca), c(cd))
 
 
-def branch(x, wpos, ws: WallStatic) -> np.ndarray:
+def branch(x: np.ndarray, wpos: np.ndarray, ws: WallStatic) -> np.ndarray:
     """(N, W, 3) branch vectors r = x - position e_axis (m) of every (grain, wall)."""
     r = np.repeat(np.asarray(x, float)[:, None, :], len(ws.axis), axis=1)
     for k, a in enumerate(ws.axis):
@@ -276,12 +281,14 @@ def branch(x, wpos, ws: WallStatic) -> np.ndarray:
     return r
 
 
-def overlap(r, ws: WallStatic) -> np.ndarray:
+def overlap(r: np.ndarray, ws: WallStatic) -> np.ndarray:
     """(N, W) overlaps h = R - side (r . e_axis) (m); > 0 where the grain touches."""
     return ws.rad - np.einsum("gwa,wa->gw", r, ws.normal)
 
 
-def initial_history(state, ws: WallStatic, law, x, shift_lengths=None):
+def initial_history(
+    state, ws: WallStatic, law: ContactLaw, x: np.ndarray, shift_lengths=None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(wpos, wvel, wfc (N, W, 3), wrb (N, W, 3)) of a State's walls for the engine, at
     the (wrapped, embedded) positions x: the branch vectors at these positions, the
     elastic normal force (or the stored net one, extras "walls/contacts/normal_force") plus
@@ -310,7 +317,9 @@ def initial_history(state, ws: WallStatic, law, x, shift_lengths=None):
     return wpos, w.velocity.astype(float).copy(), fc, rb
 
 
-def forces(wfc, wrb, ws: WallStatic, mass) -> tuple[np.ndarray, np.ndarray]:
+def forces(
+    wfc: np.ndarray, wrb: np.ndarray, ws: WallStatic, mass: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """(N, 3) force and torque of the walls' contact forces (and gravity) on the grains:
     F = sum_w Fc + m g, T = -l n x Fc with the lever arm l = R - h/2."""
     n = len(mass)
@@ -327,13 +336,21 @@ def forces(wfc, wrb, ws: WallStatic, mass) -> tuple[np.ndarray, np.ndarray]:
     return force, torque
 
 
-def wall_forces(wfc, ws: WallStatic) -> np.ndarray:
+def wall_forces(wfc: np.ndarray, ws: WallStatic) -> np.ndarray:
     """(W,) normal force on each wall (N, positive when the grains push it): the sum of
     the normal components of the contact forces of its grains."""
     return np.einsum("gwa,wa->w", wfc, ws.normal) if len(ws.axis) else np.zeros(0)
 
 
-def walls_of_run(w0: Walls, ws: WallStatic, wpos, wvel, wfc, wrb, dimension: int) -> Walls:
+def walls_of_run(
+    w0: Walls,
+    ws: WallStatic,
+    wpos: np.ndarray,
+    wvel: np.ndarray,
+    wfc: np.ndarray,
+    wrb: np.ndarray,
+    dimension: int,
+) -> tuple[Walls, np.ndarray]:
     """The Walls of the engine's current state: positions, velocities, the (grain, wall)
     history of the touching combinations (tangential part, and the net normal force)."""
     h = overlap(wrb, ws)
@@ -359,19 +376,19 @@ def walls_of_run(w0: Walls, ws: WallStatic, wpos, wvel, wfc, wrb, dimension: int
 
 def servo_velocities(
     ws: WallStatic,
-    law,
-    wfc,
-    wrb,
-    area,
+    law: ContactLaw,
+    wfc: np.ndarray,
+    wrb: np.ndarray,
+    area: np.ndarray,
     lengths: np.ndarray,
-    density,
-    chunk_time,
-    loading,
-    mean_mass,
-    mean_diameter,
-    integral,
+    density: float,
+    chunk_time: float,
+    loading: Loading,
+    mean_mass: float,
+    mean_diameter: float,
+    integral: np.ndarray,
     dimension: int,
-):
+) -> tuple[np.ndarray, np.ndarray]:
     """Velocities (m/s) of the stress-controlled walls for the next chunk, and the new
     integral term: the cell's proportional-integral law (`cell.Loading.compression_rates`)
     on the wall's axis, with the wall's normal stress F/A (A: the area of the cell face,
