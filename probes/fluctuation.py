@@ -48,12 +48,13 @@ from scipy.integrate import quad
 from scipy.optimize import brentq
 
 if TYPE_CHECKING:  # the annotations only
+    from collections.abc import Iterable
     from pathlib import Path
 
 FORWARD = (110.0, 160.0)
 
 
-def betas(k: float):
+def betas(k: float) -> tuple[float, float]:
     """Eqs. 27-28."""
     return 3.0 / k * (166 - 11 * k) / 128, -3.0 / k * (k + 14) / 128
 
@@ -134,7 +135,7 @@ def etas(theta_v: float, gamma: float, k: float, omega: float = 1.0) -> np.ndarr
     return np.array([e1, e2, e3, e4, e5, e5])
 
 
-def stiffness_tensor(eta) -> np.ndarray:
+def stiffness_tensor(eta: np.ndarray) -> np.ndarray:
     """A_ijkm of Eq. 37 with h = y3."""
     e1, e2, e3, e4, e5, e6 = eta
     d = np.eye(3)
@@ -156,7 +157,7 @@ def stiffness_tensor(eta) -> np.ndarray:
     return A
 
 
-def w2(eta, alpha_deg, rho: float = 1.0):
+def w2(eta: np.ndarray, alpha_deg: float | np.ndarray, rho: float = 1.0) -> float | np.ndarray:
     """Eq. 44 with dE33 = rho sin(alpha), dE11 = dE22 = rho cos(alpha)/sqrt(2)."""
     e1, e2, e3, e4, e5, e6 = eta
     a = np.radians(alpha_deg)
@@ -172,7 +173,7 @@ def w2(eta, alpha_deg, rho: float = 1.0):
     )
 
 
-def quadratic(eta):
+def quadratic(eta: np.ndarray) -> tuple[float, float, float, float]:
     """A1, A2, A3 of Eqs. 47-49 and the discriminant A2^2 - 4 A1 A3."""
     e1, e2, e3, e4, e5, e6 = eta
     A1 = e1 + e2 + 2 * e3 + e4 + e5 + 4 * e6
@@ -181,7 +182,9 @@ def quadratic(eta):
     return A1, A2, A3, A2**2 - 4 * A1 * A3
 
 
-def state_at(g: float, k_fit=(0.5, -1.6, 6.0), k0: float = 6.0) -> dict:
+def state_at(
+    g: float, k_fit: tuple[float, float, float] = (0.5, -1.6, 6.0), k0: float = 6.0
+) -> dict:
     """Model state at gamma/Theta0 = g along the path."""
     A, B, C = k_fit
     k = A * g * g + B * g + C
@@ -212,7 +215,10 @@ def _min_forward(eta, n=501):
 
 
 def first_vanishing(
-    k_fit=(0.5, -1.6, 6.0), k0: float = 6.0, g_max: float = 3.0, dg: float = 0.01
+    k_fit: tuple[float, float, float] = (0.5, -1.6, 6.0),
+    k0: float = 6.0,
+    g_max: float = 3.0,
+    dg: float = 0.01,
 ) -> dict:
     """First g = gamma/Theta0 where min over forward directions of W2 (normalised by
     rho^2 and the isotropic stiffness) reaches 0, and that direction alpha (degrees)."""
@@ -278,7 +284,7 @@ def theta0_from_pressure(
     return float((pressure / c) ** (2.0 / 3.0))
 
 
-def reduced_path(eps_axial, eps_lateral, theta0: float) -> dict:
+def reduced_path(eps_axial: np.ndarray, eps_lateral: np.ndarray, theta0: float) -> dict:
     """gamma/Theta0 and Theta/Theta0 along a triaxial path (axis 3 the axial one), strains
     positive in compression: with E the paper's (tension-positive) strain, E33 = -eps_axial,
     E11 = E22 = -eps_lateral, so gamma = -(E33 - E11)/2 = (eps_axial - eps_lateral)/2 and
@@ -288,7 +294,9 @@ def reduced_path(eps_axial, eps_lateral, theta0: float) -> dict:
     return dict(gamma_over_theta0=(ea - el) / 2 / theta0, theta_over_theta0=(ea + 2 * el) / theta0)
 
 
-def fit_coordination(g, k, g_max: float | None = None):
+def fit_coordination(
+    g: np.ndarray, k: np.ndarray, g_max: float | None = None
+) -> tuple[tuple[float, float, float], float]:
     """Least-squares quadratic k = A g^2 + B g + C of the coordination k against
     g = gamma/Theta0 (points with 0 <= g <= g_max), as in [LaRagione2024] Fig. 3. Returns
     (A, B, C) and the RMS deviation of the fit."""
@@ -307,7 +315,7 @@ def fit_coordination(g, k, g_max: float | None = None):
     return (float(A), float(B), float(C)), rms
 
 
-def first_crossing(g, w) -> dict:
+def first_crossing(g: np.ndarray, w: np.ndarray) -> dict:
     """First vanishing of w(g) sampled at increasing g: the first sample with w <= 0,
     interpolated linearly from the sample before it. Returns {found, g (None when not
     found), index (first non-positive sample), bracket (g before, g at)}; a first sample
@@ -324,7 +332,9 @@ def first_crossing(g, w) -> dict:
     return dict(found=False, g=None, index=None, bracket=None)
 
 
-def forward_cosines(eta, alphas=None) -> tuple[np.ndarray, np.ndarray]:
+def forward_cosines(
+    eta: np.ndarray, alphas: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """(alpha (deg), cos(dsigma, dE) = W2 / (|dsigma| |dE|)) over the forward directions,
     dsigma = A : dE with A of Eq. 37 and dE = diag(E11, E11, E33) of :func:`w2` (the
     normalisation of the DEM stress probes, probes.stress_probes)."""
@@ -339,7 +349,7 @@ def forward_cosines(eta, alphas=None) -> tuple[np.ndarray, np.ndarray]:
     return al, w / (np.linalg.norm(S, axis=(1, 2)) * np.linalg.norm(E, axis=(1, 2)))
 
 
-def model_path(k_fit, k0: float, gs) -> list[dict]:
+def model_path(k_fit, k0: float, gs: Iterable[float]) -> list[dict]:
     """The model along the path at the reduced shear strains ``gs``: gamma/Theta0, k,
     Theta/Theta0, the smallest cos-normalised W2 over the forward directions and its
     direction (deg); points where the fitted k <= 0 are left out."""

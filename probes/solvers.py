@@ -46,16 +46,24 @@ from __future__ import annotations
 
 import os
 import time
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
+
+if TYPE_CHECKING:  # the annotations only
+    from collections.abc import Callable
+
+    from scipy.sparse.linalg import SuperLU
+
+    from probes.network import DofLayout, Pinning, ProbeNetwork
 
 
 class SolveError(RuntimeError):
     pass
 
 
-def grain_of_free_dofs(P, layout) -> np.ndarray:
+def grain_of_free_dofs(P: sp.spmatrix, layout: DofLayout) -> np.ndarray:
     """Grain index of every column of the pinning basis P (each column lives on one grain;
     strain columns get -1)."""
     Pc = sp.csc_matrix(P)
@@ -68,7 +76,9 @@ def grain_of_free_dofs(P, layout) -> np.ndarray:
     return g
 
 
-def grain_aggregates(n_grains: int, i: np.ndarray, j: np.ndarray, grains: np.ndarray):
+def grain_aggregates(
+    n_grains: int, i: np.ndarray, j: np.ndarray, grains: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Aggregates of the given grains on the contact graph (pyamg standard aggregation).
     Returns (aggregate index per grain (-1 outside ``grains``), root grain per aggregate)."""
     from pyamg.aggregation.aggregate import standard_aggregation
@@ -97,7 +107,14 @@ def grain_aggregates(n_grains: int, i: np.ndarray, j: np.ndarray, grains: np.nda
     return agg, grains[roots]
 
 
-def rigid_body_modes(position, lengths: np.ndarray, layout, P, agg, roots) -> np.ndarray:
+def rigid_body_modes(
+    position: np.ndarray,
+    lengths: np.ndarray,
+    layout: DofLayout,
+    P: sp.spmatrix,
+    agg: np.ndarray,
+    roots: np.ndarray,
+) -> np.ndarray:
     """(n_free, 6) rigid-body modes of each aggregate in the free DOFs (P^T of the full
     layout vectors; P has orthonormal columns); (n_free, 3) in 2D (u_x, u_y and the
     rotation about z: u = w e_z x (x_i - x_root), theta_z = w)."""
@@ -173,7 +190,7 @@ def _lambda_max(A, dinv, iters=12, seed=0):
     return 1.1 * lam
 
 
-def splu_symmetric(A):
+def splu_symmetric(A: sp.spmatrix) -> SuperLU:
     """scipy splu of a symmetric positive definite sparse matrix: symmetric mode, minimum
     degree ordering on A + A^T, no pivoting."""
     import scipy.sparse.linalg as spla
@@ -319,7 +336,7 @@ class SpdFactor:
             self._lu = splu_symmetric(A)
         self.backend = backend
 
-    def solve(self, B):
+    def solve(self, B: np.ndarray) -> np.ndarray:
         B = np.asarray(B, np.float64)
         if self._f is not None:
             return self._f.solve(B)
@@ -369,7 +386,7 @@ class BorderedLU:
         self.y = self.lu.solve(a_ib)  # A_ii^-1 A_ib
         self.schur = rows_b[:, self.border].toarray() - self.a_bi @ self.y
 
-    def solve(self, r):
+    def solve(self, r: np.ndarray) -> np.ndarray:
         r = np.asarray(r, float)
         R = r.reshape(self.n, -1)
         zi = self.lu.solve(np.ascontiguousarray(R[self.interior]))
@@ -507,7 +524,13 @@ class AmgPreconditioner:
         return x[:, 0] if one else x
 
 
-def block_pcg(A, B, M, rtol=1e-8, maxiter=1000):
+def block_pcg(
+    A,
+    B: np.ndarray,
+    M: Callable[[np.ndarray], np.ndarray],
+    rtol: float = 1e-8,
+    maxiter: int = 1000,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Preconditioned CG for each column of B (vectorised). Returns (X, iterations per
     column, relative residual ||B - A X|| / ||B|| per column, computed afresh).
     beta is the flexible (Polak-Ribiere) one, r_k+1.(z_k+1 - z_k) / r_k.z_k, equal to the
@@ -562,16 +585,16 @@ def block_pcg(A, B, M, rtol=1e-8, maxiter=1000):
 
 def solve_spd(
     A,
-    B,
-    direct_max=6000,
-    rtol=1e-8,
-    near_null=None,
-    dof_aggregate=None,
-    check=1e-6,
-    symmetric=True,
-    overwrite_a=False,
+    B: np.ndarray,
+    direct_max: int = 6000,
+    rtol: float = 1e-8,
+    near_null: np.ndarray | None = None,
+    dof_aggregate: np.ndarray | None = None,
+    check: float = 1e-6,
+    symmetric: bool = True,
+    overwrite_a: bool = False,
     amg_dtype=np.float64,
-):
+) -> tuple[np.ndarray, dict]:
     """Solve A X = B (B (n, k)). Returns (X, info).
 
     ``symmetric``: A is symmetric positive definite (required above ``direct_max``); the
@@ -642,7 +665,9 @@ def solve_spd(
     return X, info
 
 
-def network_near_null(net, pinning, cols=None):
+def network_near_null(
+    net: ProbeNetwork, pinning: Pinning, cols: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """(B, dof_aggregate) for the free DOFs ``cols`` (default: all non-strain columns) of a
     pinned network: grain aggregates on the backbone contact graph and their rigid modes."""
     P = sp.csc_matrix(pinning.basis)
@@ -675,7 +700,12 @@ def _lexico_argmin(rows, x, Binv, a, tol):
 
 
 def lemke(
-    M, q, d=None, max_pivots: int | None = None, refactor: int = 50, tol: float = 1e-11
+    M: np.ndarray,
+    q: np.ndarray,
+    d: np.ndarray | None = None,
+    max_pivots: int | None = None,
+    refactor: int = 50,
+    tol: float = 1e-11,
 ) -> dict:
     """Solve the linear complementarity problem LCP(q, M): find z with
     z >= 0, w = q + M z >= 0, z.w = 0, by Lemke's complementary pivoting ([Cottle-Pang-Stone],
