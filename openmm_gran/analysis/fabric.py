@@ -44,6 +44,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:  # the annotations only
+    import argparse
+    from collections.abc import Sequence
+
     from openmm_gran.state.state import State
 
 #: leading coefficient k_l of Q_l = k_l P_l (Q2 = 3x² − 1, Q4 = 35x⁴ − ..., Q6 = 231x⁶ − ...)
@@ -54,7 +57,7 @@ def _legendre(l: int, x):
     return np.polynomial.legendre.Legendre.basis(l)(x)
 
 
-def legendre_coefficients(x, order: int = 6) -> dict:
+def legendre_coefficients(x: np.ndarray, order: int = 6) -> dict:
     """{"A2": ..., "A4": ..., ("A6")}: the coefficients of P(x) = 1 + Σ A_l Q_l(x) for the
     samples x = |n_axis| in [0, 1] (module doc), up to even ``order``."""
     x = np.asarray(x, float)
@@ -66,7 +69,7 @@ def legendre_coefficients(x, order: int = 6) -> dict:
     }
 
 
-def legendre_density(x, coefficients: dict):
+def legendre_density(x: np.ndarray, coefficients: dict) -> np.ndarray:
     """P(x) = 1 + Σ A_l Q_l(x) of ``coefficients`` (from :func:`legendre_coefficients`)."""
     x = np.asarray(x, float)
     out = np.ones_like(x)
@@ -76,7 +79,7 @@ def legendre_density(x, coefficients: dict):
     return out
 
 
-def orientation_distribution(normals, axis: int = 2, bins: int = 20) -> dict:
+def orientation_distribution(normals: np.ndarray, axis: int = 2, bins: int = 20) -> dict:
     """P(|cos θ|) of the unit ``normals`` (Nc, 3) about ``axis`` and its Legendre fits to
     orders 4 and 6 (module doc). Returns edges, centres, density (∫ = 1), counts, n, and
     ``order4`` / ``order6``: the coefficients and the r.m.s. deviation of the fit from the
@@ -140,7 +143,11 @@ def _part_volume(radius, t0, t1, dimension: int):
 
 
 def slab_profiles(
-    state: State, axis: int = 2, n_slabs: int = 10, bounds=None, frictionless: bool | None = None
+    state: State,
+    axis: int = 2,
+    n_slabs: int = 10,
+    bounds: Sequence[float] | None = None,
+    frictionless: bool | None = None,
 ) -> dict:
     """Φ, z, z*, x0 and the grain count of ``n_slabs`` slabs normal to ``axis`` (module doc;
     ``bounds`` = (lo, hi) for a bounded axis, default the periodic cell [0, L))."""
@@ -205,7 +212,7 @@ def _voigt_pairs(d: int):
     return [(0, 0), (1, 1), (2, 2), (1, 2), (0, 2), (0, 1)] if d == 3 else [(0, 0), (1, 1), (0, 1)]
 
 
-def full_tensor(C) -> np.ndarray:
+def full_tensor(C: np.ndarray) -> np.ndarray:
     """c_ijkl (d, d, d, d) of an engineering-Voigt C (6x6 over 11, 22, 33, 23, 13, 12, or
     3x3 over 11, 22, 12 in 2D): c_ijkl = C_IJ with I = (ij), J = (kl)."""
     C = 0.5 * (np.asarray(C, float) + np.asarray(C, float).T)
@@ -222,7 +229,9 @@ def full_tensor(C) -> np.ndarray:
     return c
 
 
-def christoffel(C, direction, density: float):
+def christoffel(
+    C: np.ndarray, direction: np.ndarray, density: float
+) -> tuple[np.ndarray, np.ndarray]:
     """(speeds (d,), polarisations (d, d) as columns) of the plane waves along the unit
     ``direction``: the eigenpairs of Γ_ik/ρ = c_ijkl n_j n_l/ρ, ascending."""
     c = full_tensor(C)
@@ -232,7 +241,7 @@ def christoffel(C, direction, density: float):
     return np.sqrt(np.maximum(w, 0.0)), v
 
 
-def wave_speeds(C, density: float, axis: int = 2) -> dict:
+def wave_speeds(C: np.ndarray, density: float, axis: int = 2) -> dict:
     """V_P and V_S along ``axis`` and across it (module doc), m/s; ``across`` is the mean
     over the other axes (their values in ``across_each``)."""
     if not (np.isfinite(density) and density > 0):
@@ -262,7 +271,7 @@ def wave_speeds(C, density: float, axis: int = 2) -> dict:
 
 
 # ------------------------------------------------------------------ command line
-def build_parser():
+def build_parser() -> argparse.ArgumentParser:
     import argparse
 
     p = argparse.ArgumentParser(

@@ -24,22 +24,27 @@ from openmm_gran.engine.neighbors import find_pairs
 
 if TYPE_CHECKING:  # the annotations only
     from openmm_gran.contact.law import ContactLaw
+    from openmm_gran.engine.backends.base import Dynamics
     from openmm_gran.state.state import State
 
 
 # ---------------------------------------------------------------- periodic geometry
-def wrap(x, lengths: np.ndarray):
+def wrap(x: np.ndarray, lengths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Positions wrapped into [0, L) and the integer shifts removed: x = x_w + shift∘L."""
     shift = np.floor(x / lengths).astype(np.int64)
     return x - shift * lengths, shift
 
 
-def branch_vectors(x, lengths: np.ndarray, i, j, image):
+def branch_vectors(
+    x: np.ndarray, lengths: np.ndarray, i: np.ndarray, j: np.ndarray, image: np.ndarray
+) -> np.ndarray:
     """r = x_j + image∘L - x_i (m), (P, 3)."""
     return x[j] + np.asarray(image) * lengths - x[i]
 
 
-def overlap_from_branch(r, ri, rj):
+def overlap_from_branch(
+    r: np.ndarray, ri: np.ndarray, rj: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """(h, |r|): h = R_i + R_j - |r| computed as (s^2 - |r|^2)/(s + |r|), which avoids the
     cancellation of the direct difference."""
     d2 = np.einsum("...k,...k->...", r, r)
@@ -48,7 +53,7 @@ def overlap_from_branch(r, ri, rj):
     return (s * s - d2) / (s + d), d
 
 
-def pair_keys(i, j, image, n) -> np.ndarray:
+def pair_keys(i: np.ndarray, j: np.ndarray, image: np.ndarray, n: int) -> np.ndarray:
     """One int64 key per pair (i, j, image) for exact matching of contact lists."""
     from openmm_gran.state.state import StateError
 
@@ -59,7 +64,7 @@ def pair_keys(i, j, image, n) -> np.ndarray:
     return (np.asarray(i, np.int64) * n + np.asarray(j, np.int64)) * (64**3) + code
 
 
-def lookup(keys_old, keys_new):
+def lookup(keys_old: np.ndarray, keys_new: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """For each old key: (position in keys_new, found)."""
     keys_old = np.asarray(keys_old, np.int64)
     keys_new = np.asarray(keys_new, np.int64)
@@ -71,7 +76,15 @@ def lookup(keys_old, keys_new):
     return order[pos], sorted_new[pos] == keys_old
 
 
-def match_pairs(hi, hj, himage, i, j, image, n) -> np.ndarray:
+def match_pairs(
+    hi: np.ndarray,
+    hj: np.ndarray,
+    himage: np.ndarray,
+    i: np.ndarray,
+    j: np.ndarray,
+    image: np.ndarray,
+    n: int,
+) -> np.ndarray:
     """Row of the list (hi, hj, himage) holding each pair (i, j, image), -1 if absent."""
     pos, found = lookup(pair_keys(i, j, image, n), pair_keys(hi, hj, himage, n))
     return np.where(found, pos, -1)
@@ -241,7 +254,9 @@ def contacts_of_state(state: State, law: ContactLaw | None = None) -> ContactNet
     )
 
 
-def contacts_of_dynamics(d, law: ContactLaw, n_grains: int, dimension: int = 3) -> ContactNetwork:
+def contacts_of_dynamics(
+    d: Dynamics, law: ContactLaw, n_grains: int, dimension: int = 3
+) -> ContactNetwork:
     """The touching pairs of the engine's state `Dynamics` (forces of the last step, the
     viscous part included). ``dimension`` 2: the disks of a 2D run (z = 0), whose network
     volume is the cell area L1 L2 (m^2)."""
@@ -272,7 +287,7 @@ def contacts_of_dynamics(d, law: ContactLaw, n_grains: int, dimension: int = 3) 
     )
 
 
-def bridges_of_dynamics(d):
+def bridges_of_dynamics(d: Dynamics) -> tuple[np.ndarray, np.ndarray]:
     """(pairs (B, 2), image (B, 3)) of the distant bridged pairs (h <= 0, non-zero force)."""
     h, _ = overlap_from_branch(d.rb, d.consts.ri, d.consts.rj)
     b = (h <= 0) & np.any(d.fc != 0, axis=1)
