@@ -44,7 +44,10 @@ from openmm_gran.state import planar
 from openmm_gran.state.state import Contacts, State
 
 if TYPE_CHECKING:  # the annotations only
+    from collections.abc import Callable
     from pathlib import Path
+
+    from openmm_gran.files.recording import Recorder
 
 #: the engine's contacts are the one contact-network type of the project
 ContactSet = ContactNetwork
@@ -546,7 +549,7 @@ class Simulation:
             w = np.where(h > 0, kn / np.where(dist2 > 0, dist2, 1.0), 0.0)
         return np.einsum("c,ca->a", w, r**4) / self.volume
 
-    def record(self, path: str | Path, every: int = 1000, overwrite: bool = False):
+    def record(self, path: str | Path, every: int = 1000, overwrite: bool = False) -> Recorder:
         """Record the run to a rerun file (.rrd): the current frame now, then one frame every
         `every` steps of later runs (grains, force network, time series): a
         :class:`~openmm_gran.reporters.RerunReporter` attached to ``reporters``. Returns its
@@ -570,7 +573,7 @@ class Simulation:
         self,
         nsteps: int,
         every: int | None = None,
-        callback=None,
+        callback: Callable[[Simulation], None] | None = None,
         progress: bool = False,
         desc: str = "steps",
     ) -> None:
@@ -618,7 +621,7 @@ class Simulation:
 
     def run_until(
         self,
-        predicate,
+        predicate: Callable[[Simulation], bool],
         max_steps: int,
         check_every: int | None = None,
         progress: bool = False,
@@ -709,7 +712,12 @@ class Simulation:
         if not keep_integral:
             self._servo_integral = np.zeros(3)
 
-    def freeze_contacts(self, frozen: bool = True, pairs=None, image=None) -> int:
+    def freeze_contacts(
+        self,
+        frozen: bool = True,
+        pairs: np.ndarray | None = None,
+        image: np.ndarray | None = None,
+    ) -> int:
         """Freeze the contact list (frozen=True): the pairs in contact now (or the given
         `pairs` (Nc, 2), i < j, with their periodic `image` (Nc, 3), (Nc, 2) in 2D, for the
         current positions) keep interacting (they may open and close again), no new contact forms —
@@ -779,7 +787,7 @@ class Simulation:
         self.law = self.static.law()
         self.backend.push(d)
 
-    def set_cohesion(self, cohesion: str = "none", **parameters) -> None:
+    def set_cohesion(self, cohesion: str = "none", **parameters: float) -> None:
         """Change the cohesion sub-model (e.g. remove the liquid bridges: "none"), with
         its parameters (surface_tension N/m, contact_angle rad, bridge_volume m^3).
         Existing bridges are removed when cohesion is switched off."""
@@ -872,7 +880,10 @@ class Simulation:
         return float(np.trace(self.stress()) / self.dimension)
 
     def kinetic_energy(
-        self, exclude_rattlers: bool = False, contacts=None, exclude_free_spins: bool = False
+        self,
+        exclude_rattlers: bool = False,
+        contacts: ContactNetwork | None = None,
+        exclude_free_spins: bool = False,
     ) -> float:
         """Translational + rotational kinetic energy (J), velocities relative to the
         affine flow; optionally of the force-carrying backbone only (rattlers, which may

@@ -104,13 +104,13 @@ class TrajectoryWriter:
 
     def append(
         self,
-        time,
-        position,
-        velocity=None,
-        angular_velocity=None,
+        time: float,
+        position: np.ndarray,
+        velocity: np.ndarray | None = None,
+        angular_velocity: np.ndarray | None = None,
         contacts=None,
         step: int | None = None,
-        walls=None,
+        walls: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> int:
         """Add one frame; ``contacts`` is an object (or dict) with pairs (Nc, 2) and
         optionally image, normal_force, tangential_force, overlap. Returns the frame index.
@@ -233,7 +233,7 @@ def _damaged(source):
     return h5_errors(name, f"/{GROUP}")
 
 
-def n_frames(source) -> int:
+def n_frames(source: str | Path | h5py.Group) -> int:
     """Number of frames in /trajectory of a file (path or open h5py object)."""
     f, own = _open(source)
     try:
@@ -252,7 +252,7 @@ def _count(f, source) -> int:
         return len(f[GROUP]["time"])
 
 
-def read_frame(source, k: int) -> dict:
+def read_frame(source: str | Path | h5py.Group, k: int) -> dict:
     """Frame ``k`` (negative counts from the end) of /trajectory as a dict with time,
     step, position, velocity, angular_velocity and, when stored, ``contacts`` (a dict of
     pairs, image, normal_force, tangential_force, overlap for that frame)."""
@@ -283,7 +283,9 @@ def read_frame(source, k: int) -> dict:
             f.close()
 
 
-def copy_frames(group, writer: TrajectoryWriter, start: int = 0, stop: int | None = None) -> int:
+def copy_frames(
+    group: h5py.Group, writer: TrajectoryWriter, start: int = 0, stop: int | None = None
+) -> int:
     """Append frames ``start:stop`` of the ``/trajectory`` group ``group`` (an open h5py
     group in this layout) to ``writer``, exactly (float64 copies, steps and times
     included; contacts when both sides keep them). Returns the number of frames copied."""
