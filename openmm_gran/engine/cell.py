@@ -28,8 +28,12 @@ inertial number I = ε̇ sqrt(m/P), m the disk mass, P in N/m): a Loading then h
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:  # the annotations only
+    from collections.abc import Iterable
 
 
 @dataclass(frozen=True)
@@ -156,7 +160,7 @@ class Loading:
         axes[axis] = AxisControl("strain_rate", axial_strain_rate)
         return cls(tuple(axes), max_inertial_number, mean_stress=float(mean_stress))
 
-    def stress_targets(self, stress_diag) -> np.ndarray:
+    def stress_targets(self, stress_diag: np.ndarray) -> np.ndarray:
         """The targets (Pa) of the stress axes for the measured normal stresses
         `stress_diag`, NaN on strain-rate axes: `targets`, or with a `mean_stress` the
         common value (d p - Σ σ_strained)/(number of stress axes) that holds tr σ/d = p."""
@@ -169,7 +173,9 @@ class Loading:
         return t
 
     @classmethod
-    def mixed(cls, controls, max_inertial_number: float = 1e-3) -> Loading:
+    def mixed(
+        cls, controls: Iterable[AxisControl | tuple[str, float]], max_inertial_number: float = 1e-3
+    ) -> Loading:
         """Per-axis controls, e.g. [("stress", 1e5), ("strain_rate", 0.0), ("stress", 2e5)]."""
         return cls(
             tuple(c if isinstance(c, AxisControl) else AxisControl(*c) for c in controls),
@@ -186,7 +192,9 @@ class Loading:
         """Target stresses (Pa) with NaN on strain-rate axes."""
         return np.array([a.value if a.kind == "stress" else np.nan for a in self.axes])
 
-    def max_strain_rate(self, stress_scale, mean_mass, mean_diameter, dimension: int = 3):
+    def max_strain_rate(
+        self, stress_scale: float, mean_mass: float, mean_diameter: float, dimension: int = 3
+    ) -> float:
         """ε̇_max = I_max / sqrt(m/(a^(d-2) σ)) (1/s): sqrt(m/(aσ)) in 3D, sqrt(m/σ) in 2D
         (σ in N/m)."""
         scale = mean_diameter ** (int(dimension) - 2)
@@ -194,16 +202,16 @@ class Loading:
 
     def compression_rates(
         self,
-        stress_diag,
-        modulus,
+        stress_diag: np.ndarray,
+        modulus: np.ndarray,
         lengths: np.ndarray,
-        density,
-        chunk_time,
-        mean_mass,
-        mean_diameter,
-        integral=None,
+        density: float,
+        chunk_time: float,
+        mean_mass: float,
+        mean_diameter: float,
+        integral: np.ndarray | None = None,
         dimension: int = 3,
-    ):
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Compression strain rates (1/s) for the next chunk, and the new integral term.
 
         stress_diag: measured σ_αα (Pa); modulus: affine modulus estimates M_α (Pa);

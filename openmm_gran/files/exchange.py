@@ -67,12 +67,16 @@ import os
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import h5py
 import numpy as np
 
 from openmm_gran.state import planar
 from openmm_gran.state.state import ContactModel, Contacts, Materials, State, StateError
+
+if TYPE_CHECKING:  # the annotations only
+    from typing import TextIO
 
 EXPORT_FORMATS = ("lammps-dump", "extxyz", "vtu", "lammps-data")
 IMPORT_FORMATS = ("lammps-data", "lammps-dump")
@@ -124,7 +128,9 @@ class Frame:
     contacts: FrameContacts | None
 
 
-def read_frames(path: str | Path, frames="all"):
+def read_frames(
+    path: str | Path, frames: str | int = "all"
+) -> tuple[State, list[Frame], str | None]:
     """(state, list of Frame, note) for an openmm-gran file.
 
     ``frames``: "all" (every /trajectory frame when the file has one, else the state),
@@ -225,13 +231,13 @@ def _bounds(state: State):
 
 
 # ======================================================================== writing
-def contacts_path(out) -> Path:
+def contacts_path(out: str | Path) -> Path:
     """The contact-network file written beside ``out``: FILE.contacts.SUFFIX."""
     out = Path(out)
     return out.with_name(out.stem + ".contacts" + out.suffix)
 
 
-def output_paths(out, fmt: str, n_frames: int, contacts: bool) -> list[Path]:
+def output_paths(out: str | Path, fmt: str, n_frames: int, contacts: bool) -> list[Path]:
     """The files :func:`export` will create for ``out`` (checked before writing)."""
     out = Path(out)
     if fmt == "vtu" and n_frames > 1:
@@ -243,7 +249,12 @@ def output_paths(out, fmt: str, n_frames: int, contacts: bool) -> list[Path]:
 
 
 def export(
-    path: str | Path, fmt: str, out, frames="all", contacts: bool = True, overwrite: bool = False
+    path: str | Path,
+    fmt: str,
+    out: str | Path,
+    frames: str | int = "all",
+    contacts: bool = True,
+    overwrite: bool = False,
 ) -> dict:
     """Export the state (or trajectory) of ``path`` to ``out`` in ``fmt`` (see module doc).
 
@@ -349,7 +360,7 @@ def _fmt_rows(fh, columns, fmts) -> None:
 _R = "%.17g"
 
 
-def write_lammps_dump_frame(fh, state: State, fr: Frame) -> None:
+def write_lammps_dump_frame(fh: TextIO, state: State, fr: Frame) -> None:
     """One ``ITEM:`` block of a LAMMPS text dump (SI units, see module doc)."""
     n = state.n
     xw, img = _wrap(state, np.asarray(fr.position, float))
@@ -382,7 +393,7 @@ def write_lammps_dump_frame(fh, state: State, fr: Frame) -> None:
     _fmt_rows(fh, cols, ["%d", "%d"] + [_R] * 11 + ["%d"] * 3)
 
 
-def write_lammps_local_frame(fh, state: State, fr: Frame) -> None:
+def write_lammps_local_frame(fh: TextIO, state: State, fr: Frame) -> None:
     """One block of a LAMMPS local dump of the contacts (see module doc)."""
     c = fr.contacts
     nc = len(c.pairs)
@@ -411,7 +422,7 @@ def write_lammps_local_frame(fh, state: State, fr: Frame) -> None:
     _fmt_rows(fh, cols, ["%d", "%d"] + [_R] * 9)
 
 
-def write_lammps_data(fh, state: State, fr: Frame, title: str = "openmm-gran") -> None:
+def write_lammps_data(fh: TextIO, state: State, fr: Frame, title: str = "openmm-gran") -> None:
     """A LAMMPS data file, atom_style sphere, units si (see module doc)."""
     n = state.n
     xw, img = _wrap(state, np.asarray(fr.position, float))
@@ -443,7 +454,7 @@ def write_lammps_data(fh, state: State, fr: Frame, title: str = "openmm-gran") -
     _fmt_rows(fh, cols, ["%d"] + [_R] * 6)
 
 
-def write_extxyz_frame(fh, state: State, fr: Frame) -> None:
+def write_extxyz_frame(fh: TextIO, state: State, fr: Frame) -> None:
     """One block of an extended XYZ file (see module doc)."""
     n = state.n
     if state.material.max() >= len(_SYMBOLS):
