@@ -25,6 +25,11 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # the annotations only
+    from collections.abc import Callable, Iterable
+    from typing import Any
 
 #: environment of the worker processes of a LocalCluster (thread pools of one thread each,
 #: raised to ``threads`` by :func:`limit_threads` inside the tasks)
@@ -204,8 +209,8 @@ def dask_client(
 
 
 def map_tasks(
-    func,
-    items,
+    func: Callable[[Any], Any],
+    items: Iterable[Any],
     workers: int | None = None,
     scheduler: str | None = None,
     threads: int = 1,

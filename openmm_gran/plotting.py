@@ -41,8 +41,14 @@ import contextlib
 import os
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:  # the annotations only
+    from collections.abc import Sequence
+
+    from matplotlib.figure import Figure
 
 TABLE_KINDS = ("triaxial", "levels", "assembly", "perturbation")
 
@@ -67,7 +73,7 @@ def _plt():
     return plt
 
 
-def table_kind(columns) -> str:
+def table_kind(columns: Sequence[str]) -> str:
     """The kind of a protocol table from its column names (see module doc)."""
     cols = set(columns)
     for kind, need in _SIGNATURES.items():
@@ -80,7 +86,7 @@ def table_kind(columns) -> str:
     )
 
 
-def read_table(path: str | Path, kind: str | None = None):
+def read_table(path: str | Path, kind: str | None = None) -> tuple[list[str], np.ndarray]:
     """(columns, data (rows, columns) float) of a CSV table with a header line. The header
     is checked to be that of a protocol table (``kind``, or any kind) before the rows, so
     that a file that is not a table is called so."""
@@ -123,7 +129,7 @@ def read_table(path: str | Path, kind: str | None = None):
 
 def plot_table(
     path: str | Path,
-    out,
+    out: str | Path,
     kind: str | None = None,
     overwrite: bool = False,
     title: str | None = None,
@@ -150,9 +156,9 @@ def plot_table(
 
 
 def plot_rows(
-    columns,
+    columns: Sequence[str],
     rows,
-    out,
+    out: str | Path,
     kind: str | None = None,
     overwrite: bool = False,
     title: str | None = None,
@@ -175,7 +181,9 @@ def _check_kind(kind, columns):
         raise PlotError(f"a {kind} table needs the columns {', '.join(missing)}")
 
 
-def table_dimension(columns, data, dimension: int | None = None) -> int | None:
+def table_dimension(
+    columns: Sequence[str], data: np.ndarray, dimension: int | None = None
+) -> int | None:
     """2 or 3, the dimension of the states of a table: ``dimension`` when given, else 2
     when its ``sigma_zz`` column is all NaN (the 2D tables), 3 when it has numbers, None
     when the table has no such column (assembly, perturbation)."""
@@ -228,8 +236,12 @@ def _stress(v, dimension):
 
 
 def table_figure(
-    columns, rows, kind: str | None = None, title: str | None = None, dimension: int | None = None
-):
+    columns: Sequence[str],
+    rows,
+    kind: str | None = None,
+    title: str | None = None,
+    dimension: int | None = None,
+) -> tuple[Figure, str]:
     """(matplotlib Figure, kind) of a table (see module doc); the caller closes it.
     ``dimension``: of the states of the table (units of the stresses; default: from the
     table, :func:`table_dimension`); ``title``: default :func:`default_title`."""
@@ -260,7 +272,7 @@ def image_formats() -> dict:
     return dict(FigureCanvasAgg(Figure()).get_supported_filetypes())
 
 
-def check_image_path(out) -> str:
+def check_image_path(out: str | Path) -> str:
     """The format of the image ``out`` from its suffix; PlotError for a suffix that is
     not an image format (the figure would be written in another format than its name
     says)."""
@@ -275,7 +287,7 @@ def check_image_path(out) -> str:
     return suffix
 
 
-def save_figure(fig, out, overwrite: bool = False, dpi: float = 120) -> None:
+def save_figure(fig: Figure, out: str | Path, overwrite: bool = False, dpi: float = 120) -> None:
     """Write a matplotlib figure to ``out`` atomically, in the format of its suffix
     (:func:`check_image_path`), and close it."""
     from openmm_gran.files.state_file import _commit, check_writable

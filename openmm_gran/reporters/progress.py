@@ -4,13 +4,24 @@ from __future__ import annotations
 
 import sys
 import time
+from typing import TYPE_CHECKING
 
 from openmm_gran.reporters.base import Reporter
 
+if TYPE_CHECKING:  # the annotations only
+    from typing import Any, TextIO
+
+    from tqdm import tqdm
+
 
 def progress_bar(
-    total=None, desc: str = "steps", unit: str = "step", initial: int = 0, file=None, **options
-):
+    total: int | None = None,
+    desc: str = "steps",
+    unit: str = "step",
+    initial: int = 0,
+    file: TextIO | None = None,
+    **options: Any,
+) -> tqdm:
     """A tqdm bar with the project's settings (rate smoothed, redrawn at most twice a
     second). ``total`` None: no ETA (an equilibration has none); ``file`` default stderr."""
     from tqdm.auto import tqdm
