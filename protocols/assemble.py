@@ -136,6 +136,7 @@ if TYPE_CHECKING:  # the annotations only
     from collections.abc import Callable
     from pathlib import Path
 
+    from openmm_gran.engine.simulation import EquilibriumReport
     from openmm_gran.state.state import State
 
 RECIPES = ("A", "B", "C", "D", "L")
@@ -467,7 +468,7 @@ class AssemblyProgress:
     anchor: int = stored(-1)
     sim: object = not_stored()  # the Simulation of the running stage
 
-    def extras(self, table) -> dict:
+    def extras(self, table: list | None) -> dict:
         sim = self.sim
         # the step the equilibrium tests of the stage count from (common.equilibrate)
         anchor = int(getattr(sim, "equilibrate_anchor", -1) if sim is not None else -1)
@@ -477,7 +478,9 @@ class AssemblyProgress:
         return ex
 
     @classmethod
-    def restore(cls, state: State, recipe: str, names: list, path: str | Path, table):
+    def restore(
+        cls, state: State, recipe: str, names: list, path: str | Path, table: list | None
+    ) -> tuple[AssemblyProgress, int]:
         """(progress, anchor) of a checkpoint ``state`` (its keys removed from the extras);
         ``table`` (a list or None) gets the stored rows."""
         stage = str(stored_field(state.extras, "stage", ""))
@@ -525,7 +528,7 @@ class StageRunner:
         self.resumed_stage, self.anchor = None, -1
 
     # ------------------------------------------------------------ start / resume
-    def initial_state(self):
+    def initial_state(self) -> State:
         s = self.spec
         if s.dimension == 2:
             return granular_gas_2d(
@@ -556,7 +559,7 @@ class StageRunner:
             self.progress.dt = default_dt(state, s.loading)
         return state
 
-    def resume(self):
+    def resume(self) -> State:
         if self.checkpoint is None:
             raise ProtocolError("--resume needs a checkpoint")
         state = self.checkpoint.load()
@@ -571,7 +574,7 @@ class StageRunner:
         return state
 
     # ------------------------------------------------------------ running
-    def run(self, state: State):
+    def run(self, state: State) -> tuple[State, EquilibriumReport | None]:
         """Run the stages from the current one; returns (state, last EquilibriumReport)."""
         rep = None
         start = self.names.index(self.progress.stage)
@@ -749,7 +752,7 @@ def assemble(
     table: list | None = None,
     log: Callable[[str], None] | None = None,
     gas_compression: str = "isotropic",
-):
+) -> tuple[State, dict]:
     """Assemble an equilibrated isotropic state by recipe A, B, C, D or L (module doc):
     the recipe's stages (:func:`recipe_stages`) run by a :class:`StageRunner`.
     ``gas_compression`` "oedometric": every compression stage along z only, σzz servo-

@@ -46,6 +46,7 @@ from .common import ProtocolError, Tolerances
 
 if TYPE_CHECKING:  # the annotations only
     from collections.abc import Callable
+    from typing import Any
 
     from openmm_gran.state.state import State
 
@@ -76,7 +77,7 @@ def pressure_levels(
     factor: float = math.sqrt(10.0),
     unload: bool = True,
     unit: str = "Pa",
-    names=("--max-pressure", "the start pressure"),
+    names: tuple[str, str] = ("--max-pressure", "the start pressure"),
 ) -> list[tuple[float, int]]:
     """[(pressure, direction)]: p0 F, p0 F^2, ... up to p_max (included), then back down to
     p0 through the same levels. ``unit`` (Pa, N/m for disks) and ``names`` (of p_max and
@@ -98,7 +99,7 @@ def pressure_levels(
     return levels
 
 
-def level_path(out_dir, k: int, p: float, direction: int) -> Path:
+def level_path(out_dir: str | Path, k: int, p: float, direction: int) -> Path:
     return Path(out_dir) / f"level-{k:02d}-{'up' if direction > 0 else 'down'}-{p:.4g}Pa.h5"
 
 
@@ -134,10 +135,10 @@ def _annotate_level(st, protocol, k, p, d, frozen_contacts, n_frozen, inertial_n
 
 def stress_levels(
     state: State,
-    levels,
-    loading_for,
+    levels: list[tuple[float, int]],
+    loading_for: Callable[[float], Loading],
     *,
-    out_dir=None,
+    out_dir: str | Path | None = None,
     platform: str = "auto",
     tol: Tolerances | None = None,
     max_steps: int = 50_000_000,
@@ -149,7 +150,7 @@ def stress_levels(
     axis: int = 2,
     frozen_contacts: bool = False,
     log: Callable[[str], None] | None = None,
-):
+) -> tuple[State, list, list[State]]:
     """Drive ``state`` through stress levels [(value, direction)], equilibrating at each:
     ``loading_for(value)`` gives the Loading. Saves each level to out_dir (if given).
     ``frozen_contacts``: freeze the contact list of the starting state for all levels.
@@ -254,8 +255,8 @@ def isotropic_cycle(
     start_pressure: float | None = None,
     unload: bool = True,
     inertial_number: float = 1e-3,
-    **kw,
-):
+    **kw: Any,
+) -> tuple[State, list, list[State]]:
     """Isotropic compression cycle (module doc). Returns (final, rows, level states)."""
     common.positive("--inertial-number", inertial_number)
     p0 = start_pressure
@@ -322,7 +323,7 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def add_out_argument(p) -> None:
+def add_out_argument(p: argparse.ArgumentParser) -> None:
     """``--out DIR``, the directory of the level states (``--out-dir``, its former name,
     accepted and left out of the help)."""
     from openmm_gran.cli.arguments import hide_alias
@@ -341,7 +342,11 @@ def add_out_argument(p) -> None:
 
 
 def run_levels_command(
-    args: argparse.Namespace, cycle, target: float, start: float | None, describe
+    args: argparse.Namespace,
+    cycle: Callable[..., tuple[State, list, list[State]]],
+    target: float,
+    start: float | None,
+    describe: Callable[[list, int], str],
 ) -> int:
     """Shared body of the level-cycle commands (isotropic, oedometric): run
     ``cycle(state, target, start, **options)``, write the table, print one line per level
