@@ -105,7 +105,7 @@ from . import common
 from .common import Interrupted, ProtocolError, Tolerances
 
 if TYPE_CHECKING:  # the annotations only
-    from collections.abc import Callable
+    from collections.abc import Callable, Iterable
 
     from openmm_gran.engine.simulation import Simulation
     from openmm_gran.state.state import State
@@ -156,7 +156,7 @@ def strain_rate_for(state: State, lateral_stress: float, inertial_number: float)
     return float(inertial_number) * math.sqrt(a * float(lateral_stress) / m)
 
 
-def stop_path(out, strain: float) -> Path:
+def stop_path(out: str | Path, strain: float) -> Path:
     out = Path(out)
     name = out.name[:-3] if out.name.endswith(".h5") else out.name
     return out.with_name(f"{name}.stop-{strain:.5f}.h5")
@@ -434,7 +434,7 @@ class TriaxialTest:
         return _row(self.sim, self.pr.L0, self.pr.segment, stop, self.path.constant_pressure)
 
     # ------------------------------------------------------------ running
-    def run(self):
+    def run(self) -> tuple[State, list, list]:
         """Returns (final state, table rows, stop states)."""
         try:
             if not self.pr.consolidated:
@@ -658,8 +658,8 @@ def triaxial(
     *,
     inertial_number: float = 1e-4,
     platform: str = "auto",
-    reversals=(),
-    stops=(),
+    reversals: Iterable[float] = (),
+    stops: Iterable[float] = (),
     row_strain: float = 1e-4,
     lateral_inertial_factor: float = 10.0,
     servo_relaxation: float = SERVO_RELAXATION,
@@ -670,12 +670,12 @@ def triaxial(
     progress: bool = False,
     checkpoint: common.Checkpoint | None = None,
     resume: bool = False,
-    stop_out=None,
+    stop_out: str | Path | None = None,
     overwrite: bool = False,
     recording: common.Recording | None = None,
     log: Callable[[str], None] | None = None,
     constant_pressure: bool = False,
-):
+) -> tuple[State, list, list]:
     """Strain-rate controlled triaxial compression (module doc): a `TriaxialTest`.
 
     ``state``: initial State (ignored when resuming from ``checkpoint``); ``stop_out``:
@@ -776,7 +776,7 @@ def stress_controlled(
     checkpoint: common.Checkpoint | None = None,
     resume: bool = False,
     log: Callable[[str], None] | None = None,
-):
+) -> tuple[State, list]:
     """Frictionless stress-controlled triaxial test of [Roux-lectures-2]: q/p raised by ``step`` at
     constant p (the initial mean stress), equilibrium at each step. Rows of TABLE_COLUMNS
     (segment = step index, stop = 1 if equilibrium was reached). ``frozen_contacts``:
@@ -1069,7 +1069,9 @@ def check_stress_controlled_options(args: argparse.Namespace) -> None:
 LATERAL_STRESS_3D = 1e5
 
 
-def lateral_stress_default(value, dimension: int, stress_controlled: bool = False):
+def lateral_stress_default(
+    value: float | None, dimension: int, stress_controlled: bool = False
+) -> float | None:
     """--lateral-stress as given, else LATERAL_STRESS_3D (Pa) for a 3D state; a 2D state
     must be given one (N/m: a default in Pa would confine disks at P ~ 10 N/m by 1e5 N/m
     and crush them). --stress-controlled does not use it (it keeps the state's p)."""
@@ -1085,7 +1087,7 @@ def lateral_stress_default(value, dimension: int, stress_controlled: bool = Fals
 
 
 def plot_title(
-    path: str | Path, dimension: int, lateral_stress, stress_controlled: bool = False
+    path: str | Path, dimension: int, lateral_stress: float | None, stress_controlled: bool = False
 ) -> str:
     """Title of the --plot figure: the test, the input file and the confining stress in
     its unit (Pa, N/m for the biaxial test of disks, whose confining stress is σ1)."""
