@@ -50,10 +50,18 @@ import argparse
 import json
 import sys
 import time
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .tensors import isotropic_averages  # noqa: F401 (part of this module's API)
+
+if TYPE_CHECKING:  # the annotations only
+    from typing import Any
+
+    import scipy.sparse as sp
+
+    from .network import Pinning, ProbeNetwork
 
 # The heavy modules (scipy.sparse and the probes built on it, h5py through the state reader,
 # pyamg, rerun) are imported where they are used, so that ``--help`` and argument errors
@@ -92,7 +100,7 @@ def elastic_compliance(C: np.ndarray) -> np.ndarray:
         ) from exc
 
 
-def network_compliance(net, geometric: bool = False, **kw) -> np.ndarray:
+def network_compliance(net: ProbeNetwork, geometric: bool = False, **kw: Any) -> np.ndarray:
     """M^E = C^-1 of the pinned network ``net`` (:func:`compute_moduli` with K(1), or
     K(1) + K(2) with ``geometric``): 6x6 in 1/Pa, or 3x3 over (11, 22, 12) in m/N in 2D,
     d gamma = M^E d sigma (engineering Voigt, compression positive)."""
@@ -192,7 +200,7 @@ def derived_constants(C: np.ndarray, axis: int = 2) -> dict:
     return out
 
 
-def split_blocks(K, strain_cols: np.ndarray):
+def split_blocks(K: sp.spmatrix, strain_cols: np.ndarray) -> tuple:
     """(Kuu (CSR), Kue, Keu, Kee (dense)) of a pinned stiffness K: u the free grain DOFs, e
     the strain columns."""
     import scipy.sparse as sp
@@ -212,7 +220,7 @@ def split_blocks(K, strain_cols: np.ndarray):
     return Kuu, Kue, Keu, Kee
 
 
-def structural_blocks(net, pinning, G=None):
+def structural_blocks(net: ProbeNetwork, pinning: Pinning, G: sp.spmatrix | None = None) -> tuple:
     """(Kuu, Kue, Keu, Kee) of the pinned structural stiffness K(1) = G^T Kc G (elastic
     contact stiffness), formed from the pinned rigidity matrix (module doc, "Assembly")."""
     import scipy.sparse as sp
@@ -256,11 +264,11 @@ def condense(
     direct_max: int = 6000,
     rtol: float = 1e-8,
     symmetric: bool = True,
-    near_null=None,
-    dof_aggregate=None,
-    blocks=None,
+    near_null: np.ndarray | None = None,
+    dof_aggregate: np.ndarray | None = None,
+    blocks: tuple | None = None,
     amg_dtype=np.float32,
-):
+) -> tuple[np.ndarray, dict]:
     """Static condensation of K onto the strain columns: C = (Kee - Keu Kuu^-1 Kue) / V.
     Kuu is factorised once (splu) or solved by AMG-preconditioned CG (:mod:`probes.solvers`,
     multigrid cycle in ``amg_dtype``) for the 6 right-hand sides together. ``blocks``: the
@@ -325,7 +333,11 @@ def _density_and_wave_speeds(out: dict, net, C, B, Gm, axis: int) -> None:
 
 
 def compute_moduli(
-    net, geometric: bool = False, direct_max: int = 6000, pinning=None, axis: int = 2
+    net: ProbeNetwork,
+    geometric: bool = False,
+    direct_max: int = 6000,
+    pinning: Pinning | None = None,
+    axis: int = 2,
 ) -> dict:
     """Moduli of the pinned backbone network (a :class:`probes.network.ProbeNetwork`;
     ``pinning``: its :class:`probes.network.Pinning`, default ``pin(net, strain=True)``;

@@ -64,7 +64,7 @@ VOIGT = {3: ((0, 0), (1, 1), (2, 2), (1, 2), (0, 2), (0, 1)), 2: ((0, 0), (1, 1)
 ROTATION_AXES = {3: (0, 1, 2), 2: (2,)}
 
 
-def check_dimension(d) -> int:
+def check_dimension(d: int) -> int:
     """The dimension as an int (2 or 3), or a ValueError naming it."""
     if d not in (2, 3):
         raise ValueError(f"dimension must be 2 (disks) or 3 (spheres), got {d!r}")
@@ -181,7 +181,7 @@ class ProbeNetwork:
         """tr(sigma)/d (Pa; N/m in 2D)."""
         return float(np.trace(self.stress()) / self.dimension)
 
-    def coordination_counts(self, active=None) -> np.ndarray:
+    def coordination_counts(self, active: np.ndarray | None = None) -> np.ndarray:
         a = np.ones(self.nc, bool) if active is None else active
         return np.bincount(self.i[a], minlength=self.n) + np.bincount(self.j[a], minlength=self.n)
 
@@ -220,7 +220,7 @@ class ProbeNetwork:
         return out
 
 
-def tangential_name(net) -> str:
+def tangential_name(net: ProbeNetwork) -> str:
     """Name of the tangential model in the stiffness ("none" when frictionless)."""
     if not net.frictional:
         return "none"
@@ -298,12 +298,12 @@ def _in_3d(contacts: ContactNetwork) -> ContactNetwork:
 
 
 def from_contacts(
-    contacts,
-    radius,
+    contacts: ContactNetwork,
+    radius: np.ndarray,
     lengths: np.ndarray,
-    position=None,
-    mass=None,
-    fixed=None,
+    position: np.ndarray | None = None,
+    mass: np.ndarray | None = None,
+    fixed: np.ndarray | None = None,
     law: ContactLaw | None = None,
     solid_fraction: float = float("nan"),
     young_modulus: float = float("nan"),
@@ -437,11 +437,11 @@ class DofLayout:
     def size(self) -> int:
         return self.strain0 + (self.n_strain if self.strain else 0)
 
-    def trans(self, g):
+    def trans(self, g: np.ndarray | int) -> np.ndarray:
         """(..., d) columns of the translations of grains g."""
         return self.n_trans * np.asarray(g)[..., None] + np.arange(self.n_trans)
 
-    def rot(self, g):
+    def rot(self, g: np.ndarray | int) -> np.ndarray:
         """(..., n_rot) columns of the rotations of grains g."""
         return self.rot0 + self.n_rot * np.asarray(g)[..., None] + np.arange(self.n_rot)
 
