@@ -51,7 +51,7 @@ from .rigidity import rigidity_matrix
 from .solvers import SolveError
 
 
-def count_below(A, tau: float) -> int:
+def count_below(A: sp.spmatrix, tau: float) -> int:
     """Number of eigenvalues of the symmetric sparse A below tau (inertia of A - tau I)."""
     A = sp.csc_matrix(A)
     n = A.shape[0]
@@ -79,7 +79,9 @@ def _normalised_gram(A):
     return sp.csc_matrix(A.multiply(s[:, None]).multiply(s[None, :])), int(np.sum(d == 0))
 
 
-def sparse_indeterminacy(G, basis=None, tau: float = 1e-9) -> dict:
+def sparse_indeterminacy(
+    G: sp.spmatrix, basis: sp.spmatrix | None = None, tau: float = 1e-9
+) -> dict:
     """k, h of G (restricted to the columns of ``basis``) by inertia counts (module doc)."""
     t0 = time.perf_counter()
     A = sp.csr_matrix(G @ basis if basis is not None else G)

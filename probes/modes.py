@@ -69,7 +69,9 @@ if TYPE_CHECKING:  # the annotations only
     from pathlib import Path
 
 
-def pinned_stiffness(net: ProbeNetwork, geometric: bool = False, pinning: Pinning | None = None):
+def pinned_stiffness(
+    net: ProbeNetwork, geometric: bool = False, pinning: Pinning | None = None
+) -> tuple[sp.csr_matrix, sp.csr_matrix, Pinning]:
     """(K1_free, K_free, pinning) at fixed cell: K(1) and the matrix analysed (K(1) or
     K(1) + K(2)) restricted to the free DOFs."""
     pinning = pinning or pin(net, strain=False, pin_translation=False)

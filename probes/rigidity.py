@@ -32,7 +32,7 @@ import scipy.sparse as sp
 from .network import DofLayout, ProbeNetwork
 
 
-def tangent_basis(net: ProbeNetwork):
+def tangent_basis(net: ProbeNetwork) -> tuple[np.ndarray, np.ndarray]:
     """(t1, t2) per contact, orthonormal with n (3D)."""
     if net.dimension != 3:
         raise ValueError("tangent_basis: a 3D basis (t1, t2); use contact_directions in 2D")

@@ -37,7 +37,7 @@ def slip_sign(net: ProbeNetwork, backbone_only: bool = True) -> np.ndarray:
     return np.where(np.einsum("ca,ca->c", net.ft[sel], t1) < 0, -1.0, 1.0)
 
 
-def plastic_contacts(net: ProbeNetwork, dU, backbone_only: bool = True) -> np.ndarray:
+def plastic_contacts(net: ProbeNetwork, dU: np.ndarray, backbone_only: bool = True) -> np.ndarray:
     """Contacts (of the backbone, in G's row order) at the Coulomb limit that the relative
     displacement increment dU (rows (n, t1[, t2]) per contact) loads plastically:
     s K_T dU_t1 - mu K_N dU_n > 0, i.e. |F_T| would grow faster than mu F_N, with
@@ -84,7 +84,7 @@ def contact_stiffness(
 
 
 def structural_stiffness(
-    net: ProbeNetwork, layout: DofLayout | None = None, G=None
+    net: ProbeNetwork, layout: DofLayout | None = None, G: sp.csr_matrix | None = None
 ) -> sp.csr_matrix:
     """K(1) = G^T Kc G with the elastic contact stiffness (sparse, symmetric), plus
     :func:`rotational_stiffness` (the rolling and twisting springs) when the law has them."""
@@ -170,7 +170,7 @@ def geometric_stiffness(net: ProbeNetwork, layout: DofLayout | None = None) -> s
     return sp.csr_matrix(K2)
 
 
-def restrict(K, P):
+def restrict(K: sp.spmatrix, P: sp.spmatrix) -> sp.csr_matrix:
     """P^T K P (free DOFs)."""
     return sp.csr_matrix(P.T @ K @ P)
 

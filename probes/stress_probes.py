@@ -114,6 +114,9 @@ from .stiffness import (
 )
 
 if TYPE_CHECKING:  # the annotations only
+    from collections.abc import Iterable
+    from typing import Any
+
     from openmm_gran.state.state import State
 
 
@@ -265,7 +268,7 @@ class StressProbe:
 
     def solve(
         self,
-        dsigma_voigt,
+        dsigma_voigt: np.ndarray,
         maxit: int | None = None,
         rtol: float = 1e-8,
         return_increment: bool = False,
@@ -432,7 +435,7 @@ def probe_campaign(
     return out
 
 
-def plastic_fit(rows, tol: float = 1e-6) -> dict:
+def plastic_fit(rows: list[dict], tol: float = 1e-6) -> dict:
     """Flow direction and E^P, xi of Eq. 38 (module doc)."""
     ds = np.array([r["stress_increment"] for r in rows])
     ep = np.array([r["plastic_strain"] for r in rows])
@@ -465,7 +468,7 @@ def equilibrated_state(
     force_tol: float = 1e-4,
     kinetic_tol: float = 1e-10,
     check_every: int = 500,
-):
+) -> tuple[State, dict]:
     """Run ``state`` at fixed cell until equilibrium (force_tol, kinetic_tol as in
     Simulation.equilibrium); return (the equilibrated State, the equilibrium report as a
     dict). The dynamic probes all start from this state."""
@@ -488,7 +491,7 @@ def equilibrated_state(
 
 def dynamic_response(
     state: State,
-    dsigma,
+    dsigma: np.ndarray,
     platform: str = "Numba",
     max_steps: int = 60000,
     stress_tol: float = 2e-3,
@@ -568,14 +571,14 @@ def _plane(v, axis, lat):
 def dynamic_campaign(
     state: State,
     count: int = 16,
-    amplitudes=(1e-4,),
+    amplitudes: Iterable[float] = (1e-4,),
     axis: int = 2,
     workers: int = 1,
     equilibrate: bool = True,
     static: bool = True,
     tangential: str | None = None,
     scheduler: str | None = None,
-    **kw,
+    **kw: Any,
 ) -> dict:
     """Dynamic directional stress probes (issue 3 (b)): from the state equilibrated at fixed
     cell, for each of ``count`` directions of :func:`directions` and each relative amplitude
