@@ -34,6 +34,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:  # the annotations only: the module imports the engine lazily
+    from collections.abc import Iterable
+    from typing import Any
+
     from openmm_gran.state.state import State
 
 DEFAULT_AMPLITUDES = (1e-6, 3e-6, 1e-5, 3e-5, 1e-4, 3e-4)
@@ -104,8 +107,8 @@ def quasi_elastic_range(
     amplitudes: tuple[float, ...] = DEFAULT_AMPLITUDES,
     axis: int | None = None,
     tol: float = 0.05,
-    directions=("loading", "unloading"),
-    **kw,
+    directions: Iterable[str] = ("loading", "unloading"),
+    **kw: Any,
 ) -> dict:
     """Quasi-elastic range along ``axis`` (default the last: z, or y for disks) in each of
     ``directions`` (module doc); C (Voigt 6x6, or 3x3 over (11, 22, 12) for disks) from

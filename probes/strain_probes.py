@@ -49,6 +49,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:  # the annotations only
+    from collections.abc import Iterable
+    from typing import Any
+
     from openmm_gran.state.state import State
 
 #: the paper's forward probes (degrees)
@@ -74,7 +77,7 @@ def _norm_voigt(v) -> float:
     return float(math.sqrt(np.sum(v[:3] ** 2) + 2 * np.sum(v[3:] ** 2)))
 
 
-def second_order_work(dsigma, dstrain) -> tuple[float, float]:
+def second_order_work(dsigma: np.ndarray, dstrain: np.ndarray) -> tuple[float, float]:
     """(W2 = dsigma : dE, W2 / (|dsigma| |dE|)) for Voigt stresses and normal strains (3,)
     or Voigt strains with engineering shear (6,)."""
     ds = np.asarray(dsigma, float)
@@ -178,7 +181,7 @@ def _worker_pairs(args):
     return [strain_response(state, a, rho=r, **kw) for a, r in tasks]
 
 
-def stiffness_fit(probes) -> dict:
+def stiffness_fit(probes: list[dict]) -> dict:
     """The 2x2 tangent map M of the Rendulic plane, (dσ_axial, mean dσ_lateral) =
     M (dE_axial, mean dE_lateral), fitted by least squares over ``probes``; in the terms of
     [LaRagione2024] Eq. 37, M[0,1]/2 = A_3311 = η2 + η4 and M[1,0] = A_1133 = η2 + η5, so
@@ -203,13 +206,13 @@ def stiffness_fit(probes) -> dict:
 
 def strain_campaign(
     state: State,
-    alphas=FORWARD,
+    alphas: Iterable[float] = FORWARD,
     rho: float = 1e-6,
     workers: int = 1,
     scheduler: str | None = None,
     equilibrate: bool = True,
     null_probe: bool = True,
-    **kw,
+    **kw: Any,
 ) -> dict:
     """The strain probes of ``alphas`` (degrees) of one state (module doc), with the
     null probe; the state is first equilibrated at fixed cell (``equilibrate``, with the
