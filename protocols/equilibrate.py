@@ -45,12 +45,15 @@ from . import common
 from .common import ProtocolError, Tolerances
 
 if TYPE_CHECKING:  # the annotations only
+    from collections.abc import Sequence
+
+    from openmm_gran.engine.simulation import EquilibriumReport
     from openmm_gran.state.state import State
 
 
 def equilibrate_state(
     state: State,
-    stresses=None,
+    stresses: Sequence[float] | None = None,
     *,
     friction: float | None = None,
     platform: str = "auto",
@@ -59,7 +62,7 @@ def equilibrate_state(
     max_steps: int = 50_000_000,
     perturbation: common.Perturbation | None = None,
     progress: bool = False,
-):
+) -> tuple[State, EquilibriumReport]:
     """Equilibrate ``state`` at constant stresses (3 values, Pa; for disks 2, N/m; default:
     its own diagonal stress); with ``perturbation`` (common.Perturbation), then apply its
     random kicks at the same stresses and equilibrate again (module doc). Returns (state,

@@ -36,6 +36,8 @@ from . import common
 from .isotropic import add_out_argument, pressure_levels, run_levels_command, stress_levels
 
 if TYPE_CHECKING:  # the annotations only
+    from typing import Any
+
     from openmm_gran.state.state import State
 
 AXIS = 2  # the axial axis in 3D (z); disks: 1 (y), as in the biaxial test
@@ -59,8 +61,8 @@ def oedometric_cycle(
     start_stress: float | None = None,
     unload: bool = True,
     inertial_number: float = 1e-3,
-    **kw,
-):
+    **kw: Any,
+) -> tuple[State, list, list[State]]:
     """Oedometric compression cycle (module doc). Returns (final, rows, level states)."""
     common.positive("--inertial-number", inertial_number)
     s0 = start_stress

@@ -626,7 +626,7 @@ def fluctuation_tasks(spec: dict, tag: str, grp: dict, asm: Task, tx: Task) -> l
 # ------------------------------------------------------------------ running
 def run_study(
     spec: dict,
-    out,
+    out: str | Path,
     workers: int | None = None,
     scheduler: str | None = None,
     threads: int | None = None,

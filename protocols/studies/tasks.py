@@ -80,6 +80,7 @@ if TYPE_CHECKING:  # the annotations only
     from collections.abc import Callable
 
     from openmm_gran.state.state import State
+    from protocols.common import Checkpoint
 
 #: bump a kind's version when its code changes what it computes: the keys change, so the
 #: tasks of that kind (and their dependants) are recomputed
@@ -184,7 +185,7 @@ def _tmp_key(name: str) -> str | None:
 
 
 def remove_leftovers(
-    tasks_dir, key: str | None = None, log: Callable[[str], None] | None = None
+    tasks_dir: str | Path, key: str | None = None, log: Callable[[str], None] | None = None
 ) -> list[str]:
     """Remove the temporary directories ``.tmp-KEY-*`` of dead runs: those whose task lock
     is free (taken here for the removal; a live run's are kept). ``key``: that task only
@@ -220,7 +221,7 @@ def remove_leftovers(
     return removed
 
 
-def check_result(task_dir, key: str):
+def check_result(task_dir: str | Path, key: str) -> tuple[dict | None, str | None]:
     """(result, problem) of a task directory: (dict, None) when complete, (None, None) when
     absent, (None, 'what is wrong') when present but unreadable: result.json missing or not
     parsing, of another task, or a file it lists missing or (HDF5) not opening."""
@@ -255,7 +256,7 @@ def check_result(task_dir, key: str):
     return res, None
 
 
-def discard(task_dir) -> None:
+def discard(task_dir: str | Path) -> None:
     """Remove a task directory (unreadable result; the caller holds the task's lock)."""
     task_dir = Path(task_dir)
     trash = task_dir.with_name(f".tmp-{task_dir.name}-bad-{uuid.uuid4().hex[:8]}")
@@ -356,7 +357,9 @@ def resumable(kind: str, params: dict) -> bool:
 CHECKPOINT_EVERY = 60.0
 
 
-def task_checkpoint(tasks_dir, key: str, interval: float = CHECKPOINT_EVERY):
+def task_checkpoint(
+    tasks_dir: str | Path, key: str, interval: float = CHECKPOINT_EVERY
+) -> Checkpoint:
     """The checkpoint ``TASKS/.resume-KEY.checkpoint.h5`` of task ``key`` (the key names
     its parameters and inputs: nothing else to compare on resuming)."""
     from protocols.common import Checkpoint
