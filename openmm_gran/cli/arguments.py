@@ -20,6 +20,10 @@ from __future__ import annotations
 import argparse
 import math
 import re
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # the annotations only
+    from collections.abc import Iterator
 
 #: what the parsers of :func:`use` read as a negative number rather than an option
 NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-inf(inity)?$", re.IGNORECASE)
@@ -53,7 +57,7 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
         return super()._format_action_invocation(a)
 
 
-def hide_alias(action, *aliases: str):
+def hide_alias(action: argparse.Action, *aliases: str) -> argparse.Action:
     """Keep ``aliases`` (older spellings of an option) accepted but out of the help."""
     action.hidden_aliases = tuple(aliases)
     return action
@@ -78,7 +82,9 @@ def integer(text: str) -> int:
 integer.__name__ = "integer"  # argparse names the type in its messages
 
 
-def iter_options(parser: argparse.ArgumentParser, prefix: str = ""):
+def iter_options(
+    parser: argparse.ArgumentParser, prefix: str = ""
+) -> Iterator[tuple[str, argparse.Action]]:
     """(command, action) for every option of ``parser`` and of its subcommands."""
     name = prefix or parser.prog
     for a in parser._actions:

@@ -30,8 +30,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from openmm_gran.contact.base import Param, SubModel, positive
+
+if TYPE_CHECKING:  # the annotations only
+    import numpy as np
 
 
 @dataclass
@@ -83,7 +87,9 @@ class Capillary(SubModel):
 COHESION = {"none": NoCohesion, "capillary": Capillary}
 
 
-def capillary_constants(ri, rj, surface_tension, contact_angle, volume):
+def capillary_constants(
+    ri: np.ndarray, rj: np.ndarray, surface_tension: float, contact_angle: float, volume: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per-pair (F0 (N), a = 2V/(pi R~) (m^2), D0 (m)) of the capillary model."""
     import numpy as np
 

@@ -32,8 +32,8 @@ def find_pairs(
     lengths: np.ndarray,
     skin: float,
     method: str = "auto",
-    periodic=None,
-):
+    periodic: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Return (i, j, image, distance) of all pairs with surface gap < skin (m).
 
     periodic: (3,) bool, the periodic axes (None: all). Along a bounded axis no image is

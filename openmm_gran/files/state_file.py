@@ -46,7 +46,7 @@ from openmm_gran.contact.registry import ROLES, file_attributes
 from openmm_gran.state.state import ContactModel, Contacts, Materials, State, StateError
 
 if TYPE_CHECKING:  # the annotations only
-    from collections.abc import Callable
+    from collections.abc import Callable, Iterator
 
 FORMAT = "openmm-gran/state"
 VERSION = 1
@@ -86,7 +86,7 @@ _H5_ERRORS = (OSError, KeyError, RuntimeError, ValueError, TypeError, IndexError
 
 
 @contextlib.contextmanager
-def h5_errors(name, item: str | None = None):
+def h5_errors(name: str | Path, item: str | None = None) -> Iterator[None]:
     """Turn the errors h5py raises on a damaged file into one StateError naming the file
     (and the ``item`` being read, when given); a StateError passes unchanged."""
     try:
@@ -426,7 +426,9 @@ def _attr_value(v):
 
 # ------------------------------------------------------------------------ writing
 @contextlib.contextmanager
-def atomic_h5(path: str | Path, overwrite: bool = False, durable: bool = False):
+def atomic_h5(
+    path: str | Path, overwrite: bool = False, durable: bool = False
+) -> Iterator[h5py.File]:
     """Context manager yielding a new HDF5 file that appears at ``path`` only on success.
 
     The file is written under a temporary name ``.NAME.<random>.tmp`` in the same

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -34,6 +35,11 @@ from openmm_gran.contact.cohesion import COHESION
 from openmm_gran.contact.normal import NORMAL
 from openmm_gran.contact.tangential import TANGENTIAL
 from openmm_gran.errors import StateError  # noqa: F401 (the error of bad input, here since v0.1)
+
+if TYPE_CHECKING:  # the annotations only
+    from typing import Any
+
+    from openmm_gran.contact.law import ContactLaw
 
 NORMAL_MODELS = tuple(NORMAL)
 TANGENTIAL_MODELS = tuple(TANGENTIAL)
@@ -81,7 +87,7 @@ class ContactModel:
     twisting_friction: float = 0.0
 
     @classmethod
-    def with_restitution(cls, restitution: float, **kw) -> ContactModel:
+    def with_restitution(cls, restitution: float, **kw: Any) -> ContactModel:
         """A model whose damping ratio gives binary collisions (of its normal sub-model,
         ``normal`` in ``kw``, default Hertz) the coefficient of restitution
         ``restitution`` (0 < e <= 1, velocity independent)."""
@@ -97,7 +103,7 @@ class ContactModel:
         friction: float = 0.3,
         tangential_ratio: float | None = None,
         damping_ratio: float | None = None,
-        **kw,
+        **kw: Any,
     ) -> ContactModel:
         """The linear law of the 2D disk studies of [Roux-review] Sect. 6 (valid in 3D too):
         F_N = K_N h with K_N = ``normal_stiffness`` (N/m; the stiffness number is
@@ -132,7 +138,7 @@ class ContactModel:
 
         return restitution_function(self.normal)(float(self.damping_ratio))
 
-    def law(self):
+    def law(self) -> ContactLaw:
         """The composed `openmm_gran.contact.ContactLaw`."""
         from openmm_gran.contact.law import ContactLaw
 

@@ -10,10 +10,15 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from openmm_gran.contact.law import PairConstants
+
+if TYPE_CHECKING:  # the annotations only
+    from openmm_gran.contact.law import ContactLaw
+    from openmm_gran.state.state import ContactModel
 
 #: the rolling and twisting history of the pairs, in ``Dynamics.extras`` (only with rolling
 #: or twisting resistance): rolling displacement (P, 3) m, twist angle (P,) rad
@@ -42,7 +47,7 @@ class Static:
     #: gravity and walls (openmm_gran.engine.walls.WallStatic), None: neither
     walls: object = None
 
-    def contact_model(self):
+    def contact_model(self) -> ContactModel:
         """The ContactModel of the run (the three fields above win)."""
         from openmm_gran.state.state import ContactModel
 
@@ -54,7 +59,7 @@ class Static:
             tangential=self.tangential,
         )
 
-    def law(self):
+    def law(self) -> ContactLaw:
         """The composed ContactLaw of the run (openmm_gran.contact); built once per set of
         parameters (backends ask for it at every chunk)."""
         model = self.contact_model()
