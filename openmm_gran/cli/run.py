@@ -25,6 +25,7 @@ if TYPE_CHECKING:  # the annotations only
     import argparse
 
     from openmm_gran.engine.simulation import Simulation
+    from openmm_gran.files.checkpoint import RunCheckpoint
     from openmm_gran.state.state import State
 
 EXIT_INVALID_RESULT = 1
@@ -151,7 +152,7 @@ def _check_outputs(args, plan: _Plan) -> None:
         raise RunError("--rrd and --table name the same file")
 
 
-def plan_run(args: argparse.Namespace, ck) -> _Plan | None:
+def plan_run(args: argparse.Namespace, ck: RunCheckpoint) -> _Plan | None:
     """Validate the arguments and outputs and settle the checkpoint (None: nothing to do)."""
     from openmm_gran.files.checkpoint import file_sha256
     from openmm_gran.files.state_file import remove_stale_temporaries
@@ -226,7 +227,9 @@ def _resume_simulation(args, ck, plan: _Plan):
     return sim
 
 
-def make_simulation(args: argparse.Namespace, ck, plan: _Plan):
+def make_simulation(
+    args: argparse.Namespace, ck: RunCheckpoint, plan: _Plan
+) -> tuple[Simulation, State]:
     """The Simulation of the run: from the checkpoint when resuming, else from IN."""
     from openmm_gran.engine.simulation import Simulation
     from openmm_gran.files.checkpoint import CheckpointError
@@ -272,7 +275,12 @@ def _open_trajectory(f, args, sim, ck, plan: _Plan, n: int):
 
 
 def attach_reporters(
-    args: argparse.Namespace, sim: Simulation, writer, ck, plan: _Plan, state: State
+    args: argparse.Namespace,
+    sim: Simulation,
+    writer,
+    ck: RunCheckpoint,
+    plan: _Plan,
+    state: State,
 ) -> list:
     """The reporters of the run, in the order they report: trajectory, rerun, table,
     progress, checkpoint (after the frame it commits)."""
