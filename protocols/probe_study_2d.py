@@ -67,7 +67,7 @@ from . import common
 from .common import ProtocolError, Tolerances
 
 if TYPE_CHECKING:  # the annotations only
-    from collections.abc import Callable
+    from collections.abc import Callable, Iterable
 
     from openmm_gran.state.state import State
 
@@ -125,7 +125,7 @@ PROBE_EQUILIBRIUM = dict(stress_tol=1e-6, force_tol=1e-4, kinetic_tol=1e-10)
 # ------------------------------------------------------------------ investigation points
 def investigation_points(
     state: State,
-    zetas,
+    zetas: Iterable[float],
     *,
     inertial_number: float = 1e-4,
     platform: str = "auto",
@@ -134,7 +134,7 @@ def investigation_points(
     row_strain: float = 2e-4,
     progress: bool = False,
     log: Callable[[str], None] | None = None,
-):
+) -> tuple[list, list[tuple[float, State]]]:
     """Biaxial test of the 2D ``state`` at σ1 = its pressure, stopped and equilibrated at
     constant stresses where σ2/σ1 first reaches each ζ of ``zetas`` (increasing, > 1).
     Returns (table rows of protocols.triaxial.TABLE_COLUMNS, [(ζ, state), ...])."""
@@ -259,7 +259,7 @@ def _equilibrate_point(sim, z, p, tol, max_steps, progress, log):
 # ------------------------------------------------------------------ probes
 def probe_response(
     state: State,
-    dsigma,
+    dsigma: np.ndarray,
     platform: str = "Numba",
     max_steps: int = 200_000,
     stress_tol: float = 2e-3,
@@ -328,7 +328,9 @@ def mixed_compliance(state: State) -> np.ndarray:
     return elastic_compliance(C[:2, :2])  # a floppy normal block is an error naming it
 
 
-def hinge_fit(dsigma, deps_pl, angles: int = 3600, thresholds: int = 40) -> dict:
+def hinge_fit(
+    dsigma: np.ndarray, deps_pl: np.ndarray, angles: int = 3600, thresholds: int = 40
+) -> dict:
     """ξ (unit), E^P and the threshold b >= 0 of Eq. 38 with its positive part,
     ||δε^P|| = (ξ.δσ - b)_+ / E^P, fitted on every probe (no prior choice of the "plastic"
     ones): for each direction of ξ on a grid of ``angles`` and each b among ``thresholds``
@@ -518,9 +520,9 @@ def _run_probes(jobs, points, kw, workers, scheduler, progress) -> dict:
 
 def run_study(
     state: State,
-    zetas=(1.2, 1.8),
+    zetas: Iterable[float] = (1.2, 1.8),
     directions: int = 16,
-    amplitudes=(2e-3, 4e-3, 8e-3),
+    amplitudes: Iterable[float] = (2e-3, 4e-3, 8e-3),
     *,
     inertial_number: float = 1e-4,
     platform: str = "auto",
