@@ -164,7 +164,7 @@ def _assemble(r, recipe, n, p, seed, state, extra=()):
     ]
 
 
-def chains(spec):
+def chains(spec: dict) -> list[tuple]:
     """(family, label, recipe, extra assembly options, pressure, max_pressure, unload)."""
     out = []
     c = spec.get("cycle")
@@ -189,7 +189,7 @@ def chains(spec):
     return out
 
 
-def d_variants(spec):
+def d_variants(spec: dict) -> list[tuple[str, list]]:
     """[(variant name, extra options)]: the baseline first."""
     d = spec.get("d_causes")
     if not d:
@@ -331,7 +331,7 @@ def _level_files(root, tag):
     return sorted(files, key=lambda f: int(f.name.split("-")[1]))
 
 
-def collect(spec, root):
+def collect(spec: dict, root: Path) -> tuple[list[dict], list[dict]]:
     """Rows of every state of the cycles and A0 (path order), and of the D assemblies."""
     r = spec["reproduction"]
     rows = []
@@ -419,7 +419,7 @@ def _loglog_slope(path, key):
     )
 
 
-def cycle_quantities(rows, pmax):
+def cycle_quantities(rows: list[dict], pmax: float) -> dict:
     """The quantities of Figs. 5, 6, 11, 12 and of the moments, from the cycle rows."""
     q, short = {}, pmax < PUBLISHED_100MPA * 0.99
     for rec in "ABCD":
@@ -512,7 +512,7 @@ def _moduli_quantities(q, rows):
         )
 
 
-def pf_quantities(rows):
+def pf_quantities(rows: list[dict]) -> dict:
     a0 = _paths(rows, "A0")
     if not a0:
         return {}
@@ -520,7 +520,7 @@ def pf_quantities(rows):
     return {"pf_narrowing": _verdict(_stats(ratio), "pf_narrowing")}
 
 
-def d_quantities(drows):
+def d_quantities(drows: list[dict]) -> dict:
     q = {}
     base = [x for x in drows if x["variant"] == "baseline"]
     if not base:
@@ -743,7 +743,7 @@ def _d_panel(ax, drows):
     ax.set_title("recipe D at 10 kPa, one change at a time (dots: seeds; bars: means)", fontsize=8)
 
 
-def figure(rows, drows, path: str | Path) -> None:
+def figure(rows: list[dict], drows: list[dict], path: str | Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
