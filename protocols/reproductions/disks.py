@@ -136,7 +136,7 @@ def plan(spec: dict) -> list[Step]:
     return steps
 
 
-def static_probes(path: str | Path, amplitudes) -> dict:
+def static_probes(path: str | Path, amplitudes: list[float]) -> dict:
     """Plastic-to-elastic ratios of the static probes along ±σ12 and along the unloading
     direction of the state at ``path`` (module doc)."""
     from openmm_gran.files.state_file import load_state
@@ -180,7 +180,7 @@ def _verdict(q, rule):
     return q
 
 
-def collect(spec, root):
+def collect(spec: dict, root: Path) -> list[dict]:
     r, d = spec["reproduction"], _spec(spec)
     rows = []
     amps = d.get("static_amplitudes", [1e-3, 4e-3])
@@ -214,7 +214,7 @@ def _per_kappa(rows, key, zeta=None):
     return {k: _stats(v) for k, v in sorted(out.items(), key=lambda kv: float(kv[0]))}
 
 
-def quantities(rows, zeta_hi):
+def quantities(rows: list[dict], zeta_hi: float) -> dict:
     q = {}
     if not rows:
         return q
@@ -279,7 +279,7 @@ def _biaxial(path):
     }
 
 
-def figure(spec, root, rows, path: str | Path) -> None:
+def figure(spec: dict, root: Path, rows: list[dict], path: str | Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")

@@ -328,7 +328,7 @@ def _unloading(sel):
     return [x for x in sel if x["branch"] == "unloading"]
 
 
-def k0_quantities(rows) -> dict:
+def k0_quantities(rows: list[dict]) -> dict:
     """K0 on unloading (largest per sample) for the states of small initial anisotropy,
     and the agreement of Eq. 20 with the measured K0 over every level."""
     q = {}
@@ -388,7 +388,7 @@ def _verdict(mean, published, tol) -> str:
     return "agrees" if abs(mean - published) <= tol else "disagrees"
 
 
-def moduli_quantities(rows) -> dict:
+def moduli_quantities(rows: list[dict]) -> dict:
     """C44^V/C44 (largest over states and levels, per sample) and C11/C22 of the o
     states."""
     q = {}
@@ -424,7 +424,7 @@ def moduli_quantities(rows) -> dict:
     return q
 
 
-def state_quantities(rows) -> dict:
+def state_quantities(rows: list[dict]) -> dict:
     """DH's z not monotonic on loading; o against i at assembly (Φ, z*)."""
     q = {}
     drops = _per_sample(
@@ -540,7 +540,7 @@ def _curves(ax, rows, ycol, xcol="sigma1", unload=True):
             )
 
 
-def figure(rows, spec, path: str | Path) -> None:
+def figure(rows: list[dict], spec: dict, path: str | Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")

@@ -310,7 +310,7 @@ def read_table(path: str | Path) -> dict:
     return out
 
 
-def first_crossing(eps, y, level: float) -> float:
+def first_crossing(eps: np.ndarray, y: np.ndarray, level: float) -> float:
     """The first ε where y reaches ``level``, linearly interpolated; nan if never."""
     idx = np.flatnonzero(y >= level)
     if not len(idx):
@@ -378,7 +378,7 @@ def reversal_slopes(t: dict, rows: int = SLOPE_ROWS) -> dict:
     )
 
 
-def elastic_slope(state_path, sigma3: float) -> float:
+def elastic_slope(state_path: str | Path, sigma3: float) -> float:
     """E/σ3, E = 9BG/(3B + G) the Young modulus of the assembled state's contact network
     (:func:`probes.moduli.compute_moduli`): the slope d(q/σ3)/dε_a of the elastic response
     at constant lateral stress (the straight lines in the insets of [Roux-review] Fig. 23)."""
