@@ -42,7 +42,7 @@ from . import common
 from .common import ProtocolError, Tolerances
 
 if TYPE_CHECKING:  # the annotations only
-    from collections.abc import Callable
+    from collections.abc import Callable, Iterable
 
     from openmm_gran.state.state import State
 
@@ -142,7 +142,7 @@ def stability_ranges(
     return rows
 
 
-def intervals(rows) -> np.ndarray:
+def intervals(rows: list[list]) -> np.ndarray:
     """Deviator intervals dq (of q/p) between successive rearrangements (module doc):
     the differences of q/p between equilibrated rearrangement steps, the start counted as
     one (the loading leaves the assembled equilibrium there)."""
@@ -179,7 +179,7 @@ def _size_rows(by_n) -> list:
 
 
 def run(
-    sizes,
+    sizes: Iterable[int],
     seeds: int = 2,
     kappa: float = 1e5,
     *,

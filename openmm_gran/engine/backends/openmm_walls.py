@@ -30,9 +30,13 @@ from __future__ import annotations
 
 import re
 import sys
+from typing import TYPE_CHECKING
 
 import numpy as np
 import openmm
+
+if TYPE_CHECKING:  # the annotations only
+    from openmm_gran.contact.law import ContactLaw
 
 #: force groups of the wall passes 1-3 (the pair passes use 1..5)
 GROUPS = (20, 21, 22)
@@ -76,7 +80,7 @@ def _branch(D, xg, k: int, axis: int):
     return D.vec("r", [f"{lam[c]}*{xg[c]}" + (f"-wp{k}" if c == axis else "") for c in range(3)])
 
 
-def kinematics_expression(law, gate: int, k: int, axis: int, side: float) -> str:
+def kinematics_expression(law: ContactLaw, gate: int, k: int, axis: int, side: float) -> str:
     """Wall pass 1 of wall k. Bond (1 grain X, 2 Om (ψ), 3 WF, 4 WR, 5 WQ): WR = Δ =
     (r - Rb) - l ψ × n, WQ = (h, h_o, |S|) (h_o <= 0 replaced by -1 where a distant
     bridge holds, 0 where none, with cohesion), with friction WF = S + φ×S, S the
@@ -105,7 +109,7 @@ def kinematics_expression(law, gate: int, k: int, axis: int, side: float) -> str
     return D.expression(_write([(dl, 4), ((h, ho, sm), 5), (sa, 3)]))
 
 
-def rotation_expression(law, gate: int, axis: int, side: float) -> str:
+def rotation_expression(law: ContactLaw, gate: int, axis: int, side: float) -> str:
     """Wall pass 2 (friction only). Bond (1 WF, 2 WQ), WF = S + φ×S: WF = S' = its
     projection on the plane, its magnitude restored to |S|, times the sub-model's rescale
     where 0 < h and 0 < h_o."""
@@ -119,7 +123,7 @@ def rotation_expression(law, gate: int, axis: int, side: float) -> str:
     return D.expression(_write([(_rescaled(D, law, s1, h, ho, sm, "rad"), 1)]))
 
 
-def force_expression(law, gate: int, k: int, axis: int, side: float) -> str:
+def force_expression(law: ContactLaw, gate: int, k: int, axis: int, side: float) -> str:
     """Wall pass 3. Bond (1 grain X, 2 WF, 3 WR, 4 WQ), WF = S', WR = Δ: the normal force
     (normal and damping sub-models), the trial tangential force S' - K_T Δ_t and its
     Coulomb cap, cohesion; writes WF = Fc_new, WR = r."""
