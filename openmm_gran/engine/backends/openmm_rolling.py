@@ -30,8 +30,9 @@ numbers) instead of storing it.
 
 from __future__ import annotations
 
-import sys
 from typing import TYPE_CHECKING
+
+from openmm_gran.engine.backends.openmm_walls import backend_ops as _ops
 
 if TYPE_CHECKING:  # the annotations only
     from openmm_gran.contact.law import ContactLaw
@@ -53,13 +54,6 @@ GLOBALS = {
 ROLES = ("W", "M", "T")
 
 
-def _ops(*names):
-    """The Lepton helpers of openmm_backend (looked up, not imported: no import cycle; it
-    is the only user of this module and is loaded before it)."""
-    mod = sys.modules[__name__.rsplit(".", 1)[0] + ".openmm_backend"]
-    return tuple(getattr(mod, n) for n in names)
-
-
 def global_values(model: ContactModel) -> dict:
     """The values of `GLOBALS` for a ContactModel."""
     return {k: float(getattr(model, f)) for k, f in GLOBALS.items()}
@@ -78,7 +72,7 @@ def midnormal_expression(gate: int = 600) -> str:
 
 def _rel_rotation(D, psi_i, psi_j, ml):
     """ψ_r = ψ_i - ψ_j, R* and Δu = R* ψ_r × n̄_L (definitions w*, rstar, du*)."""
-    (_cross,) = _ops("_cross")
+    _cross = _ops("_cross")
     w = D.vec("w", [f"({a}-{b})" for a, b in zip(psi_i, psi_j)])
     D("rstar", "ri*rj/(ri+rj)")
     return w, D.vec("du", [f"(rstar*{c})" for c in _cross(w, ml)])
@@ -134,12 +128,12 @@ def _twist_constants(D, law, h: str) -> None:
         return
     from openmm_gran.contact.twisting import marshall_ktang
 
-    (_lep,) = _ops("_lep")
+    _lep = _ops("_lep")
     D("hs", f"select(touch,{h},1)")
     D("kn", _lep(law.normal.formula("stiffness"), h="hs"))
     D("a_c", f"sqrt(select(touch,{h},0)*rstar)")
     D("kta", f"select(step(-a_c),0,{_lep(marshall_ktang(law.tangential.name), a='a_c')})")
-    D("kt_", "0.5*kta*a_c*a_c")
+    D("kt_", _lep(law.twisting.formula("stiffness"), ktang="kta", a="a_c"))
     D("gt_", "0")
     D("mt_", "(2.0/3.0)*mu*a_c")
 

@@ -43,10 +43,11 @@ GROUPS = (20, 21, 22)
 ROLES = {"WF": 9, "WR": 10, "WQ": 11}
 
 
-def _ops(*names):
-    """The Lepton helpers of openmm_backend (_Defs, _gated, _write ...), which is the only
-    user of this module and is loaded before it: looked up, not imported, so that the two
-    modules do not import each other."""
+def backend_ops(*names):
+    """The Lepton helpers of openmm_backend (_Defs, _gated, _write ...) for the passes that
+    live beside it (this module and openmm_rolling): openmm_backend is their only user and is
+    loaded before them, so they look its helpers up instead of importing it, and the modules
+    do not import each other. One name gives the object, several a tuple."""
     mod = sys.modules[__name__.rsplit(".", 1)[0] + ".openmm_backend"]
     return tuple(getattr(mod, n) for n in names) if len(names) > 1 else getattr(mod, names[0])
 
@@ -85,7 +86,7 @@ def kinematics_expression(law: ContactLaw, gate: int, k: int, axis: int, side: f
     (r - Rb) - l ψ × n, WQ = (h, h_o, |S|) (h_o <= 0 replaced by -1 where a distant
     bridge holds, 0 where none, with cohesion), with friction WF = S + φ×S, S the
     tangential part of the old force where the grain touched, φ = ½(ψ·n) n."""
-    _cross, _Defs, _dot, _gated, _write = _ops("_cross", "_Defs", "_dot", "_gated", "_write")
+    _cross, _Defs, _dot, _gated, _write = backend_ops("_cross", "_Defs", "_dot", "_gated", "_write")
     D = _Defs()
     xg, psi, fo, rb, _ = (_gated(D, q, gate) for q in range(1, 6))
     n = _vec(axis, side)
@@ -113,7 +114,9 @@ def rotation_expression(law: ContactLaw, gate: int, axis: int, side: float) -> s
     """Wall pass 2 (friction only). Bond (1 WF, 2 WQ), WF = S + φ×S: WF = S' = its
     projection on the plane, its magnitude restored to |S|, times the sub-model's rescale
     where 0 < h and 0 < h_o."""
-    _Defs, _dot, _gated, _write, _rescaled = _ops("_Defs", "_dot", "_gated", "_write", "_rescaled")
+    _Defs, _dot, _gated, _write, _rescaled = backend_ops(
+        "_Defs", "_dot", "_gated", "_write", "_rescaled"
+    )
     D = _Defs()
     sa, q = _gated(D, 1, gate), _gated(D, 2, gate)
     h, ho, sm = q
@@ -127,8 +130,8 @@ def force_expression(law: ContactLaw, gate: int, k: int, axis: int, side: float)
     """Wall pass 3. Bond (1 grain X, 2 WF, 3 WR, 4 WQ), WF = S', WR = Δ: the normal force
     (normal and damping sub-models), the trial tangential force S' - K_T Δ_t and its
     Coulomb cap, cohesion; writes WF = Fc_new, WR = r."""
-    _Defs, _dot, _gated, _write, _TINY = _ops("_Defs", "_dot", "_gated", "_write", "_TINY")
-    _normal_force, _contact_force = _ops("_normal_force", "_contact_force")
+    _Defs, _dot, _gated, _write, _TINY = backend_ops("_Defs", "_dot", "_gated", "_write", "_TINY")
+    _normal_force, _contact_force = backend_ops("_normal_force", "_contact_force")
     D = _Defs()
     xg, sp, dl, q = (_gated(D, i, gate) for i in range(1, 5))
     n = _vec(axis, side)
@@ -150,7 +153,7 @@ def force_expression(law: ContactLaw, gate: int, k: int, axis: int, side: float)
 
 def wall_apply_expression(gate: int, axis: int, side: float) -> str:
     """Force and torque of a wall contact: bond (1 grain, 2 Om, 3 WF, 4 WR)."""
-    _cross, _Defs, _dot, _gated, _pos = _ops("_cross", "_Defs", "_dot", "_gated", "_pos")
+    _cross, _Defs, _dot, _gated, _pos = backend_ops("_cross", "_Defs", "_dot", "_gated", "_pos")
     D = _Defs()
     fc, rr = _gated(D, 3, gate), _gated(D, 4, gate)
     n = _vec(axis, side)
