@@ -626,7 +626,7 @@ def periodic_moduli(state: State) -> dict:
     probes.moduli.transversely_isotropic) and the wave speeds along z and across it
     (openmm_gran.analysis.fabric.wave_speeds at the density ρ_p Φ of the packing)."""
     from openmm_gran.analysis.fabric import wave_speeds
-    from probes.moduli import compute_moduli, transversely_isotropic
+    from probes.moduli import compute_moduli
     from probes.network import contact_network
 
     net = contact_network(state)
@@ -634,10 +634,10 @@ def periodic_moduli(state: State) -> dict:
         raise common.ProtocolError(
             "--periodic-pressure: the compressed slab has no backbone contacts (no moduli)"
         )
-    m = compute_moduli(net, axis=2)
+    m = compute_moduli(net, axis=2)  # its transversely_isotropic and density are about z
     C = np.asarray(m["C"])
-    ti = transversely_isotropic(C, axis=2)
-    rho = float(net.density * net.solid_fraction)
+    ti = m["transversely_isotropic"]
+    rho = float(m["density"])
     out = dict(
         C=C.tolist(),
         transversely_isotropic=ti,
