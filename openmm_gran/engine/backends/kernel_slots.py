@@ -10,6 +10,40 @@ if TYPE_CHECKING:  # the annotations only
     from openmm_gran.contact.law import ContactLaw
 
 
+#: the tangential update that the pair and wall templates share (docs/ENGINE.md): the spring
+#: s0 carried by the rotation q = p x s0 of the contact (p computed by each template: the
+#: pair's from both normals and spins, the wall's from the grain's spin alone), projected on
+#: the tangent plane, its magnitude |s0| restored times the unloading rescale, the trial
+#: force tr and the Coulomb factor fac; kt, mu, f_n, dt* and touch_o come from the template
+TANGENTIAL_CORE = r"""
+s1x = s0x + qx
+s1y = s0y + qy
+s1z = s0z + qz
+sn = s1x * nx + s1y * ny + s1z * nz
+s1x -= sn * nx
+s1y -= sn * ny
+s1z -= sn * nz
+# restore the magnitude |S| (k), times the unloading rescale
+s1_2 = s1x * s1x + s1y * s1y + s1z * s1z
+k = math.sqrt((s0x * s0x + s0y * s0y + s0z * s0z) / s1_2) if s1_2 > 0.0 else 0.0
+k = k * (@@RESCALE@@) if touch_o else k
+trx = s1x * k - kt * dtx
+try_ = s1y * k - kt * dty
+trz = s1z * k - kt * dtz
+tr2 = trx * trx + try_ * try_ + trz * trz
+cap = mu * f_n
+# Coulomb test on the squared norms (tr2 > cap^2 >= 0: no division by zero)
+fac = cap / math.sqrt(tr2) if tr2 > cap * cap else 1.0
+"""
+
+#: the tangential spring energy of the last step (both templates)
+TANGENTIAL_ENERGY_OLD = r"""
+if mu > 0.0:
+    kn_o = @@NORMAL_STIFFNESS_OLD@@
+    e_old += (s0x * s0x + s0y * s0y + s0z * s0z) / (2.0 * (@@KT_OLD@@))
+"""
+
+
 def indent(block: str, spaces: int) -> str:
     """``block`` (stripped of its outer newlines) with every line after the first indented."""
     lines = block.strip("\n").splitlines()

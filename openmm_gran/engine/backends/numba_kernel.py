@@ -27,7 +27,13 @@ from typing import TYPE_CHECKING
 
 from openmm_gran.contact.expr import translate
 from openmm_gran.engine.backends import numba_walls
-from openmm_gran.engine.backends.kernel_slots import fill_contact_blocks, normal_slots
+from openmm_gran.engine.backends.kernel_slots import (
+    TANGENTIAL_CORE,
+    TANGENTIAL_ENERGY_OLD,
+    fill_contact_blocks,
+    indent,
+    normal_slots,
+)
 from openmm_gran.engine.backends.kernel_slots import indent as _indent
 
 if TYPE_CHECKING:  # the annotations only
@@ -448,24 +454,7 @@ px += tw * nx
 py += tw * ny
 pz += tw * nz
 qx, qy, qz = _cross(px, py, pz, s0x, s0y, s0z)
-s1x = s0x + qx
-s1y = s0y + qy
-s1z = s0z + qz
-sn = s1x * nx + s1y * ny + s1z * nz
-s1x -= sn * nx
-s1y -= sn * ny
-s1z -= sn * nz
-# restore the magnitude |S| (k), times the unloading rescale
-s1_2 = s1x * s1x + s1y * s1y + s1z * s1z
-k = math.sqrt((s0x * s0x + s0y * s0y + s0z * s0z) / s1_2) if s1_2 > 0.0 else 0.0
-k = k * (@@RESCALE@@) if touch_o else k
-trx = s1x * k - kt * dtx
-try_ = s1y * k - kt * dty
-trz = s1z * k - kt * dtz
-tr2 = trx * trx + try_ * try_ + trz * trz
-cap = mu * f_n
-# Coulomb test on the squared norms (tr2 > cap^2 >= 0: no division by zero)
-fac = cap / math.sqrt(tr2) if tr2 > cap * cap else 1.0
+@@TANGENTIAL_CORE@@
 tang = contact & (mu > 0.0)
 sx = trx * fac if tang else 0.0
 sy = try_ * fac if tang else 0.0
@@ -473,11 +462,8 @@ sz = trz * fac if tang else 0.0
 e_new += (sx * sx + sy * sy + sz * sz) / (2.0 * kt) if tang else 0.0
 """
 
-_TANGENTIAL_ENERGY_OLD = r"""
-if mu > 0.0:
-    kn_o = @@NORMAL_STIFFNESS_OLD@@
-    e_old += (s0x * s0x + s0y * s0y + s0z * s0z) / (2.0 * (@@KT_OLD@@))
-"""
+_TANGENTIAL = _TANGENTIAL.replace("@@TANGENTIAL_CORE@@", indent(TANGENTIAL_CORE, 0))
+_TANGENTIAL_ENERGY_OLD = TANGENTIAL_ENERGY_OLD
 
 _COHESION_ENERGY_OLD = r"""
 if h_o > 0.0:

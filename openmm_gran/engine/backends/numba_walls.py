@@ -19,7 +19,13 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from openmm_gran.engine.backends.kernel_slots import fill_contact_blocks, normal_slots
+from openmm_gran.engine.backends.kernel_slots import (
+    TANGENTIAL_CORE,
+    TANGENTIAL_ENERGY_OLD,
+    fill_contact_blocks,
+    indent,
+    normal_slots,
+)
 
 if TYPE_CHECKING:  # the annotations only
     from openmm_gran.contact.law import ContactLaw
@@ -141,33 +147,15 @@ if contact and mu > 0.0:
     kt = @@KT@@
     tw = 0.5 * (psi[g, 0] * nx + psi[g, 1] * ny + psi[g, 2] * nz)
     qx, qy, qz = _cross(tw * nx, tw * ny, tw * nz, s0x, s0y, s0z)
-    s1x = s0x + qx
-    s1y = s0y + qy
-    s1z = s0z + qz
-    sn = s1x * nx + s1y * ny + s1z * nz
-    s1x -= sn * nx
-    s1y -= sn * ny
-    s1z -= sn * nz
-    s1_2 = s1x * s1x + s1y * s1y + s1z * s1z
-    k = math.sqrt((s0x * s0x + s0y * s0y + s0z * s0z) / s1_2) if s1_2 > 0.0 else 0.0
-    k = k * (@@RESCALE@@) if touch_o else k
-    trx = s1x * k - kt * dtx
-    try_ = s1y * k - kt * dty
-    trz = s1z * k - kt * dtz
-    tr2 = trx * trx + try_ * try_ + trz * trz
-    cap = mu * f_n
-    fac = cap / math.sqrt(tr2) if tr2 > cap * cap else 1.0
+    @@TANGENTIAL_CORE@@
     sx = trx * fac
     sy = try_ * fac
     sz = trz * fac
     e_new += (sx * sx + sy * sy + sz * sz) / (2.0 * kt)
 """
 
-_TANGENTIAL_ENERGY_OLD = r"""
-if mu > 0.0:
-    kn_o = @@NORMAL_STIFFNESS_OLD@@
-    e_old += (s0x * s0x + s0y * s0y + s0z * s0z) / (2.0 * (@@KT_OLD@@))
-"""
+_TANGENTIAL = _TANGENTIAL.replace("@@TANGENTIAL_CORE@@", indent(TANGENTIAL_CORE, 4))
+_TANGENTIAL_ENERGY_OLD = TANGENTIAL_ENERGY_OLD
 
 _COHESION_ENERGY_OLD = r"""
 if touch_o:
