@@ -4,12 +4,12 @@
     python -m protocols.triaxial IN.h5 [--lateral-stress PA] --axial-strain E --out OUT.h5
         --table OUT.csv [--inertial-number I] [--platform NAME]
         [--reversals E1,E2,...] [--stops E1,E2,...] [--row-strain D] [--rrd OUT.rrd]
-        [--servo-relaxation R] [--frozen-contacts] [--constant-pressure]
+        [--servo-relaxation R] [--frozen-contacts] [--constant-pressure] [--fabric]
         [--perturb-amplitude A [--perturb-every K] [--perturb-kicks N] [--perturb-seed S]]
         [--resume] [--overwrite]
     python -m protocols.triaxial IN.h5 --stress-controlled --max-stress-ratio R
         [--stress-ratio-step D] [--inertial-number I] --out OUT.h5 --table OUT.csv
-        [--frozen-contacts]
+        [--frozen-contacts] [--fabric]
         (frictionless variant at the mean stress p of IN.h5, which --lateral-stress would
         contradict: refused; I default 1e-3)
 
@@ -39,6 +39,11 @@ without the feed forward it reached 2.3 % on them, 5.5 % on a 120-grain glass-be
 100 kPa, at the start of the path). The creep stops hold σzz and p. The table gets the columns
 CP_COLUMNS (γ, Θ, q_N, q_T, k, Φ̂/Φ_iso).
 
+``--fabric`` (either path): the table ends with the columns FABRIC_COLUMNS, c2 = <n_a²> - 1/3
+and f2 of the backbone contacts (the fabric c~2 and force anisotropy f~2 of Eqs. 16 and 19 of
+[Roux-review] about the axis a; the fabric parameter χ = 3<n_z²> - 1 of [Roux-lectures-1]
+is 3 c2).
+
 ``--perturb-amplitude A``: at each creep stop, after the equilibration, N kicks of random
 forces of magnitude A <F_N> on all grains every K steps (common.Perturbation; [Roux-lectures-2],
 creep in regime II) at the same constant stress, then a new equilibration; the stop state then
@@ -63,7 +68,9 @@ re-equilibration).
 Stress-controlled frictionless variant ([Roux-lectures-2] "Triaxial tests on frictionless spheres"):
 at constant mean stress p = σ3 of the initial state, q/p is raised by ``--stress-ratio-step``
 (default 0.02), with σzz = p + 2q/3 and σxx = σyy = p - q/3, and the sample equilibrated at
-each step (all axes stress controlled); one row per step, q_over_sigma3 = q/σxx. It
+each step (all axes stress controlled); one row per step, q_over_sigma3 = q/σxx. The slides
+write σ1 = σ2 = p - q'/2, σ3 = p + q', so their q' = 2q/3 and their steps of q'/p = 0.02 are
+``--stress-ratio-step 0.03`` here; the principal stress ratio σzz/σxx is the same in both. It
 checkpoints too (below): at every level boundary, inside a level between two equilibrium
 tests, and on Ctrl-C/SIGTERM; ``--resume`` continues inside the level where it stopped.
 
@@ -162,7 +169,7 @@ def stop_path(out: str | Path, strain: float) -> Path:
     return out.with_name(f"{name}.stop-{strain:.5f}.h5")
 
 
-def _row(sim, L0, segment, stop=0, constant_pressure=False):
+def _row(sim, L0, segment, stop=0, constant_pressure=False, fabric=False):
     """A table row (TABLE_COLUMNS). 2D (biaxial): axial = y, lateral = x, q/σ3 the
     q/P = (σ2 - σ1)/σ1 of [Roux-review] Sect. 6, ε_v = 1 - A/A0 = 1 - (1 - ε1)(1 - ε2),
     sigma_zz NaN, p = (σ1 + σ2)/2, eps_y = ε2 (stresses in N/m)."""
@@ -176,27 +183,31 @@ def _row(sim, L0, segment, stop=0, constant_pressure=False):
     cm = common.contact_measures(sim)
     phi = sim.state_solid_fraction()
     szz = sig[2, 2] if d == 3 else math.nan
-    return [
-        eps[ax],
-        (sig[ax, ax] - lat) / lat,
-        ev,
-        phi,
-        cm["z_star"],
-        cm["z"],
-        cm["x0"],
-        sig[0, 0],
-        sig[1, 1],
-        szz,
-        lat,
-        np.trace(sig) / d,
-        sig[ax, ax] - lat,
-        eps[0],
-        eps[1],
-        sim.step_count,
-        sim.time,
-        segment,
-        stop,
-    ] + (_cp_row(sim, L0) if constant_pressure else [])
+    return (
+        [
+            eps[ax],
+            (sig[ax, ax] - lat) / lat,
+            ev,
+            phi,
+            cm["z_star"],
+            cm["z"],
+            cm["x0"],
+            sig[0, 0],
+            sig[1, 1],
+            szz,
+            lat,
+            np.trace(sig) / d,
+            sig[ax, ax] - lat,
+            eps[0],
+            eps[1],
+            sim.step_count,
+            sim.time,
+            segment,
+            stop,
+        ]
+        + (_cp_row(sim, L0) if constant_pressure else [])
+        + (_fabric_row(sim) if fabric else [])
+    )
 
 
 INT_COLUMNS = ("step", "segment", "stop")
@@ -212,9 +223,42 @@ INT_COLUMNS = ("step", "segment", "stop")
 CP_COLUMNS = ["gamma", "theta", "q_n", "q_t", "k", "phi_hat_over_phi_iso"]
 
 
-def columns_for(constant_pressure: bool) -> list:
-    """The table columns of a test: TABLE_COLUMNS, and CP_COLUMNS at constant pressure."""
-    return TABLE_COLUMNS + (CP_COLUMNS if constant_pressure else [])
+#: the columns added by --fabric, over the backbone contacts (rattlers excluded, by the
+#: rule of the current friction), n_a the axial component of the contact normal:
+#: c2 = <n_a²> - 1/3 (c~2, Eq. 16 of [Roux-review]; <n_a²> - 1/2 for disks; the
+#: fabric parameter χ = 3<n_z²> - 1 of [Roux-lectures-1] is 3 c2), f2 the force anisotropy
+#: f~2 of Eq. 19 (NaN for disks, as in openmm_gran.analysis.measures.summary)
+FABRIC_COLUMNS = ["c2", "f2"]
+
+
+def columns_for(constant_pressure: bool, fabric: bool = False) -> list:
+    """The table columns of a test: TABLE_COLUMNS, CP_COLUMNS at constant pressure, then
+    FABRIC_COLUMNS with --fabric."""
+    return (
+        TABLE_COLUMNS
+        + (CP_COLUMNS if constant_pressure else [])
+        + (FABRIC_COLUMNS if fabric else [])
+    )
+
+
+def _fabric_row(sim) -> list:
+    """The FABRIC_COLUMNS of the current contacts of ``sim`` (NaN without contacts)."""
+    from openmm_gran.analysis import measures
+
+    d = int(sim.dimension)
+    ax = axial_axis(d)
+    net = sim.contacts()
+    _, keep = measures.backbone(
+        net.pairs, len(sim.static.radius), sim.law.frictionless, dimension=d
+    )
+    sub = net.subset(keep)
+    if not sub.n_contacts:
+        return [math.nan, math.nan]
+    n = np.asarray(sub.normal)
+    if d == 2:
+        return [float(np.mean(n[:, ax] ** 2) - 0.5), math.nan]
+    c2 = measures.orientation_coefficients(n, ax)["c2"]
+    return [c2, measures.force_anisotropy(n, sub.normal_force, ax)]
 
 
 def _cp_row(sim, L0) -> list:
@@ -335,6 +379,8 @@ class TriaxialPath:
     reversals: tuple
     #: p = tr σ / d held at sig3 instead of the lateral stresses (Loading.constant_pressure)
     constant_pressure: bool = False
+    #: the table gets FABRIC_COLUMNS
+    fabric: bool = False
 
     def check(self) -> None:
         common.positive("--lateral-stress", self.sig3)
@@ -431,7 +477,8 @@ class TriaxialTest:
         return self.pr.extras(self.sim, self.block_k, self.block_start)
 
     def _row(self, stop: int = 0) -> list:
-        return _row(self.sim, self.pr.L0, self.pr.segment, stop, self.path.constant_pressure)
+        p = self.path
+        return _row(self.sim, self.pr.L0, self.pr.segment, stop, p.constant_pressure, p.fabric)
 
     # ------------------------------------------------------------ running
     def run(self) -> tuple[State, list, list]:
@@ -675,6 +722,7 @@ def triaxial(
     recording: common.Recording | None = None,
     log: Callable[[str], None] | None = None,
     constant_pressure: bool = False,
+    fabric: bool = False,
 ) -> tuple[State, list, list]:
     """Strain-rate controlled triaxial compression (module doc): a `TriaxialTest`.
 
@@ -684,7 +732,8 @@ def triaxial(
     loading (creep stops included); ``perturbation``: random force perturbations applied
     at each creep stop (common.Perturbation, module doc); ``constant_pressure``: the mean
     stress p = tr σ / d is held at ``lateral_stress`` instead of the lateral stresses
-    (module doc, --constant-pressure; rows of ``columns_for(True)``).
+    (module doc, --constant-pressure; rows of ``columns_for(True)``); ``fabric``: the rows
+    end with FABRIC_COLUMNS (``columns_for(constant_pressure, True)``).
     Returns (final state, table rows, list of stop states).
     """
     path = TriaxialPath(
@@ -700,6 +749,7 @@ def triaxial(
         perturbation,
         tuple(reversals),
         bool(constant_pressure),
+        bool(fabric),
     )
     path.check()
     path.sig3 = float(lateral_stress)
@@ -776,11 +826,13 @@ def stress_controlled(
     checkpoint: common.Checkpoint | None = None,
     resume: bool = False,
     log: Callable[[str], None] | None = None,
+    fabric: bool = False,
 ) -> tuple[State, list]:
     """Frictionless stress-controlled triaxial test of [Roux-lectures-2]: q/p raised by ``step`` at
     constant p (the initial mean stress), equilibrium at each step. Rows of TABLE_COLUMNS
     (segment = step index, stop = 1 if equilibrium was reached). ``frozen_contacts``:
-    freeze the contact list of the initial state. Returns (state, rows).
+    freeze the contact list of the initial state; ``fabric``: the rows end with
+    FABRIC_COLUMNS. Returns (state, rows).
 
     ``checkpoint`` (common.Checkpoint): written at every level boundary and, inside a
     level, every ``checkpoint.interval`` seconds between two equilibrium tests, and on
@@ -799,6 +851,7 @@ def stress_controlled(
         sim, pr, dim = _stress_controlled_start(state, platform)
     n_frozen = common.freeze(sim, frozen_contacts, log)
     levels = _StressLevels(sim, pr, dim, step, inertial_number, checkpoint, log)
+    levels.fabric = bool(fabric)
     levels.run(max_stress_ratio, tol, max_steps, progress)
     final = common.sim_state(sim)
     common.annotate(
@@ -855,6 +908,7 @@ class _StressLevels:
     def __init__(self, sim, pr, dim, step, inertial_number, checkpoint, log):
         self.sim, self.pr, self.dim, self.step = sim, pr, dim, step
         self.inertial_number, self.checkpoint, self.log = inertial_number, checkpoint, log
+        self.fabric = False  # the rows end with FABRIC_COLUMNS
 
     def _progress(self):
         return dataclasses.replace(self.pr, dt=float(self.sim.dt))
@@ -905,7 +959,7 @@ class _StressLevels:
             f"q/p = {k * self.step:.2f}: "
             f"{'equilibrium' if rep.ok else 'NOT equilibrated'} after {steps} steps"
         )
-        pr.table.append(_row(sim, pr.L0, k, stop=int(rep.ok)))
+        pr.table.append(_row(sim, pr.L0, k, stop=int(rep.ok), fabric=self.fabric))
         pr.level, pr.anchor = k + 1, -1
         if self.checkpoint is not None:
             self.checkpoint(sim, self._progress, force=True)  # a level boundary
@@ -995,6 +1049,13 @@ def _add_stop_and_servo_options(p) -> None:
         "lateral axes are servo-controlled to equal stresses "
         "(3p - σzz)/2 ([LaRagione2024]); adds the table columns gamma, "
         "theta, q_n, q_t, k, phi_hat_over_phi_iso",
+    )
+    p.add_argument(
+        "--fabric",
+        action="store_true",
+        help="add the table columns c2 = <n_a²> - 1/3 and f2 (fabric and force "
+        "anisotropy of the backbone contacts about the axis a, Eqs. 16 and 19 of "
+        "[Roux-review]; χ = 3<n_z²> - 1 = 3 c2)",
     )
     common.add_frozen_argument(p)
     p.add_argument(
@@ -1122,6 +1183,8 @@ def _checkpoint_params(args, tol, reversals, stops) -> dict:
         p.update(pert.as_dict())
     if args.constant_pressure:
         p.update(constant_pressure=1)
+    if args.fabric:
+        p.update(fabric=1)
     if args.stress_controlled:
         p.update(
             stress_controlled=1,
@@ -1147,6 +1210,7 @@ def _run_path(args, state, tol, reversals, stops, ck, log):
             checkpoint=ck,
             resume=args.resume,
             log=log,
+            fabric=args.fabric,
         )
     else:
         if args.axial_strain is None:
@@ -1176,6 +1240,7 @@ def _run_path(args, state, tol, reversals, stops, ck, log):
                 recording=rec,
                 log=log,
                 constant_pressure=args.constant_pressure,
+                fabric=args.fabric,
             )
         finally:
             rec.close()
@@ -1185,7 +1250,7 @@ def _run_path(args, state, tol, reversals, stops, ck, log):
 def _write_outputs(args, state, final, rows, ck) -> int:
     """The final state, the table, the plot; the checkpoint removed; the summary line printed."""
     save_state(final, args.out, overwrite=args.overwrite)
-    cols = columns_for(args.constant_pressure)
+    cols = columns_for(args.constant_pressure, args.fabric)
     common.write_csv(args.table, cols, rows, args.overwrite)
     dim = int(state.dimension)
     common.write_plot(
