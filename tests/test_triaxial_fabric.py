@@ -112,4 +112,4 @@ def test_strain_controlled_fabric_columns(frictionless, tmp_path):
     np.testing.assert_allclose(t["c2"][-1], c2, rtol=1e-6, atol=1e-9)
     # the engine's normal forces include the viscous part (small at equilibrium); the
     # state's network has the elastic ones only
-    np.testing.assert_allclose(t["f2"][-1], f2, rtol=1e-2, atol=1e-4)
+    np.testing.assert_allclose(t["f2"][-1], f2, rtol=5e-2)  # while straining: more viscous
