@@ -29,6 +29,8 @@ from pathlib import Path
 import numpy as np
 
 from protocols.reproductions.steps import Step
+from protocols.reproductions.steps import sample_stats as _stats
+from protocols.reproductions.steps import tolerance_args as _tol
 
 LABELS = {
     "z0_frictionless": (
@@ -47,16 +49,6 @@ TOLERANCE = dict(frictionless=0.1, frictional=0.3)
 
 def _tag(label, p, seed, n):
     return f"{label}-P{p:g}-s{seed}-N{n}"
-
-
-def _tol(r):
-    t = r.get("tolerances") or {}
-    return [
-        a
-        for k in ("stress", "force", "kinetic")
-        if k in t
-        for a in (f"--{k}-tol", f"{float(t[k]):g}")
-    ]
 
 
 def _chains(spec):
@@ -194,16 +186,6 @@ def _fit(x, y):
         return dict(slope=math.nan, z0=math.nan)
     c, b = np.polyfit(x[ok], y[ok], 1)
     return dict(slope=float(c), z0=float(-b / c))
-
-
-def _stats(v):
-    v = np.asarray([x for x in v if np.isfinite(x)], float)
-    return dict(
-        mean=float(v.mean()) if len(v) else math.nan,
-        std=float(v.std(ddof=1)) if len(v) > 1 else math.nan,
-        n=int(len(v)),
-        values=[float(x) for x in v],
-    )
 
 
 def analyse(spec: dict, root: Path, outdir: Path, pdf: bool = False) -> dict:

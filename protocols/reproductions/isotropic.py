@@ -33,6 +33,8 @@ from pathlib import Path
 import numpy as np
 
 from protocols.reproductions.steps import SpecError, Step
+from protocols.reproductions.steps import sample_stats as _stats
+from protocols.reproductions.steps import tolerance_args as _tol
 
 NAME = "isotropic-ABCD"
 LABELS = {
@@ -125,16 +127,6 @@ RULES = dict(
     D_zstar=(4.3, 4.7),
 )
 PUBLISHED_100MPA = 1e8
-
-
-def _tol(r):
-    t = r.get("tolerances") or {}
-    return [
-        a
-        for k in ("stress", "force", "kinetic")
-        if k in t
-        for a in (f"--{k}-tol", f"{float(t[k]):g}")
-    ]
 
 
 def _tag(label, p, seed, n):
@@ -378,17 +370,6 @@ def _collect_d(spec, root):
                     )
                 )
     return out
-
-
-def _stats(v, **extra):
-    v = np.asarray([x for x in v if x is not None and np.isfinite(x)], float)
-    return dict(
-        mean=float(v.mean()) if len(v) else math.nan,
-        std=float(v.std(ddof=1)) if len(v) > 1 else math.nan,
-        n=int(len(v)),
-        values=[float(x) for x in v],
-        **extra,
-    )
 
 
 def _verdict(q, rule, note=""):

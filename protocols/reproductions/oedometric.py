@@ -34,6 +34,8 @@ from pathlib import Path
 import numpy as np
 
 from protocols.reproductions.steps import Step
+from protocols.reproductions.steps import sample_stats as _stats
+from protocols.reproductions.steps import tolerance_args as _tol
 
 #: state name -> recipe (DH: dense, high coordination; DL: dense, low; LL: loose, low)
 RECIPE = {"DH": "A", "DL": "C", "LL": "D"}
@@ -87,16 +89,6 @@ LABELS = {
 
 def _tag(state, p, seed, n):
     return f"{state}-P{p:g}-s{seed}-N{n}"
-
-
-def _tol(r):
-    t = r.get("tolerances") or {}
-    return [
-        a
-        for k in ("stress", "force", "kinetic")
-        if k in t
-        for a in (f"--{k}-tol", f"{float(t[k]):g}")
-    ]
 
 
 def _states(r):
@@ -297,16 +289,6 @@ def collect(spec: dict, root: Path) -> list[dict]:
                 row.update(state=st, seed=seed, level=k, branch=branch)
                 rows.append(row)
     return rows
-
-
-def _stats(v):
-    v = np.asarray([x for x in v if x is not None and np.isfinite(x)], float)
-    return dict(
-        mean=float(v.mean()) if len(v) else math.nan,
-        std=float(v.std(ddof=1)) if len(v) > 1 else math.nan,
-        n=int(len(v)),
-        values=[float(x) for x in v],
-    )
 
 
 def _per_sample(rows, fn, states):

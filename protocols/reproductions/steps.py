@@ -113,3 +113,32 @@ def run_step(step: Step, root: Path, threads: int = 1, quiet: bool = False) -> d
     )
     rec_path.write_text(json.dumps(rec, indent=1))
     return rec
+
+
+def tolerance_args(r: dict) -> list[str]:
+    """The equilibrium options (--stress-tol, --force-tol, --kinetic-tol) of a spec's
+    ``tolerances`` table (none: the protocols' defaults)."""
+    t = r.get("tolerances") or {}
+    return [
+        a
+        for k in ("stress", "force", "kinetic")
+        if k in t
+        for a in (f"--{k}-tol", f"{float(t[k]):g}")
+    ]
+
+
+def sample_stats(values, **extra) -> dict:
+    """Mean, standard deviation (ddof 1; NaN for one sample), N and the finite values of
+    ``values`` (None and NaN left out), with ``extra`` keys added."""
+    import math
+
+    import numpy as np
+
+    v = np.asarray([x for x in values if x is not None and np.isfinite(x)], float)
+    return dict(
+        mean=float(v.mean()) if len(v) else math.nan,
+        std=float(v.std(ddof=1)) if len(v) > 1 else math.nan,
+        n=int(len(v)),
+        values=[float(x) for x in v],
+        **extra,
+    )
