@@ -19,7 +19,13 @@ NAME is one of :data:`REPRODUCTIONS`:
   recipe D against Agnolin & Roux 2007, one change at a time
   (:mod:`protocols.reproductions.isotropic`);
 * ``disks-kappa`` -- [Roux-review] sect. 6, Figs. 26-29: disks at κ = 1e3, 1e4, 1e5, the
-  stress probes and the σ12 increments (:mod:`protocols.reproductions.disks`).
+  stress probes and the σ12 increments (:mod:`protocols.reproductions.disks`);
+* ``critical-ADL`` -- [Roux-review] sect. 3.3, Figs. 9-10: triaxial compression of A, D
+  and L to the critical state at σ3 = 100 kPa, the plateau q/σ3, Φ, z* and fabric c~2
+  (:mod:`protocols.reproductions.critical`);
+* ``triaxial-frictionless`` -- [Roux-lectures-1], "Triaxial tests on frictionless spheres":
+  q/p raised stepwise at constant p, Φ, ε3 and χ = 3<n_z²> − 1 against the stress ratio,
+  the internal friction angle (:mod:`protocols.reproductions.frictionless`).
 
 The sizes are the specs ``reproductions/NAME-SIZE.toml`` (``tiny``: the chain test of the
 suite, seconds; ``small``: the reduced size that fits a 2-core machine; ``full``: the
@@ -58,13 +64,23 @@ from protocols.reproductions.steps import (
     StepError,
 )
 
-REPRODUCTIONS = ("triaxial-AC", "ga-zstar", "oedometric", "isotropic-ABCD", "disks-kappa")
+REPRODUCTIONS = (
+    "triaxial-AC",
+    "ga-zstar",
+    "oedometric",
+    "isotropic-ABCD",
+    "disks-kappa",
+    "critical-ADL",
+    "triaxial-frictionless",
+)
 MODULES = {
     "triaxial-AC": ".reproductions.triaxial",
     "ga-zstar": ".reproductions.ga",
     "oedometric": ".reproductions.oedometric",
     "isotropic-ABCD": ".reproductions.isotropic",
     "disks-kappa": ".reproductions.disks",
+    "critical-ADL": ".reproductions.critical",
+    "triaxial-frictionless": ".reproductions.frictionless",
 }
 SIZES = ("tiny", "small", "full")
 SPEC_DIR = Path(__file__).resolve().parent.parent / "reproductions"
@@ -184,7 +200,7 @@ def markdown_rows(result: dict, labels: dict) -> str:
     """One table row per quantity: quantity, published, ours (mean ± std, N), verdict."""
     out = []
     for key, q in result["quantities"].items():
-        what, pub = labels.get(key, (key, _fmt(q.get("published"))))
+        what, pub = labels[key] if key in labels else (key, _fmt(q.get("published")))
         if "per_pressure" in q:
             ns = sorted({v["n"] for v in q["per_pressure"].values()})
             ours = (
