@@ -161,3 +161,16 @@ def disks_40(friction=0.3):
         materials=Materials.disks(),
         contact_model=ContactModel.linear(KN, friction=friction),
     )
+
+
+def repo_env() -> dict:
+    """The environment of a subprocess that imports this checkout (PYTHONPATH first), one
+    engine thread unless the caller's environment says otherwise."""
+    import os
+
+    env = dict(os.environ)
+    repo = str(Path(__file__).resolve().parent.parent)
+    env["PYTHONPATH"] = repo + os.pathsep + env.get("PYTHONPATH", "")
+    env.setdefault("OPENMM_GRAN_THREADS", "1")
+    env.setdefault("NUMBA_NUM_THREADS", "1")
+    return env

@@ -7,19 +7,16 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import repo_env
 
 from protocols import common
 from protocols.reproductions import critical, frictionless
 from protocols.triaxial import columns_for
-
-REPO = Path(__file__).resolve().parent.parent
 
 
 def _table(path, columns, values: dict) -> None:
@@ -105,12 +102,7 @@ def test_friction_angle_brackets_the_failed_level(tmp_path):
     assert m["levels_equilibrated"] == 3 and m["failed"]
 
 
-def _env():
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
-    env.setdefault("OPENMM_GRAN_THREADS", "1")
-    env.setdefault("NUMBA_NUM_THREADS", "1")
-    return env
+_env = repo_env
 
 
 @pytest.mark.parametrize("name", ["critical-ADL", "triaxial-frictionless"])

@@ -12,7 +12,6 @@ from __future__ import annotations
 import csv
 import json
 import math
-import os
 import shutil
 import subprocess
 import sys
@@ -20,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import repo_env
 
 from protocols import reproduce
 from protocols.reproductions import triaxial as rt
@@ -28,12 +28,7 @@ REPO = Path(__file__).resolve().parent.parent
 DATA = REPO / "data"
 
 
-def _env():
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
-    env.setdefault("OPENMM_GRAN_THREADS", "1")
-    env.setdefault("NUMBA_NUM_THREADS", "1")
-    return env
+_env = repo_env
 
 
 # ------------------------------------------------------------------ definitions

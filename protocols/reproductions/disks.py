@@ -21,12 +21,12 @@ for comparison along the unloading direction −(σ1, σ2)/|σ|. A probe is plas
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import numpy as np
 
 from protocols.reproductions.steps import SpecError, Step
+from protocols.reproductions.steps import sample_stats as _stats
 
 NAME = "disks-kappa"
 PLASTIC_TOL = 0.05
@@ -159,17 +159,6 @@ def static_probes(path: str | Path, amplitudes: list[float]) -> dict:
 def _ratio(r):
     return float(
         np.linalg.norm(r["plastic_strain"]) / max(np.linalg.norm(r["elastic_strain"]), 1e-300)
-    )
-
-
-def _stats(v, **extra):
-    v = np.asarray([x for x in v if x is not None and np.isfinite(x)], float)
-    return dict(
-        mean=float(v.mean()) if len(v) else math.nan,
-        std=float(v.std(ddof=1)) if len(v) > 1 else math.nan,
-        n=int(len(v)),
-        values=[float(x) for x in v],
-        **extra,
     )
 
 
