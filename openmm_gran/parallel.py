@@ -28,8 +28,10 @@ import os
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:  # the annotations only
-    from collections.abc import Callable, Iterable
+    from collections.abc import Callable, Iterable, Iterator
     from typing import Any
+
+    from distributed import Client, Worker
 
 #: environment of the worker processes of a LocalCluster (thread pools of one thread each,
 #: raised to ``threads`` by :func:`limit_threads` inside the tasks)
@@ -58,7 +60,7 @@ class _NoComputeFailed(logging.Filter):
         return not str(record.msg).startswith(self.DROPPED)
 
 
-def quiet_worker_logs(dask_worker=None) -> None:
+def quiet_worker_logs(dask_worker: Worker | None = None) -> None:
     """In a worker process: drop the records of :class:`_NoComputeFailed` (idempotent)."""
     lg = logging.getLogger("distributed.worker")
     if not any(isinstance(f, _NoComputeFailed) for f in lg.filters):
@@ -77,7 +79,7 @@ class QuietWorkerLogs(_WorkerPlugin):
 
     name = "openmm-gran-quiet-worker-logs"
 
-    def setup(self, worker) -> None:
+    def setup(self, worker: Worker) -> None:
         quiet_worker_logs()
 
 
@@ -156,7 +158,7 @@ def thread_report() -> dict:
 @contextlib.contextmanager
 def dask_client(
     workers: int | None = None, scheduler: str | None = None, threads: int = 1, quiet: bool = True
-):
+) -> Iterator[Client]:
     """A ``distributed.Client``: connected to ``scheduler`` (an address such as
     tcp://HOST:8786, or a scheduler file path ending in .json) when given, otherwise to a
     new LocalCluster of ``workers`` processes (default :func:`default_workers`) with one
@@ -214,7 +216,7 @@ def map_tasks(
     workers: int | None = None,
     scheduler: str | None = None,
     threads: int = 1,
-    client=None,
+    client: Client | None = None,
 ) -> list:
     """[func(item) for item in items] on Dask workers (order kept): the helper of commands
     that spread independent runs (probes.stress_probes --workers). ``func`` must be

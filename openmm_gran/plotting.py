@@ -157,7 +157,7 @@ def plot_table(
 
 def plot_rows(
     columns: Sequence[str],
-    rows,
+    rows: Sequence[Sequence[float]] | np.ndarray,
     out: str | Path,
     kind: str | None = None,
     overwrite: bool = False,
@@ -237,7 +237,7 @@ def _stress(v, dimension):
 
 def table_figure(
     columns: Sequence[str],
-    rows,
+    rows: Sequence[Sequence[float]] | np.ndarray,
     kind: str | None = None,
     title: str | None = None,
     dimension: int | None = None,

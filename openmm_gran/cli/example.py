@@ -19,8 +19,13 @@ from openmm_gran.state.packing import granular_gas
 from openmm_gran.state.state import ContactModel
 
 
-def check_example_arguments(grains, pressure, inertial_number, friction, damping) -> None:
-    """ValueError naming the first bad argument (before any file or directory is made)."""
+def check_example_arguments(
+    grains: int, pressure: float, inertial_number: float, friction: float, damping: float
+) -> None:
+    """ValueError naming the first bad argument (before any file or directory is made):
+    ``grains`` (-) an integer >= 2, ``pressure`` (Pa) > 0, ``inertial_number`` (-) > 0,
+    ``friction`` (-, the contact friction coefficient) >= 0, ``damping`` (-, the damping
+    ratio) >= 0."""
     if int(grains) != grains or grains < 2:
         raise ValueError(f"--grains must be an integer >= 2, got {grains}")
     if not (math.isfinite(pressure) and pressure > 0):

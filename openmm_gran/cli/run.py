@@ -26,6 +26,7 @@ if TYPE_CHECKING:  # the annotations only
 
     from openmm_gran.engine.simulation import Simulation
     from openmm_gran.files.checkpoint import RunCheckpoint
+    from openmm_gran.files.trajectory import TrajectoryWriter
     from openmm_gran.state.state import State
 
 EXIT_INVALID_RESULT = 1
@@ -277,7 +278,7 @@ def _open_trajectory(f, args, sim, ck, plan: _Plan, n: int):
 def attach_reporters(
     args: argparse.Namespace,
     sim: Simulation,
-    writer,
+    writer: TrajectoryWriter,
     ck: RunCheckpoint,
     plan: _Plan,
     state: State,

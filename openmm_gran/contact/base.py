@@ -53,7 +53,7 @@ class Param:
     ok: Callable[[float], bool] = math.isfinite
     rule: str = "be a finite number"
 
-    def check(self, value) -> str | None:
+    def check(self, value: float) -> str | None:
         """The refusal message of ``value``, or None when it is valid."""
         try:
             good = bool(self.ok(float(value)))

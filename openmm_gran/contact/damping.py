@@ -27,6 +27,7 @@ coincide with these to first order in zeta. `restitution(zeta, normal)` and
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import lru_cache
 
@@ -156,7 +157,7 @@ def linear_force_duration(zeta: float, stiffness: float, reduced_mass: float) ->
     raise ValueError(f"force duration implemented for zeta < 1, got {zeta}")
 
 
-def restitution_function(normal: str):
+def restitution_function(normal: str) -> Callable[[float], float]:
     """e(zeta) of the normal sub-model ``normal`` ("hertz": integrated, "linear": closed
     form)."""
     try:

@@ -21,6 +21,11 @@ whatever variable holds a quantity in each backend.
 from __future__ import annotations
 
 import ast
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # the annotations only: numpy is imported where a function is made
+    import numpy as np
 
 FUNCTIONS = {"sqrt": 1, "abs": 1, "max": 2, "min": 2, "step": 1, "select": 3}
 _BINOPS = {ast.Add: "+", ast.Sub: "-", ast.Mult: "*", ast.Div: "/"}
@@ -105,7 +110,7 @@ def _call(f: str, a: list[str], t: str) -> str:
     return f"{np_name}({','.join(a)})"
 
 
-def numpy_function(expr: str, args: tuple[str, ...]):
+def numpy_function(expr: str, args: tuple[str, ...]) -> Callable[..., np.ndarray]:
     """A vectorised NumPy function of ``args`` evaluating ``expr`` (invalid values of the
     branches that ``select`` discards are silenced)."""
     import numpy as np

@@ -28,8 +28,12 @@ must be 0). History: ``rolling_displacement`` (Nc, 3), m.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from openmm_gran.contact.base import Param, SubModel, non_negative, positive
+
+if TYPE_CHECKING:  # the annotations only: numpy is imported where it is used
+    import numpy as np
 
 ROLLING_PARAMS = (
     Param(
@@ -80,7 +84,7 @@ class SDS(SubModel):
     )
     stiffness: str = "K_R = k_roll R*^2 (N m/rad) on the two rolling rows (0 at the rolling cap)"
 
-    def validate(self, model):
+    def validate(self, model) -> str | None:
         msg = super().validate(model)
         if msg:
             return msg
@@ -96,7 +100,7 @@ class SDS(SubModel):
 ROLLING = {"none": NoRolling, "sds": SDS}
 
 
-def rolling_cap_coefficient(model, rstar):
+def rolling_cap_coefficient(model, rstar: float | np.ndarray) -> np.ndarray:
     """mu_roll of the pairs of reduced radii ``rstar`` (m): rolling_friction, or
     rolling_length / R* when the cap is given as a length."""
     import numpy as np

@@ -56,7 +56,7 @@ class Mindlin(SubModel):
     )
     stiffness: str = "K_T = alpha_T K_N on the two tangential rows of G (0 where sliding)"
 
-    def validate(self, model):
+    def validate(self, model) -> str | None:
         if model.normal not in self.requires_normal:
             return (
                 "contact_model.tangential 'mindlin' rescales K_T with the Hertz "

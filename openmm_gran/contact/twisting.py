@@ -81,7 +81,7 @@ class Marshall(SubModel):
     formulas: dict = field(default_factory=lambda: {"stiffness": "0.5*ktang*a*a"})
     stiffness: str = "k_tang a^2/2 on the twisting row (0 at the twisting cap)"
 
-    def validate(self, model):
+    def validate(self, model) -> str | None:
         if model.tangential not in ("mindlin", "linear"):
             return (
                 "contact_model.twisting 'marshall' takes its constants from the "

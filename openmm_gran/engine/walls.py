@@ -287,7 +287,7 @@ def overlap(r: np.ndarray, ws: WallStatic) -> np.ndarray:
 
 
 def initial_history(
-    state, ws: WallStatic, law: ContactLaw, x: np.ndarray, shift_lengths=None
+    state, ws: WallStatic, law: ContactLaw, x: np.ndarray, shift_lengths: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(wpos, wvel, wfc (N, W, 3), wrb (N, W, 3)) of a State's walls for the engine, at
     the (wrapped, embedded) positions x: the branch vectors at these positions, the

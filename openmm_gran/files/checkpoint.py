@@ -164,7 +164,7 @@ def progress_keys(cls: type) -> tuple:
     return tuple(key for _, key, _ in _stored_fields(cls))
 
 
-def progress_extras(record) -> dict:
+def progress_extras(record: object) -> dict:
     """The state-extras items of a progress record (module doc): bools as 0/1, None as the
     field's ``none`` value (omitted if it has none), arrays as float arrays."""
     out = {}
@@ -321,7 +321,7 @@ def _shown_run_param(key, v) -> str:
 class RunCheckpoint:
     """The checkpoint directory of one ``gran run`` output (module doc)."""
 
-    def __init__(self, out):
+    def __init__(self, out: str | Path):
         self.out = Path(out)
         self.dir = checkpoint_dir(out)
         self.state_path = self.dir / "state.h5"
@@ -525,7 +525,11 @@ class StateCheckpoint:
     error = CheckpointError
 
     def __init__(
-        self, out, interval: float = 60.0, enabled: bool = True, params: dict | None = None
+        self,
+        out: str | Path,
+        interval: float = 60.0,
+        enabled: bool = True,
+        params: dict | None = None,
     ):
         self.path = checkpoint_file(out)
         self.interval = float(interval)
@@ -543,7 +547,7 @@ class StateCheckpoint:
         state.extras["checkpoint_platform"] = str(sim.platform)
         self.save(state, progress, sim=sim)
 
-    def save(self, state: State, progress=None, sim=None) -> None:
+    def save(self, state: State, progress: object | None = None, sim=None) -> None:
         """Write ``state`` (with ``progress``); with ``sim``, also the bit-exact engine
         snapshot of the Simulation it is the state of (openmm_gran.engine.snapshot)."""
         if not self.enabled:

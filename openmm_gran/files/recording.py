@@ -36,6 +36,8 @@ import numpy as np
 if TYPE_CHECKING:  # the annotations only
     from collections.abc import Sequence
 
+    import rerun.blueprint as rrb
+
 # viridis, 9 control points (RGB 0..255)
 _VIRIDIS = np.array(
     [
@@ -132,7 +134,7 @@ def application_id_name(name: str) -> str:
 def blueprint(
     scalars: Sequence[str] = ("kinetic_energy", "pressure", "coordination", "solid_fraction"),
     time_series: bool = True,
-):
+) -> rrb.Blueprint:
     """The default layout: 3D view (grains, force chains, cell) beside the colour legend,
     and one time-series panel per scalar below (rerun.blueprint)."""
     import rerun.blueprint as rrb
@@ -159,18 +161,18 @@ def blueprint(
 
 class Recorder:
     """Write a rerun recording to ``path`` (.rrd). ``cell``: optional (3, 3) cell matrix or
-    (3,) lengths, drawn as a box in every frame (:meth:`log_cell` updates it).
+    (3,) lengths (m), drawn as a box in every frame (:meth:`log_cell` updates it).
     ``application_id`` names the recording (made a valid rerun entry name).
     ``blueprint``: the layout sent with the recording (default :func:`blueprint`; None:
     none)."""
 
     def __init__(
         self,
-        path,
-        cell=None,
+        path: str | Path,
+        cell: np.ndarray | None = None,
         application_id: str = "openmm-gran",
         overwrite: bool = False,
-        blueprint="default",
+        blueprint: rrb.Blueprint | str | None = "default",
     ):
         import rerun as rr
 

@@ -24,9 +24,13 @@ All datasets are chunked, compressed and resizable along their first axis.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import h5py
 import numpy as np
+
+if TYPE_CHECKING:  # the annotations only
+    from openmm_gran.state.state import Contacts
 
 GROUP = "trajectory"
 _CONTACT_FIELDS = {  # name: (trailing shape, dtype)
@@ -49,7 +53,7 @@ class TrajectoryWriter:
 
     def __init__(
         self,
-        target,
+        target: str | Path | h5py.Group,
         n: int,
         every: int,
         dt: float,
@@ -108,7 +112,7 @@ class TrajectoryWriter:
         position: np.ndarray,
         velocity: np.ndarray | None = None,
         angular_velocity: np.ndarray | None = None,
-        contacts=None,
+        contacts: Contacts | dict | None = None,
         step: int | None = None,
         walls: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> int:

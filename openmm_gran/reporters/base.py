@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # the annotations only
+    from collections.abc import Callable
+
 
 class Reporter:
     """An output of a run. ``interval``: steps between reports, counted from the step
@@ -34,7 +39,7 @@ class Reporter:
 class CallbackReporter(Reporter):
     """``callback(sim)`` every ``interval`` steps (``Simulation.run(every=, callback=)``)."""
 
-    def __init__(self, interval: int, callback, anchor: int = 0):
+    def __init__(self, interval: int, callback: Callable[..., object], anchor: int = 0):
         super().__init__(interval, anchor)
         self.callback = callback
 

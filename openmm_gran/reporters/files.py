@@ -4,12 +4,20 @@ checkpoint of ``gran run``."""
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from openmm_gran.files.checkpoint import Interval
 from openmm_gran.reporters.base import Reporter
+
+if TYPE_CHECKING:  # the annotations only
+    import h5py
+
+    from openmm_gran.files.checkpoint import RunCheckpoint
+    from openmm_gran.files.trajectory import TrajectoryWriter
 
 #: columns a TableReporter can write: name -> (unit in 3D, unit in 2D, measure of a Simulation)
 TABLE_COLUMNS = {
@@ -28,7 +36,7 @@ class TrajectoryReporter(Reporter):
     them) appended to a :class:`openmm_gran.files.trajectory.TrajectoryWriter` every ``interval``
     steps from ``anchor``; the frame's step is counted from ``anchor``."""
 
-    def __init__(self, writer, interval: int, anchor: int = 0):
+    def __init__(self, writer: TrajectoryWriter, interval: int, anchor: int = 0):
         super().__init__(interval, anchor)
         self.writer = writer
 
@@ -57,11 +65,11 @@ class RerunReporter(Reporter):
 
     def __init__(
         self,
-        path,
+        path: str | Path,
         interval: int,
         sim=None,
         anchor: int = 0,
-        cell=None,
+        cell: np.ndarray | None = None,
         overwrite: bool = False,
         first: bool = True,
     ):
@@ -89,9 +97,16 @@ class TableReporter(Reporter):
 
     def __init__(
         self,
-        path,
+        path: str | Path,
         interval: int,
-        columns=("step", "time", "pressure", "solid_fraction", "coordination", "kinetic_energy"),
+        columns: Sequence[str] = (
+            "step",
+            "time",
+            "pressure",
+            "solid_fraction",
+            "coordination",
+            "kinetic_energy",
+        ),
         anchor: int = 0,
         overwrite: bool = False,
         dimension: int = 3,
@@ -139,7 +154,14 @@ class CheckpointReporter(Reporter):
     is not finished, commit the frames of ``group`` and the state (bit-exact engine
     snapshot). ``start_step``: the step the run's count starts at; ``steps``: its length."""
 
-    def __init__(self, checkpoint, group, seconds: float, start_step: int, steps: int):
+    def __init__(
+        self,
+        checkpoint: RunCheckpoint,
+        group: h5py.Group,
+        seconds: float,
+        start_step: int,
+        steps: int,
+    ):
         super().__init__(None)
         self.checkpoint = checkpoint
         self.group = group

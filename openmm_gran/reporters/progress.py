@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING
 from openmm_gran.reporters.base import Reporter
 
 if TYPE_CHECKING:  # the annotations only
+    from collections.abc import Callable
     from typing import Any, TextIO
 
     from tqdm import tqdm
@@ -39,7 +40,13 @@ class ProgressReporter(Reporter):
     short text shown beside the bar."""
 
     def __init__(
-        self, total=None, desc: str = "steps", initial: int = 0, postfix=None, file=None, **options
+        self,
+        total: int | None = None,
+        desc: str = "steps",
+        initial: int = 0,
+        postfix: Callable[..., str] | None = None,
+        file: TextIO | None = None,
+        **options: Any,
     ):
         super().__init__(None)
         self.bar = progress_bar(total, desc=desc, initial=initial, file=file, **options)
@@ -75,7 +82,7 @@ class LogReporter(Reporter):
         self,
         interval: int | None = None,
         seconds: float | None = None,
-        stream=None,
+        stream: TextIO | None = None,
         prefix: str = "",
     ):
         if interval is None and seconds is None:

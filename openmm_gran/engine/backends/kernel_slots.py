@@ -7,6 +7,8 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:  # the annotations only
+    from collections.abc import Callable
+
     from openmm_gran.contact.law import ContactLaw
 
 
@@ -51,7 +53,12 @@ def indent(block: str, spaces: int) -> str:
 
 
 def fill_contact_blocks(
-    body: str, law: ContactLaw, sc, blocks, spaces: int, cohesion_renames: dict | None = None
+    body: str,
+    law: ContactLaw,
+    sc: Callable[..., str],
+    blocks: tuple[str, str, str, str],
+    spaces: int,
+    cohesion_renames: dict | None = None,
 ) -> str:
     """Fill @@TANGENTIAL@@, @@TANGENTIAL_ENERGY_OLD@@, @@COHESION@@ and
     @@COHESION_ENERGY_OLD@@ of ``body`` from ``blocks`` = (tangential, tangential energy
@@ -96,7 +103,7 @@ def fill_contact_blocks(
     return body
 
 
-def normal_slots(law: ContactLaw, sc, ms: str) -> dict:
+def normal_slots(law: ContactLaw, sc: Callable[..., str], ms: str) -> dict:
     """The normal and damping formulas at hc (h where touching, 0 where apart) and at the
     last step's h_o, with the reduced mass written ``ms``."""
     N = law.normal

@@ -136,7 +136,7 @@ class NumbaBackend(Backend):
             *[take(getattr(ws, k), g) for k in ("kh", "at", "ms", "rad", "cf", "ca", "cd")],
         )
 
-    def advance(self, nsteps: int, strain_rate) -> tuple[int, bool]:
+    def advance(self, nsteps: int, strain_rate: np.ndarray) -> tuple[int, bool]:
         d = self._dyn
         s = self.static
         k = kernel(s.law())
@@ -189,7 +189,7 @@ class NumbaBackend(Backend):
         d.time += int(done) * s.dt
         return int(done), bool(rebuild)
 
-    def set_wall_velocities(self, velocity) -> None:
+    def set_wall_velocities(self, velocity: np.ndarray) -> None:
         """No new push: `advance` copies Dynamics.wall_velocity into the kernel's array."""
         self.pull().wall_velocity = np.array(velocity, float)
 

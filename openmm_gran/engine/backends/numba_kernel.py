@@ -37,6 +37,8 @@ from openmm_gran.engine.backends.kernel_slots import (
 from openmm_gran.engine.backends.kernel_slots import indent as _indent
 
 if TYPE_CHECKING:  # the annotations only
+    from types import ModuleType
+
     from openmm_gran.contact.law import ContactLaw
 
 _LOADED: dict = {}
@@ -690,7 +692,7 @@ def cache_dir() -> Path:
     return base
 
 
-def kernel(law: ContactLaw):
+def kernel(law: ContactLaw) -> ModuleType:
     """The compiled kernel module of ``law``'s variant (generated and imported once)."""
     mod = _LOADED.get(law.kernel_key)
     if mod is not None:

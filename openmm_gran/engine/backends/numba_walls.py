@@ -28,6 +28,8 @@ from openmm_gran.engine.backends.kernel_slots import (
 )
 
 if TYPE_CHECKING:  # the annotations only
+    from collections.abc import Callable
+
     from openmm_gran.contact.law import ContactLaw
 
 WALL_TEMPLATE = r'''
@@ -176,7 +178,7 @@ elif bridged_o and gap < cd:
 """
 
 
-def source(law: ContactLaw, sc) -> str:
+def source(law: ContactLaw, sc: Callable[..., str]) -> str:
     """The source of ``_walls`` for ``law``'s variant; ``sc(expr, **rename)`` translates a
     sub-model formula to scalar Python (numba_kernel.source)."""
     body = fill_contact_blocks(

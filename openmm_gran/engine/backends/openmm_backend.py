@@ -438,7 +438,7 @@ def umax_expression(gate: int = 600) -> str:
     return D.expression(_write([(vals, 2)]))
 
 
-def geo_params():
+def geo_params() -> tuple[str, ...]:
     return ("ri", "rj", "ox", "oy", "oz")
 
 
@@ -824,7 +824,7 @@ class OpenMMBackend(Backend):
             TWIST_KEY: np.array(pos[self._index["T"], 0]).reshape(-1),
         }
 
-    def set_wall_velocities(self, velocity) -> None:
+    def set_wall_velocities(self, velocity: np.ndarray) -> None:
         """The walls' velocities for the next chunks: integrator globals, no new push."""
         self._dyn.wall_velocity = np.array(velocity, float)
         for k, v in enumerate(self._dyn.wall_velocity):

@@ -36,14 +36,17 @@ import numpy as np
 import openmm
 
 if TYPE_CHECKING:  # the annotations only
+    from typing import Any
+
     from openmm_gran.contact.law import ContactLaw
+    from openmm_gran.engine.backends.base import Dynamics
 
 #: force groups of the wall passes 1-3 (the pair passes use 1..5)
 GROUPS = (20, 21, 22)
 ROLES = {"WF": 9, "WR": 10, "WQ": 11}
 
 
-def backend_ops(*names):
+def backend_ops(*names: str) -> Any:
     """The Lepton helpers of openmm_backend (_Defs, _gated, _write ...) for the passes that
     live beside it (this module and openmm_rolling): openmm_backend is their only user and is
     loaded before them, so they look its helpers up instead of importing it, and the modules
@@ -163,7 +166,7 @@ def wall_apply_expression(gate: int, axis: int, side: float) -> str:
     return D.expression(f"-{_dot(fc, _pos(1))}+lv*{_dot(_pos(2), t)}")
 
 
-def add_forces(backend, system, gate: int, apply_group: int) -> None:
+def add_forces(backend, system: openmm.System, gate: int, apply_group: int) -> None:
     """The wall passes, the wall apply bonds and gravity (module docstring)."""
     ws = backend.static.walls
     if ws is None or not ws.active:
@@ -226,14 +229,14 @@ def add_forces(backend, system, gate: int, apply_group: int) -> None:
             system.addForce(f)
 
 
-def add_motion(backend, it) -> None:
+def add_motion(backend, it: openmm.CustomIntegrator) -> None:
     """Integrator: the walls' velocities (globals wv<k>) and wp<k> += wv<k> dt."""
     for k in range(count(backend)):
         it.addGlobalVariable(f"wv{k}", 0.0)
         it.addComputeGlobal(f"wp{k}", f"wp{k}+wv{k}*dt")
 
 
-def add_assignment(backend, it) -> None:
+def add_assignment(backend, it: openmm.CustomIntegrator) -> None:
     """Integrator: each wall pass's values into the helpers it writes (after the pair
     passes)."""
     ws = backend.static.walls
@@ -257,7 +260,7 @@ def roles(backend, role: np.ndarray) -> None:
             role[backend._index[name]] = code
 
 
-def push(backend, dyn, pos: np.ndarray) -> None:
+def push(backend, dyn: Dynamics, pos: np.ndarray) -> None:
     """Wall history into the helpers' positions, positions and velocities into the
     Context and the integrator."""
     nw = count(backend)
@@ -268,13 +271,13 @@ def push(backend, dyn, pos: np.ndarray) -> None:
     pos[backend._index["WR"]] = np.asarray(dyn.wall_rb, float).reshape(n * nw, 3)
 
 
-def push_parameters(backend, dyn) -> None:
+def push_parameters(backend, dyn: Dynamics) -> None:
     for k in range(count(backend)):
         backend.context.setParameter(f"wp{k}", float(dyn.wall_position[k]))
         backend.integrator.setGlobalVariableByName(f"wv{k}", float(dyn.wall_velocity[k]))
 
 
-def pull(backend, pos) -> dict:
+def pull(backend, pos: np.ndarray) -> dict:
     """The walls' fields of Dynamics from the Context."""
     nw = count(backend)
     if nw == 0:
