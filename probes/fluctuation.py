@@ -349,7 +349,9 @@ def forward_cosines(
     return al, w / (np.linalg.norm(S, axis=(1, 2)) * np.linalg.norm(E, axis=(1, 2)))
 
 
-def model_path(k_fit, k0: float, gs: Iterable[float]) -> list[dict]:
+def model_path(
+    k_fit: tuple[float, float, float] | list[float], k0: float, gs: Iterable[float]
+) -> list[dict]:
     """The model along the path at the reduced shear strains ``gs``: gamma/Theta0, k,
     Theta/Theta0, the smallest cos-normalised W2 over the forward directions and its
     direction (deg); points where the fitted k <= 0 are left out."""

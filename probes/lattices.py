@@ -81,7 +81,7 @@ def random_tree(
     return _state(np.array(pos), radius, box, tangential, None)
 
 
-def tile(state: State, reps=(2, 2, 2)) -> State:
+def tile(state: State, reps: tuple[int, int, int] = (2, 2, 2)) -> State:
     """The periodic state repeated reps[a] times along each (orthorhombic) cell axis: grains,
     velocities and materials copied, the contact history (if any) dropped (tangential forces
     start from zero, as in the benchmark states)."""

@@ -54,6 +54,7 @@ import scipy.sparse as sp
 if TYPE_CHECKING:  # the annotations only
     from collections.abc import Callable
 
+    from numpy.typing import DTypeLike
     from scipy.sparse.linalg import SuperLU
 
     from probes.network import DofLayout, Pinning, ProbeNetwork
@@ -317,7 +318,7 @@ class SpdFactor:
     ``solve(B)`` for (n,) or (n, k) B; ``backend`` names the one used; RuntimeError (the
     scipy one: "Factor is exactly singular") for a singular matrix, as splu."""
 
-    def __init__(self, A, backend: str | None = None):
+    def __init__(self, A: sp.spmatrix | np.ndarray, backend: str | None = None):
         A = sp.csr_matrix(A, dtype=np.float64)
         self.n = A.shape[0]
         backend = backend or factor_backend()
@@ -371,7 +372,7 @@ class BorderedLU:
     numpy.linalg.LinAlgError if S is. ``schur`` is S (the moduli C times the volume when
     the border is the strain of a pinned stiffness)."""
 
-    def __init__(self, A, border):
+    def __init__(self, A: sp.spmatrix | np.ndarray, border: np.ndarray):
         A = sp.csr_matrix(A)
         n = A.shape[0]
         self.n = n
@@ -429,13 +430,13 @@ class AmgPreconditioner:
 
     def __init__(
         self,
-        A,
-        B,
-        dof_aggregate=None,
+        A: sp.spmatrix | np.ndarray,
+        B: np.ndarray,
+        dof_aggregate: np.ndarray | None = None,
         max_coarse: int = 60,
         degree: int = 3,
         max_levels: int = 10,
-        dtype=np.float64,
+        dtype: DTypeLike = np.float64,
     ):
         import pyamg
 
@@ -525,7 +526,7 @@ class AmgPreconditioner:
 
 
 def block_pcg(
-    A,
+    A: sp.spmatrix | np.ndarray,
     B: np.ndarray,
     M: Callable[[np.ndarray], np.ndarray],
     rtol: float = 1e-8,
@@ -584,7 +585,7 @@ def block_pcg(
 
 
 def solve_spd(
-    A,
+    A: sp.spmatrix | np.ndarray,
     B: np.ndarray,
     direct_max: int = 6000,
     rtol: float = 1e-8,
@@ -593,7 +594,7 @@ def solve_spd(
     check: float = 1e-6,
     symmetric: bool = True,
     overwrite_a: bool = False,
-    amg_dtype=np.float64,
+    amg_dtype: DTypeLike = np.float64,
 ) -> tuple[np.ndarray, dict]:
     """Solve A X = B (B (n, k)). Returns (X, info).
 
