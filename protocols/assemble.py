@@ -517,9 +517,9 @@ class StageRunner:
         spec: AssemblySpec,
         stages: list,
         options: common.RunOptions,
-        checkpoint=None,
-        recording=None,
-        table=None,
+        checkpoint: common.Checkpoint | None = None,
+        recording: common.Recording | None = None,
+        table: list | None = None,
     ):
         self.spec, self.stages, self.opt = spec, stages, options
         self.names = [s.name for s in stages]

@@ -39,7 +39,7 @@ from openmm_gran.state.state import Materials, StateError
 
 if TYPE_CHECKING:  # the annotations only
     import argparse
-    from collections.abc import Callable, Iterable
+    from collections.abc import Callable, Iterable, Sequence
     from typing import Any
 
     from openmm_gran.engine.cell import Loading
@@ -561,7 +561,9 @@ def check_outputs(
     return bool(resume and exists)
 
 
-def write_csv(path: str | Path, columns: list[str], rows, overwrite: bool) -> None:
+def write_csv(
+    path: str | Path, columns: list[str], rows: Iterable[Sequence[object]], overwrite: bool
+) -> None:
     """Write a CSV table atomically (temporary file renamed into place)."""
     import tempfile
 
@@ -625,7 +627,7 @@ def positive(name: str, value: float | None, allow_zero: bool = False) -> float 
 class Recording:
     """Optional rerun recording (``--rrd``): grains, force chains, and curves."""
 
-    def __init__(self, path, overwrite: bool = False, every_s: float = 0.0):
+    def __init__(self, path: str | Path | None, overwrite: bool = False, every_s: float = 0.0):
         self.rec = None
         if path:
             from openmm_gran.files.recording import Recorder
@@ -710,8 +712,8 @@ def add_plot_argument(p: argparse.ArgumentParser, what: str = "the CSV table") -
 
 def write_plot(
     path: str | Path,
-    columns,
-    rows,
+    columns: Sequence[str],
+    rows: Sequence[Sequence[float]] | np.ndarray,
     overwrite: bool,
     title: str | None = None,
     dimension: int | None = None,

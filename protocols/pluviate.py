@@ -215,15 +215,16 @@ def place_batch(
     rng: np.random.Generator,
     n: int,
     radius_new: np.ndarray,
-    x_old,
-    r_old,
+    x_old: np.ndarray | list,
+    r_old: np.ndarray | list,
     top: float,
     W: float,
     clearance: float,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Random lateral positions of up to ``n`` new grains of radii ``radius_new`` with
     their bottom at ``clearance`` above ``top``, overlapping neither each other nor the
-    grains ``x_old`` (periodic in x, y). Returns (positions (k, 3), indices (k,) of the
+    grains at ``x_old`` (N, 3) of radii ``r_old`` (N,) (periodic in x, y, of width ``W``;
+    lengths in m). Returns (positions (k, 3), indices (k,) of the
     radii placed), k <= n."""
     xs, rs = list(x_old), list(r_old)
     out, used = [], []

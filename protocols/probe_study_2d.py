@@ -67,7 +67,7 @@ from . import common
 from .common import ProtocolError, Tolerances
 
 if TYPE_CHECKING:  # the annotations only
-    from collections.abc import Callable, Iterable
+    from collections.abc import Callable, Iterable, Sequence
 
     from openmm_gran.state.state import State
 
@@ -409,10 +409,21 @@ def _probe_row(zeta, alpha, amp, ds, de, el, pl, ratio, ks, t2, r) -> dict:
 
 
 def analyse_point(
-    zeta, state: State, probes, ME, rearrangement: float = 0.05, plastic_tol: float = 0.05
+    zeta: float,
+    state: State,
+    probes: Sequence[tuple[tuple[float, float], dict]],
+    ME: np.ndarray,
+    rearrangement: float = 0.05,
+    plastic_tol: float = 0.05,
 ) -> tuple[dict, list]:
     """The decomposition of one investigation point (module doc, 3-4): a points.csv row
-    and the probes.csv rows."""
+    and the probes.csv rows. ``zeta``: the point's stress ratio σ2/σ1 (-); ``state``: its
+    investigation state (``cell/stress`` in N/m, compression positive); ``probes``:
+    ((direction α in degrees, amplitude a relative to σ1 (-)), result of the probe) for
+    each probe of the point; ``ME``: the mixed compliance M^E (2x2, m/N,
+    :func:`mixed_compliance`); ``rearrangement``: the fraction of the backbone's contacts
+    lost above which a probe is type II (-); ``plastic_tol``: the ratio
+    ||δε^P||/||δε^E|| above which a converged probe counts as plastic (-)."""
     s = np.diag(np.asarray(state.extras["cell/stress"], float))[:2]
     p = float(s.mean())
     kappa = float(state.contact_model.normal_stiffness) / float(s[0])

@@ -28,8 +28,14 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:  # the annotations only
+    from collections.abc import Callable
+
+    from openmm_gran.state.state import State
 
 #: the keys of [strain_probes] and their defaults (SI units; angles in degrees)
 KEYS = {
@@ -90,7 +96,7 @@ STOP_COLUMNS = [
 ]
 
 
-def check_spec(spec: dict, where: str, error) -> None:
+def check_spec(spec: dict, where: str, error: type[Exception]) -> None:
     """Fill the defaults of [strain_probes] and check it (``error``: the exception)."""
     if "strain_probes" not in spec:
         return
@@ -125,8 +131,10 @@ def check_spec(spec: dict, where: str, error) -> None:
         raise error(f"{where}: [strain_probes] static_directions must be >= 4 and max_steps >= 1")
 
 
-def tasks(spec: dict, tag: str, grp: dict, asm, tx, task_cls) -> list:
-    """The strain_probes task of the triaxial test ``tx`` (module doc)."""
+def tasks(spec: dict, tag: str, grp: dict, asm, tx, task_cls: type) -> list:
+    """The strain_probes task of the triaxial test ``tx`` (module doc) on the state of the
+    assembly task ``asm``; ``task_cls``: protocols.study.Task (passed in: this module is
+    imported by protocols.study)."""
     s = dict(spec["strain_probes"], platform=spec["study"]["platform"])
     return [
         task_cls(
@@ -144,7 +152,13 @@ def tasks(spec: dict, tag: str, grp: dict, asm, tx, task_cls) -> list:
 
 
 # ------------------------------------------------------------------ the task
-def run_task(params, inputs, out: Path, reference, static) -> dict:
+def run_task(
+    params: dict,
+    inputs: dict,
+    out: Path,
+    reference: Callable[[State], dict],
+    static: Callable[..., dict],
+) -> dict:
     """The strain_probes task (module doc); ``reference`` and ``static`` are
     studies.tasks.fluctuation_reference and the static probes task."""
     from openmm_gran.files.state_file import load_state
@@ -292,7 +306,7 @@ def _model_at(g, fit, alphas) -> dict:
 
 
 # ------------------------------------------------------------------ outputs
-def write_outputs(out, spec: dict, tasks_, results: dict) -> None:
+def write_outputs(out: str | Path, spec: dict, tasks_: list, results: dict) -> None:
     """strain_probes.csv, laragione.json and the figures (module doc)."""
     if "strain_probes" not in spec:
         return

@@ -4,7 +4,12 @@ circular diagrams of W2 (Fig. 6) and the asymmetry of the tangent stiffness (Fig
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+
+if TYPE_CHECKING:  # the annotations only
+    from pathlib import Path
 
 
 def _plt():
@@ -28,8 +33,9 @@ def _title(spec, what):
     )
 
 
-def figures(fdir, spec, runs, summary) -> None:
-    """The four figures (module doc); ``summary["paper"]``: the published values."""
+def figures(fdir: Path, spec: dict, runs: list, summary: dict) -> None:
+    """The four figures (module doc) in the directory ``fdir``; ``runs``: (task, measures)
+    of each strain_probes task; ``summary["paper"]``: the published values."""
     fdir.mkdir(parents=True, exist_ok=True)
     _coordination(fdir / "lara_coordination.png", spec, runs, summary["paper"])
     _w2_path(fdir / "lara_w2_path.png", spec, runs, summary["paper"])

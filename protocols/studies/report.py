@@ -61,7 +61,7 @@ LEVEL_MODULI = [
 
 
 def write_outputs(
-    out: Path, spec: dict, tasks, results: dict, failures: dict, spec_text: str | None = None
+    out: Path, spec: dict, tasks: list, results: dict, failures: dict, spec_text: str | None = None
 ) -> None:
     from protocols.studies.files import RESULT_COLUMNS
 

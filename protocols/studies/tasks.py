@@ -78,6 +78,7 @@ import numpy as np
 
 if TYPE_CHECKING:  # the annotations only
     from collections.abc import Callable
+    from typing import Any
 
     from openmm_gran.state.state import State
     from protocols.common import Checkpoint
@@ -122,7 +123,7 @@ class TaskLock:
     ``TASKS/.locks/KEY.lock``, taken by :meth:`try_acquire` (never waits) and let go by
     :meth:`release` or the death of the process."""
 
-    def __init__(self, tasks_dir, key: str):
+    def __init__(self, tasks_dir: str | Path, key: str):
         self.path = Path(tasks_dir) / LOCK_DIR / f"{key}.lock"
         self.key = key
         self._fd = None
@@ -390,7 +391,7 @@ def _run(kind: str, params: dict, inputs: dict, out: Path, ck) -> dict:
     return RUNNERS[kind](params, inputs, out, checkpoint=ck, resume=False)
 
 
-def json_ready(v):
+def json_ready(v: Any) -> Any:
     """JSON-ready: numpy scalars/arrays to Python, non-finite floats to None."""
     if isinstance(v, dict):
         return {str(k): json_ready(x) for k, x in v.items()}
