@@ -10,6 +10,7 @@ reads the source with ast (nothing is imported), in well under a second."""
 from __future__ import annotations
 
 import ast
+import functools
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -79,6 +80,7 @@ def _missing(fn: ast.FunctionDef | ast.AsyncFunctionDef, method: bool) -> list[s
     return out
 
 
+@functools.cache  # the two tests read the tree once
 def unannotated(root: Path = ROOT, packages: tuple = PACKAGES) -> dict[str, tuple[str, list]]:
     """{qualified name: (module, what lacks a hint)} of the public functions and methods."""
     funcs = (ast.FunctionDef, ast.AsyncFunctionDef)
