@@ -122,7 +122,8 @@ def measure_lammps(
     steps_guess: int,
 ) -> dict:
     """Particle-steps/s of LAMMPS on ``ranks`` MPI ranks (one OpenMP thread each), from the
-    "Loop time" of a timed run of about ``seconds`` s after a warm-up run."""
+    "Loop time" of a timed run of about ``seconds`` s (wall time) after a warm-up run;
+    ``dt``: the time step (s), ``n``: the grains of ``data``."""
     env = dict(os.environ, OMP_NUM_THREADS="1")
     libdir = Path(sys.executable).resolve().parents[1] / "lib"
     if (lmp.parent.parent / "lib").exists():

@@ -232,8 +232,10 @@ def full_tensor(C: np.ndarray) -> np.ndarray:
 def christoffel(
     C: np.ndarray, direction: np.ndarray, density: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(speeds (d,), polarisations (d, d) as columns) of the plane waves along the unit
-    ``direction``: the eigenpairs of Γ_ik/ρ = c_ijkl n_j n_l/ρ, ascending."""
+    """(speeds (d,), m/s, polarisations (d, d) as columns) of the plane waves along the
+    unit ``direction``: the eigenpairs of Γ_ik/ρ = c_ijkl n_j n_l/ρ, ascending, with ``C``
+    the moduli (engineering-Voigt matrix, :func:`full_tensor`; Pa, N/m for disks) and
+    ``density`` ρ that of the sample (kg/m³; kg/m² for disks)."""
     c = full_tensor(C)
     n = np.asarray(direction, float)
     n = n / np.linalg.norm(n)

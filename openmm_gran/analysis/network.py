@@ -30,7 +30,8 @@ if TYPE_CHECKING:  # the annotations only
 
 # ---------------------------------------------------------------- periodic geometry
 def wrap(x: np.ndarray, lengths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Positions wrapped into [0, L) and the integer shifts removed: x = x_w + shift∘L."""
+    """Positions (m) wrapped into [0, L) (``lengths`` L of the cell, m) and the integer
+    shifts removed: x = x_w + shift∘L."""
     shift = np.floor(x / lengths).astype(np.int64)
     return x - shift * lengths, shift
 

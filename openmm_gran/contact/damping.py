@@ -57,7 +57,7 @@ class Viscous(SubModel):
 
 @lru_cache(maxsize=256)
 def restitution_coefficient(zeta: float) -> float:
-    """Coefficient of restitution of a Hertz contact with damping ratio ``zeta``.
+    """Coefficient of restitution (-) of a Hertz contact with damping ratio ``zeta`` (-).
 
     Dimensionless collision: h'' = -(h^1.5 + 2 zeta h^0.25 h') (unit reduced mass, unit
     k_H... the velocity scale drops out), h(0) = 0, h'(0) = 1; e = -h'(t_end) at the end of
@@ -128,8 +128,8 @@ def damping_ratio_from_restitution(e: float, normal: str = "hertz") -> float:
 
 
 def linear_restitution_coefficient(zeta: float) -> float:
-    """Coefficient of restitution of a linear (constant K_N) contact with damping ratio
-    ``zeta`` and a normal force that is never tensile (module docstring):
+    """Coefficient of restitution (-) of a linear (constant K_N) contact with damping ratio
+    ``zeta`` (-) and a normal force that is never tensile (module docstring):
     e = exp(-2 arctan(y)/y) with y = sqrt(1 - zeta^2)/zeta, i.e.
     exp(-beta (pi - 2 arctan beta)), beta = zeta/sqrt(1 - zeta^2), for zeta < 1; e^-2 at
     zeta = 1; exp(-2 artanh(x)/x), x = sqrt(zeta^2 - 1)/zeta, above (overdamped)."""

@@ -658,7 +658,9 @@ class Simulation:
         check_every: int | None = None,
         progress: bool = False,
     ) -> EquilibriumReport:
-        """Run under the current loading until `equilibrium` holds (or max_steps)."""
+        """Run under the current loading until `equilibrium` holds (or ``max_steps`` steps
+        are done), checked every ``check_every`` steps; the three tolerances are
+        dimensionless ratios, as in `equilibrium`."""
         self.run_until(
             lambda s: s.equilibrium(stress_tol, force_tol, kinetic_tol).ok,
             max_steps,
@@ -671,11 +673,11 @@ class Simulation:
     def equilibrium(
         self, stress_tol: float = 1e-3, force_tol: float = 1e-3, kinetic_tol: float = 1e-6
     ) -> EquilibriumReport:
-        """The equilibrium test of protocols: stress within stress_tol (relative) of its
-        target on stress-controlled axes; net force (torque) on every grain below force_tol
-        times the mean normal contact force (times the mean radius); kinetic energy of the
-        non-rattlers below kinetic_tol times the elastic energy (the free spins of the grains
-        with two contacts left out: `measures.free_spin_energy`)."""
+        """The equilibrium test of protocols (the three tolerances dimensionless, -): stress
+        within stress_tol (relative) of its target on stress-controlled axes; net force (torque) on
+        every grain below force_tol times the mean normal contact force (times the mean radius);
+        kinetic energy of the non-rattlers below kinetic_tol times the elastic energy (the free
+        spins of the grains with two contacts left out: `measures.free_spin_energy`)."""
         d = self.backend.pull()
         c = self.contacts()
         sig = np.diag(self.stress())

@@ -254,8 +254,8 @@ def commit_state(
 
 
 class Interval:
-    """Wall-clock cadence of a checkpoint: :meth:`due` when ``seconds`` have passed since
-    the start or the last :meth:`mark`."""
+    """Wall-clock cadence of a checkpoint: :meth:`due` when ``seconds`` (s of wall time)
+    have passed since the start or the last :meth:`mark`."""
 
     def __init__(self, seconds: float):
         self.seconds = float(seconds)

@@ -252,7 +252,8 @@ class Recorder:
         lengths: np.ndarray | None = None,
         wrap: bool = True,
     ) -> None:
-        """Grains as spheres of their true radii.
+        """Grains as spheres of their true radii at ``time`` (s): ``positions`` (N, 3) and
+        ``radii`` in m, ``velocities`` (N, 3) in m/s, ``lengths`` of the cell in m.
 
         colors_by: None (uniform), "coordination" (number of contacts per grain: pass
         ``coordination`` or ``lengths`` to compute it from overlaps), "speed" (|v|, pass
@@ -297,10 +298,11 @@ class Recorder:
         max_radius: float | None = None,
         min_fraction: float = 0.0,
     ) -> None:
-        """Force chains: one segment per contact from ``endpoints`` (Nc, 2, 3) (centre of i,
-        centre of j in its periodic image), radius proportional to the normal force
-        (``max_radius`` for the largest; default 15% of the median segment length) and
-        colour by force. Contacts under ``min_fraction`` of the largest force are skipped."""
+        """Force chains at ``time`` (s): one segment per contact from ``endpoints`` (Nc, 2, 3)
+        (m; centre of i, centre of j in its periodic image), radius proportional to the
+        ``normal_force`` (Nc,) (N) (``max_radius``, m, for the largest; default 15% of the median
+        segment length) and colour by force. Contacts under ``min_fraction`` of the largest force
+        are skipped."""
         seg = np.asarray(endpoints, float).reshape(-1, 2, 3)
         f = np.asarray(normal_force, float).reshape(-1)
         if len(f) != len(seg):
@@ -321,7 +323,9 @@ class Recorder:
         )
 
     def log_scalars(self, time: float, **values: float | None) -> None:
-        """Time series: ``log_scalars(t, kinetic_energy=..., pressure=..., z=...)``."""
+        """Time series at ``time`` (s): ``log_scalars(t, kinetic_energy=..., pressure=...,
+        z=...)``; the values are logged as given (the project passes them in SI: J, Pa or
+        N/m for disks, - for z)."""
         self._at(time)
         for name, v in values.items():
             if v is None:
@@ -337,7 +341,8 @@ class Recorder:
         scale: float = 1.0,
         colors: np.ndarray | None = None,
     ) -> None:
-        """Arrows from ``origins`` (n, 3) along ``vectors`` * scale (static if time is None)."""
+        """Arrows from ``origins`` (n, 3) (m) along ``vectors`` * ``scale`` (drawn in m: the
+        scale turns the vectors' unit into metres); at ``time`` (s), static if None."""
         o = np.asarray(origins, float).reshape(-1, 3)
         v = np.asarray(vectors, float).reshape(-1, 3) * scale
         if colors is None:
@@ -396,10 +401,10 @@ class Recorder:
         side: np.ndarray,
         lengths: np.ndarray,
     ) -> None:
-        """Planar walls (docs/FORMATS.md "Gravity and walls"): the plane x[axis] =
-        position drawn as a plate of thickness 2 % of the cell length along its axis,
-        behind the plane (on the side away from the grains, ``side`` +1: below), as wide
-        as the cell's face; brown, on the timeline (walls move)."""
+        """Planar walls (docs/FORMATS.md "Gravity and walls") at ``time`` (s): the plane
+        x[axis] = position (m; ``lengths`` of the cell in m) drawn as a plate of thickness 2 % of
+        the cell length along its axis, behind the plane (on the side away from the grains, ``side``
+        +1: below), as wide as the cell's face; brown, on the timeline (walls move)."""
         L = np.asarray(lengths, float).reshape(3)
         mins, sizes = [], []
         for a, p, sd in zip(

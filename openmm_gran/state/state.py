@@ -345,8 +345,8 @@ class State:
 
         Checks shapes, finiteness, positive radii, material indices and properties, an
         orthorhombic cell with positive lengths, the contact arrays, and that no two grains
-        overlap by more than ``max_overlap_fraction`` of the smaller radius (far beyond the
-        elastic range of the Hertz law).
+        overlap by more than ``max_overlap_fraction`` (-) of the smaller radius (far beyond
+        the elastic range of the Hertz law).
         """
         n = self.n
         d = self.dimension
@@ -420,6 +420,8 @@ class State:
         self.check_overlaps(max_overlap_fraction)
 
     def check_overlaps(self, max_overlap_fraction: float = 0.1) -> None:
+        """StateError when two grains overlap by more than ``max_overlap_fraction`` (-) of
+        the smaller radius (the last check of :meth:`validate`)."""
         from openmm_gran.engine.neighbors import (
             find_pairs,  # local import: neighbors depends on numpy only
         )

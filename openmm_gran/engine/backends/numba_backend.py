@@ -137,6 +137,9 @@ class NumbaBackend(Backend):
         )
 
     def advance(self, nsteps: int, strain_rate: np.ndarray) -> tuple[int, bool]:
+        """Up to ``nsteps`` steps of the compiled kernel at the constant strain rates (1/s,
+        per axis, rates of L/L, extension positive); (steps done, needs rebuild) as
+        :meth:`Backend.advance`."""
         d = self._dyn
         s = self.static
         k = kernel(s.law())
@@ -190,7 +193,8 @@ class NumbaBackend(Backend):
         return int(done), bool(rebuild)
 
     def set_wall_velocities(self, velocity: np.ndarray) -> None:
-        """No new push: `advance` copies Dynamics.wall_velocity into the kernel's array."""
+        """Velocities (W,) of the walls (m/s, along their axes) for the next chunks; no new
+        push: `advance` copies Dynamics.wall_velocity into the kernel's array."""
         self.pull().wall_velocity = np.array(velocity, float)
 
     def pull(self) -> Dynamics:

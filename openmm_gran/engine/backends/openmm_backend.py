@@ -825,7 +825,8 @@ class OpenMMBackend(Backend):
         }
 
     def set_wall_velocities(self, velocity: np.ndarray) -> None:
-        """The walls' velocities for the next chunks: integrator globals, no new push."""
+        """The walls' velocities (W,) (m/s, along their axes) for the next chunks:
+        integrator globals, no new push."""
         self._dyn.wall_velocity = np.array(velocity, float)
         for k, v in enumerate(self._dyn.wall_velocity):
             self.integrator.setGlobalVariableByName(f"wv{k}", float(v))
@@ -865,6 +866,9 @@ class OpenMMBackend(Backend):
         self._step += int(k)
 
     def advance(self, nsteps: int, strain_rate: np.ndarray) -> tuple[int, bool]:
+        """Up to ``nsteps`` integrator steps at the constant strain rates (1/s, per axis,
+        rates of L/L, extension positive); (steps done, needs rebuild) as
+        :meth:`Backend.advance`."""
         if self.context is None:
             raise RuntimeError("push a state before advance")
         nsteps = int(nsteps)
