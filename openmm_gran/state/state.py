@@ -202,7 +202,13 @@ class State:
     """A packing: grains, materials, periodic cell, contact model and contact history.
 
     ``dimension`` is 3 (spheres) or 2 (disks in the plane, module docstring); materials
-    default to `Materials.glass` in 3D and `Materials.disks` in 2D."""
+    default to `Materials.glass` in 3D and `Materials.disks` in 2D. As in the state file
+    (docs/FORMATS.md): ``radius`` (N,) m; ``position`` (N, d) m, any image; ``cell`` (d, d) m,
+    rows the cell vectors (orthorhombic: the diagonal holds the lengths); ``velocity``
+    (N, d) m/s; ``angular_velocity`` (N, 3) rad/s ((N,) about the normal to the plane,
+    counter-clockwise positive, for disks); ``material`` (N,) row of ``materials``;
+    ``fixed`` (N,) bool, never moves; ``time`` s; ``step`` the steps run. A measured stress in
+    ``extras`` ("cell/stress", (d, d)) is in Pa (N/m for disks), positive in compression."""
 
     radius: np.ndarray
     position: np.ndarray
