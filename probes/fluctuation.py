@@ -158,7 +158,10 @@ def stiffness_tensor(eta: np.ndarray) -> np.ndarray:
 
 
 def w2(eta: np.ndarray, alpha_deg: float | np.ndarray, rho: float = 1.0) -> float | np.ndarray:
-    """Eq. 44 with dE33 = rho sin(alpha), dE11 = dE22 = rho cos(alpha)/sqrt(2)."""
+    """W2 of Eq. 44 with dE33 = rho sin(alpha), dE11 = dE22 = rho cos(alpha)/sqrt(2)
+    (compression positive; ``alpha_deg`` in degrees, ``rho`` the strain magnitude, -), for
+    the six coefficients ``eta`` of Eq. 44; reduced, as the module's quantities are
+    (Theta0 = omega = 1)."""
     e1, e2, e3, e4, e5, e6 = eta
     a = np.radians(alpha_deg)
     E33 = rho * np.sin(a)

@@ -64,9 +64,10 @@ def random_tree(
     box: float = 1.0,
     tangential: str = "mindlin",
 ) -> State:
-    """A random open chain/tree of n touching spheres in a large cell (no loops, no periodic
-    contacts): grain k > 0 touches one earlier grain; grains that would touch other grains
-    are re-drawn."""
+    """A random open chain/tree of n touching spheres of ``radius`` (m) in a large cubic
+    cell of side ``box`` (m) (no loops, no periodic contacts): grain k > 0 touches one
+    earlier grain, with the ``overlap`` (m) h = 2R - distance; grains that would touch
+    other grains are re-drawn."""
     rng = np.random.default_rng(seed)
     d = 2 * radius - overlap
     pos = [np.full(3, 0.5 * box)]

@@ -59,7 +59,9 @@ FORWARD = tuple(float(a) for a in np.arange(110.0, 160.0 + 1e-9, 5.0))
 
 
 def strain_direction(alpha_deg: float, rho: float = 1.0, axis: int = 2) -> np.ndarray:
-    """The normal strain increment (3,) of direction alpha (compression positive)."""
+    """The normal strain increment (3,) (-, compression positive) of direction
+    ``alpha_deg`` (degrees) and magnitude ``rho`` (-): rho sin(alpha) along ``axis``,
+    rho cos(alpha)/sqrt(2) along each of the two others."""
     a = math.radians(float(alpha_deg))
     e = np.full(3, rho * math.cos(a) / math.sqrt(2.0))
     e[axis] = rho * math.sin(a)
@@ -78,8 +80,9 @@ def _norm_voigt(v) -> float:
 
 
 def second_order_work(dsigma: np.ndarray, dstrain: np.ndarray) -> tuple[float, float]:
-    """(W2 = dsigma : dE, W2 / (|dsigma| |dE|)) for Voigt stresses and normal strains (3,)
-    or Voigt strains with engineering shear (6,)."""
+    """(W2 = dsigma : dE (J/m³ = Pa), W2 / (|dsigma| |dE|) (-)) for Voigt stress increments
+    (Pa) and normal strains (3,) or Voigt strains with engineering shear (6,) (-), both
+    compression positive."""
     ds = np.asarray(dsigma, float)
     de = np.zeros(6)
     de[: len(dstrain)] = np.asarray(dstrain, float)

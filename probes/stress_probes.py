@@ -393,9 +393,10 @@ def probe_campaign(
     label: str | None = None,
     strict: bool = False,
 ) -> dict:
-    """All directions; ``solved`` (direction index -> result of StressProbe.solve, e.g.
-    from worker processes) skips those solves. ``label`` (the state file) and the direction
-    name the probe in errors; ``strict``: no fallback (StressProbe.solve).
+    """All ``count`` directions (:func:`directions`), stress increments of magnitude
+    ``amplitude`` (Pa; N/m for disks; compression positive); ``solved`` (direction index -> result
+    of StressProbe.solve, e.g. from worker processes) skips those solves. ``label`` (the state file)
+    and the direction name the probe in errors; ``strict``: no fallback (StressProbe.solve).
     ``fallback_directions`` lists the directions where the fallback held contacts."""
     t0 = time.perf_counter()
     probe = probe or StressProbe(net)
@@ -436,7 +437,9 @@ def probe_campaign(
 
 
 def plastic_fit(rows: list[dict], tol: float = 1e-6) -> dict:
-    """Flow direction and E^P, xi of Eq. 38 (module doc)."""
+    """Flow direction and E^P (Pa; N/m for disks), xi of Eq. 38 (module doc) from the
+    probes' ``rows``; a probe counts as plastic when its plastic strain exceeds ``tol`` (-)
+    times the largest strain of the rows."""
     ds = np.array([r["stress_increment"] for r in rows])
     ep = np.array([r["plastic_strain"] for r in rows])
     e = np.array([r["strain"] for r in rows])
@@ -469,8 +472,9 @@ def equilibrated_state(
     kinetic_tol: float = 1e-10,
     check_every: int = 500,
 ) -> tuple[State, dict]:
-    """Run ``state`` at fixed cell until equilibrium (force_tol, kinetic_tol as in
-    Simulation.equilibrium); return (the equilibrated State, the equilibrium report as a
+    """Run ``state`` at fixed cell until equilibrium (force_tol, kinetic_tol dimensionless,
+    as in Simulation.equilibrium; at most ``max_steps`` steps, checked every
+    ``check_every``); return (the equilibrated State, the equilibrium report as a
     dict). The dynamic probes all start from this state."""
     from dataclasses import asdict
 

@@ -66,6 +66,8 @@ class Interrupted(Exception):
 
 
 def glass(young: float = YOUNG, poisson: float = POISSON, density: float = DENSITY) -> Materials:
+    """One material of the protocols: Young's modulus ``young`` (Pa), Poisson's ratio
+    ``poisson`` (-) and the grains' ``density`` (kg/m³); glass beads by default."""
     return Materials(
         np.array([float(young)]), np.array([float(poisson)]), np.array([float(density)])
     )
@@ -298,6 +300,8 @@ def equilibrate(
 
 
 def make_sim(state: State, platform: str, loading: Loading, dt: float | None = None) -> Simulation:
+    """The Simulation of ``state`` under ``loading`` on ``platform``; ``dt``: the time step
+    (s; default: 0.05 sqrt(m/K_N), `openmm_gran.engine.simulation.default_dt`)."""
     from openmm_gran.engine.simulation import Simulation
 
     return Simulation(state, platform=platform, loading=loading, dt=dt)
@@ -496,8 +500,9 @@ def add_frozen_argument(p: argparse.ArgumentParser) -> None:
 def with_contact_model(
     state: State, friction: float, damping: float | None = None, **model: Any
 ) -> State:
-    """A copy of ``state`` with its friction (and damping ratio, and any other ContactModel
-    field given in ``model``, e.g. cohesion="none") changed; the other fields are kept."""
+    """A copy of ``state`` with its friction coefficient (-) (and damping ratio, -, and any
+    other ContactModel field given in ``model``, e.g. cohesion="none", in the field's unit)
+    changed; the other fields are kept."""
     import dataclasses
 
     s = state.copy()
