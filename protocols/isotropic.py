@@ -151,7 +151,8 @@ def stress_levels(
     frozen_contacts: bool = False,
     log: Callable[[str], None] | None = None,
 ) -> tuple[State, list, list[State]]:
-    """Drive ``state`` through stress levels [(value, direction)], equilibrating at each:
+    """Drive ``state`` through stress levels [(value, direction)] (value in Pa, N/m for
+    disks, compression positive; direction +1 loading, -1 unloading), equilibrating at each:
     ``loading_for(value)`` gives the Loading. Saves each level to out_dir (if given).
     ``frozen_contacts``: freeze the contact list of the starting state for all levels.
     Returns (final state, rows of TABLE_COLUMNS, list of level states)."""
@@ -257,7 +258,10 @@ def isotropic_cycle(
     inertial_number: float = 1e-3,
     **kw: Any,
 ) -> tuple[State, list, list[State]]:
-    """Isotropic compression cycle (module doc). Returns (final, rows, level states)."""
+    """Isotropic compression cycle (module doc): levels from ``start_pressure`` (default
+    the state's pressure P0) by ``factor`` (-) up to ``max_pressure`` (Pa; N/m for disks;
+    compression positive) and back down when ``unload``. Returns (final, rows, level
+    states)."""
     common.positive("--inertial-number", inertial_number)
     p0 = start_pressure
     proto = state.extras.get("protocol") or {}

@@ -63,7 +63,10 @@ def oedometric_cycle(
     inertial_number: float = 1e-3,
     **kw: Any,
 ) -> tuple[State, list, list[State]]:
-    """Oedometric compression cycle (module doc). Returns (final, rows, level states)."""
+    """Oedometric compression cycle (module doc): axial stress levels from
+    ``start_stress`` (default the state's axial stress σ0) by ``factor`` (-) up to
+    ``max_axial_stress`` (Pa; N/m for disks; compression positive) and back down when
+    ``unload``. Returns (final, rows, level states)."""
     common.positive("--inertial-number", inertial_number)
     s0 = start_stress
     dim = int(getattr(state, "dimension", 3))

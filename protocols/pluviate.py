@@ -202,8 +202,10 @@ def time_step(p: PluviationParams, state: State) -> float:
 def deposit_top(
     x: np.ndarray, radius: np.ndarray, pairs: np.ndarray, floor: float = 0.0
 ) -> tuple[float, np.ndarray]:
-    """(top of the deposit, mask of the deposited grains): the grains touching the floor or
-    a grain; top = the highest z + R among them (the floor when none)."""
+    """(top of the deposit (m), mask of the deposited grains): the grains touching the floor
+    (at height ``floor``, m) or a grain of the contact ``pairs``; top = the highest z + R
+    among them (the floor when none), from the positions ``x`` (N, 3) and ``radius`` (N,) in
+    m."""
     on = (x[:, 2] - radius) <= floor
     pairs = np.asarray(pairs).reshape(-1, 2)
     on[pairs.ravel()] = True
@@ -247,8 +249,9 @@ def place_batch(
 
 
 def add_grains(state: State, radius: np.ndarray, position: np.ndarray, speed: float) -> State:
-    """``state`` with grains appended (at rest but for the downward ``speed``); the contact
-    and wall history of the grains already there is kept (their indices do not change)."""
+    """``state`` with grains of ``radius`` (k,) at ``position`` (k, 3) appended (m; at rest
+    but for the downward ``speed``, m/s); the contact and wall history of the grains already there
+    is kept (their indices do not change)."""
     s = state.copy()
     k = len(radius)
     v = np.zeros((k, 3))
@@ -273,11 +276,13 @@ def add_grains(state: State, radius: np.ndarray, position: np.ndarray, speed: fl
 
 # ------------------------------------------------------------------ measures of a run
 def weight(sim: Simulation) -> float:
+    """The weight of the grains of ``sim``, m g (N)."""
     return float(np.sum(sim.static.mass) * G)
 
 
 def deposition_row(sim: Simulation, inserted: int, diameter: float) -> list:
-    """One row of TABLE_COLUMNS at the current time of ``sim``."""
+    """One row of TABLE_COLUMNS at the current time of ``sim``, ``inserted`` grains so far;
+    ``diameter`` (m) scales the kinetic energy (E_k / (m g d))."""
     x = sim.positions()
     r = sim.static.radius
     top, on = deposit_top(x, r, sim.contacts().pairs)
@@ -299,7 +304,8 @@ def deposition_row(sim: Simulation, inserted: int, diameter: float) -> list:
 
 
 def at_rest(sim: Simulation, tol: common.Tolerances, diameter: float, load: float = 0.0) -> bool:
-    """The equilibrium criteria of the module doc; ``load``: the force of the top wall."""
+    """The equilibrium criteria of the module doc (``diameter`` d, m: the kinetic energy
+    against m g d); ``load``: the force of the top wall (N)."""
     rep = sim.equilibrium(1.0, tol.force, math.inf)
     w = weight(sim)
     floor = float(sim.wall_forces()[0])
@@ -318,8 +324,8 @@ def settle(
     load: Callable[[Simulation], float] | None = None,
     desc: str = "settling",
 ) -> bool:
-    """Run ``sim`` until :func:`at_rest` (``load``: callable(sim) -> expected top wall force)
-    or opts.max_steps; returns whether it came to rest."""
+    """Run ``sim`` until :func:`at_rest` (``diameter`` in m; ``load``: callable(sim) ->
+    expected top wall force, N) or opts.max_steps; returns whether it came to rest."""
     bar = None
     if opts.progress:
         from openmm_gran.reporters import progress_bar

@@ -136,7 +136,9 @@ def investigation_points(
     log: Callable[[str], None] | None = None,
 ) -> tuple[list, list[tuple[float, State]]]:
     """Biaxial test of the 2D ``state`` at σ1 = its pressure, stopped and equilibrated at
-    constant stresses where σ2/σ1 first reaches each ζ of ``zetas`` (increasing, > 1).
+    constant stresses where σ2/σ1 first reaches each ζ of ``zetas`` (increasing, > 1, -);
+    stresses in N/m, compression positive; one table row per ``row_strain`` (-) of axial
+    strain, the axis compressed at the rate of the ``inertial_number`` (-).
     Returns (table rows of protocols.triaxial.TABLE_COLUMNS, [(ζ, state), ...])."""
     from openmm_gran.engine.cell import Loading
 
@@ -331,7 +333,9 @@ def mixed_compliance(state: State) -> np.ndarray:
 def hinge_fit(
     dsigma: np.ndarray, deps_pl: np.ndarray, angles: int = 3600, thresholds: int = 40
 ) -> dict:
-    """ξ (unit), E^P and the threshold b >= 0 of Eq. 38 with its positive part,
+    """ξ (unit), E^P (N/m) and the threshold b >= 0 (N/m) of Eq. 38 with its positive part,
+    from the stress increments ``dsigma`` (K, 2) (N/m) and the plastic strains ``deps_pl``
+    (K, 2) (-) of K probes (compression positive),
     ||δε^P|| = (ξ.δσ - b)_+ / E^P, fitted on every probe (no prior choice of the "plastic"
     ones): for each direction of ξ on a grid of ``angles`` and each b among ``thresholds``
     quantiles of the positive ξ.δσ, the least-squares 1/E^P (>= 0) of the probes with
@@ -545,7 +549,9 @@ def run_study(
     progress: bool = False,
     log: Callable[[str], None] | None = None,
 ) -> dict:
-    """The whole study (module doc); returns its results (study.json)."""
+    """The whole study (module doc) of the 2D ``state``: investigation points at the stress
+    ratios ``zetas`` (σ2/σ1, -), ``directions`` probe directions and the ``amplitudes`` of
+    the stress increments (relative to σ1, -); returns its results (study.json)."""
     log = log or (lambda s: None)
     t0 = time.perf_counter()
     if int(directions) < 4:

@@ -103,8 +103,9 @@ def stability_ranges(
     inertial_number: float = 1e-3,
     log: Callable[[str], None] | None = None,
 ) -> list:
-    """The stress-controlled biaxial test of a frictionless 2D ``state`` (module doc):
-    rows of STEP_COLUMNS[2:] (q/p, z*, contacts changed, rearrangement, equilibrated,
+    """The stress-controlled biaxial test of a frictionless 2D ``state`` (module doc), q/p
+    (-) raised by ``step`` up to ``max_stress_ratio`` at constant p (N/m, compression
+    positive): rows of STEP_COLUMNS[2:] (q/p, z*, contacts changed, rearrangement, equilibrated,
     MD steps)."""
     from openmm_gran.analysis.measures import coordination_measures
     from openmm_gran.engine.cell import Loading
@@ -191,6 +192,10 @@ def run(
     out: Path | None = None,
     log: Callable[[str], None] | None = None,
 ) -> dict:
+    """The study of the module doc: ``seeds`` frictionless disk packings of each of the
+    ``sizes`` (disks) at the stiffness number ``kappa`` (-), each through
+    :func:`stability_ranges` (``step`` and ``max_stress_ratio`` of q/p, -); the assembled
+    states saved in ``out`` when given. Returns dict(samples, steps, sizes) of rows."""
     from openmm_gran.files.state_file import save_state
 
     from .assemble import NORMAL_STIFFNESS_2D, POLYDISPERSITY_2D, assemble
