@@ -40,11 +40,17 @@ if TYPE_CHECKING:  # the annotations only
 
 @dataclass
 class NoCohesion(SubModel):
+    """No cohesion (dry grains)."""
+
     name: str = "none"
 
 
 @dataclass
 class Capillary(SubModel):
+    """Pendular liquid bridges (module doc): a central attraction (N, attraction negative)
+    of ``surface_tension`` (N/m), ``contact_angle`` (rad) and ``bridge_volume`` (m^3),
+    broken at the rupture distance D0 (m)."""
+
     name: str = "capillary"
     params: tuple = (
         Param(

@@ -36,6 +36,10 @@ from openmm_gran.contact.base import Param, SubModel, non_negative
 
 @dataclass
 class Viscous(SubModel):
+    """Viscous normal damping: F_d = -2 zeta sqrt(m* K_N) dn/dt (N), opposing the normal
+    relative motion, with zeta = ``damping_ratio`` (-) the fraction of the critical damping,
+    m* (kg), K_N (N/m) and dn the normal relative displacement of the step (m)."""
+
     name: str = "viscous"
     params: tuple = (
         Param(

@@ -113,6 +113,7 @@ class ContactLaw:
     # ------------------------------------------------------------ the questions
     @property
     def friction(self) -> float:
+        """The Coulomb friction coefficient mu (-)."""
         return float(self.model.friction)
 
     @property
@@ -123,10 +124,12 @@ class ContactLaw:
 
     @property
     def cohesive(self) -> bool:
+        """A cohesion sub-model is on (capillary bridges)."""
         return self.cohesion.active
 
     @property
     def rescales_on_unloading(self) -> bool:
+        """The tangential force is rescaled when K_T falls (Mindlin's unloading)."""
         return self.tangential.formulas.get("rescale", "1.0") != "1.0"
 
     def sliding(
@@ -240,16 +243,21 @@ class ContactLaw:
 
     # ------------------------------------------------------------ NumPy forms
     def normal_force(self, h: np.ndarray, hertz: np.ndarray) -> np.ndarray:
-        """Elastic normal force (N), 0 where h <= 0."""
+        """Elastic normal force (N, repulsive positive) at the overlaps ``h`` (m) of pairs of
+        Hertz constants ``hertz`` (k_H, N/m^1.5; K_N in N/m for the linear law), 0 where
+        h <= 0."""
         h = np.asarray(h, float)
         return np.where(h > 0, self._fn(np.maximum(h, 0.0), hertz), 0.0)
 
     def normal_stiffness(self, h: np.ndarray, hertz: np.ndarray) -> np.ndarray:
-        """K_N (N/m), 0 where h <= 0."""
+        """K_N (N/m) at the overlaps ``h`` (m) (``hertz`` as in :meth:`normal_force`), 0
+        where h <= 0."""
         h = np.asarray(h, float)
         return np.where(h > 0, self._kn(np.maximum(h, 0.0), hertz), 0.0)
 
     def normal_energy(self, h: np.ndarray, hertz: np.ndarray) -> np.ndarray:
+        """Elastic normal energy (J) at the overlaps ``h`` (m) of pairs of Hertz constants
+        ``hertz`` (k_H, N/m^1.5; K_N in N/m for the linear law), 0 where h <= 0."""
         h = np.asarray(h, float)
         return np.where(h > 0, self._en(np.maximum(h, 0.0), hertz), 0.0)
 

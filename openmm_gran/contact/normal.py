@@ -23,6 +23,10 @@ from openmm_gran.contact.base import Param, SubModel, positive
 
 @dataclass
 class Hertz(SubModel):
+    """The Hertz normal law of spheres: F_N = k_H h^(3/2) (N), K_N = (3/2) k_H h^(1/2)
+    (N/m), energy (2/5) k_H h^(5/2) (J), at the overlap h (m), with k_H = (4/3) E* sqrt(R*)
+    (N/m^1.5) from the grains' E (Pa) and nu (-)."""
+
     name: str = "hertz"
     reads: dict = field(
         default_factory=lambda: {"materials": ("Pa, -", "E, nu of the grains give E* and k_H")}
@@ -49,7 +53,8 @@ class Hertz(SubModel):
     def stiffness_number(
         self, model, materials, pressure: float, diameter: float, dimension: int = 3
     ) -> float:
-        """kappa = (E~/P)^(2/3), E~ = E/(1 - nu^2) of material 0 (Eq. 7 of [Roux-review])."""
+        """kappa = (E~/P)^(2/3) (-) at the pressure P (Pa), E~ = E/(1 - nu^2) of material 0
+        (Eq. 7 of [Roux-review])."""
         E = float(materials.young_modulus[0])
         nu = float(materials.poisson_ratio[0])
         return float((E / (1 - nu * nu) / pressure) ** (2.0 / 3.0))
@@ -60,6 +65,9 @@ class Hertz(SubModel):
 
 @dataclass
 class Linear(SubModel):
+    """The linear normal law (the 2D studies'): F_N = K_N h (N), energy K_N h^2 / 2 (J), with
+    the constant ``normal_stiffness`` K_N (N/m) at the overlap h (m)."""
+
     name: str = "linear"
     params: tuple = (
         Param(
@@ -88,7 +96,8 @@ class Linear(SubModel):
     def stiffness_number(
         self, model, materials, pressure: float, diameter: float, dimension: int = 3
     ) -> float:
-        """kappa = K_N/(a^(d-2) P) (K_N/P in 2D, [Roux-lectures-1]; a the mean diameter)."""
+        """kappa = K_N/(a^(d-2) P) (-) (K_N/P in 2D, [Roux-lectures-1]; a the mean
+        ``diameter``, m; P the pressure, Pa, N/m in 2D)."""
         return float(model.normal_stiffness / (float(diameter) ** (int(dimension) - 2) * pressure))
 
     kappa_definition = {3: "K_N/(aP)", 2: "K_N/P"}

@@ -68,11 +68,16 @@ ROLLING_PARAMS = (
 
 @dataclass
 class NoRolling(SubModel):
+    """No rolling resistance."""
+
     name: str = "none"
 
 
 @dataclass
 class SDS(SubModel):
+    """LAMMPS' ``rolling sds`` (module doc): k_roll (N/m), gamma_roll (N s/m), the cap
+    mu_roll F_crit on the rolling "force" (N), moments |M| <= mu_roll R* F_crit (N m)."""
+
     name: str = "sds"
     params: tuple = ROLLING_PARAMS
     history: tuple = ("rolling_displacement",)

@@ -35,6 +35,10 @@ TANGENTIAL_RATIO = Param(
 
 @dataclass
 class Mindlin(SubModel):
+    """Mindlin's tangential law (with normal "hertz"): K_T = alpha_T K_N (N/m), alpha_T =
+    4 G*/E* (-) or ``tangential_ratio``, the elastic tangential force rescaled by
+    K_T(h)/K_T(h_o) on unloading; Coulomb's |F_T| <= mu F_N."""
+
     name: str = "mindlin"
     params: tuple = (TANGENTIAL_RATIO,)
     reads: dict = field(
@@ -68,6 +72,9 @@ class Mindlin(SubModel):
 
 @dataclass
 class Linear(SubModel):
+    """The linear tangential law: K_T = ``tangential_ratio`` K_N (N/m), no rescale;
+    Coulomb's |F_T| <= mu F_N."""
+
     name: str = "linear"
     params: tuple = (TANGENTIAL_RATIO,)
     reads: dict = field(default_factory=lambda: {"friction": ("-", "Coulomb coefficient mu")})
@@ -84,6 +91,8 @@ class Linear(SubModel):
 
 @dataclass
 class NoTangential(SubModel):
+    """No tangential force: frictionless, central contact forces."""
+
     name: str = "none"
     params: tuple = (TANGENTIAL_RATIO,)  # stored in every file; unused here
     stiffness: str = "none: frictionless network, rotations do not enter"

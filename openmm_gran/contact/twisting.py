@@ -55,11 +55,16 @@ _MU = Param(
 
 @dataclass
 class NoTwisting(SubModel):
+    """No twisting resistance."""
+
     name: str = "none"
 
 
 @dataclass
 class TwistSDS(SubModel):
+    """LAMMPS' ``twisting sds`` (module doc): k_t (N m/rad), gamma_t (N m s/rad), the cap
+    mu_t F_crit (N m)."""
+
     name: str = "sds"
     params: tuple = (_K, _G, _MU)
     history: tuple = ("twist_angle",)
@@ -69,6 +74,9 @@ class TwistSDS(SubModel):
 
 @dataclass
 class Marshall(SubModel):
+    """LAMMPS' ``twisting marshall`` (module doc): k_t, gamma_t and mu_t from the
+    tangential model and the contact radius a = sqrt(h R*) (m)."""
+
     name: str = "marshall"
     params: tuple = ()
     reads: dict = field(

@@ -109,6 +109,9 @@ def make_backend(platform: str, static: Static, properties: dict | None = None) 
 
 @dataclass
 class EquilibriumReport:
+    """The result of :meth:`Simulation.equilibrium`: whether it holds, and its three
+    dimensionless ratios (-) at ``step``."""
+
     ok: bool
     stress_error: float  # max relative error on stress-controlled axes
     max_force_ratio: float  # max_i |F_i| / <F_N>
@@ -432,14 +435,17 @@ class Simulation:
     # ------------------------------------------------------------ running
     @property
     def dt(self) -> float:
+        """The time step (s)."""
         return self.static.dt
 
     @property
     def time(self) -> float:
+        """The simulated time (s)."""
         return self.backend.pull().time
 
     @property
     def step_count(self) -> int:
+        """The steps run (the state's step count included)."""
         return self.backend.pull().step
 
     def _advance_chunk(self, nsteps: int) -> None:
@@ -752,6 +758,7 @@ class Simulation:
 
     @property
     def contacts_frozen(self) -> bool:
+        """The contact list is frozen (:meth:`freeze_contacts`)."""
         return self._frozen is not None
 
     def apply_impulses(self, impulses: np.ndarray, angular: np.ndarray | None = None) -> None:
