@@ -220,6 +220,7 @@ class AssemblySpec:
 
     @property
     def loading(self) -> Loading:
+        """The loading of a compression stage to the assembly ``pressure`` (:meth:`loading_at`)."""
         return self.loading_at(self.pressure)
 
     def loading_at(self, pressure: float) -> Loading:

@@ -100,6 +100,8 @@ def pressure_levels(
 
 
 def level_path(out_dir: str | Path, k: int, p: float, direction: int) -> Path:
+    """The state file of level ``k`` at the stress ``p`` (Pa; N/m for disks, whose names
+    keep the "Pa" suffix), ``direction`` +1 up, -1 down."""
     return Path(out_dir) / f"level-{k:02d}-{'up' if direction > 0 else 'down'}-{p:.4g}Pa.h5"
 
 

@@ -185,6 +185,7 @@ class Loading:
     # ------------------------------------------------------------ servo
     @property
     def stress_axes(self) -> np.ndarray:
+        """(3,) bool: the axes under a target stress (the others under a strain rate)."""
         return np.array([a.kind == "stress" for a in self.axes])
 
     @property

@@ -36,7 +36,11 @@ if TYPE_CHECKING:  # the annotations only
 
 @dataclass
 class Walls:
-    """Planar walls (W,) and their contact history (Nw,) (the file's ``/walls``)."""
+    """Planar walls (W,) and their contact history (Nw,) (the file's ``/walls``,
+    docs/FORMATS.md section 6): wall k is the plane x[``axis``] = ``position`` (m), the grains
+    on its ``side`` (+1: x[axis] > position), of ``material`` (a row of the materials), moving
+    at ``velocity`` (m/s, along its axis) unless a finite ``stress`` is its target; the
+    history's tangential forces (N) are those exerted by the wall on the grain."""
 
     axis: np.ndarray
     position: np.ndarray
@@ -70,6 +74,7 @@ class Walls:
         return len(self.axis)
 
     def copy(self) -> Walls:
+        """A copy with its own arrays."""
         return Walls(
             self.axis.copy(),
             self.position.copy(),
@@ -90,6 +95,7 @@ class Walls:
 
     @property
     def stress_controlled(self) -> np.ndarray:
+        """(W,) bool: the walls with a target stress (finite ``stress``)."""
         return np.isfinite(self.stress)
 
 
@@ -226,6 +232,7 @@ class WallStatic:
 
     @property
     def normal(self) -> np.ndarray:
+        """(W, 3) unit normals side e_axis, pointing into the grains."""
         n = np.zeros((len(self.axis), 3))
         n[np.arange(len(self.axis)), self.axis] = self.side
         return n

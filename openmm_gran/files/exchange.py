@@ -107,6 +107,7 @@ class FrameContacts:
 
     @property
     def normal(self) -> np.ndarray:
+        """(Nc, 3) unit branch vectors (from i to j; zero where the branch is zero)."""
         d = np.linalg.norm(self.branch, axis=1)
         return self.branch / np.where(d > 0, d, 1.0)[:, None]
 

@@ -117,6 +117,7 @@ class Dynamics:
     gravity_work: float = 0.0
 
     def branch_vectors(self) -> np.ndarray:
+        """(Nc, 3) branch vectors r = x_j + image∘L - x_i of the contact list (m)."""
         return self.x[self.pj] + self.img * self.lengths - self.x[self.pi]
 
 
