@@ -90,7 +90,8 @@ def solid_fraction(state: State) -> float:
 
 
 def void_ratio(phi: float) -> float:
-    """e = (1 - Phi)/Phi (Eq. 21 of [Roux-review])."""
+    """Void ratio e = (1 - Phi)/Phi (-) of the solid fraction ``phi`` (-) (Eq. 21 of
+    [Roux-review])."""
     return (1.0 - phi) / phi
 
 
@@ -307,7 +308,8 @@ def friction_mobilization(
 def force_distribution(
     fn: np.ndarray, bins: int = 50, range: tuple[float, float] | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Histogram of f = F_N/<F_N>: (bin edges, probability density of f), integral 1."""
+    """Histogram of f = F_N/<F_N> (-) of the normal forces ``fn`` (N): (bin edges,
+    probability density of f), integral 1."""
     fn = np.asarray(fn, float)
     f = fn / fn.mean()
     pdf, edges = np.histogram(f, bins=bins, range=range, density=True)

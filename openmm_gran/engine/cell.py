@@ -132,8 +132,8 @@ class Loading:
         axis: int = 2,
         max_inertial_number: float = 1e-3,
     ) -> Loading:
-        """Axis `axis` strained at `axial_strain_rate` (compression positive), the other two
-        servo-controlled to `lateral_stress` (Pa)."""
+        """Axis `axis` strained at `axial_strain_rate` (1/s, compression positive), the other
+        two servo-controlled to `lateral_stress` (Pa, compression positive)."""
         axes = [AxisControl("stress", lateral_stress)] * 3
         axes[axis] = AxisControl("strain_rate", axial_strain_rate)
         return cls(tuple(axes), max_inertial_number)
@@ -176,7 +176,9 @@ class Loading:
     def mixed(
         cls, controls: Iterable[AxisControl | tuple[str, float]], max_inertial_number: float = 1e-3
     ) -> Loading:
-        """Per-axis controls, e.g. [("stress", 1e5), ("strain_rate", 0.0), ("stress", 2e5)]."""
+        """Per-axis controls, e.g. [("stress", 1e5), ("strain_rate", 0.0), ("stress", 2e5)]:
+        target stresses in Pa (N/m in 2D), strain rates in 1/s, both compression positive
+        (`AxisControl`)."""
         return cls(
             tuple(c if isinstance(c, AxisControl) else AxisControl(*c) for c in controls),
             max_inertial_number,

@@ -787,7 +787,7 @@ class Simulation:
         self.backend.push(d)
 
     def set_friction(self, mu: float) -> None:
-        """Change the friction coefficient (e.g. switch friction on after a frictionless
+        """Change the friction coefficient ``mu`` (-) (e.g. switch friction on after a frictionless
         assembly). Existing tangential forces are kept (capped at the next step)."""
         if mu < 0:
             raise ValueError(f"friction must be >= 0, got {mu}")
