@@ -288,18 +288,19 @@ class AssemblySpec:
     # ---------------------------------------------------------------- recipe L
     @property
     def consolidation(self) -> float:
-        """P_c, where the wet packing is consolidated (default: the target pressure)."""
+        """P_c (Pa), where the wet packing is consolidated (default: the target pressure)."""
         return float(
             self.pressure if self.consolidation_pressure is None else self.consolidation_pressure
         )
 
     @property
     def capillary_force(self) -> float:
-        """F0 giving the reduced pressure P* = P_c a^2/F0 at P_c."""
+        """F0 (N) giving the reduced pressure P* = P_c a^2/F0 (-) at P_c."""
         return self.consolidation * self.diameter**2 / self.reduced_pressure
 
     def wet(self) -> dict:
-        """The capillary parameters of the consolidation (F0 = pi a gamma cos(theta))."""
+        """The capillary parameters of the consolidation (F0 = pi a gamma cos(theta)):
+        surface_tension gamma (N/m), contact_angle theta (rad), bridge_volume (m^3)."""
         gamma = self.capillary_force / (math.pi * self.diameter * math.cos(self.contact_angle))
         return dict(
             cohesion="capillary",
@@ -309,7 +310,7 @@ class AssemblySpec:
         )
 
     def unloading_pressures(self) -> list:
-        """P_c > P: the pressures of the unloading stages, geometric, ratio <= factor."""
+        """P_c > P: the pressures of the unloading stages (Pa), geometric, ratio <= factor."""
         p_c, p = self.consolidation, self.pressure
         n = max(1, math.ceil(math.log(p_c / p) / math.log(self.unloading_factor) - 1e-9))
         return [p_c * (p / p_c) ** (m / n) for m in range(1, n)]

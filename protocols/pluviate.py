@@ -479,7 +479,7 @@ def compress(
 def bulk_grains(
     state: State, margin: float, pairs: np.ndarray | None = None
 ) -> tuple[np.ndarray, float]:
-    """(mask of the grains whose centres lie more than ``margin`` above the floor and below
+    """(mask of the grains whose centres lie more than ``margin`` (m) above the floor and below
     the top of the deposit (the bulk slab), top); ``pairs``: the contacts (default: the
     state's contact network)."""
     if pairs is None:
@@ -493,7 +493,7 @@ def bulk_grains(
 
 def bulk_contacts(state: State, margin: float) -> tuple[np.ndarray, np.ndarray, float]:
     """Unit normals of the grain-grain contacts of ``state`` whose both grains lie more
-    than ``margin`` above the floor and below the top of the deposit (the bulk slab)."""
+    than ``margin`` (m) above the floor and below the top of the deposit (the bulk slab)."""
     from openmm_gran.analysis import measures
 
     net = measures.contact_network(state)
