@@ -35,7 +35,8 @@ def _isotropic(C):
 
 
 def voigt_formula(net: ProbeNetwork) -> dict:
-    """[Roux-review] Eqs. 23-29 (equal spheres, a = mean diameter)."""
+    """[Roux-review] Eqs. 23-29 (equal spheres, a = mean diameter): the Voigt moduli of
+    the closed formulas of Hertzian spheres and their scale C0 (Pa), with Z(1/3) (-)."""
     a = net.active
     fn, nn = net.fn[a], net.normal[a]
     nb = net.n
@@ -82,7 +83,8 @@ def voigt_formula(net: ProbeNetwork) -> dict:
 
 
 def reuss_formula(net: ProbeNetwork) -> dict:
-    """[Roux-review] Eqs. 13 and 32."""
+    """[Roux-review] Eqs. 13 and 32: Z~(5/3) (-), the Reuss compliance S_P (1/Pa) and its
+    bulk modulus B = 1/S_P (Pa)."""
     a = net.active
     fn = net.fn[a]
     ftn = np.linalg.norm(net.ft[a], axis=1)
@@ -106,7 +108,8 @@ def _backbone_pressure(net: ProbeNetwork) -> float:
 
 
 def voigt_discrete(net: ProbeNetwork) -> dict:
-    """Exact affine (Voigt) moduli of the network: without and with the optimal common spin."""
+    """Exact affine (Voigt) moduli of the network (Pa; N/m in 2D): without and with the
+    optimal common spin."""
     lay = layout_of(net)
     G = rigidity_matrix(net, lay)
     Kc = contact_stiffness(net)

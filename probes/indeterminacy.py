@@ -143,7 +143,9 @@ def network_indeterminacy(
 
 
 def reduced_shear_modulus(net: ProbeNetwork, shear_modulus: float) -> float:
-    """g_a = G a^(d-2) / (Phi <K_N>) (module doc): G a/(Phi <K_N>) in 3D, G/(Phi <K_N>) in 2D."""
+    """g_a = G a^(d-2) / (Phi <K_N>) (-) (module doc): G a/(Phi <K_N>) in 3D, G/(Phi <K_N>)
+    in 2D, with the ``shear_modulus`` G (Pa; N/m in 2D), a the mean diameter of the
+    backbone (m) and <K_N> its mean normal stiffness (N/m)."""
     a = 2.0 * net.radius[~net.rattler].mean()
     return float(
         shear_modulus * a ** (net.dimension - 2) / (net.solid_fraction * net.kn[net.active].mean())
