@@ -46,8 +46,9 @@ def branch_vectors(
 def overlap_from_branch(
     r: np.ndarray, ri: np.ndarray, rj: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(h, |r|): h = R_i + R_j - |r| computed as (s^2 - |r|^2)/(s + |r|), which avoids the
-    cancellation of the direct difference."""
+    """(h, |r|) (m) of the branch vectors ``r`` (m) of grains of radii ``ri``, ``rj`` (m):
+    h = R_i + R_j - |r| computed as (s^2 - |r|^2)/(s + |r|), which avoids the cancellation
+    of the direct difference."""
     d2 = np.einsum("...k,...k->...", r, r)
     d = np.sqrt(d2)
     s = ri + rj
@@ -134,6 +135,7 @@ class ContactNetwork:
 
     @property
     def n_contacts(self) -> int:
+        """The number of contacts Nc."""
         return len(self.pairs)
 
     def __len__(self) -> int:
@@ -150,7 +152,8 @@ class ContactNetwork:
         return self.normal_force - self.cohesion_force
 
     def stress(self) -> np.ndarray:
-        """Contact stress (1/V) sum_c F_c ⊗ r_c (Pa, compression positive)."""
+        """Contact stress (1/V) sum_c F_c ⊗ r_c (Pa, compression positive; V the area and
+        the stress in N/m for disks)."""
         return np.einsum("ca,cb->ab", self.force, self.branch) / self.volume
 
     def subset(self, keep: np.ndarray) -> ContactNetwork:

@@ -127,8 +127,9 @@ def _kdtree_pairs(x, wrapped, radius, lengths, skin, cutoff):
 
 
 def cell_bins(wrapped: np.ndarray, lengths: np.ndarray, cutoff: float) -> np.ndarray:
-    """Bins per axis of the cell list: floor(L/cut-off), 1 along an axis where all grains
-    lie within one cut-off, the longest axes halved until there are at most 2 N + 27."""
+    """Bins per axis of the cell list: floor(L/cut-off) (``lengths`` L and ``cutoff`` in m,
+    ``wrapped`` the positions in the cell), 1 along an axis where all grains lie within one cut-off,
+    the longest axes halved until there are at most 2 N + 27."""
     n = len(wrapped)
     nbin = np.maximum(1, np.floor(lengths / cutoff)).astype(np.int64)
     for a in range(3):
