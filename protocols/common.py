@@ -39,7 +39,7 @@ from openmm_gran.state.state import Materials, StateError
 
 if TYPE_CHECKING:  # the annotations only
     import argparse
-    from collections.abc import Callable, Iterable
+    from collections.abc import Callable, Iterable, Sequence
     from typing import Any
 
     from openmm_gran.engine.cell import Loading
@@ -66,6 +66,8 @@ class Interrupted(Exception):
 
 
 def glass(young: float = YOUNG, poisson: float = POISSON, density: float = DENSITY) -> Materials:
+    """One material of the protocols: Young's modulus ``young`` (Pa), Poisson's ratio
+    ``poisson`` (-) and the grains' ``density`` (kg/m³); glass beads by default."""
     return Materials(
         np.array([float(young)]), np.array([float(poisson)]), np.array([float(density)])
     )
@@ -298,6 +300,8 @@ def equilibrate(
 
 
 def make_sim(state: State, platform: str, loading: Loading, dt: float | None = None) -> Simulation:
+    """The Simulation of ``state`` under ``loading`` on ``platform``; ``dt``: the time step
+    (s; default: 0.05 sqrt(m/K_N), `openmm_gran.engine.simulation.default_dt`)."""
     from openmm_gran.engine.simulation import Simulation
 
     return Simulation(state, platform=platform, loading=loading, dt=dt)
@@ -496,8 +500,9 @@ def add_frozen_argument(p: argparse.ArgumentParser) -> None:
 def with_contact_model(
     state: State, friction: float, damping: float | None = None, **model: Any
 ) -> State:
-    """A copy of ``state`` with its friction (and damping ratio, and any other ContactModel
-    field given in ``model``, e.g. cohesion="none") changed; the other fields are kept."""
+    """A copy of ``state`` with its friction coefficient (-) (and damping ratio, -, and any
+    other ContactModel field given in ``model``, e.g. cohesion="none", in the field's unit)
+    changed; the other fields are kept."""
     import dataclasses
 
     s = state.copy()
@@ -561,7 +566,9 @@ def check_outputs(
     return bool(resume and exists)
 
 
-def write_csv(path: str | Path, columns: list[str], rows, overwrite: bool) -> None:
+def write_csv(
+    path: str | Path, columns: list[str], rows: Iterable[Sequence[object]], overwrite: bool
+) -> None:
     """Write a CSV table atomically (temporary file renamed into place)."""
     import tempfile
 
@@ -625,7 +632,7 @@ def positive(name: str, value: float | None, allow_zero: bool = False) -> float 
 class Recording:
     """Optional rerun recording (``--rrd``): grains, force chains, and curves."""
 
-    def __init__(self, path, overwrite: bool = False, every_s: float = 0.0):
+    def __init__(self, path: str | Path | None, overwrite: bool = False, every_s: float = 0.0):
         self.rec = None
         if path:
             from openmm_gran.files.recording import Recorder
@@ -710,8 +717,8 @@ def add_plot_argument(p: argparse.ArgumentParser, what: str = "the CSV table") -
 
 def write_plot(
     path: str | Path,
-    columns,
-    rows,
+    columns: Sequence[str],
+    rows: Sequence[Sequence[float]] | np.ndarray,
     overwrite: bool,
     title: str | None = None,
     dimension: int | None = None,

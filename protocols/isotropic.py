@@ -100,6 +100,8 @@ def pressure_levels(
 
 
 def level_path(out_dir: str | Path, k: int, p: float, direction: int) -> Path:
+    """The state file of level ``k`` at the stress ``p`` (Pa; N/m for disks, whose names
+    keep the "Pa" suffix), ``direction`` +1 up, -1 down."""
     return Path(out_dir) / f"level-{k:02d}-{'up' if direction > 0 else 'down'}-{p:.4g}Pa.h5"
 
 
@@ -151,7 +153,8 @@ def stress_levels(
     frozen_contacts: bool = False,
     log: Callable[[str], None] | None = None,
 ) -> tuple[State, list, list[State]]:
-    """Drive ``state`` through stress levels [(value, direction)], equilibrating at each:
+    """Drive ``state`` through stress levels [(value, direction)] (value in Pa, N/m for
+    disks, compression positive; direction +1 loading, -1 unloading), equilibrating at each:
     ``loading_for(value)`` gives the Loading. Saves each level to out_dir (if given).
     ``frozen_contacts``: freeze the contact list of the starting state for all levels.
     Returns (final state, rows of TABLE_COLUMNS, list of level states)."""
@@ -257,7 +260,10 @@ def isotropic_cycle(
     inertial_number: float = 1e-3,
     **kw: Any,
 ) -> tuple[State, list, list[State]]:
-    """Isotropic compression cycle (module doc). Returns (final, rows, level states)."""
+    """Isotropic compression cycle (module doc): levels from ``start_pressure`` (default
+    the state's pressure P0) by ``factor`` (-) up to ``max_pressure`` (Pa; N/m for disks;
+    compression positive) and back down when ``unload``. Returns (final, rows, level
+    states)."""
     common.positive("--inertial-number", inertial_number)
     p0 = start_pressure
     proto = state.extras.get("protocol") or {}

@@ -30,7 +30,8 @@ if TYPE_CHECKING:  # the annotations only
 
 # ---------------------------------------------------------------- periodic geometry
 def wrap(x: np.ndarray, lengths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Positions wrapped into [0, L) and the integer shifts removed: x = x_w + shift∘L."""
+    """Positions (m) wrapped into [0, L) (``lengths`` L of the cell, m) and the integer
+    shifts removed: x = x_w + shift∘L."""
     shift = np.floor(x / lengths).astype(np.int64)
     return x - shift * lengths, shift
 
@@ -45,8 +46,9 @@ def branch_vectors(
 def overlap_from_branch(
     r: np.ndarray, ri: np.ndarray, rj: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(h, |r|): h = R_i + R_j - |r| computed as (s^2 - |r|^2)/(s + |r|), which avoids the
-    cancellation of the direct difference."""
+    """(h, |r|) (m) of the branch vectors ``r`` (m) of grains of radii ``ri``, ``rj`` (m):
+    h = R_i + R_j - |r| computed as (s^2 - |r|^2)/(s + |r|), which avoids the cancellation
+    of the direct difference."""
     d2 = np.einsum("...k,...k->...", r, r)
     d = np.sqrt(d2)
     s = ri + rj
@@ -133,6 +135,7 @@ class ContactNetwork:
 
     @property
     def n_contacts(self) -> int:
+        """The number of contacts Nc."""
         return len(self.pairs)
 
     def __len__(self) -> int:
@@ -149,7 +152,8 @@ class ContactNetwork:
         return self.normal_force - self.cohesion_force
 
     def stress(self) -> np.ndarray:
-        """Contact stress (1/V) sum_c F_c ⊗ r_c (Pa, compression positive)."""
+        """Contact stress (1/V) sum_c F_c ⊗ r_c (Pa, compression positive; V the area and
+        the stress in N/m for disks)."""
         return np.einsum("ca,cb->ab", self.force, self.branch) / self.volume
 
     def subset(self, keep: np.ndarray) -> ContactNetwork:

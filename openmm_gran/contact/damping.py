@@ -27,6 +27,7 @@ coincide with these to first order in zeta. `restitution(zeta, normal)` and
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import lru_cache
 
@@ -35,6 +36,10 @@ from openmm_gran.contact.base import Param, SubModel, non_negative
 
 @dataclass
 class Viscous(SubModel):
+    """Viscous normal damping: F_d = -2 zeta sqrt(m* K_N) dn/dt (N), opposing the normal
+    relative motion, with zeta = ``damping_ratio`` (-) the fraction of the critical damping,
+    m* (kg), K_N (N/m) and dn the normal relative displacement of the step (m)."""
+
     name: str = "viscous"
     params: tuple = (
         Param(
@@ -56,7 +61,7 @@ class Viscous(SubModel):
 
 @lru_cache(maxsize=256)
 def restitution_coefficient(zeta: float) -> float:
-    """Coefficient of restitution of a Hertz contact with damping ratio ``zeta``.
+    """Coefficient of restitution (-) of a Hertz contact with damping ratio ``zeta`` (-).
 
     Dimensionless collision: h'' = -(h^1.5 + 2 zeta h^0.25 h') (unit reduced mass, unit
     k_H... the velocity scale drops out), h(0) = 0, h'(0) = 1; e = -h'(t_end) at the end of
@@ -127,8 +132,8 @@ def damping_ratio_from_restitution(e: float, normal: str = "hertz") -> float:
 
 
 def linear_restitution_coefficient(zeta: float) -> float:
-    """Coefficient of restitution of a linear (constant K_N) contact with damping ratio
-    ``zeta`` and a normal force that is never tensile (module docstring):
+    """Coefficient of restitution (-) of a linear (constant K_N) contact with damping ratio
+    ``zeta`` (-) and a normal force that is never tensile (module docstring):
     e = exp(-2 arctan(y)/y) with y = sqrt(1 - zeta^2)/zeta, i.e.
     exp(-beta (pi - 2 arctan beta)), beta = zeta/sqrt(1 - zeta^2), for zeta < 1; e^-2 at
     zeta = 1; exp(-2 artanh(x)/x), x = sqrt(zeta^2 - 1)/zeta, above (overdamped)."""
@@ -156,7 +161,7 @@ def linear_force_duration(zeta: float, stiffness: float, reduced_mass: float) ->
     raise ValueError(f"force duration implemented for zeta < 1, got {zeta}")
 
 
-def restitution_function(normal: str):
+def restitution_function(normal: str) -> Callable[[float], float]:
     """e(zeta) of the normal sub-model ``normal`` ("hertz": integrated, "linear": closed
     form)."""
     try:

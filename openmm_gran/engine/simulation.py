@@ -109,6 +109,9 @@ def make_backend(platform: str, static: Static, properties: dict | None = None) 
 
 @dataclass
 class EquilibriumReport:
+    """The result of :meth:`Simulation.equilibrium`: whether it holds, and its three
+    dimensionless ratios (-) at ``step``."""
+
     ok: bool
     stress_error: float  # max relative error on stress-controlled axes
     max_force_ratio: float  # max_i |F_i| / <F_N>
@@ -432,14 +435,17 @@ class Simulation:
     # ------------------------------------------------------------ running
     @property
     def dt(self) -> float:
+        """The time step (s)."""
         return self.static.dt
 
     @property
     def time(self) -> float:
+        """The simulated time (s)."""
         return self.backend.pull().time
 
     @property
     def step_count(self) -> int:
+        """The steps run (the state's step count included)."""
         return self.backend.pull().step
 
     def _advance_chunk(self, nsteps: int) -> None:
@@ -658,7 +664,9 @@ class Simulation:
         check_every: int | None = None,
         progress: bool = False,
     ) -> EquilibriumReport:
-        """Run under the current loading until `equilibrium` holds (or max_steps)."""
+        """Run under the current loading until `equilibrium` holds (or ``max_steps`` steps
+        are done), checked every ``check_every`` steps; the three tolerances are
+        dimensionless ratios, as in `equilibrium`."""
         self.run_until(
             lambda s: s.equilibrium(stress_tol, force_tol, kinetic_tol).ok,
             max_steps,
@@ -671,11 +679,11 @@ class Simulation:
     def equilibrium(
         self, stress_tol: float = 1e-3, force_tol: float = 1e-3, kinetic_tol: float = 1e-6
     ) -> EquilibriumReport:
-        """The equilibrium test of protocols: stress within stress_tol (relative) of its
-        target on stress-controlled axes; net force (torque) on every grain below force_tol
-        times the mean normal contact force (times the mean radius); kinetic energy of the
-        non-rattlers below kinetic_tol times the elastic energy (the free spins of the grains
-        with two contacts left out: `measures.free_spin_energy`)."""
+        """The equilibrium test of protocols (the three tolerances dimensionless, -): stress
+        within stress_tol (relative) of its target on stress-controlled axes; net force (torque) on
+        every grain below force_tol times the mean normal contact force (times the mean radius);
+        kinetic energy of the non-rattlers below kinetic_tol times the elastic energy (the free
+        spins of the grains with two contacts left out: `measures.free_spin_energy`)."""
         d = self.backend.pull()
         c = self.contacts()
         sig = np.diag(self.stress())
@@ -750,6 +758,7 @@ class Simulation:
 
     @property
     def contacts_frozen(self) -> bool:
+        """The contact list is frozen (:meth:`freeze_contacts`)."""
         return self._frozen is not None
 
     def apply_impulses(self, impulses: np.ndarray, angular: np.ndarray | None = None) -> None:
@@ -778,7 +787,7 @@ class Simulation:
         self.backend.push(d)
 
     def set_friction(self, mu: float) -> None:
-        """Change the friction coefficient (e.g. switch friction on after a frictionless
+        """Change the friction coefficient ``mu`` (-) (e.g. switch friction on after a frictionless
         assembly). Existing tangential forces are kept (capped at the next step)."""
         if mu < 0:
             raise ValueError(f"friction must be >= 0, got {mu}")

@@ -202,7 +202,13 @@ class State:
     """A packing: grains, materials, periodic cell, contact model and contact history.
 
     ``dimension`` is 3 (spheres) or 2 (disks in the plane, module docstring); materials
-    default to `Materials.glass` in 3D and `Materials.disks` in 2D."""
+    default to `Materials.glass` in 3D and `Materials.disks` in 2D. As in the state file
+    (docs/FORMATS.md): ``radius`` (N,) m; ``position`` (N, d) m, any image; ``cell`` (d, d) m,
+    rows the cell vectors (orthorhombic: the diagonal holds the lengths); ``velocity``
+    (N, d) m/s; ``angular_velocity`` (N, 3) rad/s ((N,) about the normal to the plane,
+    counter-clockwise positive, for disks); ``material`` (N,) row of ``materials``;
+    ``fixed`` (N,) bool, never moves; ``time`` s; ``step`` the steps run. A measured stress in
+    ``extras`` ("cell/stress", (d, d)) is in Pa (N/m for disks), positive in compression."""
 
     radius: np.ndarray
     position: np.ndarray
@@ -345,8 +351,8 @@ class State:
 
         Checks shapes, finiteness, positive radii, material indices and properties, an
         orthorhombic cell with positive lengths, the contact arrays, and that no two grains
-        overlap by more than ``max_overlap_fraction`` of the smaller radius (far beyond the
-        elastic range of the Hertz law).
+        overlap by more than ``max_overlap_fraction`` (-) of the smaller radius (far beyond
+        the elastic range of the Hertz law).
         """
         n = self.n
         d = self.dimension
@@ -420,6 +426,8 @@ class State:
         self.check_overlaps(max_overlap_fraction)
 
     def check_overlaps(self, max_overlap_fraction: float = 0.1) -> None:
+        """StateError when two grains overlap by more than ``max_overlap_fraction`` (-) of
+        the smaller radius (the last check of :meth:`validate`)."""
         from openmm_gran.engine.neighbors import (
             find_pairs,  # local import: neighbors depends on numpy only
         )

@@ -136,7 +136,10 @@ class NumbaBackend(Backend):
             *[take(getattr(ws, k), g) for k in ("kh", "at", "ms", "rad", "cf", "ca", "cd")],
         )
 
-    def advance(self, nsteps: int, strain_rate) -> tuple[int, bool]:
+    def advance(self, nsteps: int, strain_rate: np.ndarray) -> tuple[int, bool]:
+        """Up to ``nsteps`` steps of the compiled kernel at the constant strain rates (1/s,
+        per axis, rates of L/L, extension positive); (steps done, needs rebuild) as
+        :meth:`Backend.advance`."""
         d = self._dyn
         s = self.static
         k = kernel(s.law())
@@ -189,8 +192,9 @@ class NumbaBackend(Backend):
         d.time += int(done) * s.dt
         return int(done), bool(rebuild)
 
-    def set_wall_velocities(self, velocity) -> None:
-        """No new push: `advance` copies Dynamics.wall_velocity into the kernel's array."""
+    def set_wall_velocities(self, velocity: np.ndarray) -> None:
+        """Velocities (W,) of the walls (m/s, along their axes) for the next chunks; no new
+        push: `advance` copies Dynamics.wall_velocity into the kernel's array."""
         self.pull().wall_velocity = np.array(velocity, float)
 
     def pull(self) -> Dynamics:
