@@ -19,7 +19,10 @@ NAME is one of :data:`REPRODUCTIONS`:
   recipe D against Agnolin & Roux 2007, one change at a time
   (:mod:`protocols.reproductions.isotropic`);
 * ``disks-kappa`` -- [Roux-review] sect. 6, Figs. 26-29: disks at κ = 1e3, 1e4, 1e5, the
-  stress probes and the σ12 increments (:mod:`protocols.reproductions.disks`).
+  stress probes and the σ12 increments (:mod:`protocols.reproductions.disks`);
+* ``quasi-elastic`` -- [Roux-review] sect. 5.3 (and 4.4, Figs. 19-20): the quasi-elastic
+  range of states A at constant σ3 = 10 kPa, 100 kPa, 1 MPa, loading and unloading
+  (:mod:`protocols.reproductions.quasi_elastic`).
 
 The sizes are the specs ``reproductions/NAME-SIZE.toml`` (``tiny``: the chain test of the
 suite, seconds; ``small``: the reduced size that fits a 2-core machine; ``full``: the
@@ -58,13 +61,21 @@ from protocols.reproductions.steps import (
     StepError,
 )
 
-REPRODUCTIONS = ("triaxial-AC", "ga-zstar", "oedometric", "isotropic-ABCD", "disks-kappa")
+REPRODUCTIONS = (
+    "triaxial-AC",
+    "ga-zstar",
+    "oedometric",
+    "isotropic-ABCD",
+    "disks-kappa",
+    "quasi-elastic",
+)
 MODULES = {
     "triaxial-AC": ".reproductions.triaxial",
     "ga-zstar": ".reproductions.ga",
     "oedometric": ".reproductions.oedometric",
     "isotropic-ABCD": ".reproductions.isotropic",
     "disks-kappa": ".reproductions.disks",
+    "quasi-elastic": ".reproductions.quasi_elastic",
 }
 SIZES = ("tiny", "small", "full")
 SPEC_DIR = Path(__file__).resolve().parent.parent / "reproductions"
