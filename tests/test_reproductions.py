@@ -228,7 +228,8 @@ def test_specs_plan_and_carry_no_machine_paths(capsys):
             assert not any(d in text for d in MACHINE_DIRS)
             assert reproduce.main([name, "--out", "unused", "--size", size, "--list"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert lines and all(l.startswith("python -m protocols.") for l in lines)
+    # protocol runs, and the probes.quasi_elastic steps of quasi-elastic
+    assert lines and all(l.startswith(("python -m protocols.", "python -m probes.")) for l in lines)
     assert not any(d in l for l in lines for d in MACHINE_DIRS)
 
 

@@ -78,7 +78,8 @@ def _labels(pressures, recipes="ABCD") -> dict:
             "– (not published)",
         )
         out[f"{rec}_lateral_stress_error"] = (
-            f"{rec}: servo, max |Δσ_lat|/|Δσ_zz| over the steps within the range (suppl.)",
+            f"{rec}: servo, largest abs(Δσ_lat)/abs(Δσ_zz) over the steps within the range "
+            "(suppl.)",
             "– (≪ 5 % needed)",
         )
     return out
@@ -412,30 +413,32 @@ def figure(rows: list[dict], q: dict, path: str | Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (ax, bx) = plt.subplots(1, 2, figsize=(8.0, 3.8))
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(8.0, 3.9))
+    _range_panel(ax, rows)
+    _deviation_panel(bx, rows)
+    recs = ", ".join(sorted({x["recipe"] for x in rows}))
+    fig.suptitle(
+        f"Quasi-elastic range of isotropic states {recs} at constant lateral stress σ3 "
+        "([Roux-review] sect. 5.3)\nstrain steps along z from equilibrium, x and y "
+        "servo-controlled to σ3; filled: loading (compression), open: unloading",
+        fontsize=9,
+    )
+    fig.tight_layout(rect=(0, 0, 1, 0.92))
+    fig.savefig(path, dpi=75)
+    plt.close(fig)
+
+
+def _range_panel(ax, rows: list[dict]) -> None:
     ps = sorted({x["sigma3"] for x in rows}) or [1e4, 1e6]
     span = [min(ps) / 1.5, max(ps) * 1.5]
-    ax.fill_between(
-        span, *PUBLISHED["loading"], color="C0", alpha=0.15, label="published, loading: 1e-6–1e-5"
-    )
-    ax.fill_between(
-        span,
-        *PUBLISHED["unloading"],
-        color="C3",
-        alpha=0.12,
-        label="published, unloading: 1e-5–1e-4",
-    )
+    for d, c, a in (("loading", "C0", 0.15), ("unloading", "C3", 0.12)):
+        lo, hi = PUBLISHED[d]
+        ax.fill_between(span, lo, hi, color=c, alpha=a, label=f"published, {d}: {lo:g}–{hi:g}")
     seeds = sorted({(x["recipe"], x["seed"]) for x in rows})
     for (rec, seed), mk in zip(seeds, "osd^v<>ph"):
         for d, c, fill in (("loading", "C0", True), ("unloading", "C3", False)):
-            sel = sorted(
-                (
-                    x
-                    for x in rows
-                    if (x["recipe"], x["seed"]) == (rec, seed) and x["direction"] == d
-                ),
-                key=lambda x: x["sigma3"],
-            )
+            sel = [x for x in rows if (x["recipe"], x["seed"], x["direction"]) == (rec, seed, d)]
+            sel.sort(key=lambda x: x["sigma3"])
             ax.plot(
                 [x["sigma3"] for x in sel],
                 [x["range"] for x in sel],
@@ -447,43 +450,35 @@ def figure(rows: list[dict], q: dict, path: str | Path) -> None:
                 label=f"{rec} seed {seed}, {d}",
             )
     lo = [x for x in rows if x["direction"] == "loading" and np.isfinite(x["range"])]
-    if lo:
+    if lo:  # the published slope through the geometric mean of the measured loading ranges
         mid = float(np.exp(np.mean(np.log([x["sigma3"] for x in lo]))))
         ref = float(np.exp(np.mean(np.log([x["range"] for x in lo]))))
         xs = np.array(span)
         ax.plot(xs, ref * (xs / mid) ** (2 / 3), "k--", lw=1, label="∝ σ3^(2/3) (published)")
     ax.set(xscale="log", yscale="log", xlabel="σ3 (Pa)", ylabel="quasi-elastic range |ε| (-)")
-    ax.set_title("range (5 % from E_z ε) at constant σ3", fontsize=9)
+    ax.set_title("range (deviation from E_z ε reaches 5 %)", fontsize=9)
     ax.legend(fontsize=6, loc="upper left")
-    first = seeds[0] if seeds else None
+
+
+def _deviation_panel(bx, rows: list[dict]) -> None:
+    first = min(((x["recipe"], x["seed"]) for x in rows), default=None)
+    colours = {p: f"C{i}" for i, p in enumerate(sorted({x["pressure"] for x in rows}))}
     for x in rows:
         if (x["recipe"], x["seed"]) != first:
             continue
-        ls = "-" if x["direction"] == "loading" else "--"
+        unload = x["direction"] == "unloading"
         bx.plot(
             x["amplitudes"],
             x["deviations"],
-            ls,
-            marker=".",
+            "--" if unload else "-",
+            marker="o",
+            mfc="none" if unload else colours[x["pressure"]],
             ms=3,
+            color=colours[x["pressure"]],
             label=f"{x['pressure'] / 1e3:g} kPa, {x['direction']}",
         )
     bx.axhline(0.05, color="k", lw=0.8, label="5 % criterion")
     bx.set(xscale="log", yscale="log", xlabel="|ε| (-)", ylabel="|Δσ_zz − E_z ε| / |E_z ε| (-)")
-    bx.set_title(
-        f"deviation from the elastic prediction ({first[0]} seed {first[1]})"
-        if first
-        else "deviation",
-        fontsize=9,
-    )
+    who = f" ({first[0]} seed {first[1]})" if first else ""
+    bx.set_title(f"deviation from the elastic prediction{who}", fontsize=9)
     bx.legend(fontsize=6)
-    recs = ", ".join(sorted({x["recipe"] for x in rows}))
-    fig.suptitle(
-        f"Quasi-elastic range of isotropic states {recs} at constant lateral stress σ3 "
-        "([Roux-review] sect. 5.3)\nstrain steps along z from equilibrium, x and y "
-        "servo-controlled to σ3; filled: loading (compression), open: unloading",
-        fontsize=9,
-    )
-    fig.tight_layout(rect=(0, 0, 1, 0.9))
-    fig.savefig(path, dpi=75)
-    plt.close(fig)
