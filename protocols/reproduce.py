@@ -25,7 +25,10 @@ NAME is one of :data:`REPRODUCTIONS`:
   (:mod:`protocols.reproductions.critical`);
 * ``triaxial-frictionless`` -- [Roux-lectures-1], "Triaxial tests on frictionless spheres":
   q/p raised stepwise at constant p, Φ, ε3 and χ = 3<n_z²> − 1 against the stress ratio,
-  the internal friction angle (:mod:`protocols.reproductions.frictionless`).
+  the internal friction angle (:mod:`protocols.reproductions.frictionless`);
+* ``quasi-elastic`` -- [Roux-review] sect. 5.3 (and 4.4, Figs. 19-20): the quasi-elastic
+  range of states A at constant σ3 = 10 kPa, 100 kPa, 1 MPa, loading and unloading
+  (:mod:`protocols.reproductions.quasi_elastic`).
 
 The sizes are the specs ``reproductions/NAME-SIZE.toml`` (``tiny``: the chain test of the
 suite, seconds; ``small``: the reduced size that fits a 2-core machine; ``full``: the
@@ -72,6 +75,7 @@ REPRODUCTIONS = (
     "disks-kappa",
     "critical-ADL",
     "triaxial-frictionless",
+    "quasi-elastic",
 )
 MODULES = {
     "triaxial-AC": ".reproductions.triaxial",
@@ -81,6 +85,7 @@ MODULES = {
     "disks-kappa": ".reproductions.disks",
     "critical-ADL": ".reproductions.critical",
     "triaxial-frictionless": ".reproductions.frictionless",
+    "quasi-elastic": ".reproductions.quasi_elastic",
 }
 SIZES = ("tiny", "small", "full")
 SPEC_DIR = Path(__file__).resolve().parent.parent / "reproductions"
