@@ -406,11 +406,11 @@ class TriaxialTest:
         self,
         path: TriaxialPath,
         options: common.RunOptions,
-        checkpoint=None,
-        stop_out=None,
+        checkpoint: common.Checkpoint | None = None,
+        stop_out: str | Path | None = None,
         overwrite: bool = False,
-        recording=None,
-    ):
+        recording: common.Recording | None = None,
+    ) -> None:
         self.path, self.opt = path, options
         self.checkpoint, self.stop_out, self.overwrite = checkpoint, stop_out, overwrite
         self.recording = recording

@@ -52,9 +52,6 @@ PENDING = {
     "openmm_gran.contact.numpy_law.tangential_stiffness_ratio",
     "probes.moduli.condense",
     "probes.rigidity.indeterminacy",
-    "protocols.reproductions.ga.figure",
-    "protocols.reproductions.triaxial.figure",
-    "protocols.triaxial.TriaxialTest.__init__",
 }
 
 

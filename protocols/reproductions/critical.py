@@ -295,7 +295,7 @@ def analyse(spec: dict, root: Path, outdir: Path, pdf: bool = False) -> dict:
     return dict(quantities=q, runs=runs)
 
 
-def figure(runs, quantities, path: str | Path, start: float, r: dict) -> None:
+def figure(runs: list[dict], quantities: dict, path: str | Path, start: float, r: dict) -> None:
     import matplotlib
 
     matplotlib.use("Agg")

@@ -197,7 +197,7 @@ def analyse(spec: dict, root: Path, outdir: Path, pdf: bool = False) -> dict:
     return dict(quantities=q, tests={str(s): m for s, m in tests.items()})
 
 
-def figure(tests, quantities, path: str | Path, r: dict, p: float) -> None:
+def figure(tests: dict, quantities: dict, path: str | Path, r: dict, p: float) -> None:
     import matplotlib
 
     matplotlib.use("Agg")

@@ -254,7 +254,7 @@ def analyse(spec: dict, root: Path, outdir: Path, pdf: bool = False) -> dict:
     return dict(quantities=quantities, states=rows)
 
 
-def figure(rows, quantities, path: str | Path) -> None:
+def figure(rows: list[dict], quantities: dict, path: str | Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")

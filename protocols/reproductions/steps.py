@@ -21,6 +21,10 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # the annotations only
+    from collections.abc import Iterable
 
 
 class StepError(Exception):
@@ -127,7 +131,7 @@ def tolerance_args(r: dict) -> list[str]:
     ]
 
 
-def sample_stats(values, **extra) -> dict:
+def sample_stats(values: Iterable[float | None], **extra: object) -> dict:
     """Mean, standard deviation (ddof 1; NaN for one sample), N and the finite values of
     ``values`` (None and NaN left out), with ``extra`` keys added."""
     import math

@@ -707,7 +707,7 @@ def _panel_series(ax, curves, spec) -> None:
     a.set_ylabel("q/σ3")
 
 
-def figure(curves, q, spec, path: str | Path) -> None:
+def figure(curves: dict, q: dict, spec: dict, path: str | Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
