@@ -40,8 +40,17 @@ B = (C11 + C22 + 2 C12)/4, G = (C11 + C22 - 2 C12 + 4 C33)/8. The elastic compli
 M^E = C^-1 (3x3, m/N) is :func:`network_compliance` of a network, :func:`elastic_compliance`
 of a C (the "compliance" key).
 
+Elastoplastic columns (``elastoplastic``, ``--elastoplastic``): the contacts at the Coulomb
+limit (``sliding_contacts``), at the rolling cap (``rolling_capped_contacts``) or at the
+twisting cap (``twisting_capped_contacts``) are elastic in the moduli, as the contact
+stiffness of [Roux-lectures-1] is; with the option each column of C is the response to its
+unit strain in the loading direction, the capped contacts that it loads being plastic
+(:func:`elastoplastic_columns`, status iterated, direct solver; the response is not linear:
+C then holds for positive strains only).
+
 Command line: ``python -m probes.moduli STATE.h5 --json [--tangential mindlin|none]
-[--geometric] [--axis 0|1|2]`` (docs/FORMATS.md); a 2D state gives the 2D keys (docs/OUTPUTS.md).
+[--geometric] [--elastoplastic] [--axis 0|1|2]`` (docs/FORMATS.md); a 2D state gives the 2D
+keys (docs/OUTPUTS.md).
 """
 
 from __future__ import annotations
@@ -332,23 +341,157 @@ def _density_and_wave_speeds(out: dict, net, C, B, Gm, axis: int) -> None:
             out["wave_speeds"].update(axis=w["axis"], along=w["along"], across=w["across"])
 
 
+#: most status iterations of one elastoplastic column (:func:`elastoplastic_columns`)
+ELASTOPLASTIC_MAX_ITER = 50
+
+
+def _elastoplastic_stiffness(net, layout, G, Gr, U, K2):
+    """K(1) (+ K2) in the full DOFs with the elastoplastic contacts that U loads (contact
+    stiffness and rolling/twisting rows, :mod:`probes.stiffness`) and that status: the
+    (sliding, rolling, twisting) masks of the backbone contacts."""
+    import scipy.sparse as sp
+
+    from .stiffness import (
+        contact_stiffness,
+        plastic_contacts,
+        plastic_rotations,
+        rotational_stiffness,
+    )
+
+    dU = G @ U
+    K = G.T @ (contact_stiffness(net, dU=dU) @ G)
+    status = [plastic_contacts(net, dU)]
+    if net.law is not None and net.law.rolls and layout.rotations:
+        dR = Gr @ U
+        K = K + rotational_stiffness(net, layout, dU=dU, dR=dR)
+        status += list(plastic_rotations(net, dU, dR))
+    if K2 is not None:
+        K = K + K2
+    return sp.csr_matrix(K), status
+
+
+def _factor(A):
+    """LU of a pinned elastoplastic Kuu (nearly symmetric): symmetric mode, minimum degree
+    on A + A^T (a fifth of COLAMD's fill on dense_500), threshold pivoting."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    from .solvers import SolveError
+
+    try:
+        return spla.splu(
+            sp.csc_matrix(A),
+            permc_spec="MMD_AT_PLUS_A",
+            diag_pivot_thresh=0.001,
+            options=dict(SymmetricMode=True),
+        )
+    except RuntimeError as exc:  # a singular elastoplastic stiffness: a mechanism
+        raise SolveError(f"elastoplastic stiffness: {exc}") from None
+
+
+def _pinned_solve(K, pinning, cols):
+    """Solve the pinned K for the unit strains ``cols``: (V dsigma (n_strain, k), the full
+    U (layout.size, k)); a relative residual above 1e-8 is a SolveError."""
+    import scipy.sparse as sp
+
+    from .solvers import SolveError
+
+    P = sp.csr_matrix(pinning.basis)
+    Kuu, Kue, Keu, Kee = split_blocks(P.T @ K @ P, pinning.strain_cols)
+    B = -Kue[:, cols]
+    X = _factor(Kuu).solve(np.ascontiguousarray(B))
+    res = np.linalg.norm(Kuu @ X - B, axis=0) / np.maximum(np.linalg.norm(B, axis=0), 1e-300)
+    if np.any(res > 1e-8):
+        raise SolveError(f"elastoplastic columns {cols}: relative residual {res.max():.2e}")
+    Uf = np.zeros((P.shape[1], len(cols)))
+    mask = np.ones(P.shape[1], bool)
+    mask[pinning.strain_cols] = False
+    Uf[mask] = X
+    Uf[pinning.strain_cols[cols], np.arange(len(cols))] = 1.0
+    return Kee[:, cols] + Keu @ X, P @ Uf
+
+
+def elastoplastic_columns(
+    net: ProbeNetwork, pinning: Pinning, C: np.ndarray, geometric: bool = False
+) -> tuple[np.ndarray, list]:
+    """The columns of C (Pa; N/m in 2D) for unit strains in their loading direction
+    (+gamma_J, compression positive): the contacts at the Coulomb limit, the rolling cap or
+    the twisting cap that the response loads plastically take their elastoplastic
+    stiffness (:func:`probes.stiffness.contact_stiffness`,
+    :func:`probes.stiffness.rotational_contact_stiffness`), the others stay elastic. The
+    status is iterated (elastic start; solve, re-evaluate, until the status that solved U
+    is the one U loads), at most :data:`ELASTOPLASTIC_MAX_ITER` times (a SolveError
+    naming the column beyond). A column whose status stays elastic is ``C``'s, unchanged.
+    Returns (C, per column {iterations, sliding, rolling, twisting}: plastic counts)."""
+    from .rigidity import rigidity_matrix, rotation_rows
+    from .solvers import SolveError
+    from .stiffness import geometric_stiffness
+
+    lay = pinning.layout
+    G = rigidity_matrix(net, lay)
+    Gr = rotation_rows(net, lay) if lay.rotations else None
+    K2 = geometric_stiffness(net, lay) if geometric else None
+    C = np.array(C, float)
+    ns = len(pinning.strain_cols)
+    K, elastic = _elastoplastic_stiffness(net, lay, G, Gr, np.zeros(lay.size), K2)
+    cols, Us = _pinned_solve(K, pinning, list(range(ns)))
+    report = []
+    for J in range(ns):
+        col, U, prev = cols[:, J], Us[:, J], elastic
+        for it in range(1, ELASTOPLASTIC_MAX_ITER + 2):
+            K, status = _elastoplastic_stiffness(net, lay, G, Gr, U, K2)
+            if all(np.array_equal(a, b) for a, b in zip(status, prev)):
+                break
+            if it > ELASTOPLASTIC_MAX_ITER:
+                raise SolveError(
+                    f"elastoplastic column {J}: the plastic status did not settle in "
+                    f"{ELASTOPLASTIC_MAX_ITER} iterations"
+                )
+            c, u = _pinned_solve(K, pinning, [J])
+            col, U, prev = c[:, 0], u[:, 0], status
+        counts = [int(np.sum(a)) for a in status] + [0] * (3 - len(status))
+        if any(counts):
+            C[:, J] = col / net.volume
+        names = ("sliding", "rolling", "twisting")
+        report.append(dict(iterations=it, **dict(zip(names, counts))))
+    return C, report
+
+
+def capped_counts(net: ProbeNetwork) -> dict:
+    """Backbone contacts at the Coulomb limit (``sliding_contacts``), at the rolling cap
+    (``rolling_capped_contacts``) and at the twisting cap (``twisting_capped_contacts``),
+    as the contact law decides (:mod:`probes.stiffness`)."""
+    from .stiffness import rolling_capped_contacts, sliding_contacts, twisting_capped_contacts
+
+    a = net.active
+    return dict(
+        sliding_contacts=int(sliding_contacts(net)[a].sum()),
+        rolling_capped_contacts=int(rolling_capped_contacts(net)[a].sum()),
+        twisting_capped_contacts=int(twisting_capped_contacts(net)[a].sum()),
+    )
+
+
 def compute_moduli(
     net: ProbeNetwork,
     geometric: bool = False,
     direct_max: int = 6000,
     pinning: Pinning | None = None,
     axis: int = 2,
+    elastoplastic: bool = False,
 ) -> dict:
     """Moduli of the pinned backbone network (a :class:`probes.network.ProbeNetwork`;
     ``pinning``: its :class:`probes.network.Pinning`, default ``pin(net, strain=True)``;
     ``axis``: the symmetry axis of the transversely isotropic constants, default z);
-    returns a dict (see the contract)."""
+    returns a dict (see the contract). ``elastoplastic``: each column of C for its unit
+    strain in the loading direction, with the contacts at a cap (Coulomb, rolling,
+    twisting) that it loads plastic (:func:`elastoplastic_columns`, key
+    ``elastoplastic_columns``); default the elastic moduli (every contact elastic)."""
     import scipy.sparse as sp
 
     from .network import pin, tangential_name
     from .rigidity import rigidity_matrix
     from .solvers import network_near_null
-    from .stiffness import geometric_stiffness, sliding_contacts, structural_stiffness
+    from .stiffness import geometric_stiffness, structural_stiffness
 
     t0 = time.perf_counter()
     pinning = pinning or pin(net, strain=True)
@@ -378,6 +521,7 @@ def compute_moduli(
     )
     del blocks
     info["assembly_seconds"] = t_asm
+    C, ep = elastoplastic_columns(net, pinning, C, geometric) if elastoplastic else (C, [])
     B, Gm = isotropic_averages(C)
     summ = net.summary()
     d = net.dimension
@@ -397,9 +541,11 @@ def compute_moduli(
         network=summ,
         pinning=pinning.report,
         solver=info,
-        sliding_contacts=int(sliding_contacts(net)[net.active].sum()),
+        **capped_counts(net),
         zero_modes=zero_modes(C),
     )
+    out["elastoplastic"] = bool(elastoplastic)
+    out["elastoplastic_columns"] = ep
     # the compliance and the constants derived from it exist only for a C without zero modes
     out.update(derived_constants(C, axis))
     _density_and_wave_speeds(out, net, C, B, Gm, axis)
@@ -422,6 +568,13 @@ def build_parser() -> argparse.ArgumentParser:
         "none (central forces only); default: the state's contact model",
     )
     ap.add_argument("--geometric", action="store_true", help="add the geometric stiffness K(2)")
+    ap.add_argument(
+        "--elastoplastic",
+        action="store_true",
+        help="each column for its unit strain in the loading direction, the contacts at "
+        "the Coulomb limit, the rolling or the twisting cap that it loads plastic "
+        "(default: elastic moduli)",
+    )
     ap.add_argument(
         "--axis",
         type=int,
@@ -461,7 +614,11 @@ def main(argv: list[str] | None = None) -> int:
         net = contact_network(state, args.tangential)
         require_backbone(net, args.state)
         out = compute_moduli(
-            net, geometric=args.geometric, direct_max=args.direct_max, axis=args.axis
+            net,
+            geometric=args.geometric,
+            direct_max=args.direct_max,
+            axis=args.axis,
+            elastoplastic=args.elastoplastic,
         )
         out["estimates"] = estimates(net)
         out["file"] = args.state

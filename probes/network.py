@@ -7,7 +7,10 @@ the capillary attraction of bridges), K_N and K_T from the contact law
 (:class:`openmm_gran.contact.ContactLaw`: K_T = 0 when it is frictionless, mu = 0 or tangential
 "none"), tangential force F_T (force by i on j, tangential part) from the state's contact
 history when the pair (i, j, image) is listed there, 0 otherwise, and the sliding status
-from the law.
+from the law. With rolling or twisting resistance, the rolling displacement u_r and twist
+angle theta are read from the same history (/contacts/rolling_displacement,
+/contacts/twist_angle, matched on the same pairs), and the law decides which contacts sit at
+their rolling or twisting cap (``rolling_capped``, ``twisting_capped``).
 
 Rattlers ([Roux-lectures-1], [Roux-lectures-2], [Roux-review]: grains carrying no force; the
 backbone is the force carrying network of the other grains) are removed iteratively by coordination:
@@ -153,6 +156,79 @@ class ProbeNetwork:
             return np.zeros(self.nc, bool)
         fc = np.zeros(self.nc) if self.fcoh is None else self.fcoh
         return self.law.sliding(self.fn - fc, self.ft)
+
+    # -------------------------------------- rolling and twisting history and caps
+    rolling_displacement = property(lambda self: self.contacts.rolling_displacement)
+    twist_angle = property(lambda self: self.contacts.twist_angle)
+
+    @property
+    def rstar(self) -> np.ndarray:
+        """R* = R_i R_j/(R_i + R_j) per contact (m)."""
+        ri, rj = self.radius[self.i], self.radius[self.j]
+        return ri * rj / (ri + rj)
+
+    @property
+    def critical_force(self) -> np.ndarray:
+        """LAMMPS' Fncrit of the rolling and twisting caps per contact (N): the repulsive
+        normal force plus the bridge's pull-off force, (fn - fcoh) - fcoh
+        (:meth:`openmm_gran.contact.ContactLaw.critical_force`)."""
+        fc = np.zeros(self.nc) if self.fcoh is None else self.fcoh
+        return self.contacts.repulsive_force - fc
+
+    def _rolls(self, which: str) -> bool:
+        """The law has that resistance (rolling or twisting) and rotations are DOFs."""
+        law = self.law
+        return bool(law is not None and self.frictional and getattr(law, which).active)
+
+    @property
+    def rolling_moment(self) -> np.ndarray:
+        """The moment of the rolling spring by i on j (N m, (Nc, 3), in the contact plane):
+        -k_roll R* n x u_r from the history u_r (at rest, no dashpot), = +K_R (theta_i -
+        theta_j) projected on the plane in the elastic range (K_R = k_roll R*^2, the
+        rolling rows of :func:`probes.rigidity.rotation_rows`); zero without rolling."""
+        if not self._rolls("rolling"):
+            return np.zeros((self.nc, 3))
+        kr = float(self.law.model.rolling_stiffness)
+        return -kr * self.rstar[:, None] * np.cross(self.normal, self.rolling_displacement)
+
+    def twisting_constants(self) -> tuple:
+        """(k_t N m/rad, gamma_t, mu_t m, d mu_t/dh) per contact of the twisting
+        sub-model (:func:`openmm_gran.contact.twisting.twisting_constants`; K_T/K_N 0 when
+        probed frictionless)."""
+        from openmm_gran.contact.twisting import twisting_constants
+
+        at = np.asarray(self.contacts.alpha_t, float) if self.frictional else np.zeros(self.nc)
+        return twisting_constants(self.law, self.overlap, self.rstar, at, self.kn)
+
+    @property
+    def twisting_moment(self) -> np.ndarray:
+        """The twisting moment by i on j along n (N m, (Nc,)): -k_t theta from the twist
+        angle theta (at rest), = +k_t (theta_i - theta_j).n in the elastic range; zero
+        without twisting (or in 2D)."""
+        if not self._rolls("twisting") or self.dimension != 3:
+            return np.zeros(self.nc)
+        return -self.twisting_constants()[0] * self.twist_angle
+
+    @property
+    def rolling_capped(self) -> np.ndarray:
+        """(Nc,) bool: contacts at the rolling cap |M_roll| = mu_roll R* F_crit, decided by
+        the contact law (:meth:`openmm_gran.contact.ContactLaw.rolling_capped`) from the
+        history, as :attr:`sliding` is from F_T."""
+        if not self._rolls("rolling"):
+            return np.zeros(self.nc, bool)
+        kr = float(self.law.model.rolling_stiffness)
+        fr = kr * np.linalg.norm(self.rolling_displacement, axis=1)
+        return self.law.rolling_capped(self.critical_force, fr, self.rstar)
+
+    @property
+    def twisting_capped(self) -> np.ndarray:
+        """(Nc,) bool: contacts at the twisting cap |M_t| = mu_t F_crit (sds: mu_twist;
+        marshall: (2/3) mu a), decided by the contact law
+        (:meth:`openmm_gran.contact.ContactLaw.twisting_capped`)."""
+        if not self._rolls("twisting") or self.dimension != 3:
+            return np.zeros(self.nc, bool)
+        mu_t = self.twisting_constants()[2]
+        return self.law.twisting_capped(self.critical_force, self.twisting_moment, mu_t)
 
     @property
     def n(self) -> int:

@@ -179,9 +179,10 @@ def rotational_springs(net: ProbeNetwork, backbone_only: bool = True) -> np.ndar
     """Stiffnesses (N m/rad) of the rows of :func:`probes.rigidity.rotation_rows`, per
     contact (Nc, 3) = (K_R, K_R, K_twist) in 3D, (Nc, 1) = K_R in 2D; zeros without rolling
     and twisting resistance. K_R = k_roll R*^2 (moment R* n x F_r of the force -k_roll u_r,
-    u_r = R* (theta_i - theta_j) x n; R* = R_i R_j/(R_i + R_j)); K_twist = k_twist (sds)
-    or k_tang a^2/2 (marshall, a = sqrt(h R*), k_tang = K_T/a for mindlin, K_T for linear:
-    openmm_gran/contact/twisting.py)."""
+    u_r = R* (theta_i - theta_j) x n; R* = R_i R_j/(R_i + R_j)); K_twist the twisting
+    sub-model's ``stiffness`` formula: k_twist (sds) or k_tang a^2/2 (marshall,
+    a = sqrt(h R*), k_tang = K_T/a for mindlin, K_T for linear:
+    openmm_gran/contact/twisting.py, :meth:`ProbeNetwork.twisting_constants`)."""
     sel = net.active if (backbone_only and net.active is not None) else np.ones(net.nc, bool)
     law = net.law
     m = 1 if net.dimension == 2 else 3
@@ -194,29 +195,157 @@ def rotational_springs(net: ProbeNetwork, backbone_only: bool = True) -> np.ndar
     if law.rolling.active:
         out[:, : min(m, 2)] = (model.rolling_stiffness * rstar**2)[:, None]
     if law.twisting.active and m == 3:
-        if law.twisting.name == "sds":
-            out[:, 2] = model.twisting_stiffness
-        else:
-            a = np.sqrt(np.maximum(net.overlap[sel], 0.0) * rstar)
-            kt = np.asarray(net.kt[sel], float)
-            ktang = (
-                np.where(a > 0, kt / np.where(a > 0, a, 1.0), 0.0)
-                if law.tangential.name == "mindlin"
-                else kt
-            )
-            out[:, 2] = 0.5 * ktang * a * a
+        out[:, 2] = net.twisting_constants()[0][sel]
     return out
 
 
-def rotational_stiffness(net: ProbeNetwork, layout: DofLayout | None = None) -> sp.csr_matrix:
+def rotational_stiffness(
+    net: ProbeNetwork,
+    layout: DofLayout | None = None,
+    dU: np.ndarray | None = None,
+    dR: np.ndarray | None = None,
+) -> sp.csr_matrix:
     """G_rot^T diag(K_R, K_R, K_twist) G_rot: the rolling and twisting springs in the DOFs
-    of the layout (zero without them or without rotations)."""
+    of the layout (zero without them or without rotations).
+
+    With ``dU`` and ``dR`` (the relative displacements in the rows of G and the relative
+    rotations in the rows of G_rot, as :func:`contact_stiffness` takes ``dU``) the
+    elastoplastic form for the contacts at a cap that they load
+    (:func:`rotational_contact_stiffness`): G_rot^T Krr G_rot + G_rot^T Krn G."""
     from .rigidity import rotation_rows
 
     if layout is None:
         layout = layout_of(net)
+    if dU is not None and layout.rotations and net.law is not None and net.law.rolls:
+        Krr, Krn = rotational_contact_stiffness(net, dU, dR)
+        Gr = rotation_rows(net, layout)
+        G = rigidity_matrix(net, layout)
+        return sp.csr_matrix(Gr.T @ (Krr @ Gr) + Gr.T @ (Krn @ G))
     k = rotational_springs(net).ravel()
     if not np.any(k) or not layout.rotations:
         return sp.csr_matrix((layout.size, layout.size))
     Gr = rotation_rows(net, layout)
     return sp.csr_matrix(Gr.T @ (sp.diags(k) @ Gr))
+
+
+def rolling_capped_contacts(net: ProbeNetwork) -> np.ndarray:
+    """Contacts at the rolling cap, as the contact law decides from the history
+    (:meth:`openmm_gran.contact.ContactLaw.rolling_capped`, carried by the network)."""
+    return net.rolling_capped
+
+
+def twisting_capped_contacts(net: ProbeNetwork) -> np.ndarray:
+    """Contacts at the twisting cap (:meth:`openmm_gran.contact.ContactLaw.twisting_capped`)."""
+    return net.twisting_capped
+
+
+def cap_rates(net: ProbeNetwork, backbone_only: bool = True) -> dict:
+    """Per contact (of the backbone): ``direction`` (Nc, 3) the unit rolling moment by i on
+    j (0 where none), ``rolling_slope`` d|M_roll,cap|/dh = mu_roll R* K_N (N m/m),
+    ``twist_sign`` s_t = sign(M_t) (+1 where 0), ``twisting_slope``
+    d(mu_t F_crit)/dh = mu_t K_N + F_crit d mu_t/dh (N m/m): how the caps mu_roll R* F_crit
+    and mu_t F_crit grow with the overlap h (dF_crit/dh = K_N: the bridge force at contact
+    is constant)."""
+    from openmm_gran.contact.rolling import rolling_cap_coefficient
+
+    sel = net.active if (backbone_only and net.active is not None) else np.ones(net.nc, bool)
+    M = net.rolling_moment[sel]
+    mm = np.linalg.norm(M, axis=1)
+    out = dict(direction=M / np.where(mm > 0, mm, 1.0)[:, None])
+    kn, rstar = net.kn[sel], net.rstar[sel]
+    out["rolling_slope"] = rolling_cap_coefficient(net.law.model, rstar) * rstar * kn
+    mt = net.twisting_moment[sel]
+    out["twist_sign"] = np.where(mt < 0, -1.0, 1.0)
+    if net.law.twisting.active and net.dimension == 3:
+        _, _, mu_t, slope = (v[sel] for v in net.twisting_constants())
+        out["twisting_slope"] = mu_t * kn + net.critical_force[sel] * slope
+    else:
+        out["twisting_slope"] = np.zeros(len(kn))
+    return out
+
+
+def _moment_axis_components(net: ProbeNetwork, direction: np.ndarray, sel) -> np.ndarray:
+    """(Nc, n_roll) components of the rolling moment direction on the rolling rows of
+    G_rot (t1, t2 in 3D, e_z in 2D)."""
+    from .rigidity import rotation_directions
+
+    axes = rotation_directions(net)[: (1 if net.dimension == 2 else 2)]
+    return np.stack([np.einsum("ca,ca->c", direction, a[sel]) for a in axes], axis=1)
+
+
+def plastic_rotations(
+    net: ProbeNetwork, dU: np.ndarray, dR: np.ndarray, backbone_only: bool = True
+) -> tuple[np.ndarray, np.ndarray]:
+    """(rolling, twisting): contacts (of the backbone) at the rolling / twisting cap that the
+    relative displacements dU (rows of G) and rotations dR (rows of G_rot) load
+    plastically, as :func:`plastic_contacts` for the Coulomb limit: K_R m.dR_roll -
+    d|M_cap|/dh dU_n > 0 (the moment would outgrow its cap along its direction m) and
+    s_t K_twist dR_twist - d(mu_t F_crit)/dh dU_n > 0 (:func:`cap_rates`)."""
+    sel = net.active if (backbone_only and net.active is not None) else np.ones(net.nc, bool)
+    nb = int(sel.sum())
+    none = np.zeros(nb, bool)
+    if not net.frictional or net.law is None or not net.law.rolls:
+        return none, none.copy()
+    dn = np.asarray(dU).reshape(nb, rows_per_contact(net))[:, 0]
+    k = rotational_springs(net, backbone_only)
+    r = np.asarray(dR).reshape(nb, k.shape[1])
+    rate = cap_rates(net, backbone_only)
+    roll = none.copy()
+    if net.law.rolling.active:
+        c = _moment_axis_components(net, rate["direction"], sel)
+        dm = np.einsum("cq,cq->c", c, r[:, : c.shape[1]])
+        roll = net.rolling_capped[sel] & (k[:, 0] * dm - rate["rolling_slope"] * dn > 0)
+    twist = none.copy()
+    if net.law.twisting.active and net.dimension == 3:
+        crit = rate["twist_sign"] * k[:, 2] * r[:, 2] - rate["twisting_slope"] * dn
+        twist = net.twisting_capped[sel] & (crit > 0)
+    return roll, twist
+
+
+def rotational_contact_stiffness(
+    net: ProbeNetwork, dU: np.ndarray, dR: np.ndarray, backbone_only: bool = True
+) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+    """(Krr, Krn): the elastoplastic stiffness of the rolling and twisting rows, Krr on the
+    rows of G_rot (m_r Nc square) and Krn from the rows of G (m_r Nc x m Nc), so that the
+    moments by i on j change by Krr dR + Krn dU. Elastic diag(K_R, K_R, K_twist)
+    (:func:`rotational_springs`); for the contacts that dU, dR load at a cap
+    (:func:`plastic_rotations`) the capped spring is removed along the current moment and
+    the moment follows its cap instead, as the t1-row (s mu K_N, 0) of
+    :func:`contact_stiffness`: rolling K_R (1 - m m) on (t1, t2) and m d|M_cap|/dh on dU_n;
+    twisting 0 and s_t d(mu_t F_crit)/dh on dU_n (:func:`cap_rates`). Not symmetric."""
+    sel = net.active if (backbone_only and net.active is not None) else np.ones(net.nc, bool)
+    k = rotational_springs(net, backbone_only)
+    nb, mr = k.shape
+    m = rows_per_contact(net)
+    roll, twist = plastic_rotations(net, dU, dR, backbone_only)
+    rate = cap_rates(net, backbone_only)
+    rr = [np.arange(mr * nb)]  # Krr: the springs, then the plastic corrections (summed)
+    rc, rv = [rr[0]], [k.ravel()]
+    nr, nc_, nv = [], [], []  # Krn
+    q = np.flatnonzero(roll)
+    if len(q):
+        c = _moment_axis_components(net, rate["direction"], sel)[q]  # (nq, n_roll)
+        w = c.shape[1]
+        rows = mr * q[:, None] + np.arange(w)  # the rolling rows of the plastic contacts
+        rr.append(np.repeat(rows, w, axis=1).ravel())
+        rc.append(np.tile(rows, (1, w)).ravel())
+        rv.append((-k[q, 0][:, None, None] * c[:, :, None] * c[:, None, :]).ravel())
+        nr.append(rows.ravel())
+        nc_.append(np.repeat(m * q, w))
+        nv.append((c * rate["rolling_slope"][q][:, None]).ravel())
+    q = np.flatnonzero(twist)
+    if len(q):
+        rr.append(mr * q + 2)
+        rc.append(mr * q + 2)
+        rv.append(-k[q, 2])
+        nr.append(mr * q + 2)
+        nc_.append(m * q)
+        nv.append(rate["twist_sign"][q] * rate["twisting_slope"][q])
+
+    def csr(r, c, v, shape):
+        if not r:
+            return sp.csr_matrix(shape)
+        return sp.csr_matrix((np.concatenate(v), (np.concatenate(r), np.concatenate(c))), shape)
+
+    Krr = csr(rr, rc, rv, (mr * nb, mr * nb))
+    return Krr, csr(nr, nc_, nv, (mr * nb, m * nb))

@@ -7,7 +7,11 @@ overlap h = R_i + R_j - |r| (m, > 0 in contact). Forces are exerted by i on j (N
 ``normal_force`` is the net normal component F.n (repulsion positive; elastic + viscous +
 cohesion), ``cohesion_force`` its capillary part (<= 0), ``tangential_force`` the rest.
 K_N, K_T (N/m) and the sliding status come from the contact law
-(:class:`openmm_gran.contact.ContactLaw`), never from rules of their own.
+(:class:`openmm_gran.contact.ContactLaw`), never from rules of their own. With rolling or
+twisting resistance the contacts also carry that history as the engine keeps it: the rolling
+displacement u_r (m, (Nc, 3)) and the twist angle theta (rad, (Nc,)) of
+openmm_gran.contact.rolling and .twisting (zeros without it, or for pairs the history does not
+list).
 
 Used by the engine (`Simulation.contacts`), the measures (`openmm_gran.analysis.measures`) and the
 probes (`probes.network`, which adds rattlers and the pinning).
@@ -99,6 +103,8 @@ class ContactNetwork:
     overlap (Nc,) m; normal_force (Nc,) N (net); cohesion_force (Nc,) N; tangential_force
     (Nc, 3) N; sliding (Nc,) bool; kn, kt (Nc,) N/m; alpha_t (Nc,) -; plus n_grains, the
     Coulomb coefficient ``friction``, ``frictionless`` and the cell ``volume`` (m^3).
+    ``rolling_displacement`` (Nc, 3) m and ``twist_angle`` (Nc,) rad: the rolling and
+    twisting history (module doc; zeros when there is none).
 
     ``dimension`` is 3, or 2 for disks: a 2D network keeps the same (Nc, 3) arrays with
     every z component 0 (the disks lie in the plane z = 0; rotations are about z), and its
@@ -122,14 +128,18 @@ class ContactNetwork:
     sliding: np.ndarray | None = None
     frictionless: bool = False
     dimension: int = 3
+    rolling_displacement: np.ndarray | None = None
+    twist_angle: np.ndarray | None = None
 
     def __post_init__(self):
         nc = len(self.pairs)
-        for name in ("kn", "kt", "cohesion_force"):
+        for name in ("kn", "kt", "cohesion_force", "twist_angle"):
             if getattr(self, name) is None:
                 setattr(self, name, np.zeros(nc))
         if self.sliding is None:
             self.sliding = np.zeros(nc, bool)
+        if self.rolling_displacement is None:
+            self.rolling_displacement = np.zeros((nc, 3))
 
     @property
     def n_contacts(self) -> int:
@@ -173,10 +183,16 @@ class ContactNetwork:
             self.sliding[keep],
             self.frictionless,
             self.dimension,
+            self.rolling_displacement[keep],
+            self.twist_angle[keep],
         )
 
 
-def _finish(law, n_grains, i, j, image, r, h, dist, consts, fn_net, ft, fcoh, volume, dimension=3):
+def _finish(
+    law, n_grains, i, j, image, r, h, dist, consts, fn_net, ft, fcoh, volume, dimension=3, rt=None
+):
+    """The ContactNetwork of the touching pairs; ``rt``: their (rolling displacement,
+    twist angle), or None (zeros)."""
     n = r / np.where(dist > 0, dist, 1.0)[:, None]
     kn, kt = law.stiffness(h, consts)
     if law.frictionless:
@@ -200,6 +216,7 @@ def _finish(law, n_grains, i, j, image, r, h, dist, consts, fn_net, ft, fcoh, vo
         sliding,
         law.frictionless,
         int(dimension),
+        *((None, None) if rt is None else rt),
     )
 
 
@@ -225,6 +242,7 @@ def contacts_of_state(state: State, law: ContactLaw | None = None) -> ContactNet
     fcoh = law.cohesion_force(h, np.ones(len(h), bool), consts)
     fn = law.normal_force(h, consts.hertz) + fcoh
     ft = np.zeros((len(i), 3))
+    rt = None
     hist = state.contacts
     if len(hist) and len(i):
         if getattr(state, "dimension", 3) == 2:
@@ -236,6 +254,7 @@ def contacts_of_state(state: State, law: ContactLaw | None = None) -> ContactNet
         s = np.asarray(h_tf, float)[q[hit]]
         nh = r[hit] / dist[hit, None]
         ft[hit] = s - np.einsum("ca,ca->c", s, nh)[:, None] * nh
+        rt = _rolling_history(state.extras, q, hit, len(i))
     return _finish(
         law,
         state.n,
@@ -251,7 +270,25 @@ def contacts_of_state(state: State, law: ContactLaw | None = None) -> ContactNet
         fcoh,
         state.volume,
         getattr(state, "dimension", 3),
+        rt,
     )
+
+
+def _rolling_history(extras: dict, q: np.ndarray, hit: np.ndarray, nc: int):
+    """(rolling displacement (nc, 3) m, twist angle (nc,) rad) of the contacts from a state's
+    /contacts/rolling_displacement and /contacts/twist_angle (rows q[hit] of the state's
+    contact history, as its tangential forces; stored values unchanged, the engine projects
+    u_r on the contact plane itself), zeros where absent; None when the state has neither."""
+    su = extras.get("contacts/rolling_displacement")
+    st = extras.get("contacts/twist_angle")
+    if su is None and st is None:
+        return None
+    ur, tw = np.zeros((nc, 3)), np.zeros(nc)
+    if su is not None:
+        ur[hit] = np.asarray(su, float).reshape(-1, 3)[q[hit]]
+    if st is not None:
+        tw[hit] = np.asarray(st, float).reshape(-1)[q[hit]]
+    return ur, tw
 
 
 def contacts_of_dynamics(
@@ -284,7 +321,22 @@ def contacts_of_dynamics(
         fcoh,
         float(np.prod(np.asarray(d.lengths)[: int(dimension)])),
         dimension,
+        _dynamics_rolling_history(d, t),
     )
+
+
+def _dynamics_rolling_history(d: Dynamics, touching: np.ndarray):
+    """The engine's (rolling displacement, twist angle) of the touching pairs, or None
+    without rolling and twisting resistance."""
+    from openmm_gran.engine.backends.base import ROLLING_KEY, TWIST_KEY
+
+    ur, tw = d.extras.get(ROLLING_KEY), d.extras.get(TWIST_KEY)
+    if ur is None and tw is None:
+        return None
+    n = int(np.sum(touching))
+    ur = np.zeros((n, 3)) if ur is None else np.asarray(ur, float).reshape(-1, 3)[touching]
+    tw = np.zeros(n) if tw is None else np.asarray(tw, float).reshape(-1)[touching]
+    return ur, tw
 
 
 def bridges_of_dynamics(d: Dynamics) -> tuple[np.ndarray, np.ndarray]:

@@ -6,7 +6,8 @@ tangential, cohesion, rolling) and answers, for the engine, the measures and the
 * ``frictionless``: no tangential force can exist (tangential "none" or mu = 0);
 * ``cohesive``: attractive bridges act;
 * ``sliding(normal_force, tangential_force)``: contacts at the Coulomb limit, with the one
-  tolerance ``SLIDING_TOL``;
+  tolerance ``SLIDING_TOL``; ``rolling_capped`` and ``twisting_capped`` the same test for
+  the rolling and twisting caps (on ``critical_force``, LAMMPS' Fncrit);
 * ``pair_constants(...)``: the per-pair constants every kernel reads;
 * ``stiffness(h, consts)``: K_N and K_T of contacts (what the probes assemble);
 * ``normal_force(h, consts)``, ``energy(...)``: NumPy forms of the formulas.
@@ -38,10 +39,11 @@ SLIDING_TOL = 1e-9
 def at_coulomb_limit(
     repulsive_normal_force: np.ndarray,
     tangential_magnitude: np.ndarray,
-    mu: float,
+    mu: float | np.ndarray,
     tol: float = SLIDING_TOL,
 ) -> np.ndarray:
-    """The one sliding test: |F_T| >= mu F_N (1 - tol) with F_N > 0 (N, arrays)."""
+    """The one sliding test: |F_T| >= mu F_N (1 - tol) with F_N > 0 (N, arrays; mu one
+    coefficient or one per contact)."""
     fn = np.asarray(repulsive_normal_force, float)
     return (np.asarray(tangential_magnitude, float) >= mu * fn * (1 - tol)) & (fn > 0)
 
@@ -141,6 +143,45 @@ class ContactLaw:
         if self.frictionless:
             return np.zeros(fn.shape, bool)
         return at_coulomb_limit(fn, mag, self.friction)
+
+    @staticmethod
+    def critical_force(
+        repulsive_normal_force: np.ndarray, cohesion_force: np.ndarray | None = None
+    ) -> np.ndarray:
+        """LAMMPS' ``Fncrit`` of the rolling and twisting caps (N): the repulsive normal
+        force plus the pull-off force of the bridge, F_crit = F_N - F_coh (F_coh <= 0 the
+        capillary force; openmm_gran.contact.rolling). The Coulomb cap of the tangential
+        force takes the repulsive part alone (:meth:`sliding`)."""
+        fn = np.asarray(repulsive_normal_force, float)
+        return fn if cohesion_force is None else fn - np.asarray(cohesion_force, float)
+
+    def rolling_capped(
+        self, critical_force: np.ndarray, rolling_force: np.ndarray, rstar: np.ndarray
+    ) -> np.ndarray:
+        """Contacts at the rolling cap: |F_r| >= mu_roll F_crit (1 - SLIDING_TOL) with
+        F_crit > 0 (:meth:`critical_force`, N), F_r the rolling "force" (Nc, 3) or its
+        magnitude (N; k_roll |u_r| at rest), mu_roll per pair of reduced radii ``rstar``
+        (m; rolling_friction, or rolling_length/R*). All False without rolling resistance."""
+        from openmm_gran.contact.rolling import rolling_cap_coefficient
+
+        fc = np.asarray(critical_force, float)
+        if not self.rolling.active:
+            return np.zeros(fc.shape, bool)
+        fr = np.asarray(rolling_force, float)
+        mag = np.linalg.norm(fr, axis=-1) if fr.ndim == 2 else np.abs(fr)
+        return at_coulomb_limit(fc, mag, rolling_cap_coefficient(self.model, rstar))
+
+    def twisting_capped(
+        self, critical_force: np.ndarray, twisting_moment: np.ndarray, mu_twist: np.ndarray
+    ) -> np.ndarray:
+        """Contacts at the twisting cap: |M_t| >= mu_t F_crit (1 - SLIDING_TOL) with
+        F_crit > 0 (N), M_t the twisting moment (N m; k_t |theta| at rest), mu_t (m) per
+        pair (openmm_gran.contact.twisting.twisting_constants). All False without twisting
+        resistance."""
+        fc = np.asarray(critical_force, float)
+        if not self.twisting.active:
+            return np.zeros(fc.shape, bool)
+        return at_coulomb_limit(fc, np.abs(np.asarray(twisting_moment, float)), mu_twist)
 
     @property
     def kernel_key(self) -> tuple:

@@ -318,22 +318,12 @@ def rolling_update(
 
 
 def _twisting_constants(law: ContactLaw, c: PairConstants, h, rstar):
-    """(k_t, gamma_t, mu_t) per pair of the twisting sub-model (see contact/twisting.py)."""
-    m = law.model
-    P = len(h)
-    if law.twisting.name == "sds":
-        return (
-            np.full(P, float(m.twisting_stiffness)),
-            np.full(P, float(m.twisting_damping)),
-            np.full(P, float(m.twisting_friction)),
-        )
-    from openmm_gran.contact.twisting import marshall_ktang
+    """(k_t, gamma_t, mu_t) per pair of the twisting sub-model, from its formulas
+    (openmm_gran.contact.twisting.twisting_constants)."""
+    from openmm_gran.contact.twisting import twisting_constants
 
-    a = np.sqrt(np.maximum(h, 0.0) * rstar)
     kn = law.normal_stiffness(np.maximum(h, 0.0), c.hertz)
-    ktang = numpy_function(marshall_ktang(law.tangential.name), ("at", "kn", "a"))
-    k = np.where(a > 0, ktang(c.alpha_t, kn, np.where(a > 0, a, 1.0)), 0.0)
-    return 0.5 * k * a * a, np.zeros(P), (2.0 / 3.0) * law.friction * a
+    return twisting_constants(law, h, rstar, c.alpha_t, kn)[:3]
 
 
 def lever_arms(h: np.ndarray, ri: np.ndarray, rj: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -24,13 +24,25 @@ has it, so that runs compare step by step.)
 
 F_crit: as for the rolling resistance (openmm_gran.contact.rolling). History:
 ``twist_angle`` (Nc,), rad.
+
+Each sub-model writes its constants once, as formulas: ``stiffness`` k_t, ``cap`` mu_t and
+``cap_slope`` d mu_t/dh (how the cap grows with the overlap, for the probes' elastoplastic
+twisting row); :func:`twisting_constants` evaluates them with NumPy (the NumPy contact law
+and the probes), the OpenMM backend reads ``stiffness``; the Numba kernel writes the same
+expressions in its template (numba_kernel._TWIST_MARSHALL).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
 
 from openmm_gran.contact.base import Param, SubModel, non_negative, positive
+
+if TYPE_CHECKING:  # the annotations only
+    from openmm_gran.contact.law import ContactLaw
 
 _K = Param(
     "twisting_stiffness",
@@ -63,7 +75,13 @@ class TwistSDS(SubModel):
     name: str = "sds"
     params: tuple = (_K, _G, _MU)
     history: tuple = ("twist_angle",)
-    formulas: dict = field(default_factory=lambda: {"stiffness": "ktw"})
+    formulas: dict = field(
+        default_factory=lambda: {
+            "stiffness": "ktw",  # k_t (N m/rad)
+            "cap": "mutw",  # mu_t (m): |M_t| <= mu_t F_crit
+            "cap_slope": "0.0",  # d mu_t / dh (-)
+        }
+    )
     stiffness: str = "k_twist (N m/rad) on the twisting row (0 at the twisting cap)"
 
 
@@ -78,7 +96,13 @@ class Marshall(SubModel):
         }
     )
     history: tuple = ("twist_angle",)
-    formulas: dict = field(default_factory=lambda: {"stiffness": "0.5*ktang*a*a"})
+    formulas: dict = field(
+        default_factory=lambda: {
+            "stiffness": "0.5*ktang*a*a",  # k_t = k_tang a^2/2 (eq. 32)
+            "cap": "(2.0/3.0)*mu*a",  # mu_t = (2/3) mu a (m, eq. 44)
+            "cap_slope": "mu*a/(3.0*h)",  # d mu_t / dh, a = sqrt(h R*) (-)
+        }
+    )
     stiffness: str = "k_tang a^2/2 on the twisting row (0 at the twisting cap)"
 
     def validate(self, model):
@@ -98,3 +122,40 @@ def marshall_ktang(tangential: str) -> str:
     """The expression of LAMMPS' tangential coefficient k over the kernel variables
     (at, kn, a): K_T/a for mindlin (8 G* with Hertz), K_T for linear."""
     return "at*kn/a" if tangential == "mindlin" else "at*kn"
+
+
+def twisting_constants(
+    law: ContactLaw, h: np.ndarray, rstar: np.ndarray, alpha_t: np.ndarray, kn: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(k_t (N m/rad), gamma_t (N m s/rad), mu_t (m), d mu_t/dh (-)) per pair of the law's
+    twisting sub-model, from its formulas ``stiffness``, ``cap`` and ``cap_slope``: ``sds``
+    reads its parameters, ``marshall`` the contact radius a = sqrt(h R*) and LAMMPS'
+    tangential coefficient k_tang (:func:`marshall_ktang` over K_T/K_N ``alpha_t`` and K_N
+    ``kn``, N/m); h overlaps (m), rstar R* (m), arrays of one length. Zeros where apart
+    (marshall: a = 0). The NumPy form of the constants the backends write from the same
+    formulas (numpy_law.rolling_update, the probes' twisting springs and caps)."""
+    import numpy as np
+
+    from openmm_gran.contact.expr import numpy_function
+
+    t, m = law.twisting, law.model
+    h = np.asarray(h, float)
+    P = h.shape
+    if t.name == "sds":
+        args = ("ktw", "mutw")
+        vals = (float(m.twisting_stiffness), float(m.twisting_friction))
+        k, mu_t, slope = (
+            np.full(P, float(numpy_function(t.formula(s), args)(*vals)))
+            for s in ("stiffness", "cap", "cap_slope")
+        )
+        return k, np.full(P, float(m.twisting_damping)), mu_t, slope
+    a = np.sqrt(np.maximum(h, 0.0) * np.asarray(rstar, float))
+    on = a > 0
+    a1 = np.where(on, a, 1.0)
+    ktang = numpy_function(marshall_ktang(law.tangential.name), ("at", "kn", "a"))
+    kta = np.where(on, ktang(alpha_t, kn, a1), 0.0)
+    k = numpy_function(t.formula("stiffness"), ("ktang", "a"))(kta, a)
+    mu = law.friction
+    mu_t = numpy_function(t.formula("cap"), ("mu", "a"))(mu, a)
+    slope = numpy_function(t.formula("cap_slope"), ("mu", "a", "h"))(mu, a1, np.where(on, h, 1.0))
+    return k, np.zeros(P), mu_t, np.where(on, slope, 0.0)
