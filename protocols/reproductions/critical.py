@@ -330,8 +330,10 @@ def figure(runs: list[dict], quantities: dict, path: str | Path, start: float, r
     lo, hi = PUBLISHED["z_star"]
     axes[1, 0].axhspan(lo, hi, color="0.85", label="published z* 4.5–4.7 (Sect. 5)")
     axes[1, 1].axhline(PUBLISHED["c2"], color="k", lw=1.5, label="published c~2 ≈ 0.07 (Fig. 10)")
+    end = max([x["eps_final"] for x in runs], default=start)
     for ax, (_key, ylabel) in zip(axes.flat, panels):
-        ax.axvspan(start, ax.get_xlim()[1], color="C7", alpha=0.08)
+        ax.axvspan(start, end, color="C7", alpha=0.12)
+        ax.set_xlim(0, end * 1.02)
         ax.set_ylabel(ylabel)
         ax.legend(fontsize=7)
     for ax in axes[1]:
