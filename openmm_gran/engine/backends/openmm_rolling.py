@@ -135,7 +135,7 @@ def _twist_constants(D, law, h: str) -> None:
     D("kta", f"select(step(-a_c),0,{_lep(marshall_ktang(law.tangential.name), a='a_c')})")
     D("kt_", _lep(law.twisting.formula("stiffness"), ktang="kta", a="a_c"))
     D("gt_", "0")
-    D("mt_", "(2.0/3.0)*mu*a_c")
+    D("mt_", _lep(law.twisting.formula("cap"), a="a_c"))
 
 
 def moment_expression(law: ContactLaw, gate: int = 600) -> str:
