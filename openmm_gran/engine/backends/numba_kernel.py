@@ -601,9 +601,9 @@ mt_ = mutw
 _TWIST_MARSHALL = r"""
 a_c = math.sqrt(hc * rstar)
 kta = @@KTANG@@ if a_c > 0.0 else 0.0
-kt_ = 0.5 * kta * a_c * a_c
+kt_ = @@KT@@
 gt_ = 0.0
-mt_ = (2.0 / 3.0) * mu * a_c
+mt_ = @@MT@@
 """
 
 _ROLLING_TORQUE = r"""
@@ -652,8 +652,11 @@ def _rolling_source(law, body: str, sc) -> str:
     if law.twisting.name == "marshall":
         from openmm_gran.contact.twisting import marshall_ktang
 
-        consts = _TWIST_MARSHALL.replace(
-            "@@KTANG@@", sc(marshall_ktang(law.tangential.name), a="a_c")
+        t = law.twisting
+        consts = (
+            _TWIST_MARSHALL.replace("@@KTANG@@", sc(marshall_ktang(law.tangential.name), a="a_c"))
+            .replace("@@KT@@", sc(t.formula("stiffness"), ktang="kta", a="a_c"))
+            .replace("@@MT@@", sc(t.formula("cap"), a="a_c"))
         )
     else:
         consts = _TWIST_SDS
@@ -672,11 +675,8 @@ def _rolling_source(law, body: str, sc) -> str:
 
             a_o = "math.sqrt(h_o * rstar)"
             kn_o = "(" + sc(law.normal.formula("stiffness"), h="h_o") + ")"
-            k_old = (
-                "0.5 * ("
-                + sc(marshall_ktang(law.tangential.name), a=a_o, kn=kn_o)
-                + f") * {a_o} * {a_o}"
-            )
+            kta_o = "(" + sc(marshall_ktang(law.tangential.name), a=a_o, kn=kn_o) + ")"
+            k_old = sc(law.twisting.formula("stiffness"), ktang=kta_o, a=a_o)
         e_twist = f"e_old += 0.5 * ({k_old}) * twa[c] * twa[c]"
     old = _ROLLING_ENERGY_OLD.replace("@@ROLL_E_OLD@@", e_roll).replace("@@TWIST_E_OLD@@", e_twist)
     body = body.replace("@@RT@@", _RT_ARGS)
