@@ -1,6 +1,7 @@
 """The layout of the packages: no module imports another in a circle (module-level and
-deferred imports alike), the run loop is the one place that advances time, and the one
-place that builds a progress bar is openmm_gran.reporters.progress."""
+deferred imports alike; an import under ``if TYPE_CHECKING:`` never runs and does not
+count), the run loop is the one place that advances time, and the one place that builds a
+progress bar is openmm_gran.reporters.progress."""
 
 from __future__ import annotations
 
@@ -22,12 +23,38 @@ def _modules() -> dict:
     return {_module_name(p): p for pkg in PACKAGES for p in (ROOT / pkg).rglob("*.py")}
 
 
+def _is_type_checking(test: ast.expr) -> bool:
+    """``TYPE_CHECKING`` or ``typing.TYPE_CHECKING``: the test of a block that never runs."""
+    if isinstance(test, ast.Name):
+        return test.id == "TYPE_CHECKING"
+    return (
+        isinstance(test, ast.Attribute)
+        and test.attr == "TYPE_CHECKING"
+        and isinstance(test.value, ast.Name)
+        and test.value.id == "typing"
+    )
+
+
+def _run_time_nodes(tree: ast.AST):
+    """Every node of ``tree`` as ast.walk gives them, less the bodies of the
+    ``if TYPE_CHECKING:`` blocks (their ``else`` runs, and is kept)."""
+    todo = [tree]
+    while todo:
+        node = todo.pop()
+        yield node
+        if isinstance(node, ast.If) and _is_type_checking(node.test):
+            todo.extend([node.test, *node.orelse])
+        else:
+            todo.extend(ast.iter_child_nodes(node))
+
+
 def _imports(name: str, path: Path, known: set) -> set:
-    """The project modules that ``name`` imports anywhere in its file."""
+    """The project modules that ``name`` imports anywhere in its file at run time (an
+    import under ``if TYPE_CHECKING:`` is for the type checker only)."""
     is_pkg = path.name == "__init__.py"
     base = name.split(".") if is_pkg else name.split(".")[:-1]
     out = set()
-    for node in ast.walk(ast.parse(path.read_text())):
+    for node in _run_time_nodes(ast.parse(path.read_text())):
         targets = []
         if isinstance(node, ast.Import):
             targets = [a.name for a in node.names]
@@ -96,6 +123,36 @@ def test_the_cycle_finder_finds_a_circle(tmp_path, monkeypatch):
         (tmp_path / other).mkdir()
     monkeypatch.setattr(__import__(__name__), "ROOT", tmp_path)
     assert import_cycles() == [["openmm_gran.a", "openmm_gran.b"]]
+
+
+def test_imports_under_type_checking_close_no_circle(tmp_path, monkeypatch):
+    """The check itself: an import that only the type checker sees (``if TYPE_CHECKING:``
+    or ``if typing.TYPE_CHECKING:``, at module level or in a function) closes no circle;
+    the same import at run time, or in the ``else`` of such a block, does."""
+    pkg = tmp_path / "openmm_gran"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("from .b import x\n")
+    for other in ("probes", "protocols"):
+        (tmp_path / other).mkdir()
+    monkeypatch.setattr(__import__(__name__), "ROOT", tmp_path)
+    b = pkg / "b.py"
+    for only_typing in (
+        "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from .a import y\n",
+        "import typing\nif typing.TYPE_CHECKING:\n    from .a import y\n",
+        "def f():\n    from typing import TYPE_CHECKING\n"
+        "    if TYPE_CHECKING:\n        import openmm_gran.a\n",
+    ):
+        b.write_text(only_typing)
+        assert import_cycles() == [], only_typing
+    for run_time in (
+        "from .a import y\n",
+        "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    pass\n"
+        "else:\n    from .a import y\n",
+        "import sys\nif sys.version_info >= (3,):\n    from .a import y\n",
+    ):
+        b.write_text(run_time)
+        assert import_cycles() == [["openmm_gran.a", "openmm_gran.b"]], run_time
 
 
 def test_one_place_builds_a_progress_bar():
