@@ -20,15 +20,6 @@ PACKAGES = ("openmm_gran", "probes", "protocols")
 # one (directly or not), and tests/test_layout.py counts the imports under TYPE_CHECKING too,
 # so the annotation's import would close a circle. {module: parameter names}.
 BLOCKED = {
-    # model/materials: ContactModel and Materials of openmm_gran.state.state, which imports
-    # the contact law and its sub-models (ContactModel.validate, the registry)
-    "openmm_gran.contact.base": {"model"},
-    "openmm_gran.contact.law": {"model", "materials"},
-    "openmm_gran.contact.normal": {"model", "materials"},
-    "openmm_gran.contact.registry": {"model"},
-    "openmm_gran.contact.rolling": {"model"},
-    "openmm_gran.contact.tangential": {"model"},
-    "openmm_gran.contact.twisting": {"model"},
     # state/contacts: State and Contacts of openmm_gran.state.state, which imports both
     "openmm_gran.engine.walls": {"state"},
     "openmm_gran.state.planar": {"state", "contacts"},

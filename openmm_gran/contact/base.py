@@ -20,6 +20,10 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # the annotations only
+    from openmm_gran.state.state import ContactModel
 
 #: variables a formula may use, with their units (per pair unless noted)
 KERNEL_VARIABLES = {
@@ -89,7 +93,7 @@ class SubModel:
         out.update(self.reads)
         return out
 
-    def validate(self, model) -> str | None:
+    def validate(self, model: ContactModel) -> str | None:
         """The first refusal of the ``model``'s values of its parameters, or None."""
         for p in self.params:
             msg = p.check(getattr(model, p.name))

@@ -19,6 +19,7 @@ Lepton passes, :mod:`openmm_gran.contact.numpy_law` evaluates the update with Nu
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -29,6 +30,9 @@ from openmm_gran.contact.normal import NORMAL
 from openmm_gran.contact.rolling import ROLLING
 from openmm_gran.contact.tangential import TANGENTIAL
 from openmm_gran.contact.twisting import TWISTING
+
+if TYPE_CHECKING:  # the annotations only
+    from openmm_gran.state.state import ContactModel, Materials
 
 #: relative tolerance of the Coulomb test |F_T| >= mu F_N (1 - SLIDING_TOL): a contact is
 #: sliding when its tangential force is at the cap to within round-off of the update
@@ -85,7 +89,7 @@ def effective_moduli(
 class ContactLaw:
     """The composed contact law of a `ContactModel` (see the module docstring)."""
 
-    def __init__(self, model):
+    def __init__(self, model: ContactModel):
         from openmm_gran.errors import StateError
 
         model.validate()
@@ -170,7 +174,7 @@ class ContactLaw:
         j: np.ndarray,
         radius: np.ndarray,
         material: np.ndarray,
-        materials,
+        materials: Materials,
         mass: np.ndarray,
     ) -> PairConstants:
         """Constants of the pairs (i[k], j[k]) from grain radii (m), materials and masses."""
@@ -216,7 +220,7 @@ class ContactLaw:
             or (t.name == "linear" and not self.model.tangential_ratio > 0)
         )
 
-    def check_materials(self, materials) -> None:
+    def check_materials(self, materials: Materials) -> None:
         """StateError naming the field when E or nu are needed but absent or invalid."""
         from openmm_gran.errors import StateError
 

@@ -17,8 +17,12 @@ argument (`ContactLaw.pair_constants` fills ``kh``).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from openmm_gran.contact.base import Param, SubModel, positive
+
+if TYPE_CHECKING:  # the annotations only
+    from openmm_gran.state.state import ContactModel, Materials
 
 
 @dataclass
@@ -42,7 +46,9 @@ class Hertz(SubModel):
     #: k_H needs the grains' elastic constants (E, nu)
     needs_materials: bool = True
 
-    def reference_stiffness(self, model, materials, force: float, diameter: float) -> float:
+    def reference_stiffness(
+        self, model: ContactModel, materials: Materials, force: float, diameter: float
+    ) -> float:
         """K_N (N/m) of a contact carrying ``force`` (N) between grains of ``diameter``
         (m) of material 0: (3^(1/3)/2) E~^(2/3) a^(1/3) F^(1/3), Eq. 2 of [Roux-review]."""
         E = materials.young_modulus[0]
@@ -51,7 +57,12 @@ class Hertz(SubModel):
         return 3 ** (1 / 3) / 2 * et ** (2 / 3) * diameter ** (1 / 3) * force ** (1 / 3)
 
     def stiffness_number(
-        self, model, materials, pressure: float, diameter: float, dimension: int = 3
+        self,
+        model: ContactModel,
+        materials: Materials,
+        pressure: float,
+        diameter: float,
+        dimension: int = 3,
     ) -> float:
         """kappa = (E~/P)^(2/3) (-) at the pressure P (Pa), E~ = E/(1 - nu^2) of material 0
         (Eq. 7 of [Roux-review])."""
@@ -89,12 +100,19 @@ class Linear(SubModel):
     stiffness: str = "K_N = normal_stiffness on the normal rows of G"
     needs_materials: bool = False
 
-    def reference_stiffness(self, model, materials, force: float, diameter: float) -> float:
+    def reference_stiffness(
+        self, model: ContactModel, materials: Materials | None, force: float, diameter: float
+    ) -> float:
         """K_N itself (N/m): the stiffness does not depend on the force."""
         return float(model.normal_stiffness)
 
     def stiffness_number(
-        self, model, materials, pressure: float, diameter: float, dimension: int = 3
+        self,
+        model: ContactModel,
+        materials: Materials,
+        pressure: float,
+        diameter: float,
+        dimension: int = 3,
     ) -> float:
         """kappa = K_N/(a^(d-2) P) (-) (K_N/P in 2D, [Roux-lectures-1]; a the mean
         ``diameter``, m; P the pressure, Pa, N/m in 2D)."""

@@ -21,6 +21,8 @@ two lists are the same).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from openmm_gran.contact.base import Param, non_negative
 from openmm_gran.contact.cohesion import COHESION
 from openmm_gran.contact.damping import Viscous
@@ -28,6 +30,9 @@ from openmm_gran.contact.normal import NORMAL
 from openmm_gran.contact.rolling import ROLLING
 from openmm_gran.contact.tangential import TANGENTIAL
 from openmm_gran.contact.twisting import TWISTING
+
+if TYPE_CHECKING:  # the annotations only
+    from openmm_gran.state.state import ContactModel
 
 #: the roles a ContactModel names, and their sub-models (the state file's string attributes)
 ROLES = {
@@ -59,12 +64,12 @@ def file_attributes() -> tuple:
     return tuple(k for k in declared_params() if k not in ("friction", "damping_ratio"))
 
 
-def selected(model) -> list:
+def selected(model: ContactModel) -> list:
     """The sub-models a (valid) model selects: damping, then one per role."""
     return [Viscous()] + [ROLES[role][getattr(model, role)]() for role in ROLES]
 
 
-def refusal(model) -> str | None:
+def refusal(model: ContactModel) -> str | None:
     """The first problem of ``model`` as a one-line message, or None when it is valid."""
     msg = FRICTION.check(model.friction)
     if msg:

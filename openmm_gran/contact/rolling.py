@@ -35,6 +35,8 @@ from openmm_gran.contact.base import Param, SubModel, non_negative, positive
 if TYPE_CHECKING:  # the annotations only: numpy is imported where it is used
     import numpy as np
 
+    from openmm_gran.state.state import ContactModel
+
 ROLLING_PARAMS = (
     Param(
         "rolling_stiffness",
@@ -89,7 +91,7 @@ class SDS(SubModel):
     )
     stiffness: str = "K_R = k_roll R*^2 (N m/rad) on the two rolling rows (0 at the rolling cap)"
 
-    def validate(self, model) -> str | None:
+    def validate(self, model: ContactModel) -> str | None:
         msg = super().validate(model)
         if msg:
             return msg
@@ -105,7 +107,7 @@ class SDS(SubModel):
 ROLLING = {"none": NoRolling, "sds": SDS}
 
 
-def rolling_cap_coefficient(model, rstar: float | np.ndarray) -> np.ndarray:
+def rolling_cap_coefficient(model: ContactModel, rstar: float | np.ndarray) -> np.ndarray:
     """mu_roll of the pairs of reduced radii ``rstar`` (m): rolling_friction, or
     rolling_length / R* when the cap is given as a length."""
     import numpy as np

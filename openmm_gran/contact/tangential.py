@@ -19,8 +19,12 @@ History: the tangential force S of the last step (N), per contact.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from openmm_gran.contact.base import Param, SubModel, non_negative
+
+if TYPE_CHECKING:  # the annotations only
+    from openmm_gran.state.state import ContactModel
 
 #: K_T/K_N of the tangential spring (0: Mindlin's 4G*/E* from the materials)
 TANGENTIAL_RATIO = Param(
@@ -60,7 +64,7 @@ class Mindlin(SubModel):
     )
     stiffness: str = "K_T = alpha_T K_N on the two tangential rows of G (0 where sliding)"
 
-    def validate(self, model) -> str | None:
+    def validate(self, model: ContactModel) -> str | None:
         if model.normal not in self.requires_normal:
             return (
                 "contact_model.tangential 'mindlin' rescales K_T with the Hertz "

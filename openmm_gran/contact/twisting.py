@@ -29,8 +29,12 @@ F_crit: as for the rolling resistance (openmm_gran.contact.rolling). History:
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from openmm_gran.contact.base import Param, SubModel, non_negative, positive
+
+if TYPE_CHECKING:  # the annotations only
+    from openmm_gran.state.state import ContactModel
 
 _K = Param(
     "twisting_stiffness",
@@ -89,7 +93,7 @@ class Marshall(SubModel):
     formulas: dict = field(default_factory=lambda: {"stiffness": "0.5*ktang*a*a"})
     stiffness: str = "k_tang a^2/2 on the twisting row (0 at the twisting cap)"
 
-    def validate(self, model) -> str | None:
+    def validate(self, model: ContactModel) -> str | None:
         if model.tangential not in ("mindlin", "linear"):
             return (
                 "contact_model.twisting 'marshall' takes its constants from the "
