@@ -20,9 +20,6 @@ PACKAGES = ("openmm_gran", "probes", "protocols")
 # one (directly or not), and tests/test_layout.py counts the imports under TYPE_CHECKING too,
 # so the annotation's import would close a circle. {module: parameter names}.
 BLOCKED = {
-    # state/contacts: State and Contacts of openmm_gran.state.state, which imports both
-    "openmm_gran.engine.walls": {"state"},
-    "openmm_gran.state.planar": {"state", "contacts"},
     # backend: the OpenMMBackend of openmm_backend, which imports its wall passes
     "openmm_gran.engine.backends.openmm_walls": {"backend"},
     # sim: openmm_gran.engine.simulation.Simulation, which imports the reporters and, through

@@ -32,6 +32,7 @@ from openmm_gran.errors import StateError
 if TYPE_CHECKING:  # the annotations only
     from openmm_gran.contact.law import ContactLaw
     from openmm_gran.engine.cell import Loading
+    from openmm_gran.state.state import State
 
 
 @dataclass
@@ -108,7 +109,7 @@ def _finite(name, a):
         raise StateError(f"{name} contains {what} values (first at row {k})")
 
 
-def validate_state(state) -> None:
+def validate_state(state: State) -> None:
     """StateError naming the first problem of the gravity, periodic and wall items of a
     State (called by State.validate when any of them is present)."""
     d = state.dimension
@@ -132,7 +133,7 @@ def validate_state(state) -> None:
     _check_grain_sides(w, state)
 
 
-def _check_walls(w: Walls, state) -> None:
+def _check_walls(w: Walls, state: State) -> None:
     nw = len(w)
     d = state.dimension
     for name in ("position", "side", "material", "velocity", "stress"):
@@ -173,7 +174,7 @@ def _check_walls(w: Walls, state) -> None:
         raise StateError("walls/stress must be > 0 (compression) where finite")
 
 
-def _check_wall_history(w: Walls, state) -> None:
+def _check_wall_history(w: Walls, state: State) -> None:
     nc = len(w.contact_pairs)
     if w.tangential_force.shape != (nc, 3):
         raise StateError(
@@ -190,7 +191,7 @@ def _check_wall_history(w: Walls, state) -> None:
         raise StateError("walls/contacts/tangential_force has z components in a 2D state")
 
 
-def _check_grain_sides(w: Walls, state) -> None:
+def _check_grain_sides(w: Walls, state: State) -> None:
     """Refuse a grain behind a wall, or overlapping it by more than its radius."""
     x = np.asarray(state.position, float)
     for k in range(len(w)):
@@ -238,7 +239,7 @@ class WallStatic:
         return n
 
 
-def wall_static(state, law: ContactLaw) -> WallStatic:
+def wall_static(state: State, law: ContactLaw) -> WallStatic:
     """The WallStatic of a State under a ContactLaw: the pair constants of each grain
     with each wall as the grain-grain ones with R_wall, m_wall -> infinity."""
     from openmm_gran.contact.cohesion import capillary_constants
@@ -294,7 +295,11 @@ def overlap(r: np.ndarray, ws: WallStatic) -> np.ndarray:
 
 
 def initial_history(
-    state, ws: WallStatic, law: ContactLaw, x: np.ndarray, shift_lengths: np.ndarray | None = None
+    state: State,
+    ws: WallStatic,
+    law: ContactLaw,
+    x: np.ndarray,
+    shift_lengths: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(wpos, wvel, wfc (N, W, 3), wrb (N, W, 3)) of a State's walls for the engine, at
     the (wrapped, embedded) positions x: the branch vectors at these positions, the

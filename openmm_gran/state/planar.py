@@ -22,7 +22,12 @@ state checks.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+
+if TYPE_CHECKING:  # the annotations only
+    from openmm_gran.state.state import Contacts, State
 
 #: thickness of the embedding cell in units of the largest reach 2 R_max + cutoff
 THICKNESS_FACTOR = 4.0
@@ -64,7 +69,7 @@ def embed_lengths(lengths: np.ndarray, radius: np.ndarray, reach: float = 0.0) -
     return np.array([L[0], L[1], thickness(radius, reach)])
 
 
-def embedded_geometry(state, reach: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+def embedded_geometry(state: State, reach: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """(positions (N, 3), lengths (3,)) of a state as the 3D neighbour search needs them:
     a 3D state's own, a 2D state's embedded at z = 0 in a cell of `thickness`."""
     if getattr(state, "dimension", 3) == 3:
@@ -72,7 +77,7 @@ def embedded_geometry(state, reach: float = 0.0) -> tuple[np.ndarray, np.ndarray
     return embed_vectors(state.position), embed_lengths(state.lengths, state.radius, reach)
 
 
-def embedded_contacts(contacts) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def embedded_contacts(contacts: Contacts) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(pairs, image (Nc, 3), tangential_force (Nc, 3)) of a 2D state's contact history."""
     return (
         contacts.pairs,
