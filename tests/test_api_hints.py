@@ -20,8 +20,6 @@ PACKAGES = ("openmm_gran", "probes", "protocols")
 # one (directly or not), and tests/test_layout.py counts the imports under TYPE_CHECKING too,
 # so the annotation's import would close a circle. {module: parameter names}.
 BLOCKED = {
-    # backend: the OpenMMBackend of openmm_backend, which imports its wall passes
-    "openmm_gran.engine.backends.openmm_walls": {"backend"},
     # sim: openmm_gran.engine.simulation.Simulation, which imports the reporters and, through
     # them, the checkpoint, trajectory, snapshot and recording modules
     "openmm_gran.engine.snapshot": {"sim"},

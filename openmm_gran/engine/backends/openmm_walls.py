@@ -40,6 +40,7 @@ if TYPE_CHECKING:  # the annotations only
 
     from openmm_gran.contact.law import ContactLaw
     from openmm_gran.engine.backends.base import Dynamics
+    from openmm_gran.engine.backends.openmm_backend import OpenMMBackend
 
 #: force groups of the wall passes 1-3 (the pair passes use 1..5)
 GROUPS = (20, 21, 22)
@@ -55,12 +56,12 @@ def backend_ops(*names: str) -> Any:
     return tuple(getattr(mod, n) for n in names) if len(names) > 1 else getattr(mod, names[0])
 
 
-def count(backend) -> int:
+def count(backend: OpenMMBackend) -> int:
     ws = backend.static.walls
     return 0 if ws is None else len(ws.axis)
 
 
-def layout(backend, n: int, first: int) -> int:
+def layout(backend: OpenMMBackend, n: int, first: int) -> int:
     """Indices of the WF, WR helpers from particle ``first``; returns their number."""
     nw = count(backend)
     k = first + len(ROLES) * np.arange(n * nw)
@@ -166,7 +167,7 @@ def wall_apply_expression(gate: int, axis: int, side: float) -> str:
     return D.expression(f"-{_dot(fc, _pos(1))}+lv*{_dot(_pos(2), t)}")
 
 
-def add_forces(backend, system: openmm.System, gate: int, apply_group: int) -> None:
+def add_forces(backend: OpenMMBackend, system: openmm.System, gate: int, apply_group: int) -> None:
     """The wall passes, the wall apply bonds and gravity (module docstring)."""
     ws = backend.static.walls
     if ws is None or not ws.active:
@@ -229,14 +230,14 @@ def add_forces(backend, system: openmm.System, gate: int, apply_group: int) -> N
             system.addForce(f)
 
 
-def add_motion(backend, it: openmm.CustomIntegrator) -> None:
+def add_motion(backend: OpenMMBackend, it: openmm.CustomIntegrator) -> None:
     """Integrator: the walls' velocities (globals wv<k>) and wp<k> += wv<k> dt."""
     for k in range(count(backend)):
         it.addGlobalVariable(f"wv{k}", 0.0)
         it.addComputeGlobal(f"wp{k}", f"wp{k}+wv{k}*dt")
 
 
-def add_assignment(backend, it: openmm.CustomIntegrator) -> None:
+def add_assignment(backend: OpenMMBackend, it: openmm.CustomIntegrator) -> None:
     """Integrator: each wall pass's values into the helpers it writes (after the pair
     passes)."""
     ws = backend.static.walls
@@ -254,13 +255,13 @@ def add_assignment(backend, it: openmm.CustomIntegrator) -> None:
             it.addComputePerDof("x", f"select({w}, f{group}, x)")
 
 
-def roles(backend, role: np.ndarray) -> None:
+def roles(backend: OpenMMBackend, role: np.ndarray) -> None:
     for name, code in ROLES.items():
         if name in backend._index:
             role[backend._index[name]] = code
 
 
-def push(backend, dyn: Dynamics, pos: np.ndarray) -> None:
+def push(backend: OpenMMBackend, dyn: Dynamics, pos: np.ndarray) -> None:
     """Wall history into the helpers' positions, positions and velocities into the
     Context and the integrator."""
     nw = count(backend)
@@ -271,13 +272,13 @@ def push(backend, dyn: Dynamics, pos: np.ndarray) -> None:
     pos[backend._index["WR"]] = np.asarray(dyn.wall_rb, float).reshape(n * nw, 3)
 
 
-def push_parameters(backend, dyn: Dynamics) -> None:
+def push_parameters(backend: OpenMMBackend, dyn: Dynamics) -> None:
     for k in range(count(backend)):
         backend.context.setParameter(f"wp{k}", float(dyn.wall_position[k]))
         backend.integrator.setGlobalVariableByName(f"wv{k}", float(dyn.wall_velocity[k]))
 
 
-def pull(backend, pos: np.ndarray) -> dict:
+def pull(backend: OpenMMBackend, pos: np.ndarray) -> dict:
     """The walls' fields of Dynamics from the Context."""
     nw = count(backend)
     if nw == 0:
