@@ -20,15 +20,6 @@ PACKAGES = ("openmm_gran", "probes", "protocols")
 # one (directly or not), and tests/test_layout.py counts the imports under TYPE_CHECKING too,
 # so the annotation's import would close a circle. {module: parameter names}.
 BLOCKED = {
-    # sim: openmm_gran.engine.simulation.Simulation, which imports the reporters and, through
-    # them, the checkpoint, trajectory, snapshot and recording modules
-    "openmm_gran.engine.snapshot": {"sim"},
-    "openmm_gran.files.checkpoint": {"sim"},
-    "openmm_gran.files.recording": {"sim"},
-    "openmm_gran.files.trajectory": {"sim"},
-    "openmm_gran.reporters.base": {"sim"},
-    "openmm_gran.reporters.files": {"sim"},
-    "openmm_gran.reporters.progress": {"sim"},
     # asm/tx: tasks of protocols.study.Task, and protocols.study imports this module
     "protocols.studies.laragione": {"asm", "tx"},
 }

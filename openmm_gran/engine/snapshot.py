@@ -38,6 +38,8 @@ from openmm_gran.engine.backends.base import Dynamics
 if TYPE_CHECKING:  # the annotations only
     from pathlib import Path
 
+    from openmm_gran.engine.simulation import Simulation
+
 GROUP = "engine_snapshot"
 
 
@@ -102,7 +104,7 @@ def _scalar(v):
     return v.item() if isinstance(v, np.generic) else v
 
 
-def write_snapshot(root: h5py.Group, sim) -> None:
+def write_snapshot(root: h5py.Group, sim: Simulation) -> None:
     """Store the engine data of ``sim`` in ``root/engine_snapshot``."""
     g = root.create_group(GROUP)
     d = sim.backend.pull()
@@ -129,7 +131,7 @@ def has_snapshot(path: str | Path) -> bool:
         return GROUP in f
 
 
-def restore_snapshot(sim, path: str | Path) -> None:
+def restore_snapshot(sim: Simulation, path: str | Path) -> None:
     """Replace the engine data of ``sim`` (just made from the state of the same checkpoint
     file ``path``) by the snapshot stored there. SnapshotError if it does not fit."""
     with h5py.File(path, "r") as f:

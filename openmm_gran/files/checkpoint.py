@@ -71,6 +71,7 @@ if TYPE_CHECKING:  # the annotations only
     from collections.abc import Callable, Iterable
     from typing import Any, TypeVar
 
+    from openmm_gran.engine.simulation import Simulation
     from openmm_gran.state.state import State
 
     _T = TypeVar("_T")
@@ -236,7 +237,7 @@ class RunProgress:
 def commit_state(
     path: str | Path,
     state: State,
-    sim=None,
+    sim: Simulation | None = None,
     group: str | None = None,
     attrs: dict | None = None,
 ) -> None:
@@ -404,7 +405,7 @@ class RunCheckpoint:
         self.segments = 0
         self.frames = 0
 
-    def save(self, sim, group: h5py.Group, done: int) -> None:
+    def save(self, sim: Simulation, group: h5py.Group, done: int) -> None:
         """Commit the frames of the trajectory ``group`` (an open /trajectory group) not yet
         in a segment, then the state of ``sim`` (after ``done`` steps) with its bit-exact
         engine snapshot (:mod:`openmm_gran.engine.snapshot`)."""
@@ -469,7 +470,7 @@ class RunCheckpoint:
         self.params = {k: v for k, v in p.items() if k not in progress_keys(RunProgress)}
         return state, p
 
-    def restore_engine(self, sim) -> None:
+    def restore_engine(self, sim: Simulation) -> None:
         """Continue ``sim`` (made from the checkpoint's state) with the exact engine data
         of the checkpoint."""
         restore_snapshot(sim, self.state_path)
@@ -539,7 +540,9 @@ class StateCheckpoint:
         self.written = 0
         self.loaded_platform = None
 
-    def __call__(self, sim, progress=None, force: bool = False) -> None:
+    def __call__(
+        self, sim: Simulation, progress: object | None = None, force: bool = False
+    ) -> None:
         """Write the checkpoint of ``sim`` with ``progress`` if ``force`` or due."""
         if not self.enabled or not (force or self._clock.due()):
             return
@@ -547,7 +550,9 @@ class StateCheckpoint:
         state.extras["checkpoint_platform"] = str(sim.platform)
         self.save(state, progress, sim=sim)
 
-    def save(self, state: State, progress: object | None = None, sim=None) -> None:
+    def save(
+        self, state: State, progress: object | None = None, sim: Simulation | None = None
+    ) -> None:
         """Write ``state`` (with ``progress``); with ``sim``, also the bit-exact engine
         snapshot of the Simulation it is the state of (openmm_gran.engine.snapshot)."""
         if not self.enabled:
@@ -563,7 +568,7 @@ class StateCheckpoint:
         self._clock.mark()
         self.written += 1
 
-    def restore(self, sim, log: Callable[[str], None] | None = None) -> None:
+    def restore(self, sim: Simulation, log: Callable[[str], None] | None = None) -> None:
         """Continue ``sim``, just made from the loaded checkpoint state, with the exact
         engine data of the checkpoint when it has them (a checkpoint written between
         stages holds a state only, from which the uninterrupted run also made a new
@@ -593,7 +598,7 @@ class StateCheckpoint:
         self.loaded_platform = state.extras.pop("checkpoint_platform", None)
         return state
 
-    def check_platform(self, sim) -> None:
+    def check_platform(self, sim: Simulation) -> None:
         """Refuse to continue a checkpoint on another engine platform than the one that
         wrote it (the round-off, hence the trajectory, would differ)."""
         if self.loaded_platform is not None and str(self.loaded_platform) != sim.platform:

@@ -38,6 +38,8 @@ if TYPE_CHECKING:  # the annotations only
 
     import rerun.blueprint as rrb
 
+    from openmm_gran.engine.simulation import Simulation
+
 # viridis, 9 control points (RGB 0..255)
 _VIRIDIS = np.array(
     [
@@ -354,7 +356,7 @@ class Recorder:
             self._at(time)
             self.rec.log(f"vectors/{name}", arrows)
 
-    def log_simulation(self, sim) -> None:
+    def log_simulation(self, sim: Simulation) -> None:
         """Log the current frame of an engine Simulation: grains coloured by coordination
         (wrapped into the cell), the force network (segment radius growing with the normal
         force), and the time series kinetic energy, pressure, coordination, solid fraction."""
@@ -441,7 +443,7 @@ class Recorder:
         self.close()
 
 
-def drawing_geometry(sim) -> tuple[np.ndarray, np.ndarray]:
+def drawing_geometry(sim: Simulation) -> tuple[np.ndarray, np.ndarray]:
     """(positions (N, 3), cell lengths (3,)) to draw: a 2D run's disks at z = 0 in a slab
     one largest diameter thick (the engine's embedding thickness is not drawn)."""
     x = np.asarray(sim.positions(), float)

@@ -30,6 +30,7 @@ import h5py
 import numpy as np
 
 if TYPE_CHECKING:  # the annotations only
+    from openmm_gran.engine.simulation import Simulation
     from openmm_gran.state.state import Contacts
 
 GROUP = "trajectory"
@@ -164,7 +165,7 @@ class TrajectoryWriter:
             d.resize(k + 1, axis=0)
             d[k] = a
 
-    def append_sim(self, sim, step: int | None = None) -> int:
+    def append_sim(self, sim: Simulation, step: int | None = None) -> int:
         """Add a frame from an :class:`openmm_gran.engine.simulation.Simulation`."""
         contacts = sim.contacts() if self.contacts else None
         walls = None

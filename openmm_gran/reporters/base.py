@@ -7,6 +7,8 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:  # the annotations only
     from collections.abc import Callable
 
+    from openmm_gran.engine.simulation import Simulation
+
 
 class Reporter:
     """An output of a run. ``interval``: steps between reports, counted from the step
@@ -29,7 +31,7 @@ class Reporter:
     def is_due(self, step: int) -> bool:
         return self.interval is None or (step - self.anchor) % self.interval == 0
 
-    def report(self, sim) -> None:  # pragma: no cover - the contract
+    def report(self, sim: Simulation) -> None:  # pragma: no cover - the contract
         raise NotImplementedError
 
     def close(self) -> None:
@@ -43,5 +45,5 @@ class CallbackReporter(Reporter):
         super().__init__(interval, anchor)
         self.callback = callback
 
-    def report(self, sim) -> None:
+    def report(self, sim: Simulation) -> None:
         self.callback(sim)

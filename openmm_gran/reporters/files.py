@@ -16,6 +16,7 @@ from openmm_gran.reporters.base import Reporter
 if TYPE_CHECKING:  # the annotations only
     import h5py
 
+    from openmm_gran.engine.simulation import Simulation
     from openmm_gran.files.checkpoint import RunCheckpoint
     from openmm_gran.files.trajectory import TrajectoryWriter
 
@@ -40,7 +41,7 @@ class TrajectoryReporter(Reporter):
         super().__init__(interval, anchor)
         self.writer = writer
 
-    def report(self, sim) -> None:
+    def report(self, sim: Simulation) -> None:
         w = self.writer
         contacts = sim.contacts() if w.contacts else None
         walls = None
@@ -67,7 +68,7 @@ class RerunReporter(Reporter):
         self,
         path: str | Path,
         interval: int,
-        sim=None,
+        sim: Simulation | None = None,
         anchor: int = 0,
         cell: np.ndarray | None = None,
         overwrite: bool = False,
@@ -82,7 +83,7 @@ class RerunReporter(Reporter):
         if first and sim is not None:
             self.recorder.log_simulation(sim)
 
-    def report(self, sim) -> None:
+    def report(self, sim: Simulation) -> None:
         self.recorder.log_simulation(sim)
 
     def close(self) -> None:
@@ -130,7 +131,7 @@ class TableReporter(Reporter):
         self._file.flush()
         self.rows = 0
 
-    def report(self, sim) -> None:
+    def report(self, sim: Simulation) -> None:
         vals = [TABLE_COLUMNS[c][2](sim) for c in self.columns]
         self._file.write(",".join(_fmt(v) for v in vals) + "\n")
         self._file.flush()
@@ -170,14 +171,14 @@ class CheckpointReporter(Reporter):
         self.steps = int(steps)
         self._clock = Interval(self.seconds)  # the protocols' checkpoints' cadence too
 
-    def done(self, sim) -> int:
+    def done(self, sim: Simulation) -> int:
         return sim.step_count - self.start_step
 
-    def report(self, sim) -> None:
+    def report(self, sim: Simulation) -> None:
         if self.done(sim) < self.steps and self._clock.due():
             self.save(sim)
 
-    def save(self, sim) -> None:
+    def save(self, sim: Simulation) -> None:
         """Write the checkpoint now (a Ctrl-C keeps the work done this way)."""
         from openmm_gran.interrupts import deferred_interrupts
 

@@ -14,6 +14,8 @@ if TYPE_CHECKING:  # the annotations only
 
     from tqdm import tqdm
 
+    from openmm_gran.engine.simulation import Simulation
+
 
 def progress_bar(
     total: int | None = None,
@@ -53,7 +55,7 @@ class ProgressReporter(Reporter):
         self.postfix = postfix
         self._last = None
 
-    def report(self, sim) -> None:
+    def report(self, sim: Simulation) -> None:
         step = sim.step_count
         if self._last is not None:
             self.bar.update(step - self._last)
@@ -61,7 +63,7 @@ class ProgressReporter(Reporter):
         if self.postfix is not None:
             self.bar.set_postfix_str(self.postfix(sim), refresh=False)
 
-    def start(self, sim) -> ProgressReporter:
+    def start(self, sim: Simulation) -> ProgressReporter:
         """Count steps from the current one (call before the run)."""
         self._last = sim.step_count
         return self
@@ -93,7 +95,7 @@ class LogReporter(Reporter):
         self.prefix = prefix
         self._last = -float("inf")
 
-    def report(self, sim) -> None:
+    def report(self, sim: Simulation) -> None:
         now = time.monotonic()
         if self.seconds is not None and now - self._last < self.seconds:
             return
