@@ -16,13 +16,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("openmm_gran", "probes", "protocols")
 
-# Parameters that cannot be annotated: their type is a class of a module that imports this
-# one (directly or not), and tests/test_layout.py counts the imports under TYPE_CHECKING too,
-# so the annotation's import would close a circle. {module: parameter names}.
-BLOCKED = {
-    # asm/tx: tasks of protocols.study.Task, and protocols.study imports this module
-    "protocols.studies.laragione": {"asm", "tx"},
-}
+# Parameters that cannot be annotated, {module: parameter names}: none. A type whose module
+# imports this one (directly or not) is imported under ``if TYPE_CHECKING:``, which
+# tests/test_layout.py does not count as an import (it never runs), so the annotation closes
+# no import circle (issue 25).
+BLOCKED: dict[str, set[str]] = {}
 
 # Functions of modules being changed on other branches: annotated there (remove on merge).
 PENDING = {

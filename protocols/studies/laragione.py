@@ -36,6 +36,7 @@ if TYPE_CHECKING:  # the annotations only
     from collections.abc import Callable
 
     from openmm_gran.state.state import State
+    from protocols.study import Task
 
 #: the keys of [strain_probes] and their defaults (SI units; angles in degrees)
 KEYS = {
@@ -131,7 +132,7 @@ def check_spec(spec: dict, where: str, error: type[Exception]) -> None:
         raise error(f"{where}: [strain_probes] static_directions must be >= 4 and max_steps >= 1")
 
 
-def tasks(spec: dict, tag: str, grp: dict, asm, tx, task_cls: type) -> list:
+def tasks(spec: dict, tag: str, grp: dict, asm: Task, tx: Task, task_cls: type[Task]) -> list[Task]:
     """The strain_probes task of the triaxial test ``tx`` (module doc) on the state of the
     assembly task ``asm``; ``task_cls``: protocols.study.Task (passed in: this module is
     imported by protocols.study)."""
