@@ -16,36 +16,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("openmm_gran", "probes", "protocols")
 
-# Parameters that cannot be annotated: their type is a class of a module that imports this
-# one (directly or not), and tests/test_layout.py counts the imports under TYPE_CHECKING too,
-# so the annotation's import would close a circle. {module: parameter names}.
-BLOCKED = {
-    # model/materials: ContactModel and Materials of openmm_gran.state.state, which imports
-    # the contact law and its sub-models (ContactModel.validate, the registry)
-    "openmm_gran.contact.base": {"model"},
-    "openmm_gran.contact.law": {"model", "materials"},
-    "openmm_gran.contact.normal": {"model", "materials"},
-    "openmm_gran.contact.registry": {"model"},
-    "openmm_gran.contact.rolling": {"model"},
-    "openmm_gran.contact.tangential": {"model"},
-    "openmm_gran.contact.twisting": {"model"},
-    # state/contacts: State and Contacts of openmm_gran.state.state, which imports both
-    "openmm_gran.engine.walls": {"state"},
-    "openmm_gran.state.planar": {"state", "contacts"},
-    # backend: the OpenMMBackend of openmm_backend, which imports its wall passes
-    "openmm_gran.engine.backends.openmm_walls": {"backend"},
-    # sim: openmm_gran.engine.simulation.Simulation, which imports the reporters and, through
-    # them, the checkpoint, trajectory, snapshot and recording modules
-    "openmm_gran.engine.snapshot": {"sim"},
-    "openmm_gran.files.checkpoint": {"sim"},
-    "openmm_gran.files.recording": {"sim"},
-    "openmm_gran.files.trajectory": {"sim"},
-    "openmm_gran.reporters.base": {"sim"},
-    "openmm_gran.reporters.files": {"sim"},
-    "openmm_gran.reporters.progress": {"sim"},
-    # asm/tx: tasks of protocols.study.Task, and protocols.study imports this module
-    "protocols.studies.laragione": {"asm", "tx"},
-}
+# Parameters that cannot be annotated, {module: parameter names}: none. A type whose module
+# imports this one (directly or not) is imported under ``if TYPE_CHECKING:``, which
+# tests/test_layout.py does not count as an import (it never runs), so the annotation closes
+# no import circle (issue 25).
+BLOCKED: dict[str, set[str]] = {}
 
 # Functions of modules being changed on other branches: annotated there (remove on merge).
 PENDING = {

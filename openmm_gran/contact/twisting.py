@@ -43,6 +43,7 @@ from openmm_gran.contact.base import Param, SubModel, non_negative, positive
 
 if TYPE_CHECKING:  # the annotations only
     from openmm_gran.contact.law import ContactLaw
+    from openmm_gran.state.state import ContactModel
 
 _K = Param(
     "twisting_stiffness",
@@ -113,7 +114,7 @@ class Marshall(SubModel):
     )
     stiffness: str = "k_tang a^2/2 on the twisting row (0 at the twisting cap)"
 
-    def validate(self, model) -> str | None:
+    def validate(self, model: ContactModel) -> str | None:
         if model.tangential not in ("mindlin", "linear"):
             return (
                 "contact_model.twisting 'marshall' takes its constants from the "
