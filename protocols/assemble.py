@@ -75,6 +75,21 @@ every grain / <F_N>, kinetic / elastic energy). The final state always has μ = 
   rotations blocked in the wet stages (its infinite limit, `bench/l_dry_floor.py`) the
   packing is Φ ≈ 0.53 after drying and still collapses to ≈ 0.577 in the final dry
   equilibrium, so a rolling resistance of the wet stages would not lower it either.
+  ``keep_menisci`` (``--keep-menisci``): stage 1 only, at P (no --consolidation-pressure),
+  with the final friction and the final equilibrium criteria, the bridges kept: the wet,
+  cohesive state at P* = P a²/F0 (/protocol: ``keep_menisci`` = 1, ``final_stage`` "wet"),
+  the start of the plastic compaction of [Roux-lectures-1] (reproduction
+  ``cohesive-compaction``).
+
+Rolling resistance (``rolling_length`` p/a, ``--rolling-length``; any 3D recipe): every stage
+runs with the sub-model ``sds`` of :mod:`openmm_gran.contact.rolling` (contract section 7),
+its moment capped as a length, |M| <= p F_crit with p = (p/a) a (``rolling_length`` in m),
+the references' p/a = 0.005 of [Roux-lectures-1]; the sub-model has no default stiffness,
+so k_roll is the Hertz K_N at the reference force π a² P/(6 x 0.64) of the largest pressure
+of the recipe (the force of `default_dt`), γ_roll = 2 ζ sqrt(0.8 m k_roll)
+(:meth:`AssemblySpec.rolling`). The state keeps the model, so a later compression of it
+(protocols.isotropic) rolls with the same resistance. /protocol stores
+``rolling_length_over_a`` and the four fields (absent: none, the runs of before unchanged).
 
 "o" states (``--gas-compression oedometric``, contract section 8; [Roux-review] sect. 3.1:
 "assembled by isotropically or oedometrically compressing the initial granular gas, which
@@ -217,6 +232,8 @@ class AssemblySpec:
     dimension: int
     normal_stiffness: float
     gas_compression: str = "isotropic"
+    rolling_length: float = 0.0
+    keep_menisci: bool = False
 
     @property
     def loading(self) -> Loading:
@@ -267,8 +284,24 @@ class AssemblySpec:
             common.positive(name, v)
         common.positive("--damping", self.damping, allow_zero=True)
         common.positive("friction", self.friction, allow_zero=True)
+        self._check_rolling_and_menisci()
         if self.recipe == "L":
             self._check_wet()
+
+    def _check_rolling_and_menisci(self) -> None:
+        common.positive("--rolling-length", self.rolling_length, allow_zero=True)
+        if self.rolling_length > 0 and self.dimension != 3:
+            raise ProtocolError("--rolling-length is for the 3D recipes")
+        if self.keep_menisci and self.recipe != "L":
+            raise ProtocolError("--keep-menisci is for recipe L (the wet recipe)")
+        if (
+            self.keep_menisci
+            and self.consolidation_pressure is not None
+            and float(self.consolidation_pressure) != float(self.pressure)
+        ):
+            raise ProtocolError(
+                "--keep-menisci consolidates at --pressure: give no --consolidation-pressure"
+            )
 
     def _check_wet(self) -> None:
         for name, v in (
@@ -305,6 +338,30 @@ class AssemblySpec:
             surface_tension=gamma,
             contact_angle=float(self.contact_angle),
             bridge_volume=float(self.bridge_volume) * self.diameter**3,
+        )
+
+    def rolling(self) -> dict:
+        """The rolling-resistance fields of the contact model (module doc, "Rolling
+        resistance"; {} without): sub-model ``sds`` capped as a length, p = rolling_length
+        x a (m), k_roll = K_N of the Hertz contact at the reference force
+        F = π a² P/(z Φ) (z = 6, Φ = 0.64) of the largest pressure of the recipe (N/m),
+        γ_roll = 2 ζ sqrt(0.8 m k_roll) (N s/m), ζ the normal damping ratio and m the
+        mass of a grain of diameter a (0.8 m: the mass of the rolling mode of two equal
+        grains turning in opposition)."""
+        if not self.rolling_length > 0:
+            return {}
+        a = float(self.diameter)
+        p_max = max(float(self.pressure), self.consolidation if self.recipe == "L" else 0.0)
+        force = math.pi * a * a * p_max / (6 * 0.64)
+        hertz = ContactModel().law().normal
+        glass = common.glass(self.young, self.poisson, self.density)
+        k_roll = hertz.reference_stiffness(None, glass, force, a)
+        mass = float(self.density) * math.pi * a**3 / 6
+        return dict(
+            rolling="sds",
+            rolling_length=float(self.rolling_length) * a,
+            rolling_stiffness=float(k_roll),
+            rolling_damping=2.0 * float(self.damping) * math.sqrt(0.8 * mass * k_roll),
         )
 
     def unloading_pressures(self) -> list:
@@ -350,6 +407,9 @@ class AssemblySpec:
                 out.pop(k)
         if self.recipe == "L":
             out.update(self._wet_params())
+        if self.rolling_length > 0:  # absent: no rolling resistance (as before)
+            out["rolling_length_over_a"] = float(self.rolling_length)
+            out.update(self.rolling())
         if self.gas_compression != "isotropic":  # absent: isotropic (as before)
             out["gas_compression"] = self.gas_compression
         return out
@@ -357,6 +417,17 @@ class AssemblySpec:
     def _wet_params(self) -> dict:
         w = self.wet()
         p_c, p = self.consolidation, float(self.pressure)
+        if self.keep_menisci:  # the wet consolidated state itself, bridges kept
+            return dict(
+                reduced_pressure=float(self.reduced_pressure),
+                capillary_force=self.capillary_force,
+                consolidation_pressure=p_c,
+                bridge_volume=w["bridge_volume"],
+                surface_tension=w["surface_tension"],
+                contact_angle=float(self.contact_angle),
+                keep_menisci=1,
+                final_stage="wet",
+            )
         out = dict(
             reduced_pressure=float(self.reduced_pressure),
             capillary_force=self.capillary_force,
@@ -401,6 +472,19 @@ def recipe_stages(spec: AssemblySpec) -> list:
         ]
     wet, p_c = spec.wet(), spec.consolidation
     wet_loading = spec.loading_at(p_c)
+    if spec.keep_menisci:  # stage 1 only, to the final criteria, the bridges kept
+        return [
+            Stage(
+                "consolidate",
+                friction=mu,
+                wet=wet,
+                loading=loading,
+                sets_dt=True,
+                checkpoint_first=True,
+                report=f"L:consolidate: wet, menisci kept, P* = {spec.reduced_pressure:g} "
+                f"(F0 = {spec.capillary_force:.4g} N), ",
+            )
+        ]
     stages = [
         Stage(
             "consolidate",
@@ -550,7 +634,9 @@ class StageRunner:
             float(s.polydispersity),
             int(s.seed),
             materials=common.glass(s.young, s.poisson, s.density),
-            contact_model=ContactModel(s.assembly_friction, float(s.damping), "mindlin", **wet),
+            contact_model=ContactModel(
+                s.assembly_friction, float(s.damping), "mindlin", **wet, **s.rolling()
+            ),
         )
         if s.recipe == "L" and s.consolidation < float(s.pressure):
             # one time step for every stage, that of the larger (final) pressure
@@ -752,12 +838,16 @@ def assemble(
     table: list | None = None,
     log: Callable[[str], None] | None = None,
     gas_compression: str = "isotropic",
+    rolling_length: float = 0.0,
+    keep_menisci: bool = False,
 ) -> tuple[State, dict]:
     """Assemble an equilibrated isotropic state by recipe A, B, C, D or L (module doc):
     the recipe's stages (:func:`recipe_stages`) run by a :class:`StageRunner`.
     ``gas_compression`` "oedometric": every compression stage along z only, σzz servo-
     controlled to the stage's pressure with the lateral lengths fixed (module doc, "o"
-    states).
+    states). ``rolling_length`` p/a > 0 (-, in units of the mean diameter a): rolling
+    resistance ``sds`` capped at |M| <= p F_crit in every stage (:meth:`AssemblySpec.rolling`).
+    ``keep_menisci`` (recipe L): stage 1 only, the wet consolidated state with its bridges.
 
     ``dimension`` 2: disks (module doc, "Disks"), recipes A and C only; ``pressure`` is then
     a force per unit length (N/m), and the law is `ContactModel.linear(normal_stiffness)`
@@ -782,6 +872,7 @@ def assemble(
         float(agitation_time), float(reduced_pressure), float(bridge_volume), drying_steps,
         float(drying_factor), consolidation_pressure, float(unloading_factor),
         float(contact_angle), int(dimension), float(normal_stiffness), str(gas_compression),
+        float(rolling_length), bool(keep_menisci),
     )
     # fmt: on
     spec.check()
@@ -1077,6 +1168,22 @@ def _add_recipe_arguments(p) -> None:
         default=BRIDGE_VOLUME,
         help=f"recipe L: liquid volume per bridge in units of a^3 (default {BRIDGE_VOLUME:g})",
     )
+    p.add_argument(
+        "--keep-menisci",
+        action="store_true",
+        help="recipe L: stop after the wet consolidation at --pressure (stage 1, "
+        "equilibrated to the final criteria) and keep the capillary bridges: a "
+        "cohesive state at the reduced pressure --reduced-pressure",
+    )
+    p.add_argument(
+        "--rolling-length",
+        type=float,
+        default=0.0,
+        metavar="P_OVER_A",
+        help="rolling resistance (sub-model sds) in every stage, the moment capped at "
+        "p F_crit with p = P_OVER_A x the mean diameter (the references' p/a; "
+        "default 0: none; module doc, 'Rolling resistance')",
+    )
 
 
 TABLE_COLUMNS = ["stage", "step", "time", "pressure", "phi", "z", "stress_error"]
@@ -1139,6 +1246,10 @@ def _checkpoint_params(args, tol) -> dict:
     }
     if args.gas_compression != "isotropic":  # absent: isotropic (older checkpoints)
         params["gas_compression"] = args.gas_compression
+    if args.rolling_length:  # absent: none (older checkpoints)
+        params["rolling_length"] = args.rolling_length
+    if args.keep_menisci:
+        params["keep_menisci"] = True
     params.update(
         stress_tol=tol.stress, force_tol=tol.force, kinetic_tol=tol.kinetic, table=bool(args.table)
     )
@@ -1175,6 +1286,8 @@ def _assemble_of_args(args, tol, ck, table):
             normal_stiffness=args.normal_stiffness,
             tol=tol,
             gas_compression=args.gas_compression,
+            rolling_length=args.rolling_length,
+            keep_menisci=args.keep_menisci,
             max_steps=args.max_steps,
             progress=not args.quiet,
             checkpoint=ck,
