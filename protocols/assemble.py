@@ -472,19 +472,8 @@ def recipe_stages(spec: AssemblySpec) -> list:
         ]
     wet, p_c = spec.wet(), spec.consolidation
     wet_loading = spec.loading_at(p_c)
-    if spec.keep_menisci:  # stage 1 only, to the final criteria, the bridges kept
-        return [
-            Stage(
-                "consolidate",
-                friction=mu,
-                wet=wet,
-                loading=loading,
-                sets_dt=True,
-                checkpoint_first=True,
-                report=f"L:consolidate: wet, menisci kept, P* = {spec.reduced_pressure:g} "
-                f"(F0 = {spec.capillary_force:.4g} N), ",
-            )
-        ]
+    if spec.keep_menisci:
+        return [_wet_state_stage(spec)]
     stages = [
         Stage(
             "consolidate",
@@ -536,6 +525,21 @@ def recipe_stages(spec: AssemblySpec) -> list:
             checkpoint_first=True,
         )
     ]
+
+
+def _wet_state_stage(spec: AssemblySpec) -> Stage:
+    """Recipe L with ``keep_menisci``: stage 1 only, at P, with the final friction and the
+    final criteria, the bridges kept."""
+    return Stage(
+        "consolidate",
+        friction=spec.friction,
+        wet=spec.wet(),
+        loading=spec.loading,
+        sets_dt=True,
+        checkpoint_first=True,
+        report=f"L:consolidate: wet, menisci kept, P* = {spec.reduced_pressure:g} "
+        f"(F0 = {spec.capillary_force:.4g} N), ",
+    )
 
 
 @dataclass
@@ -845,9 +849,7 @@ def assemble(
     the recipe's stages (:func:`recipe_stages`) run by a :class:`StageRunner`.
     ``gas_compression`` "oedometric": every compression stage along z only, σzz servo-
     controlled to the stage's pressure with the lateral lengths fixed (module doc, "o"
-    states). ``rolling_length`` p/a > 0 (-, in units of the mean diameter a): rolling
-    resistance ``sds`` capped at |M| <= p F_crit in every stage (:meth:`AssemblySpec.rolling`).
-    ``keep_menisci`` (recipe L): stage 1 only, the wet consolidated state with its bridges.
+    states). ``rolling_length`` (p/a, -) and ``keep_menisci``: module doc.
 
     ``dimension`` 2: disks (module doc, "Disks"), recipes A and C only; ``pressure`` is then
     a force per unit length (N/m), and the law is `ContactModel.linear(normal_stiffness)`
@@ -858,16 +860,12 @@ def assemble(
     ``log`` (callable(str)) receives progress messages.
     """
     recipe = str(recipe).upper()
-    mu_a = (
-        ASSEMBLY_FRICTION.get(recipe, 0.0)
-        if assembly_friction is None
-        else float(assembly_friction)
-    )
-    # the 27 fields of the spec packed, not one a line (the 80-line limit of tests/test_layout.py)
+    mu_a = ASSEMBLY_FRICTION.get(recipe, 0.0) if assembly_friction is None else assembly_friction
+    # the 29 fields of the spec packed, not one a line (the 80-line limit of tests/test_layout.py)
     # fmt: off
     spec = AssemblySpec(
         recipe, int(grains), float(pressure), int(seed), float(inertial_number), float(damping),
-        float(friction), mu_a, float(polydispersity), float(diameter), float(young),
+        float(friction), float(mu_a), float(polydispersity), float(diameter), float(young),
         float(poisson), float(density), float(gas_fraction), float(dilation), float(agitation),
         float(agitation_time), float(reduced_pressure), float(bridge_volume), drying_steps,
         float(drying_factor), consolidation_pressure, float(unloading_factor),
@@ -983,6 +981,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_sample_arguments(p)
     _add_contact_arguments(p)
     _add_recipe_arguments(p)
+    _add_cohesion_arguments(p)
     p.add_argument(
         "--table",
         default=None,
@@ -1168,6 +1167,10 @@ def _add_recipe_arguments(p) -> None:
         default=BRIDGE_VOLUME,
         help=f"recipe L: liquid volume per bridge in units of a^3 (default {BRIDGE_VOLUME:g})",
     )
+
+
+def _add_cohesion_arguments(p) -> None:
+    """The wet state of recipe L kept, and the rolling resistance of any recipe."""
     p.add_argument(
         "--keep-menisci",
         action="store_true",

@@ -25,7 +25,11 @@ NAME is one of :data:`REPRODUCTIONS`:
   (:mod:`protocols.reproductions.critical`);
 * ``triaxial-frictionless`` -- [Roux-lectures-1], "Triaxial tests on frictionless spheres":
   q/p raised stepwise at constant p, Φ, ε3 and χ = 3<n_z²> − 1 against the stress ratio,
-  the internal friction angle (:mod:`protocols.reproductions.frictionless`).
+  the internal friction angle (:mod:`protocols.reproductions.frictionless`);
+* ``cohesive-compaction`` -- [Roux-lectures-1], "Plastic compaction of cohesive system":
+  1/Φ against ln P* of wet (capillary) packings with and without rolling resistance over a
+  pressure cycle, the tensile forces, and "dried at high pressure then uncompressed"
+  against the cohesionless D (:mod:`protocols.reproductions.cohesive`).
 
 The sizes are the specs ``reproductions/NAME-SIZE.toml`` (``tiny``: the chain test of the
 suite, seconds; ``small``: the reduced size that fits a 2-core machine; ``full``: the
@@ -72,6 +76,7 @@ REPRODUCTIONS = (
     "disks-kappa",
     "critical-ADL",
     "triaxial-frictionless",
+    "cohesive-compaction",
 )
 MODULES = {
     "triaxial-AC": ".reproductions.triaxial",
@@ -81,6 +86,7 @@ MODULES = {
     "disks-kappa": ".reproductions.disks",
     "critical-ADL": ".reproductions.critical",
     "triaxial-frictionless": ".reproductions.frictionless",
+    "cohesive-compaction": ".reproductions.cohesive",
 }
 SIZES = ("tiny", "small", "full")
 SPEC_DIR = Path(__file__).resolve().parent.parent / "reproductions"
