@@ -110,6 +110,7 @@ nav:
   - Reproductions:
       - Gallery: gallery.md
       - The table: REPRODUCTIONS.md
+      - Cohesive compaction: COHESIVE.md
   - Performance and validation:
       - Performance: PERFORMANCE.md
       - Validation: VALIDATION.md

@@ -70,8 +70,9 @@ every grain / <F_N>, kinetic / elastic energy). The final state always has μ = 
   single runs with P_c from 30 kPa to 10 MPa, P* from 0.3 to 1000 at P_c, give 0.573-0.583,
   all above the reference's 0.571 ± 0.005 on average: the dry packing collapses to that
   density whatever its wet history, so the default stays P_c = P.
-  The reference's Φ is not reached. No rolling resistance either: the model has none yet
-  ([Roux-lectures-1] notes the influence of a small one on cohesive packings), but with the
+  The reference's Φ is not reached. No rolling resistance by default (``--rolling-length``
+  adds one, below; [Roux-lectures-1] notes the influence of a small one on cohesive
+  packings), and with the
   rotations blocked in the wet stages (its infinite limit, `bench/l_dry_floor.py`) the
   packing is Φ ≈ 0.53 after drying and still collapses to ≈ 0.577 in the final dry
   equilibrium, so a rolling resistance of the wet stages would not lower it either.

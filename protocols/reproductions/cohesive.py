@@ -538,23 +538,26 @@ def figure(rows: list[dict], per_seed: dict, c: dict, path: str | Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 3, figsize=(11, 3.9))
+    plt.rcParams.update({"font.size": 9})
+    fig, axes = plt.subplots(1, 3, figsize=(10, 4.2))
     _plot_wet(axes, rows, per_seed, c)
     _plot_dry(axes[2], rows, per_seed)
     for ax in axes:
         ax.set_xscale("log")
-        ax.legend(fontsize=7)
+        ax.legend(fontsize=7.5)
         ax.grid(alpha=0.3)
     axes[0].set(xlabel="P* = P a²/F0 (-)", ylabel="1/Φ (-)", title="wet: 1/Φ against P*")
     axes[1].set(
-        xlabel="P* = P a²/F0 (-)", ylabel="tensile fraction (-)", title="wet: normal forces < 0"
+        xlabel="P* = P a²/F0 (-)",
+        ylabel="tensile fraction (-)",
+        title="wet: fraction of tensile forces",
     )
     axes[2].set(xlabel="P (kPa)", ylabel="Φ (-)", title="dry: Φ against P (loading)")
     fig.suptitle(
         f"Plastic compaction of cohesive packings (capillary F0; P*0 = {c['ps0']:g} at "
         f"P0 = {c['p0'] / 1e3:g} kPa, to P*max = {c['psmax']:g}), {len(per_seed)} seed(s)",
-        fontsize=9,
+        fontsize=10,
     )
-    fig.tight_layout(rect=(0, 0, 1, 0.93))
-    fig.savefig(path, dpi=64)
+    fig.tight_layout(rect=(0, 0, 1, 0.94))
+    fig.savefig(path, dpi=70)
     plt.close(fig)
