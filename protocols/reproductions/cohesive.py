@@ -204,7 +204,7 @@ def force_summary(contact_forces, distant_forces=()) -> dict:
         tensile_fraction_contacts=float(np.mean(fc < 0)) if len(fc) else math.nan,
         mean_tensile=float(neg.mean()) if len(neg) else math.nan,
         mean_compressive=float(pos.mean()) if len(pos) else math.nan,
-        compensation=float(-neg.sum() / pos.sum()) if len(pos) else math.nan,
+        compensation=float(abs(neg.sum()) / pos.sum()) if len(pos) else math.nan,
     )
 
 
