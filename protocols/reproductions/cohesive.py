@@ -93,7 +93,7 @@ LABELS = {
     ),
     "phi_high_vs_cohesionless": (
         "Φ(cohesive, P*max) − Φ(cohesionless D, same P)",
-        "'similar ... density as in cohesionless systems' (|Δ| ≤ 0.01)",
+        "'similar ... density as in cohesionless systems' (agree if within ±0.01)",
     ),
     "dried_vs_cohesionless": (
         "Φ(dried at Pmax, uncompressed to P0) − Φ(D at P0)",
@@ -389,7 +389,7 @@ PUBLISHED = dict(
     tensile_high=f"< {TOLERANCE['tensile_high']:g} (repulsive forces only)",
     tensile_high_contacts="(reported)",
     tensile_after_cycle=f"> tensile_high + {TOLERANCE['tensile_rise']:g} (compensation)",
-    phi_high_vs_cohesionless=f"|Δ| <= {TOLERANCE['high_density']:g}",
+    phi_high_vs_cohesionless=f"within ±{TOLERANCE['high_density']:g}",
     dried_vs_cohesionless="< 0",
 )
 
@@ -413,7 +413,7 @@ def _verdicts(q: dict) -> None:
         influence = shift >= t["rr_start"] or rel >= t["rr_slope"]
         q["rr_slope"]["note"] = (
             f"Δslope = {d_slope:+.3g} ({rel:.0%} of the p/a = 0 slope); an influence if "
-            f"|Δ(1/Φ)(P*0)| >= {t['rr_start']:g} or |Δslope| >= {t['rr_slope']:.0%}"
+            f"Δ(1/Φ) at P*0 beyond ±{t['rr_start']:g} or Δslope beyond ±{t['rr_slope']:.0%}"
         )
         say("rr_slope", influence)
         say("rr_start_shift", influence)
@@ -428,7 +428,7 @@ def _verdicts(q: dict) -> None:
     if "tensile_after_cycle" in q:
         q["tensile_after_cycle"]["note"] = (
             f"{'more' if mean['tensile_after_cycle'] > 0.5 else 'fewer'} tensile than "
-            f"compressive forces; |ΣF<0|/ΣF>0 = {q['_compensation']['mean']:.3g}"
+            f"compressive forces; −ΣF<0 / ΣF>0 = {q['_compensation']['mean']:.3g}"
         )
     say(
         "phi_high_vs_cohesionless",
