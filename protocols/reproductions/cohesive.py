@@ -43,12 +43,18 @@ from __future__ import annotations
 import csv
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from protocols.reproductions.steps import SpecError, Step
 from protocols.reproductions.steps import sample_stats as _stats
 from protocols.reproductions.steps import tolerance_args as _tol
+
+if TYPE_CHECKING:  # the annotations only
+    from numpy.typing import ArrayLike
+
+    from openmm_gran.state.state import ContactModel, State
 
 NAME = "cohesive-compaction"
 #: largest |residual| (in 1/Φ, -) of a point of the linear range
@@ -174,7 +180,7 @@ def plan(spec: dict) -> list[Step]:
 
 
 # ------------------------------------------------------------------ measures
-def capillary_force(contact_model, diameter: float) -> float:
+def capillary_force(contact_model: ContactModel, diameter: float) -> float:
     """F0 = π a γ cos θ (N), the bridge force at contact of two grains of diameter ``diameter``
     (m) under the capillary model of ``contact_model``; NaN without cohesion."""
     if contact_model.cohesion != "capillary":
@@ -188,7 +194,7 @@ def reduced_pressure(pressure: float, diameter: float, f0: float) -> float:
     return float(pressure) * float(diameter) ** 2 / float(f0)
 
 
-def force_summary(contact_forces, distant_forces=()) -> dict:
+def force_summary(contact_forces: ArrayLike, distant_forces: ArrayLike = ()) -> dict:
     """Statistics of the net normal forces (N, repulsion positive) of the contacts and of
     the distant bridges (attractive, < 0): ``tensile_fraction`` the fraction < 0 of all,
     ``tensile_fraction_contacts`` that of the contacts only, ``mean_tensile`` and
@@ -208,7 +214,7 @@ def force_summary(contact_forces, distant_forces=()) -> dict:
     )
 
 
-def distant_bridge_forces(state) -> np.ndarray:
+def distant_bridge_forces(state: State) -> np.ndarray:
     """The capillary forces (N, < 0) of the bridges of ``state`` between pairs that do not
     touch (extras ``contacts/bridge_pairs``, ``contacts/bridge_image``)."""
     from openmm_gran.analysis.network import branch_vectors, overlap_from_branch
@@ -260,7 +266,9 @@ def measure_state(path: str | Path, p0: float, ps0: float) -> dict:
     return out
 
 
-def linear_range(ln_ps, y, max_residual: float = MAX_RESIDUAL, min_points: int = 3) -> dict:
+def linear_range(
+    ln_ps: ArrayLike, y: ArrayLike, max_residual: float = MAX_RESIDUAL, min_points: int = 3
+) -> dict:
     """The widest run of consecutive points (at least ``min_points``; widest in ln P*, then
     the most points, then the smallest residual) whose least-squares line y = s ln P* + b
     leaves every |residual| <= ``max_residual``: slope s, intercept b, first and last
