@@ -28,7 +28,11 @@ NAME is one of :data:`REPRODUCTIONS`:
   the internal friction angle (:mod:`protocols.reproductions.frictionless`);
 * ``quasi-elastic`` -- [Roux-review] sect. 5.3 (and 4.4, Figs. 19-20): the quasi-elastic
   range of states A at constant σ3 = 10 kPa, 100 kPa, 1 MPa, loading and unloading
-  (:mod:`protocols.reproductions.quasi_elastic`).
+  (:mod:`protocols.reproductions.quasi_elastic`);
+* ``cohesive-compaction`` -- [Roux-lectures-1], "Plastic compaction of cohesive system":
+  1/Φ against ln P* of wet (capillary) packings with and without rolling resistance over a
+  pressure cycle, the tensile forces, and "dried at high pressure then uncompressed"
+  against the cohesionless D (:mod:`protocols.reproductions.cohesive`).
 
 The sizes are the specs ``reproductions/NAME-SIZE.toml`` (``tiny``: the chain test of the
 suite, seconds; ``small``: the reduced size that fits a 2-core machine; ``full``: the
@@ -76,6 +80,7 @@ REPRODUCTIONS = (
     "critical-ADL",
     "triaxial-frictionless",
     "quasi-elastic",
+    "cohesive-compaction",
 )
 MODULES = {
     "triaxial-AC": ".reproductions.triaxial",
@@ -86,6 +91,7 @@ MODULES = {
     "critical-ADL": ".reproductions.critical",
     "triaxial-frictionless": ".reproductions.frictionless",
     "quasi-elastic": ".reproductions.quasi_elastic",
+    "cohesive-compaction": ".reproductions.cohesive",
 }
 SIZES = ("tiny", "small", "full")
 SPEC_DIR = Path(__file__).resolve().parent.parent / "reproductions"
