@@ -216,7 +216,10 @@ def test_planarity_is_exactly_preserved(packing, platform):
     assert sim.angular_velocities().shape == (packing.n,)
 
 
-@pytest.mark.parametrize("platform", ["Reference", "CPU"])
+#: CPU is marked slow, as in test_backends_agree: a new OpenMM Context per rebuild (about 5 s
+#: here), and CPU = Reference is checked on its own by
+#: test_openmm_backend.py::test_reference_and_cpu_agree
+@pytest.mark.parametrize("platform", ["Reference", pytest.param("CPU", marks=pytest.mark.slow)])
 def test_openmm_and_numba_2d_runs_agree(packing, platform):
     """The same 2D run (servo on axis 1, strain rate on axis 2, rebuilds, friction switched
     on mid-run) on OpenMM and Numba, as the 3D test_backends_agree."""

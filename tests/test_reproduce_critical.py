@@ -105,6 +105,7 @@ def test_friction_angle_brackets_the_failed_level(tmp_path):
 _env = repo_env
 
 
+@pytest.mark.slow  # as the other reproductions' chains (docs/TESTING.md)
 @pytest.mark.parametrize("name", ["critical-ADL", "triaxial-frictionless"])
 def test_chain_at_tiny_size(tmp_path, name):
     cmd = [sys.executable, "-m", "protocols.reproduce", name, "--out", str(tmp_path)]
