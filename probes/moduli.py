@@ -267,7 +267,7 @@ def structural_blocks(net: ProbeNetwork, pinning: Pinning, G: sp.spmatrix | None
 
 
 def condense(
-    K,
+    K: sp.spmatrix | None,
     strain_cols: np.ndarray,
     volume: float,
     direct_max: int = 6000,
@@ -276,7 +276,7 @@ def condense(
     near_null: np.ndarray | None = None,
     dof_aggregate: np.ndarray | None = None,
     blocks: tuple | None = None,
-    amg_dtype=np.float32,
+    amg_dtype: type = np.float32,
 ) -> tuple[np.ndarray, dict]:
     """Static condensation of K onto the strain columns: C = (Kee - Keu Kuu^-1 Kue) / V.
     Kuu is factorised once (splu) or solved by AMG-preconditioned CG (:mod:`probes.solvers`,

@@ -139,7 +139,12 @@ def rigidity_matrix(
     return G
 
 
-def indeterminacy(G, basis=None, rtol: float = 1e-9, max_dense: int = 12000) -> dict:
+def indeterminacy(
+    G: sp.spmatrix | np.ndarray,
+    basis: sp.spmatrix | np.ndarray | None = None,
+    rtol: float = 1e-9,
+    max_dense: int = 12000,
+) -> dict:
     """Degrees k (mechanisms) and h (self-stresses) of G restricted to the columns of
     ``basis`` (G @ basis), by dense SVD with unit-normalised columns (column scaling
     changes neither kernel dimension). k and h are computed from separate SVDs of G and

@@ -23,11 +23,7 @@ PACKAGES = ("openmm_gran", "probes", "protocols")
 BLOCKED: dict[str, set[str]] = {}
 
 # Functions of modules being changed on other branches: annotated there (remove on merge).
-PENDING = {
-    "openmm_gran.contact.numpy_law.tangential_stiffness_ratio",
-    "probes.moduli.condense",
-    "probes.rigidity.indeterminacy",
-}
+PENDING = {}
 
 
 def _module_name(path: Path, root: Path) -> str:

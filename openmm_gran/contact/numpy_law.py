@@ -353,6 +353,7 @@ def kinetic_stress(mass: np.ndarray, v: np.ndarray, volume: float) -> np.ndarray
     return np.einsum("i,ia,ib->ab", mass, v, v) / volume
 
 
-def tangential_stiffness_ratio(nu):  # noqa: D103
-    """K_T/K_N = 2(1-nu)/(2-nu) for contacts between grains of one material."""
+def tangential_stiffness_ratio(nu: float | np.ndarray) -> float | np.ndarray:  # noqa: D103
+    """K_T/K_N = 2(1-nu)/(2-nu) (-) for contacts between grains of one material of Poisson
+    ratio nu (-)."""
     return 2 * (1 - nu) / (2 - nu)
