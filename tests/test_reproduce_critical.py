@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import subprocess
 import sys
 
@@ -17,6 +18,8 @@ from helpers import repo_env
 from protocols import common
 from protocols.reproductions import critical, frictionless
 from protocols.triaxial import columns_for
+
+critical_plan = critical.plan
 
 
 def _table(path, columns, values: dict) -> None:
@@ -120,3 +123,46 @@ def test_chain_at_tiny_size(tmp_path, name):
     assert r.returncode == 0, r.stderr
     again = json.loads((tmp_path / name / f"{name}.json").read_text())
     assert again["cost"]["steps_cached"] == again["cost"]["steps"]
+
+
+@pytest.mark.parametrize(
+    "critical,message",
+    [
+        ({"recipes": ["A", "X"]}, "recipe 'X'"),
+        ({"recipes": ["L"], "pressures": {"L": 2e5}}, "pressure of L"),
+        ({"recipes": ["A"], "axial_strain": 0.2, "plateau_from": 0.25}, "plateau_from"),
+        ({}, "[critical]"),
+    ],
+)
+def test_critical_spec_errors_name_the_key(critical, message):
+    from protocols.reproductions.steps import SpecError
+
+    spec = {"reproduction": {"grains": 10, "seeds": [1], "sigma3": 1e5}, "critical": critical}
+    with pytest.raises(SpecError, match=re.escape(message)):
+        critical_plan(spec)
+
+
+def test_l_below_sigma3_is_compressed_before_its_test():
+    spec = {
+        "reproduction": {"grains": 10, "seeds": [1], "sigma3": 1e5},
+        "critical": {"recipes": ["L"], "pressures": {"L": 1e4}},
+    }
+    steps = critical_plan(spec)
+    assert [s.module for s in steps] == [
+        "protocols.assemble",
+        "protocols.isotropic",
+        "protocols.triaxial",
+    ]
+    level = steps[1].args[steps[1].args.index("--out") + 1]
+    assert steps[2].args[0].startswith(level + "/") and "--fabric" in steps[2].args
+
+
+def test_frictionless_plan_uses_the_slides_step_and_no_friction():
+    spec = {
+        "reproduction": {"grains": 10, "seeds": [1, 2]},
+        "test": {"pressure": 1e4, "stress_ratio_step": 0.03, "max_stress_ratio": 0.3},
+    }
+    steps = frictionless.plan(spec)
+    assert len(steps) == 4
+    assert all("--friction" in s.args and "0" in s.args for s in steps[::2])
+    assert all(s.args[s.args.index("--stress-ratio-step") + 1] == "0.03" for s in steps[1::2])
