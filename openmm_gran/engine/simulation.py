@@ -83,7 +83,9 @@ def _cuda_works() -> bool:
 
 
 def make_backend(platform: str, static: Static, properties: dict | None = None) -> Backend:
-    """Backend for a platform name: "auto" (CUDA if usable, else Numba), "Numba", or an
+    """Backend for a platform name: "auto" (CUDA if usable, else Numba; Numba for a law with
+    rolling or twisting resistance, whose OpenMM forces are checked against Numba on the
+    Reference and CPU platforms only: no GPU was at hand to check them on CUDA), "Numba", or an
     OpenMM platform name (custom-force backend). properties: OpenMM platform properties,
     or {"threads": n} for Numba."""
     name = (platform or "auto").strip()
