@@ -185,7 +185,8 @@ class Stage:
     ``kind`` "equilibrate": a Simulation of the stage's state with Coulomb coefficient
     ``friction`` and the bridges ``wet`` (capillary parameters, or {}) runs under
     ``loading`` until equilibrium (the "fast" criteria when ``fast``: the quasi-static path
-    of L's wet stages). ``remove_menisci`` first removes the bridges; ``sets_dt`` keeps the
+    of L's wet stages). ``remove_menisci`` first removes the bridges (and ``remove_rolling``
+    the rolling resistance, its history dropped: ``rolling_wet_only``); ``sets_dt`` keeps the
     stage's time step for the later stages; ``checkpoint_first`` writes a checkpoint before
     the run (unless the run resumes in this stage); ``report`` is printed before Φ at the
     end. ``kind`` "agitate": recipe C's dilation and agitation."""
@@ -197,6 +198,7 @@ class Stage:
     loading: object = None
     fast: bool = False
     remove_menisci: bool = False
+    remove_rolling: bool = False
     sets_dt: bool = False
     checkpoint_first: bool = False
     report: str | None = None
@@ -235,6 +237,7 @@ class AssemblySpec:
     gas_compression: str = "isotropic"
     rolling_length: float = 0.0
     keep_menisci: bool = False
+    rolling_wet_only: bool = False
 
     @property
     def loading(self) -> Loading:
@@ -304,6 +307,9 @@ class AssemblySpec:
             raise ProtocolError(
                 "--keep-menisci consolidates at --pressure: give no --consolidation-pressure"
             )
+        check_rolling_wet_only(
+            self.recipe, self.rolling_length, self.rolling_wet_only, self.keep_menisci
+        )
 
     def _check_wet(self) -> None:
         for name, v in (
@@ -413,6 +419,8 @@ class AssemblySpec:
         if self.rolling_length > 0:  # absent: no rolling resistance (as before)
             out["rolling_length_over_a"] = float(self.rolling_length)
             out.update(self.rolling())
+        if self.rolling_wet_only:  # absent: in every stage (as before)
+            out["rolling_wet_only"] = 1
         if self.gas_compression != "isotropic":  # absent: isotropic (as before)
             out["gas_compression"] = self.gas_compression
         return out
@@ -450,6 +458,41 @@ class AssemblySpec:
         else:
             out.update(final_stage="drying" if p_c == p else "dry compression")
         return out
+
+
+def check_rolling_wet_only(
+    recipe: str, rolling_length: float, wet_only: bool, keep_menisci: bool
+) -> None:
+    """ProtocolError unless ``wet_only`` (``--rolling-wet-only``) comes with recipe L, a
+    rolling resistance ``rolling_length`` p/a > 0 (-) and menisci that are removed."""
+    if not wet_only:
+        return
+    if str(recipe).upper() != "L":
+        raise ProtocolError("--rolling-wet-only is for recipe L (the wet recipe)")
+    if not float(rolling_length) > 0:
+        raise ProtocolError("--rolling-wet-only needs a --rolling-length > 0")
+    if keep_menisci:
+        raise ProtocolError(
+            "--rolling-wet-only removes the rolling resistance with the menisci: "
+            "not with --keep-menisci"
+        )
+
+
+def without_rolling(state: State) -> State:
+    """A copy of ``state`` without rolling resistance: the rolling fields of its contact
+    model set to ContactModel's defaults (sub-model "none"), the rolling history of the
+    pairs dropped (/contacts/rolling_displacement; /contacts/twist_angle too without
+    twisting resistance)."""
+    none = ContactModel()
+    fields = ("rolling", "rolling_stiffness", "rolling_damping", "rolling_friction")
+    s = state.copy()
+    s.contact_model = dataclasses.replace(
+        s.contact_model, **{k: getattr(none, k) for k in fields + ("rolling_length",)}
+    )
+    s.extras.pop("contacts/rolling_displacement", None)
+    if s.contact_model.twisting == "none":  # the history of neither resistance is used
+        s.extras.pop("contacts/twist_angle", None)
+    return s
 
 
 def recipe_stages(spec: AssemblySpec) -> list:
@@ -515,6 +558,7 @@ def recipe_stages(spec: AssemblySpec) -> list:
                     loading=spec.loading_at(p_k),
                     fast=True,
                     remove_menisci=m == 0,
+                    remove_rolling=m == 0 and spec.rolling_wet_only,
                     report=f"L:{name}: dry, P = {p_k:.4g} Pa, ",
                 )
             )
@@ -524,6 +568,7 @@ def recipe_stages(spec: AssemblySpec) -> list:
             friction=mu,
             loading=loading,
             remove_menisci=True,
+            remove_rolling=spec.rolling_wet_only,
             sets_dt=True,
             checkpoint_first=True,
         )
@@ -706,6 +751,9 @@ class StageRunner:
             state = common.with_contact_model(state, stage.friction, s.damping, cohesion="none")
             for k in ("contacts/bridge_pairs", "contacts/bridge_image", "contacts/normal_force"):
                 state.extras.pop(k, None)  # forces re-made without the bridges
+        if stage.remove_rolling and state.contact_model.rolling != "none":
+            state = without_rolling(state)
+            self.opt.log(f"{s.recipe}:{stage.name}: rolling resistance removed with the menisci")
         sim = common.make_sim(
             common.with_contact_model(state, stage.friction, s.damping, **stage.wet),
             self.opt.platform,
@@ -847,12 +895,14 @@ def assemble(
     gas_compression: str = "isotropic",
     rolling_length: float = 0.0,
     keep_menisci: bool = False,
+    rolling_wet_only: bool = False,
 ) -> tuple[State, dict]:
     """Assemble an equilibrated isotropic state by recipe A, B, C, D or L (module doc):
     the recipe's stages (:func:`recipe_stages`) run by a :class:`StageRunner`.
     ``gas_compression`` "oedometric": every compression stage along z only, σzz servo-
     controlled to the stage's pressure with the lateral lengths fixed (module doc, "o"
-    states). ``rolling_length`` (p/a, -) and ``keep_menisci``: module doc.
+    states). ``rolling_length`` (p/a, -), ``rolling_wet_only`` and ``keep_menisci``: module
+    doc.
 
     ``dimension`` 2: disks (module doc, "Disks"), recipes A and C only; ``pressure`` is then
     a force per unit length (N/m), and the law is `ContactModel.linear(normal_stiffness)`
@@ -873,7 +923,7 @@ def assemble(
         float(agitation_time), float(reduced_pressure), float(bridge_volume), drying_steps,
         float(drying_factor), consolidation_pressure, float(unloading_factor),
         float(contact_angle), int(dimension), float(normal_stiffness), str(gas_compression),
-        float(rolling_length), bool(keep_menisci),
+        float(rolling_length), bool(keep_menisci), bool(rolling_wet_only),
     )
     # fmt: on
     spec.check()
@@ -1190,6 +1240,12 @@ def _add_cohesion_arguments(p) -> None:
         "p F_crit with p = P_OVER_A x the mean diameter (the references' p/a; "
         "default 0: none; module doc, 'Rolling resistance')",
     )
+    p.add_argument(
+        "--rolling-wet-only",
+        action="store_true",
+        help="recipe L with --rolling-length: the rolling resistance in the wet stages "
+        "only (consolidation and drying), removed with the menisci",
+    )
 
 
 TABLE_COLUMNS = ["stage", "step", "time", "pressure", "phi", "z", "stress_error"]
@@ -1256,6 +1312,8 @@ def _checkpoint_params(args, tol) -> dict:
         params["rolling_length"] = args.rolling_length
     if args.keep_menisci:
         params["keep_menisci"] = True
+    if args.rolling_wet_only:  # absent: in every stage (older checkpoints)
+        params["rolling_wet_only"] = True
     params.update(
         stress_tol=tol.stress, force_tol=tol.force, kinetic_tol=tol.kinetic, table=bool(args.table)
     )
@@ -1294,6 +1352,7 @@ def _assemble_of_args(args, tol, ck, table):
             gas_compression=args.gas_compression,
             rolling_length=args.rolling_length,
             keep_menisci=args.keep_menisci,
+            rolling_wet_only=args.rolling_wet_only,
             max_steps=args.max_steps,
             progress=not args.quiet,
             checkpoint=ck,
@@ -1318,6 +1377,9 @@ def _main(args) -> int:
         except ValueError as exc:
             raise ProtocolError(f"--restitution: {exc}") from None
     _pressure_and_polydispersity(args)
+    check_rolling_wet_only(
+        args.recipe, args.rolling_length, args.rolling_wet_only, args.keep_menisci
+    )
     tol = common.tolerances(args)
     params = _checkpoint_params(args, tol)
     ck = common.Checkpoint(
