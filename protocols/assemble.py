@@ -91,6 +91,11 @@ of the recipe (the force of `default_dt`), γ_roll = 2 ζ sqrt(0.8 m k_roll)
 (:meth:`AssemblySpec.rolling`). The state keeps the model, so a later compression of it
 (protocols.isotropic) rolls with the same resistance. /protocol stores
 ``rolling_length_over_a`` and the four fields (absent: none, the runs of before unchanged).
+With ``rolling_wet_only`` (``--rolling-wet-only``; recipe L, not with ``keep_menisci``) only
+the wet stages (consolidation, drying) roll: the resistance is removed with the menisci
+(stage ``final``, or ``removal`` when P_c > P; :func:`without_rolling`, the rolling history
+of the pairs dropped), so the final state has none; /protocol adds ``rolling_wet_only`` = 1
+(the four fields are then those of the wet stages).
 
 "o" states (``--gas-compression oedometric``, contract section 8; [Roux-review] sect. 3.1:
 "assembled by isotropically or oedometrically compressing the initial granular gas, which
