@@ -75,7 +75,9 @@ every grain / <F_N>, kinetic / elastic energy). The final state always has μ = 
   packings), and with the
   rotations blocked in the wet stages (its infinite limit, `bench/l_dry_floor.py`) the
   packing is Φ ≈ 0.53 after drying and still collapses to ≈ 0.577 in the final dry
-  equilibrium, so a rolling resistance of the wet stages would not lower it either.
+  equilibrium; a finite one in the wet stages only (``--rolling-wet-only``, below), measured
+  at 500 grains, 10 kPa, seeds 1-3, gives Φ = 0.5801 (p/a = 0.005) and 0.5789 (p/a = 0.05),
+  against 0.5775 for the defaults: a rolling resistance of the wet stages does not lower it.
   ``keep_menisci`` (``--keep-menisci``): stage 1 only, at P (no --consolidation-pressure),
   with the final friction and the final equilibrium criteria, the bridges kept: the wet,
   cohesive state at P* = P a²/F0 (/protocol: ``keep_menisci`` = 1, ``final_stage`` "wet"),
