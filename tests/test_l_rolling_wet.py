@@ -94,39 +94,12 @@ def test_the_stages_say_where_the_rolling_goes():
 
 
 def _spec(**kw):
-    base = dict(
-        recipe="L",
-        grains=N,
-        pressure=P,
-        seed=SEED,
-        inertial_number=1e-3,
-        damping=0.5,
-        friction=0.3,
-        assembly_friction=0.3,
-        polydispersity=0.0,
-        diameter=1e-3,
-        young=70e9,
-        poisson=0.3,
-        density=2500.0,
-        gas_fraction=0.35,
-        dilation=0.01,
-        agitation=0.3,
-        agitation_time=5.0,
-        reduced_pressure=1.0,
-        bridge_volume=1e-3,
-        drying_steps=1,
-        drying_factor=2.0,
-        consolidation_pressure=None,
-        unloading_factor=2.0,
-        contact_angle=0.0,
-        dimension=3,
-        normal_stiffness=1e5,
-        rolling_length=P_OVER_A,
-    )
-    base.update(kw)
-    s = asm.AssemblySpec(**base)
-    s.check()
-    return s
+    """The AssemblySpec of recipe L of test_protocols_assemble, at this file's size and with
+    the rolling resistance."""
+    from test_protocols_assemble import _spec as assembly_spec
+
+    base = dict(grains=N, pressure=P, seed=SEED, assembly_friction=0.3, drying_steps=1)
+    return assembly_spec("L", **{**base, "rolling_length": P_OVER_A, **kw})
 
 
 @pytest.mark.parametrize(
