@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from protocols.reproductions.steps import SpecError, Step
+from protocols.reproductions.steps import SpecError, Step, assemble_step
 from protocols.reproductions.steps import sample_stats as _stats
 from protocols.reproductions.steps import tolerance_args as _tol
 
@@ -95,16 +95,7 @@ def _assembly_steps(r, rec, p, seed, sig3) -> tuple[list[Step], str]:
     n, tag = r["grains"], _tag(rec, seed, r["grains"])
     state = f"states/{rec}-P{p:g}-s{seed}-N{n}.h5"
     common = ["--platform", r.get("platform", "auto"), *_tol(r)]
-    steps = [
-        Step(
-            f"assemble-{rec}-P{p:g}-s{seed}-N{n}",
-            "protocols.assemble",
-            ["--recipe", rec, "--grains", str(n), "--pressure", f"{p:g}", "--seed", str(seed)]
-            + ["--inertial-number", f"{r.get('assembly_inertial_number', 1e-3):g}", *common]
-            + ["--out", state, "--table", state[:-3] + ".csv"],
-            [state, state[:-3] + ".csv"],
-        )
-    ]
+    steps = [assemble_step(f"assemble-{rec}-P{p:g}-s{seed}-N{n}", r, rec, p, seed, state)]
     if p >= sig3:
         return steps, state
     out = f"critical-ADL/compressed/{tag}"

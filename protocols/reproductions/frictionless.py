@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from protocols.reproductions.steps import SpecError, Step
+from protocols.reproductions.steps import SpecError, Step, assemble_step
 from protocols.reproductions.steps import sample_stats as _stats
 from protocols.reproductions.steps import tolerance_args as _tol
 
@@ -73,16 +73,7 @@ def plan(spec: dict) -> list[Step]:
     for seed in r["seeds"]:
         tag = _tag(p, seed, n)
         state = f"states/{tag}.h5"
-        steps.append(
-            Step(
-                f"assemble-{tag}",
-                "protocols.assemble",
-                ["--recipe", "A", "--grains", str(n), "--pressure", f"{p:g}", "--seed", str(seed)]
-                + ["--inertial-number", f"{r.get('assembly_inertial_number', 1e-3):g}", *common]
-                + ["--friction", "0", "--out", state, "--table", f"states/{tag}.csv"],
-                [state, f"states/{tag}.csv"],
-            )
-        )
+        steps.append(assemble_step(f"assemble-{tag}", r, "A", p, seed, state, ["--friction", "0"]))
         out = f"{NAME}/tests/{tag}"
         steps.append(
             Step(

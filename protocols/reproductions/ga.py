@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from protocols.reproductions.steps import Step
+from protocols.reproductions.steps import Step, assemble_step
 from protocols.reproductions.steps import sample_stats as _stats
 from protocols.reproductions.steps import tolerance_args as _tol
 
@@ -92,33 +92,7 @@ def plan(spec: dict) -> list[Step]:
         for _family, label, recipe, extra, p, pmax in chains:
             tag = _tag(label, p, seed, n)
             state = f"states/{tag}.h5"
-            steps.append(
-                Step(
-                    f"assemble-{tag}",
-                    "protocols.assemble",
-                    [
-                        "--recipe",
-                        recipe,
-                        "--grains",
-                        str(n),
-                        "--pressure",
-                        f"{p:g}",
-                        "--seed",
-                        str(seed),
-                        "--inertial-number",
-                        f"{r.get('assembly_inertial_number', 1e-3):g}",
-                        "--platform",
-                        r.get("platform", "auto"),
-                        *_tol(r),
-                        *extra,
-                        "--out",
-                        state,
-                        "--table",
-                        f"states/{tag}.csv",
-                    ],
-                    [state, f"states/{tag}.csv"],
-                )
-            )
+            steps.append(assemble_step(f"assemble-{tag}", r, recipe, p, seed, state, extra))
             table = f"ga-zstar/levels/{tag}.csv"
             steps.append(
                 Step(

@@ -146,3 +146,27 @@ def sample_stats(values: Iterable[float | None], **extra: object) -> dict:
         values=[float(x) for x in v],
         **extra,
     )
+
+
+def assemble_step(
+    name: str,
+    r: dict,
+    recipe: str,
+    pressure: float,
+    seed: int,
+    state: str,
+    extra: Iterable[str] = (),
+) -> Step:
+    """The step ``name`` assembling ``state`` (its table beside it, .csv) by ``recipe`` at
+    ``pressure`` (Pa) with the seed, the spec's grains, assembly inertial number (default
+    1e-3), platform and tolerances (``r``, the [reproduction] table), then ``extra`` options."""
+    table = state[:-3] + ".csv"
+    args = ["--recipe", recipe, "--grains", str(r["grains"]), "--pressure", f"{pressure:g}"]
+    args += ["--seed", str(seed), "--inertial-number"]
+    args += [
+        f"{r.get('assembly_inertial_number', 1e-3):g}",
+        "--platform",
+        r.get("platform", "auto"),
+    ]
+    args += [*tolerance_args(r), *extra, "--out", state, "--table", table]
+    return Step(name, "protocols.assemble", args, [state, table])

@@ -37,7 +37,8 @@ from pathlib import Path
 
 import numpy as np
 
-from protocols.reproductions.steps import Step
+from protocols.reproductions.steps import Step, assemble_step
+from protocols.reproductions.steps import tolerance_args as _tolerances
 
 P0 = 1e5
 SLOPE_ROWS = 5
@@ -114,45 +115,10 @@ def _tag(recipe, p, seed):
     return f"{recipe}-P{p:g}-s{seed}"
 
 
-def _tolerances(r: dict) -> list[str]:
-    """--stress-tol/--force-tol/--kinetic-tol from the spec's ``tolerances`` table (the
-    tiny chain test loosens them; the small and full specs keep the defaults)."""
-    t = r.get("tolerances") or {}
-    return [
-        a
-        for k in ("stress", "force", "kinetic")
-        if k in t
-        for a in (f"--{k}-tol", f"{float(t[k]):g}")
-    ]
-
-
 def _assembly(r: dict, recipe: str, p: float, seed: int) -> tuple[Step, str]:
     tag = _tag(recipe, p, seed)
-    step = Step(
-        f"assemble-{tag}-N{r['grains']}",
-        "protocols.assemble",
-        [
-            "--recipe",
-            recipe,
-            "--grains",
-            str(r["grains"]),
-            "--pressure",
-            f"{p:g}",
-            "--seed",
-            str(seed),
-            "--inertial-number",
-            f"{r.get('assembly_inertial_number', 1e-3):g}",
-            "--platform",
-            r.get("platform", "auto"),
-            *_tolerances(r),
-            "--out",
-            f"states/{tag}-N{r['grains']}.h5",
-            "--table",
-            f"states/{tag}-N{r['grains']}.csv",
-        ],
-        [f"states/{tag}-N{r['grains']}.h5", f"states/{tag}-N{r['grains']}.csv"],
-    )
-    return step, f"states/{tag}-N{r['grains']}.h5"
+    state = f"states/{tag}-N{r['grains']}.h5"
+    return assemble_step(f"assemble-{tag}-N{r['grains']}", r, recipe, p, seed, state), state
 
 
 def _test(
