@@ -153,6 +153,10 @@ def plan(spec: dict) -> list[Step]:
     return steps
 
 
+#: the plateau measures and their table columns
+_KEYS = dict(q="q_over_sigma3", phi="phi", z_star="z_star", c2="c2")
+
+
 def plateau(table: str | Path, start: float) -> dict:
     """Means over the rows of a triaxial table with eps_axial >= ``start``: q/σ3, Φ, z*, c2
     (and the number of rows), with the final axial strain and the peak q/σ3."""
@@ -168,9 +172,6 @@ def plateau(table: str | Path, start: float) -> dict:
         q_peak=float(t["q_over_sigma3"].max()),
     )
     return out
-
-
-_KEYS = dict(q="q_over_sigma3", phi="phi", z_star="z_star", c2="c2")
 
 
 def _runs(spec, root) -> list[dict]:
