@@ -2,6 +2,7 @@
 to the engine, and threads give bit for bit the run of one thread, rebuilds included."""
 
 import numpy as np
+import pytest
 from helpers import data_file, dense_500, load_h5
 
 from openmm_gran.engine.cell import Loading
@@ -86,3 +87,54 @@ def test_threads_reproduce_one_thread_through_rebuilds_and_fixed_grains():
     for a, b in zip(*runs):
         np.testing.assert_array_equal(a, b)
     assert np.all(runs[0][1][s.fixed] == 0.0)
+
+
+#: kernel variants of other tests (compiled once): rolling sds + twisting marshall
+#: (test_rolling), capillary bridges (test_contact_model)
+_VARIANTS = {
+    "default": {},
+    "rolling": dict(
+        rolling="sds",
+        rolling_stiffness=4e5,
+        rolling_damping=0.0,
+        rolling_friction=0.05,
+        twisting="marshall",
+    ),
+    "capillary": dict(
+        cohesion="capillary", surface_tension=0.0725, contact_angle=0.2, bridge_volume=1e-12
+    ),
+}
+
+
+@pytest.mark.parametrize("variant", sorted(_VARIANTS))
+def test_one_pass_step_gives_the_bits_of_the_two_pass_step(variant):
+    """The one-thread step that sums each chunk of pairs per grain while it is in the cache
+    (numba_kernel._chunked) against the two passes (_pairs over all the pairs, then
+    _grains): the same positions, velocities, spins, forces, torques, contact and rolling
+    history and energies, bit for bit, under compression through list rebuilds, with
+    chunks of 100 pairs (many grains' pairs split between two chunks)."""
+    from openmm_gran.state.state import ContactModel
+
+    s = _agitate(dense_500(), v=0.3, w=300.0)
+    s.contact_model = ContactModel(0.3, 0.5, "mindlin", **_VARIANTS[variant])
+    runs = []
+    for fused in (True, False):
+        sim = Simulation(
+            s,
+            platform="Numba",
+            skin=5e-6,
+            properties={"fused": fused},
+            loading=Loading.mixed([("strain_rate", 20.0)] * 3),
+        )
+        sim.backend.chunk = 100
+        sim.run(150)
+        d = sim.backend.pull()
+        assert sim.rebuilds >= 1 and len(sim.contacts()) > 1000
+        extras = [np.asarray(d.extras[k]) for k in sorted(d.extras) if k.startswith("contacts/")]
+        runs.append(
+            [sim.positions(), sim.velocities(), sim.angular_velocities(), d.force, d.torque]
+            + [d.fc, d.rb, np.array([sim.dissipated_energy, sim.cell_work]), *extras]
+        )
+    assert len(runs[0]) == len(runs[1])
+    for a, b in zip(*runs):
+        np.testing.assert_array_equal(a, b)

@@ -87,7 +87,7 @@ def make_backend(platform: str, static: Static, properties: dict | None = None) 
     rolling or twisting resistance, whose OpenMM forces are checked against Numba on the
     Reference and CPU platforms only: no GPU was at hand to check them on CUDA), "Numba", or an
     OpenMM platform name (custom-force backend). properties: OpenMM platform properties,
-    or {"threads": n} for Numba."""
+    or {"threads": n, "fused": bool} for Numba (NumbaBackend)."""
     name = (platform or "auto").strip()
     lower = name.lower()
     if lower == "auto":
@@ -96,7 +96,8 @@ def make_backend(platform: str, static: Static, properties: dict | None = None) 
     if lower == "numba":
         from openmm_gran.engine.backends.numba_backend import NumbaBackend
 
-        return NumbaBackend(static, threads=(properties or {}).get("threads"))
+        props = properties or {}
+        return NumbaBackend(static, threads=props.get("threads"), fused=props.get("fused"))
     for p in OPENMM_PLATFORMS:
         if lower == p.lower():
             from openmm_gran.engine.backends.openmm_backend import OpenMMBackend

@@ -38,7 +38,7 @@ import numba as nb
 import numpy as np
 
 from openmm_gran.engine.backends.base import ROLLING_KEY, TWIST_KEY, Backend, Dynamics, Static
-from openmm_gran.engine.backends.numba_kernel import kernel
+from openmm_gran.engine.backends.numba_kernel import CHUNK, kernel
 from openmm_gran.engine.neighbors import spatial_order
 
 #: below this many candidate pairs the contact pass runs on one thread
@@ -53,12 +53,17 @@ class NumbaBackend(Backend):
     precision = "double"
     tracks_energy = True
 
-    def __init__(self, static: Static, threads: int | None = None):
+    def __init__(self, static: Static, threads: int | None = None, fused: bool | None = None):
         super().__init__(static)
         self._dyn: Dynamics | None = None
         self._stale = False
         env = os.environ.get("OPENMM_GRAN_THREADS")
         self.threads = min(int(threads or env or 1), nb.config.NUMBA_NUM_THREADS)
+        #: the one-pass step (numba_kernel._chunked) or the two threaded passes; None: the
+        #: one-pass step exactly when one thread runs (both give the same bits)
+        self.fused = fused
+        #: pairs per chunk of the one-pass step (numba_kernel.CHUNK)
+        self.chunk = CHUNK
 
     def push(self, dyn: Dynamics) -> None:
         """Take the state: copy it into the backend's spatial order (see module doc)."""
@@ -100,6 +105,13 @@ class NumbaBackend(Backend):
         self._fc = rows(dyn.fc)
         self._rb = rows(dyn.rb)
         self._consts = [take(getattr(dyn.consts, k), p) for k in _CONSTS]
+        # the kernel reads the radii per grain, not per pair (numba_kernel._pairs)
+        self._rad = take(np.asarray(s.radius, float), g)
+        if not (
+            np.array_equal(self._consts[3], self._rad[self._pi])
+            and np.array_equal(self._consts[4], self._rad[self._pj])
+        ):
+            raise RuntimeError("pair constants ri, rj differ from the grains' radii")
         self._rt = _rolling_rows(dyn, s, p)
         self._csr = None  # the pairs of every grain, built at the first step
         self._push_walls(dyn, g, take)
@@ -183,6 +195,9 @@ class NumbaBackend(Backend):
             *self._csr,
             self._use_walls,
             *wa,
+            threads == 1 if self.fused is None else bool(self.fused),
+            int(self.chunk),
+            self._rad,
             *self._rt,
         )
         d.mid_step = bool(rebuild)
