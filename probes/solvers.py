@@ -44,6 +44,7 @@ precision cycle; in exact arithmetic it equals the usual Fletcher-Reeves beta).
 
 from __future__ import annotations
 
+import ctypes
 import os
 import time
 from typing import TYPE_CHECKING
@@ -213,13 +214,165 @@ def _pardiso_function():
     if os.environ.get("PROBES_FACTOR", "").strip().lower() in ("scipy", "splu"):
         return None
     if not _PARDISO:
-        try:
-            import pypardiso
-        except (ImportError, OSError):  # not installed, or no MKL library
-            _PARDISO.append(None)
-        else:
-            _PARDISO.append(pypardiso.ps._mkl_pardiso)  # its argtypes are already set
+        fn = _mkl_rt_pardiso()
+        if fn is None:  # no library found directly: as pypardiso finds it
+            try:
+                import pypardiso
+            except (ImportError, OSError):  # not installed, or no MKL library
+                fn = None
+            else:
+                fn = pypardiso.ps._mkl_pardiso  # its argtypes are already set
+        _PARDISO.append(fn)
     return _PARDISO[0]
+
+
+def _mkl_rt_path() -> str | None:
+    """Path of the mkl_rt library: ``PYPARDISO_MKL_RT``, else the file of that name in the
+    installed ``mkl`` package (shortest path first), else None."""
+    import importlib.metadata as md
+
+    path = os.environ.get("PYPARDISO_MKL_RT")
+    if path is not None:
+        return path
+    try:
+        dist = md.distribution("mkl")
+    except md.PackageNotFoundError:
+        return None
+    found = sorted((f for f in dist.files or [] if "mkl_rt" in f.name), key=lambda f: len(str(f)))
+    return str(dist.locate_file(found[0])) if found else None
+
+
+def _mkl_rt_pardiso():
+    """MKL's ``pardiso`` loaded from the mkl_rt library of the installed ``mkl`` package
+    (the dependency of pypardiso; its file list names the library), with the argument types
+    pypardiso sets; None without pypardiso, without the library or when it does not load.
+    Importing pypardiso itself searches sys.prefix/lib recursively for the library when
+    ``ctypes.util.find_library`` does not find it: 1.5-3 s per process (issue 23)."""
+    import importlib.util
+
+    if importlib.util.find_spec("pypardiso") is None:
+        return None
+    path = _mkl_rt_path()
+    if path is None:
+        return None
+    try:
+        fn = ctypes.CDLL(path).pardiso
+    except (OSError, AttributeError):
+        return None
+    i32, vp = ctypes.POINTER(ctypes.c_int32), ctypes.POINTER(None)
+    # pt; maxfct, mnum, mtype, phase, n; a; ia, ja, perm, nrhs, iparm, msglvl; b, x; error
+    fn.argtypes = [ctypes.POINTER(ctypes.c_int64)] + [i32] * 5 + [vp] + [i32] * 6
+    fn.argtypes += [vp, vp, i32]
+    fn.restype = None
+    return fn
+
+
+_MKL_LIB = []  # [the mkl_rt library] once loaded, [None] when absent
+
+
+def _mkl_library():
+    """The mkl_rt library of MKL (ctypes.CDLL) as found for PARDISO, or None (no pypardiso,
+    ``PROBES_FACTOR=scipy``, or no library found without the recursive search)."""
+    if not _MKL_LIB:
+        fn = _pardiso_function()
+        lib = None
+        if fn is not None:
+            path = _mkl_rt_path()
+            try:
+                lib = ctypes.CDLL(path) if path else None
+            except OSError:
+                lib = None
+        _MKL_LIB.append(lib)
+    return _MKL_LIB[0]
+
+
+class _MklCsr:
+    """Y = A @ X for a CSR matrix A (float64 or float32) and a row-major (n, k) block X by
+    MKL's sparse BLAS (``mkl_sparse_?_mm``, zero-based CSR sharing A's arrays, no
+    ``mkl_sparse_optimize``: no copy of A), ``A @ x`` of scipy for anything else (1D
+    vectors, other dtypes). On one core it takes 0.5 (float64) and 0.2 (float32) of the time
+    of scipy's ``csr_matvecs`` for 6 columns (issue 23, docs/PERFORMANCE.md); in float64 it
+    sums each row in the same order, the result equal to scipy's in the tests."""
+
+    def __init__(self, A: sp.csr_matrix, lib: ctypes.CDLL):
+        self.A = A
+        self.shape = A.shape
+        self.dtype = A.dtype
+        self._lib = lib
+        self._ct = ctypes
+        self._indptr = np.ascontiguousarray(A.indptr, dtype=np.int32)
+        self._indices = np.ascontiguousarray(A.indices, dtype=np.int32)
+        self._data = np.ascontiguousarray(A.data)
+        real = ctypes.c_double if A.dtype == np.float64 else ctypes.c_float
+        create = (
+            lib.mkl_sparse_d_create_csr if real is ctypes.c_double else lib.mkl_sparse_s_create_csr
+        )
+        self._mm = lib.mkl_sparse_d_mm if real is ctypes.c_double else lib.mkl_sparse_s_mm
+        vp, ci = ctypes.c_void_p, ctypes.c_int
+        self._mm.argtypes = [ci, real, vp, _MatrixDescr, ci, vp, ci, ci, real, vp, ci]
+        self._mm.restype = ci
+        self._descr = _MatrixDescr(20, 0, 0)  # SPARSE_MATRIX_TYPE_GENERAL
+        self._h = ctypes.c_void_p()
+        p = self._indptr.ctypes.data
+        err = create(
+            ctypes.byref(self._h),
+            0,  # SPARSE_INDEX_BASE_ZERO
+            ctypes.c_int(A.shape[0]),
+            ctypes.c_int(A.shape[1]),
+            vp(p),
+            vp(p + 4),
+            vp(self._indices.ctypes.data),
+            vp(self._data.ctypes.data),
+        )
+        if err:
+            self._h = None
+            raise OSError(f"mkl_sparse_create_csr failed (status {err})")
+
+    def __matmul__(self, X):
+        X = np.asarray(X)
+        if X.ndim != 2 or X.dtype != self.dtype or X.shape[0] != self.shape[1] or not X.size:
+            return self.A @ X
+        X = np.ascontiguousarray(X)
+        k = X.shape[1]
+        Y = np.empty((self.shape[0], k), self.dtype)
+        err = self._mm(
+            10, 1.0, self._h, self._descr, 101, X.ctypes.data, k, k, 0.0, Y.ctypes.data, k
+        )
+        if err:  # SPARSE_OPERATION_NON_TRANSPOSE, SPARSE_LAYOUT_ROW_MAJOR
+            raise SolveError(f"mkl_sparse_mm failed (status {err})")
+        return Y
+
+    def diagonal(self) -> np.ndarray:
+        return self.A.diagonal()
+
+    def __del__(self):
+        if getattr(self, "_h", None) is not None:
+            try:
+                self._lib.mkl_sparse_destroy(self._h)
+            except Exception:
+                pass
+            self._h = None
+
+
+class _MatrixDescr(ctypes.Structure):
+    """MKL's ``struct matrix_descr`` (type, mode, diag)."""
+
+    _fields_ = [("type", ctypes.c_int), ("mode", ctypes.c_int), ("diag", ctypes.c_int)]
+
+
+def fast_matmul(A: sp.spmatrix):  # noqa: ANN201 (_MklCsr or the scipy matrix)
+    """A (CSR, float64 or float32) wrapped for fast ``A @ X`` of (n, k) blocks by MKL's sparse
+    BLAS (:class:`_MklCsr`) when MKL is found (pypardiso installed, ``PROBES_FACTOR`` not
+    scipy), else A itself."""
+    lib = _mkl_library()
+    if lib is None or not sp.isspmatrix_csr(A) or A.dtype not in (np.float64, np.float32):
+        return A
+    if A.nnz >= 2**31 or max(A.shape) >= 2**31:
+        return A
+    try:
+        return _MklCsr(A, lib)
+    except (OSError, AttributeError):
+        return A
 
 
 def factor_backend() -> str:
@@ -390,7 +543,11 @@ class BorderedLU:
     def solve(self, r: np.ndarray) -> np.ndarray:
         r = np.asarray(r, float)
         R = r.reshape(self.n, -1)
-        zi = self.lu.solve(np.ascontiguousarray(R[self.interior]))
+        Ri = R[self.interior]
+        if Ri.any():
+            zi = self.lu.solve(np.ascontiguousarray(Ri))
+        else:  # a load on the border alone (stress increments): A_ii^-1 0 = 0, no solve
+            zi = np.zeros_like(Ri)
         xb = np.linalg.solve(self.schur, R[self.border] - self.a_bi @ zi)
         X = np.empty_like(R)
         X[self.interior] = zi - self.y @ xb
@@ -490,7 +647,10 @@ class AmgPreconditioner:
             Pl = sp.csr_matrix(lev.P, dtype=self.dtype)
             lev.A = lev.P = lev.R = None  # free pyamg's copies
             # restriction R = P^T applied as the transpose of P (CSC view, no copy)
-            self.levels.append(dict(A=Ac_, P=Pl, R=Pl.T, dinv=dinv, lmax=lmax))
+            # A and P multiplied by MKL's sparse BLAS where available (fast_matmul)
+            self.levels.append(
+                dict(A=fast_matmul(Ac_), P=fast_matmul(Pl), R=Pl.T, dinv=dinv, lmax=lmax)
+            )
         Ac = sp.csc_matrix(ml.levels[-1].A)
         del ml
         self.coarse = _CoarseSolver(Ac) if Ac.shape[0] else None
@@ -539,6 +699,7 @@ def block_pcg(
     that is symmetric only up to rounding (single-precision cycle)."""
     B = np.asarray(B, float)
     k = B.shape[1]
+    A = fast_matmul(A)  # MKL's sparse BLAS where available, the same products
     X = np.zeros_like(B)
     bn = np.linalg.norm(B, axis=0)
     R = B.copy()
