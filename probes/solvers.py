@@ -329,16 +329,26 @@ class _MklCsr:
             raise OSError(f"mkl_sparse_create_csr failed (status {err})")
 
     def __matmul__(self, X):
+        return self._product(X, False)
+
+    @property
+    def T(self) -> _MklTranspose:
+        """A^T as an operator (``A.T @ X`` by MKL, SPARSE_OPERATION_TRANSPOSE)."""
+        return _MklTranspose(self)
+
+    def _product(self, X, transpose):
         X = np.asarray(X)
-        if X.ndim != 2 or X.dtype != self.dtype or X.shape[0] != self.shape[1] or not X.size:
-            return self.A @ X
+        rows, cols = self.shape[::-1] if transpose else self.shape
+        if X.ndim != 2 or X.dtype != self.dtype or X.shape[0] != cols or not X.size:
+            return (self.A.T if transpose else self.A) @ X
         X = np.ascontiguousarray(X)
         k = X.shape[1]
-        Y = np.empty((self.shape[0], k), self.dtype)
+        Y = np.empty((rows, k), self.dtype)
+        op = 11 if transpose else 10
         err = self._mm(
-            10, 1.0, self._h, self._descr, 101, X.ctypes.data, k, k, 0.0, Y.ctypes.data, k
+            op, 1.0, self._h, self._descr, 101, X.ctypes.data, k, k, 0.0, Y.ctypes.data, k
         )
-        if err:  # SPARSE_OPERATION_NON_TRANSPOSE, SPARSE_LAYOUT_ROW_MAJOR
+        if err:  # op 10 (11): SPARSE_OPERATION_NON_TRANSPOSE (TRANSPOSE); 101: ROW_MAJOR
             raise SolveError(f"mkl_sparse_mm failed (status {err})")
         return Y
 
@@ -360,7 +370,19 @@ class _MatrixDescr(ctypes.Structure):
     _fields_ = [("type", ctypes.c_int), ("mode", ctypes.c_int), ("diag", ctypes.c_int)]
 
 
-def fast_matmul(A: sp.spmatrix):  # noqa: ANN201 (_MklCsr or the scipy matrix)
+class _MklTranspose:
+    """The transpose of an :class:`_MklCsr` as an operator (``@`` only)."""
+
+    def __init__(self, M: _MklCsr):
+        self.M = M
+        self.shape = M.shape[::-1]
+        self.dtype = M.dtype
+
+    def __matmul__(self, X):
+        return self.M._product(X, True)
+
+
+def fast_matmul(A: sp.spmatrix) -> _MklCsr | sp.spmatrix:
     """A (CSR, float64 or float32) wrapped for fast ``A @ X`` of (n, k) blocks by MKL's sparse
     BLAS (:class:`_MklCsr`) when MKL is found (pypardiso installed, ``PROBES_FACTOR`` not
     scipy), else A itself."""
@@ -643,14 +665,13 @@ class AmgPreconditioner:
             Al = lev.A if k == 0 else sp.csr_matrix(lev.A)  # level 0: A itself
             Ac_ = self._cast(Al)
             dinv = (1.0 / Al.diagonal())[:, None].astype(self.dtype)
-            lmax = _lambda_max(Ac_, dinv)  # in the cycle's precision
-            Pl = sp.csr_matrix(lev.P, dtype=self.dtype)
-            lev.A = lev.P = lev.R = None  # free pyamg's copies
-            # restriction R = P^T applied as the transpose of P (CSC view, no copy)
             # A and P multiplied by MKL's sparse BLAS where available (fast_matmul)
-            self.levels.append(
-                dict(A=fast_matmul(Ac_), P=fast_matmul(Pl), R=Pl.T, dinv=dinv, lmax=lmax)
-            )
+            Ac_ = fast_matmul(Ac_)
+            lmax = _lambda_max(Ac_, dinv)  # in the cycle's precision
+            Pl = fast_matmul(sp.csr_matrix(lev.P, dtype=self.dtype))
+            lev.A = lev.P = lev.R = None  # free pyamg's copies
+            # restriction R = P^T applied as the transpose of P (a view, no copy)
+            self.levels.append(dict(A=Ac_, P=Pl, R=Pl.T, dinv=dinv, lmax=lmax))
         Ac = sp.csc_matrix(ml.levels[-1].A)
         del ml
         self.coarse = _CoarseSolver(Ac) if Ac.shape[0] else None
