@@ -28,6 +28,14 @@
   matrix, which PARDISO's Cholesky refuses, also goes to SuperLU. ``PROBES_FACTOR=scipy``
   in the environment forces the fallback. Both give the same solutions to round-off
   (tests).
+* :func:`fast_matmul`: the products of a CSR matrix with (n, k) blocks (the multigrid
+  cycle's smoothing, prolongation and restriction, the block CG's A P) by MKL's sparse BLAS
+  (``mkl_sparse_?_mm``, from the same mkl_rt library as PARDISO) where it is found, scipy's
+  otherwise (in double precision equal to scipy's to the last bit on the development
+  machine, the moduli of the benchmark unchanged), on one core 1.9x (double) and 4.6x (single
+  precision) faster than scipy for 6 columns (N = 32,000 stiffness, 7.7 M entries).
+  The library is found from the ``mkl`` package's file list (``_mkl_rt_path``): importing
+  pypardiso would search sys.prefix recursively for it, 0.5-3 s per process.
 * :class:`BorderedLU`: direct solves of a sparse symmetric matrix bordered by a few dense
   rows and columns (the strain DOFs of a stress-controlled stiffness): the sparse LU of the
   interior (as solve_spd) and the dense Schur complement of the border, without the fill
@@ -291,8 +299,8 @@ class _MklCsr:
     MKL's sparse BLAS (``mkl_sparse_?_mm``, zero-based CSR sharing A's arrays, no
     ``mkl_sparse_optimize``: no copy of A), ``A @ x`` of scipy for anything else (1D
     vectors, other dtypes). On one core it takes 0.5 (float64) and 0.2 (float32) of the time
-    of scipy's ``csr_matvecs`` for 6 columns (issue 23, docs/PERFORMANCE.md); in float64 it
-    sums each row in the same order, the result equal to scipy's in the tests."""
+    of scipy's ``csr_matvecs`` for 6 columns (issue 23, docs/PERFORMANCE.md); in float64 its
+    results were equal to scipy's to the last bit on the development machine."""
 
     def __init__(self, A: sp.csr_matrix, lib: ctypes.CDLL):
         self.A = A

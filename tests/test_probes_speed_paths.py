@@ -40,7 +40,6 @@ def test_fast_matmul_equals_dense_product(seed, dtype):
         ref = Ad @ X.astype(np.float64)
         scale = np.abs(Ad).sum(1, keepdims=True) * np.abs(X).max() + 1e-300
         assert np.all(np.abs(Y - ref) <= 50 * eps * scale)
-        assert np.array_equal(Y, A @ X) or dtype == np.float32  # float64: scipy's sums
         Xt = rng.normal(size=(m, k)).astype(dtype)
         Yt = F.T @ Xt  # the restriction P^T of the AMG cycle
         assert Yt.shape == (n, k) and F.T.shape == (n, m)
