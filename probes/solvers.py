@@ -416,9 +416,16 @@ class _NotPositiveDefinite(RuntimeError):
 
 class _PardisoCholesky:
     """Sparse Cholesky of an SPD matrix by MKL PARDISO (mtype 2: real symmetric positive
-    definite; default parameters: METIS nested dissection, supernodal factorisation). The
-    upper triangle of A is passed (CSR, one-based); solves for (n,) or (n, k) right-hand
-    sides."""
+    definite; METIS nested dissection, supernodal factorisation, PARDISO's defaults except
+    ``iparm(37) = -80``: the matrix is converted to variable-block (VBSR) storage, rows of
+    80 % equal sparsity in one block, e.g. the 6 DOFs of a grain). The upper triangle of A
+    is passed (CSR, one-based); solves for (n,) or (n, k) right-hand sides. VBSR, measured
+    on the N = 4000 grain block (23,613 unknowns, one core): analysis 0.05 s instead of
+    0.29 s, factorisation 1.37-1.47 s instead of 1.25-1.27 s, one solve 16 ms instead of
+    34-42 ms, the same numerical memory (iparm(17), 124 MB); solutions equal to 1.1e-13."""
+
+    #: iparm(37) (zero-based 36): the VBSR threshold, percent (negative: convert to VBSR)
+    VBSR = -80
 
     def __init__(self, A, fn):
         import ctypes
@@ -436,7 +443,9 @@ class _PardisoCholesky:
         if len(self._a) >= 2**31:
             raise _NotPositiveDefinite("too many entries for 32-bit PARDISO indices")
         self._pt = np.zeros(64, np.int64)
-        self._iparm = np.zeros(64, np.int32)  # iparm[0] = 0: PARDISO's defaults
+        self._iparm = np.zeros(64, np.int32)
+        # iparm(1) = 1: the values given here, zero (PARDISO's default) for the rest
+        self._iparm[[0, 1, 9, 17, 36]] = [1, 2, 8, -1, self.VBSR]  # 2: METIS; 17: report
         self._perm = np.zeros(self.n, np.int32)
         self._alive = True
         err = self._call(12, np.zeros((self.n, 1), order="F"))[1]
@@ -480,7 +489,9 @@ class _PardisoCholesky:
 
     @property
     def factor_entries(self) -> int:
-        return int(self._iparm[17])  # iparm(18): nonzeros in the factor
+        # iparm(17): the numerical factorisation's memory in KiB, as 8-byte words (iparm(18),
+        # the nonzeros of the factor, counts blocks in VBSR storage)
+        return int(self._iparm[16]) * 128
 
     def free(self):
         if self._alive:
@@ -538,7 +549,8 @@ class SpdFactor:
 
     @property
     def factor_entries(self) -> int:
-        """Entries of the factor(s) (PARDISO: L; SuperLU: L + U)."""
+        """Entries of the factor(s) (PARDISO: the 8-byte words of its numerical
+        factorisation's memory, L and its work space; SuperLU: the entries of L + U)."""
         if self._f is not None:
             return self._f.factor_entries
         return int(self._lu.L.nnz + self._lu.U.nnz)
