@@ -133,3 +133,30 @@ def test_amg_pcg_with_fast_products_solves():
     assert info["method"] == "amg-pcg" and info["relative_residual"] < 1e-9
     ref = np.linalg.solve(A.toarray(), B)
     assert np.abs(X - ref).max() < 1e-7 * np.abs(ref).max()
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_pardiso_block_storage_solves_grain_blocks(seed):
+    """PARDISO's Cholesky with the variable-block storage (iparm(37) < 0) on a matrix made
+    of 6x6 blocks (6 DOFs per node of a random graph, as a grain block is), against a dense
+    solve; the same matrix made indefinite is refused and solved by the SuperLU fallback."""
+    if solvers.factor_backend() != "pardiso":
+        pytest.skip("PARDISO not installed")
+    assert solvers._PardisoCholesky.VBSR < 0
+    rng = np.random.default_rng(seed)
+    g = sp.random(60, 60, density=0.06, random_state=seed)
+    g = sp.csr_matrix((g + g.T) != 0, dtype=float)
+    lap = sp.diags(np.asarray(g.sum(1)).ravel()) - g  # graph Laplacian (PSD)
+    b = rng.normal(size=(6, 6))
+    A = sp.csr_matrix(sp.kron(lap + sp.eye(60), b @ b.T + np.eye(6)))  # SPD, 6x6 blocks
+    assert np.linalg.eigvalsh(A.toarray())[0] > 0
+    B = rng.normal(size=(A.shape[0], 3))
+    f = solvers.SpdFactor(A, backend="pardiso")
+    assert f.backend == "pardiso" and f.positive_definite and f.factor_entries > 0
+    ref = np.linalg.solve(A.toarray(), B)
+    assert np.abs(f.solve(B) - ref).max() < 1e-11 * np.abs(ref).max()
+    C = sp.csr_matrix(A - sp.eye(A.shape[0]) * 1.01 * np.linalg.eigvalsh(A.toarray())[3])
+    h = solvers.SpdFactor(C, backend="pardiso")
+    assert h.backend == "scipy-splu" and not h.positive_definite
+    ref = np.linalg.solve(C.toarray(), B)
+    assert np.abs(h.solve(B) - ref).max() < 1e-8 * np.abs(ref).max()
