@@ -28,6 +28,14 @@
   matrix, which PARDISO's Cholesky refuses, also goes to SuperLU. ``PROBES_FACTOR=scipy``
   in the environment forces the fallback. Both give the same solutions to round-off
   (tests).
+* :func:`fast_matmul`: the products of a CSR matrix with (n, k) blocks (the multigrid
+  cycle's smoothing, prolongation and restriction, the block CG's A P) by MKL's sparse BLAS
+  (``mkl_sparse_?_mm``, from the same mkl_rt library as PARDISO) where it is found, scipy's
+  otherwise (in double precision equal to scipy's to the last bit on the development
+  machine, the moduli of the benchmark unchanged), on one core 1.9x (double) and 4.6x (single
+  precision) faster than scipy for 6 columns (N = 32,000 stiffness, 7.7 M entries).
+  The library is found from the ``mkl`` package's file list (``_mkl_rt_path``): importing
+  pypardiso would search sys.prefix recursively for it, 0.5-3 s per process.
 * :class:`BorderedLU`: direct solves of a sparse symmetric matrix bordered by a few dense
   rows and columns (the strain DOFs of a stress-controlled stiffness): the sparse LU of the
   interior (as solve_spd) and the dense Schur complement of the border, without the fill
@@ -44,6 +52,7 @@ precision cycle; in exact arithmetic it equals the usual Fletcher-Reeves beta).
 
 from __future__ import annotations
 
+import ctypes
 import os
 import time
 from typing import TYPE_CHECKING
@@ -213,13 +222,187 @@ def _pardiso_function():
     if os.environ.get("PROBES_FACTOR", "").strip().lower() in ("scipy", "splu"):
         return None
     if not _PARDISO:
-        try:
-            import pypardiso
-        except (ImportError, OSError):  # not installed, or no MKL library
-            _PARDISO.append(None)
-        else:
-            _PARDISO.append(pypardiso.ps._mkl_pardiso)  # its argtypes are already set
+        fn = _mkl_rt_pardiso()
+        if fn is None:  # no library found directly: as pypardiso finds it
+            try:
+                import pypardiso
+            except (ImportError, OSError):  # not installed, or no MKL library
+                fn = None
+            else:
+                fn = pypardiso.ps._mkl_pardiso  # its argtypes are already set
+        _PARDISO.append(fn)
     return _PARDISO[0]
+
+
+def _mkl_rt_path() -> str | None:
+    """Path of the mkl_rt library: ``PYPARDISO_MKL_RT``, else the file of that name in the
+    installed ``mkl`` package (shortest path first), else None."""
+    import importlib.metadata as md
+
+    path = os.environ.get("PYPARDISO_MKL_RT")
+    if path is not None:
+        return path
+    try:
+        dist = md.distribution("mkl")
+    except md.PackageNotFoundError:
+        return None
+    found = sorted((f for f in dist.files or [] if "mkl_rt" in f.name), key=lambda f: len(str(f)))
+    return str(dist.locate_file(found[0])) if found else None
+
+
+def _mkl_rt_pardiso():
+    """MKL's ``pardiso`` loaded from the mkl_rt library of the installed ``mkl`` package
+    (the dependency of pypardiso; its file list names the library), with the argument types
+    pypardiso sets; None without pypardiso, without the library or when it does not load.
+    Importing pypardiso itself searches sys.prefix/lib recursively for the library when
+    ``ctypes.util.find_library`` does not find it: 1.5-3 s per process (issue 23)."""
+    import importlib.util
+
+    if importlib.util.find_spec("pypardiso") is None:
+        return None
+    path = _mkl_rt_path()
+    if path is None:
+        return None
+    try:
+        fn = ctypes.CDLL(path).pardiso
+    except (OSError, AttributeError):
+        return None
+    i32, vp = ctypes.POINTER(ctypes.c_int32), ctypes.POINTER(None)
+    # pt; maxfct, mnum, mtype, phase, n; a; ia, ja, perm, nrhs, iparm, msglvl; b, x; error
+    fn.argtypes = [ctypes.POINTER(ctypes.c_int64)] + [i32] * 5 + [vp] + [i32] * 6
+    fn.argtypes += [vp, vp, i32]
+    fn.restype = None
+    return fn
+
+
+_MKL_LIB = []  # [the mkl_rt library] once loaded, [None] when absent
+
+
+def _mkl_library():
+    """The mkl_rt library of MKL (ctypes.CDLL) as found for PARDISO, or None (no pypardiso,
+    ``PROBES_FACTOR=scipy``, or no library found without the recursive search)."""
+    if not _MKL_LIB:
+        fn = _pardiso_function()
+        lib = None
+        if fn is not None:
+            path = _mkl_rt_path()
+            try:
+                lib = ctypes.CDLL(path) if path else None
+            except OSError:
+                lib = None
+        _MKL_LIB.append(lib)
+    return _MKL_LIB[0]
+
+
+class _MklCsr:
+    """Y = A @ X for a CSR matrix A (float64 or float32) and a row-major (n, k) block X by
+    MKL's sparse BLAS (``mkl_sparse_?_mm``, zero-based CSR sharing A's arrays, no
+    ``mkl_sparse_optimize``: no copy of A), ``A @ x`` of scipy for anything else (1D
+    vectors, other dtypes). On one core it takes 0.5 (float64) and 0.2 (float32) of the time
+    of scipy's ``csr_matvecs`` for 6 columns (issue 23, docs/PERFORMANCE.md); in float64 its
+    results were equal to scipy's to the last bit on the development machine."""
+
+    def __init__(self, A: sp.csr_matrix, lib: ctypes.CDLL):
+        self.A = A
+        self.shape = A.shape
+        self.dtype = A.dtype
+        self._lib = lib
+        self._ct = ctypes
+        self._indptr = np.ascontiguousarray(A.indptr, dtype=np.int32)
+        self._indices = np.ascontiguousarray(A.indices, dtype=np.int32)
+        self._data = np.ascontiguousarray(A.data)
+        real = ctypes.c_double if A.dtype == np.float64 else ctypes.c_float
+        create = (
+            lib.mkl_sparse_d_create_csr if real is ctypes.c_double else lib.mkl_sparse_s_create_csr
+        )
+        self._mm = lib.mkl_sparse_d_mm if real is ctypes.c_double else lib.mkl_sparse_s_mm
+        vp, ci = ctypes.c_void_p, ctypes.c_int
+        self._mm.argtypes = [ci, real, vp, _MatrixDescr, ci, vp, ci, ci, real, vp, ci]
+        self._mm.restype = ci
+        self._descr = _MatrixDescr(20, 0, 0)  # SPARSE_MATRIX_TYPE_GENERAL
+        self._h = ctypes.c_void_p()
+        p = self._indptr.ctypes.data
+        err = create(
+            ctypes.byref(self._h),
+            0,  # SPARSE_INDEX_BASE_ZERO
+            ctypes.c_int(A.shape[0]),
+            ctypes.c_int(A.shape[1]),
+            vp(p),
+            vp(p + 4),
+            vp(self._indices.ctypes.data),
+            vp(self._data.ctypes.data),
+        )
+        if err:
+            self._h = None
+            raise OSError(f"mkl_sparse_create_csr failed (status {err})")
+
+    def __matmul__(self, X):
+        return self._product(X, False)
+
+    @property
+    def T(self) -> _MklTranspose:
+        """A^T as an operator (``A.T @ X`` by MKL, SPARSE_OPERATION_TRANSPOSE)."""
+        return _MklTranspose(self)
+
+    def _product(self, X, transpose):
+        X = np.asarray(X)
+        rows, cols = self.shape[::-1] if transpose else self.shape
+        if X.ndim != 2 or X.dtype != self.dtype or X.shape[0] != cols or not X.size:
+            return (self.A.T if transpose else self.A) @ X
+        X = np.ascontiguousarray(X)
+        k = X.shape[1]
+        Y = np.empty((rows, k), self.dtype)
+        op = 11 if transpose else 10
+        err = self._mm(
+            op, 1.0, self._h, self._descr, 101, X.ctypes.data, k, k, 0.0, Y.ctypes.data, k
+        )
+        if err:  # op 10 (11): SPARSE_OPERATION_NON_TRANSPOSE (TRANSPOSE); 101: ROW_MAJOR
+            raise SolveError(f"mkl_sparse_mm failed (status {err})")
+        return Y
+
+    def diagonal(self) -> np.ndarray:
+        return self.A.diagonal()
+
+    def __del__(self):
+        if getattr(self, "_h", None) is not None:
+            try:
+                self._lib.mkl_sparse_destroy(self._h)
+            except Exception:
+                pass
+            self._h = None
+
+
+class _MatrixDescr(ctypes.Structure):
+    """MKL's ``struct matrix_descr`` (type, mode, diag)."""
+
+    _fields_ = [("type", ctypes.c_int), ("mode", ctypes.c_int), ("diag", ctypes.c_int)]
+
+
+class _MklTranspose:
+    """The transpose of an :class:`_MklCsr` as an operator (``@`` only)."""
+
+    def __init__(self, M: _MklCsr):
+        self.M = M
+        self.shape = M.shape[::-1]
+        self.dtype = M.dtype
+
+    def __matmul__(self, X):
+        return self.M._product(X, True)
+
+
+def fast_matmul(A: sp.spmatrix) -> _MklCsr | sp.spmatrix:
+    """A (CSR, float64 or float32) wrapped for fast ``A @ X`` of (n, k) blocks by MKL's sparse
+    BLAS (:class:`_MklCsr`) when MKL is found (pypardiso installed, ``PROBES_FACTOR`` not
+    scipy), else A itself."""
+    lib = _mkl_library()
+    if lib is None or not sp.isspmatrix_csr(A) or A.dtype not in (np.float64, np.float32):
+        return A
+    if A.nnz >= 2**31 or max(A.shape) >= 2**31:
+        return A
+    try:
+        return _MklCsr(A, lib)
+    except (OSError, AttributeError):
+        return A
 
 
 def factor_backend() -> str:
@@ -233,9 +416,16 @@ class _NotPositiveDefinite(RuntimeError):
 
 class _PardisoCholesky:
     """Sparse Cholesky of an SPD matrix by MKL PARDISO (mtype 2: real symmetric positive
-    definite; default parameters: METIS nested dissection, supernodal factorisation). The
-    upper triangle of A is passed (CSR, one-based); solves for (n,) or (n, k) right-hand
-    sides."""
+    definite; METIS nested dissection, supernodal factorisation, PARDISO's defaults except
+    ``iparm(37) = -80``: the matrix is converted to variable-block (VBSR) storage, rows of
+    80 % equal sparsity in one block, e.g. the 6 DOFs of a grain). The upper triangle of A
+    is passed (CSR, one-based); solves for (n,) or (n, k) right-hand sides. VBSR, measured
+    on the N = 4000 grain block (23,613 unknowns, one core): analysis 0.05 s instead of
+    0.29 s, factorisation 1.37-1.47 s instead of 1.25-1.27 s, one solve 16 ms instead of
+    34-42 ms, the same numerical memory (iparm(17), 124 MB); solutions equal to 1.1e-13."""
+
+    #: iparm(37) (zero-based 36): the VBSR threshold, percent (negative: convert to VBSR)
+    VBSR = -80
 
     def __init__(self, A, fn):
         import ctypes
@@ -253,7 +443,9 @@ class _PardisoCholesky:
         if len(self._a) >= 2**31:
             raise _NotPositiveDefinite("too many entries for 32-bit PARDISO indices")
         self._pt = np.zeros(64, np.int64)
-        self._iparm = np.zeros(64, np.int32)  # iparm[0] = 0: PARDISO's defaults
+        self._iparm = np.zeros(64, np.int32)
+        # iparm(1) = 1: the values given here, zero (PARDISO's default) for the rest
+        self._iparm[[0, 1, 9, 17, 36]] = [1, 2, 8, -1, self.VBSR]  # 2: METIS; 17: report
         self._perm = np.zeros(self.n, np.int32)
         self._alive = True
         err = self._call(12, np.zeros((self.n, 1), order="F"))[1]
@@ -297,7 +489,9 @@ class _PardisoCholesky:
 
     @property
     def factor_entries(self) -> int:
-        return int(self._iparm[17])  # iparm(18): nonzeros in the factor
+        # iparm(17): the numerical factorisation's memory in KiB, as 8-byte words (iparm(18),
+        # the nonzeros of the factor, counts blocks in VBSR storage)
+        return int(self._iparm[16]) * 128
 
     def free(self):
         if self._alive:
@@ -355,7 +549,8 @@ class SpdFactor:
 
     @property
     def factor_entries(self) -> int:
-        """Entries of the factor(s) (PARDISO: L; SuperLU: L + U)."""
+        """Entries of the factor(s) (PARDISO: the 8-byte words of its numerical
+        factorisation's memory, L and its work space; SuperLU: the entries of L + U)."""
         if self._f is not None:
             return self._f.factor_entries
         return int(self._lu.L.nnz + self._lu.U.nnz)
@@ -390,7 +585,11 @@ class BorderedLU:
     def solve(self, r: np.ndarray) -> np.ndarray:
         r = np.asarray(r, float)
         R = r.reshape(self.n, -1)
-        zi = self.lu.solve(np.ascontiguousarray(R[self.interior]))
+        Ri = R[self.interior]
+        if Ri.any():
+            zi = self.lu.solve(np.ascontiguousarray(Ri))
+        else:  # a load on the border alone (stress increments): A_ii^-1 0 = 0, no solve
+            zi = np.zeros_like(Ri)
         xb = np.linalg.solve(self.schur, R[self.border] - self.a_bi @ zi)
         X = np.empty_like(R)
         X[self.interior] = zi - self.y @ xb
@@ -486,10 +685,12 @@ class AmgPreconditioner:
             Al = lev.A if k == 0 else sp.csr_matrix(lev.A)  # level 0: A itself
             Ac_ = self._cast(Al)
             dinv = (1.0 / Al.diagonal())[:, None].astype(self.dtype)
+            # A and P multiplied by MKL's sparse BLAS where available (fast_matmul)
+            Ac_ = fast_matmul(Ac_)
             lmax = _lambda_max(Ac_, dinv)  # in the cycle's precision
-            Pl = sp.csr_matrix(lev.P, dtype=self.dtype)
+            Pl = fast_matmul(sp.csr_matrix(lev.P, dtype=self.dtype))
             lev.A = lev.P = lev.R = None  # free pyamg's copies
-            # restriction R = P^T applied as the transpose of P (CSC view, no copy)
+            # restriction R = P^T applied as the transpose of P (a view, no copy)
             self.levels.append(dict(A=Ac_, P=Pl, R=Pl.T, dinv=dinv, lmax=lmax))
         Ac = sp.csc_matrix(ml.levels[-1].A)
         del ml
@@ -539,6 +740,7 @@ def block_pcg(
     that is symmetric only up to rounding (single-precision cycle)."""
     B = np.asarray(B, float)
     k = B.shape[1]
+    A = fast_matmul(A)  # MKL's sparse BLAS where available, the same products
     X = np.zeros_like(B)
     bn = np.linalg.norm(B, axis=0)
     R = B.copy()
