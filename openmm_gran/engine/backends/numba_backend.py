@@ -197,6 +197,7 @@ class NumbaBackend(Backend):
             *wa,
             threads == 1 if self.fused is None else bool(self.fused),
             int(self.chunk),
+            int(threads),
             self._rad,
             *self._rt,
         )

@@ -20,6 +20,7 @@ from __future__ import annotations
 import hashlib
 import importlib.util
 import os
+import re
 import sys
 import tempfile
 from pathlib import Path
@@ -77,9 +78,9 @@ def _pairs(c0, c1, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, 
     estore (energy stored in the contact, J) in place; ti, tj = the torques -l n x Fc on
     i and on j (N m); de[0] = dissipation (J) and de[1] = sum_a Fc_a r_a erate_a (W) of
     the step, at the column c - toff of ti, tj, de (toff = 0: the arrays of all the pairs;
-    toff = c0: buffers of one chunk, `_chunked`). Nothing is summed here: `_grains` or
-    `_scatter` sum forces, torques and the energy terms per grain, in a fixed order (the
-    same with any number of threads)."""
+    toff = c0: buffers of one chunk, `_chunked`). Nothing is summed here: `_scatter` (one
+    thread) or `_iside` and `_jside` (threads) sum forces, torques and the energy terms per
+    grain, in a fixed order (the same with any number of threads)."""
     for cc in nb.prange(c1 - c0):
         # unsigned indices (c here, pi/pj as the backend passes them): no negative-index
         # wraparound on every array access
@@ -233,59 +234,28 @@ def _stored_energy(fc, rb, hertz, alpha_t, ri_a, rj_a, cf_a, ca_a, cd_a, mu, est
         estore[c] = e_old
 
 
-@nb.njit(cache=True, error_model="numpy", parallel=True)
-def _grains(istart, jstart, jentry, fc, ti, tj, de, force, torque, gsum):
-    """Force and torque of every grain from its pairs: the i-side (pairs istart[g] ..
-    istart[g+1], sorted by i) then the j-side (through the CSR (jstart, jentry) of
-    `csr_of_pairs`), each summed over the pairs in ascending order; gsum[g] = the energy
-    sums (de) of its i-side pairs. Same results with any number of threads."""
-    for g in nb.prange(force.shape[0]):
-        fx = 0.0
-        fy = 0.0
-        fz = 0.0
-        tx = 0.0
-        ty = 0.0
-        tz = 0.0
-        ds = 0.0
-        ws = 0.0
-        for c in range(istart[g], istart[g + 1]):
-            fx -= fc[0, c]
-            fy -= fc[1, c]
-            fz -= fc[2, c]
-            tx += ti[0, c]
-            ty += ti[1, c]
-            tz += ti[2, c]
-            ds += de[0, c]
-            ws += de[1, c]
-        gx = 0.0
-        gy = 0.0
-        gz = 0.0
-        ux = 0.0
-        uy = 0.0
-        uz = 0.0
-        for k in range(jstart[g], jstart[g + 1]):
-            c = jentry[k]
-            gx += fc[0, c]
-            gy += fc[1, c]
-            gz += fc[2, c]
-            ux += tj[0, c]
-            uy += tj[1, c]
-            uz += tj[2, c]
-        force[g, 0] = fx + gx
-        force[g, 1] = fy + gy
-        force[g, 2] = fz + gz
-        torque[g, 0] = tx + ux
-        torque[g, 1] = ty + uy
-        torque[g, 2] = tz + uz
-        gsum[g, 0] = ds
-        gsum[g, 1] = ws
+@nb.njit(cache=True)
+def _split(istart, nseg):
+    """Boundaries (nseg + 1,) of nseg segments of the pairs with about as many pairs each,
+    cut between grains (the pairs of grain g as i are istart[g] .. istart[g+1])."""
+    n = istart.shape[0] - 1
+    P = istart[n]
+    seg = np.empty(nseg + 1, np.int64)
+    seg[0] = 0
+    g = 0
+    for t in range(1, nseg):
+        while g < n and istart[g] < t * P // nseg:
+            g += 1
+        seg[t] = istart[g]
+    seg[nseg] = P
+    return seg
 
 
 @nb.njit(cache=True, error_model="numpy")
 def _scatter(c0, c1, pi, pj, fc, ti, tj, de, run, force, torque, gsum, accj):
     """Add the pairs c0 <= c < c1 (ti, tj, de at the columns c - c0) to the sums per grain,
-    in ascending c, so that every sum adds the same terms in the same order as `_grains`
-    (bit for bit the same forces): the i-side (-Fc, Ti, de; the pairs are sorted by i) in
+    in ascending c, so that every sum adds the same terms in the same order as `_iside` +
+    `_jside` of the threads (bit for bit the same forces): the i-side (-Fc, Ti, de; the pairs are sorted by i) in
     the running sums run[1:9] of the grain run[0], written to force, torque, gsum when the
     next grain begins; the j-side (Fc, Tj) into accj (N, 6)."""
     cur = np.uint64(run[0])
@@ -333,9 +303,68 @@ def _flush(g, r0, r1, r2, r3, r4, r5, r6, r7, force, torque, gsum):
 
 
 @nb.njit(cache=True, error_model="numpy")
+def _iside(c0, c1, pi, fc, ti, de, t, run, force, torque, gsum):
+    """`_scatter`'s i-side alone, from thread t's buffers ti[t], de[t] (its segment's grains
+    no other thread touches): the running sums run of the pairs c0 <= c < c1, flushed per
+    grain. (The buffers are indexed here, not sliced in `_segments`: a view made in the
+    `prange` counts as an alias and stops the vectorisation of its pair loop.)"""
+    cur = np.uint64(run[0])
+    r0, r1, r2, r3, r4, r5, r6, r7 = run[1], run[2], run[3], run[4], run[5], run[6], run[7], run[8]
+    for cc in range(c1 - c0):
+        c = np.uint64(c0 + cc)
+        b = np.uint64(cc)
+        i = pi[c]
+        if i != cur:
+            _flush(cur, r0, r1, r2, r3, r4, r5, r6, r7, force, torque, gsum)
+            cur = np.uint64(i)
+            r0 = r1 = r2 = r3 = r4 = r5 = r6 = r7 = 0.0
+        r0 -= fc[0, c]
+        r1 -= fc[1, c]
+        r2 -= fc[2, c]
+        r3 += ti[t, 0, b]
+        r4 += ti[t, 1, b]
+        r5 += ti[t, 2, b]
+        r6 += de[t, 0, b]
+        r7 += de[t, 1, b]
+    run[0] = cur
+    run[1], run[2], run[3], run[4], run[5], run[6], run[7], run[8] = r0, r1, r2, r3, r4, r5, r6, r7
+
+
+@nb.njit(cache=True, error_model="numpy", parallel=True)
+def _jside(istart, jstart, jentry, fc, tj, force, torque, gsum):
+    """The j-side sums of every grain after `_segments` (through the CSR (jentry) of its
+    j-side pairs, in ascending order, as `_scatter`) added to its i-side sums (0 for a grain
+    that is the i of no pair)."""
+    for g in nb.prange(force.shape[0]):
+        has = istart[g + 1] > istart[g]
+        gx = 0.0
+        gy = 0.0
+        gz = 0.0
+        ux = 0.0
+        uy = 0.0
+        uz = 0.0
+        for k in range(jstart[g], jstart[g + 1]):
+            c = jentry[k]
+            gx += fc[0, c]
+            gy += fc[1, c]
+            gz += fc[2, c]
+            ux += tj[0, c]
+            uy += tj[1, c]
+            uz += tj[2, c]
+        force[g, 0] = (force[g, 0] if has else 0.0) + gx
+        force[g, 1] = (force[g, 1] if has else 0.0) + gy
+        force[g, 2] = (force[g, 2] if has else 0.0) + gz
+        torque[g, 0] = (torque[g, 0] if has else 0.0) + ux
+        torque[g, 1] = (torque[g, 1] if has else 0.0) + uy
+        torque[g, 2] = (torque[g, 2] if has else 0.0) + uz
+        gsum[g, 0] = gsum[g, 0] if has else 0.0
+        gsum[g, 1] = gsum[g, 1] if has else 0.0
+
+
+@nb.njit(cache=True, error_model="numpy")
 def _finish(istart, force, torque, gsum, accj):
     """Forces and torques per grain: the i-side sums of `_scatter` (0 for a grain that is
-    the i of no pair) plus the j-side ones, as `_grains`; accj is zeroed for the next
+    the i of no pair) plus the j-side ones, as `_jside`; accj is zeroed for the next
     step."""
     for g in range(force.shape[0]):
         has = istart[g + 1] > istart[g]
@@ -355,7 +384,7 @@ def _chunked(x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, rj_a, 
     """One thread's contact pass and sums per grain, fused: the pairs chunk by chunk of
     ti.shape[1] pairs (`_pairs`), each chunk's forces, torques and energy terms summed per
     grain (`_scatter`) while still in the cache, then `_finish`. The per-pair arrays ti, tj,
-    de of `_grains` never go to memory; the results are those of `_pairs` + `_grains`."""
+    de never go to memory; the results are those of the threads' `_segments` + `_jside`."""
     P = pi.shape[0]
     CH = ti.shape[1]
     run = np.zeros(9)
@@ -407,7 +436,7 @@ def _move(x, x_new, v, w, psi, force, torque, hm, hi, fixed, build_x, ratio, sca
 
 @nb.njit(cache=True)
 def csr_of_pairs(pi, pj, n):
-    """The pairs of every grain, for `_grains`: (istart (n+1,), jstart (n+1,), jentry (P,))
+    """The pairs of every grain, for `_jside`: (istart (n+1,), jstart (n+1,), jentry (P,))
     with pairs istart[g] .. istart[g+1] those where g is i (pi sorted) and
     jentry[jstart[g]:jstart[g+1]] those where g is j, ascending."""
     P = pi.shape[0]
@@ -425,7 +454,7 @@ def csr_of_pairs(pi, pj, n):
         if pi[c] < pi[c - 1]:
             raise ValueError("pairs not sorted by their first grain")
     fill = jstart[:-1].copy()
-    jentry = np.empty(P, np.uint32)  # unsigned: no wraparound in _grains
+    jentry = np.empty(P, np.uint32)  # unsigned: no wraparound in _jside
     for c in range(P):
         jentry[fill[pj[c]]] = c
         fill[pj[c]] += 1
@@ -460,16 +489,19 @@ def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mst
              rj_a, cf_a, ca_a, cd_a, mass, inertia, fixed, build_x, build_L, skin, reach,
              mu, zeta, dt, nsteps, erate, skip_first_kick, energy, istart, jstart, jentry,
              use_walls, gravity, waxis, wside, wpos, wvel, wfc, wrb, wkh, wat, wms, wrad,
-             wcf, wca, wcd, fused, chunk, rad@@RT@@):
+             wcf, wca, wcd, fused, chunk, nseg, rad@@RT@@):
     """Run up to nsteps; return (steps_done, needs_rebuild). energy[0] += dissipation,
     energy[1] += work of the cell, energy[2] += work of the walls, energy[3] += work of
     gravity (J). With use_walls, the walls move (wpos += wvel dt with the drift) and
     `_walls` adds their contact forces and gravity after the sums per grain.
 
-    Two passes per step, each split over numba's threads (``numba.set_num_threads``): the
-    pairs (`_pairs`: contact update, per-pair forces, torques and energy terms), then the
-    grains (`_grains`: sums per grain; `_move`: kicks, drift, list validity). Any number of threads
-    gives bit for bit the same results."""
+    Per step, with ``fused`` (one thread): one pass over the pairs, chunk by chunk of
+    ``chunk`` pairs, summing each chunk per grain while it is in the cache (`_chunked`);
+    else ``nseg`` threads each take a segment of the pairs (whole grains' i-sides) with
+    their i-side sums (`_segments`), then the j-side sums per grain (`_jside`). Then the
+    pass over the grains (`_move`: kicks, drift, list validity). Every sum adds the same
+    terms in the same order on both paths: any number of threads gives bit for bit the
+    same results."""
     if nsteps <= 0:
         return 0, False
     N = x.shape[0]
@@ -482,13 +514,15 @@ def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mst
     for i in range(N):
         hm[i] = 0.5 * dt / mass[i]
         hi[i] = 0.5 * dt / inertia[i]
-    # fused (one thread): the pass over chunks of `chunk` pairs (`_chunked`); else the two
-    # threaded passes (`_pairs` over all the pairs, then `_grains`); the same bits
-    T = max(min(P, chunk), 1) if fused else P
-    ti = np.empty((3, T))
-    tj = np.empty((3, T))
-    de = np.empty((2, T))
+    # chunk buffers (per thread: nseg of them) of the torques on i and energy terms; the
+    # torques on j in a buffer (fused) or for every pair (read by `_jside`)
+    T = max(min(P, chunk), 1)
+    nseg = 1 if fused else max(nseg, 1)
+    ti = np.empty((nseg, 3, T))
+    de = np.empty((nseg, 2, T))
+    tj = np.empty((3, T if fused else P))
     accj = np.zeros((N if fused else 0, 6))
+    seg = _split(istart, nseg)
     gsum = np.empty((N, 2))
     estore = np.empty(P)
     _stored_energy(fc, rb, hertz, alpha_t, ri_a, rj_a, cf_a, ca_a, cd_a, mu, estore@@RT@@)
@@ -520,12 +554,13 @@ def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mst
                 wpos[k] = wpos[k] + wvel[k] * dt
         if fused:
             _chunked(x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, rj_a, cf_a,
-                     ca_a, cd_a, mu, zeta, dt, erate, estore, ti, tj, de, accj, istart, force,
-                     torque, gsum, rad@@RT@@)
+                     ca_a, cd_a, mu, zeta, dt, erate, estore, ti[0], tj, de[0], accj, istart,
+                     force, torque, gsum, rad@@RT@@)
         else:
-            _pairs(0, P, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, rj_a,
-                   cf_a, ca_a, cd_a, mu, zeta, dt, erate, estore, ti, tj, de, 0, rad@@RT@@)
-            _grains(istart, jstart, jentry, fc, ti, tj, de, force, torque, gsum)
+            _segments(seg, T, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a,
+                      rj_a, cf_a, ca_a, cd_a, mu, zeta, dt, erate, estore, ti, tj, de, force,
+                      torque, gsum, rad@@RT@@)
+            _jside(istart, jstart, jentry, fc, tj, force, torque, gsum)
         more = step < nsteps - 1
         if more:
             emax = _cell_step(L, erate, dt, build_L, Lnew, ratio, scale)
@@ -742,10 +777,60 @@ def source(law: ContactLaw) -> str:
     body = _rolling_source(law, body, sc)
     for k, v in rep.items():
         body = body.replace(f"@@{k}@@", v)
+    body += _threaded_pairs(body)
     body += numba_walls.source(law, sc)  # _walls: grain-wall contacts and gravity
     if "@@" in body:  # pragma: no cover - a template slot without a formula
         raise RuntimeError("unfilled slot in the Numba kernel template")
     return body.lstrip("\n")
+
+
+#: `_segments`: the threads' step (see `_threaded_pairs`); @@ARGS@@ and @@BODY@@ are cut
+#: from the filled `_pairs`
+_SEGMENTS = r"""
+
+@nb.njit(cache=True, error_model="numpy", parallel=True)
+def _segments(seg, chunk, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, rj_a,
+              cf_a, ca_a, cd_a, mu, zeta, dt, erate, estore, ti, tj, de, force, torque,
+              gsum, rad@@ARGS@@):
+    '''The threads' contact pass: thread t takes the pairs seg[t] <= c < seg[t + 1] (whole
+    grains' i-sides), chunk by chunk: the contact update of `_pairs` (the same code, ti and
+    de into the thread's chunk buffers ti[t], de[t], tj into tj[:, c]), then the i-side
+    sums of the chunk (`_scatter`'s running sums) into force, torque, gsum. The j-side
+    sums follow in `_jside`.'''
+    for t in nb.prange(seg.shape[0] - 1):
+        lo = seg[t]
+        hi = seg[t + 1]
+        run = np.zeros(9)
+        run[0] = pi[lo] if hi > lo else 0
+        for c0 in range(lo, hi, chunk):
+            c1 = min(c0 + chunk, hi)
+            for cc in range(c1 - c0):
+                c = np.uint64(c0 + cc)
+                b = np.uint64(cc)
+@@BODY@@
+            _iside(c0, c1, pi, fc, ti, de, t, run, force, torque, gsum)
+        if hi > lo:
+            _flush(np.uint64(run[0]), run[1], run[2], run[3], run[4], run[5], run[6],
+                   run[7], run[8], force, torque, gsum)
+"""
+
+
+def _threaded_pairs(body: str) -> str:
+    """`_segments`, made from the filled `_pairs` of ``body``: its loop body, indented into
+    a loop over chunks inside a `prange` over the threads' segments (only a `prange` gets
+    the noalias arrays the vectoriser needs), ti and de written to the thread's chunk
+    buffers, tj to the array of all the pairs."""
+    start = body.index("def _pairs(")
+    end = body.index("\n\n\n@nb.njit", start)
+    fn = body[start:end]
+    sig = fn[: fn.index("):")]
+    args = sig[sig.index("toff, rad") + len("toff, rad") :]
+    head = "        b = c - np.uint64(toff)\n"
+    loop = fn[fn.index(head) + len(head) :]
+    loop = re.sub(r"\b(ti|de)\[(\d), b\]", r"\1[t, \2, b]", loop)
+    loop = re.sub(r"\btj\[(\d), b\]", r"tj[\1, c]", loop)
+    loop = "\n".join(("        " + ln) if ln.strip() else ln for ln in loop.split("\n"))
+    return _SEGMENTS.replace("@@ARGS@@", args).replace("@@BODY@@", loop.rstrip())
 
 
 def _rolling_source(law, body: str, sc) -> str:

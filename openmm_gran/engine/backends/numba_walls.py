@@ -37,7 +37,7 @@ WALL_TEMPLATE = r'''
 @nb.njit(cache=True, error_model="numpy", parallel=True)
 def _walls(x, x_old, psi, force, torque, mass, fixed, gravity, waxis, wside, wpos, wold,
            wfc, wrb, wkh, wat, wms, wrad, wcf, wca, wcd, mu, zeta, dt, esum):
-    """Add to force and torque (after `_grains`) the contact forces of the walls and the
+    """Add to force and torque (after the sums per grain) the contact forces of the walls and the
     weight m g of every grain; update the (grain, wall) history wfc, wrb (N, W, 3) in
     place. esum[g] = (dissipation, work of the walls, work of gravity) of grain g over the
     step (J)."""
