@@ -255,9 +255,9 @@ def _split(istart, nseg):
 def _scatter(c0, c1, pi, pj, fc, ti, tj, de, run, force, torque, gsum, accj):
     """Add the pairs c0 <= c < c1 (ti, tj, de at the columns c - c0) to the sums per grain,
     in ascending c, so that every sum adds the same terms in the same order as `_iside` +
-    `_jside` of the threads (bit for bit the same forces): the i-side (-Fc, Ti, de; the pairs are sorted by i) in
-    the running sums run[1:9] of the grain run[0], written to force, torque, gsum when the
-    next grain begins; the j-side (Fc, Tj) into accj (N, 6)."""
+    `_jside` of the threads (bit for bit the same forces): the i-side (-Fc, Ti, de; the
+    pairs are sorted by i) in the running sums run[1:9] of the grain run[0], written to
+    force, torque, gsum when the next grain begins; the j-side (Fc, Tj) into accj (N, 6)."""
     cur = np.uint64(run[0])
     r0, r1, r2, r3, r4, r5, r6, r7 = run[1], run[2], run[3], run[4], run[5], run[6], run[7], run[8]
     for cc in range(c1 - c0):
