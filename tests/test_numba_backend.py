@@ -108,11 +108,12 @@ _VARIANTS = {
 
 @pytest.mark.parametrize("variant", sorted(_VARIANTS))
 def test_one_pass_step_gives_the_bits_of_the_two_pass_step(variant):
-    """The one-thread step that sums each chunk of pairs per grain while it is in the cache
-    (numba_kernel._chunked) against the two passes (_pairs over all the pairs, then
-    _grains): the same positions, velocities, spins, forces, torques, contact and rolling
-    history and energies, bit for bit, under compression through list rebuilds, with
-    chunks of 100 pairs (many grains' pairs split between two chunks)."""
+    """The j-side sums of each chunk of pairs added per grain in the pass over the pairs
+    (one thread, numba_kernel._jbuf) against those gathered after it (threads, _jside),
+    both summing in the order of the two-pass step they replaced: the same positions,
+    velocities, spins, forces, torques, contact and rolling history and energies, bit for
+    bit, under compression through list rebuilds, with chunks of 100 pairs (many grains'
+    pairs split between two chunks)."""
     from openmm_gran.state.state import ContactModel
 
     s = _agitate(dense_500(), v=0.3, w=300.0)

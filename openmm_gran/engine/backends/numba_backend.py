@@ -59,8 +59,9 @@ class NumbaBackend(Backend):
         self._stale = False
         env = os.environ.get("OPENMM_GRAN_THREADS")
         self.threads = min(int(threads or env or 1), nb.config.NUMBA_NUM_THREADS)
-        #: the one-pass step (numba_kernel._chunked) or the two threaded passes; None: the
-        #: one-pass step exactly when one thread runs (both give the same bits)
+        #: the j-side sums in the pass over the pairs (one segment) or gathered after it
+        #: (numba_kernel._advance); None: in the pass exactly when one thread runs (both
+        #: give the same bits)
         self.fused = fused
         #: pairs per chunk of the one-pass step (numba_kernel.CHUNK)
         self.chunk = CHUNK

@@ -44,8 +44,8 @@ if TYPE_CHECKING:  # the annotations only
 
 _LOADED: dict = {}
 
-#: default pairs per chunk of the one-thread fused pass (`_chunked`): its buffers ti, tj,
-#: de (64 B a pair, 128 KiB) stay in the core's L2 cache
+#: default pairs per chunk of the pass over the pairs (`_segments`): a thread's buffers ti,
+#: tj, de (64 B a pair, 128 KiB) stay in the core's L2 cache
 CHUNK = 2048
 
 TEMPLATE = r'''
@@ -78,9 +78,10 @@ def _pairs(c0, c1, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, 
     estore (energy stored in the contact, J) in place; ti, tj = the torques -l n x Fc on
     i and on j (N m); de[0] = dissipation (J) and de[1] = sum_a Fc_a r_a erate_a (W) of
     the step, at the column c - toff of ti, tj, de (toff = 0: the arrays of all the pairs;
-    toff = c0: buffers of one chunk, `_chunked`). Nothing is summed here: `_scatter` (one
-    thread) or `_iside` and `_jside` (threads) sum forces, torques and the energy terms per
-    grain, in a fixed order (the same with any number of threads)."""
+    toff = c0: buffers of one chunk). Nothing is summed here. The step runs this loop body
+    inside `_segments` (made from it by `_threaded_pairs`), where `_iside`, `_jbuf` and
+    `_jside` or `_finish` sum forces, torques and energy terms per grain in a fixed order
+    (the same with any number of threads)."""
     for cc in nb.prange(c1 - c0):
         # unsigned indices (c here, pi/pj as the backend passes them): no negative-index
         # wraparound on every array access
@@ -251,45 +252,6 @@ def _split(istart, nseg):
     return seg
 
 
-@nb.njit(cache=True, error_model="numpy")
-def _scatter(c0, c1, pi, pj, fc, ti, tj, de, run, force, torque, gsum, accj):
-    """Add the pairs c0 <= c < c1 (ti, tj, de at the columns c - c0) to the sums per grain,
-    in ascending c, so that every sum adds the same terms in the same order as `_iside` +
-    `_jside` of the threads (bit for bit the same forces): the i-side (-Fc, Ti, de; the
-    pairs are sorted by i) in the running sums run[1:9] of the grain run[0], written to
-    force, torque, gsum when the next grain begins; the j-side (Fc, Tj) into accj (N, 6)."""
-    cur = np.uint64(run[0])
-    r0, r1, r2, r3, r4, r5, r6, r7 = run[1], run[2], run[3], run[4], run[5], run[6], run[7], run[8]
-    for cc in range(c1 - c0):
-        c = np.uint64(c0 + cc)
-        b = np.uint64(cc)
-        i = pi[c]
-        j = pj[c]
-        if i != cur:
-            _flush(cur, r0, r1, r2, r3, r4, r5, r6, r7, force, torque, gsum)
-            cur = np.uint64(i)
-            r0 = r1 = r2 = r3 = r4 = r5 = r6 = r7 = 0.0
-        f0 = fc[0, c]
-        f1 = fc[1, c]
-        f2 = fc[2, c]
-        r0 -= f0
-        r1 -= f1
-        r2 -= f2
-        r3 += ti[0, b]
-        r4 += ti[1, b]
-        r5 += ti[2, b]
-        r6 += de[0, b]
-        r7 += de[1, b]
-        accj[j, 0] += f0
-        accj[j, 1] += f1
-        accj[j, 2] += f2
-        accj[j, 3] += tj[0, b]
-        accj[j, 4] += tj[1, b]
-        accj[j, 5] += tj[2, b]
-    run[0] = cur
-    run[1], run[2], run[3], run[4], run[5], run[6], run[7], run[8] = r0, r1, r2, r3, r4, r5, r6, r7
-
-
 @nb.njit(cache=True, error_model="numpy", inline="always")
 def _flush(g, r0, r1, r2, r3, r4, r5, r6, r7, force, torque, gsum):
     force[g, 0] = r0
@@ -304,10 +266,12 @@ def _flush(g, r0, r1, r2, r3, r4, r5, r6, r7, force, torque, gsum):
 
 @nb.njit(cache=True, error_model="numpy")
 def _iside(c0, c1, pi, fc, ti, de, t, run, force, torque, gsum):
-    """`_scatter`'s i-side alone, from thread t's buffers ti[t], de[t] (its segment's grains
-    no other thread touches): the running sums run of the pairs c0 <= c < c1, flushed per
-    grain. (The buffers are indexed here, not sliced in `_segments`: a view made in the
-    `prange` counts as an alias and stops the vectorisation of its pair loop.)"""
+    """The i-side sums (-Fc, Ti, de) of the pairs c0 <= c < c1 from thread t's buffers ti[t],
+    de[t] (its segment's grains no other thread touches), in ascending c: running sums
+    run[1:9] of the grain run[0] (the pairs are sorted by i), written to force, torque, gsum
+    when the next grain begins. (The buffers are indexed here, not sliced in `_segments`:
+    a view made in the `prange` counts as an alias and stops the vectorisation of its pair
+    loop.)"""
     cur = np.uint64(run[0])
     r0, r1, r2, r3, r4, r5, r6, r7 = run[1], run[2], run[3], run[4], run[5], run[6], run[7], run[8]
     for cc in range(c1 - c0):
@@ -330,11 +294,36 @@ def _iside(c0, c1, pi, fc, ti, de, t, run, force, torque, gsum):
     run[1], run[2], run[3], run[4], run[5], run[6], run[7], run[8] = r0, r1, r2, r3, r4, r5, r6, r7
 
 
+@nb.njit(cache=True, error_model="numpy")
+def _jbuf(c0, c1, pj, fc, tj, t, accj, tjp):
+    """The j-side of the pairs c0 <= c < c1 from thread t's buffer tj[t]: with one thread
+    (accj of N rows, tjp of none) Fc and Tj added to accj[j] in ascending c (the order of
+    `_jside`'s gather); with threads, Tj copied to tjp[:, c] for `_jside`."""
+    if accj.shape[0] > 0:
+        for cc in range(c1 - c0):
+            c = np.uint64(c0 + cc)
+            b = np.uint64(cc)
+            j = pj[c]
+            accj[j, 0] += fc[0, c]
+            accj[j, 1] += fc[1, c]
+            accj[j, 2] += fc[2, c]
+            accj[j, 3] += tj[t, 0, b]
+            accj[j, 4] += tj[t, 1, b]
+            accj[j, 5] += tj[t, 2, b]
+    else:
+        for cc in range(c1 - c0):
+            c = np.uint64(c0 + cc)
+            b = np.uint64(cc)
+            tjp[0, c] = tj[t, 0, b]
+            tjp[1, c] = tj[t, 1, b]
+            tjp[2, c] = tj[t, 2, b]
+
+
 @nb.njit(cache=True, error_model="numpy", parallel=True)
 def _jside(istart, jstart, jentry, fc, tj, force, torque, gsum):
     """The j-side sums of every grain after `_segments` (through the CSR (jentry) of its
-    j-side pairs, in ascending order, as `_scatter`) added to its i-side sums (0 for a grain
-    that is the i of no pair)."""
+    j-side pairs, in ascending order, as `_jbuf`'s one-thread sums) added to its i-side
+    sums (0 for a grain that is the i of no pair)."""
     for g in nb.prange(force.shape[0]):
         has = istart[g + 1] > istart[g]
         gx = 0.0
@@ -363,7 +352,7 @@ def _jside(istart, jstart, jentry, fc, tj, force, torque, gsum):
 
 @nb.njit(cache=True, error_model="numpy")
 def _finish(istart, force, torque, gsum, accj):
-    """Forces and torques per grain: the i-side sums of `_scatter` (0 for a grain that is
+    """Forces and torques per grain: the i-side sums of `_iside` (0 for a grain that is
     the i of no pair) plus the j-side ones, as `_jside`; accj is zeroed for the next
     step."""
     for g in range(force.shape[0]):
@@ -375,29 +364,6 @@ def _finish(istart, force, torque, gsum, accj):
             accj[g, 3 + a] = 0.0
         gsum[g, 0] = gsum[g, 0] if has else 0.0
         gsum[g, 1] = gsum[g, 1] if has else 0.0
-
-
-@nb.njit(cache=True, error_model="numpy")
-def _chunked(x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, rj_a, cf_a, ca_a,
-             cd_a, mu, zeta, dt, erate, estore, ti, tj, de, accj, istart, force, torque,
-             gsum, rad@@RT@@):
-    """One thread's contact pass and sums per grain, fused: the pairs chunk by chunk of
-    ti.shape[1] pairs (`_pairs`), each chunk's forces, torques and energy terms summed per
-    grain (`_scatter`) while still in the cache, then `_finish`. The per-pair arrays ti, tj,
-    de never go to memory; the results are those of the threads' `_segments` + `_jside`."""
-    P = pi.shape[0]
-    CH = ti.shape[1]
-    run = np.zeros(9)
-    run[0] = pi[0] if P > 0 else 0
-    for c0 in range(0, P, CH):
-        c1 = min(c0 + CH, P)
-        _pairs(c0, c1, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, rj_a,
-               cf_a, ca_a, cd_a, mu, zeta, dt, erate, estore, ti, tj, de, c0, rad@@RT@@)
-        _scatter(c0, c1, pi, pj, fc, ti, tj, de, run, force, torque, gsum, accj)
-    if P > 0:
-        _flush(np.uint64(run[0]), run[1], run[2], run[3], run[4], run[5], run[6], run[7],
-               run[8], force, torque, gsum)
-    _finish(istart, force, torque, gsum, accj)
 
 
 @nb.njit(cache=True, error_model="numpy", parallel=True)
@@ -495,12 +461,12 @@ def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mst
     gravity (J). With use_walls, the walls move (wpos += wvel dt with the drift) and
     `_walls` adds their contact forces and gravity after the sums per grain.
 
-    Per step, with ``fused`` (one thread): one pass over the pairs, chunk by chunk of
-    ``chunk`` pairs, summing each chunk per grain while it is in the cache (`_chunked`);
-    else ``nseg`` threads each take a segment of the pairs (whole grains' i-sides) with
-    their i-side sums (`_segments`), then the j-side sums per grain (`_jside`). Then the
-    pass over the grains (`_move`: kicks, drift, list validity). Every sum adds the same
-    terms in the same order on both paths: any number of threads gives bit for bit the
+    Per step: one pass over the pairs (`_segments`), chunk by chunk of ``chunk`` pairs,
+    each chunk summed per grain while it is in the cache, ``nseg`` threads each taking a
+    segment of the pairs cut between grains; with ``fused`` (one segment) the j-side sums
+    too (`_jbuf`, then `_finish`), else gathered after the pass (`_jside`). Then the pass
+    over the grains (`_move`: kicks, drift, list validity). Every sum adds the same terms
+    in the same order on both paths: any number of threads gives bit for bit the
     same results."""
     if nsteps <= 0:
         return 0, False
@@ -519,9 +485,10 @@ def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mst
     T = max(min(P, chunk), 1)
     nseg = 1 if fused else max(nseg, 1)
     ti = np.empty((nseg, 3, T))
+    tj = np.empty((nseg, 3, T))
     de = np.empty((nseg, 2, T))
-    tj = np.empty((3, T if fused else P))
     accj = np.zeros((N if fused else 0, 6))
+    tjp = np.empty((3, 0 if fused else P))
     seg = _split(istart, nseg)
     gsum = np.empty((N, 2))
     estore = np.empty(P)
@@ -552,15 +519,13 @@ def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mst
             for k in range(wpos.shape[0]):
                 wold[k] = wpos[k]
                 wpos[k] = wpos[k] + wvel[k] * dt
+        _segments(seg, T, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, rj_a,
+                  cf_a, ca_a, cd_a, mu, zeta, dt, erate, estore, ti, tj, de, force, torque,
+                  gsum, accj, tjp, rad@@RT@@)
         if fused:
-            _chunked(x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, rj_a, cf_a,
-                     ca_a, cd_a, mu, zeta, dt, erate, estore, ti[0], tj, de[0], accj, istart,
-                     force, torque, gsum, rad@@RT@@)
+            _finish(istart, force, torque, gsum, accj)
         else:
-            _segments(seg, T, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a,
-                      rj_a, cf_a, ca_a, cd_a, mu, zeta, dt, erate, estore, ti, tj, de, force,
-                      torque, gsum, rad@@RT@@)
-            _jside(istart, jstart, jentry, fc, tj, force, torque, gsum)
+            _jside(istart, jstart, jentry, fc, tjp, force, torque, gsum)
         more = step < nsteps - 1
         if more:
             emax = _cell_step(L, erate, dt, build_L, Lnew, ratio, scale)
@@ -791,12 +756,12 @@ _SEGMENTS = r"""
 @nb.njit(cache=True, error_model="numpy", parallel=True)
 def _segments(seg, chunk, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, rj_a,
               cf_a, ca_a, cd_a, mu, zeta, dt, erate, estore, ti, tj, de, force, torque,
-              gsum, rad@@ARGS@@):
-    '''The threads' contact pass: thread t takes the pairs seg[t] <= c < seg[t + 1] (whole
-    grains' i-sides), chunk by chunk: the contact update of `_pairs` (the same code, ti and
-    de into the thread's chunk buffers ti[t], de[t], tj into tj[:, c]), then the i-side
-    sums of the chunk (`_scatter`'s running sums) into force, torque, gsum. The j-side
-    sums follow in `_jside`.'''
+              gsum, accj, tjp, rad@@ARGS@@):
+    '''The contact pass and the sums per grain: thread t takes the pairs seg[t] <= c <
+    seg[t + 1] (whole grains' i-sides), chunk by chunk: the contact update of `_pairs` (the
+    same code, ti, tj, de into the thread's chunk buffers), then the chunk's i-side sums
+    (`_iside`: running sums per grain) into force, torque, gsum, and its j-side (`_jbuf`):
+    one segment, added to accj at once; several, tj copied to tjp for `_jside`.'''
     for t in nb.prange(seg.shape[0] - 1):
         lo = seg[t]
         hi = seg[t + 1]
@@ -809,6 +774,7 @@ def _segments(seg, chunk, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar,
                 b = np.uint64(cc)
 @@BODY@@
             _iside(c0, c1, pi, fc, ti, de, t, run, force, torque, gsum)
+            _jbuf(c0, c1, pj, fc, tj, t, accj, tjp)
         if hi > lo:
             _flush(np.uint64(run[0]), run[1], run[2], run[3], run[4], run[5], run[6],
                    run[7], run[8], force, torque, gsum)
@@ -827,8 +793,7 @@ def _threaded_pairs(body: str) -> str:
     args = sig[sig.index("toff, rad") + len("toff, rad") :]
     head = "        b = c - np.uint64(toff)\n"
     loop = fn[fn.index(head) + len(head) :]
-    loop = re.sub(r"\b(ti|de)\[(\d), b\]", r"\1[t, \2, b]", loop)
-    loop = re.sub(r"\btj\[(\d), b\]", r"tj[\1, c]", loop)
+    loop = re.sub(r"\b(ti|tj|de)\[(\d), b\]", r"\1[t, \2, b]", loop)
     loop = "\n".join(("        " + ln) if ln.strip() else ln for ln in loop.split("\n"))
     return _SEGMENTS.replace("@@ARGS@@", args).replace("@@BODY@@", loop.rstrip())
 
