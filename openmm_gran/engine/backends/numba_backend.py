@@ -9,25 +9,28 @@ grains then sit close in memory, whatever the order of the file. `pull` copies t
 the engine's `Dynamics` in its own order (only when steps ran since the last pull), so the
 engine never sees the permutation.
 
-Threads: both passes of the step (pairs, grains) are split over numba's threads when asked
-(``threads`` argument, or the environment variable OPENMM_GRAN_THREADS) and the system has
-at least PARALLEL_MIN_PAIRS candidate pairs. Every pair and every grain is computed on its
-own and the sums per grain run in a fixed order, so that any number of threads gives bit
-for bit the same run. The default is one thread: on a 2-core machine shared with other
-work, two threads can be slower than one (they wait for each other).
+Threads: the pass over the pairs and the pass over the grains are split over numba's threads
+when asked (``threads`` argument, or the environment variable OPENMM_GRAN_THREADS) and the
+system has at least PARALLEL_MIN_PAIRS candidate pairs: each thread takes a segment of the
+pairs cut between grains. Every pair and every grain is computed on its own and the sums per
+grain run in a fixed order, so that any number of threads gives bit for bit the same run.
+The default is one thread: on a 2-core machine shared with other work, two threads can be
+slower than one (they wait for each other).
 
 It reproduces the OpenMM custom-force backend to round-off (tests/test_openmm_backend.py)
 and also keeps the energy book-keeping (dissipation, work of the cell) that the energy
 balance test checks.
 
 Where the time goes (dense glass beads at 100 kPa, 4.4 candidate pairs per grain, 69 % in
-contact; one thread on the 2-core development machine; the table is in
-docs/ARCHITECTURE.md, "Numba step: where the time goes"): the SIMD pass over the pairs is
-about 17 ns per pair-step (75 ns per particle-step), the sums per grain 20 to 39 ns per
-particle-step (memory-bound: more at N = 32000), the velocity-Verlet pass about 10 ns. A
-list rebuild (cell list, history carried over by the engine, the spatial order and the CSR
-here) costs 2 ms at N = 500, 14 to 20 ms at N = 4000, 100 to 160 ms at N = 32000 (about 30
-steps), and is rare in dense states.
+contact; docs/ARCHITECTURE.md, "Numba step: where the time goes", and docs/PERFORMANCE.md):
+the SIMD pass over the pairs is about 17-23 ns per pair-step (75-100 ns per particle-step);
+the pairs are taken in chunks of `numba_kernel.CHUNK` and each chunk is summed per grain
+while it is in the cache, so that the per-pair torques and energy terms never go to memory
+(the two-pass step before issue 23 wrote and re-read 64 bytes per pair: at N = 32000 its
+per-step traffic no longer fitted the cache). The velocity-Verlet pass is about 10 ns per
+particle-step. A list rebuild (cell list, history carried over by the engine, the spatial
+order and the CSR here) costs 2 ms at N = 500, 14 to 20 ms at N = 4000, 100 to 160 ms at
+N = 32000 (about 30 steps), and is rare in dense states.
 """
 
 from __future__ import annotations
