@@ -211,11 +211,14 @@ def format_measures(m: dict, dimension: int = 3) -> str:
 
 # ------------------------------------------------------------------ running
 def stress_error(sim: Simulation) -> float:
-    """Max relative error on the stress-controlled axes of the current loading."""
+    """Max relative error on the stress-controlled axes of the current loading (that of
+    their mean stress for a homothetic loading, `Loading.stress_error`)."""
     ax = sim.loading.stress_axes
     if not ax.any():
         return 0.0
     sig = np.diag(sim.stress())
+    if sim.loading.homothetic:
+        return sim.loading.stress_error(sig)
     t = sim.loading.targets
     return float(np.max(np.abs(sig[ax] - t[ax]) / t[ax]))
 

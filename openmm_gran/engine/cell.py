@@ -62,12 +62,18 @@ class Loading:
     """A loading of the cell: one AxisControl per axis, and the servo parameters.
 
     max_inertial_number bounds the strain rate of stress-controlled axes;
-    relaxation sets the servo's time constant in P-wave crossing times (dimensionless).
+    relaxation sets the servo's time constant in P-wave crossing times (dimensionless);
+    homothetic: the stress-controlled axes share one strain rate and one integral term, the
+    means of theirs (a homothetic deformation servo-controlled to the mean of their
+    targets: the servo never shears the sample; `stress_error` is then that of the mean
+    stress). Default False: each stress axis to its own target.
     """
 
     axes: tuple = field(default_factory=lambda: (AxisControl("strain_rate", 0.0),) * 3)
     max_inertial_number: float = 1e-3
     relaxation: float = 2.0
+    #: one strain rate for all the stress axes, servo-controlled to their mean target
+    homothetic: bool = False
     #: constant mean stress (Pa; N/m in 2D) of `Loading.constant_pressure`: when set, the
     #: targets of the stress axes follow the strained axes (stress_targets); None: the
     #: targets are the axes' values
@@ -224,7 +230,8 @@ class Loading:
         in kg/m^2, arrays of 2 axes). Proportional-integral law:
         ε̇ = clip(e/(Mτ) + I, ±ε̇_max) with e = σ* - σ and I += e/(Mτ) Δt/(4τ), clipped at
         ±ε̇_max (no wind-up); the integral removes the lag that a proportional servo keeps
-        while the sample dilates or contracts at a steady rate.
+        while the sample dilates or contracts at a steady rate. ``homothetic``: the stress
+        axes then get the means of these rates and integrals (class doc).
         """
         k = len(self.axes)
         rates = np.zeros(k)
@@ -256,7 +263,22 @@ class Loading:
             prop = err / (modulus[a] * tau)
             integral[a] = np.clip(integral[a] + prop * chunk_time / (4 * tau), -emax, emax)
             rates[a] = np.clip(prop + integral[a] + (0.0 if goal is None else feed), -emax, emax)
+        if self.homothetic:
+            sa = self.stress_axes
+            rates[sa], integral[sa] = np.mean(rates[sa]), np.mean(integral[sa])
         return rates, integral
+
+    def stress_error(self, stress_diag: np.ndarray) -> float:
+        """Largest relative error (-) of the measured σ_αα (Pa) on the stress axes, or of
+        their mean when `homothetic` (0 without stress axes)."""
+        ax = self.stress_axes
+        if not ax.any():
+            return 0.0
+        sig = np.asarray(stress_diag, float)[: len(self.axes)]
+        t = self.stress_targets(sig)
+        if self.homothetic:
+            return float(abs(np.mean(sig[ax]) - np.mean(t[ax])) / np.mean(t[ax]))
+        return float(np.max(np.abs(sig[ax] - t[ax]) / t[ax]))
 
 
 def _dim(dimension) -> int:

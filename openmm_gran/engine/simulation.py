@@ -682,7 +682,8 @@ class Simulation:
         self, stress_tol: float = 1e-3, force_tol: float = 1e-3, kinetic_tol: float = 1e-6
     ) -> EquilibriumReport:
         """The equilibrium test of protocols (the three tolerances dimensionless, -): stress
-        within stress_tol (relative) of its target on stress-controlled axes; net force (torque) on
+        within stress_tol (relative) of its target on stress-controlled axes (their mean
+        stress for a `Loading.homothetic` loading); net force (torque) on
         every grain below force_tol times the mean normal contact force (times the mean radius);
         kinetic energy of the non-rattlers below kinetic_tol times the elastic energy (the free
         spins of the grains with two contacts left out: `measures.free_spin_energy`)."""
@@ -692,6 +693,8 @@ class Simulation:
         targets = self.loading.stress_targets(sig)  # (a constant mean stress moves them)
         ax = self.loading.stress_axes
         s_err = float(np.max(np.abs(sig[ax] - targets[ax]) / targets[ax])) if ax.any() else 0.0
+        if self.loading.homothetic:  # one strain rate for the mean stress: its error
+            s_err = self.loading.stress_error(sig)
         if len(c) == 0:
             return EquilibriumReport(False, s_err, math.inf, math.inf, math.inf, d.step)
         fmean = float(np.mean(np.abs(c.normal_force)))  # net forces may be tensile (bridges)
