@@ -183,6 +183,9 @@ DRYING_STEPS = 6
 DRYING_FACTOR = 2.0
 #: recipe L with P_c > P: largest pressure ratio of one unloading stage
 UNLOADING_FACTOR = 2.0
+#: the frictionless compression of A and C (3D, isotropic, final μ > 0) is homothetic, its
+#: strain rate servo-controlled to the mean stress (module doc, "Recipe A's compression")
+HOMOTHETIC_COMPRESSION = True
 
 
 @dataclass
@@ -502,6 +505,23 @@ def without_rolling(state: State) -> State:
     return s
 
 
+def compress_loading(spec: AssemblySpec) -> Loading:
+    """The loading of the ``compress`` stage of recipes A to D: ``spec.loading``, made
+    homothetic (`Loading.homothetic`: one strain rate servo-controlled to the pressure)
+    when the gas is compressed isotropically without friction to a frictional final state
+    in 3D (recipes A and C with the default μ = 0.3; `HOMOTHETIC_COMPRESSION`, module doc)."""
+    loading = spec.loading
+    if (
+        HOMOTHETIC_COMPRESSION
+        and spec.assembly_friction == 0
+        and spec.friction > 0
+        and spec.dimension == 3
+        and spec.gas_compression == "isotropic"
+    ):
+        loading = dataclasses.replace(loading, homothetic=True)
+    return loading
+
+
 def recipe_stages(spec: AssemblySpec) -> list:
     """The stages of ``spec``'s recipe (module doc), as data."""
     mu, loading = spec.friction, spec.loading
@@ -510,7 +530,7 @@ def recipe_stages(spec: AssemblySpec) -> list:
             Stage(
                 "compress",
                 friction=spec.assembly_friction,
-                loading=loading,
+                loading=compress_loading(spec),
                 sets_dt=True,
                 checkpoint_first=True,
             )
