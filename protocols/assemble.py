@@ -15,6 +15,20 @@ every grain / <F_N>, kinetic / elastic energy). The final state always has μ = 
 * A -- μ = 0 while compressing (perfect lubrication), friction switched on (μ = 0.3) in the
   equilibrated frictionless packing, which is then re-equilibrated (nothing moves: the
   tangential forces start at zero). Dense (random close packing), well coordinated.
+  The frictionless compression is *homothetic* (`HOMOTHETIC_COMPRESSION`; 3D, isotropic gas
+  compression, final μ > 0, so C's step 1 too): one strain rate for the three axes,
+  servo-controlled to the pressure P (`Loading.homothetic`), the stress criterion of the
+  stage on the mean stress, the force and kinetic criteria unchanged. The frictionless
+  packing then rests under a small deviatoric stress (~1 % of P at 500 grains), which the
+  ``final`` stage (μ = 0.3, one servo per axis, the default criteria on every axis) removes
+  by an elastic strain of ~1e-4, in 1000-5000 steps. With one servo per axis (before),
+  the per-axis integral terms wound up in opposite directions once P was reached
+  (deviatoric strain rates to ±1.2 s^-1, 40 % of the bound of I = 1e-3) because a
+  frictionless packing yields to any strain that would remove its deviatoric stress: the
+  servo sheared it for up to 1.4e6 steps (500 grains, 10 kPa: 1.11-2.13e6 steps in all
+  for seeds 7-11, 1.04-1.24e6 homothetic, the same Φ and z* within their scatter over
+  seeds; docs/RECIPES.md, "Recipe A: the homothetic frictionless compression"). /protocol
+  stores ``compress_servo`` = "homothetic" (absent: one servo per axis).
 * B -- μ = 0.02 while compressing (partial lubrication), then μ = 0.3. Slightly looser,
   well coordinated.
 * C -- dense, poorly coordinated: numerical mimic of a strong vibration of a dense packing.
@@ -433,6 +447,8 @@ class AssemblySpec:
             out["rolling_wet_only"] = 1
         if self.gas_compression != "isotropic":  # absent: isotropic (as before)
             out["gas_compression"] = self.gas_compression
+        if compress_loading(self).homothetic:  # absent: one servo per axis (as before)
+            out["compress_servo"] = "homothetic"
         return out
 
     def _wet_params(self) -> dict:
@@ -1341,6 +1357,18 @@ def _checkpoint_params(args, tol) -> dict:
         params["keep_menisci"] = True
     if args.rolling_wet_only:  # absent: in every stage (older checkpoints)
         params["rolling_wet_only"] = True
+    recipe = str(args.recipe).upper()
+    mu_a = ASSEMBLY_FRICTION.get(recipe, 0.0)
+    mu_a = mu_a if args.assembly_friction is None else args.assembly_friction
+    if (  # absent: one servo per axis (older checkpoints, refused: compress_loading)
+        HOMOTHETIC_COMPRESSION
+        and recipe != "L"
+        and mu_a == 0
+        and args.friction > 0
+        and args.dimension == 3
+        and args.gas_compression == "isotropic"
+    ):
+        params["compress_servo"] = "homothetic"
     params.update(
         stress_tol=tol.stress, force_tol=tol.force, kinetic_tol=tol.kinetic, table=bool(args.table)
     )
