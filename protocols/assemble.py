@@ -19,16 +19,18 @@ every grain / <F_N>, kinetic / elastic energy). The final state always has μ = 
   compression, final μ > 0, so C's step 1 too): one strain rate for the three axes,
   servo-controlled to the pressure P (`Loading.homothetic`), the stress criterion of the
   stage on the mean stress, the force and kinetic criteria unchanged. The frictionless
-  packing then rests under a small deviatoric stress (~1 % of P at 500 grains), which the
+  packing then rests under a small deviatoric stress (1-4 % of P at 500 grains), which the
   ``final`` stage (μ = 0.3, one servo per axis, the default criteria on every axis) removes
-  by an elastic strain of ~1e-4, in 1000-5000 steps. With one servo per axis (before),
-  the per-axis integral terms wound up in opposite directions once P was reached
-  (deviatoric strain rates to ±1.2 s^-1, 40 % of the bound of I = 1e-3) because a
-  frictionless packing yields to any strain that would remove its deviatoric stress: the
-  servo sheared it for up to 1.4e6 steps (500 grains, 10 kPa: 1.11-2.13e6 steps in all
-  for seeds 7-11, 1.04-1.24e6 homothetic, the same Φ and z* within their scatter over
-  seeds; docs/RECIPES.md, "Recipe A: the homothetic frictionless compression"). /protocol
-  stores ``compress_servo`` = "homothetic" (absent: one servo per axis).
+  by an elastic strain of ~1e-4, in 1000-5000 steps, the contacts unchanged. With one
+  servo per axis (before), the per-axis integral terms wound up in opposite directions once
+  P was reached (deviatoric strain rates to ±1.2 s^-1, 40 % of the bound of I = 1e-3)
+  because a frictionless packing yields to any strain that would remove its deviatoric
+  stress: the servo sheared it for up to 1.2e6 steps. 500 grains, 10 kPa, seeds 7-15:
+  1.05-2.13e6 steps before, 0.98-1.29e6 homothetic; Φ 0.6345 ± 0.0020 before, 0.6342 ±
+  0.0009 after; z* 6.069 ± 0.012 before, 6.051 ± 0.008 after (the sheared packings kept
+  a few more contacts; docs/RECIPES.md, "Recipe A: the homothetic frictionless
+  compression"). /protocol stores ``compress_servo`` = "homothetic" (absent: one servo per
+  axis).
 * B -- μ = 0.02 while compressing (partial lubrication), then μ = 0.3. Slightly looser,
   well coordinated.
 * C -- dense, poorly coordinated: numerical mimic of a strong vibration of a dense packing.

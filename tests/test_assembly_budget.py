@@ -4,8 +4,8 @@ Measured at 500 grains, 10 kPa, seed 7 (docs/RECIPES.md, "Recipe A: the homothet
 frictionless compression"): once the pressure was reached, the per-axis integral terms of
 the stress servo wound up in opposite directions (deviatoric strain rates up to ±1.2 s^-1,
 40 % of the bound ε̇_max of I = 1e-3): a frictionless packing holds a deviatoric stress
-of ~1 % of P at rest but yields to any attempt to remove it, so the servo sheared it for
-1.4e6 steps before the per-axis stresses were within 1e-3 of P. Recipe A's (and C's)
+of a few % of P at rest but yields to any attempt to remove it, so the servo sheared it
+for 1.2e6 steps before the per-axis stresses were within 1e-3 of P. Recipe A's (and C's)
 frictionless ``compress`` stage is now homothetic (`Loading.homothetic`: one strain rate
 servo-controlled to the mean stress); the ``final`` stage, with friction, makes the stress
 isotropic by an elastic strain of ~1e-4 in a few thousand steps.
