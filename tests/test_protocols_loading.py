@@ -485,9 +485,11 @@ def test_perturbation_amplitude_zero_is_a_plain_run_and_a_seed_reproduces(dense)
 
 
 def test_creep_stop_with_perturbations_creeps(dense, tmp_path):
-    """Near the peak (q/σ3 ~ 1.1) random kicks of 0.1 <F_N> make A creep (axial strain
-    ~4e-3 at 150 grains) far more than the same stop without kicks (~2e-4: the residual
-    of the loose equilibrium criteria)."""
+    """Before the peak (ε = 5e-4, q/σ3 = 0.84-0.92 for this 150-grain A, with the
+    homothetic compression or one servo per axis; at ε = 1e-3 the homothetic sample is
+    past its peak, q/σ3 = 0.92 at 9e-4, and creeps without kicks) random kicks of 0.1 <F_N>
+    make A creep (axial strain > 1e-3) far more than the same stop without kicks (the
+    residual of the loose equilibrium criteria)."""
     state = load_state(dense)
     creep = {}
     for a in (0.0, 0.1):
@@ -495,7 +497,7 @@ def test_creep_stop_with_perturbations_creeps(dense, tmp_path):
             state,
             P,
             0.0012,
-            stops=[0.001],
+            stops=[0.0005],
             inertial_number=1e-3,
             platform="Numba",
             tol=TOL,
@@ -505,7 +507,7 @@ def test_creep_stop_with_perturbations_creeps(dense, tmp_path):
         t = np.asarray(rows)
         flag = t[:, TABLE_COLUMNS.index("stop")]
         assert sorted(flag[flag > 0]) == [1, 2]
-        st = load_state(stop_path(tmp_path / f"{a}.h5", 0.001))
+        st = load_state(stop_path(tmp_path / f"{a}.h5", 0.0005))
         assert st.extras["equilibrated"] == 1
         tab = st.extras["perturbation/table"]
         assert tab.shape == (100, len(common.PERTURBATION_COLUMNS))
