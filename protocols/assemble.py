@@ -529,15 +529,32 @@ def compress_loading(spec: AssemblySpec) -> Loading:
     when the gas is compressed isotropically without friction to a frictional final state
     in 3D (recipes A and C with the default μ = 0.3; `HOMOTHETIC_COMPRESSION`, module doc)."""
     loading = spec.loading
-    if (
-        HOMOTHETIC_COMPRESSION
-        and spec.assembly_friction == 0
-        and spec.friction > 0
-        and spec.dimension == 3
-        and spec.gas_compression == "isotropic"
+    if homothetic_compression(
+        spec.recipe, spec.assembly_friction, spec.friction, spec.dimension, spec.gas_compression
     ):
         loading = dataclasses.replace(loading, homothetic=True)
     return loading
+
+
+def homothetic_compression(
+    recipe: str, assembly_friction: float, friction: float, dimension: int, gas_compression: str
+) -> bool:
+    """Whether the compress stage is homothetic (`compress_loading`): recipes other than L,
+    in 3D, the gas compressed isotropically with a frictionless law (assembly_friction, -)
+    to a frictional final state (friction, -); whether a law is frictionless is the
+    contact law's decision (`ContactLaw.frictionless`)."""
+
+    def frictionless(mu: float) -> bool:
+        return ContactModel(friction=float(mu)).law().frictionless
+
+    return bool(
+        HOMOTHETIC_COMPRESSION
+        and str(recipe).upper() != "L"
+        and frictionless(assembly_friction)
+        and not frictionless(friction)
+        and int(dimension) == 3
+        and gas_compression == "isotropic"
+    )
 
 
 def recipe_stages(spec: AssemblySpec) -> list:
@@ -1362,14 +1379,8 @@ def _checkpoint_params(args, tol) -> dict:
     recipe = str(args.recipe).upper()
     mu_a = ASSEMBLY_FRICTION.get(recipe, 0.0)
     mu_a = mu_a if args.assembly_friction is None else args.assembly_friction
-    if (  # absent: one servo per axis (older checkpoints, refused: compress_loading)
-        HOMOTHETIC_COMPRESSION
-        and recipe != "L"
-        and mu_a == 0
-        and args.friction > 0
-        and args.dimension == 3
-        and args.gas_compression == "isotropic"
-    ):
+    # absent: one servo per axis (older checkpoints, refused: compress_loading)
+    if homothetic_compression(recipe, mu_a, args.friction, args.dimension, args.gas_compression):
         params["compress_servo"] = "homothetic"
     params.update(
         stress_tol=tol.stress, force_tol=tol.force, kinetic_tol=tol.kinetic, table=bool(args.table)
