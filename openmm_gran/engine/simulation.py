@@ -690,12 +690,9 @@ class Simulation:
         spins of the grains with two contacts left out: `measures.free_spin_energy`)."""
         d = self.backend.pull()
         c = self.contacts()
-        sig = np.diag(self.stress())
-        targets = self.loading.stress_targets(sig)  # (a constant mean stress moves them)
-        ax = self.loading.stress_axes
-        s_err = float(np.max(np.abs(sig[ax] - targets[ax]) / targets[ax])) if ax.any() else 0.0
-        if self.loading.homothetic:  # one strain rate for the mean stress: its error
-            s_err = self.loading.stress_error(sig)
+        # the targets of Loading.stress_targets (a constant mean stress moves them); the
+        # error of the mean stress for a homothetic loading
+        s_err = self.loading.stress_error(np.diag(self.stress()))
         if len(c) == 0:
             return EquilibriumReport(False, s_err, math.inf, math.inf, math.inf, d.step)
         fmean = float(np.mean(np.abs(c.normal_force)))  # net forces may be tensile (bridges)
