@@ -144,6 +144,16 @@ def density_of_states(omega: np.ndarray, bins: int = 40) -> dict:
 #: only up to about 1000 grains.
 FACTOR_MAX = {"pardiso": 60000, "scipy-splu": 8000}
 
+#: block size of the block Lanczos shift-invert (:func:`_block_lanczos_shift_invert`): at
+#: N = 4000 (23,613 DOFs, PARDISO, one thread) blocks of 4, 8, 16, 24 needed 152, 200, 288,
+#: 360 solves for the 20 lowest modes, 2.39, 2.26, 2.51, 3.26 s (docs/PERFORMANCE.md)
+BLOCK_SIZE = 8
+
+#: fewest free DOFs for which the default shift-invert is the block Lanczos: at N = 500
+#: (2952 DOFs) a solve costs ~0.5 ms, one or eight alike, and ARPACK's fewer solves win
+#: (0.20 s against 0.25-0.29 s); at N = 4000 (23,613) the blocks do (docs/PERFORMANCE.md)
+BLOCK_MIN_DOFS = 10000
+
 
 class _FactorisedInverse:
     """Exact inverse of the mass-weighted pinned stiffness D1 on the complement of the
@@ -175,6 +185,10 @@ class _FactorisedInverse:
             grounded_dofs=int(n - len(self.keep)),
             factor_seconds=time.perf_counter() - t0,
         )
+
+    def project(self, B: np.ndarray) -> np.ndarray:
+        """B with its components along the deflated translations removed, Q B."""
+        return B - self.T @ (self.T.T @ B) if self.T.shape[1] else B
 
     def __call__(self, b):
         b = np.asarray(b, float)
@@ -285,7 +299,180 @@ def _missed_copies(D, apply, lam, Y, count, rng, tol, detect_tol=1e-3):
     return lam, Y, rounds
 
 
-def _lanczos_shift_invert(D, T, count, seed, tol=1e-6):
+def _krylov_block(inv, V, m, b_last, Y0):
+    """The next block of a block Lanczos on A = D^+: W = A Q (Q = V[:, m - b_last : m], the
+    last block), projected off ``Y0`` (if any), orthogonalised against V[:, :m] twice
+    (classical block Gram-Schmidt) and QR-orthonormalised, directions below 1e-10 of the
+    block dropped. Returns (C = V^T A Q, the new block Qn, R with A Q = V C + Qn R)."""
+    W = inv(V[:, m - b_last : m])
+    if Y0 is not None:
+        W -= Y0 @ (Y0.T @ W)
+    Vm = V[:, :m]
+    C = Vm.T @ W
+    W -= Vm @ C
+    C2 = Vm.T @ W
+    W -= Vm @ C2
+    Qn, R = np.linalg.qr(W)
+    keep = np.abs(np.diag(R)) > 1e-10 * max(float(np.abs(R).max()), 1e-300)
+    return C + C2, Qn[:, keep], R[keep]
+
+
+def _block_krylov_ritz(D, inv, X, count, tol, max_dim, Y0=None, on_d=True):
+    """Block Lanczos (block Krylov) for the ``count`` largest eigenvalues mu = 1/lambda of
+    A = D^+ (``inv``, applied to blocks), i.e. the lowest lambda of D, on the complement of
+    the translations (and of the orthonormal columns ``Y0`` when given): the basis V is
+    [X, A X, A^2 X, ...], fully reorthogonalised (:func:`_krylov_block`), with
+    Rayleigh-Ritz of A on it (H = V^T A V from the Gram-Schmidt coefficients). The residual
+    of a Ritz pair of D (lambda = 1/mu, y = V s) is known without forming y: A y - mu y =
+    Qn R s_last, so D y - lambda y = -lambda D Qn R s_last, ||D y - lambda y|| / lambda =
+    ||(D Qn) R s_last||. When the ``count`` of them are below ``tol``, y is formed,
+    Rayleigh-Ritz of D on the ``count`` vectors, and the residuals computed again on D
+    itself. Returns (lambda, Y, blocks, solves) or None when the basis would pass
+    ``max_dim`` columns or the Krylov space is exhausted. ``on_d`` False: the criterion is
+    the residual of A, ||A y - mu y|| = ||R s_last|| <= ``tol`` mu (an eigenvalue of A
+    within ``tol`` mu of mu), and Y is None (the eigenvalues only, for detection)."""
+    n = D.shape[0]
+    V, H = np.empty((n, max_dim), order="F"), np.zeros((max_dim, max_dim))
+    if Y0 is not None:
+        X = X - Y0 @ (Y0.T @ X)
+    Q = np.linalg.qr(X)[0]
+    m = b = Q.shape[1]
+    V[:, :m] = Q
+    blocks = solves = 0
+    while True:
+        C, Qn, R = _krylov_block(inv, V, m, b, Y0)
+        blocks, solves = blocks + 1, solves + b
+        H[:m, m - b : m] = C
+        Hm = H[:m, :m]
+        mu, S = np.linalg.eigh(0.5 * (Hm + Hm.T))
+        mu, S = mu[::-1][:count], S[:, ::-1][:, :count]
+        if len(mu) == count and np.all(mu > 0):
+            RS = R @ S[m - b : m]
+            if not on_d:  # ||A y - mu y|| <= tol mu: an eigenvalue mu (1 +- tol)
+                if np.all(np.linalg.norm(RS, axis=0) <= tol * mu):
+                    return 1.0 / mu, None, blocks, solves
+            elif np.linalg.norm((D @ Qn) @ RS, axis=0).max() <= tol:
+                Y = V[:, :m] @ S
+                lam, S2 = np.linalg.eigh(Y.T @ (D @ Y))
+                Y = Y @ S2
+                res = np.linalg.norm(D @ Y - Y * lam, axis=0) / np.abs(lam)
+                if res.max() <= tol:
+                    return lam, Y, blocks, solves
+        if Qn.shape[1] == 0 or m + Qn.shape[1] > max_dim:
+            return None
+        H[m : m + Qn.shape[1], m - b : m] = R
+        b = Qn.shape[1]
+        V[:, m : m + b] = Qn
+        m += b
+
+
+def _block_missed_copies(D, inv, lam, Y, count, seed, tol, block, max_dim, detect_tol=1e-3):
+    """:func:`_missed_copies` with block solves: block Lanczos (:func:`_block_krylov_ritz`)
+    on D deflated by the pairs found, from a random block, for its lowest value mu, to the
+    relative residual ``detect_tol`` of D^+ (as ARPACK's: 1/mu within ``detect_tol`` of an
+    eigenvalue of the deflated D^+); mu below (1 + 10 ``detect_tol``) times the
+    ``count``-th lambda flags a missed pair; the 3 lowest deflated pairs are then computed
+    to ``tol``, those with
+    mu <= lambda_count (1 + 1e-9) added (Rayleigh-Ritz of D on the basis), and the test
+    repeated until nothing is flagged. Returns (lambda, Y, rounds, solves) or None when a
+    block Lanczos run does not converge within ``max_dim``."""
+    rng = np.random.default_rng(seed + 1)
+    solves = 0
+    for rounds in range(1, count + 1):  # noqa: B007 (returned)
+        cut = np.sort(lam)[count - 1]
+        X = inv.project(rng.standard_normal((D.shape[0], block)))
+        got = _block_krylov_ritz(D, inv, X, 1, detect_tol, max_dim, Y0=Y, on_d=False)
+        if got is None:
+            return None
+        solves += got[3]
+        if got[0][0] > cut * (1 + 10 * detect_tol):
+            break
+        got = _block_krylov_ritz(D, inv, X, 3, tol, max_dim, Y0=Y)
+        if got is None:
+            return None
+        solves += got[3]
+        new = got[0] <= cut * (1 + 1e-9)
+        if not new.any():
+            break
+        Z = got[1][:, new] - Y @ (Y.T @ got[1][:, new])
+        V = np.hstack([Y, np.linalg.qr(Z)[0]])
+        theta, S = np.linalg.eigh(V.T @ (D @ V))
+        lam, Y = theta, V @ S  # all kept (copies of lambda_count beyond it stop the test)
+    order = np.argsort(lam)[:count]
+    return lam[order], Y[:, order], rounds, solves
+
+
+def _largest_cluster(lam, rel=1e-3):
+    """Size of the largest group of eigenvalues of the sorted ``lam`` whose neighbours are
+    within ``rel`` (relative) of each other: near-degenerate copies."""
+    split = np.flatnonzero(np.diff(lam) > rel * np.abs(lam[1:])) + 1
+    return int(max(len(g) for g in np.split(np.asarray(lam), split)))
+
+
+def _block_lanczos_shift_invert(D, T, count, seed, tol=1e-6, block=None, inv=None):
+    """Lowest ``count`` eigenpairs of D on the complement of T by block Lanczos
+    shift-invert at 0 (:func:`_block_krylov_ritz`: the largest 1/lambda of the exact D^+
+    of :class:`_FactorisedInverse`, applied to blocks of ``block`` vectors, default
+    :data:`BLOCK_SIZE`; PARDISO solves a block several times faster per vector than one
+    vector) from a seeded random block orthogonal to T, to the relative residual
+    ||D y - lambda y|| / |lambda| <= ``tol`` on D itself, then the deflated check for
+    missed copies of degenerate eigenvalues (:func:`_block_missed_copies`, single-vector
+    blocks: it needs few). The check runs when the pairs found hold a group of at least
+    max(2, block / 2) near-equal eigenvalues (:func:`_largest_cluster`, within 1e-3): the
+    block Krylov space of a random b-block holds min(m, b) directions of an eigenspace of
+    multiplicity m, so a copy among the ``count`` lowest can be missing only when b copies
+    of one eigenvalue were found (near-degenerate ones converge as slowly; the margin b / 2
+    covers them). None when D
+    (grounded) does not factorise as positive definite (mechanisms; K(2) of an unstable
+    state) or when it does not converge within the basis size (memory-capped at ~400 MB):
+    the caller then tries ARPACK (:func:`_lanczos_shift_invert`) and the rest of the chain.
+    Returns (lambda, Y, info) or (None, inverse or None)."""
+    t0 = time.perf_counter()
+    if inv is None:
+        try:
+            inv = _FactorisedInverse(D, T)
+        except RuntimeError:
+            return None, None
+    if not inv.factor.positive_definite:
+        return None, None  # indefinite: 1/lambda of the negative lambda would be missed
+    n, nt = D.shape[0], T.shape[1]
+    b = int(block or BLOCK_SIZE)
+    max_dim = int(min(n - nt, max(count + 4 * b, 60 * b), max(count + 2 * b, 4e8 / (8 * n))))
+    if count + 2 * b > max_dim:
+        return None, inv
+    t1 = time.perf_counter()
+    X = inv.project(np.random.default_rng(seed).standard_normal((n, b)))
+    got = _block_krylov_ritz(D, inv, X, count, tol, max_dim)
+    if got is None:
+        return None, inv
+    lam, Y, blocks, solves = got
+    t2 = time.perf_counter()
+    rounds = check_solves = 0
+    if _largest_cluster(lam) >= max(2, b // 2):  # a copy may be missing: the check
+        more = _block_missed_copies(D, inv, lam, Y, count, seed, tol, 1, max_dim)
+        if more is None:
+            return None, inv
+        lam, Y, rounds, check_solves = more
+    res = np.linalg.norm(D @ Y - Y * lam, axis=0) / np.maximum(np.abs(lam), 1e-300)
+    if not np.all(np.isfinite(res)) or res.max() > tol:
+        return None, inv
+    info = dict(
+        inv.info,
+        method="shift-invert",
+        eigensolver="block-lanczos",
+        block_size=b,
+        blocks=int(blocks),
+        solves=int(solves + check_solves),
+        check_solves=int(check_solves),
+        deflation_rounds=int(rounds),
+        lanczos_seconds=t2 - t1,
+        check_seconds=time.perf_counter() - t2,
+        eigen_seconds=time.perf_counter() - t0,
+    )
+    return (lam, Y, info), inv
+
+
+def _lanczos_shift_invert(D, T, count, seed, tol=1e-6, inv=None):
     """Lowest ``count`` eigenpairs of D on the complement of T by shift-invert at 0 with
     ARPACK's implicitly restarted Lanczos (scipy ``eigsh(sigma=0, OPinv=...)``) on the exact
     inverse of :class:`_FactorisedInverse`: the largest 1/lambda of D^+ (the translations T
@@ -298,10 +485,11 @@ def _lanczos_shift_invert(D, T, count, seed, tol=1e-6):
     tries the block Krylov method (:func:`_shift_invert`, same factorisation) and LOBPCG.
     Returns (lambda, Y, info) or (None, inverse or None)."""
     t0 = time.perf_counter()
-    try:
-        inv = _FactorisedInverse(D, T)
-    except RuntimeError:
-        return None, None
+    if inv is None:
+        try:
+            inv = _FactorisedInverse(D, T)
+        except RuntimeError:
+            return None, None
     if not inv.factor.positive_definite:
         return None, None  # indefinite: 1/lambda of the negative lambda would be missed
     n, nt = D.shape[0], T.shape[1]
@@ -439,16 +627,24 @@ def _amg_preconditioner(net, P_, D1, w, nt):
     return AmgPreconditioner(D1, B / w[:, None], agg[g])
 
 
-def _iterative_modes(net, pb, count, geometric, tol, maxiter, seed, factor_max):
-    """The lowest modes above ``dense_max``: shift-invert Lanczos up to ``factor_max`` free
-    DOFs, then the block Krylov shift-invert, then LOBPCG preconditioned by the exact
+def _iterative_modes(net, pb, count, geometric, tol, maxiter, seed, factor_max, eigensolver):
+    """The lowest modes above ``dense_max``: shift-invert up to ``factor_max`` free DOFs, by
+    block Lanczos (``eigensolver`` "block-lanczos", the default) or ARPACK's Lanczos (also
+    the fallback of the former, on the same factorisation), then the restarted block
+    Krylov shift-invert, then LOBPCG preconditioned by the exact
     factorisation of K(1) ("lobpcg-direct") or by AMG ("lobpcg-amg"). (lambda, Y, info)."""
     D, T, n = pb["D"], pb["T"], pb["n"]
     nt = T.shape[1]
     if factor_max is None:
         factor_max = FACTOR_MAX[factor_backend()]
     if n <= factor_max and count < (n - nt) // 2:
-        got, inv = _lanczos_shift_invert(D, T, count, seed, tol=tol)
+        got, inv = None, None
+        if eigensolver is None:
+            eigensolver = "block-lanczos" if n >= BLOCK_MIN_DOFS else "arpack"
+        if eigensolver == "block-lanczos":  # None, None: singular or indefinite
+            got, inv = _block_lanczos_shift_invert(D, T, count, seed, tol=tol)
+        if got is None and (inv is not None or eigensolver != "block-lanczos"):
+            got, inv = _lanczos_shift_invert(D, T, count, seed, tol=tol, inv=inv)
         if got is None and inv is not None:
             got = _shift_invert(D, T, count, seed, tol=tol)  # None: singular, indefinite
             if got is not None:
@@ -515,11 +711,17 @@ def lowest_modes(
     seed: int = 0,
     return_vectors: bool = False,
     factor_max: int | None = None,
+    eigensolver: str | None = None,
 ) -> dict:
     """Lowest ``count`` eigenpairs of the pinned network at fixed cell (module doc).
     ``factor_max``: largest number of free DOFs for which the exact factorisation is used
     (shift-invert, else as LOBPCG's preconditioner; default :data:`FACTOR_MAX` of the
-    backend), above it LOBPCG with AMG."""
+    backend), above it LOBPCG with AMG. ``eigensolver``: the shift-invert method,
+    "block-lanczos" (:func:`_block_lanczos_shift_invert`, ARPACK as its fallback) or
+    "arpack" (:func:`_lanczos_shift_invert`, the method before it); None (default): the
+    block Lanczos from :data:`BLOCK_MIN_DOFS` free DOFs, ARPACK below."""
+    if eigensolver not in (None, "block-lanczos", "arpack"):
+        raise ValueError(f"eigensolver {eigensolver!r}: block-lanczos or arpack")
     t0 = time.perf_counter()
     pb = _dynamical_matrix(net, geometric)
     D, T, n = pb["D"], pb["T"], pb["n"]
@@ -530,7 +732,9 @@ def lowest_modes(
     if n <= dense_max:
         lam, Y, full_spectrum, more = _dense_modes(D, T, count)
     else:
-        lam, Y, more = _iterative_modes(net, pb, count, geometric, tol, maxiter, seed, factor_max)
+        lam, Y, more = _iterative_modes(
+            net, pb, count, geometric, tol, maxiter, seed, factor_max, eigensolver
+        )
     info.update(more)
     res = np.linalg.norm(D @ Y - Y * lam, axis=0) / (
         np.maximum(np.abs(lam), 1e-300) * np.linalg.norm(Y, axis=0)
