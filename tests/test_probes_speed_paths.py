@@ -160,3 +160,147 @@ def test_pardiso_block_storage_solves_grain_blocks(seed):
     assert h.backend == "scipy-splu" and not h.positive_definite
     ref = np.linalg.solve(C.toarray(), B)
     assert np.abs(h.solve(B) - ref).max() < 1e-8 * np.abs(ref).max()
+
+
+def _spd_with_null_space(seed, n=240, nt=3, copies=12, block=8):
+    """A sparse-stored symmetric positive semi-definite D whose null space is spanned by
+    the nt orthonormal columns of T, spectrum on the complement: ``copies`` equal lowest
+    eigenvalues (more than ``block``, so a block Krylov space holds only ``block`` of them),
+    then a pair, then spread values. Returns (D, T, its eigenvalues on the complement)."""
+    rng = np.random.default_rng(seed)
+    Q = np.linalg.qr(rng.standard_normal((n, n)))[0]
+    T, C = Q[:, :nt], Q[:, nt:]
+    spec = np.concatenate(
+        [np.full(copies, 1.0), [1.7, 1.7], np.geomspace(2.0, 400.0, n - nt - copies - 2)]
+    )
+    D = C @ np.diag(spec) @ C.T
+    return sp.csr_matrix(0.5 * (D + D.T)), T, np.sort(spec)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_block_lanczos_equals_dense_eigh_with_degenerate_copies(seed):
+    """The block Lanczos shift-invert (blocks of 8) on a random SPD matrix with a null
+    space (3 directions, deflated) and a 12-fold lowest eigenvalue: the check for missed
+    copies runs and every copy is found; eigenvalues equal to numpy.linalg.eigh's to 1e-10,
+    the eigenspaces (projectors) to 1e-8, residuals on D below tol."""
+    from probes.modes import _block_lanczos_shift_invert
+
+    D, T, spec = _spd_with_null_space(seed)
+    got, inv = _block_lanczos_shift_invert(D, T, 16, seed, tol=1e-9, block=8)
+    assert got is not None and inv is not None
+    lam, Y, info = got
+    assert info["eigensolver"] == "block-lanczos" and info["block_size"] == 8
+    assert info["deflation_rounds"] >= 1 and info["check_solves"] > 0
+    ref, V = np.linalg.eigh(D.toarray() + 1e3 * (T @ T.T))
+    np.testing.assert_allclose(lam, ref[:16], rtol=1e-10)
+    np.testing.assert_allclose(lam, spec[:16], rtol=1e-10)
+    assert np.abs(T.T @ Y).max() < 1e-10
+    for g in (slice(0, 12), slice(12, 14)):  # the 12 copies, the pair
+        P = Y[:, g] @ Y[:, g].T - V[:, g] @ V[:, g].T
+        assert np.linalg.norm(P, 2) < 1e-8
+    res = np.linalg.norm(D @ Y - Y * lam, axis=0) / lam
+    assert res.max() <= 1e-9
+
+
+def test_block_lanczos_without_check_misses_copies(monkeypatch):
+    """The test above can fail: without the check for missed copies, blocks of 4 find at
+    most 4 of the 12 copies in exact arithmetic, and the 12 lowest eigenvalues come out
+    wrong (the block Lanczos returns pairs of the spectrum, not the lowest ones)."""
+    from probes import modes
+
+    D, T, spec = _spd_with_null_space(0)
+    monkeypatch.setattr(modes, "_largest_cluster", lambda lam, rel=1e-3: 0)
+    got, _ = modes._block_lanczos_shift_invert(D, T, 12, 0, tol=1e-9, block=4)
+    assert got is not None and got[2]["check_solves"] == 0
+    assert not np.allclose(got[0], spec[:12], rtol=1e-10)
+
+
+@pytest.mark.parametrize("seed", [0, 2, 3])
+def test_block_lanczos_fcc_eigenspaces_equal_dense(seed):
+    """The real network with the degenerate fcc Bloch spectrum (108 grains, 324 DOFs; the
+    30 lowest: 12 equal, then a set of more than 18, both above the block size 8), by the
+    block Lanczos shift-invert (forced: below BLOCK_MIN_DOFS the default is ARPACK), to
+    the relative residual 1e-8: the check for missed copies runs, the eigenvalues equal the
+    analytic spectrum's and LAPACK's to 1e-10, the eigenspaces LAPACK's to 1e-8."""
+    from test_probes_modes import _fcc, _subspace_gaps
+
+    from probes.modes import lowest_modes
+
+    net, ref = _fcc(3)
+    d = lowest_modes(net, count=30, return_vectors=True)
+    s = lowest_modes(
+        net,
+        count=30,
+        dense_max=0,
+        seed=seed,
+        tol=1e-8,
+        return_vectors=True,
+        eigensolver="block-lanczos",
+    )
+    assert d["method"] == "dense-eigh" and s["solver"]["eigensolver"] == "block-lanczos"
+    assert s["max_relative_residual"] <= 1e-8
+    assert s["solver"]["check_solves"] > 0
+    np.testing.assert_allclose(s["eigenvalues"], ref[3:33], rtol=1e-10)
+    np.testing.assert_allclose(s["eigenvalues"], d["eigenvalues"], rtol=1e-10)
+    gaps = _subspace_gaps(s["_vectors"], d["_vectors"], d["eigenvalues"])
+    assert len(gaps) >= 1 and gaps.max() < 1e-8
+
+
+@pytest.mark.parametrize("factor", ["default", "scipy"])
+def test_block_lanczos_dense_500_equals_arpack(factor, monkeypatch):
+    """dense_500 (2952 free DOFs, Mindlin tangential stiffness): the block Lanczos and
+    ARPACK's Lanczos on the same factorisation give the 20 lowest eigenvalues to 1e-10
+    relative and the same eigenvectors (sin of the principal angles within each group of
+    equal eigenvalues, bounded by residual / relative gap), with PARDISO and with the
+    SciPy fallback factorisation (PROBES_FACTOR=scipy)."""
+    from test_probes_modes import DENSE, _subspace_gaps
+
+    from probes._load import load_state
+    from probes.modes import lowest_modes
+    from probes.network import contact_network
+
+    if factor == "scipy":
+        monkeypatch.setenv("PROBES_FACTOR", "scipy")
+    net = contact_network(load_state(DENSE))
+    a = lowest_modes(net, count=20, return_vectors=True, eigensolver="block-lanczos")
+    b = lowest_modes(net, count=20, return_vectors=True, eigensolver="arpack")
+    assert a["solver"]["eigensolver"] == "block-lanczos"
+    assert b["solver"]["eigensolver"] == "arpack-lanczos"
+    if factor == "scipy":
+        assert a["solver"]["factorization"] == "scipy-splu"
+    assert a["max_relative_residual"] <= 1e-6
+    la, lb = np.array(a["eigenvalues"]), np.array(b["eigenvalues"])
+    np.testing.assert_allclose(la, lb, rtol=1e-10)
+    gap = np.min(np.diff(la) / la[1:])
+    bound = 10 * max(a["max_relative_residual"], b["max_relative_residual"]) / gap
+    assert np.all(_subspace_gaps(a["_vectors"], b["_vectors"], la) < bound)
+
+
+def test_block_lanczos_refuses_indefinite_and_falls_back():
+    """An indefinite D (one negative eigenvalue): the block Lanczos returns (None, None)
+    (1/lambda of the negative lambda would be missed), as ARPACK's path does, and
+    lowest_modes goes on to LOBPCG (test_probes_modes: unstable geometric modes)."""
+    from probes.modes import _block_lanczos_shift_invert
+
+    D, T, _ = _spd_with_null_space(1)
+    C = D - 1.2 * sp.csr_matrix(np.eye(D.shape[0]) - T @ T.T)
+    assert _block_lanczos_shift_invert(sp.csr_matrix(C), T, 8, 0, block=4) == (None, None)
+
+
+def test_block_lanczos_falls_back_to_arpack_when_not_converged(monkeypatch):
+    """A block Lanczos that does not converge within its basis (forced here; with PARDISO
+    it happens to the fcc lattice's 30 lowest at the relative residual 1e-9: a set of more
+    than 18 equal eigenvalues crossing the 30th) returns None with the factorisation;
+    lowest_modes then runs ARPACK on it, whose answer is the analytic spectrum."""
+    from test_probes_modes import _fcc
+
+    from probes import modes
+
+    net, ref = _fcc(3)
+    monkeypatch.setattr(modes, "_block_krylov_ritz", lambda *a, **k: None)
+    pb = modes._dynamical_matrix(net, False)
+    got, inv = modes._block_lanczos_shift_invert(pb["D"], pb["T"], 30, 0, tol=1e-9)
+    assert got is None and inv is not None
+    s = modes.lowest_modes(net, count=30, dense_max=0, tol=1e-9, eigensolver="block-lanczos")
+    assert s["solver"]["eigensolver"] == "arpack-lanczos"
+    np.testing.assert_allclose(s["eigenvalues"], ref[3:33], rtol=1e-10)
