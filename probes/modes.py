@@ -18,11 +18,14 @@ factorisation backend), shift-invert at 0 ("shift-invert"): D is factorised exac
 (:class:`probes.solvers.SpdFactor`: PARDISO's supernodal Cholesky when pypardiso is
 installed, else SuperLU), with the deflated translations grounded
 (:class:`_FactorisedInverse`), and the lowest modes are the largest eigenvalues of D^+,
-found by ARPACK's implicitly restarted Lanczos (scipy ``eigsh``), followed by a deflated
-pass that finds the copies of degenerate eigenvalues a single start vector misses
-(:func:`_missed_copies`); should that fail, by a restarted block Krylov method with
-Rayleigh-Ritz on D (:func:`_shift_invert`). When D does not factorise as positive definite
-(K(2) of an unstable state: indefinite; mechanisms: singular), or above ``factor_max``,
+found from :data:`BLOCK_MIN_DOFS` free DOFs by a block Lanczos whose solves are blocks of
+:data:`BLOCK_SIZE` right-hand sides (:func:`_block_lanczos_shift_invert`, "block-lanczos"),
+below (and should it fail) by ARPACK's implicitly restarted Lanczos (scipy ``eigsh``),
+each followed by a deflated pass that finds the copies of degenerate eigenvalues its start
+block misses (:func:`_block_missed_copies`, :func:`_missed_copies`); should that fail, by
+a restarted block Krylov method with Rayleigh-Ritz on D (:func:`_shift_invert`). When D
+does not factorise as positive definite (K(2) of an unstable state: indefinite;
+mechanisms: singular), or above ``factor_max``,
 LOBPCG (scipy) on D, preconditioned by the exact factorisation of K(1) when it exists
 ("lobpcg-direct"), else by the smoothed-aggregation V-cycle of :mod:`probes.solvers` built
 on K(1) with the aggregates' rigid-body modes ("lobpcg-amg"). Every returned pair is
@@ -150,8 +153,9 @@ FACTOR_MAX = {"pardiso": 60000, "scipy-splu": 8000}
 BLOCK_SIZE = 8
 
 #: fewest free DOFs for which the default shift-invert is the block Lanczos: at N = 500
-#: (2952 DOFs) a solve costs ~0.5 ms, one or eight alike, and ARPACK's fewer solves win
-#: (0.20 s against 0.25-0.29 s); at N = 4000 (23,613) the blocks do (docs/PERFORMANCE.md)
+#: (2952 DOFs) ARPACK's fewer solves win (184 vectors, 0.20 s for the 20 lowest modes,
+#: against 224 in blocks of 8, 0.25-0.29 s); at N = 4000 (23,613) the blocks do
+#: (docs/PERFORMANCE.md)
 BLOCK_MIN_DOFS = 10000
 
 
