@@ -87,6 +87,8 @@ def test_shift_invert_backends_agree():
     pytest.importorskip("pypardiso")
     from probes import solvers
 
+    if solvers.factor_backend() != "pardiso":  # PROBES_FACTOR=scipy: no PARDISO side
+        pytest.skip("PARDISO not used (PROBES_FACTOR=scipy or no MKL library)")
     net, ref = _fcc(3)
     a = lowest_modes(net, count=10, dense_max=0, factor_max=10**6)
     assert a["solver"]["factorization"] == "pardiso"
