@@ -261,6 +261,8 @@ def test_block_lanczos_dense_500_equals_arpack(factor, monkeypatch):
 
     if factor == "scipy":
         monkeypatch.setenv("PROBES_FACTOR", "scipy")
+    elif solvers.factor_backend() != "pardiso":
+        pytest.skip("the default factorisation is SciPy's here: the [scipy] case")
     net = contact_network(load_state(DENSE))
     a = lowest_modes(net, count=20, return_vectors=True, eigensolver="block-lanczos")
     b = lowest_modes(net, count=20, return_vectors=True, eigensolver="arpack")
