@@ -208,7 +208,19 @@ class _FactorisedInverse:
         return Z[:, 0] if one else Z
 
 
-def _shift_invert(D, T, count, seed, tol=1e-8, steps=None, max_cycles=60):
+def _exact_inverse(D, T, inv=None):
+    """(inv, ok): ``inv`` or a new :class:`_FactorisedInverse` of D on the complement of T
+    (None when D does not factorise), and whether it is positive definite (when it is not,
+    1/lambda of a negative lambda would be missed: the shift-invert methods give up)."""
+    if inv is None:
+        try:
+            inv = _FactorisedInverse(D, T)
+        except RuntimeError:
+            return None, False
+    return inv, bool(inv.factor.positive_definite)
+
+
+def _shift_invert(D, T, count, seed, tol=1e-8, steps=None, max_cycles=60, inv=None):
     """Lowest ``count`` eigenpairs of D on the complement of T by block shift-invert at 0:
     block Krylov subspaces [X, D^+ X, ..., (D^+)^steps X] (steps 8) of the exact D^+
     (:class:`_FactorisedInverse`), Rayleigh-Ritz with D on each, restarted from the lowest
@@ -216,16 +228,14 @@ def _shift_invert(D, T, count, seed, tol=1e-8, steps=None, max_cycles=60):
     of any multiplicity up to it is found, which a single-vector Lanczos may miss), until
     every relative residual ||D y - lambda y|| / |lambda| <= ``tol``. None when D (grounded)
     does not factorise as positive definite (singular: mechanisms; with K(2), indefinite:
-    unstable) or does not converge, left to LOBPCG. Returns (lambda, Y, info)."""
+    unstable) or does not converge, left to LOBPCG. ``inv``: the factorisation of D if
+    made already (by the Lanczos methods). Returns (lambda, Y, info)."""
     import scipy.linalg as sla
 
     t0 = time.perf_counter()
-    try:
-        inv = _FactorisedInverse(D, T)
-    except RuntimeError:
+    inv, ok = _exact_inverse(D, T, inv)
+    if not ok:
         return None
-    if not inv.factor.positive_definite:
-        return None  # indefinite: 1/lambda of the negative lambda would be missed
     n = D.shape[0]
     b = count + max(5, count // 2)
     if steps is None:  # Krylov depth 8, fewer where the basis would pass ~400 MB
@@ -432,13 +442,9 @@ def _block_lanczos_shift_invert(D, T, count, seed, tol=1e-6, block=None, inv=Non
     the caller then tries ARPACK (:func:`_lanczos_shift_invert`) and the rest of the chain.
     Returns (lambda, Y, info) or (None, inverse or None)."""
     t0 = time.perf_counter()
-    if inv is None:
-        try:
-            inv = _FactorisedInverse(D, T)
-        except RuntimeError:
-            return None, None
-    if not inv.factor.positive_definite:
-        return None, None  # indefinite: 1/lambda of the negative lambda would be missed
+    inv, ok = _exact_inverse(D, T, inv)
+    if not ok:
+        return None, None
     n, nt = D.shape[0], T.shape[1]
     b = int(block or BLOCK_SIZE)
     max_dim = int(min(n - nt, max(count + 4 * b, 60 * b), max(count + 2 * b, 4e8 / (8 * n))))
@@ -489,13 +495,9 @@ def _lanczos_shift_invert(D, T, count, seed, tol=1e-6, inv=None):
     tries the block Krylov method (:func:`_shift_invert`, same factorisation) and LOBPCG.
     Returns (lambda, Y, info) or (None, inverse or None)."""
     t0 = time.perf_counter()
-    if inv is None:
-        try:
-            inv = _FactorisedInverse(D, T)
-        except RuntimeError:
-            return None, None
-    if not inv.factor.positive_definite:
-        return None, None  # indefinite: 1/lambda of the negative lambda would be missed
+    inv, ok = _exact_inverse(D, T, inv)
+    if not ok:
+        return None, None
     n, nt = D.shape[0], T.shape[1]
     k = count + max(5, count // 2)
     if k >= n - nt - 1:
@@ -650,7 +652,7 @@ def _iterative_modes(net, pb, count, geometric, tol, maxiter, seed, factor_max, 
         if got is None and (inv is not None or eigensolver != "block-lanczos"):
             got, inv = _lanczos_shift_invert(D, T, count, seed, tol=tol, inv=inv)
         if got is None and inv is not None:
-            got = _shift_invert(D, T, count, seed, tol=tol)  # None: singular, indefinite
+            got = _shift_invert(D, T, count, seed, tol=tol, inv=inv)  # None: indefinite
             if got is not None:
                 got[2]["eigensolver"] = "block-krylov"
         if got is not None:
