@@ -456,17 +456,6 @@ class AssemblySpec:
     def _wet_params(self) -> dict:
         w = self.wet()
         p_c, p = self.consolidation, float(self.pressure)
-        if self.keep_menisci:  # the wet consolidated state itself, bridges kept
-            return dict(
-                reduced_pressure=float(self.reduced_pressure),
-                capillary_force=self.capillary_force,
-                consolidation_pressure=p_c,
-                bridge_volume=w["bridge_volume"],
-                surface_tension=w["surface_tension"],
-                contact_angle=float(self.contact_angle),
-                keep_menisci=1,
-                final_stage="wet",
-            )
         out = dict(
             reduced_pressure=float(self.reduced_pressure),
             capillary_force=self.capillary_force,
@@ -474,9 +463,10 @@ class AssemblySpec:
             bridge_volume=w["bridge_volume"],
             surface_tension=w["surface_tension"],
             contact_angle=float(self.contact_angle),
-            drying_steps=int(self.drying_steps),
-            drying_factor=float(self.drying_factor),
         )
+        if self.keep_menisci:  # the wet consolidated state itself, bridges kept
+            return dict(out, keep_menisci=1, final_stage="wet")
+        out.update(drying_steps=int(self.drying_steps), drying_factor=float(self.drying_factor))
         if p_c > p:
             out.update(
                 final_stage="unloading",
