@@ -208,6 +208,12 @@ class _FactorisedInverse:
         return Z[:, 0] if one else Z
 
 
+def _relative_residuals(D, lam, Y) -> np.ndarray:
+    """||D y - lambda y|| / |lambda| (-) of each pair (lam[k], Y[:, k]): the acceptance
+    test of every iterative method here."""
+    return np.linalg.norm(D @ Y - Y * lam, axis=0) / np.maximum(np.abs(lam), 1e-300)
+
+
 def _exact_inverse(D, T, inv=None):
     """(inv, ok): ``inv`` or a new :class:`_FactorisedInverse` of D on the complement of T
     (None when D does not factorise), and whether it is positive definite (when it is not,
@@ -260,7 +266,7 @@ def _shift_invert(D, T, count, seed, tol=1e-8, steps=None, max_cycles=60, inv=No
         X = V @ S[:, :b]
         lam = theta[:count]
         Y = X[:, :count]
-        res = np.linalg.norm(D @ Y - Y * lam, axis=0) / np.maximum(np.abs(lam), 1e-300)
+        res = _relative_residuals(D, lam, Y)
         if res.max() <= tol:
             break
     else:
@@ -463,7 +469,7 @@ def _block_lanczos_shift_invert(D, T, count, seed, tol=1e-6, block=None, inv=Non
         if more is None:
             return None, inv
         lam, Y, rounds, check_solves = more
-    res = np.linalg.norm(D @ Y - Y * lam, axis=0) / np.maximum(np.abs(lam), 1e-300)
+    res = _relative_residuals(D, lam, Y)
     if not np.all(np.isfinite(res)) or res.max() > tol:
         return None, inv
     info = dict(
@@ -519,7 +525,7 @@ def _lanczos_shift_invert(D, T, count, seed, tol=1e-6, inv=None):
         return None, inv
     order = np.argsort(lam)[:count]
     lam, Y = lam[order], Y[:, order]
-    res = np.linalg.norm(D @ Y - Y * lam, axis=0) / np.maximum(np.abs(lam), 1e-300)
+    res = _relative_residuals(D, lam, Y)
     if not np.all(np.isfinite(res)) or res.max() > tol:
         return None, inv
     info = dict(
@@ -614,7 +620,7 @@ def _lobpcg(D, T, prec, count, seed, tol, maxiter):
                 retResidualNormsHistory=True,
             )
             its += len(hist)
-            r = np.linalg.norm(D @ X - X * lam, axis=0) / np.maximum(np.abs(lam), 1e-300)
+            r = _relative_residuals(D, lam, X)
             if stage == 1 or np.sort(r)[:count].max() <= tol:
                 break
     order = np.argsort(lam)[:count]
