@@ -40,14 +40,13 @@ levels (at least 3) whose least-squares line of 1/Φ against ln P* leaves every 
 
 from __future__ import annotations
 
-import csv
 import math
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from protocols.reproductions.steps import SpecError, Step
+from protocols.reproductions.steps import SpecError, Step, write_rows
 from protocols.reproductions.steps import sample_stats as _stats
 from protocols.reproductions.steps import tolerance_args as _tol
 
@@ -456,10 +455,7 @@ COLUMNS = [
 def analyse(spec: dict, root: Path, outdir: Path, pdf: bool = False) -> dict:
 
     rows = _rows(spec, root)
-    with open(outdir / f"{NAME}.csv", "w", newline="") as fh:
-        w = csv.DictWriter(fh, COLUMNS, extrasaction="ignore")
-        w.writeheader()
-        w.writerows(rows)
+    write_rows(outdir / f"{NAME}.csv", COLUMNS, rows)
     per_seed = _per_seed(spec, rows)
     keys = [k for k in LABELS if any(k in v for v in per_seed.values())]
     q = {k: _stats([v.get(k) for v in per_seed.values()], published=PUBLISHED[k]) for k in keys}

@@ -24,13 +24,12 @@ the runs (:data:`TOLERANCE`): spreads at most 0.1 in q/σ3 (the ±0.1 of the pea
 
 from __future__ import annotations
 
-import csv
 import math
 from pathlib import Path
 
 import numpy as np
 
-from protocols.reproductions.steps import SpecError, Step, assemble_step
+from protocols.reproductions.steps import SpecError, Step, assemble_step, write_rows
 from protocols.reproductions.steps import sample_stats as _stats
 from protocols.reproductions.steps import tolerance_args as _tol
 
@@ -275,11 +274,8 @@ def _rate_check(main, checks) -> dict:
 
 def analyse(spec: dict, root: Path, outdir: Path, pdf: bool = False) -> dict:
     runs = _runs(spec, root)
-    with open(outdir / "critical-ADL.csv", "w", newline="") as fh:
-        cols = ["recipe", "seed", "inertial_number", "rows", "q", "phi", "z_star", "c2"]
-        w = csv.DictWriter(fh, cols + ["q_peak", "eps_final"], extrasaction="ignore")
-        w.writeheader()
-        w.writerows(runs)
+    cols = ["recipe", "seed", "inertial_number", "rows", "q", "phi", "z_star", "c2"]
+    write_rows(outdir / "critical-ADL.csv", cols + ["q_peak", "eps_final"], runs)
     q = quantities(spec, runs)
     c = spec.get("critical") or {}
     for path in [outdir / "critical-ADL.png"] + ([outdir / "critical-ADL.pdf"] if pdf else []):

@@ -22,13 +22,12 @@ z**, per seed; the published z0 are 6 and 4.
 
 from __future__ import annotations
 
-import csv
 import math
 from pathlib import Path
 
 import numpy as np
 
-from protocols.reproductions.steps import Step, assemble_step
+from protocols.reproductions.steps import Step, assemble_step, write_rows
 from protocols.reproductions.steps import sample_stats as _stats
 from protocols.reproductions.steps import tolerance_args as _tol
 
@@ -175,26 +174,23 @@ def analyse(spec: dict, root: Path, outdir: Path, pdf: bool = False) -> dict:
                 row = measure_state(f)
                 row.update(family=family, recipe=label, seed=seed)
                 rows.append(row)
-    with open(outdir / "ga-zstar.csv", "w", newline="") as fh:
-        cols = [
-            "family",
-            "recipe",
-            "seed",
-            "file",
-            "pressure",
-            "phi",
-            "z",
-            "z_star",
-            "x0",
-            "x2",
-            "z_ss",
-            "G",
-            "g_a",
-            "g_a_probes",
-        ]
-        w = csv.DictWriter(fh, cols, extrasaction="ignore")
-        w.writeheader()
-        w.writerows(rows)
+    cols = [
+        "family",
+        "recipe",
+        "seed",
+        "file",
+        "pressure",
+        "phi",
+        "z",
+        "z_star",
+        "x0",
+        "x2",
+        "z_ss",
+        "G",
+        "g_a",
+        "g_a_probes",
+    ]
+    write_rows(outdir / "ga-zstar.csv", cols, rows)
     quantities = {}
     for family, xkey in (("frictionless", "z_star"), ("frictional", "z_ss")):
         fits = {}

@@ -26,13 +26,12 @@ Reuss estimates of B (the closed formulas of [Roux-review] Eqs. 23-32,
 
 from __future__ import annotations
 
-import csv
 import math
 from pathlib import Path
 
 import numpy as np
 
-from protocols.reproductions.steps import SpecError, Step
+from protocols.reproductions.steps import SpecError, Step, write_rows
 from protocols.reproductions.steps import sample_stats as _stats
 from protocols.reproductions.steps import tolerance_args as _tol
 
@@ -546,14 +545,13 @@ COLUMNS = [
 
 def analyse(spec: dict, root: Path, outdir: Path, pdf: bool = False) -> dict:
     rows, drows = collect(spec, root)
-    with open(outdir / f"{NAME}.csv", "w", newline="") as fh:
-        w = csv.DictWriter(fh, COLUMNS, extrasaction="ignore")
-        w.writeheader()
-        w.writerows(rows)
-    with open(outdir / f"{NAME}-d_causes.csv", "w", newline="") as fh:
-        w = csv.DictWriter(fh, ["variant", "options", "seed", "phi", "z", "z_star", "x0"])
-        w.writeheader()
-        w.writerows(drows)
+    write_rows(outdir / f"{NAME}.csv", COLUMNS, rows)
+    write_rows(
+        outdir / f"{NAME}-d_causes.csv",
+        ["variant", "options", "seed", "phi", "z", "z_star", "x0"],
+        drows,
+        extrasaction="raise",
+    )
     c = spec.get("cycle") or {}
     q = cycle_quantities(rows, float(c.get("max_pressure", PUBLISHED_100MPA)))
     q.update(pf_quantities(rows))

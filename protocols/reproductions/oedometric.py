@@ -27,13 +27,12 @@ The quantities and their verdict tolerances (:data:`TOL`, decided before the run
 
 from __future__ import annotations
 
-import csv
 import math
 from pathlib import Path
 
 import numpy as np
 
-from protocols.reproductions.steps import Step
+from protocols.reproductions.steps import Step, write_rows
 from protocols.reproductions.steps import sample_stats as _stats
 from protocols.reproductions.steps import tolerance_args as _tol
 
@@ -463,10 +462,7 @@ def state_quantities(rows: list[dict]) -> dict:
 
 def analyse(spec: dict, root: Path, outdir: Path, pdf: bool = False) -> dict:
     rows = collect(spec, root)
-    with open(outdir / "oedometric.csv", "w", newline="") as fh:
-        w = csv.DictWriter(fh, COLUMNS, extrasaction="ignore")
-        w.writeheader()
-        w.writerows(rows)
+    write_rows(outdir / "oedometric.csv", COLUMNS, rows)
     quantities = {}
     if rows:
         quantities.update(state_quantities(rows))

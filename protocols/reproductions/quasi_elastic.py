@@ -28,14 +28,13 @@ against log σ3 per seed. Verdict rules in :data:`TOLERANCE`.
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 from pathlib import Path
 
 import numpy as np
 
-from protocols.reproductions.steps import SpecError, Step
+from protocols.reproductions.steps import SpecError, Step, write_rows
 
 NAME = "quasi-elastic"
 #: published values ([Roux-review] sect. 5.3 and 4.4)
@@ -394,10 +393,7 @@ COLUMNS = [
 
 def analyse(spec: dict, root: Path, outdir: Path, pdf: bool = False) -> dict:
     rows = measure(spec, root)
-    with open(outdir / f"{NAME}.csv", "w", newline="") as fh:
-        w = csv.DictWriter(fh, COLUMNS, extrasaction="ignore")
-        w.writeheader()
-        w.writerows(rows)
+    write_rows(outdir / f"{NAME}.csv", COLUMNS, rows)
     q = quantities(rows, spec)
     figure(rows, q, outdir / f"{NAME}.png")
     if pdf:

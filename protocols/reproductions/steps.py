@@ -12,6 +12,7 @@ cost of a reproduction is the sum of its steps' CPU times however loaded the mac
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 import resource
@@ -117,6 +118,17 @@ def run_step(step: Step, root: Path, threads: int = 1, quiet: bool = False) -> d
     )
     rec_path.write_text(json.dumps(rec, indent=1))
     return rec
+
+
+def write_rows(
+    path: Path, columns: list[str], rows: Iterable[dict], extrasaction: str = "ignore"
+) -> None:
+    """The table of a reproduction's analysis: ``rows`` (dicts) under the header ``columns``,
+    as CSV (keys outside ``columns`` left out, unless ``extrasaction`` is "raise")."""
+    with open(path, "w", newline="") as fh:
+        w = csv.DictWriter(fh, columns, extrasaction=extrasaction)
+        w.writeheader()
+        w.writerows(rows)
 
 
 def tolerance_args(r: dict) -> list[str]:
