@@ -211,16 +211,11 @@ def format_measures(m: dict, dimension: int = 3) -> str:
 
 # ------------------------------------------------------------------ running
 def stress_error(sim: Simulation) -> float:
-    """Max relative error on the stress-controlled axes of the current loading (that of
-    their mean stress for a homothetic loading, `Loading.stress_error`)."""
-    ax = sim.loading.stress_axes
-    if not ax.any():
-        return 0.0
-    sig = np.diag(sim.stress())
-    if sim.loading.homothetic:
-        return sim.loading.stress_error(sig)
-    t = sim.loading.targets
-    return float(np.max(np.abs(sig[ax] - t[ax]) / t[ax]))
+    """Max relative error on the stress-controlled axes of the current loading, against
+    the targets its servo holds (`Loading.stress_error`: that of their mean stress for a
+    homothetic loading; at constant mean stress, against (d p - σ_strained)/(number of
+    stress axes))."""
+    return sim.loading.stress_error(np.diag(sim.stress()))
 
 
 def equilibrate(

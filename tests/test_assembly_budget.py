@@ -112,3 +112,22 @@ def test_homothetic_compression_keeps_the_cell_cubic_and_ends_earlier():
     np.testing.assert_allclose(np.diag(state.extras["cell/stress"]), 1e4, rtol=TOL.stress)
     final = [line for line in log if line.startswith("A:final: equilibrium after")]
     assert final and int(final[0].split()[3]) <= 20_000
+
+
+def test_protocols_stress_error_is_the_servos_own():
+    """protocols.common.stress_error measures the error against the targets the servo
+    holds: at constant mean stress p the lateral target is (3 p - σ_axial)/2, not p (a
+    state that holds p has no error); otherwise the per-axis targets, as before."""
+    from types import SimpleNamespace
+
+    from protocols.common import stress_error
+
+    p = 1e5
+    held = np.diag([0.85 * p, 0.85 * p, 1.3 * p])
+    off = np.diag([0.80 * p, 0.90 * p, 1.3 * p])
+    cp = Loading.constant_pressure(p, 0.01)
+    sim = lambda sig, loading: SimpleNamespace(stress=lambda: sig, loading=loading)  # noqa: E731
+    assert stress_error(sim(held, cp)) == 0.0
+    assert stress_error(sim(off, cp)) == pytest.approx(0.05 / 0.85, rel=1e-12)
+    iso = Loading.isotropic(p)
+    assert stress_error(sim(off, iso)) == pytest.approx(0.3, rel=1e-12)
