@@ -229,9 +229,24 @@ def split_blocks(K: sp.spmatrix, strain_cols: np.ndarray) -> tuple:
     return Kuu, Kue, Keu, Kee
 
 
-def structural_blocks(net: ProbeNetwork, pinning: Pinning, G: sp.spmatrix | None = None) -> tuple:
+def _free_columns(pinning: Pinning) -> np.ndarray:
+    """The columns of the pinning basis that are free grain DOFs (not strains), in order."""
+    mask = np.ones(pinning.basis.shape[1], bool)
+    mask[pinning.strain_cols] = False
+    return np.flatnonzero(mask)
+
+
+def structural_blocks(
+    net: ProbeNetwork,
+    pinning: Pinning,
+    G: sp.spmatrix | None = None,
+    cols: np.ndarray | None = None,
+) -> tuple:
     """(Kuu, Kue, Keu, Kee) of the pinned structural stiffness K(1) = G^T Kc G (elastic
-    contact stiffness), formed from the pinned rigidity matrix (module doc, "Assembly")."""
+    contact stiffness), formed from the pinned rigidity matrix (module doc, "Assembly").
+    ``cols``: the columns of the pinning basis that are the free DOFs, in the order of the
+    rows of Kuu and Kue (default: the non-strain columns in order; :func:`compute_moduli`
+    passes them grain by grain for the iterative solver, `probes.solvers.grain_major_columns`)."""
     import scipy.sparse as sp
 
     from .rigidity import rigidity_matrix
@@ -244,9 +259,9 @@ def structural_blocks(net: ProbeNetwork, pinning: Pinning, G: sp.spmatrix | None
         raise ValueError("structural_blocks: the elastic contact stiffness is not diagonal")
     k = Kc.diagonal()
     P = sp.csc_matrix(pinning.basis)
-    mask = np.ones(P.shape[1], bool)
-    mask[pinning.strain_cols] = False
-    Gu = sp.csr_matrix(G @ P[:, np.flatnonzero(mask)])
+    if cols is None:
+        cols = _free_columns(pinning)
+    Gu = sp.csr_matrix(G @ P[:, cols])
     Ge = (G @ P[:, pinning.strain_cols]).toarray()
     del G
     kGe = k[:, None] * Ge
@@ -260,7 +275,7 @@ def structural_blocks(net: ProbeNetwork, pinning: Pinning, G: sp.spmatrix | None
     if net.law is not None and net.law.rolls:  # rolling and twisting springs: no strain
         from .stiffness import rotational_stiffness
 
-        Pu = P[:, np.flatnonzero(mask)]
+        Pu = P[:, cols]
         Kuu = sp.csr_matrix(Kuu + Pu.T @ rotational_stiffness(net, pinning.layout) @ Pu)
     Kuu.sort_indices()
     return Kuu, Kue, Kue.T.copy(), Kee
@@ -277,11 +292,14 @@ def condense(
     dof_aggregate: np.ndarray | None = None,
     blocks: tuple | None = None,
     amg_dtype: type = np.float32,
+    dof_block: np.ndarray | None = None,
 ) -> tuple[np.ndarray, dict]:
     """Static condensation of K onto the strain columns: C = (Kee - Keu Kuu^-1 Kue) / V.
     Kuu is factorised once (splu) or solved by AMG-preconditioned CG (:mod:`probes.solvers`,
     multigrid cycle in ``amg_dtype``) for the 6 right-hand sides together. ``blocks``: the
     (Kuu, Kue, Keu, Kee) of K already split (K is then ignored; Kuu is overwritten).
+    ``dof_block``: the grain of each DOF of Kuu when they are numbered grain by grain (the
+    multigrid set-up then works on 6x6 blocks, :class:`probes.solvers.AmgPreconditioner`).
     Returns (C, info)."""
     from .solvers import SolveError, solve_spd
 
@@ -308,6 +326,7 @@ def condense(
         symmetric=symmetric,
         overwrite_a=True,
         amg_dtype=amg_dtype,
+        dof_block=dof_block,
     )
     info["solve_seconds"] = time.perf_counter() - t0
     C = (Kee + Keu @ X) / volume
@@ -490,12 +509,13 @@ def compute_moduli(
 
     from .network import pin, tangential_name
     from .rigidity import rigidity_matrix
-    from .solvers import network_near_null
+    from .solvers import grain_major_columns, grain_of_free_dofs, network_near_null
     from .stiffness import geometric_stiffness, structural_stiffness
 
     t0 = time.perf_counter()
     pinning = pinning or pin(net, strain=True)
     G = rigidity_matrix(net, pinning.layout)
+    cols = None  # the free DOFs in the order of split_blocks (K(2)) or grain by grain
     if geometric:
         K = structural_stiffness(net, pinning.layout, G) + geometric_stiffness(net, pinning.layout)
         del G
@@ -503,11 +523,16 @@ def compute_moduli(
         blocks = split_blocks(sp.csr_matrix(P.T @ K @ P), pinning.strain_cols)
         del K
     else:
-        blocks = structural_blocks(net, pinning, G)
+        cols = _free_columns(pinning)
+        if len(cols) > direct_max:  # the iterative solver: the DOFs grain by grain
+            cols = grain_major_columns(pinning.basis, pinning.layout, cols)
+        blocks = structural_blocks(net, pinning, G, cols)
         del G
-    nn = agg = None
+    nn = agg = grain = None
     if blocks[0].shape[0] > direct_max and net.position is not None:
-        nn, agg = network_near_null(net, pinning)
+        nn, agg = network_near_null(net, pinning, cols)
+        if cols is not None:  # numbered grain by grain
+            grain = grain_of_free_dofs(pinning.basis[:, cols], pinning.layout)
     t_asm = time.perf_counter() - t0
     C, info = condense(
         None,
@@ -518,6 +543,7 @@ def compute_moduli(
         near_null=nn,
         dof_aggregate=agg,
         blocks=blocks,
+        dof_block=grain,
     )
     del blocks
     info["assembly_seconds"] = t_asm

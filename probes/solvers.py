@@ -86,6 +86,18 @@ def grain_of_free_dofs(P: sp.spmatrix, layout: DofLayout) -> np.ndarray:
     return g
 
 
+def grain_major_columns(P: sp.spmatrix, layout: DofLayout, cols: np.ndarray) -> np.ndarray:
+    """The columns ``cols`` of the pinning basis P reordered grain by grain (stable: within a
+    grain its translations, then its rotations, as in ``cols``). A stiffness whose rows and
+    columns follow this order has each grain's DOFs next to each other: its products with
+    (n, k) blocks read the rows of the block grain by grain instead of from two distant
+    halves (translations, rotations), 1.5-2x faster at N = 1e5 (issue 23); the solutions
+    are the same up to the order of the sums."""
+    cols = np.asarray(cols)
+    g = grain_of_free_dofs(sp.csc_matrix(P)[:, cols], layout)
+    return cols[np.argsort(g, kind="stable")]
+
+
 def grain_aggregates(
     n_grains: int, i: np.ndarray, j: np.ndarray, grains: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -618,6 +630,131 @@ class _CoarseSolver:
         self.solve = lambda b: self._lu.solve(np.ascontiguousarray(b))
 
 
+def _block_positions(dof_block: np.ndarray) -> tuple | None:
+    """For DOFs numbered block by block (``dof_block`` nondecreasing, e.g. the grain of each
+    DOF in grain-major order): (pos, first, b), pos the index of each DOF in the padded
+    numbering of b = the largest block's size DOFs per block, first the first DOF of each
+    block. None when the DOFs are not numbered block by block."""
+    g = np.asarray(dof_block)
+    if g.size == 0 or np.any(np.diff(g) < 0):
+        return None
+    first = np.flatnonzero(np.r_[True, g[1:] != g[:-1]])
+    count = np.diff(np.r_[first, g.size])
+    b = int(count.max())
+    pos = np.repeat(np.arange(len(first)) * b, count) + (
+        np.arange(g.size) - np.repeat(first, count)
+    )
+    return pos, first, b
+
+
+def padded_bsr(A: sp.csr_matrix, pos: np.ndarray, b: int) -> sp.bsr_matrix:
+    """A (CSR, n x n) as a BSR matrix with b x b blocks in the padded numbering ``pos``
+    (:func:`_block_positions`: row and column i of A become pos[i]), the padding DOFs
+    decoupled with a unit diagonal (an SPD A stays SPD; A's DOFs see the same matrix).
+    pos is increasing, so each row's column indices stay in order: no sorting, and the
+    padding rows are inserted between A's rows (one entry each)."""
+    A = sp.csr_matrix(A)
+    A.sort_indices()
+    n_pad = (int(pos[-1]) // b + 1) * b
+    pad = np.ones(n_pad, bool)
+    pad[pos] = False
+    pad = np.flatnonzero(pad)
+    at = A.indptr[np.searchsorted(pos, pad)]  # the entry before which each padding row goes
+    indices = np.insert(pos[A.indices].astype(A.indices.dtype), at, pad)
+    data = np.insert(A.data, at, 1.0)
+    length = np.ones(n_pad, np.int64)
+    length[pos] = np.diff(A.indptr)
+    indptr = np.r_[0, np.cumsum(length)].astype(A.indptr.dtype)
+    Ap = sp.csr_matrix((data, indices, indptr), shape=(n_pad, n_pad))
+    Ap.has_sorted_indices = True
+    return Ap.tobsr(blocksize=(b, b))
+
+
+def _first_level(A: sp.bsr_matrix, B: np.ndarray, AggOp: sp.csr_matrix, omega: float = 4 / 3):
+    """The first level of pyamg's smoothed aggregation (``aggregate="predefined"``,
+    ``smooth=("jacobi", {"omega": omega, "weighting": "local"})``), formed here without
+    pyamg's three copies of A (|A|, D^-1 A, omega D^-1 A: 0.6 GB at N = 1e5): the tentative
+    prolongator T and coarse candidates Bc of pyamg's ``fit_candidates``, the smoothed
+    P = T - omega D^-1 (A T) with D the Gershgorin row sums sum_j |A_ij|, and the Galerkin
+    Ac = P^T (A P) (pyamg: (P^T A) P, the same to rounding). Returns (P, Ac, Bc)."""
+    from pyamg.aggregation.tentative import fit_candidates
+
+    T, Bc = fit_candidates(AggOp, B)
+    br = A.blocksize[0]
+    step = 1 << 20  # |A| a chunk of blocks at a time
+    part = np.concatenate(
+        [np.abs(A.data[k : k + step]).sum(axis=2) for k in range(0, len(A.data), step)]
+    )  # (blocks, br): each block's row sums; every block row holds its diagonal block
+    rowsum = np.add.reduceat(part, A.indptr[:-1], axis=0).ravel()
+    del part
+    w = np.zeros_like(rowsum)
+    w[rowsum != 0] = omega / rowsum[rowsum != 0]
+    AT = sp.bsr_matrix(A @ T)
+    AT.data *= np.repeat(w.reshape(-1, br), np.diff(AT.indptr), axis=0)[:, :, None]
+    P = sp.bsr_matrix(T - AT)
+    del AT, T
+    Ac = sp.bsr_matrix(P.T @ sp.bsr_matrix(A @ P))
+    return P, Ac, Bc
+
+
+def _sa_hierarchy(A, B, dof_aggregate, dof_block, max_coarse, max_levels):
+    """The smoothed-aggregation hierarchy of A (module doc): ([(A_k, P_k)] of the levels
+    above the coarsest, the coarsest matrix, [nnz of each level]). pyamg forms it; with the
+    aggregates of the first level given (``dof_aggregate``) and the DOFs numbered block by
+    block (``dof_block``, e.g. grain by grain, one aggregate per block) the first level is
+    formed by :func:`_first_level` on A as a BSR matrix of b x b blocks
+    (:func:`padded_bsr`, B zero on the padding, so that P is zero there), with pyamg's
+    dense block products instead of 1x1 ones and without its copies of A, and pyamg
+    forms the levels below: the same hierarchy up to rounding, in half the time at
+    N = 1e5 (issue 23)."""
+    import pyamg
+
+    n = A.shape[0]
+    kw = dict(
+        symmetry="hermitian",
+        max_coarse=max_coarse,
+        coarse_solver="splu",
+        smooth=("jacobi", {"omega": 4.0 / 3.0, "weighting": "local"}),
+        improve_candidates=None,
+        keep=False,
+    )
+    blocks = None
+    if dof_aggregate is not None and dof_block is not None:
+        blocks = _block_positions(dof_block)
+    if blocks is not None:
+        pos, first, b = blocks
+        agg = np.asarray(dof_aggregate)[first]
+        if not np.array_equal(dof_aggregate, np.repeat(agg, np.diff(np.r_[first, n]))):
+            blocks = None  # a block split between aggregates: pyamg's own first level
+    top = []
+    if blocks is not None:
+        Bp = np.zeros((len(first) * b, B.shape[1]))
+        Bp[pos] = B
+        AggOp = sp.csr_matrix((np.ones(len(first)), (np.arange(len(first)), agg)))
+        P, A1, B = _first_level(padded_bsr(A, pos, b), Bp, AggOp)
+        del Bp
+        top = [(A, sp.csr_matrix(P)[pos])]  # P on A's own DOFs (zero on the padding)
+        A, max_levels = A1, max_levels - 1
+        strength, aggregate = [], []
+    else:
+        strength = [None] if dof_aggregate is not None else []
+        aggregate = []
+        if dof_aggregate is not None:
+            AggOp = sp.csr_matrix((np.ones(n), (np.arange(n), dof_aggregate)))
+            aggregate = [("predefined", {"AggOp": AggOp})]
+    ml = pyamg.smoothed_aggregation_solver(
+        A,
+        B=B,
+        strength=strength + ["symmetric"] * max_levels,
+        aggregate=aggregate + ["standard"] * max_levels,
+        max_levels=max_levels,
+        **kw,
+    )
+    levels = top + [(lv.A, lv.P) for lv in ml.levels[:-1]]
+    nnz = [int(a.nnz) for a, _ in levels] + [int(ml.levels[-1].A.nnz)]
+    return levels, ml.levels[-1].A, nnz
+
+
 class AmgPreconditioner:
     """Smoothed-aggregation hierarchy (pyamg) applied as a multi-RHS V-cycle.
     ``max_coarse`` counts block rows (pyamg: 6 unknowns per block below the first level).
@@ -625,7 +762,9 @@ class AmgPreconditioner:
     and prolongation, the coarsest level solved in double; the input is rounded to it and
     the output returned in double). The strength of connection is not computed on the first
     level when its aggregates are given (``dof_aggregate``): with predefined aggregates and
-    an unfiltered Jacobi prolongation smoother pyamg does not use it."""
+    an unfiltered Jacobi prolongation smoother pyamg does not use it. ``dof_block``: the
+    block (grain) of each DOF when the DOFs are numbered block by block; the first level is
+    then set up on b x b blocks (:func:`_sa_hierarchy`, the same hierarchy)."""
 
     def __init__(
         self,
@@ -636,64 +775,37 @@ class AmgPreconditioner:
         degree: int = 3,
         max_levels: int = 10,
         dtype: DTypeLike = np.float64,
+        dof_block: np.ndarray | None = None,
     ):
-        import pyamg
-
         t0 = time.perf_counter()
         A = sp.csr_matrix(A)
-        n = A.shape[0]
         self.dtype = np.dtype(dtype)
-        agg = (
-            [
-                (
-                    "predefined",
-                    {
-                        "AggOp": sp.csr_matrix(
-                            (np.ones(n), (np.arange(n), dof_aggregate)),
-                            shape=(n, int(dof_aggregate.max()) + 1),
-                        )
-                    },
-                )
-            ]
-            if dof_aggregate is not None
-            else []
-        )
-        agg += ["standard"] * max_levels
-        strength = ([None] if dof_aggregate is not None else []) + ["symmetric"] * max_levels
-        ml = pyamg.smoothed_aggregation_solver(
-            A,
-            B=B,
-            symmetry="hermitian",
-            strength=strength,
-            aggregate=agg,
-            max_levels=max_levels,
-            max_coarse=max_coarse,
-            coarse_solver="splu",
-            smooth=("jacobi", {"omega": 4.0 / 3.0, "weighting": "local"}),
-            improve_candidates=None,
-            keep=False,
-        )
+        levels, Ac, nnz = _sa_hierarchy(A, B, dof_aggregate, dof_block, max_coarse, max_levels)
         self.info = dict(
-            amg_levels=len(ml.levels),
-            amg_unknowns=[int(lv.A.shape[0]) for lv in ml.levels],
-            amg_operator_complexity=float(ml.operator_complexity()),
+            amg_levels=len(levels) + 1,
+            amg_unknowns=[int(a.shape[0]) for a, _ in levels] + [int(Ac.shape[0])],
+            amg_operator_complexity=float(sum(nnz) / nnz[0]),
             smoother=f"chebyshev{degree}",
             amg_precision=self.dtype.name,
         )
         self.levels = []
-        for k, lev in enumerate(ml.levels[:-1]):
-            Al = lev.A if k == 0 else sp.csr_matrix(lev.A)  # level 0: A itself
+        for k in range(len(levels)):
+            Al, Pl = levels[k]
+            levels[k] = None  # free the hierarchy's copies level by level
+            Al = A if k == 0 else sp.csr_matrix(Al)  # level 0: A itself
             Ac_ = self._cast(Al)
             dinv = (1.0 / Al.diagonal())[:, None].astype(self.dtype)
             # A and P multiplied by MKL's sparse BLAS where available (fast_matmul)
             Ac_ = fast_matmul(Ac_)
             lmax = _lambda_max(Ac_, dinv)  # in the cycle's precision
-            Pl = fast_matmul(sp.csr_matrix(lev.P, dtype=self.dtype))
-            lev.A = lev.P = lev.R = None  # free pyamg's copies
-            # restriction R = P^T applied as the transpose of P (a view, no copy)
-            self.levels.append(dict(A=Ac_, P=Pl, R=Pl.T, dinv=dinv, lmax=lmax))
-        Ac = sp.csc_matrix(ml.levels[-1].A)
-        del ml
+            Pc = sp.csr_matrix(Pl, dtype=self.dtype)
+            del Al, Pl
+            # the restriction R = P^T stored as a CSR matrix of its own (in the cycle's
+            # precision): a product with the transpose of a CSR matrix is a scatter, by MKL
+            # 5x slower than with R itself (level 0 at N = 1e5, issue 23)
+            Rl = fast_matmul(Pc.T.tocsr())
+            self.levels.append(dict(A=Ac_, P=fast_matmul(Pc), R=Rl, dinv=dinv, lmax=lmax))
+        Ac = sp.csc_matrix(Ac)
         self.coarse = _CoarseSolver(Ac) if Ac.shape[0] else None
         self.degree = degree
         self.setup_seconds = time.perf_counter() - t0
@@ -797,6 +909,7 @@ def solve_spd(
     symmetric: bool = True,
     overwrite_a: bool = False,
     amg_dtype: DTypeLike = np.float64,
+    dof_block: np.ndarray | None = None,
 ) -> tuple[np.ndarray, dict]:
     """Solve A X = B (B (n, k)). Returns (X, info).
 
@@ -808,7 +921,8 @@ def solve_spd(
     A's own arrays (A is then destroyed; saves one copy of the matrix). The relative residual
     ||A X - B|| / ||B|| per column is computed afresh from the matrix (for CG as
     ||S^-1 (S A S Y - S B)|| with X = S Y, the same vector) and a solve whose largest one
-    exceeds ``check`` is an error."""
+    exceeds ``check`` is an error. ``dof_block``: the block (grain) of each DOF when they
+    are numbered block by block (:class:`AmgPreconditioner`)."""
     t0 = time.perf_counter()
     if not (sp.issparse(A) and A.format == "csr" and A.dtype == np.float64):
         A = sp.csr_matrix(A, dtype=float)
@@ -849,7 +963,7 @@ def solve_spd(
         As.data *= np.repeat(s, np.diff(As.indptr))
         As.data *= s[As.indices]
         Bn = None if near_null is None else near_null / s[:, None]
-        M = AmgPreconditioner(As, Bn, dof_aggregate, dtype=amg_dtype)
+        M = AmgPreconditioner(As, Bn, dof_aggregate, dtype=amg_dtype, dof_block=dof_block)
         sB = s[:, None] * B
         Y, its, _ = block_pcg(As, sB, M, rtol=rtol)
         amg_info = M.info
