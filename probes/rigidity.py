@@ -82,6 +82,17 @@ def strain_coefficients(v: np.ndarray, r: np.ndarray, dimension: int = 3) -> np.
     )
 
 
+def _swapped_order(widths: list, total: int) -> np.ndarray:
+    """The column order of a rigidity row with grains i and j swapped: the blocks of
+    ``widths`` come in pairs (i's, j's: translations, then rotations), then the rest
+    (the strains) unchanged."""
+    edges = np.r_[0, np.cumsum(widths)]
+    parts = []
+    for p in range(0, len(widths), 2):
+        parts += [np.arange(edges[p + 1], edges[p + 2]), np.arange(edges[p], edges[p + 1])]
+    return np.concatenate(parts + [np.arange(edges[-1], total)])
+
+
 def rigidity_matrix(
     net: ProbeNetwork, layout: DofLayout | None = None, backbone_only: bool = True
 ) -> sp.csr_matrix:
@@ -123,9 +134,22 @@ def rigidity_matrix(
             vals.append(strain_coefficients(v, r, layout.dimension))
         C = np.concatenate(cols, axis=1).astype(np.int64)
         V = np.concatenate(vals, axis=1)
-        o = np.argsort(C, axis=1, kind="stable")
-        blocks_c.append(np.take_along_axis(C, o, axis=1))
-        blocks_v.append(np.take_along_axis(V, o, axis=1))
+        # sorted columns without sorting every row: translations < rotations < strains,
+        # each block ascending, so a row is in order for i < j and in order with the blocks
+        # of i and j swapped for i > j; i == j (a grain touching its own periodic image,
+        # duplicate columns) is sorted
+        rotates = layout.rotations and q > 0
+        o = _swapped_order([dt, dt] + ([len(ax)] * 2 if rotates else []), C.shape[1])
+        swap = np.flatnonzero(i > j)
+        C[swap] = C[swap][:, o]
+        V[swap] = V[swap][:, o]
+        same = np.flatnonzero(i == j)
+        if len(same):
+            o = np.argsort(C[same], axis=1, kind="stable")
+            C[same] = np.take_along_axis(C[same], o, axis=1)
+            V[same] = np.take_along_axis(V[same], o, axis=1)
+        blocks_c.append(C)
+        blocks_v.append(V)
     widths = [c.shape[1] for c in blocks_c]
     # row m c + q is kind q of contact c: the kinds' entries side by side per contact,
     # flattened, give the rows in order
