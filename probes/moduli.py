@@ -15,8 +15,10 @@ usual one). Isotropic medium: C44 = G, C11 = B + 4G/3.
 Solvers (:mod:`probes.solvers`): sparse LU (scipy splu, COLAMD) up to ``direct_max`` free
 DOFs, otherwise conjugate gradients on the 6 right-hand sides together, preconditioned by
 pyamg smoothed aggregation (grain aggregates, the 6 rigid-body modes of each aggregate as
-near-nullspace, Chebyshev-smoothed V-cycle); relative residuals ||Kuu X + Kue|| / ||Kue||
-are computed afresh and reported, and a solve whose residual exceeds 1e-6 is an error.
+near-nullspace, Chebyshev-smoothed V-cycle; the free DOFs numbered grain by grain, so that
+the products read each grain's rows together and the first multigrid level is formed on 6x6
+blocks: issue 23); relative residuals ||Kuu X + Kue|| / ||Kue|| are computed afresh and
+reported, and a solve whose residual exceeds 1e-6 is an error.
 
 Lever arms: the stiffness matrices use the grain radii R as lever arms, as the references
 do; the engine uses R - h/2 (openmm_gran.contact.numpy_law.lever_arms), a relative difference
@@ -490,6 +492,42 @@ def capped_counts(net: ProbeNetwork) -> dict:
     )
 
 
+def _assemble(net: ProbeNetwork, pinning: Pinning, geometric: bool, direct_max: int) -> tuple:
+    """(blocks, near_null, dof_aggregate, dof_block) of :func:`compute_moduli`: the blocks
+    (Kuu, Kue, Keu, Kee) of the pinned stiffness, K(1) formed from the rigidity matrix
+    (:func:`structural_blocks`) with the free DOFs numbered grain by grain when the
+    iterative solver takes them (above ``direct_max``: the products of the CG read each
+    grain's rows together, `probes.solvers.grain_major_columns`), K(1) + K(2) formed whole
+    and split (:func:`split_blocks`); above ``direct_max`` the multigrid's near-nullspace,
+    grain aggregates and the grain of each DOF (None otherwise, and the grain for K(2))."""
+    import scipy.sparse as sp
+
+    from .rigidity import rigidity_matrix
+    from .solvers import grain_major_columns, grain_of_free_dofs, network_near_null
+    from .stiffness import geometric_stiffness, structural_stiffness
+
+    G = rigidity_matrix(net, pinning.layout)
+    cols = None  # the free DOFs in the order of split_blocks (K(2)) or grain by grain
+    if geometric:
+        K = structural_stiffness(net, pinning.layout, G) + geometric_stiffness(net, pinning.layout)
+        del G
+        P = pinning.basis
+        blocks = split_blocks(sp.csr_matrix(P.T @ K @ P), pinning.strain_cols)
+        del K
+    else:
+        cols = _free_columns(pinning)
+        if len(cols) > direct_max:
+            cols = grain_major_columns(pinning.basis, pinning.layout, cols)
+        blocks = structural_blocks(net, pinning, G, cols)
+        del G
+    nn = agg = grain = None
+    if blocks[0].shape[0] > direct_max and net.position is not None:
+        nn, agg = network_near_null(net, pinning, cols)
+        if cols is not None:  # numbered grain by grain
+            grain = grain_of_free_dofs(pinning.basis[:, cols], pinning.layout)
+    return blocks, nn, agg, grain
+
+
 def compute_moduli(
     net: ProbeNetwork,
     geometric: bool = False,
@@ -505,34 +543,11 @@ def compute_moduli(
     strain in the loading direction, with the contacts at a cap (Coulomb, rolling,
     twisting) that it loads plastic (:func:`elastoplastic_columns`, key
     ``elastoplastic_columns``); default the elastic moduli (every contact elastic)."""
-    import scipy.sparse as sp
-
     from .network import pin, tangential_name
-    from .rigidity import rigidity_matrix
-    from .solvers import grain_major_columns, grain_of_free_dofs, network_near_null
-    from .stiffness import geometric_stiffness, structural_stiffness
 
     t0 = time.perf_counter()
     pinning = pinning or pin(net, strain=True)
-    G = rigidity_matrix(net, pinning.layout)
-    cols = None  # the free DOFs in the order of split_blocks (K(2)) or grain by grain
-    if geometric:
-        K = structural_stiffness(net, pinning.layout, G) + geometric_stiffness(net, pinning.layout)
-        del G
-        P = pinning.basis
-        blocks = split_blocks(sp.csr_matrix(P.T @ K @ P), pinning.strain_cols)
-        del K
-    else:
-        cols = _free_columns(pinning)
-        if len(cols) > direct_max:  # the iterative solver: the DOFs grain by grain
-            cols = grain_major_columns(pinning.basis, pinning.layout, cols)
-        blocks = structural_blocks(net, pinning, G, cols)
-        del G
-    nn = agg = grain = None
-    if blocks[0].shape[0] > direct_max and net.position is not None:
-        nn, agg = network_near_null(net, pinning, cols)
-        if cols is not None:  # numbered grain by grain
-            grain = grain_of_free_dofs(pinning.basis[:, cols], pinning.layout)
+    blocks, nn, agg, grain = _assemble(net, pinning, geometric, direct_max)
     t_asm = time.perf_counter() - t0
     C, info = condense(
         None,

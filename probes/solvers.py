@@ -12,7 +12,11 @@
   prolongation smoother (no eigenvalue iterations in the setup), and a V-cycle applied to
   all right-hand sides at once with Chebyshev polynomial smoothing (symmetric, so the cycle
   is a symmetric positive definite preconditioner) and an exact sparse LU on the coarsest
-  level.
+  level. With the DOFs numbered grain by grain (``dof_block``) the first level is formed on
+  b x b blocks (:func:`padded_bsr`, :func:`_first_level`: pyamg's prolongator and Galerkin
+  product, the same to rounding, at half the set-up time at N = 1e5), and each level's
+  restriction is stored as a CSR matrix of its own (a product with a transpose is a
+  scatter).
 * :func:`block_pcg`: independent preconditioned conjugate gradients for several right-hand
   sides, vectorised (one sparse matrix times a dense block per iteration); convergence is
   checked per column on the true residual and reported, never assumed.
@@ -936,14 +940,12 @@ def solve_spd(
 
     ``symmetric``: A is symmetric positive definite (required above ``direct_max``); the
     direct solver is then :class:`SpdFactor`, otherwise scipy splu with COLAMD and partial
-    pivoting. Above ``direct_max``: AMG-preconditioned CG on the
-    diagonally scaled S A S (S = diag(A)^-1/2), with ``amg_dtype`` the precision of the
-    multigrid cycle (:class:`AmgPreconditioner`); ``overwrite_a`` lets the scaling be done in
-    A's own arrays (A is then destroyed; saves one copy of the matrix). The relative residual
+    pivoting. Above ``direct_max``: AMG-preconditioned CG on the diagonally scaled S A S
+    (S = diag(A)^-1/2; ``amg_dtype``, ``dof_block``: :class:`AmgPreconditioner`), in A's
+    own arrays with ``overwrite_a`` (A is then destroyed; one copy less). The relative residual
     ||A X - B|| / ||B|| per column is computed afresh from the matrix (for CG as
     ||S^-1 (S A S Y - S B)|| with X = S Y, the same vector) and a solve whose largest one
-    exceeds ``check`` is an error. ``dof_block``: the block (grain) of each DOF when they
-    are numbered block by block (:class:`AmgPreconditioner`)."""
+    exceeds ``check`` is an error."""
     t0 = time.perf_counter()
     if not (sp.issparse(A) and A.format == "csr" and A.dtype == np.float64):
         A = sp.csr_matrix(A, dtype=float)
