@@ -120,7 +120,7 @@ def rigidity_matrix(
     Ri, Rj = net.radius[i], net.radius[j]
     ns = layout.n_strain
     strain_cols = layout.strain0 + np.arange(ns) if layout.strain else np.zeros(0, np.int64)
-    blocks_c, blocks_v = [], []  # per row kind q: (nc, width) columns and values
+    kinds = []  # per row kind q: its (nc, w) column and value pieces, its rotation columns
     for q, v in enumerate(dirs):
         cols = [layout.trans(i), layout.trans(j)]
         vals = [v[:, :dt], -v[:, :dt]]
@@ -132,30 +132,37 @@ def rigidity_matrix(
         if layout.strain:
             cols.append(np.broadcast_to(strain_cols, (nc, ns)))
             vals.append(strain_coefficients(v, r, layout.dimension))
-        C = np.concatenate(cols, axis=1).astype(np.int64)
-        V = np.concatenate(vals, axis=1)
+        kinds.append((cols, vals, layout.rotations and q > 0))
+    widths = [sum(c.shape[1] for c in cols) for cols, _, _ in kinds]
+    # row m c + q is kind q of contact c: the kinds' entries side by side per contact,
+    # flattened, give the rows in order; written in place into the CSR arrays (int32
+    # indices where they fit, as scipy would convert them)
+    itype = np.int32 if max(layout.size, nc * sum(widths)) < 2**31 else np.int64
+    indices = np.empty((nc, sum(widths)), itype)
+    data = np.empty((nc, sum(widths)))
+    swap, same = np.flatnonzero(i > j), np.flatnonzero(i == j)
+    off = 0
+    for (cols, vals, rotates), w in zip(kinds, widths):
+        C, V = indices[:, off : off + w], data[:, off : off + w]  # views
+        p = 0
+        for c, val in zip(cols, vals):
+            C[:, p : p + c.shape[1]], V[:, p : p + c.shape[1]] = c, val
+            p += c.shape[1]
         # sorted columns without sorting every row: translations < rotations < strains,
         # each block ascending, so a row is in order for i < j and in order with the blocks
         # of i and j swapped for i > j; i == j (a grain touching its own periodic image,
         # duplicate columns) is sorted
-        rotates = layout.rotations and q > 0
-        o = _swapped_order([dt, dt] + ([len(ax)] * 2 if rotates else []), C.shape[1])
-        swap = np.flatnonzero(i > j)
+        o = _swapped_order([dt, dt] + ([len(ax)] * 2 if rotates else []), w)
         C[swap] = C[swap][:, o]
         V[swap] = V[swap][:, o]
-        same = np.flatnonzero(i == j)
         if len(same):
             o = np.argsort(C[same], axis=1, kind="stable")
             C[same] = np.take_along_axis(C[same], o, axis=1)
             V[same] = np.take_along_axis(V[same], o, axis=1)
-        blocks_c.append(C)
-        blocks_v.append(V)
-    widths = [c.shape[1] for c in blocks_c]
-    # row m c + q is kind q of contact c: the kinds' entries side by side per contact,
-    # flattened, give the rows in order
-    indices = np.concatenate(blocks_c, axis=1).reshape(-1)
-    data = np.concatenate(blocks_v, axis=1).reshape(-1)
-    indptr = np.concatenate([[0], np.cumsum(np.tile(widths, nc))]).astype(np.int64)
+        off += w
+    del kinds
+    indices, data = indices.reshape(-1), data.reshape(-1)
+    indptr = np.concatenate([[0], np.cumsum(np.tile(widths, nc))]).astype(itype)
     G = sp.csr_matrix((data, indices, indptr), shape=(m * nc, layout.size))
     G.has_sorted_indices = True
     if np.any(i == j):  # a grain touching its own periodic image: u~_i - u~_i
