@@ -742,8 +742,8 @@ def _sa_hierarchy(A, B, dof_aggregate, dof_block, max_coarse, max_levels):
         keep=False,
     )
     blocks = None
-    if dof_aggregate is not None and dof_block is not None:
-        blocks = _block_positions(dof_block)
+    if dof_aggregate is not None and dof_block is not None and n > max_coarse:
+        blocks = _block_positions(dof_block)  # (pyamg coarsens a level above max_coarse)
     if blocks is not None:
         pos, first, b = blocks
         agg = np.asarray(dof_aggregate)[first]
