@@ -683,7 +683,7 @@ def padded_bsr(A: sp.csr_matrix, pos: np.ndarray, b: int) -> sp.bsr_matrix:
     pad[pos] = False
     pad = np.flatnonzero(pad)
     at = A.indptr[np.searchsorted(pos, pad)]  # the entry before which each padding row goes
-    indices = np.insert(pos[A.indices].astype(A.indices.dtype), at, pad)
+    indices = np.insert(pos.astype(A.indices.dtype)[A.indices], at, pad)  # no int64 copy
     data = np.insert(A.data, at, 1.0)
     length = np.ones(n_pad, np.int64)
     length[pos] = np.diff(A.indptr)
