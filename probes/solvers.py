@@ -12,7 +12,11 @@
   prolongation smoother (no eigenvalue iterations in the setup), and a V-cycle applied to
   all right-hand sides at once with Chebyshev polynomial smoothing (symmetric, so the cycle
   is a symmetric positive definite preconditioner) and an exact sparse LU on the coarsest
-  level.
+  level. With the DOFs numbered grain by grain (``dof_block``) the first level is formed on
+  b x b blocks (:func:`padded_bsr`, :func:`_first_level`: pyamg's prolongator and Galerkin
+  product, the same to rounding, at half the set-up time at N = 1e5), and each level's
+  restriction is stored as a CSR matrix of its own (a product with a transpose is a
+  scatter).
 * :func:`block_pcg`: independent preconditioned conjugate gradients for several right-hand
   sides, vectorised (one sparse matrix times a dense block per iteration); convergence is
   checked per column on the true residual and reported, never assumed.
@@ -84,6 +88,18 @@ def grain_of_free_dofs(P: sp.spmatrix, layout: DofLayout) -> np.ndarray:
     if layout.strain:
         g = np.where(first >= layout.strain0, -1, g)
     return g
+
+
+def grain_major_columns(P: sp.spmatrix, layout: DofLayout, cols: np.ndarray) -> np.ndarray:
+    """The columns ``cols`` of the pinning basis P reordered grain by grain (stable: within a
+    grain its translations, then its rotations, as in ``cols``). A stiffness whose rows and
+    columns follow this order has each grain's DOFs next to each other: its products with
+    (n, k) blocks read the rows of the block grain by grain instead of from two distant
+    halves (translations, rotations), 1.5-2x faster at N = 1e5 (issue 23); the solutions
+    are the same up to the order of the sums."""
+    cols = np.asarray(cols)
+    g = grain_of_free_dofs(sp.csc_matrix(P)[:, cols], layout)
+    return cols[np.argsort(g, kind="stable")]
 
 
 def grain_aggregates(
@@ -161,12 +177,15 @@ def _chebyshev(A, dinv, b, x, lmax, degree, lower=1 / 30.0):
     delta = 0.5 * (lmax - lmin)
     sigma = theta / delta
     rho = 1.0 / sigma
-    # in-place updates of the arrays owned here (b and the caller's x are left alone)
-    r_owned = x is not None
-    r = b - A @ x if r_owned else b
-    x = None if x is None else x.copy()
+    # in-place updates of the arrays owned here (b and the caller's x are left alone); the
+    # residual updates r -= A d in one pass where A is MKL's (_sub_product)
+    r = np.array(b, copy=True)
+    if x is not None:
+        _sub_product(A, x, r)
+        x = x.copy()
     d = dinv * r
     d /= theta
+    t = np.empty_like(d)
     for k in range(degree):
         if x is None:
             x = d.copy()
@@ -174,18 +193,22 @@ def _chebyshev(A, dinv, b, x, lmax, degree, lower=1 / 30.0):
             x += d
         if k == degree - 1:
             break
-        if r_owned:
-            r -= A @ d
-        else:
-            r = r - A @ d
-            r_owned = True
+        _sub_product(A, d, r)
         rho_new = 1.0 / (2 * sigma - rho)
-        t = dinv * r
+        np.multiply(dinv, r, out=t)
         t *= 2 * rho_new / delta
         d *= rho_new * rho
         d += t
         rho = rho_new
     return x
+
+
+def _sub_product(A, X, Y):
+    """Y -= A @ X in place (:meth:`_MklCsr.sub_product` for MKL's matrices)."""
+    if isinstance(A, _MklCsr):
+        A.sub_product(X, Y)
+    else:
+        Y -= A @ X
 
 
 def _lambda_max(A, dinv, iters=12, seed=0):
@@ -344,17 +367,29 @@ class _MklCsr:
         """A^T as an operator (``A.T @ X`` by MKL, SPARSE_OPERATION_TRANSPOSE)."""
         return _MklTranspose(self)
 
-    def _product(self, X, transpose):
+    def sub_product(self, X: np.ndarray, Y: np.ndarray) -> None:
+        """Y -= A @ X in place, in one pass of MKL (alpha = -1, beta = 1; a C-contiguous
+        (n, k) Y of A's dtype), by scipy's product and a subtraction for anything else."""
+        X = np.asarray(X)
+        ok = Y.ndim == 2 and Y.dtype == self.dtype and Y.flags.c_contiguous
+        if not ok or X.ndim != 2 or X.dtype != self.dtype or Y.shape != (self.shape[0], X.shape[1]):
+            Y -= self.A @ X
+            return
+        self._product(X, False, out=Y)
+
+    def _product(self, X, transpose, out=None):
         X = np.asarray(X)
         rows, cols = self.shape[::-1] if transpose else self.shape
         if X.ndim != 2 or X.dtype != self.dtype or X.shape[0] != cols or not X.size:
             return (self.A.T if transpose else self.A) @ X
         X = np.ascontiguousarray(X)
         k = X.shape[1]
-        Y = np.empty((rows, k), self.dtype)
+        # out: Y = out - A X (alpha -1, beta 1), else Y = A X
+        Y = np.empty((rows, k), self.dtype) if out is None else out
+        alpha, beta = (1.0, 0.0) if out is None else (-1.0, 1.0)
         op = 11 if transpose else 10
         err = self._mm(
-            op, 1.0, self._h, self._descr, 101, X.ctypes.data, k, k, 0.0, Y.ctypes.data, k
+            op, alpha, self._h, self._descr, 101, X.ctypes.data, k, k, beta, Y.ctypes.data, k
         )
         if err:  # op 10 (11): SPARSE_OPERATION_NON_TRANSPOSE (TRANSPOSE); 101: ROW_MAJOR
             raise SolveError(f"mkl_sparse_mm failed (status {err})")
@@ -618,6 +653,131 @@ class _CoarseSolver:
         self.solve = lambda b: self._lu.solve(np.ascontiguousarray(b))
 
 
+def _block_positions(dof_block: np.ndarray) -> tuple | None:
+    """For DOFs numbered block by block (``dof_block`` nondecreasing, e.g. the grain of each
+    DOF in grain-major order): (pos, first, b), pos the index of each DOF in the padded
+    numbering of b = the largest block's size DOFs per block, first the first DOF of each
+    block. None when the DOFs are not numbered block by block."""
+    g = np.asarray(dof_block)
+    if g.size == 0 or np.any(np.diff(g) < 0):
+        return None
+    first = np.flatnonzero(np.r_[True, g[1:] != g[:-1]])
+    count = np.diff(np.r_[first, g.size])
+    b = int(count.max())
+    pos = np.repeat(np.arange(len(first)) * b, count) + (
+        np.arange(g.size) - np.repeat(first, count)
+    )
+    return pos, first, b
+
+
+def padded_bsr(A: sp.csr_matrix, pos: np.ndarray, b: int) -> sp.bsr_matrix:
+    """A (CSR, n x n) as a BSR matrix with b x b blocks in the padded numbering ``pos``
+    (:func:`_block_positions`: row and column i of A become pos[i]), the padding DOFs
+    decoupled with a unit diagonal (an SPD A stays SPD; A's DOFs see the same matrix).
+    pos is increasing, so each row's column indices stay in order: no sorting, and the
+    padding rows are inserted between A's rows (one entry each)."""
+    A = sp.csr_matrix(A)
+    A.sort_indices()
+    n_pad = (int(pos[-1]) // b + 1) * b
+    pad = np.ones(n_pad, bool)
+    pad[pos] = False
+    pad = np.flatnonzero(pad)
+    at = A.indptr[np.searchsorted(pos, pad)]  # the entry before which each padding row goes
+    indices = np.insert(pos.astype(A.indices.dtype)[A.indices], at, pad)  # no int64 copy
+    data = np.insert(A.data, at, 1.0)
+    length = np.ones(n_pad, np.int64)
+    length[pos] = np.diff(A.indptr)
+    indptr = np.r_[0, np.cumsum(length)].astype(A.indptr.dtype)
+    Ap = sp.csr_matrix((data, indices, indptr), shape=(n_pad, n_pad))
+    Ap.has_sorted_indices = True
+    return Ap.tobsr(blocksize=(b, b))
+
+
+def _first_level(A: sp.bsr_matrix, B: np.ndarray, AggOp: sp.csr_matrix, omega: float = 4 / 3):
+    """The first level of pyamg's smoothed aggregation (``aggregate="predefined"``,
+    ``smooth=("jacobi", {"omega": omega, "weighting": "local"})``), formed here without
+    pyamg's three copies of A (|A|, D^-1 A, omega D^-1 A: 0.6 GB at N = 1e5): the tentative
+    prolongator T and coarse candidates Bc of pyamg's ``fit_candidates``, the smoothed
+    P = T - omega D^-1 (A T) with D the Gershgorin row sums sum_j |A_ij|, and the Galerkin
+    Ac = P^T (A P) (pyamg: (P^T A) P, the same to rounding). Returns (P, Ac, Bc)."""
+    from pyamg.aggregation.tentative import fit_candidates
+
+    T, Bc = fit_candidates(AggOp, B)
+    br = A.blocksize[0]
+    step = 1 << 20  # |A| a chunk of blocks at a time
+    part = np.concatenate(
+        [np.abs(A.data[k : k + step]).sum(axis=2) for k in range(0, len(A.data), step)]
+    )  # (blocks, br): each block's row sums; every block row holds its diagonal block
+    rowsum = np.add.reduceat(part, A.indptr[:-1], axis=0).ravel()
+    del part
+    w = np.zeros_like(rowsum)
+    w[rowsum != 0] = omega / rowsum[rowsum != 0]
+    AT = sp.bsr_matrix(A @ T)
+    AT.data *= np.repeat(w.reshape(-1, br), np.diff(AT.indptr), axis=0)[:, :, None]
+    P = sp.bsr_matrix(T - AT)
+    del AT, T
+    Ac = sp.bsr_matrix(P.T @ sp.bsr_matrix(A @ P))
+    return P, Ac, Bc
+
+
+def _sa_hierarchy(A, B, dof_aggregate, dof_block, max_coarse, max_levels):
+    """The smoothed-aggregation hierarchy of A (module doc): ([(A_k, P_k)] of the levels
+    above the coarsest, the coarsest matrix, [nnz of each level]). pyamg forms it; with the
+    aggregates of the first level given (``dof_aggregate``) and the DOFs numbered block by
+    block (``dof_block``, e.g. grain by grain, one aggregate per block) the first level is
+    formed by :func:`_first_level` on A as a BSR matrix of b x b blocks
+    (:func:`padded_bsr`, B zero on the padding, so that P is zero there), with pyamg's
+    dense block products instead of 1x1 ones and without its copies of A, and pyamg
+    forms the levels below: the same hierarchy up to rounding, in half the time at
+    N = 1e5 (issue 23)."""
+    import pyamg
+
+    n = A.shape[0]
+    kw = dict(
+        symmetry="hermitian",
+        max_coarse=max_coarse,
+        coarse_solver="splu",
+        smooth=("jacobi", {"omega": 4.0 / 3.0, "weighting": "local"}),
+        improve_candidates=None,
+        keep=False,
+    )
+    blocks = None
+    if dof_aggregate is not None and dof_block is not None and n > max_coarse:
+        blocks = _block_positions(dof_block)  # (pyamg coarsens a level above max_coarse)
+    if blocks is not None:
+        pos, first, b = blocks
+        agg = np.asarray(dof_aggregate)[first]
+        if not np.array_equal(dof_aggregate, np.repeat(agg, np.diff(np.r_[first, n]))):
+            blocks = None  # a block split between aggregates: pyamg's own first level
+    top = []
+    if blocks is not None:
+        Bp = np.zeros((len(first) * b, B.shape[1]))
+        Bp[pos] = B
+        AggOp = sp.csr_matrix((np.ones(len(first)), (np.arange(len(first)), agg)))
+        P, A1, B = _first_level(padded_bsr(A, pos, b), Bp, AggOp)
+        del Bp
+        top = [(A, sp.csr_matrix(P)[pos])]  # P on A's own DOFs (zero on the padding)
+        A, max_levels = A1, max_levels - 1
+        strength, aggregate = [], []
+    else:
+        strength = [None] if dof_aggregate is not None else []
+        aggregate = []
+        if dof_aggregate is not None:
+            AggOp = sp.csr_matrix((np.ones(n), (np.arange(n), dof_aggregate)))
+            aggregate = [("predefined", {"AggOp": AggOp})]
+    ml = pyamg.smoothed_aggregation_solver(
+        A,
+        B=B,
+        strength=strength + ["symmetric"] * max_levels,
+        aggregate=aggregate + ["standard"] * max_levels,
+        max_levels=max_levels,
+        **kw,
+    )
+    levels = top + [(lv.A, lv.P) for lv in ml.levels[:-1]]
+    nnz = [int(a.nnz) for a, _ in levels] + [int(ml.levels[-1].A.nnz)]
+    return levels, ml.levels[-1].A, nnz
+
+
 class AmgPreconditioner:
     """Smoothed-aggregation hierarchy (pyamg) applied as a multi-RHS V-cycle.
     ``max_coarse`` counts block rows (pyamg: 6 unknowns per block below the first level).
@@ -625,7 +785,9 @@ class AmgPreconditioner:
     and prolongation, the coarsest level solved in double; the input is rounded to it and
     the output returned in double). The strength of connection is not computed on the first
     level when its aggregates are given (``dof_aggregate``): with predefined aggregates and
-    an unfiltered Jacobi prolongation smoother pyamg does not use it."""
+    an unfiltered Jacobi prolongation smoother pyamg does not use it. ``dof_block``: the
+    block (grain) of each DOF when the DOFs are numbered block by block; the first level is
+    then set up on b x b blocks (:func:`_sa_hierarchy`, the same hierarchy)."""
 
     def __init__(
         self,
@@ -636,64 +798,37 @@ class AmgPreconditioner:
         degree: int = 3,
         max_levels: int = 10,
         dtype: DTypeLike = np.float64,
+        dof_block: np.ndarray | None = None,
     ):
-        import pyamg
-
         t0 = time.perf_counter()
         A = sp.csr_matrix(A)
-        n = A.shape[0]
         self.dtype = np.dtype(dtype)
-        agg = (
-            [
-                (
-                    "predefined",
-                    {
-                        "AggOp": sp.csr_matrix(
-                            (np.ones(n), (np.arange(n), dof_aggregate)),
-                            shape=(n, int(dof_aggregate.max()) + 1),
-                        )
-                    },
-                )
-            ]
-            if dof_aggregate is not None
-            else []
-        )
-        agg += ["standard"] * max_levels
-        strength = ([None] if dof_aggregate is not None else []) + ["symmetric"] * max_levels
-        ml = pyamg.smoothed_aggregation_solver(
-            A,
-            B=B,
-            symmetry="hermitian",
-            strength=strength,
-            aggregate=agg,
-            max_levels=max_levels,
-            max_coarse=max_coarse,
-            coarse_solver="splu",
-            smooth=("jacobi", {"omega": 4.0 / 3.0, "weighting": "local"}),
-            improve_candidates=None,
-            keep=False,
-        )
+        levels, Ac, nnz = _sa_hierarchy(A, B, dof_aggregate, dof_block, max_coarse, max_levels)
         self.info = dict(
-            amg_levels=len(ml.levels),
-            amg_unknowns=[int(lv.A.shape[0]) for lv in ml.levels],
-            amg_operator_complexity=float(ml.operator_complexity()),
+            amg_levels=len(levels) + 1,
+            amg_unknowns=[int(a.shape[0]) for a, _ in levels] + [int(Ac.shape[0])],
+            amg_operator_complexity=float(sum(nnz) / nnz[0]),
             smoother=f"chebyshev{degree}",
             amg_precision=self.dtype.name,
         )
         self.levels = []
-        for k, lev in enumerate(ml.levels[:-1]):
-            Al = lev.A if k == 0 else sp.csr_matrix(lev.A)  # level 0: A itself
+        for k in range(len(levels)):
+            Al, Pl = levels[k]
+            levels[k] = None  # free the hierarchy's copies level by level
+            Al = A if k == 0 else sp.csr_matrix(Al)  # level 0: A itself
             Ac_ = self._cast(Al)
             dinv = (1.0 / Al.diagonal())[:, None].astype(self.dtype)
             # A and P multiplied by MKL's sparse BLAS where available (fast_matmul)
             Ac_ = fast_matmul(Ac_)
             lmax = _lambda_max(Ac_, dinv)  # in the cycle's precision
-            Pl = fast_matmul(sp.csr_matrix(lev.P, dtype=self.dtype))
-            lev.A = lev.P = lev.R = None  # free pyamg's copies
-            # restriction R = P^T applied as the transpose of P (a view, no copy)
-            self.levels.append(dict(A=Ac_, P=Pl, R=Pl.T, dinv=dinv, lmax=lmax))
-        Ac = sp.csc_matrix(ml.levels[-1].A)
-        del ml
+            Pc = sp.csr_matrix(Pl, dtype=self.dtype)
+            del Al, Pl
+            # the restriction R = P^T stored as a CSR matrix of its own (in the cycle's
+            # precision): a product with the transpose of a CSR matrix is a scatter, by MKL
+            # 5x slower than with R itself (level 0 at N = 1e5, issue 23)
+            Rl = fast_matmul(Pc.T.tocsr())
+            self.levels.append(dict(A=Ac_, P=fast_matmul(Pc), R=Rl, dinv=dinv, lmax=lmax))
+        Ac = sp.csc_matrix(Ac)
         self.coarse = _CoarseSolver(Ac) if Ac.shape[0] else None
         self.degree = degree
         self.setup_seconds = time.perf_counter() - t0
@@ -714,8 +849,10 @@ class AmgPreconditioner:
             return self.coarse.solve(np.ascontiguousarray(b, float)).astype(self.dtype)
         L = self.levels[k]
         x = _chebyshev(L["A"], L["dinv"], b, None, L["lmax"], self.degree)
-        r = b - L["A"] @ x
-        x = x + L["P"] @ self._cycle(k + 1, L["R"] @ r)
+        r = np.array(b, copy=True)
+        _sub_product(L["A"], x, r)  # r = b - A x
+        x += L["P"] @ self._cycle(k + 1, L["R"] @ r)
+        del r
         return _chebyshev(L["A"], L["dinv"], b, x, L["lmax"], self.degree)
 
     def __call__(self, b):
@@ -768,7 +905,7 @@ def block_pcg(
         X += alpha * Pd
         R -= alpha * AP
         del AP
-        rn = np.linalg.norm(R, axis=0)
+        rn = np.sqrt(np.einsum("ij,ij->j", R, R))  # the column norms, 4x faster than norm
         its[~done] = it
         done = done | (rn <= rtol * bn)
         if done.all():
@@ -797,15 +934,15 @@ def solve_spd(
     symmetric: bool = True,
     overwrite_a: bool = False,
     amg_dtype: DTypeLike = np.float64,
+    dof_block: np.ndarray | None = None,
 ) -> tuple[np.ndarray, dict]:
     """Solve A X = B (B (n, k)). Returns (X, info).
 
     ``symmetric``: A is symmetric positive definite (required above ``direct_max``); the
     direct solver is then :class:`SpdFactor`, otherwise scipy splu with COLAMD and partial
-    pivoting. Above ``direct_max``: AMG-preconditioned CG on the
-    diagonally scaled S A S (S = diag(A)^-1/2), with ``amg_dtype`` the precision of the
-    multigrid cycle (:class:`AmgPreconditioner`); ``overwrite_a`` lets the scaling be done in
-    A's own arrays (A is then destroyed; saves one copy of the matrix). The relative residual
+    pivoting. Above ``direct_max``: AMG-preconditioned CG on the diagonally scaled S A S
+    (S = diag(A)^-1/2; ``amg_dtype``, ``dof_block``: :class:`AmgPreconditioner`), in A's
+    own arrays with ``overwrite_a`` (A is then destroyed; one copy less). The relative residual
     ||A X - B|| / ||B|| per column is computed afresh from the matrix (for CG as
     ||S^-1 (S A S Y - S B)|| with X = S Y, the same vector) and a solve whose largest one
     exceeds ``check`` is an error."""
@@ -849,7 +986,7 @@ def solve_spd(
         As.data *= np.repeat(s, np.diff(As.indptr))
         As.data *= s[As.indices]
         Bn = None if near_null is None else near_null / s[:, None]
-        M = AmgPreconditioner(As, Bn, dof_aggregate, dtype=amg_dtype)
+        M = AmgPreconditioner(As, Bn, dof_aggregate, dtype=amg_dtype, dof_block=dof_block)
         sB = s[:, None] * B
         Y, its, _ = block_pcg(As, sB, M, rtol=rtol)
         amg_info = M.info
