@@ -319,10 +319,18 @@ def _missed_copies(D, apply, lam, Y, count, rng, tol, detect_tol=1e-3):
     return lam, Y, rounds
 
 
+#: the residual ||D y - lambda y|| / lambda of the block Lanczos' Ritz pairs costs a product
+#: D Qn; it is skipped while its lower bound lambda_1 ||R s_last|| exceeds RESIDUAL_GATE
+#: times the tolerance (at N = 4000: 4 products instead of 23, the same blocks and pairs)
+RESIDUAL_GATE = 2.0
+
+
 def _krylov_block(inv, V, m, b_last, Y0):
     """The next block of a block Lanczos on A = D^+: W = A Q (Q = V[:, m - b_last : m], the
     last block), projected off ``Y0`` (if any), orthogonalised against V[:, :m] twice
-    (classical block Gram-Schmidt) and QR-orthonormalised, directions below 1e-10 of the
+    (classical block Gram-Schmidt; one pass is not enough: A amplifies the round-off left
+    along the converged Ritz vectors, the loss of orthogonality grew 2-4x per block in
+    tests/test_probes_modes_speed.py) and QR-orthonormalised, directions below 1e-10 of the
     block dropped. Returns (C = V^T A Q, the new block Qn, R with A Q = V C + Qn R)."""
     W = inv(V[:, m - b_last : m])
     if Y0 is not None:
@@ -345,7 +353,11 @@ def _block_krylov_ritz(D, inv, X, count, tol, max_dim, Y0=None, on_d=True):
     Rayleigh-Ritz of A on it (H = V^T A V from the Gram-Schmidt coefficients). The residual
     of a Ritz pair of D (lambda = 1/mu, y = V s) is known without forming y: A y - mu y =
     Qn R s_last, so D y - lambda y = -lambda D Qn R s_last, ||D y - lambda y|| / lambda =
-    ||(D Qn) R s_last||. When the ``count`` of them are below ``tol``, y is formed,
+    ||(D Qn) R s_last||; it is at least lambda_1 ||R s_last|| (Qn is orthogonal to T), so
+    D Qn is formed only once max ||R s_last|| / mu_1 <= :data:`RESIDUAL_GATE` ``tol``
+    (mu_1: the largest Ritz value, 1/lambda_1 once converged; the factor covers its error;
+    a product skipped wrongly can only add blocks, never accept a pair).
+    When the ``count`` of them are below ``tol``, y is formed,
     Rayleigh-Ritz of D on the ``count`` vectors, and the residuals computed again on D
     itself. Returns (lambda, Y, blocks, solves) or None when the basis would pass
     ``max_dim`` columns or the Krylov space is exhausted. ``on_d`` False: the criterion is
@@ -371,7 +383,10 @@ def _block_krylov_ritz(D, inv, X, count, tol, max_dim, Y0=None, on_d=True):
             if not on_d:  # ||A y - mu y|| <= tol mu: an eigenvalue mu (1 +- tol)
                 if np.all(np.linalg.norm(RS, axis=0) <= tol * mu):
                     return 1.0 / mu, None, blocks, solves
-            elif np.linalg.norm((D @ Qn) @ RS, axis=0).max() <= tol:
+            elif (
+                np.linalg.norm(RS, axis=0).max() <= RESIDUAL_GATE * tol * mu[0]
+                and np.linalg.norm((D @ Qn) @ RS, axis=0).max() <= tol
+            ):
                 Y = V[:, :m] @ S
                 lam, S2 = np.linalg.eigh(Y.T @ (D @ Y))
                 Y = Y @ S2
