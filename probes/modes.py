@@ -642,16 +642,25 @@ def _lobpcg(D, T, prec, count, seed, tol, maxiter):
     return lam[order], X[:, order], k, its
 
 
+#: floating type of the V-cycle preconditioning LOBPCG ("lobpcg-amg"): single precision, as
+#: the moduli's (probes.solvers.AmgPreconditioner): half the memory traffic of the
+#: smoothing; only the preconditioner's quality depends on it, the residuals are checked in
+#: double. N = 4000: 109 iterations as in double, 11.9 s CPU instead of 15.7 s; N = 32,000:
+#: the 20 eigenvalues of the double-precision cycle to 3e-15 (docs/PERFORMANCE.md)
+AMG_DTYPE = np.float32
+
+
 def _amg_preconditioner(net, P_, D1, w, nt):
-    """Smoothed-aggregation V-cycle on the mass-weighted K(1) (grain aggregates, their
-    rigid-body modes), regularised when the translations make it semi-definite."""
+    """Smoothed-aggregation V-cycle (in :data:`AMG_DTYPE`) on the mass-weighted K(1) (grain
+    aggregates, their rigid-body modes), regularised when the translations make it
+    semi-definite."""
     P = sp.csc_matrix(P_.basis)
     g = grain_of_free_dofs(P, P_.layout)
     a = net.active
     agg, roots = grain_aggregates(net.n, net.i[a], net.j[a], g)
     B = rigid_body_modes(net.position, net.lengths, P_.layout, P, agg, roots)
     D1 = D1 + sp.diags(1e-8 * D1.diagonal()) if nt else D1  # semi-definite
-    return AmgPreconditioner(D1, B / w[:, None], agg[g])
+    return AmgPreconditioner(D1, B / w[:, None], agg[g], dtype=AMG_DTYPE)
 
 
 def _iterative_modes(net, pb, count, geometric, tol, maxiter, seed, factor_max, eigensolver):

@@ -85,3 +85,37 @@ def test_block_basis_stays_orthogonal_where_one_pass_does_not(seed, monkeypatch)
             assert max(worst) < bound
         else:
             assert max(worst) > 1e-6
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_lobpcg_single_precision_cycle_equals_analytic(seed):
+    """LOBPCG + AMG with the single-precision V-cycle (AMG_DTYPE, the path above
+    FACTOR_MAX, forced here): the fcc lattice's 12 equal lowest modes give the analytic
+    eigenvalues to 1e-10 relative, residuals <= 1e-6."""
+    from test_probes_modes import _fcc
+
+    net, ref = _fcc(3)
+    r = modes.lowest_modes(net, count=12, dense_max=0, factor_max=0, seed=seed)
+    assert r["method"] == "lobpcg-amg" and r["solver"]["amg_precision"] == "float32"
+    assert r["max_relative_residual"] <= 1e-6
+    np.testing.assert_allclose(r["eigenvalues"], ref[3:15], rtol=1e-10)
+
+
+def test_lobpcg_cycle_precision_does_not_change_the_modes(monkeypatch):
+    """dense_500 with central forces (1476 free DOFs): the 8 lowest eigenvalues with the
+    V-cycle in single precision equal LAPACK's and those with the cycle in double (the old
+    path) to 1e-10: only the preconditioner's quality depends on its precision."""
+    from test_probes_modes import DENSE
+
+    from probes._load import load_state
+    from probes.network import contact_network
+
+    net = contact_network(load_state(DENSE), "none")
+    d = modes.lowest_modes(net, count=8)
+    a = modes.lowest_modes(net, count=8, dense_max=0, factor_max=0)
+    monkeypatch.setattr(modes, "AMG_DTYPE", np.float64)
+    b = modes.lowest_modes(net, count=8, dense_max=0, factor_max=0)
+    assert (a["solver"]["amg_precision"], b["solver"]["amg_precision"]) == ("float32", "float64")
+    assert d["method"] == "dense-eigh" and a["max_relative_residual"] <= 1e-6
+    np.testing.assert_allclose(a["eigenvalues"], d["eigenvalues"], rtol=1e-10)
+    np.testing.assert_allclose(a["eigenvalues"], b["eigenvalues"], rtol=1e-10)
