@@ -645,8 +645,9 @@ def _lobpcg(D, T, prec, count, seed, tol, maxiter):
 #: floating type of the V-cycle preconditioning LOBPCG ("lobpcg-amg"): single precision, as
 #: the moduli's (probes.solvers.AmgPreconditioner): half the memory traffic of the
 #: smoothing; only the preconditioner's quality depends on it, the residuals are checked in
-#: double. N = 4000: 109 iterations as in double, 11.9 s CPU instead of 15.7 s; N = 32,000:
-#: the 20 eigenvalues of the double-precision cycle to 3e-15 (docs/PERFORMANCE.md)
+#: double. CPU time, single against double: N = 4000 9.0 / 18.9 s (116 / 158 iterations),
+#: 32,000 134 / 146 s (288 / 145), 1e5 232-282 / 369 s (53 / 52); the eigenvalues of the
+#: double-precision cycle to 4e-15 (docs/PERFORMANCE.md)
 AMG_DTYPE = np.float32
 
 
