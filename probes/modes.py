@@ -608,14 +608,24 @@ def _dense_modes(D, T, count):
     return lam_all[:count], V[:, :count], lam_all, dict(method="dense-eigh")
 
 
+def _lobpcg_block(count: int) -> int:
+    """Block size of LOBPCG for the ``count`` lowest pairs: count + max(5, count), twice
+    ``count`` from 5 on (issue 23: 20 modes with the single-precision cycle, blocks of 40
+    against 30: N = 4000 81 / 116 iterations, 7.7 / 7.2 s CPU; N = 32,000 60 / 288
+    iterations, 62 / 134 s CPU; the more guard vectors, the larger the gap LOBPCG converges
+    with, and the less a cluster straddling the block's edge slows it)."""
+    return int(count + max(5, count))
+
+
 def _lobpcg(D, T, prec, count, seed, tol, maxiter):
-    """LOBPCG (scipy) on D preconditioned by ``prec``, deflating T. Returns (lambda, Y,
-    block size, iterations). scipy's tolerance is absolute on the residual norms of unit
-    vectors: a few iterations first estimate the eigenvalues, then tol = rtol lambda_count."""
+    """LOBPCG (scipy) on D preconditioned by ``prec``, deflating T, in blocks of
+    :func:`_lobpcg_block` vectors. Returns (lambda, Y, block size, iterations). scipy's
+    tolerance is absolute on the residual norms of unit vectors: a few iterations first
+    estimate the eigenvalues, then tol = rtol lambda_count."""
     n, nt = D.shape[0], T.shape[1]
     Mop = spla.LinearOperator(D.shape, matvec=prec, matmat=prec, dtype=float)
     rng = np.random.default_rng(seed)
-    k = count + max(5, count // 2)
+    k = _lobpcg_block(count)
     X = prec(rng.standard_normal((n, k)))
     X -= T @ (T.T @ X)
     its = 0

@@ -90,13 +90,14 @@ def test_block_basis_stays_orthogonal_where_one_pass_does_not(seed, monkeypatch)
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_lobpcg_single_precision_cycle_equals_analytic(seed):
     """LOBPCG + AMG with the single-precision V-cycle (AMG_DTYPE, the path above
-    FACTOR_MAX, forced here): the fcc lattice's 12 equal lowest modes give the analytic
-    eigenvalues to 1e-10 relative, residuals <= 1e-6."""
+    FACTOR_MAX, forced here) in blocks of twice the count: the fcc lattice's 12 equal
+    lowest modes give the analytic eigenvalues to 1e-10 relative, residuals <= 1e-6."""
     from test_probes_modes import _fcc
 
     net, ref = _fcc(3)
     r = modes.lowest_modes(net, count=12, dense_max=0, factor_max=0, seed=seed)
     assert r["method"] == "lobpcg-amg" and r["solver"]["amg_precision"] == "float32"
+    assert r["solver"]["block_size"] == 24  # modes._lobpcg_block: 12 + max(5, 12)
     assert r["max_relative_residual"] <= 1e-6
     np.testing.assert_allclose(r["eigenvalues"], ref[3:15], rtol=1e-10)
 
