@@ -319,10 +319,18 @@ def _missed_copies(D, apply, lam, Y, count, rng, tol, detect_tol=1e-3):
     return lam, Y, rounds
 
 
+#: the residual ||D y - lambda y|| / lambda of the block Lanczos' Ritz pairs costs a product
+#: D Qn; it is skipped while its lower bound lambda_1 ||R s_last|| exceeds RESIDUAL_GATE
+#: times the tolerance (at N = 4000: 4 products instead of 23, the same blocks and pairs)
+RESIDUAL_GATE = 2.0
+
+
 def _krylov_block(inv, V, m, b_last, Y0):
     """The next block of a block Lanczos on A = D^+: W = A Q (Q = V[:, m - b_last : m], the
     last block), projected off ``Y0`` (if any), orthogonalised against V[:, :m] twice
-    (classical block Gram-Schmidt) and QR-orthonormalised, directions below 1e-10 of the
+    (classical block Gram-Schmidt; one pass is not enough: A amplifies the round-off left
+    along the converged Ritz vectors, the loss of orthogonality grew 2-4x per block in
+    tests/test_probes_modes_speed.py) and QR-orthonormalised, directions below 1e-10 of the
     block dropped. Returns (C = V^T A Q, the new block Qn, R with A Q = V C + Qn R)."""
     W = inv(V[:, m - b_last : m])
     if Y0 is not None:
@@ -345,7 +353,11 @@ def _block_krylov_ritz(D, inv, X, count, tol, max_dim, Y0=None, on_d=True):
     Rayleigh-Ritz of A on it (H = V^T A V from the Gram-Schmidt coefficients). The residual
     of a Ritz pair of D (lambda = 1/mu, y = V s) is known without forming y: A y - mu y =
     Qn R s_last, so D y - lambda y = -lambda D Qn R s_last, ||D y - lambda y|| / lambda =
-    ||(D Qn) R s_last||. When the ``count`` of them are below ``tol``, y is formed,
+    ||(D Qn) R s_last||; it is at least lambda_1 ||R s_last|| (Qn is orthogonal to T), so
+    D Qn is formed only once max ||R s_last|| / mu_1 <= :data:`RESIDUAL_GATE` ``tol``
+    (mu_1: the largest Ritz value, 1/lambda_1 once converged; the factor covers its error;
+    a product skipped wrongly can only add blocks, never accept a pair).
+    When the ``count`` of them are below ``tol``, y is formed,
     Rayleigh-Ritz of D on the ``count`` vectors, and the residuals computed again on D
     itself. Returns (lambda, Y, blocks, solves) or None when the basis would pass
     ``max_dim`` columns or the Krylov space is exhausted. ``on_d`` False: the criterion is
@@ -371,7 +383,10 @@ def _block_krylov_ritz(D, inv, X, count, tol, max_dim, Y0=None, on_d=True):
             if not on_d:  # ||A y - mu y|| <= tol mu: an eigenvalue mu (1 +- tol)
                 if np.all(np.linalg.norm(RS, axis=0) <= tol * mu):
                     return 1.0 / mu, None, blocks, solves
-            elif np.linalg.norm((D @ Qn) @ RS, axis=0).max() <= tol:
+            elif (
+                np.linalg.norm(RS, axis=0).max() <= RESIDUAL_GATE * tol * mu[0]
+                and np.linalg.norm((D @ Qn) @ RS, axis=0).max() <= tol
+            ):
                 Y = V[:, :m] @ S
                 lam, S2 = np.linalg.eigh(Y.T @ (D @ Y))
                 Y = Y @ S2
@@ -593,14 +608,25 @@ def _dense_modes(D, T, count):
     return lam_all[:count], V[:, :count], lam_all, dict(method="dense-eigh")
 
 
+def _lobpcg_block(count: int) -> int:
+    """Block size of LOBPCG for the ``count`` lowest pairs: count + max(5, count), twice
+    ``count`` from 5 on (issue 23: 20 modes with the single-precision cycle, blocks of 40
+    against 30: N = 4000 81 / 116 iterations, 7.7 / 7.2 s CPU; N = 32,000 60 / 288
+    iterations, 62 / 134 s CPU; the more guard vectors, the larger the gap LOBPCG converges
+    with, and the less a cluster straddling the block's edge slows it; but scipy converges
+    every column, guard vectors included: N = 1e5 76 / 53 iterations, 321 / 232 s CPU)."""
+    return int(count + max(5, count))
+
+
 def _lobpcg(D, T, prec, count, seed, tol, maxiter):
-    """LOBPCG (scipy) on D preconditioned by ``prec``, deflating T. Returns (lambda, Y,
-    block size, iterations). scipy's tolerance is absolute on the residual norms of unit
-    vectors: a few iterations first estimate the eigenvalues, then tol = rtol lambda_count."""
+    """LOBPCG (scipy) on D preconditioned by ``prec``, deflating T, in blocks of
+    :func:`_lobpcg_block` vectors. Returns (lambda, Y, block size, iterations). scipy's
+    tolerance is absolute on the residual norms of unit vectors: a few iterations first
+    estimate the eigenvalues, then tol = rtol lambda_count."""
     n, nt = D.shape[0], T.shape[1]
     Mop = spla.LinearOperator(D.shape, matvec=prec, matmat=prec, dtype=float)
     rng = np.random.default_rng(seed)
-    k = count + max(5, count // 2)
+    k = _lobpcg_block(count)
     X = prec(rng.standard_normal((n, k)))
     X -= T @ (T.T @ X)
     its = 0
@@ -627,16 +653,26 @@ def _lobpcg(D, T, prec, count, seed, tol, maxiter):
     return lam[order], X[:, order], k, its
 
 
+#: floating type of the V-cycle preconditioning LOBPCG ("lobpcg-amg"): single precision, as
+#: the moduli's (probes.solvers.AmgPreconditioner): half the memory traffic of the
+#: smoothing; only the preconditioner's quality depends on it, the residuals are checked in
+#: double. CPU time, single against double: N = 4000 9.0 / 18.9 s (116 / 158 iterations),
+#: 32,000 134 / 146 s (288 / 145), 1e5 232-282 / 369 s (53 / 52); the eigenvalues of the
+#: double-precision cycle to 4e-15 (docs/PERFORMANCE.md)
+AMG_DTYPE = np.float32
+
+
 def _amg_preconditioner(net, P_, D1, w, nt):
-    """Smoothed-aggregation V-cycle on the mass-weighted K(1) (grain aggregates, their
-    rigid-body modes), regularised when the translations make it semi-definite."""
+    """Smoothed-aggregation V-cycle (in :data:`AMG_DTYPE`) on the mass-weighted K(1) (grain
+    aggregates, their rigid-body modes), regularised when the translations make it
+    semi-definite."""
     P = sp.csc_matrix(P_.basis)
     g = grain_of_free_dofs(P, P_.layout)
     a = net.active
     agg, roots = grain_aggregates(net.n, net.i[a], net.j[a], g)
     B = rigid_body_modes(net.position, net.lengths, P_.layout, P, agg, roots)
     D1 = D1 + sp.diags(1e-8 * D1.diagonal()) if nt else D1  # semi-definite
-    return AmgPreconditioner(D1, B / w[:, None], agg[g])
+    return AmgPreconditioner(D1, B / w[:, None], agg[g], dtype=AMG_DTYPE)
 
 
 def _iterative_modes(net, pb, count, geometric, tol, maxiter, seed, factor_max, eigensolver):
