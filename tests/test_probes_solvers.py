@@ -127,9 +127,11 @@ def test_spd_factor_solves_the_grain_block():
         np.testing.assert_allclose(f.solve(B[:, 2]), X[:, 2], rtol=0, atol=1e-12 * np.abs(X).max())
 
 
-def test_spd_factor_backends_agree():
-    """PARDISO's Cholesky and the SciPy fallback give the same solutions to 1e-10."""
+def test_spd_factor_backends_agree(monkeypatch):
+    """PARDISO's Cholesky and the SciPy fallback give the same solutions to 1e-10 (each
+    backend named, whatever PROBES_FACTOR a run of the suite sets)."""
     pytest.importorskip("pypardiso")
+    monkeypatch.delenv("PROBES_FACTOR", raising=False)
     from probes.solvers import SpdFactor
 
     A, B = _grain_block()
