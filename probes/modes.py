@@ -210,8 +210,14 @@ class _FactorisedInverse:
 
 def _relative_residuals(D, lam, Y) -> np.ndarray:
     """||D y - lambda y|| / |lambda| (-) of each pair (lam[k], Y[:, k]): the acceptance
-    test of every iterative method here."""
+    test of every iterative method here (:func:`_accepted`)."""
     return np.linalg.norm(D @ Y - Y * lam, axis=0) / np.maximum(np.abs(lam), 1e-300)
+
+
+def _accepted(D, lam, Y, tol) -> bool:
+    """Every pair's relative residual (:func:`_relative_residuals`) finite and <= ``tol``."""
+    res = _relative_residuals(D, lam, Y)
+    return bool(np.all(np.isfinite(res)) and res.max() <= tol)
 
 
 def _exact_inverse(D, T, inv=None):
@@ -390,8 +396,7 @@ def _block_krylov_ritz(D, inv, X, count, tol, max_dim, Y0=None, on_d=True):
                 Y = V[:, :m] @ S
                 lam, S2 = np.linalg.eigh(Y.T @ (D @ Y))
                 Y = Y @ S2
-                res = np.linalg.norm(D @ Y - Y * lam, axis=0) / np.abs(lam)
-                if res.max() <= tol:
+                if _accepted(D, lam, Y, tol):
                     return lam, Y, blocks, solves
         if Qn.shape[1] == 0 or m + Qn.shape[1] > max_dim:
             return None
@@ -484,8 +489,7 @@ def _block_lanczos_shift_invert(D, T, count, seed, tol=1e-6, block=None, inv=Non
         if more is None:
             return None, inv
         lam, Y, rounds, check_solves = more
-    res = _relative_residuals(D, lam, Y)
-    if not np.all(np.isfinite(res)) or res.max() > tol:
+    if not _accepted(D, lam, Y, tol):
         return None, inv
     info = dict(
         inv.info,
@@ -540,8 +544,7 @@ def _lanczos_shift_invert(D, T, count, seed, tol=1e-6, inv=None):
         return None, inv
     order = np.argsort(lam)[:count]
     lam, Y = lam[order], Y[:, order]
-    res = _relative_residuals(D, lam, Y)
-    if not np.all(np.isfinite(res)) or res.max() > tol:
+    if not _accepted(D, lam, Y, tol):
         return None, inv
     info = dict(
         inv.info,
