@@ -231,13 +231,6 @@ def split_blocks(K: sp.spmatrix, strain_cols: np.ndarray) -> tuple:
     return Kuu, Kue, Keu, Kee
 
 
-def _free_columns(pinning: Pinning) -> np.ndarray:
-    """The columns of the pinning basis that are free grain DOFs (not strains), in order."""
-    mask = np.ones(pinning.basis.shape[1], bool)
-    mask[pinning.strain_cols] = False
-    return np.flatnonzero(mask)
-
-
 def structural_blocks(
     net: ProbeNetwork,
     pinning: Pinning,
@@ -262,7 +255,7 @@ def structural_blocks(
     k = Kc.diagonal()
     P = sp.csc_matrix(pinning.basis)
     if cols is None:
-        cols = _free_columns(pinning)
+        cols = pinning.free_cols
     Gu = sp.csr_matrix(G @ P[:, cols])
     Ge = (G @ P[:, pinning.strain_cols]).toarray()
     del G
@@ -425,9 +418,7 @@ def _pinned_solve(K, pinning, cols):
     if np.any(res > 1e-8):
         raise SolveError(f"elastoplastic columns {cols}: relative residual {res.max():.2e}")
     Uf = np.zeros((P.shape[1], len(cols)))
-    mask = np.ones(P.shape[1], bool)
-    mask[pinning.strain_cols] = False
-    Uf[mask] = X
+    Uf[pinning.free_cols] = X
     Uf[pinning.strain_cols[cols], np.arange(len(cols))] = 1.0
     return Kee[:, cols] + Keu @ X, P @ Uf
 
@@ -515,7 +506,7 @@ def _assemble(net: ProbeNetwork, pinning: Pinning, geometric: bool, direct_max: 
         blocks = split_blocks(sp.csr_matrix(P.T @ K @ P), pinning.strain_cols)
         del K
     else:
-        cols = _free_columns(pinning)
+        cols = pinning.free_cols
         if len(cols) > direct_max:
             cols = grain_major_columns(pinning.basis, pinning.layout, cols)
         blocks = structural_blocks(net, pinning, G, cols)

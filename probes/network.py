@@ -540,6 +540,13 @@ class Pinning:
     def n_free(self) -> int:
         return self.basis.shape[1]
 
+    @property
+    def free_cols(self) -> np.ndarray:
+        """The columns of P that are free grain DOFs (all but the strain columns), in order."""
+        mask = np.ones(self.n_free, bool)
+        mask[self.strain_cols] = False
+        return np.flatnonzero(mask)
+
 
 def pin(
     net: ProbeNetwork,

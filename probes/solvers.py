@@ -1010,12 +1010,7 @@ def network_near_null(
 ) -> tuple[np.ndarray, np.ndarray]:
     """(B, dof_aggregate) for the free DOFs ``cols`` (default: all non-strain columns) of a
     pinned network: grain aggregates on the backbone contact graph and their rigid modes."""
-    P = sp.csc_matrix(pinning.basis)
-    if cols is None:
-        mask = np.ones(P.shape[1], bool)
-        mask[pinning.strain_cols] = False
-        cols = np.flatnonzero(mask)
-    P = P[:, cols]
+    P = sp.csc_matrix(pinning.basis)[:, pinning.free_cols if cols is None else cols]
     g = grain_of_free_dofs(P, pinning.layout)
     a = net.active
     agg, roots = grain_aggregates(net.n, net.i[a], net.j[a], g[g >= 0])

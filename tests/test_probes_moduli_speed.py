@@ -11,7 +11,7 @@ from helpers import shared_data
 
 from probes import lattices, solvers
 from probes._load import load_state
-from probes.moduli import _free_columns, compute_moduli, structural_blocks
+from probes.moduli import compute_moduli, structural_blocks
 from probes.network import contact_network, pin
 from probes.solvers import (
     AmgPreconditioner,
@@ -108,7 +108,7 @@ def test_grain_major_blocks_are_the_permuted_blocks(which):
         st = load_state(DENSE)
         net = contact_network(lattices.tile(st, (2, 1, 1)) if which == "dense_tiled" else st)
     pinning = pin(net, strain=True)
-    free = _free_columns(pinning)
+    free = pinning.free_cols
     cols = grain_major_columns(pinning.basis, pinning.layout, free)
     assert np.array_equal(np.sort(cols), free)
     g = grain_of_free_dofs(pinning.basis[:, cols], pinning.layout)
