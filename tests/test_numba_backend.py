@@ -139,3 +139,39 @@ def test_one_pass_step_gives_the_bits_of_the_two_pass_step(variant):
     assert len(runs[0]) == len(runs[1])
     for a, b in zip(*runs):
         np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("variant", ["default", "rolling", "capillary"])
+def test_dissipation_does_not_depend_on_how_the_run_is_cut_into_calls(variant):
+    """The kernel takes the change of the contacts' stored energy once per call
+    (numba_kernel._advance, `_stored_energy` at its start and at its end, early ends at
+    a list rebuild included), not per pair and step: runs cut into calls of 1, 7 and 150
+    steps, under compression through rebuilds, give the same bits of the state and the
+    same dissipated energy to round-off of the stored energy; and the books balance:
+    kinetic + stored energy + dissipation - work of the cell is conserved to the
+    velocity-Verlet error (here < 1 % of the dissipation)."""
+    from openmm_gran.state.state import ContactModel
+
+    s = _agitate(dense_500(), v=0.3, w=300.0)
+    s.contact_model = ContactModel(0.3, 0.5, "mindlin", **_VARIANTS[variant])
+    runs = []
+    for chunk in (150, 7, 1):
+        sim = Simulation(
+            s,
+            platform="Numba",
+            skin=5e-6,
+            chunk=chunk,
+            loading=Loading.mixed([("strain_rate", 20.0)] * 3),
+        )
+        e0 = sim.kinetic_energy() + sim.elastic_energy()
+        sim.run(150)
+        assert sim.rebuilds >= 1 and len(sim.contacts()) > 1000
+        e1 = sim.kinetic_energy() + sim.elastic_energy()
+        runs.append((sim.positions(), sim.dissipated_energy, sim.elastic_energy()))
+        balance = e1 - e0 + sim.dissipated_energy - sim.cell_work
+        assert sim.dissipated_energy > 0.1 * e0
+        assert abs(balance) < 1e-2 * sim.dissipated_energy, (e0, e1, sim.dissipated_energy)
+    (x, diss, e_el) = runs[0]
+    for x_k, diss_k, _ in runs[1:]:
+        np.testing.assert_array_equal(x_k, x)
+        assert abs(diss_k - diss) < 1e-12 * (diss + e_el), (diss_k, diss, e_el)

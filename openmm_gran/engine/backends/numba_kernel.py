@@ -64,7 +64,7 @@ def _cross(ax, ay, az, bx, by, bz):
 
 @nb.njit(cache=True, error_model="numpy", parallel=True)
 def _pairs(c0, c1, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, rj_a, cf_a,
-           ca_a, cd_a, mu, zeta, dt, erate, estore, ti, tj, de, toff, rad@@RT@@):
+           ca_a, cd_a, mu, zeta, dt, erate, ti, tj, de, toff, rad@@RT@@):
     """Contact update of the pairs c0 <= c < c1 (ENGINE.md 'Contact update'), written
     without branches so that the compiler runs it on SIMD lanes: every pair goes through
     the same arithmetic and `a if cond else b` selects what applies (apart, touching,
@@ -74,11 +74,15 @@ def _pairs(c0, c1, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, 
     noalias attribute from the loop, which the vectoriser needs (the gathers of x and
     psi through pi, pj).
 
-    Per pair (arrays of pairs are (3, P) or (2, P): one row per component): writes fc, rb,
-    estore (energy stored in the contact, J) in place; ti, tj = the torques -l n x Fc on
-    i and on j (N m); de[0] = dissipation (J) and de[1] = sum_a Fc_a r_a erate_a (W) of
-    the step, at the column c - toff of ti, tj, de (toff = 0: the arrays of all the pairs;
-    toff = c0: buffers of one chunk). Nothing is summed here. The step runs this loop body
+    Per pair (arrays of pairs are (3, P) or (2, P): one row per component): writes fc, rb
+    in place; ti, tj = the torques -l n x Fc on i and on j (N m); de[0] = minus the work
+    (J) of the contact force and moments on the relative motion over the step and de[1] =
+    sum_a Fc_a r_a erate_a (W), at the column c - toff of ti, tj, de (toff = 0: the arrays
+    of all the pairs; toff = c0: buffers of one chunk). The energy stored in the contacts
+    is not computed here: `_advance` takes its change over a whole call
+    (`_stored_energy`), which makes de[0] summed over the call's steps the dissipation (16
+    bytes a pair and step less to stream, and no division for the spring energy). Nothing
+    is summed here. The step runs this loop body
     inside `_segments` (made from it by `_threaded_pairs`), where `_iside`, `_jbuf` and
     `_jside` or `_finish` sum forces, torques and energy terms per grain in a fixed order
     (the same with any number of threads)."""
@@ -128,7 +132,6 @@ def _pairs(c0, c1, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, 
         s0x = fox - fdn * nox if touch_o else 0.0
         s0y = foy - fdn * noy if touch_o else 0.0
         s0z = foz - fdn * noz if touch_o else 0.0
-        e_old = estore[c]
         idist = 1.0 / d
         nx = rx * idist
         ny = ry * idist
@@ -159,8 +162,6 @@ def _pairs(c0, c1, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, 
         f_n = f_el + f_d
         f_n = 0.0 if f_n < 0.0 else f_n   # (a NaN goes through, for the engine's checks)
         f_n = f_n if contact else 0.0
-        e_new = @@NORMAL_ENERGY@@
-        e_new = e_new if contact else 0.0
         sx = 0.0
         sy = 0.0
         sz = 0.0
@@ -174,11 +175,9 @@ def _pairs(c0, c1, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, 
         fc[0, c] = fx
         fc[1, c] = fy
         fc[2, c] = fz
-        estore[c] = e_new
-        # dissipation = trapezoidal work of the contact force over the step minus the
-        # change of stored energy (consistent with the velocity-Verlet step)
-        de[0, b] = -0.5 * ((fox + fx) * dx + (foy + fy) * dy + (foz + fz) * dz) \
-            - (e_new - e_old)
+        # minus the trapezoidal work of the contact force over the step (consistent with
+        # the velocity-Verlet step): with the change of stored energy, the dissipation
+        de[0, b] = -0.5 * ((fox + fx) * dx + (foy + fy) * dy + (foz + fz) * dz)
         de[1, b] = fx * rx * erate[0] + fy * ry * erate[1] + fz * rz * erate[2]
         # torques (ENGINE.md step 5): T = -l n x Fc (no lever arm where apart)
         tx, ty, tz = _cross(nx, ny, nz, fx, fy, fz)
@@ -194,11 +193,13 @@ def _pairs(c0, c1, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, 
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _stored_energy(fc, rb, hertz, alpha_t, ri_a, rj_a, cf_a, ca_a, cd_a, mu, estore@@RT@@):
-    """estore[c] = the energy stored in each contact (J) by the state (Fc, Rb) of the last
-    step: the starting value of the dissipation book-keeping of a call. (Its loads repeat
-    those of `_pairs` on purpose: a helper taking the arrays would, once inlined, make
-    numba's alias analysis withhold noalias from `_pairs` and stop its vectorisation.)"""
+def _stored_energy(fc, rb, hertz, alpha_t, ri_a, rj_a, cf_a, ca_a, cd_a, mu@@RT@@):
+    """The energy stored in the contacts (J) by the state (Fc, Rb) of the last step, summed
+    over the pairs in ascending order: taken at the start and at the end of a call, its
+    change closes the dissipation book-keeping of `_advance`. (Its loads repeat those of
+    `_pairs` on purpose: a helper taking the arrays would, once inlined, make numba's alias
+    analysis withhold noalias from `_pairs` and stop its vectorisation.)"""
+    total = 0.0
     for c in range(fc.shape[1]):
         rbx = rb[0, c]
         rby = rb[1, c]
@@ -232,7 +233,8 @@ def _stored_energy(fc, rb, hertz, alpha_t, ri_a, rj_a, cf_a, ca_a, cd_a, mu, est
             @@TANGENTIAL_ENERGY_OLD@@
         @@COHESION_ENERGY_OLD@@
         @@ROLLING_ENERGY_OLD@@
-        estore[c] = e_old
+        total += e_old
+    return total
 
 
 @nb.njit(cache=True)
@@ -456,7 +458,8 @@ def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mst
              mu, zeta, dt, nsteps, erate, skip_first_kick, energy, istart, jstart, jentry,
              use_walls, gravity, waxis, wside, wpos, wvel, wfc, wrb, wkh, wat, wms, wrad,
              wcf, wca, wcd, fused, chunk, nseg, rad@@RT@@):
-    """Run up to nsteps; return (steps_done, needs_rebuild). energy[0] += dissipation,
+    """Run up to nsteps; return (steps_done, needs_rebuild). energy[0] += dissipation (the
+    work terms of the steps, then minus the change of the stored energy over the call),
     energy[1] += work of the cell, energy[2] += work of the walls, energy[3] += work of
     gravity (J). With use_walls, the walls move (wpos += wvel dt with the drift) and
     `_walls` adds their contact forces and gravity after the sums per grain.
@@ -491,8 +494,7 @@ def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mst
     tjp = np.empty((3, 0 if fused else P))
     seg = _split(istart, nseg)
     gsum = np.empty((N, 2))
-    estore = np.empty(P)
-    _stored_energy(fc, rb, hertz, alpha_t, ri_a, rj_a, cf_a, ca_a, cd_a, mu, estore@@RT@@)
+    e_start = _stored_energy(fc, rb, hertz, alpha_t, ri_a, rj_a, cf_a, ca_a, cd_a, mu@@RT@@)
     wold = np.empty(wpos.shape[0])
     wsum_w = np.zeros((N, 3))
     Lnew = np.empty(3)
@@ -510,6 +512,8 @@ def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mst
             # stop before the drift (first half kick applied: Dynamics.mid_step)
             if flipped:
                 x_other[:] = x
+            energy[0] -= _stored_energy(fc, rb, hertz, alpha_t, ri_a, rj_a, cf_a, ca_a, cd_a,
+                                        mu@@RT@@) - e_start
             return step, True
         x, x_other = x_other, x
         flipped = not flipped
@@ -520,7 +524,7 @@ def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mst
                 wold[k] = wpos[k]
                 wpos[k] = wpos[k] + wvel[k] * dt
         _segments(seg, T, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, rj_a,
-                  cf_a, ca_a, cd_a, mu, zeta, dt, erate, estore, ti, tj, de, force, torque,
+                  cf_a, ca_a, cd_a, mu, zeta, dt, erate, ti, tj, de, force, torque,
                   gsum, accj, tjp, rad@@RT@@)
         if fused:
             _finish(istart, force, torque, gsum, accj)
@@ -550,6 +554,8 @@ def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mst
                 energy[0 if e == 0 else e + 1] += t
     if flipped:
         x_other[:] = x
+    energy[0] -= _stored_energy(fc, rb, hertz, alpha_t, ri_a, rj_a, cf_a, ca_a, cd_a,
+                                mu@@RT@@) - e_start
     return nsteps, False
 '''
 
@@ -569,7 +575,6 @@ tang = contact & (mu > 0.0)
 sx = trx * fac if tang else 0.0
 sy = try_ * fac if tang else 0.0
 sz = trz * fac if tang else 0.0
-e_new += (sx * sx + sy * sy + sz * sz) / (2.0 * kt) if tang else 0.0
 """
 
 _TANGENTIAL = _TANGENTIAL.replace("@@TANGENTIAL_CORE@@", indent(TANGENTIAL_CORE, 0))
@@ -589,10 +594,7 @@ g = -h
 bridged = bridged_o & (g < cd)
 fcoh_c = @@COH_CONTACT_FORCE@@
 fcoh_d = @@COH_DISTANT_FORCE@@
-e_c = @@COH_CONTACT_ENERGY@@
-e_d = @@COH_DISTANT_ENERGY@@
 fcoh = fcoh_c if contact else (fcoh_d if bridged else 0.0)
-e_new = e_new + e_c if contact else (e_d if bridged else 0.0)
 """
 
 
@@ -667,7 +669,6 @@ uz = uz if contact else 0.0
 ura[0, c] = ux
 ura[1, c] = uy
 ura[2, c] = uz
-e_new += 0.5 * kr * (ux * ux + uy * uy + uz * uz)
 w_rt += 0.5 * ((ofx + frx) * dux + (ofy + fry) * duy + (ofz + frz) * duz)
 qrx, qry, qrz = _cross(nx, ny, nz, frx, fry, frz)
 mrx -= rstar * qrx
@@ -691,7 +692,6 @@ mt = -mtc * sg if ovt else mt
 th = th if contact else 0.0
 mt = mt if contact else 0.0
 twa[c] = th
-e_new += 0.5 * kt_ * th * th
 w_rt += 0.5 * (mo + mt) * dth
 mrx -= mt * nx
 mry -= mt * ny
@@ -755,7 +755,7 @@ _SEGMENTS = r"""
 
 @nb.njit(cache=True, error_model="numpy", parallel=True)
 def _segments(seg, chunk, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, rj_a,
-              cf_a, ca_a, cd_a, mu, zeta, dt, erate, estore, ti, tj, de, force, torque,
+              cf_a, ca_a, cd_a, mu, zeta, dt, erate, ti, tj, de, force, torque,
               gsum, accj, tjp, rad@@ARGS@@):
     '''The contact pass and the sums per grain: thread t takes the pairs seg[t] <= c <
     seg[t + 1] (whole grains' i-sides), chunk by chunk: the contact update of `_pairs` (the
