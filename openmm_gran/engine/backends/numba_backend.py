@@ -118,6 +118,9 @@ class NumbaBackend(Backend):
             raise RuntimeError("pair constants ri, rj differ from the grains' radii")
         self._rt = _rolling_rows(dyn, s, p)
         self._csr = None  # the pairs of every grain, built at the first step
+        # [energy stored in the contacts, mu] at the end of the last call: NaN, the arrays
+        # are new (numba_kernel._advance)
+        self._stored = np.full(2, np.nan)
         self._push_walls(dyn, g, take)
 
     def _push_walls(self, dyn: Dynamics, g, take) -> None:
@@ -203,6 +206,7 @@ class NumbaBackend(Backend):
             int(self.chunk),
             int(threads),
             self._rad,
+            self._stored,
             *self._rt,
         )
         d.mid_step = bool(rebuild)

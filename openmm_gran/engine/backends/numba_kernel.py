@@ -457,9 +457,10 @@ def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mst
              rj_a, cf_a, ca_a, cd_a, mass, inertia, fixed, build_x, build_L, skin, reach,
              mu, zeta, dt, nsteps, erate, skip_first_kick, energy, istart, jstart, jentry,
              use_walls, gravity, waxis, wside, wpos, wvel, wfc, wrb, wkh, wat, wms, wrad,
-             wcf, wca, wcd, fused, chunk, nseg, rad@@RT@@):
+             wcf, wca, wcd, fused, chunk, nseg, rad, stored@@RT@@):
     """Run up to nsteps; return (steps_done, needs_rebuild). energy[0] += dissipation (the
-    work terms of the steps, then minus the change of the stored energy over the call),
+    work terms of the steps, then minus the change of the stored energy over the call;
+    stored[0] = the stored energy at the end, the next call's start unless it is NaN),
     energy[1] += work of the cell, energy[2] += work of the walls, energy[3] += work of
     gravity (J). With use_walls, the walls move (wpos += wvel dt with the drift) and
     `_walls` adds their contact forces and gravity after the sums per grain.
@@ -494,7 +495,13 @@ def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mst
     tjp = np.empty((3, 0 if fused else P))
     seg = _split(istart, nseg)
     gsum = np.empty((N, 2))
-    e_start = _stored_energy(fc, rb, hertz, alpha_t, ri_a, rj_a, cf_a, ca_a, cd_a, mu@@RT@@)
+    # the stored energy at the start: that of the last call's end (stored = [E, mu], NaN
+    # after a push, when the backend's arrays were written) when mu is the same
+    if math.isnan(stored[0]) or stored[1] != mu:
+        stored[0] = _stored_energy(fc, rb, hertz, alpha_t, ri_a, rj_a, cf_a, ca_a, cd_a,
+                                   mu@@RT@@)
+        stored[1] = mu
+    e_start = stored[0]
     wold = np.empty(wpos.shape[0])
     wsum_w = np.zeros((N, 3))
     Lnew = np.empty(3)
@@ -512,8 +519,9 @@ def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mst
             # stop before the drift (first half kick applied: Dynamics.mid_step)
             if flipped:
                 x_other[:] = x
-            energy[0] -= _stored_energy(fc, rb, hertz, alpha_t, ri_a, rj_a, cf_a, ca_a, cd_a,
-                                        mu@@RT@@) - e_start
+            stored[0] = _stored_energy(fc, rb, hertz, alpha_t, ri_a, rj_a, cf_a, ca_a, cd_a,
+                                       mu@@RT@@)
+            energy[0] -= stored[0] - e_start
             return step, True
         x, x_other = x_other, x
         flipped = not flipped
@@ -554,8 +562,8 @@ def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mst
                 energy[0 if e == 0 else e + 1] += t
     if flipped:
         x_other[:] = x
-    energy[0] -= _stored_energy(fc, rb, hertz, alpha_t, ri_a, rj_a, cf_a, ca_a, cd_a,
-                                mu@@RT@@) - e_start
+    stored[0] = _stored_energy(fc, rb, hertz, alpha_t, ri_a, rj_a, cf_a, ca_a, cd_a, mu@@RT@@)
+    energy[0] -= stored[0] - e_start
     return nsteps, False
 '''
 
