@@ -195,10 +195,11 @@ def _pairs(c0, c1, x, L, pi, pj, img, fc, rb, psi, hertz, alpha_t, mstar, ri_a, 
 @nb.njit(cache=True, error_model="numpy")
 def _stored_energy(fc, rb, hertz, alpha_t, ri_a, rj_a, cf_a, ca_a, cd_a, mu@@RT@@):
     """The energy stored in the contacts (J) by the state (Fc, Rb) of the last step, summed
-    over the pairs in ascending order: taken at the start and at the end of a call, its
-    change closes the dissipation book-keeping of `_advance`. (Its loads repeat those of
-    `_pairs` on purpose: a helper taking the arrays would, once inlined, make numba's alias
-    analysis withhold noalias from `_pairs` and stop its vectorisation.)"""
+    over the pairs in ascending order: taken at the end of a call (and at its start after a
+    push), its change over the call closes the dissipation book-keeping of `_advance`.
+    (Its loads repeat those of `_pairs` on purpose: a helper taking the arrays would, once
+    inlined, make numba's alias analysis withhold noalias from `_pairs` and stop its
+    vectorisation.)"""
     total = 0.0
     for c in range(fc.shape[1]):
         rbx = rb[0, c]
@@ -514,15 +515,12 @@ def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mst
     _move(x, x_other, v, w, psi, force, torque, hm, hi, fixed, build_x, ratio, scale, dt,
           False, not skip_first_kick, True, u2)
     umax2 = _largest(u2)
+    done, rebuild = nsteps, False
     for step in range(nsteps):
         if 2.0 * math.sqrt(umax2) + emax * reach >= skin:
             # stop before the drift (first half kick applied: Dynamics.mid_step)
-            if flipped:
-                x_other[:] = x
-            stored[0] = _stored_energy(fc, rb, hertz, alpha_t, ri_a, rj_a, cf_a, ca_a, cd_a,
-                                       mu@@RT@@)
-            energy[0] -= stored[0] - e_start
-            return step, True
+            done, rebuild = step, True
+            break
         x, x_other = x_other, x
         flipped = not flipped
         for a in range(3):
@@ -564,7 +562,7 @@ def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mst
         x_other[:] = x
     stored[0] = _stored_energy(fc, rb, hertz, alpha_t, ri_a, rj_a, cf_a, ca_a, cd_a, mu@@RT@@)
     energy[0] -= stored[0] - e_start
-    return nsteps, False
+    return done, rebuild
 '''
 
 #: the tangential force, without branches (see `_pairs`): sx, sy, sz and its energy
