@@ -141,6 +141,36 @@ def test_one_pass_step_gives_the_bits_of_the_two_pass_step(variant):
         np.testing.assert_array_equal(a, b)
 
 
+def _stored_in_numpy(sim) -> float:
+    """The energy stored in the contacts (J) from the engine's NumPy side: elastic (normal
+    and tangential) + capillary bridges + rolling springs 1/2 k_r |u|^2 + twisting springs
+    1/2 k_t theta^2 (k_t from the twisting sub-model's formulas)."""
+    from openmm_gran.contact.numpy_law import _twisting_constants, overlap_from_branch
+
+    e = sim.elastic_energy() + sim.bridge_energy()
+    d, law = sim.backend.pull(), sim.law
+    if law.rolls:
+        c = d.consts
+        h, _ = overlap_from_branch(d.rb, c.ri, c.rj)
+        u, th = d.extras["rolling_displacement"], d.extras["twist_angle"]
+        e += 0.5 * law.model.rolling_stiffness * float(np.sum(u * u))
+        kt = _twisting_constants(law, c, h, c.ri * c.rj / (c.ri + c.rj))[0]
+        e += float(np.sum(0.5 * kt * th * th))
+    return e
+
+
+def _stored_in_kernel(sim) -> float:
+    """The energy stored in the contacts (J) as the Numba kernel takes it to close the
+    dissipation books of a call (numba_kernel._stored_energy on the backend's arrays)."""
+    from openmm_gran.engine.backends.numba_kernel import kernel
+
+    b = sim.backend
+    c = b._consts
+    k = kernel(b.static.law())
+    args = (b._fc, b._rb, c[0], c[1], c[3], c[4], c[5], c[6], c[7], float(b.static.friction))
+    return float(k._stored_energy(*args, *b._rt))
+
+
 @pytest.mark.parametrize("variant", ["default", "rolling", "capillary"])
 def test_dissipation_does_not_depend_on_how_the_run_is_cut_into_calls(variant):
     """The kernel takes the change of the contacts' stored energy once per call
@@ -149,7 +179,10 @@ def test_dissipation_does_not_depend_on_how_the_run_is_cut_into_calls(variant):
     step, under compression through rebuilds, give the same bits of the state and the
     same dissipated energy to round-off of the stored energy; and the books balance:
     kinetic + stored energy + dissipation - work of the cell is conserved to the
-    velocity-Verlet error (here < 1 % of the dissipation)."""
+    velocity-Verlet error (here < 1 % of the dissipation, the stored energy counted whole:
+    elastic, bridges, rolling and twisting springs). The stored energy the kernel takes
+    equals the engine's NumPy sum of the same energies to 1e-12: the rolling, twisting and
+    bridge terms are each about 2e-3 of the dissipation, below what the balance resolves."""
     from openmm_gran.state.state import ContactModel
 
     s = _agitate(dense_500(), v=0.3, w=300.0)
@@ -163,10 +196,12 @@ def test_dissipation_does_not_depend_on_how_the_run_is_cut_into_calls(variant):
             chunk=chunk,
             loading=Loading.mixed([("strain_rate", 20.0)] * 3),
         )
-        e0 = sim.kinetic_energy() + sim.elastic_energy()
+        e0 = sim.kinetic_energy() + _stored_in_numpy(sim)
         sim.run(150)
         assert sim.rebuilds >= 1 and len(sim.contacts()) > 1000
-        e1 = sim.kinetic_energy() + sim.elastic_energy()
+        stored = _stored_in_numpy(sim)
+        assert abs(_stored_in_kernel(sim) - stored) < 1e-12 * stored
+        e1 = sim.kinetic_energy() + stored
         runs.append((sim.positions(), sim.dissipated_energy, sim.elastic_energy()))
         balance = e1 - e0 + sim.dissipated_energy - sim.cell_work
         assert sim.dissipated_energy > 0.1 * e0
