@@ -272,6 +272,34 @@ def test_parallel_contact_pass_gives_identical_results():
         np.testing.assert_array_equal(a, b)
 
 
+@pytest.mark.parametrize("platform", ["Numba", "Reference"])
+def test_the_run_loop_copies_no_state_out_between_chunks(platform, monkeypatch):
+    """The run loop asks the backend for the step count before and after every chunk and
+    whether it stopped mid-step: both answered without a pull (a copy of every array out of
+    the backend, a download from an OpenMM Context), and equal to what a pull reports, also
+    after list rebuilds."""
+    sim = Simulation(dense_500(), platform=platform, chunk=20)
+    b = sim.backend
+    pull = type(b).pull
+    calls = []
+    monkeypatch.setattr(type(b), "pull", lambda self: calls.append(1) or pull(self))
+    sim.run(120)
+    assert sim.rebuilds == 0 and calls == [], f"{len(calls)} pulls in 6 chunks"
+    monkeypatch.undo()
+    d = b.pull()
+    assert b.step_count() == d.step == sim.step_count and b.mid_step() is d.mid_step is False
+    if platform != "Numba":
+        return  # (the Reference platform's steps are slow; its rebuilds never stop mid-step)
+    moving = Simulation(
+        agitated(dense_500(), v=0.5, w=500.0), platform=platform, skin=2e-5, chunk=20
+    )
+    moving.run(300)
+    d = moving.backend.pull()
+    assert moving.rebuilds > 0
+    assert moving.backend.step_count() == d.step == moving.step_count
+    assert moving.backend.mid_step() is d.mid_step is False
+
+
 def test_frozen_contact_list_forms_no_new_contact():
     """Under compression with the list frozen no new contact forms (existing ones may
     open); unfrozen, the same compression creates new contacts."""

@@ -449,7 +449,7 @@ class Simulation:
     @property
     def step_count(self) -> int:
         """The steps run (the state's step count included)."""
-        return self.backend.pull().step
+        return self.backend.step_count()
 
     def _advance_chunk(self, nsteps: int) -> None:
         self._update_strain_rate(nsteps)
@@ -468,7 +468,7 @@ class Simulation:
                 )
             if rebuild:
                 self._rebuild()
-        if self.backend.pull().mid_step:  # pragma: no cover - backends finish their steps
+        if self.backend.mid_step():  # pragma: no cover - backends finish their steps
             raise RuntimeError("backend stopped in the middle of a step")
 
     def _update_strain_rate(self, nsteps: int) -> None:

@@ -146,6 +146,17 @@ class Backend:
     def pull(self) -> Dynamics:
         raise NotImplementedError
 
+    def step_count(self) -> int:
+        """The state's step count (``Dynamics.step``), without a pull where the backend
+        keeps it itself (the engine's run loop asks before and after every chunk)."""
+        return int(self.pull().step)
+
+    def mid_step(self) -> bool:
+        """Whether the state stands in the middle of a step (``Dynamics.mid_step``: a stop
+        for a list rebuild between the two half kicks). A backend that knows it without
+        copying its state out answers without a pull (the engine asks after every chunk)."""
+        return bool(self.pull().mid_step)
+
     def set_wall_velocities(self, velocity: np.ndarray) -> None:
         """Velocities (W,) of the walls for the next chunks (the engine's wall servo)."""
         d = self.pull()

@@ -221,6 +221,15 @@ class NumbaBackend(Backend):
         push: `advance` copies Dynamics.wall_velocity into the kernel's array."""
         self.pull().wall_velocity = np.array(velocity, float)
 
+    def step_count(self) -> int:
+        """`Backend.step_count` without a pull: `advance` counts on the engine's Dynamics
+        itself (a pull only copies arrays back)."""
+        return int(self._dyn.step)
+
+    def mid_step(self) -> bool:
+        """`Backend.mid_step` without a pull (as `step_count`)."""
+        return bool(self._dyn.mid_step)
+
     def pull(self) -> Dynamics:
         """The state in the engine's order (copied back from the backend's arrays when
         steps ran since the last pull)."""

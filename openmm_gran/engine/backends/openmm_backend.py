@@ -930,6 +930,21 @@ class OpenMMBackend(Backend):
             wall_velocity=np.array(d.wall_velocity),
         )
 
+    def step_count(self) -> int:
+        """`Backend.step_count` without a download from the Context (`pull` reports it)."""
+        if self.context is None:
+            raise RuntimeError("push a state before pull")
+        return int(self._step)
+
+    def mid_step(self) -> bool:
+        """`Backend.mid_step` without a download from the Context: the integrator always
+        completes its steps, so only a state pushed mid-step and not yet stepped is."""
+        if self.context is None:
+            raise RuntimeError("push a state before pull")
+        if self.integrator.getGlobalVariableByName("kc") == 0.0:
+            return bool(getattr(self._dyn, "mid_step", False))
+        return False
+
     def pull(self) -> Dynamics:
         if self.context is None:
             raise RuntimeError("push a state before pull")
