@@ -611,6 +611,11 @@ def _dense_modes(D, T, count):
     return lam_all[:count], V[:, :count], lam_all, dict(method="dense-eigh")
 
 
+#: iterations of :func:`_lobpcg` between two exact products D X (the rotations carry D X
+#: along otherwise, with a round-off that grows slowly)
+LOBPCG_REFRESH = 10
+
+
 def _lobpcg_block(count: int) -> int:
     """Block size of LOBPCG for the ``count`` lowest pairs: count + max(5, count), twice
     ``count`` from 5 on (issue 23: 20 modes with the single-precision cycle, blocks of 40
@@ -621,8 +626,114 @@ def _lobpcg_block(count: int) -> int:
     return int(count + max(5, count))
 
 
+def _orthonormal_block(Z, AZ, drop=1e-10):
+    """Z (with AZ = D Z, or None) made orthonormal by the eigenvectors of its Gram matrix,
+    scaled: directions below ``drop`` of its largest singular value dropped. Returns
+    (Z, AZ) transformed alike."""
+    s, V = np.linalg.eigh(Z.T @ Z)
+    keep = s > (drop**2) * max(float(s.max()) if len(s) else 0.0, 1e-300)
+    S = V[:, keep] / np.sqrt(s[keep])
+    return Z @ S, (None if AZ is None else AZ @ S)
+
+
+def _lobpcg_converged(lam, R, count, tol):
+    """Per column: ||r|| <= ``tol`` |lambda| (relative, as the acceptance test
+    :func:`_relative_residuals` of unit vectors), with |lambda| floored at 1e-3 of the
+    largest |lambda| of the ``count`` lowest: a lambda near zero (K(2) near a loss of
+    stability) is converged to ``tol`` of that scale, above the round-off of D. Returns
+    the mask."""
+    r = np.linalg.norm(R, axis=0)
+    scale = float(np.abs(lam[:count]).max())
+    return r <= tol * np.maximum(np.abs(lam), 1e-3 * scale)
+
+
+def _lobpcg_ritz(X, AX, lam, W, AW, P, AP):
+    """Rayleigh-Ritz of D on span [X, W, P] (each block orthonormal, X the Ritz vectors:
+    X^T D X = diag(lam)), as the generalised symmetric problem of its Gram matrices (no
+    orthogonalisation against X: eight products n x k x k). Returns (theta, C) with the
+    coefficients C of [X; W; P], or None when the Gram matrix is not positive definite
+    (the caller retries without P)."""
+    import scipy.linalg as sla
+
+    blocks, ablocks = [X, W, P], [AX, AW, AP]
+    m = [b.shape[1] for b in blocks]
+    o = np.concatenate([[0], np.cumsum(m)])
+    GA, GB = np.zeros((o[-1], o[-1])), np.eye(o[-1])
+    GA[: m[0], : m[0]] = np.diag(lam)
+    for i in range(3):
+        for j in range(max(i, 1), 3):
+            GA[o[i] : o[i + 1], o[j] : o[j + 1]] = blocks[i].T @ ablocks[j]
+            if j > i:
+                GB[o[i] : o[i + 1], o[j] : o[j + 1]] = blocks[i].T @ blocks[j]
+    GA = np.triu(GA) + np.triu(GA, 1).T
+    GB = np.triu(GB) + np.triu(GB, 1).T
+    try:
+        return sla.eigh(GA, GB)
+    except (sla.LinAlgError, ValueError):
+        return None
+
+
 def _lobpcg(D, T, prec, count, seed, tol, maxiter):
-    """LOBPCG (scipy) on D preconditioned by ``prec``, deflating T, in blocks of
+    """LOBPCG (Knyazev's locally optimal block preconditioned CG) on D preconditioned by
+    ``prec``, on the complement of T, in blocks of :func:`_lobpcg_block` vectors:
+    Rayleigh-Ritz (:func:`_lobpcg_ritz`) on [X, W, P], X the block's Ritz vectors, W the
+    preconditioned residuals and P the previous updates of the ``count`` wanted columns not
+    yet converged (soft locking, :func:`_lobpcg_converged`), stopped when the wanted ones
+    are converged. The guard vectors stay in the Rayleigh-Ritz, where they widen the gap
+    the wanted ones converge with, but are neither preconditioned nor waited for: scipy's
+    lobpcg (:func:`_lobpcg_scipy`, the fallback) converges every column of the block, and
+    at N = 32,000 a third of its CPU time went to guard vectors after the 20 lowest had
+    converged (docs/PERFORMANCE.md, stop 34). D W is the one product with D of an
+    iteration; D X and D P follow the Rayleigh-Ritz rotations, and X is orthonormalised
+    again with D X formed anew every :data:`LOBPCG_REFRESH` iterations and before the
+    stop. Returns (lambda, Y, block size, iterations) or None (no convergence in
+    ``maxiter`` iterations, too few DOFs for the block)."""
+    n, nt = D.shape[0], T.shape[1]
+    k = _lobpcg_block(count)
+    if 3 * k > n - nt:  # too few DOFs for [X, W, P]: scipy's (it solves densely)
+        return None
+    proj = (lambda B: B - T @ (T.T @ B)) if nt else (lambda B: B)  # noqa: E731
+    X = proj(prec(np.random.default_rng(seed).standard_normal((n, k))))
+    P = AP = X[:, :0]
+    exact, done = False, np.zeros(k, bool)
+    for it in range(maxiter + 1):
+        if not exact and (it % LOBPCG_REFRESH == 0 or done[:count].all()):
+            # (first, periodically and to confirm a stop): X orthonormal, D X exact
+            X = np.linalg.qr(proj(X))[0]
+            AX = D @ X
+            lam, C = np.linalg.eigh(0.5 * (X.T @ AX + AX.T @ X))
+            X, AX, exact = X @ C, AX @ C, True
+        R = AX - X * lam
+        done = _lobpcg_converged(lam, R, count, tol)
+        if done[:count].all():
+            if exact:
+                return lam[:count], X[:, :count], k, it
+            continue
+        exact = False
+        act = ~done
+        act[count:] = False  # the guard vectors: in the Rayleigh-Ritz, not preconditioned
+        W, _ = _orthonormal_block(proj(prec(R[:, act])), None)
+        AW = D @ W
+        if P.shape[1]:
+            P, AP = _orthonormal_block(P[:, act], AP[:, act])
+        got = _lobpcg_ritz(X, AX, lam, W, AW, P, AP)
+        if got is None:  # [X, W, P] nearly dependent: without P
+            P = AP = X[:, :0]
+            got = _lobpcg_ritz(X, AX, lam, W, AW, P, AP)
+            if got is None:
+                return None
+        theta, C = got
+        lam, C = theta[:k], C[:, :k]
+        cx, cw = C[:k], C[k : k + W.shape[1]]
+        cp = C[k + W.shape[1] :]
+        P, AP = W @ cw + P @ cp, AW @ cw + AP @ cp
+        X, AX = X @ cx + P, AX @ cx + AP
+    return None
+
+
+def _lobpcg_scipy(D, T, prec, count, seed, tol, maxiter):
+    """The fallback of :func:`_lobpcg` (and its method before issue 23's stop 34): scipy's
+    LOBPCG on D preconditioned by ``prec``, deflating T, in blocks of
     :func:`_lobpcg_block` vectors. Returns (lambda, Y, block size, iterations). scipy's
     tolerance is absolute on the residual norms of unit vectors: a few iterations first
     estimate the eigenvalues, then tol = rtol lambda_count."""
@@ -714,11 +825,21 @@ def _iterative_modes(net, pb, count, geometric, tol, maxiter, seed, factor_max, 
     if prec is None:
         prec = _amg_preconditioner(net, pb["pinning"], D1, pb["w"], nt)
         method = "lobpcg-amg"
-    lam, Y, k, its = _lobpcg(D, T, prec, count, seed, tol, maxiter)
+    got, impl = _lobpcg(D, T, prec, count, seed, tol, maxiter), "soft-locking"
+    if got is None:  # not converged in maxiter: scipy's LOBPCG, as before stop 34
+        got, impl = _lobpcg_scipy(D, T, prec, count, seed, tol, maxiter), "scipy"
+    lam, Y, k, its = got
     return (
         lam,
         Y,
-        dict(prec.info, method=method, block_size=k, lobpcg_tol=tol, lobpcg_iterations=its),
+        dict(
+            prec.info,
+            method=method,
+            block_size=k,
+            lobpcg=impl,
+            lobpcg_tol=tol,
+            lobpcg_iterations=its,
+        ),
     )
 
 

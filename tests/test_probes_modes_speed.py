@@ -98,6 +98,7 @@ def test_lobpcg_single_precision_cycle_equals_analytic(seed):
     r = modes.lowest_modes(net, count=12, dense_max=0, factor_max=0, seed=seed)
     assert r["method"] == "lobpcg-amg" and r["solver"]["amg_precision"] == "float32"
     assert r["solver"]["block_size"] == 24  # modes._lobpcg_block: 12 + max(5, 12)
+    assert r["solver"]["lobpcg"] == "soft-locking"  # not the fallback
     assert r["max_relative_residual"] <= 1e-6
     np.testing.assert_allclose(r["eigenvalues"], ref[3:15], rtol=1e-10)
 
