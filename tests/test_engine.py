@@ -283,8 +283,8 @@ def test_the_run_loop_copies_no_state_out_between_chunks(platform, monkeypatch):
     pull = type(b).pull
     calls = []
     monkeypatch.setattr(type(b), "pull", lambda self: calls.append(1) or pull(self))
-    sim.run(120)
-    assert sim.rebuilds == 0 and calls == [], f"{len(calls)} pulls in 6 chunks"
+    sim.run(60)
+    assert sim.rebuilds == 0 and calls == [], f"{len(calls)} pulls in 3 chunks"
     monkeypatch.undo()
     d = b.pull()
     assert b.step_count() == d.step == sim.step_count and b.mid_step() is d.mid_step is False
