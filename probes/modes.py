@@ -636,6 +636,22 @@ def _orthonormal_block(Z, AZ, drop=1e-10):
     return Z @ S, (None if AZ is None else AZ @ S)
 
 
+def _orthonormalised(X):
+    """X with orthonormal columns spanning the same space: Cholesky QR (one Gram product and
+    a triangular solve; X is orthonormal to round-off at every refresh of :func:`_lobpcg`,
+    where Householder QR cost 0.5 s at N = 32,000), Householder QR when the Gram matrix is
+    not safely positive definite (the random start block)."""
+    import scipy.linalg as sla
+
+    try:
+        L = np.linalg.cholesky(X.T @ X)
+        if np.diag(L).min() > 1e-6 * np.diag(L).max():
+            return sla.solve_triangular(L, X.T, lower=True).T
+    except np.linalg.LinAlgError:
+        pass
+    return np.linalg.qr(X)[0]
+
+
 def _lobpcg_converged(lam, R, count, tol):
     """Per column: ||r|| <= ``tol`` |lambda| (relative, as the acceptance test
     :func:`_relative_residuals` of unit vectors), with |lambda| floored at 1e-3 of the
@@ -699,7 +715,7 @@ def _lobpcg(D, T, prec, count, seed, tol, maxiter):
     for it in range(maxiter + 1):
         if not exact and (it % LOBPCG_REFRESH == 0 or done[:count].all()):
             # (first, periodically and to confirm a stop): X orthonormal, D X exact
-            X = np.linalg.qr(proj(X))[0]
+            X = _orthonormalised(proj(X))
             AX = D @ X
             lam, C = np.linalg.eigh(0.5 * (X.T @ AX + AX.T @ X))
             X, AX, exact = X @ C, AX @ C, True
