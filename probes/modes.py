@@ -637,19 +637,26 @@ def _orthonormal_block(Z, AZ, drop=1e-10):
 
 
 def _orthonormalised(X):
-    """X with orthonormal columns spanning the same space: Cholesky QR (one Gram product and
-    a triangular solve; X is orthonormal to round-off at every refresh of :func:`_lobpcg`,
-    where Householder QR cost 0.5 s at N = 32,000), Householder QR when the Gram matrix is
-    not safely positive definite (the random start block)."""
+    """X with orthonormal columns spanning the same space: Cholesky QR (a Gram product and a
+    triangular solve, where Householder QR of the block cost 0.5 s at N = 32,000), a
+    second pass unless the Gram matrix was the identity to 1e-6 (one pass leaves about
+    eps cond(X)^2), Householder QR when the Gram matrix is not safely positive definite
+    (cond(X) above about 1e6)."""
     import scipy.linalg as sla
 
-    try:
-        L = np.linalg.cholesky(X.T @ X)
-        if np.diag(L).min() > 1e-6 * np.diag(L).max():
-            return sla.solve_triangular(L, X.T, lower=True).T
-    except np.linalg.LinAlgError:
-        pass
-    return np.linalg.qr(X)[0]
+    for _ in range(2):
+        G = X.T @ X
+        try:
+            L = np.linalg.cholesky(G)
+        except np.linalg.LinAlgError:
+            return np.linalg.qr(X)[0]
+        d = np.diag(L)
+        if d.min() <= 1e-6 * d.max():
+            return np.linalg.qr(X)[0]
+        X = sla.solve_triangular(L, X.T, lower=True).T
+        if np.abs(G - np.eye(len(G))).max() <= 1e-6:
+            break
+    return X
 
 
 def _lobpcg_converged(lam, R, count, tol):

@@ -74,3 +74,22 @@ def test_lobpcg_falls_back_to_scipy(monkeypatch):
     r = modes.lowest_modes(net, count=12, dense_max=0, factor_max=0)
     assert r["solver"]["lobpcg"] == "scipy" and r["max_relative_residual"] <= 1e-6
     np.testing.assert_allclose(r["eigenvalues"], ref[3:15], rtol=1e-10)
+
+
+@pytest.mark.parametrize("cond", [1.0, 1e3, 1e5, 1e9])
+def test_orthonormalised_keeps_the_span(cond):
+    """LOBPCG's X made orthonormal (Cholesky QR, twice when X is not orthonormal already;
+    Householder QR when its Gram matrix is ill-conditioned, here at cond 1e9): orthonormal
+    to 1e-12 and spanning the columns given (the projection of each onto the result
+    returns it)."""
+    rng = np.random.default_rng(3)
+    U = np.linalg.qr(rng.standard_normal((500, 12)))[0]
+    X = (
+        U
+        @ np.diag(np.geomspace(1.0, 1.0 / cond, 12))
+        @ np.linalg.qr(rng.standard_normal((12, 12)))[0]
+    )
+    Q = modes._orthonormalised(X)
+    assert Q.shape == X.shape
+    assert np.abs(Q.T @ Q - np.eye(12)).max() < 1e-12
+    assert np.abs(X - Q @ (Q.T @ X)).max() < 1e-12 * np.abs(X).max()
