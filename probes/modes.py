@@ -621,8 +621,10 @@ def _lobpcg_block(count: int) -> int:
     ``count`` from 5 on (issue 23: 20 modes with the single-precision cycle, blocks of 40
     against 30: N = 4000 81 / 116 iterations, 7.7 / 7.2 s CPU; N = 32,000 60 / 288
     iterations, 62 / 134 s CPU; the more guard vectors, the larger the gap LOBPCG converges
-    with, and the less a cluster straddling the block's edge slows it; but scipy converges
-    every column, guard vectors included: N = 1e5 76 / 53 iterations, 321 / 232 s CPU)."""
+    with, and the less a cluster straddling the block's edge slows it; scipy's LOBPCG, which
+    converged every column, guard vectors included, paid for them at N = 1e5: 76 / 53
+    iterations, 321 / 232 s CPU. :func:`_lobpcg` neither preconditions nor waits for
+    them: blocks of 40 there, 39 iterations, 149 s; docs/PERFORMANCE.md, stop 34)."""
     return int(count + max(5, count))
 
 

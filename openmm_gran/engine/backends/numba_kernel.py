@@ -565,8 +565,8 @@ def _advance(x, v, w, force, torque, L, pi, pj, img, fc, rb, hertz, alpha_t, mst
     return done, rebuild
 '''
 
-#: the tangential force, without branches (see `_pairs`): sx, sy, sz and its energy
-#: where the pair touches and mu > 0, zero elsewhere
+#: the tangential force, without branches (see `_pairs`): sx, sy, sz where the pair
+#: touches and mu > 0, zero elsewhere (its energy: `_stored_energy`, once a call)
 _TANGENTIAL = r"""
 kt = @@KT@@
 tw = 0.5 * ((psi[i, 0] + psi[j, 0]) * nx + (psi[i, 1] + psi[j, 1]) * ny
